@@ -24,7 +24,7 @@ from tracksense.drivers.samples import (
     SerialBlock,
     SerialChunk,
 )
-from tracksense.drivers.xbus import ImuStreamDecoder
+from tracksense.drivers.xbus_stream import ImuStreamDecoder
 
 __all__ = ["LoggerStats", "StreamLogger", "open_recording"]
 

@@ -20,13 +20,13 @@ from tracksense.drivers.samples import ImuSample, SerialChunk
 from tracksense.drivers.xbus import (
     RATE_EVERY_SAMPLE,
     FrameName,
-    ImuStreamDecoder,
     Mid,
     Xdi,
     ack_mid,
     build_frame,
     output_configuration_data,
 )
+from tracksense.drivers.xbus_stream import ImuStreamDecoder
 from tracksense.errors import DriverError
 
 # Longest single wait of one read; recv() loops until its own timeout.
@@ -59,7 +59,8 @@ class XsensImuDriver(Driver[ImuSample]):
     baudrate : int
         Bits per second (an MTi-300 defaults to 115200; 921600 is usual at 400 Hz).
     frame : {"ENU", "NED", "NWU"}
-        Local frame of data tagged 00 (see :class:`~tracksense.drivers.xbus.ImuStreamDecoder`).
+        Local frame of data tagged 00
+        (see :class:`~tracksense.drivers.xbus_stream.ImuStreamDecoder`).
     configure : bool
         Configure the device on :meth:`open` (see :meth:`configure`).
     rate_hz : int

@@ -15,7 +15,6 @@ from tracksense.drivers import xbus
 from tracksense.drivers.xbus import (
     MAX_DATA_LEN,
     Frame,
-    ImuStreamDecoder,
     Mid,
     Precision,
     XbusParser,
@@ -27,6 +26,7 @@ from tracksense.drivers.xbus import (
     encode_mtdata2_frames,
     frame_to_enu,
 )
+from tracksense.drivers.xbus_stream import ImuStreamDecoder
 from tracksense.errors import ProtocolError
 
 PRECISIONS = ["float32", "fp1220", "fp1632", "float64"]
