@@ -244,6 +244,24 @@ def estimate_equivalent_track(
         z, H, mask = z[mask][None, :], H[mask][None, :], np.ones((1, int(mask.sum())), bool)
         b, v = estimate_equivalent_track(z, H, turning_mask=mask, Q=Q, R=R, x0=x0, P0=P0)
         return b[0], v[0]
+    if z.shape[0] <= _ROWS_PER_ROW_LOOP:
+        x, P = _per_row(z, H, mask, Q=Q, R=R, x0=x0, P0=P0)
+        kf = EquivalentTrackEKF(x, P, Q=Q, R=R)
+    else:
+        kf = _lock_step(z, H, mask, Q=Q, R=R, x0=x0, P0=P0)
+    updated = mask.any(axis=1)
+    return np.where(updated, kf.track, np.nan), np.where(updated, kf.track_var, np.nan)
+
+
+# Up to this many filters run as plain float loops: one window (the live loop) has ~1000
+# turning samples, and a numpy step on 1-element arrays costs ~25 us, a float step ~0.5 us.
+_ROWS_PER_ROW_LOOP = 4
+
+
+def _lock_step(
+    z: np.ndarray, H: np.ndarray, mask: np.ndarray, *, Q: float, R: float, x0: float, P0: float
+) -> EquivalentTrackEKF:
+    """Every row's filter in lock step, one numpy step per column where some row turns."""
     # Drop columns where no row turns: they change nothing.
     cols = np.flatnonzero(mask.any(axis=0))
     kf = EquivalentTrackEKF(np.full(z.shape[0], x0), P0, Q=Q, R=R)
@@ -251,5 +269,29 @@ def estimate_equivalent_track(
         active = mask[:, j]
         kf.predict(active)
         kf.update(z[:, j], H[:, j], active)
-    updated = mask.any(axis=1)
-    return np.where(updated, kf.track, np.nan), np.where(updated, kf.track_var, np.nan)
+    return kf
+
+
+def _per_row(
+    z: np.ndarray, H: np.ndarray, mask: np.ndarray, *, Q: float, R: float, x0: float, P0: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The same filters as :func:`_lock_step`, one row at a time over its active samples.
+
+    An inactive step of the lock step is exactly the identity (P + 0, K = 0), and the
+    active step below does the same float operations in the same order, so both give
+    bit-identical states (tests/features/test_equivalent_track.py checks it).
+    """
+    n = z.shape[0]
+    xs, Ps = np.full(n, float(x0)), np.full(n, float(P0))
+    for r in range(n):
+        x, P = float(x0), float(P0)
+        sel = mask[r]
+        for zk, hk in zip(z[r, sel].tolist(), H[r, sel].tolist(), strict=True):
+            P = P + Q  # eq. 11
+            y = zk - hk * x  # eq. 12
+            S = hk * P * hk + R  # eq. 13
+            K = P * hk / S  # eq. 14
+            x = x + K * y  # eq. 15
+            P = (1.0 - K * hk) * P  # eq. 16
+        xs[r], Ps[r] = x, P
+    return xs, Ps
