@@ -326,6 +326,10 @@ def read_recording(
     """
     import pandas as pd
 
+    from tracksense.drivers.recording.ros2 import is_ros2_bag
+
+    if is_ros2_bag(path):  # a finished bag: read it once, by its own topic map
+        return _ros2_recording(path, config)
     imu = _Columns(topics.SCHEMA_IMU_BLOCK, _IMU_FIELDS)
     motors = _Columns(topics.SCHEMA_MOTOR_BLOCK, _MOTOR_FIELDS)
     labels: list[tuple[int, str]] = []
@@ -368,21 +372,8 @@ def read_recording(
         )
     if bad:
         raise RecordingError(f"{path}: {len(bad)} undecodable messages, first: {bad[0]}")
-    if ros2 or (not result.counts.get(topics.TOPIC_IMU) and _is_ros2(result)):
-        from tracksense.drivers.recording.ros2 import read_ros2_bag
-
-        parts = read_ros2_bag(path, config=config)
-        return Recording(
-            path=str(path),
-            imu=parts["imu"],
-            motors=parts["motors"],
-            labels=parts["labels"],
-            classifications=pd.DataFrame({"t": []}),
-            metadata=parts["metadata"],
-            start_ns=parts["start_ns"],
-            finished=result.finished,
-            counts=result.counts,
-        )
+    if ros2:  # CDR channels but no summary: read_ros2_bag says why it can't be read
+        return _ros2_recording(path, config)
     if topics.METADATA_RECORDING not in result.metadata and not result.counts:
         raise RecordingError(f"{path}: MCAP file without tracksense streams or metadata")
 
@@ -428,8 +419,23 @@ def read_recording(
     )
 
 
-def _is_ros2(result: ScanResult) -> bool:
-    return any(s.encoding == topics.SCHEMA_ENCODING_ROS2 for s in result.schemas.values())
+def _ros2_recording(path: str | Path, config: VehicleConfig | None) -> Recording:
+    import pandas as pd
+
+    from tracksense.drivers.recording.ros2 import read_ros2_bag
+
+    parts = read_ros2_bag(path, config=config)
+    return Recording(
+        path=str(path),
+        imu=parts["imu"],
+        motors=parts["motors"],
+        labels=parts["labels"],
+        classifications=pd.DataFrame({"t": []}),
+        metadata=parts["metadata"],
+        start_ns=parts["start_ns"],
+        finished=True,  # read_ros2_bag refuses a bag without a summary
+        counts=parts["counts"],
+    )
 
 
 def read_raw_can(path: str | Path) -> CanFrameBlock:

@@ -68,9 +68,12 @@ def _make_reader(stream: Any) -> McapReader:
 
 def is_ros2_bag(path: str | Path) -> bool:
     """True when an MCAP file has ROS 2 channels (``ros2msg`` schema, CDR messages)."""
+    from mcap.reader import make_reader
+
     try:
+        # the summary alone answers this: no CDR decoder, no message read
         with open(path, "rb") as f:
-            summary = _make_reader(f).get_summary()
+            summary = make_reader(f).get_summary()
     except Exception:  # not MCAP, truncated, unreadable: simply not a ROS 2 bag
         return False
     if summary is None:
@@ -81,6 +84,19 @@ def is_ros2_bag(path: str | Path) -> bool:
         and summary.schemas[ch.schema_id].encoding == topics.SCHEMA_ENCODING_ROS2
         for ch in summary.channels.values()
     )
+
+
+def _topic_counts(summary: Any) -> dict[str, int]:
+    """topic -> number of messages, from the summary's statistics (empty without them)."""
+    stats = summary.statistics
+    if stats is None:
+        return {}
+    out: dict[str, int] = {}
+    for cid, n in stats.channel_message_counts.items():
+        ch = summary.channels.get(cid)
+        if ch is not None:
+            out[ch.topic] = out.get(ch.topic, 0) + int(n)
+    return out
 
 
 def _topic_types(summary: Any) -> dict[str, str]:
@@ -221,6 +237,7 @@ def read_ros2_bag(path: str | Path, *, config: VehicleConfig | None = None) -> d
             raise RecordingError(f"{path}: MCAP file without a summary (unfinished bag?)")
         roles = _topic_map(_topic_types(summary), config, path)
         metadata = {k: v for rec in reader.iter_metadata() for k, v in rec.metadata.items()}
+        counts = _topic_counts(summary)
         try:
             decoded = reader.iter_decoded_messages(topics=list(roles.values()))
             imu, motors, labels = _collect(decoded, roles, len(fields), path)
@@ -268,4 +285,5 @@ def read_ros2_bag(path: str | Path, *, config: VehicleConfig | None = None) -> d
         "labels": label_df,
         "metadata": metadata,
         "start_ns": start_ns,
+        "counts": counts,
     }

@@ -200,6 +200,9 @@ def test_read_recording_dispatches_to_ros2(bag: Path, husky: VehicleConfig) -> N
     assert len(rec.imu) == N_IMU and len(rec.motors) == N_MOTOR
     assert rec.start_ns == T0_NS
     assert rec.label == "gravel"
+    # counts come from the bag's summary (it is read once, by read_ros2_bag)
+    assert sum(rec.counts.values()) >= N_IMU + N_MOTOR
+    assert rec.finished
 
 
 def test_tracksense_recording_is_not_a_ros2_bag(tmp_path: Path) -> None:
