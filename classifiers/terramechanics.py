@@ -42,6 +42,7 @@ __all__ = [
     "literature_hypotheses",
     "rigid_thrust",
     "sinkage",
+    "sprocket_speed",
     "traversability",
 ]
 
@@ -56,7 +57,12 @@ _BISECTION_STEPS = 40
 
 @dataclass(frozen=True)
 class RigidSurface:
-    """Rigid ground: rolling resistance f_r, thrust mu W_s (1 - exp(-i/i0)), lateral mu_t."""
+    """Rigid ground: rolling resistance f_r, thrust mu W_s (1 - exp(-i/i0)), lateral mu_t.
+
+    ``f_int`` is the running gear's internal resistance (track flexing, idlers, sprocket)
+    per unit normal load [-]: the motors pay it, but the ground does not, so it costs
+    current without asking the track for slip (Wong, internal resistance of tracks).
+    """
 
     name: str
     terrain: str
@@ -64,6 +70,7 @@ class RigidSurface:
     mu: float = 0.85
     i0: float = 0.05
     mu_t: float = 0.5
+    f_int: float = 0.1
     vib_db: float = 0.0  # vibration level intercept [dB]
     vib_slope: float = 0.0  # [dB per m/s]
     current_offset: float = 0.0  # drivetrain current not explained by the config [A]
@@ -71,7 +78,7 @@ class RigidSurface:
     kind: str = field(default="rigid", init=False)
 
     # Parameters a calibration may move, with their prior spread (log-space for positive).
-    free = ("f_r", "mu", "i0", "mu_t")
+    free = ("f_r", "mu", "i0", "mu_t", "f_int")
 
 
 @dataclass(frozen=True)
@@ -79,6 +86,8 @@ class BekkerSoil:
     """Deformable soil: Bekker (n, k_c, k_phi) and Mohr-Coulomb / Janosi-Hanamoto (c, phi, K).
 
     Units as in Wong's table: k_c kN/m^(n+1), k_phi kN/m^(n+2), c kPa, phi deg, K m.
+    ``f_int``: internal resistance of the running gear per unit load [-], as on
+    :class:`RigidSurface`.
     """
 
     name: str
@@ -90,13 +99,14 @@ class BekkerSoil:
     phi_deg: float = 30.0
     K: float = 0.01
     mu_t: float = 0.5
+    f_int: float = 0.1
     vib_db: float = 0.0
     vib_slope: float = 0.0
     current_offset: float = 0.0
     sigma: tuple[float, float, float, float] = (0.05, 1.5, 0.05, 3.0)
     kind: str = field(default="soil", init=False)
 
-    free = ("k_phi", "c", "phi_deg", "K", "mu_t")
+    free = ("k_phi", "c", "phi_deg", "K", "mu_t", "f_int")
 
 
 Hypothesis = RigidSurface | BekkerSoil
@@ -268,8 +278,28 @@ def _slip_for(h: Hypothesis, F: np.ndarray, W_s: np.ndarray, vehicle: VehicleCon
     return 0.5 * (lo + hi)
 
 
+def sprocket_speed(u: Any, F: Any, slip: Any) -> Any:
+    """Track (sprocket) speed of a track with ground speed ``u`` [m/s] delivering force ``F``.
+
+    Slip is relative to the track's own direction of travel (Wong): a track whose force
+    points along its motion drives, ``i = 1 - u/s`` so ``s = u / (1 - i)`` (the track runs
+    faster than the ground); one whose force opposes its motion brakes, skid
+    ``i = 1 - s/u`` so ``s = u (1 - i)``. In a pivot turn the inner track moves backwards
+    and pushes backwards: it drives, and spins faster than the ground like the outer one.
+    """
+    u = np.asarray(u, dtype=float)
+    drives = np.asarray(F) * u >= 0.0
+    slip = np.asarray(slip, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(drives, u / (1.0 - slip), u * (1.0 - slip))
+
+
 def resistance_coefficient(h: Hypothesis, W_n: Any, vehicle: VehicleConfig) -> Any:
-    """Terrain motion resistance per unit normal load (both tracks) [-]."""
+    """External (ground) motion resistance per unit normal load, both tracks [-].
+
+    Rolling resistance on a rigid surface, Bekker compaction resistance on soil; the
+    running gear's internal resistance ``f_int`` is not included.
+    """
     if isinstance(h, RigidSurface):
         return np.full_like(np.asarray(W_n, dtype=float), h.f_r)
     W_s = np.asarray(W_n) / 2.0
@@ -294,7 +324,8 @@ def forward(
     h : Hypothesis
     inputs : dict of arrays
         ``speed_mean`` [m/s], ``yaw_rate_abs_mean`` [rad/s], ``pitch_mean``, ``roll_mean``
-        [rad], ``acc_x_mean`` [m/s^2]. A NaN input makes that window's predictions NaN.
+        [rad], ``acc_x_mean`` (longitudinal specific force ``a_x + g sin(pitch)``, as the
+        accelerometer measures it) [m/s^2]. A NaN input makes that window's predictions NaN.
     vehicle : VehicleConfig
 
     Returns
@@ -309,34 +340,41 @@ def forward(
     w = np.abs(np.asarray(inputs["yaw_rate_abs_mean"], dtype=float))
     pitch = np.asarray(inputs["pitch_mean"], dtype=float)
     roll = np.asarray(inputs["roll_mean"], dtype=float)
-    a_x = np.asarray(inputs["acc_x_mean"], dtype=float)
+    f_x = np.asarray(inputs["acc_x_mean"], dtype=float)
     W_n = m * G * np.cos(pitch) * np.cos(roll)  # normal load on both tracks [N]
     rho = resistance_coefficient(h, W_n, vehicle)
-    F = W_n * rho + m * (a_x + G * np.sin(pitch))  # straight-line tractive force [N]
+    # acc_x_mean is the accelerometer's specific force f_x = a_x + g sin(pitch): it already
+    # carries the grade, which must not be added a second time.
+    F = W_n * rho + m * f_x  # ground force, straight line [N]
     dF = 2.0 * (h.mu_t * W_n * L / 4.0) / B  # F_o - F_i = 2 M_r / B
     turning = w > vehicle.segmentation.turn_rate_rad_s
-    F_o = F / 2.0 + np.where(turning, dF / 2.0, 0.0)
+    F_o = F / 2.0 + np.where(turning, dF / 2.0, 0.0)  # ground force per track [N]
     F_i = F / 2.0 - np.where(turning, dF / 2.0, 0.0)
+    u_o = V + w * B / 2.0  # ground speed of each track [m/s]
+    u_i = V - w * B / 2.0
+    # The sprocket also pays the internal resistance, against each track's own motion.
+    internal = h.f_int * W_n / 2.0
+    S_o = F_o + internal * np.sign(u_o)
+    S_i = F_i + internal * np.sign(u_i)
     # Motor current per side: I = I_0 + F r / (eta N k_t); the mean of both sides.
     amps_per_newton = d.sprocket_radius_m / (
         d.efficiency * d.gear_ratio * d.torque_constant_nm_per_a
     )
     current = (
-        d.no_load_current_a + h.current_offset + amps_per_newton * 0.5 * (np.abs(F_o) + np.abs(F_i))
+        d.no_load_current_a + h.current_offset + amps_per_newton * 0.5 * (np.abs(S_o) + np.abs(S_i))
     )
-    # Slips: outer track drives (i > 0), a braking inner track skids (i < 0).
+    # Sprocket speed of each track from its ground speed and the slip its ground force
+    # asks for (internal resistance makes no slip).
     W_s = W_n / 2.0
-    i_o = np.sign(F_o) * _slip_for(h, F_o, W_s, vehicle)
-    i_i = np.sign(F_i) * _slip_for(h, F_i, W_s, vehicle)
+    v_o = sprocket_speed(u_o, F_o, _slip_for(h, F_o, W_s, vehicle))
+    v_i = sprocket_speed(u_i, F_i, _slip_for(h, F_i, W_s, vehicle))
     with np.errstate(divide="ignore", invalid="ignore"):
-        v_o = (V + w * B / 2.0) / (1.0 - i_o)  # sprocket speed of each track
-        v_i = (V - w * B / 2.0) / (1.0 - i_i)
         B_s = np.where(turning, (v_o - v_i) / w, np.nan)
     bad = ~(
-        np.isfinite(V) & np.isfinite(w) & np.isfinite(pitch) & np.isfinite(roll) & np.isfinite(a_x)
+        np.isfinite(V) & np.isfinite(w) & np.isfinite(pitch) & np.isfinite(roll) & np.isfinite(f_x)
     )
     out = {
-        "mu_r": rho,
+        "mu_r": rho + h.f_int,  # what the currents measure: ground plus internal
         "current_mean": current,
         "equivalent_track": B_s,
         "acc_h1_db": h.vib_db + h.vib_slope * V,
