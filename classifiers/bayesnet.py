@@ -27,6 +27,7 @@ from typing import Any, Literal
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
+from tracksense.classifiers.kernels import CLASS_NODE, BayesNetTables, discretise
 from tracksense.classifiers.reference import (
     FeatureTableMixin,
     JointLogLikelihoodMixin,
@@ -35,7 +36,6 @@ from tracksense.errors import ModelError
 
 __all__ = ["CLASS_NODE", "BayesNetClassifier"]
 
-CLASS_NODE = "Terrain"
 STRUCTURES = ("naive", "tan", "hill_climb")
 # Feature names usable as BIF/XMLBIF node names as they are.
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -198,12 +198,7 @@ class BayesNetClassifier(
 
     def _discretise(self, Xa: np.ndarray) -> np.ndarray:
         """Bin index per feature (float, NaN kept for missing)."""
-        codes = np.full(Xa.shape, np.nan)
-        for j, e in enumerate(self.bin_edges_):
-            col = Xa[:, j]
-            ok = np.isfinite(col)
-            codes[ok, j] = np.searchsorted(e[1:-1], col[ok], side="right")
-        return codes
+        return discretise(Xa, self.bin_edges_)
 
     def _learn_structure(self, data: Any) -> list[tuple[str, str]]:
         naive = [(CLASS_NODE, n) for n in self.node_names_]
@@ -275,104 +270,21 @@ class BayesNetClassifier(
         return net
 
     # -- inference -------------------------------------------------------------------
+    def _tables(self) -> BayesNetTables:
+        """The fitted network as plain tables (the numpy kernel the live runtime shares)."""
+        return BayesNetTables(self.node_names_, self.parents_, self.cpds_, len(self.classes_))
+
     def _vectorized(self, codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Sum of log CPD lookups; also the mask of rows where this is exact."""
-        n = codes.shape[0]
-        K = len(self.classes_)
-        col = {name: j for j, name in enumerate(self.node_names_)}
-        jll = np.tile(np.log(self.cpds_[CLASS_NODE]), (n, 1))
-        exact = np.ones(n, dtype=bool)
-        for node in self.node_names_:
-            x = codes[:, col[node]]
-            obs = np.isfinite(x)
-            parents = self.parents_[node]
-            feat_parents = [p for p in parents if p != CLASS_NODE]
-            pobs = np.ones(n, dtype=bool)
-            for p in feat_parents:
-                pobs &= np.isfinite(codes[:, col[p]])
-            exact &= ~obs | pobs
-            use = obs & pobs
-            if not use.any():
-                continue
-            logp = np.log(self.cpds_[node])
-            # Axes: (node, *parents) -> move Terrain last, index the others per row.
-            t_axis = 1 + parents.index(CLASS_NODE)
-            logp = np.moveaxis(logp, t_axis, -1)
-            index: list[np.ndarray] = [x[use].astype(int)]
-            index += [codes[use, col[p]].astype(int) for p in feat_parents]
-            jll[use] += logp[tuple(index)].reshape(-1, K)
-        return jll, exact
+        return self._tables().vectorized(codes)
 
     def _missing_terms(self, codes: np.ndarray) -> np.ndarray:
-        """log of the CPD terms :meth:`_vectorized` leaves out, summed over missing nodes.
-
-        Per missingness pattern: the observed nodes with a missing parent and the missing
-        nodes with an observed descendant ("relevant") form the factors
-        prod P(x | parents); the relevant missing nodes are summed out by one einsum per
-        pattern (batch axis ``a``, Terrain ``b``). Barren missing nodes sum to 1.
-        """
-        col = {name: j for j, name in enumerate(self.node_names_)}
-        children = {
-            n: [c for c in self.node_names_ if n in self.parents_[c]] for n in self.node_names_
-        }
-        order = self._topological_order()
-        out = np.zeros((codes.shape[0], len(self.classes_)))
-        obs = np.isfinite(codes)
-        patterns, inverse = np.unique(obs, axis=0, return_inverse=True)
-        for p_i, pat in enumerate(patterns):
-            rows = np.flatnonzero(inverse.ravel() == p_i)
-            sub = codes[rows]
-            observed = {n for n in self.node_names_ if pat[col[n]]}
-            relevant: set[str] = set()
-            for node in reversed(order):  # children before their parents
-                if node not in observed and any(
-                    c in observed or c in relevant for c in children[node]
-                ):
-                    relevant.add(node)
-            letter = {CLASS_NODE: "b"}
-            letter.update(
-                {
-                    n: chr(ord("c") + i) if i < 24 else chr(ord("A") + i - 24)
-                    for i, n in enumerate(sorted(relevant))
-                }
-            )
-            operands: list[np.ndarray] = []
-            subs: list[str] = []
-            for node in self.node_names_:
-                family = [node, *self.parents_[node]]
-                dirty = node in relevant or (
-                    node in observed
-                    and any(p not in observed and p != CLASS_NODE for p in family[1:])
-                )
-                if not dirty:
-                    continue
-                axes_obs = [i for i, v in enumerate(family) if v in observed]
-                t = np.moveaxis(self.cpds_[node], axes_obs, list(range(len(axes_obs))))
-                rest = [v for v in family if v not in observed]
-                if axes_obs:
-                    t = t[tuple(sub[:, col[family[i]]].astype(int) for i in axes_obs)]
-                operands.append(t)
-                subs.append(("a" if axes_obs else "") + "".join(letter[v] for v in rest))
-            if not operands:
-                continue
-            operands.append(np.ones((len(rows), len(self.classes_))))
-            subs.append("ab")
-            with np.errstate(divide="ignore"):
-                out[rows] = np.log(np.einsum(",".join(subs) + "->ab", *operands, optimize="greedy"))
-        return out
+        """log of the CPD terms :meth:`_vectorized` leaves out (see
+        :meth:`~tracksense.classifiers.kernels.BayesNetTables.missing_terms`)."""
+        return self._tables().missing_terms(codes)
 
     def _topological_order(self) -> list[str]:
-        order: list[str] = []
-        pending = list(self.node_names_)
-        while pending:
-            for n in pending:
-                if all(p == CLASS_NODE or p in order for p in self.parents_[n]):
-                    order.append(n)
-                    pending.remove(n)
-                    break
-            else:
-                raise ModelError("Bayesian network has a cycle among its feature nodes")
-        return order
+        return self._tables().topological_order()
 
     def _exact(self, codes: np.ndarray) -> np.ndarray:
         """Log posterior by pgmpy VariableElimination, one query per evidence pattern."""
@@ -419,14 +331,7 @@ class BayesNetClassifier(
         mode = inference or self.inference
         if mode == "exact":
             return self._exact(codes)
-        jll, exact = self._vectorized(codes)
-        if mode == "vectorized":
-            return jll
-        if mode != "auto":
-            raise ValueError(f"inference={mode!r}: use 'auto', 'exact' or 'vectorized'")
-        if not exact.all():
-            jll[~exact] += self._missing_terms(codes[~exact])
-        return jll
+        return self._tables().joint_log_proba(codes, mode)
 
     # -- export ----------------------------------------------------------------------
     def to_bif(self, path: str | Path) -> Path:

@@ -38,6 +38,7 @@ __all__ = [
     "FORMAT_VERSION",
     "MODEL_SUFFIX",
     "load_model",
+    "read_model_data",
     "save_model",
     "table_digest",
 ]
@@ -220,8 +221,13 @@ def _manifest(zf: zipfile.ZipFile, path: str | Path) -> dict[str, Any]:
     return manifest
 
 
-def load_model(path: str | Path) -> Any:
-    """Load a classifier written by :func:`save_model`.
+def read_model_data(
+    path: str | Path,
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray], dict[str, str]]:
+    """The checked plain content of a ``.tsm`` file: manifest, state, arrays, texts.
+
+    Nothing is rebuilt (no scikit-learn import): :func:`load_model` rebuilds the estimator,
+    :func:`~tracksense.classifiers.runtime.load_runtime` the live loop's runtime model.
 
     Raises
     ------
@@ -255,6 +261,18 @@ def load_model(path: str | Path) -> Any:
         }
     except (KeyError, ValueError, OSError) as err:
         raise ModelError(f"{path}: corrupt model content: {err}") from err
+    return manifest, state, arrays, texts
+
+
+def load_model(path: str | Path) -> Any:
+    """Load a classifier written by :func:`save_model`.
+
+    Raises
+    ------
+    ModelError
+        Foreign file, unsupported format/version, missing or extra member, digest mismatch.
+    """
+    manifest, state, arrays, texts = read_model_data(path)
     module, name = REGISTRY[manifest["kind"]]
     cls = getattr(import_module(module), name)
     try:

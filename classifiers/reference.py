@@ -23,6 +23,7 @@ import numpy as np
 # The estimator base classes are needed at class-definition time; sklearn.base is light.
 from sklearn.base import BaseEstimator, ClassifierMixin
 
+from tracksense.classifiers.kernels import Forest, boosting_scores, log_softmax
 from tracksense.errors import FeatureError
 
 __all__ = [
@@ -147,81 +148,14 @@ class FeatureTableMixin:
         return [f"x{i}" for i in range(int(self.n_features_in_))]  # type: ignore[attr-defined]
 
 
-class _Forest:
-    """Every tree of a fitted boosting as flat arrays, traversed for all trees at once.
-
-    scikit-learn's TreePredictor walks one tree per call; a 200-iteration, 5-class model is
-    1000 calls per row, which is the live loop's whole latency budget. Here each row walks
-    every tree in lock step (one numpy step per tree level), with the same rules: NaN goes
-    where ``missing_go_to_left`` says, else ``x <= threshold`` goes left.
-    """
-
-    _CHUNK = 256  # rows per traversal, bounds the (rows x trees) temporaries
-
-    def __init__(
-        self,
-        nodes: np.ndarray,
-        roots: np.ndarray,
-        tree_class: np.ndarray,
-        n_classes: int,
-        depth: int,
-    ) -> None:
-        self.feature = nodes["feature_idx"].astype(np.intp)
-        self.threshold = nodes["num_threshold"].astype(np.float64)
-        self.missing_left = nodes["missing_go_to_left"].astype(bool)
-        self.left = nodes["left"].astype(np.intp)
-        self.right = nodes["right"].astype(np.intp)
-        self.is_leaf = nodes["is_leaf"].astype(bool)
-        self.value = nodes["value"].astype(np.float64)
-        self.roots = roots
-        self.tree_class = tree_class
-        self.n_classes = n_classes
-        self.depth = depth
-
-    @classmethod
-    def from_trees(cls, trees: list[list[Any]]) -> _Forest | None:
-        flat = [(k, t.nodes) for it in trees for k, t in enumerate(it)]
-        if not flat:
-            return None
-        sizes = np.array([len(n) for _, n in flat])
-        offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-        parts = []
-        for off, (_, n) in zip(offsets, flat, strict=True):
-            n = n.copy()
-            inner = n["is_leaf"] == 0
-            n["left"][inner] += np.uint32(off)  # child indices become global
-            n["right"][inner] += np.uint32(off)
-            parts.append(n)
-        nodes = np.concatenate(parts)
-        depth = int(nodes["depth"].max()) + 1
-        return cls(
-            nodes, offsets.astype(np.intp), np.array([k for k, _ in flat]), len(trees[0]), depth
-        )
-
-    def raw(self, X: np.ndarray) -> np.ndarray:
-        """Sum of the leaf values per class, shape (n_rows, n_classes)."""
-        out = np.zeros((X.shape[0], self.n_classes))
-        for a in range(0, X.shape[0], self._CHUNK):
-            Xc = X[a : a + self._CHUNK]
-            rows = np.arange(Xc.shape[0])[:, None]
-            node = np.broadcast_to(self.roots, (Xc.shape[0], self.roots.size)).copy()
-            for _ in range(self.depth):
-                leaf = self.is_leaf[node]
-                if leaf.all():
-                    break
-                x = Xc[rows, self.feature[node]]
-                go_left = np.where(np.isnan(x), self.missing_left[node], x <= self.threshold[node])
-                node = np.where(leaf, node, np.where(go_left, self.left[node], self.right[node]))
-            vals = self.value[node]
-            for k in range(self.n_classes):
-                out[a : a + Xc.shape[0], k] = vals[:, self.tree_class == k].sum(axis=1)
-        return out
+def _forest_of(trees: list[list[Any]]) -> Forest | None:
+    """The lock-step traversal (:class:`~tracksense.classifiers.kernels.Forest`) of the
+    TreePredictors of each boosting iteration."""
+    return Forest.from_node_arrays([[t.nodes for t in it] for it in trees])
 
 
-def _log_softmax(z: np.ndarray) -> np.ndarray:
-    from scipy.special import logsumexp
-
-    return z - logsumexp(z, axis=1, keepdims=True)
+# calibration.py fits its temperature with the same softmax the models predict with
+_log_softmax = log_softmax
 
 
 class JointLogLikelihoodMixin:
@@ -238,7 +172,7 @@ class JointLogLikelihoodMixin:
         raise NotImplementedError
 
     def predict_log_proba(self, X: Any) -> np.ndarray:
-        return _log_softmax(self.predict_joint_log_proba(X))
+        return log_softmax(self.predict_joint_log_proba(X))
 
     def predict_proba(self, X: Any) -> np.ndarray:
         return np.exp(self.predict_log_proba(X))
@@ -341,7 +275,7 @@ class GradientBoostingReference(
         self.n_iter_ = int(model.n_iter_)
         self.trees_ = [list(it) for it in model._predictors]
         self.baseline_ = np.asarray(model._baseline_prediction, dtype=np.float64).reshape(1, -1)
-        self.forest_ = _Forest.from_trees(self.trees_)
+        self.forest_ = _forest_of(self.trees_)
         return self
 
     def _raw(self, Xa: np.ndarray) -> np.ndarray:
@@ -353,12 +287,7 @@ class GradientBoostingReference(
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:
         """Log class probabilities up to a per-row constant (the boosting raw scores)."""
         Xa = self._predict_matrix(X)
-        if len(self.classes_) == 1:
-            return np.zeros((Xa.shape[0], 1))
-        raw = self._raw(Xa)
-        if raw.shape[1] == 1:  # binary: one logit for the second class
-            raw = np.hstack([np.zeros_like(raw), raw])
-        return raw
+        return boosting_scores(Xa, self.baseline_, self.forest_, len(self.classes_))
 
     # -- persistence hooks (see persistence.py): plain arrays only -----------------------
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, str]]:
@@ -403,4 +332,4 @@ class GradientBoostingReference(
         for count in arrays["trees_per_iteration"]:
             self.trees_.append(flat[i : i + int(count)])
             i += int(count)
-        self.forest_ = _Forest.from_trees(self.trees_) if flat else None
+        self.forest_ = _forest_of(self.trees_) if flat else None

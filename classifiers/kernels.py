@@ -1,0 +1,358 @@
+"""The inference math of the classifiers, in numpy only (no scikit-learn, pandas, pgmpy).
+
+One implementation, used twice: by the scikit-learn estimators' own predict path
+(:mod:`.reference`, :mod:`.bayesnet`, :mod:`.calibration`) and by the compiled runtime
+models of the live loop (:mod:`.runtime`), which must not import scikit-learn: its import
+alone is ~170 MB of RSS, most of the live loop's 200 MB budget.
+
+- :func:`log_softmax`: log class probabilities from joint log-likelihoods (rows).
+- :class:`Forest`: every tree of a gradient boosting, traversed for all trees at once.
+- :class:`BayesNetTables`: discretisation and the vectorised posterior of a discrete
+  Bayesian network with a ``Terrain`` root (log-CPD sums, missing parents summed out).
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tracksense.errors import ModelError
+
+__all__ = [
+    "CLASS_NODE",
+    "BayesNetTables",
+    "Forest",
+    "as_float_rows",
+    "boosting_scores",
+    "discretise",
+    "log_softmax",
+]
+
+CLASS_NODE = "Terrain"
+# Fields of a boosting tree node the traversal reads (scikit-learn's predictor record).
+NODE_FIELDS = (
+    "value",
+    "feature_idx",
+    "num_threshold",
+    "missing_go_to_left",
+    "left",
+    "right",
+    "depth",
+    "is_leaf",
+)
+
+
+def log_softmax(z: np.ndarray) -> np.ndarray:
+    """Row-wise ``z - log(sum(exp(z)))``, shape (n_rows, n_classes), stable for large z.
+
+    A row whose maximum is not finite (every class -inf) is shifted by 0, so it stays
+    -inf / NaN as with scipy's ``logsumexp`` rather than raising.
+    """
+    z = np.asarray(z, dtype=np.float64)
+    top = np.max(z, axis=1, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    shifted = z - top
+    with np.errstate(divide="ignore"):
+        return shifted - np.log(np.sum(np.exp(shifted), axis=1, keepdims=True))
+
+
+class Forest:
+    """Every tree of a fitted boosting as flat arrays, traversed for all trees at once.
+
+    scikit-learn's TreePredictor walks one tree per call; a 200-iteration, 5-class model is
+    1000 calls per row, which is the live loop's whole latency budget. Here each row walks
+    every tree in lock step (one numpy step per tree level), with the same rules: NaN goes
+    where ``missing_go_to_left`` says, else ``x <= threshold`` goes left.
+
+    Parameters
+    ----------
+    nodes : structured ndarray
+        The nodes of every tree, concatenated, with child indices global (fields
+        :data:`NODE_FIELDS`).
+    roots : ndarray of int
+        Index of each tree's root in ``nodes``.
+    tree_class : ndarray of int
+        Class (raw-score column) each tree adds to.
+    n_classes : int
+        Raw-score columns (1 for a binary boosting).
+    depth : int
+        Levels of the deepest tree (root = 1).
+    """
+
+    _CHUNK = 256  # rows per traversal, bounds the (rows x trees) temporaries
+
+    def __init__(
+        self,
+        nodes: np.ndarray,
+        roots: np.ndarray,
+        tree_class: np.ndarray,
+        n_classes: int,
+        depth: int,
+    ) -> None:
+        self.feature = nodes["feature_idx"].astype(np.intp)
+        self.threshold = nodes["num_threshold"].astype(np.float64)
+        self.missing_left = nodes["missing_go_to_left"].astype(bool)
+        self.is_leaf = nodes["is_leaf"].astype(bool)
+        # a leaf is its own child: a row that reached it stays there for the other levels
+        index = np.arange(len(nodes), dtype=np.intp)
+        self.left = np.where(self.is_leaf, index, nodes["left"].astype(np.intp))
+        self.right = np.where(self.is_leaf, index, nodes["right"].astype(np.intp))
+        self.value = nodes["value"].astype(np.float64)
+        self.roots = np.asarray(roots, dtype=np.intp)
+        self.tree_class = np.asarray(tree_class, dtype=np.intp)
+        self.n_classes = int(n_classes)
+        self.depth = int(depth)
+        # trees of each class, for the per-class sums of the leaf values
+        self._class_trees = [np.flatnonzero(self.tree_class == k) for k in range(n_classes)]
+
+    @classmethod
+    def from_node_arrays(cls, trees: Sequence[Sequence[np.ndarray]]) -> Forest | None:
+        """From the node arrays of each tree of each iteration (local child indices)."""
+        flat = [(k, n) for it in trees for k, n in enumerate(it)]
+        if not flat:
+            return None
+        missing = [f for f in NODE_FIELDS if f not in (flat[0][1].dtype.names or ())]
+        if missing:
+            raise ModelError(f"boosting tree nodes lack field(s): {', '.join(missing)}")
+        sizes = np.array([len(n) for _, n in flat])
+        offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        parts = []
+        for off, (_, n) in zip(offsets, flat, strict=True):
+            n = n.copy()
+            inner = n["is_leaf"] == 0
+            n["left"][inner] += np.uint32(off)  # child indices become global
+            n["right"][inner] += np.uint32(off)
+            parts.append(n)
+        nodes = np.concatenate(parts)
+        depth = int(nodes["depth"].max()) + 1
+        return cls(
+            nodes, offsets.astype(np.intp), np.array([k for k, _ in flat]), len(trees[0]), depth
+        )
+
+    @classmethod
+    def from_flat(
+        cls, nodes: np.ndarray, tree_sizes: np.ndarray, trees_per_iteration: np.ndarray
+    ) -> Forest | None:
+        """From the saved layout: all nodes, nodes per tree, trees per iteration."""
+        bounds = np.concatenate([[0], np.cumsum(np.asarray(tree_sizes, dtype=np.int64))])
+        per_tree = [nodes[a:b] for a, b in itertools.pairwise(bounds)]
+        trees, i = [], 0
+        for count in np.asarray(trees_per_iteration, dtype=np.int64):
+            trees.append(per_tree[i : i + int(count)])
+            i += int(count)
+        if i != len(per_tree):
+            raise ModelError("boosting tree counts do not match the saved nodes")
+        return cls.from_node_arrays(trees)
+
+    def raw(self, X: np.ndarray) -> np.ndarray:
+        """Sum of the leaf values per class, shape (n_rows, n_classes)."""
+        out = np.zeros((X.shape[0], self.n_classes))
+        for a in range(0, X.shape[0], self._CHUNK):
+            Xc = X[a : a + self._CHUNK]
+            rows = np.arange(Xc.shape[0])[:, None]
+            node = np.broadcast_to(self.roots, (Xc.shape[0], self.roots.size))
+            for _ in range(self.depth - 1):
+                x = Xc[rows, self.feature[node]]
+                go_left = np.where(np.isnan(x), self.missing_left[node], x <= self.threshold[node])
+                node = np.where(go_left, self.left[node], self.right[node])
+            vals = self.value[node]
+            for k, trees in enumerate(self._class_trees):
+                out[a : a + Xc.shape[0], k] = vals[:, trees].sum(axis=1)
+        return out
+
+
+def boosting_scores(
+    Xa: np.ndarray, baseline: np.ndarray, forest: Forest | None, n_classes: int
+) -> np.ndarray:
+    """Raw scores of a gradient boosting (its joint log-likelihood up to a constant).
+
+    Parameters
+    ----------
+    Xa : ndarray (n_rows, n_features)
+        Features in the model's column order.
+    baseline : ndarray (1, n_trees_per_iteration)
+        Raw score before the first tree.
+    forest : Forest or None
+        The trees (None: no tree, e.g. one class).
+    n_classes : int
+        Classes of the model; a binary boosting has one raw column, for the second class.
+
+    Returns
+    -------
+    ndarray (n_rows, n_classes)
+    """
+    if n_classes == 1:
+        return np.zeros((Xa.shape[0], 1))
+    raw = np.zeros((Xa.shape[0], baseline.shape[1])) + baseline
+    if forest is not None:
+        raw += forest.raw(np.ascontiguousarray(Xa, dtype=np.float64))
+    if raw.shape[1] == 1:  # binary: one logit for the second class
+        raw = np.hstack([np.zeros_like(raw), raw])
+    return raw
+
+
+def discretise(Xa: np.ndarray, bin_edges: Sequence[np.ndarray]) -> np.ndarray:
+    """Bin index per feature (float, NaN kept for missing); ``bin_edges[j]`` of column j."""
+    codes = np.full(Xa.shape, np.nan)
+    for j, e in enumerate(bin_edges):
+        col = Xa[:, j]
+        ok = np.isfinite(col)
+        codes[ok, j] = np.searchsorted(e[1:-1], col[ok], side="right")
+    return codes
+
+
+@dataclass
+class BayesNetTables:
+    """A fitted discrete network as plain tables: what its vectorised posterior needs.
+
+    Attributes
+    ----------
+    node_names : list of str
+        Feature nodes, in the column order of the codes.
+    parents : dict of str to list of str
+        Parents of every node (``CLASS_NODE`` included), pgmpy evidence order.
+    cpds : dict of str to ndarray
+        CPD of every node, shape (card, *parent cards).
+    n_classes : int
+        States of ``CLASS_NODE``.
+    """
+
+    node_names: list[str]
+    parents: dict[str, list[str]]
+    cpds: dict[str, np.ndarray]
+    n_classes: int
+
+    def joint_log_proba(self, codes: np.ndarray, mode: str = "auto") -> np.ndarray:
+        """log P(Terrain = c, observed codes); ``mode`` "auto" or "vectorized"."""
+        jll, exact = self.vectorized(codes)
+        if mode == "vectorized":
+            return jll
+        if mode != "auto":
+            raise ValueError(f"inference={mode!r}: use 'auto', 'exact' or 'vectorized'")
+        if not exact.all():
+            jll[~exact] += self.missing_terms(codes[~exact])
+        return jll
+
+    def vectorized(self, codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sum of log CPD lookups; also the mask of rows where this is exact."""
+        n = codes.shape[0]
+        K = self.n_classes
+        col = {name: j for j, name in enumerate(self.node_names)}
+        jll = np.tile(np.log(self.cpds[CLASS_NODE]), (n, 1))
+        exact = np.ones(n, dtype=bool)
+        for node in self.node_names:
+            x = codes[:, col[node]]
+            obs = np.isfinite(x)
+            parents = self.parents[node]
+            feat_parents = [p for p in parents if p != CLASS_NODE]
+            pobs = np.ones(n, dtype=bool)
+            for p in feat_parents:
+                pobs &= np.isfinite(codes[:, col[p]])
+            exact &= ~obs | pobs
+            use = obs & pobs
+            if not use.any():
+                continue
+            logp = np.log(self.cpds[node])
+            # Axes: (node, *parents) -> move Terrain last, index the others per row.
+            t_axis = 1 + parents.index(CLASS_NODE)
+            logp = np.moveaxis(logp, t_axis, -1)
+            index: list[np.ndarray] = [x[use].astype(int)]
+            index += [codes[use, col[p]].astype(int) for p in feat_parents]
+            jll[use] += logp[tuple(index)].reshape(-1, K)
+        return jll, exact
+
+    def missing_terms(self, codes: np.ndarray) -> np.ndarray:
+        """log of the CPD terms :meth:`vectorized` leaves out, summed over missing nodes.
+
+        Per missingness pattern: the observed nodes with a missing parent and the missing
+        nodes with an observed descendant ("relevant") form the factors
+        prod P(x | parents); the relevant missing nodes are summed out by one einsum per
+        pattern (batch axis ``a``, Terrain ``b``). Barren missing nodes sum to 1.
+        """
+        col = {name: j for j, name in enumerate(self.node_names)}
+        children = {
+            n: [c for c in self.node_names if n in self.parents[c]] for n in self.node_names
+        }
+        order = self.topological_order()
+        out = np.zeros((codes.shape[0], self.n_classes))
+        obs = np.isfinite(codes)
+        patterns, inverse = np.unique(obs, axis=0, return_inverse=True)
+        for p_i, pat in enumerate(patterns):
+            rows = np.flatnonzero(inverse.ravel() == p_i)
+            sub = codes[rows]
+            observed = {n for n in self.node_names if pat[col[n]]}
+            relevant: set[str] = set()
+            for node in reversed(order):  # children before their parents
+                if node not in observed and any(
+                    c in observed or c in relevant for c in children[node]
+                ):
+                    relevant.add(node)
+            letter = {CLASS_NODE: "b"}
+            letter.update(
+                {
+                    n: chr(ord("c") + i) if i < 24 else chr(ord("A") + i - 24)
+                    for i, n in enumerate(sorted(relevant))
+                }
+            )
+            operands: list[np.ndarray] = []
+            subs: list[str] = []
+            for node in self.node_names:
+                family = [node, *self.parents[node]]
+                dirty = node in relevant or (
+                    node in observed
+                    and any(p not in observed and p != CLASS_NODE for p in family[1:])
+                )
+                if not dirty:
+                    continue
+                axes_obs = [i for i, v in enumerate(family) if v in observed]
+                t = np.moveaxis(self.cpds[node], axes_obs, list(range(len(axes_obs))))
+                rest = [v for v in family if v not in observed]
+                if axes_obs:
+                    t = t[tuple(sub[:, col[family[i]]].astype(int) for i in axes_obs)]
+                operands.append(t)
+                subs.append(("a" if axes_obs else "") + "".join(letter[v] for v in rest))
+            if not operands:
+                continue
+            operands.append(np.ones((len(rows), self.n_classes)))
+            subs.append("ab")
+            with np.errstate(divide="ignore"):
+                out[rows] = np.log(np.einsum(",".join(subs) + "->ab", *operands, optimize="greedy"))
+        return out
+
+    def topological_order(self) -> list[str]:
+        """Feature nodes, every parent before its children."""
+        order: list[str] = []
+        pending = list(self.node_names)
+        while pending:
+            for n in pending:
+                if all(p == CLASS_NODE or p in order for p in self.parents[n]):
+                    order.append(n)
+                    pending.remove(n)
+                    break
+            else:
+                raise ModelError("Bayesian network has a cycle among its feature nodes")
+        return order
+
+
+def as_float_rows(X: Any, n_features: int, who: str) -> np.ndarray:
+    """``X`` as a C-contiguous (n_rows, n_features) float64 array; a 1-D vector is one row.
+
+    Raises FeatureError (one line) on a wrong width or an infinite value, as the
+    estimators' own validation does for tables.
+    """
+    from tracksense.errors import FeatureError
+
+    Xa = np.ascontiguousarray(X, dtype=np.float64)
+    if Xa.ndim == 1:
+        Xa = Xa[None, :]
+    if Xa.ndim != 2 or Xa.shape[1] != n_features:
+        raise FeatureError(
+            f"{who}: expected {n_features} feature values per row, got shape {Xa.shape}"
+        )
+    if np.isinf(Xa).any():
+        raise FeatureError(f"{who}: a feature value is infinite")
+    return Xa

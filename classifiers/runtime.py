@@ -1,0 +1,275 @@
+"""Compiled runtime models: a saved classifier's prediction without scikit-learn or pandas.
+
+The live loop classifies one window at a time. Through the estimators, each decision pays
+for a 1-row DataFrame, scikit-learn's validation and the calibration wrapper (~1 ms around
+the ~0.5 ms of the trees), and the process pays ~170 MB of RSS for importing scikit-learn
+and pandas. A runtime model is built straight from the plain data of a ``.tsm`` file
+(:func:`~tracksense.classifiers.persistence.read_model_data`, JSON + NPZ) and runs the very
+kernels the estimators predict with (:mod:`.kernels`), so its output equals
+``estimator.predict_proba`` to round-off (tests/classifiers/test_runtime.py checks every
+supported kind).
+
+Supported kinds: ``gbm``, ``bayesnet`` (inference ``"auto"`` or ``"vectorized"``) and
+``calibrated`` wrapping one of them. Not supported, so :func:`load_live_model` falls back to
+the full estimator (and the live loop to its DataFrame path): ``physics`` (its scoring and
+recursion read a feature table and belong to :mod:`.physics`) and a Bayesian network with
+``inference="exact"`` (pgmpy variable elimination). The out-of-distribution gate is not
+stored in model files, so there is no gated runtime.
+
+Input: float64 features in the model's column order (:meth:`RuntimeModel.feature_names`),
+NaN for a missing feature; one row as a 1-D vector or many as a 2-D array.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tracksense.classifiers.kernels import (
+    BayesNetTables,
+    Forest,
+    as_float_rows,
+    boosting_scores,
+    discretise,
+    log_softmax,
+)
+from tracksense.errors import ModelError
+
+__all__ = [
+    "BayesNetRuntime",
+    "CalibratedRuntime",
+    "GradientBoostingRuntime",
+    "RuntimeModel",
+    "compile_estimator",
+    "compile_model_data",
+    "load_live_model",
+    "load_runtime",
+]
+
+
+class RuntimeModel:
+    """Base of the runtime models: class names, feature order, log-probabilities.
+
+    Parameters
+    ----------
+    classes : sequence
+        Class labels, in the order of the probability columns.
+    feature_names : sequence of str
+        The model's input columns, in order.
+    """
+
+    kind = ""
+
+    def __init__(self, classes: Any, feature_names: Any) -> None:
+        self.classes_ = np.asarray(classes)
+        self._features = [str(n) for n in feature_names]
+        self.n_features_in_ = len(self._features)
+
+    def feature_names(self) -> list[str]:
+        """Input columns, in the order :meth:`predict_log_proba` expects them."""
+        return list(self._features)
+
+    def _rows(self, X: Any) -> np.ndarray:
+        return as_float_rows(X, self.n_features_in_, f"{self.kind} runtime model")
+
+    def predict_joint_log_proba(self, X: Any) -> np.ndarray:
+        """log P(class, x) up to a per-row constant, shape (n_rows, n_classes)."""
+        raise NotImplementedError
+
+    def predict_log_proba(self, X: Any) -> np.ndarray:
+        """Log class probabilities, shape (n_rows, n_classes)."""
+        return log_softmax(self.predict_joint_log_proba(X))
+
+    def predict_proba(self, X: Any) -> np.ndarray:
+        """Class probabilities, shape (n_rows, n_classes) (as the estimators: exp of log)."""
+        return np.exp(self.predict_log_proba(X))
+
+    def predict(self, X: Any) -> np.ndarray:
+        """Most probable class of each row."""
+        return self.classes_[np.argmax(self.predict_joint_log_proba(X), axis=1)]
+
+
+class GradientBoostingRuntime(RuntimeModel):
+    """The trees of a :class:`~tracksense.classifiers.reference.GradientBoostingReference`.
+
+    Parameters
+    ----------
+    classes, feature_names
+        See :class:`RuntimeModel`.
+    baseline : ndarray (1, n_trees_per_iteration)
+        Raw score before the first tree.
+    forest : Forest or None
+        The trees (None when the model has none).
+    """
+
+    kind = "gbm"
+
+    def __init__(
+        self, classes: Any, feature_names: Any, baseline: np.ndarray, forest: Forest | None
+    ) -> None:
+        super().__init__(classes, feature_names)
+        self.baseline = np.asarray(baseline, dtype=np.float64).reshape(1, -1)
+        self.forest = forest
+
+    def predict_joint_log_proba(self, X: Any) -> np.ndarray:
+        return boosting_scores(self._rows(X), self.baseline, self.forest, len(self.classes_))
+
+
+class BayesNetRuntime(RuntimeModel):
+    """The tables of a :class:`~tracksense.classifiers.bayesnet.BayesNetClassifier`.
+
+    Parameters
+    ----------
+    classes, feature_names
+        See :class:`RuntimeModel`.
+    support : ndarray of bool (n_features,)
+        Inputs that are nodes of the network.
+    bin_edges : list of ndarray
+        Bin edges of each node (outer edges at -inf / inf).
+    tables : BayesNetTables
+        Structure and CPDs.
+    inference : {"auto", "vectorized"}
+        As the estimator's parameter ("exact" needs pgmpy and is not compiled).
+    """
+
+    kind = "bayesnet"
+
+    def __init__(
+        self,
+        classes: Any,
+        feature_names: Any,
+        support: np.ndarray,
+        bin_edges: list[np.ndarray],
+        tables: BayesNetTables,
+        inference: str = "auto",
+    ) -> None:
+        super().__init__(classes, feature_names)
+        self.support = np.asarray(support, dtype=bool)
+        self.bin_edges = bin_edges
+        self.tables = tables
+        self.inference = inference
+
+    def predict_joint_log_proba(self, X: Any) -> np.ndarray:
+        codes = discretise(self._rows(X)[:, self.support], self.bin_edges)
+        return self.tables.joint_log_proba(codes, self.inference)
+
+
+class CalibratedRuntime(RuntimeModel):
+    """Temperature scaling of a runtime model: ``log_softmax(log p / T)``.
+
+    Parameters
+    ----------
+    inner : RuntimeModel
+        The wrapped model.
+    temperature : float
+        T > 0 of :class:`~tracksense.classifiers.calibration.TemperatureScaledClassifier`.
+    """
+
+    kind = "calibrated"
+
+    def __init__(self, inner: RuntimeModel, temperature: float) -> None:
+        super().__init__(inner.classes_, inner.feature_names())
+        self.inner = inner
+        self.temperature = float(temperature)
+
+    def predict_joint_log_proba(self, X: Any) -> np.ndarray:
+        # the expression of TemperatureScaledClassifier.predict_joint_log_proba
+        return self.inner.predict_log_proba(X) / self.temperature
+
+
+def compile_model_data(
+    manifest: dict[str, Any],
+    state: dict[str, Any],
+    arrays: dict[str, np.ndarray],
+) -> RuntimeModel | None:
+    """A runtime model from a model file's plain content; None for an unsupported kind.
+
+    ``manifest`` needs ``kind``, ``params``, ``classes`` and ``feature_names`` (as
+    :func:`~tracksense.classifiers.persistence.save_model` writes them).
+    """
+    kind = manifest["kind"]
+    classes = manifest["classes"]
+    names = manifest["feature_names"]
+    params = manifest.get("params", {})
+    if kind == "gbm":
+        forest = None
+        if "nodes" in arrays and len(arrays["tree_sizes"]):
+            forest = Forest.from_flat(
+                arrays["nodes"], arrays["tree_sizes"], arrays["trees_per_iteration"]
+            )
+        return GradientBoostingRuntime(classes, names, arrays["baseline"], forest)
+    if kind == "bayesnet":
+        inference = params.get("inference", "auto")
+        if inference not in ("auto", "vectorized"):
+            return None  # exact inference runs pgmpy
+        nodes = [str(n) for n in state["node_names"]]
+        parents = {str(k): [str(p) for p in v] for k, v in state["parents"].items()}
+        cpds = {k.removeprefix("cpd::"): v for k, v in arrays.items() if k.startswith("cpd::")}
+        edges = [arrays[f"edges::{j}"] for j in range(len(nodes))]
+        tables = BayesNetTables(nodes, parents, cpds, len(classes))
+        return BayesNetRuntime(classes, names, state["support"], edges, tables, inference)
+    if kind == "calibrated":
+        inner_manifest = {
+            "kind": state["inner_kind"],
+            "params": state["inner_params"],
+            "classes": state["inner_classes"],
+            "feature_names": names,
+        }
+        inner = compile_model_data(inner_manifest, state["inner_state"], arrays)
+        return None if inner is None else CalibratedRuntime(inner, state["temperature"])
+    return None  # physics: see the module docstring
+
+
+def load_runtime(path: str | Path) -> RuntimeModel | None:
+    """The runtime model of a ``.tsm`` file; None when its kind is not supported.
+
+    Raises
+    ------
+    ModelError
+        As :func:`~tracksense.classifiers.persistence.load_model` (foreign, tampered or
+        corrupt file).
+    """
+    from tracksense.classifiers.persistence import read_model_data
+
+    manifest, state, arrays, _ = read_model_data(path)
+    try:
+        return compile_model_data(manifest, state, arrays)
+    except (KeyError, TypeError, ValueError, IndexError) as err:
+        raise ModelError(f"{path}: cannot compile the {manifest['kind']} model: {err}") from err
+
+
+def load_live_model(path: str | Path) -> Any:
+    """What the live loop runs: the runtime model, else the full estimator (physics)."""
+    runtime = load_runtime(path)
+    if runtime is not None:
+        return runtime
+    from tracksense.classifiers.persistence import load_model
+
+    return load_model(path)
+
+
+def compile_estimator(model: Any) -> RuntimeModel | None:
+    """The runtime model of a fitted tracksense estimator (None: kind not supported).
+
+    Built from the same plain state the model file would hold, so it predicts as the
+    estimator loaded from that file.
+    """
+    from tracksense.classifiers.persistence import _jsonable, _kind_of
+
+    try:
+        kind = _kind_of(model)
+    except ModelError:
+        return None
+    state, arrays, _ = model._state()
+    skip = getattr(model, "_non_json_params", ())
+    manifest = {
+        "kind": kind,
+        "params": {
+            k: _jsonable(v) for k, v in model.get_params(deep=False).items() if k not in skip
+        },
+        "classes": list(model.classes_),
+        "feature_names": model.feature_names(),
+    }
+    return compile_model_data(manifest, _jsonable(state), arrays)

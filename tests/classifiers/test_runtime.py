@@ -1,0 +1,143 @@
+"""Compiled runtime models equal the estimators they come from, and need no scikit-learn."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import make_table
+
+from tracksense.classifiers.bayesnet import BayesNetClassifier
+from tracksense.classifiers.calibration import TemperatureScaledClassifier
+from tracksense.classifiers.persistence import load_model, save_model
+from tracksense.classifiers.physics import PhysicsHypothesisClassifier
+from tracksense.classifiers.reference import GradientBoostingReference
+from tracksense.classifiers.runtime import (
+    CalibratedRuntime,
+    RuntimeModel,
+    compile_estimator,
+    load_live_model,
+    load_runtime,
+)
+from tracksense.errors import FeatureError
+
+
+def _gbm(**kw):
+    return GradientBoostingReference(max_iter=25, min_samples_leaf=10, n_threads=1, **kw)
+
+
+MODELS = {
+    "gbm": _gbm,
+    "gbm_paper": lambda: _gbm(features="paper"),
+    "bayesnet_naive": lambda: BayesNetClassifier("full", structure="naive"),
+    # TAN with NaN evidence: rows with a missing parent take the einsum path
+    "bayesnet_tan": lambda: BayesNetClassifier("full", structure="tan", max_features=6),
+    "bayesnet_vectorized": lambda: BayesNetClassifier(
+        "full", structure="tan", inference="vectorized"
+    ),
+    "calibrated_gbm": lambda: TemperatureScaledClassifier(_gbm()),
+    "calibrated_bayesnet": lambda: TemperatureScaledClassifier(BayesNetClassifier("paper")),
+}
+
+
+@pytest.fixture(scope="module")
+def train_test():
+    return make_table(400, seed=1), make_table(200, seed=2, nan_fraction=0.4)
+
+
+@pytest.fixture(scope="module")
+def fitted(train_test):
+    train, _ = train_test
+    return {name: make().fit(train) for name, make in MODELS.items()}
+
+
+def _matrix(model, table):
+    return table[model.feature_names()].to_numpy(dtype=float)
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_runtime_equals_the_estimator(fitted, train_test, name):
+    model = fitted[name]
+    _, test = train_test
+    runtime = compile_estimator(model)
+    assert isinstance(runtime, RuntimeModel)
+    assert runtime.feature_names() == model.feature_names()
+    assert list(runtime.classes_) == list(model.classes_)
+    X = _matrix(model, test)
+    assert np.isnan(X).any()  # missing features are part of the check
+    expected = model.predict_proba(test)
+    np.testing.assert_allclose(runtime.predict_proba(X), expected, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(
+        runtime.predict_log_proba(X), model.predict_log_proba(test), rtol=1e-12, atol=1e-12
+    )
+    assert list(runtime.predict(X)) == list(model.predict(test))
+    # one window at a time (the live loop) gives the rows of the batch
+    for i in range(0, len(X), 37):
+        np.testing.assert_allclose(runtime.predict_proba(X[i]), expected[i : i + 1], rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["gbm", "bayesnet_tan", "calibrated_gbm"])
+def test_runtime_from_the_model_file_equals_the_estimator(fitted, train_test, tmp_path, name):
+    _, test = train_test
+    path = save_model(fitted[name], tmp_path / name)
+    runtime = load_runtime(path)
+    assert runtime is not None and load_live_model(path).__class__ is runtime.__class__
+    back = load_model(path)
+    np.testing.assert_allclose(
+        runtime.predict_proba(_matrix(back, test)), back.predict_proba(test), rtol=1e-12, atol=1e-14
+    )
+    if name.startswith("calibrated"):
+        assert isinstance(runtime, CalibratedRuntime)
+        assert runtime.temperature == back.temperature_
+
+
+def test_binary_and_single_class_boosting():
+    table = make_table(200, seed=3)
+    for labels in (["asphalt", "gravel"], ["mud"]):
+        sub = table[table["label"].isin(labels)]
+        model = _gbm().fit(sub)
+        runtime = compile_estimator(model)
+        np.testing.assert_allclose(
+            runtime.predict_proba(_matrix(model, sub)), model.predict_proba(sub), rtol=1e-12
+        )
+
+
+def test_unsupported_kinds_fall_back_to_the_estimator(tmp_path):
+    from test_physics import TRUTH, physics_table
+
+    ptable = physics_table([(f"r{i}", lab) for i, lab in enumerate(list(TRUTH))], seed=7)
+    physics = PhysicsHypothesisClassifier(max_nfev=5).fit(ptable)
+    assert compile_estimator(physics) is None
+    path = save_model(physics, tmp_path / "physics")
+    assert load_runtime(path) is None
+    assert isinstance(load_live_model(path), PhysicsHypothesisClassifier)
+    exact = BayesNetClassifier("paper", inference="exact").fit(make_table(120, seed=4))
+    assert compile_estimator(exact) is None
+    assert compile_estimator(object()) is None
+
+
+def test_bad_input_is_one_line_feature_error(fitted):
+    runtime = compile_estimator(fitted["gbm"])
+    n = runtime.n_features_in_
+    with pytest.raises(FeatureError, match=f"expected {n} feature values"):
+        runtime.predict_proba(np.zeros(n + 1))
+    x = np.zeros(n)
+    x[0] = np.inf
+    with pytest.raises(FeatureError, match="infinite"):
+        runtime.predict_proba(x)
+
+
+def test_runtime_loads_and_predicts_without_sklearn_or_pandas(fitted, tmp_path):
+    path = save_model(fitted["calibrated_gbm"], tmp_path / "m")
+    code = (
+        "import sys, numpy as np\n"
+        "from tracksense.classifiers.runtime import load_live_model\n"
+        f"m = load_live_model({str(path)!r})\n"
+        "p = m.predict_proba(np.full(m.n_features_in_, np.nan))\n"
+        "assert p.shape == (1, len(m.classes_)) and abs(p.sum() - 1) < 1e-12\n"
+        "print(sorted(k for k in ('pandas', 'sklearn', 'pgmpy', 'scipy') if k in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
