@@ -101,7 +101,7 @@ def main() -> int:
                "--train-duration", str(args.train_duration)]  # fmt: skip
         subprocess.run(cmd, check=True)
 
-    from tracksense.classifiers.persistence import load_model
+    from tracksense.classifiers.runtime import load_live_model
     from tracksense.config import load_vehicle_config
     from tracksense.pipeline.live import LiveSim, parse_schedule
     from tracksense.pipeline.live_core import LiveClassifier
@@ -109,7 +109,7 @@ def main() -> int:
 
     config = load_vehicle_config()
     schedule = parse_schedule(args.schedule)
-    model = load_model(model_path)
+    model = load_live_model(model_path)
     clf = LiveClassifier(model, config, speed=args.speed)
     sim = LiveSim(config, schedule, speed=args.speed, seed=args.seed)
     runner = LiveRunner(clf, config, *sim.drivers(), speed=args.speed)

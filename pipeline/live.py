@@ -74,9 +74,10 @@ def parse_schedule(text: str) -> list[tuple[str, float]]:
 
 
 def _load_model(path: str) -> Any:
-    from tracksense.classifiers.persistence import load_model
+    """The compiled runtime model (no scikit-learn in the process), else the estimator."""
+    from tracksense.classifiers.runtime import load_live_model
 
-    return load_model(path)
+    return load_live_model(path)
 
 
 # -- replay ----------------------------------------------------------------------------

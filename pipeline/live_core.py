@@ -2,8 +2,11 @@
 
 :class:`LiveClassifier` is the deterministic core (no threads, no I/O): blocks of decoded
 samples go into the same :class:`~tracksense.features.windows.StreamingExtractor` the offline
-``extract`` runs; every finished window is classified (a 1-row feature table through the
-model's ``predict_proba``) and smoothed by a temporal filter (:mod:`.temporal`).
+``extract`` runs; every finished window is classified and smoothed by a temporal filter
+(:mod:`.temporal`). The classifier is a compiled runtime model
+(:mod:`tracksense.classifiers.runtime`: a float vector in, log-probabilities out, no
+scikit-learn or pandas in the process); a model kind it does not support (physics) runs as
+its estimator on a 1-row feature table, as offline.
 :class:`SampleBlocks` turns the StreamLogger's per-sample callbacks into small numpy blocks.
 
 The threads that run it on the vehicle are in :mod:`.live_runner`.
@@ -121,13 +124,29 @@ def _feature_names(model: Any) -> list[str]:
     return [str(n) for n in names]
 
 
+def _runtime_of(model: Any) -> Any:
+    """The runtime model to classify with: ``model`` itself, its compiled form, or None
+    (a kind the runtime does not support: the estimator predicts)."""
+    from tracksense.classifiers.runtime import RuntimeModel
+
+    if isinstance(model, RuntimeModel):
+        return model
+    if not hasattr(model, "_state"):  # not a tracksense estimator (no plain state)
+        return None
+    from tracksense.classifiers.runtime import compile_estimator
+
+    return compile_estimator(model)
+
+
 class LiveClassifier:
     """Blocks of decoded samples in, decisions out; single-threaded, no I/O.
 
     Parameters
     ----------
-    model : estimator
-        Fitted, with ``classes_`` and ``predict_proba(DataFrame)`` (scikit-learn contract).
+    model : RuntimeModel or estimator
+        A runtime model (:func:`~tracksense.classifiers.runtime.load_live_model`), or a
+        fitted estimator, which is compiled to one when its kind allows (else it predicts
+        on a 1-row DataFrame: ``classes_`` and ``predict_proba``, scikit-learn contract).
     config : VehicleConfig
         Vehicle constants, nominal rates, window settings.
     window_s, hop_s : float, optional
@@ -185,10 +204,11 @@ class LiveClassifier:
         from tracksense.pipeline.temporal import make_filter
 
         self.model = model
+        self.runtime = _runtime_of(model)
         self.config = config
         self.extractor = StreamingExtractor(config, window_s, hop_s)
         self.hop_ns = int(self.extractor.hop_s * 1e9)
-        self.features = _feature_names(model)
+        self.features = _feature_names(self.runtime or model)
         self._check_features(config)
         # the 1-row table holds the model's features and every numeric feature of the row
         # (the physics classifier reads its motion inputs from the table, as offline)
@@ -197,7 +217,8 @@ class LiveClassifier:
         self.classes = [str(c) for c in model.classes_]
         # overlapping windows share samples: temper the evidence by the overlap factor
         kappa = max(1.0, self.extractor.window_s / self.extractor.hop_s)
-        self.filter = make_filter(model, p_stay=p_stay, kappa=kappa, kind=temporal)
+        # the physics recursion needs the estimator; the HMM only the classes
+        self.filter = make_filter(self.runtime or model, p_stay=p_stay, kappa=kappa, kind=temporal)
         floor = STALE_FLOOR_WALL_S * speed
         self.stale_ns = {
             STREAM_IMU: int(max(stale_periods / config.sensors.imu_rate_hz, floor) * 1e9),
@@ -220,8 +241,12 @@ class LiveClassifier:
         self._due = dict.fromkeys(streams, -math.inf)  # push once a sample reaches this [s]
 
     def warm_up(self) -> None:
-        """Import pandas and run the model once on an all-NaN row before data arrives, so
-        the first window does not pay for lazy imports and first-call caches."""
+        """Run the model once on an all-NaN row before data arrives, so the first window
+        does not pay for lazy imports and first-call caches."""
+        if self.runtime is not None:
+            with contextlib.suppress(Exception):  # as below: real windows report it
+                self.runtime.predict_log_proba(np.full(len(self.features), math.nan))
+            return
         import pandas as pd
 
         self._columns = pd.Index(self._x_names)
@@ -338,12 +363,8 @@ class LiveClassifier:
         )
 
     def _decide(self, row: dict[str, Any]) -> Decision:
-        import pandas as pd
-
         assert self.t0_ns is not None
         tick, cpu = time.perf_counter(), time.thread_time()
-        if self._columns is None:
-            self._columns = pd.Index(self._x_names)
         self.counts["windows"] += 1
         if self.row_sink is not None:
             self.row_sink(row)
@@ -366,10 +387,7 @@ class LiveClassifier:
             d.compute_s = time.perf_counter() - tick
             d.compute_cpu_s = time.thread_time() - cpu
             return d
-        # one float row; built from an ndarray (a list of lists costs ~50x more)
-        x = np.fromiter((row.get(c, math.nan) for c in self._x_names), float, len(self._x_names))
-        X = pd.DataFrame(x[None, :], columns=self._columns, copy=False)
-        proba = np.asarray(self.model.predict_proba(X), dtype=float)[0]
+        proba, X = self._classify(row)
         post = self.filter.update(proba, True, row=X)
         self.counts["classified"] += 1
         k = int(np.argmax(post))
@@ -389,6 +407,20 @@ class LiveClassifier:
             last_sample_ns=last,
             **window,
         )
+
+    def _classify(self, row: dict[str, Any]) -> tuple[np.ndarray, Any]:
+        """Class probabilities of a valid window, and the 1-row table (None at runtime)."""
+        if self.runtime is not None:
+            x = np.fromiter((row.get(c, math.nan) for c in self.features), float)
+            return np.exp(self.runtime.predict_log_proba(x)[0]), None
+        import pandas as pd
+
+        if self._columns is None:
+            self._columns = pd.Index(self._x_names)
+        # one float row; built from an ndarray (a list of lists costs ~50x more)
+        x = np.fromiter((row.get(c, math.nan) for c in self._x_names), float, len(self._x_names))
+        X = pd.DataFrame(x[None, :], columns=self._columns, copy=False)
+        return np.asarray(self.model.predict_proba(X), dtype=float)[0], X
 
     def check_stale(self, now_ns: int) -> list[Decision]:
         """A stale-stream decision when a stream is silent (at most one per hop)."""

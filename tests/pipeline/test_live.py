@@ -317,3 +317,45 @@ def test_live_refuses_a_model_needing_features_the_config_does_not_make(vehicle)
     )
     with pytest.raises(FeatureError, match=r"ctx_current_mean.*context_windows"):
         LiveClassifier(model, vehicle)
+
+
+def test_live_process_imports_neither_pandas_nor_sklearn(model_path):
+    """The live loop runs the compiled model: no scikit-learn, pandas or pgmpy import (their
+    imports alone are most of the 200 MB RSS budget). ``live --sim`` in a fresh process."""
+    import subprocess
+    import sys
+
+    code = (
+        "import contextlib, io, json, sys\n"
+        "from tracksense.pipeline.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()) as out:\n"
+        f"    code = main(['live', '--sim', 'gravel:10', '--speed', '{SPEED}', '--window', '{W}',\n"
+        f"                 '--hop', '{H}', '--model', {str(model_path)!r}])\n"
+        "lines = [json.loads(x) for x in out.getvalue().splitlines()]\n"
+        "heavy = sorted(m for m in ('pandas', 'sklearn', 'pgmpy') if m in sys.modules)\n"
+        "print(json.dumps({'code': code, 'valid': sum(x['valid'] for x in lines), "
+        "'heavy': heavy}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result["code"] == 0 and result["valid"] >= 2, result  # it did classify windows
+    assert result["heavy"] == [], result
+
+
+def test_live_classifier_compiles_an_estimator_and_keeps_the_physics_estimator(
+    vehicle, model, training_table
+):
+    from tracksense.classifiers.physics import PhysicsHypothesisClassifier
+    from tracksense.classifiers.runtime import GradientBoostingRuntime
+    from tracksense.pipeline.live_core import LiveClassifier
+    from tracksense.pipeline.temporal import HmmForwardFilter, PhysicsRecursionFilter
+
+    clf = LiveClassifier(model, vehicle, window_s=W, hop_s=H)
+    assert isinstance(clf.runtime, GradientBoostingRuntime)
+    assert isinstance(clf.filter, HmmForwardFilter)
+    physics = PhysicsHypothesisClassifier(vehicle=vehicle, calibrate=False)
+    physics.fit(training_table, training_table["label"])
+    clf = LiveClassifier(physics, vehicle, window_s=W, hop_s=H)
+    assert clf.runtime is None  # not compiled: the estimator and its own recursion run
+    assert isinstance(clf.filter, PhysicsRecursionFilter)
