@@ -63,6 +63,7 @@ PENDING_MAX = 2048  # samples of one stream held back before they go to the extr
 BLOCK_AGE_S = 0.002  # longest wall time a partial block waits (latency vs per-block cost)
 HELD_BLOCKS = 4096  # blocks kept while waiting for the second stream's first sample
 RECENT_BLOCKS = 256  # sample-time history kept for latency bookkeeping
+NOT_DUE_NS = 2**63 - 1  # a due time no sample reaches (window ends not known yet)
 
 
 @dataclass
@@ -319,6 +320,14 @@ class LiveClassifier:
             rows = self.extractor.push_motors(t, *d.T)
         return self._decide_all(rows, tick)
 
+    def due_ns(self, stream: str) -> int:
+        """Host time [ns] from which a sample of ``stream`` may complete a window (the next
+        window end); :data:`NOT_DUE_NS` before the stream origin and the first push."""
+        due = self._due[stream]
+        if self.t0_ns is None or not math.isfinite(due):
+            return NOT_DUE_NS
+        return self.t0_ns + math.ceil(due * 1e9) - 1  # -1: rounding of the block times
+
     def finish(self) -> list[Decision]:
         """End of the data: the remaining complete windows."""
         if self.t0_ns is None:
@@ -446,7 +455,9 @@ class SampleBlocks:
     """Decoded samples -> small numpy blocks, handed to ``sink(stream, t_ns, data)``.
 
     Use :meth:`on_imu` / :meth:`on_motor` as the StreamLogger callbacks; a block goes out
-    when it holds ``max_samples``, or at :meth:`flush`.
+    when it holds ``max_samples``, at :meth:`flush`, or at once when a sample reaches
+    ``due_ns[stream]`` (host ns): that sample may complete a window, and waiting for the
+    block to fill or age would only delay its label.
     """
 
     def __init__(
@@ -461,6 +472,8 @@ class SampleBlocks:
         self._since = time.monotonic()
         self._t: dict[str, list[int]] = {STREAM_IMU: [], STREAM_MOTORS: []}
         self._v: dict[str, list[tuple[float, ...]]] = {STREAM_IMU: [], STREAM_MOTORS: []}
+        # set by the consumer (LiveClassifier.due_ns), read on the producer's thread
+        self.due_ns = {STREAM_IMU: NOT_DUE_NS, STREAM_MOTORS: NOT_DUE_NS}
 
     def on_imu(self, s: ImuSample) -> None:
         self._add(STREAM_IMU, s.t_ns, (*s.acc, *s.gyro))
@@ -472,7 +485,7 @@ class SampleBlocks:
     def _add(self, stream: str, t_ns: int, values: tuple[float, ...]) -> None:
         self._t[stream].append(t_ns)
         self._v[stream].append(values)
-        if len(self._t[stream]) >= self.max_samples:
+        if len(self._t[stream]) >= self.max_samples or t_ns >= self.due_ns[stream]:
             self._emit(stream)
 
     def _emit(self, stream: str) -> None:

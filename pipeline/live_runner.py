@@ -29,7 +29,13 @@ from tracksense.config import VehicleConfig
 from tracksense.drivers.logger import StreamLogger
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.errors import DriverError, TracksenseError
-from tracksense.pipeline.live_core import Decision, LiveClassifier, SampleBlocks
+from tracksense.pipeline.live_core import (
+    STREAM_IMU,
+    STREAM_MOTORS,
+    Decision,
+    LiveClassifier,
+    SampleBlocks,
+)
 
 __all__ = ["RAW_QUEUE_SIZE", "LiveRunner"]
 
@@ -39,6 +45,9 @@ OUTBOX_SIZE = 4096  # decisions waiting to be recorded
 READ_TIMEOUT_S = 0.1  # a reader notices stop() within this
 TICK_S = 0.02  # classifier thread: stale checks at least this often (wall)
 IDLE_SLEEP_S = 0.004  # logger pause when both raw queues are empty
+# A raw item this close before a stream's next window end wakes the logger at once: the
+# sample in it may complete the window (else the logger finds it within IDLE_SLEEP_S).
+WAKE_MARGIN_NS = 20_000_000
 FLUSH_INTERVAL_S = 1.0  # wall-time bound on what a crash can lose of the recording
 _END = object()
 
@@ -123,6 +132,7 @@ class LiveRunner:
         self.events: list[str] = []
         self.decisions: deque[Decision] = deque(maxlen=100_000)
         self.blocks = SampleBlocks(self._put_block)
+        self._wake = threading.Event()  # raw item near a window end: logger, go now
         self.logger = StreamLogger(
             writer, config, on_motor=self.blocks.on_motor, on_imu=self.blocks.on_imu
         )
@@ -140,9 +150,9 @@ class LiveRunner:
         def sink(chunk: SerialChunk) -> None:
             if previous is not None:
                 previous(chunk)
-            self._put(
-                self.imu_q, "imu", SerialChunk(self.clock.scale(chunk.t_ns), chunk.data, chunk.port)
-            )
+            t_ns = self.clock.scale(chunk.t_ns)
+            self._put(self.imu_q, "imu", SerialChunk(t_ns, chunk.data, chunk.port))
+            self._wake_if_due(STREAM_IMU, t_ns)
 
         imu_driver.raw_sink = sink
         # the logger thread's StreamLogger decodes the bytes; the driver need not do it too
@@ -155,6 +165,10 @@ class LiveRunner:
             q.put_nowait(item)  # never block a reader: a full queue is a counted drop
         except queue.Full:
             self.drops[name] += 1
+
+    def _wake_if_due(self, stream: str, t_ns: int) -> None:
+        if t_ns >= self.blocks.due_ns[stream] - WAKE_MARGIN_NS:
+            self._wake.set()
 
     def _put_block(self, stream: str, t_ns: np.ndarray, data: np.ndarray) -> None:
         self._put(self.block_q, "blocks", (stream, t_ns, data))
@@ -183,13 +197,10 @@ class LiveRunner:
                 continue
             if name == "can" and item is not None:
                 f = item
-                self._put(
-                    self.can_q,
-                    "can",
-                    CanFrame(
-                        self.clock.scale(f.t_ns), f.arbitration_id, f.data, f.is_extended, f.channel
-                    ),
-                )
+                t_ns = self.clock.scale(f.t_ns)
+                frame = CanFrame(t_ns, f.arbitration_id, f.data, f.is_extended, f.channel)
+                self._put(self.can_q, "can", frame)
+                self._wake_if_due(STREAM_MOTORS, t_ns)
         # the drivers stay open until stop(): the last decisions still go out on the bus
 
     def _log_loop(self) -> None:
@@ -215,7 +226,8 @@ class LiveRunner:
                 if not can_items and not imu_items:
                     if done:
                         break
-                    time.sleep(IDLE_SLEEP_S)
+                    self._wake.wait(IDLE_SLEEP_S)
+                    self._wake.clear()
             self.blocks.flush()
         except BaseException as err:  # disk full, bad data: stop, keep what was written
             self._error = err
@@ -267,6 +279,8 @@ class LiveRunner:
                     break
                 if item is not None:
                     self._emit(clf.push_block(*item))
+                    for stream in (STREAM_IMU, STREAM_MOTORS):  # where the next window ends
+                        self.blocks.due_ns[stream] = clf.due_ns(stream)
                 now = time.monotonic()
                 # only when caught up: a backlog is not a silent sensor
                 if now >= next_check and self.block_q.empty():
