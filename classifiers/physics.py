@@ -25,10 +25,12 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
 from tracksense.classifiers import terramechanics as tm
+from tracksense.classifiers.operating_point import ConditionalGaussian, operating_point
 from tracksense.classifiers.reference import (
     FeatureTableMixin,
     JointLogLikelihoodMixin,
     _is_table,
+    require_columns,
 )
 from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError, ModelError
@@ -39,6 +41,7 @@ RECORDING = "recording"
 T_START = "t_start"
 VALID = "valid"
 MEASUREMENT_VAR = {"equivalent_track": "equivalent_track_var"}
+OP_COLUMNS = ("speed_mean", "yaw_rate_abs_mean")  # the operating point's inputs
 _PRIOR_LOG_SD = 0.5  # prior spread of a positive parameter (log space)
 _VAR_FLOOR = 1e-6
 
@@ -47,6 +50,8 @@ def _hyp_from_dict(d: dict[str, Any]) -> tm.Hypothesis:
     d = dict(d)
     kind = d.pop("kind")
     d["sigma"] = tuple(d["sigma"])
+    if d.get("sigma_turn") is not None:
+        d["sigma_turn"] = tuple(d["sigma_turn"])
     cls = {"rigid": tm.RigidSurface, "soil": tm.BekkerSoil}.get(kind)
     if cls is None:
         raise ModelError(f"unknown hypothesis kind {kind!r}")
@@ -159,22 +164,30 @@ class PhysicsHypothesisClassifier(
         class_prior = counts / counts.sum()
         n_sub = np.bincount(self.owner_, minlength=len(self.classes_))
         self.log_prior_ = np.log(class_prior[self.owner_] / n_sub[self.owner_])
-        # Empirical Gaussian per hypothesis for columns without a physical model.
+        # Columns without a terramechanics model: a per-class Gaussian conditioned on the
+        # operating point (track speed, turn share) when the table carries it, since
+        # vibration and current ripple scale with both (operating_point module).
         n_feat = Xa.shape[1]
-        self.emp_mean_ = np.full((len(hyps), n_feat), np.nan)
-        self.emp_var_ = np.full((len(hyps), n_feat), np.nan)
+        self.conditioned_ = bool(_is_table(X) and all(c in X.columns for c in OP_COLUMNS))
         spread = np.nanvar(Xa, axis=0) if len(Xa) > 1 else np.zeros(n_feat)
         floor = 1e-9 * np.where(np.isfinite(spread), spread, 0.0) + 1e-12
-        for h_i, k in enumerate(self.owner_):
-            rows = Xa[y_idx == k]
-            for j in range(n_feat):
-                if j in self.physics_columns_:
-                    continue
-                v = rows[:, j][np.isfinite(rows[:, j])]
-                if len(v):
-                    self.emp_mean_[h_i, j] = v.mean()
-                    self.emp_var_[h_i, j] = v.var() + floor[j]
+        Xe = Xa.copy()
+        Xe[:, self.physics_columns_] = np.nan  # modelled by the hypotheses themselves
+        cg = ConditionalGaussian.fit(
+            Xe, y_idx, len(self.classes_), self._regressors(X), var_floor=floor
+        )
+        self.emp_coef_ = cg.coef[self.owner_]
+        self.emp_var_ = cg.var[self.owner_]
         return self
+
+    def _regressors(self, X: Any) -> tuple[np.ndarray, np.ndarray] | None:
+        """Operating point (s, tau) of each row, or None for an unconditioned model."""
+        if not getattr(self, "conditioned_", False):
+            return None
+        require_columns(X, list(OP_COLUMNS), type(self).__name__)
+        U = {c: X[c].to_numpy(dtype=float) for c in OP_COLUMNS}
+        s, tau = operating_point(U, self._vehicle_obj())
+        return s, tau
 
     def _calibrate(
         self,
@@ -193,21 +206,25 @@ class PhysicsHypothesisClassifier(
         Y = {c: Xa[:, j] for c, j in cols.items()}
         free = list(h.free)
         theta0 = np.log([getattr(h, p) for p in free])
-        sig = np.array(h.sigma)
-        lin0 = np.array([h.vib_db, h.vib_slope, h.current_offset])
-        lin_sd = np.array([10.0, 10.0, 10.0])  # broad priors: dB, dB/(m/s), A
+        lin0 = np.array([h.vib_db, h.vib_exponent, h.vib_turn, h.current_offset])
+        # Broad priors: dB, dB per dB of track speed, dB, A.
+        lin_sd = np.array([10.0, 2.0, 10.0, 10.0])
+        # Weights from the hypothesis's own (prior) variances, straight/turn blended.
+        sd = {c: np.sqrt(v) for c, (_, v) in tm.forward(h, U, vehicle).items()}
 
         def build(z: np.ndarray) -> tm.Hypothesis:
             vals = dict(zip(free, np.exp(z[: len(free)]), strict=True))
-            vib, slope, off = z[len(free) :]
-            return dataclasses.replace(h, **vals, vib_db=vib, vib_slope=slope, current_offset=off)
+            vib, expo, turn, off = z[len(free) :]
+            return dataclasses.replace(
+                h, **vals, vib_db=vib, vib_exponent=expo, vib_turn=turn, current_offset=off
+            )
 
         def residuals(z: np.ndarray) -> np.ndarray:
             pred = tm.forward(build(z), U, vehicle)
             parts = []
-            for k, c in enumerate(tm.CHANNELS):
+            for c in tm.CHANNELS:
                 if c in Y:
-                    r = (Y[c] - pred[c][0]) / sig[k]
+                    r = (Y[c] - pred[c][0]) / sd[c]
                     parts.append(np.where(np.isfinite(r), r, 0.0))
             parts.append((z[: len(free)] - theta0) / _PRIOR_LOG_SD)
             parts.append((z[len(free) :] - lin0) / lin_sd)
@@ -216,16 +233,29 @@ class PhysicsHypothesisClassifier(
         z0 = np.concatenate([theta0, lin0])
         fit = least_squares(residuals, z0, method="trf", max_nfev=self.max_nfev, x_scale="jac")
         best = build(fit.x)
-        # Model sigma per channel: RMS residual on the class's windows (with a floor).
+        # Model sigma per channel: RMS residual on the class's windows (with a floor), in
+        # straight motion and in turns apart: a skid turn is a noisier operating point.
         pred = tm.forward(best, U, vehicle)
+        _, tau = operating_point(U, vehicle)
         new_sig = list(h.sigma)
+        new_turn = list(h.sigma if h.sigma_turn is None else h.sigma_turn)
         for k, c in enumerate(tm.CHANNELS):
-            if c in Y:
-                r = Y[c] - pred[c][0]
-                r = r[np.isfinite(r)]
-                if len(r) >= 3:
-                    new_sig[k] = float(max(np.sqrt(np.mean(r**2)), 0.05 * h.sigma[k]))
-        return dataclasses.replace(best, sigma=tuple(new_sig))
+            if c not in Y:
+                continue
+            r = Y[c] - pred[c][0]
+            ok = np.isfinite(r)
+            turn = tau >= 0.5
+            for target, sel in ((new_sig, ok & ~turn), (new_turn, ok & turn), (None, ok)):
+                if sel.sum() >= 3:
+                    rms = float(max(np.sqrt(np.mean(r[sel] ** 2)), 0.05 * h.sigma[k]))
+                    if target is None:  # too few windows of one kind: the pooled RMS
+                        if (ok & ~turn).sum() < 3:
+                            new_sig[k] = rms
+                        if (ok & turn).sum() < 3:
+                            new_turn[k] = rms
+                    else:
+                        target[k] = rms
+        return dataclasses.replace(best, sigma=tuple(new_sig), sigma_turn=tuple(new_turn))
 
     # -- scoring ---------------------------------------------------------------------
     def hypothesis_log_likelihood(self, X: Any) -> np.ndarray:
@@ -253,9 +283,13 @@ class PhysicsHypothesisClassifier(
                     mean, var = pred[names[j]]
                     S = var + extra.get(names[j], 0.0)
                     L[:, h_i] += _gauss(Xa[:, j], mean, S)
-            for j in range(Xa.shape[1]):
-                if j not in self.physics_columns_:
-                    L[:, h_i] += _gauss(Xa[:, j], self.emp_mean_[h_i, j], self.emp_var_[h_i, j])
+        empirical = [j for j in range(Xa.shape[1]) if j not in self.physics_columns_]
+        if empirical:
+            reg = self._regressors(X)
+            if reg is not None:  # a window without inputs is scored at the reference point
+                reg = (np.nan_to_num(reg[0], nan=0.0), np.nan_to_num(reg[1], nan=0.0))
+            cg = ConditionalGaussian(self.emp_coef_, self.emp_var_)
+            L += cg.log_likelihood(Xa, reg, empirical)
         return L
 
     def _vehicle_obj(self) -> VehicleConfig:
@@ -387,11 +421,12 @@ class PhysicsHypothesisClassifier(
             "hypotheses": [dataclasses.asdict(h) for h in self.hypotheses_],
             "physics_columns": list(self.physics_columns_),
             "vehicle_name": self.vehicle_name_,
+            "conditioned": self.conditioned_,
         }
         arrays = {
             "owner": self.owner_,
             "log_prior": self.log_prior_,
-            "emp_mean": self.emp_mean_,
+            "emp_coef": self.emp_coef_,
             "emp_var": self.emp_var_,
         }
         return state, arrays, {"vehicle.toml": self.vehicle_toml_}
@@ -406,8 +441,14 @@ class PhysicsHypothesisClassifier(
         self._vehicle_cache = None
         self.owner_ = arrays["owner"]
         self.log_prior_ = arrays["log_prior"]
-        self.emp_mean_ = arrays["emp_mean"]
-        self.emp_var_ = arrays["emp_var"]
+        self.conditioned_ = bool(state.get("conditioned", False))
+        if "emp_coef" in arrays:
+            self.emp_coef_ = arrays["emp_coef"]
+            self.emp_var_ = arrays["emp_var"]
+        else:  # a file from before the operating-point model: constant Gaussians
+            mean, var = arrays["emp_mean"], arrays["emp_var"]
+            self.emp_coef_ = np.stack([mean, np.zeros_like(mean), np.zeros_like(mean)], axis=-1)
+            self.emp_var_ = np.stack([var, var], axis=-1)
 
 
 def _gauss(x: np.ndarray, mean: Any, var: Any) -> np.ndarray:

@@ -13,9 +13,11 @@ force difference ``F_o - F_i = 2 M_r / B``; the slips this asks of the outer and
 tracks make the equivalent track ``B_s`` exceed the gauge ``B``.
 
 :func:`forward` predicts, for the measured speed, yaw rate, pitch, roll and longitudinal
-acceleration of each window, the motion-resistance coefficient ``mu_r``, the mean motor
-current and the equivalent track, and a vibration level (linear in speed), each with a
-model variance. Every vehicle constant comes from the :class:`VehicleConfig`.
+specific force of each window, the motion-resistance coefficient ``mu_r``, the mean motor
+current, the equivalent track and the level of the first track-pitch harmonic (a power law
+in track speed with a turn term, :mod:`~tracksense.classifiers.operating_point`), each with
+a model variance blended between straight motion and a pivot turn. Every vehicle constant
+comes from the :class:`VehicleConfig`.
 Literature parameters (Wong's table, physics-hypotheses.md section 4) are priors only.
 """
 
@@ -27,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from tracksense.classifiers.operating_point import blend_variance, operating_point
 from tracksense.config import VehicleConfig
 
 __all__ = [
@@ -71,10 +74,14 @@ class RigidSurface:
     i0: float = 0.05
     mu_t: float = 0.5
     f_int: float = 0.1
-    vib_db: float = 0.0  # vibration level intercept [dB]
-    vib_slope: float = 0.0  # [dB per m/s]
+    vib_db: float = 0.0  # 1st track-pitch harmonic in straight motion at V_REF [dB]
+    vib_exponent: float = 2.0  # PSD ~ v_track^n: dB per dB of track speed [-]
+    vib_turn: float = 0.0  # change of that level in a pivot turn [dB]
     current_offset: float = 0.0  # drivetrain current not explained by the config [A]
     sigma: tuple[float, float, float, float] = (0.05, 1.5, 0.05, 3.0)  # per CHANNELS
+    # Model spread of each channel in a pivot turn (None: as in straight motion); the
+    # variance is blended by the turn share tau (operating_point.blend_variance).
+    sigma_turn: tuple[float, float, float, float] | None = None
     kind: str = field(default="rigid", init=False)
 
     # Parameters a calibration may move, with their prior spread (log-space for positive).
@@ -101,9 +108,11 @@ class BekkerSoil:
     mu_t: float = 0.5
     f_int: float = 0.1
     vib_db: float = 0.0
-    vib_slope: float = 0.0
+    vib_exponent: float = 2.0
+    vib_turn: float = 0.0
     current_offset: float = 0.0
     sigma: tuple[float, float, float, float] = (0.05, 1.5, 0.05, 3.0)
+    sigma_turn: tuple[float, float, float, float] | None = None
     kind: str = field(default="soil", init=False)
 
     free = ("k_phi", "c", "phi_deg", "K", "mu_t", "f_int")
@@ -363,13 +372,24 @@ def forward(
     current = (
         d.no_load_current_a + h.current_offset + amps_per_newton * 0.5 * (np.abs(S_o) + np.abs(S_i))
     )
-    # Sprocket speed of each track from its ground speed and the slip its ground force
-    # asks for (internal resistance makes no slip).
+    # Equivalent track B_s = (s_o - s_i) / w_z, the sprocket-speed difference per yaw rate,
+    # at the reference condition of the turn model: a steady pivot on level ground (M_r =
+    # mu_t W L / 4 is Wong's pivot-turn moment). The EKF that measures B_s fits one
+    # constant per turn and skid-steer ICR studies find it insensitive to turn radius, so
+    # the grade and acceleration of the window (noisy in a turn, and read by the current
+    # channel) are not propagated into it. Ground forces only: internal resistance makes
+    # no slip.
     W_s = W_n / 2.0
-    v_o = sprocket_speed(u_o, F_o, _slip_for(h, F_o, W_s, vehicle))
-    v_i = sprocket_speed(u_i, F_i, _slip_for(h, F_i, W_s, vehicle))
+    F_ref = W_n * rho / 2.0  # level-ground rolling share per track [N]
+    u_ref = w * B / 2.0  # pivot: tracks at +/- w B / 2 over the ground [m/s]
+    F_ro, F_ri = F_ref + dF / 2.0, F_ref - dF / 2.0
+    s_o = sprocket_speed(u_ref, F_ro, _slip_for(h, F_ro, W_s, vehicle))
+    s_i = sprocket_speed(-u_ref, F_ri, _slip_for(h, F_ri, W_s, vehicle))
     with np.errstate(divide="ignore", invalid="ignore"):
-        B_s = np.where(turning, (v_o - v_i) / w, np.nan)
+        B_s = np.where(turning, (s_o - s_i) / w, np.nan)
+    # Vibration: power law in the tracks' mean ground speed, shifted by the skid of a turn
+    # (operating_point explains both regressors).
+    s_speed, tau = operating_point(inputs, vehicle)
     bad = ~(
         np.isfinite(V) & np.isfinite(w) & np.isfinite(pitch) & np.isfinite(roll) & np.isfinite(f_x)
     )
@@ -377,12 +397,14 @@ def forward(
         "mu_r": rho + h.f_int,  # what the currents measure: ground plus internal
         "current_mean": current,
         "equivalent_track": B_s,
-        "acc_h1_db": h.vib_db + h.vib_slope * V,
+        "acc_h1_db": h.vib_db + h.vib_exponent * s_speed + h.vib_turn * tau,
     }
+    sig_turn = h.sigma if h.sigma_turn is None else h.sigma_turn
     result = {}
     for k, (name, mean) in enumerate(out.items()):
         mean = np.where(bad, np.nan, np.asarray(mean, dtype=float))
-        result[name] = (mean, np.full_like(mean, h.sigma[k] ** 2))
+        var = blend_variance(h.sigma[k] ** 2, sig_turn[k] ** 2, tau)
+        result[name] = (mean, np.where(np.isfinite(var), var, h.sigma[k] ** 2))
     return result
 
 
