@@ -1,11 +1,18 @@
 """Probability calibration by temperature scaling, fitted inside the training data only.
 
 :class:`TemperatureScaledClassifier` wraps any tracksense classifier. In :meth:`fit` it
-gets out-of-fold log-probabilities on the training table with an inner split grouped by
+gets held-out log-probabilities on the training table with an inner split grouped by
 ``recording`` (StratifiedGroupKFold; StratifiedKFold without recordings), finds the
 temperature T minimising their negative log-likelihood, then refits the wrapped classifier
 on the whole training table. ``predict_proba = softmax(log p / T)``: T > 1 softens an
-over-confident model, and the arg-max (hence accuracy) is unchanged. Used inside
+over-confident model, and the arg-max (hence accuracy) is unchanged.
+
+The inner split has many folds of which only a few are fitted: each inner model then learns
+from 90 % of the training runs, so its confidence on runs it has not seen is close to the
+final model's. With 3 folds the inner models, trained on 2/3 of the runs, generalise worse
+than the final model and T comes out too high: on BorealTC (GBM, run-grouped) T = 2.4 and an
+underconfident model (ECE 0.11), where the test folds themselves would pick T = 1.5; 3
+fitted folds of 10 give T = 1.6 and ECE 0.02-0.03 for the same 3 + 1 fits. Used inside
 :func:`~tracksense.classifiers.evaluation.cross_validate_classifier`, the calibration
 never sees the test fold.
 """
@@ -38,7 +45,12 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
     estimator : classifier
         Unfitted classifier with ``predict_log_proba``; cloned, never modified.
     inner_folds : int
-        Folds of the inner split that produces the calibration set.
+        Folds of the inner split; each inner model learns from ``1 - 1 / inner_folds`` of
+        the training data (capped at the number of recordings when grouped).
+    calibration_folds : int or None
+        How many of the inner folds are fitted (None: all). The temperature is one number;
+        the windows of 3 folds of 10 (~30 % of the training table) fix it, at the cost of
+        3 fits instead of 10.
     seed : int
         Shuffling seed of the inner split.
     group_split : bool
@@ -48,10 +60,17 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
     """
 
     def __init__(
-        self, estimator: Any, *, inner_folds: int = 3, seed: int = 0, group_split: bool = True
+        self,
+        estimator: Any,
+        *,
+        inner_folds: int = 10,
+        calibration_folds: int | None = 3,
+        seed: int = 0,
+        group_split: bool = True,
     ) -> None:
         self.estimator = estimator
         self.inner_folds = inner_folds
+        self.calibration_folds = calibration_folds
         self.seed = seed
         self.group_split = group_split
 
@@ -76,25 +95,36 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         classes = np.unique(y)
         n = len(y)
         take = (lambda idx: X.iloc[idx]) if _is_table(X) else (lambda idx: X[idx])
+        if self.inner_folds < 2:
+            raise ValueError(f"inner_folds={self.inner_folds}: must be >= 2")
+        if self.calibration_folds is not None and self.calibration_folds < 1:
+            raise ValueError(f"calibration_folds={self.calibration_folds}: must be >= 1")
         groups = X[GROUP_COLUMN].to_numpy() if _is_table(X) and GROUP_COLUMN in X.columns else None
-        if self.group_split and groups is not None and len(np.unique(groups)) >= self.inner_folds:
+        n_groups = 0 if groups is None else len(np.unique(groups))
+        if self.group_split and n_groups >= 2:
             splits = StratifiedGroupKFold(
-                self.inner_folds, shuffle=True, random_state=self.seed
+                min(self.inner_folds, n_groups), shuffle=True, random_state=self.seed
             ).split(np.zeros(n), y, groups)
         else:
-            splits = StratifiedKFold(self.inner_folds, shuffle=True, random_state=self.seed).split(
-                np.zeros(n), y
-            )
+            # StratifiedKFold refuses more folds than the largest class has windows.
+            most = int(np.unique(y, return_counts=True)[1].max())
+            splits = StratifiedKFold(
+                max(2, min(self.inner_folds, most)), shuffle=True, random_state=self.seed
+            ).split(np.zeros(n), y)
         logp = np.full((n, len(classes)), _LOG_FLOOR)
-        for train, test in splits:
+        held = np.zeros(n, dtype=bool)
+        for k, (train, test) in enumerate(splits):
+            if self.calibration_folds is not None and k >= self.calibration_folds:
+                break
             est = clone(self.estimator).fit(take(train), y[train])
             cols = np.searchsorted(classes, est.classes_)
             logp[np.ix_(test, cols)] = np.maximum(est.predict_log_proba(take(test)), _LOG_FLOOR)
-        y_idx = np.searchsorted(classes, y)
+            held[test] = True
+        logp, y_idx = logp[held], np.searchsorted(classes, y[held])
 
         def nll(log_t: float) -> float:
             lp = _log_softmax(logp / np.exp(log_t))
-            return float(-lp[np.arange(n), y_idx].mean())
+            return float(-lp[np.arange(len(y_idx)), y_idx].mean())
 
         best = minimize_scalar(nll, bounds=(-3.0, 3.0), method="bounded")
         self.temperature_ = float(np.exp(best.x))

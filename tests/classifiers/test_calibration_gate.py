@@ -41,3 +41,41 @@ def test_gate_flags_far_windows_and_evaluation_counts_them(table):
     m = metrics_dict(res)
     assert m["unknown"]["count"] == int(res.unknown.sum()) > 0
     assert np.array(m["confusion"]["counts"]).sum() == len(table) - m["unknown"]["count"]
+
+
+class _CountingGbm(GradientBoostingReference):
+    """GBM that counts its fits (a class attribute: clones are new instances)."""
+
+    fits = 0
+
+    def fit(self, X, y=None):
+        type(self).fits += 1
+        return super().fit(X, y)
+
+
+def test_only_calibration_folds_of_the_inner_split_are_fitted(table):
+    _CountingGbm.fits = 0
+    model = TemperatureScaledClassifier(
+        _CountingGbm(max_iter=10, n_threads=1), inner_folds=10, calibration_folds=3
+    ).fit(table)
+    assert _CountingGbm.fits == 3 + 1  # three inner folds, then the final model
+    assert model.temperature_ > 0
+
+
+def test_inner_split_is_grouped_by_recording_even_with_few_recordings(table):
+    # 8 recordings < inner_folds: the split is capped, never silently per window.
+    few = table[table["recording"].isin(sorted(table["recording"].unique())[:8])]
+    seen: list[set[str]] = []
+
+    class Spy(GradientBoostingReference):
+        def fit(self, X, y=None):
+            seen.append(set(X["recording"]))
+            return super().fit(X, y)
+
+    TemperatureScaledClassifier(
+        Spy(max_iter=5, n_threads=1), inner_folds=10, calibration_folds=None
+    ).fit(few.reset_index(drop=True))
+    inner = seen[:-1]
+    assert len(inner) == 8  # one fold per recording
+    assert all(len(s) == 7 for s in inner)  # each inner model misses exactly one run
+    assert seen[-1] == set(few["recording"])
