@@ -36,11 +36,10 @@ def welch_psd(
     axis: int = -1,
     window: str = "hann",
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One-sided Welch PSD, as :func:`scipy.signal.welch` with these settings.
+    """One-sided Welch PSD (a thin wrapper over :func:`scipy.signal.welch`).
 
-    All segments of all signals go through one real FFT: scipy's ShortTimeFFT detrends and
-    transforms one segment at a time (~1 ms a 10 s window, the live loop's budget), the
-    result is the same to round-off (tests/features/test_spectra.py checks it to 1e-12).
+    Stack several signals along another axis to transform them in one call: scipy's
+    per-call overhead, not the FFT, dominates a 10 s window.
 
     Parameters
     ----------
@@ -54,7 +53,7 @@ def welch_psd(
     axis : int
         Time axis.
     window : str
-        Window name understood by :func:`scipy.signal.get_window` (periodic).
+        Window name understood by :func:`scipy.signal.get_window`.
 
     Returns
     -------
@@ -63,50 +62,20 @@ def welch_psd(
     Pxx : ndarray
         PSD [unit^2/Hz], frequency along ``axis``.
     """
-    from scipy.fft import rfft
+    from scipy.signal import welch
 
-    x = np.moveaxis(np.asarray(x, dtype=float), axis, -1)
-    n = int(x.shape[-1])
-    if n == 0:  # nothing to segment: scipy's own (empty) answer
-        from scipy.signal import welch
-
-        return welch(x, fs=fs, window=window, nperseg=1, noverlap=0, axis=-1)
+    n = int(np.shape(x)[axis])
     nperseg = int(max(1, min(nperseg, n)))
-    step = nperseg - nperseg // 2
-    n_seg = (n - nperseg // 2) // step
-    # (..., n_seg, nperseg) view of the overlapping segments, no copy
-    seg = np.lib.stride_tricks.sliding_window_view(x, nperseg, axis=-1)[..., ::step, :][
-        ..., :n_seg, :
-    ]
-    win, scale = _window(window, nperseg, float(fs))
-    spec = rfft((seg - seg.mean(axis=-1, keepdims=True)) * win, axis=-1)
-    P = spec.real**2 + spec.imag**2
-    P *= scale
-    # one-sided: every bin but DC (and Nyquist for even lengths) holds both signs
-    P[..., 1 : -1 if nperseg % 2 == 0 else None] *= 2.0
-    Pxx = P.mean(axis=-2)
-    f = np.fft.rfftfreq(nperseg, 1.0 / fs)
-    return f, np.moveaxis(Pxx, -1, axis)
-
-
-_WINDOWS: dict[tuple[str, int, float], tuple[np.ndarray, float]] = {}
-
-
-def _window(name: str, nperseg: int, fs: float) -> tuple[np.ndarray, float]:
-    """Periodic window of ``nperseg`` samples and its PSD scale ``1 / (fs sum w^2)`` [1/Hz].
-
-    Cached: the live loop asks for the same few every window.
-    """
-    key = (name, nperseg, fs)
-    if key not in _WINDOWS:
-        from scipy.signal import get_window
-
-        if len(_WINDOWS) > 64:  # bounded: timing jitter could make many distinct keys
-            _WINDOWS.clear()
-        w = np.asarray(get_window(name, nperseg), dtype=float)
-        w.flags.writeable = False
-        _WINDOWS[key] = (w, 1.0 / (fs * float((w * w).sum())))
-    return _WINDOWS[key]
+    return welch(
+        x,
+        fs=fs,
+        window=window,
+        nperseg=nperseg,
+        noverlap=nperseg // 2,
+        axis=axis,
+        detrend="constant",
+        scaling="density",
+    )
 
 
 def _to_db(p: np.ndarray) -> np.ndarray:

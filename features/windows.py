@@ -191,15 +191,17 @@ def _imu_features(
         idx = i0[sel][:, None] + np.arange(length)
         fsel = fs[sel]
         means = {}
-        for axis in IMU_AXES:
-            x = imu[axis][idx]
+        X = np.stack([imu[axis][idx] for axis in IMU_AXES])  # (axis, window, sample)
+        # one scipy call for every axis: its per-call overhead dominates a short window
+        f1, P_all = welch_psd(X, fs=1.0, nperseg=nps, axis=-1)
+        f = f1[None, :] * fsel[:, None]
+        for k, axis in enumerate(IMU_AXES):
+            x = X[k]
             means[axis] = x.mean(axis=-1)
             out[_STD_COLS[axis]][sel] = x.std(axis=-1)
             if axis == "gz":
                 out["yaw_rate_abs_mean"][sel] = np.abs(x).mean(axis=-1)
-            f1, P1 = welch_psd(x, fs=1.0, nperseg=nps, axis=-1)
-            f = f1[None, :] * fsel[:, None]
-            Pxx = P1 / fsel[:, None]
+            Pxx = P_all[k] / fsel[:, None]
             bp = band_power_db(f, Pxx, bands=IMU_BANDS_HZ, fs=fsel)
             for j, c in enumerate(_IMU_BP_COLS[axis]):
                 out[c][sel] = bp[:, j]
