@@ -10,7 +10,7 @@ it live with the default window and hop of the vehicle config. Printed:
   the moment its decision is emitted;
 - CPU share of one core (``time.process_time`` over wall time, whole process: it includes
   the simulator's player thread) and of the live loop's own threads (per-thread clocks);
-- peak RSS (``resource.getrusage`` ``ru_maxrss``);
+- RSS during the live loop (VmRSS sampled every 50 ms) and the process peak (``ru_maxrss``);
 - detection delay after each terrain change (first filtered decision with the new terrain,
   from the change) and per-segment accuracy after that delay (raw and filtered).
 
@@ -39,11 +39,13 @@ PLAYER_THREAD = "virtual-vehicle"
 
 
 def train(out: str, runs_per_terrain: int, duration_s: float, seed: int) -> None:
+    """The model ``tracksense train --classifier gbm`` makes (temperature-scaled), on the
+    demo's campaign by default."""
     from tracksense.classifiers.persistence import save_model
-    from tracksense.classifiers.reference import GradientBoostingReference
-    from tracksense.features.table import FEATURE_COLUMNS
+    from tracksense.config import load_vehicle_config
     from tracksense.pipeline.extract import extract_files
     from tracksense.pipeline.simulate.run import simulate_campaign
+    from tracksense.pipeline.train import make_classifier
 
     folder = Path(tempfile.mkdtemp(prefix="bench-live-"))
     runs = simulate_campaign(
@@ -52,8 +54,8 @@ def train(out: str, runs_per_terrain: int, duration_s: float, seed: int) -> None
     )  # fmt: skip
     table = extract_files([r.path for r in runs], workers=2, progress=False).table
     table = table[table["valid"]].reset_index(drop=True)
-    cols = [c for c in FEATURE_COLUMNS if np.isfinite(table[c].to_numpy(float)).any()]
-    model = GradientBoostingReference(features=cols, max_iter=50).fit(table, table["label"])
+    model = make_classifier("gbm", vehicle=load_vehicle_config())
+    model.fit(table, table["label"].to_numpy())
     save_model(model, out)
     print(f"trained gbm on {len(table)} windows of {len(runs)} runs -> {out}", file=sys.stderr)
 
@@ -85,8 +87,12 @@ def main() -> int:
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=21, help="seed of the live run")
     ap.add_argument("--model", help="existing .tsm (default: train one in a child process)")
-    ap.add_argument("--runs-per-terrain", type=int, default=4)
-    ap.add_argument("--train-duration", type=float, default=60.0)
+    ap.add_argument("--runs-per-terrain", type=int, default=10)
+    ap.add_argument("--train-duration", type=float, default=120.0)
+    ap.add_argument(
+        "--delay-seeds", type=int, default=6,
+        help="more runs of the schedule (seeds after --seed) replayed offline for the delays",
+    )  # fmt: skip
     ap.add_argument("--train-only", metavar="OUT", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.train_only:
@@ -121,8 +127,10 @@ def main() -> int:
     cpu0, wall0 = time.process_time(), time.monotonic()
     sim.start()
     threads: dict[str, float] = {}
+    rss_loop_mb = rss_before_mb
     while not sim.done:
         time.sleep(0.05)
+        rss_loop_mb = max(rss_loop_mb, _rss_mb())
         # thread clocks vanish with their threads: keep the last reading of each
         threads.update(_thread_cpu([*runner.threads, sim.vehicle._thread]))
     cpu1, wall1 = time.process_time(), time.monotonic()
@@ -165,22 +173,64 @@ def main() -> int:
     )
     print("  per thread: " + ", ".join(f"{k} {100 * v / wall:.1f} %" for k, v in threads.items()))
     print(
-        f"peak RSS {rss_mb:.0f} MB (target <= 200 MB); before the live loop started "
-        f"{rss_before_mb:.0f} MB (imports, model, the simulated run held in memory)"
+        f"RSS during the live loop: max {rss_loop_mb:.0f} MB (target <= 200 MB); before it "
+        f"started {rss_before_mb:.0f} MB (imports, model, the player's frames); process peak "
+        f"{rss_mb:.0f} MB"
     )
-    print(f"detection delay target <= window + 2 hops = {w + 2 * h:g} s")
+    target = w + 2 * h
+    print(f"detection delay target <= window + 2 hops = {target:g} s; this live run:")
+    for k, (terrain, delay, acc, raw, n) in enumerate(_segments(win, schedule)):
+        what = "from start" if k == 0 else "after change"
+        print(f"  {terrain:8s} delay {delay:5.1f} s {what}; accuracy after it: filtered "
+              f"{acc:.2f}, raw {raw:.2f} ({n} windows)")  # fmt: skip
+    if args.delay_seeds > 0:
+        _offline_delays(model, config, schedule, args.seed, args.delay_seeds, target)
+    return 0
+
+
+def _segments(
+    win: list, schedule: list[tuple[str, float]]
+) -> list[tuple[str, float, float, float, int]]:
+    """Per segment: (terrain, delay [s], filtered and raw accuracy after it, windows)."""
+    out = []
     start = 0.0
-    for k, (terrain, seconds) in enumerate(schedule):
+    for terrain, seconds in schedule:
         seg = [d for d in win if start < d.t_end <= start + seconds]
         hit = next((d for d in seg if d.label == terrain), None)
         delay = hit.t_end - start if hit is not None else float("nan")
         after = [d for d in seg if hit is not None and d.t_end >= hit.t_end]
         acc = np.mean([d.label == terrain for d in after]) if after else float("nan")
         raw = np.mean([d.raw_label == terrain for d in after]) if after else float("nan")
-        what = "from start" if k == 0 else "after change"
-        print(f"  {terrain:8s} delay {delay:5.1f} s {what}; accuracy after it: filtered "
-              f"{acc:.2f}, raw {raw:.2f} ({len(after)} windows)")  # fmt: skip
+        out.append((terrain, delay, float(acc), float(raw), len(after)))
         start += seconds
+    return out
+
+
+def _offline_delays(
+    model: object, config: object, schedule: list[tuple[str, float]], seed: int, n: int,
+    target: float,
+) -> None:  # fmt: skip
+    """The same schedule with ``n`` more seeds, through ``replay`` (equal to live, tested)."""
+    from tracksense.pipeline.live import replay_recording
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    folder = Path(tempfile.mkdtemp(prefix="bench-live-delay-"))
+    total = sum(s for _, s in schedule)
+    per: dict[str, list[tuple[float, float]]] = {t: [] for t, _ in schedule}
+    for k in range(1, n + 1):
+        path = simulate_recording(config, schedule, total, folder / f"s{k}.mcap", seed=seed + k)
+        ds = [d for d in replay_recording(path, model, config=config) if np.isfinite(d.t_end)]
+        for terrain, delay, acc, _raw, _n in _segments(ds, schedule):
+            per[terrain].append((delay, acc))
+    print(f"the same schedule, {n} more seeds ({seed + 1}..{seed + n}) replayed offline:")
+    for terrain, rows in per.items():
+        d = np.array([r[0] for r in rows])
+        a = np.array([r[1] for r in rows])
+        ok = int(np.sum(d <= target))
+        print(f"  {terrain:8s} delay median {np.nanmedian(d):5.1f} s, max {np.nanmax(d):5.1f} s, "
+              f"{ok}/{len(d)} within target, never detected {int(np.isnan(d).sum())}; "
+              f"accuracy after it {np.nanmean(a):.2f}")  # fmt: skip
+
     return 0
 
 

@@ -64,6 +64,7 @@ __all__ = [
     "StreamingExtractor",
     "WindowSettings",
     "extract_windows",
+    "preload",
 ]
 
 IMU_COLUMNS = ("t", *IMU_AXES)
@@ -475,6 +476,18 @@ def _normalised(out: dict[str, Any], *, gauge: float, floor: float) -> None:
     for band in IMU_BANDS_HZ:
         name = band_column("imu_az", band)
         out[f"{name}_per_motion"] = out[name] - shift
+
+
+def preload() -> None:
+    """Import what extraction imports lazily (scipy.signal, scipy.ndimage) and fill its
+    first-call caches, so that a live loop's first window does not pay for them."""
+    from scipy.ndimage import uniform_filter1d
+    from scipy.signal import find_peaks
+
+    x = np.zeros(64)
+    welch_psd(x, fs=1.0, nperseg=16)
+    find_peaks(x)
+    uniform_filter1d(x, 3)
 
 
 class StreamingExtractor:

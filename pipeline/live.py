@@ -44,6 +44,7 @@ from tracksense.pipeline.live_core import (
 
 if TYPE_CHECKING:
     from tracksense.pipeline.live_runner import LiveRunner
+    from tracksense.pipeline.simulate.hardware import HardwareStreams
 
 __all__ = [
     "LiveSim",
@@ -185,9 +186,48 @@ def replay_recording(
 
 
 # -- simulated vehicle -----------------------------------------------------------------
+def _simulated_streams(
+    config: VehicleConfig, schedule: list[tuple[str, float]], seed: int
+) -> HardwareStreams:
+    """The bus traffic of a simulated run, computed in a child Python process.
+
+    A plain subprocess, not multiprocessing: spawn would re-import the caller's ``__main__``
+    and fork would copy the locks of threads the caller may already run.
+    """
+    import pickle
+    import subprocess
+
+    args = pickle.dumps((config, schedule, seed))
+    code = "from tracksense.pipeline.live import _simulated_streams_child as f; f()"
+    done = subprocess.run([sys.executable, "-c", code], input=args, capture_output=True)
+    if done.returncode != 0:
+        last = (done.stderr.decode(errors="replace").strip().splitlines() or ["no output"])[-1]
+        raise TracksenseError(f"simulated vehicle failed: {last}")
+    streams: HardwareStreams = pickle.loads(done.stdout)  # our own child's output
+    return streams
+
+
+def _simulated_streams_child() -> None:
+    """Child side of :func:`_simulated_streams`: pickled arguments in, streams out."""
+    import pickle
+
+    from tracksense.pipeline.simulate.dynamics import simulate_run
+    from tracksense.pipeline.simulate.hardware import hardware_streams
+
+    config, schedule, seed = pickle.loads(sys.stdin.buffer.read())
+    run = simulate_run(config, schedule, sum(s for _, s in schedule), seed=seed)
+    sys.stdout.buffer.write(pickle.dumps(hardware_streams(config, run, seed=seed)))
+
+
 class LiveSim:
     """A simulated run through a terrain schedule, behind a python-can virtual bus on its
     own channel and a real pseudo-terminal.
+
+    The vehicle's physics is computed in a child process, as a real vehicle's is outside
+    the computer: its work arrays and the simulator's imports (scipy's filters) are not the
+    live loop's memory. Only the bus traffic comes back, and the player that sends it (the
+    frames, the player thread) stays in this process: a python-can virtual bus cannot cross
+    processes.
 
     Parameters
     ----------
@@ -216,15 +256,12 @@ class LiveSim:
         speed: float = 1.0,
         seed: int = 1,
     ) -> None:
-        from tracksense.pipeline.simulate.dynamics import simulate_run
-        from tracksense.pipeline.simulate.hardware import SimRig, hardware_streams
+        from tracksense.pipeline.simulate.hardware import SimRig
 
         self.config = config
         self.schedule = [(str(n), float(s)) for n, s in schedule]
-        total = sum(s for _, s in self.schedule)
-        run = simulate_run(config, self.schedule, total, seed=seed)
         self.rig = SimRig(
-            hardware_streams(config, run, seed=seed),
+            _simulated_streams(config, self.schedule, seed),
             speed=speed,
             hardware_timestamps=True,
             name="live",

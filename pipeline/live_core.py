@@ -244,6 +244,9 @@ class LiveClassifier:
     def warm_up(self) -> None:
         """Run the model once on an all-NaN row before data arrives, so the first window
         does not pay for lazy imports and first-call caches."""
+        from tracksense.features.windows import preload
+
+        preload()
         if self.runtime is not None:
             with contextlib.suppress(Exception):  # as below: real windows report it
                 self.runtime.predict_log_proba(np.full(len(self.features), math.nan))
