@@ -31,9 +31,8 @@ import numpy as np
 from tracksense.config import VehicleConfig
 from tracksense.drivers.samples import CanFrame
 from tracksense.errors import TracksenseError
-from tracksense.pipeline.argtypes import positive_float
+from tracksense.pipeline.argtypes import persistence, positive_float
 from tracksense.pipeline.live_core import (
-    DEFAULT_P_STAY,
     DEFAULT_STALE_PERIODS,
     STREAM_IMU,
     STREAM_MOTORS,
@@ -107,7 +106,7 @@ def replay_recording(
     window_s: float | None = None,
     hop_s: float | None = None,
     temporal: str = "auto",
-    p_stay: float = DEFAULT_P_STAY,
+    p_stay: float | None = None,
     realtime: bool = False,
     source: str = "auto",
     on_decision: Callable[[Decision], None] | None = None,
@@ -320,9 +319,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--p-stay",
-        type=float,
-        default=DEFAULT_P_STAY,
-        help="HMM: probability that the terrain stays the same over one hop",
+        type=persistence,
+        default=None,
+        help="HMM: probability that the terrain stays the same over one hop "
+        "(default: exp(-hop / classification.terrain_dwell_s) of the vehicle config)",
     )
 
 

@@ -54,7 +54,6 @@ REASON_STALE_MOTORS = "stale_motors"
 REASON_INVALID = "invalid_window"
 STREAM_IMU, STREAM_MOTORS = "imu", "motors"
 
-DEFAULT_P_STAY = 0.9
 DEFAULT_STALE_PERIODS = 40.0
 # Wall-time jitter a stream may show before it counts as stale (serial read ticks, threads).
 STALE_FLOOR_WALL_S = 0.25
@@ -154,8 +153,9 @@ class LiveClassifier:
         Window length and hop [s]; default from ``config.features``.
     temporal : {"auto", "hmm", "physics"}
         Temporal filter (see :func:`~tracksense.pipeline.temporal.make_filter`).
-    p_stay : float
-        Terrain persistence per hop of the HMM filter.
+    p_stay : float, optional
+        Terrain persistence per hop of the HMM filter; default
+        ``exp(-hop_s / config.classification.terrain_dwell_s)``.
     stale_periods : float
         A stream is stale after this many nominal sample periods without a sample.
     speed : float
@@ -196,13 +196,13 @@ class LiveClassifier:
         window_s: float | None = None,
         hop_s: float | None = None,
         temporal: str = "auto",
-        p_stay: float = DEFAULT_P_STAY,
+        p_stay: float | None = None,
         stale_periods: float = DEFAULT_STALE_PERIODS,
         speed: float = 1.0,
         t0_ns: int | None = None,
     ) -> None:
         from tracksense.features.windows import StreamingExtractor
-        from tracksense.pipeline.temporal import make_filter
+        from tracksense.pipeline.temporal import make_filter, persistence_probability
 
         self.model = model
         self.runtime = _runtime_of(model)
@@ -218,6 +218,10 @@ class LiveClassifier:
         self.classes = [str(c) for c in model.classes_]
         # overlapping windows share samples: temper the evidence by the overlap factor
         kappa = max(1.0, self.extractor.window_s / self.extractor.hop_s)
+        if p_stay is None:
+            dwell = config.classification.terrain_dwell_s
+            p_stay = persistence_probability(hop_s=self.extractor.hop_s, dwell_s=dwell)
+        self.p_stay = p_stay
         # the physics recursion needs the estimator; the HMM only the classes
         self.filter = make_filter(self.runtime or model, p_stay=p_stay, kappa=kappa, kind=temporal)
         floor = STALE_FLOOR_WALL_S * speed

@@ -19,11 +19,35 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["HmmForwardFilter", "PhysicsRecursionFilter", "TemporalFilter", "make_filter"]
+__all__ = [
+    "HmmForwardFilter",
+    "PhysicsRecursionFilter",
+    "TemporalFilter",
+    "make_filter",
+    "persistence_probability",
+]
 
 F64 = NDArray[np.float64]
 # Smallest emission likelihood: one window's 0 must not lock the filter out of a class.
 LIKELIHOOD_FLOOR = 1e-6
+
+
+def persistence_probability(*, hop_s: float, dwell_s: float) -> float:
+    """Probability that the terrain is the same one hop later, ``exp(-hop_s / dwell_s)``.
+
+    Terrain changes as a Poisson process in time, ``dwell_s`` apart on average: the prior is
+    set once in seconds and stays the same whatever window hop a model uses.
+
+    Parameters
+    ----------
+    hop_s : float
+        Window hop [s], > 0.
+    dwell_s : float
+        Mean time on one terrain [s], > 0 (``classification.terrain_dwell_s``).
+    """
+    if not (hop_s > 0 and dwell_s > 0):
+        raise ValueError(f"hop_s and dwell_s must be > 0, got {hop_s} and {dwell_s}")
+    return float(np.exp(-hop_s / dwell_s))
 
 
 class TemporalFilter(Protocol):

@@ -23,6 +23,7 @@ from tracksense.errors import ConfigError
 
 __all__ = [
     "CanConfig",
+    "ClassificationConfig",
     "DrivetrainConfig",
     "FeaturesConfig",
     "ImuConfig",
@@ -178,6 +179,15 @@ class FeaturesConfig:
 
 
 @dataclass(frozen=True)
+class ClassificationConfig:
+    """Settings of the decision stage (the temporal filter over window decisions)."""
+
+    # Mean time the vehicle stays on one terrain [s]. The HMM keeps the terrain over one hop
+    # with p_stay = exp(-hop_s / terrain_dwell_s): one prior in seconds whatever the hop.
+    terrain_dwell_s: float = field(default=60.0, metadata=_check(_positive))
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """Everything tracksense knows about one vehicle."""
 
@@ -190,6 +200,7 @@ class VehicleConfig:
     imu: ImuConfig = field(default_factory=ImuConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     features: FeaturesConfig = field(default_factory=FeaturesConfig)
+    classification: ClassificationConfig = field(default_factory=ClassificationConfig)
     # ROS 2 bag topic map: role -> topic (imu, motors); see drivers.recording.ros2.
     ros2: dict[str, str] = field(default_factory=dict)
     source: str = field(default="", compare=False)

@@ -92,6 +92,28 @@ def test_hmm_filter_smooths_an_outlier_and_holds_the_prior_through_invalid_windo
         HmmForwardFilter(["a", "b"], p_stay=0.0)
 
 
+def test_persistence_prior_is_set_in_seconds_whatever_the_hop(vehicle, model):
+    import dataclasses
+
+    from tracksense.pipeline.live_core import LiveClassifier
+    from tracksense.pipeline.temporal import persistence_probability
+
+    # a Poisson terrain process: two hops of h keep the terrain as often as one hop of 2h
+    p1 = persistence_probability(hop_s=1.7, dwell_s=60.0)
+    assert persistence_probability(hop_s=3.4, dwell_s=60.0) == pytest.approx(p1**2)
+    assert p1 == pytest.approx(0.9721, abs=1e-4)
+    with pytest.raises(ValueError):
+        persistence_probability(hop_s=0.0, dwell_s=60.0)
+    clf = LiveClassifier(model, vehicle, window_s=W, hop_s=H)
+    assert clf.p_stay == pytest.approx(np.exp(-H / vehicle.classification.terrain_dwell_s))
+    assert clf.filter.F[0, 0] == pytest.approx(clf.p_stay)
+    short = dataclasses.replace(
+        vehicle, classification=dataclasses.replace(vehicle.classification, terrain_dwell_s=10.0)
+    )
+    assert LiveClassifier(model, short, window_s=W, hop_s=H).p_stay < clf.p_stay
+    assert LiveClassifier(model, vehicle, window_s=W, hop_s=H, p_stay=0.5).p_stay == 0.5
+
+
 def test_physics_recursion_streams_the_batch_filter(vehicle, training_table):
     from tracksense.classifiers.physics import PhysicsHypothesisClassifier
     from tracksense.pipeline.temporal import PhysicsRecursionFilter, make_filter

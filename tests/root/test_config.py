@@ -46,6 +46,8 @@ def test_unknown_key_names_key_and_file(tmp_path: Path):
         ("bitrate = 500000", "bitrate = 5.5", "can.bitrate"),
         ('current_left = "MotorLeft.Current_L"', 'torque_left = "X.Y"', "can.signals.torque_left"),
         ("fundamental_band_hz = [5.0, 15.0]", "fundamental_band_hz = [5.0]", "fundamental_band_hz"),
+        ("terrain_dwell_s = 60.0", "terrain_dwell_s = 0.0", "classification.terrain_dwell_s"),
+        ("terrain_dwell_s = 60.0", "terrain_dwel_s = 60.0", "classification.terrain_dwel_s"),
     ],
 )
 def test_bad_values_are_one_line_errors(old: str, new: str, key: str):
