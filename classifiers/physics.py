@@ -55,6 +55,10 @@ def _hyp_from_dict(d: dict[str, Any]) -> tm.Hypothesis:
     cls = {"rigid": tm.RigidSurface, "soil": tm.BekkerSoil}.get(kind)
     if cls is None:
         raise ModelError(f"unknown hypothesis kind {kind!r}")
+    known = {f.name for f in dataclasses.fields(cls) if f.init}
+    if set(d) - known:  # e.g. vib_slope of the speed-linear vibration model: retrain
+        extra = ", ".join(sorted(set(d) - known))
+        raise ModelError(f"physics model from an older version (hypothesis field {extra})")
     return cls(**d)
 
 

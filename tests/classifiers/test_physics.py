@@ -232,3 +232,16 @@ def test_files_from_before_the_operating_point_model_still_load():
     back.classes_, back.n_features_in_ = clf.classes_, clf.n_features_in_
     back._restore(state, old, texts)
     assert np.allclose(back.predict_proba(X), clf.predict_proba(X))
+
+
+def test_hypothesis_of_an_older_model_version_is_refused_in_one_line():
+    import dataclasses
+
+    from tracksense.classifiers.physics import _hyp_from_dict
+    from tracksense.errors import ModelError
+
+    d = dataclasses.asdict(BANK["asphalt"])
+    assert _hyp_from_dict(d) == BANK["asphalt"]
+    d["vib_slope"] = 1.0
+    with pytest.raises(ModelError, match=r"older version.*vib_slope"):
+        _hyp_from_dict(d)
