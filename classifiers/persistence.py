@@ -72,6 +72,24 @@ def _sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+def table_windowing(table: Any) -> dict[str, float] | None:
+    """Window length and hop [s] of a feature table (medians), or None without the columns.
+
+    Features such as PSD levels depend on the window length: a model file records it, so
+    the live loop can refuse windows of another length.
+    """
+    if not all(c in getattr(table, "columns", ()) for c in ("t_start", "t_end")) or not len(table):
+        return None
+    length = (table["t_end"] - table["t_start"]).to_numpy(dtype=float)
+    out = {"window_s": float(np.nanmedian(length))}
+    if "recording" in table.columns:
+        steps = table.groupby("recording", sort=False)["t_start"].diff().to_numpy(dtype=float)
+        steps = steps[np.isfinite(steps) & (steps > 0)]
+        if steps.size:
+            out["hop_s"] = float(np.median(steps))
+    return out
+
+
 def table_digest(table: Any) -> str:
     """sha256 of a feature table's content (values, column names and index)."""
     import pandas as pd
@@ -168,6 +186,7 @@ def save_model(
         "classes": _jsonable(list(classes)),
         "vehicle": getattr(model, "vehicle_name_", None),
         "training_digest": None if training_table is None else table_digest(training_table),
+        "windowing": None if training_table is None else table_windowing(training_table),
         "libraries": _library_versions(),
         "metadata": _jsonable(dict(metadata or {})),
         "members": {name: _sha256(data) for name, data in members.items()},

@@ -73,11 +73,14 @@ def parse_schedule(text: str) -> list[tuple[str, float]]:
     return out
 
 
-def _load_model(path: str) -> Any:
-    """The compiled runtime model (no scikit-learn in the process), else the estimator."""
+def _load_model(path: str) -> tuple[Any, dict[str, float] | None]:
+    """The compiled runtime model (no scikit-learn in the process), else the estimator;
+    and the window length / hop it was trained with (None when the file does not say)."""
+    from tracksense.classifiers.persistence import read_manifest
     from tracksense.classifiers.runtime import load_live_model
 
-    return load_live_model(path)
+    model = load_live_model(path)
+    return model, read_manifest(path).get("windowing")
 
 
 # -- replay ----------------------------------------------------------------------------
@@ -111,12 +114,15 @@ def replay_recording(
     source: str = "auto",
     on_decision: Callable[[Decision], None] | None = None,
     on_row: Callable[[dict[str, Any]], None] | None = None,
+    trained_windowing: dict[str, float] | None = None,
 ) -> list[Decision]:
     """Run the live pipeline on a recording.
 
     ``source="raw"`` decodes the raw CAN frames and serial reads again through
     :class:`StreamLogger` (the default when the file has both raw streams); ``"decoded"``
     pushes the recorded decoded streams. ``on_row`` receives every window's feature row.
+    ``trained_windowing`` is the model file's window length / hop (see
+    :class:`~tracksense.pipeline.live_core.LiveClassifier`).
     """
     from tracksense.config import load_vehicle_config
     from tracksense.drivers.logger import StreamLogger
@@ -137,6 +143,7 @@ def replay_recording(
         temporal=temporal,
         p_stay=p_stay,
         t0_ns=None if use_raw else rec.start_ns,
+        trained_windowing=trained_windowing,
     )
     if on_row is not None:
         clf.row_sink = on_row
@@ -374,9 +381,10 @@ def run_replay(args: argparse.Namespace) -> int:
     from tracksense.config import load_vehicle_config
 
     config = load_vehicle_config(args.config) if args.config else None
+    model, windowing = _load_model(args.model)
     decisions = replay_recording(
         args.file,
-        _load_model(args.model),
+        model,
         config=config,
         window_s=args.window,
         hop_s=args.hop,
@@ -385,6 +393,7 @@ def run_replay(args: argparse.Namespace) -> int:
         realtime=args.realtime,
         source=args.source,
         on_decision=_print,
+        trained_windowing=windowing,
     )
     valid = sum(d.valid for d in decisions)
     print(f"replay: {len(decisions)} decisions ({valid} valid) from {args.file}", file=sys.stderr)
@@ -404,7 +413,7 @@ def run_live(args: argparse.Namespace) -> int:
         raise TracksenseError("--sim brings its own bus and port; drop --imu-port/--can-*")
     schedule = parse_schedule(args.sim) if args.sim else None
     config = load_vehicle_config(args.config)
-    model = _load_model(args.model)
+    model, windowing = _load_model(args.model)
     speed = args.speed if schedule else 1.0
     clf = LiveClassifier(
         model,
@@ -415,6 +424,7 @@ def run_live(args: argparse.Namespace) -> int:
         p_stay=args.p_stay,
         stale_periods=args.stale_periods,
         speed=speed,
+        trained_windowing=windowing,
     )
     writer = None
     if args.output:

@@ -24,7 +24,7 @@ import json
 import math
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -158,6 +158,10 @@ class LiveClassifier:
         ``exp(-hop_s / config.classification.terrain_dwell_s)``.
     stale_periods : float
         A stream is stale after this many nominal sample periods without a sample.
+    trained_windowing : mapping, optional
+        ``window_s`` (and ``hop_s``) the model was trained with (the ``windowing`` of its
+        ``.tsm`` manifest): another window length, or another hop for a model with causal
+        context features, is refused with a FeatureError naming both.
     speed : float
         Data seconds per wall second (simulation faster than real time); scales the wall
         floor of the stale threshold.
@@ -188,6 +192,22 @@ class LiveClassifier:
                 f"{', '.join(missing[:3])}{more}{hint}"
             )
 
+    def _check_windowing(self, trained: Mapping[str, float] | None) -> None:
+        if not trained:
+            return
+        ex = self.extractor
+        # context features average the last k windows: their meaning depends on the hop too
+        checks = [("window", "window_s", ex.window_s)]
+        if any(f.startswith("ctx_") for f in self.features):
+            checks.append(("hop", "hop_s", ex.hop_s))
+        for what, key, here in checks:
+            want = trained.get(key)
+            if want is not None and not math.isclose(here, want, rel_tol=0.02):
+                raise FeatureError(
+                    f"the model was trained on a {what} of {want:g} s, this run uses {here:g} s: "
+                    f"pass --{what} {want:g} (or train on {here:g} s windows)"
+                )
+
     def __init__(
         self,
         model: Any,
@@ -200,6 +220,7 @@ class LiveClassifier:
         stale_periods: float = DEFAULT_STALE_PERIODS,
         speed: float = 1.0,
         t0_ns: int | None = None,
+        trained_windowing: Mapping[str, float] | None = None,
     ) -> None:
         from tracksense.features.windows import StreamingExtractor
         from tracksense.pipeline.temporal import make_filter, persistence_probability
@@ -211,6 +232,7 @@ class LiveClassifier:
         self.hop_ns = int(self.extractor.hop_s * 1e9)
         self.features = _feature_names(self.runtime or model)
         self._check_features(config)
+        self._check_windowing(trained_windowing)
         # the 1-row table holds the model's features and every numeric feature of the row
         # (the physics classifier reads its motion inputs from the table, as offline)
         self._x_names = list(dict.fromkeys([*self.features, *FEATURE_COLUMNS]))

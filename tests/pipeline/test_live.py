@@ -323,6 +323,31 @@ def test_cli_live_sim_then_replay(model_path, tmp_path, capsys):
     assert [(x["window"], x.get("raw_label")) for x in replayed] == live_windows
 
 
+def test_model_file_records_its_windows_and_live_refuses_others(
+    vehicle, model, training_table, tmp_path, capsys
+):
+    from tracksense.classifiers.persistence import read_manifest, save_model
+    from tracksense.errors import FeatureError
+    from tracksense.pipeline.cli import main
+    from tracksense.pipeline.live_core import LiveClassifier
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    path = save_model(model, tmp_path / "m.tsm", training_table=training_table)
+    windowing = read_manifest(path)["windowing"]
+    assert windowing == pytest.approx({"window_s": W, "hop_s": H})
+    assert vehicle.features.window_s == 10.0
+    LiveClassifier(model, vehicle, window_s=W, hop_s=H, trained_windowing=windowing)
+    with pytest.raises(FeatureError, match=rf"window of {W:g} s, this run uses 10 s.*--window"):
+        LiveClassifier(model, vehicle, trained_windowing=windowing)  # the config's 10 s
+    # no context features: the hop may differ
+    LiveClassifier(model, vehicle, window_s=W, hop_s=1.0, trained_windowing=windowing)
+
+    rec = simulate_recording(vehicle, "sand", 12.0, tmp_path / "r.mcap", seed=5)
+    assert main(["replay", str(rec), "--model", str(path)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "trained on a window of 4 s" in err[0]
+
+
 def test_live_refuses_a_model_needing_features_the_config_does_not_make(vehicle):
     """No silent NaN fill-in: a model trained with causal context needs a config with it."""
     from tracksense.classifiers.reference import GradientBoostingReference
