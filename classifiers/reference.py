@@ -196,7 +196,9 @@ class GradientBoostingReference(
         Passed to :class:`sklearn.ensemble.HistGradientBoostingClassifier`. The defaults are
         strongly regularised (shallow trees, large leaves, 20 % of the features per split):
         on BorealTC they lift run-grouped accuracy from 0.86 to 0.89, because what limits
-        it is generalisation to unseen runs, not fit.
+        it is generalisation to unseen runs, not fit. ``min_samples_leaf`` is capped at 5 %
+        of the training windows: 60 suits thousands of windows, but would forbid every
+        split of a small table and leave a constant model.
     random_state : int or None
         Seed of the boosting (only used by its internal subsampling of bins).
     n_threads : int or None
@@ -253,7 +255,7 @@ class GradientBoostingReference(
             max_iter=self.max_iter,
             max_leaf_nodes=self.max_leaf_nodes,
             max_depth=self.max_depth,
-            min_samples_leaf=self.min_samples_leaf,
+            min_samples_leaf=min(self.min_samples_leaf, max(1, len(y_idx) // 20)),
             l2_regularization=self.l2_regularization,
             max_features=self.max_features,
             early_stopping=False,

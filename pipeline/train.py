@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from tracksense.errors import FeatureError, TracksenseError
+from tracksense.pipeline.argtypes import persistence
 
 __all__ = [
     "CLASSIFIERS",
@@ -136,13 +137,15 @@ def evaluate_table(
     calibrated: bool = True,
     gate: bool = True,
     temporal: str = "none",
-    p_stay: float = 0.97,
+    p_stay: float | None = None,
 ) -> dict[str, Any]:
     """Cross-validate one classifier; the metrics dict of the report.
 
     Calibration (temperature scaling) and the out-of-distribution gate are fitted inside
     each training fold. With ``temporal="hmm"`` the decisions are those of the live loop
-    (HMM forward pass over each run); the per-window figures stay under ``per_window``.
+    (HMM forward pass over each run, ``p_stay`` by default from the table's hop and the
+    vehicle's ``classification.terrain_dwell_s``, as live); the per-window figures stay
+    under ``per_window``.
     """
     from tracksense.classifiers.evaluation import cross_validate_classifier, metrics_dict
 
@@ -173,6 +176,12 @@ def evaluate_table(
         window = rows["t_end"] - rows["t_start"]
         hop = rows.sort_values(["recording", "t_start"]).groupby("recording")["t_start"].diff()
         kappa = max(1.0, float(window.median() / hop.median()))
+        if p_stay is None:
+            from tracksense.config import load_vehicle_config
+            from tracksense.pipeline.temporal import persistence_probability
+
+            dwell = (vehicle or load_vehicle_config()).classification.terrain_dwell_s
+            p_stay = persistence_probability(hop_s=float(hop.median()), dwell_s=dwell)
         per_window = {k: metrics[k] for k in ("accuracy", "macro_f1", "ece", "log_loss")}
         metrics = metrics_dict(temporal_filter(result, rows, p_stay=p_stay, kappa=kappa))
         metrics["per_window"] = per_window
@@ -220,9 +229,10 @@ def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     )
     p.add_argument(
         "--p-stay",
-        type=float,
-        default=0.97,
-        help="HMM terrain persistence per hop (with --temporal hmm)",
+        type=persistence,
+        default=None,
+        help="HMM terrain persistence per hop (with --temporal hmm; default: "
+        "exp(-hop / classification.terrain_dwell_s) of the vehicle config, as live)",
     )
     p.add_argument("--no-calibration", action="store_true", help="skip temperature scaling")
     p.add_argument("--no-gate", action="store_true", help="no out-of-distribution gate")

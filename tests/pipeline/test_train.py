@@ -1,0 +1,79 @@
+"""train / evaluate / report from the command line, on a small simulated campaign."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def table_path(tmp_path_factory):
+    """features.parquet of 3 runs of 40 s per terrain (10 s windows, hop 5 s)."""
+    from tracksense.pipeline.extract import extract_files, write_table
+    from tracksense.pipeline.simulate.run import simulate_campaign
+
+    folder = tmp_path_factory.mktemp("campaign")
+    runs = simulate_campaign(
+        folder, runs_per_terrain=3, duration_s=40, seed=7, workers=2, progress=False
+    )
+    table = extract_files([r.path for r in runs], workers=2, progress=False).table
+    return write_table(table, folder / "features.parquet")
+
+
+def test_train_writes_a_model_that_predicts_the_table(table_path, tmp_path, capsys):
+    from tracksense.classifiers.persistence import load_model, read_manifest
+    from tracksense.pipeline.cli import main
+    from tracksense.pipeline.extract import read_table
+
+    out = tmp_path / "gbm.tsm"
+    assert main(["train", str(table_path), "--classifier", "gbm", "-o", str(out)]) == 0
+    assert "gbm:" in capsys.readouterr().out
+    manifest = read_manifest(out)
+    assert manifest["windowing"] == pytest.approx({"window_s": 10.0, "hop_s": 5.0})
+    assert manifest["training_digest"]
+    table = read_table(table_path)
+    rows = table[table["valid"]]
+    model = load_model(out)
+    # trained on these windows: it must (nearly) reproduce their labels
+    assert (model.predict(rows) == rows["label"].to_numpy()).mean() > 0.9
+
+
+def test_evaluate_writes_the_report_and_the_hmm_uses_the_configured_dwell(
+    table_path, tmp_path, vehicle
+):
+    from tracksense.pipeline.cli import main
+
+    rep = tmp_path / "rep"
+    args = ["evaluate", str(table_path), "--classifier", "gbm", "--folds", "3"]
+    assert main([*args, "--temporal", "hmm", "--report", str(rep)]) == 0
+    metrics = json.loads((rep / "metrics.json").read_text())
+    assert {"accuracy", "macro_f1", "ece", "per_class", "confusion", "cv", "classifier"} <= set(
+        metrics
+    )
+    assert metrics["cv"] == "run" and metrics["classifier"] == "gbm"
+    assert 0.0 <= metrics["per_window"]["accuracy"] <= 1.0
+    want = math.exp(-5.0 / vehicle.classification.terrain_dwell_s)
+    assert metrics["temporal"]["p_stay"] == pytest.approx(want)
+    assert metrics["temporal"]["kappa"] == pytest.approx(2.0)
+    # an explicit prior overrides; an impossible one is refused by argparse (exit 2)
+    assert main([*args, "--temporal", "hmm", "--p-stay", "0.5", "--report", str(rep)]) == 0
+    assert json.loads((rep / "metrics.json").read_text())["temporal"]["p_stay"] == 0.5
+    with pytest.raises(SystemExit) as err:
+        main([*args, "--temporal", "hmm", "--p-stay", "2", "--report", str(rep)])
+    assert err.value.code == 2
+    assert main(["report", str(rep)]) == 0
+
+
+def test_train_refuses_a_table_without_labels(table_path, tmp_path, capsys):
+    from tracksense.pipeline.cli import main
+    from tracksense.pipeline.extract import read_table, write_table
+
+    bad = write_table(read_table(table_path).drop(columns=["label"]), tmp_path / "bad.parquet")
+    code = main(["train", str(bad), "--classifier", "gbm", "-o", str(tmp_path / "m.tsm")])
+    assert code == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "label" in err[0]
