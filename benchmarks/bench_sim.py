@@ -44,11 +44,15 @@ def main() -> int:
     print_table(results)
     print()
     for (name, _cv), m in results.items():
-        verdict = []
-        for label, bar in TARGET.items():
-            got = m["per_class"][label]["recall"]
-            verdict.append(f"{label} {got:.3f} {'>=' if got >= bar else '<'} {bar:.2f}")
-        print(f"  {name:<9} vs the paper (with HMM): " + ", ".join(verdict))
+        for what, per_class in (
+            ("with HMM", m["per_class"]),
+            ("per window", m["per_window"]["per_class"]),
+        ):
+            verdict = []
+            for label, bar in TARGET.items():
+                got = per_class[label]["recall"]
+                verdict.append(f"{label} {got:.3f} {'>=' if got >= bar else '<'} {bar:.2f}")
+            print(f"  {name:<9} vs the paper ({what}): " + ", ".join(verdict))
     print("reproduce: make bench-sim")
     return 0
 

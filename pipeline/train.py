@@ -182,7 +182,9 @@ def evaluate_table(
 
             dwell = (vehicle or load_vehicle_config()).classification.terrain_dwell_s
             p_stay = persistence_probability(hop_s=float(hop.median()), dwell_s=dwell)
-        per_window = {k: metrics[k] for k in ("accuracy", "macro_f1", "ece", "log_loss")}
+        per_window = {
+            k: metrics[k] for k in ("accuracy", "macro_f1", "ece", "log_loss", "per_class")
+        }
         metrics = metrics_dict(temporal_filter(result, rows, p_stay=p_stay, kappa=kappa))
         metrics["per_window"] = per_window
         metrics["temporal"] = {"filter": "hmm", "p_stay": p_stay, "kappa": kappa}
