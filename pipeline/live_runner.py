@@ -17,6 +17,7 @@ import contextlib
 import heapq
 import math
 import queue
+import sys
 import threading
 import time
 from collections import deque
@@ -45,6 +46,7 @@ OUTBOX_SIZE = 4096  # decisions waiting to be recorded
 READ_TIMEOUT_S = 0.1  # a reader notices stop() within this
 TICK_S = 0.02  # classifier thread: stale checks at least this often (wall)
 IDLE_SLEEP_S = 0.004  # logger pause when both raw queues are empty
+SWITCH_INTERVAL_S = 0.001  # GIL hand-over while live (see LiveRunner)
 # A raw item this close before a stream's next window end wakes the logger at once: the
 # sample in it may complete the window (else the logger finds it within IDLE_SLEEP_S).
 WAKE_MARGIN_NS = 20_000_000
@@ -97,6 +99,11 @@ class LiveRunner:
         Stored with every classification record.
     queue_size : int
         Capacity of each raw queue, items.
+    switch_interval_s : float or None
+        The interpreter's GIL switch interval while the runner runs (restored by
+        :meth:`stop`; None leaves it alone). A thread that wants the GIL waits up to one
+        interval for a busy reader thread to hand it over: Python's default 5 ms is most of
+        the decision and latency budget, 1 ms costs well under 1 % of a core here.
     """
 
     def __init__(
@@ -112,8 +119,11 @@ class LiveRunner:
         send_status: bool = True,
         model_name: str = "",
         queue_size: int = RAW_QUEUE_SIZE,
+        switch_interval_s: float | None = SWITCH_INTERVAL_S,
     ) -> None:
         self.classifier = classifier
+        self.switch_interval_s = switch_interval_s
+        self._saved_switch_interval: float | None = None
         self.config = config
         self.can_driver = can_driver
         self.imu_driver = imu_driver
@@ -342,6 +352,9 @@ class LiveRunner:
             self._threads.append(t)
         self._log_thread = threading.Thread(target=self._log_loop, name="live-logger")
         self._clf_thread = threading.Thread(target=self._classify_loop, name="live-classifier")
+        if self.switch_interval_s is not None:
+            self._saved_switch_interval = sys.getswitchinterval()
+            sys.setswitchinterval(self.switch_interval_s)
         for t in (*self._threads, self._clf_thread, self._log_thread):
             t.daemon = True
             t.start()
@@ -372,6 +385,9 @@ class LiveRunner:
         for driver in (self.can_driver, self.imu_driver):
             with contextlib.suppress(DriverError, OSError):
                 driver.close()
+        if self._saved_switch_interval is not None:
+            sys.setswitchinterval(self._saved_switch_interval)
+            self._saved_switch_interval = None
         self._summary = {
             **self.classifier.counts,
             "drops": dict(self.drops),

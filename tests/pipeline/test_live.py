@@ -4,6 +4,7 @@ degraded modes, the TerrainStatus frame, the recording, and replay == offline ex
 from __future__ import annotations
 
 import json
+import sys
 import threading
 import time
 
@@ -167,11 +168,15 @@ def test_live_sim_schedule_status_frames_and_recording(vehicle, model, tmp_path)
 
     thread = threading.Thread(target=listen, daemon=True)
     thread.start()
+    before = sys.getswitchinterval()
     try:
         runner.start()
+        # decisions must not wait out Python's 5 ms GIL hand-over behind a reader thread
+        assert sys.getswitchinterval() == pytest.approx(0.001)
         sim.start()
         sim.wait(runner, timeout_s=60)
         summary = runner.stop()
+        assert sys.getswitchinterval() == before  # restored for the rest of the process
     finally:
         sim.close()
         time.sleep(0.1)
