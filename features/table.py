@@ -107,7 +107,7 @@ _EXTRA_FEATURES: tuple[str, ...] = (
     *(f"{a}_std" for a in IMU_AXES if a != "az"),
     *(band_column("acc", b) for b in ACC_BANDS_HZ),
     *(band_column(f"imu_{a}", b) for a in IMU_AXES for b in IMU_BANDS_HZ),
-    # Normalised for how hard the vehicle moves (see windows._normalised): per unit of
+    # Normalised for how hard the vehicle moves (see window_features._normalised): per unit of
     # "motion" |v| + |w_z| B/2 + v0 [m/s], so runs driven at other speeds compare.
     "current_per_speed",
     "current_per_motion",

@@ -1,0 +1,454 @@
+"""The features of a batch of windows, computed from the samples inside each window.
+
+:func:`compute_windows` is the numerical core of :mod:`.windows` (which cuts the streams
+into windows, batch or streaming): stream validity, IMU statistics and spectra, current
+statistics and spectrum, the equivalent track, mu_R and the per-motion normalisation, all
+vectorised over windows of equal length.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tracksense.config import VehicleConfig
+from tracksense.features.currents import CURRENT_STATS, current_stats
+from tracksense.features.equivalent_track import estimate_equivalent_track
+from tracksense.features.resistance import low_pass, motion_resistance, tilt_from_gravity
+from tracksense.features.segmentation import (
+    MANEUVERS,
+    STOPPED,
+    STRAIGHT,
+    TURNING,
+    majority,
+    segment,
+)
+from tracksense.features.spectra import (
+    band_power_db,
+    current_psd_db,
+    harmonics_from_psd,
+    welch_psd,
+)
+from tracksense.features.table import (
+    ACC_BANDS_HZ,
+    CONTRACT_COLUMNS,
+    HARMONIC_ORDERS,
+    IMU_AXES,
+    IMU_BANDS_HZ,
+    band_column,
+)
+
+__all__ = ["IMU_COLUMNS", "MOTOR_COLUMNS", "WindowSettings", "compute_windows"]
+
+IMU_COLUMNS = ("t", *IMU_AXES)
+MOTOR_COLUMNS = ("t", "current_left", "current_right", "speed_left", "speed_right")
+_TURN = MANEUVERS.index(TURNING)
+_STRAIGHT = MANEUVERS.index(STRAIGHT)
+_STOP = MANEUVERS.index(STOPPED)
+
+# Windows per vectorised Welch call.
+_CHUNK = 128
+
+
+@dataclass(frozen=True)
+class WindowSettings:
+    """Algorithm settings of the window extractor (not vehicle constants).
+
+    Attributes
+    ----------
+    min_turn_fraction : float
+        Fraction of motor samples labelled turning needed for the equivalent track [-].
+    min_straight_fraction : float
+        Fraction of straight samples needed for mu_R [-].
+    min_moving_fraction : float
+        Fraction of non-stopped samples needed for the current statistics [-].
+    ekf_q : float
+        Equivalent-track random-walk variance per turning sample [1/m^2].
+    ekf_r : float
+        Yaw-rate noise variance [(rad/s)^2].
+    ekf_p0_rel : float
+        Prior standard deviation of ``1/B_s`` relative to ``1/gauge`` [-].
+    peak_prominence_std : float
+        Current-peak prominence in standard deviations [-].
+    gap_periods : float
+        A gap is tolerated up to this many median sample periods (low-rate streams) [-].
+    min_spectral_samples : int
+        Fewest samples for any spectrum [samples].
+    motion_floor_m_s : float
+        v0 of the per-motion normalisation, keeps standstill windows finite [m/s].
+    """
+
+    min_turn_fraction: float = 0.5
+    min_straight_fraction: float = 0.5
+    min_moving_fraction: float = 0.5
+    ekf_q: float = 1e-8
+    ekf_r: float = 1e-3
+    ekf_p0_rel: float = 0.5
+    peak_prominence_std: float = 1.0
+    gap_periods: float = 2.5
+    min_spectral_samples: int = 8
+    motion_floor_m_s: float = 0.05
+
+
+_HARM_COLS = [(f"acc_h{k}_hz", f"acc_h{k}_db") for k in HARMONIC_ORDERS]
+_ACC_BP_COLS = [band_column("acc", b) for b in ACC_BANDS_HZ]
+_IMU_BP_COLS = {a: [band_column(f"imu_{a}", b) for b in IMU_BANDS_HZ] for a in IMU_AXES}
+_STD_COLS = {a: ("acc_z_std" if a == "az" else f"{a}_std") for a in IMU_AXES}
+
+
+def _stream_checks(
+    t: np.ndarray,
+    data: np.ndarray,
+    i0: np.ndarray,
+    i1: np.ndarray,
+    starts: np.ndarray,
+    *,
+    window_s: float,
+    rate_hz: float,
+    config: VehicleConfig,
+    settings: WindowSettings,
+) -> tuple[list[str], np.ndarray]:
+    """Per-window reason ("" if fine) and sample rate [Hz] of one stream."""
+    need = rate_hz * window_s * config.features.min_valid_fraction
+    bad_row = ~np.isfinite(data).all(axis=0)
+    nan_cum = np.concatenate(([0], np.cumsum(bad_row)))
+    reasons: list[str] = []
+    fs = np.full(starts.size, np.nan)
+    for w in range(starts.size):
+        a, b = int(i0[w]), int(i1[w])
+        n = b - a
+        if n < max(need, 2):
+            reasons.append(f"too_few_samples({n})")
+            continue
+        tw = t[a:b]
+        dt = np.diff(tw)
+        period = float(np.median(dt))
+        fs[w] = 1.0 / period
+        edge = max(tw[0] - starts[w], starts[w] + window_s - tw[-1])
+        gap = max(float(dt.max()), float(edge))
+        limit = max(config.features.max_gap_s, settings.gap_periods * period)
+        if gap > limit:
+            reasons.append(f"gap({gap:.3g}s)")
+        elif nan_cum[b] - nan_cum[a]:
+            reasons.append("nan")
+        else:
+            reasons.append("")
+    return reasons, fs
+
+
+def _imu_features(
+    imu: Mapping[str, np.ndarray],
+    i0: np.ndarray,
+    n: np.ndarray,
+    fs: np.ndarray,
+    rows: np.ndarray,
+    out: dict[str, np.ndarray],
+    *,
+    config: VehicleConfig,
+    base_hz: np.ndarray,
+) -> None:
+    """IMU features of the windows ``rows``, vectorised over windows of equal length.
+
+    ``base_hz`` (per window) is the track-pitch excitation whose odd harmonics are searched.
+
+    Welch is run with ``fs = 1`` and rescaled per window (``f * fs``, ``Pxx / fs``), so that
+    windows whose sample rates differ by timing jitter still share one call.
+    """
+    seg = config.features.welch_segment_s
+    nperseg = np.minimum(np.round(seg * fs[rows]).astype(int), n[rows])
+    keys = np.stack([n[rows], nperseg], axis=1)
+    groups = [rows[(keys == key).all(axis=1)] for key in np.unique(keys, axis=0)]
+    # Chunks of windows keep the stacked copies small enough for the cache.
+    for sel in (g[i : i + _CHUNK] for g in groups for i in range(0, g.size, _CHUNK)):
+        length = int(n[sel[0]])
+        nps = int(min(round(seg * fs[sel[0]]), length))
+        idx = i0[sel][:, None] + np.arange(length)
+        fsel = fs[sel]
+        means = {}
+        X = np.stack([imu[axis][idx] for axis in IMU_AXES])  # (axis, window, sample)
+        # one scipy call for every axis: its per-call overhead dominates a short window
+        f1, P_all = welch_psd(X, fs=1.0, nperseg=nps, axis=-1)
+        f = f1[None, :] * fsel[:, None]
+        for k, axis in enumerate(IMU_AXES):
+            x = X[k]
+            means[axis] = x.mean(axis=-1)
+            out[_STD_COLS[axis]][sel] = x.std(axis=-1)
+            if axis == "gz":
+                out["yaw_rate_abs_mean"][sel] = np.abs(x).mean(axis=-1)
+            Pxx = P_all[k] / fsel[:, None]
+            bp = band_power_db(f, Pxx, bands=IMU_BANDS_HZ, fs=fsel)
+            for j, c in enumerate(_IMU_BP_COLS[axis]):
+                out[c][sel] = bp[:, j]
+            if axis != "az":
+                continue
+            bp = band_power_db(f, Pxx, bands=ACC_BANDS_HZ, fs=fsel)
+            for j, c in enumerate(_ACC_BP_COLS):
+                out[c][sel] = bp[:, j]
+            hz, db = harmonics_from_psd(
+                f,
+                Pxx,
+                fs=fsel,
+                band=config.features.fundamental_band_hz,
+                orders=HARMONIC_ORDERS,
+                base_hz=base_hz[sel],
+            )
+            for j, (ch, cd) in enumerate(_HARM_COLS):
+                out[ch][sel] = hz[:, j]
+                out[cd][sel] = db[:, j]
+        # Attitude of the window from its mean specific force (the strongest low pass).
+        out["pitch_mean"][sel], out["roll_mean"][sel] = tilt_from_gravity(
+            means["ax"], means["ay"], means["az"]
+        )
+        out["acc_x_mean"][sel], out["yaw_rate_mean"][sel] = means["ax"], means["gz"]
+
+
+def compute_windows(
+    imu: Mapping[str, np.ndarray],
+    motors: Mapping[str, np.ndarray],
+    starts: np.ndarray,
+    *,
+    config: VehicleConfig,
+    window_s: float,
+    settings: WindowSettings,
+    recording: str = "",
+    label: str = "",
+) -> dict[str, Any]:
+    """Feature columns of the windows starting at ``starts`` (the shared core).
+
+    ``imu`` and ``motors`` map the :data:`IMU_COLUMNS` / :data:`MOTOR_COLUMNS` names to 1-D
+    arrays with strictly increasing ``t`` [s]. Returns a dict of column arrays in
+    :data:`~tracksense.features.table.CONTRACT_COLUMNS`.
+    """
+    nw = starts.size
+    out: dict[str, Any] = {c: np.full(nw, np.nan) for c in CONTRACT_COLUMNS}
+    out.update(
+        recording=[recording] * nw,
+        label=[label] * nw,
+        t_start=starts.astype(float),
+        t_end=starts + window_s,
+        maneuver=["unknown"] * nw,
+        valid=np.zeros(nw, bool),
+    )
+    ti, tm = imu["t"], motors["t"]
+    ends = starts + window_s
+    ii0, ii1 = np.searchsorted(ti, starts), np.searchsorted(ti, ends)
+    mi0, mi1 = np.searchsorted(tm, starts), np.searchsorted(tm, ends)
+    out["n_imu"], out["n_motor"] = (ii1 - ii0).astype(np.int64), (mi1 - mi0).astype(np.int64)
+    imu_data = np.stack([imu[a] for a in IMU_AXES])
+    mot_data = np.stack([motors[c] for c in MOTOR_COLUMNS[1:]])
+    checks = {
+        name: _stream_checks(
+            t,
+            data,
+            i0,
+            i1,
+            starts,
+            window_s=window_s,
+            rate_hz=rate,
+            config=config,
+            settings=settings,
+        )
+        for name, t, data, i0, i1, rate in (
+            ("imu", ti, imu_data, ii0, ii1, config.sensors.imu_rate_hz),
+            ("motors", tm, mot_data, mi0, mi1, config.sensors.motor_rate_hz),
+        )
+    }
+    (imu_why, fs_imu), (mot_why, fs_mot) = checks["imu"], checks["motors"]
+    imu_ok = np.array([not r for r in imu_why], dtype=bool)
+    mot_ok = np.array([not r for r in mot_why], dtype=bool)
+    n_imu = ii1 - ii0
+    notes: list[list[str]] = [[] for _ in range(nw)]
+    spectral = np.flatnonzero(imu_ok & (n_imu >= settings.min_spectral_samples))
+    if spectral.size:
+        base_hz = (
+            _pitch_frequency(motors, mi0, mi1, config=config)
+            if config.features.harmonic_base == "track_pitch"
+            else np.full(nw, np.nan)
+        )
+        _imu_features(imu, ii0, n_imu, fs_imu, spectral, out, config=config, base_hz=base_hz)
+    h1 = out["acc_h1_hz"]
+    for w in np.flatnonzero(imu_ok):
+        if n_imu[w] < settings.min_spectral_samples:
+            notes[w].append("imu_features:too_short")
+        elif not np.isfinite(h1[w]):
+            notes[w].append("acc_h1:no_peak_in_band")
+        else:
+            above = [f"acc_h{k}" for k in HARMONIC_ORDERS if k * h1[w] >= 0.5 * fs_imu[w]]
+            if above:
+                notes[w].append(f"{','.join(above)}:above_nyquist")
+
+    psd_rows: list[int] = []
+    ekf_rows: list[int] = []
+    ekf_data: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    gauge = config.vehicle.gauge_m
+    for w in range(nw):
+        a, b = int(ii0[w]), int(ii1[w])
+        c, d = int(mi0[w]), int(mi1[w])
+        if not mot_ok[w]:
+            continue
+        t = tm[c:d]
+        il, ir, vl, vr = mot_data[:, c:d]
+        out["speed_mean"][w] = np.mean(0.5 * (vl + vr))
+        out["dv_mean"][w] = np.mean(vr - vl)
+        if imu_ok[w]:
+            ti_w = ti[a:b]
+            yaw = np.interp(t, ti_w, imu_data[5, a:b])
+            codes = segment(t, vl, vr, yaw, config=config.segmentation, as_codes=True)
+            out["maneuver"][w] = majority(codes)
+            moving = float(np.mean(codes != _STOP))
+            turning = float(np.mean(codes == _TURN))
+            straight_mask = codes == _STRAIGHT
+            straight = float(np.mean(straight_mask))
+            out["turning_fraction"][w], out["straight_fraction"][w] = turning, straight
+        else:
+            moving = float(np.mean(np.abs(0.5 * (vl + vr)) >= config.segmentation.stop_speed_m_s))
+            turning = straight = np.nan
+        if moving >= settings.min_moving_fraction:
+            # Magnitudes: turning on the spot drives one side backwards, and the load is
+            # what the terrain costs either way (signed currents would cancel).
+            stats = current_stats(
+                np.abs(il), np.abs(ir), fs=fs_mot[w], prominence_std=settings.peak_prominence_std
+            )
+            for k in CURRENT_STATS:
+                out[k][w] = stats[k]
+            if not np.isfinite(stats["current_skew"]):
+                notes[w].append("current_shape:constant")
+            if t.size >= settings.min_spectral_samples:
+                psd_rows.append(w)
+            else:
+                notes[w].append("current_psd:too_short")
+        else:
+            notes[w].append("currents:stopped")
+        if not imu_ok[w]:
+            notes[w].append("equivalent_track,mu_r:imu_invalid")
+            continue
+        if turning >= settings.min_turn_fraction:
+            ekf_rows.append(w)
+            ekf_data.append((yaw, vr - vl, codes == _TURN))
+        else:
+            notes[w].append("equivalent_track:not_turning")
+        if straight >= settings.min_straight_fraction:
+            acc = low_pass(
+                imu_data[:3, a:b],
+                fs=fs_imu[w],
+                smoothing_s=config.segmentation.smoothing_s,
+                axis=-1,
+            )
+            fx, fy, fz = (np.interp(t, ti_w, acc[k]) for k in range(3))
+            pitch, roll = tilt_from_gravity(fx, fy, fz)
+            direction = 1.0 if out["speed_mean"][w] >= 0 else -1.0
+            mu = motion_resistance(
+                il, ir, fx, pitch=pitch, roll=roll, config=config, direction=direction
+            )
+            out["mu_r"][w] = float(mu[straight_mask].mean())
+        else:
+            notes[w].append("mu_r:not_straight")
+    if psd_rows:
+        _current_psd(motors, mi0, mi1 - mi0, fs_mot, np.array(psd_rows), out, config=config)
+    if ekf_rows:
+        _equivalent_track(ekf_rows, ekf_data, out, notes, gauge=gauge, settings=settings)
+    _normalised(out, gauge=gauge, floor=settings.motion_floor_m_s)
+    out["valid"] = imu_ok & mot_ok
+    out["invalid_reason"] = [
+        ";".join(x for x in (f"imu:{r}" if r else "", f"motors:{q}" if q else "") if x)
+        for r, q in zip(imu_why, mot_why, strict=True)
+    ]
+    out["nan_reasons"] = [";".join(n) for n in notes]
+    return out
+
+
+def _current_psd(
+    motors: Mapping[str, np.ndarray],
+    i0: np.ndarray,
+    n: np.ndarray,
+    fs: np.ndarray,
+    rows: np.ndarray,
+    out: dict[str, Any],
+    *,
+    config: VehicleConfig,
+) -> None:
+    """Current PSD amplitude of the windows ``rows``, one Welch call per window length."""
+    nperseg = np.minimum(np.round(config.features.welch_segment_s * fs[rows]).astype(int), n[rows])
+    keys = np.stack([n[rows], nperseg], axis=1)
+    for key in np.unique(keys, axis=0):
+        sel = rows[(keys == key).all(axis=1)]
+        idx = i0[sel][:, None] + np.arange(int(key[0]))
+        # fs = 1 then rescaled: the density scales as 1/fs, i.e. -10 log10(fs) dB.
+        db = current_psd_db(
+            motors["current_left"][idx], motors["current_right"][idx], fs=1.0, nperseg=int(key[1])
+        )
+        out["current_psd_db"][sel] = db - 10.0 * np.log10(fs[sel])
+
+
+def _equivalent_track(
+    rows: list[int],
+    data: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    out: dict[str, Any],
+    notes: list[list[str]],
+    *,
+    gauge: float,
+    settings: WindowSettings,
+) -> None:
+    """One scalar filter per turning window, all run in lock step on a padded 2-D array."""
+    width = max(d[0].size for d in data)
+    z = np.zeros((len(rows), width))
+    H = np.zeros_like(z)
+    mask = np.zeros(z.shape, dtype=bool)
+    for r, (yaw, dv, turn) in enumerate(data):
+        z[r, : yaw.size], H[r, : dv.size], mask[r, : turn.size] = yaw, dv, turn
+    x0 = 1.0 / gauge
+    b_s, var = estimate_equivalent_track(
+        z,
+        H,
+        turning_mask=mask,
+        Q=settings.ekf_q,
+        R=settings.ekf_r,
+        x0=x0,
+        P0=(settings.ekf_p0_rel * x0) ** 2,
+    )
+    # B_s <= 0 means the yaw rate opposes the track-speed difference: an axis or side
+    # convention mismatch (or sliding), not a track width. NaN, with the reason.
+    bad = ~(b_s > 0)
+    out["equivalent_track"][rows] = np.where(bad, np.nan, b_s)
+    out["equivalent_track_var"][rows] = np.where(bad, np.nan, var)
+    for r, is_bad in zip(rows, bad, strict=True):
+        if is_bad:
+            notes[r].append("equivalent_track:non_positive")
+
+
+def _pitch_frequency(
+    motors: Mapping[str, np.ndarray], i0: np.ndarray, i1: np.ndarray, *, config: VehicleConfig
+) -> np.ndarray:
+    """Track-pitch excitation per window: mean |track speed| / pitch [Hz], NaN off-band.
+
+    The sprocket drives the track links, so this is set by the track speed, not the ground
+    speed: slip does not move it.
+    """
+    v = np.abs(0.5 * (motors["speed_left"] + motors["speed_right"]))
+    ok = np.isfinite(v)
+    cs = np.concatenate(([0.0], np.cumsum(np.where(ok, v, 0.0))))
+    cn = np.concatenate(([0], np.cumsum(ok)))
+    n = cn[i1] - cn[i0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = (cs[i1] - cs[i0]) / n / config.tracks.pitch_m
+    lo, hi = config.features.fundamental_band_hz
+    return np.where((n > 0) & (f >= lo) & (f <= hi), f, np.nan)
+
+
+def _normalised(out: dict[str, Any], *, gauge: float, floor: float) -> None:
+    """Features per unit of motion: currents and vibration grow with speed and turn rate.
+
+    motion = |v| + |w_z| B/2 + v0 [m/s] (v0 keeps near-standstill windows finite).
+    """
+    motion = np.abs(out["speed_mean"]) + np.abs(out["yaw_rate_abs_mean"]) * gauge / 2 + floor
+    out["current_per_speed"] = out["current_mean"] / (np.abs(out["speed_mean"]) + floor)
+    out["current_per_motion"] = out["current_mean"] / motion
+    out["acc_z_std_per_motion"] = out["acc_z_std"] / motion
+    out["gz_std_per_motion"] = out["gz_std"] / motion
+    shift = 20 * np.log10(motion)
+    for band in IMU_BANDS_HZ:
+        name = band_column("imu_az", band)
+        out[f"{name}_per_motion"] = out[name] - shift
