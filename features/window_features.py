@@ -51,6 +51,8 @@ _STOP = MANEUVERS.index(STOPPED)
 
 # Windows per vectorised Welch call.
 _CHUNK = 128
+# Up to this many windows, all IMU axes go through one Welch call (see _imu_features).
+_STACK_WINDOWS = 8
 
 
 @dataclass(frozen=True)
@@ -168,9 +170,15 @@ def _imu_features(
         idx = i0[sel][:, None] + np.arange(length)
         fsel = fs[sel]
         means = {}
-        X = np.stack([imu[axis][idx] for axis in IMU_AXES])  # (axis, window, sample)
-        # one scipy call for every axis: its per-call overhead dominates a short window
-        f1, P_all = welch_psd(X, fs=1.0, nperseg=nps, axis=-1)
+        X = [imu[axis][idx] for axis in IMU_AXES]  # per axis: (window, sample)
+        if len(sel) <= _STACK_WINDOWS:
+            # a few windows (the live loop): one scipy call for all axes, its per-call
+            # overhead dominates; for many, the stacked copy would cost more than the calls
+            f1, P_stack = welch_psd(np.stack(X), fs=1.0, nperseg=nps, axis=-1)
+            P_all = list(P_stack)
+        else:
+            per_axis = [welch_psd(x, fs=1.0, nperseg=nps, axis=-1) for x in X]
+            f1, P_all = per_axis[0][0], [P for _, P in per_axis]
         f = f1[None, :] * fsel[:, None]
         for k, axis in enumerate(IMU_AXES):
             x = X[k]
