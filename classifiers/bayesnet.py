@@ -274,18 +274,6 @@ class BayesNetClassifier(
         """The fitted network as plain tables (the numpy kernel the live runtime shares)."""
         return BayesNetTables(self.node_names_, self.parents_, self.cpds_, len(self.classes_))
 
-    def _vectorized(self, codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Sum of log CPD lookups; also the mask of rows where this is exact."""
-        return self._tables().vectorized(codes)
-
-    def _missing_terms(self, codes: np.ndarray) -> np.ndarray:
-        """log of the CPD terms :meth:`_vectorized` leaves out (see
-        :meth:`~tracksense.classifiers.kernels.BayesNetTables.missing_terms`)."""
-        return self._tables().missing_terms(codes)
-
-    def _topological_order(self) -> list[str]:
-        return self._tables().topological_order()
-
     def _exact(self, codes: np.ndarray) -> np.ndarray:
         """Log posterior by pgmpy VariableElimination, one query per evidence pattern."""
         pg = _pgmpy()

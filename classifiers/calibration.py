@@ -24,11 +24,11 @@ from typing import Any
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
+from tracksense.classifiers.kernels import log_softmax
 from tracksense.classifiers.reference import (
     LABEL_COLUMN,
     JointLogLikelihoodMixin,
     _is_table,
-    _log_softmax,
 )
 
 __all__ = ["TemperatureScaledClassifier"]
@@ -123,7 +123,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         logp, y_idx = logp[held], np.searchsorted(classes, y[held])
 
         def nll(log_t: float) -> float:
-            lp = _log_softmax(logp / np.exp(log_t))
+            lp = log_softmax(logp / np.exp(log_t))
             return float(-lp[np.arange(len(y_idx)), y_idx].mean())
 
         best = minimize_scalar(nll, bounds=(-3.0, 3.0), method="bounded")

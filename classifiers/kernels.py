@@ -16,6 +16,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -226,6 +227,24 @@ class BayesNetTables:
     cpds: dict[str, np.ndarray]
     n_classes: int
 
+    # Derived once per fitted network (the live loop asks every window).
+    @cached_property
+    def _col(self) -> dict[str, int]:
+        return {name: j for j, name in enumerate(self.node_names)}
+
+    @cached_property
+    def _log_terrain_last(self) -> dict[str, np.ndarray]:
+        """log CPD of every node with the Terrain axis moved last."""
+        out = {}
+        for node in self.node_names:
+            t_axis = 1 + self.parents[node].index(CLASS_NODE)
+            out[node] = np.moveaxis(np.log(self.cpds[node]), t_axis, -1)
+        return out
+
+    @cached_property
+    def _children(self) -> dict[str, list[str]]:
+        return {n: [c for c in self.node_names if n in self.parents[c]] for n in self.node_names}
+
     def joint_log_proba(self, codes: np.ndarray, mode: str = "auto") -> np.ndarray:
         """log P(Terrain = c, observed codes); ``mode`` "auto" or "vectorized"."""
         jll, exact = self.vectorized(codes)
@@ -241,7 +260,7 @@ class BayesNetTables:
         """Sum of log CPD lookups; also the mask of rows where this is exact."""
         n = codes.shape[0]
         K = self.n_classes
-        col = {name: j for j, name in enumerate(self.node_names)}
+        col = self._col
         jll = np.tile(np.log(self.cpds[CLASS_NODE]), (n, 1))
         exact = np.ones(n, dtype=bool)
         for node in self.node_names:
@@ -256,10 +275,8 @@ class BayesNetTables:
             use = obs & pobs
             if not use.any():
                 continue
-            logp = np.log(self.cpds[node])
-            # Axes: (node, *parents) -> move Terrain last, index the others per row.
-            t_axis = 1 + parents.index(CLASS_NODE)
-            logp = np.moveaxis(logp, t_axis, -1)
+            # Axes: (node, *parents) with Terrain last: index the others per row.
+            logp = self._log_terrain_last[node]
             index: list[np.ndarray] = [x[use].astype(int)]
             index += [codes[use, col[p]].astype(int) for p in feat_parents]
             jll[use] += logp[tuple(index)].reshape(-1, K)
@@ -273,10 +290,7 @@ class BayesNetTables:
         prod P(x | parents); the relevant missing nodes are summed out by one einsum per
         pattern (batch axis ``a``, Terrain ``b``). Barren missing nodes sum to 1.
         """
-        col = {name: j for j, name in enumerate(self.node_names)}
-        children = {
-            n: [c for c in self.node_names if n in self.parents[c]] for n in self.node_names
-        }
+        col, children = self._col, self._children
         order = self.topological_order()
         out = np.zeros((codes.shape[0], self.n_classes))
         obs = np.isfinite(codes)

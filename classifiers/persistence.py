@@ -83,7 +83,8 @@ def table_windowing(table: Any) -> dict[str, float] | None:
     length = (table["t_end"] - table["t_start"]).to_numpy(dtype=float)
     out = {"window_s": float(np.nanmedian(length))}
     if "recording" in table.columns:
-        steps = table.groupby("recording", sort=False)["t_start"].diff().to_numpy(dtype=float)
+        ordered = table.sort_values("t_start", kind="stable")
+        steps = ordered.groupby("recording", sort=False)["t_start"].diff().to_numpy(dtype=float)
         steps = steps[np.isfinite(steps) & (steps > 0)]
         if steps.size:
             out["hop_s"] = float(np.median(steps))

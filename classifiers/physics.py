@@ -25,7 +25,11 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
 from tracksense.classifiers import terramechanics as tm
-from tracksense.classifiers.operating_point import ConditionalGaussian, operating_point
+from tracksense.classifiers.operating_point import (
+    ConditionalGaussian,
+    gauss_log_density,
+    operating_point,
+)
 from tracksense.classifiers.reference import (
     FeatureTableMixin,
     JointLogLikelihoodMixin,
@@ -286,7 +290,7 @@ class PhysicsHypothesisClassifier(
                 for j in self.physics_columns_:
                     mean, var = pred[names[j]]
                     S = var + extra.get(names[j], 0.0)
-                    L[:, h_i] += _gauss(Xa[:, j], mean, S)
+                    L[:, h_i] += gauss_log_density(Xa[:, j], mean, S, floor=_VAR_FLOOR)
         empirical = [j for j in range(Xa.shape[1]) if j not in self.physics_columns_]
         if empirical:
             reg = self._regressors(X)
@@ -453,11 +457,3 @@ class PhysicsHypothesisClassifier(
             mean, var = arrays["emp_mean"], arrays["emp_var"]
             self.emp_coef_ = np.stack([mean, np.zeros_like(mean), np.zeros_like(mean)], axis=-1)
             self.emp_var_ = np.stack([var, var], axis=-1)
-
-
-def _gauss(x: np.ndarray, mean: Any, var: Any) -> np.ndarray:
-    """Gaussian log-density, 0 where x, mean or var is not finite (channel skipped)."""
-    var = np.maximum(np.asarray(var, dtype=float), _VAR_FLOOR)
-    with np.errstate(invalid="ignore"):
-        ll = -0.5 * ((x - mean) ** 2 / var + np.log(2.0 * np.pi * var))
-    return np.where(np.isfinite(ll), ll, 0.0)

@@ -155,7 +155,6 @@ def _forest_of(trees: list[list[Any]]) -> Forest | None:
 
 
 # calibration.py fits its temperature with the same softmax the models predict with
-_log_softmax = log_softmax
 
 
 class JointLogLikelihoodMixin:

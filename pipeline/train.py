@@ -150,6 +150,17 @@ def evaluate_table(
     from tracksense.classifiers.evaluation import cross_validate_classifier, metrics_dict
 
     rows = _training_rows(table)
+    if temporal == "hmm":  # checked before the cross-validation, not after it
+        from tracksense.classifiers.persistence import table_windowing
+
+        windowing = table_windowing(rows)
+        if windowing is None or "hop_s" not in windowing:
+            raise FeatureError(
+                "--temporal hmm needs t_start, t_end and recordings of >= 2 windows "
+                "(the hop between consecutive windows)"
+            )
+    elif temporal != "none":
+        raise TracksenseError(f"unknown temporal filter {temporal!r} (use hmm or none)")
     make_gate = None
     if gate:
         from tracksense.classifiers.gate import DistanceGate
@@ -173,23 +184,19 @@ def evaluate_table(
     )
     metrics = metrics_dict(result)
     if temporal == "hmm":
-        window = rows["t_end"] - rows["t_start"]
-        hop = rows.sort_values(["recording", "t_start"]).groupby("recording")["t_start"].diff()
-        kappa = max(1.0, float(window.median() / hop.median()))
+        kappa = max(1.0, windowing["window_s"] / windowing["hop_s"])
         if p_stay is None:
             from tracksense.config import load_vehicle_config
             from tracksense.pipeline.temporal import persistence_probability
 
             dwell = (vehicle or load_vehicle_config()).classification.terrain_dwell_s
-            p_stay = persistence_probability(hop_s=float(hop.median()), dwell_s=dwell)
+            p_stay = persistence_probability(hop_s=windowing["hop_s"], dwell_s=dwell)
         per_window = {
             k: metrics[k] for k in ("accuracy", "macro_f1", "ece", "log_loss", "per_class")
         }
         metrics = metrics_dict(temporal_filter(result, rows, p_stay=p_stay, kappa=kappa))
         metrics["per_window"] = per_window
         metrics["temporal"] = {"filter": "hmm", "p_stay": p_stay, "kappa": kappa}
-    elif temporal != "none":
-        raise TracksenseError(f"unknown temporal filter {temporal!r} (use hmm or none)")
     metrics["classifier"] = classifier
     metrics["calibrated"] = calibrated
     metrics["fit_seconds"] = result.fit_seconds

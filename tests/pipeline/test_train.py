@@ -77,3 +77,16 @@ def test_train_refuses_a_table_without_labels(table_path, tmp_path, capsys):
     assert code == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "label" in err[0]
+
+
+def test_evaluate_hmm_needs_consecutive_windows(table_path, tmp_path, capsys):
+    from tracksense.pipeline.cli import main
+    from tracksense.pipeline.extract import read_table, write_table
+
+    table = read_table(table_path)
+    one = table[table["valid"]].groupby("recording").head(1)  # one window per run: no hop
+    path = write_table(one, tmp_path / "one.parquet")
+    args = ["evaluate", str(path), "--classifier", "gbm", "--folds", "3", "--temporal", "hmm"]
+    assert main([*args, "--no-calibration", "--report", str(tmp_path / "rep")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--temporal hmm needs" in err[0]
