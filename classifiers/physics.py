@@ -293,9 +293,9 @@ class PhysicsHypothesisClassifier(
                     L[:, h_i] += gauss_log_density(Xa[:, j], mean, S, floor=_VAR_FLOOR)
         empirical = [j for j in range(Xa.shape[1]) if j not in self.physics_columns_]
         if empirical:
+            # A window whose speed or yaw rate is NaN has no operating point: its conditioned
+            # columns are skipped (a NaN mean scores 0), not scored as if at the reference.
             reg = self._regressors(X)
-            if reg is not None:  # a window without inputs is scored at the reference point
-                reg = (np.nan_to_num(reg[0], nan=0.0), np.nan_to_num(reg[1], nan=0.0))
             cg = ConditionalGaussian(self.emp_coef_, self.emp_var_)
             L += cg.log_likelihood(Xa, reg, empirical)
         return L

@@ -214,6 +214,12 @@ def test_speed_confounded_column_is_separated_at_equal_speed():
     # The class means over both speeds are 4 dB apart against a 14 dB speed spread; the
     # model conditioned on speed sees 4 dB against 1 dB of noise.
     assert (clf.predict(table) == table["label"]).mean() > 0.9
+    # no speed, no operating point: the conditioned column is skipped, not scored at V_REF
+    blind = table.head(3).assign(speed_mean=np.nan)
+    np.testing.assert_allclose(
+        clf.hypothesis_log_likelihood(blind),
+        clf.hypothesis_log_likelihood(blind.assign(level_db=np.nan)),
+    )
     with pytest.raises(FeatureError, match="yaw_rate_abs_mean"):
         clf.predict(table.drop(columns="yaw_rate_abs_mean"))
 
