@@ -39,8 +39,9 @@ PLAYER_THREAD = "virtual-vehicle"
 
 
 def train(out: str, runs_per_terrain: int, duration_s: float, seed: int) -> None:
-    """The model ``tracksense train --classifier gbm`` makes (temperature-scaled), on the
-    demo's campaign by default."""
+    """The model file ``tracksense train --classifier gbm`` makes (temperature-scaled, with
+    its out-of-distribution gate and training windowing), on the demo's campaign."""
+    from tracksense.classifiers.gate import DistanceGate
     from tracksense.classifiers.persistence import save_model
     from tracksense.config import load_vehicle_config
     from tracksense.pipeline.extract import extract_files
@@ -56,7 +57,7 @@ def train(out: str, runs_per_terrain: int, duration_s: float, seed: int) -> None
     table = table[table["valid"]].reset_index(drop=True)
     model = make_classifier("gbm", vehicle=load_vehicle_config())
     model.fit(table, table["label"].to_numpy())
-    save_model(model, out)
+    save_model(model, out, training_table=table, gate=DistanceGate().fit(table))
     print(f"trained gbm on {len(table)} windows of {len(runs)} runs -> {out}", file=sys.stderr)
 
 
@@ -107,7 +108,8 @@ def main() -> int:
                "--train-duration", str(args.train_duration)]  # fmt: skip
         subprocess.run(cmd, check=True)
 
-    from tracksense.classifiers.runtime import load_live_model
+    from tracksense.classifiers.persistence import read_manifest
+    from tracksense.classifiers.runtime import load_live_model, load_runtime_gate
     from tracksense.config import load_vehicle_config
     from tracksense.pipeline.live import LiveSim, parse_schedule
     from tracksense.pipeline.live_core import LiveClassifier
@@ -116,7 +118,9 @@ def main() -> int:
     config = load_vehicle_config()
     schedule = parse_schedule(args.schedule)
     model = load_live_model(model_path)
-    clf = LiveClassifier(model, config, speed=args.speed)
+    gate = load_runtime_gate(model_path)  # as 'tracksense live' loads the file
+    windowing = read_manifest(model_path).get("windowing")
+    clf = LiveClassifier(model, config, speed=args.speed, gate=gate, trained_windowing=windowing)
     sim = LiveSim(config, schedule, speed=args.speed, seed=args.seed)
     runner = LiveRunner(clf, config, *sim.drivers(), speed=args.speed)
     total = sum(s for _, s in schedule)
@@ -154,6 +158,7 @@ def main() -> int:
     print(f"\nreproduce: cd /work/main && .venv/bin/python benchmarks/bench_live.py "
           f"--schedule {args.schedule} --speed {args.speed:g} --seed {args.seed}")  # fmt: skip
     print(f"window {w:g} s, hop {h:g} s; {len(win)} windows ({len(valid)} classified), "
+          f"{summary['out_of_distribution']} out of distribution, "
           f"{summary['stale']} stale reports, drops {summary['drops']}")  # fmt: skip
     print(f"per-decision compute, classifier + filter: p50 {_pct(compute_ms, 50):.2f} ms, "
           f"p99 {_pct(compute_ms, 99):.2f} ms (target p99 <= 2 ms)")  # fmt: skip
@@ -184,7 +189,7 @@ def main() -> int:
         print(f"  {terrain:8s} delay {delay:5.1f} s {what}; accuracy after it: filtered "
               f"{acc:.2f}, raw {raw:.2f} ({n} windows)")  # fmt: skip
     if args.delay_seeds > 0:
-        _offline_delays(model, config, schedule, args.seed, args.delay_seeds, target)
+        _offline_delays(model, gate, config, schedule, args.seed, args.delay_seeds, target)
     return 0
 
 
@@ -207,8 +212,8 @@ def _segments(
 
 
 def _offline_delays(
-    model: object, config: object, schedule: list[tuple[str, float]], seed: int, n: int,
-    target: float,
+    model: object, gate: object, config: object, schedule: list[tuple[str, float]],
+    seed: int, n: int, target: float,
 ) -> None:  # fmt: skip
     """The same schedule with ``n`` more seeds, through ``replay`` (equal to live, tested)."""
     from tracksense.pipeline.live import replay_recording
@@ -219,7 +224,8 @@ def _offline_delays(
     per: dict[str, list[tuple[float, float]]] = {t: [] for t, _ in schedule}
     for k in range(1, n + 1):
         path = simulate_recording(config, schedule, total, folder / f"s{k}.mcap", seed=seed + k)
-        ds = [d for d in replay_recording(path, model, config=config) if np.isfinite(d.t_end)]
+        ds = replay_recording(path, model, config=config, gate=gate)
+        ds = [d for d in ds if np.isfinite(d.t_end)]
         for terrain, delay, acc, _raw, _n in _segments(ds, schedule):
             per[terrain].append((delay, acc))
     print(f"the same schedule, {n} more seeds ({seed + 1}..{seed + n}) replayed offline:")

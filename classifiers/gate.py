@@ -68,6 +68,7 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
         self.scaler_ = StandardScaler().fit(Xa)  # ignores NaN in fit
         Z = np.nan_to_num(self.scaler_.transform(Xa), nan=0.0)
         k = min(self.n_neighbors, max(len(Z) - 1, 1))
+        self.reference_ = Z  # the standardised training windows (what a model file keeps)
         self.nn_ = NearestNeighbors(n_neighbors=k).fit(Z)
         d, _ = self.nn_.kneighbors(Z, n_neighbors=min(k + 1, len(Z)))
         train_d = d[:, 1:].mean(axis=1) if d.shape[1] > 1 else d[:, 0]

@@ -50,6 +50,7 @@ MANIFEST = "manifest.json"
 STATE = "state.json"
 ARRAYS = "arrays.npz"
 TEXT_PREFIX = "text/"
+GATE_ARRAYS = "gate.npz"  # optional: the out-of-distribution gate fitted with the model
 
 # kind -> (module, class): the only classes a model file can name.
 REGISTRY: dict[str, tuple[str, str]] = {
@@ -138,6 +139,7 @@ def save_model(
     *,
     metadata: Mapping[str, Any] | None = None,
     training_table: Any = None,
+    gate: Any = None,
 ) -> Path:
     """Write a fitted classifier to one ``.tsm`` file.
 
@@ -151,6 +153,9 @@ def save_model(
         JSON-able user metadata stored in the manifest.
     training_table : DataFrame, optional
         The training table; its sha256 (:func:`table_digest`) goes in the manifest.
+    gate : DistanceGate, optional
+        A fitted out-of-distribution gate, stored beside the model (its scaling, the
+        standardised training windows, k and the threshold) for the live loop.
 
     Returns
     -------
@@ -174,6 +179,12 @@ def save_model(
     members = {STATE: json.dumps(_jsonable(state)).encode(), ARRAYS: buf.getvalue()}
     for name, text in texts.items():
         members[TEXT_PREFIX + name] = text.encode()
+    gate_meta = None
+    if gate is not None:
+        gate_meta, gate_arrays = _gate_state(gate)
+        buf = io.BytesIO()
+        np.savez(buf, **gate_arrays)
+        members[GATE_ARRAYS] = buf.getvalue()
     classes = model.classes_
     manifest = {
         "format": FORMAT_NAME,
@@ -188,6 +199,7 @@ def save_model(
         "vehicle": getattr(model, "vehicle_name_", None),
         "training_digest": None if training_table is None else table_digest(training_table),
         "windowing": None if training_table is None else table_windowing(training_table),
+        "gate": gate_meta,
         "libraries": _library_versions(),
         "metadata": _jsonable(dict(metadata or {})),
         "members": {name: _sha256(data) for name, data in members.items()},
@@ -202,6 +214,51 @@ def save_model(
         for name, data in members.items():
             zf.writestr(name, data)
     return path
+
+
+def _gate_state(gate: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    from sklearn.utils.validation import check_is_fitted
+
+    try:
+        check_is_fitted(gate)
+    except Exception as err:
+        raise ModelError(f"cannot save an unfitted {type(gate).__name__}") from err
+    names = getattr(gate, "feature_names_in_", None)
+    if names is None:
+        raise ModelError("the gate must be fitted on a feature table (its column names)")
+    meta = {
+        "features": [str(n) for n in names],
+        "n_neighbors": int(gate.nn_.n_neighbors),
+        "threshold": float(gate.threshold_),
+    }
+    arrays = {
+        "mean": np.asarray(gate.scaler_.mean_, dtype=np.float64),
+        "scale": np.asarray(gate.scaler_.scale_, dtype=np.float64),
+        "train": np.asarray(gate.reference_, dtype=np.float64),
+    }
+    return meta, arrays
+
+
+def read_gate_data(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]] | None:
+    """The gate stored with a model (manifest entry and arrays, digest checked), or None."""
+    with _open(path) as zf:
+        manifest = _manifest(zf, path)
+        meta = manifest.get("gate")
+        if not meta:
+            return None
+        digest = manifest.get("members", {}).get(GATE_ARRAYS)
+        try:
+            blob = zf.read(GATE_ARRAYS)
+        except (KeyError, zipfile.BadZipFile, OSError) as err:
+            raise ModelError(f"{path}: member {GATE_ARRAYS} is unreadable: {err}") from err
+    if digest is None or _sha256(blob) != digest:
+        raise ModelError(f"{path}: member {GATE_ARRAYS} was modified (sha256 mismatch)")
+    try:
+        with np.load(io.BytesIO(blob), allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in ("mean", "scale", "train")}
+    except (KeyError, ValueError, OSError) as err:
+        raise ModelError(f"{path}: corrupt gate content: {err}") from err
+    return meta, arrays
 
 
 def read_manifest(path: str | Path) -> dict[str, Any]:

@@ -41,11 +41,13 @@ __all__ = [
     "BayesNetRuntime",
     "CalibratedRuntime",
     "GradientBoostingRuntime",
+    "RuntimeGate",
     "RuntimeModel",
     "compile_estimator",
     "compile_model_data",
     "load_live_model",
     "load_runtime",
+    "load_runtime_gate",
 ]
 
 
@@ -273,3 +275,48 @@ def compile_estimator(model: Any) -> RuntimeModel | None:
         "feature_names": model.feature_names(),
     }
     return compile_model_data(manifest, _jsonable(state), arrays)
+
+
+class RuntimeGate:
+    """The out-of-distribution gate of a model file, in numpy only (see ``DistanceGate``).
+
+    A window is unknown when the mean Euclidean distance from its standardised features
+    (NaN -> the training mean) to its ``k`` nearest training windows exceeds the
+    threshold, or when it has no finite feature. Brute force: one window against the
+    stored training windows is a single (n_train, n_features) pass.
+    """
+
+    def __init__(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        self.feature_names = [str(n) for n in meta["features"]]
+        self.k = int(meta["n_neighbors"])
+        self.threshold = float(meta["threshold"])
+        self.mean, self.scale = arrays["mean"], arrays["scale"]
+        self.train = np.ascontiguousarray(arrays["train"], dtype=np.float64)
+        d = len(self.feature_names)
+        if self.train.ndim != 2 or self.train.shape[1] != d or self.mean.shape != (d,):
+            raise ModelError("gate arrays do not match its feature list")
+        self.k = max(1, min(self.k, len(self.train)))
+
+    def distance(self, X: Any) -> np.ndarray:
+        """Mean distance to the k nearest training windows (standardised units), (n,)."""
+        Xa = as_float_rows(X, len(self.feature_names), "gate")
+        with np.errstate(invalid="ignore"):
+            Z = np.nan_to_num((Xa - self.mean) / self.scale, nan=0.0)
+        out = np.empty(len(Z))
+        for i, z in enumerate(Z):
+            d = np.sqrt(((self.train - z) ** 2).sum(axis=1))
+            out[i] = np.partition(d, self.k - 1)[: self.k].mean()
+        return out
+
+    def is_unknown(self, X: Any) -> np.ndarray:
+        """True where a window is farther from the training data than the threshold."""
+        Xa = as_float_rows(X, len(self.feature_names), "gate")
+        return (self.distance(Xa) > self.threshold) | ~np.isfinite(Xa).any(axis=1)
+
+
+def load_runtime_gate(path: str | Path) -> RuntimeGate | None:
+    """The gate stored in a model file, ready for the live loop (None: the file has none)."""
+    from tracksense.classifiers.persistence import read_gate_data
+
+    data = read_gate_data(path)
+    return None if data is None else RuntimeGate(*data)

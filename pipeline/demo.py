@@ -73,8 +73,11 @@ def run_demo(out_dir: Path, *, runs_per_terrain: int, duration_s: float, workers
     from tracksense.pipeline.train import _training_rows, make_classifier
 
     rows = _training_rows(result.table)
+    from tracksense.classifiers.gate import DistanceGate
+
     model = make_classifier("bayesnet").fit(rows, rows["label"].to_numpy())
-    model_path = save_model(model, out_dir / "model-bayesnet.tsm", training_table=rows)
+    gate = DistanceGate().fit(rows)  # as 'tracksense train' stores it
+    model_path = save_model(model, out_dir / "model-bayesnet.tsm", training_table=rows, gate=gate)
     print(f"    {model_path}")
     print(f"done in {time.perf_counter() - t0:.0f} s")
     for name, page in pages.items():

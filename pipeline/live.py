@@ -73,14 +73,19 @@ def parse_schedule(text: str) -> list[tuple[str, float]]:
     return out
 
 
-def _load_model(path: str) -> tuple[Any, dict[str, float] | None]:
+def _load_model(path: str) -> tuple[Any, dict[str, Any]]:
     """The compiled runtime model (no scikit-learn in the process), else the estimator;
-    and the window length / hop it was trained with (None when the file does not say)."""
+    and the LiveClassifier options the file carries: ``trained_windowing`` (the window
+    length / hop it was trained with) and ``gate`` (its out-of-distribution gate)."""
     from tracksense.classifiers.persistence import read_manifest
-    from tracksense.classifiers.runtime import load_live_model
+    from tracksense.classifiers.runtime import load_live_model, load_runtime_gate
 
     model = load_live_model(path)
-    return model, read_manifest(path).get("windowing")
+    extras = {
+        "trained_windowing": read_manifest(path).get("windowing"),
+        "gate": load_runtime_gate(path),
+    }
+    return model, extras
 
 
 # -- replay ----------------------------------------------------------------------------
@@ -115,14 +120,15 @@ def replay_recording(
     on_decision: Callable[[Decision], None] | None = None,
     on_row: Callable[[dict[str, Any]], None] | None = None,
     trained_windowing: dict[str, float] | None = None,
+    gate: Any = None,
 ) -> list[Decision]:
     """Run the live pipeline on a recording.
 
     ``source="raw"`` decodes the raw CAN frames and serial reads again through
     :class:`StreamLogger` (the default when the file has both raw streams); ``"decoded"``
     pushes the recorded decoded streams. ``on_row`` receives every window's feature row.
-    ``trained_windowing`` is the model file's window length / hop (see
-    :class:`~tracksense.pipeline.live_core.LiveClassifier`).
+    ``trained_windowing`` and ``gate`` are the model file's window length / hop and
+    out-of-distribution gate (see :class:`~tracksense.pipeline.live_core.LiveClassifier`).
     """
     from tracksense.config import load_vehicle_config
     from tracksense.drivers.logger import StreamLogger
@@ -144,6 +150,7 @@ def replay_recording(
         p_stay=p_stay,
         t0_ns=None if use_raw else rec.start_ns,
         trained_windowing=trained_windowing,
+        gate=gate,
     )
     if on_row is not None:
         clf.row_sink = on_row
@@ -381,7 +388,7 @@ def run_replay(args: argparse.Namespace) -> int:
     from tracksense.config import load_vehicle_config
 
     config = load_vehicle_config(args.config) if args.config else None
-    model, windowing = _load_model(args.model)
+    model, extras = _load_model(args.model)
     decisions = replay_recording(
         args.file,
         model,
@@ -393,7 +400,7 @@ def run_replay(args: argparse.Namespace) -> int:
         realtime=args.realtime,
         source=args.source,
         on_decision=_print,
-        trained_windowing=windowing,
+        **extras,
     )
     valid = sum(d.valid for d in decisions)
     print(f"replay: {len(decisions)} decisions ({valid} valid) from {args.file}", file=sys.stderr)
@@ -413,7 +420,7 @@ def run_live(args: argparse.Namespace) -> int:
         raise TracksenseError("--sim brings its own bus and port; drop --imu-port/--can-*")
     schedule = parse_schedule(args.sim) if args.sim else None
     config = load_vehicle_config(args.config)
-    model, windowing = _load_model(args.model)
+    model, extras = _load_model(args.model)
     speed = args.speed if schedule else 1.0
     clf = LiveClassifier(
         model,
@@ -424,7 +431,7 @@ def run_live(args: argparse.Namespace) -> int:
         p_stay=args.p_stay,
         stale_periods=args.stale_periods,
         speed=speed,
-        trained_windowing=windowing,
+        **extras,
     )
     writer = None
     if args.output:
@@ -475,7 +482,8 @@ def run_live(args: argparse.Namespace) -> int:
             signal.signal(s, handler)
     print(
         f"live: {summary['windows']} windows, {summary['classified']} classified, "
-        f"{summary['invalid']} invalid, {summary['stale']} stale reports; drops {summary['drops']}",
+        f"{summary['invalid']} invalid, {summary['out_of_distribution']} out of distribution, "
+        f"{summary['stale']} stale reports; drops {summary['drops']}",
         file=sys.stderr,
     )
     return 0

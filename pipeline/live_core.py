@@ -38,6 +38,7 @@ from tracksense.features.table import FEATURE_COLUMNS
 __all__ = [
     "REASON_INVALID",
     "REASON_OK",
+    "REASON_OUT_OF_DISTRIBUTION",
     "REASON_STALE_IMU",
     "REASON_STALE_MOTORS",
     "UNKNOWN",
@@ -52,6 +53,7 @@ REASON_OK = "ok"
 REASON_STALE_IMU = "stale_imu"
 REASON_STALE_MOTORS = "stale_motors"
 REASON_INVALID = "invalid_window"
+REASON_OUT_OF_DISTRIBUTION = "out_of_distribution"
 STREAM_IMU, STREAM_MOTORS = "imu", "motors"
 
 DEFAULT_STALE_PERIODS = 40.0
@@ -158,6 +160,11 @@ class LiveClassifier:
         ``exp(-hop_s / config.classification.terrain_dwell_s)``.
     stale_periods : float
         A stream is stale after this many nominal sample periods without a sample.
+    gate : RuntimeGate, optional
+        The model file's out-of-distribution gate
+        (:func:`~tracksense.classifiers.runtime.load_runtime_gate`): a valid window it
+        rejects gives ``unknown`` with reason ``out_of_distribution`` and carries no
+        evidence to the filter.
     trained_windowing : mapping, optional
         ``window_s`` (and ``hop_s``) the model was trained with (the ``windowing`` of its
         ``.tsm`` manifest): another window length, or another hop for a model with causal
@@ -221,6 +228,7 @@ class LiveClassifier:
         speed: float = 1.0,
         t0_ns: int | None = None,
         trained_windowing: Mapping[str, float] | None = None,
+        gate: Any = None,
     ) -> None:
         from tracksense.features.windows import StreamingExtractor
         from tracksense.pipeline.temporal import make_filter, persistence_probability
@@ -260,7 +268,15 @@ class LiveClassifier:
         self._recent: dict[str, deque[np.ndarray]] = {
             s: deque(maxlen=RECENT_BLOCKS) for s in (STREAM_IMU, STREAM_MOTORS)
         }
-        self.counts = {"windows": 0, "classified": 0, "invalid": 0, "stale": 0, "held_drops": 0}
+        self.gate = gate
+        self.counts = {
+            "windows": 0,
+            "classified": 0,
+            "invalid": 0,
+            "out_of_distribution": 0,
+            "stale": 0,
+            "held_drops": 0,
+        }
         self.row_sink: Callable[[dict[str, Any]], None] | None = None  # every window's row
         streams = (STREAM_IMU, STREAM_MOTORS)
         self._pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {s: [] for s in streams}
@@ -425,6 +441,19 @@ class LiveClassifier:
             d.compute_s = time.perf_counter() - tick
             d.compute_cpu_s = time.thread_time() - cpu
             return d
+        if self.gate is not None:
+            names = self.gate.feature_names
+            xg = np.fromiter((row.get(c, math.nan) for c in names), float, len(names))
+            if self.gate.is_unknown(xg)[0]:
+                # far from every training window: no label, and no evidence for the filter
+                self.counts["out_of_distribution"] += 1
+                post = self.filter.update(None, False)
+                d = self._unknown(
+                    t_ns, REASON_OUT_OF_DISTRIBUTION, post, last_sample_ns=last, **window
+                )
+                d.compute_s = time.perf_counter() - tick
+                d.compute_cpu_s = time.thread_time() - cpu
+                return d
         proba, X = self._classify(row)
         post = self.filter.update(proba, True, row=X)
         self.counts["classified"] += 1

@@ -215,6 +215,11 @@ def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--features", choices=("paper", "full"), help="bayesnet feature preset")
     p.add_argument("--config", help="vehicle TOML (physics classifier; default: seed-002)")
     p.add_argument("--no-calibration", action="store_true", help="skip temperature scaling")
+    p.add_argument(
+        "--no-gate",
+        action="store_true",
+        help="store no out-of-distribution gate (live then never answers out_of_distribution)",
+    )
     p.add_argument("-o", "--output", required=True, help="model file (.tsm)")
     p.set_defaults(func=run_train)
 
@@ -271,12 +276,18 @@ def run_train(args: argparse.Namespace) -> int:
     )
     t0 = time.perf_counter()
     model.fit(table, table["label"].to_numpy())
+    gate = None
+    if not args.no_gate:
+        from tracksense.classifiers.gate import DistanceGate
+
+        gate = DistanceGate().fit(table)  # live answers unknown far from these windows
     fit_s = time.perf_counter() - t0
     path = save_model(
         model,
         args.output,
         metadata={"source_table": str(Path(args.table).name), "windows": len(table)},
         training_table=table,
+        gate=gate,
     )
     classes = ", ".join(str(c) for c in model.classes_)
     print(f"{args.classifier}: {len(table)} windows, classes {classes}, {fit_s:.1f} s -> {path}")

@@ -70,3 +70,21 @@ def test_tampered_foreign_and_wrong_format_files_are_refused(tmp_path, ptable):
         load_model(wrong)
     with pytest.raises(ModelError, match="unfitted"):
         save_model(GradientBoostingReference(), tmp_path / "u.tsm")
+
+
+def test_a_tampered_gate_is_refused_in_one_line(tmp_path, ptable):
+    from tracksense.classifiers.gate import DistanceGate
+    from tracksense.classifiers.runtime import load_runtime_gate
+
+    model = GradientBoostingReference(max_iter=5, n_threads=1).fit(ptable)
+    path = save_model(model, tmp_path / "m.tsm", gate=DistanceGate().fit(ptable))
+    assert load_runtime_gate(path) is not None
+    tampered = tmp_path / "t.tsm"
+    _rewrite(path, tampered, "gate.npz", zipfile.ZipFile(path).read("arrays.npz"))
+    with pytest.raises(ModelError, match=r"gate\.npz was modified") as err:
+        load_runtime_gate(tampered)
+    assert "\n" not in str(err.value)
+    with pytest.raises(ModelError, match="modified"):  # the model itself checks it too
+        load_model(tampered)
+    with pytest.raises(ModelError, match="unfitted"):
+        save_model(model, tmp_path / "u.tsm", gate=DistanceGate())

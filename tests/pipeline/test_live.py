@@ -328,6 +328,38 @@ def test_cli_live_sim_then_replay(model_path, tmp_path, capsys):
     assert [(x["window"], x.get("raw_label")) for x in replayed] == live_windows
 
 
+def test_model_file_gate_makes_live_answer_out_of_distribution(
+    vehicle, model, training_table, tmp_path
+):
+    from tracksense.classifiers.gate import DistanceGate
+    from tracksense.classifiers.persistence import save_model
+    from tracksense.classifiers.runtime import RuntimeGate, load_runtime_gate
+    from tracksense.pipeline.live import replay_recording
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    gate = DistanceGate().fit(training_table)
+    path = save_model(model, tmp_path / "gated.tsm", gate=gate)
+    runtime = load_runtime_gate(path)
+    assert runtime is not None and runtime.feature_names == list(gate.feature_names_in_)
+    table = training_table.head(40)
+    X = table[runtime.feature_names].to_numpy(float)
+    # scikit-learn's brute force expands |x - y|^2 = |x|^2 + |y|^2 - 2 x.y: round-off ~1e-8
+    np.testing.assert_allclose(runtime.distance(X), gate.distance(table), rtol=1e-6)
+    assert (runtime.is_unknown(X) == gate.is_unknown(table)).all()
+    assert load_runtime_gate(save_model(model, tmp_path / "plain.tsm")) is None
+
+    rec = simulate_recording(vehicle, "sand", 20.0, tmp_path / "r.mcap", seed=5)
+    meta = {"features": runtime.feature_names, "n_neighbors": runtime.k}
+    arrays = {"mean": runtime.mean, "scale": runtime.scale, "train": runtime.train}
+    for threshold, expect in ((-1.0, "out_of_distribution"), (np.inf, "ok")):
+        strict = RuntimeGate(meta | {"threshold": threshold}, arrays)
+        ds = replay_recording(rec, model, window_s=W, hop_s=H, gate=strict)
+        windows = [d for d in ds if np.isfinite(d.t_end)]
+        assert windows and all(d.reason == expect for d in windows)
+        if expect != "ok":
+            assert all(d.label == "unknown" and not d.valid for d in windows)
+
+
 def test_model_file_records_its_windows_and_live_refuses_others(
     vehicle, model, training_table, tmp_path, capsys
 ):

@@ -35,6 +35,11 @@ def test_train_writes_a_model_that_predicts_the_table(table_path, tmp_path, caps
     manifest = read_manifest(out)
     assert manifest["windowing"] == pytest.approx({"window_s": 10.0, "hop_s": 5.0})
     assert manifest["training_digest"]
+    assert manifest["gate"]["features"]  # stored by default, for the live loop
+    plain = tmp_path / "plain.tsm"
+    args = ["train", str(table_path), "--classifier", "gbm", "--no-gate", "-o", str(plain)]
+    assert main(args) == 0
+    assert read_manifest(plain)["gate"] is None
     table = read_table(table_path)
     rows = table[table["valid"]]
     model = load_model(out)
