@@ -1,11 +1,22 @@
-"""Shared pieces of the accuracy benchmarks: run the classifiers, print one table."""
+"""Shared pieces of the benchmarks: run the classifiers and print one table; thread clocks."""
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Any
 
 CLASSIFIERS = ("gbm", "bayesnet", "physics")
+PLAYER_THREAD = "virtual-vehicle"  # the simulated vehicle's player thread (SimRig)
+
+
+def thread_cpu(threads: list[threading.Thread]) -> dict[str, float]:
+    """CPU seconds so far of each live thread, by name (per-thread clocks)."""
+    out = {}
+    for t in threads:
+        if t.ident is not None and t.is_alive():
+            out[t.name] = time.clock_gettime(time.pthread_getcpuclockid(t.ident))
+    return out
 
 
 def evaluate_all(

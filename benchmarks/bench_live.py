@@ -28,14 +28,15 @@ import resource
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import PLAYER_THREAD, thread_cpu
+
 DEFAULT_SCHEDULE = "asphalt:60,gravel:60,mud:60,sand:60"
-PLAYER_THREAD = "virtual-vehicle"
 
 
 def train(out: str, runs_per_terrain: int, duration_s: float, seed: int) -> None:
@@ -59,14 +60,6 @@ def train(out: str, runs_per_terrain: int, duration_s: float, seed: int) -> None
     model.fit(table, table["label"].to_numpy())
     save_model(model, out, training_table=table, gate=DistanceGate().fit(table))
     print(f"trained gbm on {len(table)} windows of {len(runs)} runs -> {out}", file=sys.stderr)
-
-
-def _thread_cpu(threads: list[threading.Thread]) -> dict[str, float]:
-    out = {}
-    for t in threads:
-        if t.ident is not None and t.is_alive():
-            out[t.name] = time.clock_gettime(time.pthread_getcpuclockid(t.ident))
-    return out
 
 
 def _rss_mb() -> float:
@@ -108,19 +101,15 @@ def main() -> int:
                "--train-duration", str(args.train_duration)]  # fmt: skip
         subprocess.run(cmd, check=True)
 
-    from tracksense.classifiers.persistence import read_manifest
-    from tracksense.classifiers.runtime import load_live_model, load_runtime_gate
     from tracksense.config import load_vehicle_config
-    from tracksense.pipeline.live import LiveSim, parse_schedule
+    from tracksense.pipeline.live import LiveSim, load_model_file, parse_schedule
     from tracksense.pipeline.live_core import LiveClassifier
     from tracksense.pipeline.live_runner import LiveRunner
 
     config = load_vehicle_config()
     schedule = parse_schedule(args.schedule)
-    model = load_live_model(model_path)
-    gate = load_runtime_gate(model_path)  # as 'tracksense live' loads the file
-    windowing = read_manifest(model_path).get("windowing")
-    clf = LiveClassifier(model, config, speed=args.speed, gate=gate, trained_windowing=windowing)
+    model, options = load_model_file(model_path)  # as 'tracksense live' loads it
+    clf = LiveClassifier(model, config, speed=args.speed, **options)
     sim = LiveSim(config, schedule, speed=args.speed, seed=args.seed)
     runner = LiveRunner(clf, config, *sim.drivers(), speed=args.speed)
     total = sum(s for _, s in schedule)
@@ -136,7 +125,7 @@ def main() -> int:
         time.sleep(0.05)
         rss_loop_mb = max(rss_loop_mb, _rss_mb())
         # thread clocks vanish with their threads: keep the last reading of each
-        threads.update(_thread_cpu([*runner.threads, sim.vehicle._thread]))
+        threads.update(thread_cpu([*runner.threads, sim.vehicle._thread]))
     cpu1, wall1 = time.process_time(), time.monotonic()
     time.sleep(0.5)
     summary = runner.stop()
@@ -189,6 +178,7 @@ def main() -> int:
         print(f"  {terrain:8s} delay {delay:5.1f} s {what}; accuracy after it: filtered "
               f"{acc:.2f}, raw {raw:.2f} ({n} windows)")  # fmt: skip
     if args.delay_seeds > 0:
+        gate = options["gate"]
         _offline_delays(model, gate, config, schedule, args.seed, args.delay_seeds, target)
     return 0
 

@@ -28,15 +28,8 @@ from tracksense.drivers.recording.reader import read_recording
 from tracksense.drivers.serial_imu import XsensImuDriver
 from tracksense.pipeline.record import SIM_INTERFACE, sim_hardware
 
-PLAYER_THREAD = "virtual-vehicle"
-
-
-def _thread_cpu(threads: list[threading.Thread]) -> dict[str, float]:
-    out = {}
-    for t in threads:
-        if t.ident is not None and t.is_alive():
-            out[t.name] = time.clock_gettime(time.pthread_getcpuclockid(t.ident))
-    return out
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import PLAYER_THREAD, thread_cpu
 
 
 def main() -> int:
@@ -72,13 +65,13 @@ def main() -> int:
             *recorder.threads,
             *(t for t in threading.enumerate() if t.name == PLAYER_THREAD),
         ]
-        t0 = _thread_cpu(watched)
+        t0 = thread_cpu(watched)
         c0, w0 = time.process_time(), time.monotonic()
         time.sleep(args.duration)
         # sample the clocks while every thread still runs, then finalise
         wall = time.monotonic() - w0
         cpu = time.process_time() - c0
-        t1 = _thread_cpu(watched)
+        t1 = thread_cpu(watched)
         summary = recorder.stop()
         sim.close()
         rec = read_recording(out)

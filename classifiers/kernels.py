@@ -27,6 +27,7 @@ __all__ = [
     "CLASS_NODE",
     "BayesNetTables",
     "Forest",
+    "JointLogLikelihoodMixin",
     "as_float_rows",
     "boosting_scores",
     "discretise",
@@ -370,3 +371,29 @@ def as_float_rows(X: Any, n_features: int, who: str) -> np.ndarray:
     if np.isinf(Xa).any():
         raise FeatureError(f"{who}: a feature value is infinite")
     return Xa
+
+
+class JointLogLikelihoodMixin:
+    """predict, predict_log_proba and predict_proba from one joint log-likelihood.
+
+    Numpy only: the scikit-learn estimators and the live runtime models share it.
+
+    As scikit-learn's naive Bayes does: a subclass implements ``predict_joint_log_proba``
+    (log P(class, x) up to a per-row constant, starting with check_is_fitted) and every
+    prediction derives from it.
+    """
+
+    classes_: np.ndarray
+
+    def predict_joint_log_proba(self, X: Any) -> np.ndarray:
+        raise NotImplementedError
+
+    def predict_log_proba(self, X: Any) -> np.ndarray:
+        return log_softmax(self.predict_joint_log_proba(X))
+
+    def predict_proba(self, X: Any) -> np.ndarray:
+        return np.exp(self.predict_log_proba(X))
+
+    def predict(self, X: Any) -> np.ndarray:
+        jll = self.predict_joint_log_proba(X)
+        return self.classes_[np.argmax(jll, axis=1)]

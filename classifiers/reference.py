@@ -23,7 +23,11 @@ import numpy as np
 # The estimator base classes are needed at class-definition time; sklearn.base is light.
 from sklearn.base import BaseEstimator, ClassifierMixin
 
-from tracksense.classifiers.kernels import Forest, boosting_scores, log_softmax
+from tracksense.classifiers.kernels import (
+    Forest,
+    JointLogLikelihoodMixin,
+    boosting_scores,
+)
 from tracksense.errors import FeatureError
 
 __all__ = [
@@ -152,33 +156,6 @@ def _forest_of(trees: list[list[Any]]) -> Forest | None:
     """The lock-step traversal (:class:`~tracksense.classifiers.kernels.Forest`) of the
     TreePredictors of each boosting iteration."""
     return Forest.from_node_arrays([[t.nodes for t in it] for it in trees])
-
-
-# calibration.py fits its temperature with the same softmax the models predict with
-
-
-class JointLogLikelihoodMixin:
-    """predict, predict_log_proba and predict_proba from one joint log-likelihood.
-
-    As scikit-learn's naive Bayes does: a subclass implements ``predict_joint_log_proba``
-    (log P(class, x) up to a per-row constant, starting with check_is_fitted) and every
-    prediction derives from it.
-    """
-
-    classes_: np.ndarray
-
-    def predict_joint_log_proba(self, X: Any) -> np.ndarray:
-        raise NotImplementedError
-
-    def predict_log_proba(self, X: Any) -> np.ndarray:
-        return log_softmax(self.predict_joint_log_proba(X))
-
-    def predict_proba(self, X: Any) -> np.ndarray:
-        return np.exp(self.predict_log_proba(X))
-
-    def predict(self, X: Any) -> np.ndarray:
-        jll = self.predict_joint_log_proba(X)
-        return self.classes_[np.argmax(jll, axis=1)]
 
 
 class GradientBoostingReference(

@@ -30,10 +30,10 @@ import numpy as np
 from tracksense.classifiers.kernels import (
     BayesNetTables,
     Forest,
+    JointLogLikelihoodMixin,
     as_float_rows,
     boosting_scores,
     discretise,
-    log_softmax,
 )
 from tracksense.errors import ModelError
 
@@ -51,8 +51,10 @@ __all__ = [
 ]
 
 
-class RuntimeModel:
+class RuntimeModel(JointLogLikelihoodMixin):
     """Base of the runtime models: class names, feature order, log-probabilities.
+
+    A subclass implements ``predict_joint_log_proba``; the mixin derives the rest.
 
     Parameters
     ----------
@@ -75,22 +77,6 @@ class RuntimeModel:
 
     def _rows(self, X: Any) -> np.ndarray:
         return as_float_rows(X, self.n_features_in_, f"{self.kind} runtime model")
-
-    def predict_joint_log_proba(self, X: Any) -> np.ndarray:
-        """log P(class, x) up to a per-row constant, shape (n_rows, n_classes)."""
-        raise NotImplementedError
-
-    def predict_log_proba(self, X: Any) -> np.ndarray:
-        """Log class probabilities, shape (n_rows, n_classes)."""
-        return log_softmax(self.predict_joint_log_proba(X))
-
-    def predict_proba(self, X: Any) -> np.ndarray:
-        """Class probabilities, shape (n_rows, n_classes) (as the estimators: exp of log)."""
-        return np.exp(self.predict_log_proba(X))
-
-    def predict(self, X: Any) -> np.ndarray:
-        """Most probable class of each row."""
-        return self.classes_[np.argmax(self.predict_joint_log_proba(X), axis=1)]
 
 
 class GradientBoostingRuntime(RuntimeModel):
@@ -299,7 +285,9 @@ class RuntimeGate:
 
     def distance(self, X: Any) -> np.ndarray:
         """Mean distance to the k nearest training windows (standardised units), (n,)."""
-        Xa = as_float_rows(X, len(self.feature_names), "gate")
+        return self._distance(as_float_rows(X, len(self.feature_names), "gate"))
+
+    def _distance(self, Xa: np.ndarray) -> np.ndarray:
         with np.errstate(invalid="ignore"):
             Z = np.nan_to_num((Xa - self.mean) / self.scale, nan=0.0)
         out = np.empty(len(Z))
@@ -311,7 +299,7 @@ class RuntimeGate:
     def is_unknown(self, X: Any) -> np.ndarray:
         """True where a window is farther from the training data than the threshold."""
         Xa = as_float_rows(X, len(self.feature_names), "gate")
-        return (self.distance(Xa) > self.threshold) | ~np.isfinite(Xa).any(axis=1)
+        return (self._distance(Xa) > self.threshold) | ~np.isfinite(Xa).any(axis=1)
 
 
 def load_runtime_gate(path: str | Path) -> RuntimeGate | None:

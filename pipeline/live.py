@@ -48,6 +48,7 @@ if TYPE_CHECKING:
 __all__ = [
     "LiveSim",
     "add_live_parsers",
+    "load_model_file",
     "parse_schedule",
     "replay_recording",
     "run_live",
@@ -73,7 +74,7 @@ def parse_schedule(text: str) -> list[tuple[str, float]]:
     return out
 
 
-def _load_model(path: str) -> tuple[Any, dict[str, Any]]:
+def load_model_file(path: str | Path) -> tuple[Any, dict[str, Any]]:
     """The compiled runtime model (no scikit-learn in the process), else the estimator;
     and the LiveClassifier options the file carries: ``trained_windowing`` (the window
     length / hop it was trained with) and ``gate`` (its out-of-distribution gate)."""
@@ -388,7 +389,7 @@ def run_replay(args: argparse.Namespace) -> int:
     from tracksense.config import load_vehicle_config
 
     config = load_vehicle_config(args.config) if args.config else None
-    model, extras = _load_model(args.model)
+    model, extras = load_model_file(args.model)
     decisions = replay_recording(
         args.file,
         model,
@@ -420,7 +421,7 @@ def run_live(args: argparse.Namespace) -> int:
         raise TracksenseError("--sim brings its own bus and port; drop --imu-port/--can-*")
     schedule = parse_schedule(args.sim) if args.sim else None
     config = load_vehicle_config(args.config)
-    model, extras = _load_model(args.model)
+    model, extras = load_model_file(args.model)
     speed = args.speed if schedule else 1.0
     clf = LiveClassifier(
         model,
