@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
-from tracksense.classifiers.kernels import log_softmax
+from tracksense.classifiers.kernels import calibrated_log_proba
 from tracksense.classifiers.reference import (
     LABEL_COLUMN,
     JointLogLikelihoodMixin,
@@ -35,6 +35,34 @@ __all__ = ["TemperatureScaledClassifier"]
 
 GROUP_COLUMN = "recording"
 _LOG_FLOOR = np.log(1e-12)  # log-probability of a class missing from an inner fold
+
+
+def _mixture_nll(logp: np.ndarray, y_idx: np.ndarray, log_t: float, epsilon: float) -> float:
+    lp = calibrated_log_proba(logp, float(np.exp(log_t)), epsilon)
+    return float(-lp[np.arange(len(y_idx)), y_idx].mean())
+
+
+def _fit_calibration(
+    logp: np.ndarray, y_idx: np.ndarray, *, uniform_mixture: bool
+) -> tuple[float, float]:
+    """(T, epsilon) minimising the held-out negative log-likelihood."""
+    from scipy.optimize import minimize, minimize_scalar
+
+    best = minimize_scalar(
+        lambda log_t: _mixture_nll(logp, y_idx, log_t, 0.0), bounds=(-3.0, 3.0), method="bounded"
+    )
+    if not uniform_mixture:
+        return float(np.exp(best.x)), 0.0
+    # epsilon = 0.5 sigmoid(u) stays in (0, 0.5); start from the temperature-only optimum
+    res = minimize(
+        lambda v: _mixture_nll(logp, y_idx, float(np.clip(v[0], -3, 3)), 0.5 / (1 + np.exp(-v[1]))),
+        x0=np.array([best.x, -6.0]),
+        method="Nelder-Mead",
+        options={"xatol": 1e-4, "fatol": 1e-7},
+    )
+    if res.fun >= best.fun:
+        return float(np.exp(best.x)), 0.0
+    return float(np.exp(np.clip(res.x[0], -3, 3))), float(0.5 / (1 + np.exp(-res.x[1])))
 
 
 class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, BaseEstimator):
@@ -57,6 +85,17 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         Group the inner split by ``recording`` (the default: calibrated for runs the model
         has not seen). False splits by window, matching a window-level outer protocol;
         calibrating for unseen runs there would make the model underconfident.
+    uniform_mixture : bool
+        Also fit a share ``epsilon`` of the uniform distribution mixed into the scaled
+        probabilities (jointly with T, by the same likelihood). A model that mistakes a
+        whole unseen run does so with confidence; one temperature cannot soften those
+        windows without also softening the right ones, a floor can.
+
+    Attributes
+    ----------
+    temperature_ : float
+    epsilon_ : float
+        Uniform share, in [0, 0.5]; 0 without ``uniform_mixture``.
     """
 
     def __init__(
@@ -67,15 +106,16 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         calibration_folds: int | None = 3,
         seed: int = 0,
         group_split: bool = True,
+        uniform_mixture: bool = True,
     ) -> None:
         self.estimator = estimator
         self.inner_folds = inner_folds
         self.calibration_folds = calibration_folds
         self.seed = seed
         self.group_split = group_split
+        self.uniform_mixture = uniform_mixture
 
     def fit(self, X: Any, y: Any = None) -> TemperatureScaledClassifier:
-        from scipy.optimize import minimize_scalar
         from sklearn.base import clone
         from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
 
@@ -122,12 +162,9 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
             held[test] = True
         logp, y_idx = logp[held], np.searchsorted(classes, y[held])
 
-        def nll(log_t: float) -> float:
-            lp = log_softmax(logp / np.exp(log_t))
-            return float(-lp[np.arange(len(y_idx)), y_idx].mean())
-
-        best = minimize_scalar(nll, bounds=(-3.0, 3.0), method="bounded")
-        self.temperature_ = float(np.exp(best.x))
+        self.temperature_, self.epsilon_ = _fit_calibration(
+            logp, y_idx, uniform_mixture=self.uniform_mixture
+        )
         self.estimator_ = clone(self.estimator).fit(X, y)
         self.classes_ = self.estimator_.classes_
         self.n_features_in_ = self.estimator_.n_features_in_
@@ -157,6 +194,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         skip = getattr(inner, "_non_json_params", ())
         meta = {
             "temperature": self.temperature_,
+            "epsilon": self.epsilon_,
             "inner_kind": _kind_of(inner),
             "inner_params": {
                 k: _jsonable(v) for k, v in inner.get_params(deep=False).items() if k not in skip
@@ -193,10 +231,13 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         self.estimator = inner
         self.estimator_ = inner
         self.temperature_ = float(state["temperature"])
+        self.epsilon_ = float(state.get("epsilon", 0.0))  # files before the uniform share
 
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:
-        """The wrapped model's log-probabilities divided by the temperature."""
+        """The wrapped model's log-probabilities over the temperature, with the uniform share."""
         from sklearn.utils.validation import check_is_fitted
 
         check_is_fitted(self)
-        return self.estimator_.predict_log_proba(X) / self.temperature_
+        return calibrated_log_proba(
+            self.estimator_.predict_log_proba(X), self.temperature_, self.epsilon_
+        )

@@ -30,6 +30,7 @@ __all__ = [
     "JointLogLikelihoodMixin",
     "as_float_rows",
     "boosting_scores",
+    "calibrated_log_proba",
     "discretise",
     "log_softmax",
 ]
@@ -60,6 +61,16 @@ def log_softmax(z: np.ndarray) -> np.ndarray:
     shifted = z - top
     with np.errstate(divide="ignore"):
         return shifted - np.log(np.sum(np.exp(shifted), axis=1, keepdims=True))
+
+
+def calibrated_log_proba(logp: np.ndarray, temperature: float, epsilon: float = 0.0) -> np.ndarray:
+    """``log((1 - epsilon) softmax(logp / T) + epsilon / K)``: temperature, then a uniform
+    share (:class:`~tracksense.classifiers.calibration.TemperatureScaledClassifier`)."""
+    lp = log_softmax(np.asarray(logp, dtype=np.float64) / temperature)
+    if epsilon <= 0.0:
+        return lp
+    n_classes = lp.shape[1]
+    return np.logaddexp(np.log1p(-epsilon) + lp, np.log(epsilon / n_classes))
 
 
 class Forest:

@@ -77,8 +77,11 @@ def table_windowing(table: Any) -> dict[str, float] | None:
     """Window length and hop [s] of a feature table (medians), or None without the columns.
 
     Features such as PSD levels depend on the window length: a model file records it, so
-    the live loop can refuse windows of another length.
+    the live loop can refuse windows of another length. ``context_windows`` is the causal
+    context length k of the ``ctx_`` columns (0 without them; absent if no k explains them).
     """
+    from tracksense.features.context import infer_context_windows
+
     if not all(c in getattr(table, "columns", ()) for c in ("t_start", "t_end")) or not len(table):
         return None
     length = (table["t_end"] - table["t_start"]).to_numpy(dtype=float)
@@ -89,6 +92,9 @@ def table_windowing(table: Any) -> dict[str, float] | None:
         steps = steps[np.isfinite(steps) & (steps > 0)]
         if steps.size:
             out["hop_s"] = float(np.median(steps))
+    k = infer_context_windows(table)
+    if k is not None:
+        out["context_windows"] = k
     return out
 
 

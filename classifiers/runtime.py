@@ -33,6 +33,7 @@ from tracksense.classifiers.kernels import (
     JointLogLikelihoodMixin,
     as_float_rows,
     boosting_scores,
+    calibrated_log_proba,
     discretise,
 )
 from tracksense.errors import ModelError
@@ -145,7 +146,7 @@ class BayesNetRuntime(RuntimeModel):
 
 
 class CalibratedRuntime(RuntimeModel):
-    """Temperature scaling of a runtime model: ``log_softmax(log p / T)``.
+    """Calibration of a runtime model: temperature, then a uniform share epsilon.
 
     Parameters
     ----------
@@ -153,18 +154,21 @@ class CalibratedRuntime(RuntimeModel):
         The wrapped model.
     temperature : float
         T > 0 of :class:`~tracksense.classifiers.calibration.TemperatureScaledClassifier`.
+    epsilon : float
+        Its uniform share, in [0, 0.5].
     """
 
     kind = "calibrated"
 
-    def __init__(self, inner: RuntimeModel, temperature: float) -> None:
+    def __init__(self, inner: RuntimeModel, temperature: float, epsilon: float = 0.0) -> None:
         super().__init__(inner.classes_, inner.feature_names())
         self.inner = inner
         self.temperature = float(temperature)
+        self.epsilon = float(epsilon)
 
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:
-        # the expression of TemperatureScaledClassifier.predict_joint_log_proba
-        return self.inner.predict_log_proba(X) / self.temperature
+        # the kernel of TemperatureScaledClassifier.predict_joint_log_proba
+        return calibrated_log_proba(self.inner.predict_log_proba(X), self.temperature, self.epsilon)
 
 
 def compile_model_data(
@@ -206,7 +210,9 @@ def compile_model_data(
             "feature_names": names,
         }
         inner = compile_model_data(inner_manifest, state["inner_state"], arrays)
-        return None if inner is None else CalibratedRuntime(inner, state["temperature"])
+        if inner is None:
+            return None
+        return CalibratedRuntime(inner, state["temperature"], state.get("epsilon", 0.0))
     return None  # physics: see the module docstring
 
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CausalContext", "add_causal_context", "context_columns"]
+__all__ = ["CausalContext", "add_causal_context", "context_columns", "infer_context_windows"]
 
 PREFIX = "ctx_"
 
@@ -83,6 +83,62 @@ def add_causal_context(
             result[idx[j]] = _nanmean_rows(values[idx[lo : j + 1]])
     ctx = pd.DataFrame(result, columns=names, index=out.index)
     return pd.concat([out, ctx], axis=1)
+
+
+# Longest context searched for by infer_context_windows, in windows.
+MAX_INFERRED_CONTEXT = 64
+# Fraction of rows whose ctx_ value must match a causal mean of k windows for k to be taken.
+_MATCH_FRACTION = 0.5
+
+
+def infer_context_windows(
+    table: Any,
+    *,
+    group: str = "recording",
+    order: str = "t_start",
+    max_windows: int = MAX_INFERRED_CONTEXT,
+) -> int | None:
+    """The context length k that a table's ``ctx_`` columns were computed with.
+
+    Each ``ctx_<col>`` is compared with the causal mean of ``col`` over the last k windows
+    of its recording, for k = 1 ... ``max_windows``; the k matching the most rows is taken.
+    Rows dropped after extraction (invalid or unlabelled windows) only shift the windows
+    that follow them, so a majority of rows still identifies k.
+
+    Returns
+    -------
+    int or None
+        0 when the table has no context column; None when no k explains it.
+    """
+    import pandas as pd
+
+    pairs = [c[len(PREFIX) :] for c in table.columns if str(c).startswith(PREFIX)]
+    pairs = [c for c in pairs if c in table.columns]
+    if not pairs:
+        return 0
+    # the column with the most finite values identifies k best
+    col = max(pairs, key=lambda c: int(np.isfinite(table[c].to_numpy(dtype=float)).sum()))
+    if order in table.columns:
+        table = table.sort_values(order, kind="stable")
+    values = pd.Series(table[col].to_numpy(dtype=float))
+    if "valid" in table.columns:
+        values[~table["valid"].to_numpy(dtype=bool)] = np.nan
+    ctx = table[PREFIX + col].to_numpy(dtype=float)
+    keys = table[group].to_numpy() if group in table.columns else np.zeros(len(table))
+    by_run = values.groupby(keys, sort=False)
+    scale = max(float(np.nanmax(np.abs(ctx), initial=0.0)), 1.0)
+    best, best_fraction = None, _MATCH_FRACTION
+    for k in range(1, max_windows + 1):
+        # rolling(min_periods=1).mean() skips NaN: the same NaN-skipping mean as the context
+        mean = by_run.rolling(k, min_periods=1).mean().reset_index(level=0, drop=True)
+        mean = mean.sort_index().to_numpy()
+        match = np.isclose(mean, ctx, rtol=1e-9, atol=1e-9 * scale, equal_nan=True)
+        fraction = float(match.mean()) if match.size else 0.0
+        if fraction > best_fraction:
+            best, best_fraction = k, fraction
+        if fraction == 1.0:
+            break
+    return best
 
 
 class CausalContext:

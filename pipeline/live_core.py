@@ -33,6 +33,7 @@ import numpy as np
 from tracksense.config import VehicleConfig
 from tracksense.drivers.samples import ImuSample, MotorSample
 from tracksense.errors import FeatureError, TracksenseError
+from tracksense.features.context import PREFIX as CONTEXT_PREFIX
 from tracksense.features.table import FEATURE_COLUMNS
 
 __all__ = [
@@ -205,7 +206,7 @@ class LiveClassifier:
         ex = self.extractor
         # context features average the last k windows: their meaning depends on the hop too
         checks = [("window", "window_s", ex.window_s)]
-        if any(f.startswith("ctx_") for f in self.features):
+        if self._uses_context():
             checks.append(("hop", "hop_s", ex.hop_s))
         for what, key, here in checks:
             want = trained.get(key)
@@ -214,6 +215,17 @@ class LiveClassifier:
                     f"the model was trained on a {what} of {want:g} s, this run uses {here:g} s: "
                     f"pass --{what} {want:g} (or train on {here:g} s windows)"
                 )
+        k_trained = trained.get("context_windows")
+        k_here = self.config.features.context_windows
+        if self._uses_context() and k_trained is not None and int(k_trained) != k_here:
+            raise FeatureError(
+                f"the model was trained with a causal context of {int(k_trained)} windows, "
+                f"vehicle {self.config.name!r} has {k_here}: set features.context_windows = "
+                f"{int(k_trained)}"
+            )
+
+    def _uses_context(self) -> bool:
+        return any(f.startswith(CONTEXT_PREFIX) for f in self.features)
 
     def __init__(
         self,
@@ -231,7 +243,11 @@ class LiveClassifier:
         gate: Any = None,
     ) -> None:
         from tracksense.features.windows import StreamingExtractor
-        from tracksense.pipeline.temporal import make_filter, persistence_probability
+        from tracksense.pipeline.temporal import (
+            evidence_tempering,
+            make_filter,
+            persistence_probability,
+        )
 
         self.model = model
         self.runtime = _runtime_of(model)
@@ -246,12 +262,17 @@ class LiveClassifier:
         self._x_names = list(dict.fromkeys([*self.features, *FEATURE_COLUMNS]))
         self._columns: Any = None  # pandas Index of _x_names, built on first use
         self.classes = [str(c) for c in model.classes_]
-        # overlapping windows share samples: temper the evidence by the overlap factor
-        kappa = max(1.0, self.extractor.window_s / self.extractor.hop_s)
+        # overlapping windows and context features share samples: count each sample once
+        kappa = evidence_tempering(
+            window_s=self.extractor.window_s,
+            hop_s=self.extractor.hop_s,
+            context_windows=config.features.context_windows if self._uses_context() else 0,
+        )
         if p_stay is None:
             dwell = config.classification.terrain_dwell_s
             p_stay = persistence_probability(hop_s=self.extractor.hop_s, dwell_s=dwell)
         self.p_stay = p_stay
+        self.kappa = kappa
         # the physics recursion needs the estimator; the HMM only the classes
         self.filter = make_filter(self.runtime or model, p_stay=p_stay, kappa=kappa, kind=temporal)
         floor = STALE_FLOOR_WALL_S * speed

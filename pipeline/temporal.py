@@ -23,6 +23,7 @@ __all__ = [
     "HmmForwardFilter",
     "PhysicsRecursionFilter",
     "TemporalFilter",
+    "evidence_tempering",
     "make_filter",
     "persistence_probability",
 ]
@@ -50,6 +51,39 @@ def persistence_probability(*, hop_s: float, dwell_s: float) -> float:
     return float(np.exp(-hop_s / dwell_s))
 
 
+def evidence_tempering(*, window_s: float, hop_s: float, context_windows: int = 0) -> float:
+    """Tempering ``kappa`` of the HMM evidence: the hops that one window's evidence spans.
+
+    A window's features see ``window_s`` of samples; with causal context of k windows (the
+    current one included, ``features.context_windows``) its ``ctx_`` columns see
+    ``window_s + (k - 1) hop_s``. Consecutive windows then share most of their evidence, and
+    multiplying their likelihoods as if independent counts each sample ``kappa`` times and
+    makes the filtered belief overconfident. Raising each likelihood to ``1 / kappa`` counts
+    every sample once. On BorealTC (1.7 s windows, k = 3; GBM, run-grouped, 2 fold seeds)
+    kappa = 3 against 1 lifts the filtered accuracy from 0.915-0.916 to 0.932-0.936 and cuts its
+    ECE from 0.060 to 0.023-0.032.
+
+    Parameters
+    ----------
+    window_s, hop_s : float
+        Window length and hop [s], > 0.
+    context_windows : int
+        Causal context length k of the model's features, in windows; 0 (or 1) for none.
+
+    Returns
+    -------
+    float
+        ``max(1, span / hop_s)``, dimensionless.
+    """
+    if not (window_s > 0 and hop_s > 0) or context_windows < 0:
+        raise ValueError(
+            f"window_s and hop_s must be > 0 and context_windows >= 0, got {window_s}, "
+            f"{hop_s} and {context_windows}"
+        )
+    span = window_s + max(context_windows - 1, 0) * hop_s
+    return max(1.0, span / hop_s)
+
+
 class TemporalFilter(Protocol):
     """What the live loop needs of a temporal filter."""
 
@@ -73,9 +107,9 @@ class HmmForwardFilter:
         Probability that the terrain is the same one hop later, in (0, 1].
     kappa : float
         Tempering of the evidence, >= 1: the likelihood enters as ``y ** (1 / kappa)``.
-        Overlapping windows share samples, so consecutive windows are not independent
-        evidence; ``kappa = window / hop`` counts every sample once (as the physics
-        classifier's recursion does).
+        Overlapping windows (and causal-context features) share samples, so consecutive
+        windows are not independent evidence; :func:`evidence_tempering` gives the kappa
+        that counts every sample once.
     class_prior : array_like, optional
         Class frequencies of the training data. The classifier's probabilities are
         posteriors under that prior, so they are divided by it to give likelihoods.

@@ -112,6 +112,17 @@ def _vehicle(source: str | None) -> Any:
     return load_vehicle_config(source) if source else None
 
 
+def _reads_context(classifier: str, features: str | None) -> bool:
+    """Whether a classifier's inputs may include causal-context (``ctx_``) columns."""
+    from tracksense.features.context import PREFIX
+
+    if classifier == "physics":
+        return any(f.startswith(PREFIX) for f in PHYSICS_FEATURES)
+    if features is None or features == "full":
+        return True
+    return not isinstance(features, str) and any(str(f).startswith(PREFIX) for f in features)
+
+
 def _training_rows(table: Any) -> Any:
     """Windows a model may learn from: valid, labelled."""
     if "label" not in table.columns:
@@ -159,6 +170,11 @@ def evaluate_table(
                 "--temporal hmm needs t_start, t_end and recordings of >= 2 windows "
                 "(the hop between consecutive windows)"
             )
+        if "context_windows" not in windowing:
+            raise FeatureError(
+                "--temporal hmm: the table's ctx_ columns are not the causal mean of its "
+                "last k windows for any k (re-extract the table)"
+            )
     elif temporal != "none":
         raise TracksenseError(f"unknown temporal filter {temporal!r} (use hmm or none)")
     make_gate = None
@@ -184,7 +200,16 @@ def evaluate_table(
     )
     metrics = metrics_dict(result)
     if temporal == "hmm":
-        kappa = max(1.0, windowing["window_s"] / windowing["hop_s"])
+        from tracksense.pipeline.temporal import evidence_tempering
+
+        # as live: the context length counts only for a model that reads ctx_ features
+        kappa = evidence_tempering(
+            window_s=windowing["window_s"],
+            hop_s=windowing["hop_s"],
+            context_windows=windowing["context_windows"]
+            if _reads_context(classifier, features)
+            else 0,
+        )
         if p_stay is None:
             from tracksense.config import load_vehicle_config
             from tracksense.pipeline.temporal import persistence_probability

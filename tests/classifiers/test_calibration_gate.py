@@ -24,6 +24,33 @@ def test_temperature_scaling_lowers_ece_and_keeps_accuracy(table):
     assert cal["ece"] < raw["ece"]
 
 
+def test_uniform_share_caps_confident_errors_that_one_temperature_cannot():
+    """Most windows right and sharp, a few confidently wrong (a mistaken run): the NLL
+    optimum needs a floor, and the mixture keeps the arg-max and sums to one."""
+    from tracksense.classifiers.calibration import _fit_calibration
+    from tracksense.classifiers.kernels import calibrated_log_proba, log_softmax
+
+    rng = np.random.default_rng(0)
+    n, k = 2000, 4
+    y = rng.integers(0, k, n)
+    logits = rng.normal(0.0, 0.3, (n, k))
+    wrong = rng.random(n) < 0.08
+    target = np.where(wrong, (y + 1) % k, y)
+    logits[np.arange(n), target] += rng.uniform(4.0, 16.0, n)  # confidence varies
+    t_only, eps0 = _fit_calibration(logits, y, uniform_mixture=False)
+    t_mix, eps = _fit_calibration(logits, y, uniform_mixture=True)
+    assert eps0 == 0.0 and 0.0 < eps <= 0.5
+
+    def nll(t: float, e: float) -> float:
+        return -calibrated_log_proba(logits, t, e)[np.arange(n), y].mean()
+
+    assert nll(t_mix, eps) < nll(t_only, 0.0) - 0.05
+    lp = calibrated_log_proba(logits, t_mix, eps)
+    np.testing.assert_allclose(np.exp(lp).sum(axis=1), 1.0, rtol=1e-12)
+    assert (lp.argmax(axis=1) == logits.argmax(axis=1)).all()
+    np.testing.assert_array_equal(calibrated_log_proba(logits, 2.0, 0.0), log_softmax(logits / 2))
+
+
 def test_gate_flags_far_windows_and_evaluation_counts_them(table):
     gate = DistanceGate(quantile=0.95).fit(table)
     inside = gate.is_unknown(table).mean()

@@ -91,6 +91,7 @@ def test_runtime_from_the_model_file_equals_the_estimator(fitted, train_test, tm
     if name.startswith("calibrated"):
         assert isinstance(runtime, CalibratedRuntime)
         assert runtime.temperature == back.temperature_
+        assert runtime.epsilon == back.epsilon_
 
 
 def test_binary_and_single_class_boosting():

@@ -6,7 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tracksense.features.context import CausalContext, add_causal_context
+from tracksense.features.context import (
+    CausalContext,
+    add_causal_context,
+    infer_context_windows,
+)
 
 
 def _table() -> pd.DataFrame:
@@ -93,3 +97,27 @@ def test_extractor_adds_context_identically_in_batch_and_stream(vehicle):
     np.testing.assert_array_equal(
         stream["ctx_current_mean"].to_numpy(), batch["ctx_current_mean"].to_numpy()
     )
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 7])
+def test_context_length_is_recovered_from_the_table(k):
+    rng = np.random.default_rng(k)
+    n = 60
+    df = pd.DataFrame(
+        {
+            "recording": np.repeat(["a", "b", "c"], n // 3),
+            "t_start": np.tile(np.arange(n // 3, dtype=float), 3),
+            "valid": rng.random(n) > 0.05,
+            "x": rng.normal(size=n),
+            "y": rng.normal(size=n),
+        }
+    )
+    out = add_causal_context(df, columns=["x", "y"], windows=k)
+    assert infer_context_windows(out) == k
+    # shuffled rows, and windows dropped after extraction (invalid ones): still k
+    kept = out[out["valid"]].sample(frac=1.0, random_state=0)
+    assert infer_context_windows(kept) == k
+    assert infer_context_windows(df) == 0  # no context column
+    out["ctx_x"] = rng.normal(size=n)
+    out["ctx_y"] = rng.normal(size=n)
+    assert infer_context_windows(out) is None  # no causal mean explains them

@@ -371,7 +371,7 @@ def test_model_file_records_its_windows_and_live_refuses_others(
 
     path = save_model(model, tmp_path / "m.tsm", training_table=training_table)
     windowing = read_manifest(path)["windowing"]
-    assert windowing == pytest.approx({"window_s": W, "hop_s": H})
+    assert windowing == pytest.approx({"window_s": W, "hop_s": H, "context_windows": 0})
     assert vehicle.features.window_s == 10.0
     LiveClassifier(model, vehicle, window_s=W, hop_s=H, trained_windowing=windowing)
     with pytest.raises(FeatureError, match=rf"window of {W:g} s, this run uses 10 s.*--window"):
@@ -401,6 +401,48 @@ def test_live_refuses_a_model_needing_features_the_config_does_not_make(vehicle)
     )
     with pytest.raises(FeatureError, match=r"ctx_current_mean.*context_windows"):
         LiveClassifier(model, vehicle)
+
+
+def test_live_tempers_context_evidence_and_refuses_another_context_length(vehicle):
+    """A model reading ctx_ columns over 3 windows: kappa spans them; k = 5 is refused."""
+    import dataclasses
+
+    from tracksense.classifiers.reference import GradientBoostingReference
+    from tracksense.errors import FeatureError
+    from tracksense.pipeline.live_core import LiveClassifier
+    from tracksense.pipeline.temporal import evidence_tempering
+
+    assert evidence_tempering(window_s=1.7, hop_s=1.7, context_windows=3) == pytest.approx(3.0)
+    assert evidence_tempering(window_s=10.0, hop_s=5.0) == 2.0
+    assert evidence_tempering(window_s=1.0, hop_s=5.0, context_windows=1) == 1.0
+    with pytest.raises(ValueError):
+        evidence_tempering(window_s=1.0, hop_s=0.0)
+
+    rng = np.random.default_rng(0)
+    table = pd.DataFrame(
+        {"current_mean": rng.normal(size=80), "ctx_current_mean": rng.normal(size=80)}
+    )
+    labels = np.repeat(["a", "b"], 40)
+    model = GradientBoostingReference(max_iter=5, min_samples_leaf=5, n_threads=1).fit(
+        table, labels
+    )
+
+    def with_context(k: int):
+        return dataclasses.replace(
+            vehicle, features=dataclasses.replace(vehicle.features, context_windows=k)
+        )
+
+    trained = {"window_s": W, "hop_s": H, "context_windows": 3}
+    clf = LiveClassifier(model, with_context(3), window_s=W, hop_s=H, trained_windowing=trained)
+    assert clf.kappa == pytest.approx((W + 2 * H) / H)
+    assert clf.filter.kappa == clf.kappa
+    with pytest.raises(FeatureError, match=r"causal context of 3 windows.*context_windows = 3"):
+        LiveClassifier(model, with_context(5), window_s=W, hop_s=H, trained_windowing=trained)
+    # a model without ctx_ inputs: only the window overlap counts
+    plain = GradientBoostingReference(max_iter=5, min_samples_leaf=5, n_threads=1)
+    plain.fit(table[["current_mean"]], labels)
+    clf = LiveClassifier(plain, with_context(5), window_s=W, hop_s=H, trained_windowing=trained)
+    assert clf.kappa == pytest.approx(max(1.0, W / H))
 
 
 def test_live_process_imports_neither_pandas_nor_sklearn(model_path):

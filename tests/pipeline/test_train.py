@@ -33,7 +33,9 @@ def test_train_writes_a_model_that_predicts_the_table(table_path, tmp_path, caps
     assert main(["train", str(table_path), "--classifier", "gbm", "-o", str(out)]) == 0
     assert "gbm:" in capsys.readouterr().out
     manifest = read_manifest(out)
-    assert manifest["windowing"] == pytest.approx({"window_s": 10.0, "hop_s": 5.0})
+    assert manifest["windowing"] == pytest.approx(
+        {"window_s": 10.0, "hop_s": 5.0, "context_windows": 0}
+    )
     assert manifest["training_digest"]
     assert manifest["gate"]["features"]  # stored by default, for the live loop
     plain = tmp_path / "plain.tsm"
@@ -95,3 +97,34 @@ def test_evaluate_hmm_needs_consecutive_windows(table_path, tmp_path, capsys):
     assert main([*args, "--no-calibration", "--report", str(tmp_path / "rep")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--temporal hmm needs" in err[0]
+
+
+def test_evaluate_hmm_tempers_context_features_by_their_span(table_path, tmp_path, capsys):
+    """ctx_ columns average 3 windows: the evidence of one window spans 10 + 2 x 5 s, 4 hops."""
+    import numpy as np
+
+    from tracksense.features.context import add_causal_context
+    from tracksense.features.table import FEATURE_COLUMNS
+    from tracksense.pipeline.cli import main
+    from tracksense.pipeline.extract import read_table, write_table
+
+    table = read_table(table_path)
+    ctx = add_causal_context(table, columns=FEATURE_COLUMNS, windows=3)
+    path = write_table(ctx, tmp_path / "ctx.parquet")
+    rep = tmp_path / "rep"
+    args = ["evaluate", str(path), "--classifier", "gbm", "--folds", "3", "--temporal", "hmm"]
+    assert main([*args, "--no-calibration", "--report", str(rep)]) == 0
+    assert json.loads((rep / "metrics.json").read_text())["temporal"]["kappa"] == 4.0
+    # the paper preset reads no ctx_ column: its windows overlap by window / hop only
+    bn = ["evaluate", str(path), "--classifier", "bayesnet", "--features", "paper"]
+    assert main([*bn, "--folds", "3", "--temporal", "hmm", "--report", str(rep)]) == 0
+    assert json.loads((rep / "metrics.json").read_text())["temporal"]["kappa"] == 2.0
+    capsys.readouterr()
+    # context columns that no causal mean explains: one line, before any fitting
+    rng = np.random.default_rng(0)
+    ctx["ctx_current_mean"] = rng.permutation(ctx["ctx_current_mean"].to_numpy())
+    bad = write_table(ctx, tmp_path / "bad.parquet")
+    args[1] = str(bad)
+    assert main([*args, "--no-calibration", "--report", str(rep)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ctx_ columns are not the causal mean" in err[0]
