@@ -39,12 +39,37 @@ def evaluate_all(
 def print_table(results: dict[tuple[str, str], dict[str, Any]]) -> None:
     print(
         f"{'classifier':<11}{'protocol':<9}{'acc/window':>11}{'acc+HMM':>9}{'macro-F1':>9}"
-        f"{'ECE/window':>11}{'unknown':>8}   per-class recall (+HMM)"
+        f"{'ECE/window':>11}{'ECE+HMM':>8}{'unknown':>8}   per-class recall (+HMM)"
     )
     for (name, cv), m in results.items():
         pw = m["per_window"]
         recall = "  ".join(f"{c} {v['recall']:.2f}" for c, v in sorted(m["per_class"].items()))
         print(
             f"{name:<11}{cv:<9}{pw['accuracy']:>11.3f}{m['accuracy']:>9.3f}"
-            f"{m['macro_f1']:>9.3f}{pw['ece']:>11.3f}{m['unknown']['fraction']:>8.3f}   {recall}"
+            f"{m['macro_f1']:>9.3f}{pw['ece']:>11.3f}{m['ece']:>8.3f}"
+            f"{m['unknown']['fraction']:>8.3f}   {recall}"
+        )
+    hmm = {name: m["temporal"] for (name, _), m in results.items() if "temporal" in m}
+    if hmm:
+        p_stay = next(iter(hmm.values()))["p_stay"]
+        kappa = ", ".join(f"{name} {t['kappa']:g}" for name, t in hmm.items())
+        print(f"HMM: p_stay {p_stay:.3f} per hop; evidence tempering kappa: {kappa}")
+
+
+def fold_seed_spread(
+    table: Any, name: str, *, vehicle: Any, seeds: tuple[int, ...] = (1, 2, 3)
+) -> None:
+    """Run-grouped figures of one classifier under other random assignments of runs to folds:
+    with tens of runs, which runs share a fold moves the figure by about a point."""
+    from tracksense.pipeline.train import evaluate_table
+
+    for seed in seeds:
+        m = evaluate_table(
+            table, name, cv="run", folds=5, seed=seed, vehicle=vehicle, temporal="hmm"
+        )
+        pw = m["per_window"]
+        print(
+            f"  {name} run-grouped, fold seed {seed}: acc/window {pw['accuracy']:.3f}, "
+            f"+HMM {m['accuracy']:.3f}; ECE/window {pw['ece']:.3f}, +HMM {m['ece']:.3f}",
+            flush=True,
         )

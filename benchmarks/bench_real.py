@@ -57,7 +57,7 @@ def main() -> int:
     import warnings
 
     warnings.filterwarnings("ignore")
-    from _common import evaluate_all, print_table
+    from _common import evaluate_all, fold_seed_spread, print_table
 
     from tracksense.config import load_vehicle_config
     from tracksense.pipeline.extract import extract_files, write_table
@@ -81,9 +81,12 @@ def main() -> int:
     )
     print("windows per class:", table[table.valid]["label"].value_counts().sort_index().to_dict())
     print("evaluating (calibration and the unknown gate fitted inside each fold) ...")
-    results = evaluate_all(table, vehicle=load_vehicle_config("husky"))
+    husky = load_vehicle_config("husky")
+    results = evaluate_all(table, vehicle=husky)
     print()
     print_table(results)
+    print("the best classifier under other assignments of runs to folds (seed 0 above):")
+    fold_seed_spread(table, "gbm", vehicle=husky)
     print()
     print("published / reference figures on the same data (window-level unless noted):")
     for name, cv, acc in PUBLISHED:
