@@ -34,6 +34,7 @@ from tracksense.config import VehicleConfig
 from tracksense.drivers.samples import ImuSample, MotorSample
 from tracksense.errors import FeatureError, TracksenseError
 from tracksense.features.context import PREFIX as CONTEXT_PREFIX
+from tracksense.features.context import context_columns
 from tracksense.features.table import FEATURE_COLUMNS
 
 __all__ = [
@@ -182,8 +183,6 @@ class LiveClassifier:
 
         Filling them with NaN would classify every window on evidence the model never had.
         """
-        from tracksense.features.context import context_columns
-
         produced = set(FEATURE_COLUMNS)
         if config.features.context_windows > 0:
             produced |= set(context_columns(FEATURE_COLUMNS))
@@ -192,7 +191,7 @@ class LiveClassifier:
             more = f" (and {len(missing) - 3} more)" if len(missing) > 3 else ""
             hint = (
                 "; the model was trained with causal context: set features.context_windows"
-                if any(m.startswith("ctx_") for m in missing)
+                if any(m.startswith(CONTEXT_PREFIX) for m in missing)
                 else ""
             )
             raise FeatureError(
