@@ -385,20 +385,25 @@ def test_model_file_records_its_windows_and_live_refuses_others(
     assert len(err) == 1 and "trained on a window of 4 s" in err[0]
 
 
-def test_live_refuses_a_model_needing_features_the_config_does_not_make(vehicle):
-    """No silent NaN fill-in: a model trained with causal context needs a config with it."""
+def _context_model() -> tuple[pd.DataFrame, np.ndarray, object]:
+    """A tiny GBM reading one ctx_ column: (its table, labels, model)."""
     from tracksense.classifiers.reference import GradientBoostingReference
-    from tracksense.errors import FeatureError
-    from tracksense.pipeline.live_core import LiveClassifier
 
     rng = np.random.default_rng(0)
     table = pd.DataFrame(
         {"current_mean": rng.normal(size=80), "ctx_current_mean": rng.normal(size=80)}
     )
     labels = np.repeat(["a", "b"], 40)
-    model = GradientBoostingReference(max_iter=5, min_samples_leaf=5, n_threads=1).fit(
-        table, labels
-    )
+    model = GradientBoostingReference(max_iter=5, min_samples_leaf=5, n_threads=1)
+    return table, labels, model.fit(table, labels)
+
+
+def test_live_refuses_a_model_needing_features_the_config_does_not_make(vehicle):
+    """No silent NaN fill-in: a model trained with causal context needs a config with it."""
+    from tracksense.errors import FeatureError
+    from tracksense.pipeline.live_core import LiveClassifier
+
+    _, _, model = _context_model()
     with pytest.raises(FeatureError, match=r"ctx_current_mean.*context_windows"):
         LiveClassifier(model, vehicle)
 
@@ -418,14 +423,7 @@ def test_live_tempers_context_evidence_and_refuses_another_context_length(vehicl
     with pytest.raises(ValueError):
         evidence_tempering(window_s=1.0, hop_s=0.0)
 
-    rng = np.random.default_rng(0)
-    table = pd.DataFrame(
-        {"current_mean": rng.normal(size=80), "ctx_current_mean": rng.normal(size=80)}
-    )
-    labels = np.repeat(["a", "b"], 40)
-    model = GradientBoostingReference(max_iter=5, min_samples_leaf=5, n_threads=1).fit(
-        table, labels
-    )
+    table, labels, model = _context_model()
 
     def with_context(k: int):
         return dataclasses.replace(
