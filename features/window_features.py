@@ -109,11 +109,15 @@ def _stream_checks(
     starts: np.ndarray,
     *,
     window_s: float,
-    rate_hz: float,
+    rate_hz: np.ndarray,
     config: VehicleConfig,
     settings: WindowSettings,
 ) -> tuple[list[str], np.ndarray]:
-    """Per-window reason ("" if fine) and sample rate [Hz] of one stream."""
+    """Per-window reason ("" if fine) and sample rate [Hz] of one stream.
+
+    ``rate_hz`` (per window) is the stream's measured rate that sets the sample count a
+    window needs; the returned rate is the window's own (its median interval).
+    """
     need = rate_hz * window_s * config.features.min_valid_fraction
     bad_row = ~np.isfinite(data).all(axis=0)
     nan_cum = np.concatenate(([0], np.cumsum(bad_row)))
@@ -122,7 +126,7 @@ def _stream_checks(
     for w in range(starts.size):
         a, b = int(i0[w]), int(i1[w])
         n = b - a
-        if n < max(need, 2):
+        if n < max(need[w], 2):
             reasons.append(f"too_few_samples({n})")
             continue
         tw = t[a:b]
@@ -223,11 +227,14 @@ def compute_windows(
     settings: WindowSettings,
     recording: str = "",
     label: str = "",
+    rates_hz: Mapping[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Feature columns of the windows starting at ``starts`` (the shared core).
 
     ``imu`` and ``motors`` map the :data:`IMU_COLUMNS` / :data:`MOTOR_COLUMNS` names to 1-D
-    arrays with strictly increasing ``t`` [s]. Returns a dict of column arrays in
+    arrays with strictly increasing ``t`` [s]. ``rates_hz`` maps ``"imu"`` and ``"motors"``
+    to each window's measured stream rate [Hz] (see :mod:`.rates`); where it is missing or
+    NaN, the nominal rate of ``config.sensors``. Returns a dict of column arrays in
     :data:`~tracksense.features.table.CONTRACT_COLUMNS`.
     """
     nw = starts.size
@@ -260,8 +267,22 @@ def compute_windows(
             settings=settings,
         )
         for name, t, data, i0, i1, rate in (
-            ("imu", ti, imu_data, ii0, ii1, config.sensors.imu_rate_hz),
-            ("motors", tm, mot_data, mi0, mi1, config.sensors.motor_rate_hz),
+            (
+                "imu",
+                ti,
+                imu_data,
+                ii0,
+                ii1,
+                _rates(rates_hz, "imu", config.sensors.imu_rate_hz, nw),
+            ),
+            (
+                "motors",
+                tm,
+                mot_data,
+                mi0,
+                mi1,
+                _rates(rates_hz, "motors", config.sensors.motor_rate_hz, nw),
+            ),
         )
     }
     (imu_why, fs_imu), (mot_why, fs_mot) = checks["imu"], checks["motors"]
@@ -366,6 +387,16 @@ def compute_windows(
     ]
     out["nan_reasons"] = [";".join(n) for n in notes]
     return out
+
+
+def _rates(
+    rates_hz: Mapping[str, np.ndarray] | None, stream: str, nominal_hz: float, nw: int
+) -> np.ndarray:
+    """Per-window measured rate of a stream [Hz], the nominal one where unknown."""
+    if rates_hz is None or stream not in rates_hz:
+        return np.full(nw, float(nominal_hz))
+    r = np.asarray(rates_hz[stream], dtype=float)
+    return np.where(np.isfinite(r), r, nominal_hz)
 
 
 def _current_psd(

@@ -8,8 +8,10 @@ the data arrived. :class:`StreamingExtractor` buffers blocks and computes a wind
 both streams have passed its end; :func:`extract_windows` is the same extractor fed with the
 whole recording at once, so batch and streaming are one code path.
 
-Validity: each stream of a window needs ``rate * window_s * min_valid_fraction`` samples
-(nominal rate from ``config.sensors``), no gap above ``max(config.features.max_gap_s,
+Validity: each stream of a window needs ``rate * window_s * min_valid_fraction`` samples,
+``rate`` the stream's rate measured from its timestamps (:mod:`.rates`; the vehicle file's
+``sensors`` rates are nominal, a stream more than 10 % off them gets one warning line and is
+processed at its own rate), no gap above ``max(config.features.max_gap_s,
 gap_periods * median sample period)`` (the window edges count) and no NaN. Each feature
 family has its own condition on the manoeuvre: current statistics need the vehicle to move,
 the equivalent track enough turning, mu_R enough straight motion. An unusable feature is NaN,
@@ -19,8 +21,10 @@ filled in and no input raises an exception besides a malformed table (missing co
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -28,6 +32,7 @@ import numpy as np
 from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError
 from tracksense.features.context import CausalContext
+from tracksense.features.rates import StreamRate, check_band_below_nyquist
 from tracksense.features.spectra import welch_psd
 from tracksense.features.table import (
     CONTRACT_COLUMNS,
@@ -42,6 +47,8 @@ from tracksense.features.window_features import (
 )
 
 _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
+_RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
+log = logging.getLogger(__name__)
 
 __all__ = [
     "IMU_COLUMNS",
@@ -78,6 +85,11 @@ class StreamingExtractor:
         Copied into every row.
     settings : WindowSettings, optional
         Algorithm settings.
+    source : str, optional
+        The file the data comes from, named in warnings and errors (default ``recording``).
+    on_warning : callable, optional
+        Called with each warning line (a stream's measured rate off its nominal rate);
+        default: a ``logging`` warning. The lines are also kept in :attr:`warnings`.
 
     Notes
     -----
@@ -87,6 +99,11 @@ class StreamingExtractor:
     :meth:`flush` the remaining windows ending at most ``config.features.max_gap_s`` after the
     last sample are computed. Windows with no sample of either stream are skipped. Buffers keep
     only the samples of windows not yet computed.
+
+    Each stream is judged at its measured rate (:class:`~tracksense.features.rates.StreamRate`:
+    the median interval of its first samples; fixed after them, so the hot path does not
+    recompute it). A ``features.fundamental_band_hz`` wholly above the measured IMU Nyquist
+    frequency raises :class:`~tracksense.errors.FeatureError` at the first window.
     """
 
     def __init__(
@@ -98,6 +115,8 @@ class StreamingExtractor:
         recording: str = "",
         label: str = "",
         settings: WindowSettings | None = None,
+        source: str = "",
+        on_warning: Callable[[str], None] | None = None,
     ) -> None:
         self.config = config
         self.window_s = float(window_s if window_s is not None else config.features.window_s)
@@ -107,6 +126,14 @@ class StreamingExtractor:
         self.recording = recording
         self.label = label
         self.settings = settings or WindowSettings()
+        self.source = source or recording
+        self.warnings: list[str] = []
+        self._on_warning = on_warning or log.warning
+        self.rates = {
+            s: StreamRate(s, getattr(config.sensors, key), f"sensors.{key}")
+            for s, key in _RATE_KEYS.items()
+        }
+        self._band_checked = False
         self._blocks: dict[str, deque[dict[str, np.ndarray]]] = {k: deque() for k in _STREAMS}
         self._first = {k: math.nan for k in _STREAMS}
         self._last = {k: -math.inf for k in _STREAMS}
@@ -179,12 +206,38 @@ class StreamingExtractor:
             self._first[stream] = float(block["t"][0])
         self._last[stream] = float(block["t"][-1])
         self._blocks[stream].append(block)
+        if self.rates[stream].add(block["t"]):
+            self._warn(stream)
+
+    def _warn(self, stream: str) -> None:
+        """The stream's one warning line, if its measured rate is off the nominal."""
+        rate = self.rates[stream]
+        if rate.warned:
+            return
+        rate.warned = True
+        band = self.config.features.fundamental_band_hz if stream == "imu" else None
+        line = rate.warning(self.source, band)
+        if line is not None:
+            self.warnings.append(line)
+            self._on_warning(line)
+
+    def _window_rates(self, ends: np.ndarray) -> dict[str, np.ndarray]:
+        """Measured rate of each stream for windows ending at ``ends`` [Hz]."""
+        rates = {s: r.at(ends) for s, r in self.rates.items()}
+        if not self._band_checked:
+            imu = rates["imu"][np.isfinite(rates["imu"])]
+            if imu.size:
+                check_band_below_nyquist(self.config, float(imu.min()), self.source)
+                self._band_checked = self.rates["imu"].frozen
+        return rates
 
     def _drain(self, *, final: bool) -> dict[str, Any] | None:
         firsts = [v for v in self._first.values() if not math.isnan(v)]
         if not firsts:
             return None
         if final:
+            for s in _STREAMS:  # streams too short to finish measuring their rate
+                self._warn(s)
             bound = max(self._last.values()) + self.config.features.max_gap_s
         else:
             if any(math.isnan(v) for v in self._first.values()):
@@ -213,15 +266,17 @@ class StreamingExtractor:
             self._blocks[s] = deque([{n: v[keep] for n, v in data[s].items()}])
         if not has.any():
             return None
+        starts = starts[has]
         return compute_windows(
             data["imu"],
             data["motors"],
-            starts[has],
+            starts,
             config=self.config,
             window_s=self.window_s,
             settings=self.settings,
             recording=self.recording,
             label=self.label,
+            rates_hz=self._window_rates(starts + self.window_s),
         )
 
     def _merged(self, stream: str) -> dict[str, np.ndarray]:
@@ -258,6 +313,8 @@ def extract_windows(
     recording: str = "",
     label: str = "",
     settings: WindowSettings | None = None,
+    source: str = "",
+    on_warning: Callable[[str], None] | None = None,
 ) -> Any:
     """Feature table of a whole recording (the batch run of :class:`StreamingExtractor`).
 
@@ -275,6 +332,9 @@ def extract_windows(
         Copied into every row.
     settings : WindowSettings, optional
         Algorithm settings.
+    source, on_warning
+        The file named in warnings and errors; where warning lines go
+        (see :class:`StreamingExtractor`).
 
     Returns
     -------
@@ -284,12 +344,20 @@ def extract_windows(
     Raises
     ------
     FeatureError
-        A table lacks a column (one line naming it).
+        A table lacks a column, or ``features.fundamental_band_hz`` lies above the measured
+        IMU Nyquist frequency (one line naming it).
     """
     imu = _frame_arrays(imu_df, IMU_COLUMNS, "imu")
     motors = _frame_arrays(motors_df, MOTOR_COLUMNS, "motors")
     ex = StreamingExtractor(
-        config, window_s, hop_s, recording=recording, label=label, settings=settings
+        config,
+        window_s,
+        hop_s,
+        recording=recording,
+        label=label,
+        settings=settings,
+        source=source,
+        on_warning=on_warning,
     )
     ex._append("imu", tuple(imu))
     ex._append("motors", tuple(motors))

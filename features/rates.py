@@ -1,0 +1,165 @@
+"""Sample rates are a property of the recording: measured from its own timestamps.
+
+The vehicle file's ``sensors.imu_rate_hz`` / ``sensors.motor_rate_hz`` are *nominal*: what
+the hardware is set to. A data set may have been recorded at other rates (the same robot
+logged at 50 Hz instead of 100 Hz), so the extractor judges and processes each stream at
+the rate its timestamps show:
+
+- the rate of a stream is ``1 / median(sample interval)`` over its first
+  :data:`RATE_INTERVALS` intervals (a median, so gaps and jitter do not move it);
+- a window ending before that many intervals have arrived uses the intervals before its
+  end, so a window's rate never depends on how the data was cut into blocks (batch, live
+  and chunked reads give the same rows) and, once the first intervals are in, costs nothing;
+- a measured rate more than :data:`RATE_TOLERANCE` away from the nominal gets one warning
+  line per stream (:meth:`StreamRate.warning`), and the stream is processed at its own rate.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tracksense.config import VehicleConfig
+from tracksense.errors import FeatureError
+
+__all__ = [
+    "RATE_INTERVALS",
+    "RATE_TOLERANCE",
+    "StreamRate",
+    "check_band_below_nyquist",
+    "measure_rate",
+]
+
+# Intervals the rate is measured over: the median of 256 intervals is within a fraction of a
+# per cent of the clock rate for any jitter a sensor clock has, and still a few microseconds.
+RATE_INTERVALS = 256
+# Relative difference from the nominal rate that is worth a warning (a wrong vehicle file,
+# or another logging rate), well above clock tolerance and timestamp jitter.
+RATE_TOLERANCE = 0.10
+
+
+def measure_rate(t: np.ndarray) -> float:
+    """Sample rate of a stream from its timestamps: ``1 / median(diff(t))`` [Hz].
+
+    Parameters
+    ----------
+    t : ndarray
+        Sample times [s], increasing (non-finite values are ignored).
+
+    Returns
+    -------
+    float
+        Rate [Hz]; NaN with fewer than two finite samples or a zero median interval.
+    """
+    t = np.asarray(t, dtype=float)
+    t = t[np.isfinite(t)]
+    if t.size < 2:
+        return math.nan
+    dt = float(np.median(np.diff(t)))
+    return 1.0 / dt if dt > 0 else math.nan
+
+
+class StreamRate:
+    """Measured rate of one stream, learnt from its first :data:`RATE_INTERVALS` intervals.
+
+    Parameters
+    ----------
+    stream : str
+        Stream name for messages (``"imu"``, ``"motors"``).
+    nominal_hz : float
+        Nominal rate from the vehicle file [Hz].
+    key : str
+        The vehicle-file key of the nominal rate, for messages.
+    """
+
+    def __init__(self, stream: str, nominal_hz: float, key: str) -> None:
+        self.stream = stream
+        self.nominal_hz = float(nominal_hz)
+        self.key = key
+        self._t = np.empty(0)
+        self._frozen = math.nan
+        self.warned = False
+
+    @property
+    def frozen(self) -> bool:
+        """True once :data:`RATE_INTERVALS` intervals are in (the rate no longer changes)."""
+        return not math.isnan(self._frozen)
+
+    @property
+    def hz(self) -> float:
+        """The rate measured so far [Hz] (NaN before two samples)."""
+        return self._frozen if self.frozen else measure_rate(self._t)
+
+    def add(self, t: np.ndarray) -> bool:
+        """Take the times of new samples (increasing, after every earlier one).
+
+        Returns True when this call completed the measurement.
+        """
+        if self.frozen or t.size == 0:
+            return False
+        self._t = np.concatenate((self._t, t[: RATE_INTERVALS + 1 - self._t.size]))
+        if self._t.size <= RATE_INTERVALS:
+            return False
+        self._frozen = measure_rate(self._t)
+        return True
+
+    def at(self, ends: np.ndarray) -> np.ndarray:
+        """Rate [Hz] for windows ending at ``ends`` [s]: from the intervals before each end.
+
+        NaN where fewer than two samples precede the end.
+        """
+        ends = np.asarray(ends, dtype=float)
+        k = np.searchsorted(self._t, ends, side="left")
+        out = np.full(ends.shape, np.nan)
+        if self.frozen:
+            late = k > RATE_INTERVALS
+            out[late] = self._frozen
+        else:
+            late = np.zeros(ends.shape, dtype=bool)
+        for kk in np.unique(k[~late]):
+            if kk >= 2:
+                out[(k == kk) & ~late] = measure_rate(self._t[:kk])
+        return out
+
+    def warning(self, source: str, band_hz: tuple[float, float] | None = None) -> str | None:
+        """One line if the measured rate is off the nominal by more than the tolerance.
+
+        ``band_hz`` (the IMU's fundamental band) is mentioned when it reaches above the
+        measured Nyquist frequency, where it is searched only below Nyquist.
+        """
+        hz = self.hz
+        if not math.isfinite(hz) or abs(hz - self.nominal_hz) <= RATE_TOLERANCE * self.nominal_hz:
+            return None
+        line = (
+            f"{source or '<recording>'}: {self.stream} stream measured at {hz:.2f} Hz, "
+            f"nominal {self.nominal_hz:g} Hz ({self.key}): processed at its measured rate"
+        )
+        if band_hz is not None and band_hz[1] > 0.5 * hz:
+            line += (
+                f"; features.fundamental_band_hz = [{band_hz[0]:g}, {band_hz[1]:g}] Hz "
+                f"searched below its {0.5 * hz:.3g} Hz Nyquist"
+            )
+        return line
+
+
+def check_band_below_nyquist(config: VehicleConfig, imu_hz: float, source: str = "") -> None:
+    """Refuse a fundamental search band that lies wholly at or above the IMU's Nyquist.
+
+    A band reaching above Nyquist is searched below it (the warning line of a stream at
+    another rate says so); a band with nothing below it would leave the harmonic columns
+    NaN in every window.
+
+    Raises
+    ------
+    FeatureError
+        One line naming ``features.fundamental_band_hz``, the band and the rate.
+    """
+    lo, hi = config.features.fundamental_band_hz
+    nyquist = 0.5 * imu_hz
+    if math.isfinite(nyquist) and lo >= nyquist:
+        raise FeatureError(
+            f"{source or '<recording>'}: features.fundamental_band_hz = [{lo:g}, {hi:g}] Hz "
+            f"lies above the IMU Nyquist frequency {nyquist:.3g} Hz (IMU measured at "
+            f"{imu_hz:.2f} Hz): lower the band or record the IMU faster"
+        )
