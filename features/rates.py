@@ -132,7 +132,7 @@ class StreamRate:
         if not math.isfinite(hz) or abs(hz - self.nominal_hz) <= RATE_TOLERANCE * self.nominal_hz:
             return None
         line = (
-            f"{source or '<recording>'}: {self.stream} stream measured at {hz:.2f} Hz, "
+            f"{source or '<stream>'}: {self.stream} stream measured at {hz:.2f} Hz, "
             f"nominal {self.nominal_hz:g} Hz ({self.key}): processed at its measured rate"
         )
         if band_hz is not None and band_hz[1] > 0.5 * hz:
@@ -159,7 +159,7 @@ def check_band_below_nyquist(config: VehicleConfig, imu_hz: float, source: str =
     nyquist = 0.5 * imu_hz
     if math.isfinite(nyquist) and lo >= nyquist:
         raise FeatureError(
-            f"{source or '<recording>'}: features.fundamental_band_hz = [{lo:g}, {hi:g}] Hz "
+            f"{source or '<stream>'}: features.fundamental_band_hz = [{lo:g}, {hi:g}] Hz "
             f"lies above the IMU Nyquist frequency {nyquist:.3g} Hz (IMU measured at "
             f"{imu_hz:.2f} Hz): lower the band or record the IMU faster"
         )

@@ -120,6 +120,10 @@ class SuspensionConfig:
 
 @dataclass(frozen=True)
 class SensorsConfig:
+    """Nominal sample rates [Hz]: what the hardware is set to (the recorder and simulator
+    use them). The extractor judges a recording at the rates its timestamps show and warns
+    when they are more than 10 % off these (tracksense.features.rates)."""
+
     imu_rate_hz: float = field(default=400.0, metadata=_check(_positive))
     motor_rate_hz: float = field(default=100.0, metadata=_check(_positive))
 
@@ -272,12 +276,27 @@ def parse_vehicle_config(text: str, where: str = "<string>") -> VehicleConfig:
         raise ConfigError(f"{where}: not valid TOML: {err}") from err
     config = build_dataclass(VehicleConfig, data, where, prefix="", skip={"source", "toml_text"})
     config = dataclasses.replace(config, source=where, toml_text=text)
+    _check_fundamental_band(config, where)
     for role in config.can.signals:
         if role not in CAN_ROLES:
             raise ConfigError(
                 f"{where}: can.signals.{role}: unknown role (known: {', '.join(CAN_ROLES)})"
             )
     return config
+
+
+def _check_fundamental_band(config: VehicleConfig, where: str) -> None:
+    """``features.fundamental_band_hz``: ordered, and not wholly above the nominal IMU Nyquist."""
+    lo, hi = config.features.fundamental_band_hz
+    key = "features.fundamental_band_hz"
+    if not 0 <= lo < hi:
+        raise ConfigError(f"{where}: {key} = [{lo:g}, {hi:g}]: must be 0 <= low < high [Hz]")
+    nyquist = 0.5 * config.sensors.imu_rate_hz
+    if lo >= nyquist:
+        raise ConfigError(
+            f"{where}: {key} = [{lo:g}, {hi:g}]: lies above the IMU Nyquist frequency "
+            f"{nyquist:g} Hz (sensors.imu_rate_hz = {config.sensors.imu_rate_hz:g})"
+        )
 
 
 def build_dataclass(
