@@ -27,6 +27,7 @@ __all__ = [
     "META_COLUMNS",
     "PAPER_FEATURES",
     "band_column",
+    "check_learnable",
     "rows_to_frame",
     "validate_table",
 ]
@@ -185,3 +186,64 @@ def validate_table(df: Any) -> None:
     missing = [c for c in CONTRACT_COLUMNS if c not in present]
     if missing:
         raise FeatureError(f"feature table is missing columns: {', '.join(missing)}")
+
+
+def check_learnable(table: Any, label_column: str = "label") -> None:
+    """Refuse a feature table no classifier can learn from (or be scored on), in one line.
+
+    Every column that is not bookkeeping (:data:`META_COLUMNS`) is a feature. Refused: no
+    feature column; a feature column that is not numeric (a string feature would be left
+    out of the fit without a word); an infinite value (no measurement is infinite: inf is
+    invalid input, where NaN marks a feature the window could not compute); no finite
+    feature value at all; fewer than two classes.
+
+    Parameters
+    ----------
+    table : pandas.DataFrame
+        Labelled windows (valid ones: what a model would be fitted on).
+    label_column : str
+        Name of the class column.
+
+    Raises
+    ------
+    FeatureError
+        One line naming the problem (and the offending columns).
+    """
+    from pandas.api.types import is_bool_dtype, is_numeric_dtype
+
+    columns = [c for c in table.columns if str(c) not in META_COLUMNS and c != label_column]
+    if not columns:
+        raise FeatureError("feature table has no feature column (only bookkeeping columns)")
+    text = [str(c) for c in columns if not is_numeric_dtype(table[c].dtype)]
+    if text:
+        example = table[text[0]].dropna()
+        shown = f" (e.g. {str(example.iloc[0])[:20]!r})" if len(example) else ""
+        raise FeatureError(
+            f"feature column(s) not numeric: {_first(text)}{shown}; a feature is a number"
+        )
+    numeric = [c for c in columns if not is_bool_dtype(table[c].dtype)]
+    if not numeric:
+        raise FeatureError("feature table has no numeric feature column")
+    values = table[numeric].to_numpy(dtype=np.float64)
+    infinite = np.isinf(values)
+    if infinite.any():
+        bad = [str(c) for c, hit in zip(numeric, infinite.any(axis=0), strict=True) if hit]
+        raise FeatureError(
+            f"feature column(s) with infinite values in {int(infinite.any(axis=1).sum())} "
+            f"window(s): {_first(bad)}; inf is not a measurement (NaN marks a missing one)"
+        )
+    if not np.isfinite(values).any():
+        raise FeatureError(
+            f"no usable feature: all {len(numeric)} feature columns are NaN in every window"
+        )
+    classes = sorted({str(v) for v in table[label_column]})
+    if len(classes) < 2:
+        shown = repr(classes[0]) if classes else "none"
+        raise FeatureError(
+            f"feature table has a single class ({shown}): a classifier needs >= 2 classes"
+        )
+
+
+def _first(names: Sequence[str], n: int = 3) -> str:
+    more = f" (and {len(names) - n} more)" if len(names) > n else ""
+    return ", ".join(names[:n]) + more

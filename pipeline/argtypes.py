@@ -1,29 +1,109 @@
-"""argparse value types shared by the subcommands (bad values exit 2 with one line)."""
+"""argparse value types shared by the subcommands (bad values exit 2 with one line).
+
+Every number a user types is checked here, before any work: finite, in range. Output
+paths are checked writable here too, so a typo in ``-o`` costs nothing (not a fit of
+35 s followed by a traceback).
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
+from pathlib import Path
+from urllib.parse import urlsplit
 
-__all__ = ["persistence", "positive_float", "positive_int"]
+__all__ = [
+    "MAX_DURATION_S",
+    "MAX_SEED",
+    "folds",
+    "output_dir",
+    "output_file",
+    "persistence",
+    "positive_duration",
+    "positive_float",
+    "positive_int",
+    "scheduler_address",
+    "seed",
+    "workers",
+]
+
+# A week of data in one run: beyond it a float second loses sub-microsecond resolution
+# only slowly, but no vehicle run or wait is that long; 1e12 s is a typo, not a request.
+MAX_DURATION_S = 7 * 86400.0
+# numpy's SeedSequence takes any non-negative int; 32 bits keep seeds printable and portable.
+MAX_SEED = 2**32 - 1
+# More processes than this many per core only add memory, never speed.
+WORKERS_PER_CORE = 4
+# Address schemes dask.distributed speaks (distributed.comm registry).
+_SCHEDULER_SCHEMES = ("tcp", "tls", "inproc", "ucx", "ws", "wss")
 
 
-def positive_float(text: str) -> float:
+def _number(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number: {text!r}")
+    return value
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0."""
+    value = _number(text)
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be > 0: {text!r}")
     return value
 
 
+def positive_duration(text: str) -> float:
+    """A duration [s]: finite, > 0 and at most :data:`MAX_DURATION_S` (a week)."""
+    value = positive_float(text)
+    if value > MAX_DURATION_S:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_DURATION_S:g} s (a week): {text!r}")
+    return value
+
+
 def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    """An integer >= 1."""
+    value = _integer(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1: {text!r}")
+    return value
+
+
+def seed(text: str) -> int:
+    """A random seed: an integer in [0, 2**32 - 1]."""
+    value = _integer(text)
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be in [0, {MAX_SEED}]: {text!r}")
+    return value
+
+
+def folds(text: str) -> int:
+    """A number of cross-validation folds: an integer >= 2 (the table bounds it from above)."""
+    value = _integer(text)
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"must be >= 2: {text!r}")
+    return value
+
+
+def workers(text: str) -> int:
+    """A number of worker processes: 1 to :data:`WORKERS_PER_CORE` per core of this machine."""
+    value = positive_int(text)
+    limit = WORKERS_PER_CORE * (os.cpu_count() or 1)
+    if value > limit:
+        raise argparse.ArgumentTypeError(
+            f"must be at most {limit} ({WORKERS_PER_CORE} per core of this machine): {text!r}"
+        )
     return value
 
 
@@ -33,3 +113,64 @@ def persistence(text: str) -> float:
     if value > 1:
         raise argparse.ArgumentTypeError(f"must be in (0, 1]: {text!r}")
     return value
+
+
+def scheduler_address(text: str) -> str:
+    """A dask.distributed scheduler address: ``SCHEME://HOST:PORT`` or ``HOST:PORT``."""
+    full = text if "://" in text else f"tcp://{text}"
+    try:
+        parts = urlsplit(full)
+        port = parts.port
+    except ValueError:
+        port, parts = None, None
+    if parts is None or parts.scheme not in _SCHEDULER_SCHEMES or not parts.hostname:
+        raise argparse.ArgumentTypeError(
+            f"not a scheduler address (expected tcp://HOST:PORT): {text!r}"
+        )
+    if parts.scheme != "inproc" and port is None:
+        raise argparse.ArgumentTypeError(f"scheduler address needs a port (HOST:PORT): {text!r}")
+    return text
+
+
+def _existing_ancestor(path: Path) -> Path:
+    for parent in (path, *path.parents):
+        if parent.exists():
+            return parent
+    return Path(".")
+
+
+def output_file(text: str) -> str:
+    """An output file whose folder exists and is writable (the file itself may exist)."""
+    if not text:
+        raise argparse.ArgumentTypeError("empty output path")
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: is a folder, expected a file name")
+    folder = path.parent
+    if not folder.exists():
+        blocker = _existing_ancestor(folder)
+        if blocker.exists() and not blocker.is_dir():
+            raise argparse.ArgumentTypeError(f"{text}: {blocker} is a file, not a folder")
+        raise argparse.ArgumentTypeError(f"{text}: folder {folder} does not exist")
+    if not folder.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: {folder} is a file, not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text}: folder {folder} is not writable")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise argparse.ArgumentTypeError(f"{text}: file is not writable")
+    return text
+
+
+def output_dir(text: str) -> str:
+    """An output folder: an existing writable folder, or one that can be created."""
+    if not text:
+        raise argparse.ArgumentTypeError("empty output path")
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: is a file, expected a folder")
+    base = _existing_ancestor(path)
+    if not base.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: {base} is a file, not a folder")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text}: folder {base} is not writable")
+    return text

@@ -10,13 +10,21 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import typing
 from collections.abc import Callable, Sequence
 
 from tracksense._version import __version__
 from tracksense.errors import TracksenseError
-from tracksense.pipeline.argtypes import positive_float, positive_int
+from tracksense.pipeline.argtypes import (
+    output_dir,
+    output_file,
+    positive_duration,
+    positive_int,
+    seed,
+    workers,
+)
 
-__all__ = ["build_parser", "main"]
+__all__ = ["OneLineParser", "build_parser", "main"]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
 TERRAINS = ("asphalt", "gravel", "mud", "sand")
@@ -31,8 +39,15 @@ def _handler(module: str, func: str) -> Callable[[argparse.Namespace], int]:
     return run
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line on stderr (exit 2), no usage block."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="tracksense",
         description="Terrain classification for skid-steer vehicles from their own drivetrain.",
     )
@@ -48,14 +63,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--config", default=None, help="vehicle TOML (default: the seed-002 vehicle)")
     p.add_argument("--terrain", choices=TERRAINS, help="terrain of a single run")
-    p.add_argument("--duration", type=positive_float, default=60.0, help="seconds per run")
-    p.add_argument("--seed", type=int, default=1, help="random seed (same seed, same bytes)")
+    p.add_argument("--duration", type=positive_duration, default=60.0, help="seconds per run")
+    p.add_argument("--seed", type=seed, default=1, help="random seed (same seed, same bytes)")
     p.add_argument("--scenario", choices=("paper", "random"), default="paper")
-    p.add_argument("-o", "--output", help="output .mcap of a single run")
+    p.add_argument("-o", "--output", type=output_file, help="output .mcap of a single run")
     p.add_argument("--campaign", action="store_true", help="labelled runs on every terrain")
     p.add_argument("--runs-per-terrain", type=positive_int, default=10)
-    p.add_argument("--out-dir", help="output folder of a campaign")
-    p.add_argument("--workers", type=positive_int, default=1, help="processes for a campaign")
+    p.add_argument("--out-dir", type=output_dir, help="output folder of a campaign")
+    p.add_argument("--workers", type=workers, default=1, help="processes for a campaign")
     p.add_argument("--no-raw", action="store_true", help="do not store raw CAN/serial streams")
     p.set_defaults(func=_handler("simulate.run", "run_simulate"))
 
@@ -69,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", help="an MCAP recording")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--recover", action="store_true", help="write a finished copy (needs -o)")
-    p.add_argument("-o", "--output", help="output of --recover")
+    p.add_argument("-o", "--output", type=output_file, help="output of --recover")
     p.set_defaults(func=_handler("inspection", "run_inspect"))
 
     _add_later_commands(sub)

@@ -19,6 +19,12 @@ import numpy as np
 
 from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.errors import TracksenseError
+from tracksense.pipeline.argtypes import (
+    output_file,
+    positive_duration,
+    scheduler_address,
+    workers,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -30,6 +36,7 @@ __all__ = [
     "extract_recording",
     "label_windows",
     "run_extract",
+    "why_no_windows",
 ]
 
 ENGINES = ("local", "dask")
@@ -68,6 +75,7 @@ def extract_recording(
         hop_s=hop_s,
         recording=Path(path).stem,
         label=rec.label or "",
+        source=str(path),  # named in the measured-rate warning lines
     )
     if len(table) and len(rec.labels):
         table["label"] = label_windows(table, rec.labels, rec.label)
@@ -210,25 +218,72 @@ def add_extract_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore
         description="Extract the features of every recording into one table (Parquet or CSV).",
     )
     p.add_argument("files", nargs="+", help="recordings (.mcap)")
-    p.add_argument("-o", "--output", required=True, help="features.parquet or features.csv")
+    p.add_argument(
+        "-o", "--output", type=output_file, required=True, help="features.parquet or .csv"
+    )
     p.add_argument("--config", help="vehicle TOML (default: the one stored in each recording)")
-    p.add_argument("--window", type=float, help="window length [s] (default: from the config)")
-    p.add_argument("--hop", type=float, help="window hop [s] (default: from the config)")
-    p.add_argument("--workers", type=int, default=1, help="processes (or dask workers)")
+    p.add_argument(
+        "--window", type=positive_duration, help="window length [s] (default: from the config)"
+    )
+    p.add_argument("--hop", type=positive_duration, help="window hop [s] (default: the config)")
+    p.add_argument("--workers", type=workers, default=1, help="processes (or dask workers)")
     p.add_argument("--engine", choices=ENGINES, default="local")
-    p.add_argument("--scheduler", help="dask scheduler address, e.g. tcp://127.0.0.1:8786")
+    p.add_argument(
+        "--scheduler",
+        type=scheduler_address,
+        help="dask scheduler address, e.g. tcp://127.0.0.1:8786 (with --engine dask)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_extract)
 
 
+def why_no_windows(path: str | Path, window_s: float | None) -> tuple[str, bool]:
+    """Why a readable recording gave no window: (reason, whether it is an error).
+
+    Read from the MCAP summary only (channels and message time span). A file without a
+    tracksense IMU or motor stream is an error; one shorter than a window is not.
+    """
+    from mcap.reader import make_reader
+
+    from tracksense.drivers.recording import topics
+    from tracksense.drivers.recording.ros2 import is_ros2_bag
+
+    window = f"one {window_s:g} s window" if window_s else "one window (features.window_s)"
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+    except Exception:  # the mcap library raises bare errors on damaged files
+        summary = None
+    if summary is None or is_ros2_bag(path):
+        return f"no data stream as long as {window}", False
+    names = sorted({c.topic for c in summary.channels.values()})
+    if not {topics.TOPIC_IMU, topics.TOPIC_MOTORS} & set(names):
+        shown = ", ".join(names[:5]) or "none"
+        return f"no tracksense IMU or motor stream (channels: {shown})", True
+    stats = summary.statistics
+    span = (stats.message_end_time - stats.message_start_time) / 1e9 if stats else 0.0
+    return f"{span:.1f} s of data, shorter than {window}", False
+
+
+def _empty_files(args: argparse.Namespace, result: ExtractResult) -> list[tuple[str, bool]]:
+    """Every readable file that gave no window: ("path: 0 windows: reason", is_error)."""
+    produced = set(result.table["recording"].astype(str)) if len(result.table) else set()
+    out = []
+    for path in args.files:
+        if Path(path).stem in produced or any(str(path) in e for e in result.errors):
+            continue
+        reason, is_error = why_no_windows(path, args.window)
+        out.append((f"{path}: 0 windows: {reason}", is_error))
+    return out
+
+
 def run_extract(args: argparse.Namespace) -> int:
-    for name, value in (("--window", args.window), ("--hop", args.hop)):
-        if value is not None and not value > 0:
-            raise TracksenseError(f"{name} must be > 0 (got {value})")
-    if args.workers < 1:
-        raise TracksenseError(f"--workers must be >= 1 (got {args.workers})")
+    if args.scheduler and args.engine != "dask":
+        raise TracksenseError("--scheduler needs --engine dask")
     if Path(args.output).suffix.lower() not in (".parquet", ".pq", ".csv"):
         raise TracksenseError(f"{args.output}: output must end in .parquet or .csv")
+    if args.config:  # a bad vehicle file stops here, not once per recording
+        load_vehicle_config(args.config)
     result = extract_files(
         args.files,
         config_source=args.config,
@@ -238,14 +293,27 @@ def run_extract(args: argparse.Namespace) -> int:
         engine=args.engine,
         scheduler=args.scheduler,
         progress=not args.quiet,
-        on_error=lambda line: print(f"tracksense extract: skipped: {line}", file=sys.stderr),
+        on_error=None
+        if len(args.files) == 1
+        else lambda line: print(f"tracksense extract: skipped: {line}", file=sys.stderr),
     )
-    if result.table.empty and result.errors:
+    single = len(args.files) == 1  # one file: its own error is the one line
+    if single and result.errors:
+        raise TracksenseError(result.errors[0])
+    if result.table.empty and result.errors and len(result.errors) == result.files:
         raise TracksenseError(f"no recording could be read ({len(result.errors)} failed)")
+    empty = _empty_files(args, result)
+    if result.table.empty and single:  # 0 windows is never a silent success
+        raise TracksenseError(f"{empty[0][0]}; nothing written" if empty else "0 windows")
+    for line, is_error in empty:
+        print(f"tracksense extract: {'skipped' if is_error else 'note'}: {line}", file=sys.stderr)
+    if result.table.empty:
+        raise TracksenseError(f"0 windows from {result.files} recordings; nothing written")
     write_table(result.table, args.output)
-    valid = int(result.table["valid"].sum()) if len(result.table) else 0
+    failed = len(result.errors) + sum(is_error for _, is_error in empty)
+    valid = int(result.table["valid"].sum())
     print(
         f"{len(result.table)} windows ({valid} valid) from "
-        f"{result.files - len(result.errors)}/{result.files} recordings -> {args.output}"
+        f"{result.files - failed}/{result.files} recordings -> {args.output}"
     )
-    return 1 if result.errors else 0
+    return 1 if failed else 0

@@ -15,7 +15,13 @@ from tracksense.errors import TracksenseError
 from tracksense.pipeline.simulate.dynamics import simulate_run
 from tracksense.pipeline.simulate.hardware import feed_logger, hardware_streams
 
-__all__ = ["CampaignRun", "run_simulate", "simulate_campaign", "simulate_recording"]
+__all__ = [
+    "CampaignRun",
+    "check_simulation_budget",
+    "run_simulate",
+    "simulate_campaign",
+    "simulate_recording",
+]
 
 TERRAINS = ("asphalt", "gravel", "mud", "sand")
 START_NS = 1_700_000_000_000_000_000
@@ -119,10 +125,69 @@ def simulate_campaign(
     return runs
 
 
+# What one sample (an IMU sample or a motor sample of one side) of a simulated run costs,
+# measured on the bundled vehicle (60 s vs 240 s runs): the simulator holds a run in memory
+# (~640 B a sample) and the recording keeps ~74 B a sample with raw streams.
+SIM_BYTES_PER_SAMPLE_RAM = 700
+SIM_BYTES_PER_SAMPLE_DISK = 80
+
+
+def _available_memory() -> int | None:
+    """MemAvailable [bytes] of this machine (Linux), else None."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_simulation_budget(
+    config: VehicleConfig, duration_s: float, *, runs: int, workers: int, out: str | Path
+) -> None:
+    """Refuse, before any work, a simulation that cannot fit in memory or on disk.
+
+    Raises
+    ------
+    TracksenseError
+        One line with the estimate and what is available.
+    """
+    import shutil
+
+    rate = config.sensors.imu_rate_hz + 2 * config.sensors.motor_rate_hz  # samples/s
+    samples = duration_s * rate
+    ram = samples * SIM_BYTES_PER_SAMPLE_RAM * min(workers, runs)
+    free_ram = _available_memory()
+    if free_ram is not None and ram > free_ram:
+        raise TracksenseError(
+            f"{duration_s:g} s at {rate:g} samples/s needs ~{ram / 2**30:.1f} GiB of memory "
+            f"({free_ram / 2**30:.1f} GiB available): simulate shorter runs"
+        )
+    disk = samples * SIM_BYTES_PER_SAMPLE_DISK * runs
+    folder = Path(out)
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    free_disk = shutil.disk_usage(folder if folder.exists() else ".").free
+    if disk > free_disk:
+        raise TracksenseError(
+            f"{runs} run(s) of {duration_s:g} s need ~{disk / 2**30:.1f} GiB on disk "
+            f"({free_disk / 2**30:.1f} GiB free in {folder})"
+        )
+
+
 def run_simulate(args: argparse.Namespace) -> int:
     if args.campaign:
         if not args.out_dir:
             raise TracksenseError("--campaign needs --out-dir DIR")
+        check_simulation_budget(
+            load_vehicle_config(args.config),
+            args.duration,
+            runs=args.runs_per_terrain * len(TERRAINS),
+            workers=args.workers,
+            out=args.out_dir,
+        )
         runs = simulate_campaign(
             args.out_dir,
             config_source=args.config,
@@ -138,6 +203,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     if not args.terrain or not args.output:
         raise TracksenseError("a single run needs --terrain NAME and -o FILE (or use --campaign)")
     config = load_vehicle_config(args.config)
+    check_simulation_budget(config, args.duration, runs=1, workers=1, out=args.output)
     path = simulate_recording(
         config,
         args.terrain,

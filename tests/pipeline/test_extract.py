@@ -50,6 +50,8 @@ def test_cli_writes_parquet_and_csv_and_reports_skips(files, tmp_path, capsys):
 def test_cli_bad_arguments(tmp_path, capsys):
     assert main(["extract", str(SAMPLES[0]), "-o", str(tmp_path / "f.xlsx")]) == 1
     assert "must end in .parquet or .csv" in capsys.readouterr().err
-    assert main(["extract", str(SAMPLES[0]), "-o", str(tmp_path / "f.csv"), "--hop", "0"]) == 1
+    with pytest.raises(SystemExit) as usage:  # a bad number is bad usage, found by argparse
+        main(["extract", str(SAMPLES[0]), "-o", str(tmp_path / "f.csv"), "--hop", "0"])
+    assert usage.value.code == 2
     assert main(["extract", str(tmp_path / "none.mcap"), "-o", str(tmp_path / "f.csv")]) == 1
     assert "no such file" in capsys.readouterr().err
