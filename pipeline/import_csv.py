@@ -549,6 +549,8 @@ def import_csv(
 # -- CLI -------------------------------------------------------------------------------
 def add_import_csv_parser(subparsers: Any) -> None:
     """Add ``import-csv DIR --layout L --vehicle V -o OUTDIR`` to an argparse subparsers."""
+    from tracksense.pipeline.argtypes import output_dir
+
     p = subparsers.add_parser(
         "import-csv",
         help="import folders of per-run CSV files as labelled recordings",
@@ -566,7 +568,7 @@ def add_import_csv_parser(subparsers: Any) -> None:
         default=DEFAULT_VEHICLE,
         help=f"bundled vehicle name or TOML path (default: {DEFAULT_VEHICLE})",
     )
-    p.add_argument("-o", "--out-dir", type=Path, required=True, help="output folder")
+    p.add_argument("-o", "--out-dir", type=output_dir, required=True, help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_import_csv)
 

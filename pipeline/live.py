@@ -31,7 +31,14 @@ import numpy as np
 from tracksense.config import VehicleConfig
 from tracksense.drivers.samples import CanFrame
 from tracksense.errors import TracksenseError
-from tracksense.pipeline.argtypes import persistence, positive_float
+from tracksense.pipeline.argtypes import (
+    output_file,
+    persistence,
+    positive_duration,
+    positive_float,
+    positive_int,
+    seed,
+)
 from tracksense.pipeline.live_core import (
     DEFAULT_STALE_PERIODS,
     STREAM_IMU,
@@ -324,8 +331,8 @@ class LiveSim:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", required=True, help="model file (.tsm, from 'tracksense train')")
     p.add_argument("--config", help="vehicle TOML (default: seed-002 / the recording's own)")
-    p.add_argument("--window", type=positive_float, help="window length [s] (default: config)")
-    p.add_argument("--hop", type=positive_float, help="window hop [s] (default: config)")
+    p.add_argument("--window", type=positive_duration, help="window length [s] (default: config)")
+    p.add_argument("--hop", type=positive_duration, help="window hop [s] (default: config)")
     p.add_argument(
         "--temporal",
         choices=("auto", "hmm", "physics"),
@@ -349,11 +356,13 @@ def add_live_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         "TerrainStatus CAN frame and (with -o) record everything into MCAP.",
     )
     _common(p)
-    p.add_argument("-o", "--output", help="record raw, decoded and classifier output (.mcap)")
-    p.add_argument("--duration", type=positive_float, help="seconds to run (default: Ctrl-C)")
+    p.add_argument(
+        "-o", "--output", type=output_file, help="record raw, decoded and classifier output"
+    )
+    p.add_argument("--duration", type=positive_duration, help="seconds to run (default: Ctrl-C)")
     p.add_argument("--sim", metavar="SCHEDULE", help="no hardware: e.g. asphalt:60,gravel:60")
     p.add_argument("--speed", type=positive_float, default=1.0, help="--sim playback speed")
-    p.add_argument("--seed", type=int, default=1, help="--sim random seed")
+    p.add_argument("--seed", type=seed, default=1, help="--sim random seed")
     p.add_argument(
         "--stale-periods",
         type=positive_float,
@@ -363,7 +372,7 @@ def add_live_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     p.add_argument("--can-interface", help="python-can interface (default: config)")
     p.add_argument("--can-channel", help="CAN channel (default: config)")
     p.add_argument("--imu-port", help="IMU serial port (default: config)")
-    p.add_argument("--imu-baud", type=int, help="IMU baud rate (default: config)")
+    p.add_argument("--imu-baud", type=positive_int, help="IMU baud rate (default: config)")
     p.add_argument("--no-status-frame", action="store_true", help="do not send TerrainStatus")
     p.set_defaults(func=run_live)
 

@@ -16,7 +16,13 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from tracksense.pipeline.argtypes import positive_float, positive_int
+from tracksense.pipeline.argtypes import (
+    output_file,
+    positive_duration,
+    positive_float,
+    positive_int,
+    seed,
+)
 
 if TYPE_CHECKING:
     from tracksense.config import VehicleConfig
@@ -42,10 +48,10 @@ def add_record_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         "the output run.mcap becomes run_0000.mcap, run_0001.mcap, ...",
     )
     p.add_argument("--config", default=None, help="vehicle TOML (default: the seed-002 vehicle)")
-    p.add_argument("-o", "--output", required=True, help="output .mcap")
+    p.add_argument("-o", "--output", type=output_file, required=True, help="output .mcap")
     p.add_argument(
         "--duration",
-        type=positive_float,
+        type=positive_duration,
         help="seconds to record (default: until Ctrl-C; 10 with --sim)",
     )
     p.add_argument("--label", help="terrain label of this run")
@@ -55,11 +61,11 @@ def add_record_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--can-interface", help="python-can interface (default: config can.interface)")
     p.add_argument("--can-channel", help="CAN channel (default: config can.channel)")
     p.add_argument("--split-size", type=positive_float, metavar="MB", help="split at this size")
-    p.add_argument("--split-duration", type=positive_float, metavar="S", help="split every S s")
+    p.add_argument("--split-duration", type=positive_duration, metavar="S", help="split every S s")
     p.add_argument("--status-interval", type=positive_float, default=1.0, metavar="S")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     p.add_argument("--sim", choices=TERRAINS, metavar="TERRAIN", help="no hardware: simulate")
-    p.add_argument("--seed", type=int, default=1, help="seed of the simulated run (--sim)")
+    p.add_argument("--seed", type=seed, default=1, help="seed of the simulated run (--sim)")
     p.add_argument("--sim-speed", type=positive_float, default=1.0, help="playback speed (--sim)")
     p.set_defaults(func=run_record)
 
