@@ -63,6 +63,23 @@ def _fraction(value: float) -> str | None:
     return None if 0 < value <= 1 else "must be in (0, 1]"
 
 
+# No vehicle sensor a skid-steer platform carries streams faster: an Xsens MTi outputs
+# at most 2 kHz, and a CAN bus at 1 Mbit/s carries < 9000 eight-byte frames/s.
+MAX_SENSOR_RATE_HZ = 10_000.0
+# A vehicle file is a few kB of TOML; a larger one is not a vehicle file.
+MAX_CONFIG_BYTES = 1 << 20
+
+
+def _sensor_rate(value: float) -> str | None:
+    if not value > 0:
+        return "must be > 0"
+    return None if value <= MAX_SENSOR_RATE_HZ else f"must be <= {MAX_SENSOR_RATE_HZ:g} Hz"
+
+
+def _signal_bits(value: int) -> str | None:
+    return None if 1 <= value <= 64 else "must be in [1, 64] (a CAN signal has <= 64 bits)"
+
+
 def _check(fn: typing.Callable[[Any], str | None]) -> Any:
     return {"check": fn}
 
@@ -124,8 +141,8 @@ class SensorsConfig:
     use them). The extractor judges a recording at the rates its timestamps show and warns
     when they are more than 10 % off these (tracksense.features.rates)."""
 
-    imu_rate_hz: float = field(default=400.0, metadata=_check(_positive))
-    motor_rate_hz: float = field(default=100.0, metadata=_check(_positive))
+    imu_rate_hz: float = field(default=400.0, metadata=_check(_sensor_rate))
+    motor_rate_hz: float = field(default=100.0, metadata=_check(_sensor_rate))
 
 
 @dataclass(frozen=True)
@@ -141,7 +158,7 @@ class CanConfig:
     speed_unit: Literal["rad/s", "rpm", "rev/s", "m/s"] = "rad/s"
     # Speed or encoder signals measured on the motor shaft, before the gearbox.
     speed_on_motor_shaft: bool = False
-    encoder_bits: int = field(default=32, metadata=_check(_positive))
+    encoder_bits: int = field(default=32, metadata=_check(_signal_bits))
 
 
 @dataclass(frozen=True)
@@ -260,20 +277,39 @@ def load_vehicle_config(source: str | Path | None = None) -> VehicleConfig:
         text = bundled.read_text(encoding="utf-8")
         where = f"<bundled {source}.toml>"
     else:
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as err:
-            raise ConfigError(f"{path}: cannot read vehicle config: {err.strerror}") from err
+        text = _read_config_text(path)
         where = str(path)
     return parse_vehicle_config(text, where)
 
 
+def _read_config_text(path: Path) -> str:
+    """The UTF-8 text of a vehicle file (TOML is UTF-8 by its specification)."""
+    try:
+        if path.stat().st_size > MAX_CONFIG_BYTES:
+            raise ConfigError(
+                f"{path}: {path.stat().st_size} bytes is not a vehicle config "
+                f"(at most {MAX_CONFIG_BYTES} bytes)"
+            )
+        return path.read_bytes().decode("utf-8")
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read vehicle config: {err.strerror}") from err
+    except UnicodeDecodeError as err:
+        raise ConfigError(
+            f"{path}: not a vehicle config: byte 0x{err.object[err.start]:02x} at offset "
+            f"{err.start} is not UTF-8 text"
+        ) from err
+
+
 def parse_vehicle_config(text: str, where: str = "<string>") -> VehicleConfig:
     """Parse and validate the TOML text of a vehicle config."""
+    if len(text) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{where}: {len(text)} characters is not a vehicle config")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{where}: not valid TOML: {err}") from err
+    except RecursionError as err:  # tomllib recurses into nested arrays and tables
+        raise ConfigError(f"{where}: not a vehicle config: nested too deeply") from err
     config = build_dataclass(VehicleConfig, data, where, prefix="", skip={"source", "toml_text"})
     config = dataclasses.replace(config, source=where, toml_text=text)
     _check_fundamental_band(config, where)
@@ -368,10 +404,14 @@ def _coerce(hint: Any, value: Any, where: str, key: str) -> Any:
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: {key} = {value!r}: expected an integer")
+        if abs(value) > 2**63:  # TOML integers are 64-bit
+            raise ConfigError(f"{where}: {key} = {value!r}: out of range")
         return value
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: {key} = {value!r}: expected a number")
+        if isinstance(value, int) and abs(value) > 2**63:  # TOML integers are 64-bit
+            raise ConfigError(f"{where}: {key} = {value!r}: out of range")
         if not math.isfinite(value):
             raise ConfigError(f"{where}: {key} = {value!r}: must be finite")
         return float(value)
