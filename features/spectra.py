@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 
 __all__ = [
+    "EDGE_BIN_FRACTION",
     "band_power_db",
     "current_psd_db",
     "find_fundamental",
@@ -26,6 +27,8 @@ __all__ = [
 # are round-off of a constant signal, far below any sensor's noise floor. Peaks and powers
 # there are NaN (undefined in dB), not a spurious very low number.
 _DB_FLOOR = 1e-30
+# A bin this close to a band edge, in bin widths, is taken to lie on it (see band_power_db).
+EDGE_BIN_FRACTION = 0.01
 
 
 def welch_psd(
@@ -274,7 +277,14 @@ def band_power_db(
 
     A band whose upper edge lies above Nyquist, or that holds no bin, is NaN (a partial band
     would not be comparable between sample rates); so is a band of exactly zero power (a
-    constant signal), whose level in dB is undefined.
+    constant signal), whose level in dB is undefined. A bin within :data:`EDGE_BIN_FRACTION`
+    of a bin width of a band edge counts as on the edge (it belongs to the band above): the
+    bins of a window sit at ``k fs / nperseg`` with ``fs`` measured from its timestamps, and
+    the last digit of that measurement must not move a bin from one band to the next.
+
+    Rate dependence: the density is per Hz and the power its integral, so a band below the
+    Nyquist frequency of two recordings has the same power in both (up to the anti-alias
+    roll-off of the slower one near its Nyquist frequency).
 
     Parameters
     ----------
@@ -301,7 +311,7 @@ def band_power_db(
         return np.full((*Pxx.shape[:-1], 0), np.nan)
     # every band at once, (..., band, freq): the same sums as band by band, in one pass
     lo, hi = (np.array(e, dtype=float)[:, None] for e in zip(*bands, strict=True))
-    fbb = fb[..., None, :]
+    fbb = fb[..., None, :] + EDGE_BIN_FRACTION * df[..., None, None]
     mask = (fbb >= lo) & (fbb < hi)
     power = np.where(mask, Pxx[..., None, :], 0.0).sum(axis=-1) * df[..., None]
     ok = mask.any(axis=-1) & (hi[:, 0] <= nyq[..., None]) & (power > _DB_FLOOR)

@@ -68,9 +68,11 @@ class WindowSettings:
     min_moving_fraction : float
         Fraction of non-stopped samples needed for the current statistics [-].
     ekf_q : float
-        Equivalent-track random-walk variance per turning sample [1/m^2].
+        Equivalent-track random-walk variance per turning sample at the nominal motor rate
+        [1/m^2] (scaled by nominal / measured rate: a variance per second).
     ekf_r : float
-        Yaw-rate noise variance [(rad/s)^2].
+        Yaw-rate noise variance at the nominal IMU rate [(rad/s)^2] (scaled by measured /
+        nominal rate: white noise of a given density).
     ekf_p0_rel : float
         Prior standard deviation of ``1/B_s`` relative to ``1/gauge`` [-].
     peak_prominence_std : float
@@ -254,6 +256,8 @@ def compute_windows(
     out["n_imu"], out["n_motor"] = (ii1 - ii0).astype(np.int64), (mi1 - mi0).astype(np.int64)
     imu_data = np.stack([imu[a] for a in IMU_AXES])
     mot_data = np.stack([motors[c] for c in MOTOR_COLUMNS[1:]])
+    rate_imu = _rates(rates_hz, "imu", config.sensors.imu_rate_hz, nw)
+    rate_mot = _rates(rates_hz, "motors", config.sensors.motor_rate_hz, nw)
     checks = {
         name: _stream_checks(
             t,
@@ -267,22 +271,8 @@ def compute_windows(
             settings=settings,
         )
         for name, t, data, i0, i1, rate in (
-            (
-                "imu",
-                ti,
-                imu_data,
-                ii0,
-                ii1,
-                _rates(rates_hz, "imu", config.sensors.imu_rate_hz, nw),
-            ),
-            (
-                "motors",
-                tm,
-                mot_data,
-                mi0,
-                mi1,
-                _rates(rates_hz, "motors", config.sensors.motor_rate_hz, nw),
-            ),
+            ("imu", ti, imu_data, ii0, ii1, rate_imu),
+            ("motors", tm, mot_data, mi0, mi1, rate_mot),
         )
     }
     (imu_why, fs_imu), (mot_why, fs_mot) = checks["imu"], checks["motors"]
@@ -378,7 +368,26 @@ def compute_windows(
     if psd_rows:
         _current_psd(motors, mi0, mi1 - mi0, fs_mot, np.array(psd_rows), out, config=config)
     if ekf_rows:
-        _equivalent_track(ekf_rows, ekf_data, out, notes, gauge=gauge, settings=settings)
+        # the filter's noises are set at the nominal rates; per second they stay the same
+        scale = np.stack(
+            [
+                rate_imu[ekf_rows] / config.sensors.imu_rate_hz,
+                config.sensors.motor_rate_hz / rate_mot[ekf_rows],
+            ],
+            axis=1,
+        )
+        for key in np.unique(scale, axis=0):
+            group = np.flatnonzero((scale == key).all(axis=1))
+            _equivalent_track(
+                [ekf_rows[g] for g in group],
+                [ekf_data[g] for g in group],
+                out,
+                notes,
+                gauge=gauge,
+                settings=settings,
+                r_scale=float(key[0]),
+                q_scale=float(key[1]),
+            )
     _normalised(out, gauge=gauge, floor=settings.motion_floor_m_s)
     out["valid"] = imu_ok & mot_ok
     out["invalid_reason"] = [
@@ -409,17 +418,25 @@ def _current_psd(
     *,
     config: VehicleConfig,
 ) -> None:
-    """Current PSD amplitude of the windows ``rows``, one Welch call per window length."""
+    """Current PSD amplitude of the windows ``rows``, one Welch call per window length.
+
+    Rate-normalised: the band power of the current over (0, fs/2] divided by the nominal
+    bandwidth ``sensors.motor_rate_hz / 2`` instead of the measured one. At the nominal
+    rate this is seed 002's mean PSD level; at another rate a current band-limited below
+    both Nyquist frequencies gives the same figure (the plain mean density would scale as
+    1/fs: +3 dB at half the rate).
+    """
     nperseg = np.minimum(np.round(config.features.welch_segment_s * fs[rows]).astype(int), n[rows])
     keys = np.stack([n[rows], nperseg], axis=1)
     for key in np.unique(keys, axis=0):
         sel = rows[(keys == key).all(axis=1)]
         idx = i0[sel][:, None] + np.arange(int(key[0]))
-        # fs = 1 then rescaled: the density scales as 1/fs, i.e. -10 log10(fs) dB.
+        # fs = 1: the mean density per unit of normalised frequency, i.e. the band power
+        # over fs/2; per Hz of the nominal band, -10 log10(nominal rate) dB.
         db = current_psd_db(
             motors["current_left"][idx], motors["current_right"][idx], fs=1.0, nperseg=int(key[1])
         )
-        out["current_psd_db"][sel] = db - 10.0 * np.log10(fs[sel])
+        out["current_psd_db"][sel] = db - 10.0 * np.log10(config.sensors.motor_rate_hz)
 
 
 def _equivalent_track(
@@ -430,8 +447,15 @@ def _equivalent_track(
     *,
     gauge: float,
     settings: WindowSettings,
+    r_scale: float = 1.0,
+    q_scale: float = 1.0,
 ) -> None:
-    """One scalar filter per turning window, all run in lock step on a padded 2-D array."""
+    """One scalar filter per turning window, all run in lock step on a padded 2-D array.
+
+    ``R = ekf_r * r_scale`` and ``Q = ekf_q * q_scale``: the settings hold at the nominal
+    rates; the yaw-rate noise variance of white noise grows with the IMU rate (its
+    bandwidth), the random-walk variance per sample shrinks with the motor rate.
+    """
     width = max(d[0].size for d in data)
     z = np.zeros((len(rows), width))
     H = np.zeros_like(z)
@@ -443,8 +467,8 @@ def _equivalent_track(
         z,
         H,
         turning_mask=mask,
-        Q=settings.ekf_q,
-        R=settings.ekf_r,
+        Q=settings.ekf_q * q_scale,
+        R=settings.ekf_r * r_scale,
         x0=x0,
         P0=(settings.ekf_p0_rel * x0) ** 2,
     )

@@ -75,12 +75,16 @@ def test_equivalent_track_of_one_window_equals_it_inside_a_batch() -> None:
 
 def _band_power_one_by_one(f, Pxx, bands, fs):
     """The band-by-band definition of band_power_db (the reference)."""
+    from tracksense.features.spectra import EDGE_BIN_FRACTION
+
     fb = np.broadcast_to(f, Pxx.shape)
     nyq = 0.5 * np.broadcast_to(np.asarray(fs, dtype=float), Pxx.shape[:-1])
     df = np.abs(fb[..., 1] - fb[..., 0])
+    # a bin within a hundredth of a bin width of an edge lies on it (the band above)
+    fe = fb + EDGE_BIN_FRACTION * df[..., None]
     out = np.full((*Pxx.shape[:-1], len(bands)), np.nan)
     for j, (lo, hi) in enumerate(bands):
-        mask = (fb >= lo) & (fb < hi)
+        mask = (fe >= lo) & (fe < hi)
         power = np.where(mask, Pxx, 0.0).sum(axis=-1) * df
         ok = mask.any(axis=-1) & (hi <= nyq) & (power > 1e-30)
         out[..., j] = np.where(ok, 10.0 * np.log10(power + 1e-30), np.nan)
