@@ -10,6 +10,7 @@ from tracksense.drivers.recording.recovery import (
     inspect_recording,
     recover_recording,
 )
+from tracksense.drivers.recording.topics import DECODED_TOPICS
 from tracksense.errors import RecordingError
 
 __all__ = ["format_report", "run_inspect"]
@@ -19,8 +20,7 @@ def format_report(report: RecordingReport) -> str:
     meta = report.metadata.get("tracksense", {})
     lines = [
         f"file       {report.path}",
-        f"state      {'finished' if report.finished else 'UNFINISHED'}"
-        + (f" ({report.error})" if report.error else ""),
+        f"state      {report.state}" + (f" ({report.error})" if report.error else ""),
         f"duration   {report.duration_s:.3f} s   chunks {report.chunks}   "
         f"library {report.library or '?'}",
     ]
@@ -30,15 +30,24 @@ def format_report(report: RecordingReport) -> str:
     lines.append("")
     lines.append(
         f"{'topic':<26}{'schema':<30}{'msgs':>7}{'samples':>10}{'rate Hz':>10}"
-        f"{'gaps':>6}{'max gap s':>11}{'dropped':>9}"
+        f"{'gaps':>6}{'max gap s':>11}{'dropped':>9}{'back':>6}{'max back s':>12}"
     )
     for s in report.streams:
         lines.append(
             f"{s.topic:<26}{s.schema:<30}{s.messages:>7}{s.samples:>10}{s.rate_hz:>10.2f}"
-            f"{s.gaps:>6}{s.longest_gap_s:>11.3f}{s.dropped:>9}"
+            f"{s.gaps:>6}{s.longest_gap_s:>11.3f}{s.dropped:>9}{s.backwards:>6}"
+            f"{s.longest_back_s:>12.3f}"
         )
     if report.decode_errors:
         lines.append(f"decode errors: {report.decode_errors}")
+    for d in report.damaged:
+        lines.append(f"damaged    chunk {d.number} ({d.start_s:.3f}-{d.end_s:.3f} s): {d.reason}")
+    backs = [s for s in report.streams if s.backwards]
+    for s in backs:
+        lines.append(
+            f"time back  {s.topic}: {s.backwards} steps, longest {s.longest_back_s:.3f} s "
+            "(the reader drops the samples not later than what came before)"
+        )
     return "\n".join(lines)
 
 
@@ -49,6 +58,8 @@ def run_inspect(args: argparse.Namespace) -> int:
         report = recover_recording(args.file, args.output)
         print(f"recovered {report.duration_s:.3f} s in {report.chunks} chunks -> {args.output}")
         return 0
+    if args.output:
+        raise RecordingError("-o is the output of --recover; without --recover it means nothing")
     report = inspect_recording(args.file)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
@@ -59,5 +70,16 @@ def run_inspect(args: argparse.Namespace) -> int:
         raise RecordingError(
             f"{args.file}: unfinished recording: {problem}; {report.chunks} complete chunks "
             "readable; 'tracksense inspect --recover FILE -o FIXED.mcap' writes a finished copy"
+        )
+    if report.damaged:
+        raise RecordingError(
+            f"{args.file}: {report.state}; readers skip them (a gap each); "
+            "'tracksense inspect --recover FILE -o FIXED.mcap' writes a copy of the intact ones"
+        )
+    backs = [s.topic for s in report.streams if s.backwards and s.topic in DECODED_TOPICS]
+    if backs:
+        raise RecordingError(
+            f"{args.file}: time goes backwards in {', '.join(backs)}; readers drop the samples "
+            "not later than what came before"
         )
     return 0

@@ -1,24 +1,28 @@
-"""Reading recordings: ``tracksense.read_recording`` and the record scan under it.
+"""Reading recordings: ``tracksense.read_recording`` and the raw streams.
 
-The scan walks the MCAP records once in file order with the mcap library's stream reader,
-so it works on finished files, on files a killed recorder left behind (every complete chunk
-is read, the file is reported unfinished), and it never needs the summary section.
+Everything here reads through :class:`~tracksense.drivers.recording.stream.RecordingStream`,
+one chunk at a time (never the whole file in memory): finished files through their chunk
+index, files a killed recorder left behind with the stream reader (every complete chunk is
+read, the file is reported unfinished). A damaged chunk is skipped with a warning and leaves
+a gap; time going backwards is reported and the samples it would fold in are dropped.
 Blocks are decoded to numpy columns; there is no per-sample Python work.
 """
 
 from __future__ import annotations
 
-import io
-from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tracksense.drivers.recording import topics
-from tracksense.drivers.recording.schemas import message_class
+from tracksense.drivers.recording.stream import (
+    IMU_FIELDS,
+    MOTOR_FIELDS,
+    RecordingStream,
+    require_tracksense,
+)
 from tracksense.drivers.samples import CanFrameBlock, SerialBlock
 from tracksense.errors import RecordingError
 
@@ -27,229 +31,41 @@ if TYPE_CHECKING:
 
     from tracksense.config import VehicleConfig
 
-__all__ = ["IMU_COLUMNS", "MOTOR_COLUMNS", "Recording", "ScanResult", "read_recording", "scan"]
+__all__ = [
+    "IMU_COLUMNS",
+    "MOTOR_COLUMNS",
+    "Recording",
+    "open_stream",
+    "read_raw_can",
+    "read_raw_serial",
+    "read_recording",
+]
 
 IMU_COLUMNS = ("t", "ax", "ay", "az", "gx", "gy", "gz")
 MOTOR_COLUMNS = ("t", "current_left", "current_right", "speed_left", "speed_right")
 
-# protobuf field -> DataFrame column
-_IMU_FIELDS = {
-    "acc_x": "ax",
-    "acc_y": "ay",
-    "acc_z": "az",
-    "gyro_x": "gx",
-    "gyro_y": "gy",
-    "gyro_z": "gz",
-    "packet_counter": "packet_counter",
-    "device_t_ns": "device_t_ns",
-    "quat_w": "qw",
-    "quat_x": "qx",
-    "quat_y": "qy",
-    "quat_z": "qz",
-}
-_MOTOR_FIELDS = {
-    "current_left": "current_left",
-    "current_right": "current_right",
-    "track_speed_left": "speed_left",
-    "track_speed_right": "speed_right",
-    "sprocket_speed_left": "sprocket_speed_left",
-    "sprocket_speed_right": "sprocket_speed_right",
-    "voltage": "voltage",
-    "fault": "fault",
-}
 
-
-@dataclass
-class ScanResult:
-    """What one pass over the records of a file found."""
-
-    schemas: dict[int, Any] = field(default_factory=dict)
-    channels: dict[int, Any] = field(default_factory=dict)
-    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    counts: dict[str, int] = field(default_factory=dict)
-    first_ns: dict[str, int] = field(default_factory=dict)
-    last_ns: dict[str, int] = field(default_factory=dict)
-    finished: bool = False
-    error: str = ""
-    header_profile: str = ""
-    header_library: str = ""
-    chunks: int = 0
-    decode_errors: dict[str, int] = field(default_factory=dict)
-
-
-def _open_bytes(path: str | Path) -> bytes:
-    p = Path(path)
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError as err:
-        raise RecordingError(f"{p}: no such file") from err
-    except IsADirectoryError as err:
-        raise RecordingError(f"{p}: is a directory, not a recording") from err
-    except OSError as err:
-        raise RecordingError(f"{p}: cannot read: {err.strerror}") from err
-    if len(data) == 0:
-        raise RecordingError(f"{p}: empty file, not an MCAP recording")
-    if not data.startswith(b"\x89MCAP"):
-        raise RecordingError(f"{p}: not an MCAP file (bad magic bytes)")
-    return data
-
-
-def scan(
+def open_stream(
     path: str | Path,
-    on_message: Callable[[str, Any, Any], None] | None = None,
-    topics_wanted: Iterable[str] | None = None,
-) -> ScanResult:
-    """Walk every record of ``path`` once; call ``on_message(topic, channel, message)``.
+    *,
+    allow_unfinished: bool = False,
+    raw: bool = False,
+    on_warning: Any = None,
+) -> RecordingStream:
+    """A :class:`RecordingStream` of ``path``, refused up front when it surely is unfinished.
 
-    Stops cleanly at the first damaged or missing byte and says so in ``result.error``: what
-    came before is kept. Raises :class:`RecordingError` only when the file is not MCAP at all.
+    Raises
+    ------
+    RecordingError
+        Not MCAP, empty, or (unless allowed) without the closing footer.
     """
-    from mcap import records
-    from mcap.exceptions import McapError
-    from mcap.stream_reader import StreamReader, breakup_chunk
-
-    data = _open_bytes(path)
-    wanted = None if topics_wanted is None else set(topics_wanted)
-    result = ScanResult()
-    reader = StreamReader(io.BytesIO(data), skip_magic=False, emit_chunks=True)
-
-    def flat() -> Iterable[Any]:
-        for record in reader.records:
-            if isinstance(record, records.Chunk):
-                # a chunk whose CRC fails is damage, not data: stop before it
-                inner = breakup_chunk(record, validate_crc=True)
-                result.chunks += 1
-                yield from inner
-            else:
-                yield record
-
-    try:
-        for record in flat():
-            if isinstance(record, records.Message):
-                channel = result.channels.get(record.channel_id)
-                if channel is None:
-                    result.error = f"message on unknown channel {record.channel_id}"
-                    continue
-                topic = channel.topic
-                result.counts[topic] = result.counts.get(topic, 0) + 1
-                result.first_ns.setdefault(topic, record.log_time)
-                result.last_ns[topic] = max(result.last_ns.get(topic, 0), record.log_time)
-                if on_message is not None and (wanted is None or topic in wanted):
-                    on_message(topic, channel, record)
-            elif isinstance(record, records.Channel):
-                result.channels[record.id] = record
-            elif isinstance(record, records.Schema):
-                result.schemas[record.id] = record
-            elif isinstance(record, records.Metadata):
-                result.metadata[record.name] = dict(record.metadata)
-            elif isinstance(record, records.Header):
-                result.header_profile, result.header_library = record.profile, record.library
-            elif isinstance(record, records.DataEnd | records.Footer):
-                result.finished = True
-                break
-    except (McapError, EOFError, ValueError, KeyError, IndexError) as err:
-        detail = str(err) or type(err).__name__
-        result.error = f"file ends mid-record ({detail})"
-    except Exception as err:  # the mcap library raises bare errors on some corruptions
-        result.error = f"damaged data ({type(err).__name__}: {err})"
-    return result
-
-
-class _Columns:
-    """Accumulates the packed columns of one block schema, then concatenates once.
-
-    Packed fixed-width protobuf fields are raw little-endian arrays on the wire, so each
-    block's columns are sliced out of the message bytes and joined into numpy arrays; only
-    the (few) field headers of a block are walked in Python.
-    """
-
-    def __init__(self, schema: str, fields: Iterable[str]) -> None:
-        from tracksense.drivers.recording.schemas import wire_layout
-
-        layout = wire_layout(schema)
-        self.by_number = {num: (name, np.dtype(dt)) for num, (name, dt) in layout.items()}
-        self.time_field = next(num for num, (name, _) in layout.items() if name == "t_ns")
-        self.fields = [f for f in fields if f in {n for n, _ in layout.values()}]
-        self.parts: dict[str, list[bytes | memoryview]] = {f: [] for f in self.fields}
-        self.t_parts: list[bytes | memoryview] = []
-        self.cls = message_class(schema)
-
-    def add(self, data: bytes) -> None:
-        got = _packed_slices(data)
-        t = got.get(self.time_field)
-        if t is None:
-            return
-        n = len(t) // 8
-        self.t_parts.append(t)
-        for num, (name, dtype) in self.by_number.items():
-            if name not in self.parts:
-                continue
-            part = got.get(num)
-            if part is None or len(part) != n * dtype.itemsize:
-                # an optional column absent from this block: keep the rows aligned
-                part = _missing(n, dtype)
-            self.parts[name].append(part)
-
-    def arrays(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        t = np.frombuffer(b"".join(self.t_parts), dtype="<i8").astype(np.int64)
-        cols: dict[str, np.ndarray] = {}
-        for name, dtype in self.by_number.values():
-            if name in self.parts:
-                raw = np.frombuffer(b"".join(self.parts[name]), dtype=dtype)
-                cols[name] = raw.astype(np.float64)
-        if len(t) > 1 and np.any(np.diff(t) < 0):
-            order = np.argsort(t, kind="stable")
-            t = t[order]
-            cols = {k: v[order] for k, v in cols.items()}
-        return t, cols
-
-
-@cache
-def _missing(n: int, dtype: np.dtype) -> bytes:
-    return np.full(n, np.nan if dtype.kind == "f" else -1, dtype=dtype).tobytes()
-
-
-def _packed_slices(data: bytes) -> dict[int, memoryview]:
-    """Field number -> payload of every length-delimited field of a protobuf message."""
-    view = memoryview(data)
-    out: dict[int, memoryview] = {}
-    i, end = 0, len(data)
-    while i < end:
-        key = 0
-        shift = 0
-        while True:  # varint key
-            b = data[i]
-            i += 1
-            key |= (b & 0x7F) << shift
-            shift += 7
-            if b < 0x80:
-                break
-        wire = key & 7
-        if wire == 2:
-            length = 0
-            shift = 0
-            while True:
-                b = data[i]
-                i += 1
-                length |= (b & 0x7F) << shift
-                shift += 7
-                if b < 0x80:
-                    break
-            out[key >> 3] = view[i : i + length]
-            i += length
-        elif wire == 0:
-            while data[i] >= 0x80:
-                i += 1
-            i += 1
-        elif wire == 1:
-            i += 8
-        elif wire == 5:
-            i += 4
-        else:
-            raise ValueError(f"unsupported protobuf wire type {wire}")
-    if i != end:
-        raise ValueError("message ends inside a field")
-    return out
+    stream = RecordingStream(path, raw=raw, on_warning=on_warning)
+    if not allow_unfinished and not stream.walk.closed:
+        raise RecordingError(
+            f"{path}: unfinished recording (the file ends without its footer: the recorder "
+            "was killed?); 'tracksense inspect --recover' writes a finished copy"
+        )
+    return stream
 
 
 @dataclass
@@ -272,6 +88,7 @@ class Recording:
     finished: bool = True
     counts: dict[str, int] = field(default_factory=dict)
     vehicle_toml: str = ""
+    warnings: list[str] = field(default_factory=list)  # damaged chunks, time going back
 
     @property
     def duration_s(self) -> float:
@@ -330,65 +147,32 @@ def read_recording(
 
     if is_ros2_bag(path):  # a finished bag: read it once, by its own topic map
         return _ros2_recording(path, config)
-    imu = _Columns(topics.SCHEMA_IMU_BLOCK, _IMU_FIELDS)
-    motors = _Columns(topics.SCHEMA_MOTOR_BLOCK, _MOTOR_FIELDS)
+    stream = open_stream(path, allow_unfinished=allow_unfinished)
+    parts: dict[str, list[tuple[np.ndarray, dict[str, np.ndarray]]]] = {
+        t: [] for t in topics.DECODED_TOPICS
+    }
     labels: list[tuple[int, str]] = []
     outputs: list[dict[str, Any]] = []
-    label_cls = message_class(topics.SCHEMA_LABEL)
-    out_cls = message_class(topics.SCHEMA_CLASSIFICATION)
-    ros2 = False
-    bad: list[str] = []
-
-    def on_message(topic: str, channel: Any, record: Any) -> None:
-        nonlocal ros2
-        if channel.message_encoding != topics.MESSAGE_ENCODING_PROTOBUF:
-            ros2 = ros2 or channel.message_encoding == topics.MESSAGE_ENCODING_CDR
-            return
-        try:
-            if topic == topics.TOPIC_IMU:
-                imu.add(record.data)
-            elif topic == topics.TOPIC_MOTORS:
-                motors.add(record.data)
-            elif topic == topics.TOPIC_LABEL:
-                m = label_cls.FromString(record.data)
-                labels.append((m.t_ns, m.label))
-            elif topic == topics.TOPIC_CLASSIFICATION:
-                m = out_cls.FromString(record.data)
-                outputs.append(
-                    {"t_ns": m.t_ns, "label": m.label, "valid": m.valid, "reason": m.reason}
-                    | {f"p_{c}": p for c, p in zip(m.classes, m.probabilities, strict=False)}
-                )
-        except Exception as err:  # protobuf DecodeError and friends
-            bad.append(f"{topic}: {err}")
-
-    result = scan(path, on_message)
-    if result.error and not (allow_unfinished and not ros2):
-        hint = "; 'tracksense inspect --recover' writes a finished copy" if result.chunks else ""
-        raise RecordingError(f"{path}: {result.error}{hint}")
-    if not result.finished and not allow_unfinished:
-        raise RecordingError(
-            f"{path}: unfinished recording (no summary; the recorder was killed?); "
-            "'tracksense inspect --recover' writes a finished copy"
-        )
-    if bad:
-        raise RecordingError(f"{path}: {len(bad)} undecodable messages, first: {bad[0]}")
-    if ros2:  # CDR channels but no summary: read_ros2_bag says why it can't be read
-        return _ros2_recording(path, config)
-    if topics.METADATA_RECORDING not in result.metadata and not result.counts:
-        raise RecordingError(f"{path}: MCAP file without tracksense streams or metadata")
-
-    t_imu, c_imu = imu.arrays()
-    t_mot, c_mot = motors.arrays()
+    for chunk in stream:
+        for topic, block in chunk.blocks.items():
+            parts[topic].append(block)
+        labels += chunk.labels
+        outputs += chunk.classifications
+    if stream.foreign_encoding == topics.MESSAGE_ENCODING_CDR:
+        return _ros2_recording(path, config)  # read_ros2_bag says why it can't be read
+    require_tracksense(stream, allow_unfinished=allow_unfinished)
+    t_imu, c_imu = _joined(parts[topics.TOPIC_IMU], IMU_FIELDS)
+    t_mot, c_mot = _joined(parts[topics.TOPIC_MOTORS], MOTOR_FIELDS)
     starts = [int(t[0]) for t in (t_imu, t_mot) if len(t)]
     start_ns = min(starts) if starts else (labels[0][0] if labels else 0)
 
     imu_df = pd.DataFrame({"t": (t_imu - start_ns) / 1e9})
-    for fld, col in _IMU_FIELDS.items():
+    for fld, col in IMU_FIELDS.items():
         imu_df[col] = c_imu[fld]
     if len(imu_df) and imu_df["qw"].isna().all():
         imu_df = imu_df.drop(columns=["qw", "qx", "qy", "qz"])
     motor_df = pd.DataFrame({"t": (t_mot - start_ns) / 1e9})
-    for fld, col in _MOTOR_FIELDS.items():
+    for fld, col in MOTOR_FIELDS.items():
         motor_df[col] = c_mot[fld]
     label_df = pd.DataFrame(
         {
@@ -401,22 +185,34 @@ def read_recording(
         out_df.insert(0, "t", (out_df.pop("t_ns") - start_ns) / 1e9)
     else:
         out_df = pd.DataFrame({"t": []})
-    meta = dict(result.metadata.get(topics.METADATA_RECORDING, {}))
-    vehicle_toml = result.metadata.get(topics.METADATA_VEHICLE, {}).get(
-        topics.META_VEHICLE_TOML, ""
-    )
+    info = stream.info
     return Recording(
         path=str(path),
         imu=imu_df,
         motors=motor_df,
         labels=label_df,
         classifications=out_df,
-        metadata=meta,
+        metadata=dict(info.metadata.get(topics.METADATA_RECORDING, {})),
         start_ns=start_ns,
-        finished=result.finished,
-        counts=result.counts,
-        vehicle_toml=vehicle_toml,
+        finished=info.finished,
+        counts=stream.counts,
+        vehicle_toml=vehicle_toml_of(info.metadata),
+        warnings=list(stream.warnings),
     )
+
+
+def vehicle_toml_of(metadata: dict[str, dict[str, str]]) -> str:
+    """The vehicle TOML text a recording's metadata carries ("" when none)."""
+    return metadata.get(topics.METADATA_VEHICLE, {}).get(topics.META_VEHICLE_TOML, "")
+
+
+def _joined(
+    blocks: list[tuple[np.ndarray, dict[str, np.ndarray]]], fields: dict[str, str]
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    if not blocks:
+        return np.zeros(0, np.int64), {f: np.zeros(0) for f in fields}
+    t = np.concatenate([b[0] for b in blocks])
+    return t, {f: np.concatenate([b[1][f] for b in blocks]) for f in fields}
 
 
 def _ros2_recording(path: str | Path, config: VehicleConfig | None) -> Recording:
@@ -438,11 +234,16 @@ def _ros2_recording(path: str | Path, config: VehicleConfig | None) -> Recording
     )
 
 
-def read_raw_can(path: str | Path) -> CanFrameBlock:
-    """Every raw CAN frame of a recording, in time order."""
-    cls = message_class(topics.SCHEMA_CAN_BLOCK)
-    parts: list[Any] = []
-    scan(path, lambda _t, _c, rec: parts.append(cls.FromString(rec.data)), [topics.TOPIC_CAN_RAW])
+def _raw_messages(path: str | Path, topic: str) -> list[Any]:
+    stream = open_stream(path, allow_unfinished=True, raw=True)
+    out: list[Any] = []
+    for chunk in stream:
+        out += chunk.raw.get(topic, [])
+    return out
+
+
+def can_block_of(parts: list[Any]) -> CanFrameBlock:
+    """One :class:`CanFrameBlock` of decoded ``CanFrameBlock`` protobuf messages."""
     if not parts:
         return CanFrameBlock(
             np.zeros(0, np.int64),
@@ -462,16 +263,21 @@ def read_raw_can(path: str | Path) -> CanFrameBlock:
     )
 
 
-def read_raw_serial(path: str | Path) -> SerialBlock:
-    """Every raw serial read of a recording, in time order."""
-    cls = message_class(topics.SCHEMA_SERIAL_BLOCK)
-    parts: list[Any] = []
-    scan(
-        path, lambda _t, _c, rec: parts.append(cls.FromString(rec.data)), [topics.TOPIC_SERIAL_RAW]
-    )
+def serial_block_of(parts: list[Any]) -> SerialBlock:
+    """One :class:`SerialBlock` of decoded ``SerialBlock`` protobuf messages."""
     return SerialBlock(
         t_ns=np.array([t for m in parts for t in m.t_ns], dtype=np.int64),
         length=np.array([n for m in parts for n in m.length], dtype=np.uint32),
         data=b"".join(m.data for m in parts),
         port=parts[0].port if parts else "",
     )
+
+
+def read_raw_can(path: str | Path) -> CanFrameBlock:
+    """Every raw CAN frame of a recording, in file order (intact chunks)."""
+    return can_block_of(_raw_messages(path, topics.TOPIC_CAN_RAW))
+
+
+def read_raw_serial(path: str | Path) -> SerialBlock:
+    """Every raw serial read of a recording, in file order (intact chunks)."""
+    return serial_block_of(_raw_messages(path, topics.TOPIC_SERIAL_RAW))

@@ -1,0 +1,272 @@
+"""Chunk-by-chunk walk of an MCAP file, in bounded memory, surviving damaged chunks.
+
+A finished file is walked through its summary (the chunk index): each chunk is read from its
+indexed offset, so a damaged chunk costs that chunk only and the walk goes on with the next.
+A file without a readable summary (a killed recorder, a damaged footer) is walked with the
+mcap library's stream reader; a chunk whose CRC or decompression fails is skipped there too,
+and the walk stops only at the first record it cannot frame (the end of what was written).
+
+Memory is one chunk at a time (the writer closes a chunk every second of data and at 8 MiB),
+whatever the size or time span of the file.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from tracksense.errors import RecordingError
+
+__all__ = [
+    "CHUNK_SIZE_LIMIT",
+    "ChunkData",
+    "ChunkSpan",
+    "ChunkWalk",
+    "DamagedChunk",
+    "check_mcap_file",
+]
+
+# Largest chunk (compressed or not) read into memory [bytes]. The writer closes a chunk at
+# 8 MiB; a length field beyond this is damage, not data, and must not size an allocation.
+CHUNK_SIZE_LIMIT = 256 * 1024 * 1024
+_MAGIC = b"\x89MCAP0\r\n"
+_OPCODE_CHUNK = 0x06
+_RECORD_HEADER = 9  # opcode (1) + length (8)
+
+
+@dataclass(frozen=True)
+class ChunkSpan:
+    """Where a chunk is: its place in file order (from 1) and its message times [ns]."""
+
+    number: int
+    start_ns: int
+    end_ns: int
+
+
+@dataclass
+class ChunkData:
+    """The records of one intact chunk, in file order (channels, schemas, messages)."""
+
+    span: ChunkSpan
+    records: list[Any]
+
+
+@dataclass
+class DamagedChunk:
+    """A chunk that could not be read: its CRC, decompression or framing failed."""
+
+    span: ChunkSpan
+    reason: str
+
+
+@dataclass
+class WalkInfo:
+    """What the walk learned about the file besides its chunks."""
+
+    schemas: dict[int, Any] = field(default_factory=dict)
+    channels: dict[int, Any] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    header_profile: str = ""
+    header_library: str = ""
+    finished: bool = False
+    indexed: bool = False  # walked through the summary's chunk index
+    error: str = ""  # why the walk stopped before the end of the data, if it did
+    chunks: int = 0  # intact chunks
+    damaged: list[DamagedChunk] = field(default_factory=list)
+    message_counts: dict[int, int] = field(default_factory=dict)  # summary statistics
+    origin_ns: int | None = None  # earliest message time known (for relative times)
+
+
+def check_mcap_file(path: str | Path) -> tuple[int, bool]:
+    """Size of ``path`` [bytes] and whether it ends with the closing magic (a finished
+    file does); :class:`RecordingError` (one line) when it is no MCAP file."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            magic = f.read(len(_MAGIC))
+            size = f.seek(0, io.SEEK_END)
+            f.seek(max(0, size - len(_MAGIC)))
+            tail = f.read()
+    except FileNotFoundError as err:
+        raise RecordingError(f"{p}: no such file") from err
+    except IsADirectoryError as err:
+        raise RecordingError(f"{p}: is a directory, not a recording") from err
+    except OSError as err:
+        raise RecordingError(f"{p}: cannot read: {err.strerror}") from err
+    if size == 0:
+        raise RecordingError(f"{p}: empty file, not an MCAP recording")
+    if not magic.startswith(b"\x89MCAP"):
+        raise RecordingError(f"{p}: not an MCAP file (bad magic bytes)")
+    return size, size > 2 * len(_MAGIC) and tail == _MAGIC
+
+
+def _records_of_chunk(chunk: Any) -> list[Any]:
+    """Records inside a chunk, CRC checked; sizes checked before anything is allocated."""
+    from mcap.stream_reader import breakup_chunk
+
+    if chunk.uncompressed_size > CHUNK_SIZE_LIMIT:
+        raise ValueError(f"chunk claims {chunk.uncompressed_size} bytes uncompressed")
+    if chunk.compression == "zstd":
+        import zstandard
+
+        size = zstandard.frame_content_size(chunk.data)
+        if size >= 0 and size != chunk.uncompressed_size:
+            raise ValueError(f"zstd frame holds {size} bytes, chunk says {chunk.uncompressed_size}")
+    elif chunk.compression not in ("", "lz4"):
+        raise ValueError(f"unknown chunk compression {chunk.compression[:20]!r}")
+    return breakup_chunk(chunk, validate_crc=True)
+
+
+def _reason(err: BaseException) -> str:
+    return f"{type(err).__name__}: {err}"[:200] if str(err) else type(err).__name__
+
+
+class ChunkWalk:
+    """Iterate the chunks of an MCAP file: :class:`ChunkData` or :class:`DamagedChunk`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The MCAP file.
+
+    Attributes
+    ----------
+    info : WalkInfo
+        Schemas, channels, metadata, header and state; complete once iteration has ended
+        (channels found inside chunks are added as the walk meets them).
+
+    Notes
+    -----
+    Iterate once. Each intact chunk's channels and schemas are merged into ``info`` before
+    the chunk is yielded, so ``info.channels`` resolves every message of a yielded chunk.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.size, self.closed = check_mcap_file(path)
+        self.info = WalkInfo()
+
+    def __iter__(self) -> Iterator[ChunkData | DamagedChunk]:
+        with open(self.path, "rb") as f:
+            summary = self._summary(f)
+            if summary is not None and summary.chunk_indexes:
+                yield from self._indexed(f, summary)
+            else:
+                f.seek(0)
+                yield from self._streamed(f)
+
+    # -- finished files: through the chunk index -----------------------------------------
+    def _summary(self, f: IO[bytes]) -> Any:
+        """The summary section, or None when the file has none or it cannot be read."""
+        from mcap.reader import SeekingReader
+
+        try:
+            reader = SeekingReader(f, record_size_limit=self.size)
+            header = reader.get_header()
+            summary = reader.get_summary()
+            if summary is None:
+                return None
+            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        except Exception:  # any damage to the summary: walk the stream instead
+            return None
+        info = self.info
+        info.header_profile, info.header_library = header.profile, header.library
+        info.schemas.update(summary.schemas)
+        info.channels.update(summary.channels)
+        info.metadata.update(metadata)
+        if summary.statistics is not None:
+            info.message_counts = dict(summary.statistics.channel_message_counts)
+            if summary.statistics.message_count:
+                info.origin_ns = summary.statistics.message_start_time
+        return summary
+
+    def _indexed(self, f: IO[bytes], summary: Any) -> Iterator[ChunkData | DamagedChunk]:
+        from mcap.records import Chunk
+
+        info = self.info
+        info.finished = info.indexed = True
+        indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        if info.origin_ns is None:
+            info.origin_ns = min(c.message_start_time for c in indexes)
+        for number, ci in enumerate(indexes, start=1):
+            span = ChunkSpan(number, ci.message_start_time, ci.message_end_time)
+            try:
+                if not (_RECORD_HEADER < ci.chunk_length <= CHUNK_SIZE_LIMIT):
+                    raise ValueError(f"indexed chunk length {ci.chunk_length}")
+                if ci.chunk_start_offset + ci.chunk_length > self.size:
+                    raise ValueError("indexed chunk lies past the end of the file")
+                f.seek(ci.chunk_start_offset)
+                raw = f.read(ci.chunk_length)
+                if raw[0] != _OPCODE_CHUNK:
+                    raise ValueError("no chunk record at the indexed offset")
+                from mcap.data_stream import ReadDataStream
+
+                chunk = Chunk.read(ReadDataStream(io.BytesIO(raw[_RECORD_HEADER:])))
+                records = _records_of_chunk(chunk)
+            except Exception as err:  # any failure of one chunk is its damage
+                damaged = DamagedChunk(span, _reason(err))
+                info.damaged.append(damaged)
+                yield damaged
+                continue
+            yield self._accept(span, records)
+
+    # -- unfinished files: the stream reader ---------------------------------------------
+    def _streamed(self, f: IO[bytes]) -> Iterator[ChunkData | DamagedChunk]:
+        from mcap import records as rec
+        from mcap.stream_reader import StreamReader
+
+        info = self.info
+        reader = StreamReader(f, skip_magic=False, emit_chunks=True, record_size_limit=self.size)
+        number = 0
+        it = iter(reader.records)
+        while True:
+            try:
+                record = next(it)
+            except StopIteration:
+                return
+            except Exception as err:  # truncation or a record it cannot frame
+                info.error = f"file ends mid-record ({_reason(err)})"
+                return
+            if isinstance(record, rec.Chunk):
+                number += 1
+                span = ChunkSpan(number, record.message_start_time, record.message_end_time)
+                if info.origin_ns is None:
+                    info.origin_ns = record.message_start_time
+                try:
+                    records = _records_of_chunk(record)
+                except Exception as err:  # CRC, zstd or framing inside it
+                    damaged = DamagedChunk(span, _reason(err))
+                    info.damaged.append(damaged)
+                    yield damaged
+                    continue
+                yield self._accept(span, records)
+            elif isinstance(record, rec.Channel):
+                info.channels[record.id] = record
+            elif isinstance(record, rec.Schema):
+                info.schemas[record.id] = record
+            elif isinstance(record, rec.Metadata):
+                info.metadata[record.name] = dict(record.metadata)
+            elif isinstance(record, rec.Header):
+                info.header_profile, info.header_library = record.profile, record.library
+            elif isinstance(record, rec.Message):  # a message outside any chunk
+                number += 1
+                t = record.log_time
+                yield self._accept(ChunkSpan(number, t, t), [record])
+            elif isinstance(record, rec.DataEnd | rec.Footer):
+                info.finished = True
+                return
+
+    def _accept(self, span: ChunkSpan, records: Iterable[Any]) -> ChunkData:
+        from mcap import records as rec
+
+        out = list(records)
+        for r in out:
+            if isinstance(r, rec.Channel):
+                self.info.channels.setdefault(r.id, r)
+            elif isinstance(r, rec.Schema):
+                self.info.schemas.setdefault(r.id, r)
+        self.info.chunks += 1
+        return ChunkData(span, out)

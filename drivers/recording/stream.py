@@ -1,0 +1,460 @@
+"""A recording read chunk by chunk: decoded column blocks in bounded memory.
+
+:class:`RecordingStream` walks the chunks of a file (:class:`ChunkWalk`), decodes each
+intact chunk's blocks to numpy columns and hands them over one chunk at a time. A chunk
+that fails its CRC, its decompression or the decoding of any of its messages is skipped
+whole, with a warning naming its time range: its streams show a gap there. Time that goes
+backwards within a decoded stream is reported (a warning naming the stream, where, and by
+how much) and the samples not later than what was already read are dropped, so every
+stream handed on runs forward; nothing is re-sorted.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tracksense.drivers.recording import topics
+from tracksense.drivers.recording.chunks import ChunkData, ChunkWalk, DamagedChunk, WalkInfo
+from tracksense.drivers.recording.schemas import message_class, wire_layout
+from tracksense.errors import RecordingError
+
+__all__ = [
+    "IMU_FIELDS",
+    "MOTOR_FIELDS",
+    "DecodedChunk",
+    "RecordingStream",
+    "TimeStep",
+    "decode_block",
+    "packed_slices",
+]
+
+log = logging.getLogger("tracksense.recording")
+
+# protobuf field -> column name of the decoded streams
+IMU_FIELDS = {
+    "acc_x": "ax",
+    "acc_y": "ay",
+    "acc_z": "az",
+    "gyro_x": "gx",
+    "gyro_y": "gy",
+    "gyro_z": "gz",
+    "packet_counter": "packet_counter",
+    "device_t_ns": "device_t_ns",
+    "quat_w": "qw",
+    "quat_x": "qx",
+    "quat_y": "qy",
+    "quat_z": "qz",
+}
+MOTOR_FIELDS = {
+    "current_left": "current_left",
+    "current_right": "current_right",
+    "track_speed_left": "speed_left",
+    "track_speed_right": "speed_right",
+    "sprocket_speed_left": "sprocket_speed_left",
+    "sprocket_speed_right": "sprocket_speed_right",
+    "voltage": "voltage",
+    "fault": "fault",
+}
+_FIELDS = {topics.TOPIC_IMU: IMU_FIELDS, topics.TOPIC_MOTORS: MOTOR_FIELDS}
+MAX_WARNINGS = 20  # per stream object; the rest are counted in one last line
+MAX_STEPS = 1000  # backwards steps kept as objects; all are counted
+
+
+def packed_slices(data: bytes, varints: dict[int, int] | None = None) -> dict[int, memoryview]:
+    """Field number -> payload of every length-delimited field of a protobuf message.
+
+    ``varints``, when given, receives field number -> value of the varint fields.
+
+    Raises
+    ------
+    ValueError
+        The bytes are no well-formed protobuf message.
+    """
+    view = memoryview(data)
+    out: dict[int, memoryview] = {}
+    i, end = 0, len(data)
+    try:
+        while i < end:
+            key, i = _varint(data, i)
+            wire = key & 7
+            if wire == 2:
+                length, i = _varint(data, i)
+                if i + length > end:
+                    raise ValueError("length-delimited field runs past the message")
+                out[key >> 3] = view[i : i + length]
+                i += length
+            elif wire == 0:
+                value, i = _varint(data, i)
+                if varints is not None:
+                    varints[key >> 3] = value
+            elif wire == 1:
+                i += 8
+            elif wire == 5:
+                i += 4
+            else:
+                raise ValueError(f"unsupported protobuf wire type {wire}")
+    except IndexError as err:
+        raise ValueError("message ends inside a field") from err
+    if i != end:
+        raise ValueError("message ends inside a field")
+    return out
+
+
+def _varint(data: bytes, i: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        b = data[i]
+        i += 1
+        value |= (b & 0x7F) << shift
+        shift += 7
+        if b < 0x80:
+            return value, i
+        if shift > 63:
+            raise ValueError("varint longer than 10 bytes")
+
+
+def decode_block(
+    schema: str, data: bytes, varints: dict[int, int] | None = None
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Time [ns, int64] and float64 columns (by protobuf field name) of one block message.
+
+    ``varints`` receives the block's varint fields (e.g. ``ImuBlock.dropped``).
+
+    A column absent from the block (empty, as the format allows) is NaN; a column whose
+    length disagrees with the time column is damage.
+
+    Raises
+    ------
+    ValueError
+        Malformed message or inconsistent column lengths.
+    """
+    layout = _layout(schema)
+    got = packed_slices(data, varints)
+    t_part = got.get(layout.time_field)
+    n = 0 if t_part is None else len(t_part) // 8
+    if t_part is not None and len(t_part) % 8:
+        raise ValueError("time column is not a whole number of int64")
+    t = np.frombuffer(t_part, "<i8").astype(np.int64) if n else np.zeros(0, np.int64)
+    cols: dict[str, np.ndarray] = {}
+    for num, (name, dtype) in layout.columns.items():
+        part = got.get(num)
+        if part is None or len(part) == 0:
+            cols[name] = np.full(n, np.nan)
+        elif len(part) != n * dtype.itemsize:
+            raise ValueError(f"column {name} holds {len(part) // dtype.itemsize} values, t {n}")
+        else:
+            cols[name] = np.frombuffer(part, dtype).astype(np.float64)
+    return t, cols
+
+
+@dataclass(frozen=True)
+class _Layout:
+    time_field: int
+    columns: dict[int, tuple[str, np.dtype]]
+
+
+_LAYOUTS: dict[str, _Layout] = {}
+
+
+def _layout(schema: str) -> _Layout:
+    got = _LAYOUTS.get(schema)
+    if got is None:
+        layout = wire_layout(schema)
+        time_field = next(num for num, (name, _) in layout.items() if name == "t_ns")
+        cols = {n: (name, np.dtype(dt)) for n, (name, dt) in layout.items() if n != time_field}
+        got = _LAYOUTS[schema] = _Layout(time_field, cols)
+    return got
+
+
+@dataclass
+class TimeStep:
+    """Time going backwards in a stream: at ``at_ns`` the stream returned to ``to_ns``."""
+
+    topic: str
+    at_ns: int
+    to_ns: int
+    dropped: int  # samples not later than ``at_ns`` that followed, dropped
+
+
+@dataclass
+class DecodedChunk:
+    """The decoded content of one intact chunk (streams run forward, see module notes)."""
+
+    number: int
+    start_ns: int
+    end_ns: int
+    blocks: dict[str, tuple[np.ndarray, dict[str, np.ndarray]]] = field(default_factory=dict)
+    labels: list[tuple[int, str]] = field(default_factory=list)
+    classifications: list[dict[str, Any]] = field(default_factory=list)
+    raw: dict[str, list[Any]] = field(default_factory=dict)  # protobuf messages by topic
+    log_times: dict[str, list[int]] = field(default_factory=dict)  # message times by topic
+    raw_times: dict[str, list[np.ndarray]] = field(default_factory=dict)  # with ``times``
+    dropped: int = 0  # ImuBlock.dropped summed over the chunk
+    records: list[Any] = field(default_factory=list)  # the chunk's MCAP records
+
+
+class RecordingStream:
+    """A tracksense recording, decoded one chunk at a time.
+
+    Parameters
+    ----------
+    path : str or Path
+    raw : bool
+        Decode the raw CAN and serial blocks too (protobuf messages in ``DecodedChunk.raw``).
+    times : bool
+        Slice the sample times of the raw blocks (``DecodedChunk.raw_times``).
+    on_warning : callable, optional
+        Called with each warning line (default: the ``tracksense.recording`` logger).
+
+    Attributes
+    ----------
+    info : WalkInfo
+        Header, schemas, channels, metadata, state (complete after iteration).
+    warnings : list of str
+        Every warning line so far.
+    counts : dict
+        Messages per topic.
+    first_ns, last_ns : dict
+        Earliest and latest message log time per topic [ns].
+    time_steps : list of TimeStep
+        The backwards steps of the decoded streams (the first ``MAX_STEPS``).
+    backwards : dict
+        Topic -> [number of backwards steps, longest step ns].
+    decode_errors : int
+        Messages that failed to decode (their chunks were skipped).
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        raw: bool = False,
+        times: bool = False,
+        on_warning: Callable[[str], None] | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.walk = ChunkWalk(path)
+        self.info: WalkInfo = self.walk.info
+        self.raw = raw
+        self.times = times
+        self.on_warning = on_warning or log.warning
+        self.warnings: list[str] = []
+        self.counts: dict[str, int] = {}
+        self.first_ns: dict[str, int] = {}
+        self.last_ns: dict[str, int] = {}
+        self.time_steps: list[TimeStep] = []  # the first MAX_STEPS
+        self.backwards: dict[str, list[int]] = {}  # topic -> [steps, longest step ns]
+        self.decode_errors = 0
+        self.undecodable: list[tuple[int, int, int]] = []  # (chunk, start_ns, end_ns)
+        self.foreign_encoding = ""  # message encoding of non-protobuf channels (a ROS 2 bag)
+        self._max_t: dict[str, int] = {}
+        self._dropping: dict[str, TimeStep | None] = {}  # the step a stream is still inside
+        self._label_cls = message_class(topics.SCHEMA_LABEL)
+        self._out_cls = message_class(topics.SCHEMA_CLASSIFICATION)
+        imu_fields = message_class(topics.SCHEMA_IMU_BLOCK).DESCRIPTOR.fields_by_name
+        self._dropped_field = imu_fields["dropped"].number
+
+    def warn(self, text: str) -> None:
+        self.warnings.append(text)
+        if len(self.warnings) <= MAX_WARNINGS:
+            self.on_warning(text)
+
+    def seconds(self, t_ns: int) -> float:
+        """``t_ns`` in seconds from the earliest message of the file."""
+        return (t_ns - (self.info.origin_ns or 0)) / 1e9
+
+    def __iter__(self) -> Iterator[DecodedChunk]:
+        for item in self.walk:
+            if isinstance(item, DamagedChunk):
+                self._damaged(item.span.number, item.span.start_ns, item.span.end_ns, item.reason)
+                continue
+            decoded = self._decode(item)
+            if decoded is not None:
+                yield decoded
+        if len(self.warnings) > MAX_WARNINGS:
+            self.on_warning(f"{self.path}: {len(self.warnings) - MAX_WARNINGS} more warnings")
+
+    def _damaged(self, number: int, start_ns: int, end_ns: int, reason: str) -> None:
+        self.warn(
+            f"{self.path}: chunk {number} damaged ({self.seconds(start_ns):.3f}-"
+            f"{self.seconds(end_ns):.3f} s): {reason}; skipped, its streams have a gap there"
+        )
+
+    def _decode(self, chunk: ChunkData) -> DecodedChunk | None:
+        from mcap import records as rec
+
+        span = chunk.span
+        out = DecodedChunk(span.number, span.start_ns, span.end_ns, records=chunk.records)
+        parts: dict[str, list[tuple[np.ndarray, dict[str, np.ndarray]]]] = {}
+        seen: dict[str, list[int]] = {}
+        try:
+            for r in chunk.records:
+                if not isinstance(r, rec.Message):
+                    continue
+                channel = self.info.channels.get(r.channel_id)
+                if channel is None:
+                    raise ValueError(f"message on unknown channel {r.channel_id}")
+                topic = channel.topic
+                seen.setdefault(topic, []).append(r.log_time)
+                if channel.message_encoding != topics.MESSAGE_ENCODING_PROTOBUF:
+                    self.foreign_encoding = channel.message_encoding
+                    continue
+                self._decode_message(topic, r.data, out, parts)
+        except Exception as err:  # protobuf DecodeError, ValueError and friends
+            self.decode_errors += 1
+            self.undecodable.append((span.number, span.start_ns, span.end_ns))
+            self._damaged(span.number, span.start_ns, span.end_ns, f"undecodable message: {err}")
+            return None
+        out.log_times = seen
+        for topic, times in seen.items():  # the chunk is good: count it
+            self.counts[topic] = self.counts.get(topic, 0) + len(times)
+            self.first_ns[topic] = min(self.first_ns.get(topic, times[0]), min(times))
+            self.last_ns[topic] = max(self.last_ns.get(topic, times[0]), max(times))
+        for topic, blocks in parts.items():
+            t = np.concatenate([b[0] for b in blocks])
+            names = blocks[0][1].keys()
+            cols = {n: np.concatenate([b[1][n] for b in blocks]) for n in names}
+            kept = self._forward(topic, t, cols)
+            if kept is not None:
+                out.blocks[topic] = kept
+        return out
+
+    def _decode_message(
+        self,
+        topic: str,
+        data: bytes,
+        out: DecodedChunk,
+        parts: dict[str, list[tuple[np.ndarray, dict[str, np.ndarray]]]],
+    ) -> None:
+        if topic in _FIELDS:
+            varints: dict[int, int] = {}
+            t, cols = decode_block(topics.TOPIC_SCHEMAS[topic], data, varints)
+            out.dropped += varints.get(self._dropped_field, 0) if topic == topics.TOPIC_IMU else 0
+            if len(t):
+                parts.setdefault(topic, []).append((t, cols))
+        elif topic == topics.TOPIC_LABEL:
+            m = self._label_cls.FromString(data)
+            out.labels.append((m.t_ns, m.label))
+        elif topic == topics.TOPIC_CLASSIFICATION:
+            m = self._out_cls.FromString(data)
+            row = {"t_ns": m.t_ns, "label": m.label, "valid": m.valid, "reason": m.reason}
+            row |= {f"p_{c}": p for c, p in zip(m.classes, m.probabilities, strict=False)}
+            out.classifications.append(row)
+        elif topic in topics.RAW_TOPICS:
+            if self.raw:
+                cls = message_class(topics.TOPIC_SCHEMAS[topic])
+                out.raw.setdefault(topic, []).append(cls.FromString(data))
+            if self.times:
+                part = packed_slices(data).get(_layout(topics.TOPIC_SCHEMAS[topic]).time_field)
+                if part is not None and len(part) % 8 == 0:
+                    out.raw_times.setdefault(topic, []).append(np.frombuffer(part, "<i8"))
+
+    def _forward(
+        self, topic: str, t: np.ndarray, cols: dict[str, np.ndarray]
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
+        """Keep the samples later than every earlier one of ``topic``; report the others."""
+        last = self._max_t.get(topic, np.iinfo(np.int64).min)
+        running = np.maximum.accumulate(np.concatenate(([last], t)))
+        keep = t > running[:-1]
+        self._max_t[topic] = int(running[-1])
+        if not keep.all():
+            dropping = self._dropping.get(topic)
+            # a step starts where a dropped sample follows a kept one (or the stream's start)
+            starts = np.flatnonzero(~keep & np.concatenate(([dropping is None], keep[:-1])))
+            drops = np.flatnonzero(~keep)
+            if dropping is not None:  # the step of the previous chunk goes on
+                head = drops[drops < starts[0]] if len(starts) else drops
+                dropping.dropped += int(head.size)
+            ends = np.append(starts[1:], len(t))
+            counts = np.searchsorted(drops, ends) - np.searchsorted(drops, starts)
+            for i, n in zip(starts.tolist(), counts.tolist(), strict=True):
+                step = TimeStep(topic, int(running[i]), int(t[i]), int(n))
+                summary = self.backwards.setdefault(topic, [0, 0])
+                summary[0] += 1
+                summary[1] = max(summary[1], step.at_ns - step.to_ns)
+                if len(self.time_steps) < MAX_STEPS:
+                    self.time_steps.append(step)
+                self.warn(
+                    f"{self.path}: {topic}: time goes back {(step.at_ns - step.to_ns) / 1e9:.6f} "
+                    f"s at {self.seconds(step.at_ns):.3f} s; the samples until it passes "
+                    "that time again are dropped"
+                )
+                dropping = step
+            self._dropping[topic] = dropping if not keep[-1] else None
+        else:
+            self._dropping[topic] = None
+        if not keep.any():
+            return None
+        if keep.all():
+            return t, cols
+        return t[keep], {n: c[keep] for n, c in cols.items()}
+
+
+def decoded_topics_expected(info: WalkInfo) -> set[str] | None:
+    """Decoded topics with messages per the summary statistics (None: not known)."""
+    if not info.indexed or not info.message_counts:
+        return None
+    by_id = {c.id: c.topic for c in info.channels.values()}
+    return {
+        by_id[cid]
+        for cid, n in info.message_counts.items()
+        if n > 0 and by_id.get(cid) in topics.DECODED_TOPICS
+    }
+
+
+def with_origin(
+    stream: Iterable[DecodedChunk], expected: set[str] | None
+) -> Iterator[tuple[int | None, DecodedChunk]]:
+    """Pair each chunk with the recording's origin [ns]: the first sample of the decoded
+    streams (the earlier of the IMU's and the motors').
+
+    Chunks are held until every expected decoded stream has shown its first sample (one
+    chunk, for a recording whose streams start together), then released with the origin;
+    ``expected=None`` waits for both streams (or the end of the file).
+    """
+    want = set(topics.DECODED_TOPICS) if expected is None else set(expected)
+    first: dict[str, int] = {}
+    held: list[DecodedChunk] = []
+    origin: int | None = None
+    for chunk in stream:
+        if origin is not None:
+            yield origin, chunk
+            continue
+        for topic, (t, _) in chunk.blocks.items():
+            first.setdefault(topic, int(t[0]))
+        held.append(chunk)
+        if want <= set(first):
+            origin = min(first.values()) if first else None
+            for h in held:
+                yield origin, h
+            held = []
+    if held:
+        origin = min(first.values()) if first else None
+        for h in held:
+            yield origin, h
+
+
+def require_tracksense(stream: RecordingStream, *, allow_unfinished: bool) -> None:
+    """Refuse what the walk found unreadable, after the chunks were consumed."""
+    info = stream.info
+    if info.error and not allow_unfinished:
+        hint = "; 'tracksense inspect --recover' writes a finished copy" if info.chunks else ""
+        raise RecordingError(f"{stream.path}: {info.error}{hint}")
+    if not info.finished and not allow_unfinished:
+        raise RecordingError(
+            f"{stream.path}: unfinished recording (no summary; the recorder was killed?); "
+            "'tracksense inspect --recover' writes a finished copy"
+        )
+    ours = any(topic in topics.TOPIC_SCHEMAS for topic in stream.counts)
+    if topics.METADATA_RECORDING not in info.metadata and not ours:
+        if info.damaged:
+            raise RecordingError(
+                f"{stream.path}: all {len(info.damaged)} chunks damaged, nothing readable"
+            )
+        raise RecordingError(f"{stream.path}: MCAP file without tracksense streams or metadata")

@@ -1,0 +1,225 @@
+"""Damaged, hostile and odd recordings through the streaming reader (real MCAP files)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tracksense.drivers.recording import topics
+from tracksense.drivers.recording.reader import read_recording
+from tracksense.drivers.recording.recovery import inspect_recording, recover_recording
+from tracksense.drivers.recording.schemas import message_class
+from tracksense.drivers.recording.stream import RecordingStream
+from tracksense.drivers.recording.writer import RecordingWriter
+from tracksense.drivers.samples import ImuBlock, MotorBlock
+from tracksense.errors import RecordingError
+
+T0 = 1_700_000_000_000_000_000
+HALF_S = 500_000_000
+IMU_N, MOTOR_N = 200, 50  # samples per 0.5 s block: 400 Hz, 100 Hz
+
+
+def write_blocks(path: Path, vehicle, block_starts_ns: list[int], *, label: str = "sand") -> None:
+    """IMU and motor blocks of 0.5 s starting at each of ``block_starts_ns``."""
+    rng = np.random.default_rng(0)
+    with RecordingWriter(path, vehicle=vehicle, label=label) as w:
+        for start in block_starts_ns:
+            ti = start + np.arange(IMU_N) * 2_500_000
+            acc = rng.normal(size=(IMU_N, 3)) + np.array([0, 0, 9.81])
+            w.write_imu_block(ImuBlock(t_ns=ti, acc=acc, gyro=acc * 0.01))
+            tm = start + np.arange(MOTOR_N) * 10_000_000
+            cur = rng.normal(20, 1, size=MOTOR_N)
+            sp = np.full(MOTOR_N, 6.8)
+            w.write_motor_block(MotorBlock(tm, cur, cur, sp, sp, sp * 0.11, sp * 0.11, sp + 5))
+
+
+def twenty_chunks(path: Path, vehicle) -> None:
+    write_blocks(path, vehicle, [T0 + b * HALF_S for b in range(40)])
+
+
+def chunk_offsets(path: Path) -> list[tuple[int, int]]:
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    idx = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    return [(c.chunk_start_offset, c.chunk_length) for c in idx]
+
+
+def flip(path: Path, offset: int) -> None:
+    data = bytearray(path.read_bytes())
+    data[offset] ^= 0x5A
+    path.write_bytes(bytes(data))
+
+
+@pytest.fixture()
+def damaged(tmp_path: Path, vehicle) -> tuple[Path, int]:
+    """A 20 s, 20-chunk recording with one byte flipped inside chunk 3; its IMU count."""
+    path = tmp_path / "damaged.mcap"
+    twenty_chunks(path, vehicle)
+    offsets = chunk_offsets(path)
+    assert len(offsets) == 20
+    start, length = offsets[2]
+    flip(path, start + length // 2)
+    return path, 40 * IMU_N
+
+
+def test_one_flipped_byte_costs_one_chunk(damaged: tuple[Path, int]):
+    path, total = damaged
+    warnings: list[str] = []
+    rec = read_recording(path)
+    assert rec.finished
+    assert len(rec.imu) >= 0.95 * total and len(rec.imu) == total - 2 * IMU_N
+    assert len(rec.motors) == 38 * MOTOR_N
+    assert any("chunk 3 damaged (2.000-2.500 s)" in w for w in rec.warnings), rec.warnings
+    # the gap is where the chunk was: 2.0 s .. 3.0 s has no sample
+    t = rec.imu["t"].to_numpy()
+    assert not ((t >= 2.0) & (t < 3.0)).any() and (t >= 3.0).sum() == 34 * IMU_N
+    stream = RecordingStream(path, on_warning=warnings.append)
+    assert sum(len(c.blocks[topics.TOPIC_IMU][0]) for c in stream) == len(rec.imu)
+    assert len(warnings) == 1 and "skipped" in warnings[0]
+
+
+def test_inspect_says_finished_with_damage(damaged: tuple[Path, int]):
+    path, _ = damaged
+    report = inspect_recording(path)
+    assert report.finished and report.chunks == 19
+    assert [d.number for d in report.damaged] == [3]
+    assert report.state.startswith("finished, 1 damaged chunk (2.000-2.500 s")
+    imu = next(s for s in report.streams if s.topic == topics.TOPIC_IMU)
+    assert imu.samples == 38 * IMU_N and imu.gaps == 1 and imu.longest_gap_s > 1.0
+
+
+def test_recover_keeps_every_intact_chunk(tmp_path: Path, damaged: tuple[Path, int]):
+    path, total = damaged
+    fixed = tmp_path / "fixed.mcap"
+    report = recover_recording(path, fixed)
+    assert report.finished and not report.damaged and report.chunks == 19
+    again = read_recording(fixed)
+    assert not again.warnings and len(again.imu) == total - 2 * IMU_N
+    assert again.metadata["label"] == "sand" and again.vehicle() is not None
+
+
+def test_unfinished_file_with_a_damaged_chunk(tmp_path: Path, vehicle):
+    path = tmp_path / "r.mcap"
+    twenty_chunks(path, vehicle)
+    offsets = chunk_offsets(path)
+    cut = tmp_path / "cut.mcap"
+    data = bytearray(path.read_bytes()[: offsets[10][0] + 10])  # killed inside chunk 11
+    start, length = offsets[2]
+    data[start + length // 2] ^= 0x5A
+    cut.write_bytes(bytes(data))
+    with pytest.raises(RecordingError, match="unfinished"):
+        read_recording(cut)
+    partial = read_recording(cut, allow_unfinished=True)
+    assert not partial.finished and len(partial.imu) == 9 * 2 * IMU_N
+    report = inspect_recording(cut)
+    assert not report.finished and [d.number for d in report.damaged] == [3]
+    assert report.state.startswith("UNFINISHED, 1 damaged chunk")
+    fixed = tmp_path / "fixed.mcap"
+    recover_recording(cut, fixed)
+    assert len(read_recording(fixed).imu) == len(partial.imu)
+
+
+def test_far_future_block_reads_in_memory_of_the_data(tmp_path: Path, vehicle):
+    """A last block stamped 30 years later: arrays follow the data, not the span."""
+    path = tmp_path / "future.mcap"
+    thirty_years = 30 * 365 * 86400 * 10**9
+    starts = [T0 + b * HALF_S for b in range(8)] + [T0 + thirty_years]
+    write_blocks(path, vehicle, starts)
+    rec = read_recording(path)
+    assert len(rec.imu) == 9 * IMU_N and len(rec.motors) == 9 * MOTOR_N
+    assert rec.duration_s > 9e8
+    report = inspect_recording(path)
+    imu = next(s for s in report.streams if s.topic == topics.TOPIC_IMU)
+    assert imu.samples == 9 * IMU_N and imu.gaps == 1
+
+
+def _motor_block_without(field: str, n: int = MOTOR_N) -> bytes:
+    cls = message_class(topics.SCHEMA_MOTOR_BLOCK)
+    m = cls()
+    m.t_ns.extend((T0 + np.arange(n) * 10_000_000).tolist())
+    for name in ("current_left", "current_right", "track_speed_left", "track_speed_right"):
+        getattr(m, name).extend([1.0] * n)
+    for name in ("sprocket_speed_left", "sprocket_speed_right", "voltage", "fault"):
+        if name != field:
+            getattr(m, name).extend([0] * n)
+    return m.SerializeToString()
+
+
+def _write_raw_messages(path: Path, messages: list[tuple[str, int, bytes]]) -> None:
+    """Messages written with the mcap library directly (a file from another writer)."""
+    from mcap.writer import Writer
+    from mcap_protobuf.schema import build_file_descriptor_set
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile=topics.PROFILE, library="test")
+        w.add_metadata(topics.METADATA_RECORDING, {"label": "mud"})
+        ids: dict[str, int] = {}
+        for topic, t, data in messages:
+            if topic not in ids:
+                cls = message_class(topics.TOPIC_SCHEMAS[topic])
+                sid = w.register_schema(
+                    name=cls.DESCRIPTOR.full_name,
+                    encoding="protobuf",
+                    data=build_file_descriptor_set(cls).SerializeToString(),
+                )
+                ids[topic] = w.register_channel(topic, "protobuf", sid)
+            w.add_message(ids[topic], log_time=t, data=data, publish_time=t)
+        w.finish()
+
+
+def test_motor_block_without_fault_column(tmp_path: Path):
+    """docs/recording-format.md: absent columns are empty; the block still reads."""
+    path = tmp_path / "nofault.mcap"
+    _write_raw_messages(path, [(topics.TOPIC_MOTORS, T0, _motor_block_without("fault"))])
+    rec = read_recording(path)
+    assert len(rec.motors) == MOTOR_N
+    assert rec.motors["fault"].isna().all() and (rec.motors["current_left"] == 1.0).all()
+
+
+def test_column_of_the_wrong_length_is_damage(tmp_path: Path):
+    cls = message_class(topics.SCHEMA_MOTOR_BLOCK)
+    bad = cls.FromString(_motor_block_without("fault"))
+    bad.voltage.append(1.0)  # one value more than t_ns
+    good = _motor_block_without("fault")
+    path = tmp_path / "bad.mcap"
+    _write_raw_messages(
+        path, [(topics.TOPIC_MOTORS, T0, bad.SerializeToString()), (topics.TOPIC_MOTORS, T0, good)]
+    )
+    rec = read_recording(path)  # one chunk holds both: the chunk is skipped, with a warning
+    assert len(rec.motors) == 0 and any("undecodable message" in w for w in rec.warnings)
+
+
+def test_time_going_backwards_is_reported_not_folded(tmp_path: Path, vehicle):
+    """The host clock steps back 3 s after 5 s: the folded-in samples are dropped, said."""
+    path = tmp_path / "back.mcap"
+    starts = [T0 + b * HALF_S for b in range(10)] + [T0 + 2 * 10**9 + b * HALF_S for b in range(12)]
+    write_blocks(path, vehicle, starts)
+    rec = read_recording(path)
+    t = rec.imu["t"].to_numpy()
+    assert np.all(np.diff(t) > 0)  # runs forward
+    # 5 s before the step; after it, only the samples later than those (5.0 s .. 8.0 s)
+    assert len(rec.imu) == 10 * IMU_N + 6 * IMU_N
+    assert any("/imu: time goes back 2.9975" in w for w in rec.warnings), rec.warnings
+    report = inspect_recording(path)
+    imu = next(s for s in report.streams if s.topic == topics.TOPIC_IMU)
+    assert imu.backwards == 1 and imu.longest_back_s == pytest.approx(3.0, abs=0.01)
+
+
+def test_foreign_mcap_without_tracksense_streams_is_refused(tmp_path: Path):
+    from mcap.writer import Writer
+
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="other")
+        cid = w.register_channel("/chatter", "json", 0)
+        w.add_message(cid, log_time=T0, data=b"{}", publish_time=T0)
+        w.finish()
+    with pytest.raises(RecordingError, match="without tracksense streams"):
+        read_recording(path)
