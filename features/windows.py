@@ -57,6 +57,7 @@ __all__ = [
     "WindowSettings",
     "extract_windows",
     "preload",
+    "windows_with_samples",
 ]
 
 
@@ -248,18 +249,22 @@ class StreamingExtractor:
         k_hi = math.floor((bound - self._origin - self.window_s) / self.hop_s) + 2
         if k_hi < self._k:
             return None
-        k = np.arange(self._k, k_hi + 1)
-        starts = self._origin + k * self.hop_s
-        k, starts = k[starts + self.window_s <= bound], starts[starts + self.window_s <= bound]
-        if k.size == 0:
+        # the last window ending by the bound, without an array over the time span
+        while k_hi >= self._k and self._origin + k_hi * self.hop_s + self.window_s > bound:
+            k_hi -= 1
+        if k_hi < self._k:
             return None
         data = {s: self._merged(s) for s in _STREAMS}
+        k = windows_with_samples(
+            [data[s]["t"] for s in _STREAMS], self._origin, self._k, k_hi, self.window_s, self.hop_s
+        )
+        starts = self._origin + k * self.hop_s
         # Skip windows that hold no sample of either stream (long silences).
         has = np.zeros(starts.size, dtype=bool)
         for s in _STREAMS:
             t = data[s]["t"]
             has |= np.searchsorted(t, starts + self.window_s) > np.searchsorted(t, starts)
-        self._k = int(k[-1]) + 1
+        self._k = k_hi + 1
         next_start = self._origin + self._k * self.hop_s
         for s in _STREAMS:
             keep = data[s]["t"] >= next_start
@@ -286,6 +291,28 @@ class StreamingExtractor:
         if len(blocks) == 1:
             return blocks[0]
         return {n: np.concatenate([b[n] for b in blocks]) for n in _STREAMS[stream]}
+
+
+def windows_with_samples(
+    times: list[np.ndarray], origin: float, k_lo: int, k_hi: int, window_s: float, hop_s: float
+) -> np.ndarray:
+    """Indices k in [k_lo, k_hi] of the windows [origin + k hop, + window_s) that may hold a
+    sample of ``times`` (sorted, [s]): a superset by one window at each edge of a run, so the
+    caller's exact test decides. Sized by the samples, never by the time span they cover."""
+    runs = []
+    for t in times:
+        if t.size == 0:
+            continue
+        lo = np.floor((t - origin - window_s) / hop_s)  # windows k with lo < k <= hi hold t
+        hi = np.floor((t - origin) / hop_s) + 1
+        new = np.flatnonzero(np.concatenate(([True], lo[1:] > hi[:-1] + 1)))
+        ends = np.append(new[1:], t.size) - 1
+        for a, b in zip(np.maximum(lo[new], k_lo), np.minimum(hi[ends], k_hi), strict=True):
+            if a <= b:
+                runs.append(np.arange(int(a), int(b) + 1))
+    if not runs:
+        return np.zeros(0, dtype=np.int64)
+    return np.unique(np.concatenate(runs))
 
 
 def _rows(cols: dict[str, Any] | None) -> list[dict[str, Any]]:
