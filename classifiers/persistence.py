@@ -23,6 +23,8 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
+import re
 import zipfile
 from collections.abc import Mapping
 from importlib import import_module
@@ -37,7 +39,11 @@ __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "MODEL_SUFFIX",
+    "CappedZipFile",
     "load_model",
+    "load_npz",
+    "manifest_problem",
+    "read_manifest",
     "read_model_data",
     "save_model",
     "table_digest",
@@ -51,6 +57,35 @@ STATE = "state.json"
 ARRAYS = "arrays.npz"
 TEXT_PREFIX = "text/"
 GATE_ARRAYS = "gate.npz"  # optional: the out-of-distribution gate fitted with the model
+# Size caps, checked before inflating anything. The largest member is the gate's training
+# windows (n x d float64): 256 MiB holds 300 000 windows of 100 features, far beyond any
+# campaign (BorealTC: 2 713 windows, 2.2 MB). A manifest is a few kB of JSON.
+MAX_MEMBER_BYTES = 256 << 20
+MAX_MANIFEST_BYTES = 1 << 20
+MAX_MEMBERS = 64
+_CHUNK = 1 << 20
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+# manifest key -> (allowed JSON types, required); "gate" belongs to classifiers/gate.py's
+# format, so only its type is checked here
+_MANIFEST_SCHEMA: dict[str, tuple[tuple[type, ...], bool]] = {
+    "format": ((str,), True),
+    "version": ((int,), True),
+    "kind": ((str,), True),
+    "class": ((str,), False),
+    "params": ((dict,), True),
+    "feature_names": ((list,), True),
+    "fitted_on_table": ((bool,), False),
+    "n_features_in": ((int,), True),
+    "classes": ((list,), True),
+    "vehicle": ((str, type(None)), False),
+    "training_digest": ((str, type(None)), False),
+    "windowing": ((dict, type(None)), False),
+    "gate": ((dict, type(None)), False),
+    "libraries": ((dict,), False),
+    "metadata": ((dict,), False),
+    "members": ((dict,), True),
+}
+_WINDOWING_KEYS = ("window_s", "hop_s", "context_windows")
 
 # kind -> (module, class): the only classes a model file can name.
 REGISTRY: dict[str, tuple[str, str]] = {
@@ -273,15 +308,50 @@ def read_manifest(path: str | Path) -> dict[str, Any]:
         return _manifest(zf, path)
 
 
-def _open(path: str | Path) -> zipfile.ZipFile:
+class CappedZipFile(zipfile.ZipFile):
+    """A zip archive whose members are size-checked before they are inflated.
+
+    ``read`` refuses a member whose declared size exceeds the cap, then inflates it in
+    chunks and stops at the cap whatever the header claimed: a 1 MB file listing a 1 GiB
+    member costs 1 MB of reading, not 1 GiB of memory.
+    """
+
+    def __init__(self, file: str | Path, cap: int | None = None) -> None:
+        super().__init__(file)
+        self.cap = MAX_MEMBER_BYTES if cap is None else cap
+        self.where = str(file)
+        if len(self.infolist()) > MAX_MEMBERS:
+            raise ModelError(
+                f"{file}: {len(self.infolist())} members, a model file has at most {MAX_MEMBERS}"
+            )
+
+    def read(self, name: Any, pwd: bytes | None = None) -> bytes:
+        cap = MAX_MANIFEST_BYTES if name == MANIFEST else self.cap
+        info = self.getinfo(name)  # KeyError when absent, as zipfile does
+        if info.file_size > cap:
+            raise ModelError(
+                f"{self.where}: member {name} declares {info.file_size} bytes "
+                f"(a model member has at most {cap})"
+            )
+        parts, size = [], 0
+        with self.open(info, pwd=pwd) as member:
+            while chunk := member.read(min(_CHUNK, cap + 1 - size)):
+                parts.append(chunk)
+                size += len(chunk)
+                if size > cap:
+                    raise ModelError(f"{self.where}: member {name} inflates beyond {cap} bytes")
+        return b"".join(parts)
+
+
+def _open(path: str | Path) -> CappedZipFile:
     path = Path(path)
     if not path.is_file():
         raise ModelError(f"{path}: no such model file")
     if not zipfile.is_zipfile(path):
         raise ModelError(f"{path}: not a tracksense model file (not a zip archive)")
     try:
-        return zipfile.ZipFile(path)
-    except zipfile.BadZipFile as err:
+        return CappedZipFile(path)
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as err:
         raise ModelError(f"{path}: not a tracksense model file: {err}") from err
 
 
@@ -290,8 +360,10 @@ def _manifest(zf: zipfile.ZipFile, path: str | Path) -> dict[str, Any]:
         manifest = json.loads(zf.read(MANIFEST))
     except KeyError as err:
         raise ModelError(f"{path}: not a tracksense model file (no {MANIFEST})") from err
-    except (ValueError, zipfile.BadZipFile) as err:
+    except (ValueError, zipfile.BadZipFile, OSError, EOFError) as err:
         raise ModelError(f"{path}: unreadable {MANIFEST}: {err}") from err
+    except RecursionError as err:
+        raise ModelError(f"{path}: unreadable {MANIFEST}: nested too deeply") from err
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_NAME:
         raise ModelError(f"{path}: not a tracksense model file (format is not {FORMAT_NAME!r})")
     if manifest.get("version") != FORMAT_VERSION:
@@ -301,7 +373,70 @@ def _manifest(zf: zipfile.ZipFile, path: str | Path) -> dict[str, Any]:
         )
     if manifest.get("kind") not in REGISTRY:
         raise ModelError(f"{path}: unknown classifier kind {manifest.get('kind')!r}")
+    problem = manifest_problem(manifest)
+    if problem:
+        raise ModelError(f"{path}: malformed {MANIFEST}: {problem}")
     return manifest
+
+
+def manifest_problem(manifest: Mapping[str, Any]) -> str | None:
+    """What is wrong with a manifest's schema (checked as a whole), or None.
+
+    Types of every known key, the member table (name -> sha256, the state and arrays
+    present), feature names and classes (flat lists of scalars) and the windowing entry
+    (finite positive seconds, a non-negative context length). The gate entry is only
+    checked to be an object or null: its content is the gate's own format.
+    """
+    for key, (types, required) in _MANIFEST_SCHEMA.items():
+        if key not in manifest:
+            if required:
+                return f"missing key {key!r}"
+            continue
+        value = manifest[key]
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+            names = " or ".join(_json_type(t) for t in types)
+            return f"{key} must be {names}, not {_json_type(type(value))}"
+    members = manifest["members"]
+    if len(members) > MAX_MEMBERS:
+        return f"members: {len(members)} entries (at most {MAX_MEMBERS})"
+    for name, digest in members.items():
+        if not isinstance(digest, str) or not _SHA256.fullmatch(digest):
+            return f"members: {name!r} has no sha256 digest"
+    missing = [m for m in (STATE, ARRAYS) if m not in members]
+    if missing:
+        return f"members: missing {', '.join(missing)}"
+    for key in ("feature_names", "classes"):
+        if not all(isinstance(v, str | int) and not isinstance(v, bool) for v in manifest[key]):
+            return f"{key} must be a list of names"
+    if not manifest["classes"]:
+        return "classes is empty"
+    if manifest["n_features_in"] < 1:
+        return f"n_features_in must be >= 1, not {manifest['n_features_in']}"
+    if not all(isinstance(k, str) for k in manifest["params"]):
+        return "params must be an object of named values"
+    return _windowing_problem(manifest.get("windowing"))
+
+
+def _json_type(t: type) -> str:
+    names = {dict: "object", list: "list", str: "string", bool: "boolean", int: "integer"}
+    return "null" if t is type(None) else names.get(t, "number" if t is float else t.__name__)
+
+
+def _windowing_problem(windowing: Mapping[str, Any] | None) -> str | None:
+    if windowing is None:
+        return None
+    unknown = sorted(set(windowing) - set(_WINDOWING_KEYS))
+    if unknown:
+        return f"windowing: unknown key(s) {', '.join(unknown)}"
+    for key, value in windowing.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return f"windowing.{key} must be a number, not {_json_type(type(value))}"
+        if key == "context_windows":
+            if not isinstance(value, int) or value < 0:
+                return f"windowing.context_windows must be an integer >= 0, not {value!r}"
+        elif not (math.isfinite(value) and value > 0):
+            return f"windowing.{key} must be a finite number of seconds > 0, not {value!r}"
+    return None
 
 
 def read_model_data(
@@ -335,16 +470,55 @@ def read_model_data(
             data[name] = blob
     try:
         state = json.loads(data[STATE])
-        with np.load(io.BytesIO(data[ARRAYS]), allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
+        arrays = load_npz(data[ARRAYS])
         texts = {
             k.removeprefix(TEXT_PREFIX): v.decode()
             for k, v in data.items()
             if k.startswith(TEXT_PREFIX)
         }
-    except (KeyError, ValueError, OSError) as err:
+    except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as err:
         raise ModelError(f"{path}: corrupt model content: {err}") from err
+    except RecursionError as err:
+        raise ModelError(f"{path}: corrupt model content: {STATE} nested too deeply") from err
+    if not isinstance(state, dict):
+        raise ModelError(f"{path}: corrupt model content: {STATE} is not an object")
     return manifest, state, arrays, texts
+
+
+def load_npz(blob: bytes, cap: int | None = None) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` blob, without pickle, each entry size-checked first.
+
+    An npz is itself a zip: an entry whose declared size exceeds ``cap``, or whose array
+    header asks for more than the entry holds, is refused before numpy allocates it.
+
+    Raises
+    ------
+    ValueError
+        Over the cap, or not an npz of plain arrays (also zipfile.BadZipFile, OSError).
+    """
+    cap = MAX_MEMBER_BYTES if cap is None else cap
+    with zipfile.ZipFile(io.BytesIO(blob)) as inner:
+        if len(inner.infolist()) > MAX_MEMBERS * 16 or any(
+            i.file_size > cap for i in inner.infolist()
+        ):
+            raise ValueError(f"an array entry is larger than {cap} bytes")
+        sizes = {i.filename.removesuffix(".npy"): i.file_size for i in inner.infolist()}
+    out: dict[str, np.ndarray] = {}
+    with np.load(io.BytesIO(blob), allow_pickle=False) as npz:
+        for key in npz.files:
+            with npz.zip.open(f"{key}.npy") as f:
+                version = np.lib.format.read_magic(f)
+                read_header = (
+                    np.lib.format.read_array_header_1_0
+                    if version == (1, 0)
+                    else np.lib.format.read_array_header_2_0
+                )
+                shape, _, dtype = read_header(f)
+            need = math.prod(shape) * dtype.itemsize
+            if need > sizes.get(key, 0):
+                raise ValueError(f"array {key!r} claims {need} bytes, its entry holds less")
+            out[key] = npz[key]
+    return out
 
 
 def load_model(path: str | Path) -> Any:
@@ -369,6 +543,6 @@ def load_model(path: str | Path) -> Any:
         if manifest.get("fitted_on_table"):
             model.feature_names_in_ = np.asarray(manifest["feature_names"], dtype=object)
         model._restore(state, arrays, texts)
-    except (KeyError, TypeError, ValueError) as err:
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
         raise ModelError(f"{path}: cannot rebuild the {name}: {err}") from err
     return model
