@@ -110,6 +110,8 @@ class StreamRate:
         NaN where fewer than two samples precede the end.
         """
         ends = np.asarray(ends, dtype=float)
+        if self.frozen and ends.size and ends.min() > self._t[-1]:
+            return np.full(ends.shape, self._frozen)  # the live hot path: no search
         k = np.searchsorted(self._t, ends, side="left")
         out = np.full(ends.shape, np.nan)
         if self.frozen:

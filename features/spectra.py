@@ -278,9 +278,10 @@ def band_power_db(
     A band whose upper edge lies above Nyquist, or that holds no bin, is NaN (a partial band
     would not be comparable between sample rates); so is a band of exactly zero power (a
     constant signal), whose level in dB is undefined. A bin within :data:`EDGE_BIN_FRACTION`
-    of a bin width of a band edge counts as on the edge (it belongs to the band above): the
-    bins of a window sit at ``k fs / nperseg`` with ``fs`` measured from its timestamps, and
-    the last digit of that measurement must not move a bin from one band to the next.
+    of a bin width of a band edge counts as on the edge (it belongs to the band above; a
+    band ending that close above Nyquist ends on it): the bins of a window sit at
+    ``k fs / nperseg`` with ``fs`` measured from its timestamps, and the last digits of that
+    measurement must not move a bin from one band to the next.
 
     Rate dependence: the density is per Hz and the power its integral, so a band below the
     Nyquist frequency of two recordings has the same power in both (up to the anti-alias
@@ -314,7 +315,8 @@ def band_power_db(
     fbb = fb[..., None, :] + EDGE_BIN_FRACTION * df[..., None, None]
     mask = (fbb >= lo) & (fbb < hi)
     power = np.where(mask, Pxx[..., None, :], 0.0).sum(axis=-1) * df[..., None]
-    ok = mask.any(axis=-1) & (hi[:, 0] <= nyq[..., None]) & (power > _DB_FLOOR)
+    edge = EDGE_BIN_FRACTION * df[..., None]  # a band ending on Nyquist ends on it
+    ok = mask.any(axis=-1) & (hi[:, 0] <= nyq[..., None] + edge) & (power > _DB_FLOOR)
     return np.where(ok, _to_db(power), np.nan)
 
 

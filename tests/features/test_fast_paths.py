@@ -86,7 +86,7 @@ def _band_power_one_by_one(f, Pxx, bands, fs):
     for j, (lo, hi) in enumerate(bands):
         mask = (fe >= lo) & (fe < hi)
         power = np.where(mask, Pxx, 0.0).sum(axis=-1) * df
-        ok = mask.any(axis=-1) & (hi <= nyq) & (power > 1e-30)
+        ok = mask.any(axis=-1) & (hi <= nyq + EDGE_BIN_FRACTION * df) & (power > 1e-30)
         out[..., j] = np.where(ok, 10.0 * np.log10(power + 1e-30), np.nan)
     return out
 
