@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import threading
 import time
@@ -197,7 +198,26 @@ def test_split_by_data_duration(tmp_path: Path, vehicle):
     assert {p.metadata["vehicle"] for p in parts} == {vehicle.name}
     assert sum(len(p.motors) for p in parts) == 350
     assert sum(len(p.imu) for p in parts) == 1400
-    assert all(p.duration_s < 1.05 for p in parts)  # 1 s of data, + merge skew
+    # Which file a sample lands in depends on thread timing (under load one stream lags
+    # the other, and its late samples join the next file). What does not: each stream stays
+    # in time order across the files, and a file ends less than 1 s of data after its first
+    # item, which is the first sample of one of its streams (so at most the later of the
+    # two). A decoded IMU sample is stamped up to one chunk (2 samples, 5 ms) before the
+    # chunk's arrival time the split reads: the margin is that chunk, from the data.
+    chunk_s = 2 / vehicle.sensors.imu_rate_hz
+    streams = {"motors": [], "imu": []}
+    for p in parts:
+        for name, frame in (("motors", p.motors), ("imu", p.imu)):
+            streams[name].append(p.start_ns / 1e9 + frame["t"].to_numpy(dtype=float))
+    for name, times in streams.items():
+        filled = [t for t in times if len(t)]
+        assert all(np.all(np.diff(t) > 0) for t in filled), name
+        assert all(a[-1] < b[0] for a, b in itertools.pairwise(filled)), name  # no overlap
+    for k in range(len(parts)):
+        present = [streams[name][k] for name in streams if len(streams[name][k])]
+        first_item = max(t[0] for t in present)
+        last = max(t[-1] for t in present)
+        assert last - first_item < 1.0 + chunk_s, (k, last - first_item)
 
 
 def test_split_by_size(tmp_path: Path, vehicle):
