@@ -186,6 +186,17 @@ class StreamingExtractor:
         """End of the recording: rows of the remaining complete windows."""
         return self._finish(_rows(self._drain(final=True)))
 
+    def table(self, rows: list[dict[str, Any]]) -> Any:
+        """The feature table (``pandas.DataFrame``) of rows this extractor returned, with
+        the causal-context columns when the config asks for them (as :func:`extract_windows`)."""
+        if self._context is None:
+            return rows_to_frame(rows)
+        import pandas as pd
+
+        names = self._context.names
+        ctx = pd.DataFrame({n: np.array([r[n] for r in rows], dtype=float) for n in names})
+        return pd.concat([rows_to_frame(rows), ctx], axis=1)
+
     def _append(self, stream: str, arrays: tuple[Any, ...]) -> None:
         names = _STREAMS[stream]
         cols = [np.asarray(a, dtype=float).ravel() for a in arrays]

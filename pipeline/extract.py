@@ -54,6 +54,11 @@ def label_windows(table: pd.DataFrame, labels: pd.DataFrame, fallback: str | Non
     return out.astype(object)
 
 
+# Samples handed to the extractor at a time: large enough for its vectorised window
+# arithmetic, small enough to bound memory (~4 MiB of columns) whatever the recording.
+PUSH_SAMPLES = 1 << 16
+
+
 def extract_recording(
     path: str | Path,
     *,
@@ -61,7 +66,120 @@ def extract_recording(
     window_s: float | None = None,
     hop_s: float | None = None,
 ) -> pd.DataFrame:
-    """Feature table of one recording; the vehicle config embedded in it is the default."""
+    """Feature table of one recording; the vehicle config embedded in it is the default.
+
+    The recording is read chunk by chunk and its windows assembled as the data arrives
+    (:class:`~tracksense.features.windows.StreamingExtractor`), so memory is bounded by a
+    few chunks and the windows in flight, whatever the size or time span of the file.
+    """
+    from tracksense.drivers.recording.ros2 import is_ros2_bag
+
+    if is_ros2_bag(path):
+        return _extract_in_memory(path, config=config, window_s=window_s, hop_s=hop_s)
+    from tracksense.drivers.recording import topics
+    from tracksense.drivers.recording.reader import embedded_vehicle, open_stream, vehicle_toml_of
+    from tracksense.drivers.recording.stream import require_tracksense, with_origin
+
+    stream = open_stream(path)
+    info = stream.info
+    ex: Any = None
+    rows: list[dict[str, Any]] = []
+    labels: list[tuple[int, str]] = []
+    feed = _Feed()
+    start_ns: int | None = None
+    for origin, chunk in with_origin(stream):
+        if ex is None:
+            vehicle = config or embedded_vehicle(path, vehicle_toml_of(info.metadata))
+            ex = _extractor(path, vehicle, window_s, hop_s, info.metadata)
+        start_ns = origin
+        labels += chunk.labels
+        if origin is not None and feed.add(chunk, origin) >= PUSH_SAMPLES:
+            rows += feed.push(ex)
+    require_tracksense(stream, allow_unfinished=False)
+    if ex is None:
+        ex = _extractor(path, config, window_s, hop_s, info.metadata)
+    rows += feed.push(ex)
+    rows += ex.flush()
+    table = ex.table(rows)
+    meta_label = info.metadata.get(topics.METADATA_RECORDING, {}).get(topics.META_LABEL)
+    if len(table) and labels:
+        import pandas as pd
+
+        origin_ns = start_ns if start_ns is not None else labels[0][0]
+        frame = pd.DataFrame(
+            {"t": [(t - origin_ns) / 1e9 for t, _ in labels], "label": [x for _, x in labels]}
+        )
+        names = {x for _, x in labels}
+        fallback = next(iter(names)) if len(names) == 1 else meta_label
+        table["label"] = label_windows(table, frame, fallback)
+    return table
+
+
+def _extractor(
+    path: str | Path,
+    vehicle: VehicleConfig | None,
+    window_s: float | None,
+    hop_s: float | None,
+    metadata: dict[str, dict[str, str]],
+) -> Any:
+    from tracksense.drivers.recording import topics
+    from tracksense.features.windows import StreamingExtractor
+
+    label = metadata.get(topics.METADATA_RECORDING, {}).get(topics.META_LABEL, "")
+    return StreamingExtractor(
+        vehicle or load_vehicle_config(),
+        window_s,
+        hop_s,
+        recording=Path(path).stem,
+        label=label,
+        source=str(path),  # named in the measured-rate warning lines
+    )
+
+
+class _Feed:
+    """Decoded blocks waiting to be pushed to the extractor, in seconds from the origin."""
+
+    def __init__(self) -> None:
+        self.imu: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
+        self.motors: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
+        self.n = 0
+
+    def add(self, chunk: Any, origin: int) -> int:
+        from tracksense.drivers.recording import topics
+
+        for topic, (t, cols) in chunk.blocks.items():
+            part = ((t - origin) / 1e9, cols)
+            (self.imu if topic == topics.TOPIC_IMU else self.motors).append(part)
+            self.n += len(t)
+        return self.n
+
+    def push(self, ex: Any) -> list[dict[str, Any]]:
+        rows: list[dict[str, Any]] = []
+        for parts, names, push in (
+            (self.imu, _IMU_PUSH, ex.push_imu),
+            (self.motors, _MOTOR_PUSH, ex.push_motors),
+        ):
+            if parts:
+                t = np.concatenate([p[0] for p in parts])
+                rows += push(t, *(np.concatenate([p[1][n] for p in parts]) for n in names))
+                parts.clear()
+        self.n = 0
+        return rows
+
+
+# protobuf columns in the order the extractor's push_imu / push_motors take them
+_IMU_PUSH = ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")
+_MOTOR_PUSH = ("current_left", "current_right", "track_speed_left", "track_speed_right")
+
+
+def _extract_in_memory(
+    path: str | Path,
+    *,
+    config: VehicleConfig | None,
+    window_s: float | None,
+    hop_s: float | None,
+) -> pd.DataFrame:
+    """A ROS 2 bag: read whole by its topic map, then the batch run of the extractor."""
     from tracksense.drivers.recording.reader import read_recording
     from tracksense.features.windows import extract_windows
 
@@ -75,7 +193,7 @@ def extract_recording(
         hop_s=hop_s,
         recording=Path(path).stem,
         label=rec.label or "",
-        source=str(path),  # named in the measured-rate warning lines
+        source=str(path),
     )
     if len(table) and len(rec.labels):
         table["label"] = label_windows(table, rec.labels, rec.label)

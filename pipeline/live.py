@@ -130,38 +130,24 @@ def replay_recording(
     trained_windowing: dict[str, float] | None = None,
     gate: Any = None,
 ) -> list[Decision]:
-    """Run the live pipeline on a recording.
+    """Run the live pipeline on a recording, read chunk by chunk (bounded memory).
 
     ``source="raw"`` decodes the raw CAN frames and serial reads again through
     :class:`StreamLogger` (the default when the file has both raw streams); ``"decoded"``
     pushes the recorded decoded streams. ``on_row`` receives every window's feature row.
     ``trained_windowing`` and ``gate`` are the model file's window length / hop and
     out-of-distribution gate (see :class:`~tracksense.pipeline.live_core.LiveClassifier`).
+    A damaged chunk is skipped with a warning (its windows are invalid), as in ``extract``.
     """
-    from tracksense.config import load_vehicle_config
-    from tracksense.drivers.logger import StreamLogger
-    from tracksense.drivers.recording.reader import read_raw_can, read_raw_serial, read_recording
+    from tracksense.drivers.recording.reader import open_stream
+    from tracksense.drivers.recording.stream import require_tracksense
 
-    rec = read_recording(path, config=config)
-    vehicle = config or rec.vehicle() or load_vehicle_config()
-    can_block, serial_block = read_raw_can(path), read_raw_serial(path)
-    has_raw = len(can_block) > 0 and len(serial_block) > 0
+    probe = open_stream(path, on_warning=lambda _line: None)  # the real pass warns
+    has_raw = _has_raw_streams(path, probe)
     if source == "raw" and not has_raw:
         raise TracksenseError(f"{path}: no raw CAN + serial streams to replay")
     use_raw = source == "raw" or (source == "auto" and has_raw)
-    clf = LiveClassifier(
-        model,
-        vehicle,
-        window_s=window_s,
-        hop_s=hop_s,
-        temporal=temporal,
-        p_stay=p_stay,
-        t0_ns=None if use_raw else rec.start_ns,
-        trained_windowing=trained_windowing,
-        gate=gate,
-    )
-    if on_row is not None:
-        clf.row_sink = on_row
+    stream = open_stream(path, raw=use_raw)
     out: list[Decision] = []
 
     def emit(decisions: list[Decision]) -> None:
@@ -170,40 +156,159 @@ def replay_recording(
             if on_decision is not None:
                 on_decision(d)
 
+    def make(t0_ns: int | None) -> LiveClassifier:
+        from tracksense.config import load_vehicle_config
+        from tracksense.drivers.recording.reader import embedded_vehicle, vehicle_toml_of
+
+        toml = vehicle_toml_of(stream.info.metadata)
+        vehicle = config or embedded_vehicle(path, toml) or load_vehicle_config()
+        clf = LiveClassifier(
+            model,
+            vehicle,
+            window_s=window_s,
+            hop_s=hop_s,
+            temporal=temporal,
+            p_stay=p_stay,
+            t0_ns=t0_ns,
+            trained_windowing=trained_windowing,
+            gate=gate,
+        )
+        if on_row is not None:
+            clf.row_sink = on_row
+        return clf
+
     pace = _Pacer(realtime)
-    if use_raw:
-        blocks = SampleBlocks(lambda s, t, d: emit(clf.push_block(s, t, d)))
-        logger = StreamLogger(None, vehicle, on_motor=blocks.on_motor, on_imu=blocks.on_imu)
-        items = heapq.merge(can_block.frames(), serial_block.chunks(), key=lambda x: x.t_ns)
+    replay = _replay_raw if use_raw else _replay_decoded
+    clf = replay(stream, make, emit, pace)
+    require_tracksense(stream, allow_unfinished=False)
+    emit(clf.finish())
+    return out
+
+
+def _has_raw_streams(path: str | Path, stream: Any) -> bool:
+    """Both raw streams hold messages: from the summary statistics, else one pass."""
+    from tracksense.drivers.recording import topics
+    from tracksense.drivers.recording.stream import topics_with_messages
+
+    found = topics_with_messages(stream.walk.read_summary())
+    if found is None:
+        found = set()
+        for chunk in stream:
+            found |= set(chunk.log_times)
+    return set(topics.RAW_TOPICS) <= found
+
+
+def _replay_raw(
+    stream: Any,
+    make: Callable[[int | None], LiveClassifier],
+    emit: Callable[[list[Decision]], None],
+    pace: _Pacer,
+) -> LiveClassifier:
+    """Raw frames of each chunk, merged in time order, through the StreamLogger again."""
+    from tracksense.drivers.logger import StreamLogger
+    from tracksense.drivers.recording import topics
+    from tracksense.drivers.recording.reader import can_block_of, serial_block_of
+
+    clf = make(None)
+    blocks = SampleBlocks(lambda s, t, d: emit(clf.push_block(s, t, d)))
+    logger = StreamLogger(None, clf.config, on_motor=blocks.on_motor, on_imu=blocks.on_imu)
+    merge = _TimeMerge(2)
+
+    def feed(items: list[Any]) -> None:
         for item in items:
             pace(item.t_ns)
             if isinstance(item, CanFrame):
                 logger.on_can_frame(item)
             else:
                 logger.on_serial_chunk(item)
-        logger.close()
-        blocks.flush()
-    else:
-        imu = rec.imu[["t", "ax", "ay", "az", "gx", "gy", "gz"]].to_numpy(float)
-        mot = rec.motors[["t", "current_left", "current_right", "speed_left", "speed_right"]]
-        mot_a = mot.to_numpy(float)
-        step = clf.extractor.hop_s / 50  # small blocks in time order, as they would arrive
-        end = max(imu[-1, 0] if len(imu) else 0.0, mot_a[-1, 0] if len(mot_a) else 0.0)
-        edges = np.arange(step, end + 2 * step, step)
-        cuts = {
-            s: np.searchsorted(a[:, 0], edges)
-            for s, a in ((STREAM_IMU, imu), (STREAM_MOTORS, mot_a))
-        }
-        start = dict.fromkeys(cuts, 0)
-        for k, edge in enumerate(edges):
-            pace(rec.start_ns + int(edge * 1e9))
-            for stream, a in ((STREAM_IMU, imu), (STREAM_MOTORS, mot_a)):
-                i0, i1 = start[stream], int(cuts[stream][k])
-                if i1 > i0:
-                    emit(clf.push_seconds(stream, a[i0:i1, 0], a[i0:i1, 1:]))
-                start[stream] = i1
-    emit(clf.finish())
-    return out
+
+    for chunk in stream:
+        can = chunk.raw.get(topics.TOPIC_CAN_RAW, [])
+        serial = chunk.raw.get(topics.TOPIC_SERIAL_RAW, [])
+        merge.add(0, can_block_of(can).frames() if can else [])
+        merge.add(1, serial_block_of(serial).chunks() if serial else [])
+        feed(merge.release(chunk.start_ns))
+    feed(merge.release(None))
+    logger.close()
+    blocks.flush()
+    return clf
+
+
+class _TimeMerge:
+    """Items of several time-ordered streams, arriving chunk by chunk, handed on in time
+    order (ties: the lower stream first, as ``heapq.merge``). An item is released once no
+    later chunk can bring an earlier one: every stream has passed it, or the next chunks
+    start after it (a block never begins before its chunk's first message time)."""
+
+    def __init__(self, n: int) -> None:
+        self._heap: list[tuple[int, int, int, Any]] = []
+        self._last: list[int | None] = [None] * n
+        self._seq = 0
+
+    def add(self, stream: int, items: list[Any]) -> None:
+        for item in items:
+            heapq.heappush(self._heap, (item.t_ns, stream, self._seq, item))
+            self._seq += 1
+        if items:
+            last = self._last[stream]
+            self._last[stream] = max(items[-1].t_ns, last if last is not None else items[-1].t_ns)
+
+    def release(self, chunk_start_ns: int | None) -> list[Any]:
+        """Items safe to hand on; ``None``: the end, everything."""
+        if chunk_start_ns is None:
+            bound = math.inf
+        else:
+            passed = [t for t in self._last if t is not None]
+            bound = min(passed) if len(passed) == len(self._last) else -math.inf
+            bound = max(bound, chunk_start_ns)
+        out = []
+        while self._heap and self._heap[0][0] < bound:
+            out.append(heapq.heappop(self._heap)[3])
+        return out
+
+
+def _replay_decoded(
+    stream: Any,
+    make: Callable[[int | None], LiveClassifier],
+    emit: Callable[[list[Decision]], None],
+    pace: _Pacer,
+) -> LiveClassifier:
+    """The recorded decoded streams, cut in small blocks in time order as they would arrive
+    (hop / 50); only the pieces that hold samples exist, whatever the time span."""
+    from tracksense.drivers.recording import topics
+    from tracksense.drivers.recording.stream import with_origin
+
+    cols = {
+        STREAM_IMU: (topics.TOPIC_IMU, ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")),
+        STREAM_MOTORS: (
+            topics.TOPIC_MOTORS,
+            ("current_left", "current_right", "track_speed_left", "track_speed_right"),
+        ),
+    }
+    clf: LiveClassifier | None = None
+    for origin, chunk in with_origin(stream):
+        if clf is None:
+            clf = make(origin)
+        if origin is None:
+            continue
+        step = clf.extractor.hop_s / 50
+        pieces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        for name, (topic, fields) in cols.items():
+            if topic in chunk.blocks:
+                t_ns, c = chunk.blocks[topic]
+                t = (t_ns - origin) / 1e9
+                a = np.column_stack([c[f] for f in fields])
+                pieces[name] = (t, a, np.floor(t / step).astype(np.int64))
+        ids = np.unique(np.concatenate([p[2] for p in pieces.values()] or [np.zeros(0, int)]))
+        for k in ids.tolist():
+            pace(origin + int((k + 1) * step * 1e9))
+            for name in (STREAM_IMU, STREAM_MOTORS):
+                if name in pieces:
+                    t, a, piece = pieces[name]
+                    i0, i1 = np.searchsorted(piece, [k, k + 1])
+                    if i1 > i0:
+                        emit(clf.push_seconds(name, t[i0:i1], a[i0:i1]))
+    return clf if clf is not None else make(None)
 
 
 # -- simulated vehicle -----------------------------------------------------------------

@@ -148,10 +148,23 @@ class ChunkWalk:
         self.path = Path(path)
         self.size, self.closed = check_mcap_file(path)
         self.info = WalkInfo()
+        self._summary_read: tuple[Any] | None = None
+
+    def read_summary(self) -> WalkInfo:
+        """Read the summary now (before iterating): ``info`` then holds what it lists, and
+        ``info.indexed`` says whether the walk will go through the chunk index."""
+        if self._summary_read is None:
+            with open(self.path, "rb") as f:
+                summary = self._summary(f)
+            self._summary_read = (summary,)
+            self.info.indexed = summary is not None and bool(summary.chunk_indexes)
+        return self.info
 
     def __iter__(self) -> Iterator[ChunkData | DamagedChunk]:
+        self.read_summary()
+        assert self._summary_read is not None
+        summary = self._summary_read[0]
         with open(self.path, "rb") as f:
-            summary = self._summary(f)
             if summary is not None and summary.chunk_indexes:
                 yield from self._indexed(f, summary)
             else:

@@ -35,10 +35,12 @@ __all__ = [
     "IMU_COLUMNS",
     "MOTOR_COLUMNS",
     "Recording",
+    "embedded_vehicle",
     "open_stream",
     "read_raw_can",
     "read_raw_serial",
     "read_recording",
+    "vehicle_toml_of",
 ]
 
 IMU_COLUMNS = ("t", "ax", "ay", "az", "gx", "gy", "gz")
@@ -105,11 +107,7 @@ class Recording:
 
     def vehicle(self) -> VehicleConfig | None:
         """The vehicle config stored in the recording, if any."""
-        if not self.vehicle_toml:
-            return None
-        from tracksense.config import parse_vehicle_config
-
-        return parse_vehicle_config(self.vehicle_toml, f"{self.path} (embedded vehicle)")
+        return embedded_vehicle(self.path, self.vehicle_toml)
 
     def raw_can(self) -> CanFrameBlock:
         """All raw CAN frames (for decoding again with a corrected DBC)."""
@@ -199,6 +197,15 @@ def read_recording(
         vehicle_toml=vehicle_toml_of(info.metadata),
         warnings=list(stream.warnings),
     )
+
+
+def embedded_vehicle(path: str | Path, vehicle_toml: str) -> VehicleConfig | None:
+    """The vehicle config a recording at ``path`` carries as TOML text (None when "")."""
+    if not vehicle_toml:
+        return None
+    from tracksense.config import parse_vehicle_config
+
+    return parse_vehicle_config(vehicle_toml, f"{path} (embedded vehicle)")
 
 
 def vehicle_toml_of(metadata: dict[str, dict[str, str]]) -> str:

@@ -12,7 +12,7 @@ stream handed on runs forward; nothing is re-sorted.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,7 +31,11 @@ __all__ = [
     "RecordingStream",
     "TimeStep",
     "decode_block",
+    "decoded_topics_expected",
     "packed_slices",
+    "require_tracksense",
+    "topics_with_messages",
+    "with_origin",
 ]
 
 log = logging.getLogger("tracksense.recording")
@@ -396,29 +400,28 @@ class RecordingStream:
         return t[keep], {n: c[keep] for n, c in cols.items()}
 
 
-def decoded_topics_expected(info: WalkInfo) -> set[str] | None:
-    """Decoded topics with messages per the summary statistics (None: not known)."""
+def topics_with_messages(info: WalkInfo) -> set[str] | None:
+    """Topics that hold messages per the summary statistics (None: no statistics)."""
     if not info.indexed or not info.message_counts:
         return None
     by_id = {c.id: c.topic for c in info.channels.values()}
-    return {
-        by_id[cid]
-        for cid, n in info.message_counts.items()
-        if n > 0 and by_id.get(cid) in topics.DECODED_TOPICS
-    }
+    return {by_id[cid] for cid, n in info.message_counts.items() if n > 0 and cid in by_id}
 
 
-def with_origin(
-    stream: Iterable[DecodedChunk], expected: set[str] | None
-) -> Iterator[tuple[int | None, DecodedChunk]]:
-    """Pair each chunk with the recording's origin [ns]: the first sample of the decoded
-    streams (the earlier of the IMU's and the motors').
+def decoded_topics_expected(info: WalkInfo) -> set[str] | None:
+    """Decoded topics with messages per the summary statistics (None: not known)."""
+    found = topics_with_messages(info)
+    return None if found is None else found & set(topics.DECODED_TOPICS)
 
-    Chunks are held until every expected decoded stream has shown its first sample (one
-    chunk, for a recording whose streams start together), then released with the origin;
-    ``expected=None`` waits for both streams (or the end of the file).
+
+def with_origin(stream: RecordingStream) -> Iterator[tuple[int | None, DecodedChunk]]:
+    """Pair each chunk of ``stream`` with the recording's origin [ns]: the first sample of
+    the decoded streams (the earlier of the IMU's and the motors'), as ``read_recording``.
+
+    Chunks are held until every decoded stream the summary lists (both, without a summary)
+    has shown its first sample: one chunk, for a recording whose streams start together.
     """
-    want = set(topics.DECODED_TOPICS) if expected is None else set(expected)
+    want: set[str] | None = None
     first: dict[str, int] = {}
     held: list[DecodedChunk] = []
     origin: int | None = None
@@ -426,18 +429,19 @@ def with_origin(
         if origin is not None:
             yield origin, chunk
             continue
+        if want is None:  # the summary has been read once the first chunk is out
+            want = decoded_topics_expected(stream.info) or set(topics.DECODED_TOPICS)
         for topic, (t, _) in chunk.blocks.items():
             first.setdefault(topic, int(t[0]))
         held.append(chunk)
         if want <= set(first):
-            origin = min(first.values()) if first else None
+            origin = min(first.values())
             for h in held:
                 yield origin, h
             held = []
-    if held:
-        origin = min(first.values()) if first else None
-        for h in held:
-            yield origin, h
+    origin = min(first.values()) if first else None
+    for h in held:
+        yield origin, h
 
 
 def require_tracksense(stream: RecordingStream, *, allow_unfinished: bool) -> None:
