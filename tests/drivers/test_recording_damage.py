@@ -6,53 +6,23 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from recording_factory import (
+    HALF_S,
+    IMU_N,
+    MOTOR_N,
+    T0,
+    chunk_offsets,
+    flip,
+    twenty_chunks,
+    write_blocks,
+)
 
 from tracksense.drivers.recording import topics
 from tracksense.drivers.recording.reader import read_recording
 from tracksense.drivers.recording.recovery import inspect_recording, recover_recording
 from tracksense.drivers.recording.schemas import message_class
 from tracksense.drivers.recording.stream import RecordingStream
-from tracksense.drivers.recording.writer import RecordingWriter
-from tracksense.drivers.samples import ImuBlock, MotorBlock
 from tracksense.errors import RecordingError
-
-T0 = 1_700_000_000_000_000_000
-HALF_S = 500_000_000
-IMU_N, MOTOR_N = 200, 50  # samples per 0.5 s block: 400 Hz, 100 Hz
-
-
-def write_blocks(path: Path, vehicle, block_starts_ns: list[int], *, label: str = "sand") -> None:
-    """IMU and motor blocks of 0.5 s starting at each of ``block_starts_ns``."""
-    rng = np.random.default_rng(0)
-    with RecordingWriter(path, vehicle=vehicle, label=label) as w:
-        for start in block_starts_ns:
-            ti = start + np.arange(IMU_N) * 2_500_000
-            acc = rng.normal(size=(IMU_N, 3)) + np.array([0, 0, 9.81])
-            w.write_imu_block(ImuBlock(t_ns=ti, acc=acc, gyro=acc * 0.01))
-            tm = start + np.arange(MOTOR_N) * 10_000_000
-            cur = rng.normal(20, 1, size=MOTOR_N)
-            sp = np.full(MOTOR_N, 6.8)
-            w.write_motor_block(MotorBlock(tm, cur, cur, sp, sp, sp * 0.11, sp * 0.11, sp + 5))
-
-
-def twenty_chunks(path: Path, vehicle) -> None:
-    write_blocks(path, vehicle, [T0 + b * HALF_S for b in range(40)])
-
-
-def chunk_offsets(path: Path) -> list[tuple[int, int]]:
-    from mcap.reader import make_reader
-
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    assert summary is not None
-    idx = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-    return [(c.chunk_start_offset, c.chunk_length) for c in idx]
-
-
-def flip(path: Path, offset: int) -> None:
-    data = bytearray(path.read_bytes())
-    data[offset] ^= 0x5A
-    path.write_bytes(bytes(data))
 
 
 @pytest.fixture()

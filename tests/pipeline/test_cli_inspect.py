@@ -66,3 +66,43 @@ def test_usage_errors_exit_2_and_version():
     assert _cli("no-such-command").returncode == 2
     out = _cli("--version")
     assert out.returncode == 0 and out.stdout.startswith("tracksense ")
+
+
+def test_inspect_tells_damaged_chunks_from_unfinished(tmp_path: Path, vehicle):
+    from recording_factory import chunk_offsets, flip, twenty_chunks
+
+    path = tmp_path / "damaged.mcap"
+    twenty_chunks(path, vehicle)
+    start, length = chunk_offsets(path)[2]
+    flip(path, start + length // 2)
+    out = _cli("inspect", str(path))
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    assert "state      finished, 1 damaged chunk (2.000-2.500 s)" in out.stdout
+    assert "UNFINISHED" not in out.stdout + out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and "--recover" in out.stderr
+    data = json.loads(_cli("inspect", "--json", str(path)).stdout)
+    assert data["finished"] and [d["number"] for d in data["damaged"]] == [3]
+    fixed = tmp_path / "fixed.mcap"
+    rec = _cli("inspect", "--recover", str(path), "-o", str(fixed))
+    assert rec.returncode == 0 and "in 19 chunks" in rec.stdout, rec.stderr
+    again = _cli("inspect", str(fixed))
+    assert again.returncode == 0 and "state      finished\n" in again.stdout
+
+
+def test_inspect_reports_time_going_backwards(tmp_path: Path, vehicle):
+    from recording_factory import HALF_S, T0, write_blocks
+
+    path = tmp_path / "back.mcap"
+    starts = [T0 + b * HALF_S for b in range(10)] + [T0 + 2 * 10**9 + b * HALF_S for b in range(4)]
+    write_blocks(path, vehicle, starts)
+    out = _cli("inspect", str(path))
+    assert out.returncode == 1
+    assert "time back  /imu: 1 steps, longest 2.99" in out.stdout
+    assert "time goes backwards in /imu, /motors" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_output_without_recover_is_refused(recording: Path, tmp_path: Path):
+    out = _cli("inspect", str(recording), "-o", str(tmp_path / "x.mcap"))
+    assert out.returncode == 1 and "--recover" in out.stderr
+    assert not (tmp_path / "x.mcap").exists()

@@ -55,3 +55,52 @@ def test_cli_bad_arguments(tmp_path, capsys):
     assert usage.value.code == 2
     assert main(["extract", str(tmp_path / "none.mcap"), "-o", str(tmp_path / "f.csv")]) == 1
     assert "no such file" in capsys.readouterr().err
+
+
+# -- streaming reads: damage, far-future stamps ---------------------------------------------
+def test_one_damaged_chunk_of_twenty_keeps_95_percent(tmp_path, vehicle):
+    """One byte flipped in chunk 3 of 20: every other chunk is extracted; the windows
+    across the hole are invalid, the others are as in the intact file."""
+    from recording_factory import chunk_offsets, flip, twenty_chunks
+
+    from tracksense.pipeline.extract import extract_recording
+
+    (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
+    intact, damaged = tmp_path / "a" / "run.mcap", tmp_path / "b" / "run.mcap"
+    twenty_chunks(intact, vehicle)
+    damaged.write_bytes(intact.read_bytes())
+    start, length = chunk_offsets(damaged)[2]
+    flip(damaged, start + length // 2)
+    good = extract_recording(intact, window_s=1.0, hop_s=1.0)
+    got = extract_recording(damaged, window_s=1.0, hop_s=1.0)
+    assert good["valid"].all() and len(good) == 20
+    assert got["valid"].sum() >= 0.95 * len(good)
+    assert got["n_imu"].sum() >= 0.95 * good["n_imu"].sum()
+    # the window of the lost second holds no sample: it is not a row; the others equal
+    assert 2.0 not in set(got["t_start"])
+    same = good[good["t_start"] != 2.0].reset_index(drop=True)
+    pd.testing.assert_frame_equal(got.reset_index(drop=True), same)
+
+
+def test_far_future_block_costs_its_own_windows_only(tmp_path, vehicle):
+    """A 4.5 s recording whose last block is stamped 30 years later: the windows follow the
+    data (memory asserted on the traced allocations, not on the process)."""
+    import tracemalloc
+
+    from recording_factory import HALF_S, T0, write_blocks
+
+    from tracksense.pipeline.extract import extract_recording
+
+    path = tmp_path / "future.mcap"
+    years30 = 30 * 365 * 86400 * 10**9
+    write_blocks(path, vehicle, [T0 + b * HALF_S for b in range(8)] + [T0 + years30])
+    tracemalloc.start()
+    try:
+        table = extract_recording(path, window_s=1.0, hop_s=0.5)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    # 4 s of data: 7 windows; the lone block: windows that hold it (at most 2 + 1 edge)
+    assert 7 <= len(table) <= 11
+    assert table["t_start"].max() > 9e8
+    assert peak < 64 * 2**20  # a span-sized window grid alone is 1.9e9 windows
