@@ -3,6 +3,12 @@
 Observed signatures (seed 002): asphalt regular small peaks, gravel many high peaks, sand
 low peaks and the highest mean, mud flat and high. The statistics below describe exactly
 those: level, spread, peak rate and height, shape.
+
+Rate dependence: the means (``current_mean``, left/right, asymmetry, and ``current_rms``,
+dominated by the mean) do not depend on the sample rate. The spread and shape statistics
+do: ``current_std`` integrates the current's spectrum up to the Nyquist frequency, and the
+peak rate and height, crest, skew and kurtosis count samples (a faster stream resolves more
+and sharper peaks). Compare them only between runs at similar motor rates.
 """
 
 from __future__ import annotations

@@ -4,6 +4,33 @@
 into windows, batch or streaming): stream validity, IMU statistics and spectra, current
 statistics and spectrum, the equivalent track, mu_R and the per-motion normalisation, all
 vectorised over windows of equal length.
+
+Sample rates. Every stream is processed at its measured rate (:mod:`.rates`), so one table
+may hold runs recorded at different rates. Which features depend on the rate, measured on a
+simulated run against its copy decimated (anti-aliased) to half the IMU and motor rates
+(``tests/features/test_rates.py`` asserts the tolerances in brackets):
+
+- rate-free by construction: the means (currents, speeds, yaw rate, attitude, ``acc_x``,
+  asymmetry, per-speed and per-motion currents) [0.5 %], mu_R [2e-3], the manoeuvre
+  fractions [0.01], the equivalent track [1 %]; the harmonic frequencies [0.05 Hz];
+  PSD levels, a density per Hz at the fixed resolution ``1 / welch_segment_s`` (the Welch
+  segment is ``welch_segment_s`` seconds at any rate) [0.5 dB]; band powers, the integral
+  of that density [0.5 dB] for a band below both Nyquist frequencies (a band above the
+  measured Nyquist is NaN, and near it the slower sensor's anti-alias filter rolls off);
+- normalised here: ``current_psd_db``, the current's power over its band per Hz of the
+  *nominal* band (:func:`_current_psd`; the plain mean density would gain 3 dB at half the
+  rate) [2 dB: what remains is the current's power above the slower Nyquist], and
+  ``equivalent_track_var``, whose filter noises are set per second at any rate
+  (:func:`_equivalent_track`) [2 %];
+- rate-dependent, not normalised: statistics over all samples of a noisy signal, which
+  integrate its spectrum up to the Nyquist frequency: the ``*_std`` of the IMU axes and
+  their per-motion forms (an axis whose white noise dominates loses 1/sqrt(2) of it at half
+  the rate; measured median -10 % for ``ax_std``, -7 % for ``gz_std``, 0.1 % for
+  ``acc_z_std`` whose vibration lies in band), ``yaw_rate_abs_mean`` (rectified noise,
+  -7 %), and the current shape statistics (:func:`~.currents.current_stats`: std -2.5 %,
+  peak rate, peak height, crest, skew, kurtosis count samples). Nothing in one recording
+  tells what a slower sensor would have kept; compare them across rates with care, or use
+  the band powers, which carry the same information per band.
 """
 
 from __future__ import annotations
