@@ -1,0 +1,81 @@
+"""replay streams the recording as extract does: damaged chunks, far-future stamps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from recording_factory import HALF_S, T0, chunk_offsets, flip, twenty_chunks, write_blocks
+
+W, H = 1.0, 0.5
+
+
+@pytest.fixture(scope="module")
+def model(vehicle, tmp_path_factory):
+    """A small gbm fitted on windows of two labelled synthetic recordings."""
+    from threadpoolctl import threadpool_limits
+
+    from tracksense.classifiers.reference import GradientBoostingReference
+    from tracksense.features.table import FEATURE_COLUMNS
+    from tracksense.pipeline.extract import extract_recording
+
+    folder = tmp_path_factory.mktemp("train")
+    tables = []
+    for i, label in enumerate(("mud", "sand")):
+        path = folder / f"{label}.mcap"
+        write_blocks(path, vehicle, [T0 + (b + 40 * i) * HALF_S for b in range(12)], label=label)
+        tables.append(extract_recording(path, window_s=W, hop_s=H))
+    table = pd.concat(tables, ignore_index=True)
+    table = table[table["valid"]].reset_index(drop=True)
+    cols = [c for c in FEATURE_COLUMNS if np.isfinite(table[c].to_numpy(float)).any()]
+    with threadpool_limits(1):
+        return GradientBoostingReference(features=cols, max_iter=5).fit(table, table["label"])
+
+
+def _replay_rows(path: Path, model) -> tuple[pd.DataFrame, list]:
+    from tracksense.features.table import rows_to_frame
+    from tracksense.pipeline.live import replay_recording
+
+    rows: list[dict] = []
+    decisions = replay_recording(path, model, window_s=W, hop_s=H, on_row=rows.append)
+    return rows_to_frame(rows), decisions
+
+
+def _same_rows(replayed: pd.DataFrame, path: Path) -> None:
+    from tracksense.pipeline.extract import extract_recording
+
+    offline = extract_recording(path, window_s=W, hop_s=H)
+    cols = [c for c in offline.columns if c not in ("recording", "label")]
+    pd.testing.assert_frame_equal(
+        replayed[cols].reset_index(drop=True), offline[cols].reset_index(drop=True)
+    )
+
+
+def test_replay_skips_a_damaged_chunk_as_extract_does(tmp_path: Path, vehicle, model):
+    path = tmp_path / "damaged.mcap"
+    twenty_chunks(path, vehicle)
+    start, length = chunk_offsets(path)[2]
+    flip(path, start + length // 2)
+    rows, decisions = _replay_rows(path, model)
+    _same_rows(rows, path)
+    assert len(decisions) == len(rows) >= 0.95 * 39  # 39 windows of 1 s every 0.5 s in 20 s
+    assert not rows[(rows["t_start"] > 1.0) & (rows["t_start"] < 3.0)]["valid"].all()
+
+
+def test_replay_of_a_far_future_block_follows_the_data(tmp_path: Path, vehicle, model):
+    import tracemalloc
+
+    path = tmp_path / "future.mcap"
+    years30 = 30 * 365 * 86400 * 10**9
+    write_blocks(path, vehicle, [T0 + b * HALF_S for b in range(8)] + [T0 + years30])
+    tracemalloc.start()
+    try:
+        rows, decisions = _replay_rows(path, model)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    _same_rows(rows, path)
+    assert 7 <= len(decisions) <= 11 and rows["t_start"].max() > 9e8
+    assert peak < 64 * 2**20  # pieces of hop / 50 over the span alone would be 3.8e10
