@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO   ?= demo-out
 
-.PHONY: demo test lint bench bench-sim bench-real clean recordings
+.PHONY: demo test lint bench bench-sim bench-real bench-read clean recordings
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -36,6 +36,9 @@ bench-sim: $(STAMP)
 
 bench-real: $(STAMP)
 	$(BIN)/python benchmarks/bench_real.py
+
+bench-read: $(STAMP)
+	$(BIN)/python benchmarks/bench_read.py
 
 recordings: $(STAMP)
 	$(BIN)/python -m tracksense.pipeline.demo --make-recordings recordings
