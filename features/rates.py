@@ -79,6 +79,7 @@ class StreamRate:
         self.key = key
         self._t = np.empty(0)
         self._frozen = math.nan
+        self._t_last = math.inf  # last time of the measurement, once fixed
         self.warned = False
 
     @property
@@ -102,6 +103,7 @@ class StreamRate:
         if self._t.size <= RATE_INTERVALS:
             return False
         self._frozen = measure_rate(self._t)
+        self._t_last = float(self._t[-1])
         return True
 
     def at(self, ends: np.ndarray) -> np.ndarray:
@@ -110,7 +112,7 @@ class StreamRate:
         NaN where fewer than two samples precede the end.
         """
         ends = np.asarray(ends, dtype=float)
-        if self.frozen and ends.size and ends.min() > self._t[-1]:
+        if self.frozen and ends.size and ends.min() > self._t_last:
             return np.full(ends.shape, self._frozen)  # the live hot path: no search
         k = np.searchsorted(self._t, ends, side="left")
         out = np.full(ends.shape, np.nan)
@@ -120,8 +122,9 @@ class StreamRate:
         else:
             late = np.zeros(ends.shape, dtype=bool)
         for kk in np.unique(k[~late]):
-            if kk >= 2:
-                out[(k == kk) & ~late] = measure_rate(self._t[:kk])
+            if kk >= 2:  # the times are finite and increasing (see add)
+                dt = float(np.median(np.diff(self._t[:kk])))
+                out[(k == kk) & ~late] = 1.0 / dt if dt > 0 else np.nan
         return out
 
     def warning(self, source: str, band_hz: tuple[float, float] | None = None) -> str | None:
