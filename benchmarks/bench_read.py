@@ -21,7 +21,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 PY = sys.executable
@@ -47,17 +46,28 @@ def _pinned(cmd: list[str]) -> list[str]:
     return ["taskset", "-c", "0", *cmd] if which("taskset") else cmd
 
 
+# A tiny parent for each measured command: Linux keeps a process's peak RSS across fork and
+# exec, so a child forked from this (large) process would report this process's RSS.
+WRAP = """
+import os, sys, time
+t0 = time.perf_counter()
+pid = os.fork()
+if pid == 0:
+    os.execvp(sys.argv[1], sys.argv[1:])
+_, status, usage = os.wait4(pid, 0)
+print(time.perf_counter() - t0, usage.ru_maxrss, os.waitstatus_to_exitcode(status))
+"""
+
+
 def measure(cmd: list[str]) -> tuple[float, float]:
     """(wall s, peak RSS MiB) of one child process run to completion."""
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(_pinned(cmd), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}): {err.strip()[-300:]}")
-    return wall, usage.ru_maxrss / 1024  # Linux: KiB
+    done = subprocess.run(
+        [PY, "-S", "-c", WRAP, *_pinned(cmd)], capture_output=True, text=True, check=False
+    )
+    wall, rss_kib, code = done.stdout.split()[-3:]
+    if int(code) != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({code}): {done.stderr.strip()[-300:]}")
+    return float(wall), int(rss_kib) / 1024  # Linux: ru_maxrss in KiB
 
 
 def best(cmd: list[str], repeats: int) -> tuple[float, float]:
@@ -66,13 +76,16 @@ def best(cmd: list[str], repeats: int) -> tuple[float, float]:
 
 
 def ensure_recording(path: Path, seconds: float, seed: int) -> Path:
-    if not path.exists():
-        from tracksense.config import load_vehicle_config
-        from tracksense.pipeline.simulate.run import simulate_recording
-
+    if not path.exists():  # in a child: the simulator's memory is not this process's
         tmp = path.with_suffix(".part")
         print(f"simulating {seconds:.0f} s -> {path}", flush=True)
-        simulate_recording(load_vehicle_config(), "sand", seconds, tmp, seed=seed)
+        code = (
+            "import sys; from tracksense.config import load_vehicle_config; "
+            "from tracksense.pipeline.simulate.run import simulate_recording; "
+            "simulate_recording(load_vehicle_config(), 'sand', float(sys.argv[1]), sys.argv[2], "
+            "seed=int(sys.argv[3]))"
+        )
+        subprocess.run([PY, "-c", code, str(seconds), str(tmp), str(seed)], check=True)
         tmp.rename(path)
     return path
 

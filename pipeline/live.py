@@ -273,8 +273,9 @@ def _replay_decoded(
     emit: Callable[[list[Decision]], None],
     pace: _Pacer,
 ) -> LiveClassifier:
-    """The recorded decoded streams, cut in small blocks in time order as they would arrive
-    (hop / 50); only the pieces that hold samples exist, whatever the time span."""
+    """The recorded decoded streams, chunk by chunk; with ``--realtime`` cut in small blocks
+    in time order as they would arrive (hop / 50): only the pieces that hold samples exist,
+    whatever the time span."""
     from tracksense.drivers.recording import topics
     from tracksense.drivers.recording.stream import with_origin
 
@@ -299,6 +300,10 @@ def _replay_decoded(
                 t = (t_ns - origin) / 1e9
                 a = np.column_stack([c[f] for f in fields])
                 pieces[name] = (t, a, np.floor(t / step).astype(np.int64))
+        if not pace.realtime:  # nobody waits: whole chunks (the rows do not depend on cuts)
+            for name, (t, a, _) in pieces.items():
+                emit(clf.push_seconds(name, t, a))
+            continue
         ids = np.unique(np.concatenate([p[2] for p in pieces.values()] or [np.zeros(0, int)]))
         for k in ids.tolist():
             pace(origin + int((k + 1) * step * 1e9))

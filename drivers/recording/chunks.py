@@ -228,49 +228,73 @@ class ChunkWalk:
 
     # -- unfinished files: the stream reader ---------------------------------------------
     def _streamed(self, f: IO[bytes]) -> Iterator[ChunkData | DamagedChunk]:
+        """Records in file order; past a record it cannot frame (a damaged length or opcode)
+        the walk looks for the next well-formed chunk header and goes on from there."""
+        info = self.info
+        number = 0
+        offset, skip_magic = 0, False
+        prev_end: int | None = None
+        while True:
+            f.seek(offset)
+            walk = self._records_from(f, skip_magic)
+            for record, end in walk:
+                number, prev_end, item = self._streamed_record(record, number, prev_end)
+                offset = end
+                if item is not None:
+                    yield item
+                if info.finished:
+                    return
+            if walk.error is None:
+                return
+            found = _next_chunk_header(f, offset + 1, self.size)
+            if found is None:  # nothing framable after it: the end of what was written
+                info.error = f"file ends mid-record ({walk.error})"
+                return
+            number += 1
+            header = _chunk_times(f, found)
+            start = prev_end if prev_end is not None else header[0]
+            span = ChunkSpan(number, start, max(start, header[0]))
+            damaged = DamagedChunk(span, f"{found - offset} unframed bytes ({walk.error})")
+            info.damaged.append(damaged)
+            yield damaged
+            offset, skip_magic = found, True
+
+    def _records_from(self, f: IO[bytes], skip_magic: bool) -> _Records:
+        # a damaged length may claim up to the file size: no record beyond a chunk's limit
+        return _Records(f, skip_magic, min(self.size, CHUNK_SIZE_LIMIT))
+
+    def _streamed_record(
+        self, record: Any, number: int, prev_end: int | None
+    ) -> tuple[int, int | None, ChunkData | DamagedChunk | None]:
         from mcap import records as rec
-        from mcap.stream_reader import StreamReader
 
         info = self.info
-        reader = StreamReader(f, skip_magic=False, emit_chunks=True, record_size_limit=self.size)
-        number = 0
-        it = iter(reader.records)
-        while True:
+        if isinstance(record, rec.Chunk):
+            number += 1
+            span = ChunkSpan(number, record.message_start_time, record.message_end_time)
+            if info.origin_ns is None:
+                info.origin_ns = record.message_start_time
             try:
-                record = next(it)
-            except StopIteration:
-                return
-            except Exception as err:  # truncation or a record it cannot frame
-                info.error = f"file ends mid-record ({_reason(err)})"
-                return
-            if isinstance(record, rec.Chunk):
-                number += 1
-                span = ChunkSpan(number, record.message_start_time, record.message_end_time)
-                if info.origin_ns is None:
-                    info.origin_ns = record.message_start_time
-                try:
-                    records = _records_of_chunk(record)
-                except Exception as err:  # CRC, zstd or framing inside it
-                    damaged = DamagedChunk(span, _reason(err))
-                    info.damaged.append(damaged)
-                    yield damaged
-                    continue
-                yield self._accept(span, records)
-            elif isinstance(record, rec.Channel):
-                info.channels[record.id] = record
-            elif isinstance(record, rec.Schema):
-                info.schemas[record.id] = record
-            elif isinstance(record, rec.Metadata):
-                info.metadata[record.name] = dict(record.metadata)
-            elif isinstance(record, rec.Header):
-                info.header_profile, info.header_library = record.profile, record.library
-            elif isinstance(record, rec.Message):  # a message outside any chunk
-                number += 1
-                t = record.log_time
-                yield self._accept(ChunkSpan(number, t, t), [record])
-            elif isinstance(record, rec.DataEnd | rec.Footer):
-                info.finished = True
-                return
+                records = _records_of_chunk(record)
+            except Exception as err:  # CRC, zstd or framing inside it
+                damaged = DamagedChunk(span, _reason(err))
+                info.damaged.append(damaged)
+                return number, span.end_ns, damaged
+            return number, span.end_ns, self._accept(span, records)
+        if isinstance(record, rec.Channel):
+            info.channels[record.id] = record
+        elif isinstance(record, rec.Schema):
+            info.schemas[record.id] = record
+        elif isinstance(record, rec.Metadata):
+            info.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, rec.Header):
+            info.header_profile, info.header_library = record.profile, record.library
+        elif isinstance(record, rec.Message):  # a message outside any chunk
+            t = record.log_time
+            return number + 1, t, self._accept(ChunkSpan(number + 1, t, t), [record])
+        elif isinstance(record, rec.DataEnd | rec.Footer):
+            info.finished = True
+        return number, prev_end, None
 
     def _accept(self, span: ChunkSpan, records: Iterable[Any]) -> ChunkData:
         from mcap import records as rec
@@ -283,3 +307,71 @@ class ChunkWalk:
                 self.info.schemas.setdefault(r.id, r)
         self.info.chunks += 1
         return ChunkData(span, out)
+
+
+class _Records:
+    """The stream reader's records with the file offset after each; ``error`` says why it
+    stopped early (None at a clean end)."""
+
+    def __init__(self, f: IO[bytes], skip_magic: bool, size: int) -> None:
+        self.f, self.skip_magic, self.size = f, skip_magic, size
+        self.error: str | None = None
+
+    def __iter__(self) -> Iterator[tuple[Any, int]]:
+        from mcap.stream_reader import StreamReader
+
+        reader = StreamReader(
+            self.f, skip_magic=self.skip_magic, emit_chunks=True, record_size_limit=self.size
+        )
+        it = iter(reader.records)
+        while True:
+            try:
+                record = next(it)
+            except StopIteration:
+                return
+            except Exception as err:  # truncation or a record it cannot frame
+                self.error = _reason(err)
+                return
+            yield record, self.f.tell()
+
+
+_COMPRESSIONS = (b"", b"zstd", b"lz4")
+_CHUNK_FIXED = 8 + 8 + 8 + 4 + 4  # the chunk record's fixed fields before its compression
+_SCAN_BYTES = 1 << 20
+
+
+def _next_chunk_header(f: IO[bytes], start: int, size: int) -> int | None:
+    """Offset of the next well-formed chunk record at or after ``start`` (opcode, a length
+    that fits the file, a known compression, a data length that fills the record)."""
+    import struct
+
+    pos = start
+    while pos < size - _RECORD_HEADER:
+        f.seek(pos)
+        window = f.read(_SCAN_BYTES + 64)
+        i = window.find(bytes([_OPCODE_CHUNK]))
+        while 0 <= i < min(len(window), _SCAN_BYTES):
+            # opcode, length, then start, end, uncompressed size, crc, compression length
+            head = window[i : i + _RECORD_HEADER + _CHUNK_FIXED]
+            if len(head) < _RECORD_HEADER + _CHUNK_FIXED:
+                break
+            (length,) = struct.unpack_from("<Q", head, 1)
+            t0, t1, _usize, _crc, clen = struct.unpack_from("<QQQII", head, _RECORD_HEADER)
+            if pos + i + _RECORD_HEADER + length <= size and clen <= 4 and t0 <= t1:
+                at = i + _RECORD_HEADER + _CHUNK_FIXED
+                comp, tail = window[at : at + clen], window[at + clen : at + clen + 8]
+                if comp in _COMPRESSIONS and len(tail) == 8:
+                    (dlen,) = struct.unpack("<Q", tail)
+                    if dlen == length - (_CHUNK_FIXED + clen + 8):
+                        return pos + i
+            i = window.find(bytes([_OPCODE_CHUNK]), i + 1)
+        pos += _SCAN_BYTES
+    return None
+
+
+def _chunk_times(f: IO[bytes], offset: int) -> tuple[int, int]:
+    """(message start, end) [ns] of the chunk record at ``offset``."""
+    import struct
+
+    f.seek(offset + _RECORD_HEADER)
+    return struct.unpack("<QQ", f.read(16))

@@ -193,3 +193,27 @@ def test_foreign_mcap_without_tracksense_streams_is_refused(tmp_path: Path):
         w.finish()
     with pytest.raises(RecordingError, match="without tracksense streams"):
         read_recording(path)
+
+
+@pytest.mark.parametrize("where", ["length", "opcode"])
+def test_unfinished_file_resyncs_after_an_unframable_record(tmp_path: Path, vehicle, where):
+    """A damaged record header (length or opcode of chunk 3) in a file without summary:
+    the walk finds the next chunk header and reads every chunk after it."""
+    path = tmp_path / "r.mcap"
+    twenty_chunks(path, vehicle)
+    offsets = chunk_offsets(path)
+    data = bytearray(path.read_bytes()[: offsets[15][0]])  # killed before chunk 16
+    start, _ = offsets[2]
+    if where == "length":
+        data[start + 4] ^= 0x10  # the record claims ~1 TiB: cannot be framed
+    else:
+        data[start] = 0x7F  # an unknown opcode: skipped by its (intact) length
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(bytes(data))
+    rec = read_recording(cut, allow_unfinished=True)
+    assert len(rec.imu) == 14 * 2 * IMU_N  # chunks 1-2 and 4-15
+    report = inspect_recording(cut)
+    assert not report.finished and report.chunks == 14
+    if where == "length":
+        assert [d.number for d in report.damaged] == [3]
+        assert report.damaged[0].start_s == pytest.approx(1.5)
