@@ -54,9 +54,9 @@ def label_windows(table: pd.DataFrame, labels: pd.DataFrame, fallback: str | Non
     return out.astype(object)
 
 
-# Samples handed to the extractor at a time: large enough for its vectorised window
-# arithmetic, small enough to bound memory (~4 MiB of columns) whatever the recording.
-PUSH_SAMPLES = 1 << 16
+# Samples handed to the extractor at a time: enough for its vectorised window arithmetic
+# (~27 s of a 400 Hz IMU + 2 x 100 Hz motors), few enough to keep memory a few MiB.
+PUSH_SAMPLES = 1 << 14
 
 
 def extract_recording(
