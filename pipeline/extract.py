@@ -80,7 +80,9 @@ def extract_recording(
     from tracksense.drivers.recording.reader import embedded_vehicle, open_stream, vehicle_toml_of
     from tracksense.drivers.recording.stream import require_tracksense, with_origin
 
-    stream = open_stream(path)
+    stream = open_stream(
+        path, columns={topics.TOPIC_IMU: _IMU_PUSH, topics.TOPIC_MOTORS: _MOTOR_PUSH}
+    )
     info = stream.info
     ex: Any = None
     rows: list[dict[str, Any]] = []

@@ -147,7 +147,8 @@ def replay_recording(
     if source == "raw" and not has_raw:
         raise TracksenseError(f"{path}: no raw CAN + serial streams to replay")
     use_raw = source == "raw" or (source == "auto" and has_raw)
-    stream = open_stream(path, raw=use_raw)
+    wanted = None if use_raw else dict(_decoded_columns().values())
+    stream = open_stream(path, raw=use_raw, columns=wanted)
     out: list[Decision] = []
 
     def emit(decisions: list[Decision]) -> None:
@@ -267,6 +268,19 @@ class _TimeMerge:
         return out
 
 
+def _decoded_columns() -> dict[str, tuple[str, tuple[str, ...]]]:
+    """Live stream -> (recording topic, protobuf columns in the order pushed)."""
+    from tracksense.drivers.recording import topics
+
+    return {
+        STREAM_IMU: (topics.TOPIC_IMU, ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")),
+        STREAM_MOTORS: (
+            topics.TOPIC_MOTORS,
+            ("current_left", "current_right", "track_speed_left", "track_speed_right"),
+        ),
+    }
+
+
 def _replay_decoded(
     stream: Any,
     make: Callable[[int | None], LiveClassifier],
@@ -276,16 +290,9 @@ def _replay_decoded(
     """The recorded decoded streams, chunk by chunk; with ``--realtime`` cut in small blocks
     in time order as they would arrive (hop / 50): only the pieces that hold samples exist,
     whatever the time span."""
-    from tracksense.drivers.recording import topics
     from tracksense.drivers.recording.stream import with_origin
 
-    cols = {
-        STREAM_IMU: (topics.TOPIC_IMU, ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")),
-        STREAM_MOTORS: (
-            topics.TOPIC_MOTORS,
-            ("current_left", "current_right", "track_speed_left", "track_speed_right"),
-        ),
-    }
+    cols = _decoded_columns()
     clf: LiveClassifier | None = None
     for origin, chunk in with_origin(stream):
         if clf is None:

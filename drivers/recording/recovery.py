@@ -88,6 +88,7 @@ class RecordingReport:
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
+        d["state"] = self.state
         for rec in d["metadata"].values():
             rec.pop(topics.META_VEHICLE_TOML, None)
         return d
@@ -155,7 +156,8 @@ class _Times:
 def inspect_recording(path: str | Path) -> RecordingReport:
     """Channels, schemas, counts, duration, per-stream rates, gaps, drops, decode errors,
     damaged chunks and time going backwards, from one streaming pass."""
-    stream = RecordingStream(path, times=True, on_warning=lambda _line: None)
+    no_columns = {topic: () for topic in topics.DECODED_TOPICS}  # times are enough here
+    stream = RecordingStream(path, times=True, columns=no_columns, on_warning=lambda _line: None)
     stats: dict[str, _Times] = {}
     dropped = 0
 

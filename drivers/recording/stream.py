@@ -12,7 +12,7 @@ stream handed on runs forward; nothing is re-sorted.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -124,11 +124,15 @@ def _varint(data: bytes, i: int) -> tuple[int, int]:
 
 
 def decode_block(
-    schema: str, data: bytes, varints: dict[int, int] | None = None
+    schema: str,
+    data: bytes,
+    varints: dict[int, int] | None = None,
+    names: frozenset[str] | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Time [ns, int64] and float64 columns (by protobuf field name) of one block message.
 
-    ``varints`` receives the block's varint fields (e.g. ``ImuBlock.dropped``).
+    ``varints`` receives the block's varint fields (e.g. ``ImuBlock.dropped``); ``names``
+    limits the columns converted (every column's length is checked all the same).
 
     A column absent from the block (empty, as the format allows) is NaN; a column whose
     length disagrees with the time column is damage.
@@ -152,8 +156,10 @@ def decode_block(
             cols[name] = np.full(n, np.nan)
         elif len(part) != n * dtype.itemsize:
             raise ValueError(f"column {name} holds {len(part) // dtype.itemsize} values, t {n}")
-        else:
+        elif names is None or name in names:
             cols[name] = np.frombuffer(part, dtype).astype(np.float64)
+    if names is not None:
+        cols = {k: v for k, v in cols.items() if k in names}
     return t, cols
 
 
@@ -213,6 +219,8 @@ class RecordingStream:
         Decode the raw CAN and serial blocks too (protobuf messages in ``DecodedChunk.raw``).
     times : bool
         Slice the sample times of the raw blocks (``DecodedChunk.raw_times``).
+    columns : dict, optional
+        Topic -> protobuf field names of the decoded columns wanted (default: all).
     on_warning : callable, optional
         Called with each warning line (default: the ``tracksense.recording`` logger).
 
@@ -240,6 +248,7 @@ class RecordingStream:
         *,
         raw: bool = False,
         times: bool = False,
+        columns: dict[str, Iterable[str]] | None = None,
         on_warning: Callable[[str], None] | None = None,
     ) -> None:
         self.path = Path(path)
@@ -247,6 +256,7 @@ class RecordingStream:
         self.info: WalkInfo = self.walk.info
         self.raw = raw
         self.times = times
+        self.columns = {t: frozenset(c) for t, c in (columns or {}).items()}
         self.on_warning = on_warning or log.warning
         self.warnings: list[str] = []
         self.counts: dict[str, int] = {}
@@ -338,7 +348,8 @@ class RecordingStream:
     ) -> None:
         if topic in _FIELDS:
             varints: dict[int, int] = {}
-            t, cols = decode_block(topics.TOPIC_SCHEMAS[topic], data, varints)
+            names = self.columns.get(topic)
+            t, cols = decode_block(topics.TOPIC_SCHEMAS[topic], data, varints, names)
             out.dropped += varints.get(self._dropped_field, 0) if topic == topics.TOPIC_IMU else 0
             if len(t):
                 parts.setdefault(topic, []).append((t, cols))

@@ -82,6 +82,7 @@ def test_inspect_tells_damaged_chunks_from_unfinished(tmp_path: Path, vehicle):
     assert len(out.stderr.strip().splitlines()) == 1 and "--recover" in out.stderr
     data = json.loads(_cli("inspect", "--json", str(path)).stdout)
     assert data["finished"] and [d["number"] for d in data["damaged"]] == [3]
+    assert data["state"].startswith("finished, 1 damaged chunk")
     fixed = tmp_path / "fixed.mcap"
     rec = _cli("inspect", "--recover", str(path), "-o", str(fixed))
     assert rec.returncode == 0 and "in 19 chunks" in rec.stdout, rec.stderr
