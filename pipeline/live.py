@@ -295,10 +295,10 @@ def _replay_decoded(
     cols = _decoded_columns()
     clf: LiveClassifier | None = None
     for origin, chunk in with_origin(stream):
+        if origin is None:  # no decoded sample yet: nothing to push
+            continue
         if clf is None:
             clf = make(origin)
-        if origin is None:
-            continue
         step = clf.extractor.hop_s / 50
         pieces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         for name, (topic, fields) in cols.items():

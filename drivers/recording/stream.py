@@ -68,6 +68,7 @@ MOTOR_FIELDS = {
 _FIELDS = {topics.TOPIC_IMU: IMU_FIELDS, topics.TOPIC_MOTORS: MOTOR_FIELDS}
 MAX_WARNINGS = 20  # per stream object; the rest are counted in one last line
 MAX_STEPS = 1000  # backwards steps kept as objects; all are counted
+HOLD_CHUNKS = 8  # chunks held back at most while the origin is not known
 
 
 def packed_slices(data: bytes, varints: dict[int, int] | None = None) -> dict[int, memoryview]:
@@ -430,7 +431,8 @@ def with_origin(stream: RecordingStream) -> Iterator[tuple[int | None, DecodedCh
     the decoded streams (the earlier of the IMU's and the motors'), as ``read_recording``.
 
     Chunks are held until every decoded stream the summary lists (both, without a summary)
-    has shown its first sample: one chunk, for a recording whose streams start together.
+    has shown its first sample (one chunk, for a recording whose streams start together),
+    at most ``HOLD_CHUNKS`` chunks; chunks before any decoded sample come with ``None``.
     """
     want: set[str] | None = None
     first: dict[str, int] = {}
@@ -445,8 +447,10 @@ def with_origin(stream: RecordingStream) -> Iterator[tuple[int | None, DecodedCh
         for topic, (t, _) in chunk.blocks.items():
             first.setdefault(topic, int(t[0]))
         held.append(chunk)
-        if want <= set(first):
-            origin = min(first.values())
+        # a stream that has not begun within HOLD_CHUNKS chunks begins after the others
+        # (chunks come in time order): the origin is already known
+        if want <= set(first) or len(held) >= HOLD_CHUNKS:
+            origin = min(first.values()) if first else None  # None: no decoded data yet
             for h in held:
                 yield origin, h
             held = []
