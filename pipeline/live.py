@@ -85,10 +85,11 @@ def load_model_file(path: str | Path) -> tuple[Any, dict[str, Any]]:
     """The compiled runtime model (no scikit-learn in the process), else the estimator;
     and the LiveClassifier options the file carries: ``trained_windowing`` (the window
     length / hop it was trained with) and ``gate`` (its out-of-distribution gate)."""
-    from tracksense.classifiers.persistence import read_manifest
+    from tracksense.classifiers.persistence import check_model_answers, read_manifest
     from tracksense.classifiers.runtime import load_live_model, load_runtime_gate
 
     model = load_live_model(path)
+    check_model_answers(model, path)  # an edited manifest stops here, not mid-run
     extras = {
         "trained_windowing": read_manifest(path).get("windowing"),
         "gate": load_runtime_gate(path),
@@ -294,6 +295,7 @@ def _replay_decoded(
 
     cols = _decoded_columns()
     clf: LiveClassifier | None = None
+    batch: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for origin, chunk in with_origin(stream):
         if origin is None:  # no decoded sample yet: nothing to push
             continue
@@ -307,9 +309,11 @@ def _replay_decoded(
                 t = (t_ns - origin) / 1e9
                 a = np.column_stack([c[f] for f in fields])
                 pieces[name] = (t, a, np.floor(t / step).astype(np.int64))
-        if not pace.realtime:  # nobody waits: whole chunks (the rows do not depend on cuts)
+        if not pace.realtime:  # nobody waits: large blocks (the rows do not depend on cuts)
             for name, (t, a, _) in pieces.items():
-                emit(clf.push_seconds(name, t, a))
+                batch.setdefault(name, []).append((t, a))
+            if sum(len(p[0]) for parts in batch.values() for p in parts) >= REPLAY_BLOCK_SAMPLES:
+                _push_batch(clf, batch, emit)
             continue
         ids = np.unique(np.concatenate([p[2] for p in pieces.values()] or [np.zeros(0, int)]))
         for k in ids.tolist():
@@ -320,7 +324,26 @@ def _replay_decoded(
                     i0, i1 = np.searchsorted(piece, [k, k + 1])
                     if i1 > i0:
                         emit(clf.push_seconds(name, t[i0:i1], a[i0:i1]))
+    if clf is not None:
+        _push_batch(clf, batch, emit)
     return clf if clf is not None else make(None)
+
+
+# Samples pushed at a time by a replay without --realtime: the extractor computes the windows
+# they complete in one vectorised call (as extract does), memory stays a few MiB.
+REPLAY_BLOCK_SAMPLES = 1 << 14
+
+
+def _push_batch(
+    clf: LiveClassifier,
+    batch: dict[str, list[tuple[np.ndarray, np.ndarray]]],
+    emit: Callable[[list[Decision]], None],
+) -> None:
+    for name in (STREAM_IMU, STREAM_MOTORS):
+        parts = batch.pop(name, [])
+        if parts:
+            t = np.concatenate([p[0] for p in parts])
+            emit(clf.push_seconds(name, t, np.concatenate([p[1] for p in parts])))
 
 
 # -- simulated vehicle -----------------------------------------------------------------
