@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import heapq
 import math
 import sys
 import threading
@@ -218,7 +217,8 @@ def _replay_raw(
 
     def feed(items: list[Any]) -> None:
         for item in items:
-            pace(item.t_ns)
+            if pace.realtime:
+                pace(item.t_ns)
             if isinstance(item, CanFrame):
                 logger.on_can_frame(item)
             else:
@@ -227,8 +227,12 @@ def _replay_raw(
     for chunk in stream:
         can = chunk.raw.get(topics.TOPIC_CAN_RAW, [])
         serial = chunk.raw.get(topics.TOPIC_SERIAL_RAW, [])
-        merge.add(0, can_block_of(can).frames() if can else [])
-        merge.add(1, serial_block_of(serial).chunks() if serial else [])
+        if can:
+            block = can_block_of(can)
+            merge.add(0, block.t_ns, block.frames())
+        if serial:
+            sblock = serial_block_of(serial)
+            merge.add(1, sblock.t_ns, sblock.chunks())
         feed(merge.release(chunk.start_ns))
     feed(merge.release(None))
     logger.close()
@@ -238,34 +242,41 @@ def _replay_raw(
 
 class _TimeMerge:
     """Items of several time-ordered streams, arriving chunk by chunk, handed on in time
-    order (ties: the lower stream first, as ``heapq.merge``). An item is released once no
-    later chunk can bring an earlier one: every stream has passed it, or the next chunks
-    start after it (a block never begins before its chunk's first message time)."""
+    order (ties: the lower stream first, then arrival, as ``heapq.merge``). An item is
+    released once no later chunk can bring an earlier one: every stream has passed it, or
+    the next chunks start after it (a block never begins before its chunk's first message).
+    """
 
     def __init__(self, n: int) -> None:
-        self._heap: list[tuple[int, int, int, Any]] = []
+        self._t = np.zeros(0, np.int64)
+        self._stream = np.zeros(0, np.int64)
+        self._items: list[Any] = []
         self._last: list[int | None] = [None] * n
-        self._seq = 0
 
-    def add(self, stream: int, items: list[Any]) -> None:
-        for item in items:
-            heapq.heappush(self._heap, (item.t_ns, stream, self._seq, item))
-            self._seq += 1
-        if items:
-            last = self._last[stream]
-            self._last[stream] = max(items[-1].t_ns, last if last is not None else items[-1].t_ns)
+    def add(self, stream: int, t_ns: np.ndarray, items: list[Any]) -> None:
+        if not items:
+            return
+        self._t = np.concatenate([self._t, np.asarray(t_ns, np.int64)])
+        self._stream = np.concatenate([self._stream, np.full(len(items), stream, np.int64)])
+        self._items += items
+        last = self._last[stream]
+        self._last[stream] = int(t_ns[-1]) if last is None else max(last, int(t_ns[-1]))
 
     def release(self, chunk_start_ns: int | None) -> list[Any]:
-        """Items safe to hand on; ``None``: the end, everything."""
+        """Items safe to hand on, in order; ``None``: the end, everything."""
         if chunk_start_ns is None:
-            bound = math.inf
+            bound: float = math.inf
         else:
             passed = [t for t in self._last if t is not None]
             bound = min(passed) if len(passed) == len(self._last) else -math.inf
             bound = max(bound, chunk_start_ns)
-        out = []
-        while self._heap and self._heap[0][0] < bound:
-            out.append(heapq.heappop(self._heap)[3])
+        order = np.lexsort((np.arange(len(self._items)), self._stream, self._t))
+        t_sorted = self._t[order]
+        cut = len(order) if bound == math.inf else int(np.searchsorted(t_sorted, bound))
+        out = [self._items[i] for i in order[:cut].tolist()]
+        keep = order[cut:]
+        self._items = [self._items[i] for i in keep.tolist()]
+        self._t, self._stream = t_sorted[cut:], self._stream[keep]
         return out
 
 
