@@ -26,6 +26,7 @@ import json
 import math
 import re
 import zipfile
+import zlib
 from collections.abc import Mapping
 from importlib import import_module
 from pathlib import Path
@@ -40,6 +41,7 @@ __all__ = [
     "FORMAT_VERSION",
     "MODEL_SUFFIX",
     "CappedZipFile",
+    "check_model_answers",
     "load_model",
     "load_npz",
     "manifest_problem",
@@ -57,9 +59,8 @@ STATE = "state.json"
 ARRAYS = "arrays.npz"
 TEXT_PREFIX = "text/"
 GATE_ARRAYS = "gate.npz"  # optional: the out-of-distribution gate fitted with the model
-# Size caps, checked before inflating anything. The largest member is the gate's training
-# windows (n x d float64): 256 MiB holds 300 000 windows of 100 features, far beyond any
-# campaign (BorealTC: 2 713 windows, 2.2 MB). A manifest is a few kB of JSON.
+# Size caps, checked before inflating anything: 256 MiB is 33 million float64 values, far
+# beyond the few MB of fitted arrays of any model trained here; a manifest is a few kB.
 MAX_MEMBER_BYTES = 256 << 20
 MAX_MANIFEST_BYTES = 1 << 20
 MAX_MEMBERS = 64
@@ -334,12 +335,16 @@ class CappedZipFile(zipfile.ZipFile):
                 f"(a model member has at most {cap})"
             )
         parts, size = [], 0
-        with self.open(info, pwd=pwd) as member:
-            while chunk := member.read(min(_CHUNK, cap + 1 - size)):
-                parts.append(chunk)
-                size += len(chunk)
-                if size > cap:
-                    raise ModelError(f"{self.where}: member {name} inflates beyond {cap} bytes")
+        try:
+            with self.open(info, pwd=pwd) as member:
+                while chunk := member.read(min(_CHUNK, cap + 1 - size)):
+                    parts.append(chunk)
+                    size += len(chunk)
+                    if size > cap:
+                        raise ModelError(f"{self.where}: member {name} inflates beyond {cap} bytes")
+        except (zlib.error, zipfile.BadZipFile, EOFError, OSError, NotImplementedError) as err:
+            # a damaged deflate stream, a bad CRC, a cut file, an unknown compression
+            raise ModelError(f"{self.where}: member {name} is unreadable: {err}") from err
         return b"".join(parts)
 
 
@@ -371,7 +376,8 @@ def _manifest(zf: zipfile.ZipFile, path: str | Path) -> dict[str, Any]:
             f"{path}: model format version {manifest.get('version')!r} is not supported "
             f"(this tracksense reads version {FORMAT_VERSION})"
         )
-    if manifest.get("kind") not in REGISTRY:
+    kind = manifest.get("kind")
+    if not isinstance(kind, str) or kind not in REGISTRY:
         raise ModelError(f"{path}: unknown classifier kind {manifest.get('kind')!r}")
     problem = manifest_problem(manifest)
     if problem:
@@ -410,8 +416,15 @@ def manifest_problem(manifest: Mapping[str, Any]) -> str | None:
             return f"{key} must be a list of names"
     if not manifest["classes"]:
         return "classes is empty"
+    if len({str(c) for c in manifest["classes"]}) != len(manifest["classes"]):
+        return "classes has duplicate names"
     if manifest["n_features_in"] < 1:
         return f"n_features_in must be >= 1, not {manifest['n_features_in']}"
+    if len(manifest["feature_names"]) != manifest["n_features_in"]:
+        return (
+            f"{len(manifest['feature_names'])} feature_names for "
+            f"n_features_in = {manifest['n_features_in']}"
+        )
     if not all(isinstance(k, str) for k in manifest["params"]):
         return "params must be an object of named values"
     return _windowing_problem(manifest.get("windowing"))
@@ -545,4 +558,40 @@ def load_model(path: str | Path) -> Any:
         model._restore(state, arrays, texts)
     except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
         raise ModelError(f"{path}: cannot rebuild the {name}: {err}") from err
+    check_model_answers(model, path)
     return model
+
+
+def check_model_answers(model: Any, path: str | Path) -> None:
+    """Refuse a model whose manifest and state disagree, before it classifies anything.
+
+    The manifest is not covered by the member digests: an edited class list or feature
+    list would otherwise surface mid-run as a shape error. One window of NaN features
+    (every feature missing) must give one probability per class the model names.
+
+    Raises
+    ------
+    ModelError
+        One line naming the file and what the model answered.
+    """
+    from tracksense.features.table import FEATURE_COLUMNS
+
+    names = [str(n) for n in model.feature_names()]
+    X: Any = np.full((1, len(names)), np.nan)
+    if getattr(model, "feature_names_in_", None) is not None:
+        import pandas as pd
+
+        # every feature column, as the live loop's 1-row table (a model may read more)
+        columns = list(dict.fromkeys([*map(str, model.feature_names_in_), *FEATURE_COLUMNS]))
+        X = pd.DataFrame(np.full((1, len(columns)), np.nan), columns=columns)
+    try:
+        with np.errstate(all="ignore"):
+            proba = np.asarray(model.predict_proba(X), dtype=float)
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
+        raise ModelError(f"{path}: the model's state does not match its manifest: {err}") from err
+    n_classes = len(model.classes_)
+    if proba.shape != (1, n_classes):
+        raise ModelError(
+            f"{path}: the model answers {proba.shape[-1]} probabilities for the "
+            f"{n_classes} classes of its manifest (state and manifest disagree)"
+        )
