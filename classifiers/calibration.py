@@ -34,7 +34,7 @@ from tracksense.classifiers.reference import (
 __all__ = ["TemperatureScaledClassifier"]
 
 GROUP_COLUMN = "recording"
-_LOG_FLOOR = np.log(1e-12)  # log-probability of a class missing from an inner fold
+_LOG_FLOOR = np.log(1e-12)  # smallest held-out log-probability scored
 
 
 def _mixture_nll(logp: np.ndarray, y_idx: np.ndarray, log_t: float, epsilon: float) -> float:
@@ -65,6 +65,30 @@ def _fit_calibration(
     return float(np.exp(np.clip(res.x[0], -3, 3))), float(0.5 / (1 + np.exp(-res.x[1])))
 
 
+def _fit_inner(
+    inner: list[tuple[Any, np.ndarray, np.ndarray]],
+    y: np.ndarray,
+    classes: np.ndarray,
+    *,
+    uniform_mixture: bool,
+) -> tuple[float, float]:
+    """(T, epsilon) on the scored held-out windows of the inner folds; (1, 0) when they hold
+    fewer than two classes (nothing to calibrate against)."""
+    if not inner:
+        return 1.0, 0.0
+    rows, y_idx = [], []
+    for est, test, lp in inner:
+        # columns of classes the inner model never saw: probability 0, not a floor
+        full = np.full((len(test), len(classes)), -np.inf)
+        full[:, np.searchsorted(classes, est.classes_)] = np.maximum(lp, _LOG_FLOOR)
+        rows.append(full)
+        y_idx.append(np.searchsorted(classes, y[test]))
+    logp, idx = np.concatenate(rows), np.concatenate(y_idx)
+    if len(np.unique(idx)) < 2:
+        return 1.0, 0.0
+    return _fit_calibration(logp, idx, uniform_mixture=uniform_mixture)
+
+
 class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, BaseEstimator):
     """Temperature scaling of a wrapped classifier, calibrated by inner cross-validation.
 
@@ -91,11 +115,26 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         whole unseen run does so with confidence; one temperature cannot soften those
         windows without also softening the right ones, a floor can.
 
+    dwell_s : float or None
+        Mean terrain dwell [s] (the vehicle's ``classification.terrain_dwell_s``). Given,
+        the temporal filter's decision floor is fitted too: the filter (the HMM, or the
+        physics recursion of a physics model) runs over the held-out runs of the inner
+        folds with ``p_stay = exp(-hop / dwell_s)``, and the uniform share of its reported
+        posterior minimises their log loss (:func:`~.temporal.fit_decision_floor`). Windows of one
+        run share its payload, moisture and track tension: their evidence is not
+        independent, and a filter that multiplies it is overconfident on a run it mistakes.
+
     Attributes
     ----------
     temperature_ : float
     epsilon_ : float
         Uniform share, in [0, 0.5]; 0 without ``uniform_mixture``.
+    decision_floor_ : float
+        Uniform share of the temporal filter's posterior, in [0, 0.5] (0 without
+        ``dwell_s``).
+    calibration_ : dict
+        What was fitted and on how many held-out windows (``scored_windows``; windows of a
+        class their inner model never saw are ``unscored_windows``).
     """
 
     def __init__(
@@ -107,6 +146,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         seed: int = 0,
         group_split: bool = True,
         uniform_mixture: bool = True,
+        dwell_s: float | None = None,
     ) -> None:
         self.estimator = estimator
         self.inner_folds = inner_folds
@@ -114,6 +154,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         self.seed = seed
         self.group_split = group_split
         self.uniform_mixture = uniform_mixture
+        self.dwell_s = dwell_s
 
     def fit(self, X: Any, y: Any = None) -> TemperatureScaledClassifier:
         from sklearn.base import clone
@@ -151,26 +192,89 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
             splits = StratifiedKFold(
                 max(2, min(self.inner_folds, most)), shuffle=True, random_state=self.seed
             ).split(np.zeros(n), y)
-        logp = np.full((n, len(classes)), _LOG_FLOOR)
-        held = np.zeros(n, dtype=bool)
+        inner: list[tuple[Any, np.ndarray, np.ndarray]] = []
+        unscored = 0
         for k, (train, test) in enumerate(splits):
             if self.calibration_folds is not None and k >= self.calibration_folds:
                 break
             est = clone(self.estimator).fit(take(train), y[train])
-            cols = np.searchsorted(classes, est.classes_)
-            logp[np.ix_(test, cols)] = np.maximum(est.predict_log_proba(take(test)), _LOG_FLOOR)
-            held[test] = True
-        logp, y_idx = logp[held], np.searchsorted(classes, y[held])
-
-        self.temperature_, self.epsilon_ = _fit_calibration(
-            logp, y_idx, uniform_mixture=self.uniform_mixture
+            # A class missing from the inner training fold gives no evidence about the
+            # others: its windows are not scored (they would all sit at the log floor).
+            known = np.isin(y[test], est.classes_)
+            unscored += int((~known).sum())
+            if known.any():
+                test = test[known]
+                inner.append((est, test, np.asarray(est.predict_log_proba(take(test)))))
+        self.temperature_, self.epsilon_ = _fit_inner(
+            inner, y, classes, uniform_mixture=self.uniform_mixture
         )
+        self.calibration_ = {
+            "temperature": self.temperature_,
+            "epsilon": self.epsilon_,
+            "scored_windows": int(sum(len(t) for _, t, _ in inner)),
+            "unscored_windows": unscored,
+        }
         self.estimator_ = clone(self.estimator).fit(X, y)
         self.classes_ = self.estimator_.classes_
+        self.decision_floor_ = self._fit_decision_floor(inner, X, y)
+        self.calibration_["decision_floor"] = self.decision_floor_
         self.n_features_in_ = self.estimator_.n_features_in_
         if hasattr(self.estimator_, "feature_names_in_"):
             self.feature_names_in_ = self.estimator_.feature_names_in_
         return self
+
+    def _fit_decision_floor(
+        self, inner: list[tuple[Any, np.ndarray, np.ndarray]], X: Any, y: np.ndarray
+    ) -> float:
+        """The filter's decision floor on the inner held-out runs (0 when it cannot be
+        fitted: no dwell, a window-level split, or no run times in the table)."""
+        # window-level inner folds hold scattered windows, not runs to filter
+        if self.dwell_s is None or not self.group_split or not inner or not _is_table(X):
+            return 0.0
+        from tracksense.classifiers.persistence import table_windowing
+        from tracksense.classifiers.temporal import (
+            evidence_tempering,
+            filter_runs,
+            fit_decision_floor,
+            make_filter,
+            persistence_probability,
+            physics_model_of,
+        )
+        from tracksense.features.context import PREFIX
+
+        windowing = table_windowing(X)
+        if windowing is None or "hop_s" not in windowing:
+            return 0.0
+        p_stay = persistence_probability(hop_s=windowing["hop_s"], dwell_s=self.dwell_s)
+        posts, truth = [], []
+        for est, test, lp in inner:
+            reads_context = any(str(f).startswith(PREFIX) for f in est.feature_names())
+            kappa = evidence_tempering(
+                window_s=windowing["window_s"],
+                hop_s=windowing["hop_s"],
+                context_windows=windowing.get("context_windows", 0) if reads_context else 0,
+            )
+            filt = make_filter(est, p_stay=p_stay, kappa=kappa)
+            rows = X.iloc[test]
+            if physics_model_of(est) is not None:
+                E = filt.batch_evidence(None, rows)
+            else:  # the HMM reads what the final model will give: calibrated probabilities
+                E = filt.batch_evidence(
+                    np.exp(calibrated_log_proba(lp, self.temperature_, self.epsilon_))
+                )
+            post = filter_runs(
+                filt,
+                E,
+                np.ones(len(test), dtype=bool),
+                rows[GROUP_COLUMN].to_numpy(),
+                rows["t_start"].to_numpy(dtype=float),
+            )
+            # in the final model's class order (an inner model may miss a class)
+            full = np.zeros((len(test), len(self.classes_)))
+            full[:, np.searchsorted(self.classes_, est.classes_)] = post
+            posts.append(full)
+            truth.append(np.searchsorted(self.classes_, y[test]))
+        return fit_decision_floor(np.concatenate(posts), np.concatenate(truth))
 
     def __sklearn_tags__(self) -> Any:
         from sklearn.utils import get_tags
@@ -195,6 +299,8 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         meta = {
             "temperature": self.temperature_,
             "epsilon": self.epsilon_,
+            "decision_floor": self.decision_floor_,
+            "calibration": self.calibration_,
             "inner_kind": _kind_of(inner),
             "inner_params": {
                 k: _jsonable(v) for k, v in inner.get_params(deep=False).items() if k not in skip
@@ -232,6 +338,8 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         self.estimator_ = inner
         self.temperature_ = float(state["temperature"])
         self.epsilon_ = float(state.get("epsilon", 0.0))  # files before the uniform share
+        self.decision_floor_ = float(state.get("decision_floor", 0.0))  # and before the floor
+        self.calibration_ = dict(state.get("calibration") or {})
 
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:
         """The wrapped model's log-probabilities over the temperature, with the uniform share."""

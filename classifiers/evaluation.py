@@ -28,6 +28,7 @@ __all__ = [
     "EvaluationResult",
     "cross_validate_classifier",
     "expected_calibration_error",
+    "filter_decisions",
     "metrics_dict",
     "reliability_bins",
 ]
@@ -60,6 +61,8 @@ class EvaluationResult:
         Name of the estimator class.
     train_groups, test_groups : list of sets
         Recordings in the training and test side of each fold.
+    estimators : list
+        The fitted estimator of each fold (what filters its test runs).
     """
 
     classes: np.ndarray
@@ -75,6 +78,7 @@ class EvaluationResult:
     test_groups: list[set[Any]] = field(default_factory=list)
     fit_seconds: float = 0.0
     predict_seconds: float = 0.0
+    estimators: list[Any] = field(default_factory=list)
 
 
 def cross_validate_classifier(
@@ -145,6 +149,7 @@ def cross_validate_classifier(
     unknown = np.zeros(n, dtype=bool)
     train_groups: list[set[Any]] = []
     test_groups: list[set[Any]] = []
+    estimators: list[Any] = []
     name = ""
     fit_s = predict_s = 0.0
     for k, (train, test) in enumerate(splits):
@@ -163,6 +168,7 @@ def cross_validate_classifier(
             gate = make_gate().fit(table.iloc[train])
             unknown[test] = gate.is_unknown(table.iloc[test])
         fold_of[test] = k
+        estimators.append(est)
         train_groups.append(set(groups[train].tolist()))
         test_groups.append(set(groups[test].tolist()))
     y_pred = classes[np.argmax(proba, axis=1)].astype(object)
@@ -181,7 +187,102 @@ def cross_validate_classifier(
         test_groups=test_groups,
         fit_seconds=fit_s,
         predict_seconds=predict_s,
+        estimators=estimators,
     )
+
+
+def _fold_evidence(
+    filt: Any, est: Any, result: EvaluationResult, rows: Any, take: np.ndarray
+) -> np.ndarray:
+    """Tempered log-evidence of the windows ``take`` (indices of ``rows``) for ``filt``."""
+    from tracksense.classifiers.temporal import physics_model_of
+
+    if physics_model_of(est) is not None:
+        return filt.batch_evidence(None, rows.iloc[take])
+    cols = np.searchsorted(result.classes, est.classes_)
+    return filt.batch_evidence(result.proba[np.ix_(take, cols)])
+
+
+def filter_decisions(
+    result: EvaluationResult,
+    table: Any,
+    valid: np.ndarray,
+    *,
+    p_stay: float,
+    kappa: float,
+) -> EvaluationResult:
+    """Out-of-fold decisions of the live loop's temporal filter, run by run.
+
+    Each recording is filtered on its own, in time order, from the initial belief, by the
+    filter of the fold that held it out (:func:`~.temporal.make_filter`: the HMM, or the
+    physics recursion; the fold model's evidence scale): exactly what the vehicle would
+    have decided with that model. Invalid windows and windows the gate rejected run
+    prediction-only steps, as live.
+
+    Parameters
+    ----------
+    result : EvaluationResult
+        Cross-validation of ``table[valid]`` (its rows in that order), with its estimators.
+    table : DataFrame
+        Every labelled window, valid or not (``recording``, ``t_start``).
+    valid : ndarray of bool
+        Which windows of ``table`` the cross-validation scored.
+    p_stay, kappa : float
+        HMM persistence per hop and evidence tempering.
+
+    Returns
+    -------
+    EvaluationResult
+        Filtered probabilities and decisions of the scored windows.
+    """
+    import dataclasses
+
+    from tracksense.classifiers.temporal import filter_runs, make_filter
+
+    valid = np.asarray(valid, dtype=bool)
+    pos = np.flatnonzero(valid)  # table row of each scored window
+    rows = table.iloc[pos]
+    runs = table[GROUP_COLUMN].to_numpy()
+    t = table["t_start"].to_numpy(dtype=float)
+    fold_of_row = np.full(len(table), -1)
+    fold_of_row[pos] = result.fold
+    if result.cv == "run":  # an invalid window belongs to the fold that held out its run
+        for k, groups in enumerate(result.test_groups):
+            fold_of_row[(fold_of_row < 0) & np.isin(runs, list(groups))] = k
+    filters = [make_filter(est, p_stay=p_stay, kappa=kappa) for est in result.estimators]
+    # a window-level split spreads a run over folds: one filter, each row's own evidence
+    groups = (
+        [(k, np.flatnonzero(fold_of_row == k)) for k in range(len(filters))]
+        if result.cv == "run"
+        else [(0, np.arange(len(table)))]
+    )
+    proba = result.proba.copy()
+    for k, sel in groups:
+        filt = filters[k]
+        scored = valid[sel].copy()
+        scored[scored] = ~result.unknown[np.searchsorted(pos, sel[scored])]
+        E: np.ndarray | None = None
+        for j in np.unique(fold_of_row[sel[scored]]):
+            mine = scored & (fold_of_row[sel] == j)
+            Ej = _fold_evidence(
+                filters[j], result.estimators[j], result, rows, np.searchsorted(pos, sel[mine])
+            )
+            if E is None:
+                E = np.zeros((len(sel), Ej.shape[1]))
+            if Ej.shape[1] != E.shape[1]:
+                raise FeatureError("folds disagree on the classes of the temporal filter")
+            E[mine] = Ej
+        if E is None:
+            E = np.zeros((len(sel), 1))
+        post = filter_runs(filt, E, scored, runs[sel], t[sel])
+        cols = np.searchsorted(result.classes, filt.classes)
+        at = valid[sel]
+        out = np.zeros((int(at.sum()), len(result.classes)))
+        out[:, cols] = post[at]
+        proba[np.searchsorted(pos, sel[at])] = out
+    y_pred = result.classes[np.argmax(proba, axis=1)].astype(object)
+    y_pred[result.unknown] = result.y_pred[result.unknown]
+    return dataclasses.replace(result, proba=proba, y_pred=y_pred)
 
 
 def reliability_bins(

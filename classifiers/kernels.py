@@ -26,6 +26,7 @@ from tracksense.errors import ModelError
 __all__ = [
     "CLASS_NODE",
     "BayesNetTables",
+    "ClassGaussianNovelty",
     "Forest",
     "JointLogLikelihoodMixin",
     "as_float_rows",
@@ -362,6 +363,79 @@ class BayesNetTables:
             else:
                 raise ModelError("Bayesian network has a cycle among its feature nodes")
         return order
+
+
+class ClassGaussianNovelty:
+    """Novelty score of windows: Mahalanobis distance to the nearest class Gaussian.
+
+    Features are standardised (``mean``, ``scale``); class c is a Gaussian with location
+    ``locations[c]`` and covariance ``covariances[c]`` (shrinkage estimates). The score is
+    ``sqrt(min_c d2_c / p)``, ``d2_c`` the squared Mahalanobis distance over the window's
+    ``p`` finite features: a missing feature is marginalised out (the covariance restricted
+    to the observed ones), not filled in, and ``d2 / p`` is ~1 in distribution whatever p.
+
+    Parameters
+    ----------
+    mean, scale : ndarray (d,)
+        Standardisation of the raw features.
+    locations : ndarray (K, d)
+    covariances : ndarray (K, d, d)
+    """
+
+    _CACHE = 64  # observed-feature patterns whose precisions are kept
+
+    def __init__(
+        self,
+        mean: np.ndarray,
+        scale: np.ndarray,
+        locations: np.ndarray,
+        covariances: np.ndarray,
+    ) -> None:
+        self.mean = np.asarray(mean, dtype=np.float64)
+        self.scale = np.asarray(scale, dtype=np.float64)
+        self.locations = np.asarray(locations, dtype=np.float64)
+        self.covariances = np.asarray(covariances, dtype=np.float64)
+        d = self.mean.shape[0]
+        if (
+            self.scale.shape != (d,)
+            or self.locations.ndim != 2
+            or self.locations.shape[1] != d
+            or self.covariances.shape != (len(self.locations), d, d)
+        ):
+            raise ValueError("novelty arrays disagree on the number of features or classes")
+        self._precisions: dict[bytes, np.ndarray] = {}
+
+    def _precision(self, observed: np.ndarray) -> np.ndarray:
+        key = np.packbits(observed).tobytes()
+        P = self._precisions.get(key)
+        if P is None:
+            sub = self.covariances[:, observed][:, :, observed]
+            P = np.linalg.pinv(sub, hermitian=True)  # (K, p, p)
+            if len(self._precisions) >= self._CACHE:
+                self._precisions.pop(next(iter(self._precisions)))
+            self._precisions[key] = P
+        return P
+
+    def score(self, Xa: np.ndarray) -> np.ndarray:
+        """Novelty score per row, (n,); +inf for a row with no finite feature."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            Z = (np.asarray(Xa, dtype=np.float64) - self.mean) / self.scale
+        finite = np.isfinite(Z)
+        out = np.full(len(Z), np.inf)
+        patterns, inverse = np.unique(finite, axis=0, return_inverse=True)
+        for j, observed in enumerate(patterns):
+            rows = np.flatnonzero(inverse.ravel() == j)
+            p = int(observed.sum())
+            if p == 0:
+                continue
+            P = self._precision(observed)
+            D = (
+                Z[np.ix_(rows, np.flatnonzero(observed))][None, :, :]
+                - self.locations[:, observed][:, None, :]
+            )  # (K, n, p)
+            d2 = np.einsum("knp,kpq,knq->kn", D, P, D)
+            out[rows] = np.sqrt(np.maximum(d2.min(axis=0), 0.0) / p)
+        return out
 
 
 def as_float_rows(X: Any, n_features: int, who: str) -> np.ndarray:

@@ -59,6 +59,8 @@ STATE = "state.json"
 ARRAYS = "arrays.npz"
 TEXT_PREFIX = "text/"
 GATE_ARRAYS = "gate.npz"  # optional: the out-of-distribution gate fitted with the model
+GATE_KIND = "class_gaussian"  # the gate's kind, in its manifest entry
+GATE_ARRAY_NAMES = ("mean", "scale", "locations", "covariances")
 # Size caps, checked before inflating anything: 256 MiB is 33 million float64 values, far
 # beyond the few MB of fitted arrays of any model trained here; a manifest is a few kB.
 MAX_MEMBER_BYTES = 256 << 20
@@ -268,15 +270,19 @@ def _gate_state(gate: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     names = getattr(gate, "feature_names_in_", None)
     if names is None:
         raise ModelError("the gate must be fitted on a feature table (its column names)")
+    nov = gate.novelty_
     meta = {
+        "kind": GATE_KIND,
         "features": [str(n) for n in names],
-        "n_neighbors": int(gate.nn_.n_neighbors),
         "threshold": float(gate.threshold_),
+        "threshold_source": str(gate.threshold_source_),
+        "quantile": float(gate.quantile),
     }
     arrays = {
-        "mean": np.asarray(gate.scaler_.mean_, dtype=np.float64),
-        "scale": np.asarray(gate.scaler_.scale_, dtype=np.float64),
-        "train": np.asarray(gate.reference_, dtype=np.float64),
+        "mean": nov.mean,
+        "scale": nov.scale,
+        "locations": nov.locations,
+        "covariances": nov.covariances,
     }
     return meta, arrays
 
@@ -297,7 +303,12 @@ def read_gate_data(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarr
         raise ModelError(f"{path}: member {GATE_ARRAYS} was modified (sha256 mismatch)")
     try:
         with np.load(io.BytesIO(blob), allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in ("mean", "scale", "train")}
+            if meta.get("kind") != GATE_KIND:
+                raise ModelError(
+                    f"{path}: its out-of-distribution gate is of an older kind (kNN distance): "
+                    "train the model again to store the current gate"
+                )
+            arrays = {k: npz[k] for k in GATE_ARRAY_NAMES}
     except (KeyError, ValueError, OSError) as err:
         raise ModelError(f"{path}: corrupt gate content: {err}") from err
     return meta, arrays

@@ -328,44 +328,19 @@ class PhysicsHypothesisClassifier(
 
         Rows are grouped by ``recording`` and ordered by ``t_start`` when those columns
         exist (else one sequence in row order); a row whose ``valid`` is False only runs
-        the prediction step.
+        the prediction step. The recursion is :class:`~.temporal.PhysicsRecursionFilter`,
+        the one the live loop runs.
         """
-        from scipy.special import logsumexp
+        from tracksense.classifiers.temporal import PhysicsRecursionFilter, filter_runs
 
-        L = self.hypothesis_log_likelihood(X)
-        n, N = L.shape
-        rec = (
-            X[RECORDING].to_numpy()
-            if _is_table(X) and RECORDING in X.columns
-            else np.zeros(n, dtype=int)
-        )
-        t = (
-            X[T_START].to_numpy(dtype=float)
-            if _is_table(X) and T_START in X.columns
-            else np.arange(n, dtype=float)
-        )
+        n = len(X)
+        table = _is_table(X)
+        rec = X[RECORDING].to_numpy() if table and RECORDING in X.columns else np.zeros(n, int)
+        t = X[T_START].to_numpy(dtype=float) if table and T_START in X.columns else np.arange(n)
         # An invalid window carries no evidence: only the prediction step runs.
-        valid = (
-            X[VALID].to_numpy(dtype=bool)
-            if _is_table(X) and VALID in X.columns
-            else np.ones(n, dtype=bool)
-        )
-        eps = self.switching_eps if N > 1 else 0.0
-        Pi = np.full((N, N), eps / max(N - 1, 1))
-        np.fill_diagonal(Pi, 1.0 - eps)
-        log_post = np.empty((n, N))
-        for r in np.unique(rec.astype(str)):
-            idx = np.flatnonzero(rec.astype(str) == r)
-            idx = idx[np.argsort(t[idx], kind="stable")]
-            logP = self.log_prior_ - logsumexp(self.log_prior_)
-            for i in idx:
-                # Predict: P-(j) = sum_i Pi_ij P(i)
-                logP_prior = np.log(np.exp(logP) @ Pi + 1e-300)
-                # Correct: P(j) ~ exp(l_j / kappa) P-(j)
-                logP = logP_prior + L[i] / self.kappa if valid[i] else logP_prior
-                logP -= logsumexp(logP)
-                log_post[i] = logP
-        return np.exp(self._class_sum(log_post))
+        valid = X[VALID].to_numpy(dtype=bool) if table and VALID in X.columns else np.ones(n, bool)
+        filt = PhysicsRecursionFilter(self)
+        return filter_runs(filt, filt.batch_evidence(None, X), valid, rec, t)
 
     def predict_sequence(self, X: Any) -> np.ndarray:
         """Labels of the recursive posterior (:meth:`filter_proba`)."""

@@ -13,8 +13,8 @@ Supported kinds: ``gbm``, ``bayesnet`` (inference ``"auto"`` or ``"vectorized"``
 ``calibrated`` wrapping one of them. Not supported, so :func:`load_live_model` falls back to
 the full estimator (and the live loop to its DataFrame path): ``physics`` (its scoring and
 recursion read a feature table and belong to :mod:`.physics`) and a Bayesian network with
-``inference="exact"`` (pgmpy variable elimination). The out-of-distribution gate is not
-stored in model files, so there is no gated runtime.
+``inference="exact"`` (pgmpy variable elimination). The out-of-distribution gate stored in
+a model file runs as :class:`RuntimeGate`.
 
 Input: float64 features in the model's column order (:meth:`RuntimeModel.feature_names`),
 NaN for a missing feature; one row as a 1-D vector or many as a 2-D array.
@@ -29,6 +29,7 @@ import numpy as np
 
 from tracksense.classifiers.kernels import (
     BayesNetTables,
+    ClassGaussianNovelty,
     Forest,
     JointLogLikelihoodMixin,
     as_float_rows,
@@ -156,15 +157,24 @@ class CalibratedRuntime(RuntimeModel):
         T > 0 of :class:`~tracksense.classifiers.calibration.TemperatureScaledClassifier`.
     epsilon : float
         Its uniform share, in [0, 0.5].
+    decision_floor : float
+        Its temporal filter's decision floor (``decision_floor_``, in [0, 0.5]).
     """
 
     kind = "calibrated"
 
-    def __init__(self, inner: RuntimeModel, temperature: float, epsilon: float = 0.0) -> None:
+    def __init__(
+        self,
+        inner: RuntimeModel,
+        temperature: float,
+        epsilon: float = 0.0,
+        decision_floor: float = 0.0,
+    ) -> None:
         super().__init__(inner.classes_, inner.feature_names())
         self.inner = inner
         self.temperature = float(temperature)
         self.epsilon = float(epsilon)
+        self.decision_floor_ = float(decision_floor)  # read by temporal.make_filter
 
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:
         # the kernel of TemperatureScaledClassifier.predict_joint_log_proba
@@ -212,7 +222,12 @@ def compile_model_data(
         inner = compile_model_data(inner_manifest, state["inner_state"], arrays)
         if inner is None:
             return None
-        return CalibratedRuntime(inner, state["temperature"], state.get("epsilon", 0.0))
+        return CalibratedRuntime(
+            inner,
+            state["temperature"],
+            state.get("epsilon", 0.0),
+            state.get("decision_floor", 0.0),
+        )
     return None  # physics: see the module docstring
 
 
@@ -272,40 +287,30 @@ def compile_estimator(model: Any) -> RuntimeModel | None:
 class RuntimeGate:
     """The out-of-distribution gate of a model file, in numpy only (see ``DistanceGate``).
 
-    A window is unknown when the mean Euclidean distance from its standardised features
-    (NaN -> the training mean) to its ``k`` nearest training windows exceeds the
-    threshold, or when it has no finite feature. Brute force: one window against the
-    stored training windows is a single (n_train, n_features) pass.
+    A window is unknown when its Mahalanobis distance to the nearest class Gaussian, per
+    observed feature, exceeds the threshold, or when it has no finite feature. One window
+    costs K small quadratic forms (the precisions of its NaN pattern are cached).
     """
 
     def __init__(self, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
         self.feature_names = [str(n) for n in meta["features"]]
-        self.k = int(meta["n_neighbors"])
         self.threshold = float(meta["threshold"])
-        self.mean, self.scale = arrays["mean"], arrays["scale"]
-        self.train = np.ascontiguousarray(arrays["train"], dtype=np.float64)
-        d = len(self.feature_names)
-        if self.train.ndim != 2 or self.train.shape[1] != d or self.mean.shape != (d,):
+        try:
+            self.novelty = ClassGaussianNovelty(
+                arrays["mean"], arrays["scale"], arrays["locations"], arrays["covariances"]
+            )
+        except (KeyError, ValueError) as err:
+            raise ModelError(f"gate arrays do not match its feature list: {err}") from err
+        if self.novelty.mean.shape != (len(self.feature_names),):
             raise ModelError("gate arrays do not match its feature list")
-        self.k = max(1, min(self.k, len(self.train)))
 
     def distance(self, X: Any) -> np.ndarray:
-        """Mean distance to the k nearest training windows (standardised units), (n,)."""
-        return self._distance(as_float_rows(X, len(self.feature_names), "gate"))
-
-    def _distance(self, Xa: np.ndarray) -> np.ndarray:
-        with np.errstate(invalid="ignore"):
-            Z = np.nan_to_num((Xa - self.mean) / self.scale, nan=0.0)
-        out = np.empty(len(Z))
-        for i, z in enumerate(Z):
-            d = np.sqrt(((self.train - z) ** 2).sum(axis=1))
-            out[i] = np.partition(d, self.k - 1)[: self.k].mean()
-        return out
+        """Novelty score per window, (n,)."""
+        return self.novelty.score(as_float_rows(X, len(self.feature_names), "gate"))
 
     def is_unknown(self, X: Any) -> np.ndarray:
-        """True where a window is farther from the training data than the threshold."""
-        Xa = as_float_rows(X, len(self.feature_names), "gate")
-        return (self._distance(Xa) > self.threshold) | ~np.isfinite(Xa).any(axis=1)
+        """True where no trained class explains the window."""
+        return ~(self.distance(X) <= self.threshold)
 
 
 def load_runtime_gate(path: str | Path) -> RuntimeGate | None:

@@ -156,7 +156,7 @@ class LiveClassifier:
     window_s, hop_s : float, optional
         Window length and hop [s]; default from ``config.features``.
     temporal : {"auto", "hmm", "physics"}
-        Temporal filter (see :func:`~tracksense.pipeline.temporal.make_filter`).
+        Temporal filter (see :func:`~tracksense.classifiers.temporal.make_filter`).
     p_stay : float, optional
         Terrain persistence per hop of the HMM filter; default
         ``exp(-hop_s / config.classification.terrain_dwell_s)``.
@@ -241,12 +241,12 @@ class LiveClassifier:
         trained_windowing: Mapping[str, float] | None = None,
         gate: Any = None,
     ) -> None:
-        from tracksense.features.windows import StreamingExtractor
-        from tracksense.pipeline.temporal import (
+        from tracksense.classifiers.temporal import (
             evidence_tempering,
             make_filter,
             persistence_probability,
         )
+        from tracksense.features.windows import StreamingExtractor
 
         self.model = model
         self.runtime = _runtime_of(model)

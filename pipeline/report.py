@@ -182,8 +182,10 @@ def _page(metrics: dict[str, Any], images: dict[str, str]) -> str:
         ),
     ]
     rows = "\n".join(f"<tr><th>{e(k)}</th><td>{_fmt(v)}</td></tr>" for k, v in summary)
+    single = set(metrics.get("unmeasurable_recall", []))
     per_class = "\n".join(
-        f"<tr><td>{e(str(c))}</td><td>{_fmt(m.get('precision'))}</td>"
+        f"<tr><td>{e(str(c))}{' (1 run: recall not measurable)' if str(c) in single else ''}"
+        f"</td><td>{_fmt(m.get('precision'))}</td>"
         f"<td>{_fmt(m.get('recall'))}</td><td>{_fmt(m.get('f1'))}</td>"
         f"<td>{_fmt(m.get('support'))}</td>"
         f"<td>{_fmt((unknown.get('per_class') or {}).get(str(c), 0))}</td></tr>"

@@ -70,7 +70,7 @@ def _live(vehicle, model, schedule, *, writer=None, speed=SPEED):
 
 # -- temporal filter -----------------------------------------------------------------------
 def test_hmm_filter_smooths_an_outlier_and_holds_the_prior_through_invalid_windows():
-    from tracksense.pipeline.temporal import HmmForwardFilter
+    from tracksense.classifiers.temporal import HmmForwardFilter
 
     f = HmmForwardFilter(["a", "b", "c"], p_stay=0.95)
     for _ in range(5):
@@ -96,8 +96,8 @@ def test_hmm_filter_smooths_an_outlier_and_holds_the_prior_through_invalid_windo
 def test_persistence_prior_is_set_in_seconds_whatever_the_hop(vehicle, model):
     import dataclasses
 
+    from tracksense.classifiers.temporal import persistence_probability
     from tracksense.pipeline.live_core import LiveClassifier
-    from tracksense.pipeline.temporal import persistence_probability
 
     # a Poisson terrain process: two hops of h keep the terrain as often as one hop of 2h
     p1 = persistence_probability(hop_s=1.7, dwell_s=60.0)
@@ -117,7 +117,7 @@ def test_persistence_prior_is_set_in_seconds_whatever_the_hop(vehicle, model):
 
 def test_physics_recursion_streams_the_batch_filter(vehicle, training_table):
     from tracksense.classifiers.physics import PhysicsHypothesisClassifier
-    from tracksense.pipeline.temporal import PhysicsRecursionFilter, make_filter
+    from tracksense.classifiers.temporal import PhysicsRecursionFilter, make_filter
 
     model = PhysicsHypothesisClassifier(vehicle=vehicle, calibrate=False)
     model.fit(training_table, training_table["label"])
@@ -343,14 +343,20 @@ def test_model_file_gate_makes_live_answer_out_of_distribution(
     assert runtime is not None and runtime.feature_names == list(gate.feature_names_in_)
     table = training_table.head(40)
     X = table[runtime.feature_names].to_numpy(float)
-    # scikit-learn's brute force expands |x - y|^2 = |x|^2 + |y|^2 - 2 x.y: round-off ~1e-8
-    np.testing.assert_allclose(runtime.distance(X), gate.distance(table), rtol=1e-6)
+    # the same kernel on both sides
+    np.testing.assert_allclose(runtime.distance(X), gate.distance(table), rtol=1e-12)
     assert (runtime.is_unknown(X) == gate.is_unknown(table)).all()
     assert load_runtime_gate(save_model(model, tmp_path / "plain.tsm")) is None
 
     rec = simulate_recording(vehicle, "sand", 20.0, tmp_path / "r.mcap", seed=5)
-    meta = {"features": runtime.feature_names, "n_neighbors": runtime.k}
-    arrays = {"mean": runtime.mean, "scale": runtime.scale, "train": runtime.train}
+    nov = runtime.novelty
+    meta = {"features": runtime.feature_names}
+    arrays = {
+        "mean": nov.mean,
+        "scale": nov.scale,
+        "locations": nov.locations,
+        "covariances": nov.covariances,
+    }
     for threshold, expect in ((-1.0, "out_of_distribution"), (np.inf, "ok")):
         strict = RuntimeGate(meta | {"threshold": threshold}, arrays)
         ds = replay_recording(rec, model, window_s=W, hop_s=H, gate=strict)
@@ -413,9 +419,9 @@ def test_live_tempers_context_evidence_and_refuses_another_context_length(vehicl
     import dataclasses
 
     from tracksense.classifiers.reference import GradientBoostingReference
+    from tracksense.classifiers.temporal import evidence_tempering
     from tracksense.errors import FeatureError
     from tracksense.pipeline.live_core import LiveClassifier
-    from tracksense.pipeline.temporal import evidence_tempering
 
     assert evidence_tempering(window_s=1.7, hop_s=1.7, context_windows=3) == pytest.approx(3.0)
     assert evidence_tempering(window_s=10.0, hop_s=5.0) == 2.0
@@ -472,8 +478,8 @@ def test_live_classifier_compiles_an_estimator_and_keeps_the_physics_estimator(
 ):
     from tracksense.classifiers.physics import PhysicsHypothesisClassifier
     from tracksense.classifiers.runtime import GradientBoostingRuntime
+    from tracksense.classifiers.temporal import HmmForwardFilter, PhysicsRecursionFilter
     from tracksense.pipeline.live_core import LiveClassifier
-    from tracksense.pipeline.temporal import HmmForwardFilter, PhysicsRecursionFilter
 
     clf = LiveClassifier(model, vehicle, window_s=W, hop_s=H)
     assert isinstance(clf.runtime, GradientBoostingRuntime)
@@ -483,3 +489,57 @@ def test_live_classifier_compiles_an_estimator_and_keeps_the_physics_estimator(
     clf = LiveClassifier(physics, vehicle, window_s=W, hop_s=H)
     assert clf.runtime is None  # not compiled: the estimator and its own recursion run
     assert isinstance(clf.filter, PhysicsRecursionFilter)
+
+
+def test_replay_filter_equals_the_evaluate_filter_on_a_recording(
+    vehicle, model, training_table, tmp_path
+):
+    """``evaluate --temporal hmm`` and live run one filter on the same inputs: the replayed
+    decisions' posteriors equal :func:`filter_decisions` over the recording's table, gated
+    windows (prediction-only steps) included."""
+    from tracksense.classifiers.evaluation import EvaluationResult, filter_decisions
+    from tracksense.classifiers.gate import DistanceGate
+    from tracksense.classifiers.persistence import save_model
+    from tracksense.classifiers.temporal import evidence_tempering, persistence_probability
+    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.live import load_model_file, replay_recording
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    gate = DistanceGate().fit(training_table)
+    path = simulate_recording(
+        vehicle, [("gravel", 14.0), ("sand", 14.0)], 28.0, tmp_path / "f.mcap", seed=8
+    )
+    table = extract_recording(path, window_s=W, hop_s=H)
+    table["label"] = "gravel"
+    valid = table["valid"].to_numpy(bool)
+    gate.threshold_ = float(np.median(gate.distance(table[valid])))  # half the windows gated
+    live_model, options = load_model_file(save_model(model, tmp_path / "g.tsm", gate=gate))
+    decisions = [
+        d for d in replay_recording(path, live_model, window_s=W, hop_s=H, gate=options["gate"])
+        if np.isfinite(d.t_end)
+    ]  # fmt: skip
+    unknown = gate.is_unknown(table[valid])
+    assert 0 < unknown.sum() < valid.sum()
+    classes = np.asarray(model.classes_)
+    rows = table[valid]
+    result = EvaluationResult(
+        classes=classes,
+        y_true=rows["label"].to_numpy(),
+        y_pred=classes[np.argmax(model.predict_proba(rows), axis=1)].astype(object),
+        proba=model.predict_proba(rows),
+        fold=np.zeros(len(rows), int),
+        unknown=unknown,
+        cv="run",
+        classifier="gbm",
+        folds=1,
+        test_groups=[set(table["recording"])],
+        estimators=[model],
+    )
+    p_stay = persistence_probability(hop_s=H, dwell_s=vehicle.classification.terrain_dwell_s)
+    kappa = evidence_tempering(window_s=W, hop_s=H)
+    offline = filter_decisions(result, table, valid, p_stay=p_stay, kappa=kappa)
+    live = np.array([[d.probabilities[str(c)] for c in classes] for d in decisions])
+    assert len(live) == len(table)
+    np.testing.assert_allclose(live[valid], offline.proba, rtol=1e-9, atol=1e-12)
+    gated = np.array([d.reason == "out_of_distribution" for d in decisions])
+    np.testing.assert_array_equal(gated[valid], unknown)

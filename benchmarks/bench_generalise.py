@@ -1,0 +1,240 @@
+"""Decisions on data the model has not seen: scarce classes, unseen terrains, a small campaign.
+
+Three stress families, each printed as one table (per-window accuracy, the live loop's
+filtered decision, the ECE of both, the `unknown` rates):
+
+1. **Scarce classes** (BorealTC, ../shared/datasets/borealtc): each class in turn keeps only
+   its first 1, 2 and 3 runs (sorted by name), every other class all of its runs; GBM,
+   5-fold grouped by run, ``--temporal hmm``. Plus the case of issue 12: one asphalt run
+   and the first 4 runs of every other class.
+2. **Open set**, leave one terrain out (BorealTC and a simulated campaign of 4 runs x 120 s
+   per terrain): 5 folds grouped by run; the gate and the GBM are fitted on the training
+   runs without that terrain; printed: the share of the left-out terrain's windows the gate
+   calls unknown, and of the trained terrains' held-out windows. Then the same on the
+   vehicle: a GBM trained on the campaign without mud, ``sand:45,mud:60,gravel:45`` replayed
+   over 6 seeds (replay equals live).
+3. **Small campaign, live schedule**: a Bayesian network trained on the 4 x 120 s campaign
+   (as ``tracksense train`` stores it, with its gate), ``asphalt:40,sand:40,gravel:40,mud:40``
+   replayed over 6 seeds: decisions right after 15 s into each segment, unknown share.
+
+Reproduce: make bench-generalise   (or .venv/bin/python benchmarks/bench_generalise.py;
+``--only scarce|open|small`` for one family)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+DATA = HERE.parent.parent / "shared" / "datasets" / "borealtc"
+SMALL_SCHEDULE = "asphalt:40,sand:40,gravel:40,mud:40"
+OPEN_SCHEDULE = "sand:45,mud:60,gravel:45"
+SEEDS = range(31, 37)
+SETTLE_S = 15.0  # decisions counted from this long after a change
+
+
+def _row(name: str, m: dict[str, Any]) -> str:
+    pw = m["per_window"]
+    gap = m["accuracy"] - pw["accuracy"]
+    return (
+        f"  {name:<22}{pw['accuracy']:>8.3f}{m['accuracy']:>10.3f}{gap:>+8.3f}"
+        f"{pw['ece']:>9.3f}{m['ece']:>9.3f}{m['unknown']['fraction']:>9.3f}"
+    )
+
+
+HEADER = (
+    f"  {'case':<22}{'window':>8}{'decision':>10}{'gap':>8}{'ECE win':>9}{'ECE dec':>9}"
+    f"{'unknown':>9}"
+)
+
+
+def _borealtc_table(work: Path) -> Any:
+    from tracksense.pipeline.extract import extract_files
+    from tracksense.pipeline.import_csv import import_csv
+
+    import_csv(DATA, layout="borealtc", vehicle="husky", out_dir=work, progress=False)
+    files = sorted(work.glob("*.mcap"))
+    return extract_files(files, workers=2, progress=False).table
+
+
+def _subset(table: Any, keep: dict[str, int], default: int | None = None) -> Any:
+    """The first ``keep[c]`` runs (sorted) of class c, ``default`` (None: all) of others."""
+    chosen = []
+    for c in sorted(table["label"].unique()):
+        runs = sorted(table.loc[table["label"] == c, "recording"].unique())
+        n = keep.get(c, default)
+        chosen += runs if n is None else runs[:n]
+    return table[table["recording"].isin(chosen)].reset_index(drop=True)
+
+
+def scarce(table: Any, vehicle: Any) -> None:
+    from tracksense.pipeline.train import evaluate_table
+
+    print("1. scarce classes, BorealTC, GBM, 5-fold grouped by run, +HMM")
+    print(HEADER)
+    cases = [("1 asphalt + 4 others", _subset(table, {"ASPHALT": 1}, default=4))]
+    for c in sorted(table["label"].unique()):
+        cases += [(f"{c.lower()} x{n}", _subset(table, {c: n})) for n in (1, 2, 3)]
+    worst_gap, worst_ece = 0.0, 0.0
+    for name, sub in cases:
+        m = evaluate_table(sub, "gbm", cv="run", vehicle=vehicle, temporal="hmm")
+        print(_row(name, m), flush=True)
+        worst_gap = min(worst_gap, m["accuracy"] - m["per_window"]["accuracy"])
+        worst_ece = max(worst_ece, m["ece"], m["per_window"]["ece"])
+    print(f"  worst decision - window: {worst_gap:+.3f} (target >= -0.010); "
+          f"worst ECE {worst_ece:.3f} (target <= 0.10)")  # fmt: skip
+
+
+def _open_set_rates(table: Any) -> list[tuple[str, float, float]]:
+    """(left-out class, its unknown share, trained classes' held-out unknown share)."""
+    from sklearn.model_selection import StratifiedGroupKFold
+
+    from tracksense.classifiers.gate import DistanceGate
+
+    y = table["label"].to_numpy()
+    groups = table["recording"].to_numpy()
+    out = []
+    for novel in sorted(np.unique(y)):
+        hit_novel, n_novel, hit_known, n_known = 0, 0, 0, 0
+        split = StratifiedGroupKFold(5, shuffle=True, random_state=0)
+        for train, test in split.split(np.zeros(len(y)), y, groups):
+            train = train[y[train] != novel]
+            gate = DistanceGate().fit(table.iloc[train])
+            unknown = gate.is_unknown(table.iloc[test])
+            is_novel = y[test] == novel
+            hit_novel += int(unknown[is_novel].sum())
+            n_novel += int(is_novel.sum())
+            hit_known += int(unknown[~is_novel].sum())
+            n_known += int((~is_novel).sum())
+        out.append((str(novel), hit_novel / max(n_novel, 1), hit_known / max(n_known, 1)))
+    return out
+
+
+def open_set(name: str, table: Any) -> None:
+    print(f"2. open set, {name}: leave one terrain out (5-fold grouped by run)")
+    print(f"  {'left out':<14}{'its windows unknown':>20}{'trained unknown':>17}")
+    for novel, r_novel, r_known in _open_set_rates(table):
+        print(f"  {novel.lower():<14}{r_novel:>20.3f}{r_known:>17.3f}", flush=True)
+    print("  targets: left-out terrain >= 0.80 unknown, trained <= 0.05")
+
+
+def _train_file(table: Any, classifier: str, out: Path, vehicle: Any) -> Path:
+    from tracksense.classifiers.gate import DistanceGate
+    from tracksense.classifiers.persistence import save_model
+    from tracksense.pipeline.train import make_classifier
+
+    model = make_classifier(classifier, vehicle=vehicle).fit(table, table["label"].to_numpy())
+    return save_model(model, out, training_table=table, gate=DistanceGate().fit(table))
+
+
+def _schedule_runs(model_path: Path, vehicle: Any, schedule: str, work: Path) -> list[Any]:
+    """Decisions of the schedule replayed over each seed (the live loop, offline)."""
+    from tracksense.pipeline.live import load_model_file, parse_schedule, replay_recording
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    model, options = load_model_file(model_path)
+    plan = parse_schedule(schedule)
+    total = sum(s for _, s in plan)
+    runs = []
+    for seed in SEEDS:
+        rec = simulate_recording(vehicle, plan, total, work / f"s{seed}.mcap", seed=seed)
+        ds = replay_recording(rec, model, config=vehicle, **options)
+        runs.append([d for d in ds if np.isfinite(d.t_end)])
+    return runs
+
+
+def _truth(plan: list[tuple[str, float]], t_start: float, t_end: float) -> tuple[str | None, float]:
+    """Terrain under a whole window (None: it spans a change) and the time since the change."""
+    start = 0.0
+    for terrain, seconds in plan:
+        if start <= t_start and t_end <= start + seconds + 1e-9:
+            return terrain, t_end - start
+        start += seconds
+    return None, 0.0
+
+
+def _schedule_figures(runs: list[Any], schedule: str, novel: str | None = None) -> None:
+    from tracksense.pipeline.live import parse_schedule
+
+    plan = parse_schedule(schedule)
+    settled = right = known = known_unknown = novel_n = novel_unknown = 0
+    for ds in runs:
+        for d in ds:
+            terrain, since = _truth(plan, d.t_start, d.t_end)
+            if terrain is None:
+                continue
+            if terrain == novel:
+                novel_n += 1
+                novel_unknown += d.label == "unknown"
+                continue
+            known += 1
+            known_unknown += d.reason == "out_of_distribution"
+            if since >= SETTLE_S:
+                settled += 1
+                right += d.label == terrain
+    share = right / max(settled, 1)
+    ood = known_unknown / max(known, 1)
+    print(f"  trained terrains: {right}/{settled} = {share:.3f} decisions right {SETTLE_S:g} s "
+          f"after a change (target >= 0.95); out_of_distribution {known_unknown}/{known} = "
+          f"{ood:.3f} (target <= 0.05)")  # fmt: skip
+    if novel is not None:
+        rate = novel_unknown / max(novel_n, 1)
+        print(f"  never-trained {novel}: {novel_unknown}/{novel_n} = {rate:.3f} windows "
+              "unknown (target >= 0.80)")  # fmt: skip
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", choices=("scarce", "open", "small"), help="one family")
+    args = ap.parse_args()
+    warnings.filterwarnings("ignore")
+    from tracksense.config import load_vehicle_config
+    from tracksense.pipeline.extract import extract_files
+    from tracksense.pipeline.simulate.run import simulate_campaign
+
+    t0 = time.perf_counter()
+    work = Path(tempfile.mkdtemp(prefix="tracksense-generalise-"))
+    boreal = None
+    if args.only in (None, "scarce", "open"):
+        if DATA.is_dir():
+            boreal = _borealtc_table(work / "borealtc")
+        else:
+            print(f"BorealTC cases skipped: {DATA} not present")
+    tracked = load_vehicle_config()
+    if boreal is not None and args.only in (None, "scarce"):
+        scarce(boreal, load_vehicle_config("husky"))
+    camp = None
+    if args.only in (None, "open", "small"):
+        runs = simulate_campaign(
+            work / "camp", runs_per_terrain=4, duration_s=120.0, seed=1, workers=2,
+            progress=False,
+        )  # fmt: skip
+        camp = extract_files([r.path for r in runs], workers=2, progress=False).table
+        camp = camp[camp["valid"]].reset_index(drop=True)
+    if args.only in (None, "open"):
+        if boreal is not None:
+            open_set("BorealTC", boreal[boreal["valid"]].reset_index(drop=True))
+        open_set("simulated campaign 4 x 120 s", camp)
+        path = _train_file(camp[camp["label"] != "mud"], "gbm", work / "no-mud.tsm", tracked)
+        print(f"  live schedule {OPEN_SCHEDULE}, GBM trained without mud, {len(SEEDS)} seeds:")
+        _schedule_figures(_schedule_runs(path, tracked, OPEN_SCHEDULE, work), OPEN_SCHEDULE, "mud")
+    if args.only in (None, "small"):
+        print(f"3. small campaign (4 x 120 s per terrain), bayesnet, live schedule "
+              f"{SMALL_SCHEDULE}, {len(SEEDS)} seeds:")  # fmt: skip
+        path = _train_file(camp, "bayesnet", work / "bn.tsm", tracked)
+        _schedule_figures(_schedule_runs(path, tracked, SMALL_SCHEDULE, work), SMALL_SCHEDULE)
+    print(f"total {time.perf_counter() - t0:.0f} s")
+    print("reproduce: make bench-generalise")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,389 @@
+"""Temporal filters of per-window evidence: terrain persists from window to window.
+
+One filter runs offline (``evaluate --temporal hmm``, :func:`filter_runs`) and live
+(:class:`~tracksense.pipeline.live_core.LiveClassifier`, :meth:`update`), through the same
+two methods: :meth:`evidence` turns a window's classifier output into tempered log-evidence,
+:meth:`step` runs one predict/correct step on it (``None``: an invalid, gated or stale
+window, prediction only).
+
+:class:`HmmForwardFilter` is the forward pass of a hidden Markov model whose hidden state is
+the terrain and whose transition matrix keeps the terrain with probability ``p_stay`` per
+hop; the classifier's per-window probabilities are its emission likelihoods, with no class
+prior divided out (the filter stores none, so none can come from test labels).
+:class:`PhysicsRecursionFilter` is the physics classifier's own recursion over its
+hypothesis bank (Ray's multiple-model filter).
+
+Evidence is tempered by ``kappa``, the hops one window's samples span
+(:func:`evidence_tempering`, overlap and causal context). Windows of one run also share its
+payload, moisture and track tension, so a filter that mistakes a run does so with
+growing confidence: the posterior it reports is mixed with a uniform share, the model's
+``decision_floor_`` fitted on held-out runs inside the training data
+(:func:`fit_decision_floor`). The floor keeps the arg-max, hence the decisions and their
+delays; the recursion itself runs on the unfloored belief.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "HmmForwardFilter",
+    "PhysicsRecursionFilter",
+    "TemporalFilter",
+    "evidence_tempering",
+    "filter_runs",
+    "fit_decision_floor",
+    "make_filter",
+    "persistence_probability",
+    "physics_model_of",
+]
+
+F64 = NDArray[np.float64]
+# Smallest emission likelihood: one window's 0 must not lock the filter out of a class.
+LIKELIHOOD_FLOOR = 1e-6
+LOG_LIKELIHOOD_FLOOR = float(np.log(LIKELIHOOD_FLOOR))
+MAX_DECISION_FLOOR = 0.5  # largest uniform share of a reported posterior
+
+
+def persistence_probability(*, hop_s: float, dwell_s: float) -> float:
+    """Probability that the terrain is the same one hop later, ``exp(-hop_s / dwell_s)``.
+
+    Terrain changes as a Poisson process in time, ``dwell_s`` apart on average: the prior is
+    set once in seconds and stays the same whatever window hop a model uses.
+
+    Parameters
+    ----------
+    hop_s : float
+        Window hop [s], > 0.
+    dwell_s : float
+        Mean time on one terrain [s], > 0 (``classification.terrain_dwell_s``).
+    """
+    if not (hop_s > 0 and dwell_s > 0):
+        raise ValueError(f"hop_s and dwell_s must be > 0, got {hop_s} and {dwell_s}")
+    return float(np.exp(-hop_s / dwell_s))
+
+
+def evidence_tempering(*, window_s: float, hop_s: float, context_windows: int = 0) -> float:
+    """Tempering ``kappa`` of the evidence: the hops that one window's samples span.
+
+    A window's features see ``window_s`` of samples; with causal context of k windows (the
+    current one included, ``features.context_windows``) its ``ctx_`` columns see
+    ``window_s + (k - 1) hop_s``. Consecutive windows then share most of their samples, and
+    multiplying their likelihoods as if independent counts each sample ``kappa`` times.
+    Raising each likelihood to ``1 / kappa`` counts every sample once.
+
+    Parameters
+    ----------
+    window_s, hop_s : float
+        Window length and hop [s], > 0.
+    context_windows : int
+        Causal context length k of the model's features, in windows; 0 (or 1) for none.
+
+    Returns
+    -------
+    float
+        ``max(1, span / hop_s)``, dimensionless.
+    """
+    if not (window_s > 0 and hop_s > 0) or context_windows < 0:
+        raise ValueError(
+            f"window_s and hop_s must be > 0 and context_windows >= 0, got {window_s}, "
+            f"{hop_s} and {context_windows}"
+        )
+    span = window_s + max(context_windows - 1, 0) * hop_s
+    return max(1.0, span / hop_s)
+
+
+class TemporalFilter(Protocol):
+    """What the live loop and ``evaluate`` need of a temporal filter."""
+
+    classes: list[str]
+
+    def evidence(self, proba: ArrayLike, row: Any = None) -> F64:
+        """Tempered log-evidence of one valid window."""
+        ...
+
+    def batch_evidence(self, proba: ArrayLike, X: Any = None) -> F64:
+        """Tempered log-evidence of many windows, one row each."""
+        ...
+
+    def step(self, log_evidence: ArrayLike | None) -> F64:
+        """One hop: predict, then correct with the evidence (None: predict only)."""
+        ...
+
+    def update(self, proba: ArrayLike | None, valid: bool, row: Any = None) -> F64:
+        """One window: classifier output in, class posterior out."""
+        ...
+
+    def reset(self) -> None: ...
+
+
+class HmmForwardFilter:
+    """Forward pass of a terrain HMM with a persistence prior.
+
+    Parameters
+    ----------
+    classes : sequence of str
+        Class names, in the order of the probability vectors.
+    p_stay : float
+        Probability that the terrain is the same one hop later, in (0, 1].
+    kappa : float
+        Tempering of the evidence, >= 1: the likelihood enters as ``y ** (1 / kappa)``
+        (:func:`evidence_tempering`).
+    floor : float
+        Uniform share of the reported posterior, in [0, 0.5] (the belief is not floored).
+
+    Attributes
+    ----------
+    F : ndarray (K, K)
+        Transition matrix, ``F[i, j] = P(terrain j at k | terrain i at k-1)``.
+    x_prior, x_post : ndarray (K,)
+        Predicted and posterior class probabilities of the last step.
+    """
+
+    def __init__(
+        self,
+        classes: Sequence[str],
+        *,
+        p_stay: float = 0.9,
+        kappa: float = 1.0,
+        floor: float = 0.0,
+    ) -> None:
+        self.classes = [str(c) for c in classes]
+        self.floor = _check_floor(floor)
+        K = len(self.classes)
+        if K < 1:
+            raise ValueError("HmmForwardFilter needs at least one class")
+        if not 0.0 < p_stay <= 1.0:
+            raise ValueError(f"p_stay must be in (0, 1], got {p_stay}")
+        if not kappa >= 1.0:
+            raise ValueError(f"kappa must be >= 1, got {kappa}")
+        self.p_stay = float(p_stay)
+        self.kappa = float(kappa)
+        off = (1.0 - p_stay) / (K - 1) if K > 1 else 0.0
+        self.F = np.full((K, K), off)
+        np.fill_diagonal(self.F, p_stay if K > 1 else 1.0)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the uniform belief (no window seen)."""
+        K = len(self.classes)
+        self.x_post: F64 = np.full(K, 1.0 / K)
+        self.x_prior: F64 = self.x_post.copy()
+
+    def batch_evidence(self, proba: ArrayLike, X: Any = None) -> F64:
+        """``log(max(p, floor)) / kappa`` per window and class, shape (n, K)."""
+        p = np.asarray(proba, dtype=float)
+        if p.ndim != 2 or p.shape[1] != len(self.classes) or not np.all(np.isfinite(p)):
+            raise ValueError(f"proba must be rows of {len(self.classes)} finite values")
+        # Likelihood: y ~ p(c | x) ** (1 / kappa), floored so no class is excluded
+        return np.log(np.maximum(p, LIKELIHOOD_FLOOR)) / self.kappa
+
+    def evidence(self, proba: ArrayLike, row: Any = None) -> F64:
+        return self.batch_evidence(np.asarray(proba, dtype=float).reshape(1, -1))[0]
+
+    def step(self, log_evidence: ArrayLike | None) -> F64:
+        # Predict: x- = F^T x+   (terrain persists with p_stay, else moves uniformly)
+        self.x_prior = self.F.T @ self.x_post
+        if log_evidence is None:
+            # No evidence: the posterior is the prediction (the prior is held).
+            self.x_post = self.x_prior
+        else:
+            # Correct: x+ = y * x- / (y . x-)
+            e = np.asarray(log_evidence, dtype=float)
+            s = np.exp(e - e.max()) * self.x_prior
+            self.x_post = s / s.sum()
+        # Report: (1 - floor) x+ + floor / K
+        return _floored(self.x_post, self.floor)
+
+    def update(self, proba: ArrayLike | None, valid: bool, row: Any = None) -> F64:
+        """One hop. ``proba`` is the classifier's output for the window (ignored if invalid).
+
+        Returns the posterior ``x_post`` (a copy).
+        """
+        if not valid or proba is None:
+            return self.step(None)
+        return self.step(self.evidence(proba))
+
+
+class PhysicsRecursionFilter:
+    """The physics classifier's recursive posterior over its hypothesis bank.
+
+    Switching prior ``Pi = (1 - eps) I + eps / (N - 1)`` over the N hypotheses, evidence
+    ``l_j / kappa`` with the model's ``kappa``; class posterior = the sum over each class's
+    hypotheses.
+
+    Parameters
+    ----------
+    model : PhysicsHypothesisClassifier
+        A fitted physics classifier.
+    floor : float
+        Uniform share of the reported class posterior, in [0, 0.5].
+    """
+
+    def __init__(self, model: Any, *, floor: float = 0.0) -> None:
+        self.model = model
+        self.floor = _check_floor(floor)
+        self.kappa = float(model.kappa)
+        self.classes = [str(c) for c in model.classes_]
+        N = len(model.log_prior_)
+        eps = model.switching_eps if N > 1 else 0.0
+        self.Pi = np.full((N, N), eps / max(N - 1, 1))
+        np.fill_diagonal(self.Pi, 1.0 - eps)
+        self.reset()
+
+    def reset(self) -> None:
+        from scipy.special import logsumexp
+
+        self.log_x_post: F64 = self.model.log_prior_ - logsumexp(self.model.log_prior_)
+
+    def batch_evidence(self, proba: ArrayLike, X: Any = None) -> F64:
+        """``l_j / kappa`` per window and hypothesis; ``X`` is the feature table."""
+        if X is None:
+            raise ValueError("the physics recursion scores the feature rows, not probabilities")
+        return self.model.hypothesis_log_likelihood(X) / self.kappa
+
+    def evidence(self, proba: ArrayLike, row: Any = None) -> F64:
+        return self.batch_evidence(proba, row)[0]
+
+    def step(self, log_evidence: ArrayLike | None) -> F64:
+        from scipy.special import logsumexp
+
+        # Predict: P-(j) = sum_i Pi_ij P(i)
+        log_x = np.log(np.exp(self.log_x_post) @ self.Pi + 1e-300)
+        if log_evidence is not None:
+            # Correct: P(j) ~ exp(l_j / kappa) P-(j)
+            log_x = log_x + np.asarray(log_evidence, dtype=float)
+        self.log_x_post = log_x - logsumexp(log_x)
+        # hypotheses -> classes (sum over each class's hypotheses), then the floor
+        return _floored(np.exp(self.model._class_sum(self.log_x_post[None, :]))[0], self.floor)
+
+    def update(self, proba: ArrayLike | None, valid: bool, row: Any = None) -> F64:
+        """One hop; ``row`` is the 1-row feature table (needed for the hypothesis scores)."""
+        if not valid or row is None:
+            return self.step(None)
+        return self.step(self.evidence(proba, row))
+
+
+def _check_floor(floor: float) -> float:
+    if not 0.0 <= floor <= MAX_DECISION_FLOOR:
+        raise ValueError(f"floor must be in [0, {MAX_DECISION_FLOOR}], got {floor}")
+    return float(floor)
+
+
+def _floored(post: F64, floor: float) -> F64:
+    if floor <= 0.0:
+        return post.copy()
+    return (1.0 - floor) * post + floor / len(post)
+
+
+def physics_model_of(model: Any) -> Any:
+    """The physics classifier behind ``model`` (itself, or the one a calibration wraps), or
+    None. Its recursion, not the HMM, filters it, calibrated or not."""
+    for m in (model, getattr(model, "estimator_", None)):
+        if m is not None and all(
+            hasattr(m, a) for a in ("hypothesis_log_likelihood", "log_prior_", "_class_sum")
+        ):
+            return m
+    return None
+
+
+def make_filter(
+    model: Any, *, p_stay: float = 0.9, kappa: float = 1.0, kind: str = "auto"
+) -> TemporalFilter:
+    """The temporal filter for ``model``, with its fitted ``decision_floor_`` (default 0).
+
+    The physics recursion for a physics classifier, calibrated or not (``kind="auto"`` or
+    ``"physics"``), else the HMM forward filter (``"hmm"``, ``p_stay``, ``kappa``).
+    """
+    floor = float(getattr(model, "decision_floor_", 0.0))
+    physics = physics_model_of(model)
+    if kind == "physics" and physics is None:
+        raise ValueError(f"{type(model).__name__} has no physics recursion")
+    if kind in ("auto", "physics") and physics is not None:
+        return PhysicsRecursionFilter(physics, floor=floor)
+    return HmmForwardFilter(
+        [str(c) for c in model.classes_], p_stay=p_stay, kappa=max(kappa, 1.0), floor=floor
+    )
+
+
+def _run_order(runs: np.ndarray, t: np.ndarray) -> list[np.ndarray]:
+    keys = np.asarray(runs).astype(str)
+    out = []
+    for r in np.unique(keys):
+        idx = np.flatnonzero(keys == r)
+        out.append(idx[np.argsort(t[idx], kind="stable")])
+    return out
+
+
+def filter_runs(
+    filt: TemporalFilter,
+    evidence: ArrayLike,
+    valid: ArrayLike,
+    runs: ArrayLike,
+    t: ArrayLike,
+) -> F64:
+    """The filter over each run in time order, from its initial belief; rows in input order.
+
+    Parameters
+    ----------
+    filt : TemporalFilter
+        Reset at the start of every run.
+    evidence : ndarray (n, M)
+        Tempered log-evidence per window (:meth:`batch_evidence`); rows where ``valid`` is
+        False are not read.
+    valid : ndarray of bool (n,)
+        False: an invalid or gated window, a prediction-only step (as live).
+    runs : ndarray (n,)
+        Recording of each window.
+    t : ndarray (n,)
+        Window start [s], the order within a run.
+
+    Returns
+    -------
+    ndarray (n, K)
+        Class posterior after each window.
+    """
+    E = np.asarray(evidence, dtype=float)
+    ok = np.asarray(valid, dtype=bool)
+    t = np.asarray(t, dtype=float)
+    post = np.empty((len(ok), len(filt.classes)))
+    for idx in _run_order(np.asarray(runs), t):
+        filt.reset()
+        for i in idx:
+            post[i] = filt.step(E[i] if ok[i] else None)
+    return post
+
+
+def fit_decision_floor(post: ArrayLike, y_idx: ArrayLike) -> float:
+    """Uniform share e of the filtered posterior minimising its log loss on held-out runs.
+
+    Parameters
+    ----------
+    post : ndarray (n, K)
+        Filtered class posteriors (unfloored) of held-out windows.
+    y_idx : ndarray of int (n,)
+        True class index of each window.
+
+    Returns
+    -------
+    float
+        e in [0, 0.5]; 0 with no window.
+    """
+    from scipy.optimize import minimize_scalar
+
+    P = np.asarray(post, dtype=float)
+    y = np.asarray(y_idx, dtype=int)
+    if not len(y):
+        return 0.0
+    p_true = P[np.arange(len(y)), y]
+    K = P.shape[1]
+
+    def nll(e: float) -> float:
+        return float(-np.log(np.maximum((1.0 - e) * p_true + e / K, 1e-300)).mean())
+
+    best = minimize_scalar(nll, bounds=(0.0, MAX_DECISION_FLOOR), method="bounded")
+    return float(best.x) if best.fun < nll(0.0) else 0.0
