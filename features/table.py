@@ -211,6 +211,12 @@ def check_learnable(table: Any, label_column: str = "label") -> None:
     """
     from pandas.api.types import is_bool_dtype, is_numeric_dtype
 
+    # bookkeeping the fit reads: window times [s] are numbers, validity is true/false
+    for c in ("t_start", "t_end"):
+        if c in table.columns and not is_numeric_dtype(table[c].dtype):
+            raise FeatureError(f"feature table column {c} is not numeric (window times in s)")
+    if "valid" in table.columns and not is_bool_dtype(table["valid"].dtype):
+        raise FeatureError("feature table column valid is not true/false")
     columns = [c for c in table.columns if str(c) not in META_COLUMNS and c != label_column]
     if not columns:
         raise FeatureError("feature table has no feature column (only bookkeeping columns)")

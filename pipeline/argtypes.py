@@ -25,12 +25,17 @@ __all__ = [
     "positive_int",
     "scheduler_address",
     "seed",
+    "window_length",
     "workers",
 ]
 
 # A week of data in one run: beyond it a float second loses sub-microsecond resolution
 # only slowly, but no vehicle run or wait is that long; 1e12 s is a typo, not a request.
 MAX_DURATION_S = 7 * 86400.0
+# The shortest window or hop the command line takes [s]: 4 samples of a 400 Hz IMU. No
+# terrain signature is shorter, and an hour of data then already makes 360 000 windows
+# (the vehicle file bounds its own windows by its sample rates).
+MIN_WINDOW_S = 0.01
 # numpy's SeedSequence takes any non-negative int; 32 bits keep seeds printable and portable.
 MAX_SEED = 2**32 - 1
 # More processes than this many per core only add memory, never speed.
@@ -69,6 +74,14 @@ def positive_duration(text: str) -> float:
     value = positive_float(text)
     if value > MAX_DURATION_S:
         raise argparse.ArgumentTypeError(f"must be at most {MAX_DURATION_S:g} s (a week): {text!r}")
+    return value
+
+
+def window_length(text: str) -> float:
+    """A window length or hop [s]: from :data:`MIN_WINDOW_S` (10 ms) to a week."""
+    value = positive_duration(text)
+    if value < MIN_WINDOW_S:
+        raise argparse.ArgumentTypeError(f"must be at least {MIN_WINDOW_S:g} s: {text!r}")
     return value
 
 

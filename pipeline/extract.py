@@ -21,8 +21,8 @@ from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.errors import TracksenseError
 from tracksense.pipeline.argtypes import (
     output_file,
-    positive_duration,
     scheduler_address,
+    window_length,
     workers,
 )
 
@@ -343,9 +343,9 @@ def add_extract_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore
     )
     p.add_argument("--config", help="vehicle TOML (default: the one stored in each recording)")
     p.add_argument(
-        "--window", type=positive_duration, help="window length [s] (default: from the config)"
+        "--window", type=window_length, help="window length [s] (default: from the config)"
     )
-    p.add_argument("--hop", type=positive_duration, help="window hop [s] (default: the config)")
+    p.add_argument("--hop", type=window_length, help="window hop [s] (default: the config)")
     p.add_argument("--workers", type=workers, default=1, help="processes (or dask workers)")
     p.add_argument("--engine", choices=ENGINES, default="local")
     p.add_argument(

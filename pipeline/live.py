@@ -37,6 +37,7 @@ from tracksense.pipeline.argtypes import (
     positive_float,
     positive_int,
     seed,
+    window_length,
 )
 from tracksense.pipeline.live_core import (
     DEFAULT_STALE_PERIODS,
@@ -482,8 +483,8 @@ class LiveSim:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", required=True, help="model file (.tsm, from 'tracksense train')")
     p.add_argument("--config", help="vehicle TOML (default: seed-002 / the recording's own)")
-    p.add_argument("--window", type=positive_duration, help="window length [s] (default: config)")
-    p.add_argument("--hop", type=positive_duration, help="window hop [s] (default: config)")
+    p.add_argument("--window", type=window_length, help="window length [s] (default: config)")
+    p.add_argument("--hop", type=window_length, help="window hop [s] (default: config)")
     p.add_argument(
         "--temporal",
         choices=("auto", "hmm", "physics"),

@@ -68,6 +68,9 @@ def _fraction(value: float) -> str | None:
 MAX_SENSOR_RATE_HZ = 10_000.0
 # A vehicle file is a few kB of TOML; a larger one is not a vehicle file.
 MAX_CONFIG_BYTES = 1 << 20
+# A window or hop longer than a week is no terrain window (nor a nanosecond count an int64
+# holds comfortably: 1e300 s overflows it).
+MAX_WINDOW_S = 7 * 86400.0
 
 
 def _sensor_rate(value: float) -> str | None:
@@ -312,6 +315,7 @@ def parse_vehicle_config(text: str, where: str = "<string>") -> VehicleConfig:
         raise ConfigError(f"{where}: not a vehicle config: nested too deeply") from err
     config = build_dataclass(VehicleConfig, data, where, prefix="", skip={"source", "toml_text"})
     config = dataclasses.replace(config, source=where, toml_text=text)
+    _check_window_lengths(config, where)
     _check_fundamental_band(config, where)
     for role in config.can.signals:
         if role not in CAN_ROLES:
@@ -333,6 +337,23 @@ def _check_fundamental_band(config: VehicleConfig, where: str) -> None:
             f"{where}: {key} = [{lo:g}, {hi:g}]: lies above the IMU Nyquist frequency "
             f"{nyquist:g} Hz (sensors.imu_rate_hz = {config.sensors.imu_rate_hz:g})"
         )
+
+
+def _check_window_lengths(config: VehicleConfig, where: str) -> None:
+    """Window lengths and hop [s] between one sample of the slower stream and a week.
+
+    A window (or hop) shorter than one sample period of the slower stream holds at most
+    one of its samples; windows closer than that only repeat each other, by the million.
+    """
+    period = 1.0 / min(config.sensors.imu_rate_hz, config.sensors.motor_rate_hz)
+    f = config.features
+    for key in ("window_s", "hop_s", "current_window_s", "welch_segment_s"):
+        value = getattr(f, key)
+        if not period <= value <= MAX_WINDOW_S:
+            raise ConfigError(
+                f"{where}: features.{key} = {value!r}: must be in [{period:g}, {MAX_WINDOW_S:g}] s "
+                "(one sample of the slower stream to a week)"
+            )
 
 
 def build_dataclass(
