@@ -585,4 +585,10 @@ def run_import_csv(args: argparse.Namespace) -> int:
     print(report.summary())
     if not report.runs:
         raise TracksenseError(f"{args.src_dir}: no runs found")
-    return 0 if not report.skipped else 1
+    if report.skipped:  # the report above names each; stderr gets the one line
+        first = report.skipped[0]
+        raise TracksenseError(
+            f"{len(report.skipped)} of {len(report.runs)} runs skipped, first "
+            f"{first.label}/{first.run}: {first.skipped_reason}"
+        )
+    return 0

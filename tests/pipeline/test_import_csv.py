@@ -12,7 +12,7 @@ import pytest
 from mcap.reader import make_reader
 
 from tracksense.config import load_vehicle_config
-from tracksense.errors import ConfigError
+from tracksense.errors import ConfigError, TracksenseError
 from tracksense.pipeline.import_csv import (
     ImportReport,
     add_import_csv_parser,
@@ -276,7 +276,9 @@ def test_cli(csv_set: dict[str, object], capsys: pytest.CaptureFixture[str]) -> 
             "--no-progress",
         ]
     )
-    assert args.func(args) == 1  # some runs skipped
+    # some runs skipped: the report on stdout, one error line (exit 1) naming the first
+    with pytest.raises(TracksenseError, match=r"3 of 6 runs skipped, first \w+/\d+: "):
+        args.func(args)
     out = capsys.readouterr().out
     assert "3 of 6 runs imported" in out and "skipped mud/00" in out
 

@@ -425,6 +425,39 @@ def test_vehicle_files_that_are_not_text(corpus, tmp_path):
     assert "not UTF-8" in err or "-o FILE" in err
 
 
+# -- CSV data sets (import-csv) -----------------------------------------------------------
+
+
+def _csv_pair(rng: np.random.Generator) -> tuple[str, str]:
+    """A 3 s BorealTC-layout run: imu_00.csv at 100 Hz, pro_00.csv at 6.5 Hz."""
+    t_imu, t_pro = np.arange(300) / 100.0, np.arange(20) / 6.5
+    imu = ["time,wx,wy,wz,ax,ay,az"] + [
+        ",".join(f"{v:.4f}" for v in (t, *rng.normal(size=6))) for t in t_imu
+    ]
+    pro = ["time,curL,curR,velL,velR"] + [
+        ",".join(f"{v:.4f}" for v in (t, *rng.uniform(0, 1, size=4))) for t in t_pro
+    ]
+    return "\n".join(imu) + "\n", "\n".join(pro) + "\n"
+
+
+@FAST
+@given(damage=DAMAGE, which=st.sampled_from(("imu_00.csv", "pro_00.csv")))
+def test_damaged_csv_data_sets(corpus, damage, which):
+    import shutil
+
+    src = corpus["root"] / "csv_src"
+    shutil.rmtree(src, ignore_errors=True)
+    (src / "SAND").mkdir(parents=True)
+    imu, pro = _csv_pair(np.random.default_rng(4))
+    files = {"imu_00.csv": imu.encode(), "pro_00.csv": pro.encode()}
+    files[which] = _damage(files[which], *damage)
+    for name, data in files.items():
+        (src / "SAND" / name).write_bytes(data)
+    out = corpus["root"] / "csv_out"
+    shutil.rmtree(out, ignore_errors=True)
+    check(["import-csv", src, "--vehicle", "husky", "-o", out, "--no-progress"])
+
+
 # -- report folders -----------------------------------------------------------------------
 
 
