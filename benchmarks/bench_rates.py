@@ -11,16 +11,27 @@ does:
 3. the whole feature extraction of one window (``push_imu``/``push_motors`` that complete
    a window), for scale (the live loop's budget is ~1 ms per decision for the classifier).
 
+With ``--real``: the BorealTC data set (../shared/datasets/borealtc) as recorded and
+resampled (scipy.signal.resample_poly, anti-aliased) to IMU 50 Hz and motors 15 Hz, both
+imported with the bundled ``husky`` file and extracted in 1.7 s windows: windows, valid
+windows, windows valid as recorded but not at the other rates, warning lines.
+
 Reproduce: .venv/bin/python benchmarks/bench_rates.py [--vehicle maxxii] [--repeat 2000]
+[--real]
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import statistics
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
+
+BOREAL = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "borealtc"
 
 
 def _per_call_us(fn: object, repeat: int) -> float:
@@ -34,10 +45,68 @@ def _per_call_us(fn: object, repeat: int) -> float:
     return statistics.median(times)
 
 
+def _resampled_copy(src: Path, dst: Path, imu_hz: float, motor_hz: float) -> None:
+    """Every run of a BorealTC-layout folder, resampled to the given rates (same layout)."""
+    import pandas as pd
+    from scipy.signal import resample_poly
+
+    for cls in sorted(p for p in src.iterdir() if p.is_dir()):
+        (dst / cls.name).mkdir(parents=True)
+        for f in sorted(cls.glob("*.csv")):
+            rate = imu_hz if f.name.startswith("imu") else motor_hz
+            df = pd.read_csv(f)
+            t = df["time"].to_numpy(float)
+            fs = 1.0 / float(np.median(np.diff(t)))
+            up, down = (1, round(fs / rate)) if fs > rate else (round(2 * rate), round(2 * fs))
+            cols = {c: resample_poly(df[c].to_numpy(float), up, down) for c in df if c != "time"}
+            n = len(next(iter(cols.values())))
+            new = pd.DataFrame({"time": t[0] + np.arange(n) / (fs * up / down), **cols})
+            new.to_csv(dst / cls.name / f.name, index=False)
+
+
+def _real(imu_hz: float = 50.0, motor_hz: float = 15.0) -> None:
+    """BorealTC as recorded and at other rates, side by side."""
+    from tracksense.pipeline.extract import extract_files
+    from tracksense.pipeline.import_csv import import_csv
+
+    lines: list[str] = []
+
+    class _Keep(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            lines.append(record.getMessage())
+
+    logging.getLogger("tracksense.features").addHandler(_Keep(logging.WARNING))
+    tables = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        resampled = Path(tmp) / "resampled"
+        _resampled_copy(BOREAL, resampled, imu_hz, motor_hz)
+        for name, src in (("recorded", BOREAL), ("resampled", resampled)):
+            out = Path(tmp) / name
+            import_csv(src, vehicle="husky", out_dir=out, progress=False)
+            before = len(lines)
+            result = extract_files(
+                sorted(out.glob("*.mcap")), window_s=1.7, hop_s=1.7, progress=False
+            )
+            tables[name] = (result.table, len(lines) - before)
+    (a, wa), (b, wb) = tables["recorded"], tables["resampled"]
+    both = a.merge(b, on=["recording", "t_start"], how="left", suffixes=("", "_b"))
+    lost = int((both["valid"] & ~both["valid_b"].fillna(False).astype(bool)).sum())
+    print(
+        f"\nBorealTC, bundled husky file, 1.7 s windows: recorded vs IMU {imu_hz:g} Hz / "
+        f"motors {motor_hz:g} Hz"
+    )
+    print(f"{'':<40}{'recorded':>12}{'resampled':>12}")
+    print(f"{'windows':<40}{len(a):>12}{len(b):>12}")
+    print(f"{'valid windows':<40}{int(a['valid'].sum()):>12}{int(b['valid'].sum()):>12}")
+    print(f"{'valid as recorded, invalid resampled':<40}{'':>12}{lost:>12}")
+    print(f"{'warning lines':<40}{wa:>12}{wb:>12}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--vehicle", default="maxxii")
     parser.add_argument("--repeat", type=int, default=2000)
+    parser.add_argument("--real", action="store_true", help="also BorealTC at other rates")
     args = parser.parse_args()
 
     from tracksense.config import load_vehicle_config
@@ -81,7 +150,12 @@ def main() -> None:
     print(f"{'feature extraction of one window, median':<58}{extraction:>11.2f} ms")
     print(f"{'lookup share of a window once fixed':<58}{lookup_frozen / (extraction * 1e3):>13.2%}")
     print(f"vehicle {args.vehicle}: IMU {fi:g} Hz, motors {fm:g} Hz, window {window:g} s")
-    print(f"reproduce: .venv/bin/python benchmarks/bench_rates.py --vehicle {args.vehicle}")
+    if args.real:
+        if not BOREAL.is_dir():
+            raise SystemExit(f"{BOREAL}: no BorealTC data set")
+        _real()
+    real = " --real" if args.real else ""
+    print(f"reproduce: .venv/bin/python benchmarks/bench_rates.py --vehicle {args.vehicle}{real}")
 
 
 if __name__ == "__main__":
