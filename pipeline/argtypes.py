@@ -20,6 +20,7 @@ __all__ = [
     "output_dir",
     "output_file",
     "persistence",
+    "playback_speed",
     "positive_duration",
     "positive_float",
     "positive_int",
@@ -36,6 +37,8 @@ MAX_DURATION_S = 7 * 86400.0
 # terrain signature is shorter, and an hour of data then already makes 360 000 windows
 # (the vehicle file bounds its own windows by its sample rates).
 MIN_WINDOW_S = 0.01
+# Playback faster than this no virtual bus or pty carries (400 kHz of IMU frames).
+MAX_SPEED = 1000.0
 # numpy's SeedSequence takes any non-negative int; 32 bits keep seeds printable and portable.
 MAX_SEED = 2**32 - 1
 # More processes than this many per core only add memory, never speed.
@@ -82,6 +85,14 @@ def window_length(text: str) -> float:
     value = positive_duration(text)
     if value < MIN_WINDOW_S:
         raise argparse.ArgumentTypeError(f"must be at least {MIN_WINDOW_S:g} s: {text!r}")
+    return value
+
+
+def playback_speed(text: str) -> float:
+    """A simulation playback speed: > 0 and at most :data:`MAX_SPEED` times real time."""
+    value = positive_float(text)
+    if value > MAX_SPEED:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_SPEED:g}: {text!r}")
     return value
 
 

@@ -31,8 +31,10 @@ from tracksense.config import VehicleConfig
 from tracksense.drivers.samples import CanFrame
 from tracksense.errors import TracksenseError
 from tracksense.pipeline.argtypes import (
+    MAX_DURATION_S,
     output_file,
     persistence,
+    playback_speed,
     positive_duration,
     positive_float,
     positive_int,
@@ -75,8 +77,11 @@ def parse_schedule(text: str) -> list[tuple[str, float]]:
             seconds = float(secs)
         except ValueError:
             seconds = math.nan
-        if not name or not sep or not seconds > 0:
-            raise TracksenseError(f"--sim {text!r}: expected TERRAIN:SECONDS[,TERRAIN:SECONDS...]")
+        if not name or not sep or not 0 < seconds <= MAX_DURATION_S:
+            raise TracksenseError(
+                f"--sim {text!r}: expected TERRAIN:SECONDS[,TERRAIN:SECONDS...] "
+                f"(0 < SECONDS <= {MAX_DURATION_S:g})"
+            )
         out.append((name, seconds))
     return out
 
@@ -513,7 +518,7 @@ def add_live_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     )
     p.add_argument("--duration", type=positive_duration, help="seconds to run (default: Ctrl-C)")
     p.add_argument("--sim", metavar="SCHEDULE", help="no hardware: e.g. asphalt:60,gravel:60")
-    p.add_argument("--speed", type=positive_float, default=1.0, help="--sim playback speed")
+    p.add_argument("--speed", type=playback_speed, default=1.0, help="--sim playback speed")
     p.add_argument("--seed", type=seed, default=1, help="--sim random seed")
     p.add_argument(
         "--stale-periods",
@@ -582,6 +587,11 @@ def run_live(args: argparse.Namespace) -> int:
         raise TracksenseError("--sim brings its own bus and port; drop --imu-port/--can-*")
     schedule = parse_schedule(args.sim) if args.sim else None
     config = load_vehicle_config(args.config)
+    if schedule:  # the simulated vehicle computes the whole schedule up front
+        from tracksense.pipeline.simulate.run import check_simulation_budget
+
+        seconds = sum(s for _, s in schedule)
+        check_simulation_budget(config, seconds, runs=1, workers=1, out=args.output or ".")
     model, extras = load_model_file(args.model)
     speed = args.speed if schedule else 1.0
     clf = LiveClassifier(

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from tracksense.pipeline.argtypes import (
     output_file,
+    playback_speed,
     positive_duration,
     positive_float,
     positive_int,
@@ -66,7 +67,7 @@ def add_record_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--quiet", action="store_true", help="no live status line")
     p.add_argument("--sim", choices=TERRAINS, metavar="TERRAIN", help="no hardware: simulate")
     p.add_argument("--seed", type=seed, default=1, help="seed of the simulated run (--sim)")
-    p.add_argument("--sim-speed", type=positive_float, default=1.0, help="playback speed (--sim)")
+    p.add_argument("--sim-speed", type=playback_speed, default=1.0, help="playback speed (--sim)")
     p.set_defaults(func=run_record)
 
 
@@ -138,6 +139,11 @@ def run_record(args: argparse.Namespace) -> int:
     if not out.parent.is_dir():
         return _usage(f"-o {out}: folder {out.parent} does not exist")
     config = load_vehicle_config(args.config)
+    if args.sim:  # the simulated run is computed up front, at the playback speed
+        from tracksense.pipeline.simulate.run import check_simulation_budget
+
+        seconds = (args.duration or SIM_DEFAULT_DURATION_S) * args.sim_speed
+        check_simulation_budget(config, seconds, runs=1, workers=1, out=out.parent)
     split_size = None if args.split_size is None else int(args.split_size * 1e6)
 
     def on_status(status: dict[str, Any]) -> None:

@@ -511,6 +511,8 @@ def test_bad_numbers_are_usage_errors_before_any_work(corpus, tmp_path, value):
         (["live", "--sim", "sand:5", "--model", model], "--imu-baud"),
         (["record", "--sim", "sand", "-o", out], "--duration"),
         (["record", "--sim", "sand", "-o", out], "--split-duration"),
+        (["record", "--sim", "sand", "-o", out], "--sim-speed"),
+        (["live", "--sim", "sand:5", "--model", model], "--speed"),
     ]
     for prefix, option in cases:
         argv = [*prefix, option, value]
@@ -533,6 +535,32 @@ def _parse(argv: list) -> object:
             assert exc.code == 2
     assert_one_line(2, err.getvalue(), argv)
     return None
+
+
+def test_simulated_schedules_and_runs_beyond_memory(corpus, tmp_path):
+    model = corpus["model"]
+    for schedule in ("sand:1e12", "sand:inf", "sand:nan", "sand:-5", "sand", ":5", "sand:5,"):
+        code, err = run_cli(["live", "--sim", schedule, "--model", model])
+        assert_one_line(code, err, [schedule])
+        assert code == 1 and "TERRAIN:SECONDS" in err
+    for argv in (
+        ["live", "--sim", "sand:600000", "--model", model],
+        ["record", "--sim", "sand", "-o", tmp_path / "r.mcap", "--duration", "600000"],
+        [
+            "record",
+            "--sim",
+            "sand",
+            "-o",
+            tmp_path / "r.mcap",
+            "--sim-speed",
+            "1000",
+            "--duration",
+            "600",
+        ],
+    ):
+        code, err = run_cli(argv)
+        assert_one_line(code, err, argv)
+        assert code == 1 and "GiB of memory" in err and not (tmp_path / "r.mcap").exists()
 
 
 def test_scheduler_addresses(corpus, tmp_path):
