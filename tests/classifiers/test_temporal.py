@@ -1,0 +1,129 @@
+"""The one temporal filter of evaluate and live; calibration and the gate on unseen data."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import make_table
+from test_physics import TRUTH, VEHICLE, physics_table
+
+from tracksense.classifiers.calibration import TemperatureScaledClassifier
+from tracksense.classifiers.evaluation import cross_validate_classifier, filter_decisions
+from tracksense.classifiers.gate import DistanceGate
+from tracksense.classifiers.physics import PhysicsHypothesisClassifier
+from tracksense.classifiers.reference import GradientBoostingReference
+from tracksense.classifiers.temporal import (
+    HmmForwardFilter,
+    PhysicsRecursionFilter,
+    filter_runs,
+    fit_decision_floor,
+    make_filter,
+)
+
+
+def _gbm() -> GradientBoostingReference:
+    return GradientBoostingReference(max_iter=20, n_threads=1)
+
+
+def _single_run(table: pd.DataFrame, label: str) -> pd.DataFrame:
+    runs = sorted(table.loc[table["label"] == label, "recording"].unique())
+    return table[(table["label"] != label) | (table["recording"] == runs[0])].reset_index(drop=True)
+
+
+def test_calibration_does_not_score_a_class_its_inner_model_never_saw(table):
+    """One mud run: the inner fold holding it out has no mud. Its windows are not scored (the
+    old code gave them the log floor and T, the uniform share, exploded to cover them)."""
+    scarce = _single_run(table, "mud")
+    n_mud = int((scarce["label"] == "mud").sum())
+    model = TemperatureScaledClassifier(_gbm(), calibration_folds=None).fit(scarce)
+    assert model.calibration_["unscored_windows"] == n_mud
+    assert model.calibration_["scored_windows"] == len(scarce) - n_mud
+    assert model.temperature_ < 3.0 and model.epsilon_ < 0.1
+    # the arg-max is right most of the time and the probabilities say so
+    p = model.predict_proba(scarce)
+    assert p.max(axis=1).mean() > 0.6
+
+
+def test_decision_floor_covers_confident_errors_and_is_zero_without_them():
+    rng = np.random.default_rng(0)
+    y = rng.integers(0, 3, 500)
+    post = np.full((500, 3), 0.005)
+    post[np.arange(500), y] = 0.99
+    assert fit_decision_floor(post, y) == 0.0
+    wrong = rng.random(500) < 0.2  # a fifth of the windows confidently wrong
+    post2 = post.copy()
+    post2[wrong] = np.roll(post2[wrong], 1, axis=1)
+    e = fit_decision_floor(post2, y)
+    assert 0.2 < e <= 0.5  # the reported confidence comes down towards the accuracy
+    f = HmmForwardFilter(["a", "b", "c"], p_stay=0.9, floor=e)
+    out = f.update([0.98, 0.01, 0.01], True)
+    assert out.sum() == pytest.approx(1.0) and out.max() <= 1 - e + e / 3 + 1e-12
+    assert f.x_post.max() > out.max()  # the belief itself is not floored
+
+
+def test_filter_runs_steps_over_invalid_windows_as_update_does():
+    f = HmmForwardFilter(["a", "b"], p_stay=0.8, kappa=2.0)
+    proba = np.array([[0.9, 0.1], [0.2, 0.8], [0.5, 0.5], [0.3, 0.7], [0.6, 0.4]])
+    valid = np.array([True, False, True, False, True])
+    runs = np.array(["r1", "r1", "r1", "r2", "r2"])
+    t = np.array([0.0, 1.0, 2.0, 1.0, 0.0])  # r2 out of time order
+    post = filter_runs(f, f.batch_evidence(proba), valid, runs, t)
+    g = HmmForwardFilter(["a", "b"], p_stay=0.8, kappa=2.0)
+    expect = [g.update(proba[i], bool(valid[i])) for i in (0, 1, 2)]
+    g.reset()
+    expect += [None, g.update(proba[4], True)]
+    expect[3] = g.update(proba[3], False)
+    np.testing.assert_allclose(post, np.array(expect), rtol=1e-12)
+
+
+def test_a_calibrated_physics_bank_is_filtered_by_its_own_recursion_in_evaluate():
+    segments = [(f"r{i}", lab) for i, lab in enumerate(list(TRUTH) * 3)]
+    train = physics_table(segments, seed=3)
+    train["t_end"] = train["t_start"] + 10.0
+    calibrated = TemperatureScaledClassifier(
+        PhysicsHypothesisClassifier(VEHICLE), inner_folds=3, dwell_s=60.0
+    ).fit(train)
+    assert isinstance(make_filter(calibrated), PhysicsRecursionFilter)
+    assert 0.0 <= calibrated.decision_floor_ <= 0.5
+    # evaluate's filter over the fold models equals each fold model's batch recursion
+    res = cross_validate_classifier(lambda: PhysicsHypothesisClassifier(VEHICLE), train, folds=3)
+    valid = np.ones(len(train), dtype=bool)
+    got = filter_decisions(res, train, valid, p_stay=0.9, kappa=1.0)
+    for k, est in enumerate(res.estimators):
+        rows = np.flatnonzero(res.fold == k)
+        np.testing.assert_allclose(got.proba[rows], est.filter_proba(train.iloc[rows]), rtol=1e-9)
+
+
+def test_gate_threshold_from_held_out_runs_accepts_new_runs_and_rejects_a_new_terrain():
+    train = make_table(600, seed=0)
+    known = train[train["label"] != "mud"].reset_index(drop=True)
+    gate = DistanceGate().fit(known)
+    assert gate.threshold_source_ == "held-out runs"
+    # scored on windows of runs it has not seen, the threshold is above the in-sample one
+    in_sample = np.quantile(gate.distance(known), gate.quantile)
+    assert gate.threshold_ > in_sample
+    new = make_table(600, seed=1)
+    unknown = gate.is_unknown(new)
+    is_mud = (new["label"] == "mud").to_numpy()
+    assert unknown[~is_mud].mean() <= 0.05
+    assert unknown[is_mud].mean() >= 0.8
+    far = new.copy()
+    far[gate.feature_names_in_] = np.nan
+    assert gate.is_unknown(far).all()  # no finite feature: nothing to judge it by
+
+
+def test_evaluate_warns_of_a_class_with_one_run(table, tmp_path, capsys):
+    from tracksense.pipeline.cli import main
+
+    path = tmp_path / "t.parquet"
+    _single_run(table, "sand").to_parquet(path)
+    code = main(
+        ["evaluate", str(path), "--classifier", "gbm", "--report", str(tmp_path / "r"),
+         "--folds", "3", "--no-gate"]
+    )  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 0
+    assert "class 'sand' has 1 run: its recall cannot be measured" in err
+    page = (tmp_path / "r" / "index.html").read_text()
+    assert "sand (1 run: recall not measurable)" in page
