@@ -49,7 +49,7 @@ def _class_gaussians(Z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarr
         mu = np.where(np.isfinite(mu), mu, 0.0)
         # a NaN feature of a training window: the class mean, for the covariance only
         filled = np.where(np.isfinite(Zc), Zc, mu)
-        lw = LedoitWolf().fit(filled)
+        lw = LedoitWolf(store_precision=False).fit(filled)
         classes.append(c)
         locs.append(mu)
         covs.append(lw.covariance_ + RIDGE * np.eye(Z.shape[1]))

@@ -382,8 +382,6 @@ class ClassGaussianNovelty:
     covariances : ndarray (K, d, d)
     """
 
-    _CACHE = 64  # observed-feature patterns whose precisions are kept
-
     def __init__(
         self,
         mean: np.ndarray,
@@ -403,39 +401,34 @@ class ClassGaussianNovelty:
             or self.covariances.shape != (len(self.locations), d, d)
         ):
             raise ValueError("novelty arrays disagree on the number of features or classes")
-        self._precisions: dict[bytes, np.ndarray] = {}
-
-    def _precision(self, observed: np.ndarray) -> np.ndarray:
-        key = np.packbits(observed).tobytes()
-        P = self._precisions.get(key)
-        if P is None:
-            sub = self.covariances[:, observed][:, :, observed]
-            P = np.linalg.pinv(sub, hermitian=True)  # (K, p, p)
-            if len(self._precisions) >= self._CACHE:
-                self._precisions.pop(next(iter(self._precisions)))
-            self._precisions[key] = P
-        return P
+        # shrinkage + ridge keep every covariance positive definite
+        self.precisions = np.linalg.inv(self.covariances)  # (K, d, d)
 
     def score(self, Xa: np.ndarray) -> np.ndarray:
         """Novelty score per row, (n,); +inf for a row with no finite feature."""
         with np.errstate(invalid="ignore", divide="ignore"):
             Z = (np.asarray(Xa, dtype=np.float64) - self.mean) / self.scale
         finite = np.isfinite(Z)
-        out = np.full(len(Z), np.inf)
+        P = self.precisions
+        # deviations with the missing features at 0: D^T P D is then the observed block's
+        # quadratic form z_o^T P_oo z_o, for every row in one product
+        D = np.where(finite, Z, 0.0)[None, :, :] - np.where(finite, self.locations[:, None, :], 0.0)
+        Y = D @ P  # (K, n, d); Y[..., m] = P_mo z_o
+        d2 = np.einsum("knd,knd->kn", Y, D)
         patterns, inverse = np.unique(finite, axis=0, return_inverse=True)
         for j, observed in enumerate(patterns):
-            rows = np.flatnonzero(inverse.ravel() == j)
-            p = int(observed.sum())
-            if p == 0:
+            m = np.flatnonzero(~observed)
+            if not len(m) or not observed.any():
                 continue
-            P = self._precision(observed)
-            D = (
-                Z[np.ix_(rows, np.flatnonzero(observed))][None, :, :]
-                - self.locations[:, observed][:, None, :]
-            )  # (K, n, p)
-            d2 = np.einsum("knp,kpq,knq->kn", D, P, D)
-            out[rows] = np.sqrt(np.maximum(d2.min(axis=0), 0.0) / p)
-        return out
+            rows = np.flatnonzero(inverse.ravel() == j)
+            # the marginal precision is the Schur complement P_oo - P_om P_mm^-1 P_mo: only
+            # the (small) missing block is inverted
+            B = Y[:, rows][:, :, m].transpose(0, 2, 1)  # (K, m, n)
+            d2[:, rows] -= np.einsum("kmn,kmn->kn", B, np.linalg.solve(P[:, m][:, :, m], B))
+        p_obs = finite.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = np.sqrt(np.maximum(d2.min(axis=0), 0.0) / p_obs)
+        return np.where(p_obs > 0, out, np.inf)
 
 
 def as_float_rows(X: Any, n_features: int, who: str) -> np.ndarray:
