@@ -35,6 +35,13 @@ MAX_THRESHOLD_FOLDS = 10  # grouped folds of the held-out threshold
 RIDGE = 1e-6  # added to each covariance diagonal [standardised units^2]
 
 
+def _nan_mean(A: np.ndarray) -> np.ndarray:
+    """Column means over finite values; 0 for a column with none (no warning)."""
+    ok = np.isfinite(A)
+    n = ok.sum(axis=0)
+    return np.where(n > 0, np.where(ok, A, 0.0).sum(axis=0) / np.maximum(n, 1), 0.0)
+
+
 def _class_gaussians(Z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(classes, locations, covariances) of the classes with >= 2 windows."""
     from sklearn.covariance import LedoitWolf
@@ -44,9 +51,7 @@ def _class_gaussians(Z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarr
         Zc = Z[y == c]
         if len(Zc) < 2:
             continue  # no spread to estimate
-        with np.errstate(invalid="ignore"):
-            mu = np.nanmean(Zc, axis=0)
-        mu = np.where(np.isfinite(mu), mu, 0.0)
+        mu = _nan_mean(Zc)
         # a NaN feature of a training window: the class mean, for the covariance only
         filled = np.where(np.isfinite(Zc), Zc, mu)
         lw = LedoitWolf(store_precision=False).fit(filled)
@@ -93,11 +98,10 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
         return validate_data(self, X, reset=reset, dtype=np.float64, ensure_all_finite="allow-nan")
 
     def _fit_novelty(self, Xa: np.ndarray, y: np.ndarray) -> ClassGaussianNovelty:
-        with np.errstate(invalid="ignore"):
-            mean = np.nanmean(Xa, axis=0)
-            scale = np.nanstd(Xa, axis=0)
-        mean = np.where(np.isfinite(mean), mean, 0.0)
-        scale = np.where(np.isfinite(scale) & (scale > 0), scale, 1.0)
+        # a column with no finite training value is centred at 0, scaled by 1
+        mean = _nan_mean(Xa)
+        scale = np.sqrt(_nan_mean((Xa - mean) ** 2))
+        scale = np.where(scale > 0, scale, 1.0)
         with np.errstate(invalid="ignore"):
             Z = (Xa - mean) / scale
         classes, locs, covs = _class_gaussians(Z, y)

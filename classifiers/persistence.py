@@ -301,15 +301,15 @@ def read_gate_data(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarr
             raise ModelError(f"{path}: member {GATE_ARRAYS} is unreadable: {err}") from err
     if digest is None or _sha256(blob) != digest:
         raise ModelError(f"{path}: member {GATE_ARRAYS} was modified (sha256 mismatch)")
+    if meta.get("kind") != GATE_KIND:
+        raise ModelError(
+            f"{path}: its out-of-distribution gate is of an older kind (kNN distance): "
+            "train the model again to store the current gate"
+        )
     try:
-        with np.load(io.BytesIO(blob), allow_pickle=False) as npz:
-            if meta.get("kind") != GATE_KIND:
-                raise ModelError(
-                    f"{path}: its out-of-distribution gate is of an older kind (kNN distance): "
-                    "train the model again to store the current gate"
-                )
-            arrays = {k: npz[k] for k in GATE_ARRAY_NAMES}
-    except (KeyError, ValueError, OSError) as err:
+        npz = load_npz(blob)  # every array's size checked before it is allocated
+        arrays = {k: npz[k] for k in GATE_ARRAY_NAMES}
+    except (KeyError, ValueError, OSError, zipfile.BadZipFile) as err:
         raise ModelError(f"{path}: corrupt gate content: {err}") from err
     return meta, arrays
 

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+
+# OpenMP pools of one thread per core spin against each other on a busy 2-core CI box
+# (a 0.5 s boosting fit took 87 s there); the suite's models are small, one thread each.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 REPO = Path(__file__).resolve().parents[1]
 BOREALTC = REPO.parent / "shared" / "datasets" / "borealtc"
