@@ -65,13 +65,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--terrain", choices=TERRAINS, help="terrain of a single run")
     p.add_argument("--duration", type=positive_duration, default=60.0, help="seconds per run")
     p.add_argument("--seed", type=seed, default=1, help="random seed (same seed, same bytes)")
-    p.add_argument("--scenario", choices=("paper", "random"), default="paper")
+    p.add_argument(
+        "--scenario",
+        choices=("paper", "random"),
+        default="paper",
+        help="paper: the straight/turn/stop primitives of Galati & Reina 2019; "
+        "random: drawn speeds, turn rates and durations (default: paper)",
+    )
     p.add_argument("-o", "--output", type=output_file, help="output .mcap of a single run")
     p.add_argument("--campaign", action="store_true", help="labelled runs on every terrain")
-    p.add_argument("--runs-per-terrain", type=positive_int, default=10)
+    p.add_argument(
+        "--runs-per-terrain",
+        type=positive_int,
+        default=10,
+        help="runs of each terrain in a campaign (default: 10)",
+    )
     p.add_argument("--out-dir", type=output_dir, help="output folder of a campaign")
     p.add_argument("--workers", type=workers, default=1, help="processes for a campaign")
     p.add_argument("--no-raw", action="store_true", help="do not store raw CAN/serial streams")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (campaign)")
     p.set_defaults(func=_handler("simulate.run", "run_simulate"))
 
     # inspect -------------------------------------------------------------------------

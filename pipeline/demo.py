@@ -88,14 +88,21 @@ def run_demo(out_dir: Path, *, runs_per_terrain: int, duration_s: float, workers
     return pages["bayesnet"]
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The demo's command line (``make demo`` runs it with the defaults)."""
     ap = argparse.ArgumentParser(prog="python -m tracksense.pipeline.demo", description=__doc__)
-    ap.add_argument("--out-dir", default="demo-out")
-    ap.add_argument("--runs-per-terrain", type=int, default=10)
-    ap.add_argument("--duration", type=float, default=120.0)
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out-dir", default="demo-out", help="output folder (default: demo-out)")
+    ap.add_argument(
+        "--runs-per-terrain", type=int, default=10, help="simulated runs per terrain (default: 10)"
+    )
+    ap.add_argument("--duration", type=float, default=120.0, help="seconds per run (default: 120)")
+    ap.add_argument("--workers", type=int, default=2, help="processes (default: 2)")
     ap.add_argument("--make-recordings", metavar="DIR", help="only write the sample recordings")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         if args.make_recordings:
             for path in make_recordings(Path(args.make_recordings)):

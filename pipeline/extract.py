@@ -347,7 +347,13 @@ def add_extract_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore
     )
     p.add_argument("--hop", type=window_length, help="window hop [s] (default: the config)")
     p.add_argument("--workers", type=workers, default=1, help="processes (or dask workers)")
-    p.add_argument("--engine", choices=ENGINES, default="local")
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="local",
+        help="local: a process pool on this machine; dask: a dask.distributed cluster "
+        "(needs tracksense[dask]; default: local)",
+    )
     p.add_argument(
         "--scheduler",
         type=scheduler_address,

@@ -569,7 +569,9 @@ def add_import_csv_parser(subparsers: Any) -> None:
         help=f"bundled vehicle name or TOML path (default: {DEFAULT_VEHICLE})",
     )
     p.add_argument("-o", "--out-dir", type=output_dir, required=True, help="output folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    # the old name, kept so existing scripts still run
+    p.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)
     p.set_defaults(func=run_import_csv)
 
 
@@ -580,7 +582,7 @@ def run_import_csv(args: argparse.Namespace) -> int:
         layout=args.layout,
         vehicle=args.vehicle,
         out_dir=args.out_dir,
-        progress=not args.no_progress,
+        progress=not args.quiet,
     )
     print(report.summary())
     if not report.runs:

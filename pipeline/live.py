@@ -542,7 +542,13 @@ def add_live_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     p.add_argument("file", help="recording (.mcap)")
     _common(p)
     p.add_argument("--realtime", action="store_true", help="pace the data at its own rate")
-    p.add_argument("--source", choices=("auto", "raw", "decoded"), default="auto")
+    p.add_argument(
+        "--source",
+        choices=("auto", "raw", "decoded"),
+        default="auto",
+        help="raw: decode the raw CAN/serial streams again; decoded: the recorded decoded "
+        "streams; auto: raw when the file has them (default)",
+    )
     p.set_defaults(func=run_replay)
 
 

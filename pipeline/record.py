@@ -63,7 +63,13 @@ def add_record_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--can-channel", help="CAN channel (default: config can.channel)")
     p.add_argument("--split-size", type=positive_float, metavar="MB", help="split at this size")
     p.add_argument("--split-duration", type=positive_duration, metavar="S", help="split every S s")
-    p.add_argument("--status-interval", type=positive_float, default=1.0, metavar="S")
+    p.add_argument(
+        "--status-interval",
+        type=positive_float,
+        default=1.0,
+        metavar="S",
+        help="seconds between live status lines on stderr (default: 1)",
+    )
     p.add_argument("--quiet", action="store_true", help="no live status line")
     p.add_argument("--sim", choices=TERRAINS, metavar="TERRAIN", help="no hardware: simulate")
     p.add_argument("--seed", type=seed, default=1, help="seed of the simulated run (--sim)")

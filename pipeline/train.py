@@ -239,7 +239,7 @@ def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         description="Fit a classifier on the valid, labelled windows of a feature table.",
     )
     p.add_argument("table", help="features.parquet or .csv (from 'tracksense extract')")
-    p.add_argument("--classifier", choices=CLASSIFIERS, required=True)
+    p.add_argument("--classifier", choices=CLASSIFIERS, required=True, help="model to fit")
     p.add_argument("--features", choices=("paper", "full"), help="bayesnet feature preset")
     p.add_argument("--config", help="vehicle TOML (physics classifier; default: seed-002)")
     p.add_argument("--no-calibration", action="store_true", help="skip temperature scaling")
@@ -257,12 +257,18 @@ def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         description="Cross-validate; by default grouped by recording (the honest protocol).",
     )
     p.add_argument("table", help="features.parquet or .csv")
-    p.add_argument("--classifier", choices=CLASSIFIERS, required=True)
+    p.add_argument("--classifier", choices=CLASSIFIERS, required=True, help="model to fit")
     p.add_argument("--features", choices=("paper", "full"), help="bayesnet feature preset")
     p.add_argument("--config", help="vehicle TOML (physics classifier)")
-    p.add_argument("--cv", choices=("run", "window"), default="run")
-    p.add_argument("--folds", type=folds, default=5)
-    p.add_argument("--seed", type=seed, default=0)
+    p.add_argument(
+        "--cv",
+        choices=("run", "window"),
+        default="run",
+        help="run: folds grouped by recording (no run on both sides); window: stratified "
+        "over windows, the literature's optimistic protocol (default: run)",
+    )
+    p.add_argument("--folds", type=folds, default=5, help="cross-validation folds (default: 5)")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the fold split (default: 0)")
     p.add_argument(
         "--temporal",
         choices=("none", "hmm"),

@@ -197,6 +197,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             scenario=args.scenario,
             workers=args.workers,
             keep_raw=not args.no_raw,
+            progress=not args.quiet,
         )
         print(f"{len(runs)} labelled runs in {args.out_dir}")
         return 0

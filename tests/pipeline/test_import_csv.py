@@ -273,7 +273,7 @@ def test_cli(csv_set: dict[str, object], capsys: pytest.CaptureFixture[str]) -> 
             "husky",
             "-o",
             str(csv_set["out"]),
-            "--no-progress",
+            "--quiet",
         ]
     )
     # some runs skipped: the report on stdout, one error line (exit 1) naming the first
