@@ -7,6 +7,7 @@ Cross-validation is grouped by recording by default (no run has windows on both 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -73,37 +74,11 @@ def make_classifier(
     if not calibrated:
         return model
     from tracksense.classifiers.calibration import TemperatureScaledClassifier
+    from tracksense.config import load_vehicle_config
 
-    return TemperatureScaledClassifier(model, group_split=calibrate_for == "run")
-
-
-def temporal_filter(result: Any, table: Any, *, p_stay: float, kappa: float) -> Any:
-    """Out-of-fold probabilities through the live loop's HMM forward pass, run by run.
-
-    Each recording is filtered on its own, in time order, from a uniform belief: exactly
-    what the vehicle would have decided, window after window, with the model of that fold.
-    """
-    import dataclasses
-
-    import numpy as np
-
-    from tracksense.pipeline.temporal import HmmForwardFilter
-
-    classes = [str(c) for c in result.classes]
-    prior = np.array([(result.y_true == c).mean() for c in result.classes])
-    proba = result.proba.copy()
-    runs = table["recording"].to_numpy()
-    t = table["t_start"].to_numpy(dtype=float)
-    valid = ~result.unknown
-    for run in np.unique(runs):
-        idx = np.flatnonzero(runs == run)
-        idx = idx[np.argsort(t[idx], kind="stable")]
-        hmm = HmmForwardFilter(classes, p_stay=p_stay, kappa=kappa, class_prior=prior)
-        for i in idx:
-            proba[i] = hmm.update(result.proba[i], bool(valid[i]))
-    y_pred = result.classes[np.argmax(proba, axis=1)].astype(object)
-    y_pred[result.unknown] = result.y_pred[result.unknown]
-    return dataclasses.replace(result, proba=proba, y_pred=y_pred)
+    # the filter's decision floor is fitted on held-out runs with the vehicle's dwell
+    dwell = (vehicle or load_vehicle_config()).classification.terrain_dwell_s
+    return TemperatureScaledClassifier(model, group_split=calibrate_for == "run", dwell_s=dwell)
 
 
 def _vehicle(source: str | None) -> Any:
@@ -123,20 +98,38 @@ def _reads_context(classifier: str, features: str | None) -> bool:
     return not isinstance(features, str) and any(str(f).startswith(PREFIX) for f in features)
 
 
-def _training_rows(table: Any) -> Any:
-    """Windows a model may learn from: valid, labelled."""
+def _labelled_rows(table: Any) -> Any:
+    """Labelled windows, valid or not (the filter steps over the invalid ones)."""
     if "label" not in table.columns:
         raise FeatureError("feature table lacks column(s): label")
-    keep = table["label"].astype(str).str.len() > 0
-    if "valid" in table.columns:
-        keep &= table["valid"].astype(bool)
-    rows = table[keep].reset_index(drop=True)
+    return table[table["label"].astype(str).str.len() > 0].reset_index(drop=True)
+
+
+def _valid_mask(table: Any) -> Any:
+    import numpy as np
+
+    if "valid" not in table.columns:
+        return np.ones(len(table), dtype=bool)
+    return table["valid"].to_numpy(dtype=bool)
+
+
+def _training_rows(table: Any) -> Any:
+    """Windows a model may learn from: valid, labelled."""
+    labelled = _labelled_rows(table)
+    rows = labelled[_valid_mask(labelled)].reset_index(drop=True)
     if rows.empty:
         raise FeatureError("feature table has no valid labelled window to learn from")
     from tracksense.features.table import check_learnable
 
     check_learnable(rows)  # no feature, a string or inf feature, one class: one line
     return rows
+
+
+def single_run_classes(rows: Any) -> list[str]:
+    """Classes recorded in fewer than 2 runs: grouped by run, their one run is in the test
+    fold exactly when no training fold holds the class, so their recall cannot be measured."""
+    runs = rows.groupby(rows["label"].astype(str))["recording"].nunique()
+    return sorted(str(c) for c, n in runs.items() if n < 2)
 
 
 def evaluate_table(
@@ -161,7 +154,11 @@ def evaluate_table(
     vehicle's ``classification.terrain_dwell_s``, as live); the per-window figures stay
     under ``per_window``.
     """
-    from tracksense.classifiers.evaluation import cross_validate_classifier, metrics_dict
+    from tracksense.classifiers.evaluation import (
+        cross_validate_classifier,
+        filter_decisions,
+        metrics_dict,
+    )
 
     rows = _training_rows(table)
     if temporal == "hmm":  # checked before the cross-validation, not after it
@@ -203,7 +200,7 @@ def evaluate_table(
     )
     metrics = metrics_dict(result)
     if temporal == "hmm":
-        from tracksense.pipeline.temporal import evidence_tempering
+        from tracksense.classifiers.temporal import evidence_tempering
 
         # as live: the context length counts only for a model that reads ctx_ features
         kappa = evidence_tempering(
@@ -214,17 +211,28 @@ def evaluate_table(
             else 0,
         )
         if p_stay is None:
+            from tracksense.classifiers.temporal import persistence_probability
             from tracksense.config import load_vehicle_config
-            from tracksense.pipeline.temporal import persistence_probability
 
             dwell = (vehicle or load_vehicle_config()).classification.terrain_dwell_s
             p_stay = persistence_probability(hop_s=windowing["hop_s"], dwell_s=dwell)
         per_window = {
             k: metrics[k] for k in ("accuracy", "macro_f1", "ece", "log_loss", "per_class")
         }
-        metrics = metrics_dict(temporal_filter(result, rows, p_stay=p_stay, kappa=kappa))
+        labelled = _labelled_rows(table)
+        filtered = filter_decisions(
+            result, labelled, _valid_mask(labelled), p_stay=p_stay, kappa=kappa
+        )
+        metrics = metrics_dict(filtered)
         metrics["per_window"] = per_window
-        metrics["temporal"] = {"filter": "hmm", "p_stay": p_stay, "kappa": kappa}
+        metrics["temporal"] = {
+            "filter": "physics recursion" if classifier == "physics" else "hmm",
+            "p_stay": p_stay,
+            "kappa": kappa,
+        }
+    metrics["calibration"] = [getattr(est, "calibration_", None) for est in result.estimators]
+    if cv == "run":
+        metrics["unmeasurable_recall"] = single_run_classes(rows)
     metrics["classifier"] = classifier
     metrics["calibrated"] = calibrated
     metrics["fit_seconds"] = result.fit_seconds
@@ -319,7 +327,12 @@ def run_train(args: argparse.Namespace) -> int:
     path = save_model(
         model,
         args.output,
-        metadata={"source_table": str(Path(args.table).name), "windows": len(table)},
+        metadata={
+            "source_table": str(Path(args.table).name),
+            "windows": len(table),
+            # what the calibration fitted (T, uniform share, decision floor), for the reader
+            "calibration": getattr(model, "calibration_", None),
+        },
         training_table=table,
         gate=gate,
     )
@@ -347,6 +360,12 @@ def run_evaluate(args: argparse.Namespace) -> int:
         temporal=args.temporal,
         p_stay=args.p_stay,
     )
+    for c in metrics.get("unmeasurable_recall", []):
+        print(
+            f"tracksense evaluate: warning: class {c!r} has 1 run: its recall cannot be measured "
+            "with --cv run (its windows are tested only by models that never saw it)",
+            file=sys.stderr,
+        )
     page = write_report(metrics, args.report)
     print(
         f"{args.classifier} ({_PROTOCOL[args.cv]}, {args.folds} folds): accuracy "
