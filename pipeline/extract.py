@@ -35,11 +35,29 @@ __all__ = [
     "extract_files",
     "extract_recording",
     "label_windows",
+    "require_dask",
     "run_extract",
     "why_no_windows",
 ]
 
 ENGINES = ("local", "dask")
+DASK_EXTRA = "pip install 'tracksense[dask]'"
+
+
+def require_dask() -> None:
+    """Check that dask.distributed is installed (an optional extra), before any work.
+
+    Raises
+    ------
+    TracksenseError
+        One line naming the extra that provides it.
+    """
+    try:
+        import dask.distributed  # noqa: F401
+    except ImportError as err:
+        raise TracksenseError(
+            f"--engine dask needs dask.distributed, which is not installed: {DASK_EXTRA}"
+        ) from err
 
 
 def label_windows(table: pd.DataFrame, labels: pd.DataFrame, fallback: str | None) -> np.ndarray:
@@ -239,6 +257,8 @@ def extract_files(
 
     if engine not in ENGINES:
         raise TracksenseError(f"unknown engine {engine!r} (use one of {', '.join(ENGINES)})")
+    if engine == "dask":
+        require_dask()
     jobs = [(str(p), config_source, window_s, hop_s) for p in paths]
     bar = tqdm(total=len(jobs), desc="extract", unit="rec", disable=not progress, file=sys.stderr)
     results: dict[str, tuple[Any, str]] = {}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -104,3 +105,15 @@ def test_far_future_block_costs_its_own_windows_only(tmp_path, vehicle):
     assert 7 <= len(table) <= 11
     assert table["t_start"].max() > 9e8
     assert peak < 64 * 2**20  # a span-sized window grid alone is 1.9e9 windows
+
+
+def test_engine_dask_without_dask_names_the_extra(monkeypatch, tmp_path, capsys):
+    # None in sys.modules makes the import fail as on a machine without the extra
+    for name in ("dask.distributed", "distributed"):
+        monkeypatch.setitem(sys.modules, name, None)
+    out = tmp_path / "f.parquet"
+    assert main(["extract", str(SAMPLES[0]), "-o", str(out), "--engine", "dask"]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "tracksense[dask]" in err and "dask.distributed" in err
+    assert not out.exists()
