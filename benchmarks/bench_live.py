@@ -14,9 +14,9 @@ it live with the default window and hop of the vehicle config. Printed:
 - detection delay after each terrain change (first filtered decision with the new terrain,
   from the change) and per-segment accuracy after that delay (raw and filtered).
 
-Reproduce (real time, 4 min)::
+Reproduce, from the repo root (real time, 4 min)::
 
-    cd /work/main && .venv/bin/python benchmarks/bench_live.py
+    .venv/bin/python benchmarks/bench_live.py
 
 Shorter: ``--schedule asphalt:30,gravel:30,mud:30,sand:30`` or ``--speed 4``.
 """
@@ -144,7 +144,7 @@ def main() -> int:
     cores = 100 * (cpu1 - cpu0) / wall
     w, h = clf.extractor.window_s, clf.extractor.hop_s
 
-    print(f"\nreproduce: cd /work/main && .venv/bin/python benchmarks/bench_live.py "
+    print(f"\nreproduce: .venv/bin/python benchmarks/bench_live.py "
           f"--schedule {args.schedule} --speed {args.speed:g} --seed {args.seed}")  # fmt: skip
     print(f"window {w:g} s, hop {h:g} s; {len(win)} windows ({len(valid)} classified), "
           f"{summary['out_of_distribution']} out of distribution, "

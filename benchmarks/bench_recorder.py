@@ -7,9 +7,9 @@ XsensImuDriver and writes MCAP. Prints drops, achieved rates and CPU cost: the p
 share over an idle baseline of the same process, and the recorder's own threads alone
 (per-thread CPU clocks), next to the simulator's player thread.
 
-Reproduce::
+Reproduce, from the repo root::
 
-    cd /work/main && .venv/bin/python benchmarks/bench_recorder.py --duration 30 --speed 10
+    .venv/bin/python benchmarks/bench_recorder.py --duration 30 --speed 10
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def main() -> int:
     )
     print(f"  simulator player thread {100 * per_thread.get(PLAYER_THREAD, 0.0):.1f} %")
     print(
-        "reproduce: cd /work/main && .venv/bin/python benchmarks/bench_recorder.py "
+        "reproduce: .venv/bin/python benchmarks/bench_recorder.py "
         f"--duration {args.duration:g} --speed {args.speed:g}"
     )
     return 0 if summary["drops"] == 0 else 1

@@ -24,7 +24,8 @@ RUN_S = 56.0  # paper scenario: stop, 40 s straight, stop, 10 s turn, stop
 VIB_SEEDS = range(100, 124)  # vibration levels vary a lot from run to run: more runs
 VIB_RUN_S = 32.0  # stop, then 30 s straight: two 10 s windows after the transient
 
-# Reference values: Galati & Reina 2019 (digest /work/shared/reference/galati-reina-2019.md)
+# Reference values: Galati & Reina 2019 (digest, from the repo root:
+# ../shared/reference/galati-reina-2019.md)
 PAPER_EQ_TRACK_M = {"sand": 1.269, "gravel": 1.252, "mud": 1.329, "asphalt": 1.159}  # Table 1
 PAPER_CURRENT_A = {"sand": 26.17, "gravel": 21.77, "mud": 24.01, "asphalt": 21.23}  # Table 2
 PAPER_HARMONIC_HZ = {  # Table 4, harmonics 1, 3, 5, 7
