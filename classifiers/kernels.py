@@ -264,7 +264,8 @@ class BayesNetTables:
         if mode == "vectorized":
             return jll
         if mode != "auto":
-            raise ValueError(f"inference={mode!r}: use 'auto', 'exact' or 'vectorized'")
+            # "exact" is pgmpy variable elimination: BayesNetClassifier runs it, not the tables
+            raise ValueError(f"inference={mode!r}: the tables compute 'auto' or 'vectorized'")
         if not exact.all():
             jll[~exact] += self.missing_terms(codes[~exact])
         return jll

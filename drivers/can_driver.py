@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import contextlib
 import time
-from collections.abc import Sequence
 from typing import Any, Literal, Self
 
 import can
@@ -170,8 +169,3 @@ class CanDriver(Driver[CanFrame]):
         except (can.CanError, OSError) as err:
             raise self._fail("send failed on", err) from err
         self.stats.extra["sent"] += 1
-
-    def send_many(self, frames: Sequence[CanFrame], timeout: float | None = 0.1) -> None:
-        """Send frames in order (the simulator's replay path)."""
-        for frame in frames:
-            self.send(frame, timeout)

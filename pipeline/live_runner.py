@@ -364,9 +364,6 @@ class LiveRunner:
     def threads(self) -> list[threading.Thread]:
         return [t for t in (*self._threads, self._log_thread, self._clf_thread) if t is not None]
 
-    def request_stop(self) -> None:
-        self._stop.set()
-
     @property
     def failed(self) -> bool:
         return self._error is not None

@@ -1,7 +1,9 @@
 """Protobuf schemas of the recording, built in code so no protoc step is needed.
 
-Each decoded stream is stored as *blocks*: one message holds ~100 ms of samples, column-wise
-as packed repeated fields. The MCAP file carries the full FileDescriptorSet of every schema,
+Each decoded stream is stored as *blocks*: one message holds the samples of a short span of
+data time (0.5 s from :class:`~tracksense.drivers.logger.StreamLogger`, which the recorder,
+live and the simulator use; a CSV layout's ``block_s`` on import), column-wise as packed
+repeated fields. The MCAP file carries the full FileDescriptorSet of every schema,
 so the ``mcap`` CLI and Foxglove decode it without tracksense. The equivalent ``.proto`` text
 is in docs/recording-format.md.
 """
