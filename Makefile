@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO   ?= demo-out
 
-.PHONY: demo test lint bench bench-sim bench-real bench-read clean recordings
+.PHONY: demo test lint bench bench-sim bench-real bench-read bench-generalise clean recordings
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,9 @@ bench: bench-sim bench-real
 
 bench-sim: $(STAMP)
 	$(BIN)/python benchmarks/bench_sim.py
+
+bench-generalise: $(STAMP)
+	$(BIN)/python benchmarks/bench_generalise.py
 
 bench-real: $(STAMP)
 	$(BIN)/python benchmarks/bench_real.py

@@ -44,10 +44,18 @@ SETTLE_S = 15.0  # decisions counted from this long after a change
 def _row(name: str, m: dict[str, Any]) -> str:
     pw = m["per_window"]
     gap = m["accuracy"] - pw["accuracy"]
-    return (
+    line = (
         f"  {name:<22}{pw['accuracy']:>8.3f}{m['accuracy']:>10.3f}{gap:>+8.3f}"
         f"{pw['ece']:>9.3f}{m['ece']:>9.3f}{m['unknown']['fraction']:>9.3f}"
     )
+    seen = m.get("without_single_run_classes")
+    if seen:  # the class of one run is tested only by models that never saw it
+        line += (
+            f"   without {', '.join(seen['classes_left_out'])}: window "
+            f"{seen['per_window']['accuracy']:.3f} / ECE {seen['per_window']['ece']:.3f}, "
+            f"decision {seen['accuracy']:.3f} / ECE {seen['ece']:.3f}"
+        )
+    return line
 
 
 HEADER = (
@@ -85,8 +93,9 @@ def scarce(table: Any, vehicle: Any) -> None:
         cases += [(f"{c.lower()} x{n}", _subset(table, {c: n})) for n in (1, 2, 3)]
     worst_gap, worst_ece = 0.0, 0.0
     for name, sub in cases:
+        t0 = time.perf_counter()
         m = evaluate_table(sub, "gbm", cv="run", vehicle=vehicle, temporal="hmm")
-        print(_row(name, m), flush=True)
+        print(f"{_row(name, m)}   ({time.perf_counter() - t0:.0f} s)", flush=True)
         worst_gap = min(worst_gap, m["accuracy"] - m["per_window"]["accuracy"])
         worst_ece = max(worst_ece, m["ece"], m["per_window"]["ece"])
     print(f"  worst decision - window: {worst_gap:+.3f} (target >= -0.010); "

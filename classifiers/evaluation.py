@@ -31,6 +31,7 @@ __all__ = [
     "filter_decisions",
     "metrics_dict",
     "reliability_bins",
+    "subset_result",
 ]
 
 LABEL_COLUMN = "label"
@@ -188,6 +189,21 @@ def cross_validate_classifier(
         fit_seconds=fit_s,
         predict_seconds=predict_s,
         estimators=estimators,
+    )
+
+
+def subset_result(result: EvaluationResult, keep: np.ndarray) -> EvaluationResult:
+    """The windows ``keep`` (bool mask) of a cross-validation, folds and models unchanged."""
+    import dataclasses
+
+    keep = np.asarray(keep, dtype=bool)
+    return dataclasses.replace(
+        result,
+        y_true=result.y_true[keep],
+        y_pred=result.y_pred[keep],
+        proba=result.proba[keep],
+        fold=result.fold[keep],
+        unknown=result.unknown[keep],
     )
 
 

@@ -132,6 +132,36 @@ def single_run_classes(rows: Any) -> list[str]:
     return sorted(str(c) for c, n in runs.items() if n < 2)
 
 
+def _decide_as_live(
+    result: Any,
+    table: Any,
+    windowing: dict[str, float],
+    classifier: str,
+    features: str | None,
+    vehicle: Any,
+    p_stay: float | None,
+) -> tuple[Any, dict[str, Any]]:
+    """Out-of-fold decisions of the live loop's filter, and its settings."""
+    from tracksense.classifiers.evaluation import filter_decisions
+    from tracksense.classifiers.temporal import evidence_tempering, persistence_probability
+
+    # as live: the context length counts only for a model that reads ctx_ features
+    kappa = evidence_tempering(
+        window_s=windowing["window_s"],
+        hop_s=windowing["hop_s"],
+        context_windows=windowing["context_windows"] if _reads_context(classifier, features) else 0,
+    )
+    if p_stay is None:
+        from tracksense.config import load_vehicle_config
+
+        dwell = (vehicle or load_vehicle_config()).classification.terrain_dwell_s
+        p_stay = persistence_probability(hop_s=windowing["hop_s"], dwell_s=dwell)
+    labelled = _labelled_rows(table)
+    filtered = filter_decisions(result, labelled, _valid_mask(labelled), p_stay=p_stay, kappa=kappa)
+    kind = "physics recursion" if classifier == "physics" else "hmm"
+    return filtered, {"filter": kind, "p_stay": p_stay, "kappa": kappa}
+
+
 def evaluate_table(
     table: Any,
     classifier: str,
@@ -154,10 +184,12 @@ def evaluate_table(
     vehicle's ``classification.terrain_dwell_s``, as live); the per-window figures stay
     under ``per_window``.
     """
+    import numpy as np
+
     from tracksense.classifiers.evaluation import (
         cross_validate_classifier,
-        filter_decisions,
         metrics_dict,
+        subset_result,
     )
 
     rows = _training_rows(table)
@@ -199,40 +231,33 @@ def evaluate_table(
         make_gate=make_gate,
     )
     metrics = metrics_dict(result)
+    filtered = None
     if temporal == "hmm":
-        from tracksense.classifiers.temporal import evidence_tempering
-
-        # as live: the context length counts only for a model that reads ctx_ features
-        kappa = evidence_tempering(
-            window_s=windowing["window_s"],
-            hop_s=windowing["hop_s"],
-            context_windows=windowing["context_windows"]
-            if _reads_context(classifier, features)
-            else 0,
+        filtered, metrics["temporal"] = _decide_as_live(
+            result, table, windowing, classifier, features, vehicle, p_stay
         )
-        if p_stay is None:
-            from tracksense.classifiers.temporal import persistence_probability
-            from tracksense.config import load_vehicle_config
-
-            dwell = (vehicle or load_vehicle_config()).classification.terrain_dwell_s
-            p_stay = persistence_probability(hop_s=windowing["hop_s"], dwell_s=dwell)
         per_window = {
             k: metrics[k] for k in ("accuracy", "macro_f1", "ece", "log_loss", "per_class")
         }
-        labelled = _labelled_rows(table)
-        filtered = filter_decisions(
-            result, labelled, _valid_mask(labelled), p_stay=p_stay, kappa=kappa
-        )
+        temporal_info = metrics["temporal"]
         metrics = metrics_dict(filtered)
         metrics["per_window"] = per_window
-        metrics["temporal"] = {
-            "filter": "physics recursion" if classifier == "physics" else "hmm",
-            "p_stay": p_stay,
-            "kappa": kappa,
+        metrics["temporal"] = temporal_info
+    single = single_run_classes(rows) if cv == "run" else []
+    if single:
+        # the same figures without the windows no training fold could have learnt
+        keep = ~np.isin(result.y_true, single)
+        pw = metrics_dict(subset_result(result, keep))
+        seen = {
+            "classes_left_out": single,
+            "per_window": {"accuracy": pw["accuracy"], "ece": pw["ece"]},
         }
+        dec = pw if filtered is None else metrics_dict(subset_result(filtered, keep))
+        seen |= {"accuracy": dec["accuracy"], "ece": dec["ece"]}
+        metrics["without_single_run_classes"] = seen
     metrics["calibration"] = [getattr(est, "calibration_", None) for est in result.estimators]
     if cv == "run":
-        metrics["unmeasurable_recall"] = single_run_classes(rows)
+        metrics["unmeasurable_recall"] = single
     metrics["classifier"] = classifier
     metrics["calibrated"] = calibrated
     metrics["fit_seconds"] = result.fit_seconds

@@ -125,5 +125,11 @@ def test_evaluate_warns_of_a_class_with_one_run(table, tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 0
     assert "class 'sand' has 1 run: its recall cannot be measured" in err
+    import json
+
+    metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    seen = metrics["without_single_run_classes"]
+    assert seen["classes_left_out"] == ["sand"] and 0.0 <= seen["ece"] <= 1.0
+    assert seen["accuracy"] >= metrics["accuracy"]  # sand's windows were all unlearnable
     page = (tmp_path / "r" / "index.html").read_text()
     assert "sand (1 run: recall not measurable)" in page
