@@ -26,7 +26,8 @@ from tracksense.drivers.can_driver import CanDriver
 from tracksense.drivers.recorder import Recorder
 from tracksense.drivers.recording.reader import read_recording
 from tracksense.drivers.serial_imu import XsensImuDriver
-from tracksense.pipeline.record import SIM_INTERFACE, sim_hardware
+from tracksense.pipeline.record import sim_hardware
+from tracksense.pipeline.simulate.hardware import SIM_INTERFACE
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import PLAYER_THREAD, thread_cpu

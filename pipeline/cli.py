@@ -23,11 +23,11 @@ from tracksense.pipeline.argtypes import (
     seed,
     workers,
 )
+from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES
 
 __all__ = ["OneLineParser", "build_parser", "main"]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
-TERRAINS = ("asphalt", "gravel", "mud", "sand")
 
 
 def _handler(module: str, func: str) -> Callable[[argparse.Namespace], int]:
@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
         "go through the real decoders into an MCAP recording.",
     )
     p.add_argument("--config", default=None, help="vehicle TOML (default: the seed-002 vehicle)")
-    p.add_argument("--terrain", choices=TERRAINS, help="terrain of a single run")
+    p.add_argument("--terrain", choices=TERRAIN_NAMES, help="terrain of a single run")
     p.add_argument("--duration", type=positive_duration, default=60.0, help="seconds per run")
     p.add_argument("--seed", type=seed, default=1, help="random seed (same seed, same bytes)")
     p.add_argument(

@@ -22,13 +22,14 @@ SAMPLE_SECONDS = 15.0
 def make_recordings(out_dir: Path) -> list[Path]:
     """The small sample recordings shipped in recordings/ (one per terrain)."""
     from tracksense.config import load_vehicle_config
-    from tracksense.pipeline.simulate.run import TERRAINS, simulate_recording
+    from tracksense.pipeline.simulate.run import simulate_recording
+    from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES
 
     out_dir.mkdir(parents=True, exist_ok=True)
     config = load_vehicle_config()
     return [
         simulate_recording(config, t, SAMPLE_SECONDS, out_dir / f"{t}.mcap", seed=i + 1)
-        for i, t in enumerate(TERRAINS)
+        for i, t in enumerate(TERRAIN_NAMES)
     ]
 
 

@@ -65,7 +65,6 @@ __all__ = [
 ]
 
 SIM_DRAIN_S = 0.5  # after the simulated run ends, time for the last bytes to arrive
-SIM_INTERFACE = "virtual"
 
 
 def parse_schedule(text: str) -> list[tuple[str, float]]:
@@ -451,6 +450,7 @@ class LiveSim:
         """(CanDriver, XsensImuDriver) on this bus and pty."""
         from tracksense.drivers.can_driver import CanDriver
         from tracksense.drivers.serial_imu import XsensImuDriver
+        from tracksense.pipeline.simulate.hardware import SIM_INTERFACE
 
         return CanDriver(SIM_INTERFACE, self.channel), XsensImuDriver(
             self.port, frame=self.config.imu.frame

@@ -24,6 +24,7 @@ from tracksense.pipeline.argtypes import (
     positive_int,
     seed,
 )
+from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES
 
 if TYPE_CHECKING:
     from tracksense.config import VehicleConfig
@@ -32,8 +33,6 @@ if TYPE_CHECKING:
 __all__ = ["add_record_parser", "format_summary", "run_record", "sim_hardware"]
 
 EXIT_OK, EXIT_USAGE = 0, 2
-TERRAINS = ("asphalt", "gravel", "mud", "sand")
-SIM_INTERFACE = "virtual"
 SIM_DEFAULT_DURATION_S = 10.0
 SIM_MARGIN_S = 1.0  # simulated beyond the recording so the player never ends first
 SIM_DRAIN_S = 0.3  # after the player ends, time for the last bytes to reach the file
@@ -71,7 +70,7 @@ def add_record_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         help="seconds between live status lines on stderr (default: 1)",
     )
     p.add_argument("--quiet", action="store_true", help="no live status line")
-    p.add_argument("--sim", choices=TERRAINS, metavar="TERRAIN", help="no hardware: simulate")
+    p.add_argument("--sim", choices=TERRAIN_NAMES, metavar="TERRAIN", help="no hardware: simulate")
     p.add_argument("--seed", type=seed, default=1, help="seed of the simulated run (--sim)")
     p.add_argument("--sim-speed", type=playback_speed, default=1.0, help="playback speed (--sim)")
     p.set_defaults(func=run_record)
@@ -162,6 +161,8 @@ def run_record(args: argparse.Namespace) -> int:
     metadata: dict[str, str] = {}
     label = args.label
     if args.sim:
+        from tracksense.pipeline.simulate.hardware import SIM_INTERFACE
+
         duration = args.duration or SIM_DEFAULT_DURATION_S
         sim = sim_hardware(
             config,

@@ -14,6 +14,7 @@ from tracksense.drivers.logger import StreamLogger, open_recording
 from tracksense.errors import TracksenseError
 from tracksense.pipeline.simulate.dynamics import simulate_run
 from tracksense.pipeline.simulate.hardware import feed_logger, hardware_streams
+from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES
 
 __all__ = [
     "CampaignRun",
@@ -23,7 +24,6 @@ __all__ = [
     "simulate_recording",
 ]
 
-TERRAINS = ("asphalt", "gravel", "mud", "sand")
 START_NS = 1_700_000_000_000_000_000
 
 
@@ -93,7 +93,7 @@ def simulate_campaign(
     duration_s: float = 120.0,
     seed: int = 1,
     scenario: str = "paper",
-    terrains: Sequence[str] = TERRAINS,
+    terrains: Sequence[str] = TERRAIN_NAMES,
     workers: int = 1,
     keep_raw: bool = True,
     progress: bool = True,
@@ -184,7 +184,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         check_simulation_budget(
             load_vehicle_config(args.config),
             args.duration,
-            runs=args.runs_per_terrain * len(TERRAINS),
+            runs=args.runs_per_terrain * len(TERRAIN_NAMES),
             workers=args.workers,
             out=args.out_dir,
         )

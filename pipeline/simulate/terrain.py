@@ -23,6 +23,7 @@ from tracksense.errors import ConfigError
 __all__ = [
     "ISO8608_GD0",
     "TERRAINS",
+    "TERRAIN_NAMES",
     "TerrainModel",
     "compaction_resistance",
     "get_terrain",
@@ -192,6 +193,9 @@ TERRAINS: dict[str, TerrainModel] = {
         patch_length_m=3.0,
     ),
 }
+
+# the simulator's terrains, in campaign order (run seeds derive from the position)
+TERRAIN_NAMES: tuple[str, ...] = tuple(TERRAINS)
 
 
 def get_terrain(name: str) -> TerrainModel:

@@ -16,7 +16,8 @@ from tracksense.drivers.recorder import Recorder
 from tracksense.drivers.recording.reader import read_recording
 from tracksense.drivers.serial_imu import XsensImuDriver
 from tracksense.errors import RecordingError
-from tracksense.pipeline.record import SIM_INTERFACE, sim_hardware
+from tracksense.pipeline.record import sim_hardware
+from tracksense.pipeline.simulate.hardware import SIM_INTERFACE
 
 CLI = [sys.executable, "-m", "tracksense.pipeline.cli"]
 

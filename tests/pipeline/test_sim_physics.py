@@ -18,7 +18,7 @@ from tracksense.pipeline.simulate import scenario as sc
 from tracksense.pipeline.simulate import terrain as tm
 from tracksense.pipeline.simulate.dynamics import HIDDEN, SimulatedRun, simulate_run
 
-TERRAINS = ("sand", "gravel", "mud", "asphalt")
+PAPER_TERRAINS = ("sand", "gravel", "mud", "asphalt")  # the column order of the paper's tables
 SEEDS = range(8)
 RUN_S = 56.0  # paper scenario: stop, 40 s straight, stop, 10 s turn, stop
 VIB_SEEDS = range(100, 124)  # vibration levels vary a lot from run to run: more runs
@@ -49,12 +49,14 @@ def config():
 
 @pytest.fixture(scope="module")
 def runs(config) -> dict[str, list[SimulatedRun]]:
-    return {t: [simulate_run(config, t, RUN_S, seed=s) for s in SEEDS] for t in TERRAINS}
+    return {t: [simulate_run(config, t, RUN_S, seed=s) for s in SEEDS] for t in PAPER_TERRAINS}
 
 
 @pytest.fixture(scope="module")
 def straight_runs(config) -> dict[str, list[SimulatedRun]]:
-    return {t: [simulate_run(config, t, VIB_RUN_S, seed=s) for s in VIB_SEEDS] for t in TERRAINS}
+    return {
+        t: [simulate_run(config, t, VIB_RUN_S, seed=s) for s in VIB_SEEDS] for t in PAPER_TERRAINS
+    }
 
 
 def _segments(run: SimulatedRun, kind: str) -> list[tuple[float, float]]:
@@ -112,13 +114,13 @@ def harmonic_peaks(run: SimulatedRun, config, *, window_s: float = 10.0):
     return np.array(out)  # (windows, 4 harmonics, [Hz, dB])
 
 
-@pytest.mark.parametrize("terrain", TERRAINS)
+@pytest.mark.parametrize("terrain", PAPER_TERRAINS)
 def test_straight_current_matches_table2(runs, terrain):
     mean = np.mean([straight_current(r) for r in runs[terrain]])
     assert mean == pytest.approx(PAPER_CURRENT_A[terrain], rel=0.05)
 
 
-@pytest.mark.parametrize("terrain", TERRAINS)
+@pytest.mark.parametrize("terrain", PAPER_TERRAINS)
 def test_equivalent_track_matches_table1(runs, config, terrain):
     r = config.drivetrain.sprocket_radius_m
     mean = np.mean([equivalent_track(run, r) for run in runs[terrain]])
@@ -126,12 +128,12 @@ def test_equivalent_track_matches_table1(runs, config, terrain):
 
 
 def test_current_ordering_and_equivalent_track_above_gauge(runs, config):
-    current = {t: np.mean([straight_current(r) for r in runs[t]]) for t in TERRAINS}
+    current = {t: np.mean([straight_current(r) for r in runs[t]]) for t in PAPER_TERRAINS}
     # Table 2 order; gravel and asphalt differ by only 0.5 A, less than the run-to-run spread
     assert current["sand"] > current["mud"] > max(current["gravel"], current["asphalt"])
     truth = {
         t: np.nanmedian(np.concatenate([r.true_equivalent_track for r in runs[t]]))
-        for t in TERRAINS
+        for t in PAPER_TERRAINS
     }
     assert min(truth.values()) > config.vehicle.gauge_m
     assert truth["asphalt"] < truth["gravel"] < truth["sand"] < truth["mud"]
@@ -140,13 +142,13 @@ def test_current_ordering_and_equivalent_track_above_gauge(runs, config):
 def test_measured_equivalent_track_matches_the_truth(runs, config):
     """dV / w_z from the sensors (speed noise, gyro bias) recovers the simulator's B_s."""
     r = config.drivetrain.sprocket_radius_m
-    for terrain in TERRAINS:
+    for terrain in PAPER_TERRAINS:
         for run in runs[terrain][:3]:
             truth = np.nanmedian(run.true_equivalent_track)
             assert equivalent_track(run, r) == pytest.approx(truth, rel=0.02)
 
 
-@pytest.mark.parametrize("terrain", TERRAINS)
+@pytest.mark.parametrize("terrain", PAPER_TERRAINS)
 def test_vertical_harmonic_frequencies_match_table4(straight_runs, config, terrain):
     peaks = np.concatenate([harmonic_peaks(r, config) for r in straight_runs[terrain]])
     freqs = np.median(peaks[:, :, 0], axis=0)
@@ -157,14 +159,14 @@ def test_vertical_harmonic_levels_follow_table4(straight_runs, config):
     sim = np.array(
         [
             np.concatenate([harmonic_peaks(r, config) for r in straight_runs[t]])[:, :, 1].mean(0)
-            for t in TERRAINS
+            for t in PAPER_TERRAINS
         ]
     )
-    paper = np.array([PAPER_HARMONIC_DB[t] for t in TERRAINS])
+    paper = np.array([PAPER_HARMONIC_DB[t] for t in PAPER_TERRAINS])
     # the same trend: levels fall with the harmonic order, and mud < gravel < sand, asphalt
     assert np.all(np.diff(sim, axis=1) < 0)
     for k in range(4):
-        col = dict(zip(TERRAINS, sim[:, k], strict=True))
+        col = dict(zip(PAPER_TERRAINS, sim[:, k], strict=True))
         assert col["mud"] < col["gravel"] < min(col["sand"], col["asphalt"])
     # and roughly the same levels (Welch, 4 s Hann segments)
     np.testing.assert_allclose(sim, paper, atol=4.0)
@@ -177,7 +179,7 @@ def test_current_follows_the_motor_model(runs, config):
     with the config's I0 and k_t alone (what a classifier knows) it is biased by it.
     """
     dt = config.drivetrain
-    for terrain in TERRAINS:
+    for terrain in PAPER_TERRAINS:
         for run in runs[terrain][:3]:
             t = run.motor_t_s
             (a, b), *_ = _segments(run, sc.STRAIGHT)
@@ -293,7 +295,7 @@ def test_slip_for_thrust_inverts_the_thrust_law_and_grows_with_side_sliding(conf
     b, length = config.tracks.width_m, config.tracks.contact_length_m
     load = 0.5 * config.vehicle.weight_n
     rng = np.random.default_rng(0)
-    for name in TERRAINS:
+    for name in PAPER_TERRAINS:
         mdl = tm.get_terrain(name)
         fmax = tm.max_thrust(load, mdl, width_m=b, length_m=length)
         force = rng.uniform(0.05, 0.6, 50) * fmax
