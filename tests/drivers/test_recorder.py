@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import threading
 import time
 import tty
 import uuid
@@ -14,6 +13,7 @@ from typing import Any
 import can
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from tracksense.drivers.base import Driver
 from tracksense.drivers.can_bus import encode_motor_frames
@@ -362,5 +362,10 @@ def test_threads_are_named_and_stop_is_idempotent(tmp_path: Path, vehicle):
         assert all(t.is_alive() for t in rec.threads)
     assert names == {"rec-can", "rec-imu", "rec-writer", "rec-monitor"}
     assert not any(t.is_alive() for t in rec.threads)
-    assert rec.stop() is rec.stop()
-    assert threading.active_count() >= 1
+    summary = rec.stop()
+    (path,) = map(Path, summary["files"])
+    size = path.stat().st_size
+    assert rec.stop() is summary  # a second stop returns the first one's summary
+    assert path.stat().st_size == size  # and leaves the file alone
+    with path.open("rb") as f:
+        assert make_reader(f).get_summary() is not None  # finished: summary and footer

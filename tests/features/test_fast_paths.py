@@ -1,4 +1,5 @@
-"""The fast paths of the live loop equal the code they replace: Welch vs scipy, the per-row
+"""The fast paths of the live loop equal the code they replace: the IMU Welch stacked over
+axes vs one call per axis and at unit rate vs each window's rate, the per-row
 equivalent-track filter vs the lock-step one (bit for bit), band powers of many bands."""
 
 from __future__ import annotations
@@ -9,36 +10,89 @@ import numpy as np
 import pytest
 
 
-@pytest.mark.parametrize(
-    ("shape", "nperseg"),
-    [((64,), 64), ((4000,), 800), ((3, 1001), 200), ((2, 5, 999), 201), ((17,), 8), ((5,), 2)],
-)
-def test_welch_equals_scipy(shape: tuple[int, ...], nperseg: int) -> None:
-    from scipy.signal import welch
-
+def test_welch_psd_clips_the_segment_to_a_short_signal() -> None:
     from tracksense.features.spectra import welch_psd
 
-    x = 5.0 + 3.0 * np.random.default_rng(sum(shape)).normal(size=shape)
-    f, P = welch_psd(x, fs=123.4, nperseg=nperseg)
-    m = min(nperseg, shape[-1])
+    x = np.random.default_rng(2).normal(size=17)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # scipy's "nperseg greater than length" notice
-        f_ref, P_ref = welch(x, fs=123.4, window="hann", nperseg=m, noverlap=m // 2)
-    np.testing.assert_array_equal(f, f_ref)
-    assert P.shape == P_ref.shape
-    np.testing.assert_allclose(P, P_ref, rtol=1e-12, atol=1e-12 * np.abs(P_ref).max())
+        warnings.simplefilter("error")  # scipy warns when nperseg exceeds the signal
+        f, P = welch_psd(x, fs=123.4, nperseg=64)
+    # one segment as long as the signal: its resolution, its one-sided bins
+    assert f.shape == P.shape == (17 // 2 + 1,)
+    np.testing.assert_allclose(np.diff(f), 123.4 / 17, rtol=1e-12)
+    assert np.all(np.isfinite(P)) and np.all(P >= 0)
 
 
-def test_welch_on_another_axis_equals_scipy() -> None:
+def _imu_windows(nw: int, n: int, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """IMU axes of ``nw`` back-to-back windows of ``n`` samples, and each window's rate [Hz].
+
+    The rates jitter by less than a sample per Welch segment, as a real IMU's do, so that
+    every window shares one segment length (one group of the vectorised path).
+    """
+    from tracksense.features.table import IMU_AXES
+
+    rng = np.random.default_rng(seed)
+    fs = 400.0 + rng.uniform(-0.05, 0.05, nw)
+    t = np.concatenate([np.arange(n) / f for f in fs])
+    imu = {a: rng.normal(0.0, 0.3, nw * n) for a in IMU_AXES}
+    imu["az"] += 9.81 + 2.0 * np.sin(2 * np.pi * 11.0 * t)  # gravity and a pad-impact line
+    return imu, fs
+
+
+def _imu_feature_columns(imu, fs, n, chunks, config) -> dict[str, np.ndarray]:
+    """IMU features of every window, computed ``chunks`` (arrays of window indices) at a time."""
+    from tracksense.features.table import CONTRACT_COLUMNS
+    from tracksense.features.window_features import _imu_features
+
+    nw = fs.size
+    out = {c: np.full(nw, np.nan) for c in CONTRACT_COLUMNS}
+    i0, lengths = np.arange(nw) * n, np.full(nw, n)
+    for rows in chunks:
+        _imu_features(imu, i0, lengths, fs, rows, out, config=config, base_hz=np.full(nw, np.nan))
+    return out
+
+
+def test_imu_welch_stacked_for_few_windows_equals_per_axis_for_many() -> None:
+    """The live loop's path (all axes in one Welch call, <= _STACK_WINDOWS windows) gives
+    the features of the offline path (one call per axis over many windows)."""
+    from tracksense.config import load_vehicle_config
+    from tracksense.features.window_features import _STACK_WINDOWS
+
+    config = load_vehicle_config()
+    nw, n = 3 * _STACK_WINDOWS, 2000
+    imu, fs = _imu_windows(nw, n, seed=7)
+    many = _imu_feature_columns(imu, fs, n, [np.arange(nw)], config)
+    few_at_a_time = np.array_split(np.arange(nw), 6)
+    assert max(len(c) for c in few_at_a_time) <= _STACK_WINDOWS < nw
+    few = _imu_feature_columns(imu, fs, n, few_at_a_time, config)
+    filled = [c for c, v in many.items() if np.isfinite(v).all()]
+    assert "acc_z_std" in filled and any("_bp_" in c for c in filled)
+    for c in many:
+        np.testing.assert_allclose(few[c], many[c], rtol=1e-12, atol=0, equal_nan=True)
+
+
+def test_imu_welch_at_unit_rate_rescaled_equals_welch_at_each_window_rate() -> None:
+    """Welch at fs = 1 rescaled per window (f * fs, Pxx / fs) gives the band powers of a
+    Welch at the window's own jittered rate."""
     from scipy.signal import welch
 
-    from tracksense.features.spectra import welch_psd
+    from tracksense.config import load_vehicle_config
+    from tracksense.features.spectra import band_power_db
+    from tracksense.features.table import IMU_AXES, IMU_BANDS_HZ, band_column
 
-    x = np.random.default_rng(1).normal(size=(1000, 3))
-    f, P = welch_psd(x, fs=2.0, nperseg=100, axis=0)
-    f_ref, P_ref = welch(x, fs=2.0, nperseg=100, noverlap=50, axis=0)
-    np.testing.assert_array_equal(f, f_ref)
-    np.testing.assert_allclose(P, P_ref, rtol=1e-12)
+    config = load_vehicle_config()
+    nw, n = 5, 2000
+    imu, fs = _imu_windows(nw, n, seed=8)
+    out = _imu_feature_columns(imu, fs, n, [np.arange(nw)], config)
+    nperseg = round(config.features.welch_segment_s * 400.0)
+    for w in range(nw):
+        for axis in IMU_AXES:
+            x = imu[axis][w * n : (w + 1) * n]
+            f, P = welch(x, fs=fs[w], nperseg=nperseg, noverlap=nperseg // 2)
+            want = band_power_db(f, P, bands=IMU_BANDS_HZ, fs=fs[w])
+            got = [out[band_column(f"imu_{axis}", b)][w] for b in IMU_BANDS_HZ]
+            assert np.isfinite(want).any()
+            np.testing.assert_allclose(got, want, rtol=1e-9, equal_nan=True)
 
 
 def test_per_row_equivalent_track_filter_is_bit_identical_to_lock_step() -> None:
