@@ -23,13 +23,19 @@ def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentP
 
 
 def _parsers() -> dict[str, argparse.ArgumentParser]:
-    return {**_subparsers(build_parser()), "demo": demo.build_parser()}
+    top = build_parser()
+    return {"tracksense": top, **_subparsers(top), "demo": demo.build_parser()}
 
 
 def test_every_subcommand_is_walked() -> None:
     names = set(_parsers())
     assert {"simulate", "inspect", "extract", "train", "evaluate", "live", "replay"} <= names
     assert {"import-csv", "record", "report", "demo"} <= names
+    # and each has its line in ``tracksense --help``
+    (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    listed = {a.dest: a.help for a in sub._choices_actions}
+    assert set(listed) == set(sub.choices)
+    assert all(h and h.strip() for h in listed.values()), listed
 
 
 @pytest.mark.parametrize("name", sorted(_parsers()))
@@ -37,8 +43,8 @@ def test_every_option_has_help(name: str) -> None:
     parser = _parsers()[name]
     visible = {a.dest for a in parser._actions if a.help != argparse.SUPPRESS}
     for action in parser._actions:
-        if isinstance(action, argparse._HelpAction):
-            continue
+        if isinstance(action, argparse._HelpAction | argparse._SubParsersAction):
+            continue  # argparse's own -h; each subcommand's help is checked as a parser
         label = "/".join(action.option_strings) or action.dest
         assert action.help is not None and action.help.strip(), f"{name} {label}: no help text"
         if action.help == argparse.SUPPRESS:
