@@ -100,9 +100,11 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         Folds of the inner split; each inner model learns from ``1 - 1 / inner_folds`` of
         the training data (capped at the number of recordings when grouped).
     calibration_folds : int or None
-        How many of the inner folds are fitted (None: all). The temperature is one number;
-        the windows of 3 folds of 10 (~30 % of the training table) fix it, at the cost of
-        3 fits instead of 10.
+        How many of the inner folds are fitted at least (None: all). The temperature is one
+        number; the windows of 3 folds of 10 (~30 % of the training table) fix it, at the
+        cost of 3 fits instead of 10. More folds are fitted until every class recorded in
+        two runs or more has had a run held out: a class of few runs is the one whose
+        unseen runs the model is most often wrong about.
     seed : int
         Shuffling seed of the inner split.
     group_split : bool
@@ -194,8 +196,20 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
             ).split(np.zeros(n), y)
         inner: list[tuple[Any, np.ndarray, np.ndarray]] = []
         unscored = 0
+        # every class that can be held out (>= 2 runs) is, before the fitting stops: the
+        # classes with fewest runs are the ones whose generalisation calibration must see
+        if groups is not None and self.group_split and n_groups >= 2:
+            runs_of = {c: len(np.unique(groups[y == c])) for c in classes}
+            needed = {c for c, r in runs_of.items() if r >= 2}
+        else:
+            needed = set(classes.tolist())
+        scored: set[Any] = set()
         for k, (train, test) in enumerate(splits):
-            if self.calibration_folds is not None and k >= self.calibration_folds:
+            if (
+                self.calibration_folds is not None
+                and k >= self.calibration_folds
+                and needed <= scored
+            ):
                 break
             est = clone(self.estimator).fit(take(train), y[train])
             # A class missing from the inner training fold gives no evidence about the
@@ -204,6 +218,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
             unscored += int((~known).sum())
             if known.any():
                 test = test[known]
+                scored.update(np.unique(y[test]).tolist())
                 inner.append((est, test, np.asarray(est.predict_log_proba(take(test)))))
         self.temperature_, self.epsilon_ = _fit_inner(
             inner, y, classes, uniform_mixture=self.uniform_mixture
@@ -213,6 +228,8 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
             "epsilon": self.epsilon_,
             "scored_windows": int(sum(len(t) for _, t, _ in inner)),
             "unscored_windows": unscored,
+            "inner_folds_fitted": len(inner),
+            "held_out_classes": sorted(str(c) for c in scored),
         }
         self.estimator_ = clone(self.estimator).fit(X, y)
         self.classes_ = self.estimator_.classes_

@@ -45,6 +45,25 @@ def test_calibration_does_not_score_a_class_its_inner_model_never_saw(table):
     assert p.max(axis=1).mean() > 0.6
 
 
+def test_calibration_holds_out_a_run_of_every_class_before_it_stops(table):
+    """calibration_folds=1, but a class of 2 runs must have one held out: more folds run
+    (all of them when the split puts both of its runs in one fold)."""
+    scarce = table[
+        (table["label"] != "mud")
+        | table["recording"].isin(
+            sorted(table.loc[table["label"] == "mud", "recording"].unique())[:2]
+        )
+    ].reset_index(drop=True)
+    model = TemperatureScaledClassifier(_gbm(), calibration_folds=1).fit(scarce)
+    cal = model.calibration_
+    if cal["held_out_classes"] != sorted(scarce["label"].unique()):
+        assert cal["inner_folds_fitted"] == 10  # it kept looking
+    else:
+        assert cal["inner_folds_fitted"] >= 1
+    one = TemperatureScaledClassifier(_gbm(), calibration_folds=1).fit(table)
+    assert one.calibration_["held_out_classes"] == sorted(table["label"].unique())
+
+
 def test_decision_floor_covers_confident_errors_and_is_zero_without_them():
     rng = np.random.default_rng(0)
     y = rng.integers(0, 3, 500)
