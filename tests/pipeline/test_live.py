@@ -512,7 +512,10 @@ def test_replay_filter_equals_the_evaluate_filter_on_a_recording(
     table = extract_recording(path, window_s=W, hop_s=H)
     table["label"] = "gravel"
     valid = table["valid"].to_numpy(bool)
-    gate.threshold_ = float(np.median(gate.distance(table[valid])))  # half the windows gated
+    # about half the windows gated; the threshold halfway between two windows' distances,
+    # so no window sits on it within round-off
+    d = np.sort(gate.distance(table[valid]))
+    gate.threshold_ = float(d[len(d) // 2 - 1 : len(d) // 2 + 1].mean())
     live_model, options = load_model_file(save_model(model, tmp_path / "g.tsm", gate=gate))
     decisions = [
         d for d in replay_recording(path, live_model, window_s=W, hop_s=H, gate=options["gate"])
