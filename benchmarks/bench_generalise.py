@@ -88,7 +88,7 @@ def scarce(table: Any, vehicle: Any) -> None:
 
     print("1. scarce classes, BorealTC, GBM, 5-fold grouped by run, +HMM")
     print(HEADER)
-    cases = [("1 asphalt + 4 others", _subset(table, {"ASPHALT": 1}, default=4))]
+    cases = [("1 asphalt + 4 others", _subset(table, {"asphalt": 1}, default=4))]
     for c in sorted(table["label"].unique()):
         cases += [(f"{c.lower()} x{n}", _subset(table, {c: n})) for n in (1, 2, 3)]
     worst_gap, worst_ece = 0.0, 0.0
