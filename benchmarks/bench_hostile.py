@@ -11,12 +11,9 @@ Reproduce: .venv/bin/python benchmarks/bench_hostile.py
 
 from __future__ import annotations
 
-import hashlib
-import json
 import subprocess
 import sys
 import tempfile
-import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,24 +53,10 @@ def model_bomb(tmp: Path, table: Path) -> Path:
         check=True,
         capture_output=True,
     )
-    size, zero = 1 << 30, bytes(1 << 20)
-    digest = hashlib.sha256()
-    for _ in range(size >> 20):
-        digest.update(zero)
-    with zipfile.ZipFile(good) as zf:
-        members = {n: zf.read(n) for n in zf.namelist()}
-    manifest = json.loads(members.pop("manifest.json"))
-    manifest["members"]["arrays.npz"] = digest.hexdigest()
-    bomb = tmp / "bomb.tsm"
-    with zipfile.ZipFile(bomb, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("manifest.json", json.dumps(manifest))
-        for name, data in members.items():
-            if name != "arrays.npz":
-                zf.writestr(name, data)
-        with zf.open("arrays.npz", "w", force_zip64=True) as member:
-            for _ in range(size >> 20):
-                member.write(zero)
-    return bomb
+    sys.path.insert(0, str(ROOT / "tests"))
+    from model_bomb import write_member_bomb
+
+    return write_member_bomb(good, tmp / "bomb.tsm", 1 << 30)
 
 
 def main() -> None:

@@ -123,23 +123,9 @@ def test_a_gate_object_passes_the_manifest_check(model_file, tmp_path):
 
 def test_a_member_inflating_beyond_the_cap_is_refused_before_inflating(model_file, tmp_path):
     """A ~260 KB file listing a 257 MiB member (with its true digest) costs no inflation."""
-    size = MAX_MEMBER_BYTES + (1 << 20)
-    zero = bytes(1 << 20)
-    digest = hashlib.sha256()
-    for _ in range(size >> 20):
-        digest.update(zero)
-    members = _members(model_file)
-    manifest = json.loads(members.pop("manifest.json"))
-    manifest["members"]["arrays.npz"] = digest.hexdigest()
-    bomb = tmp_path / "bomb.tsm"
-    with zipfile.ZipFile(bomb, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("manifest.json", json.dumps(manifest))
-        for name, data in members.items():
-            if name != "arrays.npz":
-                zf.writestr(name, data)
-        with zf.open("arrays.npz", "w", force_zip64=True) as member:
-            for _ in range(size >> 20):
-                member.write(zero)
+    from model_bomb import write_member_bomb
+
+    bomb = write_member_bomb(model_file, tmp_path / "bomb.tsm", MAX_MEMBER_BYTES + (1 << 20))
     assert bomb.stat().st_size < 2 << 20
     assert "declares" in _one_line_error(bomb)
 

@@ -622,26 +622,11 @@ def _capped(argv: Sequence[str]) -> subprocess.CompletedProcess:
 
 @pytest.mark.slow
 def test_memory_bombs_are_refused_under_a_memory_cap(corpus, tmp_path):
-    import hashlib
 
     # a ~1 MB model file listing a 1 GiB member with its true digest
-    size, zero = 1 << 30, bytes(1 << 20)
-    digest = hashlib.sha256()
-    for _ in range(size >> 20):
-        digest.update(zero)
-    with zipfile.ZipFile(corpus["model"]) as zf:
-        members = {n: zf.read(n) for n in zf.namelist()}
-    manifest = json.loads(members.pop("manifest.json"))
-    manifest["members"]["arrays.npz"] = digest.hexdigest()
-    bomb = tmp_path / "bomb.tsm"
-    with zipfile.ZipFile(bomb, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        zf.writestr("manifest.json", json.dumps(manifest))
-        for name, data in members.items():
-            if name != "arrays.npz":
-                zf.writestr(name, data)
-        with zf.open("arrays.npz", "w", force_zip64=True) as member:
-            for _ in range(size >> 20):
-                member.write(zero)
+    from model_bomb import write_member_bomb
+
+    bomb = write_member_bomb(corpus["model"], tmp_path / "bomb.tsm", 1 << 30)
     assert bomb.stat().st_size < 2 << 20
     fast = _vehicle_text().replace("imu_rate_hz = 400.0", "imu_rate_hz = 1e9")
     (tmp_path / "fast.toml").write_text(fast)
