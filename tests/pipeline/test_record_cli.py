@@ -64,7 +64,10 @@ def test_record_sim_end_to_end(tmp_path: Path, vehicle):
     # the device clock is kept beside the host receive time
     device_step = rec.imu["device_t_ns"].diff().dropna()
     assert device_step.median() == pytest.approx(1e9 / vehicle.sensors.imu_rate_hz)
-    assert abs(len(rec.raw_can()) - 2 * len(rec.motors)) <= 2  # raw frames kept beside
+    # raw frames kept beside: one frame per decoded side (a split cycle is two rows with a
+    # NaN side each, so counting rows twice would miss frames on a loaded machine)
+    sides = rec.motors[["current_left", "current_right"]].notna().to_numpy().sum()
+    assert len(rec.raw_can()) == sides
     info = json.loads(_cli("inspect", "--json", str(out)).stdout)
     assert info["finished"] and {"/imu", "/motors", "/can/raw", "/imu/serial_raw"} <= {
         s["topic"] for s in info["streams"]
