@@ -416,12 +416,15 @@ class ClassGaussianNovelty:
         D = np.where(finite, Z, 0.0)[None, :, :] - np.where(finite, self.locations[:, None, :], 0.0)
         Y = D @ P  # (K, n, d); Y[..., m] = P_mo z_o
         d2 = np.einsum("knd,knd->kn", Y, D)
-        patterns, inverse = np.unique(finite, axis=0, return_inverse=True)
-        for j, observed in enumerate(patterns):
+        if len(Z) == 1:  # the live loop: one window, one pattern (np.unique costs more)
+            groups = [(finite[0], np.zeros(1, dtype=np.intp))]
+        else:
+            patterns, inverse = np.unique(finite, axis=0, return_inverse=True)
+            groups = [(o, np.flatnonzero(inverse.ravel() == j)) for j, o in enumerate(patterns)]
+        for observed, rows in groups:
             m = np.flatnonzero(~observed)
             if not len(m) or not observed.any():
                 continue
-            rows = np.flatnonzero(inverse.ravel() == j)
             # the marginal precision is the Schur complement P_oo - P_om P_mm^-1 P_mo: only
             # the (small) missing block is inverted
             B = Y[:, rows][:, :, m].transpose(0, 2, 1)  # (K, m, n)
