@@ -47,21 +47,18 @@ def _per_call_us(fn: object, repeat: int) -> float:
 
 def _resampled_copy(src: Path, dst: Path, imu_hz: float, motor_hz: float) -> None:
     """Every run of a BorealTC-layout folder, resampled to the given rates (same layout)."""
+    import sys
+
     import pandas as pd
-    from scipy.signal import resample_poly
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from csv_resample import resample_table
 
     for cls in sorted(p for p in src.iterdir() if p.is_dir()):
         (dst / cls.name).mkdir(parents=True)
         for f in sorted(cls.glob("*.csv")):
             rate = imu_hz if f.name.startswith("imu") else motor_hz
-            df = pd.read_csv(f)
-            t = df["time"].to_numpy(float)
-            fs = 1.0 / float(np.median(np.diff(t)))
-            up, down = (1, round(fs / rate)) if fs > rate else (round(2 * rate), round(2 * fs))
-            cols = {c: resample_poly(df[c].to_numpy(float), up, down) for c in df if c != "time"}
-            n = len(next(iter(cols.values())))
-            new = pd.DataFrame({"time": t[0] + np.arange(n) / (fs * up / down), **cols})
-            new.to_csv(dst / cls.name / f.name, index=False)
+            resample_table(pd.read_csv(f), rate).to_csv(dst / cls.name / f.name, index=False)
 
 
 def _real(imu_hz: float = 50.0, motor_hz: float = 15.0) -> None:

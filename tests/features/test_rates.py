@@ -292,19 +292,14 @@ def test_band_powers_do_not_depend_on_the_last_digit_of_the_measured_rate() -> N
 
 def _borealtc_copy(dst: Path, run: str, *, imu_hz: float | None, motor_hz: float | None) -> None:
     """One BorealTC run in its CSV layout, optionally resampled (anti-aliased)."""
-    from scipy.signal import resample_poly
+    from csv_resample import resample_table
 
     src = BOREAL / "ASPHALT"
     (dst / "ASPHALT").mkdir(parents=True)
     for name, rate in ((f"imu_{run}.csv", imu_hz), (f"pro_{run}.csv", motor_hz)):
         df = pd.read_csv(src / name)
         if rate is not None:
-            t = df["time"].to_numpy(float)
-            fs = 1.0 / float(np.median(np.diff(t)))
-            up, down = (1, round(fs / rate)) if fs > rate else (round(2 * rate), round(2 * fs))
-            cols = {c: resample_poly(df[c].to_numpy(float), up, down) for c in df if c != "time"}
-            n = len(next(iter(cols.values())))
-            df = pd.DataFrame({"time": t[0] + np.arange(n) / (fs * up / down), **cols})
+            df = resample_table(df, rate)
         df.to_csv(dst / "ASPHALT" / name, index=False)
 
 
