@@ -207,11 +207,15 @@ def _hull_filters(
 
 
 def _run_params(
-    config: VehicleConfig, names: list[str], rng: np.random.Generator
+    config: VehicleConfig,
+    names: list[str],
+    rng: np.random.Generator,
+    *,
+    payload_kg: tuple[float, float] | None = None,
 ) -> dict[str, Any]:
     h = HIDDEN
     p: dict[str, Any] = {
-        "payload_kg": float(rng.uniform(*h.payload_kg)),
+        "payload_kg": float(rng.uniform(*(h.payload_kg if payload_kg is None else payload_kg))),
         "battery_v0": float(rng.uniform(*h.battery_v) * config.drivetrain.nominal_voltage_v),
         "track_tension": float(np.clip(1.0 + h.tension_std * rng.standard_normal(), 0.7, 1.3)),
         "temperature_c": float(rng.uniform(*h.temp_range_c)),
@@ -230,6 +234,26 @@ def _run_params(
     return p
 
 
+@dataclass
+class _World:
+    """State handed from one stage of :func:`simulate_run` to the next (SI units)."""
+
+    config: VehicleConfig
+    rng: np.random.Generator
+    fs: float
+    tidx: NDArray[np.int16]
+    names: list[str]
+    models: list[tm.TerrainModel]
+    params: dict[str, Any]
+    mass: float
+    w_side: F64
+    arrays: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return int(self.tidx.size)
+
+
 def simulate_run(
     config: VehicleConfig,
     terrain: str | Sequence[tuple[str, float]],
@@ -238,6 +262,8 @@ def simulate_run(
     seed: int,
     scenario: str = "paper",
     start_ns: int = 1_700_000_000_000_000_000,
+    speed_range: tuple[float, float] | None = None,
+    payload_kg: tuple[float, float] | None = None,
 ) -> SimulatedRun:
     """Simulate one run of the vehicle on a terrain (or a terrain schedule).
 
@@ -256,89 +282,154 @@ def simulate_run(
         Motion primitives of the paper, or randomised speeds, turns and stops.
     start_ns : int
         Timestamp of the first sample [ns].
+    speed_range : (low, high) or None
+        Random scenario only: range of the track speeds [m/s] of straights and of the
+        outer track in turns (:func:`scenario.random_schedule`); None: the default draws.
+    payload_kg : (low, high) or None
+        Range of the run's payload [kg] on top of the vehicle mass; None: the hidden
+        default range (:data:`HIDDEN`).
 
     Returns
     -------
     SimulatedRun
+        ``params`` also holds the run's truth: ``payload_kg``, ``mass_kg`` and, per terrain,
+        ``true_mu_ground`` (external motion resistance / weight, mean over moving samples).
     """
     if scenario not in sc.SCENARIOS:
         raise ConfigError(f"unknown scenario {scenario!r} (known: {', '.join(sc.SCENARIOS)})")
     if not np.isfinite(duration_s) or duration_s <= 1.0:
         raise ConfigError(f"duration_s = {duration_s!r}: must be > 1 s")
-    from scipy import signal
-
-    h = HIDDEN
+    if speed_range is not None and scenario != "random":
+        raise ConfigError("speed_range applies to the random scenario only")
+    _check_range(payload_kg, "payload_kg", low=0.0)
     fs = float(config.sensors.imu_rate_hz)
-    dt = 1.0 / fs
     key = repr(terrain).encode() + scenario.encode()
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(key)])
 
     tidx, names = sc.terrain_schedule(terrain, duration_s, fs=fs)
-    models = [tm.get_terrain(n) for n in names]
-    n = tidx.size
-    segments = (
-        sc.paper_schedule(duration_s)
-        if scenario == "paper"
-        else sc.random_schedule(duration_s, rng)
-    )
+    if scenario == "paper":
+        segments = sc.paper_schedule(duration_s)
+    else:
+        segments = sc.random_schedule(duration_s, rng, speed_range=speed_range)
     u_cmd, w_cmd, phase = sc.render_schedule(segments, duration_s, fs=fs)
-    params = _run_params(config, names, rng)
-
-    body, dtr, trk = config.vehicle, config.drivetrain, config.tracks
-    B, r, L, b = body.gauge_m, dtr.sprocket_radius_m, trk.contact_length_m, trk.width_m
-    mass = body.mass_kg + params["payload_kg"]
-    weight = mass * G
+    params = _run_params(config, names, rng, payload_kg=payload_kg)
+    mass = config.vehicle.mass_kg + params["payload_kg"]
     imbalance = params["load_imbalance"]
-    w_side = 0.5 * weight * np.array([1.0 - imbalance, 1.0 + imbalance])
+    world = _World(
+        config=config,
+        rng=rng,
+        fs=fs,
+        tidx=tidx,
+        names=names,
+        models=[tm.get_terrain(n) for n in names],
+        params=params,
+        mass=mass,
+        w_side=0.5 * mass * G * np.array([1.0 - imbalance, 1.0 + imbalance]),
+    )
+    _closed_loop(world, u_cmd, w_cmd)  # 1.
+    _terrain_fields(world)
+    _ground_forces(world)  # 2.
+    _slip_and_speeds(world)  # 3.
+    _drive_currents(world)  # 4.
+    a = world.arrays
+    chord_gain = np.clip(a["patch_gain"], 0.2, None) * params["track_tension"]
+    acc_z = _vertical_accel(  # 5.
+        config,
+        world.models,
+        tidx,
+        a["pitch_rate"],
+        a["pitch_phase"],
+        a["speed_true"],
+        chord_gain,
+        params,
+        rng,
+        fs=fs,
+    )
+    params["mass_kg"] = mass
+    params["terrains"] = names
+    params["segments"] = [(s.kind, s.duration_s, s.speed, s.yaw_rate) for s in segments]
+    return _sensors(world, acc_z, phase, duration_s, start_ns)  # 6.
 
-    # 1. closed-loop dynamics of the mean track speed and of the yaw rate
-    loop = {"f_hz": h.speed_loop_hz, "zeta": h.speed_loop_damping, "fs": fs}
+
+def _check_range(value: tuple[float, float] | None, name: str, *, low: float) -> None:
+    if value is None:
+        return
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{name} must be (low, high), got {value!r}") from err
+    if not (np.isfinite(lo) and np.isfinite(hi) and low <= lo <= hi):
+        raise ConfigError(f"{name} = {value!r}: need {low:g} <= low <= high")
+
+
+def _closed_loop(world: _World, u_cmd: F64, w_cmd: F64) -> None:
+    """1. closed-loop dynamics of the mean track speed and of the yaw rate."""
+    h = HIDDEN
+    loop = {"f_hz": h.speed_loop_hz, "zeta": h.speed_loop_damping, "fs": world.fs}
     u = _lowpass2(u_cmd, **loop)
     w = _lowpass2(w_cmd, **loop)
-    accel = np.gradient(u, dt)
+    world.arrays.update(u=u, w=w, accel=np.gradient(u, 1.0 / world.fs))
 
-    # per-sample terrain parameters, moisture and patchiness applied
-    dist_guess = np.cumsum(np.abs(u) + 0.5 * B * np.abs(w)) * dt
+
+def _terrain_fields(world: _World) -> None:
+    """Per-sample terrain parameters, moisture and patchiness applied."""
+    a, n = world.arrays, world.n
+    B = world.config.vehicle.gauge_m
+    L, b = world.config.tracks.contact_length_m, world.config.tracks.width_m
+    dist_guess = np.cumsum(np.abs(a["u"]) + 0.5 * B * np.abs(a["w"])) * (1.0 / world.fs)
     rolling = np.empty(n)
     mu_t = np.empty(n)
     patch_gain = np.empty(n)
     rc_side = np.empty((2, n))
-    for k, mdl in enumerate(models):
-        m = tidx == k
-        moist = params["moisture"][mdl.name] - 0.5 * sum(mdl.moisture)
-        patch = mdl.patch_std * _patch_field(dist_guess, mdl.patch_length_m, rng)
+    for k, mdl in enumerate(world.models):
+        m = world.tidx == k
+        moist = world.params["moisture"][mdl.name] - 0.5 * sum(mdl.moisture)
+        patch = mdl.patch_std * _patch_field(dist_guess, mdl.patch_length_m, world.rng)
         rolling[m] = (mdl.rolling_coeff * (1 + mdl.moisture_resistance * moist) * (1 + patch))[m]
         mu_t[m] = (mdl.mu_t * (1 + mdl.moisture_mu_t * moist) * (1 + 0.5 * patch))[m]
         patch_gain[m] = (1 + 2.0 * patch)[m]
         for s in range(2):
-            rc = tm.compaction_resistance(w_side[s], mdl, width_m=b, length_m=L)
+            rc = tm.compaction_resistance(world.w_side[s], mdl, width_m=b, length_m=L)
             rc_side[s, m] = float(rc)
+    a.update(rolling=rolling, mu_t=mu_t, patch_gain=patch_gain, rc_side=rc_side)
 
-    # 2. ground forces per track (left = 0, right = 1); ground speeds V = v_g -/+ w B / 2
+
+def _ground_forces(world: _World) -> None:
+    """2. ground forces per track (left = 0, right = 1); ground speeds V = v_g -/+ w B / 2."""
+    h, a = HIDDEN, world.arrays
+    B, L = world.config.vehicle.gauge_m, world.config.tracks.contact_length_m
+    u, w = a["u"], a["w"]
     sgn_w = _smooth_sign(w, h.sign_w0)
-    m_r = tm.lateral_resistance_moment(weight, mu_t, length_m=L)
+    m_r = tm.lateral_resistance_moment(world.mass * G, a["mu_t"], length_m=L)
     side = np.array([-1.0, 1.0])[:, None]
     v_track = u[None, :] + side * 0.5 * B * w[None, :]
-    resist = rc_side + rolling[None, :] * w_side[:, None]
+    resist = a["rc_side"] + a["rolling"][None, :] * world.w_side[:, None]
     force = (
         resist * _smooth_sign(v_track, h.sign_v0)
-        + 0.5 * mass * accel[None, :]
+        + 0.5 * world.mass * a["accel"][None, :]
         + side * (m_r * sgn_w / B)[None, :]
     )
+    a.update(side=side, v_track=v_track, resist=resist, force=force)
 
-    # 3. slip magnitude from the thrust-slip law, per terrain
+
+def _slip_and_speeds(world: _World) -> None:
+    """3. slip from the thrust-slip law per terrain; sprocket, ground and body speeds."""
+    h, a, n = HIDDEN, world.arrays, world.n
+    B, L = world.config.vehicle.gauge_m, world.config.tracks.contact_length_m
+    b, r = world.config.tracks.width_m, world.config.drivetrain.sprocket_radius_m
+    u, w, force, side = a["u"], a["w"], a["force"], a["side"]
     slip = np.zeros((2, n))
     v_lat = np.abs(w) * L / 4.0
-    for k, mdl in enumerate(models):
-        m = tidx == k
+    for k, mdl in enumerate(world.models):
+        m = world.tidx == k
         for s in range(2):
             slip[s, m] = tm.slip_for_thrust(
                 force[s, m],
-                w_side[s],
+                world.w_side[s],
                 mdl,
                 width_m=b,
                 length_m=L,
-                track_speed=v_track[s, m],
+                track_speed=a["v_track"][s, m],
                 lateral_speed=v_lat[m],
                 v_min=h.slip_v_min,
             )
@@ -353,52 +444,89 @@ def simulate_run(
         v_g = v_g - (v_sprocket.mean(axis=0) - u)
     v_ground = v_g[None, :] + side * 0.5 * B * w[None, :]
     # speed-loop jitter on each track (PI loop against load ripple), low-passed
-    jitter = np.vstack([_colored(rng, n, f_hz=3.0, fs=fs) for _ in range(2)])
-    jitter *= h.speed_jitter * params["jitter_gain"]
+    jitter = np.vstack([_colored(world.rng, n, f_hz=3.0, fs=world.fs) for _ in range(2)])
+    jitter *= h.speed_jitter * world.params["jitter_gain"]
     v_sprocket = v_sprocket + np.abs(v_sprocket) * jitter
     v_ground = v_ground + np.abs(v_ground) * jitter
-    omega = v_sprocket / r  # sprocket speed [rad/s]
-    yaw_true = (v_ground[1] - v_ground[0]) / B
-    speed_true = 0.5 * (v_ground[0] + v_ground[1])
+    a.update(
+        slip=slip,
+        v_sprocket=v_sprocket,
+        omega=v_sprocket / r,  # sprocket speed [rad/s]
+        yaw_true=(v_ground[1] - v_ground[0]) / B,
+        speed_true=0.5 * (v_ground[0] + v_ground[1]),
+    )
 
-    # 4. sprocket force = thrust + internal resistance (+ pitch-rate and stone ripple)
+
+def _drive_currents(world: _World) -> None:
+    """4. sprocket force = thrust + internal resistance (+ pitch-rate and stone ripple)
+    -> torque through radius and gearbox (efficiency) -> current; battery sag."""
+    from scipy import signal
+
+    h, a, n, p = HIDDEN, world.arrays, world.n, world.params
+    dt = 1.0 / world.fs
+    dtr, trk = world.config.drivetrain, world.config.tracks
+    v_sprocket, omega = a["v_sprocket"], a["omega"]
     pitch_rate = np.abs(v_sprocket).mean(axis=0) / trk.pitch_m  # chordal frequency [Hz]
-    pitch_phase = 2.0 * np.pi * np.cumsum(pitch_rate) * dt + rng.uniform(0, 2 * np.pi)
-    tension = params["track_tension"] ** h.tension_exponent
+    pitch_phase = 2.0 * np.pi * np.cumsum(pitch_rate) * dt + world.rng.uniform(0, 2 * np.pi)
+    tension = p["track_tension"] ** h.tension_exponent
     internal = (
-        w_side[:, None]
+        world.w_side[:, None]
         * tension
-        * np.array(params["side_friction"])[:, None]
+        * np.array(p["side_friction"])[:, None]
         * (h.internal_coeff + h.internal_coeff_per_speed * np.abs(v_sprocket))
     )
-    f_sprocket = force + internal * _smooth_sign(v_sprocket, h.sign_v0)
-    ripple = h.chordal_torque * params["ripple_gain"]
+    f_sprocket = a["force"] + internal * _smooth_sign(v_sprocket, h.sign_v0)
+    ripple = h.chordal_torque * p["ripple_gain"]
     f_sprocket = f_sprocket * (1 + ripple * np.sin(pitch_phase))[None, :]
-    pole = np.exp(-1.0 / (h.kick_decay_s * fs))  # a stone impact decays over ~kick_decay_s
-    for k, mdl in enumerate(models):
+    pole = np.exp(-1.0 / (h.kick_decay_s * world.fs))  # a stone impact decays over ~kick_decay_s
+    for k, mdl in enumerate(world.models):
         if mdl.impulse_rate_hz <= 0:
             continue
-        m = (tidx == k)[None, :] & (np.abs(v_sprocket) > h.slip_v_min)
+        m = (world.tidx == k)[None, :] & (np.abs(v_sprocket) > h.slip_v_min)
         rate = mdl.impulse_rate_hz * np.abs(v_sprocket) / sc.PAPER_SPEED_M_S * dt
-        hits = (rng.uniform(size=(2, n)) < rate) & m
-        kicks = hits * rng.exponential(mdl.impulse_n, size=(2, n))
+        hits = (world.rng.uniform(size=(2, n)) < rate) & m
+        kicks = hits * world.rng.exponential(mdl.impulse_n, size=(2, n))
         f_sprocket += signal.lfilter([1 - pole], [1, -pole], kicks, axis=1) * np.sign(omega)
-    torque = f_sprocket * r
+    torque = f_sprocket * dtr.sprocket_radius_m
     eff = np.where(torque * omega >= 0, 1.0 / dtr.efficiency, dtr.efficiency)
-    dtemp = params["temperature_c"] - h.temp_ref_c
+    dtemp = p["temperature_c"] - h.temp_ref_c
     i0 = dtr.no_load_current_a * (1 + h.i0_per_c * dtemp)
     kt = dtr.torque_constant_nm_per_a * (1 + h.kt_per_c * dtemp)
-    current = i0 * _smooth_sign(omega * r, h.sign_v0) + torque * eff / (dtr.gear_ratio * kt)
+    current = i0 * _smooth_sign(omega * dtr.sprocket_radius_m, h.sign_v0)
+    current = current + torque * eff / (dtr.gear_ratio * kt)
     drain = 1 - h.battery_drain_per_s * np.arange(n) * dt
-    voltage = params["battery_v0"] * drain - h.battery_r_ohm * np.abs(current).sum(axis=0)
-
-    # 5. vertical acceleration
-    chord_gain = np.clip(patch_gain, 0.2, None) * params["track_tension"]
-    acc_z = _vertical_accel(
-        config, models, tidx, pitch_rate, pitch_phase, speed_true, chord_gain, params, rng, fs=fs
+    voltage = p["battery_v0"] * drain - h.battery_r_ohm * np.abs(current).sum(axis=0)
+    a.update(
+        pitch_rate=pitch_rate,
+        pitch_phase=pitch_phase,
+        internal=internal,
+        current=current,
+        voltage=voltage,
     )
-    # 6. sensors ------------------------------------------------------------------
-    fm = float(config.sensors.motor_rate_hz)
+
+
+def _true_mu_ground(world: _World) -> dict[str, float]:
+    """Per terrain: external motion resistance / weight, mean over the moving samples."""
+    a = world.arrays
+    moving = np.abs(a["speed_true"]) > 0.05
+    ground = np.abs(a["resist"]).sum(axis=0) / (world.mass * G)
+    out = {}
+    for k, name in enumerate(world.names):
+        m = moving & (world.tidx == k)
+        out[name] = float(ground[m].mean()) if m.any() else float("nan")
+    return out
+
+
+def _sensors(
+    world: _World, acc_z: F64, phase: NDArray[np.int8], duration_s: float, start_ns: int
+) -> SimulatedRun:
+    """6. sensor models: noise, bias, quantisation, counters; the run's ground truth."""
+    from scipy import signal
+
+    h, a, n, rng, fs = HIDDEN, world.arrays, world.n, world.rng, world.fs
+    dtr = world.config.drivetrain
+    dt = 1.0 / fs
+    fm = float(world.config.sensors.motor_rate_hz)
     nm = round(duration_s * fm)
     tm_s = np.arange(nm) / fm
     ts = np.arange(n) * dt
@@ -408,6 +536,7 @@ def simulate_run(
         return np.interp(tm_s, ts, x)
 
     # the current sensor's anti-alias RC filter, then the ADC samples at the motor rate
+    current, omega = a["current"], a["omega"]
     rc = np.exp(-2.0 * np.pi * h.current_filter_hz / fs)
     current = signal.lfilter([1 - rc], [1, -rc], current, axis=1, zi=current[:, :1] * rc)[0]
     cur = np.vstack([motor(current[0]), motor(current[1])])
@@ -417,22 +546,21 @@ def simulate_run(
     spd = spd + h.speed_noise_rad_s * rng.standard_normal(spd.shape)
     angle = np.cumsum(omega, axis=1) * dt
     counts = np.floor(angle / (2 * np.pi) * dtr.encoder_counts_per_rev).astype(np.int64)
-    counts = counts[:, at] + np.array(params["encoder_offset"])[:, None]
+    counts = counts[:, at] + np.array(world.params["encoder_offset"])[:, None]
     enc = np.mod(counts, 65536).astype(np.uint16)
-    volt = np.round(motor(voltage) / h.voltage_lsb_v) * h.voltage_lsb_v
+    volt = np.round(motor(a["voltage"]) / h.voltage_lsb_v) * h.voltage_lsb_v
 
-    gyro, acc, quat = _imu(yaw_true, speed_true, acc_z, params, rng, fs=fs)
-    names_arr = np.array(names)
+    yaw_true, speed_true = a["yaw_true"], a["speed_true"]
+    gyro, acc, quat = _imu(yaw_true, speed_true, acc_z, world.params, rng, fs=fs)
     phase_names = np.array(list(sc.PHASE_CODES))
     turning = (phase == sc.PHASE_CODES[sc.TURN]) & (np.abs(yaw_true) > h.sign_w0)
+    v_sprocket, force, slip = a["v_sprocket"], a["force"], a["slip"]
     with np.errstate(divide="ignore", invalid="ignore"):
         b_true = np.where(turning, (v_sprocket[1] - v_sprocket[0]) / yaw_true, np.nan)
         moving = np.abs(speed_true) > 0.05
-        mu_r = np.where(moving, np.abs(resist + internal).sum(axis=0) / weight, np.nan)
-    params["mass_kg"] = mass
-    params["terrains"] = names
-    params["segments"] = [(s.kind, s.duration_s, s.speed, s.yaw_rate) for s in segments]
-    t_imu = start_ns + np.round(ts * 1e9).astype(np.int64)
+        total = np.abs(a["resist"] + a["internal"]).sum(axis=0) / (world.mass * G)
+        mu_r = np.where(moving, total, np.nan)
+    world.params["true_mu_ground"] = _true_mu_ground(world)
     return SimulatedRun(
         motor_t_ns=start_ns + np.round(tm_s * 1e9).astype(np.int64),
         current_left=cur[0],
@@ -443,13 +571,13 @@ def simulate_run(
         encoder_right=enc[1],
         voltage=volt,
         fault=np.zeros(nm, dtype=np.int8),
-        imu_t_ns=t_imu,
+        imu_t_ns=start_ns + np.round(ts * 1e9).astype(np.int64),
         packet_counter=np.mod(np.arange(n), 65536).astype(np.uint16),
         sample_time_fine=np.mod(np.round(ts / h.imu_fine_tick_s), 2**32).astype(np.uint32),
         acc=acc,
         gyro=gyro,
         quaternion=quat,
-        label=names_arr[tidx[at]],
+        label=np.array(world.names)[world.tidx[at]],
         phase=phase_names[phase[at]],
         true_equivalent_track=b_true[at],
         true_mu_r=mu_r[at],
@@ -457,7 +585,7 @@ def simulate_run(
         true_slip_right=(np.sign(force[1]) * slip[1])[at],
         true_yaw_rate=yaw_true[at],
         true_speed=speed_true[at],
-        params=params,
+        params=world.params,
     )
 
 

@@ -3,23 +3,28 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as _dt
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.drivers.logger import StreamLogger, open_recording
 from tracksense.errors import TracksenseError
-from tracksense.pipeline.simulate.dynamics import simulate_run
+from tracksense.pipeline.simulate.dynamics import SimulatedRun, simulate_run
 from tracksense.pipeline.simulate.hardware import feed_logger, hardware_streams
-from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES
+from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES, get_terrain
 
 __all__ = [
     "CampaignRun",
     "check_simulation_budget",
     "run_simulate",
+    "run_truth",
     "simulate_campaign",
     "simulate_recording",
 ]
@@ -36,9 +41,27 @@ def simulate_recording(
     seed: int,
     scenario: str = "paper",
     keep_raw: bool = True,
+    speed_range: tuple[float, float] | None = None,
+    payload_kg: tuple[float, float] | None = None,
+    truth: dict[str, Any] | None = None,
 ) -> Path:
-    """Simulate one run and write it through the real decoders into ``out``."""
-    run = simulate_run(config, terrain, duration_s, seed=seed, scenario=scenario, start_ns=START_NS)
+    """Simulate one run and write it through the real decoders into ``out``.
+
+    ``speed_range`` and ``payload_kg``: see :func:`~.dynamics.simulate_run`. ``truth``, if
+    given, is filled with the run's ground truth (:func:`run_truth`).
+    """
+    run = simulate_run(
+        config,
+        terrain,
+        duration_s,
+        seed=seed,
+        scenario=scenario,
+        start_ns=START_NS,
+        speed_range=speed_range,
+        payload_kg=payload_kg,
+    )
+    if truth is not None:
+        truth.update(run_truth(run))
     streams = hardware_streams(config, run, seed=seed)
     label = terrain if isinstance(terrain, str) else None
     created = _dt.datetime.fromtimestamp(START_NS / 1e9, _dt.UTC).isoformat(timespec="seconds")
@@ -53,6 +76,8 @@ def simulate_recording(
             "seed": str(seed),
             "scenario": scenario,
             "terrain_schedule": schedule,
+            **({"speed_range": f"{speed_range[0]:g},{speed_range[1]:g}"} if speed_range else {}),
+            **({"payload_kg": f"{run.params['payload_kg']:.3f}"} if payload_kg else {}),
         },
     )
     logger = StreamLogger(writer, config, keep_raw=keep_raw)
@@ -68,21 +93,57 @@ def simulate_recording(
     return Path(out)
 
 
+def run_truth(run: SimulatedRun) -> dict[str, Any]:
+    """Ground truth of a run, JSON-ready: payload, mass and per terrain the simulator's
+    parameters in Wong's units (c kPa, phi deg, k_c kN/m^(n+1), k_phi kN/m^(n+2), K m),
+    the external motion resistance ``mu_ground`` and the total ``mu_total`` (ground plus
+    running gear, per unit weight, mean over moving samples)."""
+    p = run.params
+    out: dict[str, Any] = {"payload_kg": p["payload_kg"], "mass_kg": p["mass_kg"], "terrains": {}}
+    for name in p["terrains"]:
+        mdl = get_terrain(name)
+        sel = (run.label == name) & np.isfinite(run.true_mu_r)
+        out["terrains"][name] = {
+            "rigid": mdl.rigid,
+            "n": mdl.n,
+            "k_c": mdl.k_c / 1e3,
+            "k_phi": mdl.k_phi / 1e3,
+            "c_kpa": mdl.cohesion / 1e3,
+            "phi_deg": mdl.phi_deg,
+            "K": mdl.shear_k,
+            "mu_t": mdl.mu_t,
+            "mu_ground": p["true_mu_ground"][name],
+            "mu_total": float(np.mean(run.true_mu_r[sel])) if sel.any() else float("nan"),
+        }
+    return out
+
+
 @dataclass(frozen=True)
 class CampaignRun:
     terrain: str
     index: int
     seed: int
     path: Path
+    truth: dict[str, Any] = field(default_factory=dict, compare=False)
 
 
-def _one(args: tuple[str, str, float, str, int, str, bool]) -> str:
-    config_src, terrain, duration, out, seed, scenario, keep_raw = args
+def _one(args: tuple[Any, ...]) -> dict[str, Any]:
+    config_src, terrain, duration, out, seed, scenario, keep_raw, speeds, payload = args
     config = load_vehicle_config(config_src or None)
+    truth: dict[str, Any] = {}
     simulate_recording(
-        config, terrain, duration, out, seed=seed, scenario=scenario, keep_raw=keep_raw
+        config,
+        terrain,
+        duration,
+        out,
+        seed=seed,
+        scenario=scenario,
+        keep_raw=keep_raw,
+        speed_range=speeds,
+        payload_kg=payload,
+        truth=truth,
     )
-    return out
+    return truth
 
 
 def simulate_campaign(
@@ -97,8 +158,14 @@ def simulate_campaign(
     workers: int = 1,
     keep_raw: bool = True,
     progress: bool = True,
+    speed_range: tuple[float, float] | None = None,
+    payload_kg: tuple[float, float] | None = None,
 ) -> list[CampaignRun]:
-    """Labelled runs on every terrain; run i of terrain k gets its own derived seed."""
+    """Labelled runs on every terrain; run i of terrain k gets its own derived seed.
+
+    ``speed_range`` and ``payload_kg``: see :func:`~.dynamics.simulate_run`. Each run's
+    ground truth (:func:`run_truth`) is in its :attr:`CampaignRun.truth`.
+    """
     from tqdm import tqdm
 
     out = Path(out_dir)
@@ -109,20 +176,32 @@ def simulate_campaign(
         for i in range(runs_per_terrain)
     ]
     jobs = [
-        (config_source or "", r.terrain, duration_s, str(r.path), r.seed, scenario, keep_raw)
+        (
+            config_source or "",
+            r.terrain,
+            duration_s,
+            str(r.path),
+            r.seed,
+            scenario,
+            keep_raw,
+            speed_range,
+            payload_kg,
+        )
         for r in runs
     ]
     bar = tqdm(total=len(jobs), desc="simulate", unit="run", disable=not progress)
+    truths: list[dict[str, Any]] = []
     if workers > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            for _ in pool.map(_one, jobs):
+            for truth in pool.map(_one, jobs):
+                truths.append(truth)
                 bar.update()
     else:
         for job in jobs:
-            _one(job)
+            truths.append(_one(job))
             bar.update()
     bar.close()
-    return runs
+    return [dataclasses.replace(r, truth=t) for r, t in zip(runs, truths, strict=True)]
 
 
 # What one sample (an IMU sample or a motor sample of one side) of a simulated run costs,

@@ -38,6 +38,8 @@ PAPER_STOP_S = 2.0
 STOP, STRAIGHT, TURN = "stop", "straight", "turn"
 PHASE_CODES = {STOP: 0, STRAIGHT: 1, TURN: 2}
 SCENARIOS = ("paper", "random")
+# B_s / 2 of the seed-002 vehicle in a turn (~1.3 m / 2): turn rate from an outer track speed
+_HALF_EQUIVALENT_TRACK_M = 0.65
 
 
 @dataclass(frozen=True)
@@ -68,18 +70,43 @@ def paper_schedule(duration_s: float) -> list[Segment]:
     return segments
 
 
-def random_schedule(duration_s: float, rng: np.random.Generator) -> list[Segment]:
-    """Random straights (0.3-0.8 m/s, 5-30 s), turns (0.3-0.9 rad/s, 3-12 s), stops."""
+def random_schedule(
+    duration_s: float,
+    rng: np.random.Generator,
+    *,
+    speed_range: tuple[float, float] | None = None,
+) -> list[Segment]:
+    """Random straights, turns and stops.
+
+    Default: straights at 0.3-0.8 m/s for 5-30 s, turns at 0.3-0.9 rad/s for 3-12 s.
+    ``speed_range = (low, high)`` [m/s] draws instead the track speed of each primitive in
+    that range: a straight's speed, and in a turn the outer track's ground speed
+    ``|V| + |w_z| B_s / 2`` (with the turn share ``|w_z| B_s / 2`` 50-100 % of it), so
+    that an operating-point study can keep every track below or above a speed.
+    """
+    if speed_range is not None:
+        lo, hi = (float(v) for v in speed_range)
+        if not (0.0 < lo <= hi):
+            raise ConfigError(f"speed_range = {speed_range!r}: need 0 < low <= high")
     segments: list[Segment] = [Segment(STOP, float(rng.uniform(0.5, 2.0)))]
     t = segments[0].duration_s
     while t < duration_s:
         pick = rng.uniform()
         if pick < 0.5:
-            seg = Segment(STRAIGHT, float(rng.uniform(5, 30)), float(rng.uniform(0.3, 0.8)))
+            length = float(rng.uniform(5, 30))  # drawn first, as the default campaign's seeds
+            v = rng.uniform(0.3, 0.8) if speed_range is None else rng.uniform(lo, hi)
+            seg = Segment(STRAIGHT, length, float(v))
         elif pick < 0.85:
-            rate = float(rng.uniform(0.3, 0.9)) * float(rng.choice([-1.0, 1.0]))
-            # keep the outer track below ~0.85 m/s: speed + |w| * (B_s / 2 ~ 0.7)
-            speed = float(rng.uniform(0.0, max(0.0, min(0.3, 0.85 - 0.7 * abs(rate)))))
+            if speed_range is None:  # draws in the order of the default campaign's seeds
+                rate = float(rng.uniform(0.3, 0.9)) * float(rng.choice([-1.0, 1.0]))
+                # keep the outer track below ~0.85 m/s: speed + |w| * (B_s / 2 ~ 0.7)
+                speed = float(rng.uniform(0.0, max(0.0, min(0.3, 0.85 - 0.7 * abs(rate)))))
+            else:
+                sign = float(rng.choice([-1.0, 1.0]))
+                outer = float(rng.uniform(lo, hi))
+                share = float(rng.uniform(0.5, 1.0))
+                rate = sign * share * outer / _HALF_EQUIVALENT_TRACK_M
+                speed = (1.0 - share) * outer
             seg = Segment(TURN, float(rng.uniform(3, 12)), speed, rate)
         else:
             seg = Segment(STOP, float(rng.uniform(0.5, 3.0)))
