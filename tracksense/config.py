@@ -27,6 +27,7 @@ __all__ = [
     "DrivetrainConfig",
     "FeaturesConfig",
     "ImuConfig",
+    "RosConfig",
     "SegmentationConfig",
     "SensorsConfig",
     "SuspensionConfig",
@@ -211,6 +212,47 @@ class ClassificationConfig:
     terrain_dwell_s: float = field(default=60.0, metadata=_check(_positive))
 
 
+ROS_MOTOR_ROLES = ("current_left", "current_right", "speed_left", "speed_right", "voltage")
+
+
+@dataclass(frozen=True)
+class RosConfig:
+    """Which topic (and which field) of a ROS 1/2 bag plays which role (``[ros]``).
+
+    Read by ``tracksense.drivers.recording.bags``, whose docstring states the rules. A role
+    left empty goes to the single topic of its message type when there is exactly one. The
+    unit mapping of each source is stated here, next to the vehicle's drivetrain constants.
+    """
+
+    imu: str = ""  # sensor_msgs/Imu topic
+    label: str = ""  # std_msgs/String topic of terrain labels (optional)
+    # std_msgs/Float32MultiArray (or Float64MultiArray) topic and the order of its values
+    motors: str = ""
+    motors_fields: str = "current_left,current_right,speed_left,speed_right"
+    motors_speed_unit: Literal["m/s", "rad/s"] = "m/s"
+    # sensor_msgs/JointState topic; each side is the mean of its joints (by name)
+    joint_states: str = ""
+    joints_left: list[str] = field(default_factory=list)
+    joints_right: list[str] = field(default_factory=list)
+    # A per unit of JointState effort: 1 when the driver publishes motor current as effort;
+    # for a sprocket torque in N m it is 1 / (k_t * gear_ratio * efficiency).
+    effort_to_current_a: float = field(default=1.0, metadata=_check(_positive))
+    # JointState velocity is a sprocket (wheel) speed in rad/s, or a surface speed in m/s
+    joint_velocity_unit: Literal["rad/s", "m/s"] = "rad/s"
+    # nav_msgs/Odometry topic: track speeds from the body twist, v -+ yaw_rate * gauge / 2
+    odometry: str = ""
+    # role -> "/topic:field.path" (any numeric field, e.g. "/status:left_driver_current");
+    # beats the sources above for that role
+    fields: dict[str, str] = field(default_factory=dict)
+    # role -> unit of that field: A, mA, m/s, rad/s, rpm, rev/s, V (default: the SI unit)
+    field_units: dict[str, str] = field(default_factory=dict)
+    # "header": the message's header stamp when it has one; "log": the bag's receive time
+    time_source: Literal["header", "log"] = "header"
+
+    def configured(self) -> bool:
+        return self != RosConfig()
+
+
 @dataclass(frozen=True)
 class VehicleConfig:
     """Everything tracksense knows about one vehicle."""
@@ -225,7 +267,9 @@ class VehicleConfig:
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     features: FeaturesConfig = field(default_factory=FeaturesConfig)
     classification: ClassificationConfig = field(default_factory=ClassificationConfig)
-    # ROS 2 bag topic map: role -> topic (imu, motors); see drivers.recording.ros2.
+    # Bag topic map (drivers.recording.bags). ``[ros2]`` is its old form (imu, motors, label,
+    # motors_fields, motors_speed_unit), still read when ``[ros]`` is absent.
+    ros: RosConfig = field(default_factory=RosConfig)
     ros2: dict[str, str] = field(default_factory=dict)
     source: str = field(default="", compare=False)
     toml_text: str = field(default="", compare=False, repr=False)
@@ -317,12 +361,29 @@ def parse_vehicle_config(text: str, where: str = "<string>") -> VehicleConfig:
     config = dataclasses.replace(config, source=where, toml_text=text)
     _check_window_lengths(config, where)
     _check_fundamental_band(config, where)
+    _check_ros(config, where)
     for role in config.can.signals:
         if role not in CAN_ROLES:
             raise ConfigError(
                 f"{where}: can.signals.{role}: unknown role (known: {', '.join(CAN_ROLES)})"
             )
     return config
+
+
+def _check_ros(config: VehicleConfig, where: str) -> None:
+    """``[ros]``: known roles, fields as "/topic:path"; not both ``[ros]`` and ``[ros2]``."""
+    ros = config.ros
+    if ros.configured() and config.ros2:
+        raise ConfigError(f"{where}: [ros2] is the old name of [ros]: give one of them")
+    for table in ("fields", "field_units"):
+        for role, value in getattr(ros, table).items():
+            if role not in ROS_MOTOR_ROLES:
+                known = ", ".join(ROS_MOTOR_ROLES)
+                raise ConfigError(f"{where}: ros.{table}.{role}: unknown role (known: {known})")
+            if table == "fields" and (":" not in value or not value.startswith("/")):
+                raise ConfigError(
+                    f"{where}: ros.fields.{role} = {value!r}: expected '/topic:field.path'"
+                )
 
 
 def _check_fundamental_band(config: VehicleConfig, where: str) -> None:

@@ -1,0 +1,556 @@
+"""ROS 1 and ROS 2 bags (MCAP, sqlite3, bag folders, split files) read through ``rosbags``.
+
+What a bag can be (``open_bag``): a ROS 2 bag folder (``metadata.yaml`` and its storage
+files, split or not, MCAP or sqlite3), one ROS 2 storage file (``.mcap``, ``.db3``), a
+ROS 1 ``.bag``, or a folder of ROS 1 ``.bag`` files (a split ROS 1 recording).
+
+Which topic plays which role comes from the vehicle config's ``[ros]`` table
+(:class:`tracksense.config.RosConfig`; the old ``[ros2]`` keys imu, motors, label,
+motors_fields, motors_speed_unit are read when ``[ros]`` is absent). A role left empty goes
+to the single topic of its message type, when there is exactly one.
+
+- IMU: ``sensor_msgs/Imu``: accelerations, angular rates and (unless
+  ``orientation_covariance[0] == -1``, ROS's "no orientation") the quaternion.
+- Motors, per role (current_left, current_right, speed_left, speed_right, voltage), the first
+  of: ``[ros.fields]`` ("/topic:field.path", any numeric field, unit in
+  ``[ros.field_units]``); ``sensor_msgs/JointState`` (velocity and effort of the joints named
+  in ``joints_left`` / ``joints_right``, or, when not named, of the joints whose names hold
+  "left" / "right"; a side is the mean of its joints; effort x ``effort_to_current_a`` is the
+  current; velocity in ``joint_velocity_unit``); ``std_msgs/Float32MultiArray`` (or
+  Float64MultiArray) values in ``motors_fields`` order; ``nav_msgs/Odometry`` (speeds only:
+  v -+ yaw_rate x gauge / 2).
+- Labels: ``std_msgs/String`` terrain labels at their log time.
+
+Times: a message's header stamp (``time_source = "header"``, when it has a header and the
+stamps are not all zero), else the bag's log time. The motor samples are those of the topic
+that gives ``current_left``; a role from another topic is interpolated linearly onto them
+(NaN outside that topic's time span). Speeds come out both as sprocket rad/s and track m/s,
+converted with ``drivetrain.sprocket_radius_m``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tracksense.config import RosConfig, VehicleConfig
+from tracksense.drivers.recording.blocks import ImportedRun
+from tracksense.drivers.recording.rosmsg import ColumnDecoder, Path_, parse_path
+from tracksense.drivers.samples import ImuBlock, MotorBlock
+from tracksense.errors import RecordingError
+
+__all__ = [
+    "IMU_TYPE",
+    "BagRead",
+    "bag_kind",
+    "open_bag",
+    "read_bag",
+    "ros_config",
+]
+
+IMU_TYPE = "sensor_msgs/msg/Imu"
+JOINT_TYPE = "sensor_msgs/msg/JointState"
+ODOM_TYPE = "nav_msgs/msg/Odometry"
+ARRAY_TYPES = ("std_msgs/msg/Float32MultiArray", "std_msgs/msg/Float64MultiArray")
+LABEL_TYPE = "std_msgs/msg/String"
+MOTOR_ROLES = ("current_left", "current_right", "speed_left", "speed_right", "voltage")
+REQUIRED_MOTOR_ROLES = MOTOR_ROLES[:4]
+SKIP_FIELD = "_"
+BATCH = 1 << 16  # messages of one topic decoded at a time
+SIDES = ("left", "right")
+# field unit -> (factor to SI, speed kind: "track" m/s or "sprocket" rad/s)
+FIELD_UNITS: dict[str, tuple[float, str]] = {
+    "A": (1.0, ""),
+    "mA": (1e-3, ""),
+    "V": (1.0, ""),
+    "m/s": (1.0, "track"),
+    "rad/s": (1.0, "sprocket"),
+    "rpm": (2.0 * np.pi / 60.0, "sprocket"),
+    "rev/s": (2.0 * np.pi, "sprocket"),
+}
+
+
+def ros_config(config: VehicleConfig | None) -> RosConfig:
+    """The topic map: ``[ros]``, else the old ``[ros2]`` keys, else all automatic."""
+    if config is None:
+        return RosConfig()
+    if config.ros.configured() or not config.ros2:
+        return config.ros
+    old = config.ros2
+    kwargs: dict[str, Any] = {k: old[k] for k in ("imu", "motors", "label") if k in old}
+    if "motors_fields" in old:
+        kwargs["motors_fields"] = old["motors_fields"]
+    unit = old.get("motors_speed_unit", "m/s")
+    if unit not in ("m/s", "rad/s"):
+        raise RecordingError(f"ros2.motors_speed_unit = {unit!r}: must be one of m/s, rad/s")
+    return RosConfig(motors_speed_unit=unit, **kwargs)  # type: ignore[arg-type]
+
+
+# -- opening -----------------------------------------------------------------------------
+def bag_kind(path: str | Path) -> str | None:
+    """What kind of bag ``path`` is ("ROS 2 bag folder", "ROS 1 bag", ...), None if none."""
+    p = Path(path)
+    if p.is_dir():
+        if (p / "metadata.yaml").is_file():
+            return "ROS 2 bag folder"
+        return "ROS 1 bag folder" if any(p.glob("*.bag")) else None
+    if p.name == "metadata.yaml":
+        return "ROS 2 bag folder"
+    try:
+        with open(p, "rb") as f:
+            head = f.read(16)
+    except OSError:
+        return None
+    if head.startswith(b"#ROSBAG V2.0"):
+        return "ROS 1 bag"
+    if head.startswith(b"SQLite format 3\x00"):
+        return "ROS 2 sqlite3 bag"
+    if head.startswith(b"\x89MCAP0\r\n"):
+        return "ROS 2 MCAP bag"
+    return None
+
+
+def _bag_paths(path: Path, kind: str) -> list[Path]:
+    if kind == "ROS 2 bag folder":
+        return [path.parent if path.name == "metadata.yaml" else path]
+    if kind == "ROS 1 bag folder":
+        return sorted(path.glob("*.bag"))
+    wanted = {"ROS 1 bag": ".bag", "ROS 2 sqlite3 bag": ".db3", "ROS 2 MCAP bag": ".mcap"}[kind]
+    if path.suffix != wanted:
+        raise RecordingError(f"{path}: a {kind} must be named *{wanted} for rosbags to read it")
+    return [path]
+
+
+def open_bag(path: str | Path) -> tuple[Any, str]:
+    """An opened ``rosbags.highlevel.AnyReader`` on the bag at ``path`` and its kind."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    p = Path(path)
+    kind = bag_kind(p)
+    if kind is None:
+        raise RecordingError(f"{p}: not a ROS bag (no ROS 1/2 bag header, no metadata.yaml)")
+    store = Stores.ROS1_NOETIC if kind.startswith("ROS 1") else Stores.ROS2_HUMBLE
+    try:
+        # standard messages decode without definitions in the bag (old sqlite3 bags have none)
+        reader = AnyReader(_bag_paths(p, kind), default_typestore=get_typestore(store))
+        reader.open()
+    except RecordingError:
+        raise
+    except Exception as err:  # rosbags raises many types on damaged bags
+        text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise RecordingError(f"{p}: not a readable {kind}: {text}") from err
+    return reader, kind
+
+
+# -- mapping -----------------------------------------------------------------------------
+@dataclass
+class _Topic:
+    """One topic to read and the columns wanted from it."""
+
+    name: str
+    msgtype: str
+    resolvers: list[Callable[[Any], dict[str, Path_]]] = field(default_factory=list)
+    stamped: bool = False  # has a header stamp to time it by
+
+    def resolve(self, msg: Any) -> dict[str, Path_]:
+        out: dict[str, Path_] = {}
+        if self.stamped:
+            out["_sec"], out["_nsec"] = ("header", "stamp", "sec"), ("header", "stamp", "nanosec")
+        for r in self.resolvers:
+            out.update(r(msg))
+        return out
+
+
+@dataclass
+class _Role:
+    """A motor role: a linear combination of columns of one topic, and its speed kind."""
+
+    topic: str
+    terms: list[tuple[str, float]]
+    kind: str  # "track", "sprocket" (speeds) or ""
+    what: str  # for the metadata: where it came from
+
+
+def _listing(types: dict[str, str]) -> str:
+    return ", ".join(f"{t} ({ty})" for t, ty in sorted(types.items())) or "none"
+
+
+def _topic_for(
+    types: dict[str, str], configured: str, msgtypes: tuple[str, ...], key: str, where: str
+) -> str | None:
+    """The configured topic (checked), else the single topic of one of ``msgtypes``."""
+    if configured:
+        if configured not in types:
+            raise RecordingError(
+                f"{where}: topic {configured!r} (ros.{key}) not in the bag; "
+                f"topics: {_listing(types)}"
+            )
+        if types[configured] not in msgtypes:
+            raise RecordingError(
+                f"{where}: topic {configured!r} (ros.{key}) is {types[configured]}, "
+                f"expected {' or '.join(msgtypes)}"
+            )
+        return configured
+    found = [t for t, ty in types.items() if ty in msgtypes]
+    return found[0] if len(found) == 1 else None
+
+
+def _imu_resolver(msg: Any) -> dict[str, Path_]:
+    out: dict[str, Path_] = {}
+    for axis in "xyz":
+        out[f"acc_{axis}"] = ("linear_acceleration", axis)
+        out[f"gyro_{axis}"] = ("angular_velocity", axis)
+    for axis in "wxyz":
+        out[f"quat_{axis}"] = ("orientation", axis)
+    out["quat_cov0"] = ("orientation_covariance", 0)
+    return out
+
+
+def _joints(names: list[str], wanted: list[str], side: str, topic: str) -> list[int]:
+    if wanted:
+        missing = [j for j in wanted if j not in names]
+        if missing:
+            raise RecordingError(
+                f"{topic}: JointState has no joint {', '.join(missing)} (ros.joints_{side}); "
+                f"its joints: {', '.join(names)}"
+            )
+        return [names.index(j) for j in wanted]
+    found = [i for i, n in enumerate(names) if side in n.lower()]
+    if not found:
+        raise RecordingError(
+            f"{topic}: no JointState joint name holds {side!r}; name them in ros.joints_{side} "
+            f"(joints: {', '.join(names)})"
+        )
+    return found
+
+
+class _Mapping:
+    """The topics to read and how each motor role is made of their columns."""
+
+    def __init__(
+        self,
+        types: dict[str, str],
+        fielddefs: dict[str, Any],
+        config: VehicleConfig | None,
+        where: str,
+    ) -> None:
+        ros = ros_config(config)
+        self.ros, self.types, self.where = ros, types, where
+        self.fielddefs = fielddefs
+        self.gauge = config.vehicle.gauge_m if config is not None else None
+        self.topics: dict[str, _Topic] = {}
+        self.roles: dict[str, _Role] = {}
+        self.missing: list[str] = []
+        imu = _topic_for(types, ros.imu, (IMU_TYPE,), "imu", where)
+        if imu is None:
+            n = sum(ty == IMU_TYPE for ty in types.values())
+            raise RecordingError(
+                f"{where}: {'no' if not n else 'more than one'} {IMU_TYPE} topic and no ros.imu "
+                f"in the vehicle config; topics in the bag: {_listing(types)}"
+            )
+        self.imu = imu
+        self._add(imu, _imu_resolver)
+        self.label: str | None = None
+        if ros.label and ros.label not in types:
+            self.missing.append(ros.label)  # optional: a run without labels
+        else:
+            self.label = _topic_for(types, ros.label, (LABEL_TYPE,), "label", where)
+        for role, spec in ros.fields.items():
+            self._field_role(role, spec)
+        self._joint_roles()
+        self._array_roles()
+        self._odometry_roles()
+        absent = [r for r in REQUIRED_MOTOR_ROLES if r not in self.roles]
+        if absent:
+            raise RecordingError(
+                f"{where}: no source for motor role(s) {', '.join(absent)}: map them in the "
+                f"vehicle config [ros] (motors, joint_states, odometry or fields); "
+                f"topics in the bag: {_listing(types)}"
+            )
+
+    def _add(self, topic: str, resolver: Callable[[Any], dict[str, Path_]]) -> None:
+        entry = self.topics.get(topic)
+        if entry is None:
+            msgtype = self.types[topic]
+            fields = self.fielddefs.get(msgtype, ((), ()))[1]
+            stamped = bool(fields) and fields[0][0] == "header"  # std_msgs/Header first
+            entry = self.topics[topic] = _Topic(topic, msgtype, stamped=stamped)
+        entry.resolvers.append(resolver)
+
+    def _field_role(self, role: str, spec: str) -> None:
+        topic, _, text = spec.partition(":")
+        if topic not in self.types:
+            raise RecordingError(
+                f"{self.where}: topic {topic!r} (ros.fields.{role}) not in the bag; "
+                f"topics: {_listing(self.types)}"
+            )
+        try:
+            path = parse_path(text)
+        except ValueError as err:
+            raise RecordingError(f"ros.fields.{role} = {spec!r}: {err}") from err
+        default = "m/s" if role.startswith("speed") else "V" if role == "voltage" else "A"
+        unit = self.ros.field_units.get(role, default)
+        if unit not in FIELD_UNITS:
+            raise RecordingError(
+                f"ros.field_units.{role} = {unit!r}: must be one of {', '.join(FIELD_UNITS)}"
+            )
+        factor, kind = FIELD_UNITS[unit]
+        name = f"{role}:field"
+        self._add(topic, lambda _msg, name=name, path=path: {name: path})
+        self.roles[role] = _Role(topic, [(name, factor)], kind, spec)
+
+    def _joint_roles(self) -> None:
+        ros = self.ros
+        auto = not ros.joint_states and not ros.motors
+        topic = _topic_for(self.types, ros.joint_states, (JOINT_TYPE,), "joint_states", self.where)
+        if topic is None or (auto and _topic_for(self.types, "", ARRAY_TYPES, "", "")):
+            return  # automatic mapping prefers the Float32MultiArray path of old
+        wanted = {"left": ros.joints_left, "right": ros.joints_right}
+
+        def resolve(msg: Any) -> dict[str, Path_]:
+            names = list(msg.name)
+            out: dict[str, Path_] = {}
+            for side in SIDES:
+                index = _joints(names, wanted[side], side, topic)
+                for k, i in enumerate(index):
+                    for what in ("velocity", "effort"):
+                        if len(getattr(msg, what)) != len(names):
+                            raise RecordingError(
+                                f"{topic}: JointState has {len(getattr(msg, what))} {what} "
+                                f"values for {len(names)} joints; map the role in [ros.fields]"
+                            )
+                        out[f"{what}_{side}:{k}"] = (what, i)
+            return out
+
+        self._add(topic, resolve)
+        velocity_kind = "sprocket" if ros.joint_velocity_unit == "rad/s" else "track"
+        for side in SIDES:
+            for role, what, factor, kind in (
+                (f"current_{side}", "effort", ros.effort_to_current_a, ""),
+                (f"speed_{side}", "velocity", 1.0, velocity_kind),
+            ):
+                if role not in self.roles:
+                    # columns "<what>_<side>:<k>", one per joint of the side: their mean
+                    self.roles[role] = _Role(topic, [(f"{what}_{side}", factor)], kind, topic)
+
+    def _array_roles(self) -> None:
+        ros = self.ros
+        topic = _topic_for(self.types, ros.motors, ARRAY_TYPES, "motors", self.where)
+        if topic is None:
+            return
+        fields = [f.strip() for f in ros.motors_fields.split(",")]
+        named = [f for f in fields if f != SKIP_FIELD]
+        if (
+            any(f not in MOTOR_ROLES for f in named)
+            or len(set(named)) != len(named)
+            or any(r not in named for r in REQUIRED_MOTOR_ROLES)
+        ):
+            raise RecordingError(
+                f"ros.motors_fields = {ros.motors_fields!r}: must name each of "
+                f"{', '.join(REQUIRED_MOTOR_ROLES)} once (voltage optional, '{SKIP_FIELD}' "
+                "skips a value)"
+            )
+
+        def resolve(msg: Any) -> dict[str, Path_]:
+            if len(msg.data) != len(fields):
+                raise RecordingError(
+                    f"{topic}: a message has {len(msg.data)} values, expected {len(fields)} "
+                    f"(ros.motors_fields = {ros.motors_fields!r})"
+                )
+            return {f"{f}:array": ("data", i) for i, f in enumerate(fields) if f != SKIP_FIELD}
+
+        self._add(topic, resolve)
+        kind = "track" if ros.motors_speed_unit == "m/s" else "sprocket"
+        for f in named:
+            if f not in self.roles:
+                speed = kind if f.startswith("speed") else ""
+                self.roles[f] = _Role(topic, [(f"{f}:array", 1.0)], speed, f"{topic}:data")
+
+    def _odometry_roles(self) -> None:
+        if all(f"speed_{s}" in self.roles for s in SIDES):
+            return
+        topic = _topic_for(self.types, self.ros.odometry, (ODOM_TYPE,), "odometry", self.where)
+        if topic is None:
+            return
+        if self.gauge is None:
+            raise RecordingError(f"{topic}: track speeds from Odometry need a vehicle config")
+        twist = {"v": ("twist", "twist", "linear", "x"), "w": ("twist", "twist", "angular", "z")}
+        self._add(topic, lambda _msg: twist)
+        half = 0.5 * self.gauge
+        for side, sign in (("left", -1.0), ("right", 1.0)):
+            role = f"speed_{side}"
+            if role not in self.roles:
+                self.roles[role] = _Role(topic, [("v", 1.0), ("w", sign * half)], "track", topic)
+
+
+# -- reading -----------------------------------------------------------------------------
+@dataclass
+class BagRead:
+    """What :func:`read_bag` read: the run to write, and where each role came from."""
+
+    run: ImportedRun
+    kind: str
+    roles: dict[str, str]  # role -> topic (or topic:field)
+    counts: dict[str, int]  # topic -> messages in the bag
+    missing: list[str]  # configured optional topics absent from the bag
+    decoded_fast: int = 0
+    decoded_slow: int = 0
+
+
+def _times(cols: dict[str, np.ndarray], log_t: np.ndarray, use_header: bool) -> np.ndarray:
+    if use_header and "_sec" in cols:
+        t = cols["_sec"].astype(np.int64) * 1_000_000_000 + cols["_nsec"].astype(np.int64)
+        if len(t) and t.any():
+            return t
+    return log_t
+
+
+def _read_topics(reader: Any, mapping: _Mapping) -> tuple[dict, list, Any]:
+    """{topic: (t_ns, columns)} of every mapped topic, labels, decoder counts."""
+    ros1 = not reader.is2
+    wanted = {**mapping.topics}
+    conns = [c for c in reader.connections if c.topic in wanted or c.topic == mapping.label]
+    decoders = {
+        name: ColumnDecoder(reader.typestore, t.msgtype, ros1=ros1, resolve=t.resolve)
+        for name, t in wanted.items()
+    }
+    pending: dict[str, tuple[list[bytes], list[int]]] = {name: ([], []) for name in wanted}
+    parts: dict[str, list[tuple[np.ndarray, dict[str, np.ndarray]]]] = {n: [] for n in wanted}
+    labels: list[tuple[int, str, str]] = []
+
+    def flush(name: str) -> None:
+        raws, times = pending[name]
+        if raws:
+            parts[name].append((np.array(times, np.int64), decoders[name].decode(raws)))
+            pending[name] = ([], [])
+
+    for conn, log_t, raw in reader.messages(connections=conns):
+        topic = conn.topic
+        if topic == mapping.label:
+            msg = reader.deserialize(raw, conn.msgtype)
+            labels.append((int(log_t), str(msg.data), "bag"))
+            if topic not in wanted:
+                continue
+        raws, times = pending[topic]
+        raws.append(raw)
+        times.append(log_t)
+        if len(raws) >= BATCH:
+            flush(topic)
+    out = {}
+    for name in wanted:
+        flush(name)
+        chunks = parts[name]
+        log_t = np.concatenate([c[0] for c in chunks]) if chunks else np.zeros(0, np.int64)
+        keys = chunks[0][1].keys() if chunks else []
+        cols = {k: np.concatenate([c[1][k] for c in chunks]) for k in keys}
+        t = _times(cols, log_t, mapping.ros.time_source == "header" and wanted[name].stamped)
+        order = np.argsort(t, kind="stable")  # header stamps need not follow log order
+        out[name] = (t[order], {k: v[order] for k, v in cols.items()})
+    fast = sum(d.fast for d in decoders.values())
+    slow = sum(d.slow for d in decoders.values())
+    return out, labels, (fast, slow)
+
+
+def _imu_block(t: np.ndarray, cols: dict[str, np.ndarray]) -> ImuBlock:
+    acc = np.column_stack([cols[f"acc_{a}"] for a in "xyz"]) if len(t) else np.zeros((0, 3))
+    gyro = np.column_stack([cols[f"gyro_{a}"] for a in "xyz"]) if len(t) else np.zeros((0, 3))
+    quat = np.zeros((0, 4))
+    if len(t) and not (cols["quat_cov0"] == -1.0).all():
+        quat = np.column_stack([cols[f"quat_{a}"] for a in "wxyz"])
+    return ImuBlock(t_ns=t, acc=acc, gyro=gyro, quaternion=quat)
+
+
+def _role_values(role: _Role, cols: dict[str, np.ndarray], n: int) -> np.ndarray:
+    """Sum of coefficient x column; a JointState side is the mean of its joints."""
+    total = np.zeros(n)
+    for name, coef in role.terms:
+        joint_cols = sorted(k for k in cols if k.startswith(f"{name}:"))
+        if joint_cols and name not in cols:  # one column per joint of a side
+            total += coef * np.mean([cols[k] for k in joint_cols], axis=0)
+        else:
+            total += coef * cols[name].astype(np.float64)
+    return total
+
+
+def _motor_block(mapping: _Mapping, data: dict, radius: float | None) -> MotorBlock:
+    base = mapping.roles["current_left"].topic
+    t = data[base][0]
+    values: dict[str, np.ndarray] = {}
+    for role_name, role in mapping.roles.items():
+        t_src, cols = data[role.topic]
+        v = _role_values(role, cols, len(t_src))
+        if role.topic != base:  # another topic's samples, put on the motor stream's times
+            v = np.interp(t, t_src, v, left=np.nan, right=np.nan) if len(t_src) else t * np.nan
+        values[role_name] = v
+    speeds = {}
+    for side in SIDES:
+        role = mapping.roles[f"speed_{side}"]
+        v = values[f"speed_{side}"]
+        if radius is None:  # no vehicle config: track speeds only (checked by read_bag)
+            speeds[side] = (np.full(len(v), np.nan), v)
+        elif role.kind == "sprocket":
+            speeds[side] = (v, v * radius)  # v = w r
+        else:
+            speeds[side] = (v / radius, v)
+    return MotorBlock(
+        t_ns=t,
+        current_left=values["current_left"],
+        current_right=values["current_right"],
+        sprocket_speed_left=speeds["left"][0],
+        sprocket_speed_right=speeds["right"][0],
+        track_speed_left=speeds["left"][1],
+        track_speed_right=speeds["right"][1],
+        voltage=values.get("voltage", np.full(len(t), np.nan)),
+    )
+
+
+def read_bag(path: str | Path, *, config: VehicleConfig | None = None) -> BagRead:
+    """Read a bag's IMU, motor and label topics into an :class:`ImportedRun`.
+
+    Raises
+    ------
+    RecordingError
+        Not a bag, unreadable, a configured topic absent or of another type (the message
+        lists the bag's topics), a role without a source, messages that do not match the map.
+    """
+    reader, kind = open_bag(path)
+    try:
+        types = {t: info.msgtype or "" for t, info in reader.topics.items()}
+        counts = {t: int(info.msgcount) for t, info in reader.topics.items()}
+        mapping = _Mapping(types, reader.typestore.fielddefs, config, str(path))
+        if config is None and any(mapping.roles[f"speed_{s}"].kind == "sprocket" for s in SIDES):
+            raise RecordingError(
+                f"{path}: sprocket speeds (rad/s) need a vehicle config (drivetrain radius)"
+            )
+        try:
+            data, labels, (fast, slow) = _read_topics(reader, mapping)
+        except RecordingError as err:
+            raise RecordingError(f"{path}: {err}") from err
+        except Exception as err:  # rosbags: damaged chunk, bad CDR
+            text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise RecordingError(f"{path}: cannot read the {kind}: {text}") from err
+    finally:
+        reader.close()
+    radius = config.drivetrain.sprocket_radius_m if config is not None else None
+    run = ImportedRun(
+        imu=_imu_block(*data[mapping.imu]),
+        motors=_motor_block(mapping, data, radius),
+        labels=labels,
+        metadata={
+            "source": "ros1_bag" if kind.startswith("ROS 1") else "ros2_bag",
+            "source_kind": kind,
+            "source_files": str(Path(path).resolve()),
+            "ros_topic_imu": mapping.imu,
+            **{f"ros_source_{r}": role.what for r, role in mapping.roles.items()},
+            **({"ros_topic_label": mapping.label} if mapping.label else {}),
+        },
+    )
+    roles = {"imu": mapping.imu, **{r: role.topic for r, role in mapping.roles.items()}}
+    if mapping.label:
+        roles["label"] = mapping.label
+    return BagRead(run, kind, roles, counts, mapping.missing, fast, slow)
