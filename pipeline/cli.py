@@ -123,6 +123,7 @@ _COMMANDS: list[tuple[str, str]] = [
     ("train", "add_train_parsers"),
     ("record", "add_record_parser"),
     ("live", "add_live_parsers"),
+    ("label", "add_label_parser"),
 ]
 
 
