@@ -99,7 +99,8 @@ def cross_validate_classifier(
         Returns a fresh unfitted estimator; called once per fold, so that everything the
         estimator learns (discretisation, calibration, scaling) sees training folds only.
     table : DataFrame
-        Feature table with a ``label`` column (and ``recording`` for ``cv="run"``).
+        Feature table with a ``label`` column (and ``recording`` for ``cv="run"``); no
+        window marked ``label_mixed`` (spanning a terrain change: the caller leaves those out).
     cv : {"run", "window"}
         Grouped by recording (default) or by window.
     folds : int
@@ -118,8 +119,16 @@ def cross_validate_classifier(
 
     from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
 
+    from tracksense.features.labels import drop_label_columns, mixed_mask
+
     if LABEL_COLUMN not in table.columns:
         raise FeatureError(f"feature table lacks column(s): {LABEL_COLUMN}")
+    mixed = int(mixed_mask(table).sum())
+    if mixed:  # one label for a window across a terrain change would be a silent guess
+        raise FeatureError(
+            f"{mixed} windows span a label change (label_mixed): leave them out first"
+        )
+    table = drop_label_columns(table)  # bookkeeping, never features
     y = table[LABEL_COLUMN].to_numpy()
     classes = np.unique(y)
     n = len(table)
