@@ -238,6 +238,8 @@ class _Mapping:
         fielddefs: dict[str, Any],
         config: VehicleConfig | None,
         where: str,
+        *,
+        imu_only: bool = False,
     ) -> None:
         ros = ros_config(config)
         self.ros, self.types, self.where = ros, types, where
@@ -260,6 +262,8 @@ class _Mapping:
             self.missing.append(ros.label)  # optional: a run without labels
         else:
             self.label = _topic_for(types, ros.label, (LABEL_TYPE,), "label", where)
+        if imu_only:  # the IMU of a CAN-log import: no motor role wanted
+            return
         for role, spec in ros.fields.items():
             self._field_role(role, spec)
         self._joint_roles()
@@ -509,8 +513,12 @@ def _motor_block(mapping: _Mapping, data: dict, radius: float | None) -> MotorBl
     )
 
 
-def read_bag(path: str | Path, *, config: VehicleConfig | None = None) -> BagRead:
+def read_bag(
+    path: str | Path, *, config: VehicleConfig | None = None, imu_only: bool = False
+) -> BagRead:
     """Read a bag's IMU, motor and label topics into an :class:`ImportedRun`.
+
+    ``imu_only``: the IMU (and label) topics alone; ``run.motors`` is None.
 
     Raises
     ------
@@ -522,8 +530,12 @@ def read_bag(path: str | Path, *, config: VehicleConfig | None = None) -> BagRea
     try:
         types = {t: info.msgtype or "" for t, info in reader.topics.items()}
         counts = {t: int(info.msgcount) for t, info in reader.topics.items()}
-        mapping = _Mapping(types, reader.typestore.fielddefs, config, str(path))
-        if config is None and any(mapping.roles[f"speed_{s}"].kind == "sprocket" for s in SIDES):
+        mapping = _Mapping(types, reader.typestore.fielddefs, config, str(path), imu_only=imu_only)
+        if (
+            not imu_only
+            and config is None
+            and any(mapping.roles[f"speed_{s}"].kind == "sprocket" for s in SIDES)
+        ):
             raise RecordingError(
                 f"{path}: sprocket speeds (rad/s) need a vehicle config (drivetrain radius)"
             )
@@ -539,7 +551,7 @@ def read_bag(path: str | Path, *, config: VehicleConfig | None = None) -> BagRea
     radius = config.drivetrain.sprocket_radius_m if config is not None else None
     run = ImportedRun(
         imu=_imu_block(*data[mapping.imu]),
-        motors=_motor_block(mapping, data, radius),
+        motors=None if imu_only else _motor_block(mapping, data, radius),
         labels=labels,
         metadata={
             "source": "ros1_bag" if kind.startswith("ROS 1") else "ros2_bag",

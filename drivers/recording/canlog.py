@@ -1,0 +1,163 @@
+"""CAN logs (candump ``.log``, Vector ``.asc`` / ``.blf``, PEAK ``.trc``) through python-can.
+
+``can.LogReader`` reads the file; the frames become one :class:`CanFrameBlock` (kept in the
+recording as the recorder keeps its raw frames) and are decoded with the vehicle's DBC by
+the recorder's own decoder (:meth:`MotorDecoder.decode_frames`), so an imported log gives
+the same motor samples the recorder would have written.
+
+Times: python-can's absolute times (candump: epoch seconds; BLF and ASC: the header's start
+time plus each frame's offset; TRC: ``$STARTTIME`` plus offset), to the nanosecond nearest
+its float seconds: candump, ASC and TRC store microseconds, BLF nanoseconds. Remote, error
+and CAN FD frames longer than 8 bytes are not motor frames: they are counted and left out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tracksense.config import VehicleConfig
+from tracksense.drivers.samples import CanFrameBlock, MotorBlock
+from tracksense.errors import RecordingError
+
+__all__ = ["CAN_LOG_KINDS", "CanLogRead", "can_log_kind", "read_can_frames", "read_can_log"]
+
+CAN_LOG_KINDS = {
+    ".log": "candump log",
+    ".asc": "Vector ASC log",
+    ".blf": "Vector BLF log",
+    ".trc": "PEAK TRC log",
+}
+BLF_MAGIC = b"LOGG"
+MAX_DATA = 8  # a CanFrameBlock row holds a classic frame
+
+
+@dataclass
+class CanLogRead:
+    """The raw frames of a log, the motor samples decoded from them, what was left out."""
+
+    kind: str
+    frames: CanFrameBlock
+    motors: MotorBlock
+    skipped: dict[str, int] = field(default_factory=dict)  # "error", "remote", "fd"
+    decode_errors: int = 0
+    unknown_ids: dict[int, int] = field(default_factory=dict)
+    dbc_name: str = ""
+    dbc_digest: str = ""
+
+
+def can_log_kind(path: str | Path) -> str | None:
+    """The CAN log kind of ``path`` by its suffix (BLF also by its magic), or None."""
+    p = Path(path)
+    kind = CAN_LOG_KINDS.get(p.suffix.lower())
+    if kind is None:
+        try:
+            with open(p, "rb") as f:
+                if f.read(4) == BLF_MAGIC:
+                    return CAN_LOG_KINDS[".blf"]
+        except OSError:
+            return None
+    return kind
+
+
+def _reader(path: Path) -> Any:  # a python-can reader (can.io.generic.MessageReader)
+    import can
+
+    if path.suffix.lower() == ".asc":  # absolute times from the header's date
+        return can.ASCReader(str(path), relative_timestamp=False)
+    return can.LogReader(str(path))
+
+
+def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], str]:
+    """Every classic data frame of a CAN log, its skipped-frame counts and its kind."""
+    p = Path(path)
+    kind = can_log_kind(p)
+    if kind is None:
+        known = ", ".join(f"{k} ({s})" for s, k in CAN_LOG_KINDS.items())
+        raise RecordingError(f"{p}: not a CAN log python-can reads here (known: {known})")
+    t: list[float] = []
+    ids: list[int] = []
+    ext: list[bool] = []
+    dlc: list[int] = []
+    data: list[bytes] = []
+    skipped = {"error": 0, "remote": 0, "fd": 0}
+    channel = ""
+    pad = bytes(MAX_DATA)
+    try:
+        reader = _reader(p)
+        with reader:
+            for msg in reader:
+                if msg.is_error_frame:
+                    skipped["error"] += 1
+                    continue
+                if msg.is_remote_frame:
+                    skipped["remote"] += 1
+                    continue
+                payload = bytes(msg.data)
+                if len(payload) > MAX_DATA:
+                    skipped["fd"] += 1
+                    continue
+                t.append(msg.timestamp)
+                ids.append(msg.arbitration_id)
+                ext.append(msg.is_extended_id)
+                dlc.append(len(payload))
+                data.append(payload + pad[len(payload) :])
+                if not channel and msg.channel is not None:
+                    channel = str(msg.channel)
+    except RecordingError:
+        raise
+    except Exception as err:  # python-can raises ValueError, struct.error, ... on bad files
+        text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise RecordingError(f"{p}: not a readable {kind}: {text}") from err
+    n = len(t)
+    if n == 0:
+        raise RecordingError(f"{p}: {kind} holds no CAN data frame")
+    t_ns = np.rint(np.array(t, dtype=np.float64) * 1e9).astype(np.int64)
+    block = CanFrameBlock(
+        t_ns=t_ns,
+        arbitration_id=np.array(ids, dtype=np.uint32),
+        is_extended=np.array(ext, dtype=np.bool_),
+        dlc=np.array(dlc, dtype=np.uint8),
+        data=np.frombuffer(b"".join(data), dtype=np.uint8).reshape(n, MAX_DATA),
+        channel=channel,
+    )
+    if (np.diff(t_ns) < 0).any():  # a merged multi-channel log: put it in time order
+        order = np.argsort(t_ns, kind="stable")
+        block = CanFrameBlock(
+            t_ns[order],
+            block.arbitration_id[order],
+            block.is_extended[order],
+            block.dlc[order],
+            block.data[order],
+            channel=channel,
+        )
+    return block, {k: v for k, v in skipped.items() if v}, kind
+
+
+def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
+    """Read a CAN log and decode its motor frames with the vehicle's DBC (``[can]``)."""
+    from tracksense.drivers.can_bus import MotorDecoder
+    from tracksense.drivers.recording.writer import file_digest
+
+    frames, skipped, kind = read_can_frames(path)
+    decoder = MotorDecoder(config)
+    motors = decoder.decode_frames(frames)
+    if len(motors) == 0:
+        ids = ", ".join(f"0x{i:x}" for i in sorted(set(frames.arbitration_id.tolist()))[:8])
+        raise RecordingError(
+            f"{path}: no motor frame of {config.can.dbc} (can.signals) in the log; ids: {ids}"
+        )
+    dbc = config.dbc_path()
+    return CanLogRead(
+        kind=kind,
+        frames=frames,
+        motors=motors,
+        skipped=skipped,
+        decode_errors=decoder.decode_errors,
+        unknown_ids=dict(decoder.unknown_ids),
+        dbc_name=dbc.name,
+        dbc_digest=file_digest(dbc),
+    )
