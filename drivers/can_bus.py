@@ -44,6 +44,7 @@ from cantools.database.can.signal import Signal
 from numpy.typing import ArrayLike
 
 from tracksense.config import VehicleConfig
+from tracksense.drivers import can_signals
 from tracksense.drivers.samples import CanFrame, CanFrameBlock, MotorBlock, MotorSample
 from tracksense.errors import ConfigError, ProtocolError
 
@@ -70,7 +71,12 @@ COUNTER_PREFIX = "Counter"
 SIDES = ("left", "right")
 # Native speed unit -> rad/s.
 _ANGULAR_UNITS = {"rad/s": 1.0, "rpm": 2.0 * math.pi / 60.0, "rev/s": 2.0 * math.pi}
-_CURRENT, _SPEED, _ENCODER, _VOLTAGE = range(4)
+_CURRENT, _SPEED, _ENCODER, _VOLTAGE = (
+    can_signals.CURRENT,
+    can_signals.SPEED,
+    can_signals.ENCODER,
+    can_signals.VOLTAGE,
+)
 _EXTENDED = 1 << 32  # key offset that keeps extended and standard ids apart
 
 NAN = float("nan")
@@ -270,6 +276,7 @@ class MotorDecoder:
             m.frame_id + (_EXTENDED if m.is_extended_frame else 0): m for m in self.db.messages
         }
         self._cycle = _Cycle()
+        self._bulk = self._bulk_layouts()
         self.unknown_ids: Counter[int] = Counter()
         self.ignored_ids: Counter[int] = Counter()
         self.decode_errors = 0
@@ -349,24 +356,150 @@ class MotorDecoder:
 
         The last, possibly incomplete cycle is emitted too, so no decoded value is lost.
         """
-        cycle = _Cycle()
-        rows = []
-        ingest = self._ingest
-        raw = np.ascontiguousarray(block.data, dtype=np.uint8).tobytes()
-        it = zip(
-            block.t_ns.tolist(),
-            block.arbitration_id.tolist(),
-            block.is_extended.tolist(),
-            block.dlc.tolist(),
-            strict=True,
+        live, self._cycle = self._cycle, _Cycle()
+        try:
+            out = self.feed_block(block)
+            last = self.flush()
+        finally:
+            self._cycle = live
+        return out if last is None else _joined(out, _motor_block([_row(last)]))
+
+    def feed_block(self, block: CanFrameBlock) -> MotorBlock:
+        """Take a block of frames in arrival order; return the cycles they complete.
+
+        The same samples, counters and state as :meth:`feed` frame by frame (the two mix
+        freely), computed with numpy on the DBC's signal layout
+        (:mod:`~tracksense.drivers.can_signals`) when cantools' layout allows it.
+        """
+        if self._bulk is None:
+            rows = [self.feed(f) for f in block.frames()]
+            return _motor_block([_row(r) for r in rows if r is not None])
+        arb = block.arbitration_id.astype(np.int64)
+        keys = arb + np.where(block.is_extended.astype(bool), _EXTENDED, 0)
+        dlc = block.dlc.astype(np.int64)
+        usable = np.zeros(len(keys), dtype=bool)
+        for key, (_layout, length) in self._bulk.items():
+            mine = keys == key
+            short = mine & (dlc < length)  # cantools: "Wrong data size"
+            self.decode_errors += int(short.sum())
+            usable |= mine & ~short
+        self._count_ids(keys, arb, usable)
+        idx = np.flatnonzero(usable)
+        k_used, t_used = keys[idx], block.t_ns[idx].astype(np.int64)
+        plans = self._plans
+        of, closes = can_signals.cycle_bounds(
+            self._cycle,
+            k_used.tolist(),
+            [plans[k].in_cycle for k in k_used.tolist()],
+            t_used.tolist(),
+            self._cycle_size,
+            self._gap_ns,
         )
-        for i, (t, arb, ext, dlc) in enumerate(it):
-            row = ingest(cycle, arb, ext, raw[8 * i : 8 * i + dlc], t)
-            if row is not None:
-                rows.append(row)
-        if cycle.seen:
-            rows.append(cycle.take(self.radius))
-        return _motor_block(rows)
+        slots, faults = self._bulk_values(block.data[idx], k_used, t_used)
+        cols = can_signals.assemble_cycles(self._cycle, of, closes, slots, faults)
+        r = self.radius
+        return MotorBlock(
+            cols["t_ns"],
+            cols["current_left"],
+            cols["current_right"],
+            cols["sprocket_speed_left"],
+            cols["sprocket_speed_right"],
+            cols["sprocket_speed_left"] * r,
+            cols["sprocket_speed_right"] * r,
+            cols["voltage"],
+            fault=cols["fault"],
+        )
+
+    def _bulk_layouts(self) -> dict[int, tuple[dict[str, Any], int]] | None:
+        """Per planned id: the vectorised layout of the signals it needs and the message
+        length; None when cantools' layout of one of them cannot be reproduced."""
+        out = {}
+        for key, plan in self._plans.items():
+            message = self._known[key]
+            names = [name for name, *_ in plan.slots] + list(plan.faults)
+            if key in self._counters:
+                names.append(self._counters[key][0])
+            layout = can_signals.bulk_layout(message, list(dict.fromkeys(names)))
+            if layout is None:
+                return None
+            for name, slot, *_ in plan.slots:
+                if slot == _ENCODER and layout[name].float_bits:
+                    return None  # float counts: keep Python's float modulo
+            out[key] = (layout, message.length)
+        return out
+
+    def _count_ids(self, keys: np.ndarray, arb: np.ndarray, usable: np.ndarray) -> None:
+        """Unknown ids and DBC ids without a role, counted as :meth:`feed` does."""
+        planned = np.isin(keys, list(self._plans))
+        if planned.all():
+            return
+        known = np.isin(keys, list(self._known)) & ~planned
+        for mask, counter in ((known, self.ignored_ids), (~planned & ~known, self.unknown_ids)):
+            ids, counts = np.unique(arb[mask], return_counts=True)
+            for i, c in zip(ids.tolist(), counts.tolist(), strict=True):
+                counter[i] += c
+
+    def _bulk_values(
+        self, data: np.ndarray, keys: np.ndarray, t_ns: np.ndarray
+    ) -> tuple[list[can_signals.SlotValues], np.ndarray]:
+        """The slot values and the OR of the fault signals of each usable frame."""
+        assert self._bulk is not None
+        slots: list[can_signals.SlotValues] = []
+        faults = np.zeros(len(keys), np.int64)
+        for key, (layout, _length) in self._bulk.items():
+            pos = np.flatnonzero(keys == key)
+            if not len(pos):
+                continue
+            values = can_signals.decode_signals(data[pos], layout)
+            plan = self._plans[key]
+            for name in plan.faults:
+                faults[pos] |= values[name].astype(np.int64)
+            counter = self._counters.get(key)
+            if counter is not None:
+                v = values[counter[0]].astype(np.int64)
+                last = self._cycle.counters.get(key)
+                steps = np.diff(v) if last is None else np.diff(np.concatenate(([last], v)))
+                self.counter_gaps += int(((steps - 1) % counter[1]).sum())
+                self._cycle.counters[key] = int(v[-1])
+            for name, slot, side, factor, modulus in plan.slots:
+                slots.append(
+                    can_signals.SlotValues(
+                        slot, side, factor, modulus, pos, values[name], t_ns[pos]
+                    )
+                )
+        return slots, faults
+
+
+def _row(s: MotorSample) -> Row:
+    return (
+        s.t_ns,
+        s.current_left,
+        s.current_right,
+        s.sprocket_speed_left,
+        s.sprocket_speed_right,
+        s.track_speed_left,
+        s.track_speed_right,
+        s.voltage,
+        s.fault,
+    )
+
+
+def _joined(a: MotorBlock, b: MotorBlock) -> MotorBlock:
+    return MotorBlock(
+        *(np.concatenate([getattr(a, f), getattr(b, f)]) for f in ("t_ns", *_MOTOR_FIELDS)),
+        fault=np.concatenate([a.fault, b.fault]),
+    )
+
+
+_MOTOR_FIELDS = (
+    "current_left",
+    "current_right",
+    "sprocket_speed_left",
+    "sprocket_speed_right",
+    "track_speed_left",
+    "track_speed_right",
+    "voltage",
+)
 
 
 def _motor_block(rows: list[Row]) -> MotorBlock:

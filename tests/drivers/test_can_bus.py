@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import time
@@ -469,3 +470,61 @@ def test_opening_bad_interface_is_one_line_driver_error(interface, channel):
     assert not driver.is_open
     with pytest.raises(DriverError, match="closed"):
         driver.recv(timeout=0.0)
+
+
+# -- the vectorised block decoder: the same as cantools frame by frame -----------------------
+def _random_block(db, n: int, seed: int) -> CanFrameBlock:
+    """Frames of every DBC id plus unknown ones, random bytes with edge patterns (all 0,
+    all 1, sign bits), short frames (cantools refuses them), times with gaps and repeats."""
+    rng = np.random.default_rng(seed)
+    ids = [m.frame_id for m in db.messages] + [0x7FF, 5]
+    arb = rng.choice(ids, n).astype(np.uint32)
+    data = rng.integers(0, 256, (n, 8), dtype=np.uint8)
+    edge = rng.integers(0, 5, n)
+    data[edge == 1] = 0
+    data[edge == 2] = 0xFF
+    data[edge == 3] = 0x80
+    data[edge == 4] = 0x7F
+    dlc = rng.choice([8, 8, 8, 8, 8, 2, 0], n).astype(np.uint8)
+    data[np.arange(8)[None, :] >= dlc[:, None]] = 0
+    t = 1_000_000_000 + np.cumsum(rng.choice([0, 1, 2_000_000, 5_000_000, 40_000_000], n))
+    return CanFrameBlock(t.astype(np.int64), arb, np.zeros(n, bool), dlc, data)
+
+
+def _block_part(b: CanFrameBlock, i: int, j: int) -> CanFrameBlock:
+    return CanFrameBlock(b.t_ns[i:j], b.arbitration_id[i:j], b.is_extended[i:j], b.dlc[i:j],
+                         b.data[i:j])  # fmt: skip
+
+
+@pytest.mark.parametrize("profile", ["default", "odrive", "encoder"])
+def test_feed_block_equals_cantools_frame_by_frame(profile, config, odrive_config):
+    """feed_block (numpy on the DBC layout) gives the samples, counters and state that
+    feed() gives frame by frame through cantools, whatever the cuts between blocks."""
+    cfg = {
+        "default": config,
+        "odrive": odrive_config,
+        "encoder": parse_vehicle_config(_with_can(ENCODER_ONLY_CAN), "<encoder test>"),
+    }[profile]
+    ref, bulk = MotorDecoder(cfg), MotorDecoder(cfg)
+    assert bulk._bulk is not None  # the shipped DBCs take the vectorised path
+    block = _random_block(ref.db, 4000, seed=len(profile))
+    want = [s for s in map(ref.feed, block.frames()) if s is not None]
+    cuts = [0, 1, 2, 3, 97, 98, 1500, 3999, 4000]
+    got = [bulk.feed_block(_block_part(block, i, j)) for i, j in itertools.pairwise(cuts)]
+    want.append(ref.flush())
+    tail = bulk.flush()
+    assert tail is not None and want[-1] is not None
+    fields = ["t_ns", "current_left", "current_right", "sprocket_speed_left",
+              "sprocket_speed_right", "track_speed_left", "track_speed_right", "voltage",
+              "fault"]  # fmt: skip
+    for f in fields:
+        joined = np.concatenate([getattr(g, f) for g in got] + [[getattr(tail, f)]])
+        np.testing.assert_array_equal(joined, [getattr(s, f) for s in want], err_msg=f)
+    assert len(want) > 500
+    assert ref.decode_errors == bulk.decode_errors > 0  # short frames counted, not decoded
+    assert ref.unknown_ids == bulk.unknown_ids and sum(ref.unknown_ids.values()) > 0
+    assert ref.ignored_ids == bulk.ignored_ids
+    assert ref.counter_gaps == bulk.counter_gaps
+    # decode_frames (from scratch) is the same path: the live state stays as it was
+    again = bulk.decode_frames(block)
+    np.testing.assert_array_equal(again.t_ns, [s.t_ns for s in want])
