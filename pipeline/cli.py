@@ -119,6 +119,7 @@ def _add_later_commands(sub: argparse._SubParsersAction) -> None:  # type: ignor
 # top level free of heavy imports.
 _COMMANDS: list[tuple[str, str]] = [
     ("import_csv", "add_import_csv_parser"),
+    ("import_data", "add_import_parser"),
     ("extract", "add_extract_parser"),
     ("train", "add_train_parsers"),
     ("record", "add_record_parser"),
