@@ -52,6 +52,9 @@ def format_report(report: RecordingReport) -> str:
 
 
 def run_inspect(args: argparse.Namespace) -> int:
+    from tracksense.drivers.recording.sniff import refuse_foreign
+
+    refuse_foreign(args.file)  # a bag, a CAN log, a table: say what it is and what reads it
     if args.recover:
         if not args.output:
             raise RecordingError("--recover needs -o FIXED.mcap")

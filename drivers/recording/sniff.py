@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["FORMATS", "foreign_file_message", "source_format"]
+__all__ = ["FORMATS", "foreign_file_message", "refuse_foreign", "source_format"]
 
 FORMATS = ("ros2", "ros1", "canlog", "csv")
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -80,3 +80,12 @@ def foreign_file_message(path: str | Path) -> str | None:
                 "--layout L` reads CSV data sets (a folder of class folders)"
             )
     return None
+
+
+def refuse_foreign(path: str | Path) -> None:
+    """Raise the one-line :func:`foreign_file_message` for a file that is no recording."""
+    from tracksense.errors import RecordingError
+
+    message = foreign_file_message(path)
+    if message is not None:
+        raise RecordingError(message)
