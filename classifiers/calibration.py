@@ -28,7 +28,7 @@ from tracksense.classifiers.kernels import calibrated_log_proba
 from tracksense.classifiers.reference import (
     LABEL_COLUMN,
     JointLogLikelihoodMixin,
-    _is_table,
+    is_table,
 )
 
 __all__ = ["TemperatureScaledClassifier"]
@@ -162,7 +162,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         from sklearn.base import clone
         from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
 
-        if y is None and _is_table(X) and LABEL_COLUMN in X.columns:
+        if y is None and is_table(X) and LABEL_COLUMN in X.columns:
             y = X[LABEL_COLUMN].to_numpy()
         if y is None:
             raise ValueError(
@@ -171,18 +171,18 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         from sklearn.utils.multiclass import check_classification_targets
         from sklearn.utils.validation import validate_data
 
-        if not _is_table(X):
+        if not is_table(X):
             X, y = validate_data(self, X, y, ensure_all_finite="allow-nan")
         y = np.asarray(y)
         check_classification_targets(y)
         classes = np.unique(y)
         n = len(y)
-        take = (lambda idx: X.iloc[idx]) if _is_table(X) else (lambda idx: X[idx])
+        take = (lambda idx: X.iloc[idx]) if is_table(X) else (lambda idx: X[idx])
         if self.inner_folds < 2:
             raise ValueError(f"inner_folds={self.inner_folds}: must be >= 2")
         if self.calibration_folds is not None and self.calibration_folds < 1:
             raise ValueError(f"calibration_folds={self.calibration_folds}: must be >= 1")
-        groups = X[GROUP_COLUMN].to_numpy() if _is_table(X) and GROUP_COLUMN in X.columns else None
+        groups = X[GROUP_COLUMN].to_numpy() if is_table(X) and GROUP_COLUMN in X.columns else None
         n_groups = 0 if groups is None else len(np.unique(groups))
         if self.group_split and n_groups >= 2:
             splits = StratifiedGroupKFold(
@@ -246,9 +246,8 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         """The filter's decision floor on the inner held-out runs (0 when it cannot be
         fitted: no dwell, a window-level split, or no run times in the table)."""
         # window-level inner folds hold scattered windows, not runs to filter
-        if self.dwell_s is None or not self.group_split or not inner or not _is_table(X):
+        if self.dwell_s is None or not self.group_split or not inner or not is_table(X):
             return 0.0
-        from tracksense.classifiers.persistence import table_windowing
         from tracksense.classifiers.temporal import (
             evidence_tempering,
             filter_runs,
@@ -258,6 +257,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
             physics_model_of,
         )
         from tracksense.features.context import PREFIX
+        from tracksense.features.table import table_windowing
 
         windowing = table_windowing(X)
         if windowing is None or "hop_s" not in windowing:
@@ -308,22 +308,19 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
 
     # -- persistence hooks: the wrapped model's state, namespaced ------------------------
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, str]]:
-        from tracksense.classifiers.persistence import _jsonable, _kind_of
+        from tracksense.classifiers.persistence import jsonable, kind_of, plain_params
 
         inner = self.estimator_
         state, arrays, texts = inner._state()
-        skip = getattr(inner, "_non_json_params", ())
         meta = {
             "temperature": self.temperature_,
             "epsilon": self.epsilon_,
             "decision_floor": self.decision_floor_,
             "calibration": self.calibration_,
-            "inner_kind": _kind_of(inner),
-            "inner_params": {
-                k: _jsonable(v) for k, v in inner.get_params(deep=False).items() if k not in skip
-            },
+            "inner_kind": kind_of(inner),
+            "inner_params": plain_params(inner),
             "inner_state": state,
-            "inner_classes": _jsonable(list(inner.classes_)),
+            "inner_classes": jsonable(list(inner.classes_)),
             "inner_n_features_in": int(inner.n_features_in_),
             "inner_feature_names": (
                 None

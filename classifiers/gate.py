@@ -89,9 +89,9 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
     def _matrix(self, X: Any, reset: bool) -> np.ndarray:
         from sklearn.utils.validation import validate_data
 
-        from tracksense.classifiers.reference import _is_table, require_columns
+        from tracksense.classifiers.reference import is_table, require_columns
 
-        if _is_table(X):
+        if is_table(X):
             names = self._wanted(X) if reset else list(self.feature_names_in_)
             require_columns(X, names, type(self).__name__)
             X = X[names]
@@ -113,16 +113,16 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
         """Class models on the whole table; the threshold from grouped held-out runs."""
         from sklearn.model_selection import GroupKFold
 
-        from tracksense.classifiers.reference import _is_table
+        from tracksense.classifiers.reference import is_table
 
         if not 0.0 < self.quantile <= 1.0:
             raise ValueError(f"quantile={self.quantile}: must be in (0, 1]")
-        if y is None and _is_table(X) and LABEL_COLUMN in X.columns:
+        if y is None and is_table(X) and LABEL_COLUMN in X.columns:
             y = X[LABEL_COLUMN].to_numpy()
         if y is None:
             raise ValueError("DistanceGate needs the labels (y, or a label column)")
         y = np.asarray(y).astype(str)
-        groups = X[GROUP_COLUMN].to_numpy() if _is_table(X) and GROUP_COLUMN in X.columns else None
+        groups = X[GROUP_COLUMN].to_numpy() if is_table(X) and GROUP_COLUMN in X.columns else None
         Xa = self._matrix(X, reset=True)
         self.novelty_ = self._fit_novelty(Xa, y)
         n_groups = 0 if groups is None else len(np.unique(groups))

@@ -3,8 +3,9 @@
 A ``.tsm`` file is a zip archive of plain data:
 
 - ``manifest.json``: format name and version, classifier kind, constructor parameters,
-  feature names, classes, vehicle name, training-data digest, library versions, user
-  metadata and the sha256 of every other member;
+  feature names, classes, vehicle name, training-data digest, the training table's
+  windowing and extraction settings, library versions, user metadata and the sha256 of
+  every other member (schema: :mod:`.manifest`);
 - ``state.json``: the model's fitted scalars and small tables;
 - ``arrays.npz``: its fitted arrays (loaded with ``allow_pickle=False``);
 - text members a model adds (the vehicle TOML of a physics model).
@@ -12,9 +13,11 @@ A ``.tsm`` file is a zip archive of plain data:
 A temperature-scaled model (kind ``calibrated``) stores its wrapped model's state and
 parameters inside its own.
 
-Loading never executes anything from the file: the class to rebuild comes from a fixed
-registry keyed by the manifest's ``kind``, and every member is checked against its digest.
-A foreign file, an unknown format or version, or a tampered member raises
+A file is opened and validated once (:meth:`ModelFile.open`); the object gives the
+estimator, the compiled runtime model, the gate and the windowing. Loading never executes
+anything from the file: the class to rebuild comes from a fixed registry keyed by the
+manifest's ``kind``, and every member is checked against its digest. A foreign file, an
+unknown format or version, or a tampered member raises
 :class:`~tracksense.errors.ModelError` with one line.
 """
 
@@ -23,10 +26,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import math
-import re
 import zipfile
-import zlib
 from collections.abc import Mapping
 from importlib import import_module
 from pathlib import Path
@@ -34,17 +34,32 @@ from typing import Any
 
 import numpy as np
 
+from tracksense.classifiers.manifest import manifest_problem
+from tracksense.classifiers.model_archive import (
+    MANIFEST,
+    MAX_MEMBER_BYTES,
+    CappedZipFile,
+    load_npz,
+    open_archive,
+)
 from tracksense.errors import ModelError
+from tracksense.features.table import TableSettings, table_digest, table_settings, table_windowing
 
 __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
+    "MAX_MEMBER_BYTES",
     "MODEL_SUFFIX",
     "CappedZipFile",
+    "ModelFile",
     "check_model_answers",
+    "jsonable",
+    "kind_of",
     "load_model",
     "load_npz",
     "manifest_problem",
+    "plain_params",
+    "read_gate_data",
     "read_manifest",
     "read_model_data",
     "save_model",
@@ -54,42 +69,12 @@ __all__ = [
 FORMAT_NAME = "tracksense-model"
 FORMAT_VERSION = 1
 MODEL_SUFFIX = ".tsm"
-MANIFEST = "manifest.json"
 STATE = "state.json"
 ARRAYS = "arrays.npz"
 TEXT_PREFIX = "text/"
 GATE_ARRAYS = "gate.npz"  # optional: the out-of-distribution gate fitted with the model
 GATE_KIND = "class_gaussian"  # the gate's kind, in its manifest entry
 GATE_ARRAY_NAMES = ("mean", "scale", "locations", "covariances")
-# Size caps, checked before inflating anything: 256 MiB is 33 million float64 values, far
-# beyond the few MB of fitted arrays of any model trained here; a manifest is a few kB.
-MAX_MEMBER_BYTES = 256 << 20
-MAX_MANIFEST_BYTES = 1 << 20
-MAX_MEMBERS = 64
-_CHUNK = 1 << 20
-_SHA256 = re.compile(r"[0-9a-f]{64}")
-# manifest key -> (allowed JSON types, required); "gate" belongs to classifiers/gate.py's
-# format, so only its type is checked here
-_MANIFEST_SCHEMA: dict[str, tuple[tuple[type, ...], bool]] = {
-    "format": ((str,), True),
-    "version": ((int,), True),
-    "kind": ((str,), True),
-    "class": ((str,), False),
-    "params": ((dict,), True),
-    "feature_names": ((list,), True),
-    "fitted_on_table": ((bool,), False),
-    "n_features_in": ((int,), True),
-    "classes": ((list,), True),
-    "vehicle": ((str, type(None)), False),
-    "training_digest": ((str, type(None)), False),
-    "windowing": ((dict, type(None)), False),
-    "gate": ((dict, type(None)), False),
-    "libraries": ((dict,), False),
-    "metadata": ((dict,), False),
-    "members": ((dict,), True),
-}
-_WINDOWING_KEYS = ("window_s", "hop_s", "context_windows")
-
 # kind -> (module, class): the only classes a model file can name.
 REGISTRY: dict[str, tuple[str, str]] = {
     "gbm": ("tracksense.classifiers.reference", "GradientBoostingReference"),
@@ -99,7 +84,8 @@ REGISTRY: dict[str, tuple[str, str]] = {
 }
 
 
-def _kind_of(model: Any) -> str:
+def kind_of(model: Any) -> str:
+    """The registry kind of a tracksense classifier (ModelError for anything else)."""
     for kind, (module, name) in REGISTRY.items():
         cls = getattr(import_module(module), name)
         if type(model) is cls:
@@ -109,41 +95,6 @@ def _kind_of(model: Any) -> str:
 
 def _sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
-
-
-def table_windowing(table: Any) -> dict[str, float] | None:
-    """Window length and hop [s] of a feature table (medians), or None without the columns.
-
-    Features such as PSD levels depend on the window length: a model file records it, so
-    the live loop can refuse windows of another length. ``context_windows`` is the causal
-    context length k of the ``ctx_`` columns (0 without them; absent if no k explains them).
-    """
-    from tracksense.features.context import infer_context_windows
-
-    if not all(c in getattr(table, "columns", ()) for c in ("t_start", "t_end")) or not len(table):
-        return None
-    length = (table["t_end"] - table["t_start"]).to_numpy(dtype=float)
-    out = {"window_s": float(np.nanmedian(length))}
-    if "recording" in table.columns:
-        ordered = table.sort_values("t_start", kind="stable")
-        steps = ordered.groupby("recording", sort=False)["t_start"].diff().to_numpy(dtype=float)
-        steps = steps[np.isfinite(steps) & (steps > 0)]
-        if steps.size:
-            out["hop_s"] = float(np.median(steps))
-    k = infer_context_windows(table)
-    if k is not None:
-        out["context_windows"] = k
-    return out
-
-
-def table_digest(table: Any) -> str:
-    """sha256 of a feature table's content (values, column names and index)."""
-    import pandas as pd
-
-    h = hashlib.sha256()
-    h.update(json.dumps([str(c) for c in table.columns]).encode())
-    h.update(pd.util.hash_pandas_object(table, index=True).to_numpy().tobytes())
-    return h.hexdigest()
 
 
 def _library_versions() -> dict[str, str]:
@@ -167,14 +118,22 @@ def _library_versions() -> dict[str, str]:
     return versions
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
+    """``value`` with numpy scalars as Python ones and tuples as lists (JSON-ready)."""
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, tuple | list):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     return value
+
+
+def plain_params(model: Any) -> dict[str, Any]:
+    """A model's constructor parameters as JSON-able values (those it marks non-JSON
+    in ``_non_json_params``, such as a wrapped estimator, left out)."""
+    skip = getattr(model, "_non_json_params", ())
+    return {k: jsonable(v) for k, v in model.get_params(deep=False).items() if k not in skip}
 
 
 def save_model(
@@ -184,6 +143,7 @@ def save_model(
     metadata: Mapping[str, Any] | None = None,
     training_table: Any = None,
     gate: Any = None,
+    settings: TableSettings | None = None,
 ) -> Path:
     """Write a fitted classifier to one ``.tsm`` file.
 
@@ -196,10 +156,15 @@ def save_model(
     metadata : mapping, optional
         JSON-able user metadata stored in the manifest.
     training_table : DataFrame, optional
-        The training table; its sha256 (:func:`table_digest`) goes in the manifest.
+        The training table; its sha256 (:func:`table_digest`) goes in the manifest, and
+        its windowing: from the settings it carries (``settings``, else
+        :func:`~tracksense.features.table.table_settings`), inferred from its rows only
+        for a table without them (:func:`~tracksense.features.table.table_windowing`).
     gate : DistanceGate, optional
         A fitted out-of-distribution gate, stored beside the model (its scaling, the
         standardised training windows, k and the threshold) for the live loop.
+    settings : TableSettings, optional
+        How the training table was extracted (default: the settings it carries).
 
     Returns
     -------
@@ -207,7 +172,7 @@ def save_model(
     """
     from sklearn.utils.validation import check_is_fitted
 
-    kind = _kind_of(model)
+    kind = kind_of(model)
     try:
         check_is_fitted(model)
     except Exception as err:
@@ -216,11 +181,10 @@ def save_model(
     if path.suffix != MODEL_SUFFIX:
         path = path.with_name(path.name + MODEL_SUFFIX)
     state, arrays, texts = model._state()
-    skip = getattr(model, "_non_json_params", ())
-    params = {k: _jsonable(v) for k, v in model.get_params(deep=False).items() if k not in skip}
+    params = plain_params(model)
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    members = {STATE: json.dumps(_jsonable(state)).encode(), ARRAYS: buf.getvalue()}
+    members = {STATE: json.dumps(jsonable(state)).encode(), ARRAYS: buf.getvalue()}
     for name, text in texts.items():
         members[TEXT_PREFIX + name] = text.encode()
     gate_meta = None
@@ -230,6 +194,11 @@ def save_model(
         np.savez(buf, **gate_arrays)
         members[GATE_ARRAYS] = buf.getvalue()
     classes = model.classes_
+    if settings is None and training_table is not None:
+        settings = table_settings(training_table)
+    windowing: Any = settings.windowing() if settings is not None else None
+    if windowing is None and training_table is not None:
+        windowing = table_windowing(training_table)  # a table without settings
     manifest = {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
@@ -239,13 +208,15 @@ def save_model(
         "feature_names": model.feature_names(),
         "fitted_on_table": getattr(model, "feature_names_in_", None) is not None,
         "n_features_in": int(model.n_features_in_),
-        "classes": _jsonable(list(classes)),
+        "classes": jsonable(list(classes)),
         "vehicle": getattr(model, "vehicle_name_", None),
         "training_digest": None if training_table is None else table_digest(training_table),
-        "windowing": None if training_table is None else table_windowing(training_table),
+        "windowing": windowing,
+        # None: the windowing was inferred from the rows (or there was no table)
+        "settings": None if settings is None else settings.to_dict(),
         "gate": gate_meta,
         "libraries": _library_versions(),
-        "metadata": _jsonable(dict(metadata or {})),
+        "metadata": jsonable(dict(metadata or {})),
         "members": {name: _sha256(data) for name, data in members.items()},
     }
     try:
@@ -287,20 +258,15 @@ def _gate_state(gate: Any) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     return meta, arrays
 
 
-def read_gate_data(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]] | None:
-    """The gate stored with a model (manifest entry and arrays, digest checked), or None."""
-    with _open(path) as zf:
-        manifest = _manifest(zf, path)
-        meta = manifest.get("gate")
-        if not meta:
-            return None
-        digest = manifest.get("members", {}).get(GATE_ARRAYS)
-        try:
-            blob = zf.read(GATE_ARRAYS)
-        except (KeyError, zipfile.BadZipFile, OSError) as err:
-            raise ModelError(f"{path}: member {GATE_ARRAYS} is unreadable: {err}") from err
-    if digest is None or _sha256(blob) != digest:
-        raise ModelError(f"{path}: member {GATE_ARRAYS} was modified (sha256 mismatch)")
+def _gate_of(
+    manifest: Mapping[str, Any], blob: bytes | None, path: str | Path
+) -> tuple[dict[str, Any], dict[str, np.ndarray]] | None:
+    """The gate entry and arrays of a model file (its member already digest-checked)."""
+    meta = manifest.get("gate")
+    if not meta:
+        return None
+    if blob is None:
+        raise ModelError(f"{path}: the manifest names a gate but {GATE_ARRAYS} is missing")
     if meta.get("kind") != GATE_KIND:
         raise ModelError(
             f"{path}: its out-of-distribution gate is of an older kind (kNN distance): "
@@ -311,64 +277,18 @@ def read_gate_data(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarr
         arrays = {k: npz[k] for k in GATE_ARRAY_NAMES}
     except (KeyError, ValueError, OSError, zipfile.BadZipFile) as err:
         raise ModelError(f"{path}: corrupt gate content: {err}") from err
-    return meta, arrays
+    return dict(meta), arrays
+
+
+def read_gate_data(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]] | None:
+    """The gate stored with a model (manifest entry and arrays, digest checked), or None."""
+    return ModelFile.open(path).gate_data()
 
 
 def read_manifest(path: str | Path) -> dict[str, Any]:
     """The manifest of a ``.tsm`` file, after checking the format (no member digests)."""
-    with _open(path) as zf:
+    with open_archive(path) as zf:
         return _manifest(zf, path)
-
-
-class CappedZipFile(zipfile.ZipFile):
-    """A zip archive whose members are size-checked before they are inflated.
-
-    ``read`` refuses a member whose declared size exceeds the cap, then inflates it in
-    chunks and stops at the cap whatever the header claimed: a 1 MB file listing a 1 GiB
-    member costs 1 MB of reading, not 1 GiB of memory.
-    """
-
-    def __init__(self, file: str | Path, cap: int | None = None) -> None:
-        super().__init__(file)
-        self.cap = MAX_MEMBER_BYTES if cap is None else cap
-        self.where = str(file)
-        if len(self.infolist()) > MAX_MEMBERS:
-            raise ModelError(
-                f"{file}: {len(self.infolist())} members, a model file has at most {MAX_MEMBERS}"
-            )
-
-    def read(self, name: Any, pwd: bytes | None = None) -> bytes:
-        cap = MAX_MANIFEST_BYTES if name == MANIFEST else self.cap
-        info = self.getinfo(name)  # KeyError when absent, as zipfile does
-        if info.file_size > cap:
-            raise ModelError(
-                f"{self.where}: member {name} declares {info.file_size} bytes "
-                f"(a model member has at most {cap})"
-            )
-        parts, size = [], 0
-        try:
-            with self.open(info, pwd=pwd) as member:
-                while chunk := member.read(min(_CHUNK, cap + 1 - size)):
-                    parts.append(chunk)
-                    size += len(chunk)
-                    if size > cap:
-                        raise ModelError(f"{self.where}: member {name} inflates beyond {cap} bytes")
-        except (zlib.error, zipfile.BadZipFile, EOFError, OSError, NotImplementedError) as err:
-            # a damaged deflate stream, a bad CRC, a cut file, an unknown compression
-            raise ModelError(f"{self.where}: member {name} is unreadable: {err}") from err
-        return b"".join(parts)
-
-
-def _open(path: str | Path) -> CappedZipFile:
-    path = Path(path)
-    if not path.is_file():
-        raise ModelError(f"{path}: no such model file")
-    if not zipfile.is_zipfile(path):
-        raise ModelError(f"{path}: not a tracksense model file (not a zip archive)")
-    try:
-        return CappedZipFile(path)
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as err:
-        raise ModelError(f"{path}: not a tracksense model file: {err}") from err
 
 
 def _manifest(zf: zipfile.ZipFile, path: str | Path) -> dict[str, Any]:
@@ -396,87 +316,9 @@ def _manifest(zf: zipfile.ZipFile, path: str | Path) -> dict[str, Any]:
     return manifest
 
 
-def manifest_problem(manifest: Mapping[str, Any]) -> str | None:
-    """What is wrong with a manifest's schema (checked as a whole), or None.
-
-    Types of every known key, the member table (name -> sha256, the state and arrays
-    present), feature names and classes (flat lists of scalars) and the windowing entry
-    (finite positive seconds, a non-negative context length). The gate entry is only
-    checked to be an object or null: its content is the gate's own format.
-    """
-    for key, (types, required) in _MANIFEST_SCHEMA.items():
-        if key not in manifest:
-            if required:
-                return f"missing key {key!r}"
-            continue
-        value = manifest[key]
-        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
-            names = " or ".join(_json_type(t) for t in types)
-            return f"{key} must be {names}, not {_json_type(type(value))}"
-    members = manifest["members"]
-    if len(members) > MAX_MEMBERS:
-        return f"members: {len(members)} entries (at most {MAX_MEMBERS})"
-    for name, digest in members.items():
-        if not isinstance(digest, str) or not _SHA256.fullmatch(digest):
-            return f"members: {name!r} has no sha256 digest"
-    missing = [m for m in (STATE, ARRAYS) if m not in members]
-    if missing:
-        return f"members: missing {', '.join(missing)}"
-    for key in ("feature_names", "classes"):
-        if not all(isinstance(v, str | int) and not isinstance(v, bool) for v in manifest[key]):
-            return f"{key} must be a list of names"
-    if not manifest["classes"]:
-        return "classes is empty"
-    if len({str(c) for c in manifest["classes"]}) != len(manifest["classes"]):
-        return "classes has duplicate names"
-    if manifest["n_features_in"] < 1:
-        return f"n_features_in must be >= 1, not {manifest['n_features_in']}"
-    if len(manifest["feature_names"]) != manifest["n_features_in"]:
-        return (
-            f"{len(manifest['feature_names'])} feature_names for "
-            f"n_features_in = {manifest['n_features_in']}"
-        )
-    if not all(isinstance(k, str) for k in manifest["params"]):
-        return "params must be an object of named values"
-    return _windowing_problem(manifest.get("windowing"))
-
-
-def _json_type(t: type) -> str:
-    names = {dict: "object", list: "list", str: "string", bool: "boolean", int: "integer"}
-    return "null" if t is type(None) else names.get(t, "number" if t is float else t.__name__)
-
-
-def _windowing_problem(windowing: Mapping[str, Any] | None) -> str | None:
-    if windowing is None:
-        return None
-    unknown = sorted(set(windowing) - set(_WINDOWING_KEYS))
-    if unknown:
-        return f"windowing: unknown key(s) {', '.join(unknown)}"
-    for key, value in windowing.items():
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            return f"windowing.{key} must be a number, not {_json_type(type(value))}"
-        if key == "context_windows":
-            if not isinstance(value, int) or value < 0:
-                return f"windowing.context_windows must be an integer >= 0, not {value!r}"
-        elif not (math.isfinite(value) and value > 0):
-            return f"windowing.{key} must be a finite number of seconds > 0, not {value!r}"
-    return None
-
-
-def read_model_data(
-    path: str | Path,
-) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray], dict[str, str]]:
-    """The checked plain content of a ``.tsm`` file: manifest, state, arrays, texts.
-
-    Nothing is rebuilt (no scikit-learn import): :func:`load_model` rebuilds the estimator,
-    :func:`~tracksense.classifiers.runtime.load_runtime` the live loop's runtime model.
-
-    Raises
-    ------
-    ModelError
-        Foreign file, unsupported format/version, missing or extra member, digest mismatch.
-    """
-    with _open(path) as zf:
+def _read_members(path: str | Path) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """The checked manifest and every member's bytes (each digest verified)."""
+    with open_archive(path) as zf:
         manifest = _manifest(zf, path)
         expected = manifest.get("members", {})
         present = set(zf.namelist()) - {MANIFEST}
@@ -492,6 +334,12 @@ def read_model_data(
             if _sha256(blob) != digest:
                 raise ModelError(f"{path}: member {name} was modified (sha256 mismatch)")
             data[name] = blob
+    return manifest, data
+
+
+def _model_content(
+    data: Mapping[str, bytes], path: str | Path
+) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, str]]:
     try:
         state = json.loads(data[STATE])
         arrays = load_npz(data[ARRAYS])
@@ -506,54 +354,165 @@ def read_model_data(
         raise ModelError(f"{path}: corrupt model content: {STATE} nested too deeply") from err
     if not isinstance(state, dict):
         raise ModelError(f"{path}: corrupt model content: {STATE} is not an object")
-    return manifest, state, arrays, texts
+    return state, arrays, texts
 
 
-def load_npz(blob: bytes, cap: int | None = None) -> dict[str, np.ndarray]:
-    """The arrays of an ``.npz`` blob, without pickle, each entry size-checked first.
+class ModelFile:
+    """A ``.tsm`` file opened and validated once: model, gate and windowing from one read.
 
-    An npz is itself a zip: an entry whose declared size exceeds ``cap``, or whose array
-    header asks for more than the entry holds, is refused before numpy allocates it.
+    :meth:`open` checks the format, the manifest schema and every member's digest, and
+    parses the plain content; nothing is rebuilt until asked (:meth:`estimator` imports
+    scikit-learn, :meth:`runtime` does not).
 
-    Raises
-    ------
-    ValueError
-        Over the cap, or not an npz of plain arrays (also zipfile.BadZipFile, OSError).
+    Attributes
+    ----------
+    path : Path
+    manifest : dict
+    state, arrays, texts
+        The model's plain state (JSON), arrays (NPZ, no pickle) and text members.
     """
-    cap = MAX_MEMBER_BYTES if cap is None else cap
-    with zipfile.ZipFile(io.BytesIO(blob)) as inner:
-        if len(inner.infolist()) > MAX_MEMBERS * 16 or any(
-            i.file_size > cap for i in inner.infolist()
-        ):
-            raise ValueError(f"an array entry is larger than {cap} bytes")
-        sizes = {i.filename.removesuffix(".npy"): i.file_size for i in inner.infolist()}
-    out: dict[str, np.ndarray] = {}
-    with np.load(io.BytesIO(blob), allow_pickle=False) as npz:
-        for key in npz.files:
-            with npz.zip.open(f"{key}.npy") as f:
-                version = np.lib.format.read_magic(f)
-                read_header = (
-                    np.lib.format.read_array_header_1_0
-                    if version == (1, 0)
-                    else np.lib.format.read_array_header_2_0
-                )
-                shape, _, dtype = read_header(f)
-            need = math.prod(shape) * dtype.itemsize
-            if need > sizes.get(key, 0):
-                raise ValueError(f"array {key!r} claims {need} bytes, its entry holds less")
-            out[key] = npz[key]
-    return out
+
+    def __init__(
+        self,
+        path: str | Path,
+        manifest: dict[str, Any],
+        state: dict[str, Any],
+        arrays: dict[str, np.ndarray],
+        texts: dict[str, str],
+        gate_blob: bytes | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.manifest = manifest
+        self.state = state
+        self.arrays = arrays
+        self.texts = texts
+        self._gate_blob = gate_blob
+        self._estimator: Any = None
+        self._runtime: Any = None
+        self._compiled = False
+
+    @classmethod
+    def open(cls, path: str | Path) -> ModelFile:
+        """Read and check ``path``.
+
+        Raises
+        ------
+        ModelError
+            Foreign file, unsupported format/version, malformed manifest, missing or extra
+            member, digest mismatch, corrupt content (one line).
+        """
+        manifest, data = _read_members(path)
+        state, arrays, texts = _model_content(data, path)
+        return cls(path, manifest, state, arrays, texts, data.get(GATE_ARRAYS))
+
+    @property
+    def kind(self) -> str:
+        return str(self.manifest["kind"])
+
+    @property
+    def classes(self) -> list[str]:
+        return [str(c) for c in self.manifest["classes"]]
+
+    @property
+    def feature_names(self) -> list[str]:
+        return [str(n) for n in self.manifest["feature_names"]]
+
+    @property
+    def windowing(self) -> dict[str, float] | None:
+        """Window length, hop [s] and context length the model was trained with."""
+        return self.manifest.get("windowing")
+
+    @property
+    def settings(self) -> TableSettings | None:
+        """The training table's extraction settings; None when the windowing was inferred
+        (a table without settings) or the model was saved without a table."""
+        data = self.manifest.get("settings")
+        return None if data is None else TableSettings.from_dict(data, str(self.path))
+
+    def estimator(self) -> Any:
+        """The fitted estimator (scikit-learn API), rebuilt once and its answers checked."""
+        if self._estimator is None:
+            self._estimator = _rebuild(
+                self.manifest, self.state, self.arrays, self.texts, self.path
+            )
+            check_model_answers(self._estimator, self.path)
+        return self._estimator
+
+    def runtime(self) -> Any:
+        """The compiled runtime model (no scikit-learn); None for a kind it does not cover."""
+        if not self._compiled:
+            from tracksense.classifiers.runtime import compile_model_data
+
+            try:
+                self._runtime = compile_model_data(self.manifest, self.state, self.arrays)
+            except (KeyError, TypeError, ValueError, IndexError) as err:
+                raise ModelError(
+                    f"{self.path}: cannot compile the {self.kind} model: {err}"
+                ) from err
+            self._compiled = True
+        return self._runtime
+
+    def live_model(self) -> Any:
+        """What the live loop runs: the runtime model, else the estimator (physics); its
+        answers checked, so an edited manifest stops here, not mid-run."""
+        runtime = self.runtime()
+        if runtime is None:
+            return self.estimator()
+        check_model_answers(runtime, self.path)
+        return runtime
+
+    def gate_data(self) -> tuple[dict[str, Any], dict[str, np.ndarray]] | None:
+        """The stored out-of-distribution gate (manifest entry and arrays), or None."""
+        return _gate_of(self.manifest, self._gate_blob, self.path)
+
+    def runtime_gate(self) -> Any:
+        """The gate as a :class:`~tracksense.classifiers.runtime.RuntimeGate`, or None."""
+        data = self.gate_data()
+        if data is None:
+            return None
+        from tracksense.classifiers.runtime import RuntimeGate
+
+        return RuntimeGate(*data)
+
+    def live_options(self) -> dict[str, Any]:
+        """The LiveClassifier options the file carries: ``trained_windowing``, ``gate``."""
+        return {"trained_windowing": self.windowing, "gate": self.runtime_gate()}
 
 
-def load_model(path: str | Path) -> Any:
-    """Load a classifier written by :func:`save_model`.
+def read_model_data(
+    path: str | Path,
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, np.ndarray], dict[str, str]]:
+    """The checked plain content of a ``.tsm`` file: manifest, state, arrays, texts.
+
+    Nothing is rebuilt (no scikit-learn import); see :class:`ModelFile`.
 
     Raises
     ------
     ModelError
         Foreign file, unsupported format/version, missing or extra member, digest mismatch.
     """
-    manifest, state, arrays, texts = read_model_data(path)
+    mf = ModelFile.open(path)
+    return mf.manifest, mf.state, mf.arrays, mf.texts
+
+
+def load_model(path: str | Path) -> Any:
+    """Load a classifier written by :func:`save_model` (:meth:`ModelFile.estimator`).
+
+    Raises
+    ------
+    ModelError
+        Foreign file, unsupported format/version, missing or extra member, digest mismatch.
+    """
+    return ModelFile.open(path).estimator()
+
+
+def _rebuild(
+    manifest: Mapping[str, Any],
+    state: dict[str, Any],
+    arrays: dict[str, np.ndarray],
+    texts: dict[str, str],
+    path: str | Path,
+) -> Any:
     module, name = REGISTRY[manifest["kind"]]
     cls = getattr(import_module(module), name)
     try:
@@ -569,7 +528,6 @@ def load_model(path: str | Path) -> Any:
         model._restore(state, arrays, texts)
     except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
         raise ModelError(f"{path}: cannot rebuild the {name}: {err}") from err
-    check_model_answers(model, path)
     return model
 
 

@@ -35,6 +35,7 @@ __all__ = [
     "PAPER_FEATURES",
     "FeatureTableMixin",
     "GradientBoostingReference",
+    "is_table",
     "numeric_feature_columns",
 ]
 
@@ -70,8 +71,12 @@ def numeric_feature_columns(table: Any) -> list[Any]:
     ]
 
 
-def _is_table(X: Any) -> bool:
+def is_table(X: Any) -> bool:
+    """Whether ``X`` is a DataFrame-like table (named columns, positional rows)."""
     return hasattr(X, "columns") and hasattr(X, "iloc")
+
+
+_is_table = is_table  # the old name, still imported by classifiers/physics.py
 
 
 def require_columns(table: Any, names: Sequence[str], who: str) -> None:
@@ -109,13 +114,13 @@ class FeatureTableMixin:
         from sklearn.utils.multiclass import check_classification_targets
         from sklearn.utils.validation import validate_data
 
-        if y is None and _is_table(X) and LABEL_COLUMN in X.columns:
+        if y is None and is_table(X) and LABEL_COLUMN in X.columns:
             y = X[LABEL_COLUMN].to_numpy()
         if y is None:
             raise ValueError(
                 f"{type(self).__name__} requires y to be passed, but the target y is None"
             )
-        if _is_table(X):
+        if is_table(X):
             names = self._wanted(X)
             require_columns(X, names, type(self).__name__)
             if not names:
@@ -134,7 +139,7 @@ class FeatureTableMixin:
 
         check_is_fitted(self)
         names = getattr(self, "feature_names_in_", None)
-        if _is_table(X) and names is not None:
+        if is_table(X) and names is not None:
             require_columns(X, list(names), type(self).__name__)
             # Columns are picked by name, so the name checks of validate_data are done;
             # skipping it saves ~1.5 ms a call, which is the live loop's whole budget.

@@ -234,29 +234,25 @@ def compile_model_data(
 def load_runtime(path: str | Path) -> RuntimeModel | None:
     """The runtime model of a ``.tsm`` file; None when its kind is not supported.
 
+    A caller needing more of the file (gate, windowing) opens it once with
+    :class:`~tracksense.classifiers.persistence.ModelFile` instead.
+
     Raises
     ------
     ModelError
         As :func:`~tracksense.classifiers.persistence.load_model` (foreign, tampered or
         corrupt file).
     """
-    from tracksense.classifiers.persistence import read_model_data
+    from tracksense.classifiers.persistence import ModelFile
 
-    manifest, state, arrays, _ = read_model_data(path)
-    try:
-        return compile_model_data(manifest, state, arrays)
-    except (KeyError, TypeError, ValueError, IndexError) as err:
-        raise ModelError(f"{path}: cannot compile the {manifest['kind']} model: {err}") from err
+    return ModelFile.open(path).runtime()  # type: ignore[no-any-return]
 
 
 def load_live_model(path: str | Path) -> Any:
     """What the live loop runs: the runtime model, else the full estimator (physics)."""
-    runtime = load_runtime(path)
-    if runtime is not None:
-        return runtime
-    from tracksense.classifiers.persistence import load_model
+    from tracksense.classifiers.persistence import ModelFile
 
-    return load_model(path)
+    return ModelFile.open(path).live_model()
 
 
 def compile_estimator(model: Any) -> RuntimeModel | None:
@@ -265,23 +261,20 @@ def compile_estimator(model: Any) -> RuntimeModel | None:
     Built from the same plain state the model file would hold, so it predicts as the
     estimator loaded from that file.
     """
-    from tracksense.classifiers.persistence import _jsonable, _kind_of
+    from tracksense.classifiers.persistence import jsonable, kind_of, plain_params
 
     try:
-        kind = _kind_of(model)
+        kind = kind_of(model)
     except ModelError:
         return None
     state, arrays, _ = model._state()
-    skip = getattr(model, "_non_json_params", ())
     manifest = {
         "kind": kind,
-        "params": {
-            k: _jsonable(v) for k, v in model.get_params(deep=False).items() if k not in skip
-        },
+        "params": plain_params(model),
         "classes": list(model.classes_),
         "feature_names": model.feature_names(),
     }
-    return compile_model_data(manifest, _jsonable(state), arrays)
+    return compile_model_data(manifest, jsonable(state), arrays)
 
 
 class RuntimeGate:
@@ -315,7 +308,6 @@ class RuntimeGate:
 
 def load_runtime_gate(path: str | Path) -> RuntimeGate | None:
     """The gate stored in a model file, ready for the live loop (None: the file has none)."""
-    from tracksense.classifiers.persistence import read_gate_data
+    from tracksense.classifiers.persistence import ModelFile
 
-    data = read_gate_data(path)
-    return None if data is None else RuntimeGate(*data)
+    return ModelFile.open(path).runtime_gate()  # type: ignore[no-any-return]

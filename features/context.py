@@ -68,7 +68,7 @@ def add_causal_context(
     if len(table) == 0:
         for n in names:
             out[n] = pd.Series(dtype=float)
-        return out
+        return _with_context_setting(out, table, windows)
     values = table[list(columns)].to_numpy(dtype=float, copy=True)
     if "valid" in table.columns:
         values[~table["valid"].to_numpy(dtype=bool)] = np.nan
@@ -82,7 +82,19 @@ def add_causal_context(
             lo = max(0, j - windows + 1)
             result[idx[j]] = _nanmean_rows(values[idx[lo : j + 1]])
     ctx = pd.DataFrame(result, columns=names, index=out.index)
-    return pd.concat([out, ctx], axis=1)
+    return _with_context_setting(pd.concat([out, ctx], axis=1), table, windows)
+
+
+def _with_context_setting(out: Any, table: Any, windows: int) -> Any:
+    """The settings ``table`` carries, with the context length just computed."""
+    import dataclasses
+
+    from tracksense.features.table import attach_settings, table_settings
+
+    settings = table_settings(table)
+    if settings is not None:
+        attach_settings(out, dataclasses.replace(settings, context_windows=windows))
+    return out
 
 
 # Longest context searched for by infer_context_windows, in windows.
@@ -100,6 +112,10 @@ def infer_context_windows(
 ) -> int | None:
     """The context length k that a table's ``ctx_`` columns were computed with.
 
+    Only for a table that carries no settings (a CSV table, or one extracted before the
+    settings were stored): a table from ``extract`` says its k
+    (:class:`~tracksense.features.table.TableSettings`), and
+    :func:`~tracksense.features.table.table_windowing` reads that instead.
     Each ``ctx_<col>`` is compared with the causal mean of ``col`` over the last k windows
     of its recording, for k = 1 ... ``max_windows``; the k matching the most rows is taken.
     Rows dropped after extraction (invalid or unlabelled windows) only shift the windows

@@ -1,4 +1,5 @@
-"""The feature-table column contract: names, order, units, and its validation.
+"""The feature-table column contract: names, order, units, its validation, and the
+extraction settings a table carries (:class:`TableSettings`).
 
 One row per window. The first columns (``CONTRACT_COLUMNS[:20]``) are the public core the
 classifiers and reports rely on; further features follow in a fixed order. Units:
@@ -8,13 +9,19 @@ unit^2/Hz, band powers dB re unit^2, equivalent track m (variance m^2), mu_R dim
 
 from __future__ import annotations
 
+import hashlib
+import json
+import math
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tracksense.errors import FeatureError
 from tracksense.features.currents import CURRENT_STATS
+from tracksense.features.labels import LABEL_COLUMNS
 
 __all__ = [
     "ACC_BANDS_HZ",
@@ -26,9 +33,18 @@ __all__ = [
     "IMU_BANDS_HZ",
     "META_COLUMNS",
     "PAPER_FEATURES",
+    "SETTINGS_KEY",
+    "TableSettings",
+    "attach_settings",
     "band_column",
     "check_learnable",
+    "merge_settings",
+    "read_table_settings",
     "rows_to_frame",
+    "settings_metadata",
+    "table_digest",
+    "table_settings",
+    "table_windowing",
     "validate_table",
 ]
 
@@ -129,6 +145,7 @@ META_COLUMNS: tuple[str, ...] = (
     "maneuver",
     "valid",
     *_TAIL_COLUMNS,
+    *LABEL_COLUMNS,  # set from the label messages (features.labels), never features
 )
 # Numeric features a classifier may use (everything except bookkeeping and times).
 FEATURE_COLUMNS: tuple[str, ...] = tuple(c for c in CONTRACT_COLUMNS if c not in META_COLUMNS)
@@ -253,3 +270,214 @@ def check_learnable(table: Any, label_column: str = "label") -> None:
 def _first(names: Sequence[str], n: int = 3) -> str:
     more = f" (and {len(names) - n} more)" if len(names) > n else ""
     return ", ".join(names[:n]) + more
+
+
+# -- settings that travel with the table ---------------------------------------------------
+# Parquet schema-metadata key (one JSON object) and DataFrame.attrs key of the settings.
+SETTINGS_KEY = "tracksense"
+_SETTINGS_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class TableSettings:
+    """How a feature table was extracted: what a model trained on it must be fed.
+
+    Written by ``tracksense extract`` into the Parquet file's schema metadata (key
+    :data:`SETTINGS_KEY`), copied by ``train`` into the model file, read by live and evaluate.
+
+    Attributes
+    ----------
+    window_s, hop_s : float
+        Window length and hop [s] (PSD levels and band powers depend on the length).
+    context_windows : int
+        Causal context length k of the ``ctx_`` columns (0: none).
+    vehicle : str
+        Vehicle name(s) of the config(s) the recordings were extracted with.
+    config_digest : str
+        sha256 prefix of the vehicle TOML (comma-separated when recordings differ).
+    version : str
+        tracksense version that extracted the table.
+    """
+
+    window_s: float
+    hop_s: float
+    context_windows: int
+    vehicle: str = ""
+    config_digest: str = ""
+    version: str = ""
+
+    @classmethod
+    def of_extraction(
+        cls, config: Any, window_s: float | None = None, hop_s: float | None = None
+    ) -> TableSettings:
+        """The settings of an extraction with vehicle ``config`` (window/hop overrides)."""
+        from tracksense._version import __version__
+
+        return cls(
+            window_s=float(window_s if window_s is not None else config.features.window_s),
+            hop_s=float(hop_s if hop_s is not None else config.features.hop_s),
+            context_windows=int(config.features.context_windows),
+            vehicle=str(config.name),
+            config_digest=str(config.digest),
+            version=__version__,
+        )
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "feature table") -> TableSettings:
+        """Parse :meth:`to_dict` output; FeatureError (one line) when malformed."""
+        if not isinstance(data, Mapping):
+            raise FeatureError(f"{where}: tracksense settings must be an object")
+        try:
+            out = cls(
+                window_s=float(data["window_s"]),
+                hop_s=float(data["hop_s"]),
+                context_windows=int(data["context_windows"]),
+                vehicle=str(data.get("vehicle", "")),
+                config_digest=str(data.get("config_digest", "")),
+                version=str(data.get("version", "")),
+            )
+        except (KeyError, TypeError, ValueError) as err:
+            raise FeatureError(f"{where}: malformed tracksense settings: {err}") from err
+        if not (math.isfinite(out.window_s) and out.window_s > 0):
+            raise FeatureError(f"{where}: settings window_s must be > 0, not {out.window_s}")
+        if not (math.isfinite(out.hop_s) and out.hop_s > 0):
+            raise FeatureError(f"{where}: settings hop_s must be > 0, not {out.hop_s}")
+        if out.context_windows < 0:
+            raise FeatureError(f"{where}: settings context_windows must be >= 0")
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"format": _SETTINGS_FORMAT, **asdict(self)}
+
+    def windowing(self) -> dict[str, float | int]:
+        """``window_s``, ``hop_s`` and ``context_windows``: the model file's windowing."""
+        return {
+            "window_s": self.window_s,
+            "hop_s": self.hop_s,
+            "context_windows": self.context_windows,
+        }
+
+
+def merge_settings(
+    settings: Sequence[TableSettings | None], names: Sequence[str] = ()
+) -> TableSettings | None:
+    """One table's settings from those of its recordings (None if one has none).
+
+    Raises
+    ------
+    FeatureError
+        Recordings windowed differently: one table holds one window length, hop and
+        context (the features mean something else at another length).
+    """
+    if not settings or any(s is None for s in settings):
+        return None
+    known = [s for s in settings if s is not None]
+    first = known[0]
+    for i, s in enumerate(known[1:], start=1):
+        if s.windowing() != first.windowing():
+            a = names[0] if names else "recording 1"
+            b = names[i] if len(names) > i else f"recording {i + 1}"
+            raise FeatureError(
+                f"recordings windowed differently: {a} {_window_text(first)}, "
+                f"{b} {_window_text(s)}; pass --window and --hop (and one vehicle config)"
+            )
+
+    def joined(field: str) -> str:
+        return ", ".join(dict.fromkeys(str(getattr(s, field)) for s in known))
+
+    return TableSettings(
+        **first.windowing(),  # type: ignore[arg-type]
+        vehicle=joined("vehicle"),
+        config_digest=joined("config_digest"),
+        version=first.version,
+    )
+
+
+def _window_text(s: TableSettings) -> str:
+    return f"{s.window_s:g} s / hop {s.hop_s:g} s / context {s.context_windows}"
+
+
+def settings_metadata(settings: TableSettings) -> dict[bytes, bytes]:
+    """The Parquet schema-metadata entry of ``settings``."""
+    return {SETTINGS_KEY.encode(): json.dumps(settings.to_dict()).encode()}
+
+
+def read_table_settings(path: str | Path) -> TableSettings | None:
+    """The settings stored in a Parquet feature table (its footer only); None when it has
+    none (a CSV table, or one written before the settings were stored).
+
+    Raises
+    ------
+    FeatureError
+        The entry exists but is not valid settings.
+    """
+    p = Path(path)
+    if p.suffix.lower() not in (".parquet", ".pq"):
+        return None
+    import pyarrow.parquet as pq
+
+    meta = pq.read_schema(p).metadata or {}
+    raw = meta.get(SETTINGS_KEY.encode())
+    if raw is None:
+        return None
+    try:
+        data = json.loads(raw)
+    except ValueError as err:
+        raise FeatureError(f"{p}: tracksense settings are not JSON: {err}") from err
+    return TableSettings.from_dict(data, str(p))
+
+
+def attach_settings(table: Any, settings: TableSettings | None) -> Any:
+    """Store ``settings`` on the DataFrame (``attrs``: row selections keep them)."""
+    if settings is None:
+        table.attrs.pop(SETTINGS_KEY, None)
+    else:
+        table.attrs[SETTINGS_KEY] = settings.to_dict()
+    return table
+
+
+def table_settings(table: Any) -> TableSettings | None:
+    """The settings a DataFrame carries (:func:`attach_settings`), or None."""
+    data = getattr(table, "attrs", {}).get(SETTINGS_KEY)
+    return None if data is None else TableSettings.from_dict(data)
+
+
+def table_windowing(table: Any) -> dict[str, float] | None:
+    """Window length, hop [s] and context length of a feature table.
+
+    From the settings it carries (:func:`table_settings`). A table without them (CSV, an
+    older extract, one built in memory) falls back to inference from its rows: medians
+    of ``t_end - t_start`` and of the steps of ``t_start`` within a recording, and the
+    context length k that explains its ``ctx_`` columns
+    (:func:`~tracksense.features.context.infer_context_windows`; absent if none does).
+    None without window-time columns.
+    """
+    settings = table_settings(table)
+    if settings is not None:
+        return settings.windowing()  # type: ignore[return-value]
+    from tracksense.features.context import infer_context_windows
+
+    if not all(c in getattr(table, "columns", ()) for c in ("t_start", "t_end")) or not len(table):
+        return None
+    length = (table["t_end"] - table["t_start"]).to_numpy(dtype=float)
+    out: dict[str, Any] = {"window_s": float(np.nanmedian(length))}
+    if "recording" in table.columns:
+        ordered = table.sort_values("t_start", kind="stable")
+        steps = ordered.groupby("recording", sort=False)["t_start"].diff().to_numpy(dtype=float)
+        steps = steps[np.isfinite(steps) & (steps > 0)]
+        if steps.size:
+            out["hop_s"] = float(np.median(steps))
+    k = infer_context_windows(table)
+    if k is not None:
+        out["context_windows"] = k
+    return out
+
+
+def table_digest(table: Any) -> str:
+    """sha256 of a feature table's content (values, column names and index)."""
+    import pandas as pd
+
+    h = hashlib.sha256()
+    h.update(json.dumps([str(c) for c in table.columns]).encode())
+    h.update(pd.util.hash_pandas_object(table, index=True).to_numpy().tobytes())
+    return h.hexdigest()

@@ -89,16 +89,11 @@ def load_model_file(path: str | Path) -> tuple[Any, dict[str, Any]]:
     """The compiled runtime model (no scikit-learn in the process), else the estimator;
     and the LiveClassifier options the file carries: ``trained_windowing`` (the window
     length / hop it was trained with) and ``gate`` (its out-of-distribution gate)."""
-    from tracksense.classifiers.persistence import check_model_answers, read_manifest
-    from tracksense.classifiers.runtime import load_live_model, load_runtime_gate
+    from tracksense.classifiers.persistence import ModelFile
 
-    model = load_live_model(path)
-    check_model_answers(model, path)  # an edited manifest stops here, not mid-run
-    extras = {
-        "trained_windowing": read_manifest(path).get("windowing"),
-        "gate": load_runtime_gate(path),
-    }
-    return model, extras
+    model_file = ModelFile.open(path)  # read and validated once
+    # answers checked: an edited manifest stops here, not mid-run
+    return model_file.live_model(), model_file.live_options()
 
 
 # -- replay ----------------------------------------------------------------------------

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from test_physics import TRUTH, physics_table
 
-from tracksense.classifiers import persistence
+from tracksense.classifiers import model_archive
 from tracksense.classifiers.persistence import (
     MAX_MEMBER_BYTES,
     load_model,
@@ -131,7 +131,7 @@ def test_a_member_inflating_beyond_the_cap_is_refused_before_inflating(model_fil
 
 
 def test_the_cap_is_read_at_load_time(model_file, monkeypatch):
-    monkeypatch.setattr(persistence, "MAX_MEMBER_BYTES", 1024)
+    monkeypatch.setattr(model_archive, "MAX_MEMBER_BYTES", 1024)
     # the arrays member of a GBM is larger than 1 KiB: refused from its declared size
     assert "at most 1024" in _one_line_error(model_file)
 
