@@ -41,6 +41,7 @@ SUBCOMMANDS = (
     "record",
     "live",
     "replay",
+    "label",
 )
 FAST = settings(
     max_examples=30,
@@ -191,6 +192,9 @@ def test_damaged_recordings(corpus, damage):
     check(["inspect", "--recover", bad, "-o", out / "fixed.mcap"])
     check(["extract", bad, "-o", out / "f.parquet", "--window", "1", "--hop", "1", "--quiet"])
     check(["replay", bad, "--model", corpus["model"], "--window", "1", "--hop", "1"])
+    segments = corpus["root"] / "segments.csv"
+    segments.write_text("t_start,t_end,label\n0,1,sand\n1,2,mud\n")
+    check(["label", bad, "--segments", segments, "-o", out / "labelled.mcap"])
 
 
 def test_a_recording_without_tracksense_streams_is_an_error(corpus, tmp_path):
