@@ -19,6 +19,7 @@ import numpy as np
 
 from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.errors import TracksenseError
+from tracksense.features.labels import assign_labels, label_windows
 from tracksense.pipeline.argtypes import (
     output_file,
     scheduler_address,
@@ -58,18 +59,6 @@ def require_dask() -> None:
         raise TracksenseError(
             f"--engine dask needs dask.distributed, which is not installed: {DASK_EXTRA}"
         ) from err
-
-
-def label_windows(table: pd.DataFrame, labels: pd.DataFrame, fallback: str | None) -> np.ndarray:
-    """Label of each window: the terrain label in force at the window's midpoint."""
-    mid = (table["t_start"].to_numpy(float) + table["t_end"].to_numpy(float)) / 2
-    if len(labels) == 0:
-        return np.full(len(mid), fallback or "", dtype=object)
-    t = labels["t"].to_numpy(float)
-    names = labels["label"].to_numpy(object)
-    idx = np.searchsorted(t, mid, side="right") - 1
-    out = np.where(idx >= 0, names[np.clip(idx, 0, None)], fallback or "")
-    return out.astype(object)
 
 
 # Samples handed to the extractor at a time: enough for its vectorised window arithmetic
@@ -122,7 +111,7 @@ def extract_recording(
     rows += ex.flush()
     table = ex.table(rows)
     meta_label = info.metadata.get(topics.METADATA_RECORDING, {}).get(topics.META_LABEL)
-    if len(table) and labels:
+    if len(table):  # every table has the label columns, labels or not (tables concatenate)
         import pandas as pd
 
         origin_ns = start_ns if start_ns is not None else labels[0][0]
@@ -131,7 +120,7 @@ def extract_recording(
         )
         names = {x for _, x in labels}
         fallback = next(iter(names)) if len(names) == 1 else meta_label
-        table["label"] = label_windows(table, frame, fallback)
+        table = assign_labels(table, frame, fallback)
     return table
 
 
@@ -215,8 +204,8 @@ def _extract_in_memory(
         label=rec.label or "",
         source=str(path),
     )
-    if len(table) and len(rec.labels):
-        table["label"] = label_windows(table, rec.labels, rec.label)
+    if len(table):
+        table = assign_labels(table, rec.labels, rec.label)
     return table
 
 

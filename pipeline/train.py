@@ -20,6 +20,7 @@ __all__ = [
     "add_train_parsers",
     "evaluate_table",
     "make_classifier",
+    "mixed_windows_left_out",
     "run_evaluate",
     "run_report",
     "run_train",
@@ -113,14 +114,35 @@ def _valid_mask(table: Any) -> Any:
     return table["valid"].to_numpy(dtype=bool)
 
 
-def _training_rows(table: Any) -> Any:
-    """Windows a model may learn from: valid, labelled."""
+def _scored_mask(table: Any) -> Any:
+    """Windows that are fitted and scored: valid, and not across a terrain change."""
+    from tracksense.features.labels import mixed_mask
+
+    return _valid_mask(table) & ~mixed_mask(table)
+
+
+def mixed_windows_left_out(table: Any) -> int:
+    """Valid labelled windows left out of fitting and scoring: they span a label change."""
+    from tracksense.features.labels import mixed_mask
+
     labelled = _labelled_rows(table)
-    rows = labelled[_valid_mask(labelled)].reset_index(drop=True)
+    return int((_valid_mask(labelled) & mixed_mask(labelled)).sum())
+
+
+def _training_rows(table: Any) -> Any:
+    """Windows a model may learn from: valid, labelled, within one terrain (a window
+    spanning a label change is neither terrain); without the label bookkeeping columns."""
+    from tracksense.features.labels import drop_label_columns
+
+    labelled = _labelled_rows(table)
+    rows = labelled[_scored_mask(labelled)].reset_index(drop=True)
     if rows.empty:
-        raise FeatureError("feature table has no valid labelled window to learn from")
+        mixed = mixed_windows_left_out(table)
+        why = f" ({mixed} spanning a label change left out)" if mixed else ""
+        raise FeatureError(f"feature table has no valid labelled window to learn from{why}")
     from tracksense.features.table import check_learnable
 
+    rows = drop_label_columns(rows)
     check_learnable(rows)  # no feature, a string or inf feature, one class: one line
     return rows
 
@@ -157,7 +179,8 @@ def _decide_as_live(
         dwell = (vehicle or load_vehicle_config()).classification.terrain_dwell_s
         p_stay = persistence_probability(hop_s=windowing["hop_s"], dwell_s=dwell)
     labelled = _labelled_rows(table)
-    filtered = filter_decisions(result, labelled, _valid_mask(labelled), p_stay=p_stay, kappa=kappa)
+    scored = _scored_mask(labelled)
+    filtered = filter_decisions(result, labelled, scored, p_stay=p_stay, kappa=kappa)
     kind = "physics recursion" if classifier == "physics" else "hmm"
     return filtered, {"filter": kind, "p_stay": p_stay, "kappa": kappa}
 
@@ -258,6 +281,7 @@ def evaluate_table(
     metrics["calibration"] = [getattr(est, "calibration_", None) for est in result.estimators]
     if cv == "run":
         metrics["unmeasurable_recall"] = single
+    metrics["mixed_windows_left_out"] = mixed_windows_left_out(table)
     metrics["classifier"] = classifier
     metrics["calibrated"] = calibrated
     metrics["fit_seconds"] = result.fit_seconds
@@ -333,7 +357,8 @@ def run_train(args: argparse.Namespace) -> int:
     from tracksense.classifiers.persistence import save_model
     from tracksense.pipeline.extract import read_table
 
-    table = _training_rows(read_table(args.table))
+    full = read_table(args.table)
+    table, mixed = _training_rows(full), mixed_windows_left_out(full)
     vehicle = _vehicle(args.config)
     model = make_classifier(
         args.classifier,
@@ -355,6 +380,7 @@ def run_train(args: argparse.Namespace) -> int:
         metadata={
             "source_table": str(Path(args.table).name),
             "windows": len(table),
+            "mixed_windows_left_out": mixed,
             # what the calibration fitted (T, uniform share, decision floor), for the reader
             "calibration": getattr(model, "calibration_", None),
         },
@@ -362,7 +388,11 @@ def run_train(args: argparse.Namespace) -> int:
         gate=gate,
     )
     classes = ", ".join(str(c) for c in model.classes_)
-    print(f"{args.classifier}: {len(table)} windows, classes {classes}, {fit_s:.1f} s -> {path}")
+    left_out = f" ({mixed} spanning a label change left out)" if mixed else ""
+    print(
+        f"{args.classifier}: {len(table)} windows{left_out}, classes {classes}, "
+        f"{fit_s:.1f} s -> {path}"
+    )
     return 0
 
 
@@ -396,6 +426,11 @@ def run_evaluate(args: argparse.Namespace) -> int:
         f"{args.classifier} ({_PROTOCOL[args.cv]}, {args.folds} folds): accuracy "
         f"{metrics['accuracy']:.3f}, macro-F1 {metrics['macro_f1']:.3f}, ECE {metrics['ece']:.3f}"
     )
+    if metrics["mixed_windows_left_out"]:
+        print(
+            f"left out: {metrics['mixed_windows_left_out']} windows spanning a label change "
+            "(neither fitted nor scored)"
+        )
     print(f"report: {page}")
     return 0
 
