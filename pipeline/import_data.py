@@ -26,7 +26,9 @@ if TYPE_CHECKING:
 __all__ = ["add_import_parser", "import_source", "run_import"]
 
 FORMAT_CHOICES = ("auto", "ros2", "ros1", "canlog", "csv")
-MAX_OFFSET_S = 7 * 86400.0  # a clock offset beyond a week is a mistake, not a clock
+# An offset may be a whole epoch (an IMU logger counting from its own start); int64 ns hold
+# +-292 years, so a century is room enough and no overflow.
+MAX_OFFSET_S = 100 * 365.25 * 86400.0
 
 
 def _vehicle(name: str | None, fmt: str) -> VehicleConfig:
@@ -200,7 +202,7 @@ def _offset(text: str) -> float:
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
     if not math.isfinite(value) or abs(value) > MAX_OFFSET_S:
-        raise argparse.ArgumentTypeError(f"{text}: must be finite, within a week")
+        raise argparse.ArgumentTypeError(f"{text}: must be finite, within a century")
     return value
 
 

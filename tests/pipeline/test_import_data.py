@@ -1,0 +1,206 @@
+"""tracksense import: a simulated recording round-tripped through every source format.
+
+Bags are written by rosbags' own writers, CAN logs by python-can's, from the recording's
+own samples and raw frames; the imported recording must give the original's features:
+exactly (1e-9) from bags, whose messages carry the same float64 values and ns times; within
+a relative 1e-4 from CAN logs, whose formats store times to the microsecond (BLF: ns, read
+back through float seconds), which moves the current's peak-rate statistics by ~2e-5.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tracksense.config import load_vehicle_config
+from tracksense.drivers.recording.reader import read_raw_can, read_recording
+from tracksense.pipeline.cli import main
+from tracksense.pipeline.extract import extract_recording
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bag_factory import (
+    bag_from_recording,
+    can_log_from_recording,
+    streams,
+)
+
+DURATION_S = 20.0  # 3 windows of the default vehicle (10 s, hop 5 s)
+CAN_REL_TOL = 1e-4
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    out = tmp_path_factory.mktemp("sim") / "sand.mcap"
+    return simulate_recording(load_vehicle_config(), "sand", DURATION_S, out, seed=3)
+
+
+@pytest.fixture(scope="module")
+def reference(sim: Path):
+    table = extract_recording(sim)
+    assert len(table) >= 2 and table["valid"].all()
+    return table
+
+
+def _numeric(table) -> list[str]:
+    return [c for c in table.columns if table[c].dtype.kind == "f"]
+
+
+def _compare(got, ref, rel: float) -> None:
+    cols = _numeric(ref)
+    assert list(got["t_start"]) == pytest.approx(list(ref["t_start"]), abs=1e-6)
+    a, b = got[cols].to_numpy(), ref[cols].to_numpy()
+    assert (np.isnan(a) == np.isnan(b)).all()
+    np.testing.assert_allclose(a, b, rtol=rel, atol=rel, equal_nan=True)
+    assert list(got["label"]) == list(ref["label"])
+
+
+def _import(*argv: str) -> int:
+    return main(["import", *argv, "--quiet"])
+
+
+@pytest.mark.parametrize("kind", ["mcap", "sqlite3", "ros1"])
+def test_bag_round_trip_gives_the_same_features(sim, reference, tmp_path, kind) -> None:
+    bag = bag_from_recording(sim, tmp_path / ("bag.bag" if kind == "ros1" else "bag"), kind=kind)
+    out = tmp_path / "imported.mcap"
+    assert _import(str(bag), "-o", str(out), "--vehicle", "maxxii") == 0
+    _compare(extract_recording(out), reference, 1e-9)
+    rec = read_recording(out)
+    assert rec.metadata["source"] == ("ros1_bag" if kind == "ros1" else "ros2_bag")
+
+
+def test_single_storage_files_import_too(sim, reference, tmp_path) -> None:
+    folder = bag_from_recording(sim, tmp_path / "bag", kind="sqlite3")
+    (db3,) = folder.glob("*.db3")
+    out = tmp_path / "from_db3.mcap"
+    assert _import(str(db3), "-o", str(out)) == 0
+    _compare(extract_recording(out), reference, 1e-9)
+
+
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".trc"])
+def test_can_log_with_imu_bag_round_trip(sim, reference, tmp_path, suffix) -> None:
+    log = can_log_from_recording(sim, tmp_path / f"run{suffix}")
+    imu = bag_from_recording(sim, tmp_path / "imu", kind="mcap", imu_only=True)
+    out = tmp_path / "imported.mcap"
+    assert _import(str(log), "--imu", str(imu), "-o", str(out), "--label", "sand") == 0
+    _compare(extract_recording(out), reference, CAN_REL_TOL)
+    # the raw frames are kept as the recorder keeps them: same ids and bytes
+    raw, orig = read_raw_can(out), read_raw_can(sim)
+    assert np.array_equal(raw.arbitration_id, orig.arbitration_id)
+    assert np.array_equal(raw.data, orig.data)
+    assert read_recording(out).metadata["dbc_name"] == "tracksense_dual_dc.dbc"
+
+
+def test_can_log_with_imu_csv_and_offset(sim, reference, tmp_path) -> None:
+    imu, _, _ = streams(sim)
+    # an IMU logger whose CSV counts seconds from its own start, 1.7e9 s (exact) before ours
+    offset_s = 1_700_000_000.0
+    csv = tmp_path / "imu.csv"
+    table = imu[["ax", "ay", "az", "gx", "gy", "gz"]].copy()
+    table.insert(0, "time", (imu["t_ns"] - round(offset_s * 1e9)).to_numpy() / 1e9)
+    table.rename(columns={"gx": "wx", "gy": "wy", "gz": "wz"}).to_csv(csv, index=False)
+    log = can_log_from_recording(sim, tmp_path / "run.blf")
+    out = tmp_path / "imported.mcap"
+    # without the offset the clocks do not overlap: refused, nothing written
+    assert _import(str(log), "--imu", str(csv), "-o", str(out), "--label", "sand") == 1
+    assert not out.exists()
+    assert (
+        _import(
+            str(log),
+            "--imu",
+            str(csv),
+            "--imu-offset",
+            str(offset_s),
+            "-o",
+            str(out),
+            "--label",
+            "sand",
+        )
+        == 0
+    )
+    # the CSV has no orientation: the original's quaternion is not a feature input
+    _compare(extract_recording(out), reference, CAN_REL_TOL)
+
+
+def test_offset_message_names_the_option(sim, tmp_path, capsys) -> None:
+    imu, _, _ = streams(sim)
+    csv = tmp_path / "imu.csv"
+    table = imu[["ax", "ay", "az", "gx", "gy", "gz"]].rename(
+        columns={"gx": "wx", "gy": "wy", "gz": "wz"}
+    )
+    table.insert(0, "time", np.arange(len(imu)) * 0.0025)
+    table.to_csv(csv, index=False)
+    log = can_log_from_recording(sim, tmp_path / "run.log")
+    assert _import(str(log), "--imu", str(csv), "-o", str(tmp_path / "x.mcap")) == 1
+    err = capsys.readouterr().err.strip()
+    assert "--imu-offset" in err and "\n" not in err
+
+
+def test_segments_become_label_messages(sim, tmp_path) -> None:
+    pytest.importorskip("tracksense.drivers.recording.segments")
+    bag = bag_from_recording(sim, tmp_path / "bag", kind="mcap")
+    seg = tmp_path / "segments.csv"
+    seg.write_text("t_start,t_end,label\n0,8,gravel\n8,19,mud\n")
+    out = tmp_path / "seg.mcap"
+    assert _import(str(bag), "-o", str(out), "--segments", str(seg)) == 0
+    labels = read_recording(out).labels
+    named = labels[labels["label"] != ""]
+    assert named["label"].tolist() == ["gravel", "mud"]
+    np.testing.assert_allclose(named["t"].to_numpy(), [0.0, 8.0], atol=1e-9)
+
+
+def test_csv_data_set_through_import(tmp_path) -> None:
+    src = tmp_path / "src" / "SAND"
+    src.mkdir(parents=True)
+    t = np.arange(0, 5, 0.01)
+    imu = np.column_stack([t] + [np.sin(t + k) for k in range(6)])
+    np.savetxt(src / "imu_01.csv", imu, delimiter=",", header="time,wx,wy,wz,ax,ay,az", comments="")
+    tm = np.arange(0, 5, 1 / 6.5)
+    mot = np.column_stack([tm, tm * 0 + 2, tm * 0 + 3, tm * 0 + 0.5, tm * 0 + 0.4])
+    np.savetxt(
+        src / "pro_01.csv", mot, delimiter=",", header="time,curL,curR,velL,velR", comments=""
+    )
+    out = tmp_path / "out"
+    assert (
+        main(["import", str(tmp_path / "src"), "--format", "csv", "-o", str(out), "--quiet"]) == 0
+    )
+    rec = read_recording(out / "sand_01.mcap")
+    assert len(rec.imu) == len(t) and rec.label == "sand"
+
+
+@pytest.mark.parametrize(
+    ("content", "name", "what"),
+    [
+        (b"garbage bytes, not any format", "junk.bin", "not a format tracksense imports"),
+        (b"#ROSBAG V2.0\n\x00\x01\x02", "broken.bag", "not a readable ROS 1 bag"),
+        (b"\x01\x02garbage", "broken.blf", "not a readable Vector BLF log"),
+        (b"date nonsense\nnot asc at all\n", "broken.asc", "holds no CAN data frame"),
+    ],
+)
+def test_unsupported_or_damaged_source_is_one_line(tmp_path, capsys, content, name, what) -> None:
+    src = tmp_path / name
+    src.write_bytes(content)
+    imu = tmp_path / "imu.csv"
+    imu.write_text("time,wx,wy,wz,ax,ay,az\n0,0,0,0,0,0,9.8\n")
+    extra = [] if name.endswith(".bag") else ["--imu", str(imu)]  # a CAN log needs its IMU
+    assert _import(str(src), *extra, "-o", str(tmp_path / "o.mcap")) == 1
+    err = capsys.readouterr().err.strip()
+    assert what in err and "\n" not in err and "Traceback" not in err
+    assert not (tmp_path / "o.mcap").exists()
+
+
+def test_extract_and_inspect_name_a_db3_and_the_command(sim, tmp_path, capsys) -> None:
+    folder = bag_from_recording(sim, tmp_path / "bag", kind="sqlite3")
+    (db3,) = folder.glob("*.db3")
+    for argv in (
+        ["inspect", str(db3)],
+        ["extract", str(db3), "-o", str(tmp_path / "f.parquet"), "--quiet"],
+    ):
+        assert main(argv) == 1
+        err = capsys.readouterr().err.strip()
+        assert "this is a ROS 2 sqlite3 bag; run `tracksense import" in err
+        assert "\n" not in err
