@@ -35,8 +35,8 @@ import sys, time, warnings
 warnings.filterwarnings("ignore")
 import pandas as pd
 from tracksense.config import load_vehicle_config
-from tracksense.pipeline.train import CLASSIFIERS, _training_rows, make_classifier
-t = _training_rows(pd.read_parquet(sys.argv[1]))
+from tracksense.pipeline.train import CLASSIFIERS, make_classifier, training_rows
+t = training_rows(pd.read_parquet(sys.argv[1]))
 veh = load_vehicle_config("husky")
 total = 0.0
 for name in CLASSIFIERS:

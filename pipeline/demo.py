@@ -71,9 +71,9 @@ def run_demo(out_dir: Path, *, runs_per_terrain: int, duration_s: float, workers
 
     print("4/4 training the live model ...")
     from tracksense.classifiers.persistence import save_model
-    from tracksense.pipeline.train import _training_rows, make_classifier
+    from tracksense.pipeline.train import make_classifier, training_rows
 
-    rows = _training_rows(result.table)
+    rows = training_rows(result.table)
     from tracksense.classifiers.gate import DistanceGate
 
     model = make_classifier("bayesnet").fit(rows, rows["label"].to_numpy())

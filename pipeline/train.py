@@ -129,7 +129,7 @@ def mixed_windows_left_out(table: Any) -> int:
     return int((_valid_mask(labelled) & mixed_mask(labelled)).sum())
 
 
-def _training_rows(table: Any) -> Any:
+def training_rows(table: Any) -> Any:
     """Windows a model may learn from: valid, labelled, within one terrain (a window
     spanning a label change is neither terrain); without the label bookkeeping columns."""
     from tracksense.features.labels import drop_label_columns
@@ -215,9 +215,9 @@ def evaluate_table(
         subset_result,
     )
 
-    rows = _training_rows(table)
+    rows = training_rows(table)
     if temporal == "hmm":  # checked before the cross-validation, not after it
-        from tracksense.classifiers.persistence import table_windowing
+        from tracksense.features.table import table_windowing
 
         windowing = table_windowing(rows)
         if windowing is None or "hop_s" not in windowing:
@@ -358,7 +358,7 @@ def run_train(args: argparse.Namespace) -> int:
     from tracksense.pipeline.extract import read_table
 
     full = read_table(args.table)
-    table, mixed = _training_rows(full), mixed_windows_left_out(full)
+    table, mixed = training_rows(full), mixed_windows_left_out(full)
     vehicle = _vehicle(args.config)
     model = make_classifier(
         args.classifier,
@@ -401,7 +401,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from tracksense.pipeline.report import write_report
 
     table = read_table(args.table)
-    _check_folds(_training_rows(table), args.folds, args.cv)
+    _check_folds(training_rows(table), args.folds, args.cv)
     metrics = evaluate_table(
         table,
         args.classifier,
