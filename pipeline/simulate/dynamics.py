@@ -434,14 +434,21 @@ def _slip_and_speeds(world: _World) -> None:
                 v_min=h.slip_v_min,
             )
     slip = np.minimum(slip, 0.95)
-    # sprocket track speed r w_s = V_s + sign(F) |i| max(|V|, v_min) / (1 - |i|); the mean
-    # sprocket speed follows the command, so solve for the ground speed v_g by fixed point
+    # sprocket track speed from the slip (Wong): a driving track runs ahead of the ground,
+    # r w_s = V_s + sign(F) |i| max(|V_s|, v_min) / (1 - |i|); a braking one lags,
+    # r w_s = V_s (1 - |i|). The mean sprocket speed follows the command: solve for the
+    # ground speed v_g by Newton steps (a saturated slip makes the sprocket speed ~20 times
+    # as sensitive to v_g as a firm grip does: plain steps would overshoot and diverge).
     v_g = u.copy()
     for _ in range(6):
         v_ground = v_g[None, :] + side * 0.5 * B * w[None, :]
-        slip_v = np.sign(force) * slip * np.maximum(np.abs(v_ground), h.slip_v_min) / (1 - slip)
+        drives = np.sign(force) * np.sign(v_ground) >= 0
+        gain = np.where(drives, slip / (1 - slip), slip)
+        slip_v = np.sign(force) * gain * np.maximum(np.abs(v_ground), h.slip_v_min)
         v_sprocket = v_ground + slip_v
-        v_g = v_g - (v_sprocket.mean(axis=0) - u)
+        moves = np.abs(v_ground) > h.slip_v_min
+        slope = 1.0 + np.mean(np.sign(force) * np.sign(v_ground) * gain * moves, axis=0)
+        v_g = v_g - (v_sprocket.mean(axis=0) - u) / np.maximum(slope, 0.05)
     v_ground = v_g[None, :] + side * 0.5 * B * w[None, :]
     # speed-loop jitter on each track (PI loop against load ripple), low-passed
     jitter = np.vstack([_colored(world.rng, n, f_hz=3.0, fs=world.fs) for _ in range(2)])

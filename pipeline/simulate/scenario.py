@@ -40,6 +40,7 @@ PHASE_CODES = {STOP: 0, STRAIGHT: 1, TURN: 2}
 SCENARIOS = ("paper", "random")
 # B_s / 2 of the seed-002 vehicle in a turn (~1.3 m / 2): turn rate from an outer track speed
 _HALF_EQUIVALENT_TRACK_M = 0.65
+_MAX_TURN_RATE = 0.9  # rad/s, the fastest turn of the default draws
 
 
 @dataclass(frozen=True)
@@ -105,8 +106,9 @@ def random_schedule(
                 sign = float(rng.choice([-1.0, 1.0]))
                 outer = float(rng.uniform(lo, hi))
                 share = float(rng.uniform(0.5, 1.0))
-                rate = sign * share * outer / _HALF_EQUIVALENT_TRACK_M
-                speed = (1.0 - share) * outer
+                # turns no faster than the default ones
+                rate = sign * min(share * outer / _HALF_EQUIVALENT_TRACK_M, _MAX_TURN_RATE)
+                speed = outer - abs(rate) * _HALF_EQUIVALENT_TRACK_M
             seg = Segment(TURN, float(rng.uniform(3, 12)), speed, rate)
         else:
             seg = Segment(STOP, float(rng.uniform(0.5, 3.0)))
