@@ -82,8 +82,9 @@ def random_schedule(
     Default: straights at 0.3-0.8 m/s for 5-30 s, turns at 0.3-0.9 rad/s for 3-12 s.
     ``speed_range = (low, high)`` [m/s] draws instead the track speed of each primitive in
     that range: a straight's speed, and in a turn the outer track's ground speed
-    ``|V| + |w_z| B_s / 2`` (with the turn share ``|w_z| B_s / 2`` 50-100 % of it), so
-    that an operating-point study can keep every track below or above a speed.
+    ``|V| + |w_z| B_s / 2`` (the turn share ``|w_z| B_s / 2`` 50-100 % of it, at most
+    0.9 rad/s as by default), so that an operating-point study can keep every track below
+    or above a speed.
     """
     if speed_range is not None:
         lo, hi = (float(v) for v in speed_range)
