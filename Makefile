@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO   ?= demo-out
 
-.PHONY: demo test lint bench bench-sim bench-real bench-read bench-generalise clean recordings
+.PHONY: demo test lint bench bench-sim bench-real bench-read bench-import bench-generalise clean recordings
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -42,6 +42,9 @@ bench-real: $(STAMP)
 
 bench-read: $(STAMP)
 	$(BIN)/python benchmarks/bench_read.py
+
+bench-import: $(STAMP)
+	$(BIN)/python benchmarks/bench_import.py
 
 recordings: $(STAMP)
 	$(BIN)/python -m tracksense.pipeline.demo --make-recordings recordings

@@ -448,24 +448,40 @@ def _read_topics(reader: Any, mapping: _Mapping) -> tuple[dict, list, Any]:
     out = {}
     for name in wanted:
         flush(name)
-        chunks = parts[name]
+        chunks = parts.pop(name)
         log_t = np.concatenate([c[0] for c in chunks]) if chunks else np.zeros(0, np.int64)
-        keys = chunks[0][1].keys() if chunks else []
-        cols = {k: np.concatenate([c[1][k] for c in chunks]) for k in keys}
+        keys = list(chunks[0][1]) if chunks else []
+        # column by column, each batch's part let go once joined: memory ~ the result
+        cols = {k: np.concatenate([c[1].pop(k) for c in chunks]) for k in keys}
+        del chunks
         t = _times(cols, log_t, mapping.ros.time_source == "header" and wanted[name].stamped)
-        order = np.argsort(t, kind="stable")  # header stamps need not follow log order
-        out[name] = (t[order], {k: v[order] for k, v in cols.items()})
+        cols.pop("_sec", None), cols.pop("_nsec", None)
+        if len(t) and (np.diff(t) < 0).any():  # header stamps need not follow log order
+            order = np.argsort(t, kind="stable")
+            t, cols = t[order], {k: cols.pop(k)[order] for k in list(cols)}
+        out[name] = (t, cols)
     fast = sum(d.fast for d in decoders.values())
     slow = sum(d.slow for d in decoders.values())
     return out, labels, (fast, slow)
 
 
+def _stacked(cols: dict[str, np.ndarray], names: list[str]) -> np.ndarray:
+    """(n, k) of the named columns, each let go from ``cols`` once copied."""
+    n = len(cols[names[0]])
+    out = np.empty((n, len(names)))
+    for j, name in enumerate(names):
+        out[:, j] = cols.pop(name)
+    return out
+
+
 def _imu_block(t: np.ndarray, cols: dict[str, np.ndarray]) -> ImuBlock:
-    acc = np.column_stack([cols[f"acc_{a}"] for a in "xyz"]) if len(t) else np.zeros((0, 3))
-    gyro = np.column_stack([cols[f"gyro_{a}"] for a in "xyz"]) if len(t) else np.zeros((0, 3))
-    quat = np.zeros((0, 4))
-    if len(t) and not (cols["quat_cov0"] == -1.0).all():
-        quat = np.column_stack([cols[f"quat_{a}"] for a in "wxyz"])
+    if not len(t):
+        return ImuBlock(t_ns=t, acc=np.zeros((0, 3)), gyro=np.zeros((0, 3)))
+    acc = _stacked(cols, [f"acc_{a}" for a in "xyz"])
+    gyro = _stacked(cols, [f"gyro_{a}" for a in "xyz"])
+    quat = _stacked(cols, [f"quat_{a}" for a in "wxyz"])
+    if (cols.pop("quat_cov0") == -1.0).all():  # ROS: covariance[0] = -1, no orientation
+        quat = np.zeros((0, 4))
     return ImuBlock(t_ns=t, acc=acc, gyro=gyro, quaternion=quat)
 
 

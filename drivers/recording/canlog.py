@@ -146,7 +146,9 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
     decoder = MotorDecoder(config)
     motors = decoder.decode_frames(frames)
     if len(motors) == 0:
-        ids = ", ".join(f"0x{i:x}" for i in sorted(set(frames.arbitration_id.tolist()))[:8])
+        pairs = zip(frames.arbitration_id.tolist(), frames.is_extended.tolist(), strict=True)
+        seen = sorted(set(pairs))
+        ids = ", ".join(f"0x{i:x}{' (extended)' if ext else ''}" for i, ext in seen[:8])
         raise RecordingError(
             f"{path}: no motor frame of {config.can.dbc} (can.signals) in the log; ids: {ids}"
         )
