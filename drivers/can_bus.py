@@ -387,13 +387,12 @@ class MotorDecoder:
         idx = np.flatnonzero(usable)
         k_used, t_used = keys[idx], block.t_ns[idx].astype(np.int64)
         plans = self._plans
+        in_cycle = np.zeros(len(k_used), dtype=bool)
+        for key, plan in plans.items():
+            if plan.in_cycle:
+                in_cycle |= k_used == key
         of, closes = can_signals.cycle_bounds(
-            self._cycle,
-            k_used.tolist(),
-            [plans[k].in_cycle for k in k_used.tolist()],
-            t_used.tolist(),
-            self._cycle_size,
-            self._gap_ns,
+            self._cycle, k_used, in_cycle, t_used, self._cycle_size, self._gap_ns
         )
         slots, faults = self._bulk_values(block.data[idx], k_used, t_used)
         cols = can_signals.assemble_cycles(self._cycle, of, closes, slots, faults)

@@ -133,33 +133,65 @@ class SlotValues:
 
 
 def cycle_bounds(
-    cycle: Any, keys: list[int], in_cycle: list[bool], t: list[int], size: int, gap_ns: int
-) -> tuple[list[int], list[int]]:
+    cycle: Any, keys: np.ndarray, in_cycle: np.ndarray, t: np.ndarray, size: int, gap_ns: int
+) -> tuple[np.ndarray, list[int]]:
     """Cycle number of each frame (0: the cycle already open in ``cycle``) and the time of
     each cycle closed, by the rule of ``MotorDecoder`` (a repeat, a gap over ``gap_ns``, or
-    all ``size`` role messages seen); ``cycle.seen`` and ``cycle.t_ns`` are updated."""
+    all ``size`` role messages seen); ``cycle.seen`` and ``cycle.t_ns`` are updated.
+
+    Runs of complete cycles (``size`` distinct role messages, no gap) are found with numpy;
+    the frames around anything else go through the rule one by one.
+    """
+    m = len(keys)
+    of = np.empty(m, np.int64)
+    closes: list[int] = []
     seen = list(cycle.seen)
     t_last = cycle.t_ns
-    cid = 0
-    of: list[int] = []
-    closes: list[int] = []
-    for k, inc, tt in zip(keys, in_cycle, t, strict=True):
+    cid = p = 0
+    all_in = bool(in_cycle.all())
+    window = _MAX_GROUPS
+    while p < m:
+        g = min((m - p) // size, window) if not seen and all_in else 0
+        if g:
+            ok = _whole_cycles(keys[p : p + g * size], t[p : p + g * size], size, gap_ns)
+            n_ok = int(np.argmin(ok)) if not ok.all() else g
+            if n_ok:
+                stop = p + n_ok * size
+                of[p:stop] = cid + np.arange(n_ok * size) // size
+                closes += t[p + size - 1 : stop : size].tolist()
+                cid, t_last, p = cid + n_ok, int(t[stop - 1]), stop
+            window = _MAX_GROUPS if n_ok == g else max(16, 2 * n_ok)
+            if p >= m or n_ok == g:
+                continue
+        # one frame by the rule itself
+        k, tt = int(keys[p]), int(t[p])
         emitted = False
-        if inc:
+        if in_cycle[p]:
             if seen and (k in seen or tt - t_last > gap_ns):
                 closes.append(t_last)
                 cid += 1
                 seen = []
                 emitted = True
             seen.append(k)
-        of.append(cid)
+        of[p] = cid
         t_last = tt
         if not emitted and len(seen) == size:
             closes.append(tt)
             cid += 1
             seen = []
+        p += 1
     cycle.seen, cycle.t_ns = seen, t_last
     return of, closes
+
+
+_MAX_GROUPS = 4096  # cycles checked by one numpy pass
+
+
+def _whole_cycles(keys: np.ndarray, t: np.ndarray, size: int, gap_ns: int) -> np.ndarray:
+    """For each run of ``size`` frames: distinct ids, each within ``gap_ns`` of the last."""
+    k = np.sort(keys.reshape(-1, size), axis=1)
+    ok = (np.diff(k, axis=1) != 0).all(axis=1)
+    return ok & (np.diff(t.reshape(-1, size), axis=1) <= gap_ns).all(axis=1)
 
 
 def _encoder_speed(cycle: Any, s: SlotValues) -> tuple[np.ndarray, np.ndarray]:
@@ -194,13 +226,13 @@ def _last_per_cycle(cid: np.ndarray, values: np.ndarray, n: int, start: float) -
 
 
 def assemble_cycles(
-    cycle: Any, of: list[int], closes: list[int], slots: list[SlotValues], faults: np.ndarray
+    cycle: Any, of: np.ndarray, closes: list[int], slots: list[SlotValues], faults: np.ndarray
 ) -> dict[str, np.ndarray]:
     """MotorSample columns of the cycles closed in a block; the open cycle's values are left
     in ``cycle`` (``current``, ``speed``, ``voltage``, ``fault``), equal to what assembling
     the frames one by one gives (a later frame's value replaces an earlier one's)."""
     n = len(closes) + 1  # the closed cycles, then the open one
-    cid = np.asarray(of, dtype=np.int64)
+    cid = of
     found: dict[tuple[int, int], list[tuple[np.ndarray, np.ndarray]]] = {}
     for s in slots:
         if s.kind == ENCODER:

@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from tracksense.config import VehicleConfig
 from tracksense.drivers.can_bus import MotorDecoder
 from tracksense.drivers.recording.writer import RecordingWriter, file_digest
@@ -162,6 +164,89 @@ class StreamLogger:
                 self.on_imu(s)
         self.stats.imu_samples += len(samples)
         return samples
+
+    # -- many frames at once (replay) --------------------------------------------------------
+    def on_can_block(self, block: CanFrameBlock) -> MotorBlock:
+        """Many raw CAN frames in arrival order: the motor samples they complete, as
+        :meth:`on_can_frame` frame by frame gives them (the two mix freely). The per-sample
+        ``on_motor`` callback is not called: the block is returned. With a writer, frame
+        by frame (its raw and decoded blocks are cut in time)."""
+        if self.writer is not None:
+            samples = [self.on_can_frame(f) for f in block.frames()]
+            return MotorBlock.from_samples([s for s in samples if s is not None])
+        self.stats.can_frames += len(block)
+        out = self.motor_decoder.feed_block(block)
+        self.stats.motor_samples += len(out)
+        return out
+
+    def on_serial_block(self, block: SerialBlock) -> ImuBlock:
+        """Many raw serial reads in arrival order: the IMU samples they complete, on the host
+        clock, as :meth:`on_serial_chunk` read by read gives them (the two mix freely). The
+        per-sample ``on_imu`` callback is not called: the block is returned. With a writer,
+        read by read."""
+        if self.writer is not None:
+            samples = [s for c in block.chunks() for s in self.on_serial_chunk(c)]
+            return ImuBlock.from_samples(samples)
+        self.stats.serial_bytes += len(block.data)
+        batch = self.imu_decoder.feed_block(block.length, block.data)
+        t = self._align_block(
+            block.t_ns[batch.read].astype(np.int64), batch.read, batch.device_t_ns
+        )
+        self.stats.imu_samples += len(batch)
+        has_q = len(batch) > 0 and not np.isnan(batch.quaternion).any()
+        return ImuBlock(
+            t,
+            batch.acc,
+            batch.gyro,
+            batch.packet_counter,
+            batch.device_t_ns,
+            batch.quaternion if has_q else np.zeros((0, 4)),
+        )
+
+    def _align_block(self, t: np.ndarray, read: np.ndarray, dev: np.ndarray) -> np.ndarray:
+        """:meth:`_align` over the samples of many reads (``t`` each sample's read time)."""
+        n = len(t)
+        if n == 0:
+            return t
+        starts = np.flatnonzero(np.concatenate(([True], read[1:] != read[:-1])))
+        last = self._imu_last
+        d = np.diff(dev, prepend=last[1] if last else dev[0])
+        if (dev < 0).any() or (d[0 if last else 1 :] < 1).any():
+            return self._align_reads(t, starts, dev)  # untimed or repeated device times
+        floor = np.minimum.reduceat(t - dev, starts)
+        if self._imu_offset is not None:
+            floor = np.concatenate(([self._imu_offset], floor))
+        off_read = np.minimum.accumulate(floor)[-len(starts) :]
+        off = np.repeat(off_read, np.diff(np.append(starts, n)))
+        # t = device time + E, E the offset in force: the new floor when the time it gives
+        # is later than the last sample's, else the last one carried on by the device step
+        e = np.empty(n, np.int64)
+        i0 = 0
+        if last is None:
+            e[0], i0 = off[0], 1
+        e_prev = int(e[0]) if last is None else last[0] - last[1]
+        if i0 < n:
+            bounds = np.flatnonzero(np.diff(off[i0:])) + 1 + i0
+            for a, b in zip(np.r_[i0, bounds].tolist(), np.r_[bounds, n].tolist(), strict=True):
+                o = int(off[a])
+                gap = e_prev - o
+                j = 0 if gap <= 0 else int(np.argmax(np.append(d[a:b] > gap, True)))
+                e[a : a + j] = e_prev
+                e[a + j : b] = o
+                e_prev = int(e[b - 1])
+        out = dev + e
+        self._imu_offset = int(off[-1])
+        self._imu_last = (int(out[-1]), int(dev[-1]))
+        return out
+
+    def _align_reads(self, t: np.ndarray, starts: np.ndarray, dev: np.ndarray) -> np.ndarray:
+        """:meth:`_align` read by read (the exact rule, for the rare blocks it needs)."""
+        out = t.copy()
+        for a, b in zip(starts.tolist(), [*starts[1:].tolist(), len(t)], strict=True):
+            nan3 = (float("nan"),) * 3
+            samples = [ImuSample(int(t[i]), nan3, nan3, -1, int(dev[i])) for i in range(a, b)]
+            out[a:b] = [s.t_ns for s in self._align(samples)]
+        return out
 
     def _align(self, samples: list[ImuSample]) -> list[ImuSample]:
         """Put IMU samples on the host clock by their device time.

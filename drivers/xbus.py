@@ -64,6 +64,7 @@ __all__ = [
     "Xdi",
     "ack_mid",
     "build_frame",
+    "bulk_dtype",
     "decode_mtdata2",
     "encode_item",
     "encode_mtdata2",
@@ -282,6 +283,13 @@ class XbusParser:
     def buffered(self) -> int:
         """Bytes held back waiting for the rest of a frame."""
         return len(self._buf)
+
+    def take_buffered(self) -> bytes:
+        """The bytes held back, handed over and cleared (a bulk reader frames them itself
+        and feeds back what it leaves)."""
+        out = bytes(self._buf)
+        self._buf.clear()
+        return out
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[XbusMessage]:
         """Add bytes; return the messages they complete, in stream order."""
@@ -508,7 +516,9 @@ def encode_mtdata2(
     return build_frame(Mid.MTDATA2, b"".join(parts), bid)
 
 
-def _bulk_dtype(with_q: bool) -> np.dtype:
+def bulk_dtype(with_q: bool) -> np.dtype:
+    """Record layout of one MTData2 frame as the encoders (and a typically configured MTi)
+    send it: PacketCounter, SampleTimeFine, float32 acceleration and rate (and quaternion)."""
     fields: list[tuple] = [
         ("head", "u1", (4,)),
         ("h_pc", "u1", (3,)),
@@ -550,7 +560,7 @@ def encode_mtdata2_frames(
     n = pc.shape[0]
     acc_a = np.asarray(acc, dtype=np.float64).reshape(n, 3)
     gyro_a = np.asarray(gyro, dtype=np.float64).reshape(n, 3)
-    dtype = _bulk_dtype(quaternion is not None)
+    dtype = bulk_dtype(quaternion is not None)
     size = dtype.itemsize
     data_len = size - 5  # minus preamble, BID, MID, LEN and CS
     rec = np.empty(n, dtype=dtype)

@@ -11,10 +11,14 @@ from __future__ import annotations
 import math
 import struct
 from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
 
 from tracksense.drivers.samples import ImuSample
 from tracksense.drivers.xbus import (
     PACKET_COUNTER_MODULO,
+    PREAMBLE,
     SAMPLE_TIME_FINE_MODULO,
     SAMPLE_TIME_FINE_NS,
     Frame,
@@ -25,12 +29,13 @@ from tracksense.drivers.xbus import (
     Xdi,
     _frame,
     _quat_to_enu,
+    bulk_dtype,
     decode_mtdata2,
     frame_to_enu,
 )
 from tracksense.errors import ProtocolError
 
-__all__ = ["ImuStreamDecoder"]
+__all__ = ["ImuBatch", "ImuStreamDecoder"]
 
 
 def _header(xdi: int, size: int) -> bytes:
@@ -48,6 +53,46 @@ _FAST_HEADERS = (
 )
 _FAST_Q_HEADER = _header(Xdi.QUATERNION, 16)
 _NAN3 = (math.nan, math.nan, math.nan)
+_BULK = {42: bulk_dtype(False), 61: bulk_dtype(True)}  # by payload size
+_BULK_HEADERS = {"h_pc": _FAST_HEADERS[0], "h_stf": _FAST_HEADERS[1], "h_acc": _FAST_HEADERS[2],
+                 "h_gyro": _FAST_HEADERS[3], "h_q": _FAST_Q_HEADER}  # fmt: skip
+
+
+@dataclass
+class ImuBatch:
+    """Samples of many serial reads, column-wise; ``read`` is the read each completed in."""
+
+    read: np.ndarray  # (n,) int64 index into the reads
+    acc: np.ndarray  # (n, 3) m/s^2, ENU
+    gyro: np.ndarray  # (n, 3) rad/s
+    packet_counter: np.ndarray  # (n,) int64, -1 when absent
+    device_t_ns: np.ndarray  # (n,) int64, -1 when absent
+    quaternion: np.ndarray  # (n, 4), NaN when absent
+
+    def __len__(self) -> int:
+        return len(self.read)
+
+    @classmethod
+    def of_samples(cls, samples: list[ImuSample], reads: list[int]) -> ImuBatch:
+        n = len(samples)
+        nan4 = (math.nan,) * 4
+        return cls(
+            np.asarray(reads, dtype=np.int64),
+            np.array([s.acc for s in samples], dtype=np.float64).reshape(n, 3),
+            np.array([s.gyro for s in samples], dtype=np.float64).reshape(n, 3),
+            np.fromiter((s.packet_counter for s in samples), np.int64, n),
+            np.fromiter((s.device_t_ns for s in samples), np.int64, n),
+            np.array([s.quaternion or nan4 for s in samples], dtype=np.float64).reshape(n, 4),
+        )
+
+
+def _joined(parts: list[ImuBatch]) -> ImuBatch:
+    if len(parts) == 1:
+        return parts[0]
+    return ImuBatch(*(np.concatenate([getattr(p, f) for p in parts]) for f in _BATCH_FIELDS))
+
+
+_BATCH_FIELDS = ("read", "acc", "gyro", "packet_counter", "device_t_ns", "quaternion")
 
 
 class ImuStreamDecoder:
@@ -169,3 +214,102 @@ class ImuStreamDecoder:
             )
         self.samples += len(out)
         return out
+
+    # -- many reads at once ------------------------------------------------------------------
+    def feed_block(self, lengths: np.ndarray, data: bytes) -> ImuBatch:
+        """Reads of ``lengths`` bytes each, concatenated in ``data``: the samples that
+        :meth:`feed` read by read would give (with the same counters and state after),
+        each tagged with the read it completes in.
+
+        The run of well-formed MTData2 frames of the usual layout at the start is framed and
+        decoded with numpy; from the first other byte on, the reads go through :meth:`feed`
+        (other messages, damage and resynchronisation are handled there, as always).
+        """
+        lead = self.parser.take_buffered()
+        buf = lead + bytes(data)
+        ends = len(lead) + np.cumsum(np.asarray(lengths, dtype=np.int64))
+        if not len(ends):
+            self.parser.feed(lead)  # held back again, as it was
+            return ImuBatch.of_samples([], [])
+        parts: list[ImuBatch] = []
+        k, size = self._chain(buf)
+        if k:
+            parts.append(self._decode_chain(buf, k, size, ends))
+        done = k * size
+        first = int(np.searchsorted(ends, done, side="right"))  # first read not all framed
+        samples: list[ImuSample] = []
+        reads: list[int] = []
+        start = done
+        for j in range(first, len(ends)):
+            got = self.feed(0, memoryview(buf)[start : int(ends[j])])
+            samples += got
+            reads += [j] * len(got)
+            start = int(ends[j])
+        if samples or not parts:
+            parts.append(ImuBatch.of_samples(samples, reads))
+        return _joined(parts)
+
+    def _chain(self, buf: bytes) -> tuple[int, int]:
+        """(count, size) of the well-formed usual-layout MTData2 frames from offset 0."""
+        if len(buf) < 4 or buf[0] != PREAMBLE or buf[2] != Mid.MTDATA2 or buf[3] not in _BULK:
+            return 0, 0
+        dtype = _BULK[buf[3]]
+        if dtype is _BULK[61] and self.port_frame is not Frame.ENU:
+            return 0, 0  # quaternions in another frame: the exact per-frame rotation
+        size = dtype.itemsize
+        m = len(buf) // size
+        rec = np.frombuffer(buf, dtype=dtype, count=m)
+        raw = np.frombuffer(buf, dtype=np.uint8, count=m * size).reshape(m, size)
+        head = rec["head"]
+        ok = (head[:, 0] == PREAMBLE) & (head[:, 2] == Mid.MTDATA2) & (head[:, 3] == buf[3])
+        ok &= (raw[:, 1:].sum(axis=1, dtype=np.int64) & 0xFF) == 0  # the checksum
+        for name in dtype.names or ():
+            if name in _BULK_HEADERS:
+                ok &= (rec[name] == np.frombuffer(_BULK_HEADERS[name], np.uint8)).all(axis=1)
+        bad = np.flatnonzero(~ok)
+        return (int(bad[0]) if len(bad) else m), size
+
+    def _decode_chain(self, buf: bytes, k: int, size: int, ends: np.ndarray) -> ImuBatch:
+        rec = np.frombuffer(buf, dtype=_BULK[size - 5], count=k)
+        read = np.searchsorted(ends, np.arange(1, k + 1, dtype=np.int64) * size, side="left")
+        acc = rec["acc"].astype(np.float64)
+        gyro = rec["gyro"].astype(np.float64)
+        frame = self.port_frame
+        if frame is Frame.NED:  # (x, y, z) -> (y, x, -z), as frame_to_enu
+            acc, gyro = (np.stack([v[:, 1], v[:, 0], -v[:, 2]], axis=1) for v in (acc, gyro))
+        elif frame is Frame.NWU:  # (x, y, z) -> (-y, x, z)
+            acc, gyro = (np.stack([-v[:, 1], v[:, 0], v[:, 2]], axis=1) for v in (acc, gyro))
+        quat = rec["q"].astype(np.float64) if size == 66 else np.full((k, 4), math.nan)
+        pc = rec["pc"].astype(np.int64)
+        self._count_gaps(pc)
+        dev = self._device_times(rec["stf"].astype(np.int64))
+        self.parser.frames += k
+        self.samples += k
+        return ImuBatch(read.astype(np.int64), acc, gyro, pc, dev, quat)
+
+    def _count_gaps(self, pc: np.ndarray) -> None:
+        """:meth:`_count_gap` over many counters."""
+        prev = np.concatenate(([self._last_pc], pc[:-1])) if self._last_pc is not None else pc[:-1]
+        cur = pc if self._last_pc is not None else pc[1:]
+        gap = (cur - prev - 1) % PACKET_COUNTER_MODULO
+        lost = gap < PACKET_COUNTER_MODULO // 2
+        self.dropped += int(gap[lost].sum())
+        self.counter_jumps += int((~lost).sum())
+        self._last_pc = int(pc[-1])
+
+    def _device_times(self, stf: np.ndarray) -> np.ndarray:
+        """:meth:`_device_t_ns` over many SampleTimeFine values."""
+        m = SAMPLE_TIME_FINE_MODULO
+        if self._last_stf is None:
+            base, prev = int(stf[0]), stf[:-1]
+            step = (stf[1:] - prev) % m
+        else:
+            base, prev = self._stf_unwrapped, np.concatenate(([self._last_stf], stf[:-1]))
+            step = (stf - prev) % m
+        step = np.where(step >= m // 2, step - m, step)
+        unwrapped = base + np.cumsum(step)
+        if self._last_stf is None:
+            unwrapped = np.concatenate(([base], unwrapped))
+        self._stf_unwrapped = int(unwrapped[-1])
+        self._last_stf = int(stf[-1])
+        return unwrapped * SAMPLE_TIME_FINE_NS

@@ -412,3 +412,71 @@ def test_checksummed_junk_payloads_never_raise(payloads: list) -> None:
     dec = ImuStreamDecoder()
     samples = dec.feed(0, stream)
     assert len(samples) + dec.parse_errors == len(payloads)
+
+
+# -- many reads at once (replay): the same samples as read by read --------------------------
+def _serial_reads(seed: int, quaternion: bool, n: int = 3000) -> list:
+    """Reads of an MTi stream with lost packets, a SampleTimeFine wrap, a repeated device
+    time, a corrupt frame, garbage and an ack; host latency that drops by more than a
+    sample period halfway (the clock alignment then keeps its offset), cut at random."""
+    from tracksense.drivers.samples import SerialChunk
+
+    rng = np.random.default_rng(seed)
+    stf = (np.arange(n) * 25 + 2**32 - 5000) % 2**32
+    stf[1000] = stf[999]  # a repeated device time
+    q = rng.normal(size=(n, 4)) if quaternion else None
+    frames = xbus.encode_mtdata2_frames(
+        np.arange(n), stf, rng.normal(0, 3, (n, 3)), rng.normal(0, 1, (n, 3)), q
+    )
+    frames = [f for f, keep in zip(frames, rng.random(n) > 0.01, strict=True) if keep]
+    frames[100] = frames[100][:10] + bytes([frames[100][10] ^ 1]) + frames[100][11:]
+    frames.insert(200, b"\x00\x13garbage")
+    frames.insert(300, build_frame(Mid.GO_TO_CONFIG_ACK))
+    blob = b"".join(frames)
+    cuts = np.unique(np.r_[0, rng.choice(len(blob), len(frames) // 2, replace=False), len(blob)])
+    sample_ns = 2_500_000 * cuts[1:] // len(frames[0])
+    latency = np.where(cuts[1:] < len(blob) // 2, 9_000_000, 1_000_000)
+    t = 1_700_000_000 * 10**9 + sample_ns + latency + rng.integers(0, 3_000_000, len(sample_ns))
+    return [SerialChunk(int(x), blob[a:b]) for x, a, b in zip(t, cuts[:-1], cuts[1:], strict=True)]
+
+
+@pytest.mark.parametrize(
+    ("quaternion", "frame"), [(False, "ENU"), (True, "ENU"), (False, "NED"), (True, "NWU")]
+)
+def test_serial_block_equals_read_by_read(quaternion: bool, frame: str) -> None:
+    """StreamLogger.on_serial_block (numpy framing and decoding, vectorised clock
+    alignment) gives the samples, host times, counters and state of on_serial_chunk read by
+    read, whatever the cuts between blocks."""
+    from tracksense.config import load_vehicle_config
+    from tracksense.drivers.logger import StreamLogger
+    from tracksense.drivers.samples import SerialBlock
+
+    reads = _serial_reads(len(frame) + quaternion, quaternion)
+    ref, bulk = (StreamLogger(None, load_vehicle_config()) for _ in range(2))
+    for logger in (ref, bulk):
+        logger.imu_decoder = ImuStreamDecoder(port_frame=frame)
+    want = [s for r in reads for s in ref.on_serial_chunk(r)]
+    cuts = np.unique(np.r_[0, np.random.default_rng(5).choice(len(reads), 12), len(reads)])
+    blocks = [SerialBlock.from_chunks(reads[a:b]) for a, b in itertools.pairwise(cuts)]
+    got = [bulk.on_serial_block(block) for block in blocks]
+    assert len(want) > 2900
+    for name, column in (
+        ("t_ns", [s.t_ns for s in want]),
+        ("acc", [s.acc for s in want]),
+        ("gyro", [s.gyro for s in want]),
+        ("packet_counter", [s.packet_counter for s in want]),
+        ("device_t_ns", [s.device_t_ns for s in want]),
+    ):
+        np.testing.assert_array_equal(np.concatenate([getattr(g, name) for g in got]), column)
+    if quaternion:
+        np.testing.assert_array_equal(
+            np.concatenate([g.quaternion for g in got]), [s.quaternion for s in want]
+        )
+    a, b = ref.imu_decoder, bulk.imu_decoder
+    for name in ("samples", "dropped", "parse_errors", "counter_jumps", "other_messages"):
+        assert getattr(a, name) == getattr(b, name), name
+    for name in ("frames", "checksum_errors", "garbage_bytes", "resyncs", "buffered"):
+        assert getattr(a.parser, name) == getattr(b.parser, name), name
+    assert a.dropped > 0 and a.parser.checksum_errors == 1 and a.other_messages
+    assert (ref._imu_offset, ref._imu_last) == (bulk._imu_offset, bulk._imu_last)
+    assert ref.stats.as_dict() == bulk.stats.as_dict()
