@@ -51,8 +51,8 @@ def _detect(src: Path, fmt: str) -> tuple[str, str]:
             if why is None and src.is_file():
                 head = src.read_bytes()[:8] if src.stat().st_size else b""
                 why = (
-                    f"{src}: already an MCAP file (a recording, or a ROS 2 bag that "
-                    "--format ros2 imports)"
+                    f"{src}: already a tracksense recording (an MCAP file without ROS 2 "
+                    "channels): nothing to import"
                     if head.startswith(b"\x89MCAP")
                     else f"{src}: not a format tracksense imports (ROS 1/2 bag, CAN log "
                     ".log/.asc/.blf/.trc, CSV data set folder)"

@@ -110,7 +110,9 @@ def bag_kind(path: str | Path) -> str | None:
     if head.startswith(b"SQLite format 3\x00"):
         return "ROS 2 sqlite3 bag"
     if head.startswith(b"\x89MCAP0\r\n"):
-        return "ROS 2 MCAP bag"
+        from tracksense.drivers.recording.ros2 import is_ros2_bag
+
+        return "ROS 2 MCAP bag" if is_ros2_bag(p) else None  # else a tracksense recording
     return None
 
 

@@ -42,6 +42,7 @@ SUBCOMMANDS = (
     "live",
     "replay",
     "label",
+    "import",
 )
 FAST = settings(
     max_examples=30,
@@ -195,6 +196,36 @@ def test_damaged_recordings(corpus, damage):
     segments = corpus["root"] / "segments.csv"
     segments.write_text("t_start,t_end,label\n0,1,sand\n1,2,mud\n")
     check(["label", bad, "--segments", segments, "-o", out / "labelled.mcap"])
+
+
+@pytest.fixture(scope="module")
+def import_sources(corpus) -> dict[str, Path]:
+    """The corpus recording as a ROS 1 bag, ROS 2 .db3 and .mcap files and two CAN logs,
+    each written by its format's own library (tests/bag_factory.py)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from bag_factory import bag_from_recording, can_log_from_recording
+
+    root = corpus["root"] / "sources"
+    root.mkdir()
+    out = {"bag": bag_from_recording(corpus["rec"], root / "run.bag", kind="ros1")}
+    for kind, suffix in (("sqlite3", "db3"), ("mcap", "mcap")):
+        folder = bag_from_recording(corpus["rec"], root / kind, kind=kind)
+        out[suffix] = next(folder.glob(f"*.{suffix}"))
+    for suffix in ("log", "blf"):
+        out[suffix] = can_log_from_recording(corpus["rec"], root / f"run.{suffix}")
+    out["imu"] = root / "imu.csv"
+    out["imu"].write_text("time,wx,wy,wz,ax,ay,az\n0,0,0,0,0,0,9.8\n1,0,0,0,0,0,9.8\n")
+    return out
+
+
+@FAST
+@given(damage=DAMAGE, which=st.sampled_from(("bag", "db3", "mcap", "log", "blf")))
+def test_damaged_import_sources(corpus, import_sources, damage, which):
+    src = import_sources[which]
+    bad = src.with_name(f"bad{src.suffix}")
+    bad.write_bytes(_damage(src.read_bytes(), *damage))
+    imu = ["--imu", import_sources["imu"]] if which in ("log", "blf") else []
+    check(["import", bad, *imu, "-o", corpus["root"] / "imported.mcap", "--quiet"])
 
 
 def test_a_recording_without_tracksense_streams_is_an_error(corpus, tmp_path):
