@@ -1,18 +1,24 @@
 """Physics-hypothesis terrain classifier: a bank of per-terrain physical models.
 
-Each hypothesis (:mod:`tracksense.classifiers.terramechanics`) predicts, for a window's
-measured speed, turn rate and attitude, the channels mu_r, current_mean, equivalent_track
-and acc_h1_db with a variance. A window is scored by the Gaussian log-likelihood of its
-residuals, NaN channels skipped (physics-hypotheses.md eqs. 21-23):
-l_j = -0.5 sum_f (r_f^2 / S_f + log(2 pi S_f)), S_f = sigma_model^2 + measurement variance.
-Class score = log sum over its sub-hypotheses. Feature columns without a physical model
-(and every column of a plain array) are scored by a per-hypothesis Gaussian fitted to the
-class's windows.
+Each hypothesis (:mod:`tracksense.classifiers.terramechanics`) is one terrain's physics -
+Bekker compaction and Janosi-Hanamoto shear on soil, a rigid-surface law on pavement - with
+parameters inside their literature ranges (:mod:`.physics_fit`: bounded MAP fits). The
+vehicle's running gear (internal resistance ``f0 + f1 v``, current offset) is calibrated once,
+on the rigid reference surface (``rigid_reference``), and shared by every hypothesis; its
+residuals there are the measurement noise. For a window's operating point (speed, yaw rate,
+grade, acceleration, payload) each hypothesis predicts ``mu_r``, ``current_mean``,
+``equivalent_track`` and ``acc_h1_db``, scored by the Gaussian log-likelihood of the
+residuals (physics-hypotheses.md eqs. 21-23), NaN channels skipped:
+l_j = -0.5 sum_f (r_f^2 / S_f + log(2 pi S_f)), S_f = model spread^2 + measurement variance.
+Class score = log sum over its hypotheses. Feature columns without a physical model (and
+every column of a plain array) are scored by a per-class Gaussian conditioned on the
+operating point (:class:`~.operating_point.ConditionalGaussian`).
 
 :meth:`predict_proba` is the per-window posterior (one joint log-likelihood, sklearn
-contract). :meth:`filter_proba` is the recursive posterior along each recording (ordered
-by ``t_start``) with the switching prior Pi = (1-eps) I + eps/(N-1) and tempering kappa:
-P_k(j) ~ exp(l_j / kappa) sum_i Pi_ij P_{k-1}(i).
+contract). :meth:`filter_proba` is the recursive posterior along each recording, the one
+``live`` and ``evaluate`` run (:class:`~.temporal.PhysicsRecursionFilter`).
+:meth:`estimate` gives per-window physical estimates with sigma (mu_R, c, phi, k_phi,
+drawbar-pull margin); :meth:`estimate_runs` refits the winning hypothesis on each run.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from typing import Any
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
+from tracksense.classifiers import physics_fit as pf
 from tracksense.classifiers import terramechanics as tm
 from tracksense.classifiers.operating_point import (
     ConditionalGaussian,
@@ -39,31 +46,42 @@ from tracksense.classifiers.reference import (
 from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError, ModelError
 
-__all__ = ["PhysicsHypothesisClassifier"]
+__all__ = ["ESTIMATE_COLUMNS", "PhysicsHypothesisClassifier"]
 
 RECORDING = "recording"
 T_START = "t_start"
 VALID = "valid"
 MEASUREMENT_VAR = {"equivalent_track": "equivalent_track_var"}
 OP_COLUMNS = ("speed_mean", "yaw_rate_abs_mean")  # the operating point's inputs
-_PRIOR_LOG_SD = 0.5  # prior spread of a positive parameter (log space)
+SOIL_MODELS = ("bekker", "rigid")
 _VAR_FLOOR = 1e-6
+# estimate(): value and sigma of each physical quantity
+ESTIMATE_COLUMNS = ("mu_r", "mu_ground", "c_kpa", "phi_deg", "k_phi", "dp_w")
 
 
 def _hyp_from_dict(d: dict[str, Any]) -> tm.Hypothesis:
+    known = {f.name for f in dataclasses.fields(tm.Hypothesis)}
+    if set(d) - known:  # e.g. the flat fields of the models before issue 15: retrain
+        extra = ", ".join(sorted(set(d) - known))
+        raise ModelError(f"physics model from an older version (hypothesis field {extra})")
     d = dict(d)
-    kind = d.pop("kind")
     d["sigma"] = tuple(d["sigma"])
     if d.get("sigma_turn") is not None:
         d["sigma_turn"] = tuple(d["sigma_turn"])
-    cls = {"rigid": tm.RigidSurface, "soil": tm.BekkerSoil}.get(kind)
-    if cls is None:
-        raise ModelError(f"unknown hypothesis kind {kind!r}")
-    known = {f.name for f in dataclasses.fields(cls) if f.init}
-    if set(d) - known:  # e.g. vib_slope of the speed-linear vibration model: retrain
-        extra = ", ".join(sorted(set(d) - known))
-        raise ModelError(f"physics model from an older version (hypothesis field {extra})")
-    return cls(**d)
+    d["ranges"] = {k: tuple(v) for k, v in d.get("ranges", {}).items()}
+    try:
+        return tm.Hypothesis(**d)
+    except (TypeError, ValueError) as err:
+        raise ModelError(f"physics model: bad hypothesis ({err})") from err
+
+
+def _gear_from_dict(d: dict[str, Any]) -> tm.RunningGear:
+    d = dict(d)
+    d["sigma"], d["sigma_turn"] = tuple(d["sigma"]), tuple(d["sigma_turn"])
+    try:
+        return tm.RunningGear(**d)
+    except TypeError as err:
+        raise ModelError(f"physics model: bad running gear ({err})") from err
 
 
 class PhysicsHypothesisClassifier(
@@ -77,7 +95,7 @@ class PhysicsHypothesisClassifier(
         Vehicle constants; None loads the default vehicle config.
     hypotheses : list of Hypothesis or None
         The bank; None uses :func:`terramechanics.literature_hypotheses` for the labels it
-        covers and two generic calibrated hypotheses for any other label.
+        covers and a generic soil hypothesis for any other label.
     features : list of str or "physics"
         Columns scored; "physics" = :data:`terramechanics.CHANNELS`.
     switching_eps : float
@@ -85,8 +103,17 @@ class PhysicsHypothesisClassifier(
     kappa : float
         Tempering of the recursive update (about window / hop for overlapping windows).
     calibrate : bool
-        Fit each hypothesis's parameters to its labelled windows by regularised least
-        squares (literature values as prior); False keeps the literature values.
+        Fit each hypothesis's free parameters within their literature ranges (bounded MAP)
+        to its labelled windows; False keeps the literature values (zero-shot: no terrain
+        label is used, the class prior is uniform, columns without physics are not scored).
+    calibrate_vehicle : bool
+        Calibrate the running gear on the windows of ``rigid_reference`` (a vehicle
+        calibration, not a terrain model); False keeps the uncalibrated default.
+    rigid_reference : str
+        Label of the rigid surface the running gear is calibrated on (case-insensitive).
+    soil_model : {"bekker", "rigid"}
+        "rigid" replaces every soil's Bekker and Janosi-Hanamoto laws by a rigid-surface
+        law (the ablation of the terramechanics).
     max_nfev : int
         Function evaluations per hypothesis calibration.
     """
@@ -102,6 +129,9 @@ class PhysicsHypothesisClassifier(
         switching_eps: float = 0.02,
         kappa: float = 2.0,
         calibrate: bool = True,
+        calibrate_vehicle: bool = True,
+        rigid_reference: str = "asphalt",
+        soil_model: str = "bekker",
         max_nfev: int = 40,
     ) -> None:
         self.vehicle = vehicle
@@ -110,6 +140,9 @@ class PhysicsHypothesisClassifier(
         self.switching_eps = switching_eps
         self.kappa = kappa
         self.calibrate = calibrate
+        self.calibrate_vehicle = calibrate_vehicle
+        self.rigid_reference = rigid_reference
+        self.soil_model = soil_model
         self.max_nfev = max_nfev
 
     def _wanted(self, table: Any) -> list[str]:
@@ -128,18 +161,16 @@ class PhysicsHypothesisClassifier(
         """Model inputs from a table; None for an array or a table without physics channels."""
         if not _is_table(X) or not any(c in tm.CHANNELS for c in self.feature_names()):
             return None
-        missing = [c for c in tm.INPUT_COLUMNS if c not in X.columns]
-        if missing:
-            raise FeatureError(
-                f"{type(self).__name__}: feature table lacks column(s): {', '.join(missing)}"
-            )
-        return {c: X[c].to_numpy(dtype=float) for c in tm.INPUT_COLUMNS}
+        require_columns(X, list(tm.INPUT_COLUMNS), type(self).__name__)
+        return pf.table_inputs(X)
 
     # -- fitting ---------------------------------------------------------------------
     def fit(self, X: Any, y: Any = None) -> PhysicsHypothesisClassifier:
-        """Build the hypothesis bank for the labels of ``y`` and calibrate it."""
+        """Calibrate the running gear on the rigid reference, then each hypothesis."""
         if not 0.0 <= self.switching_eps < 1.0 or self.kappa <= 0:
             raise ValueError("switching_eps must be in [0, 1) and kappa > 0")
+        if self.soil_model not in SOIL_MODELS:
+            raise ValueError(f"soil_model must be one of {SOIL_MODELS}, got {self.soil_model!r}")
         Xa, y_idx = self._fit_matrix(X, y)
         vehicle = self._vehicle()
         self.vehicle_name_ = vehicle.name
@@ -150,43 +181,110 @@ class PhysicsHypothesisClassifier(
         self.physics_columns_ = [
             j for j, n in enumerate(names) if U is not None and n in tm.CHANNELS
         ]
-        bank = list(self.hypotheses) if self.hypotheses is not None else tm.literature_hypotheses()
-        hyps: list[tm.Hypothesis] = []
-        owner: list[int] = []
-        for k, label in enumerate(self.classes_):
-            mine = [h for h in bank if h.terrain.lower() == str(label).lower()]
-            mine = [dataclasses.replace(h, terrain=str(label)) for h in mine]
+        bank = self._bank(vehicle)
+        rec = (
+            X[RECORDING].to_numpy().astype(str)
+            if _is_table(X) and RECORDING in X.columns
+            else np.zeros(len(Xa)).astype(str)
+        )
+        order = self._class_order()
+        hyps: dict[int, list[tm.Hypothesis]] = {}
+        gear = tm.RunningGear()
+        for k in order:  # the rigid reference first: its fit calibrates the running gear
+            label = str(self.classes_[k])
+            mine = [h for h in bank if h.terrain.lower() == label.lower()]
+            mine = [dataclasses.replace(h, terrain=label) for h in mine]
             if not mine:
-                mine = tm.generic_hypotheses(str(label))
+                mine = tm.generic_hypotheses(label)
+                if self.soil_model == "rigid":
+                    mine = [tm.as_rigid(h) for h in mine]
             rows = y_idx == k
+            is_ref = label.lower() == self.rigid_reference.lower()
+            fitted = []
             for h in mine:
-                if self.calibrate and U is not None and self.physics_columns_:
-                    h = self._calibrate(
-                        h, Xa[rows], {c: v[rows] for c, v in U.items()}, vehicle, X, rows
-                    )
-                hyps.append(h)
-                owner.append(k)
-        self.hypotheses_ = hyps
-        self.owner_ = np.asarray(owner, dtype=int)
+                h, gear = self._fit_one(h, Xa, U, rows, rec, vehicle, gear, reference=is_ref)
+                fitted.append(h)
+            hyps[k] = fitted
+        if not self.calibrate:  # zero-shot: prior spreads on top of the measurement noise
+            hyps = {k: [pf.zero_shot_sigma(h, gear) for h in v] for k, v in hyps.items()}
+        self.gear_ = gear
+        self.hypotheses_ = [h for k in range(len(self.classes_)) for h in hyps[k]]
+        self.owner_ = np.array([k for k in range(len(self.classes_)) for _ in hyps[k]], dtype=int)
         counts = np.bincount(y_idx, minlength=len(self.classes_)).astype(float)
-        class_prior = counts / counts.sum()
+        class_prior = (
+            counts / counts.sum() if self.calibrate else np.ones(len(counts)) / len(counts)
+        )
         n_sub = np.bincount(self.owner_, minlength=len(self.classes_))
         self.log_prior_ = np.log(class_prior[self.owner_] / n_sub[self.owner_])
-        # Columns without a terramechanics model: a per-class Gaussian conditioned on the
-        # operating point (track speed, turn share) when the table carries it, since
-        # vibration and current ripple scale with both (operating_point module).
+        self._fit_empirical(X, Xa, y_idx)
+        return self
+
+    def _class_order(self) -> list[int]:
+        ref = [
+            k for k, c in enumerate(self.classes_) if str(c).lower() == self.rigid_reference.lower()
+        ]
+        return ref + [k for k in range(len(self.classes_)) if k not in ref]
+
+    def _bank(self, vehicle: VehicleConfig) -> list[tm.Hypothesis]:
+        if self.hypotheses is not None:
+            bank = list(self.hypotheses)
+        else:
+            bank = tm.literature_hypotheses(vehicle.vehicle.kind)
+        if self.soil_model == "rigid":
+            bank = [tm.as_rigid(h) for h in bank]
+        return bank
+
+    def _fit_one(
+        self,
+        h: tm.Hypothesis,
+        Xa: np.ndarray,
+        U: dict[str, np.ndarray] | None,
+        rows: np.ndarray,
+        rec: np.ndarray,
+        vehicle: VehicleConfig,
+        gear: tm.RunningGear,
+        *,
+        reference: bool,
+    ) -> tuple[tm.Hypothesis, tm.RunningGear]:
+        if U is None or not self.physics_columns_ or not rows.any():
+            return h, gear
+        names = self.feature_names()
+        Y = {names[j]: Xa[rows, j] for j in self.physics_columns_}
+        Ur = {c: v[rows] for c, v in U.items()}
+        n_runs = len(np.unique(rec[rows]))
+        if reference and self.calibrate_vehicle:
+            # the vehicle's calibration: running gear and measurement noise, once
+            h_fit, gear = pf.fit_hypothesis(
+                h, Y, Ur, vehicle, gear, fit_gear=True, n_runs=n_runs, max_nfev=self.max_nfev
+            )
+            gear = pf.measurement_noise(h_fit, Y, Ur, rec[rows], vehicle, gear)
+            gear = dataclasses.replace(gear, calibrated_on=str(h.terrain))
+            h = h_fit if self.calibrate else h
+        elif self.calibrate:
+            h, _ = pf.fit_hypothesis(
+                h, Y, Ur, vehicle, gear, fit_gear=False, n_runs=n_runs, max_nfev=self.max_nfev
+            )
+        if self.calibrate:
+            h = pf.residual_sigma(h, Y, Ur, vehicle, gear)
+        return h, gear
+
+    def _fit_empirical(self, X: Any, Xa: np.ndarray, y_idx: np.ndarray) -> None:
+        """Columns without a terramechanics model: a per-class Gaussian conditioned on the
+        operating point (track speed, turn share) when the table carries it, since
+        vibration and current ripple scale with both (operating_point module)."""
         n_feat = Xa.shape[1]
         self.conditioned_ = bool(_is_table(X) and all(c in X.columns for c in OP_COLUMNS))
         spread = np.nanvar(Xa, axis=0) if len(Xa) > 1 else np.zeros(n_feat)
         floor = 1e-9 * np.where(np.isfinite(spread), spread, 0.0) + 1e-12
         Xe = Xa.copy()
         Xe[:, self.physics_columns_] = np.nan  # modelled by the hypotheses themselves
+        if not self.calibrate:
+            Xe[:] = np.nan  # zero-shot: no labelled window reaches a fitted quantity
         cg = ConditionalGaussian.fit(
             Xe, y_idx, len(self.classes_), self._regressors(X), var_floor=floor
         )
         self.emp_coef_ = cg.coef[self.owner_]
         self.emp_var_ = cg.var[self.owner_]
-        return self
 
     def _regressors(self, X: Any) -> tuple[np.ndarray, np.ndarray] | None:
         """Operating point (s, tau) of each row, or None for an unconditioned model."""
@@ -197,96 +295,33 @@ class PhysicsHypothesisClassifier(
         s, tau = operating_point(U, self._vehicle_obj())
         return s, tau
 
-    def _calibrate(
-        self,
-        h: tm.Hypothesis,
-        Xa: np.ndarray,
-        U: dict[str, np.ndarray],
-        vehicle: VehicleConfig,
-        X: Any,
-        rows: np.ndarray,
-    ) -> tm.Hypothesis:
-        """MAP fit of the free physical parameters plus vibration and current offsets."""
-        from scipy.optimize import least_squares
-
-        names = self.feature_names()
-        cols = {names[j]: j for j in self.physics_columns_}
-        Y = {c: Xa[:, j] for c, j in cols.items()}
-        free = list(h.free)
-        theta0 = np.log([getattr(h, p) for p in free])
-        lin0 = np.array([h.vib_db, h.vib_exponent, h.vib_turn, h.current_offset])
-        # Broad priors: dB, dB per dB of track speed, dB, A.
-        lin_sd = np.array([10.0, 2.0, 10.0, 10.0])
-        # Weights from the hypothesis's own (prior) variances, straight/turn blended.
-        sd = {c: np.sqrt(v) for c, (_, v) in tm.forward(h, U, vehicle).items()}
-
-        def build(z: np.ndarray) -> tm.Hypothesis:
-            vals = dict(zip(free, np.exp(z[: len(free)]), strict=True))
-            vib, expo, turn, off = z[len(free) :]
-            return dataclasses.replace(
-                h, **vals, vib_db=vib, vib_exponent=expo, vib_turn=turn, current_offset=off
-            )
-
-        def residuals(z: np.ndarray) -> np.ndarray:
-            pred = tm.forward(build(z), U, vehicle)
-            parts = []
-            for c in tm.CHANNELS:
-                if c in Y:
-                    r = (Y[c] - pred[c][0]) / sd[c]
-                    parts.append(np.where(np.isfinite(r), r, 0.0))
-            parts.append((z[: len(free)] - theta0) / _PRIOR_LOG_SD)
-            parts.append((z[len(free) :] - lin0) / lin_sd)
-            return np.concatenate(parts)
-
-        z0 = np.concatenate([theta0, lin0])
-        fit = least_squares(residuals, z0, method="trf", max_nfev=self.max_nfev, x_scale="jac")
-        best = build(fit.x)
-        # Model sigma per channel: RMS residual on the class's windows (with a floor), in
-        # straight motion and in turns apart: a skid turn is a noisier operating point.
-        pred = tm.forward(best, U, vehicle)
-        _, tau = operating_point(U, vehicle)
-        new_sig = list(h.sigma)
-        new_turn = list(h.sigma if h.sigma_turn is None else h.sigma_turn)
-        for k, c in enumerate(tm.CHANNELS):
-            if c not in Y:
-                continue
-            r = Y[c] - pred[c][0]
-            ok = np.isfinite(r)
-            turn = tau >= 0.5
-            for target, sel in ((new_sig, ok & ~turn), (new_turn, ok & turn), (None, ok)):
-                if sel.sum() >= 3:
-                    rms = float(max(np.sqrt(np.mean(r[sel] ** 2)), 0.05 * h.sigma[k]))
-                    if target is None:  # too few windows of one kind: the pooled RMS
-                        if (ok & ~turn).sum() < 3:
-                            new_sig[k] = rms
-                        if (ok & turn).sum() < 3:
-                            new_turn[k] = rms
-                    else:
-                        target[k] = rms
-        return dataclasses.replace(best, sigma=tuple(new_sig), sigma_turn=tuple(new_turn))
-
     # -- scoring ---------------------------------------------------------------------
-    def hypothesis_log_likelihood(self, X: Any) -> np.ndarray:
-        """Gaussian log-likelihood of each window under each hypothesis, (n, n_hyp)."""
+    def _predictions(self, X: Any) -> tuple[np.ndarray, list[dict[str, Any]] | None]:
+        """The feature matrix and each hypothesis's forward predictions (None: no physics)."""
         Xa = self._predict_matrix(X)
-        n = Xa.shape[0]
-        L = np.zeros((n, len(self.hypotheses_)))
-        names = self.feature_names()
         U = self._inputs(X) if self.physics_columns_ else None
         if self.physics_columns_ and U is None:
             raise FeatureError(
                 f"{type(self).__name__}: physics channels need a feature table "
                 f"with columns {', '.join(tm.INPUT_COLUMNS)}"
             )
+        if U is None:
+            return Xa, None
+        vehicle = self._vehicle_obj()
+        return Xa, [tm.forward(h, U, vehicle, self.gear_) for h in self.hypotheses_]
+
+    def hypothesis_log_likelihood(self, X: Any) -> np.ndarray:
+        """Gaussian log-likelihood of each window under each hypothesis, (n, n_hyp)."""
+        Xa, preds = self._predictions(X)
+        L = np.zeros((Xa.shape[0], len(self.hypotheses_)))
+        names = self.feature_names()
         extra = {}
         if _is_table(X):
             for c, vc in MEASUREMENT_VAR.items():
                 if vc in X.columns:
                     extra[c] = np.nan_to_num(X[vc].to_numpy(dtype=float), nan=0.0)
-        vehicle = self._vehicle_obj()
-        for h_i, h in enumerate(self.hypotheses_):
-            if U is not None:
-                pred = tm.forward(h, U, vehicle)
+        if preds is not None:
+            for h_i, pred in enumerate(preds):
                 for j in self.physics_columns_:
                     mean, var = pred[names[j]]
                     S = var + extra.get(names[j], 0.0)
@@ -295,9 +330,8 @@ class PhysicsHypothesisClassifier(
         if empirical:
             # A window whose speed or yaw rate is NaN has no operating point: its conditioned
             # columns are skipped (a NaN mean scores 0), not scored as if at the reference.
-            reg = self._regressors(X)
             cg = ConditionalGaussian(self.emp_coef_, self.emp_var_)
-            L += cg.log_likelihood(Xa, reg, empirical)
+            L += cg.log_likelihood(Xa, self._regressors(X), empirical)
         return L
 
     def _vehicle_obj(self) -> VehicleConfig:
@@ -329,7 +363,7 @@ class PhysicsHypothesisClassifier(
         Rows are grouped by ``recording`` and ordered by ``t_start`` when those columns
         exist (else one sequence in row order); a row whose ``valid`` is False only runs
         the prediction step. The recursion is :class:`~.temporal.PhysicsRecursionFilter`,
-        the one the live loop runs.
+        the one the live loop and ``evaluate`` run.
         """
         from tracksense.classifiers.temporal import PhysicsRecursionFilter, filter_runs
 
@@ -348,12 +382,20 @@ class PhysicsHypothesisClassifier(
         return self.classes_[np.argmax(post, axis=1)]
 
     # -- physical estimates ----------------------------------------------------------
-    def estimate_physics(self, X: Any) -> Any:
-        """Per-window physical estimates under the posterior mixture of hypotheses.
+    def estimate(self, X: Any, proba: np.ndarray | None = None) -> Any:
+        """Per-window physical estimates with their sigma, one row per window of ``X``.
 
-        Columns: ``mu_r`` (measured if present, else the model mixture), ``mu_r_model``,
-        ``c_kpa`` and ``phi_deg`` (soil hypotheses; NaN where a rigid surface dominates),
-        ``p_rigid``, ``dp_w`` and ``dp_w_std`` (drawbar-pull margin DP/W and its spread).
+        Columns ``<q>`` and ``<q>_sigma`` for each q of :data:`ESTIMATE_COLUMNS`:
+        ``mu_r`` the motion resistance the motors pay per unit weight (payload included;
+        measured in straight windows, else the model), ``mu_ground`` its external part
+        (running gear removed: what the terrain costs), ``c_kpa``, ``phi_deg``, ``k_phi``
+        (kN/m^(n+2)) of the soil hypotheses (NaN where a rigid surface holds most of the
+        posterior), ``dp_w`` the drawbar-pull margin DP/W; then ``p_rigid`` and
+        ``hypothesis`` (the most probable one). Mixtures over the hypotheses weighted by
+        ``proba`` (hypothesis posterior per window; default: the per-window posterior).
+
+        Live: call it with the 1-row feature table of a window (and, to follow the live
+        recursion, ``proba`` = the filter's hypothesis posterior ``exp(log_x_post)``).
         """
         import pandas as pd
         from scipy.special import softmax
@@ -361,47 +403,130 @@ class PhysicsHypothesisClassifier(
         U = self._inputs(X)
         if U is None:
             raise FeatureError(
-                f"{type(self).__name__}: estimate_physics needs a feature table "
-                f"with columns {', '.join(tm.INPUT_COLUMNS)}"
+                f"{type(self).__name__}: estimate needs a feature table "
+                f"with columns {', '.join(tm.INPUT_COLUMNS)} and the physics channels"
             )
-        P = softmax(self.hypothesis_log_likelihood(X) + self.log_prior_, axis=1)
+        if proba is None:
+            proba = softmax(self.hypothesis_log_likelihood(X) + self.log_prior_, axis=1)
+        P = np.asarray(proba, dtype=float)
         vehicle = self._vehicle_obj()
-        n = P.shape[0]
-        dp = np.zeros((n, len(self.hypotheses_)))
-        mu = np.zeros_like(dp)
-        soil = np.array([h.kind == "soil" for h in self.hypotheses_])
-        for h_i, h in enumerate(self.hypotheses_):
-            dp[:, h_i] = tm.traversability(h, U, vehicle)
-            mu[:, h_i] = tm.forward(h, U, vehicle)["mu_r"][0]
+        gear = self.gear_
+        n, H = P.shape
+        cols: dict[str, np.ndarray] = {}
+        mu_m = np.zeros((n, H))
+        rho_m = np.zeros((n, H))
+        dp = np.zeros((n, H))
+        dp_sd = np.zeros((n, H))
+        x = tm.operating_inputs(U, vehicle)
+        m_ratio = x["m"] / x["m_nom"]
+        W_n = x["m"] * tm.G * x["cos"]
+        internal = gear.internal(x["V"])
+        for j, h in enumerate(self.hypotheses_):
+            rho_m[:, j] = tm.ground_resistance(h, W_n, vehicle)
+            mu_m[:, j] = rho_m[:, j] + internal
+            dp[:, j], dp_sd[:, j] = tm.traversability(h, U, vehicle)
         sig_mu = np.array([h.sigma[0] for h in self.hypotheses_])
-        dp_mean = np.sum(P * dp, axis=1)
-        dp_var = np.sum(P * ((dp - dp_mean[:, None]) ** 2 + sig_mu**2), axis=1)
+        mix_mu = np.sum(P * mu_m, axis=1)
+        mix_var = np.sum(P * ((mu_m - mix_mu[:, None]) ** 2 + sig_mu**2), axis=1)
+        # measured mu_r, back to the true weight and without the payload's f_x share
+        meas = X["mu_r"].to_numpy(dtype=float) if "mu_r" in X.columns else np.full(n, np.nan)
+        meas = (meas - (m_ratio - 1.0) * x["f_x"] / (tm.G * x["cos"])) / m_ratio
+        noise = float(np.hypot(gear.sigma[0], gear.run_sd_mu)) / m_ratio
+        have = np.isfinite(meas)
+        cols["mu_r"] = np.where(have, meas, mix_mu)
+        cols["mu_r_sigma"] = np.where(have, noise, np.sqrt(mix_var))
+        cols["mu_ground"] = cols["mu_r"] - internal
+        cols["mu_ground_sigma"] = cols["mu_r_sigma"]
+        soil = np.array([h.kind == "soil" for h in self.hypotheses_])
         p_soil = P[:, soil].sum(axis=1) if soil.any() else np.zeros(n)
-        c = np.array([getattr(h, "c", np.nan) for h in self.hypotheses_])
-        phi = np.array([getattr(h, "phi_deg", np.nan) for h in self.hypotheses_])
-        with np.errstate(invalid="ignore", divide="ignore"):
-            Ps = P[:, soil] / p_soil[:, None]
-            c_est = np.where(p_soil > 0.5, Ps @ c[soil], np.nan) if soil.any() else np.nan
-            phi_est = np.where(p_soil > 0.5, Ps @ phi[soil], np.nan) if soil.any() else np.nan
-        mu_model = np.sum(P * mu, axis=1)
-        measured = X["mu_r"].to_numpy(dtype=float) if "mu_r" in X.columns else np.full(n, np.nan)
-        return pd.DataFrame(
-            {
-                "mu_r": np.where(np.isfinite(measured), measured, mu_model),
-                "mu_r_model": mu_model,
-                "c_kpa": c_est * np.ones(n),
-                "phi_deg": phi_est * np.ones(n),
-                "p_rigid": 1.0 - p_soil,
-                "dp_w": dp_mean,
-                "dp_w_std": np.sqrt(dp_var),
-            },
-            index=X.index,
-        )
+        for q, key in (("c_kpa", "c"), ("phi_deg", "phi_deg"), ("k_phi", "k_phi")):
+            v = np.array([h.params.get(key, np.nan) for h in self.hypotheses_])
+            s = np.array([h.param_sd.get(key, 0.0) for h in self.hypotheses_])
+            mean = var = np.full(n, np.nan)
+            if soil.any():
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    Ps = P[:, soil] / p_soil[:, None]
+                    mean = Ps @ v[soil]
+                    spread = (v[soil][None, :] - mean[:, None]) ** 2 + s[soil] ** 2
+                    var = np.sum(Ps * spread, axis=1)
+            cols[q] = np.where(p_soil > 0.5, mean, np.nan)
+            cols[f"{q}_sigma"] = np.where(p_soil > 0.5, np.sqrt(var), np.nan)
+        dp_mean = np.sum(P * dp, axis=1)
+        cols["dp_w"] = dp_mean
+        cols["dp_w_sigma"] = np.sqrt(np.sum(P * ((dp - dp_mean[:, None]) ** 2 + dp_sd**2), axis=1))
+        cols["p_rigid"] = 1.0 - p_soil
+        names = np.array([h.name for h in self.hypotheses_], dtype=object)
+        cols["hypothesis"] = names[np.argmax(P, axis=1)]
+        index = X.index if hasattr(X, "index") else None
+        return pd.DataFrame(cols, index=index)
+
+    def estimate_runs(self, X: Any) -> Any:
+        """Per-recording estimates: the run's most probable hypothesis refitted on the run.
+
+        The hypothesis is the arg-max of the run's mean class posterior (its most
+        probable member); its free parameters are refitted on the run's windows inside
+        their literature ranges, with the trained values as the prior (:mod:`.physics_fit`),
+        and reported with the spread of that fit. ``mu_ground`` is the inverse-variance
+        mean of the run's straight windows (:meth:`estimate`), its sigma the run-to-run
+        spread of the running-gear calibration over the windows' own spread.
+
+        Returns
+        -------
+        DataFrame, one row per recording: ``label`` (the decision), ``hypothesis``,
+        ``mu_ground``, ``mu_ground_sigma``, ``c_kpa``, ``phi_deg``, ``k_phi``, ``K``,
+        ``mu_t``, each with ``_sigma``, and ``dp_w``, ``dp_w_sigma``, ``n_windows``.
+        """
+        import pandas as pd
+
+        if not _is_table(X) or RECORDING not in X.columns:
+            raise FeatureError(f"{type(self).__name__}: estimate_runs needs a 'recording' column")
+        vehicle = self._vehicle_obj()
+        names = self.feature_names()
+        post = self.predict_proba(X)
+        ll = self.hypothesis_log_likelihood(X) + self.log_prior_
+        est = self.estimate(X)
+        rows = []
+        for rec in pd.unique(X[RECORDING]):
+            sel = (X[RECORDING] == rec).to_numpy()
+            k = int(np.argmax(post[sel].mean(axis=0)))
+            members = np.flatnonzero(self.owner_ == k)
+            h = self.hypotheses_[members[np.argmax(ll[sel][:, members].sum(axis=0))]]
+            Xr = X[sel]
+            U = pf.table_inputs(Xr)
+            Y = {n: Xr[n].to_numpy(dtype=float) for n in names if n in tm.CHANNELS}
+            fit, _ = pf.fit_hypothesis(
+                pf.prior_at(h), Y, U, vehicle, self.gear_, fit_gear=False, n_runs=1,
+                max_nfev=self.max_nfev,
+            )  # fmt: skip
+            e = est[sel]
+            ok = np.isfinite(e["mu_ground"]).to_numpy() & np.isfinite(Xr["mu_r"]).to_numpy()
+            mu = e["mu_ground"].to_numpy()[ok] if "mu_r" in Xr.columns else np.array([])
+            row: dict[str, Any] = {
+                RECORDING: rec,
+                "label": self.classes_[k],
+                "hypothesis": h.name,
+                "n_windows": int(sel.sum()),
+            }
+            if mu.size:
+                row["mu_ground"] = float(mu.mean())
+                spread = float(mu.std(ddof=1) / np.sqrt(mu.size)) if mu.size > 1 else 0.0
+                row["mu_ground_sigma"] = float(np.hypot(spread, self.gear_.run_sd_mu))
+            else:
+                row["mu_ground"] = row["mu_ground_sigma"] = np.nan
+            for q, key in (("c_kpa", "c"), ("phi_deg", "phi_deg"), ("k_phi", "k_phi"),
+                           ("K", "K"), ("mu_t", "mu_t")):  # fmt: skip
+                row[q] = fit.params.get(key, np.nan)
+                row[f"{q}_sigma"] = fit.param_sd.get(key, 0.0) if key in fit.params else np.nan
+            dp, dp_sd = tm.traversability(fit, U, vehicle)
+            row["dp_w"], row["dp_w_sigma"] = float(np.nanmean(dp)), float(np.nanmean(dp_sd))
+            rows.append(row)
+        return pd.DataFrame(rows)
 
     # -- persistence hooks -----------------------------------------------------------
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, str]]:
         state = {
             "hypotheses": [dataclasses.asdict(h) for h in self.hypotheses_],
+            "gear": dataclasses.asdict(self.gear_),
             "physics_columns": list(self.physics_columns_),
             "vehicle_name": self.vehicle_name_,
             "conditioned": self.conditioned_,
@@ -417,7 +542,10 @@ class PhysicsHypothesisClassifier(
     def _restore(
         self, state: dict[str, Any], arrays: dict[str, np.ndarray], texts: dict[str, str]
     ) -> None:
+        if "gear" not in state:
+            raise ModelError("physics model from an older version (no running gear): retrain")
         self.hypotheses_ = [_hyp_from_dict(d) for d in state["hypotheses"]]
+        self.gear_ = _gear_from_dict(state["gear"])
         self.physics_columns_ = [int(j) for j in state["physics_columns"]]
         self.vehicle_name_ = str(state["vehicle_name"])
         self.vehicle_toml_ = texts["vehicle.toml"]
@@ -425,10 +553,5 @@ class PhysicsHypothesisClassifier(
         self.owner_ = arrays["owner"]
         self.log_prior_ = arrays["log_prior"]
         self.conditioned_ = bool(state.get("conditioned", False))
-        if "emp_coef" in arrays:
-            self.emp_coef_ = arrays["emp_coef"]
-            self.emp_var_ = arrays["emp_var"]
-        else:  # a file from before the operating-point model: constant Gaussians
-            mean, var = arrays["emp_mean"], arrays["emp_var"]
-            self.emp_coef_ = np.stack([mean, np.zeros_like(mean), np.zeros_like(mean)], axis=-1)
-            self.emp_var_ = np.stack([var, var], axis=-1)
+        self.emp_coef_ = arrays["emp_coef"]
+        self.emp_var_ = arrays["emp_var"]

@@ -1,29 +1,30 @@
-"""Per-terrain physical models for the physics-hypothesis classifier.
+"""Terramechanics forward models of the physics-hypothesis classifier (physics-hypotheses.md).
 
-Two model structures (physics-hypotheses.md section 3; standard terramechanics, the
-equations are reconstructions to be tested, not quotes):
+A :class:`Hypothesis` is one terrain's physical model: a rigid surface (rolling resistance
+``f_r``, exponential thrust-slip ``mu (1 - exp(-i / i0))``) or a deformable soil (Bekker
+pressure-sinkage ``n, k_c, k_phi``, Mohr-Coulomb / Janosi-Hanamoto shear ``c, phi, K``, and
+``f_s``, the external resistance the compaction term does not capture: grouser shearing,
+bulldozing, surface hysteresis), both with Wong's lateral-resistance coefficient ``mu_t`` of
+skid steering. Every parameter has a literature value and a literature range
+(:data:`RANGES`, :func:`literature_hypotheses`); a fit moves it inside that range only.
 
-- :class:`RigidSurface` (asphalt, floors): no sinkage, rolling resistance ``f_r W``, thrust
-  ``mu W_s (1 - exp(-i / i0))``;
-- :class:`BekkerSoil` (gravel, mud, sand, ...): Bekker sinkage and compaction resistance,
-  Janosi-Hanamoto thrust ``H(i) = (b L c + W_s tan phi)(1 - K/(i L)(1 - exp(-i L / K)))``.
+The running gear (:class:`RunningGear`: internal track resistance ``f0 + f1 v`` per unit
+load, a drivetrain current offset) belongs to the vehicle, not to a terrain: it is
+calibrated once, on a rigid surface, and shared by every hypothesis.
 
-Both turn with the lateral-resistance moment ``M_r = mu_t W L / 4``, which needs the track
-force difference ``F_o - F_i = 2 M_r / B``; the slips this asks of the outer and inner
-tracks make the equivalent track ``B_s`` exceed the gauge ``B``.
-
-:func:`forward` predicts, for the measured speed, yaw rate, pitch, roll and longitudinal
-specific force of each window, the motion-resistance coefficient ``mu_r``, the mean motor
-current, the equivalent track and the level of the first track-pitch harmonic (a power law
-in track speed with a turn term, :mod:`~tracksense.classifiers.operating_point`), each with
-a model variance blended between straight motion and a pivot turn. Every vehicle constant
-comes from the :class:`VehicleConfig`.
-Literature parameters (Wong's table, physics-hypotheses.md section 4) are priors only.
+:func:`forward` predicts, from a window's operating point (track speed ``V``, yaw rate
+``w_z``, pitch, roll, longitudinal specific force ``f_x``, payload), what the vehicle
+measures: ``mu_r`` (the motion-resistance coefficient the currents give, features/
+resistance.py), ``current_mean`` (mean |motor current| of the two sides),
+``equivalent_track`` (sprocket-speed difference per yaw rate in a turn) and ``acc_h1_db``
+(level of the first track-pitch harmonic). Units as in Wong's table: k_c kN/m^(n+1),
+k_phi kN/m^(n+2), c kPa, phi deg, K m.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -35,207 +36,287 @@ from tracksense.config import VehicleConfig
 __all__ = [
     "CHANNELS",
     "INPUT_COLUMNS",
-    "BekkerSoil",
+    "LOAD_COLUMN",
+    "RANGES",
+    "SHARE_COLUMNS",
     "Hypothesis",
-    "RigidSurface",
+    "RunningGear",
+    "as_rigid",
     "compaction_resistance",
     "forward",
     "generic_hypotheses",
+    "ground_resistance",
     "janosi_hanamoto_thrust",
     "literature_hypotheses",
+    "operating_inputs",
     "rigid_thrust",
     "sinkage",
+    "skid_share",
     "sprocket_speed",
     "traversability",
+    "with_params",
 ]
 
 G = 9.80665  # standard gravity [m/s^2]
-# Feature-table columns the models predict, and the inputs they take.
 CHANNELS = ("mu_r", "current_mean", "equivalent_track", "acc_h1_db")
 INPUT_COLUMNS = ("speed_mean", "yaw_rate_abs_mean", "pitch_mean", "roll_mean", "acc_x_mean")
-# Slip ceiling: a track asked for more than its maximum thrust spins at this slip.
-MAX_SLIP = 0.95
-_BISECTION_STEPS = 40
+# Optional: the window's time shares of turning and of straight motion (a window mixes
+# segments; without them a window is one steady operating point).
+SHARE_COLUMNS = ("turning_fraction", "straight_fraction")
+LOAD_COLUMN = "payload_kg"  # optional: declared load on top of the vehicle mass [kg]
+MAX_SLIP = 0.95  # a track asked for more than its maximum thrust spins at this slip
+_BISECTION_STEPS = 32  # 0.95 / 2^32: far below any slip that matters
+_V_MIN = 0.05  # m/s: regularises the slip velocity near zero track speed
+
+# Literature ranges: Wong, Theory of Ground Vehicles, tables 2.2-2.4 (as quoted in
+# physics-hypotheses.md section 4) for the soils, extended to the firm frictional soils
+# (gravel: c 0-2 kPa, phi 30-46 deg, large k_phi); Wong's empirical coefficients for the
+# rest (rolling resistance of rubber tracks or tyres 0.005-0.06 on pavement; lateral
+# resistance of skid steering 0.2-1.2; motion resistance of tracks on soft ground beyond
+# compaction 0-0.5). Shear modulus K: 0.6-5 cm for mineral soils, to 7 cm in snow.
+RANGES: dict[str, tuple[float, float]] = {
+    "f_r": (0.005, 0.06),
+    "mu": (0.05, 1.0),
+    "i0": (0.02, 0.4),
+    "mu_t": (0.2, 1.2),
+    "n": (0.1, 1.8),
+    "k_c": (0.5, 110.0),
+    "k_phi": (50.0, 10000.0),
+    "c": (0.0, 25.0),
+    "phi_deg": (4.0, 46.0),
+    "K": (0.005, 0.07),
+    "f_s": (0.0, 0.5),
+}
+RIGID_PARAMS = ("f_r", "mu", "i0", "mu_t")
+SOIL_PARAMS = ("n", "k_c", "k_phi", "c", "phi_deg", "K", "f_s", "mu_t")
+# Parameters a calibration may move (n and k_c are not identifiable from a light vehicle's
+# window means: they stay at their literature values).
+FREE = {"rigid": ("f_r", "mu_t", "i0"), "soil": ("k_phi", "c", "phi_deg", "K", "f_s", "mu_t")}
 
 
 @dataclass(frozen=True)
-class RigidSurface:
-    """Rigid ground: rolling resistance f_r, thrust mu W_s (1 - exp(-i/i0)), lateral mu_t.
+class RunningGear:
+    """Internal resistance of the running gear and the drivetrain's current offset.
 
-    ``f_int`` is the running gear's internal resistance (track flexing, idlers, sprocket)
-    per unit normal load [-]: the motors pay it, but the ground does not, so it costs
-    current without asking the track for slip (Wong, internal resistance of tracks).
+    ``f0`` + ``f1`` |v| per unit normal load [-, s/m] (Wong: track internal resistance
+    grows with speed), ``current_offset`` [A] beyond the config's no-load current.
+    ``sigma``: measurement noise of each of :data:`CHANNELS` on the rigid reference,
+    straight and turning (the spread the terrain does not cause: sensors, temperature,
+    tension), ``run_sd_mu``: run-to-run spread of the mu_r residual there [-].
+    """
+
+    f0: float = 0.10
+    f1: float = 0.05
+    current_offset: float = 0.0
+    sigma: tuple[float, float, float, float] = (0.03, 1.0, 0.03, 4.0)
+    sigma_turn: tuple[float, float, float, float] = (0.05, 1.5, 0.05, 5.0)
+    run_sd_mu: float = 0.03
+    calibrated_on: str = ""
+
+    def internal(self, v: Any) -> Any:
+        """Internal resistance per unit normal load at track speed ``v`` [m/s]."""
+        return self.f0 + self.f1 * np.abs(np.asarray(v, dtype=float))
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """One terrain's physical model; ``params`` in Wong's units (module docstring).
+
+    ``ranges``: literature range of each parameter (the bounds of a fit); ``param_sd``:
+    posterior spread of the fitted parameters (0 = not fitted). ``vib_db`` level of the
+    first track-pitch harmonic at the reference speed [dB], ``vib_exponent`` dB per dB of
+    track speed, ``vib_turn`` change at a pivot [dB]. ``sigma``/``sigma_turn``: model
+    spread of each channel in straight motion / a pivot (terrain variability).
     """
 
     name: str
     terrain: str
-    f_r: float = 0.013
-    mu: float = 0.85
-    i0: float = 0.05
-    mu_t: float = 0.5
-    f_int: float = 0.1
-    vib_db: float = 0.0  # 1st track-pitch harmonic in straight motion at V_REF [dB]
-    vib_exponent: float = 2.0  # PSD ~ v_track^n: dB per dB of track speed [-]
-    vib_turn: float = 0.0  # change of that level in a pivot turn [dB]
-    current_offset: float = 0.0  # drivetrain current not explained by the config [A]
-    sigma: tuple[float, float, float, float] = (0.05, 1.5, 0.05, 3.0)  # per CHANNELS
-    # Model spread of each channel in a pivot turn (None: as in straight motion); the
-    # variance is blended by the turn share tau (operating_point.blend_variance).
-    sigma_turn: tuple[float, float, float, float] | None = None
-    kind: str = field(default="rigid", init=False)
-
-    # Parameters a calibration may move, with their prior spread (log-space for positive).
-    free = ("f_r", "mu", "i0", "mu_t", "f_int")
-
-
-@dataclass(frozen=True)
-class BekkerSoil:
-    """Deformable soil: Bekker (n, k_c, k_phi) and Mohr-Coulomb / Janosi-Hanamoto (c, phi, K).
-
-    Units as in Wong's table: k_c kN/m^(n+1), k_phi kN/m^(n+2), c kPa, phi deg, K m.
-    ``f_int``: internal resistance of the running gear per unit load [-], as on
-    :class:`RigidSurface`.
-    """
-
-    name: str
-    terrain: str
-    n: float = 1.0
-    k_c: float = 1.0
-    k_phi: float = 600.0
-    c: float = 1.0
-    phi_deg: float = 30.0
-    K: float = 0.01
-    mu_t: float = 0.5
-    f_int: float = 0.1
+    kind: str
+    params: dict[str, float]
+    ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
+    param_sd: dict[str, float] = field(default_factory=dict)
     vib_db: float = 0.0
     vib_exponent: float = 2.0
     vib_turn: float = 0.0
-    current_offset: float = 0.0
-    sigma: tuple[float, float, float, float] = (0.05, 1.5, 0.05, 3.0)
+    sigma: tuple[float, float, float, float] = (0.05, 1.5, 0.05, 6.0)
     sigma_turn: tuple[float, float, float, float] | None = None
-    kind: str = field(default="soil", init=False)
+    source: str = ""
 
-    free = ("k_phi", "c", "phi_deg", "K", "mu_t", "f_int")
+    def __post_init__(self) -> None:
+        need = RIGID_PARAMS if self.kind == "rigid" else SOIL_PARAMS
+        if self.kind not in ("rigid", "soil") or set(need) - set(self.params):
+            raise ValueError(f"hypothesis {self.name!r}: kind rigid/soil with {need}")
+
+    @property
+    def free(self) -> tuple[str, ...]:
+        return FREE[self.kind]
+
+    def range_of(self, p: str) -> tuple[float, float]:
+        return tuple(self.ranges.get(p, RANGES[p]))  # type: ignore[return-value]
 
 
-Hypothesis = RigidSurface | BekkerSoil
+def _rigid(name: str, terrain: str, source: str, **kw: Any) -> Hypothesis:
+    vib = {k: kw.pop(k) for k in ("vib_db",) if k in kw}
+    ranges = kw.pop("ranges", {})
+    return Hypothesis(name, terrain, "rigid", dict(kw), ranges=ranges, source=source, **vib)
 
 
-def literature_hypotheses() -> list[Hypothesis]:
-    """The default bank: Wong's soils and the seed-002 vibration levels as priors."""
-    # Vibration intercepts: 1st track-pitch harmonic of Galati & Reina 2019 table 4 [dB].
+def _soil(name: str, terrain: str, source: str, **kw: Any) -> Hypothesis:
+    vib = {k: kw.pop(k) for k in ("vib_db",) if k in kw}
+    ranges = kw.pop("ranges", {})
+    return Hypothesis(name, terrain, "soil", dict(kw), ranges=ranges, source=source, **vib)
+
+
+def literature_hypotheses(kind: str = "tracked") -> list[Hypothesis]:
+    """The default bank, one hypothesis per distinct soil, literature values as priors.
+
+    Bekker and shear values: Wong's table (physics-hypotheses.md section 4). ``f_s``: the
+    motion resistance beyond compaction of seed 002's vehicle, from its table 2 currents
+    over asphalt through its drivetrain (sand +0.29, mud +0.16, gravel +0.03 per unit
+    weight). Vibration: seed 002 table 4, first harmonic [dB]. ``kind``: "tracked" rubber
+    tracks (f_r 0.03 on asphalt) or "wheeled" tyres (0.015).
+    """
+    f_r = 0.015 if kind == "wheeled" else 0.03
+    W = "Wong table 2.2-2.4"
+    soil_rng = {"phi_deg": (20.0, 40.0), "c": (0.0, 5.0)}
+    clay_rng = {"phi_deg": (4.0, 20.0), "c": (1.0, 25.0), "k_phi": (50.0, 2000.0)}
     return [
-        RigidSurface("asphalt", "asphalt", vib_db=10.67),
-        BekkerSoil(
-            "gravel",
-            "gravel",
-            n=1.0,
-            k_c=1.0,
-            k_phi=600.0,
-            c=1.0,
-            phi_deg=40.0,
-            K=0.01,
-            mu_t=0.6,
-            vib_db=1.797,
+        _rigid(
+            "asphalt", "asphalt", "Wong; seed 002", f_r=f_r, mu=0.85, i0=0.1, mu_t=0.7, vib_db=10.67
         ),
-        BekkerSoil(
-            "mud/clayey_soil",
+        _rigid(
+            "flooring", "flooring", "Wong (rubber on concrete)", f_r=f_r, mu=0.7, i0=0.1, mu_t=0.6
+        ),
+        _rigid(
+            "ice",
+            "ice",
+            "Wong (rubber on ice)",
+            f_r=0.015,
+            mu=0.15,
+            i0=0.1,
+            mu_t=0.15,
+            ranges={"mu": (0.05, 0.35), "mu_t": (0.05, 0.4)},
+        ),
+        _soil(
+            "gravel",
+            "gravel",
+            "firm frictional soil (no Bekker entry); seed 002",
+            n=0.8,
+            k_c=5.0,
+            k_phi=4000.0,
+            c=0.5,
+            phi_deg=38.0,
+            K=0.02,
+            f_s=0.03,
+            mu_t=0.8,
+            vib_db=1.797,
+            ranges={"phi_deg": (30.0, 46.0), "c": (0.0, 2.0), "k_phi": (1000.0, 10000.0)},
+        ),
+        _soil(
             "mud",
+            "mud",
+            f"{W}: clayey soil (55 % moisture); seed 002",
             n=0.7,
             k_c=16.03,
             k_phi=1262.0,
             c=2.07,
             phi_deg=10.0,
-            K=0.006,
-            mu_t=0.4,
+            K=0.02,
+            f_s=0.16,
+            mu_t=0.8,
             vib_db=-6.794,
+            ranges=clay_rng,
         ),
-        BekkerSoil(
-            "mud/lean_clay",
-            "mud",
-            n=0.15,
-            k_c=1.52,
-            k_phi=119.6,
-            c=13.79,
-            phi_deg=11.0,
-            K=0.006,
-            mu_t=0.4,
-            vib_db=-6.794,
-        ),
-        BekkerSoil(
-            "mud/heavy_clay",
-            "mud",
-            n=0.11,
-            k_c=1.84,
-            k_phi=103.0,
-            c=20.69,
-            phi_deg=6.0,
-            K=0.006,
-            mu_t=0.4,
-            vib_db=-6.794,
-        ),
-        BekkerSoil(
-            "sand/dry_sand",
+        _soil(
             "sand",
+            "sand",
+            f"{W}: dry sand; seed 002",
             n=1.1,
             k_c=0.99,
             k_phi=1528.0,
             c=1.04,
             phi_deg=28.0,
             K=0.025,
-            mu_t=0.5,
+            f_s=0.29,
+            mu_t=0.6,
             vib_db=10.37,
+            ranges={"phi_deg": (25.0, 38.0), "c": (0.0, 2.0), "k_phi": (1000.0, 6000.0)},
         ),
-        BekkerSoil(
-            "sand/lete_sand",
-            "sand",
-            n=0.79,
-            k_c=102.0,
-            k_phi=5301.0,
-            c=1.3,
-            phi_deg=31.1,
-            K=0.025,
-            mu_t=0.5,
-            vib_db=10.37,
-        ),
-        BekkerSoil(
+        _soil(
             "sandy_loam",
             "sandy_loam",
+            f"{W}: sandy loam (15 % moisture)",
             n=0.7,
             k_c=5.27,
             k_phi=1515.0,
             c=1.72,
             phi_deg=29.0,
             K=0.01,
+            f_s=0.05,
             mu_t=0.5,
+            ranges=soil_rng,
         ),
-        BekkerSoil(
-            "snow", "snow", n=1.6, k_c=4.37, k_phi=196.7, c=1.03, phi_deg=19.7, K=0.05, mu_t=0.3
+        _soil(
+            "snow",
+            "snow",
+            f"{W}: snow (US)",
+            n=1.6,
+            k_c=4.37,
+            k_phi=196.7,
+            c=1.03,
+            phi_deg=19.7,
+            K=0.05,
+            f_s=0.1,
+            mu_t=0.3,
+            ranges={"phi_deg": (10.0, 28.0), "c": (0.0, 4.0), "k_phi": (50.0, 700.0)},
         ),
     ]
 
 
 def generic_hypotheses(terrain: str) -> list[Hypothesis]:
-    """Broad priors for a label with no literature model: one rigid, one soil (calibrated)."""
+    """Broad priors for a label with no literature model: one soil over the whole ranges."""
     return [
-        RigidSurface(f"{terrain}/generic_rigid", terrain, f_r=0.03, mu=0.6),
-        BekkerSoil(
-            f"{terrain}/generic_soil",
+        _soil(
+            f"{terrain}/generic",
             terrain,
+            "generic: the literature ranges",
             n=0.8,
             k_c=10.0,
             k_phi=1000.0,
             c=2.0,
             phi_deg=25.0,
-            K=0.015,
+            K=0.02,
+            f_s=0.1,
+            mu_t=0.6,
         ),
     ]
 
 
+def as_rigid(h: Hypothesis) -> Hypothesis:
+    """The same terrain without Bekker or Janosi-Hanamoto: a rigid-surface law whose
+    rolling resistance and friction stand in for compaction and shear (the ablation)."""
+    if h.kind == "rigid":
+        return h
+    p = h.params
+    mu = float(np.tan(np.radians(p["phi_deg"])))
+    return Hypothesis(
+        h.name, h.terrain, "rigid",
+        {"f_r": min(p["f_s"] + 0.01, 0.6), "mu": min(mu + 0.1, 1.0), "i0": 0.1,
+         "mu_t": p["mu_t"]},
+        ranges={"f_r": (0.005, 0.6)}, vib_db=h.vib_db, source=h.source + " (as rigid)",
+    )  # fmt: skip
+
+
+def with_params(h: Hypothesis, **values: float) -> Hypothesis:
+    """A copy of ``h`` with some physical parameters replaced."""
+    return dataclasses.replace(h, params={**h.params, **values})
+
+
+# -- the laws ----------------------------------------------------------------------------
 def sinkage(p: Any, *, b: float, n: float, k_c: float, k_phi: float) -> Any:
     """Bekker sinkage z = (p / (k_c/b + k_phi))^(1/n) [m]; p [Pa], k_c, k_phi in kN units."""
     k = (k_c / b + k_phi) * 1e3
-    return (np.asarray(p) / k) ** (1.0 / n)
+    return (np.maximum(np.asarray(p, dtype=float), 0.0) / k) ** (1.0 / n)
 
 
 def compaction_resistance(
@@ -260,71 +341,172 @@ def rigid_thrust(i: Any, *, W_s: Any, mu: float, i0: float) -> Any:
     return mu * np.asarray(W_s) * (1.0 - np.exp(-np.asarray(i, dtype=float) / i0))
 
 
+def skid_share(i: Any, u: Any, v_lat: Any) -> Any:
+    """Longitudinal share of the shear of a track that also slides sideways (Wong's
+    skid-steering theory): dv / sqrt(dv^2 + v_lat^2), dv = i max(|u|, v_min) / (1 - i)."""
+    i = np.asarray(i, dtype=float)
+    dv = i * np.maximum(np.abs(u), _V_MIN) / (1.0 - np.minimum(i, 0.99))
+    return dv / np.sqrt(dv * dv + np.asarray(v_lat) ** 2 + 1e-6)
+
+
 def _thrust(h: Hypothesis, i: Any, W_s: Any, vehicle: VehicleConfig) -> Any:
-    if isinstance(h, RigidSurface):
-        return rigid_thrust(i, W_s=W_s, mu=h.mu, i0=h.i0)
+    p = h.params
+    if h.kind == "rigid":
+        return rigid_thrust(i, W_s=W_s, mu=p["mu"], i0=p["i0"])
+    t = vehicle.tracks
     return janosi_hanamoto_thrust(
-        i,
-        W_s=W_s,
-        b=vehicle.tracks.width_m,
-        L=vehicle.tracks.contact_length_m,
-        c=h.c,
-        phi_deg=h.phi_deg,
-        K=h.K,
+        i, W_s=W_s, b=t.width_m, L=t.contact_length_m, c=p["c"], phi_deg=p["phi_deg"], K=p["K"]
     )
 
 
-def _slip_for(h: Hypothesis, F: np.ndarray, W_s: np.ndarray, vehicle: VehicleConfig) -> np.ndarray:
-    """Slip magnitude at which one track delivers |F| (bisection; thrust is monotone in i)."""
-    target = np.abs(F)
+def _slip_for(
+    h: Hypothesis, F: Any, W_s: Any, u: Any, v_lat: Any, vehicle: VehicleConfig
+) -> np.ndarray:
+    """Slip at which one track's longitudinal thrust equals |F| (bisection: monotone)."""
+    target = np.abs(np.asarray(F, dtype=float))
     lo = np.zeros_like(target)
     hi = np.full_like(target, MAX_SLIP)
     for _ in range(_BISECTION_STEPS):
         mid = 0.5 * (lo + hi)
-        short = _thrust(h, mid, W_s, vehicle) < target
+        got = _thrust(h, mid, W_s, vehicle) * skid_share(mid, u, v_lat)
+        short = got < target
         lo = np.where(short, mid, lo)
         hi = np.where(short, hi, mid)
     return 0.5 * (lo + hi)
 
 
+def ground_resistance(h: Hypothesis, W_n: Any, vehicle: VehicleConfig) -> Any:
+    """External motion resistance per unit normal load, both tracks [-]: f_r on a rigid
+    surface; Bekker compaction of each track plus ``f_s`` on soil."""
+    W_n = np.asarray(W_n, dtype=float)
+    p = h.params
+    if h.kind == "rigid":
+        return np.full_like(W_n, p["f_r"])
+    t = vehicle.tracks
+    R_c = compaction_resistance(
+        W_n / 2.0, b=t.width_m, L=t.contact_length_m, n=p["n"], k_c=p["k_c"], k_phi=p["k_phi"]
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return 2.0 * R_c / W_n + p["f_s"]
+
+
+def operating_inputs(
+    inputs: dict[str, np.ndarray], vehicle: VehicleConfig
+) -> dict[str, np.ndarray]:
+    """Window inputs in model form: ``V``, ``w`` (magnitudes), ``pitch``, ``cos`` (cos pitch
+    cos roll), ``f_x``, true mass ``m`` (payload included) and nominal mass ``m_nom``."""
+    V = np.asarray(inputs["speed_mean"], dtype=float)
+    payload = inputs.get(LOAD_COLUMN)
+    payload = np.zeros_like(V) if payload is None else np.nan_to_num(np.asarray(payload, float))
+    m_nom = vehicle.vehicle.mass_kg
+    pitch = np.asarray(inputs["pitch_mean"], dtype=float)
+    roll = np.asarray(inputs["roll_mean"], dtype=float)
+    return {
+        "V": np.abs(V),
+        "w": np.abs(np.asarray(inputs["yaw_rate_abs_mean"], dtype=float)),
+        "pitch": pitch,
+        "cos": np.cos(pitch) * np.cos(roll),
+        "f_x": np.asarray(inputs["acc_x_mean"], dtype=float),
+        "m": m_nom + payload,
+        "m_nom": np.full_like(V, m_nom),
+        "turn_share": _optional(inputs, "turning_fraction", V),
+        "straight_share": _optional(inputs, "straight_fraction", V),
+    }
+
+
+def _optional(inputs: dict[str, np.ndarray], name: str, like: np.ndarray) -> np.ndarray:
+    v = inputs.get(name)
+    return np.full_like(like, np.nan) if v is None else np.asarray(v, dtype=float)
+
+
+def _smooth_sign(x: np.ndarray, x0: float) -> np.ndarray:
+    return np.tanh(x / x0)
+
+
+def _side_currents(
+    S: np.ndarray, u: np.ndarray, gear: RunningGear, vehicle: VehicleConfig
+) -> np.ndarray:
+    """|motor current| of one side carrying sprocket force ``S`` at track speed ``u``:
+    I = I_0 sign(u) + S r / (eta^(+-1) N k_t), eta against the flow of power."""
+    d = vehicle.drivetrain
+    per_newton = d.sprocket_radius_m / (d.gear_ratio * d.torque_constant_nm_per_a)
+    eff = np.where(S * u >= 0, 1.0 / d.efficiency, d.efficiency)
+    sgn = _smooth_sign(u, max(vehicle.segmentation.stop_speed_m_s, 1e-3))
+    return np.abs((d.no_load_current_a + gear.current_offset) * sgn + per_newton * eff * S)
+
+
+def _steady(
+    h: Hypothesis,
+    x: dict[str, np.ndarray],
+    V: np.ndarray,
+    w: np.ndarray,
+    vehicle: VehicleConfig,
+    gear: RunningGear,
+    parts: Sequence[str],
+) -> dict[str, np.ndarray]:
+    """Steady motion at body speed ``V`` and yaw rate ``w``: measured mu_r, mean |current|
+    and the sprocket-speed difference ``d_s`` (B_s = d_s / w)."""
+    B, L = vehicle.vehicle.gauge_m, vehicle.tracks.contact_length_m
+    m = x["m"]
+    W_n = m * G * x["cos"]
+    W_s = W_n / 2.0
+    if "sinkage" in parts or h.kind == "rigid":
+        rho = ground_resistance(h, W_n, vehicle)
+    else:  # compaction removed: only the surface term is left
+        rho = np.full_like(W_n, h.params["f_s"])
+    u_o, u_i = V + w * B / 2.0, V - w * B / 2.0  # ground speed of each track [m/s]
+    M_r = h.params["mu_t"] * W_n * L / 4.0 if "turning" in parts else np.zeros_like(W_n)
+    turning = w > vehicle.segmentation.turn_rate_rad_s
+    stop = max(vehicle.segmentation.stop_speed_m_s, 1e-3)
+    push = m * x["f_x"] / 2.0  # inertia and grade, per track [N]
+    F_o = W_s * rho * _smooth_sign(u_o, stop) + push + np.where(turning, M_r / B, 0.0)
+    F_i = W_s * rho * _smooth_sign(u_i, stop) + push - np.where(turning, M_r / B, 0.0)
+    # The sprocket also pays the internal resistance, against each track's own motion.
+    S_o = F_o + gear.internal(u_o) * W_s * _smooth_sign(u_o, stop)
+    S_i = F_i + gear.internal(u_i) * W_s * _smooth_sign(u_i, stop)
+    current = 0.5 * (
+        _side_currents(S_o, u_o, gear, vehicle) + _side_currents(S_i, u_i, gear, vehicle)
+    )
+    # mu_r as features/resistance.py computes it: nominal mass, f_x removed.
+    m_nom = x["m_nom"]
+    mu_r = (m / m_nom) * (rho + gear.internal(V)) + (m - m_nom) / m_nom * x["f_x"] / (G * x["cos"])
+    # Sprocket speeds s = u + sign(F) i |u| / (1 - i) from the slip the thrust law needs.
+    if "thrust" in parts:
+        v_lat = w * L / 4.0
+        i_o = _slip_for(h, F_o, W_s, u_o, v_lat, vehicle)
+        i_i = _slip_for(h, F_i, W_s, u_i, v_lat, vehicle)
+    else:
+        i_o = i_i = np.zeros_like(W_n)
+    return {
+        "mu_r": mu_r,
+        "current": current,
+        "d_s": sprocket_speed(u_o, F_o, i_o) - sprocket_speed(u_i, F_i, i_i),
+    }
+
+
 def sprocket_speed(u: Any, F: Any, slip: Any) -> Any:
-    """Track (sprocket) speed of a track with ground speed ``u`` [m/s] delivering force ``F``.
+    """Track (sprocket) speed of a track with ground speed ``u`` [m/s] delivering ``F``.
 
     Slip is relative to the track's own direction of travel (Wong): a track whose force
-    points along its motion drives, ``i = 1 - u/s`` so ``s = u / (1 - i)`` (the track runs
-    faster than the ground); one whose force opposes its motion brakes, skid
-    ``i = 1 - s/u`` so ``s = u (1 - i)``. In a pivot turn the inner track moves backwards
-    and pushes backwards: it drives, and spins faster than the ground like the outer one.
+    points along its motion drives and runs ahead of the ground, ``s = u + sign(F) i
+    max(|u|, v_min) / (1 - i)``; one whose force opposes it brakes and lags,
+    ``s = u (1 - i)``. In a pivot turn the inner track moves backwards and pushes
+    backwards: it drives, and spins faster than the ground like the outer one.
     """
     u = np.asarray(u, dtype=float)
-    drives = np.asarray(F) * u >= 0.0
-    slip = np.asarray(slip, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(drives, u / (1.0 - slip), u * (1.0 - slip))
-
-
-def resistance_coefficient(h: Hypothesis, W_n: Any, vehicle: VehicleConfig) -> Any:
-    """External (ground) motion resistance per unit normal load, both tracks [-].
-
-    Rolling resistance on a rigid surface, Bekker compaction resistance on soil; the
-    running gear's internal resistance ``f_int`` is not included.
-    """
-    if isinstance(h, RigidSurface):
-        return np.full_like(np.asarray(W_n, dtype=float), h.f_r)
-    W_s = np.asarray(W_n) / 2.0
-    R_c = compaction_resistance(
-        W_s,
-        b=vehicle.tracks.width_m,
-        L=vehicle.tracks.contact_length_m,
-        n=h.n,
-        k_c=h.k_c,
-        k_phi=h.k_phi,
-    )
-    return 2.0 * R_c / np.asarray(W_n)
+    F = np.asarray(F, dtype=float)
+    i = np.asarray(slip, dtype=float)
+    ahead = u + np.sign(F) * i * np.maximum(np.abs(u), _V_MIN) / (1.0 - i)
+    return np.where(F * u >= 0.0, ahead, u * (1.0 - i))
 
 
 def forward(
-    h: Hypothesis, inputs: dict[str, np.ndarray], vehicle: VehicleConfig
+    h: Hypothesis,
+    inputs: dict[str, np.ndarray],
+    vehicle: VehicleConfig,
+    gear: RunningGear | None = None,
+    *,
+    parts: Sequence[str] = ("sinkage", "thrust", "turning"),
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Predicted mean and model variance of each channel in :data:`CHANNELS`.
 
@@ -333,68 +515,47 @@ def forward(
     h : Hypothesis
     inputs : dict of arrays
         ``speed_mean`` [m/s], ``yaw_rate_abs_mean`` [rad/s], ``pitch_mean``, ``roll_mean``
-        [rad], ``acc_x_mean`` (longitudinal specific force ``a_x + g sin(pitch)``, as the
-        accelerometer measures it) [m/s^2]. A NaN input makes that window's predictions NaN.
+        [rad], ``acc_x_mean`` (specific force ``a_x + g sin(pitch)``) [m/s^2], optionally
+        ``payload_kg`` [kg]. A NaN input makes that window's predictions NaN.
     vehicle : VehicleConfig
+    gear : RunningGear or None
+        The vehicle's running gear (None: the uncalibrated default).
+    parts : sequence of str
+        Terramechanics switched on (tests switch them off to see that they matter):
+        "sinkage" (Bekker compaction), "thrust" (slip from the thrust law), "turning"
+        (the lateral-resistance moment M_r = mu_t W L / 4).
 
     Returns
     -------
     dict channel -> (mean, variance); ``equivalent_track`` is NaN without a turn.
     """
-    m = vehicle.vehicle.mass_kg
-    B = vehicle.vehicle.gauge_m
-    L = vehicle.tracks.contact_length_m
-    d = vehicle.drivetrain
-    V = np.asarray(inputs["speed_mean"], dtype=float)
-    w = np.abs(np.asarray(inputs["yaw_rate_abs_mean"], dtype=float))
-    pitch = np.asarray(inputs["pitch_mean"], dtype=float)
-    roll = np.asarray(inputs["roll_mean"], dtype=float)
-    f_x = np.asarray(inputs["acc_x_mean"], dtype=float)
-    W_n = m * G * np.cos(pitch) * np.cos(roll)  # normal load on both tracks [N]
-    rho = resistance_coefficient(h, W_n, vehicle)
-    # acc_x_mean is the accelerometer's specific force f_x = a_x + g sin(pitch): it already
-    # carries the grade, which must not be added a second time.
-    F = W_n * rho + m * f_x  # ground force, straight line [N]
-    dF = 2.0 * (h.mu_t * W_n * L / 4.0) / B  # F_o - F_i = 2 M_r / B
-    turning = w > vehicle.segmentation.turn_rate_rad_s
-    F_o = F / 2.0 + np.where(turning, dF / 2.0, 0.0)  # ground force per track [N]
-    F_i = F / 2.0 - np.where(turning, dF / 2.0, 0.0)
-    u_o = V + w * B / 2.0  # ground speed of each track [m/s]
-    u_i = V - w * B / 2.0
-    # The sprocket also pays the internal resistance, against each track's own motion.
-    internal = h.f_int * W_n / 2.0
-    S_o = F_o + internal * np.sign(u_o)
-    S_i = F_i + internal * np.sign(u_i)
-    # Motor current per side: I = I_0 + F r / (eta N k_t); the mean of both sides.
-    amps_per_newton = d.sprocket_radius_m / (
-        d.efficiency * d.gear_ratio * d.torque_constant_nm_per_a
-    )
-    current = (
-        d.no_load_current_a + h.current_offset + amps_per_newton * 0.5 * (np.abs(S_o) + np.abs(S_i))
-    )
-    # Equivalent track B_s = (s_o - s_i) / w_z, the sprocket-speed difference per yaw rate,
-    # at the reference condition of the turn model: a steady pivot on level ground (M_r =
-    # mu_t W L / 4 is Wong's pivot-turn moment). The EKF that measures B_s fits one
-    # constant per turn and skid-steer ICR studies find it insensitive to turn radius, so
-    # the grade and acceleration of the window (noisy in a turn, and read by the current
-    # channel) are not propagated into it. Ground forces only: internal resistance makes
-    # no slip.
-    W_s = W_n / 2.0
-    F_ref = W_n * rho / 2.0  # level-ground rolling share per track [N]
-    u_ref = w * B / 2.0  # pivot: tracks at +/- w B / 2 over the ground [m/s]
-    F_ro, F_ri = F_ref + dF / 2.0, F_ref - dF / 2.0
-    s_o = sprocket_speed(u_ref, F_ro, _slip_for(h, F_ro, W_s, vehicle))
-    s_i = sprocket_speed(-u_ref, F_ri, _slip_for(h, F_ri, W_s, vehicle))
+    gear = gear or RunningGear()
+    x = operating_inputs(inputs, vehicle)
+    V, w = x["V"], x["w"]
+    # A window mixes segments: its straight share at the window's travel speed, its turn
+    # share at the yaw rate of the turns (turning_fraction of the time), when known.
+    f_t = x["turn_share"]
+    moving = np.clip(x["turn_share"] + x["straight_share"], 0.05, 1.0)
+    split = np.isfinite(f_t) & np.isfinite(moving)
     with np.errstate(divide="ignore", invalid="ignore"):
-        B_s = np.where(turning, (s_o - s_i) / w, np.nan)
-    # Vibration: power law in the tracks' mean ground speed, shifted by the skid of a turn
-    # (operating_point explains both regressors).
+        v_run = np.where(split, V / moving, V)
+        w_turn = np.where(split & (f_t > 0.05), w / np.maximum(f_t, 0.05), w)
+    straight = _steady(h, x, v_run, np.zeros_like(w), vehicle, gear, parts)
+    turn = _steady(h, x, np.where(split, v_run, V), w_turn, vehicle, gear, parts)
+    share = np.where(split, np.clip(f_t, 0.0, 1.0), (w > vehicle.segmentation.turn_rate_rad_s))
+    current = np.where(
+        split, share * turn["current"] + (1.0 - share) * straight["current"], turn["current"]
+    )
+    mu_r = np.where(split, straight["mu_r"], turn["mu_r"])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        B_s = np.where(w_turn > vehicle.segmentation.turn_rate_rad_s, turn["d_s"] / w_turn, np.nan)
     s_speed, tau = operating_point(inputs, vehicle)
     bad = ~(
-        np.isfinite(V) & np.isfinite(w) & np.isfinite(pitch) & np.isfinite(roll) & np.isfinite(f_x)
-    )
+        np.isfinite(V) & np.isfinite(w) & np.isfinite(x["pitch"]) & np.isfinite(x["cos"])
+        & np.isfinite(x["f_x"])
+    )  # fmt: skip
     out = {
-        "mu_r": rho + h.f_int,  # what the currents measure: ground plus internal
+        "mu_r": mu_r,
         "current_mean": current,
         "equivalent_track": B_s,
         "acc_h1_db": h.vib_db + h.vib_exponent * s_speed + h.vib_turn * tau,
@@ -410,22 +571,21 @@ def forward(
 
 def traversability(
     h: Hypothesis, inputs: dict[str, np.ndarray], vehicle: VehicleConfig
-) -> np.ndarray:
-    """Drawbar-pull margin DP/W = (max thrust - resistance) / W - grade, per window [-]."""
-    m = vehicle.vehicle.mass_kg
-    pitch = np.asarray(inputs["pitch_mean"], dtype=float)
-    roll = np.asarray(inputs["roll_mean"], dtype=float)
-    W = m * G
-    W_n = W * np.cos(pitch) * np.cos(roll)
-    rho = resistance_coefficient(h, W_n, vehicle)
-    if isinstance(h, RigidSurface):
-        h_max = h.mu * W_n
+) -> tuple[np.ndarray, np.ndarray]:
+    """Drawbar-pull margin DP/W = (max thrust - ground resistance) / W - sin(pitch) [-]
+    per window, and its sigma from the spread of the hypothesis's fitted parameters."""
+    x = operating_inputs(inputs, vehicle)
+    W = x["m"] * G
+    W_n = W * x["cos"]
+    p, sd = h.params, h.param_sd
+    rho = ground_resistance(h, W_n, vehicle)
+    if h.kind == "rigid":
+        h_max = p["mu"] * W_n
+        var = (sd.get("mu", 0.0) * W_n) ** 2
     else:
         A = 2.0 * vehicle.tracks.width_m * vehicle.tracks.contact_length_m
-        h_max = A * h.c * 1e3 + W_n * np.tan(np.radians(h.phi_deg))
-    return (h_max - rho * W_n) / W - np.sin(pitch)
-
-
-def with_params(h: Hypothesis, **values: float) -> Hypothesis:
-    """A copy of ``h`` with some parameters replaced."""
-    return dataclasses.replace(h, **values)
+        h_max = A * p["c"] * 1e3 + W_n * np.tan(np.radians(p["phi_deg"]))
+        d_phi = W_n / np.cos(np.radians(p["phi_deg"])) ** 2 * np.radians(sd.get("phi_deg", 0.0))
+        var = (A * 1e3 * sd.get("c", 0.0)) ** 2 + d_phi**2
+    var = var / W**2 + (sd.get("f_s", sd.get("f_r", 0.0)) * x["cos"]) ** 2
+    return (h_max - rho * W_n) / W - np.sin(x["pitch"]), np.sqrt(var)

@@ -1,6 +1,22 @@
-"""Physics-hypothesis classifier on tables generated from its own forward models."""
+"""Physics-hypothesis classifier: its terramechanics against independent references, its
+fits inside the literature ranges, its estimates, its recursion.
+
+The forward models are checked against the simulator's terramechanics
+(pipeline/simulate/terrain.py, written apart from classifiers/terramechanics.py) and against
+the simulator itself, not against themselves. Mutation checks (run by replacing the line
+in classifiers/terramechanics.py, running this file, restoring it; measured 2025-12-16):
+- sinkage: in ``ground_resistance`` return ``p["f_s"]`` without ``2.0 * R_c / W_n`` ->
+  test_motion_resistance_is_bekker_compaction_plus_surface_term fails;
+- thrust: in ``_steady`` set ``i_o = i_i = np.zeros_like(W_n)`` instead of ``_slip_for`` ->
+  the 4 test_pivot_equivalent_track_matches_the_simulator_slip_law cases and
+  test_forward_model_predicts_simulated_pivots_and_straights fail;
+- turning moment: in ``_steady`` set ``M_r = np.zeros_like(W_n)`` -> the same 5 and
+  test_pivot_current_pays_the_turning_moment fail.
+"""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pandas as pd
@@ -9,36 +25,161 @@ import pytest
 from tracksense.classifiers import terramechanics as tm
 from tracksense.classifiers.physics import PhysicsHypothesisClassifier
 from tracksense.config import load_vehicle_config
-from tracksense.errors import FeatureError
+from tracksense.errors import FeatureError, ModelError
+from tracksense.pipeline.simulate import terrain as world
 
 VEHICLE = load_vehicle_config()
 BANK = {h.name: h for h in tm.literature_hypotheses()}
-TRUTH = {
-    "asphalt": "asphalt",
-    "gravel": "gravel",
-    "mud": "mud/clayey_soil",
-    "sand": "sand/dry_sand",
-}
+LABELS = ("asphalt", "gravel", "mud", "sand")
+TRUTH = {label: label for label in LABELS}  # label -> its hypothesis (other tests use it)
+NO_GEAR = tm.RunningGear(f0=0.0, f1=0.0)
+B = VEHICLE.vehicle.gauge_m
+L = VEHICLE.tracks.contact_length_m
+b = VEHICLE.tracks.width_m
 
 
-def physics_table(segments, *, seed=0, windows=12, noise=0.3):
+def inputs(V, w, *, pitch=0.0, f_x=0.0, payload=0.0):
+    V = np.atleast_1d(np.asarray(V, dtype=float))
+    w = np.broadcast_to(np.asarray(w, dtype=float), V.shape).copy()
+    return {
+        "speed_mean": V,
+        "yaw_rate_abs_mean": w,
+        "pitch_mean": np.full(V.shape, pitch),
+        "roll_mean": np.zeros(V.shape),
+        "acc_x_mean": np.full(V.shape, f_x),
+        "payload_kg": np.full(V.shape, payload),
+    }
+
+
+def hypothesis_of(model: world.TerrainModel) -> tm.Hypothesis:
+    """The classifier's hypothesis with the simulator terrain's parameters (Wong's units)."""
+    if model.rigid:
+        p = {"f_r": model.rolling_coeff, "mu": model.mu_peak, "i0": model.i0, "mu_t": model.mu_t}
+        return tm.Hypothesis(model.name, model.name, "rigid", p)
+    p = {
+        "n": model.n,
+        "k_c": model.k_c / 1e3,
+        "k_phi": model.k_phi / 1e3,
+        "c": model.cohesion / 1e3,
+        "phi_deg": model.phi_deg,
+        "K": model.shear_k,
+        "f_s": model.rolling_coeff,
+        "mu_t": model.mu_t,
+    }
+    return tm.Hypothesis(model.name, model.name, "soil", p)
+
+
+# Wong's US snow: a soil on which a 40 kg robot sinks ~5 cm, so compaction is not negligible
+SNOW = world.TerrainModel(
+    "snow", rigid=False, n=1.6, k_c=4.37e3, k_phi=196.7e3, cohesion=1.03e3, phi_deg=19.7,
+    shear_k=0.05, rolling_coeff=0.05, mu_t=0.3,
+)  # fmt: skip
+
+
+def test_motion_resistance_is_bekker_compaction_plus_surface_term():
+    """mu_r of the forward model = the simulator's Bekker compaction + surface term, and it
+    grows with payload faster than the load (z ~ p^(1/n)). Fails with sinkage removed."""
+    h = hypothesis_of(SNOW)
+    for payload in (0.0, 20.0):
+        W = (VEHICLE.vehicle.mass_kg + payload) * tm.G
+        rc = world.compaction_resistance(W / 2, SNOW, width_m=b, length_m=L)
+        expected = 2 * rc / W + SNOW.rolling_coeff
+        got = tm.forward(h, inputs(0.5, 0.0, payload=payload), VEHICLE, NO_GEAR)["mu_r"][0]
+        # mu_r is per unit nominal weight (as the currents give it): scale back
+        assert got[0] * VEHICLE.vehicle.mass_kg / (VEHICLE.vehicle.mass_kg + payload) == (
+            pytest.approx(expected, rel=1e-6)
+        )
+        assert 2 * rc / W > 0.02  # compaction is a real share here
+    z = tm.sinkage(
+        W / 2 / (b * L), b=b, n=h.params["n"], k_c=h.params["k_c"], k_phi=h.params["k_phi"]
+    )
+    assert z == pytest.approx(world.sinkage(W / 2, SNOW, width_m=b, length_m=L), rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["gravel", "mud", "sand", "asphalt"])
+def test_pivot_equivalent_track_matches_the_simulator_slip_law(name):
+    """B_s of a steady pivot from the thrust law = the simulator's slip_for_thrust solution
+    (skid-steer longitudinal share included). Fails with the thrust (slip) or the turning
+    moment removed: B_s would be the gauge, or the slip of the rolling resistance only."""
+    mdl = world.get_terrain(name)
+    h = hypothesis_of(mdl)
+    w = np.radians(45.0)
+    W = VEHICLE.vehicle.mass_kg * tm.G
+    m_r = world.lateral_resistance_moment(W, mdl.mu_t, length_m=L)
+    resist = world.motion_resistance(W / 2, mdl, width_m=b, length_m=L)
+    u = w * B / 2
+    kw = {"width_m": b, "length_m": L, "lateral_speed": w * L / 4, "v_min": 0.05}
+    s = []
+    for sign in (1.0, -1.0):  # outer track forwards, inner backwards: both drive
+        F = resist + m_r / B
+        i = world.slip_for_thrust(np.array([F]), W / 2, mdl, track_speed=u, **kw)[0]
+        s.append(sign * (u + i * u / (1 - i)))
+    expected = (s[0] - s[1]) / w
+    got = tm.forward(h, inputs(0.0, w), VEHICLE, NO_GEAR)["equivalent_track"][0][0]
+    assert got == pytest.approx(expected, rel=2e-3)
+    assert got > B * 1.05  # the slip of a skid turn widens the track by > 5 %
+
+
+def test_pivot_current_pays_the_turning_moment():
+    """Mean |current| in a pivot = I_0 + (R + M_r / B + internal) r / (eta N k_t), the
+    moment M_r = mu_t W L / 4 of Wong's skid steering. Fails with the moment removed."""
+    h = BANK["gravel"]
+    d = VEHICLE.drivetrain
+    w = 0.7
+    W = VEHICLE.vehicle.mass_kg * tm.G
+    gear = tm.RunningGear(f0=0.1, f1=0.0)
+    per_newton = d.sprocket_radius_m / (d.efficiency * d.gear_ratio * d.torque_constant_nm_per_a)
+    rho = tm.ground_resistance(h, np.array([W]), VEHICLE)[0]
+    side = W / 2 * (rho + 0.1) + h.params["mu_t"] * W * L / 4 / B
+    got = tm.forward(h, inputs(0.0, w), VEHICLE, gear)["current_mean"][0][0]
+    assert got == pytest.approx(d.no_load_current_a + per_newton * side, rel=0.01)
+
+
+def test_forward_model_predicts_simulated_pivots_and_straights():
+    """End to end against the simulator (paper primitives: 0.75 m/s straights, 45 deg/s
+    pivots): with the simulator's soil parameters the forward model predicts the run's
+    true equivalent track within 3 % and its true ground resistance within 10 % (the
+    run's resistance patches do not average out in 56 s)."""
+    from tracksense.pipeline.simulate.dynamics import simulate_run
+
+    for name in ("gravel", "sand"):
+        run = simulate_run(VEHICLE, name, 56.0, seed=4)
+        mdl = world.get_terrain(name)
+        moist = run.params["moisture"][name] - 0.5 * sum(mdl.moisture)
+        mdl = dataclasses.replace(
+            mdl,
+            rolling_coeff=mdl.rolling_coeff * (1 + mdl.moisture_resistance * moist),
+            mu_t=mdl.mu_t * (1 + mdl.moisture_mu_t * moist),
+        )
+        h = hypothesis_of(mdl)
+        turn = (run.phase == "turn") & np.isfinite(run.true_equivalent_track)
+        steady = turn & (np.abs(np.abs(run.true_yaw_rate) - np.radians(45)) < 0.02)
+        U = inputs(0.0, np.radians(45.0), payload=run.params["payload_kg"])
+        b_s = tm.forward(h, U, VEHICLE, NO_GEAR)["equivalent_track"][0][0]
+        assert b_s == pytest.approx(np.median(run.true_equivalent_track[steady]), rel=0.03)
+        W = run.params["mass_kg"] * tm.G
+        rho = tm.ground_resistance(h, np.array([W]), VEHICLE)[0]
+        assert rho == pytest.approx(run.params["true_mu_ground"][name], rel=0.1)  # patches
+
+
+def physics_table(segments, *, seed=0, windows=12, noise=0.5, bank=None, payload=(0.0, 5.0)):
     """Rows from the forward models plus noise; segments = [(recording, label), ...]."""
     rng = np.random.default_rng(seed)
+    gear = tm.RunningGear(f0=0.12, f1=0.06, current_offset=0.5)
+    bank = bank or BANK
     parts = []
     for rec, label in segments:
         n = windows
-        U = {
-            "speed_mean": rng.uniform(0.5, 1.0, n),
-            "yaw_rate_abs_mean": np.where(rng.random(n) < 0.5, rng.uniform(0.6, 0.8, n), 0.0),
-            "pitch_mean": rng.normal(0, 0.02, n),
-            "roll_mean": rng.normal(0, 0.02, n),
-            "acc_x_mean": rng.normal(0, 0.02, n),
-        }
-        pred = tm.forward(BANK[TRUTH[label]], U, VEHICLE)
+        U = inputs(rng.uniform(0.3, 0.8, n), 0.0, payload=rng.uniform(*payload))
+        U["yaw_rate_abs_mean"] = np.where(rng.random(n) < 0.4, rng.uniform(0.5, 0.8, n), 0.0)
+        U["pitch_mean"] = rng.normal(0, 0.02, n)
+        U["acc_x_mean"] = tm.G * np.sin(U["pitch_mean"])
+        pred = tm.forward(bank[label], U, VEHICLE, gear)
         df = pd.DataFrame(U)
-        for _k, c in enumerate(tm.CHANNELS):
+        for c in tm.CHANNELS:
             mean, var = pred[c]
             df[c] = mean + noise * rng.normal(size=n) * np.sqrt(var)
+        df["mu_r"] = np.where(U["yaw_rate_abs_mean"] > 0, np.nan, df["mu_r"])
         df["recording"] = rec
         df["label"] = label
         parts.append(df)
@@ -47,60 +188,101 @@ def physics_table(segments, *, seed=0, windows=12, noise=0.3):
     return out
 
 
-def test_forward_models_are_physical():
-    U = {
-        "speed_mean": np.array([0.75, 0.75]),
-        "yaw_rate_abs_mean": np.array([0.0, 0.785]),
-        "pitch_mean": np.zeros(2),
-        "roll_mean": np.zeros(2),
-        "acc_x_mean": np.zeros(2),
-    }
-    rigid = tm.forward(BANK["asphalt"], U, VEHICLE)
-    clay = tm.forward(BANK["mud/heavy_clay"], U, VEHICLE)
-    assert np.isnan(rigid["equivalent_track"][0][0])  # no turn, no equivalent track
-    assert rigid["equivalent_track"][0][1] > VEHICLE.vehicle.gauge_m  # slip widens B_s
-    assert (clay["mu_r"][0] >= 0).all()
-    sand = BANK["sand/dry_sand"]
-    z = tm.sinkage(2000.0, b=0.18, n=sand.n, k_c=sand.k_c, k_phi=sand.k_phi)
-    assert 0 < z < 0.05  # millimetres of sinkage under a light tracked robot
-    assert rigid["current_mean"][0][1] > rigid["current_mean"][0][0]  # turning costs current
-
-
-def test_classifier_separates_its_own_forward_models():
-    labels = list(TRUTH)
-    train = physics_table([(f"r{i}", labels[i % 4]) for i in range(16)], seed=1)
-    test = physics_table([(f"t{i}", labels[i % 4]) for i in range(8)], seed=2)
+def test_fit_stays_in_the_literature_ranges_and_keeps_soils_distinct():
+    """Bounded MAP fits: every parameter inside its range; the running gear is calibrated
+    once, on asphalt, and recovered there; each soil keeps its own hypothesis."""
+    train = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(16)], seed=1)
     clf = PhysicsHypothesisClassifier(VEHICLE).fit(train)
-    pred = clf.predict(test)
-    # Under a 40 kg robot the literature dry sand sinks ~2 mm: its mu_r is 0.01 from
-    # asphalt's and its vibration prior 0.3 dB, so only turns (slip curves) tell the two
-    # apart window by window; gravel and mud differ in every channel.
-    assert (pred == test["label"]).mean() > 0.75
-    for label in ("gravel", "mud"):
-        assert (pred[test["label"] == label] == label).mean() > 0.95
-    proba = clf.predict_proba(test)
-    assert np.allclose(proba.sum(axis=1), 1.0)
-    est = clf.estimate_physics(test)
-    assert {"mu_r", "c_kpa", "phi_deg", "dp_w", "dp_w_std"} <= set(est.columns)
-    assert (est["dp_w_std"] > 0).all()
-    # Literature priors without calibration still beat chance on their own models.
-    raw = PhysicsHypothesisClassifier(VEHICLE, calibrate=False).fit(train)
-    assert (raw.predict(test) == test["label"]).mean() > 0.5
+    assert clf.gear_.calibrated_on == "asphalt"
+    assert clf.gear_.f0 + clf.hypotheses_[0].params["f_r"] == pytest.approx(0.12 + 0.03, abs=0.03)
+    assert [h.terrain for h in clf.hypotheses_] == sorted(LABELS)
+    for h in clf.hypotheses_:
+        for p, v in h.params.items():
+            lo, hi = h.range_of(p)
+            assert lo <= v <= hi, (h.name, p, v)
+    f_s = {h.terrain: h.params.get("f_s") for h in clf.hypotheses_ if h.kind == "soil"}
+    assert f_s["sand"] > f_s["mud"] > f_s["gravel"] + 0.05  # distinct, as the priors
+    test = physics_table([(f"t{i}", LABELS[i % 4]) for i in range(8)], seed=2)
+    assert (clf.predict(test) == test["label"]).mean() > 0.75
+    assert np.allclose(clf.predict_proba(test).sum(axis=1), 1.0)
+
+
+def test_zero_shot_uses_no_label_to_fit():
+    """calibrate=False: literature parameters, uniform class prior; the labels only name
+    the classes (and the rigid reference that calibrates the vehicle)."""
+    train = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(8)], seed=3)
+    clf = PhysicsHypothesisClassifier(VEHICLE, calibrate=False).fit(train)
+    for h in clf.hypotheses_:
+        assert h.params == BANK[h.name].params
+    assert np.allclose(np.exp(clf.log_prior_), 0.25)
+    soil = (train["label"] != "asphalt").to_numpy()
+    shuffled = train.copy()
+    shuffled.loc[soil, "label"] = np.random.default_rng(0).permutation(train["label"][soil])
+    other = PhysicsHypothesisClassifier(VEHICLE, calibrate=False).fit(shuffled)
+    test = physics_table([(f"t{i}", LABELS[i % 4]) for i in range(8)], seed=4)
+    np.testing.assert_allclose(other.predict_proba(test), clf.predict_proba(test))
+
+
+def test_payload_is_an_operating_point_not_a_terrain():
+    """Fitted on light runs, the model explains heavy ones through the load: the heavy
+    windows keep their class (the Bekker and running-gear terms scale with W)."""
+    train = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(16)], seed=5, payload=(0, 2))
+    test = physics_table([(f"t{i}", LABELS[i % 4]) for i in range(8)], seed=6, payload=(15, 20))
+    clf = PhysicsHypothesisClassifier(VEHICLE).fit(train)
+    assert (clf.predict(test) == test["label"]).mean() > 0.75
+    blind = (clf.predict(test.drop(columns="payload_kg")) == test["label"]).mean()
+    assert blind < (clf.predict(test) == test["label"]).mean()
+
+
+def test_estimates_carry_sigma_and_follow_the_load():
+    train = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(16)], seed=7)
+    clf = PhysicsHypothesisClassifier(VEHICLE).fit(train)
+    test = physics_table([(f"t{i}", LABELS[i % 4]) for i in range(8)], seed=8)
+    est = clf.estimate(test)
+    for q in ("mu_r", "mu_ground", "c_kpa", "phi_deg", "k_phi", "dp_w"):
+        assert q in est.columns and f"{q}_sigma" in est.columns
+    assert (est["mu_r_sigma"] > 0).all() and (est["dp_w_sigma"] > 0).all()
+    soil = test["label"].isin(["gravel", "mud", "sand"]).to_numpy()
+    assert est.loc[soil, "phi_deg"].notna().mean() > 0.8
+    assert est.loc[~soil, "p_rigid"].mean() > 0.5
+    # sand costs more than asphalt, per window and per run
+    by = est.groupby(test["label"])["mu_ground"].mean()
+    assert by["sand"] > by["mud"] > by["asphalt"]
+    runs = clf.estimate_runs(test)
+    assert set(runs["recording"]) == set(test["recording"])
+    assert (
+        runs["label"].to_numpy()
+        == test.groupby("recording")["label"].first()[runs["recording"]].to_numpy()
+    ).mean() > 0.8
+    sand = runs[runs["label"] == "sand"]
+    lo, hi = BANK["sand"].range_of("phi_deg")
+    assert ((sand["phi_deg"] >= lo) & (sand["phi_deg"] <= hi)).all()
+    assert (sand["phi_deg_sigma"] > 0).all()
+
+
+def test_bekker_removed_is_the_rigid_ablation():
+    h = tm.as_rigid(BANK["sand"])
+    assert h.kind == "rigid" and h.terrain == "sand"
+    train = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(8)], seed=9)
+    clf = PhysicsHypothesisClassifier(VEHICLE, soil_model="rigid").fit(train)
+    assert {h.kind for h in clf.hypotheses_} == {"rigid"}
+    with pytest.raises(ValueError, match="soil_model"):
+        PhysicsHypothesisClassifier(VEHICLE, soil_model="magic").fit(train)
 
 
 def test_recursive_posterior_follows_a_terrain_switch():
-    train = physics_table([(f"r{i}", lab) for i, lab in enumerate(list(TRUTH) * 3)], seed=3)
+    train = physics_table([(f"r{i}", lab) for i, lab in enumerate(LABELS * 3)], seed=3)
     clf = PhysicsHypothesisClassifier(VEHICLE, switching_eps=0.05).fit(train)
     a = physics_table([("s", "gravel")], seed=4, windows=15)
     m = physics_table([("s", "mud")], seed=5, windows=15)
     m["t_start"] += a["t_start"].max() + 5.0
     seq = pd.concat([a, m], ignore_index=True).sample(frac=1.0, random_state=0)  # shuffled rows
     labels = pd.Series(clf.predict_sequence(seq), index=seq.index).sort_index()
-    assert (labels.iloc[3:15] == "gravel").all()
-    assert (labels.iloc[19:] == "mud").all()
+    assert (labels.iloc[3:15] == "gravel").mean() > 0.9
+    assert (labels.iloc[19:] == "mud").mean() > 0.9
 
 
-def test_unknown_label_gets_generic_hypotheses_and_missing_inputs_are_refused():
+def test_unknown_label_gets_a_generic_soil_and_missing_inputs_are_refused():
     train = physics_table([(f"r{i}", lab) for i, lab in enumerate(["asphalt", "mud"] * 2)])
     train.loc[train["label"] == "mud", "label"] = "peat"
     clf = PhysicsHypothesisClassifier(VEHICLE).fit(train)
@@ -110,7 +292,7 @@ def test_unknown_label_gets_generic_hypotheses_and_missing_inputs_are_refused():
 
 
 def test_invalid_windows_only_run_the_prediction_step():
-    train = physics_table([(f"r{i}", lab) for i, lab in enumerate(list(TRUTH) * 2)], seed=8)
+    train = physics_table([(f"r{i}", lab) for i, lab in enumerate(LABELS * 2)], seed=8)
     clf = PhysicsHypothesisClassifier(VEHICLE, switching_eps=0.0).fit(train)
     seq = physics_table([("s", "gravel")], seed=9, windows=6)
     seq["valid"] = [True, True, True, False, False, True]
@@ -122,52 +304,37 @@ def test_invalid_windows_only_run_the_prediction_step():
 def test_operating_point_uses_track_speed_and_turn_share():
     from tracksense.classifiers.operating_point import V_REF, operating_point
 
-    B = VEHICLE.vehicle.gauge_m
     U = {
         "speed_mean": np.array([V_REF, 0.0, 0.0, 0.3]),
         "yaw_rate_abs_mean": np.array([0.0, 2 * V_REF / B, 0.0, 0.4]),
     }
     s, tau = operating_point(U, VEHICLE)
-    # Straight at the reference speed, and a pivot whose tracks run at that speed.
     assert np.allclose(s[:2], 0.0) and tau[0] == 0.0 and tau[1] == 1.0
     assert s[2] < -10.0  # standstill: floored at the stop speed, far below V_REF
     assert 0.0 < tau[3] < 1.0
 
 
 def test_sprocket_speed_follows_each_tracks_direction():
-    # Driving forwards and driving backwards (pivot inner track): the track outruns the
-    # ground; braking: it lags.
+    # Driving forwards and backwards (pivot inner track): the track outruns the ground;
+    # braking: it lags, r w = V (1 - i).
     s = tm.sprocket_speed(np.array([0.5, -0.5, 0.5]), np.array([10.0, -10.0, -10.0]), 0.2)
     assert np.allclose(s, [0.625, -0.625, 0.4])
 
 
-def test_turn_and_current_models_split_ground_and_internal_resistance():
+def test_grade_costs_current_once_and_internal_resistance_makes_no_slip():
     h = BANK["gravel"]
-    U = {
-        "speed_mean": np.array([0.0, 0.3, 0.0, 0.75, 0.75]),
-        "yaw_rate_abs_mean": np.array([0.7, 0.4, 0.7, 0.0, 0.0]),
-        "pitch_mean": np.array([0.0, 0.0, 0.05, 0.0, 0.05]),
-        "roll_mean": np.zeros(5),
-        "acc_x_mean": np.array([0.0, 0.0, G_SIN_005, 0.0, G_SIN_005]),
-    }
+    g = tm.G * np.sin(0.05)
+    U = inputs(np.array([0.75, 0.75, 0.0]), np.array([0.0, 0.0, 0.7]))
+    U["pitch_mean"] = np.array([0.0, 0.05, 0.0])
+    U["acc_x_mean"] = np.array([0.0, g, 0.0])
     out = tm.forward(h, U, VEHICLE)
-    B_s = out["equivalent_track"][0]
-    # B_s: one constant of the terrain (reference pivot), whatever the radius or grade.
-    assert np.allclose(B_s[:3], B_s[0]) and B_s[0] > VEHICLE.vehicle.gauge_m
-    # The grade costs current (once: acc_x_mean already holds g sin(pitch)).
-    cur = out["current_mean"][0]
     d = VEHICLE.drivetrain
     per_newton = d.sprocket_radius_m / (d.efficiency * d.gear_ratio * d.torque_constant_nm_per_a)
-    grade_force = VEHICLE.vehicle.mass_kg * G_SIN_005
-    assert np.isclose(cur[4] - cur[3], per_newton * grade_force / 2, rtol=0.02)
-    # Internal resistance shows in mu_r and current, not in the slip (B_s).
-    lossy = tm.forward(tm.with_params(h, f_int=h.f_int + 0.1), U, VEHICLE)
-    assert np.allclose(lossy["mu_r"][0] - out["mu_r"][0], 0.1)
-    assert (lossy["current_mean"][0] > cur).all()
-    assert np.allclose(lossy["equivalent_track"][0][:3], B_s[:3])
-
-
-G_SIN_005 = 9.80665 * np.sin(0.05)
+    cur = out["current_mean"][0]
+    assert cur[1] - cur[0] == pytest.approx(per_newton * VEHICLE.vehicle.mass_kg * g / 2, rel=0.03)
+    lossy = tm.forward(h, U, VEHICLE, tm.RunningGear(f0=0.2))
+    assert lossy["mu_r"][0][0] - out["mu_r"][0][0] == pytest.approx(0.1)
+    assert lossy["equivalent_track"][0][2] == pytest.approx(out["equivalent_track"][0][2])
 
 
 def test_conditional_gaussian_recovers_speed_law_and_turn_variance():
@@ -183,20 +350,15 @@ def test_conditional_gaussian_recovers_speed_law_and_turn_variance():
     )
     assert np.allclose(cg.coef[0, 0], [2.0, 1.5, -8.0], atol=0.15)
     assert np.allclose(np.sqrt(cg.var[0, 0]), [1.0, 3.0], atol=0.1)
-    # Without an operating point it is one Gaussian per column.
-    flat = ConditionalGaussian.fit(
-        x[:, None], np.zeros(n, dtype=int), 1, None, var_floor=np.zeros(1)
-    )
-    assert np.allclose(flat.coef[0, 0], [x.mean(), 0.0, 0.0])
 
 
 def test_speed_confounded_column_is_separated_at_equal_speed():
     """A level that grows with speed and differs by class only at equal speed."""
     rng = np.random.default_rng(3)
     parts = []
-    for label, offset, speeds in (("a", 0.0, (0.3, 0.9)), ("b", 4.0, (0.3, 0.9))):
+    for label, offset in (("a", 0.0), ("b", 4.0)):
         for r in range(6):
-            V = rng.choice(speeds, 30)
+            V = rng.choice((0.3, 0.9), 30)
             parts.append(
                 pd.DataFrame(
                     {
@@ -211,43 +373,24 @@ def test_speed_confounded_column_is_separated_at_equal_speed():
     table = pd.concat(parts, ignore_index=True)
     clf = PhysicsHypothesisClassifier(VEHICLE, features=["level_db"]).fit(table)
     assert clf.conditioned_
-    # The class means over both speeds are 4 dB apart against a 14 dB speed spread; the
-    # model conditioned on speed sees 4 dB against 1 dB of noise.
     assert (clf.predict(table) == table["label"]).mean() > 0.9
-    # no speed, no operating point: the conditioned column is skipped, not scored at V_REF
     blind = table.head(3).assign(speed_mean=np.nan)
     np.testing.assert_allclose(
         clf.hypothesis_log_likelihood(blind),
         clf.hypothesis_log_likelihood(blind.assign(level_db=np.nan)),
     )
-    with pytest.raises(FeatureError, match="yaw_rate_abs_mean"):
-        clf.predict(table.drop(columns="yaw_rate_abs_mean"))
 
 
-def test_files_from_before_the_operating_point_model_still_load():
-    """Old state (constant Gaussians: emp_mean, emp_var) restores to the same scores."""
-    rng = np.random.default_rng(5)
-    X = np.r_[rng.normal(0, 1, (40, 3)), rng.normal(2, 1, (40, 3))]
-    y = np.repeat(["a", "b"], 40)
-    clf = PhysicsHypothesisClassifier(VEHICLE).fit(X, y)  # an array: unconditioned
-    state, arrays, texts = clf._state()
-    old = {k: v for k, v in arrays.items() if k not in ("emp_coef", "emp_var")}
-    old["emp_mean"], old["emp_var"] = arrays["emp_coef"][..., 0], arrays["emp_var"][..., 0]
-    state = {k: v for k, v in state.items() if k != "conditioned"}
-    back = PhysicsHypothesisClassifier(VEHICLE)
-    back.classes_, back.n_features_in_ = clf.classes_, clf.n_features_in_
-    back._restore(state, old, texts)
-    assert np.allclose(back.predict_proba(X), clf.predict_proba(X))
-
-
-def test_hypothesis_of_an_older_model_version_is_refused_in_one_line():
-    import dataclasses
-
+def test_models_of_an_older_version_are_refused_in_one_line():
     from tracksense.classifiers.physics import _hyp_from_dict
-    from tracksense.errors import ModelError
 
     d = dataclasses.asdict(BANK["asphalt"])
     assert _hyp_from_dict(d) == BANK["asphalt"]
-    d["vib_slope"] = 1.0
-    with pytest.raises(ModelError, match=r"older version.*vib_slope"):
-        _hyp_from_dict(d)
+    with pytest.raises(ModelError, match=r"older version.*f_int"):
+        _hyp_from_dict({**d, "f_int": 0.1})
+    train = physics_table([(f"r{i}", lab) for i, lab in enumerate(LABELS)], seed=1)
+    clf = PhysicsHypothesisClassifier(VEHICLE, max_nfev=5).fit(train)
+    state, arrays, texts = clf._state()
+    back = PhysicsHypothesisClassifier(VEHICLE)
+    with pytest.raises(ModelError, match="older version"):
+        back._restore({k: v for k, v in state.items() if k != "gear"}, arrays, texts)

@@ -1,0 +1,241 @@
+"""Bounded MAP fits of the physics hypotheses and of the vehicle's running gear.
+
+Each free physical parameter is mapped to ``z = (p - lo) / (hi - lo)`` over its literature
+range ``[lo, hi]`` (:data:`~.terramechanics.RANGES`), bounded to [0, 1] in the solver
+(``scipy.optimize.least_squares``, trust-region reflective) and held by a Gaussian prior
+at its literature value with a spread of a quarter of the range: the data move a
+parameter only as far as they can identify it, and never out of its range.
+
+Residuals are the channels :data:`~.terramechanics.CHANNELS` a window measured, each over
+its measurement noise; the vibration level (linear in the operating point) is solved in
+closed form. The posterior spread of the parameters is ``(J^T J)^-1`` at the optimum,
+inflated by windows per run: windows of one run share its payload, moisture and drivetrain
+temperature, so a run, not a window, is the independent sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from tracksense.classifiers import terramechanics as tm
+from tracksense.classifiers.operating_point import operating_point
+from tracksense.config import VehicleConfig
+
+__all__ = ["PRIOR_SPREAD", "fit_hypothesis", "fit_vibration", "zero_shot_sigma"]
+
+PRIOR_SPREAD = 0.25  # prior sd of a parameter, in units of its literature range
+# Running gear: f0, f1 [s/m], current offset [A]; bounds and prior spreads (Wong: internal
+# resistance of rubber tracks a few % to ~30 % of the load, growing with speed).
+GEAR_BOUNDS = {"f0": (0.0, 0.4), "f1": (0.0, 0.3), "current_offset": (-6.0, 6.0)}
+GEAR_PRIOR_SD = {"f0": 0.15, "f1": 0.1, "current_offset": 3.0}
+# Spread a terrain adds to each channel beyond the measurement noise, before any fit
+# (patchiness and moisture: about 15 % of mu_r, 1.5 A, 5 cm of B_s, 6 dB).
+PRIOR_MODEL_SIGMA = (0.05, 1.5, 0.05, 6.0)
+_TURN_SPLIT = 0.5
+_MIN_ROWS = 3
+
+
+def _channel_sd(h: tm.Hypothesis, tau: np.ndarray) -> dict[str, np.ndarray]:
+    sig_t = h.sigma if h.sigma_turn is None else h.sigma_turn
+    return {
+        c: np.sqrt((1 - tau) * h.sigma[k] ** 2 + tau * sig_t[k] ** 2)
+        for k, c in enumerate(tm.CHANNELS)
+    }
+
+
+def fit_vibration(
+    h: tm.Hypothesis, U: dict[str, np.ndarray], y: np.ndarray | None, vehicle: VehicleConfig
+) -> tm.Hypothesis:
+    """Level, speed exponent and turn change of the first harmonic, ridge toward the prior."""
+    if y is None:
+        return h
+    s, tau = operating_point(U, vehicle)
+    A = np.column_stack([np.ones_like(s), s, tau])
+    ok = np.isfinite(y) & np.isfinite(A).all(axis=1)
+    if ok.sum() < _MIN_ROWS:
+        return h
+    prior = np.array([h.vib_db, h.vib_exponent, h.vib_turn])
+    prior_sd = np.array([10.0, 2.0, 10.0])  # dB, dB per dB, dB
+    noise = h.sigma[3]
+    A_, y_ = A[ok] / noise, y[ok] / noise
+    P = np.diag(1.0 / prior_sd**2)
+    b = np.linalg.solve(A_.T @ A_ + P, A_.T @ y_ + P @ prior)
+    return dataclasses.replace(
+        h, vib_db=float(b[0]), vib_exponent=float(b[1]), vib_turn=float(b[2])
+    )
+
+
+def _residual_sigma(
+    h: tm.Hypothesis,
+    Y: dict[str, np.ndarray],
+    U: dict[str, np.ndarray],
+    vehicle: VehicleConfig,
+    gear: tm.RunningGear,
+    floor: tuple[tuple[float, ...], tuple[float, ...]],
+) -> tm.Hypothesis:
+    """Channel spreads: RMS residual in straight motion and in turns, floored at ``floor``
+    (the measurement noise: no terrain is more predictable than the sensors)."""
+    pred = tm.forward(h, U, vehicle, gear)
+    _, tau = operating_point(U, vehicle)
+    sig, sig_t = list(floor[0]), list(floor[1])
+    for k, c in enumerate(tm.CHANNELS):
+        if c not in Y:
+            continue
+        r = Y[c] - pred[c][0]
+        ok = np.isfinite(r)
+        turn = tau >= _TURN_SPLIT
+        pooled = np.sqrt(np.mean(r[ok] ** 2)) if ok.sum() >= _MIN_ROWS else None
+        for target, sel in ((sig, ok & ~turn), (sig_t, ok & turn)):
+            rms = np.sqrt(np.mean(r[sel] ** 2)) if sel.sum() >= _MIN_ROWS else pooled
+            if rms is not None:
+                target[k] = float(max(rms, target[k]))
+    return dataclasses.replace(h, sigma=tuple(sig), sigma_turn=tuple(sig_t))
+
+
+def fit_hypothesis(
+    h: tm.Hypothesis,
+    Y: dict[str, np.ndarray],
+    U: dict[str, np.ndarray],
+    vehicle: VehicleConfig,
+    gear: tm.RunningGear,
+    *,
+    fit_gear: bool,
+    n_runs: int,
+    max_nfev: int,
+) -> tuple[tm.Hypothesis, tm.RunningGear]:
+    """MAP fit of ``h``'s free parameters (and of the running gear with ``fit_gear``).
+
+    Parameters
+    ----------
+    h : Hypothesis
+        Prior values and ranges.
+    Y : dict channel -> array
+        The windows' measured channels (NaN = not measured in that window).
+    U : dict of arrays
+        Their operating points (terramechanics.INPUT_COLUMNS, optional payload_kg).
+    gear : RunningGear
+        The running gear (the prior of a fit with ``fit_gear``).
+    n_runs : int
+        Recordings the windows come from (the independent samples).
+
+    Returns
+    -------
+    (Hypothesis, RunningGear)
+        With ``param_sd``, channel sigmas and the fitted vibration model.
+    """
+    from scipy.optimize import least_squares
+
+    h = fit_vibration(h, U, Y.get("acc_h1_db"), vehicle)
+    free = [p for p in h.free if p in h.params]
+    lo = np.array([h.range_of(p)[0] for p in free])
+    hi = np.array([h.range_of(p)[1] for p in free])
+    z0 = np.clip((np.array([h.params[p] for p in free]) - lo) / (hi - lo), 0.0, 1.0)
+    gnames = list(GEAR_BOUNDS) if fit_gear else []
+    g_lo = np.array([GEAR_BOUNDS[g][0] for g in gnames])
+    g_hi = np.array([GEAR_BOUNDS[g][1] for g in gnames])
+    g0 = np.array([getattr(gear, g) for g in gnames])
+    g_sd = np.array([GEAR_PRIOR_SD[g] for g in gnames])
+    _, tau = operating_point(U, vehicle)
+    sd = _channel_sd(h, tau)
+    channels = [c for c in tm.CHANNELS[:3] if c in Y]  # vibration: solved above
+
+    def build(z: np.ndarray) -> tuple[tm.Hypothesis, tm.RunningGear]:
+        vals = lo + z[: len(free)] * (hi - lo)
+        hyp = tm.with_params(h, **dict(zip(free, map(float, vals), strict=True)))
+        gz = z[len(free) :]
+        g = dataclasses.replace(gear, **dict(zip(gnames, map(float, gz), strict=True)))
+        return hyp, g
+
+    def residuals(z: np.ndarray) -> np.ndarray:
+        hyp, g = build(z)
+        pred = tm.forward(hyp, U, vehicle, g)
+        parts = []
+        for c in channels:
+            r = (Y[c] - pred[c][0]) / sd[c]
+            parts.append(np.where(np.isfinite(r), r, 0.0))
+        parts.append((z[: len(free)] - z0) / PRIOR_SPREAD)
+        parts.append((z[len(free) :] - g0) / g_sd)
+        return np.concatenate(parts)
+
+    x0 = np.concatenate([z0, g0])
+    bounds = (
+        np.concatenate([np.zeros(len(free)), g_lo]),
+        np.concatenate([np.ones(len(free)), g_hi]),
+    )
+    x0 = np.clip(x0, bounds[0] + 1e-9, bounds[1] - 1e-9)
+    fit = least_squares(residuals, x0, bounds=bounds, method="trf", max_nfev=max_nfev)
+    best, best_gear = build(fit.x)
+    # Posterior spread of the parameters; windows of one run are not independent.
+    n_win = sum(int(np.isfinite(Y[c]).sum()) for c in channels)
+    inflate = max(1.0, n_win / max(len(channels), 1) / max(n_runs, 1))
+    try:
+        cov = np.linalg.inv(fit.jac.T @ fit.jac) * inflate
+        spread = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        spread = np.full(len(fit.x), np.nan)
+    param_sd = {p: float(spread[k] * (hi[k] - lo[k])) for k, p in enumerate(free)}
+    best = dataclasses.replace(best, param_sd=param_sd)
+    return best, best_gear
+
+
+def residual_sigma(
+    h: tm.Hypothesis,
+    Y: dict[str, np.ndarray],
+    U: dict[str, np.ndarray],
+    vehicle: VehicleConfig,
+    gear: tm.RunningGear,
+) -> tm.Hypothesis:
+    """``h`` with its channel spreads measured on its windows, floored at the gear's
+    measurement noise."""
+    return _residual_sigma(h, Y, U, vehicle, gear, (gear.sigma, gear.sigma_turn))
+
+
+def measurement_noise(
+    h: tm.Hypothesis,
+    Y: dict[str, np.ndarray],
+    U: dict[str, np.ndarray],
+    recording: np.ndarray,
+    vehicle: VehicleConfig,
+    gear: tm.RunningGear,
+) -> tm.RunningGear:
+    """The running gear with the measurement noise of the rigid reference: its residual
+    spreads (straight, turning) and the run-to-run spread of the mu_r residual."""
+    floor = tuple(0.01 * s for s in PRIOR_MODEL_SIGMA)
+    fitted = _residual_sigma(h, Y, U, vehicle, gear, (floor, floor))
+    run_sd = gear.run_sd_mu
+    if "mu_r" in Y:
+        r = Y["mu_r"] - tm.forward(h, U, vehicle, gear)["mu_r"][0]
+        means = [np.nanmean(r[recording == rec]) for rec in np.unique(recording)]
+        means = [m for m in means if np.isfinite(m)]
+        if len(means) >= 2:
+            run_sd = float(np.std(means, ddof=1))
+    return dataclasses.replace(
+        gear, sigma=fitted.sigma, sigma_turn=fitted.sigma_turn, run_sd_mu=run_sd
+    )
+
+
+def zero_shot_sigma(h: tm.Hypothesis, gear: tm.RunningGear) -> tm.Hypothesis:
+    """Prior channel spreads: measurement noise plus the prior terrain spread."""
+    sig = tuple(float(np.hypot(a, b)) for a, b in zip(gear.sigma, PRIOR_MODEL_SIGMA, strict=True))
+    sig_t = tuple(
+        float(np.hypot(a, b)) for a, b in zip(gear.sigma_turn, PRIOR_MODEL_SIGMA, strict=True)
+    )
+    return dataclasses.replace(h, sigma=sig, sigma_turn=sig_t)
+
+
+def table_inputs(X: Any) -> dict[str, np.ndarray]:
+    """Operating-point inputs of a feature table (the optional payload column included)."""
+    U = {c: X[c].to_numpy(dtype=float) for c in tm.INPUT_COLUMNS}
+    for c in (tm.LOAD_COLUMN, *tm.SHARE_COLUMNS):
+        if c in X.columns:
+            U[c] = X[c].to_numpy(dtype=float)
+    return U
+
+
+def prior_at(h: tm.Hypothesis) -> tm.Hypothesis:
+    """``h`` as the prior of a refit: its fitted values as the centre, its literature
+    ranges kept (a run's refit cannot leave them)."""
+    return dataclasses.replace(h, param_sd={})
