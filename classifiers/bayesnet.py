@@ -304,10 +304,14 @@ class BayesNetClassifier(
             raise ValueError(f"max_features={self.max_features}: need at least 1")
         from sklearn.feature_selection import mutual_info_classif
 
-        # NaN (feature invalid in that window) becomes the column median for scoring only.
-        med = np.nanmedian(np.where(np.isfinite(Xa), Xa, np.nan), axis=0)
-        med = np.where(np.isfinite(med), med, 0.0)
-        filled = np.where(np.isfinite(Xa), Xa, med)
+        # NaN (feature invalid in that window) becomes the column median for scoring only;
+        # a column with no finite value (a band above the IMU's Nyquist) becomes 0, without
+        # asking nanmedian (it warns once per such column and fold)
+        finite = np.isfinite(Xa)
+        some = finite.any(axis=0)
+        med = np.zeros(Xa.shape[1])
+        med[some] = np.nanmedian(np.where(finite[:, some], Xa[:, some], np.nan), axis=0)
+        filled = np.where(finite, Xa, med)
         mi = mutual_info_classif(filled, y_idx, random_state=0)
         keep[:] = False
         keep[np.argsort(-mi, kind="stable")[: self.max_features]] = True

@@ -19,6 +19,7 @@ never sees the test fold.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -158,7 +159,11 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         self.uniform_mixture = uniform_mixture
         self.dwell_s = dwell_s
 
-    def fit(self, X: Any, y: Any = None) -> TemperatureScaledClassifier:
+    def fit(
+        self, X: Any, y: Any = None, *, on_fold: Callable[[int], None] | None = None
+    ) -> TemperatureScaledClassifier:
+        """Fit the inner folds, the temperature (and share), then the model on all of X;
+        ``on_fold(k)`` is called after inner fold k (progress)."""
         from sklearn.base import clone
         from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
 
@@ -220,6 +225,8 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
                 test = test[known]
                 scored.update(np.unique(y[test]).tolist())
                 inner.append((est, test, np.asarray(est.predict_log_proba(take(test)))))
+            if on_fold is not None:
+                on_fold(k)
         self.temperature_, self.epsilon_ = _fit_inner(
             inner, y, classes, uniform_mixture=self.uniform_mixture
         )

@@ -31,6 +31,7 @@ __all__ = [
     "filter_decisions",
     "metrics_dict",
     "reliability_bins",
+    "run_timelines",
     "subset_result",
 ]
 
@@ -90,6 +91,7 @@ def cross_validate_classifier(
     folds: int = 5,
     seed: int = 0,
     make_gate: Callable[[], Any] | None = None,
+    on_fold: Callable[[int, int], None] | None = None,
 ) -> EvaluationResult:
     """Cross-validate a classifier on a feature table.
 
@@ -110,6 +112,8 @@ def cross_validate_classifier(
     make_gate : callable, optional
         Returns an unfitted gate (``fit(X)``, ``is_unknown(X) -> bool array``) fitted on
         each training fold; its rejects are counted as unknown.
+    on_fold : callable, optional
+        Called as ``on_fold(k, folds)`` after fold k (0-based) is fitted and scored.
 
     Returns
     -------
@@ -181,6 +185,8 @@ def cross_validate_classifier(
         estimators.append(est)
         train_groups.append(set(groups[train].tolist()))
         test_groups.append(set(groups[test].tolist()))
+        if on_fold is not None:
+            on_fold(k, folds)
     y_pred = classes[np.argmax(proba, axis=1)].astype(object)
     y_pred[unknown] = UNKNOWN
     return EvaluationResult(
@@ -438,3 +444,40 @@ def metrics_dict(result: EvaluationResult) -> dict[str, Any]:
     bins = reliability_bins(proba.max(axis=1), np.argmax(proba, axis=1) == y_idx)
     out["reliability"] = {k: _nan_to_none(v) for k, v in bins.items()}
     return out
+
+
+def run_timelines(
+    result: EvaluationResult, table: Any, decisions: EvaluationResult | None = None
+) -> dict[str, Any]:
+    """Per-run series of a cross-validation, for the report's timeline figures.
+
+    Parameters
+    ----------
+    result : EvaluationResult
+        Out-of-fold per-window results of ``table``'s rows (in that order).
+    table : DataFrame
+        The scored windows (``recording``, ``t_start``, ``t_end``).
+    decisions : EvaluationResult, optional
+        The temporal filter's decisions on the same windows.
+
+    Returns
+    -------
+    dict
+        ``classes`` and ``runs``: recording -> ``t`` (window mid-times [s]), ``truth``,
+        ``window`` (per-window prediction), ``decision`` (or None), ``proba`` (per-window
+        probabilities, one list per class, 4 decimals).
+    """
+    runs: dict[str, Any] = {}
+    rec = table[GROUP_COLUMN].astype(str).to_numpy()
+    mid = (table["t_start"].to_numpy(dtype=float) + table["t_end"].to_numpy(dtype=float)) / 2
+    for name in dict.fromkeys(rec.tolist()):
+        idx = np.flatnonzero(rec == name)
+        idx = idx[np.argsort(mid[idx], kind="stable")]
+        runs[name] = {
+            "t": np.round(mid[idx], 3).tolist(),
+            "truth": [str(v) for v in result.y_true[idx]],
+            "window": [str(v) for v in result.y_pred[idx]],
+            "decision": None if decisions is None else [str(v) for v in decisions.y_pred[idx]],
+            "proba": np.round(result.proba[idx].T, 4).tolist(),
+        }
+    return {"classes": [str(c) for c in result.classes], "runs": runs}

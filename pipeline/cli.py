@@ -124,6 +124,7 @@ _COMMANDS: list[tuple[str, str]] = [
     ("train", "add_train_parsers"),
     ("record", "add_record_parser"),
     ("live", "add_live_parsers"),
+    ("export_bn", "add_export_bn_parser"),
     ("label", "add_label_parser"),
 ]
 

@@ -67,9 +67,24 @@ def render_report(out_dir: str | Path) -> Path:
         raise ReportError(f"{path}: unreadable metrics file: {err}") from err
     _check(metrics, path)
     images = _plot(metrics, out)
+    timelines = _timelines(metrics, out)
     index = out / INDEX_FILE
-    index.write_text(_page(metrics, images), encoding="utf-8")
+    index.write_text(_page(metrics, images, timelines), encoding="utf-8")
     return index
+
+
+def _timelines(metrics: dict[str, Any], out: Path) -> list[tuple[str, str]]:
+    timeline = metrics.get("timeline")
+    if not isinstance(timeline, dict):
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tracksense.pipeline.timeline_figure import timeline_pngs
+
+    return timeline_pngs(timeline, out, plt)
 
 
 def _check(metrics: Any, where: Path) -> None:
@@ -83,77 +98,94 @@ def _check(metrics: Any, where: Path) -> None:
         raise ReportError(f"{where}: confusion must hold 'counts'")
 
 
+def _views(metrics: dict[str, Any]) -> list[tuple[str, str, dict[str, Any]]]:
+    """(file prefix, label, metrics) of each view: per window, and the decision if any."""
+    if metrics.get("headline") == "decision" and isinstance(metrics.get("per_window"), dict):
+        return [("window_", "per window", metrics["per_window"]), ("", "HMM decision", metrics)]
+    return [("", "per window", metrics)]
+
+
 def _plot(metrics: dict[str, Any], out: Path) -> dict[str, str]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     images: dict[str, str] = {}
     labels = [str(c) for c in metrics["classes"]]
-    conf = metrics["confusion"]
-    for key, fname, title, fmt in (
-        ("counts", CONFUSION_COUNTS_PNG, "Confusion matrix (counts)", "{:.0f}"),
-        ("normalized", CONFUSION_NORMALIZED_PNG, "Confusion matrix (row-normalised)", "{:.2f}"),
-    ):
-        rows = conf.get(key)
-        if not rows:
-            continue
-        m = np.array([[np.nan if v is None else v for v in row] for row in rows], dtype=float)
-        fig, ax = plt.subplots(figsize=(1.2 * len(labels) + 2.5, 1.1 * len(labels) + 2.0))
-        ax.imshow(m / np.nanmax(m) if np.nanmax(m) > 0 else m, cmap="Blues", vmin=0, vmax=1)
-        for i in range(m.shape[0]):
-            for j in range(m.shape[1]):
-                if np.isfinite(m[i, j]):
-                    dark = np.nanmax(m) > 0 and m[i, j] / np.nanmax(m) > 0.5
-                    ax.text(
-                        j,
-                        i,
-                        fmt.format(m[i, j]),
-                        ha="center",
-                        va="center",
-                        color="white" if dark else "black",
-                        fontsize=9,
-                    )
-        ax.set_xticks(range(len(labels)), labels, rotation=45, ha="right")
-        ax.set_yticks(range(len(labels)), labels)
-        ax.set_xlabel("predicted")
-        ax.set_ylabel("true")
-        ax.set_title(title)
-        fig.tight_layout()
-        fig.savefig(out / fname, dpi=100)
-        plt.close(fig)
-        images[key] = fname
-    rel = metrics.get("reliability") or {}
-    if rel.get("edges"):
-        edges = np.asarray(rel["edges"], dtype=float)
-        acc = np.array([np.nan if v is None else v for v in rel["accuracy"]], dtype=float)
-        conf_b = np.array([np.nan if v is None else v for v in rel["confidence"]], dtype=float)
-        centers = 0.5 * (edges[:-1] + edges[1:])
-        fig, ax = plt.subplots(figsize=(4.5, 4.5))
-        ax.bar(
-            centers,
-            np.nan_to_num(acc),
-            width=np.diff(edges),
-            edgecolor="k",
-            alpha=0.7,
-            label="accuracy",
-        )
-        ax.plot(centers, conf_b, "o", color="C1", label="mean confidence")
-        ax.plot([0, 1], [0, 1], "k--", lw=1, label="perfect calibration")
-        ax.set_xlim(0, 1)
-        ax.set_ylim(0, 1)
-        ax.set_xlabel("confidence (max probability)")
-        ax.set_ylabel("accuracy")
-        ece = metrics.get("ece")
-        ax.set_title("Reliability" + (f" (ECE {ece:.3f})" if isinstance(ece, float) else ""))
-        ax.legend(loc="upper left", fontsize=8)
-        fig.tight_layout()
-        fig.savefig(out / RELIABILITY_PNG, dpi=100)
-        plt.close(fig)
-        images["reliability"] = RELIABILITY_PNG
+    for prefix, view, m in _views(metrics):
+        conf = m.get("confusion") or {}
+        for key, fname, title, fmt in (
+            ("counts", CONFUSION_COUNTS_PNG, "Confusion matrix (counts)", "{:.0f}"),
+            ("normalized", CONFUSION_NORMALIZED_PNG, "Confusion (row-normalised)", "{:.2f}"),
+        ):
+            if conf.get(key):
+                _confusion_png(
+                    plt, conf[key], labels, out / (prefix + fname), f"{title}: {view}", fmt
+                )
+                images[f"{view}: {key}"] = prefix + fname
+        rel = m.get("reliability") or {}
+        if rel.get("edges"):
+            _reliability_png(plt, rel, m.get("ece"), out / (prefix + RELIABILITY_PNG), view)
+            images[f"{view}: reliability"] = prefix + RELIABILITY_PNG
     return images
+
+
+def _confusion_png(
+    plt: Any, rows: list[list[Any]], labels: list[str], path: Path, title: str, fmt: str
+) -> None:
+    import numpy as np
+
+    m = np.array([[np.nan if v is None else v for v in row] for row in rows], dtype=float)
+    top = np.nanmax(m) if np.isfinite(m).any() else 0.0
+    fig, ax = plt.subplots(figsize=(1.2 * len(labels) + 2.5, 1.1 * len(labels) + 2.0))
+    ax.imshow(m / top if top > 0 else m, cmap="Blues", vmin=0, vmax=1)
+    for i in range(m.shape[0]):
+        for j in range(m.shape[1]):
+            if np.isfinite(m[i, j]):
+                dark = top > 0 and m[i, j] / top > 0.5
+                color = "white" if dark else "black"
+                ax.text(
+                    j, i, fmt.format(m[i, j]), ha="center", va="center", color=color, fontsize=9
+                )
+    ax.set_xticks(range(len(labels)), labels, rotation=45, ha="right")
+    ax.set_yticks(range(len(labels)), labels)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _reliability_png(plt: Any, rel: dict[str, Any], ece: Any, path: Path, view: str) -> None:
+    import numpy as np
+
+    edges = np.asarray(rel["edges"], dtype=float)
+    acc = np.array([np.nan if v is None else v for v in rel["accuracy"]], dtype=float)
+    conf_b = np.array([np.nan if v is None else v for v in rel["confidence"]], dtype=float)
+    centers = 0.5 * (edges[:-1] + edges[1:])
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    ax.bar(
+        centers,
+        np.nan_to_num(acc),
+        width=np.diff(edges),
+        edgecolor="k",
+        alpha=0.7,
+        label="accuracy",
+    )
+    ax.plot(centers, conf_b, "o", color="C1", label="mean confidence")
+    ax.plot([0, 1], [0, 1], "k--", lw=1, label="perfect calibration")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("confidence (max probability)")
+    ax.set_ylabel("accuracy")
+    shown = f" (ECE {ece:.3f})" if isinstance(ece, float) else ""
+    ax.set_title(f"Reliability: {view}{shown}", fontsize=10)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def _fmt(value: Any, digits: int = 3) -> str:
@@ -164,24 +196,58 @@ def _fmt(value: Any, digits: int = 3) -> str:
     return html.escape(str(value))
 
 
-def _page(metrics: dict[str, Any], images: dict[str, str]) -> str:
-    e = html.escape
-    unknown = metrics.get("unknown") or {}
-    summary = [
-        ("classifier", metrics["classifier"]),
-        ("cross-validation", f"{metrics['cv']} ({metrics.get('folds', '?')} folds)"),
-        ("windows", metrics.get("n_windows")),
-        ("accuracy", metrics["accuracy"]),
-        ("macro-F1", metrics["macro_f1"]),
-        ("ECE (15 bins)", metrics["ece"]),
-        ("log loss", metrics.get("log_loss")),
-        ("Brier score", metrics.get("brier")),
+def _summary_rows(m: dict[str, Any]) -> list[tuple[str, Any]]:
+    unknown = m.get("unknown") or {}
+    return [
+        ("accuracy", m.get("accuracy")),
+        ("macro-F1", m.get("macro_f1")),
+        ("ECE (15 bins)", m.get("ece")),
+        ("log loss", m.get("log_loss")),
+        ("Brier score", m.get("brier")),
         (
             "unknown (gated out)",
             f"{unknown.get('count', 0)} ({100 * float(unknown.get('fraction', 0.0)):.1f} %)",
         ),
     ]
-    rows = "\n".join(f"<tr><th>{e(k)}</th><td>{_fmt(v)}</td></tr>" for k, v in summary)
+
+
+def _provenance_rows(metrics: dict[str, Any]) -> list[tuple[str, Any]]:
+    prov = metrics.get("provenance") or {}
+    settings = prov.get("settings")
+    windows = (
+        f"{settings['window_s']:g} s, hop {settings['hop_s']:g} s, context "
+        f"{settings['context_windows']} (vehicle {settings.get('vehicle', '?')}, config "
+        f"{settings.get('config_digest', '?')})"
+        if isinstance(settings, dict)
+        else "not stored in the table (inferred from its rows)"
+    )
+    digest = str(prov.get("table_digest") or "")
+    return [
+        ("tracksense", prov.get("tracksense", "n/a")),
+        ("date (UTC)", prov.get("date", "n/a")),
+        ("data source", prov.get("table", "n/a")),
+        ("table digest (sha256)", digest[:16] or "n/a"),
+        ("windows", windows),
+    ]
+
+
+def _page(metrics: dict[str, Any], images: dict[str, str], timelines: list[tuple[str, str]]) -> str:
+    e = html.escape
+    unknown = metrics.get("unknown") or {}
+    views = _views(metrics)
+    head = "".join(f"<th>{e(label)}</th>" for _, label, _ in views)
+    figures = [_summary_rows(m) for _, _, m in views]
+    rows = "\n".join(
+        f"<tr><th>{e(name)}</th>" + "".join(f"<td>{_fmt(f[i][1])}</td>" for f in figures) + "</tr>"
+        for i, (name, _) in enumerate(figures[0])
+    )
+    about = [
+        ("classifier", metrics["classifier"]),
+        ("cross-validation", f"{metrics['cv']} ({metrics.get('folds', '?')} folds)"),
+        ("windows scored", metrics.get("n_windows")),
+        *_provenance_rows(metrics),
+    ]
+    about_rows = "\n".join(f"<tr><th>{e(k)}</th><td>{_fmt(v)}</td></tr>" for k, v in about)
     single = set(metrics.get("unmeasurable_recall", []))
     per_class = "\n".join(
         f"<tr><td>{e(str(c))}{' (1 run: recall not measurable)' if str(c) in single else ''}"
@@ -195,10 +261,25 @@ def _page(metrics: dict[str, Any], images: dict[str, str]) -> str:
         f'<figure><img src="{e(f)}" alt="{e(k)}"><figcaption>{e(k)}</figcaption></figure>'
         for k, f in images.items()
     )
+    runs = "\n".join(
+        f'<figure><img src="{e(f)}" alt="{e(r)}"><figcaption>{e(r)}</figcaption></figure>'
+        for r, f in timelines
+    )
     note = (
         "Run-grouped: no recording has windows in both training and test folds."
         if metrics["cv"] == "run"
         else "Window-level folds: windows of one recording fall on both sides (optimistic)."
+    )
+    headline = (
+        "Per-window figures score each window on its own; HMM-decision figures score what "
+        "the live loop decides after its temporal filter. The per-class table is the "
+        + ("HMM decision." if len(views) > 1 else "per-window classifier.")
+    )
+    timeline_part = (
+        f"<h2>Runs over time</h2>\n<p>Truth, per-window prediction and decision; below, each "
+        f"class's per-window probability.</p>\n{runs}"
+        if timelines
+        else ""
     )
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
@@ -212,7 +293,10 @@ figure {{ display: inline-block; margin: 0.5em; }}
 </style></head><body>
 <h1>tracksense evaluation: {e(str(metrics["classifier"]))}</h1>
 <p>{e(note)}</p>
-<table>{rows}</table>
+<table>{about_rows}</table>
+<p>{e(headline)}</p>
+<table><tr><th></th>{head}</tr>
+{rows}</table>
 <h2>Per class</h2>
 <table><tr><th>class</th><th>precision</th><th>recall</th><th>F1</th><th>support</th>
 <th>unknown</th></tr>
@@ -220,5 +304,6 @@ figure {{ display: inline-block; margin: 0.5em; }}
 </table>
 <h2>Figures</h2>
 {figs}
+{timeline_part}
 </body></html>
 """

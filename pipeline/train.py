@@ -7,8 +7,10 @@ Cross-validation is grouped by recording by default (no run has windows on both 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +43,8 @@ PHYSICS_FEATURES = (
     "gz_std_per_motion",
 )
 _PROTOCOL = {"run": "grouped by run", "window": "window-level stratified"}
+# metrics_dict keys that describe the run, not the figures (kept once, at the top level)
+_BOOKKEEPING = ("classifier", "cv", "folds", "n_windows", "classes", "temporal")
 
 
 def make_classifier(
@@ -198,6 +202,7 @@ def evaluate_table(
     gate: bool = True,
     temporal: str = "none",
     p_stay: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """Cross-validate one classifier; the metrics dict of the report.
 
@@ -205,13 +210,16 @@ def evaluate_table(
     each training fold. With ``temporal="hmm"`` the decisions are those of the live loop
     (HMM forward pass over each run, ``p_stay`` by default from the table's hop and the
     vehicle's ``classification.terrain_dwell_s``, as live); the per-window figures stay
-    under ``per_window``.
+    under ``per_window`` (``headline`` says which the top-level figures are), and
+    ``timeline`` holds each run's truth, decisions and per-window probabilities.
+    ``progress(k, folds)`` is called after each fold.
     """
     import numpy as np
 
     from tracksense.classifiers.evaluation import (
         cross_validate_classifier,
         metrics_dict,
+        run_timelines,
         subset_result,
     )
 
@@ -252,6 +260,7 @@ def evaluate_table(
         folds=folds,
         seed=seed,
         make_gate=make_gate,
+        on_fold=progress,
     )
     metrics = metrics_dict(result)
     filtered = None
@@ -259,13 +268,13 @@ def evaluate_table(
         filtered, metrics["temporal"] = _decide_as_live(
             result, table, windowing, classifier, features, vehicle, p_stay
         )
-        per_window = {
-            k: metrics[k] for k in ("accuracy", "macro_f1", "ece", "log_loss", "per_class")
-        }
+        per_window = {k: v for k, v in metrics.items() if k not in _BOOKKEEPING}
         temporal_info = metrics["temporal"]
         metrics = metrics_dict(filtered)
         metrics["per_window"] = per_window
         metrics["temporal"] = temporal_info
+    metrics["headline"] = "per_window" if filtered is None else "decision"
+    metrics["timeline"] = run_timelines(result, rows, filtered)
     single = single_run_classes(rows) if cv == "run" else []
     if single:
         # the same figures without the windows no training fold could have learnt
@@ -306,6 +315,8 @@ def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         help="store no out-of-distribution gate (live then never answers out_of_distribution)",
     )
     p.add_argument("-o", "--output", type=output_file, required=True, help="model file (.tsm)")
+    p.add_argument("--json", action="store_true", help="machine-readable summary on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)
 
     p = sub.add_parser(
@@ -342,6 +353,8 @@ def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--no-calibration", action="store_true", help="skip temperature scaling")
     p.add_argument("--no-gate", action="store_true", help="no out-of-distribution gate")
     p.add_argument("--report", type=output_dir, required=True, help="output folder of the report")
+    p.add_argument("--json", action="store_true", help="machine-readable summary on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_evaluate)
 
     p = sub.add_parser(
@@ -353,12 +366,29 @@ def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.set_defaults(func=run_report)
 
 
+def _settings_note(command: str, table: Any, source: str) -> dict[str, Any] | None:
+    """The table's extraction settings, or a one-line note that they will be inferred."""
+    from tracksense.features.table import table_settings
+
+    settings = table_settings(table)
+    if settings is None:
+        print(
+            f"tracksense {command}: note: {source} carries no extraction settings (a CSV table "
+            "or an older extract): window length, hop and context are inferred from its rows",
+            file=sys.stderr,
+        )
+        return None
+    return settings.to_dict()
+
+
 def run_train(args: argparse.Namespace) -> int:
     from tracksense.classifiers.persistence import save_model
+    from tracksense.pipeline.console import WarningsOnce, fold_bar
     from tracksense.pipeline.extract import read_table
 
     full = read_table(args.table)
     table, mixed = training_rows(full), mixed_windows_left_out(full)
+    settings = _settings_note("train", full, args.table)
     vehicle = _vehicle(args.config)
     model = make_classifier(
         args.classifier,
@@ -366,13 +396,17 @@ def run_train(args: argparse.Namespace) -> int:
         features=args.features,
         calibrated=not args.no_calibration,
     )
+    bar = fold_bar("train: calibration folds", None, args.quiet)
+    fit_kwargs = {} if args.no_calibration else {"on_fold": lambda _k: bar.update()}
     t0 = time.perf_counter()
-    model.fit(table, table["label"].to_numpy())
-    gate = None
-    if not args.no_gate:
-        from tracksense.classifiers.gate import DistanceGate
+    with WarningsOnce("train"), bar:
+        model.fit(table, table["label"].to_numpy(), **fit_kwargs)
+        gate = None
+        if not args.no_gate:
+            from tracksense.classifiers.gate import DistanceGate
 
-        gate = DistanceGate().fit(table)  # live answers unknown far from these windows
+            gate = DistanceGate().fit(table)  # live answers unknown far from these windows
+        bar.close()  # before the warnings are said
     fit_s = time.perf_counter() - t0
     path = save_model(
         model,
@@ -387,45 +421,114 @@ def run_train(args: argparse.Namespace) -> int:
         training_table=table,
         gate=gate,
     )
-    classes = ", ".join(str(c) for c in model.classes_)
+    classes = [str(c) for c in model.classes_]
+    if args.json:
+        from tracksense.classifiers.persistence import read_manifest
+
+        summary = {
+            "classifier": args.classifier,
+            "windows": len(table),
+            "mixed_windows_left_out": mixed,
+            "classes": classes,
+            "fit_seconds": round(fit_s, 3),
+            "model": str(path),
+            "windowing": read_manifest(path).get("windowing"),
+            "settings": settings,  # None: the windowing was inferred from the rows
+            "gate": gate is not None,
+        }
+        print(json.dumps(summary))
+        return 0
     left_out = f" ({mixed} spanning a label change left out)" if mixed else ""
     print(
-        f"{args.classifier}: {len(table)} windows{left_out}, classes {classes}, "
+        f"{args.classifier}: {len(table)} windows{left_out}, classes {', '.join(classes)}, "
         f"{fit_s:.1f} s -> {path}"
     )
     return 0
 
 
+def _figures(m: dict[str, Any]) -> str:
+    return f"accuracy {_num(m.get('accuracy'))}, macro-F1 {_num(m.get('macro_f1'))}, " + (
+        f"ECE {_num(m.get('ece'))}"
+    )
+
+
+def _num(value: Any) -> str:
+    return "n/a" if value is None else f"{float(value):.3f}"
+
+
+def _provenance(table: Any, source: str, settings: dict[str, Any] | None) -> dict[str, Any]:
+    """What the report names: tracksense version, date, data source and its digest."""
+    import datetime as dt
+
+    from tracksense._version import __version__
+    from tracksense.features.table import table_digest
+
+    return {
+        "tracksense": __version__,
+        "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "table": str(source),
+        "table_digest": table_digest(table),
+        "settings": settings,
+    }
+
+
 def run_evaluate(args: argparse.Namespace) -> int:
+    from tracksense.pipeline.console import WarningsOnce, fold_bar
     from tracksense.pipeline.extract import read_table
     from tracksense.pipeline.report import write_report
 
     table = read_table(args.table)
     _check_folds(training_rows(table), args.folds, args.cv)
-    metrics = evaluate_table(
-        table,
-        args.classifier,
-        cv=args.cv,
-        folds=args.folds,
-        seed=args.seed,
-        vehicle=_vehicle(args.config),
-        features=args.features,
-        calibrated=not args.no_calibration,
-        gate=not args.no_gate,
-        temporal=args.temporal,
-        p_stay=args.p_stay,
-    )
+    settings = _settings_note("evaluate", table, args.table)
+    bar = fold_bar("evaluate", args.folds, args.quiet)
+    with WarningsOnce("evaluate"), bar:
+        metrics = evaluate_table(
+            table,
+            args.classifier,
+            cv=args.cv,
+            folds=args.folds,
+            seed=args.seed,
+            vehicle=_vehicle(args.config),
+            features=args.features,
+            calibrated=not args.no_calibration,
+            gate=not args.no_gate,
+            temporal=args.temporal,
+            p_stay=args.p_stay,
+            progress=lambda _k, _n: bar.update(),
+        )
+        bar.close()  # before the warnings are said (and on an error, by the with)
     for c in metrics.get("unmeasurable_recall", []):
         print(
             f"tracksense evaluate: warning: class {c!r} has 1 run: its recall cannot be measured "
             "with --cv run (its windows are tested only by models that never saw it)",
             file=sys.stderr,
         )
+    metrics["provenance"] = _provenance(table, args.table, settings)
     page = write_report(metrics, args.report)
-    print(
-        f"{args.classifier} ({_PROTOCOL[args.cv]}, {args.folds} folds): accuracy "
-        f"{metrics['accuracy']:.3f}, macro-F1 {metrics['macro_f1']:.3f}, ECE {metrics['ece']:.3f}"
-    )
+    decision = metrics if metrics["headline"] == "decision" else None
+    per_window = metrics.get("per_window", metrics) if decision else metrics
+    if args.json:
+        keys = ("accuracy", "macro_f1", "ece", "log_loss", "brier")
+        summary = {
+            "classifier": args.classifier,
+            "cv": args.cv,
+            "folds": args.folds,
+            "windows": metrics["n_windows"],
+            "per_window": {k: per_window.get(k) for k in keys},
+            "decision": None if decision is None else {k: decision.get(k) for k in keys},
+            "temporal": metrics.get("temporal"),
+            "unknown": metrics["unknown"]["count"],
+            "mixed_windows_left_out": metrics["mixed_windows_left_out"],
+            "unmeasurable_recall": metrics.get("unmeasurable_recall", []),
+            "report": str(page),
+        }
+        print(json.dumps(summary))
+        return 0
+    line = f"{args.classifier} ({_PROTOCOL[args.cv]}, {args.folds} folds): "
+    line += f"per-window {_figures(per_window)}"
+    if decision is not None:
+        line += f" | HMM decision {_figures(decision)}"
+    print(line)
     if metrics["mixed_windows_left_out"]:
         print(
             f"left out: {metrics['mixed_windows_left_out']} windows spanning a label change "

@@ -87,6 +87,7 @@ def test_train_refuses_a_table_without_labels(table_path, tmp_path, capsys):
 
 
 def test_evaluate_hmm_needs_consecutive_windows(table_path, tmp_path, capsys):
+    from tracksense.features.table import attach_settings
     from tracksense.pipeline.cli import main
     from tracksense.pipeline.extract import read_table, write_table
 
@@ -94,9 +95,15 @@ def test_evaluate_hmm_needs_consecutive_windows(table_path, tmp_path, capsys):
     one = table[table["valid"]].groupby("recording").head(1)  # one window per run: no hop
     path = write_table(one, tmp_path / "one.parquet")
     args = ["evaluate", str(path), "--classifier", "gbm", "--folds", "3", "--temporal", "hmm"]
+    # the table says its hop (extraction settings): no consecutive windows needed
+    assert main([*args, "--no-calibration", "--report", str(tmp_path / "rep")]) == 0
+    capsys.readouterr()
+    # without the settings (an older table), the hop must be inferred: it cannot be
+    args[1] = str(write_table(attach_settings(one, None), tmp_path / "old.parquet"))
     assert main([*args, "--no-calibration", "--report", str(tmp_path / "rep")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--temporal hmm needs" in err[0]
+    assert "carries no extraction settings" in err[0]
+    assert len(err) == 2 and "--temporal hmm needs" in err[1]
 
 
 def test_evaluate_hmm_tempers_context_features_by_their_span(table_path, tmp_path, capsys):
@@ -120,11 +127,14 @@ def test_evaluate_hmm_tempers_context_features_by_their_span(table_path, tmp_pat
     assert main([*bn, "--folds", "3", "--temporal", "hmm", "--report", str(rep)]) == 0
     assert json.loads((rep / "metrics.json").read_text())["temporal"]["kappa"] == 2.0
     capsys.readouterr()
-    # context columns that no causal mean explains: one line, before any fitting
+    # a table without settings whose context columns no causal mean explains: one line
+    # (after the note that the settings are inferred), before any fitting
+    from tracksense.features.table import attach_settings
+
     rng = np.random.default_rng(0)
     ctx["ctx_current_mean"] = rng.permutation(ctx["ctx_current_mean"].to_numpy())
-    bad = write_table(ctx, tmp_path / "bad.parquet")
+    bad = write_table(attach_settings(ctx, None), tmp_path / "bad.parquet")
     args[1] = str(bad)
     assert main([*args, "--no-calibration", "--report", str(rep)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "ctx_ columns are not the causal mean" in err[0]
+    assert len(err) == 2 and "ctx_ columns are not the causal mean" in err[1]

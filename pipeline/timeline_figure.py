@@ -1,0 +1,60 @@
+"""Per-run timeline figures of an evaluation: truth, decisions and probabilities over time.
+
+What a user looks at to see where and why the classifier is wrong: one PNG per run, the
+true terrain, the per-window prediction and the filter's decision as coloured bands, and
+below them each class's per-window probability. Drawn from the ``timeline`` entry of
+metrics.json (:func:`~tracksense.classifiers.evaluation.run_timelines`).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+__all__ = ["TIMELINE_DIR", "timeline_pngs"]
+
+TIMELINE_DIR = "timeline"
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+def timeline_pngs(timeline: dict[str, Any], out: Path, plt: Any) -> list[tuple[str, str]]:
+    """Write ``timeline/<run>.png`` under ``out`` for every run; [(run, relative path)]."""
+    import numpy as np
+
+    classes = [str(c) for c in timeline.get("classes", [])]
+    runs = timeline.get("runs") or {}
+    if not classes or not runs:
+        return []
+    folder = out / TIMELINE_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    colour = {c: plt.get_cmap("tab10")(i % 10) for i, c in enumerate(classes)}
+    written = []
+    for name, run in runs.items():
+        t = np.asarray(run["t"], dtype=float)
+        if t.size == 0:
+            continue
+        width = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+        bands = [("truth", run["truth"]), ("per window", run["window"])]
+        if run.get("decision") is not None:
+            bands.append(("HMM decision", run["decision"]))
+        fig, (top, bottom) = plt.subplots(
+            2, 1, sharex=True, figsize=(9, 4.2), gridspec_kw={"height_ratios": [1, 2]}
+        )
+        for row, (_label, values) in enumerate(reversed(bands)):
+            colours = [colour.get(str(v), (0.6, 0.6, 0.6, 1.0)) for v in values]
+            top.bar(t, 0.8, width=width, bottom=row - 0.4, color=colours, linewidth=0)
+        top.set_yticks(range(len(bands)), [b[0] for b in reversed(bands)])
+        top.set_title(f"{name}: grey = unknown (gated out)", fontsize=10)
+        for c, p in zip(classes, run["proba"], strict=True):
+            bottom.plot(t, p, color=colour[c], lw=1.2, label=c)
+        bottom.set_ylim(0, 1)
+        bottom.set_ylabel("per-window probability")
+        bottom.set_xlabel("time in run [s]")
+        bottom.legend(loc="upper right", fontsize=7, ncol=min(len(classes), 5))
+        fig.tight_layout()
+        rel = f"{TIMELINE_DIR}/{_UNSAFE.sub('_', str(name)) or 'run'}.png"
+        fig.savefig(out / rel, dpi=80)
+        plt.close(fig)
+        written.append((str(name), rel))
+    return written
