@@ -32,7 +32,7 @@ from tracksense.classifiers.reference import (
     is_table,
 )
 
-__all__ = ["TemperatureScaledClassifier"]
+__all__ = ["TemperatureScaledClassifier", "fit_calibration"]
 
 GROUP_COLUMN = "recording"
 _LOG_FLOOR = np.log(1e-12)  # smallest held-out log-probability scored
@@ -43,10 +43,11 @@ def _mixture_nll(logp: np.ndarray, y_idx: np.ndarray, log_t: float, epsilon: flo
     return float(-lp[np.arange(len(y_idx)), y_idx].mean())
 
 
-def _fit_calibration(
+def fit_calibration(
     logp: np.ndarray, y_idx: np.ndarray, *, uniform_mixture: bool
 ) -> tuple[float, float]:
-    """(T, epsilon) minimising the held-out negative log-likelihood."""
+    """(T, epsilon) minimising the negative log-likelihood of held-out log-probabilities
+    ``logp`` (n, K) of classes ``y_idx``; epsilon = 0 without ``uniform_mixture``."""
     from scipy.optimize import minimize, minimize_scalar
 
     best = minimize_scalar(
@@ -87,7 +88,7 @@ def _fit_inner(
     logp, idx = np.concatenate(rows), np.concatenate(y_idx)
     if len(np.unique(idx)) < 2:
         return 1.0, 0.0
-    return _fit_calibration(logp, idx, uniform_mixture=uniform_mixture)
+    return fit_calibration(logp, idx, uniform_mixture=uniform_mixture)
 
 
 class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, BaseEstimator):

@@ -27,7 +27,7 @@ def test_temperature_scaling_lowers_ece_and_keeps_accuracy(table):
 def test_uniform_share_caps_confident_errors_that_one_temperature_cannot():
     """Most windows right and sharp, a few confidently wrong (a mistaken run): the NLL
     optimum needs a floor, and the mixture keeps the arg-max and sums to one."""
-    from tracksense.classifiers.calibration import _fit_calibration
+    from tracksense.classifiers.calibration import fit_calibration
     from tracksense.classifiers.kernels import calibrated_log_proba, log_softmax
 
     rng = np.random.default_rng(0)
@@ -37,8 +37,8 @@ def test_uniform_share_caps_confident_errors_that_one_temperature_cannot():
     wrong = rng.random(n) < 0.08
     target = np.where(wrong, (y + 1) % k, y)
     logits[np.arange(n), target] += rng.uniform(4.0, 16.0, n)  # confidence varies
-    t_only, eps0 = _fit_calibration(logits, y, uniform_mixture=False)
-    t_mix, eps = _fit_calibration(logits, y, uniform_mixture=True)
+    t_only, eps0 = fit_calibration(logits, y, uniform_mixture=False)
+    t_mix, eps = fit_calibration(logits, y, uniform_mixture=True)
     assert eps0 == 0.0 and 0.0 < eps <= 0.5
 
     def nll(t: float, e: float) -> float:
