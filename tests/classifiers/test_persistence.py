@@ -88,3 +88,35 @@ def test_a_tampered_gate_is_refused_in_one_line(tmp_path, ptable):
         load_model(tampered)
     with pytest.raises(ModelError, match="unfitted"):
         save_model(model, tmp_path / "u.tsm", gate=DistanceGate())
+
+
+def test_model_file_opens_once_and_carries_the_table_settings(tmp_path, ptable):
+    from tracksense.classifiers.gate import DistanceGate
+    from tracksense.classifiers.persistence import ModelFile
+    from tracksense.features.table import TableSettings, attach_settings
+
+    settings = TableSettings(1.7, 0.85, 0, "husky", "0123456789abcdef", "0.1.0")
+    table = attach_settings(ptable.copy(), settings)
+    model = GradientBoostingReference(max_iter=5, n_threads=1).fit(table)
+    path = save_model(
+        model, tmp_path / "m.tsm", training_table=table, gate=DistanceGate().fit(table)
+    )
+    mf = ModelFile.open(path)
+    assert mf.settings == settings
+    assert mf.windowing == {"window_s": 1.7, "hop_s": 0.85, "context_windows": 0}
+    assert np.array_equal(mf.estimator().predict_proba(table), model.predict_proba(table))
+    runtime = mf.runtime()
+    assert np.allclose(
+        runtime.predict_proba(table[runtime.feature_names()].to_numpy()),
+        model.predict_proba(table),
+        rtol=0,
+        atol=1e-12,
+    )
+    assert mf.live_options()["gate"].feature_names == mf.gate_data()[0]["features"]
+    # edited settings in the manifest: refused in one line when opened
+    man = json.loads(zipfile.ZipFile(path).read("manifest.json"))
+    man["settings"]["hop_s"] = -1
+    bad = tmp_path / "bad.tsm"
+    _rewrite(path, bad, "manifest.json", json.dumps(man).encode())
+    with pytest.raises(ModelError, match="hop_s must be > 0"):
+        ModelFile.open(bad)

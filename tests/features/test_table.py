@@ -90,3 +90,54 @@ def test_validate_names_missing_columns() -> None:
     assert "\n" not in str(info.value)
     with pytest.raises(FeatureError, match="list"):
         validate_table([1, 2])
+
+
+def _settings(**kw):
+    from tracksense.features.table import TableSettings
+
+    base = {"window_s": 1.7, "hop_s": 0.85, "context_windows": 3, "vehicle": "husky"}
+    return TableSettings(**(base | kw))
+
+
+def test_settings_round_trip_through_parquet_and_row_selections(tmp_path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from tracksense.features.table import (
+        attach_settings,
+        read_table_settings,
+        settings_metadata,
+        table_settings,
+        table_windowing,
+    )
+
+    s = _settings(config_digest="abc", version="0.1.0")
+    df = attach_settings(pd.DataFrame({"recording": ["a", "a"], "t_start": [0.0, 9.0]}), s)
+    df["t_end"] = df["t_start"] + 100.0  # rows that would infer other values
+    kept = df[df["t_start"] > 1].reset_index(drop=True).drop(columns=["recording"])
+    assert table_settings(kept) == s
+    assert table_windowing(kept) == {"window_s": 1.7, "hop_s": 0.85, "context_windows": 3}
+    arrow = pa.Table.from_pandas(df, preserve_index=False)
+    path = tmp_path / "t.parquet"
+    pq.write_table(arrow.replace_schema_metadata(settings_metadata(s)), path)
+    assert read_table_settings(path) == s
+    assert read_table_settings(tmp_path / "t.csv") is None  # CSV carries none
+    pq.write_table(arrow.replace_schema_metadata({b"tracksense": b"{not json"}), path)
+    with pytest.raises(FeatureError, match="not JSON"):
+        read_table_settings(path)
+
+
+def test_settings_refuse_bad_values_and_mixed_windowing() -> None:
+    from tracksense.features.table import TableSettings, merge_settings
+
+    with pytest.raises(FeatureError, match="window_s must be > 0"):
+        TableSettings.from_dict({"window_s": 0, "hop_s": 1, "context_windows": 0})
+    with pytest.raises(FeatureError, match="malformed"):
+        TableSettings.from_dict({"window_s": 1.0})
+    a, b = _settings(config_digest="d1"), _settings(vehicle="other", config_digest="d2")
+    merged = merge_settings([a, b])
+    assert merged.vehicle == "husky, other" and merged.config_digest == "d1, d2"
+    assert merge_settings([a, None]) is None
+    with pytest.raises(FeatureError, match=r"windowed differently: r1 1\.7 s") as info:
+        merge_settings([a, _settings(window_s=10.0)], ["r1", "r2"])
+    assert "\n" not in str(info.value)
