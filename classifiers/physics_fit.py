@@ -49,23 +49,37 @@ def _channel_sd(h: tm.Hypothesis, tau: np.ndarray) -> dict[str, np.ndarray]:
 def fit_vibration(
     h: tm.Hypothesis, U: dict[str, np.ndarray], y: np.ndarray | None, vehicle: VehicleConfig
 ) -> tm.Hypothesis:
-    """Level, speed exponent and turn change of the first harmonic, ridge toward the prior."""
+    """The first harmonic's model (:func:`~.terramechanics.harmonic_level`): the hull mode
+    (``vib_fc``, ``vib_zeta``) on a grid inside its range, held by a prior at the
+    hypothesis's values; level and turn change by ridge least squares toward the prior."""
     if y is None:
         return h
     s, tau = operating_point(U, vehicle)
-    A = np.column_stack([np.ones_like(s), s, tau])
-    ok = np.isfinite(y) & np.isfinite(A).all(axis=1)
+    ok = np.isfinite(y) & np.isfinite(s) & np.isfinite(tau)
     if ok.sum() < _MIN_ROWS:
         return h
-    prior = np.array([h.vib_db, h.vib_exponent, h.vib_turn])
-    prior_sd = np.array([10.0, 2.0, 10.0])  # dB, dB per dB, dB
+    s, tau, y = s[ok], tau[ok], y[ok]
     noise = h.sigma[3]
-    A_, y_ = A[ok] / noise, y[ok] / noise
-    P = np.diag(1.0 / prior_sd**2)
-    b = np.linalg.solve(A_.T @ A_ + P, A_.T @ y_ + P @ prior)
-    return dataclasses.replace(
-        h, vib_db=float(b[0]), vib_exponent=float(b[1]), vib_turn=float(b[2])
-    )
+    prior = np.array([h.vib_db, h.vib_turn])
+    P = np.diag(1.0 / np.array([10.0, 10.0]) ** 2)  # dB: broad
+    (f_lo, f_hi), (z_lo, z_hi) = tm.VIB_RANGES["vib_fc"], tm.VIB_RANGES["vib_zeta"]
+    best = (np.inf, h)
+    for fc in np.linspace(f_lo, f_hi, 27):
+        for zeta in (0.03, 0.06, 0.1, 0.15, 0.2, 0.3, 0.45, 0.7):
+            trial = dataclasses.replace(
+                h, vib_fc=float(fc), vib_zeta=zeta, vib_db=0.0, vib_turn=0.0
+            )
+            shape = tm.harmonic_level(trial, s, np.zeros_like(s), vehicle)
+            A = np.column_stack([np.ones_like(s), tau]) / noise
+            r0 = (y - shape) / noise
+            coef = np.linalg.solve(A.T @ A + P, A.T @ r0 + P @ prior)
+            cost = float(np.sum((r0 - A @ coef) ** 2) + (coef - prior) @ P @ (coef - prior))
+            cost += ((fc - h.vib_fc) / (PRIOR_SPREAD * (f_hi - f_lo))) ** 2
+            cost += ((zeta - h.vib_zeta) / (PRIOR_SPREAD * (z_hi - z_lo))) ** 2
+            if cost < best[0]:
+                fit = dataclasses.replace(trial, vib_db=float(coef[0]), vib_turn=float(coef[1]))
+                best = (cost, fit)
+    return best[1]
 
 
 def _residual_sigma(

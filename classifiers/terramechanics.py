@@ -46,8 +46,10 @@ __all__ = [
     "forward",
     "generic_hypotheses",
     "ground_resistance",
+    "harmonic_level",
     "janosi_hanamoto_thrust",
     "literature_hypotheses",
+    "mode_gain_db",
     "operating_inputs",
     "rigid_thrust",
     "sinkage",
@@ -123,9 +125,10 @@ class Hypothesis:
     """One terrain's physical model; ``params`` in Wong's units (module docstring).
 
     ``ranges``: literature range of each parameter (the bounds of a fit); ``param_sd``:
-    posterior spread of the fitted parameters (0 = not fitted). ``vib_db`` level of the
-    first track-pitch harmonic at the reference speed [dB], ``vib_exponent`` dB per dB of
-    track speed, ``vib_turn`` change at a pivot [dB]. ``sigma``/``sigma_turn``: model
+    posterior spread of the fitted parameters (0 = not fitted). Vibration
+    (:func:`harmonic_level`): ``vib_db`` level of the first track-pitch harmonic at the
+    reference speed [dB], ``vib_fc`` [Hz] and ``vib_zeta`` [-] the hull's bounce mode on
+    this terrain, ``vib_turn`` change at a pivot [dB]. ``sigma``/``sigma_turn``: model
     spread of each channel in straight motion / a pivot (terrain variability).
     """
 
@@ -136,7 +139,8 @@ class Hypothesis:
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
     param_sd: dict[str, float] = field(default_factory=dict)
     vib_db: float = 0.0
-    vib_exponent: float = 2.0
+    vib_fc: float = 12.0
+    vib_zeta: float = 0.2
     vib_turn: float = 0.0
     sigma: tuple[float, float, float, float] = (0.05, 1.5, 0.05, 6.0)
     sigma_turn: tuple[float, float, float, float] | None = None
@@ -156,13 +160,13 @@ class Hypothesis:
 
 
 def _rigid(name: str, terrain: str, source: str, **kw: Any) -> Hypothesis:
-    vib = {k: kw.pop(k) for k in ("vib_db",) if k in kw}
+    vib = {k: kw.pop(k) for k in ("vib_db", "vib_fc") if k in kw}
     ranges = kw.pop("ranges", {})
     return Hypothesis(name, terrain, "rigid", dict(kw), ranges=ranges, source=source, **vib)
 
 
 def _soil(name: str, terrain: str, source: str, **kw: Any) -> Hypothesis:
-    vib = {k: kw.pop(k) for k in ("vib_db",) if k in kw}
+    vib = {k: kw.pop(k) for k in ("vib_db", "vib_fc") if k in kw}
     ranges = kw.pop("ranges", {})
     return Hypothesis(name, terrain, "soil", dict(kw), ranges=ranges, source=source, **vib)
 
@@ -225,6 +229,7 @@ def literature_hypotheses(kind: str = "tracked") -> list[Hypothesis]:
             f_s=0.16,
             mu_t=0.8,
             vib_db=-6.794,
+            vib_fc=7.3,
             ranges=clay_rng,
         ),
         _soil(
@@ -558,7 +563,7 @@ def forward(
         "mu_r": mu_r,
         "current_mean": current,
         "equivalent_track": B_s,
-        "acc_h1_db": h.vib_db + h.vib_exponent * s_speed + h.vib_turn * tau,
+        "acc_h1_db": harmonic_level(h, s_speed, tau, vehicle),
     }
     sig_turn = h.sigma if h.sigma_turn is None else h.sigma_turn
     result = {}
@@ -567,6 +572,37 @@ def forward(
         var = blend_variance(h.sigma[k] ** 2, sig_turn[k] ** 2, tau)
         result[name] = (mean, np.where(np.isfinite(var), var, h.sigma[k] ** 2))
     return result
+
+
+# Hull bounce mode on a terrain: literature-free, so broad ranges around the suspension's
+# few-Hz-to-tens-of-Hz band (seed 002 eqs. 19-20); the prior damping of a soil contact.
+VIB_RANGES = {"vib_fc": (4.0, 30.0), "vib_zeta": (0.03, 0.7)}
+
+
+def mode_gain_db(f: Any, fc: float, zeta: float) -> Any:
+    """|H| [dB] of a force on the hull through its bounce mode, H = s^2 / (s^2 + 2 zeta
+    w_c s + w_c^2): the track-pitch excitation at ``f`` [Hz] seen as hull acceleration."""
+    f = np.asarray(f, dtype=float)
+    mag = f**2 / np.sqrt((fc**2 - f**2) ** 2 + (2.0 * zeta * fc * f) ** 2 + 1e-12)
+    return 20.0 * np.log10(np.maximum(mag, 1e-12))
+
+
+def harmonic_level(h: Hypothesis, s: Any, tau: Any, vehicle: VehicleConfig) -> Any:
+    """Level of the first track-pitch harmonic [dB] at the operating point (s, tau).
+
+    The links strike at ``f = v / pitch`` with an amplitude ~ v (chordal excitation,
+    seed 002 eqs. 19-20), through the hull's bounce mode on the terrain: ``vib_db + 20
+    log10(v / V_REF) + |H(f)| - |H(f_ref)|`` [dB], plus ``vib_turn`` at a pivot.
+    """
+    from tracksense.classifiers.operating_point import V_REF
+
+    s = np.asarray(s, dtype=float)
+    v = V_REF * 10.0 ** (s / 10.0)  # the tracks' mean ground speed [m/s]
+    pitch = vehicle.tracks.pitch_m
+    gain = mode_gain_db(v / pitch, h.vib_fc, h.vib_zeta) - mode_gain_db(
+        V_REF / pitch, h.vib_fc, h.vib_zeta
+    )
+    return h.vib_db + 2.0 * s + gain + h.vib_turn * np.asarray(tau, dtype=float)
 
 
 def traversability(
