@@ -83,9 +83,10 @@ def test_a_csv_table_says_its_settings_are_inferred(table_path, tmp_path, capsys
     assert opened.windowing == pytest.approx({"window_s": 6.0, "hop_s": 3.0, "context_windows": 0})
 
 
-def test_evaluate_json_report_and_timeline(table_path, tmp_path, capsys):
+def test_evaluate_json_report_and_timeline(table_path, tmp_path, capsys, monkeypatch):
     from tracksense.pipeline.cli import main
 
+    _no_inference(monkeypatch)  # the HMM's hop and context come from the table's settings
     rep = tmp_path / "rep"
     args = ["evaluate", str(table_path), "--classifier", "gbm", "--folds", "2", "--no-gate"]
     assert main([*args, "--temporal", "hmm", "--json", "--report", str(rep)]) == 0
