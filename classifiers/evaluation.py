@@ -121,8 +121,6 @@ def cross_validate_classifier(
     """
     import time
 
-    from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
-
     from tracksense.features.labels import drop_label_columns, mixed_mask
 
     if LABEL_COLUMN not in table.columns:
@@ -136,27 +134,7 @@ def cross_validate_classifier(
     y = table[LABEL_COLUMN].to_numpy()
     classes = np.unique(y)
     n = len(table)
-    if cv == "run":
-        if GROUP_COLUMN not in table.columns:
-            raise FeatureError(
-                f"feature table lacks column(s): {GROUP_COLUMN} (needed by cv='run')"
-            )
-        groups = table[GROUP_COLUMN].to_numpy()
-        n_groups = len(np.unique(groups))
-        if n_groups < folds:
-            raise FeatureError(f"cv='run' needs >= {folds} recordings, the table has {n_groups}")
-        splitter: Any = StratifiedGroupKFold(n_splits=folds, shuffle=True, random_state=seed)
-        splits = splitter.split(np.zeros(n), y, groups)
-    elif cv == "window":
-        groups = (
-            table[GROUP_COLUMN].to_numpy()
-            if GROUP_COLUMN in table.columns
-            else np.zeros(n, dtype=int)
-        )
-        splitter = StratifiedKFold(n_splits=folds, shuffle=True, random_state=seed)
-        splits = splitter.split(np.zeros(n), y)
-    else:
-        raise ValueError(f"cv={cv!r}: use 'run' or 'window'")
+    splits, groups = _splits(table, y, cv, folds, seed)
 
     proba = np.zeros((n, len(classes)))
     fold_of = np.full(n, -1)
@@ -205,6 +183,33 @@ def cross_validate_classifier(
         predict_seconds=predict_s,
         estimators=estimators,
     )
+
+
+def _splits(table: Any, y: np.ndarray, cv: str, folds: int, seed: int) -> tuple[Any, np.ndarray]:
+    """The (train, test) index pairs of the protocol, and each window's recording."""
+    from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
+
+    n = len(table)
+    if cv == "run":
+        if GROUP_COLUMN not in table.columns:
+            raise FeatureError(
+                f"feature table lacks column(s): {GROUP_COLUMN} (needed by cv='run')"
+            )
+        groups = table[GROUP_COLUMN].to_numpy()
+        n_groups = len(np.unique(groups))
+        if n_groups < folds:
+            raise FeatureError(f"cv='run' needs >= {folds} recordings, the table has {n_groups}")
+        splitter: Any = StratifiedGroupKFold(n_splits=folds, shuffle=True, random_state=seed)
+        return splitter.split(np.zeros(n), y, groups), groups
+    if cv == "window":
+        groups = (
+            table[GROUP_COLUMN].to_numpy()
+            if GROUP_COLUMN in table.columns
+            else np.zeros(n, dtype=int)
+        )
+        splitter = StratifiedKFold(n_splits=folds, shuffle=True, random_state=seed)
+        return splitter.split(np.zeros(n), y), groups
+    raise ValueError(f"cv={cv!r}: use 'run' or 'window'")
 
 
 def subset_result(result: EvaluationResult, keep: np.ndarray) -> EvaluationResult:

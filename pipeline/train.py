@@ -189,6 +189,25 @@ def _decide_as_live(
     return filtered, {"filter": kind, "p_stay": p_stay, "kappa": kappa}
 
 
+def _hmm_windowing(rows: Any) -> dict[str, Any]:
+    """Window length, hop and context of the table (its settings, else inferred): what the
+    HMM needs, or a one-line error."""
+    from tracksense.features.table import table_windowing
+
+    windowing = table_windowing(rows)
+    if windowing is None or "hop_s" not in windowing:
+        raise FeatureError(
+            "--temporal hmm needs t_start, t_end and recordings of >= 2 windows "
+            "(the hop between consecutive windows)"
+        )
+    if "context_windows" not in windowing:
+        raise FeatureError(
+            "--temporal hmm: the table's ctx_ columns are not the causal mean of its "
+            "last k windows for any k (re-extract the table)"
+        )
+    return windowing
+
+
 def evaluate_table(
     table: Any,
     classifier: str,
@@ -224,21 +243,9 @@ def evaluate_table(
     )
 
     rows = training_rows(table)
-    if temporal == "hmm":  # checked before the cross-validation, not after it
-        from tracksense.features.table import table_windowing
-
-        windowing = table_windowing(rows)
-        if windowing is None or "hop_s" not in windowing:
-            raise FeatureError(
-                "--temporal hmm needs t_start, t_end and recordings of >= 2 windows "
-                "(the hop between consecutive windows)"
-            )
-        if "context_windows" not in windowing:
-            raise FeatureError(
-                "--temporal hmm: the table's ctx_ columns are not the causal mean of its "
-                "last k windows for any k (re-extract the table)"
-            )
-    elif temporal != "none":
+    # checked before the cross-validation, not after it
+    windowing = _hmm_windowing(rows) if temporal == "hmm" else None
+    if temporal not in ("hmm", "none"):
         raise TracksenseError(f"unknown temporal filter {temporal!r} (use hmm or none)")
     make_gate = None
     if gate:
@@ -264,7 +271,7 @@ def evaluate_table(
     )
     metrics = metrics_dict(result)
     filtered = None
-    if temporal == "hmm":
+    if windowing is not None:  # temporal == "hmm"
         filtered, metrics["temporal"] = _decide_as_live(
             result, table, windowing, classifier, features, vehicle, p_stay
         )
