@@ -555,3 +555,21 @@ class PhysicsHypothesisClassifier(
         self.conditioned_ = bool(state.get("conditioned", False))
         self.emp_coef_ = arrays["emp_coef"]
         self.emp_var_ = arrays["emp_var"]
+
+
+def summarise_estimates(estimates: Any, labels: Any) -> dict[str, dict[str, list[float]]]:
+    """Per label: [mean, mean sigma] of each :data:`ESTIMATE_COLUMNS` quantity over its
+    windows (NaN-free, JSON-ready): the ``physics_estimates`` block of an evaluation's
+    metrics, which the report renders (pipeline/report.py)."""
+    import pandas as pd
+
+    out: dict[str, dict[str, list[float]]] = {}
+    labels = pd.Series(np.asarray(labels).astype(str), index=estimates.index)
+    for lab, g in estimates.groupby(labels):
+        row = {}
+        for q in ESTIMATE_COLUMNS:
+            v, s = g[q].to_numpy(dtype=float), g[f"{q}_sigma"].to_numpy(dtype=float)
+            if np.isfinite(v).any():
+                row[q] = [float(np.nanmean(v)), float(np.nanmean(s))]
+        out[str(lab)] = row
+    return out

@@ -60,24 +60,29 @@ def fit_vibration(
         return h
     s, tau, y = s[ok], tau[ok], y[ok]
     noise = h.sigma[3]
-    prior = np.array([h.vib_db, h.vib_turn])
-    P = np.diag(1.0 / np.array([10.0, 10.0]) ** 2)  # dB: broad
+    prior = np.array([h.vib_db, 2.0, h.vib_turn])
+    P = np.diag(1.0 / np.array([10.0, 1.0, 10.0]) ** 2)  # dB broad; exponent 2 +/- 1
     (f_lo, f_hi), (z_lo, z_hi) = tm.VIB_RANGES["vib_fc"], tm.VIB_RANGES["vib_zeta"]
     best = (np.inf, h)
     for fc in np.linspace(f_lo, f_hi, 27):
         for zeta in (0.03, 0.06, 0.1, 0.15, 0.2, 0.3, 0.45, 0.7):
             trial = dataclasses.replace(
-                h, vib_fc=float(fc), vib_zeta=zeta, vib_db=0.0, vib_turn=0.0
+                h, vib_fc=float(fc), vib_zeta=zeta, vib_db=0.0, vib_exponent=0.0, vib_turn=0.0
             )
             shape = tm.harmonic_level(trial, s, np.zeros_like(s), vehicle)
-            A = np.column_stack([np.ones_like(s), tau]) / noise
+            A = np.column_stack([np.ones_like(s), s, tau]) / noise
             r0 = (y - shape) / noise
             coef = np.linalg.solve(A.T @ A + P, A.T @ r0 + P @ prior)
             cost = float(np.sum((r0 - A @ coef) ** 2) + (coef - prior) @ P @ (coef - prior))
             cost += ((fc - h.vib_fc) / (PRIOR_SPREAD * (f_hi - f_lo))) ** 2
             cost += ((zeta - h.vib_zeta) / (PRIOR_SPREAD * (z_hi - z_lo))) ** 2
             if cost < best[0]:
-                fit = dataclasses.replace(trial, vib_db=float(coef[0]), vib_turn=float(coef[1]))
+                fit = dataclasses.replace(
+                    trial,
+                    vib_db=float(coef[0]),
+                    vib_exponent=float(coef[1]),
+                    vib_turn=float(coef[2]),
+                )
                 best = (cost, fit)
     return best[1]
 

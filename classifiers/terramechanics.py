@@ -127,8 +127,9 @@ class Hypothesis:
     ``ranges``: literature range of each parameter (the bounds of a fit); ``param_sd``:
     posterior spread of the fitted parameters (0 = not fitted). Vibration
     (:func:`harmonic_level`): ``vib_db`` level of the first track-pitch harmonic at the
-    reference speed [dB], ``vib_fc`` [Hz] and ``vib_zeta`` [-] the hull's bounce mode on
-    this terrain, ``vib_turn`` change at a pivot [dB]. ``sigma``/``sigma_turn``: model
+    reference speed [dB], ``vib_exponent`` its growth in dB per dB of track speed (2 for
+    a chordal amplitude ~ v), ``vib_fc`` [Hz] and ``vib_zeta`` [-] the hull's bounce mode
+    on this terrain, ``vib_turn`` change at a pivot [dB]. ``sigma``/``sigma_turn``: model
     spread of each channel in straight motion / a pivot (terrain variability).
     """
 
@@ -139,6 +140,7 @@ class Hypothesis:
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
     param_sd: dict[str, float] = field(default_factory=dict)
     vib_db: float = 0.0
+    vib_exponent: float = 2.0
     vib_fc: float = 12.0
     vib_zeta: float = 0.2
     vib_turn: float = 0.0
@@ -591,8 +593,10 @@ def harmonic_level(h: Hypothesis, s: Any, tau: Any, vehicle: VehicleConfig) -> A
     """Level of the first track-pitch harmonic [dB] at the operating point (s, tau).
 
     The links strike at ``f = v / pitch`` with an amplitude ~ v (chordal excitation,
-    seed 002 eqs. 19-20), through the hull's bounce mode on the terrain: ``vib_db + 20
-    log10(v / V_REF) + |H(f)| - |H(f_ref)|`` [dB], plus ``vib_turn`` at a pivot.
+    seed 002 eqs. 19-20), through the hull's bounce mode on the terrain: ``vib_db +
+    vib_exponent 10 log10(v / V_REF) + |H(f)| - |H(f_ref)|`` [dB], plus ``vib_turn`` at a
+    pivot (the exponent is held at 2 by a prior; the data move it where the soil damps or
+    the roughness adds).
     """
     from tracksense.classifiers.operating_point import V_REF
 
@@ -602,7 +606,7 @@ def harmonic_level(h: Hypothesis, s: Any, tau: Any, vehicle: VehicleConfig) -> A
     gain = mode_gain_db(v / pitch, h.vib_fc, h.vib_zeta) - mode_gain_db(
         V_REF / pitch, h.vib_fc, h.vib_zeta
     )
-    return h.vib_db + 2.0 * s + gain + h.vib_turn * np.asarray(tau, dtype=float)
+    return h.vib_db + h.vib_exponent * s + gain + h.vib_turn * np.asarray(tau, dtype=float)
 
 
 def traversability(

@@ -275,6 +275,7 @@ def _page(metrics: dict[str, Any], images: dict[str, str], timelines: list[tuple
         "the live loop decides after its temporal filter. The per-class table is the "
         + ("HMM decision." if len(views) > 1 else "per-window classifier.")
     )
+    physics_part = _physics_part(metrics.get("physics_estimates"))
     timeline_part = (
         f"<h2>Runs over time</h2>\n<p>Truth, per-window prediction and decision; below, each "
         f"class's per-window probability.</p>\n{runs}"
@@ -302,8 +303,43 @@ figure {{ display: inline-block; margin: 0.5em; }}
 <th>unknown</th></tr>
 {per_class}
 </table>
+{physics_part}
 <h2>Figures</h2>
 {figs}
 {timeline_part}
 </body></html>
 """
+
+
+# physics classifier's estimates (classifiers/physics.py summarise_estimates): label ->
+# quantity -> [mean, mean sigma]
+_PHYSICS_QUANTITIES = (
+    ("mu_r", "mu_R"),
+    ("mu_ground", "mu_R ground"),
+    ("c_kpa", "c [kPa]"),
+    ("phi_deg", "phi [deg]"),
+    ("k_phi", "k_phi [kN/m^(n+2)]"),
+    ("dp_w", "DP/W"),
+)
+
+
+def _physics_part(block: Any) -> str:
+    """The physical estimates per class (value +/- sigma), when the metrics carry them."""
+    if not isinstance(block, dict) or not block:
+        return ""
+    e = html.escape
+    head = "".join(f"<th>{e(label)}</th>" for _, label in _PHYSICS_QUANTITIES)
+    rows = []
+    for label, q in block.items():
+        cells = []
+        for key, _ in _PHYSICS_QUANTITIES:
+            pair = q.get(key) if isinstance(q, dict) else None
+            ok = isinstance(pair, list) and len(pair) == 2
+            cells.append(
+                f"<td>{_fmt(pair[0])} &plusmn; {_fmt(pair[1])}</td>" if ok else "<td>-</td>"
+            )
+        rows.append(f"<tr><td>{e(str(label))}</td>{''.join(cells)}</tr>")
+    return (
+        "<h2>Physical estimates (physics classifier, out of fold)</h2>\n"
+        f"<table><tr><th>class</th>{head}</tr>\n" + "\n".join(rows) + "</table>"
+    )
