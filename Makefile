@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEMO   ?= demo-out
 
-.PHONY: demo test lint bench bench-sim bench-real bench-read bench-import bench-generalise clean recordings
+.PHONY: demo test lint bench bench-sim bench-real bench-read bench-import bench-generalise bench-physics clean recordings
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,9 @@ bench-generalise: $(STAMP)
 
 bench-real: $(STAMP)
 	$(BIN)/python benchmarks/bench_real.py
+
+bench-physics: $(STAMP)
+	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/bench_physics.py
 
 bench-read: $(STAMP)
 	$(BIN)/python benchmarks/bench_read.py
