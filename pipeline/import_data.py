@@ -20,8 +20,10 @@ from typing import TYPE_CHECKING, Any
 from tracksense.errors import ConfigError, RecordingError
 
 if TYPE_CHECKING:
+    from collections.abc import Callable, Iterator
+
     from tracksense.config import VehicleConfig
-    from tracksense.drivers.recording.blocks import ImportedRun
+    from tracksense.drivers.recording.blocks import ImportedRun, WriteStats
 
 __all__ = ["add_import_parser", "import_source", "run_import"]
 
@@ -64,16 +66,36 @@ def _detect(src: Path, fmt: str) -> tuple[str, str]:
     return fmt, found[1] if found else fmt
 
 
-def _imu_from(path: Path, vehicle: VehicleConfig, layout: str | None) -> ImportedRun:
+class _Source:
+    """An opened import source: its pieces in time order and what to say about it."""
+
+    def __init__(self, kind: str, metadata: dict[str, str], pieces: Iterator[ImportedRun]):
+        self.kind, self.metadata, self.pieces = kind, metadata, pieces
+        self.writer_args: dict[str, Any] = {}
+        self.checks: list[Callable[[WriteStats], None]] = []
+        self.closers: list[Callable[[], None]] = []
+
+
+def _bag_source(path: Path, vehicle: VehicleConfig, *, imu_only: bool = False) -> _Source:
+    from tracksense.drivers.recording.bagstream import BagStream
+
+    stream = BagStream(path, config=vehicle, imu_only=imu_only)
+    metadata = dict(stream.metadata)
+    if stream.missing:
+        metadata["ros_missing_topics"] = ",".join(stream.missing)
+    source = _Source(stream.kind, metadata, stream.rounds())
+    source.closers.append(stream.close)
+    return source
+
+
+def _imu_source(path: Path, vehicle: VehicleConfig, layout: str | None) -> _Source:
     """The IMU of a CAN-log import: a bag's Imu topic or one CSV file (the layout's [imu])."""
     from tracksense.drivers.recording.blocks import ImportedRun
     from tracksense.drivers.recording.sniff import source_format
 
     found = source_format(path)
     if found is not None and found[0] in ("ros1", "ros2"):
-        from tracksense.drivers.recording.bags import read_bag
-
-        return read_bag(path, config=vehicle, imu_only=True).run
+        return _bag_source(path, vehicle, imu_only=True)
     if path.suffix.lower() == ".csv" and path.is_file():
         from tracksense.drivers.recording.csv_layout import (
             DEFAULT_LAYOUT,
@@ -89,49 +111,82 @@ def _imu_from(path: Path, vehicle: VehicleConfig, layout: str | None) -> Importe
         except SkipRun as err:
             raise RecordingError(f"--imu {path}: {err}") from err
         meta = {"imu_import_issues": "; ".join(report.issues)} if report.issues else {}
-        return ImportedRun(imu=imu, metadata=meta)
+        return _Source("IMU CSV", meta, iter([ImportedRun(imu=imu)]))
     raise RecordingError(f"--imu {path}: not a ROS bag or a CSV file")
 
 
-def _can_run(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> tuple[Any, dict]:
+def _merged(imu: _Source, got: Any, offset_ns: int, block_ns: int) -> Iterator[ImportedRun]:
+    """The IMU's pieces (shifted by the offset) with the CAN frames and motor samples up to
+    where each reaches, cut on their own block grids."""
+    import numpy as np
+
+    from tracksense.drivers.recording.blocks import ImportedRun, grid_cut, slice_block
+
+    done = {"can": 0, "motors": 0}
+    streams = {"can": got.frames, "motors": got.motors}
+    for piece in imu.pieces:
+        out = ImportedRun(labels=piece.labels)
+        reach: int | None = None
+        if piece.imu is not None and len(piece.imu):
+            piece.imu.t_ns = piece.imu.t_ns + offset_ns
+            out.imu = piece.imu
+            reach = int(piece.imu.t_ns[-1]) + 1
+        for name, stream in streams.items():
+            t = stream.t_ns
+            cut = grid_cut(int(t[0]), reach, block_ns) if reach is not None else int(t[0])
+            k = int(np.searchsorted(t, cut, side="left"))
+            if k > done[name]:
+                setattr(out, name, slice_block(stream, slice(done[name], k)))
+                done[name] = k
+        yield out
+    tail = ImportedRun()
+    for name, stream in streams.items():
+        if done[name] < len(stream):
+            setattr(tail, name, slice_block(stream, slice(done[name], len(stream))))
+    yield tail
+
+
+def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> _Source:
+    from tracksense.drivers.recording.blocks import BLOCK_S
     from tracksense.drivers.recording.canlog import read_can_log
-    from tracksense.drivers.samples import ImuBlock
 
     if args.imu is None:
         raise ConfigError("a CAN log carries no IMU: give the IMU source with --imu BAG_OR_CSV")
     got = read_can_log(src, vehicle)
-    run = _imu_from(Path(args.imu), vehicle, args.layout)
-    imu = run.imu
-    assert imu is not None
-    if len(imu) == 0:
-        raise RecordingError(f"--imu {args.imu}: no IMU sample")
-    offset_ns = round(args.imu_offset * 1e9)
-    imu = ImuBlock(t_ns=imu.t_ns + offset_ns, acc=imu.acc, gyro=imu.gyro, quaternion=imu.quaternion)
-    a0, a1 = int(got.motors.t_ns[0]), int(got.motors.t_ns[-1])
-    b0, b1 = int(imu.t_ns[0]), int(imu.t_ns[-1])
-    if b1 < a0 or a1 < b0:
-        raise RecordingError(
-            f"{src}: the CAN log ({a0 / 1e9:.3f}-{a1 / 1e9:.3f} s) and the IMU "
-            f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s) do not overlap: not the same clock; "
-            "give the IMU's offset with --imu-offset SECONDS (added to its times)"
-        )
-    run.imu, run.motors, run.can = imu, got.motors, got.frames
-    run.metadata.update(
-        {
-            "source": "can_log",
-            "source_kind": got.kind,
-            "source_files": f"{src.resolve()},{Path(args.imu).resolve()}",
-            "imu_offset_s": repr(float(args.imu_offset)),
-        }
-    )
+    imu = _imu_source(Path(args.imu), vehicle, args.layout)
+    metadata = {
+        **imu.metadata,
+        "source": "can_log",
+        "source_kind": got.kind,
+        "source_files": f"{src.resolve()},{Path(args.imu).resolve()}",
+        "imu_offset_s": repr(float(args.imu_offset)),
+    }
     if got.skipped:
-        run.metadata["can_skipped_frames"] = ",".join(f"{k}={v}" for k, v in got.skipped.items())
+        metadata["can_skipped_frames"] = ",".join(f"{k}={v}" for k, v in got.skipped.items())
     if got.decode_errors:
-        run.metadata["can_decode_errors"] = str(got.decode_errors)
-    return run, {"dbc_name": got.dbc_name, "dbc_digest": got.dbc_digest}
+        metadata["can_decode_errors"] = str(got.decode_errors)
+    offset_ns = round(args.imu_offset * 1e9)
+    source = _Source(got.kind, metadata, _merged(imu, got, offset_ns, round(BLOCK_S * 1e9)))
+    source.writer_args = {"dbc_name": got.dbc_name, "dbc_digest": got.dbc_digest}
+    source.closers += imu.closers
+
+    def overlap(stats: WriteStats) -> None:
+        if "imu" not in stats.first_ns:
+            raise RecordingError(f"--imu {args.imu}: no IMU sample")
+        a0, a1 = stats.first_ns["motors"], stats.last_ns["motors"]
+        b0, b1 = stats.first_ns["imu"], stats.last_ns["imu"]
+        if b1 < a0 or a1 < b0:
+            raise RecordingError(
+                f"{src}: the CAN log ({a0 / 1e9:.3f}-{a1 / 1e9:.3f} s) and the IMU "
+                f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s) do not overlap: not the same clock; "
+                "give the IMU's offset with --imu-offset SECONDS (added to its times)"
+            )
+
+    source.checks.append(overlap)
+    return source
 
 
-def _segment_labels(path: str, run: ImportedRun) -> list[tuple[int, str, str]]:
+def _segment_labels(path: str, stats: WriteStats) -> list[tuple[int, str, str]]:
     from tracksense.drivers.recording.segments import (
         SEGMENTS_SOURCE,
         check_segments_within,
@@ -140,57 +195,70 @@ def _segment_labels(path: str, run: ImportedRun) -> list[tuple[int, str, str]]:
     )
 
     segments = read_segments(path)
-    origin = run.start_ns()
-    if origin is None:
+    span = stats.span()
+    if span is None:
         raise RecordingError("no IMU or motor sample to place the segments on")
-    ends = [int(s.t_ns[-1]) for s in (run.imu, run.motors) if s is not None and len(s)]
-    check_segments_within(segments, (max(ends) - origin) / 1e9, what="the imported data")
+    origin, end = span
+    check_segments_within(segments, (end - origin) / 1e9, what="the imported data")
     return [(t, lab, SEGMENTS_SOURCE) for t, lab in segment_label_messages(segments, origin)]
 
 
+def _without_bag_labels(pieces: Iterator[ImportedRun]) -> Iterator[ImportedRun]:
+    for piece in pieces:
+        piece.labels = [lab for lab in piece.labels if lab[2] != "bag"]  # the CSV decides
+        yield piece
+
+
 def import_source(args: argparse.Namespace) -> tuple[Path, str]:
-    """Import ``args.src`` into the recording ``args.output``; returns it and a summary."""
-    from tracksense.drivers.recording.blocks import write_imported
+    """Import ``args.src`` into the recording ``args.output``; returns it and a summary.
+
+    The source is read and written piece by piece (a bag in rounds of a few batches, a CAN
+    log's frames beside the IMU's rounds), so memory stays a few batches of messages.
+    """
+    from tracksense.drivers.recording.blocks import write_pieces
 
     started = time.perf_counter()
     src = Path(args.src)
-    fmt, kind = _detect(src, args.format)
+    fmt, _ = _detect(src, args.format)
     vehicle = _vehicle(args.vehicle, fmt)
     out = Path(args.output)
     if out.resolve() == src.resolve():
         raise ConfigError(f"-o {out}: the output would overwrite the source")
-    writer_args: dict[str, Any] = {}
     if fmt in ("ros1", "ros2"):
-        from tracksense.drivers.recording.bags import read_bag
-
         if args.imu is not None:
             raise ConfigError("--imu is for CAN logs; a bag's IMU comes from its ros.imu topic")
-        got = read_bag(src, config=vehicle)
-        run = got.run
-        if got.missing:
-            run.metadata["ros_missing_topics"] = ",".join(got.missing)
+        source = _bag_source(src, vehicle)
     else:
-        run, writer_args = _can_run(src, args, vehicle)
+        source = _can_source(src, args, vehicle)
+    pieces = source.pieces
     if args.segments:
-        run.labels = [lab for lab in run.labels if lab[2] != "bag"]  # the CSV decides
-        run.labels += _segment_labels(args.segments, run)
-    run.metadata["importer"] = "tracksense import"
-    write_imported(run, out, vehicle=vehicle, label=args.label, **writer_args)
-    n_imu = len(run.imu) if run.imu is not None else 0
-    n_mot = len(run.motors) if run.motors is not None else 0
-    span = (
-        (
-            max(int(s.t_ns[-1]) for s in (run.imu, run.motors) if s is not None and len(s))
-            - (run.start_ns() or 0)
+        pieces = _without_bag_labels(pieces)
+
+    def finish(stats: WriteStats) -> list[tuple[int, str, str]]:
+        for check in source.checks:
+            check(stats)
+        return _segment_labels(args.segments, stats) if args.segments else []
+
+    try:
+        stats = write_pieces(
+            pieces,
+            out,
+            vehicle=vehicle,
+            metadata={**source.metadata, "importer": "tracksense import"},
+            label=args.label,
+            finish=finish,
+            **source.writer_args,
         )
-        / 1e9
-        if n_imu or n_mot
-        else 0.0
-    )
-    raw = f", {len(run.can)} raw CAN frames" if run.can is not None else ""
+    finally:
+        for close in source.closers:
+            close()
+    span = stats.span()
+    seconds = (span[1] - span[0]) / 1e9 if span else 0.0
+    n = stats.samples
+    raw = f", {n['can']} raw CAN frames" if "can" in n else ""
     summary = (
-        f"{kind} {src} -> {out}: {span:.1f} s, {n_imu} IMU and {n_mot} motor samples{raw} "
-        f"in {time.perf_counter() - started:.1f} s"
+        f"{source.kind} {src} -> {out}: {seconds:.1f} s, {n.get('imu', 0)} IMU and "
+        f"{n.get('motors', 0)} motor samples{raw} in {time.perf_counter() - started:.1f} s"
     )
     return out, summary
 

@@ -39,17 +39,22 @@ import numpy as np
 
 from tracksense.config import RosConfig, VehicleConfig
 from tracksense.drivers.recording.blocks import ImportedRun
-from tracksense.drivers.recording.rosmsg import ColumnDecoder, Path_, parse_path
+from tracksense.drivers.recording.rosmsg import Path_, parse_path
 from tracksense.drivers.samples import ImuBlock, MotorBlock
 from tracksense.errors import RecordingError
 
 __all__ = [
     "IMU_TYPE",
     "BagRead",
+    "MotorRole",
+    "TopicMap",
     "bag_kind",
+    "imu_block",
+    "motor_block",
     "open_bag",
     "read_bag",
     "ros_config",
+    "stamp_times",
 ]
 
 IMU_TYPE = "sensor_msgs/msg/Imu"
@@ -169,7 +174,7 @@ class _Topic:
 
 
 @dataclass
-class _Role:
+class MotorRole:
     """A motor role: a linear combination of columns of one topic, and its speed kind."""
 
     topic: str
@@ -231,7 +236,7 @@ def _joints(names: list[str], wanted: list[str], side: str, topic: str) -> list[
     return found
 
 
-class _Mapping:
+class TopicMap:
     """The topics to read and how each motor role is made of their columns."""
 
     def __init__(
@@ -248,7 +253,7 @@ class _Mapping:
         self.fielddefs = fielddefs
         self.gauge = config.vehicle.gauge_m if config is not None else None
         self.topics: dict[str, _Topic] = {}
-        self.roles: dict[str, _Role] = {}
+        self.roles: dict[str, MotorRole] = {}
         self.missing: list[str] = []
         imu = _topic_for(types, ros.imu, (IMU_TYPE,), "imu", where)
         if imu is None:
@@ -308,7 +313,7 @@ class _Mapping:
         factor, kind = FIELD_UNITS[unit]
         name = f"{role}:field"
         self._add(topic, lambda _msg, name=name, path=path: {name: path})
-        self.roles[role] = _Role(topic, [(name, factor)], kind, spec)
+        self.roles[role] = MotorRole(topic, [(name, factor)], kind, spec)
 
     def _joint_roles(self) -> None:
         ros = self.ros
@@ -342,7 +347,7 @@ class _Mapping:
             ):
                 if role not in self.roles:
                     # columns "<what>_<side>:<k>", one per joint of the side: their mean
-                    self.roles[role] = _Role(topic, [(f"{what}_{side}", factor)], kind, topic)
+                    self.roles[role] = MotorRole(topic, [(f"{what}_{side}", factor)], kind, topic)
 
     def _array_roles(self) -> None:
         ros = self.ros
@@ -375,7 +380,7 @@ class _Mapping:
         for f in named:
             if f not in self.roles:
                 speed = kind if f.startswith("speed") else ""
-                self.roles[f] = _Role(topic, [(f"{f}:array", 1.0)], speed, f"{topic}:data")
+                self.roles[f] = MotorRole(topic, [(f"{f}:array", 1.0)], speed, f"{topic}:data")
 
     def _odometry_roles(self) -> None:
         if all(f"speed_{s}" in self.roles for s in SIDES):
@@ -391,7 +396,9 @@ class _Mapping:
         for side, sign in (("left", -1.0), ("right", 1.0)):
             role = f"speed_{side}"
             if role not in self.roles:
-                self.roles[role] = _Role(topic, [("v", 1.0), ("w", sign * half)], "track", topic)
+                self.roles[role] = MotorRole(
+                    topic, [("v", 1.0), ("w", sign * half)], "track", topic
+                )
 
 
 # -- reading -----------------------------------------------------------------------------
@@ -408,63 +415,12 @@ class BagRead:
     decoded_slow: int = 0
 
 
-def _times(cols: dict[str, np.ndarray], log_t: np.ndarray, use_header: bool) -> np.ndarray:
+def stamp_times(cols: dict[str, np.ndarray], log_t: np.ndarray, use_header: bool) -> np.ndarray:
     if use_header and "_sec" in cols:
         t = cols["_sec"].astype(np.int64) * 1_000_000_000 + cols["_nsec"].astype(np.int64)
         if len(t) and t.any():
             return t
     return log_t
-
-
-def _read_topics(reader: Any, mapping: _Mapping) -> tuple[dict, list, Any]:
-    """{topic: (t_ns, columns)} of every mapped topic, labels, decoder counts."""
-    ros1 = not reader.is2
-    wanted = {**mapping.topics}
-    conns = [c for c in reader.connections if c.topic in wanted or c.topic == mapping.label]
-    decoders = {
-        name: ColumnDecoder(reader.typestore, t.msgtype, ros1=ros1, resolve=t.resolve)
-        for name, t in wanted.items()
-    }
-    pending: dict[str, tuple[list[bytes], list[int]]] = {name: ([], []) for name in wanted}
-    parts: dict[str, list[tuple[np.ndarray, dict[str, np.ndarray]]]] = {n: [] for n in wanted}
-    labels: list[tuple[int, str, str]] = []
-
-    def flush(name: str) -> None:
-        raws, times = pending[name]
-        if raws:
-            parts[name].append((np.array(times, np.int64), decoders[name].decode(raws)))
-            pending[name] = ([], [])
-
-    for conn, log_t, raw in reader.messages(connections=conns):
-        topic = conn.topic
-        if topic == mapping.label:
-            msg = reader.deserialize(raw, conn.msgtype)
-            labels.append((int(log_t), str(msg.data), "bag"))
-            if topic not in wanted:
-                continue
-        raws, times = pending[topic]
-        raws.append(raw)
-        times.append(log_t)
-        if len(raws) >= BATCH:
-            flush(topic)
-    out = {}
-    for name in wanted:
-        flush(name)
-        chunks = parts.pop(name)
-        log_t = np.concatenate([c[0] for c in chunks]) if chunks else np.zeros(0, np.int64)
-        keys = list(chunks[0][1]) if chunks else []
-        # column by column, each batch's part let go once joined: memory ~ the result
-        cols = {k: np.concatenate([c[1].pop(k) for c in chunks]) for k in keys}
-        del chunks
-        t = _times(cols, log_t, mapping.ros.time_source == "header" and wanted[name].stamped)
-        cols.pop("_sec", None), cols.pop("_nsec", None)
-        if len(t) and (np.diff(t) < 0).any():  # header stamps need not follow log order
-            order = np.argsort(t, kind="stable")
-            t, cols = t[order], {k: cols.pop(k)[order] for k in list(cols)}
-        out[name] = (t, cols)
-    fast = sum(d.fast for d in decoders.values())
-    slow = sum(d.slow for d in decoders.values())
-    return out, labels, (fast, slow)
 
 
 def _stacked(cols: dict[str, np.ndarray], names: list[str]) -> np.ndarray:
@@ -476,7 +432,7 @@ def _stacked(cols: dict[str, np.ndarray], names: list[str]) -> np.ndarray:
     return out
 
 
-def _imu_block(t: np.ndarray, cols: dict[str, np.ndarray]) -> ImuBlock:
+def imu_block(t: np.ndarray, cols: dict[str, np.ndarray]) -> ImuBlock:
     if not len(t):
         return ImuBlock(t_ns=t, acc=np.zeros((0, 3)), gyro=np.zeros((0, 3)))
     acc = _stacked(cols, [f"acc_{a}" for a in "xyz"])
@@ -487,7 +443,7 @@ def _imu_block(t: np.ndarray, cols: dict[str, np.ndarray]) -> ImuBlock:
     return ImuBlock(t_ns=t, acc=acc, gyro=gyro, quaternion=quat)
 
 
-def _role_values(role: _Role, cols: dict[str, np.ndarray], n: int) -> np.ndarray:
+def _role_values(role: MotorRole, cols: dict[str, np.ndarray], n: int) -> np.ndarray:
     """Sum of coefficient x column; a JointState side is the mean of its joints."""
     total = np.zeros(n)
     for name, coef in role.terms:
@@ -499,7 +455,7 @@ def _role_values(role: _Role, cols: dict[str, np.ndarray], n: int) -> np.ndarray
     return total
 
 
-def _motor_block(mapping: _Mapping, data: dict, radius: float | None) -> MotorBlock:
+def motor_block(mapping: TopicMap, data: dict, radius: float | None) -> MotorBlock:
     base = mapping.roles["current_left"].topic
     t = data[base][0]
     values: dict[str, np.ndarray] = {}
@@ -534,9 +490,10 @@ def _motor_block(mapping: _Mapping, data: dict, radius: float | None) -> MotorBl
 def read_bag(
     path: str | Path, *, config: VehicleConfig | None = None, imu_only: bool = False
 ) -> BagRead:
-    """Read a bag's IMU, motor and label topics into an :class:`ImportedRun`.
+    """Read a bag's IMU, motor and label topics into one :class:`ImportedRun` in memory.
 
-    ``imu_only``: the IMU (and label) topics alone; ``run.motors`` is None.
+    ``imu_only``: the IMU (and label) topics alone; ``run.motors`` is None. ``tracksense
+    import`` streams instead (:class:`~tracksense.drivers.recording.bagstream.BagStream`).
 
     Raises
     ------
@@ -544,43 +501,14 @@ def read_bag(
         Not a bag, unreadable, a configured topic absent or of another type (the message
         lists the bag's topics), a role without a source, messages that do not match the map.
     """
-    reader, kind = open_bag(path)
-    try:
-        types = {t: info.msgtype or "" for t, info in reader.topics.items()}
-        counts = {t: int(info.msgcount) for t, info in reader.topics.items()}
-        mapping = _Mapping(types, reader.typestore.fielddefs, config, str(path), imu_only=imu_only)
-        if (
-            not imu_only
-            and config is None
-            and any(mapping.roles[f"speed_{s}"].kind == "sprocket" for s in SIDES)
-        ):
-            raise RecordingError(
-                f"{path}: sprocket speeds (rad/s) need a vehicle config (drivetrain radius)"
-            )
-        try:
-            data, labels, (fast, slow) = _read_topics(reader, mapping)
-        except RecordingError as err:
-            raise RecordingError(f"{path}: {err}") from err
-        except Exception as err:  # rosbags: damaged chunk, bad CDR
-            text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise RecordingError(f"{path}: cannot read the {kind}: {text}") from err
-    finally:
-        reader.close()
-    radius = config.drivetrain.sprocket_radius_m if config is not None else None
-    run = ImportedRun(
-        imu=_imu_block(*data[mapping.imu]),
-        motors=None if imu_only else _motor_block(mapping, data, radius),
-        labels=labels,
-        metadata={
-            "source": "ros1_bag" if kind.startswith("ROS 1") else "ros2_bag",
-            "source_kind": kind,
-            "source_files": str(Path(path).resolve()),
-            "ros_topic_imu": mapping.imu,
-            **{f"ros_source_{r}": role.what for r, role in mapping.roles.items()},
-            **({"ros_topic_label": mapping.label} if mapping.label else {}),
-        },
-    )
-    roles = {"imu": mapping.imu, **{r: role.topic for r, role in mapping.roles.items()}}
-    if mapping.label:
-        roles["label"] = mapping.label
-    return BagRead(run, kind, roles, counts, mapping.missing, fast, slow)
+    from tracksense.drivers.recording.bagstream import BagStream
+    from tracksense.drivers.recording.blocks import concat_runs
+
+    with BagStream(path, config=config, imu_only=imu_only) as stream:
+        run = concat_runs(list(stream.rounds()))
+        run.metadata = dict(stream.metadata)
+        if imu_only:
+            run.motors = None
+        return BagRead(
+            run, stream.kind, stream.roles, stream.counts, stream.missing, stream.fast, stream.slow
+        )

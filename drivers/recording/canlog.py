@@ -71,6 +71,57 @@ def _reader(path: Path) -> Any:  # a python-can reader (can.io.generic.MessageRe
     return can.LogReader(str(path))
 
 
+class _Frames:
+    """Frames gathered as Python lists, packed into arrays every ``PACK`` frames (a list
+    entry costs ~10x its packed bytes)."""
+
+    PACK = 1 << 16
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.ids: list[int] = []
+        self.ext: list[bool] = []
+        self.dlc: list[int] = []
+        self.data: list[bytes] = []
+        self.packed: list[tuple[np.ndarray, ...]] = []
+
+    def add(self, msg: Any, payload: bytes) -> None:
+        self.t.append(msg.timestamp)
+        self.ids.append(msg.arbitration_id)
+        self.ext.append(msg.is_extended_id)
+        self.dlc.append(len(payload))
+        self.data.append(payload + _PAD[len(payload) :])
+        if len(self.t) >= self.PACK:
+            self.pack()
+
+    def pack(self) -> None:
+        n = len(self.t)
+        if n:
+            self.packed.append(
+                (
+                    np.rint(np.array(self.t, dtype=np.float64) * 1e9).astype(np.int64),
+                    np.array(self.ids, dtype=np.uint32),
+                    np.array(self.ext, dtype=np.bool_),
+                    np.array(self.dlc, dtype=np.uint8),
+                    np.frombuffer(b"".join(self.data), dtype=np.uint8).reshape(n, MAX_DATA),
+                )
+            )
+            self.t, self.ids, self.ext, self.dlc, self.data = [], [], [], [], []
+
+    def block(self, channel: str) -> CanFrameBlock:
+        self.pack()
+        cols = [np.concatenate(c) for c in zip(*self.packed, strict=True)]
+        self.packed = []
+        t_ns = cols[0]
+        if (np.diff(t_ns) < 0).any():  # a merged multi-channel log: put it in time order
+            order = np.argsort(t_ns, kind="stable")
+            cols = [c[order] for c in cols]
+        return CanFrameBlock(*cols, channel=channel)
+
+
+_PAD = bytes(MAX_DATA)
+
+
 def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], str]:
     """Every classic data frame of a CAN log, its skipped-frame counts and its kind."""
     p = Path(path)
@@ -78,14 +129,10 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
     if kind is None:
         known = ", ".join(f"{k} ({s})" for s, k in CAN_LOG_KINDS.items())
         raise RecordingError(f"{p}: not a CAN log python-can reads here (known: {known})")
-    t: list[float] = []
-    ids: list[int] = []
-    ext: list[bool] = []
-    dlc: list[int] = []
-    data: list[bytes] = []
+    frames = _Frames()
     skipped = {"error": 0, "remote": 0, "fd": 0}
     channel = ""
-    pad = bytes(MAX_DATA)
+    n = 0
     try:
         reader = _reader(p)
         with reader:
@@ -100,11 +147,8 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
                 if len(payload) > MAX_DATA:
                     skipped["fd"] += 1
                     continue
-                t.append(msg.timestamp)
-                ids.append(msg.arbitration_id)
-                ext.append(msg.is_extended_id)
-                dlc.append(len(payload))
-                data.append(payload + pad[len(payload) :])
+                frames.add(msg, payload)
+                n += 1
                 if not channel and msg.channel is not None:
                     channel = str(msg.channel)
     except RecordingError:
@@ -112,29 +156,9 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
     except Exception as err:  # python-can raises ValueError, struct.error, ... on bad files
         text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise RecordingError(f"{p}: not a readable {kind}: {text}") from err
-    n = len(t)
     if n == 0:
         raise RecordingError(f"{p}: {kind} holds no CAN data frame")
-    t_ns = np.rint(np.array(t, dtype=np.float64) * 1e9).astype(np.int64)
-    block = CanFrameBlock(
-        t_ns=t_ns,
-        arbitration_id=np.array(ids, dtype=np.uint32),
-        is_extended=np.array(ext, dtype=np.bool_),
-        dlc=np.array(dlc, dtype=np.uint8),
-        data=np.frombuffer(b"".join(data), dtype=np.uint8).reshape(n, MAX_DATA),
-        channel=channel,
-    )
-    if (np.diff(t_ns) < 0).any():  # a merged multi-channel log: put it in time order
-        order = np.argsort(t_ns, kind="stable")
-        block = CanFrameBlock(
-            t_ns[order],
-            block.arbitration_id[order],
-            block.is_extended[order],
-            block.dlc[order],
-            block.data[order],
-            channel=channel,
-        )
-    return block, {k: v for k, v in skipped.items() if v}, kind
+    return frames.block(channel), {k: v for k, v in skipped.items() if v}, kind
 
 
 def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:

@@ -73,6 +73,29 @@ def test_bag_round_trip_gives_the_same_features(sim, reference, tmp_path, kind) 
     assert rec.metadata["source"] == ("ros1_bag" if kind == "ros1" else "ros2_bag")
 
 
+@pytest.mark.parametrize("kind", ["mcap", "ros1"])
+def test_rounds_of_a_few_messages_give_the_same_recording(
+    sim, reference, tmp_path, monkeypatch, kind
+) -> None:
+    """The import reads and writes in rounds; rounds of 701 messages (a prime: horizons
+    fall anywhere in the block grid) give the same features as one round."""
+    from tracksense.drivers.recording import bagstream
+
+    monkeypatch.setattr(bagstream, "BATCH", 701)
+    bag = bag_from_recording(sim, tmp_path / ("bag.bag" if kind == "ros1" else "bag"), kind=kind)
+    out = tmp_path / "rounds.mcap"
+    assert _import(str(bag), "-o", str(out)) == 0
+    _compare(extract_recording(out), reference, 1e-9)
+    rec, orig = read_recording(out), read_recording(sim)
+    assert len(rec.imu) == len(orig.imu) and len(rec.motors) == len(orig.motors)
+    log = can_log_from_recording(sim, tmp_path / "run.blf")
+    imu = bag_from_recording(sim, tmp_path / "imu", kind="mcap", imu_only=True)
+    out = tmp_path / "can_rounds.mcap"
+    assert _import(str(log), "--imu", str(imu), "-o", str(out), "--label", "sand") == 0
+    _compare(extract_recording(out), reference, CAN_REL_TOL)
+    assert len(read_raw_can(out)) == len(read_raw_can(sim))
+
+
 def test_single_storage_files_import_too(sim, reference, tmp_path) -> None:
     folder = bag_from_recording(sim, tmp_path / "bag", kind="sqlite3")
     (db3,) = folder.glob("*.db3")
