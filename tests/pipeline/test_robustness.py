@@ -43,6 +43,7 @@ SUBCOMMANDS = (
     "replay",
     "label",
     "import",
+    "export-bn",
 )
 FAST = settings(
     max_examples=30,
@@ -358,6 +359,7 @@ MANIFEST_KEYS = (
     "n_features_in",
     "classes",
     "windowing",
+    "settings",
     "gate",
     "members",
     "metadata",
@@ -374,6 +376,7 @@ def test_damaged_model_files(corpus, damage):
     bad = corpus["root"] / "bad.tsm"
     bad.write_bytes(_damage(corpus["model"].read_bytes(), *damage))
     check(_replay(corpus, bad))
+    check(["export-bn", bad, "-o", corpus["root"] / "net.bif"])
 
 
 @FAST
@@ -389,6 +392,7 @@ def test_hostile_manifest_entries(corpus, key, value):
         for name, data in members.items():
             zf.writestr(name, data)
     check(_replay(corpus, bad))
+    check(["export-bn", bad, "-o", corpus["root"] / "net.xmlbif"])
 
 
 def test_model_files_of_other_kinds(corpus, tmp_path):
