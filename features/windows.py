@@ -143,6 +143,12 @@ class StreamingExtractor:
         k_ctx = config.features.context_windows
         self._context = CausalContext(FEATURE_COLUMNS, k_ctx) if k_ctx > 0 else None
 
+    @property
+    def context_names(self) -> tuple[str, ...]:
+        """The causal-context columns the rows carry after the contract columns (none when
+        ``config.features.context_windows`` is 0)."""
+        return tuple(self._context.names) if self._context is not None else ()
+
     def _finish(self, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         """Add the causal-context columns (``config.features.context_windows``) to new rows."""
         if self._context is not None:

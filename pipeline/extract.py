@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -30,15 +30,19 @@ from tracksense.pipeline.argtypes import (
 if TYPE_CHECKING:
     import pandas as pd
 
+    from tracksense.pipeline.feature_columns import FeatureColumns
+
 __all__ = [
     "ExtractResult",
     "add_extract_parser",
+    "extract_columns",
     "extract_files",
     "extract_recording",
     "label_windows",
     "require_dask",
     "run_extract",
     "why_no_windows",
+    "write_result",
 ]
 
 ENGINES = ("local", "dask")
@@ -63,7 +67,7 @@ def require_dask() -> None:
 
 # Samples handed to the extractor at a time: enough for its vectorised window arithmetic
 # (~27 s of a 400 Hz IMU + 2 x 100 Hz motors), few enough to keep memory a few MiB.
-PUSH_SAMPLES = 1 << 14
+PUSH_SAMPLES = 1 << 12
 
 
 def extract_recording(
@@ -79,20 +83,37 @@ def extract_recording(
     (:class:`~tracksense.features.windows.StreamingExtractor`), so memory is bounded by a
     few chunks and the windows in flight, whatever the size or time span of the file.
     """
-    from tracksense.drivers.recording.ros2 import is_ros2_bag
+    return extract_columns(path, config=config, window_s=window_s, hop_s=hop_s).frame()
 
+
+def extract_columns(
+    path: str | Path,
+    *,
+    config: VehicleConfig | None = None,
+    window_s: float | None = None,
+    hop_s: float | None = None,
+) -> FeatureColumns:
+    """:func:`extract_recording` as numpy columns (no pandas: what ``extract`` writes)."""
+    from tracksense.drivers.recording.ros2 import is_ros2_bag
+    from tracksense.drivers.recording.sniff import refuse_foreign
+    from tracksense.pipeline.feature_columns import FeatureColumns, RowStore
+
+    refuse_foreign(path)  # a .db3 bag, a CAN log, ...: what it is and what reads it
     if is_ros2_bag(path):
-        return _extract_in_memory(path, config=config, window_s=window_s, hop_s=hop_s)
+        table = _extract_in_memory(path, config=config, window_s=window_s, hop_s=hop_s)
+        return FeatureColumns.of_frame(table)
     from tracksense.drivers.recording import topics
     from tracksense.drivers.recording.reader import embedded_vehicle, open_stream, vehicle_toml_of
     from tracksense.drivers.recording.stream import require_tracksense, with_origin
+    from tracksense.features.labels import window_labels
+    from tracksense.features.table import CONTRACT_COLUMNS, TableSettings
 
     stream = open_stream(
         path, columns={topics.TOPIC_IMU: _IMU_PUSH, topics.TOPIC_MOTORS: _MOTOR_PUSH}
     )
     info = stream.info
     ex: Any = None
-    rows: list[dict[str, Any]] = []
+    rows: RowStore | None = None
     labels: list[tuple[int, str]] = []
     feed = _Feed()
     start_ns: int | None = None
@@ -100,28 +121,36 @@ def extract_recording(
         if ex is None:
             vehicle = config or embedded_vehicle(path, vehicle_toml_of(info.metadata))
             ex = _extractor(path, vehicle, window_s, hop_s, info.metadata)
+            rows = RowStore((*CONTRACT_COLUMNS, *ex.context_names))
         start_ns = origin
         labels += chunk.labels
         if origin is not None and feed.add(chunk, origin) >= PUSH_SAMPLES:
-            rows += feed.push(ex)
+            rows.add(feed.push(ex))
     require_tracksense(stream, allow_unfinished=False)
     if ex is None:
         ex = _extractor(path, config, window_s, hop_s, info.metadata)
-    rows += feed.push(ex)
-    rows += ex.flush()
-    table = ex.table(rows)
+        rows = RowStore((*CONTRACT_COLUMNS, *ex.context_names))
+    assert rows is not None
+    rows.add(feed.push(ex))
+    rows.add(ex.flush())
+    settings = TableSettings.of_extraction(ex.config, ex.window_s, ex.hop_s)
+    out = FeatureColumns(rows.columns(), settings, context=ex.context_names)
     meta_label = info.metadata.get(topics.METADATA_RECORDING, {}).get(topics.META_LABEL)
-    if len(table):  # every table has the label columns, labels or not (tables concatenate)
-        import pandas as pd
-
+    if len(out):  # every table has the label columns, labels or not (tables concatenate)
         origin_ns = start_ns if start_ns is not None else labels[0][0]
-        frame = pd.DataFrame(
-            {"t": [(t - origin_ns) / 1e9 for t, _ in labels], "label": [x for _, x in labels]}
-        )
+        times = np.array([(t - origin_ns) / 1e9 for t, _ in labels], dtype=float)
         names = {x for _, x in labels}
         fallback = next(iter(names)) if len(names) == 1 else meta_label
-        table = assign_labels(table, frame, fallback)
-    return table
+        cols = out.columns
+        got = window_labels(
+            cols["t_start"], cols["t_end"], times, np.array([x for _, x in labels], object),
+            fallback,
+        )  # fmt: skip
+        cols["label"], cols["label_fraction"], cols["label_mixed"] = (
+            got.label, got.fraction, got.mixed
+        )  # fmt: skip
+        out.labelled = True
+    return out
 
 
 def _extractor(
@@ -204,26 +233,63 @@ def _extract_in_memory(
         label=rec.label or "",
         source=str(path),
     )
+    _with_settings(table, vehicle, window_s, hop_s)
     if len(table):
         table = assign_labels(table, rec.labels, rec.label)
     return table
 
 
+def _with_settings(
+    table: pd.DataFrame, config: VehicleConfig, window_s: float | None, hop_s: float | None
+) -> pd.DataFrame:
+    """The table, carrying the settings it was extracted with (written into its Parquet)."""
+    from tracksense.features.table import TableSettings, attach_settings
+
+    return attach_settings(table, TableSettings.of_extraction(config, window_s, hop_s))
+
+
 def _job(args: tuple[str, str | None, float | None, float | None]) -> tuple[str, Any, str]:
-    """Worker entry point: (path, table or None, error line)."""
+    """Worker entry point: (path, FeatureColumns or None, error line)."""
     path, config_src, window_s, hop_s = args
     try:
         config = load_vehicle_config(config_src) if config_src else None
-        return path, extract_recording(path, config=config, window_s=window_s, hop_s=hop_s), ""
+        return path, extract_columns(path, config=config, window_s=window_s, hop_s=hop_s), ""
     except TracksenseError as err:
         return path, None, str(err)
 
 
 @dataclass
 class ExtractResult:
-    table: pd.DataFrame
+    """The recordings' feature columns in input order (:attr:`table` joins them into one
+    DataFrame when asked), the error lines of those that failed, and the settings."""
+
+    parts: list[FeatureColumns] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     files: int = 0
+    settings: Any = None  # TableSettings of the whole table (None when unknown or empty)
+
+    @cached_property
+    def table(self) -> pd.DataFrame:
+        import pandas as pd
+
+        from tracksense.features.table import attach_settings, rows_to_frame
+
+        nonempty = [p.frame() for p in self.parts if len(p)]
+        table = pd.concat(nonempty, ignore_index=True) if nonempty else rows_to_frame([])
+        return attach_settings(table, self.settings) if nonempty else table
+
+    @property
+    def rows(self) -> int:
+        return sum(len(p) for p in self.parts)
+
+    @property
+    def valid(self) -> int:
+        return int(sum(np.count_nonzero(p.columns["valid"]) for p in self.parts if len(p)))
+
+    @property
+    def recordings(self) -> set[str]:
+        """Names (stems) of the recordings that gave a window."""
+        return {p.recording for p in self.parts if len(p)}
 
 
 def extract_files(
@@ -239,10 +305,9 @@ def extract_files(
     on_error: Callable[[str], None] | None = None,
 ) -> ExtractResult:
     """Extract every recording; rows in input order, identical whatever the engine."""
-    import pandas as pd
     from tqdm import tqdm
 
-    from tracksense.features.table import rows_to_frame
+    from tracksense.features.table import merge_settings
 
     if engine not in ENGINES:
         raise TracksenseError(f"unknown engine {engine!r} (use one of {', '.join(ENGINES)})")
@@ -262,16 +327,20 @@ def extract_files(
     if engine == "dask":
         collect(_run_dask(jobs, workers=workers, scheduler=scheduler))
     elif workers > 1 and len(jobs) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
         with ProcessPoolExecutor(max_workers=workers) as pool:
             collect(pool.map(_job, jobs))
     else:
         collect(map(_job, jobs))
     bar.close()
-    tables = [results[j[0]][0] for j in jobs if results[j[0]][0] is not None]
+    parts = [results[j[0]][0] for j in jobs if results[j[0]][0] is not None]
     errors = [results[j[0]][1] for j in jobs if results[j[0]][1]]
-    nonempty = [t for t in tables if len(t)]
-    table = pd.concat(nonempty, ignore_index=True) if nonempty else rows_to_frame([])
-    return ExtractResult(table=table, errors=errors, files=len(jobs))
+    nonempty = [p for p in parts if len(p)]
+    # one window length, hop and context for the whole table, or an error
+    names = [p.recording for p in nonempty]
+    settings = merge_settings([p.settings for p in nonempty], names) if nonempty else None
+    return ExtractResult(parts=parts, errors=errors, files=len(jobs), settings=settings)
 
 
 def _run_dask(
@@ -309,20 +378,51 @@ def _run_dask(
 
 
 def write_table(table: pd.DataFrame, out: str | Path) -> Path:
-    """Write a feature table as Parquet (default) or CSV, by the file suffix."""
+    """Write a feature table as Parquet (default) or CSV, by the file suffix.
+
+    A Parquet file carries the table's extraction settings in its schema metadata
+    (:func:`~tracksense.features.table.settings_metadata`); a CSV file cannot.
+    """
     path = Path(out)
     if path.suffix.lower() == ".csv":
         table.to_csv(path, index=False)
     elif path.suffix.lower() in (".parquet", ".pq"):
-        table.to_parquet(path, index=False)
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        from tracksense.features.table import settings_metadata, table_settings
+
+        arrow = pa.Table.from_pandas(table, preserve_index=False)
+        settings = table_settings(table)
+        if settings is not None:
+            meta = {**(arrow.schema.metadata or {}), **settings_metadata(settings)}
+            arrow = arrow.replace_schema_metadata(meta)
+        pq.write_table(arrow, path)
     else:
         raise TracksenseError(f"{path}: output must end in .parquet or .csv")
     return path
 
 
+def write_result(result: ExtractResult, out: str | Path) -> Path:
+    """Write the table of ``result`` as :func:`write_table` does; Parquet straight from the
+    columns (pyarrow, no pandas: :func:`~tracksense.pipeline.feature_columns.write_parquet`)
+    when they allow it."""
+    from tracksense.pipeline.feature_columns import write_parquet
+
+    path = Path(out)
+    if path.suffix.lower() in (".parquet", ".pq") and write_parquet(
+        result.parts, path, result.settings
+    ):
+        return path
+    return write_table(result.table, path)
+
+
 def read_table(path: str | Path) -> pd.DataFrame:
-    """Read a feature table written by :func:`write_table`."""
+    """Read a feature table written by :func:`write_table`, with the settings it carries
+    (:func:`~tracksense.features.table.table_settings`)."""
     import pandas as pd
+
+    from tracksense.features.table import attach_settings, read_table_settings
 
     p = Path(path)
     if not p.is_file():
@@ -335,9 +435,10 @@ def read_table(path: str | Path) -> pd.DataFrame:
                 if c in table:  # an empty text cell is "", not missing
                     table[c] = table[c].fillna("").astype(object)
             return table
-        return pd.read_parquet(p)
+        table = pd.read_parquet(p)
     except Exception as err:  # pyarrow/pandas raise many types on a damaged file
         raise TracksenseError(f"{p}: not a readable feature table ({type(err).__name__})") from err
+    return attach_settings(table, read_table_settings(p))
 
 
 def add_extract_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -402,7 +503,7 @@ def why_no_windows(path: str | Path, window_s: float | None) -> tuple[str, bool]
 
 def _empty_files(args: argparse.Namespace, result: ExtractResult) -> list[tuple[str, bool]]:
     """Every readable file that gave no window: ("path: 0 windows: reason", is_error)."""
-    produced = set(result.table["recording"].astype(str)) if len(result.table) else set()
+    produced = result.recordings
     out = []
     for path in args.files:
         if Path(path).stem in produced or any(str(path) in e for e in result.errors):
@@ -435,20 +536,19 @@ def run_extract(args: argparse.Namespace) -> int:
     single = len(args.files) == 1  # one file: its own error is the one line
     if single and result.errors:
         raise TracksenseError(result.errors[0])
-    if result.table.empty and result.errors and len(result.errors) == result.files:
+    if not result.rows and result.errors and len(result.errors) == result.files:
         raise TracksenseError(f"no recording could be read ({len(result.errors)} failed)")
     empty = _empty_files(args, result)
-    if result.table.empty and single:  # 0 windows is never a silent success
+    if not result.rows and single:  # 0 windows is never a silent success
         raise TracksenseError(f"{empty[0][0]}; nothing written" if empty else "0 windows")
     for line, is_error in empty:
         print(f"tracksense extract: {'skipped' if is_error else 'note'}: {line}", file=sys.stderr)
-    if result.table.empty:
+    if not result.rows:
         raise TracksenseError(f"0 windows from {result.files} recordings; nothing written")
-    write_table(result.table, args.output)
+    write_result(result, args.output)
     failed = len(result.errors) + sum(is_error for _, is_error in empty)
-    valid = int(result.table["valid"].sum())
     print(
-        f"{len(result.table)} windows ({valid} valid) from "
+        f"{result.rows} windows ({result.valid} valid) from "
         f"{result.files - failed}/{result.files} recordings -> {args.output}"
     )
     return 1 if failed else 0

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
+
 from tracksense.errors import RecordingError
 
 __all__ = [
@@ -148,25 +150,33 @@ class ChunkWalk:
         self.path = Path(path)
         self.size, self.closed = check_mcap_file(path)
         self.info = WalkInfo()
-        self._summary_read: tuple[Any] | None = None
+        # the chunk index, compact: (offset, length, message start, end) rows by offset;
+        # None before the summary is read, empty when the file has none
+        self._index: np.ndarray | None = None
 
     def read_summary(self) -> WalkInfo:
         """Read the summary now (before iterating): ``info`` then holds what it lists, and
         ``info.indexed`` says whether the walk will go through the chunk index."""
-        if self._summary_read is None:
+        if self._index is None:
             with open(self.path, "rb") as f:
                 summary = self._summary(f)
-            self._summary_read = (summary,)
-            self.info.indexed = summary is not None and bool(summary.chunk_indexes)
+            chunks = summary.chunk_indexes if summary is not None else []
+            # kept as numbers: the index objects cost ~1 KB a chunk (MiB over hours)
+            rows = [
+                (c.chunk_start_offset, c.chunk_length, c.message_start_time, c.message_end_time)
+                for c in chunks
+            ]
+            index = np.array(rows, dtype=np.uint64).reshape(-1, 4)  # MCAP's field type
+            self._index = index[np.argsort(index[:, 0], kind="stable")]
+            self.info.indexed = bool(len(self._index))
         return self.info
 
     def __iter__(self) -> Iterator[ChunkData | DamagedChunk]:
         self.read_summary()
-        assert self._summary_read is not None
-        summary = self._summary_read[0]
+        assert self._index is not None
         with open(self.path, "rb") as f:
-            if summary is not None and summary.chunk_indexes:
-                yield from self._indexed(f, summary)
+            if len(self._index):
+                yield from self._indexed(f, self._index)
             else:
                 f.seek(0)
                 yield from self._streamed(f)
@@ -196,23 +206,23 @@ class ChunkWalk:
                 info.origin_ns = summary.statistics.message_start_time
         return summary
 
-    def _indexed(self, f: IO[bytes], summary: Any) -> Iterator[ChunkData | DamagedChunk]:
+    def _indexed(self, f: IO[bytes], index: np.ndarray) -> Iterator[ChunkData | DamagedChunk]:
         from mcap.records import Chunk
 
         info = self.info
         info.finished = info.indexed = True
-        indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
         if info.origin_ns is None:
-            info.origin_ns = min(c.message_start_time for c in indexes)
-        for number, ci in enumerate(indexes, start=1):
-            span = ChunkSpan(number, ci.message_start_time, ci.message_end_time)
+            info.origin_ns = int(index[:, 2].min())
+        for number, row in enumerate(index.tolist(), start=1):
+            offset, length, start_ns, end_ns = row
+            span = ChunkSpan(number, start_ns, end_ns)
             try:
-                if not (_RECORD_HEADER < ci.chunk_length <= CHUNK_SIZE_LIMIT):
-                    raise ValueError(f"indexed chunk length {ci.chunk_length}")
-                if ci.chunk_start_offset + ci.chunk_length > self.size:
+                if not (_RECORD_HEADER < length <= CHUNK_SIZE_LIMIT):
+                    raise ValueError(f"indexed chunk length {length}")
+                if offset + length > self.size:
                     raise ValueError("indexed chunk lies past the end of the file")
-                f.seek(ci.chunk_start_offset)
-                raw = f.read(ci.chunk_length)
+                f.seek(offset)
+                raw = f.read(length)
                 if raw[0] != _OPCODE_CHUNK:
                     raise ValueError("no chunk record at the indexed offset")
                 from mcap.data_stream import ReadDataStream

@@ -117,3 +117,36 @@ def test_engine_dask_without_dask_names_the_extra(monkeypatch, tmp_path, capsys)
     assert err.count("\n") == 1 and "Traceback" not in err
     assert "tracksense[dask]" in err and "dask.distributed" in err
     assert not out.exists()
+
+
+# -- the table as columns: written without pandas ----------------------------------------
+def test_parquet_from_columns_reads_back_as_the_dataframe_would(files, tmp_path):
+    """write_result (pyarrow from the numpy columns) and write_table (the DataFrame) give
+    files that read back equal, settings included."""
+    from tracksense.pipeline.extract import write_result, write_table
+
+    result = extract_files(SAMPLES, progress=False)
+    by_frame, by_columns = tmp_path / "frame.parquet", tmp_path / "columns.parquet"
+    write_table(result.table, by_frame)
+    write_result(result, by_columns)
+    a, b = read_table(by_frame), read_table(by_columns)
+    pd.testing.assert_frame_equal(a, b)
+    assert a.attrs == b.attrs and a.attrs
+    assert result.rows == len(a) and result.valid == int(a["valid"].sum())
+    assert result.recordings == {p.stem for p in SAMPLES}
+
+
+def test_extract_cli_does_not_import_pandas(tmp_path):
+    """extract writes its Parquet table from numpy columns: pandas (~45 MiB of a process
+    whose target is 150 MiB) is never imported."""
+    import subprocess
+
+    out = tmp_path / "f.parquet"
+    code = (
+        "import sys; from tracksense.pipeline.cli import main; "
+        f"code = main(['extract', {str(SAMPLES[0])!r}, '-o', {str(out)!r}, '--quiet']); "
+        "print(code, 'pandas' in sys.modules)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.stdout.split()[-2:] == ["0", "False"], done.stderr[-500:]
+    assert len(read_table(out)) > 0
