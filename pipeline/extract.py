@@ -66,8 +66,8 @@ def require_dask() -> None:
 
 
 # Samples handed to the extractor at a time: enough for its vectorised window arithmetic
-# (~27 s of a 400 Hz IMU + 2 x 100 Hz motors), few enough to keep memory a few MiB.
-PUSH_SAMPLES = 1 << 12
+# (~14 s of a 400 Hz IMU + 2 x 100 Hz motors), few enough to keep its temporaries ~3 MiB.
+PUSH_SAMPLES = 1 << 13
 
 
 def extract_recording(
