@@ -7,7 +7,8 @@ cycles), made with the formats' own libraries (cached in --work):
 2. a candump log (python-can's CanutilsLogWriter) of the default DBC's two motor frames per
    cycle (720 k frames, encoded by cantools), with the IMU from an IMU-only ROS 2 bag.
 Each figure is a whole fresh process pinned to one core (`taskset -c 0`), side by side,
-its wall time and its CPU time (user + sys; x real time is the source's hour over it):
+its wall time, CPU time (user + sys; x real time is the source's hour over it) and peak
+RSS:
 - bare: the source's library iterates every message/frame and does nothing with it
   (rosbags AnyReader.messages(); can.LogReader), the floor of any reader;
 - rosbags deserialising every message (AnyReader.deserialize), what a plain reader pays;
@@ -21,10 +22,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -62,17 +61,31 @@ def _pinned(cmd: list[str]) -> list[str]:
     return ["taskset", "-c", "0", *cmd] if which("taskset") else cmd
 
 
-def _timed(cmd: list[str]) -> tuple[float, float]:
-    """(wall, CPU) seconds of a whole child process; CPU = user + sys from its rusage, the
-    time one core spends on it, which a loaded shared machine does not inflate as it does
-    the wall time."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    subprocess.run(_pinned(cmd), check=True, stdout=subprocess.DEVNULL)
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return wall, cpu
+# A tiny parent for each measured command: Linux keeps a process's peak RSS across fork and
+# exec, so a child forked from this (large) process would report this process's RSS.
+WRAP = """
+import os, sys, time
+t0 = time.perf_counter()
+pid = os.fork()
+if pid == 0:
+    os.execvp(sys.argv[1], sys.argv[1:])
+_, status, usage = os.wait4(pid, 0)
+print(time.perf_counter() - t0, usage.ru_utime + usage.ru_stime, usage.ru_maxrss,
+      os.waitstatus_to_exitcode(status))
+"""
+
+
+def _timed(cmd: list[str]) -> tuple[float, float, float]:
+    """(wall s, CPU s, peak MiB) of a whole child process. CPU = user + sys from its rusage:
+    the time one core spends on it, which a loaded shared machine does not inflate as it
+    does the wall time."""
+    done = subprocess.run(
+        [PY, "-c", WRAP, *_pinned(cmd)], check=True, capture_output=True, text=True
+    )
+    wall, cpu, rss_kib, code = done.stdout.split()[-4:]
+    if int(code) != 0:
+        raise SystemExit(f"failed: {' '.join(cmd)}")
+    return float(wall), float(cpu), int(rss_kib) / 1024
 
 
 def _imu_and_joints(seconds: float, rng: np.random.Generator, joints: bool) -> dict:
@@ -235,12 +248,18 @@ def main() -> None:
         ),
     ]
     print(f"\n{args.hours:g} h sources, each process pinned to one core; load {load:.1f}")
-    print(f"{'source / process':<56}{'wall s':>8}{'CPU s':>8}{'x real time (CPU)':>19}")
+    print(
+        f"{'source / process':<56}{'wall s':>8}{'CPU s':>8}{'x real time (CPU)':>19}"
+        f"{'peak MiB':>10}"
+    )
     for title, cases in rows:
         print(title)
         for name, cmd in cases:
-            wall, cpu = _timed(cmd)
-            print(f"  {name:<54}{wall:>8.2f}{cpu:>8.2f}{seconds / cpu:>18.0f}x", flush=True)
+            wall, cpu, peak = _timed(cmd)
+            print(
+                f"  {name:<54}{wall:>8.2f}{cpu:>8.2f}{seconds / cpu:>18.0f}x{peak:>10.0f}",
+                flush=True,
+            )
     print(f"load after: {os.getloadavg()[0]:.1f}; target: import >= 200x real time")
     print(f"reproduce: .venv/bin/python benchmarks/bench_import.py --hours {args.hours:g}")
 
