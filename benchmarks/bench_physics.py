@@ -212,49 +212,60 @@ def zero_shot(rows: Any, vehicle: Any) -> dict[str, tuple[float, float]]:
 
 def parameter_recovery(train: Any, test: Any, truth: dict[str, Any], vehicle: Any) -> Any:
     """Fit on one campaign, estimate each run of another; compare with the simulator."""
-    import numpy as np
 
     from tracksense.classifiers import terramechanics as tm
     from tracksense.classifiers.physics import PhysicsHypothesisClassifier
 
     print("\n4. parameter recovery: fitted on 'mixed', per-run estimates of 'fast_heavy' runs")
+    print("   (mean over the terrain's runs of estimate +/- its sigma; |err| relative to truth)")
     est = PhysicsHypothesisClassifier(vehicle).fit(train, train["label"].to_numpy())
     runs = est.estimate_runs(test)
-    bank = {h.terrain: h for h in tm.literature_hypotheses()}
+    bank = {h.name: h for h in tm.literature_hypotheses()}
     runs["true_label"] = [str(rec).rsplit("_", 1)[0] for rec in runs["recording"]]
-    runs["mu_true"] = [
-        truth[str(rec)]["terrains"][lab]["mu_ground"]
-        for rec, lab in zip(runs["recording"], runs["true_label"], strict=True)
-    ]
-    runs["mu_err"] = (runs["mu_ground"] - runs["mu_true"]) / runs["mu_true"]
+    for q, key in (("mu_r", "mu_total"), ("mu_ground", "mu_ground")):
+        runs[f"{q}_true"] = [
+            truth[str(rec)]["terrains"][lab][key]
+            for rec, lab in zip(runs["recording"], runs["true_label"], strict=True)
+        ]
+        runs[f"{q}_err"] = (runs[q] - runs[f"{q}_true"]) / runs[f"{q}_true"]
     print(
-        f"  {'terrain':<9}{'mu_ground est':>16}{'truth':>8}{'|err|':>7}{'within 20 %':>12}"
-        f"{'c kPa':>13}{'phi deg':>13}{'k_phi':>16}  in range (c, phi, k_phi)"
+        f"  {'terrain':<8}{'mu_R total':>15}{'truth':>7}{'|err|':>7}{'<=20%':>6}"
+        f"{'mu_R ground':>15}{'truth':>7}{'|err|':>7}{'<=20%':>6}"
+        f"{'c kPa':>13}{'phi deg':>12}{'k_phi':>13}  in range; simulator"
     )
     summary = {}
     for lab, g in runs.groupby("true_label"):
         t = truth[str(g["recording"].iloc[0])]["terrains"][lab]
-        within = float((g["mu_err"].abs() <= 0.2).mean())
-        h = bank[lab]
-        flags = []
+        cells, flags = [], []
         for q, key in (("c_kpa", "c"), ("phi_deg", "phi_deg"), ("k_phi", "k_phi")):
-            lo, hi = h.range_of(key) if key in h.params else (np.nan, np.nan)
-            v = g[q].to_numpy(dtype=float)
-            flags.append("-" if np.isnan(v).all() else str(bool(((v >= lo) & (v <= hi)).all())))
-        cell = {
-            q: f"{g[q].mean():.2f}+/-{g[q + '_sigma'].mean():.2f}" if g[q].notna().any() else "-"
-            for q in ("c_kpa", "phi_deg", "k_phi")
-        }
-        truth_cell = f"(sim {t['c_kpa']:.2f}, {t['phi_deg']:.0f}, {t['k_phi']:.0f})"
-        print(
-            f"  {lab:<9}{g['mu_ground'].mean():>8.3f}+/-{g['mu_ground_sigma'].mean():.3f}"
-            f"{g['mu_true'].mean():>8.3f}{g['mu_err'].abs().mean():>7.1%}{within:>12.0%}"
-            f"{cell['c_kpa']:>13}{cell['phi_deg']:>13}{cell['k_phi']:>16}  "
-            f"{', '.join(flags)} {truth_cell if not t['rigid'] else '(sim: rigid)'}"
+            soil = g[g[q].notna()]
+            if soil.empty:
+                cells.append("-")
+                continue
+            cells.append(f"{soil[q].mean():.3g}+/-{soil[q + '_sigma'].mean():.2g}")
+            inside = [
+                bank[h].range_of(key)[0] <= v <= bank[h].range_of(key)[1]
+                for h, v in zip(soil["hypothesis"], soil[q], strict=True)
+            ]
+            flags.append(f"{key} {sum(inside)}/{len(inside)}")
+        row = {}
+        line = f"  {lab:<8}"
+        for q in ("mu_r", "mu_ground"):
+            err = g[f"{q}_err"].abs()
+            row[q] = {"abs_err": float(err.mean()), "within_20": float((err <= 0.2).mean())}
+            line += (
+                f"{g[q].mean():>8.3f}+/-{g[q + '_sigma'].mean():.3f}{g[q + '_true'].mean():>7.3f}"
+                f"{err.mean():>7.0%}{(err <= 0.2).mean():>6.0%}"
+            )
+        sim = (
+            "rigid"
+            if t["rigid"]
+            else f"c {t['c_kpa']:.2g}, phi {t['phi_deg']:.0f}, k_phi {t['k_phi']:.0f}"
         )
-        summary[lab] = {"mu_abs_err": float(g["mu_err"].abs().mean()), "within_20": within}
+        print(f"{line}{cells[0]:>13}{cells[1]:>12}{cells[2]:>13}  {', '.join(flags) or '-'}; {sim}")
+        summary[lab] = row
     decided = float((runs["label"] == runs["true_label"]).mean())
-    print(f"  run decisions of estimate_runs: {decided:.3f} correct")
+    print(f"  run decisions of estimate_runs: {decided:.3f} correct ({len(runs)} runs)")
     return summary
 
 

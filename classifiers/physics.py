@@ -473,8 +473,8 @@ class PhysicsHypothesisClassifier(
         Returns
         -------
         DataFrame, one row per recording: ``label`` (the decision), ``hypothesis``,
-        ``mu_ground``, ``mu_ground_sigma``, ``c_kpa``, ``phi_deg``, ``k_phi``, ``K``,
-        ``mu_t``, each with ``_sigma``, and ``dp_w``, ``dp_w_sigma``, ``n_windows``.
+        ``mu_r`` (total, per unit true weight), ``mu_ground``, ``c_kpa``, ``phi_deg``,
+        ``k_phi``, ``K``, ``mu_t``, ``dp_w``, each with ``_sigma``, and ``n_windows``.
         """
         import pandas as pd
 
@@ -507,12 +507,16 @@ class PhysicsHypothesisClassifier(
                 "hypothesis": h.name,
                 "n_windows": int(sel.sum()),
             }
+            tot = e["mu_r"].to_numpy()[ok] if mu.size else np.array([])
             if mu.size:
+                row["mu_r"] = float(tot.mean())
                 row["mu_ground"] = float(mu.mean())
                 spread = float(mu.std(ddof=1) / np.sqrt(mu.size)) if mu.size > 1 else 0.0
                 row["mu_ground_sigma"] = float(np.hypot(spread, self.gear_.run_sd_mu))
+                row["mu_r_sigma"] = row["mu_ground_sigma"]
             else:
-                row["mu_ground"] = row["mu_ground_sigma"] = np.nan
+                for q in ("mu_r", "mu_r_sigma", "mu_ground", "mu_ground_sigma"):
+                    row[q] = np.nan
             for q, key in (("c_kpa", "c"), ("phi_deg", "phi_deg"), ("k_phi", "k_phi"),
                            ("K", "K"), ("mu_t", "mu_t")):  # fmt: skip
                 row[q] = fit.params.get(key, np.nan)

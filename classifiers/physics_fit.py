@@ -8,9 +8,10 @@ parameter only as far as they can identify it, and never out of its range.
 
 Residuals are the channels :data:`~.terramechanics.CHANNELS` a window measured, each over
 its measurement noise; the vibration level (linear in the operating point) is solved in
-closed form. The posterior spread of the parameters is ``(J^T J)^-1`` at the optimum,
-inflated by windows per run: windows of one run share its payload, moisture and drivetrain
-temperature, so a run, not a window, is the independent sample.
+closed form. The posterior spread of the parameters is ``(J_d^T J_d / g + J_p^T J_p)^-1``
+at the optimum (data and prior rows of the Jacobian), the data's information divided by
+``g``, the windows per run: windows of one run share its payload, moisture and drivetrain
+temperature, so a run, not a window, is the independent sample. It never exceeds the prior.
 """
 
 from __future__ import annotations
@@ -190,8 +191,10 @@ def fit_hypothesis(
     # Posterior spread of the parameters; windows of one run are not independent.
     n_win = sum(int(np.isfinite(Y[c]).sum()) for c in channels)
     inflate = max(1.0, n_win / max(len(channels), 1) / max(n_runs, 1))
-    try:
-        cov = np.linalg.inv(fit.jac.T @ fit.jac) * inflate
+    J = np.asarray(fit.jac)
+    J_data, J_prior = J[: -len(fit.x)], J[-len(fit.x) :]
+    try:  # the data's information shrinks by the inflation, the prior's does not
+        cov = np.linalg.inv(J_data.T @ J_data / inflate + J_prior.T @ J_prior)
         spread = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
         spread = np.full(len(fit.x), np.nan)
