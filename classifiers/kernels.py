@@ -37,6 +37,7 @@ __all__ = [
 ]
 
 CLASS_NODE = "Terrain"
+MAX_CACHED_PATTERNS = 32  # NaN patterns whose marginal precisions the novelty score keeps
 # Fields of a boosting tree node the traversal reads (scikit-learn's predictor record).
 NODE_FIELDS = (
     "value",
@@ -404,23 +405,53 @@ class ClassGaussianNovelty:
             raise ValueError("novelty arrays disagree on the number of features or classes")
         # shrinkage + ridge keep every covariance positive definite
         self.precisions = np.linalg.inv(self.covariances)  # (K, d, d)
+        # NaN pattern -> (observed index, class locations, marginal precisions) for one window
+        self._marginals: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def _marginal(self, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Observed features, class locations and precisions marginalised over the missing
+        ones (the Schur complement), cached: a live run sees a handful of NaN patterns."""
+        key = np.packbits(observed).tobytes()
+        hit = self._marginals.get(key)
+        if hit is not None:
+            return hit
+        o, m = np.flatnonzero(observed), np.flatnonzero(~observed)
+        P = self.precisions
+        M = P[:, o][:, :, o]
+        if len(m):
+            P_mo = P[:, m][:, :, o]
+            M = M - P_mo.transpose(0, 2, 1) @ np.linalg.solve(P[:, m][:, :, m], P_mo)
+        hit = (o, np.ascontiguousarray(self.locations[:, o]), np.ascontiguousarray(M))
+        if len(self._marginals) >= MAX_CACHED_PATTERNS:
+            self._marginals.pop(next(iter(self._marginals)))  # the oldest
+        self._marginals[key] = hit
+        return hit
+
+    def _score_one(self, z: np.ndarray, observed: np.ndarray) -> np.ndarray:
+        """One window: K quadratic forms with its pattern's cached marginal precisions."""
+        p_obs = int(observed.sum())
+        if p_obs == 0:
+            return np.array([np.inf])
+        o, loc, M = self._marginal(observed)
+        D = z[o] - loc  # (K, p)
+        d2 = np.einsum("kp,kp->k", np.einsum("kp,kpq->kq", D, M), D)
+        return np.array([np.sqrt(max(float(d2.min()), 0.0) / p_obs)])
 
     def score(self, Xa: np.ndarray) -> np.ndarray:
         """Novelty score per row, (n,); +inf for a row with no finite feature."""
         with np.errstate(invalid="ignore", divide="ignore"):
             Z = (np.asarray(Xa, dtype=np.float64) - self.mean) / self.scale
         finite = np.isfinite(Z)
+        if len(Z) == 1:  # the live loop: one window
+            return self._score_one(Z[0], finite[0])
         P = self.precisions
         # deviations with the missing features at 0: D^T P D is then the observed block's
         # quadratic form z_o^T P_oo z_o, for every row in one product
         D = np.where(finite, Z, 0.0)[None, :, :] - np.where(finite, self.locations[:, None, :], 0.0)
         Y = D @ P  # (K, n, d); Y[..., m] = P_mo z_o
         d2 = np.einsum("knd,knd->kn", Y, D)
-        if len(Z) == 1:  # the live loop: one window, one pattern (np.unique costs more)
-            groups = [(finite[0], np.zeros(1, dtype=np.intp))]
-        else:
-            patterns, inverse = np.unique(finite, axis=0, return_inverse=True)
-            groups = [(o, np.flatnonzero(inverse.ravel() == j)) for j, o in enumerate(patterns)]
+        patterns, inverse = np.unique(finite, axis=0, return_inverse=True)
+        groups = [(o, np.flatnonzero(inverse.ravel() == j)) for j, o in enumerate(patterns)]
         for observed, rows in groups:
             m = np.flatnonzero(~observed)
             if not len(m) or not observed.any():

@@ -95,6 +95,21 @@ class Driver(ABC, Generic[T]):
                 return None
         return self._pending.popleft()
 
+    def recv_all(self, timeout: float | None = None) -> list[T]:
+        """Everything waiting: the samples already read, else one read of the hardware that
+        waits up to ``timeout`` seconds for data and takes all it finds (maybe []: a raw-only
+        driver hands its bytes to a sink). Lets a reader sleep between batches instead of
+        waking for every sample."""
+        if not self._is_open:
+            raise DriverError(f"{self.stream}: recv_all() on a closed driver; call open() first")
+        if not self._pending:
+            samples = self._recv_internal(timeout)
+            self.stats.samples += len(samples)
+            return list(samples)
+        out = list(self._pending)
+        self._pending.clear()
+        return out
+
     def __iter__(self) -> Iterator[T]:
         while self._is_open:
             sample = self.recv(timeout=0.5)

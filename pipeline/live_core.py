@@ -63,7 +63,7 @@ DEFAULT_STALE_PERIODS = 40.0
 STALE_FLOOR_WALL_S = 0.25
 BLOCK_SAMPLES = 64  # most samples in one block handed to the extractor
 PENDING_MAX = 2048  # samples of one stream held back before they go to the extractor
-BLOCK_AGE_S = 0.002  # longest wall time a partial block waits (latency vs per-block cost)
+BLOCK_AGE_S = 0.04  # a partial block's longest wait (a sample at a window end goes at once)
 HELD_BLOCKS = 4096  # blocks kept while waiting for the second stream's first sample
 RECENT_BLOCKS = 256  # sample-time history kept for latency bookkeeping
 NOT_DUE_NS = 2**63 - 1  # a due time no sample reaches (window ends not known yet)
@@ -298,6 +298,8 @@ class LiveClassifier:
             "held_drops": 0,
         }
         self.row_sink: Callable[[dict[str, Any]], None] | None = None  # every window's row
+        # every block pushed (stream, host ns, data), e.g. to a live view
+        self.block_sink: Callable[[str, np.ndarray, np.ndarray], None] | None = None
         streams = (STREAM_IMU, STREAM_MOTORS)
         self._pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {s: [] for s in streams}
         self._n_pending = dict.fromkeys(streams, 0)
@@ -328,6 +330,8 @@ class LiveClassifier:
         current_right [A], speed_left, speed_right [m/s])."""
         if len(t_ns) == 0:
             return []
+        if self.block_sink is not None:
+            self.block_sink(stream, t_ns, data)
         self.last_ns[stream] = max(self.last_ns.get(stream, 0), int(t_ns[-1]))
         self._recent[stream].append(t_ns)
         if self.t0_ns is None:
@@ -354,6 +358,8 @@ class LiveClassifier:
             t_ns = self.t0_ns + np.round(np.asarray(t) * 1e9).astype(np.int64)
             self.last_ns[stream] = max(self.last_ns.get(stream, 0), int(t_ns[-1]))
             self._recent[stream].append(t_ns)
+            if self.block_sink is not None:
+                self.block_sink(stream, t_ns, np.asarray(data))
         return self._push(stream, np.asarray(t, float), data)
 
     def _push(self, stream: str, t: np.ndarray, d: np.ndarray) -> list[Decision]:
@@ -461,9 +467,15 @@ class LiveClassifier:
             d.compute_s = time.perf_counter() - tick
             d.compute_cpu_s = time.thread_time() - cpu
             return d
+        x = None
+        if self.runtime is not None:
+            x = np.fromiter((row.get(c, math.nan) for c in self.features), float)
         if self.gate is not None:
             names = self.gate.feature_names
-            xg = np.fromiter((row.get(c, math.nan) for c in names), float, len(names))
+            if x is not None and names == self.features:
+                xg = x  # the usual case: the gate reads the model's own columns
+            else:
+                xg = np.fromiter((row.get(c, math.nan) for c in names), float, len(names))
             if self.gate.is_unknown(xg)[0]:
                 # far from every training window: no label, and no evidence for the filter
                 self.counts["out_of_distribution"] += 1
@@ -474,7 +486,7 @@ class LiveClassifier:
                 d.compute_s = time.perf_counter() - tick
                 d.compute_cpu_s = time.thread_time() - cpu
                 return d
-        proba, X = self._classify(row)
+        proba, X = self._classify(row, x)
         post = self.filter.update(proba, True, row=X)
         self.counts["classified"] += 1
         k = int(np.argmax(post))
@@ -495,10 +507,10 @@ class LiveClassifier:
             **window,
         )
 
-    def _classify(self, row: dict[str, Any]) -> tuple[np.ndarray, Any]:
-        """Class probabilities of a valid window, and the 1-row table (None at runtime)."""
-        if self.runtime is not None:
-            x = np.fromiter((row.get(c, math.nan) for c in self.features), float)
+    def _classify(self, row: dict[str, Any], x: np.ndarray | None) -> tuple[np.ndarray, Any]:
+        """Class probabilities of a valid window, and the 1-row table (None at runtime);
+        ``x`` is the row in the runtime model's column order."""
+        if self.runtime is not None and x is not None:
             return np.exp(self.runtime.predict_log_proba(x)[0]), None
         import pandas as pd
 
@@ -509,13 +521,18 @@ class LiveClassifier:
         X = pd.DataFrame(x[None, :], columns=self._columns, copy=False)
         return np.asarray(self.model.predict_proba(X), dtype=float)[0], X
 
-    def check_stale(self, now_ns: int) -> list[Decision]:
-        """A stale-stream decision when a stream is silent (at most one per hop)."""
+    def check_stale(
+        self, now_ns: int, arrived_ns: Mapping[str, int] | None = None
+    ) -> list[Decision]:
+        """A stale-stream decision when a stream is silent (at most one per hop); data that
+        arrived (``arrived_ns``, per stream, as its reader saw it) on its way is not silence."""
         if self._since_ns is None:
             self._since_ns = now_ns
+        arrived = arrived_ns or {}
         stale = [
             s for s in (STREAM_IMU, STREAM_MOTORS)
-            if now_ns - self.last_ns.get(s, self._since_ns) > self.stale_ns[s]
+            if now_ns - max(self.last_ns.get(s, self._since_ns), arrived.get(s, 0))
+            > self.stale_ns[s]
         ]  # fmt: skip
         if not stale:
             self._next_stale_ns = 0

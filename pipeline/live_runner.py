@@ -31,6 +31,7 @@ from tracksense.drivers.logger import StreamLogger
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.errors import DriverError, TracksenseError
 from tracksense.pipeline.live_core import (
+    NOT_DUE_NS,
     STREAM_IMU,
     STREAM_MOTORS,
     Decision,
@@ -44,12 +45,21 @@ RAW_QUEUE_SIZE = 65_536  # items per raw stream: ~30 s of CAN at 10x nominal rat
 BLOCK_QUEUE_SIZE = 4096  # sample blocks waiting for the classifier
 OUTBOX_SIZE = 4096  # decisions waiting to be recorded
 READ_TIMEOUT_S = 0.1  # a reader notices stop() within this
-TICK_S = 0.02  # classifier thread: stale checks at least this often (wall)
-IDLE_SLEEP_S = 0.004  # logger pause when both raw queues are empty
+# Far from a window end nobody waits for a sample: a reader sleeps this long between reads
+# and takes what piled up in one read, the logger drains the queues at the same pace. One
+# wake-up per batch instead of one per frame or serial read is most of the live threads'
+# CPU (a wake-up costs about as much as decoding the frame it brings).
+BATCH_S = 0.05
+TICK_S = 0.05  # classifier thread: stale checks at least this often (wall)
 SWITCH_INTERVAL_S = 0.001  # GIL hand-over while live (see LiveRunner)
-# A raw item this close before a stream's next window end wakes the logger at once: the
-# sample in it may complete the window (else the logger finds it within IDLE_SLEEP_S).
-WAKE_MARGIN_NS = 20_000_000
+# ... and while the classifier computes a window (features + decision, a few ms): a timed
+# hand-over to a reader would send it to the back of the OS run queue, which on a busy
+# machine costs more than the whole window; the readers' data waits in kernel buffers.
+HOLD_SWITCH_INTERVAL_S = 0.05
+# From this long before a stream's next window end its reader reads at once and wakes the
+# logger: the next sample may complete the window. Covers one batch sleep and the
+# transport delay of a serial read.
+PROMPT_MARGIN_NS = 60_000_000
 FLUSH_INTERVAL_S = 1.0  # wall-time bound on what a crash can lose of the recording
 _END = object()
 
@@ -137,6 +147,9 @@ class LiveRunner:
         self.block_q: queue.Queue[Any] = queue.Queue(BLOCK_QUEUE_SIZE)
         self.outbox: queue.Queue[Decision] = queue.Queue(OUTBOX_SIZE)
         self.drops = {"can": 0, "imu": 0, "blocks": 0, "outbox": 0}
+        # data time data last came in from each stream (its reader's view, for the stale
+        # check: samples on their way through a batch are not silence)
+        self.arrived_ns = {STREAM_IMU: 0, STREAM_MOTORS: 0}
         self.faults = {"can": 0, "imu": 0}
         self.send_errors = 0
         self.events: list[str] = []
@@ -161,6 +174,7 @@ class LiveRunner:
             if previous is not None:
                 previous(chunk)
             t_ns = self.clock.scale(chunk.t_ns)
+            self.arrived_ns[STREAM_IMU] = t_ns
             self._put(self.imu_q, "imu", SerialChunk(t_ns, chunk.data, chunk.port))
             self._wake_if_due(STREAM_IMU, t_ns)
 
@@ -177,14 +191,26 @@ class LiveRunner:
             self.drops[name] += 1
 
     def _wake_if_due(self, stream: str, t_ns: int) -> None:
-        if t_ns >= self.blocks.due_ns[stream] - WAKE_MARGIN_NS:
+        if t_ns >= self.blocks.due_ns[stream] - PROMPT_MARGIN_NS:
             self._wake.set()
+
+    def _pause_s(self, stream: str, batch_s: float) -> float:
+        """Wall seconds a reader may sleep before its next read: up to ``batch_s``, never
+        past the prompt margin before the stream's next window end."""
+        due = self.blocks.due_ns[stream]
+        if batch_s <= 0 or due == NOT_DUE_NS:
+            return batch_s
+        left_ns = due - PROMPT_MARGIN_NS - self.clock.now()
+        return min(batch_s, max(0.0, left_ns / 1e9 / self.clock.speed))
 
     def _put_block(self, stream: str, t_ns: np.ndarray, data: np.ndarray) -> None:
         self._put(self.block_q, "blocks", (stream, t_ns, data))
 
     # -- threads -----------------------------------------------------------------------
     def _read_loop(self, name: str, driver: Any) -> None:
+        stream = STREAM_MOTORS if name == "can" else STREAM_IMU
+        # host-stamped frames take their time at the read: no batching for them
+        batch_s = 0.0 if getattr(driver, "timestamps", "") == "host" else BATCH_S
         backoff = 0.1
         while not self._stop.is_set():
             if not driver.is_open:
@@ -197,7 +223,7 @@ class LiveRunner:
                     continue
                 backoff = 0.1
             try:
-                item = driver.recv(timeout=READ_TIMEOUT_S)
+                items = driver.recv_all(timeout=READ_TIMEOUT_S)
             except (DriverError, OSError) as err:
                 self.faults[name] += 1
                 self.events.append(f"{name}: fault: {err}")
@@ -205,12 +231,18 @@ class LiveRunner:
                     driver.close()
                 self._stop.wait(backoff)
                 continue
-            if name == "can" and item is not None:
-                f = item
-                t_ns = self.clock.scale(f.t_ns)
-                frame = CanFrame(t_ns, f.arbitration_id, f.data, f.is_extended, f.channel)
-                self._put(self.can_q, "can", frame)
-                self._wake_if_due(STREAM_MOTORS, t_ns)
+            if name == "can":  # the IMU's reads went to its raw sink during recv_all
+                scale = self.clock.scale
+                for f in items:
+                    t_ns = scale(f.t_ns)
+                    frame = CanFrame(t_ns, f.arbitration_id, f.data, f.is_extended, f.channel)
+                    self._put(self.can_q, "can", frame)
+                if items:
+                    self.arrived_ns[STREAM_MOTORS] = self.clock.now()
+                    self._wake_if_due(STREAM_MOTORS, t_ns)
+            pause = self._pause_s(stream, batch_s)
+            if pause > 0:
+                self._stop.wait(pause)
         # the drivers stay open until stop(): the last decisions still go out on the bus
 
     def _log_loop(self) -> None:
@@ -236,7 +268,7 @@ class LiveRunner:
                 if not can_items and not imu_items:
                     if done:
                         break
-                    self._wake.wait(IDLE_SLEEP_S)
+                    self._wake.wait(BATCH_S)
                     self._wake.clear()
             self.blocks.flush()
         except BaseException as err:  # disk full, bad data: stop, keep what was written
@@ -288,17 +320,28 @@ class LiveRunner:
                     self._emit(clf.finish(), live=False)
                     break
                 if item is not None:
-                    self._emit(clf.push_block(*item))
+                    self._emit(self._push_block(item))
                     for stream in (STREAM_IMU, STREAM_MOTORS):  # where the next window ends
                         self.blocks.due_ns[stream] = clf.due_ns(stream)
                 now = time.monotonic()
                 # only when caught up: a backlog is not a silent sensor
                 if now >= next_check and self.block_q.empty():
-                    self._emit(clf.check_stale(self.clock.now()))
+                    self._emit(clf.check_stale(self.clock.now(), self.arrived_ns))
                     next_check = now + TICK_S
         except BaseException as err:  # a model failure stops the run, recording kept
             self._error = err
             self._stop.set()
+
+    def _push_block(self, item: tuple[str, np.ndarray, np.ndarray]) -> list[Decision]:
+        """One block into the classifier; the windows it completes are computed without
+        handing the GIL over on the switch timer (see HOLD_SWITCH_INTERVAL_S)."""
+        if self.switch_interval_s is None:
+            return self.classifier.push_block(*item)
+        sys.setswitchinterval(HOLD_SWITCH_INTERVAL_S)
+        try:
+            return self.classifier.push_block(*item)
+        finally:
+            sys.setswitchinterval(self.switch_interval_s)
 
     def _emit(self, decisions: Iterable[Decision], *, live: bool = True) -> None:
         """Send decisions out; ``live=False`` (the windows completed at stop) has no latency."""

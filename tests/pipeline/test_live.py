@@ -187,7 +187,7 @@ def test_live_sim_schedule_status_frames_and_recording(vehicle, model, tmp_path)
     # the loop kept up at 10x: nothing dropped anywhere
     assert all(v == 0 for v in summary["drops"].values()), summary
     windows = [d for d in runner.decisions if np.isfinite(d.t_end)]
-    assert all(d.valid for d in windows)
+    assert all(d.valid for d in windows), [(d.t, d.reason, d.detail) for d in windows]
     start = 0.0
     for terrain, seconds in schedule:
         settled = [d.label for d in windows if start + SETTLE_S <= d.t_end <= start + seconds]
