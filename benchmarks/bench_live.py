@@ -12,18 +12,24 @@ it live with the default window and hop of the vehicle config. Printed:
   the simulator's player thread) and of the live loop's own threads (per-thread clocks);
 - RSS during the live loop (VmRSS sampled every 50 ms) and the process peak (``ru_maxrss``);
 - detection delay after each terrain change (first filtered decision with the new terrain,
-  from the change) and per-segment accuracy after that delay (raw and filtered).
+  from the change) and per-segment accuracy after that delay (raw and filtered);
+- all of it without and with a Foxglove client connected (``live --foxglove``: a
+  FoxgloveView and a real protocol client reading every channel), the two runs at the same
+  time in two processes so that both see the same machine load; and what the client
+  received of the decisions and decimated samples.
 
 Reproduce, from the repo root (real time, 4 min)::
 
     .venv/bin/python benchmarks/bench_live.py
 
-Shorter: ``--schedule asphalt:30,gravel:30,mud:30,sand:30`` or ``--speed 4``.
+Shorter: ``--schedule asphalt:30,gravel:30,mud:30,sand:30`` or ``--speed 4``; one run only:
+``--foxglove off`` / ``on``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import resource
 import subprocess
 import sys
@@ -75,6 +81,127 @@ def _pct(x: list[float], q: float) -> float:
     return float(np.percentile(x, q)) if x else float("nan")
 
 
+def live_run(model_path: str, args: argparse.Namespace, *, client: bool) -> dict:
+    """One live run on the simulated vehicle; its figures (with ``client``: served through a
+    FoxgloveView to a real protocol client reading every channel)."""
+    from tracksense.config import load_vehicle_config
+    from tracksense.pipeline.live import LiveSim, load_model_file, parse_schedule
+    from tracksense.pipeline.live_core import LiveClassifier
+    from tracksense.pipeline.live_runner import LiveRunner
+
+    config = load_vehicle_config()
+    schedule = parse_schedule(args.schedule)
+    model, options = load_model_file(model_path)  # as 'tracksense live' loads it
+    clf = LiveClassifier(model, config, speed=args.speed, **options)
+    sim = LiveSim(config, schedule, speed=args.speed, seed=args.seed)
+    view = reader = None
+    sinks = []
+    if client:
+        view, reader = _view_and_client(model, config)
+        sinks.append(view.attach(clf))
+    runner = LiveRunner(clf, config, *sim.drivers(), speed=args.speed, sinks=sinks)
+    rss_before_mb = _rss_mb()
+    runner.start()
+    cpu0, wall0 = time.process_time(), time.monotonic()
+    sim.start()
+    threads: dict[str, float] = {}
+    rss_loop_mb = rss_before_mb
+    watched = [sim.vehicle._thread] + ([view.thread] if client else [])
+    while not sim.done:
+        time.sleep(0.05)
+        rss_loop_mb = max(rss_loop_mb, _rss_mb())
+        # thread clocks vanish with their threads: keep the last reading of each
+        threads.update(thread_cpu([*runner.threads, *watched]))
+    cpu1, wall1 = time.process_time(), time.monotonic()
+    time.sleep(0.5)
+    summary = runner.stop()
+    sim.close()
+    delivery = _delivery(view, reader, runner) if client else {}
+    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+    ds = list(runner.decisions)
+    win = [d for d in ds if np.isfinite(d.t_end)]
+    valid = [d for d in win if d.valid]
+    lat = [d for d in win if np.isfinite(d.latency_s)]
+    wall = wall1 - wall0
+    live = [k for k in threads if k != PLAYER_THREAD]
+    return {
+        "windows": len(win),
+        "classified": len(valid),
+        "out_of_distribution": summary["out_of_distribution"],
+        "stale": summary["stale"],
+        "drops": summary["drops"],
+        "window_s": clf.extractor.window_s,
+        "hop_s": clf.extractor.hop_s,
+        "compute_ms": [1e3 * d.compute_s for d in valid],
+        "compute_cpu_ms": [1e3 * d.compute_cpu_s for d in valid],
+        "total_ms": [1e3 * (d.compute_s + d.features_s) for d in valid],
+        "latency_ms": [1e3 * d.latency_s for d in lat],
+        # what the computer adds is features + decision; the rest is waiting for the first
+        # sample after the window end (one motor period at most) and thread hand-overs
+        "wait_ms": [1e3 * (d.latency_s - d.features_s - d.compute_s) for d in lat if d.valid],
+        "process_pct": 100 * (cpu1 - cpu0) / wall,
+        "live_pct": 100 * sum(threads[k] for k in live) / wall,
+        "threads_pct": {k: 100 * v / wall for k, v in threads.items()},
+        "rss_loop_mb": rss_loop_mb,
+        "rss_before_mb": rss_before_mb,
+        "rss_peak_mb": rss_mb,
+        "segments": _segments(win, schedule),
+        "delivery": delivery,
+    }
+
+
+def _view_and_client(model: object, config: object) -> tuple:
+    """A FoxgloveView on a free local port and a protocol client subscribed to it, in its own
+    process (as a browser is: its memory and CPU are not the live process's)."""
+    from tracksense.features.table import FEATURE_COLUMNS
+    from tracksense.pipeline.foxglove_view import FoxgloveView
+
+    view = FoxgloveView(
+        "127.0.0.1", 0, classes=model.classes_, feature_names=FEATURE_COLUMNS,
+        welch_segment_s=config.features.welch_segment_s,
+    ).start()  # fmt: skip
+    script = Path(__file__).resolve().parents[1] / "tests" / "foxglove_client.py"
+    proc = subprocess.Popen(
+        [sys.executable, str(script), f"ws://127.0.0.1:{view.port}"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    proc.stderr.readline()  # "subscribed"
+    return view, proc
+
+
+def _delivery(view: object, client: subprocess.Popen, runner: object) -> dict:
+    """What the client received against what the loop decided and the view published."""
+    from tracksense.pipeline.foxglove_view import TOPICS
+
+    out = view.stop()  # publishes what is queued, then closes the connection
+    got, _ = client.communicate("")  # the client stops and says what it received
+    received = json.loads(got)
+    counts = received["counts"]
+    return {
+        "decisions": len(runner.decisions),
+        "published": out["published"],
+        "received": {k: counts.get(t, 0) for k, t in TOPICS.items()},
+        "view_drops": out["drops"],
+        "errors": out["errors"] + ([received["error"]] if received["error"] else []),
+    }
+
+
+def _run_children(model_path: str, args: argparse.Namespace, modes: list[str]) -> dict:
+    """The runs of ``modes`` at the same time, each in its own process: side by side on a
+    machine whose load changes minute to minute."""
+    cmd = [sys.executable, __file__, "--model", model_path, "--schedule", args.schedule,
+           "--speed", str(args.speed), "--seed", str(args.seed)]  # fmt: skip
+    procs = {m: subprocess.Popen([*cmd, "--child", m], stdout=subprocess.PIPE) for m in modes}
+    out = {}
+    for mode, proc in procs.items():
+        stdout, _ = proc.communicate()
+        if proc.returncode != 0:
+            raise SystemExit(f"the {mode} run failed")
+        out[mode] = json.loads(stdout)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--schedule", default=DEFAULT_SCHEDULE)
@@ -87,10 +214,18 @@ def main() -> int:
         "--delay-seeds", type=int, default=6,
         help="more runs of the schedule (seeds after --seed) replayed offline for the delays",
     )  # fmt: skip
+    ap.add_argument(
+        "--foxglove", choices=("both", "off", "on"), default="both",
+        help="runs without and with a Foxglove client connected (both: side by side)",
+    )  # fmt: skip
     ap.add_argument("--train-only", metavar="OUT", help=argparse.SUPPRESS)
+    ap.add_argument("--child", choices=("off", "on"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.train_only:
         train(args.train_only, args.runs_per_terrain, args.train_duration, seed=3)
+        return 0
+    if args.child:
+        print(json.dumps(live_run(args.model, args, client=args.child == "on")))
         return 0
 
     model_path = args.model
@@ -100,87 +235,90 @@ def main() -> int:
                "--runs-per-terrain", str(args.runs_per_terrain),
                "--train-duration", str(args.train_duration)]  # fmt: skip
         subprocess.run(cmd, check=True)
+    modes = ["off", "on"] if args.foxglove == "both" else [args.foxglove]
+    total = sum(float(p.split(":")[1]) for p in args.schedule.split(","))
+    print(f"live run: {args.schedule} at {args.speed:g}x ({total / args.speed:.0f} s), "
+          f"client {' and '.join(modes)} side by side", file=sys.stderr)  # fmt: skip
+    runs = _run_children(model_path, args, modes)
+    print(f"\nreproduce: .venv/bin/python benchmarks/bench_live.py --schedule {args.schedule} "
+          f"--speed {args.speed:g} --seed {args.seed} --foxglove {args.foxglove}")  # fmt: skip
+    print(f"uptime load average at the end: {_load()}")
+    _print_runs(runs, args.speed)
+    first = next(iter(runs.values()))
+    target = first["window_s"] + 2 * first["hop_s"]
+    if args.delay_seeds > 0:
+        from tracksense.config import load_vehicle_config
+        from tracksense.pipeline.live import load_model_file, parse_schedule
 
-    from tracksense.config import load_vehicle_config
-    from tracksense.pipeline.live import LiveSim, load_model_file, parse_schedule
-    from tracksense.pipeline.live_core import LiveClassifier
-    from tracksense.pipeline.live_runner import LiveRunner
+        model, options = load_model_file(model_path)
+        schedule = parse_schedule(args.schedule)
+        _offline_delays(
+            model, options["gate"], load_vehicle_config(), schedule, args.seed,
+            args.delay_seeds, target,
+        )  # fmt: skip
+    return 0
 
-    config = load_vehicle_config()
-    schedule = parse_schedule(args.schedule)
-    model, options = load_model_file(model_path)  # as 'tracksense live' loads it
-    clf = LiveClassifier(model, config, speed=args.speed, **options)
-    sim = LiveSim(config, schedule, speed=args.speed, seed=args.seed)
-    runner = LiveRunner(clf, config, *sim.drivers(), speed=args.speed)
-    total = sum(s for _, s in schedule)
-    print(f"live run: {args.schedule} at {args.speed:g}x ({total / args.speed:.0f} s)",
-          file=sys.stderr)  # fmt: skip
-    rss_before_mb = _rss_mb()
-    runner.start()
-    cpu0, wall0 = time.process_time(), time.monotonic()
-    sim.start()
-    threads: dict[str, float] = {}
-    rss_loop_mb = rss_before_mb
-    while not sim.done:
-        time.sleep(0.05)
-        rss_loop_mb = max(rss_loop_mb, _rss_mb())
-        # thread clocks vanish with their threads: keep the last reading of each
-        threads.update(thread_cpu([*runner.threads, sim.vehicle._thread]))
-    cpu1, wall1 = time.process_time(), time.monotonic()
-    time.sleep(0.5)
-    summary = runner.stop()
-    sim.close()
-    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
-    ds = list(runner.decisions)
-    win = [d for d in ds if np.isfinite(d.t_end)]
-    valid = [d for d in win if d.valid]
-    compute_ms = [1e3 * d.compute_s for d in valid]
-    compute_cpu_ms = [1e3 * d.compute_cpu_s for d in valid]
-    total_ms = [1e3 * (d.compute_s + d.features_s) for d in valid]
-    latency_ms = [1e3 * d.latency_s for d in win if np.isfinite(d.latency_s)]
-    wall = wall1 - wall0
-    live_cpu = sum(v for k, v in threads.items() if k != PLAYER_THREAD)
-    cores = 100 * (cpu1 - cpu0) / wall
-    w, h = clf.extractor.window_s, clf.extractor.hop_s
+def _load() -> str:
+    with open("/proc/loadavg") as f:
+        return " ".join(f.read().split()[:3])
 
-    print(f"\nreproduce: .venv/bin/python benchmarks/bench_live.py "
-          f"--schedule {args.schedule} --speed {args.speed:g} --seed {args.seed}")  # fmt: skip
-    print(f"window {w:g} s, hop {h:g} s; {len(win)} windows ({len(valid)} classified), "
-          f"{summary['out_of_distribution']} out of distribution, "
-          f"{summary['stale']} stale reports, drops {summary['drops']}")  # fmt: skip
-    print(f"per-decision compute, classifier + filter: p50 {_pct(compute_ms, 50):.2f} ms, "
-          f"p99 {_pct(compute_ms, 99):.2f} ms (target p99 <= 2 ms)")  # fmt: skip
-    print(
-        f"  the same in CPU time of the classifier thread: p50 {_pct(compute_cpu_ms, 50):.2f} "
-        f"ms, p99 {_pct(compute_cpu_ms, 99):.2f} ms (wall time includes GIL waits)"
-    )
-    print(f"per-decision compute incl. features:      p50 {_pct(total_ms, 50):.2f} ms, "
-          f"p99 {_pct(total_ms, 99):.2f} ms")  # fmt: skip
-    print(f"latency last sample -> label: p50 {_pct(latency_ms, 50):.1f} ms, "
-          f"p99 {_pct(latency_ms, 99):.1f} ms, max {max(latency_ms, default=np.nan):.1f} ms "
-          f"(target p99 <= 20 ms)")  # fmt: skip
-    print(
-        f"CPU: process {cores:.1f} % of one core (includes the simulator player "
-        f"{100 * threads.get(PLAYER_THREAD, 0.0) / wall:.1f} %), live-loop threads "
-        f"{100 * live_cpu / wall:.1f} % (target <= 10 %; at {args.speed:g}x the data rate)"
-    )
-    print("  per thread: " + ", ".join(f"{k} {100 * v / wall:.1f} %" for k, v in threads.items()))
-    print(
-        f"RSS during the live loop: max {rss_loop_mb:.0f} MB (target <= 200 MB); before it "
-        f"started {rss_before_mb:.0f} MB (imports, model, the player's frames); process peak "
-        f"{rss_mb:.0f} MB"
-    )
-    target = w + 2 * h
-    print(f"detection delay target <= window + 2 hops = {target:g} s; this live run:")
-    for k, (terrain, delay, acc, raw, n) in enumerate(_segments(win, schedule)):
+
+def _print_runs(runs: dict, speed: float) -> None:
+    """The figures of each run side by side: without a client, with one, and the change."""
+    names = {"off": "no client", "on": "Foxglove client"}
+    cols = list(runs)
+    r0 = runs[cols[0]]
+    print(f"window {r0['window_s']:g} s, hop {r0['hop_s']:g} s")
+
+    def row(label: str, fmt, target: str = "", delta: bool = True) -> None:
+        vals = [fmt(runs[c]) for c in cols]
+        cells = [f"{v:8.2f}" if isinstance(v, float) else f"{v!s:>8}" for v in vals]
+        if delta and len(cols) == 2 and all(isinstance(v, float) for v in vals):
+            cells.append(f"{vals[1] - vals[0]:+8.2f}")
+        print(f"  {label:<64}" + "  ".join(cells) + (f"   ({target})" if target else ""))
+
+    head = [names[c] for c in cols] + (["change"] if len(cols) == 2 else [])
+    print(f"  {'':<64}" + "  ".join(f"{h:>8}" for h in head))
+    row("windows (classified)", lambda r: f"{r['windows']} ({r['classified']})", delta=False)
+    row("out of distribution / stale reports",
+        lambda r: f"{r['out_of_distribution']} / {r['stale']}", delta=False)  # fmt: skip
+    row("drops (can, imu, blocks, outbox)",
+        lambda r: ",".join(str(v) for v in r["drops"].values()), delta=False)  # fmt: skip
+    for key, what, target in (
+        ("compute_ms", "decision compute (gate+classifier+filter) wall ms", "target p99 <= 1"),
+        ("compute_cpu_ms", "  the same, CPU time of the classifier thread, ms", ""),
+        ("total_ms", "  with the window's feature extraction, wall ms", ""),
+        ("latency_ms", "latency last sample -> label beyond the hop, ms", "target p99 <= 10"),
+        ("wait_ms", "  of it outside features + decision (data wait, hand-overs)", ""),
+    ):
+        for q in (50, 99):
+            row(f"{what}, p{q}", lambda r, k=key, q=q: _pct(r[k], q), target if q == 99 else "")
+    row("CPU, live-loop threads, % of one core", lambda r: r["live_pct"],
+        f"target <= 5 %; at {speed:g}x the data rate")  # fmt: skip
+    row("CPU, whole process (with the simulator's player)",
+        lambda r: r["process_pct"])  # fmt: skip
+    for c in cols:
+        per = ", ".join(f"{k} {v:.1f} %" for k, v in runs[c]["threads_pct"].items())
+        print(f"    per thread, {names[c]}: {per}")
+    row("RSS during the loop, max MB", lambda r: r["rss_loop_mb"], "target <= 200")
+    if "on" in runs:
+        d = runs["on"]["delivery"]
+        got, pub = d["received"], d["published"]
+        share = 100 * (got["imu"] + got["motors"]) / max(1, pub["imu"] + pub["motors"])
+        print(
+            f"  client delivery: {got['decision']} of {d['decisions']} decisions received; "
+            f"decimated imu {got['imu']} / {pub['imu']}, motors {got['motors']} / "
+            f"{pub['motors']} published ({share:.2f} %, target >= 99 %); features "
+            f"{got['features']}, spectra {got['imu_spectrum']}, log {got['log']}; "
+            f"view drops {d['view_drops']}; errors {d['errors'] or 'none'}"
+        )
+    target = r0["window_s"] + 2 * r0["hop_s"]
+    print(f"detection delay target <= window + 2 hops = {target:g} s; run without a client:")
+    for k, (terrain, delay, acc, raw, n) in enumerate(r0["segments"]):
         what = "from start" if k == 0 else "after change"
         print(f"  {terrain:8s} delay {delay:5.1f} s {what}; accuracy after it: filtered "
               f"{acc:.2f}, raw {raw:.2f} ({n} windows)")  # fmt: skip
-    if args.delay_seeds > 0:
-        gate = options["gate"]
-        _offline_delays(model, gate, config, schedule, args.seed, args.delay_seeds, target)
-    return 0
 
 
 def _segments(

@@ -129,12 +129,14 @@ def replay_recording(
     on_row: Callable[[dict[str, Any]], None] | None = None,
     trained_windowing: dict[str, float] | None = None,
     gate: Any = None,
+    on_block: Callable[[str, np.ndarray, np.ndarray], None] | None = None,
 ) -> list[Decision]:
     """Run the live pipeline on a recording, read chunk by chunk (bounded memory).
 
     ``source="raw"`` decodes the raw CAN frames and serial reads again through
     :class:`StreamLogger` (the default when the file has both raw streams); ``"decoded"``
-    pushes the recorded decoded streams. ``on_row`` receives every window's feature row.
+    pushes the recorded decoded streams. ``on_row`` receives every window's feature row,
+    ``on_block`` every decoded block pushed (``LiveClassifier.block_sink``).
     ``trained_windowing`` and ``gate`` are the model file's window length / hop and
     out-of-distribution gate (see :class:`~tracksense.pipeline.live_core.LiveClassifier`).
     A damaged chunk is skipped with a warning (its windows are invalid), as in ``extract``.
@@ -176,6 +178,7 @@ def replay_recording(
         )
         if on_row is not None:
             clf.row_sink = on_row
+        clf.block_sink = on_block  # every decoded block pushed (a live view)
         return clf
 
     pace = _Pacer(realtime)
@@ -500,6 +503,18 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _foxglove_option(p: argparse.ArgumentParser) -> None:
+    from tracksense.pipeline.foxglove_view import foxglove_address
+
+    p.add_argument(
+        "--foxglove",
+        type=foxglove_address,
+        metavar="[HOST:]PORT",
+        help="serve decisions, features and decoded streams to Foxglove over its WebSocket "
+        "protocol (host 127.0.0.1 unless named; open docs/foxglove-live-layout.json)",
+    )
+
+
 def add_live_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "live",
@@ -526,6 +541,7 @@ def add_live_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     p.add_argument("--imu-port", help="IMU serial port (default: config)")
     p.add_argument("--imu-baud", type=positive_int, help="IMU baud rate (default: config)")
     p.add_argument("--no-status-frame", action="store_true", help="do not send TerrainStatus")
+    _foxglove_option(p)
     p.set_defaults(func=run_live)
 
     p = sub.add_parser(
@@ -544,7 +560,30 @@ def add_live_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         help="raw: decode the raw CAN/serial streams again; decoded: the recorded decoded "
         "streams; auto: raw when the file has them (default)",
     )
+    _foxglove_option(p)
     p.set_defaults(func=run_replay)
+
+
+def _start_view(address: tuple[str, int], model: Any, config: VehicleConfig) -> Any:
+    """A started FoxgloveView for this model and vehicle; its address line on stderr."""
+    from tracksense.features.table import FEATURE_COLUMNS
+    from tracksense.pipeline.foxglove_view import FoxgloveView, serve_line
+
+    view = FoxgloveView(
+        *address,
+        classes=[str(c) for c in model.classes_],
+        feature_names=FEATURE_COLUMNS,
+        welch_segment_s=config.features.welch_segment_s,
+    ).start()
+    print(serve_line(view), file=sys.stderr)
+    return view
+
+
+def _stop_view(view: Any) -> None:
+    if view is not None:
+        summary = view.stop()
+        print(f"foxglove: {sum(summary['published'].values())} messages published, "
+              f"{summary['drops']} dropped", file=sys.stderr)  # fmt: skip
 
 
 def _print(d: Decision) -> None:
@@ -555,21 +594,44 @@ def _print(d: Decision) -> None:
 def run_replay(args: argparse.Namespace) -> int:
     from tracksense.config import load_vehicle_config
 
+    if args.foxglove and not args.realtime:
+        raise TracksenseError("--foxglove needs --realtime: no browser keeps up with a replay "
+                              "at full speed")  # fmt: skip
     config = load_vehicle_config(args.config) if args.config else None
     model, extras = load_model_file(args.model)
-    decisions = replay_recording(
-        args.file,
-        model,
-        config=config,
-        window_s=args.window,
-        hop_s=args.hop,
-        temporal=args.temporal,
-        p_stay=args.p_stay,
-        realtime=args.realtime,
-        source=args.source,
-        on_decision=_print,
-        **extras,
-    )
+    view = None
+    hooks: dict[str, Any] = {"on_decision": _print}
+    if args.foxglove:
+        from tracksense.drivers.recording.reader import (
+            embedded_vehicle,
+            open_stream,
+            vehicle_toml_of,
+        )
+
+        info = open_stream(args.file, on_warning=lambda _line: None).info
+        embedded = embedded_vehicle(args.file, vehicle_toml_of(info.metadata))
+        view = _start_view(args.foxglove, model, config or embedded or load_vehicle_config())
+        hooks = {
+            "on_decision": lambda d: (_print(d), view.on_decision(d)),
+            "on_row": view.on_row,
+            "on_block": view.on_block,
+        }
+    try:
+        decisions = replay_recording(
+            args.file,
+            model,
+            config=config,
+            window_s=args.window,
+            hop_s=args.hop,
+            temporal=args.temporal,
+            p_stay=args.p_stay,
+            realtime=args.realtime,
+            source=args.source,
+            **hooks,
+            **extras,
+        )
+    finally:
+        _stop_view(view)
     valid = sum(d.valid for d in decisions)
     print(f"replay: {len(decisions)} decisions ({valid} valid) from {args.file}", file=sys.stderr)
     return 0
@@ -615,7 +677,12 @@ def run_live(args: argparse.Namespace) -> int:
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     sim = LiveSim(config, schedule, speed=speed, seed=args.seed) if schedule else None
+    view = None
+    sinks: list[Callable[[Decision], None]] = [_print]
     try:
+        if args.foxglove:
+            view = _start_view(args.foxglove, model, config)
+            sinks.append(view.attach(clf))
         if sim is not None:
             can_driver, imu_driver = sim.drivers()
         else:
@@ -627,7 +694,7 @@ def run_live(args: argparse.Namespace) -> int:
             can_driver,
             imu_driver,
             writer=writer,
-            sinks=[_print],
+            sinks=sinks,
             speed=speed,
             send_status=not args.no_status_frame,
             model_name=Path(args.model).name,
@@ -651,6 +718,7 @@ def run_live(args: argparse.Namespace) -> int:
     finally:
         if sim is not None:
             sim.close()
+        _stop_view(view)
         for s, handler in old.items():
             signal.signal(s, handler)
     print(
