@@ -15,6 +15,7 @@ import numpy as np
 
 __all__ = [
     "EDGE_BIN_FRACTION",
+    "NYQUIST_BIN_FRACTION",
     "band_power_db",
     "current_psd_db",
     "find_fundamental",
@@ -29,6 +30,11 @@ __all__ = [
 _DB_FLOOR = 1e-30
 # A bin this close to a band edge, in bin widths, is taken to lie on it (see band_power_db).
 EDGE_BIN_FRACTION = 0.01
+# A band whose top edge passes Nyquist by less than half a bin misses no bin that exists:
+# its power is complete. A rate measured from quantised timestamps (float seconds since
+# 1970: ~0.24 us) sits a few 1e-5 off nominal, so a band ending on the nominal Nyquist
+# passes the measured one by a hair.
+NYQUIST_BIN_FRACTION = 0.5
 
 
 def welch_psd(
@@ -278,10 +284,10 @@ def band_power_db(
     A band whose upper edge lies above Nyquist, or that holds no bin, is NaN (a partial band
     would not be comparable between sample rates); so is a band of exactly zero power (a
     constant signal), whose level in dB is undefined. A bin within :data:`EDGE_BIN_FRACTION`
-    of a bin width of a band edge counts as on the edge (it belongs to the band above; a
-    band ending that close above Nyquist ends on it): the bins of a window sit at
-    ``k fs / nperseg`` with ``fs`` measured from its timestamps, and the last digits of that
-    measurement must not move a bin from one band to the next.
+    of a bin width of a band edge counts as on the edge (it belongs to the band above); a
+    band ending less than half a bin above Nyquist ends on it (it misses no bin). The bins
+    of a window sit at ``k fs / nperseg`` with ``fs`` measured from its timestamps, and the
+    last digits of that measurement must not move a bin from one band to the next.
 
     Rate dependence: the density is per Hz and the power its integral, so a band below the
     Nyquist frequency of two recordings has the same power in both (up to the anti-alias
@@ -315,7 +321,7 @@ def band_power_db(
     fbb = fb[..., None, :] + EDGE_BIN_FRACTION * df[..., None, None]
     mask = (fbb >= lo) & (fbb < hi)
     power = np.where(mask, Pxx[..., None, :], 0.0).sum(axis=-1) * df[..., None]
-    edge = EDGE_BIN_FRACTION * df[..., None]  # a band ending on Nyquist ends on it
+    edge = NYQUIST_BIN_FRACTION * df[..., None]  # a band ending on Nyquist ends on it
     ok = mask.any(axis=-1) & (hi[:, 0] <= nyq[..., None] + edge) & (power > _DB_FLOOR)
     return np.where(ok, _to_db(power), np.nan)
 

@@ -96,3 +96,15 @@ def test_current_psd_level_of_white_noise() -> None:
     assert db == pytest.approx(10 * np.log10(sigma**2 / (fs / 2)), abs=0.5)
     both = current_psd_db(np.stack([il, il]), np.stack([ir, ir]), fs=fs, nperseg=200)
     np.testing.assert_allclose(both, [db, db], rtol=1e-12)
+
+
+def test_band_ending_on_nyquist_survives_a_rate_measured_a_hair_low() -> None:
+    # float seconds since 1970 quantise each 2.5 ms interval to ~0.24 us: a 400 Hz IMU is
+    # measured at 399.96 Hz, and a band ending on the nominal Nyquist (200 Hz) misses no bin
+    # (less than half a bin width), so it keeps its power; a band truly above does not.
+    x = np.random.default_rng(3).normal(0.0, 0.3, 4096)
+    for fs in (400.0, 399.96, 400.04):
+        f, P = welch_psd(x, fs=fs, nperseg=1024)
+        bp = band_power_db(f, P, bands=[(100.0, 200.0), (100.0, 201.0)], fs=fs)
+        assert np.isfinite(bp[0]), fs
+        assert np.isnan(bp[1]), fs
