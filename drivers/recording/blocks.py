@@ -139,11 +139,16 @@ class WriteStats:
         self.last_ns[stream] = int(t[-1])
 
     def span(self, streams: tuple[str, ...] = ("imu", "motors")) -> tuple[int, int] | None:
-        """(first, last) sample time over ``streams`` (the recording's origin and end)."""
+        """(origin, end) over ``streams`` [ns]: the first sample, and the end of the data,
+        each stream's last sample plus one mean sample period (as ``tracksense label`` and
+        :func:`~tracksense.drivers.recording.segments.recording_span` take it)."""
+        from tracksense.drivers.recording.segments import stream_end_ns
+
         have = [s for s in streams if s in self.first_ns]
         if not have:
             return None
-        return min(self.first_ns[s] for s in have), max(self.last_ns[s] for s in have)
+        end = max(stream_end_ns(self.first_ns[s], self.last_ns[s], self.samples[s]) for s in have)
+        return min(self.first_ns[s] for s in have), end
 
 
 _STREAMS = (("can", 0), ("motors", 1), ("imu", 2))

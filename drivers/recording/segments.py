@@ -44,6 +44,7 @@ __all__ = [
     "read_segments",
     "recording_span",
     "segment_label_messages",
+    "stream_end_ns",
     "write_segments",
 ]
 
@@ -278,8 +279,13 @@ def recording_span(path: str | Path) -> RecordingSpan:
         )
     if not first:
         raise RecordingError(f"{path}: no IMU or motor sample, nothing to label")
-    ends = [last[s] + ((last[s] - first[s]) // (count[s] - 1) if count[s] > 1 else 0) for s in last]
+    ends = [stream_end_ns(first[s], last[s], count[s]) for s in last]
     return RecordingSpan(origin_ns=min(first.values()), end_ns=max(ends))
+
+
+def stream_end_ns(first_ns: int, last_ns: int, samples: int) -> int:
+    """End of a stream's data [ns]: its last sample plus one mean sample period."""
+    return last_ns + ((last_ns - first_ns) // (samples - 1) if samples > 1 else 0)
 
 
 def _quiet(_line: str) -> None:

@@ -176,6 +176,21 @@ def test_segments_become_label_messages(sim, tmp_path) -> None:
     np.testing.assert_allclose(named["t"].to_numpy(), [0.0, 8.0], atol=1e-9)
 
 
+def test_segments_to_the_end_of_the_data_pass_import_as_they_pass_label(sim, tmp_path) -> None:
+    # import and label take the end of the data alike: last sample plus one sample period
+    from tracksense.drivers.recording.segments import recording_span
+
+    end = recording_span(sim).duration_s
+    seg = tmp_path / "segments.csv"
+    seg.write_text(f"t_start,t_end,label\n0,{end!r},gravel\n")
+    bag = bag_from_recording(sim, tmp_path / "bag", kind="mcap")
+    out = tmp_path / "seg.mcap"
+    assert _import(str(bag), "-o", str(out), "--segments", str(seg)) == 0
+    assert main(["label", str(sim), "--segments", str(seg), "-o", str(tmp_path / "l.mcap")]) == 0
+    seg.write_text(f"t_start,t_end,label\n0,{end + 0.5!r},gravel\n")
+    assert _import(str(bag), "-o", str(tmp_path / "late.mcap"), "--segments", str(seg)) == 1
+
+
 def test_csv_data_set_through_import(tmp_path) -> None:
     src = tmp_path / "src" / "SAND"
     src.mkdir(parents=True)
