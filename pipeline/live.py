@@ -681,7 +681,12 @@ def run_live(args: argparse.Namespace) -> int:
     sinks: list[Callable[[Decision], None]] = [_print]
     try:
         if args.foxglove:
-            view = _start_view(args.foxglove, model, config)
+            try:
+                view = _start_view(args.foxglove, model, config)
+            except BaseException:
+                if writer is not None:
+                    writer.close()  # a finished (empty) file, not a broken one
+                raise
             sinks.append(view.attach(clf))
         if sim is not None:
             can_driver, imu_driver = sim.drivers()

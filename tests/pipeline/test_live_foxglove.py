@@ -209,3 +209,21 @@ def test_layout_file_is_the_sdk_built_layout_of_the_view_topics():
     assert {"Plot", "StateTransitions", "Log"} <= set(panels) and layout["version"] == 1
     used = set(re.findall(r'"(/tracksense/\w+)', text))
     assert used <= set(TOPICS.values()) and TOPICS["imu_spectrum"] in used
+
+
+def test_cli_foxglove_address_in_use_is_one_line(model_path, tmp_path, capsys):
+    from mcap.reader import make_reader
+
+    from tracksense.pipeline.cli import main
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        out = tmp_path / "run.mcap"
+        args = ["live", "--sim", "gravel:8", "--model", str(model_path), "-o", str(out)]
+        assert main([*args, "--foxglove", str(port)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"127.0.0.1:{port}" in err[0] and "Traceback" not in err[0]
+    with out.open("rb") as f:  # the recording opened before is a finished file
+        assert make_reader(f).get_summary() is not None
