@@ -176,31 +176,38 @@ def _schemas(classes: Sequence[str], feature_names: Sequence[str]) -> dict[str, 
 
 
 class _Decimator:
-    """Samples -> means over fixed time bins, each published once the next bin starts."""
+    """Samples -> means over fixed time bins (NaN left out), each published once a later
+    bin starts; vectorised over a block (one message per bin is the cost that remains)."""
 
     def __init__(self, bin_ns: int, width: int) -> None:
         self.bin_ns = bin_ns
-        self._bin: int | None = None
+        self._bin: int | None = None  # the open bin and its running sums / counts
         self._sum = np.zeros(width)
-        self._n = 0
+        self._n = np.zeros(width)
 
     def add(self, t_ns: np.ndarray, data: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        if not len(t_ns):
+            return []
+        bins = np.asarray(t_ns) // self.bin_ns
+        starts = np.flatnonzero(np.r_[True, bins[1:] != bins[:-1]])
+        finite = np.isfinite(data)
+        sums = np.add.reduceat(np.where(finite, data, 0.0), starts, axis=0)
+        counts = np.add.reduceat(finite, starts, axis=0).astype(float)
+        ids = bins[starts].tolist()
         out: list[tuple[int, np.ndarray]] = []
-        bins = t_ns // self.bin_ns
-        cuts = np.flatnonzero(np.diff(bins)) + 1
-        for part_bins, part in zip(
-            np.split(bins, cuts), np.split(data, cuts), strict=True
-        ):  # one part per bin
-            b = int(part_bins[0])
-            if self._bin is not None and b != self._bin:
-                if self._n:
-                    out.append((self._bin * self.bin_ns, self._sum / self._n))
-                self._sum = np.zeros_like(self._sum)
-                self._n = 0
-            self._bin = b
-            self._sum = self._sum + np.nansum(part, axis=0)
-            self._n += len(part)
+        if self._bin is not None:
+            if ids[0] == self._bin:
+                sums[0] += self._sum
+                counts[0] += self._n
+            else:
+                out.append(self._mean(self._bin, self._sum, self._n))
+        out += [self._mean(b, sums[i], counts[i]) for i, b in enumerate(ids[:-1])]
+        self._bin, self._sum, self._n = ids[-1], sums[-1], counts[-1]
         return out
+
+    def _mean(self, b: int, total: np.ndarray, n: np.ndarray) -> tuple[int, np.ndarray]:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return b * self.bin_ns, np.where(n > 0, total / n, np.nan)
 
 
 class FoxgloveView:
