@@ -56,6 +56,7 @@ __all__ = [
     "skid_share",
     "sprocket_speed",
     "traversability",
+    "turning_arm",
     "with_params",
 ]
 
@@ -69,6 +70,7 @@ LOAD_COLUMN = "payload_kg"  # optional: declared load on top of the vehicle mass
 MAX_SLIP = 0.95  # a track asked for more than its maximum thrust spins at this slip
 _BISECTION_STEPS = 32  # 0.95 / 2^32: far below any slip that matters
 _V_MIN = 0.05  # m/s: regularises the slip velocity near zero track speed
+_CREEP_M_S = 0.01  # m/s: lateral sliding speed at which Coulomb friction is fully engaged
 
 # Literature ranges: Wong, Theory of Ground Vehicles, tables 2.2-2.4 (as quoted in
 # physics-hypotheses.md section 4) for the soils, extended to the firm frictional soils
@@ -426,6 +428,14 @@ def _optional(inputs: dict[str, np.ndarray], name: str, like: np.ndarray) -> np.
     return np.full_like(like, np.nan) if v is None else np.asarray(v, dtype=float)
 
 
+def turning_arm(vehicle: VehicleConfig) -> float:
+    """Lever arm of the lateral resistance in a skid turn [m]: L / 4 for a track (uniform
+    pressure along its contact), L / 2 for wheels (the load at the axles, L/2 apart from
+    the centre)."""
+    L = vehicle.tracks.contact_length_m
+    return L / 2.0 if vehicle.vehicle.kind == "wheeled" else L / 4.0
+
+
 def _smooth_sign(x: np.ndarray, x0: float) -> np.ndarray:
     return np.tanh(x / x0)
 
@@ -453,7 +463,7 @@ def _steady(
 ) -> dict[str, np.ndarray]:
     """Steady motion at body speed ``V`` and yaw rate ``w``: measured mu_r, mean |current|
     and the sprocket-speed difference ``d_s`` (B_s = d_s / w)."""
-    B, L = vehicle.vehicle.gauge_m, vehicle.tracks.contact_length_m
+    B = vehicle.vehicle.gauge_m
     m = x["m"]
     W_n = m * G * x["cos"]
     W_s = W_n / 2.0
@@ -462,12 +472,17 @@ def _steady(
     else:  # compaction removed: only the surface term is left
         rho = np.full_like(W_n, h.params["f_s"])
     u_o, u_i = V + w * B / 2.0, V - w * B / 2.0  # ground speed of each track [m/s]
-    M_r = h.params["mu_t"] * W_n * L / 4.0 if "turning" in parts else np.zeros_like(W_n)
-    turning = w > vehicle.segmentation.turn_rate_rad_s
+    # Wong's turning-resistance moment M_r = mu_t W L / 4 of a track's uniform pressure;
+    # a wheeled skid-steer carries its load at the wheels, L/2 from the centre: L / 2.
+    # Coulomb sliding: the full moment as soon as the contact slides sideways faster than a
+    # creep speed (any turn rate a segmenter would still call straight).
+    arm = turning_arm(vehicle)
+    engaged = np.tanh(w * arm / _CREEP_M_S)
+    M_r = h.params["mu_t"] * W_n * arm * engaged if "turning" in parts else np.zeros_like(W_n)
     stop = max(vehicle.segmentation.stop_speed_m_s, 1e-3)
     push = m * x["f_x"] / 2.0  # inertia and grade, per track [N]
-    F_o = W_s * rho * _smooth_sign(u_o, stop) + push + np.where(turning, M_r / B, 0.0)
-    F_i = W_s * rho * _smooth_sign(u_i, stop) + push - np.where(turning, M_r / B, 0.0)
+    F_o = W_s * rho * _smooth_sign(u_o, stop) + push + M_r / B
+    F_i = W_s * rho * _smooth_sign(u_i, stop) + push - M_r / B
     # The sprocket also pays the internal resistance, against each track's own motion.
     S_o = F_o + gear.internal(u_o) * W_s * _smooth_sign(u_o, stop)
     S_i = F_i + gear.internal(u_i) * W_s * _smooth_sign(u_i, stop)
@@ -479,7 +494,7 @@ def _steady(
     mu_r = (m / m_nom) * (rho + gear.internal(V)) + (m - m_nom) / m_nom * x["f_x"] / (G * x["cos"])
     # Sprocket speeds s = u + sign(F) i |u| / (1 - i) from the slip the thrust law needs.
     if "thrust" in parts:
-        v_lat = w * L / 4.0
+        v_lat = w * arm  # mean lateral sliding speed of the contact
         i_o = _slip_for(h, F_o, W_s, u_o, v_lat, vehicle)
         i_i = _slip_for(h, F_i, W_s, u_i, v_lat, vehicle)
     else:
@@ -547,7 +562,10 @@ def forward(
     with np.errstate(divide="ignore", invalid="ignore"):
         v_run = np.where(split, V / moving, V)
         w_turn = np.where(split & (f_t > 0.05), w / np.maximum(f_t, 0.05), w)
-    straight = _steady(h, x, v_run, np.zeros_like(w), vehicle, gear, parts)
+    # a window without a turn segment keeps its small yaw rate: skid steering pays the
+    # lateral friction at any rate that slides the contact
+    w_straight = np.where(split & (f_t < 0.05), w, 0.0)
+    straight = _steady(h, x, v_run, w_straight, vehicle, gear, parts)
     turn = _steady(h, x, np.where(split, v_run, V), w_turn, vehicle, gear, parts)
     share = np.where(split, np.clip(f_t, 0.0, 1.0), (w > vehicle.segmentation.turn_rate_rad_s))
     current = np.where(
