@@ -305,8 +305,6 @@ def extract_files(
     on_error: Callable[[str], None] | None = None,
 ) -> ExtractResult:
     """Extract every recording; rows in input order, identical whatever the engine."""
-    from tqdm import tqdm
-
     from tracksense.features.table import merge_settings
 
     if engine not in ENGINES:
@@ -314,7 +312,7 @@ def extract_files(
     if engine == "dask":
         require_dask()
     jobs = [(str(p), config_source, window_s, hop_s) for p in paths]
-    bar = tqdm(total=len(jobs), desc="extract", unit="rec", disable=not progress, file=sys.stderr)
+    bar = _progress(len(jobs), progress)
     results: dict[str, tuple[Any, str]] = {}
 
     def collect(items: Iterable[tuple[str, Any, str]]) -> None:
@@ -341,6 +339,23 @@ def extract_files(
     names = [p.recording for p in nonempty]
     settings = merge_settings([p.settings for p in nonempty], names) if nonempty else None
     return ExtractResult(parts=parts, errors=errors, files=len(jobs), settings=settings)
+
+
+class _NoBar:
+    def update(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, shown: bool) -> Any:
+    """A tqdm bar on stderr, or (``--quiet``) a stand-in that imports nothing."""
+    if not shown:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="extract", unit="rec", file=sys.stderr)
 
 
 def _run_dask(

@@ -23,6 +23,8 @@ __all__ = ["FeatureColumns", "RowStore", "write_parquet"]
 _INT_COLUMNS = ("n_imu", "n_motor")
 _BOOL_COLUMNS = ("valid",)
 FLUSH_ROWS = 64  # rows held as dicts before they become columns
+MERGE_PARTS = 16  # column parts joined into one past this many (fewer small arrays)
+ROW_GROUP = 512  # rows of a Parquet row group: the writer's memory is about one of them
 
 
 class RowStore:
@@ -44,13 +46,19 @@ class RowStore:
         if self._rows:
             rows, self._rows = self._rows, []
             self._parts.append({c: _column(c, [r[c] for r in rows]) for c in self.names})
+            if len(self._parts) > MERGE_PARTS:
+                self._merge()
+
+    def _merge(self) -> None:
+        parts = self._parts
+        self._parts = [{c: np.concatenate([p[c] for p in parts]) for c in self.names}]
 
     def columns(self) -> dict[str, np.ndarray]:
         self._flush()
         if not self._parts:
             return {c: _column(c, []) for c in self.names}
         if len(self._parts) > 1:
-            self._parts = [{c: np.concatenate([p[c] for p in self._parts]) for c in self.names}]
+            self._merge()
         return dict(self._parts[0])
 
 
@@ -135,11 +143,11 @@ def write_parquet(parts: list[FeatureColumns], path: str | Path, settings: Any) 
     if settings is not None:
         table = table.replace_schema_metadata(settings_metadata(settings))
     # the writer allocates through the C heap extraction has just freed (its own pool would
-    # add pages); dictionary encoding adds a hash table per column for a table of floats
+    # add pages), a row group at a time; dictionary encoding adds a hash table per column
     pool = pa.default_memory_pool()
     try:
         pa.set_memory_pool(pa.system_memory_pool())
-        pq.write_table(table, path, use_dictionary=False)
+        pq.write_table(table, path, use_dictionary=False, row_group_size=ROW_GROUP)
     finally:
         pa.set_memory_pool(pool)
     return True

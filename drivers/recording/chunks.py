@@ -12,6 +12,7 @@ whatever the size or time span of the file.
 
 from __future__ import annotations
 
+import array
 import io
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -159,14 +160,8 @@ class ChunkWalk:
         ``info.indexed`` says whether the walk will go through the chunk index."""
         if self._index is None:
             with open(self.path, "rb") as f:
-                summary = self._summary(f)
-            chunks = summary.chunk_indexes if summary is not None else []
-            # kept as numbers: the index objects cost ~1 KB a chunk (MiB over hours)
-            rows = [
-                (c.chunk_start_offset, c.chunk_length, c.message_start_time, c.message_end_time)
-                for c in chunks
-            ]
-            index = np.array(rows, dtype=np.uint64).reshape(-1, 4)  # MCAP's field type
+                index = self._summary(f)
+            index = np.zeros((0, 4), np.uint64) if index is None else index
             self._index = index[np.argsort(index[:, 0], kind="stable")]
             self.info.indexed = bool(len(self._index))
         return self.info
@@ -182,29 +177,61 @@ class ChunkWalk:
                 yield from self._streamed(f)
 
     # -- finished files: through the chunk index -----------------------------------------
-    def _summary(self, f: IO[bytes]) -> Any:
-        """The summary section, or None when the file has none or it cannot be read."""
-        from mcap.reader import SeekingReader
+    def _summary(self, f: IO[bytes]) -> np.ndarray | None:
+        """The chunk index of the summary section as (offset, length, message start, end)
+        rows, or None when the file has none or it cannot be read.
 
+        The summary's records are read one at a time with the mcap stream reader and the
+        chunk indexes kept as numbers (``SeekingReader.get_summary`` holds every one as an
+        object: ~1 KB a chunk, ~16 MiB for 4 h of one-second chunks).
+        """
+        from mcap import records as rec
+        from mcap.reader import FOOTER_SIZE, SeekingReader
+        from mcap.stream_reader import MAGIC_SIZE, StreamReader
+
+        def records_at(offset: int, whence: int = io.SEEK_SET) -> Iterator[Any]:
+            f.seek(offset, whence)
+            return iter(StreamReader(f, skip_magic=True, record_size_limit=self.size).records)
+
+        info = WalkInfo()
+        index = array.array("Q")
         try:
-            reader = SeekingReader(f, record_size_limit=self.size)
-            header = reader.get_header()
-            summary = reader.get_summary()
-            if summary is None:
+            header = SeekingReader(f, record_size_limit=self.size).get_header()
+            footer = next(records_at(-(FOOTER_SIZE + MAGIC_SIZE), io.SEEK_END))
+            if not isinstance(footer, rec.Footer) or footer.summary_start == 0:
                 return None
-            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            metadata_at: list[int] = []
+            for r in records_at(footer.summary_start):
+                if isinstance(r, rec.ChunkIndex):
+                    length, start = r.chunk_length, r.message_start_time
+                    index.extend((r.chunk_start_offset, length, start, r.message_end_time))
+                elif isinstance(r, rec.Schema):
+                    info.schemas[r.id] = r
+                elif isinstance(r, rec.Channel):
+                    info.channels[r.id] = r
+                elif isinstance(r, rec.Statistics):
+                    info.message_counts = dict(r.channel_message_counts)
+                    if r.message_count:
+                        info.origin_ns = r.message_start_time
+                elif isinstance(r, rec.MetadataIndex):
+                    metadata_at.append(r.offset)
+                elif isinstance(r, rec.Footer):
+                    break
+            for offset in metadata_at:
+                m = next(records_at(offset))
+                if not isinstance(m, rec.Metadata):
+                    raise ValueError("no metadata record at its indexed offset")
+                info.metadata[m.name] = dict(m.metadata)
         except Exception:  # any damage to the summary: walk the stream instead
             return None
-        info = self.info
-        info.header_profile, info.header_library = header.profile, header.library
-        info.schemas.update(summary.schemas)
-        info.channels.update(summary.channels)
-        info.metadata.update(metadata)
-        if summary.statistics is not None:
-            info.message_counts = dict(summary.statistics.channel_message_counts)
-            if summary.statistics.message_count:
-                info.origin_ns = summary.statistics.message_start_time
-        return summary
+        self.info.header_profile, self.info.header_library = header.profile, header.library
+        self.info.schemas.update(info.schemas)
+        self.info.channels.update(info.channels)
+        self.info.metadata.update(info.metadata)
+        self.info.message_counts = info.message_counts
+        if info.origin_ns is not None:
+            self.info.origin_ns = info.origin_ns
+        return np.frombuffer(index, dtype=np.uint64).reshape(-1, 4).copy()
 
     def _indexed(self, f: IO[bytes], index: np.ndarray) -> Iterator[ChunkData | DamagedChunk]:
         from mcap.records import Chunk
