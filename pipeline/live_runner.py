@@ -1,20 +1,19 @@
 """The live loop's threads: drivers -> StreamLogger (+ recording) -> LiveClassifier.
 
-One reader thread per driver puts raw items (host receive time in ``t_ns``) into its own
-bounded queue; one logger thread drains them in time order into
-:class:`~tracksense.drivers.logger.StreamLogger` (the one decode + record path), whose
-callbacks fill small numpy blocks (:class:`~tracksense.pipeline.live_core.SampleBlocks`) for a
-bounded block queue; one classifier thread runs
-:class:`~tracksense.pipeline.live_core.LiveClassifier` on them and sends every decision out:
-to the sinks (JSON lines), as the TerrainStatus CAN frame, and (through a bounded outbox the
-logger thread drains) into the recording's classification channel. A full queue drops and
-counts; the recording never waits for the classifier.
+The drivers' reads go through the one acquisition engine
+(:class:`~tracksense.drivers.engine.AcquisitionEngine`: a reader thread per driver, bounded
+queues, backoff, the time-ordered feed) into this runner as its listener: the feed (logger)
+thread decodes them with :class:`~tracksense.drivers.logger.StreamLogger` (the one decode +
+record path), whose callbacks fill small numpy blocks
+(:class:`~tracksense.pipeline.live_core.SampleBlocks`) for a bounded block queue; one
+classifier thread runs :class:`~tracksense.pipeline.live_core.LiveClassifier` on them and
+sends every decision out: to the sinks (JSON lines), as the TerrainStatus CAN frame, and
+(through a bounded outbox the logger thread drains) into the recording's classification
+channel. A full queue drops and counts; the recording never waits for the classifier.
 """
 
 from __future__ import annotations
 
-import contextlib
-import heapq
 import math
 import queue
 import sys
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from tracksense.config import VehicleConfig
+from tracksense.drivers.engine import AcquisitionEngine, Source
 from tracksense.drivers.logger import StreamLogger
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.errors import DriverError, TracksenseError
@@ -44,7 +44,7 @@ __all__ = ["RAW_QUEUE_SIZE", "LiveRunner"]
 RAW_QUEUE_SIZE = 65_536  # items per raw stream: ~30 s of CAN at 10x nominal rates
 BLOCK_QUEUE_SIZE = 4096  # sample blocks waiting for the classifier
 OUTBOX_SIZE = 4096  # decisions waiting to be recorded
-READ_TIMEOUT_S = 0.1  # a reader notices stop() within this
+BACKOFF_MAX_S = 2.0  # longest wait between reconnect attempts
 # Far from a window end nobody waits for a sample: a reader sleeps this long between reads
 # and takes what piled up in one read, the logger drains the queues at the same pace. One
 # wake-up per batch instead of one per frame or serial read is most of the live threads'
@@ -142,46 +142,48 @@ class LiveRunner:
         self.clock = _Clock(speed)
         self.send_status = send_status
         self.model_name = model_name
-        self.can_q: queue.Queue[CanFrame] = queue.Queue(queue_size)
-        self.imu_q: queue.Queue[SerialChunk] = queue.Queue(queue_size)
         self.block_q: queue.Queue[Any] = queue.Queue(BLOCK_QUEUE_SIZE)
         self.outbox: queue.Queue[Decision] = queue.Queue(OUTBOX_SIZE)
-        self.drops = {"can": 0, "imu": 0, "blocks": 0, "outbox": 0}
+        self.drops = {"blocks": 0, "outbox": 0}
         # data time data last came in from each stream (its reader's view, for the stale
         # check: samples on their way through a batch are not silence)
         self.arrived_ns = {STREAM_IMU: 0, STREAM_MOTORS: 0}
-        self.faults = {"can": 0, "imu": 0}
         self.send_errors = 0
         self.events: list[str] = []
         self.decisions: deque[Decision] = deque(maxlen=100_000)
         self.blocks = SampleBlocks(self._put_block)
-        self._wake = threading.Event()  # raw item near a window end: logger, go now
         self.logger = StreamLogger(
             writer, config, on_motor=self.blocks.on_motor, on_imu=self.blocks.on_imu
         )
         self._status_db = _status_db(config)
         self._counter = 0
-        self._stop = threading.Event()
-        self._readers_done = threading.Event()
-        self._threads: list[threading.Thread] = []
-        self._log_thread: threading.Thread | None = None
         self._clf_thread: threading.Thread | None = None
         self._error: BaseException | None = None
         self._summary: dict[str, Any] | None = None
-        previous = getattr(imu_driver, "raw_sink", None)
-
-        def sink(chunk: SerialChunk) -> None:
-            if previous is not None:
-                previous(chunk)
-            t_ns = self.clock.scale(chunk.t_ns)
-            self.arrived_ns[STREAM_IMU] = t_ns
-            self._put(self.imu_q, "imu", SerialChunk(t_ns, chunk.data, chunk.port))
-            self._wake_if_due(STREAM_IMU, t_ns)
-
-        imu_driver.raw_sink = sink
-        # the logger thread's StreamLogger decodes the bytes; the driver need not do it too
-        if hasattr(imu_driver, "decode"):
-            imu_driver.decode = False
+        self._next_flush = 0.0
+        scale = self.clock.scale
+        can = Source(
+            "can", can_driver, queue_size=queue_size,
+            transform=lambda f: CanFrame(
+                scale(f.t_ns), f.arbitration_id, f.data, f.is_extended, f.channel
+            ),
+        )  # fmt: skip
+        imu = Source(
+            "imu", imu_driver, queue_size=queue_size,
+            transform=lambda c: SerialChunk(scale(c.t_ns), c.data, c.port),
+        )  # fmt: skip
+        imu.take_over_sink(after=lambda c: self._arrived(STREAM_IMU, c.t_ns))
+        # host-stamped frames take their time at the read: no batching for them
+        self._batch_s = {
+            "can": 0.0 if getattr(can_driver, "timestamps", "") == "host" else BATCH_S,
+            "imu": BATCH_S,
+        }
+        self.engine = AcquisitionEngine(
+            [can, imu], self, name="live", feed_name="logger", idle_s=BATCH_S,
+            backoff_max_s=BACKOFF_MAX_S, pause_s=self._pause_s,
+            on_read=lambda src, items: self._arrived(STREAM_MOTORS, items[-1].t_ns),
+            on_event=self.events.append,
+        )  # fmt: skip
 
     # -- queues ------------------------------------------------------------------------
     def _put(self, q: queue.Queue[Any], name: str, item: Any) -> None:
@@ -190,14 +192,18 @@ class LiveRunner:
         except queue.Full:
             self.drops[name] += 1
 
-    def _wake_if_due(self, stream: str, t_ns: int) -> None:
+    def _arrived(self, stream: str, t_ns: int) -> None:
+        """A read of ``stream`` was queued (reader thread): note it; near the stream's next
+        window end, wake the logger at once (the sample may complete the window)."""
+        self.arrived_ns[stream] = self.clock.now()
         if t_ns >= self.blocks.due_ns[stream] - PROMPT_MARGIN_NS:
-            self._wake.set()
+            self.engine.wake()
 
-    def _pause_s(self, stream: str, batch_s: float) -> float:
-        """Wall seconds a reader may sleep before its next read: up to ``batch_s``, never
-        past the prompt margin before the stream's next window end."""
-        due = self.blocks.due_ns[stream]
+    def _pause_s(self, src: Source) -> float:
+        """Wall seconds a reader may sleep before its next read: up to its batch time,
+        never past the prompt margin before the stream's next window end."""
+        batch_s = self._batch_s[src.name]
+        due = self.blocks.due_ns[STREAM_MOTORS if src.name == "can" else STREAM_IMU]
         if batch_s <= 0 or due == NOT_DUE_NS:
             return batch_s
         left_ns = due - PROMPT_MARGIN_NS - self.clock.now()
@@ -206,90 +212,39 @@ class LiveRunner:
     def _put_block(self, stream: str, t_ns: np.ndarray, data: np.ndarray) -> None:
         self._put(self.block_q, "blocks", (stream, t_ns, data))
 
-    # -- threads -----------------------------------------------------------------------
-    def _read_loop(self, name: str, driver: Any) -> None:
-        stream = STREAM_MOTORS if name == "can" else STREAM_IMU
-        # host-stamped frames take their time at the read: no batching for them
-        batch_s = 0.0 if getattr(driver, "timestamps", "") == "host" else BATCH_S
-        backoff = 0.1
-        while not self._stop.is_set():
-            if not driver.is_open:
-                try:
-                    driver.open()
-                except (DriverError, OSError) as err:
-                    self.events.append(f"{name}: reconnect failed: {err}")
-                    self._stop.wait(backoff)
-                    backoff = min(2 * backoff, 2.0)
-                    continue
-                backoff = 0.1
-            try:
-                items = driver.recv_all(timeout=READ_TIMEOUT_S)
-            except (DriverError, OSError) as err:
-                self.faults[name] += 1
-                self.events.append(f"{name}: fault: {err}")
-                with contextlib.suppress(DriverError, OSError):
-                    driver.close()
-                self._stop.wait(backoff)
-                continue
-            if name == "can":  # the IMU's reads went to its raw sink during recv_all
-                scale = self.clock.scale
-                for f in items:
-                    t_ns = scale(f.t_ns)
-                    frame = CanFrame(t_ns, f.arbitration_id, f.data, f.is_extended, f.channel)
-                    self._put(self.can_q, "can", frame)
-                if items:
-                    self.arrived_ns[STREAM_MOTORS] = self.clock.now()
-                    self._wake_if_due(STREAM_MOTORS, t_ns)
-            pause = self._pause_s(stream, batch_s)
-            if pause > 0:
-                self._stop.wait(pause)
-        # the drivers stay open until stop(): the last decisions still go out on the bus
-
-    def _log_loop(self) -> None:
+    # -- the engine's listener (the logger thread) --------------------------------------
+    def on_items(self, items: Iterable[CanFrame | SerialChunk]) -> None:
         logger = self.logger
-        next_flush = time.monotonic() + FLUSH_INTERVAL_S
-        try:
-            while True:
-                done = self._readers_done.is_set()
-                can_items = _drain(self.can_q)
-                imu_items = _drain(self.imu_q)
-                for item in heapq.merge(can_items, imu_items, key=lambda x: x.t_ns):
-                    if isinstance(item, CanFrame):
-                        logger.on_can_frame(item)
-                    else:
-                        logger.on_serial_chunk(item)
-                # small blocks, handed over within BLOCK_AGE_S: fewer pushes, bounded delay
-                self.blocks.flush(force=False)
-                self._write_outbox()
-                if self.writer is not None and time.monotonic() >= next_flush:
-                    logger.flush()
-                    self.writer.flush()
-                    next_flush = time.monotonic() + FLUSH_INTERVAL_S
-                if not can_items and not imu_items:
-                    if done:
-                        break
-                    self._wake.wait(BATCH_S)
-                    self._wake.clear()
+        for item in items:
+            if isinstance(item, CanFrame):
+                logger.on_can_frame(item)
+            else:
+                logger.on_serial_chunk(item)
+
+    def on_pass(self) -> None:
+        # small blocks, handed over within BLOCK_AGE_S: fewer pushes, bounded delay
+        self.blocks.flush(force=False)
+        self._write_outbox()
+        if self.writer is not None and time.monotonic() >= self._next_flush:
+            self.logger.flush()
+            self.writer.flush()
+            self._next_flush = time.monotonic() + FLUSH_INTERVAL_S
+
+    def on_stop(self) -> None:
+        if self.engine.error is None:
             self.blocks.flush()
-        except BaseException as err:  # disk full, bad data: stop, keep what was written
-            self._error = err
-            self._stop.set()
-        finally:
-            # the end marker is never dropped (unless the classifier thread is gone)
-            while self._clf_thread is not None and self._clf_thread.is_alive():
-                try:
-                    self.block_q.put(_END, timeout=0.1)
-                    break
-                except queue.Full:
-                    continue
-            while self._clf_thread is not None and self._clf_thread.is_alive():
-                self._write_outbox()
-                time.sleep(0.01)
-            self._write_outbox()
+        # the end marker is never dropped (unless the classifier thread is gone)
+        while self._clf_thread is not None and self._clf_thread.is_alive():
             try:
-                logger.close()
-            except BaseException as err:
-                self._error = self._error or err
+                self.block_q.put(_END, timeout=0.1)
+                break
+            except queue.Full:
+                continue
+        while self._clf_thread is not None and self._clf_thread.is_alive():
+            self._write_outbox()
+            time.sleep(0.01)
+        self._write_outbox()
+        self.logger.close()
 
     def _write_outbox(self) -> None:
         if self.writer is None:
@@ -330,7 +285,7 @@ class LiveRunner:
                     next_check = now + TICK_S
         except BaseException as err:  # a model failure stops the run, recording kept
             self._error = err
-            self._stop.set()
+            self.engine.fail(err)
 
     def _push_block(self, item: tuple[str, np.ndarray, np.ndarray]) -> list[Decision]:
         """One block into the classifier; the windows it completes are computed without
@@ -379,59 +334,43 @@ class LiveRunner:
     def start(self) -> LiveRunner:
         """Open both drivers (DriverError when one cannot be reached) and start the threads."""
         self.classifier.warm_up()
-        opened = []
-        for driver in (self.can_driver, self.imu_driver):
-            try:
-                driver.open()
-            except (DriverError, OSError) as err:
-                for d in opened:
-                    d.close()
-                if isinstance(err, DriverError):
-                    raise
-                raise DriverError(f"cannot open {driver}: {err}") from err
-            opened.append(driver)
-        for name, driver in (("can", self.can_driver), ("imu", self.imu_driver)):
-            t = threading.Thread(target=self._read_loop, args=(name, driver), name=f"live-{name}")
-            self._threads.append(t)
-        self._log_thread = threading.Thread(target=self._log_loop, name="live-logger")
+        self.engine.open()
         self._clf_thread = threading.Thread(target=self._classify_loop, name="live-classifier")
+        self._clf_thread.daemon = True
         if self.switch_interval_s is not None:
             self._saved_switch_interval = sys.getswitchinterval()
             sys.setswitchinterval(self.switch_interval_s)
-        for t in (*self._threads, self._clf_thread, self._log_thread):
-            t.daemon = True
-            t.start()
+        self._clf_thread.start()
+        self.engine.start()
         return self
 
     @property
     def threads(self) -> list[threading.Thread]:
-        return [t for t in (*self._threads, self._log_thread, self._clf_thread) if t is not None]
+        clf = [self._clf_thread] if self._clf_thread is not None else []
+        return [*self.engine.threads, *clf]
 
     @property
     def failed(self) -> bool:
-        return self._error is not None
+        return self._error is not None or self.engine.error is not None
 
     def stop(self) -> dict[str, Any]:
         """Stop reading, classify and record what is queued, close the file; the summary."""
         if self._summary is not None:
             return self._summary
-        self._stop.set()
-        for t in self._threads:
-            t.join()
-        self._readers_done.set()
-        for t in (self._log_thread, self._clf_thread):
-            if t is not None:
-                t.join()
-        for driver in (self.can_driver, self.imu_driver):
-            with contextlib.suppress(DriverError, OSError):
-                driver.close()
+        # the drivers close after the last decision went out on the bus (the feed's
+        # on_stop waits for the classifier)
+        self.engine.stop()
+        if self._clf_thread is not None:
+            self._clf_thread.join()
         if self._saved_switch_interval is not None:
             sys.setswitchinterval(self._saved_switch_interval)
             self._saved_switch_interval = None
+        self._error = self._error or self.engine.error
+        sources = {src.name: src for src in self.engine.sources}
         self._summary = {
             **self.classifier.counts,
-            "drops": dict(self.drops),
-            "faults": dict(self.faults),
+            "drops": {**{k: v.drops for k, v in sources.items()}, **self.drops},
+            "faults": {k: v.faults for k, v in sources.items()},
             "send_errors": self.send_errors,
             "motor_samples": self.logger.stats.motor_samples,
             "imu_samples": self.logger.stats.imu_samples,
