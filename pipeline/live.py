@@ -149,7 +149,9 @@ def replay_recording(
     if source == "raw" and not has_raw:
         raise TracksenseError(f"{path}: no raw CAN + serial streams to replay")
     use_raw = source == "raw" or (source == "auto" and has_raw)
-    wanted = None if use_raw else dict(_decoded_columns().values())
+    # from raw frames the decoded streams are only checked, not converted
+    decoded = _decoded_columns().values()
+    wanted = {topic: () for topic, _ in decoded} if use_raw else dict(decoded)
     stream = open_stream(path, raw=use_raw, columns=wanted)
     out: list[Decision] = []
 
@@ -208,15 +210,22 @@ def _replay_raw(
     emit: Callable[[list[Decision]], None],
     pace: _Pacer,
 ) -> LiveClassifier:
-    """Raw frames of each chunk, merged in time order, through the StreamLogger again."""
+    """Raw frames of each chunk through the StreamLogger again.
+
+    Without ``--realtime`` the frames and reads of several chunks at a time go through the
+    logger's block decoders (numpy; the samples the frame-by-frame path gives) and the
+    decoded blocks to the classifier. With it, or from the first raw stream that runs
+    backwards in time, the items are merged in time order and fed one by one
+    (:class:`_TimeMerge`).
+    """
     from tracksense.drivers.logger import StreamLogger
     from tracksense.drivers.recording import topics
-    from tracksense.drivers.recording.reader import can_block_of, serial_block_of
 
     clf = make(None)
     blocks = SampleBlocks(lambda s, t, d: emit(clf.push_block(s, t, d)))
     logger = StreamLogger(None, clf.config, on_motor=blocks.on_motor, on_imu=blocks.on_imu)
     merge = _TimeMerge(2)
+    bulk = _RawBatch(logger, clf, emit) if not pace.realtime else None
 
     def feed(items: list[Any]) -> None:
         for item in items:
@@ -230,17 +239,83 @@ def _replay_raw(
     for chunk in stream:
         can = chunk.raw.get(topics.TOPIC_CAN_RAW, [])
         serial = chunk.raw.get(topics.TOPIC_SERIAL_RAW, [])
+        if bulk is not None and bulk.add(can, serial):
+            continue
+        if bulk is not None:  # a raw stream ran backwards: in time order from here on
+            bulk.decode()
+            bulk = None
         if can:
-            block = can_block_of(can)
+            block = _can_block_of(can)
             merge.add(0, block.t_ns, block.frames())
         if serial:
-            sblock = serial_block_of(serial)
+            sblock = _serial_block_of(serial)
             merge.add(1, sblock.t_ns, sblock.chunks())
         feed(merge.release(chunk.start_ns))
+    if bulk is not None:
+        bulk.decode()
     feed(merge.release(None))
     logger.close()
     blocks.flush()
     return clf
+
+
+def _can_block_of(parts: list[Any]) -> Any:
+    from tracksense.drivers.recording.reader import can_block_of
+
+    return can_block_of(parts)
+
+
+def _serial_block_of(parts: list[Any]) -> Any:
+    from tracksense.drivers.recording.reader import serial_block_of
+
+    return serial_block_of(parts)
+
+
+# Raw frames and reads decoded at a time by a replay without --realtime (~20 s of a 400 Hz
+# IMU and 2 x 100 Hz motor frames): numpy's per-call cost spread, memory a few MiB.
+RAW_BATCH_ITEMS = 1 << 13
+
+
+class _RawBatch:
+    """Raw CAN and serial messages of several chunks, decoded at once by the logger's block
+    decoders while both raw streams run forward in time."""
+
+    def __init__(self, logger: Any, clf: LiveClassifier, emit: Callable[[list[Decision]], None]):
+        self.logger, self.clf, self.emit = logger, clf, emit
+        self.parts: tuple[list[Any], list[Any]] = ([], [])
+        self.items = 0
+        self.last = [np.iinfo(np.int64).min] * 2  # the latest raw time of each stream
+
+    def add(self, can: list[Any], serial: list[Any]) -> bool:
+        """Take a chunk's raw messages; False (and nothing taken) when a stream's times
+        would go backwards."""
+        times = [np.array([t for m in msgs for t in m.t_ns], np.int64) for msgs in (can, serial)]
+        for t, last in zip(times, self.last, strict=True):
+            if len(t) and not (t[0] >= last and (np.diff(t) >= 0).all()):
+                return False
+        for i, (t, msgs) in enumerate(zip(times, (can, serial), strict=True)):
+            if len(t):
+                self.last[i] = int(t[-1])
+                self.parts[i].extend(msgs)
+                self.items += len(t)
+        if self.items >= RAW_BATCH_ITEMS:
+            self.decode()
+        return True
+
+    def decode(self) -> None:
+        can, serial = self.parts
+        if can:
+            m = self.logger.on_can_block(_can_block_of(can))
+            data = np.column_stack(
+                [m.current_left, m.current_right, m.track_speed_left, m.track_speed_right]
+            )
+            self.emit(self.clf.push_block(STREAM_MOTORS, m.t_ns, data))
+        if serial:
+            imu = self.logger.on_serial_block(_serial_block_of(serial))
+            data = np.hstack([imu.acc, imu.gyro])
+            self.emit(self.clf.push_block(STREAM_IMU, imu.t_ns, data))
+        self.parts = ([], [])
+        self.items = 0
 
 
 class _TimeMerge:

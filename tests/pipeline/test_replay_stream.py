@@ -44,10 +44,12 @@ def _replay_rows(path: Path, model) -> tuple[pd.DataFrame, list]:
 
 
 def _same_rows(replayed: pd.DataFrame, path: Path) -> None:
+    from tracksense.features.labels import LABEL_COLUMNS
     from tracksense.pipeline.extract import extract_recording
 
     offline = extract_recording(path, window_s=W, hop_s=H)
-    cols = [c for c in offline.columns if c not in ("recording", "label")]
+    # the label columns come from the label messages (offline), not from the windows
+    cols = [c for c in offline.columns if c not in ("recording", "label", *LABEL_COLUMNS)]
     pd.testing.assert_frame_equal(
         replayed[cols].reset_index(drop=True), offline[cols].reset_index(drop=True)
     )
@@ -79,3 +81,30 @@ def test_replay_of_a_far_future_block_follows_the_data(tmp_path: Path, vehicle, 
     _same_rows(rows, path)
     assert 7 <= len(decisions) <= 11 and rows["t_start"].max() > 9e8
     assert peak < 64 * 2**20  # pieces of hop / 50 over the span alone would be 3.8e10
+
+
+def test_raw_replay_in_blocks_equals_frame_by_frame(tmp_path: Path, vehicle, model, monkeypatch):
+    """The raw frames decoded in blocks (numpy) give the decisions and rows of the frames
+    merged in time order and fed one by one through the StreamLogger (the --realtime path)."""
+    import dataclasses
+
+    from tracksense.pipeline import live
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    path = simulate_recording(
+        vehicle, [("gravel", 12.0), ("mud", 12.0)], 24.0, tmp_path / "run.mcap", seed=3
+    )
+    timing = {"compute_s", "compute_cpu_s", "features_s"}
+
+    def run() -> tuple[list, list]:
+        rows: list[dict] = []
+        got = live.replay_recording(path, model, window_s=W, hop_s=H, on_row=rows.append)
+        kept = [{k: v for k, v in dataclasses.asdict(d).items() if k not in timing} for d in got]
+        return kept, rows
+
+    blocks, block_rows = run()
+    monkeypatch.setattr(live._RawBatch, "add", lambda self, can, serial: False)
+    frames, frame_rows = run()
+    assert len(blocks) >= 40 and sum(d["valid"] for d in blocks) >= 30
+    assert repr(blocks) == repr(frames)  # repr: NaN equals NaN
+    assert repr(block_rows) == repr(frame_rows)
