@@ -1,11 +1,12 @@
 """The live recorder: drivers -> bounded queues -> one writer thread -> MCAP files.
 
-One reader thread per source (:class:`~tracksense.drivers.can_driver.CanDriver`,
-:class:`~tracksense.drivers.serial_imu.XsensImuDriver`) puts raw items (:class:`CanFrame`,
-:class:`SerialChunk`, host receive time in ``t_ns``) into its own bounded
-:class:`queue.Queue`; a full queue counts a drop and never blocks the reader. One writer
-thread drains the queues into :class:`~tracksense.drivers.logger.StreamLogger` (the one
-decode + write path), so raw and decoded blocks, host and device times, all go to the file.
+The sources (:class:`~tracksense.drivers.can_driver.CanDriver`,
+:class:`~tracksense.drivers.serial_imu.XsensImuDriver`) go through the one acquisition
+engine (:class:`~tracksense.drivers.engine.AcquisitionEngine`: a reader thread and a bounded
+queue each, a full queue a counted drop that never blocks the reader); this recorder is its
+listener: the feed (writer) thread hands the raw items, in time order, to
+:class:`~tracksense.drivers.logger.StreamLogger` (the one decode + write path), so raw and
+decoded blocks, host and device times, all go to the file.
 
 Crash safety: the writer closes a chunk whenever the data time passes one second, and this
 recorder also flushes at least once per second of wall time, so a SIGKILL loses at most about
@@ -27,28 +28,25 @@ reported (``"imu silent for 0.3 s"``) and shown in the status line until it come
 
 from __future__ import annotations
 
-import contextlib
-import heapq
 import logging
 import os
-import queue
 import signal
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 from tracksense.config import VehicleConfig
 from tracksense.drivers.base import Driver
 from tracksense.drivers.can_driver import CanDriver
+from tracksense.drivers.engine import DEFAULT_QUEUE_SIZE, AcquisitionEngine, Source
 from tracksense.drivers.logger import StreamLogger, open_recording
 from tracksense.drivers.recording import topics
 from tracksense.drivers.recording.writer import RecordingWriter
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.drivers.serial_imu import XsensImuDriver
-from tracksense.errors import DriverError, RecordingError
+from tracksense.errors import RecordingError
 
 __all__ = [
     "DEFAULT_QUEUE_SIZE",
@@ -66,10 +64,7 @@ META_SPLIT_INDEX = "split_index"
 META_CAN = "can_bus"
 META_IMU_PORT = "imu_port"
 
-DEFAULT_QUEUE_SIZE = 65_536  # items per stream: ~30 s of CAN at 10x nominal rates
-READ_TIMEOUT_S = 0.1  # a reader notices stop() within this
 IDLE_SLEEP_S = 0.005  # writer pause when both queues are empty
-WRITER_BATCH = 4096  # most items taken from one queue before looking at the other
 FLUSH_INTERVAL_S = 1.0  # wall-time bound on what a SIGKILL can lose
 BLOCK_S = 0.5  # span of one stored block, s of data time
 MONITOR_TICK_S = 0.05
@@ -84,38 +79,6 @@ def split_path(out_path: str | Path, index: int | None) -> Path:
     if index is None:
         return p
     return p.with_name(f"{p.stem}_{index:04d}{p.suffix or '.mcap'}")
-
-
-def _t_ns(item: CanFrame | SerialChunk) -> int:
-    return item.t_ns
-
-
-@dataclass
-class _Stream:
-    """Live state of one source, shared by its reader, the writer and the monitor."""
-
-    name: str
-    driver: Driver[Any]
-    queue: queue.Queue[Any]
-    silence_s: float
-    items: int = 0
-    drops: int = 0
-    faults: int = 0
-    reconnects: int = 0
-    connected: bool = False
-    last_error: str = ""
-    last_item: float = 0.0  # time.monotonic() of the last item queued
-    silent: bool = False
-
-    def put(self, item: CanFrame | SerialChunk) -> None:
-        # never block the reader: a full queue is a counted drop
-        try:
-            self.queue.put_nowait(item)
-        except queue.Full:
-            self.drops += 1
-            return
-        self.items += 1
-        self.last_item = time.monotonic()
 
 
 class Recorder:
@@ -193,28 +156,18 @@ class Recorder:
         imu_drv = imu_driver if imu_driver is not None else XsensImuDriver.from_config(config)
         motor_period = 1.0 / config.sensors.motor_rate_hz
         imu_period = 1.0 / config.sensors.imu_rate_hz
-        self._can = _Stream(
-            STREAM_CAN, can_drv, queue.Queue(queue_size), silence_periods * motor_period
+        self._can = Source(
+            STREAM_CAN, can_drv, silence_s=silence_periods * motor_period, queue_size=queue_size
         )
-        self._imu = _Stream(
-            STREAM_IMU, imu_drv, queue.Queue(queue_size), silence_periods * imu_period
+        self._imu = Source(
+            STREAM_IMU, imu_drv, silence_s=silence_periods * imu_period, queue_size=queue_size
         )
-        self._imu_via_sink = hasattr(imu_drv, "raw_sink")
-        if self._imu_via_sink:
-            # the writer's StreamLogger decodes the bytes; the driver need not do it too
-            if hasattr(imu_drv, "decode"):
-                imu_drv.decode = False  # type: ignore[attr-defined]
-            previous = imu_drv.raw_sink  # type: ignore[attr-defined]
-            put = self._imu.put
-            if previous is None:
-                imu_drv.raw_sink = put  # type: ignore[attr-defined]
-            else:
-
-                def both(chunk: SerialChunk) -> None:
-                    put(chunk)
-                    previous(chunk)
-
-                imu_drv.raw_sink = both  # type: ignore[attr-defined]
+        self._imu.take_over_sink()
+        self.engine = AcquisitionEngine(
+            [self._can, self._imu], self, name="rec", feed_name="writer", idle_s=IDLE_SLEEP_S,
+            backoff_initial_s=backoff_initial_s, backoff_max_s=backoff_max_s,
+            on_event=self._event,
+        )  # fmt: skip
         self.logger: StreamLogger | None = None
         self.files: list[Path] = []
         self.events: list[str] = []
@@ -222,12 +175,9 @@ class Recorder:
         self._split_start_ns: int | None = None
         self._split_ns = None if split_duration_s is None else int(split_duration_s * 1e9)
         self._closed_bytes = 0
-        self._stop = threading.Event()
-        self._readers_done = threading.Event()
-        self._threads: list[threading.Thread] = []
-        self._writer_thread: threading.Thread | None = None
+        self._stop = self.engine.stopping  # request_stop, a writer failure: the same stop
+        self._next_flush = 0.0
         self._monitor_thread: threading.Thread | None = None
-        self._error: BaseException | None = None
         self._started = 0.0
         self._stopped = 0.0
         self._last_status: tuple[float, dict[str, int]] | None = None
@@ -236,7 +186,7 @@ class Recorder:
 
     # -- files -------------------------------------------------------------------------
     @property
-    def streams(self) -> tuple[_Stream, _Stream]:
+    def streams(self) -> tuple[Source, Source]:
         return self._can, self._imu
 
     @property
@@ -283,42 +233,6 @@ class Recorder:
         else:
             log.warning(text)
 
-    def _read_loop(self, st: _Stream) -> None:
-        driver = st.driver
-        backoff = self.backoff_initial_s
-        is_can = st is self._can
-        via_sink = not is_can and self._imu_via_sink
-        while not self._stop.is_set():
-            if not driver.is_open:
-                try:
-                    driver.open()
-                except (DriverError, OSError) as err:
-                    st.last_error = str(err)
-                    self._event(f"{st.name}: reconnect failed ({err}); next try in {backoff:.1f} s")
-                    self._stop.wait(backoff)
-                    backoff = min(backoff * 2, self.backoff_max_s)
-                    continue
-                st.connected = True
-                st.reconnects += 1
-                backoff = self.backoff_initial_s
-                self._event(f"{st.name}: reconnected")
-            try:
-                item = driver.recv(timeout=READ_TIMEOUT_S)
-            except (DriverError, OSError) as err:
-                st.faults += 1
-                st.connected = False
-                st.last_error = str(err)
-                self._event(f"{st.name}: fault: {err}; recording the other streams, reconnecting")
-                with contextlib.suppress(DriverError, OSError):
-                    driver.close()
-                self._stop.wait(backoff)
-                continue
-            if item is not None and not via_sink:
-                st.put(item)
-        with contextlib.suppress(DriverError, OSError):
-            driver.close()
-        st.connected = False
-
     def _on_item(self, item: CanFrame | SerialChunk) -> None:
         logger = self.logger
         assert logger is not None
@@ -333,63 +247,30 @@ class Recorder:
         else:
             logger.on_serial_chunk(item)
 
-    def _write_loop(self) -> None:
-        logger = self.logger
-        assert logger is not None
-        queues = (self._can.queue, self._imu.queue)
-        next_flush = time.monotonic() + FLUSH_INTERVAL_S
-        try:
-            while True:
-                done = self._readers_done.is_set()
-                batches: list[list[CanFrame | SerialChunk]] = []
-                for q in queues:
-                    batch: list[CanFrame | SerialChunk] = []
-                    for _ in range(WRITER_BATCH):
-                        try:
-                            batch.append(q.get_nowait())
-                        except queue.Empty:
-                            break
-                    batches.append(batch)
-                can_items, imu_items = batches
-                n = len(can_items) + len(imu_items)
-                # each stream is in time order; merge them so splits and chunks cut by data time
-                if can_items and imu_items:
-                    merged = heapq.merge(can_items, imu_items, key=_t_ns)
-                else:
-                    merged = iter(can_items or imu_items)
-                for item in merged:
-                    self._on_item(item)
-                now = time.monotonic()
-                if now >= next_flush:
-                    # wall-time crash-safety point: partial blocks out, chunk closed, on disk
-                    logger.flush()
-                    assert logger.writer is not None
-                    logger.writer.flush()
-                    next_flush = now + FLUSH_INTERVAL_S
-                    if self.split_size_bytes is not None and (
-                        self._file_size() >= self.split_size_bytes
-                    ):
-                        self._rotate()
-                if n == 0:
-                    if done:
-                        break
-                    time.sleep(IDLE_SLEEP_S)
-        except BaseException as err:  # disk full, bad data: stop the recording, keep the file
-            self._error = err
-            self._stop.set()
+    # -- the engine's listener (the writer thread) --------------------------------------
+    def on_items(self, items: Iterable[CanFrame | SerialChunk]) -> None:
+        for item in items:
+            self._on_item(item)
+
+    def on_pass(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_flush:
+            # wall-time crash-safety point: partial blocks out, chunk closed, on disk
+            logger = self.logger
+            assert logger is not None and logger.writer is not None
+            logger.flush()
+            logger.writer.flush()
+            self._next_flush = now + FLUSH_INTERVAL_S
+            if self.split_size_bytes is not None and self._file_size() >= self.split_size_bytes:
+                self._rotate()
+
+    def on_stop(self) -> None:
+        """Nothing here: :meth:`stop` closes the file and reports a failure."""
 
     def _monitor_loop(self) -> None:
         next_status = time.monotonic() + self.status_interval_s
         while not self._stop.wait(MONITOR_TICK_S):
             now = time.monotonic()
-            for st in self.streams:
-                gap = now - (st.last_item or self._started)
-                if not st.silent and gap > st.silence_s:
-                    st.silent = True
-                    self._event(f"{st.name} silent for {gap:.1f} s")
-                elif st.silent and gap <= st.silence_s:
-                    st.silent = False
-                    self._event(f"{st.name}: data again")
             if now >= next_status:
                 next_status = now + self.status_interval_s
                 if self.on_status is not None:
@@ -462,18 +343,7 @@ class Recorder:
     def start(self) -> Recorder:
         """Open both drivers (DriverError when one cannot be reached), the first file, and
         start the threads."""
-        for st in self.streams:
-            try:
-                st.driver.open()
-            except (DriverError, OSError) as err:
-                for other in self.streams:
-                    with contextlib.suppress(DriverError, OSError):
-                        other.driver.close()
-                if isinstance(err, DriverError):
-                    raise
-                raise DriverError(f"{st.name}: cannot open: {err}") from err
-            st.connected = True
-            st.reconnects = 1
+        self.engine.open()
         try:
             self.logger = StreamLogger(self._open_writer(), self.config, block_s=BLOCK_S)
         except RecordingError:
@@ -481,23 +351,18 @@ class Recorder:
                 st.driver.close()
             raise
         self._started = time.monotonic()
-        for st in self.streams:
-            st.last_item = 0.0
-            t = threading.Thread(target=self._read_loop, args=(st,), name=f"rec-{st.name}")
-            t.daemon = True
-            self._threads.append(t)
-        self._writer_thread = threading.Thread(target=self._write_loop, name="rec-writer")
+        self._next_flush = self._started + FLUSH_INTERVAL_S
+        self.engine.start()
         self._monitor_thread = threading.Thread(target=self._monitor_loop, name="rec-monitor")
-        for t in (*self._threads, self._writer_thread, self._monitor_thread):
-            t.daemon = True
-            t.start()
+        self._monitor_thread.daemon = True
+        self._monitor_thread.start()
         return self
 
     @property
     def threads(self) -> list[threading.Thread]:
         """Reader, writer and monitor threads (for CPU accounting)."""
-        extra = [t for t in (self._writer_thread, self._monitor_thread) if t is not None]
-        return [*self._threads, *extra]
+        extra = [self._monitor_thread] if self._monitor_thread is not None else []
+        return [*self.engine.threads, *extra]
 
     def request_stop(self) -> None:
         """Ask :meth:`run` to stop (safe from a signal handler or another thread)."""
@@ -507,12 +372,7 @@ class Recorder:
         """Stop reading, write out everything queued, finalise the file; return the summary."""
         if self._summary is not None:
             return self._summary
-        self._stop.set()
-        for t in self._threads:
-            t.join()
-        self._readers_done.set()
-        if self._writer_thread is not None:
-            self._writer_thread.join()
+        self.engine.stop()
         if self._monitor_thread is not None:
             self._monitor_thread.join()
         self._stopped = time.monotonic()
@@ -521,17 +381,18 @@ class Recorder:
             try:
                 self.logger.close()
             except BaseException as err:
-                self._error = self._error or err
+                self.engine.error = self.engine.error or err
+        error = self.engine.error
         summary = self.status()
         summary["files"] = [str(p) for p in self.files]
         summary["events"] = list(self.events)
         summary["bytes"] = sum(os.path.getsize(p) for p in self.files if p.exists())
-        summary["error"] = "" if self._error is None else str(self._error)
+        summary["error"] = "" if error is None else str(error)
         self._summary = summary
-        if self._error is not None:
-            if isinstance(self._error, RecordingError):
-                raise self._error
-            raise RecordingError(f"recorder failed: {self._error}") from self._error
+        if error is not None:
+            if isinstance(error, RecordingError):
+                raise error
+            raise RecordingError(f"recorder failed: {error}") from error
         return summary
 
     def run(

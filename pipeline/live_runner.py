@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from tracksense.config import VehicleConfig
-from tracksense.drivers.engine import AcquisitionEngine, Source
+from tracksense.drivers.engine import DEFAULT_QUEUE_SIZE, AcquisitionEngine, Source
 from tracksense.drivers.logger import StreamLogger
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.errors import DriverError, TracksenseError
@@ -41,7 +41,7 @@ from tracksense.pipeline.live_core import (
 
 __all__ = ["RAW_QUEUE_SIZE", "LiveRunner"]
 
-RAW_QUEUE_SIZE = 65_536  # items per raw stream: ~30 s of CAN at 10x nominal rates
+RAW_QUEUE_SIZE = DEFAULT_QUEUE_SIZE  # items per raw stream (the engine's)
 BLOCK_QUEUE_SIZE = 4096  # sample blocks waiting for the classifier
 OUTBOX_SIZE = 4096  # decisions waiting to be recorded
 BACKOFF_MAX_S = 2.0  # longest wait between reconnect attempts
@@ -204,7 +204,12 @@ class LiveRunner:
         never past the prompt margin before the stream's next window end."""
         batch_s = self._batch_s[src.name]
         due = self.blocks.due_ns[STREAM_MOTORS if src.name == "can" else STREAM_IMU]
-        if batch_s <= 0 or due == NOT_DUE_NS:
+        if due == NOT_DUE_NS:
+            # until the first window is under way, read at once: the first reads set the
+            # IMU's host-clock alignment (the smallest read delay seen), which later reads
+            # cannot move back; a first read late by a batch would shift the IMU for good
+            return 0.0
+        if batch_s <= 0:
             return batch_s
         left_ns = due - PROMPT_MARGIN_NS - self.clock.now()
         return min(batch_s, max(0.0, left_ns / 1e9 / self.clock.speed))
