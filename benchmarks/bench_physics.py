@@ -231,7 +231,7 @@ def parameter_recovery(train: Any, test: Any, truth: dict[str, Any], vehicle: An
     print(
         f"  {'terrain':<8}{'mu_R total':>15}{'truth':>7}{'|err|':>7}{'<=20%':>6}"
         f"{'mu_R ground':>15}{'truth':>7}{'|err|':>7}{'<=20%':>6}"
-        f"{'c kPa':>13}{'phi deg':>12}{'k_phi':>13}  in range; simulator"
+        f" {'c kPa':>13} {'phi deg':>12} {'k_phi':>15}  in range; simulator"
     )
     summary = {}
     for lab, g in runs.groupby("true_label"):
@@ -262,7 +262,9 @@ def parameter_recovery(train: Any, test: Any, truth: dict[str, Any], vehicle: An
             if t["rigid"]
             else f"c {t['c_kpa']:.2g}, phi {t['phi_deg']:.0f}, k_phi {t['k_phi']:.0f}"
         )
-        print(f"{line}{cells[0]:>13}{cells[1]:>12}{cells[2]:>13}  {', '.join(flags) or '-'}; {sim}")
+        print(
+            f"{line} {cells[0]:>13} {cells[1]:>12} {cells[2]:>15}  {', '.join(flags) or '-'}; {sim}"
+        )
         summary[lab] = row
     decided = float((runs["label"] == runs["true_label"]).mean())
     print(f"  run decisions of estimate_runs: {decided:.3f} correct ({len(runs)} runs)")

@@ -4,7 +4,7 @@ fits inside the literature ranges, its estimates, its recursion.
 The forward models are checked against the simulator's terramechanics
 (pipeline/simulate/terrain.py, written apart from classifiers/terramechanics.py) and against
 the simulator itself, not against themselves. Mutation checks (run by replacing the line
-in classifiers/terramechanics.py, running this file, restoring it; measured 2025-12-16):
+in classifiers/terramechanics.py, running this file, restoring it; measured 2026-12-16):
 - sinkage: in ``ground_resistance`` return ``p["f_s"]`` without ``2.0 * R_c / W_n`` ->
   test_motion_resistance_is_bekker_compaction_plus_surface_term fails;
 - thrust: in ``_steady`` set ``i_o = i_i = np.zeros_like(W_n)`` instead of ``_slip_for`` ->
