@@ -273,7 +273,7 @@ def _serial_block_of(parts: list[Any]) -> Any:
 
 # Raw frames and reads decoded at a time by a replay without --realtime (~20 s of a 400 Hz
 # IMU and 2 x 100 Hz motor frames): numpy's per-call cost spread, memory a few MiB.
-RAW_BATCH_ITEMS = 1 << 13
+RAW_BATCH_ITEMS = 1 << 15
 
 
 class _RawBatch:
@@ -420,7 +420,7 @@ def _replay_decoded(
 
 # Samples pushed at a time by a replay without --realtime: the extractor computes the windows
 # they complete in one vectorised call (as extract does), memory stays a few MiB.
-REPLAY_BLOCK_SAMPLES = 1 << 14
+REPLAY_BLOCK_SAMPLES = 1 << 15
 
 
 def _push_batch(
