@@ -271,8 +271,9 @@ def _serial_block_of(parts: list[Any]) -> Any:
     return serial_block_of(parts)
 
 
-# Raw frames and reads decoded at a time by a replay without --realtime (~20 s of a 400 Hz
-# IMU and 2 x 100 Hz motor frames): numpy's per-call cost spread, memory a few MiB.
+# Raw frames and reads decoded at a time by a replay without --realtime (~80 s of 2 x 100 Hz
+# motor frames and 200 serial reads a second): numpy's per-call cost, and the extractor's
+# per-window-batch cost, spread over ~16 windows; ~25 MiB in flight.
 RAW_BATCH_ITEMS = 1 << 15
 
 
@@ -419,7 +420,7 @@ def _replay_decoded(
 
 
 # Samples pushed at a time by a replay without --realtime: the extractor computes the windows
-# they complete in one vectorised call (as extract does), memory stays a few MiB.
+# they complete in one vectorised call (~55 s of a 400 Hz IMU + 2 x 100 Hz motors).
 REPLAY_BLOCK_SAMPLES = 1 << 15
 
 
