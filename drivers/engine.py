@@ -250,6 +250,12 @@ class AcquisitionEngine:
         return None
 
     def _read_loop(self, src: Source) -> None:
+        try:
+            self._read(src)
+        except BaseException as err:  # not a driver fault (bad data, a bug): stop the run
+            self.fail(err)
+
+    def _read(self, src: Source) -> None:
         driver = src.driver
         backoff = self.backoff_initial_s
         while not self._stop.is_set():

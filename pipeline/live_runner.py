@@ -39,7 +39,7 @@ from tracksense.pipeline.live_core import (
     SampleBlocks,
 )
 
-__all__ = ["RAW_QUEUE_SIZE", "LiveRunner"]
+__all__ = ["RAW_QUEUE_SIZE", "ClassifyListener", "LiveRunner", "replay_through_engine"]
 
 RAW_QUEUE_SIZE = DEFAULT_QUEUE_SIZE  # items per raw stream (the engine's)
 BLOCK_QUEUE_SIZE = 4096  # sample blocks waiting for the classifier
@@ -407,3 +407,67 @@ def _status_db(config: VehicleConfig) -> Any:
 
     db = load_dbc(config.dbc_path())
     return db if any(m.name == TERRAIN_STATUS for m in db.messages) else None
+
+
+class ClassifyListener:
+    """The live loop's decode + classify as a plain engine listener, on the feed thread: raw
+    items -> StreamLogger -> SampleBlocks -> LiveClassifier -> ``on_decision``. What replay
+    runs over a recording-backed source (no wall-clock stale checks: a recording has no
+    silence to watch)."""
+
+    def __init__(self, classifier: LiveClassifier, on_decision: Callable[[Decision], None]) -> None:
+        self.classifier = classifier
+        self.on_decision = on_decision
+        self.blocks = SampleBlocks(self._push, max_age_s=0.0)
+        self.logger = StreamLogger(
+            None, classifier.config, on_motor=self.blocks.on_motor, on_imu=self.blocks.on_imu
+        )
+
+    def _push(self, stream: str, t_ns: np.ndarray, data: np.ndarray) -> None:
+        for d in self.classifier.push_block(stream, t_ns, data):
+            self.on_decision(d)
+
+    def on_items(self, items: Iterable[CanFrame | SerialChunk]) -> None:
+        for item in items:
+            if isinstance(item, CanFrame):
+                self.logger.on_can_frame(item)
+            else:
+                self.logger.on_serial_chunk(item)
+
+    def on_pass(self) -> None:
+        self.blocks.flush()
+
+    def on_stop(self) -> None:
+        self.logger.close()
+        self.blocks.flush()
+        for d in self.classifier.finish():
+            self.on_decision(d)
+
+
+def replay_through_engine(
+    path: str, classifier: LiveClassifier, *, realtime: bool = False
+) -> list[Decision]:
+    """A recording's raw streams through the acquisition engine, as the live loop's drivers
+    go (:class:`~tracksense.drivers.recording_source.RecordingDriver` sources), decoded and
+    classified by :class:`ClassifyListener`; the decisions."""
+    from tracksense.drivers.recording_source import RecordingDriver
+
+    out: list[Decision] = []
+    drivers = [RecordingDriver(path, s, realtime=realtime) for s in ("can", "imu")]
+    engine = AcquisitionEngine(
+        [Source(d.stream, d) for d in drivers],
+        ClassifyListener(classifier, out.append),
+        name="replay",
+        feed_name="feed",
+        idle_s=0.005,
+    )
+    engine.open()
+    engine.start()
+    try:
+        while not all(d.done for d in drivers) and engine.error is None:
+            time.sleep(0.01)
+    finally:
+        engine.stop()
+    if engine.error is not None:
+        raise engine.error
+    return out
