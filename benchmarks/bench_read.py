@@ -1,17 +1,20 @@
 """Reading speed and memory: bare mcap iteration, ``tracksense extract``, ``tracksense replay``.
 
 Measured side by side in one run, each as a whole fresh process pinned to one core (peak
-RSS from the kernel's rusage of that child, wall time around it):
+RSS and CPU time from the kernel's rusage of that child, wall time around it; on a shared
+machine the CPU time is the steadier figure, the load average is printed with them):
 1. the floor: a process that only iterates every message of the file with the mcap library;
-2. ``tracksense extract`` of the same file (Parquet out), on recordings of two lengths, so
-   that a peak which does not grow with the file shows;
-3. ``tracksense replay`` (no --realtime), raw frames through the decoders (the default for a
-   recording with raw streams) and ``--source decoded``.
+2. ``tracksense extract`` of the same file (Parquet out), on recordings of three lengths
+   (0.25 h, 1 h and 4 h by default), so that a peak which does not grow with the file shows;
+3. ``tracksense replay`` (no --realtime) of the 1 h file, raw frames through the decoders
+   (the default for a recording with raw streams) and ``--source decoded``.
 The recording: simulated sand, 400 Hz IMU, 2 x 100 Hz motors, raw streams kept (as
-bench_extract.py makes it). Targets (issue 14): extract peak <= 150 MiB whatever the file
-size and within 2x of the floor's time; replay of 1 h <= 250 MiB and >= 500x real time.
+bench_extract.py makes it; 4 h is ~620 MiB, simulated once, deleted after unless --keep).
+Targets (issue 14): extract peak <= 150 MiB whatever the file size and, on 4 h, within 2x of
+the floor's time; replay of 1 h <= 250 MiB and >= 500x real time.
 
 Reproduce: .venv/bin/python benchmarks/bench_read.py [--hours 1] [--short-hours 0.25]
+[--long-hours 4] [--keep]
 """
 
 from __future__ import annotations
@@ -34,9 +37,10 @@ with open(sys.argv[1], "rb") as f:
 print(n)
 """
 
+# what ``tracksense extract`` imports (no pandas: the table is written from numpy columns)
 IMPORTS = """
-import pandas, pyarrow.parquet, scipy.signal, scipy.ndimage, mcap.reader, zstandard
-import tracksense.pipeline.extract, tracksense.features.windows
+import pyarrow.parquet, scipy.signal, scipy.ndimage, mcap.reader, zstandard
+import tracksense.pipeline.cli, tracksense.pipeline.extract, tracksense.features.windows
 """
 
 
@@ -55,24 +59,30 @@ pid = os.fork()
 if pid == 0:
     os.execvp(sys.argv[1], sys.argv[1:])
 _, status, usage = os.wait4(pid, 0)
-print(time.perf_counter() - t0, usage.ru_maxrss, os.waitstatus_to_exitcode(status))
+cpu = usage.ru_utime + usage.ru_stime
+print(time.perf_counter() - t0, cpu, usage.ru_maxrss, os.waitstatus_to_exitcode(status))
 """
 
 
-def measure(cmd: list[str]) -> tuple[float, float]:
-    """(wall s, peak RSS MiB) of one child process run to completion."""
+def measure(cmd: list[str]) -> tuple[float, float, float]:
+    """(wall s, CPU s, peak RSS MiB) of one child process run to completion."""
     done = subprocess.run(
         [PY, "-S", "-c", WRAP, *_pinned(cmd)], capture_output=True, text=True, check=False
     )
-    wall, rss_kib, code = done.stdout.split()[-3:]
+    wall, cpu, rss_kib, code = done.stdout.split()[-4:]
     if int(code) != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({code}): {done.stderr.strip()[-300:]}")
-    return float(wall), int(rss_kib) / 1024  # Linux: ru_maxrss in KiB
+    return float(wall), float(cpu), int(rss_kib) / 1024  # Linux: ru_maxrss in KiB
 
 
-def best(cmd: list[str], repeats: int) -> tuple[float, float]:
+def best(cmd: list[str], repeats: int) -> tuple[float, float, float]:
+    """Fastest wall and CPU time and the highest peak over ``repeats`` runs."""
     runs = [measure(cmd) for _ in range(repeats)]
-    return min(r[0] for r in runs), max(r[1] for r in runs)
+    return min(r[0] for r in runs), min(r[1] for r in runs), max(r[2] for r in runs)
+
+
+def load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
 def ensure_recording(path: Path, seconds: float, seed: int) -> Path:
@@ -108,8 +118,10 @@ def ensure_model(cache: Path) -> Path:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--hours", type=float, default=1.0, help="length of the main recording")
-    ap.add_argument("--short-hours", type=float, default=0.25, help="the second extract size")
+    ap.add_argument("--hours", type=float, default=1.0, help="the replayed recording")
+    ap.add_argument("--short-hours", type=float, default=0.25, help="a shorter extract")
+    ap.add_argument("--long-hours", type=float, default=4.0, help="a longer one (0: none)")
+    ap.add_argument("--keep", action="store_true", help="keep the long recording")
     ap.add_argument("--repeats", type=int, default=1, help="runs of each command (best time)")
     ap.add_argument("--model", help="model file for replay (default: train a small one)")
     ap.add_argument(
@@ -122,43 +134,58 @@ def main() -> None:
     args = ap.parse_args()
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
-    long_s, short_s = 3600 * args.hours, 3600 * args.short_hours
-    rec = ensure_recording(cache / f"sand_{long_s:.0f}s.mcap", long_s, seed=11)
-    short = ensure_recording(cache / f"sand_{short_s:.0f}s.mcap", short_s, seed=12)
+    main_s, short_s, long_s = (3600 * h for h in (args.hours, args.short_hours, args.long_hours))
+    rec = ensure_recording(cache / f"sand_{main_s:.0f}s.mcap", main_s, seed=11)
+    sizes = [(ensure_recording(cache / f"sand_{short_s:.0f}s.mcap", short_s, seed=12), short_s)]
+    sizes.append((rec, main_s))
+    long_rec = cache / f"sand_{long_s:.0f}s.mcap"
+    if long_s > 0:
+        sizes.append((ensure_recording(long_rec, long_s, seed=13), long_s))
     model = Path(args.model) if args.model else ensure_model(cache)
     out = cache / "features.parquet"
+    loads = [load()]
 
-    rows: list[tuple[str, float, float, float]] = []  # (what, data s, wall s, peak MiB)
-    wall, rss = best([PY, "-c", IMPORTS], args.repeats)
-    rows.append(("imports of extract (pandas, pyarrow, scipy.signal, ...), no data", 0, wall, rss))
-    for path, secs in ((short, short_s), (rec, long_s)):
-        wall, rss = best([PY, "-c", BARE, str(path)], args.repeats)
-        rows.append((f"bare mcap iteration, {secs / 3600:g} h", secs, wall, rss))
+    rows: list[tuple[str, float, tuple[float, float, float]]] = []  # (what, data s, figures)
+    rows.append(("imports of extract (scipy.signal, pyarrow, ...), no data", 0, best(
+        [PY, "-c", IMPORTS], args.repeats)))  # fmt: skip
+    ratios = []
+    for path, secs in sizes:
+        bare = best([PY, "-c", BARE, str(path)], args.repeats)
+        rows.append((f"bare mcap iteration, {secs / 3600:g} h", secs, bare))
         cmd = [*TRACKSENSE, "extract", str(path), "-o", str(out), "--quiet"]
-        wall, rss = best(cmd, args.repeats)
-        rows.append((f"tracksense extract, {secs / 3600:g} h", secs, wall, rss))
+        ext = best(cmd, args.repeats)
+        rows.append((f"tracksense extract, {secs / 3600:g} h", secs, ext))
+        ratios.append((secs, bare, ext))
+    replays = []
     for source in ("auto", "decoded"):
         cmd = [*TRACKSENSE, "replay", str(rec), "--model", str(model), "--source", source]
-        wall, rss = best(cmd, args.repeats)
+        got = best(cmd, args.repeats)
         what = "raw frames decoded again" if source == "auto" else "--source decoded"
-        rows.append((f"tracksense replay, {args.hours:g} h, {what}", long_s, wall, rss))
+        rows.append((f"tracksense replay, {args.hours:g} h, {what}", main_s, got))
+        replays.append((what, got))
+    loads.append(load())
+    if long_s > 0 and not args.keep:
+        long_rec.unlink(missing_ok=True)
 
     size = rec.stat().st_size / 2**20
-    print(f"\nrecording: {rec.name} ({size:.0f} MiB), one core (taskset -c 0), best of "
-          f"{args.repeats}")  # fmt: skip
-    print(f"{'process':<62}{'wall s':>9}{'x real time':>13}{'peak MiB':>10}")
-    for what, secs, wall, rss in rows:
-        factor = f"{secs / wall:.0f}x" if secs else ""
-        print(f"{what:<62}{wall:>9.2f}{factor:>13}{rss:>10.1f}")
-    bare = {w: (t, m) for w, _, t, m in rows if w.startswith("bare")}
-    ext = {w: (t, m) for w, _, t, m in rows if w.startswith("tracksense extract")}
-    for (_, (bt, _)), (ew, (et, em)) in zip(bare.items(), ext.items(), strict=True):
-        print(f"{ew}: {et / bt:.2f}x the bare floor's time; peak {em:.0f} MiB (target <= 150)")
-    rt, rm = rows[-2][2], rows[-2][3]
-    print(f"replay (default source): {long_s / rt:.0f}x real time (target >= 500x), "
-          f"peak {rm:.0f} MiB (target <= 250)")  # fmt: skip
+    print(f"\nrecording: {rec.name} ({size:.0f} MiB) and others, one core (taskset -c 0), "
+          f"best of {args.repeats}; load average {loads[0]} before, {loads[1]} after")  # fmt: skip
+    print(f"{'process':<60}{'wall s':>8}{'CPU s':>8}{'x real (wall)':>15}{'x real (CPU)':>14}"
+          f"{'peak MiB':>10}")  # fmt: skip
+    for what, secs, (wall, cpu, rss) in rows:
+        xw = f"{secs / wall:.0f}x" if secs else ""
+        xc = f"{secs / cpu:.0f}x" if secs else ""
+        print(f"{what:<60}{wall:>8.2f}{cpu:>8.2f}{xw:>15}{xc:>14}{rss:>10.1f}")
+    for secs, (bw, bc, _), (ew, ec, em) in ratios:
+        print(f"extract {secs / 3600:g} h: {ew / bw:.2f}x the bare floor's wall time, "
+              f"{ec / bc:.2f}x its CPU time; peak {em:.0f} MiB (target <= 150)")  # fmt: skip
+    for what, (wall, cpu, rss) in replays:
+        print(f"replay {args.hours:g} h, {what}: {main_s / wall:.0f}x real time (wall), "
+              f"{main_s / cpu:.0f}x (CPU) (target >= 500x); "
+              f"peak {rss:.0f} MiB (target <= 250)")  # fmt: skip
     print(f"reproduce: .venv/bin/python benchmarks/bench_read.py --hours {args.hours:g} "
-          f"--short-hours {args.short_hours:g} --repeats {args.repeats}")  # fmt: skip
+          f"--short-hours {args.short_hours:g} --long-hours {args.long_hours:g} "
+          f"--repeats {args.repeats}")  # fmt: skip
 
 
 if __name__ == "__main__":
