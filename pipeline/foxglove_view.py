@@ -24,7 +24,6 @@ message's log time and ``timestamp`` are on the recording's clock (host ns of th
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import queue
 import threading
@@ -42,6 +41,7 @@ __all__ = [
     "TOPICS",
     "FoxgloveView",
     "foxglove_address",
+    "serve_line",
 ]
 
 DEFAULT_HOST = "127.0.0.1"
@@ -269,8 +269,13 @@ class FoxgloveView:
     def start(self) -> FoxgloveView:
         """Start the server (TracksenseError when the address cannot be bound) and the
         publisher thread."""
-        import foxglove
-        from foxglove.channels import LogChannel
+        try:
+            import foxglove
+            from foxglove.channels import LogChannel
+        except ImportError as err:
+            raise TracksenseError(
+                "--foxglove needs foxglove-sdk: pip install 'tracksense[foxglove]'"
+            ) from err
 
         # the channels live as long as their context: keep it
         self._context = context = foxglove.Context()
@@ -477,12 +482,3 @@ def serve_line(view: FoxgloveView) -> str:
     if view.host not in ("127.0.0.1", "localhost", "::1"):
         line += f"; listening on {view.host}, not only this computer"
     return line
-
-
-def stop_quietly(view: FoxgloveView | None) -> dict[str, Any] | None:
-    """Stop a view if there is one (on every exit path of a command)."""
-    if view is None:
-        return None
-    with contextlib.suppress(Exception):
-        return view.stop()
-    return None
