@@ -8,6 +8,7 @@ device clock and counts lost packets. The protocol itself is in :mod:`.xbus`.
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from collections import deque
@@ -84,6 +85,19 @@ class ImuBatch:
             np.fromiter((s.device_t_ns for s in samples), np.int64, n),
             np.array([s.quaternion or nan4 for s in samples], dtype=np.float64).reshape(n, 4),
         )
+
+
+@functools.cache
+def _fixed_bytes(dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets and values of the bytes every frame of the bulk layout ``dtype`` shares."""
+    at: list[int] = [0, 2, 3]
+    want: list[int] = [PREAMBLE, Mid.MTDATA2, dtype.itemsize - 5]
+    for name, header in _BULK_HEADERS.items():
+        if name in (dtype.names or ()):
+            offset = dtype.fields[name][1]
+            at += range(offset, offset + len(header))
+            want += header
+    return np.array(at), np.array(want, dtype=np.uint8)
 
 
 def _joined(parts: list[ImuBatch]) -> ImuBatch:
@@ -258,14 +272,10 @@ class ImuStreamDecoder:
             return 0, 0  # quaternions in another frame: the exact per-frame rotation
         size = dtype.itemsize
         m = len(buf) // size
-        rec = np.frombuffer(buf, dtype=dtype, count=m)
         raw = np.frombuffer(buf, dtype=np.uint8, count=m * size).reshape(m, size)
-        head = rec["head"]
-        ok = (head[:, 0] == PREAMBLE) & (head[:, 2] == Mid.MTDATA2) & (head[:, 3] == buf[3])
-        ok &= (raw[:, 1:].sum(axis=1, dtype=np.int64) & 0xFF) == 0  # the checksum
-        for name in dtype.names or ():
-            if name in _BULK_HEADERS:
-                ok &= (rec[name] == np.frombuffer(_BULK_HEADERS[name], np.uint8)).all(axis=1)
+        at, want = _fixed_bytes(dtype)
+        ok = (raw[:, at] == want).all(axis=1)  # preamble, MID, LEN and the item headers
+        ok &= np.add.reduce(raw[:, 1:], axis=1, dtype=np.uint8) == 0  # checksum (mod 256)
         bad = np.flatnonzero(~ok)
         return (int(bad[0]) if len(bad) else m), size
 

@@ -152,7 +152,7 @@ def replay_recording(
     # from raw frames the decoded streams are only checked, not converted
     decoded = _decoded_columns().values()
     wanted = {topic: () for topic, _ in decoded} if use_raw else dict(decoded)
-    stream = open_stream(path, raw=use_raw, columns=wanted)
+    stream = open_stream(path, raw_blocks=use_raw, columns=wanted)
     out: list[Decision] = []
 
     def emit(decisions: list[Decision]) -> None:
@@ -237,19 +237,17 @@ def _replay_raw(
                 logger.on_serial_chunk(item)
 
     for chunk in stream:
-        can = chunk.raw.get(topics.TOPIC_CAN_RAW, [])
-        serial = chunk.raw.get(topics.TOPIC_SERIAL_RAW, [])
+        can = _joined_can(chunk.raw_blocks.get(topics.TOPIC_CAN_RAW, []))
+        serial = _joined_serial(chunk.raw_blocks.get(topics.TOPIC_SERIAL_RAW, []))
         if bulk is not None and bulk.add(can, serial):
             continue
         if bulk is not None:  # a raw stream ran backwards: in time order from here on
             bulk.decode()
             bulk = None
-        if can:
-            block = _can_block_of(can)
-            merge.add(0, block.t_ns, block.frames())
-        if serial:
-            sblock = _serial_block_of(serial)
-            merge.add(1, sblock.t_ns, sblock.chunks())
+        if can is not None:
+            merge.add(0, can.t_ns, can.frames())
+        if serial is not None:
+            merge.add(1, serial.t_ns, serial.chunks())
         feed(merge.release(chunk.start_ns))
     if bulk is not None:
         bulk.decode()
@@ -259,16 +257,26 @@ def _replay_raw(
     return clf
 
 
-def _can_block_of(parts: list[Any]) -> Any:
-    from tracksense.drivers.recording.reader import can_block_of
+def _joined_can(blocks: list[Any]) -> Any:
+    """One CanFrameBlock of several (None for none)."""
+    if len(blocks) < 2:
+        return blocks[0] if blocks else None
+    from tracksense.drivers.samples import CanFrameBlock
 
-    return can_block_of(parts)
+    cols = ("t_ns", "arbitration_id", "is_extended", "dlc", "data")
+    joined = (np.concatenate([getattr(b, c) for b in blocks]) for c in cols)
+    return CanFrameBlock(*joined, channel=blocks[0].channel)
 
 
-def _serial_block_of(parts: list[Any]) -> Any:
-    from tracksense.drivers.recording.reader import serial_block_of
+def _joined_serial(blocks: list[Any]) -> Any:
+    """One SerialBlock of several (None for none)."""
+    if len(blocks) < 2:
+        return blocks[0] if blocks else None
+    from tracksense.drivers.samples import SerialBlock
 
-    return serial_block_of(parts)
+    t = np.concatenate([b.t_ns for b in blocks])
+    length = np.concatenate([b.length for b in blocks])
+    return SerialBlock(t, length, b"".join(b.data for b in blocks), port=blocks[0].port)
 
 
 # Raw frames and reads decoded at a time by a replay without --realtime (~80 s of 2 x 100 Hz
@@ -287,32 +295,32 @@ class _RawBatch:
         self.items = 0
         self.last = [np.iinfo(np.int64).min] * 2  # the latest raw time of each stream
 
-    def add(self, can: list[Any], serial: list[Any]) -> bool:
-        """Take a chunk's raw messages; False (and nothing taken) when a stream's times
-        would go backwards."""
-        times = [np.array([t for m in msgs for t in m.t_ns], np.int64) for msgs in (can, serial)]
-        for t, last in zip(times, self.last, strict=True):
+    def add(self, can: Any, serial: Any) -> bool:
+        """Take a chunk's raw CAN and serial blocks (or None); False (and nothing taken)
+        when a stream's times would go backwards."""
+        for block, last in zip((can, serial), self.last, strict=True):
+            t = block.t_ns if block is not None else ()
             if len(t) and not (t[0] >= last and (np.diff(t) >= 0).all()):
                 return False
-        for i, (t, msgs) in enumerate(zip(times, (can, serial), strict=True)):
-            if len(t):
-                self.last[i] = int(t[-1])
-                self.parts[i].extend(msgs)
-                self.items += len(t)
+        for i, block in enumerate((can, serial)):
+            if block is not None and len(block):
+                self.last[i] = int(block.t_ns[-1])
+                self.parts[i].append(block)
+                self.items += len(block)
         if self.items >= RAW_BATCH_ITEMS:
             self.decode()
         return True
 
     def decode(self) -> None:
-        can, serial = self.parts
-        if can:
-            m = self.logger.on_can_block(_can_block_of(can))
+        can, serial = _joined_can(self.parts[0]), _joined_serial(self.parts[1])
+        if can is not None:
+            m = self.logger.on_can_block(can)
             data = np.column_stack(
                 [m.current_left, m.current_right, m.track_speed_left, m.track_speed_right]
             )
             self.emit(self.clf.push_block(STREAM_MOTORS, m.t_ns, data))
-        if serial:
-            imu = self.logger.on_serial_block(_serial_block_of(serial))
+        if serial is not None:
+            imu = self.logger.on_serial_block(serial)
             data = np.hstack([imu.acc, imu.gyro])
             self.emit(self.clf.push_block(STREAM_IMU, imu.t_ns, data))
         self.parts = ([], [])

@@ -52,6 +52,7 @@ def open_stream(
     *,
     allow_unfinished: bool = False,
     raw: bool = False,
+    raw_blocks: bool = False,
     columns: dict[str, Any] | None = None,
     on_warning: Any = None,
 ) -> RecordingStream:
@@ -62,7 +63,9 @@ def open_stream(
     RecordingError
         Not MCAP, empty, or (unless allowed) without the closing footer.
     """
-    stream = RecordingStream(path, raw=raw, columns=columns, on_warning=on_warning)
+    stream = RecordingStream(
+        path, raw=raw, raw_blocks=raw_blocks, columns=columns, on_warning=on_warning
+    )
     if not allow_unfinished and not stream.walk.closed:
         raise RecordingError(
             f"{path}: unfinished recording (the file ends without its footer: the recorder "

@@ -22,6 +22,7 @@ import numpy as np
 from tracksense.drivers.recording import topics
 from tracksense.drivers.recording.chunks import ChunkData, ChunkWalk, DamagedChunk, WalkInfo
 from tracksense.drivers.recording.schemas import message_class, wire_layout
+from tracksense.drivers.samples import CanFrameBlock, SerialBlock
 from tracksense.errors import RecordingError
 
 __all__ = [
@@ -33,6 +34,7 @@ __all__ = [
     "decode_block",
     "decoded_topics_expected",
     "packed_slices",
+    "raw_block",
     "require_tracksense",
     "topics_with_messages",
     "with_origin",
@@ -164,6 +166,57 @@ def decode_block(
     return t, cols
 
 
+# field numbers of the raw block schemas (schemas.py): CanFrameBlock, SerialBlock
+_CAN_FIELDS = {"channel": 1, "t_ns": 2, "arbitration_id": 3, "is_extended": 4, "dlc": 5,
+               "data": 6}  # fmt: skip
+_SERIAL_FIELDS = {"port": 1, "t_ns": 2, "length": 3, "data": 4}
+
+
+def raw_block(topic: str, data: bytes) -> CanFrameBlock | SerialBlock:
+    """A raw CAN or serial block message as numpy columns, sliced from its wire bytes (the
+    protobuf message decodes it where a packed varint column holds values over 127).
+
+    Raises
+    ------
+    ValueError
+        Malformed message, or columns of different lengths.
+    """
+    got = packed_slices(data)
+    fields = _CAN_FIELDS if topic == topics.TOPIC_CAN_RAW else _SERIAL_FIELDS
+    t_part = got.get(fields["t_ns"], memoryview(b""))
+    if len(t_part) % 8:
+        raise ValueError("time column is not a whole number of int64")
+    t = np.frombuffer(t_part, "<i8").astype(np.int64)
+    n = len(t)
+
+    def small(name: str) -> np.ndarray | None:  # a packed varint column of values < 128
+        part = got.get(fields[name], memoryview(b""))
+        raw = np.frombuffer(part, np.uint8)
+        return raw if len(raw) == n and not (raw & 0x80).any() else None
+
+    text = bytes(got.get(1, b"")).decode("utf-8", "replace")
+    payload = bytes(got.get(fields["data"], b""))
+    if topic == topics.TOPIC_CAN_RAW:
+        ext, dlc = small("is_extended"), small("dlc")
+        arb = np.frombuffer(got.get(fields["arbitration_id"], memoryview(b"")), "<u4")
+        if ext is None or dlc is None or len(arb) != n:
+            m = message_class(topics.SCHEMA_CAN_BLOCK).FromString(data)
+            ext, dlc = np.array(m.is_extended, np.uint8), np.array(m.dlc, np.uint32)
+            arb = np.array(m.arbitration_id, np.uint32)
+        if len(payload) != 8 * n or len(arb) != n or len(ext) != n or len(dlc) != n:
+            raise ValueError(f"CAN block of {n} times holds {len(payload)} data bytes")
+        return CanFrameBlock(
+            t, arb.astype(np.uint32), ext.astype(np.bool_), dlc.astype(np.uint8),
+            np.frombuffer(payload, np.uint8).reshape(n, 8), channel=text,
+        )  # fmt: skip
+    length = small("length")
+    if length is None:
+        length = np.array(message_class(topics.SCHEMA_SERIAL_BLOCK).FromString(data).length)
+    if len(length) != n or int(length.sum(dtype=np.int64)) != len(payload):
+        raise ValueError(f"serial block of {n} reads holds {len(payload)} bytes")
+    return SerialBlock(t, length.astype(np.uint32), payload, port=text)
+
+
 @dataclass(frozen=True)
 class _Layout:
     time_field: int
@@ -206,6 +259,7 @@ class DecodedChunk:
     raw: dict[str, list[Any]] = field(default_factory=dict)  # protobuf messages by topic
     log_times: dict[str, list[int]] = field(default_factory=dict)  # message times by topic
     raw_times: dict[str, list[np.ndarray]] = field(default_factory=dict)  # with ``times``
+    raw_blocks: dict[str, list[Any]] = field(default_factory=dict)  # with ``raw_blocks``
     dropped: int = 0  # ImuBlock.dropped summed over the chunk
     records: list[Any] = field(default_factory=list)  # the chunk's MCAP records
 
@@ -220,6 +274,9 @@ class RecordingStream:
         Decode the raw CAN and serial blocks too (protobuf messages in ``DecodedChunk.raw``).
     times : bool
         Slice the sample times of the raw blocks (``DecodedChunk.raw_times``).
+    raw_blocks : bool
+        Slice the raw CAN and serial blocks into numpy columns (``DecodedChunk.raw_blocks``:
+        :class:`CanFrameBlock` / :class:`SerialBlock`, see :func:`raw_block`).
     columns : dict, optional
         Topic -> protobuf field names of the decoded columns wanted (default: all).
     on_warning : callable, optional
@@ -249,6 +306,7 @@ class RecordingStream:
         *,
         raw: bool = False,
         times: bool = False,
+        raw_blocks: bool = False,
         columns: dict[str, Iterable[str]] | None = None,
         on_warning: Callable[[str], None] | None = None,
     ) -> None:
@@ -257,6 +315,7 @@ class RecordingStream:
         self.info: WalkInfo = self.walk.info
         self.raw = raw
         self.times = times
+        self.raw_blocks = raw_blocks
         self.columns = {t: frozenset(c) for t, c in (columns or {}).items()}
         self.on_warning = on_warning or log.warning
         self.warnings: list[str] = []
@@ -366,6 +425,8 @@ class RecordingStream:
             if self.raw:
                 cls = message_class(topics.TOPIC_SCHEMAS[topic])
                 out.raw.setdefault(topic, []).append(cls.FromString(data))
+            if self.raw_blocks:
+                out.raw_blocks.setdefault(topic, []).append(raw_block(topic, data))
             if self.times:
                 part = packed_slices(data).get(_layout(topics.TOPIC_SCHEMAS[topic]).time_field)
                 if part is not None and len(part) % 8 == 0:
