@@ -155,14 +155,14 @@ def decode_block(
     cols: dict[str, np.ndarray] = {}
     for num, (name, dtype) in layout.columns.items():
         part = got.get(num)
+        wanted = names is None or name in names
         if part is None or len(part) == 0:
-            cols[name] = np.full(n, np.nan)
+            if wanted:
+                cols[name] = np.full(n, np.nan)
         elif len(part) != n * dtype.itemsize:
             raise ValueError(f"column {name} holds {len(part) // dtype.itemsize} values, t {n}")
-        elif names is None or name in names:
+        elif wanted:
             cols[name] = np.frombuffer(part, dtype).astype(np.float64)
-    if names is not None:
-        cols = {k: v for k, v in cols.items() if k in names}
     return t, cols
 
 
