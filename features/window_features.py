@@ -36,7 +36,7 @@ simulated run against its copy decimated (anti-aliased) to half the IMU and moto
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -130,6 +130,14 @@ _IMU_BP_COLS = {a: [band_column(f"imu_{a}", b) for b in IMU_BANDS_HZ] for a in I
 _STD_COLS = {a: ("acc_z_std" if a == "az" else f"{a}_std") for a in IMU_AXES}
 
 
+def _groups(rows: np.ndarray, keys: np.ndarray) -> list[np.ndarray]:
+    """``rows`` (sorted) grouped by equal ``keys`` rows, in key order (``np.unique``; one
+    group without it when all are equal, as in a live window)."""
+    if (keys == keys[0]).all():
+        return [rows]
+    return [rows[(keys == key).all(axis=1)] for key in np.unique(keys, axis=0)]
+
+
 def _stream_checks(
     t: np.ndarray,
     data: np.ndarray,
@@ -195,7 +203,7 @@ def _imu_features(
     seg = config.features.welch_segment_s
     nperseg = np.minimum(np.round(seg * fs[rows]).astype(int), n[rows])
     keys = np.stack([n[rows], nperseg], axis=1)
-    groups = [rows[(keys == key).all(axis=1)] for key in np.unique(keys, axis=0)]
+    groups = _groups(rows, keys)
     # Chunks of windows keep the stacked copies small enough for the cache.
     for sel in (g[i : i + _CHUNK] for g in groups for i in range(0, g.size, _CHUNK)):
         length = int(n[sel[0]])
@@ -207,22 +215,23 @@ def _imu_features(
         if len(sel) <= _STACK_WINDOWS:
             # a few windows (the live loop): one scipy call for all axes, its per-call
             # overhead dominates; for many, the stacked copy would cost more than the calls
-            f1, P_stack = welch_psd(np.stack(X), fs=1.0, nperseg=nps, axis=-1)
-            P_all = list(P_stack)
+            f1, P_all = welch_psd(np.stack(X), fs=1.0, nperseg=nps, axis=-1)
         else:
             per_axis = [welch_psd(x, fs=1.0, nperseg=nps, axis=-1) for x in X]
-            f1, P_all = per_axis[0][0], [P for _, P in per_axis]
+            f1, P_all = per_axis[0][0], np.stack([P for _, P in per_axis])
         f = f1[None, :] * fsel[:, None]
+        P_all /= fsel[:, None]
+        # every axis's bands in one call (axis, window, band)
+        bp_all = band_power_db(f, P_all, bands=IMU_BANDS_HZ, fs=fsel)
         for k, axis in enumerate(IMU_AXES):
             x = X[k]
             means[axis] = x.mean(axis=-1)
             out[_STD_COLS[axis]][sel] = x.std(axis=-1)
             if axis == "gz":
                 out["yaw_rate_abs_mean"][sel] = np.abs(x).mean(axis=-1)
-            Pxx = P_all[k] / fsel[:, None]
-            bp = band_power_db(f, Pxx, bands=IMU_BANDS_HZ, fs=fsel)
+            Pxx = P_all[k]
             for j, c in enumerate(_IMU_BP_COLS[axis]):
-                out[c][sel] = bp[:, j]
+                out[c][sel] = bp_all[k, :, j]
             if axis != "az":
                 continue
             bp = band_power_db(f, Pxx, bands=ACC_BANDS_HZ, fs=fsel)
@@ -267,7 +276,88 @@ def compute_windows(
     :data:`~tracksense.features.table.CONTRACT_COLUMNS`.
     """
     nw = starts.size
-    out: dict[str, Any] = {c: np.full(nw, np.nan) for c in CONTRACT_COLUMNS}
+    out = _empty_columns(starts, window_s, recording=recording, label=label)
+    # 1. the samples of each window, and each stream's validity
+    ends = starts + window_s
+    s = _Spans(
+        imu_data=np.stack([imu[a] for a in IMU_AXES]),
+        mot_data=np.stack([motors[c] for c in MOTOR_COLUMNS[1:]]),
+        ii0=np.searchsorted(imu["t"], starts),
+        ii1=np.searchsorted(imu["t"], ends),
+        mi0=np.searchsorted(motors["t"], starts),
+        mi1=np.searchsorted(motors["t"], ends),
+        rate_imu=_rates(rates_hz, "imu", config.sensors.imu_rate_hz, nw),
+        rate_mot=_rates(rates_hz, "motors", config.sensors.motor_rate_hz, nw),
+    )
+    out["n_imu"], out["n_motor"] = (
+        (s.ii1 - s.ii0).astype(np.int64),
+        (s.mi1 - s.mi0).astype(np.int64),
+    )
+    checks = [
+        _stream_checks(t, data, i0, i1, starts, window_s=window_s, rate_hz=rate, config=config,
+                       settings=settings)
+        for t, data, i0, i1, rate in (
+            (imu["t"], s.imu_data, s.ii0, s.ii1, s.rate_imu),
+            (motors["t"], s.mot_data, s.mi0, s.mi1, s.rate_mot),
+        )
+    ]  # fmt: skip
+    (imu_why, s.fs_imu), (mot_why, s.fs_mot) = checks
+    s.imu_ok = np.array([not r for r in imu_why], dtype=bool)
+    s.mot_ok = np.array([not r for r in mot_why], dtype=bool)
+    notes: list[list[str]] = [[] for _ in range(nw)]
+    # 2. IMU statistics, spectra and harmonics
+    _imu_stage(imu, motors, s, out, notes, config=config, settings=settings)
+    # 3. per window: motion, segmentation, current statistics, mu_R; EKF inputs collected
+    psd_rows: list[int] = []
+    ekf: list[tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
+    for w in np.flatnonzero(s.mot_ok).tolist():
+        psd, ekf_in = _motor_window(w, imu["t"], motors["t"], s, out, notes[w], config, settings)
+        if psd:
+            psd_rows.append(w)
+        if ekf_in is not None:
+            ekf.append((w, ekf_in))
+    # 4. current PSD and equivalent track, vectorised over the windows that have them
+    if psd_rows:
+        _current_psd(motors, s.mi0, s.mi1 - s.mi0, s.fs_mot, np.array(psd_rows), out, config=config)
+    if ekf:
+        _track_groups(ekf, s, out, notes, config=config, settings=settings)
+    # 5. per-motion normalisation and the reasons
+    _normalised(out, gauge=config.vehicle.gauge_m, floor=settings.motion_floor_m_s)
+    out["valid"] = s.imu_ok & s.mot_ok
+    out["invalid_reason"] = [
+        ";".join(x for x in (f"imu:{r}" if r else "", f"motors:{q}" if q else "") if x)
+        for r, q in zip(imu_why, mot_why, strict=True)
+    ]
+    out["nan_reasons"] = [";".join(n) for n in notes]
+    return out
+
+
+@dataclass
+class _Spans:
+    """Per-window sample spans and stream state shared by the stages of compute_windows."""
+
+    imu_data: np.ndarray  # (6, n) IMU axes
+    mot_data: np.ndarray  # (4, n) currents and track speeds
+    ii0: np.ndarray  # first / one-past-last IMU sample of each window
+    ii1: np.ndarray
+    mi0: np.ndarray  # the same for the motors
+    mi1: np.ndarray
+    rate_imu: np.ndarray  # measured stream rates per window [Hz]
+    rate_mot: np.ndarray
+    fs_imu: np.ndarray = field(default_factory=lambda: np.zeros(0))  # windows' own rates
+    fs_mot: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    imu_ok: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    mot_ok: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+
+
+def _empty_columns(
+    starts: np.ndarray, window_s: float, *, recording: str, label: str
+) -> dict[str, Any]:
+    """Every contract column of ``starts.size`` windows, numeric ones NaN (rows of one
+    array: one allocation instead of one per column)."""
+    nw = starts.size
+    block = np.full((len(CONTRACT_COLUMNS), nw), np.nan)
+    out: dict[str, Any] = dict(zip(CONTRACT_COLUMNS, block, strict=True))
     out.update(
         recording=[recording] * nw,
         label=[label] * nw,
@@ -276,153 +366,151 @@ def compute_windows(
         maneuver=["unknown"] * nw,
         valid=np.zeros(nw, bool),
     )
-    ti, tm = imu["t"], motors["t"]
-    ends = starts + window_s
-    ii0, ii1 = np.searchsorted(ti, starts), np.searchsorted(ti, ends)
-    mi0, mi1 = np.searchsorted(tm, starts), np.searchsorted(tm, ends)
-    out["n_imu"], out["n_motor"] = (ii1 - ii0).astype(np.int64), (mi1 - mi0).astype(np.int64)
-    imu_data = np.stack([imu[a] for a in IMU_AXES])
-    mot_data = np.stack([motors[c] for c in MOTOR_COLUMNS[1:]])
-    rate_imu = _rates(rates_hz, "imu", config.sensors.imu_rate_hz, nw)
-    rate_mot = _rates(rates_hz, "motors", config.sensors.motor_rate_hz, nw)
-    checks = {
-        name: _stream_checks(
-            t,
-            data,
-            i0,
-            i1,
-            starts,
-            window_s=window_s,
-            rate_hz=rate,
-            config=config,
-            settings=settings,
-        )
-        for name, t, data, i0, i1, rate in (
-            ("imu", ti, imu_data, ii0, ii1, rate_imu),
-            ("motors", tm, mot_data, mi0, mi1, rate_mot),
-        )
-    }
-    (imu_why, fs_imu), (mot_why, fs_mot) = checks["imu"], checks["motors"]
-    imu_ok = np.array([not r for r in imu_why], dtype=bool)
-    mot_ok = np.array([not r for r in mot_why], dtype=bool)
-    n_imu = ii1 - ii0
-    notes: list[list[str]] = [[] for _ in range(nw)]
-    spectral = np.flatnonzero(imu_ok & (n_imu >= settings.min_spectral_samples))
+    return out
+
+
+def _imu_stage(
+    imu: Mapping[str, np.ndarray],
+    motors: Mapping[str, np.ndarray],
+    s: _Spans,
+    out: dict[str, Any],
+    notes: list[list[str]],
+    *,
+    config: VehicleConfig,
+    settings: WindowSettings,
+) -> None:
+    """IMU features of the valid windows long enough for a spectrum, and their notes."""
+    n_imu = s.ii1 - s.ii0
+    spectral = np.flatnonzero(s.imu_ok & (n_imu >= settings.min_spectral_samples))
     if spectral.size:
         base_hz = (
-            _pitch_frequency(motors, mi0, mi1, config=config)
+            _pitch_frequency(motors, s.mi0, s.mi1, config=config)
             if config.features.harmonic_base == "track_pitch"
-            else np.full(nw, np.nan)
+            else np.full(n_imu.size, np.nan)
         )
-        _imu_features(imu, ii0, n_imu, fs_imu, spectral, out, config=config, base_hz=base_hz)
+        _imu_features(imu, s.ii0, n_imu, s.fs_imu, spectral, out, config=config, base_hz=base_hz)
     h1 = out["acc_h1_hz"]
-    for w in np.flatnonzero(imu_ok):
+    for w in np.flatnonzero(s.imu_ok):
         if n_imu[w] < settings.min_spectral_samples:
             notes[w].append("imu_features:too_short")
         elif not np.isfinite(h1[w]):
             notes[w].append("acc_h1:no_peak_in_band")
         else:
-            above = [f"acc_h{k}" for k in HARMONIC_ORDERS if k * h1[w] >= 0.5 * fs_imu[w]]
+            above = [f"acc_h{k}" for k in HARMONIC_ORDERS if k * h1[w] >= 0.5 * s.fs_imu[w]]
             if above:
                 notes[w].append(f"{','.join(above)}:above_nyquist")
 
-    psd_rows: list[int] = []
-    ekf_rows: list[int] = []
-    ekf_data: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    gauge = config.vehicle.gauge_m
-    for w in range(nw):
-        a, b = int(ii0[w]), int(ii1[w])
-        c, d = int(mi0[w]), int(mi1[w])
-        if not mot_ok[w]:
-            continue
-        t = tm[c:d]
-        il, ir, vl, vr = mot_data[:, c:d]
-        out["speed_mean"][w] = np.mean(0.5 * (vl + vr))
-        out["dv_mean"][w] = np.mean(vr - vl)
-        if imu_ok[w]:
-            ti_w = ti[a:b]
-            yaw = np.interp(t, ti_w, imu_data[5, a:b])
-            codes = segment(t, vl, vr, yaw, config=config.segmentation, as_codes=True)
-            out["maneuver"][w] = majority(codes)
-            moving = float(np.mean(codes != _STOP))
-            turning = float(np.mean(codes == _TURN))
-            straight_mask = codes == _STRAIGHT
-            straight = float(np.mean(straight_mask))
-            out["turning_fraction"][w], out["straight_fraction"][w] = turning, straight
-        else:
-            moving = float(np.mean(np.abs(0.5 * (vl + vr)) >= config.segmentation.stop_speed_m_s))
-            turning = straight = np.nan
-        if moving >= settings.min_moving_fraction:
-            # Magnitudes: turning on the spot drives one side backwards, and the load is
-            # what the terrain costs either way (signed currents would cancel).
-            stats = current_stats(
-                np.abs(il), np.abs(ir), fs=fs_mot[w], prominence_std=settings.peak_prominence_std
-            )
-            for k in CURRENT_STATS:
-                out[k][w] = stats[k]
-            if not np.isfinite(stats["current_skew"]):
-                notes[w].append("current_shape:constant")
-            if t.size >= settings.min_spectral_samples:
-                psd_rows.append(w)
-            else:
-                notes[w].append("current_psd:too_short")
-        else:
-            notes[w].append("currents:stopped")
-        if not imu_ok[w]:
-            notes[w].append("equivalent_track,mu_r:imu_invalid")
-            continue
-        if turning >= settings.min_turn_fraction:
-            ekf_rows.append(w)
-            ekf_data.append((yaw, vr - vl, codes == _TURN))
-        else:
-            notes[w].append("equivalent_track:not_turning")
-        if straight >= settings.min_straight_fraction:
-            acc = low_pass(
-                imu_data[:3, a:b],
-                fs=fs_imu[w],
-                smoothing_s=config.segmentation.smoothing_s,
-                axis=-1,
-            )
-            fx, fy, fz = (np.interp(t, ti_w, acc[k]) for k in range(3))
-            pitch, roll = tilt_from_gravity(fx, fy, fz)
-            direction = 1.0 if out["speed_mean"][w] >= 0 else -1.0
-            mu = motion_resistance(
-                il, ir, fx, pitch=pitch, roll=roll, config=config, direction=direction
-            )
-            out["mu_r"][w] = float(mu[straight_mask].mean())
-        else:
-            notes[w].append("mu_r:not_straight")
-    if psd_rows:
-        _current_psd(motors, mi0, mi1 - mi0, fs_mot, np.array(psd_rows), out, config=config)
-    if ekf_rows:
-        # the filter's noises are set at the nominal rates; per second they stay the same
-        scale = np.stack(
-            [
-                rate_imu[ekf_rows] / config.sensors.imu_rate_hz,
-                config.sensors.motor_rate_hz / rate_mot[ekf_rows],
-            ],
-            axis=1,
+
+def _motor_window(
+    w: int,
+    ti: np.ndarray,
+    tm: np.ndarray,
+    s: _Spans,
+    out: dict[str, Any],
+    notes: list[str],
+    config: VehicleConfig,
+    settings: WindowSettings,
+) -> tuple[bool, tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+    """Motion, segmentation, current statistics and mu_R of window ``w`` (valid motors).
+
+    Returns whether its current PSD is computed, and its equivalent-track filter inputs
+    (yaw rate, track-speed difference, turning mask; None when it has none)."""
+    a, b = int(s.ii0[w]), int(s.ii1[w])
+    c, d = int(s.mi0[w]), int(s.mi1[w])
+    imu_ok = bool(s.imu_ok[w])
+    t = tm[c:d]
+    il, ir, vl, vr = s.mot_data[:, c:d]
+    out["speed_mean"][w] = np.mean(0.5 * (vl + vr))
+    out["dv_mean"][w] = np.mean(vr - vl)
+    if imu_ok:
+        ti_w = ti[a:b]
+        yaw = np.interp(t, ti_w, s.imu_data[5, a:b])
+        codes = segment(t, vl, vr, yaw, config=config.segmentation, as_codes=True)
+        out["maneuver"][w] = majority(codes)
+        moving = float(np.mean(codes != _STOP))
+        turning = float(np.mean(codes == _TURN))
+        straight_mask = codes == _STRAIGHT
+        straight = float(np.mean(straight_mask))
+        out["turning_fraction"][w], out["straight_fraction"][w] = turning, straight
+    else:
+        moving = float(np.mean(np.abs(0.5 * (vl + vr)) >= config.segmentation.stop_speed_m_s))
+        turning = straight = np.nan
+    psd = False
+    if moving >= settings.min_moving_fraction:
+        # Magnitudes: turning on the spot drives one side backwards, and the load is
+        # what the terrain costs either way (signed currents would cancel).
+        stats = current_stats(
+            np.abs(il), np.abs(ir), fs=s.fs_mot[w], prominence_std=settings.peak_prominence_std
         )
-        for key in np.unique(scale, axis=0):
-            group = np.flatnonzero((scale == key).all(axis=1))
-            _equivalent_track(
-                [ekf_rows[g] for g in group],
-                [ekf_data[g] for g in group],
-                out,
-                notes,
-                gauge=gauge,
-                settings=settings,
-                r_scale=float(key[0]),
-                q_scale=float(key[1]),
-            )
-    _normalised(out, gauge=gauge, floor=settings.motion_floor_m_s)
-    out["valid"] = imu_ok & mot_ok
-    out["invalid_reason"] = [
-        ";".join(x for x in (f"imu:{r}" if r else "", f"motors:{q}" if q else "") if x)
-        for r, q in zip(imu_why, mot_why, strict=True)
-    ]
-    out["nan_reasons"] = [";".join(n) for n in notes]
-    return out
+        for k in CURRENT_STATS:
+            out[k][w] = stats[k]
+        if not np.isfinite(stats["current_skew"]):
+            notes.append("current_shape:constant")
+        if t.size >= settings.min_spectral_samples:
+            psd = True
+        else:
+            notes.append("current_psd:too_short")
+    else:
+        notes.append("currents:stopped")
+    if not imu_ok:
+        notes.append("equivalent_track,mu_r:imu_invalid")
+        return psd, None
+    ekf_in = None
+    if turning >= settings.min_turn_fraction:
+        ekf_in = (yaw, vr - vl, codes == _TURN)
+    else:
+        notes.append("equivalent_track:not_turning")
+    if straight >= settings.min_straight_fraction:
+        acc = low_pass(
+            s.imu_data[:3, a:b],
+            fs=s.fs_imu[w],
+            smoothing_s=config.segmentation.smoothing_s,
+            axis=-1,
+        )
+        fx, fy, fz = (np.interp(t, ti_w, acc[k]) for k in range(3))
+        pitch, roll = tilt_from_gravity(fx, fy, fz)
+        direction = 1.0 if out["speed_mean"][w] >= 0 else -1.0
+        mu = motion_resistance(
+            il, ir, fx, pitch=pitch, roll=roll, config=config, direction=direction
+        )
+        out["mu_r"][w] = float(mu[straight_mask].mean())
+    else:
+        notes.append("mu_r:not_straight")
+    return psd, ekf_in
+
+
+def _track_groups(
+    ekf: list[tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray]]],
+    s: _Spans,
+    out: dict[str, Any],
+    notes: list[list[str]],
+    *,
+    config: VehicleConfig,
+    settings: WindowSettings,
+) -> None:
+    """The equivalent track of the turning windows, one lock-step filter per noise scale."""
+    rows = [w for w, _ in ekf]
+    # the filter's noises are set at the nominal rates; per second they stay the same
+    scale = np.stack(
+        [
+            s.rate_imu[rows] / config.sensors.imu_rate_hz,
+            config.sensors.motor_rate_hz / s.rate_mot[rows],
+        ],
+        axis=1,
+    )
+    keys = np.unique(scale, axis=0) if len(rows) > 1 else scale
+    for key in keys:
+        group = np.flatnonzero((scale == key).all(axis=1))
+        _equivalent_track(
+            [rows[g] for g in group],
+            [ekf[g][1] for g in group],
+            out,
+            notes,
+            gauge=config.vehicle.gauge_m,
+            settings=settings,
+            r_scale=float(key[0]),
+            q_scale=float(key[1]),
+        )
 
 
 def _rates(
@@ -455,8 +543,8 @@ def _current_psd(
     """
     nperseg = np.minimum(np.round(config.features.welch_segment_s * fs[rows]).astype(int), n[rows])
     keys = np.stack([n[rows], nperseg], axis=1)
-    for key in np.unique(keys, axis=0):
-        sel = rows[(keys == key).all(axis=1)]
+    for sel in _groups(rows, keys):
+        key = keys[np.searchsorted(rows, sel[0])]
         idx = i0[sel][:, None] + np.arange(int(key[0]))
         # fs = 1: the mean density per unit of normalised frequency, i.e. the band power
         # over fs/2; per Hz of the nominal band, -10 log10(nominal rate) dB.

@@ -108,3 +108,22 @@ def test_band_ending_on_nyquist_survives_a_rate_measured_a_hair_low() -> None:
         bp = band_power_db(f, P, bands=[(100.0, 200.0), (100.0, 201.0)], fs=fs)
         assert np.isfinite(bp[0]), fs
         assert np.isnan(bp[1]), fs
+
+
+def test_welch_psd_equals_scipy_welch_on_any_shape_axis_and_length():
+    from scipy.signal import welch
+
+    rng = np.random.default_rng(5)
+    for shape, axis, nperseg in (
+        ((4000,), -1, 800),
+        ((6, 3, 4001), -1, 801),
+        ((2, 1000, 3), 1, 200),
+        ((5, 37), -1, 64),  # clipped to the signal
+        ((7,), -1, 1),
+    ):
+        x = rng.normal(size=shape) + 3.0
+        n = min(nperseg, shape[axis])
+        f0, p0 = welch(x, fs=123.4, nperseg=n, noverlap=n // 2, axis=axis, detrend="constant")
+        f, p = welch_psd(x, fs=123.4, nperseg=nperseg, axis=axis)
+        np.testing.assert_allclose(f, f0, rtol=1e-14)
+        np.testing.assert_allclose(p, p0, rtol=1e-12, atol=1e-14 * np.abs(p0).max())
