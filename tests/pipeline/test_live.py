@@ -286,8 +286,11 @@ def test_replay_equals_offline_extract_and_predict(vehicle, model, tmp_path, sou
     decisions = replay_recording(
         path, model, window_s=W, hop_s=H, source=source, on_row=rows.append
     )
+    from tracksense.features.labels import LABEL_COLUMNS
+
     live = rows_to_frame(rows)
-    cols = [c for c in offline.columns if c not in ("recording", "label")]
+    # live knows no label: the label bookkeeping columns are the offline table's own
+    cols = [c for c in offline.columns if c not in ("recording", "label", *LABEL_COLUMNS)]
     pd.testing.assert_frame_equal(
         live[cols].reset_index(drop=True), offline[cols].reset_index(drop=True)
     )
