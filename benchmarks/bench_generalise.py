@@ -146,7 +146,8 @@ def _train_file(table: Any, classifier: str, out: Path, vehicle: Any) -> Path:
 
 def _schedule_runs(model_path: Path, vehicle: Any, schedule: str, work: Path) -> list[Any]:
     """Decisions of the schedule replayed over each seed (the live loop, offline)."""
-    from tracksense.pipeline.live import load_model_file, parse_schedule, replay_recording
+    from tracksense.pipeline.live import load_model_file, parse_schedule
+    from tracksense.pipeline.replay import replay_recording
     from tracksense.pipeline.simulate.run import simulate_recording
 
     model, options = load_model_file(model_path)

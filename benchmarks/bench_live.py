@@ -344,7 +344,7 @@ def _offline_delays(
     seed: int, n: int, target: float,
 ) -> None:  # fmt: skip
     """The same schedule with ``n`` more seeds, through ``replay`` (equal to live, tested)."""
-    from tracksense.pipeline.live import replay_recording
+    from tracksense.pipeline.replay import replay_recording
     from tracksense.pipeline.simulate.run import simulate_recording
 
     folder = Path(tempfile.mkdtemp(prefix="bench-live-delay-"))

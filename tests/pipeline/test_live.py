@@ -275,7 +275,7 @@ def test_replay_equals_offline_extract_and_predict(vehicle, model, tmp_path, sou
 
     from tracksense.features.table import rows_to_frame
     from tracksense.pipeline.extract import extract_recording
-    from tracksense.pipeline.live import replay_recording
+    from tracksense.pipeline.replay import replay_recording
     from tracksense.pipeline.simulate.run import simulate_recording
 
     path = simulate_recording(
@@ -337,7 +337,7 @@ def test_model_file_gate_makes_live_answer_out_of_distribution(
     from tracksense.classifiers.gate import DistanceGate
     from tracksense.classifiers.persistence import save_model
     from tracksense.classifiers.runtime import RuntimeGate, load_runtime_gate
-    from tracksense.pipeline.live import replay_recording
+    from tracksense.pipeline.replay import replay_recording
     from tracksense.pipeline.simulate.run import simulate_recording
 
     gate = DistanceGate().fit(training_table)
@@ -505,7 +505,8 @@ def test_replay_filter_equals_the_evaluate_filter_on_a_recording(
     from tracksense.classifiers.persistence import save_model
     from tracksense.classifiers.temporal import evidence_tempering, persistence_probability
     from tracksense.pipeline.extract import extract_recording
-    from tracksense.pipeline.live import load_model_file, replay_recording
+    from tracksense.pipeline.live import load_model_file
+    from tracksense.pipeline.replay import replay_recording
     from tracksense.pipeline.simulate.run import simulate_recording
 
     gate = DistanceGate().fit(training_table)

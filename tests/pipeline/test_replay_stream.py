@@ -36,7 +36,7 @@ def model(vehicle, tmp_path_factory):
 
 def _replay_rows(path: Path, model) -> tuple[pd.DataFrame, list]:
     from tracksense.features.table import rows_to_frame
-    from tracksense.pipeline.live import replay_recording
+    from tracksense.pipeline.replay import replay_recording
 
     rows: list[dict] = []
     decisions = replay_recording(path, model, window_s=W, hop_s=H, on_row=rows.append)
@@ -88,7 +88,7 @@ def test_raw_replay_in_blocks_equals_frame_by_frame(tmp_path: Path, vehicle, mod
     merged in time order and fed one by one through the StreamLogger (the --realtime path)."""
     import dataclasses
 
-    from tracksense.pipeline import live
+    from tracksense.pipeline import replay
     from tracksense.pipeline.simulate.run import simulate_recording
 
     path = simulate_recording(
@@ -98,12 +98,12 @@ def test_raw_replay_in_blocks_equals_frame_by_frame(tmp_path: Path, vehicle, mod
 
     def run() -> tuple[list, list]:
         rows: list[dict] = []
-        got = live.replay_recording(path, model, window_s=W, hop_s=H, on_row=rows.append)
+        got = replay.replay_recording(path, model, window_s=W, hop_s=H, on_row=rows.append)
         kept = [{k: v for k, v in dataclasses.asdict(d).items() if k not in timing} for d in got]
         return kept, rows
 
     blocks, block_rows = run()
-    monkeypatch.setattr(live._RawBatch, "add", lambda self, can, serial: False)
+    monkeypatch.setattr(replay._RawBatch, "add", lambda self, can, serial: False)
     frames, frame_rows = run()
     assert len(blocks) >= 40 and sum(d["valid"] for d in blocks) >= 30
     assert repr(blocks) == repr(frames)  # repr: NaN equals NaN

@@ -1,0 +1,379 @@
+"""``tracksense replay``: the live loop on a recording, as fast as it reads or paced.
+
+Raw frames go through the StreamLogger again when the file has raw streams (decoded a block
+at a time while both raw streams run forward; the time-ordered merge, frame by frame, with
+``--realtime`` or once a stream steps back), else the decoded streams. Its per-window
+features and decisions before the temporal filter equal offline ``extract`` + ``predict``
+on the same file. :func:`~tracksense.pipeline.live_runner.replay_through_engine` is the same
+replay through the acquisition engine, as the live drivers feed it (tested equal).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tracksense.config import VehicleConfig
+from tracksense.drivers.samples import CanFrame
+from tracksense.errors import TracksenseError
+from tracksense.pipeline.live_core import (
+    STREAM_IMU,
+    STREAM_MOTORS,
+    Decision,
+    LiveClassifier,
+    SampleBlocks,
+)
+
+__all__ = ["replay_recording"]
+
+
+class _Pacer:
+    """Sleeps so that data time ``t_ns`` is delivered at its wall time (``--realtime``)."""
+
+    def __init__(self, realtime: bool) -> None:
+        self.realtime = realtime
+        self._origin: tuple[int, float] | None = None
+
+    def __call__(self, t_ns: int) -> None:
+        if not self.realtime:
+            return
+        if self._origin is None:
+            self._origin = (t_ns, time.monotonic())
+        delay = self._origin[1] + (t_ns - self._origin[0]) / 1e9 - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+
+
+def replay_recording(
+    path: str | Path,
+    model: Any,
+    *,
+    config: VehicleConfig | None = None,
+    window_s: float | None = None,
+    hop_s: float | None = None,
+    temporal: str = "auto",
+    p_stay: float | None = None,
+    realtime: bool = False,
+    source: str = "auto",
+    on_decision: Callable[[Decision], None] | None = None,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+    trained_windowing: dict[str, float] | None = None,
+    gate: Any = None,
+    on_block: Callable[[str, np.ndarray, np.ndarray], None] | None = None,
+) -> list[Decision]:
+    """Run the live pipeline on a recording, read chunk by chunk (bounded memory).
+
+    ``source="raw"`` decodes the raw CAN frames and serial reads again through
+    :class:`StreamLogger` (the default when the file has both raw streams); ``"decoded"``
+    pushes the recorded decoded streams. ``on_row`` receives every window's feature row,
+    ``on_block`` every decoded block pushed (``LiveClassifier.block_sink``).
+    ``trained_windowing`` and ``gate`` are the model file's window length / hop and
+    out-of-distribution gate (see :class:`~tracksense.pipeline.live_core.LiveClassifier`).
+    A damaged chunk is skipped with a warning (its windows are invalid), as in ``extract``.
+    """
+    from tracksense.drivers.recording.reader import open_stream
+    from tracksense.drivers.recording.stream import require_tracksense
+
+    probe = open_stream(path, on_warning=lambda _line: None)  # the real pass warns
+    has_raw = _has_raw_streams(path, probe)
+    if source == "raw" and not has_raw:
+        raise TracksenseError(f"{path}: no raw CAN + serial streams to replay")
+    use_raw = source == "raw" or (source == "auto" and has_raw)
+    # from raw frames the decoded streams are only checked, not converted
+    decoded = _decoded_columns().values()
+    wanted = {topic: () for topic, _ in decoded} if use_raw else dict(decoded)
+    stream = open_stream(path, raw_blocks=use_raw, columns=wanted)
+    out: list[Decision] = []
+
+    def emit(decisions: list[Decision]) -> None:
+        for d in decisions:
+            out.append(d)
+            if on_decision is not None:
+                on_decision(d)
+
+    def make(t0_ns: int | None) -> LiveClassifier:
+        from tracksense.config import load_vehicle_config
+        from tracksense.drivers.recording.reader import embedded_vehicle, vehicle_toml_of
+
+        toml = vehicle_toml_of(stream.info.metadata)
+        vehicle = config or embedded_vehicle(path, toml) or load_vehicle_config()
+        clf = LiveClassifier(
+            model,
+            vehicle,
+            window_s=window_s,
+            hop_s=hop_s,
+            temporal=temporal,
+            p_stay=p_stay,
+            t0_ns=t0_ns,
+            trained_windowing=trained_windowing,
+            gate=gate,
+        )
+        if on_row is not None:
+            clf.row_sink = on_row
+        clf.block_sink = on_block  # every decoded block pushed (a live view)
+        return clf
+
+    pace = _Pacer(realtime)
+    replay = _replay_raw if use_raw else _replay_decoded
+    clf = replay(stream, make, emit, pace)
+    require_tracksense(stream, allow_unfinished=False)
+    emit(clf.finish())
+    return out
+
+
+def _has_raw_streams(path: str | Path, stream: Any) -> bool:
+    """Both raw streams hold messages: from the summary statistics, else one pass."""
+    from tracksense.drivers.recording import topics
+    from tracksense.drivers.recording.stream import topics_with_messages
+
+    found = topics_with_messages(stream.walk.read_summary())
+    if found is None:
+        found = set()
+        for chunk in stream:
+            found |= set(chunk.log_times)
+    return set(topics.RAW_TOPICS) <= found
+
+
+def _replay_raw(
+    stream: Any,
+    make: Callable[[int | None], LiveClassifier],
+    emit: Callable[[list[Decision]], None],
+    pace: _Pacer,
+) -> LiveClassifier:
+    """Raw frames of each chunk through the StreamLogger again.
+
+    Without ``--realtime`` the frames and reads of several chunks at a time go through the
+    logger's block decoders (numpy; the samples the frame-by-frame path gives) and the
+    decoded blocks to the classifier. With it, or from the first raw stream that runs
+    backwards in time, the items are merged in time order and fed one by one
+    (:class:`_TimeMerge`).
+    """
+    from tracksense.drivers.logger import StreamLogger
+    from tracksense.drivers.recording import topics
+
+    clf = make(None)
+    blocks = SampleBlocks(lambda s, t, d: emit(clf.push_block(s, t, d)))
+    logger = StreamLogger(None, clf.config, on_motor=blocks.on_motor, on_imu=blocks.on_imu)
+    merge = _TimeMerge(2)
+    bulk = _RawBatch(logger, clf, emit) if not pace.realtime else None
+
+    def feed(items: list[Any]) -> None:
+        for item in items:
+            if pace.realtime:
+                pace(item.t_ns)
+            if isinstance(item, CanFrame):
+                logger.on_can_frame(item)
+            else:
+                logger.on_serial_chunk(item)
+
+    for chunk in stream:
+        can = _joined_can(chunk.raw_blocks.get(topics.TOPIC_CAN_RAW, []))
+        serial = _joined_serial(chunk.raw_blocks.get(topics.TOPIC_SERIAL_RAW, []))
+        if bulk is not None and bulk.add(can, serial):
+            continue
+        if bulk is not None:  # a raw stream ran backwards: in time order from here on
+            bulk.decode()
+            bulk = None
+        if can is not None:
+            merge.add(0, can.t_ns, can.frames())
+        if serial is not None:
+            merge.add(1, serial.t_ns, serial.chunks())
+        feed(merge.release(chunk.start_ns))
+    if bulk is not None:
+        bulk.decode()
+    feed(merge.release(None))
+    logger.close()
+    blocks.flush()
+    return clf
+
+
+def _joined_can(blocks: list[Any]) -> Any:
+    """One CanFrameBlock of several (None for none)."""
+    if len(blocks) < 2:
+        return blocks[0] if blocks else None
+    from tracksense.drivers.samples import CanFrameBlock
+
+    cols = ("t_ns", "arbitration_id", "is_extended", "dlc", "data")
+    joined = (np.concatenate([getattr(b, c) for b in blocks]) for c in cols)
+    return CanFrameBlock(*joined, channel=blocks[0].channel)
+
+
+def _joined_serial(blocks: list[Any]) -> Any:
+    """One SerialBlock of several (None for none)."""
+    if len(blocks) < 2:
+        return blocks[0] if blocks else None
+    from tracksense.drivers.samples import SerialBlock
+
+    t = np.concatenate([b.t_ns for b in blocks])
+    length = np.concatenate([b.length for b in blocks])
+    return SerialBlock(t, length, b"".join(b.data for b in blocks), port=blocks[0].port)
+
+
+# Raw frames and reads decoded at a time by a replay without --realtime (~80 s of 2 x 100 Hz
+# motor frames and 200 serial reads a second): numpy's per-call cost, and the extractor's
+# per-window-batch cost, spread over ~16 windows; ~25 MiB in flight.
+RAW_BATCH_ITEMS = 1 << 15
+
+
+class _RawBatch:
+    """Raw CAN and serial messages of several chunks, decoded at once by the logger's block
+    decoders while both raw streams run forward in time."""
+
+    def __init__(self, logger: Any, clf: LiveClassifier, emit: Callable[[list[Decision]], None]):
+        self.logger, self.clf, self.emit = logger, clf, emit
+        self.parts: tuple[list[Any], list[Any]] = ([], [])
+        self.items = 0
+        self.last = [np.iinfo(np.int64).min] * 2  # the latest raw time of each stream
+
+    def add(self, can: Any, serial: Any) -> bool:
+        """Take a chunk's raw CAN and serial blocks (or None); False (and nothing taken)
+        when a stream's times would go backwards."""
+        for block, last in zip((can, serial), self.last, strict=True):
+            t = block.t_ns if block is not None else ()
+            if len(t) and not (t[0] >= last and (np.diff(t) >= 0).all()):
+                return False
+        for i, block in enumerate((can, serial)):
+            if block is not None and len(block):
+                self.last[i] = int(block.t_ns[-1])
+                self.parts[i].append(block)
+                self.items += len(block)
+        if self.items >= RAW_BATCH_ITEMS:
+            self.decode()
+        return True
+
+    def decode(self) -> None:
+        can, serial = _joined_can(self.parts[0]), _joined_serial(self.parts[1])
+        if can is not None:
+            m = self.logger.on_can_block(can)
+            data = np.column_stack(
+                [m.current_left, m.current_right, m.track_speed_left, m.track_speed_right]
+            )
+            self.emit(self.clf.push_block(STREAM_MOTORS, m.t_ns, data))
+        if serial is not None:
+            imu = self.logger.on_serial_block(serial)
+            data = np.hstack([imu.acc, imu.gyro])
+            self.emit(self.clf.push_block(STREAM_IMU, imu.t_ns, data))
+        self.parts = ([], [])
+        self.items = 0
+
+
+class _TimeMerge:
+    """Items of several time-ordered streams, arriving chunk by chunk, handed on in time
+    order (ties: the lower stream first, then arrival, as ``heapq.merge``). An item is
+    released once no later chunk can bring an earlier one: every stream has passed it, or
+    the next chunks start after it (a block never begins before its chunk's first message).
+    """
+
+    def __init__(self, n: int) -> None:
+        self._t = np.zeros(0, np.int64)
+        self._stream = np.zeros(0, np.int64)
+        self._items: list[Any] = []
+        self._last: list[int | None] = [None] * n
+
+    def add(self, stream: int, t_ns: np.ndarray, items: list[Any]) -> None:
+        if not items:
+            return
+        self._t = np.concatenate([self._t, np.asarray(t_ns, np.int64)])
+        self._stream = np.concatenate([self._stream, np.full(len(items), stream, np.int64)])
+        self._items += items
+        last = self._last[stream]
+        self._last[stream] = int(t_ns[-1]) if last is None else max(last, int(t_ns[-1]))
+
+    def release(self, chunk_start_ns: int | None) -> list[Any]:
+        """Items safe to hand on, in order; ``None``: the end, everything."""
+        if chunk_start_ns is None:
+            bound: float = math.inf
+        else:
+            passed = [t for t in self._last if t is not None]
+            bound = min(passed) if len(passed) == len(self._last) else -math.inf
+            bound = max(bound, chunk_start_ns)
+        order = np.lexsort((np.arange(len(self._items)), self._stream, self._t))
+        t_sorted = self._t[order]
+        cut = len(order) if bound == math.inf else int(np.searchsorted(t_sorted, bound))
+        out = [self._items[i] for i in order[:cut].tolist()]
+        keep = order[cut:]
+        self._items = [self._items[i] for i in keep.tolist()]
+        self._t, self._stream = t_sorted[cut:], self._stream[keep]
+        return out
+
+
+def _decoded_columns() -> dict[str, tuple[str, tuple[str, ...]]]:
+    """Live stream -> (recording topic, protobuf columns in the order pushed)."""
+    from tracksense.drivers.recording import topics
+
+    return {
+        STREAM_IMU: (topics.TOPIC_IMU, ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")),
+        STREAM_MOTORS: (
+            topics.TOPIC_MOTORS,
+            ("current_left", "current_right", "track_speed_left", "track_speed_right"),
+        ),
+    }
+
+
+def _replay_decoded(
+    stream: Any,
+    make: Callable[[int | None], LiveClassifier],
+    emit: Callable[[list[Decision]], None],
+    pace: _Pacer,
+) -> LiveClassifier:
+    """The recorded decoded streams, chunk by chunk; with ``--realtime`` cut in small blocks
+    in time order as they would arrive (hop / 50): only the pieces that hold samples exist,
+    whatever the time span."""
+    from tracksense.drivers.recording.stream import with_origin
+
+    cols = _decoded_columns()
+    clf: LiveClassifier | None = None
+    batch: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for origin, chunk in with_origin(stream):
+        if origin is None:  # no decoded sample yet: nothing to push
+            continue
+        if clf is None:
+            clf = make(origin)
+        step = clf.extractor.hop_s / 50
+        pieces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        for name, (topic, fields) in cols.items():
+            if topic in chunk.blocks:
+                t_ns, c = chunk.blocks[topic]
+                t = (t_ns - origin) / 1e9
+                a = np.column_stack([c[f] for f in fields])
+                pieces[name] = (t, a, np.floor(t / step).astype(np.int64))
+        if not pace.realtime:  # nobody waits: large blocks (the rows do not depend on cuts)
+            for name, (t, a, _) in pieces.items():
+                batch.setdefault(name, []).append((t, a))
+            if sum(len(p[0]) for parts in batch.values() for p in parts) >= REPLAY_BLOCK_SAMPLES:
+                _push_batch(clf, batch, emit)
+            continue
+        ids = np.unique(np.concatenate([p[2] for p in pieces.values()] or [np.zeros(0, int)]))
+        for k in ids.tolist():
+            pace(origin + int((k + 1) * step * 1e9))
+            for name in (STREAM_IMU, STREAM_MOTORS):
+                if name in pieces:
+                    t, a, piece = pieces[name]
+                    i0, i1 = np.searchsorted(piece, [k, k + 1])
+                    if i1 > i0:
+                        emit(clf.push_seconds(name, t[i0:i1], a[i0:i1]))
+    if clf is not None:
+        _push_batch(clf, batch, emit)
+    return clf if clf is not None else make(None)
+
+
+# Samples pushed at a time by a replay without --realtime: the extractor computes the windows
+# they complete in one vectorised call (~55 s of a 400 Hz IMU + 2 x 100 Hz motors).
+REPLAY_BLOCK_SAMPLES = 1 << 15
+
+
+def _push_batch(
+    clf: LiveClassifier,
+    batch: dict[str, list[tuple[np.ndarray, np.ndarray]]],
+    emit: Callable[[list[Decision]], None],
+) -> None:
+    for name in (STREAM_IMU, STREAM_MOTORS):
+        parts = batch.pop(name, [])
+        if parts:
+            t = np.concatenate([p[0] for p in parts])
+            emit(clf.push_seconds(name, t, np.concatenate([p[1] for p in parts])))
