@@ -22,6 +22,7 @@ NaN for a missing feature; one row as a 1-D vector or many as a 2-D array.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +37,7 @@ from tracksense.classifiers.kernels import (
     boosting_scores,
     calibrated_log_proba,
     discretise,
+    log_softmax,
 )
 from tracksense.errors import ModelError
 
@@ -43,13 +45,16 @@ __all__ = [
     "BayesNetRuntime",
     "CalibratedRuntime",
     "GradientBoostingRuntime",
+    "RowWalk",
     "RuntimeGate",
     "RuntimeModel",
+    "calibrated_row",
     "compile_estimator",
     "compile_model_data",
     "load_live_model",
     "load_runtime",
     "load_runtime_gate",
+    "log_softmax_row",
 ]
 
 
@@ -80,6 +85,45 @@ class RuntimeModel(JointLogLikelihoodMixin):
     def _rows(self, X: Any) -> np.ndarray:
         return as_float_rows(X, self.n_features_in_, f"{self.kind} runtime model")
 
+    def predict_log_proba(self, X: Any) -> np.ndarray:
+        jll = self.predict_joint_log_proba(X)
+        if jll.shape[0] == 1:  # one window (live): a few floats, not numpy calls
+            row = log_softmax_row(jll[0])
+            if row is not None:
+                return row[None, :]
+        return log_softmax(jll)
+
+
+def log_softmax_row(z: np.ndarray) -> np.ndarray | None:
+    """:func:`~tracksense.classifiers.kernels.log_softmax` of one finite row in float
+    arithmetic (equal to round-off); None for a row with a non-finite value (the kernel
+    decides those). A handful of classes costs ~2 us here, ~20 us through numpy calls."""
+    v = z.tolist()
+    if not all(map(math.isfinite, v)):
+        return None
+    top = max(v)
+    shifted = [a - top for a in v]
+    lse = math.log(sum(math.exp(a) for a in shifted))
+    return np.array([a - lse for a in shifted])
+
+
+def _logaddexp(x: float, y: float) -> float:
+    """numpy's ``logaddexp`` of two finite floats (its branches, in float arithmetic)."""
+    if x == y:
+        return x + math.log(2.0)
+    d = x - y
+    return x + math.log1p(math.exp(-d)) if d > 0 else y + math.log1p(math.exp(d))
+
+
+def calibrated_row(logp: np.ndarray, temperature: float, epsilon: float) -> np.ndarray | None:
+    """:func:`~tracksense.classifiers.kernels.calibrated_log_proba` of one finite row in
+    float arithmetic (equal to round-off); None where the kernel must decide."""
+    lp = log_softmax_row(np.asarray(logp, dtype=np.float64) / temperature)
+    if lp is None or epsilon <= 0.0:
+        return lp
+    a, b = math.log1p(-epsilon), math.log(epsilon / lp.size)
+    return np.array([_logaddexp(a + v, b) for v in lp.tolist()])
+
 
 class GradientBoostingRuntime(RuntimeModel):
     """The trees of a :class:`~tracksense.classifiers.reference.GradientBoostingReference`.
@@ -102,9 +146,48 @@ class GradientBoostingRuntime(RuntimeModel):
         super().__init__(classes, feature_names)
         self.baseline = np.asarray(baseline, dtype=np.float64).reshape(1, -1)
         self.forest = forest
+        self._walk = RowWalk(forest) if forest is not None else None
 
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:
-        return boosting_scores(self._rows(X), self.baseline, self.forest, len(self.classes_))
+        Xa = self._rows(X)
+        n_classes = len(self.classes_)
+        if Xa.shape[0] != 1 or n_classes == 1 or self._walk is None or not self._walk.usable:
+            return boosting_scores(Xa, self.baseline, self.forest, n_classes)
+        raw = self.baseline + self._walk.raw(Xa[0])[None, :]
+        if raw.shape[1] == 1:  # binary: one logit for the second class (boosting_scores)
+            raw = np.hstack([np.zeros_like(raw), raw])
+        return raw
+
+
+class RowWalk:
+    """:meth:`~tracksense.classifiers.kernels.Forest.raw` of one row (a live window): the
+    same lock-step walk on 1-D arrays, without the (rows x trees) fancy indexing, the
+    children in one array and the per-class sums in one ``reduceat`` over the trees sorted
+    by class (70 -> 37 us for 800 trees; equal to round-off in the sum order).
+    NaN goes where ``missing_go_to_left`` says (``NaN <= t`` is False), else ``x <= t`` left.
+    """
+
+    def __init__(self, forest: Forest) -> None:
+        self.forest = forest
+        order = np.argsort(forest.tree_class, kind="stable")
+        self.roots = forest.roots[order]
+        self.starts = np.searchsorted(forest.tree_class[order], np.arange(forest.n_classes))
+        # reduceat needs every class to own a tree (an empty class would get a neighbour's)
+        self.usable = bool(
+            forest.roots.size
+            and np.array_equal(np.unique(forest.tree_class), np.arange(forest.n_classes))
+        )
+        self.children = np.stack([forest.right, forest.left], axis=1).ravel()  # [2 node + left]
+
+    def raw(self, x: np.ndarray) -> np.ndarray:
+        """Sum of the leaf values per class of the row ``x`` (n_features,)."""
+        f = self.forest
+        node = self.roots
+        for _ in range(f.depth - 1):
+            xv = x[f.feature[node]]
+            left = (xv <= f.threshold[node]) | (np.isnan(xv) & f.missing_left[node])
+            node = self.children[2 * node + left]
+        return np.add.reduceat(f.value[node], self.starts)
 
 
 class BayesNetRuntime(RuntimeModel):
@@ -178,7 +261,12 @@ class CalibratedRuntime(RuntimeModel):
 
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:
         # the kernel of TemperatureScaledClassifier.predict_joint_log_proba
-        return calibrated_log_proba(self.inner.predict_log_proba(X), self.temperature, self.epsilon)
+        lp = self.inner.predict_log_proba(X)
+        if lp.shape[0] == 1:
+            row = calibrated_row(lp[0], self.temperature, self.epsilon)
+            if row is not None:
+                return row[None, :]
+        return calibrated_log_proba(lp, self.temperature, self.epsilon)
 
 
 def compile_model_data(

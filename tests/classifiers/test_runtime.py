@@ -74,8 +74,12 @@ def test_runtime_equals_the_estimator(fitted, train_test, name):
     )
     assert list(runtime.predict(X)) == list(model.predict(test))
     # one window at a time (the live loop) gives the rows of the batch
-    for i in range(0, len(X), 37):
+    # (its float-arithmetic row path: the tree walk of one row, softmax and calibration)
+    for i in range(0, len(X), 7):
         np.testing.assert_allclose(runtime.predict_proba(X[i]), expected[i : i + 1], rtol=1e-12)
+        np.testing.assert_allclose(
+            runtime.predict_log_proba(X[i]), runtime.predict_log_proba(X)[i : i + 1], rtol=1e-12
+        )
 
 
 @pytest.mark.parametrize("name", ["gbm", "bayesnet_tan", "calibrated_gbm"])
@@ -142,3 +146,19 @@ def test_runtime_loads_and_predicts_without_sklearn_or_pandas(fitted, tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_row_softmax_and_calibration_equal_the_kernels_and_leave_non_finite_rows_to_them():
+    from tracksense.classifiers.kernels import calibrated_log_proba, log_softmax
+    from tracksense.classifiers.runtime import calibrated_row, log_softmax_row
+
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        z = rng.normal(scale=20, size=5)
+        np.testing.assert_allclose(log_softmax_row(z), log_softmax(z[None])[0], rtol=1e-13)
+        for eps in (0.0, 0.01, 0.3):
+            np.testing.assert_allclose(
+                calibrated_row(z, 1.7, eps), calibrated_log_proba(z[None], 1.7, eps)[0], rtol=1e-13
+            )
+    z = np.array([0.0, -np.inf, 1.0])
+    assert log_softmax_row(z) is None and calibrated_row(z, 1.0, 0.1) is None
