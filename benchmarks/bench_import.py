@@ -167,7 +167,7 @@ def make_can_log(out: Path, seconds: float) -> Path:
     import can
 
     from tracksense.config import load_vehicle_config
-    from tracksense.drivers.can_bus import encode_motor_frames
+    from tracksense.drivers.can_encode import encode_motor_frames
 
     if out.exists():
         return out

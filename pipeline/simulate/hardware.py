@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from tracksense.config import VehicleConfig
-from tracksense.drivers.can_bus import encode_motor_frames
+from tracksense.drivers.can_encode import encode_motor_frames
 from tracksense.drivers.logger import StreamLogger
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.drivers.xbus import encode_mtdata2_frames

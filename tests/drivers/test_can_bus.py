@@ -19,11 +19,11 @@ from tracksense.drivers.can_bus import (
     ODRIVE_DBC,
     MotorDecoder,
     decode_terrain_status,
-    encode_motor_frames,
     encode_terrain_status,
     load_dbc,
 )
 from tracksense.drivers.can_driver import CanDriver
+from tracksense.drivers.can_encode import encode_motor_frames
 from tracksense.drivers.samples import CanFrame, CanFrameBlock, MotorBlock
 from tracksense.errors import ConfigError, DriverError, ProtocolError
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from tracksense.config import load_vehicle_config
-from tracksense.drivers.can_bus import MotorDecoder, encode_motor_frames
+from tracksense.drivers.can_bus import MotorDecoder
+from tracksense.drivers.can_encode import encode_motor_frames
 from tracksense.drivers.recording.canlog import can_log_kind, read_can_frames, read_can_log
 from tracksense.drivers.samples import CanFrameBlock
 from tracksense.errors import RecordingError

@@ -16,8 +16,8 @@ import pytest
 from mcap.reader import make_reader
 
 from tracksense.drivers.base import Driver
-from tracksense.drivers.can_bus import encode_motor_frames
 from tracksense.drivers.can_driver import CanDriver
+from tracksense.drivers.can_encode import encode_motor_frames
 from tracksense.drivers.recorder import Recorder, format_status, split_path
 from tracksense.drivers.recording import topics
 from tracksense.drivers.recording.reader import read_recording
