@@ -113,13 +113,11 @@ def _refine_peak(f: np.ndarray, db: np.ndarray, idx: np.ndarray) -> tuple[np.nda
     """
     n = db.shape[-1]
     f2 = np.broadcast_to(f, db.shape)
-
-    def at(i: np.ndarray, a: np.ndarray) -> np.ndarray:
-        return np.take_along_axis(a, np.clip(i, 0, n - 1)[..., None], axis=-1)[..., 0]
-
-    y0, y1, y2 = at(idx - 1, db), at(idx, db), at(idx + 1, db)
-    fi = at(idx, f2)
-    df = at(idx + 1, f2) - at(idx - 1, f2)
+    # the bin and its neighbours, clipped to the axis, in one gather per array
+    near = np.clip(idx[..., None] + np.arange(-1, 2), 0, n - 1)
+    y0, y1, y2 = np.moveaxis(np.take_along_axis(db, near, axis=-1), -1, 0)
+    fm, fi, fp = np.moveaxis(np.take_along_axis(f2, near, axis=-1), -1, 0)
+    df = fp - fm
     denom = y0 - 2.0 * y1 + y2
     interior = (idx >= 1) & (idx <= n - 2) & (y1 >= y0) & (y1 >= y2) & (denom < 0)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -221,30 +219,30 @@ def harmonics_from_psd(
     freqs = np.full((*db.shape[:-1], len(orders)), np.nan)
     dbs = np.full_like(freqs, np.nan)
     base = f1 if base_hz is None else np.where(np.isfinite(base_hz), base_hz, f1)
-    for j, k in enumerate(orders):
-        target = k * (f1 if k == 1 else base)
-        if k == 1:
-            # The first harmonic is the fundamental itself, peak searched in ``band`` only.
-            below = target < nyq
-            freqs[..., j] = np.where(below, f1, np.nan)
-            dbs[..., j] = np.where(below, db1, np.nan)
-            continue
-        tol = (
-            np.maximum(2.0 * bin_hz, 0.02 * target)
-            if tolerance_hz is None
-            else np.full_like(target, tolerance_hz)
-        )
-        with np.errstate(invalid="ignore"):
-            mask = (
-                (np.abs(fb - target[..., None]) <= tol[..., None])
-                & (fb < nyq[..., None])
-                & np.isfinite(db)
-                & (np.asarray(Pxx) > _DB_FLOOR)
-            )
-            fk, dk = _masked_peak(f, db, mask)
-            below = target < nyq
-        freqs[..., j] = np.where(below, fk, np.nan)
-        dbs[..., j] = np.where(below, dk, np.nan)
+    if 1 in orders:
+        # The first harmonic is the fundamental itself, peak searched in ``band`` only.
+        j = list(orders).index(1)
+        below = f1 < nyq
+        freqs[..., j] = np.where(below, f1, np.nan)
+        dbs[..., j] = np.where(below, db1, np.nan)
+    higher = [j for j, k in enumerate(orders) if k != 1]
+    if not higher:
+        return freqs, dbs
+    # every higher order at once, (..., order, freq): the same peaks as order by order
+    k = np.array([orders[j] for j in higher], dtype=float)
+    target = k * base[..., None]
+    tol = (
+        np.maximum(2.0 * bin_hz[..., None], 0.02 * target)
+        if tolerance_hz is None
+        else np.full_like(target, tolerance_hz)
+    )
+    with np.errstate(invalid="ignore"):
+        ok = ((fb < nyq[..., None]) & np.isfinite(db) & (np.asarray(Pxx) > _DB_FLOOR))[..., None, :]
+        mask = (np.abs(fb[..., None, :] - target[..., None]) <= tol[..., None]) & ok
+        fk, dk = _masked_peak(f[..., None, :], db[..., None, :], mask)
+        below = target < nyq[..., None]
+    freqs[..., higher] = np.where(below, fk, np.nan)
+    dbs[..., higher] = np.where(below, dk, np.nan)
     return freqs, dbs
 
 
