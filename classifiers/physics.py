@@ -8,11 +8,15 @@ on the rigid reference surface (``rigid_reference``), and shared by every hypoth
 residuals there are the measurement noise. For a window's operating point (speed, yaw rate,
 grade, acceleration, payload) each hypothesis predicts ``mu_r``, ``current_mean``,
 ``equivalent_track`` and ``acc_h1_db``, scored by the Gaussian log-likelihood of the
-residuals (physics-hypotheses.md eqs. 21-23), NaN channels skipped:
-l_j = -0.5 sum_f (r_f^2 / S_f + log(2 pi S_f)), S_f = model spread^2 + measurement variance.
-Class score = log sum over its hypotheses. Feature columns without a physical model (and
-every column of a plain array) are scored by a per-class Gaussian conditioned on the
-operating point (:class:`~.operating_point.ConditionalGaussian`).
+residuals (physics-hypotheses.md eqs. 21-23), S_f = model spread^2 + measurement variance.
+Feature columns without a physical model (and every column of a plain array) are scored
+by a per-class Gaussian conditioned on the operating point
+(:class:`~.operating_point.ConditionalGaussian`). The columns are scored as independent,
+or with ``residual_correlation=True`` as one Gaussian of covariance D R D, D =
+diag(sqrt(S_f)), R the within-class correlation of the training residuals per maneuver kind
+(straight, turn), shrunk toward independence as far as held-out runs ask
+(:attr:`resid_corr_`), an unobserved column marginalised out
+(:func:`.physics_fit.joint_log_density`). Class score = log sum over its hypotheses.
 
 :meth:`predict_proba` is the per-window posterior (one joint log-likelihood, sklearn
 contract). :meth:`filter_proba` is the recursive posterior along each recording, the one
@@ -34,7 +38,8 @@ from tracksense.classifiers import physics_fit as pf
 from tracksense.classifiers import terramechanics as tm
 from tracksense.classifiers.operating_point import (
     ConditionalGaussian,
-    gauss_log_density,
+    blend_variance,
+    design,
     operating_point,
 )
 from tracksense.classifiers.reference import (
@@ -57,31 +62,6 @@ SOIL_MODELS = ("bekker", "rigid")
 _VAR_FLOOR = 1e-6
 # estimate(): value and sigma of each physical quantity
 ESTIMATE_COLUMNS = ("mu_r", "mu_ground", "c_kpa", "phi_deg", "k_phi", "dp_w")
-
-
-def _hyp_from_dict(d: dict[str, Any]) -> tm.Hypothesis:
-    known = {f.name for f in dataclasses.fields(tm.Hypothesis)}
-    if set(d) - known:  # e.g. the flat fields of the models before issue 15: retrain
-        extra = ", ".join(sorted(set(d) - known))
-        raise ModelError(f"physics model from an older version (hypothesis field {extra})")
-    d = dict(d)
-    d["sigma"] = tuple(d["sigma"])
-    if d.get("sigma_turn") is not None:
-        d["sigma_turn"] = tuple(d["sigma_turn"])
-    d["ranges"] = {k: tuple(v) for k, v in d.get("ranges", {}).items()}
-    try:
-        return tm.Hypothesis(**d)
-    except (TypeError, ValueError) as err:
-        raise ModelError(f"physics model: bad hypothesis ({err})") from err
-
-
-def _gear_from_dict(d: dict[str, Any]) -> tm.RunningGear:
-    d = dict(d)
-    d["sigma"], d["sigma_turn"] = tuple(d["sigma"]), tuple(d["sigma_turn"])
-    try:
-        return tm.RunningGear(**d)
-    except TypeError as err:
-        raise ModelError(f"physics model: bad running gear ({err})") from err
 
 
 class PhysicsHypothesisClassifier(
@@ -116,6 +96,12 @@ class PhysicsHypothesisClassifier(
         law (the ablation of the terramechanics).
     max_nfev : int
         Function evaluations per hypothesis calibration.
+    residual_correlation : bool
+        Score a window's residuals with the training residuals' correlation per maneuver
+        kind (:attr:`resid_corr_`); False (default) scores them as independent channels.
+        Off by default: measured run-grouped it raised the 11-column bank (simulator +13
+        points per window, BorealTC +0.6) but doubled BorealTC's decision ECE (0.039 ->
+        0.088) and cost the 4-channel bank 0.5-2 points (README, physics section).
     """
 
     _non_json_params = ("vehicle", "hypotheses")
@@ -133,6 +119,7 @@ class PhysicsHypothesisClassifier(
         rigid_reference: str = "asphalt",
         soil_model: str = "bekker",
         max_nfev: int = 40,
+        residual_correlation: bool = False,
     ) -> None:
         self.vehicle = vehicle
         self.hypotheses = hypotheses
@@ -144,6 +131,7 @@ class PhysicsHypothesisClassifier(
         self.rigid_reference = rigid_reference
         self.soil_model = soil_model
         self.max_nfev = max_nfev
+        self.residual_correlation = residual_correlation
 
     def _wanted(self, table: Any) -> list[str]:
         if self.features == "physics":
@@ -217,7 +205,23 @@ class PhysicsHypothesisClassifier(
         n_sub = np.bincount(self.owner_, minlength=len(self.classes_))
         self.log_prior_ = np.log(class_prior[self.owner_] / n_sub[self.owner_])
         self._fit_empirical(X, Xa, y_idx)
+        self._fit_correlation(X, y_idx, rec)
         return self
+
+    def _fit_correlation(self, X: Any, y_idx: np.ndarray, rec: np.ndarray) -> None:
+        """The residuals' correlation per maneuver kind, from each training window's
+        residuals under its own class's most likely hypothesis (identity zero-shot: no
+        labelled window reaches a fitted quantity)."""
+        n_feat = len(self.feature_names())
+        self.resid_corr_ = np.tile(np.eye(n_feat), (pf.N_KINDS, 1, 1))
+        if not self.residual_correlation or not self.calibrate or not len(y_idx):
+            return
+        Z, S, kind = self.standardised_residuals(X)
+        independent = pf.joint_log_density(Z, S, self.resid_corr_, kind)
+        mine = self.owner_[None, :] == y_idx[:, None]
+        best = np.argmax(np.where(mine, independent, -np.inf), axis=1)
+        own = Z[np.arange(len(y_idx)), best]
+        self.resid_corr_ = pf.residual_correlation(own, y_idx, kind, rec)
 
     def _class_order(self) -> list[int]:
         ref = [
@@ -310,29 +314,59 @@ class PhysicsHypothesisClassifier(
         vehicle = self._vehicle_obj()
         return Xa, [tm.forward(h, U, vehicle, self.gear_) for h in self.hypotheses_]
 
-    def hypothesis_log_likelihood(self, X: Any) -> np.ndarray:
-        """Gaussian log-likelihood of each window under each hypothesis, (n, n_hyp)."""
+    def standardised_residuals(self, X: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Residual over its sd of every scored column under every hypothesis.
+
+        Returns
+        -------
+        Z, S : ndarray, shape (n, n_hyp, n_features)
+            Standardised residual and variance (model spread + measurement variance for a
+            physics channel, the class's conditional variance for any other column); NaN
+            where the column is not observed or has no model.
+        kind : ndarray of int, shape (n,)
+            Maneuver kind of each window (:func:`.physics_fit.maneuver_kind`).
+        """
         Xa, preds = self._predictions(X)
-        L = np.zeros((Xa.shape[0], len(self.hypotheses_)))
+        n, F = Xa.shape
+        H = len(self.hypotheses_)
+        mean = np.full((n, H, F), np.nan)
+        S = np.full((n, H, F), np.nan)
         names = self.feature_names()
         extra = {}
         if _is_table(X):
             for c, vc in MEASUREMENT_VAR.items():
                 if vc in X.columns:
                     extra[c] = np.nan_to_num(X[vc].to_numpy(dtype=float), nan=0.0)
+        tau = np.zeros(n)
         if preds is not None:
+            _, tau = operating_point(self._inputs(X), self._vehicle_obj())
             for h_i, pred in enumerate(preds):
                 for j in self.physics_columns_:
-                    mean, var = pred[names[j]]
-                    S = var + extra.get(names[j], 0.0)
-                    L[:, h_i] += gauss_log_density(Xa[:, j], mean, S, floor=_VAR_FLOOR)
-        empirical = [j for j in range(Xa.shape[1]) if j not in self.physics_columns_]
+                    m, var = pred[names[j]]
+                    mean[:, h_i, j] = m
+                    S[:, h_i, j] = np.maximum(var + extra.get(names[j], 0.0), _VAR_FLOOR)
+        empirical = [j for j in range(F) if j not in self.physics_columns_]
         if empirical:
             # A window whose speed or yaw rate is NaN has no operating point: its conditioned
-            # columns are skipped (a NaN mean scores 0), not scored as if at the reference.
-            cg = ConditionalGaussian(self.emp_coef_, self.emp_var_)
-            L += cg.log_likelihood(Xa, self._regressors(X), empirical)
-        return L
+            # columns are skipped (a NaN mean), not scored as if at the reference.
+            reg = self._regressors(X)
+            s_op, t_op = reg if reg is not None else (np.zeros(n), np.zeros(n))
+            if preds is None and reg is not None:
+                tau = t_op
+            A = design(s_op, t_op)
+            for j in empirical:
+                mean[:, :, j] = A @ self.emp_coef_[:, j].T
+                v = blend_variance(self.emp_var_[:, j, 0], self.emp_var_[:, j, 1], t_op[:, None])
+                S[:, :, j] = np.maximum(v, 1e-12)
+        with np.errstate(invalid="ignore"):
+            Z = (Xa[:, None, :] - mean) / np.sqrt(S)
+        return Z, S, pf.maneuver_kind(tau)
+
+    def hypothesis_log_likelihood(self, X: Any) -> np.ndarray:
+        """Log-likelihood of each window under each hypothesis, (n, n_hyp): its residuals as
+        one Gaussian with the training residuals' correlation (:attr:`resid_corr_`)."""
+        Z, S, kind = self.standardised_residuals(X)
+        return pf.joint_log_density(Z, S, self.resid_corr_, kind)
 
     def _vehicle_obj(self) -> VehicleConfig:
         cached = getattr(self, "_vehicle_cache", None)
@@ -540,6 +574,7 @@ class PhysicsHypothesisClassifier(
             "log_prior": self.log_prior_,
             "emp_coef": self.emp_coef_,
             "emp_var": self.emp_var_,
+            "resid_corr": self.resid_corr_,
         }
         return state, arrays, {"vehicle.toml": self.vehicle_toml_}
 
@@ -548,8 +583,8 @@ class PhysicsHypothesisClassifier(
     ) -> None:
         if "gear" not in state:
             raise ModelError("physics model from an older version (no running gear): retrain")
-        self.hypotheses_ = [_hyp_from_dict(d) for d in state["hypotheses"]]
-        self.gear_ = _gear_from_dict(state["gear"])
+        self.hypotheses_ = [pf.hypothesis_from_dict(d) for d in state["hypotheses"]]
+        self.gear_ = pf.gear_from_dict(state["gear"])
         self.physics_columns_ = [int(j) for j in state["physics_columns"]]
         self.vehicle_name_ = str(state["vehicle_name"])
         self.vehicle_toml_ = texts["vehicle.toml"]
@@ -559,6 +594,11 @@ class PhysicsHypothesisClassifier(
         self.conditioned_ = bool(state.get("conditioned", False))
         self.emp_coef_ = arrays["emp_coef"]
         self.emp_var_ = arrays["emp_var"]
+        n_feat = len(self.feature_names())
+        eye = np.tile(np.eye(n_feat), (pf.N_KINDS, 1, 1))  # a model saved before: independent
+        self.resid_corr_ = arrays.get("resid_corr", eye)
+        if self.resid_corr_.shape != eye.shape:
+            raise ModelError(f"physics model: resid_corr of shape {self.resid_corr_.shape}")
 
 
 def summarise_estimates(estimates: Any, labels: Any) -> dict[str, dict[str, list[float]]]:

@@ -12,6 +12,11 @@ closed form. The posterior spread of the parameters is ``(J_d^T J_d / g + J_p^T 
 at the optimum (data and prior rows of the Jacobian), the data's information divided by
 ``g``, the windows per run: windows of one run share its payload, moisture and drivetrain
 temperature, so a run, not a window, is the independent sample. It never exceeds the prior.
+
+The channels' residuals are not independent (a window that costs more current also shows a
+higher mu_r): :func:`residual_correlation` estimates their within-class correlation per
+maneuver kind from the training residuals, and :func:`joint_log_density` scores them as one
+multivariate Gaussian, the unobserved channels marginalised out.
 """
 
 from __future__ import annotations
@@ -24,8 +29,20 @@ import numpy as np
 from tracksense.classifiers import terramechanics as tm
 from tracksense.classifiers.operating_point import operating_point
 from tracksense.config import VehicleConfig
+from tracksense.errors import ModelError
 
-__all__ = ["PRIOR_SPREAD", "fit_hypothesis", "fit_vibration", "zero_shot_sigma"]
+__all__ = [
+    "PRIOR_SPREAD",
+    "fit_hypothesis",
+    "fit_vibration",
+    "gear_from_dict",
+    "hypothesis_from_dict",
+    "joint_log_density",
+    "maneuver_kind",
+    "residual_correlation",
+    "run_grouped_shrinkage",
+    "zero_shot_sigma",
+]
 
 PRIOR_SPREAD = 0.25  # prior sd of a parameter, in units of its literature range
 # Running gear: f0, f1 [s/m], current offset [A]; bounds and prior spreads (Wong: internal
@@ -37,6 +54,9 @@ GEAR_PRIOR_SD = {"f0": 0.15, "f1": 0.1, "current_offset": 3.0}
 PRIOR_MODEL_SIGMA = (0.05, 1.5, 0.05, 6.0)
 _TURN_SPLIT = 0.5
 _MIN_ROWS = 3
+N_KINDS = 2  # maneuver kinds of the residual correlation: straight, turn
+# a channel joins a kind's correlation when observed in at least this share of its windows
+_CORR_OBSERVED = 0.5
 
 
 def _channel_sd(h: tm.Hypothesis, tau: np.ndarray) -> dict[str, np.ndarray]:
@@ -261,3 +281,163 @@ def prior_at(h: tm.Hypothesis) -> tm.Hypothesis:
     """``h`` as the prior of a refit: its fitted values as the centre, its literature
     ranges kept (a run's refit cannot leave them)."""
     return dataclasses.replace(h, param_sd={})
+
+
+def maneuver_kind(tau: np.ndarray) -> np.ndarray:
+    """0 for a straight window, 1 for a turn (turn share >= 0.5; unknown: straight). The
+    channels a window measures differ between the two (no equivalent track in a straight
+    line), and so do their residuals' correlations."""
+    return (np.nan_to_num(np.asarray(tau, dtype=float), nan=0.0) >= _TURN_SPLIT).astype(int)
+
+
+def residual_correlation(
+    Z: np.ndarray, group: np.ndarray, kind: np.ndarray, recording: np.ndarray
+) -> np.ndarray:
+    """Pooled within-class correlation of standardised residuals, per maneuver kind.
+
+    Parameters
+    ----------
+    Z : ndarray, shape (n, n_channels)
+        Each training window's residuals over their model sd, under its own class's
+        hypothesis (NaN = not measured).
+    group : ndarray of int, shape (n,)
+        Class of each window: residuals are centred per class before pooling.
+    kind : ndarray of int, shape (n,)
+        :func:`maneuver_kind` of each window.
+    recording : ndarray, shape (n,)
+        Run of each window: windows of one run share its payload, moisture and drivetrain
+        temperature, so the independent samples are the runs.
+
+    Returns
+    -------
+    ndarray, shape (N_KINDS, n_channels, n_channels)
+        Shrunk correlation over the channels observed in most windows of that kind,
+        computed on the windows that measured all of them; identity elsewhere. The
+        shrinkage toward independence is the one under which held-out runs' residuals are
+        most likely (:func:`run_grouped_shrinkage`), since windows of one run are not
+        independent samples and a correlation seen within runs may not hold across them.
+    """
+
+    n_ch = Z.shape[1]
+    R = np.tile(np.eye(n_ch), (N_KINDS, 1, 1))
+    for k in range(N_KINDS):
+        Zk, gk, rk = Z[kind == k], group[kind == k], recording[kind == k]
+        if not len(Zk):
+            continue
+        cols = np.flatnonzero(np.isfinite(Zk).mean(axis=0) >= _CORR_OBSERVED)
+        if len(cols) < 2:
+            continue
+        full = np.isfinite(Zk[:, cols]).all(axis=1)
+        C, g, runs = Zk[full][:, cols], gk[full], rk[full]
+        keep = np.zeros(len(C), dtype=bool)
+        for c in np.unique(g):
+            sel = g == c
+            if sel.sum() >= 2:  # one window of a class says nothing about its spread
+                C[sel] -= C[sel].mean(axis=0)
+                keep |= sel
+        C, runs = C[keep], runs[keep]
+        sd = C.std(axis=0)
+        if len(C) < max(10, 2 * len(cols)) or not (sd > 0).all():
+            continue
+        C = C / sd
+        delta = run_grouped_shrinkage(C, runs)
+        R[k][np.ix_(cols, cols)] = _shrunk_correlation(C, delta)
+    return R
+
+
+def _shrunk_correlation(C: np.ndarray, delta: float) -> np.ndarray:
+    cov = C.T @ C / len(C)
+    d = np.sqrt(np.diag(cov))
+    return (1.0 - delta) * cov / np.outer(d, d) + delta * np.eye(C.shape[1])
+
+
+_SHRINKAGE_GRID = np.linspace(0.0, 1.0, 21)
+_SHRINKAGE_FOLDS = 5
+
+
+def run_grouped_shrinkage(C: np.ndarray, runs: np.ndarray) -> float:
+    """Shrinkage of the residual correlation toward independence under which held-out
+    runs are most likely: ``_SHRINKAGE_FOLDS`` folds grouped by run, the Gaussian
+    log-likelihood of each held-out run's rows under the correlation of the other runs,
+    the best of a grid on [0, 1]; 1 (independent) with fewer than 2 runs."""
+    from sklearn.model_selection import GroupKFold
+
+    n_groups = len(np.unique(runs))
+    if n_groups < 2:
+        return 1.0
+    total = np.zeros(len(_SHRINKAGE_GRID))
+    split = GroupKFold(n_splits=min(_SHRINKAGE_FOLDS, n_groups))
+    for train, test in split.split(C, groups=runs):
+        for i, delta in enumerate(_SHRINKAGE_GRID):
+            Rs = _shrunk_correlation(C[train], float(delta))
+            _, logdet = np.linalg.slogdet(Rs)
+            q = np.einsum("ij,jk,ik->i", C[test], np.linalg.inv(Rs), C[test])
+            total[i] += -0.5 * float(np.sum(q + logdet))
+    return float(_SHRINKAGE_GRID[int(np.argmax(total))])
+
+
+def joint_log_density(
+    Z: np.ndarray, var: np.ndarray, R: np.ndarray, kind: np.ndarray
+) -> np.ndarray:
+    """Multivariate Gaussian log-density of standardised residuals, (n, n_hyp).
+
+    Parameters
+    ----------
+    Z : ndarray, shape (n, n_hyp, n_channels)
+        Residual over its sd, per window and hypothesis (NaN = channel not observed).
+    var : ndarray, same shape
+        The channels' variances ``S`` (the covariance is ``D R D``, ``D = diag(sqrt(S))``).
+    R : ndarray, shape (N_KINDS, n_channels, n_channels)
+        Residual correlation per maneuver kind (:func:`residual_correlation`).
+    kind : ndarray of int, shape (n,)
+
+    An unobserved channel is marginalised out (the sub-block of the observed ones); a
+    window with no observed channel scores 0. With ``R`` = identity this is the sum of the
+    channels' independent Gaussian log-densities.
+    """
+    n, H, F = Z.shape
+    z = Z.reshape(n * H, F)
+    v = var.reshape(n * H, F)
+    obs = np.isfinite(z) & np.isfinite(v)
+    z, v = np.where(obs, z, 0.0), np.where(obs, v, 1.0)
+    k = np.repeat(np.asarray(kind, dtype=int), H)
+    key = k * (1 << F) + obs.astype(np.int64) @ (1 << np.arange(F, dtype=np.int64))
+    out = -0.5 * np.sum(np.where(obs, np.log(2.0 * np.pi * v), 0.0), axis=1)
+    for u in np.unique(key):
+        rows = np.flatnonzero(key == u)
+        cols = np.flatnonzero(obs[rows[0]])
+        if not len(cols):
+            continue
+        Rs = R[int(u) >> F][np.ix_(cols, cols)]
+        Rinv = np.linalg.inv(Rs)
+        _, logdet = np.linalg.slogdet(Rs)
+        zs = z[np.ix_(rows, cols)]
+        out[rows] -= 0.5 * (np.einsum("ij,jk,ik->i", zs, Rinv, zs) + logdet)
+    return out.reshape(n, H)
+
+
+def hypothesis_from_dict(d: dict[str, Any]) -> tm.Hypothesis:
+    """A hypothesis from its saved fields (a model file), or a one-line ModelError."""
+    known = {f.name for f in dataclasses.fields(tm.Hypothesis)}
+    if set(d) - known:  # e.g. the flat fields of the models before issue 15: retrain
+        extra = ", ".join(sorted(set(d) - known))
+        raise ModelError(f"physics model from an older version (hypothesis field {extra})")
+    d = dict(d)
+    d["sigma"] = tuple(d["sigma"])
+    if d.get("sigma_turn") is not None:
+        d["sigma_turn"] = tuple(d["sigma_turn"])
+    d["ranges"] = {k: tuple(v) for k, v in d.get("ranges", {}).items()}
+    try:
+        return tm.Hypothesis(**d)
+    except (TypeError, ValueError) as err:
+        raise ModelError(f"physics model: bad hypothesis ({err})") from err
+
+
+def gear_from_dict(d: dict[str, Any]) -> tm.RunningGear:
+    """The running gear from its saved fields, or a one-line ModelError."""
+    d = dict(d)
+    d["sigma"], d["sigma_turn"] = tuple(d["sigma"]), tuple(d["sigma_turn"])
+    try:
+        return tm.RunningGear(**d)
+    except TypeError as err:
+        raise ModelError(f"physics model: bad running gear ({err})") from err

@@ -382,15 +382,71 @@ def test_speed_confounded_column_is_separated_at_equal_speed():
 
 
 def test_models_of_an_older_version_are_refused_in_one_line():
-    from tracksense.classifiers.physics import _hyp_from_dict
+    from tracksense.classifiers.physics_fit import hypothesis_from_dict
 
     d = dataclasses.asdict(BANK["asphalt"])
-    assert _hyp_from_dict(d) == BANK["asphalt"]
+    assert hypothesis_from_dict(d) == BANK["asphalt"]
     with pytest.raises(ModelError, match=r"older version.*f_int"):
-        _hyp_from_dict({**d, "f_int": 0.1})
+        hypothesis_from_dict({**d, "f_int": 0.1})
     train = physics_table([(f"r{i}", lab) for i, lab in enumerate(LABELS)], seed=1)
     clf = PhysicsHypothesisClassifier(VEHICLE, max_nfev=5).fit(train)
     state, arrays, texts = clf._state()
     back = PhysicsHypothesisClassifier(VEHICLE)
     with pytest.raises(ModelError, match="older version"):
         back._restore({k: v for k, v in state.items() if k != "gear"}, arrays, texts)
+
+
+def test_joint_residual_density_is_the_gaussian_of_the_observed_channels():
+    """Identity correlation: the sum of independent channel densities; a correlation: the
+    multivariate normal of the observed sub-block (scipy), a NaN channel marginalised."""
+    from scipy.stats import multivariate_normal
+
+    from tracksense.classifiers import physics_fit as pf
+
+    rng = np.random.default_rng(3)
+    Z = rng.normal(size=(6, 2, 3))
+    S = rng.uniform(0.5, 2.0, size=(6, 2, 3))
+    Z[1, :, 2] = np.nan  # channel 2 not measured in window 1
+    kind = np.array([0, 0, 1, 1, 0, 1])
+    eye = np.tile(np.eye(3), (2, 1, 1))
+    indep = np.nansum(-0.5 * (Z**2 + np.log(2 * np.pi * S)), axis=2)
+    assert np.allclose(pf.joint_log_density(Z, S, eye, kind), indep)
+    R = eye.copy()
+    R[0, 0, 1] = R[0, 1, 0] = 0.65
+    R[1, 1, 2] = R[1, 2, 1] = -0.3
+    L = pf.joint_log_density(Z, S, R, kind)
+    for i, h in ((0, 0), (1, 1), (2, 0)):
+        obs = np.isfinite(Z[i, h])
+        D = np.sqrt(S[i, h, obs])
+        cov = R[kind[i]][np.ix_(obs, obs)] * np.outer(D, D)
+        ref = multivariate_normal(np.zeros(obs.sum()), cov).logpdf(Z[i, h, obs] * D)
+        assert L[i, h] == pytest.approx(ref)  # the density of the raw residual z D
+
+
+def test_correlated_residuals_are_counted_once_and_saved(tmp_path):
+    """Windows whose mu_r and current residuals move together (one run-level load error in
+    both): the estimated straight-line correlation is positive, the correlated evidence is
+    worth less than independent channels say, and the model file keeps it."""
+    from tracksense.classifiers.persistence import load_model, save_model
+
+    train = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(12)], seed=5)
+    rng = np.random.default_rng(0)
+    shared = rng.normal(size=len(train))  # one error seen by both channels
+    train["mu_r"] += 0.03 * shared
+    train["current_mean"] += 1.5 * shared
+    clf = PhysicsHypothesisClassifier(VEHICLE, residual_correlation=True).fit(train)
+    straight = clf.resid_corr_[0]
+    assert straight[0, 1] > 0.3  # mu_r x current_mean
+    assert np.allclose(PhysicsHypothesisClassifier(VEHICLE).fit(train).resid_corr_, np.eye(4))
+    Z, S, kind = clf.standardised_residuals(train)
+    indep = np.nansum(np.where(np.isfinite(Z), -0.5 * Z**2, 0.0), axis=2)
+    both = np.isfinite(Z[:, 0, :2]).all(axis=1) & (kind == 0)
+    joint = clf.hypothesis_log_likelihood(train)
+    # a hypothesis that misses both channels the same way is penalised less than twice
+    far = np.abs(Z[:, :, 0]) * np.abs(Z[:, :, 1]) * (np.sign(Z[:, :, 0]) == np.sign(Z[:, :, 1]))
+    i, h = np.unravel_index(np.argmax(np.where(both[:, None], far, -1)), far.shape)
+    ln_s = -0.5 * np.nansum(np.log(2 * np.pi * S[i, h]))
+    assert joint[i, h] - ln_s > indep[i, h]
+    back = load_model(save_model(clf, tmp_path / "m.tsm"))
+    assert np.array_equal(back.resid_corr_, clf.resid_corr_)
+    assert np.allclose(back.predict_proba(train), clf.predict_proba(train))
