@@ -51,7 +51,12 @@ from tracksense.classifiers.reference import (
 from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError, ModelError
 
-__all__ = ["ESTIMATE_COLUMNS", "PhysicsHypothesisClassifier"]
+__all__ = [
+    "ESTIMATE_COLUMNS",
+    "PhysicsHypothesisClassifier",
+    "out_of_fold_estimates",
+    "summarise_estimates",
+]
 
 RECORDING = "recording"
 T_START = "t_start"
@@ -599,6 +604,23 @@ class PhysicsHypothesisClassifier(
         self.resid_corr_ = arrays.get("resid_corr", eye)
         if self.resid_corr_.shape != eye.shape:
             raise ModelError(f"physics model: resid_corr of shape {self.resid_corr_.shape}")
+
+
+def out_of_fold_estimates(result: Any, rows: Any) -> tuple[Any, Any]:
+    """Each window's :meth:`~PhysicsHypothesisClassifier.estimate` by the model of the fold
+    that tested it (a cross-validation's ``EvaluationResult`` over ``rows``), and the
+    windows' true labels: what :func:`summarise_estimates` takes."""
+    import pandas as pd
+
+    from tracksense.classifiers.temporal import physics_model_of
+
+    parts = [
+        physics_model_of(est).estimate(rows[result.fold == k])
+        for k, est in enumerate(result.estimators)
+        if (result.fold == k).any()
+    ]
+    est = pd.concat(parts).reindex(rows.index)
+    return est, result.y_true
 
 
 def summarise_estimates(estimates: Any, labels: Any) -> dict[str, dict[str, list[float]]]:

@@ -450,3 +450,24 @@ def test_correlated_residuals_are_counted_once_and_saved(tmp_path):
     back = load_model(save_model(clf, tmp_path / "m.tsm"))
     assert np.array_equal(back.resid_corr_, clf.resid_corr_)
     assert np.allclose(back.predict_proba(train), clf.predict_proba(train))
+
+
+def test_evaluate_fills_the_reports_physical_estimates(tmp_path):
+    """`evaluate` of the physics bank adds the out-of-fold estimates per class to the
+    metrics, and the report renders them."""
+    from tracksense.pipeline.report import write_report
+    from tracksense.pipeline.train import PHYSICS_FEATURES, evaluate_table
+
+    table = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(8)], seed=4)
+    table["valid"] = True
+    table["t_end"] = table["t_start"] + 5.0
+    rng = np.random.default_rng(4)
+    for c in set(PHYSICS_FEATURES) - set(table.columns):  # columns without a forward model
+        table[c] = rng.normal(size=len(table))
+    m = evaluate_table(table, "physics", cv="run", folds=2, vehicle=VEHICLE, gate=False)
+    block = m["physics_estimates"]
+    assert set(block) == set(LABELS)
+    assert block["sand"]["mu_ground"][0] > block["asphalt"]["mu_ground"][0]
+    page = write_report(m, tmp_path / "rep").read_text()
+    mu, sigma = block["sand"]["mu_ground"]
+    assert "Physical estimates" in page and f"{mu:.3f} &plusmn; {sigma:.3f}" in page
