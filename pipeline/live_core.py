@@ -67,6 +67,14 @@ BLOCK_AGE_S = 0.04  # a partial block's longest wait (a sample at a window end g
 HELD_BLOCKS = 4096  # blocks kept while waiting for the second stream's first sample
 RECENT_BLOCKS = 256  # sample-time history kept for latency bookkeeping
 NOT_DUE_NS = 2**63 - 1  # a due time no sample reaches (window ends not known yet)
+# Feature families a valid window often lacks, by its manoeuvre: no turn long enough (no
+# equivalent track), no straight run (no mu_R), no current peak. Their NaN patterns are
+# warmed in the gate before the first window (LiveClassifier.warm_up).
+USUAL_NAN_GROUPS = (
+    ("equivalent_track", "equivalent_track_var"),
+    ("mu_r",),
+    ("current_peak_height",),
+)
 
 
 @dataclass
@@ -311,9 +319,11 @@ class LiveClassifier:
         from tracksense.features.windows import preload
 
         preload()
+        self._warm_gate()
         if self.runtime is not None:
             with contextlib.suppress(Exception):  # as below: real windows report it
                 self.runtime.predict_log_proba(np.full(len(self.features), math.nan))
+                self.runtime.predict_log_proba(np.zeros(len(self.features)))
             return
         import pandas as pd
 
@@ -322,6 +332,23 @@ class LiveClassifier:
         # warm-up only: a model that rejects this row fails on real windows with the reason
         with contextlib.suppress(Exception):
             self.model.predict_proba(X)
+
+    def _warm_gate(self) -> None:
+        """Fill the gate's per-NaN-pattern cache with the patterns valid windows usually
+        have (each combination of :data:`USUAL_NAN_GROUPS`): a pattern's first window
+        would pay ~0.3-0.5 ms for its marginal precisions. Only timing changes."""
+        if self.gate is None:
+            return
+        names = list(self.gate.feature_names)
+        groups = [[names.index(c) for c in g if c in names] for g in USUAL_NAN_GROUPS]
+        groups = [g for g in groups if g]
+        for mask in range(1 << len(groups)):
+            x = np.zeros(len(names))
+            for j, g in enumerate(groups):
+                if mask >> j & 1:
+                    x[g] = math.nan
+            with contextlib.suppress(Exception):  # real windows report a broken gate
+                self.gate.is_unknown(x)
 
     # -- input -------------------------------------------------------------------------
     def push_block(self, stream: str, t_ns: np.ndarray, data: np.ndarray) -> list[Decision]:
