@@ -213,14 +213,14 @@ def zero_shot(rows: Any, vehicle: Any) -> dict[str, tuple[float, float]]:
 def parameter_recovery(train: Any, test: Any, truth: dict[str, Any], vehicle: Any) -> Any:
     """Fit on one campaign, estimate each run of another; compare with the simulator."""
 
-    from tracksense.classifiers import terramechanics as tm
+    from tracksense.classifiers import soil_priors
     from tracksense.classifiers.physics import PhysicsHypothesisClassifier
 
     print("\n4. parameter recovery: fitted on 'mixed', per-run estimates of 'fast_heavy' runs")
     print("   (mean over the terrain's runs of estimate +/- its sigma; |err| relative to truth)")
     est = PhysicsHypothesisClassifier(vehicle).fit(train, train["label"].to_numpy())
     runs = est.estimate_runs(test)
-    bank = {h.name: h for h in tm.literature_hypotheses()}
+    bank = {h.name: h for h in soil_priors.literature_hypotheses()}
     runs["true_label"] = [str(rec).rsplit("_", 1)[0] for rec in runs["recording"]]
     for q, key in (("mu_r", "mu_total"), ("mu_ground", "mu_ground")):
         runs[f"{q}_true"] = [

@@ -35,6 +35,7 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
 from tracksense.classifiers import physics_fit as pf
+from tracksense.classifiers import soil_priors
 from tracksense.classifiers import terramechanics as tm
 from tracksense.classifiers.operating_point import (
     ConditionalGaussian,
@@ -79,7 +80,7 @@ class PhysicsHypothesisClassifier(
     vehicle : VehicleConfig or None
         Vehicle constants; None loads the default vehicle config.
     hypotheses : list of Hypothesis or None
-        The bank; None uses :func:`terramechanics.literature_hypotheses` for the labels it
+        The bank; None uses :func:`soil_priors.literature_hypotheses` for the labels it
         covers and a generic soil hypothesis for any other label.
     features : list of str or "physics"
         Columns scored; "physics" = :data:`terramechanics.CHANNELS`.
@@ -188,7 +189,7 @@ class PhysicsHypothesisClassifier(
             mine = [h for h in bank if h.terrain.lower() == label.lower()]
             mine = [dataclasses.replace(h, terrain=label) for h in mine]
             if not mine:
-                mine = tm.generic_hypotheses(label)
+                mine = soil_priors.generic_hypotheses(label)
                 if self.soil_model == "rigid":
                     mine = [tm.as_rigid(h) for h in mine]
             rows = y_idx == k
@@ -238,7 +239,7 @@ class PhysicsHypothesisClassifier(
         if self.hypotheses is not None:
             bank = list(self.hypotheses)
         else:
-            bank = tm.literature_hypotheses(vehicle.vehicle.kind)
+            bank = soil_priors.literature_hypotheses(vehicle.vehicle.kind)
         if self.soil_model == "rigid":
             bank = [tm.as_rigid(h) for h in bank]
         return bank

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from tracksense.classifiers import soil_priors
 from tracksense.classifiers import terramechanics as tm
 from tracksense.classifiers.physics import PhysicsHypothesisClassifier
 from tracksense.config import load_vehicle_config
@@ -29,7 +30,7 @@ from tracksense.errors import FeatureError, ModelError
 from tracksense.pipeline.simulate import terrain as world
 
 VEHICLE = load_vehicle_config()
-BANK = {h.name: h for h in tm.literature_hypotheses()}
+BANK = {h.name: h for h in soil_priors.literature_hypotheses()}
 LABELS = ("asphalt", "gravel", "mud", "sand")
 TRUTH = {label: label for label in LABELS}  # label -> its hypothesis (other tests use it)
 NO_GEAR = tm.RunningGear(f0=0.0, f1=0.0)
