@@ -25,9 +25,9 @@ import numpy as np
 from tracksense.config import VehicleConfig
 from tracksense.drivers.can_encode import encode_motor_frames
 from tracksense.drivers.logger import StreamLogger
+from tracksense.drivers.mtdata2 import encode_mtdata2_frames
 from tracksense.drivers.samples import CanFrame, SerialChunk
-from tracksense.drivers.xbus import encode_mtdata2_frames
-from tracksense.pipeline.simulate.dynamics import SimulatedRun
+from tracksense.pipeline.simulate.world import SimulatedRun
 
 __all__ = [
     "SIM_INTERFACE",

@@ -16,9 +16,10 @@ import numpy as np
 from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.drivers.logger import StreamLogger, open_recording
 from tracksense.errors import TracksenseError
-from tracksense.pipeline.simulate.dynamics import SimulatedRun, simulate_run
+from tracksense.pipeline.simulate.dynamics import simulate_run
 from tracksense.pipeline.simulate.hardware import feed_logger, hardware_streams
 from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES, get_terrain
+from tracksense.pipeline.simulate.world import SimulatedRun
 
 __all__ = [
     "CampaignRun",

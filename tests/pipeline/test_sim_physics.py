@@ -16,7 +16,8 @@ from tracksense.config import load_vehicle_config
 from tracksense.errors import ConfigError
 from tracksense.pipeline.simulate import scenario as sc
 from tracksense.pipeline.simulate import terrain as tm
-from tracksense.pipeline.simulate.dynamics import HIDDEN, SimulatedRun, simulate_run
+from tracksense.pipeline.simulate.dynamics import simulate_run
+from tracksense.pipeline.simulate.world import HIDDEN, SimulatedRun
 
 PAPER_TERRAINS = ("sand", "gravel", "mud", "asphalt")  # the column order of the paper's tables
 SEEDS = range(8)
