@@ -16,12 +16,11 @@ import serial
 
 from tracksense.config import VehicleConfig
 from tracksense.drivers.base import Driver
+from tracksense.drivers.mtdata2 import FrameName, Xdi
 from tracksense.drivers.samples import ImuSample, SerialChunk
 from tracksense.drivers.xbus import (
     RATE_EVERY_SAMPLE,
-    FrameName,
     Mid,
-    Xdi,
     ack_mid,
     build_frame,
     output_configuration_data,

@@ -16,24 +16,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tracksense.drivers.samples import ImuSample
-from tracksense.drivers.xbus import (
+from tracksense.drivers.mtdata2 import (
     PACKET_COUNTER_MODULO,
-    PREAMBLE,
     SAMPLE_TIME_FINE_MODULO,
     SAMPLE_TIME_FINE_NS,
     Frame,
     FrameName,
-    Mid,
-    XbusMessage,
-    XbusParser,
     Xdi,
-    _frame,
-    _quat_to_enu,
+    as_frame,
     bulk_dtype,
     decode_mtdata2,
     frame_to_enu,
+    quat_to_enu,
 )
+from tracksense.drivers.samples import ImuSample
+from tracksense.drivers.xbus import PREAMBLE, Mid, XbusMessage, XbusParser
 from tracksense.errors import ProtocolError
 
 __all__ = ["ImuBatch", "ImuStreamDecoder"]
@@ -134,7 +131,7 @@ class ImuStreamDecoder:
     """
 
     def __init__(self, port_frame: FrameName | Frame = "ENU") -> None:
-        self.port_frame = _frame(port_frame)
+        self.port_frame = as_frame(port_frame)
         self.parser = XbusParser()
         self.samples = 0
         self.dropped = 0
@@ -207,7 +204,7 @@ class ImuStreamDecoder:
                 quat = u[13:17] if size == 61 else None
                 if frame is not Frame.ENU:
                     acc, gyro = frame_to_enu(acc, frame), frame_to_enu(gyro, frame)
-                    quat = None if quat is None else _quat_to_enu(quat, frame)
+                    quat = None if quat is None else quat_to_enu(quat, frame)
             else:
                 try:
                     m = decode_mtdata2(payload, default_frame=frame)

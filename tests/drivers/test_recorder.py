@@ -18,12 +18,12 @@ from mcap.reader import make_reader
 from tracksense.drivers.base import Driver
 from tracksense.drivers.can_driver import CanDriver
 from tracksense.drivers.can_encode import encode_motor_frames
+from tracksense.drivers.mtdata2 import encode_mtdata2_frames
 from tracksense.drivers.recorder import Recorder, format_status, split_path
 from tracksense.drivers.recording import topics
 from tracksense.drivers.recording.reader import read_recording
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.drivers.serial_imu import XsensImuDriver
-from tracksense.drivers.xbus import encode_mtdata2_frames
 from tracksense.errors import DriverError
 
 T0 = 1_800_000_000_000_000_000

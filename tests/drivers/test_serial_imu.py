@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from tracksense.config import load_vehicle_config
+from tracksense.drivers.mtdata2 import encode_mtdata2_frames
 from tracksense.drivers.samples import ImuSample, SerialChunk
 from tracksense.drivers.serial_imu import XsensImuDriver, default_output_configuration
 from tracksense.drivers.xbus import (
@@ -20,7 +21,6 @@ from tracksense.drivers.xbus import (
     XbusParser,
     ack_mid,
     build_frame,
-    encode_mtdata2_frames,
     output_configuration_data,
 )
 from tracksense.errors import DriverError

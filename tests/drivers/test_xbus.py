@@ -12,19 +12,21 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tracksense.drivers import xbus
-from tracksense.drivers.xbus import (
-    MAX_DATA_LEN,
+from tracksense.drivers.mtdata2 import (
     Frame,
-    Mid,
     Precision,
-    XbusParser,
     Xdi,
-    build_frame,
     decode_mtdata2,
     encode_item,
     encode_mtdata2,
     encode_mtdata2_frames,
     frame_to_enu,
+)
+from tracksense.drivers.xbus import (
+    MAX_DATA_LEN,
+    Mid,
+    XbusParser,
+    build_frame,
 )
 from tracksense.drivers.xbus_stream import ImuStreamDecoder
 from tracksense.errors import ProtocolError
@@ -425,7 +427,7 @@ def _serial_reads(seed: int, quaternion: bool, n: int = 3000) -> list:
     stf = (np.arange(n) * 25 + 2**32 - 5000) % 2**32
     stf[1000] = stf[999]  # a repeated device time
     q = rng.normal(size=(n, 4)) if quaternion else None
-    frames = xbus.encode_mtdata2_frames(
+    frames = encode_mtdata2_frames(
         np.arange(n), stf, rng.normal(0, 3, (n, 3)), rng.normal(0, 1, (n, 3)), q
     )
     frames = [f for f, keep in zip(frames, rng.random(n) > 0.01, strict=True) if keep]
