@@ -59,7 +59,6 @@ __all__ = [
     "load_npz",
     "manifest_problem",
     "plain_params",
-    "read_gate_data",
     "read_manifest",
     "read_model_data",
     "save_model",
@@ -278,11 +277,6 @@ def _gate_of(
     except (KeyError, ValueError, OSError, zipfile.BadZipFile) as err:
         raise ModelError(f"{path}: corrupt gate content: {err}") from err
     return dict(meta), arrays
-
-
-def read_gate_data(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]] | None:
-    """The gate stored with a model (manifest entry and arrays, digest checked), or None."""
-    return ModelFile.open(path).gate_data()
 
 
 def read_manifest(path: str | Path) -> dict[str, Any]:

@@ -11,7 +11,7 @@ Each window ``[t_start, t_end)`` gets three columns:
 - ``label_fraction``: the share of the window under that label (1.0 inside one segment);
 - ``label_mixed``: True when the window spans a change, i.e. two labels (a gap counts as
   one) each cover part of it. Such a window is neither terrain: training and scoring leave
-  it out (:func:`scored_mask`), however small the minority part, rather than give it one label.
+  it out (:func:`mixed_mask`), however small the minority part, rather than give it one label.
 
 Consecutive messages with the same name are one segment (no change between them).
 """

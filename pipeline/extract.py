@@ -19,7 +19,7 @@ import numpy as np
 
 from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.errors import TracksenseError
-from tracksense.features.labels import assign_labels, label_windows
+from tracksense.features.labels import assign_labels
 from tracksense.pipeline.argtypes import (
     output_file,
     scheduler_address,
@@ -38,7 +38,6 @@ __all__ = [
     "extract_columns",
     "extract_files",
     "extract_recording",
-    "label_windows",
     "require_dask",
     "run_extract",
     "why_no_windows",

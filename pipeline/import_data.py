@@ -37,12 +37,19 @@ def _vehicle(name: str | None, fmt: str) -> VehicleConfig:
     from tracksense.config import load_vehicle_config
 
     if name is None and fmt == "csv":
-        name = "husky"  # import-csv's default: the BorealTC vehicle
+        from tracksense.pipeline.import_csv import DEFAULT_VEHICLE
+
+        name = DEFAULT_VEHICLE  # import-csv's default: the BorealTC vehicle
     return load_vehicle_config(name)
 
 
 def _detect(src: Path, fmt: str) -> tuple[str, str]:
-    from tracksense.drivers.recording.sniff import foreign_file_message, source_format
+    from tracksense.drivers.recording.sniff import (
+        MCAP_MAGIC,
+        file_head,
+        foreign_file_message,
+        source_format,
+    )
 
     if not src.exists():
         raise RecordingError(f"{src}: no such file or folder")
@@ -51,11 +58,10 @@ def _detect(src: Path, fmt: str) -> tuple[str, str]:
         if found is None:
             why = foreign_file_message(src)
             if why is None and src.is_file():
-                head = src.read_bytes()[:8] if src.stat().st_size else b""
                 why = (
                     f"{src}: already a tracksense recording (an MCAP file without ROS 2 "
                     "channels): nothing to import"
-                    if head.startswith(b"\x89MCAP")
+                    if file_head(src, len(MCAP_MAGIC)) == MCAP_MAGIC
                     else f"{src}: not a format tracksense imports (ROS 1/2 bag, CAN log "
                     ".log/.asc/.blf/.trc, CSV data set folder)"
                 )
@@ -338,16 +344,17 @@ def _is_csv(src: Path) -> bool:
 
 
 def _run_csv(args: argparse.Namespace) -> int:
+    from tracksense.drivers.recording.csv_layout import DEFAULT_LAYOUT
     from tracksense.pipeline.argtypes import output_dir
-    from tracksense.pipeline.import_csv import run_import_csv
+    from tracksense.pipeline.import_csv import DEFAULT_VEHICLE, run_import_csv
 
     for option in ("imu", "segments", "label"):
         if getattr(args, option):
             raise ConfigError(f"--{option.replace('_', '-')} is not used by --format csv")
     csv_args = argparse.Namespace(
         src_dir=Path(args.src),
-        layout=args.layout or "borealtc",
-        vehicle=args.vehicle or "husky",
+        layout=args.layout or DEFAULT_LAYOUT,
+        vehicle=args.vehicle or DEFAULT_VEHICLE,
         out_dir=_checked(output_dir, args.output),
         quiet=args.quiet,
     )

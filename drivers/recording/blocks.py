@@ -24,7 +24,6 @@ __all__ = [
     "BLOCK_S",
     "ImportedRun",
     "WriteStats",
-    "block_slices",
     "concat_runs",
     "grid_cut",
     "slice_block",
@@ -50,16 +49,6 @@ class ImportedRun:
     def start_ns(self) -> int | None:
         starts = [int(s.t_ns[0]) for s in (self.imu, self.motors) if s is not None and len(s)]
         return min(starts) if starts else None
-
-
-def block_slices(t_ns: np.ndarray, block_ns: int) -> list[slice]:
-    """Consecutive slices of sorted ``t_ns``, each spanning less than ``block_ns``."""
-    if len(t_ns) == 0:
-        return []
-    index = (t_ns - t_ns[0]) // block_ns
-    cuts = np.flatnonzero(np.diff(index)) + 1
-    edges = [0, *cuts.tolist(), len(t_ns)]
-    return [slice(a, b) for a, b in itertools.pairwise(edges)]
 
 
 def slice_block(block: B, s: slice) -> B:

@@ -22,6 +22,7 @@ windows overlapping a gap and a segment are marked as spanning a change
 
 from __future__ import annotations
 
+import collections
 import csv
 import io
 import math
@@ -362,6 +363,7 @@ def label_recording(
     """
     import os
 
+    from tracksense.drivers.recording.writer import file_digest
     from tracksense.errors import RecordingError
 
     src, dst = Path(path), Path(out)
@@ -372,7 +374,7 @@ def label_recording(
     messages = segment_label_messages(segments, span.origin_ns)
     extra = {
         "file": Path(segments_file).name if segments_file else "",
-        "digest": _digest(segments_file) if segments_file else "",
+        "digest": file_digest(segments_file) if segments_file else "",
         "segments": str(len(segments)),
         "labelled_from": src.name,
     }
@@ -392,12 +394,6 @@ def label_recording(
         replaced=replaced,
         duration_s=span.duration_s,
     )
-
-
-def _digest(path: str) -> str:
-    from tracksense.drivers.recording.writer import file_digest
-
-    return file_digest(path)
 
 
 def _copy(
@@ -456,7 +452,7 @@ def _copy(
 
         def write_labels_until(t_ns: float) -> None:
             while labels and labels[0][0] <= t_ns:
-                t, name = labels.pop(0)
+                t, name = labels.popleft()
                 if not label_channel:
                     name_, encoding, data = _label_schema()
                     sid = writer.register_schema(name_, encoding, data)
@@ -475,7 +471,7 @@ def _copy(
                 )
                 sequence[0] += 1
 
-        labels = list(labels)
+        labels = collections.deque(labels)
         walk.read_summary()
         for sid in sorted(info.schemas):  # the summary's schemas and channels, in id order
             s = info.schemas[sid]  # (so a file numbered 1..n keeps its ids)
@@ -502,7 +498,5 @@ def _copy(
             write_labels_until(chunk.span.end_ns)
             writer.flush()  # one chunk out for one chunk in
         write_labels_until(float("inf"))
-        for cid in info.channels:  # channels without a message keep their place
-            channel_id(cid)
         writer.finish()
     return replaced

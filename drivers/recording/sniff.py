@@ -9,7 +9,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["FORMATS", "foreign_file_message", "refuse_foreign", "source_format"]
+__all__ = [
+    "FORMATS",
+    "MCAP_MAGIC",
+    "file_head",
+    "foreign_file_message",
+    "refuse_foreign",
+    "source_format",
+]
 
 FORMATS = ("ros2", "ros1", "canlog", "csv")
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -20,7 +27,8 @@ _OTHER_MAGIC = {
 }
 
 
-def _head(path: Path, n: int = 16) -> bytes:
+def file_head(path: Path, n: int = 16) -> bytes:
+    """The first ``n`` bytes of a file (empty when it cannot be read)."""
     try:
         with open(path, "rb") as f:
             return f.read(n)
@@ -30,7 +38,7 @@ def _head(path: Path, n: int = 16) -> bytes:
 
 def _is_csv_dataset(path: Path) -> bool:
     """A folder of class folders holding CSV files (the layouts' data sets)."""
-    return any(sub.is_dir() and any(sub.glob("*.csv")) for sub in path.iterdir() if sub.is_dir())
+    return any(any(sub.glob("*.csv")) for sub in path.iterdir() if sub.is_dir())
 
 
 def source_format(path: str | Path) -> tuple[str, str] | None:
@@ -56,7 +64,7 @@ def foreign_file_message(path: str | Path) -> str | None:
     None for an MCAP file (a recording or a ROS 2 MCAP bag, read in place) or an unknown one.
     """
     p = Path(path)
-    if p.is_file() and _head(p, 8) == MCAP_MAGIC:
+    if p.is_file() and file_head(p, 8) == MCAP_MAGIC:
         return None
     found = source_format(p)
     if found is not None:
@@ -70,7 +78,7 @@ def foreign_file_message(path: str | Path) -> str | None:
         article = "an" if kind[0] in "AEIOU" else "a"
         return f"{p}: this is {article} {kind}; run `tracksense import {p}{extra} -o OUT.mcap`"
     if p.is_file():
-        head = _head(p)
+        head = file_head(p)
         for magic, what in _OTHER_MAGIC.items():
             if head.startswith(magic):
                 return f"{p}: this is {what}, not a recording"
