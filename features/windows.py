@@ -42,9 +42,9 @@ from tracksense.features.table import (
 from tracksense.features.window_features import (
     IMU_COLUMNS,
     MOTOR_COLUMNS,
-    WindowSettings,
     compute_windows,
 )
+from tracksense.features.window_settings import WindowSettings
 
 _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}

@@ -1,0 +1,241 @@
+"""The motor-side stages of :func:`~.window_features.compute_windows`.
+
+Per window (:func:`motor_window`): motion, segmentation, current statistics and mu_R, and
+the inputs of the equivalent-track filter; vectorised over windows: the current PSD
+(:func:`current_psd`), the equivalent track (:func:`track_groups`, one lock-step scalar
+filter per noise scale) and the track-pitch frequency from the track speed
+(:func:`pitch_frequency`, the IMU stage's harmonic base).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from tracksense.config import VehicleConfig
+from tracksense.features.currents import CURRENT_STATS, current_stats
+from tracksense.features.equivalent_track import estimate_equivalent_track
+from tracksense.features.resistance import low_pass, motion_resistance, tilt_from_gravity
+from tracksense.features.segmentation import (
+    MANEUVERS,
+    STOPPED,
+    STRAIGHT,
+    TURNING,
+    majority,
+    segment,
+)
+from tracksense.features.spectra import current_psd_db
+from tracksense.features.window_settings import Spans, WindowSettings, group_rows
+
+__all__ = ["current_psd", "motor_window", "pitch_frequency", "track_groups"]
+
+_TURN = MANEUVERS.index(TURNING)
+_STRAIGHT = MANEUVERS.index(STRAIGHT)
+_STOP = MANEUVERS.index(STOPPED)
+
+
+def motor_window(
+    w: int,
+    ti: np.ndarray,
+    tm: np.ndarray,
+    s: Spans,
+    out: dict[str, Any],
+    notes: list[str],
+    config: VehicleConfig,
+    settings: WindowSettings,
+) -> tuple[bool, tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+    """Motion, segmentation, current statistics and mu_R of window ``w`` (valid motors).
+
+    Returns whether its current PSD is computed, and its equivalent-track filter inputs
+    (yaw rate, track-speed difference, turning mask; None when it has none)."""
+    a, b = int(s.ii0[w]), int(s.ii1[w])
+    c, d = int(s.mi0[w]), int(s.mi1[w])
+    imu_ok = bool(s.imu_ok[w])
+    t = tm[c:d]
+    il, ir, vl, vr = s.mot_data[:, c:d]
+    out["speed_mean"][w] = np.mean(0.5 * (vl + vr))
+    out["dv_mean"][w] = np.mean(vr - vl)
+    if imu_ok:
+        ti_w = ti[a:b]
+        yaw = np.interp(t, ti_w, s.imu_data[5, a:b])
+        codes = segment(t, vl, vr, yaw, config=config.segmentation, as_codes=True)
+        out["maneuver"][w] = majority(codes)
+        moving = float(np.mean(codes != _STOP))
+        turning = float(np.mean(codes == _TURN))
+        straight_mask = codes == _STRAIGHT
+        straight = float(np.mean(straight_mask))
+        out["turning_fraction"][w], out["straight_fraction"][w] = turning, straight
+    else:
+        moving = float(np.mean(np.abs(0.5 * (vl + vr)) >= config.segmentation.stop_speed_m_s))
+        turning = straight = np.nan
+    psd = False
+    if moving >= settings.min_moving_fraction:
+        # Magnitudes: turning on the spot drives one side backwards, and the load is
+        # what the terrain costs either way (signed currents would cancel).
+        stats = current_stats(
+            np.abs(il), np.abs(ir), fs=s.fs_mot[w], prominence_std=settings.peak_prominence_std
+        )
+        for k in CURRENT_STATS:
+            out[k][w] = stats[k]
+        if not np.isfinite(stats["current_skew"]):
+            notes.append("current_shape:constant")
+        if t.size >= settings.min_spectral_samples:
+            psd = True
+        else:
+            notes.append("current_psd:too_short")
+    else:
+        notes.append("currents:stopped")
+    if not imu_ok:
+        notes.append("equivalent_track,mu_r:imu_invalid")
+        return psd, None
+    ekf_in = None
+    if turning >= settings.min_turn_fraction:
+        ekf_in = (yaw, vr - vl, codes == _TURN)
+    else:
+        notes.append("equivalent_track:not_turning")
+    if straight >= settings.min_straight_fraction:
+        acc = low_pass(
+            s.imu_data[:3, a:b],
+            fs=s.fs_imu[w],
+            smoothing_s=config.segmentation.smoothing_s,
+            axis=-1,
+        )
+        fx, fy, fz = (np.interp(t, ti_w, acc[k]) for k in range(3))
+        pitch, roll = tilt_from_gravity(fx, fy, fz)
+        direction = 1.0 if out["speed_mean"][w] >= 0 else -1.0
+        mu = motion_resistance(
+            il, ir, fx, pitch=pitch, roll=roll, config=config, direction=direction
+        )
+        out["mu_r"][w] = float(mu[straight_mask].mean())
+    else:
+        notes.append("mu_r:not_straight")
+    return psd, ekf_in
+
+
+def track_groups(
+    ekf: list[tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray]]],
+    s: Spans,
+    out: dict[str, Any],
+    notes: list[list[str]],
+    *,
+    config: VehicleConfig,
+    settings: WindowSettings,
+) -> None:
+    """The equivalent track of the turning windows, one lock-step filter per noise scale."""
+    rows = [w for w, _ in ekf]
+    # the filter's noises are set at the nominal rates; per second they stay the same
+    scale = np.stack(
+        [
+            s.rate_imu[rows] / config.sensors.imu_rate_hz,
+            config.sensors.motor_rate_hz / s.rate_mot[rows],
+        ],
+        axis=1,
+    )
+    keys = np.unique(scale, axis=0) if len(rows) > 1 else scale
+    for key in keys:
+        group = np.flatnonzero((scale == key).all(axis=1))
+        _equivalent_track(
+            [rows[g] for g in group],
+            [ekf[g][1] for g in group],
+            out,
+            notes,
+            gauge=config.vehicle.gauge_m,
+            settings=settings,
+            r_scale=float(key[0]),
+            q_scale=float(key[1]),
+        )
+
+
+def current_psd(
+    motors: Mapping[str, np.ndarray],
+    i0: np.ndarray,
+    n: np.ndarray,
+    fs: np.ndarray,
+    rows: np.ndarray,
+    out: dict[str, Any],
+    *,
+    config: VehicleConfig,
+) -> None:
+    """Current PSD amplitude of the windows ``rows``, one Welch call per window length.
+
+    Rate-normalised: the band power of the current over (0, fs/2] divided by the nominal
+    bandwidth ``sensors.motor_rate_hz / 2`` instead of the measured one. At the nominal
+    rate this is seed 002's mean PSD level; at another rate a current band-limited below
+    both Nyquist frequencies gives the same figure (the plain mean density would scale as
+    1/fs: +3 dB at half the rate).
+    """
+    nperseg = np.minimum(np.round(config.features.welch_segment_s * fs[rows]).astype(int), n[rows])
+    keys = np.stack([n[rows], nperseg], axis=1)
+    for sel in group_rows(rows, keys):
+        key = keys[np.searchsorted(rows, sel[0])]
+        idx = i0[sel][:, None] + np.arange(int(key[0]))
+        # fs = 1: the mean density per unit of normalised frequency, i.e. the band power
+        # over fs/2; per Hz of the nominal band, -10 log10(nominal rate) dB.
+        db = current_psd_db(
+            motors["current_left"][idx], motors["current_right"][idx], fs=1.0, nperseg=int(key[1])
+        )
+        out["current_psd_db"][sel] = db - 10.0 * np.log10(config.sensors.motor_rate_hz)
+
+
+def _equivalent_track(
+    rows: list[int],
+    data: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    out: dict[str, Any],
+    notes: list[list[str]],
+    *,
+    gauge: float,
+    settings: WindowSettings,
+    r_scale: float = 1.0,
+    q_scale: float = 1.0,
+) -> None:
+    """One scalar filter per turning window, all run in lock step on a padded 2-D array.
+
+    ``R = ekf_r * r_scale`` and ``Q = ekf_q * q_scale``: the settings hold at the nominal
+    rates; the yaw-rate noise variance of white noise grows with the IMU rate (its
+    bandwidth), the random-walk variance per sample shrinks with the motor rate.
+    """
+    width = max(d[0].size for d in data)
+    z = np.zeros((len(rows), width))
+    H = np.zeros_like(z)
+    mask = np.zeros(z.shape, dtype=bool)
+    for r, (yaw, dv, turn) in enumerate(data):
+        z[r, : yaw.size], H[r, : dv.size], mask[r, : turn.size] = yaw, dv, turn
+    x0 = 1.0 / gauge
+    b_s, var = estimate_equivalent_track(
+        z,
+        H,
+        turning_mask=mask,
+        Q=settings.ekf_q * q_scale,
+        R=settings.ekf_r * r_scale,
+        x0=x0,
+        P0=(settings.ekf_p0_rel * x0) ** 2,
+    )
+    # B_s <= 0 means the yaw rate opposes the track-speed difference: an axis or side
+    # convention mismatch (or sliding), not a track width. NaN, with the reason.
+    bad = ~(b_s > 0)
+    out["equivalent_track"][rows] = np.where(bad, np.nan, b_s)
+    out["equivalent_track_var"][rows] = np.where(bad, np.nan, var)
+    for r, is_bad in zip(rows, bad, strict=True):
+        if is_bad:
+            notes[r].append("equivalent_track:non_positive")
+
+
+def pitch_frequency(
+    motors: Mapping[str, np.ndarray], i0: np.ndarray, i1: np.ndarray, *, config: VehicleConfig
+) -> np.ndarray:
+    """Track-pitch excitation per window: mean |track speed| / pitch [Hz], NaN off-band.
+
+    The sprocket drives the track links, so this is set by the track speed, not the ground
+    speed: slip does not move it.
+    """
+    v = np.abs(0.5 * (motors["speed_left"] + motors["speed_right"]))
+    ok = np.isfinite(v)
+    cs = np.concatenate(([0.0], np.cumsum(np.where(ok, v, 0.0))))
+    cn = np.concatenate(([0], np.cumsum(ok)))
+    n = cn[i1] - cn[i0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = (cs[i1] - cs[i0]) / n / config.tracks.pitch_m
+    lo, hi = config.features.fundamental_band_hz
+    return np.where((n > 0) & (f >= lo) & (f <= hi), f, np.nan)
