@@ -283,6 +283,12 @@ def add_live_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     _common(p)
     p.add_argument("--realtime", action="store_true", help="pace the data at its own rate")
     p.add_argument(
+        "--speed",
+        type=playback_speed,
+        default=1.0,
+        help="--realtime playback speed (data seconds per wall second)",
+    )
+    p.add_argument(
         "--source",
         choices=("auto", "raw", "decoded"),
         default="auto",
@@ -326,6 +332,9 @@ def run_replay(args: argparse.Namespace) -> int:
     if args.foxglove and not args.realtime:
         raise TracksenseError("--foxglove needs --realtime: no browser keeps up with a replay "
                               "at full speed")  # fmt: skip
+    if args.speed != 1.0 and not args.realtime:
+        raise TracksenseError("--speed needs --realtime: without it the replay runs as fast "
+                              "as it reads")  # fmt: skip
     config = load_vehicle_config(args.config) if args.config else None
     model, extras = load_model_file(args.model)
     view = None
@@ -357,6 +366,7 @@ def run_replay(args: argparse.Namespace) -> int:
             temporal=args.temporal,
             p_stay=args.p_stay,
             realtime=args.realtime,
+            speed=args.speed,
             source=args.source,
             **hooks,
             **extras,

@@ -445,18 +445,35 @@ class ClassifyListener:
 
 
 def replay_through_engine(
-    path: str, classifier: LiveClassifier, *, realtime: bool = False
+    path: str,
+    classifier: LiveClassifier,
+    *,
+    realtime: bool = False,
+    speed: float = 1.0,
+    on_decision: Callable[[Decision], None] | None = None,
 ) -> list[Decision]:
     """A recording's raw streams through the acquisition engine, as the live loop's drivers
-    go (:class:`~tracksense.drivers.recording_source.RecordingDriver` sources), decoded and
-    classified by :class:`ClassifyListener`; the decisions."""
-    from tracksense.drivers.recording_source import RecordingDriver
+    go (:class:`~tracksense.drivers.recording_source.RecordingDriver` sources, paced on one
+    clock at ``speed`` when ``realtime``), decoded and classified by
+    :class:`ClassifyListener` (``on_decision`` gets each decision on the feed thread); the
+    decisions. The recording is refused at the end as ``extract`` would (unfinished, not
+    tracksense), a damaged chunk warned about once and skipped."""
+    from tracksense.drivers.recording.stream import require_tracksense
+    from tracksense.drivers.recording_source import RecordingDriver, ReplayClock
 
     out: list[Decision] = []
-    drivers = [RecordingDriver(path, s, realtime=realtime) for s in ("can", "imu")]
+
+    def emit(d: Decision) -> None:
+        out.append(d)
+        if on_decision is not None:
+            on_decision(d)
+
+    clock = ReplayClock(speed)
+    can = RecordingDriver(path, "can", realtime=realtime, clock=clock)
+    imu = RecordingDriver(path, "imu", realtime=realtime, clock=clock, on_warning=_quiet)
     engine = AcquisitionEngine(
-        [Source(d.stream, d) for d in drivers],
-        ClassifyListener(classifier, out.append),
+        [Source(d.stream, d) for d in (can, imu)],
+        ClassifyListener(classifier, emit),
         name="replay",
         feed_name="feed",
         idle_s=0.005,
@@ -464,10 +481,15 @@ def replay_through_engine(
     engine.open()
     engine.start()
     try:
-        while not all(d.done for d in drivers) and engine.error is None:
+        while not (can.done and imu.done) and engine.error is None:
             time.sleep(0.01)
     finally:
         engine.stop()
     if engine.error is not None:
         raise engine.error
+    require_tracksense(can.recording, allow_unfinished=False)
     return out
+
+
+def _quiet(_line: str) -> None:
+    """The second driver's warnings: the first already said them."""

@@ -1,16 +1,18 @@
 """``tracksense replay``: the live loop on a recording, as fast as it reads or paced.
 
-Raw frames go through the StreamLogger again when the file has raw streams (decoded a block
-at a time while both raw streams run forward; the time-ordered merge, frame by frame, with
-``--realtime`` or once a stream steps back), else the decoded streams. Its per-window
-features and decisions before the temporal filter equal offline ``extract`` + ``predict``
-on the same file. :func:`~tracksense.pipeline.live_runner.replay_through_engine` is the same
-replay through the acquisition engine, as the live drivers feed it (tested equal).
+Raw frames go through the StreamLogger again when the file has raw streams, else the
+decoded streams. With ``--realtime`` the raw streams go through the live loop's acquisition
+engine over recording-backed drivers, paced at ``--speed``
+(:func:`~tracksense.pipeline.live_runner.replay_through_engine`: replay = live by
+construction); without it they are decoded a block at a time while both run forward (numpy,
+>= 500x real time), item by item in recorded order, as the engine feeds them, once a stream
+steps back (tested equal). Its per-window features and decisions before the temporal filter
+equal offline ``extract`` + ``predict`` on the same file.
 """
 
 from __future__ import annotations
 
-import math
+import heapq
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -33,10 +35,12 @@ __all__ = ["replay_recording"]
 
 
 class _Pacer:
-    """Sleeps so that data time ``t_ns`` is delivered at its wall time (``--realtime``)."""
+    """Sleeps so that data time ``t_ns`` is delivered at its wall time (``--realtime``),
+    ``speed`` data seconds per wall second."""
 
-    def __init__(self, realtime: bool) -> None:
+    def __init__(self, realtime: bool, speed: float = 1.0) -> None:
         self.realtime = realtime
+        self.speed = speed
         self._origin: tuple[int, float] | None = None
 
     def __call__(self, t_ns: int) -> None:
@@ -44,7 +48,7 @@ class _Pacer:
             return
         if self._origin is None:
             self._origin = (t_ns, time.monotonic())
-        delay = self._origin[1] + (t_ns - self._origin[0]) / 1e9 - time.monotonic()
+        delay = self._origin[1] + (t_ns - self._origin[0]) / 1e9 / self.speed - time.monotonic()
         if delay > 0:
             time.sleep(delay)
 
@@ -59,6 +63,7 @@ def replay_recording(
     temporal: str = "auto",
     p_stay: float | None = None,
     realtime: bool = False,
+    speed: float = 1.0,
     source: str = "auto",
     on_decision: Callable[[Decision], None] | None = None,
     on_row: Callable[[dict[str, Any]], None] | None = None,
@@ -74,6 +79,8 @@ def replay_recording(
     ``on_block`` every decoded block pushed (``LiveClassifier.block_sink``).
     ``trained_windowing`` and ``gate`` are the model file's window length / hop and
     out-of-distribution gate (see :class:`~tracksense.pipeline.live_core.LiveClassifier`).
+    ``realtime`` paces the data at ``speed`` data seconds per wall second; raw streams then
+    go through the acquisition engine, as live (the hooks are called on its feed thread).
     A damaged chunk is skipped with a warning (its windows are invalid), as in ``extract``.
     """
     from tracksense.drivers.recording.reader import open_stream
@@ -84,10 +91,6 @@ def replay_recording(
     if source == "raw" and not has_raw:
         raise TracksenseError(f"{path}: no raw CAN + serial streams to replay")
     use_raw = source == "raw" or (source == "auto" and has_raw)
-    # from raw frames the decoded streams are only checked, not converted
-    decoded = _decoded_columns().values()
-    wanted = {topic: () for topic, _ in decoded} if use_raw else dict(decoded)
-    stream = open_stream(path, raw_blocks=use_raw, columns=wanted)
     out: list[Decision] = []
 
     def emit(decisions: list[Decision]) -> None:
@@ -96,11 +99,14 @@ def replay_recording(
             if on_decision is not None:
                 on_decision(d)
 
+    def emit_one(d: Decision) -> None:
+        emit([d])
+
     def make(t0_ns: int | None) -> LiveClassifier:
         from tracksense.config import load_vehicle_config
         from tracksense.drivers.recording.reader import embedded_vehicle, vehicle_toml_of
 
-        toml = vehicle_toml_of(stream.info.metadata)
+        toml = vehicle_toml_of(probe.info.metadata)
         vehicle = config or embedded_vehicle(path, toml) or load_vehicle_config()
         clf = LiveClassifier(
             model,
@@ -118,9 +124,20 @@ def replay_recording(
         clf.block_sink = on_block  # every decoded block pushed (a live view)
         return clf
 
-    pace = _Pacer(realtime)
-    replay = _replay_raw if use_raw else _replay_decoded
-    clf = replay(stream, make, emit, pace)
+    if use_raw and realtime:  # as live: the engine over recording-backed drivers
+        from tracksense.pipeline.live_runner import replay_through_engine
+
+        clf = make(None)
+        replay_through_engine(str(path), clf, realtime=True, speed=speed, on_decision=emit_one)
+        return out
+    # from raw frames the decoded streams are only checked, not converted
+    decoded = _decoded_columns().values()
+    wanted = {topic: () for topic, _ in decoded} if use_raw else dict(decoded)
+    stream = open_stream(path, raw_blocks=use_raw, columns=wanted)
+    if use_raw:
+        clf = _replay_raw(stream, make, emit)
+    else:
+        clf = _replay_decoded(stream, make, emit, _Pacer(realtime, speed))
     require_tracksense(stream, allow_unfinished=False)
     emit(clf.finish())
     return out
@@ -143,15 +160,13 @@ def _replay_raw(
     stream: Any,
     make: Callable[[int | None], LiveClassifier],
     emit: Callable[[list[Decision]], None],
-    pace: _Pacer,
 ) -> LiveClassifier:
-    """Raw frames of each chunk through the StreamLogger again.
+    """Raw frames of each chunk through the StreamLogger again, as fast as they decode.
 
-    Without ``--realtime`` the frames and reads of several chunks at a time go through the
-    logger's block decoders (numpy; the samples the frame-by-frame path gives) and the
-    decoded blocks to the classifier. With it, or from the first raw stream that runs
-    backwards in time, the items are merged in time order and fed one by one
-    (:class:`_TimeMerge`).
+    The frames and reads of several chunks at a time go through the logger's block decoders
+    (numpy; the samples the frame-by-frame path gives). From the first raw stream that runs
+    backwards in time, each chunk's items go one by one in recorded order, each stream in
+    its own order (as the acquisition engine feeds a live run).
     """
     from tracksense.drivers.logger import StreamLogger
     from tracksense.drivers.recording import topics
@@ -159,34 +174,24 @@ def _replay_raw(
     clf = make(None)
     blocks = SampleBlocks(lambda s, t, d: emit(clf.push_block(s, t, d)))
     logger = StreamLogger(None, clf.config, on_motor=blocks.on_motor, on_imu=blocks.on_imu)
-    merge = _TimeMerge(2)
-    bulk = _RawBatch(logger, clf, emit) if not pace.realtime else None
-
-    def feed(items: list[Any]) -> None:
-        for item in items:
-            if pace.realtime:
-                pace(item.t_ns)
-            if isinstance(item, CanFrame):
-                logger.on_can_frame(item)
-            else:
-                logger.on_serial_chunk(item)
-
+    bulk: _RawBatch | None = _RawBatch(logger, clf, emit)
     for chunk in stream:
         can = _joined_can(chunk.raw_blocks.get(topics.TOPIC_CAN_RAW, []))
         serial = _joined_serial(chunk.raw_blocks.get(topics.TOPIC_SERIAL_RAW, []))
         if bulk is not None and bulk.add(can, serial):
             continue
-        if bulk is not None:  # a raw stream ran backwards: in time order from here on
+        if bulk is not None:  # a raw stream ran backwards: item by item from here on
             bulk.decode()
             bulk = None
-        if can is not None:
-            merge.add(0, can.t_ns, can.frames())
-        if serial is not None:
-            merge.add(1, serial.t_ns, serial.chunks())
-        feed(merge.release(chunk.start_ns))
+        frames = can.frames() if can is not None else []
+        reads = serial.chunks() if serial is not None else []
+        for item in heapq.merge(frames, reads, key=lambda i: i.t_ns):
+            if isinstance(item, CanFrame):
+                logger.on_can_frame(item)
+            else:
+                logger.on_serial_chunk(item)
     if bulk is not None:
         bulk.decode()
-    feed(merge.release(None))
     logger.close()
     blocks.flush()
     return clf
@@ -260,46 +265,6 @@ class _RawBatch:
             self.emit(self.clf.push_block(STREAM_IMU, imu.t_ns, data))
         self.parts = ([], [])
         self.items = 0
-
-
-class _TimeMerge:
-    """Items of several time-ordered streams, arriving chunk by chunk, handed on in time
-    order (ties: the lower stream first, then arrival, as ``heapq.merge``). An item is
-    released once no later chunk can bring an earlier one: every stream has passed it, or
-    the next chunks start after it (a block never begins before its chunk's first message).
-    """
-
-    def __init__(self, n: int) -> None:
-        self._t = np.zeros(0, np.int64)
-        self._stream = np.zeros(0, np.int64)
-        self._items: list[Any] = []
-        self._last: list[int | None] = [None] * n
-
-    def add(self, stream: int, t_ns: np.ndarray, items: list[Any]) -> None:
-        if not items:
-            return
-        self._t = np.concatenate([self._t, np.asarray(t_ns, np.int64)])
-        self._stream = np.concatenate([self._stream, np.full(len(items), stream, np.int64)])
-        self._items += items
-        last = self._last[stream]
-        self._last[stream] = int(t_ns[-1]) if last is None else max(last, int(t_ns[-1]))
-
-    def release(self, chunk_start_ns: int | None) -> list[Any]:
-        """Items safe to hand on, in order; ``None``: the end, everything."""
-        if chunk_start_ns is None:
-            bound: float = math.inf
-        else:
-            passed = [t for t in self._last if t is not None]
-            bound = min(passed) if len(passed) == len(self._last) else -math.inf
-            bound = max(bound, chunk_start_ns)
-        order = np.lexsort((np.arange(len(self._items)), self._stream, self._t))
-        t_sorted = self._t[order]
-        cut = len(order) if bound == math.inf else int(np.searchsorted(t_sorted, bound))
-        out = [self._items[i] for i in order[:cut].tolist()]
-        keep = order[cut:]
-        self._items = [self._items[i] for i in keep.tolist()]
-        self._t, self._stream = t_sorted[cut:], self._stream[keep]
-        return out
 
 
 def _decoded_columns() -> dict[str, tuple[str, tuple[str, ...]]]:

@@ -123,3 +123,83 @@ def test_replay_through_the_engine_equals_live(vehicle, model, tmp_path):
     for a, b in zip(replayed, live, strict=True):
         assert a.raw_label == b.raw_label
         assert a.raw_probabilities == pytest.approx(b.raw_probabilities, rel=1e-12, abs=1e-15)
+
+
+@pytest.fixture(scope="module")
+def short_recording(vehicle, tmp_path_factory):
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    path = tmp_path_factory.mktemp("paced") / "run.mcap"
+    return simulate_recording(vehicle, [("gravel", 6.0), ("mud", 6.0)], 12.0, path, seed=6)
+
+
+def test_realtime_replay_goes_through_the_engine_and_equals_the_fast_replay(
+    model, short_recording, monkeypatch
+):
+    """``replay --realtime`` (paced, here at 50x) is the engine over RecordingDriver sources;
+    its decisions, rows and hooks equal the fast block replay's and offline extract +
+    predict."""
+    import pandas as pd
+
+    from tracksense.features.labels import LABEL_COLUMNS
+    from tracksense.features.table import rows_to_frame
+    from tracksense.pipeline import live_runner
+    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.replay import replay_recording
+
+    calls: list[dict] = []
+    through = live_runner.replay_through_engine
+    monkeypatch.setattr(
+        live_runner,
+        "replay_through_engine",
+        lambda *a, **k: calls.append(k) or through(*a, **k),
+    )
+
+    def run(**options):
+        rows, hooked, blocks = [], [], {"imu": 0, "motors": 0}
+
+        def on_block(stream, t_ns, data):
+            blocks[stream] += len(t_ns)
+
+        got = replay_recording(
+            short_recording, model, window_s=W, hop_s=H, on_decision=hooked.append,
+            on_row=rows.append, on_block=on_block, **options,
+        )  # fmt: skip
+        assert hooked == got
+        return got, rows_to_frame(rows), blocks
+
+    paced, paced_rows, paced_blocks = run(realtime=True, speed=50.0)
+    assert len(calls) == 1 and calls[0]["realtime"] and calls[0]["speed"] == 50.0
+    fast, fast_rows, fast_blocks = run()
+    assert len(calls) == 1  # the fast replay keeps the block decoders
+    assert paced_blocks == fast_blocks and min(fast_blocks.values()) > 0
+    pd.testing.assert_frame_equal(paced_rows, fast_rows)
+    assert [(d.t_start, d.t_end, d.valid, d.raw_label) for d in paced] == [
+        (d.t_start, d.t_end, d.valid, d.raw_label) for d in fast
+    ]
+    for a, b in zip(paced, fast, strict=True):
+        assert a.raw_probabilities == pytest.approx(b.raw_probabilities, rel=1e-12, abs=1e-15)
+
+    offline = extract_recording(short_recording, window_s=W, hop_s=H)
+    valid = offline["valid"].to_numpy(bool)
+    assert valid.sum() >= 3 and [d.valid for d in paced] == list(valid)
+    cols = [c for c in offline.columns if c not in ("recording", "label", *LABEL_COLUMNS)]
+    pd.testing.assert_frame_equal(paced_rows[cols], offline[cols].reset_index(drop=True))
+    got = np.array([[d.raw_probabilities[c] for c in model.classes_] for d in paced if d.valid])
+    np.testing.assert_allclose(got, model.predict_proba(offline[valid]), rtol=1e-12, atol=1e-15)
+    assert [d.raw_label for d in paced if d.valid] == list(model.predict(offline[valid]))
+
+
+def test_cli_replay_realtime_at_speed_prints_the_fast_replays_lines(
+    model_path, short_recording, capsys
+):
+    from tracksense.pipeline.cli import main
+
+    args = [str(short_recording), "--model", str(model_path), "--window", str(W), "--hop", str(H)]
+    assert main(["replay", *args, "--realtime", "--speed", "50"]) == 0
+    paced = capsys.readouterr().out.splitlines()
+    assert main(["replay", *args]) == 0
+    fast = capsys.readouterr().out.splitlines()
+    assert len(paced) >= 4 and paced == fast
+    assert main(["replay", *args, "--speed", "50"]) == 1  # pacing needs --realtime
+    assert "--realtime" in capsys.readouterr().err

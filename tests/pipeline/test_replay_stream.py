@@ -84,8 +84,9 @@ def test_replay_of_a_far_future_block_follows_the_data(tmp_path: Path, vehicle, 
 
 
 def test_raw_replay_in_blocks_equals_frame_by_frame(tmp_path: Path, vehicle, model, monkeypatch):
-    """The raw frames decoded in blocks (numpy) give the decisions and rows of the frames
-    merged in time order and fed one by one through the StreamLogger (the --realtime path)."""
+    """The raw frames decoded in blocks (numpy) give the decisions and rows of the frames fed
+    one by one through the StreamLogger: in recorded order (the path once a stream steps
+    back) and through the acquisition engine (the --realtime path, paced at 100x)."""
     import dataclasses
 
     from tracksense.pipeline import replay
@@ -96,15 +97,19 @@ def test_raw_replay_in_blocks_equals_frame_by_frame(tmp_path: Path, vehicle, mod
     )
     timing = {"compute_s", "compute_cpu_s", "features_s"}
 
-    def run() -> tuple[list, list]:
+    def run(**options) -> tuple[list, list]:
         rows: list[dict] = []
-        got = replay.replay_recording(path, model, window_s=W, hop_s=H, on_row=rows.append)
+        got = replay.replay_recording(
+            path, model, window_s=W, hop_s=H, on_row=rows.append, **options
+        )
         kept = [{k: v for k, v in dataclasses.asdict(d).items() if k not in timing} for d in got]
         return kept, rows
 
     blocks, block_rows = run()
+    engine, engine_rows = run(realtime=True, speed=100.0)
     monkeypatch.setattr(replay._RawBatch, "add", lambda self, can, serial: False)
     frames, frame_rows = run()
     assert len(blocks) >= 40 and sum(d["valid"] for d in blocks) >= 30
     assert repr(blocks) == repr(frames)  # repr: NaN equals NaN
     assert repr(block_rows) == repr(frame_rows)
+    assert repr(blocks) == repr(engine) and repr(block_rows) == repr(engine_rows)
