@@ -1,33 +1,35 @@
-"""Every subcommand over damaged and hostile inputs: exit 0/1/2, one line, no traceback.
+"""Every subcommand over damaged and hostile files: exit 0/1/2, one line, no traceback.
 
-The corpus: truncated, bit-flipped and garbage recordings, tables, model files, vehicle
-files and report folders; semantically hostile tables (NaN, inf, strings, one class) and
-manifests; bad numbers; output paths into missing folders or under regular files. The
-rule (README, "The command line"): exit 0 on success, 1 for a runtime failure, 2 for bad
-usage, each failure one line on stderr naming the problem, never a traceback. A few
-memory-hungry inputs run in a child process under an address-space cap.
+The corpus: truncated, bit-flipped and garbage recordings, import sources, tables, model
+files, vehicle files, CSV data sets and report folders; semantically hostile tables (NaN,
+inf, strings, one class) and manifests. The rule (README, "The command line"): exit 0 on
+success, 1 for a runtime failure, 2 for bad usage, each failure one line on stderr naming
+the problem, never a traceback. Hostile arguments (numbers, paths, memory bombs):
+test_robustness_arguments.py.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
-import math
-import os
-import resource
-import subprocess
 import sys
 import zipfile
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from cli_corpus import (
+    FAST,
+    assert_one_line,
+    check,
+    make_table,
+    replay_argv,
+    run_cli,
+    vehicle_text,
+)
+from hypothesis import given
 from hypothesis import strategies as st
 
-from tracksense.pipeline.cli import build_parser, main
+from tracksense.pipeline.cli import build_parser
 
 # every subcommand, as `tracksense --help` lists them (a new one must join the corpus)
 SUBCOMMANDS = (
@@ -45,113 +47,9 @@ SUBCOMMANDS = (
     "import",
     "export-bn",
 )
-FAST = settings(
-    max_examples=30,
-    deadline=None,  # a loaded machine: assert on outcomes, not on time
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
-    derandomize=True,  # the same corpus every run: a failure reproduces
-)
 
-
-def run_cli(argv: Sequence[str]) -> tuple[int, str]:
-    """Run ``tracksense ARGV`` in this process: (exit code, stderr)."""
-    err, out = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
-        try:
-            code = main([str(a) for a in argv])
-        except SystemExit as exc:  # argparse: usage errors and --help
-            code = exc.code if isinstance(exc.code, int) else 0
-    return code, err.getvalue()
-
-
-def assert_one_line(code: int, err: str, argv: Sequence[str] = ()) -> None:
-    """The CLI rule: exit 0/1/2; a failure is one stderr line naming the command."""
-    where = f"tracksense {' '.join(map(str, argv))}"
-    assert code in (0, 1, 2), f"{where}: exit {code}: {err}"
-    assert "Traceback" not in err and "usage:" not in err, f"{where}: {err}"
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert not any(line[0].isspace() for line in lines), f"{where}: {err}"
-    errors = [line for line in lines if ": error: " in line]
-    if code != 0:
-        assert len(errors) == 1, f"{where}: exit {code} with stderr {err!r}"
-        assert errors[0].startswith("tracksense"), errors[0]
-    else:
-        assert not errors, f"{where}: exit 0 with {errors}"
-
-
-def check(argv: Sequence[str]) -> int:
-    code, err = run_cli(argv)
-    assert_one_line(code, err, argv)
-    return code
-
-
-# -- the valid inputs the corpus damages --------------------------------------------------
-
-
-@pytest.fixture(autouse=True, scope="module")
-def one_openmp_thread():
-    """Fits on one OpenMP thread: on a loaded 2-core machine OpenMP's spinning threads
-    turn a 0.5 s boosting fit of 36 windows into 90 s (measured)."""
-    import sklearn.ensemble  # noqa: F401  (loads the OpenMP runtime the limit applies to)
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1, user_api="openmp"):
-        yield
-
-
-@pytest.fixture(scope="module")
-def corpus(tmp_path_factory) -> dict[str, Path]:
-    from tracksense.classifiers.persistence import save_model
-    from tracksense.classifiers.reference import GradientBoostingReference
-    from tracksense.config import load_vehicle_config
-    from tracksense.features.table import FEATURE_COLUMNS, PAPER_FEATURES
-    from tracksense.pipeline.extract import write_table
-    from tracksense.pipeline.simulate.run import simulate_recording
-
-    root = tmp_path_factory.mktemp("corpus")
-    rec = simulate_recording(load_vehicle_config(), "sand", 3.0, root / "rec.mcap", seed=2)
-    table = _table(np.random.default_rng(0))
-    write_table(table, root / "table.parquet")
-    # the damaged-file corpus: the paper's four features keep each fit of a table that
-    # survives its damage short
-    small = table[[c for c in table.columns if c not in FEATURE_COLUMNS or c in PAPER_FEATURES]]
-    write_table(small, root / "small.parquet")
-    write_table(small, root / "small.csv")
-    model = GradientBoostingReference(max_iter=5, n_threads=1).fit(table)
-    save_model(model, root / "model.tsm", training_table=table)
-    return {
-        "root": root,
-        "rec": rec,
-        "table": root / "table.parquet",
-        "small": root / "small.parquet",
-        "csv": root / "small.csv",
-        "model": root / "model.tsm",
-    }
-
-
-def _table(rng: np.random.Generator, classes: Sequence[str] = ("asphalt", "mud", "sand")):
-    """A small labelled feature table: 3 runs per class, 4 windows of 1 s per run."""
-    from tracksense.features.table import FEATURE_COLUMNS, rows_to_frame
-
-    rows = []
-    for k, label in enumerate(classes):
-        for run in range(3):
-            for w in range(4):
-                row = {c: rng.normal(k, 1.0) for c in FEATURE_COLUMNS}
-                row |= {
-                    "recording": f"{label}_{run}",
-                    "label": label,
-                    "t_start": float(w),
-                    "t_end": float(w + 1),
-                    "maneuver": "straight",
-                    "valid": True,
-                    "n_imu": 400,
-                    "n_motor": 100,
-                    "invalid_reason": "",
-                    "nan_reasons": "",
-                }
-                rows.append(row)
-    return rows_to_frame(rows)
+# fits on one OpenMP thread (conftest.py)
+pytestmark = pytest.mark.usefixtures("one_openmp_thread")
 
 
 def _damage(data: bytes, how: str, where: float, byte: int) -> bytes:
@@ -265,7 +163,7 @@ def test_a_window_longer_than_the_recording_is_said_in_one_line(corpus, tmp_path
 def _hostile_tables(corpus) -> dict[str, object]:
     from tracksense.features.table import FEATURE_COLUMNS
 
-    base = _table(np.random.default_rng(1))
+    base = make_table(np.random.default_rng(1))
     out = {}
     t = base.copy()
     t[list(FEATURE_COLUMNS)] = np.nan
@@ -366,16 +264,12 @@ MANIFEST_KEYS = (
 )
 
 
-def _replay(corpus, model: Path) -> list[str]:
-    return ["replay", corpus["rec"], "--model", model, "--window", "1", "--hop", "1"]
-
-
 @FAST
 @given(damage=DAMAGE)
 def test_damaged_model_files(corpus, damage):
     bad = corpus["root"] / "bad.tsm"
     bad.write_bytes(_damage(corpus["model"].read_bytes(), *damage))
-    check(_replay(corpus, bad))
+    check(replay_argv(corpus, bad))
     check(["export-bn", bad, "-o", corpus["root"] / "net.bif"])
 
 
@@ -391,7 +285,7 @@ def test_hostile_manifest_entries(corpus, key, value):
     with zipfile.ZipFile(bad, "w") as zf:
         for name, data in members.items():
             zf.writestr(name, data)
-    check(_replay(corpus, bad))
+    check(replay_argv(corpus, bad))
     check(["export-bn", bad, "-o", corpus["root"] / "net.xmlbif"])
 
 
@@ -402,10 +296,10 @@ def test_model_files_of_other_kinds(corpus, tmp_path):
         "text.tsm": "ünïcode".encode(),
     }.items():
         (tmp_path / name).write_bytes(data)
-        check(_replay(corpus, tmp_path / name))
+        check(replay_argv(corpus, tmp_path / name))
     (tmp_path / "dir.tsm").mkdir()
-    check(_replay(corpus, tmp_path / "dir.tsm"))
-    check(_replay(corpus, tmp_path / "missing.tsm"))
+    check(replay_argv(corpus, tmp_path / "dir.tsm"))
+    check(replay_argv(corpus, tmp_path / "missing.tsm"))
     check(["live", "--sim", "asphalt:5", "--model", tmp_path / "pickle.tsm"])
 
 
@@ -416,16 +310,10 @@ HOSTILE_TOML = st.sampled_from(
 )
 
 
-def _vehicle_text() -> str:
-    from importlib import resources
-
-    return (resources.files("tracksense") / "vehicles" / "maxxii.toml").read_text()
-
-
 @FAST
 @given(line=st.integers(0, 200), value=HOSTILE_TOML)
 def test_hostile_vehicle_values(corpus, line, value):
-    lines = _vehicle_text().splitlines()
+    lines = vehicle_text().splitlines()
     numeric = [i for i, t in enumerate(lines) if "=" in t and t.split("=")[1].strip()[:1].isdigit()]
     i = numeric[line % len(numeric)]
     key = lines[i].split("=")[0]
@@ -442,7 +330,7 @@ def test_hostile_vehicle_values(corpus, line, value):
 @given(damage=DAMAGE)
 def test_damaged_vehicle_files(corpus, damage):
     bad = corpus["root"] / "damaged.toml"
-    bad.write_bytes(_damage(_vehicle_text().encode(), *damage))
+    bad.write_bytes(_damage(vehicle_text().encode(), *damage))
     out = corpus["root"] / "out"
     out.mkdir(exist_ok=True)
     check(["simulate", "--config", bad, "--terrain", "sand", "--duration", "0.5", "-o", out / "d"])
@@ -521,171 +409,3 @@ def test_report_folders_that_are_not_reports(tmp_path):
     check(["report", tmp_path])
     (tmp_path / "metrics.json").write_bytes(b"\xff\xfe{")
     check(["report", tmp_path])
-
-
-# -- numbers and paths --------------------------------------------------------------------
-
-BAD_NUMBERS = ("inf", "-inf", "nan", "1e309", "-1", "0", "abc", "", "1e12", "0x10", "1_0")
-
-
-@pytest.mark.parametrize("value", BAD_NUMBERS)
-def test_bad_numbers_are_usage_errors_before_any_work(corpus, tmp_path, value):
-    rec, model, table = corpus["rec"], corpus["model"], corpus["table"]
-    out = tmp_path / "x"
-    cases = [
-        (["simulate", "--terrain", "sand", "-o", out], "--duration"),
-        (["simulate", "--terrain", "sand", "-o", out], "--seed"),
-        (["simulate", "--campaign", "--out-dir", out], "--runs-per-terrain"),
-        (["simulate", "--campaign", "--out-dir", out], "--workers"),
-        (["extract", rec, "-o", f"{out}.csv"], "--window"),
-        (["extract", rec, "-o", f"{out}.csv"], "--hop"),
-        (["extract", rec, "-o", f"{out}.csv"], "--workers"),
-        (["evaluate", table, "--classifier", "gbm", "--report", out], "--folds"),
-        (["evaluate", table, "--classifier", "gbm", "--report", out], "--seed"),
-        (["evaluate", table, "--classifier", "gbm", "--report", out], "--p-stay"),
-        (["replay", rec, "--model", model], "--window"),
-        (["replay", rec, "--model", model], "--p-stay"),
-        (["live", "--sim", "sand:5", "--model", model], "--duration"),
-        (["live", "--sim", "sand:5", "--model", model], "--seed"),
-        (["live", "--sim", "sand:5", "--model", model], "--imu-baud"),
-        (["record", "--sim", "sand", "-o", out], "--duration"),
-        (["record", "--sim", "sand", "-o", out], "--split-duration"),
-        (["record", "--sim", "sand", "-o", out], "--sim-speed"),
-        (["live", "--sim", "sand:5", "--model", model], "--speed"),
-    ]
-    for prefix, option in cases:
-        argv = [*prefix, option, value]
-        parsed = _parse(argv)
-        if parsed is None:  # refused by argparse: exit 2, one line, nothing written
-            assert not out.exists(), argv
-            continue
-        # accepted: then the value is an ordinary one for this option (a seed may be 0)
-        number = getattr(parsed, option.lstrip("-").replace("-", "_"))
-        assert math.isfinite(number) and number >= 0, argv
-        assert value == "1_0" or (value == "0" and option == "--seed"), argv  # 1_0 is 10
-
-
-def _parse(argv: list) -> object:
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err):
-        try:
-            return build_parser().parse_args([str(a) for a in argv])
-        except SystemExit as exc:
-            assert exc.code == 2
-    assert_one_line(2, err.getvalue(), argv)
-    return None
-
-
-def test_simulated_schedules_and_runs_beyond_memory(corpus, tmp_path):
-    model = corpus["model"]
-    for schedule in ("sand:1e12", "sand:inf", "sand:nan", "sand:-5", "sand", ":5", "sand:5,"):
-        code, err = run_cli(["live", "--sim", schedule, "--model", model])
-        assert_one_line(code, err, [schedule])
-        assert code == 1 and "TERRAIN:SECONDS" in err
-    for argv in (
-        ["live", "--sim", "sand:600000", "--model", model],
-        ["record", "--sim", "sand", "-o", tmp_path / "r.mcap", "--duration", "600000"],
-        [
-            "record",
-            "--sim",
-            "sand",
-            "-o",
-            tmp_path / "r.mcap",
-            "--sim-speed",
-            "1000",
-            "--duration",
-            "600",
-        ],
-    ):
-        code, err = run_cli(argv)
-        assert_one_line(code, err, argv)
-        assert code == 1 and "GiB of memory" in err and not (tmp_path / "r.mcap").exists()
-
-
-def test_scheduler_addresses(corpus, tmp_path):
-    for address in ("notaurl", "tcp://", "tcp://host", "http://host:80", "tcp://h:99999"):
-        argv = ["extract", corpus["rec"], "-o", tmp_path / "f.csv", "--engine", "dask"]
-        code, err = run_cli([*argv, "--scheduler", address])
-        assert_one_line(code, err, argv)
-        assert code == 2 and "scheduler" in err
-    code, err = run_cli(["extract", corpus["rec"], "-o", tmp_path / "f.csv", "--scheduler", "h:1"])
-    assert code == 1 and "--engine dask" in err
-
-
-def test_output_paths_are_checked_before_any_work(corpus, tmp_path):
-    rec, model, table = corpus["rec"], corpus["model"], corpus["table"]
-    plain = tmp_path / "plain"
-    plain.write_text("a regular file")
-    for target in (tmp_path / "missing" / "x", plain / "x"):
-        argvs = [
-            ["simulate", "--terrain", "sand", "--duration", "1", "-o", target],
-            ["simulate", "--campaign", "--out-dir", plain / "d"],
-            ["inspect", "--recover", rec, "-o", target],
-            ["import-csv", tmp_path, "-o", plain / "d"],
-            ["extract", rec, "-o", f"{target}.csv"],
-            ["train", table, "--classifier", "gbm", "-o", target],
-            ["evaluate", table, "--classifier", "gbm", "--report", plain / "r"],
-            ["record", "--sim", "sand", "-o", target],
-            ["live", "--sim", "sand:5", "--model", model, "-o", target],
-        ]
-        for argv in argvs:
-            code, err = run_cli(argv)
-            assert_one_line(code, err, argv)
-            assert code == 2 and ("does not exist" in err or "is a file" in err), (argv, err)
-    # a folder where a file is wanted, and a file where a folder is wanted
-    code, err = run_cli(["train", table, "--classifier", "gbm", "-o", tmp_path])
-    assert code == 2 and "is a folder" in err
-    code, err = run_cli(["evaluate", table, "--classifier", "gbm", "--report", plain])
-    assert code == 2 and "is a file" in err
-
-
-# -- memory: hostile inputs in a child process under an address-space cap -----------------
-
-CAP_BYTES = 3 << 30  # numpy + scipy + scikit-learn map ~1 GiB; the bombs ask for far more
-
-
-def _capped(argv: Sequence[str]) -> subprocess.CompletedProcess:
-    def limit() -> None:
-        resource.setrlimit(resource.RLIMIT_AS, (CAP_BYTES, CAP_BYTES))
-
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    return subprocess.run(
-        [sys.executable, "-m", "tracksense.pipeline.cli", *map(str, argv)],
-        capture_output=True,
-        text=True,
-        preexec_fn=limit,
-        env=env,
-        timeout=120,
-    )
-
-
-@pytest.mark.slow
-def test_memory_bombs_are_refused_under_a_memory_cap(corpus, tmp_path):
-
-    # a ~1 MB model file listing a 1 GiB member with its true digest
-    from model_bomb import write_member_bomb
-
-    bomb = write_member_bomb(corpus["model"], tmp_path / "bomb.tsm", 1 << 30)
-    assert bomb.stat().st_size < 2 << 20
-    fast = _vehicle_text().replace("imu_rate_hz = 400.0", "imu_rate_hz = 1e9")
-    (tmp_path / "fast.toml").write_text(fast)
-    for argv, words in (
-        (_replay(corpus, bomb), "declares 1073741824 bytes"),
-        (["simulate", "--terrain", "sand", "--duration", "1e12", "-o", tmp_path / "s"], "week"),
-        (["simulate", "--terrain", "sand", "--duration", "6e5", "-o", tmp_path / "s"], "GiB"),
-        (
-            [
-                "simulate",
-                "--config",
-                tmp_path / "fast.toml",
-                "--terrain",
-                "mud",
-                "-o",
-                tmp_path / "f",
-            ],
-            "imu_rate_hz",
-        ),
-    ):
-        done = _capped(argv)
-        assert_one_line(done.returncode, done.stderr, argv)
-        assert done.returncode in (1, 2) and words in done.stderr, (argv, done.stderr)
