@@ -29,7 +29,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 from tracksense.errors import TracksenseError
 
@@ -396,6 +396,69 @@ def label_recording(
     )
 
 
+class _LabelledCopy:
+    """The writer side of :func:`_copy`: channels registered on first use, the new labels
+    written in time order between the input's messages."""
+
+    def __init__(self, writer: Any, info: Any, labels: list[tuple[int, str]]) -> None:
+        from tracksense.drivers.recording import topics
+        from tracksense.drivers.recording.schemas import message_class
+
+        self.writer = writer
+        self.info = info
+        self.labels = collections.deque(labels)
+        self.label_cls = message_class(topics.SCHEMA_LABEL)
+        self.schema_ids: dict[int, int] = {}
+        self.channel_ids: dict[int, int] = {}
+        self.label_channel: list[int] = []
+        self.sequence = 0
+
+    def channel_id(self, cid: int) -> int:
+        from tracksense.drivers.recording import topics
+
+        if cid not in self.channel_ids:
+            c = self.info.channels[cid]
+            schemas = self.info.schemas
+            if c.schema_id and c.schema_id not in self.schema_ids and c.schema_id in schemas:
+                s = schemas[c.schema_id]
+                self.schema_ids[c.schema_id] = self.writer.register_schema(
+                    s.name, s.encoding, s.data
+                )
+            self.channel_ids[cid] = self.writer.register_channel(
+                topic=c.topic,
+                message_encoding=c.message_encoding,
+                schema_id=self.schema_ids.get(c.schema_id, 0),
+                metadata=dict(c.metadata),
+            )
+            if c.topic == topics.TOPIC_LABEL:
+                self.label_channel.append(self.channel_ids[cid])
+        return self.channel_ids[cid]
+
+    def write_labels_until(self, t_ns: float) -> None:
+        from tracksense.drivers.recording import topics
+
+        labels, writer = self.labels, self.writer
+        while labels and labels[0][0] <= t_ns:
+            t, name = labels.popleft()
+            if not self.label_channel:
+                name_, encoding, data = _label_schema()
+                sid = writer.register_schema(name_, encoding, data)
+                self.label_channel.append(
+                    writer.register_channel(
+                        topics.TOPIC_LABEL, topics.MESSAGE_ENCODING_PROTOBUF, sid
+                    )
+                )
+            msg = self.label_cls(t_ns=t, label=name, source=SEGMENTS_SOURCE)
+            writer.add_message(
+                channel_id=self.label_channel[0],
+                log_time=t,
+                data=msg.SerializeToString(),
+                publish_time=t,
+                sequence=self.sequence,
+            )
+            self.sequence += 1
+
+
 def _copy(
     src: Path,
     tmp: Path,
@@ -410,7 +473,6 @@ def _copy(
 
     from tracksense.drivers.recording import topics
     from tracksense.drivers.recording.chunks import ChunkData, ChunkWalk
-    from tracksense.drivers.recording.schemas import message_class
     from tracksense.errors import RecordingError
 
     with open(src, "rb") as f:
@@ -418,7 +480,6 @@ def _copy(
         header = reader.get_header()
         metadata = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
         attachments = list(reader.iter_attachments())
-    label_cls = message_class(topics.SCHEMA_LABEL)
     walk = ChunkWalk(src)
     info = walk.info
     replaced = 0
@@ -429,55 +490,13 @@ def _copy(
             writer.add_metadata(name, record)
         for a in attachments:
             writer.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
-        schema_ids: dict[int, int] = {}
-        channel_ids: dict[int, int] = {}
-        label_channel: list[int] = []
-        sequence = [0]
-
-        def channel_id(cid: int) -> int:
-            if cid not in channel_ids:
-                c = info.channels[cid]
-                if c.schema_id and c.schema_id not in schema_ids and c.schema_id in info.schemas:
-                    s = info.schemas[c.schema_id]
-                    schema_ids[c.schema_id] = writer.register_schema(s.name, s.encoding, s.data)
-                channel_ids[cid] = writer.register_channel(
-                    topic=c.topic,
-                    message_encoding=c.message_encoding,
-                    schema_id=schema_ids.get(c.schema_id, 0),
-                    metadata=dict(c.metadata),
-                )
-                if c.topic == topics.TOPIC_LABEL:
-                    label_channel.append(channel_ids[cid])
-            return channel_ids[cid]
-
-        def write_labels_until(t_ns: float) -> None:
-            while labels and labels[0][0] <= t_ns:
-                t, name = labels.popleft()
-                if not label_channel:
-                    name_, encoding, data = _label_schema()
-                    sid = writer.register_schema(name_, encoding, data)
-                    label_channel.append(
-                        writer.register_channel(
-                            topics.TOPIC_LABEL, topics.MESSAGE_ENCODING_PROTOBUF, sid
-                        )
-                    )
-                msg = label_cls(t_ns=t, label=name, source=SEGMENTS_SOURCE)
-                writer.add_message(
-                    channel_id=label_channel[0],
-                    log_time=t,
-                    data=msg.SerializeToString(),
-                    publish_time=t,
-                    sequence=sequence[0],
-                )
-                sequence[0] += 1
-
-        labels = collections.deque(labels)
+        out = _LabelledCopy(writer, info, labels)
         walk.read_summary()
         for sid in sorted(info.schemas):  # the summary's schemas and channels, in id order
             s = info.schemas[sid]  # (so a file numbered 1..n keeps its ids)
-            schema_ids[sid] = writer.register_schema(s.name, s.encoding, s.data)
+            out.schema_ids[sid] = writer.register_schema(s.name, s.encoding, s.data)
         for cid in sorted(info.channels):
-            channel_id(cid)
+            out.channel_id(cid)
         for chunk in walk:
             if not isinstance(chunk, ChunkData):
                 raise RecordingError(f"{src}: chunk {chunk.span.number} damaged ({chunk.reason})")
@@ -487,16 +506,16 @@ def _copy(
                 if info.channels[rec.channel_id].topic == topics.TOPIC_LABEL:
                     replaced += 1
                     continue
-                write_labels_until(rec.log_time)  # a label first at a tie: it holds from t on
+                out.write_labels_until(rec.log_time)  # a label first at a tie: it holds from t on
                 writer.add_message(
-                    channel_id=channel_id(rec.channel_id),
+                    channel_id=out.channel_id(rec.channel_id),
                     log_time=rec.log_time,
                     publish_time=rec.publish_time,
                     data=rec.data,
                     sequence=rec.sequence,
                 )
-            write_labels_until(chunk.span.end_ns)
+            out.write_labels_until(chunk.span.end_ns)
             writer.flush()  # one chunk out for one chunk in
-        write_labels_until(float("inf"))
+        out.write_labels_until(float("inf"))
         writer.finish()
     return replaced
