@@ -59,103 +59,114 @@ def model_bomb(tmp: Path, table: Path) -> Path:
     return write_member_bomb(good, tmp / "bomb.tsm", 1 << 30)
 
 
+def _inputs(tmp: Path, recordings: list[Path]) -> tuple[Path, Path, Path]:
+    """The hostile inputs in ``tmp``: a table of the recordings, a model bomb, two vehicle
+    files (absurd IMU rate, Latin-1) and a table without one usable feature."""
+    table = tmp / "table.parquet"
+    subprocess.run(
+        [*CLI, "extract", *recordings, "-o", table, "--window", "4", "--hop", "2", "--quiet"],
+        check=True,
+        capture_output=True,
+    )
+    bomb = model_bomb(tmp, table)
+    vehicle = (ROOT / "tracksense" / "vehicles" / "maxxii.toml").read_text()
+    (tmp / "fast.toml").write_text(vehicle.replace("imu_rate_hz = 400.0", "imu_rate_hz = 1e9"))
+    (tmp / "latin1.toml").write_bytes(vehicle.replace("maXXII", "caf\xe9").encode("latin-1"))
+    import pandas as pd
+
+    from tracksense.features.table import FEATURE_COLUMNS
+
+    frame = pd.read_parquet(table)
+    frame[[c for c in frame.columns if c in FEATURE_COLUMNS]] = float("nan")
+    nan_table = tmp / "nan.parquet"
+    frame.to_parquet(nan_table)
+    return table, bomb, nan_table
+
+
+def _cases(tmp: Path, rec: Path, table: Path, bomb: Path, nan_table: Path) -> list:
+    """(label, argv) of each measured command."""
+    return [
+        ("start-up floor: tracksense --version", ["--version"]),
+        (
+            "train, good -o (the fit a bad -o used to waste)",
+            ["train", table, "--classifier", "gbm", "-o", tmp / "m.tsm"],
+        ),
+        (
+            "train, -o into a missing folder",
+            ["train", table, "--classifier", "gbm", "-o", tmp / "missing" / "m.tsm"],
+        ),
+        (
+            f"replay, model file of {bomb.stat().st_size / 2**20:.2f} MiB listing 1 GiB",
+            ["replay", rec, "--model", bomb],
+        ),
+        (
+            "simulate --duration 1e12",
+            ["simulate", "--terrain", "sand", "--duration", "1e12", "-o", tmp / "s.mcap"],
+        ),
+        (
+            "simulate --duration 6e5 (a week's cap passed)",
+            ["simulate", "--terrain", "sand", "--duration", "6e5", "-o", tmp / "s.mcap"],
+        ),
+        (
+            "simulate, vehicle imu_rate_hz = 1e9",
+            [
+                "simulate",
+                "--config",
+                tmp / "fast.toml",
+                "--terrain",
+                "sand",
+                "-o",
+                tmp / "s.mcap",
+            ],
+        ),
+        (
+            "simulate, Latin-1 vehicle file",
+            [
+                "simulate",
+                "--config",
+                tmp / "latin1.toml",
+                "--terrain",
+                "sand",
+                "-o",
+                tmp / "s.mcap",
+            ],
+        ),
+        (
+            "evaluate, no usable feature",
+            ["evaluate", nan_table, "--classifier", "gbm", "--report", tmp / "r"],
+        ),
+        (
+            "evaluate --folds 200 --cv window",
+            [
+                "evaluate",
+                table,
+                "--classifier",
+                "gbm",
+                "--report",
+                tmp / "r",
+                "--folds",
+                "200",
+                "--cv",
+                "window",
+            ],
+        ),
+        (
+            "extract --window 1000 (longer than the recording)",
+            ["extract", rec, "-o", tmp / "f.csv", "--window", "1000", "--quiet"],
+        ),
+        (
+            "extract --scheduler notaurl",
+            ["extract", rec, "-o", tmp / "f.csv", "--engine", "dask", "--scheduler", "notaurl"],
+        ),
+    ]
+
+
 def main() -> None:
     recordings = sorted((ROOT / "recordings").glob("*.mcap"))
     with tempfile.TemporaryDirectory() as name:
         tmp = Path(name)
-        table = tmp / "table.parquet"
-        subprocess.run(
-            [*CLI, "extract", *recordings, "-o", table, "--window", "4", "--hop", "2", "--quiet"],
-            check=True,
-            capture_output=True,
-        )
-        bomb = model_bomb(tmp, table)
-        vehicle = (ROOT / "tracksense" / "vehicles" / "maxxii.toml").read_text()
-        (tmp / "fast.toml").write_text(vehicle.replace("imu_rate_hz = 400.0", "imu_rate_hz = 1e9"))
-        (tmp / "latin1.toml").write_bytes(vehicle.replace("maXXII", "caf\xe9").encode("latin-1"))
-        import pandas as pd
-
-        from tracksense.features.table import FEATURE_COLUMNS
-
-        frame = pd.read_parquet(table)
-        frame[[c for c in frame.columns if c in FEATURE_COLUMNS]] = float("nan")
-        nan_table = tmp / "nan.parquet"
-        frame.to_parquet(nan_table)
-        rec = recordings[0]
-        cases = [
-            ("start-up floor: tracksense --version", ["--version"]),
-            (
-                "train, good -o (the fit a bad -o used to waste)",
-                ["train", table, "--classifier", "gbm", "-o", tmp / "m.tsm"],
-            ),
-            (
-                "train, -o into a missing folder",
-                ["train", table, "--classifier", "gbm", "-o", tmp / "missing" / "m.tsm"],
-            ),
-            (
-                f"replay, model file of {bomb.stat().st_size / 2**20:.2f} MiB listing 1 GiB",
-                ["replay", rec, "--model", bomb],
-            ),
-            (
-                "simulate --duration 1e12",
-                ["simulate", "--terrain", "sand", "--duration", "1e12", "-o", tmp / "s.mcap"],
-            ),
-            (
-                "simulate --duration 6e5 (a week's cap passed)",
-                ["simulate", "--terrain", "sand", "--duration", "6e5", "-o", tmp / "s.mcap"],
-            ),
-            (
-                "simulate, vehicle imu_rate_hz = 1e9",
-                [
-                    "simulate",
-                    "--config",
-                    tmp / "fast.toml",
-                    "--terrain",
-                    "sand",
-                    "-o",
-                    tmp / "s.mcap",
-                ],
-            ),
-            (
-                "simulate, Latin-1 vehicle file",
-                [
-                    "simulate",
-                    "--config",
-                    tmp / "latin1.toml",
-                    "--terrain",
-                    "sand",
-                    "-o",
-                    tmp / "s.mcap",
-                ],
-            ),
-            (
-                "evaluate, no usable feature",
-                ["evaluate", nan_table, "--classifier", "gbm", "--report", tmp / "r"],
-            ),
-            (
-                "evaluate --folds 200 --cv window",
-                [
-                    "evaluate",
-                    table,
-                    "--classifier",
-                    "gbm",
-                    "--report",
-                    tmp / "r",
-                    "--folds",
-                    "200",
-                    "--cv",
-                    "window",
-                ],
-            ),
-            (
-                "extract --window 1000 (longer than the recording)",
-                ["extract", rec, "-o", tmp / "f.csv", "--window", "1000", "--quiet"],
-            ),
-            (
-                "extract --scheduler notaurl",
-                ["extract", rec, "-o", tmp / "f.csv", "--engine", "dask", "--scheduler", "notaurl"],
-            ),
-        ]
+        table, bomb, nan_table = _inputs(tmp, recordings)
+        cases = _cases(tmp, recordings[0], table, bomb, nan_table)
         print(f"{'case':<56}{'exit':>5}{'wall s':>8}{'peak MiB':>10}   stderr (last line)")
         for label, argv in cases:
             code, wall, rss, line = measure([*CLI, *argv], tmp)
