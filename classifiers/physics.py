@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
+from tracksense.classifiers import physics_estimates, soil_priors
 from tracksense.classifiers import physics_fit as pf
-from tracksense.classifiers import soil_priors
 from tracksense.classifiers import terramechanics as tm
 from tracksense.classifiers.operating_point import (
     ConditionalGaussian,
@@ -52,12 +52,7 @@ from tracksense.classifiers.reference import (
 from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError, ModelError
 
-__all__ = [
-    "ESTIMATE_COLUMNS",
-    "PhysicsHypothesisClassifier",
-    "out_of_fold_estimates",
-    "summarise_estimates",
-]
+__all__ = ["PhysicsHypothesisClassifier"]
 
 RECORDING = "recording"
 T_START = "t_start"
@@ -66,8 +61,6 @@ MEASUREMENT_VAR = {"equivalent_track": "equivalent_track_var"}
 OP_COLUMNS = ("speed_mean", "yaw_rate_abs_mean")  # the operating point's inputs
 SOIL_MODELS = ("bekker", "rigid")
 _VAR_FLOOR = 1e-6
-# estimate(): value and sigma of each physical quantity
-ESTIMATE_COLUMNS = ("mu_r", "mu_ground", "c_kpa", "phi_deg", "k_phi", "dp_w")
 
 
 class PhysicsHypothesisClassifier(
@@ -425,7 +418,7 @@ class PhysicsHypothesisClassifier(
     def estimate(self, X: Any, proba: np.ndarray | None = None) -> Any:
         """Per-window physical estimates with their sigma, one row per window of ``X``.
 
-        Columns ``<q>`` and ``<q>_sigma`` for each q of :data:`ESTIMATE_COLUMNS`:
+        Columns ``<q>`` and ``<q>_sigma`` for each q of :data:`.physics_estimates.ESTIMATE_COLUMNS`:
         ``mu_r`` the motion resistance the motors pay per unit weight (payload included;
         measured in straight windows, else the model), ``mu_ground`` its external part
         (running gear removed: what the terrain costs), ``c_kpa``, ``phi_deg``, ``k_phi``
@@ -437,7 +430,6 @@ class PhysicsHypothesisClassifier(
         Live: call it with the 1-row feature table of a window (and, to follow the live
         recursion, ``proba`` = the filter's hypothesis posterior ``exp(log_x_post)``).
         """
-        import pandas as pd
         from scipy.special import softmax
 
         U = self._inputs(X)
@@ -449,56 +441,9 @@ class PhysicsHypothesisClassifier(
         if proba is None:
             proba = softmax(self.hypothesis_log_likelihood(X) + self.log_prior_, axis=1)
         P = np.asarray(proba, dtype=float)
-        vehicle = self._vehicle_obj()
-        gear = self.gear_
-        n, H = P.shape
-        cols: dict[str, np.ndarray] = {}
-        mu_m = np.zeros((n, H))
-        rho_m = np.zeros((n, H))
-        dp = np.zeros((n, H))
-        dp_sd = np.zeros((n, H))
-        x = tm.operating_inputs(U, vehicle)
-        m_ratio = x["m"] / x["m_nom"]
-        W_n = x["m"] * tm.G * x["cos"]
-        internal = gear.internal(x["V"])
-        for j, h in enumerate(self.hypotheses_):
-            rho_m[:, j] = tm.ground_resistance(h, W_n, vehicle)
-            mu_m[:, j] = rho_m[:, j] + internal
-            dp[:, j], dp_sd[:, j] = tm.traversability(h, U, vehicle)
-        sig_mu = np.array([h.sigma[0] for h in self.hypotheses_])
-        mix_mu = np.sum(P * mu_m, axis=1)
-        mix_var = np.sum(P * ((mu_m - mix_mu[:, None]) ** 2 + sig_mu**2), axis=1)
-        # measured mu_r, back to the true weight and without the payload's f_x share
-        meas = X["mu_r"].to_numpy(dtype=float) if "mu_r" in X.columns else np.full(n, np.nan)
-        meas = (meas - (m_ratio - 1.0) * x["f_x"] / (tm.G * x["cos"])) / m_ratio
-        noise = float(np.hypot(gear.sigma[0], gear.run_sd_mu)) / m_ratio
-        have = np.isfinite(meas)
-        cols["mu_r"] = np.where(have, meas, mix_mu)
-        cols["mu_r_sigma"] = np.where(have, noise, np.sqrt(mix_var))
-        cols["mu_ground"] = cols["mu_r"] - internal
-        cols["mu_ground_sigma"] = cols["mu_r_sigma"]
-        soil = np.array([h.kind == "soil" for h in self.hypotheses_])
-        p_soil = P[:, soil].sum(axis=1) if soil.any() else np.zeros(n)
-        for q, key in (("c_kpa", "c"), ("phi_deg", "phi_deg"), ("k_phi", "k_phi")):
-            v = np.array([h.params.get(key, np.nan) for h in self.hypotheses_])
-            s = np.array([h.param_sd.get(key, 0.0) for h in self.hypotheses_])
-            mean = var = np.full(n, np.nan)
-            if soil.any():
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    Ps = P[:, soil] / p_soil[:, None]
-                    mean = Ps @ v[soil]
-                    spread = (v[soil][None, :] - mean[:, None]) ** 2 + s[soil] ** 2
-                    var = np.sum(Ps * spread, axis=1)
-            cols[q] = np.where(p_soil > 0.5, mean, np.nan)
-            cols[f"{q}_sigma"] = np.where(p_soil > 0.5, np.sqrt(var), np.nan)
-        dp_mean = np.sum(P * dp, axis=1)
-        cols["dp_w"] = dp_mean
-        cols["dp_w_sigma"] = np.sqrt(np.sum(P * ((dp - dp_mean[:, None]) ** 2 + dp_sd**2), axis=1))
-        cols["p_rigid"] = 1.0 - p_soil
-        names = np.array([h.name for h in self.hypotheses_], dtype=object)
-        cols["hypothesis"] = names[np.argmax(P, axis=1)]
-        index = X.index if hasattr(X, "index") else None
-        return pd.DataFrame(cols, index=index)
+        return physics_estimates.window_estimates(
+            X, U, P, hypotheses=self.hypotheses_, gear=self.gear_, vehicle=self._vehicle_obj()
+        )
 
     def estimate_runs(self, X: Any) -> Any:
         """Per-recording estimates: the run's most probable hypothesis refitted on the run.
@@ -516,8 +461,6 @@ class PhysicsHypothesisClassifier(
         ``mu_r`` (total, per unit true weight), ``mu_ground``, ``c_kpa``, ``phi_deg``,
         ``k_phi``, ``K``, ``mu_t``, ``dp_w``, each with ``_sigma``, and ``n_windows``.
         """
-        import pandas as pd
-
         if not _is_table(X) or RECORDING not in X.columns:
             raise FeatureError(f"{type(self).__name__}: estimate_runs needs a 'recording' column")
         vehicle = self._vehicle_obj()
@@ -525,46 +468,20 @@ class PhysicsHypothesisClassifier(
         post = self.predict_proba(X)
         ll = self.hypothesis_log_likelihood(X) + self.log_prior_
         est = self.estimate(X)
-        rows = []
-        for rec in pd.unique(X[RECORDING]):
-            sel = (X[RECORDING] == rec).to_numpy()
-            k = int(np.argmax(post[sel].mean(axis=0)))
-            members = np.flatnonzero(self.owner_ == k)
-            h = self.hypotheses_[members[np.argmax(ll[sel][:, members].sum(axis=0))]]
-            Xr = X[sel]
-            U = pf.table_inputs(Xr)
-            Y = {n: Xr[n].to_numpy(dtype=float) for n in names if n in tm.CHANNELS}
-            fit, _ = pf.fit_hypothesis(
-                pf.prior_at(h), Y, U, vehicle, self.gear_, fit_gear=False, n_runs=1,
-                max_nfev=self.max_nfev,
-            )  # fmt: skip
-            e = est[sel]
-            ok = np.isfinite(e["mu_ground"]).to_numpy() & np.isfinite(Xr["mu_r"]).to_numpy()
-            mu = e["mu_ground"].to_numpy()[ok] if "mu_r" in Xr.columns else np.array([])
-            row: dict[str, Any] = {
-                RECORDING: rec,
-                "label": self.classes_[k],
-                "hypothesis": h.name,
-                "n_windows": int(sel.sum()),
-            }
-            tot = e["mu_r"].to_numpy()[ok] if mu.size else np.array([])
-            if mu.size:
-                row["mu_r"] = float(tot.mean())
-                row["mu_ground"] = float(mu.mean())
-                spread = float(mu.std(ddof=1) / np.sqrt(mu.size)) if mu.size > 1 else 0.0
-                row["mu_ground_sigma"] = float(np.hypot(spread, self.gear_.run_sd_mu))
-                row["mu_r_sigma"] = row["mu_ground_sigma"]
-            else:
-                for q in ("mu_r", "mu_r_sigma", "mu_ground", "mu_ground_sigma"):
-                    row[q] = np.nan
-            for q, key in (("c_kpa", "c"), ("phi_deg", "phi_deg"), ("k_phi", "k_phi"),
-                           ("K", "K"), ("mu_t", "mu_t")):  # fmt: skip
-                row[q] = fit.params.get(key, np.nan)
-                row[f"{q}_sigma"] = fit.param_sd.get(key, 0.0) if key in fit.params else np.nan
-            dp, dp_sd = tm.traversability(fit, U, vehicle)
-            row["dp_w"], row["dp_w_sigma"] = float(np.nanmean(dp)), float(np.nanmean(dp_sd))
-            rows.append(row)
-        return pd.DataFrame(rows)
+        return physics_estimates.run_estimates(
+            X,
+            post=post,
+            ll=ll,
+            est=est,
+            recording=RECORDING,
+            names=names,
+            owner=self.owner_,
+            classes=self.classes_,
+            hypotheses=self.hypotheses_,
+            gear=self.gear_,
+            vehicle=vehicle,
+            max_nfev=self.max_nfev,
+        )
 
     # -- persistence hooks -----------------------------------------------------------
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, str]]:
@@ -605,38 +522,3 @@ class PhysicsHypothesisClassifier(
         self.resid_corr_ = arrays.get("resid_corr", eye)
         if self.resid_corr_.shape != eye.shape:
             raise ModelError(f"physics model: resid_corr of shape {self.resid_corr_.shape}")
-
-
-def out_of_fold_estimates(result: Any, rows: Any) -> tuple[Any, Any]:
-    """Each window's :meth:`~PhysicsHypothesisClassifier.estimate` by the model of the fold
-    that tested it (a cross-validation's ``EvaluationResult`` over ``rows``), and the
-    windows' true labels: what :func:`summarise_estimates` takes."""
-    import pandas as pd
-
-    from tracksense.classifiers.temporal import physics_model_of
-
-    parts = [
-        physics_model_of(est).estimate(rows[result.fold == k])
-        for k, est in enumerate(result.estimators)
-        if (result.fold == k).any()
-    ]
-    est = pd.concat(parts).reindex(rows.index)
-    return est, result.y_true
-
-
-def summarise_estimates(estimates: Any, labels: Any) -> dict[str, dict[str, list[float]]]:
-    """Per label: [mean, mean sigma] of each :data:`ESTIMATE_COLUMNS` quantity over its
-    windows (NaN-free, JSON-ready): the ``physics_estimates`` block of an evaluation's
-    metrics, which the report renders (pipeline/report.py)."""
-    import pandas as pd
-
-    out: dict[str, dict[str, list[float]]] = {}
-    labels = pd.Series(np.asarray(labels).astype(str), index=estimates.index)
-    for lab, g in estimates.groupby(labels):
-        row = {}
-        for q in ESTIMATE_COLUMNS:
-            v, s = g[q].to_numpy(dtype=float), g[f"{q}_sigma"].to_numpy(dtype=float)
-            if np.isfinite(v).any():
-                row[q] = [float(np.nanmean(v)), float(np.nanmean(s))]
-        out[str(lab)] = row
-    return out

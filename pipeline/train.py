@@ -296,9 +296,10 @@ def evaluate_table(
         metrics["without_single_run_classes"] = seen
     metrics["calibration"] = [getattr(est, "calibration_", None) for est in result.estimators]
     if classifier == "physics":  # the report's physical-estimates table, out of fold
-        from tracksense.classifiers.physics import out_of_fold_estimates, summarise_estimates
+        from tracksense.classifiers import physics_estimates as pe
 
-        metrics["physics_estimates"] = summarise_estimates(*out_of_fold_estimates(result, rows))
+        estimates, labels = pe.out_of_fold_estimates(result, rows)
+        metrics["physics_estimates"] = pe.summarise_estimates(estimates, labels)
     if cv == "run":
         metrics["unmeasurable_recall"] = single
     metrics["mixed_windows_left_out"] = mixed_windows_left_out(table)

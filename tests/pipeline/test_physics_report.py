@@ -12,10 +12,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_physics import LABELS, VEHICLE, physics_table
 from test_report import metrics  # noqa: F401  (the fixture)
 
-from tracksense.classifiers.physics import (
-    PhysicsHypothesisClassifier,
-    summarise_estimates,
-)
+from tracksense.classifiers.physics import PhysicsHypothesisClassifier
+from tracksense.classifiers.physics_estimates import summarise_estimates
 from tracksense.pipeline.report import write_report
 
 
