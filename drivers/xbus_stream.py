@@ -2,7 +2,7 @@
 
 :class:`ImuStreamDecoder` frames the bytes with :class:`~tracksense.drivers.xbus.XbusParser`,
 decodes MTData2 payloads (one ``struct`` unpack for the layout a configured MTi and the
-simulator send, :func:`~tracksense.drivers.xbus.decode_mtdata2` for any other), unwraps the
+simulator send, :func:`~tracksense.drivers.mtdata2.decode_mtdata2` for any other), unwraps the
 device clock and counts lost packets. The protocol itself is in :mod:`.xbus`.
 """
 
