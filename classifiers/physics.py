@@ -46,7 +46,7 @@ from tracksense.classifiers.operating_point import (
 from tracksense.classifiers.reference import (
     FeatureTableMixin,
     JointLogLikelihoodMixin,
-    _is_table,
+    is_table,
     require_columns,
 )
 from tracksense.config import VehicleConfig
@@ -146,7 +146,7 @@ class PhysicsHypothesisClassifier(
 
     def _inputs(self, X: Any) -> dict[str, np.ndarray] | None:
         """Model inputs from a table; None for an array or a table without physics channels."""
-        if not _is_table(X) or not any(c in tm.CHANNELS for c in self.feature_names()):
+        if not is_table(X) or not any(c in tm.CHANNELS for c in self.feature_names()):
             return None
         require_columns(X, list(tm.INPUT_COLUMNS), type(self).__name__)
         return pf.table_inputs(X)
@@ -171,7 +171,7 @@ class PhysicsHypothesisClassifier(
         bank = self._bank(vehicle)
         rec = (
             X[RECORDING].to_numpy().astype(str)
-            if _is_table(X) and RECORDING in X.columns
+            if is_table(X) and RECORDING in X.columns
             else np.zeros(len(Xa)).astype(str)
         )
         order = self._class_order()
@@ -276,7 +276,7 @@ class PhysicsHypothesisClassifier(
         operating point (track speed, turn share) when the table carries it, since
         vibration and current ripple scale with both (operating_point module)."""
         n_feat = Xa.shape[1]
-        self.conditioned_ = bool(_is_table(X) and all(c in X.columns for c in OP_COLUMNS))
+        self.conditioned_ = bool(is_table(X) and all(c in X.columns for c in OP_COLUMNS))
         spread = np.nanvar(Xa, axis=0) if len(Xa) > 1 else np.zeros(n_feat)
         floor = 1e-9 * np.where(np.isfinite(spread), spread, 0.0) + 1e-12
         Xe = Xa.copy()
@@ -332,7 +332,7 @@ class PhysicsHypothesisClassifier(
         S = np.full((n, H, F), np.nan)
         names = self.feature_names()
         extra = {}
-        if _is_table(X):
+        if is_table(X):
             for c, vc in MEASUREMENT_VAR.items():
                 if vc in X.columns:
                     extra[c] = np.nan_to_num(X[vc].to_numpy(dtype=float), nan=0.0)
@@ -401,7 +401,7 @@ class PhysicsHypothesisClassifier(
         from tracksense.classifiers.temporal import PhysicsRecursionFilter, filter_runs
 
         n = len(X)
-        table = _is_table(X)
+        table = is_table(X)
         rec = X[RECORDING].to_numpy() if table and RECORDING in X.columns else np.zeros(n, int)
         t = X[T_START].to_numpy(dtype=float) if table and T_START in X.columns else np.arange(n)
         # An invalid window carries no evidence: only the prediction step runs.
@@ -461,7 +461,7 @@ class PhysicsHypothesisClassifier(
         ``mu_r`` (total, per unit true weight), ``mu_ground``, ``c_kpa``, ``phi_deg``,
         ``k_phi``, ``K``, ``mu_t``, ``dp_w``, each with ``_sigma``, and ``n_windows``.
         """
-        if not _is_table(X) or RECORDING not in X.columns:
+        if not is_table(X) or RECORDING not in X.columns:
             raise FeatureError(f"{type(self).__name__}: estimate_runs needs a 'recording' column")
         vehicle = self._vehicle_obj()
         names = self.feature_names()

@@ -76,9 +76,6 @@ def is_table(X: Any) -> bool:
     return hasattr(X, "columns") and hasattr(X, "iloc")
 
 
-_is_table = is_table  # the old name, still imported by classifiers/physics.py
-
-
 def require_columns(table: Any, names: Sequence[str], who: str) -> None:
     """Raise FeatureError naming every column of ``names`` that ``table`` lacks."""
     missing = [str(n) for n in names if n not in table.columns]
