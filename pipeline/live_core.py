@@ -7,7 +7,8 @@ samples go into the same :class:`~tracksense.features.windows.StreamingExtractor
 (:mod:`tracksense.classifiers.runtime`: a float vector in, log-probabilities out, no
 scikit-learn or pandas in the process); a model kind it does not support (physics) runs as
 its estimator on a 1-row feature table, as offline.
-:class:`SampleBlocks` turns the StreamLogger's per-sample callbacks into small numpy blocks.
+:class:`~tracksense.pipeline.sample_blocks.SampleBlocks` turns the StreamLogger's per-sample
+callbacks into small numpy blocks.
 
 The threads that run it on the vehicle are in :mod:`.live_runner`.
 
@@ -31,7 +32,6 @@ from typing import Any
 import numpy as np
 
 from tracksense.config import VehicleConfig
-from tracksense.drivers.samples import ImuSample, MotorSample
 from tracksense.errors import FeatureError, TracksenseError
 from tracksense.features.context import PREFIX as CONTEXT_PREFIX
 from tracksense.features.context import context_columns
@@ -46,7 +46,6 @@ __all__ = [
     "UNKNOWN",
     "Decision",
     "LiveClassifier",
-    "SampleBlocks",
 ]
 
 UNKNOWN = "unknown"
@@ -61,9 +60,7 @@ STREAM_IMU, STREAM_MOTORS = "imu", "motors"
 DEFAULT_STALE_PERIODS = 40.0
 # Wall-time jitter a stream may show before it counts as stale (serial read ticks, threads).
 STALE_FLOOR_WALL_S = 0.25
-BLOCK_SAMPLES = 64  # most samples in one block handed to the extractor
 PENDING_MAX = 2048  # samples of one stream held back before they go to the extractor
-BLOCK_AGE_S = 0.04  # a partial block's longest wait (a sample at a window end goes at once)
 HELD_BLOCKS = 4096  # blocks kept while waiting for the second stream's first sample
 RECENT_BLOCKS = 256  # sample-time history kept for latency bookkeeping
 NOT_DUE_NS = 2**63 - 1  # a due time no sample reaches (window ends not known yet)
@@ -571,57 +568,3 @@ class LiveClassifier:
         post = self.filter.update(None, False)
         reason = REASON_STALE_IMU if STREAM_IMU in stale else REASON_STALE_MOTORS
         return [self._unknown(now_ns, reason, post)]
-
-
-class SampleBlocks:
-    """Decoded samples -> small numpy blocks, handed to ``sink(stream, t_ns, data)``.
-
-    Use :meth:`on_imu` / :meth:`on_motor` as the StreamLogger callbacks; a block goes out
-    when it holds ``max_samples``, at :meth:`flush`, or at once when a sample reaches
-    ``due_ns[stream]`` (host ns): that sample may complete a window, and waiting for the
-    block to fill or age would only delay its label.
-    """
-
-    def __init__(
-        self,
-        sink: Callable[[str, np.ndarray, np.ndarray], None],
-        max_samples: int = BLOCK_SAMPLES,
-        max_age_s: float = BLOCK_AGE_S,
-    ) -> None:
-        self.sink = sink
-        self.max_samples = max_samples
-        self.max_age_s = max_age_s
-        self._since = time.monotonic()
-        self._t: dict[str, list[int]] = {STREAM_IMU: [], STREAM_MOTORS: []}
-        self._v: dict[str, list[tuple[float, ...]]] = {STREAM_IMU: [], STREAM_MOTORS: []}
-        # set by the consumer (LiveClassifier.due_ns), read on the producer's thread
-        self.due_ns = {STREAM_IMU: NOT_DUE_NS, STREAM_MOTORS: NOT_DUE_NS}
-
-    def on_imu(self, s: ImuSample) -> None:
-        self._add(STREAM_IMU, s.t_ns, (*s.acc, *s.gyro))
-
-    def on_motor(self, s: MotorSample) -> None:
-        values = (s.current_left, s.current_right, s.track_speed_left, s.track_speed_right)
-        self._add(STREAM_MOTORS, s.t_ns, values)
-
-    def _add(self, stream: str, t_ns: int, values: tuple[float, ...]) -> None:
-        self._t[stream].append(t_ns)
-        self._v[stream].append(values)
-        if len(self._t[stream]) >= self.max_samples or t_ns >= self.due_ns[stream]:
-            self._emit(stream)
-
-    def _emit(self, stream: str) -> None:
-        t, v = self._t[stream], self._v[stream]
-        if t:
-            self._t[stream], self._v[stream] = [], []
-            self.sink(stream, np.array(t, dtype=np.int64), np.array(v, dtype=np.float64))
-
-    def flush(self, *, force: bool = True) -> None:
-        """Hand over the partial blocks; ``force=False`` only once they are ``max_age_s`` old
-        (wall time), so the consumer gets fewer, larger blocks at a bounded delay."""
-        now = time.monotonic()
-        if not force and now - self._since < self.max_age_s:
-            return
-        self._since = now
-        for stream in (STREAM_IMU, STREAM_MOTORS):
-            self._emit(stream)

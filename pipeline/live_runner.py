@@ -5,7 +5,7 @@ The drivers' reads go through the one acquisition engine
 queues, backoff, the time-ordered feed) into this runner as its listener: the feed (logger)
 thread decodes them with :class:`~tracksense.drivers.logger.StreamLogger` (the one decode +
 record path), whose callbacks fill small numpy blocks
-(:class:`~tracksense.pipeline.live_core.SampleBlocks`) for a bounded block queue; one
+(:class:`~tracksense.pipeline.sample_blocks.SampleBlocks`) for a bounded block queue; one
 classifier thread runs :class:`~tracksense.pipeline.live_core.LiveClassifier` on them and
 sends every decision out: to the sinks (JSON lines), as the TerrainStatus CAN frame, and
 (through a bounded outbox the logger thread drains) into the recording's classification
@@ -36,8 +36,8 @@ from tracksense.pipeline.live_core import (
     STREAM_MOTORS,
     Decision,
     LiveClassifier,
-    SampleBlocks,
 )
+from tracksense.pipeline.sample_blocks import SampleBlocks
 
 __all__ = ["RAW_QUEUE_SIZE", "ClassifyListener", "LiveRunner", "replay_through_engine"]
 

@@ -28,8 +28,8 @@ from tracksense.pipeline.live_core import (
     STREAM_MOTORS,
     Decision,
     LiveClassifier,
-    SampleBlocks,
 )
+from tracksense.pipeline.sample_blocks import SampleBlocks
 
 __all__ = ["replay_recording"]
 
