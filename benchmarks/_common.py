@@ -1,7 +1,10 @@
-"""Shared pieces of the benchmarks: run the classifiers and print one table; thread clocks."""
+"""Shared pieces of the benchmarks: run the classifiers and print one table; thread clocks;
+one child process measured whole (wall, CPU, peak RSS) on one core."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import threading
 import time
 from typing import Any
@@ -73,3 +76,35 @@ def fold_seed_spread(
             f"+HMM {m['accuracy']:.3f}; ECE/window {pw['ece']:.3f}, +HMM {m['ece']:.3f}",
             flush=True,
         )
+
+
+# A tiny parent for each measured command: Linux keeps a process's peak RSS across fork and
+# exec, so a child forked from the (large) benchmark process would report its RSS.
+WRAP = """
+import os, sys, time
+t0 = time.perf_counter()
+pid = os.fork()
+if pid == 0:
+    os.execvp(sys.argv[1], sys.argv[1:])
+_, status, usage = os.wait4(pid, 0)
+cpu = usage.ru_utime + usage.ru_stime
+print(time.perf_counter() - t0, cpu, usage.ru_maxrss, os.waitstatus_to_exitcode(status))
+"""
+
+
+def pinned(cmd: list[str]) -> list[str]:
+    """``cmd`` pinned to core 0 (taskset), where taskset exists."""
+    from shutil import which
+
+    return ["taskset", "-c", "0", *cmd] if which("taskset") else cmd
+
+
+def measure_process(cmd: list[str], *, site: bool = True) -> tuple[float, float, float, int, str]:
+    """(wall s, CPU s = user + sys, peak RSS MiB, exit code, stderr) of ``cmd`` run whole on
+    one core; ``site=False`` starts the wrapper without site imports."""
+    py = [sys.executable] if site else [sys.executable, "-S"]
+    done = subprocess.run(
+        [*py, "-c", WRAP, *pinned(cmd)], capture_output=True, text=True, check=False
+    )
+    wall, cpu, rss_kib, code = done.stdout.split()[-4:]
+    return float(wall), float(cpu), int(rss_kib) / 1024, int(code), done.stderr  # KiB on Linux

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -55,37 +54,16 @@ print(sum(1 for _ in can.LogReader(sys.argv[1])))
 """
 
 
-def _pinned(cmd: list[str]) -> list[str]:
-    from shutil import which
-
-    return ["taskset", "-c", "0", *cmd] if which("taskset") else cmd
-
-
-# A tiny parent for each measured command: Linux keeps a process's peak RSS across fork and
-# exec, so a child forked from this (large) process would report this process's RSS.
-WRAP = """
-import os, sys, time
-t0 = time.perf_counter()
-pid = os.fork()
-if pid == 0:
-    os.execvp(sys.argv[1], sys.argv[1:])
-_, status, usage = os.wait4(pid, 0)
-print(time.perf_counter() - t0, usage.ru_utime + usage.ru_stime, usage.ru_maxrss,
-      os.waitstatus_to_exitcode(status))
-"""
-
-
 def _timed(cmd: list[str]) -> tuple[float, float, float]:
     """(wall s, CPU s, peak MiB) of a whole child process. CPU = user + sys from its rusage:
     the time one core spends on it, which a loaded shared machine does not inflate as it
     does the wall time."""
-    done = subprocess.run(
-        [PY, "-c", WRAP, *_pinned(cmd)], check=True, capture_output=True, text=True
-    )
-    wall, cpu, rss_kib, code = done.stdout.split()[-4:]
-    if int(code) != 0:
+    from _common import measure_process
+
+    wall, cpu, rss, code, _ = measure_process(cmd)
+    if code != 0:
         raise SystemExit(f"failed: {' '.join(cmd)}")
-    return float(wall), float(cpu), int(rss_kib) / 1024
+    return wall, cpu, rss
 
 
 def _imu_and_joints(seconds: float, rng: np.random.Generator, joints: bool) -> dict:

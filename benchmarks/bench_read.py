@@ -44,35 +44,14 @@ import tracksense.pipeline.cli, tracksense.pipeline.extract, tracksense.features
 """
 
 
-def _pinned(cmd: list[str]) -> list[str]:
-    from shutil import which
-
-    return ["taskset", "-c", "0", *cmd] if which("taskset") else cmd
-
-
-# A tiny parent for each measured command: Linux keeps a process's peak RSS across fork and
-# exec, so a child forked from this (large) process would report this process's RSS.
-WRAP = """
-import os, sys, time
-t0 = time.perf_counter()
-pid = os.fork()
-if pid == 0:
-    os.execvp(sys.argv[1], sys.argv[1:])
-_, status, usage = os.wait4(pid, 0)
-cpu = usage.ru_utime + usage.ru_stime
-print(time.perf_counter() - t0, cpu, usage.ru_maxrss, os.waitstatus_to_exitcode(status))
-"""
-
-
 def measure(cmd: list[str]) -> tuple[float, float, float]:
     """(wall s, CPU s, peak RSS MiB) of one child process run to completion."""
-    done = subprocess.run(
-        [PY, "-S", "-c", WRAP, *_pinned(cmd)], capture_output=True, text=True, check=False
-    )
-    wall, cpu, rss_kib, code = done.stdout.split()[-4:]
-    if int(code) != 0:
-        raise SystemExit(f"{' '.join(cmd)} failed ({code}): {done.stderr.strip()[-300:]}")
-    return float(wall), float(cpu), int(rss_kib) / 1024  # Linux: ru_maxrss in KiB
+    from _common import measure_process
+
+    wall, cpu, rss, code, err = measure_process(cmd, site=False)
+    if code != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({code}): {err.strip()[-300:]}")
+    return wall, cpu, rss
 
 
 def best(cmd: list[str], repeats: int) -> tuple[float, float, float]:

@@ -45,7 +45,13 @@ from cantools.database.can.signal import Signal
 
 from tracksense.config import VehicleConfig
 from tracksense.drivers import can_signals
-from tracksense.drivers.samples import CanFrame, CanFrameBlock, MotorBlock, MotorSample
+from tracksense.drivers.samples import (
+    MOTOR_COLUMNS,
+    CanFrame,
+    CanFrameBlock,
+    MotorBlock,
+    MotorSample,
+)
 from tracksense.errors import ConfigError, ProtocolError
 
 __all__ = [
@@ -485,20 +491,9 @@ def _row(s: MotorSample) -> Row:
 
 def _joined(a: MotorBlock, b: MotorBlock) -> MotorBlock:
     return MotorBlock(
-        *(np.concatenate([getattr(a, f), getattr(b, f)]) for f in ("t_ns", *_MOTOR_FIELDS)),
+        *(np.concatenate([getattr(a, f), getattr(b, f)]) for f in ("t_ns", *MOTOR_COLUMNS)),
         fault=np.concatenate([a.fault, b.fault]),
     )
-
-
-_MOTOR_FIELDS = (
-    "current_left",
-    "current_right",
-    "sprocket_speed_left",
-    "sprocket_speed_right",
-    "track_speed_left",
-    "track_speed_right",
-    "voltage",
-)
 
 
 def _motor_block(rows: list[Row]) -> MotorBlock:
