@@ -138,6 +138,8 @@ class StreamingExtractor:
         self._blocks: dict[str, deque[dict[str, np.ndarray]]] = {k: deque() for k in _STREAMS}
         self._first = {k: math.nan for k in _STREAMS}
         self._last = {k: -math.inf for k in _STREAMS}
+        # samples left out: not later than the stream's last one, or than its watermark
+        self.late = {k: 0 for k in _STREAMS}
         self._origin = math.nan
         self._k = 0
         k_ctx = config.features.context_windows
@@ -188,6 +190,26 @@ class StreamingExtractor:
         self._append("motors", (t, current_left, current_right, speed_left, speed_right))
         return self._finish(_rows(self._drain(final=False)))
 
+    @property
+    def next_window_end(self) -> float:
+        """End [s] of the next window still to close (NaN before the origin is known)."""
+        return self._origin + self._k * self.hop_s + self.window_s
+
+    def advance(self, stream: str, t: float) -> list[dict[str, Any]]:
+        """A watermark: no sample of ``stream`` stamped before ``t`` [s] is still to come
+        (the live loop found it silent). The windows ending by then close with what arrived
+        (a window missing that stream's samples is flagged invalid by its checks); a sample
+        stamped before ``t`` that still comes is left out and counted in :attr:`late`.
+
+        Returns the rows of the windows it completed.
+        """
+        if stream not in _STREAMS:
+            raise FeatureError(f"unknown stream {stream!r} (known: {', '.join(_STREAMS)})")
+        if math.isnan(self._first[stream]) or not t > self._last[stream]:
+            return []
+        self._last[stream] = float(t)
+        return self._finish(_rows(self._drain(final=False)))
+
     def flush(self) -> list[dict[str, Any]]:
         """End of the recording: rows of the remaining complete windows."""
         return self._finish(_rows(self._drain(final=True)))
@@ -217,6 +239,7 @@ class StreamingExtractor:
         tf = np.where(finite, t, -np.inf)
         prev = np.maximum.accumulate(np.concatenate(([self._last[stream]], tf[:-1])))
         keep = finite & (t > prev)
+        self.late[stream] += int((finite & ~keep).sum())
         if not keep.any():
             return
         block = {n: c[keep] for n, c in zip(names, cols, strict=True)}

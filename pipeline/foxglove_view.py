@@ -337,7 +337,7 @@ class FoxgloveView:
         self._put(("row", row))
 
     def on_decision(self, d: Any) -> None:
-        """A :class:`~tracksense.pipeline.live_core.Decision`."""
+        """A :class:`~tracksense.pipeline.decision.Decision`."""
         self._put(("decision", d))
 
     # -- publisher thread --------------------------------------------------------------

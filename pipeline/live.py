@@ -38,9 +38,9 @@ from tracksense.pipeline.argtypes import (
     seed,
     window_length,
 )
+from tracksense.pipeline.decision import Decision
 from tracksense.pipeline.live_core import (
     DEFAULT_STALE_PERIODS,
-    Decision,
     LiveClassifier,
 )
 
@@ -470,7 +470,8 @@ def run_live(args: argparse.Namespace) -> int:
     print(
         f"live: {summary['windows']} windows, {summary['classified']} classified, "
         f"{summary['invalid']} invalid, {summary['out_of_distribution']} out of distribution, "
-        f"{summary['stale']} stale reports; drops {summary['drops']}",
+        f"{summary['stale']} stale reports, {summary['late_samples']} late samples left out; "
+        f"drops {summary['drops']}",
         file=sys.stderr,
     )
     return 0

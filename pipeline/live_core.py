@@ -21,12 +21,10 @@ with ``invalid_window`` and is never classified.
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -36,6 +34,7 @@ from tracksense.errors import FeatureError, TracksenseError
 from tracksense.features.context import PREFIX as CONTEXT_PREFIX
 from tracksense.features.context import context_columns
 from tracksense.features.table import FEATURE_COLUMNS
+from tracksense.pipeline.decision import Decision
 
 __all__ = [
     "REASON_INVALID",
@@ -44,7 +43,6 @@ __all__ = [
     "REASON_STALE_IMU",
     "REASON_STALE_MOTORS",
     "UNKNOWN",
-    "Decision",
     "LiveClassifier",
 ]
 
@@ -72,56 +70,6 @@ USUAL_NAN_GROUPS = (
     ("mu_r",),
     ("current_peak_height",),
 )
-
-
-@dataclass
-class Decision:
-    """One output of the live loop (a window decision, or a stale-stream report).
-
-    Times: ``t`` [s] from the stream origin (the window end for a window), ``t_ns`` the
-    same instant in host ns. ``probabilities`` is the filtered posterior; ``raw_*`` the
-    classifier's own output for the window (before the filter; empty when not classified).
-    """
-
-    t: float
-    t_ns: int
-    label: str
-    probabilities: dict[str, float]
-    valid: bool
-    reason: str
-    class_id: int
-    confidence: float
-    t_start: float = math.nan
-    t_end: float = math.nan
-    raw_label: str = ""
-    raw_probabilities: dict[str, float] = field(default_factory=dict)
-    detail: str = ""
-    compute_s: float = math.nan  # classifier + filter wall time of this decision [s]
-    compute_cpu_s: float = math.nan  # the same, CPU time of the deciding thread [s]
-    features_s: float = math.nan  # feature-extraction time per window of its push [s]
-    last_sample_ns: int = 0  # host time of the window's last sample (0: not a window)
-    latency_s: float = math.nan  # last sample -> emitted, wall seconds (set by the runner)
-
-    def as_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "t": round(self.t, 6),
-            "t_ns": self.t_ns,
-            "label": self.label,
-            "probabilities": {k: round(v, 6) for k, v in self.probabilities.items()},
-            "valid": self.valid,
-            "reason": self.reason,
-        }
-        if math.isfinite(self.t_start):
-            out["window"] = [round(self.t_start, 6), round(self.t_end, 6)]
-        if self.raw_label:
-            out["raw_label"] = self.raw_label
-            out["raw_probabilities"] = {k: round(v, 6) for k, v in self.raw_probabilities.items()}
-        if self.detail:
-            out["detail"] = self.detail
-        return out
-
-    def to_json(self) -> str:
-        return json.dumps(self.as_dict(), separators=(",", ":"))
 
 
 def _feature_names(model: Any) -> list[str]:
@@ -290,6 +238,7 @@ class LiveClassifier:
         self.last_ns: dict[str, int] = {}
         self._since_ns: int | None = None
         self._next_stale_ns = 0
+        self._reports: deque[Decision] = deque()  # stale reports held for time order
         self._recent: dict[str, deque[np.ndarray]] = {
             s: deque(maxlen=RECENT_BLOCKS) for s in (STREAM_IMU, STREAM_MOTORS)
         }
@@ -413,7 +362,7 @@ class LiveClassifier:
             rows = self.extractor.push_imu(t, *d.T)
         else:
             rows = self.extractor.push_motors(t, *d.T)
-        return self._decide_all(rows, tick)
+        return self._decide_all(rows, tick) + self._release()
 
     def due_ns(self, stream: str) -> int:
         """Host time [ns] from which a sample of ``stream`` may complete a window (the next
@@ -424,12 +373,12 @@ class LiveClassifier:
         return self.t0_ns + math.ceil(due * 1e9) - 1  # -1: rounding of the block times
 
     def finish(self) -> list[Decision]:
-        """End of the data: the remaining complete windows."""
+        """End of the data: the remaining complete windows (and held stale reports)."""
         if self.t0_ns is None:
-            return []
+            return self._release(final=True)
         out = self._push_pending(STREAM_IMU) + self._push_pending(STREAM_MOTORS)
         tick = time.perf_counter()
-        return out + self._decide_all(self.extractor.flush(), tick)
+        return out + self._decide_all(self.extractor.flush(), tick) + self._release(final=True)
 
     def _decide_all(self, rows: list[dict[str, Any]], tick: float) -> list[Decision]:
         if not rows:
@@ -565,6 +514,46 @@ class LiveClassifier:
             return []
         self._next_stale_ns = now_ns + self.hop_ns
         self.counts["stale"] += 1
+        # the windows ending before now close first, without the silent stream's samples,
+        # so that decisions come out in time order (a late sample is counted, not used).
+        # With every stream silent, the windows their data completes close as at the end of
+        # the data, and the report goes at once: no data would release it
+        every = len(stale) >= len(self.last_ns)
+        out = self._close_until(now_ns, stale, at_end=every)
         post = self.filter.update(None, False)
         reason = REASON_STALE_IMU if STREAM_IMU in stale else REASON_STALE_MOTORS
-        return [self._unknown(now_ns, reason, post)]
+        self._reports.append(self._unknown(now_ns, reason, post))
+        return out + self._release(final=every)
+
+    def _release(self, *, final: bool = False) -> list[Decision]:
+        """Stale reports whose time no open window precedes: a window ending before a report
+        waits only for the live stream's data in flight (the silent one is closed)."""
+        next_end = self.extractor.next_window_end
+        out: list[Decision] = []
+        while self._reports and (
+            final or not math.isfinite(next_end) or self._reports[0].t <= next_end
+        ):
+            out.append(self._reports.popleft())
+        return out
+
+    def _close_until(self, now_ns: int, silent: Sequence[str], *, at_end: bool) -> list[Decision]:
+        """Decisions of the windows ending by ``now_ns``, the ``silent`` streams taken as
+        having no sample before it (:meth:`StreamingExtractor.advance`); ``at_end``: only
+        up to each stream's last sample plus ``features.max_gap_s``, as the end of data."""
+        if self.t0_ns is None:
+            return []
+        out = self._push_pending(STREAM_IMU) + self._push_pending(STREAM_MOTORS)
+        tick = time.perf_counter()
+        gap = self.extractor.config.features.max_gap_s
+        rows: list[dict[str, Any]] = []
+        for stream in silent:
+            until = now_ns
+            if at_end:
+                until = min(now_ns, self.last_ns[stream] + round(gap * 1e9))
+            rows += self.extractor.advance(stream, (until - self.t0_ns) / 1e9)
+        return out + self._decide_all(rows, tick)
+
+    @property
+    def late_samples(self) -> int:
+        """Samples left out: after their stream was closed, or not later than the last."""
+        return sum(self.extractor.late.values())

@@ -30,11 +30,11 @@ from tracksense.drivers.engine import DEFAULT_QUEUE_SIZE, AcquisitionEngine, Sou
 from tracksense.drivers.logger import StreamLogger
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.errors import DriverError, TracksenseError
+from tracksense.pipeline.decision import Decision
 from tracksense.pipeline.live_core import (
     NOT_DUE_NS,
     STREAM_IMU,
     STREAM_MOTORS,
-    Decision,
     LiveClassifier,
 )
 from tracksense.pipeline.sample_blocks import SampleBlocks
@@ -374,6 +374,7 @@ class LiveRunner:
         sources = {src.name: src for src in self.engine.sources}
         self._summary = {
             **self.classifier.counts,
+            "late_samples": self.classifier.late_samples,
             "drops": {**{k: v.drops for k, v in sources.items()}, **self.drops},
             "faults": {k: v.faults for k, v in sources.items()},
             "send_errors": self.send_errors,

@@ -23,10 +23,10 @@ import numpy as np
 from tracksense.config import VehicleConfig
 from tracksense.drivers.samples import CanFrame
 from tracksense.errors import TracksenseError
+from tracksense.pipeline.decision import Decision
 from tracksense.pipeline.live_core import (
     STREAM_IMU,
     STREAM_MOTORS,
-    Decision,
     LiveClassifier,
 )
 from tracksense.pipeline.sample_blocks import SampleBlocks

@@ -249,3 +249,25 @@ def test_block_with_ragged_columns_raises() -> None:
     ex = StreamingExtractor(CFG, 10.0, 5.0)
     with pytest.raises(FeatureError, match="different lengths"):
         ex.push_motors(np.arange(3.0), np.zeros(3), np.zeros(3), np.zeros(2), np.zeros(3))
+
+
+def test_a_watermark_closes_the_windows_a_silent_stream_held_open() -> None:
+    # the IMU falls silent at 12 s: without a watermark the windows ending at 13 and 16 s
+    # wait for it; advance("imu", 17) closes them (flagged: no IMU data in their tail), and
+    # IMU samples stamped before 17 s that still come are left out and counted
+    imu, motors = synth(30.0)
+    ex = StreamingExtractor(CFG, window_s=10.0, hop_s=3.0)
+    quiet = imu[imu.t < 12.0]
+    rows = ex.push_imu(*(quiet[c].to_numpy() for c in IMU_COLUMNS))
+    rows += ex.push_motors(*(motors[c].to_numpy() for c in MOTOR_COLUMNS))
+    assert [r["t_end"] for r in rows] == [10.0]
+    assert ex.next_window_end == 13.0
+    closed = ex.advance("imu", 17.0)
+    assert [r["t_end"] for r in closed] == [13.0, 16.0]
+    assert not any(r["valid"] for r in closed)
+    late = imu[(imu.t >= 12.0) & (imu.t < 17.0)]
+    assert ex.push_imu(*(late[c].to_numpy() for c in IMU_COLUMNS)) == []
+    assert ex.late["imu"] == len(late) and ex.late["motors"] == 0
+    assert ex.advance("imu", 5.0) == []  # a watermark never moves back
+    with pytest.raises(FeatureError, match="unknown stream"):
+        ex.advance("gps", 20.0)

@@ -254,6 +254,13 @@ def test_live_degrades_on_a_dead_stream_and_recovers(vehicle, model):
         sim.close()
 
     ds = list(runner.decisions)
+    # in time order: the windows a silent stream held open close before its stale report
+    times = [d.t for d in ds]
+    assert times == sorted(times), " ".join(f"{d.t:.2f}:{d.reason}" for d in ds)
+    # samples in flight when their stream was closed are left out and counted: a few at
+    # most (the player drops what it does not send while a stream is off)
+    summary = runner.stop()
+    assert 0 <= summary["late_samples"] <= 0.01 * summary["imu_samples"]
     for name, reason in (("imu", REASON_STALE_IMU), ("motors", REASON_STALE_MOTORS)):
         off, on = marks[f"{name}_off"], marks[f"{name}_on"]
         stale = [d for d in ds if d.reason == reason and off < d.t < on + 1.0]

@@ -1,0 +1,60 @@
+"""One output of the live loop: a window's decision or a stale-stream report."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["Decision"]
+
+
+@dataclass
+class Decision:
+    """One output of the live loop (a window decision, or a stale-stream report).
+
+    Times: ``t`` [s] from the stream origin (the window end for a window), ``t_ns`` the
+    same instant in host ns. ``probabilities`` is the filtered posterior; ``raw_*`` the
+    classifier's own output for the window (before the filter; empty when not classified).
+    """
+
+    t: float
+    t_ns: int
+    label: str
+    probabilities: dict[str, float]
+    valid: bool
+    reason: str
+    class_id: int
+    confidence: float
+    t_start: float = math.nan
+    t_end: float = math.nan
+    raw_label: str = ""
+    raw_probabilities: dict[str, float] = field(default_factory=dict)
+    detail: str = ""
+    compute_s: float = math.nan  # classifier + filter wall time of this decision [s]
+    compute_cpu_s: float = math.nan  # the same, CPU time of the deciding thread [s]
+    features_s: float = math.nan  # feature-extraction time per window of its push [s]
+    last_sample_ns: int = 0  # host time of the window's last sample (0: not a window)
+    latency_s: float = math.nan  # last sample -> emitted, wall seconds (set by the runner)
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "t": round(self.t, 6),
+            "t_ns": self.t_ns,
+            "label": self.label,
+            "probabilities": {k: round(v, 6) for k, v in self.probabilities.items()},
+            "valid": self.valid,
+            "reason": self.reason,
+        }
+        if math.isfinite(self.t_start):
+            out["window"] = [round(self.t_start, 6), round(self.t_end, 6)]
+        if self.raw_label:
+            out["raw_label"] = self.raw_label
+            out["raw_probabilities"] = {k: round(v, 6) for k, v in self.raw_probabilities.items()}
+        if self.detail:
+            out["detail"] = self.detail
+        return out
+
+    def to_json(self) -> str:
+        return json.dumps(self.as_dict(), separators=(",", ":"))
