@@ -95,7 +95,7 @@ def bench_one_hour(cache: Path, hours: float, repeats: int) -> dict[str, float]:
 def bench_fleet(cache: Path, n: int, seconds: float) -> dict[str, float]:
     from dask.distributed import Client, LocalCluster
 
-    from tracksense.pipeline.extract import _job
+    from tracksense.pipeline.extract import extract_job
 
     terrains = ("asphalt", "gravel", "mud", "sand")
     paths = [
@@ -120,7 +120,7 @@ def bench_fleet(cache: Path, n: int, seconds: float) -> dict[str, float]:
         ):
             client.run(lambda: __import__("tracksense.pipeline.extract"))  # warm imports
             t0 = time.perf_counter()
-            results = client.gather(client.map(_job, jobs, pure=False))
+            results = client.gather(client.map(extract_job, jobs, pure=False))
             timings[workers] = time.perf_counter() - t0
             tables[workers] = [r[1] for r in results]
     identical = all(a.equals(b) for a, b in zip(tables[1], tables[2], strict=True))

@@ -37,6 +37,7 @@ __all__ = [
     "add_extract_parser",
     "extract_columns",
     "extract_files",
+    "extract_job",
     "extract_recording",
     "require_dask",
     "run_extract",
@@ -247,7 +248,7 @@ def _with_settings(
     return attach_settings(table, TableSettings.of_extraction(config, window_s, hop_s))
 
 
-def _job(args: tuple[str, str | None, float | None, float | None]) -> tuple[str, Any, str]:
+def extract_job(args: tuple[str, str | None, float | None, float | None]) -> tuple[str, Any, str]:
     """Worker entry point: (path, FeatureColumns or None, error line)."""
     path, config_src, window_s, hop_s = args
     try:
@@ -327,9 +328,9 @@ def extract_files(
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            collect(pool.map(_job, jobs))
+            collect(pool.map(extract_job, jobs))
     else:
-        collect(map(_job, jobs))
+        collect(map(extract_job, jobs))
     bar.close()
     parts = [results[j[0]][0] for j in jobs if results[j[0]][0] is not None]
     errors = [results[j[0]][1] for j in jobs if results[j[0]][1]]
@@ -382,7 +383,7 @@ def _run_dask(
     except OSError as err:
         raise TracksenseError(f"cannot reach dask scheduler {scheduler}: {err}") from err
     try:
-        futures = client.map(_job, jobs, pure=False)
+        futures = client.map(extract_job, jobs, pure=False)
         for future in as_completed(futures):
             yield future.result()
     finally:
