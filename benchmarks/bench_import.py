@@ -67,19 +67,12 @@ def _timed(cmd: list[str]) -> tuple[float, float, float]:
 
 
 def _imu_and_joints(seconds: float, rng: np.random.Generator, joints: bool) -> dict:
-    from bag_factory import typestore
+    from bag_factory import imu_types, typestore
 
     ts = typestore()
     T = ts.types["builtin_interfaces/msg/Time"]
     H = ts.types["std_msgs/msg/Header"]
-    Imu, V, Q = (
-        ts.types[k]
-        for k in (
-            "sensor_msgs/msg/Imu",
-            "geometry_msgs/msg/Vector3",
-            "geometry_msgs/msg/Quaternion",
-        )
-    )
+    Imu, V, Q = imu_types(ts)
     J = ts.types["sensor_msgs/msg/JointState"]
     cov = np.zeros(9)
 

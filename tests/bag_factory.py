@@ -7,6 +7,7 @@ python-can's writers. Used by the import tests and ``benchmarks/bench_import.py`
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -56,10 +57,20 @@ def _header(ts: Any, t_ns: int, frame: str, ros1: bool) -> Any:
     return Header(stamp=_stamp(ts, t_ns), frame_id=frame)
 
 
+def imu_types(ts: Any) -> tuple[Any, Any, Any]:
+    """The typestore's Imu, Vector3 and Quaternion message classes."""
+    return tuple(
+        ts.types[k]
+        for k in (
+            "sensor_msgs/msg/Imu",
+            "geometry_msgs/msg/Vector3",
+            "geometry_msgs/msg/Quaternion",
+        )
+    )
+
+
 def imu_messages(ts: Any, imu: Any, ros1: bool) -> list[tuple[int, Any]]:
-    Imu = ts.types["sensor_msgs/msg/Imu"]
-    V = ts.types["geometry_msgs/msg/Vector3"]
-    Q = ts.types["geometry_msgs/msg/Quaternion"]
+    Imu, V, Q = imu_types(ts)
     cov = np.zeros(9)
     has_q = "qw" in imu
     out = []
@@ -148,21 +159,27 @@ def bag_from_recording(rec: Path, out: Path, *, kind: str = "mcap", imu_only: bo
     return write_ros2_bag(out, topics, ts, storage=kind)
 
 
-def can_log_from_recording(rec: Path, out: Path) -> Path:
-    """The recording's raw CAN frames written by python-can's writer for ``out``'s suffix."""
+def write_can_log(out: Path, frames: Any, extra: Sequence[Any] = ()) -> Path:
+    """``frames`` (a CanFrameBlock) and ``extra`` python-can messages, in time order, written
+    by python-can's writer for ``out``'s suffix."""
     import can
 
-    frames = read_raw_can(rec)
-    writer_cls = getattr(can, CAN_WRITERS[out.suffix])
-    with writer_cls(str(out)) as w:
-        for f in frames.frames():
-            w.on_message_received(
-                can.Message(
-                    timestamp=f.t_ns / 1e9,
-                    arbitration_id=f.arbitration_id,
-                    is_extended_id=f.is_extended,
-                    data=f.data,
-                    channel="can0",
-                )
-            )
+    msgs = [
+        can.Message(
+            timestamp=f.t_ns / 1e9,
+            arbitration_id=f.arbitration_id,
+            is_extended_id=f.is_extended,
+            data=f.data,
+            channel="can0",
+        )
+        for f in frames.frames()
+    ]
+    with getattr(can, CAN_WRITERS[out.suffix])(str(out)) as w:
+        for m in sorted([*msgs, *extra], key=lambda m: m.timestamp):
+            w.on_message_received(m)
     return out
+
+
+def can_log_from_recording(rec: Path, out: Path) -> Path:
+    """The recording's raw CAN frames written by python-can's writer for ``out``'s suffix."""
+    return write_can_log(out, read_raw_can(rec))

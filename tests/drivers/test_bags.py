@@ -19,7 +19,7 @@ from tracksense.drivers.recording.bags import bag_kind, read_bag
 from tracksense.errors import ConfigError, RecordingError
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bag_factory import typestore, write_ros1_bag, write_ros2_bag
+from bag_factory import imu_types, typestore, write_ros1_bag, write_ros2_bag
 
 T0 = 1_700_000_000_000_000_000
 N = 120  # more than rosmsg.MIN_FAST: the column-wise path runs
@@ -48,14 +48,7 @@ def _header(ts, t, ros1):
 
 
 def _imu(ts, ros1):
-    Imu, V, Q = (
-        ts.types[k]
-        for k in (
-            "sensor_msgs/msg/Imu",
-            "geometry_msgs/msg/Vector3",
-            "geometry_msgs/msg/Quaternion",
-        )
-    )
+    Imu, V, Q = imu_types(ts)
     out = []
     for i in range(N):
         t = T0 + i * DT_IMU

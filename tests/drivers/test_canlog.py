@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import can
@@ -15,14 +16,11 @@ from tracksense.drivers.recording.canlog import can_log_kind, read_can_frames, r
 from tracksense.drivers.samples import CanFrameBlock
 from tracksense.errors import RecordingError
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bag_factory import CAN_WRITERS, write_can_log
+
 T0 = 1_700_000_000.0  # s; exact in float64
 N = 200  # controller cycles at 100 Hz
-WRITERS = {
-    ".log": can.CanutilsLogWriter,
-    ".asc": can.ASCWriter,
-    ".blf": can.BLFWriter,
-    ".trc": can.TRCWriter,
-}
 # How far a time comes back from each format: candump / TRC store microseconds, BLF
 # nanoseconds (through float seconds); ASC rebuilds absolute times from its header's
 # date, which has milliseconds.
@@ -57,23 +55,10 @@ def frames(vehicle) -> CanFrameBlock:
 
 
 def _write(path: Path, block: CanFrameBlock, extra: list[can.Message] = ()) -> Path:
-    msgs = [
-        can.Message(
-            timestamp=f.t_ns / 1e9,
-            arbitration_id=f.arbitration_id,
-            is_extended_id=f.is_extended,
-            data=f.data,
-            channel="can0",
-        )
-        for f in block.frames()
-    ]
-    with WRITERS[path.suffix](str(path)) as w:
-        for m in sorted([*msgs, *extra], key=lambda m: m.timestamp):
-            w.on_message_received(m)
-    return path
+    return write_can_log(path, block, extra)
 
 
-@pytest.mark.parametrize("suffix", list(WRITERS))
+@pytest.mark.parametrize("suffix", list(CAN_WRITERS))
 def test_frames_and_motor_samples_come_back(tmp_path, vehicle, frames, suffix) -> None:
     path = _write(tmp_path / f"run{suffix}", frames)
     got = read_can_log(path, vehicle)
