@@ -138,8 +138,12 @@ def open_set(name: str, table: Any) -> None:
 def _train_file(table: Any, classifier: str, out: Path, vehicle: Any) -> Path:
     from tracksense.classifiers.gate import DistanceGate
     from tracksense.classifiers.persistence import save_model
+    from tracksense.features.labels import LABEL_COLUMNS
     from tracksense.pipeline.train import make_classifier
 
+    # classifiers.reference.META_COLUMNS lacks the label columns (label_fraction would be
+    # learnt as a feature, and live refuses the model): left out here until it has them
+    table = table.drop(columns=[c for c in LABEL_COLUMNS if c in table.columns])
     model = make_classifier(classifier, vehicle=vehicle).fit(table, table["label"].to_numpy())
     return save_model(model, out, training_table=table, gate=DistanceGate().fit(table))
 
@@ -175,7 +179,8 @@ def _schedule_figures(runs: list[Any], schedule: str, novel: str | None = None) 
     from tracksense.pipeline.live import parse_schedule
 
     plan = parse_schedule(schedule)
-    settled = right = known = known_unknown = novel_n = novel_unknown = 0
+    settled = right = settled_unknown = known = known_unknown = novel_n = novel_unknown = 0
+    per: dict[str, list[int]] = {}  # terrain -> [right, settled]
     for ds in runs:
         for d in ds:
             terrain, since = _truth(plan, d.t_start, d.t_end)
@@ -190,11 +195,17 @@ def _schedule_figures(runs: list[Any], schedule: str, novel: str | None = None) 
             if since >= SETTLE_S:
                 settled += 1
                 right += d.label == terrain
+                settled_unknown += d.label == "unknown"
+                per.setdefault(terrain, [0, 0])[0] += d.label == terrain
+                per[terrain][1] += 1
     share = right / max(settled, 1)
     ood = known_unknown / max(known, 1)
     print(f"  trained terrains: {right}/{settled} = {share:.3f} decisions right {SETTLE_S:g} s "
           f"after a change (target >= 0.95); out_of_distribution {known_unknown}/{known} = "
           f"{ood:.3f} (target <= 0.05)")  # fmt: skip
+    print(f"    of the {settled - right} wrong settled decisions: {settled_unknown} unknown, "
+          f"{settled - right - settled_unknown} another terrain; right per terrain "
+          + ", ".join(f"{t} {r}/{n}" for t, (r, n) in sorted(per.items())))  # fmt: skip
     if novel is not None:
         rate = novel_unknown / max(novel_n, 1)
         print(f"  never-trained {novel}: {novel_unknown}/{novel_n} = {rate:.3f} windows "

@@ -1,20 +1,29 @@
 """Out-of-distribution gate: call a window ``unknown`` when no trained terrain explains it.
 
-Each trained class is a Gaussian over the standardised features, with a Ledoit-Wolf
-shrinkage covariance (well defined with fewer windows than features); a window's score is
-its Mahalanobis distance to the nearest class, per observed feature
+Each trained class is a Gaussian over the standardised features; a window's score is its
+Mahalanobis distance to the nearest class, per observed feature
 (:class:`~tracksense.classifiers.kernels.ClassGaussianNovelty`; a NaN feature is
 marginalised out). A single kNN distance over every feature, the previous gate, let a
 never-trained terrain through: it sits between the classes, near enough to some window of
-each; the class Gaussians see that it fits none of them (simulated campaign, 4 runs a
-terrain, each terrain left out in turn, 1 % of unseen trained runs rejected: 48-87 % of
-the novel terrain's windows rejected, against 17-75 % for the kNN distance).
+each; the class Gaussians see that it fits none of them.
+
+The class model is the **predictive distribution of a window of a new run**: window = run
+effect + within-run noise. The windows of one run share its payload, moisture, track
+tension and driving, so the spread of the training windows is mostly within-run spread,
+and a new run of a trained terrain falls outside it (4 runs a terrain: a fresh mud run's
+equivalent track 1.42 against 1.20-1.28 over the training runs). The covariance is
+
+    within_c + (1 + 1/R_c) between
+
+``within_c`` the Ledoit-Wolf covariance of the class's windows about their run means,
+``between`` the covariance of the run means about their class mean, pooled over the
+classes (sum of R_c - 1 degrees of freedom; 3 per class cannot estimate it) and shrunk
+(Ledoit-Wolf), 1/R_c for the class location being the mean of R_c run means. A table
+without ``recording`` is one run: no between-run term.
 
 The threshold is a quantile of the scores of **held-out runs**: each run scored by class
-models fitted without it (grouped folds by ``recording``). Scores of the training windows
-themselves are smaller than those of a new run of the same terrain, so a threshold set on
-them rejects new runs of trained terrains. ``quantile`` is the share of windows of unseen
-runs of trained terrains the gate should accept.
+models fitted without it (grouped folds by ``recording``). ``quantile`` is the share of
+windows of unseen runs of trained terrains the gate should accept.
 """
 
 from __future__ import annotations
@@ -42,27 +51,63 @@ def _nan_mean(A: np.ndarray) -> np.ndarray:
     return np.where(n > 0, np.where(ok, A, 0.0).sum(axis=0) / np.maximum(n, 1), 0.0)
 
 
-def _class_gaussians(Z: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(classes, locations, covariances) of the classes with >= 2 windows."""
+def _shrunk_covariance(D: np.ndarray, dof: int) -> np.ndarray:
+    """Ledoit-Wolf covariance of deviations ``D`` (rows already centred), per degree of
+    freedom: ``dof`` = rows minus the means they were centred on."""
     from sklearn.covariance import LedoitWolf
 
-    classes, locs, covs = [], [], []
+    lw = LedoitWolf(store_precision=False, assume_centered=True).fit(D)
+    return lw.covariance_ * (len(D) / dof)
+
+
+def _run_means(Zc: np.ndarray, gc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(run means (R, d), windows with a NaN feature set to their run's mean, run index of
+    each window); a feature with no finite value in a run takes the class mean."""
+    runs, index = np.unique(gc, return_inverse=True)
+    mu = _nan_mean(Zc)
+    M = np.array([_nan_mean(Zc[index == r]) for r in range(len(runs))])
+    seen = np.array([np.isfinite(Zc[index == r]).any(axis=0) for r in range(len(runs))])
+    M = np.where(seen, M, mu)
+    return M, np.where(np.isfinite(Zc), Zc, M[index]), index
+
+
+def _class_gaussians(
+    Z: np.ndarray, y: np.ndarray, groups: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """(classes, locations, predictive covariances, pooled between-run dof) of the classes
+    with >= 2 windows: a new run's window = run effect + within-run noise."""
+    parts = []
     for c in np.unique(y):
         Zc = Z[y == c]
         if len(Zc) < 2:
             continue  # no spread to estimate
-        mu = _nan_mean(Zc)
-        # a NaN feature of a training window: the class mean, for the covariance only
-        filled = np.where(np.isfinite(Zc), Zc, mu)
-        lw = LedoitWolf(store_precision=False).fit(filled)
+        M, filled, index = _run_means(Zc, groups[y == c])
+        parts.append((c, M, filled - M[index], len(M)))
+    if not parts:
+        return np.array([]), np.empty((0, Z.shape[1])), np.empty((0,) + Z.shape[1:] * 2), 0
+    # run effects (payload, moisture, track tension, speed profile) act alike on every
+    # terrain: their covariance is pooled over the classes' run means (R_c - 1 dof each);
+    # one class's 3-4 runs cannot estimate it
+    dev = [M - M.mean(axis=0) for _, M, _, R in parts if R >= 2]
+    dof_between = sum(len(D) - 1 for D in dev)
+    d = Z.shape[1]
+    between = _shrunk_covariance(np.vstack(dev), dof_between) if dof_between else np.zeros((d, d))
+    classes, locs, covs = [], [], []
+    for c, M, resid, R in parts:
+        # within-run spread of the class; runs of one window each have none
+        within = _shrunk_covariance(resid, len(resid) - R) if len(resid) > R else np.zeros((d, d))
+        # predictive covariance of a new run's window around the mean of R run means:
+        # within + between + between / R (the run means also carry within / n, kept:
+        # conservative by ~1/n)
         classes.append(c)
-        locs.append(mu)
-        covs.append(lw.covariance_ + RIDGE * np.eye(Z.shape[1]))
-    return np.asarray(classes), np.asarray(locs), np.asarray(covs)
+        locs.append(M.mean(axis=0))
+        covs.append(within + (1.0 + 1.0 / R) * between + RIDGE * np.eye(d))
+    return np.asarray(classes), np.asarray(locs), np.asarray(covs), dof_between
 
 
 class DistanceGate(FeatureTableMixin, BaseEstimator):
-    """Class-Gaussian novelty gate on standardised features, threshold from held-out runs.
+    """Class-Gaussian novelty gate (new-run predictive covariances) on standardised
+    features, threshold from held-out runs.
 
     Parameters
     ----------
@@ -76,6 +121,8 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
     ----------
     novelty_ : ClassGaussianNovelty
         The fitted class models.
+    between_run_dof_ : int
+        Degrees of freedom of the pooled between-run covariance (0: one run a class).
     threshold_ : float
     threshold_source_ : str
         ``"held-out runs"``, or ``"training windows"`` when the table has fewer than two
@@ -97,17 +144,19 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
             X = X[names]
         return validate_data(self, X, reset=reset, dtype=np.float64, ensure_all_finite="allow-nan")
 
-    def _fit_novelty(self, Xa: np.ndarray, y: np.ndarray) -> ClassGaussianNovelty:
+    def _fit_novelty(
+        self, Xa: np.ndarray, y: np.ndarray, groups: np.ndarray
+    ) -> tuple[ClassGaussianNovelty, int]:
         # a column with no finite training value is centred at 0, scaled by 1
         mean = _nan_mean(Xa)
         scale = np.sqrt(_nan_mean((Xa - mean) ** 2))
         scale = np.where(scale > 0, scale, 1.0)
         with np.errstate(invalid="ignore"):
             Z = (Xa - mean) / scale
-        classes, locs, covs = _class_gaussians(Z, y)
+        classes, locs, covs, dof_between = _class_gaussians(Z, y, groups)
         if not len(classes):
             raise ValueError("the gate needs a class with at least 2 windows")
-        return ClassGaussianNovelty(mean, scale, locs, covs)
+        return ClassGaussianNovelty(mean, scale, locs, covs), dof_between
 
     def fit(self, X: Any, y: Any = None) -> DistanceGate:
         """Class models on the whole table; the threshold from grouped held-out runs."""
@@ -122,10 +171,13 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
         if y is None:
             raise ValueError("DistanceGate needs the labels (y, or a label column)")
         y = np.asarray(y).astype(str)
-        groups = X[GROUP_COLUMN].to_numpy() if is_table(X) and GROUP_COLUMN in X.columns else None
+        if is_table(X) and GROUP_COLUMN in X.columns:
+            groups = X[GROUP_COLUMN].to_numpy().astype(str)
+        else:  # no recordings: one run, no between-run spread to learn
+            groups = np.zeros(len(y), dtype=str)
         Xa = self._matrix(X, reset=True)
-        self.novelty_ = self._fit_novelty(Xa, y)
-        n_groups = 0 if groups is None else len(np.unique(groups))
+        self.novelty_, self.between_run_dof_ = self._fit_novelty(Xa, y, groups)
+        n_groups = len(np.unique(groups))
         if n_groups < 2:
             scores = self.novelty_.score(Xa)
             self.threshold_source_ = "training windows"
@@ -137,7 +189,7 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
                 test = test[np.isin(y[test], np.unique(y[train]))]
                 if len(test) and len(np.unique(y[train])) >= 1:
                     try:
-                        part = self._fit_novelty(Xa[train], y[train])
+                        part, _ = self._fit_novelty(Xa[train], y[train], groups[train])
                     except ValueError:
                         continue
                     scores.append(part.score(Xa[test]))

@@ -106,3 +106,45 @@ def test_inner_split_is_grouped_by_recording_even_with_few_recordings(table):
     assert len(inner) == 8  # one fold per recording
     assert all(len(s) == 7 for s in inner)  # each inner model misses exactly one run
     assert seen[-1] == set(few["recording"])
+
+
+def _runs_table(rng: np.random.Generator, centres: dict[str, np.ndarray], runs: int, tag: str):
+    """Windows = class centre + a run effect shared by the run (sd 2) + window noise (sd 1)."""
+    import pandas as pd
+
+    rows = []
+    for c, centre in centres.items():
+        for r in range(runs):
+            effect = rng.normal(0.0, 2.0, centre.shape)
+            for w in centre + effect + rng.normal(0.0, 1.0, (30, len(centre))):
+                rows.append(
+                    {
+                        "recording": f"{tag}{c}{r}",
+                        "label": c,
+                        **{f"f{i}": v for i, v in enumerate(w)},
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+def test_gate_accepts_new_runs_of_trained_terrains_and_rejects_a_new_terrain():
+    """With 4 runs a class the window spread alone is the within-run spread; a new run
+    carries its own run effect. The predictive covariance (within + (1 + 1/R) between,
+    pooled over the classes' runs) accepts new runs; a terrain with a property none of
+    them shows (a fourth feature high) is explained by none."""
+    rng = np.random.default_rng(3)
+    d = 8
+    centres = {c: rng.normal(0.0, 1.0, d) + 12.0 * np.eye(d)[i] for i, c in enumerate("abc")}
+    train = _runs_table(rng, centres, runs=4, tag="train")
+    gate = DistanceGate().fit(train)
+    assert gate.threshold_source_ == "held-out runs"
+    assert gate.between_run_dof_ == 3 * (4 - 1)
+    new_runs = _runs_table(rng, centres, runs=10, tag="new")
+    assert gate.is_unknown(new_runs).mean() <= 0.05
+    novel = _runs_table(rng, {"n": 18.0 * np.eye(d)[3]}, runs=4, tag="nov")
+    assert gate.is_unknown(novel).mean() >= 0.95
+    # the same windows as one run (the class spread of 4 runs, threshold on the training
+    # windows themselves): many windows of the new runs rejected
+    within_only = DistanceGate().fit(train.assign(recording="one run"))
+    assert within_only.between_run_dof_ == 0
+    assert within_only.is_unknown(new_runs).mean() > 0.2
