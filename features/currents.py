@@ -5,17 +5,29 @@ low peaks and the highest mean, mud flat and high. The statistics below describe
 those: level, spread, peak rate and height, shape.
 
 Rate dependence: the means (``current_mean``, left/right, asymmetry, and ``current_rms``,
-dominated by the mean) do not depend on the sample rate. The spread and shape statistics
-do: ``current_std`` integrates the current's spectrum up to the Nyquist frequency, and the
-peak rate and height, crest, skew and kurtosis count samples (a faster stream resolves more
-and sharper peaks). Compare them only between runs at similar motor rates.
+dominated by the mean) do not depend on the sample rate. Over all samples, the spread and
+shape statistics would: ``current_std`` integrates the current's spectrum up to the Nyquist
+frequency, and the peak rate and height, crest, skew and kurtosis count samples (a faster
+stream resolves more and sharper peaks). With ``band_hz`` (``features.
+current_statistics_hz``) they are taken on the current band-limited to ``[0, band_hz]``
+(:mod:`.band_limit`), which any stream faster than ``2 band_hz`` measures alike: measured
+on simulated runs against their copies at half the motor rate, std within 0.05 % in the
+median window (-2.5 % over the samples); tolerances in ``tests/features/test_rates.py``.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-__all__ = ["CURRENT_STATS", "current_stats"]
+__all__ = [
+    "CURRENT_SHAPE",
+    "CURRENT_STATS",
+    "current_shape",
+    "current_stats",
+    "window_current_stats",
+]
 
 # Names of the statistics returned by current_stats, in order.
 CURRENT_STATS = (
@@ -31,6 +43,18 @@ CURRENT_STATS = (
     "current_left_mean",
     "current_right_mean",
 )
+# Grid of the band-limited current (band_limit.band_grids): its maximum and peaks within 2 %
+# of the amplitude of a tone at the band's edge.
+PEAK_OVERSAMPLE = 4
+# The spread and shape statistics, which over all samples would depend on the sample rate.
+CURRENT_SHAPE = (
+    "current_std",
+    "current_peak_rate",
+    "current_peak_height",
+    "current_crest",
+    "current_skew",
+    "current_kurtosis",
+)
 
 
 def current_stats(
@@ -39,6 +63,7 @@ def current_stats(
     *,
     fs: float,
     prominence_std: float = 1.0,
+    band_hz: float | None = None,
 ) -> dict[str, float]:
     """Statistics of the mean motor current ``I = (I_L + I_R) / 2`` over one segment.
 
@@ -51,6 +76,9 @@ def current_stats(
     prominence_std : float
         Minimum peak prominence as a multiple of the standard deviation of ``I``
         (scale-free, so the same setting works at any current level).
+    band_hz : float, optional
+        Take the spread and shape statistics on ``I`` band-limited to ``[0, band_hz]``
+        (see :func:`window_current_stats`); default: over the samples.
 
     Returns
     -------
@@ -63,38 +91,118 @@ def current_stats(
         ``(mean I_L - mean I_R) / (|mean I_L| + |mean I_R|)`` [-],
         ``current_left_mean``, ``current_right_mean`` [A]. All NaN for an empty segment.
     """
-    from scipy.signal import find_peaks
-
     il = np.asarray(current_left, dtype=float)
     ir = np.asarray(current_right, dtype=float)
-    out = dict.fromkeys(CURRENT_STATS, np.nan)
     if il.size == 0 or il.size != ir.size:
-        return out
+        return dict.fromkeys(CURRENT_STATS, np.nan)
+    cols = window_current_stats(
+        il[None], ir[None], np.array([fs], dtype=float), prominence_std=prominence_std,
+        band_hz=band_hz,
+    )  # fmt: skip
+    return {k: float(v[0]) for k, v in cols.items()}
+
+
+def window_current_stats(
+    current_left: np.ndarray,
+    current_right: np.ndarray,
+    fs: np.ndarray,
+    *,
+    prominence_std: float = 1.0,
+    band_hz: float | None = None,
+) -> dict[str, np.ndarray]:
+    """:func:`current_stats` of windows of equal length, vectorised over windows.
+
+    ``current_left`` / ``current_right`` are (w, n) [A], ``fs`` (w,) [Hz]; the spread and
+    shape statistics are :func:`current_shape`'s. The means and ``current_rms`` are over
+    the samples.
+    """
+    il = np.asarray(current_left, dtype=float)
+    ir = np.asarray(current_right, dtype=float)
     i = 0.5 * (il + ir)
-    mean = float(i.mean())
-    centred = i - mean
-    std = float(np.sqrt(np.mean(centred**2)))
-    rms = float(np.sqrt(np.mean(i**2)))
-    duration = i.size / fs
-    out.update(
-        current_mean=mean,
-        current_std=std,
-        current_rms=rms,
-        current_left_mean=float(il.mean()),
-        current_right_mean=float(ir.mean()),
-    )
-    out["current_crest"] = float(np.max(np.abs(i)) / rms) if rms > 0 else np.nan
-    if std > 0:
-        z = centred / std
-        out["current_skew"] = float(np.mean(z**3))
-        out["current_kurtosis"] = float(np.mean(z**4) - 3.0)
-        peaks, _ = find_peaks(i, prominence=prominence_std * std)
-        out["current_peak_rate"] = peaks.size / duration
-        out["current_peak_height"] = float(centred[peaks].mean()) if peaks.size else np.nan
+    lm, rm = il.mean(axis=-1), ir.mean(axis=-1)
+    denom = np.abs(lm) + np.abs(rm)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        asym = np.where(denom > 0, (lm - rm) / denom, np.nan)
+    out = {
+        "current_mean": i.mean(axis=-1),
+        "current_rms": np.sqrt(np.mean(i**2, axis=-1)),
+        "current_asym": asym,
+        "current_left_mean": lm,
+        "current_right_mean": rm,
+    }
+    out.update(current_shape(i, fs, prominence_std=prominence_std, band_hz=band_hz))
+    return {k: out[k] for k in CURRENT_STATS}
+
+
+def current_shape(
+    current: np.ndarray,
+    fs: np.ndarray,
+    *,
+    prominence_std: float = 1.0,
+    band_hz: float | None = None,
+) -> dict[str, np.ndarray]:
+    """The spread and shape statistics (:data:`CURRENT_SHAPE`) of windows ``current`` (w, n)
+    [A] at rates ``fs`` (w,) [Hz].
+
+    Without ``band_hz``, over the samples. With it, ``current_std`` is the standard
+    deviation of the current band-limited to ``[0, band_hz]``
+    (:func:`~.band_limit.band_variance`), and the peaks, crest (max / RMS), skew and kurtosis
+    are those of the band-limited current on its grid (:func:`~.band_limit.band_grids`:
+    ``16 band_hz`` points per second at any rate); where ``band_hz`` lies at or above a
+    window's Nyquist frequency, all six are NaN. The peak rate is per window duration
+    ``n / fs``. A constant current has std 0, no peaks, and NaN skew, kurtosis and height.
+    """
+    from tracksense.features.band_limit import band_grids, band_terms, band_variance
+
+    i = np.asarray(current, dtype=float)
+    fs = np.asarray(fs, dtype=float)
+    w, n = i.shape
+    mean = i.mean(axis=-1)
+    out = dict(zip(CURRENT_SHAPE, np.full((len(CURRENT_SHAPE), w), np.nan), strict=True))
+    if band_hz is None:
+        # a constant current has no spread (exactly, not to round-off)
+        constant = i.max(axis=-1) == i.min(axis=-1)
+        std = np.where(constant, 0.0, np.sqrt(np.mean((i - mean[:, None]) ** 2, axis=-1)))
+        grids: Any = [(np.arange(w), i)]
     else:
-        # A constant current has no peaks; its shape statistics are undefined.
-        out["current_peak_rate"] = 0.0
-    denom = abs(out["current_left_mean"]) + abs(out["current_right_mean"])
-    if denom > 0:
-        out["current_asym"] = (out["current_left_mean"] - out["current_right_mean"]) / denom
+        terms, k = band_terms(i, fs, band_hz)  # a constant window's terms are exactly 0
+        std = np.sqrt(band_variance(terms, k, n))
+        grids = band_grids(terms, k, n, oversample=PEAK_OVERSAMPLE)
+    out["current_std"] = std
+    for rows, grid in grids:
+        _shape(grid, rows, mean[rows], std[rows], n / fs[rows], out, prominence_std)
     return out
+
+
+def _shape(
+    grid: np.ndarray,
+    rows: np.ndarray,
+    mean: np.ndarray,
+    std: np.ndarray,
+    duration: np.ndarray,
+    out: dict[str, np.ndarray],
+    prominence_std: float,
+) -> None:
+    """Crest, skew, kurtosis and peaks of the windows ``rows`` from their values ``grid``
+    (rows, points) over ``duration`` [s]; skew, kurtosis and peak height NaN (no peaks)
+    for a constant current."""
+    from scipy.signal import find_peaks
+
+    m = grid.shape[-1]
+    centred = grid - mean[:, None]
+    rms = np.sqrt(np.add.reduce(grid * grid, axis=-1) / m)
+    spread = std > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out["current_crest"][rows] = np.where(rms > 0, np.abs(grid).max(axis=-1) / rms, np.nan)
+        z = centred / std[:, None]
+        z2 = z * z
+        skew = np.add.reduce(z2 * z, axis=-1) / m
+        kurt = np.add.reduce(z2 * z2, axis=-1) / m - 3.0
+    out["current_skew"][rows] = np.where(spread, skew, np.nan)
+    out["current_kurtosis"][rows] = np.where(spread, kurt, np.nan)
+    out["current_peak_rate"][rows] = 0.0
+    for j in np.flatnonzero(spread).tolist():
+        peaks, _ = find_peaks(grid[j], prominence=prominence_std * std[j])
+        out["current_peak_rate"][rows[j]] = peaks.size / duration[j]
+        if peaks.size:
+            out["current_peak_height"][rows[j]] = float(centred[j, peaks].mean())

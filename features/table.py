@@ -42,6 +42,7 @@ __all__ = [
     "read_table_settings",
     "rows_to_frame",
     "settings_metadata",
+    "statistics_mismatch",
     "table_digest",
     "table_settings",
     "table_windowing",
@@ -297,6 +298,10 @@ class TableSettings:
         sha256 prefix of the vehicle TOML (comma-separated when recordings differ).
     version : str
         tracksense version that extracted the table.
+    imu_statistics_hz, current_statistics_hz : float or None
+        Upper edges [Hz] of the bands the IMU and current statistics were taken in
+        (:meth:`~tracksense.config.VehicleConfig.statistics_hz`): live must take them in
+        the same bands. None: a table extracted before they were (over all samples).
     """
 
     window_s: float
@@ -305,6 +310,8 @@ class TableSettings:
     vehicle: str = ""
     config_digest: str = ""
     version: str = ""
+    imu_statistics_hz: float | None = None
+    current_statistics_hz: float | None = None
 
     @classmethod
     def of_extraction(
@@ -313,6 +320,7 @@ class TableSettings:
         """The settings of an extraction with vehicle ``config`` (window/hop overrides)."""
         from tracksense._version import __version__
 
+        imu_hz, current_hz = config.statistics_hz()
         return cls(
             window_s=float(window_s if window_s is not None else config.features.window_s),
             hop_s=float(hop_s if hop_s is not None else config.features.hop_s),
@@ -320,6 +328,8 @@ class TableSettings:
             vehicle=str(config.name),
             config_digest=str(config.digest),
             version=__version__,
+            imu_statistics_hz=imu_hz,
+            current_statistics_hz=current_hz,
         )
 
     @classmethod
@@ -335,9 +345,15 @@ class TableSettings:
                 vehicle=str(data.get("vehicle", "")),
                 config_digest=str(data.get("config_digest", "")),
                 version=str(data.get("version", "")),
+                imu_statistics_hz=_band(data.get("imu_statistics_hz")),
+                current_statistics_hz=_band(data.get("current_statistics_hz")),
             )
         except (KeyError, TypeError, ValueError) as err:
             raise FeatureError(f"{where}: malformed tracksense settings: {err}") from err
+        for key in ("imu_statistics_hz", "current_statistics_hz"):
+            value = getattr(out, key)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise FeatureError(f"{where}: settings {key} must be > 0 Hz, not {value}")
         if not (math.isfinite(out.window_s) and out.window_s > 0):
             raise FeatureError(f"{where}: settings window_s must be > 0, not {out.window_s}")
         if not (math.isfinite(out.hop_s) and out.hop_s > 0):
@@ -348,6 +364,10 @@ class TableSettings:
 
     def to_dict(self) -> dict[str, Any]:
         return {"format": _SETTINGS_FORMAT, **asdict(self)}
+
+    def statistics(self) -> tuple[float | None, float | None]:
+        """The IMU and current statistics bands [Hz] (None: over all samples)."""
+        return self.imu_statistics_hz, self.current_statistics_hz
 
     def windowing(self) -> dict[str, float | int]:
         """``window_s``, ``hop_s`` and ``context_windows``: the model file's windowing."""
@@ -374,12 +394,18 @@ def merge_settings(
     known = [s for s in settings if s is not None]
     first = known[0]
     for i, s in enumerate(known[1:], start=1):
+        a = names[0] if names else "recording 1"
+        b = names[i] if len(names) > i else f"recording {i + 1}"
         if s.windowing() != first.windowing():
-            a = names[0] if names else "recording 1"
-            b = names[i] if len(names) > i else f"recording {i + 1}"
             raise FeatureError(
                 f"recordings windowed differently: {a} {_window_text(first)}, "
                 f"{b} {_window_text(s)}; pass --window and --hop (and one vehicle config)"
+            )
+        if s.statistics() != first.statistics():
+            # the statistics mean something else in another band
+            raise FeatureError(
+                f"recordings extracted with different statistics bands: {a} "
+                f"{_band_text(first)}, {b} {_band_text(s)}; pass one vehicle config (--config)"
             )
 
     def joined(field: str) -> str:
@@ -390,11 +416,44 @@ def merge_settings(
         vehicle=joined("vehicle"),
         config_digest=joined("config_digest"),
         version=first.version,
+        imu_statistics_hz=first.imu_statistics_hz,
+        current_statistics_hz=first.current_statistics_hz,
+    )
+
+
+def statistics_mismatch(settings: TableSettings | None, config: Any) -> str | None:
+    """Why features extracted with vehicle ``config`` are not those of a table (a model's
+    training table) with ``settings``: its statistics bands differ (one line naming the
+    keys), else None. Unknown settings (None, or a table from before the bands) pass.
+    """
+    if settings is None or settings.statistics() == (None, None):
+        return None
+    here = config.statistics_hz()
+    if all(
+        want is None or math.isclose(want, got, rel_tol=1e-9)
+        for want, got in zip(settings.statistics(), here, strict=True)
+    ):
+        return None
+    return (
+        f"the model was trained on statistics bands {_band_text(settings)}, vehicle "
+        f"{config.name!r} has IMU {here[0]:g} Hz, currents {here[1]:g} Hz: set "
+        "features.imu_statistics_hz and current_statistics_hz as in training"
     )
 
 
 def _window_text(s: TableSettings) -> str:
     return f"{s.window_s:g} s / hop {s.hop_s:g} s / context {s.context_windows}"
+
+
+def _band_text(s: TableSettings) -> str:
+    def hz(v: float | None) -> str:
+        return "all samples" if v is None else f"{v:g} Hz"
+
+    return f"IMU {hz(s.imu_statistics_hz)}, currents {hz(s.current_statistics_hz)}"
+
+
+def _band(value: Any) -> float | None:
+    return None if value is None else float(value)
 
 
 def settings_metadata(settings: TableSettings) -> dict[bytes, bytes]:

@@ -19,18 +19,24 @@ simulated run against its copy decimated (anti-aliased) to half the IMU and moto
   measured Nyquist is NaN, and near it the slower sensor's anti-alias filter rolls off);
 - normalised here: ``current_psd_db``, the current's power over its band per Hz of the
   *nominal* band (:func:`~.motor_window.current_psd`; the plain mean density would gain
-  3 dB at half the rate) [2 dB: what remains is the current's power above the slower Nyquist], and
+  3 dB at half the rate) [2 dB: what remains is the current's power above the slower Nyquist];
   ``equivalent_track_var``, whose filter noises are set per second at any rate
-  (:func:`~.motor_window.track_groups`) [2 %];
-- rate-dependent, not normalised: statistics over all samples of a noisy signal, which
-  integrate its spectrum up to the Nyquist frequency: the ``*_std`` of the IMU axes and
-  their per-motion forms (an axis whose white noise dominates loses 1/sqrt(2) of it at half
-  the rate; measured median -10 % for ``ax_std``, -7 % for ``gz_std``, 0.1 % for
-  ``acc_z_std`` whose vibration lies in band), ``yaw_rate_abs_mean`` (rectified noise,
-  -7 %), and the current shape statistics (:func:`~.currents.current_stats`: std -2.5 %,
-  peak rate, peak height, crest, skew, kurtosis count samples). Nothing in one recording
-  tells what a slower sensor would have kept; compare them across rates with care, or use
-  the band powers, which carry the same information per band.
+  (:func:`~.motor_window.track_groups`) [2 %]; and the statistics over the samples of a
+  noisy signal, which would integrate its spectrum up to the Nyquist frequency (over the
+  samples, measured median -10 % for ``ax_std``, -7 % for ``gz_std`` and
+  ``yaw_rate_abs_mean``, -2.5 % for ``current_std``): they are taken on the signal
+  band-limited to a physical band of the vehicle file (:mod:`.band_limit`), the same at
+  any rate above twice the band. The ``*_std`` of the IMU axes, their per-motion forms and
+  ``yaw_rate_abs_mean`` in ``[0, features.imu_statistics_hz]`` [1 % in every window,
+  measured <= 0.3 %]; the current spread and shape (:func:`~.currents.current_shape`: std,
+  peak rate and height, crest, skew, kurtosis) in ``[0, features.current_statistics_hz]``
+  [median window 0.3 % (std, crest), 1 % (peak height), 0.03 (skew, kurtosis), 0.02
+  peaks/s; in the window where the vehicle sets off, a current step at its first samples,
+  up to 13 % for std and 31 % for skew]. A band at or above a window's Nyquist frequency
+  leaves those columns NaN with the reason in ``nan_reasons``
+  (``imu_std,yaw_rate_abs_mean:band_above_nyquist``, ``current_std,current_shape:
+  band_above_nyquist``; :func:`statistics_band_warning` words it for the stream's
+  warning line); the bands travel with the table (:class:`~.table.TableSettings`).
 """
 
 from __future__ import annotations
@@ -41,6 +47,8 @@ from typing import Any
 import numpy as np
 
 from tracksense.config import VehicleConfig
+from tracksense.features.band_limit import band_grids, band_terms, band_variance
+from tracksense.features.currents import CURRENT_SHAPE, current_shape
 from tracksense.features.motor_window import (
     current_psd,
     motor_window,
@@ -63,7 +71,7 @@ from tracksense.features.table import (
 )
 from tracksense.features.window_settings import Spans, WindowSettings, group_rows
 
-__all__ = ["IMU_COLUMNS", "MOTOR_COLUMNS", "compute_windows"]
+__all__ = ["IMU_COLUMNS", "MOTOR_COLUMNS", "compute_windows", "statistics_band_warning"]
 
 IMU_COLUMNS = ("t", *IMU_AXES)
 MOTOR_COLUMNS = ("t", "current_left", "current_right", "speed_left", "speed_right")
@@ -78,6 +86,12 @@ _HARM_COLS = [(f"acc_h{k}_hz", f"acc_h{k}_db") for k in HARMONIC_ORDERS]
 _ACC_BP_COLS = [band_column("acc", b) for b in ACC_BANDS_HZ]
 _IMU_BP_COLS = {a: [band_column(f"imu_{a}", b) for b in IMU_BANDS_HZ] for a in IMU_AXES}
 _STD_COLS = {a: ("acc_z_std" if a == "az" else f"{a}_std") for a in IMU_AXES}
+# Which columns a statistics band above a stream's Nyquist frequency leaves NaN (the
+# per-motion columns follow: their motion term holds the mean |yaw rate|).
+_BAND_COLUMNS = {
+    "imu": ("imu_statistics_hz", "the IMU *_std and yaw_rate_abs_mean"),
+    "motors": ("current_statistics_hz", "current_std and the current shape statistics"),
+}
 
 
 def _stream_checks(
@@ -138,11 +152,14 @@ def _imu_features(
     """IMU features of the windows ``rows``, vectorised over windows of equal length.
 
     ``base_hz`` (per window) is the track-pitch excitation whose odd harmonics are searched.
+    The axes' std and the mean |yaw rate| are those of the axes band-limited to
+    ``[0, imu_statistics_hz]`` (:mod:`.band_limit`), so they do not depend on the rate.
 
     Welch is run with ``fs = 1`` and rescaled per window (``f * fs``, ``Pxx / fs``), so that
     windows whose sample rates differ by timing jitter still share one call.
     """
     seg = config.features.welch_segment_s
+    band_hz = config.statistics_hz()[0]
     nperseg = np.minimum(np.round(seg * fs[rows]).astype(int), n[rows])
     keys = np.stack([n[rows], nperseg], axis=1)
     groups = group_rows(rows, keys)
@@ -157,10 +174,24 @@ def _imu_features(
         if len(sel) <= _STACK_WINDOWS:
             # a few windows (the live loop): one scipy call for all axes, its per-call
             # overhead dominates; for many, the stacked copy would cost more than the calls
-            f1, P_all = welch_psd(np.stack(X), fs=1.0, nperseg=nps, axis=-1)
+            stacked = np.stack(X)
+            f1, P_all = welch_psd(stacked, fs=1.0, nperseg=nps, axis=-1)
+            terms, kk = band_terms(stacked, fsel, band_hz)
+            std_all = np.sqrt(band_variance(terms, kk, length))
+            gz_terms = terms[IMU_AXES.index("gz")]
         else:
             per_axis = [welch_psd(x, fs=1.0, nperseg=nps, axis=-1) for x in X]
             f1, P_all = per_axis[0][0], np.stack([P for _, P in per_axis])
+            std_all = np.empty((len(X), len(sel)))
+            for k, x in enumerate(X):
+                terms, kk = band_terms(x, fsel, band_hz)
+                std_all[k] = np.sqrt(band_variance(terms, kk, length))
+                if IMU_AXES[k] == "gz":
+                    gz_terms = terms
+        # mean |yaw rate| on the band-limited grid: the rectified noise above the band is out
+        yaw_abs = np.full(len(sel), np.nan)
+        for r, grid in band_grids(gz_terms, kk, length):
+            yaw_abs[r] = np.abs(grid).mean(axis=-1)
         f = f1[None, :] * fsel[:, None]
         P_all /= fsel[:, None]
         # every axis's bands in one call (axis, window, band)
@@ -168,9 +199,9 @@ def _imu_features(
         for k, axis in enumerate(IMU_AXES):
             x = X[k]
             means[axis] = x.mean(axis=-1)
-            out[_STD_COLS[axis]][sel] = x.std(axis=-1)
+            out[_STD_COLS[axis]][sel] = std_all[k]
             if axis == "gz":
-                out["yaw_rate_abs_mean"][sel] = np.abs(x).mean(axis=-1)
+                out["yaw_rate_abs_mean"][sel] = yaw_abs
             Pxx = P_all[k]
             for j, c in enumerate(_IMU_BP_COLS[axis]):
                 out[c][sel] = bp_all[k, :, j]
@@ -258,7 +289,8 @@ def compute_windows(
             psd_rows.append(w)
         if ekf_in is not None:
             ekf.append((w, ekf_in))
-    # 4. current PSD and equivalent track, vectorised over the windows that have them
+    # 4. current shape, PSD and equivalent track, vectorised over the windows that have them
+    _current_shape(s, out, notes, config=config, settings=settings)
     if psd_rows:
         current_psd(motors, s.mi0, s.mi1 - s.mi0, s.fs_mot, np.array(psd_rows), out, config=config)
     if ekf:
@@ -313,16 +345,68 @@ def _imu_stage(
             else np.full(n_imu.size, np.nan)
         )
         _imu_features(imu, s.ii0, n_imu, s.fs_imu, spectral, out, config=config, base_hz=base_hz)
-    h1 = out["acc_h1_hz"]
+    h1, std = out["acc_h1_hz"], out["ax_std"]
     for w in np.flatnonzero(s.imu_ok):
         if n_imu[w] < settings.min_spectral_samples:
             notes[w].append("imu_features:too_short")
-        elif not np.isfinite(h1[w]):
+            continue
+        if np.isnan(std[w]):  # the axes are NaN-free in a valid window: the band is above
+            notes[w].append("imu_std,yaw_rate_abs_mean:band_above_nyquist")
+        if not np.isfinite(h1[w]):
             notes[w].append("acc_h1:no_peak_in_band")
         else:
             above = [f"acc_h{k}" for k in HARMONIC_ORDERS if k * h1[w] >= 0.5 * s.fs_imu[w]]
             if above:
                 notes[w].append(f"{','.join(above)}:above_nyquist")
+
+
+def _current_shape(
+    s: Spans,
+    out: dict[str, Any],
+    notes: list[list[str]],
+    *,
+    config: VehicleConfig,
+    settings: WindowSettings,
+) -> None:
+    """The current spread and shape of the windows that have current statistics, on the
+    current band-limited to ``[0, current_statistics_hz]`` (rate-free; see
+    :func:`~.currents.window_current_stats`), vectorised over windows of equal length."""
+    rows = np.flatnonzero(s.mot_ok & np.isfinite(out["current_mean"]))
+    if not rows.size:
+        return
+    band_hz = config.statistics_hz()[1]
+    n = s.mi1 - s.mi0
+    for sel in group_rows(rows, n[rows][:, None]):
+        idx = s.mi0[sel][:, None] + np.arange(int(n[sel[0]]))
+        # magnitudes, as the level statistics (motor_window): turning on the spot drives one
+        # side backwards
+        stats = current_shape(
+            0.5 * (np.abs(s.mot_data[0][idx]) + np.abs(s.mot_data[1][idx])),
+            s.fs_mot[sel],
+            prominence_std=settings.peak_prominence_std,
+            band_hz=band_hz,
+        )
+        for k in CURRENT_SHAPE:
+            out[k][sel] = stats[k]
+        for w in sel[np.isnan(stats["current_std"])].tolist():
+            notes[w].append("current_std,current_shape:band_above_nyquist")
+
+
+def statistics_band_warning(config: VehicleConfig, stream: str, rate_hz: float) -> str | None:
+    """The clause a stream's rate warning line adds when its statistics band
+    (``features.imu_statistics_hz`` for ``"imu"``, ``current_statistics_hz`` for
+    ``"motors"``) lies at or above its measured Nyquist frequency, where those statistics
+    are NaN; None when the band is below it (or the rate unknown).
+    """
+    key, columns = _BAND_COLUMNS[stream]
+    band_hz = config.statistics_hz()[0 if stream == "imu" else 1]
+    nyquist = 0.5 * rate_hz
+    if not np.isfinite(nyquist) or band_hz < nyquist:
+        return None
+    return (
+        f"features.{key} = {band_hz:g} Hz lies above its {nyquist:.3g} Hz Nyquist: "
+        f"{columns} are NaN"
+    )
 
 
 def _rates(

@@ -22,6 +22,7 @@ from typing import Any, Literal
 from tracksense.errors import ConfigError
 
 __all__ = [
+    "STATISTICS_RATE_FRACTION",
     "CanConfig",
     "ClassificationConfig",
     "DrivetrainConfig",
@@ -201,6 +202,17 @@ class FeaturesConfig:
     harmonic_base: Literal["track_pitch", "fundamental"] = "track_pitch"
     # Causal context: also average each feature over the last k windows of the run (0 = off).
     context_windows: int = field(default=0, metadata=_check(_non_negative))
+    # Upper edges [Hz] of the bands [0, f] that the IMU statistics (axis std, mean |yaw
+    # rate|) and the current shape statistics (std, peaks, crest, skew, kurtosis) are taken
+    # in, so that they do not depend on the sample rate (features.band_limit). Unset:
+    # STATISTICS_RATE_FRACTION of the nominal rate (VehicleConfig.statistics_hz).
+    imu_statistics_hz: float | None = field(default=None, metadata=_check(_positive))
+    current_statistics_hz: float | None = field(default=None, metadata=_check(_positive))
+
+
+# Default statistics band: 0.4 of the nominal Nyquist frequency. A sensor's anti-alias filter
+# passes ~0.8 of its Nyquist, so a recording at half the nominal rate still holds the band.
+STATISTICS_RATE_FRACTION = 0.2
 
 
 @dataclass(frozen=True)
@@ -282,6 +294,15 @@ class VehicleConfig:
     def digest(self) -> str:
         return hashlib.sha256(self.toml_text.encode()).hexdigest()[:16]
 
+    def statistics_hz(self) -> tuple[float, float]:
+        """Upper edges [Hz] of the IMU and current statistics bands (``features.
+        imu_statistics_hz`` / ``current_statistics_hz``; unset: STATISTICS_RATE_FRACTION of
+        the nominal ``sensors`` rate)."""
+        f, s = self.features, self.sensors
+        imu = f.imu_statistics_hz or STATISTICS_RATE_FRACTION * s.imu_rate_hz
+        cur = f.current_statistics_hz or STATISTICS_RATE_FRACTION * s.motor_rate_hz
+        return float(imu), float(cur)
+
     def dbc_path(self) -> Path:
         """The DBC file: a bundled name, or a path relative to the config file."""
         candidate = Path(self.can.dbc)
@@ -361,6 +382,7 @@ def parse_vehicle_config(text: str, where: str = "<string>") -> VehicleConfig:
     config = dataclasses.replace(config, source=where, toml_text=text)
     _check_window_lengths(config, where)
     _check_fundamental_band(config, where)
+    _check_statistics_bands(config, where)
     _check_ros(config, where)
     for role in config.can.signals:
         if role not in CAN_ROLES:
@@ -398,6 +420,20 @@ def _check_fundamental_band(config: VehicleConfig, where: str) -> None:
             f"{where}: {key} = [{lo:g}, {hi:g}]: lies above the IMU Nyquist frequency "
             f"{nyquist:g} Hz (sensors.imu_rate_hz = {config.sensors.imu_rate_hz:g})"
         )
+
+
+def _check_statistics_bands(config: VehicleConfig, where: str) -> None:
+    """``features.imu_statistics_hz`` / ``current_statistics_hz`` below the nominal Nyquist."""
+    for key, value, rate_key in (
+        ("imu_statistics_hz", config.features.imu_statistics_hz, "imu_rate_hz"),
+        ("current_statistics_hz", config.features.current_statistics_hz, "motor_rate_hz"),
+    ):
+        rate = getattr(config.sensors, rate_key)
+        if value is not None and value >= 0.5 * rate:
+            raise ConfigError(
+                f"{where}: features.{key} = {value:g}: must lie below the Nyquist frequency "
+                f"{0.5 * rate:g} Hz (sensors.{rate_key} = {rate:g})"
+            )
 
 
 def _check_window_lengths(config: VehicleConfig, where: str) -> None:

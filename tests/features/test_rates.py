@@ -9,6 +9,7 @@ imported through the CSV importer.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from pathlib import Path
 from typing import Any
@@ -69,6 +70,36 @@ ABS_TOL = {
     # PSD levels [dB re (m/s^2)^2/Hz]: a density per Hz at a resolution of 1/welch_segment_s
     # whatever the rate (Welch statistical spread on shifted samples: measured <= 0.3 dB)
     **{f"acc_h{k}_db": 0.5 for k in (1, 3, 5, 7)},
+}
+# Rate-dependent over all samples (they integrate the spectrum up to the Nyquist frequency:
+# over the samples, measured median -10 % for ax_std, -7 % for gz_std and
+# yaw_rate_abs_mean, -2.5 % for current_std), normalised by taking them on the signal
+# band-limited to features.imu_statistics_hz / current_statistics_hz (features.band_limit).
+# Per column: the median window's difference (relative, or absolute for the shape
+# statistics and the peak rate, which cross zero) and the bound on every window
+# (rtol, atol). Measured on seeds 3-5: IMU <= 0.3 % in every window; currents <= 0.05 %
+# (std, crest) to 1.6 % (skew) in the median window. The worst window starts as the vehicle
+# sets off from standstill: a current step at its first samples, which half the rate
+# samples with a half-sample offset at the window edge (measured up to 13 % for std, 26 %
+# for the peak height, 31 % for skew and 26 % for kurtosis); the peak rate differs by at
+# most one peak per 10 s window.
+NORMALISED_REL = {
+    **{c: 3e-3 for c in ("ax_std", "ay_std", "acc_z_std", "gx_std", "gy_std", "gz_std")},
+    "yaw_rate_abs_mean": 3e-3,
+    "acc_z_std_per_motion": 3e-3,
+    "gz_std_per_motion": 3e-3,
+    "current_std": 3e-3,
+    "current_crest": 3e-3,
+    "current_peak_height": 1e-2,
+}
+NORMALISED_ABS = {"current_skew": 0.03, "current_kurtosis": 0.03, "current_peak_rate": 0.02}
+EVERY_WINDOW = {
+    **{c: (1e-2, 0.0) for c in NORMALISED_REL},
+    "current_std": (0.2, 0.0),
+    "current_peak_height": (0.3, 0.0),
+    "current_skew": (0.4, 0.05),
+    "current_kurtosis": (0.4, 0.05),
+    "current_peak_rate": (0.0, 0.15),  # peaks/s: one peak in a 10 s window
 }
 
 
@@ -181,6 +212,100 @@ def test_features_of_the_same_run_agree_at_half_the_rates(
             )
         checked += int(ok.sum())
     assert checked > 1000
+
+
+def test_rate_dependent_statistics_agree_at_half_the_rates_in_their_band(
+    runs: dict[str, Any], caplog: pytest.LogCaptureFixture
+) -> None:
+    nominal, _ = _extract(runs["nominal"], caplog)
+    slow, _ = _extract(runs["slow"], caplog)
+    both = nominal["valid"].to_numpy() & slow["valid"].to_numpy()
+    for col, (rtol, atol) in EVERY_WINDOW.items():
+        a, b = nominal.loc[both, col].to_numpy(float), slow.loc[both, col].to_numpy(float)
+        np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b), err_msg=col)
+        ok = np.isfinite(a)
+        assert ok.sum() >= 15, col
+        d = np.abs(b[ok] - a[ok])
+        typical = np.median(d / np.abs(a[ok])) if col in NORMALISED_REL else np.median(d)
+        assert typical <= {**NORMALISED_REL, **NORMALISED_ABS}[col], (col, typical)
+        np.testing.assert_allclose(b[ok], a[ok], rtol=rtol, atol=atol, err_msg=col)
+
+
+def test_a_statistics_band_above_a_streams_nyquist_leaves_its_columns_nan_with_the_reason(
+    runs: dict[str, Any], tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from tracksense.features.window_features import statistics_band_warning
+
+    text = (
+        runs["config"]
+        .toml_text.replace("imu_statistics_hz = 80.0", "imu_statistics_hz = 150.0")
+        .replace("current_statistics_hz = 20.0", "current_statistics_hz = 30.0")
+    )
+    assert "imu_statistics_hz = 150.0" in text and "current_statistics_hz = 30.0" in text
+    toml = tmp_path / "band.toml"
+    toml.write_text(text)
+    config = load_vehicle_config(toml)
+    nominal, _ = _extract(runs["nominal"], caplog, config=config)
+    slow, _ = _extract(runs["slow"], caplog, config=config)
+    imu_cols = ["ax_std", "acc_z_std", "gz_std", "yaw_rate_abs_mean", "gz_std_per_motion"]
+    current_cols = ["current_std", "current_peak_rate", "current_crest", "current_kurtosis"]
+    moving = nominal["valid"] & nominal["current_mean"].notna()
+    assert moving.sum() >= 15 and (slow["valid"] == nominal["valid"]).all()
+    # below the nominal Nyquist frequencies (200 and 50 Hz) computed, above the half-rate
+    # run's (100 and 25 Hz) NaN, each window saying why; the rate-free columns stay
+    assert nominal.loc[moving, imu_cols + current_cols].notna().all().all()
+    assert slow.loc[moving, imu_cols + current_cols].isna().all().all()
+    assert slow.loc[moving, ["current_mean", "speed_mean", "acc_h1_hz"]].notna().all().all()
+    reasons = slow.loc[moving, "nan_reasons"]
+    assert reasons.str.contains("imu_std,yaw_rate_abs_mean:band_above_nyquist").all()
+    assert reasons.str.contains("current_std,current_shape:band_above_nyquist").all()
+    assert not nominal["nan_reasons"].str.contains("band_above_nyquist").any()
+    # the clause a stream's rate warning line carries
+    assert statistics_band_warning(config, "imu", 200.0) == (
+        "features.imu_statistics_hz = 150 Hz lies above its 100 Hz Nyquist: "
+        "the IMU *_std and yaw_rate_abs_mean are NaN"
+    )
+    assert "features.current_statistics_hz = 30 Hz" in statistics_band_warning(
+        config, "motors", 50.0
+    )
+    assert statistics_band_warning(config, "imu", 400.0) is None
+
+
+def test_statistics_bands_are_checked_and_travel_with_the_table(
+    runs: dict[str, Any], tmp_path: Path
+) -> None:
+    from tracksense.features.table import (
+        TableSettings,
+        merge_settings,
+        read_table_settings,
+        statistics_mismatch,
+    )
+    from tracksense.pipeline.cli import main
+
+    text = runs["config"].toml_text
+    for key, bad, problem in (
+        ("imu_statistics_hz = 80.0", "imu_statistics_hz = 200.0", "below the Nyquist"),
+        ("current_statistics_hz = 20.0", "current_statistics_hz = -1.0", "must be > 0"),
+    ):
+        with pytest.raises(ConfigError, match=rf"features\.{key.split()[0]} = .*{problem}"):
+            parse_vehicle_config(text.replace(key, bad), "copy.toml")
+    # unset: 0.2 of the nominal rate (0.4 of its Nyquist frequency)
+    bare = text.replace("imu_statistics_hz = 80.0", "").replace("current_statistics_hz = 20.0", "")
+    assert parse_vehicle_config(bare).statistics_hz() == (80.0, 20.0)
+    out = tmp_path / "f.parquet"
+    assert main(["extract", str(runs["slow"]), "-o", str(out), "--quiet"]) == 0
+    settings = read_table_settings(out)
+    assert settings is not None and settings.statistics() == (80.0, 20.0)
+    assert TableSettings.from_dict(settings.to_dict()) == settings  # -> the model file
+    assert statistics_mismatch(settings, runs["config"]) is None
+    husky = load_vehicle_config("husky")
+    assert "trained on statistics bands IMU 80 Hz, currents 20 Hz" in str(
+        statistics_mismatch(settings, husky)
+    )
+    other = dataclasses.replace(settings, imu_statistics_hz=40.0)
+    with pytest.raises(FeatureError, match="different statistics bands: a IMU 80 Hz"):
+        merge_settings([settings, other], ["a", "b"])
+    assert merge_settings([settings, settings]) == settings
 
 
 def test_streaming_at_another_rate_equals_batch_however_the_data_is_cut(
