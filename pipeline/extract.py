@@ -39,6 +39,7 @@ __all__ = [
     "extract_files",
     "extract_job",
     "extract_recording",
+    "release_heap",
     "require_dask",
     "run_extract",
     "why_no_windows",
@@ -65,9 +66,11 @@ def require_dask() -> None:
         ) from err
 
 
-# Samples handed to the extractor at a time: enough for its vectorised window arithmetic
-# (~14 s of a 400 Hz IMU + 2 x 100 Hz motors), few enough to keep its temporaries ~3 MiB.
-PUSH_SAMPLES = 1 << 13
+# Samples handed to the extractor at a time (~55 s of a 400 Hz IMU + 2 x 100 Hz motors,
+# ~10 windows of 10 s at a 5 s hop): its work is vectorised over the windows of a push, so
+# fewer windows a call cost more Python per window (1 << 13: ~3 windows, +30 % CPU); more
+# grow its temporaries (~2 MiB per window in flight) for little gain.
+PUSH_SAMPLES = 1 << 15
 
 
 def extract_recording(
@@ -94,24 +97,23 @@ def extract_columns(
     hop_s: float | None = None,
 ) -> FeatureColumns:
     """:func:`extract_recording` as numpy columns (no pandas: what ``extract`` writes)."""
-    from tracksense.drivers.recording.ros2 import is_ros2_bag
-    from tracksense.drivers.recording.sniff import refuse_foreign
-    from tracksense.pipeline.feature_columns import FeatureColumns, RowStore
-
-    refuse_foreign(path)  # a .db3 bag, a CAN log, ...: what it is and what reads it
-    if is_ros2_bag(path):
-        table = _extract_in_memory(path, config=config, window_s=window_s, hop_s=hop_s)
-        return FeatureColumns.of_frame(table)
     from tracksense.drivers.recording import topics
     from tracksense.drivers.recording.reader import embedded_vehicle, open_stream, vehicle_toml_of
+    from tracksense.drivers.recording.ros2 import has_ros2_channels
+    from tracksense.drivers.recording.sniff import refuse_foreign
     from tracksense.drivers.recording.stream import require_tracksense, with_origin
     from tracksense.features.labels import window_labels
     from tracksense.features.table import CONTRACT_COLUMNS, TableSettings
+    from tracksense.pipeline.feature_columns import FeatureColumns, RowStore
 
-    stream = open_stream(
-        path, columns={topics.TOPIC_IMU: _IMU_PUSH, topics.TOPIC_MOTORS: _MOTOR_PUSH}
-    )
-    info = stream.info
+    refuse_foreign(path)  # a .db3 bag, a CAN log, ...: what it is and what reads it
+    columns = {topics.TOPIC_IMU: _IMU_PUSH, topics.TOPIC_MOTORS: _MOTOR_PUSH}
+    stream = open_stream(path, columns=columns)  # an unfinished file is refused here
+    # the summary, read once and compactly, tells a ROS 2 bag from a tracksense recording
+    info = stream.walk.read_summary()
+    if has_ros2_channels(info.schemas, info.channels):
+        table = _extract_in_memory(path, config=config, window_s=window_s, hop_s=hop_s)
+        return FeatureColumns.of_frame(table)
     ex: Any = None
     rows: RowStore | None = None
     labels: list[tuple[int, str]] = []
@@ -392,6 +394,17 @@ def _run_dask(
             cluster.close()
 
 
+def release_heap() -> None:
+    """Return the C heap's free pages to the system (glibc ``malloc_trim``; elsewhere
+    nothing). Freed numpy blocks stay in the heap as free pages otherwise, and count in the
+    process's peak once the table writer's libraries are loaded on top of them."""
+    import ctypes
+    from contextlib import suppress
+
+    with suppress(AttributeError, OSError):  # not glibc: its allocator returns pages itself
+        ctypes.CDLL(None).malloc_trim(0)
+
+
 def write_table(table: pd.DataFrame, out: str | Path) -> Path:
     """Write a feature table as Parquet (default) or CSV, by the file suffix.
 
@@ -560,6 +573,7 @@ def run_extract(args: argparse.Namespace) -> int:
         print(f"tracksense extract: {'skipped' if is_error else 'note'}: {line}", file=sys.stderr)
     if not result.rows:
         raise TracksenseError(f"0 windows from {result.files} recordings; nothing written")
+    release_heap()  # the extraction's blocks are freed: their pages go before pyarrow's come
     write_result(result, args.output)
     failed = len(result.errors) + sum(is_error for _, is_error in empty)
     print(

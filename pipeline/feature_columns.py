@@ -22,44 +22,71 @@ __all__ = ["FeatureColumns", "RowStore", "write_parquet"]
 
 _INT_COLUMNS = ("n_imu", "n_motor")
 _BOOL_COLUMNS = ("valid",)
-FLUSH_ROWS = 64  # rows held as dicts before they become columns
-MERGE_PARTS = 16  # column parts joined into one past this many (fewer small arrays)
+BLOCK_ROWS = 1024  # rows of one numeric block (~0.9 MB for the contract's ~110 numbers)
 ROW_GROUP = 512  # rows of a Parquet row group: the writer's memory is about one of them
 
 
 class RowStore:
-    """Window rows (dicts) turned into numpy columns every :data:`FLUSH_ROWS` rows."""
+    """Window rows (dicts) gathered as they come: the numbers in 2-D float blocks of
+    :data:`BLOCK_ROWS` rows, text in lists, joined into columns once at the end.
+
+    A few large blocks instead of many small arrays: the table is what stays in memory from
+    the extraction, and small long-lived arrays between its freed temporaries would keep
+    heap pages from going back (and cost a copy at every merge). Whether a column holds text
+    is decided by its first row (as :func:`_column` decides for a list of values).
+    """
 
     def __init__(self, names: Sequence[str]) -> None:
         self.names = tuple(names)
-        self._rows: list[dict[str, Any]] = []
-        self._parts: list[dict[str, np.ndarray]] = []
+        self._numeric: list[str] | None = None  # known from the first row
+        self._text: dict[str, list[Any]] = {}
+        self._full: list[np.ndarray] = []  # filled blocks (numeric column, row)
+        self._open: np.ndarray | None = None  # the block filling, ``_used`` rows in use
+        self._used = 0
         self.n = 0
 
     def add(self, rows: list[dict[str, Any]]) -> None:
-        self._rows += rows
+        if not rows:
+            return
+        if self._numeric is None:
+            first = rows[0]
+            self._text = {c: [] for c in self.names if isinstance(first[c], str)}
+            self._numeric = [c for c in self.names if c not in self._text]
+        for c, values in self._text.items():
+            values.extend(r[c] for r in rows)
+        # None or a NumPy scalar as in _column: a float each (NaN for None)
+        got = np.array([[r[c] for c in self._numeric] for r in rows], dtype=np.float64).T
+        done = 0
+        while done < got.shape[1]:
+            if self._open is None:
+                self._open, self._used = np.empty((len(self._numeric), BLOCK_ROWS)), 0
+            k = min(BLOCK_ROWS - self._used, got.shape[1] - done)
+            self._open[:, self._used : self._used + k] = got[:, done : done + k]
+            self._used += k
+            done += k
+            if self._used == BLOCK_ROWS:
+                self._full.append(self._open)
+                self._open = None
         self.n += len(rows)
-        if len(self._rows) >= FLUSH_ROWS:
-            self._flush()
-
-    def _flush(self) -> None:
-        if self._rows:
-            rows, self._rows = self._rows, []
-            self._parts.append({c: _column(c, [r[c] for r in rows]) for c in self.names})
-            if len(self._parts) > MERGE_PARTS:
-                self._merge()
-
-    def _merge(self) -> None:
-        parts = self._parts
-        self._parts = [{c: np.concatenate([p[c] for p in parts]) for c in self.names}]
 
     def columns(self) -> dict[str, np.ndarray]:
-        self._flush()
-        if not self._parts:
+        if self._numeric is None:
             return {c: _column(c, []) for c in self.names}
-        if len(self._parts) > 1:
-            self._merge()
-        return dict(self._parts[0])
+        parts = self._full + ([self._open[:, : self._used]] if self._open is not None else [])
+        numbers = np.concatenate(parts, axis=1)  # one allocation for every column
+        self._full, self._open = [numbers], None
+        index = {c: i for i, c in enumerate(self._numeric)}
+        out: dict[str, np.ndarray] = {}
+        for c in self.names:
+            if c in self._text:
+                out[c] = _column(c, self._text[c])
+            elif c in _INT_COLUMNS:  # counts: exact in a float64
+                out[c] = numbers[index[c]].astype(np.int64)
+            elif c in _BOOL_COLUMNS:
+                out[c] = numbers[index[c]] != 0.0
+            else:
+                out[c] = numbers[index[c]]
+        return out
 
 
 def _column(name: str, values: list[Any]) -> np.ndarray:
@@ -125,6 +152,12 @@ def write_parquet(parts: list[FeatureColumns], path: str | Path, settings: Any) 
     pyarrow, ``settings`` in its schema metadata. False (nothing written) when the parts
     differ in their columns or a text column holds other than text: the caller writes the
     DataFrame instead."""
+    import os
+
+    # Arrow picks its allocator when it loads: the C heap extraction has just freed, not
+    # mimalloc's own arenas (~5 MiB more, which set_memory_pool below does not avoid: the
+    # Parquet writer allocates through the C++ default pool too). No effect once loaded.
+    os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -134,16 +167,16 @@ def write_parquet(parts: list[FeatureColumns], path: str | Path, settings: Any) 
     if not rows or any(list(p.columns) != list(rows[0].columns) for p in rows):
         return False
     arrays = []
-    for name in rows[0].columns:
-        array = _arrow(np.concatenate([p.columns[name] for p in rows]))
-        if array is None:
+    for name in rows[0].columns:  # one Arrow chunk per part, on its buffers (no copy)
+        chunks = [_arrow(p.columns[name]) for p in rows]
+        if any(c is None or c.type != chunks[0].type for c in chunks):
             return False
-        arrays.append(array)
+        arrays.append(pa.chunked_array(chunks))
     table = pa.Table.from_arrays(arrays, names=list(rows[0].columns))
     if settings is not None:
         table = table.replace_schema_metadata(settings_metadata(settings))
-    # the writer allocates through the C heap extraction has just freed (its own pool would
-    # add pages), a row group at a time; dictionary encoding adds a hash table per column
+    # the writer allocates through the C heap (pyarrow loaded before us: its pool is set
+    # here), a row group at a time; dictionary encoding adds a hash table per column
     pool = pa.default_memory_pool()
     try:
         pa.set_memory_pool(pa.system_memory_pool())

@@ -18,7 +18,7 @@ from tracksense.drivers.recording import topics
 if TYPE_CHECKING:
     from tracksense.config import VehicleConfig
 
-__all__ = ["DEFAULT_MOTOR_FIELDS", "is_ros2_bag", "read_ros2_bag"]
+__all__ = ["DEFAULT_MOTOR_FIELDS", "has_ros2_channels", "is_ros2_bag", "read_ros2_bag"]
 
 DEFAULT_MOTOR_FIELDS = "current_left,current_right,speed_left,speed_right"
 IMU_COLUMNS = ("ax", "ay", "az", "gx", "gy", "gz")
@@ -26,21 +26,24 @@ IMU_COLUMNS = ("ax", "ay", "az", "gx", "gy", "gz")
 
 def is_ros2_bag(path: str | Path) -> bool:
     """True when an MCAP file has ROS 2 channels (``ros2msg`` schema, CDR messages)."""
-    from mcap.reader import make_reader
+    from tracksense.drivers.recording.chunks import ChunkWalk
+    from tracksense.errors import RecordingError
 
     try:
-        # the summary alone answers this: no CDR decoder, no message read
-        with open(path, "rb") as f:
-            summary = make_reader(f).get_summary()
-    except Exception:  # not MCAP, truncated, unreadable: simply not a ROS 2 bag
+        # the summary alone answers this, read compactly (no object per chunk index)
+        info = ChunkWalk(path).read_summary()
+    except RecordingError:  # not MCAP, empty, unreadable: simply not a ROS 2 bag
         return False
-    if summary is None:
-        return False
+    return has_ros2_channels(info.schemas, info.channels)
+
+
+def has_ros2_channels(schemas: dict[int, Any], channels: dict[int, Any]) -> bool:
+    """Whether any channel carries CDR messages of a ``ros2msg`` schema (mcap records)."""
     return any(
         ch.message_encoding == topics.MESSAGE_ENCODING_CDR
-        and ch.schema_id in summary.schemas
-        and summary.schemas[ch.schema_id].encoding == topics.SCHEMA_ENCODING_ROS2
-        for ch in summary.channels.values()
+        and ch.schema_id in schemas
+        and schemas[ch.schema_id].encoding == topics.SCHEMA_ENCODING_ROS2
+        for ch in channels.values()
     )
 
 
