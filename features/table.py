@@ -423,14 +423,23 @@ def merge_settings(
 
 def statistics_mismatch(settings: TableSettings | None, config: Any) -> str | None:
     """Why features extracted with vehicle ``config`` are not those of a table (a model's
-    training table) with ``settings``: its statistics bands differ (one line naming the
-    keys), else None. Unknown settings (None, or a table from before the bands) pass.
+    training table) with ``settings``, in one line naming the keys; None when they are.
+
+    They are not when the statistics bands differ, or when the table was extracted before
+    the bands existed (its statistics are over all samples). ``settings`` None (a table
+    without settings: CSV, or one built in memory) tells nothing and passes.
     """
-    if settings is None or settings.statistics() == (None, None):
+    if settings is None:
         return None
     here = config.statistics_hz()
+    if settings.statistics() == (None, None):
+        return (
+            "the model was trained on statistics over all samples (a table extracted before "
+            f"features.imu_statistics_hz / current_statistics_hz; tracksense "
+            f"{settings.version or '?'}): extract the table again and retrain"
+        )
     if all(
-        want is None or math.isclose(want, got, rel_tol=1e-9)
+        want is not None and math.isclose(want, got, rel_tol=1e-9)
         for want, got in zip(settings.statistics(), here, strict=True)
     ):
         return None

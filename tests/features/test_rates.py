@@ -302,6 +302,9 @@ def test_statistics_bands_are_checked_and_travel_with_the_table(
     assert "trained on statistics bands IMU 80 Hz, currents 20 Hz" in str(
         statistics_mismatch(settings, husky)
     )
+    before = dataclasses.replace(settings, imu_statistics_hz=None, current_statistics_hz=None)
+    assert "statistics over all samples" in str(statistics_mismatch(before, runs["config"]))
+    assert statistics_mismatch(None, runs["config"]) is None  # no settings: nothing known
     other = dataclasses.replace(settings, imu_statistics_hz=40.0)
     with pytest.raises(FeatureError, match="different statistics bands: a IMU 80 Hz"):
         merge_settings([settings, other], ["a", "b"])
