@@ -136,10 +136,15 @@ def live_run(model_path: str, args: argparse.Namespace, *, client: bool) -> dict
         "compute_ms": [1e3 * d.compute_s for d in valid],
         "compute_cpu_ms": [1e3 * d.compute_cpu_s for d in valid],
         "total_ms": [1e3 * (d.compute_s + d.features_s) for d in valid],
+        "features_cpu_ms": [1e3 * d.features_cpu_s for d in valid],
         "latency_ms": [1e3 * d.latency_s for d in lat],
-        # what the computer adds is features + decision; the rest is waiting for the first
-        # sample after the window end (one motor period at most) and thread hand-overs
+        # what the computer adds is features + decision; the rest is waiting for the data
+        # that closes the window and that data's way to the classifier (transport, decode,
+        # thread hand-overs)
         "wait_ms": [1e3 * (d.latency_s - d.features_s - d.compute_s) for d in lat if d.valid],
+        "data_wait_ms": [1e3 * d.wait_s for d in lat if d.valid],
+        "handover_ms": [1e3 * d.handover_s for d in lat if d.valid],
+        "late_samples": summary["late_samples"],
         "process_pct": 100 * (cpu1 - cpu0) / wall,
         "live_pct": 100 * sum(threads[k] for k in live) / wall,
         "threads_pct": {k: 100 * v / wall for k, v in threads.items()},
@@ -285,12 +290,17 @@ def _print_runs(runs: dict, speed: float) -> None:
         lambda r: f"{r['out_of_distribution']} / {r['stale']}", delta=False)  # fmt: skip
     row("drops (can, imu, blocks, outbox)",
         lambda r: ",".join(str(v) for v in r["drops"].values()), delta=False)  # fmt: skip
+    row("late samples left out (live != offline where > 0)", lambda r: r["late_samples"],
+        delta=False)  # fmt: skip
     for key, what, target in (
         ("compute_ms", "decision compute (gate+classifier+filter) wall ms", "target p99 <= 1"),
         ("compute_cpu_ms", "  the same, CPU time of the classifier thread, ms", ""),
         ("total_ms", "  with the window's feature extraction, wall ms", ""),
+        ("features_cpu_ms", "  feature extraction alone, CPU time of that thread, ms", ""),
         ("latency_ms", "latency last sample -> label beyond the hop, ms", "target p99 <= 10"),
         ("wait_ms", "  of it outside features + decision (data wait, hand-overs)", ""),
+        ("data_wait_ms", "    waiting for the data that closes the window (data time)", ""),
+        ("handover_ms", "    that data's stamp -> classifier (transport, decode, queues)", ""),
     ):
         for q in (50, 99):
             row(f"{what}, p{q}", lambda r, k=key, q=q: _pct(r[k], q), target if q == 99 else "")

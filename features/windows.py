@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
@@ -48,6 +48,10 @@ from tracksense.features.window_settings import WindowSettings
 
 _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
+# A stream that closes early is complete for a window end e once its last sample lies within
+# this fraction of its smallest sample interval so far of e: a sample stamped before e could
+# then only still come if the stream's spacing fell below half of anything it has shown.
+EARLY_CLOSE_FRACTION = 0.5
 log = logging.getLogger(__name__)
 
 __all__ = [
@@ -57,6 +61,7 @@ __all__ = [
     "WindowSettings",
     "extract_windows",
     "preload",
+    "warm_window",
     "windows_with_samples",
 ]
 
@@ -71,6 +76,32 @@ def preload() -> None:
     welch_psd(x, fs=1.0, nperseg=16)
     find_peaks(x)
     uniform_filter1d(x, 3)
+
+
+def warm_window(
+    config: VehicleConfig, window_s: float | None = None, hop_s: float | None = None
+) -> list[dict[str, Any]]:
+    """Two windows of synthetic driving at the nominal rates (straight, then turning, with
+    track vibration) through a throwaway extractor, so that a live loop's first real window
+    finds the code paths of every feature family and scipy's FFT plans and window caches
+    warm at its sizes. Their rows; only timing changes."""
+    ex = StreamingExtractor(config, window_s, hop_s, on_warning=lambda _line: None)
+    span = ex.window_s + 2.0 * ex.hop_s
+    ti = np.arange(0.0, span, 1.0 / config.sensors.imu_rate_hz)
+    tm = np.arange(0.0, span, 1.0 / config.sensors.motor_rate_hz)
+    rng = np.random.default_rng(0)
+    # the first window mostly straight (mu_R), the second mostly turning (equivalent track)
+    yaw = np.where(tm >= ex.window_s - 0.6 * ex.hop_s, 0.5, 0.0)  # rad/s
+    v, dv = 0.8, 1.25 * yaw  # m/s (track 1.25 m)
+    cur = 20.0 + 5.0 * yaw + rng.normal(0.0, 0.5, (2, tm.size))
+    f = 0.25 * config.sensors.imu_rate_hz * rng.uniform(0.05, 0.2)  # a vibration line
+    acc = rng.normal(0.0, 0.05, (3, ti.size))
+    acc[2] += 9.81 + np.sin(2 * np.pi * f * ti)
+    gyro = rng.normal(0.0, 0.01, (3, ti.size))
+    gyro[2] += np.interp(ti, tm, yaw)
+    rows = ex.push_motors(tm, cur[0], cur[1], v - dv, v + dv)
+    rows += ex.push_imu(ti, *acc, *gyro)
+    return rows + ex.flush()
 
 
 class StreamingExtractor:
@@ -91,15 +122,22 @@ class StreamingExtractor:
     on_warning : callable, optional
         Called with each warning line (a stream's measured rate off its nominal rate);
         default: a ``logging`` warning. The lines are also kept in :attr:`warnings`.
+    close_early : iterable of str
+        Streams (``"imu"``, ``"motors"``) whose windows may close on the last sample before
+        their end (see Notes); settable as :attr:`close_early` before data comes.
 
     Notes
     -----
     Blocks of each stream must come in time order; a sample whose ``t`` is NaN or not
     later than every earlier sample of its stream is dropped (the batch path applies the same
-    rule). A window is computed once both streams have a sample at or after its end; at
-    :meth:`flush` the remaining windows ending at most ``config.features.max_gap_s`` after the
-    last sample are computed. Windows with no sample of either stream are skipped. Buffers keep
-    only the samples of windows not yet computed.
+    rule). A window is computed once both streams have a sample at or after its end, or, for a
+    stream in ``close_early`` whose rate is measured, a sample within half its smallest sample
+    interval so far of the end (:meth:`lead_s`: the next sample, at least that interval
+    later, falls after the end unless the stream's spacing halves; a sample stamped before
+    the end of a window already computed is still used by the later windows and counted in
+    :attr:`late`). At :meth:`flush` the remaining windows ending at most
+    ``config.features.max_gap_s`` after the last sample are computed. Windows with no sample
+    of either stream are skipped. Buffers keep only the samples of windows not yet computed.
 
     Each stream is judged at its measured rate (:class:`~tracksense.features.rates.StreamRate`:
     the median interval of its first samples; fixed after them, so the hot path does not
@@ -118,6 +156,7 @@ class StreamingExtractor:
         settings: WindowSettings | None = None,
         source: str = "",
         on_warning: Callable[[str], None] | None = None,
+        close_early: Iterable[str] = (),
     ) -> None:
         self.config = config
         self.window_s = float(window_s if window_s is not None else config.features.window_s)
@@ -139,7 +178,15 @@ class StreamingExtractor:
         self._first = {k: math.nan for k in _STREAMS}
         self._last = {k: -math.inf for k in _STREAMS}
         # samples left out: not later than the stream's last one, or than its watermark
+        # (or, with close_early, of a window already computed)
         self.late = {k: 0 for k in _STREAMS}
+        self.close_early = frozenset(close_early)
+        unknown = sorted(self.close_early - set(_STREAMS))
+        if unknown:
+            raise FeatureError(f"unknown stream {unknown[0]!r} (known: {', '.join(_STREAMS)})")
+        self._prev_t = {k: math.nan for k in _STREAMS}  # last sample kept (not a watermark)
+        self._min_dt = {k: math.inf for k in _STREAMS}  # smallest sample interval so far
+        self._closed_end = -math.inf  # end of the last window computed
         self._origin = math.nan
         self._k = 0
         k_ctx = config.features.context_windows
@@ -189,6 +236,20 @@ class StreamingExtractor:
         """
         self._append("motors", (t, current_left, current_right, speed_left, speed_right))
         return self._finish(_rows(self._drain(final=False)))
+
+    def lead_s(self, stream: str) -> float:
+        """How far before a window end [s] a sample of ``stream`` completes it: half the
+        stream's smallest sample interval so far once its rate is measured, for a stream in
+        :attr:`close_early`; else 0 (a sample at or after the end)."""
+        dt = self._min_dt[stream]
+        if stream not in self.close_early or not self.rates[stream].frozen or dt == math.inf:
+            return 0.0
+        return EARLY_CLOSE_FRACTION * dt
+
+    def measuring(self, stream: str) -> bool:
+        """True while ``stream`` may close early but its rate (so its lead) is not measured:
+        a caller holding samples back until a window end should hand them over now."""
+        return stream in self.close_early and not self.rates[stream].frozen
 
     @property
     def next_window_end(self) -> float:
@@ -243,6 +304,14 @@ class StreamingExtractor:
         if not keep.any():
             return
         block = {n: c[keep] for n, c in zip(names, cols, strict=True)}
+        tk = block["t"]
+        # later than the stream's last sample, but inside a window an early close computed
+        self.late[stream] += int(np.count_nonzero(tk < self._closed_end))
+        before = self._prev_t[stream]
+        dt = np.diff(tk) if math.isnan(before) else np.diff(tk, prepend=before)
+        if dt.size:
+            self._min_dt[stream] = min(self._min_dt[stream], float(dt.min()))
+        self._prev_t[stream] = float(tk[-1])
         if math.isnan(self._first[stream]):
             self._first[stream] = float(block["t"][0])
         self._last[stream] = float(block["t"][-1])
@@ -283,7 +352,7 @@ class StreamingExtractor:
         else:
             if any(math.isnan(v) for v in self._first.values()):
                 return None
-            bound = min(self._last.values())
+            bound = min(self._last[s] + self.lead_s(s) for s in _STREAMS)
         if math.isnan(self._origin):
             self._origin = min(firsts)
         k_hi = math.floor((bound - self._origin - self.window_s) / self.hop_s) + 2
@@ -305,6 +374,7 @@ class StreamingExtractor:
             t = data[s]["t"]
             has |= np.searchsorted(t, starts + self.window_s) > np.searchsorted(t, starts)
         self._k = k_hi + 1
+        self._closed_end = max(self._closed_end, self._origin + k_hi * self.hop_s + self.window_s)
         next_start = self._origin + self._k * self.hop_s
         for s in _STREAMS:
             keep = data[s]["t"] >= next_start

@@ -35,8 +35,17 @@ class Decision:
     compute_s: float = math.nan  # classifier + filter wall time of this decision [s]
     compute_cpu_s: float = math.nan  # the same, CPU time of the deciding thread [s]
     features_s: float = math.nan  # feature-extraction time per window of its push [s]
+    features_cpu_s: float = math.nan  # the same, CPU time of the deciding thread [s]
     last_sample_ns: int = 0  # host time of the window's last sample (0: not a window)
+    # host time of the newest sample (or watermark) when the window closed, and the wall
+    # clock (time.time_ns) when that data reached the classifier: latency split
+    closed_ns: int = 0
+    pushed_wall_ns: int = 0
     latency_s: float = math.nan  # last sample -> emitted, wall seconds (set by the runner)
+    # of it (set by the runner): waiting for the data that closed the window (data time),
+    # and that data's way from its time stamp to the classifier (transport, decode, queues)
+    wait_s: float = math.nan
+    handover_s: float = math.nan
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {

@@ -21,10 +21,11 @@ with ``invalid_window`` and is never classified.
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import time
 from collections import deque
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -129,6 +130,10 @@ class LiveClassifier:
         floor of the stale threshold.
     t0_ns : int, optional
         Stream origin [ns]; default: the earliest first sample of the two streams.
+    close_early : iterable of str
+        Streams whose windows may close on their last sample before the end
+        (:class:`~tracksense.features.windows.StreamingExtractor`); the live runner sets
+        them from the drivers' clocks.
     """
 
     def _check_features(self, config: VehicleConfig) -> None:
@@ -193,6 +198,7 @@ class LiveClassifier:
         t0_ns: int | None = None,
         trained_windowing: Mapping[str, float] | None = None,
         gate: Any = None,
+        close_early: Iterable[str] = (),
     ) -> None:
         from tracksense.classifiers.temporal import (
             evidence_tempering,
@@ -204,7 +210,7 @@ class LiveClassifier:
         self.model = model
         self.runtime = _runtime_of(model)
         self.config = config
-        self.extractor = StreamingExtractor(config, window_s, hop_s)
+        self.extractor = StreamingExtractor(config, window_s, hop_s, close_early=close_early)
         self.hop_ns = int(self.extractor.hop_s * 1e9)
         self.features = _feature_names(self.runtime or model)
         self._check_features(config)
@@ -260,16 +266,27 @@ class LiveClassifier:
         self._due = dict.fromkeys(streams, -math.inf)  # push once a sample reaches this [s]
 
     def warm_up(self) -> None:
-        """Run the model once on an all-NaN row before data arrives, so the first window
-        does not pay for lazy imports and first-call caches."""
-        from tracksense.features.windows import preload
+        """Before data arrives: synthetic windows through a throwaway extractor, and the
+        gate, model and a copy of the filter on their rows and on an all-NaN row, so that
+        the first window does not pay for lazy imports and first-call caches."""
+        from tracksense.features.windows import preload, warm_window
 
         preload()
+        rows: list[dict[str, Any]] = []
+        with contextlib.suppress(Exception):  # a config that fails fails on real data too
+            rows = warm_window(self.config, self.extractor.window_s, self.extractor.hop_s)
         self._warm_gate()
+        for row in rows:
+            if self.gate is not None:
+                names = self.gate.feature_names
+                with contextlib.suppress(Exception):
+                    self.gate.is_unknown(np.fromiter((row.get(c, math.nan) for c in names), float))
         if self.runtime is not None:
-            with contextlib.suppress(Exception):  # as below: real windows report it
-                self.runtime.predict_log_proba(np.full(len(self.features), math.nan))
-                self.runtime.predict_log_proba(np.zeros(len(self.features)))
+            scratch = copy.deepcopy(self.filter)
+            xs = [np.fromiter((r.get(c, math.nan) for c in self.features), float) for r in rows]
+            for x in [*xs, np.full(len(self.features), math.nan), np.zeros(len(self.features))]:
+                with contextlib.suppress(Exception):  # as below: real windows report it
+                    scratch.update(np.exp(self.runtime.predict_log_proba(x)[0]), True)
             return
         import pandas as pd
 
@@ -342,7 +359,12 @@ class LiveClassifier:
         pending = self._pending[stream]
         pending.append((t, d))
         self._n_pending[stream] += len(t)
-        if t[-1] < self._due[stream] and self._n_pending[stream] < PENDING_MAX:
+        ex = self.extractor
+        if (
+            t[-1] < self._due[stream] - ex.lead_s(stream)
+            and self._n_pending[stream] < PENDING_MAX
+            and not ex.measuring(stream)  # the lead is measured on the samples it has
+        ):
             return []
         return self._push_pending(stream)
 
@@ -354,22 +376,27 @@ class LiveClassifier:
         d = np.concatenate([p[1] for p in pending])
         pending.clear()
         self._n_pending[stream] = 0
-        # next window end after t[-1] (ends at window + k hop from the origin, t = 0)
-        W, H = self.extractor.window_s, self.extractor.hop_s
-        self._due[stream] = W + H * max(0, math.floor((float(t[-1]) - W) / H) + 1)
-        tick = time.perf_counter()
+        tick, wall = (time.perf_counter(), time.thread_time()), time.time_ns()
+        closed = (self.t0_ns or 0) + round(float(t[-1]) * 1e9)
         if stream == STREAM_IMU:
             rows = self.extractor.push_imu(t, *d.T)
         else:
             rows = self.extractor.push_motors(t, *d.T)
-        return self._decide_all(rows, tick) + self._release()
+        # next window end after t[-1] + lead (ends at window + k hop from the origin, t = 0);
+        # after the push, which may have measured the stream's rate and interval
+        W, H = self.extractor.window_s, self.extractor.hop_s
+        reach = float(t[-1]) + self.extractor.lead_s(stream)
+        self._due[stream] = W + H * max(0, math.floor((reach - W) / H) + 1)
+        return self._decide_all(rows, tick, closed, wall) + self._release()
 
     def due_ns(self, stream: str) -> int:
         """Host time [ns] from which a sample of ``stream`` may complete a window (the next
-        window end); :data:`NOT_DUE_NS` before the stream origin and the first push."""
+        window end, less the stream's early-close lead); :data:`NOT_DUE_NS` before the
+        stream origin and the first push."""
         due = self._due[stream]
         if self.t0_ns is None or not math.isfinite(due):
             return NOT_DUE_NS
+        due -= self.extractor.lead_s(stream)
         return self.t0_ns + math.ceil(due * 1e9) - 1  # -1: rounding of the block times
 
     def finish(self) -> list[Decision]:
@@ -377,16 +404,28 @@ class LiveClassifier:
         if self.t0_ns is None:
             return self._release(final=True)
         out = self._push_pending(STREAM_IMU) + self._push_pending(STREAM_MOTORS)
-        tick = time.perf_counter()
-        return out + self._decide_all(self.extractor.flush(), tick) + self._release(final=True)
+        tick, wall = (time.perf_counter(), time.thread_time()), time.time_ns()
+        rows = self.extractor.flush()
+        return out + self._decide_all(rows, tick, 0, wall) + self._release(final=True)
 
-    def _decide_all(self, rows: list[dict[str, Any]], tick: float) -> list[Decision]:
+    def _decide_all(
+        self,
+        rows: list[dict[str, Any]],
+        tick: tuple[float, float],
+        closed_ns: int,
+        wall_ns: int,
+    ) -> list[Decision]:
+        """Decisions of ``rows``, computed from ``tick`` (perf_counter, thread_time) on,
+        their windows closed by data up to ``closed_ns`` (host) that reached the classifier
+        at ``wall_ns``."""
         if not rows:
             return []
-        per_row = (time.perf_counter() - tick) / len(rows)  # extraction time per window
+        n = len(rows)  # extraction time per window, wall and CPU
+        wall_s, cpu_s = (time.perf_counter() - tick[0]) / n, (time.thread_time() - tick[1]) / n
         out = [self._decide(r) for r in rows]
         for x in out:
-            x.features_s = per_row
+            x.features_s, x.features_cpu_s = wall_s, cpu_s
+            x.closed_ns, x.pushed_wall_ns = closed_ns, wall_ns
         return out
 
     # -- decisions ---------------------------------------------------------------------
@@ -543,7 +582,7 @@ class LiveClassifier:
         if self.t0_ns is None:
             return []
         out = self._push_pending(STREAM_IMU) + self._push_pending(STREAM_MOTORS)
-        tick = time.perf_counter()
+        tick, wall = (time.perf_counter(), time.thread_time()), time.time_ns()
         gap = self.extractor.config.features.max_gap_s
         rows: list[dict[str, Any]] = []
         for stream in silent:
@@ -551,7 +590,7 @@ class LiveClassifier:
             if at_end:
                 until = min(now_ns, self.last_ns[stream] + round(gap * 1e9))
             rows += self.extractor.advance(stream, (until - self.t0_ns) / 1e9)
-        return out + self._decide_all(rows, tick)
+        return out + self._decide_all(rows, tick, now_ns, wall)
 
     @property
     def late_samples(self) -> int:

@@ -14,6 +14,7 @@ channel. A full queue drops and counts; the recording never waits for the classi
 
 from __future__ import annotations
 
+import gc
 import math
 import queue
 import sys
@@ -114,6 +115,18 @@ class LiveRunner:
         :meth:`stop`; None leaves it alone). A thread that wants the GIL waits up to one
         interval for a busy reader thread to hand it over: Python's default 5 ms is most of
         the decision and latency budget, 1 ms costs well under 1 % of a core here.
+    close_early : bool
+        Close a window on a stream's last sample before its end where the stream's timing
+        allows it (:class:`~tracksense.features.windows.StreamingExtractor` ``close_early``:
+        within half its smallest sample interval so far): the IMU (its times are the
+        device clock's) and the motors unless the CAN driver stamps frames on the host when
+        it reads them (such times come in bursts). Else each stream's first sample after the
+        end closes the window, up to one sample period later.
+    freeze_gc : bool
+        After the warm-up, move every object alive (the model, the libraries) out of the
+        garbage collector's reach (``gc.freeze``) while the runner runs: a full collection
+        then walks only what the loop allocated, not ~1e5 long-lived objects (tens of ms
+        with the GIL held, on any thread). Undone by :meth:`stop`.
     """
 
     def __init__(
@@ -130,8 +143,16 @@ class LiveRunner:
         model_name: str = "",
         queue_size: int = RAW_QUEUE_SIZE,
         switch_interval_s: float | None = SWITCH_INTERVAL_S,
+        close_early: bool = True,
+        freeze_gc: bool = True,
     ) -> None:
         self.classifier = classifier
+        if close_early:
+            host_stamped = getattr(can_driver, "timestamps", "") == "host"
+            early = {STREAM_IMU} if host_stamped else {STREAM_IMU, STREAM_MOTORS}
+            classifier.extractor.close_early = frozenset(early)
+        self.freeze_gc = freeze_gc
+        self._frozen = False
         self.switch_interval_s = switch_interval_s
         self._saved_switch_interval: float | None = None
         self.config = config
@@ -308,6 +329,9 @@ class LiveRunner:
         for d in decisions:
             if live and d.last_sample_ns:
                 d.latency_s = (time.time_ns() - self.clock.unscale(d.last_sample_ns)) / 1e9
+                if d.closed_ns:
+                    d.wait_s = max(0.0, (d.closed_ns - d.last_sample_ns) / 1e9 / self.clock.speed)
+                    d.handover_s = (d.pushed_wall_ns - self.clock.unscale(d.closed_ns)) / 1e9
             self.decisions.append(d)
             if self.send_status:
                 self._send_status(d)
@@ -340,6 +364,10 @@ class LiveRunner:
         """Open both drivers (DriverError when one cannot be reached) and start the threads."""
         self.classifier.warm_up()
         self.engine.open()
+        if self.freeze_gc:  # after open: a driver that cannot be reached leaves it as it was
+            gc.collect()
+            gc.freeze()
+            self._frozen = True
         self._clf_thread = threading.Thread(target=self._classify_loop, name="live-classifier")
         self._clf_thread.daemon = True
         if self.switch_interval_s is not None:
@@ -370,6 +398,9 @@ class LiveRunner:
         if self._saved_switch_interval is not None:
             sys.setswitchinterval(self._saved_switch_interval)
             self._saved_switch_interval = None
+        if self._frozen:
+            gc.unfreeze()
+            self._frozen = False
         self._error = self._error or self.engine.error
         sources = {src.name: src for src in self.engine.sources}
         self._summary = {

@@ -271,3 +271,36 @@ def test_a_watermark_closes_the_windows_a_silent_stream_held_open() -> None:
     assert ex.advance("imu", 5.0) == []  # a watermark never moves back
     with pytest.raises(FeatureError, match="unknown stream"):
         ex.advance("gps", 20.0)
+
+
+def test_close_early_on_the_last_sample_before_the_end() -> None:
+    # motors at 100 Hz with +-1 ms jitter: with close_early, the window [0, 10) closes on the
+    # motor sample just before 10 s (within half the smallest interval seen) instead of
+    # waiting for the next one; streamed in random blocks, rows equal the batch's
+    imu, motors = synth(30.0, jitter=0.1, seed=2)
+    motors.loc[[0, 1000], "t"] = [0.0, 9.9995]  # the cycle due at 10 s, stamped just before
+    batch = extract_windows(imu, motors, CFG, window_s=10.0, hop_s=5.0)
+    both = ("imu", "motors")
+    early = _stream(imu, motors, 3, config=CFG, window_s=10.0, hop_s=5.0, close_early=both)
+    pd.testing.assert_frame_equal(early, batch, check_exact=False, rtol=1e-12, atol=0.0)
+
+    def run(close_early: tuple[str, ...]) -> tuple[StreamingExtractor, list[dict]]:
+        ex = StreamingExtractor(CFG, 10.0, 5.0, close_early=close_early)
+        rows = ex.push_imu(*(imu[imu.t <= 10.0][c].to_numpy() for c in IMU_COLUMNS))
+        m = motors[motors.t < 10.0]
+        rows += ex.push_motors(*(m[c].to_numpy() for c in MOTOR_COLUMNS))
+        return ex, rows
+
+    ex, rows = run(both)
+    assert [r["t_end"] for r in rows] == [10.0]
+    assert 0.0 < ex.lead_s("motors") < 0.005 and not ex.measuring("motors")
+    assert run(())[1] == []  # the first rule: a motor sample at or after 10 s
+    assert StreamingExtractor(CFG, 10.0, 5.0, close_early=both).lead_s("imu") == 0.0
+    # a motor sample stamped before 10 s that still comes: left out of [0, 10) (counted),
+    # kept for the windows after
+    last = float(motors[motors.t < 10.0].t.iloc[-1])
+    t = np.array([(last + 10.0) / 2, 10.005])
+    assert ex.push_motors(t, *np.ones((4, 2))) == []
+    assert ex.late == {"imu": 0, "motors": 1}
+    with pytest.raises(FeatureError, match="unknown stream"):
+        StreamingExtractor(CFG, close_early=("gps",))

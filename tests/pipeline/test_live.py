@@ -156,6 +156,8 @@ def test_live_sim_schedule_status_frames_and_recording(vehicle, model, tmp_path)
     out = tmp_path / "live.mcap"
     writer = open_recording(str(out), vehicle)
     clf, sim, runner = _live(vehicle, model, schedule, writer=writer)
+    rows: list[dict] = []
+    clf.row_sink = rows.append
     listener = can.Bus(interface="virtual", channel=sim.channel)
     frames: list[can.Message] = []
     stop = threading.Event()
@@ -186,6 +188,10 @@ def test_live_sim_schedule_status_frames_and_recording(vehicle, model, tmp_path)
 
     # the loop kept up at 10x: nothing dropped anywhere
     assert all(v == 0 for v in summary["drops"].values()), summary
+    # windows closed on the last sample before their end where the streams' spacing allows
+    # (close_early, the runner's default): none left a sample out, the rows are offline's
+    assert clf.extractor.close_early == {"imu", "motors"} and summary["late_samples"] == 0
+    _assert_rows_equal_offline(rows, out)
     windows = [d for d in runner.decisions if np.isfinite(d.t_end)]
     assert all(d.valid for d in windows), [(d.t, d.reason, d.detail) for d in windows]
     start = 0.0
@@ -273,6 +279,20 @@ def test_live_degrades_on_a_dead_stream_and_recovers(vehicle, model):
         # it recovers: valid gravel decisions come again after the stream returns
         after = [d for d in ds if d.valid and d.t_start > on]
         assert after and all(d.label == "gravel" for d in after[-2:])
+
+
+def _assert_rows_equal_offline(rows: list[dict], path: object) -> None:
+    """Live rows == ``extract`` of the recording (feature and contract columns)."""
+    from tracksense.features.labels import LABEL_COLUMNS
+    from tracksense.features.table import rows_to_frame
+    from tracksense.pipeline.extract import extract_recording
+
+    offline = extract_recording(path, window_s=W, hop_s=H)
+    live = rows_to_frame(rows)
+    cols = [c for c in offline.columns if c not in ("recording", "label", *LABEL_COLUMNS)]
+    pd.testing.assert_frame_equal(
+        live[cols].reset_index(drop=True), offline[cols].reset_index(drop=True)
+    )
 
 
 # -- replay --------------------------------------------------------------------------------

@@ -95,7 +95,9 @@ def test_raw_replay_in_blocks_equals_frame_by_frame(tmp_path: Path, vehicle, mod
     path = simulate_recording(
         vehicle, [("gravel", 12.0), ("mud", 12.0)], 24.0, tmp_path / "run.mcap", seed=3
     )
-    timing = {"compute_s", "compute_cpu_s", "features_s"}
+    # timing, and the latency bookkeeping of how the data came (blocks or frames)
+    timing = {"compute_s", "compute_cpu_s", "features_s", "features_cpu_s"}
+    timing |= {"closed_ns", "pushed_wall_ns"}
 
     def run(**options) -> tuple[list, list]:
         rows: list[dict] = []
