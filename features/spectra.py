@@ -83,8 +83,14 @@ def welch_psd(
     step = nperseg - nperseg // 2
     segs = sliding_window_view(x, nperseg, axis=-1)[..., ::step, :]
     w, scale = _window(window, nperseg)
-    S = rfft((segs - segs.mean(axis=-1, keepdims=True)) * w, axis=-1)
-    P = (S.real**2 + S.imag**2).mean(axis=-2) * (scale / fs)
+    # in place where it can be: each fresh temporary of a batch is page faults, not FLOPs
+    d = segs - segs.mean(axis=-1, keepdims=True)
+    d *= w
+    S = rfft(d, axis=-1)
+    del d
+    P = np.square(S.real).sum(axis=-2)
+    P += np.square(S.imag).sum(axis=-2)
+    P *= scale / (fs * S.shape[-2])  # the mean over segments
     P[..., 1 : None if nperseg % 2 else -1] *= 2.0  # one-sided: all but DC (and Nyquist)
     return rfftfreq(nperseg, 1.0 / fs), np.moveaxis(P, -1, axis)
 

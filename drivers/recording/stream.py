@@ -88,10 +88,21 @@ def packed_slices(data: bytes, varints: dict[int, int] | None = None) -> dict[in
     i, end = 0, len(data)
     try:
         while i < end:
-            key, i = _varint(data, i)
+            key = data[i]  # a field number below 16: a one-byte key, read here
+            if key < 0x80:
+                i += 1
+            else:
+                key, i = _varint(data, i)
             wire = key & 7
             if wire == 2:
-                length, i = _varint(data, i)
+                length = data[i]  # a column of up to 2047 bytes: its length in two
+                if length < 0x80:
+                    i += 1
+                elif data[i + 1] < 0x80:
+                    length = (length & 0x7F) | (data[i + 1] << 7)
+                    i += 2
+                else:
+                    length, i = _varint(data, i)
                 if i + length > end:
                     raise ValueError("length-delimited field runs past the message")
                 out[key >> 3] = view[i : i + length]
@@ -132,7 +143,8 @@ def decode_block(
     varints: dict[int, int] | None = None,
     names: frozenset[str] | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Time [ns, int64] and float64 columns (by protobuf field name) of one block message.
+    """Time [ns, int64] and float64 columns (by protobuf field name) of one block message
+    (read-only views of ``data`` where its wire types are these).
 
     ``varints`` receives the block's varint fields (e.g. ``ImuBlock.dropped``); ``names``
     limits the columns converted (every column's length is checked all the same).
@@ -151,7 +163,9 @@ def decode_block(
     n = 0 if t_part is None else len(t_part) // 8
     if t_part is not None and len(t_part) % 8:
         raise ValueError("time column is not a whole number of int64")
-    t = np.frombuffer(t_part, "<i8").astype(np.int64) if n else np.zeros(0, np.int64)
+    # views of the message's bytes where the wire type is the column's (read-only; the
+    # caller's concatenation of a chunk's blocks is the copy)
+    t = np.frombuffer(t_part, _I64) if n else np.zeros(0, np.int64)
     cols: dict[str, np.ndarray] = {}
     for num, (name, dtype) in layout.columns.items():
         part = got.get(num)
@@ -162,8 +176,13 @@ def decode_block(
         elif len(part) != n * dtype.itemsize:
             raise ValueError(f"column {name} holds {len(part) // dtype.itemsize} values, t {n}")
         elif wanted:
-            cols[name] = np.frombuffer(part, dtype).astype(np.float64)
+            col = np.frombuffer(part, dtype)
+            cols[name] = col if dtype == _F64 else col.astype(np.float64)
     return t, cols
+
+
+_I64 = np.dtype("<i8")
+_F64 = np.dtype(np.float64)
 
 
 # field numbers of the raw block schemas (schemas.py): CanFrameBlock, SerialBlock
@@ -437,6 +456,9 @@ class RecordingStream:
     ) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
         """Keep the samples later than every earlier one of ``topic``; report the others."""
         last = self._max_t.get(topic, np.iinfo(np.int64).min)
+        if self._dropping.get(topic) is None and t[0] > last and (t[1:] > t[:-1]).all():
+            self._max_t[topic] = int(t[-1])  # running forward, as nearly always
+            return t, cols
         running = np.maximum.accumulate(np.concatenate(([last], t)))
         keep = t > running[:-1]
         self._max_t[topic] = int(running[-1])
