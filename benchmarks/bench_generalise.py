@@ -16,9 +16,12 @@ filtered decision, the ECE of both, the `unknown` rates):
 3. **Small campaign, live schedule**: a Bayesian network trained on the 4 x 120 s campaign
    (as ``tracksense train`` stores it, with its gate), ``asphalt:40,sand:40,gravel:40,mud:40``
    replayed over 6 seeds: decisions right after 15 s into each segment, unknown share.
+4. **What the gate measures**: on the schedules of 2 and 3, the unknown rates of the
+   feature distance (the stored gate), the classifier's entropy, either and both, each
+   threshold at the 99 % quantile of held-out-run scores of the training runs.
 
 Reproduce: make bench-generalise   (or .venv/bin/python benchmarks/bench_generalise.py;
-``--only scarce|open|small`` for one family)
+``--only scarce|open|small|measure`` for one family)
 """
 
 from __future__ import annotations
@@ -135,31 +138,48 @@ def open_set(name: str, table: Any) -> None:
     print("  targets: left-out terrain >= 0.80 unknown, trained <= 0.05")
 
 
+def _without_label_columns(table: Any) -> Any:
+    """classifiers.reference.META_COLUMNS lacks the label columns: label_fraction would be
+    learnt as a feature (and live refuses the model). Left out here until it has them."""
+    from tracksense.features.labels import LABEL_COLUMNS
+
+    return table.drop(columns=[c for c in LABEL_COLUMNS if c in table.columns])
+
+
 def _train_file(table: Any, classifier: str, out: Path, vehicle: Any) -> Path:
     from tracksense.classifiers.gate import DistanceGate
     from tracksense.classifiers.persistence import save_model
-    from tracksense.features.labels import LABEL_COLUMNS
     from tracksense.pipeline.train import make_classifier
 
-    # classifiers.reference.META_COLUMNS lacks the label columns (label_fraction would be
-    # learnt as a feature, and live refuses the model): left out here until it has them
-    table = table.drop(columns=[c for c in LABEL_COLUMNS if c in table.columns])
+    table = _without_label_columns(table)
     model = make_classifier(classifier, vehicle=vehicle).fit(table, table["label"].to_numpy())
     return save_model(model, out, training_table=table, gate=DistanceGate().fit(table))
 
 
-def _schedule_runs(model_path: Path, vehicle: Any, schedule: str, work: Path) -> list[Any]:
-    """Decisions of the schedule replayed over each seed (the live loop, offline)."""
-    from tracksense.pipeline.live import load_model_file, parse_schedule
-    from tracksense.pipeline.replay import replay_recording
+def _schedule_recordings(vehicle: Any, schedule: str, work: Path) -> list[Path]:
+    """The schedule simulated once per seed."""
+    from tracksense.pipeline.live import parse_schedule
     from tracksense.pipeline.simulate.run import simulate_recording
 
-    model, options = load_model_file(model_path)
     plan = parse_schedule(schedule)
     total = sum(s for _, s in plan)
-    runs = []
+    out = []
     for seed in SEEDS:
-        rec = simulate_recording(vehicle, plan, total, work / f"s{seed}.mcap", seed=seed)
+        path = work / f"{schedule.replace(':', '').replace(',', '-')}-s{seed}.mcap"
+        if not path.exists():
+            simulate_recording(vehicle, plan, total, path, seed=seed)
+        out.append(path)
+    return out
+
+
+def _schedule_runs(model_path: Path, vehicle: Any, schedule: str, work: Path) -> list[Any]:
+    """Decisions of the schedule replayed over each seed (the live loop, offline)."""
+    from tracksense.pipeline.live import load_model_file
+    from tracksense.pipeline.replay import replay_recording
+
+    model, options = load_model_file(model_path)
+    runs = []
+    for rec in _schedule_recordings(vehicle, schedule, work):
         ds = replay_recording(rec, model, config=vehicle, **options)
         runs.append([d for d in ds if np.isfinite(d.t_end)])
     return runs
@@ -181,6 +201,8 @@ def _schedule_figures(runs: list[Any], schedule: str, novel: str | None = None) 
     plan = parse_schedule(schedule)
     settled = right = settled_unknown = known = known_unknown = novel_n = novel_unknown = 0
     per: dict[str, list[int]] = {}  # terrain -> [right, settled]
+    edges = np.cumsum([0.0] + [sec for _, sec in plan])
+    ood_at_edge = 0  # out-of-distribution windows that start or end at a change or the end
     for ds in runs:
         for d in ds:
             terrain, since = _truth(plan, d.t_start, d.t_end)
@@ -192,6 +214,8 @@ def _schedule_figures(runs: list[Any], schedule: str, novel: str | None = None) 
                 continue
             known += 1
             known_unknown += d.reason == "out_of_distribution"
+            at_edge = np.isclose(edges, d.t_start).any() or np.isclose(edges, d.t_end).any()
+            ood_at_edge += d.reason == "out_of_distribution" and bool(at_edge)
             if since >= SETTLE_S:
                 settled += 1
                 right += d.label == terrain
@@ -203,6 +227,8 @@ def _schedule_figures(runs: list[Any], schedule: str, novel: str | None = None) 
     print(f"  trained terrains: {right}/{settled} = {share:.3f} decisions right {SETTLE_S:g} s "
           f"after a change (target >= 0.95); out_of_distribution {known_unknown}/{known} = "
           f"{ood:.3f} (target <= 0.05)")  # fmt: skip
+    print(f"    {ood_at_edge} of the {known_unknown} out_of_distribution windows start or end "
+          "at a terrain change or at the recording's end")  # fmt: skip
     print(f"    of the {settled - right} wrong settled decisions: {settled_unknown} unknown, "
           f"{settled - right - settled_unknown} another terrain; right per terrain "
           + ", ".join(f"{t} {r}/{n}" for t, (r, n) in sorted(per.items())))  # fmt: skip
@@ -212,9 +238,69 @@ def _schedule_figures(runs: list[Any], schedule: str, novel: str | None = None) 
               "unknown (target >= 0.80)")  # fmt: skip
 
 
+def _entropy(model: Any, table: Any) -> np.ndarray:
+    p = np.clip(model.predict_proba(table), 1e-12, 1.0)
+    return -(p * np.log(p)).sum(axis=1)
+
+
+def _measure_case(train: Any, test: Any, classifier: str, vehicle: Any) -> dict[str, Any]:
+    """Unknown masks of the schedule windows for each gate measure, every threshold at the
+    99 % quantile of held-out-run scores of the training runs (5 grouped folds)."""
+    from sklearn.model_selection import GroupKFold
+
+    from tracksense.classifiers.gate import DistanceGate
+    from tracksense.pipeline.train import make_classifier
+
+    y, groups = train["label"].to_numpy(), train["recording"].to_numpy()
+    held = []
+    for tr, te in GroupKFold(5).split(train, y, groups):
+        part = make_classifier(classifier, vehicle=vehicle).fit(train.iloc[tr], y[tr])
+        held.append(_entropy(part, train.iloc[te]))
+    model = make_classifier(classifier, vehicle=vehicle).fit(train, y)
+    by_distance = DistanceGate().fit(train).is_unknown(test)
+    by_entropy = _entropy(model, test) > np.quantile(np.concatenate(held), 0.99)
+    return {
+        "distance": by_distance,
+        "entropy": by_entropy,
+        "either": by_distance | by_entropy,
+        "both": by_distance & by_entropy,
+    }
+
+
+def gate_measures(camp: Any, vehicle: Any, work: Path) -> None:
+    """What the gate measures: feature distance, classifier entropy, either, both; on the
+    small campaign's schedule and on the schedule with a never-trained terrain."""
+    from tracksense.pipeline.extract import extract_files
+
+    def windows(schedule: str) -> Any:
+        paths = _schedule_recordings(vehicle, schedule, work)
+        t = extract_files(paths, workers=2, progress=False).table
+        return _without_label_columns(t[t["valid"] & ~t["label_mixed"]].reset_index(drop=True))
+
+    print("4. what the gate measures (schedule windows extracted offline, 6 seeds; thresholds "
+          "at the 99 % quantile of held-out runs):")  # fmt: skip
+    print(f"  {'case':<26}{'measure':<10}{'trained unknown':>16}{'novel unknown':>15}")
+    camp = _without_label_columns(camp)
+    no_mud = camp[camp["label"] != "mud"].reset_index(drop=True)
+    cases = [
+        ("small campaign (3.), BN", camp, SMALL_SCHEDULE, "bayesnet"),
+        ("without mud (2.), GBM", no_mud, OPEN_SCHEDULE, "gbm"),
+        ("without mud (2.), BN", no_mud, OPEN_SCHEDULE, "bayesnet"),
+    ]
+    for name, train, schedule, classifier in cases:
+        test = windows(schedule)
+        novel = ~test["label"].isin(train["label"].unique()).to_numpy()
+        for measure, unknown in _measure_case(train, test, classifier, vehicle).items():
+            rate = f"{unknown[novel].mean():>15.3f}" if novel.any() else f"{'-':>15}"
+            print(
+                f"  {name[:33]:<34}{measure:<10}{unknown[~novel].mean():>16.3f}{rate}", flush=True
+            )
+    print("  targets: trained <= 0.05 unknown; never-trained terrain >= 0.80")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", choices=("scarce", "open", "small"), help="one family")
+    ap.add_argument("--only", choices=("scarce", "open", "small", "measure"), help="one family")
     args = ap.parse_args()
     warnings.filterwarnings("ignore")
     from tracksense.config import load_vehicle_config
@@ -233,7 +319,7 @@ def main() -> int:
     if boreal is not None and args.only in (None, "scarce"):
         scarce(boreal, load_vehicle_config("husky"))
     camp = None
-    if args.only in (None, "open", "small"):
+    if args.only in (None, "open", "small", "measure"):
         runs = simulate_campaign(
             work / "camp", runs_per_terrain=4, duration_s=120.0, seed=1, workers=2,
             progress=False,
@@ -252,6 +338,8 @@ def main() -> int:
               f"{SMALL_SCHEDULE}, {len(SEEDS)} seeds:")  # fmt: skip
         path = _train_file(camp, "bayesnet", work / "bn.tsm", tracked)
         _schedule_figures(_schedule_runs(path, tracked, SMALL_SCHEDULE, work), SMALL_SCHEDULE)
+    if args.only in (None, "measure"):
+        gate_measures(camp, tracked, work)
     print(f"total {time.perf_counter() - t0:.0f} s")
     print("reproduce: make bench-generalise")
     return 0
