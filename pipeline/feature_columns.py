@@ -30,16 +30,19 @@ class RowStore:
     """Window rows (dicts) gathered as they come: the numbers in 2-D float blocks of
     :data:`BLOCK_ROWS` rows, text in lists, joined into columns once at the end.
 
-    A few large blocks instead of many small arrays: the table is what stays in memory from
-    the extraction, and small long-lived arrays between its freed temporaries would keep
-    heap pages from going back (and cost a copy at every merge). Whether a column holds text
-    is decided by its first row (as :func:`_column` decides for a list of values).
+    A few large blocks instead of many small arrays, and one object per distinct text (a
+    window's reasons are a few strings repeated): the table is what stays in memory from the
+    extraction, and small long-lived objects between its freed temporaries would keep their
+    heap pages and allocator pools from going back (and small arrays cost a copy at every
+    merge). Whether a column holds text is decided by its first row (as :func:`_column`
+    decides for a list of values).
     """
 
     def __init__(self, names: Sequence[str]) -> None:
         self.names = tuple(names)
         self._numeric: list[str] | None = None  # known from the first row
         self._text: dict[str, list[Any]] = {}
+        self._canon: dict[Any, Any] = {}  # the first of equal texts, kept for all of them
         self._full: list[np.ndarray] = []  # filled blocks (numeric column, row)
         self._open: np.ndarray | None = None  # the block filling, ``_used`` rows in use
         self._used = 0
@@ -52,8 +55,9 @@ class RowStore:
             first = rows[0]
             self._text = {c: [] for c in self.names if isinstance(first[c], str)}
             self._numeric = [c for c in self.names if c not in self._text]
-        for c, values in self._text.items():
-            values.extend(r[c] for r in rows)
+        canon = self._canon
+        for c, values in self._text.items():  # one object per distinct text (see above)
+            values.extend(canon.setdefault(r[c], r[c]) for r in rows)
         # None or a NumPy scalar as in _column: a float each (NaN for None)
         got = np.array([[r[c] for c in self._numeric] for r in rows], dtype=np.float64).T
         done = 0

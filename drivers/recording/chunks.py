@@ -240,8 +240,9 @@ class ChunkWalk:
         info.finished = info.indexed = True
         if info.origin_ns is None:
             info.origin_ns = int(index[:, 2].min())
-        for number, row in enumerate(index.tolist(), start=1):
-            offset, length, start_ns, end_ns = row
+        for number in range(1, len(index) + 1):
+            # a row at a time: the whole index as Python ints would be ~220 B a chunk
+            offset, length, start_ns, end_ns = index[number - 1].tolist()
             span = ChunkSpan(number, start_ns, end_ns)
             try:
                 if not (_RECORD_HEADER < length <= CHUNK_SIZE_LIMIT):
