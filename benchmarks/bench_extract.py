@@ -2,20 +2,22 @@
 
 Measured side by side in one run:
 1. the bare floor: a fresh process that only iterates every message of the file with the
-   mcap library (imports included);
+   mcap library (imports included; in log-time order, chunk by chunk through the index, as
+   bench_read.py: ``log_time_order=False`` reads the whole file into memory first);
 2. ``tracksense extract`` on the same file, whole process, pinned to one core;
-   ratio 1 = real time / extract wall time (target >= 1000x), ratio 2 = extract / floor;
+   ratio 1 = real time / extract wall time (target >= 1000x), ratio 2 = extract / floor,
+   in wall and in CPU time (the steadier figure on a shared machine), and each process's
+   peak RSS (issue 14: extract <= 150 MiB);
 3. 20 recordings on a dask LocalCluster with 1 worker, then with 2 workers (cluster start-up
    excluded, identical tables checked); ratio = t(1 worker) / t(2 workers) (target >= 1.7x).
 
-Reproduce: .venv/bin/python benchmarks/bench_extract.py [--hours 1] [--fleet 20]
+Reproduce: .venv/bin/python benchmarks/bench_extract.py [--hours 1] [--fleet 20] [--repeats 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -28,7 +30,7 @@ BARE = """
 import sys
 from mcap.reader import make_reader
 with open(sys.argv[1], "rb") as f:
-    n = sum(1 for _ in make_reader(f).iter_messages(log_time_order=False))
+    n = sum(1 for _ in make_reader(f).iter_messages())
 print(n)
 """
 
@@ -44,51 +46,45 @@ def _ensure(path: Path, terrain: str, seconds: float, seed: int) -> Path:
     return path
 
 
-def _pinned(cmd: list[str]) -> list[str]:
-    return ["taskset", "-c", "0", *cmd] if _has_taskset() else cmd
-
-
 def _has_taskset() -> bool:
     from shutil import which
 
     return which("taskset") is not None
 
 
-def _wall(cmd: list[str]) -> float:
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+def _measured(cmd: list[str], repeats: int) -> tuple[float, float, float]:
+    """(fastest wall s, fastest CPU s, highest peak RSS MiB) of ``cmd`` run whole on one
+    core ``repeats`` times (CPU time is the steadier figure on a shared machine)."""
+    from _common import measure_process
+
+    runs = []
+    for _ in range(repeats):
+        wall, cpu, rss, code, err = measure_process(cmd, site=False)
+        if code != 0:
+            raise SystemExit(f"{' '.join(cmd)} failed ({code}): {err.strip()[-300:]}")
+        runs.append((wall, cpu, rss))
+    return min(r[0] for r in runs), min(r[1] for r in runs), max(r[2] for r in runs)
 
 
 def bench_one_hour(cache: Path, hours: float, repeats: int) -> dict[str, float]:
     seconds = 3600 * hours
     rec = _ensure(cache / f"sand_{seconds:.0f}s.mcap", "sand", seconds, seed=11)
     out = cache / "hour.parquet"
-    bare = min(_wall(_pinned([PY, "-c", BARE, str(rec)])) for _ in range(repeats))
-    extract = min(
-        _wall(
-            _pinned(
-                [
-                    PY,
-                    "-m",
-                    "tracksense.pipeline.cli",
-                    "extract",
-                    str(rec),
-                    "-o",
-                    str(out),
-                    "--quiet",
-                ]
-            )
-        )
-        for _ in range(repeats)
-    )
+    bare = _measured([PY, "-c", BARE, str(rec)], repeats)
+    cmd = [PY, "-m", "tracksense.pipeline.cli", "extract", str(rec), "-o", str(out), "--quiet"]
+    extract = _measured(cmd, repeats)
     return {
         "recording_s": seconds,
         "file_mb": rec.stat().st_size / 1e6,
-        "bare_iter_s": bare,
-        "extract_s": extract,
-        "realtime_x": seconds / extract,
-        "extract_over_floor": extract / bare,
+        "bare_iter_s": bare[0],
+        "bare_cpu_s": bare[1],
+        "bare_peak_mib": bare[2],
+        "extract_s": extract[0],
+        "extract_cpu_s": extract[1],
+        "extract_peak_mib": extract[2],
+        "realtime_x": seconds / extract[0],
+        "extract_over_floor": extract[0] / bare[0],
+        "extract_over_floor_cpu": extract[1] / bare[1],
     }
 
 
@@ -123,7 +119,9 @@ def bench_fleet(cache: Path, n: int, seconds: float) -> dict[str, float]:
             results = client.gather(client.map(extract_job, jobs, pure=False))
             timings[workers] = time.perf_counter() - t0
             tables[workers] = [r[1] for r in results]
-    identical = all(a.equals(b) for a, b in zip(tables[1], tables[2], strict=True))
+    # extract_job returns FeatureColumns (numpy columns): compared as their DataFrames
+    pairs = zip(tables[1], tables[2], strict=True)
+    identical = all(a is not None and a.frame().equals(b.frame()) for a, b in pairs)
     return {
         "recordings": n,
         "seconds_each": seconds,
@@ -132,6 +130,10 @@ def bench_fleet(cache: Path, n: int, seconds: float) -> dict[str, float]:
         "speedup": timings[1] / timings[2],
         "identical": float(identical),
     }
+
+
+def _load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
 def main() -> None:
@@ -152,16 +154,28 @@ def main() -> None:
 
     hour = bench_one_hour(cache, args.hours, args.repeats)
     print(
-        f"1-hour recording ({hour['file_mb']:.0f} MB, {hour['recording_s']:.0f} s of data), "
-        f"one core{' (taskset -c 0)' if _has_taskset() else ''}, best of {args.repeats}:"
+        f"{args.hours:g}-hour recording ({hour['file_mb']:.0f} MB, {hour['recording_s']:.0f} s "
+        f"of data), one core{' (taskset -c 0)' if _has_taskset() else ''}, best of "
+        f"{args.repeats}:"
     )
-    print(f"  bare mcap iteration, whole process : {hour['bare_iter_s']:6.2f} s")
-    print(f"  tracksense extract, whole process  : {hour['extract_s']:6.2f} s")
+    print(f"  load average                       : {_load()}")
+    print(
+        f"  bare mcap iteration, whole process : {hour['bare_iter_s']:6.2f} s wall, "
+        f"{hour['bare_cpu_s']:6.2f} s CPU, peak {hour['bare_peak_mib']:5.1f} MiB"
+    )
+    print(
+        f"  tracksense extract, whole process  : {hour['extract_s']:6.2f} s wall, "
+        f"{hour['extract_cpu_s']:6.2f} s CPU, peak {hour['extract_peak_mib']:5.1f} MiB "
+        "(target <= 150)"
+    )
     print(
         f"  extract speed                      : {hour['realtime_x']:6.0f}x real time "
         "(target >= 1000x)"
     )
-    print(f"  extract / bare iteration           : {hour['extract_over_floor']:6.2f}x the floor")
+    print(
+        f"  extract / bare iteration           : {hour['extract_over_floor']:6.2f}x the floor "
+        f"(wall), {hour['extract_over_floor_cpu']:.2f}x (CPU)"
+    )
     fleet = bench_fleet(cache, args.fleet, args.fleet_seconds)
     print(
         f"dask.distributed LocalCluster, {fleet['recordings']} recordings of "
@@ -173,7 +187,10 @@ def main() -> None:
         f"  speed-up  : {fleet['speedup']:6.2f}x (target >= 1.7x); tables identical: "
         f"{bool(fleet['identical'])}"
     )
-    print("reproduce: .venv/bin/python benchmarks/bench_extract.py")
+    print(
+        f"reproduce: .venv/bin/python benchmarks/bench_extract.py --hours {args.hours:g} "
+        f"--fleet {args.fleet} --fleet-seconds {args.fleet_seconds:g} --repeats {args.repeats}"
+    )
 
 
 if __name__ == "__main__":
