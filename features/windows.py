@@ -43,6 +43,7 @@ from tracksense.features.window_features import (
     IMU_COLUMNS,
     MOTOR_COLUMNS,
     compute_windows,
+    statistics_band_warning,
 )
 from tracksense.features.window_settings import WindowSettings
 
@@ -320,13 +321,22 @@ class StreamingExtractor:
             self._warn(stream)
 
     def _warn(self, stream: str) -> None:
-        """The stream's one warning line, if its measured rate is off the nominal."""
+        """The stream's one warning line: its measured rate off the nominal, or its
+        statistics band at or above its measured Nyquist frequency (those columns NaN)."""
         rate = self.rates[stream]
         if rate.warned:
             return
         rate.warned = True
         band = self.config.features.fundamental_band_hz if stream == "imu" else None
         line = rate.warning(self.source, band)
+        clause = statistics_band_warning(self.config, stream, rate.hz)
+        if clause is not None:
+            line = (
+                f"{line}; {clause}"
+                if line is not None
+                else f"{self.source or '<stream>'}: {stream} stream measured at "
+                f"{rate.hz:.2f} Hz: {clause}"
+            )
         if line is not None:
             self.warnings.append(line)
             self._on_warning(line)

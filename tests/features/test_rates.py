@@ -245,8 +245,18 @@ def test_a_statistics_band_above_a_streams_nyquist_leaves_its_columns_nan_with_t
     toml = tmp_path / "band.toml"
     toml.write_text(text)
     config = load_vehicle_config(toml)
-    nominal, _ = _extract(runs["nominal"], caplog, config=config)
-    slow, _ = _extract(runs["slow"], caplog, config=config)
+    nominal, quiet = _extract(runs["nominal"], caplog, config=config)
+    slow, lines = _extract(runs["slow"], caplog, config=config)
+    assert quiet == []
+    # one line per stream, its rate and the key of the band above its Nyquist frequency
+    imu_line, motor_line = sorted(lines)
+    assert "imu stream measured at 200.00 Hz" in imu_line
+    assert imu_line.endswith(
+        "; features.imu_statistics_hz = 150 Hz lies above its 100 Hz Nyquist: "
+        "the IMU *_std and yaw_rate_abs_mean are NaN"
+    )
+    assert "motors stream measured at 50.00 Hz" in motor_line
+    assert "; features.current_statistics_hz = 30 Hz lies above its 25 Hz Nyquist" in motor_line
     imu_cols = ["ax_std", "acc_z_std", "gz_std", "yaw_rate_abs_mean", "gz_std_per_motion"]
     current_cols = ["current_std", "current_peak_rate", "current_crest", "current_kurtosis"]
     moving = nominal["valid"] & nominal["current_mean"].notna()
@@ -269,6 +279,29 @@ def test_a_statistics_band_above_a_streams_nyquist_leaves_its_columns_nan_with_t
         config, "motors", 50.0
     )
     assert statistics_band_warning(config, "imu", 400.0) is None
+
+
+def test_a_band_above_the_nyquist_of_a_stream_near_its_nominal_rate_gets_its_own_line(
+    runs: dict[str, Any], tmp_path: Path
+) -> None:
+    # 190 Hz is below the nominal 400 Hz IMU's Nyquist (a valid config), above that of an
+    # IMU at 370 Hz, which is within the 10 % tolerance (no rate line of its own)
+    text = runs["config"].toml_text.replace("imu_statistics_hz = 80.0", "imu_statistics_hz = 190.0")
+    toml = tmp_path / "edge.toml"
+    toml.write_text(text)
+    lines: list[str] = []
+    ex = StreamingExtractor(load_vehicle_config(toml), source="edge.mcap", on_warning=lines.append)
+    ti, tm = np.arange(0.0, 25.0, 1 / 370.0), np.arange(0.0, 25.0, 1 / 100.0)
+    rows = ex.push_imu(ti, *np.zeros((6, ti.size))) + ex.push_motors(tm, *np.ones((4, tm.size)))
+    rows += ex.flush()
+    want = (
+        "edge.mcap: imu stream measured at 370.00 Hz: features.imu_statistics_hz = 190 Hz "
+        "lies above its 185 Hz Nyquist: the IMU *_std and yaw_rate_abs_mean are NaN"
+    )
+    assert lines == ex.warnings == [want]
+    valid = [r for r in rows if r["valid"]]
+    assert valid and all(np.isnan(r["ax_std"]) for r in valid)
+    assert all("imu_std,yaw_rate_abs_mean:band_above_nyquist" in r["nan_reasons"] for r in valid)
 
 
 def test_statistics_bands_are_checked_and_travel_with_the_table(
