@@ -81,12 +81,16 @@ def parse_schedule(text: str) -> list[tuple[str, float]]:
 def load_model_file(path: str | Path) -> tuple[Any, dict[str, Any]]:
     """The compiled runtime model (no scikit-learn in the process), else the estimator;
     and the LiveClassifier options the file carries: ``trained_windowing`` (the window
-    length / hop it was trained with) and ``gate`` (its out-of-distribution gate)."""
+    length / hop it was trained with), ``trained_settings`` (its training table's
+    extraction settings: the statistics bands) and ``gate`` (its out-of-distribution gate)."""
     from tracksense.classifiers.persistence import ModelFile
 
     model_file = ModelFile.open(path)  # read and validated once
     # answers checked: an edited manifest stops here, not mid-run
-    return model_file.live_model(), model_file.live_options()
+    return model_file.live_model(), {
+        **model_file.live_options(),
+        "trained_settings": model_file.settings,
+    }
 
 
 # -- simulated vehicle -----------------------------------------------------------------

@@ -34,7 +34,7 @@ from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError, TracksenseError
 from tracksense.features.context import PREFIX as CONTEXT_PREFIX
 from tracksense.features.context import context_columns
-from tracksense.features.table import FEATURE_COLUMNS
+from tracksense.features.table import FEATURE_COLUMNS, TableSettings, statistics_mismatch
 from tracksense.pipeline.decision import Decision
 
 __all__ = [
@@ -125,6 +125,10 @@ class LiveClassifier:
         ``window_s`` (and ``hop_s``) the model was trained with (the ``windowing`` of its
         ``.tsm`` manifest): another window length, or another hop for a model with causal
         context features, is refused with a FeatureError naming both.
+    trained_settings : TableSettings, optional
+        The extraction settings of the model's training table (its ``.tsm`` manifest): a
+        model whose statistics bands differ from ``config``'s is refused with a FeatureError
+        naming the keys (:func:`~tracksense.features.table.statistics_mismatch`).
     speed : float
         Data seconds per wall second (simulation faster than real time); scales the wall
         floor of the stale threshold.
@@ -181,6 +185,13 @@ class LiveClassifier:
                 f"{int(k_trained)}"
             )
 
+    def _check_statistics(self, trained: TableSettings | None) -> None:
+        """Refuse a model trained on statistics taken in other bands (or over all samples):
+        its std and shape features would mean something else here."""
+        reason = statistics_mismatch(trained, self.config)
+        if reason is not None:
+            raise FeatureError(reason)
+
     def _uses_context(self) -> bool:
         return any(f.startswith(CONTEXT_PREFIX) for f in self.features)
 
@@ -197,6 +208,7 @@ class LiveClassifier:
         speed: float = 1.0,
         t0_ns: int | None = None,
         trained_windowing: Mapping[str, float] | None = None,
+        trained_settings: TableSettings | None = None,
         gate: Any = None,
         close_early: Iterable[str] = (),
     ) -> None:
@@ -215,6 +227,7 @@ class LiveClassifier:
         self.features = _feature_names(self.runtime or model)
         self._check_features(config)
         self._check_windowing(trained_windowing)
+        self._check_statistics(trained_settings)
         # the 1-row table holds the model's features and every numeric feature of the row
         # (the physics classifier reads its motion inputs from the table, as offline)
         self._x_names = list(dict.fromkeys([*self.features, *FEATURE_COLUMNS]))

@@ -68,6 +68,7 @@ def replay_recording(
     on_decision: Callable[[Decision], None] | None = None,
     on_row: Callable[[dict[str, Any]], None] | None = None,
     trained_windowing: dict[str, float] | None = None,
+    trained_settings: Any = None,
     gate: Any = None,
     on_block: Callable[[str, np.ndarray, np.ndarray], None] | None = None,
 ) -> list[Decision]:
@@ -77,8 +78,9 @@ def replay_recording(
     :class:`StreamLogger` (the default when the file has both raw streams); ``"decoded"``
     pushes the recorded decoded streams. ``on_row`` receives every window's feature row,
     ``on_block`` every decoded block pushed (``LiveClassifier.block_sink``).
-    ``trained_windowing`` and ``gate`` are the model file's window length / hop and
-    out-of-distribution gate (see :class:`~tracksense.pipeline.live_core.LiveClassifier`).
+    ``trained_windowing``, ``trained_settings`` and ``gate`` are the model file's window
+    length / hop, training-table settings and out-of-distribution gate
+    (see :class:`~tracksense.pipeline.live_core.LiveClassifier`).
     ``realtime`` paces the data at ``speed`` data seconds per wall second; raw streams then
     go through the acquisition engine, as live (the hooks are called on its feed thread).
     A damaged chunk is skipped with a warning (its windows are invalid), as in ``extract``.
@@ -117,6 +119,7 @@ def replay_recording(
             p_stay=p_stay,
             t0_ns=t0_ns,
             trained_windowing=trained_windowing,
+            trained_settings=trained_settings,
             gate=gate,
         )
         if on_row is not None:

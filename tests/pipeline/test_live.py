@@ -421,6 +421,45 @@ def test_model_file_records_its_windows_and_live_refuses_others(
     assert len(err) == 1 and "trained on a window of 4 s" in err[0]
 
 
+def test_live_and_replay_refuse_a_model_trained_in_other_statistics_bands(
+    vehicle, model, training_table, tmp_path, capsys
+):
+    import dataclasses
+
+    from tracksense.classifiers.persistence import ModelFile, save_model
+    from tracksense.config import load_vehicle_config
+    from tracksense.errors import FeatureError
+    from tracksense.pipeline.cli import main
+    from tracksense.pipeline.live import load_model_file
+    from tracksense.pipeline.live_core import LiveClassifier
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    path = save_model(model, tmp_path / "m.tsm", training_table=training_table)
+    live_model, options = load_model_file(path)
+    assert options["trained_settings"] == ModelFile.open(path).settings
+    assert options["trained_settings"].statistics() == vehicle.statistics_hz() == (80.0, 20.0)
+    LiveClassifier(live_model, vehicle, window_s=W, hop_s=H, **options)  # the same bands
+    toml = tmp_path / "other.toml"
+    toml.write_text(
+        vehicle.toml_text.replace("imu_statistics_hz = 80.0", "imu_statistics_hz = 60.0")
+    )
+    other = load_vehicle_config(toml)
+    with pytest.raises(FeatureError, match=r"statistics bands IMU 80 Hz, currents 20 Hz.*IMU 60"):
+        LiveClassifier(live_model, other, window_s=W, hop_s=H, **options)
+    # a model trained on a table from before the bands (statistics over all samples)
+    old = dataclasses.replace(
+        options["trained_settings"], imu_statistics_hz=None, current_statistics_hz=None
+    )
+    with pytest.raises(FeatureError, match="statistics over all samples"):
+        LiveClassifier(live_model, vehicle, window_s=W, hop_s=H, trained_settings=old)
+
+    rec = simulate_recording(vehicle, "sand", 12.0, tmp_path / "r.mcap", seed=5)
+    args = ["replay", str(rec), "--model", str(path), "--window", f"{W:g}", "--hop", f"{H:g}"]
+    assert main([*args, "--config", str(toml)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "features.imu_statistics_hz" in err[0], err
+
+
 def _context_model() -> tuple[pd.DataFrame, np.ndarray, object]:
     """A tiny GBM reading one ctx_ column: (its table, labels, model)."""
     from tracksense.classifiers.reference import GradientBoostingReference
