@@ -22,8 +22,10 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "CURRENT_LEVELS",
     "CURRENT_SHAPE",
     "CURRENT_STATS",
+    "current_levels",
     "current_shape",
     "current_stats",
     "window_current_stats",
@@ -55,6 +57,9 @@ CURRENT_SHAPE = (
     "current_skew",
     "current_kurtosis",
 )
+
+# The level statistics: the rest of CURRENT_STATS, rate-free over the samples.
+CURRENT_LEVELS = tuple(k for k in CURRENT_STATS if k not in CURRENT_SHAPE)
 
 
 def current_stats(
@@ -119,19 +124,32 @@ def window_current_stats(
     il = np.asarray(current_left, dtype=float)
     ir = np.asarray(current_right, dtype=float)
     i = 0.5 * (il + ir)
+    out = current_levels(il, ir, i)
+    out.update(current_shape(i, fs, prominence_std=prominence_std, band_hz=band_hz))
+    return {k: out[k] for k in CURRENT_STATS}
+
+
+def current_levels(
+    current_left: np.ndarray, current_right: np.ndarray, current: np.ndarray | None = None
+) -> dict[str, Any]:
+    """The level statistics (:data:`CURRENT_LEVELS`) of windows (..., n) [A] over the
+    samples: ``current_mean``, ``current_rms``, ``current_asym``, ``current_left_mean``,
+    ``current_right_mean`` (see :func:`current_stats`), without the shape statistics
+    (:func:`current_shape`). ``current`` is ``(I_L + I_R) / 2`` when the caller has it.
+    """
+    il, ir = current_left, current_right
+    i = 0.5 * (il + ir) if current is None else current
     lm, rm = il.mean(axis=-1), ir.mean(axis=-1)
     denom = np.abs(lm) + np.abs(rm)
     with np.errstate(invalid="ignore", divide="ignore"):
         asym = np.where(denom > 0, (lm - rm) / denom, np.nan)
-    out = {
+    return {
         "current_mean": i.mean(axis=-1),
         "current_rms": np.sqrt(np.mean(i**2, axis=-1)),
         "current_asym": asym,
         "current_left_mean": lm,
         "current_right_mean": rm,
     }
-    out.update(current_shape(i, fs, prominence_std=prominence_std, band_hz=band_hz))
-    return {k: out[k] for k in CURRENT_STATS}
 
 
 def current_shape(

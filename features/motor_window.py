@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from tracksense.config import VehicleConfig
-from tracksense.features.currents import CURRENT_STATS, current_stats
+from tracksense.features.currents import current_levels
 from tracksense.features.equivalent_track import estimate_equivalent_track
 from tracksense.features.resistance import low_pass, motion_resistance, tilt_from_gravity
 from tracksense.features.segmentation import (
@@ -73,13 +73,14 @@ def motor_window(
     psd = False
     if moving >= settings.min_moving_fraction:
         # Magnitudes: turning on the spot drives one side backwards, and the load is
-        # what the terrain costs either way (signed currents would cancel).
-        stats = current_stats(
-            np.abs(il), np.abs(ir), fs=s.fs_mot[w], prominence_std=settings.peak_prominence_std
-        )
-        for k in CURRENT_STATS:
-            out[k][w] = stats[k]
-        if not np.isfinite(stats["current_skew"]):
+        # what the terrain costs either way (signed currents would cancel). The level
+        # statistics only: the spread and shape are the band-limited ones of
+        # window_features._current_shape, vectorised over the windows.
+        al, ar = np.abs(il), np.abs(ir)
+        i = 0.5 * (al + ar)
+        for k, v in current_levels(al, ar, i).items():
+            out[k][w] = v
+        if i.max() == i.min():  # no spread: NaN skew and kurtosis
             notes.append("current_shape:constant")
         if t.size >= settings.min_spectral_samples:
             psd = True
