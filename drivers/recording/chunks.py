@@ -234,6 +234,7 @@ class ChunkWalk:
         return np.frombuffer(index, dtype=np.uint64).reshape(-1, 4).copy()
 
     def _indexed(self, f: IO[bytes], index: np.ndarray) -> Iterator[ChunkData | DamagedChunk]:
+        from mcap.data_stream import ReadDataStream
         from mcap.records import Chunk
 
         info = self.info
@@ -253,9 +254,9 @@ class ChunkWalk:
                 raw = f.read(length)
                 if raw[0] != _OPCODE_CHUNK:
                     raise ValueError("no chunk record at the indexed offset")
-                from mcap.data_stream import ReadDataStream
-
-                chunk = Chunk.read(ReadDataStream(io.BytesIO(raw[_RECORD_HEADER:])))
+                body = io.BytesIO(raw)  # shares the bytes read: no copy of the chunk
+                body.seek(_RECORD_HEADER)
+                chunk = Chunk.read(ReadDataStream(body))
                 records = _records_of_chunk(chunk)
             except Exception as err:  # any failure of one chunk is its damage
                 damaged = DamagedChunk(span, _reason(err))
