@@ -101,7 +101,9 @@ def band_grids(
 
     for kk, rows in _by_k(k):
         m = oversample * (2 * kk + 1)
-        sub = terms[..., rows, : kk + 1] * np.sqrt(m / n)
+        # all windows (a live window): a slice, not a gathered copy
+        part = terms[..., : kk + 1] if rows.size == k.size else terms[..., rows, : kk + 1]
+        sub = part * np.sqrt(m / n)
         yield rows, idct(sub, n=m, type=2, norm="ortho", axis=-1)
 
 

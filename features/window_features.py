@@ -82,7 +82,8 @@ _CHUNK = 128
 _STACK_WINDOWS = 8
 
 
-_HARM_COLS = [(f"acc_h{k}_hz", f"acc_h{k}_db") for k in HARMONIC_ORDERS]
+_HARM_HZ_COLS = [f"acc_h{k}_hz" for k in HARMONIC_ORDERS]
+_HARM_DB_COLS = [f"acc_h{k}_db" for k in HARMONIC_ORDERS]
 _ACC_BP_COLS = [band_column("acc", b) for b in ACC_BANDS_HZ]
 _IMU_BP_COLS = {a: [band_column(f"imu_{a}", b) for b in IMU_BANDS_HZ] for a in IMU_AXES}
 _STD_COLS = {a: ("acc_z_std" if a == "az" else f"{a}_std") for a in IMU_AXES}
@@ -113,7 +114,8 @@ def _stream_checks(
     """
     need = rate_hz * window_s * config.features.min_valid_fraction
     bad_row = ~np.isfinite(data).all(axis=0)
-    nan_cum = np.concatenate(([0], np.cumsum(bad_row)))
+    # NaN samples before each index (none in a clean stream: no count to build)
+    nan_cum = np.concatenate(([0], np.cumsum(bad_row))) if bad_row.any() else None
     reasons: list[str] = []
     fs = np.full(starts.size, np.nan)
     for w in range(starts.size):
@@ -124,22 +126,44 @@ def _stream_checks(
             continue
         tw = t[a:b]
         dt = np.diff(tw)
-        period = float(np.median(dt))
+        period = _median(dt)
         fs[w] = 1.0 / period
         edge = max(tw[0] - starts[w], starts[w] + window_s - tw[-1])
         gap = max(float(dt.max()), float(edge))
         limit = max(config.features.max_gap_s, settings.gap_periods * period)
         if gap > limit:
             reasons.append(f"gap({gap:.3g}s)")
-        elif nan_cum[b] - nan_cum[a]:
+        elif nan_cum is not None and nan_cum[b] - nan_cum[a]:
             reasons.append("nan")
         else:
             reasons.append("")
     return reasons, fs
 
 
+def _put(out: dict[str, Any], names: list[str], sel: np.ndarray, values: np.ndarray) -> None:
+    """``out[names[j]][sel] = values[:, j]`` (values (windows, names)); one window (the live
+    loop) as scalars, which skips a fancy-index assignment per column."""
+    if sel.size == 1:
+        w = int(sel[0])
+        for name, v in zip(names, values[0].tolist(), strict=True):
+            out[name][w] = v
+        return
+    for j, name in enumerate(names):
+        out[name][sel] = values[:, j]
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a finite 1-D array (the same value: the middle order statistic, or
+    the mean of the two), without its generic per-call machinery (two per live window)."""
+    h = x.size // 2
+    if x.size % 2:
+        return float(np.partition(x, h)[h])
+    p = np.partition(x, (h - 1, h))
+    return float((p[h - 1] + p[h]) / 2)
+
+
 def _imu_features(
-    imu: Mapping[str, np.ndarray],
+    data: np.ndarray,
     i0: np.ndarray,
     n: np.ndarray,
     fs: np.ndarray,
@@ -151,7 +175,8 @@ def _imu_features(
 ) -> None:
     """IMU features of the windows ``rows``, vectorised over windows of equal length.
 
-    ``base_hz`` (per window) is the track-pitch excitation whose odd harmonics are searched.
+    ``data`` holds the :data:`~.table.IMU_AXES` (6, samples). ``base_hz`` (per window) is
+    the track-pitch excitation whose odd harmonics are searched.
     The axes' std and the mean |yaw rate| are those of the axes band-limited to
     ``[0, imu_statistics_hz]`` (:mod:`.band_limit`), so they do not depend on the rate.
 
@@ -167,14 +192,18 @@ def _imu_features(
     for sel in (g[i : i + _CHUNK] for g in groups for i in range(0, g.size, _CHUNK)):
         length = int(n[sel[0]])
         nps = int(min(round(seg * fs[sel[0]]), length))
-        idx = i0[sel][:, None] + np.arange(length)
         fsel = fs[sel]
         means = {}
-        X = [imu[axis][idx] for axis in IMU_AXES]  # per axis: (window, sample)
+        if len(sel) == 1:  # the live loop: (axis, 1, sample) views of the samples
+            a = int(i0[sel[0]])
+            X = data[:, None, a : a + length]
+        else:  # per axis: (window, sample)
+            X = data[:, i0[sel][:, None] + np.arange(length)]
         if len(sel) <= _STACK_WINDOWS:
             # a few windows (the live loop): one scipy call for all axes, its per-call
-            # overhead dominates; for many, the stacked copy would cost more than the calls
-            stacked = np.stack(X)
+            # overhead dominates; for many, per axis (the stacked transforms' temporaries
+            # would not stay in the cache)
+            stacked = X
             f1, P_all = welch_psd(stacked, fs=1.0, nperseg=nps, axis=-1)
             terms, kk = band_terms(stacked, fsel, band_hz)
             std_all = np.sqrt(band_variance(terms, kk, length))
@@ -203,13 +232,10 @@ def _imu_features(
             if axis == "gz":
                 out["yaw_rate_abs_mean"][sel] = yaw_abs
             Pxx = P_all[k]
-            for j, c in enumerate(_IMU_BP_COLS[axis]):
-                out[c][sel] = bp_all[k, :, j]
+            _put(out, _IMU_BP_COLS[axis], sel, bp_all[k])
             if axis != "az":
                 continue
-            bp = band_power_db(f, Pxx, bands=ACC_BANDS_HZ, fs=fsel)
-            for j, c in enumerate(_ACC_BP_COLS):
-                out[c][sel] = bp[:, j]
+            _put(out, _ACC_BP_COLS, sel, band_power_db(f, Pxx, bands=ACC_BANDS_HZ, fs=fsel))
             hz, db = harmonics_from_psd(
                 f,
                 Pxx,
@@ -218,9 +244,8 @@ def _imu_features(
                 orders=HARMONIC_ORDERS,
                 base_hz=base_hz[sel],
             )
-            for j, (ch, cd) in enumerate(_HARM_COLS):
-                out[ch][sel] = hz[:, j]
-                out[cd][sel] = db[:, j]
+            _put(out, _HARM_HZ_COLS, sel, hz)
+            _put(out, _HARM_DB_COLS, sel, db)
         # Attitude of the window from its mean specific force (the strongest low pass).
         out["pitch_mean"][sel], out["roll_mean"][sel] = tilt_from_gravity(
             means["ax"], means["ay"], means["az"]
@@ -344,7 +369,9 @@ def _imu_stage(
             if config.features.harmonic_base == "track_pitch"
             else np.full(n_imu.size, np.nan)
         )
-        _imu_features(imu, s.ii0, n_imu, s.fs_imu, spectral, out, config=config, base_hz=base_hz)
+        _imu_features(
+            s.imu_data, s.ii0, n_imu, s.fs_imu, spectral, out, config=config, base_hz=base_hz
+        )
     h1, std = out["acc_h1_hz"], out["ax_std"]
     for w in np.flatnonzero(s.imu_ok):
         if n_imu[w] < settings.min_spectral_samples:
@@ -377,11 +404,15 @@ def _current_shape(
     band_hz = config.statistics_hz()[1]
     n = s.mi1 - s.mi0
     for sel in group_rows(rows, n[rows][:, None]):
-        idx = s.mi0[sel][:, None] + np.arange(int(n[sel[0]]))
+        c = int(s.mi0[sel[0]])
+        if sel.size == 1:  # the live loop: a view of the window's samples
+            il, ir = s.mot_data[:2, None, c : c + int(n[sel[0]])]
+        else:
+            il, ir = s.mot_data[:2, s.mi0[sel][:, None] + np.arange(int(n[sel[0]]))]
         # magnitudes, as the level statistics (motor_window): turning on the spot drives one
         # side backwards
         stats = current_shape(
-            0.5 * (np.abs(s.mot_data[0][idx]) + np.abs(s.mot_data[1][idx])),
+            0.5 * (np.abs(il) + np.abs(ir)),
             s.fs_mot[sel],
             prominence_std=settings.peak_prominence_std,
             band_hz=band_hz,

@@ -296,20 +296,30 @@ class StreamingExtractor:
         t = cols[0]
         if t.size == 0:
             return
-        finite = np.isfinite(t)
-        # A sample must be later than every earlier one (of this block and the ones before).
-        tf = np.where(finite, t, -np.inf)
-        prev = np.maximum.accumulate(np.concatenate(([self._last[stream]], tf[:-1])))
-        keep = finite & (t > prev)
-        self.late[stream] += int((finite & ~keep).sum())
-        if not keep.any():
-            return
-        block = {n: c[keep] for n, c in zip(names, cols, strict=True)}
+        dt = np.diff(t)
+        if t[0] > self._last[stream] and math.isfinite(t[-1]) and (dt > 0).all():
+            # in order (the live loop's blocks): increasing after the last sample and
+            # finite at both ends, so finite throughout; every sample kept
+            block = {n: c.copy() for n, c in zip(names, cols, strict=True)}
+        else:
+            finite = np.isfinite(t)
+            # A sample must be later than every earlier one (of this block and the ones
+            # before).
+            tf = np.where(finite, t, -np.inf)
+            prev = np.maximum.accumulate(np.concatenate(([self._last[stream]], tf[:-1])))
+            keep = finite & (t > prev)
+            self.late[stream] += int((finite & ~keep).sum())
+            if not keep.any():
+                return
+            block = {n: c[keep] for n, c in zip(names, cols, strict=True)}
+            dt = np.diff(block["t"])
         tk = block["t"]
         # later than the stream's last sample, but inside a window an early close computed
-        self.late[stream] += int(np.count_nonzero(tk < self._closed_end))
+        if tk[0] < self._closed_end:
+            self.late[stream] += int(np.count_nonzero(tk < self._closed_end))
         before = self._prev_t[stream]
-        dt = np.diff(tk) if math.isnan(before) else np.diff(tk, prepend=before)
+        if not math.isnan(before):
+            dt = np.concatenate(([tk[0] - before], dt))
         if dt.size:
             self._min_dt[stream] = min(self._min_dt[stream], float(dt.min()))
         self._prev_t[stream] = float(tk[-1])
@@ -386,9 +396,9 @@ class StreamingExtractor:
         self._k = k_hi + 1
         self._closed_end = max(self._closed_end, self._origin + k_hi * self.hop_s + self.window_s)
         next_start = self._origin + self._k * self.hop_s
-        for s in _STREAMS:
-            keep = data[s]["t"] >= next_start
-            self._blocks[s] = deque([{n: v[keep] for n, v in data[s].items()}])
+        for s in _STREAMS:  # the samples from the next window on (t increases): views
+            i = int(np.searchsorted(data[s]["t"], next_start, side="left"))
+            self._blocks[s] = deque([{n: v[i:] for n, v in data[s].items()}])
         if not has.any():
             return None
         starts = starts[has]
@@ -419,20 +429,33 @@ def windows_with_samples(
     """Indices k in [k_lo, k_hi] of the windows [origin + k hop, + window_s) that may hold a
     sample of ``times`` (sorted, [s]): a superset by one window at each edge of a run, so the
     caller's exact test decides. Sized by the samples, never by the time span they cover."""
-    runs = []
+    runs: list[tuple[int, int]] = []
     for t in times:
         if t.size == 0:
             continue
-        lo = np.floor((t - origin - window_s) / hop_s)  # windows k with lo < k <= hi hold t
-        hi = np.floor((t - origin) / hop_s) + 1
-        new = np.flatnonzero(np.concatenate(([True], lo[1:] > hi[:-1] + 1)))
+        if t.size < 2 or float(np.diff(t).max()) <= window_s:
+            # no silence longer than a window (the live loop): one run, from its ends (a run
+            # breaks only where samples lie more than window_s + hop_s apart); in floats,
+            # as the arrays below
+            lo = math.floor((float(t[0]) - origin - window_s) / hop_s)
+            hi = math.floor((float(t[-1]) - origin) / hop_s) + 1
+            runs.append((max(lo, k_lo), min(hi, k_hi)))
+            continue
+        lo_a = np.floor((t - origin - window_s) / hop_s)  # windows k, lo < k <= hi, hold t
+        hi_a = np.floor((t - origin) / hop_s) + 1
+        new = np.flatnonzero(np.concatenate(([True], lo_a[1:] > hi_a[:-1] + 1)))
         ends = np.append(new[1:], t.size) - 1
-        for a, b in zip(np.maximum(lo[new], k_lo), np.minimum(hi[ends], k_hi), strict=True):
-            if a <= b:
-                runs.append(np.arange(int(a), int(b) + 1))
-    if not runs:
+        lows, highs = np.maximum(lo_a[new], k_lo).tolist(), np.minimum(hi_a[ends], k_hi).tolist()
+        runs += [(int(a), int(b)) for a, b in zip(lows, highs, strict=True)]
+    merged: list[list[int]] = []  # the union of the runs, sorted
+    for a, b in sorted(r for r in runs if r[0] <= r[1]):
+        if merged and a <= merged[-1][1] + 1:
+            merged[-1][1] = max(merged[-1][1], b)
+        else:
+            merged.append([a, b])
+    if not merged:
         return np.zeros(0, dtype=np.int64)
-    return np.unique(np.concatenate(runs))
+    return np.concatenate([np.arange(a, b + 1, dtype=np.int64) for a, b in merged])
 
 
 def _rows(cols: dict[str, Any] | None) -> list[dict[str, Any]]:

@@ -41,14 +41,15 @@ def _imu_windows(nw: int, n: int, seed: int) -> tuple[dict[str, np.ndarray], np.
 
 def _imu_feature_columns(imu, fs, n, chunks, config) -> dict[str, np.ndarray]:
     """IMU features of every window, computed ``chunks`` (arrays of window indices) at a time."""
-    from tracksense.features.table import CONTRACT_COLUMNS
+    from tracksense.features.table import CONTRACT_COLUMNS, IMU_AXES
     from tracksense.features.window_features import _imu_features
 
     nw = fs.size
     out = {c: np.full(nw, np.nan) for c in CONTRACT_COLUMNS}
     i0, lengths = np.arange(nw) * n, np.full(nw, n)
+    data = np.stack([imu[a] for a in IMU_AXES])
     for rows in chunks:
-        _imu_features(imu, i0, lengths, fs, rows, out, config=config, base_hz=np.full(nw, np.nan))
+        _imu_features(data, i0, lengths, fs, rows, out, config=config, base_hz=np.full(nw, np.nan))
     return out
 
 
@@ -65,10 +66,13 @@ def test_imu_welch_stacked_for_few_windows_equals_per_axis_for_many() -> None:
     few_at_a_time = np.array_split(np.arange(nw), 6)
     assert max(len(c) for c in few_at_a_time) <= _STACK_WINDOWS < nw
     few = _imu_feature_columns(imu, fs, n, few_at_a_time, config)
+    # one at a time (the live loop: views of the samples, no gathered copy)
+    one = _imu_feature_columns(imu, fs, n, [np.array([w]) for w in range(nw)], config)
     filled = [c for c, v in many.items() if np.isfinite(v).all()]
     assert "acc_z_std" in filled and any("_bp_" in c for c in filled)
     for c in many:
         np.testing.assert_allclose(few[c], many[c], rtol=1e-12, atol=0, equal_nan=True)
+        np.testing.assert_allclose(one[c], many[c], rtol=1e-12, atol=0, equal_nan=True)
 
 
 def test_imu_welch_at_unit_rate_rescaled_equals_welch_at_each_window_rate() -> None:
