@@ -15,7 +15,7 @@ from typing import Any
 
 from tracksense.drivers.recording import topics
 
-__all__ = ["message_class", "schema_names"]
+__all__ = ["field_numbers", "message_class", "schema_names"]
 
 # (name, type, label) per field, in field-number order. Types are FieldDescriptorProto names.
 _SCHEMAS: dict[str, list[tuple[str, str, str]]] = {
@@ -94,6 +94,12 @@ def wire_layout(full_name: str) -> dict[int, tuple[str, str]]:
         for number, (name, type_name, label) in enumerate(fields, start=1)
         if label == "repeated" and type_name in FIXED_DTYPES
     }
+
+
+def field_numbers(full_name: str) -> dict[str, int]:
+    """Field name -> number of a schema (no protobuf runtime needed)."""
+    fields = _SCHEMAS[_SCHEMA_BY_FULL_NAME[full_name]]
+    return {name: number for number, (name, _, _) in enumerate(fields, start=1)}
 
 
 def schema_names() -> list[str]:

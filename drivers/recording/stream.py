@@ -21,7 +21,7 @@ import numpy as np
 
 from tracksense.drivers.recording import topics
 from tracksense.drivers.recording.chunks import ChunkData, ChunkWalk, DamagedChunk, WalkInfo
-from tracksense.drivers.recording.schemas import message_class, wire_layout
+from tracksense.drivers.recording.schemas import field_numbers, message_class, wire_layout
 from tracksense.drivers.samples import CanFrameBlock, SerialBlock
 from tracksense.errors import RecordingError
 
@@ -73,10 +73,13 @@ MAX_STEPS = 1000  # backwards steps kept as objects; all are counted
 HOLD_CHUNKS = 8  # chunks held back at most while the origin is not known
 
 
-def packed_slices(data: bytes, varints: dict[int, int] | None = None) -> dict[int, memoryview]:
+def packed_slices(
+    data: bytes, varints: dict[int, int] | None = None, fixed64: dict[int, bytes] | None = None
+) -> dict[int, memoryview]:
     """Field number -> payload of every length-delimited field of a protobuf message.
 
-    ``varints``, when given, receives field number -> value of the varint fields.
+    ``varints``, when given, receives field number -> value of the varint fields;
+    ``fixed64`` field number -> the 8 bytes of the 64-bit fields.
 
     Raises
     ------
@@ -112,6 +115,10 @@ def packed_slices(data: bytes, varints: dict[int, int] | None = None) -> dict[in
                 if varints is not None:
                     varints[key >> 3] = value
             elif wire == 1:
+                if fixed64 is not None:
+                    if i + 8 > end:
+                        raise ValueError("message ends inside a field")
+                    fixed64[key >> 3] = data[i : i + 8]
                 i += 8
             elif wire == 5:
                 i += 4
@@ -236,6 +243,21 @@ def raw_block(topic: str, data: bytes) -> CanFrameBlock | SerialBlock:
     return SerialBlock(t, length.astype(np.uint32), payload, port=text)
 
 
+def _label(data: bytes, t_field: int, label_field: int) -> tuple[int, str]:
+    """(t_ns, label) of a TerrainLabel message, as its protobuf class reads them (absent
+    fields are 0 and ""; a label that is not UTF-8 is damage).
+
+    Raises
+    ------
+    ValueError
+        Malformed message.
+    """
+    fixed: dict[int, bytes] = {}
+    got = packed_slices(data, fixed64=fixed)
+    t = int.from_bytes(fixed.get(t_field, bytes(8)), "little", signed=True)
+    return t, bytes(got.get(label_field, b"")).decode("utf-8")
+
+
 @dataclass(frozen=True)
 class _Layout:
     time_field: int
@@ -348,10 +370,11 @@ class RecordingStream:
         self.foreign_encoding = ""  # message encoding of non-protobuf channels (a ROS 2 bag)
         self._max_t: dict[str, int] = {}
         self._dropping: dict[str, TimeStep | None] = {}  # the step a stream is still inside
-        self._label_cls = message_class(topics.SCHEMA_LABEL)
-        self._out_cls = message_class(topics.SCHEMA_CLASSIFICATION)
-        imu_fields = message_class(topics.SCHEMA_IMU_BLOCK).DESCRIPTOR.fields_by_name
-        self._dropped_field = imu_fields["dropped"].number
+        # field numbers from the schema: the protobuf runtime (its descriptor pool ~2.5 MiB)
+        # is loaded only for the messages decoded with it (classifications, raw blocks)
+        self._dropped_field = field_numbers(topics.SCHEMA_IMU_BLOCK)["dropped"]
+        label = field_numbers(topics.SCHEMA_LABEL)
+        self._label_fields = label["t_ns"], label["label"]
 
     def warn(self, text: str) -> None:
         self.warnings.append(text)
@@ -433,10 +456,9 @@ class RecordingStream:
             if len(t):
                 parts.setdefault(topic, []).append((t, cols))
         elif topic == topics.TOPIC_LABEL:
-            m = self._label_cls.FromString(data)
-            out.labels.append((m.t_ns, m.label))
+            out.labels.append(_label(data, *self._label_fields))
         elif topic == topics.TOPIC_CLASSIFICATION:
-            m = self._out_cls.FromString(data)
+            m = message_class(topics.SCHEMA_CLASSIFICATION).FromString(data)
             row = {"t_ns": m.t_ns, "label": m.label, "valid": m.valid, "reason": m.reason}
             row |= {f"p_{c}": p for c, p in zip(m.classes, m.probabilities, strict=False)}
             out.classifications.append(row)
