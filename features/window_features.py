@@ -194,9 +194,9 @@ def _imu_features(
         nps = int(min(round(seg * fs[sel[0]]), length))
         fsel = fs[sel]
         means = {}
-        if len(sel) == 1:  # the live loop: (axis, 1, sample) views of the samples
+        if len(sel) == 1:  # the live loop: one contiguous copy (the FFTs run slower on views)
             a = int(i0[sel[0]])
-            X = data[:, None, a : a + length]
+            X = data[:, None, a : a + length].copy()
         else:  # per axis: (window, sample)
             X = data[:, i0[sel][:, None] + np.arange(length)]
         if len(sel) <= _STACK_WINDOWS:
