@@ -30,6 +30,11 @@ from tracksense.classifiers.kernels import (
 )
 from tracksense.errors import FeatureError
 
+# META_COLUMNS: the table's own list of columns that describe a window, never a feature
+# of it (label bookkeeping and sample counts included), so that an estimator fitted on an
+# extracted table never learns label_fraction.
+from tracksense.features.table import META_COLUMNS
+
 __all__ = [
     "META_COLUMNS",
     "PAPER_FEATURES",
@@ -39,20 +44,6 @@ __all__ = [
     "numeric_feature_columns",
 ]
 
-# Columns of the feature table that describe a window, never a feature of it.
-META_COLUMNS = (
-    "recording",
-    "label",
-    "t_start",
-    "t_end",
-    "maneuver",
-    "valid",
-    "invalid_reason",
-    "nan_reasons",
-    # sample counts are bookkeeping: a model using them learns a run's sampling, not terrain
-    "n_imu",
-    "n_motor",
-)
 LABEL_COLUMN = "label"
 # The four numbers per sample of Galati & Reina 2019.
 PAPER_FEATURES = ("equivalent_track", "current_mean", "acc_h1_db", "current_psd_db")

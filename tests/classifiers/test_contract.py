@@ -56,3 +56,13 @@ def test_arrays_and_tables_give_the_same_model(table):
     b = GradientBoostingReference(max_iter=10, n_threads=1)
     b.fit(table[cols].to_numpy(), table["label"])
     assert np.allclose(a.predict_proba(table), b.predict_proba(table[cols].to_numpy()))
+
+
+@pytest.mark.parametrize("make", [GradientBoostingReference, BayesNetClassifier])
+def test_label_bookkeeping_is_never_a_feature(table, make):
+    # An extracted table carries label_fraction and label_mixed (features.labels): numbers
+    # set from the labels, which a classifier must not learn (live rows do not have them).
+    t = table.assign(label_fraction=1.0, label_mixed=False, n_imu=170, n_motor=170)
+    est = make().fit(t)
+    used = set(map(str, est.feature_names_in_))
+    assert used and not used & {"label_fraction", "label_mixed", "n_imu", "n_motor"}
