@@ -32,32 +32,66 @@ from tracksense.classifiers.reference import (
     is_table,
 )
 
-__all__ = ["TemperatureScaledClassifier", "fit_calibration"]
+__all__ = ["TemperatureScaledClassifier", "class_share_weights", "fit_calibration"]
 
 GROUP_COLUMN = "recording"
 _LOG_FLOOR = np.log(1e-12)  # smallest held-out log-probability scored
 
 
-def _mixture_nll(logp: np.ndarray, y_idx: np.ndarray, log_t: float, epsilon: float) -> float:
+def class_share_weights(y_idx: np.ndarray, train_idx: np.ndarray) -> np.ndarray:
+    """Weight of each held-out window (class ``y_idx``) so that every class weighs in the
+    fit as it does in the training table (class ``train_idx``), mean 1.
+
+    Which runs the inner folds hold out sets the classes' shares among the held-out windows:
+    a class of 2 runs has one held out on purpose, and one long run can be a fifth of the
+    scored windows, so its errors would set T and epsilon for every class. The weights
+    correct that share (importance weights for the classes' proportions), not the windows
+    within a class: those stay what new runs of it look like.
+    """
+    y_idx = np.asarray(y_idx, dtype=int)
+    if not len(y_idx):
+        return np.ones(0)
+    K = int(max(y_idx.max(), np.max(train_idx, initial=0))) + 1
+    scored = np.bincount(y_idx, minlength=K).astype(float)
+    share = np.bincount(np.asarray(train_idx, dtype=int), minlength=K).astype(float)
+    share = np.where(scored > 0, share, 0.0)  # classes never scored do not count
+    share /= share.sum()
+    w = share[y_idx] / (scored[y_idx] / len(y_idx))
+    return w / w.mean()
+
+
+def _mixture_nll(
+    logp: np.ndarray, y_idx: np.ndarray, log_t: float, epsilon: float, w: np.ndarray
+) -> float:
     lp = calibrated_log_proba(logp, float(np.exp(log_t)), epsilon)
-    return float(-lp[np.arange(len(y_idx)), y_idx].mean())
+    return float(-(w * lp[np.arange(len(y_idx)), y_idx]).mean())
 
 
 def fit_calibration(
-    logp: np.ndarray, y_idx: np.ndarray, *, uniform_mixture: bool
+    logp: np.ndarray,
+    y_idx: np.ndarray,
+    *,
+    uniform_mixture: bool,
+    weights: np.ndarray | None = None,
 ) -> tuple[float, float]:
-    """(T, epsilon) minimising the negative log-likelihood of held-out log-probabilities
-    ``logp`` (n, K) of classes ``y_idx``; epsilon = 0 without ``uniform_mixture``."""
+    """(T, epsilon) minimising the (``weights``-weighted) negative log-likelihood of
+    held-out log-probabilities ``logp`` (n, K) of classes ``y_idx``; epsilon = 0 without
+    ``uniform_mixture``."""
     from scipy.optimize import minimize, minimize_scalar
 
+    w = np.ones(len(y_idx)) if weights is None else np.asarray(weights, dtype=float)
     best = minimize_scalar(
-        lambda log_t: _mixture_nll(logp, y_idx, log_t, 0.0), bounds=(-3.0, 3.0), method="bounded"
+        lambda log_t: _mixture_nll(logp, y_idx, log_t, 0.0, w),
+        bounds=(-3.0, 3.0),
+        method="bounded",
     )
     if not uniform_mixture:
         return float(np.exp(best.x)), 0.0
     # epsilon = 0.5 sigmoid(u) stays in (0, 0.5); start from the temperature-only optimum
     res = minimize(
-        lambda v: _mixture_nll(logp, y_idx, float(np.clip(v[0], -3, 3)), 0.5 / (1 + np.exp(-v[1]))),
+        lambda v: _mixture_nll(
+            logp, y_idx, float(np.clip(v[0], -3, 3)), 0.5 / (1 + np.exp(-v[1])), w
+        ),
         x0=np.array([best.x, -6.0]),
         method="Nelder-Mead",
         options={"xatol": 1e-4, "fatol": 1e-7},
@@ -88,7 +122,8 @@ def _fit_inner(
     logp, idx = np.concatenate(rows), np.concatenate(y_idx)
     if len(np.unique(idx)) < 2:
         return 1.0, 0.0
-    return fit_calibration(logp, idx, uniform_mixture=uniform_mixture)
+    weights = class_share_weights(idx, np.searchsorted(classes, y))
+    return fit_calibration(logp, idx, uniform_mixture=uniform_mixture, weights=weights)
 
 
 class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, BaseEstimator):
@@ -299,7 +334,9 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
             full[:, np.searchsorted(self.classes_, est.classes_)] = post
             posts.append(full)
             truth.append(np.searchsorted(self.classes_, y[test]))
-        return fit_decision_floor(np.concatenate(posts), np.concatenate(truth))
+        truth_idx = np.concatenate(truth)
+        weights = class_share_weights(truth_idx, np.searchsorted(self.classes_, y))
+        return fit_decision_floor(np.concatenate(posts), truth_idx, weights=weights)
 
     def __sklearn_tags__(self) -> Any:
         from sklearn.utils import get_tags

@@ -358,7 +358,9 @@ def filter_runs(
     return post
 
 
-def fit_decision_floor(post: ArrayLike, y_idx: ArrayLike) -> float:
+def fit_decision_floor(
+    post: ArrayLike, y_idx: ArrayLike, weights: ArrayLike | None = None
+) -> float:
     """Uniform share e of the filtered posterior minimising its log loss on held-out runs.
 
     Parameters
@@ -367,6 +369,8 @@ def fit_decision_floor(post: ArrayLike, y_idx: ArrayLike) -> float:
         Filtered class posteriors (unfloored) of held-out windows.
     y_idx : ndarray of int (n,)
         True class index of each window.
+    weights : ndarray (n,), optional
+        Weight of each window in the log loss (the calibration's class-share weights).
 
     Returns
     -------
@@ -381,9 +385,10 @@ def fit_decision_floor(post: ArrayLike, y_idx: ArrayLike) -> float:
         return 0.0
     p_true = P[np.arange(len(y)), y]
     K = P.shape[1]
+    w = np.ones(len(y)) if weights is None else np.asarray(weights, dtype=float)
 
     def nll(e: float) -> float:
-        return float(-np.log(np.maximum((1.0 - e) * p_true + e / K, 1e-300)).mean())
+        return float(-(w * np.log(np.maximum((1.0 - e) * p_true + e / K, 1e-300))).mean())
 
     best = minimize_scalar(nll, bounds=(0.0, MAX_DECISION_FLOOR), method="bounded")
     return float(best.x) if best.fun < nll(0.0) else 0.0

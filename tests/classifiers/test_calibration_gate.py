@@ -148,3 +148,29 @@ def test_gate_accepts_new_runs_of_trained_terrains_and_rejects_a_new_terrain():
     within_only = DistanceGate().fit(train.assign(recording="one run"))
     assert within_only.between_run_dof_ == 0
     assert within_only.is_unknown(new_runs).mean() > 0.2
+
+
+def test_held_out_windows_weigh_by_the_training_tables_class_shares():
+    """A class of few runs, held out on purpose, can be a large share of the scored
+    windows; weighted, each class counts as in the training table, and its confident
+    errors no longer set the uniform share for every class."""
+    from tracksense.classifiers.calibration import class_share_weights, fit_calibration
+
+    train = np.repeat([0, 1, 2], [900, 900, 100])  # class 2: few runs, 5 % of the windows
+    held = np.repeat([0, 1, 2], [300, 300, 150])  # its long run held out: 20 % here
+    w = class_share_weights(held, train)
+    np.testing.assert_allclose(w.mean(), 1.0)
+    np.testing.assert_allclose(
+        np.bincount(held, weights=w) / len(held), np.bincount(train) / len(train)
+    )
+    # a class never scored does not count: the others share its weight
+    w2 = class_share_weights(np.repeat([0, 1], [300, 100]), train)
+    np.testing.assert_allclose(np.bincount(np.repeat([0, 1], [300, 100]), weights=w2), [200, 200])
+
+    rng = np.random.default_rng(1)
+    logits = rng.normal(0.0, 0.3, (len(held), 3))
+    target = np.where(held == 2, 0, held)  # the scarce class's run: all called class 0
+    logits[np.arange(len(held)), target] += 6.0
+    _, eps_plain = fit_calibration(logits, held, uniform_mixture=True)
+    _, eps_weighted = fit_calibration(logits, held, uniform_mixture=True, weights=w)
+    assert eps_weighted < eps_plain
