@@ -138,20 +138,11 @@ def open_set(name: str, table: Any) -> None:
     print("  targets: left-out terrain >= 0.80 unknown, trained <= 0.05")
 
 
-def _without_label_columns(table: Any) -> Any:
-    """classifiers.reference.META_COLUMNS lacks the label columns: label_fraction would be
-    learnt as a feature (and live refuses the model). Left out here until it has them."""
-    from tracksense.features.labels import LABEL_COLUMNS
-
-    return table.drop(columns=[c for c in LABEL_COLUMNS if c in table.columns])
-
-
 def _train_file(table: Any, classifier: str, out: Path, vehicle: Any) -> Path:
     from tracksense.classifiers.gate import DistanceGate
     from tracksense.classifiers.persistence import save_model
     from tracksense.pipeline.train import make_classifier
 
-    table = _without_label_columns(table)
     model = make_classifier(classifier, vehicle=vehicle).fit(table, table["label"].to_numpy())
     return save_model(model, out, training_table=table, gate=DistanceGate().fit(table))
 
@@ -275,12 +266,11 @@ def gate_measures(camp: Any, vehicle: Any, work: Path) -> None:
     def windows(schedule: str) -> Any:
         paths = _schedule_recordings(vehicle, schedule, work)
         t = extract_files(paths, workers=2, progress=False).table
-        return _without_label_columns(t[t["valid"] & ~t["label_mixed"]].reset_index(drop=True))
+        return t[t["valid"] & ~t["label_mixed"]].reset_index(drop=True)
 
     print("4. what the gate measures (schedule windows extracted offline, 6 seeds; thresholds "
           "at the 99 % quantile of held-out runs):")  # fmt: skip
     print(f"  {'case':<26}{'measure':<10}{'trained unknown':>16}{'novel unknown':>15}")
-    camp = _without_label_columns(camp)
     no_mud = camp[camp["label"] != "mud"].reset_index(drop=True)
     cases = [
         ("small campaign (3.), BN", camp, SMALL_SCHEDULE, "bayesnet"),
