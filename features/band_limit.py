@@ -11,11 +11,13 @@ image, which has no jump at the window edges, so no ringing) has its term ``k`` 
 frequency ``k / (2 T)``, a frequency of the signal, not of the sampling; the terms up to
 ``B`` are the window band-limited to ``[0, B]``. By Parseval, ``X_k^2 / n`` is the power of
 term ``k`` at any rate, so the band-limited variance is ``sum(X_k^2, 1 <= k <= K) / n``
-with ``K = floor(2 B T)`` (:func:`band_variance`). Statistics over samples are taken on the
-band-limited window evaluated on a grid of ``2 K + 1`` points (:func:`band_grids`), about
-``4 B`` per second whatever the rate: the grid mean of a product of up to four band-limited
-factors equals its time average over the window, so moments up to the fourth are exact
-(maxima and peaks take a finer grid, see :func:`band_grids`).
+with ``K = floor(2 B T)`` (:func:`band_variance`; a term within 0.1 % of ``B`` counts as
+in the band, so that timing jitter in the measured rate cannot flip ``K``). Statistics over
+samples are taken on the band-limited window evaluated on a grid of ``2 K + 1`` points
+(:func:`band_grids`), about ``4 B`` per second whatever the rate: the grid mean of a
+product of up to four band-limited factors equals its time average over the window, so
+moments up to the fourth are exact (maxima and peaks take a finer grid, see
+:func:`band_grids`).
 
 A band at or above a window's Nyquist frequency (``K >= n``) cannot be kept: ``K`` is -1
 there and the statistics are NaN.
@@ -28,6 +30,12 @@ from collections.abc import Iterator
 import numpy as np
 
 __all__ = ["band_grids", "band_terms", "band_variance"]
+
+# A term within this fraction of the band edge is kept. 2 B T is an integer or a half for
+# round settings (20 Hz x 10 s, 2.5 Hz x 1.7 s), and the measured rate carries the
+# timestamps' resolution (1 us in a candump log: 1e-4 of a 10 ms period); without the
+# margin, floor() of an exact integer flips K, and every band-limited statistic with it.
+_EDGE_TOL = 1e-3
 
 
 def band_terms(
@@ -60,7 +68,7 @@ def band_terms(
     fs = np.asarray(fs, dtype=float)
     if fs.ndim == 0:
         fs = np.full(x.shape[-2], fs)
-    k = np.floor((2.0 * band_hz * n) / fs)  # fs > 0; NaN (unknown) gives -1 below
+    k = np.floor((2.0 * band_hz * n) / fs * (1.0 + _EDGE_TOL))  # fs > 0; NaN gives -1 below
     k = np.where(k < n, k, -1).astype(np.int64)
     k_max = max(int(k.max(initial=0)), 0)
     terms = dct(x, type=2, norm="ortho", axis=-1)[..., : k_max + 1]
