@@ -393,20 +393,29 @@ def test_virtual_bus_end_to_end(config):
     x = _inputs(200, seed=11)
     frames = encode_motor_frames(config, **x, channel=channel)
     stranger = CanFrame(0, 0x3FF, b"\xaa")
+    # frames stamped as an adapter would (their encoded times from now on), not at each
+    # send(): a busy machine may pause the sender inside a cycle's burst
+    epoch0 = time.time()
     with (
-        can.Bus(interface="virtual", channel=channel) as sender,
+        can.Bus(interface="virtual", channel=channel, preserve_timestamps=True) as sender,
         CanDriver.from_config(config, channel=channel) as driver,
     ):
         assert driver.is_open and driver.interface == "virtual"
         sender.send(
             can.Message(
-                arbitration_id=stranger.arbitration_id, data=stranger.data, is_extended_id=False
+                timestamp=epoch0,
+                arbitration_id=stranger.arbitration_id,
+                data=stranger.data,
+                is_extended_id=False,
             )
         )
         for f in frames:
             sender.send(
                 can.Message(
-                    arbitration_id=f.arbitration_id, data=f.data, is_extended_id=f.is_extended
+                    timestamp=epoch0 + (f.t_ns - frames[0].t_ns) * 1e-9,
+                    arbitration_id=f.arbitration_id,
+                    data=f.data,
+                    is_extended_id=f.is_extended,
                 )
             )
         received = _recv_n(driver, len(frames) + 1)

@@ -127,7 +127,11 @@ def test_real_virtual_bus_and_pty_end_to_end(tmp_path: Path, vehicle):
     channel = f"rec-test-{uuid.uuid4().hex}"
     master, slave = os.openpty()
     tty.setraw(slave)
-    sender = can.Bus(interface="virtual", channel=channel)
+    # An adapter stamps a controller's burst within microseconds. The sender stamps each
+    # cycle once, as hardware would: stamped at each send(), a busy machine can pause this
+    # thread between the two frames of a cycle for over half a period, and the decoder then
+    # rightly splits that cycle in two.
+    sender = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
     statuses: list[dict[str, Any]] = []
     rec = Recorder(
         vehicle,
@@ -143,9 +147,13 @@ def test_real_virtual_bus_and_pty_end_to_end(tmp_path: Path, vehicle):
     try:
         # 10 ms steps: one controller cycle (2 frames) and 4 IMU packets each
         for i in range(n_cycles):
+            stamp = time.time()
             for f in frames[2 * i : 2 * i + 2]:
                 msg = can.Message(
-                    arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False
+                    timestamp=stamp,
+                    arbitration_id=f.arbitration_id,
+                    data=f.data,
+                    is_extended_id=False,
                 )
                 sender.send(msg)
             os.write(master, b"".join(packets[4 * i : 4 * i + 4]))
