@@ -31,11 +31,15 @@ from typing import Any
 import numpy as np
 
 from tracksense.config import VehicleConfig
-from tracksense.errors import FeatureError, TracksenseError
-from tracksense.features.context import PREFIX as CONTEXT_PREFIX
-from tracksense.features.context import context_columns
-from tracksense.features.table import FEATURE_COLUMNS, TableSettings, statistics_mismatch
+from tracksense.errors import TracksenseError
+from tracksense.features.table import FEATURE_COLUMNS, TableSettings
 from tracksense.pipeline.decision import Decision
+from tracksense.pipeline.model_checks import (
+    check_features,
+    check_statistics,
+    check_windowing,
+    uses_context,
+)
 
 __all__ = [
     "REASON_INVALID",
@@ -140,61 +144,6 @@ class LiveClassifier:
         them from the drivers' clocks.
     """
 
-    def _check_features(self, config: VehicleConfig) -> None:
-        """Refuse a model needing features this config's extractor never computes.
-
-        Filling them with NaN would classify every window on evidence the model never had.
-        """
-        produced = set(FEATURE_COLUMNS)
-        if config.features.context_windows > 0:
-            produced |= set(context_columns(FEATURE_COLUMNS))
-        missing = [f for f in self.features if f not in produced]
-        if missing:
-            more = f" (and {len(missing) - 3} more)" if len(missing) > 3 else ""
-            hint = (
-                "; the model was trained with causal context: set features.context_windows"
-                if any(m.startswith(CONTEXT_PREFIX) for m in missing)
-                else ""
-            )
-            raise FeatureError(
-                f"model needs features that vehicle {config.name!r} does not produce: "
-                f"{', '.join(missing[:3])}{more}{hint}"
-            )
-
-    def _check_windowing(self, trained: Mapping[str, float] | None) -> None:
-        if not trained:
-            return
-        ex = self.extractor
-        # context features average the last k windows: their meaning depends on the hop too
-        checks = [("window", "window_s", ex.window_s)]
-        if self._uses_context():
-            checks.append(("hop", "hop_s", ex.hop_s))
-        for what, key, here in checks:
-            want = trained.get(key)
-            if want is not None and not math.isclose(here, want, rel_tol=0.02):
-                raise FeatureError(
-                    f"the model was trained on a {what} of {want:g} s, this run uses {here:g} s: "
-                    f"pass --{what} {want:g} (or train on {here:g} s windows)"
-                )
-        k_trained = trained.get("context_windows")
-        k_here = self.config.features.context_windows
-        if self._uses_context() and k_trained is not None and int(k_trained) != k_here:
-            raise FeatureError(
-                f"the model was trained with a causal context of {int(k_trained)} windows, "
-                f"vehicle {self.config.name!r} has {k_here}: set features.context_windows = "
-                f"{int(k_trained)}"
-            )
-
-    def _check_statistics(self, trained: TableSettings | None) -> None:
-        """Refuse a model trained on statistics taken in other bands (or over all samples):
-        its std and shape features would mean something else here."""
-        reason = statistics_mismatch(trained, self.config)
-        if reason is not None:
-            raise FeatureError(reason)
-
-    def _uses_context(self) -> bool:
-        return any(f.startswith(CONTEXT_PREFIX) for f in self.features)
-
     def __init__(
         self,
         model: Any,
@@ -225,9 +174,15 @@ class LiveClassifier:
         self.extractor = StreamingExtractor(config, window_s, hop_s, close_early=close_early)
         self.hop_ns = int(self.extractor.hop_s * 1e9)
         self.features = _feature_names(self.runtime or model)
-        self._check_features(config)
-        self._check_windowing(trained_windowing)
-        self._check_statistics(trained_settings)
+        check_features(self.features, config)
+        check_windowing(
+            self.features,
+            config,
+            trained_windowing,
+            window_s=self.extractor.window_s,
+            hop_s=self.extractor.hop_s,
+        )
+        check_statistics(trained_settings, config)
         # the 1-row table holds the model's features and every numeric feature of the row
         # (the physics classifier reads its motion inputs from the table, as offline)
         self._x_names = list(dict.fromkeys([*self.features, *FEATURE_COLUMNS]))
@@ -237,7 +192,7 @@ class LiveClassifier:
         kappa = evidence_tempering(
             window_s=self.extractor.window_s,
             hop_s=self.extractor.hop_s,
-            context_windows=config.features.context_windows if self._uses_context() else 0,
+            context_windows=config.features.context_windows if uses_context(self.features) else 0,
         )
         if p_stay is None:
             dwell = config.classification.terrain_dwell_s

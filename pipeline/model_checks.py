@@ -1,0 +1,85 @@
+"""Whether a trained model fits this run: its features, windowing and statistics bands.
+
+Each check raises a one-line :class:`~tracksense.errors.FeatureError` naming what differs
+and how to fix it; the live loop and replay run them before the first sample.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+from tracksense.config import VehicleConfig
+from tracksense.errors import FeatureError
+from tracksense.features.context import PREFIX as CONTEXT_PREFIX
+from tracksense.features.context import context_columns
+from tracksense.features.table import FEATURE_COLUMNS, TableSettings, statistics_mismatch
+
+__all__ = ["check_features", "check_statistics", "check_windowing", "uses_context"]
+
+
+def uses_context(features: Sequence[str]) -> bool:
+    """Whether the model reads causal context columns (means over the last windows)."""
+    return any(f.startswith(CONTEXT_PREFIX) for f in features)
+
+
+def check_features(features: Sequence[str], config: VehicleConfig) -> None:
+    """Refuse a model needing features this config's extractor never computes.
+
+    Filling them with NaN would classify every window on evidence the model never had.
+    """
+    produced = set(FEATURE_COLUMNS)
+    if config.features.context_windows > 0:
+        produced |= set(context_columns(FEATURE_COLUMNS))
+    missing = [f for f in features if f not in produced]
+    if missing:
+        more = f" (and {len(missing) - 3} more)" if len(missing) > 3 else ""
+        hint = (
+            "; the model was trained with causal context: set features.context_windows"
+            if uses_context(missing)
+            else ""
+        )
+        raise FeatureError(
+            f"model needs features that vehicle {config.name!r} does not produce: "
+            f"{', '.join(missing[:3])}{more}{hint}"
+        )
+
+
+def check_windowing(
+    features: Sequence[str],
+    config: VehicleConfig,
+    trained: Mapping[str, float] | None,
+    *,
+    window_s: float,
+    hop_s: float,
+) -> None:
+    """Refuse another window length than the model's (and another hop or context length
+    for a model with context features, whose meaning depends on both)."""
+    if not trained:
+        return
+    checks = [("window", "window_s", window_s)]
+    if uses_context(features):
+        checks.append(("hop", "hop_s", hop_s))
+    for what, key, here in checks:
+        want = trained.get(key)
+        if want is not None and not math.isclose(here, want, rel_tol=0.02):
+            raise FeatureError(
+                f"the model was trained on a {what} of {want:g} s, this run uses {here:g} s: "
+                f"pass --{what} {want:g} (or train on {here:g} s windows)"
+            )
+    k_trained = trained.get("context_windows")
+    k_here = config.features.context_windows
+    if uses_context(features) and k_trained is not None and int(k_trained) != k_here:
+        raise FeatureError(
+            f"the model was trained with a causal context of {int(k_trained)} windows, "
+            f"vehicle {config.name!r} has {k_here}: set features.context_windows = "
+            f"{int(k_trained)}"
+        )
+
+
+def check_statistics(trained: TableSettings | None, config: VehicleConfig) -> None:
+    """Refuse a model trained on statistics taken in other bands (or over all samples):
+    its std and shape features would mean something else here."""
+    reason = statistics_mismatch(trained, config)
+    if reason is not None:
+        raise FeatureError(reason)
