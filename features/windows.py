@@ -178,6 +178,8 @@ class StreamingExtractor:
         self._blocks: dict[str, deque[dict[str, np.ndarray]]] = {k: deque() for k in _STREAMS}
         self._first = {k: math.nan for k in _STREAMS}
         self._last = {k: -math.inf for k in _STREAMS}
+        # _last is a watermark (advance), not a sample: it earns no early-close lead
+        self._watermarked = {k: False for k in _STREAMS}
         # samples left out: not later than the stream's last one, or than its watermark
         # (or, with close_early, of a window already computed)
         self.late = {k: 0 for k in _STREAMS}
@@ -270,6 +272,7 @@ class StreamingExtractor:
         if math.isnan(self._first[stream]) or not t > self._last[stream]:
             return []
         self._last[stream] = float(t)
+        self._watermarked[stream] = True
         return self._finish(_rows(self._drain(final=False)))
 
     def flush(self) -> list[dict[str, Any]]:
@@ -326,6 +329,7 @@ class StreamingExtractor:
         if math.isnan(self._first[stream]):
             self._first[stream] = float(block["t"][0])
         self._last[stream] = float(block["t"][-1])
+        self._watermarked[stream] = False
         self._blocks[stream].append(block)
         if self.rates[stream].add(block["t"]):
             self._warn(stream)
@@ -372,7 +376,10 @@ class StreamingExtractor:
         else:
             if any(math.isnan(v) for v in self._first.values()):
                 return None
-            bound = min(self._last[s] + self.lead_s(s) for s in _STREAMS)
+            # a watermark promises nothing after itself: a window ending past it waits
+            bound = min(
+                self._last[s] + (0.0 if self._watermarked[s] else self.lead_s(s)) for s in _STREAMS
+            )
         if math.isnan(self._origin):
             self._origin = min(firsts)
         k_hi = math.floor((bound - self._origin - self.window_s) / self.hop_s) + 2

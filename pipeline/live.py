@@ -455,16 +455,19 @@ def run_live(args: argparse.Namespace) -> int:
             if writer is not None:
                 writer.close()  # a finished (empty) file, not a broken one
             raise
-        if sim is not None:
-            sim.start()
-        deadline = None if args.duration is None else time.monotonic() + args.duration
-        while not stop.wait(0.05):
-            if runner.failed or (deadline is not None and time.monotonic() >= deadline):
-                break
-            if sim is not None and sim.done:
-                time.sleep(SIM_DRAIN_S)
-                break
-        summary = runner.stop()
+        try:
+            if sim is not None:
+                sim.start()
+            deadline = None if args.duration is None else time.monotonic() + args.duration
+            while not stop.wait(0.05):
+                if runner.failed or (deadline is not None and time.monotonic() >= deadline):
+                    break
+                if sim is not None and sim.done:
+                    time.sleep(SIM_DRAIN_S)
+                    break
+        finally:
+            # whatever stopped the loop, the queued windows are decided and the file finished
+            summary = runner.stop()
     finally:
         if sim is not None:
             sim.close()

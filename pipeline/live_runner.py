@@ -368,14 +368,28 @@ class LiveRunner:
             gc.collect()
             gc.freeze()
             self._frozen = True
-        self._clf_thread = threading.Thread(target=self._classify_loop, name="live-classifier")
-        self._clf_thread.daemon = True
-        if self.switch_interval_s is not None:
-            self._saved_switch_interval = sys.getswitchinterval()
-            sys.setswitchinterval(self.switch_interval_s)
-        self._clf_thread.start()
-        self.engine.start()
+        try:
+            self._clf_thread = threading.Thread(target=self._classify_loop, name="live-classifier")
+            self._clf_thread.daemon = True
+            if self.switch_interval_s is not None:
+                self._saved_switch_interval = sys.getswitchinterval()
+                sys.setswitchinterval(self.switch_interval_s)
+            self._clf_thread.start()
+            self.engine.start()
+        except BaseException:
+            self._restore_process_state()  # the process goes on without this runner
+            self.engine.stop()  # joins what started, closes the drivers
+            raise
         return self
+
+    def _restore_process_state(self) -> None:
+        """Undo what start() set process-wide: the switch interval and the frozen gc."""
+        if self._saved_switch_interval is not None:
+            sys.setswitchinterval(self._saved_switch_interval)
+            self._saved_switch_interval = None
+        if self._frozen:
+            gc.unfreeze()
+            self._frozen = False
 
     @property
     def threads(self) -> list[threading.Thread]:
@@ -395,12 +409,7 @@ class LiveRunner:
         self.engine.stop()
         if self._clf_thread is not None:
             self._clf_thread.join()
-        if self._saved_switch_interval is not None:
-            sys.setswitchinterval(self._saved_switch_interval)
-            self._saved_switch_interval = None
-        if self._frozen:
-            gc.unfreeze()
-            self._frozen = False
+        self._restore_process_state()
         self._error = self._error or self.engine.error
         sources = {src.name: src for src in self.engine.sources}
         self._summary = {

@@ -273,6 +273,24 @@ def test_a_watermark_closes_the_windows_a_silent_stream_held_open() -> None:
         ex.advance("gps", 20.0)
 
 
+def test_a_watermark_earns_no_early_close_lead() -> None:
+    # advance("imu", t) promises only that no IMU sample stamped before t is still to come:
+    # a window ending just after t waits for the samples stamped in [t, end), close_early or not
+    imu, motors = synth(30.0, seed=1)
+    for close_early in [(), ("imu", "motors")]:
+        ex = StreamingExtractor(CFG, 10.0, 5.0, close_early=close_early)
+        m = motors[motors.t < 12.0]
+        ex.push_motors(*(m[c].to_numpy() for c in MOTOR_COLUMNS))
+        a = imu[imu.t < 9.99]
+        ex.push_imu(*(a[c].to_numpy() for c in IMU_COLUMNS))
+        assert ex.advance("imu", 9.9995) == []
+        b = imu[imu.t >= 9.9975].copy()
+        b.iloc[0, 0] = 9.9997  # after the watermark, before the end: allowed, and kept
+        rows = ex.push_imu(*(b[c].to_numpy() for c in IMU_COLUMNS))
+        assert [r["t_end"] for r in rows][:1] == [10.0]
+        assert ex.late == {"imu": 0, "motors": 0}
+
+
 def test_close_early_on_the_last_sample_before_the_end() -> None:
     # motors at 100 Hz with +-1 ms jitter: with close_early, the window [0, 10) closes on the
     # motor sample just before 10 s (within half the smallest interval seen) instead of

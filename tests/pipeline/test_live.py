@@ -616,3 +616,29 @@ def test_replay_filter_equals_the_evaluate_filter_on_a_recording(
     np.testing.assert_allclose(live[valid], offline.proba, rtol=1e-9, atol=1e-12)
     gated = np.array([d.reason == "out_of_distribution" for d in decisions])
     np.testing.assert_array_equal(gated[valid], unknown)
+
+
+def test_a_runner_that_fails_to_start_leaves_the_process_as_it_was(vehicle, model, monkeypatch):
+    # start() freezes the gc and shortens the switch interval; if starting its threads fails,
+    # both are undone (the process may go on, e.g. a test or a benchmark)
+    import gc
+    import sys
+
+    from tracksense.pipeline import live_runner
+
+    _, sim, runner = _live(vehicle, model, [("asphalt", 5.0)])
+    frozen, interval = gc.get_freeze_count(), sys.getswitchinterval()
+
+    class NoThreads:
+        def __init__(self, *args, **kwargs) -> None:
+            raise RuntimeError("can't start new thread")
+
+    monkeypatch.setattr(live_runner.threading, "Thread", NoThreads)
+    try:
+        with pytest.raises(RuntimeError, match="new thread"):
+            runner.start()
+        assert gc.get_freeze_count() == frozen and sys.getswitchinterval() == interval
+        assert not any(src.connected for src in runner.engine.sources)  # drivers closed
+    finally:
+        monkeypatch.undo()
+        sim.close()
