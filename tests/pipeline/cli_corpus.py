@@ -69,28 +69,32 @@ def check(argv: Sequence[str]) -> int:
     return code
 
 
+def window_row(features: dict, recording: str, label: str, t_start: float) -> dict:
+    """One valid 1 s straight window of a feature table: ``features`` and its bookkeeping."""
+    return features | {
+        "recording": recording,
+        "label": label,
+        "t_start": float(t_start),
+        "t_end": float(t_start) + 1.0,
+        "maneuver": "straight",
+        "valid": True,
+        "n_imu": 400,
+        "n_motor": 100,
+        "invalid_reason": "",
+        "nan_reasons": "",
+    }
+
+
 def make_table(rng: np.random.Generator, classes: Sequence[str] = ("asphalt", "mud", "sand")):
     """A small labelled feature table: 3 runs per class, 4 windows of 1 s per run."""
     from tracksense.features.table import FEATURE_COLUMNS, rows_to_frame
 
-    rows = []
-    for k, label in enumerate(classes):
-        for run in range(3):
-            for w in range(4):
-                row = {c: rng.normal(k, 1.0) for c in FEATURE_COLUMNS}
-                row |= {
-                    "recording": f"{label}_{run}",
-                    "label": label,
-                    "t_start": float(w),
-                    "t_end": float(w + 1),
-                    "maneuver": "straight",
-                    "valid": True,
-                    "n_imu": 400,
-                    "n_motor": 100,
-                    "invalid_reason": "",
-                    "nan_reasons": "",
-                }
-                rows.append(row)
+    rows = [
+        window_row({c: rng.normal(k, 1.0) for c in FEATURE_COLUMNS}, f"{label}_{run}", label, w)
+        for k, label in enumerate(classes)
+        for run in range(3)
+        for w in range(4)
+    ]
     return rows_to_frame(rows)
 
 

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from cli_corpus import window_row
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -134,20 +135,8 @@ def _table():
 
     rng = np.random.default_rng(5)
     rows = [
-        {c: rng.normal() for c in FEATURE_COLUMNS}
-        | {
-            "recording": f"r{i % 4}",
-            "label": ("sand", "mud")[i % 2],
-            "t_start": float(i),
-            "t_end": i + 1.0,
-            "maneuver": "straight",
-            "valid": True,
-            "n_imu": 400,
-            "n_motor": 100,
-            "invalid_reason": "",
-            "nan_reasons": "",
-        }
-        for i in range(8)
+        window_row({c: rng.normal() for c in FEATURE_COLUMNS}, f"r{i % 4}", label, i)
+        for i, label in enumerate(("sand", "mud") * 4)
     ]
     return rows_to_frame(rows)
 
