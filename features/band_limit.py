@@ -29,13 +29,29 @@ from collections.abc import Iterator
 
 import numpy as np
 
-__all__ = ["band_grids", "band_terms", "band_variance"]
+__all__ = ["BAND_EDGE_TOL", "band_grids", "band_reaches_nyquist", "band_terms", "band_variance"]
 
 # A term within this fraction of the band edge is kept. 2 B T is an integer or a half for
 # round settings (20 Hz x 10 s, 2.5 Hz x 1.7 s), and the measured rate carries the
 # timestamps' resolution (1 us in a candump log: 1e-4 of a 10 ms period); without the
 # margin, floor() of an exact integer flips K, and every band-limited statistic with it.
-_EDGE_TOL = 1e-3
+BAND_EDGE_TOL = 1e-3
+
+
+def band_reaches_nyquist(band_hz: float, fs: float) -> bool:
+    """Whether a band ``[0, band_hz]`` cannot be kept at the rate ``fs``, as
+    :func:`band_terms` decides it (``K`` -1, statistics NaN): at or above the Nyquist
+    frequency ``fs / 2``, or within :data:`BAND_EDGE_TOL` below it (a term that close to
+    the edge counts as in the band, and the Nyquist term is not a band-limited one).
+
+    Parameters
+    ----------
+    band_hz : float
+        Upper edge B of the band [Hz].
+    fs : float
+        Sample rate [Hz]; NaN gives False (the rate unknown).
+    """
+    return bool(2.0 * band_hz * (1.0 + BAND_EDGE_TOL) >= fs)
 
 
 def band_terms(
@@ -68,7 +84,7 @@ def band_terms(
     fs = np.asarray(fs, dtype=float)
     if fs.ndim == 0:
         fs = np.full(x.shape[-2], fs)
-    k = np.floor((2.0 * band_hz * n) / fs * (1.0 + _EDGE_TOL))  # fs > 0; NaN gives -1 below
+    k = np.floor((2.0 * band_hz * n) / fs * (1.0 + BAND_EDGE_TOL))  # fs > 0; NaN gives -1 below
     k = np.where(k < n, k, -1).astype(np.int64)
     k_max = max(int(k.max(initial=0)), 0)
     terms = dct(x, type=2, norm="ortho", axis=-1)[..., : k_max + 1]

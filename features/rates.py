@@ -29,6 +29,7 @@ __all__ = [
     "StreamRate",
     "check_band_below_nyquist",
     "measure_rate",
+    "median",
 ]
 
 # Intervals the rate is measured over: the median of 256 intervals is within a fraction of a
@@ -37,6 +38,17 @@ RATE_INTERVALS = 256
 # Relative difference from the nominal rate that is worth a warning (a wrong vehicle file,
 # or another logging rate), well above clock tolerance and timestamp jitter.
 RATE_TOLERANCE = 0.10
+
+
+def median(x: np.ndarray) -> float:
+    """``np.median`` of a finite, non-empty 1-D array (the same value: the middle order
+    statistic, or the mean of the two), without its generic per-call machinery (a few
+    per live window)."""
+    h = x.size // 2
+    if x.size % 2:
+        return float(np.partition(x, h)[h])
+    p = np.partition(x, (h - 1, h))
+    return float((p[h - 1] + p[h]) / 2)
 
 
 def measure_rate(t: np.ndarray) -> float:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from tracksense.config import SegmentationConfig
+from tracksense.features.rates import median
 
 __all__ = [
     "ACCELERATING",
@@ -18,6 +19,7 @@ __all__ = [
     "STRAIGHT",
     "TURNING",
     "UNKNOWN",
+    "gradient",
     "majority",
     "resample_onto",
     "segment",
@@ -63,6 +65,26 @@ def _smooth(x: np.ndarray, size: int) -> np.ndarray:
     if size <= 1 or x.size == 0:
         return x.astype(float, copy=True)
     return uniform_filter1d(x.astype(float), size=size, mode="nearest")
+
+
+def gradient(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``np.gradient(x, t)`` of 1-D ``x`` [unit] at increasing times ``t`` (>= 2 samples)
+    [unit/s]: the same operations in the same order (central differences of second order
+    inside, one-sided at the ends), without its generic per-call machinery."""
+    dx = np.diff(t)
+    out = np.empty(x.shape)
+    if (dx == dx[0]).all():  # uniform spacing: numpy's scalar-step formulas
+        h = dx[0]
+        out[1:-1] = (x[2:] - x[:-2]) / (2.0 * h)
+        out[0], out[-1] = (x[1] - x[0]) / h, (x[-1] - x[-2]) / h
+        return out
+    dx1, dx2 = dx[:-1], dx[1:]
+    a = -(dx2) / (dx1 * (dx1 + dx2))
+    b = (dx2 - dx1) / (dx1 * dx2)
+    c = dx1 / (dx2 * (dx1 + dx2))
+    out[1:-1] = a * x[:-2] + b * x[1:-1] + c * x[2:]
+    out[0], out[-1] = (x[1] - x[0]) / dx[0], (x[-1] - x[-2]) / dx[-1]
+    return out
 
 
 def _merge_short_runs(codes: np.ndarray, t: np.ndarray, min_s: float) -> np.ndarray:
@@ -137,11 +159,11 @@ def segment(
     ok = np.isfinite(t) & np.isfinite(vl) & np.isfinite(vr) & np.isfinite(wz)
     if ok.sum() >= 1:
         tt = t[ok]
-        dt = float(np.median(np.diff(tt))) if tt.size > 1 else 0.0
+        dt = median(np.diff(tt)) if tt.size > 1 else 0.0
         size = round(config.smoothing_s / dt) if dt > 0 else 1
         v = _smooth(0.5 * (vl[ok] + vr[ok]), size)
         w = _smooth(wz[ok], size)
-        acc = np.gradient(v, tt) if tt.size > 1 else np.zeros_like(v)
+        acc = gradient(v, tt) if tt.size > 1 else np.zeros_like(v)
         c = np.full(tt.size, _CODE[STRAIGHT], dtype=np.int8)
         c[np.abs(acc) >= config.accel_m_s2] = _CODE[ACCELERATING]
         c[np.abs(w) >= config.turn_rate_rad_s] = _CODE[TURNING]

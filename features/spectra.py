@@ -23,6 +23,7 @@ __all__ = [
     "harmonics",
     "harmonics_from_psd",
     "welch_psd",
+    "welch_psd_windows",
 ]
 
 # PSD values and band powers at or below this level [unit^2/Hz, unit^2] count as zero: they
@@ -36,6 +37,7 @@ EDGE_BIN_FRACTION = 0.01
 # 1970: ~0.24 us) sits a few 1e-5 off nominal, so a band ending on the nominal Nyquist
 # passes the measured one by a hair.
 NYQUIST_BIN_FRACTION = 0.5
+_NEIGHBOURS = np.arange(-1, 2)
 
 
 def welch_psd(
@@ -76,23 +78,106 @@ def welch_psd(
         PSD [unit^2/Hz], frequency along ``axis``.
     """
     from numpy.lib.stride_tricks import sliding_window_view
-    from scipy.fft import rfft, rfftfreq
+    from scipy.fft import rfftfreq
 
     x = np.moveaxis(np.asarray(x, dtype=float), axis, -1)
     nperseg = int(max(1, min(nperseg, x.shape[-1])))
     step = nperseg - nperseg // 2
     segs = sliding_window_view(x, nperseg, axis=-1)[..., ::step, :]
-    w, scale = _window(window, nperseg)
+    re2, im2 = _segment_powers(segs, window, nperseg)
+    P = re2.sum(axis=-2)
+    P += im2.sum(axis=-2)
+    _density(P, fs=fs, nperseg=nperseg, window=window, segments=segs.shape[-2])
+    return rfftfreq(nperseg, 1.0 / fs), np.moveaxis(P, -1, axis)
+
+
+def welch_psd_windows(
+    x: np.ndarray,
+    starts: np.ndarray,
+    *,
+    length: int,
+    fs: float,
+    nperseg: int,
+    window: str = "hann",
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`welch_psd` of the windows ``x[..., s : s + length]`` for each ``s`` in
+    ``starts``, each distinct segment transformed once.
+
+    Windows that overlap by a whole number of Welch steps (50 % overlapping windows of a
+    stream at a steady rate: a 10 s window at a 5 s hop shares 4 of its 9 segments with
+    the next) share those segments' spectra; each window's PSD is the mean of its own
+    segments, in the same order, so it equals :func:`welch_psd` of that window alone to
+    round-off (tested).
+
+    Parameters
+    ----------
+    x : ndarray
+        Stream(s) (..., samples), uniformly sampled along the last axis [unit].
+    starts : ndarray
+        (w,) first sample of each window [samples].
+    length : int
+        Samples per window (>= 1; ``starts + length`` within the stream).
+    fs : float
+        Sample rate [Hz].
+    nperseg : int
+        Segment length [samples]; clipped to ``length``.
+    window : str
+        Window name understood by :func:`scipy.signal.get_window`.
+
+    Returns
+    -------
+    f : ndarray
+        Frequencies [Hz].
+    Pxx : ndarray
+        (..., w, n_freq) PSD of each window [unit^2/Hz].
+    """
+    from numpy.lib.stride_tricks import sliding_window_view
+    from scipy.fft import rfftfreq
+
+    x = np.asarray(x, dtype=float)
+    nperseg = int(max(1, min(nperseg, length)))
+    step = nperseg - nperseg // 2
+    n_seg = (length - nperseg) // step + 1
+    seg_starts = np.asarray(starts, dtype=np.int64)[:, None] + step * np.arange(n_seg)
+    if seg_starts.shape[0] == 1:  # one window (the live loop): its segments, no search
+        first, which = seg_starts[0], None
+    else:
+        first, which = np.unique(seg_starts, return_inverse=True)
+        which = which.reshape(seg_starts.shape)
+    view = sliding_window_view(x, nperseg, axis=-1)
+    if first.size > 1 and (np.diff(first) == first[1] - first[0]).all():
+        segs = view[..., first[0] : first[-1] + 1 : first[1] - first[0], :]  # a strided view
+    else:
+        segs = view[..., first, :]
+    re2, im2 = _segment_powers(segs, window, nperseg)
+    if which is None:
+        P = re2.sum(axis=-2)[..., None, :]
+        P += im2.sum(axis=-2)[..., None, :]
+    else:
+        P = re2[..., which, :].sum(axis=-2)
+        P += im2[..., which, :].sum(axis=-2)
+    _density(P, fs=fs, nperseg=nperseg, window=window, segments=n_seg)
+    return rfftfreq(nperseg, 1.0 / fs), P
+
+
+def _segment_powers(segs: np.ndarray, window: str, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
+    """Squared real and imaginary parts of each mean-detrended, windowed segment's
+    spectrum (..., segment, n_freq)."""
+    from scipy.fft import rfft
+
+    w, _ = _window(window, nperseg)
     # in place where it can be: each fresh temporary of a batch is page faults, not FLOPs
     d = segs - segs.mean(axis=-1, keepdims=True)
     d *= w
     S = rfft(d, axis=-1)
     del d
-    P = np.square(S.real).sum(axis=-2)
-    P += np.square(S.imag).sum(axis=-2)
-    P *= scale / (fs * S.shape[-2])  # the mean over segments
+    return np.square(S.real), np.square(S.imag)
+
+
+def _density(P: np.ndarray, *, fs: float, nperseg: int, window: str, segments: int) -> None:
+    """Summed segment powers ``P`` (..., n_freq) to the one-sided density, in place."""
+    P *= _window(window, nperseg)[1] / (fs * segments)  # the mean over segments
     P[..., 1 : None if nperseg % 2 else -1] *= 2.0  # one-sided: all but DC (and Nyquist)
-    return rfftfreq(nperseg, 1.0 / fs), np.moveaxis(P, -1, axis)
 
 
 @lru_cache(maxsize=64)
@@ -118,17 +203,19 @@ def _refine_peak(f: np.ndarray, db: np.ndarray, idx: np.ndarray) -> tuple[np.nda
     Edge bins and non-maxima stay on their bin.
     """
     n = db.shape[-1]
-    f2 = np.broadcast_to(f, db.shape)
-    # the bin and its neighbours, clipped to the axis, in one gather per array
-    near = np.clip(idx[..., None] + np.arange(-1, 2), 0, n - 1)
-    y0, y1, y2 = np.moveaxis(np.take_along_axis(db, near, axis=-1), -1, 0)
-    fm, fi, fp = np.moveaxis(np.take_along_axis(f2, near, axis=-1), -1, 0)
+    # the bin and its neighbours, clipped to the axis, in one gather per array (flat rows:
+    # plain fancy indexing, not take_along_axis's index machinery)
+    near = np.minimum(np.maximum(idx[..., None] + _NEIGHBOURS, 0), n - 1).reshape(-1, 3)
+    rows = np.arange(near.shape[0])[:, None]
+    shape = (*idx.shape, n)
+    y0, y1, y2 = np.broadcast_to(db, shape).reshape(-1, n)[rows, near].T.reshape(3, *idx.shape)
+    fm, fi, fp = np.broadcast_to(f, shape).reshape(-1, n)[rows, near].T.reshape(3, *idx.shape)
     df = fp - fm
     denom = y0 - 2.0 * y1 + y2
     interior = (idx >= 1) & (idx <= n - 2) & (y1 >= y0) & (y1 >= y2) & (denom < 0)
     with np.errstate(invalid="ignore", divide="ignore"):
         delta = np.where(interior, 0.5 * (y0 - y2) / np.where(interior, denom, -1.0), 0.0)
-    delta = np.clip(delta, -0.5, 0.5)
+    delta = np.minimum(np.maximum(delta, -0.5), 0.5)  # np.clip's value, without its overhead
     return fi + delta * 0.5 * df, y1 - 0.25 * (y0 - y2) * delta
 
 
@@ -137,8 +224,8 @@ def _masked_peak(f: np.ndarray, db: np.ndarray, mask: np.ndarray) -> tuple[np.nd
     masked = np.where(mask, db, -np.inf)
     idx = np.argmax(masked, axis=-1)
     f_peak, db_peak = _refine_peak(f, db, idx)
-    empty = ~mask.any(axis=-1)
-    bad = empty | ~np.isfinite(np.take_along_axis(masked, idx[..., None], axis=-1)[..., 0])
+    # empty, or its maximum not finite (the masked-out -inf)
+    bad = ~np.isfinite(np.max(masked, axis=-1))
     return np.where(bad, np.nan, f_peak), np.where(bad, np.nan, db_peak)
 
 
@@ -164,10 +251,16 @@ def find_fundamental(
         PSD at the refined peak [dB re unit^2/Hz].
     """
     f = np.asarray(f, dtype=float)
-    db = _to_db(Pxx)
-    fb = np.broadcast_to(f, db.shape)
+    Pxx = np.asarray(Pxx, dtype=float)
+    return _fundamental(f, Pxx, _to_db(Pxx), band)
+
+
+def _fundamental(
+    f: np.ndarray, Pxx: np.ndarray, db: np.ndarray, band: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`find_fundamental` on the PSD's dB values ``db`` (computed once by callers)."""
     # A zero PSD (constant signal) has no peak: NaN rather than a spurious floor value.
-    mask = (fb >= band[0]) & (fb <= band[1]) & np.isfinite(db) & (np.asarray(Pxx) > _DB_FLOOR)
+    mask = (f >= band[0]) & (f <= band[1]) & np.isfinite(db) & (Pxx > _DB_FLOOR)
     return _masked_peak(f, db, mask)
 
 
@@ -217,10 +310,11 @@ def harmonics_from_psd(
         Shape (..., len(orders)): frequency [Hz] and PSD [dB re unit^2/Hz] of each harmonic.
     """
     f = np.asarray(f, dtype=float)
+    Pxx = np.asarray(Pxx, dtype=float)
     db = _to_db(Pxx)
     fb = np.broadcast_to(f, db.shape)
     nyq = 0.5 * np.broadcast_to(np.asarray(fs, dtype=float), db.shape[:-1])
-    f1, db1 = find_fundamental(f, Pxx, band=band)
+    f1, db1 = _fundamental(f, Pxx, db, band)
     bin_hz = np.abs(fb[..., 1] - fb[..., 0]) if db.shape[-1] > 1 else np.zeros(db.shape[:-1])
     freqs = np.full((*db.shape[:-1], len(orders)), np.nan)
     dbs = np.full_like(freqs, np.nan)
@@ -243,7 +337,7 @@ def harmonics_from_psd(
         else np.full_like(target, tolerance_hz)
     )
     with np.errstate(invalid="ignore"):
-        ok = ((fb < nyq[..., None]) & np.isfinite(db) & (np.asarray(Pxx) > _DB_FLOOR))[..., None, :]
+        ok = ((fb < nyq[..., None]) & np.isfinite(db) & (Pxx > _DB_FLOOR))[..., None, :]
         mask = (np.abs(fb[..., None, :] - target[..., None]) <= tol[..., None]) & ok
         fk, dk = _masked_peak(f[..., None, :], db[..., None, :], mask)
         below = target < nyq[..., None]
@@ -312,7 +406,8 @@ def band_power_db(
     Parameters
     ----------
     f : ndarray
-        Frequencies [Hz], (n_freq,) or broadcastable to ``Pxx``; uniformly spaced.
+        Frequencies [Hz], (n_freq,) or broadcastable to ``Pxx``; increasing, uniformly
+        spaced.
     Pxx : ndarray
         PSD [unit^2/Hz], frequency on the last axis.
     bands : sequence of (lo, hi)
@@ -327,18 +422,27 @@ def band_power_db(
     """
     f = np.asarray(f, dtype=float)
     Pxx = np.asarray(Pxx, dtype=float)
-    fb = np.broadcast_to(f, Pxx.shape)
-    nyq = 0.5 * np.broadcast_to(np.asarray(fs, dtype=float), Pxx.shape[:-1])
-    df = np.abs(fb[..., 1] - fb[..., 0]) if Pxx.shape[-1] > 1 else np.zeros(Pxx.shape[:-1])
+    n = Pxx.shape[-1]
+    lead = Pxx.shape[:-1]
+    nyq = 0.5 * np.broadcast_to(np.asarray(fs, dtype=float), lead)
     if not len(bands):
-        return np.full((*Pxx.shape[:-1], 0), np.nan)
-    # every band at once, (..., band, freq): the same sums as band by band, in one pass
+        return np.full((*lead, 0), np.nan)
+    # the bins of a band are a run [a, c) of the increasing frequencies: found on f's own
+    # shape (one row per window, not per axis), summed as slices of the flat PSD
+    df = np.abs(f[..., 1] - f[..., 0]) if n > 1 else np.zeros(f.shape[:-1])
     lo, hi = (np.array(e, dtype=float)[:, None] for e in zip(*bands, strict=True))
-    fbb = fb[..., None, :] + EDGE_BIN_FRACTION * df[..., None, None]
-    mask = (fbb >= lo) & (fbb < hi)
-    power = np.where(mask, Pxx[..., None, :], 0.0).sum(axis=-1) * df[..., None]
+    fe = (f + EDGE_BIN_FRACTION * df[..., None])[..., None, :]
+    a = np.broadcast_to(np.count_nonzero(fe < lo, axis=-1), (*lead, lo.size))
+    c = np.broadcast_to(np.count_nonzero(fe < hi, axis=-1), (*lead, lo.size))
+    rows = int(np.prod(lead, dtype=np.int64))
+    flat = np.concatenate((Pxx.reshape(-1), [0.0]))  # the pad keeps c = n in range
+    base = (n * np.arange(rows)).reshape(*lead, 1)
+    idx = np.stack((base + a, base + c), axis=-1).reshape(-1)
+    held = c > a
+    sums = np.where(held, np.add.reduceat(flat, idx)[::2].reshape(a.shape), 0.0)
+    power = sums * np.broadcast_to(df, lead)[..., None]
     edge = NYQUIST_BIN_FRACTION * df[..., None]  # a band ending on Nyquist ends on it
-    ok = mask.any(axis=-1) & (hi[:, 0] <= nyq[..., None] + edge) & (power > _DB_FLOOR)
+    ok = held & (hi[:, 0] <= nyq[..., None] + edge) & (power > _DB_FLOOR)
     return np.where(ok, _to_db(power), np.nan)
 
 

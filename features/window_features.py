@@ -47,7 +47,13 @@ from typing import Any
 import numpy as np
 
 from tracksense.config import VehicleConfig
-from tracksense.features.band_limit import band_grids, band_terms, band_variance
+from tracksense.features.band_limit import (
+    BAND_EDGE_TOL,
+    band_grids,
+    band_reaches_nyquist,
+    band_terms,
+    band_variance,
+)
 from tracksense.features.currents import CURRENT_SHAPE, current_shape
 from tracksense.features.motor_window import (
     current_psd,
@@ -55,11 +61,12 @@ from tracksense.features.motor_window import (
     pitch_frequency,
     track_groups,
 )
+from tracksense.features.rates import median
 from tracksense.features.resistance import tilt_from_gravity
 from tracksense.features.spectra import (
     band_power_db,
     harmonics_from_psd,
-    welch_psd,
+    welch_psd_windows,
 )
 from tracksense.features.table import (
     ACC_BANDS_HZ,
@@ -126,7 +133,7 @@ def _stream_checks(
             continue
         tw = t[a:b]
         dt = np.diff(tw)
-        period = _median(dt)
+        period = median(dt)
         fs[w] = 1.0 / period
         edge = max(tw[0] - starts[w], starts[w] + window_s - tw[-1])
         gap = max(float(dt.max()), float(edge))
@@ -150,16 +157,6 @@ def _put(out: dict[str, Any], names: list[str], sel: np.ndarray, values: np.ndar
         return
     for j, name in enumerate(names):
         out[name][sel] = values[:, j]
-
-
-def _median(x: np.ndarray) -> float:
-    """``np.median`` of a finite 1-D array (the same value: the middle order statistic, or
-    the mean of the two), without its generic per-call machinery (two per live window)."""
-    h = x.size // 2
-    if x.size % 2:
-        return float(np.partition(x, h)[h])
-    p = np.partition(x, (h - 1, h))
-    return float((p[h - 1] + p[h]) / 2)
 
 
 def _imu_features(
@@ -199,18 +196,16 @@ def _imu_features(
             X = data[:, None, a : a + length].copy()
         else:  # per axis: (window, sample)
             X = data[:, i0[sel][:, None] + np.arange(length)]
+        # every axis and window in one call, the segments that windows share once
+        f1, P_all = welch_psd_windows(data, i0[sel], length=length, fs=1.0, nperseg=nps)
         if len(sel) <= _STACK_WINDOWS:
             # a few windows (the live loop): one scipy call for all axes, its per-call
             # overhead dominates; for many, per axis (the stacked transforms' temporaries
             # would not stay in the cache)
-            stacked = X
-            f1, P_all = welch_psd(stacked, fs=1.0, nperseg=nps, axis=-1)
-            terms, kk = band_terms(stacked, fsel, band_hz)
+            terms, kk = band_terms(X, fsel, band_hz)
             std_all = np.sqrt(band_variance(terms, kk, length))
             gz_terms = terms[IMU_AXES.index("gz")]
         else:
-            per_axis = [welch_psd(x, fs=1.0, nperseg=nps, axis=-1) for x in X]
-            f1, P_all = per_axis[0][0], np.stack([P for _, P in per_axis])
             std_all = np.empty((len(X), len(sel)))
             for k, x in enumerate(X):
                 terms, kk = band_terms(x, fsel, band_hz)
@@ -427,17 +422,21 @@ def statistics_band_warning(config: VehicleConfig, stream: str, rate_hz: float) 
     """The clause a stream's rate warning line adds when its statistics band
     (``features.imu_statistics_hz`` for ``"imu"``, ``current_statistics_hz`` for
     ``"motors"``) lies at or above its measured Nyquist frequency, where those statistics
-    are NaN; None when the band is below it (or the rate unknown).
+    are NaN (also within :data:`~.band_limit.BAND_EDGE_TOL` below it, where
+    :func:`~.band_limit.band_terms` leaves them NaN too); None when the band is below it
+    (or the rate unknown).
     """
     key, columns = _BAND_COLUMNS[stream]
     band_hz = config.statistics_hz()[0 if stream == "imu" else 1]
     nyquist = 0.5 * rate_hz
-    if not np.isfinite(nyquist) or band_hz < nyquist:
+    if not np.isfinite(nyquist) or not band_reaches_nyquist(band_hz, rate_hz):
         return None
-    return (
-        f"features.{key} = {band_hz:g} Hz lies above its {nyquist:.3g} Hz Nyquist: "
-        f"{columns} are NaN"
+    where = (
+        f"above its {nyquist:.3g} Hz Nyquist"
+        if band_hz >= nyquist
+        else f"within {100 * BAND_EDGE_TOL:g} % below its {nyquist:.6g} Hz Nyquist (taken as at it)"
     )
+    return f"features.{key} = {band_hz:g} Hz lies {where}: {columns} are NaN"
 
 
 def _rates(

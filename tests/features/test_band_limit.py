@@ -26,3 +26,38 @@ def test_band_at_nyquist_is_refused():
     x = np.random.default_rng(1).normal(size=(2, 200))
     _, k = band_terms(x, np.array([100.0, 100.05]), 50.0)
     assert list(k) == [-1, -1]
+
+
+def test_band_just_below_nyquist_is_nan_with_the_reason_and_a_warning_line(tmp_path):
+    """A band within BAND_EDGE_TOL below a stream's Nyquist frequency is dropped by
+    band_terms (K = -1): the stream's warning line and each window's reason say so, as for
+    a band above it."""
+    from tracksense.config import load_vehicle_config
+    from tracksense.features.band_limit import BAND_EDGE_TOL, band_reaches_nyquist
+    from tracksense.features.windows import StreamingExtractor
+
+    rate = 370.0  # within the 10 % rate tolerance: no rate line of its own
+    band = 0.5 * rate * (1.0 - 0.5 * BAND_EDGE_TOL)  # 184.9075 Hz, 0.05 % below Nyquist
+    assert band_reaches_nyquist(band, rate) and not band_reaches_nyquist(band, 1.01 * rate)
+    _, k = band_terms(np.zeros((1, 3700)), np.array([rate]), band)
+    assert list(k) == [-1]
+    text = load_vehicle_config().toml_text
+    assert "imu_statistics_hz = 80.0" in text
+    toml = tmp_path / "near.toml"
+    toml.write_text(text.replace("imu_statistics_hz = 80.0", f"imu_statistics_hz = {band!r}"))
+    lines: list[str] = []
+    ex = StreamingExtractor(load_vehicle_config(toml), source="near.mcap", on_warning=lines.append)
+    rng = np.random.default_rng(2)
+    ti, tm = np.arange(0.0, 25.0, 1 / rate), np.arange(0.0, 25.0, 1 / 100.0)
+    rows = ex.push_imu(ti, *rng.normal(size=(6, ti.size))) + ex.push_motors(
+        tm, *np.ones((4, tm.size))
+    )
+    rows += ex.flush()
+    assert lines == [
+        f"near.mcap: imu stream measured at 370.00 Hz: features.imu_statistics_hz = {band:g} Hz "
+        "lies within 0.1 % below its 185 Hz Nyquist (taken as at it): the IMU *_std and "
+        "yaw_rate_abs_mean are NaN"
+    ]
+    valid = [r for r in rows if r["valid"]]
+    assert valid and all(np.isnan(r["ax_std"]) for r in valid)
+    assert all("imu_std,yaw_rate_abs_mean:band_above_nyquist" in r["nan_reasons"] for r in valid)

@@ -1,6 +1,7 @@
-"""The fast paths of the live loop equal the code they replace: the IMU Welch stacked over
-axes vs one call per axis and at unit rate vs each window's rate, the per-row
-equivalent-track filter vs the lock-step one (bit for bit), band powers of many bands."""
+"""The fast paths equal the code they replace: a window's features alone, among a few or
+among many (stacked or per-axis band terms, Welch segments shared between windows), Welch
+at unit rate vs each window's rate, the per-row equivalent-track filter vs the lock-step
+one (bit for bit), band powers of many bands, numpy's gradient and median."""
 
 from __future__ import annotations
 
@@ -23,53 +24,59 @@ def test_welch_psd_clips_the_segment_to_a_short_signal() -> None:
     assert np.all(np.isfinite(P)) and np.all(P >= 0)
 
 
-def _imu_windows(nw: int, n: int, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """IMU axes of ``nw`` back-to-back windows of ``n`` samples, and each window's rate [Hz].
-
-    The rates jitter by less than a sample per Welch segment, as a real IMU's do, so that
-    every window shares one segment length (one group of the vectorised path).
-    """
+def _imu_blocks(
+    nw: int, seed: int
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
+    """A stream of ``nw`` back-to-back 10 s blocks, each at its own IMU rate (400 Hz
+    jittered by less than a sample per Welch segment, as a real IMU's, so that the windows
+    share one segment length), motors at 100 Hz, and each block's start [s]."""
     from tracksense.features.table import IMU_AXES
+    from tracksense.features.window_features import IMU_COLUMNS, MOTOR_COLUMNS
 
     rng = np.random.default_rng(seed)
     fs = 400.0 + rng.uniform(-0.05, 0.05, nw)
-    t = np.concatenate([np.arange(n) / f for f in fs])
-    imu = {a: rng.normal(0.0, 0.3, nw * n) for a in IMU_AXES}
+    n = np.ceil(10.0 * fs).astype(int)  # every sample of a block inside its 10 s window
+    starts = np.concatenate(([0.0], np.cumsum(n / fs)[:-1]))
+    t = np.concatenate([s + np.arange(k) / f for s, k, f in zip(starts, n, fs, strict=True)])
+    imu = {"t": t, **{a: rng.normal(0.0, 0.3, t.size) for a in IMU_AXES}}
     imu["az"] += 9.81 + 2.0 * np.sin(2 * np.pi * 11.0 * t)  # gravity and a pad-impact line
-    return imu, fs
+    tm = np.arange(0.0, t[-1], 0.01)
+    motors = {"t": tm, **{c: np.full(tm.size, 0.75) for c in MOTOR_COLUMNS[1:]}}
+    motors["current_left"] = 20.0 + rng.normal(0.0, 1.0, tm.size)
+    motors["current_right"] = 20.0 + rng.normal(0.0, 1.0, tm.size)
+    assert set(imu) == set(IMU_COLUMNS)
+    return imu, motors, starts
 
 
-def _imu_feature_columns(imu, fs, n, chunks, config) -> dict[str, np.ndarray]:
-    """IMU features of every window, computed ``chunks`` (arrays of window indices) at a time."""
-    from tracksense.features.table import CONTRACT_COLUMNS, IMU_AXES
-    from tracksense.features.window_features import _imu_features
-
-    nw = fs.size
-    out = {c: np.full(nw, np.nan) for c in CONTRACT_COLUMNS}
-    i0, lengths = np.arange(nw) * n, np.full(nw, n)
-    data = np.stack([imu[a] for a in IMU_AXES])
-    for rows in chunks:
-        _imu_features(data, i0, lengths, fs, rows, out, config=config, base_hz=np.full(nw, np.nan))
-    return out
-
-
-def test_imu_welch_stacked_for_few_windows_equals_per_axis_for_many() -> None:
-    """The live loop's path (all axes in one Welch call, <= _STACK_WINDOWS windows) gives
-    the features of the offline path (one call per axis over many windows)."""
+def _columns(imu, motors, starts, chunks) -> dict[str, np.ndarray]:
+    """compute_windows over the windows at ``starts``, ``chunks`` (index arrays) at a time."""
     from tracksense.config import load_vehicle_config
-    from tracksense.features.window_features import _STACK_WINDOWS
+    from tracksense.features.window_features import compute_windows
+    from tracksense.features.window_settings import WindowSettings
 
-    config = load_vehicle_config()
-    nw, n = 3 * _STACK_WINDOWS, 2000
-    imu, fs = _imu_windows(nw, n, seed=7)
-    many = _imu_feature_columns(imu, fs, n, [np.arange(nw)], config)
-    few_at_a_time = np.array_split(np.arange(nw), 6)
-    assert max(len(c) for c in few_at_a_time) <= _STACK_WINDOWS < nw
-    few = _imu_feature_columns(imu, fs, n, few_at_a_time, config)
-    # one at a time (the live loop: views of the samples, no gathered copy)
-    one = _imu_feature_columns(imu, fs, n, [np.array([w]) for w in range(nw)], config)
+    config, settings = load_vehicle_config(), WindowSettings()
+    parts = [
+        compute_windows(imu, motors, starts[c], config=config, window_s=10.0, settings=settings)
+        for c in chunks
+    ]
+    return {
+        k: np.concatenate([np.asarray(p[k]) for p in parts])
+        for k in parts[0]
+        if np.asarray(parts[0][k]).dtype.kind == "f"
+    }
+
+
+def test_imu_features_of_few_windows_equal_those_of_many() -> None:
+    """The live loop's path (one window, or a few: all axes stacked in one call) gives the
+    features of the offline path (many windows, the band terms axis by axis)."""
+    nw = 24
+    imu, motors, starts = _imu_blocks(nw, seed=7)
+    many = _columns(imu, motors, starts, [np.arange(nw)])
+    few = _columns(imu, motors, starts, np.array_split(np.arange(nw), 6))
+    one = _columns(imu, motors, starts, [np.array([w]) for w in range(nw)])
     filled = [c for c, v in many.items() if np.isfinite(v).all()]
-    assert "acc_z_std" in filled and any("_bp_" in c for c in filled)
+    assert {"acc_z_std", "yaw_rate_abs_mean", "current_std", "acc_h1_hz"} <= set(filled)
+    assert any("_bp_" in c for c in filled)
     for c in many:
         np.testing.assert_allclose(few[c], many[c], rtol=1e-12, atol=0, equal_nan=True)
         np.testing.assert_allclose(one[c], many[c], rtol=1e-12, atol=0, equal_nan=True)
@@ -84,37 +91,68 @@ def test_imu_welch_at_unit_rate_rescaled_equals_welch_at_each_window_rate() -> N
     from tracksense.features.spectra import band_power_db
     from tracksense.features.table import IMU_AXES, IMU_BANDS_HZ, band_column
 
-    config = load_vehicle_config()
-    nw, n = 5, 2000
-    imu, fs = _imu_windows(nw, n, seed=8)
-    out = _imu_feature_columns(imu, fs, n, [np.arange(nw)], config)
-    nperseg = round(config.features.welch_segment_s * 400.0)
+    nw = 5
+    imu, motors, starts = _imu_blocks(nw, seed=8)
+    out = _columns(imu, motors, starts, [np.arange(nw)])
+    nperseg = round(load_vehicle_config().features.welch_segment_s * 400.0)
     for w in range(nw):
+        inside = (imu["t"] >= starts[w]) & (imu["t"] < starts[w] + 10.0)
+        fs = 1.0 / np.median(np.diff(imu["t"][inside]))  # the window's own rate
         for axis in IMU_AXES:
-            x = imu[axis][w * n : (w + 1) * n]
-            f, P = welch(x, fs=fs[w], nperseg=nperseg, noverlap=nperseg // 2)
-            want = band_power_db(f, P, bands=IMU_BANDS_HZ, fs=fs[w])
+            f, P = welch(imu[axis][inside], fs=fs, nperseg=nperseg, noverlap=nperseg // 2)
+            want = band_power_db(f, P, bands=IMU_BANDS_HZ, fs=fs)
             got = [out[band_column(f"imu_{axis}", b)][w] for b in IMU_BANDS_HZ]
             assert np.isfinite(want).any()
             np.testing.assert_allclose(got, want, rtol=1e-9, equal_nan=True)
 
 
+def test_welch_of_windows_sharing_segments_equals_welch_of_each_window() -> None:
+    from tracksense.features.spectra import welch_psd, welch_psd_windows
+
+    x = np.random.default_rng(3).normal(size=(6, 30000))
+    # aligned on the Welch step (segments shared), off by one sample, and far apart
+    starts = np.array([0, 2000, 4000, 6000, 8001, 12000, 20000])
+    f, P = welch_psd_windows(x, starts, length=4000, fs=400.0, nperseg=800)
+    for j, s in enumerate(starts):
+        f1, want = welch_psd(x[:, s : s + 4000], fs=400.0, nperseg=800)
+        np.testing.assert_array_equal(f, f1)
+        np.testing.assert_array_equal(P[:, j], want)
+    _, one = welch_psd_windows(x, starts[3:4], length=4000, fs=400.0, nperseg=800)
+    np.testing.assert_array_equal(one[:, 0], P[:, 3])
+
+
+def test_gradient_and_median_equal_numpy_s() -> None:
+    from tracksense.features.rates import median
+    from tracksense.features.segmentation import gradient
+
+    rng = np.random.default_rng(9)
+    for t in (np.arange(1000) * 0.01, np.cumsum(rng.uniform(0.009, 0.011, 999)), np.arange(2.0)):
+        x = rng.normal(size=t.size)
+        np.testing.assert_array_equal(gradient(x, t), np.gradient(x, t))
+        assert median(np.diff(t)) == np.median(np.diff(t)) and median(x) == np.median(x)
+
+
 def test_per_row_equivalent_track_filter_is_bit_identical_to_lock_step() -> None:
-    from tracksense.features.equivalent_track import _lock_step, _per_row
+    """Up to a few rows the filters run as float loops, above as one lock-step numpy
+    filter: the same states to the bit, NaN samples skipped, a row that never turns NaN."""
+    from tracksense.features.equivalent_track import estimate_equivalent_track
 
     rng = np.random.default_rng(4)
     n, m = 7, 900
     H = rng.uniform(-1.2, 1.2, (n, m))
     z = H / 1.25 + rng.normal(0.0, 0.03, (n, m))
     z[rng.random((n, m)) < 0.01] = np.nan
-    mask = (np.abs(H) > 0.3) & np.isfinite(z)
-    mask[3] = False  # a row that never turns keeps its prior
+    mask = np.abs(H) > 0.3
+    mask[3] = False  # a row that never turns
     kw = {"Q": 1e-8, "R": 1e-3, "x0": 1 / 0.95, "P0": (0.5 / 0.95) ** 2}
-    kf = _lock_step(z, H, mask, **kw)
-    x, P = _per_row(z, H, mask, **kw)
-    np.testing.assert_array_equal(x, kf.x)
-    np.testing.assert_array_equal(P, kf.P)
-    assert x[3] == kw["x0"] and P[3] == kw["P0"]
+    lock_b, lock_v = estimate_equivalent_track(z, H, turning_mask=mask, **kw)  # 7 rows
+    for r in range(n):
+        b, v = estimate_equivalent_track(
+            z[r : r + 1], H[r : r + 1], turning_mask=mask[r : r + 1], **kw
+        )
+        np.testing.assert_array_equal(b, lock_b[r : r + 1])
+        np.testing.assert_array_equal(v, lock_v[r : r + 1])
+    assert np.isnan(lock_b[3]) and np.isfinite(np.delete(lock_b, 3)).all()
 
 
 def test_equivalent_track_of_one_window_equals_it_inside_a_batch() -> None:
@@ -163,4 +201,7 @@ def test_band_powers_of_all_bands_at_once_equal_band_by_band(windows: int | None
     Pxx[..., 50:60] = 0.0  # a silent band
     for bands in (ACC_BANDS_HZ, IMU_BANDS_HZ, ((0.0, 300.0),), ((50.5, 51.0),)):
         got = band_power_db(f, Pxx, bands=bands, fs=fs)
-        np.testing.assert_array_equal(got, _band_power_one_by_one(f, Pxx, bands, fs))
+        want = _band_power_one_by_one(f, Pxx, bands, fs)
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+        # the bins' sums as slices, not over the masked row: round-off apart
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=0, equal_nan=True)
