@@ -14,6 +14,7 @@ alone is ~170 MB of RSS, most of the live loop's 200 MB budget.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -405,45 +406,64 @@ class ClassGaussianNovelty:
             raise ValueError("novelty arrays disagree on the number of features or classes")
         # shrinkage + ridge keep every covariance positive definite
         self.precisions = np.linalg.inv(self.covariances)  # (K, d, d)
-        # NaN pattern -> (observed index, class locations, marginal precisions) for one window
-        self._marginals: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        # one window (the live loop): per NaN pattern of the raw features, the classes'
+        # whitening of its observed ones (see _marginal)
+        self._marginals: dict[bytes, tuple[np.ndarray | None, np.ndarray, np.ndarray, int]] = {}
+        self._y = np.empty(d)  # the window less the mean (no allocation per window)
+        self._nan = np.empty(d, dtype=bool)  # its NaN pattern
 
-    def _marginal(self, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Observed features, class locations and precisions marginalised over the missing
-        ones (the Schur complement), cached: a live run sees a handful of NaN patterns."""
-        key = np.packbits(observed).tobytes()
+    def _marginal(
+        self, missing: np.ndarray
+    ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray, int]:
+        """For the NaN pattern ``missing``: (observed index, None when every feature is;
+        ``W`` (K p, p); ``r`` (K, p); p observed), cached: a live run sees a handful of
+        patterns. ``|W_k y_o - r_k|^2`` is class k's squared Mahalanobis distance of the
+        window ``y = x - mean``: ``W_k = L_k^T diag(1 / scale_o)`` (the scaling folded
+        in), ``r_k = L_k^T loc_k``, ``M_k = L_k L_k^T`` the precision marginalised over
+        the missing features (the Schur complement)."""
+        key = missing.tobytes()
         hit = self._marginals.get(key)
         if hit is not None:
             return hit
-        o, m = np.flatnonzero(observed), np.flatnonzero(~observed)
+        o, m = np.flatnonzero(~missing), np.flatnonzero(missing)
+        if not len(o):
+            return o, np.empty((0, 0, 0)), np.empty((0, 0)), 0
         P = self.precisions
         M = P[:, o][:, :, o]
         if len(m):
             P_mo = P[:, m][:, :, o]
             M = M - P_mo.transpose(0, 2, 1) @ np.linalg.solve(P[:, m][:, :, m], P_mo)
-        hit = (o, np.ascontiguousarray(self.locations[:, o]), np.ascontiguousarray(M))
+        # M_k = L_k L_k^T: positive definite (a Schur complement of a positive definite P)
+        Lt = np.linalg.cholesky(0.5 * (M + M.transpose(0, 2, 1))).transpose(0, 2, 1)
+        scale = self.scale[o]
+        r = np.einsum("kpq,kq->kp", Lt, self.locations[:, o])
+        W = np.ascontiguousarray((Lt / scale).reshape(-1, len(o)))
+        hit = (None if not len(m) else o, W, r, len(o))
         if len(self._marginals) >= MAX_CACHED_PATTERNS:
             self._marginals.pop(next(iter(self._marginals)))  # the oldest
         self._marginals[key] = hit
         return hit
 
-    def _score_one(self, z: np.ndarray, observed: np.ndarray) -> np.ndarray:
-        """One window: K quadratic forms with its pattern's cached marginal precisions."""
-        p_obs = int(observed.sum())
-        if p_obs == 0:
-            return np.array([np.inf])
-        o, loc, M = self._marginal(observed)
-        D = z[o] - loc  # (K, p)
-        d2 = np.einsum("kp,kp->k", np.einsum("kp,kpq->kq", D, M), D)
-        return np.array([np.sqrt(max(float(d2.min()), 0.0) / p_obs)])
+    def score_row(self, x: np.ndarray) -> float:
+        """Novelty score of one window ``x`` (d,) of raw features; +inf with no finite
+        feature. ~7 numpy calls on the pattern's cached arrays: the live loop's path (each
+        numpy call costs ~10-20 us on a window after the features' work, cold caches)."""
+        y = np.subtract(x, self.mean, out=self._y)
+        o, W, r, p = self._marginal(np.isnan(y, out=self._nan))
+        if p == 0:
+            return math.inf
+        u = (W @ (y if o is None else y.take(o))).reshape(r.shape)  # (K, p)
+        u -= r
+        d2 = min(np.vecdot(u, u).tolist())
+        return math.sqrt(max(d2, 0.0) / p)
 
     def score(self, Xa: np.ndarray) -> np.ndarray:
         """Novelty score per row, (n,); +inf for a row with no finite feature."""
         with np.errstate(invalid="ignore", divide="ignore"):
             Z = (np.asarray(Xa, dtype=np.float64) - self.mean) / self.scale
-        finite = np.isfinite(Z)
         if len(Z) == 1:  # the live loop: one window
-            return self._score_one(Z[0], finite[0])
+            return np.array([self.score_row(np.asarray(Xa, dtype=np.float64)[0])])
+        finite = np.isfinite(Z)
         P = self.precisions
         # deviations with the missing features at 0: D^T P D is then the observed block's
         # quadratic form z_o^T P_oo z_o, for every row in one product

@@ -43,18 +43,22 @@ from tracksense.errors import ModelError
 
 __all__ = [
     "BayesNetRuntime",
+    "BitTableWalk",
     "CalibratedRuntime",
     "GradientBoostingRuntime",
     "RowWalk",
     "RuntimeGate",
     "RuntimeModel",
+    "calibrated_list",
     "calibrated_row",
     "compile_estimator",
     "compile_model_data",
     "load_live_model",
     "load_runtime",
     "load_runtime_gate",
+    "log_softmax_list",
     "log_softmax_row",
+    "row_walk",
 ]
 
 
@@ -86,25 +90,58 @@ class RuntimeModel(JointLogLikelihoodMixin):
         return as_float_rows(X, self.n_features_in_, f"{self.kind} runtime model")
 
     def predict_log_proba(self, X: Any) -> np.ndarray:
-        jll = self.predict_joint_log_proba(X)
-        if jll.shape[0] == 1:  # one window (live): a few floats, not numpy calls
-            row = log_softmax_row(jll[0])
+        Xa = self._rows(X)
+        if Xa.shape[0] == 1:  # one window (live): a few floats, not numpy calls
+            row = self.log_proba_row(Xa[0])
+            return np.array(row)[None, :]
+        return log_softmax(self.predict_joint_log_proba(Xa))
+
+    def joint_row(self, x: np.ndarray) -> list[float] | None:
+        """Joint log-likelihood of one checked row as floats; None: no fast path (the
+        subclass's :meth:`predict_joint_log_proba` computes it)."""
+        return None
+
+    def log_proba_row(self, x: np.ndarray) -> list[float]:
+        """Log-probabilities of one window ``x`` (n_features,) float64, as floats: the live
+        loop's path (equal to a row of :meth:`predict_log_proba` to round-off)."""
+        x = self._row(x)
+        jll = self.joint_row(x)
+        if jll is not None:
+            row = log_softmax_list(jll)
             if row is not None:
-                return row[None, :]
-        return log_softmax(jll)
+                return row
+        return log_softmax(self.predict_joint_log_proba(x[None, :]))[0].tolist()
+
+    def _row(self, x: Any) -> np.ndarray:
+        """One row, checked as :meth:`_rows` checks rows (cheaply for a float64 vector)."""
+        if (
+            not isinstance(x, np.ndarray)
+            or x.dtype != np.float64
+            or x.shape != (self.n_features_in_,)
+        ):
+            return self._rows(x)[0]
+        values = x.tolist()  # one numpy call, not two (isinf, any) on a cold window
+        if math.inf in values or -math.inf in values:
+            return self._rows(x)[0]  # the one-line FeatureError
+        return x
 
 
-def log_softmax_row(z: np.ndarray) -> np.ndarray | None:
-    """:func:`~tracksense.classifiers.kernels.log_softmax` of one finite row in float
-    arithmetic (equal to round-off); None for a row with a non-finite value (the kernel
-    decides those). A handful of classes costs ~2 us here, ~20 us through numpy calls."""
-    v = z.tolist()
+def log_softmax_list(v: list[float]) -> list[float] | None:
+    """:func:`~tracksense.classifiers.kernels.log_softmax` of one finite row of floats in
+    float arithmetic (equal to round-off); None for a row with a non-finite value (the
+    kernel decides those). A handful of classes costs ~2 us here, ~20 us through numpy."""
     if not all(map(math.isfinite, v)):
         return None
     top = max(v)
     shifted = [a - top for a in v]
     lse = math.log(sum(math.exp(a) for a in shifted))
-    return np.array([a - lse for a in shifted])
+    return [a - lse for a in shifted]
+
+
+def log_softmax_row(z: np.ndarray) -> np.ndarray | None:
+    """:func:`log_softmax_list` of an array row, as an array (None: not finite)."""
+    row = log_softmax_list(np.asarray(z, dtype=np.float64).tolist())
+    return None if row is None else np.array(row)
 
 
 def _logaddexp(x: float, y: float) -> float:
@@ -115,14 +152,20 @@ def _logaddexp(x: float, y: float) -> float:
     return x + math.log1p(math.exp(-d)) if d > 0 else y + math.log1p(math.exp(d))
 
 
-def calibrated_row(logp: np.ndarray, temperature: float, epsilon: float) -> np.ndarray | None:
-    """:func:`~tracksense.classifiers.kernels.calibrated_log_proba` of one finite row in
-    float arithmetic (equal to round-off); None where the kernel must decide."""
-    lp = log_softmax_row(np.asarray(logp, dtype=np.float64) / temperature)
+def calibrated_list(logp: list[float], temperature: float, epsilon: float) -> list[float] | None:
+    """:func:`~tracksense.classifiers.kernels.calibrated_log_proba` of one finite row of
+    floats in float arithmetic (equal to round-off); None where the kernel must decide."""
+    lp = log_softmax_list([v / temperature for v in logp])
     if lp is None or epsilon <= 0.0:
         return lp
-    a, b = math.log1p(-epsilon), math.log(epsilon / lp.size)
-    return np.array([_logaddexp(a + v, b) for v in lp.tolist()])
+    a, b = math.log1p(-epsilon), math.log(epsilon / len(lp))
+    return [_logaddexp(a + v, b) for v in lp]
+
+
+def calibrated_row(logp: np.ndarray, temperature: float, epsilon: float) -> np.ndarray | None:
+    """:func:`calibrated_list` of an array row, as an array (None: the kernel decides)."""
+    row = calibrated_list(np.asarray(logp, dtype=np.float64).tolist(), temperature, epsilon)
+    return None if row is None else np.array(row)
 
 
 class GradientBoostingRuntime(RuntimeModel):
@@ -146,17 +189,111 @@ class GradientBoostingRuntime(RuntimeModel):
         super().__init__(classes, feature_names)
         self.baseline = np.asarray(baseline, dtype=np.float64).reshape(1, -1)
         self.forest = forest
-        self._walk = RowWalk(forest) if forest is not None else None
+        self._baseline = self.baseline[0].tolist()
+        self._walk = row_walk(forest)
 
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:
         Xa = self._rows(X)
-        n_classes = len(self.classes_)
-        if Xa.shape[0] != 1 or n_classes == 1 or self._walk is None or not self._walk.usable:
-            return boosting_scores(Xa, self.baseline, self.forest, n_classes)
-        raw = self.baseline + self._walk.raw(Xa[0])[None, :]
-        if raw.shape[1] == 1:  # binary: one logit for the second class (boosting_scores)
-            raw = np.hstack([np.zeros_like(raw), raw])
-        return raw
+        if Xa.shape[0] == 1:
+            row = self.joint_row(Xa[0])
+            if row is not None:
+                return np.array(row)[None, :]
+        return boosting_scores(Xa, self.baseline, self.forest, len(self.classes_))
+
+    def joint_row(self, x: np.ndarray) -> list[float] | None:
+        if len(self.classes_) == 1 or self._walk is None:
+            return None
+        # the same float additions as boosting_scores' baseline + forest.raw
+        raw = [b + r for b, r in zip(self._baseline, self._walk.raw(x).tolist(), strict=True)]
+        return [0.0, *raw] if len(raw) == 1 else raw  # binary: a logit for the second class
+
+
+MAX_TABLE_LEVELS = 4  # split levels of the bit-table walk: 15 splits, a 64 KB table
+
+
+def row_walk(forest: Forest | None) -> BitTableWalk | RowWalk | None:
+    """The one-row tree walk of ``forest``: :class:`BitTableWalk` when its trees are
+    shallow (the default boosting's depth 3), else :class:`RowWalk`; None when neither
+    applies (no trees, or a class without a tree)."""
+    if forest is None or not forest.roots.size:
+        return None
+    if not np.array_equal(np.unique(forest.tree_class), np.arange(forest.n_classes)):
+        return None  # reduceat needs every class to own a tree
+    if forest.depth - 1 <= MAX_TABLE_LEVELS:
+        return BitTableWalk(forest)
+    return RowWalk(forest)
+
+
+class BitTableWalk:
+    """:meth:`~tracksense.classifiers.kernels.Forest.raw` of one row (a live window) in a
+    fixed ~10 numpy calls, whatever the number of trees or levels.
+
+    Each tree is laid out as a complete binary tree of its L split levels (breadth first;
+    a leaf above the last level goes on as always-left splits), the trees sorted by class.
+    Every split of every tree is compared at once, the 2^L - 1 outcomes of a tree packed
+    into one integer (``packbits``), and a table maps that integer to the leaf the
+    outcomes lead to. The row is read twice, NaN kept (``NaN <= t`` is False: right) and
+    NaN as -inf (``-inf <= t``: left); a split whose missing values go left reads the
+    second. The per-class sums are one ``reduceat`` in :class:`RowWalk`'s order (equal).
+    On a window after the features' work (cold caches), each numpy call costs ~10-20 us:
+    the number of calls, not the arithmetic, is the cost.
+    """
+
+    def __init__(self, forest: Forest) -> None:
+        order = np.argsort(forest.tree_class, kind="stable")
+        n, levels = len(order), max(forest.depth - 1, 0)
+        inner = ~forest.is_leaf
+        d = int(forest.feature[inner].max()) + 1 if inner.any() else 1
+        self.n_features = d
+        self.starts = np.searchsorted(forest.tree_class[order], np.arange(forest.n_classes))
+        nodes = forest.roots[order][:, None]
+        feats, thresholds = [], []
+        for _ in range(levels):
+            leaf = forest.is_leaf[nodes]
+            # a leaf goes on as an always-left split of the NaN -> -inf copy (-inf <= inf)
+            feats.append(np.where(leaf, d, forest.feature[nodes] + d * forest.missing_left[nodes]))
+            thresholds.append(np.where(leaf, np.inf, forest.threshold[nodes]))
+            # children: (n, 2^l) -> (n, 2^(l+1)), left then right of each node
+            nodes = np.stack([forest.left[nodes], forest.right[nodes]], axis=-1).reshape(n, -1)
+        splits = (1 << levels) - 1
+        bits = 8 * max(1, -(-splits // 8))  # whole bytes per tree
+        pad = bits - splits  # bits no leaf depends on
+        self.feature = np.hstack([*feats, np.full((n, pad), d)]).astype(np.intp).ravel()
+        self.threshold = np.hstack([*thresholds, np.full((n, pad), np.inf)]).ravel()
+        self.leaf_value = np.ascontiguousarray(forest.value[nodes].ravel())
+        self._code = np.dtype(f">u{bits // 8}")
+        self._table = _leaf_table(levels, bits).astype(np.intp)
+        self._base = np.arange(n, dtype=np.intp) << levels  # first leaf of each tree
+        self._x2 = np.empty(2 * d)
+        self._v = np.empty(self.feature.size)
+        self._le = np.empty(n * bits, dtype=bool)
+        self._leaf = np.empty(n, dtype=np.intp)
+        self._values = np.empty(n)
+
+    def raw(self, x: np.ndarray) -> np.ndarray:
+        """Sum of the leaf values per class of the row ``x`` (n_features,)."""
+        d, x2 = self.n_features, self._x2
+        np.copyto(x2[:d], x[:d])
+        np.fmax(x[:d], -np.inf, out=x2[d:])  # NaN -> -inf (fmax ignores a NaN)
+        x2.take(self.feature, out=self._v, mode="clip")  # indices < 2 d by construction
+        np.less_equal(self._v, self.threshold, out=self._le)
+        code = np.packbits(self._le).view(self._code)  # a whole number of bytes per tree
+        leaf = self._table.take(code, out=self._leaf, mode="clip")
+        leaf += self._base
+        values = self.leaf_value.take(leaf, out=self._values, mode="clip")
+        return np.add.reduceat(values, self.starts)
+
+
+def _leaf_table(levels: int, bits: int) -> np.ndarray:
+    """Leaf (0 .. 2^levels - 1) each packed outcome code leads to: bit j, from the most
+    significant, is True when split j (breadth first, children of j at 2 j + 1 and
+    2 j + 2) sends the row left."""
+    code = np.arange(1 << bits)
+    node = np.zeros_like(code)
+    for _ in range(levels):
+        left = (code >> (bits - 1 - node)) & 1
+        node = 2 * node + 2 - left
+    return node - ((1 << levels) - 1)
 
 
 class RowWalk:
@@ -172,11 +309,6 @@ class RowWalk:
         order = np.argsort(forest.tree_class, kind="stable")
         self.roots = forest.roots[order]
         self.starts = np.searchsorted(forest.tree_class[order], np.arange(forest.n_classes))
-        # reduceat needs every class to own a tree (an empty class would get a neighbour's)
-        self.usable = bool(
-            forest.roots.size
-            and np.array_equal(np.unique(forest.tree_class), np.arange(forest.n_classes))
-        )
         self.children = np.stack([forest.right, forest.left], axis=1).ravel()  # [2 node + left]
 
     def raw(self, x: np.ndarray) -> np.ndarray:
@@ -261,12 +393,19 @@ class CalibratedRuntime(RuntimeModel):
 
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:
         # the kernel of TemperatureScaledClassifier.predict_joint_log_proba
-        lp = self.inner.predict_log_proba(X)
-        if lp.shape[0] == 1:
-            row = calibrated_row(lp[0], self.temperature, self.epsilon)
-            if row is not None:
-                return row[None, :]
-        return calibrated_log_proba(lp, self.temperature, self.epsilon)
+        Xa = self._rows(X)
+        if Xa.shape[0] == 1:
+            return np.array(self.joint_row(Xa[0]))[None, :]
+        return calibrated_log_proba(
+            self.inner.predict_log_proba(Xa), self.temperature, self.epsilon
+        )
+
+    def joint_row(self, x: np.ndarray) -> list[float]:
+        lp = self.inner.log_proba_row(x)
+        row = calibrated_list(lp, self.temperature, self.epsilon)
+        if row is None:
+            return calibrated_log_proba(np.array([lp]), self.temperature, self.epsilon)[0].tolist()
+        return row
 
 
 def compile_model_data(
@@ -388,6 +527,17 @@ class RuntimeGate:
     def distance(self, X: Any) -> np.ndarray:
         """Novelty score per window, (n,)."""
         return self.novelty.score(as_float_rows(X, len(self.feature_names), "gate"))
+
+    def row_is_unknown(self, x: np.ndarray) -> bool:
+        """:meth:`is_unknown` of one window ``x`` (n_features,) float64: the live loop's
+        path (the score of :meth:`ClassGaussianNovelty.score_row`, no per-window arrays)."""
+        d = len(self.feature_names)
+        if not isinstance(x, np.ndarray) or x.dtype != np.float64 or x.shape != (d,):
+            x = as_float_rows(x, d, "gate")[0]
+        values = x.tolist()  # one numpy call, not two (isinf, any) on a cold window
+        if math.inf in values or -math.inf in values:
+            as_float_rows(x, d, "gate")  # the one-line FeatureError
+        return not self.novelty.score_row(x) <= self.threshold
 
     def is_unknown(self, X: Any) -> np.ndarray:
         """True where no trained class explains the window."""

@@ -24,6 +24,7 @@ delays; the recursion itself runs on the unfloored belief.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, Protocol
 
@@ -102,7 +103,7 @@ class TemporalFilter(Protocol):
 
     classes: list[str]
 
-    def evidence(self, proba: ArrayLike, row: Any = None) -> F64:
+    def evidence(self, proba: ArrayLike, row: Any = None) -> ArrayLike:
         """Tempered log-evidence of one valid window."""
         ...
 
@@ -166,13 +167,24 @@ class HmmForwardFilter:
         off = (1.0 - p_stay) / (K - 1) if K > 1 else 0.0
         self.F = np.full((K, K), off)
         np.fill_diagonal(self.F, p_stay if K > 1 else 1.0)
+        self._Ft = self.F.T.tolist()  # columns of F, for the float-arithmetic step
         self.reset()
+
+    # the belief is kept as floats (a step is a few float operations on K values, cheaper
+    # than numpy calls on K-element arrays); the arrays are views for callers
+    @property
+    def x_post(self) -> F64:
+        return np.array(self._post)
+
+    @property
+    def x_prior(self) -> F64:
+        return np.array(self._prior)
 
     def reset(self) -> None:
         """Back to the uniform belief (no window seen)."""
         K = len(self.classes)
-        self.x_post: F64 = np.full(K, 1.0 / K)
-        self.x_prior: F64 = self.x_post.copy()
+        self._post: list[float] = [1.0 / K] * K
+        self._prior: list[float] = list(self._post)
 
     def batch_evidence(self, proba: ArrayLike, X: Any = None) -> F64:
         """``log(max(p, floor)) / kappa`` per window and class, shape (n, K)."""
@@ -182,22 +194,37 @@ class HmmForwardFilter:
         # Likelihood: y ~ p(c | x) ** (1 / kappa), floored so no class is excluded
         return np.log(np.maximum(p, LIKELIHOOD_FLOOR)) / self.kappa
 
-    def evidence(self, proba: ArrayLike, row: Any = None) -> F64:
-        return self.batch_evidence(np.asarray(proba, dtype=float).reshape(1, -1))[0]
+    def evidence(self, proba: ArrayLike, row: Any = None) -> list[float]:
+        """:meth:`batch_evidence` of one window, in float arithmetic (equal to round-off)."""
+        p = _floats(proba)
+        if len(p) != len(self.classes) or not all(map(math.isfinite, p)):
+            raise ValueError(f"proba must be rows of {len(self.classes)} finite values")
+        return [math.log(max(v, LIKELIHOOD_FLOOR)) / self.kappa for v in p]
 
     def step(self, log_evidence: ArrayLike | None) -> F64:
+        """One hop (offline and live alike, in float arithmetic on the K classes)."""
+        x = self._post
         # Predict: x- = F^T x+   (terrain persists with p_stay, else moves uniformly)
-        self.x_prior = self.F.T @ self.x_post
+        prior = [math.fsum(f * v for f, v in zip(col, x, strict=True)) for col in self._Ft]
+        self._prior = prior
         if log_evidence is None:
             # No evidence: the posterior is the prediction (the prior is held).
-            self.x_post = self.x_prior
+            post = prior
         else:
             # Correct: x+ = y * x- / (y . x-)
-            e = np.asarray(log_evidence, dtype=float)
-            s = np.exp(e - e.max()) * self.x_prior
-            self.x_post = s / s.sum()
+            e = _floats(log_evidence)
+            if len(e) != len(prior):
+                raise ValueError(f"log-evidence must have {len(prior)} values, got {len(e)}")
+            top = max(e)
+            s = [math.exp(a - top) * b for a, b in zip(e, prior, strict=True)]
+            total = sum(s)
+            post = [v / total for v in s]
+        self._post = post
         # Report: (1 - floor) x+ + floor / K
-        return _floored(self.x_post, self.floor)
+        if self.floor <= 0.0:
+            return np.array(post)
+        share = self.floor / len(post)
+        return np.array([(1.0 - self.floor) * v + share for v in post])
 
     def update(self, proba: ArrayLike | None, valid: bool, row: Any = None) -> F64:
         """One hop. ``proba`` is the classifier's output for the window (ignored if invalid).
@@ -207,6 +234,13 @@ class HmmForwardFilter:
         if not valid or proba is None:
             return self.step(None)
         return self.step(self.evidence(proba))
+
+
+def _floats(v: ArrayLike) -> list[float]:
+    """One row of values as floats (a list passes as it is)."""
+    if isinstance(v, list) and all(type(a) is float for a in v):
+        return v
+    return np.asarray(v, dtype=float).ravel().tolist()  # type: ignore[no-any-return]
 
 
 class PhysicsRecursionFilter:

@@ -248,13 +248,13 @@ class LiveClassifier:
             if self.gate is not None:
                 names = self.gate.feature_names
                 with contextlib.suppress(Exception):
-                    self.gate.is_unknown(np.fromiter((row.get(c, math.nan) for c in names), float))
+                    self._gate_unknown(np.fromiter((row.get(c, math.nan) for c in names), float))
         if self.runtime is not None:
             scratch = copy.deepcopy(self.filter)
             xs = [np.fromiter((r.get(c, math.nan) for c in self.features), float) for r in rows]
             for x in [*xs, np.full(len(self.features), math.nan), np.zeros(len(self.features))]:
                 with contextlib.suppress(Exception):  # as below: real windows report it
-                    scratch.update(np.exp(self.runtime.predict_log_proba(x)[0]), True)
+                    scratch.update([math.exp(v) for v in self.runtime.log_proba_row(x)], True)
             return
         import pandas as pd
 
@@ -263,6 +263,11 @@ class LiveClassifier:
         # warm-up only: a model that rejects this row fails on real windows with the reason
         with contextlib.suppress(Exception):
             self.model.predict_proba(X)
+
+    def _gate_unknown(self, x: np.ndarray) -> bool:
+        """The gate's verdict on one window (its one-row path when it has one)."""
+        one = getattr(self.gate, "row_is_unknown", None)
+        return bool(one(x)) if one is not None else bool(self.gate.is_unknown(x)[0])
 
     def _warm_gate(self) -> None:
         """Fill the gate's per-NaN-pattern cache with the patterns valid windows usually
@@ -279,7 +284,7 @@ class LiveClassifier:
                 if mask >> j & 1:
                     x[g] = math.nan
             with contextlib.suppress(Exception):  # real windows report a broken gate
-                self.gate.is_unknown(x)
+                self._gate_unknown(x)
 
     # -- input -------------------------------------------------------------------------
     def push_block(self, stream: str, t_ns: np.ndarray, data: np.ndarray) -> list[Decision]:
@@ -456,7 +461,7 @@ class LiveClassifier:
                 xg = x  # the usual case: the gate reads the model's own columns
             else:
                 xg = np.fromiter((row.get(c, math.nan) for c in names), float, len(names))
-            if self.gate.is_unknown(xg)[0]:
+            if self._gate_unknown(xg):
                 # far from every training window: no label, and no evidence for the filter
                 self.counts["out_of_distribution"] += 1
                 post = self.filter.update(None, False)
@@ -467,31 +472,31 @@ class LiveClassifier:
                 d.compute_cpu_s = time.thread_time() - cpu
                 return d
         proba, X = self._classify(row, x)
-        post = self.filter.update(proba, True, row=X)
+        post = self.filter.update(proba, True, row=X).tolist()
         self.counts["classified"] += 1
-        k = int(np.argmax(post))
+        k = post.index(max(post))  # the first maximum, as np.argmax
         return Decision(
             t=t_end,
             t_ns=t_ns,
             label=self.classes[k],
-            probabilities=dict(zip(self.classes, post.tolist(), strict=True)),
+            probabilities=dict(zip(self.classes, post, strict=True)),
             valid=True,
             reason=REASON_OK,
             class_id=k,
-            confidence=float(post[k]),
-            raw_label=self.classes[int(np.argmax(proba))],
-            raw_probabilities=dict(zip(self.classes, proba.tolist(), strict=True)),
+            confidence=post[k],
+            raw_label=self.classes[proba.index(max(proba))],
+            raw_probabilities=dict(zip(self.classes, proba, strict=True)),
             compute_s=time.perf_counter() - tick,
             compute_cpu_s=time.thread_time() - cpu,
             last_sample_ns=last,
             **window,
         )
 
-    def _classify(self, row: dict[str, Any], x: np.ndarray | None) -> tuple[np.ndarray, Any]:
+    def _classify(self, row: dict[str, Any], x: np.ndarray | None) -> tuple[list[float], Any]:
         """Class probabilities of a valid window, and the 1-row table (None at runtime);
         ``x`` is the row in the runtime model's column order."""
         if self.runtime is not None and x is not None:
-            return np.exp(self.runtime.predict_log_proba(x)[0]), None
+            return [math.exp(v) for v in self.runtime.log_proba_row(x)], None
         import pandas as pd
 
         if self._columns is None:
@@ -499,7 +504,7 @@ class LiveClassifier:
         # one float row; built from an ndarray (a list of lists costs ~50x more)
         x = np.fromiter((row.get(c, math.nan) for c in self._x_names), float, len(self._x_names))
         X = pd.DataFrame(x[None, :], columns=self._columns, copy=False)
-        return np.asarray(self.model.predict_proba(X), dtype=float)[0], X
+        return np.asarray(self.model.predict_proba(X), dtype=float)[0].tolist(), X
 
     def check_stale(
         self, now_ns: int, arrived_ns: Mapping[str, int] | None = None

@@ -162,3 +162,68 @@ def test_row_softmax_and_calibration_equal_the_kernels_and_leave_non_finite_rows
             )
     z = np.array([0.0, -np.inf, 1.0])
     assert log_softmax_row(z) is None and calibrated_row(z, 1.0, 0.1) is None
+
+
+@pytest.mark.parametrize("max_depth", [1, 3, 4, 6])
+def test_one_row_walks_equal_the_batch_forest_exactly_in_their_order(train_test, max_depth):
+    from tracksense.classifiers.runtime import BitTableWalk, RowWalk, row_walk
+
+    train, test = train_test
+    model = _gbm(max_depth=max_depth).fit(train)
+    forest = compile_estimator(model).forest
+    walk = row_walk(forest)
+    # shallow trees (the default depth 3) take the bit table, deeper ones the level walk
+    assert isinstance(walk, BitTableWalk if max_depth <= 4 else RowWalk)
+    X = _matrix(model, test)
+    X[::5, :3] = np.nan  # missing values on both sides of the splits
+    batch = forest.raw(X)
+    reference = RowWalk(forest)
+    for x, expected in zip(X, batch, strict=True):
+        got = walk.raw(x)
+        np.testing.assert_array_equal(got, reference.raw(x))  # same sum order
+        np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-13)
+
+
+def test_a_split_on_nan_sends_nan_right_and_every_value_left():
+    """scikit-learn's split "non-missing left, missing right" has an infinite threshold."""
+    from tracksense.classifiers.kernels import NODE_FIELDS, Forest
+    from tracksense.classifiers.runtime import row_walk
+
+    dtype = [
+        ("value", "f8"), ("feature_idx", "u4"), ("num_threshold", "f8"),
+        ("missing_go_to_left", "u1"), ("left", "u4"), ("right", "u4"), ("depth", "u4"),
+        ("is_leaf", "u1"),
+    ]  # fmt: skip
+    assert {n for n, _ in dtype} == set(NODE_FIELDS)
+    nodes = np.array(
+        [(0, 1, np.inf, 0, 1, 2, 0, 0), (-1.0, 0, 0, 0, 0, 0, 1, 1), (2.0, 0, 0, 0, 0, 0, 1, 1)],
+        dtype=dtype,
+    )
+    forest = Forest.from_node_arrays([[nodes]])
+    walk = row_walk(forest)
+    for x, leaf in (([0.0, 5.0], -1.0), ([0.0, -1e300], -1.0), ([0.0, np.nan], 2.0)):
+        x = np.array(x)
+        assert walk.raw(x).tolist() == forest.raw(x[None])[0].tolist() == [leaf]
+
+
+def test_the_gate_row_path_equals_its_batch_and_refuses_an_infinite_feature(
+    fitted, train_test, tmp_path
+):
+    from tracksense.classifiers.gate import DistanceGate
+    from tracksense.classifiers.runtime import load_runtime_gate
+
+    train, test = train_test
+    gate = DistanceGate(quantile=0.5).fit(train)  # rejects about half: both verdicts
+    runtime = load_runtime_gate(save_model(fitted["gbm"], tmp_path / "g", gate=gate))
+    np.testing.assert_allclose(
+        runtime.distance(test[runtime.feature_names]), gate.distance(test), rtol=1e-10
+    )
+    X = test[runtime.feature_names].to_numpy(dtype=float)
+    assert np.isnan(X).any()
+    expected = runtime.is_unknown(X)
+    assert expected.any() and not expected.all()  # both verdicts are part of the check
+    assert [runtime.row_is_unknown(x) for x in X] == expected.tolist()
+    x = X[0].copy()
+    x[1] = np.inf
+    with pytest.raises(FeatureError, match="infinite"):
+        runtime.row_is_unknown(x)

@@ -152,3 +152,26 @@ def test_evaluate_warns_of_a_class_with_one_run(table, tmp_path, capsys):
     assert seen["accuracy"] >= metrics["accuracy"]  # sand's windows were all unlearnable
     page = (tmp_path / "r" / "index.html").read_text()
     assert "sand (1 run: recall not measurable)" in page
+
+
+def test_hmm_step_in_floats_equals_the_matrix_form():
+    """The one step evaluate and live run (float arithmetic) is the forward recursion
+    x- = F^T x+, x+ = y x- / (y . x-), with the floor mixed into the report only."""
+    rng = np.random.default_rng(3)
+    f = HmmForwardFilter(["a", "b", "c", "d"], p_stay=0.85, kappa=2.5, floor=0.05)
+    x = np.full(4, 0.25)
+    for i in range(40):
+        proba = rng.dirichlet(np.ones(4))
+        valid = i % 7 != 3
+        out = f.update(proba if valid else None, valid)
+        prior = f.F.T @ x
+        if valid:
+            y = np.exp(np.log(np.maximum(proba, 1e-6)) / 2.5)
+            x = y * prior / (y @ prior)
+        else:
+            x = prior
+        np.testing.assert_allclose(f.x_prior, prior, rtol=1e-13)
+        np.testing.assert_allclose(f.x_post, x, rtol=1e-12)
+        np.testing.assert_allclose(out, 0.95 * x + 0.05 / 4, rtol=1e-12)
+    with pytest.raises(ValueError):
+        f.step([0.0, 0.0])  # evidence of another number of classes
