@@ -28,7 +28,12 @@ from tracksense.drivers.samples import (
 )
 from tracksense.drivers.xbus_stream import ImuStreamDecoder
 
-__all__ = ["LoggerStats", "StreamLogger", "open_recording"]
+__all__ = ["SLEW_DIVISOR", "LoggerStats", "StreamLogger", "open_recording"]
+
+# A drop of the IMU's latency floor enters its host times by at most 1/4 of each device
+# step: every interval stays >= 3/4 of the device spacing, above the half-interval margin
+# the live extractor's early close relies on (a drop of 8 ms at 400 Hz takes 13 samples).
+SLEW_DIVISOR = 4
 
 
 @dataclass
@@ -218,22 +223,13 @@ class StreamLogger:
             floor = np.concatenate(([self._imu_offset], floor))
         off_read = np.minimum.accumulate(floor)[-len(starts) :]
         off = np.repeat(off_read, np.diff(np.append(starts, n)))
-        # t = device time + E, E the offset in force: the new floor when the time it gives
-        # is later than the last sample's, else the last one carried on by the device step
-        e = np.empty(n, np.int64)
-        i0 = 0
-        if last is None:
-            e[0], i0 = off[0], 1
-        e_prev = int(e[0]) if last is None else last[0] - last[1]
-        if i0 < n:
-            bounds = np.flatnonzero(np.diff(off[i0:])) + 1 + i0
-            for a, b in zip(np.r_[i0, bounds].tolist(), np.r_[bounds, n].tolist(), strict=True):
-                o = int(off[a])
-                gap = e_prev - o
-                j = 0 if gap <= 0 else int(np.argmax(np.append(d[a:b] > gap, True)))
-                e[a : a + j] = e_prev
-                e[a + j : b] = o
-                e_prev = int(e[b - 1])
+        # e_i = max(off_i, e_(i-1) - step_i // SLEW_DIVISOR) (see _align), as the running
+        # maximum of e_i + C_i, C the cumulated slew allowance
+        C = np.cumsum(d // SLEW_DIVISOR)
+        g = off + C
+        if last is not None:
+            g[0] = max(int(g[0]), last[0] - last[1])  # g_(-1) = the offset in force
+        e = np.maximum.accumulate(g) - C
         out = dev + e
         self._imu_offset = int(off[-1])
         self._imu_last = (int(out[-1]), int(dev[-1]))
@@ -254,8 +250,11 @@ class StreamLogger:
         Serial reads deliver several samples at once, all with the read's host time. The
         device clock spaces them exactly; the smallest host-minus-device offset seen so far
         is the transport latency floor, so device time + that offset is the sample's host
-        time (the usual one-way clock alignment). When the floor drops, time would run
-        backwards; the device spacing from the last sample is kept instead.
+        time (the usual one-way clock alignment). When the floor drops, the offset in force
+        follows it by at most 1 / SLEW_DIVISOR of each device step: taken at once, the
+        drop would shorten one interval by its size (a spacing the stream does not have,
+        which a consumer such as the live extractor's early close takes for its own) or
+        run time backwards.
         """
         timed = [s for s in samples if s.device_t_ns >= 0]
         if not timed:
@@ -268,9 +267,13 @@ class StreamLogger:
             if s.device_t_ns < 0:
                 out.append(s)
                 continue
-            t = s.device_t_ns + self._imu_offset
-            if self._imu_last is not None and t <= self._imu_last[0]:
-                t = self._imu_last[0] + max(1, s.device_t_ns - self._imu_last[1])
+            offset, last = self._imu_offset, self._imu_last
+            if last is not None:
+                step = max(s.device_t_ns - last[1], 0)
+                offset = max(offset, last[0] - last[1] - step // SLEW_DIVISOR)
+            t = s.device_t_ns + offset
+            if last is not None and t <= last[0]:  # a repeated or earlier device time
+                t = last[0] + max(1, s.device_t_ns - last[1])
             self._imu_last = (t, s.device_t_ns)
             out.append(replace(s, t_ns=t))
         return out
