@@ -8,7 +8,8 @@ Simulated campaigns (random scenario, 120 s runs; cached in /tmp/tracksense-benc
 The payload is the operator's declared load (``payload_kg`` column), an input of the
 operating point like speed and grade.
 
-Reproduce: make bench-physics   (or .venv/bin/python benchmarks/bench_physics.py)
+Reproduce: make bench-physics   (or .venv/bin/python benchmarks/bench_physics.py; one part:
+``--only zero,shift`` of ablation, shift, zero, recovery, real; ``--help``)
 """
 
 from __future__ import annotations
@@ -35,9 +36,6 @@ def campaign_table(name: str) -> Any:
     """Feature table of one simulated campaign (cached), with ``payload_kg`` per window."""
     import pandas as pd
 
-    from tracksense.pipeline.extract import extract_files, write_table
-    from tracksense.pipeline.simulate.run import simulate_campaign
-
     spec = CAMPAIGNS[name]
     folder = CACHE / name
     key = json.dumps({**spec, "run_s": RUN_S}, sort_keys=True)
@@ -46,6 +44,10 @@ def campaign_table(name: str) -> Any:
         cached = json.loads(truth_path.read_text())
         if cached.get("key") == key:
             return pd.read_parquet(table_path)
+    # the simulator and the extractor only when the cache misses
+    from tracksense.pipeline.extract import extract_files, write_table
+    from tracksense.pipeline.simulate.run import simulate_campaign
+
     runs = simulate_campaign(
         folder,
         runs_per_terrain=spec["runs"],
@@ -336,6 +338,7 @@ def main() -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from tracksense.config import load_vehicle_config
 
+    only = _sections(sys.argv[1:])
     vehicle = load_vehicle_config()
     t0 = time.perf_counter()
     tables = {name: _rows(campaign_table(name)) for name in CAMPAIGNS}
@@ -345,15 +348,52 @@ def main() -> int:
     print(f"simulated campaigns (cached in {CACHE}): {sizes}; {time.perf_counter() - t0:.0f} s")
     print("accuracy per window, and 'filtered': decided by the model's own temporal filter")
     print("(physics: its hypothesis recursion; GBM/BN: the HMM), p_stay 0.97, kappa 2")
-    ablations(tables["mixed"], vehicle)
-    operating_point_shift(tables["slow_light"], tables["fast_heavy"], vehicle)
-    zero_shot(tables["mixed"], vehicle)
-    parameter_recovery(tables["mixed"], tables["fast_heavy"], campaign_truth("fast_heavy"), vehicle)
-    if "--no-real" not in sys.argv:
+    if "ablation" in only:
+        ablations(tables["mixed"], vehicle)
+    if "shift" in only:
+        operating_point_shift(tables["slow_light"], tables["fast_heavy"], vehicle)
+    if "zero" in only:
+        zero_shot(tables["mixed"], vehicle)
+    if "recovery" in only:
+        truth = campaign_truth("fast_heavy")
+        parameter_recovery(tables["mixed"], tables["fast_heavy"], truth, vehicle)
+    if "real" in only:
         borealtc()
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
-    print("reproduce: make bench-physics   (or .venv/bin/python benchmarks/bench_physics.py)")
+    args = " ".join(sys.argv[1:])
+    print(
+        f"reproduce: make bench-physics   (or .venv/bin/python benchmarks/bench_physics.py {args})"
+    )
     return 0
+
+
+SECTIONS = ("ablation", "shift", "zero", "recovery", "real")
+USAGE = (
+    "usage: bench_physics.py [--only SECTION[,SECTION...]] [--no-real]\n"
+    f"  sections: {', '.join(SECTIONS)} (default: all; --no-real drops BorealTC)"
+)
+
+
+def _sections(argv: list[str]) -> set[str]:
+    """The sections to run, from ``--only a,b`` and ``--no-real``; usage on a bad one."""
+    if "-h" in argv or "--help" in argv:
+        print(USAGE)
+        raise SystemExit(0)
+    chosen = set(SECTIONS)
+    args = iter(argv)
+    for a in args:
+        if a == "--only" or a.startswith("--only="):
+            value = a.split("=", 1)[1] if "=" in a else next(args, "")
+            chosen = {v.strip() for v in value.split(",") if v.strip()}
+        elif a != "--no-real":
+            print(f"bench_physics.py: unknown argument {a!r}\n{USAGE}", file=sys.stderr)
+            raise SystemExit(2)
+    if chosen - set(SECTIONS) or not chosen:
+        print(f"bench_physics.py: unknown section in {sorted(chosen)}\n{USAGE}", file=sys.stderr)
+        raise SystemExit(2)
+    if "--no-real" in argv:
+        chosen.discard("real")
+    return chosen
 
 
 if __name__ == "__main__":

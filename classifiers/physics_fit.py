@@ -181,6 +181,12 @@ def fit_hypothesis(
     _, tau = operating_point(U, vehicle)
     sd = _channel_sd(h, tau)
     channels = [c for c in tm.CHANNELS[:3] if c in Y]  # vibration: solved above
+    # Windows of one run share its payload, moisture and drivetrain temperature: the data
+    # weigh as many samples as runs, not windows, in the fit as in its posterior spread
+    # (else a few runs' shared offset outweighs the literature prior).
+    n_win = sum(int(np.isfinite(Y[c]).sum()) for c in channels)
+    inflate = max(1.0, n_win / max(len(channels), 1) / max(n_runs, 1))
+    data_w = 1.0 / np.sqrt(inflate)
 
     def build(z: np.ndarray) -> tuple[tm.Hypothesis, tm.RunningGear]:
         vals = lo + z[: len(free)] * (hi - lo)
@@ -194,7 +200,7 @@ def fit_hypothesis(
         pred = tm.forward(hyp, U, vehicle, g)
         parts = []
         for c in channels:
-            r = (Y[c] - pred[c][0]) / sd[c]
+            r = data_w * (Y[c] - pred[c][0]) / sd[c]
             parts.append(np.where(np.isfinite(r), r, 0.0))
         parts.append((z[: len(free)] - z0) / PRIOR_SPREAD)
         parts.append((z[len(free) :] - g0) / g_sd)
@@ -208,13 +214,11 @@ def fit_hypothesis(
     x0 = np.clip(x0, bounds[0] + 1e-9, bounds[1] - 1e-9)
     fit = least_squares(residuals, x0, bounds=bounds, method="trf", max_nfev=max_nfev)
     best, best_gear = build(fit.x)
-    # Posterior spread of the parameters; windows of one run are not independent.
-    n_win = sum(int(np.isfinite(Y[c]).sum()) for c in channels)
-    inflate = max(1.0, n_win / max(len(channels), 1) / max(n_runs, 1))
+    # Posterior spread of the parameters: the data rows already carry 1 / inflate.
     J = np.asarray(fit.jac)
     J_data, J_prior = J[: -len(fit.x)], J[-len(fit.x) :]
-    try:  # the data's information shrinks by the inflation, the prior's does not
-        cov = np.linalg.inv(J_data.T @ J_data / inflate + J_prior.T @ J_prior)
+    try:
+        cov = np.linalg.inv(J_data.T @ J_data + J_prior.T @ J_prior)
         spread = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
         spread = np.full(len(fit.x), np.nan)

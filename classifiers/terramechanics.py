@@ -69,6 +69,14 @@ MAX_SLIP = 0.95  # a track asked for more than its maximum thrust spins at this 
 _BISECTION_STEPS = 32  # 0.95 / 2^32: far below any slip that matters
 _V_MIN = 0.05  # m/s: regularises the slip velocity near zero track speed
 _CREEP_M_S = 0.01  # m/s: lateral sliding speed at which Coulomb friction is fully engaged
+# 3rd, 5th, 7th track-pitch harmonics over the 1st [dB] at the paper's speed: the mean over
+# seed 002's four terrains (table 4: -7.7..-11.5, -10.5..-15.0, -11.6..-16.8 dB), the prior
+# of a terrain without a measurement of its own.
+VIB_HARMONICS_DB = (-10.0, -12.8, -14.6)
+VIB_ORDERS = (1, 3, 5, 7)
+# Edge of the fundamental band in the PSD peak search, relative: a window's speed wanders a
+# few per cent, so a harmonic at the band edge is in it for part of the window.
+_BAND_EDGE_REL = 0.04
 
 # Literature ranges: Wong, Theory of Ground Vehicles, tables 2.2-2.4 (as quoted in
 # physics-hypotheses.md section 4) for the soils, extended to the firm frictional soils
@@ -129,8 +137,11 @@ class Hypothesis:
     (:func:`harmonic_level`): ``vib_db`` level of the first track-pitch harmonic at the
     reference speed [dB], ``vib_exponent`` its growth in dB per dB of track speed (2 for
     a chordal amplitude ~ v), ``vib_fc`` [Hz] and ``vib_zeta`` [-] the hull's bounce mode
-    on this terrain, ``vib_turn`` change at a pivot [dB]. ``sigma``/``sigma_turn``: model
-    spread of each channel in straight motion / a pivot (terrain variability).
+    on this terrain, ``vib_turn`` change at a pivot [dB], ``vib_harmonics_db`` the 3rd, 5th
+    and 7th harmonics' levels over the 1st at the reference speed [dB] (the feature is the
+    PSD peak in the fundamental band, a higher harmonic at a low speed).
+    ``sigma``/``sigma_turn``: model spread of each channel in straight motion / a pivot
+    (terrain variability).
     """
 
     name: str
@@ -144,6 +155,7 @@ class Hypothesis:
     vib_fc: float = 12.0
     vib_zeta: float = 0.2
     vib_turn: float = 0.0
+    vib_harmonics_db: tuple[float, float, float] = VIB_HARMONICS_DB
     sigma: tuple[float, float, float, float] = (0.05, 1.5, 0.05, 6.0)
     sigma_turn: tuple[float, float, float, float] | None = None
     source: str = ""
@@ -467,24 +479,50 @@ def mode_gain_db(f: Any, fc: float, zeta: float) -> Any:
     return 20.0 * np.log10(np.maximum(mag, 1e-12))
 
 
-def harmonic_level(h: Hypothesis, s: Any, tau: Any, vehicle: VehicleConfig) -> Any:
-    """Level of the first track-pitch harmonic [dB] at the operating point (s, tau).
+def _in_band(f: np.ndarray, band: tuple[float, float]) -> np.ndarray:
+    """Share of a line at ``f`` [Hz] inside the peak-search band (soft edges)."""
+    lo, hi = band
+    with np.errstate(over="ignore"):
+        up = 1.0 / (1.0 + np.exp(-(f - lo) / (_BAND_EDGE_REL * lo)))
+        down = 1.0 / (1.0 + np.exp(-(hi - f) / (_BAND_EDGE_REL * hi)))
+    return up * down
 
-    The links strike at ``f = v / pitch`` with an amplitude ~ v (chordal excitation,
-    seed 002 eqs. 19-20), through the hull's bounce mode on the terrain: ``vib_db +
-    vib_exponent 10 log10(v / V_REF) + |H(f)| - |H(f_ref)|`` [dB], plus ``vib_turn`` at a
-    pivot (the exponent is held at 2 by a prior; the data move it where the soil damps or
-    the roughness adds).
+
+def harmonic_level(h: Hypothesis, s: Any, tau: Any, vehicle: VehicleConfig) -> Any:
+    """Level [dB] of the acceleration PSD's peak in the fundamental band (``acc_h1_db``) at
+    the operating point (s, tau).
+
+    The links strike at ``f_k = k v / pitch`` (k = 1, 3, 5, 7) with an amplitude ~ v
+    (chordal excitation, seed 002 eqs. 19-20), each through the hull's bounce mode on the
+    terrain: ``L_k = vib_db + d_k + vib_exponent 10 log10(v / V_REF) + |H(f_k)| - |H(k
+    f_ref)|`` [dB], ``d_1 = 0`` and ``d_3..7 = vib_harmonics_db`` (table 4), plus
+    ``vib_turn`` at a pivot. The feature is the highest PSD bin in the vehicle's
+    ``fundamental_band_hz``: the strongest line inside it. Below ``band[0] pitch``
+    the first harmonic leaves the band and the 3rd (then the 5th) is the peak measured,
+    about 10 dB under the 1st, not the 1st extrapolated down the mode's skirt (40 dB per
+    decade more). The exponent is held at 2 by a prior; the data move it where the soil
+    damps or the roughness adds.
     """
     from tracksense.classifiers.operating_point import V_REF
 
     s = np.asarray(s, dtype=float)
     v = V_REF * 10.0 ** (s / 10.0)  # the tracks' mean ground speed [m/s]
-    pitch = vehicle.tracks.pitch_m
-    gain = mode_gain_db(v / pitch, h.vib_fc, h.vib_zeta) - mode_gain_db(
-        V_REF / pitch, h.vib_fc, h.vib_zeta
-    )
-    return h.vib_db + h.vib_exponent * s + gain + h.vib_turn * np.asarray(tau, dtype=float)
+    f1 = v / vehicle.tracks.pitch_m
+    f_ref = V_REF / vehicle.tracks.pitch_m
+    band = tuple(vehicle.features.fundamental_band_hz)
+    power = np.zeros_like(f1)
+    for k, d_k in zip(VIB_ORDERS, (0.0, *h.vib_harmonics_db), strict=True):
+        gain = mode_gain_db(k * f1, h.vib_fc, h.vib_zeta) - mode_gain_db(
+            k * f_ref, h.vib_fc, h.vib_zeta
+        )
+        line = _in_band(k * f1, band) * 10.0 ** ((d_k + gain) / 10.0)
+        power = np.maximum(power, line)  # the peak bin: the strongest line in the band
+    with np.errstate(divide="ignore"):
+        shape = 10.0 * np.log10(np.maximum(power, 1e-30))
+    # no line in the band at all (a crawl): the first harmonic's skirt, not -300 dB
+    skirt = mode_gain_db(f1, h.vib_fc, h.vib_zeta) - mode_gain_db(f_ref, h.vib_fc, h.vib_zeta)
+    shape = np.maximum(shape, skirt)
+    return h.vib_db + h.vib_exponent * s + shape + h.vib_turn * np.asarray(tau, dtype=float)
 
 
 def traversability(

@@ -472,3 +472,65 @@ def test_evaluate_fills_the_reports_physical_estimates(tmp_path):
     page = write_report(m, tmp_path / "rep").read_text()
     mu, sigma = block["sand"]["mu_ground"]
     assert "Physical estimates" in page and f"{mu:.3f} &plusmn; {sigma:.3f}" in page
+
+
+def test_priors_reproduce_seed002_turns_and_currents():
+    """The bank's literature priors predict seed 002's own measurements of its vehicle at
+    the paper's operating points: table 1's equivalent track in the 45 deg/s pivot within
+    2 cm (its K, c, phi, i0 and mu_t were updated on it, soil_priors) and table 2's mean
+    current over asphalt at 0.75 m/s within 0.15 A (f_s: the excess over asphalt on top of
+    asphalt's own f_r). Mutation (classifiers/terramechanics.py ``_steady``, 2026-12-16):
+    ``i_o = i_i = np.zeros_like(W_n)`` (no thrust law) or ``M_r = np.zeros_like(W_n)`` (no
+    turning moment) -> B_s is about the gauge (0.95-1.0 m) and this fails; f_s without
+    asphalt's f_r (the bank before) -> every soil's current is 0.5 A short and it fails."""
+    V, w = soil_priors.SEED002_TURN
+    table2 = {"sand": 26.17, "gravel": 21.77, "mud": 24.01, "asphalt": 21.23}
+    gear = tm.RunningGear(f0=0.1, f1=0.05)
+    straight = {
+        n: tm.forward(BANK[n], inputs(0.75, 0.0), VEHICLE, gear)["current_mean"][0][0]
+        for n in table2
+    }
+    for name, b_s in soil_priors.SEED002_EQUIVALENT_TRACK.items():
+        got = tm.forward(BANK[name], inputs(V, w), VEHICLE, gear)["equivalent_track"][0][0]
+        assert got == pytest.approx(b_s, abs=0.02), name
+        h = BANK[name]
+        for p, v in h.params.items():  # the update stays inside the literature ranges
+            lo, hi = h.range_of(p)
+            assert lo <= v <= hi, (name, p)
+        excess = straight[name] - straight["asphalt"]
+        assert excess == pytest.approx(table2[name] - table2["asphalt"], abs=0.15), name
+
+
+def test_vibration_peak_in_the_band_is_a_higher_harmonic_at_low_speed():
+    """acc_h1_db is the PSD peak in the fundamental band: below band[0] x pitch the first
+    harmonic has left the band and the 3rd (table 4: ~10 dB under the 1st) is the peak, so
+    the level at 0.25 m/s is the 3rd harmonic's, a chordal amplitude ~ v through the hull
+    mode: not the first harmonic 40 dB/decade further down the mode's skirt. At the paper's
+    speed it is table 4's first harmonic. Mutation: the old model (first harmonic only,
+    ``VIB_ORDERS = (1,)``) predicts asphalt at 0.25 m/s 14 dB lower and this fails; an
+    exponent of 0 (no speed law) fails the 0.5 m/s check."""
+    from tracksense.classifiers.operating_point import V_REF
+
+    pitch = VEHICLE.tracks.pitch_m
+    lo, hi = VEHICLE.features.fundamental_band_hz
+    for name in ("asphalt", "sand", "gravel"):
+        h = BANK[name]
+
+        def level(v, h=h):
+            return tm.harmonic_level(h, 10 * np.log10(v / V_REF), 0.0, VEHICLE)
+
+        assert level(V_REF) == pytest.approx(h.vib_db, abs=0.3)
+        v = 0.25
+        assert 3 * v / pitch > lo > v / pitch  # the 3rd in the band, the 1st below it
+        gain = tm.mode_gain_db(3 * v / pitch, h.vib_fc, h.vib_zeta) - tm.mode_gain_db(
+            3 * V_REF / pitch, h.vib_fc, h.vib_zeta
+        )
+        third = h.vib_db + h.vib_harmonics_db[0] + 20 * np.log10(v / V_REF) + gain
+        assert level(v) == pytest.approx(third, abs=0.5), name
+        # in the band, the first harmonic: 2 x 10 log10(v) through the mode
+        v = 0.5
+        gain = tm.mode_gain_db(v / pitch, h.vib_fc, h.vib_zeta) - tm.mode_gain_db(
+            V_REF / pitch, h.vib_fc, h.vib_zeta
+        )
+        assert level(v) == pytest.approx(h.vib_db + 20 * np.log10(v / V_REF) + gain, abs=0.5)
+    assert hi * pitch > V_REF  # the paper's speed keeps its first harmonic in the band
