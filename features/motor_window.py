@@ -26,7 +26,7 @@ from tracksense.features.segmentation import (
     majority,
     segment,
 )
-from tracksense.features.spectra import current_psd_db
+from tracksense.features.spectra import psd_level_db, welch_psd_windows
 from tracksense.features.window_settings import Spans, WindowSettings, group_rows
 
 __all__ = ["current_psd", "motor_window", "pitch_frequency", "track_groups"]
@@ -150,7 +150,7 @@ def track_groups(
 
 
 def current_psd(
-    motors: Mapping[str, np.ndarray],
+    currents: np.ndarray,
     i0: np.ndarray,
     n: np.ndarray,
     fs: np.ndarray,
@@ -160,6 +160,9 @@ def current_psd(
     config: VehicleConfig,
 ) -> None:
     """Current PSD amplitude of the windows ``rows``, one Welch call per window length.
+
+    ``currents`` holds the left and right motor currents (2, samples) [A], ``i0`` / ``n``
+    each window's first sample and sample count, ``fs`` its rate [Hz].
 
     Rate-normalised: the band power of the current over (0, fs/2] divided by the nominal
     bandwidth ``sensors.motor_rate_hz / 2`` instead of the measured one. At the nominal
@@ -171,12 +174,11 @@ def current_psd(
     keys = np.stack([n[rows], nperseg], axis=1)
     for sel in group_rows(rows, keys):
         key = keys[np.searchsorted(rows, sel[0])]
-        idx = i0[sel][:, None] + np.arange(int(key[0]))
         # fs = 1: the mean density per unit of normalised frequency, i.e. the band power
-        # over fs/2; per Hz of the nominal band, -10 log10(nominal rate) dB.
-        db = current_psd_db(
-            motors["current_left"][idx], motors["current_right"][idx], fs=1.0, nperseg=int(key[1])
-        )
+        # over fs/2; per Hz of the nominal band, -10 log10(nominal rate) dB. The windows'
+        # shared Welch segments are transformed once (current_psd_db's values, per window).
+        _, P = welch_psd_windows(currents, i0[sel], length=int(key[0]), fs=1.0, nperseg=int(key[1]))
+        db = psd_level_db(P[0], P[1])
         out["current_psd_db"][sel] = db - 10.0 * np.log10(config.sensors.motor_rate_hz)
 
 

@@ -22,6 +22,7 @@ __all__ = [
     "find_fundamental",
     "harmonics",
     "harmonics_from_psd",
+    "psd_level_db",
     "welch_psd",
     "welch_psd_windows",
 ]
@@ -481,7 +482,14 @@ def current_psd_db(
     both = np.stack([np.asarray(current_left, float), np.asarray(current_right, float)])
     _, Pxx = welch_psd(both, fs=fs, nperseg=nperseg, axis=axis if axis < 0 else axis + 1)
     Pxx = np.moveaxis(Pxx, axis if axis < 0 else axis + 1, -1)
-    mean_lr = 0.5 * (Pxx[0] + Pxx[1])
+    return psd_level_db(Pxx[0], Pxx[1])
+
+
+def psd_level_db(psd_left: np.ndarray, psd_right: np.ndarray) -> np.ndarray:
+    """:func:`current_psd_db` from the two currents' PSDs (..., n_freq) [A^2/Hz]: the mean
+    of ``(P_L + P_R) / 2`` over the non-DC bins [dB re 1 A^2/Hz]; NaN with fewer than 2 bins
+    or a zero PSD."""
+    mean_lr = 0.5 * (psd_left + psd_right)
     if mean_lr.shape[-1] < 2:
         return np.full(mean_lr.shape[:-1], np.nan)
     level = mean_lr[..., 1:].mean(axis=-1)

@@ -312,7 +312,8 @@ def compute_windows(
     # 4. current shape, PSD and equivalent track, vectorised over the windows that have them
     _current_shape(s, out, notes, config=config, settings=settings)
     if psd_rows:
-        current_psd(motors, s.mi0, s.mi1 - s.mi0, s.fs_mot, np.array(psd_rows), out, config=config)
+        rows = np.array(psd_rows)
+        current_psd(s.mot_data[:2], s.mi0, s.mi1 - s.mi0, s.fs_mot, rows, out, config=config)
     if ekf:
         track_groups(ekf, s, out, notes, config=config, settings=settings)
     # 5. per-motion normalisation and the reasons
