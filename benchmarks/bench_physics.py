@@ -99,6 +99,8 @@ def models(vehicle: Any) -> dict[str, Any]:
     return {
         "physics (4 channels)": lambda: PhysicsHypothesisClassifier(vehicle, features=list(PHYS4)),
         "physics (train set, 11)": lambda: PhysicsHypothesisClassifier(vehicle, features=full),
+        # literature priors; only the running gear calibrated, on the train set's asphalt
+        "physics zero-shot (4)": lambda: PhysicsHypothesisClassifier(vehicle, calibrate=False),
         "gbm": lambda: make_classifier("gbm", vehicle=vehicle, calibrated=False),
         "bayesnet": lambda: make_classifier("bayesnet", vehicle=vehicle, calibrated=False),
     }

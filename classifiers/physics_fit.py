@@ -68,11 +68,17 @@ def _channel_sd(h: tm.Hypothesis, tau: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def fit_vibration(
-    h: tm.Hypothesis, U: dict[str, np.ndarray], y: np.ndarray | None, vehicle: VehicleConfig
+    h: tm.Hypothesis,
+    U: dict[str, np.ndarray],
+    y: np.ndarray | None,
+    vehicle: VehicleConfig,
+    n_runs: int | None = None,
 ) -> tm.Hypothesis:
-    """The first harmonic's model (:func:`~.terramechanics.harmonic_level`): the hull mode
+    """The band peak's model (:func:`~.terramechanics.harmonic_level`): the hull mode
     (``vib_fc``, ``vib_zeta``) on a grid inside its range, held by a prior at the
-    hypothesis's values; level and turn change by ridge least squares toward the prior."""
+    hypothesis's values; level and turn change by ridge least squares toward the prior.
+    With ``n_runs`` the windows weigh as that many samples (a run's windows share its
+    pad wear, tension and soil: per-run level offsets of several dB)."""
     if y is None:
         return h
     s, tau = operating_point(U, vehicle)
@@ -80,7 +86,8 @@ def fit_vibration(
     if ok.sum() < _MIN_ROWS:
         return h
     s, tau, y = s[ok], tau[ok], y[ok]
-    noise = h.sigma[3]
+    inflate = max(1.0, ok.sum() / n_runs) if n_runs else 1.0
+    noise = h.sigma[3] * np.sqrt(inflate)
     prior = np.array([h.vib_db, 2.0, h.vib_turn])
     P = np.diag(1.0 / np.array([10.0, 1.0, 10.0]) ** 2)  # dB broad; exponent 2 +/- 1
     (f_lo, f_hi), (z_lo, z_hi) = tm.VIB_RANGES["vib_fc"], tm.VIB_RANGES["vib_zeta"]
@@ -168,7 +175,7 @@ def fit_hypothesis(
     """
     from scipy.optimize import least_squares
 
-    h = fit_vibration(h, U, Y.get("acc_h1_db"), vehicle)
+    h = fit_vibration(h, U, Y.get("acc_h1_db"), vehicle, n_runs)
     free = [p for p in h.free if p in h.params]
     lo = np.array([h.range_of(p)[0] for p in free])
     hi = np.array([h.range_of(p)[1] for p in free])
