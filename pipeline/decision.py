@@ -17,6 +17,9 @@ class Decision:
     Times: ``t`` [s] from the stream origin (the window end for a window), ``t_ns`` the
     same instant in host ns. ``probabilities`` is the filtered posterior; ``raw_*`` the
     classifier's own output for the window (before the filter; empty when not classified).
+    ``estimates``: the physics bank's physical estimates of the window under the filter's
+    hypothesis posterior (``mu_r``, ``c_kpa``, ... each with ``_sigma``; NaN as None), empty
+    for other classifiers.
     """
 
     t: float
@@ -32,6 +35,7 @@ class Decision:
     raw_label: str = ""
     raw_probabilities: dict[str, float] = field(default_factory=dict)
     detail: str = ""
+    estimates: dict[str, float | str | None] = field(default_factory=dict)
     compute_s: float = math.nan  # classifier + filter wall time of this decision [s]
     compute_cpu_s: float = math.nan  # the same, CPU time of the deciding thread [s]
     features_s: float = math.nan  # feature-extraction time per window of its push [s]
@@ -63,6 +67,10 @@ class Decision:
             out["raw_probabilities"] = {k: round(v, 6) for k, v in self.raw_probabilities.items()}
         if self.detail:
             out["detail"] = self.detail
+        if self.estimates:
+            out["estimates"] = {
+                k: round(v, 6) if isinstance(v, float) else v for k, v in self.estimates.items()
+            }
         return out
 
     def to_json(self) -> str:

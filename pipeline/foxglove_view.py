@@ -14,7 +14,9 @@ message's log time and ``timestamp`` are on the recording's clock (host ns of th
 - ``/tracksense/decision``: label, filtered and raw probabilities, reason, validity, window;
 - ``/tracksense/terrain``: the decided terrain and its class id (a state-transitions panel);
 - ``/tracksense/features``: the window's feature row (currents, equivalent track and its
-  variance, harmonic frequencies and levels, mu_r, ...), at the window end;
+  variance, harmonic frequencies and levels, mu_r, ...), at the window end, with the
+  physics bank's physical estimates (``estimates``: mu_r, c, phi, k, drawbar-pull margin,
+  each with its sigma) when it is the classifier;
 - ``/tracksense/motors``, ``/tracksense/imu``: decoded streams, means over 1/50 s bins;
 - ``/tracksense/imu_spectrum``: the Welch PSD of the window's specific force per axis
   (frequency and dB arrays: plot one against the other);
@@ -96,6 +98,18 @@ _TIME = {
 _NUM = {"type": ["number", "null"]}
 
 
+def _estimates_schema() -> dict[str, Any]:
+    from tracksense.classifiers.physics_estimates import ESTIMATE_COLUMNS
+
+    values = {q: _NUM for c in ESTIMATE_COLUMNS for q in (c, f"{c}_sigma")}
+    return {
+        "type": "object",
+        "description": "the physics bank's physical estimates of the window under the "
+        "filter's hypothesis posterior (absent for other classifiers)",
+        "properties": {**values, "p_rigid": _NUM, "hypothesis": {"type": "string"}},
+    }
+
+
 def _schemas(classes: Sequence[str], feature_names: Sequence[str]) -> dict[str, dict[str, Any]]:
     probs = {"type": "object", "properties": {c: _NUM for c in classes}}
     # the same as an array of {label, value}: one plot line per class, for any model
@@ -146,6 +160,7 @@ def _schemas(classes: Sequence[str], feature_names: Sequence[str]) -> dict[str, 
                 "valid": {"type": "boolean"},
                 "invalid_reason": {"type": "string"},
                 **{n: _NUM for n in feature_names},
+                "estimates": _estimates_schema(),
             },
         },
         "motors": {
@@ -436,6 +451,8 @@ class FoxgloveView:
             "invalid_reason": str(row.get("invalid_reason") or ""),
             **values,
         }
+        if d.estimates:
+            msg["estimates"] = dict(d.estimates)
         self._log("features", msg, t_ns)
         spectrum = self._spectrum(t_ns - round((d.t_end - d.t_start) * 1e9), t_ns)
         if spectrum is not None:

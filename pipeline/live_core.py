@@ -165,6 +165,7 @@ class LiveClassifier:
             evidence_tempering,
             make_filter,
             persistence_probability,
+            physics_model_of,
         )
         from tracksense.features.windows import StreamingExtractor
 
@@ -201,6 +202,7 @@ class LiveClassifier:
         self.kappa = kappa
         # the physics recursion needs the estimator; the HMM only the classes
         self.filter = make_filter(self.runtime or model, p_stay=p_stay, kappa=kappa, kind=temporal)
+        self._physics = None if self.runtime is not None else physics_model_of(model)
         floor = STALE_FLOOR_WALL_S * speed
         self.stale_ns = {
             STREAM_IMU: int(max(stale_periods / config.sensors.imu_rate_hz, floor) * 1e9),
@@ -489,8 +491,25 @@ class LiveClassifier:
             compute_s=time.perf_counter() - tick,
             compute_cpu_s=time.thread_time() - cpu,
             last_sample_ns=last,
+            estimates=self._estimates(X),  # after the decision's timing: physics only
             **window,
         )
+
+    def _estimates(self, X: Any) -> dict[str, float | str | None]:
+        """The physics bank's estimates of a classified window under the recursion's
+        hypothesis posterior (the window's own under another filter); empty for other
+        models. NaN (a rigid surface's soil parameters) becomes None (JSON null)."""
+        if self._physics is None or X is None:
+            return {}
+        log_x = getattr(self.filter, "log_x_post", None)
+        proba = None if log_x is None else np.exp(log_x)[None, :]
+        row = self._physics.estimate(X, proba=proba).iloc[0]
+        return {
+            str(k): (float(v) if math.isfinite(v) else None)
+            if isinstance(v, (int, float, np.number))
+            else str(v)
+            for k, v in row.items()
+        }
 
     def _classify(self, row: dict[str, Any], x: np.ndarray | None) -> tuple[list[float], Any]:
         """Class probabilities of a valid window, and the 1-row table (None at runtime);

@@ -1,0 +1,141 @@
+"""The physics bank's physical estimates in the live loop's output (``live`` / ``replay``
+JSON lines and the Foxglove features channel), as the offline ``estimate`` gives them."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+W, H = 4.0, 2.0  # short windows keep the runs short
+
+
+@pytest.fixture(scope="module")
+def physics_case(tmp_path_factory, vehicle):
+    """A zero-shot physics bank (literature priors, running gear on asphalt) fitted on a
+    small campaign, and a gravel -> sand recording it has not seen."""
+    from tracksense.classifiers.physics import PhysicsHypothesisClassifier
+    from tracksense.pipeline.extract import extract_files
+    from tracksense.pipeline.simulate.run import simulate_campaign, simulate_recording
+
+    folder = tmp_path_factory.mktemp("physics_live")
+    runs = simulate_campaign(
+        folder, runs_per_terrain=1, duration_s=56, seed=5, workers=2, progress=False
+    )
+    table = extract_files([r.path for r in runs], window_s=W, hop_s=H, workers=2, progress=False)
+    train = table.table[table.table["valid"]].reset_index(drop=True)
+    model = PhysicsHypothesisClassifier(vehicle=vehicle, calibrate=False)
+    model.fit(train, train["label"])
+    path = simulate_recording(
+        vehicle, [("gravel", 28.0), ("sand", 28.0)], 56.0, folder / "gs.mcap", seed=9
+    )
+    return model, path
+
+
+def test_replay_decisions_carry_the_estimates_of_the_offline_recursion(physics_case, vehicle):
+    from tracksense.classifiers.physics_estimates import ESTIMATE_COLUMNS
+    from tracksense.classifiers.temporal import PhysicsRecursionFilter
+    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.replay import replay_recording
+
+    model, path = physics_case
+    decisions = replay_recording(path, model, config=vehicle, window_s=W, hop_s=H)
+    windows = [d for d in decisions if np.isfinite(d.t_end)]
+    table = extract_recording(path, config=vehicle, window_s=W, hop_s=H).sort_values("t_start")
+    assert len(windows) == len(table) > 10
+    # offline: the same recursion window by window, estimate under its hypothesis posterior
+    f = PhysicsRecursionFilter(model)
+    for d, (_, row) in zip(windows, table.iterrows(), strict=True):
+        X = table.loc[[row.name]]
+        if not bool(row["valid"]):
+            f.update(None, False)
+            assert d.estimates == {}  # nothing is estimated on invalid data
+            continue
+        f.update(None, True, row=X)
+        want = model.estimate(X, proba=np.exp(f.log_x_post)[None, :]).iloc[0]
+        for q in (*ESTIMATE_COLUMNS, *(f"{c}_sigma" for c in ESTIMATE_COLUMNS), "p_rigid"):
+            got, ref = d.estimates[q], float(want[q])
+            if np.isnan(ref):
+                assert got is None, q  # NaN travels as JSON null
+            else:
+                assert got == pytest.approx(ref, rel=1e-9, abs=1e-12), q
+        assert d.estimates["hypothesis"] == str(want["hypothesis"])
+        assert json.loads(d.to_json())["estimates"]["mu_r"] == pytest.approx(
+            d.estimates["mu_r"], abs=1e-6
+        )
+    # physics, not plumbing: sand costs the motors more than gravel (simulator truth
+    # mu_R 0.52 against 0.24), in the windows wholly inside each segment
+    mu = {
+        terrain: np.nanmean(
+            [
+                d.estimates["mu_r"] if d.estimates.get("mu_r") is not None else np.nan
+                for d in windows
+                if d.valid and lo <= d.t_start and d.t_end <= hi
+            ]
+        )
+        for terrain, lo, hi in (("gravel", 0.0, 28.0), ("sand", 28.0, 56.0))
+    }
+    assert mu["sand"] > mu["gravel"] + 0.1, mu
+
+
+def test_gbm_decisions_have_no_estimates():
+    from tracksense.pipeline.decision import Decision
+
+    d = Decision(t=1.0, t_ns=1, label="sand", probabilities={"sand": 1.0}, valid=True,
+                 reason="ok", class_id=0, confidence=1.0)  # fmt: skip
+    assert "estimates" not in d.as_dict()
+    d.estimates = {"mu_r": 0.5, "c_kpa": None, "hypothesis": "sand"}
+    assert json.loads(d.to_json())["estimates"] == d.estimates
+
+
+def test_foxglove_features_channel_carries_the_estimates(physics_case, vehicle):
+    """A real protocol client reads the estimates of every valid window on the features
+    channel, whose schema declares them."""
+    pytest.importorskip("foxglove")
+    pytest.importorskip("websockets")
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from foxglove_client import FoxgloveClient
+
+    from tracksense.classifiers.physics_estimates import ESTIMATE_COLUMNS
+    from tracksense.features.table import FEATURE_COLUMNS
+    from tracksense.pipeline.foxglove_view import TOPICS, FoxgloveView
+    from tracksense.pipeline.live import LiveSim
+    from tracksense.pipeline.live_core import LiveClassifier
+    from tracksense.pipeline.live_runner import LiveRunner
+
+    model, _ = physics_case
+    view = FoxgloveView(
+        "127.0.0.1",
+        0,
+        classes=model.classes_,
+        feature_names=FEATURE_COLUMNS,
+        welch_segment_s=vehicle.features.welch_segment_s,
+    ).start()
+    client = FoxgloveClient(f"ws://127.0.0.1:{view.port}").start()
+    speed = 10.0
+    clf = LiveClassifier(model, vehicle, window_s=W, hop_s=H, speed=speed)
+    sim = LiveSim(vehicle, [("asphalt", 14.0), ("sand", 14.0)], speed=speed, seed=11)
+    runner = LiveRunner(clf, vehicle, *sim.drivers(), speed=speed, sinks=[view.attach(clf)])
+    try:
+        runner.start()
+        sim.start()
+        sim.wait(runner, timeout_s=60)
+        runner.stop()
+    finally:
+        sim.close()
+        view.stop()
+        client.stop()
+    assert client.error is None
+    schema = json.loads(client.channels[TOPICS["features"]]["schema"])
+    declared = set(schema["properties"]["estimates"]["properties"])
+    assert {*ESTIMATE_COLUMNS, *(f"{c}_sigma" for c in ESTIMATE_COLUMNS), "hypothesis"} <= declared
+    valid = {d.t_ns: d for d in runner.decisions if d.valid}
+    feats = [(t, f) for t, f in client.messages[TOPICS["features"]] if t in valid]
+    assert len(feats) == len(valid) >= 3
+    for t, f in feats:
+        assert f["estimates"] == pytest.approx(valid[t].estimates)
+        assert f["estimates"]["mu_r"] is not None and f["estimates"]["mu_r_sigma"] > 0
