@@ -408,37 +408,34 @@ class ClassGaussianNovelty:
         self.precisions = np.linalg.inv(self.covariances)  # (K, d, d)
         # one window (the live loop): per NaN pattern of the raw features, the classes'
         # whitening of its observed ones (see _marginal)
-        self._marginals: dict[bytes, tuple[np.ndarray | None, np.ndarray, np.ndarray, int]] = {}
+        self._marginals: dict[bytes, tuple[Any, ...]] = {}
         self._y = np.empty(d)  # the window less the mean (no allocation per window)
         self._nan = np.empty(d, dtype=bool)  # its NaN pattern
 
-    def _marginal(
-        self, missing: np.ndarray
-    ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray, int]:
+    def _marginal(self, missing: np.ndarray) -> tuple[Any, ...]:
         """For the NaN pattern ``missing``: (observed index, None when every feature is;
-        ``W`` (K p, p); ``r`` (K, p); p observed), cached: a live run sees a handful of
-        patterns. ``|W_k y_o - r_k|^2`` is class k's squared Mahalanobis distance of the
-        window ``y = x - mean``: ``W_k = L_k^T diag(1 / scale_o)`` (the scaling folded
-        in), ``r_k = L_k^T loc_k``, ``M_k = L_k L_k^T`` the precision marginalised over
-        the missing features (the Schur complement)."""
+        ``A`` (K p, p); ``b`` (K, p); observed scales; class locations (K, p); p), cached:
+        a live run sees a handful of patterns. With ``y = x - mean`` and the standardised
+        deviation ``u_k = y_o / scale_o - loc_k``, ``M_k u_k = A_k y_o - b_k``: ``M_k``
+        the class's precision marginalised over the missing features (the Schur
+        complement), ``A_k = M_k diag(1 / scale_o)`` (the scaling folded in) and
+        ``b_k = M_k loc_k``. All classes in one matrix-vector product."""
         key = missing.tobytes()
         hit = self._marginals.get(key)
         if hit is not None:
             return hit
         o, m = np.flatnonzero(~missing), np.flatnonzero(missing)
         if not len(o):
-            return o, np.empty((0, 0, 0)), np.empty((0, 0)), 0
+            return (o, None, None, None, None, 0)
         P = self.precisions
         M = P[:, o][:, :, o]
         if len(m):
             P_mo = P[:, m][:, :, o]
             M = M - P_mo.transpose(0, 2, 1) @ np.linalg.solve(P[:, m][:, :, m], P_mo)
-        # M_k = L_k L_k^T: positive definite (a Schur complement of a positive definite P)
-        Lt = np.linalg.cholesky(0.5 * (M + M.transpose(0, 2, 1))).transpose(0, 2, 1)
-        scale = self.scale[o]
-        r = np.einsum("kpq,kq->kp", Lt, self.locations[:, o])
-        W = np.ascontiguousarray((Lt / scale).reshape(-1, len(o)))
-        hit = (None if not len(m) else o, W, r, len(o))
+        scale, loc = self.scale[o], np.ascontiguousarray(self.locations[:, o])
+        A = np.ascontiguousarray((M / scale).reshape(-1, len(o)))
+        b = np.einsum("kpq,kq->kp", M, loc)
+        hit = (None if not len(m) else o, A, b, scale, loc, len(o))
         if len(self._marginals) >= MAX_CACHED_PATTERNS:
             self._marginals.pop(next(iter(self._marginals)))  # the oldest
         self._marginals[key] = hit
@@ -446,15 +443,17 @@ class ClassGaussianNovelty:
 
     def score_row(self, x: np.ndarray) -> float:
         """Novelty score of one window ``x`` (d,) of raw features; +inf with no finite
-        feature. ~7 numpy calls on the pattern's cached arrays: the live loop's path (each
+        feature. ~10 numpy calls on the pattern's cached arrays: the live loop's path (each
         numpy call costs ~10-20 us on a window after the features' work, cold caches)."""
         y = np.subtract(x, self.mean, out=self._y)
-        o, W, r, p = self._marginal(np.isnan(y, out=self._nan))
+        o, A, b, scale, loc, p = self._marginal(np.isnan(y, out=self._nan))
         if p == 0:
             return math.inf
-        u = (W @ (y if o is None else y.take(o))).reshape(r.shape)  # (K, p)
-        u -= r
-        d2 = min(np.vecdot(u, u).tolist())
+        yo = y if o is None else y.take(o)
+        v = (A @ yo).reshape(b.shape)  # M_k u_k, (K, p)
+        v -= b
+        u = yo / scale - loc  # u_k, (K, p)
+        d2 = min(np.vecdot(u, v).tolist())
         return math.sqrt(max(d2, 0.0) / p)
 
     def score(self, Xa: np.ndarray) -> np.ndarray:
