@@ -444,7 +444,8 @@ class ClassGaussianNovelty:
     def score_row(self, x: np.ndarray) -> float:
         """Novelty score of one window ``x`` (d,) of raw features; +inf with no finite
         feature. ~10 numpy calls on the pattern's cached arrays: the live loop's path (each
-        numpy call costs ~10-20 us on a window after the features' work, cold caches)."""
+        numpy call costs ~10-20 us on a window after the features' work, cold caches).
+        Its buffers are reused: one thread at a time."""
         y = np.subtract(x, self.mean, out=self._y)
         o, A, b, scale, loc, p = self._marginal(np.isnan(y, out=self._nan))
         if p == 0:

@@ -236,7 +236,8 @@ class BitTableWalk:
     NaN as -inf (``-inf <= t``: left); a split whose missing values go left reads the
     second. The per-class sums are one ``reduceat`` in :class:`RowWalk`'s order (equal).
     On a window after the features' work (cold caches), each numpy call costs ~10-20 us:
-    the number of calls, not the arithmetic, is the cost.
+    the number of calls, not the arithmetic, is the cost. Its buffers are reused: one
+    thread at a time (the live loop's classifier thread).
     """
 
     def __init__(self, forest: Forest) -> None:
