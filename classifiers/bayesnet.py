@@ -3,9 +3,18 @@
 Structure: ``Terrain -> every feature node`` (naive Bayes), plus a tree among the features
 (TAN, pgmpy ``TreeSearch``) or extra edges found by hill climbing (pgmpy
 ``HillClimbSearch`` with the naive edges required and no edge into ``Terrain``).
-Continuous features are discretised into quantile bins (sklearn ``KBinsDiscretizer``)
-fitted in :meth:`fit` only, so in cross-validation on training folds only. CPDs come from
-pgmpy's Bayesian estimator with a BDeu prior (or maximum likelihood).
+Continuous features are discretised into quantile bins fitted in :meth:`fit` only, so in
+cross-validation on training folds only. CPDs come from pgmpy's Bayesian estimator with a
+BDeu prior (or maximum likelihood).
+
+What it learns must hold on runs it has not seen. Windows of one run share its payload,
+moisture and track tension, so a window-level score rewards what names a run: fine bins, an
+input that separates the training runs, a weak prior, a tree edge fitted on a tenth of the
+counts. With ``selection="grouped"`` (the default) these are chosen on inner folds grouped
+by run, inside the training data (:mod:`~tracksense.classifiers.bayesnet_selection`): the
+inputs and the bins of each by forward selection on the naive network's held-out log-loss,
+the BDeu strength of each node by the held-out likelihood of its own values, and a TAN
+tree's edges kept only where they lower that log-loss.
 
 A NaN feature is missing evidence. Exact inference runs through pgmpy's
 ``VariableElimination`` with the missing nodes left out of the evidence. The vectorised
@@ -27,6 +36,14 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
+from tracksense.classifiers.bayesnet_selection import (
+    MIN_GAIN,
+    InnerFolds,
+    forward_select,
+    inner_splits,
+    quantile_edges,
+    tempered_nll,
+)
 from tracksense.classifiers.kernels import CLASS_NODE, BayesNetTables, discretise
 from tracksense.classifiers.reference import (
     FeatureTableMixin,
@@ -40,8 +57,8 @@ STRUCTURES = ("naive", "tan", "hill_climb")
 GROUP_COLUMN = "recording"
 # Bin counts tried per feature (those up to ``n_bins``) by the grouped selection.
 BIN_CHOICES = (2, 3, 4, 6, 8, 12, 16)
-_SHORTLIST = 60  # features entering the forward search, ranked by their own held-out score
-_MIN_GAIN = 1e-3  # nats per held-out window a new node must save
+_SHORTLIST = 40  # features entering the forward search, ranked by their own held-out score
+_BIN_SHORTLIST = 3  # and the bin counts of each, the best alone
 # BDeu strengths tried per node ("auto"): from the counts of a handful of windows to a prior
 # that outweighs a short run.
 ESS_CHOICES = (1.0, 5.0, 25.0, 125.0, 625.0)
@@ -64,19 +81,6 @@ def _state(b: int) -> str:
     return f"b{b}"
 
 
-def quantile_edges(col: np.ndarray, n_bins: int) -> np.ndarray:
-    """Edges of ``n_bins`` quantile bins of the finite values of ``col`` (ties merged, as
-    sklearn's KBinsDiscretizer does); the outer edges are infinite. A column with fewer than
-    two distinct values gets one bin."""
-    finite = col[np.isfinite(col)]
-    if len(finite) == 0 or finite.min() == finite.max():
-        return np.array([-np.inf, np.inf])
-    q = np.quantile(finite, np.linspace(0.0, 1.0, n_bins + 1), method="averaged_inverted_cdf")
-    e = np.unique(q)
-    e[0], e[-1] = -np.inf, np.inf
-    return e
-
-
 def _groups_of(X: Any) -> np.ndarray | None:
     """Each window's recording, when the table says (what the inner folds are grouped by)."""
     from tracksense.classifiers.reference import is_table
@@ -86,95 +90,11 @@ def _groups_of(X: Any) -> np.ndarray | None:
     return None
 
 
-def _inner_splits(
-    y_idx: np.ndarray, groups: np.ndarray | None, folds: int
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Inner (train, held-out) folds: grouped by run with 3 runs or more, else by window."""
-    from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
-
-    z = np.zeros(len(y_idx))
-    n_groups = 0 if groups is None else len(np.unique(groups))
-    if n_groups >= 3:
-        split = StratifiedGroupKFold(min(folds, n_groups), shuffle=True, random_state=0)
-        return list(split.split(z, y_idx, groups))
-    most = int(np.bincount(y_idx).max())
-    if most < 2:
-        return []
-    return list(StratifiedKFold(min(folds, most), shuffle=True, random_state=0).split(z, y_idx))
-
-
-def _observed_codes(
-    cols: np.ndarray, edges: Sequence[np.ndarray]
-) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
-    """Rows where every column of a family is observed, and their bin codes per column."""
-    codes = discretise(cols, edges)
-    rows = np.flatnonzero(np.isfinite(codes).all(axis=1))
-    return rows, tuple(codes[rows, k].astype(int) for k in range(codes.shape[1]))
-
-
-def _family_counts(
-    cols: np.ndarray, y: np.ndarray, edges: Sequence[np.ndarray], K: int
-) -> np.ndarray:
-    """Counts (child bins, *parent bins, K) of a family over its fully observed rows (what
-    pgmpy counts: a row with a missing member is left out)."""
-    rows, codes = _observed_codes(cols, edges)
-    shape = (*(len(e) - 1 for e in edges), K)
-    flat = np.ravel_multi_index((*codes, y[rows]), shape)
-    return np.bincount(flat, minlength=int(np.prod(shape))).reshape(shape)
-
-
-def _bdeu_log_cpd(counts: np.ndarray, ess: float) -> np.ndarray:
-    """log CPD of a node from its counts (child state, *parent states), with pgmpy's BDeu
-    pseudo-count ``ess / cells`` in every cell."""
-    alpha = ess / counts.size
-    return np.log(counts + alpha) - np.log(counts.sum(axis=0) + alpha * counts.shape[0])
-
-
-def _held_out_terms(
-    counts: list[np.ndarray],
-    cells: list[tuple[np.ndarray, ...]],
-    y: list[np.ndarray],
-    n: int,
-    K: int,
-    grid: Sequence[float],
-) -> tuple[np.ndarray, float]:
-    """(n, K) held-out log CPD terms of one node over the inner folds, and the BDeu
-    strength of ``grid`` under which the held-out runs' own values are likeliest.
-
-    ``counts[f]`` are the node's counts on the training rows of inner fold f, ``cells[f]``
-    the (child, *parent) codes of its scored rows where the family is observed (index
-    arrays into the held-out block) and ``y[f]`` their classes. Windows of one run share
-    its conditions, so the counts overstate how sure a new run's CPD can be; the prior
-    strength is the one that predicts unseen runs best (empirical Bayes on held-out runs).
-    """
-
-    def gen(a: float) -> float:
-        return sum(
-            float(_bdeu_log_cpd(c, a)[(*cell[1:], yy)].sum())
-            for c, cell, yy in zip(counts, cells, y, strict=True)
-        )
-
-    ess = max(grid, key=gen) if len(grid) > 1 else grid[0]
-    out = np.zeros((n, K))
-    for c, cell in zip(counts, cells, strict=True):
-        out[cell[0]] = _bdeu_log_cpd(c, ess)[tuple(cell[1:])]
-    return out, float(ess)
-
-
-def _tempered_nll(Z: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
-    """Mean held-out negative log-likelihood of softmax(Z / t); Z (..., n, K)."""
-    z = Z / t
-    m = z.max(axis=-1, keepdims=True)
-    lse = m[..., 0] + np.log(np.exp(z - m).sum(axis=-1))
-    return (lse - z[..., np.arange(len(y)), y]).mean(axis=-1)
-
-
 class _Inner(NamedTuple):
-    """Held-out terms of the inner folds grouped by run, kept during one ``fit``."""
+    """What the node selection leaves for the edge pruning, during one ``fit``."""
 
-    splits: list[tuple[np.ndarray, np.ndarray]]
-    scored: list[np.ndarray]  # held-out windows scored, per inner fold
-    y_te: np.ndarray  # their classes, concatenated
+    folds: InnerFolds
+    y_te: np.ndarray  # classes of the scored held-out windows
     S: np.ndarray  # log prior + naive terms of the chosen nodes
     t: float  # temperature at which the log-loss was last minimised
     best: float  # that log-loss
@@ -194,11 +114,14 @@ class BayesNetClassifier(
     structure : {"naive", "tan", "hill_climb"}
         Network structure among the feature nodes.
     n_bins : int
-        Quantile bins per feature (fewer when a feature has few distinct values).
+        Quantile bins per feature (fewer when a feature has few distinct values); with
+        ``selection="grouped"`` the most bins, each feature's count chosen from
+        :data:`BIN_CHOICES` up to it.
     estimator : {"bayes", "mle"}
         CPD estimation: pgmpy Bayesian estimator (BDeu prior) or maximum likelihood.
-    equivalent_sample_size : float
-        BDeu prior strength.
+    equivalent_sample_size : float or "auto"
+        BDeu prior strength; "auto" chooses it per node from :data:`ESS_CHOICES` on the
+        inner folds (with ``selection="grouped"``; 5 otherwise, and for ``Terrain``).
     max_indegree : int
         Maximum number of parents per node in hill climbing (Terrain included).
     scoring_method : str
@@ -208,9 +131,16 @@ class BayesNetClassifier(
         "exact": pgmpy VariableElimination; "vectorized": log-CPD sums only (exact for
         naive Bayes, approximate otherwise: families with a missing parent are dropped).
     max_features : int or None
-        Keep only the ``max_features`` inputs with the highest mutual information with the
-        terrain, chosen in ``fit`` (so on training folds only). Many correlated features
-        make a naive or tree-augmented network overconfident; None keeps every input.
+        At most this many inputs become nodes (None: no cap), chosen in ``fit`` (so on
+        training folds only). Many correlated features make a naive or tree-augmented
+        network overconfident.
+    selection : {"grouped", "mi"}
+        "grouped": inputs, bins and strengths chosen on inner folds grouped by the table's
+        ``recording`` (by window without one), TAN edges pruned on them; "mi": the
+        ``max_features`` inputs of highest mutual information with the terrain on windows,
+        all at ``n_bins``, the whole TAN tree (the behaviour before).
+    inner_folds : int
+        Folds of that inner split (at most the number of runs).
 
     Attributes
     ----------
@@ -377,27 +307,16 @@ class BayesNetClassifier(
         runs the inner model did not see confirm it.
         """
         inner = self._inner
-        K = len(self.classes_)
         col = {n: j for j, n in enumerate(self.node_names_)}
         tree = [(a, b) for a, b in dag_edges if a != CLASS_NODE]
         kept = [(a, b) for a, b in dag_edges if a == CLASS_NODE]
         n_bins = [len(e) - 1 for e in self.bin_edges_]
-        starts = np.cumsum([0] + [len(te) for te in inner.scored])
         changes, strengths = [], []
         for par, child in tree:
             i, p = col[child], col[par]
-            counts, cells, ys = [], [], []
-            for f, ((tr, _), te) in enumerate(zip(inner.splits, inner.scored, strict=True)):
-                e = [quantile_edges(Xa[tr, k], n_bins[k]) for k in (i, p)]
-                counts.append(_family_counts(Xa[tr][:, [i, p]], y_idx[tr], e, K))
-                rows, codes = _observed_codes(Xa[te][:, [i, p]], e)
-                cells.append((starts[f] + rows, *codes))
-                ys.append(y_idx[te][rows])
-            term, a = _held_out_terms(counts, cells, ys, len(inner.y_te), K, self._ess_grid())
+            term, a = inner.folds.family(Xa, [i, p], [n_bins[i], n_bins[p]])
             # a window with the parent missing keeps its naive term
-            rows = np.concatenate([c[0] for c in cells])
-            change = np.zeros_like(term)
-            change[rows] = term[rows] - inner.node_terms[i][rows]
+            change = np.where(term != 0, term - inner.node_terms[i], 0.0)
             changes.append(change)
             strengths.append(a)
         S, t, best = inner.S.astype(float), inner.t, inner.best
@@ -405,10 +324,10 @@ class BayesNetClassifier(
         while live:
             temps = (t / 1.5, t, t * 1.5)
             table = np.array(
-                [[_tempered_nll(S + changes[k], inner.y_te, u) for u in temps] for k in live]
+                [[tempered_nll(S + changes[k], inner.y_te, u) for u in temps] for k in live]
             )
             k = int(table.min(axis=1).argmin())
-            if table[k].min() > best - _MIN_GAIN:
+            if table[k].min() > best - MIN_GAIN:
                 break
             best, t = float(table[k].min()), temps[int(table[k].argmin())]
             edge = live.pop(k)
@@ -416,6 +335,19 @@ class BayesNetClassifier(
             kept.append(tree[edge])
             ess[tree[edge][1]] = strengths[edge]
         return kept
+
+    @staticmethod
+    def _solo(
+        fold: InnerFolds,
+        base: np.ndarray,
+        y: np.ndarray,
+        Xa: np.ndarray,
+        j: int,
+        choices: list[int],
+    ) -> np.ndarray:
+        """Held-out log-loss of feature j alone at each bin choice, best temperature."""
+        Z = base + fold.terms(Xa, j, choices)[0]
+        return np.min([tempered_nll(Z, y, u) for u in (1.0, 2.0, 4.0)], axis=0)
 
     def _ess_grid(self) -> tuple[float, ...]:
         """BDeu strengths the inner folds choose from (one when it is given)."""
@@ -486,23 +418,22 @@ class BayesNetClassifier(
 
     def _select_grouped(
         self, Xa: np.ndarray, y_idx: np.ndarray, groups: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Inputs kept as nodes and the bins of each: forward selection of (feature, bins)
-        by the naive network's held-out log-loss on inner folds grouped by run.
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Inputs kept as nodes, the bins and the BDeu strength of each: forward selection
+        of (feature, bins) by the naive network's log-loss on inner folds grouped by run.
 
-        Every quantity is fitted on the inner training rows (bin edges included) and scored
-        on runs they do not contain, so a feature or a bin count that only separates the
-        windows of runs already seen scores nothing. The log-loss is taken at the best
-        temperature (searched around the previous one), as the calibration will use it: a
-        node is kept when it adds evidence, not confidence. A node redundant with the chosen
-        ones makes the product of likelihoods overconfident and is not kept.
+        Everything is fitted on the inner training rows (bin edges included) and scored on
+        runs they do not contain, so a feature or a bin count that only separates windows
+        of runs already seen gains nothing. The log-loss is taken at the best temperature,
+        as the calibration will: a node is kept when it adds evidence, not confidence (one
+        redundant with the chosen ones makes the product of likelihoods overconfident).
         """
         d = Xa.shape[1]
         K = len(self.classes_)
         cap = d if self.max_features is None else self.max_features
         if cap < 1:
             raise ValueError(f"max_features={self.max_features}: need at least 1")
-        splits = _inner_splits(y_idx, groups, self.inner_folds)
+        splits = inner_splits(y_idx, groups, self.inner_folds)
         # held-out windows of classes their inner training rows hold are scored
         scored = [te[np.isin(y_idx[te], y_idx[tr])] for tr, te in splits]
         self._inner = None
@@ -511,85 +442,30 @@ class BayesNetClassifier(
             return np.ones(d, dtype=bool), np.full(d, self.n_bins), np.full(d, ess)
         choices = [b for b in BIN_CHOICES if b < self.n_bins] + [self.n_bins]
         y_te = np.concatenate([y_idx[te] for te in scored])
-        ess = self._class_ess()
-
-        probs = [np.linspace(0.0, 1.0, b + 1) for b in choices]
-        cuts = np.cumsum([len(q) for q in probs])[:-1]
-
-        starts = np.cumsum([0] + [len(te) for te in scored])
-        grid = self._ess_grid()
-
-        def terms(j: int) -> tuple[np.ndarray, list[float]]:
-            """(bin choices, scored windows, K) held-out log CPD terms of feature j, and the
-            prior strength of each bin choice."""
-            counts: list[list[np.ndarray]] = [[] for _ in choices]
-            cells: list[list[tuple[np.ndarray, ...]]] = [[] for _ in choices]
-            ys: list[list[np.ndarray]] = [[] for _ in choices]
-            for f, ((tr, _), te) in enumerate(zip(splits, scored, strict=True)):
-                col = Xa[tr, j]
-                finite = col[np.isfinite(col)]
-                if len(finite) and finite.min() < finite.max():
-                    q = np.quantile(finite, np.concatenate(probs), method="averaged_inverted_cdf")
-                    cut = np.split(q, cuts)
-                else:
-                    cut = [finite[:1]] * len(choices)  # constant: one bin
-                for i, qb in enumerate(cut):
-                    e = np.unique(qb) if len(qb) else np.zeros(1)
-                    e = np.array([-np.inf, np.inf]) if len(e) < 2 else e
-                    e[0], e[-1] = -np.inf, np.inf
-                    counts[i].append(_family_counts(Xa[tr][:, [j]], y_idx[tr], [e], K))
-                    rows, codes = _observed_codes(Xa[te][:, [j]], [e])
-                    cells[i].append((starts[f] + rows, *codes))
-                    ys[i].append(y_idx[te][rows])
-            out = np.zeros((len(choices), len(y_te), K))
-            strength = []
-            for i in range(len(choices)):
-                out[i], a = _held_out_terms(counts[i], cells[i], ys[i], len(y_te), K, grid)
-                strength.append(a)
-            return out, strength
-
         base = np.concatenate(
             [
                 np.tile(np.log(np.bincount(y_idx[tr], minlength=K) + ess / K), (len(te), 1))
                 for (tr, _), te in zip(splits, scored, strict=True)
             ]
         )
-        # shortlist: each feature alone, at its best bins
-        solo = np.array(
-            [
-                min(_tempered_nll(base + terms(j)[0], y_te, u).min() for u in (1.0, 2.0, 4.0))
-                for j in range(d)
-            ]
+        fold = InnerFolds(splits, scored, y_idx, K, self._ess_grid())
+        # (features, bin choices): each feature alone, at its best temperature
+        solo = np.array([self._solo(fold, base, y_te, Xa, j, choices) for j in range(d)])
+        cand, parts, cand_ess = [], [], []
+        for j in np.argsort(solo.min(axis=1), kind="stable")[: min(_SHORTLIST, d)]:
+            out, strength = fold.terms(Xa, int(j), choices)
+            for i in np.argsort(solo[j], kind="stable")[:_BIN_SHORTLIST]:
+                cand.append((int(j), choices[i]))
+                parts.append(out[i])
+                cand_ess.append(strength[i])
+        L = np.stack(parts).astype(np.float32)
+        chosen, S, t, best = forward_select(
+            L, base.astype(np.float32), y_te, [c[0] for c in cand], cap
         )
-        short = np.argsort(solo, kind="stable")[: min(_SHORTLIST, d)]
-        cand = [(int(j), b) for j in short for b in choices]
-        made = [terms(int(j)) for j in short]
-        L = np.concatenate([m[0] for m in made]).astype(np.float32)
-        cand_ess = [a for m in made for a in m[1]]
-        S, t = base, 1.0
-        best = min(_tempered_nll(S, y_te, u) for u in (1.0, 2.0, 4.0))
-        chosen: dict[int, int] = {}  # feature -> its candidate
-        live = np.ones(len(cand), dtype=bool)
-        while len(chosen) < cap and live.any():
-            idx = np.flatnonzero(live)
-            Z = S[None] + L[idx]
-            temps = (t / 1.5, t, t * 1.5)
-            table = np.stack([_tempered_nll(Z, y_te, u) for u in temps])  # (3, c)
-            k = int(table.min(axis=0).argmin())
-            if table[:, k].min() > best - _MIN_GAIN:
-                break
-            best = float(table[:, k].min())
-            t = temps[int(table[:, k].argmin())]
-            j = cand[idx[k]][0]
-            chosen[j] = int(idx[k])
-            S = S + L[idx[k]]
-            live &= np.array([c[0] != j for c in cand])
-        if not chosen:  # nothing beats the prior: keep the best feature alone
-            chosen[cand[0][0]] = int(np.argmin([_tempered_nll(base + x, y_te, 1.0) for x in L]))
         keep = np.zeros(d, dtype=bool)
         keep[list(chosen)] = True
         picks = [chosen[j] for j in np.flatnonzero(keep)]
-        self._inner = _Inner(splits, scored, y_te, S, t, best, [L[c] for c in picks])
+        self._inner = _Inner(fold, y_te, S, t, best, [L[c] for c in picks])
         bins = np.array([cand[c][1] for c in picks])
         return keep, bins, np.array([cand_ess[c] for c in picks])
 

@@ -57,3 +57,55 @@ def test_missing_paper_columns_are_named(table):
     clf = BayesNetClassifier("paper").fit(table)
     with pytest.raises(FeatureError, match="current_mean"):
         clf.predict(table.drop(columns="current_mean"))
+
+
+def _with_run_code(seed: int = 3):
+    """A table of 24 runs (6 per terrain) plus ``run_code``: one random number per run,
+    the same in all its windows, which names the run and says nothing about the terrain."""
+    from conftest import make_table
+
+    t = make_table(480, windows_per_recording=20, seed=seed)
+    rng = np.random.default_rng(seed)
+    code = {r: rng.uniform() for r in t["recording"].unique()}
+    return t.assign(run_code=t["recording"].map(code))
+
+
+def test_grouped_selection_ignores_a_feature_that_only_names_the_run():
+    t = _with_run_code()
+    # on windows the run's code gives its terrain exactly: mutual information picks it
+    mi = BayesNetClassifier("full", selection="mi", max_features=3).fit(t)
+    assert "run_code" in mi.node_names_
+    # on runs the inner model has not seen it gives nothing
+    grouped = BayesNetClassifier("full", n_bins=8, max_features=3).fit(t)
+    assert "run_code" not in grouped.node_names_
+    assert {"acc_h1_db", "current_mean"} <= set(grouped.node_names_)
+    assert len(grouped.node_names_) <= 3
+
+
+def test_bins_and_prior_strength_are_chosen_per_node_within_bounds(table):
+    clf = BayesNetClassifier("full", n_bins=6).fit(table)
+    assert all(2 <= len(e) - 1 <= 6 for e in clf.bin_edges_)
+    # the chosen BDeu strength shows in the CPDs: none is the bare frequencies
+    for node in clf.node_names_:
+        assert (clf.cpds_[node] > 0).all()
+    # without run identity (an array) the inner folds are by window; the fit still works
+    X = table[["equivalent_track", "current_mean", "acc_h1_db", "current_psd_db"]].to_numpy()
+    arr = BayesNetClassifier(n_bins=6).fit(X, table["label"].to_numpy())
+    assert (arr.predict(X) == table["label"].to_numpy()).mean() > 0.8
+
+
+def test_tan_keeps_only_edges_that_held_out_runs_confirm():
+    t = _with_run_code()
+    rng = np.random.default_rng(5)
+    # a copy of current_mean plus noise: dependent on it within every run and class
+    t = t.assign(current_twin=t["current_mean"] + rng.normal(scale=0.05, size=len(t)))
+    clf = BayesNetClassifier(
+        ["current_mean", "current_twin", "acc_h1_db", "run_code"], structure="tan", n_bins=8
+    ).fit(t)
+    tree = [(a, b) for a, b in clf.edges_ if a != "Terrain"]
+    names = set(clf.node_names_)
+    assert all(a in names and b in names for a, b in tree)
+    assert len(tree) <= len(names) - 1
+    exact = clf.predict_joint_log_proba(t.iloc[:50], inference="exact")
+    fast = clf.predict_joint_log_proba(t.iloc[:50])
+    assert np.allclose(exact - exact.max(1, keepdims=True), fast - fast.max(1, keepdims=True))
