@@ -4,7 +4,9 @@
 the 30 inputs of highest mutual information with the terrain on windows, 8 quantile bins
 each, BDeu strength 5. "now" is the same call today: inputs, bins per input and BDeu
 strength per node chosen by the naive network's log-loss on inner folds grouped by run,
-tree edges kept only where those folds gain. "now, 16 bins" lets the bins go to 16.
+tree edges kept only where those folds gain. (Letting the bins go to 16 instead of 8 gave
+0.809 against 0.803 per window on BorealTC, uncalibrated, and 0.923 against 0.929 on the
+simulated campaign: not kept as a variant.)
 
 Each variant goes through the very code of ``tracksense evaluate --classifier bayesnet
 --cv run --temporal hmm`` (calibration, gate and filter fitted inside each training fold):
@@ -39,11 +41,7 @@ BEFORE = dict(
     structure="tan", n_bins=8, max_features=30, selection="mi", equivalent_sample_size=5.0
 )
 NOW = dict(structure="tan", n_bins=8, max_features=30)
-VARIANTS: dict[str, dict[str, Any]] = {
-    "before": BEFORE,
-    "now": NOW,
-    "now, 16 bins": {**NOW, "n_bins": 16},
-}
+VARIANTS: dict[str, dict[str, Any]] = {"before": BEFORE, "now": NOW}
 
 
 @contextmanager
