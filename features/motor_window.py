@@ -26,7 +26,8 @@ from tracksense.features.segmentation import (
     majority,
     segment,
 )
-from tracksense.features.spectra import psd_level_db, welch_psd_windows
+from tracksense.features.spectra import psd_level_db
+from tracksense.features.welch import SegmentSpectra, welch_psd_windows
 from tracksense.features.window_settings import Spans, WindowSettings, group_rows
 
 __all__ = ["current_psd", "motor_window", "pitch_frequency", "track_groups"]
@@ -158,11 +159,14 @@ def current_psd(
     out: dict[str, Any],
     *,
     config: VehicleConfig,
+    t: np.ndarray | None = None,
+    spectra: SegmentSpectra | None = None,
 ) -> None:
     """Current PSD amplitude of the windows ``rows``, one Welch call per window length.
 
     ``currents`` holds the left and right motor currents (2, samples) [A], ``i0`` / ``n``
-    each window's first sample and sample count, ``fs`` its rate [Hz].
+    each window's first sample and sample count, ``fs`` its rate [Hz]; ``t`` the sample
+    times [s] and ``spectra`` the stream's Welch segments kept between calls (optional).
 
     Rate-normalised: the band power of the current over (0, fs/2] divided by the nominal
     bandwidth ``sensors.motor_rate_hz / 2`` instead of the measured one. At the nominal
@@ -177,7 +181,10 @@ def current_psd(
         # fs = 1: the mean density per unit of normalised frequency, i.e. the band power
         # over fs/2; per Hz of the nominal band, -10 log10(nominal rate) dB. The windows'
         # shared Welch segments are transformed once (current_psd_db's values, per window).
-        _, P = welch_psd_windows(currents, i0[sel], length=int(key[0]), fs=1.0, nperseg=int(key[1]))
+        _, P = welch_psd_windows(
+            currents, i0[sel], length=int(key[0]), fs=1.0, nperseg=int(key[1]), t=t,
+            spectra=spectra,
+        )  # fmt: skip
         db = psd_level_db(P[0], P[1])
         out["current_psd_db"][sel] = db - 10.0 * np.log10(config.sensors.motor_rate_hz)
 

@@ -10,9 +10,10 @@ one call (a 2-D array with ``axis=-1``).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from functools import lru_cache
 
 import numpy as np
+
+from tracksense.features.welch import welch_psd, welch_psd_windows
 
 __all__ = [
     "EDGE_BIN_FRACTION",
@@ -39,156 +40,6 @@ EDGE_BIN_FRACTION = 0.01
 # passes the measured one by a hair.
 NYQUIST_BIN_FRACTION = 0.5
 _NEIGHBOURS = np.arange(-1, 2)
-
-
-def welch_psd(
-    x: np.ndarray,
-    *,
-    fs: float,
-    nperseg: int,
-    axis: int = -1,
-    window: str = "hann",
-) -> tuple[np.ndarray, np.ndarray]:
-    """One-sided Welch PSD: :func:`scipy.signal.welch` with 50 % overlap, each segment
-    mean-detrended, density scaling, the mean over segments.
-
-    The segments are one strided view and go through one :func:`scipy.fft.rfft` call, the
-    window from :func:`scipy.signal.get_window` (cached): ``scipy.signal.welch`` detrends and
-    transforms segment by segment, whose per-call overhead, not the FFT, dominates a 10 s
-    window (1.5 -> 0.6 ms for six IMU axes, 0.5 -> 0.06 ms for two currents; batches of 128
-    windows are faster too). Equal to ``scipy.signal.welch`` to round-off (tested).
-
-    Parameters
-    ----------
-    x : ndarray
-        Signal(s), uniformly sampled along ``axis`` [unit].
-    fs : float
-        Sample rate [Hz].
-    nperseg : int
-        Segment length [samples]; clipped to the signal length.
-    axis : int
-        Time axis.
-    window : str
-        Window name understood by :func:`scipy.signal.get_window`.
-
-    Returns
-    -------
-    f : ndarray
-        Frequencies [Hz].
-    Pxx : ndarray
-        PSD [unit^2/Hz], frequency along ``axis``.
-    """
-    from numpy.lib.stride_tricks import sliding_window_view
-    from scipy.fft import rfftfreq
-
-    x = np.moveaxis(np.asarray(x, dtype=float), axis, -1)
-    nperseg = int(max(1, min(nperseg, x.shape[-1])))
-    step = nperseg - nperseg // 2
-    segs = sliding_window_view(x, nperseg, axis=-1)[..., ::step, :]
-    re2, im2 = _segment_powers(segs, window, nperseg)
-    P = re2.sum(axis=-2)
-    P += im2.sum(axis=-2)
-    _density(P, fs=fs, nperseg=nperseg, window=window, segments=segs.shape[-2])
-    return rfftfreq(nperseg, 1.0 / fs), np.moveaxis(P, -1, axis)
-
-
-def welch_psd_windows(
-    x: np.ndarray,
-    starts: np.ndarray,
-    *,
-    length: int,
-    fs: float,
-    nperseg: int,
-    window: str = "hann",
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`welch_psd` of the windows ``x[..., s : s + length]`` for each ``s`` in
-    ``starts``, each distinct segment transformed once.
-
-    Windows that overlap by a whole number of Welch steps (50 % overlapping windows of a
-    stream at a steady rate: a 10 s window at a 5 s hop shares 4 of its 9 segments with
-    the next) share those segments' spectra; each window's PSD is the mean of its own
-    segments, in the same order, so it equals :func:`welch_psd` of that window alone to
-    round-off (tested).
-
-    Parameters
-    ----------
-    x : ndarray
-        Stream(s) (..., samples), uniformly sampled along the last axis [unit].
-    starts : ndarray
-        (w,) first sample of each window [samples].
-    length : int
-        Samples per window (>= 1; ``starts + length`` within the stream).
-    fs : float
-        Sample rate [Hz].
-    nperseg : int
-        Segment length [samples]; clipped to ``length``.
-    window : str
-        Window name understood by :func:`scipy.signal.get_window`.
-
-    Returns
-    -------
-    f : ndarray
-        Frequencies [Hz].
-    Pxx : ndarray
-        (..., w, n_freq) PSD of each window [unit^2/Hz].
-    """
-    from numpy.lib.stride_tricks import sliding_window_view
-    from scipy.fft import rfftfreq
-
-    x = np.asarray(x, dtype=float)
-    nperseg = int(max(1, min(nperseg, length)))
-    step = nperseg - nperseg // 2
-    n_seg = (length - nperseg) // step + 1
-    seg_starts = np.asarray(starts, dtype=np.int64)[:, None] + step * np.arange(n_seg)
-    if seg_starts.shape[0] == 1:  # one window (the live loop): its segments, no search
-        first, which = seg_starts[0], None
-    else:
-        first, which = np.unique(seg_starts, return_inverse=True)
-        which = which.reshape(seg_starts.shape)
-    view = sliding_window_view(x, nperseg, axis=-1)
-    if first.size > 1 and (np.diff(first) == first[1] - first[0]).all():
-        segs = view[..., first[0] : first[-1] + 1 : first[1] - first[0], :]  # a strided view
-    else:
-        segs = view[..., first, :]
-    re2, im2 = _segment_powers(segs, window, nperseg)
-    if which is None:
-        P = re2.sum(axis=-2)[..., None, :]
-        P += im2.sum(axis=-2)[..., None, :]
-    else:
-        P = re2[..., which, :].sum(axis=-2)
-        P += im2[..., which, :].sum(axis=-2)
-    _density(P, fs=fs, nperseg=nperseg, window=window, segments=n_seg)
-    return rfftfreq(nperseg, 1.0 / fs), P
-
-
-def _segment_powers(segs: np.ndarray, window: str, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
-    """Squared real and imaginary parts of each mean-detrended, windowed segment's
-    spectrum (..., segment, n_freq)."""
-    from scipy.fft import rfft
-
-    w, _ = _window(window, nperseg)
-    # in place where it can be: each fresh temporary of a batch is page faults, not FLOPs
-    d = segs - segs.mean(axis=-1, keepdims=True)
-    d *= w
-    S = rfft(d, axis=-1)
-    del d
-    return np.square(S.real), np.square(S.imag)
-
-
-def _density(P: np.ndarray, *, fs: float, nperseg: int, window: str, segments: int) -> None:
-    """Summed segment powers ``P`` (..., n_freq) to the one-sided density, in place."""
-    P *= _window(window, nperseg)[1] / (fs * segments)  # the mean over segments
-    P[..., 1 : None if nperseg % 2 else -1] *= 2.0  # one-sided: all but DC (and Nyquist)
-
-
-@lru_cache(maxsize=64)
-def _window(name: str, n: int) -> tuple[np.ndarray, float]:
-    """Periodic window of ``n`` samples and the density scale ``1 / sum(w^2)``."""
-    from scipy.signal import get_window
-
-    w = get_window(name, n)
-    w.setflags(write=False)
-    return w, float(1.0 / (w * w).sum())
 
 
 def _to_db(p: np.ndarray) -> np.ndarray:

@@ -63,11 +63,7 @@ from tracksense.features.motor_window import (
 )
 from tracksense.features.rates import median
 from tracksense.features.resistance import tilt_from_gravity
-from tracksense.features.spectra import (
-    band_power_db,
-    harmonics_from_psd,
-    welch_psd_windows,
-)
+from tracksense.features.spectra import band_power_db, harmonics_from_psd
 from tracksense.features.table import (
     ACC_BANDS_HZ,
     CONTRACT_COLUMNS,
@@ -76,6 +72,7 @@ from tracksense.features.table import (
     IMU_BANDS_HZ,
     band_column,
 )
+from tracksense.features.welch import SegmentSpectra, welch_psd_windows
 from tracksense.features.window_settings import Spans, WindowSettings, group_rows
 
 __all__ = ["IMU_COLUMNS", "MOTOR_COLUMNS", "compute_windows", "statistics_band_warning"]
@@ -169,6 +166,8 @@ def _imu_features(
     *,
     config: VehicleConfig,
     base_hz: np.ndarray,
+    t: np.ndarray | None = None,
+    spectra: SegmentSpectra | None = None,
 ) -> None:
     """IMU features of the windows ``rows``, vectorised over windows of equal length.
 
@@ -178,7 +177,8 @@ def _imu_features(
     ``[0, imu_statistics_hz]`` (:mod:`.band_limit`), so they do not depend on the rate.
 
     Welch is run with ``fs = 1`` and rescaled per window (``f * fs``, ``Pxx / fs``), so that
-    windows whose sample rates differ by timing jitter still share one call.
+    windows whose sample rates differ by timing jitter still share one call; with
+    ``spectra`` (and the sample times ``t``), its segments kept from earlier calls are reused.
     """
     seg = config.features.welch_segment_s
     band_hz = config.statistics_hz()[0]
@@ -197,7 +197,9 @@ def _imu_features(
         else:  # per axis: (window, sample)
             X = data[:, i0[sel][:, None] + np.arange(length)]
         # every axis and window in one call, the segments that windows share once
-        f1, P_all = welch_psd_windows(data, i0[sel], length=length, fs=1.0, nperseg=nps)
+        f1, P_all = welch_psd_windows(
+            data, i0[sel], length=length, fs=1.0, nperseg=nps, t=t, spectra=spectra
+        )
         if len(sel) <= _STACK_WINDOWS:
             # a few windows (the live loop): one scipy call for all axes, its per-call
             # overhead dominates; for many, per axis (the stacked transforms' temporaries
@@ -259,6 +261,7 @@ def compute_windows(
     recording: str = "",
     label: str = "",
     rates_hz: Mapping[str, np.ndarray] | None = None,
+    spectra: Mapping[str, SegmentSpectra] | None = None,
 ) -> dict[str, Any]:
     """Feature columns of the windows starting at ``starts`` (the shared core).
 
@@ -266,9 +269,12 @@ def compute_windows(
     arrays with strictly increasing ``t`` [s]. ``rates_hz`` maps ``"imu"`` and ``"motors"``
     to each window's measured stream rate [Hz] (see :mod:`.rates`); where it is missing or
     NaN, the nominal rate of ``config.sensors``. Returns a dict of column arrays in
-    :data:`~tracksense.features.table.CONTRACT_COLUMNS`.
+    :data:`~tracksense.features.table.CONTRACT_COLUMNS`. ``spectra`` maps ``"imu"`` /
+    ``"motors"`` to the Welch segment spectra kept for that stream between calls
+    (:class:`~.welch.SegmentSpectra`: the same values, computed once).
     """
     nw = starts.size
+    spectra = spectra or {}
     out = _empty_columns(starts, window_s, recording=recording, label=label)
     # 1. the samples of each window, and each stream's validity
     ends = starts + window_s
@@ -299,7 +305,7 @@ def compute_windows(
     s.mot_ok = np.array([not r for r in mot_why], dtype=bool)
     notes: list[list[str]] = [[] for _ in range(nw)]
     # 2. IMU statistics, spectra and harmonics
-    _imu_stage(imu, motors, s, out, notes, config=config, settings=settings)
+    _imu_stage(imu, motors, s, out, notes, config=config, settings=settings, spectra=spectra)
     # 3. per window: motion, segmentation, current statistics, mu_R; EKF inputs collected
     psd_rows: list[int] = []
     ekf: list[tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
@@ -312,8 +318,10 @@ def compute_windows(
     # 4. current shape, PSD and equivalent track, vectorised over the windows that have them
     _current_shape(s, out, notes, config=config, settings=settings)
     if psd_rows:
-        rows = np.array(psd_rows)
-        current_psd(s.mot_data[:2], s.mi0, s.mi1 - s.mi0, s.fs_mot, rows, out, config=config)
+        current_psd(
+            s.mot_data[:2], s.mi0, s.mi1 - s.mi0, s.fs_mot, np.array(psd_rows), out,
+            config=config, t=motors["t"], spectra=spectra.get("motors"),
+        )  # fmt: skip
     if ekf:
         track_groups(ekf, s, out, notes, config=config, settings=settings)
     # 5. per-motion normalisation and the reasons
@@ -355,6 +363,7 @@ def _imu_stage(
     *,
     config: VehicleConfig,
     settings: WindowSettings,
+    spectra: Mapping[str, SegmentSpectra],
 ) -> None:
     """IMU features of the valid windows long enough for a spectrum, and their notes."""
     n_imu = s.ii1 - s.ii0
@@ -366,8 +375,9 @@ def _imu_stage(
             else np.full(n_imu.size, np.nan)
         )
         _imu_features(
-            s.imu_data, s.ii0, n_imu, s.fs_imu, spectral, out, config=config, base_hz=base_hz
-        )
+            s.imu_data, s.ii0, n_imu, s.fs_imu, spectral, out, config=config, base_hz=base_hz,
+            t=imu["t"], spectra=spectra.get("imu"),
+        )  # fmt: skip
     h1, std = out["acc_h1_hz"], out["ax_std"]
     for w in np.flatnonzero(s.imu_ok):
         if n_imu[w] < settings.min_spectral_samples:

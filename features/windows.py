@@ -39,6 +39,7 @@ from tracksense.features.table import (
     FEATURE_COLUMNS,
     rows_to_frame,
 )
+from tracksense.features.welch import SegmentSpectra
 from tracksense.features.window_features import (
     IMU_COLUMNS,
     MOTOR_COLUMNS,
@@ -49,6 +50,8 @@ from tracksense.features.window_settings import WindowSettings
 
 _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
+# The rows of each stream that get Welch spectra (the IMU axes, the motor currents)
+_WELCH_ROWS = {"imu": IMU_COLUMNS[1:], "motors": MOTOR_COLUMNS[1:3]}
 # A stream that closes early is complete for a window end e once its last sample lies within
 # this fraction of its smallest sample interval so far of e: a sample stamped before e could
 # then only still come if the stream's spacing fell below half of anything it has shown.
@@ -190,6 +193,9 @@ class StreamingExtractor:
         self._prev_t = {k: math.nan for k in _STREAMS}  # last sample kept (not a watermark)
         self._min_dt = {k: math.inf for k in _STREAMS}  # smallest sample interval so far
         self._closed_end = -math.inf  # end of the last window computed
+        # Welch segment spectra kept between windows (shared, or computed ahead)
+        self._spectra = {k: SegmentSpectra() for k in _WELCH_ROWS}
+        self._ahead_due: dict[str, tuple[float, float]] = {}  # window start, time [s]
         self._origin = math.nan
         self._k = 0
         k_ctx = config.features.context_windows
@@ -383,12 +389,12 @@ class StreamingExtractor:
         if math.isnan(self._origin):
             self._origin = min(firsts)
         k_hi = math.floor((bound - self._origin - self.window_s) / self.hop_s) + 2
-        if k_hi < self._k:
-            return None
         # the last window ending by the bound, without an array over the time span
         while k_hi >= self._k and self._origin + k_hi * self.hop_s + self.window_s > bound:
             k_hi -= 1
         if k_hi < self._k:
+            if not final:
+                self._ahead()
             return None
         data = {s: self._merged(s) for s in _STREAMS}
         k = windows_with_samples(
@@ -407,9 +413,10 @@ class StreamingExtractor:
             i = int(np.searchsorted(data[s]["t"], next_start, side="left"))
             self._blocks[s] = deque([{n: v[i:] for n, v in data[s].items()}])
         if not has.any():
+            self._forget(next_start)
             return None
         starts = starts[has]
-        return compute_windows(
+        cols = compute_windows(
             data["imu"],
             data["motors"],
             starts,
@@ -419,7 +426,46 @@ class StreamingExtractor:
             recording=self.recording,
             label=self.label,
             rates_hz=self._window_rates(starts + self.window_s),
+            spectra=self._spectra,
         )
+        self._forget(next_start)
+        return cols
+
+    def _forget(self, start: float) -> None:
+        for spectra in self._spectra.values():
+            spectra.forget_before(start)
+
+    def _ahead(self) -> None:
+        """Transform the Welch segments of the next window that its samples so far complete
+        (the live loop: they leave the window's close), at the segment length of the
+        stream's measured rate; kept under their samples' times (:class:`SegmentSpectra`),
+        so the window reads the values it would compute (one of another length is computed
+        then). The buffer is looked at only once a stream's last sample passes the end
+        expected of its next segment."""
+        start = self._origin + self._k * self.hop_s
+        for s, rows in _WELCH_ROWS.items():
+            rate = self.rates[s]
+            due = self._ahead_due.get(s)
+            if due is not None and due[0] == start and self._last[s] < due[1]:
+                continue
+            if not (rate.frozen and self._blocks[s] and math.isfinite(rate.hz)):
+                continue
+            nps = round(self.config.features.welch_segment_s * rate.hz)
+            step = nps - nps // 2
+            data = self._merged(s)
+            self._blocks[s] = deque([data])
+            t = data["t"]
+            i0 = int(np.searchsorted(t, start))
+            avail = min(t.size - i0, math.floor(self.window_s * rate.hz))
+            done = (avail - nps) // step + 1 if nps >= 2 and avail >= nps else 0
+            t0 = float(t[i0]) if i0 < t.size else start
+            self._ahead_due[s] = (start, t0 + (done * step + nps - 1) / rate.hz)
+            if done < 1:
+                continue
+            first = step * np.arange(done)
+            hi = i0 + int(first[-1]) + nps
+            x = np.stack([data[c][i0:hi] for c in rows])
+            self._spectra[s].powers(x, t[i0:hi], first, nps, "hann")
 
     def _merged(self, stream: str) -> dict[str, np.ndarray]:
         blocks = self._blocks[stream]

@@ -1,0 +1,237 @@
+"""Welch power spectral densities: of signals, and of many windows of a stream at once.
+
+:func:`welch_psd` is :func:`scipy.signal.welch` (50 % overlap, mean-detrended segments,
+density scaling) as one strided transform. :func:`welch_psd_windows` takes many windows of
+one stream and transforms each distinct segment once; :class:`SegmentSpectra` keeps a
+stream's segment spectra between calls, so that a window shares the segments of the one
+before it, and those complete before its end can be computed ahead of it (the live loop).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = [
+    "SegmentSpectra",
+    "segment_powers",
+    "segment_views",
+    "welch_psd",
+    "welch_psd_windows",
+]
+
+
+def welch_psd(
+    x: np.ndarray,
+    *,
+    fs: float,
+    nperseg: int,
+    axis: int = -1,
+    window: str = "hann",
+) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided Welch PSD: :func:`scipy.signal.welch` with 50 % overlap, each segment
+    mean-detrended, density scaling, the mean over segments.
+
+    The segments are one strided view and go through one :func:`scipy.fft.rfft` call, the
+    window from :func:`scipy.signal.get_window` (cached): ``scipy.signal.welch`` detrends and
+    transforms segment by segment, whose per-call overhead, not the FFT, dominates a 10 s
+    window (1.5 -> 0.6 ms for six IMU axes, 0.5 -> 0.06 ms for two currents; batches of 128
+    windows are faster too). Equal to ``scipy.signal.welch`` to round-off (tested).
+
+    Parameters
+    ----------
+    x : ndarray
+        Signal(s), uniformly sampled along ``axis`` [unit].
+    fs : float
+        Sample rate [Hz].
+    nperseg : int
+        Segment length [samples]; clipped to the signal length.
+    axis : int
+        Time axis.
+    window : str
+        Window name understood by :func:`scipy.signal.get_window`.
+
+    Returns
+    -------
+    f : ndarray
+        Frequencies [Hz].
+    Pxx : ndarray
+        PSD [unit^2/Hz], frequency along ``axis``.
+    """
+    from numpy.lib.stride_tricks import sliding_window_view
+    from scipy.fft import rfftfreq
+
+    x = np.moveaxis(np.asarray(x, dtype=float), axis, -1)
+    nperseg = int(max(1, min(nperseg, x.shape[-1])))
+    step = nperseg - nperseg // 2
+    segs = sliding_window_view(x, nperseg, axis=-1)[..., ::step, :]
+    re2, im2 = segment_powers(segs, window, nperseg)
+    P = re2.sum(axis=-2)
+    P += im2.sum(axis=-2)
+    _density(P, fs=fs, nperseg=nperseg, window=window, segments=segs.shape[-2])
+    return rfftfreq(nperseg, 1.0 / fs), np.moveaxis(P, -1, axis)
+
+
+def welch_psd_windows(
+    x: np.ndarray,
+    starts: np.ndarray,
+    *,
+    length: int,
+    fs: float,
+    nperseg: int,
+    window: str = "hann",
+    t: np.ndarray | None = None,
+    spectra: SegmentSpectra | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`welch_psd` of the windows ``x[..., s : s + length]`` for each ``s`` in
+    ``starts``, each distinct segment transformed once.
+
+    Windows that overlap by a whole number of Welch steps (50 % overlapping windows of a
+    stream at a steady rate: a 10 s window at a 5 s hop shares 4 of its 9 segments with
+    the next) share those segments' spectra; each window's PSD is the mean of its own
+    segments, in the same order, so it equals :func:`welch_psd` of that window alone to
+    round-off (tested).
+
+    Parameters
+    ----------
+    x : ndarray
+        Stream(s) (..., samples), uniformly sampled along the last axis [unit].
+    starts : ndarray
+        (w,) first sample of each window [samples].
+    length : int
+        Samples per window (>= 1; ``starts + length`` within the stream).
+    fs : float
+        Sample rate [Hz].
+    nperseg : int
+        Segment length [samples]; clipped to ``length``.
+    window : str
+        Window name understood by :func:`scipy.signal.get_window`.
+    t : ndarray, optional
+        Sample times of ``x`` (samples,) [s], strictly increasing; with ``spectra``.
+    spectra : SegmentSpectra, optional
+        Segment spectra of this stream kept from earlier calls (the windows before, or
+        computed ahead): those found are reused, the others computed and added.
+
+    Returns
+    -------
+    f : ndarray
+        Frequencies [Hz].
+    Pxx : ndarray
+        (..., w, n_freq) PSD of each window [unit^2/Hz].
+    """
+    from scipy.fft import rfftfreq
+
+    x = np.asarray(x, dtype=float)
+    nperseg = int(max(1, min(nperseg, length)))
+    step = nperseg - nperseg // 2
+    n_seg = (length - nperseg) // step + 1
+    seg_starts = np.asarray(starts, dtype=np.int64)[:, None] + step * np.arange(n_seg)
+    if seg_starts.shape[0] == 1:  # one window (the live loop): its segments, no search
+        first, which = seg_starts[0], None
+    else:
+        first, which = np.unique(seg_starts, return_inverse=True)
+        which = which.reshape(seg_starts.shape)
+    if spectra is not None and t is not None:
+        re2, im2 = spectra.powers(x, np.asarray(t, dtype=float), first, nperseg, window)
+    else:
+        re2, im2 = segment_powers(segment_views(x, first, nperseg), window, nperseg)
+    if which is None:
+        P = re2.sum(axis=-2)[..., None, :]
+        P += im2.sum(axis=-2)[..., None, :]
+    else:
+        P = re2[..., which, :].sum(axis=-2)
+        P += im2[..., which, :].sum(axis=-2)
+    _density(P, fs=fs, nperseg=nperseg, window=window, segments=n_seg)
+    return rfftfreq(nperseg, 1.0 / fs), P
+
+
+def segment_views(x: np.ndarray, first: np.ndarray, nperseg: int) -> np.ndarray:
+    """The segments of ``x`` (..., samples) starting at the samples ``first`` (increasing)
+    (..., len(first), nperseg): a strided view when they are evenly spaced, else a copy."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    view = sliding_window_view(x, nperseg, axis=-1)
+    if first.size > 1 and (np.diff(first) == first[1] - first[0]).all():
+        return view[..., first[0] : first[-1] + 1 : first[1] - first[0], :]
+    return view[..., first, :]
+
+
+def segment_powers(segs: np.ndarray, window: str, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
+    """Squared real and imaginary parts of the spectrum of each segment of ``segs``
+    (..., segment, nperseg), mean-detrended and windowed: (..., segment, n_freq)."""
+    from scipy.fft import rfft
+
+    w, _ = _window(window, nperseg)
+    # in place where it can be: each fresh temporary of a batch is page faults, not FLOPs
+    d = segs - segs.mean(axis=-1, keepdims=True)
+    d *= w
+    S = rfft(d, axis=-1)
+    del d
+    return np.square(S.real), np.square(S.imag)
+
+
+def _density(P: np.ndarray, *, fs: float, nperseg: int, window: str, segments: int) -> None:
+    """Summed segment powers ``P`` (..., n_freq) to the one-sided density, in place."""
+    P *= _window(window, nperseg)[1] / (fs * segments)  # the mean over segments
+    P[..., 1 : None if nperseg % 2 else -1] *= 2.0  # one-sided: all but DC (and Nyquist)
+
+
+@lru_cache(maxsize=64)
+def _window(name: str, n: int) -> tuple[np.ndarray, float]:
+    """Periodic window of ``n`` samples and the density scale ``1 / sum(w^2)``."""
+    from scipy.signal import get_window
+
+    w = get_window(name, n)
+    w.setflags(write=False)
+    return w, float(1.0 / (w * w).sum())
+
+
+class SegmentSpectra:
+    """The Welch segment spectra of one stream, kept between calls.
+
+    A segment is named by the times of its first and last samples and its length: in a
+    stream whose samples only come in time order (each later than every one before, as
+    :class:`~.windows.StreamingExtractor` keeps them), those name its samples, so a stored
+    spectrum is that of the same samples, to the bit. :meth:`forget_before` drops the
+    segments no later window starts with.
+    """
+
+    def __init__(self) -> None:
+        # (t first, t last, nperseg) -> squared real and imaginary parts, and whether the
+        # arrays are its own (not views into a batch's arrays)
+        self._store: dict[tuple[float, float, int], tuple[np.ndarray, np.ndarray, bool]] = {}
+
+    def __len__(self) -> int:
+        return len(self._store)
+
+    def powers(
+        self, x: np.ndarray, t: np.ndarray, first: np.ndarray, nperseg: int, window: str
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`segment_powers` of the segments of ``x`` (..., samples) at sample times
+        ``t`` [s] starting at ``first`` (increasing sample indices), each computed once."""
+        lo, hi = t[first].tolist(), t[first + (nperseg - 1)].tolist()
+        keys = [(a, b, nperseg) for a, b in zip(lo, hi, strict=True)]
+        store = self._store
+        missing = [j for j, k in enumerate(keys) if k not in store]
+        if missing:
+            miss = first[missing]
+            re2, im2 = segment_powers(segment_views(x, miss, nperseg), window, nperseg)
+            for i, j in enumerate(missing):
+                store[keys[j]] = (re2[..., i, :], im2[..., i, :], False)
+            if len(missing) == len(keys):
+                return re2, im2
+        return (
+            np.stack([store[k][0] for k in keys], axis=-2),
+            np.stack([store[k][1] for k in keys], axis=-2),
+        )
+
+    def forget_before(self, t0: float) -> None:
+        """Drop the segments starting before ``t0`` [s]; the others keep copies of their
+        spectra (not views holding a batch's arrays)."""
+        store = self._store
+        for k in [k for k in store if k[0] < t0]:
+            del store[k]
+        for k, (re2, im2, own) in store.items():
+            if not own:
+                store[k] = (re2.copy(), im2.copy(), True)
