@@ -205,3 +205,48 @@ def test_band_powers_of_all_bands_at_once_equal_band_by_band(windows: int | None
         np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
         # the bins' sums as slices, not over the masked row: round-off apart
         np.testing.assert_allclose(got, want, rtol=1e-13, atol=0, equal_nan=True)
+
+
+def test_segment_spectra_are_reused_and_computed_ahead_with_the_same_values() -> None:
+    """Welch segments kept between windows (shared with the window before, or transformed
+    ahead while a window fills, as in the live loop's small pushes) give the rows of the
+    whole recording pushed at once, to the bit."""
+    from tracksense.config import load_vehicle_config
+    from tracksense.features.welch import SegmentSpectra, welch_psd_windows
+    from tracksense.features.window_features import IMU_COLUMNS, MOTOR_COLUMNS
+    from tracksense.features.windows import StreamingExtractor
+
+    x = np.random.default_rng(10).normal(size=(2, 9000))
+    t = np.arange(x.shape[1]) / 100.0
+    memo = SegmentSpectra()
+    _, first = welch_psd_windows(
+        x, np.array([0]), length=1000, fs=1.0, nperseg=200, t=t, spectra=memo
+    )
+    assert len(memo) == 9
+    memo.forget_before(t[500])  # the next window starts at 5 s: 4 of its 9 segments kept
+    assert len(memo) == 4
+    _, both = welch_psd_windows(
+        x, np.array([0, 500]), length=1000, fs=1.0, nperseg=200, t=t, spectra=memo
+    )
+    np.testing.assert_array_equal(both[:, 0], first[:, 0])  # recomputed: the same bits
+    _, alone = welch_psd_windows(x, np.array([500]), length=1000, fs=1.0, nperseg=200)
+    np.testing.assert_array_equal(both[:, 1], alone[:, 0])
+
+    imu, motors, _ = _imu_blocks(8, seed=11)
+    config = load_vehicle_config()
+    whole = StreamingExtractor(config, 10.0, 5.0, on_warning=lambda _line: None)
+    rows = whole.push_imu(*(imu[c] for c in IMU_COLUMNS))
+    rows += whole.push_motors(*(motors[c] for c in MOTOR_COLUMNS)) + whole.flush()
+    live = StreamingExtractor(config, 10.0, 5.0, on_warning=lambda _line: None)
+    got = []
+    edges = np.arange(0.0, imu["t"][-1] + 0.1, 0.05)  # 50 ms pushes
+    ii, mi = np.searchsorted(imu["t"], edges), np.searchsorted(motors["t"], edges)
+    for k in range(edges.size - 1):
+        got += live.push_motors(*(motors[c][mi[k] : mi[k + 1]] for c in MOTOR_COLUMNS))
+        got += live.push_imu(*(imu[c][ii[k] : ii[k + 1]] for c in IMU_COLUMNS))
+    got += live.flush()
+    assert len(got) == len(rows) >= 10 and sum(r["valid"] for r in rows) >= 10
+    for a, b in zip(rows, got, strict=True):
+        assert a.keys() == b.keys()
+        for k, v in a.items():
+            assert v == b[k] or (isinstance(v, float) and np.isnan(v) and np.isnan(b[k])), k
