@@ -436,33 +436,40 @@ class StreamingExtractor:
             spectra.forget_before(start)
 
     def _ahead(self) -> None:
-        """Transform the Welch segments of the next window that its samples so far complete
-        (the live loop: they leave the window's close), at the segment length of the
-        stream's measured rate; kept under their samples' times (:class:`SegmentSpectra`),
-        so the window reads the values it would compute (one of another length is computed
-        then). The buffer is looked at only once a stream's last sample passes the end
-        expected of its next segment."""
+        """Transform ahead, in one call, the next window's Welch segments but its last (the
+        live loop: off the window's close), once the samples complete them, at the segment
+        length of the stream's measured rate; kept under their samples' times
+        (:class:`SegmentSpectra`): the window reads the values it would compute."""
         start = self._origin + self._k * self.hop_s
         for s, rows in _WELCH_ROWS.items():
-            rate = self.rates[s]
             due = self._ahead_due.get(s)
             if due is not None and due[0] == start and self._last[s] < due[1]:
                 continue
+            rate = self.rates[s]
             if not (rate.frozen and self._blocks[s] and math.isfinite(rate.hz)):
                 continue
             nps = round(self.config.features.welch_segment_s * rate.hz)
             step = nps - nps // 2
+            n_win = round(self.window_s * rate.hz)  # the samples a window should hold
+            want = (n_win - nps) // step if nps >= 2 else 0  # all but the last segment
+            # when the last of them should be complete (checked against the samples)
+            ready = start + ((want - 1) * step + nps - 1) / rate.hz if want >= 1 else math.inf
+            if due is None or due[0] != start:
+                self._ahead_due[s] = (start, ready)
+                if self._last[s] < ready:
+                    continue
             data = self._merged(s)
             self._blocks[s] = deque([data])
             t = data["t"]
             i0 = int(np.searchsorted(t, start))
-            avail = min(t.size - i0, math.floor(self.window_s * rate.hz))
-            done = (avail - nps) // step + 1 if nps >= 2 and avail >= nps else 0
-            t0 = float(t[i0]) if i0 < t.size else start
-            self._ahead_due[s] = (start, t0 + (done * step + nps - 1) / rate.hz)
-            if done < 1:
+            avail = min(t.size - i0, n_win)
+            if want < 1 or avail < want * step + nps - step:
+                # not yet (the first sample after the start came late): at its next sample
+                later = math.nextafter(self._last[s], math.inf) if want >= 1 else math.inf
+                self._ahead_due[s] = (start, later)
                 continue
-            first = step * np.arange(done)
+            self._ahead_due[s] = (start, math.inf)
+            first = step * np.arange(want)
             hi = i0 + int(first[-1]) + nps
             x = np.stack([data[c][i0:hi] for c in rows])
             self._spectra[s].powers(x, t[i0:hi], first, nps, "hann")
