@@ -68,17 +68,11 @@ def _channel_sd(h: tm.Hypothesis, tau: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def fit_vibration(
-    h: tm.Hypothesis,
-    U: dict[str, np.ndarray],
-    y: np.ndarray | None,
-    vehicle: VehicleConfig,
-    n_runs: int | None = None,
+    h: tm.Hypothesis, U: dict[str, np.ndarray], y: np.ndarray | None, vehicle: VehicleConfig
 ) -> tm.Hypothesis:
-    """The band peak's model (:func:`~.terramechanics.harmonic_level`): the hull mode
+    """The first harmonic's model (:func:`~.terramechanics.harmonic_level`): the hull mode
     (``vib_fc``, ``vib_zeta``) on a grid inside its range, held by a prior at the
-    hypothesis's values; level and turn change by ridge least squares toward the prior.
-    With ``n_runs`` the windows weigh as that many samples (a run's windows share its
-    pad wear, tension and soil: per-run level offsets of several dB)."""
+    hypothesis's values; level and turn change by ridge least squares toward the prior."""
     if y is None:
         return h
     s, tau = operating_point(U, vehicle)
@@ -86,8 +80,7 @@ def fit_vibration(
     if ok.sum() < _MIN_ROWS:
         return h
     s, tau, y = s[ok], tau[ok], y[ok]
-    inflate = max(1.0, ok.sum() / n_runs) if n_runs else 1.0
-    noise = h.sigma[3] * np.sqrt(inflate)
+    noise = h.sigma[3]
     prior = np.array([h.vib_db, 2.0, h.vib_turn])
     P = np.diag(1.0 / np.array([10.0, 1.0, 10.0]) ** 2)  # dB broad; exponent 2 +/- 1
     (f_lo, f_hi), (z_lo, z_hi) = tm.VIB_RANGES["vib_fc"], tm.VIB_RANGES["vib_zeta"]
@@ -175,7 +168,7 @@ def fit_hypothesis(
     """
     from scipy.optimize import least_squares
 
-    h = fit_vibration(h, U, Y.get("acc_h1_db"), vehicle, n_runs)
+    h = fit_vibration(h, U, Y.get("acc_h1_db"), vehicle)
     free = [p for p in h.free if p in h.params]
     lo = np.array([h.range_of(p)[0] for p in free])
     hi = np.array([h.range_of(p)[1] for p in free])
@@ -188,12 +181,6 @@ def fit_hypothesis(
     _, tau = operating_point(U, vehicle)
     sd = _channel_sd(h, tau)
     channels = [c for c in tm.CHANNELS[:3] if c in Y]  # vibration: solved above
-    # Windows of one run share its payload, moisture and drivetrain temperature: the data
-    # weigh as many samples as runs, not windows, in the fit as in its posterior spread
-    # (else a few runs' shared offset outweighs the literature prior).
-    n_win = sum(int(np.isfinite(Y[c]).sum()) for c in channels)
-    inflate = max(1.0, n_win / max(len(channels), 1) / max(n_runs, 1))
-    data_w = 1.0 / np.sqrt(inflate)
 
     def build(z: np.ndarray) -> tuple[tm.Hypothesis, tm.RunningGear]:
         vals = lo + z[: len(free)] * (hi - lo)
@@ -207,7 +194,7 @@ def fit_hypothesis(
         pred = tm.forward(hyp, U, vehicle, g)
         parts = []
         for c in channels:
-            r = data_w * (Y[c] - pred[c][0]) / sd[c]
+            r = (Y[c] - pred[c][0]) / sd[c]
             parts.append(np.where(np.isfinite(r), r, 0.0))
         parts.append((z[: len(free)] - z0) / PRIOR_SPREAD)
         parts.append((z[len(free) :] - g0) / g_sd)
@@ -221,11 +208,13 @@ def fit_hypothesis(
     x0 = np.clip(x0, bounds[0] + 1e-9, bounds[1] - 1e-9)
     fit = least_squares(residuals, x0, bounds=bounds, method="trf", max_nfev=max_nfev)
     best, best_gear = build(fit.x)
-    # Posterior spread of the parameters: the data rows already carry 1 / inflate.
+    # Posterior spread of the parameters; windows of one run are not independent.
+    n_win = sum(int(np.isfinite(Y[c]).sum()) for c in channels)
+    inflate = max(1.0, n_win / max(len(channels), 1) / max(n_runs, 1))
     J = np.asarray(fit.jac)
     J_data, J_prior = J[: -len(fit.x)], J[-len(fit.x) :]
-    try:
-        cov = np.linalg.inv(J_data.T @ J_data + J_prior.T @ J_prior)
+    try:  # the data's information shrinks by the inflation, the prior's does not
+        cov = np.linalg.inv(J_data.T @ J_data / inflate + J_prior.T @ J_prior)
         spread = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
         spread = np.full(len(fit.x), np.nan)

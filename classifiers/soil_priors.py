@@ -9,9 +9,10 @@ parameters feed are in terramechanics.py.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
-from tracksense.classifiers.terramechanics import Hypothesis
+from tracksense.classifiers.terramechanics import NO_HARMONICS_DB, Hypothesis, with_params
 
 __all__ = [
     "SEED002_EQUIVALENT_TRACK",
@@ -65,11 +66,17 @@ def literature_hypotheses(kind: str = "tracked") -> list[Hypothesis]:
     model (tests/classifiers/test_physics.py re-derives it). The slip a skid turn needs is
     what table 1 measures; Wong's K of steel grousers (0.6-2.5 cm) gave 1.07-1.16 m where
     the rubber tracks measured 1.16-1.33 m. Vibration: seed 002 table 4, first harmonic
-    [dB] and the 3rd, 5th, 7th over it. ``kind``: "tracked" rubber tracks (f_r 0.03 on
-    asphalt) or "wheeled" tyres (0.015).
+    [dB] and the 3rd, 5th, 7th over it (a track's links; "wheeled": the first line only).
+    ``kind``: "tracked" rubber tracks (f_r 0.03 on asphalt) or "wheeled" tyres (0.015).
     """
     f_r = 0.015 if kind == "wheeled" else 0.03
-    return _rigid_surfaces(f_r) + _soils(f_r)
+    bank = _rigid_surfaces(f_r) + _soils(f_r)
+    if kind == "wheeled":
+        # table 4's harmonics are a track's links; table 1's turn a track's skid on asphalt
+        # (tyres: Wong's rubber-on-asphalt i0 and mu_t)
+        bank = [dataclasses.replace(h, vib_harmonics_db=NO_HARMONICS_DB) for h in bank]
+        bank = [with_params(h, i0=0.1, mu_t=0.7) if h.name == "asphalt" else h for h in bank]
+    return bank
 
 
 def _rigid_surfaces(f_r: float) -> list[Hypothesis]:

@@ -37,8 +37,10 @@ __all__ = [
     "CHANNELS",
     "INPUT_COLUMNS",
     "LOAD_COLUMN",
+    "NO_HARMONICS_DB",
     "RANGES",
     "SHARE_COLUMNS",
+    "VIB_HARMONICS_DB",
     "Hypothesis",
     "RunningGear",
     "as_rigid",
@@ -73,6 +75,8 @@ _CREEP_M_S = 0.01  # m/s: lateral sliding speed at which Coulomb friction is ful
 # seed 002's four terrains (table 4: -7.7..-11.5, -10.5..-15.0, -11.6..-16.8 dB), the prior
 # of a terrain without a measurement of its own.
 VIB_HARMONICS_DB = (-10.0, -12.8, -14.6)
+# A tyre has no links: no measured harmonic content of its lug-pass line, the first only.
+NO_HARMONICS_DB = (-120.0, -120.0, -120.0)
 VIB_ORDERS = (1, 3, 5, 7)
 # Edge of the fundamental band in the PSD peak search, relative: a window's speed wanders a
 # few per cent, so a harmonic at the band edge is in it for part of the window.

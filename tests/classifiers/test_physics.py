@@ -534,3 +534,21 @@ def test_vibration_peak_in_the_band_is_a_higher_harmonic_at_low_speed():
         )
         assert level(v) == pytest.approx(h.vib_db + 20 * np.log10(v / V_REF) + gain, abs=0.5)
     assert hi * pitch > V_REF  # the paper's speed keeps its first harmonic in the band
+
+
+def test_wheeled_bank_keeps_tyre_priors_and_a_single_vibration_line():
+    """Seed 002's tables 1 and 4 measured a rubber track (its skid on asphalt, its links'
+    harmonics): a wheeled bank keeps Wong's tyre values on asphalt and scores the first
+    lug-pass line only, through the hull mode down to any speed."""
+    wheeled = {h.name: h for h in soil_priors.literature_hypotheses("wheeled")}
+    assert (wheeled["asphalt"].params["i0"], wheeled["asphalt"].params["mu_t"]) == (0.1, 0.7)
+    assert BANK["asphalt"].params["mu_t"] != 0.7  # the tracked bank was updated on table 1
+    h = wheeled["sand"]
+    pitch = VEHICLE.tracks.pitch_m
+    v = np.array([0.1, 0.25, 0.5])
+    s = 10 * np.log10(v / 0.75)
+    gain = tm.mode_gain_db(v / pitch, h.vib_fc, h.vib_zeta) - tm.mode_gain_db(
+        0.75 / pitch, h.vib_fc, h.vib_zeta
+    )
+    got = tm.harmonic_level(h, s, np.zeros_like(s), VEHICLE)
+    np.testing.assert_allclose(got, h.vib_db + 2.0 * s + gain, atol=1e-6)
