@@ -63,9 +63,10 @@ def literature_hypotheses(kind: str = "tracked") -> list[Hypothesis]:
     updates Wong's shear (``K``, ``c``, ``phi``) or the rubber's thrust-slip ``i0`` and the
     lateral resistance ``mu_t``: the bounded MAP of those parameters (prior at Wong's
     value, sd a quarter of the range, table 1 with sd 0.02 m) through this module's forward
-    model (tests/classifiers/test_physics.py re-derives it). The slip a skid turn needs is
-    what table 1 measures; Wong's K of steel grousers (0.6-2.5 cm) gave 1.07-1.16 m where
-    the rubber tracks measured 1.16-1.33 m. Vibration: seed 002 table 4, first harmonic
+    model (least_squares at the paper's pivot, ``SEED002_TURN``; tests/classifiers/
+    test_physics.py checks the bank reproduces tables 1 and 2). The slip a skid turn needs
+    is what table 1 measures; Wong's shear-test values (K 0.6-2.5 cm) gave 1.07-1.16 m
+    where the rubber tracks measured 1.16-1.33 m. Vibration: seed 002 table 4, first harmonic
     [dB] and the 3rd, 5th, 7th over it (a track's links; "wheeled": the first line only).
     ``kind``: "tracked" rubber tracks (f_r 0.03 on asphalt) or "wheeled" tyres (0.015).
     """
