@@ -29,13 +29,12 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from tracksense.config import BAND_EDGE_TOL
+
 __all__ = ["BAND_EDGE_TOL", "band_grids", "band_reaches_nyquist", "band_terms", "band_variance"]
 
-# A term within this fraction of the band edge is kept. 2 B T is an integer or a half for
-# round settings (20 Hz x 10 s, 2.5 Hz x 1.7 s), and the measured rate carries the
-# timestamps' resolution (1 us in a candump log: 1e-4 of a 10 ms period); without the
-# margin, floor() of an exact integer flips K, and every band-limited statistic with it.
-BAND_EDGE_TOL = 1e-3
+# A term within BAND_EDGE_TOL of the band edge is kept (tracksense.config says why; the
+# vehicle file's bands are checked against the nominal rate with the same margin).
 
 
 def band_reaches_nyquist(band_hz: float, fs: float) -> bool:

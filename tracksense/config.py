@@ -214,6 +214,13 @@ class FeaturesConfig:
 # passes ~0.8 of its Nyquist, so a recording at half the nominal rate still holds the band.
 STATISTICS_RATE_FRACTION = 0.2
 
+# A band's cosine term within this fraction of the band edge counts as inside it
+# (features.band_limit): a band that close below Nyquist cannot be kept, and is refused.
+# 2 B T is an integer or a half for round settings (20 Hz x 10 s, 2.5 Hz x 1.7 s), and a
+# measured rate carries the timestamps' resolution (1 us in a candump log: 1e-4 of a 10 ms
+# period); without the margin, floor() of an exact integer flips the number of terms.
+BAND_EDGE_TOL = 1e-3
+
 
 @dataclass(frozen=True)
 class ClassificationConfig:
@@ -429,10 +436,12 @@ def _check_statistics_bands(config: VehicleConfig, where: str) -> None:
         ("current_statistics_hz", config.features.current_statistics_hz, "motor_rate_hz"),
     ):
         rate = getattr(config.sensors, rate_key)
-        if value is not None and value >= 0.5 * rate:
+        # the same test as features.band_limit.band_reaches_nyquist, at the nominal rate
+        if value is not None and 2.0 * value * (1.0 + BAND_EDGE_TOL) >= rate:
             raise ConfigError(
                 f"{where}: features.{key} = {value:g}: must lie below the Nyquist frequency "
-                f"{0.5 * rate:g} Hz (sensors.{rate_key} = {rate:g})"
+                f"{0.5 * rate:g} Hz (sensors.{rate_key} = {rate:g}) by more than "
+                f"{BAND_EDGE_TOL:.1%}"
             )
 
 

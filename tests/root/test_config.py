@@ -58,6 +58,29 @@ def test_bad_values_are_one_line_errors(old: str, new: str, key: str):
     assert key in str(err.value) and "v.toml" in str(err.value)
 
 
+def test_statistics_band_at_or_just_below_nyquist_is_refused_as_the_extractor_would():
+    """A band within BAND_EDGE_TOL below the nominal Nyquist frequency is refused when the
+    file loads, with the rule the extractor applies (band_reaches_nyquist), not left to give
+    NaN statistics at run time."""
+    from tracksense.config import BAND_EDGE_TOL
+    from tracksense.features.band_limit import band_reaches_nyquist
+
+    text = _default_text()
+    assert "imu_rate_hz = 400.0" in text and "imu_statistics_hz = 80.0" in text
+    near = 200.0 * (1.0 - 0.5 * BAND_EDGE_TOL)  # 0.05 % below the 200 Hz Nyquist
+    inside = 200.0 * (1.0 - 2.0 * BAND_EDGE_TOL)
+    assert band_reaches_nyquist(near, 400.0) and not band_reaches_nyquist(inside, 400.0)
+    for band in (near, 200.0):
+        with pytest.raises(ConfigError, match=r"features\.imu_statistics_hz = .*Nyquist"):
+            parse_vehicle_config(
+                text.replace("imu_statistics_hz = 80.0", f"imu_statistics_hz = {band!r}"), "v.toml"
+            )
+    ok = parse_vehicle_config(
+        text.replace("imu_statistics_hz = 80.0", f"imu_statistics_hz = {inside!r}"), "v.toml"
+    )
+    assert ok.features.imu_statistics_hz == inside
+
+
 def test_missing_required_key():
     text = _default_text().replace("sprocket_radius_m = 0.11", "")
     with pytest.raises(ConfigError, match=r"missing key 'drivetrain\.sprocket_radius_m'"):
