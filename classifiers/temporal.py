@@ -191,14 +191,20 @@ class HmmForwardFilter:
         p = np.asarray(proba, dtype=float)
         if p.ndim != 2 or p.shape[1] != len(self.classes) or not np.all(np.isfinite(p)):
             raise ValueError(f"proba must be rows of {len(self.classes)} finite values")
-        # Likelihood: y ~ p(c | x) ** (1 / kappa), floored so no class is excluded
-        return np.log(np.maximum(p, LIKELIHOOD_FLOOR)) / self.kappa
+        # one window's arithmetic per row, so that offline and live evidence are the same bits
+        # (np.log and math.log differ in the last bit for ~0.4 % of values)
+        E = [self._tempered(row) for row in p.tolist()]
+        return np.array(E, dtype=float).reshape(p.shape)
 
     def evidence(self, proba: ArrayLike, row: Any = None) -> list[float]:
-        """:meth:`batch_evidence` of one window, in float arithmetic (equal to round-off)."""
+        """:meth:`batch_evidence` of one window, in float arithmetic (the same values)."""
         p = _floats(proba)
         if len(p) != len(self.classes) or not all(map(math.isfinite, p)):
             raise ValueError(f"proba must be rows of {len(self.classes)} finite values")
+        return self._tempered(p)
+
+    def _tempered(self, p: list[float]) -> list[float]:
+        # Likelihood: y ~ p(c | x) ** (1 / kappa), floored so no class is excluded
         return [math.log(max(v, LIKELIHOOD_FLOOR)) / self.kappa for v in p]
 
     def step(self, log_evidence: ArrayLike | None) -> F64:

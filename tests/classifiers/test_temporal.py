@@ -94,6 +94,11 @@ def test_filter_runs_steps_over_invalid_windows_as_update_does():
     expect += [None, g.update(proba[4], True)]
     expect[3] = g.update(proba[3], False)
     np.testing.assert_allclose(post, np.array(expect), rtol=1e-12)
+    # offline (batch) and live (one window) evidence are the same bits, not round-off apart
+    p = np.random.default_rng(4).dirichlet(np.ones(2), 2000)
+    batch = f.batch_evidence(p)
+    assert batch.shape == (2000, 2) and f.batch_evidence(p[:0]).shape == (0, 2)
+    assert all(list(batch[i]) == f.evidence(p[i]) for i in range(len(p)))
 
 
 def test_a_calibrated_physics_bank_is_filtered_by_its_own_recursion_in_evaluate():
