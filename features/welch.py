@@ -214,13 +214,18 @@ class SegmentSpectra:
         keys = [(a, b, nperseg) for a, b in zip(lo, hi, strict=True)]
         store = self._store
         missing = [j for j, k in enumerate(keys) if k not in store]
+        if 2 * len(missing) > len(keys):
+            # few to reuse (a batch of windows): all in one call, as a strided view (the
+            # few kept ones recomputed, to the same bits) rather than gathered
+            re2, im2 = segment_powers(segment_views(x, first, nperseg), window, nperseg)
+            for j in missing:
+                store[keys[j]] = (re2[..., j, :], im2[..., j, :], False)
+            return re2, im2
         if missing:
             miss = first[missing]
             re2, im2 = segment_powers(segment_views(x, miss, nperseg), window, nperseg)
             for i, j in enumerate(missing):
                 store[keys[j]] = (re2[..., i, :], im2[..., i, :], False)
-            if len(missing) == len(keys):
-                return re2, im2
         return (
             np.stack([store[k][0] for k in keys], axis=-2),
             np.stack([store[k][1] for k in keys], axis=-2),
