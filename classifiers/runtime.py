@@ -208,7 +208,7 @@ class GradientBoostingRuntime(RuntimeModel):
         return [0.0, *raw] if len(raw) == 1 else raw  # binary: a logit for the second class
 
 
-MAX_TABLE_LEVELS = 4  # split levels of the bit-table walk: 15 splits, a 64 KB table
+MAX_TABLE_LEVELS = 4  # split levels of the bit-table walk: 15 splits, a 2^16-entry (512 KiB) table
 
 
 def row_walk(forest: Forest | None) -> BitTableWalk | RowWalk | None:
