@@ -57,8 +57,8 @@ STRUCTURES = ("naive", "tan", "hill_climb")
 GROUP_COLUMN = "recording"
 # Bin counts tried per feature (those up to ``n_bins``) by the grouped selection.
 BIN_CHOICES = (2, 3, 4, 6, 8, 12, 16)
-_SHORTLIST = 40  # features entering the forward search, ranked by their own held-out score
-_BIN_SHORTLIST = 3  # and the bin counts of each, the best alone
+_SHORTLIST = 60  # features entering the forward search, ranked by their own held-out score
+_BIN_SHORTLIST = len(BIN_CHOICES)  # and the bin counts of each (all: 3 lost 1-2 points)
 # BDeu strengths tried per node ("auto"): from the counts of a handful of windows to a prior
 # that outweighs a short run.
 ESS_CHOICES = (1.0, 5.0, 25.0, 125.0, 625.0)
