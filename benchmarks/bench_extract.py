@@ -10,18 +10,26 @@ Measured side by side in one run:
    peak RSS (issue 14: extract <= 150 MiB);
 3. 20 recordings on a dask LocalCluster with 1 worker, then with 2 workers (cluster start-up
    excluded, identical tables checked); ratio = t(1 worker) / t(2 workers) (target >= 1.7x).
+4. ``--per-window SECONDS`` (only that): the feature computation in-process on a simulated
+   recording's decoded streams, CPU time: offline, pushes of ``extract``'s size (best of
+   3); live, 50 ms pushes of both streams (as the live readers hand them over, early close
+   on), the CPU of each push that closes a window (p50 / p99: the window's critical path)
+   and of all pushes per window (``--cold``: 32 MiB touched before each window end).
 
 Reproduce: .venv/bin/python benchmarks/bench_extract.py [--hours 1] [--fleet 20] [--repeats 3]
+[--per-window 600 [--cold]]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 HERE = Path(__file__).resolve().parent
 PY = sys.executable
@@ -132,6 +140,80 @@ def bench_fleet(cache: Path, n: int, seconds: float) -> dict[str, float]:
     }
 
 
+def _decoded(path: Path) -> tuple[Any, Any]:
+    """The decoded IMU and motor streams of a recording, as ``extract`` pushes them:
+    (7, n) and (5, n) arrays, t [s] from the origin first."""
+    import numpy as np
+
+    from tracksense.drivers.recording import topics
+    from tracksense.drivers.recording.reader import open_stream
+    from tracksense.drivers.recording.stream import with_origin
+
+    # the protobuf columns in the order push_imu / push_motors take them
+    imu_cols = ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")
+    motor_cols = ("current_left", "current_right", "track_speed_left", "track_speed_right")
+    names = {topics.TOPIC_IMU: imu_cols, topics.TOPIC_MOTORS: motor_cols}
+    parts: dict[str, list[Any]] = {k: [] for k in names}
+    for origin, chunk in with_origin(open_stream(path, columns=names)):
+        for topic, (t, cols) in chunk.blocks.items():
+            if origin is not None and topic in names:
+                parts[topic].append(
+                    np.stack([(t - origin) / 1e9, *(cols[n] for n in names[topic])])
+                )
+    imu, mot = (np.concatenate(parts[k], axis=1) for k in names)
+    return imu, mot
+
+
+def bench_per_window(cache: Path, seconds: float, cold: bool) -> None:
+    """In-process feature CPU per window, offline (extract's pushes) and live (50 ms)."""
+    import numpy as np
+
+    from tracksense.config import load_vehicle_config
+    from tracksense.features.windows import StreamingExtractor, warm_window
+    from tracksense.pipeline.extract import PUSH_SAMPLES
+
+    config = load_vehicle_config()
+    imu, mot = _decoded(_ensure(cache / f"gravel_{seconds:.0f}s.mcap", "gravel", seconds, 5))
+    warm_window(config)
+    # offline: pushes of PUSH_SAMPLES samples of both streams, as extract makes them
+    span = PUSH_SAMPLES / (config.sensors.imu_rate_hz + config.sensors.motor_rate_hz)
+    cuts = np.arange(min(imu[0, 0], mot[0, 0]), max(imu[0, -1], mot[0, -1]) + span, span)
+    ci, cm = np.searchsorted(imu[0], cuts), np.searchsorted(mot[0], cuts)
+    best = math.inf
+    for _ in range(3):
+        ex, n = StreamingExtractor(config, on_warning=lambda _line: None), 0
+        t0 = time.process_time()
+        for k in range(cuts.size - 1):
+            n += len(ex.push_imu(*imu[:, ci[k] : ci[k + 1]]))
+            n += len(ex.push_motors(*mot[:, cm[k] : cm[k + 1]]))
+        n += len(ex.flush())
+        best = min(best, time.process_time() - t0)
+    print(
+        f"offline, {n} windows: {best / n * 1e3:.2f} ms CPU a window, "
+        f"{best / seconds * 3600:.2f} s per hour of data (best of 3)"
+    )
+    ex = StreamingExtractor(config, on_warning=lambda _line: None, close_early=("imu", "motors"))
+    edges = np.arange(min(imu[0, 0], mot[0, 0]), max(imu[0, -1], mot[0, -1]) + 0.1, 0.05)
+    ii, mi = np.searchsorted(imu[0], edges), np.searchsorted(mot[0], edges)
+    junk = np.zeros(1 << 22) if cold else None
+    closing, n, total = [], 0, time.thread_time()
+    for k in range(edges.size - 1):
+        if junk is not None and ex.next_window_end - edges[k] < 0.06:
+            junk += 1.0  # another program ran: the window starts with cold caches
+        t = time.thread_time()
+        got = ex.push_motors(*mot[:, mi[k] : mi[k + 1]]) + ex.push_imu(*imu[:, ii[k] : ii[k + 1]])
+        if got:
+            closing.append(time.thread_time() - t)
+            n += len(got)
+    total = time.thread_time() - total
+    c = np.array(closing[1:]) * 1e3
+    print(
+        f"live (50 ms pushes{', cold' if cold else ''}), {n} windows: the closing push "
+        f"p50 / p99 {np.median(c):.2f} / {np.percentile(c, 99):.2f} ms CPU; all pushes "
+        f"{total / n * 1e3:.2f} ms CPU a window"
+    )
+
+
 def _load() -> str:
     return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
@@ -148,9 +230,19 @@ def main() -> None:
             "TRACKSENSE_BENCH_CACHE", str(Path(tempfile.gettempdir()) / "tracksense-bench")
         ),
     )
+    ap.add_argument("--per-window", type=float, default=0.0, metavar="SECONDS")
+    ap.add_argument("--cold", action="store_true", help="with --per-window: cold caches")
     args = ap.parse_args()
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
+    if args.per_window > 0:
+        print(f"load average {_load()}")
+        bench_per_window(cache, args.per_window, args.cold)
+        print(
+            f"reproduce: .venv/bin/python benchmarks/bench_extract.py --per-window "
+            f"{args.per_window:g}{' --cold' if args.cold else ''}"
+        )
+        return
 
     hour = bench_one_hour(cache, args.hours, args.repeats)
     print(
