@@ -487,7 +487,8 @@ def _in_band(f: np.ndarray, band: tuple[float, float]) -> np.ndarray:
     """Share of a line at ``f`` [Hz] inside the peak-search band (soft edges)."""
     lo, hi = band
     with np.errstate(over="ignore"):
-        up = 1.0 / (1.0 + np.exp(-(f - lo) / (_BAND_EDGE_REL * lo)))
+        # a band from 0 Hz has no lower edge (the config allows it)
+        up = 1.0 if lo <= 0.0 else 1.0 / (1.0 + np.exp(-(f - lo) / (_BAND_EDGE_REL * lo)))
         down = 1.0 / (1.0 + np.exp(-(hi - f) / (_BAND_EDGE_REL * hi)))
     return up * down
 
