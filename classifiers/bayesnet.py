@@ -136,7 +136,8 @@ class BayesNetClassifier(
         network overconfident.
     selection : {"grouped", "mi"}
         "grouped": inputs, bins and strengths chosen on inner folds grouped by the table's
-        ``recording`` (by window without one), TAN edges pruned on them; "mi": the
+        ``recording`` (by window without one, or with fewer than 3 runs: a split of 2 runs
+        holds out a class), TAN edges pruned on them; "mi": the
         ``max_features`` inputs of highest mutual information with the terrain on windows,
         all at ``n_bins``, the whole TAN tree (the behaviour before).
     inner_folds : int
@@ -146,6 +147,8 @@ class BayesNetClassifier(
     ----------
     support_ : ndarray of bool (n_features_in_,)
         Inputs that are nodes of the network.
+    equivalent_sample_sizes_ : dict of str to float
+        BDeu strength of each node's CPD (``Terrain`` included), as fitted.
     """
 
     def __init__(
@@ -209,7 +212,7 @@ class BayesNetClassifier(
         ess.update(zip(self.node_names_, (float(a) for a in node_ess), strict=True))
         dag_edges = self._learn_structure(data)
         if self.structure == "tan" and self._inner is not None:
-            dag_edges = self._prune_edges(dag_edges, Xa, y_idx, ess)
+            dag_edges = self._prune_edges(dag_edges, Xa, [int(b) for b in bins], ess)
         self._inner = None  # the inner folds' terms are not part of the model
         pg = _pgmpy()
         net = pg.models.DiscreteBayesianNetwork(dag_edges)
@@ -246,6 +249,7 @@ class BayesNetClassifier(
             self.parents_[node] = [str(v) for v in cpd.variables[1:]]
             self.cpds_[node] = flat.reshape(cards)
         self.edges_ = [(str(a), str(b)) for a, b in dag_edges]
+        self.equivalent_sample_sizes_ = {str(k): float(v) for k, v in ess.items()}
         self._network_cache = None
         return self
 
@@ -294,12 +298,14 @@ class BayesNetClassifier(
         self,
         dag_edges: list[tuple[str, str]],
         Xa: np.ndarray,
-        y_idx: np.ndarray,
+        bins: list[int],
         ess: dict[str, float],
     ) -> list[tuple[str, str]]:
         """The tree's feature-to-feature edges that lower the held-out log-loss of the inner
-        folds grouped by run (greedily, best first); the others are dropped. ``ess`` (the
-        BDeu strength of each node) is updated for the children kept.
+        folds grouped by run (greedily, best first); the others are dropped. ``bins`` are
+        the bin counts chosen per node (those of its naive terms: the edges on the whole
+        table may have merged ties); ``ess`` (the BDeu strength of each node) is updated
+        for the children kept.
 
         A child conditioned on a parent feature has a CPD cell per (child bin, parent bin,
         terrain): a tenth of the counts a naive cell has, so it learns how the features of
@@ -310,11 +316,10 @@ class BayesNetClassifier(
         col = {n: j for j, n in enumerate(self.node_names_)}
         tree = [(a, b) for a, b in dag_edges if a != CLASS_NODE]
         kept = [(a, b) for a, b in dag_edges if a == CLASS_NODE]
-        n_bins = [len(e) - 1 for e in self.bin_edges_]
         changes, strengths = [], []
         for par, child in tree:
             i, p = col[child], col[par]
-            term, a = inner.folds.family(Xa, [i, p], [n_bins[i], n_bins[p]])
+            term, a = inner.folds.family(Xa, [i, p], [bins[i], bins[p]])
             # a window with the parent missing keeps its naive term
             change = np.where(term != 0, term - inner.node_terms[i], 0.0)
             changes.append(change)
@@ -519,6 +524,7 @@ class BayesNetClassifier(
             "parents": self.parents_,
             "edges": [list(e) for e in self.edges_],
             "support": [bool(b) for b in self.support_],
+            "equivalent_sample_sizes": self.equivalent_sample_sizes_,
         }
         arrays = {f"cpd::{k}": v for k, v in self.cpds_.items()}
         arrays.update({f"edges::{j}": e for j, e in enumerate(self.bin_edges_)})
@@ -531,6 +537,10 @@ class BayesNetClassifier(
         self.support_ = np.asarray(state["support"], dtype=bool)
         self.parents_ = {str(k): [str(p) for p in v] for k, v in state["parents"].items()}
         self.edges_ = [(str(a), str(b)) for a, b in state["edges"]]
+        # files before the per-node strengths: not stored (the CPDs carry them)
+        self.equivalent_sample_sizes_ = {
+            str(k): float(v) for k, v in (state.get("equivalent_sample_sizes") or {}).items()
+        }
         self.cpds_ = {
             k.removeprefix("cpd::"): v for k, v in arrays.items() if k.startswith("cpd::")
         }

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
+from classifier_tables import make_table
 from scipy.special import softmax
 
 from tracksense.classifiers.bayesnet import BayesNetClassifier
@@ -62,8 +64,6 @@ def test_missing_paper_columns_are_named(table):
 def _with_run_code(seed: int = 3):
     """A table of 24 runs (6 per terrain) plus ``run_code``: one random number per run,
     the same in all its windows, which names the run and says nothing about the terrain."""
-    from conftest import make_table
-
     t = make_table(480, windows_per_recording=20, seed=seed)
     rng = np.random.default_rng(seed)
     code = {r: rng.uniform() for r in t["recording"].unique()}
@@ -85,27 +85,80 @@ def test_grouped_selection_ignores_a_feature_that_only_names_the_run():
 def test_bins_and_prior_strength_are_chosen_per_node_within_bounds(table):
     clf = BayesNetClassifier("full", n_bins=6).fit(table)
     assert all(2 <= len(e) - 1 <= 6 for e in clf.bin_edges_)
-    # the chosen BDeu strength shows in the CPDs: none is the bare frequencies
-    for node in clf.node_names_:
-        assert (clf.cpds_[node] > 0).all()
+    assert set(clf.equivalent_sample_sizes_) == {"Terrain", *clf.node_names_}
+    # per node, from held-out runs: a feature that a run offset moves (new runs fall where
+    # no training run did) gets a smoother CPD, fewer bins and a stronger prior, than a
+    # feature as informative within runs but stable across them
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        parts = []
+        for c, lab in enumerate(("a", "b")):
+            for r in range(10):
+                offset = rng.normal(scale=1.5)
+                parts.append(
+                    pd.DataFrame(
+                        {
+                            "S": c + rng.normal(scale=0.7, size=40),
+                            "R": 2 * c + offset + rng.normal(scale=0.2, size=40),
+                            "label": lab,
+                            "recording": f"{lab}{r}",
+                        }
+                    )
+                )
+        two = BayesNetClassifier(["S", "R"], n_bins=6).fit(pd.concat(parts, ignore_index=True))
+        assert two.node_names_ == ["S", "R"]
+        ess, (bins_s, bins_r) = two.equivalent_sample_sizes_, [len(e) - 1 for e in two.bin_edges_]
+        assert ess["R"] > ess["S"] and bins_r <= bins_s, (ess, bins_s, bins_r)
     # without run identity (an array) the inner folds are by window; the fit still works
     X = table[["equivalent_track", "current_mean", "acc_h1_db", "current_psd_db"]].to_numpy()
     arr = BayesNetClassifier(n_bins=6).fit(X, table["label"].to_numpy())
     assert (arr.predict(X) == table["label"].to_numpy()).mean() > 0.8
 
 
+def _twins_table(seed: int, runs: int = 10, n: int = 40) -> pd.DataFrame:
+    """Two classes; A and B carry a window nuisance u with opposite signs (dependent given
+    the class, and together far more informative than apart: A + B cancels u), C, D, E
+    independent of everything given the class."""
+    rng = np.random.default_rng(seed)
+    parts = []
+    for c, lab in enumerate(("a", "b")):
+        for r in range(runs):
+            u = rng.normal(size=n)
+            noise = {k: c + rng.normal(scale=1.5, size=n) for k in "CDE"}
+            parts.append(
+                pd.DataFrame(
+                    {
+                        "A": c + u + rng.normal(scale=0.3, size=n),
+                        "B": c - u + rng.normal(scale=0.3, size=n),
+                        **noise,
+                        "label": lab,
+                        "recording": f"{lab}{r}",
+                    }
+                )
+            )
+    return pd.concat(parts, ignore_index=True)
+
+
 def test_tan_keeps_only_edges_that_held_out_runs_confirm():
-    t = _with_run_code()
-    rng = np.random.default_rng(5)
-    # a copy of current_mean plus noise: dependent on it within every run and class
-    t = t.assign(current_twin=t["current_mean"] + rng.normal(scale=0.05, size=len(t)))
-    clf = BayesNetClassifier(
-        ["current_mean", "current_twin", "acc_h1_db", "run_code"], structure="tan", n_bins=8
-    ).fit(t)
-    tree = [(a, b) for a, b in clf.edges_ if a != "Terrain"]
-    names = set(clf.node_names_)
-    assert all(a in names and b in names for a, b in tree)
-    assert len(tree) <= len(names) - 1
-    exact = clf.predict_joint_log_proba(t.iloc[:50], inference="exact")
-    fast = clf.predict_joint_log_proba(t.iloc[:50])
-    assert np.allclose(exact - exact.max(1, keepdims=True), fast - fast.max(1, keepdims=True))
+    """The A-B edge (a dependence that every new run shares) is kept; the tree pgmpy
+    proposes over the other nodes is pruned (the whole tree, selection="mi", keeps n - 1
+    edges). Mutation: keeping every edge, or dropping every edge, fails it."""
+    cols = ["A", "B", "C", "D", "E"]
+    for seed in range(3):
+        t = _twins_table(seed)
+        clf = BayesNetClassifier(cols, structure="tan", n_bins=6).fit(t)
+        whole = BayesNetClassifier(cols, structure="tan", n_bins=6, selection="mi").fit(t)
+        tree = {frozenset(e) for e in clf.edges_ if "Terrain" not in e}
+        assert {"A", "B"} <= set(clf.node_names_), clf.node_names_
+        assert frozenset(("A", "B")) in tree, tree
+        assert len(tree) < len(cols) - 1, tree
+        assert sum("Terrain" not in e for e in whole.edges_) == len(cols) - 1
+        # the edge pays on new runs: far better classified with it than by the naive net
+        test = _twins_table(seed + 100, runs=3)
+        naive = BayesNetClassifier(cols, n_bins=6).fit(t)
+        assert (clf.predict(test) == test["label"]).mean() > (
+            naive.predict(test) == test["label"]
+        ).mean()
+        exact = clf.predict_joint_log_proba(test.iloc[:50], inference="exact")
+        fast = clf.predict_joint_log_proba(test.iloc[:50])
+        assert np.allclose(exact - exact.max(1, keepdims=True), fast - fast.max(1, keepdims=True))

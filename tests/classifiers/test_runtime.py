@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import make_table
+from classifier_tables import make_table
 
 from tracksense.classifiers.bayesnet import BayesNetClassifier
 from tracksense.classifiers.calibration import TemperatureScaledClassifier

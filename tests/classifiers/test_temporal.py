@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import make_table
+from classifier_tables import make_table
 from test_physics import TRUTH, VEHICLE, physics_table
 
 from tracksense.classifiers.calibration import TemperatureScaledClassifier
