@@ -59,8 +59,9 @@ def make_classifier(
     if name == "bayesnet":
         from tracksense.classifiers.bayesnet import BayesNetClassifier
 
-        # Tree-augmented over the 30 most informative inputs, 8 quantile bins: on BorealTC
-        # (window-level) 0.83 naive over all inputs -> 0.92 (30 inputs, 8 bins).
+        # Tree-augmented; inputs (at most 30), bins (at most 8) and each node's prior chosen
+        # on inner folds grouped by run, tree edges kept where held-out runs confirm them
+        # (BorealTC run-grouped 0.779 -> 0.804 per window against inputs by information).
         model: Any = BayesNetClassifier(
             features=features or "full", structure="tan", n_bins=8, max_features=30
         )
