@@ -1,5 +1,6 @@
 """The physics bank's physical estimates in the live loop's output (``live`` / ``replay``
-JSON lines and the Foxglove features channel), as the offline ``estimate`` gives them."""
+JSON lines), as the offline ``estimate`` gives them; the Foxglove features channel's are
+tested in test_live_foxglove.py, on this module's ``physics_case``."""
 
 from __future__ import annotations
 
@@ -87,55 +88,3 @@ def test_gbm_decisions_have_no_estimates():
     assert "estimates" not in d.as_dict()
     d.estimates = {"mu_r": 0.5, "c_kpa": None, "hypothesis": "sand"}
     assert json.loads(d.to_json())["estimates"] == d.estimates
-
-
-def test_foxglove_features_channel_carries_the_estimates(physics_case, vehicle):
-    """A real protocol client reads the estimates of every valid window on the features
-    channel, whose schema declares them."""
-    pytest.importorskip("foxglove")
-    pytest.importorskip("websockets")
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from foxglove_client import FoxgloveClient
-
-    from tracksense.classifiers.physics_estimates import ESTIMATE_COLUMNS
-    from tracksense.features.table import FEATURE_COLUMNS
-    from tracksense.pipeline.foxglove_view import TOPICS, FoxgloveView
-    from tracksense.pipeline.live import LiveSim
-    from tracksense.pipeline.live_core import LiveClassifier
-    from tracksense.pipeline.live_runner import LiveRunner
-
-    model, _ = physics_case
-    view = FoxgloveView(
-        "127.0.0.1",
-        0,
-        classes=model.classes_,
-        feature_names=FEATURE_COLUMNS,
-        welch_segment_s=vehicle.features.welch_segment_s,
-    ).start()
-    client = FoxgloveClient(f"ws://127.0.0.1:{view.port}").start()
-    speed = 10.0
-    clf = LiveClassifier(model, vehicle, window_s=W, hop_s=H, speed=speed)
-    sim = LiveSim(vehicle, [("asphalt", 14.0), ("sand", 14.0)], speed=speed, seed=11)
-    runner = LiveRunner(clf, vehicle, *sim.drivers(), speed=speed, sinks=[view.attach(clf)])
-    try:
-        runner.start()
-        sim.start()
-        sim.wait(runner, timeout_s=60)
-        runner.stop()
-    finally:
-        sim.close()
-        view.stop()
-        client.stop()
-    assert client.error is None
-    schema = json.loads(client.channels[TOPICS["features"]]["schema"])
-    declared = set(schema["properties"]["estimates"]["properties"])
-    assert {*ESTIMATE_COLUMNS, *(f"{c}_sigma" for c in ESTIMATE_COLUMNS), "hypothesis"} <= declared
-    valid = {d.t_ns: d for d in runner.decisions if d.valid}
-    feats = [(t, f) for t, f in client.messages[TOPICS["features"]] if t in valid]
-    assert len(feats) == len(valid) >= 3
-    for t, f in feats:
-        assert f["estimates"] == pytest.approx(valid[t].estimates)
-        assert f["estimates"]["mu_r"] is not None and f["estimates"]["mu_r_sigma"] > 0

@@ -17,10 +17,12 @@ pytest.importorskip("websockets")
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import test_live  # the module's campaign and model fixtures
+import test_live_estimates  # the physics bank's
 from foxglove_client import SUBPROTOCOLS, FoxgloveClient
 
 W, H, SPEED = test_live.W, test_live.H, test_live.SPEED
 training_table, model_path, model = test_live.training_table, test_live.model_path, test_live.model
+physics_case = test_live_estimates.physics_case
 
 SCHEDULE = [("asphalt", 16.0), ("mud", 16.0)]
 
@@ -227,3 +229,29 @@ def test_cli_foxglove_address_in_use_is_one_line(model_path, tmp_path, capsys):
     assert len(err) == 1 and f"127.0.0.1:{port}" in err[0] and "Traceback" not in err[0]
     with out.open("rb") as f:  # the recording opened before is a finished file
         assert make_reader(f).get_summary() is not None
+
+
+def test_features_channel_carries_the_physics_estimates(physics_case, vehicle):
+    """With the physics bank, a real protocol client reads every valid window's physical
+    estimates on the features channel, whose schema declares them."""
+    from tracksense.classifiers.physics_estimates import ESTIMATE_COLUMNS
+    from tracksense.pipeline.foxglove_view import TOPICS
+
+    physics, _ = physics_case
+    view = _view(physics, vehicle)
+    client = FoxgloveClient(f"ws://127.0.0.1:{view.port}").start()
+    try:
+        runner, _ = _run_live(physics, vehicle, view, [("asphalt", 14.0), ("sand", 14.0)])
+    finally:
+        view.stop()
+        client.stop()
+    assert client.error is None
+    schema = json.loads(client.channels[TOPICS["features"]]["schema"])
+    declared = set(schema["properties"]["estimates"]["properties"])
+    assert {*ESTIMATE_COLUMNS, *(f"{c}_sigma" for c in ESTIMATE_COLUMNS), "hypothesis"} <= declared
+    valid = {d.t_ns: d for d in runner.decisions if d.valid}
+    feats = [(t, f) for t, f in client.messages[TOPICS["features"]] if t in valid]
+    assert len(feats) == len(valid) >= 3
+    for t, f in feats:
+        assert f["estimates"] == pytest.approx(valid[t].estimates)
+        assert f["estimates"]["mu_r"] is not None and f["estimates"]["mu_r_sigma"] > 0
