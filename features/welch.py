@@ -9,6 +9,7 @@ before it, and those complete before its end can be computed ahead of it (the li
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
 
 import numpy as np
@@ -133,7 +134,11 @@ def welch_psd_windows(
         first, which = np.unique(seg_starts, return_inverse=True)
         which = which.reshape(seg_starts.shape)
     if spectra is not None and t is not None:
-        re2, im2 = spectra.powers(x, np.asarray(t, dtype=float), first, nperseg, window)
+        # only the last window's segments can start a later window: the others are not kept
+        # (a whole recording in one call would keep all of them)
+        re2, im2 = spectra.powers(
+            x, np.asarray(t, dtype=float), first, nperseg, window, keep_from=int(seg_starts[-1, 0])
+        )
     else:
         re2, im2 = segment_powers(segment_views(x, first, nperseg), window, nperseg)
     if which is None:
@@ -198,38 +203,60 @@ class SegmentSpectra:
     """
 
     def __init__(self) -> None:
-        # (t first, t last, nperseg) -> squared real and imaginary parts, and whether the
-        # arrays are its own (not views into a batch's arrays)
-        self._store: dict[tuple[float, float, int], tuple[np.ndarray, np.ndarray, bool]] = {}
+        # (t first, t last, nperseg, window) -> squared real and imaginary parts, and
+        # whether the arrays are its own (not views into a batch's arrays)
+        self._store: dict[tuple[float, float, int, str], tuple[np.ndarray, np.ndarray, bool]] = {}
 
     def __len__(self) -> int:
         return len(self._store)
 
     def powers(
-        self, x: np.ndarray, t: np.ndarray, first: np.ndarray, nperseg: int, window: str
+        self,
+        x: np.ndarray,
+        t: np.ndarray,
+        first: np.ndarray,
+        nperseg: int,
+        window: str,
+        *,
+        keep_from: int = 0,
     ) -> tuple[np.ndarray, np.ndarray]:
         """:func:`segment_powers` of the segments of ``x`` (..., samples) at sample times
-        ``t`` [s] starting at ``first`` (increasing sample indices), each computed once."""
+        ``t`` [s] starting at ``first`` (increasing sample indices), each computed once;
+        those starting at or after the sample ``keep_from`` are kept (as copies)."""
         lo, hi = t[first].tolist(), t[first + (nperseg - 1)].tolist()
-        keys = [(a, b, nperseg) for a, b in zip(lo, hi, strict=True)]
+        keys = [(a, b, nperseg, window) for a, b in zip(lo, hi, strict=True)]
         store = self._store
         missing = [j for j, k in enumerate(keys) if k not in store]
         if 2 * len(missing) > len(keys):
             # few to reuse (a batch of windows): all in one call, as a strided view (the
             # few kept ones recomputed, to the same bits) rather than gathered
             re2, im2 = segment_powers(segment_views(x, first, nperseg), window, nperseg)
-            for j in missing:
-                store[keys[j]] = (re2[..., j, :], im2[..., j, :], False)
+            self._keep(keys, missing, missing, first, keep_from, re2, im2)
             return re2, im2
         if missing:
             miss = first[missing]
             re2, im2 = segment_powers(segment_views(x, miss, nperseg), window, nperseg)
-            for i, j in enumerate(missing):
-                store[keys[j]] = (re2[..., i, :], im2[..., i, :], False)
+            self._keep(keys, missing, range(len(missing)), first, keep_from, re2, im2)
         return (
             np.stack([store[k][0] for k in keys], axis=-2),
             np.stack([store[k][1] for k in keys], axis=-2),
         )
+
+    def _keep(
+        self,
+        keys: list[tuple[float, float, int, str]],
+        missing: list[int],
+        rows: Sequence[int],
+        first: np.ndarray,
+        keep_from: int,
+        re2: np.ndarray,
+        im2: np.ndarray,
+    ) -> None:
+        """Store the computed segments (``re2[..., rows[i], :]`` is segment ``missing[i]``)
+        that start at or after ``keep_from``, as copies: a view would hold the whole batch."""
+        for i, j in zip(rows, missing, strict=True):
+            if first[j] >= keep_from:
+                self._store[keys[j]] = (re2[..., i, :].copy(), im2[..., i, :].copy(), True)
 
     def forget_before(self, t0: float) -> None:
         """Drop the segments starting before ``t0`` [s]; the others keep copies of their

@@ -207,6 +207,27 @@ def test_band_powers_of_all_bands_at_once_equal_band_by_band(windows: int | None
         np.testing.assert_allclose(got, want, rtol=1e-13, atol=0, equal_nan=True)
 
 
+def test_segment_spectra_of_a_batch_keep_only_what_a_later_window_can_reuse() -> None:
+    """A whole recording's windows in one call (the in-memory extract of a bag) keep only
+    the last window's segments, as copies: the store does not grow with the recording
+    (it held every segment, +141 MB an hour), and the values are those without a store."""
+    from tracksense.features.welch import SegmentSpectra, welch_psd_windows
+
+    x = np.random.default_rng(12).normal(size=(3, 60_000))
+    t = np.arange(x.shape[1]) / 100.0
+    starts = np.arange(0, 59_000, 500)  # 118 windows of 1000 samples, hop 500
+    memo = SegmentSpectra()
+    _, kept = welch_psd_windows(x, starts, length=1000, fs=100.0, nperseg=200, t=t, spectra=memo)
+    _, bare = welch_psd_windows(x, starts, length=1000, fs=100.0, nperseg=200)
+    np.testing.assert_array_equal(kept, bare)
+    assert len(memo) == 9  # the last window's 9 segments, not the recording's 591
+    # and the next window reuses the 4 it shares, to the bit
+    nxt = np.array([starts[-1] + 500])
+    _, again = welch_psd_windows(x, nxt, length=1000, fs=100.0, nperseg=200, t=t, spectra=memo)
+    _, alone = welch_psd_windows(x, nxt, length=1000, fs=100.0, nperseg=200)
+    np.testing.assert_array_equal(again, alone)
+
+
 def test_segment_spectra_are_reused_and_computed_ahead_with_the_same_values() -> None:
     """Welch segments kept between windows (shared with the window before, or transformed
     ahead while a window fills, as in the live loop's small pushes) give the rows of the
