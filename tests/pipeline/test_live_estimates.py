@@ -80,6 +80,25 @@ def test_replay_decisions_carry_the_estimates_of_the_offline_recursion(physics_c
     assert mu["sand"] > mu["gravel"] + 0.1, mu
 
 
+def test_estimates_follow_the_decision_under_the_hmm(physics_case, vehicle):
+    """With the HMM forced on the bank (``temporal="hmm"``), the hypotheses weigh the
+    filtered class posterior: on this (seeded) run every window's most probable hypothesis
+    is one of the decided terrain's. Under the window's own posterior, the estimates' fall
+    back before, 4 of 27 decisions named another terrain's soil."""
+    from tracksense.pipeline.replay import replay_recording
+
+    model, path = physics_case
+    decisions = replay_recording(path, model, config=vehicle, window_s=W, hop_s=H, temporal="hmm")
+    names = [h.name for h in model.hypotheses_]
+    classes = [str(c) for c in model.classes_]
+    valid = [d for d in decisions if d.valid]
+    assert len(valid) > 10
+    for d in valid:
+        owner = classes[model.owner_[names.index(d.estimates["hypothesis"])]]
+        assert owner == d.label, (d.t, d.label, d.estimates["hypothesis"])
+        assert 0.0 <= d.estimates["p_rigid"] <= 1.0 and d.estimates["mu_r"] is not None
+
+
 def test_gbm_decisions_have_no_estimates():
     from tracksense.pipeline.decision import Decision
 
