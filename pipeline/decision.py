@@ -68,8 +68,10 @@ class Decision:
         if self.detail:
             out["detail"] = self.detail
         if self.estimates:
+            # six significant digits: k_phi is thousands, a small p_rigid 1e-9
             out["estimates"] = {
-                k: round(v, 6) if isinstance(v, float) else v for k, v in self.estimates.items()
+                k: float(f"{v:.6g}") if isinstance(v, float) else v
+                for k, v in self.estimates.items()
             }
         return out
 

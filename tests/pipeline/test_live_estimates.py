@@ -83,8 +83,8 @@ def test_replay_decisions_carry_the_estimates_of_the_offline_recursion(physics_c
 def test_estimates_follow_the_decision_under_the_hmm(physics_case, vehicle):
     """With the HMM forced on the bank (``temporal="hmm"``), the hypotheses weigh the
     filtered class posterior: on this (seeded) run every window's most probable hypothesis
-    is one of the decided terrain's. Under the window's own posterior, the estimates' fall
-    back before, 4 of 27 decisions named another terrain's soil."""
+    is one of the decided terrain's (when the estimates took the window's own posterior,
+    4 of 27 decisions named another terrain's soil)."""
     from tracksense.pipeline.replay import replay_recording
 
     model, path = physics_case
