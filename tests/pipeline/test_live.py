@@ -328,6 +328,8 @@ def test_replay_equals_offline_extract_and_predict(vehicle, model, tmp_path, sou
     np.testing.assert_allclose(got, proba, rtol=1e-12, atol=1e-15)
     assert [d.raw_label for d in decisions if d.valid] == list(model.predict(offline[valid]))
     assert [d.valid for d in decisions] == list(valid)
+    # physical estimates are the physics bank's: a GBM's decisions carry none
+    assert not any(d.estimates or "estimates" in d.as_dict() for d in decisions)
 
 
 # -- command line --------------------------------------------------------------------------

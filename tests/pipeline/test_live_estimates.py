@@ -99,11 +99,12 @@ def test_estimates_follow_the_decision_under_the_hmm(physics_case, vehicle):
         assert 0.0 <= d.estimates["p_rigid"] <= 1.0 and d.estimates["mu_r"] is not None
 
 
-def test_gbm_decisions_have_no_estimates():
+def test_estimates_in_json_keep_six_significant_digits():
     from tracksense.pipeline.decision import Decision
 
     d = Decision(t=1.0, t_ns=1, label="sand", probabilities={"sand": 1.0}, valid=True,
                  reason="ok", class_id=0, confidence=1.0)  # fmt: skip
     assert "estimates" not in d.as_dict()
-    d.estimates = {"mu_r": 0.5, "c_kpa": None, "hypothesis": "sand"}
-    assert json.loads(d.to_json())["estimates"] == d.estimates
+    d.estimates = {"mu_r": 0.5, "p_rigid": 1.23456789e-9, "c_kpa": None, "hypothesis": "sand"}
+    got = json.loads(d.to_json())["estimates"]
+    assert got == {"mu_r": 0.5, "p_rigid": 1.23457e-9, "c_kpa": None, "hypothesis": "sand"}
