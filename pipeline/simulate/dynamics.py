@@ -155,7 +155,7 @@ def simulate_run(
     acc_z = vertical_accel(  # 5.
         config,
         world.models,
-        tidx,
+        a["weight"],
         a["pitch_rate"],
         a["pitch_phase"],
         a["speed_true"],
@@ -191,26 +191,31 @@ def _closed_loop(world: World, u_cmd: F64, w_cmd: F64) -> None:
 
 
 def _terrain_fields(world: World) -> None:
-    """Per-sample terrain parameters, moisture and patchiness applied."""
+    """Per-sample terrain parameters, moisture and patchiness applied; at a terrain change
+    the contact patch crosses over its length (:func:`scenario.crossing_weights`)."""
     a, n = world.arrays, world.n
     B = world.config.vehicle.gauge_m
     L, b = world.config.tracks.contact_length_m, world.config.tracks.width_m
     dist_guess = np.cumsum(np.abs(a["u"]) + 0.5 * B * np.abs(a["w"])) * (1.0 / world.fs)
-    rolling = np.empty(n)
-    mu_t = np.empty(n)
-    patch_gain = np.empty(n)
-    rc_side = np.empty((2, n))
+    weight = sc.crossing_weights(world.tidx, len(world.models), dist_guess, L)
+    rolling = np.zeros(n)
+    mu_t = np.zeros(n)
+    patch_gain = np.zeros(n)
+    rc_side = np.zeros((2, n))
     for k, mdl in enumerate(world.models):
-        m = world.tidx == k
+        wk = weight[k]
+        m = wk > 0  # a pure sample (weight 1) gets the terrain's value exactly
         moist = world.params["moisture"][mdl.name] - 0.5 * sum(mdl.moisture)
         patch = mdl.patch_std * patch_field(dist_guess, mdl.patch_length_m, world.rng)
-        rolling[m] = (mdl.rolling_coeff * (1 + mdl.moisture_resistance * moist) * (1 + patch))[m]
-        mu_t[m] = (mdl.mu_t * (1 + mdl.moisture_mu_t * moist) * (1 + 0.5 * patch))[m]
-        patch_gain[m] = (1 + 2.0 * patch)[m]
+        rolling[m] += (
+            wk * mdl.rolling_coeff * (1 + mdl.moisture_resistance * moist) * (1 + patch)
+        )[m]
+        mu_t[m] += (wk * mdl.mu_t * (1 + mdl.moisture_mu_t * moist) * (1 + 0.5 * patch))[m]
+        patch_gain[m] += (wk * (1 + 2.0 * patch))[m]
         for s in range(2):
             rc = tm.compaction_resistance(world.w_side[s], mdl, width_m=b, length_m=L)
-            rc_side[s, m] = float(rc)
-    a.update(rolling=rolling, mu_t=mu_t, patch_gain=patch_gain, rc_side=rc_side)
+            rc_side[s, m] += wk[m] * float(rc)
+    a.update(rolling=rolling, mu_t=mu_t, patch_gain=patch_gain, rc_side=rc_side, weight=weight)
 
 
 def _ground_forces(world: World) -> None:
@@ -240,9 +245,10 @@ def _slip_and_speeds(world: World) -> None:
     slip = np.zeros((2, n))
     v_lat = np.abs(w) * L / 4.0
     for k, mdl in enumerate(world.models):
-        m = world.tidx == k
+        wk = a["weight"][k]
+        m = wk > 0  # a crossing's slip: the share-weighted slip of the two soils
         for s in range(2):
-            slip[s, m] = tm.slip_for_thrust(
+            slip[s, m] += wk[m] * tm.slip_for_thrust(
                 force[s, m],
                 world.w_side[s],
                 mdl,
@@ -308,8 +314,9 @@ def _drive_currents(world: World) -> None:
     for k, mdl in enumerate(world.models):
         if mdl.impulse_rate_hz <= 0:
             continue
-        m = (world.tidx == k)[None, :] & (np.abs(v_sprocket) > h.slip_v_min)
-        rate = mdl.impulse_rate_hz * np.abs(v_sprocket) / sc.PAPER_SPEED_M_S * dt
+        wk = a["weight"][k]
+        m = (wk > 0)[None, :] & (np.abs(v_sprocket) > h.slip_v_min)
+        rate = mdl.impulse_rate_hz * wk * np.abs(v_sprocket) / sc.PAPER_SPEED_M_S * dt
         hits = (world.rng.uniform(size=(2, n)) < rate) & m
         kicks = hits * world.rng.exponential(mdl.impulse_n, size=(2, n))
         f_sprocket += signal.lfilter([1 - pole], [1, -pole], kicks, axis=1) * np.sign(omega)

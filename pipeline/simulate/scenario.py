@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +23,7 @@ __all__ = [
     "PHASE_CODES",
     "SCENARIOS",
     "Segment",
+    "crossing_weights",
     "paper_schedule",
     "random_schedule",
     "render_schedule",
@@ -164,3 +166,28 @@ def terrain_schedule(
         index[a:b] = names.index(name)
         a = b
     return index, names
+
+
+def crossing_weights(
+    tidx: NDArray[np.int16], n_terrains: int, travel_m: NDArray[np.float64], length_m: float
+) -> NDArray[np.float64]:
+    """Share of the track contact patch on each terrain per sample, (n_terrains, n).
+
+    A vehicle does not change terrain in one sample: from a change of ``tidx`` on, the new
+    terrain's share grows with the track travel ``travel_m`` [m] (cumulative) over the
+    contact length ``length_m``, the rest keeping the mix of the sample before (a change
+    within the previous crossing starts from its mix). Samples before a change are pure:
+    a window labelled one terrain holds that terrain's physics only.
+    """
+    n = tidx.size
+    w = np.zeros((n_terrains, n))
+    if n == 0:
+        return w
+    changes = [*(np.flatnonzero(np.diff(tidx)) + 1).tolist(), n]
+    w[int(tidx[0])] = 1.0
+    for a, b in pairwise(changes):
+        before = w[:, a - 1].copy()
+        share = np.clip((travel_m[a:b] - travel_m[a - 1]) / length_m, 0.0, 1.0)
+        w[:, a:b] = before[:, None] * (1.0 - share)[None, :]
+        w[int(tidx[a]), a:b] += share
+    return w

@@ -110,7 +110,7 @@ def sensor_readings(
 def vertical_accel(
     config: VehicleConfig,
     models: list[tm.TerrainModel],
-    tidx: NDArray[np.int16],
+    weight: F64,
     pitch_rate: F64,
     pitch_phase: F64,
     speed: F64,
@@ -122,13 +122,15 @@ def vertical_accel(
 ) -> F64:
     """Hull vertical acceleration without gravity [m/s^2] (eqs. 19-20).
 
-    ``gain``: per-sample multiplier of the track-pitch excitation (tension, patchiness).
+    ``weight``: (terrains, n) share of the contact patch on each terrain
+    (:func:`~.scenario.crossing_weights`); ``gain``: per-sample multiplier of the
+    track-pitch excitation (tension, patchiness).
     """
     from scipy import signal
 
     h = HIDDEN
     sus, trk = config.suspension, config.tracks
-    n = tidx.size
+    n = weight.shape[1]
     dist = np.cumsum(np.abs(speed)) / fs
     out = np.zeros(n)
     # chordal impacts grow with the pitch rate; none at standstill
@@ -136,7 +138,7 @@ def vertical_accel(
     level = np.clip(pitch_rate / f_ref, 0.0, 1.5)
     harm_phase = rng.uniform(0, 2 * np.pi, 4)
     for k, mdl in enumerate(models):
-        m = tidx == k
+        m = weight[k] > 0
         chord = np.zeros(n)
         for j, kk in enumerate((1, 3, 5, 7)):
             chord += mdl.chordal_accel[j] * np.sin(kk * pitch_phase + harm_phase[j])
@@ -154,7 +156,7 @@ def vertical_accel(
             fs=fs,
         )
         y = signal.lfilter(br, ar, rough) + signal.lfilter(bf, af, chord)
-        out[m] = y[m]
+        out[m] += (weight[k] * y)[m]  # a pure sample gets its terrain's response exactly
     # bound/rebound asymmetry of the springs: a small even-order term
     out = out + h.susp_nonlin * 1e-3 * out * np.abs(out) / (1.0 + np.abs(out))
     mech = h.mech_noise * np.clip(level, 0.0, 1.5)

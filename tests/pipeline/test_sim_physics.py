@@ -221,6 +221,37 @@ def test_terrain_schedule_labels_and_response(config):
     assert means[1] > means[0] + 2.0  # sand needs clearly more current than asphalt
 
 
+def test_terrain_change_crosses_over_the_contact_length(config):
+    # mid-straight at 0.75 m/s: the contact patch takes L / v (~0.8 s) to enter the sand,
+    # so the current rises over that time, not in one sample (a window ending at the
+    # change would otherwise hold a one-sample step: a current skew of 5-9)
+    run = simulate_run(config, [("asphalt", 20.0), ("sand", 20.0)], 40.0, seed=3)
+    t, cur = run.motor_t_s, run.current_left
+    asphalt = np.mean(cur[(t > 15.0) & (t < 20.0)])
+    sand = np.mean(cur[(t > 25.0) & (t < 35.0)])
+    step = sand - asphalt
+    assert step > 2.0
+    crossing = config.tracks.contact_length_m / sc.PAPER_SPEED_M_S
+    first = np.mean(cur[(t >= 20.0) & (t < 20.0 + 0.1 * crossing)])
+    assert first < asphalt + 0.25 * step
+    after = np.mean(cur[(t > 20.0 + 1.5 * crossing) & (t < 25.0)])
+    assert after == pytest.approx(sand, abs=0.15 * step)
+    assert set(run.label[t < 20.0]) == {"asphalt"} and set(run.label[t >= 20.0]) == {"sand"}
+
+
+def test_crossing_weights_ramp_over_the_length_and_stay_pure_before_a_change():
+    tidx = np.array([0] * 5 + [1] * 10 + [0] * 2 + [2] * 3, dtype=np.int16)
+    travel = 0.1 * np.arange(tidx.size)
+    w = sc.crossing_weights(tidx, 3, travel, 0.3)
+    np.testing.assert_allclose(w.sum(axis=0), 1.0)
+    np.testing.assert_array_equal(w[:, :5], [[1.0] * 5, [0.0] * 5, [0.0] * 5])
+    np.testing.assert_allclose(w[1, 5:9], [1 / 3, 2 / 3, 1.0, 1.0])
+    # a change inside a crossing starts from its mix: 0 came back for 2 samples only
+    np.testing.assert_allclose(w[0, 15:17], [1 / 3, 2 / 3])
+    np.testing.assert_allclose(w[:, 17], [2 / 3 * 2 / 3, 1 / 3 * 2 / 3, 1 / 3])
+    np.testing.assert_array_equal(sc.crossing_weights(tidx[:5], 1, travel[:5], 0.3), 1.0)
+
+
 def test_bad_terrain_scenario_or_schedule_raise_config_error(config):
     with pytest.raises(ConfigError, match="unknown terrain"):
         simulate_run(config, "ice", 10.0, seed=0)
