@@ -230,7 +230,9 @@ def test_live_sim_schedule_status_frames_and_recording(vehicle, model, tmp_path)
 def test_live_degrades_on_a_dead_stream_and_recovers(vehicle, model):
     from tracksense.pipeline.live_core import REASON_STALE_IMU, REASON_STALE_MOTORS, UNKNOWN
 
-    clf, sim, runner = _live(vehicle, model, [("gravel", 46.0)])
+    # at half the usual pace: the stale report must come within an outage of 0.8 s of wall
+    # time at 10x, which a starved thread on a busy 2-core machine once missed (1.6 s now)
+    clf, sim, runner = _live(vehicle, model, [("gravel", 46.0)], speed=SPEED / 2)
     marks: dict[str, float] = {}
 
     def data_time() -> float:
