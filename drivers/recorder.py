@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -46,6 +45,7 @@ from tracksense.drivers.recording import topics
 from tracksense.drivers.recording.writer import RecordingWriter
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.drivers.serial_imu import XsensImuDriver
+from tracksense.drivers.stop_signals import StopSignals
 from tracksense.errors import RecordingError
 
 __all__ = [
@@ -365,7 +365,8 @@ class Recorder:
         return [*self.engine.threads, *extra]
 
     def request_stop(self) -> None:
-        """Ask :meth:`run` to stop (safe from a signal handler or another thread)."""
+        """Ask :meth:`run` to stop, from another thread (a signal handler must not: it takes
+        the stop event's lock; :meth:`run` catches SIGINT/SIGTERM itself)."""
         self._stop.set()
 
     def stop(self) -> dict[str, Any]:
@@ -405,11 +406,7 @@ class Recorder:
         """Start, record until ``duration_s``, ``stop_when()``, SIGINT/SIGTERM or a writer
         failure, then :meth:`stop`. ``on_started`` runs once the threads are up (e.g. to
         start a simulator). Signal handlers are installed only in the main thread."""
-        old: dict[int, Any] = {}
-        if handle_signals and threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                old[sig] = signal.signal(sig, lambda *_: self.request_stop())
-        try:
+        with StopSignals(enabled=handle_signals) as signals:
             if self.logger is None:
                 self.start()
             try:
@@ -420,14 +417,13 @@ class Recorder:
                 raise
             deadline = None if self.duration_s is None else self._started + self.duration_s
             while not self._stop.wait(MONITOR_TICK_S):
+                if signals.received is not None:
+                    break
                 if deadline is not None and time.monotonic() >= deadline:
                     break
                 if stop_when is not None and stop_when():
                     break
             return self.stop()
-        finally:
-            for sig, handler in old.items():
-                signal.signal(sig, handler)
 
     def __enter__(self) -> Recorder:
         return self.start()

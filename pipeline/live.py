@@ -383,12 +383,11 @@ def run_replay(args: argparse.Namespace) -> int:
 
 
 def run_live(args: argparse.Namespace) -> int:
-    import signal
-
     from tracksense.config import load_vehicle_config
     from tracksense.drivers.can_driver import CanDriver
     from tracksense.drivers.logger import open_recording
     from tracksense.drivers.serial_imu import XsensImuDriver
+    from tracksense.drivers.stop_signals import StopSignals
     from tracksense.pipeline.live_runner import LiveRunner
 
     if args.sim and (args.imu_port or args.can_interface or args.can_channel):
@@ -419,8 +418,7 @@ def run_live(args: argparse.Namespace) -> int:
         if args.sim:
             meta["terrain_schedule"] = args.sim
         writer = open_recording(args.output, config, metadata=meta)
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    signals = StopSignals().install()
     sim = LiveSim(config, schedule, speed=speed, seed=args.seed) if schedule else None
     view = None
     sinks: list[Callable[[Decision], None]] = [_print]
@@ -459,7 +457,8 @@ def run_live(args: argparse.Namespace) -> int:
             if sim is not None:
                 sim.start()
             deadline = None if args.duration is None else time.monotonic() + args.duration
-            while not stop.wait(0.05):
+            while signals.received is None:
+                time.sleep(0.05)
                 if runner.failed or (deadline is not None and time.monotonic() >= deadline):
                     break
                 if sim is not None and sim.done:
@@ -472,8 +471,7 @@ def run_live(args: argparse.Namespace) -> int:
         if sim is not None:
             sim.close()
         _stop_view(view)
-        for s, handler in old.items():
-            signal.signal(s, handler)
+        signals.restore()
     print(
         f"live: {summary['windows']} windows, {summary['classified']} classified, "
         f"{summary['invalid']} invalid, {summary['out_of_distribution']} out of distribution, "

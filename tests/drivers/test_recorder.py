@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
 import time
 import tty
 import uuid
@@ -377,3 +378,28 @@ def test_threads_are_named_and_stop_is_idempotent(tmp_path: Path, vehicle):
     assert path.stat().st_size == size  # and leaves the file alone
     with path.open("rb") as f:
         assert make_reader(f).get_summary() is not None  # finished: summary and footer
+
+
+def test_recorder_run_stops_on_a_signal_inside_its_stop_wait(tmp_path: Path, vehicle):
+    out = tmp_path / "sig.mcap"
+    rec = Recorder(
+        vehicle,
+        out,
+        can_driver=ScriptedDriver("can", _motor_frames(vehicle, 2000), pace_s=0.002),
+        imu_driver=ScriptedDriver("imu", _chunks(2000), pace_s=0.002),
+        on_event=lambda _t: None,
+    )
+    polls: list[int] = []
+
+    def signal_once() -> bool:  # called by run()'s loop, on the main thread
+        polls.append(1)
+        if len(polls) == 3:
+            with rec.engine.stopping._cond:  # where the loop's Event.wait sits
+                signal.raise_signal(signal.SIGINT)
+        return len(polls) > 200  # a stop that did not come from the signal: test fails
+
+    summary = rec.run(stop_when=signal_once)
+    assert len(polls) == 3  # the loop ended on the signal, before polling again
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    got = read_recording(out)
+    assert got.finished and summary["imu_samples"] == len(got.imu) > 0

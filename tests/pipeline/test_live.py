@@ -546,6 +546,30 @@ def test_live_process_imports_neither_pandas_nor_sklearn(model_path):
     assert result["heavy"] == [], result
 
 
+@pytest.mark.parametrize("sig_name", ["SIGINT", "SIGTERM"])
+def test_live_signal_decides_queued_windows_and_finishes_the_file(model_path, tmp_path, sig_name):
+    import signal
+    import subprocess
+
+    from tracksense.drivers.recording.reader import read_recording
+
+    out = tmp_path / "sig.mcap"
+    cmd = [sys.executable, "-m", "tracksense.pipeline.cli", "live", "--sim", "gravel:120"]
+    cmd += ["--speed", str(SPEED), "--window", str(W), "--hop", str(H)]
+    cmd += ["--model", str(model_path), "-o", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    first = proc.stdout.readline()  # one decision out: the loop is running
+    assert first, proc.communicate()[1]
+    proc.send_signal(getattr(signal, sig_name))
+    rest, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    lines = [first, *rest.splitlines()]
+    rec = read_recording(out)
+    assert rec.finished and len(rec.classifications) == len(lines)
+    assert rec.duration_s < 60  # it stopped on the signal, not at the 120 s schedule's end
+
+
 def test_live_classifier_compiles_an_estimator_and_keeps_the_physics_estimator(
     vehicle, model, training_table
 ):
