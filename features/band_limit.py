@@ -13,8 +13,8 @@ frequency ``k / (2 T)``, a frequency of the signal, not of the sampling; the ter
 term ``k`` at any rate, so the band-limited variance is ``sum(X_k^2, 1 <= k <= K) / n``
 with ``K = floor(2 B T)`` (:func:`band_variance`; a term within 0.1 % of ``B`` counts as
 in the band, so that timing jitter in the measured rate cannot flip ``K``). Statistics over
-samples are taken on the band-limited window evaluated on a grid of ``2 K + 1`` points
-(:func:`band_grids`), about ``4 B`` per second whatever the rate: the grid mean of a
+samples are taken on the band-limited window evaluated on a grid of at least ``2 K + 1``
+points (:func:`band_grids`), about ``4 B`` per second whatever the rate: the grid mean of a
 product of up to four band-limited factors equals its time average over the window, so
 moments up to the fourth are exact (maxima and peaks take a finer grid, see
 :func:`band_grids`).
@@ -26,12 +26,20 @@ there and the statistics are NaN.
 from __future__ import annotations
 
 from collections.abc import Iterator
+from functools import lru_cache
 
 import numpy as np
 
 from tracksense.config import BAND_EDGE_TOL
 
-__all__ = ["BAND_EDGE_TOL", "band_grids", "band_reaches_nyquist", "band_terms", "band_variance"]
+__all__ = [
+    "BAND_EDGE_TOL",
+    "band_grids",
+    "band_reaches_nyquist",
+    "band_terms",
+    "band_variance",
+    "grid_points",
+]
 
 # A term within BAND_EDGE_TOL of the band edge is kept (tracksense.config says why; the
 # vehicle file's bands are checked against the nominal rate with the same margin).
@@ -110,7 +118,7 @@ def band_variance(terms: np.ndarray, k: np.ndarray, n: int) -> np.ndarray:
 def band_grids(
     terms: np.ndarray, k: np.ndarray, n: int, *, oversample: int = 1
 ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """The band-limited windows on grids of ``M = oversample (2 K + 1)`` points, windows of
+    """The band-limited windows on grids of ``M >= oversample (2 K + 1)`` points, windows of
     equal K together (so a window's grid never depends on the others of its batch).
 
     Yields ``(rows, grid)``: indices into the window axis and (..., len(rows), M) values
@@ -119,15 +127,33 @@ def band_grids(
     oversampling; a maximum does: the grid's phase against a peak is arbitrary, and
     ``oversample = 4`` (``16 B`` points per second) finds a tone at ``B`` within
     ``1 - cos(pi / 16) = 2 %`` of its amplitude.
+
+    ``M`` is :func:`grid_points`: the smallest 5-smooth length from ``oversample (2 K + 1)``
+    on (``2 K + 1`` is often prime, e.g. 3203 for 80 Hz over 10 s, and a transform of a
+    prime length goes through Bluestein's algorithm, ~8x slower). Any ``M >= 2 K + 1``
+    keeps the moments exact: the grid mirrored over ``2 T`` has ``2 M`` equally spaced
+    points, and a product of four factors with terms up to ``K / (2 T)`` holds frequencies
+    up to ``4 K / (2 T)``, which alias onto its mean only at multiples of ``2 M > 4 K``.
+    A finer grid only moves the maxima, peaks and the mean magnitude closer to the
+    continuous window's.
     """
     from scipy.fft import idct
 
     for kk, rows in _by_k(k):
-        m = oversample * (2 * kk + 1)
+        m = grid_points(kk, oversample)
         # all windows (a live window): a slice, not a gathered copy
         part = terms[..., : kk + 1] if rows.size == k.size else terms[..., rows, : kk + 1]
         sub = part * np.sqrt(m / n)
         yield rows, idct(sub, n=m, type=2, norm="ortho", axis=-1)
+
+
+@lru_cache(maxsize=64)
+def grid_points(k: int, oversample: int = 1) -> int:
+    """Points of :func:`band_grids`' grid for the highest term ``k``: the smallest 5-smooth
+    number (a fast real transform) at or above ``oversample (2 k + 1)``."""
+    from scipy.fft import next_fast_len
+
+    return int(next_fast_len(oversample * (2 * k + 1), real=True))
 
 
 def _by_k(k: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:

@@ -166,7 +166,7 @@ def current_shape(
     deviation of the current band-limited to ``[0, band_hz]``
     (:func:`~.band_limit.band_variance`), and the peaks, crest (max / RMS), skew and kurtosis
     are those of the band-limited current on its grid (:func:`~.band_limit.band_grids`:
-    ``16 band_hz`` points per second at any rate); where ``band_hz`` lies at or above a
+    at least ``16 band_hz`` points per second at any rate); where ``band_hz`` lies at or above a
     window's Nyquist frequency, all six are NaN. The peak rate is per window duration
     ``n / fs``. A constant current has std 0, no peaks, and NaN skew, kurtosis and height.
     """

@@ -9,6 +9,7 @@ one call (a 2-D array with ``axis=-1``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -164,6 +165,15 @@ def harmonics_from_psd(
     f = np.asarray(f, dtype=float)
     Pxx = np.asarray(Pxx, dtype=float)
     db = _to_db(Pxx)
+    if Pxx.size == Pxx.shape[-1] and f.size == Pxx.size and len(orders):
+        # one spectrum (the live loop): per order on the row, the same float operations
+        lead = Pxx.shape[:-1]
+        base1 = np.nan if base_hz is None else float(np.asarray(base_hz, dtype=float).flat[0])
+        got = _harmonics_row(
+            f.ravel(), Pxx.ravel(), db.ravel(), 0.5 * float(np.asarray(fs).flat[0]), band,
+            orders, base1, tolerance_hz,
+        )  # fmt: skip
+        return tuple(np.array(v, dtype=float).reshape(*lead, len(orders)) for v in got)  # type: ignore[return-value]
     fb = np.broadcast_to(f, db.shape)
     nyq = 0.5 * np.broadcast_to(np.asarray(fs, dtype=float), db.shape[:-1])
     f1, db1 = _fundamental(f, Pxx, db, band)
@@ -195,6 +205,58 @@ def harmonics_from_psd(
         below = target < nyq[..., None]
     freqs[..., higher] = np.where(below, fk, np.nan)
     dbs[..., higher] = np.where(below, dk, np.nan)
+    return freqs, dbs
+
+
+def _harmonics_row(
+    f: np.ndarray,
+    Pxx: np.ndarray,
+    db: np.ndarray,
+    nyq: float,
+    band: tuple[float, float],
+    orders: Sequence[int],
+    base_hz: float,
+    tolerance_hz: float | None,
+) -> tuple[list[float], list[float]]:
+    """:func:`harmonics_from_psd` of one spectrum (1-D ``f``, ``Pxx``, ``db``): the peaks
+    found and refined as the vectorised path finds them (its masks, first maximum, and
+    :func:`_refine_peak`'s operations in the same order, on floats), without its broadcasts
+    over (window, order, frequency)."""
+    n = db.size
+    usable = np.isfinite(db) & (Pxx > _DB_FLOOR)
+    fl, dl = f.tolist(), db.tolist()
+
+    def peak(mask: np.ndarray) -> tuple[float, float]:
+        masked = np.where(mask, db, -np.inf)
+        i = int(np.argmax(masked))
+        if not math.isfinite(float(masked[i])):
+            return math.nan, math.nan
+        a, c = max(i - 1, 0), min(i + 1, n - 1)
+        y0, y1, y2 = dl[a], dl[i], dl[c]
+        denom = y0 - 2.0 * y1 + y2
+        delta = 0.0
+        if 1 <= i <= n - 2 and y1 >= y0 and y1 >= y2 and denom < 0:
+            delta = min(max(0.5 * (y0 - y2) / denom, -0.5), 0.5)
+        return fl[i] + delta * 0.5 * (fl[c] - fl[a]), y1 - 0.25 * (y0 - y2) * delta
+
+    f1, db1 = peak((f >= band[0]) & (f <= band[1]) & usable)
+    bin_hz = abs(fl[1] - fl[0]) if n > 1 else 0.0
+    base = base_hz if math.isfinite(base_hz) else f1
+    below_nyq = (f < nyq) & usable
+    freqs, dbs = [], []
+    for k in orders:
+        if k == 1:
+            hz, level, target = f1, db1, f1
+        else:
+            target = float(k) * base
+            tol = max(2.0 * bin_hz, 0.02 * target) if tolerance_hz is None else tolerance_hz
+            if math.isnan(target) or math.isnan(tol):
+                hz = level = math.nan
+            else:
+                hz, level = peak((np.abs(f - target) <= tol) & below_nyq)
+        ok = target < nyq
+        freqs.append(hz if ok else math.nan)
+        dbs.append(level if ok else math.nan)
     return freqs, dbs
 
 

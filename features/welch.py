@@ -67,9 +67,7 @@ def welch_psd(
     nperseg = int(max(1, min(nperseg, x.shape[-1])))
     step = nperseg - nperseg // 2
     segs = sliding_window_view(x, nperseg, axis=-1)[..., ::step, :]
-    re2, im2 = segment_powers(segs, window, nperseg)
-    P = re2.sum(axis=-2)
-    P += im2.sum(axis=-2)
+    P = segment_powers(segs, window, nperseg).sum(axis=-2)
     _density(P, fs=fs, nperseg=nperseg, window=window, segments=segs.shape[-2])
     return rfftfreq(nperseg, 1.0 / fs), np.moveaxis(P, -1, axis)
 
@@ -117,12 +115,10 @@ def welch_psd_windows(
     Returns
     -------
     f : ndarray
-        Frequencies [Hz].
+        Frequencies [Hz] (read-only).
     Pxx : ndarray
         (..., w, n_freq) PSD of each window [unit^2/Hz].
     """
-    from scipy.fft import rfftfreq
-
     x = np.asarray(x, dtype=float)
     nperseg = int(max(1, min(nperseg, length)))
     step = nperseg - nperseg // 2
@@ -136,35 +132,54 @@ def welch_psd_windows(
     if spectra is not None and t is not None:
         # only the last window's segments can start a later window: the others are not kept
         # (a whole recording in one call would keep all of them)
-        re2, im2 = spectra.powers(
-            x, np.asarray(t, dtype=float), first, nperseg, window, keep_from=int(seg_starts[-1, 0])
-        )
+        keep = int(seg_starts[-1, 0])
+        tt = np.asarray(t, dtype=float)
+        if which is None:  # summed as they come: no stacked copy (the same bits, in order)
+            P = spectra.summed(x, tt, first, nperseg, window, keep_from=keep)[..., None, :]
+        else:
+            P = spectra.powers(x, tt, first, nperseg, window, keep_from=keep)[..., which, :]
+            P = P.sum(axis=-2)
     else:
-        re2, im2 = segment_powers(segment_views(x, first, nperseg), window, nperseg)
-    if which is None:
-        P = re2.sum(axis=-2)[..., None, :]
-        P += im2.sum(axis=-2)[..., None, :]
-    else:
-        P = re2[..., which, :].sum(axis=-2)
-        P += im2[..., which, :].sum(axis=-2)
+        pw = segment_powers(segment_views(x, first, nperseg), window, nperseg)
+        P = pw.sum(axis=-2)[..., None, :] if which is None else pw[..., which, :].sum(axis=-2)
     _density(P, fs=fs, nperseg=nperseg, window=window, segments=n_seg)
-    return rfftfreq(nperseg, 1.0 / fs), P
+    return _freqs(nperseg, float(fs)), P
+
+
+@lru_cache(maxsize=64)
+def _freqs(nperseg: int, fs: float) -> np.ndarray:
+    """``scipy.fft.rfftfreq(nperseg, 1 / fs)``, read-only (cached: the same every window)."""
+    from scipy.fft import rfftfreq
+
+    f = rfftfreq(nperseg, 1.0 / fs)
+    f.setflags(write=False)
+    return f
 
 
 def segment_views(x: np.ndarray, first: np.ndarray, nperseg: int) -> np.ndarray:
     """The segments of ``x`` (..., samples) starting at the samples ``first`` (increasing)
     (..., len(first), nperseg): a strided view when they are evenly spaced, else a copy."""
+    from numpy.lib.stride_tricks import as_strided
+
+    if first.size == 1:  # one segment (the live loop's last one): a plain slice
+        a = int(first[0])
+        return x[..., None, a : a + nperseg]
+    if (np.diff(first) == first[1] - first[0]).all():
+        # as sliding_window_view's view, without its per-call checks
+        step = int(first[1] - first[0])
+        a = int(first[0])
+        shape = (*x.shape[:-1], first.size, nperseg)
+        strides = (*x.strides[:-1], step * x.strides[-1], x.strides[-1])
+        return as_strided(x[..., a:], shape=shape, strides=strides, writeable=False)
     from numpy.lib.stride_tricks import sliding_window_view
 
-    view = sliding_window_view(x, nperseg, axis=-1)
-    if first.size > 1 and (np.diff(first) == first[1] - first[0]).all():
-        return view[..., first[0] : first[-1] + 1 : first[1] - first[0], :]
-    return view[..., first, :]
+    return sliding_window_view(x, nperseg, axis=-1)[..., first, :]
 
 
-def segment_powers(segs: np.ndarray, window: str, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
-    """Squared real and imaginary parts of the spectrum of each segment of ``segs``
-    (..., segment, nperseg), mean-detrended and windowed: (..., segment, n_freq)."""
+def segment_powers(segs: np.ndarray, window: str, nperseg: int) -> np.ndarray:
+    """Squared magnitude of the spectrum of each segment of ``segs`` (..., segment,
+    nperseg), mean-detrended and windowed: (..., segment, n_freq) (``re^2 + im^2``, one
+    array: a kept segment is one array to stack, not two)."""
     from scipy.fft import rfft
 
     w, _ = _window(window, nperseg)
@@ -173,7 +188,9 @@ def segment_powers(segs: np.ndarray, window: str, nperseg: int) -> tuple[np.ndar
     d *= w
     S = rfft(d, axis=-1)
     del d
-    return np.square(S.real), np.square(S.imag)
+    p = np.square(S.real)
+    p += np.square(S.imag)
+    return p
 
 
 def _density(P: np.ndarray, *, fs: float, nperseg: int, window: str, segments: int) -> None:
@@ -203,9 +220,9 @@ class SegmentSpectra:
     """
 
     def __init__(self) -> None:
-        # (t first, t last, nperseg, window) -> squared real and imaginary parts, and
-        # whether the arrays are its own (not views into a batch's arrays)
-        self._store: dict[tuple[float, float, int, str], tuple[np.ndarray, np.ndarray, bool]] = {}
+        # (t first, t last, nperseg, window) -> the segment's powers, and whether the array
+        # is its own (not a view into a batch's array)
+        self._store: dict[tuple[float, float, int, str], tuple[np.ndarray, bool]] = {}
 
     def __len__(self) -> int:
         return len(self._store)
@@ -219,7 +236,7 @@ class SegmentSpectra:
         window: str,
         *,
         keep_from: int = 0,
-    ) -> tuple[np.ndarray, np.ndarray]:
+    ) -> np.ndarray:
         """:func:`segment_powers` of the segments of ``x`` (..., samples) at sample times
         ``t`` [s] starting at ``first`` (increasing sample indices), each computed once;
         those starting at or after the sample ``keep_from`` are kept (as copies)."""
@@ -230,17 +247,43 @@ class SegmentSpectra:
         if 2 * len(missing) > len(keys):
             # few to reuse (a batch of windows): all in one call, as a strided view (the
             # few kept ones recomputed, to the same bits) rather than gathered
-            re2, im2 = segment_powers(segment_views(x, first, nperseg), window, nperseg)
-            self._keep(keys, missing, missing, first, keep_from, re2, im2)
-            return re2, im2
+            pw = segment_powers(segment_views(x, first, nperseg), window, nperseg)
+            self._keep(keys, missing, missing, first, keep_from, pw)
+            return pw
         if missing:
             miss = first[missing]
-            re2, im2 = segment_powers(segment_views(x, miss, nperseg), window, nperseg)
-            self._keep(keys, missing, range(len(missing)), first, keep_from, re2, im2)
-        return (
-            np.stack([store[k][0] for k in keys], axis=-2),
-            np.stack([store[k][1] for k in keys], axis=-2),
-        )
+            pw = segment_powers(segment_views(x, miss, nperseg), window, nperseg)
+            self._keep(keys, missing, range(len(missing)), first, keep_from, pw)
+        return np.stack([store[k][0] for k in keys], axis=-2)
+
+    def summed(
+        self,
+        x: np.ndarray,
+        t: np.ndarray,
+        first: np.ndarray,
+        nperseg: int,
+        window: str,
+        *,
+        keep_from: int = 0,
+    ) -> np.ndarray:
+        """The sum over the segments of :meth:`powers` (..., n_freq), added in their order
+        (as ``powers(...).sum(axis=-2)`` adds them, to the bit) without stacking them."""
+        lo, hi = t[first].tolist(), t[first + (nperseg - 1)].tolist()
+        keys = [(a, b, nperseg, window) for a, b in zip(lo, hi, strict=True)]
+        store = self._store
+        missing = [j for j, k in enumerate(keys) if k not in store]
+        if 2 * len(missing) > len(keys):
+            return self.powers(x, t, first, nperseg, window, keep_from=keep_from).sum(axis=-2)
+        fresh: dict[int, np.ndarray] = {}
+        if missing:
+            pw = segment_powers(segment_views(x, first[missing], nperseg), window, nperseg)
+            self._keep(keys, missing, range(len(missing)), first, keep_from, pw)
+            fresh = {j: pw[..., i, :] for i, j in enumerate(missing)}
+        parts = [fresh[j] if j in fresh else store[k][0] for j, k in enumerate(keys)]
+        total = parts[0].copy()
+        for p in parts[1:]:
+            total += p
+        return total
 
     def _keep(
         self,
@@ -249,14 +292,13 @@ class SegmentSpectra:
         rows: Sequence[int],
         first: np.ndarray,
         keep_from: int,
-        re2: np.ndarray,
-        im2: np.ndarray,
+        pw: np.ndarray,
     ) -> None:
-        """Store the computed segments (``re2[..., rows[i], :]`` is segment ``missing[i]``)
+        """Store the computed segments (``pw[..., rows[i], :]`` is segment ``missing[i]``)
         that start at or after ``keep_from``, as copies: a view would hold the whole batch."""
         for i, j in zip(rows, missing, strict=True):
             if first[j] >= keep_from:
-                self._store[keys[j]] = (re2[..., i, :].copy(), im2[..., i, :].copy(), True)
+                self._store[keys[j]] = (pw[..., i, :].copy(), True)
 
     def forget_before(self, t0: float) -> None:
         """Drop the segments starting before ``t0`` [s]; the others keep copies of their
@@ -264,6 +306,6 @@ class SegmentSpectra:
         store = self._store
         for k in [k for k in store if k[0] < t0]:
             del store[k]
-        for k, (re2, im2, own) in store.items():
+        for k, (pw, own) in store.items():
             if not own:
-                store[k] = (re2.copy(), im2.copy(), True)
+                store[k] = (pw.copy(), True)

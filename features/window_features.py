@@ -91,6 +91,7 @@ _HARM_DB_COLS = [f"acc_h{k}_db" for k in HARMONIC_ORDERS]
 _ACC_BP_COLS = [band_column("acc", b) for b in ACC_BANDS_HZ]
 _IMU_BP_COLS = {a: [band_column(f"imu_{a}", b) for b in IMU_BANDS_HZ] for a in IMU_AXES}
 _STD_COLS = {a: ("acc_z_std" if a == "az" else f"{a}_std") for a in IMU_AXES}
+_ALL_BANDS = (*IMU_BANDS_HZ, *ACC_BANDS_HZ)
 # Which columns a statistics band above a stream's Nyquist frequency leaves NaN (the
 # per-motion columns follow: their motion term holds the mean |yaw rate|).
 _BAND_COLUMNS = {
@@ -220,19 +221,19 @@ def _imu_features(
             yaw_abs[r] = np.abs(grid).mean(axis=-1)
         f = f1[None, :] * fsel[:, None]
         P_all /= fsel[:, None]
-        # every axis's bands in one call (axis, window, band)
-        bp_all = band_power_db(f, P_all, bands=IMU_BANDS_HZ, fs=fsel)
+        # every axis's bands, and az's acc bands, in one call (axis, window, band): each
+        # band's sum is its own slice, so the extra bands change nothing
+        bp_all = band_power_db(f, P_all, bands=_ALL_BANDS, fs=fsel)
         for k, axis in enumerate(IMU_AXES):
-            x = X[k]
-            means[axis] = x.mean(axis=-1)
+            means[axis] = X[k].mean(axis=-1)
             out[_STD_COLS[axis]][sel] = std_all[k]
             if axis == "gz":
                 out["yaw_rate_abs_mean"][sel] = yaw_abs
             Pxx = P_all[k]
-            _put(out, _IMU_BP_COLS[axis], sel, bp_all[k])
+            _put(out, _IMU_BP_COLS[axis], sel, bp_all[k][:, : len(IMU_BANDS_HZ)])
             if axis != "az":
                 continue
-            _put(out, _ACC_BP_COLS, sel, band_power_db(f, Pxx, bands=ACC_BANDS_HZ, fs=fsel))
+            _put(out, _ACC_BP_COLS, sel, bp_all[k][:, len(IMU_BANDS_HZ) :])
             hz, db = harmonics_from_psd(
                 f,
                 Pxx,

@@ -271,3 +271,37 @@ def test_segment_spectra_are_reused_and_computed_ahead_with_the_same_values() ->
         assert a.keys() == b.keys()
         for k, v in a.items():
             assert v == b[k] or (isinstance(v, float) and np.isnan(v) and np.isnan(b[k])), k
+
+
+def test_harmonics_of_one_spectrum_equal_those_found_in_a_batch() -> None:
+    """The one-spectrum path of harmonics_from_psd (the live loop) finds and refines the
+    same peaks as the vectorised one over many windows, to the bit: random PSDs with a
+    line and its odd harmonics, a zero PSD, NaN bins, NaN and off-band bases, a base whose
+    higher orders pass Nyquist, and a fixed tolerance."""
+    from tracksense.features.spectra import harmonics_from_psd
+
+    rng = np.random.default_rng(21)
+    nw = 40
+    fs = rng.uniform(395.0, 405.0, nw)
+    f = np.fft.rfftfreq(800, 1.0)[None, :] * fs[:, None]
+    Pxx = rng.exponential(1e-3, (nw, 401))
+    line = rng.uniform(5.0, 15.0, nw)
+    for k in (1, 3, 5, 7):
+        Pxx += 0.05 / k * np.exp(-0.5 * ((f - k * line[:, None]) / 0.6) ** 2)
+    Pxx[3] = 0.0  # a constant signal
+    Pxx[4, 20:30] = np.nan
+    base = line * rng.uniform(0.97, 1.03, nw)
+    base[5:8] = np.nan
+    base[8] = 60.0  # 5th and 7th order beyond Nyquist
+    base[9] = 0.0
+    for tolerance in (None, 0.7):
+        kw = dict(band=(5.0, 15.0), orders=(1, 3, 5, 7), tolerance_hz=tolerance)
+        many = harmonics_from_psd(f, Pxx, fs=fs, base_hz=base, **kw)
+        assert np.isfinite(many[0]).sum() > nw
+        for w in range(nw):
+            one = harmonics_from_psd(f[w : w + 1], Pxx[w : w + 1], fs=fs[w : w + 1],
+                                     base_hz=base[w : w + 1], **kw)  # fmt: skip
+            flat = harmonics_from_psd(f[w], Pxx[w], fs=fs[w], base_hz=base[w], **kw)
+            for got in (one, (flat[0][None], flat[1][None])):
+                np.testing.assert_array_equal(got[0], many[0][w : w + 1])
+                np.testing.assert_array_equal(got[1], many[1][w : w + 1])
