@@ -110,7 +110,8 @@ def band_variance(terms: np.ndarray, k: np.ndarray, n: int) -> np.ndarray:
     """
     var = np.full(terms.shape[:-1], np.nan)
     for kk, rows in _by_k(k):
-        ac = terms[..., rows, 1 : kk + 1]
+        # all windows (a live window): a slice, not a gathered copy
+        ac = terms[..., 1 : kk + 1] if rows.size == k.size else terms[..., rows, 1 : kk + 1]
         var[..., rows] = np.add.reduce(ac * ac, axis=-1) / n
     return var
 

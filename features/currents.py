@@ -139,17 +139,23 @@ def current_levels(
     """
     il, ir = current_left, current_right
     i = 0.5 * (il + ir) if current is None else current
-    lm, rm = il.mean(axis=-1), ir.mean(axis=-1)
+    lm, rm = _mean(il), _mean(ir)
     denom = np.abs(lm) + np.abs(rm)
     with np.errstate(invalid="ignore", divide="ignore"):
         asym = np.where(denom > 0, (lm - rm) / denom, np.nan)
     return {
-        "current_mean": i.mean(axis=-1),
-        "current_rms": np.sqrt(np.mean(i**2, axis=-1)),
+        "current_mean": _mean(i),
+        "current_rms": np.sqrt(_mean(i**2)),
         "current_asym": asym,
         "current_left_mean": lm,
         "current_right_mean": rm,
     }
+
+
+def _mean(x: np.ndarray) -> Any:
+    """``x.mean(axis=-1)`` to the bit (numpy's sum along the axis over the count), without
+    its wrapper (a few per live window)."""
+    return np.add.reduce(x, axis=-1) / x.shape[-1]
 
 
 def current_shape(
@@ -175,7 +181,7 @@ def current_shape(
     i = np.asarray(current, dtype=float)
     fs = np.asarray(fs, dtype=float)
     w, n = i.shape
-    mean = i.mean(axis=-1)
+    mean = _mean(i)
     out = dict(zip(CURRENT_SHAPE, np.full((len(CURRENT_SHAPE), w), np.nan), strict=True))
     if band_hz is None:
         # a constant current has no spread (exactly, not to round-off)

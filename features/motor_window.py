@@ -23,7 +23,7 @@ from tracksense.features.segmentation import (
     STOPPED,
     STRAIGHT,
     TURNING,
-    majority,
+    UNKNOWN,
     segment,
 )
 from tracksense.features.spectra import psd_level_db
@@ -56,17 +56,22 @@ def motor_window(
     imu_ok = bool(s.imu_ok[w])
     t = tm[c:d]
     il, ir, vl, vr = s.mot_data[:, c:d]
-    out["speed_mean"][w] = np.mean(0.5 * (vl + vr))
-    out["dv_mean"][w] = np.mean(vr - vl)
+    n = t.size
+    # np.add.reduce / n: np.mean's value (its sum, over the count) without its wrapper
+    out["speed_mean"][w] = np.add.reduce(0.5 * (vl + vr)) / n
+    out["dv_mean"][w] = np.add.reduce(vr - vl) / n
     if imu_ok:
         ti_w = ti[a:b]
         yaw = np.interp(t, ti_w, s.imu_data[5, a:b])
         codes = segment(t, vl, vr, yaw, config=config.segmentation, as_codes=True)
-        out["maneuver"][w] = majority(codes)
-        moving = float(np.mean(codes != _STOP))
-        turning = float(np.mean(codes == _TURN))
+        counts = np.bincount(codes[codes >= 0], minlength=len(MANEUVERS)).tolist()
+        # segmentation.majority from the counts: the first most frequent known label
+        out["maneuver"][w] = MANEUVERS[counts.index(max(counts))] if any(counts) else UNKNOWN
+        # fractions of the samples (unknown ones, codes -1, are counted as not stopped)
+        moving = (n - counts[_STOP]) / n
+        turning = counts[_TURN] / n
         straight_mask = codes == _STRAIGHT
-        straight = float(np.mean(straight_mask))
+        straight = counts[_STRAIGHT] / n
         out["turning_fraction"][w], out["straight_fraction"][w] = turning, straight
     else:
         moving = float(np.mean(np.abs(0.5 * (vl + vr)) >= config.segmentation.stop_speed_m_s))

@@ -62,9 +62,10 @@ def resample_onto(t_new: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray
 def _smooth(x: np.ndarray, size: int) -> np.ndarray:
     from scipy.ndimage import uniform_filter1d
 
+    x = np.asarray(x, dtype=float)
     if size <= 1 or x.size == 0:
-        return x.astype(float, copy=True)
-    return uniform_filter1d(x.astype(float), size=size, mode="nearest")
+        return x.copy()
+    return uniform_filter1d(x, size=size, axis=-1, mode="nearest")
 
 
 def gradient(x: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -157,12 +158,13 @@ def segment(
     n = t.size
     codes = np.full(n, _UNKNOWN_CODE, dtype=np.int8)
     ok = np.isfinite(t) & np.isfinite(vl) & np.isfinite(vr) & np.isfinite(wz)
-    if ok.sum() >= 1:
-        tt = t[ok]
+    every = bool(ok.all())  # a valid window: no copies through the mask
+    if every or ok.any():
+        tt, vl, vr, wz = (t, vl, vr, wz) if every else (t[ok], vl[ok], vr[ok], wz[ok])
         dt = median(np.diff(tt)) if tt.size > 1 else 0.0
         size = round(config.smoothing_s / dt) if dt > 0 else 1
-        v = _smooth(0.5 * (vl[ok] + vr[ok]), size)
-        w = _smooth(wz[ok], size)
+        # both signals in one filter call (each row filtered alone, as in two calls)
+        v, w = _smooth(np.stack((0.5 * (vl + vr), wz)), size)
         acc = gradient(v, tt) if tt.size > 1 else np.zeros_like(v)
         c = np.full(tt.size, _CODE[STRAIGHT], dtype=np.int8)
         c[np.abs(acc) >= config.accel_m_s2] = _CODE[ACCELERATING]
@@ -170,7 +172,11 @@ def segment(
         c[(np.abs(v) < config.stop_speed_m_s) & (np.abs(w) < config.turn_rate_rad_s)] = _CODE[
             STOPPED
         ]
-        codes[ok] = _merge_short_runs(c, tt, config.min_segment_s)
+        merged = _merge_short_runs(c, tt, config.min_segment_s)
+        if every:
+            codes = merged
+        else:
+            codes[ok] = merged
     if as_codes:
         return codes
     names = np.array((*MANEUVERS, UNKNOWN), dtype=object)

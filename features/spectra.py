@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 
@@ -341,6 +342,8 @@ def band_power_db(
     nyq = 0.5 * np.broadcast_to(np.asarray(fs, dtype=float), lead)
     if not len(bands):
         return np.full((*lead, 0), np.nan)
+    if f.size == n > 1 and np.size(fs) == 1:
+        return _band_power_one_row(f.reshape(-1), Pxx, bands, float(np.asarray(fs).flat[0]))
     # the bins of a band are a run [a, c) of the increasing frequencies: found on f's own
     # shape (one row per window, not per axis), summed as slices of the flat PSD
     df = np.abs(f[..., 1] - f[..., 0]) if n > 1 else np.zeros(f.shape[:-1])
@@ -358,6 +361,42 @@ def band_power_db(
     edge = NYQUIST_BIN_FRACTION * df[..., None]  # a band ending on Nyquist ends on it
     ok = held & (hi[:, 0] <= nyq[..., None] + edge) & (power > _DB_FLOOR)
     return np.where(ok, _to_db(power), np.nan)
+
+
+def _band_power_one_row(
+    f: np.ndarray, Pxx: np.ndarray, bands: Sequence[tuple[float, float]], fs: float
+) -> np.ndarray:
+    """:func:`band_power_db` with one frequency row ``f`` (n,) for every row of ``Pxx``
+    (..., n) (the live loop): each band's bins found by a binary search on ``f`` (the
+    count of bins below an edge, as the general path counts them), summed as the same
+    slices of the flat PSD."""
+    n = f.size
+    lead = Pxx.shape[:-1]
+    df = np.abs(f[1] - f[0])
+    lo, hi = _band_edges(tuple((float(a), float(b)) for a, b in bands))
+    fe = f + EDGE_BIN_FRACTION * df
+    if not np.isfinite(df):  # NaN frequencies: no bin lies below or above an edge
+        a = c = np.zeros(lo.size, dtype=np.int64)
+    else:
+        a, c = np.searchsorted(fe, lo), np.searchsorted(fe, hi)
+    rows = Pxx.size // n
+    flat = np.concatenate((Pxx.reshape(-1), [0.0]))  # the pad keeps c = n in range
+    base = n * np.arange(rows)[:, None]
+    idx = np.stack((base + a, base + c), axis=-1).reshape(-1)
+    held = c > a
+    sums = np.where(held, np.add.reduceat(flat, idx)[::2].reshape(rows, lo.size), 0.0)
+    power = sums * df
+    ok = held & (hi <= 0.5 * fs + NYQUIST_BIN_FRACTION * df) & (power > _DB_FLOOR)
+    return np.where(ok, _to_db(power), np.nan).reshape(*lead, lo.size)
+
+
+@lru_cache(maxsize=16)
+def _band_edges(bands: tuple[tuple[float, float], ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper edges of ``bands`` [Hz] (read-only arrays)."""
+    lo, hi = (np.array(e, dtype=float) for e in zip(*bands, strict=True))
+    lo.setflags(write=False)
+    hi.setflags(write=False)
+    return lo, hi
 
 
 def current_psd_db(

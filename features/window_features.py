@@ -118,9 +118,12 @@ def _stream_checks(
     window needs; the returned rate is the window's own (its median interval).
     """
     need = rate_hz * window_s * config.features.min_valid_fraction
-    bad_row = ~np.isfinite(data).all(axis=0)
-    # NaN samples before each index (none in a clean stream: no count to build)
-    nan_cum = np.concatenate(([0], np.cumsum(bad_row))) if bad_row.any() else None
+    # NaN samples before each index (none in a clean stream: no count to build, and no
+    # reduction across the rows)
+    nan_cum = None
+    if not np.isfinite(data).all():
+        bad_row = ~np.isfinite(data).all(axis=0)
+        nan_cum = np.concatenate(([0], np.cumsum(bad_row)))
     reasons: list[str] = []
     fs = np.full(starts.size, np.nan)
     for w in range(starts.size):
@@ -263,6 +266,7 @@ def compute_windows(
     label: str = "",
     rates_hz: Mapping[str, np.ndarray] | None = None,
     spectra: Mapping[str, SegmentSpectra] | None = None,
+    streams: Mapping[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """Feature columns of the windows starting at ``starts`` (the shared core).
 
@@ -272,16 +276,24 @@ def compute_windows(
     NaN, the nominal rate of ``config.sensors``. Returns a dict of column arrays in
     :data:`~tracksense.features.table.CONTRACT_COLUMNS`. ``spectra`` maps ``"imu"`` /
     ``"motors"`` to the Welch segment spectra kept for that stream between calls
-    (:class:`~.welch.SegmentSpectra`: the same values, computed once).
+    (:class:`~.welch.SegmentSpectra`: the same values, computed once). ``streams`` maps
+    ``"imu"`` / ``"motors"`` to the (columns, samples) arrays whose rows are ``imu`` and
+    ``motors`` in the column orders above (the extractor's buffers): used as they are
+    instead of stacked again.
     """
     nw = starts.size
     spectra = spectra or {}
     out = _empty_columns(starts, window_s, recording=recording, label=label)
     # 1. the samples of each window, and each stream's validity
     ends = starts + window_s
+    streams = streams or {}
     s = Spans(
-        imu_data=np.stack([imu[a] for a in IMU_AXES]),
-        mot_data=np.stack([motors[c] for c in MOTOR_COLUMNS[1:]]),
+        imu_data=streams["imu"][1:] if "imu" in streams else np.stack([imu[a] for a in IMU_AXES]),
+        mot_data=(
+            streams["motors"][1:]
+            if "motors" in streams
+            else np.stack([motors[c] for c in MOTOR_COLUMNS[1:]])
+        ),
         ii0=np.searchsorted(imu["t"], starts),
         ii1=np.searchsorted(imu["t"], ends),
         mi0=np.searchsorted(motors["t"], starts),

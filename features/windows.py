@@ -50,8 +50,8 @@ from tracksense.features.window_settings import WindowSettings
 
 _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
-# The rows of each stream that get Welch spectra (the IMU axes, the motor currents)
-_WELCH_ROWS = {"imu": IMU_COLUMNS[1:], "motors": MOTOR_COLUMNS[1:3]}
+# The rows of each stream's blocks that get Welch spectra (the IMU axes, the motor currents)
+_WELCH_ROWS = {"imu": slice(1, len(IMU_COLUMNS)), "motors": slice(1, 3)}
 # A stream that closes early is complete for a window end e once its last sample lies within
 # this fraction of its smallest sample interval so far of e: a sample stamped before e could
 # then only still come if the stream's spacing fell below half of anything it has shown.
@@ -178,7 +178,7 @@ class StreamingExtractor:
             for s, key in _RATE_KEYS.items()
         }
         self._band_checked = False
-        self._blocks: dict[str, deque[dict[str, np.ndarray]]] = {k: deque() for k in _STREAMS}
+        self._blocks: dict[str, deque[np.ndarray]] = {k: deque() for k in _STREAMS}
         self._first = {k: math.nan for k in _STREAMS}
         self._last = {k: -math.inf for k in _STREAMS}
         # _last is a watermark (advance), not a sample: it earns no early-close lead
@@ -309,7 +309,7 @@ class StreamingExtractor:
         if t[0] > self._last[stream] and math.isfinite(t[-1]) and (dt > 0).all():
             # in order (the live loop's blocks): increasing after the last sample and
             # finite at both ends, so finite throughout; every sample kept
-            block = {n: c.copy() for n, c in zip(names, cols, strict=True)}
+            block = np.stack(cols)
         else:
             finite = np.isfinite(t)
             # A sample must be later than every earlier one (of this block and the ones
@@ -320,9 +320,9 @@ class StreamingExtractor:
             self.late[stream] += int((finite & ~keep).sum())
             if not keep.any():
                 return
-            block = {n: c[keep] for n, c in zip(names, cols, strict=True)}
-            dt = np.diff(block["t"])
-        tk = block["t"]
+            block = np.stack(cols)[:, keep]
+            dt = np.diff(block[0])
+        tk = block[0]
         # later than the stream's last sample, but inside a window an early close computed
         if tk[0] < self._closed_end:
             self.late[stream] += int(np.count_nonzero(tk < self._closed_end))
@@ -333,11 +333,11 @@ class StreamingExtractor:
             self._min_dt[stream] = min(self._min_dt[stream], float(dt.min()))
         self._prev_t[stream] = float(tk[-1])
         if math.isnan(self._first[stream]):
-            self._first[stream] = float(block["t"][0])
-        self._last[stream] = float(block["t"][-1])
+            self._first[stream] = float(tk[0])
+        self._last[stream] = float(tk[-1])
         self._watermarked[stream] = False
         self._blocks[stream].append(block)
-        if self.rates[stream].add(block["t"]):
+        if self.rates[stream].add(tk):
             self._warn(stream)
 
     def _warn(self, stream: str) -> None:
@@ -396,7 +396,8 @@ class StreamingExtractor:
             if not final:
                 self._ahead()
             return None
-        data = {s: self._merged(s) for s in _STREAMS}
+        stacked = {s: self._merged(s) for s in _STREAMS}
+        data = {s: dict(zip(_STREAMS[s], stacked[s], strict=True)) for s in _STREAMS}
         k = windows_with_samples(
             [data[s]["t"] for s in _STREAMS], self._origin, self._k, k_hi, self.window_s, self.hop_s
         )
@@ -411,7 +412,7 @@ class StreamingExtractor:
         next_start = self._origin + self._k * self.hop_s
         for s in _STREAMS:  # the samples from the next window on (t increases): views
             i = int(np.searchsorted(data[s]["t"], next_start, side="left"))
-            self._blocks[s] = deque([{n: v[i:] for n, v in data[s].items()}])
+            self._blocks[s] = deque([stacked[s][:, i:]])
         if not has.any():
             self._forget(next_start)
             return None
@@ -420,6 +421,7 @@ class StreamingExtractor:
             data["imu"],
             data["motors"],
             starts,
+            streams=stacked,
             config=self.config,
             window_s=self.window_s,
             settings=self.settings,
@@ -460,7 +462,7 @@ class StreamingExtractor:
                     continue
             data = self._merged(s)
             self._blocks[s] = deque([data])
-            t = data["t"]
+            t = data[0]
             i0 = int(np.searchsorted(t, start))
             avail = min(t.size - i0, n_win)
             if want < 1 or avail < want * step + nps - step:
@@ -471,16 +473,15 @@ class StreamingExtractor:
             self._ahead_due[s] = (start, math.inf)
             first = step * np.arange(want)
             hi = i0 + int(first[-1]) + nps
-            x = np.stack([data[c][i0:hi] for c in rows])
-            self._spectra[s].powers(x, t[i0:hi], first, nps, "hann")
+            self._spectra[s].powers(data[rows, i0:hi], t[i0:hi], first, nps, "hann")
 
-    def _merged(self, stream: str) -> dict[str, np.ndarray]:
+    def _merged(self, stream: str) -> np.ndarray:  # (columns in _STREAMS order, samples)
         blocks = self._blocks[stream]
         if not blocks:
-            return {n: np.empty(0) for n in _STREAMS[stream]}
+            return np.empty((len(_STREAMS[stream]), 0))
         if len(blocks) == 1:
             return blocks[0]
-        return {n: np.concatenate([b[n] for b in blocks]) for n in _STREAMS[stream]}
+        return np.concatenate(blocks, axis=1)
 
 
 def windows_with_samples(

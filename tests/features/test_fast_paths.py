@@ -305,3 +305,28 @@ def test_harmonics_of_one_spectrum_equal_those_found_in_a_batch() -> None:
             for got in (one, (flat[0][None], flat[1][None])):
                 np.testing.assert_array_equal(got[0], many[0][w : w + 1])
                 np.testing.assert_array_equal(got[1], many[1][w : w + 1])
+
+
+def test_band_powers_of_one_frequency_row_equal_the_batch_path_to_the_bit() -> None:
+    """band_power_db's one-row path (a binary search per edge) gives the bits of the
+    general path (the same spectrum as one row of a batch of windows)."""
+    from tracksense.features.spectra import band_power_db
+    from tracksense.features.table import ACC_BANDS_HZ, IMU_BANDS_HZ
+
+    rng = np.random.default_rng(22)
+    finite = 0
+    for fs in (400.0, 399.97, 200.0, 100.0):
+        f = np.fft.rfftfreq(800, 1.0) * fs
+        Pxx = rng.exponential(1e-3, (6, 1, 401))
+        Pxx[1, 0, 40:90] = 0.0
+        for bands in ((*IMU_BANDS_HZ, *ACC_BANDS_HZ), ((0.0, 300.0),), ((50.5, 51.0),)):
+            one = band_power_db(f[None], Pxx, bands=bands, fs=np.array([fs]))
+            two = band_power_db(
+                np.stack([f, 1.01 * f]), np.concatenate([Pxx, Pxx], axis=1), bands=bands,
+                fs=np.array([fs, 1.01 * fs]),
+            )  # fmt: skip
+            finite += int(np.isfinite(one).sum())
+            np.testing.assert_array_equal(one, two[:, :1])
+            flat = band_power_db(f, Pxx[0, 0], bands=bands, fs=fs)
+            np.testing.assert_array_equal(flat, one[0, 0])
+    assert finite > 100
