@@ -15,9 +15,13 @@ Measured side by side in one run:
    3); live, 50 ms pushes of both streams (as the live readers hand them over, early close
    on), the CPU of each push that closes a window (p50 / p99: the window's critical path)
    and of all pushes per window (``--cold``: 32 MiB touched before each window end).
+   ``--against REV`` (with ``--per-window``): the live closing push of this tree and of git
+   revision REV (``git archive`` into a temporary folder, imported ahead of the installed
+   package), warm and cold, each a fresh process, alternating ``--repeats`` times; and the
+   largest relative difference of their feature rows by column group.
 
 Reproduce: .venv/bin/python benchmarks/bench_extract.py [--hours 1] [--fleet 20] [--repeats 3]
-[--per-window 600 [--cold]]
+[--per-window 600 [--cold] [--against REV]]
 """
 
 from __future__ import annotations
@@ -192,11 +196,26 @@ def bench_per_window(cache: Path, seconds: float, cold: bool) -> None:
         f"offline, {n} windows: {best / n * 1e3:.2f} ms CPU a window, "
         f"{best / seconds * 3600:.2f} s per hour of data (best of 3)"
     )
+    c, rows, total = _live(config, imu, mot, cold)
+    print(
+        f"live (50 ms pushes{', cold' if cold else ''}), {len(rows)} windows: the closing push "
+        f"p50 / p99 {np.median(c):.2f} / {np.percentile(c, 99):.2f} ms CPU; all pushes "
+        f"{total / len(rows) * 1e3:.2f} ms CPU a window"
+    )
+
+
+def _live(config: Any, imu: Any, mot: Any, cold: bool) -> tuple[Any, list[dict[str, Any]], float]:
+    """The live loop's 50 ms pushes: CPU [ms] of each push that closes a window (the first
+    left out), the rows, and the CPU [s] of all pushes."""
+    import numpy as np
+
+    from tracksense.features.windows import StreamingExtractor
+
     ex = StreamingExtractor(config, on_warning=lambda _line: None, close_early=("imu", "motors"))
     edges = np.arange(min(imu[0, 0], mot[0, 0]), max(imu[0, -1], mot[0, -1]) + 0.1, 0.05)
     ii, mi = np.searchsorted(imu[0], edges), np.searchsorted(mot[0], edges)
     junk = np.zeros(1 << 22) if cold else None
-    closing, n, total = [], 0, time.thread_time()
+    closing, rows, total = [], [], time.thread_time()
     for k in range(edges.size - 1):
         if junk is not None and ex.next_window_end - edges[k] < 0.06:
             junk += 1.0  # another program ran: the window starts with cold caches
@@ -204,14 +223,110 @@ def bench_per_window(cache: Path, seconds: float, cold: bool) -> None:
         got = ex.push_motors(*mot[:, mi[k] : mi[k + 1]]) + ex.push_imu(*imu[:, ii[k] : ii[k + 1]])
         if got:
             closing.append(time.thread_time() - t)
-            n += len(got)
-    total = time.thread_time() - total
-    c = np.array(closing[1:]) * 1e3
-    print(
-        f"live (50 ms pushes{', cold' if cold else ''}), {n} windows: the closing push "
-        f"p50 / p99 {np.median(c):.2f} / {np.percentile(c, 99):.2f} ms CPU; all pushes "
-        f"{total / n * 1e3:.2f} ms CPU a window"
+            rows += got
+    return np.array(closing[1:]) * 1e3, rows, time.thread_time() - total
+
+
+def _child(cache: Path, seconds: float, out: str) -> None:
+    """One side of --against, in its own process: the closing pushes warm and cold and
+    the feature rows, saved to ``out`` (.npz)."""
+    import numpy as np
+
+    from tracksense.config import load_vehicle_config
+    from tracksense.features.table import FEATURE_COLUMNS
+    from tracksense.features.windows import warm_window
+
+    config = load_vehicle_config()
+    imu, mot = _decoded(_ensure(cache / f"gravel_{seconds:.0f}s.mcap", "gravel", seconds, 5))
+    warm_window(config)
+    warm, rows, _ = _live(config, imu, mot, cold=False)
+    cold, _, _ = _live(config, imu, mot, cold=True)
+    table = np.array([[r[c] for c in FEATURE_COLUMNS] for r in rows], dtype=float)
+    np.savez(out, warm=warm, cold=cold, rows=table, columns=np.array(FEATURE_COLUMNS))
+
+
+def _tree_path(rev: str, folder: Path) -> Path:
+    """A folder to put on PYTHONPATH that imports ``tracksense`` from git revision ``rev``
+    (its package-dir layout: tracksense/ plus the stage folders at the repository root)."""
+    import io
+    import subprocess
+    import tarfile
+
+    tree, shim = folder / "tree", folder / "shim" / "tracksense"
+    tree.mkdir()
+    archive = subprocess.run(
+        ["git", "-C", str(HERE.parent), "archive", rev], capture_output=True, check=False
     )
+    if archive.returncode != 0:
+        raise SystemExit(f"git archive {rev}: {archive.stderr.decode().strip()}")
+    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
+        tar.extractall(tree, filter="data")
+    shim.mkdir(parents=True)
+    for entry in (tree / "tracksense").iterdir():
+        (shim / entry.name).symlink_to(entry)
+    for stage in ("drivers", "features", "classifiers", "pipeline"):
+        if (tree / stage).is_dir():
+            (shim / stage).symlink_to(tree / stage)
+    return shim.parent
+
+
+def _group(column: str) -> str:
+    """The column family a feature column belongs to, for the difference report."""
+    for key, name in (
+        ("_per_motion", "per-motion"), ("_per_speed", "per-motion"), ("imu_", "imu band powers"),
+        ("acc_h", "harmonics"), ("acc_bp", "acc band powers"), ("current", "current"),
+        ("equivalent", "equivalent track"), ("_std", "imu std"), ("yaw_rate_abs", "|yaw rate|"),
+    ):  # fmt: skip
+        if key in column:
+            return name
+    return "means, attitude, manoeuvre, mu_r"
+
+
+def bench_against(cache: Path, seconds: float, rev: str, repeats: int) -> None:
+    """The live closing push of this tree and of ``rev``, side by side (alternating fresh
+    processes), and the largest relative difference of their rows by column group."""
+    import subprocess
+
+    import numpy as np
+
+    _ensure(cache / f"gravel_{seconds:.0f}s.mcap", "gravel", seconds, 5)
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = {rev: str(_tree_path(rev, Path(tmp))), "this tree": None}
+        got: dict[str, list[Any]] = {k: [] for k in paths}
+        for r in range(repeats):
+            for name, path in paths.items():
+                out = f"{tmp}/{r}_{len(got[name])}_{name == rev}.npz"
+                env = dict(os.environ, OMP_NUM_THREADS="1")
+                if path is not None:
+                    env["PYTHONPATH"] = path
+                cmd = [PY, __file__, "--per-window", f"{seconds:g}", "--cache", str(cache)]
+                subprocess.run([*cmd, "--child", out], check=True, env=env)
+                got[name].append(np.load(out))
+        print(f"live closing push, CPU [ms], {repeats} fresh processes each, alternating:")
+        for mode in ("warm", "cold"):
+            line = [f"  {mode}:"]
+            for name in paths:
+                c = np.concatenate([d[mode] for d in got[name]])
+                line.append(f"{name} p50 / p99 {np.median(c):.2f} / {np.percentile(c, 99):.2f}")
+            print("   ".join(line))
+        a, b = got[rev][0], got["this tree"][0]
+        if a["rows"].shape != b["rows"].shape or list(a["columns"]) != list(b["columns"]):
+            print(f"rows differ in shape: {a['rows'].shape} vs {b['rows'].shape}")
+            return
+        x, y = a["rows"], b["rows"]
+        both_nan = np.isnan(x) & np.isnan(y)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rel = np.where(both_nan, 0.0, np.abs(x - y) / np.abs(x))
+        rel[np.isnan(x) ^ np.isnan(y)] = np.inf
+        worst: dict[str, tuple[float, str, float]] = {}
+        for j, col in enumerate(a["columns"].tolist()):
+            m = float(np.nanmax(rel[:, j], initial=0.0))
+            diff = float(np.nanmax(np.where(both_nan[:, j], 0.0, np.abs(x - y)[:, j]), initial=0))
+            g = _group(col)
+            worst[g] = max(worst.get(g, (0.0, "", 0.0)), (m, col, diff))
+        print(f"{x.shape[0]} windows; largest relative difference {rev} vs this tree by group:")
+        for g, (m, col, diff) in sorted(worst.items()):
+            print(f"  {g:34s} {m:.2g}" + (f" ({col}; absolute {diff:.2g})" if m > 0 else ""))
 
 
 def _load() -> str:
@@ -232,15 +347,27 @@ def main() -> None:
     )
     ap.add_argument("--per-window", type=float, default=0.0, metavar="SECONDS")
     ap.add_argument("--cold", action="store_true", help="with --per-window: cold caches")
+    ap.add_argument(
+        "--against", metavar="REV", help="with --per-window: side by side with git revision REV"
+    )
+    ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args()
     cache = Path(args.cache)
     cache.mkdir(parents=True, exist_ok=True)
+    if args.child:
+        _child(cache, args.per_window, args.child)
+        return
     if args.per_window > 0:
         print(f"load average {_load()}")
-        bench_per_window(cache, args.per_window, args.cold)
+        if args.against:
+            bench_against(cache, args.per_window, args.against, args.repeats)
+        else:
+            bench_per_window(cache, args.per_window, args.cold)
+        print(f"load average {_load()}")
+        extra = f" --against {args.against} --repeats {args.repeats}" if args.against else ""
         print(
             f"reproduce: .venv/bin/python benchmarks/bench_extract.py --per-window "
-            f"{args.per_window:g}{' --cold' if args.cold else ''}"
+            f"{args.per_window:g}{' --cold' if args.cold else ''}{extra}"
         )
         return
 

@@ -245,7 +245,12 @@ def pitch_frequency(
     The sprocket drives the track links, so this is set by the track speed, not the ground
     speed: slip does not move it.
     """
-    v = np.abs(0.5 * (motors["speed_left"] + motors["speed_right"]))
+    sl, sr = motors["speed_left"], motors["speed_right"]
+    if i0.size == 1 and i0[0] == 0:
+        # one window at the buffer's start (the live loop): the same running sum, over the
+        # window's samples only
+        sl, sr = sl[: int(i1[0])], sr[: int(i1[0])]
+    v = np.abs(0.5 * (sl + sr))
     ok = np.isfinite(v)
     cs = np.concatenate(([0.0], np.cumsum(np.where(ok, v, 0.0))))
     cn = np.concatenate(([0], np.cumsum(ok)))

@@ -195,9 +195,9 @@ def _imu_features(
         nps = int(min(round(seg * fs[sel[0]]), length))
         fsel = fs[sel]
         means = {}
-        if len(sel) == 1:  # the live loop: one contiguous copy (the FFTs run slower on views)
+        if len(sel) == 1:  # the live loop: a view of the window's samples (rows contiguous)
             a = int(i0[sel[0]])
-            X = data[:, None, a : a + length].copy()
+            X = data[:, None, a : a + length]
         else:  # per axis: (window, sample)
             X = data[:, i0[sel][:, None] + np.arange(length)]
         # every axis and window in one call, the segments that windows share once
@@ -228,7 +228,7 @@ def _imu_features(
         # band's sum is its own slice, so the extra bands change nothing
         bp_all = band_power_db(f, P_all, bands=_ALL_BANDS, fs=fsel)
         for k, axis in enumerate(IMU_AXES):
-            means[axis] = X[k].mean(axis=-1)
+            means[axis] = np.add.reduce(X[k], axis=-1) / length  # X[k].mean(axis=-1)
             out[_STD_COLS[axis]][sel] = std_all[k]
             if axis == "gz":
                 out["yaw_rate_abs_mean"][sel] = yaw_abs
@@ -484,6 +484,5 @@ def _normalised(out: dict[str, Any], *, gauge: float, floor: float) -> None:
     out["acc_z_std_per_motion"] = out["acc_z_std"] / motion
     out["gz_std_per_motion"] = out["gz_std"] / motion
     shift = 20 * np.log10(motion)
-    for band in IMU_BANDS_HZ:
-        name = band_column("imu_az", band)
+    for name in _IMU_BP_COLS["az"]:
         out[f"{name}_per_motion"] = out[name] - shift
