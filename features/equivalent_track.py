@@ -18,6 +18,7 @@ import numpy as np
 
 __all__ = [
     "EquivalentTrackEKF",
+    "FilterMemo",
     "estimate_equivalent_track",
     "slip",
     "turn_radius",
@@ -205,6 +206,7 @@ def estimate_equivalent_track(
     R: float,
     x0: float,
     P0: float,
+    memo: FilterMemo | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Equivalent track from a yaw-rate and track-speed-difference sequence, during turns only.
 
@@ -228,6 +230,9 @@ def estimate_equivalent_track(
         Prior ``1/B_s`` [1/m] (e.g. ``1/gauge``).
     P0 : float
         Prior variance of ``x`` [1/m^2].
+    memo : FilterMemo, optional
+        For one sequence: the run kept from an earlier call (the same window's filter run
+        ahead on its first samples), resumed where the inputs still agree, to the bit.
 
     Returns
     -------
@@ -242,9 +247,12 @@ def estimate_equivalent_track(
     if z.ndim == 1:
         # One sequence: only turning samples change the filter, so run over those alone.
         z, H, mask = z[mask][None, :], H[mask][None, :], np.ones((1, int(mask.sum())), bool)
-        b, v = estimate_equivalent_track(z, H, turning_mask=mask, Q=Q, R=R, x0=x0, P0=P0)
+        b, v = estimate_equivalent_track(z, H, turning_mask=mask, Q=Q, R=R, x0=x0, P0=P0, memo=memo)
         return b[0], v[0]
-    if z.shape[0] <= _ROWS_PER_ROW_LOOP:
+    if memo is not None and z.shape[0] == 1:
+        x1, P1 = memo.run(z[0, mask[0]], H[0, mask[0]], Q=Q, R=R, x0=x0, P0=P0)
+        kf = EquivalentTrackEKF(np.array([x1]), np.array([P1]), Q=Q, R=R)
+    elif z.shape[0] <= _ROWS_PER_ROW_LOOP:
         x, P = _per_row(z, H, mask, Q=Q, R=R, x0=x0, P0=P0)
         kf = EquivalentTrackEKF(x, P, Q=Q, R=R)
     else:
@@ -295,3 +303,47 @@ def _per_row(
             P = (1.0 - K * hk) * P  # eq. 16
         xs[r], Ps[r] = x, P
     return xs, Ps
+
+
+class FilterMemo:
+    """One scalar filter's run (its inputs and the state after each of them), kept to
+    resume a later run whose inputs start with the same values.
+
+    The live loop runs a turning window's filter ahead, on the samples it has a second
+    before its end, and resumes it at the close after the longest prefix of inputs that
+    is bit for bit the same (near the end of the early run the manoeuvre labels and the
+    yaw rate may still change): the state after the same inputs is the same, to the bit,
+    so the result is that of the whole run, and the close only filters the rest.
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple[float, float, float, float] | None = None
+        self._z = self._h = np.zeros(0, dtype=np.uint64)
+        self._states: list[tuple[float, float]] = []
+        self.resumed = 0  # inputs the last run took from the kept one (for tests)
+
+    def run(
+        self, z: np.ndarray, h: np.ndarray, *, Q: float, R: float, x0: float, P0: float
+    ) -> tuple[float, float]:
+        """The state (x, P) after filtering every sample of ``z``, ``h`` (1-D, all active)
+        from (x0, P0), as :func:`_per_row` computes it; this run is kept."""
+        zb = np.ascontiguousarray(z, dtype=float).view(np.uint64)
+        hb = np.ascontiguousarray(h, dtype=float).view(np.uint64)
+        m = 0
+        if self._key == (Q, R, x0, P0):
+            n = min(zb.size, self._z.size)
+            differ = np.flatnonzero((zb[:n] != self._z[:n]) | (hb[:n] != self._h[:n]))
+            m = int(differ[0]) if differ.size else n
+        states = self._states[:m]
+        x, P = states[-1] if m else (float(x0), float(P0))
+        for zk, hk in zip(z[m:].tolist(), h[m:].tolist(), strict=True):
+            P = P + Q  # eq. 11 (the operations of _per_row, in its order)
+            y = zk - hk * x  # eq. 12
+            S = hk * P * hk + R  # eq. 13
+            K = P * hk / S  # eq. 14
+            x = x + K * y  # eq. 15
+            P = (1.0 - K * hk) * P  # eq. 16
+            states.append((x, P))
+        self._key, self._z, self._h, self._states = (Q, R, x0, P0), zb.copy(), hb.copy(), states
+        self.resumed = m
+        return x, P

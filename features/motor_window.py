@@ -9,6 +9,7 @@ filter per noise scale) and the track-pitch frequency from the track speed
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -16,7 +17,7 @@ import numpy as np
 
 from tracksense.config import VehicleConfig
 from tracksense.features.currents import current_levels
-from tracksense.features.equivalent_track import estimate_equivalent_track
+from tracksense.features.equivalent_track import FilterMemo, estimate_equivalent_track
 from tracksense.features.resistance import low_pass, motion_resistance, tilt_from_gravity
 from tracksense.features.segmentation import (
     MANEUVERS,
@@ -30,9 +31,20 @@ from tracksense.features.spectra import psd_level_db
 from tracksense.features.welch import SegmentSpectra, welch_psd_windows
 from tracksense.features.window_settings import Spans, WindowSettings, group_rows
 
-__all__ = ["current_psd", "motor_window", "pitch_frequency", "track_groups"]
+__all__ = [
+    "AHEAD_S",
+    "TrackAhead",
+    "current_psd",
+    "motor_window",
+    "pitch_frequency",
+    "track_ahead",
+    "track_groups",
+]
 
 _TURN = MANEUVERS.index(TURNING)
+# How long before a window's end its equivalent-track filter runs ahead [s]: the labels
+# and the interpolated yaw rate of the last ~0.75 s (smoothing, shortest run) may change.
+AHEAD_S = 1.0
 _STRAIGHT = MANEUVERS.index(STRAIGHT)
 _STOP = MANEUVERS.index(STOPPED)
 
@@ -129,17 +141,12 @@ def track_groups(
     *,
     config: VehicleConfig,
     settings: WindowSettings,
+    memo: FilterMemo | None = None,
 ) -> None:
-    """The equivalent track of the turning windows, one lock-step filter per noise scale."""
+    """The equivalent track of the turning windows, one lock-step filter per noise scale
+    (one window: resumed from ``memo``'s run where its inputs agree, see :func:`track_ahead`)."""
     rows = [w for w, _ in ekf]
-    # the filter's noises are set at the nominal rates; per second they stay the same
-    scale = np.stack(
-        [
-            s.rate_imu[rows] / config.sensors.imu_rate_hz,
-            config.sensors.motor_rate_hz / s.rate_mot[rows],
-        ],
-        axis=1,
-    )
+    scale = _noise_scales(s.rate_imu[rows], s.rate_mot[rows], config)
     keys = np.unique(scale, axis=0) if len(rows) > 1 else scale
     for key in keys:
         group = np.flatnonzero((scale == key).all(axis=1))
@@ -152,7 +159,88 @@ def track_groups(
             settings=settings,
             r_scale=float(key[0]),
             q_scale=float(key[1]),
+            memo=memo if len(rows) == 1 else None,
         )
+
+
+def _noise_scales(rate_imu: np.ndarray, rate_mot: np.ndarray, config: VehicleConfig) -> Any:
+    """(windows, 2) scales of the filter's R and Q: its noises are set at the nominal
+    rates; per second they stay the same."""
+    return np.stack(
+        [rate_imu / config.sensors.imu_rate_hz, config.sensors.motor_rate_hz / rate_mot], axis=1
+    )
+
+
+class TrackAhead:
+    """The equivalent-track filter of the window about to close, run ahead by
+    :func:`track_ahead` into :attr:`memo` once per window, :data:`AHEAD_S` before its end:
+    the close resumes it where its inputs agree (to the bit), so it only filters the rest."""
+
+    def __init__(self) -> None:
+        self.memo = FilterMemo()
+        self._start = math.nan
+
+    def due(self, start: float, last: float, window_s: float) -> bool:
+        """Whether to run the window starting at ``start`` [s] now, both streams having
+        reached ``last`` [s]."""
+        return start != self._start and last >= start + window_s - AHEAD_S
+
+    def run(
+        self,
+        imu: np.ndarray,
+        motors: np.ndarray,
+        start: float,
+        window_s: float,
+        rates: list[float],
+        config: VehicleConfig,
+        settings: WindowSettings,
+    ) -> None:
+        """:func:`track_ahead` of that window (``rates``: the measured IMU and motor rates
+        at its end [Hz], NaN while unmeasured)."""
+        self._start = start
+        nominal = (config.sensors.imu_rate_hz, config.sensors.motor_rate_hz)
+        r = tuple(x if math.isfinite(x) else float(n) for x, n in zip(rates, nominal, strict=True))
+        track_ahead(
+            self.memo, imu, motors, start, window_s=window_s, rates=r, config=config,
+            settings=settings,
+        )  # fmt: skip
+
+
+def track_ahead(
+    memo: FilterMemo,
+    imu: np.ndarray,
+    motors: np.ndarray,
+    start: float,
+    *,
+    window_s: float,
+    rates: tuple[float, float],
+    config: VehicleConfig,
+    settings: WindowSettings,
+) -> None:
+    """Run the equivalent-track filter of the window starting at ``start`` [s] ahead, on
+    the samples it has so far (``imu`` (7, n) and ``motors`` (5, n): the extractor's
+    buffers, t first), as :func:`motor_window` and :func:`track_groups` will at its close
+    (``rates``: the IMU and motor rates [Hz] it will be judged at), into ``memo``; skipped
+    when under a quarter of its IMU samples so far turn (it would hardly need the filter)."""
+    ti, tm = imu[0], motors[0]
+    a, b = np.searchsorted(ti, [start, start + window_s]).tolist()
+    c, d = np.searchsorted(tm, [start, start + window_s]).tolist()
+    gz = imu[6, a:b]
+    if b - a < 2 or d - c < 2:
+        return
+    if np.count_nonzero(np.abs(gz) >= config.segmentation.turn_rate_rad_s) < 0.25 * (b - a):
+        return
+    t, vl, vr = motors[0, c:d], motors[3, c:d], motors[4, c:d]
+    yaw = np.interp(t, ti[a:b], gz)
+    codes = segment(t, vl, vr, yaw, config=config.segmentation, as_codes=True)
+    key = _noise_scales(np.array([rates[0]]), np.array([rates[1]]), config)[0]
+    x0 = 1.0 / config.vehicle.gauge_m
+    dv = vr - vl
+    sel = (codes == _TURN) & np.isfinite(yaw) & np.isfinite(dv)
+    memo.run(
+        yaw[sel], dv[sel], Q=settings.ekf_q * float(key[1]), R=settings.ekf_r * float(key[0]),
+        x0=x0, P0=(settings.ekf_p0_rel * x0) ** 2,
+    )  # fmt: skip
 
 
 def current_psd(
@@ -204,6 +292,7 @@ def _equivalent_track(
     settings: WindowSettings,
     r_scale: float = 1.0,
     q_scale: float = 1.0,
+    memo: FilterMemo | None = None,
 ) -> None:
     """One scalar filter per turning window, all run in lock step on a padded 2-D array.
 
@@ -226,6 +315,7 @@ def _equivalent_track(
         R=settings.ekf_r * r_scale,
         x0=x0,
         P0=(settings.ekf_p0_rel * x0) ** 2,
+        memo=memo,
     )
     # B_s <= 0 means the yaw rate opposes the track-speed difference: an axis or side
     # convention mismatch (or sliding), not a track width. NaN, with the reason.

@@ -55,6 +55,7 @@ from tracksense.features.band_limit import (
     band_variance,
 )
 from tracksense.features.currents import CURRENT_SHAPE, current_shape
+from tracksense.features.equivalent_track import FilterMemo
 from tracksense.features.motor_window import (
     current_psd,
     motor_window,
@@ -267,6 +268,7 @@ def compute_windows(
     rates_hz: Mapping[str, np.ndarray] | None = None,
     spectra: Mapping[str, SegmentSpectra] | None = None,
     streams: Mapping[str, np.ndarray] | None = None,
+    track_memo: FilterMemo | None = None,
 ) -> dict[str, Any]:
     """Feature columns of the windows starting at ``starts`` (the shared core).
 
@@ -279,7 +281,8 @@ def compute_windows(
     (:class:`~.welch.SegmentSpectra`: the same values, computed once). ``streams`` maps
     ``"imu"`` / ``"motors"`` to the (columns, samples) arrays whose rows are ``imu`` and
     ``motors`` in the column orders above (the extractor's buffers): used as they are
-    instead of stacked again.
+    instead of stacked again. ``track_memo``: the equivalent-track filter run ahead for a
+    single window (:func:`~.motor_window.track_ahead`), resumed where its inputs agree.
     """
     nw = starts.size
     spectra = spectra or {}
@@ -336,7 +339,7 @@ def compute_windows(
             config=config, t=motors["t"], spectra=spectra.get("motors"),
         )  # fmt: skip
     if ekf:
-        track_groups(ekf, s, out, notes, config=config, settings=settings)
+        track_groups(ekf, s, out, notes, config=config, settings=settings, memo=track_memo)
     # 5. per-motion normalisation and the reasons
     _normalised(out, gauge=config.vehicle.gauge_m, floor=settings.motion_floor_m_s)
     out["valid"] = s.imu_ok & s.mot_ok

@@ -32,6 +32,7 @@ import numpy as np
 from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError
 from tracksense.features.context import CausalContext
+from tracksense.features.motor_window import TrackAhead
 from tracksense.features.rates import StreamRate, check_band_below_nyquist
 from tracksense.features.spectra import welch_psd
 from tracksense.features.table import (
@@ -196,6 +197,7 @@ class StreamingExtractor:
         # Welch segment spectra kept between windows (shared, or computed ahead)
         self._spectra = {k: SegmentSpectra() for k in _WELCH_ROWS}
         self._ahead_due: dict[str, tuple[float, float]] = {}  # window start, time [s]
+        self._track = TrackAhead()  # the equivalent-track filter run ahead
         self._origin = math.nan
         self._k = 0
         k_ctx = config.features.context_windows
@@ -224,10 +226,8 @@ class StreamingExtractor:
         gy: np.ndarray,
         gz: np.ndarray,
     ) -> list[dict[str, Any]]:
-        """Add an IMU block (t [s], specific force [m/s^2], z up, rates [rad/s]).
-
-        Returns the rows of the windows it completed.
-        """
+        """Add an IMU block (t [s], specific force [m/s^2], z up, rates [rad/s]); the rows
+        of the windows it completed."""
         self._append("imu", (t, ax, ay, az, gx, gy, gz))
         return self._finish(_rows(self._drain(final=False)))
 
@@ -239,10 +239,8 @@ class StreamingExtractor:
         speed_left: np.ndarray,
         speed_right: np.ndarray,
     ) -> list[dict[str, Any]]:
-        """Add a motor block (t [s], currents [A], track speeds [m/s], forward positive).
-
-        Returns the rows of the windows it completed.
-        """
+        """Add a motor block (t [s], currents [A], track speeds [m/s], forward positive); the
+        rows of the windows it completed."""
         self._append("motors", (t, current_left, current_right, speed_left, speed_right))
         return self._finish(_rows(self._drain(final=False)))
 
@@ -429,6 +427,7 @@ class StreamingExtractor:
             label=self.label,
             rates_hz=self._window_rates(starts + self.window_s),
             spectra=self._spectra,
+            track_memo=self._track.memo,
         )
         self._forget(next_start)
         return cols
@@ -438,11 +437,16 @@ class StreamingExtractor:
             spectra.forget_before(start)
 
     def _ahead(self) -> None:
-        """Transform ahead, in one call, the next window's Welch segments but its last (the
-        live loop: off the window's close), once the samples complete them, at the segment
-        length of the stream's measured rate; kept under their samples' times
-        (:class:`SegmentSpectra`): the window reads the values it would compute."""
+        """Off the next window's close (the live loop): its equivalent-track filter
+        (:class:`~.motor_window.TrackAhead`), and in one call its Welch segments but the last
+        once the samples complete them, at the stream's measured rate, kept under their
+        samples' times (:class:`SegmentSpectra`): the window reads the values it would compute."""
         start = self._origin + self._k * self.hop_s
+        if self._track.due(start, min(self._last.values()), self.window_s):
+            self._blocks = {s: deque([self._merged(s)]) for s in _STREAMS}
+            rates = [float(r.at(np.array([start + self.window_s]))[0]) for r in self.rates.values()]
+            imu, mot = (self._blocks[s][0] for s in _STREAMS)
+            self._track.run(imu, mot, start, self.window_s, rates, self.config, self.settings)
         for s, rows in _WELCH_ROWS.items():
             due = self._ahead_due.get(s)
             if due is not None and due[0] == start and self._last[s] < due[1]:
@@ -595,8 +599,4 @@ def extract_windows(
     cols = ex._drain(final=True)
     if ex._context is None:
         return rows_to_frame(cols if cols is not None else [])
-    rows = ex._finish(_rows(cols))
-    import pandas as pd
-
-    ctx = pd.DataFrame({n: np.array([r[n] for r in rows], dtype=float) for n in ex._context.names})
-    return pd.concat([rows_to_frame(rows), ctx], axis=1)
+    return ex.table(ex._finish(_rows(cols)))

@@ -330,3 +330,36 @@ def test_band_powers_of_one_frequency_row_equal_the_batch_path_to_the_bit() -> N
             flat = band_power_db(f, Pxx[0, 0], bands=bands, fs=fs)
             np.testing.assert_array_equal(flat, one[0, 0])
     assert finite > 100
+
+
+def test_filter_memo_resumes_where_the_inputs_agree_to_the_bit() -> None:
+    """The equivalent-track filter run ahead on a window's first samples and resumed at its
+    close gives the state of one run over all of them, to the bit, however much of the
+    early run's inputs still agree (all, part, none, a longer early run)."""
+    from tracksense.features.equivalent_track import FilterMemo, _per_row
+
+    rng = np.random.default_rng(30)
+    z, h = rng.normal(0.4, 0.05, 1000), rng.normal(0.5, 0.05, 1000)
+    kw = dict(Q=1e-8, R=1e-3, x0=0.8, P0=0.16)
+
+    def whole(zz: np.ndarray, hh: np.ndarray) -> tuple[float, float]:
+        x, P = _per_row(zz[None], hh[None], np.ones((1, zz.size), bool), **kw)
+        return float(x[0]), float(P[0])
+
+    changed = z.copy()
+    changed[700:] += 1e-3  # the early run's last inputs changed by the close
+    for early, final, resumed in (
+        ((z[:900], h[:900]), (z, h), 900),
+        ((changed[:900], h[:900]), (z, h), 700),
+        ((z + 1e-3, h), (z, h), 0),
+        ((z, h), (z[:800], h[:800]), 800),
+    ):
+        memo = FilterMemo()
+        memo.run(*early, **kw)
+        assert memo.run(*final, **kw) == whole(*final)
+        assert memo.resumed == resumed
+    other = FilterMemo()
+    other.run(z, h, **kw)
+    x, P = _per_row(z[None], h[None], np.ones((1, z.size), bool), **{**kw, "R": 2e-3})
+    assert other.run(z, h, **{**kw, "R": 2e-3}) == (float(x[0]), float(P[0]))
+    assert other.resumed == 0  # other noises: nothing taken from the kept run
