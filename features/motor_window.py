@@ -336,10 +336,15 @@ def pitch_frequency(
     speed: slip does not move it.
     """
     sl, sr = motors["speed_left"], motors["speed_right"]
+    lo, hi = config.features.fundamental_band_hz
     if i0.size == 1 and i0[0] == 0:
-        # one window at the buffer's start (the live loop): the same running sum, over the
-        # window's samples only
-        sl, sr = sl[: int(i1[0])], sr[: int(i1[0])]
+        # one window at the buffer's start (the live loop): the same running sum (less 0),
+        # over the window's samples only, on floats
+        v = np.abs(0.5 * (sl[: int(i1[0])] + sr[: int(i1[0])]))
+        ok = np.isfinite(v)
+        n = int(np.count_nonzero(ok))
+        f = float(np.cumsum(np.where(ok, v, 0.0))[-1]) / n / config.tracks.pitch_m if n else 0.0
+        return np.array([f if n > 0 and lo <= f <= hi else np.nan])
     v = np.abs(0.5 * (sl + sr))
     ok = np.isfinite(v)
     cs = np.concatenate(([0.0], np.cumsum(np.where(ok, v, 0.0))))
@@ -347,5 +352,4 @@ def pitch_frequency(
     n = cn[i1] - cn[i0]
     with np.errstate(invalid="ignore", divide="ignore"):
         f = (cs[i1] - cs[i0]) / n / config.tracks.pitch_m
-    lo, hi = config.features.fundamental_band_hz
     return np.where((n > 0) & (f >= lo) & (f <= hi), f, np.nan)
