@@ -39,6 +39,7 @@ __all__ = [
     "extract_files",
     "extract_job",
     "extract_recording",
+    "load_local_parquet",
     "release_heap",
     "require_dask",
     "run_extract",
@@ -177,20 +178,23 @@ def _extractor(
 
 
 class _Feed:
-    """Decoded blocks waiting to be pushed to the extractor, in seconds from the origin."""
+    """Decoded blocks waiting to be pushed to the extractor: the chunks' pieces as they
+    came (views of their messages' bytes), joined and put in seconds from the origin once
+    a push, so each sample is copied once on its way to the extractor."""
 
     def __init__(self) -> None:
         self.imu: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
         self.motors: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
         self.n = 0
+        self.origin = 0  # [ns]; the same for every chunk (with_origin)
 
     def add(self, chunk: Any, origin: int) -> int:
         from tracksense.drivers.recording import topics
 
-        for topic, (t, cols) in chunk.blocks.items():
-            part = ((t - origin) / 1e9, cols)
-            (self.imu if topic == topics.TOPIC_IMU else self.motors).append(part)
-            self.n += len(t)
+        self.origin = origin
+        for topic, parts in chunk.pieces.items():
+            (self.imu if topic == topics.TOPIC_IMU else self.motors).extend(parts)
+            self.n += sum(len(p[0]) for p in parts)
         return self.n
 
     def push(self, ex: Any) -> list[dict[str, Any]]:
@@ -200,7 +204,7 @@ class _Feed:
             (self.motors, _MOTOR_PUSH, ex.push_motors),
         ):
             if parts:
-                t = np.concatenate([p[0] for p in parts])
+                t = (np.concatenate([p[0] for p in parts]) - self.origin) / 1e9
                 rows += push(t, *(np.concatenate([p[1][n] for p in parts]) for n in names))
                 parts.clear()
         self.n = 0
@@ -405,6 +409,39 @@ def release_heap() -> None:
         ctypes.CDLL(None).malloc_trim(0)
 
 
+# pyarrow.fs imports these at load when present (pyarrow.parquet imports pyarrow.fs); a
+# build without them is one pyarrow supports (pyarrow.fs then says "not built with support")
+_CLOUD_FILESYSTEMS = ("pyarrow._s3fs", "pyarrow._gcsfs", "pyarrow._azurefs", "pyarrow._hdfs")
+
+
+def load_local_parquet() -> None:
+    """Import pyarrow.parquet for writing a local file, without pyarrow's cloud filesystems.
+
+    ``extract`` writes to a local path (checked up front), but ``import pyarrow.parquet``
+    loads S3 (the AWS SDK's library), GCS, Azure and HDFS support too: ~3.3 MiB at its
+    peak and ~0.5 MiB more of their teardown at exit. They are marked absent while it
+    loads (a ``None`` in ``sys.modules`` makes their import fail, as on a build without
+    them) and unmarked after, so a later direct import still works. Arrow's allocator is
+    chosen here too, before it loads (the C heap, see
+    :func:`~tracksense.pipeline.feature_columns.write_parquet`). Nothing once pyarrow.fs
+    is loaded. For a process that writes and exits (the CLI), not a library call.
+    """
+    import os
+
+    if "pyarrow.fs" in sys.modules:
+        return
+    os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
+    marked = [m for m in _CLOUD_FILESYSTEMS if m not in sys.modules]
+    for name in marked:
+        sys.modules[name] = None  # type: ignore[assignment]
+    try:
+        import pyarrow.parquet  # noqa: F401
+    finally:
+        for name in marked:
+            if sys.modules.get(name, 0) is None:
+                del sys.modules[name]
+
+
 def write_table(table: pd.DataFrame, out: str | Path) -> Path:
     """Write a feature table as Parquet (default) or CSV, by the file suffix.
 
@@ -574,6 +611,8 @@ def run_extract(args: argparse.Namespace) -> int:
     if not result.rows:
         raise TracksenseError(f"0 windows from {result.files} recordings; nothing written")
     release_heap()  # the extraction's blocks are freed: their pages go before pyarrow's come
+    if Path(args.output).suffix.lower() != ".csv":
+        load_local_parquet()
     write_result(result, args.output)
     failed = len(result.errors) + sum(is_error for _, is_error in empty)
     print(

@@ -106,8 +106,15 @@ def check_mcap_file(path: str | Path) -> tuple[int, bool]:
     return size, size > 2 * len(_MAGIC) and tail == _MAGIC
 
 
-def _records_of_chunk(chunk: Any) -> list[Any]:
-    """Records inside a chunk, CRC checked; sizes checked before anything is allocated."""
+def _records_of_chunk(chunk: Any, zstd: Any = None) -> list[Any]:
+    """Records inside a chunk, CRC checked; sizes checked before anything is allocated.
+
+    ``zstd``, a ``zstandard.ZstdDecompressor`` kept by the caller, decompresses a zstd
+    chunk (the mcap library makes a new one per chunk, ~15 % of the decompression's time
+    for a one-second chunk); the library then frames the records and checks the CRC.
+    """
+    import dataclasses
+
     from mcap.stream_reader import breakup_chunk
 
     if chunk.uncompressed_size > CHUNK_SIZE_LIMIT:
@@ -118,6 +125,9 @@ def _records_of_chunk(chunk: Any) -> list[Any]:
         size = zstandard.frame_content_size(chunk.data)
         if size >= 0 and size != chunk.uncompressed_size:
             raise ValueError(f"zstd frame holds {size} bytes, chunk says {chunk.uncompressed_size}")
+        if zstd is not None:
+            data = zstd.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+            chunk = dataclasses.replace(chunk, compression="", data=data)
     elif chunk.compression not in ("", "lz4"):
         raise ValueError(f"unknown chunk compression {chunk.compression[:20]!r}")
     return breakup_chunk(chunk, validate_crc=True)
@@ -154,6 +164,14 @@ class ChunkWalk:
         # the chunk index, compact: (offset, length, message start, end) rows by offset;
         # None before the summary is read, empty when the file has none
         self._index: np.ndarray | None = None
+        self._zstd: Any = None  # one decompressor for the walk's zstd chunks
+
+    def _decompressor(self) -> Any:
+        if self._zstd is None:
+            import zstandard
+
+            self._zstd = zstandard.ZstdDecompressor()
+        return self._zstd
 
     def read_summary(self) -> WalkInfo:
         """Read the summary now (before iterating): ``info`` then holds what it lists, and
@@ -257,7 +275,7 @@ class ChunkWalk:
                 body = io.BytesIO(raw)  # shares the bytes read: no copy of the chunk
                 body.seek(_RECORD_HEADER)
                 chunk = Chunk.read(ReadDataStream(body))
-                records = _records_of_chunk(chunk)
+                records = _records_of_chunk(chunk, self._decompressor())
             except Exception as err:  # any failure of one chunk is its damage
                 damaged = DamagedChunk(span, _reason(err))
                 info.damaged.append(damaged)
@@ -314,7 +332,7 @@ class ChunkWalk:
             if info.origin_ns is None:
                 info.origin_ns = record.message_start_time
             try:
-                records = _records_of_chunk(record)
+                records = _records_of_chunk(record, self._decompressor())
             except Exception as err:  # CRC, zstd or framing inside it
                 damaged = DamagedChunk(span, _reason(err))
                 info.damaged.append(damaged)

@@ -28,11 +28,13 @@ from tracksense.errors import RecordingError
 __all__ = [
     "IMU_FIELDS",
     "MOTOR_FIELDS",
+    "Block",
     "DecodedChunk",
     "RecordingStream",
     "TimeStep",
     "decode_block",
     "decoded_topics_expected",
+    "join_blocks",
     "packed_slices",
     "raw_block",
     "require_tracksense",
@@ -87,7 +89,14 @@ def packed_slices(
         The bytes are no well-formed protobuf message.
     """
     view = memoryview(data)
-    out: dict[int, memoryview] = {}
+    return {num: view[a:b] for num, (a, b) in _fields(data, varints, fixed64).items()}
+
+
+def _fields(
+    data: bytes, varints: dict[int, int] | None = None, fixed64: dict[int, bytes] | None = None
+) -> dict[int, tuple[int, int]]:
+    """:func:`packed_slices` as (start, end) offsets of the payloads in ``data``."""
+    out: dict[int, tuple[int, int]] = {}
     i, end = 0, len(data)
     try:
         while i < end:
@@ -108,7 +117,7 @@ def packed_slices(
                     length, i = _varint(data, i)
                 if i + length > end:
                     raise ValueError("length-delimited field runs past the message")
-                out[key >> 3] = view[i : i + length]
+                out[key >> 3] = (i, i + length)
                 i += length
             elif wire == 0:
                 value, i = _varint(data, i)
@@ -159,33 +168,91 @@ def decode_block(
     A column absent from the block (empty, as the format allows) is NaN; a column whose
     length disagrees with the time column is damage.
 
+    The blocks of a stream mostly have the same framing (keys, lengths, varints at the same
+    places), so the columns' places found for one block are kept (:class:`_BlockPlan`) and
+    reused for a block of the same length whose every byte outside the columns is the same:
+    its parse would read exactly those bytes and find exactly those places.
+
     Raises
     ------
     ValueError
         Malformed message or inconsistent column lengths.
     """
-    layout = _layout(schema)
-    got = packed_slices(data, varints)
-    t_part = got.get(layout.time_field)
-    n = 0 if t_part is None else len(t_part) // 8
-    if t_part is not None and len(t_part) % 8:
-        raise ValueError("time column is not a whole number of int64")
+    if names is not None and not isinstance(names, frozenset):
+        names = frozenset(names)  # a key of the plans
+    key = (schema, len(data), names)
+    plan = _PLANS.get(key)
+    if plan is None or plan.framing(data) != plan.expected:
+        plan = _plan(schema, data, names)
+        if len(_PLANS) >= _MAX_PLANS:
+            _PLANS.clear()
+        _PLANS[key] = plan
+    if varints is not None:
+        varints.update(plan.varints)
+    n = plan.n
     # views of the message's bytes where the wire type is the column's (read-only; the
     # caller's concatenation of a chunk's blocks is the copy)
-    t = np.frombuffer(t_part, _I64) if n else np.zeros(0, np.int64)
+    t = np.frombuffer(data, _I64, n, plan.t_at) if n else np.zeros(0, np.int64)
     cols: dict[str, np.ndarray] = {}
-    for num, (name, dtype) in layout.columns.items():
-        part = got.get(num)
-        wanted = names is None or name in names
-        if part is None or len(part) == 0:
-            if wanted:
-                cols[name] = np.full(n, np.nan)
-        elif len(part) != n * dtype.itemsize:
-            raise ValueError(f"column {name} holds {len(part) // dtype.itemsize} values, t {n}")
-        elif wanted:
-            col = np.frombuffer(part, dtype)
-            cols[name] = col if dtype == _F64 else col.astype(np.float64)
+    for name, at, dtype, f64 in plan.columns:
+        if at < 0:
+            cols[name] = np.full(n, np.nan)
+        elif f64:
+            cols[name] = np.frombuffer(data, dtype, n, at)
+        else:
+            cols[name] = np.frombuffer(data, dtype, n, at).astype(np.float64)
     return t, cols
+
+
+@dataclass(frozen=True)
+class _BlockPlan:
+    """Where one framing of a block message holds its columns (see :func:`decode_block`)."""
+
+    framing: Callable[[bytes], tuple[int, ...]]  # the bytes outside the columns' payloads
+    expected: tuple[int, ...]
+    n: int
+    t_at: int
+    columns: tuple[tuple[str, int, np.dtype, bool], ...]  # name, offset (-1: NaN), dtype, f64
+    varints: dict[int, int]
+
+
+_PLANS: dict[tuple[str, int, frozenset[str] | None], _BlockPlan] = {}
+_MAX_PLANS = 64  # a few lengths per stream; more is damage or odd blocks, not worth keeping
+
+
+def _plan(schema: str, data: bytes, names: frozenset[str] | None) -> _BlockPlan:
+    import operator
+
+    layout = _layout(schema)
+    varints: dict[int, int] = {}
+    at = _fields(data, varints)
+    t_span = at.get(layout.time_field, (0, 0))
+    n, rest = divmod(t_span[1] - t_span[0], 8)
+    if rest:
+        raise ValueError("time column is not a whole number of int64")
+    cols: list[tuple[str, int, np.dtype, bool]] = []
+    for num, (name, dtype) in layout.columns.items():
+        a, b = at.get(num, (0, 0))
+        wanted = names is None or name in names
+        if b == a:
+            if wanted:
+                cols.append((name, -1, dtype, True))
+        elif b - a != n * dtype.itemsize:
+            raise ValueError(f"column {name} holds {(b - a) // dtype.itemsize} values, t {n}")
+        elif wanted:
+            cols.append((name, a, dtype, dtype == _F64))
+    # every byte outside the payloads: keys, lengths, varints, fixed fields
+    outside: list[int] = []
+    i = 0
+    for a, b in sorted(at.values()):
+        outside.extend(range(i, a))
+        i = b
+    outside.extend(range(i, len(data)))
+    if len(outside) >= 2:
+        framing: Callable[[bytes], tuple[int, ...]] = operator.itemgetter(*outside)
+    else:
+        framing = lambda d, pos=tuple(outside): tuple(d[k] for k in pos)  # noqa: E731
+    return _BlockPlan(framing, framing(data), n, t_span[0], tuple(cols), varints)
 
 
 _I64 = np.dtype("<i8")
@@ -287,14 +354,23 @@ class TimeStep:
     dropped: int  # samples not later than ``at_ns`` that followed, dropped
 
 
+Block = tuple[np.ndarray, dict[str, np.ndarray]]  # time [ns] and columns of a stream
+
+
 @dataclass
 class DecodedChunk:
-    """The decoded content of one intact chunk (streams run forward, see module notes)."""
+    """The decoded content of one intact chunk (streams run forward, see module notes).
+
+    ``pieces`` holds each decoded stream's blocks as they were in the chunk's messages
+    (read-only views of their bytes, in time order); :attr:`blocks` joins them into one
+    block a stream, when first asked. A reader that joins many chunks' blocks itself
+    (``extract``) takes the pieces and copies each sample once instead of twice.
+    """
 
     number: int
     start_ns: int
     end_ns: int
-    blocks: dict[str, tuple[np.ndarray, dict[str, np.ndarray]]] = field(default_factory=dict)
+    pieces: dict[str, list[Block]] = field(default_factory=dict)
     labels: list[tuple[int, str]] = field(default_factory=list)
     classifications: list[dict[str, Any]] = field(default_factory=list)
     raw: dict[str, list[Any]] = field(default_factory=dict)  # protobuf messages by topic
@@ -303,6 +379,21 @@ class DecodedChunk:
     raw_blocks: dict[str, list[Any]] = field(default_factory=dict)  # with ``raw_blocks``
     dropped: int = 0  # ImuBlock.dropped summed over the chunk
     records: list[Any] = field(default_factory=list)  # the chunk's MCAP records
+    _joined: dict[str, Block] | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def blocks(self) -> dict[str, Block]:
+        """Topic -> (time [ns], columns) of the chunk's decoded streams, one block each."""
+        if self._joined is None:
+            self._joined = {topic: join_blocks(parts) for topic, parts in self.pieces.items()}
+        return self._joined
+
+
+def join_blocks(parts: list[Block]) -> Block:
+    """One block of a stream's blocks in order (a copy: writable, and not holding on to the
+    messages' bytes)."""
+    t = np.concatenate([b[0] for b in parts])
+    return t, {n: np.concatenate([b[1][n] for b in parts]) for n in parts[0][1]}
 
 
 class RecordingStream:
@@ -433,13 +524,26 @@ class RecordingStream:
             self.first_ns[topic] = min(self.first_ns.get(topic, times[0]), min(times))
             self.last_ns[topic] = max(self.last_ns.get(topic, times[0]), max(times))
         for topic, blocks in parts.items():
-            t = np.concatenate([b[0] for b in blocks])
-            names = blocks[0][1].keys()
-            cols = {n: np.concatenate([b[1][n] for b in blocks]) for n in names}
-            kept = self._forward(topic, t, cols)
+            if self._runs_on(topic, blocks):  # as nearly always: nothing to join or drop
+                out.pieces[topic] = blocks
+                continue
+            kept = self._forward(topic, *join_blocks(blocks))
             if kept is not None:
-                out.blocks[topic] = kept
+                out.pieces[topic] = [kept]
         return out
+
+    def _runs_on(self, topic: str, blocks: list[Block]) -> bool:
+        """Whether ``blocks`` run forward from what came before and no backwards step of
+        ``topic`` is still being passed (then ``_max_t`` moves to their end)."""
+        if self._dropping.get(topic) is not None:
+            return False
+        last = self._max_t.get(topic, np.iinfo(np.int64).min)
+        for t, _ in blocks:
+            if not (t[0] > last and (t[1:] > t[:-1]).all()):
+                return False
+            last = int(t[-1])
+        self._max_t[topic] = last
+        return True
 
     def _decode_message(
         self,
@@ -549,8 +653,8 @@ def with_origin(stream: RecordingStream) -> Iterator[tuple[int | None, DecodedCh
             continue
         if want is None:  # the summary has been read once the first chunk is out
             want = decoded_topics_expected(stream.info) or set(topics.DECODED_TOPICS)
-        for topic, (t, _) in chunk.blocks.items():
-            first.setdefault(topic, int(t[0]))
+        for topic, parts in chunk.pieces.items():
+            first.setdefault(topic, int(parts[0][0][0]))
         held.append(chunk)
         # a stream that has not begun within HOLD_CHUNKS chunks begins after the others
         # (chunks come in time order): the origin is already known

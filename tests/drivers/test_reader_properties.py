@@ -105,3 +105,59 @@ def test_mutated_recordings(base: bytes, edits):
 @given(edits=EDITS)
 def test_mutated_recordings_extract(base: bytes, edits):
     _through_the_reader(_mutate(base, edits), extract=True)
+
+
+def _decoded(schema: str, data: bytes, names: frozenset[str] | None) -> object:
+    """decode_block's (t, columns, varints) of ``data``, or the ValueError's text."""
+    from tracksense.drivers.recording import stream
+
+    varints: dict[int, int] = {}
+    try:
+        t, cols = stream.decode_block(schema, data, varints, names)
+    except ValueError as err:
+        return str(err)
+    return t.tolist(), {c: v.tobytes() for c, v in cols.items()}, varints
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    imu=st.booleans(),
+    some=st.booleans(),
+    flips=st.lists(st.tuples(st.integers(0, 10**6), st.integers(1, 255)), max_size=3),
+)
+def test_block_plans_decode_as_a_fresh_parse(seed: int, imu: bool, some: bool, flips) -> None:
+    """Blocks of one length and framing (other values, other ``dropped``), then a copy with
+    bytes flipped: decoded with the plans the earlier blocks left, each gives what a parse
+    of its own gives (columns, varints, or the same error)."""
+    import numpy as np
+
+    from tracksense.drivers.recording import stream, topics
+    from tracksense.drivers.recording.schemas import message_class, wire_layout
+
+    rng = np.random.default_rng(seed)
+    schema = topics.SCHEMA_IMU_BLOCK if imu else topics.SCHEMA_MOTOR_BLOCK
+    kinds = {name: np.dtype(dt).kind for name, dt in wire_layout(schema).values()}
+    layout = [name for name in kinds if name != "t_ns"]
+    present = [c for c in layout if rng.random() < 0.7]
+    n = int(rng.integers(1, 40))
+    blocks = []
+    for _ in range(3):
+        fields: dict[str, object] = {"t_ns": np.cumsum(rng.integers(1, 9, n)).tolist()}
+        for c in present:
+            whole = kinds[c] in "iu"  # counters, device times, fault words
+            fields[c] = (rng.integers(0, 2**31, n) if whole else rng.normal(size=n)).tolist()
+        if imu:
+            fields["dropped"] = int(rng.integers(0, 2))  # 0 is not written: another framing
+        blocks.append(message_class(schema)(**fields).SerializeToString())
+    mutated = bytearray(blocks[-1])
+    for at, x in flips:
+        mutated[at % len(mutated)] ^= x
+    blocks.append(bytes(mutated))
+    names = frozenset(rng.choice(layout, 3, replace=False).tolist()) if some else None
+    fresh = []
+    for data in blocks:
+        stream._PLANS.clear()
+        fresh.append(_decoded(schema, data, names))
+    stream._PLANS.clear()
+    assert [_decoded(schema, data, names) for data in blocks] == fresh
