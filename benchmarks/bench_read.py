@@ -13,8 +13,14 @@ bench_extract.py makes it; 4 h is ~620 MiB, simulated once, deleted after unless
 Targets (issue 14): extract peak <= 150 MiB whatever the file size and, on 4 h, within 2x of
 the floor's time; replay of 1 h <= 250 MiB and >= 500x real time.
 
+With ``--base TREE`` (a checkout of another commit, e.g. ``git worktree add /tmp/base
+<commit>`` or a clone), ``extract`` of that tree runs beside this one's on each recording,
+both through the same launcher (the tree's own packages, not the installed ones), their
+CPU time and peak printed side by side and their Parquet files compared (identical bytes,
+or the largest difference per column).
+
 Reproduce: .venv/bin/python benchmarks/bench_read.py [--hours 1] [--short-hours 0.25]
-[--long-hours 4] [--keep]
+[--long-hours 4] [--keep] [--base TREE] [--no-replay]
 """
 
 from __future__ import annotations
@@ -42,6 +48,61 @@ IMPORTS = """
 import pyarrow.parquet, scipy.signal, scipy.ndimage, mcap.reader, zstandard
 import tracksense.pipeline.cli, tracksense.pipeline.extract, tracksense.features.windows
 """
+
+
+# ``tracksense`` from the source tree named first (its package-dir layout: tracksense/ and
+# the drivers/, features/, classifiers/, pipeline/ folders beside it), not the installed one
+FROM_TREE = """
+import importlib.util, runpy, sys
+tree = sys.argv.pop(1)
+sys.meta_path[:] = [f for f in sys.meta_path if "__editable__" not in getattr(f, "__module__", "")]
+spec = importlib.util.spec_from_file_location(
+    "tracksense", f"{tree}/tracksense/__init__.py",
+    submodule_search_locations=[f"{tree}/tracksense", tree],
+)
+module = importlib.util.module_from_spec(spec)
+sys.modules["tracksense"] = module
+spec.loader.exec_module(module)
+sys.argv[0] = "tracksense"
+runpy.run_module("tracksense.pipeline.cli", run_name="__main__")
+"""
+REPO = Path(__file__).resolve().parents[1]
+
+
+def tree_cli(tree: Path) -> list[str]:
+    """The ``tracksense`` command line of the source tree ``tree``."""
+    return [PY, "-c", FROM_TREE, str(tree)]
+
+
+def compare_tables(a: Path, b: Path) -> str:
+    """One line: identical bytes, equal tables, or where two Parquet tables differ."""
+    if a.read_bytes() == b.read_bytes():
+        return "identical Parquet bytes"
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    ta, tb = pq.read_table(a), pq.read_table(b)
+    if ta.schema.metadata != tb.schema.metadata:
+        return "schema metadata differ"
+    if ta.column_names != tb.column_names or ta.num_rows != tb.num_rows:
+        return f"shapes differ: {ta.shape} vs {tb.shape}"
+    worst, where, other = 0.0, "", []
+    for name in ta.column_names:
+        x, y = ta[name].to_numpy(zero_copy_only=False), tb[name].to_numpy(zero_copy_only=False)
+        if x.dtype.kind != "f":
+            if not np.array_equal(x, y):
+                other.append(name)
+            continue
+        both = np.isfinite(x) & np.isfinite(y)
+        if not np.array_equal(np.isnan(x), np.isnan(y)):
+            other.append(name)
+        scale = np.maximum(np.abs(x[both]), np.abs(y[both]))
+        rel = np.abs(x[both] - y[both]) / np.where(scale > 0, scale, 1.0)
+        if rel.size and rel.max() > worst:
+            worst, where = float(rel.max()), name
+    if other:
+        return f"values differ in {', '.join(other[:5])}"
+    return f"same rows, numbers within {worst:.1e} relative (largest in {where})"
 
 
 def measure(cmd: list[str]) -> tuple[float, float, float]:
@@ -103,6 +164,8 @@ def main() -> None:
     ap.add_argument("--keep", action="store_true", help="keep the long recording")
     ap.add_argument("--repeats", type=int, default=1, help="runs of each command (best time)")
     ap.add_argument("--model", help="model file for replay (default: train a small one)")
+    ap.add_argument("--base", help="another source tree: its extract beside this one's")
+    ap.add_argument("--no-replay", action="store_true", help="skip the replay rows")
     ap.add_argument(
         "--cache",
         default=os.environ.get(
@@ -120,9 +183,12 @@ def main() -> None:
     long_rec = cache / f"sand_{long_s:.0f}s.mcap"
     if long_s > 0:
         sizes.append((ensure_recording(long_rec, long_s, seed=13), long_s))
-    model = Path(args.model) if args.model else ensure_model(cache)
+    model = None if args.no_replay else Path(args.model) if args.model else ensure_model(cache)
     out = cache / "features.parquet"
+    base_out = cache / "features_base.parquet"
     loads = [load()]
+    sides: list[tuple[str, float, tuple[float, float, float], tuple[float, float, float]]] = []
+    equal: list[str] = []
 
     rows: list[tuple[str, float, tuple[float, float, float]]] = []  # (what, data s, figures)
     rows.append(("imports of extract (scipy.signal, pyarrow, ...), no data", 0, best(
@@ -131,12 +197,21 @@ def main() -> None:
     for path, secs in sizes:
         bare = best([PY, "-c", BARE, str(path)], args.repeats)
         rows.append((f"bare mcap iteration, {secs / 3600:g} h", secs, bare))
-        cmd = [*TRACKSENSE, "extract", str(path), "-o", str(out), "--quiet"]
-        ext = best(cmd, args.repeats)
-        rows.append((f"tracksense extract, {secs / 3600:g} h", secs, ext))
+        if args.base:  # both trees through the same launcher, runs interleaved
+            this = [*tree_cli(REPO), "extract", str(path), "-o", str(out), "--quiet"]
+            that = [*tree_cli(Path(args.base)), "extract", str(path), "-o", str(base_out)]
+            runs = [(measure(this), measure([*that, "--quiet"])) for _ in range(args.repeats)]
+            ext = tuple(f([r[0][i] for r in runs]) for i, f in enumerate((min, min, max)))
+            old = tuple(f([r[1][i] for r in runs]) for i, f in enumerate((min, min, max)))
+            sides.append((f"{secs / 3600:g} h", secs, old, ext))  # type: ignore[arg-type]
+            equal.append(f"{secs / 3600:g} h: {compare_tables(base_out, out)}")
+        else:
+            cmd = [*TRACKSENSE, "extract", str(path), "-o", str(out), "--quiet"]
+            ext = best(cmd, args.repeats)
+        rows.append((f"tracksense extract, {secs / 3600:g} h", secs, ext))  # type: ignore[arg-type]
         ratios.append((secs, bare, ext))
     replays = []
-    for source in ("auto", "decoded"):
+    for source in () if model is None else ("auto", "decoded"):
         cmd = [*TRACKSENSE, "replay", str(rec), "--model", str(model), "--source", source]
         got = best(cmd, args.repeats)
         what = "raw frames decoded again" if source == "auto" else "--source decoded"
@@ -162,9 +237,18 @@ def main() -> None:
         print(f"replay {args.hours:g} h, {what}: {main_s / wall:.0f}x real time (wall), "
               f"{main_s / cpu:.0f}x (CPU) (target >= 500x); "
               f"peak {rss:.0f} MiB (target <= 250)")  # fmt: skip
+    if sides:
+        print(f"\nextract, {args.base} (base) beside this tree, runs interleaved, best of "
+              f"{args.repeats} (CPU time: the machine is shared)")  # fmt: skip
+        print(f"{'recording':<12}{'base CPU s':>12}{'this CPU s':>12}{'ratio':>8}"
+              f"{'base peak':>11}{'this peak':>11}   table")  # fmt: skip
+        for (what, _secs, (_, bc, bm), (_, tc, tm)), same in zip(sides, equal, strict=True):
+            print(f"{what:<12}{bc:>12.2f}{tc:>12.2f}{tc / bc:>8.3f}{bm:>11.1f}{tm:>11.1f}   "
+                  f"{same.split(': ', 1)[1]}")  # fmt: skip
     print(f"reproduce: .venv/bin/python benchmarks/bench_read.py --hours {args.hours:g} "
           f"--short-hours {args.short_hours:g} --long-hours {args.long_hours:g} "
-          f"--repeats {args.repeats}")  # fmt: skip
+          f"--repeats {args.repeats}" + (f" --base {args.base}" if args.base else "")
+          + (" --no-replay" if args.no_replay else ""))  # fmt: skip
 
 
 if __name__ == "__main__":
