@@ -105,9 +105,9 @@ def _merge_short_runs(codes: np.ndarray, t: np.ndarray, min_s: float) -> np.ndar
     if not keep.any():
         return out
     prev = -1
-    for s, e, k in zip(starts, ends, keep, strict=True):
+    for s, e, k in zip(starts.tolist(), ends.tolist(), keep.tolist(), strict=True):
         if k:
-            prev = out[s]
+            prev = int(out[s])
         elif prev >= 0:
             out[s:e] = prev
     # Short runs at the start take the label of the first long run.

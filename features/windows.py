@@ -324,11 +324,10 @@ class StreamingExtractor:
         # later than the stream's last sample, but inside a window an early close computed
         if tk[0] < self._closed_end:
             self.late[stream] += int(np.count_nonzero(tk < self._closed_end))
-        before = self._prev_t[stream]
-        if not math.isnan(before):
-            dt = np.concatenate(([tk[0] - before], dt))
-        if dt.size:
-            self._min_dt[stream] = min(self._min_dt[stream], float(dt.min()))
+        before, low = self._prev_t[stream], float(dt.min()) if dt.size else math.inf
+        if not math.isnan(before):  # the interval from the last sample kept
+            low = min(low, float(tk[0]) - before)
+        self._min_dt[stream] = min(self._min_dt[stream], low)
         self._prev_t[stream] = float(tk[-1])
         if math.isnan(self._first[stream]):
             self._first[stream] = float(tk[0])
