@@ -500,6 +500,8 @@ class RecordingStream:
         out = DecodedChunk(span.number, span.start_ns, span.end_ns, records=chunk.records)
         parts: dict[str, list[tuple[np.ndarray, dict[str, np.ndarray]]]] = {}
         seen: dict[str, list[int]] = {}
+        wanted = self.raw or self.raw_blocks or self.times
+        skipped = () if wanted else topics.RAW_TOPICS
         try:
             for r in chunk.records:
                 if not isinstance(r, rec.Message):
@@ -511,6 +513,8 @@ class RecordingStream:
                 seen.setdefault(topic, []).append(r.log_time)
                 if channel.message_encoding != topics.MESSAGE_ENCODING_PROTOBUF:
                     self.foreign_encoding = channel.message_encoding
+                    continue
+                if topic in skipped:  # raw blocks nobody asked for: counted, not decoded
                     continue
                 self._decode_message(topic, r.data, out, parts)
         except Exception as err:  # protobuf DecodeError, ValueError and friends
@@ -538,12 +542,11 @@ class RecordingStream:
         if self._dropping.get(topic) is not None:
             return False
         last = self._max_t.get(topic, np.iinfo(np.int64).min)
-        for t, _ in blocks:
-            if not (t[0] > last and (t[1:] > t[:-1]).all()):
-                return False
-            last = int(t[-1])
-        self._max_t[topic] = last
-        return True
+        t = blocks[0][0] if len(blocks) == 1 else np.concatenate([b[0] for b in blocks])
+        if t[0] > last and (t[1:] > t[:-1]).all():
+            self._max_t[topic] = int(t[-1])
+            return True
+        return False
 
     def _decode_message(
         self,
