@@ -34,6 +34,7 @@ from tracksense.config import VehicleConfig
 from tracksense.errors import TracksenseError
 from tracksense.features.table import FEATURE_COLUMNS, TableSettings
 from tracksense.pipeline.decision import Decision
+from tracksense.pipeline.live_estimates import live_estimates
 from tracksense.pipeline.model_checks import (
     check_features,
     check_statistics,
@@ -64,6 +65,9 @@ DEFAULT_STALE_PERIODS = 40.0
 # Wall-time jitter a stream may show before it counts as stale (serial read ticks, threads).
 STALE_FLOOR_WALL_S = 0.25
 PENDING_MAX = 2048  # samples of one stream held back before they go to the extractor
+# Held samples go ahead this share of a Welch segment before the window end: after the end
+# of the window's last but one segment (half a segment before it, 50 % overlap).
+AHEAD_FRACTION = 0.4
 HELD_BLOCKS = 4096  # blocks kept while waiting for the second stream's first sample
 RECENT_BLOCKS = 256  # sample-time history kept for latency bookkeeping
 NOT_DUE_NS = 2**63 - 1  # a due time no sample reaches (window ends not known yet)
@@ -234,6 +238,8 @@ class LiveClassifier:
         self._pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {s: [] for s in streams}
         self._n_pending = dict.fromkeys(streams, 0)
         self._due = dict.fromkeys(streams, -math.inf)  # push once a sample reaches this [s]
+        self._ahead_of = dict.fromkeys(streams, math.nan)  # the due time of the ahead push
+        self._ahead_s = AHEAD_FRACTION * config.features.welch_segment_s
 
     def warm_up(self) -> None:
         """Before data arrives: synthetic windows through a throwaway extractor, and the
@@ -331,16 +337,22 @@ class LiveClassifier:
         # Small blocks wait here until one reaches the next window end: a window can only
         # complete then, and the extractor merges a few large blocks faster than many small
         # ones. The rows never depend on how the data is cut (see StreamingExtractor).
+        # Once a block passes AHEAD_FRACTION of a Welch segment before the end, what is held
+        # goes ahead (once per window end): the extractor then transforms the window's
+        # segments but its last off the close, and the closing push merges < 1 s of data.
         pending = self._pending[stream]
         pending.append((t, d))
         self._n_pending[stream] += len(t)
         ex = self.extractor
+        due = self._due[stream] - ex.lead_s(stream)
         if (
-            t[-1] < self._due[stream] - ex.lead_s(stream)
+            t[-1] < due
             and self._n_pending[stream] < PENDING_MAX
             and not ex.measuring(stream)  # the lead is measured on the samples it has
         ):
-            return []
+            if t[-1] < due - self._ahead_s or self._ahead_of[stream] == due:
+                return []
+            self._ahead_of[stream] = due
         return self._push_pending(stream)
 
     def _push_pending(self, stream: str) -> list[Decision]:
@@ -491,38 +503,10 @@ class LiveClassifier:
             compute_s=time.perf_counter() - tick,
             compute_cpu_s=time.thread_time() - cpu,
             last_sample_ns=last,
-            estimates=self._estimates(X, post),  # after the decision's timing: physics only
+            # after the decision's timing: physics only
+            estimates=live_estimates(self._physics, self.filter, X, post),
             **window,
         )
-
-    def _estimates(self, X: Any, post: list[float]) -> dict[str, float | str | None]:
-        """The physics bank's estimates of a classified window under the recursion's
-        hypothesis posterior; under a class-level filter (the HMM), each hypothesis weighs
-        its class's filtered probability ``post`` times its share of that class in the
-        window's own posterior, so the estimates follow the decision. Empty for other
-        models. NaN (a rigid surface's soil parameters) becomes None (JSON null)."""
-        phys = self._physics
-        if phys is None or X is None:
-            return {}
-        log_x = getattr(self.filter, "log_x_post", None)
-        if log_x is not None:
-            proba = np.exp(log_x)[None, :]
-        else:
-            lp, owner = phys.hypothesis_log_likelihood(X)[0] + phys.log_prior_, phys.owner_
-            top = np.full(len(post), -np.inf)
-            np.maximum.at(top, owner, lp)  # each class's best, so that its share is finite
-            own = np.exp(lp - np.where(np.isfinite(top), top, 0.0)[owner])
-            by_class = np.bincount(owner, weights=own, minlength=len(post))[owner]
-            n_sub = np.bincount(owner, minlength=len(post))[owner]
-            share = np.where(by_class > 0, own / np.maximum(by_class, 1e-300), 1.0 / n_sub)
-            proba = (np.asarray(post)[owner] * share)[None, :]
-        row = phys.estimate(X, proba=proba).iloc[0]
-        return {
-            str(k): (float(v) if math.isfinite(v) else None)
-            if isinstance(v, (int, float, np.number))
-            else str(v)
-            for k, v in row.items()
-        }
 
     def _classify(self, row: dict[str, Any], x: np.ndarray | None) -> tuple[list[float], Any]:
         """Class probabilities of a valid window, and the 1-row table (None at runtime);
