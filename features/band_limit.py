@@ -117,7 +117,7 @@ def band_variance(terms: np.ndarray, k: np.ndarray, n: int) -> np.ndarray:
 
 
 def band_grids(
-    terms: np.ndarray, k: np.ndarray, n: int, *, oversample: int = 1
+    terms: np.ndarray, k: np.ndarray, n: int, *, oversample: int = 1, exact_length: bool = False
 ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """The band-limited windows on grids of ``M >= oversample (2 K + 1)`` points, windows of
     equal K together (so a window's grid never depends on the others of its batch).
@@ -135,13 +135,16 @@ def band_grids(
     keeps the moments exact: the grid mirrored over ``2 T`` has ``2 M`` equally spaced
     points, and a product of four factors with terms up to ``K / (2 T)`` holds frequencies
     up to ``4 K / (2 T)``, which alias onto its mean only at multiples of ``2 M > 4 K``.
-    A finer grid only moves the maxima, peaks and the mean magnitude closer to the
-    continuous window's.
+    A finer grid only moves the maxima and peaks closer to the continuous window's.
+    ``exact_length``: ``M = oversample (2 K + 1)`` itself, for a statistic that is neither a
+    moment nor a maximum, whose value a change of grid would move: the mean magnitude
+    (``yaw_rate_abs_mean``: the grid mean of ``|f|``, a quadrature of a kinked function, moves
+    by up to 1e-3 between 3203 and 3240 points in a straight window).
     """
     from scipy.fft import idct
 
     for kk, rows in _by_k(k):
-        m = grid_points(kk, oversample)
+        m = oversample * (2 * kk + 1) if exact_length else grid_points(kk, oversample)
         # all windows (a live window): a slice, not a gathered copy
         part = terms[..., : kk + 1] if rows.size == k.size else terms[..., rows, : kk + 1]
         sub = part * np.sqrt(m / n)

@@ -221,7 +221,7 @@ def _imu_features(
                     gz_terms = terms
         # mean |yaw rate| on the band-limited grid: the rectified noise above the band is out
         yaw_abs = np.full(len(sel), np.nan)
-        for r, grid in band_grids(gz_terms, kk, length):
+        for r, grid in band_grids(gz_terms, kk, length, exact_length=True):
             yaw_abs[r] = np.abs(grid).mean(axis=-1)
         f = f1[None, :] * fsel[:, None]
         P_all /= fsel[:, None]
