@@ -23,7 +23,9 @@ Reproduce, from the repo root (real time, 4 min)::
     .venv/bin/python benchmarks/bench_live.py
 
 Shorter: ``--schedule asphalt:30,gravel:30,mud:30,sand:30`` or ``--speed 4``; one run only:
-``--foxglove off`` / ``on``.
+``--foxglove off`` / ``on``. ``--stages``: where the sample that closes each window spends
+its time on the way to the classifier (wall clocks hooked into the live classes of the run
+without a client: the serial read, the queue, the feed's decode, the block hand-over).
 """
 
 from __future__ import annotations
@@ -91,6 +93,7 @@ def live_run(model_path: str, args: argparse.Namespace, *, client: bool) -> dict
 
     config = load_vehicle_config()
     schedule = parse_schedule(args.schedule)
+    stages = StageClock() if args.stages and not client else None
     model, options = load_model_file(model_path)  # as 'tracksense live' loads it
     clf = LiveClassifier(model, config, speed=args.speed, **options)
     sim = LiveSim(config, schedule, speed=args.speed, seed=args.seed)
@@ -152,8 +155,125 @@ def live_run(model_path: str, args: argparse.Namespace, *, client: bool) -> dict
         "rss_before_mb": rss_before_mb,
         "rss_peak_mb": rss_mb,
         "segments": _segments(win, schedule),
+        "stages": stages.rows(lat) if stages is not None else {},
         "delivery": delivery,
     }
+
+
+# the stages of a window's closing sample (--stages), in their order
+S_READ = "imu: sample stamp -> its serial read (UART bursts)"
+S_QUEUED = "imu: serial read -> queued"
+S_CAN = "motors: sample stamp -> its frame queued (bus, reader)"
+S_DECODED = "queued -> decoded (the feed's pass)"
+S_BLOCK = "decoded -> block for the classifier"
+S_TAKEN = "block -> the classifier takes it"
+S_MERGED = "classifier: held samples merged"
+S_SENT = "after the decision: sent out"
+STAGES = (S_READ, S_QUEUED, S_CAN, S_DECODED, S_BLOCK, S_TAKEN, S_MERGED, S_SENT)
+
+
+class StageClock:
+    """Wall clock (``time.time_ns``) of each sample on its way to the classifier, hooked
+    into the live classes of this process (``--stages``): the queue put of each raw item,
+    the decode of each sample, each block handed to the classifier, each block it takes."""
+
+    def __init__(self) -> None:
+        from tracksense.drivers import engine, logger
+        from tracksense.pipeline import live_runner
+
+        self.queued: dict[tuple[str, int], int] = {}  # (source, item t_ns) -> put
+        self.decoded: dict[tuple[str, int], tuple[int, int]] = {}  # -> (item t_ns, start)
+        self.blocks: list[tuple[str, int, int, int]] = []  # stream, first, last t_ns, wall
+        self.taken: list[tuple[str, int, int, int]] = []
+        now, clock = time.time_ns, self
+
+        def hook(cls: type, name: str, wrap: object) -> None:
+            setattr(cls, name, wrap(getattr(cls, name)))
+
+        def put(f):
+            def inner(src, item):
+                queued = f(src, item)
+                clock.queued[(src.name, queued.t_ns)] = now()
+                return queued
+
+            return inner
+
+        def serial(f):
+            def inner(lg, chunk):
+                t = now()
+                out = f(lg, chunk)
+                for x in out:
+                    clock.decoded[("imu", x.t_ns)] = (chunk.t_ns, t)
+                return out
+
+            return inner
+
+        def can(f):
+            def inner(lg, frame):
+                t = now()
+                x = f(lg, frame)
+                if x is not None:
+                    clock.decoded[("motors", x.t_ns)] = (frame.t_ns, t)
+                return x
+
+            return inner
+
+        def block(into: list):
+            def wrap(f):
+                def inner(runner, *a):
+                    stream, t_ns = (a[0][0], a[0][1]) if len(a) == 1 else (a[0], a[1])
+                    into.append((stream, int(t_ns[0]), int(t_ns[-1]), now()))
+                    return f(runner, *a)
+
+                return inner
+
+            return wrap
+
+        hook(engine.Source, "put", put)
+        hook(logger.StreamLogger, "on_serial_chunk", serial)
+        hook(logger.StreamLogger, "on_can_frame", can)
+        hook(live_runner.LiveRunner, "_put_block", block(self.blocks))
+        hook(live_runner.LiveRunner, "_push_block", block(self.taken))
+
+    @staticmethod
+    def _at(rows: list[tuple[str, int, int, int]], stream: str, t_ns: int) -> int | None:
+        return next((w for s, a, b, w in rows if s == stream and a <= t_ns <= b), None)
+
+    def rows(self, decisions: list) -> dict[str, list[float]]:
+        """Per window (valid, with a latency): the closing sample's stages [ms]."""
+        out: dict[str, list[float]] = {}
+
+        def add(key: str, ns: float) -> None:
+            out.setdefault(key, []).append(ns / 1e6)
+
+        for d in decisions:
+            stream = "imu" if ("imu", d.closed_ns) in self.decoded else "motors"
+            if not d.valid or (stream, d.closed_ns) not in self.decoded:
+                continue
+            item_ns, decode = self.decoded[(stream, d.closed_ns)]
+            put = self.queued.get(("imu" if stream == "imu" else "can", item_ns))
+            block = self._at(self.blocks, stream, d.closed_ns)
+            taken = self._at(self.taken, stream, d.closed_ns)
+            if put is None or block is None or taken is None:
+                continue
+            if stream == "imu":  # the serial read's host time: the UART's bursts
+                add(
+                    S_READ,
+                    item_ns - d.closed_ns,
+                )
+                add(S_QUEUED, put - item_ns)
+            else:  # CAN frames carry their send time
+                add(S_CAN, put - d.closed_ns)
+            add(S_DECODED, decode - put)
+            add(S_BLOCK, block - decode)
+            add(S_TAKEN, taken - block)
+            add(S_MERGED, d.pushed_wall_ns - taken)
+            lat = d.latency_s * 1e9 - d.wait_s * 1e9
+            add(
+                S_SENT,
+                lat - (d.pushed_wall_ns - d.closed_ns) - 1e9 * (d.features_s + d.compute_s),
+            )
+        return {k: out[k] for k in STAGES if k in out}
 
 
 def _view_and_client(model: object, config: object) -> tuple:
@@ -197,6 +317,7 @@ def _run_children(model_path: str, args: argparse.Namespace, modes: list[str]) -
     machine whose load changes minute to minute."""
     cmd = [sys.executable, __file__, "--model", model_path, "--schedule", args.schedule,
            "--speed", str(args.speed), "--seed", str(args.seed)]  # fmt: skip
+    cmd += ["--stages"] if args.stages else []
     procs = {m: subprocess.Popen([*cmd, "--child", m], stdout=subprocess.PIPE) for m in modes}
     out = {}
     for mode, proc in procs.items():
@@ -222,6 +343,10 @@ def main() -> int:
     ap.add_argument(
         "--foxglove", choices=("both", "off", "on"), default="both",
         help="runs without and with a Foxglove client connected (both: side by side)",
+    )  # fmt: skip
+    ap.add_argument(
+        "--stages", action="store_true",
+        help="time stamps of each window's closing sample on its way (the run without a client)",
     )  # fmt: skip
     ap.add_argument("--train-only", metavar="OUT", help=argparse.SUPPRESS)
     ap.add_argument("--child", choices=("off", "on"), help=argparse.SUPPRESS)
@@ -304,6 +429,9 @@ def _print_runs(runs: dict, speed: float) -> None:
     ):
         for q in (50, 99):
             row(f"{what}, p{q}", lambda r, k=key, q=q: _pct(r[k], q), target if q == 99 else "")
+    for key in r0["stages"]:
+        for q in (50, 99):
+            row(f"    {key}, p{q}", lambda r, k=key, q=q: _pct(r["stages"].get(k, []), q))
     row("CPU, live-loop threads, % of one core", lambda r: r["live_pct"],
         f"target <= 5 %; at {speed:g}x the data rate")  # fmt: skip
     row("CPU, whole process (with the simulator's player)",

@@ -4,7 +4,8 @@ Modelled on python-can's ``Notifier``: one reader thread per source (a
 :class:`~tracksense.drivers.base.Driver`) puts raw items (:class:`CanFrame`,
 :class:`SerialChunk`, host receive time in ``t_ns``) into its own bounded queue (full: a
 counted drop, the reader never blocks); one feed thread drains the queues, merges them by
-time and hands the items to a :class:`Listener`. The recorder (a listener that writes MCAP)
+time and hands the items to a :class:`Listener` (a reader whose item matters now may run
+that pass itself, :meth:`AcquisitionEngine.feed_now`). The recorder (a listener that writes MCAP)
 and the live loop (a listener that decodes and classifies) share it, so backoff, drop
 counting, silence detection and the stop sequence exist once.
 
@@ -43,7 +44,8 @@ def _t_ns(item: Item) -> int:
 
 
 class Listener(Protocol):
-    """What the feed thread calls, in this order, all on the feed thread."""
+    """What the feed calls, in this order, one call at a time: on the feed thread, or on a
+    reader's in a pass it runs (:meth:`AcquisitionEngine.feed_now`); ``on_stop`` on the feed."""
 
     def on_items(self, items: Iterable[Item]) -> None:
         """Raw items of every source, in time order (ties: source order)."""
@@ -163,6 +165,8 @@ class AcquisitionEngine:
         self.error: BaseException | None = None
         self.started = 0.0
         self._wake = threading.Event()
+        self._pass_lock = threading.Lock()  # one pass at a time (the feed's or a reader's)
+        self._listener_failed = False
         self._stop = threading.Event()
         self._readers_done = threading.Event()
         self._readers: list[threading.Thread] = []
@@ -211,6 +215,21 @@ class AcquisitionEngine:
     def wake(self) -> None:
         """End the feed's idle pause now (an item that matters has been queued)."""
         self._wake.set()
+
+    def feed_now(self) -> None:
+        """Run a pass over the queues on the calling thread (a reader that queued an item
+        that matters) when the feed is not in one, else wake it: the item reaches the
+        listener without waiting for the feed thread to be scheduled and take the GIL."""
+        if not self._listener_failed and self._pass_lock.acquire(blocking=False):
+            try:
+                self._pass()
+            except BaseException as err:  # the listener's failure, not the reader's driver
+                self._listener_failed = True
+                self.fail(err)
+            finally:
+                self._pass_lock.release()
+        else:
+            self._wake.set()
 
     def stop(self) -> None:
         """Stop reading, feed what is queued, let the listener finish, close the drivers."""
@@ -308,19 +327,25 @@ class AcquisitionEngine:
                 src.silent = False
                 self.on_event(f"{src.name}: data again")
 
+    def _pass(self) -> bool:
+        """One pass over the queues into the listener (under the pass lock); any items."""
+        batches = [b for b in self._drain() if b]
+        # each source is in time order; merged, splits and chunks cut by data time
+        if len(batches) > 1:
+            self.listener.on_items(heapq.merge(*batches, key=_t_ns))
+        elif batches:
+            self.listener.on_items(batches[0])
+        self._check_silence()
+        self.listener.on_pass()
+        return bool(batches)
+
     def _feed_loop(self) -> None:
         try:
-            while True:
+            while not self._listener_failed:  # in a pass a reader ran (feed_now)
                 done = self._readers_done.is_set()
-                batches = [b for b in self._drain() if b]
-                # each source is in time order; merged, splits and chunks cut by data time
-                if len(batches) > 1:
-                    self.listener.on_items(heapq.merge(*batches, key=_t_ns))
-                elif batches:
-                    self.listener.on_items(batches[0])
-                self._check_silence()
-                self.listener.on_pass()
-                if not batches:
+                with self._pass_lock:
+                    found = self._pass()
+                if not found:
                     if done:
                         break
                     self._wake.wait(self.idle_s)

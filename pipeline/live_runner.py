@@ -9,7 +9,11 @@ record path), whose callbacks fill small numpy blocks
 classifier thread runs :class:`~tracksense.pipeline.live_core.LiveClassifier` on them and
 sends every decision out: to the sinks (JSON lines), as the TerrainStatus CAN frame, and
 (through a bounded outbox the logger thread drains) into the recording's classification
-channel. A full queue drops and counts; the recording never waits for the classifier.
+channel. A full queue drops and counts. The data that may close a window takes no thread
+hand-over when the classifier is idle: its reader runs the feed's pass
+(:meth:`~tracksense.drivers.engine.AcquisitionEngine.feed_now`) and the block is
+classified there (each hand-over waits for a thread to be scheduled and take the GIL);
+then the recording waits for that window's few ms of work.
 """
 
 from __future__ import annotations
@@ -101,7 +105,8 @@ class LiveRunner:
     writer : RecordingWriter, optional
         Raw + decoded streams and the classifier output are recorded into it.
     sinks : sequence of callables
-        Called with every :class:`Decision` on the classifier thread (e.g. print JSON).
+        Called with every :class:`Decision`, one at a time, on the classifier thread or on
+        the thread whose data closed the window (e.g. print JSON).
     speed : float
         Data seconds per wall second (simulation); 1 on hardware.
     send_status : bool
@@ -179,6 +184,10 @@ class LiveRunner:
         self._status_db = _status_db(config)
         self._counter = 0
         self._clf_thread: threading.Thread | None = None
+        # the classifier runs on its thread, or on the logger's for a block that may close
+        # a window (see _put_block); blocks queued and done, each counted by one thread
+        self._clf_lock = threading.Lock()
+        self._queued = self._done = 0
         self._error: BaseException | None = None
         self._summary: dict[str, Any] | None = None
         self._next_flush = 0.0
@@ -217,7 +226,9 @@ class LiveRunner:
         """A read of ``stream`` was queued (reader thread): note it; near the stream's next
         window end, wake the logger at once (the sample may complete the window)."""
         self.arrived_ns[stream] = self.clock.now()
-        if t_ns >= self.blocks.due_ns[stream] - PROMPT_MARGIN_NS:
+        if t_ns >= self.blocks.due_ns[stream]:
+            self.engine.feed_now()  # it may close a window: decoded and classified here
+        elif t_ns >= self.blocks.due_ns[stream] - PROMPT_MARGIN_NS:
             self.engine.wake()
 
     def _pause_s(self, src: Source) -> float:
@@ -236,7 +247,30 @@ class LiveRunner:
         return min(batch_s, max(0.0, left_ns / 1e9 / self.clock.speed))
 
     def _put_block(self, stream: str, t_ns: np.ndarray, data: np.ndarray) -> None:
-        self._put(self.block_q, "blocks", (stream, t_ns, data))
+        """A block for the classifier (logger thread). One that may close a window is
+        pushed here when the classifier thread is idle with nothing queued: handed over,
+        it would wait for that thread to wake and for the GIL (0.2-2 ms, more on an idle
+        machine), on the path to the label; the recording waits a few ms every hop."""
+        item = (stream, t_ns, data)
+        due = int(t_ns[-1]) >= self.blocks.due_ns[stream] and self._queued == self._done
+        if due and self._clf_lock.acquire(blocking=False):
+            try:
+                if self._queued == self._done:  # nothing queued before this block
+                    self._push_block(item)
+                    self._update_due()
+                    return
+            finally:
+                self._clf_lock.release()
+        self._queued += 1  # written by this thread only; _done by the classifier's
+        try:
+            self.block_q.put_nowait(item)
+        except queue.Full:
+            self._queued -= 1
+            self.drops["blocks"] += 1
+
+    def _update_due(self) -> None:
+        for stream in (STREAM_IMU, STREAM_MOTORS):  # where the next window ends
+            self.blocks.due_ns[stream] = self.classifier.due_ns(stream)
 
     # -- the engine's listener (the logger thread) --------------------------------------
     def on_items(self, items: Iterable[CanFrame | SerialChunk]) -> None:
@@ -298,29 +332,34 @@ class LiveRunner:
                 except queue.Empty:
                     item = None
                 if item is _END:
-                    self._emit(clf.finish(), live=False)
+                    with self._clf_lock:
+                        self._emit(clf.finish(), live=False)
                     break
                 if item is not None:
-                    self._emit(self._push_block(item))
-                    for stream in (STREAM_IMU, STREAM_MOTORS):  # where the next window ends
-                        self.blocks.due_ns[stream] = clf.due_ns(stream)
+                    with self._clf_lock:
+                        self._push_block(item)
+                        self._update_due()
+                        self._done += 1
                 now = time.monotonic()
                 # only when caught up: a backlog is not a silent sensor
                 if now >= next_check and self.block_q.empty():
-                    self._emit(clf.check_stale(self.clock.now(), self.arrived_ns))
+                    with self._clf_lock:
+                        self._emit(clf.check_stale(self.clock.now(), self.arrived_ns))
                     next_check = now + TICK_S
         except BaseException as err:  # a model failure stops the run, recording kept
             self._error = err
             self.engine.fail(err)
 
-    def _push_block(self, item: tuple[str, np.ndarray, np.ndarray]) -> list[Decision]:
-        """One block into the classifier; the windows it completes are computed without
-        handing the GIL over on the switch timer (see HOLD_SWITCH_INTERVAL_S)."""
+    def _push_block(self, item: tuple[str, np.ndarray, np.ndarray]) -> None:
+        """One block into the classifier; the windows it completes are computed and sent
+        out without handing the GIL over on the switch timer (see HOLD_SWITCH_INTERVAL_S):
+        restored before the send, it went to a waiting thread first (+1-6 ms under load)."""
         if self.switch_interval_s is None:
-            return self.classifier.push_block(*item)
+            self._emit(self.classifier.push_block(*item))
+            return
         sys.setswitchinterval(HOLD_SWITCH_INTERVAL_S)
         try:
-            return self.classifier.push_block(*item)
+            self._emit(self.classifier.push_block(*item))
         finally:
             sys.setswitchinterval(self.switch_interval_s)
 
