@@ -8,6 +8,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from tracksense.features.table import SETTINGS_KEY
 from tracksense.pipeline.cli import main
 from tracksense.pipeline.extract import extract_files, read_table
 
@@ -150,3 +151,23 @@ def test_extract_cli_does_not_import_pandas(tmp_path):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.stdout.split()[-2:] == ["0", "False"], done.stderr[-500:]
     assert len(read_table(out)) > 0
+
+
+def test_extract_cli_writes_without_the_cloud_filesystems(tmp_path):
+    """extract writes a local file: pyarrow's S3, GCS, Azure and HDFS support (~3.3 MiB)
+    are not loaded for it, the table reads back with its settings, and the cloud modules
+    stay importable afterwards (only marked absent while pyarrow.parquet loaded)."""
+    import subprocess
+
+    out = tmp_path / "f.parquet"
+    code = (
+        "import sys; from tracksense.pipeline.cli import main; "
+        f"code = main(['extract', {str(SAMPLES[0])!r}, '-o', {str(out)!r}, '--quiet']); "
+        "loaded = [m for m in ('pyarrow._s3fs', 'pyarrow._gcsfs') if sys.modules.get(m)]; "
+        "import pyarrow._gcsfs; "
+        "print(code, 'pyarrow.parquet' in sys.modules, len(loaded))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.stdout.split()[-3:] == ["0", "True", "0"], done.stderr[-500:]
+    table = read_table(out)
+    assert len(table) > 0 and table.attrs.get(SETTINGS_KEY) is not None
