@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import resource
 import subprocess
 import sys
@@ -155,7 +156,7 @@ def live_run(model_path: str, args: argparse.Namespace, *, client: bool) -> dict
         "rss_before_mb": rss_before_mb,
         "rss_peak_mb": rss_mb,
         "segments": _segments(win, schedule),
-        "stages": stages.rows(lat) if stages is not None else {},
+        "stages": stages.rows() if stages is not None else {},
         "delivery": delivery,
     }
 
@@ -179,7 +180,7 @@ class StageClock:
 
     def __init__(self) -> None:
         from tracksense.drivers import engine, logger
-        from tracksense.pipeline import live_runner
+        from tracksense.pipeline import live_runner, sample_blocks
 
         self.queued: dict[tuple[str, int], int] = {}  # (source, item t_ns) -> put
         self.decoded: dict[tuple[str, int], tuple[int, int]] = {}  # -> (item t_ns, start)
@@ -198,25 +199,26 @@ class StageClock:
 
             return inner
 
-        def serial(f):
-            def inner(lg, chunk):
-                t = now()
-                out = f(lg, chunk)
-                for x in out:
-                    clock.decoded[("imu", x.t_ns)] = (chunk.t_ns, t)
-                return out
+        # the item being decoded (its t_ns, the decode's start), for the samples it gives
+        # (SampleBlocks gets them inside the decode: a window may close in there)
+        self.current = (0, 0)
+
+        def decode(f):
+            def inner(lg, item):
+                clock.current = (item.t_ns, now())
+                return f(lg, item)
 
             return inner
 
-        def can(f):
-            def inner(lg, frame):
-                t = now()
-                x = f(lg, frame)
-                if x is not None:
-                    clock.decoded[("motors", x.t_ns)] = (frame.t_ns, t)
-                return x
+        def sample(stream: str):
+            def wrap(f):
+                def inner(blocks, x):
+                    clock.decoded[(stream, x.t_ns)] = clock.current
+                    return f(blocks, x)
 
-            return inner
+                return inner
+
+            return wrap
 
         def block(into: list):
             def wrap(f):
@@ -230,37 +232,47 @@ class StageClock:
             return wrap
 
         hook(engine.Source, "put", put)
-        hook(logger.StreamLogger, "on_serial_chunk", serial)
-        hook(logger.StreamLogger, "on_can_frame", can)
+        hook(logger.StreamLogger, "on_serial_chunk", decode)
+        hook(logger.StreamLogger, "on_can_frame", decode)
+        hook(sample_blocks.SampleBlocks, "on_imu", sample("imu"))
+        hook(sample_blocks.SampleBlocks, "on_motor", sample("motors"))
+
+        def emit(f):
+            def inner(runner, decisions, **kw):
+                ds = list(decisions)
+                f(runner, ds, **kw)
+                for d in ds:
+                    clock.add(d)
+
+            return inner
+
         hook(live_runner.LiveRunner, "_put_block", block(self.blocks))
         hook(live_runner.LiveRunner, "_push_block", block(self.taken))
+        hook(live_runner.LiveRunner, "_emit", emit)
+        self.out: dict[str, list[float]] = {}
 
     @staticmethod
     def _at(rows: list[tuple[str, int, int, int]], stream: str, t_ns: int) -> int | None:
         return next((w for s, a, b, w in rows if s == stream and a <= t_ns <= b), None)
 
-    def rows(self, decisions: list) -> dict[str, list[float]]:
-        """Per window (valid, with a latency): the closing sample's stages [ms]."""
-        out: dict[str, list[float]] = {}
+    def add(self, d: object) -> None:
+        """A decision sent out: its closing sample's stages [ms] (valid windows with a
+        latency); then what is older than its window is forgotten (bounded memory)."""
+        if not (d.valid and d.closed_ns and math.isfinite(d.latency_s)):
+            return
+        stream = "imu" if ("imu", d.closed_ns) in self.decoded else "motors"
+        got = self.decoded.get((stream, d.closed_ns))
+        item_ns, decode = got if got is not None else (0, 0)
+        put = self.queued.get(("imu" if stream == "imu" else "can", item_ns))
+        block = self._at(self.blocks, stream, d.closed_ns)
+        taken = self._at(self.taken, stream, d.closed_ns)
+        if got is not None and put is not None and block is not None and taken is not None:
 
-        def add(key: str, ns: float) -> None:
-            out.setdefault(key, []).append(ns / 1e6)
+            def add(key: str, ns: float) -> None:
+                self.out.setdefault(key, []).append(ns / 1e6)
 
-        for d in decisions:
-            stream = "imu" if ("imu", d.closed_ns) in self.decoded else "motors"
-            if not d.valid or (stream, d.closed_ns) not in self.decoded:
-                continue
-            item_ns, decode = self.decoded[(stream, d.closed_ns)]
-            put = self.queued.get(("imu" if stream == "imu" else "can", item_ns))
-            block = self._at(self.blocks, stream, d.closed_ns)
-            taken = self._at(self.taken, stream, d.closed_ns)
-            if put is None or block is None or taken is None:
-                continue
             if stream == "imu":  # the serial read's host time: the UART's bursts
-                add(
-                    S_READ,
-                    item_ns - d.closed_ns,
-                )
+                add(S_READ, item_ns - d.closed_ns)
                 add(S_QUEUED, put - item_ns)
             else:  # CAN frames carry their send time
                 add(S_CAN, put - d.closed_ns)
@@ -268,12 +280,18 @@ class StageClock:
             add(S_BLOCK, block - decode)
             add(S_TAKEN, taken - block)
             add(S_MERGED, d.pushed_wall_ns - taken)
-            lat = d.latency_s * 1e9 - d.wait_s * 1e9
-            add(
-                S_SENT,
-                lat - (d.pushed_wall_ns - d.closed_ns) - 1e9 * (d.features_s + d.compute_s),
-            )
-        return {k: out[k] for k in STAGES if k in out}
+            rest = 1e9 * (d.latency_s - d.wait_s - d.features_s - d.compute_s)
+            add(S_SENT, rest - (d.pushed_wall_ns - d.closed_ns))
+        old = d.closed_ns - 2_000_000_000
+        for m in (self.queued, self.decoded):
+            for k in [k for k in m if k[1] < old]:
+                del m[k]
+        self.blocks[:] = [b for b in self.blocks if b[2] >= old]
+        self.taken[:] = [b for b in self.taken if b[2] >= old]
+
+    def rows(self) -> dict[str, list[float]]:
+        """Per stage, the values [ms] of the windows sent out, in the stages' order."""
+        return {k: self.out[k] for k in STAGES if k in self.out}
 
 
 def _view_and_client(model: object, config: object) -> tuple:
