@@ -135,11 +135,13 @@ def band_grids(
     keeps the moments exact: the grid mirrored over ``2 T`` has ``2 M`` equally spaced
     points, and a product of four factors with terms up to ``K / (2 T)`` holds frequencies
     up to ``4 K / (2 T)``, which alias onto its mean only at multiples of ``2 M > 4 K``.
-    A finer grid only moves the maxima and peaks closer to the continuous window's.
+    A finer grid only moves the maxima closer to the continuous window's.
     ``exact_length``: ``M = oversample (2 K + 1)`` itself, for a statistic that is neither a
     moment nor a maximum, whose value a change of grid would move: the mean magnitude
     (``yaw_rate_abs_mean``: the grid mean of ``|f|``, a quadrature of a kinked function, moves
-    by up to 1e-3 between 3203 and 3240 points in a straight window).
+    by up to 1e-3 between 3203 and 3240 points in a straight window) and the peaks of the
+    current found with a prominence (their count, hence the peak height and rate, moves by
+    1-10 % between grids: a finer grid is not closer for them, only another).
     """
     from scipy.fft import idct
 

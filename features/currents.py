@@ -191,7 +191,9 @@ def current_shape(
     else:
         terms, k = band_terms(i, fs, band_hz)  # a constant window's terms are exactly 0
         std = np.sqrt(band_variance(terms, k, n))
-        grids = band_grids(terms, k, n, oversample=PEAK_OVERSAMPLE)
+        # the grid the peak statistics were defined on: peaks found with a prominence
+        # move with the grid (1-10 % in peak height and rate between 3212 and 3240 points)
+        grids = band_grids(terms, k, n, oversample=PEAK_OVERSAMPLE, exact_length=True)
     out["current_std"] = std
     for rows, grid in grids:
         _shape(grid, rows, mean[rows], std[rows], n / fs[rows], out, prominence_std)
