@@ -96,7 +96,14 @@ def sim_hardware(
 
     # enough data for the recording at this speed, plus a margin
     run = simulate_run(config, terrain, duration_s * speed + SIM_MARGIN_S, seed=seed)
-    return SimRig(hardware_streams(config, run, seed=seed), speed=speed, workdir=workdir)
+    # frames stamped at their scheduled time, as a CAN adapter stamps them in hardware: a
+    # player thread starved on a busy machine cannot stretch a controller cycle's burst
+    return SimRig(
+        hardware_streams(config, run, seed=seed),
+        speed=speed,
+        workdir=workdir,
+        hardware_timestamps=True,
+    )
 
 
 def _fmt_rate(x: float) -> str:

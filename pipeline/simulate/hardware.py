@@ -40,6 +40,7 @@ __all__ = [
 
 # A UART driver hands bytes over in bursts; 5 ms is typical of a USB-serial adapter.
 SERIAL_READ_PERIOD_NS = 5_000_000
+PTY_FULL_WAIT_S = 0.005  # the player's pause while the pty buffer is full (a reader behind)
 # Host receive latency of a CAN frame after its send time (adapter + driver), ns.
 CAN_LATENCY_NS = (150_000, 60_000)  # mean, std
 
@@ -146,6 +147,8 @@ class VirtualVehicle:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.done = threading.Event()
+        # held while bytes go to the pty master, so that closing it never races a write
+        self.pty_lock = threading.Lock()
 
     def start(self) -> VirtualVehicle:
         self._thread = threading.Thread(target=self._play, name="virtual-vehicle", daemon=True)
@@ -182,12 +185,30 @@ class VirtualVehicle:
                         is_extended_id=item.is_extended,
                     )
                     self.bus.send(msg)  # type: ignore[attr-defined]
-            elif self.imu_enabled.is_set():
-                try:
-                    os.write(self.pty_master, item.data)
-                except OSError:
-                    break
+            elif self.imu_enabled.is_set() and not self._write_imu(item.data):
+                break
         self.done.set()
+
+    def _write_imu(self, data: bytes) -> bool:
+        """Write ``data`` to the pty master (non-blocking): a full pty buffer (a reader
+        behind) waits for room, but never past a stop or an unplug, which drop the rest.
+        False when the pty is gone."""
+        view = memoryview(data)
+        while view:
+            if self._stop.is_set() or not self.imu_enabled.is_set():
+                return True
+            with self.pty_lock:
+                if self.pty_master < 0:
+                    return True  # unplugged between the check and the lock
+                try:
+                    view = view[os.write(self.pty_master, view) :]
+                    continue
+                except BlockingIOError:
+                    pass
+                except OSError:
+                    return False
+            self._stop.wait(PTY_FULL_WAIT_S)
+        return True
 
 
 SIM_INTERFACE = "virtual"
@@ -239,6 +260,7 @@ class SimRig:
 
     def _new_pty(self) -> tuple[int, int]:
         master, slave = os.openpty()
+        os.set_blocking(master, False)  # a full buffer must not hang the player's stop
         # raw at once: no echo or CR/LF mangling before pyserial opens the slave
         tty.setraw(slave)
         if self._link is not None:
@@ -257,7 +279,6 @@ class SimRig:
     def unplug_imu(self) -> None:
         """Stop the IMU bytes and close the pty: the reader's port is gone (EIO)."""
         self.vehicle.imu_enabled.clear()
-        time.sleep(0.02)  # let a write in progress finish before the fd goes
         self._close_pty()
 
     def replug_imu(self) -> None:
@@ -265,15 +286,17 @@ class SimRig:
         if self._link is None:
             raise RuntimeError("replug_imu needs a SimRig made with a workdir")
         self._master, self._slave = self._new_pty()
-        self.vehicle.pty_master = self._master
+        with self.vehicle.pty_lock:
+            self.vehicle.pty_master = self._master
         self.vehicle.imu_enabled.set()
 
     def _close_pty(self) -> None:
-        for fd in (self._master, self._slave):
-            if fd >= 0:
-                with contextlib.suppress(OSError):
-                    os.close(fd)
-        self._master = self._slave = -1
+        with self.vehicle.pty_lock:  # no write in progress; none after (the fd is -1)
+            for fd in (self._master, self._slave):
+                if fd >= 0:
+                    with contextlib.suppress(OSError):
+                        os.close(fd)
+            self._master = self._slave = self.vehicle.pty_master = -1
 
     def close(self) -> None:
         self.vehicle.stop()

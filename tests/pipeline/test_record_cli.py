@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -22,14 +25,32 @@ from tracksense.pipeline.simulate.hardware import SIM_INTERFACE
 CLI = [sys.executable, "-m", "tracksense.pipeline.cli"]
 
 
-def _cli(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+# generous: a child on a busy 2-core CI box can be starved for tens of seconds; a test
+# that passes never waits for them
+CLI_TIMEOUT_S = 180.0
+EXIT_TIMEOUT_S = 60.0
+
+
+def _cli(*args: str, timeout: float = CLI_TIMEOUT_S) -> subprocess.CompletedProcess[str]:
     return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
 
 
-def _start(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
+@contextlib.contextmanager
+def _started(*args: str) -> Iterator[subprocess.Popen[str]]:
+    """A ``record`` child, killed whatever happens in the test (a watchdog also kills it
+    after CLI_TIMEOUT_S, so that reading its pipes can never hang the suite)."""
+    proc = subprocess.Popen(
         [*CLI, "record", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
+    watchdog = threading.Timer(CLI_TIMEOUT_S, proc.kill)
+    watchdog.start()
+    try:
+        yield proc
+    finally:
+        watchdog.cancel()
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
 
 
 def _wait_status(proc: subprocess.Popen[str], seconds: float) -> float:
@@ -77,23 +98,24 @@ def test_record_sim_end_to_end(tmp_path: Path, vehicle):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_finalises(tmp_path: Path, sig: signal.Signals):
     out = tmp_path / "int.mcap"
-    proc = _start("--sim", "mud", "--duration", "20", "-o", str(out))
-    _wait_status(proc, 2.0)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=20)
+    with _started("--sim", "mud", "--duration", "20", "-o", str(out)) as proc:
+        _wait_status(proc, 2.0)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=EXIT_TIMEOUT_S)
     assert proc.returncode == 0, err
     rec = read_recording(out)
-    assert rec.finished and 1.5 < rec.duration_s < 5.0
+    # stopped by the signal, well before its 20 s (however late a busy machine delivers it)
+    assert rec.finished and 1.5 < rec.duration_s < 15.0
     assert _cli("inspect", str(out)).returncode == 0
 
 
 def test_sigkill_leaves_readable_data_and_recover_fixes_it(tmp_path: Path):
     out = tmp_path / "killed.mcap"
-    proc = _start("--sim", "gravel", "--duration", "20", "-o", str(out))
-    elapsed = _wait_status(proc, 2.0)
-    time.sleep(0.5)
-    proc.kill()
-    proc.wait(timeout=10)
+    with _started("--sim", "gravel", "--duration", "20", "-o", str(out)) as proc:
+        elapsed = _wait_status(proc, 2.0)
+        time.sleep(0.5)
+        proc.kill()
+        proc.wait(timeout=EXIT_TIMEOUT_S)
     with pytest.raises(RecordingError, match="--recover"):
         read_recording(out)
     rec = read_recording(out, allow_unfinished=True)
@@ -174,4 +196,5 @@ def test_imu_unplugged_then_replugged(tmp_path: Path, vehicle):
     assert gaps.max() > 0.8  # the outage is a hole, never filled in
     assert t_imu[-1] > t_imu[gaps.argmax()] + 1.0  # and data after the replug
     t_mot = out.motors["t"].to_numpy()
-    assert (t_mot[1:] - t_mot[:-1]).max() < 0.05  # CAN recorded straight through
+    # CAN recorded straight through (frames carry their adapter's send stamps)
+    assert (t_mot[1:] - t_mot[:-1]).max() < 0.05

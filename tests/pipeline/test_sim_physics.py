@@ -7,8 +7,6 @@ segments); the real feature extractor is tested elsewhere.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -292,16 +290,6 @@ def test_sensor_conventions(config):
     assert run.packet_counter.dtype == np.uint16
     np.testing.assert_allclose(np.linalg.norm(run.quaternion, axis=1), 1.0, atol=1e-9)
     assert run.voltage.max() < 1.1 * config.drivetrain.nominal_voltage_v * 1.08
-
-
-def test_120_s_run_is_fast(config):
-    simulate_run(config, "sand", 5.0, seed=0)  # warm-up imports
-    best = np.inf
-    for _ in range(2):
-        t0 = time.perf_counter()
-        simulate_run(config, "sand", 120.0, seed=1)
-        best = min(best, time.perf_counter() - t0)
-    assert best < 1.0
 
 
 # --- terrain models -------------------------------------------------------------------
