@@ -104,6 +104,14 @@ class ScriptedDriver(Driver[Any]):
         return [item]
 
 
+def _wait_for(done: Any, timeout_s: float = 30.0) -> None:
+    """Poll ``done()`` until true: data-based waits with a deadline far beyond what a busy
+    machine needs (a test that passes never waits for it)."""
+    deadline = time.monotonic() + timeout_s
+    while not done() and time.monotonic() < deadline:
+        time.sleep(0.02)
+
+
 def _chunks(n: int, t0: int = T0, per_chunk: int = 2) -> list[SerialChunk]:
     packets, _, _ = _imu_packets(n)
     period = 2_500_000
@@ -159,7 +167,11 @@ def test_real_virtual_bus_and_pty_end_to_end(tmp_path: Path, vehicle):
                 sender.send(msg)
             os.write(master, b"".join(packets[4 * i : 4 * i + 4]))
             time.sleep(0.01)
-        time.sleep(0.3)
+        _wait_for(
+            lambda: (
+                rec.status()["can_frames"] >= 2 * n_cycles and rec.status()["imu_samples"] >= n_imu
+            )
+        )
         summary = rec.stop()
     finally:
         sender.shutdown()
@@ -267,17 +279,13 @@ def test_full_queue_counts_drops_and_never_blocks(tmp_path: Path, vehicle):
 
     rec._on_item = stalled  # type: ignore[method-assign]
     rec.start()
-    t0 = time.monotonic()
-    while can_drv.pos < len(frames) and time.monotonic() - t0 < 5:
-        time.sleep(0.01)
-    produced_in = time.monotonic() - t0
+    _wait_for(lambda: can_drv.pos >= len(frames))
     summary = rec.stop()
     st = summary["streams"]["can"]
+    # the reader ran at its own pace: a reader that waited for the writer would drop none
     assert st["drops"] > 0
     assert st["items"] + st["drops"] == len(frames)
     assert summary["can_frames"] == st["items"]
-    # the reader ran at its own pace: far faster than the 4 s the writer needs for all
-    assert produced_in < 2.0
 
 
 @pytest.mark.parametrize("failing", ["imu", "can"])
@@ -314,10 +322,13 @@ def test_fault_keeps_other_stream_and_reconnects_with_backoff(
     assert summary["streams"][failing]["faults"] == 1
     assert summary["streams"][failing]["reconnects"] == 1
     assert len(good.opens) == 1 and summary["streams"][good.stream]["faults"] == 0
-    # open attempts after the fault: waits of 0.1, 0.1, 0.2 s (doubling after each failure)
+    # open attempts after the fault: waits of 0.1, 0.1, 0.2 s (doubling after each failure);
+    # the schedule from the events, the waits only from below (a busy machine adds to them)
     assert len(bad.opens) == 4
+    retries = [e for e in events if e.startswith(f"{failing}: reconnect failed")]
+    assert [e.rsplit("next try in ", 1)[1] for e in retries] == ["0.1 s", "0.2 s"]
     waits = np.diff(bad.opens[1:])
-    assert 0.09 <= waits[0] < 0.18 <= waits[1]
+    assert waits[0] >= 0.09 and waits[1] >= 0.18
     out = read_recording(tmp_path / "fault.mcap")
     assert len(out.imu) == 400  # everything before and after the outage
     assert len(out.motors) == 200
@@ -337,7 +348,7 @@ def test_silence_is_reported_then_cleared(tmp_path: Path, vehicle):
         on_status=(statuses := []).append,
     )
     rec.start()
-    time.sleep(1.4)  # the 0.6 s pause, and data again, before the stream runs out
+    _wait_for(lambda: "imu: data again" in events)  # after the 0.6 s pause
     rec.stop()
     silent = [e for e in events if e.startswith("imu silent for")]
     assert len(silent) == 1 and events.index("imu: data again") > events.index(silent[0])

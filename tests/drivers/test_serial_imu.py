@@ -155,7 +155,8 @@ def test_configure_fails_with_one_line(pty: tuple[int, str], reply: str, match: 
     master, name = pty
     device = FakeMti(master, b"", reply=reply)
     device.start()
-    driver = XsensImuDriver(name, configure=True, ack_timeout=0.3)
+    # silent: the timeout is the test; an error reply must come before it on a busy machine
+    driver = XsensImuDriver(name, configure=True, ack_timeout=0.3 if reply == "silent" else 10.0)
     with pytest.raises(DriverError, match=match) as info:
         driver.open()
     device.finish()
