@@ -43,10 +43,12 @@ with open(sys.argv[1], "rb") as f:
 print(n)
 """
 
-# what ``tracksense extract`` imports (no pandas: the table is written from numpy columns)
+# what ``tracksense extract`` imports (no pandas: the table is written from numpy columns;
+# pyarrow.parquet without the cloud filesystems, as its write loads it)
 IMPORTS = """
-import pyarrow.parquet, scipy.signal, scipy.ndimage, mcap.reader, zstandard
+import scipy.signal, scipy.ndimage, mcap.reader, zstandard
 import tracksense.pipeline.cli, tracksense.pipeline.extract, tracksense.features.windows
+tracksense.pipeline.extract.load_local_parquet()
 """
 
 
