@@ -6,7 +6,11 @@ logged at 50 Hz instead of 100 Hz), so the extractor judges and processes each s
 the rate its timestamps show:
 
 - the rate of a stream is ``1 / median(sample interval)`` over its first
-  :data:`RATE_INTERVALS` intervals (a median, so gaps and jitter do not move it);
+  :data:`RATE_INTERVALS` intervals (a median, so gaps and jitter do not move it), on the
+  sensor's own clock where the recording has one (the IMU's device time: host times of
+  serial samples are aligned to the device clock with a slew, see
+  :meth:`~tracksense.drivers.logger.StreamLogger`, so a start-up latency drop shortens
+  their intervals by up to a quarter for as long as it takes; the device clock does not);
 - a window ending before that many intervals have arrived uses the intervals before its
   end, so a window's rate never depends on how the data was cut into blocks (batch, live
   and chunked reads give the same rows) and, once the first intervals are in, costs nothing;
@@ -28,6 +32,7 @@ __all__ = [
     "RATE_TOLERANCE",
     "StreamRate",
     "check_band_below_nyquist",
+    "device_clock_s",
     "measure_rate",
     "median",
 ]
@@ -49,6 +54,19 @@ def median(x: np.ndarray) -> float:
         return float(np.partition(x, h)[h])
     p = np.partition(x, (h - 1, h))
     return float((p[h - 1] + p[h]) / 2)
+
+
+def device_clock_s(device_t_ns: np.ndarray | None) -> np.ndarray | None:
+    """A sensor's device times [ns] (negative or NaN: the sample has none) as seconds with
+    NaN where there is none; None for None or when no sample has one (the rate is then
+    measured on the host times)."""
+    if device_t_ns is None:
+        return None
+    d = np.asarray(device_t_ns, dtype=float)
+    ok = d >= 0  # NaN compares False
+    if not ok.any():
+        return None
+    return np.where(ok, d, np.nan) / 1e9
 
 
 def measure_rate(t: np.ndarray) -> float:
@@ -90,6 +108,7 @@ class StreamRate:
         self.nominal_hz = float(nominal_hz)
         self.key = key
         self._t = np.empty(0)
+        self._clock = np.empty(0)  # the times the intervals are taken on
         self._frozen = math.nan
         self._t_last = math.inf  # last time of the measurement, once fixed
         self.warned = False
@@ -102,19 +121,23 @@ class StreamRate:
     @property
     def hz(self) -> float:
         """The rate measured so far [Hz] (NaN before two samples)."""
-        return self._frozen if self.frozen else measure_rate(self._t)
+        return self._frozen if self.frozen else measure_rate(self._clock)
 
-    def add(self, t: np.ndarray) -> bool:
-        """Take the times of new samples (increasing, after every earlier one).
+    def add(self, t: np.ndarray, clock: np.ndarray | None = None) -> bool:
+        """Take the times of new samples (increasing, after every earlier one) and,
+        optionally, the same samples on the sensor's clock [s] (NaN where a sample has
+        none): the intervals are measured there.
 
         Returns True when this call completed the measurement.
         """
         if self.frozen or t.size == 0:
             return False
-        self._t = np.concatenate((self._t, t[: RATE_INTERVALS + 1 - self._t.size]))
+        room = RATE_INTERVALS + 1 - self._t.size
+        self._t = np.concatenate((self._t, t[:room]))
+        self._clock = np.concatenate((self._clock, (t if clock is None else clock)[:room]))
         if self._t.size <= RATE_INTERVALS:
             return False
-        self._frozen = measure_rate(self._t)
+        self._frozen = measure_rate(self._clock)
         self._t_last = float(self._t[-1])
         return True
 
@@ -134,9 +157,8 @@ class StreamRate:
         else:
             late = np.zeros(ends.shape, dtype=bool)
         for kk in np.unique(k[~late]):
-            if kk >= 2:  # the times are finite and increasing (see add)
-                dt = float(np.median(np.diff(self._t[:kk])))
-                out[(k == kk) & ~late] = 1.0 / dt if dt > 0 else np.nan
+            if kk >= 2:
+                out[(k == kk) & ~late] = measure_rate(self._clock[:kk])
         return out
 
     def warning(self, source: str, band_hz: tuple[float, float] | None = None) -> str | None:

@@ -33,7 +33,7 @@ from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError
 from tracksense.features.context import CausalContext
 from tracksense.features.motor_window import TrackAhead
-from tracksense.features.rates import StreamRate, check_band_below_nyquist
+from tracksense.features.rates import StreamRate, check_band_below_nyquist, device_clock_s
 from tracksense.features.spectra import welch_psd
 from tracksense.features.table import (
     CONTRACT_COLUMNS,
@@ -225,10 +225,13 @@ class StreamingExtractor:
         gx: np.ndarray,
         gy: np.ndarray,
         gz: np.ndarray,
+        *,
+        clock: np.ndarray | None = None,
     ) -> list[dict[str, Any]]:
-        """Add an IMU block (t [s], specific force [m/s^2], z up, rates [rad/s]); the rows
-        of the windows it completed."""
-        self._append("imu", (t, ax, ay, az, gx, gy, gz))
+        """Add an IMU block (t [s], specific force [m/s^2], z up, rates [rad/s]; ``clock``
+        the device times [s] of the same samples, NaN where none: the rate is measured on
+        them); the rows of the windows it completed."""
+        self._append("imu", (t, ax, ay, az, gx, gy, gz), clock)
         return self._finish(_rows(self._drain(final=False)))
 
     def push_motors(
@@ -294,9 +297,9 @@ class StreamingExtractor:
         ctx = pd.DataFrame({n: np.array([r[n] for r in rows], dtype=float) for n in names})
         return pd.concat([rows_to_frame(rows), ctx], axis=1)
 
-    def _append(self, stream: str, arrays: tuple[Any, ...]) -> None:
-        names = _STREAMS[stream]
-        cols = [np.asarray(a, dtype=float).ravel() for a in arrays]
+    def _append(self, stream: str, arrays: tuple[Any, ...], clock: Any = None) -> None:
+        names = (*_STREAMS[stream], *(() if clock is None else ("clock",)))
+        cols = [np.asarray(a, dtype=float).ravel() for a in (*arrays, clock) if a is not None]
         if len({c.size for c in cols}) != 1:
             sizes = ", ".join(f"{n}={c.size}" for n, c in zip(names, cols, strict=True))
             raise FeatureError(f"{stream} block has columns of different lengths: {sizes}")
@@ -320,6 +323,7 @@ class StreamingExtractor:
                 return
             block = np.stack(cols)[:, keep]
             dt = np.diff(block[0])
+        block, ck = (block, None) if clock is None else (block[:-1], block[-1])
         tk = block[0]
         # later than the stream's last sample, but inside a window an early close computed
         if tk[0] < self._closed_end:
@@ -334,7 +338,7 @@ class StreamingExtractor:
         self._last[stream] = float(tk[-1])
         self._watermarked[stream] = False
         self._blocks[stream].append(block)
-        if self.rates[stream].add(tk):
+        if self.rates[stream].add(tk, ck):
             self._warn(stream)
 
     def _warn(self, stream: str) -> None:
@@ -593,7 +597,8 @@ def extract_windows(
         source=source,
         on_warning=on_warning,
     )
-    ex._append("imu", tuple(imu))
+    device = imu_df.get("device_t_ns", None)
+    ex._append("imu", tuple(imu), device_clock_s(device))
     ex._append("motors", tuple(motors))
     cols = ex._drain(final=True)
     if ex._context is None:

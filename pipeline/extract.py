@@ -20,6 +20,7 @@ import numpy as np
 from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.errors import TracksenseError
 from tracksense.features.labels import assign_labels
+from tracksense.features.rates import device_clock_s
 from tracksense.pipeline.argtypes import (
     output_file,
     scheduler_address,
@@ -205,14 +206,18 @@ class _Feed:
         ):
             if parts:
                 t = (np.concatenate([p[0] for p in parts]) - self.origin) / 1e9
-                rows += push(t, *(np.concatenate([p[1][n] for p in parts]) for n in names))
+                cols = [np.concatenate([p[1][n] for p in parts]) for n in names]
+                if names is _IMU_PUSH:  # its last column the device clock (for the rate)
+                    rows += push(t, *cols[:-1], clock=device_clock_s(cols[-1]))
+                else:
+                    rows += push(t, *cols)
                 parts.clear()
         self.n = 0
         return rows
 
 
 # protobuf columns in the order the extractor's push_imu / push_motors take them
-_IMU_PUSH = ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")
+_IMU_PUSH = ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z", "device_t_ns")
 _MOTOR_PUSH = ("current_left", "current_right", "track_speed_left", "track_speed_right")
 
 

@@ -440,6 +440,29 @@ def test_stream_rate_is_the_median_interval_robust_to_gaps_and_block_cuts() -> N
     assert near.warning("run.mcap") is None  # within 10 %
 
 
+def test_the_imu_rate_is_measured_on_its_device_clock_not_on_slewed_host_times(vehicle):
+    """A busy start: the first serial reads come 0.15 s late, and the logger's alignment
+    takes that latency drop in at a quarter of each device step (drivers/logger.py), so
+    most of the first RATE_INTERVALS host intervals are 3/4 of the device's: their median
+    says 533 Hz. The device clock says 400 Hz, and so does the stream's measured rate."""
+    from tracksense.drivers.logger import SLEW_DIVISOR
+
+    n, step = 4000, 2_500_000  # 10 s at 400 Hz [ns]
+    device = np.arange(n, dtype=np.int64) * step
+    offset = np.maximum(150_000_000 - np.arange(n) * (step // SLEW_DIVISOR), 0)
+    t = (device + offset) / 1e9
+    assert measure_rate(t[: RATE_INTERVALS + 1]) == pytest.approx(400 * 4 / 3)
+    rate = StreamRate("imu", 400.0, "k")
+    rate.add(t, device / 1e9)
+    assert rate.hz == pytest.approx(400.0) and rate.warning("run") is None
+    ex = StreamingExtractor(vehicle, window_s=10.0, hop_s=5.0)
+    zeros = np.zeros(n)
+    for a in range(0, n, 40):  # the live loop's blocks
+        b = a + 40
+        ex.push_imu(t[a:b], *(zeros[a:b],) * 6, clock=device[a:b] / 1e9)
+    assert ex.rates["imu"].hz == pytest.approx(400.0) and not ex.warnings
+
+
 def test_band_powers_do_not_depend_on_the_last_digit_of_the_measured_rate() -> None:
     rng = np.random.default_rng(2)
     Pxx = rng.exponential(1.0, 26)
