@@ -157,9 +157,11 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
     dwell_s : float or None
         Mean terrain dwell [s] (the vehicle's ``classification.terrain_dwell_s``). Given,
         the temporal filter's decision floor is fitted too: the filter (the HMM, or the
-        physics recursion of a physics model) runs over the held-out runs of the inner
-        folds with ``p_stay = exp(-hop / dwell_s)``, and the uniform share of its reported
-        posterior minimises their log loss (:func:`~.temporal.fit_decision_floor`). Windows of one
+        physics recursion of a physics model) runs over the held-out runs of every inner
+        fold (each training run held out once: the folds past ``calibration_folds`` are
+        fitted for the floor alone) with ``p_stay = exp(-hop / dwell_s)``, and the uniform
+        share of its reported posterior minimises their log loss
+        (:func:`~.temporal.fit_decision_floor`). Windows of one
         run share its payload, moisture and track tension: their evidence is not
         independent, and a filter that multiplies it is overconfident on a run it mistakes.
 
@@ -173,7 +175,9 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         ``dwell_s``).
     calibration_ : dict
         What was fitted and on how many held-out windows (``scored_windows``; windows of a
-        class their inner model never saw are ``unscored_windows``).
+        class their inner model never saw are ``unscored_windows``); the inner folds of T
+        and the share (``inner_folds_fitted``) and of the floor
+        (``decision_floor_folds_fitted``).
     """
 
     def __init__(
@@ -201,7 +205,6 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         """Fit the inner folds, the temperature (and share), then the model on all of X;
         ``on_fold(k)`` is called after inner fold k (progress)."""
         from sklearn.base import clone
-        from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
 
         if y is None and is_table(X) and LABEL_COLUMN in X.columns:
             y = X[LABEL_COLUMN].to_numpy()
@@ -217,7 +220,6 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         y = np.asarray(y)
         check_classification_targets(y)
         classes = np.unique(y)
-        n = len(y)
         take = (lambda idx: X.iloc[idx]) if is_table(X) else (lambda idx: X[idx])
         if self.inner_folds < 2:
             raise ValueError(f"inner_folds={self.inner_folds}: must be >= 2")
@@ -225,16 +227,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
             raise ValueError(f"calibration_folds={self.calibration_folds}: must be >= 1")
         groups = X[GROUP_COLUMN].to_numpy() if is_table(X) and GROUP_COLUMN in X.columns else None
         n_groups = 0 if groups is None else len(np.unique(groups))
-        if self.group_split and n_groups >= 2:
-            splits = StratifiedGroupKFold(
-                min(self.inner_folds, n_groups), shuffle=True, random_state=self.seed
-            ).split(np.zeros(n), y, groups)
-        else:
-            # StratifiedKFold refuses more folds than the largest class has windows.
-            most = int(np.unique(y, return_counts=True)[1].max())
-            splits = StratifiedKFold(
-                max(2, min(self.inner_folds, most)), shuffle=True, random_state=self.seed
-            ).split(np.zeros(n), y)
+        splits = self._inner_splits(y, groups, n_groups)
         inner: list[tuple[Any, np.ndarray, np.ndarray]] = []
         unscored = 0
         # every class that can be held out (>= 2 runs) is, before the fitting stops: the
@@ -245,24 +238,34 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         else:
             needed = set(classes.tolist())
         scored: set[Any] = set()
+        # the decision floor, when fitted, reads every inner fold (each run held out once)
+        floor_windowing = self._floor_windowing(X, n_groups)
+        n_calibration = None  # inner folds the temperature and share are fitted on
         for k, (train, test) in enumerate(splits):
             if (
-                self.calibration_folds is not None
+                n_calibration is None
+                and self.calibration_folds is not None
                 and k >= self.calibration_folds
                 and needed <= scored
             ):
-                break
+                n_calibration = len(inner)
+                if floor_windowing is None:
+                    break
             est = clone(self.estimator).fit(take(train), y[train])
             # A class missing from the inner training fold gives no evidence about the
             # others: its windows are not scored (they would all sit at the log floor).
             known = np.isin(y[test], est.classes_)
-            unscored += int((~known).sum())
+            if n_calibration is None:
+                unscored += int((~known).sum())
             if known.any():
                 test = test[known]
-                scored.update(np.unique(y[test]).tolist())
+                if n_calibration is None:
+                    scored.update(np.unique(y[test]).tolist())
                 inner.append((est, test, np.asarray(est.predict_log_proba(take(test)))))
             if on_fold is not None:
                 on_fold(k)
+        floor_inner = inner
+        inner = inner if n_calibration is None else inner[:n_calibration]
         self.temperature_, self.epsilon_ = _fit_inner(
             inner, y, classes, uniform_mixture=self.uniform_mixture
         )
@@ -276,20 +279,66 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         }
         self.estimator_ = clone(self.estimator).fit(X, y)
         self.classes_ = self.estimator_.classes_
-        self.decision_floor_ = self._fit_decision_floor(inner, X, y)
+        self.decision_floor_ = (
+            0.0
+            if floor_windowing is None
+            else self._fit_decision_floor(floor_inner, X, y, floor_windowing)
+        )
         self.calibration_["decision_floor"] = self.decision_floor_
+        self.calibration_["decision_floor_folds_fitted"] = (
+            len(floor_inner) if floor_windowing is not None else 0
+        )
         self.n_features_in_ = self.estimator_.n_features_in_
         if hasattr(self.estimator_, "feature_names_in_"):
             self.feature_names_in_ = self.estimator_.feature_names_in_
         return self
 
-    def _fit_decision_floor(
-        self, inner: list[tuple[Any, np.ndarray, np.ndarray]], X: Any, y: np.ndarray
-    ) -> float:
-        """The filter's decision floor on the inner held-out runs (0 when it cannot be
-        fitted: no dwell, a window-level split, or no run times in the table)."""
+    def _inner_splits(self, y: np.ndarray, groups: np.ndarray | None, n_groups: int) -> Any:
+        """The inner (train, test) index pairs: grouped by run unless told not to."""
+        from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
+
+        n = len(y)
+        if self.group_split and n_groups >= 2:
+            return StratifiedGroupKFold(
+                min(self.inner_folds, n_groups), shuffle=True, random_state=self.seed
+            ).split(np.zeros(n), y, groups)
+        # StratifiedKFold refuses more folds than the largest class has windows.
+        most = int(np.unique(y, return_counts=True)[1].max())
+        return StratifiedKFold(
+            max(2, min(self.inner_folds, most)), shuffle=True, random_state=self.seed
+        ).split(np.zeros(n), y)
+
+    def _floor_windowing(self, X: Any, n_groups: int) -> dict[str, Any] | None:
+        """The table's windowing when the filter's decision floor can be fitted (a dwell,
+        inner folds grouped by run, run times in the table); else None."""
         # window-level inner folds hold scattered windows, not runs to filter
-        if self.dwell_s is None or not self.group_split or not inner or not is_table(X):
+        if self.dwell_s is None or not self.group_split or n_groups < 2 or not is_table(X):
+            return None
+        from tracksense.features.table import table_windowing
+
+        windowing = table_windowing(X)
+        return windowing if windowing is not None and "hop_s" in windowing else None
+
+    def _fit_decision_floor(
+        self,
+        inner: list[tuple[Any, np.ndarray, np.ndarray]],
+        X: Any,
+        y: np.ndarray,
+        windowing: dict[str, Any],
+    ) -> float:
+        """The filter's decision floor on the held-out runs of every inner fold ``inner``.
+
+        The floor is the share of the decision that a run mistaken as a whole needs: its
+        unit of evidence is the run, not the window. T and the uniform share are fitted per
+        window, and a few folds' windows fix them; the floor is a rate over runs, and the
+        runs of a few folds (about 60 % of them with 4 runs per class) leave it to whichever
+        runs those folds happened to hold: on BorealTC with 1 asphalt run and 4 of each
+        other class, the five outer folds' floors spread over 0.13-0.39 and the decisions
+        of right and wrong runs landed in different confidence bins (decision ECE 0.14;
+        every training run held out once: floors 0.21-0.36, ECE 0.07). A class with one
+        training run still cannot be held out: its new runs' errors stay invisible here.
+        """
+        if not inner:
             return 0.0
         from tracksense.classifiers.temporal import (
             evidence_tempering,
@@ -300,11 +349,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
             physics_model_of,
         )
         from tracksense.features.context import PREFIX
-        from tracksense.features.table import table_windowing
 
-        windowing = table_windowing(X)
-        if windowing is None or "hop_s" not in windowing:
-            return 0.0
         p_stay = persistence_probability(hop_s=windowing["hop_s"], dwell_s=self.dwell_s)
         posts, truth = [], []
         for est, test, lp in inner:

@@ -89,6 +89,36 @@ def test_only_calibration_folds_of_the_inner_split_are_fitted(table):
     assert model.temperature_ > 0
 
 
+def test_the_decision_floor_holds_out_every_training_run_once(table):
+    """T and the share from the calibration folds alone; the filter's floor, a rate over
+    runs, from every inner fold: each training run held out once."""
+    seen: list[set[str]] = []
+
+    class Spy(GradientBoostingReference):
+        def fit(self, X, y=None):
+            seen.append(set(X["recording"]))
+            return super().fit(X, y)
+
+    def fitted(dwell_s):
+        seen.clear()
+        return TemperatureScaledClassifier(
+            Spy(max_iter=10, n_threads=1), inner_folds=10, calibration_folds=3, dwell_s=dwell_s
+        ).fit(table)
+
+    plain = fitted(None)
+    assert len(seen) == 3 + 1 and plain.decision_floor_ == 0.0
+    model = fitted(60.0)
+    runs = set(table["recording"])
+    inner = seen[:-1]
+    assert len(inner) == 10 and seen[-1] == runs
+    held = [runs - s for s in inner]
+    assert set().union(*held) == runs and sum(map(len, held)) == len(runs)  # once each
+    assert model.calibration_["inner_folds_fitted"] == 3
+    assert model.calibration_["decision_floor_folds_fitted"] == 10
+    assert model.temperature_ == plain.temperature_ and model.epsilon_ == plain.epsilon_
+    assert 0.0 <= model.decision_floor_ <= 0.5
+
+
 def test_inner_split_is_grouped_by_recording_even_with_few_recordings(table):
     # 8 recordings < inner_folds: the split is capped, never silently per window.
     few = table[table["recording"].isin(sorted(table["recording"].unique())[:8])]
