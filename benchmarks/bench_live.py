@@ -222,10 +222,10 @@ class StageClock:
 
         def block(into: list):
             def wrap(f):
-                def inner(runner, *a):
+                def inner(runner, *a, **kw):
                     stream, t_ns = (a[0][0], a[0][1]) if len(a) == 1 else (a[0], a[1])
                     into.append((stream, int(t_ns[0]), int(t_ns[-1]), now()))
-                    return f(runner, *a)
+                    return f(runner, *a, **kw)
 
                 return inner
 
@@ -282,12 +282,13 @@ class StageClock:
             add(S_MERGED, d.pushed_wall_ns - taken)
             rest = 1e9 * (d.latency_s - d.wait_s - d.features_s - d.compute_s)
             add(S_SENT, rest - (d.pushed_wall_ns - d.closed_ns))
+        # other threads add entries meanwhile: list() copies the keys at once (iterating
+        # the dict itself may see it grow); the block lists stay (one entry a block)
         old = d.closed_ns - 2_000_000_000
         for m in (self.queued, self.decoded):
-            for k in [k for k in m if k[1] < old]:
-                del m[k]
-        self.blocks[:] = [b for b in self.blocks if b[2] >= old]
-        self.taken[:] = [b for b in self.taken if b[2] >= old]
+            for k in list(m):
+                if k[1] < old:
+                    m.pop(k, None)
 
     def rows(self) -> dict[str, list[float]]:
         """Per stage, the values [ms] of the windows sent out, in the stages' order."""

@@ -67,6 +67,7 @@ HOLD_SWITCH_INTERVAL_S = 0.05
 PROMPT_MARGIN_NS = 60_000_000
 FLUSH_INTERVAL_S = 1.0  # wall-time bound on what a crash can lose of the recording
 _END = object()
+_SINKS = object()  # block queue marker: decisions held for the sinks (see _emit)
 
 
 class _Clock:
@@ -185,9 +186,11 @@ class LiveRunner:
         self._counter = 0
         self._clf_thread: threading.Thread | None = None
         # the classifier runs on its thread, or on the logger's for a block that may close
-        # a window (see _put_block); blocks queued and done, each counted by one thread
+        # a window (see _put_block); blocks queued (in the feed's passes) and done (on the
+        # classifier thread)
         self._clf_lock = threading.Lock()
         self._queued = self._done = 0
+        self._for_sinks: deque[Decision] = deque()  # sent out, for the sinks (see _emit)
         self._error: BaseException | None = None
         self._summary: dict[str, Any] | None = None
         self._next_flush = 0.0
@@ -256,12 +259,13 @@ class LiveRunner:
         if due and self._clf_lock.acquire(blocking=False):
             try:
                 if self._queued == self._done:  # nothing queued before this block
-                    self._push_block(item)
+                    self._push_block(item, defer_sinks=bool(self.sinks))
                     self._update_due()
                     return
             finally:
                 self._clf_lock.release()
-        self._queued += 1  # written by this thread only; _done by the classifier's
+        self._queued += 1  # written in the feed's passes only (one at a time); _done by
+        # the classifier thread
         try:
             self.block_q.put_nowait(item)
         except queue.Full:
@@ -335,7 +339,10 @@ class LiveRunner:
                     with self._clf_lock:
                         self._emit(clf.finish(), live=False)
                     break
-                if item is not None:
+                if item is _SINKS:
+                    self._deliver_held()
+                    self._done += 1
+                elif item is not None:
                     with self._clf_lock:
                         self._push_block(item)
                         self._update_due()
@@ -350,21 +357,30 @@ class LiveRunner:
             self._error = err
             self.engine.fail(err)
 
-    def _push_block(self, item: tuple[str, np.ndarray, np.ndarray]) -> None:
+    def _push_block(
+        self, item: tuple[str, np.ndarray, np.ndarray], *, defer_sinks: bool = False
+    ) -> None:
         """One block into the classifier; the windows it completes are computed and sent
         out without handing the GIL over on the switch timer (see HOLD_SWITCH_INTERVAL_S):
         restored before the send, it went to a waiting thread first (+1-6 ms under load)."""
         if self.switch_interval_s is None:
-            self._emit(self.classifier.push_block(*item))
+            self._emit(self.classifier.push_block(*item), defer_sinks=defer_sinks)
             return
         sys.setswitchinterval(HOLD_SWITCH_INTERVAL_S)
         try:
-            self._emit(self.classifier.push_block(*item))
+            self._emit(self.classifier.push_block(*item), defer_sinks=defer_sinks)
         finally:
             sys.setswitchinterval(self.switch_interval_s)
 
-    def _emit(self, decisions: Iterable[Decision], *, live: bool = True) -> None:
-        """Send decisions out; ``live=False`` (the windows completed at stop) has no latency."""
+    def _emit(
+        self, decisions: Iterable[Decision], *, live: bool = True, defer_sinks: bool = False
+    ) -> None:
+        """Send decisions out; ``live=False`` (the windows completed at stop) has no latency.
+        ``defer_sinks`` (a window classified on the thread its data came on): the status
+        frame and the recording's outbox at once, the sinks on the classifier thread, which
+        a sink that blocks (a stalled stdout) may stall, as before, not a reader."""
+        if not defer_sinks:
+            self._deliver_held()  # the sinks see the decisions in their order
         for d in decisions:
             if live and d.last_sample_ns:
                 d.latency_s = (time.time_ns() - self.clock.unscale(d.last_sample_ns)) / 1e9
@@ -376,6 +392,22 @@ class LiveRunner:
                 self._send_status(d)
             if self.writer is not None:
                 self._put(self.outbox, "outbox", d)
+            if defer_sinks:
+                self._for_sinks.append(d)
+                continue
+            for sink in self.sinks:
+                sink(d)
+        if defer_sinks and self._for_sinks:
+            self._queued += 1  # a marker in the block queue: the sinks keep their order
+            try:
+                self.block_q.put_nowait(_SINKS)
+            except queue.Full:  # the next marker takes these too
+                self._queued -= 1
+
+    def _deliver_held(self) -> None:
+        """The sinks' decisions held by :meth:`_emit` (classifier thread)."""
+        while self._for_sinks:
+            d = self._for_sinks.popleft()
             for sink in self.sinks:
                 sink(d)
 
