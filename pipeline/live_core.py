@@ -32,6 +32,7 @@ import numpy as np
 
 from tracksense.config import VehicleConfig
 from tracksense.errors import TracksenseError
+from tracksense.features.rates import device_clock_s
 from tracksense.features.table import FEATURE_COLUMNS, TableSettings
 from tracksense.pipeline.decision import Decision
 from tracksense.pipeline.live_estimates import live_estimates
@@ -213,7 +214,7 @@ class LiveClassifier:
             STREAM_MOTORS: int(max(stale_periods / config.sensors.motor_rate_hz, floor) * 1e9),
         }
         self.t0_ns = t0_ns
-        self._held: deque[tuple[str, np.ndarray, np.ndarray]] = deque(maxlen=HELD_BLOCKS)
+        self._held: deque[tuple[str, np.ndarray, np.ndarray, Any]] = deque(maxlen=HELD_BLOCKS)
         self._first: dict[str, int] = {}
         self.last_ns: dict[str, int] = {}
         self._since_ns: int | None = None
@@ -235,7 +236,9 @@ class LiveClassifier:
         # every block pushed (stream, host ns, data), e.g. to a live view
         self.block_sink: Callable[[str, np.ndarray, np.ndarray], None] | None = None
         streams = (STREAM_IMU, STREAM_MOTORS)
-        self._pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {s: [] for s in streams}
+        self._pending: dict[str, list[tuple[np.ndarray, np.ndarray, Any]]] = {
+            s: [] for s in streams
+        }
         self._n_pending = dict.fromkeys(streams, 0)
         self._due = dict.fromkeys(streams, -math.inf)  # push once a sample reaches this [s]
         self._ahead_of = dict.fromkeys(streams, math.nan)  # the due time of the ahead push
@@ -295,10 +298,13 @@ class LiveClassifier:
                 self._gate_unknown(x)
 
     # -- input -------------------------------------------------------------------------
-    def push_block(self, stream: str, t_ns: np.ndarray, data: np.ndarray) -> list[Decision]:
+    def push_block(
+        self, stream: str, t_ns: np.ndarray, data: np.ndarray, device_ns: Any = None
+    ) -> list[Decision]:
         """A block of one stream: ``t_ns`` (n,) int64 host ns; ``data`` (n, 6) for the IMU
         (ax, ay, az [m/s^2], gx, gy, gz [rad/s]) or (n, 4) for the motors (current_left,
-        current_right [A], speed_left, speed_right [m/s])."""
+        current_right [A], speed_left, speed_right [m/s]); ``device_ns`` the IMU samples'
+        device times (n,) [ns] (-1: none), on which its rate is measured."""
         if len(t_ns) == 0:
             return []
         if self.block_sink is not None:
@@ -309,20 +315,23 @@ class LiveClassifier:
             self._first.setdefault(stream, int(t_ns[0]))
             if len(self._held) == self._held.maxlen:
                 self.counts["held_drops"] += 1
-            self._held.append((stream, t_ns, data))
+            self._held.append((stream, t_ns, data, device_ns))
             if len(self._first) < 2:
                 return []
             # both streams seen: the origin is the earliest first sample (as read_recording)
             self.t0_ns = min(self._first.values())
             out: list[Decision] = []
             while self._held:
-                s, t, d = self._held.popleft()
-                out += self._push(s, (t - self.t0_ns) / 1e9, d)
+                s, t, d, dev = self._held.popleft()
+                out += self._push(s, (t - self.t0_ns) / 1e9, d, dev)
             return out
-        return self._push(stream, (t_ns - self.t0_ns) / 1e9, data)
+        return self._push(stream, (t_ns - self.t0_ns) / 1e9, data, device_ns)
 
-    def push_seconds(self, stream: str, t: np.ndarray, data: np.ndarray) -> list[Decision]:
-        """A block with times in seconds from ``t0_ns`` (a recording's decoded streams)."""
+    def push_seconds(
+        self, stream: str, t: np.ndarray, data: np.ndarray, device_ns: Any = None
+    ) -> list[Decision]:
+        """A block with times in seconds from ``t0_ns`` (a recording's decoded streams;
+        ``device_ns`` as in :meth:`push_block`)."""
         if self.t0_ns is None:
             raise TracksenseError("push_seconds needs t0_ns (the origin of the times)")
         if len(t):
@@ -331,9 +340,9 @@ class LiveClassifier:
             self._recent[stream].append(t_ns)
             if self.block_sink is not None:
                 self.block_sink(stream, t_ns, np.asarray(data))
-        return self._push(stream, np.asarray(t, float), data)
+        return self._push(stream, np.asarray(t, float), data, device_ns)
 
-    def _push(self, stream: str, t: np.ndarray, d: np.ndarray) -> list[Decision]:
+    def _push(self, stream: str, t: np.ndarray, d: np.ndarray, dev: Any) -> list[Decision]:
         # Small blocks wait here until one reaches the next window end: a window can only
         # complete then, and the extractor merges a few large blocks faster than many small
         # ones. The rows never depend on how the data is cut (see StreamingExtractor).
@@ -341,7 +350,7 @@ class LiveClassifier:
         # goes ahead (once per window end): the extractor then transforms the window's
         # segments but its last off the close, and the closing push merges < 1 s of data.
         pending = self._pending[stream]
-        pending.append((t, d))
+        pending.append((t, d, dev))
         self._n_pending[stream] += len(t)
         ex = self.extractor
         due = self._due[stream] - ex.lead_s(stream)
@@ -361,12 +370,13 @@ class LiveClassifier:
             return []
         t = np.concatenate([p[0] for p in pending])
         d = np.concatenate([p[1] for p in pending])
+        dev = [np.full(len(p[0]), -1) if p[2] is None else p[2] for p in pending]
         pending.clear()
         self._n_pending[stream] = 0
         tick, wall = (time.perf_counter(), time.thread_time()), time.time_ns()
         closed = (self.t0_ns or 0) + round(float(t[-1]) * 1e9)
         if stream == STREAM_IMU:
-            rows = self.extractor.push_imu(t, *d.T)
+            rows = self.extractor.push_imu(t, *d.T, clock=device_clock_s(np.concatenate(dev)))
         else:
             rows = self.extractor.push_motors(t, *d.T)
         # next window end after t[-1] + lead (ends at window + k hop from the origin, t = 0);

@@ -249,12 +249,14 @@ class LiveRunner:
         left_ns = due - PROMPT_MARGIN_NS - self.clock.now()
         return min(batch_s, max(0.0, left_ns / 1e9 / self.clock.speed))
 
-    def _put_block(self, stream: str, t_ns: np.ndarray, data: np.ndarray) -> None:
+    def _put_block(
+        self, stream: str, t_ns: np.ndarray, data: np.ndarray, device_ns: np.ndarray | None
+    ) -> None:
         """A block for the classifier (logger thread). One that may close a window is
         pushed here when the classifier thread is idle with nothing queued: handed over,
         it would wait for that thread to wake and for the GIL (0.2-2 ms, more on an idle
         machine), on the path to the label; the recording waits a few ms every hop."""
-        item = (stream, t_ns, data)
+        item = (stream, t_ns, data, device_ns)
         due = int(t_ns[-1]) >= self.blocks.due_ns[stream] and self._queued == self._done
         if due and self._clf_lock.acquire(blocking=False):
             try:
@@ -358,7 +360,10 @@ class LiveRunner:
             self.engine.fail(err)
 
     def _push_block(
-        self, item: tuple[str, np.ndarray, np.ndarray], *, defer_sinks: bool = False
+        self,
+        item: tuple[str, np.ndarray, np.ndarray, np.ndarray | None],
+        *,
+        defer_sinks: bool = False,
     ) -> None:
         """One block into the classifier; the windows it completes are computed and sent
         out without handing the GIL over on the switch timer (see HOLD_SWITCH_INTERVAL_S):
@@ -535,8 +540,10 @@ class ClassifyListener:
             None, classifier.config, on_motor=self.blocks.on_motor, on_imu=self.blocks.on_imu
         )
 
-    def _push(self, stream: str, t_ns: np.ndarray, data: np.ndarray) -> None:
-        for d in self.classifier.push_block(stream, t_ns, data):
+    def _push(
+        self, stream: str, t_ns: np.ndarray, data: np.ndarray, device_ns: np.ndarray | None
+    ) -> None:
+        for d in self.classifier.push_block(stream, t_ns, data, device_ns):
             self.on_decision(d)
 
     def on_items(self, items: Iterable[CanFrame | SerialChunk]) -> None:

@@ -175,7 +175,7 @@ def _replay_raw(
     from tracksense.drivers.recording import topics
 
     clf = make(None)
-    blocks = SampleBlocks(lambda s, t, d: emit(clf.push_block(s, t, d)))
+    blocks = SampleBlocks(lambda s, t, d, dev: emit(clf.push_block(s, t, d, dev)))
     logger = StreamLogger(None, clf.config, on_motor=blocks.on_motor, on_imu=blocks.on_imu)
     bulk: _RawBatch | None = _RawBatch(logger, clf, emit)
     for chunk in stream:
@@ -265,17 +265,21 @@ class _RawBatch:
         if serial is not None:
             imu = self.logger.on_serial_block(serial)
             data = np.hstack([imu.acc, imu.gyro])
-            self.emit(self.clf.push_block(STREAM_IMU, imu.t_ns, data))
+            self.emit(self.clf.push_block(STREAM_IMU, imu.t_ns, data, imu.device_t_ns))
         self.parts = ([], [])
         self.items = 0
 
 
 def _decoded_columns() -> dict[str, tuple[str, tuple[str, ...]]]:
-    """Live stream -> (recording topic, protobuf columns in the order pushed)."""
+    """Live stream -> (recording topic, protobuf columns in the order pushed; the IMU's
+    device clock last, pushed beside the data)."""
     from tracksense.drivers.recording import topics
 
     return {
-        STREAM_IMU: (topics.TOPIC_IMU, ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z")),
+        STREAM_IMU: (
+            topics.TOPIC_IMU,
+            ("acc_x", "acc_y", "acc_z", "gyro_x", "gyro_y", "gyro_z", DEVICE_FIELD),
+        ),
         STREAM_MOTORS: (
             topics.TOPIC_MOTORS,
             ("current_left", "current_right", "track_speed_left", "track_speed_right"),
@@ -296,23 +300,24 @@ def _replay_decoded(
 
     cols = _decoded_columns()
     clf: LiveClassifier | None = None
-    batch: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    batch: dict[str, list[tuple[np.ndarray, np.ndarray, Any]]] = {}
     for origin, chunk in with_origin(stream):
         if origin is None:  # no decoded sample yet: nothing to push
             continue
         if clf is None:
             clf = make(origin)
         step = clf.extractor.hop_s / 50
-        pieces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        pieces: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, Any]] = {}
         for name, (topic, fields) in cols.items():
             if topic in chunk.blocks:
                 t_ns, c = chunk.blocks[topic]
                 t = (t_ns - origin) / 1e9
-                a = np.column_stack([c[f] for f in fields])
-                pieces[name] = (t, a, np.floor(t / step).astype(np.int64))
+                a = np.column_stack([c[f] for f in fields if f != DEVICE_FIELD])
+                dev = c[DEVICE_FIELD] if DEVICE_FIELD in fields else None
+                pieces[name] = (t, a, np.floor(t / step).astype(np.int64), dev)
         if not pace.realtime:  # nobody waits: large blocks (the rows do not depend on cuts)
-            for name, (t, a, _) in pieces.items():
-                batch.setdefault(name, []).append((t, a))
+            for name, (t, a, _, dev) in pieces.items():
+                batch.setdefault(name, []).append((t, a, dev))
             if sum(len(p[0]) for parts in batch.values() for p in parts) >= REPLAY_BLOCK_SAMPLES:
                 _push_batch(clf, batch, emit)
             continue
@@ -321,15 +326,17 @@ def _replay_decoded(
             pace(origin + int((k + 1) * step * 1e9))
             for name in (STREAM_IMU, STREAM_MOTORS):
                 if name in pieces:
-                    t, a, piece = pieces[name]
+                    t, a, piece, dev = pieces[name]
                     i0, i1 = np.searchsorted(piece, [k, k + 1])
                     if i1 > i0:
-                        emit(clf.push_seconds(name, t[i0:i1], a[i0:i1]))
+                        part = None if dev is None else dev[i0:i1]
+                        emit(clf.push_seconds(name, t[i0:i1], a[i0:i1], part))
     if clf is not None:
         _push_batch(clf, batch, emit)
     return clf if clf is not None else make(None)
 
 
+DEVICE_FIELD = "device_t_ns"  # the IMU blocks' device clock [ns]
 # Samples pushed at a time by a replay without --realtime: the extractor computes the windows
 # they complete in one vectorised call (~55 s of a 400 Hz IMU + 2 x 100 Hz motors).
 REPLAY_BLOCK_SAMPLES = 1 << 15
@@ -337,11 +344,12 @@ REPLAY_BLOCK_SAMPLES = 1 << 15
 
 def _push_batch(
     clf: LiveClassifier,
-    batch: dict[str, list[tuple[np.ndarray, np.ndarray]]],
+    batch: dict[str, list[tuple[np.ndarray, np.ndarray, Any]]],
     emit: Callable[[list[Decision]], None],
 ) -> None:
     for name in (STREAM_IMU, STREAM_MOTORS):
         parts = batch.pop(name, [])
         if parts:
             t = np.concatenate([p[0] for p in parts])
-            emit(clf.push_seconds(name, t, np.concatenate([p[1] for p in parts])))
+            dev = None if parts[0][2] is None else np.concatenate([p[2] for p in parts])
+            emit(clf.push_seconds(name, t, np.concatenate([p[1] for p in parts]), dev))

@@ -32,7 +32,7 @@ class SampleBlocks:
 
     def __init__(
         self,
-        sink: Callable[[str, np.ndarray, np.ndarray], None],
+        sink: Callable[[str, np.ndarray, np.ndarray, np.ndarray | None], None],
         max_samples: int = BLOCK_SAMPLES,
         max_age_s: float = BLOCK_AGE_S,
     ) -> None:
@@ -42,10 +42,12 @@ class SampleBlocks:
         self._since = time.monotonic()
         self._t: dict[str, list[int]] = {STREAM_IMU: [], STREAM_MOTORS: []}
         self._v: dict[str, list[tuple[float, ...]]] = {STREAM_IMU: [], STREAM_MOTORS: []}
+        self._device: list[int] = []  # the IMU samples' device times [ns] (-1: none)
         # set by the consumer (LiveClassifier.due_ns), read on the producer's thread
         self.due_ns = {STREAM_IMU: NOT_DUE_NS, STREAM_MOTORS: NOT_DUE_NS}
 
     def on_imu(self, s: ImuSample) -> None:
+        self._device.append(s.device_t_ns)
         self._add(STREAM_IMU, s.t_ns, (*s.acc, *s.gyro))
 
     def on_motor(self, s: MotorSample) -> None:
@@ -62,7 +64,11 @@ class SampleBlocks:
         t, v = self._t[stream], self._v[stream]
         if t:
             self._t[stream], self._v[stream] = [], []
-            self.sink(stream, np.array(t, dtype=np.int64), np.array(v, dtype=np.float64))
+            device = None
+            if stream == STREAM_IMU:
+                device, self._device = np.array(self._device, dtype=np.int64), []
+            sink_t, sink_v = np.array(t, dtype=np.int64), np.array(v, dtype=np.float64)
+            self.sink(stream, sink_t, sink_v, device)
 
     def flush(self, *, force: bool = True) -> None:
         """Hand over the partial blocks; ``force=False`` only once they are ``max_age_s`` old

@@ -133,6 +133,25 @@ def test_physics_recursion_streams_the_batch_filter(vehicle, training_table):
     assert held.argmax() == before.argmax() and held.max() <= before.max() + 1e-12
 
 
+def test_live_measures_the_imu_rate_on_its_device_clock(vehicle, model):
+    """Serial reads 0.15 s late at the start: the logger's slewed alignment makes most of
+    the first host intervals 3/4 long (533 Hz at 400); the device clock carried with each
+    block keeps the rate the sensor's."""
+    from tracksense.drivers.logger import SLEW_DIVISOR
+    from tracksense.pipeline.live_core import STREAM_IMU, STREAM_MOTORS, LiveClassifier
+
+    clf = LiveClassifier(model, vehicle, window_s=W, hop_s=H)
+    fs = vehicle.sensors.imu_rate_hz
+    n, step = int(3 * fs), round(1e9 / fs)
+    device = np.arange(n, dtype=np.int64) * step
+    t_ns = 10**18 + device + np.maximum(150_000_000 - np.arange(n) * (step // SLEW_DIVISOR), 0)
+    clf.push_block(STREAM_MOTORS, t_ns[:1].copy(), np.zeros((1, 4)))
+    for a in range(0, n, 40):
+        clf.push_block(STREAM_IMU, t_ns[a : a + 40], np.zeros((40, 6)), device[a : a + 40])
+    clf.finish()
+    assert clf.extractor.rates["imu"].hz == pytest.approx(fs)
+
+
 def test_parse_schedule():
     from tracksense.errors import TracksenseError
     from tracksense.pipeline.live import parse_schedule
