@@ -222,6 +222,8 @@ class AcquisitionEngine:
         listener without waiting for the feed thread to be scheduled and take the GIL."""
         if not self._listener_failed and self._pass_lock.acquire(blocking=False):
             try:
+                if self._listener_failed or self._stop.is_set():
+                    return  # failed or stopping since the check: the feed finishes alone
                 self._pass()
             except BaseException as err:  # the listener's failure, not the reader's driver
                 self._listener_failed = True
@@ -351,9 +353,12 @@ class AcquisitionEngine:
                     self._wake.wait(self.idle_s)
                     self._wake.clear()
         except BaseException as err:  # disk full, bad data: stop, keep what was written
+            self._listener_failed = True  # no reader runs a pass after this
             self.fail(err)
         finally:
-            try:
-                self.listener.on_stop()
-            except BaseException as err:
-                self.error = self.error or err
+            # under the pass lock: a reader's feed_now never runs a pass beside on_stop
+            with self._pass_lock:
+                try:
+                    self.listener.on_stop()
+                except BaseException as err:
+                    self.error = self.error or err

@@ -423,6 +423,7 @@ class Recorder:
                     break
                 if stop_when is not None and stop_when():
                     break
+            signals.restore()  # a second Ctrl-C interrupts a stop that hangs
             return self.stop()
 
     def __enter__(self) -> Recorder:

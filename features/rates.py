@@ -121,7 +121,7 @@ class StreamRate:
     @property
     def hz(self) -> float:
         """The rate measured so far [Hz] (NaN before two samples)."""
-        return self._frozen if self.frozen else measure_rate(self._clock)
+        return self._frozen if self.frozen else self._measure(self._t.size)
 
     def add(self, t: np.ndarray, clock: np.ndarray | None = None) -> bool:
         """Take the times of new samples (increasing, after every earlier one) and,
@@ -134,10 +134,12 @@ class StreamRate:
             return False
         room = RATE_INTERVALS + 1 - self._t.size
         self._t = np.concatenate((self._t, t[:room]))
-        self._clock = np.concatenate((self._clock, (t if clock is None else clock)[:room]))
+        # NaN where no clock: which samples have one does not depend on the block cuts
+        c = np.full(min(room, t.size), np.nan) if clock is None else clock[:room]
+        self._clock = np.concatenate((self._clock, c))
         if self._t.size <= RATE_INTERVALS:
             return False
-        self._frozen = measure_rate(self._clock)
+        self._frozen = self._measure(self._t.size)
         self._t_last = float(self._t[-1])
         return True
 
@@ -158,8 +160,14 @@ class StreamRate:
             late = np.zeros(ends.shape, dtype=bool)
         for kk in np.unique(k[~late]):
             if kk >= 2:
-                out[(k == kk) & ~late] = measure_rate(self._clock[:kk])
+                out[(k == kk) & ~late] = self._measure(int(kk))
         return out
+
+    def _measure(self, n: int) -> float:
+        """The rate over the first ``n`` samples: on the sensor's clock, else (no clock, or
+        one that does not advance: repeated device times) on the host times."""
+        hz = measure_rate(self._clock[:n])
+        return hz if math.isfinite(hz) else measure_rate(self._t[:n])
 
     def warning(self, source: str, band_hz: tuple[float, float] | None = None) -> str | None:
         """One line if the measured rate is off the nominal by more than the tolerance.

@@ -465,7 +465,9 @@ def run_live(args: argparse.Namespace) -> int:
                     time.sleep(SIM_DRAIN_S)
                     break
         finally:
-            # whatever stopped the loop, the queued windows are decided and the file finished
+            # whatever stopped the loop, the queued windows are decided and the file
+            # finished; a second Ctrl-C interrupts a stop that hangs
+            signals.restore()
             summary = runner.stop()
     finally:
         if sim is not None:

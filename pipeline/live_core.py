@@ -540,13 +540,19 @@ class LiveClassifier:
         if self._since_ns is None:
             self._since_ns = now_ns
         arrived = arrived_ns or {}
-        stale = [
-            s for s in (STREAM_IMU, STREAM_MOTORS)
-            if now_ns - max(self.last_ns.get(s, self._since_ns), arrived.get(s, 0))
-            > self.stale_ns[s]
-        ]  # fmt: skip
+        quiet = {
+            s: now_ns - max(self.last_ns.get(s, self._since_ns), arrived.get(s, 0))
+            for s in (STREAM_IMU, STREAM_MOTORS)
+        }
+        stale = [s for s, q in quiet.items() if q > self.stale_ns[s]]
         if not stale:
             self._next_stale_ns = 0
+            return []
+        every = len(stale) >= len(self.last_ns)
+        if every and any(quiet[s] <= self.stale_ns[s] + self.hop_ns for s in stale):
+            # every stream quiet at once, not yet for a hop past its limit: a busy machine
+            # starving this process (the data in flight) is likelier than every sensor
+            # failing together; nothing is closed or reported yet
             return []
         if now_ns < self._next_stale_ns:
             return []
@@ -554,9 +560,9 @@ class LiveClassifier:
         self.counts["stale"] += 1
         # the windows ending before now close first, without the silent stream's samples,
         # so that decisions come out in time order (a late sample is counted, not used).
-        # With every stream silent, the windows their data completes close as at the end of
-        # the data, and the report goes at once: no data would release it
-        every = len(stale) >= len(self.last_ns)
+        # With every stream silent (for a hop past its limit), the windows their data
+        # completes close as at the end of the data, and the report goes at once: no data
+        # would release it
         out = self._close_until(now_ns, stale, at_end=every)
         post = self.filter.update(None, False)
         reason = REASON_STALE_IMU if STREAM_IMU in stale else REASON_STALE_MOTORS

@@ -461,6 +461,14 @@ def test_the_imu_rate_is_measured_on_its_device_clock_not_on_slewed_host_times(v
         b = a + 40
         ex.push_imu(t[a:b], *(zeros[a:b],) * 6, clock=device[a:b] / 1e9)
     assert ex.rates["imu"].hz == pytest.approx(400.0) and not ex.warnings
+    # a clock that does not advance (repeated device times), or none: the host times
+    stuck = StreamRate("imu", 400.0, "k")
+    stuck.add(t, np.zeros(n))
+    assert stuck.hz == pytest.approx(400 * 4 / 3)
+    half = StreamRate("imu", 400.0, "k")  # a clock in some blocks only
+    half.add(t[:100])
+    half.add(t[100:], device[100:] / 1e9)
+    assert half.hz == pytest.approx(400.0)
 
 
 def test_band_powers_do_not_depend_on_the_last_digit_of_the_measured_rate() -> None:

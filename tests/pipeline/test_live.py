@@ -152,6 +152,41 @@ def test_live_measures_the_imu_rate_on_its_device_clock(vehicle, model):
     assert clf.extractor.rates["imu"].hz == pytest.approx(fs)
 
 
+def test_every_stream_quiet_at_once_waits_a_hop_before_closing_as_at_the_end(vehicle, model):
+    """Both streams quiet past their limits is what a starved process sees (data in flight):
+    nothing is closed or reported until the quiet lasts a hop more, so that data is not
+    late; then the report goes out at once."""
+    from tracksense.pipeline.live_core import (
+        REASON_STALE_IMU,
+        STREAM_IMU,
+        STREAM_MOTORS,
+        LiveClassifier,
+    )
+
+    clf = LiveClassifier(model, vehicle, window_s=W, hop_s=H)
+    t0 = 10**18
+    rates = {STREAM_IMU: vehicle.sensors.imu_rate_hz, STREAM_MOTORS: vehicle.sensors.motor_rate_hz}
+    width = {STREAM_IMU: 6, STREAM_MOTORS: 4}
+
+    def feed(a_s: float, b_s: float) -> list:
+        out = []
+        for s, fs in rates.items():
+            t = t0 + np.round(np.arange(a_s, b_s, 1.0 / fs) * 1e9).astype(np.int64)
+            out += clf.push_block(s, t, np.ones((len(t), width[s])))
+        return out
+
+    feed(0.0, 5.0)
+    limit = max(clf.stale_ns.values())
+    last = max(clf.last_ns.values())
+    assert clf.check_stale(last + limit + 1) == [] and clf.counts["stale"] == 0
+    feed(5.0, 8.0)  # the data in flight arrives
+    assert clf.late_samples == 0
+    last = max(clf.last_ns.values())
+    out = clf.check_stale(last + limit + clf.hop_ns + 1)
+    assert clf.counts["stale"] == 1 and out and out[-1].reason == REASON_STALE_IMU
+    assert [d.t for d in out] == sorted(d.t for d in out)
+
+
 def test_parse_schedule():
     from tracksense.errors import TracksenseError
     from tracksense.pipeline.live import parse_schedule
@@ -196,14 +231,14 @@ def test_live_sim_schedule_status_frames_and_recording(vehicle, model, tmp_path)
         assert sys.getswitchinterval() == pytest.approx(0.001)
         sim.start()
         sim.wait(runner, timeout_s=60)
-        summary = runner.stop()
-        assert sys.getswitchinterval() == before  # restored for the rest of the process
     finally:
+        summary = runner.stop()  # also on a failure: no threads left for later tests
         sim.close()
         time.sleep(0.1)
         stop.set()
         thread.join()
         listener.shutdown()
+    assert sys.getswitchinterval() == before  # restored for the rest of the process
 
     # the loop kept up at 10x: nothing dropped anywhere
     assert all(v == 0 for v in summary["drops"].values()), summary
@@ -259,7 +294,9 @@ def test_live_degrades_on_a_dead_stream_and_recovers(vehicle, model):
         return (runner.clock.now() - clf.t0_ns) / 1e9
 
     def at(t_data: float) -> None:  # sleep until the run reaches data time t_data
+        deadline = time.monotonic() + 300  # a failed runner fails the test, never hangs it
         while clf.t0_ns is None or data_time() < t_data:
+            assert not runner.failed and time.monotonic() < deadline, "the run stopped"
             time.sleep(0.01)
 
     try:
@@ -577,11 +614,19 @@ def test_live_signal_decides_queued_windows_and_finishes_the_file(model_path, tm
     cmd += ["--speed", str(SPEED), "--window", str(W), "--hop", str(H)]
     cmd += ["--model", str(model_path), "-o", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert proc.stdout is not None
-    first = proc.stdout.readline()  # one decision out: the loop is running
-    assert first, proc.communicate()[1]
-    proc.send_signal(getattr(signal, sig_name))
-    rest, err = proc.communicate(timeout=60)
+    watchdog = threading.Timer(300, proc.kill)  # a hung child fails the test, never the suite
+    watchdog.start()
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()  # one decision out: the loop is running
+        assert first, proc.communicate()[1]
+        proc.send_signal(getattr(signal, sig_name))
+        rest, err = proc.communicate(timeout=120)
+    finally:
+        watchdog.cancel()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
     assert proc.returncode == 0, err
     lines = [first, *rest.splitlines()]
     rec = read_recording(out)
