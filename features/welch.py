@@ -227,6 +227,15 @@ class SegmentSpectra:
     def __len__(self) -> int:
         return len(self._store)
 
+    def _lookup(
+        self, t: np.ndarray, first: np.ndarray, nperseg: int, window: str
+    ) -> tuple[list[tuple[float, float, int, str]], list[int]]:
+        """The segments' keys (first and last sample time, length, window) and the
+        positions of those not stored."""
+        lo, hi = t[first].tolist(), t[first + (nperseg - 1)].tolist()
+        keys = [(a, b, nperseg, window) for a, b in zip(lo, hi, strict=True)]
+        return keys, [j for j, k in enumerate(keys) if k not in self._store]
+
     def powers(
         self,
         x: np.ndarray,
@@ -240,10 +249,8 @@ class SegmentSpectra:
         """:func:`segment_powers` of the segments of ``x`` (..., samples) at sample times
         ``t`` [s] starting at ``first`` (increasing sample indices), each computed once;
         those starting at or after the sample ``keep_from`` are kept (as copies)."""
-        lo, hi = t[first].tolist(), t[first + (nperseg - 1)].tolist()
-        keys = [(a, b, nperseg, window) for a, b in zip(lo, hi, strict=True)]
+        keys, missing = self._lookup(t, first, nperseg, window)
         store = self._store
-        missing = [j for j, k in enumerate(keys) if k not in store]
         if 2 * len(missing) > len(keys):
             # few to reuse (a batch of windows): all in one call, as a strided view (the
             # few kept ones recomputed, to the same bits) rather than gathered
@@ -268,10 +275,8 @@ class SegmentSpectra:
     ) -> np.ndarray:
         """The sum over the segments of :meth:`powers` (..., n_freq), added in their order
         (as ``powers(...).sum(axis=-2)`` adds them, to the bit) without stacking them."""
-        lo, hi = t[first].tolist(), t[first + (nperseg - 1)].tolist()
-        keys = [(a, b, nperseg, window) for a, b in zip(lo, hi, strict=True)]
+        keys, missing = self._lookup(t, first, nperseg, window)
         store = self._store
-        missing = [j for j, k in enumerate(keys) if k not in store]
         if 2 * len(missing) > len(keys):
             return self.powers(x, t, first, nperseg, window, keep_from=keep_from).sum(axis=-2)
         fresh: dict[int, np.ndarray] = {}
