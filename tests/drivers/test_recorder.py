@@ -409,8 +409,9 @@ def test_recorder_run_stops_on_a_signal_inside_its_stop_wait(tmp_path: Path, veh
                 signal.raise_signal(signal.SIGINT)
         return len(polls) > 200  # a stop that did not come from the signal: test fails
 
+    before = signal.getsignal(signal.SIGINT)  # (ignored in a background job: kept so)
     summary = rec.run(stop_when=signal_once)
     assert len(polls) == 3  # the loop ended on the signal, before polling again
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
     got = read_recording(out)
     assert got.finished and summary["imu_samples"] == len(got.imu) > 0
