@@ -135,7 +135,9 @@ def welch_psd_windows(
         keep = int(seg_starts[-1, 0])
         tt = np.asarray(t, dtype=float)
         if which is None:  # summed as they come: no stacked copy (the same bits, in order)
-            P = spectra.summed(x, tt, first, nperseg, window, keep_from=keep)[..., None, :]
+            P = spectra.powers(x, tt, first, nperseg, window, keep_from=keep, summed=True)[
+                ..., None, :
+            ]
         else:
             P = spectra.powers(x, tt, first, nperseg, window, keep_from=keep)[..., which, :]
             P = P.sum(axis=-2)
@@ -245,46 +247,29 @@ class SegmentSpectra:
         window: str,
         *,
         keep_from: int = 0,
+        summed: bool = False,
     ) -> np.ndarray:
         """:func:`segment_powers` of the segments of ``x`` (..., samples) at sample times
         ``t`` [s] starting at ``first`` (increasing sample indices), each computed once;
-        those starting at or after the sample ``keep_from`` are kept (as copies)."""
+        those starting at or after the sample ``keep_from`` are kept (as copies).
+        ``summed``: their sum over the segments (..., n_freq) instead, added in their order
+        (as ``.sum(axis=-2)`` of the stacked powers adds them, to the bit) without stacking
+        them."""
         keys, missing = self._lookup(t, first, nperseg, window)
-        store = self._store
         if 2 * len(missing) > len(keys):
             # few to reuse (a batch of windows): all in one call, as a strided view (the
             # few kept ones recomputed, to the same bits) rather than gathered
             pw = segment_powers(segment_views(x, first, nperseg), window, nperseg)
             self._keep(keys, missing, missing, first, keep_from, pw)
-            return pw
-        if missing:
-            miss = first[missing]
-            pw = segment_powers(segment_views(x, miss, nperseg), window, nperseg)
-            self._keep(keys, missing, range(len(missing)), first, keep_from, pw)
-        return np.stack([store[k][0] for k in keys], axis=-2)
-
-    def summed(
-        self,
-        x: np.ndarray,
-        t: np.ndarray,
-        first: np.ndarray,
-        nperseg: int,
-        window: str,
-        *,
-        keep_from: int = 0,
-    ) -> np.ndarray:
-        """The sum over the segments of :meth:`powers` (..., n_freq), added in their order
-        (as ``powers(...).sum(axis=-2)`` adds them, to the bit) without stacking them."""
-        keys, missing = self._lookup(t, first, nperseg, window)
-        store = self._store
-        if 2 * len(missing) > len(keys):
-            return self.powers(x, t, first, nperseg, window, keep_from=keep_from).sum(axis=-2)
+            return pw.sum(axis=-2) if summed else pw
         fresh: dict[int, np.ndarray] = {}
         if missing:
             pw = segment_powers(segment_views(x, first[missing], nperseg), window, nperseg)
             self._keep(keys, missing, range(len(missing)), first, keep_from, pw)
             fresh = {j: pw[..., i, :] for i, j in enumerate(missing)}
-        parts = [fresh[j] if j in fresh else store[k][0] for j, k in enumerate(keys)]
+        parts = [fresh[j] if j in fresh else self._store[k][0] for j, k in enumerate(keys)]
+        if not summed:
+            return np.stack(parts, axis=-2)
         total = parts[0].copy()
         for p in parts[1:]:
             total += p
