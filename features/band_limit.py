@@ -95,10 +95,15 @@ def band_terms(
     k = np.where(k < n, k, -1).astype(np.int64)
     k_max = max(int(k.max(initial=0)), 0)
     terms = dct(x, type=2, norm="ortho", axis=-1)[..., : k_max + 1]
-    # a constant window has no variation: exactly, not to round-off
-    flat = x.max(axis=-1) == x.min(axis=-1)
-    if flat.any():
-        terms[..., 1:][flat] = 0.0
+    # a constant window has no variation: exactly, not to round-off. Only a window whose
+    # first, second and last samples are equal can be constant: the full max == min pass
+    # (slower than the transform) is for those few
+    maybe = (x[..., 0] == x[..., min(1, n - 1)]) & (x[..., 0] == x[..., -1])
+    if maybe.any():
+        flat = np.zeros(maybe.shape, dtype=bool)
+        flat[maybe] = x[maybe].max(axis=-1) == x[maybe].min(axis=-1)
+        if flat.any():
+            terms[..., 1:][flat] = 0.0
     return terms, k
 
 
