@@ -194,6 +194,10 @@ class PhysicsHypothesisClassifier(
             hyps[k] = fitted
         if not self.calibrate:  # zero-shot: prior spreads on top of the measurement noise
             hyps = {k: [pf.zero_shot_sigma(h, gear) for h in v] for k, v in hyps.items()}
+        else:  # the measurement noise floors every terrain's spread
+            flat = pf.share_noise_floor([h for k in order for h in hyps[k]])
+            it = iter(flat)
+            hyps = {k: [next(it) for _ in hyps[k]] for k in order}
         self.gear_ = gear
         self.hypotheses_ = [h for k in range(len(self.classes_)) for h in hyps[k]]
         self.owner_ = np.array([k for k in range(len(self.classes_)) for _ in hyps[k]], dtype=int)

@@ -41,6 +41,7 @@ __all__ = [
     "maneuver_kind",
     "residual_correlation",
     "run_grouped_shrinkage",
+    "share_noise_floor",
     "zero_shot_sigma",
 ]
 
@@ -117,7 +118,7 @@ def _residual_sigma(
     floor: tuple[tuple[float, ...], tuple[float, ...]],
 ) -> tm.Hypothesis:
     """Channel spreads: RMS residual in straight motion and in turns, floored at ``floor``
-    (the measurement noise: no terrain is more predictable than the sensors)."""
+    (NaN: no floor, and NaN where the channel was not measured)."""
     pred = tm.forward(h, U, vehicle, gear)
     _, tau = operating_point(U, vehicle)
     sig, sig_t = list(floor[0]), list(floor[1])
@@ -131,7 +132,7 @@ def _residual_sigma(
         for target, sel in ((sig, ok & ~turn), (sig_t, ok & turn)):
             rms = np.sqrt(np.mean(r[sel] ** 2)) if sel.sum() >= _MIN_ROWS else pooled
             if rms is not None:
-                target[k] = float(max(rms, target[k]))
+                target[k] = float(np.fmax(rms, target[k]))
     return dataclasses.replace(h, sigma=tuple(sig), sigma_turn=tuple(sig_t))
 
 
@@ -230,9 +231,42 @@ def residual_sigma(
     vehicle: VehicleConfig,
     gear: tm.RunningGear,
 ) -> tm.Hypothesis:
-    """``h`` with its channel spreads measured on its windows, floored at the gear's
-    measurement noise."""
-    return _residual_sigma(h, Y, U, vehicle, gear, (gear.sigma, gear.sigma_turn))
+    """``h`` with its channel spreads measured on its own windows (RMS residual, straight
+    and turning); NaN where a channel was not measured (:func:`share_noise_floor` fills
+    it)."""
+    nan = (np.nan,) * len(tm.CHANNELS)
+    return _residual_sigma(h, Y, U, vehicle, gear, (nan, nan))
+
+
+def share_noise_floor(hyps: list[tm.Hypothesis]) -> list[tm.Hypothesis]:
+    """Every calibrated hypothesis's spreads floored at the measurement noise.
+
+    The sensors' noise is common to every terrain, so it can be no larger than the
+    smallest residual spread any terrain shows: that minimum per channel (and maneuver
+    kind) is the floor. The rigid reference's own spread is not: an outdoor reference
+    surface (BorealTC's asphalt: mu_r RMS 0.16 against ice's 0.04) carries its own grade,
+    patches and speeds, and flooring every terrain at it wastes the channels where a
+    terrain is more repeatable. A channel a hypothesis never measured takes the broadest
+    spread measured (nothing known about it).
+    """
+    if not hyps:
+        return hyps
+    out = []
+    sig = np.array([h.sigma for h in hyps], dtype=float)
+    sig_t = np.array([h.sigma if h.sigma_turn is None else h.sigma_turn for h in hyps], float)
+    for arr in (sig, sig_t):
+        with np.errstate(all="ignore"):
+            lo, hi = np.nanmin(arr, axis=0), np.nanmax(arr, axis=0)
+        default = np.array(PRIOR_MODEL_SIGMA)
+        lo, hi = np.where(np.isfinite(lo), lo, default), np.where(np.isfinite(hi), hi, default)
+        arr[:] = np.where(np.isfinite(arr), np.fmax(arr, lo), hi)
+    for k, h in enumerate(hyps):
+        out.append(
+            dataclasses.replace(
+                h, sigma=tuple(map(float, sig[k])), sigma_turn=tuple(map(float, sig_t[k]))
+            )
+        )
+    return out
 
 
 def measurement_noise(
