@@ -23,9 +23,11 @@ Reproduce, from the repo root (real time, 4 min)::
     .venv/bin/python benchmarks/bench_live.py
 
 Shorter: ``--schedule asphalt:30,gravel:30,mud:30,sand:30`` or ``--speed 4``; one run only:
-``--foxglove off`` / ``on``. ``--stages``: where the sample that closes each window spends
-its time on the way to the classifier (wall clocks hooked into the live classes of the run
-without a client: the serial read, the queue, the feed's decode, the block hand-over).
+``--foxglove off`` / ``on``. ``--against REV``: the run without a client of this tree and of
+git revision REV side by side (two processes at the same time, the same machine load).
+``--stages``: where the sample that closes each window spends its time on the way to the
+classifier (wall clocks hooked into the live classes of the runs without a client: the
+serial read, the queue, the feed's decode, the block hand-over).
 """
 
 from __future__ import annotations
@@ -331,19 +333,53 @@ def _delivery(view: object, client: subprocess.Popen, runner: object) -> dict:
     }
 
 
-def _run_children(model_path: str, args: argparse.Namespace, modes: list[str]) -> dict:
+def _tree_path(rev: str, folder: Path) -> Path:
+    """A folder to put on PYTHONPATH that imports ``tracksense`` from git revision ``rev``
+    (the package-dir layout: tracksense/ plus the stage folders at the repository root)."""
+    import io
+    import tarfile
+
+    root = Path(__file__).resolve().parents[1]
+    tree, shim = folder / "tree", folder / "shim" / "tracksense"
+    tree.mkdir()
+    archive = subprocess.run(["git", "-C", str(root), "archive", rev], capture_output=True)
+    if archive.returncode != 0:
+        raise SystemExit(f"git archive {rev}: {archive.stderr.decode().strip()}")
+    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
+        tar.extractall(tree, filter="data")
+    shim.mkdir(parents=True)
+    for entry in (tree / "tracksense").iterdir():
+        (shim / entry.name).symlink_to(entry)
+    for stage in ("drivers", "features", "classifiers", "pipeline"):
+        if (tree / stage).is_dir():
+            (shim / stage).symlink_to(tree / stage)
+    return shim.parent
+
+
+def _run_children(
+    model_path: str, args: argparse.Namespace, modes: list[str], against: Path | None = None
+) -> dict:
     """The runs of ``modes`` at the same time, each in its own process: side by side on a
-    machine whose load changes minute to minute."""
+    machine whose load changes minute to minute. With ``against`` (a tree's import path),
+    the run without a client of that tree too, under the key ``"base"``."""
+    import os
+
     cmd = [sys.executable, __file__, "--model", model_path, "--schedule", args.schedule,
            "--speed", str(args.speed), "--seed", str(args.seed)]  # fmt: skip
     cmd += ["--stages"] if args.stages else []
-    procs = {m: subprocess.Popen([*cmd, "--child", m], stdout=subprocess.PIPE) for m in modes}
+    runs = [(m, m, None) for m in modes]
+    if against is not None:
+        runs.insert(0, ("base", "off", dict(os.environ, PYTHONPATH=str(against))))
+    procs = {
+        key: subprocess.Popen([*cmd, "--child", mode], stdout=subprocess.PIPE, env=env)
+        for key, mode, env in runs
+    }
     out = {}
-    for mode, proc in procs.items():
+    for key, proc in procs.items():
         stdout, _ = proc.communicate()
         if proc.returncode != 0:
-            raise SystemExit(f"the {mode} run failed")
-        out[mode] = json.loads(stdout)
+            raise SystemExit(f"the {key} run failed")
+        out[key] = json.loads(stdout)
     return out
 
 
@@ -367,6 +403,10 @@ def main() -> int:
         "--stages", action="store_true",
         help="time stamps of each window's closing sample on its way (the run without a client)",
     )  # fmt: skip
+    ap.add_argument(
+        "--against", metavar="REV",
+        help="the run without a client of git revision REV beside this tree's (--foxglove off)",
+    )  # fmt: skip
     ap.add_argument("--train-only", metavar="OUT", help=argparse.SUPPRESS)
     ap.add_argument("--child", choices=("off", "on"), help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -385,14 +425,22 @@ def main() -> int:
                "--train-duration", str(args.train_duration)]  # fmt: skip
         subprocess.run(cmd, check=True)
     modes = ["off", "on"] if args.foxglove == "both" else [args.foxglove]
+    if args.against:
+        modes = ["off"]
     total = sum(float(p.split(":")[1]) for p in args.schedule.split(","))
+    what = f"{args.against} and this tree" if args.against else f"client {' and '.join(modes)}"
     print(f"live run: {args.schedule} at {args.speed:g}x ({total / args.speed:.0f} s), "
-          f"client {' and '.join(modes)} side by side", file=sys.stderr)  # fmt: skip
-    runs = _run_children(model_path, args, modes)
+          f"{what} side by side", file=sys.stderr)  # fmt: skip
+    load0 = _load()
+    with tempfile.TemporaryDirectory() as tmp:
+        base = _tree_path(args.against, Path(tmp)) if args.against else None
+        runs = _run_children(model_path, args, modes, base)
+    extra = f" --against {args.against}" if args.against else f" --foxglove {args.foxglove}"
     print(f"\nreproduce: .venv/bin/python benchmarks/bench_live.py --schedule {args.schedule} "
-          f"--speed {args.speed:g} --seed {args.seed} --foxglove {args.foxglove}")  # fmt: skip
-    print(f"uptime load average at the end: {_load()}")
-    _print_runs(runs, args.speed)
+          f"--speed {args.speed:g} --seed {args.seed}{extra}"
+          f"{' --stages' if args.stages else ''}")  # fmt: skip
+    print(f"uptime load average at the start: {load0}, at the end: {_load()}")
+    _print_runs(runs, args.speed, args.against or "")
     first = next(iter(runs.values()))
     target = first["window_s"] + 2 * first["hop_s"]
     if args.delay_seeds > 0:
@@ -413,9 +461,11 @@ def _load() -> str:
         return " ".join(f.read().split()[:3])
 
 
-def _print_runs(runs: dict, speed: float) -> None:
-    """The figures of each run side by side: without a client, with one, and the change."""
-    names = {"off": "no client", "on": "Foxglove client"}
+def _print_runs(runs: dict, speed: float, against: str = "") -> None:
+    """The figures of each run side by side: without a client, with one (or the tree of
+    ``against`` without one), and the change."""
+    names = {"off": "this tree" if against else "no client", "on": "Foxglove client"}
+    names["base"] = against[:8]
     cols = list(runs)
     r0 = runs[cols[0]]
     print(f"window {r0['window_s']:g} s, hop {r0['hop_s']:g} s")

@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 import numpy as np
@@ -32,6 +32,7 @@ import numpy as np
 from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError
 from tracksense.features.context import CausalContext
+from tracksense.features.early_close import SpacingBound
 from tracksense.features.motor_window import TrackAhead
 from tracksense.features.rates import StreamRate, check_band_below_nyquist, device_clock_s
 from tracksense.features.spectra import welch_psd
@@ -47,16 +48,13 @@ from tracksense.features.window_features import (
     compute_windows,
     statistics_band_warning,
 )
+from tracksense.features.window_grid import windows_with_samples
 from tracksense.features.window_settings import WindowSettings
 
 _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
 # The rows of each stream's blocks that get Welch spectra (the IMU axes, the motor currents)
 _WELCH_ROWS = {"imu": slice(1, len(IMU_COLUMNS)), "motors": slice(1, 3)}
-# A stream that closes early is complete for a window end e once its last sample lies within
-# this fraction of its smallest sample interval so far of e: a sample stamped before e could
-# then only still come if the stream's spacing fell below half of anything it has shown.
-EARLY_CLOSE_FRACTION = 0.5
 log = logging.getLogger(__name__)
 
 __all__ = [
@@ -130,17 +128,20 @@ class StreamingExtractor:
     close_early : iterable of str
         Streams (``"imu"``, ``"motors"``) whose windows may close on the last sample before
         their end (see Notes); settable as :attr:`close_early` before data comes.
+    clock_slew : mapping of str to float
+        Per stream, the largest share of an interval of its own clock by which its host
+        times may shorten it (the IMU's alignment, :mod:`.early_close`); default none.
 
     Notes
     -----
     Blocks of each stream must come in time order; a sample whose ``t`` is NaN or not
     later than every earlier sample of its stream is dropped (the batch path applies the same
     rule). A window is computed once both streams have a sample at or after its end, or, for a
-    stream in ``close_early`` whose rate is measured, a sample within half its smallest sample
-    interval so far of the end (:meth:`lead_s`: the next sample, at least that interval
-    later, falls after the end unless the stream's spacing halves; a sample stamped before
-    the end of a window already computed is still used by the later windows and counted in
-    :attr:`late`). At :meth:`flush` the remaining windows ending at most
+    stream in ``close_early`` whose rate is measured, a sample whose next one cannot come
+    before the end (:meth:`lead_s`, :mod:`.early_close`: within the smallest interval the
+    stream has shown, or that its clock less its slew allows); a sample that still comes
+    stamped before the end of a window already computed is used by the later windows and
+    counted in :attr:`late`. At :meth:`flush` the remaining windows ending at most
     ``config.features.max_gap_s`` after the last sample are computed. Windows with no sample
     of either stream are skipped. Buffers keep only the samples of windows not yet computed.
 
@@ -162,6 +163,7 @@ class StreamingExtractor:
         source: str = "",
         on_warning: Callable[[str], None] | None = None,
         close_early: Iterable[str] = (),
+        clock_slew: Mapping[str, float] | None = None,
     ) -> None:
         self.config = config
         self.window_s = float(window_s if window_s is not None else config.features.window_s)
@@ -191,8 +193,8 @@ class StreamingExtractor:
         unknown = sorted(self.close_early - set(_STREAMS))
         if unknown:
             raise FeatureError(f"unknown stream {unknown[0]!r} (known: {', '.join(_STREAMS)})")
-        self._prev_t = {k: math.nan for k in _STREAMS}  # last sample kept (not a watermark)
-        self._min_dt = {k: math.inf for k in _STREAMS}  # smallest sample interval so far
+        slew = dict(clock_slew or {})
+        self._spacing = {k: SpacingBound(slew.get(k, 0.0)) for k in _STREAMS}
         self._closed_end = -math.inf  # end of the last window computed
         # Welch segment spectra kept between windows (shared, or computed ahead)
         self._spectra = {k: SegmentSpectra() for k in _WELCH_ROWS}
@@ -248,13 +250,13 @@ class StreamingExtractor:
         return self._finish(_rows(self._drain(final=False)))
 
     def lead_s(self, stream: str) -> float:
-        """How far before a window end [s] a sample of ``stream`` completes it: half the
-        stream's smallest sample interval so far once its rate is measured, for a stream in
-        :attr:`close_early`; else 0 (a sample at or after the end)."""
-        dt = self._min_dt[stream]
-        if stream not in self.close_early or not self.rates[stream].frozen or dt == math.inf:
+        """How far before a window end [s] a sample of ``stream`` completes it: the
+        smallest interval its next sample can come at (:class:`~.early_close.SpacingBound`)
+        once its rate is measured, for a stream in :attr:`close_early`; else 0 (a sample at
+        or after the end)."""
+        if stream not in self.close_early or not self.rates[stream].frozen:
             return 0.0
-        return EARLY_CLOSE_FRACTION * dt
+        return self._spacing[stream].lead_s()
 
     def measuring(self, stream: str) -> bool:
         """True while ``stream`` may close early but its rate (so its lead) is not measured:
@@ -328,11 +330,7 @@ class StreamingExtractor:
         # later than the stream's last sample, but inside a window an early close computed
         if tk[0] < self._closed_end:
             self.late[stream] += int(np.count_nonzero(tk < self._closed_end))
-        before, low = self._prev_t[stream], float(dt.min()) if dt.size else math.inf
-        if not math.isnan(before):  # the interval from the last sample kept
-            low = min(low, float(tk[0]) - before)
-        self._min_dt[stream] = min(self._min_dt[stream], low)
-        self._prev_t[stream] = float(tk[-1])
+        self._spacing[stream].add(tk, dt, ck)
         if math.isnan(self._first[stream]):
             self._first[stream] = float(tk[0])
         self._last[stream] = float(tk[-1])
@@ -489,41 +487,6 @@ class StreamingExtractor:
         if len(blocks) == 1:
             return blocks[0]
         return np.concatenate(blocks, axis=1)
-
-
-def windows_with_samples(
-    times: list[np.ndarray], origin: float, k_lo: int, k_hi: int, window_s: float, hop_s: float
-) -> np.ndarray:
-    """Indices k in [k_lo, k_hi] of the windows [origin + k hop, + window_s) that may hold a
-    sample of ``times`` (sorted, [s]): a superset by one window at each edge of a run, so the
-    caller's exact test decides. Sized by the samples, never by the time span they cover."""
-    runs: list[tuple[int, int]] = []
-    for t in times:
-        if t.size == 0:
-            continue
-        if t.size < 2 or float(np.diff(t).max()) <= window_s:
-            # no silence longer than a window (the live loop): one run, from its ends (a run
-            # breaks only where samples lie more than window_s + hop_s apart); in floats,
-            # as the arrays below
-            lo = math.floor((float(t[0]) - origin - window_s) / hop_s)
-            hi = math.floor((float(t[-1]) - origin) / hop_s) + 1
-            runs.append((max(lo, k_lo), min(hi, k_hi)))
-            continue
-        lo_a = np.floor((t - origin - window_s) / hop_s)  # windows k, lo < k <= hi, hold t
-        hi_a = np.floor((t - origin) / hop_s) + 1
-        new = np.flatnonzero(np.concatenate(([True], lo_a[1:] > hi_a[:-1] + 1)))
-        ends = np.append(new[1:], t.size) - 1
-        lows, highs = np.maximum(lo_a[new], k_lo).tolist(), np.minimum(hi_a[ends], k_hi).tolist()
-        runs += [(int(a), int(b)) for a, b in zip(lows, highs, strict=True)]
-    merged: list[list[int]] = []  # the union of the runs, sorted
-    for a, b in sorted(r for r in runs if r[0] <= r[1]):
-        if merged and a <= merged[-1][1] + 1:
-            merged[-1][1] = max(merged[-1][1], b)
-        else:
-            merged.append([a, b])
-    if not merged:
-        return np.zeros(0, dtype=np.int64)
-    return np.concatenate([np.arange(a, b + 1, dtype=np.int64) for a, b in merged])
 
 
 def _rows(cols: dict[str, Any] | None) -> list[dict[str, Any]]:

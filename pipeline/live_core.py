@@ -177,7 +177,16 @@ class LiveClassifier:
         self.model = model
         self.runtime = _runtime_of(model)
         self.config = config
-        self.extractor = StreamingExtractor(config, window_s, hop_s, close_early=close_early)
+        from tracksense.drivers.logger import SLEW_DIVISOR
+
+        # the IMU's host times are its device times slewed onto the host clock (StreamLogger)
+        self.extractor = StreamingExtractor(
+            config,
+            window_s,
+            hop_s,
+            close_early=close_early,
+            clock_slew={STREAM_IMU: 1.0 / SLEW_DIVISOR},
+        )
         self.hop_ns = int(self.extractor.hop_s * 1e9)
         self.features = _feature_names(self.runtime or model)
         check_features(self.features, config)

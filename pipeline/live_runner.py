@@ -124,10 +124,11 @@ class LiveRunner:
     close_early : bool
         Close a window on a stream's last sample before its end where the stream's timing
         allows it (:class:`~tracksense.features.windows.StreamingExtractor` ``close_early``:
-        within half its smallest sample interval so far): the IMU (its times are the
-        device clock's) and the motors unless the CAN driver stamps frames on the host when
-        it reads them (such times come in bursts). Else each stream's first sample after the
-        end closes the window, up to one sample period later.
+        its next sample cannot come before the end, :mod:`~tracksense.features.early_close`):
+        the IMU (its times are the device clock's, slewed) and the motors unless the CAN
+        driver stamps frames on the host when it reads them (such times come in bursts).
+        Else each stream's first sample after the end closes the window, up to one sample
+        period later.
     freeze_gc : bool
         After the warm-up, move every object alive (the model, the libraries) out of the
         garbage collector's reach (``gc.freeze``) while the runner runs: a full collection

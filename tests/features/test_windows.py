@@ -293,8 +293,8 @@ def test_a_watermark_earns_no_early_close_lead() -> None:
 
 def test_close_early_on_the_last_sample_before_the_end() -> None:
     # motors at 100 Hz with +-1 ms jitter: with close_early, the window [0, 10) closes on the
-    # motor sample just before 10 s (within half the smallest interval seen) instead of
-    # waiting for the next one; streamed in random blocks, rows equal the batch's
+    # motor sample just before 10 s (within the smallest interval seen) instead of waiting
+    # for the next one; streamed in random blocks, rows equal the batch's
     imu, motors = synth(30.0, jitter=0.1, seed=2)
     motors.loc[[0, 1000], "t"] = [0.0, 9.9995]  # the cycle due at 10 s, stamped just before
     batch = extract_windows(imu, motors, CFG, window_s=10.0, hop_s=5.0)
@@ -311,7 +311,9 @@ def test_close_early_on_the_last_sample_before_the_end() -> None:
 
     ex, rows = run(both)
     assert [r["t_end"] for r in rows] == [10.0]
-    assert 0.0 < ex.lead_s("motors") < 0.005 and not ex.measuring("motors")
+    smallest = float(np.diff(motors[motors.t < 10.0].t.to_numpy()).min())
+    assert ex.lead_s("motors") == pytest.approx(smallest, rel=1e-8) and smallest > 0.008
+    assert not ex.measuring("motors")
     assert run(())[1] == []  # the first rule: a motor sample at or after 10 s
     assert StreamingExtractor(CFG, 10.0, 5.0, close_early=both).lead_s("imu") == 0.0
     # a motor sample stamped before 10 s that still comes: left out of [0, 10) (counted),
@@ -322,3 +324,92 @@ def test_close_early_on_the_last_sample_before_the_end() -> None:
     assert ex.late == {"imu": 0, "motors": 1}
     with pytest.raises(FeatureError, match="unknown stream"):
         StreamingExtractor(CFG, close_early=("gps",))
+
+
+def _grid(imu: pd.DataFrame, motors: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The streams on exact whole-ns grids (400 Hz and 100 Hz from 0): both share the
+    window ends, as a simulated run's do."""
+    imu, motors = imu.copy(), motors.copy()
+    imu["t"] = np.arange(len(imu)) * 2_500_000 / 1e9
+    motors["t"] = np.arange(len(motors)) * 10_000_000 / 1e9
+    return imu, motors
+
+
+def _push_until(ex: StreamingExtractor, df: pd.DataFrame, cols, push, t_hi: float, **kw):
+    part = df[df.t < t_hi]
+    return push(*(part[c].to_numpy() for c in cols), **kw)
+
+
+def test_a_grid_sharing_the_window_ends_closes_one_period_early() -> None:
+    # the samples one period before 10 s complete [0, 10): the next ones come a period
+    # later, at 10 s, outside the half-open window; the row is the batch's, nothing late
+    imu, motors = _grid(*synth(30.0, seed=3))
+    batch = extract_windows(imu, motors, CFG, window_s=10.0, hop_s=5.0)
+    for early, want in (((), []), (("imu", "motors"), [10.0])):
+        ex = StreamingExtractor(CFG, 10.0, 5.0, close_early=early)
+        rows = _push_until(ex, motors, MOTOR_COLUMNS, ex.push_motors, 10.0)
+        rows += _push_until(ex, imu, IMU_COLUMNS, ex.push_imu, 10.0)
+        assert [r["t_end"] for r in rows] == want
+        assert ex.lead_s("imu") == (pytest.approx(0.0025, rel=1e-8) if early else 0.0)
+    both = ("imu", "motors")
+    stream = _stream(imu, motors, 5, config=CFG, window_s=10.0, hop_s=5.0, close_early=both)
+    pd.testing.assert_frame_equal(stream, batch, check_exact=False, rtol=1e-12, atol=0.0)
+
+
+def _slewed_imu() -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """IMU host times = device times + an offset that drops a quarter step at the sample
+    due at 10 s (a read with a new latency floor, taken in as StreamLogger slews): that
+    sample is stamped 0.625 ms before the end of [0, 10)."""
+    imu, motors = _grid(*synth(30.0, seed=4))
+    device_ns = np.arange(len(imu), dtype=np.int64) * 2_500_000
+    host_ns = device_ns - np.where(device_ns >= 10_000_000_000, 625_000, 0)
+    imu["t"] = host_ns / 1e9
+    return imu, motors, imu.assign(device_t_ns=device_ns)
+
+
+def test_slewed_host_times_bound_the_lead_by_the_device_clock() -> None:
+    # the slew on the IMU's device clock (a quarter step) bounds its lead to 3/4 of a
+    # period: the sample 2.5 ms before 10 s does not close [0, 10), the slewed one (inside)
+    # does; no sample is late and the rows are the batch's
+    imu, motors, with_clock = _slewed_imu()
+    clock = with_clock.device_t_ns.to_numpy() / 1e9
+    batch = extract_windows(with_clock, motors, CFG, window_s=10.0, hop_s=5.0)
+    ex = StreamingExtractor(CFG, 10.0, 5.0, close_early=("imu",), clock_slew={"imu": 0.25})
+    ex.push_motors(*(motors[c].to_numpy() for c in MOTOR_COLUMNS))
+    n = int(np.searchsorted(imu.t.to_numpy(), 9.999))
+    cols = [imu[c].to_numpy() for c in IMU_COLUMNS]
+    assert ex.push_imu(*(c[:n] for c in cols), clock=clock[:n]) == []
+    assert ex.lead_s("imu") == pytest.approx(0.75 * 0.0025, rel=1e-8)
+    rows = ex.push_imu(*(c[n : n + 1] for c in cols), clock=clock[n : n + 1])
+    assert [r["t_end"] for r in rows] == [10.0]  # closed on the slewed sample, inside
+    rows += ex.push_imu(*(c[n + 1 :] for c in cols), clock=clock[n + 1 :]) + ex.flush()
+    assert ex.late == {"imu": 0, "motors": 0}
+    pd.testing.assert_frame_equal(
+        rows_to_frame(rows), batch, check_exact=False, rtol=1e-12, atol=0.0
+    )
+
+
+def test_a_sample_under_the_bound_comes_late_counted_and_kept() -> None:
+    # judged on its host intervals alone (no clock slew given), the IMU's lead is a full
+    # period: [0, 10) closes on the sample 2.5 ms before its end, and the slewed sample
+    # stamped inside it comes late: counted, left out of [0, 10) only, every later
+    # window's row the batch's
+    imu, motors, with_clock = _slewed_imu()
+    batch = extract_windows(with_clock, motors, CFG, window_s=10.0, hop_s=5.0)
+    ex = StreamingExtractor(CFG, 10.0, 5.0, close_early=("imu",))
+    rows = ex.push_motors(*(motors[c].to_numpy() for c in MOTOR_COLUMNS))
+    rows += _push_until(ex, imu, IMU_COLUMNS, ex.push_imu, 9.999)
+    assert [r["t_end"] for r in rows] == [10.0]
+    rest = imu[imu.t >= 9.999]
+    rows += ex.push_imu(*(rest[c].to_numpy() for c in IMU_COLUMNS)) + ex.flush()
+    assert ex.late == {"imu": 1, "motors": 0}
+    got = rows_to_frame(rows)
+    assert got.t_end.tolist() == batch.t_end.tolist()
+    assert got.n_imu.iloc[0] == batch.n_imu.iloc[0] - 1
+    pd.testing.assert_frame_equal(
+        got.iloc[1:].reset_index(drop=True),
+        batch.iloc[1:].reset_index(drop=True),
+        check_exact=False,
+        rtol=1e-12,
+        atol=0.0,
+    )
