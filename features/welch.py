@@ -182,17 +182,35 @@ def segment_powers(segs: np.ndarray, window: str, nperseg: int) -> np.ndarray:
     """Squared magnitude of the spectrum of each segment of ``segs`` (..., segment,
     nperseg), mean-detrended and windowed: (..., segment, n_freq) (``re^2 + im^2``, one
     array: a kept segment is one array to stack, not two)."""
+    w, _ = _window(window, nperseg)
+    if segs.ndim > 2 and segs.shape[0] > 1 and segs.nbytes > _CACHE_BYTES:
+        # a batch of several streams (the IMU axes): one stream at a time, so that its
+        # temporaries stay in the cache (2x faster for six axes of 69 segments; the same
+        # operations per segment, so the same bits)
+        p = np.empty((*segs.shape[:-1], nperseg // 2 + 1))
+        for k in range(segs.shape[0]):
+            _powers(segs[k], w, p[k])
+        return p
+    return _powers(segs, w)
+
+
+def _powers(segs: np.ndarray, w: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """:func:`segment_powers` with the window ``w``, into ``out`` when given."""
     from scipy.fft import rfft
 
-    w, _ = _window(window, nperseg)
     # in place where it can be: each fresh temporary of a batch is page faults, not FLOPs
     d = segs - segs.mean(axis=-1, keepdims=True)
     d *= w
     S = rfft(d, axis=-1)
     del d
-    p = np.square(S.real)
+    p = np.square(S.real, out=out)
     p += np.square(S.imag)
     return p
+
+
+# The segments of a batch above this size are transformed one stream at a time [bytes]:
+# about half a core's L2 cache, which holds a stream's segments and their spectrum.
+_CACHE_BYTES = 1 << 20
 
 
 def _density(P: np.ndarray, *, fs: float, nperseg: int, window: str, segments: int) -> None:

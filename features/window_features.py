@@ -73,10 +73,15 @@ from tracksense.features.table import (
     IMU_BANDS_HZ,
     band_column,
 )
-from tracksense.features.welch import SegmentSpectra, welch_psd_windows
+from tracksense.features.welch import SegmentSpectra, segment_views, welch_psd_windows
 from tracksense.features.window_settings import Spans, WindowSettings, group_rows
 
-__all__ = ["IMU_COLUMNS", "MOTOR_COLUMNS", "compute_windows", "statistics_band_warning"]
+__all__ = [
+    "IMU_COLUMNS",
+    "MOTOR_COLUMNS",
+    "compute_windows",
+    "statistics_band_warning",
+]
 
 IMU_COLUMNS = ("t", *IMU_AXES)
 MOTOR_COLUMNS = ("t", "current_left", "current_right", "speed_left", "speed_right")
@@ -196,11 +201,7 @@ def _imu_features(
         nps = int(min(round(seg * fs[sel[0]]), length))
         fsel = fs[sel]
         means = {}
-        if len(sel) == 1:  # the live loop: a view of the window's samples (rows contiguous)
-            a = int(i0[sel[0]])
-            X = data[:, None, a : a + length]
-        else:  # per axis: (window, sample)
-            X = data[:, i0[sel][:, None] + np.arange(length)]
+        X = segment_views(data, i0[sel], length)  # per axis: (window, sample)
         # every axis and window in one call, the segments that windows share once
         f1, P_all = welch_psd_windows(
             data, i0[sel], length=length, fs=1.0, nperseg=nps, t=t, spectra=spectra
@@ -426,11 +427,7 @@ def _current_shape(
     band_hz = config.statistics_hz()[1]
     n = s.mi1 - s.mi0
     for sel in group_rows(rows, n[rows][:, None]):
-        c = int(s.mi0[sel[0]])
-        if sel.size == 1:  # the live loop: a view of the window's samples
-            il, ir = s.mot_data[:2, None, c : c + int(n[sel[0]])]
-        else:
-            il, ir = s.mot_data[:2, s.mi0[sel][:, None] + np.arange(int(n[sel[0]]))]
+        il, ir = segment_views(s.mot_data[:2], s.mi0[sel], int(n[sel[0]]))
         # magnitudes, as the level statistics (motor_window): turning on the spot drives one
         # side backwards
         stats = current_shape(

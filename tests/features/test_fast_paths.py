@@ -363,3 +363,19 @@ def test_filter_memo_resumes_where_the_inputs_agree_to_the_bit() -> None:
     x, P = _per_row(z[None], h[None], np.ones((1, z.size), bool), **{**kw, "R": 2e-3})
     assert other.run(z, h, **{**kw, "R": 2e-3}) == (float(x[0]), float(P[0]))
     assert other.resumed == 0  # other noises: nothing taken from the kept run
+
+
+def test_segment_powers_of_a_large_batch_stream_by_stream_equal_those_of_each_segment() -> None:
+    from tracksense.features.welch import segment_powers, segment_views
+
+    # six IMU axes x 69 segments of 800 samples: above the cache size, so transformed one
+    # axis at a time; every segment's powers as those of the segment alone, to the bit
+    x = np.random.default_rng(5).normal(size=(6, 69 * 400 + 400)) + 9.81
+    segs = segment_views(x, np.arange(69) * 400, 800)
+    assert segs.nbytes > 1 << 20
+    big = segment_powers(segs, "hann", 800)
+    assert big.shape == (6, 69, 401)
+    for k, j in ((0, 0), (2, 33), (5, 68)):
+        np.testing.assert_array_equal(big[k, j], segment_powers(segs[k, j : j + 1], "hann", 800)[0])
+    # and as a small batch of all axes at once (one call)
+    np.testing.assert_array_equal(big[:, :4], segment_powers(segs[:, :4], "hann", 800))
