@@ -405,7 +405,8 @@ def main() -> int:
     )  # fmt: skip
     ap.add_argument(
         "--against", metavar="REV",
-        help="the run without a client of git revision REV beside this tree's (--foxglove off)",
+        help="the run without a client of git revision REV (or of the tracksense import "
+        "path in folder REV) beside this tree's (--foxglove off)",
     )  # fmt: skip
     ap.add_argument("--train-only", metavar="OUT", help=argparse.SUPPRESS)
     ap.add_argument("--child", choices=("off", "on"), help=argparse.SUPPRESS)
@@ -433,7 +434,10 @@ def main() -> int:
           f"{what} side by side", file=sys.stderr)  # fmt: skip
     load0 = _load()
     with tempfile.TemporaryDirectory() as tmp:
-        base = _tree_path(args.against, Path(tmp)) if args.against else None
+        base = None
+        if args.against:  # a folder: an import path as _tree_path makes (a patched tree)
+            base = Path(args.against)
+            base = base if base.is_dir() else _tree_path(args.against, Path(tmp))
         runs = _run_children(model_path, args, modes, base)
     extra = f" --against {args.against}" if args.against else f" --foxglove {args.foxglove}"
     print(f"\nreproduce: .venv/bin/python benchmarks/bench_live.py --schedule {args.schedule} "
@@ -465,7 +469,7 @@ def _print_runs(runs: dict, speed: float, against: str = "") -> None:
     """The figures of each run side by side: without a client, with one (or the tree of
     ``against`` without one), and the change."""
     names = {"off": "this tree" if against else "no client", "on": "Foxglove client"}
-    names["base"] = against[:8]
+    names["base"] = Path(against).name[:8]
     cols = list(runs)
     r0 = runs[cols[0]]
     print(f"window {r0['window_s']:g} s, hop {r0['hop_s']:g} s")

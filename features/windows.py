@@ -50,6 +50,7 @@ from tracksense.features.window_features import (
 )
 from tracksense.features.window_grid import windows_with_samples
 from tracksense.features.window_settings import WindowSettings
+from tracksense.features.window_warm import synthetic_drive
 
 _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
@@ -89,21 +90,16 @@ def warm_window(
     finds the code paths of every feature family and scipy's FFT plans and window caches
     warm at its sizes. Their rows; only timing changes."""
     ex = StreamingExtractor(config, window_s, hop_s, on_warning=lambda _line: None)
-    span = ex.window_s + 2.0 * ex.hop_s
-    ti = np.arange(0.0, span, 1.0 / config.sensors.imu_rate_hz)
-    tm = np.arange(0.0, span, 1.0 / config.sensors.motor_rate_hz)
-    rng = np.random.default_rng(0)
     # the first window mostly straight (mu_R), the second mostly turning (equivalent track)
-    yaw = np.where(tm >= ex.window_s - 0.6 * ex.hop_s, 0.5, 0.0)  # rad/s
-    v, dv = 0.8, 1.25 * yaw  # m/s (track 1.25 m)
-    cur = 20.0 + 5.0 * yaw + rng.normal(0.0, 0.5, (2, tm.size))
-    f = 0.25 * config.sensors.imu_rate_hz * rng.uniform(0.05, 0.2)  # a vibration line
-    acc = rng.normal(0.0, 0.05, (3, ti.size))
-    acc[2] += 9.81 + np.sin(2 * np.pi * f * ti)
-    gyro = rng.normal(0.0, 0.01, (3, ti.size))
-    gyro[2] += np.interp(ti, tm, yaw)
-    rows = ex.push_motors(tm, cur[0], cur[1], v - dv, v + dv)
-    rows += ex.push_imu(ti, *acc, *gyro)
+    imu, mot = synthetic_drive(
+        config,
+        ex.window_s + 2.0 * ex.hop_s,
+        ex.window_s - 0.6 * ex.hop_s,
+        config.sensors.imu_rate_hz,
+        config.sensors.motor_rate_hz,
+    )
+    rows = ex.push_motors(*mot)
+    rows += ex.push_imu(*imu)
     return rows + ex.flush()
 
 

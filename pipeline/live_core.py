@@ -21,7 +21,6 @@ with ``invalid_window`` and is never classified.
 from __future__ import annotations
 
 import contextlib
-import copy
 import math
 import time
 from collections import deque
@@ -72,14 +71,6 @@ AHEAD_FRACTION = 0.4
 HELD_BLOCKS = 4096  # blocks kept while waiting for the second stream's first sample
 RECENT_BLOCKS = 256  # sample-time history kept for latency bookkeeping
 NOT_DUE_NS = 2**63 - 1  # a due time no sample reaches (window ends not known yet)
-# Feature families a valid window often lacks, by its manoeuvre: no turn long enough (no
-# equivalent track), no straight run (no mu_R), no current peak. Their NaN patterns are
-# warmed in the gate before the first window (LiveClassifier.warm_up).
-USUAL_NAN_GROUPS = (
-    ("equivalent_track", "equivalent_track_var"),
-    ("mu_r",),
-    ("current_peak_height",),
-)
 
 
 def _feature_names(model: Any) -> list[str]:
@@ -242,6 +233,7 @@ class LiveClassifier:
             "held_drops": 0,
         }
         self.row_sink: Callable[[dict[str, Any]], None] | None = None  # every window's row
+        self.last_x: np.ndarray | None = None  # the last valid window's model features
         # every block pushed (stream, host ns, data), e.g. to a live view
         self.block_sink: Callable[[str, np.ndarray, np.ndarray], None] | None = None
         streams = (STREAM_IMU, STREAM_MOTORS)
@@ -256,25 +248,12 @@ class LiveClassifier:
     def warm_up(self) -> None:
         """Before data arrives: synthetic windows through a throwaway extractor, and the
         gate, model and a copy of the filter on their rows and on an all-NaN row, so that
-        the first window does not pay for lazy imports and first-call caches."""
-        from tracksense.features.windows import preload, warm_window
+        the first window does not pay for lazy imports and first-call caches
+        (:func:`~.live_warm.warm_start`)."""
+        from tracksense.pipeline.live_warm import warm_start
 
-        preload()
-        rows: list[dict[str, Any]] = []
-        with contextlib.suppress(Exception):  # a config that fails fails on real data too
-            rows = warm_window(self.config, self.extractor.window_s, self.extractor.hop_s)
-        self._warm_gate()
-        for row in rows:
-            if self.gate is not None:
-                names = self.gate.feature_names
-                with contextlib.suppress(Exception):
-                    self._gate_unknown(np.fromiter((row.get(c, math.nan) for c in names), float))
+        warm_start(self)
         if self.runtime is not None:
-            scratch = copy.deepcopy(self.filter)
-            xs = [np.fromiter((r.get(c, math.nan) for c in self.features), float) for r in rows]
-            for x in [*xs, np.full(len(self.features), math.nan), np.zeros(len(self.features))]:
-                with contextlib.suppress(Exception):  # as below: real windows report it
-                    scratch.update([math.exp(v) for v in self.runtime.log_proba_row(x)], True)
             return
         import pandas as pd
 
@@ -284,27 +263,17 @@ class LiveClassifier:
         with contextlib.suppress(Exception):
             self.model.predict_proba(X)
 
-    def _gate_unknown(self, x: np.ndarray) -> bool:
+    def gate_unknown(self, x: np.ndarray) -> bool:
         """The gate's verdict on one window (its one-row path when it has one)."""
         one = getattr(self.gate, "row_is_unknown", None)
         return bool(one(x)) if one is not None else bool(self.gate.is_unknown(x)[0])
 
-    def _warm_gate(self) -> None:
-        """Fill the gate's per-NaN-pattern cache with the patterns valid windows usually
-        have (each combination of :data:`USUAL_NAN_GROUPS`): a pattern's first window
-        would pay ~0.3-0.5 ms for its marginal precisions. Only timing changes."""
-        if self.gate is None:
-            return
-        names = list(self.gate.feature_names)
-        groups = [[names.index(c) for c in g if c in names] for g in USUAL_NAN_GROUPS]
-        groups = [g for g in groups if g]
-        for mask in range(1 << len(groups)):
-            x = np.zeros(len(names))
-            for j, g in enumerate(groups):
-                if mask >> j & 1:
-                    x[g] = math.nan
-            with contextlib.suppress(Exception):  # real windows report a broken gate
-                self._gate_unknown(x)
+    def measured_rates(self) -> tuple[float, float] | None:
+        """The IMU and motor rates [Hz] measured on the streams, once both are fixed."""
+        r = self.extractor.rates
+        if not (r[STREAM_IMU].frozen and r[STREAM_MOTORS].frozen):
+            return None
+        return (r[STREAM_IMU].hz, r[STREAM_MOTORS].hz)
 
     # -- input -------------------------------------------------------------------------
     def push_block(
@@ -343,12 +312,13 @@ class LiveClassifier:
         ``device_ns`` as in :meth:`push_block`)."""
         if self.t0_ns is None:
             raise TracksenseError("push_seconds needs t0_ns (the origin of the times)")
-        if len(t):
-            t_ns = self.t0_ns + np.round(np.asarray(t) * 1e9).astype(np.int64)
-            self.last_ns[stream] = max(self.last_ns.get(stream, 0), int(t_ns[-1]))
-            self._recent[stream].append(t_ns)
-            if self.block_sink is not None:
-                self.block_sink(stream, t_ns, np.asarray(data))
+        if len(t) == 0:
+            return []
+        t_ns = self.t0_ns + np.round(np.asarray(t) * 1e9).astype(np.int64)
+        self.last_ns[stream] = max(self.last_ns.get(stream, 0), int(t_ns[-1]))
+        self._recent[stream].append(t_ns)
+        if self.block_sink is not None:
+            self.block_sink(stream, t_ns, np.asarray(data))
         return self._push(stream, np.asarray(t, float), data, device_ns)
 
     def _push(self, stream: str, t: np.ndarray, d: np.ndarray, dev: Any) -> list[Decision]:
@@ -488,13 +458,14 @@ class LiveClassifier:
         x = None
         if self.runtime is not None:
             x = np.fromiter((row.get(c, math.nan) for c in self.features), float)
+            self.last_x = x
         if self.gate is not None:
             names = self.gate.feature_names
             if x is not None and names == self.features:
                 xg = x  # the usual case: the gate reads the model's own columns
             else:
                 xg = np.fromiter((row.get(c, math.nan) for c in names), float, len(names))
-            if self._gate_unknown(xg):
+            if self.gate_unknown(xg):
                 # far from every training window: no label, and no evidence for the filter
                 self.counts["out_of_distribution"] += 1
                 post = self.filter.update(None, False)

@@ -42,6 +42,8 @@ from tracksense.pipeline.live_core import (
     STREAM_MOTORS,
     LiveClassifier,
 )
+from tracksense.pipeline.live_replay import ClassifyListener, replay_through_engine
+from tracksense.pipeline.live_warm import WindowWarmer
 from tracksense.pipeline.sample_blocks import SampleBlocks
 
 __all__ = ["RAW_QUEUE_SIZE", "ClassifyListener", "LiveRunner", "replay_through_engine"]
@@ -66,6 +68,13 @@ HOLD_SWITCH_INTERVAL_S = 0.05
 # transport delay of a serial read.
 PROMPT_MARGIN_NS = 60_000_000
 FLUSH_INTERVAL_S = 1.0  # wall-time bound on what a crash can lose of the recording
+# The classifier thread warms the window path (live_warm.WindowWarmer, ~2-3 ms CPU) this
+# long before the data can complete the next window (wall): close to it, so that the
+# caches (and a power-managed core's clock) are still warm then, but with room for the
+# warm-up to end before the closing sample comes (it holds the classifier's lock) ...
+WARM_BEFORE_S = 0.012
+# ... and not at all with less than this left (a late wake-up would delay the window)
+WARM_MIN_S = 0.005
 _END = object()
 _SINKS = object()  # block queue marker: decisions held for the sinks (see _emit)
 
@@ -129,6 +138,11 @@ class LiveRunner:
         driver stamps frames on the host when it reads them (such times come in bursts).
         Else each stream's first sample after the end closes the window, up to one sample
         period later.
+    warm_windows : bool
+        Shortly before each window end (:data:`WARM_BEFORE_S`), the classifier thread runs a
+        throwaway window of features and decision (:class:`~.live_warm.WindowWarmer`):
+        on a quiet machine the window's own work then finds the caches warm. No output
+        changes.
     freeze_gc : bool
         After the warm-up, move every object alive (the model, the libraries) out of the
         garbage collector's reach (``gc.freeze``) while the runner runs: a full collection
@@ -151,9 +165,12 @@ class LiveRunner:
         queue_size: int = RAW_QUEUE_SIZE,
         switch_interval_s: float | None = SWITCH_INTERVAL_S,
         close_early: bool = True,
+        warm_windows: bool = True,
         freeze_gc: bool = True,
     ) -> None:
         self.classifier = classifier
+        self.warmer = WindowWarmer(classifier) if warm_windows else None
+        self._warmed_ns = NOT_DUE_NS  # the due time warmed for
         if close_early:
             host_stamped = getattr(can_driver, "timestamps", "") == "host"
             early = {STREAM_IMU} if host_stamped else {STREAM_IMU, STREAM_MOTORS}
@@ -334,10 +351,13 @@ class LiveRunner:
         next_check = time.monotonic()
         try:
             while True:
+                wait_s = self._warm_in_s()
                 try:
-                    item = self.block_q.get(timeout=TICK_S)
+                    item = self.block_q.get(timeout=min(TICK_S, max(wait_s, 0.0)))
                 except queue.Empty:
                     item = None
+                if item is None and wait_s <= TICK_S:
+                    self._warm()
                 if item is _END:
                     with self._clf_lock:
                         self._emit(clf.finish(), live=False)
@@ -359,6 +379,30 @@ class LiveRunner:
         except BaseException as err:  # a model failure stops the run, recording kept
             self._error = err
             self.engine.fail(err)
+
+    def _warm_in_s(self) -> float:
+        """Wall seconds until the window path is to be warmed for the next window end
+        (``inf``: not now; with no warmer, before the ends are known, or done)."""
+        due = max(self.blocks.due_ns.values())
+        if self.warmer is None or due == NOT_DUE_NS or due == self._warmed_ns:
+            return math.inf
+        return (due - self.clock.now()) / 1e9 / self.clock.speed - WARM_BEFORE_S
+
+    def _warm(self) -> None:
+        """Warm the window path once per window end, when nothing is queued and the data
+        cannot complete the window within :data:`WARM_MIN_S` (classifier thread)."""
+        due = max(self.blocks.due_ns.values())
+        if self.warmer is None or due == NOT_DUE_NS or due == self._warmed_ns:
+            return
+        left_s = (due - self.clock.now()) / 1e9 / self.clock.speed
+        if left_s > WARM_BEFORE_S:
+            return
+        self._warmed_ns = due
+        if left_s < WARM_MIN_S or not self.block_q.empty():
+            return
+        with self._clf_lock:
+            if due == max(self.blocks.due_ns.values()):  # no window closed meanwhile
+                self.warmer.run()
 
     def _push_block(
         self,
@@ -492,6 +536,7 @@ class LiveRunner:
         self._summary = {
             **self.classifier.counts,
             "late_samples": self.classifier.late_samples,
+            "warmed": self.warmer.runs if self.warmer is not None else 0,
             "drops": {**{k: v.drops for k, v in sources.items()}, **self.drops},
             "faults": {k: v.faults for k, v in sources.items()},
             "send_errors": self.send_errors,
@@ -525,91 +570,3 @@ def _status_db(config: VehicleConfig) -> Any:
 
     db = load_dbc(config.dbc_path())
     return db if any(m.name == TERRAIN_STATUS for m in db.messages) else None
-
-
-class ClassifyListener:
-    """The live loop's decode + classify as a plain engine listener, on the feed thread: raw
-    items -> StreamLogger -> SampleBlocks -> LiveClassifier -> ``on_decision``. What replay
-    runs over a recording-backed source (no wall-clock stale checks: a recording has no
-    silence to watch)."""
-
-    def __init__(self, classifier: LiveClassifier, on_decision: Callable[[Decision], None]) -> None:
-        self.classifier = classifier
-        self.on_decision = on_decision
-        self.blocks = SampleBlocks(self._push, max_age_s=0.0)
-        self.logger = StreamLogger(
-            None, classifier.config, on_motor=self.blocks.on_motor, on_imu=self.blocks.on_imu
-        )
-
-    def _push(
-        self, stream: str, t_ns: np.ndarray, data: np.ndarray, device_ns: np.ndarray | None
-    ) -> None:
-        for d in self.classifier.push_block(stream, t_ns, data, device_ns):
-            self.on_decision(d)
-
-    def on_items(self, items: Iterable[CanFrame | SerialChunk]) -> None:
-        for item in items:
-            if isinstance(item, CanFrame):
-                self.logger.on_can_frame(item)
-            else:
-                self.logger.on_serial_chunk(item)
-
-    def on_pass(self) -> None:
-        self.blocks.flush()
-
-    def on_stop(self) -> None:
-        self.logger.close()
-        self.blocks.flush()
-        for d in self.classifier.finish():
-            self.on_decision(d)
-
-
-def replay_through_engine(
-    path: str,
-    classifier: LiveClassifier,
-    *,
-    realtime: bool = False,
-    speed: float = 1.0,
-    on_decision: Callable[[Decision], None] | None = None,
-) -> list[Decision]:
-    """A recording's raw streams through the acquisition engine, as the live loop's drivers
-    go (:class:`~tracksense.drivers.recording_source.RecordingDriver` sources, paced on one
-    clock at ``speed`` when ``realtime``), decoded and classified by
-    :class:`ClassifyListener` (``on_decision`` gets each decision on the feed thread); the
-    decisions. The recording is refused at the end as ``extract`` would (unfinished, not
-    tracksense), a damaged chunk warned about once and skipped."""
-    from tracksense.drivers.recording.stream import require_tracksense
-    from tracksense.drivers.recording_source import RecordingDriver, ReplayClock
-
-    out: list[Decision] = []
-
-    def emit(d: Decision) -> None:
-        out.append(d)
-        if on_decision is not None:
-            on_decision(d)
-
-    clock = ReplayClock(speed)
-    can = RecordingDriver(path, "can", realtime=realtime, clock=clock)
-    imu = RecordingDriver(path, "imu", realtime=realtime, clock=clock, on_warning=_quiet)
-    engine = AcquisitionEngine(
-        [Source(d.stream, d) for d in (can, imu)],
-        ClassifyListener(classifier, emit),
-        name="replay",
-        feed_name="feed",
-        idle_s=0.005,
-    )
-    engine.open()
-    engine.start()
-    try:
-        while not (can.done and imu.done) and engine.error is None:
-            time.sleep(0.01)
-    finally:
-        engine.stop()
-    if engine.error is not None:
-        raise engine.error
-    require_tracksense(can.recording, allow_unfinished=False)
-    return out
-
-
-def _quiet(_line: str) -> None:
-    """The second driver's warnings: the first already said them."""

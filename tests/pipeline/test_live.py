@@ -734,3 +734,53 @@ def test_a_runner_that_fails_to_start_leaves_the_process_as_it_was(vehicle, mode
     finally:
         monkeypatch.undo()
         sim.close()
+
+
+def test_the_window_warmer_changes_no_row_or_decision(vehicle, model, training_table, tmp_path):
+    """A throwaway window of features and decision before every block (far more often than
+    the runner's once per window end) leaves every row and decision as without it."""
+    from tracksense.classifiers.gate import DistanceGate
+    from tracksense.classifiers.persistence import save_model
+    from tracksense.classifiers.runtime import load_runtime_gate
+    from tracksense.drivers.recording.reader import read_recording
+    from tracksense.pipeline.live_core import STREAM_IMU, STREAM_MOTORS, LiveClassifier
+    from tracksense.pipeline.live_warm import WindowWarmer
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    gate = load_runtime_gate(
+        save_model(model, tmp_path / "g.tsm", gate=DistanceGate().fit(training_table))
+    )
+    rec = read_recording(
+        simulate_recording(
+            vehicle, [("gravel", 9.0), ("mud", 9.0)], 18.0, tmp_path / "r.mcap", seed=7
+        )
+    )
+    imu_cols, mot_cols = ["ax", "ay", "az", "gx", "gy", "gz"], [
+        "current_left", "current_right", "speed_left", "speed_right"
+    ]  # fmt: skip
+
+    def run(warm: bool) -> tuple[list[dict], list]:
+        clf = LiveClassifier(model, vehicle, window_s=W, hop_s=H, t0_ns=rec.start_ns, gate=gate)
+        rows: list[dict] = []
+        clf.row_sink = rows.append
+        warmer = WindowWarmer(clf) if warm else None
+        out = []
+        for a in np.arange(0.0, rec.duration_s + 0.5, 0.5):  # half-second blocks, in order
+            for stream, df, cols in ((STREAM_IMU, rec.imu, imu_cols),
+                                     (STREAM_MOTORS, rec.motors, mot_cols)):  # fmt: skip
+                part = df[(df.t >= a) & (df.t < a + 0.5)]
+                if warmer is not None:
+                    warmer.run()
+                dev = part["device_t_ns"].to_numpy() if stream == STREAM_IMU else None
+                out += clf.push_seconds(stream, part.t.to_numpy(), part[cols].to_numpy(), dev)
+        out += clf.finish()
+        if warmer is not None:
+            assert warmer.runs > 0 and clf.last_x is not None
+        return rows, out
+
+    (rows_a, out_a), (rows_b, out_b) = run(False), run(True)
+    assert len(rows_a) >= 5 and sum(d.valid for d in out_a) >= 3
+    pd.testing.assert_frame_equal(pd.DataFrame(rows_b), pd.DataFrame(rows_a), check_exact=True)
+    assert [(d.t, d.label, d.reason, d.probabilities, d.raw_probabilities) for d in out_b] == [
+        (d.t, d.label, d.reason, d.probabilities, d.raw_probabilities) for d in out_a
+    ]

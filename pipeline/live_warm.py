@@ -1,0 +1,131 @@
+"""Warming the live classifier's path: once before data comes, and before every window end.
+
+:func:`warm_start` runs synthetic windows through a throwaway extractor and the gate, model
+and a copy of the filter on their rows, so that the first window does not pay for lazy
+imports and first-call caches. :class:`WindowWarmer` repeats a small part of that shortly
+before each window end (the live runner calls it from the classifier thread): a throwaway
+feature extraction on synthetic arrays made once and a throwaway decision on the last
+window's features, so that the window's own work finds its code and data in the caches.
+On a quiet machine the hop between two windows leaves them cold (the decision's CPU p99
+1.30 ms quiet, 0.58 ms under load, where the caches stay busy with the same libraries).
+Nothing either computes is kept: the live objects' state is not touched (the filter
+updated is a copy), and the caches they fill (the gate's per-NaN-pattern precisions, FFT
+plans) hold values that do not depend on who filled them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from tracksense.pipeline.live_core import LiveClassifier
+
+__all__ = ["USUAL_NAN_GROUPS", "WindowWarmer", "warm_gate", "warm_start"]
+
+# Feature families a valid window often lacks, by its manoeuvre: no turn long enough (no
+# equivalent track), no straight run (no mu_R), no current peak. Their NaN patterns are
+# warmed in the gate before the first window.
+USUAL_NAN_GROUPS = (
+    ("equivalent_track", "equivalent_track_var"),
+    ("mu_r",),
+    ("current_peak_height",),
+)
+
+
+def warm_gate(clf: LiveClassifier) -> None:
+    """Fill the gate's per-NaN-pattern cache with the patterns valid windows usually have
+    (each combination of :data:`USUAL_NAN_GROUPS`): a pattern's first window would pay
+    ~0.3-0.5 ms for its marginal precisions. Only timing changes."""
+    if clf.gate is None:
+        return
+    names = list(clf.gate.feature_names)
+    groups = [[names.index(c) for c in g if c in names] for g in USUAL_NAN_GROUPS]
+    groups = [g for g in groups if g]
+    for mask in range(1 << len(groups)):
+        x = np.zeros(len(names))
+        for j, g in enumerate(groups):
+            if mask >> j & 1:
+                x[g] = math.nan
+        with contextlib.suppress(Exception):  # real windows report a broken gate
+            clf.gate_unknown(x)
+
+
+def warm_start(clf: LiveClassifier) -> None:
+    """Before data arrives: synthetic windows through a throwaway extractor, and the gate,
+    the runtime model and a copy of the filter on their rows and on an all-NaN row."""
+    from tracksense.features.windows import preload, warm_window
+
+    preload()
+    rows: list[dict[str, Any]] = []
+    with contextlib.suppress(Exception):  # a config that fails fails on real data too
+        rows = warm_window(clf.config, clf.extractor.window_s, clf.extractor.hop_s)
+    warm_gate(clf)
+    for row in rows:
+        if clf.gate is not None:
+            names = clf.gate.feature_names
+            with contextlib.suppress(Exception):
+                clf.gate_unknown(np.fromiter((row.get(c, math.nan) for c in names), float))
+    if clf.runtime is None:
+        return
+    scratch = copy.deepcopy(clf.filter)
+    xs = [np.fromiter((r.get(c, math.nan) for c in clf.features), float) for r in rows]
+    for x in [*xs, np.full(len(clf.features), math.nan), np.zeros(len(clf.features))]:
+        with contextlib.suppress(Exception):  # real windows report it
+            scratch.update([math.exp(v) for v in clf.runtime.log_proba_row(x)], True)
+
+
+class WindowWarmer:
+    """A throwaway window of the live path, run shortly before each window end.
+
+    :meth:`run`: the window feature code on synthetic data at the streams' rates (made
+    once, :class:`~tracksense.features.window_warm.FeatureWarmer`), then the gate, the
+    runtime model and a copy of the filter on the last classified window's features (zeros
+    before one). Its caller holds the classifier's lock: the runtime model computes in
+    preallocated arrays.
+
+    Parameters
+    ----------
+    clf : LiveClassifier
+    """
+
+    def __init__(self, clf: LiveClassifier) -> None:
+        from tracksense.features.window_warm import FeatureWarmer
+
+        self.clf = clf
+        cfg = clf.config
+        ex = clf.extractor
+        self.features = FeatureWarmer(
+            cfg, ex.window_s, cfg.sensors.imu_rate_hz, cfg.sensors.motor_rate_hz, ex.settings
+        )
+        self._rates = (cfg.sensors.imu_rate_hz, cfg.sensors.motor_rate_hz)
+        self._scratch = copy.deepcopy(clf.filter) if clf.runtime is not None else None
+        self._zeros = np.zeros(len(clf.features))
+        self.runs = 0
+
+    def run(self) -> None:
+        """One throwaway feature extraction and decision (errors are the real windows' to
+        report)."""
+        clf = self.clf
+        rates = clf.measured_rates()
+        if rates is not None and rates != self._rates:  # the window's sizes follow them
+            from tracksense.features.window_warm import FeatureWarmer
+
+            ex = clf.extractor
+            self.features = FeatureWarmer(clf.config, ex.window_s, *rates, ex.settings)
+            self._rates = rates
+        with contextlib.suppress(Exception):
+            self.features.run()
+        x = clf.last_x if clf.last_x is not None else self._zeros
+        with contextlib.suppress(Exception):
+            if clf.gate is not None:
+                names = clf.gate.feature_names
+                clf.gate_unknown(x if names == clf.features else np.zeros(len(names)))
+            if clf.runtime is not None and self._scratch is not None:
+                proba = [math.exp(v) for v in clf.runtime.log_proba_row(x)]
+                self._scratch.update(proba, True)
+        self.runs += 1
