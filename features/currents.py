@@ -196,8 +196,17 @@ def current_shape(
         grids = band_grids(terms, k, n, oversample=PEAK_OVERSAMPLE, exact_length=True)
     out["current_std"] = std
     for rows, grid in grids:
-        _shape(grid, rows, mean[rows], std[rows], n / fs[rows], out, prominence_std)
+        # a few windows at a time: their grids' temporaries stay in the cache (each row's
+        # statistics its own, whatever the rows beside it)
+        for a in range(0, rows.size, _SHAPE_ROWS):
+            r = rows[a : a + _SHAPE_ROWS]
+            _shape(grid[a : a + _SHAPE_ROWS], r, mean[r], std[r], n / fs[r], out, prominence_std)
     return out
+
+
+# Windows whose shape statistics are taken together (4 grids of 6404 points: ~200 KB each
+# temporary)
+_SHAPE_ROWS = 4
 
 
 def _shape(

@@ -139,13 +139,35 @@ def welch_psd_windows(
                 ..., None, :
             ]
         else:
-            P = spectra.powers(x, tt, first, nperseg, window, keep_from=keep)[..., which, :]
-            P = P.sum(axis=-2)
+            pw = spectra.powers(x, tt, first, nperseg, window, keep_from=keep)
+            P = _window_sums(pw, which)
     else:
         pw = segment_powers(segment_views(x, first, nperseg), window, nperseg)
-        P = pw.sum(axis=-2)[..., None, :] if which is None else pw[..., which, :].sum(axis=-2)
+        P = pw.sum(axis=-2)[..., None, :] if which is None else _window_sums(pw, which)
     _density(P, fs=fs, nperseg=nperseg, window=window, segments=n_seg)
     return _freqs(nperseg, float(fs)), P
+
+
+def _window_sums(pw: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """``pw[..., which, :].sum(axis=-2)``: each window's sum over its segments (``which``
+    (windows, segments) indexes the segment axis of ``pw``). Windows whose segments run
+    on evenly (a steady stream's hops) are summed through a strided view instead of a
+    gathered copy: the same additions in the same order, so the same bits."""
+    from numpy.lib.stride_tricks import as_strided
+
+    w, m = which.shape
+    hop = int(which[1, 0] - which[0, 0]) if w > 1 else 0
+    run = which[0, 0] + hop * np.arange(w)[:, None] + np.arange(m)
+    if w < 2 or hop < 1 or not np.array_equal(which, run):
+        return pw[..., which, :].sum(axis=-2)
+    s = pw.strides
+    view = as_strided(
+        pw[..., int(which[0, 0]) :, :],
+        shape=(*pw.shape[:-2], w, m, pw.shape[-1]),
+        strides=(*s[:-2], hop * s[-2], s[-2], s[-1]),
+        writeable=False,
+    )
+    return view.sum(axis=-2)
 
 
 @lru_cache(maxsize=64)

@@ -379,3 +379,16 @@ def test_segment_powers_of_a_large_batch_stream_by_stream_equal_those_of_each_se
         np.testing.assert_array_equal(big[k, j], segment_powers(segs[k, j : j + 1], "hann", 800)[0])
     # and as a small batch of all axes at once (one call)
     np.testing.assert_array_equal(big[:, :4], segment_powers(segs[:, :4], "hann", 800))
+
+
+def test_welch_of_evenly_hopping_windows_equals_welch_of_each_window() -> None:
+    from tracksense.features.spectra import welch_psd, welch_psd_windows
+
+    # a steady stream's windows (10 s at a 5 s hop, 400 Hz): summed through a strided view
+    # of the shared segments' powers, the same bits as each window alone
+    x = np.random.default_rng(4).normal(size=(6, 30000)) + 9.81
+    starts = np.arange(13) * 2000
+    _, P = welch_psd_windows(x, starts, length=4000, fs=400.0, nperseg=800)
+    for j in (0, 6, 12):
+        _, want = welch_psd(x[:, starts[j] : starts[j] + 4000], fs=400.0, nperseg=800)
+        np.testing.assert_array_equal(P[:, j], want)
