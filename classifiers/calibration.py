@@ -359,7 +359,10 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
                 hop_s=windowing["hop_s"],
                 context_windows=windowing.get("context_windows", 0) if reads_context else 0,
             )
-            filt = make_filter(est, p_stay=p_stay, kappa=kappa)
+            # the physics recursion reads the bank's likelihoods calibrated as the final
+            # model's will be (T, share); the HMM is given the calibrated probabilities
+            calibration = (self.temperature_, self.epsilon_)
+            filt = make_filter(est, p_stay=p_stay, kappa=kappa, calibration=calibration)
             rows = X.iloc[test]
             if physics_model_of(est) is not None:
                 E = filt.batch_evidence(None, rows)

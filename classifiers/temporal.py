@@ -11,7 +11,9 @@ the terrain and whose transition matrix keeps the terrain with probability ``p_s
 hop; the classifier's per-window probabilities are its emission likelihoods, with no class
 prior divided out (the filter stores none, so none can come from test labels).
 :class:`PhysicsRecursionFilter` is the physics classifier's own recursion over its
-hypothesis bank (Ray's multiple-model filter).
+hypothesis bank (Ray's multiple-model filter); a calibrated bank's recursion reads its
+likelihoods through the same temperature and uniform share as its per-window
+probabilities.
 
 Evidence is tempered by ``kappa``, the hops one window's samples span
 (:func:`evidence_tempering`, overlap and causal context). Windows of one run also share its
@@ -35,6 +37,7 @@ __all__ = [
     "HmmForwardFilter",
     "PhysicsRecursionFilter",
     "TemporalFilter",
+    "calibrated_hypothesis_evidence",
     "evidence_tempering",
     "filter_runs",
     "fit_decision_floor",
@@ -256,17 +259,38 @@ class PhysicsRecursionFilter:
     ``l_j / kappa`` with the model's ``kappa``; class posterior = the sum over each class's
     hypotheses.
 
+    A calibrated bank's recursion reads the calibrated evidence, as the HMM reads calibrated
+    probabilities: the hypothesis log-likelihoods over the temperature T, and with the
+    uniform share e a window is, with probability e, one that says nothing of the
+    hypotheses (:func:`calibrated_hypothesis_evidence`). On BorealTC (run-grouped) the
+    bank's T is 3-4: its raw log-likelihood ratios overstate what a window of a new run
+    shows three- to four-fold, and multiplied over a run they put 1925 of 3065 decisions at
+    0.99 confidence, 0.81 right.
+
     Parameters
     ----------
     model : PhysicsHypothesisClassifier
         A fitted physics classifier.
     floor : float
         Uniform share of the reported class posterior, in [0, 0.5].
+    temperature : float
+        Calibration temperature T > 0 of the evidence (1: the bank's own likelihoods).
+    epsilon : float
+        Calibration uniform share e of the evidence, in [0, 0.5].
     """
 
-    def __init__(self, model: Any, *, floor: float = 0.0) -> None:
+    def __init__(
+        self, model: Any, *, floor: float = 0.0, temperature: float = 1.0, epsilon: float = 0.0
+    ) -> None:
         self.model = model
         self.floor = _check_floor(floor)
+        if not (temperature > 0 and 0.0 <= epsilon <= MAX_DECISION_FLOOR):
+            raise ValueError(
+                f"temperature must be > 0 and epsilon in [0, {MAX_DECISION_FLOOR}], got "
+                f"{temperature} and {epsilon}"
+            )
+        self.temperature = float(temperature)
+        self.epsilon = float(epsilon)
         self.kappa = float(model.kappa)
         self.classes = [str(c) for c in model.classes_]
         N = len(model.log_prior_)
@@ -281,10 +305,16 @@ class PhysicsRecursionFilter:
         self.log_x_post: F64 = self.model.log_prior_ - logsumexp(self.model.log_prior_)
 
     def batch_evidence(self, proba: ArrayLike, X: Any = None) -> F64:
-        """``l_j / kappa`` per window and hypothesis; ``X`` is the feature table."""
+        """Calibrated ``l_j / kappa`` per window and hypothesis; ``X`` is the feature table."""
         if X is None:
             raise ValueError("the physics recursion scores the feature rows, not probabilities")
-        return self.model.hypothesis_log_likelihood(X) / self.kappa
+        ll = self.model.hypothesis_log_likelihood(X)
+        return (
+            calibrated_hypothesis_evidence(
+                ll, self.model.log_prior_, self.temperature, self.epsilon
+            )
+            / self.kappa
+        )
 
     def evidence(self, proba: ArrayLike, row: Any = None) -> F64:
         return self.batch_evidence(proba, row)[0]
@@ -306,6 +336,31 @@ class PhysicsRecursionFilter:
         if not valid or row is None:
             return self.step(None)
         return self.step(self.evidence(proba, row))
+
+
+def calibrated_hypothesis_evidence(
+    log_lik: ArrayLike, log_prior: ArrayLike, temperature: float, epsilon: float
+) -> F64:
+    """Hypothesis log-likelihoods of a calibrated bank, (n, N), before tempering.
+
+    ``log((1 - e) exp(l_j / T) / Z + e)``, ``Z = sum_i pi_i exp(l_i / T)`` per window: the
+    likelihoods over the temperature, mixed with a likelihood that is the same for every
+    hypothesis (a window that says nothing of them) with weight e. One step from the prior
+    then gives ``(1 - e) r_c + e pi_c`` for class c, ``r`` the tempered posterior: the
+    calibrated probabilities' form, temperature and share per hypothesis. ``e = 0``:
+    ``l / T`` (Z is the same for every hypothesis and cancels in the recursion).
+    """
+    from scipy.special import logsumexp
+
+    a = np.asarray(log_lik, dtype=float) / float(temperature)
+    if epsilon <= 0.0:
+        return a
+    lp = np.asarray(log_prior, dtype=float)
+    log_z = logsumexp(a + (lp - logsumexp(lp)), axis=1, keepdims=True)
+    with np.errstate(invalid="ignore"):
+        e = np.logaddexp(math.log1p(-epsilon) + a - log_z, math.log(epsilon))
+    # a window that no hypothesis explains (every l_j = -inf) carries no evidence
+    return np.where(np.isfinite(log_z), e, 0.0)
 
 
 def _check_floor(floor: float) -> float:
@@ -332,19 +387,33 @@ def physics_model_of(model: Any) -> Any:
 
 
 def make_filter(
-    model: Any, *, p_stay: float = 0.9, kappa: float = 1.0, kind: str = "auto"
+    model: Any,
+    *,
+    p_stay: float = 0.9,
+    kappa: float = 1.0,
+    kind: str = "auto",
+    calibration: tuple[float, float] | None = None,
 ) -> TemporalFilter:
     """The temporal filter for ``model``, with its fitted ``decision_floor_`` (default 0).
 
     The physics recursion for a physics classifier, calibrated or not (``kind="auto"`` or
-    ``"physics"``), else the HMM forward filter (``"hmm"``, ``p_stay``, ``kappa``).
+    ``"physics"``), else the HMM forward filter (``"hmm"``, ``p_stay``, ``kappa``). The
+    recursion of a calibrated bank reads the calibration's ``(temperature_, epsilon_)``, or
+    ``calibration`` when given (an inner model, before its calibration is stored); the HMM
+    is given calibrated probabilities by its caller.
     """
     floor = float(getattr(model, "decision_floor_", 0.0))
     physics = physics_model_of(model)
     if kind == "physics" and physics is None:
         raise ValueError(f"{type(model).__name__} has no physics recursion")
     if kind in ("auto", "physics") and physics is not None:
-        return PhysicsRecursionFilter(physics, floor=floor)
+        if calibration is None and physics is not model:
+            calibration = (
+                float(getattr(model, "temperature_", 1.0)),
+                float(getattr(model, "epsilon_", 0.0)),
+            )
+        T, e = (1.0, 0.0) if calibration is None else calibration
+        return PhysicsRecursionFilter(physics, floor=floor, temperature=T, epsilon=e)
     return HmmForwardFilter(
         [str(c) for c in model.classes_], p_stay=p_stay, kappa=max(kappa, 1.0), floor=floor
     )

@@ -180,3 +180,52 @@ def test_hmm_step_in_floats_equals_the_matrix_form():
         np.testing.assert_allclose(out, 0.95 * x + 0.05 / 4, rtol=1e-12)
     with pytest.raises(ValueError):
         f.step([0.0, 0.0])  # evidence of another number of classes
+
+
+def test_calibrated_hypothesis_evidence_has_the_calibrated_probabilities_form():
+    """One step from the prior gives (1 - e) r + e pi per hypothesis (r the posterior of the
+    tempered likelihoods); e = 0 is l / T; a window no hypothesis explains says nothing."""
+    from scipy.special import logsumexp, softmax
+
+    from tracksense.classifiers.temporal import calibrated_hypothesis_evidence
+
+    rng = np.random.default_rng(2)
+    ll = rng.normal(0.0, 20.0, (50, 4))
+    log_prior = np.log([0.1, 0.2, 0.3, 0.4])
+    E = calibrated_hypothesis_evidence(ll, log_prior, 3.0, 0.08)
+    post = np.exp(E + log_prior - logsumexp(E + log_prior, axis=1, keepdims=True))
+    r = softmax(ll / 3.0 + log_prior, axis=1)
+    np.testing.assert_allclose(post, 0.92 * r + 0.08 * np.exp(log_prior), rtol=1e-10)
+    np.testing.assert_array_equal(calibrated_hypothesis_evidence(ll, log_prior, 3.0, 0.0), ll / 3)
+    dead = calibrated_hypothesis_evidence(np.full((1, 4), -np.inf), log_prior, 2.0, 0.1)
+    assert np.array_equal(dead, np.zeros((1, 4)))
+
+
+def test_a_calibrated_bank_and_its_floor_fit_read_the_calibrated_evidence():
+    """The recursion of a calibrated physics bank reads its T and uniform share (the HMM
+    gets calibrated probabilities; the bank's raw likelihoods were T = 3-4 times too sure
+    on BorealTC); an uncalibrated bank keeps its own likelihoods, bit for bit."""
+    from tracksense.classifiers.temporal import calibrated_hypothesis_evidence
+
+    segments = [(f"r{i}", lab) for i, lab in enumerate(list(TRUTH) * 3)]
+    train = physics_table(segments, seed=3)
+    train["t_end"] = train["t_start"] + 10.0
+    calibrated = TemperatureScaledClassifier(
+        PhysicsHypothesisClassifier(VEHICLE), inner_folds=3, dwell_s=60.0
+    ).fit(train)
+    f = make_filter(calibrated)
+    assert (f.temperature, f.epsilon) == (calibrated.temperature_, calibrated.epsilon_)
+    bank = calibrated.estimator_
+    ll = bank.hypothesis_log_likelihood(train)
+    expect = calibrated_hypothesis_evidence(
+        ll, bank.log_prior_, calibrated.temperature_, calibrated.epsilon_
+    )
+    np.testing.assert_allclose(f.batch_evidence(None, train), expect / bank.kappa, rtol=1e-12)
+    raw = make_filter(bank)
+    assert (raw.temperature, raw.epsilon) == (1.0, 0.0)
+    np.testing.assert_array_equal(raw.batch_evidence(None, train), ll / bank.kappa)
+    # the floor's fit: an inner model's recursion is given the calibration explicitly
+    g = make_filter(bank, calibration=(2.0, 0.1))
+    assert (g.temperature, g.epsilon) == (2.0, 0.1)
+    with pytest.raises(ValueError, match="temperature"):
+        make_filter(bank, calibration=(0.0, 0.1))

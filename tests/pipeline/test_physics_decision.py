@@ -1,0 +1,95 @@
+"""The decisions of a calibrated physics bank, live and offline: one recursion, fed the
+calibrated evidence (the calibration's temperature and uniform share) in both."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+W, H = 4.0, 2.0  # short windows keep the runs short
+
+
+@pytest.fixture(scope="module")
+def calibrated_case(tmp_path_factory, vehicle):
+    """A calibrated zero-shot bank fitted on a campaign of 2 runs per terrain, and a
+    gravel -> sand recording it has not seen."""
+    from tracksense.classifiers.calibration import TemperatureScaledClassifier
+    from tracksense.classifiers.physics import PhysicsHypothesisClassifier
+    from tracksense.pipeline.extract import extract_files
+    from tracksense.pipeline.simulate.run import simulate_campaign, simulate_recording
+
+    folder = tmp_path_factory.mktemp("physics_decision")
+    runs = simulate_campaign(
+        folder, runs_per_terrain=2, duration_s=40, seed=6, workers=2, progress=False
+    )
+    table = extract_files([r.path for r in runs], window_s=W, hop_s=H, workers=2, progress=False)
+    train = table.table[table.table["valid"]].reset_index(drop=True)
+    model = TemperatureScaledClassifier(
+        PhysicsHypothesisClassifier(vehicle=vehicle, calibrate=False),
+        inner_folds=2,
+        dwell_s=vehicle.classification.terrain_dwell_s,
+    ).fit(train, train["label"].to_numpy())
+    # whatever the small campaign fitted, the recursion must read these
+    model.temperature_, model.epsilon_, model.decision_floor_ = 2.5, 0.05, 0.1
+    path = simulate_recording(
+        vehicle, [("gravel", 20.0), ("sand", 20.0)], 40.0, folder / "gs.mcap", seed=9
+    )
+    return model, path
+
+
+def test_replayed_physics_decisions_equal_the_evaluate_filter(calibrated_case, vehicle, tmp_path):
+    from tracksense.classifiers.evaluation import EvaluationResult, filter_decisions
+    from tracksense.classifiers.persistence import save_model
+    from tracksense.classifiers.temporal import (
+        PhysicsRecursionFilter,
+        evidence_tempering,
+        filter_runs,
+        make_filter,
+        persistence_probability,
+    )
+    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.live import load_model_file
+    from tracksense.pipeline.replay import replay_recording
+
+    model, path = calibrated_case
+    live_model, _ = load_model_file(save_model(model, tmp_path / "p.tsm"))
+    filt = make_filter(live_model)
+    assert isinstance(filt, PhysicsRecursionFilter)
+    assert (filt.temperature, filt.epsilon, filt.floor) == (2.5, 0.05, 0.1)  # from the file
+    decisions = [
+        d for d in replay_recording(path, live_model, window_s=W, hop_s=H)
+        if np.isfinite(d.t_end)
+    ]  # fmt: skip
+    table = extract_recording(path, window_s=W, hop_s=H)
+    table["label"] = "gravel"
+    valid = table["valid"].to_numpy(bool)
+    assert valid.sum() > 0
+    rows = table[valid]
+    classes = np.asarray(model.classes_)
+    proba = model.predict_proba(rows)
+    result = EvaluationResult(
+        classes=classes,
+        y_true=rows["label"].to_numpy(),
+        y_pred=classes[np.argmax(proba, axis=1)].astype(object),
+        proba=proba,
+        fold=np.zeros(len(rows), int),
+        unknown=np.zeros(len(rows), bool),
+        cv="run",
+        classifier="calibrated",
+        folds=1,
+        test_groups=[set(table["recording"])],
+        estimators=[model],
+    )
+    p_stay = persistence_probability(hop_s=H, dwell_s=vehicle.classification.terrain_dwell_s)
+    offline = filter_decisions(
+        result, table, valid, p_stay=p_stay, kappa=evidence_tempering(window_s=W, hop_s=H)
+    )
+    live = np.array([[d.probabilities[str(c)] for c in classes] for d in decisions])
+    assert len(live) == len(table)
+    np.testing.assert_allclose(live[valid], offline.proba, rtol=1e-9, atol=1e-12)
+    # the bank's raw likelihoods (T = 1, no share) decide otherwise: the calibration counts
+    raw = PhysicsRecursionFilter(model.estimator_, floor=0.1)
+    E = raw.batch_evidence(None, rows)
+    t = rows["t_start"].to_numpy(float)
+    unc = filter_runs(raw, E, np.ones(len(rows), bool), rows["recording"].to_numpy(), t)
+    assert not np.allclose(unc, offline.proba, atol=1e-3)
