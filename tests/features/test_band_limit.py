@@ -61,3 +61,22 @@ def test_band_just_below_nyquist_is_nan_with_the_reason_and_a_warning_line(tmp_p
     valid = [r for r in rows if r["valid"]]
     assert valid and all(np.isnan(r["ax_std"]) for r in valid)
     assert all("imu_std,yaw_rate_abs_mean:band_above_nyquist" in r["nan_reasons"] for r in valid)
+
+
+def test_a_constant_window_has_exactly_zero_terms_and_one_that_only_looks_so_does_not():
+    from tracksense.features.band_limit import band_terms, band_variance
+
+    rng = np.random.default_rng(7)
+    x = rng.normal(5.0, 1.0, (4, 400))
+    x[1] = 5.25  # constant: no variation, exactly
+    x[2, [0, 1, -1]] = 3.0  # its first, second and last samples equal, the rest varies
+    x[3, :] = 1.0 / 3.0
+    x[3, 200] = np.nextafter(1.0 / 3.0, 1.0)  # one sample off by one ulp
+    terms, k = band_terms(x, np.full(4, 100.0), 20.0)
+    var = band_variance(terms, k, 400)
+    assert np.all(terms[1, 1:] == 0.0) and var[1] == 0.0
+    assert var[2] > 0.2 and var[3] > 0.0 and var[0] > 0.2  # ~0.4: the band holds 40 % of the noise
+    # each window's terms are those of the window alone
+    for w in range(4):
+        alone, _ = band_terms(x[w : w + 1], np.array([100.0]), 20.0)
+        np.testing.assert_array_equal(alone[0], terms[w])
