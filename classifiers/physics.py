@@ -28,6 +28,7 @@ drawbar-pull margin); :meth:`estimate_runs` refits the winning hypothesis on eac
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Sequence
 from typing import Any
 
@@ -52,7 +53,7 @@ from tracksense.classifiers.reference import (
 from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError, ModelError
 
-__all__ = ["PhysicsHypothesisClassifier"]
+__all__ = ["PhysicsHypothesisClassifier", "excitation_band_columns"]
 
 RECORDING = "recording"
 T_START = "t_start"
@@ -61,6 +62,28 @@ MEASUREMENT_VAR = {"equivalent_track": "equivalent_track_var"}
 OP_COLUMNS = ("speed_mean", "yaw_rate_abs_mean")  # the operating point's inputs
 SOIL_MODELS = ("bekker", "rigid")
 _VAR_FLOOR = 1e-6
+# band-power columns of the IMU axes (features/spectral: imu_<axis>_bp_<lo>_<hi>_db, "p" = ".")
+_BAND_COLUMN = re.compile(r"^imu_(ax|ay|az|gx|gy|gz)_bp_([0-9p]+)_([0-9p]+)_db$")
+
+
+def excitation_band_columns(columns: Any, band: tuple[float, float]) -> list[str]:
+    """IMU band-power columns whose band's geometric centre lies in ``band`` [Hz].
+
+    The fundamental band is where the track links or tyre lugs strike the ground at the
+    vehicle's speeds (``k v / pitch``); the terrain's roughness and stiffness show there
+    on every axis of a vehicle whose body is sprung only by its tyres or its road wheels.
+    A log-spaced band is in it when its geometric centre is.
+    """
+    out = []
+    for c in map(str, columns):
+        m = _BAND_COLUMN.match(c)
+        if m is None:
+            continue
+        lo, hi = (float(v.replace("p", ".")) for v in m.group(2, 3))
+        centre = float(np.sqrt(lo * hi))
+        if band[0] <= centre <= band[1]:
+            out.append(c)
+    return out
 
 
 class PhysicsHypothesisClassifier(
@@ -101,6 +124,16 @@ class PhysicsHypothesisClassifier(
         Off by default: measured run-grouped it raised the 11-column bank (simulator +13
         points per window, BorealTC +0.6) but doubled BorealTC's decision ECE (0.039 ->
         0.088) and cost the 4-channel bank 0.5-2 points (README, physics section).
+    model_discrepancy : bool
+        Calibrate each hypothesis's systematic error on its windows, linear in the
+        operating point (:func:`.physics_fit.fit_discrepancy`), on top of its physics;
+        False scores the forward model's mean as it is (the ablation).
+    vibration_bands : bool
+        Add to the scored columns the IMU band powers of every axis whose band lies in the
+        vehicle's ``fundamental_band_hz`` (:func:`excitation_band_columns`): the band where
+        the ground excites the vehicle through its links or lugs. Each is a per-terrain
+        Gaussian on the operating point; they correlate, so they want
+        ``residual_correlation``.
     """
 
     _non_json_params = ("vehicle", "hypotheses")
@@ -118,7 +151,9 @@ class PhysicsHypothesisClassifier(
         rigid_reference: str = "asphalt",
         soil_model: str = "bekker",
         max_nfev: int = 40,
-        residual_correlation: bool = False,
+        residual_correlation: bool = True,
+        model_discrepancy: bool = True,
+        vibration_bands: bool = True,
     ) -> None:
         self.vehicle = vehicle
         self.hypotheses = hypotheses
@@ -131,11 +166,15 @@ class PhysicsHypothesisClassifier(
         self.soil_model = soil_model
         self.max_nfev = max_nfev
         self.residual_correlation = residual_correlation
+        self.model_discrepancy = model_discrepancy
+        self.vibration_bands = vibration_bands
 
     def _wanted(self, table: Any) -> list[str]:
-        if self.features == "physics":
-            return list(tm.CHANNELS)
-        return super()._wanted(table)
+        base = list(tm.CHANNELS) if self.features == "physics" else super()._wanted(table)
+        if not self.vibration_bands:
+            return base
+        band = tuple(self._vehicle().features.fundamental_band_hz)
+        return base + [c for c in excitation_band_columns(table.columns, band) if c not in base]
 
     def _vehicle(self) -> VehicleConfig:
         if self.vehicle is not None:
@@ -271,7 +310,9 @@ class PhysicsHypothesisClassifier(
             h, _ = pf.fit_hypothesis(
                 h, Y, Ur, vehicle, gear, fit_gear=False, n_runs=n_runs, max_nfev=self.max_nfev
             )
-        if self.calibrate:
+        if self.calibrate and self.model_discrepancy:
+            h = pf.fit_discrepancy(h, Y, Ur, vehicle, gear, n_runs=n_runs)
+        elif self.calibrate:
             h = pf.residual_sigma(h, Y, Ur, vehicle, gear)
         return h, gear
 

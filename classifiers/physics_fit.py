@@ -33,6 +33,7 @@ from tracksense.errors import ModelError
 
 __all__ = [
     "PRIOR_SPREAD",
+    "fit_discrepancy",
     "fit_hypothesis",
     "fit_vibration",
     "gear_from_dict",
@@ -236,6 +237,59 @@ def residual_sigma(
     it)."""
     nan = (np.nan,) * len(tm.CHANNELS)
     return _residual_sigma(h, Y, U, vehicle, gear, (nan, nan))
+
+
+def fit_discrepancy(
+    h: tm.Hypothesis,
+    Y: dict[str, np.ndarray],
+    U: dict[str, np.ndarray],
+    vehicle: VehicleConfig,
+    gear: tm.RunningGear,
+    *,
+    n_runs: int,
+) -> tm.Hypothesis:
+    """``h`` with its model discrepancy and the channel spreads left after it.
+
+    The forward model is exact only in its physics: a drivetrain whose losses vary with
+    load, a tyre instead of a track, an unmodelled vibration path leave a systematic
+    error. Each channel's residual on the terrain's own windows is regressed on the
+    operating point, ``r = b0 + b1 s + b2 tau`` (Kennedy and O'Hagan's discrepancy), by
+    MAP: prior ``b ~ N(0, PRIOR_MODEL_SIGMA^2)`` (``b1`` per dB of track speed: a tenth
+    of it), the data's information divided by the windows per run (a run, not a window,
+    is the independent sample), so the physics carries what depends on load, grade, slip
+    and sinkage and the discrepancy only what the runs show beyond it, linear in track
+    speed and turn share. The physical parameters stay those of the physical fit.
+    Spreads: the RMS left, straight and turning; NaN where a channel was not measured
+    (:func:`share_noise_floor` fills it).
+    """
+    h = dataclasses.replace(h, discrepancy=())
+    pred = tm.forward(h, U, vehicle, gear)
+    s, tau = operating_point(U, vehicle)
+    A_all = np.column_stack([np.ones_like(s), s, tau])
+    turn = tau >= _TURN_SPLIT
+    coef, sig, sig_t = [], [], []
+    for k, c in enumerate(tm.CHANNELS):
+        r = Y[c] - pred[c][0] if c in Y else np.full(len(s), np.nan)
+        ok = np.isfinite(r) & np.isfinite(A_all).all(axis=1)
+        if ok.sum() < _MIN_ROWS:
+            coef.append((0.0, 0.0, 0.0))
+            sig.append(np.nan)
+            sig_t.append(np.nan)
+            continue
+        A, x = A_all[ok], r[ok]
+        noise = max(float(np.sqrt(np.mean(x**2))), 1e-9)
+        g = max(1.0, ok.sum() / max(n_runs, 1))
+        prior_sd = PRIOR_MODEL_SIGMA[k] * np.array([1.0, 0.1, 1.0])
+        P = np.diag((noise / prior_sd) ** 2)  # prior precision in units of the noise
+        b = np.linalg.solve(A.T @ A / g + P, A.T @ x / g)
+        e = x - A @ b
+        coef.append(tuple(map(float, b)))
+        rms = float(np.sqrt(np.mean(e**2)))
+        for target, sel in ((sig, ~turn[ok]), (sig_t, turn[ok])):
+            target.append(float(np.sqrt(np.mean(e[sel] ** 2))) if sel.sum() >= _MIN_ROWS else rms)
+    return dataclasses.replace(
+        h, discrepancy=tuple(coef), sigma=tuple(sig), sigma_turn=tuple(sig_t)
+    )
 
 
 def share_noise_floor(hyps: list[tm.Hypothesis]) -> list[tm.Hypothesis]:
@@ -461,6 +515,7 @@ def hypothesis_from_dict(d: dict[str, Any]) -> tm.Hypothesis:
     if d.get("sigma_turn") is not None:
         d["sigma_turn"] = tuple(d["sigma_turn"])
     d["ranges"] = {k: tuple(v) for k, v in d.get("ranges", {}).items()}
+    d["discrepancy"] = tuple(tuple(map(float, c)) for c in d.get("discrepancy", ()))
     try:
         return tm.Hypothesis(**d)
     except (TypeError, ValueError) as err:

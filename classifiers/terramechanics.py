@@ -145,7 +145,10 @@ class Hypothesis:
     and 7th harmonics' levels over the 1st at the reference speed [dB] (the feature is the
     PSD peak in the fundamental band, a higher harmonic at a low speed).
     ``sigma``/``sigma_turn``: model spread of each channel in straight motion / a pivot
-    (terrain variability).
+    (terrain variability). ``discrepancy``: per channel ``(b0, b1, b2)``, the forward
+    model's systematic error ``b0 + b1 s + b2 tau`` on the operating point (s, tau) of
+    :func:`~.operating_point.operating_point`, calibrated on the terrain's windows (Kennedy
+    and O'Hagan's model discrepancy); empty = none (the literature bank, zero-shot).
     """
 
     name: str
@@ -163,6 +166,7 @@ class Hypothesis:
     sigma: tuple[float, float, float, float] = (0.05, 1.5, 0.05, 6.0)
     sigma_turn: tuple[float, float, float, float] | None = None
     source: str = ""
+    discrepancy: tuple[tuple[float, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         need = RIGID_PARAMS if self.kind == "rigid" else SOIL_PARAMS
@@ -465,6 +469,9 @@ def forward(
     result = {}
     for k, (name, mean) in enumerate(out.items()):
         mean = np.where(bad, np.nan, np.asarray(mean, dtype=float))
+        if h.discrepancy:
+            b0, b1, b2 = h.discrepancy[k]
+            mean = mean + b0 + b1 * s_speed + b2 * tau
         var = blend_variance(h.sigma[k] ** 2, sig_turn[k] ** 2, tau)
         result[name] = (mean, np.where(np.isfinite(var), var, h.sigma[k] ** 2))
     return result

@@ -438,7 +438,8 @@ def test_correlated_residuals_are_counted_once_and_saved(tmp_path):
     clf = PhysicsHypothesisClassifier(VEHICLE, residual_correlation=True).fit(train)
     straight = clf.resid_corr_[0]
     assert straight[0, 1] > 0.3  # mu_r x current_mean
-    assert np.allclose(PhysicsHypothesisClassifier(VEHICLE).fit(train).resid_corr_, np.eye(4))
+    independent = PhysicsHypothesisClassifier(VEHICLE, residual_correlation=False)
+    assert np.allclose(independent.fit(train).resid_corr_, np.eye(4))
     Z, S, kind = clf.standardised_residuals(train)
     indep = np.nansum(np.where(np.isfinite(Z), -0.5 * Z**2, 0.0), axis=2)
     both = np.isfinite(Z[:, 0, :2]).all(axis=1) & (kind == 0)
