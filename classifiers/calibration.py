@@ -159,7 +159,9 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         the temporal filter's decision floor is fitted too: the filter (the HMM, or the
         physics recursion of a physics model) runs over the held-out runs of every inner
         fold (each training run held out once: the folds past ``calibration_folds`` are
-        fitted for the floor alone) with ``p_stay = exp(-hop / dwell_s)``, and the uniform
+        fitted for the floor alone) with ``p_stay = exp(-hop / dwell_s)``, on the evidence
+        the final model's filter reads (calibrated probabilities for the HMM, the bank's
+        likelihoods through T and the share for the recursion), and the uniform
         share of its reported posterior minimises their log loss
         (:func:`~.temporal.fit_decision_floor`). Windows of one
         run share its payload, moisture and track tension: their evidence is not
