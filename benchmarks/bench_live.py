@@ -151,6 +151,7 @@ def live_run(model_path: str, args: argparse.Namespace, *, client: bool) -> dict
         "data_wait_ms": [1e3 * d.wait_s for d in lat if d.valid],
         "handover_ms": [1e3 * d.handover_s for d in lat if d.valid],
         "late_samples": summary["late_samples"],
+        "warmed": summary.get("warmed", 0),  # window warm-ups (trees that have them)
         "process_pct": 100 * (cpu1 - cpu0) / wall,
         "live_pct": 100 * sum(threads[k] for k in live) / wall,
         "threads_pct": {k: 100 * v / wall for k, v in threads.items()},
@@ -490,6 +491,7 @@ def _print_runs(runs: dict, speed: float, against: str = "") -> None:
         lambda r: ",".join(str(v) for v in r["drops"].values()), delta=False)  # fmt: skip
     row("late samples left out (live != offline where > 0)", lambda r: r["late_samples"],
         delta=False)  # fmt: skip
+    row("window path warm-ups before the window end", lambda r: r.get("warmed", 0), delta=False)
     for key, what, target in (
         ("compute_ms", "decision compute (gate+classifier+filter) wall ms", "target p99 <= 1"),
         ("compute_cpu_ms", "  the same, CPU time of the classifier thread, ms", ""),

@@ -402,7 +402,7 @@ class LiveRunner:
             return
         with self._clf_lock:
             if due == max(self.blocks.due_ns.values()):  # no window closed meanwhile
-                self.warmer.run()
+                self.warmer.run(stop=lambda: not self.block_q.empty())
 
     def _push_block(
         self,

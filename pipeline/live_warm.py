@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -107,9 +108,10 @@ class WindowWarmer:
         self._zeros = np.zeros(len(clf.features))
         self.runs = 0
 
-    def run(self) -> None:
+    def run(self, stop: Callable[[], bool] | None = None) -> None:
         """One throwaway feature extraction and decision (errors are the real windows' to
-        report)."""
+        report); the decision part not when ``stop()`` says the window's data came."""
+        self.runs += 1
         clf = self.clf
         rates = clf.measured_rates()
         if rates is not None and rates != self._rates:  # the window's sizes follow them
@@ -120,6 +122,8 @@ class WindowWarmer:
             self._rates = rates
         with contextlib.suppress(Exception):
             self.features.run()
+        if stop is not None and stop():
+            return
         x = clf.last_x if clf.last_x is not None else self._zeros
         with contextlib.suppress(Exception):
             if clf.gate is not None:
@@ -128,4 +132,3 @@ class WindowWarmer:
             if clf.runtime is not None and self._scratch is not None:
                 proba = [math.exp(v) for v in clf.runtime.log_proba_row(x)]
                 self._scratch.update(proba, True)
-        self.runs += 1
