@@ -413,3 +413,19 @@ def test_a_sample_under_the_bound_comes_late_counted_and_kept() -> None:
         rtol=1e-12,
         atol=0.0,
     )
+
+
+def test_the_spacing_bound_of_host_times_and_of_a_slewed_clock() -> None:
+    from tracksense.features.early_close import SpacingBound
+
+    t = np.arange(10) * 0.0025
+    plain, slewed = SpacingBound(), SpacingBound(slew=0.25)
+    for b in (plain, slewed):
+        assert b.lead_s() == 0.0  # nothing seen: a sample at or after the end closes
+        b.add(t[:5], np.diff(t[:5]), t[:5])
+        b.add(t[5:], np.diff(t[5:]), np.where(np.arange(5) == 2, np.nan, t[5:]))
+    assert plain.lead_s() == pytest.approx(0.0025, rel=1e-8)  # host intervals only
+    assert slewed.lead_s() == pytest.approx(0.75 * 0.0025, rel=1e-8)  # the clock, less slew
+    # a clock that repeats a time (no spacing to rely on) gives no lead at all
+    slewed.add(t[-1:] + 0.0025, np.zeros(0), np.array([t[-1]]))
+    assert slewed.lead_s() == 0.0 and plain.min_dt == pytest.approx(0.0025)
