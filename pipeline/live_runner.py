@@ -13,7 +13,10 @@ channel. A full queue drops and counts. The data that may close a window takes n
 hand-over when the classifier is idle: its reader runs the feed's pass
 (:meth:`~tracksense.drivers.engine.AcquisitionEngine.feed_now`) and the block is
 classified there (each hand-over waits for a thread to be scheduled and take the GIL);
-then the recording waits for that window's few ms of work.
+then the recording waits for that window's few ms of work. Shortly before each window end
+the classifier thread runs a throwaway window of the path
+(:class:`~tracksense.pipeline.live_warm.WindowWarmer`), so that the window's own work does
+not start on cold caches after a hop of idling.
 """
 
 from __future__ import annotations
