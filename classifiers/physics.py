@@ -311,7 +311,8 @@ class PhysicsHypothesisClassifier(
                 h, Y, Ur, vehicle, gear, fit_gear=False, n_runs=n_runs, max_nfev=self.max_nfev
             )
         if self.calibrate and self.model_discrepancy:
-            h = pf.fit_discrepancy(h, Y, Ur, vehicle, gear, n_runs=n_runs)
+            spread = {names[j]: float(np.nanstd(Xa[:, j])) for j in self.physics_columns_}
+            h = pf.fit_discrepancy(h, Y, Ur, vehicle, gear, n_runs=n_runs, spread=spread)
         elif self.calibrate:
             h = pf.residual_sigma(h, Y, Ur, vehicle, gear)
         return h, gear

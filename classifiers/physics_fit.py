@@ -247,6 +247,7 @@ def fit_discrepancy(
     gear: tm.RunningGear,
     *,
     n_runs: int,
+    spread: dict[str, float] | None = None,
 ) -> tm.Hypothesis:
     """``h`` with its model discrepancy and the channel spreads left after it.
 
@@ -254,9 +255,12 @@ def fit_discrepancy(
     load, a tyre instead of a track, an unmodelled vibration path leave a systematic
     error. Each channel's residual on the terrain's own windows is regressed on the
     operating point, ``r = b0 + b1 s + b2 tau`` (Kennedy and O'Hagan's discrepancy), by
-    MAP: prior ``b ~ N(0, PRIOR_MODEL_SIGMA^2)`` (``b1`` per dB of track speed: a tenth
-    of it), the data's information divided by the windows per run (a run, not a window,
-    is the independent sample), so the physics carries what depends on load, grade, slip
+    MAP: prior ``b0 ~ N(0, scale^2)``, ``scale`` the residual RMS about the physics (an
+    error of the order of the scatter, no larger than ``spread``, the channel's standard
+    deviation over all training windows), each slope's swing over the windows' spread of
+    s and tau likewise; the
+    data's information divided by the windows per run (a run, not a window, is the
+    independent sample), so the physics carries what depends on load, grade, slip
     and sinkage and the discrepancy only what the runs show beyond it, linear in track
     speed and turn share. The physical parameters stay those of the physical fit.
     Spreads: the RMS left, straight and turning; NaN where a channel was not measured
@@ -279,7 +283,12 @@ def fit_discrepancy(
         A, x = A_all[ok], r[ok]
         noise = max(float(np.sqrt(np.mean(x**2))), 1e-9)
         g = max(1.0, ok.sum() / max(n_runs, 1))
-        prior_sd = PRIOR_MODEL_SIGMA[k] * np.array([1.0, 0.1, 1.0])
+        scale = min((spread or {}).get(c, PRIOR_MODEL_SIGMA[k]), noise)
+        if not np.isfinite(scale) or scale <= 0:
+            scale = PRIOR_MODEL_SIGMA[k]
+        # each term's swing over the windows' own spread of s and tau at most the scale
+        spread_op = np.maximum(A.std(axis=0)[1:], 1e-3)
+        prior_sd = scale / np.r_[1.0, spread_op]
         P = np.diag((noise / prior_sd) ** 2)  # prior precision in units of the noise
         b = np.linalg.solve(A.T @ A / g + P, A.T @ x / g)
         e = x - A @ b

@@ -434,19 +434,29 @@ def forward(
     gear = gear or RunningGear()
     x = operating_inputs(inputs, vehicle)
     V, w = x["V"], x["w"]
-    # A window mixes segments: its straight share at the window's travel speed, its turn
-    # share at the yaw rate of the turns (turning_fraction of the time), when known.
-    f_t = x["turn_share"]
-    moving = np.clip(x["turn_share"] + x["straight_share"], 0.05, 1.0)
+    # A window mixes segments (turning_fraction, straight_fraction of its time, when
+    # known): the turns carry its yaw, w_t = w / f_t. The driver holds one track speed
+    # v_T across them, the straights' speed and the outer track's in a turn
+    # (V_t + w_t B / 2 = v_T), so the window's mean speed V = f_s v_T + f_t V_t gives
+    # v_T = (V + w B / 2) / (f_s + f_t): a turn slows the body, it does not keep the
+    # straights' speed (a pivot between two straights, as seed 002 turns).
+    f_t, f_s = x["turn_share"], x["straight_share"]
+    moving = np.clip(f_t + f_s, 0.05, 1.0)
     split = np.isfinite(f_t) & np.isfinite(moving)
+    half_b = vehicle.vehicle.gauge_m / 2.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        v_run = np.where(split, V / moving, V)
         w_turn = np.where(split & (f_t > 0.05), w / np.maximum(f_t, 0.05), w)
+        v_track = (V + w * half_b) / moving
+        v_turn = np.where(split, np.clip(v_track - w_turn * half_b, 0.0, None), V)
+        v_straight = np.where(
+            split & (f_s > 0.05), np.clip(V - f_t * v_turn, 0.0, None) / np.maximum(f_s, 0.05), V
+        )
+        v_straight = np.where(split, v_straight, V)
     # a window without a turn segment keeps its small yaw rate: skid steering pays the
     # lateral friction at any rate that slides the contact
     w_straight = np.where(split & (f_t < 0.05), w, 0.0)
-    straight = _steady(h, x, v_run, w_straight, vehicle, gear, parts)
-    turn = _steady(h, x, np.where(split, v_run, V), w_turn, vehicle, gear, parts)
+    straight = _steady(h, x, v_straight, w_straight, vehicle, gear, parts)
+    turn = _steady(h, x, v_turn, w_turn, vehicle, gear, parts)
     share = np.where(split, np.clip(f_t, 0.0, 1.0), (w > vehicle.segmentation.turn_rate_rad_s))
     current = np.where(
         split, share * turn["current"] + (1.0 - share) * straight["current"], turn["current"]
