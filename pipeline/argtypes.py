@@ -16,6 +16,7 @@ from urllib.parse import urlsplit
 __all__ = [
     "MAX_DURATION_S",
     "MAX_SEED",
+    "folder_writable",
     "folds",
     "output_dir",
     "output_file",
@@ -156,6 +157,29 @@ def scheduler_address(text: str) -> str:
     return text
 
 
+def folder_writable(folder: Path) -> bool:
+    """True when a file can be created in ``folder``: tried, not asked of ``os.access``,
+    which says yes to root for read-only mounts and pseudo file systems (/proc, /sys)."""
+    import tempfile
+
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".tracksense-probe-"):
+            return True
+    except OSError:
+        return False
+
+
+def _file_writable(path: Path) -> bool:
+    # opened for appending and closed unwritten: the file's bytes and mtime stay
+    if not os.access(path, os.W_OK):
+        return False
+    try:
+        with open(path, "ab"):
+            return True
+    except OSError:
+        return False
+
+
 def _existing_ancestor(path: Path) -> Path:
     for parent in (path, *path.parents):
         if parent.exists():
@@ -178,9 +202,9 @@ def output_file(text: str) -> str:
         raise argparse.ArgumentTypeError(f"{text}: folder {folder} does not exist")
     if not folder.is_dir():
         raise argparse.ArgumentTypeError(f"{text}: {folder} is a file, not a folder")
-    if not os.access(folder, os.W_OK | os.X_OK):
+    if not folder_writable(folder):
         raise argparse.ArgumentTypeError(f"{text}: folder {folder} is not writable")
-    if path.exists() and not os.access(path, os.W_OK):
+    if path.exists() and not _file_writable(path):
         raise argparse.ArgumentTypeError(f"{text}: file is not writable")
     return text
 
@@ -195,6 +219,6 @@ def output_dir(text: str) -> str:
     base = _existing_ancestor(path)
     if not base.is_dir():
         raise argparse.ArgumentTypeError(f"{text}: {base} is a file, not a folder")
-    if not os.access(base, os.W_OK | os.X_OK):
+    if not folder_writable(base):
         raise argparse.ArgumentTypeError(f"{text}: folder {base} is not writable")
     return text

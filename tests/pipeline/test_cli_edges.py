@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -76,6 +77,18 @@ def test_output_paths(tmp_path):
     for text, words in ((plain, "is a file"), (plain / "sub", "is a file")):
         with pytest.raises(argparse.ArgumentTypeError, match=words):
             argtypes.output_dir(str(text))
+    assert not list(tmp_path.glob(".tracksense-probe-*"))  # the probes leave nothing
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs /proc")
+def test_a_pseudo_file_system_is_not_writable_even_for_root():
+    # os.access says yes to root here; the probe tries a file, as the command would
+    for check, text in (
+        (argtypes.output_dir, "/proc/report"),
+        (argtypes.output_file, "/proc/m.tsm"),
+    ):
+        with pytest.raises(argparse.ArgumentTypeError, match="not writable"):
+            check(text)
 
 
 # -- vehicle files ------------------------------------------------------------------------
