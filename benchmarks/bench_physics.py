@@ -97,7 +97,9 @@ def models(vehicle: Any) -> dict[str, Any]:
 
     full = list(PHYSICS_FEATURES)
     return {
-        "physics (4 channels)": lambda: PhysicsHypothesisClassifier(vehicle, features=list(PHYS4)),
+        "physics (4 channels)": lambda: PhysicsHypothesisClassifier(
+            vehicle, features=list(PHYS4), vibration_bands=False
+        ),
         "physics (train set, 11)": lambda: PhysicsHypothesisClassifier(vehicle, features=full),
         # literature priors; only the running gear calibrated, on the train set's asphalt
         "physics zero-shot (4)": lambda: PhysicsHypothesisClassifier(vehicle, calibrate=False),
@@ -159,21 +161,30 @@ def ablations(rows: Any, vehicle: Any) -> dict[str, tuple[float, float]]:
     _header(f"1. ablations, simulated campaign 'mixed', {FOLDS}-fold run-grouped")
     out: dict[str, tuple[float, float]] = {}
     plain, plain4 = _renamed(rows, PHYS4)
-    out["physics"] = cross_val(lambda: PhysicsHypothesisClassifier(vehicle), rows)
+    four = {"vibration_bands": False}  # the 4 channels alone, no IMU band powers
+    out["physics"] = cross_val(lambda: PhysicsHypothesisClassifier(vehicle, **four), rows)
     _line("physics: 4 channels, forward models", out["physics"])
-    out["plain"] = cross_val(lambda: PhysicsHypothesisClassifier(vehicle, features=plain4), plain)
+    out["plain"] = cross_val(
+        lambda: PhysicsHypothesisClassifier(vehicle, features=plain4, **four), plain
+    )
     _line("same 4 columns, no physics (class Gaussians)", out["plain"])
-    out["rigid"] = cross_val(lambda: PhysicsHypothesisClassifier(vehicle, soil_model="rigid"), rows)
+    out["rigid"] = cross_val(
+        lambda: PhysicsHypothesisClassifier(vehicle, soil_model="rigid", **four), rows
+    )
     _line("Bekker and Janosi-Hanamoto removed (rigid laws)", out["rigid"])
+    out["no_discrepancy"] = cross_val(
+        lambda: PhysicsHypothesisClassifier(vehicle, model_discrepancy=False, **four), rows
+    )
+    _line("physics without its model discrepancy", out["no_discrepancy"])
     full = list(PHYSICS_FEATURES)
     out["physics11"] = cross_val(lambda: PhysicsHypothesisClassifier(vehicle, features=full), rows)
-    _line("physics: train's 11 columns", out["physics11"])
+    _line("physics: train's 11 columns + band powers", out["physics11"])
     plain_full, names = _renamed(rows, PHYS4)
     others = [c for c in full if c not in PHYS4]
     out["plain11"] = cross_val(
         lambda: PhysicsHypothesisClassifier(vehicle, features=names + others), plain_full
     )
-    _line("train's 11 columns, no physics", out["plain11"])
+    _line("the same columns, no physics", out["plain11"])
     for name in ("gbm", "bayesnet"):
         out[name] = cross_val(models(vehicle)[name], rows)
         _line(name, out[name])
@@ -318,10 +329,11 @@ def borealtc() -> dict[str, Any] | None:
     global FOLDS
     folds, FOLDS = FOLDS, 5
     try:
-        phys = cross_val(lambda: PhysicsHypothesisClassifier(husky), rows, kappa=3.0)
+        four = {"vibration_bands": False}
+        phys = cross_val(lambda: PhysicsHypothesisClassifier(husky, **four), rows, kappa=3.0)
         plain, names = _renamed(rows, PHYS4)
         flat = cross_val(
-            lambda: PhysicsHypothesisClassifier(husky, features=names), plain, kappa=3.0
+            lambda: PhysicsHypothesisClassifier(husky, features=names, **four), plain, kappa=3.0
         )
     finally:
         FOLDS = folds
