@@ -81,6 +81,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="runs of each terrain in a campaign (default: 10)",
     )
     p.add_argument("--out-dir", type=output_dir, help="output folder of a campaign")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the campaign runs already in --out-dir (default: refuse to mix with them)",
+    )
     p.add_argument("--workers", type=workers, default=1, help="processes for a campaign")
     p.add_argument("--no-raw", action="store_true", help="do not store raw CAN/serial streams")
     p.add_argument("--quiet", action="store_true", help="no progress bar (campaign)")

@@ -257,6 +257,31 @@ def check_simulation_budget(
         )
 
 
+def campaign_runs_in(out_dir: str | Path, terrains: Sequence[str] = TERRAIN_NAMES) -> list[Path]:
+    """The recordings in ``out_dir`` named as a campaign names its runs (``<terrain>_NN.mcap``)."""
+    folder = Path(out_dir)
+    if not folder.is_dir():
+        return []
+    return sorted(
+        p for t in terrains for p in folder.glob(f"{t}_*.mcap") if p.stem[len(t) + 1 :].isdigit()
+    )
+
+
+def _clear_campaign(out_dir: str | Path, overwrite: bool) -> None:
+    # a second campaign into the same folder would leave the first one's extra runs (and
+    # its other durations) beside the new ones, and `extract DIR/*.mcap` would mix them
+    old = campaign_runs_in(out_dir)
+    if not old:
+        return
+    if not overwrite:
+        raise TracksenseError(
+            f"{out_dir} already holds {len(old)} campaign run(s) (e.g. {old[0].name}): "
+            "choose an empty folder, or --overwrite to replace them"
+        )
+    for path in old:
+        path.unlink()
+
+
 def run_simulate(args: argparse.Namespace) -> int:
     if args.campaign:
         if not args.out_dir:
@@ -268,6 +293,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             workers=args.workers,
             out=args.out_dir,
         )
+        _clear_campaign(args.out_dir, getattr(args, "overwrite", False))
         runs = simulate_campaign(
             args.out_dir,
             config_source=args.config,
