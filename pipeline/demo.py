@@ -34,6 +34,7 @@ def make_recordings(out_dir: Path) -> list[Path]:
 
 
 def run_demo(out_dir: Path, *, runs_per_terrain: int, duration_s: float, workers: int) -> Path:
+    from tracksense.pipeline.console import WarningsOnce
     from tracksense.pipeline.extract import extract_files, write_table
     from tracksense.pipeline.report import write_report
     from tracksense.pipeline.simulate.run import simulate_campaign
@@ -59,7 +60,8 @@ def run_demo(out_dir: Path, *, runs_per_terrain: int, duration_s: float, workers
     pages = {}
     lines = []
     for name in CLASSIFIERS:
-        metrics = evaluate_table(result.table, name, cv="run", folds=5)
+        with WarningsOnce(f"demo ({name})"):  # each kind once with its count, as evaluate does
+            metrics = evaluate_table(result.table, name, cv="run", folds=5)
         pages[name] = write_report(metrics, out_dir / f"report-{name}")
         recall = {c: v["recall"] for c, v in metrics["per_class"].items()}
         per_class = "  ".join(f"{c} {r:.2f}" for c, r in sorted(recall.items()))
