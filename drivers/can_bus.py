@@ -64,6 +64,7 @@ __all__ = [
     "encode_terrain_status",
     "load_dbc",
     "resolve_roles",
+    "role_factor",
     "signal_filler",
     "speed_factor",
 ]
@@ -77,6 +78,37 @@ COUNTER_PREFIX = "Counter"
 SIDES = ("left", "right")
 # Native speed unit -> rad/s.
 _ANGULAR_UNITS = {"rad/s": 1.0, "rpm": 2.0 * math.pi / 60.0, "rev/s": 2.0 * math.pi}
+# A DBC signal's own unit string -> the pipeline's unit (A, V; speeds in rad/s or m/s).
+# An empty unit is the base unit; any other string is refused by role_factor.
+_CURRENT_UNITS = {
+    "": 1.0,
+    "A": 1.0,
+    "Amp": 1.0,
+    "Amps": 1.0,
+    "mA": 1e-3,
+    "cA": 1e-2,
+    "dA": 0.1,
+    "kA": 1e3,
+}
+_VOLTAGE_UNITS = {"": 1.0, "V": 1.0, "Volt": 1.0, "Volts": 1.0, "mV": 1e-3, "cV": 1e-2, "dV": 0.1}
+_SPEED_UNITS = {
+    "rad/s": 1.0,
+    "mrad/s": 1e-3,
+    "deg/s": math.pi / 180.0,
+    "rpm": 2.0 * math.pi / 60.0,
+    "RPM": 2.0 * math.pi / 60.0,
+    "rev/min": 2.0 * math.pi / 60.0,
+    "rev/s": 2.0 * math.pi,
+    "rps": 2.0 * math.pi,
+    "m/s": 1.0,
+    "mm/s": 1e-3,
+    "cm/s": 1e-2,
+    "km/h": 1.0 / 3.6,
+}
+_LINEAR_SPEED = {"m/s", "mm/s", "cm/s", "km/h"}
+# Encoder positions: turns per unit ("" and counts: the drivetrain's counts per rev).
+_POSITION_UNITS = {"rev": 1.0, "turns": 1.0, "deg": 1.0 / 360.0, "rad": 1.0 / (2.0 * math.pi)}
+_COUNT_UNITS = {"", "counts", "count", "cnt", "ticks", "tick", "pulses", "inc"}
 _CURRENT, _SPEED, _ENCODER, _VOLTAGE = (
     can_signals.CURRENT,
     can_signals.SPEED,
@@ -103,9 +135,33 @@ def _where(config: VehicleConfig) -> str:
     return config.source or "<config>"
 
 
-def speed_factor(config: VehicleConfig) -> float:
-    """Factor from the controller's speed unit (``can.speed_unit``) to sprocket rad/s."""
+def speed_factor(config: VehicleConfig, signal: Signal | None = None) -> float:
+    """Factor from the controller's speed unit to sprocket rad/s: the DBC signal's own unit
+    when it has one (``can.speed_unit`` then must be that unit or left at its default
+    ``rad/s``), else ``can.speed_unit``. ConfigError (one line) for an unknown unit or a
+    conflict."""
     unit = config.can.speed_unit
+    dbc_unit = (signal.unit or "").strip() if signal is not None else ""
+    if dbc_unit:
+        if dbc_unit not in _SPEED_UNITS:
+            raise ConfigError(
+                f"{_where(config)}: DBC signal {signal.name} has unit {dbc_unit!r}, not a "
+                f"speed unit tracksense knows ({', '.join(_SPEED_UNITS)})"
+            )
+        if unit not in (dbc_unit, "rad/s"):
+            raise ConfigError(
+                f"{_where(config)}: DBC signal {signal.name} is in {dbc_unit!r} but "
+                f"can.speed_unit = {unit!r}; remove can.speed_unit or make them agree"
+            )
+        k = _SPEED_UNITS[dbc_unit]
+        if dbc_unit in _LINEAR_SPEED:
+            if config.can.speed_on_motor_shaft:
+                raise ConfigError(
+                    f"{_where(config)}: DBC signal {signal.name} is a track speed "
+                    f"({dbc_unit}); can.speed_on_motor_shaft must be false"
+                )
+            return k / config.drivetrain.sprocket_radius_m
+        return k / config.drivetrain.gear_ratio if config.can.speed_on_motor_shaft else k
     if unit == "m/s":
         if config.can.speed_on_motor_shaft:
             raise ConfigError(
@@ -119,14 +175,40 @@ def speed_factor(config: VehicleConfig) -> float:
 
 def _encoder_scale(config: VehicleConfig, signal: Signal) -> tuple[float, int]:
     """(sprocket rad per count, wrap modulus or 0) of an encoder signal."""
-    # A signal in "rev" is already in turns; otherwise counts per turn from the drivetrain.
-    cpr = 1.0 if signal.unit == "rev" else float(config.drivetrain.encoder_counts_per_rev)
-    k = 2.0 * math.pi / cpr
+    # A signal in turns/deg/rad says so; counts (or no unit) per turn from the drivetrain.
+    unit = (signal.unit or "").strip()
+    if unit in _POSITION_UNITS:
+        k = 2.0 * math.pi * _POSITION_UNITS[unit]
+    elif unit in _COUNT_UNITS:
+        k = 2.0 * math.pi / float(config.drivetrain.encoder_counts_per_rev)
+    else:
+        raise ConfigError(
+            f"{_where(config)}: DBC signal {signal.name} has unit {unit!r}, not an encoder "
+            f"unit tracksense knows ({', '.join([*_POSITION_UNITS, *sorted(_COUNT_UNITS - {''})])})"
+        )
     if config.can.speed_on_motor_shaft:
         k /= config.drivetrain.gear_ratio
     # Integer counters wrap at 2**bits: the signal's width, or fewer if the config says so.
     modulus = 0 if signal.is_float else 2 ** min(signal.length, config.can.encoder_bits)
     return k, modulus
+
+
+def role_factor(config: VehicleConfig, role: str, signal: Signal) -> float:
+    """Factor from a current/voltage/speed role's DBC value to A, V or sprocket rad/s, by
+    the signal's own unit string; ConfigError (one line naming the signal and the unit)
+    for a unit tracksense does not know."""
+    if role.startswith("speed"):
+        return speed_factor(config, signal)
+    table, what = (
+        (_CURRENT_UNITS, "current") if role.startswith("current") else (_VOLTAGE_UNITS, "voltage")
+    )
+    unit = (signal.unit or "").strip()
+    if unit not in table:
+        raise ConfigError(
+            f"{_where(config)}: DBC signal {signal.name} ({role}) has unit {unit!r}, not a "
+            f"{what} unit tracksense knows ({', '.join(u for u in table if u)})"
+        )
+    return table[unit]
 
 
 def resolve_roles(config: VehicleConfig, db: Database) -> dict[str, tuple[Message, Signal]]:
@@ -243,7 +325,6 @@ class MotorDecoder:
         self.db = db if db is not None else load_dbc(config.dbc_path())
         roles = resolve_roles(config, self.db)
         self.radius = config.drivetrain.sprocket_radius_m
-        k_speed = speed_factor(config)
         plans: dict[int, _Plan] = {}
         for role, (message, signal) in roles.items():
             kind, _, side_name = role.partition("_")
@@ -256,16 +337,18 @@ class MotorDecoder:
                 decode = message.decode if message.is_container else message.decode_simple
                 plan = plans[key] = _Plan(decode, key, False, [], faults)
             if kind == "current":
-                plan.slots.append((signal.name, _CURRENT, side, 1.0, 0))
+                plan.slots.append(
+                    (signal.name, _CURRENT, side, role_factor(config, role, signal), 0)
+                )
             elif kind == "speed":
-                plan.slots.append((signal.name, _SPEED, side, k_speed, 0))
+                plan.slots.append((signal.name, _SPEED, side, role_factor(config, role, signal), 0))
             elif kind == "encoder":
                 if f"speed_{side_name}" in roles:
                     continue  # a measured speed beats a differentiated count
                 k_enc, modulus = _encoder_scale(config, signal)
                 plan.slots.append((signal.name, _ENCODER, side, k_enc, modulus))
             else:
-                plan.slots.append((signal.name, _VOLTAGE, 0, 1.0, 0))
+                plan.slots.append((signal.name, _VOLTAGE, 0, role_factor(config, role, signal), 0))
                 continue
             plan.in_cycle = True
         self._plans = plans
@@ -322,7 +405,7 @@ class MotorDecoder:
         for name, slot, side, factor, modulus in plan.slots:
             value = values[name]
             if slot == _CURRENT:
-                cycle.current[side] = float(value)
+                cycle.current[side] = float(value) * factor
             elif slot == _SPEED:
                 cycle.speed[side] = value * factor
             elif slot == _ENCODER:
@@ -335,7 +418,7 @@ class MotorDecoder:
                     cycle.speed[side] = delta * factor * 1e9 / (t_ns - prev[1])
                 cycle.enc_prev[side] = (value, t_ns)
             else:
-                cycle.voltage = float(value)
+                cycle.voltage = float(value) * factor
         for name in plan.faults:
             cycle.fault |= int(values[name])
         cycle.t_ns = t_ns

@@ -19,8 +19,8 @@ from tracksense.drivers.can_bus import (
     FAULT_PREFIX,
     load_dbc,
     resolve_roles,
+    role_factor,
     signal_filler,
-    speed_factor,
 )
 from tracksense.drivers.samples import CanFrame
 from tracksense.errors import ConfigError, ProtocolError
@@ -142,8 +142,8 @@ def _role_columns(
         x = np.asarray(given).ravel()
         if len(x) != n:
             raise ConfigError(f"encode_motor_frames: {role} has {len(x)} values, t_ns has {n}")
-        if role.startswith("speed"):
-            x = x.astype(np.float64) / speed_factor(config)
+        if role.startswith(("speed", "current", "voltage")):
+            x = x.astype(np.float64) / role_factor(config, role, signal)
         elif role.startswith("encoder") and not signal.is_float:
             modulus = 2 ** min(signal.length, config.can.encoder_bits)
             x = np.mod(np.rint(x).astype(np.int64), modulus)

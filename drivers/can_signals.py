@@ -239,8 +239,8 @@ def assemble_cycles(
             pos, x = _encoder_speed(cycle, s)
         elif s.kind == SPEED:
             pos, x = s.pos, s.values * s.factor
-        else:
-            pos, x = s.pos, s.values.astype(np.float64)
+        else:  # current/voltage: the DBC unit's factor, as MotorDecoder.feed applies it
+            pos, x = s.pos, s.values.astype(np.float64) * s.factor
         kind = SPEED if s.kind == ENCODER else s.kind
         found.setdefault((kind, s.side), []).append((pos, x))
     starts = {
