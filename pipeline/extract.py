@@ -90,6 +90,7 @@ def extract_recording(
     config: VehicleConfig | None = None,
     window_s: float | None = None,
     hop_s: float | None = None,
+    recording: str | None = None,
 ) -> pd.DataFrame:
     """Feature table of one recording; the vehicle config embedded in it is the default.
 
@@ -97,7 +98,9 @@ def extract_recording(
     (:class:`~tracksense.features.windows.StreamingExtractor`), so memory is bounded by a
     few chunks and the windows in flight, whatever the size or time span of the file.
     """
-    return extract_columns(path, config=config, window_s=window_s, hop_s=hop_s).frame()
+    return extract_columns(
+        path, config=config, window_s=window_s, hop_s=hop_s, recording=recording
+    ).frame()
 
 
 def extract_columns(
@@ -106,8 +109,12 @@ def extract_columns(
     config: VehicleConfig | None = None,
     window_s: float | None = None,
     hop_s: float | None = None,
+    recording: str | None = None,
 ) -> FeatureColumns:
-    """:func:`extract_recording` as numpy columns (no pandas: what ``extract`` writes)."""
+    """:func:`extract_recording` as numpy columns (no pandas: what ``extract`` writes).
+
+    ``recording`` names the run in the table's ``recording`` column (default: the stem).
+    """
     from tracksense.drivers.recording import topics
     from tracksense.drivers.recording.reader import embedded_vehicle, open_stream, vehicle_toml_of
     from tracksense.drivers.recording.ros2 import has_ros2_channels
@@ -123,7 +130,9 @@ def extract_columns(
     # the summary, read once and compactly, tells a ROS 2 bag from a tracksense recording
     info = stream.walk.read_summary()
     if has_ros2_channels(info.schemas, info.channels):
-        table = _extract_in_memory(path, config=config, window_s=window_s, hop_s=hop_s)
+        table = _extract_in_memory(
+            path, config=config, window_s=window_s, hop_s=hop_s, recording=recording
+        )
         return FeatureColumns.of_frame(table)
     ex: Any = None
     rows: RowStore | None = None
@@ -133,7 +142,7 @@ def extract_columns(
     for origin, chunk in with_origin(stream):
         if ex is None:
             vehicle = config or embedded_vehicle(path, vehicle_toml_of(info.metadata))
-            ex = _extractor(path, vehicle, window_s, hop_s, info.metadata)
+            ex = _extractor(path, vehicle, window_s, hop_s, info.metadata, recording)
             rows = RowStore((*CONTRACT_COLUMNS, *ex.context_names))
         start_ns = origin
         labels += chunk.labels
@@ -141,7 +150,7 @@ def extract_columns(
             rows.add(feed.push(ex))
     require_tracksense(stream, allow_unfinished=False)
     if ex is None:
-        ex = _extractor(path, config, window_s, hop_s, info.metadata)
+        ex = _extractor(path, config, window_s, hop_s, info.metadata, recording)
         rows = RowStore((*CONTRACT_COLUMNS, *ex.context_names))
     assert rows is not None
     rows.add(feed.push(ex))
@@ -172,6 +181,7 @@ def _extractor(
     window_s: float | None,
     hop_s: float | None,
     metadata: dict[str, dict[str, str]],
+    recording: str | None = None,
 ) -> Any:
     from tracksense.drivers.recording import topics
     from tracksense.features.windows import StreamingExtractor
@@ -181,7 +191,7 @@ def _extractor(
         vehicle or load_vehicle_config(),
         window_s,
         hop_s,
-        recording=Path(path).stem,
+        recording=recording or Path(path).stem,
         label=label,
         source=str(path),  # named in the measured-rate warning lines
     )
@@ -236,6 +246,7 @@ def _extract_in_memory(
     config: VehicleConfig | None,
     window_s: float | None,
     hop_s: float | None,
+    recording: str | None = None,
 ) -> pd.DataFrame:
     """A ROS 2 bag: read whole by its topic map, then the batch run of the extractor."""
     from tracksense.drivers.recording.reader import read_recording
@@ -249,7 +260,7 @@ def _extract_in_memory(
         vehicle,
         window_s=window_s,
         hop_s=hop_s,
-        recording=Path(path).stem,
+        recording=recording or Path(path).stem,
         label=rec.label or "",
         source=str(path),
     )
@@ -268,12 +279,17 @@ def _with_settings(
     return attach_settings(table, TableSettings.of_extraction(config, window_s, hop_s))
 
 
-def extract_job(args: tuple[str, str | None, float | None, float | None]) -> tuple[str, Any, str]:
-    """Worker entry point: (path, FeatureColumns or None, error line)."""
-    path, config_src, window_s, hop_s = args
+def extract_job(args: tuple[Any, ...]) -> tuple[str, Any, str]:
+    """Worker entry point: (path, FeatureColumns or None, error line).
+
+    ``args``: (path, vehicle TOML or None, window, hop[, the run's name in the table]).
+    """
+    path, config_src, window_s, hop_s, *rest = args
+    name = rest[0] if rest else None
     try:
         config = load_vehicle_config(config_src) if config_src else None
-        return path, extract_columns(path, config=config, window_s=window_s, hop_s=hop_s), ""
+        cols = extract_columns(path, config=config, window_s=window_s, hop_s=hop_s, recording=name)
+        return path, cols, ""
     except TracksenseError as err:
         return path, None, str(err)
 
@@ -287,6 +303,7 @@ class ExtractResult:
     errors: list[str] = field(default_factory=list)
     files: int = 0
     settings: Any = None  # TableSettings of the whole table (None when unknown or empty)
+    runs: list[Any] = field(default_factory=list)  # the runs (pipeline.runs.Run), input order
 
     @cached_property
     def table(self) -> pd.DataFrame:
@@ -308,7 +325,7 @@ class ExtractResult:
 
     @property
     def recordings(self) -> set[str]:
-        """Names (stems) of the recordings that gave a window."""
+        """Names (``recording`` column) of the runs that gave a window."""
         return {p.recording for p in self.parts if len(p)}
 
 
@@ -324,14 +341,20 @@ def extract_files(
     progress: bool = True,
     on_error: Callable[[str], None] | None = None,
 ) -> ExtractResult:
-    """Extract every recording; rows in input order, identical whatever the engine."""
+    """Extract every recording; rows in input order, identical whatever the engine.
+
+    Each run gets a distinct name (:func:`~tracksense.pipeline.runs.plan_runs`); a file
+    given twice is refused before any work.
+    """
     from tracksense.features.table import merge_settings
+    from tracksense.pipeline.runs import plan_runs
 
     if engine not in ENGINES:
         raise TracksenseError(f"unknown engine {engine!r} (use one of {', '.join(ENGINES)})")
     if engine == "dask":
         require_dask()
-    jobs = [(str(p), config_source, window_s, hop_s) for p in paths]
+    runs = plan_runs(paths)
+    jobs = [(r.paths[0], config_source, window_s, hop_s, r.name) for r in runs]
     bar = _progress(len(jobs), progress)
     results: dict[str, tuple[Any, str]] = {}
 
@@ -358,7 +381,7 @@ def extract_files(
     # one window length, hop and context for the whole table, or an error
     names = [p.recording for p in nonempty]
     settings = merge_settings([p.settings for p in nonempty], names) if nonempty else None
-    return ExtractResult(parts=parts, errors=errors, files=len(jobs), settings=settings)
+    return ExtractResult(parts=parts, errors=errors, files=len(jobs), settings=settings, runs=runs)
 
 
 class _NoBar:
@@ -379,7 +402,7 @@ def _progress(total: int, shown: bool) -> Any:
 
 
 def _run_dask(
-    jobs: list[tuple[str, str | None, float | None, float | None]],
+    jobs: list[tuple[Any, ...]],
     *,
     workers: int,
     scheduler: str | None,
@@ -476,8 +499,9 @@ def _empty_files(args: argparse.Namespace, result: ExtractResult) -> list[tuple[
     """Every readable file that gave no window: ("path: 0 windows: reason", is_error)."""
     produced = result.recordings
     out = []
-    for path in args.files:
-        if Path(path).stem in produced or any(str(path) in e for e in result.errors):
+    for run in result.runs:
+        path = run.paths[0]
+        if run.name in produced or any(str(path) in e for e in result.errors):
             continue
         reason, is_error = why_no_windows(path, args.window)
         out.append((f"{path}: 0 windows: {reason}", is_error))

@@ -171,3 +171,32 @@ def test_extract_cli_writes_without_the_cloud_filesystems(tmp_path):
     assert done.stdout.split()[-3:] == ["0", "True", "0"], done.stderr[-500:]
     table = read_table(out)
     assert len(table) > 0 and table.attrs.get(SETTINGS_KEY) is not None
+
+
+def test_same_stem_in_dated_folders_are_distinct_runs(tmp_path, capsys):
+    """day1/asphalt.mcap and day2/asphalt.mcap: two runs, named by their folders."""
+    for day, src in (("day1", SAMPLES[0]), ("day2", SAMPLES[1])):
+        (tmp_path / day).mkdir()
+        (tmp_path / day / "asphalt.mcap").write_bytes(src.read_bytes())
+    files = [str(tmp_path / d / "asphalt.mcap") for d in ("day1", "day2")]
+    out = tmp_path / "f.parquet"
+    assert main(["extract", *files, "-o", str(out), "--quiet"]) == 0
+    table = read_table(out)
+    alone = [len(extract_files([f], progress=False).table) for f in SAMPLES[:2]]
+    assert table["recording"].value_counts().to_dict() == dict(
+        zip(["day1/asphalt", "day2/asphalt"], alone, strict=True)
+    )
+    for _, run in table.groupby("recording"):  # each run's windows once, in order
+        assert run["t_start"].is_unique and run["t_start"].is_monotonic_increasing
+    # unique stems keep their stem
+    assert set(extract_files(SAMPLES[:2], progress=False).table["recording"]) == {
+        p.stem for p in SAMPLES[:2]
+    }
+
+
+def test_the_same_file_twice_is_refused_in_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(SAMPLES[0].parent)
+    out = tmp_path / "f.parquet"
+    assert main(["extract", SAMPLES[0].name, f"./{SAMPLES[0].name}", "-o", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "given twice" in err and len(err.splitlines()) == 1 and not out.exists()
