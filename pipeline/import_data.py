@@ -187,6 +187,17 @@ def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> 
                 f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s) do not overlap: not the same clock; "
                 "give the IMU's offset with --imu-offset SECONDS (added to its times)"
             )
+        # IMU time the CAN log does not cover: over one window, those windows have no motor
+        # samples (a log cut short, or not this IMU's log)
+        bare = max(0, a0 - b0) + max(0, b1 - a1)
+        window_ns = round(vehicle.features.window_s * 1e9)
+        if bare > window_ns:
+            raise RecordingError(
+                f"{src}: the CAN log spans {(a1 - a0) / 1e9:.1f} s ({a0 / 1e9:.3f}-"
+                f"{a1 / 1e9:.3f} s), its IMU {(b1 - b0) / 1e9:.1f} s ({b0 / 1e9:.3f}-"
+                f"{b1 / 1e9:.3f} s): {bare / 1e9:.1f} s of IMU without motor data, over one "
+                f"window ({vehicle.features.window_s:g} s); is the log truncated?"
+            )
 
     source.checks.append(overlap)
     return source

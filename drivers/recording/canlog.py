@@ -13,6 +13,8 @@ and CAN FD frames longer than 8 bytes are not motor frames: they are counted and
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -69,6 +71,58 @@ def _reader(path: Path) -> Any:  # a python-can reader (can.io.generic.MessageRe
     if path.suffix.lower() == ".asc":  # absolute times from the header's date
         return can.ASCReader(str(path), relative_timestamp=False)
     return can.LogReader(str(path))
+
+
+class _CountedLines:
+    """A text reader's file, counting the lines python-can takes from it (its readers
+    iterate ``self.file``), so that an error can name its line."""
+
+    def __init__(self, file: Any) -> None:
+        self.file = file
+        self.line = 0
+
+    def __iter__(self) -> Iterator[str]:
+        for text in self.file:
+            self.line += 1
+            yield text
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.file, name)
+
+
+class _Complaints(logging.Handler):
+    """python-can's warnings while it reads (TRC: "Failed to parse message", ASC: a DLC
+    that is not the data's length), kept to be raised as one error instead of printed."""
+
+    def __init__(self, lines: _CountedLines | None) -> None:
+        super().__init__(logging.WARNING)
+        self.lines = lines
+        self.first: str | None = None
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if self.first is None:
+            where = f"line {self.lines.line}: " if self.lines is not None else ""
+            self.first = where + record.getMessage().removeprefix("TRCReader: ")
+
+
+def _truncation(path: Path, kind: str, reader: Any) -> str | None:
+    """Why the file looks cut short, or None: a BLF shorter than its header says, a text
+    log whose last line has no end of line (a record cut in the middle)."""
+    size = path.stat().st_size
+    if kind == CAN_LOG_KINDS[".blf"]:
+        declared = int(getattr(reader, "file_size", 0) or 0)
+        if declared > size:
+            return f"truncated at byte {size}: its header gives {declared} bytes"
+        return None
+    if size == 0:
+        return None
+    with open(path, "rb") as f:
+        f.seek(size - 1)
+        if f.read(1) in (b"\n", b"\r"):
+            return None
+        f.seek(0)
+        lines = sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b"")) + 1
+    return f"line {lines} (the last) is cut short at byte {size}: the log is truncated"
 
 
 class _Frames:
@@ -133,10 +187,24 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
     skipped = {"error": 0, "remote": 0, "fd": 0}
     channel = ""
     n = 0
+    lines: _CountedLines | None = None
+    complaints: _Complaints | None = None
     try:
         reader = _reader(p)
+        cut = _truncation(p, kind, reader)
+        if cut is not None:
+            reader.stop()
+            raise RecordingError(f"{p}: {kind}: {cut}")
+        if kind != CAN_LOG_KINDS[".blf"]:
+            lines = reader.file = _CountedLines(reader.file)
+        complaints = _Complaints(lines)
+        can_logger = logging.getLogger("can")
+        can_logger.addHandler(complaints)
+        propagate, can_logger.propagate = can_logger.propagate, False
         with reader:
             for msg in reader:
+                if complaints.first is not None:
+                    break
                 if msg.is_error_frame:
                     skipped["error"] += 1
                     continue
@@ -155,7 +223,14 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
         raise
     except Exception as err:  # python-can raises ValueError, struct.error, ... on bad files
         text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise RecordingError(f"{p}: not a readable {kind}: {text}") from err
+        where = f"line {lines.line}: " if lines is not None and lines.line else ""
+        raise RecordingError(f"{p}: not a readable {kind}: {where}{text}") from err
+    finally:
+        if complaints is not None:
+            logging.getLogger("can").removeHandler(complaints)
+            logging.getLogger("can").propagate = propagate
+    if complaints is not None and complaints.first is not None:
+        raise RecordingError(f"{p}: not a readable {kind}: {complaints.first}")
     if n == 0:
         raise RecordingError(f"{p}: {kind} holds no CAN data frame")
     return frames.block(channel), {k: v for k, v in skipped.items() if v}, kind

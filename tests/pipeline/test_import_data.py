@@ -149,6 +149,23 @@ def test_can_log_with_imu_csv_and_offset(sim, reference, tmp_path) -> None:
     _compare(extract_recording(out), reference, CAN_REL_TOL)
 
 
+def test_can_log_much_shorter_than_its_imu_is_refused(sim, tmp_path, capsys) -> None:
+    # a candump log cut at an end of line (no partial record) after 7 of the 20 s
+    whole = can_log_from_recording(sim, tmp_path / "whole.log")
+    lines = whole.read_text().splitlines(keepends=True)
+    t0 = float(lines[0].split()[0].strip("()"))
+    kept = [ln for ln in lines if float(ln.split()[0].strip("()")) < t0 + 7.0]
+    short = tmp_path / "short.log"
+    short.write_text("".join(kept))
+    imu = bag_from_recording(sim, tmp_path / "imu", kind="mcap", imu_only=True)
+    out = tmp_path / "x.mcap"
+    assert _import(str(short), "--imu", str(imu), "-o", str(out)) == 1
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and not out.exists()
+    assert f"{short}: the CAN log spans 7.0 s" in err and "its IMU 20.0 s" in err
+    assert "13.0 s of IMU without motor data" in err
+
+
 def test_offset_message_names_the_option(sim, tmp_path, capsys) -> None:
     imu, _, _ = streams(sim)
     csv = tmp_path / "imu.csv"

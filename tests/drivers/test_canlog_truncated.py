@@ -1,0 +1,95 @@
+"""Damaged CAN logs (written by python-can's writers, then cut or corrupted) are one error
+naming the file and the line or byte, never frames read up to the damage."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tracksense.config import load_vehicle_config
+from tracksense.drivers.can_encode import encode_motor_frames
+from tracksense.drivers.recording.canlog import read_can_frames
+from tracksense.drivers.samples import CanFrameBlock
+from tracksense.errors import RecordingError
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bag_factory import CAN_WRITERS, write_can_log
+
+N = 300  # 100 Hz cycles, two frames each
+
+
+@pytest.fixture(scope="module")
+def frames() -> CanFrameBlock:
+    t = (np.arange(N) * 10_000_000 + 1_700_000_000 * 10**9).astype(np.int64)
+    rng = np.random.default_rng(2)
+    cur, speed = rng.normal(10, 2, N), rng.normal(5, 0.5, N)
+    return CanFrameBlock.from_frames(
+        encode_motor_frames(
+            load_vehicle_config(),
+            t_ns=t,
+            current_left=cur,
+            current_right=cur,
+            sprocket_speed_left=speed,
+            sprocket_speed_right=speed,
+            encoder_left=np.arange(N),
+            encoder_right=np.arange(N),
+            voltage=np.full(N, 12.0),
+        )
+    )
+
+
+@pytest.mark.parametrize("suffix", list(CAN_WRITERS))
+def test_log_cut_in_the_middle_is_refused(tmp_path, frames, suffix) -> None:
+    whole = write_can_log(tmp_path / f"whole{suffix}", frames)
+    assert len(read_can_frames(whole)[0]) == 2 * N
+    data = whole.read_bytes()
+    cut = len(data) // 2
+    if suffix != ".blf":  # cut inside a record, not at an end of line
+        while data[cut - 1 : cut] in (b"\n", b"\r") or data[cut : cut + 1] in (b"\n", b"\r"):
+            cut += 1
+    half = tmp_path / f"half{suffix}"
+    half.write_bytes(data[:cut])
+    with pytest.raises(RecordingError) as err:
+        read_can_frames(half)
+    text = str(err.value)
+    assert str(half) in text and "\n" not in text
+    if suffix == ".blf":
+        assert f"truncated at byte {cut}: its header gives {len(data)} bytes" in text
+    else:
+        line = data[:cut].count(b"\n") + 1
+        assert f"line {line} (the last) is cut short at byte {cut}" in text
+
+
+@pytest.mark.parametrize(
+    ("suffix", "garbage", "what"),
+    [
+        (".log", "garbage", "not enough values to unpack"),
+        (".trc", "    102       510.144 DT  1     0101", "Failed to parse message"),
+    ],
+)
+def test_garbage_line_is_named_by_its_number(tmp_path, frames, suffix, garbage, what) -> None:
+    whole = write_can_log(tmp_path / f"whole{suffix}", frames)
+    lines = whole.read_text().splitlines(keepends=True)
+    at = len(lines) // 2
+    bad = tmp_path / f"bad{suffix}"
+    bad.write_text("".join([*lines[:at], garbage + "\n", *lines[at:]]))
+    with pytest.raises(RecordingError, match=rf"line {at + 1}: .*{what}") as err:
+        read_can_frames(bad)
+    assert str(bad) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_trc_warning_is_not_printed(tmp_path, frames, capsys) -> None:
+    whole = write_can_log(tmp_path / "whole.trc", frames)
+    lines = whole.read_text().splitlines(keepends=True)
+    bad = tmp_path / "bad.trc"
+    bad.write_text("".join([*lines[:40], "    7   1.0 DT  1\n", *lines[40:]]))
+    with pytest.raises(RecordingError):
+        read_can_frames(bad)
+    assert "TRCReader" not in capsys.readouterr().err
+    # python-can's own logging is left as it was found
+    assert logging.getLogger("can").propagate and not logging.getLogger("can").handlers
+    assert len(read_can_frames(whole)[0]) == 2 * N
