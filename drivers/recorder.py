@@ -15,7 +15,8 @@ the summary section.
 
 Splits (as rosbag2 does): with ``split_size_bytes`` or ``split_duration_s`` the output
 ``run.mcap`` becomes ``run_0000.mcap``, ``run_0001.mcap``, ... in the same folder, each one a
-complete recording with the same metadata (plus ``split_index``) and the label. A split ends
+complete recording with the same metadata (the run's ``run_id``, plus ``split_index``) and
+the label. A split ends
 when its data time reaches ``split_duration_s``, or at the first flush (<= 1 s) after its file
 reaches ``split_size_bytes``. Without a split option the file is ``out_path`` itself.
 
@@ -32,6 +33,7 @@ import logging
 import os
 import threading
 import time
+import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -42,7 +44,7 @@ from tracksense.drivers.can_driver import CanDriver
 from tracksense.drivers.engine import DEFAULT_QUEUE_SIZE, AcquisitionEngine, Source
 from tracksense.drivers.logger import StreamLogger, open_recording
 from tracksense.drivers.recording import topics
-from tracksense.drivers.recording.writer import RecordingWriter
+from tracksense.drivers.recording.writer import META_RUN_ID, META_SPLIT_INDEX, RecordingWriter
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.drivers.serial_imu import XsensImuDriver
 from tracksense.drivers.stop_signals import StopSignals
@@ -50,6 +52,8 @@ from tracksense.errors import RecordingError
 
 __all__ = [
     "DEFAULT_QUEUE_SIZE",
+    "META_RUN_ID",
+    "META_SPLIT_INDEX",
     "STREAM_CAN",
     "STREAM_IMU",
     "Recorder",
@@ -60,7 +64,6 @@ __all__ = [
 STREAM_CAN = "can"
 STREAM_IMU = "imu"
 SOURCE_RECORDER = "recorder"
-META_SPLIT_INDEX = "split_index"
 META_CAN = "can_bus"
 META_IMU_PORT = "imu_port"
 
@@ -149,6 +152,8 @@ class Recorder:
         self.on_status = on_status
         self.on_event = on_event
         self.metadata = dict(metadata or {})
+        # one id for every split of this run: readers join the splits by it
+        self.run_id = self.metadata.get(META_RUN_ID) or uuid.uuid4().hex
         self.backoff_initial_s = backoff_initial_s
         self.backoff_max_s = backoff_max_s
         self.splitting = split_size_bytes is not None or split_duration_s is not None
@@ -198,6 +203,7 @@ class Recorder:
             topics.META_SOURCE: SOURCE_RECORDER,
             META_CAN: getattr(self._can.driver, "name", type(self._can.driver).__name__),
             META_IMU_PORT: str(getattr(self._imu.driver, "port", "")),
+            META_RUN_ID: self.run_id,
         }
         meta.update(self.metadata)
         if self.splitting:

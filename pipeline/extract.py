@@ -104,7 +104,7 @@ def extract_recording(
 
 
 def extract_columns(
-    path: str | Path,
+    path: str | Path | Sequence[str | Path],
     *,
     config: VehicleConfig | None = None,
     window_s: float | None = None,
@@ -114,22 +114,26 @@ def extract_columns(
     """:func:`extract_recording` as numpy columns (no pandas: what ``extract`` writes).
 
     ``recording`` names the run in the table's ``recording`` column (default: the stem).
+    ``path`` may be the splits of one run, in order: they are read as one continuous run
+    (windows across the splits), with the first split's settings and origin.
     """
     from tracksense.drivers.recording import topics
     from tracksense.drivers.recording.reader import embedded_vehicle, open_stream, vehicle_toml_of
     from tracksense.drivers.recording.ros2 import has_ros2_channels
     from tracksense.drivers.recording.sniff import refuse_foreign
-    from tracksense.drivers.recording.stream import require_tracksense, with_origin
     from tracksense.features.labels import window_labels
     from tracksense.features.table import CONTRACT_COLUMNS, TableSettings
     from tracksense.pipeline.feature_columns import FeatureColumns, RowStore
 
-    refuse_foreign(path)  # a .db3 bag, a CAN log, ...: what it is and what reads it
+    paths = [path] if isinstance(path, str | Path) else list(path)
+    path = paths[0]
+    for p in paths:
+        refuse_foreign(p)  # a .db3 bag, a CAN log, ...: what it is and what reads it
     columns = {topics.TOPIC_IMU: _IMU_PUSH, topics.TOPIC_MOTORS: _MOTOR_PUSH}
     stream = open_stream(path, columns=columns)  # an unfinished file is refused here
     # the summary, read once and compactly, tells a ROS 2 bag from a tracksense recording
     info = stream.walk.read_summary()
-    if has_ros2_channels(info.schemas, info.channels):
+    if len(paths) == 1 and has_ros2_channels(info.schemas, info.channels):
         table = _extract_in_memory(
             path, config=config, window_s=window_s, hop_s=hop_s, recording=recording
         )
@@ -139,7 +143,7 @@ def extract_columns(
     labels: list[tuple[int, str]] = []
     feed = _Feed()
     start_ns: int | None = None
-    for origin, chunk in with_origin(stream):
+    for origin, chunk in _run_chunks(stream, paths, columns):
         if ex is None:
             vehicle = config or embedded_vehicle(path, vehicle_toml_of(info.metadata))
             ex = _extractor(path, vehicle, window_s, hop_s, info.metadata, recording)
@@ -148,7 +152,6 @@ def extract_columns(
         labels += chunk.labels
         if origin is not None and feed.add(chunk, origin) >= PUSH_SAMPLES:
             rows.add(feed.push(ex))
-    require_tracksense(stream, allow_unfinished=False)
     if ex is None:
         ex = _extractor(path, config, window_s, hop_s, info.metadata, recording)
         rows = RowStore((*CONTRACT_COLUMNS, *ex.context_names))
@@ -173,6 +176,26 @@ def extract_columns(
         )  # fmt: skip
         out.labelled = True
     return out
+
+
+def _run_chunks(
+    first: Any, paths: Sequence[str | Path], columns: dict[str, tuple[str, ...]]
+) -> Iterable[tuple[int | None, Any]]:
+    """(origin, chunk) of each file of a run in turn, one origin for all (the first sample
+    of the first split that has one), each file checked once read."""
+    from tracksense.drivers.recording.reader import open_stream
+    from tracksense.drivers.recording.stream import require_tracksense, with_origin
+
+    origin: int | None = None
+    for i, p in enumerate(paths):
+        stream = first if i == 0 else open_stream(p, columns=columns)
+        if origin is None:
+            for origin, chunk in with_origin(stream):
+                yield origin, chunk
+        else:
+            for chunk in stream:
+                yield origin, chunk
+        require_tracksense(stream, allow_unfinished=False)
 
 
 def _extractor(
@@ -354,7 +377,10 @@ def extract_files(
     if engine == "dask":
         require_dask()
     runs = plan_runs(paths)
-    jobs = [(r.paths[0], config_source, window_s, hop_s, r.name) for r in runs]
+    jobs = [
+        (r.paths[0] if len(r.paths) == 1 else r.paths, config_source, window_s, hop_s, r.name)
+        for r in runs
+    ]
     bar = _progress(len(jobs), progress)
     results: dict[str, tuple[Any, str]] = {}
 
@@ -467,32 +493,56 @@ def add_extract_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore
     p.set_defaults(func=run_extract)
 
 
-def why_no_windows(path: str | Path, window_s: float | None) -> tuple[str, bool]:
-    """Why a readable recording gave no window: (reason, whether it is an error).
+def why_no_windows(
+    path: str | Path | Sequence[str | Path], window_s: float | None
+) -> tuple[str, bool]:
+    """Why a readable recording (or the splits of one run) gave no window: (reason, whether
+    it is an error).
 
-    Read from the MCAP summary only (channels and message time span). A file without a
-    tracksense IMU or motor stream is an error; one shorter than a window is not.
+    The channels come from the MCAP summary; the span is that of the decoded samples (first
+    to last, as ``inspect`` shows it; a block's log time is its first sample's, so the
+    summary's message span misses the last block). A file without a tracksense IMU or motor
+    stream is an error; one shorter than a window is not.
     """
     from mcap.reader import make_reader
 
     from tracksense.drivers.recording import topics
     from tracksense.drivers.recording.ros2 import is_ros2_bag
 
+    paths = [path] if isinstance(path, str | Path) else list(path)
     window = f"one {window_s:g} s window" if window_s else "one window (features.window_s)"
-    try:
-        with open(path, "rb") as f:
-            summary = make_reader(f).get_summary()
-    except Exception:  # the mcap library raises bare errors on damaged files
-        summary = None
-    if summary is None or is_ros2_bag(path):
-        return f"no data stream as long as {window}", False
-    names = sorted({c.topic for c in summary.channels.values()})
-    if not {topics.TOPIC_IMU, topics.TOPIC_MOTORS} & set(names):
-        shown = ", ".join(names[:5]) or "none"
+    names: set[str] = set()
+    for p in paths:
+        try:
+            with open(p, "rb") as f:
+                summary = make_reader(f).get_summary()
+        except Exception:  # the mcap library raises bare errors on damaged files
+            summary = None
+        if summary is None or is_ros2_bag(p):
+            return f"no data stream as long as {window}", False
+        names |= {c.topic for c in summary.channels.values()}
+    if not {topics.TOPIC_IMU, topics.TOPIC_MOTORS} & names:
+        shown = ", ".join(sorted(names)[:5]) or "none"
         return f"no tracksense IMU or motor stream (channels: {shown})", True
-    stats = summary.statistics
-    span = (stats.message_end_time - stats.message_start_time) / 1e9 if stats else 0.0
-    return f"{span:.1f} s of data, shorter than {window}", False
+    span = _sample_span_s(paths)
+    return f"{span:.3f} s of data, shorter than {window}", False
+
+
+def _sample_span_s(paths: Sequence[str | Path]) -> float:
+    """First to last decoded sample [s] over the files (one pass reading times only)."""
+    from tracksense.drivers.recording import topics
+    from tracksense.drivers.recording.reader import open_stream
+
+    lo, hi = None, None
+    for p in paths:
+        times = {t: () for t in topics.DECODED_TOPICS}
+        stream = open_stream(p, columns=times, on_warning=lambda _line: None)
+        for chunk in stream:
+            for t, _cols in chunk.blocks.values():
+                if len(t):
+                    lo = int(t[0]) if lo is None else min(lo, int(t[0]))
+                    hi = int(t[-1]) if hi is None else max(hi, int(t[-1]))
+    return (hi - lo) / 1e9 if lo is not None and hi is not None else 0.0
 
 
 def _empty_files(args: argparse.Namespace, result: ExtractResult) -> list[tuple[str, bool]]:
@@ -500,10 +550,10 @@ def _empty_files(args: argparse.Namespace, result: ExtractResult) -> list[tuple[
     produced = result.recordings
     out = []
     for run in result.runs:
-        path = run.paths[0]
-        if run.name in produced or any(str(path) in e for e in result.errors):
+        path = run.paths[0] if len(run.paths) == 1 else " + ".join(run.paths)
+        if run.name in produced or any(p in e for e in result.errors for p in run.paths):
             continue
-        reason, is_error = why_no_windows(path, args.window)
+        reason, is_error = why_no_windows(run.paths, args.window)
         out.append((f"{path}: 0 windows: {reason}", is_error))
     return out
 

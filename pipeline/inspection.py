@@ -24,7 +24,8 @@ def format_report(report: RecordingReport) -> str:
         f"duration   {report.duration_s:.3f} s   chunks {report.chunks}   "
         f"library {report.library or '?'}",
     ]
-    for key in ("vehicle", "label", "dbc_name", "dbc_digest", "tracksense_version", "source"):
+    keys = ("vehicle", "label", "run_id", "split_index", "dbc_name", "dbc_digest")
+    for key in (*keys, "tracksense_version", "source"):
         if key in meta:
             lines.append(f"{key:<10} {meta[key]}")
     lines.append("")

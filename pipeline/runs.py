@@ -8,6 +8,7 @@ and the one-run warning all read runs by this name.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,14 +62,101 @@ def run_names(bases: Sequence[Path]) -> list[str]:
             return names
 
 
-def plan_runs(paths: Sequence[str | Path]) -> list[Run]:
-    """The runs of ``paths`` in input order, each with a distinct name.
+def split_of(path: str | Path) -> tuple[str, int | None] | None:
+    """(run id, split index or None) from a recording's metadata, read through the MCAP
+    summary's index; None for a file without a run id or without a summary (unfinished or
+    not MCAP: its extraction says why)."""
+    from mcap.reader import make_reader
+
+    from tracksense.drivers.recording import topics
+    from tracksense.drivers.recording.writer import META_RUN_ID, META_SPLIT_INDEX
+
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            if reader.get_summary() is None:
+                return None
+            meta = next(
+                (m.metadata for m in reader.iter_metadata() if m.name == topics.METADATA_RECORDING),
+                {},
+            )
+    except Exception:  # the mcap library raises bare errors on damaged files
+        return None
+    run_id = meta.get(META_RUN_ID)
+    if not run_id:
+        return None
+    index = meta.get(META_SPLIT_INDEX)
+    return run_id, int(index) if index is not None and index.isdigit() else None
+
+
+_SPLIT_SUFFIX = re.compile(r"_\d{4}$")  # drivers.recorder.split_path: run.mcap -> run_0003.mcap
+
+
+def _group_splits(paths: Sequence[str | Path]) -> list[list[int]]:
+    """Input indexes grouped into runs: consecutive splits of one run (same run id,
+    split indexes rising by one) form one run; every other file is a run of its own.
 
     Raises
     ------
     TracksenseError
-        A file given twice.
+        A split missing in the middle, splits out of order or not side by side, or the
+        same recording (run id and split) given twice.
+    """
+    ids = [split_of(p) for p in paths]
+    groups: list[list[int]] = []
+    where: dict[str, int] = {}  # run id -> its group
+    seen: dict[tuple[str, int | None], int] = {}
+    for i, key in enumerate(ids):
+        if key is None:
+            groups.append([i])
+            continue
+        if key in seen:
+            raise TracksenseError(
+                f"{paths[i]}: the same recording as {paths[seen[key]]} (run {key[0][:8]}"
+                + ("" if key[1] is None else f", split {key[1]}")
+                + "); give each recording once"
+            )
+        seen[key] = i
+        run, index = key
+        g = where.get(run)
+        if g is None or index is None:
+            where[run] = len(groups)
+            groups.append([i])
+            continue
+        last = groups[g][-1]
+        prev = ids[last][1]  # type: ignore[index]
+        if g != len(groups) - 1 or prev is None or index < prev:
+            raise TracksenseError(
+                f"{paths[i]}: split {index} of the run of {paths[last]} (split {prev}) "
+                "given out of order; give the splits of a run in order (split_0000, 0001, ...)"
+            )
+        if index != prev + 1:
+            missing = f"split {prev + 1}" if index == prev + 2 else f"splits {prev + 1}-{index - 1}"
+            raise TracksenseError(
+                f"{paths[i]}: {missing} of this run missing between {paths[last]} and it; "
+                "give every split of a run"
+            )
+        groups[g].append(i)
+    return groups
+
+
+def plan_runs(paths: Sequence[str | Path]) -> list[Run]:
+    """The runs of ``paths`` in input order, each with a distinct name.
+
+    The splits of one recorder run (``run_0000.mcap``, ``run_0001.mcap``, ... sharing a run
+    id) given side by side and in order are one run, named without the split suffix.
+
+    Raises
+    ------
+    TracksenseError
+        A file given twice; splits of a run with one missing in the middle or out of order.
     """
     resolved = _refuse_repeats(paths)
-    names = run_names([r.with_suffix("") for r in resolved])
-    return [Run((str(p),), n) for p, n in zip(paths, names, strict=True)]
+    groups = _group_splits(paths)
+    bases = []
+    for g in groups:
+        first = resolved[g[0]].with_suffix("")
+        joined = len(g) > 1 and _SPLIT_SUFFIX.search(first.name)
+        bases.append(first.with_name(_SPLIT_SUFFIX.sub("", first.name)) if joined else first)
+    names = run_names(bases)
+    return [Run(tuple(str(paths[i]) for i in g), n) for g, n in zip(groups, names, strict=True)]

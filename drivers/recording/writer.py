@@ -23,7 +23,12 @@ from tracksense.drivers.recording.schemas import message_class
 from tracksense.drivers.samples import CanFrameBlock, ImuBlock, MotorBlock, SerialBlock
 from tracksense.errors import RecordingError
 
-__all__ = ["RecordingWriter", "file_digest"]
+__all__ = ["META_RUN_ID", "META_SPLIT_INDEX", "RecordingWriter", "file_digest"]
+
+# Keys of the recording metadata that tie the splits of one run together: every split of a
+# recorder run carries the same run id and its index (0, 1, ...), so a reader can join them.
+META_RUN_ID = "run_id"
+META_SPLIT_INDEX = "split_index"
 
 _COMPRESSION = ("zstd", "lz4", "none")
 

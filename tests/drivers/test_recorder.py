@@ -216,6 +216,13 @@ def test_split_by_data_duration(tmp_path: Path, vehicle):
     parts = [read_recording(f) for f in files]
     assert all(p.finished and p.label == "mud" for p in parts)
     assert [p.metadata["split_index"] for p in parts] == ["0", "1", "2", "3"]
+    # one run id for the splits of this run (readers join them by it), another for the next
+    assert {p.metadata["run_id"] for p in parts} == {rec.run_id}
+    other = Recorder(
+        vehicle, tmp_path / "other.mcap", can_driver=ScriptedDriver("can", []),
+        imu_driver=ScriptedDriver("imu", []),
+    )  # fmt: skip
+    assert other.run_id != rec.run_id and len(rec.run_id) == 32
     assert {p.metadata["vehicle"] for p in parts} == {vehicle.name}
     assert sum(len(p.motors) for p in parts) == 350
     assert sum(len(p.imu) for p in parts) == 1400

@@ -107,3 +107,17 @@ def test_output_without_recover_is_refused(recording: Path, tmp_path: Path):
     out = _cli("inspect", str(recording), "-o", str(tmp_path / "x.mcap"))
     assert out.returncode == 1 and "--recover" in out.stderr
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_inspect_shows_the_run_id_and_split_index(tmp_path: Path, vehicle):
+    from tracksense.drivers.recording.writer import META_RUN_ID, META_SPLIT_INDEX
+
+    path = tmp_path / "run_0001.mcap"
+    meta = {META_RUN_ID: "0123abcd", META_SPLIT_INDEX: "1"}
+    with RecordingWriter(path, vehicle=vehicle, label="mud", metadata=meta) as w:
+        t = 10**18 + np.arange(200) * 2_500_000
+        w.write_imu_block(ImuBlock(t_ns=t, acc=np.zeros((200, 3)), gyro=np.zeros((200, 3))))
+    out = _cli("inspect", str(path))
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert "run_id     0123abcd" in lines and "split_index 1" in lines

@@ -1,0 +1,99 @@
+"""extract: the splits of one recorder run are read as one continuous run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from mcap.reader import make_reader
+
+from tracksense.drivers.logger import StreamLogger, open_recording
+from tracksense.drivers.recording.writer import META_RUN_ID, META_SPLIT_INDEX
+from tracksense.pipeline.cli import main
+from tracksense.pipeline.extract import extract_files, read_table
+from tracksense.pipeline.simulate.dynamics import simulate_run
+from tracksense.pipeline.simulate.hardware import hardware_streams
+
+W, H = 2.0, 1.0  # short windows: a 13 s run crosses each split boundary several times
+SPLIT_S = 4.0
+
+
+def _write(path: Path, config, items, meta: dict[str, str]) -> Path:
+    logger = StreamLogger(open_recording(str(path), config, label="sand", metadata=meta), config)
+    for item in items:
+        (logger.on_can_frame if hasattr(item, "arbitration_id") else logger.on_serial_chunk)(item)
+    logger.close()
+    return path
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory, vehicle) -> tuple[Path, list[Path]]:
+    """One simulated run written whole, and the same run in 4 s splits (as the recorder
+    rotates: at the first item SPLIT_S after the split's first item)."""
+    folder = tmp_path_factory.mktemp("splits")
+    sim = simulate_run(vehicle, "sand", 13.0, seed=4, start_ns=1_700_000_000_000_000_000)
+    items = list(hardware_streams(vehicle, sim, seed=4).merged())
+    whole = _write(folder / "whole.mcap", vehicle, items, {META_RUN_ID: "w"})
+    parts: list[list] = [[]]
+    start = items[0].t_ns
+    for item in items:
+        if item.t_ns - start >= SPLIT_S * 1e9:
+            parts.append([])
+            start = item.t_ns
+        parts[-1].append(item)
+    splits = [
+        _write(
+            folder / f"run_{i:04d}.mcap", vehicle, p, {META_RUN_ID: "r1", META_SPLIT_INDEX: str(i)}
+        )
+        for i, p in enumerate(parts)
+    ]
+    return whole, splits
+
+
+def test_splits_are_one_run_with_windows_across_the_boundaries(run):
+    whole, splits = run
+    assert len(splits) == 4
+    for p in splits:  # the run id and split index are in each file's metadata
+        with open(p, "rb") as f:
+            meta = next(
+                m.metadata for m in make_reader(f).iter_metadata() if m.name == "tracksense"
+            )
+        assert meta[META_RUN_ID] == "r1" and meta[META_SPLIT_INDEX] == p.stem[-1]
+    joined = extract_files(splits, window_s=W, hop_s=H, progress=False).table
+    ref = extract_files([whole], window_s=W, hop_s=H, progress=False).table
+    assert set(joined["recording"]) == {"run"}
+    assert len(joined) == len(ref) > 0
+    for k in (1, 2, 3):  # windows over each split boundary
+        edge = k * SPLIT_S
+        assert ((joined["t_start"] < edge - H / 2) & (joined["t_end"] > edge + H / 2)).any()
+    np.testing.assert_allclose(joined["t_start"], ref["t_start"])
+    pd.testing.assert_frame_equal(joined.drop(columns="recording"), ref.drop(columns="recording"))
+
+
+def test_split_missing_or_out_of_order_is_refused(run, tmp_path, capsys):
+    _, splits = run
+    out = tmp_path / "f.parquet"
+    for files, words in (
+        ([splits[0], splits[2], splits[3]], "split 1 of this run missing"),
+        ([splits[1], splits[0]], "out of order"),
+        ([splits[0], splits[1], splits[0].with_name("x.mcap")], None),
+    ):
+        if words is None:  # a copy of split 0 under another name: the same recording
+            files[2].write_bytes(splits[0].read_bytes())
+            words = "the same recording as"
+        assert main(["extract", *map(str, files), "-o", str(out), "--window", "2"]) == 1
+        err = capsys.readouterr().err.strip()
+        assert words in err and len(err.splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_the_splits_cli_extracts_a_run_longer_than_one_split(run, tmp_path, capsys):
+    """12 s in 4 s splits with 10 s windows: no split holds a window, the run does."""
+    _, splits = run
+    out = tmp_path / "f.parquet"
+    assert main(["extract", *map(str, splits), "-o", str(out), "--quiet"]) == 0
+    table = read_table(out)
+    assert len(table) >= 1 and set(table["recording"]) == {"run"}
+    assert "from 1/1 recordings" in capsys.readouterr().out
