@@ -64,23 +64,18 @@ def run_names(bases: Sequence[Path]) -> list[str]:
 
 def split_of(path: str | Path) -> tuple[str, int | None] | None:
     """(run id, split index or None) from a recording's metadata, read through the MCAP
-    summary's index; None for a file without a run id or without a summary (unfinished or
-    not MCAP: its extraction says why)."""
-    from mcap.reader import make_reader
-
+    summary (compactly, as extract reads it: no per-chunk objects); None for a file without
+    a run id or a readable summary (its extraction says why)."""
     from tracksense.drivers.recording import topics
+    from tracksense.drivers.recording.chunks import ChunkWalk
     from tracksense.drivers.recording.writer import META_RUN_ID, META_SPLIT_INDEX
 
     try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            if reader.get_summary() is None:
-                return None
-            meta = next(
-                (m.metadata for m in reader.iter_metadata() if m.name == topics.METADATA_RECORDING),
-                {},
-            )
-    except Exception:  # the mcap library raises bare errors on damaged files
+        walk = ChunkWalk(path)
+        if not walk.closed:
+            return None
+        meta = walk.read_summary().metadata.get(topics.METADATA_RECORDING, {})
+    except Exception:  # not MCAP, damaged: the extraction reports it by name
         return None
     run_id = meta.get(META_RUN_ID)
     if not run_id:
