@@ -79,7 +79,9 @@ SNOW = world.TerrainModel(
 
 def test_motion_resistance_is_bekker_compaction_plus_surface_term():
     """mu_r of the forward model = the simulator's Bekker compaction + surface term, and it
-    grows with payload faster than the load (z ~ p^(1/n)). Fails with sinkage removed."""
+    grows with payload faster than the load (z ~ p^(1/n)). Fails with sinkage removed
+    (checked by mutation: ``forward`` without "sinkage" in ``parts``, or
+    ``compaction_resistance`` returning 0, fails the first assertion)."""
     h = hypothesis_of(SNOW)
     for payload in (0.0, 20.0):
         W = (VEHICLE.vehicle.mass_kg + payload) * tm.G
@@ -101,7 +103,9 @@ def test_motion_resistance_is_bekker_compaction_plus_surface_term():
 def test_pivot_equivalent_track_matches_the_simulator_slip_law(name):
     """B_s of a steady pivot from the thrust law = the simulator's slip_for_thrust solution
     (skid-steer longitudinal share included). Fails with the thrust (slip) or the turning
-    moment removed: B_s would be the gauge, or the slip of the rolling resistance only."""
+    moment removed: B_s would be the gauge, or the slip of the rolling resistance only
+    (checked by mutation: ``forward`` without "thrust" or "turning" in ``parts``, the thrust
+    laws evaluated at full slip whatever the slip, or mu_t = 0, each fail it)."""
     mdl = world.get_terrain(name)
     h = hypothesis_of(mdl)
     w = np.radians(45.0)
@@ -123,7 +127,8 @@ def test_pivot_equivalent_track_matches_the_simulator_slip_law(name):
 
 def test_pivot_current_pays_the_turning_moment():
     """Mean |current| in a pivot = I_0 + (R + M_r / B + internal) r / (eta N k_t), the
-    moment M_r = mu_t W L / 4 of Wong's skid steering. Fails with the moment removed."""
+    moment M_r = mu_t W L / 4 of Wong's skid steering. Fails with the moment removed
+    (checked by mutation: ``forward`` without "turning" in ``parts``, or mu_t = 0)."""
     h = BANK["gravel"]
     d = VEHICLE.drivetrain
     w = 0.7
