@@ -132,6 +132,7 @@ def replay_recording(
 
         clf = make(None)
         replay_through_engine(str(path), clf, realtime=True, speed=speed, on_decision=emit_one)
+        _refuse_no_window(path, out, clf)
         return out
     # from raw frames the decoded streams are only checked, not converted
     decoded = _decoded_columns().values()
@@ -143,7 +144,18 @@ def replay_recording(
         clf = _replay_decoded(stream, make, emit, _Pacer(realtime, speed))
     require_tracksense(stream, allow_unfinished=False)
     emit(clf.finish())
+    _refuse_no_window(path, out, clf)
     return out
+
+
+def _refuse_no_window(path: str | Path, out: list[Decision], clf: LiveClassifier) -> None:
+    """0 decisions is never a silent success: the reason ``extract`` gives for the file."""
+    if out:
+        return
+    from tracksense.pipeline.extract import why_no_windows
+
+    reason, _ = why_no_windows(path, clf.extractor.window_s)
+    raise TracksenseError(f"{path}: 0 windows: {reason}")
 
 
 def _has_raw_streams(path: str | Path, stream: Any) -> bool:

@@ -115,3 +115,17 @@ def test_raw_replay_in_blocks_equals_frame_by_frame(tmp_path: Path, vehicle, mod
     assert repr(blocks) == repr(frames)  # repr: NaN equals NaN
     assert repr(block_rows) == repr(frame_rows)
     assert repr(blocks) == repr(engine) and repr(block_rows) == repr(engine_rows)
+
+
+def test_replay_of_a_recording_shorter_than_a_window_is_refused_as_extract_does(
+    tmp_path: Path, vehicle, model
+):
+    from tracksense.errors import TracksenseError
+    from tracksense.pipeline.cli import main
+    from tracksense.pipeline.replay import replay_recording
+
+    path = tmp_path / "short.mcap"
+    write_blocks(path, vehicle, [T0 + b * HALF_S for b in range(3)])  # 1.5 s < 2 s windows
+    with pytest.raises(TracksenseError, match=r"short.mcap: 0 windows: 1\.\d+ s of data, shorter"):
+        replay_recording(path, model, window_s=2.0, hop_s=1.0)
+    assert main(["extract", str(path), "-o", str(tmp_path / "f.csv"), "--window", "2"]) == 1
