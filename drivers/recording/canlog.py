@@ -80,10 +80,12 @@ class _CountedLines:
     def __init__(self, file: Any) -> None:
         self.file = file
         self.line = 0
+        self.last = ""
 
     def __iter__(self) -> Iterator[str]:
         for text in self.file:
             self.line += 1
+            self.last = text
             yield text
 
     def __getattr__(self, name: str) -> Any:
@@ -98,31 +100,74 @@ class _Complaints(logging.Handler):
         super().__init__(logging.WARNING)
         self.lines = lines
         self.first: str | None = None
+        self.line = 0
 
     def emit(self, record: logging.LogRecord) -> None:
+        args = record.args if isinstance(record.args, tuple) else ()
+        if args and str(args[0]).startswith(";"):
+            return  # a TRC header line python-can tried as a frame: not a damaged record
         if self.first is None:
-            where = f"line {self.lines.line}: " if self.lines is not None else ""
+            self.line = self.lines.line if self.lines is not None else 0
+            where = f"line {self.line}: " if self.line else ""
             self.first = where + record.getMessage().removeprefix("TRCReader: ")
 
 
-def _truncation(path: Path, kind: str, reader: Any) -> str | None:
-    """Why the file looks cut short, or None: a BLF shorter than its header says, a text
-    log whose last line has no end of line (a record cut in the middle)."""
+def _blf_cut(path: Path, reader: Any) -> str | None:
+    """Why a BLF looks cut short (shorter than its header says), or None."""
     size = path.stat().st_size
-    if kind == CAN_LOG_KINDS[".blf"]:
-        declared = int(getattr(reader, "file_size", 0) or 0)
-        if declared > size:
-            return f"truncated at byte {size}: its header gives {declared} bytes"
-        return None
+    declared = int(getattr(reader, "file_size", 0) or 0)
+    if declared > size:
+        return f"truncated at byte {size}: its header gives {declared} bytes"
+    return None
+
+
+def _open_end(path: Path) -> bool:
+    """The text file's last line has no end of line (a writer's last record may be cut)."""
+    size = path.stat().st_size
     if size == 0:
-        return None
+        return False
     with open(path, "rb") as f:
         f.seek(size - 1)
-        if f.read(1) in (b"\n", b"\r"):
-            return None
-        f.seek(0)
-        lines = sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b"")) + 1
-    return f"line {lines} (the last) is cut short at byte {size}: the log is truncated"
+        return f.read(1) not in (b"\n", b"\r")
+
+
+def _line_count(path: Path) -> int:
+    with open(path, "rb") as f:
+        return sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b"")) + 1
+
+
+def _cut_message(path: Path, kind: str) -> str:
+    size = path.stat().st_size
+    return (
+        f"{path}: {kind}: line {_line_count(path)} (the last) is cut short at byte {size}: "
+        "the log is truncated"
+    )
+
+
+# Last lines without an end of line that are not a cut record.
+_BENIGN_ENDS = (";", "end triggerblock")
+
+
+class _Tail:
+    """Where the last frame came from, to judge an open last line: a cut record fails to
+    parse, is skipped, or gives fewer data bytes than the frame before it of its id."""
+
+    def __init__(self) -> None:
+        self.line = 0
+        self.short = False
+        self.sizes: dict[tuple[int, bool], int] = {}
+
+    def add(self, msg: Any, size: int) -> None:
+        key = (msg.arbitration_id, msg.is_extended_id)
+        before = self.sizes.get(key)
+        self.short = before is not None and size < before
+        self.sizes[key] = size
+
+    def cut(self, lines: _CountedLines) -> bool:
+        text = lines.last.strip().lower()
+        if self.line != lines.line:  # the last line gave no frame
+            return bool(text) and not text.startswith(_BENIGN_ENDS)
+        return self.short
 
 
 class _Frames:
@@ -177,7 +222,10 @@ _PAD = bytes(MAX_DATA)
 
 
 def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], str]:
-    """Every classic data frame of a CAN log, its skipped-frame counts and its kind."""
+    """Every classic data frame of a CAN log, its skipped-frame counts and its kind.
+
+    A damaged log is one RecordingError naming the file and the line (text logs) or byte
+    (BLF): a last record cut short, a line python-can cannot parse or warns about."""
     p = Path(path)
     kind = can_log_kind(p)
     if kind is None:
@@ -187,24 +235,28 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
     skipped = {"error": 0, "remote": 0, "fd": 0}
     channel = ""
     n = 0
+    text = kind != CAN_LOG_KINDS[".blf"]
+    tail = _Tail() if text and _open_end(p) else None
     lines: _CountedLines | None = None
-    complaints: _Complaints | None = None
+    complaints = _Complaints(None)
+    can_logger = logging.getLogger("can")
+    propagate = can_logger.propagate
     try:
         reader = _reader(p)
-        cut = _truncation(p, kind, reader)
+        cut = None if text else _blf_cut(p, reader)
         if cut is not None:
             reader.stop()
             raise RecordingError(f"{p}: {kind}: {cut}")
-        if kind != CAN_LOG_KINDS[".blf"]:
-            lines = reader.file = _CountedLines(reader.file)
-        complaints = _Complaints(lines)
-        can_logger = logging.getLogger("can")
+        if text:
+            lines = complaints.lines = reader.file = _CountedLines(reader.file)
         can_logger.addHandler(complaints)
-        propagate, can_logger.propagate = can_logger.propagate, False
+        can_logger.propagate = False  # python-can's warnings become the error below
         with reader:
             for msg in reader:
                 if complaints.first is not None:
                     break
+                if tail is not None:
+                    tail.line, tail.short = lines.line, False
                 if msg.is_error_frame:
                     skipped["error"] += 1
                     continue
@@ -216,21 +268,28 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
                     skipped["fd"] += 1
                     continue
                 frames.add(msg, payload)
+                if tail is not None:
+                    tail.add(msg, len(payload))
                 n += 1
                 if not channel and msg.channel is not None:
                     channel = str(msg.channel)
     except RecordingError:
         raise
     except Exception as err:  # python-can raises ValueError, struct.error, ... on bad files
-        text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        if tail is not None and lines is not None and lines.line == _line_count(p):
+            raise RecordingError(_cut_message(p, kind)) from err
+        why = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         where = f"line {lines.line}: " if lines is not None and lines.line else ""
-        raise RecordingError(f"{p}: not a readable {kind}: {where}{text}") from err
+        raise RecordingError(f"{p}: not a readable {kind}: {where}{why}") from err
     finally:
-        if complaints is not None:
-            logging.getLogger("can").removeHandler(complaints)
-            logging.getLogger("can").propagate = propagate
-    if complaints is not None and complaints.first is not None:
+        can_logger.removeHandler(complaints)
+        can_logger.propagate = propagate
+    if complaints.first is not None:
+        if tail is not None and complaints.line == _line_count(p):
+            raise RecordingError(_cut_message(p, kind))
         raise RecordingError(f"{p}: not a readable {kind}: {complaints.first}")
+    if tail is not None and lines is not None and tail.cut(lines):
+        raise RecordingError(_cut_message(p, kind))
     if n == 0:
         raise RecordingError(f"{p}: {kind} holds no CAN data frame")
     return frames.block(channel), {k: v for k, v in skipped.items() if v}, kind

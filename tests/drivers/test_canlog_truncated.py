@@ -48,8 +48,8 @@ def test_log_cut_in_the_middle_is_refused(tmp_path, frames, suffix) -> None:
     assert len(read_can_frames(whole)[0]) == 2 * N
     data = whole.read_bytes()
     cut = len(data) // 2
-    if suffix != ".blf":  # cut inside a record, not at an end of line
-        while data[cut - 1 : cut] in (b"\n", b"\r") or data[cut : cut + 1] in (b"\n", b"\r"):
+    if suffix != ".blf":  # cut inside a record, after a character of it
+        while data[cut - 1 : cut].isspace() or data[cut : cut + 1] in (b"\n", b"\r"):
             cut += 1
     half = tmp_path / f"half{suffix}"
     half.write_bytes(data[:cut])
@@ -93,3 +93,15 @@ def test_trc_warning_is_not_printed(tmp_path, frames, capsys) -> None:
     # python-can's own logging is left as it was found
     assert logging.getLogger("can").propagate and not logging.getLogger("can").handlers
     assert len(read_can_frames(whole)[0]) == 2 * N
+
+
+def test_candump_record_cut_in_its_data_is_refused(tmp_path, frames) -> None:
+    # the last record still parses (fewer data bytes): shorter than its id's frames before
+    whole = write_can_log(tmp_path / "whole.log", frames)
+    text = whole.read_text()
+    last = text.rstrip("\n").rsplit("\n", 1)[1]
+    cut = text.rstrip("\n")[: -(len(last) - last.index("#") - 5)]
+    half = tmp_path / "half.log"
+    half.write_text(cut)
+    with pytest.raises(RecordingError, match=r"line \d+ \(the last\) is cut short"):
+        read_can_frames(half)
