@@ -5,14 +5,17 @@ Bekker compaction and Janosi-Hanamoto shear on soil, a rigid-surface law on pave
 parameters inside their literature ranges (:mod:`.physics_fit`: bounded MAP fits). The
 vehicle's running gear (internal resistance ``f0 + f1 v``, current offset) is calibrated once,
 on the rigid reference surface (``rigid_reference``), and shared by every hypothesis; its
-residuals there are the measurement noise. For a window's operating point (speed, yaw rate,
+residuals there give the zero-shot noise. For a window's operating point (speed, yaw rate,
 grade, acceleration, payload) each hypothesis predicts ``mu_r``, ``current_mean``,
-``equivalent_track`` and ``acc_h1_db``, scored by the Gaussian log-likelihood of the
-residuals (physics-hypotheses.md eqs. 21-23), S_f = model spread^2 + measurement variance.
-Feature columns without a physical model (and every column of a plain array) are scored
-by a per-class Gaussian conditioned on the operating point
-(:class:`~.operating_point.ConditionalGaussian`). The columns are scored as independent,
-or with ``residual_correlation=True`` as one Gaussian of covariance D R D, D =
+``equivalent_track`` and ``acc_h1_db``, plus its calibrated model discrepancy (linear in
+track speed and turn share, :func:`.physics_fit.fit_discrepancy`), scored by the Gaussian
+log-likelihood of the residuals (physics-hypotheses.md eqs. 21-23), S_f = the terrain's
+residual spread (floored at the quietest terrain's: the sensors) + measurement variance.
+Feature columns without a physical model (and every column of a plain array; by default
+also the IMU band powers of the vehicle's excitation band) are scored by a per-class
+Gaussian conditioned on the operating point
+(:class:`~.operating_point.ConditionalGaussian`). The columns are scored (default
+``residual_correlation=True``) as one Gaussian of covariance D R D, D =
 diag(sqrt(S_f)), R the within-class correlation of the training residuals per maneuver kind
 (straight, turn), shrunk toward independence as far as held-out runs ask
 (:attr:`resid_corr_`), an unobserved column marginalised out
@@ -120,10 +123,10 @@ class PhysicsHypothesisClassifier(
         Function evaluations per hypothesis calibration.
     residual_correlation : bool
         Score a window's residuals with the training residuals' correlation per maneuver
-        kind (:attr:`resid_corr_`); False (default) scores them as independent channels.
-        Off by default: measured run-grouped it raised the 11-column bank (simulator +13
-        points per window, BorealTC +0.6) but doubled BorealTC's decision ECE (0.039 ->
-        0.088) and cost the 4-channel bank 0.5-2 points (README, physics section).
+        kind (:attr:`resid_corr_`, default); False scores them as independent channels,
+        which counts the correlated band powers and vibration columns several times
+        (BorealTC, 11 columns + band powers, uncalibrated run-grouped: 0.736 independent,
+        0.795 correlated).
     model_discrepancy : bool
         Calibrate each hypothesis's systematic error on its windows, linear in the
         operating point (:func:`.physics_fit.fit_discrepancy`), on top of its physics;
