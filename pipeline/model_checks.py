@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError
@@ -15,7 +16,15 @@ from tracksense.features.context import PREFIX as CONTEXT_PREFIX
 from tracksense.features.context import context_columns
 from tracksense.features.table import FEATURE_COLUMNS, TableSettings, statistics_mismatch
 
-__all__ = ["check_features", "check_statistics", "check_windowing", "uses_context"]
+__all__ = [
+    "check_features",
+    "check_model",
+    "check_statistics",
+    "check_windowing",
+    "model_features",
+    "trained_vehicles",
+    "uses_context",
+]
 
 
 def uses_context(features: Sequence[str]) -> bool:
@@ -83,3 +92,56 @@ def check_statistics(trained: TableSettings | None, config: VehicleConfig) -> No
     reason = statistics_mismatch(trained, config)
     if reason is not None:
         raise FeatureError(reason)
+
+
+def model_features(model: Any) -> list[str]:
+    """The feature columns a fitted model reads (``feature_names()`` or sklearn's
+    ``feature_names_in_``)."""
+    if hasattr(model, "feature_names"):
+        return [str(n) for n in model.feature_names()]
+    names = getattr(model, "feature_names_in_", None)
+    if names is None:
+        raise FeatureError(f"{type(model).__name__}: model was not fitted on a feature table")
+    return [str(n) for n in names]
+
+
+def trained_vehicles(trained: TableSettings | None) -> list[str]:
+    """The vehicle names of the model's training table (several for a mixed table)."""
+    if trained is None or not trained.vehicle:
+        return []
+    return [v.strip() for v in trained.vehicle.split(",") if v.strip()]
+
+
+def check_model(
+    features: Sequence[str],
+    config: VehicleConfig,
+    trained_windowing: Mapping[str, float] | None,
+    trained_settings: TableSettings | None,
+    *,
+    window_s: float,
+    hop_s: float,
+) -> None:
+    """Every check of a model against this run; a model of another vehicle names that first.
+
+    A model trained on another vehicle's recordings usually fails on its windowing or its
+    context settings too, but those are symptoms: the line says which vehicle and windows
+    it was trained on and which this run has, then the first difference found. A model of
+    another vehicle that passes every check is not refused here.
+    """
+    try:
+        check_features(features, config)
+        check_windowing(features, config, trained_windowing, window_s=window_s, hop_s=hop_s)
+        check_statistics(trained_settings, config)
+    except FeatureError as err:
+        vehicles = trained_vehicles(trained_settings)
+        if not vehicles or config.name in vehicles:
+            raise
+        want = (trained_windowing or {}).get("window_s") or (
+            trained_settings.window_s if trained_settings is not None else None
+        )
+        theirs = f" with {want:g} s windows" if want else ""
+        raise FeatureError(
+            f"the model was trained on vehicle {', '.join(map(repr, vehicles))}{theirs}, this "
+            f"run is vehicle {config.name!r} with {window_s:g} s windows: use a model trained "
+            f"on {config.name} recordings (first difference: {err})"
+        ) from err

@@ -110,6 +110,7 @@ def replay_recording(
 
         toml = vehicle_toml_of(probe.info.metadata)
         vehicle = config or embedded_vehicle(path, toml) or load_vehicle_config()
+        _check_model(model, vehicle, window_s, hop_s, trained_windowing, trained_settings)
         clf = LiveClassifier(
             model,
             vehicle,
@@ -156,6 +157,26 @@ def _refuse_no_window(path: str | Path, out: list[Decision], clf: LiveClassifier
 
     reason, _ = why_no_windows(path, clf.extractor.window_s)
     raise TracksenseError(f"{path}: 0 windows: {reason}")
+
+
+def _check_model(
+    model: Any,
+    vehicle: VehicleConfig,
+    window_s: float | None,
+    hop_s: float | None,
+    trained_windowing: dict[str, float] | None,
+    trained_settings: Any,
+) -> None:
+    """The model checks with another vehicle's model named first (LiveClassifier runs them
+    again, in its own order, once they pass)."""
+    from tracksense.pipeline.model_checks import check_model, model_features
+
+    f = vehicle.features
+    check_model(
+        model_features(model), vehicle, trained_windowing, trained_settings,
+        window_s=f.window_s if window_s is None else window_s,
+        hop_s=f.hop_s if hop_s is None else hop_s,
+    )  # fmt: skip
 
 
 def _has_raw_streams(path: str | Path, stream: Any) -> bool:

@@ -129,3 +129,34 @@ def test_replay_of_a_recording_shorter_than_a_window_is_refused_as_extract_does(
     with pytest.raises(TracksenseError, match=r"short.mcap: 0 windows: 1\.\d+ s of data, shorter"):
         replay_recording(path, model, window_s=2.0, hop_s=1.0)
     assert main(["extract", str(path), "-o", str(tmp_path / "f.csv"), "--window", "2"]) == 1
+
+
+def test_a_model_of_another_vehicle_is_named_before_its_windowing(tmp_path: Path, vehicle, model):
+    """A maXXII model with 1 s windows replayed as a Husky run (its 1.7 s default windows):
+    the line names both vehicles and windowings first, then the first check that failed."""
+    from tracksense.config import load_vehicle_config
+    from tracksense.errors import FeatureError
+    from tracksense.features.table import TableSettings
+    from tracksense.pipeline.replay import replay_recording
+
+    husky = load_vehicle_config("husky")
+    path = tmp_path / "run.mcap"
+    twenty_chunks(path, vehicle)
+    settings = TableSettings.of_extraction(vehicle, W, H)
+    with pytest.raises(FeatureError) as err:
+        replay_recording(
+            path, model, config=husky, trained_settings=settings,
+            trained_windowing={"window_s": W, "hop_s": H},
+        )  # fmt: skip
+    line = str(err.value)
+    assert line.startswith(
+        f"the model was trained on vehicle {vehicle.name!r} with {W:g} s windows, this run is "
+        f"vehicle {husky.name!r} with {husky.features.window_s:g} s windows"
+    ), line
+    assert "first difference: the model was trained on a window of" in line
+    # the same vehicle: the windowing alone, as before
+    with pytest.raises(FeatureError, match=r"^the model was trained on a window of 1 s"):
+        replay_recording(
+            path, model, trained_settings=settings, window_s=2.0,
+            trained_windowing={"window_s": W, "hop_s": H},
+        )  # fmt: skip
