@@ -49,6 +49,7 @@ __all__ = [
     "MotorRole",
     "TopicMap",
     "bag_kind",
+    "check_sequential_bags",
     "imu_block",
     "motor_block",
     "open_bag",
@@ -151,7 +152,37 @@ def open_bag(path: str | Path) -> tuple[Any, str]:
     except Exception as err:  # rosbags raises many types on damaged bags
         text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise RecordingError(f"{p}: not a readable {kind}: {text}") from err
+    if kind == "ROS 1 bag folder":
+        try:
+            check_sequential_bags(p, reader.readers)
+        except RecordingError:
+            reader.close()
+            raise
     return reader, kind
+
+
+def check_sequential_bags(folder: Path, readers: list[Any]) -> None:
+    """A folder of ROS 1 bags is one recording split in time: RecordingError (one line
+    naming the two bags and the overlap) when two bags that share a topic overlap in time,
+    e.g. two recordings of the same run or a bag copied twice. Bags of disjoint topics
+    (recorded side by side) may overlap; their messages are merged in time order."""
+    spans = sorted(
+        (int(r.start_time), int(r.end_time), Path(r.path).name, set(r.topics))
+        for r in readers
+        if r.message_count
+    )
+    for i, (a0, a1, a_name, a_topics) in enumerate(spans):
+        for b0, b1, b_name, b_topics in spans[i + 1 :]:
+            if b0 >= a1:
+                break
+            shared = sorted(a_topics & b_topics)
+            if shared:
+                raise RecordingError(
+                    f"{folder}: bags {a_name} ({a0 / 1e9:.3f}-{a1 / 1e9:.3f} s) and {b_name} "
+                    f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s) overlap by "
+                    f"{(min(a1, b1) - b0) / 1e9:.3f} s on {', '.join(shared[:3])}: a folder "
+                    "holds one recording's bags in sequence; import each bag on its own"
+                )
 
 
 # -- mapping -----------------------------------------------------------------------------

@@ -271,6 +271,63 @@ def test_truncated_bag_is_one_line(tmp_path, husky) -> None:
     assert str(info.value).startswith(str(bag)) and "\n" not in str(info.value)
 
 
+def _shifted(make, dt_ns: int):
+    """A topic maker whose messages (log times and header stamps) come ``dt_ns`` later."""
+
+    def shifted(ts, ros1):
+        kind, msgs = make(ts, ros1)
+        out = []
+        for t, msg in msgs:
+            header = dataclasses.replace(msg.header, stamp=_stamp(ts, t + dt_ns))
+            out.append((t + dt_ns, dataclasses.replace(msg, header=header)))
+        return kind, out
+
+    return shifted
+
+
+def _ros1_folder(tmp_path: Path, second_after_ns: int, parts2: dict | None = None) -> Path:
+    folder = tmp_path / "bags"
+    folder.mkdir()
+    ts = typestore(True)
+    parts1 = {"/imu/data": _imu, "/joint_states": _joints}
+    first = {name: make(ts, True) for name, make in parts1.items()}
+    write_ros1_bag(folder / "a.bag", first, ts)
+    parts2 = parts1 if parts2 is None else parts2
+    second = {name: _shifted(make, second_after_ns)(ts, True) for name, make in parts2.items()}
+    write_ros1_bag(folder / "b.bag", second, ts)
+    return folder
+
+
+def test_overlapping_ros1_bags_in_a_folder_are_refused(tmp_path, husky) -> None:
+    span = (N - 1) * DT_IMU  # the first bag's span: 1.19 s
+    folder = _ros1_folder(tmp_path, span // 2)
+    with pytest.raises(RecordingError) as info:
+        read_bag(folder, config=_with_ros(husky))
+    text = str(info.value)
+    assert "\n" not in text and text.startswith(f"{folder}: bags a.bag (")
+    assert "and b.bag (" in text and f"overlap by {(span - span // 2) / 1e9:.3f} s" in text
+    assert "/imu/data" in text
+
+
+def test_sequential_ros1_bags_in_a_folder_are_merged(tmp_path, husky) -> None:
+    gap = N * DT_IMU + 500_000_000  # after the first bag's end, with half a second gap
+    got = read_bag(_ros1_folder(tmp_path, gap), config=_with_ros(husky)).run
+    t = got.imu.t_ns
+    assert len(t) == 2 * N and (np.diff(t) > 0).all()
+    assert t[N] - t[N - 1] == gap - (N - 1) * DT_IMU
+
+
+def test_side_by_side_ros1_bags_of_other_topics_are_merged(tmp_path, husky) -> None:
+    # an IMU bag and a motor bag recorded at the same time: disjoint topics, merged
+    folder = tmp_path / "bags"
+    folder.mkdir()
+    ts = typestore(True)
+    write_ros1_bag(folder / "imu.bag", {"/imu/data": _imu(ts, True)}, ts)
+    write_ros1_bag(folder / "motors.bag", {"/joint_states": _joints(ts, True)}, ts)
+    got = read_bag(folder, config=_with_ros(husky)).run
+    assert len(got.imu.t_ns) == N and len(got.motors) == N // 5
+
+
 def test_ros_table_in_a_vehicle_file() -> None:
     text = load_vehicle_config("husky").toml_text.split("[ros2]")[0]
     config = parse_vehicle_config(
