@@ -8,6 +8,7 @@ A recording that cannot be read is reported by name and skipped; the others go o
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -56,6 +57,8 @@ __all__ = [
     "write_result",
     "write_table",
 ]
+
+log = logging.getLogger(__name__)
 
 ENGINES = ("local", "dask")
 DASK_EXTRA = "pip install 'tracksense[dask]'"
@@ -145,6 +148,8 @@ def extract_columns(
     start_ns: int | None = None
     for origin, chunk in _run_chunks(stream, paths, columns):
         if ex is None:
+            if config is not None:
+                warn_other_vehicle(path, config, info.metadata)
             vehicle = config or embedded_vehicle(path, vehicle_toml_of(info.metadata))
             ex = _extractor(path, vehicle, window_s, hop_s, info.metadata, recording)
             rows = RowStore((*CONTRACT_COLUMNS, *ex.context_names))
@@ -176,6 +181,31 @@ def extract_columns(
         )  # fmt: skip
         out.labelled = True
     return out
+
+
+def warn_other_vehicle(
+    path: str | Path, config: VehicleConfig, metadata: dict[str, dict[str, str]]
+) -> None:
+    """One warning line when ``--config`` is another vehicle than the recording's own.
+
+    A warning, not a refusal: ``--config`` is an explicit choice (the table records the
+    config it was extracted with, and ``live``/``replay`` name a model of another vehicle),
+    but one vehicle's data under another's physics is rarely meant, so the line names
+    both. Another version of the same vehicle's file (same name, another digest) is the
+    way to extract again with a corrected config (a fixed signal role, a measured
+    sprocket radius): no line.
+    """
+    from tracksense.drivers.recording import topics
+
+    meta = metadata.get(topics.METADATA_RECORDING, {})
+    name, digest = meta.get(topics.META_VEHICLE), meta.get(topics.META_VEHICLE_DIGEST)
+    if not name or name == config.name or digest == config.digest:
+        return
+    log.warning(
+        f"{path}: recorded with vehicle {name!r} (config {digest or '?'}) but extracted with "
+        f"--config vehicle {config.name!r} ({config.digest}): the features use {config.name}'s "
+        "config"
+    )
 
 
 def _run_chunks(

@@ -200,3 +200,20 @@ def test_the_same_file_twice_is_refused_in_one_line(tmp_path, capsys, monkeypatc
     assert main(["extract", SAMPLES[0].name, f"./{SAMPLES[0].name}", "-o", str(out)]) == 1
     err = capsys.readouterr().err.strip()
     assert "given twice" in err and len(err.splitlines()) == 1 and not out.exists()
+
+
+def test_config_of_another_vehicle_warns_once_naming_both(caplog):
+    import logging
+
+    from tracksense.config import load_vehicle_config
+
+    husky = load_vehicle_config("husky")
+    with caplog.at_level(logging.WARNING):
+        extract_files([SAMPLES[0]], config_source="husky", progress=False)
+    lines = [r.getMessage() for r in caplog.records if "recorded with vehicle" in r.getMessage()]
+    assert len(lines) == 1 and "\n" not in lines[0]
+    assert "'maXXII'" in lines[0] and repr(husky.name) in lines[0]
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):  # the recording's own vehicle: no such line
+        extract_files([SAMPLES[0]], progress=False)
+    assert not [r for r in caplog.records if "recorded with vehicle" in r.getMessage()]
