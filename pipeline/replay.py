@@ -123,6 +123,7 @@ def replay_recording(
             trained_settings=trained_settings,
             gate=gate,
         )
+        clf.extractor.source = str(path)  # its rate warnings name the file
         if on_row is not None:
             clf.row_sink = on_row
         clf.block_sink = on_block  # every decoded block pushed (a live view)

@@ -89,8 +89,10 @@ class RecordingReport:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["state"] = self.state
-        for rec in d["metadata"].values():
-            rec.pop(topics.META_VEHICLE_TOML, None)
+        for rec in d["metadata"].values():  # the TOML text left out, its size said
+            toml = rec.pop(topics.META_VEHICLE_TOML, None)
+            if toml is not None:
+                rec["toml_chars"] = len(toml)
         return d
 
 

@@ -28,7 +28,7 @@ def recording(tmp_path: Path, vehicle) -> Path:
     return path
 
 
-def test_inspect_text_and_json(recording: Path):
+def test_inspect_text_and_json(recording: Path, vehicle):
     out = _cli("inspect", str(recording))
     assert out.returncode == 0, out.stderr
     assert "/imu" in out.stdout and "400.00" in out.stdout and "finished" in out.stdout
@@ -36,6 +36,9 @@ def test_inspect_text_and_json(recording: Path):
     imu = next(s for s in data["streams"] if s["topic"] == "/imu")
     assert imu["samples"] == 1200 and abs(imu["rate_hz"] - 400) < 1e-6
     assert data["metadata"]["tracksense"]["label"] == "mud"
+    # the vehicle TOML is left out of the JSON, its size said (not an empty record)
+    toml = vehicle.toml_text
+    assert data["metadata"]["tracksense.vehicle"] == {"toml_chars": len(toml)}
 
 
 @pytest.mark.parametrize("kind", ["garbage", "empty", "truncated", "missing"])

@@ -126,7 +126,7 @@ def test_replay_of_a_recording_shorter_than_a_window_is_refused_as_extract_does(
 
     path = tmp_path / "short.mcap"
     write_blocks(path, vehicle, [T0 + b * HALF_S for b in range(3)])  # 1.5 s < 2 s windows
-    with pytest.raises(TracksenseError, match=r"short.mcap: 0 windows: 1\.\d+ s of data, shorter"):
+    with pytest.raises(TracksenseError, match=r"short.mcap: 0 windows: 1\.49\d s of data, shorter"):
         replay_recording(path, model, window_s=2.0, hop_s=1.0)
     assert main(["extract", str(path), "-o", str(tmp_path / "f.csv"), "--window", "2"]) == 1
 
@@ -160,3 +160,18 @@ def test_a_model_of_another_vehicle_is_named_before_its_windowing(tmp_path: Path
             path, model, trained_settings=settings, window_s=2.0,
             trained_windowing={"window_s": W, "hop_s": H},
         )  # fmt: skip
+
+
+def test_replay_rate_warnings_name_the_file(tmp_path: Path, vehicle, model, caplog):
+    """Replayed as a Husky run (nominal rates far below the recorded 400/100 Hz)."""
+    import logging
+
+    from tracksense.config import load_vehicle_config
+    from tracksense.pipeline.replay import replay_recording
+
+    path = tmp_path / "rates.mcap"
+    twenty_chunks(path, vehicle)
+    with caplog.at_level(logging.WARNING):
+        replay_recording(path, model, config=load_vehicle_config("husky"), window_s=W, hop_s=H)
+    lines = [r.getMessage() for r in caplog.records if "stream measured at" in r.getMessage()]
+    assert lines and all(line.startswith(f"{path}: ") for line in lines), lines
