@@ -38,7 +38,36 @@ def _refuse_repeats(paths: Sequence[str | Path]) -> list[Path]:
             raise TracksenseError(f"{p}: given twice{same}; give each recording once")
         seen[key] = str(p)
         out.append(key)
+    _refuse_copies(paths)
     return out
+
+
+def _refuse_copies(paths: Sequence[str | Path]) -> None:
+    """A byte-for-byte copy of another input is refused too (a recording copied into a
+    second folder). Only files of equal size are hashed, streamed in 1 MiB reads."""
+    import hashlib
+    import os
+
+    by_size: dict[int, list[int]] = {}
+    for i, p in enumerate(paths):
+        try:
+            by_size.setdefault(os.path.getsize(p), []).append(i)
+        except OSError:
+            continue  # a missing file: its extraction names it
+    for members in by_size.values():
+        if len(members) < 2:
+            continue
+        first: dict[str, int] = {}
+        for i in members:
+            h = hashlib.sha256()
+            with open(paths[i], "rb") as f:
+                while block := f.read(1 << 20):
+                    h.update(block)
+            j = first.setdefault(h.hexdigest(), i)
+            if j != i:
+                raise TracksenseError(
+                    f"{paths[i]}: the same bytes as {paths[j]} (a copy); give each recording once"
+                )
 
 
 def run_names(bases: Sequence[Path]) -> list[str]:

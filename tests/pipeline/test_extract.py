@@ -217,3 +217,13 @@ def test_config_of_another_vehicle_warns_once_naming_both(caplog):
     with caplog.at_level(logging.WARNING):  # the recording's own vehicle: no such line
         extract_files([SAMPLES[0]], progress=False)
     assert not [r for r in caplog.records if "recorded with vehicle" in r.getMessage()]
+
+
+def test_a_copy_of_a_recording_in_another_folder_is_refused(tmp_path, capsys):
+    (tmp_path / "day2").mkdir()
+    copy = tmp_path / "day2" / "other_name.mcap"
+    copy.write_bytes(SAMPLES[0].read_bytes())
+    out = tmp_path / "f.parquet"
+    assert main(["extract", str(SAMPLES[0]), str(SAMPLES[1]), str(copy), "-o", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert f"{copy}: the same bytes as {SAMPLES[0]}" in err and len(err.splitlines()) == 1

@@ -52,6 +52,19 @@ def run(tmp_path_factory, vehicle) -> tuple[Path, list[Path]]:
     return whole, splits
 
 
+def _items_of(path: Path) -> list:
+    """The raw CAN frames and serial reads of a recording, in host-time order."""
+    import heapq
+
+    from tracksense.drivers.recording.reader import read_raw_can, read_raw_serial
+
+    return list(
+        heapq.merge(
+            read_raw_can(path).frames(), read_raw_serial(path).chunks(), key=lambda i: i.t_ns
+        )
+    )
+
+
 def test_splits_are_one_run_with_windows_across_the_boundaries(run):
     whole, splits = run
     assert len(splits) == 4
@@ -72,7 +85,7 @@ def test_splits_are_one_run_with_windows_across_the_boundaries(run):
     pd.testing.assert_frame_equal(joined.drop(columns="recording"), ref.drop(columns="recording"))
 
 
-def test_split_missing_or_out_of_order_is_refused(run, tmp_path, capsys):
+def test_split_missing_or_out_of_order_is_refused(run, tmp_path, capsys, vehicle):
     _, splits = run
     out = tmp_path / "f.parquet"
     for files, words in (
@@ -80,8 +93,10 @@ def test_split_missing_or_out_of_order_is_refused(run, tmp_path, capsys):
         ([splits[1], splits[0]], "out of order"),
         ([splits[0], splits[1], splits[0].with_name("x.mcap")], None),
     ):
-        if words is None:  # a copy of split 0 under another name: the same recording
-            files[2].write_bytes(splits[0].read_bytes())
+        if words is None:  # split 0 again, other bytes (a partial copy): the same recording
+            head = _items_of(splits[0])[:400]
+            meta = {META_RUN_ID: "r1", META_SPLIT_INDEX: "0"}
+            _write(files[2], vehicle, head, meta)
             words = "the same recording as"
         assert main(["extract", *map(str, files), "-o", str(out), "--window", "2"]) == 1
         err = capsys.readouterr().err.strip()
