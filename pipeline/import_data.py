@@ -12,8 +12,8 @@ frames kept where the source has them), so everything downstream is unchanged.
 from __future__ import annotations
 
 import argparse
-import math
 import time
+from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -165,13 +165,13 @@ def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> 
         "source": "can_log",
         "source_kind": got.kind,
         "source_files": f"{src.resolve()},{Path(args.imu).resolve()}",
-        "imu_offset_s": repr(float(args.imu_offset)),
+        "imu_offset_s": str(args.imu_offset),
     }
     if got.skipped:
         metadata["can_skipped_frames"] = ",".join(f"{k}={v}" for k, v in got.skipped.items())
     if got.decode_errors:
         metadata["can_decode_errors"] = str(got.decode_errors)
-    offset_ns = round(args.imu_offset * 1e9)
+    offset_ns = round(Decimal(args.imu_offset) * 10**9)
     source = _Source(got.kind, metadata, _merged(imu, got, offset_ns, round(BLOCK_S * 1e9)))
     source.writer_args = {"dbc_name": got.dbc_name, "dbc_digest": got.dbc_digest}
     source.closers += imu.closers
@@ -281,12 +281,13 @@ def import_source(args: argparse.Namespace) -> tuple[Path, str]:
 
 
 # -- CLI -------------------------------------------------------------------------------
-def _offset(text: str) -> float:
+def _offset(text: str) -> Decimal:
+    """Seconds as a Decimal: an epoch offset keeps its ns (float64 holds ~0.2 us there)."""
     try:
-        value = float(text)
-    except ValueError:
+        value = Decimal(text.strip())
+    except InvalidOperation:
         raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
-    if not math.isfinite(value) or abs(value) > MAX_OFFSET_S:
+    if not value.is_finite() or abs(value) > Decimal(MAX_OFFSET_S):
         raise argparse.ArgumentTypeError(f"{text}: must be finite, within a century")
     return value
 

@@ -54,6 +54,7 @@ __all__ = [
     "StreamLayout",
     "bundled_layouts",
     "clean_stream",
+    "exact_time_ns",
     "load_layout",
     "motor_speeds",
     "parse_layout",
@@ -256,7 +257,45 @@ def read_table(path: Path, stream: StreamLayout, delimiter: str) -> pd.DataFrame
         raise SkipRun(f"{path.name}: missing column(s) {', '.join(missing)}")
     if len(table) == 0:
         raise SkipRun(f"{path.name}: no data rows")
-    return table[wanted]
+    table = table[wanted]
+    t = pd.to_numeric(table[stream.time_column], errors="coerce")
+    if (
+        float(np.nanmax(np.abs(t.to_numpy(np.float64)), initial=0.0)) * TIME_UNITS[stream.time_unit]
+        >= EXACT_NS
+    ):
+        # float64 seconds since 1970 hold only ~0.2 us: keep the column's text for the ns
+        text = pd.read_csv(
+            path,
+            sep=delimiter,
+            engine="pyarrow",
+            usecols=[stream.time_column],
+            dtype={stream.time_column: str},
+        )[stream.time_column]
+        table = table.assign(**{stream.time_column: text.astype(str).to_numpy(object)})
+    return table
+
+
+# Times at or over 2**53 ns are not exact in float64: parsed from their decimal text.
+EXACT_NS = float(2**53)
+
+
+def exact_time_ns(text: pd.Series, unit_ns: float) -> np.ndarray:
+    """Decimal times (text) times ``unit_ns``, in int64 ns: plain decimals exact to the ns
+    however large (integer and fraction parts apart), other forms (exponents) through
+    float64; what does not parse gives 0 (the caller has dropped non-finite times)."""
+    import pandas as pd
+
+    s = text.astype(str).str.strip()
+    approx = np.rint(pd.to_numeric(s, errors="coerce").to_numpy(np.float64) * unit_ns)
+    out = np.where(np.isfinite(approx), approx, 0.0).astype(np.int64)
+    plain = s.str.fullmatch(r"[+-]?\d+(?:\.\d*)?").to_numpy(bool)
+    if plain.any():
+        parts = s[plain].str.lstrip("+-").str.partition(".")
+        whole = parts[0].astype(np.int64).to_numpy() * np.int64(round(unit_ns))
+        frac = np.rint(("0." + parts[2]).astype(np.float64).to_numpy() * unit_ns)
+        ns = whole + frac.astype(np.int64)
+        out[plain] = np.where(s[plain].str.startswith("-").to_numpy(bool), -ns, ns)
+    return out
 
 
 def clean_stream(
@@ -298,7 +337,11 @@ def clean_stream(
     t, values = t[keep], values[keep]
     if len(t) == 0:
         raise SkipRun(f"{name}: no usable rows")
-    t_ns = layout.epoch_ns + np.rint(t * TIME_UNITS[stream.time_unit]).astype(np.int64)
+    column = table[stream.time_column]
+    if not pd.api.types.is_numeric_dtype(column):  # text kept by read_table: large times
+        t_ns = layout.epoch_ns + exact_time_ns(column[keep], TIME_UNITS[stream.time_unit])
+    else:
+        t_ns = layout.epoch_ns + np.rint(t * TIME_UNITS[stream.time_unit]).astype(np.int64)
     if t_ns.min() < 0:
         raise SkipRun(f"{name}: negative time {t.min()!r} {stream.time_unit} before the epoch")
     dt = np.diff(t_ns)

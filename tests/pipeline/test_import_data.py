@@ -149,6 +149,37 @@ def test_can_log_with_imu_csv_and_offset(sim, reference, tmp_path) -> None:
     _compare(extract_recording(out), reference, CAN_REL_TOL)
 
 
+def test_imu_csv_with_epoch_seconds_keeps_the_nanoseconds(sim, tmp_path) -> None:
+    # a logger writing Unix times with 9 decimals: float64 holds them to ~0.24 us only
+    imu, _, _ = streams(sim)
+    ns = imu["t_ns"].to_numpy()
+    assert ns[0] > 10**18
+    csv = tmp_path / "imu.csv"
+    table = imu[["gx", "gy", "gz", "ax", "ay", "az"]].rename(
+        columns={"gx": "wx", "gy": "wy", "gz": "wz"}
+    )
+    table.insert(0, "time", [f"{t // 10**9}.{t % 10**9:09d}" for t in ns.tolist()])
+    table.to_csv(csv, index=False, float_format="%.17g")
+    log = can_log_from_recording(sim, tmp_path / "run.blf")
+    out, via_bag = tmp_path / "csv.mcap", tmp_path / "bag.mcap"
+    assert _import(str(log), "--imu", str(csv), "-o", str(out)) == 0
+    np.testing.assert_array_equal(streams(out)[0]["t_ns"].to_numpy(), ns)
+    bag = bag_from_recording(sim, tmp_path / "imu", kind="mcap", imu_only=True)
+    assert _import(str(log), "--imu", str(bag), "-o", str(via_bag)) == 0
+    got, ref = extract_recording(out), extract_recording(via_bag)
+    cols = [c for c in _numeric(ref) if c.startswith(("imu_", "acc_", "gyro_"))]
+    assert cols
+    np.testing.assert_allclose(got[cols].to_numpy(), ref[cols].to_numpy(), rtol=1e-9)
+    # the same from times counted from the IMU's first sample and that sample's epoch time
+    # as --imu-offset (9 decimals, also beyond float64)
+    rel = table.assign(time=[f"{(t - ns[0]) / 1e9:.9f}" for t in ns.tolist()])
+    rel.to_csv(csv, index=False, float_format="%.17g")
+    offset = f"{ns[0] // 10**9}.{ns[0] % 10**9:09d}"
+    shifted = tmp_path / "rel.mcap"
+    assert _import(str(log), "--imu", str(csv), "--imu-offset", offset, "-o", str(shifted)) == 0
+    np.testing.assert_array_equal(streams(shifted)[0]["t_ns"].to_numpy(), ns)
+
+
 def test_can_log_much_shorter_than_its_imu_is_refused(sim, tmp_path, capsys) -> None:
     # a candump log cut at an end of line (no partial record) after 7 of the 20 s
     whole = can_log_from_recording(sim, tmp_path / "whole.log")
