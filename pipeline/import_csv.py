@@ -118,6 +118,24 @@ def _discover(src: Path, layout: CsvLayout, report: ImportReport) -> list[RunRep
     return runs
 
 
+def _check_class_folders(src: Path, layout: CsvLayout) -> None:
+    """ConfigError (one line) when ``src`` has no class folder: it may be one class folder
+    itself (its own files match the layout), given instead of the data set's root."""
+    if any(p.is_dir() and not p.name.startswith(".") for p in src.iterdir()):
+        return
+    patterns = (_pattern(layout.imu.file), _pattern(layout.motors.file))
+    own = sum(1 for f in src.iterdir() if any(pat.fullmatch(f.name) for pat in patterns))
+    if own:
+        raise ConfigError(
+            f"{src}: a class folder ({own} run file(s) of layout {layout.name}), not a data "
+            f"set: give the folder of class folders, e.g. {src.parent}"
+        )
+    raise ConfigError(
+        f"{src}: no class folder: a data set is a folder of class folders (one per label) "
+        f"of per-run CSV files ({layout.imu.file}, {layout.motors.file})"
+    )
+
+
 def import_csv(
     src_dir: str | Path,
     *,
@@ -160,6 +178,7 @@ def import_csv(
         raise ConfigError(f"{src}: not a folder of CSV class folders")
     lay = layout if isinstance(layout, CsvLayout) else load_layout(layout)
     config = vehicle if isinstance(vehicle, VehicleConfig) else load_vehicle_config(vehicle)
+    _check_class_folders(src, lay)
     out.mkdir(parents=True, exist_ok=True)
     report = ImportReport(src_dir=src, out_dir=out)
     report.runs = _discover(src, lay, report)

@@ -273,9 +273,11 @@ def import_source(args: argparse.Namespace) -> tuple[Path, str]:
     seconds = (span[1] - span[0]) / 1e9 if span else 0.0
     n = stats.samples
     raw = f", {n['can']} raw CAN frames" if "can" in n else ""
+    default = " (the default; --vehicle to choose)" if args.vehicle is None else ""
     summary = (
         f"{source.kind} {src} -> {out}: {seconds:.1f} s, {n.get('imu', 0)} IMU and "
-        f"{n.get('motors', 0)} motor samples{raw} in {time.perf_counter() - started:.1f} s"
+        f"{n.get('motors', 0)} motor samples{raw}, vehicle {vehicle.vehicle.name}{default}, "
+        f"in {time.perf_counter() - started:.1f} s"
     )
     return out, summary
 

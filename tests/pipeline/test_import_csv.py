@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 
 from tracksense.config import load_vehicle_config
 from tracksense.errors import ConfigError, TracksenseError
+from tracksense.pipeline.cli import main
 from tracksense.pipeline.import_csv import (
     ImportReport,
     add_import_csv_parser,
@@ -286,6 +287,25 @@ def test_cli(csv_set: dict[str, object], capsys: pytest.CaptureFixture[str]) -> 
 def test_missing_source_folder(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="not a folder"):
         import_csv(tmp_path / "absent", out_dir=tmp_path / "out", progress=False)
+
+
+def test_class_folder_given_for_the_data_set_is_one_line(
+    csv_set: dict[str, object], capsys: pytest.CaptureFixture[str]
+) -> None:
+    gravel = csv_set["src"] / "GRAVEL"
+    out = csv_set["out"]
+    assert main(["import-csv", str(gravel), "-o", str(out), "--quiet"]) == 1
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert "\n" not in err and f"{gravel}: a class folder" in err
+    assert f"give the folder of class folders, e.g. {csv_set['src']}" in err
+    assert "runs imported" not in captured.out and not out.exists()
+
+
+def test_folder_without_class_folders_is_one_line(tmp_path: Path) -> None:
+    (tmp_path / "notes.txt").write_text("nothing here")
+    with pytest.raises(ConfigError, match="no class folder: a data set is a folder of class"):
+        import_csv(tmp_path, out_dir=tmp_path / "out", progress=False)
 
 
 @pytest.mark.realdata

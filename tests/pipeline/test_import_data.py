@@ -149,6 +149,18 @@ def test_can_log_with_imu_csv_and_offset(sim, reference, tmp_path) -> None:
     _compare(extract_recording(out), reference, CAN_REL_TOL)
 
 
+def test_summary_names_the_vehicle_and_says_when_it_is_the_default(sim, tmp_path, capsys):
+    bag = bag_from_recording(sim, tmp_path / "run.bag", kind="ros1")
+    assert main(["import", str(bag), "-o", str(tmp_path / "a.mcap")]) == 0
+    out = capsys.readouterr().out.strip()
+    default = load_vehicle_config().vehicle.name
+    assert f"vehicle {default} (the default; --vehicle to choose)" in out
+    argv = ["import", str(bag), "-o", str(tmp_path / "b.mcap"), "--vehicle", "maxxii"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out.strip()
+    assert f"vehicle {default}," in out and "the default" not in out
+
+
 def test_imu_csv_with_epoch_seconds_keeps_the_nanoseconds(sim, tmp_path) -> None:
     # a logger writing Unix times with 9 decimals: float64 holds them to ~0.24 us only
     imu, _, _ = streams(sim)
