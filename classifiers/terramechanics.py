@@ -363,15 +363,6 @@ def _steady(
     push = m * x["f_x"] / 2.0  # inertia and grade, per track [N]
     F_o = W_s * rho * _smooth_sign(u_o, stop) + push + M_r / B
     F_i = W_s * rho * _smooth_sign(u_i, stop) + push - M_r / B
-    # The sprocket also pays the internal resistance, against each track's own motion.
-    S_o = F_o + gear.internal(u_o) * W_s * _smooth_sign(u_o, stop)
-    S_i = F_i + gear.internal(u_i) * W_s * _smooth_sign(u_i, stop)
-    current = 0.5 * (
-        _side_currents(S_o, u_o, gear, vehicle) + _side_currents(S_i, u_i, gear, vehicle)
-    )
-    # mu_r as features/resistance.py computes it: nominal mass, f_x removed.
-    m_nom = x["m_nom"]
-    mu_r = (m / m_nom) * (rho + gear.internal(V)) + (m - m_nom) / m_nom * x["f_x"] / (G * x["cos"])
     # Sprocket speeds s = u + sign(F) i |u| / (1 - i) from the slip the thrust law needs.
     if "thrust" in parts:
         v_lat = w * arm  # mean lateral sliding speed of the contact
@@ -379,10 +370,22 @@ def _steady(
         i_i = _slip_for(h, F_i, W_s, u_i, v_lat, vehicle)
     else:
         i_o = i_i = np.zeros_like(W_n)
+    s_o, s_i = sprocket_speed(u_o, F_o, i_o), sprocket_speed(u_i, F_i, i_i)
+    # The sprocket also pays the internal resistance, against its own motion; the motor's
+    # no-load current and the direction of its power flow follow the sprocket, which a
+    # pushing inner track spins backwards while its ground speed is still forwards.
+    S_o = F_o + gear.internal(s_o) * W_s * _smooth_sign(s_o, stop)
+    S_i = F_i + gear.internal(s_i) * W_s * _smooth_sign(s_i, stop)
+    current = 0.5 * (
+        _side_currents(S_o, s_o, gear, vehicle) + _side_currents(S_i, s_i, gear, vehicle)
+    )
+    # mu_r as features/resistance.py computes it: nominal mass, f_x removed.
+    m_nom = x["m_nom"]
+    mu_r = (m / m_nom) * (rho + gear.internal(V)) + (m - m_nom) / m_nom * x["f_x"] / (G * x["cos"])
     return {
         "mu_r": mu_r,
         "current": current,
-        "d_s": sprocket_speed(u_o, F_o, i_o) - sprocket_speed(u_i, F_i, i_i),
+        "d_s": s_o - s_i,
     }
 
 
