@@ -68,6 +68,19 @@ class SpacingBound:
             self.min_clock_dt = min(self.min_clock_dt, float(d.min()))
         self._prev_clock = float(clock[-1])
 
+    def reach_s(self, last: float) -> float:
+        """The earliest time [s] the next sample can carry after the last one at ``last``,
+        as the float the stream will give it: on whole ns (the live loop's times are
+        ``ns / 1e9``), so that a window whose float end is not above it cannot hold it
+        (``last`` itself with no bound)."""
+        g = self.min_dt
+        if self.slew > 0 and math.isfinite(self.min_clock_dt):
+            g = min(g, (1.0 - self.slew) * self.min_clock_dt)
+        if not (g < math.inf and g > 0):
+            return last
+        g_ns = math.floor(g * 1e9 + 0.05)  # whole-ns intervals, float noise << 0.05 ns
+        return (round(last * 1e9) + g_ns) / 1e9
+
     def lead_s(self) -> float:
         """How far before a window end [s] the last sample completes it: the bound on the
         next interval (with the rounding slack :data:`LEAD_TOLERANCE`); 0 before two

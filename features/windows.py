@@ -254,6 +254,19 @@ class StreamingExtractor:
             return 0.0
         return self._spacing[stream].lead_s()
 
+    def reach_s(self, stream: str, last: float | None = None) -> float:
+        """Windows ending by this time [s] are complete for ``stream`` once its last sample
+        (``last``, default the one in) is in: the earliest time its next sample can carry
+        (:meth:`~.early_close.SpacingBound.reach_s`), for a stream that may close early;
+        else the last sample's own time (a watermark's, with no lead)."""
+        if last is None:
+            last = self._last[stream]
+            if self._watermarked[stream]:
+                return last
+        if self.lead_s(stream) == 0.0:
+            return last
+        return self._spacing[stream].reach_s(last)
+
     def measuring(self, stream: str) -> bool:
         """True while ``stream`` may close early but its rate (so its lead) is not measured:
         a caller holding samples back until a window end should hand them over now."""
@@ -378,9 +391,7 @@ class StreamingExtractor:
             if any(math.isnan(v) for v in self._first.values()):
                 return None
             # a watermark promises nothing after itself: a window ending past it waits
-            bound = min(
-                self._last[s] + (0.0 if self._watermarked[s] else self.lead_s(s)) for s in _STREAMS
-            )
+            bound = min(self.reach_s(s) for s in _STREAMS)
         if math.isnan(self._origin):
             self._origin = min(firsts)
         k_hi = math.floor((bound - self._origin - self.window_s) / self.hop_s) + 2

@@ -361,8 +361,15 @@ class LiveClassifier:
         # next window end after t[-1] + lead (ends at window + k hop from the origin, t = 0);
         # after the push, which may have measured the stream's rate and interval
         W, H = self.extractor.window_s, self.extractor.hop_s
-        reach = float(t[-1]) + self.extractor.lead_s(stream)
-        self._due[stream] = W + H * max(0, math.floor((reach - W) / H) + 1)
+        reach = self.extractor.reach_s(stream, float(t[-1]))
+        k = max(0, math.floor((reach - W) / H) + 1)
+        # the first end above reach, as the extractor's floats place the ends (the division
+        # rounds: a reach an ulp below an end would skip it)
+        while k > 0 and W + H * (k - 1) > reach:
+            k -= 1
+        while W + H * k <= reach:
+            k += 1
+        self._due[stream] = W + H * k
         return self._decide_all(rows, tick, closed, wall) + self._release()
 
     def due_ns(self, stream: str) -> int:

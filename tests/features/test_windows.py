@@ -356,6 +356,34 @@ def test_a_grid_sharing_the_window_ends_closes_one_period_early() -> None:
     pd.testing.assert_frame_equal(stream, batch, check_exact=False, rtol=1e-12, atol=0.0)
 
 
+def test_an_end_an_ulp_above_a_grid_sample_waits_for_it() -> None:
+    # 1.7 s windows (the Husky's): the float end origin + k hop + window can lie an ulp
+    # above the sample stamped at the real end, which is then inside the window; the
+    # close is decided on whole ns (the next sample's earliest float time), so no sample
+    # comes late and every row is the batch's. Fails with a lead of g (1 + slack)
+    # (e507038: 3 late samples per stream in 60 s)
+    imu, motors = _grid(*synth(60.0, seed=3))
+    batch = extract_windows(imu, motors, CFG, window_s=1.7, hop_s=1.7)
+    ex = StreamingExtractor(CFG, 1.7, 1.7, close_early=("imu", "motors"))
+    ti, tm = imu.t.to_numpy(), motors.t.to_numpy()
+    edges = (np.arange(-1, 6101) * 10_000_000 + 8_000_000) / 1e9  # reads every 10 ms
+    ii, mm = np.searchsorted(ti, edges), np.searchsorted(tm, edges)
+    rows: list = []
+    for a in range(len(edges) - 1):
+        if mm[a + 1] > mm[a]:
+            rows += ex.push_motors(
+                *(motors[c].to_numpy()[mm[a] : mm[a + 1]] for c in MOTOR_COLUMNS)
+            )
+        if ii[a + 1] > ii[a]:
+            rows += ex.push_imu(*(imu[c].to_numpy()[ii[a] : ii[a + 1]] for c in IMU_COLUMNS))
+    rows += ex.flush()
+    assert ex.late == {"imu": 0, "motors": 0}
+    got = rows_to_frame(rows)
+    assert got.n_imu.tolist() == batch.n_imu.tolist()
+    assert got.n_motor.tolist() == batch.n_motor.tolist()
+    pd.testing.assert_frame_equal(got, batch, check_exact=False, rtol=1e-12, atol=0.0)
+
+
 def _slewed_imu() -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
     """IMU host times = device times + an offset that drops a quarter step at the sample
     due at 10 s (a read with a new latency floor, taken in as StreamLogger slews): that
