@@ -24,9 +24,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
+    from tracksense.features.window_warm import FeatureWarmer
     from tracksense.pipeline.live_core import LiveClassifier
 
-__all__ = ["USUAL_NAN_GROUPS", "WindowWarmer", "warm_gate", "warm_start"]
+__all__ = ["MAX_RATE_RATIO", "USUAL_NAN_GROUPS", "WindowWarmer", "warm_gate", "warm_start"]
+
+# A measured rate above this many times the vehicle file's: no feature warm-up at it
+MAX_RATE_RATIO = 2.0
 
 # Feature families a valid window often lacks, by its manoeuvre: no turn long enough (no
 # equivalent track), no straight run (no mu_R), no current peak. Their NaN patterns are
@@ -100,13 +104,27 @@ class WindowWarmer:
         self.clf = clf
         cfg = clf.config
         ex = clf.extractor
-        self.features = FeatureWarmer(
+        self.features: FeatureWarmer | None = FeatureWarmer(
             cfg, ex.window_s, cfg.sensors.imu_rate_hz, cfg.sensors.motor_rate_hz, ex.settings
         )
         self._rates = (cfg.sensors.imu_rate_hz, cfg.sensors.motor_rate_hz)
         self._scratch = copy.deepcopy(clf.filter) if clf.runtime is not None else None
         self._zeros = np.zeros(len(clf.features))
         self.runs = 0
+
+    def _features_at(self, rates: tuple[float, float]) -> FeatureWarmer | None:
+        # a rate far above nominal is a badly measured one (a bursty host-stamped stream):
+        # its synthetic window would outgrow the real one, whose samples are the real ones
+        cfg, ex = self.clf.config, self.clf.extractor
+        nominal = (cfg.sensors.imu_rate_hz, cfg.sensors.motor_rate_hz)
+        if any(not (r <= MAX_RATE_RATIO * n) for r, n in zip(rates, nominal, strict=True)):
+            return None
+        from tracksense.features.window_warm import FeatureWarmer
+
+        try:
+            return FeatureWarmer(cfg, ex.window_s, *rates, ex.settings)
+        except Exception:  # a warm-up only changes timing, never the run
+            return None
 
     def run(self, stop: Callable[[], bool] | None = None) -> None:
         """One throwaway feature extraction and decision (errors are the real windows' to
@@ -115,13 +133,11 @@ class WindowWarmer:
         clf = self.clf
         rates = clf.measured_rates()
         if rates is not None and rates != self._rates:  # the window's sizes follow them
-            from tracksense.features.window_warm import FeatureWarmer
-
-            ex = clf.extractor
-            self.features = FeatureWarmer(clf.config, ex.window_s, *rates, ex.settings)
             self._rates = rates
-        with contextlib.suppress(Exception):
-            self.features.run()
+            self.features = self._features_at(rates)
+        if self.features is not None:
+            with contextlib.suppress(Exception):
+                self.features.run()
         if stop is not None and stop():
             return
         x = clf.last_x if clf.last_x is not None else self._zeros

@@ -784,3 +784,22 @@ def test_the_window_warmer_changes_no_row_or_decision(vehicle, model, training_t
     assert [(d.t, d.label, d.reason, d.probabilities, d.raw_probabilities) for d in out_b] == [
         (d.t, d.label, d.reason, d.probabilities, d.raw_probabilities) for d in out_a
     ]
+
+
+def test_the_window_warm_up_skips_a_rate_far_above_the_vehicle_files(model, vehicle, monkeypatch):
+    # a bursty host-stamped stream can measure a tiny median interval: a synthetic window
+    # at that rate would outgrow the real one (28 ms at 10 kHz, under the classifier's lock)
+    from tracksense.pipeline.live_core import LiveClassifier
+    from tracksense.pipeline.live_warm import MAX_RATE_RATIO, WindowWarmer
+
+    clf = LiveClassifier(model, vehicle, window_s=W, hop_s=H, t0_ns=0)
+    warmer = WindowWarmer(clf)
+    imu_hz, motor_hz = vehicle.sensors.imu_rate_hz, vehicle.sensors.motor_rate_hz
+    size = warmer.features._streams["imu"].shape[1]
+    monkeypatch.setattr(clf, "measured_rates", lambda: (imu_hz, 10 * MAX_RATE_RATIO * motor_hz))
+    warmer.run()
+    assert warmer.features is None and warmer.runs == 1  # the decision part still ran
+    monkeypatch.setattr(clf, "measured_rates", lambda: (1.5 * imu_hz, motor_hz))
+    warmer.run()
+    assert warmer.features is not None
+    assert warmer.features._streams["imu"].shape[1] == pytest.approx(1.5 * size, abs=2)
