@@ -150,10 +150,12 @@ def test_a_window_longer_than_the_recording_is_said_in_one_line(corpus, tmp_path
     )
     assert_one_line(code, err)
     assert code == 1 and "shorter than one 60 s window" in err
-    # with another recording that has windows, the short one is named and the rest written
-    code, err = run_cli(
-        ["extract", corpus["rec"], corpus["rec"], "-o", tmp_path / "g.parquet", "--quiet"]
-    )
+    # two short recordings (another run: the same file twice is refused): each one named
+    from tracksense.config import load_vehicle_config
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    other = simulate_recording(load_vehicle_config(), "mud", 3.0, tmp_path / "other.mcap", seed=3)
+    code, err = run_cli(["extract", corpus["rec"], other, "-o", tmp_path / "g.parquet", "--quiet"])
     assert code == 1 and err.count("0 windows: ") == 2 and not (tmp_path / "g.parquet").exists()
 
 
