@@ -127,6 +127,11 @@ class StreamingExtractor:
     clock_slew : mapping of str to float
         Per stream, the largest share of an interval of its own clock by which its host
         times may shorten it (the IMU's alignment, :mod:`.early_close`); default none.
+    look_ahead : bool
+        Run the next window's equivalent-track filter and Welch segments once its samples
+        are in, after a push that closes nothing (default): what makes a live loop's closing
+        push cheap. Off for pushes of many windows each (``extract``), where that work is
+        never used; the rows are the same.
 
     Notes
     -----
@@ -160,6 +165,7 @@ class StreamingExtractor:
         on_warning: Callable[[str], None] | None = None,
         close_early: Iterable[str] = (),
         clock_slew: Mapping[str, float] | None = None,
+        look_ahead: bool = True,
     ) -> None:
         self.config = config
         self.window_s = float(window_s if window_s is not None else config.features.window_s)
@@ -196,6 +202,7 @@ class StreamingExtractor:
         self._spectra = {k: SegmentSpectra() for k in _WELCH_ROWS}
         self._ahead_due: dict[str, tuple[float, float]] = {}  # window start, time [s]
         self._track = TrackAhead()  # the equivalent-track filter run ahead
+        self.look_ahead = look_ahead
         self._origin = math.nan
         self._k = 0
         k_ctx = config.features.context_windows
@@ -308,21 +315,42 @@ class StreamingExtractor:
         ctx = pd.DataFrame({n: np.array([r[n] for r in rows], dtype=float) for n in names})
         return pd.concat([rows_to_frame(rows), ctx], axis=1)
 
+    def push_columns(
+        self, stream: str, block: np.ndarray, clock: np.ndarray | None = None
+    ) -> list[dict[str, Any]]:
+        """:meth:`push_imu` / :meth:`push_motors` with the block as one float array of
+        (columns in their argument order, samples), kept without a copy (the caller must not
+        write to it afterwards); ``clock`` as in :meth:`push_imu`. The rows of the windows it
+        completed."""
+        names = _STREAMS.get(stream)
+        if names is None:
+            raise FeatureError(f"unknown stream {stream!r} (known: {', '.join(_STREAMS)})")
+        block = np.ascontiguousarray(block, dtype=float)
+        clock = None if clock is None else np.asarray(clock, dtype=float).ravel()
+        ok = block.ndim == 2 and block.shape[0] == len(names)
+        if not ok or (clock is not None and clock.shape != block.shape[1:]):
+            got = f"{block.shape}" + ("" if clock is None else f" with {clock.size} clock times")
+            raise FeatureError(f"{stream} block must be ({', '.join(names)}) x samples, got {got}")
+        self._add_block(stream, block, clock)
+        return self._finish(_rows(self._drain(final=False)))
+
     def _append(self, stream: str, arrays: tuple[Any, ...], clock: Any = None) -> None:
         names = (*_STREAMS[stream], *(() if clock is None else ("clock",)))
         cols = [np.asarray(a, dtype=float).ravel() for a in (*arrays, clock) if a is not None]
         if len({c.size for c in cols}) != 1:
             sizes = ", ".join(f"{n}={c.size}" for n, c in zip(names, cols, strict=True))
             raise FeatureError(f"{stream} block has columns of different lengths: {sizes}")
-        t = cols[0]
+        n = len(_STREAMS[stream])
+        self._add_block(stream, np.stack(cols[:n]), None if clock is None else cols[n])
+
+    def _add_block(self, stream: str, block: np.ndarray, ck: np.ndarray | None) -> None:
+        t = block[0]
         if t.size == 0:
             return
         dt = np.diff(t)
-        if t[0] > self._last[stream] and math.isfinite(t[-1]) and (dt > 0).all():
-            # in order (the live loop's blocks): increasing after the last sample and
-            # finite at both ends, so finite throughout; every sample kept
-            block = np.stack(cols)
-        else:
+        # in order (the live loop's blocks): increasing after the last sample and finite at
+        # both ends, so finite throughout, every sample kept; else the rule below
+        if not (t[0] > self._last[stream] and math.isfinite(t[-1]) and (dt > 0).all()):
             finite = np.isfinite(t)
             # A sample must be later than every earlier one (of this block and the ones
             # before).
@@ -332,9 +360,9 @@ class StreamingExtractor:
             self.late[stream] += int((finite & ~keep).sum())
             if not keep.any():
                 return
-            block = np.stack(cols)[:, keep]
+            block = block[:, keep]
+            ck = None if ck is None else ck[keep]
             dt = np.diff(block[0])
-        block, ck = (block, None) if clock is None else (block[:-1], block[-1])
         tk = block[0]
         # later than the stream's last sample, but inside a window an early close computed
         if tk[0] < self._closed_end:
@@ -399,7 +427,7 @@ class StreamingExtractor:
         while k_hi >= self._k and self._origin + k_hi * self.hop_s + self.window_s > bound:
             k_hi -= 1
         if k_hi < self._k:
-            if not final:
+            if not final and self.look_ahead:
                 self._ahead()
             return None
         stacked = {s: self._merged(s) for s in _STREAMS}

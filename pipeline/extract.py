@@ -247,6 +247,7 @@ def _extractor(
         recording=recording or Path(path).stem,
         label=label,
         source=str(path),  # named in the measured-rate warning lines
+        look_ahead=False,  # pushes of many windows: the next window's work comes with them
     )
 
 
@@ -272,17 +273,25 @@ class _Feed:
 
     def push(self, ex: Any) -> list[dict[str, Any]]:
         rows: list[dict[str, Any]] = []
-        for parts, names, push in (
-            (self.imu, _IMU_PUSH, ex.push_imu),
-            (self.motors, _MOTOR_PUSH, ex.push_motors),
+        for parts, names, stream in (
+            (self.imu, _IMU_PUSH, "imu"),
+            (self.motors, _MOTOR_PUSH, "motors"),
         ):
             if parts:
-                t = (np.concatenate([p[0] for p in parts]) - self.origin) / 1e9
-                cols = [np.concatenate([p[1][n] for p in parts]) for n in names]
-                if names is _IMU_PUSH:  # its last column the device clock (for the rate)
-                    rows += push(t, *cols[:-1], clock=device_clock_s(cols[-1]))
-                else:
-                    rows += push(t, *cols)
+                n = sum(len(p[0]) for p in parts)
+                # the extractor's (columns, samples) block, each column joined into its row
+                block = np.empty((1 + len(names) - ("device_t_ns" in names), n))
+                t_ns = np.concatenate([p[0] for p in parts])
+                np.subtract(t_ns, self.origin, out=t_ns)  # whole ns, then seconds
+                np.divide(t_ns, 1e9, out=block[0])
+                clock = None
+                for i, name in enumerate(names, 1):
+                    pieces = [p[1][name] for p in parts]
+                    if name == "device_t_ns":  # the IMU's device clock (for the rate)
+                        clock = device_clock_s(np.concatenate(pieces))
+                    else:
+                        np.concatenate(pieces, out=block[i])
+                rows += ex.push_columns(stream, block, clock)
                 parts.clear()
         self.n = 0
         return rows

@@ -1,0 +1,95 @@
+"""StreamingExtractor.push_columns (one (columns, samples) block) and look_ahead=False: the
+same rows as push_imu / push_motors with the look-ahead, in small pushes and in large ones."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from tests.features.test_windows import CFG, synth
+from tracksense.errors import FeatureError
+from tracksense.features.table import rows_to_frame
+from tracksense.features.windows import (
+    IMU_COLUMNS,
+    MOTOR_COLUMNS,
+    StreamingExtractor,
+    extract_windows,
+)
+
+
+def _data(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    imu, motors = synth(45.0, seed=seed)
+    # damage: a NaN time, a repeated stretch (the clock jumping back), a duplicate sample
+    imu.loc[700, "t"] = np.nan
+    imu = pd.concat([imu.iloc[:6000], imu.iloc[5200:6400], imu.iloc[6000:]], ignore_index=True)
+    motors = pd.concat([motors.iloc[:900], motors.iloc[899:]], ignore_index=True)
+    # a device clock (a few samples without one) a little slower than the host times
+    clock = imu["t"].to_numpy() * (1 - 2e-5) + 3.0
+    clock[::97] = np.nan
+    return imu.to_numpy().T, motors.to_numpy().T, clock
+
+
+def _run(seed: int, *, columns: bool, look_ahead: bool, most: int) -> pd.DataFrame:
+    """Both streams pushed in random turns of 1..most samples."""
+    imu, mot, clock = _data(seed)
+    rng = np.random.default_rng(seed)
+    ex = StreamingExtractor(CFG, 10.0, 3.0, look_ahead=look_ahead)
+    data = {"imu": imu, "motors": mot}
+    pos = dict.fromkeys(data, 0)
+    rows: list[dict] = []
+    while any(pos[s] < data[s].shape[1] for s in data):
+        s = str(rng.choice([k for k in data if pos[k] < data[k].shape[1]]))
+        sl = slice(pos[s], pos[s] + int(rng.integers(1, most)))
+        ck = clock[sl] if s == "imu" else None
+        if columns:  # a fresh array, as the reader's feed hands over
+            rows += ex.push_columns(s, np.array(data[s][:, sl]), ck)
+        elif s == "imu":
+            rows += ex.push_imu(*data[s][:, sl], clock=ck)
+        else:
+            rows += ex.push_motors(*data[s][:, sl])
+        pos[s] = sl.stop
+    rows += ex.flush()
+    assert sum(ex.late.values()) > 0  # the damage (a NaN, repeats) went through the rule
+    return rows_to_frame(rows)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_push_columns_without_look_ahead_gives_the_same_rows(seed: int) -> None:
+    ref = _run(seed, columns=False, look_ahead=True, most=60)  # live-sized pushes
+    assert len(ref) >= 10 and ref.valid.sum() >= 5
+    for columns, look_ahead, most in ((True, True, 60), (True, False, 60), (True, False, 4000)):
+        got = _run(seed, columns=columns, look_ahead=look_ahead, most=most)
+        pd.testing.assert_frame_equal(got, ref, check_exact=True)
+
+
+def test_push_columns_equals_batch() -> None:
+    imu, mot, _ = _data(2)
+    ex = StreamingExtractor(CFG, 10.0, 3.0, look_ahead=False)
+    rows = ex.push_columns("motors", mot) + ex.push_columns("imu", imu) + ex.flush()
+    batch = extract_windows(
+        pd.DataFrame(dict(zip(IMU_COLUMNS, imu, strict=True))),
+        pd.DataFrame(dict(zip(MOTOR_COLUMNS, mot, strict=True))),
+        CFG,
+        window_s=10.0,
+        hop_s=3.0,
+    )
+    pd.testing.assert_frame_equal(rows_to_frame(rows), batch, check_exact=True)
+
+
+@pytest.mark.parametrize(
+    ("stream", "block", "clock", "match"),
+    [
+        ("gps", np.zeros((5, 3)), None, "unknown stream 'gps'"),
+        ("motors", np.zeros((4, 3)), None, r"motors block must be \(t, current_left"),
+        ("imu", np.zeros(7), None, r"imu block must be .* got \(7,\)"),
+        ("imu", np.zeros((7, 3)), np.zeros(2), "with 2 clock times"),
+    ],
+)
+def test_a_malformed_block_raises_one_line(
+    stream: str, block: np.ndarray, clock: np.ndarray | None, match: str
+) -> None:
+    ex = StreamingExtractor(CFG, 10.0, 5.0)
+    with pytest.raises(FeatureError, match=match) as err:
+        ex.push_columns(stream, block, clock)
+    assert "\n" not in str(err.value)
