@@ -35,12 +35,7 @@ from tracksense.features.rates import device_clock_s
 from tracksense.features.table import FEATURE_COLUMNS, TableSettings
 from tracksense.pipeline.decision import Decision
 from tracksense.pipeline.live_estimates import live_estimates
-from tracksense.pipeline.model_checks import (
-    check_features,
-    check_statistics,
-    check_windowing,
-    uses_context,
-)
+from tracksense.pipeline.model_checks import check_model, model_features, uses_context
 
 __all__ = [
     "REASON_INVALID",
@@ -71,15 +66,6 @@ AHEAD_FRACTION = 0.4
 HELD_BLOCKS = 4096  # blocks kept while waiting for the second stream's first sample
 RECENT_BLOCKS = 256  # sample-time history kept for latency bookkeeping
 NOT_DUE_NS = 2**63 - 1  # a due time no sample reaches (window ends not known yet)
-
-
-def _feature_names(model: Any) -> list[str]:
-    if hasattr(model, "feature_names"):
-        return [str(n) for n in model.feature_names()]
-    names = getattr(model, "feature_names_in_", None)
-    if names is None:
-        raise TracksenseError(f"{type(model).__name__}: model was not fitted on a feature table")
-    return [str(n) for n in names]
 
 
 def _runtime_of(model: Any) -> Any:
@@ -179,16 +165,16 @@ class LiveClassifier:
             clock_slew={STREAM_IMU: 1.0 / SLEW_DIVISOR},
         )
         self.hop_ns = int(self.extractor.hop_s * 1e9)
-        self.features = _feature_names(self.runtime or model)
-        check_features(self.features, config)
-        check_windowing(
+        self.features = model_features(self.runtime or model)
+        # a model of another vehicle is named as that first, not by its first symptom
+        check_model(
             self.features,
             config,
             trained_windowing,
+            trained_settings,
             window_s=self.extractor.window_s,
             hop_s=self.extractor.hop_s,
         )
-        check_statistics(trained_settings, config)
         # the 1-row table holds the model's features and every numeric feature of the row
         # (the physics classifier reads its motion inputs from the table, as offline)
         self._x_names = list(dict.fromkeys([*self.features, *FEATURE_COLUMNS]))

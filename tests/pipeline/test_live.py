@@ -803,3 +803,23 @@ def test_the_window_warm_up_skips_a_rate_far_above_the_vehicle_files(model, vehi
     warmer.run()
     assert warmer.features is not None
     assert warmer.features._streams["imu"].shape[1] == pytest.approx(1.5 * size, abs=2)
+
+
+def test_live_names_a_model_of_another_vehicle_first(model, vehicle):
+    # as replay does (model_checks.check_model): the vehicles and windowings, then the
+    # first check that failed, not that check alone
+    from tracksense.config import load_vehicle_config
+    from tracksense.errors import FeatureError
+    from tracksense.features.table import TableSettings
+    from tracksense.pipeline.live_core import LiveClassifier
+
+    husky = load_vehicle_config("husky")
+    with pytest.raises(FeatureError) as err:
+        LiveClassifier(
+            model, husky, t0_ns=0,
+            trained_settings=TableSettings.of_extraction(vehicle, W, H),
+            trained_windowing={"window_s": W, "hop_s": H},
+        )  # fmt: skip
+    line = str(err.value)
+    assert line.startswith(f"the model was trained on vehicle {vehicle.name!r} with {W:g} s"), line
+    assert f"this run is vehicle {husky.name!r}" in line and "first difference:" in line
