@@ -497,15 +497,19 @@ def joint_log_density(
     v = var.reshape(n * H, F)
     obs = np.isfinite(z) & np.isfinite(v)
     z, v = np.where(obs, z, 0.0), np.where(obs, v, 1.0)
-    k = np.repeat(np.asarray(kind, dtype=int), H)
-    key = k * (1 << F) + obs.astype(np.int64) @ (1 << np.arange(F, dtype=np.int64))
+    k = np.repeat(np.asarray(kind, dtype=np.int64), H)
+    # one group per (maneuver kind, observed-channel pattern): rows of a packed array, so
+    # any number of channels (an integer bitmask overflows at 63)
+    pattern = np.column_stack([k.view(np.uint8).reshape(-1, 8), np.packbits(obs, axis=1)])
+    _, first, group = np.unique(pattern, axis=0, return_index=True, return_inverse=True)
+    group = group.reshape(-1)
     out = -0.5 * np.sum(np.where(obs, np.log(2.0 * np.pi * v), 0.0), axis=1)
-    for u in np.unique(key):
-        rows = np.flatnonzero(key == u)
-        cols = np.flatnonzero(obs[rows[0]])
+    for g, r0 in enumerate(first):
+        rows = np.flatnonzero(group == g)
+        cols = np.flatnonzero(obs[r0])
         if not len(cols):
             continue
-        Rs = R[int(u) >> F][np.ix_(cols, cols)]
+        Rs = R[int(k[r0])][np.ix_(cols, cols)]
         Rinv = np.linalg.inv(Rs)
         _, logdet = np.linalg.slogdet(Rs)
         zs = z[np.ix_(rows, cols)]

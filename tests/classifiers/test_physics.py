@@ -429,6 +429,22 @@ def test_joint_residual_density_is_the_gaussian_of_the_observed_channels():
         assert L[i, h] == pytest.approx(ref)  # the density of the raw residual z D
 
 
+def test_joint_residual_density_of_many_channels():
+    """70 channels (the band powers of a wide fundamental band): grouped by observed pattern
+    without an integer bitmask (it overflowed at 63); identity correlation = independent sum."""
+    from tracksense.classifiers import physics_fit as pf
+
+    rng = np.random.default_rng(4)
+    n, H, F = 9, 3, 70
+    Z, S = rng.normal(size=(n, H, F)), rng.uniform(0.5, 2.0, size=(n, H, F))
+    Z[2, :, 65] = np.nan  # a pattern that differs only above bit 63
+    Z[5, :, 3] = np.nan
+    kind = np.arange(n) % 2
+    eye = np.tile(np.eye(F), (2, 1, 1))
+    indep = np.nansum(-0.5 * (Z**2 + np.log(2 * np.pi * S)), axis=2)
+    assert np.allclose(pf.joint_log_density(Z, S, eye, kind), indep)
+
+
 def test_correlated_residuals_are_counted_once_and_saved(tmp_path):
     """Windows whose mu_r and current residuals move together (one run-level load error in
     both): the estimated straight-line correlation is positive, the correlated evidence is
