@@ -202,6 +202,8 @@ class StreamingExtractor:
         self._spectra = {k: SegmentSpectra() for k in _WELCH_ROWS}
         self._ahead_due: dict[str, tuple[float, float]] = {}  # window start, time [s]
         self._track = TrackAhead()  # the equivalent-track filter run ahead
+        # per stream, what column_block reserved: (blocks held then, held + new, new)
+        self._reserved: dict[str, tuple[tuple[np.ndarray, ...], Any, Any]] = {}
         self.look_ahead = look_ahead
         self._origin = math.nan
         self._k = 0
@@ -315,6 +317,19 @@ class StreamingExtractor:
         ctx = pd.DataFrame({n: np.array([r[n] for r in rows], dtype=float) for n in names})
         return pd.concat([rows_to_frame(rows), ctx], axis=1)
 
+    def column_block(self, stream: str, n: int) -> np.ndarray:
+        """An empty (columns, ``n``) block to fill and hand to :meth:`push_columns`, placed
+        after the samples held of ``stream``: pushed next and in time order, it joins them
+        without the copy a window across the two would need."""
+        names, blocks = self._names(stream), self._blocks[stream]
+        m = sum(b.shape[1] for b in blocks)
+        whole = np.empty((len(names), m + n))
+        if blocks:
+            np.concatenate(blocks, axis=1, out=whole[:, :m])
+        tail = whole[:, m:]
+        self._reserved[stream] = (tuple(blocks), whole, tail)
+        return tail
+
     def push_columns(
         self, stream: str, block: np.ndarray, clock: np.ndarray | None = None
     ) -> list[dict[str, Any]]:
@@ -322,17 +337,25 @@ class StreamingExtractor:
         (columns in their argument order, samples), kept without a copy (the caller must not
         write to it afterwards); ``clock`` as in :meth:`push_imu`. The rows of the windows it
         completed."""
-        names = _STREAMS.get(stream)
-        if names is None:
-            raise FeatureError(f"unknown stream {stream!r} (known: {', '.join(_STREAMS)})")
-        block = np.ascontiguousarray(block, dtype=float)
+        names = self._names(stream)
+        held, whole, tail = self._reserved.pop(stream, ((), None, None))
+        # (held keeps its arrays alive, so their ids are not reused)
+        if block is not tail or [*map(id, self._blocks[stream])] != [*map(id, held)]:
+            whole = None  # not the block reserved, or the samples held have changed
+            block = np.ascontiguousarray(block, dtype=float)
         clock = None if clock is None else np.asarray(clock, dtype=float).ravel()
         ok = block.ndim == 2 and block.shape[0] == len(names)
         if not ok or (clock is not None and clock.shape != block.shape[1:]):
             got = f"{block.shape}" + ("" if clock is None else f" with {clock.size} clock times")
             raise FeatureError(f"{stream} block must be ({', '.join(names)}) x samples, got {got}")
-        self._add_block(stream, block, clock)
+        self._add_block(stream, block, clock, whole)
         return self._finish(_rows(self._drain(final=False)))
+
+    def _names(self, stream: str) -> tuple[str, ...]:
+        names = _STREAMS.get(stream)
+        if names is None:
+            raise FeatureError(f"unknown stream {stream!r} (known: {', '.join(_STREAMS)})")
+        return names
 
     def _append(self, stream: str, arrays: tuple[Any, ...], clock: Any = None) -> None:
         names = (*_STREAMS[stream], *(() if clock is None else ("clock",)))
@@ -343,7 +366,10 @@ class StreamingExtractor:
         n = len(_STREAMS[stream])
         self._add_block(stream, np.stack(cols[:n]), None if clock is None else cols[n])
 
-    def _add_block(self, stream: str, block: np.ndarray, ck: np.ndarray | None) -> None:
+    def _add_block(
+        self, stream: str, block: np.ndarray, ck: np.ndarray | None, whole: Any = None
+    ) -> None:
+        """Add a block; ``whole``: the held samples followed by it (:meth:`column_block`)."""
         t = block[0]
         if t.size == 0:
             return
@@ -360,7 +386,7 @@ class StreamingExtractor:
             self.late[stream] += int((finite & ~keep).sum())
             if not keep.any():
                 return
-            block = block[:, keep]
+            block, whole = block[:, keep], None
             ck = None if ck is None else ck[keep]
             dt = np.diff(block[0])
         tk = block[0]
@@ -372,7 +398,10 @@ class StreamingExtractor:
             self._first[stream] = float(tk[0])
         self._last[stream] = float(tk[-1])
         self._watermarked[stream] = False
-        self._blocks[stream].append(block)
+        if whole is not None:
+            self._blocks[stream] = deque([whole])
+        else:
+            self._blocks[stream].append(block)
         if self.rates[stream].add(tk, ck):
             self._warn(stream)
 

@@ -279,8 +279,9 @@ class _Feed:
         ):
             if parts:
                 n = sum(len(p[0]) for p in parts)
-                # the extractor's (columns, samples) block, each column joined into its row
-                block = np.empty((1 + len(names) - ("device_t_ns" in names), n))
+                # the extractor's (columns, samples) block after the samples it holds, each
+                # column joined into its row: the samples' one copy
+                block = ex.column_block(stream, n)
                 t_ns = np.concatenate([p[0] for p in parts])
                 np.subtract(t_ns, self.origin, out=t_ns)  # whole ns, then seconds
                 np.divide(t_ns, 1e9, out=block[0])

@@ -31,19 +31,33 @@ def _data(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _run(seed: int, *, columns: bool, look_ahead: bool, most: int) -> pd.DataFrame:
-    """Both streams pushed in random turns of 1..most samples."""
+    """Both streams pushed in random turns of 1..most samples; with ``columns``, blocks of
+    push_columns: fresh arrays, or filled in column_block's (some reserved before the other
+    stream's push, which may close windows and so change the samples held)."""
     imu, mot, clock = _data(seed)
     rng = np.random.default_rng(seed)
     ex = StreamingExtractor(CFG, 10.0, 3.0, look_ahead=look_ahead)
     data = {"imu": imu, "motors": mot}
     pos = dict.fromkeys(data, 0)
     rows: list[dict] = []
+    reserved: dict[str, tuple[np.ndarray, int]] = {}  # a block and its size
     while any(pos[s] < data[s].shape[1] for s in data):
         s = str(rng.choice([k for k in data if pos[k] < data[k].shape[1]]))
-        sl = slice(pos[s], pos[s] + int(rng.integers(1, most)))
+        block, n = reserved.pop(s, (None, int(rng.integers(1, most))))
+        sl = slice(pos[s], min(pos[s] + n, data[s].shape[1]))
         ck = clock[sl] if s == "imu" else None
-        if columns:  # a fresh array, as the reader's feed hands over
-            rows += ex.push_columns(s, np.array(data[s][:, sl]), ck)
+        if columns:
+            n = sl.stop - sl.start
+            way = int(rng.integers(3))
+            other = "imu" if s == "motors" else "motors"
+            if way == 2 and other not in reserved and pos[other] < data[other].shape[1]:
+                # reserved before this push (which may close windows, changing what is held)
+                m = min(int(rng.integers(1, most)), data[other].shape[1] - pos[other])
+                reserved[other] = (ex.column_block(other, m), m)
+            if block is None or block.shape[1] != n:
+                block = ex.column_block(s, n) if way else np.empty((data[s].shape[0], n))
+            block[...] = data[s][:, sl]
+            rows += ex.push_columns(s, block, ck)
         elif s == "imu":
             rows += ex.push_imu(*data[s][:, sl], clock=ck)
         else:
@@ -93,3 +107,31 @@ def test_a_malformed_block_raises_one_line(
     with pytest.raises(FeatureError, match=match) as err:
         ex.push_columns(stream, block, clock)
     assert "\n" not in str(err.value)
+
+
+def test_a_block_reserved_before_windows_close_is_still_joined_right() -> None:
+    """column_block for the IMU, then a motor push that closes windows, or an IMU push
+    through push_imu (the samples held change): the IMU block pushed after is added to what
+    is held now."""
+    imu, mot, clock = _data(3)
+    cut_i, cut_m = (int(np.searchsorted(x[0], 12.0)) for x in (imu, mot))
+    runs = []
+    for reserve in (False, True):
+        ex = StreamingExtractor(CFG, 10.0, 3.0, look_ahead=False)
+        rows = ex.push_columns("imu", imu[:, :cut_i], clock[:cut_i])
+        rows += ex.push_columns("motors", mot[:, : cut_m // 2])
+        block = ex.column_block("imu", 400) if reserve else np.empty((imu.shape[0], 400))
+        closed = ex.push_columns("motors", mot[:, cut_m // 2 :])
+        assert closed  # windows closed between the reservation and its push
+        block[...] = imu[:, cut_i : cut_i + 400]
+        rows += closed + ex.push_columns("imu", block, clock[cut_i : cut_i + 400])
+        # and one reserved before a push of its own stream by the other entry point
+        block = ex.column_block("imu", 400) if reserve else np.empty((imu.shape[0], 400))
+        a, b = cut_i + 400, cut_i + 800
+        rows += ex.push_imu(*imu[:, a:b], clock=clock[a:b])
+        block[...] = imu[:, b : b + 400]
+        rows += ex.push_columns("imu", block, clock[b : b + 400])
+        rows += ex.push_columns("imu", imu[:, b + 400 :], clock[b + 400 :])
+        runs.append(rows_to_frame(rows + ex.flush()))
+    assert len(runs[0]) >= 10
+    pd.testing.assert_frame_equal(runs[1], runs[0], check_exact=True)
