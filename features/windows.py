@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import logging
 import math
-from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
@@ -33,6 +32,7 @@ from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError
 from tracksense.features.context import CausalContext
 from tracksense.features.early_close import SpacingBound
+from tracksense.features.held_blocks import HeldBlocks
 from tracksense.features.motor_window import TrackAhead
 from tracksense.features.rates import StreamRate, check_band_below_nyquist, device_clock_s
 from tracksense.features.spectra import welch_psd
@@ -183,7 +183,7 @@ class StreamingExtractor:
             for s, key in _RATE_KEYS.items()
         }
         self._band_checked = False
-        self._blocks: dict[str, deque[np.ndarray]] = {k: deque() for k in _STREAMS}
+        self._held = {k: HeldBlocks(len(c)) for k, c in _STREAMS.items()}
         self._first = {k: math.nan for k in _STREAMS}
         self._last = {k: -math.inf for k in _STREAMS}
         # _last is a watermark (advance), not a sample: it earns no early-close lead
@@ -202,8 +202,6 @@ class StreamingExtractor:
         self._spectra = {k: SegmentSpectra() for k in _WELCH_ROWS}
         self._ahead_due: dict[str, tuple[float, float]] = {}  # window start, time [s]
         self._track = TrackAhead()  # the equivalent-track filter run ahead
-        # per stream, what column_block reserved: (blocks held then, held + new, new)
-        self._reserved: dict[str, tuple[tuple[np.ndarray, ...], Any, Any]] = {}
         self.look_ahead = look_ahead
         self._origin = math.nan
         self._k = 0
@@ -294,8 +292,7 @@ class StreamingExtractor:
 
         Returns the rows of the windows it completed.
         """
-        if stream not in _STREAMS:
-            raise FeatureError(f"unknown stream {stream!r} (known: {', '.join(_STREAMS)})")
+        _columns_of(stream)
         if math.isnan(self._first[stream]) or not t > self._last[stream]:
             return []
         self._last[stream] = float(t)
@@ -321,14 +318,8 @@ class StreamingExtractor:
         """An empty (columns, ``n``) block to fill and hand to :meth:`push_columns`, placed
         after the samples held of ``stream``: pushed next and in time order, it joins them
         without the copy a window across the two would need."""
-        names, blocks = self._names(stream), self._blocks[stream]
-        m = sum(b.shape[1] for b in blocks)
-        whole = np.empty((len(names), m + n))
-        if blocks:
-            np.concatenate(blocks, axis=1, out=whole[:, :m])
-        tail = whole[:, m:]
-        self._reserved[stream] = (tuple(blocks), whole, tail)
-        return tail
+        _columns_of(stream)
+        return self._held[stream].reserve(n)
 
     def push_columns(
         self, stream: str, block: np.ndarray, clock: np.ndarray | None = None
@@ -337,10 +328,9 @@ class StreamingExtractor:
         (columns in their argument order, samples), kept without a copy (the caller must not
         write to it afterwards); ``clock`` as in :meth:`push_imu`. The rows of the windows it
         completed."""
-        names = self._names(stream)
-        held, whole, tail = self._reserved.pop(stream, ((), None, None))
-        # (held keeps its arrays alive, so their ids are not reused)
-        if block is not tail or [*map(id, self._blocks[stream])] != [*map(id, held)]:
+        names = _columns_of(stream)
+        whole = self._held[stream].claim(block)
+        if whole is None:
             whole = None  # not the block reserved, or the samples held have changed
             block = np.ascontiguousarray(block, dtype=float)
         clock = None if clock is None else np.asarray(clock, dtype=float).ravel()
@@ -350,12 +340,6 @@ class StreamingExtractor:
             raise FeatureError(f"{stream} block must be ({', '.join(names)}) x samples, got {got}")
         self._add_block(stream, block, clock, whole)
         return self._finish(_rows(self._drain(final=False)))
-
-    def _names(self, stream: str) -> tuple[str, ...]:
-        names = _STREAMS.get(stream)
-        if names is None:
-            raise FeatureError(f"unknown stream {stream!r} (known: {', '.join(_STREAMS)})")
-        return names
 
     def _append(self, stream: str, arrays: tuple[Any, ...], clock: Any = None) -> None:
         names = (*_STREAMS[stream], *(() if clock is None else ("clock",)))
@@ -398,10 +382,7 @@ class StreamingExtractor:
             self._first[stream] = float(tk[0])
         self._last[stream] = float(tk[-1])
         self._watermarked[stream] = False
-        if whole is not None:
-            self._blocks[stream] = deque([whole])
-        else:
-            self._blocks[stream].append(block)
+        self._held[stream].add(block, whole)
         if self.rates[stream].add(tk, ck):
             self._warn(stream)
 
@@ -459,7 +440,7 @@ class StreamingExtractor:
             if not final and self.look_ahead:
                 self._ahead()
             return None
-        stacked = {s: self._merged(s) for s in _STREAMS}
+        stacked = {s: self._held[s].merged() for s in _STREAMS}
         data = {s: dict(zip(_STREAMS[s], stacked[s], strict=True)) for s in _STREAMS}
         k = windows_with_samples(
             [data[s]["t"] for s in _STREAMS], self._origin, self._k, k_hi, self.window_s, self.hop_s
@@ -475,7 +456,7 @@ class StreamingExtractor:
         next_start = self._origin + self._k * self.hop_s
         for s in _STREAMS:  # the samples from the next window on (t increases): views
             i = int(np.searchsorted(data[s]["t"], next_start, side="left"))
-            self._blocks[s] = deque([stacked[s][:, i:]])
+            self._held[s].keep(stacked[s][:, i:])
         if not has.any():
             self._forget(next_start)
             return None
@@ -508,16 +489,17 @@ class StreamingExtractor:
         samples' times (:class:`SegmentSpectra`): the window reads the values it would compute."""
         start = self._origin + self._k * self.hop_s
         if self._track.due(start, min(self._last.values()), self.window_s):
-            self._blocks = {s: deque([self._merged(s)]) for s in _STREAMS}
+            for held in self._held.values():
+                held.keep(held.merged())
             rates = [float(r.at(np.array([start + self.window_s]))[0]) for r in self.rates.values()]
-            imu, mot = (self._blocks[s][0] for s in _STREAMS)
+            imu, mot = (self._held[s].blocks[0] for s in _STREAMS)
             self._track.run(imu, mot, start, self.window_s, rates, self.config, self.settings)
         for s, rows in _WELCH_ROWS.items():
             due = self._ahead_due.get(s)
             if due is not None and due[0] == start and self._last[s] < due[1]:
                 continue
             rate = self.rates[s]
-            if not (rate.frozen and self._blocks[s] and math.isfinite(rate.hz)):
+            if not (rate.frozen and self._held[s].blocks and math.isfinite(rate.hz)):
                 continue
             nps = round(self.config.features.welch_segment_s * rate.hz)
             step = nps - nps // 2
@@ -529,8 +511,8 @@ class StreamingExtractor:
                 self._ahead_due[s] = (start, ready)
                 if self._last[s] < ready:
                     continue
-            data = self._merged(s)
-            self._blocks[s] = deque([data])
+            data = self._held[s].merged()
+            self._held[s].keep(data)
             t = data[0]
             i0 = int(np.searchsorted(t, start))
             avail = min(t.size - i0, n_win)
@@ -544,13 +526,11 @@ class StreamingExtractor:
             hi = i0 + int(first[-1]) + nps
             self._spectra[s].powers(data[rows, i0:hi], t[i0:hi], first, nps, "hann")
 
-    def _merged(self, stream: str) -> np.ndarray:  # (columns in _STREAMS order, samples)
-        blocks = self._blocks[stream]
-        if not blocks:
-            return np.empty((len(_STREAMS[stream]), 0))
-        if len(blocks) == 1:
-            return blocks[0]
-        return np.concatenate(blocks, axis=1)
+
+def _columns_of(stream: str) -> tuple[str, ...]:
+    if stream not in _STREAMS:
+        raise FeatureError(f"unknown stream {stream!r} (known: {', '.join(_STREAMS)})")
+    return _STREAMS[stream]
 
 
 def _rows(cols: dict[str, Any] | None) -> list[dict[str, Any]]:

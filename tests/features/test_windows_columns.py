@@ -9,6 +9,7 @@ import pytest
 
 from tests.features.test_windows import CFG, synth
 from tracksense.errors import FeatureError
+from tracksense.features.held_blocks import HeldBlocks
 from tracksense.features.table import rows_to_frame
 from tracksense.features.windows import (
     IMU_COLUMNS,
@@ -135,3 +136,21 @@ def test_a_block_reserved_before_windows_close_is_still_joined_right() -> None:
         runs.append(rows_to_frame(rows + ex.flush()))
     assert len(runs[0]) >= 10
     pd.testing.assert_frame_equal(runs[1], runs[0], check_exact=True)
+
+
+def test_held_blocks_join_a_reserved_block_only_while_what_is_held_is_unchanged() -> None:
+    held = HeldBlocks(2)
+    held.add(np.arange(6.0).reshape(2, 3))
+    held.add(np.arange(6.0, 10.0).reshape(2, 2))
+    tail = held.reserve(2)
+    tail[...] = [[10.0, 11.0], [12.0, 13.0]]
+    whole = held.claim(tail)
+    assert whole is not None
+    assert whole.tolist() == [[0, 1, 2, 6, 7, 10, 11], [3, 4, 5, 8, 9, 12, 13]]
+    held.add(tail, whole)
+    assert held.merged() is whole and held.claim(tail) is None  # one claim a reservation
+    stale = held.reserve(1)
+    held.keep(whole[:, 5:])  # windows closed: the samples held changed
+    assert held.claim(stale) is None
+    other = held.reserve(1)
+    assert held.claim(np.zeros((2, 1))) is None and held.claim(other) is None
