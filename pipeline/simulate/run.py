@@ -147,6 +147,11 @@ def _one(args: tuple[Any, ...]) -> dict[str, Any]:
     return truth
 
 
+def campaign_run_name(terrain: str, i: int) -> str:
+    """The file name of run ``i`` of ``terrain`` in a campaign."""
+    return f"{terrain}_{i:02d}.mcap"
+
+
 def simulate_campaign(
     out_dir: str | Path,
     *,
@@ -172,7 +177,7 @@ def simulate_campaign(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     runs = [
-        CampaignRun(t, i, seed * 100_003 + k * 1000 + i, out / f"{t}_{i:02d}.mcap")
+        CampaignRun(t, i, seed * 100_003 + k * 1000 + i, out / campaign_run_name(t, i))
         for k, t in enumerate(terrains)
         for i in range(runs_per_terrain)
     ]
@@ -257,19 +262,47 @@ def check_simulation_budget(
         )
 
 
+def _simulated(path: Path) -> bool:
+    # the recording's own metadata says who wrote it (a recorder's split sand_0000.mcap
+    # has a campaign-like name)
+    from mcap.reader import make_reader
+
+    from tracksense.drivers.recording import topics
+
+    try:
+        with open(path, "rb") as f:
+            for m in make_reader(f).iter_metadata():
+                if m.name == topics.METADATA_RECORDING:
+                    return m.metadata.get(topics.META_SOURCE) == "simulator"
+    except Exception:  # unreadable, unfinished: not a run this campaign wrote
+        return False
+    return False
+
+
 def campaign_runs_in(out_dir: str | Path, terrains: Sequence[str] = TERRAIN_NAMES) -> list[Path]:
-    """The recordings in ``out_dir`` named as a campaign names its runs (``<terrain>_NN.mcap``)."""
+    """The simulated recordings in ``out_dir`` named as a campaign names its runs
+    (``<terrain>_NN.mcap``, the metadata's source the simulator)."""
     folder = Path(out_dir)
     if not folder.is_dir():
         return []
     return sorted(
-        p for t in terrains for p in folder.glob(f"{t}_*.mcap") if p.stem[len(t) + 1 :].isdigit()
+        p
+        for t in terrains
+        for p in folder.glob(f"{t}_*.mcap")
+        if p.stem[len(t) + 1 :].isdigit() and _simulated(p)
     )
 
 
-def _clear_campaign(out_dir: str | Path, overwrite: bool) -> None:
+def _clear_campaign(out_dir: str | Path, names: Sequence[Path], overwrite: bool) -> None:
     # a second campaign into the same folder would leave the first one's extra runs (and
-    # its other durations) beside the new ones, and `extract DIR/*.mcap` would mix them
+    # its other durations) beside the new ones, and `extract DIR/*.mcap` would mix them;
+    # a file of another origin under a name the campaign writes is never replaced
+    foreign = [p for p in names if p.exists() and not _simulated(p)]
+    if foreign:
+        raise TracksenseError(
+            f"{foreign[0]} is not a simulated run and a campaign would write over it: "
+            "choose another --out-dir"
+        )
     old = campaign_runs_in(out_dir)
     if not old:
         return
@@ -293,7 +326,12 @@ def run_simulate(args: argparse.Namespace) -> int:
             workers=args.workers,
             out=args.out_dir,
         )
-        _clear_campaign(args.out_dir, getattr(args, "overwrite", False))
+        names = [
+            Path(args.out_dir) / campaign_run_name(t, i)
+            for t in TERRAIN_NAMES
+            for i in range(args.runs_per_terrain)
+        ]
+        _clear_campaign(args.out_dir, names, args.overwrite)
         runs = simulate_campaign(
             args.out_dir,
             config_source=args.config,

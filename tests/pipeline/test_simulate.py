@@ -100,20 +100,25 @@ def test_simulate_cli_single_and_campaign(tmp_path: Path, capsys):
 
 def test_a_campaign_does_not_mix_with_one_already_in_its_folder(tmp_path: Path, capsys):
     out = tmp_path / "c"
-    out.mkdir()
-    (out / "mud_07.mcap").write_bytes(b"an older campaign's run")
-    (out / "notes.mcap").write_bytes(b"not a campaign name: left alone")
     run = ["simulate", "--campaign", "--runs-per-terrain", "1", "--duration", "2"]
+    assert main([*run, "--out-dir", str(out)]) == 0
+    (out / "mud_00.mcap").rename(out / "mud_07.mcap")  # an older, larger campaign's run
+    (out / "sand_0000.mcap").write_bytes(b"a recorder's split: its metadata is not the sim's")
+    (out / "notes.mcap").write_bytes(b"not a campaign name: left alone")
+    capsys.readouterr()
     assert main([*run, "--out-dir", str(out)]) == 1
     err = capsys.readouterr().err.strip()
-    assert "already holds 1 campaign run(s) (e.g. mud_07.mcap)" in err and "\n" not in err
+    assert "already holds 4 campaign run(s) (e.g. asphalt_00.mcap)" in err and "\n" not in err
     assert (out / "mud_07.mcap").exists() and not (out / "mud_00.mcap").exists()  # nothing done
     assert main([*run, "--out-dir", str(out), "--overwrite"]) == 0
     names = sorted(p.name for p in out.glob("*.mcap"))
     assert names == [
-        "asphalt_00.mcap",
-        "gravel_00.mcap",
-        "mud_00.mcap",
-        "notes.mcap",
-        "sand_00.mcap",
-    ]
+        "asphalt_00.mcap", "gravel_00.mcap", "mud_00.mcap", "notes.mcap", "sand_00.mcap",
+        "sand_0000.mcap",
+    ]  # fmt: skip
+    # a file of another origin where the campaign writes is never replaced
+    (out / "gravel_00.mcap").write_bytes(b"someone's own recording")
+    capsys.readouterr()
+    assert main([*run, "--out-dir", str(out), "--overwrite"]) == 1
+    assert "gravel_00.mcap is not a simulated run" in capsys.readouterr().err
+    assert (out / "gravel_00.mcap").read_bytes() == b"someone's own recording"
