@@ -13,6 +13,7 @@ import pytest
 
 from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.drivers.can_bus import MotorDecoder, load_dbc
+from tracksense.drivers.can_units import encoder_scale
 from tracksense.drivers.recording.canlog import read_can_log
 from tracksense.drivers.samples import CanFrame, CanFrameBlock
 from tracksense.errors import ConfigError
@@ -122,3 +123,67 @@ def test_unknown_dbc_unit_is_one_line(tmp_path, old, new, pattern) -> None:
     with pytest.raises(ConfigError, match=pattern) as err:
         MotorDecoder(vehicle)
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("old", "new"),
+    [
+        ('"A"', '"amp"'),
+        ('"A"', '"Ampere"'),
+        ('"A"', '"amps"'),
+        ('"A"', '" A "'),
+        ('"V"', '"volt"'),
+        ('"rad/s"', '"rad/sec"'),
+        ('"counts"', '"Counts"'),
+        ('"counts"', '"Ticks"'),
+        ('"counts"', '"inc."'),
+    ],
+)
+def test_dbc_unit_spellings_decode_as_the_base_unit(tmp_path, old, new) -> None:
+    """Spellings DBC writers use for A, V, rad/s and counts decode as the default DBC does."""
+    assert old in _dbc_text()
+    vehicle = _vehicle(tmp_path, _dbc_text().replace(old, new), encoder_only=old == '"counts"')
+    ref_vehicle = load_vehicle_config()
+    if old == '"counts"':
+        (tmp_path / "ref").mkdir()
+        ref_vehicle = _vehicle(tmp_path / "ref", _dbc_text(), encoder_only=True)
+    got = MotorDecoder(vehicle).decode_frames(_frames(vehicle.dbc_path(), 1.0, 1.0))
+    ref = MotorDecoder(ref_vehicle).decode_frames(_frames(ref_vehicle.dbc_path(), 1.0, 1.0))
+    assert len(got) == len(ref) == N
+    for field in ("current_left", "sprocket_speed_left", "voltage"):
+        if hasattr(ref, field):
+            np.testing.assert_array_equal(getattr(got, field), getattr(ref, field))
+
+
+@pytest.mark.parametrize("unit", ["RPM", "1/min", "U/min"])
+def test_rpm_spellings_agree_with_speed_unit_rpm(tmp_path, unit) -> None:
+    """Vector/German rpm spellings are rpm; can.speed_unit = "rpm" agrees with them (by factor)."""
+    old = '(0.001,0) [-32.768|32.767] "rad/s"'
+    text = _dbc_text().replace(old, f'(0.01,0) [-327|327] "{unit}"')
+    vehicle = _vehicle(tmp_path, text)
+    vehicle = replace(vehicle, can=replace(vehicle.can, speed_unit="rpm"))
+    to_rpm = 60.0 / (2.0 * np.pi)
+    got = MotorDecoder(vehicle).decode_frames(_frames(vehicle.dbc_path(), 1.0, to_rpm))
+    ref_vehicle = load_vehicle_config()
+    ref = MotorDecoder(ref_vehicle).decode_frames(_frames(ref_vehicle.dbc_path(), 1.0, 1.0))
+    np.testing.assert_allclose(got.sprocket_speed_left, ref.sprocket_speed_left, atol=1.2e-3)
+
+
+@pytest.mark.parametrize(("unit", "turns"), [("revs", 1.0), ("°", 1.0 / 360.0)])
+def test_encoder_position_spellings(tmp_path, unit, turns) -> None:
+    """An encoder in "revs" or "°" (a UTF-8 DBC, read by cantools as cp1252) is a position."""
+    (tmp_path / "units.dbc").write_text(_dbc_text().replace('"counts"', f'"{unit}"'), "utf-8")
+    vehicle = _vehicle(tmp_path, (tmp_path / "units.dbc").read_text("utf-8"), encoder_only=True)
+    sig = (
+        load_dbc(vehicle.dbc_path())
+        .get_message_by_name("MotorLeft")
+        .get_signal_by_name("Encoder_L")
+    )
+    k, _ = encoder_scale(vehicle, sig)
+    assert k == pytest.approx(2.0 * np.pi * turns)
+
+
+def test_unit_error_names_the_dbc_file(tmp_path) -> None:
+    vehicle = _vehicle(tmp_path, _dbc_text().replace('"A"', '"furlong"'))
+    with pytest.raises(ConfigError, match=r"units\.dbc: DBC signal Current_L"):
+        MotorDecoder(vehicle)
