@@ -27,8 +27,12 @@ class Run:
 
 
 def _refuse_repeats(paths: Sequence[str | Path]) -> list[Path]:
-    """The inputs resolved; the same file given twice is refused (it would weigh one run
-    twice in training and put it on both sides of a cross-validation fold)."""
+    """The inputs as absolute paths, links not followed (names come from them: in a
+    git-annex or DVC layout the link is named ``sand_00``, its target by its hash); the same
+    file given twice, checked on the resolved path, is refused (it would weigh one run twice
+    in training and put it on both sides of a cross-validation fold)."""
+    import os
+
     seen: dict[Path, str] = {}
     out = []
     for p in paths:
@@ -37,7 +41,7 @@ def _refuse_repeats(paths: Sequence[str | Path]) -> list[Path]:
             same = f" (as {seen[key]} and {p})" if str(seen[key]) != str(p) else ""
             raise TracksenseError(f"{p}: given twice{same}; give each recording once")
         seen[key] = str(p)
-        out.append(key)
+        out.append(Path(os.path.abspath(p)))  # ".." folded, links kept
     _refuse_copies(paths)
     return out
 
@@ -71,7 +75,7 @@ def _refuse_copies(paths: Sequence[str | Path]) -> None:
 
 
 def run_names(bases: Sequence[Path]) -> list[str]:
-    """Distinct names for runs whose files are ``bases`` (resolved, suffix-free): the stem,
+    """Distinct names for runs whose files are ``bases`` (absolute, suffix-free): the stem,
     lengthened by parent folders only where names clash."""
     depth = [1] * len(bases)
     while True:
@@ -175,11 +179,11 @@ def plan_runs(paths: Sequence[str | Path]) -> list[Run]:
     TracksenseError
         A file given twice; splits of a run with one missing in the middle or out of order.
     """
-    resolved = _refuse_repeats(paths)
+    absolute = _refuse_repeats(paths)
     groups = _group_splits(paths)
     bases = []
     for g in groups:
-        first = resolved[g[0]].with_suffix("")
+        first = absolute[g[0]].with_suffix("")
         joined = len(g) > 1 and _SPLIT_SUFFIX.search(first.name)
         bases.append(first.with_name(_SPLIT_SUFFIX.sub("", first.name)) if joined else first)
     names = run_names(bases)

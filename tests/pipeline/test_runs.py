@@ -1,0 +1,48 @@
+"""plan_runs: the names of runs and which inputs are refused, on small real recordings."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tracksense.drivers.recording.writer import META_RUN_ID, META_SPLIT_INDEX, RecordingWriter
+from tracksense.drivers.samples import ImuBlock
+from tracksense.errors import TracksenseError
+from tracksense.pipeline.runs import plan_runs
+
+T0 = 1_700_000_000_000_000_000
+
+
+def _rec(path: Path, run_id: str = "", split: int | None = None, seed: int = 0) -> Path:
+    """A closed recording of 1 s of IMU samples with a run id and split index (when given)."""
+    meta = {META_RUN_ID: run_id} if run_id else {}
+    if split is not None:
+        meta[META_SPLIT_INDEX] = str(split)
+    rng = np.random.default_rng(seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with RecordingWriter(path, label="sand", metadata=meta) as w:
+        t = T0 + (split or 0) * 10**9 + np.arange(400) * 2_500_000
+        acc = rng.normal(size=(400, 3))
+        w.write_imu_block(ImuBlock(t_ns=t, acc=acc, gyro=acc * 0.01))
+    return path
+
+
+def _names(paths) -> list[str]:
+    return [r.name for r in plan_runs(paths)]
+
+
+def test_names_are_those_of_the_links_not_of_their_targets(tmp_path):
+    """A git-annex / DVC layout: named files link to content-addressed objects."""
+    store = tmp_path / "store"
+    a = _rec(store / "SHA256E-s1--aaaa.mcap", seed=1)
+    b = _rec(store / "SHA256E-s2--bbbb.mcap", seed=2)
+    (tmp_path / "data").mkdir()
+    sand, mud = tmp_path / "data" / "sand_00.mcap", tmp_path / "data" / "mud_00.mcap"
+    sand.symlink_to(os.path.relpath(a, sand.parent))
+    mud.symlink_to(os.path.relpath(b, mud.parent))
+    assert _names([sand, mud]) == ["sand_00", "mud_00"]
+    with pytest.raises(TracksenseError, match="given twice"):  # a link and its target
+        plan_runs([sand, a])
