@@ -467,10 +467,34 @@ def run_grouped_shrinkage(C: np.ndarray, runs: np.ndarray) -> float:
     for train, test in split.split(C, groups=runs):
         for i, delta in enumerate(_SHRINKAGE_GRID):
             Rs = _shrunk_correlation(C[train], float(delta))
-            _, logdet = np.linalg.slogdet(Rs)
-            q = np.einsum("ij,jk,ik->i", C[test], np.linalg.inv(Rs), C[test])
+            sign, logdet = np.linalg.slogdet(Rs)
+            try:  # a singular correlation (collinear columns, fewer rows than columns)
+                if sign <= 0 or not np.isfinite(logdet):
+                    raise np.linalg.LinAlgError("not positive definite")
+                L = np.linalg.cholesky(Rs)
+            except np.linalg.LinAlgError:
+                total[i] = -np.inf  # has no density: never chosen
+                continue
+            q = np.sum(np.linalg.solve(L, C[test].T) ** 2, axis=0)
             total[i] += -0.5 * float(np.sum(q + logdet))
+    if not np.isfinite(total).any():
+        return 1.0
     return float(_SHRINKAGE_GRID[int(np.argmax(total))])
+
+
+def _gaussian_terms(Rs: np.ndarray, zs: np.ndarray) -> tuple[np.ndarray, float]:
+    """Mahalanobis terms of ``zs`` and the log-determinant under correlation ``Rs``:
+    Cholesky, or for a singular ``Rs`` (a model file's, collinear channels) the
+    pseudo-inverse and the log of its positive eigenvalues (the density on its support)."""
+    try:
+        L = np.linalg.cholesky(Rs)
+        q = np.sum(np.linalg.solve(L, zs.T) ** 2, axis=0)
+        return q, 2.0 * float(np.sum(np.log(np.diag(L))))
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(Rs)
+        pos = w > 1e-10 * max(float(w.max()), 1e-300)
+        proj = zs @ V[:, pos]
+        return np.sum(proj**2 / w[pos], axis=1), float(np.sum(np.log(w[pos])))
 
 
 def joint_log_density(
@@ -510,10 +534,8 @@ def joint_log_density(
         if not len(cols):
             continue
         Rs = R[int(k[r0])][np.ix_(cols, cols)]
-        Rinv = np.linalg.inv(Rs)
-        _, logdet = np.linalg.slogdet(Rs)
-        zs = z[np.ix_(rows, cols)]
-        out[rows] -= 0.5 * (np.einsum("ij,jk,ik->i", zs, Rinv, zs) + logdet)
+        q, logdet = _gaussian_terms(Rs, z[np.ix_(rows, cols)])
+        out[rows] -= 0.5 * (q + logdet)
     return out.reshape(n, H)
 
 

@@ -445,6 +445,27 @@ def test_joint_residual_density_of_many_channels():
     assert np.allclose(pf.joint_log_density(Z, S, eye, kind), indep)
 
 
+def test_collinear_scored_columns_fit_and_score_without_a_singular_matrix():
+    """Two identical band columns (an import mapping two axes to one source): the
+    unshrunk correlation is singular, so its shrinkage is never chosen, and a singular
+    correlation (a model file's) still scores every window finitely."""
+    from tracksense.classifiers import physics_fit as pf
+
+    t = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(16)], seed=1)
+    t["imu_az_bp_5_10_db"] = np.random.default_rng(0).normal(size=len(t))
+    t["imu_ay_bp_5_10_db"] = t["imu_az_bp_5_10_db"]
+    clf = PhysicsHypothesisClassifier(VEHICLE).fit(t)
+    assert all(np.linalg.eigvalsh(R).min() > 0 for R in clf.resid_corr_)
+    assert np.isfinite(clf.predict_proba(t)).all()
+    C = np.random.default_rng(1).normal(size=(40, 2))
+    C = np.column_stack([C, C[:, 0]])
+    assert pf.run_grouped_shrinkage(C, np.arange(40) % 4) > 0.0
+    Z = np.random.default_rng(2).normal(size=(5, 1, 2))
+    R = np.tile(np.ones((2, 2)), (2, 1, 1))  # rank 1
+    ll = pf.joint_log_density(Z, np.ones_like(Z), R, np.zeros(5, int))
+    assert np.isfinite(ll).all()
+
+
 def test_correlated_residuals_are_counted_once_and_saved(tmp_path):
     """Windows whose mu_r and current residuals move together (one run-level load error in
     both): the estimated straight-line correlation is positive, the correlated evidence is
