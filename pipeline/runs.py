@@ -48,25 +48,32 @@ def _refuse_repeats(paths: Sequence[str | Path]) -> list[Path]:
 
 def _refuse_copies(paths: Sequence[str | Path]) -> None:
     """A byte-for-byte copy of another input is refused too (a recording copied into a
-    second folder). Only files of equal size are hashed, streamed in 1 MiB reads."""
+    second folder). Only regular files of equal size are hashed, streamed in 1 MiB reads;
+    a folder, a missing or unreadable file is left to its extraction, which names it."""
     import hashlib
     import os
+    import stat
 
     by_size: dict[int, list[int]] = {}
     for i, p in enumerate(paths):
         try:
-            by_size.setdefault(os.path.getsize(p), []).append(i)
+            st = os.stat(p)
         except OSError:
-            continue  # a missing file: its extraction names it
+            continue
+        if stat.S_ISREG(st.st_mode):
+            by_size.setdefault(st.st_size, []).append(i)
     for members in by_size.values():
         if len(members) < 2:
             continue
         first: dict[str, int] = {}
         for i in members:
             h = hashlib.sha256()
-            with open(paths[i], "rb") as f:
-                while block := f.read(1 << 20):
-                    h.update(block)
+            try:
+                with open(paths[i], "rb") as f:
+                    while block := f.read(1 << 20):
+                        h.update(block)
+            except OSError:
+                continue
             j = first.setdefault(h.hexdigest(), i)
             if j != i:
                 raise TracksenseError(

@@ -46,3 +46,15 @@ def test_names_are_those_of_the_links_not_of_their_targets(tmp_path):
     assert _names([sand, mud]) == ["sand_00", "mud_00"]
     with pytest.raises(TracksenseError, match="given twice"):  # a link and its target
         plan_runs([sand, a])
+
+
+def test_folders_and_unreadable_files_of_one_size_are_left_to_their_extraction(tmp_path):
+    """The copy check hashes regular files it can read; the rest are named by extraction."""
+    x, y = tmp_path / "x", tmp_path / "y"
+    x.mkdir(), y.mkdir()  # one st_size (4096 on ext4)
+    assert _names([x, y]) == ["x", "y"]
+    if os.geteuid() != 0:  # root reads a file of mode 000
+        a, b = _rec(tmp_path / "a.mcap"), tmp_path / "b.mcap"
+        b.write_bytes(a.read_bytes())
+        b.chmod(0)
+        assert _names([a, b]) == ["a", "b"]
