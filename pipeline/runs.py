@@ -48,11 +48,13 @@ def _refuse_repeats(paths: Sequence[str | Path]) -> list[Path]:
 
 def _refuse_copies(paths: Sequence[str | Path]) -> None:
     """A byte-for-byte copy of another input is refused too (a recording copied into a
-    second folder). Only regular files of equal size are hashed, streamed in 1 MiB reads;
+    second folder). Only MCAP files of equal size are hashed, streamed in 1 MiB reads;
     a folder, a missing or unreadable file is left to its extraction, which names it."""
     import hashlib
     import os
     import stat
+
+    from tracksense.drivers.recording.sniff import MCAP_MAGIC, file_head
 
     by_size: dict[int, list[int]] = {}
     for i, p in enumerate(paths):
@@ -60,7 +62,9 @@ def _refuse_copies(paths: Sequence[str | Path]) -> None:
             st = os.stat(p)
         except OSError:
             continue
-        if stat.S_ISREG(st.st_mode):
+        # only what extract reads: a 0-byte start of a crashed recorder or a file that is no
+        # MCAP is skipped by its extraction, and two of them are no copy of a run
+        if stat.S_ISREG(st.st_mode) and file_head(Path(p), len(MCAP_MAGIC)) == MCAP_MAGIC:
             by_size.setdefault(st.st_size, []).append(i)
     for members in by_size.values():
         if len(members) < 2:

@@ -58,3 +58,14 @@ def test_folders_and_unreadable_files_of_one_size_are_left_to_their_extraction(t
         b.write_bytes(a.read_bytes())
         b.chmod(0)
         assert _names([a, b]) == ["a", "b"]
+
+
+def test_empty_and_foreign_files_are_no_copies_of_each_other(tmp_path):
+    """Two 0-byte starts of a crashed recorder, two equal CSV files: each is reported by its
+    extraction (not a recording), not refused as a copy, and the good run still extracts."""
+    good = _rec(tmp_path / "good.mcap")
+    e1, e2 = tmp_path / "e1.mcap", tmp_path / "e2.mcap"
+    e1.touch(), e2.touch()
+    c1, c2 = tmp_path / "c1.csv", tmp_path / "c2.csv"
+    c1.write_text("t,x\n0,1\n"), c2.write_text("t,x\n0,1\n")
+    assert _names([good, e1, e2, c1, c2]) == ["good", "e1", "e2", "c1", "c2"]
