@@ -97,12 +97,18 @@ class _Complaints(logging.Handler):
     that is not the data's length), kept to be raised as one error instead of printed."""
 
     def __init__(self, lines: _CountedLines | None) -> None:
-        super().__init__(logging.WARNING)
+        super().__init__(logging.INFO)
         self.lines = lines
         self.first: str | None = None
         self.line = 0
+        self.dropped = 0  # the last line python-can read and dropped on purpose
 
     def emit(self, record: logging.LogRecord) -> None:
+        if record.levelno < logging.WARNING:
+            # TRC status/error-counter/bus-info lines: read whole, not frames tracksense uses
+            if self.lines is not None and str(record.msg).startswith(_DROPS):
+                self.dropped = self.lines.line
+            return
         args = record.args if isinstance(record.args, tuple) else ()
         if args and str(args[0]).startswith(";"):
             return  # a TRC header line python-can tried as a frame: not a damaged record
@@ -146,26 +152,35 @@ def _cut_message(path: Path, kind: str) -> str:
 
 # Last lines without an end of line that are not a cut record.
 _BENIGN_ENDS = (";", "end triggerblock")
+# python-can's info messages for a line it parsed and dropped (not a frame).
+_DROPS = ("TRCReader: Unsupported type", "TRCReader: Dropping bus info line")
 
 
 class _Tail:
     """Where the last frame came from, to judge an open last line: a cut record fails to
-    parse, is skipped, or gives fewer data bytes than the frame before it of its id."""
+    parse (python-can warns), is skipped, or gives fewer data bytes than its DLC says
+    (TRC, ASC) or than the frame before it of its id (candump, which has no DLC field)."""
 
-    def __init__(self) -> None:
+    def __init__(self, by_dlc: bool) -> None:
+        self.by_dlc = by_dlc
         self.line = 0
         self.short = False
         self.sizes: dict[tuple[int, bool], int] = {}
 
     def add(self, msg: Any, size: int) -> None:
+        if self.by_dlc:
+            self.short = size < msg.dlc
+            return
         key = (msg.arbitration_id, msg.is_extended_id)
         before = self.sizes.get(key)
         self.short = before is not None and size < before
         self.sizes[key] = size
 
-    def cut(self, lines: _CountedLines) -> bool:
+    def cut(self, lines: _CountedLines, dropped: int) -> bool:
         text = lines.last.strip().lower()
         if self.line != lines.line:  # the last line gave no frame
+            if dropped == lines.line:  # python-can read it whole and dropped it
+                return False
             return bool(text) and not text.startswith(_BENIGN_ENDS)
         return self.short
 
@@ -236,11 +251,11 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
     channel = ""
     n = 0
     text = kind != CAN_LOG_KINDS[".blf"]
-    tail = _Tail() if text and _open_end(p) else None
+    tail = _Tail(by_dlc=kind != CAN_LOG_KINDS[".log"]) if text and _open_end(p) else None
     lines: _CountedLines | None = None
     complaints = _Complaints(None)
     can_logger = logging.getLogger("can")
-    propagate = can_logger.propagate
+    propagate, level = can_logger.propagate, can_logger.level
     try:
         reader = _reader(p)
         cut = None if text else _blf_cut(p, reader)
@@ -251,6 +266,7 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
             lines = complaints.lines = reader.file = _CountedLines(reader.file)
         can_logger.addHandler(complaints)
         can_logger.propagate = False  # python-can's warnings become the error below
+        can_logger.setLevel(logging.INFO)  # and its info on dropped lines is seen
         with reader:
             for msg in reader:
                 if complaints.first is not None:
@@ -284,11 +300,12 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
     finally:
         can_logger.removeHandler(complaints)
         can_logger.propagate = propagate
+        can_logger.setLevel(level)
     if complaints.first is not None:
         if tail is not None and complaints.line == _line_count(p):
             raise RecordingError(_cut_message(p, kind))
         raise RecordingError(f"{p}: not a readable {kind}: {complaints.first}")
-    if tail is not None and lines is not None and tail.cut(lines):
+    if tail is not None and lines is not None and tail.cut(lines, complaints.dropped):
         raise RecordingError(_cut_message(p, kind))
     if n == 0:
         raise RecordingError(f"{p}: {kind} holds no CAN data frame")

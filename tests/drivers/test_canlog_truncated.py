@@ -105,3 +105,55 @@ def test_candump_record_cut_in_its_data_is_refused(tmp_path, frames) -> None:
     half.write_text(cut)
     with pytest.raises(RecordingError, match=r"line \d+ \(the last\) is cut short"):
         read_can_frames(half)
+
+
+def _variable_dlc_log(path: Path) -> Path:
+    """A python-can writer's log whose last frame is an id's shorter frame (0x7E8 answers
+    of 8 and 3 bytes), with no end of line after it."""
+    import can
+
+    t = 1_700_000_000.0
+    writer = {".trc": can.TRCWriter, ".asc": can.ASCWriter, ".log": can.CanutilsLogWriter}
+    with writer[path.suffix](str(path)) as w:
+        for i in range(50):
+            w.on_message_received(
+                can.Message(
+                    timestamp=t + i * 0.01, arbitration_id=0x7E8, data=bytes(8 - 5 * (i % 2))
+                )
+            )
+    path.write_bytes(path.read_bytes().rstrip(b"\r\n"))
+    return path
+
+
+@pytest.mark.parametrize("suffix", [".trc", ".asc"])
+def test_last_frame_shorter_than_before_without_eol_is_complete(tmp_path, suffix) -> None:
+    # TRC and ASC give each frame's DLC: a whole 3-byte frame after 8-byte ones is not cut
+    block = read_can_frames(_variable_dlc_log(tmp_path / f"v{suffix}"))[0]
+    assert len(block) == 50 and int(block.dlc[-1]) == 3
+
+
+def test_trc_frame_cut_in_its_data_is_refused(tmp_path) -> None:
+    # fewer data bytes than the line's DLC
+    log = _variable_dlc_log(tmp_path / "v.trc")
+    text = log.read_text()
+    log.write_text(text[:-3])
+    assert text.endswith(" 00 00 00")  # the last frame: 3 bytes, cut to 2
+    with pytest.raises(RecordingError, match=r"line \d+ \(the last\) is cut short"):
+        read_can_frames(log)
+
+
+@pytest.mark.parametrize(
+    "last",
+    [
+        "     13     48990.000 ST 1         - Rx -  4    00 00 00 08",  # a status line
+        "     13     48990.000 EC 1         - Rx -  4    00 00 00 08",  # error counters
+    ],
+)
+def test_trc_ending_in_a_status_line_without_eol_is_complete(tmp_path, frames, last) -> None:
+    # PEAK's own sample ends without an end of line; a status record is no frame, not a cut
+    whole = write_can_log(tmp_path / "whole.trc", frames)
+    text = whole.read_text()
+    assert "2.1" in text.splitlines()[0]
+    log = tmp_path / "st.trc"
+    log.write_text(text.rstrip("\r\n") + "\n" + last)
+    assert len(read_can_frames(log)[0]) == 2 * N
