@@ -59,6 +59,7 @@ _MIN_ROWS = 3
 N_KINDS = 2  # maneuver kinds of the residual correlation: straight, turn
 # a channel joins a kind's correlation when observed in at least this share of its windows
 _CORR_OBSERVED = 0.5
+_CORR_MIN_ROWS = 10  # full windows of a kind before its correlation is estimated
 
 
 def _channel_sd(h: tm.Hypothesis, tau: np.ndarray) -> dict[str, np.ndarray]:
@@ -409,7 +410,9 @@ def residual_correlation(
     -------
     ndarray, shape (N_KINDS, n_channels, n_channels)
         Shrunk correlation over the channels observed in most windows of that kind,
-        computed on the windows that measured all of them; identity elsewhere. The
+        computed on the windows that measured all of them (at least ``_CORR_MIN_ROWS``,
+        even fewer than the columns: a singular estimate is never chosen); identity
+        elsewhere. The
         shrinkage toward independence is the one under which held-out runs' residuals are
         most likely (:func:`run_grouped_shrinkage`), since windows of one run are not
         independent samples and a correlation seen within runs may not hold across them.
@@ -434,7 +437,8 @@ def residual_correlation(
                 keep |= sel
         C, runs = C[keep], runs[keep]
         sd = C.std(axis=0)
-        if len(C) < max(10, 2 * len(cols)) or not (sd > 0).all():
+        # fewer rows than columns: the unshrunk estimate is singular and never chosen
+        if len(C) < _CORR_MIN_ROWS or not (sd > 0).all():
             continue
         C = C / sd
         delta = run_grouped_shrinkage(C, runs)

@@ -496,6 +496,46 @@ def test_correlated_residuals_are_counted_once_and_saved(tmp_path):
     assert np.allclose(back.predict_proba(train), clf.predict_proba(train))
 
 
+def test_turn_correlation_is_estimated_with_more_columns_than_half_its_windows():
+    """A wide fundamental band: 42 IMU band powers sharing one error and fewer turn windows
+    than twice the columns. The turns' correlation is still estimated (the run-grouped
+    shrinkage decides how far to trust it) rather than left independent, which counted
+    the shared error 42 times; the held-out turns are scored better for it."""
+    from tracksense.features.table import IMU_BANDS_HZ, band_column
+
+    feats = dataclasses.replace(VEHICLE.features, fundamental_band_hz=(0.5, 200.0))
+    wide = dataclasses.replace(VEHICLE, features=feats)
+
+    def table(n, seed):
+        t = physics_table([(f"r{seed}_{i}", LABELS[i % 4]) for i in range(n)], seed=seed)
+        rng = np.random.default_rng(seed)
+        offset = t["label"].map({lab: i for i, lab in enumerate(LABELS)}).to_numpy()
+        common = rng.normal(size=len(t))
+        for axis in ("ax", "ay", "az", "gx", "gy", "gz"):
+            for band in IMU_BANDS_HZ:
+                noise = 0.5 * rng.normal(size=len(t))
+                t[band_column(f"imu_{axis}", band)] = 0.3 * offset + common + noise
+        return t
+
+    train, test = table(16, 1), table(24, 9)
+    clf = PhysicsHypothesisClassifier(wide).fit(train)
+    _, _, kind = clf.standardised_residuals(train)
+    assert (kind == 1).sum() < 2 * len(clf.feature_names())
+    turn_r = clf.resid_corr_[1]
+    assert np.abs(turn_r - np.eye(len(turn_r))).max() > 0.3
+    assert np.linalg.eigvalsh(turn_r).min() > 0
+    y = test["label"].to_numpy()
+    _, _, k = clf.standardised_residuals(test)
+    indep = PhysicsHypothesisClassifier(wide, residual_correlation=False).fit(train)
+    nll = {}
+    for name, m in (("joint", clf), ("independent", indep)):
+        p = m.predict_proba(test)[k == 1]
+        nll[name] = -np.log(
+            np.maximum(p[np.arange(len(p)), np.searchsorted(m.classes_, y[k == 1])], 1e-300)
+        ).mean()
+    assert nll["joint"] < nll["independent"]
+
+
 def test_evaluate_fills_the_reports_physical_estimates(tmp_path):
     """`evaluate` of the physics bank adds the out-of-fold estimates per class to the
     metrics, and the report renders them."""
