@@ -131,9 +131,12 @@ def split_of(path: str | Path) -> tuple[str, int | None] | None:
 _SPLIT_SUFFIX = re.compile(r"_\d{4}$")  # drivers.recorder.split_path: run.mcap -> run_0003.mcap
 
 
-def _group_splits(paths: Sequence[str | Path]) -> list[list[int]]:
+def _group_splits(
+    paths: Sequence[str | Path], ids: Sequence[tuple[str, int | None] | None]
+) -> list[list[int]]:
     """Input indexes grouped into runs: consecutive splits of one run (same run id,
-    split indexes rising by one) form one run; every other file is a run of its own.
+    split indexes rising by one; ``ids`` from :func:`split_of`) form one run; every other
+    file is a run of its own.
 
     Raises
     ------
@@ -141,7 +144,6 @@ def _group_splits(paths: Sequence[str | Path]) -> list[list[int]]:
         A split missing in the middle, splits out of order or not side by side, or the
         same recording (run id and split) given twice.
     """
-    ids = [split_of(p) for p in paths]
     groups: list[list[int]] = []
     where: dict[str, int] = {}  # run id -> its group
     seen: dict[tuple[str, int | None], int] = {}
@@ -191,11 +193,33 @@ def plan_runs(paths: Sequence[str | Path]) -> list[Run]:
         A file given twice; splits of a run with one missing in the middle or out of order.
     """
     absolute = _refuse_repeats(paths)
-    groups = _group_splits(paths)
-    bases = []
+    ids = [split_of(p) for p in paths]
+    groups = _group_splits(paths, ids)
+    bases, joined = [], []
     for g in groups:
         first = absolute[g[0]].with_suffix("")
-        joined = len(g) > 1 and _SPLIT_SUFFIX.search(first.name)
-        bases.append(first.with_name(_SPLIT_SUFFIX.sub("", first.name)) if joined else first)
+        cut = _SPLIT_SUFFIX.search(first.name) if len(g) > 1 else None
+        if cut:  # the base, or the split range where the base is taken
+            end = ids[g[-1]]
+            assert end is not None and end[1] is not None  # several files: splits
+            bases.append(first.with_name(first.name[: cut.start()]))
+            joined.append(first.with_name(f"{first.name}-{end[1]:04d}"))
+        else:
+            bases.append(first)
+            joined.append(None)
+    # one folder's run.mcap beside run_0000..0002 joined: the joined run keeps its range;
+    # run.mcap beside run.MCAP: each its file name
+    bases = _untie(bases, [j or b for j, b in zip(joined, bases, strict=True)])
+    bases = _untie(
+        bases, [b if j else absolute[g[0]] for j, b, g in zip(joined, bases, groups, strict=True)]
+    )
     names = run_names(bases)
     return [Run(tuple(str(paths[i]) for i in g), n) for g, n in zip(groups, names, strict=True)]
+
+
+def _untie(bases: list[Path], fuller: list[Path]) -> list[Path]:
+    """``bases`` with each one that another equals replaced by its ``fuller`` form."""
+    from collections import Counter
+
+    count = Counter(bases)
+    return [f if count[b] > 1 else b for b, f in zip(bases, fuller, strict=True)]

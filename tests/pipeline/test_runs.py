@@ -69,3 +69,15 @@ def test_empty_and_foreign_files_are_no_copies_of_each_other(tmp_path):
     c1, c2 = tmp_path / "c1.csv", tmp_path / "c2.csv"
     c1.write_text("t,x\n0,1\n"), c2.write_text("t,x\n0,1\n")
     assert _names([good, e1, e2, c1, c2]) == ["good", "e1", "e2", "c1", "c2"]
+
+
+def test_a_joined_run_and_a_file_of_its_base_name_keep_distinct_names(tmp_path):
+    """run_0000..0002 joined is "run"; beside an unsplit run.mcap it keeps its split range."""
+    single = _rec(tmp_path / "run.mcap", "R2", seed=9)
+    splits = [_rec(tmp_path / f"run_{i:04d}.mcap", "R1", i, seed=i) for i in range(3)]
+    runs = plan_runs([single, *splits])
+    assert [r.name for r in runs] == ["run", "run_0000-0002"]
+    assert runs[1].paths == tuple(map(str, splits))
+    assert _names(splits) == ["run"]  # alone, the plain base
+    other = _rec(tmp_path / "run.MCAP", "R3", seed=8)  # one base, two suffixes: the file names
+    assert _names([single, other]) == ["run.mcap", "run.MCAP"]
