@@ -152,37 +152,52 @@ def open_bag(path: str | Path) -> tuple[Any, str]:
     except Exception as err:  # rosbags raises many types on damaged bags
         text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise RecordingError(f"{p}: not a readable {kind}: {text}") from err
-    if kind == "ROS 1 bag folder":
-        try:
-            check_sequential_bags(p, reader.readers)
-        except RecordingError:
-            reader.close()
-            raise
     return reader, kind
 
 
-def check_sequential_bags(folder: Path, readers: list[Any]) -> None:
+# A split's boundary is fuzzy by rosbag record's write queue: a message a few periods past
+# it may land in the bag before (samples, not seconds: any IMU rate).
+_SPLIT_SLACK_PERIODS = 4
+
+
+def _topic_times(readers: list[Any], topics: set[str]) -> dict[str, list[tuple[str, Any]]]:
+    """topic -> [(bag name, sorted log times)] of the mapped topics' non-latched connections
+    (``--repeat-latched`` writes a latched message again, at its old time, in each bag)."""
+    out: dict[str, list[tuple[str, Any]]] = {}
+    for r in readers:
+        for conn in r.connections:
+            if conn.topic not in topics or getattr(conn.ext, "latching", None) == 1:
+                continue
+            t = np.fromiter((x.time for x in r.indexes.get(conn.id, ())), dtype=np.int64)
+            if len(t):
+                out.setdefault(conn.topic, []).append((Path(r.path).name, t))
+    return out
+
+
+def check_sequential_bags(folder: Path, readers: list[Any], topics: set[str]) -> None:
     """A folder of ROS 1 bags is one recording split in time: RecordingError (one line
-    naming the two bags and the overlap) when two bags that share a topic overlap in time,
-    e.g. two recordings of the same run or a bag copied twice. Bags of disjoint topics
-    (recorded side by side) may overlap; their messages are merged in time order."""
-    spans = sorted(
-        (int(r.start_time), int(r.end_time), Path(r.path).name, set(r.topics))
-        for r in readers
-        if r.message_count
-    )
-    for i, (a0, a1, a_name, a_topics) in enumerate(spans):
-        for b0, b1, b_name, b_topics in spans[i + 1 :]:
-            if b0 >= a1:
-                break
-            shared = sorted(a_topics & b_topics)
-            if shared:
-                raise RecordingError(
-                    f"{folder}: bags {a_name} ({a0 / 1e9:.3f}-{a1 / 1e9:.3f} s) and {b_name} "
-                    f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s) overlap by "
-                    f"{(min(a1, b1) - b0) / 1e9:.3f} s on {', '.join(shared[:3])}: a folder "
-                    "holds one recording's bags in sequence; import each bag on its own"
-                )
+    naming the two bags and the overlap) when one of the mapped ``topics`` (IMU, motors)
+    has messages in two bags over the same time, beyond a few of its sample periods, e.g.
+    two recordings of the same run or a bag copied twice. Other topics (and latched
+    messages repeated in each bag) are not compared; bags of disjoint topics (recorded side
+    by side) merge in time order."""
+    worst: tuple[int, str, str, tuple[int, int], tuple[int, int], str] | None = None
+    for topic, parts in sorted(_topic_times(readers, topics).items()):
+        gaps = np.concatenate([np.diff(t) for _, t in parts])
+        slack = _SPLIT_SLACK_PERIODS * int(np.median(gaps)) if len(gaps) else 0
+        spans = sorted((int(t[0]), int(t[-1]), name) for name, t in parts)
+        for i, (a0, a1, a_name) in enumerate(spans):
+            for b0, b1, b_name in spans[i + 1 :]:
+                over = min(a1, b1) - b0
+                if over > slack and (worst is None or over > worst[0]):
+                    worst = (over, a_name, b_name, (a0, a1), (b0, b1), topic)
+    if worst is not None:
+        over, a_name, b_name, (a0, a1), (b0, b1), topic = worst
+        raise RecordingError(
+            f"{folder}: bags {a_name} ({a0 / 1e9:.3f}-{a1 / 1e9:.3f} s) and {b_name} "
+            f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s) overlap by {over / 1e9:.3f} s on {topic}: a "
+            "folder holds one recording's bags in sequence; import each bag on its own"
+        )
 
 
 # -- mapping -----------------------------------------------------------------------------

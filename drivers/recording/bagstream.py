@@ -26,6 +26,7 @@ from tracksense.config import VehicleConfig
 from tracksense.drivers.recording.bags import (
     SIDES,
     TopicMap,
+    check_sequential_bags,
     imu_block,
     motor_block,
     open_bag,
@@ -85,6 +86,9 @@ class BagStream:
             )
             if sprocket and config is None:
                 raise RecordingError(f"{path}: sprocket speeds (rad/s) need a vehicle config")
+            if self.kind == "ROS 1 bag folder":  # split in time: the mapped topics' spans
+                mapped = {self.map.imu, *(r.topic for r in self.map.roles.values())}
+                check_sequential_bags(Path(path), self.reader.readers, mapped)
         except BaseException:
             self.reader.close()
             raise

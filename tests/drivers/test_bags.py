@@ -344,3 +344,42 @@ def test_ros_table_in_a_vehicle_file() -> None:
         parse_vehicle_config(text + '[ros.fields]\ncurrent_left = "left_driver_current"\n')
     with pytest.raises(ConfigError, match=r"\[ros2\] is the old name of \[ros\]"):
         parse_vehicle_config(load_vehicle_config("husky").toml_text + '[ros]\nimu = "/imu"\n')
+
+
+def _split_folder(tmp_path: Path, *, late: int = 0, latched: bool = False) -> Path:
+    """One recording split in two bags at its middle, as rosbag record --split writes it:
+    ``late`` IMU messages past the split written into the first bag (its write queue),
+    ``latched``: each bag starts with a latched /robot_description at its original time."""
+    folder = tmp_path / "split"
+    folder.mkdir()
+    ts = typestore(True)
+    imu_type, imu = _imu(ts, True)
+    joint_type, joints = _joints(ts, True)
+    split = T0 + (N // 2) * DT_IMU
+    parts = []
+    for first in (True, False):
+        i_msgs = [m for m in imu if (m[0] < split) == first]
+        if late:
+            moved = [m for m in imu if split < m[0] <= split + late * DT_IMU]
+            i_msgs = [*i_msgs, *moved] if first else [m for m in i_msgs if m not in moved]
+        topics = {
+            "/imu/data": (imu_type, i_msgs),
+            "/joint_states": (joint_type, [m for m in joints if (m[0] < split) == first]),
+        }
+        if latched:
+            desc = ts.types["std_msgs/msg/String"](data="<robot/>")
+            topics["/robot_description"] = ("std_msgs/msg/String", [(T0, desc)])
+        parts.append(topics)
+    for name, topics in zip(("run_0.bag", "run_1.bag"), parts, strict=True):
+        write_ros1_bag(folder / name, topics, ts)
+    return folder
+
+
+@pytest.mark.parametrize(("late", "latched"), [(2, False), (0, True)])
+def test_ros1_split_with_queued_or_latched_messages_is_merged(tmp_path, husky, late, latched):
+    # a message queued past the split, or a latched one repeated at its old time in the
+    # next bag, is no overlap: the mapped topics' own spans meet within a few periods
+    got = read_bag(_split_folder(tmp_path, late=late, latched=latched), config=_with_ros(husky))
+    t = got.run.imu.t_ns
+    assert len(t) == N and (np.diff(t) > 0).all()
+    assert len(got.run.motors) == N // 5
