@@ -106,21 +106,28 @@ def run_names(bases: Sequence[Path]) -> list[str]:
             return names
 
 
-def split_of(path: str | Path) -> tuple[str, int | None] | None:
-    """(run id, split index or None) from a recording's metadata, read through the MCAP
-    summary (compactly, as extract reads it: no per-chunk objects); None for a file without
-    a run id or a readable summary (its extraction says why)."""
+def recording_meta(path: str | Path) -> dict[str, str] | None:
+    """The tracksense metadata of a finished MCAP file, read through its summary (compactly,
+    as extract reads it: no per-chunk objects); None for a file without a readable summary
+    (unfinished, damaged, no MCAP: its extraction says why)."""
     from tracksense.drivers.recording import topics
     from tracksense.drivers.recording.chunks import ChunkWalk
-    from tracksense.drivers.recording.writer import META_RUN_ID, META_SPLIT_INDEX
 
     try:
         walk = ChunkWalk(path)
         if not walk.closed:
             return None
-        meta = walk.read_summary().metadata.get(topics.METADATA_RECORDING, {})
+        return walk.read_summary().metadata.get(topics.METADATA_RECORDING, {})
     except Exception:  # not MCAP, damaged: the extraction reports it by name
         return None
+
+
+def split_of(meta: dict[str, str] | None) -> tuple[str, int | None] | None:
+    """(run id, split index or None) from a recording's metadata (:func:`recording_meta`);
+    None without a run id."""
+    from tracksense.drivers.recording.writer import META_RUN_ID, META_SPLIT_INDEX
+
+    meta = meta or {}
     run_id = meta.get(META_RUN_ID)
     if not run_id:
         return None
@@ -132,11 +139,14 @@ _SPLIT_SUFFIX = re.compile(r"_\d{4}$")  # drivers.recorder.split_path: run.mcap 
 
 
 def _group_splits(
-    paths: Sequence[str | Path], ids: Sequence[tuple[str, int | None] | None]
+    paths: Sequence[str | Path],
+    ids: Sequence[tuple[str, int | None] | None],
+    readable: Sequence[bool],
 ) -> list[list[int]]:
     """Input indexes grouped into runs: consecutive splits of one run (same run id,
     split indexes rising by one; ``ids`` from :func:`split_of`) form one run; every other
-    file is a run of its own.
+    file is a run of its own. A file without a readable summary (``readable`` False) does
+    not part two splits: an unfinished split beside its recovered copy sorts between them.
 
     Raises
     ------
@@ -147,9 +157,12 @@ def _group_splits(
     groups: list[list[int]] = []
     where: dict[str, int] = {}  # run id -> its group
     seen: dict[tuple[str, int | None], int] = {}
+    tail = -1  # the group of the last readable file
     for i, key in enumerate(ids):
         if key is None:
             groups.append([i])
+            if readable[i]:
+                tail = len(groups) - 1
             continue
         if key in seen:
             raise TracksenseError(
@@ -161,12 +174,12 @@ def _group_splits(
         run, index = key
         g = where.get(run)
         if g is None or index is None:
-            where[run] = len(groups)
+            where[run] = tail = len(groups)
             groups.append([i])
             continue
         last = groups[g][-1]
         prev = ids[last][1]  # type: ignore[index]
-        if g != len(groups) - 1 or prev is None or index < prev:
+        if g != tail or prev is None or index < prev:
             raise TracksenseError(
                 f"{paths[i]}: split {index} of the run of {paths[last]} (split {prev}) "
                 "given out of order; give the splits of a run in order (split_0000, 0001, ...)"
@@ -193,8 +206,9 @@ def plan_runs(paths: Sequence[str | Path]) -> list[Run]:
         A file given twice; splits of a run with one missing in the middle or out of order.
     """
     absolute = _refuse_repeats(paths)
-    ids = [split_of(p) for p in paths]
-    groups = _group_splits(paths, ids)
+    metas = [recording_meta(p) for p in paths]
+    ids = [split_of(m) for m in metas]
+    groups = _group_splits(paths, ids, [m is not None for m in metas])
     bases, joined = [], []
     for g in groups:
         first = absolute[g[0]].with_suffix("")

@@ -81,3 +81,16 @@ def test_a_joined_run_and_a_file_of_its_base_name_keep_distinct_names(tmp_path):
     assert _names(splits) == ["run"]  # alone, the plain base
     other = _rec(tmp_path / "run.MCAP", "R3", seed=8)  # one base, two suffixes: the file names
     assert _names([single, other]) == ["run.mcap", "run.MCAP"]
+
+
+def test_an_unfinished_file_between_two_splits_is_its_own_run(tmp_path):
+    """run_0002.mcap unfinished (recorder killed) and its recovered copy beside it: in glob
+    order the unfinished file lies between splits 1 and 2; the splits still join (3 of 4
+    files), the unfinished file is left to its extraction, which reports it by name."""
+    s = [_rec(tmp_path / f"run_{i:04d}.mcap", "R9", i, seed=i) for i in range(3)]
+    recovered = tmp_path / "run_0002_recovered.mcap"
+    s[2].rename(recovered)
+    s[2].write_bytes(recovered.read_bytes()[: recovered.stat().st_size // 2])
+    runs = plan_runs([s[0], s[1], s[2], recovered])
+    assert [(r.name, len(r.paths)) for r in runs] == [("run", 3), ("run_0002", 1)]
+    assert runs[0].paths == tuple(map(str, (s[0], s[1], recovered)))
