@@ -8,9 +8,9 @@ and the one-run warning all read runs by this name.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import pairwise
 from pathlib import Path
 
 from tracksense.errors import TracksenseError
@@ -135,34 +135,28 @@ def split_of(meta: dict[str, str] | None) -> tuple[str, int | None] | None:
     return run_id, int(index) if index is not None and index.isdigit() else None
 
 
-_SPLIT_SUFFIX = re.compile(r"_\d{4}$")  # drivers.recorder.split_path: run.mcap -> run_0003.mcap
-
-
 def _group_splits(
-    paths: Sequence[str | Path],
-    ids: Sequence[tuple[str, int | None] | None],
-    readable: Sequence[bool],
+    paths: Sequence[str | Path], ids: Sequence[tuple[str, int | None] | None]
 ) -> list[list[int]]:
-    """Input indexes grouped into runs: consecutive splits of one run (same run id,
-    split indexes rising by one; ``ids`` from :func:`split_of`) form one run; every other
-    file is a run of its own. A file without a readable summary (``readable`` False) does
-    not part two splits: an unfinished split beside its recovered copy sorts between them.
+    """Input indexes grouped into runs: the splits of one run (same run id, each with a
+    split index; ``ids`` from :func:`split_of`) form one run, in split-index order, placed
+    where its first file was given; every other file (an unfinished one too) is a run of
+    its own. The index, not the input order, orders them: `find` gives any order, and a
+    glob puts ``run_10000`` before ``run_9998``.
 
     Raises
     ------
     TracksenseError
-        A split missing in the middle, splits out of order or not side by side, or the
-        same recording (run id and split) given twice.
+        A split missing between the lowest and highest given, or the same recording (run
+        id and split) given twice.
     """
     groups: list[list[int]] = []
     where: dict[str, int] = {}  # run id -> its group
     seen: dict[tuple[str, int | None], int] = {}
-    tail = -1  # the group of the last readable file
+    index: dict[int, int] = {}  # input -> its split index
     for i, key in enumerate(ids):
         if key is None:
             groups.append([i])
-            if readable[i]:
-                tail = len(groups) - 1
             continue
         if key in seen:
             raise TracksenseError(
@@ -171,53 +165,60 @@ def _group_splits(
                 + "); give each recording once"
             )
         seen[key] = i
-        run, index = key
-        g = where.get(run)
-        if g is None or index is None:
-            where[run] = tail = len(groups)
+        if key[1] is None:
             groups.append([i])
             continue
-        last = groups[g][-1]
-        prev = ids[last][1]  # type: ignore[index]
-        if g != tail or prev is None or index < prev:
-            raise TracksenseError(
-                f"{paths[i]}: split {index} of the run of {paths[last]} (split {prev}) "
-                "given out of order; give the splits of a run in order (split_0000, 0001, ...)"
-            )
-        if index != prev + 1:
-            missing = f"split {prev + 1}" if index == prev + 2 else f"splits {prev + 1}-{index - 1}"
-            raise TracksenseError(
-                f"{paths[i]}: {missing} of this run missing between {paths[last]} and it; "
-                "give every split of a run"
-            )
+        index[i] = key[1]
+        g = where.setdefault(key[0], len(groups))
+        if g == len(groups):
+            groups.append([])
         groups[g].append(i)
+    for g in groups:
+        g.sort(key=lambda i: index.get(i, 0))
+        for a, b in pairwise(g):
+            prev, at = index[a], index[b]
+            if at != prev + 1:
+                missing = f"split {prev + 1}" if at == prev + 2 else f"splits {prev + 1}-{at - 1}"
+                raise TracksenseError(
+                    f"{paths[b]}: {missing} of this run missing between {paths[a]} and it; "
+                    "give every split of a run"
+                )
     return groups
+
+
+def _split_base(stem: Path, index: int) -> Path | None:
+    """The recorder's base of a split named ``stem`` (suffix-free) with split ``index``
+    (``run_0003`` -> ``run``, ``run_10000`` -> ``run``), as ``drivers.recorder.split_path``
+    names splits (``_{index:04d}``, imported there with the whole acquisition stack); None
+    for another name."""
+    suffix = f"_{index:04d}"
+    if not stem.name.endswith(suffix) or stem.name == suffix:
+        return None
+    return stem.with_name(stem.name[: -len(suffix)])
 
 
 def plan_runs(paths: Sequence[str | Path]) -> list[Run]:
     """The runs of ``paths`` in input order, each with a distinct name.
 
     The splits of one recorder run (``run_0000.mcap``, ``run_0001.mcap``, ... sharing a run
-    id) given side by side and in order are one run, named without the split suffix.
+    id), given in any order, are one run read in split order, named without the split suffix.
 
     Raises
     ------
     TracksenseError
-        A file given twice; splits of a run with one missing in the middle or out of order.
+        A file given twice; splits of a run with one missing in the middle.
     """
     absolute = _refuse_repeats(paths)
-    metas = [recording_meta(p) for p in paths]
-    ids = [split_of(m) for m in metas]
-    groups = _group_splits(paths, ids, [m is not None for m in metas])
+    ids = [split_of(recording_meta(p)) for p in paths]
+    groups = _group_splits(paths, ids)
     bases, joined = [], []
+    split = {i: k[1] for i, k in enumerate(ids) if k is not None and k[1] is not None}
     for g in groups:
         first = absolute[g[0]].with_suffix("")
-        cut = _SPLIT_SUFFIX.search(first.name) if len(g) > 1 else None
-        if cut:  # the base, or the split range where the base is taken
-            end = ids[g[-1]]
-            assert end is not None and end[1] is not None  # several files: splits
-            bases.append(first.with_name(first.name[: cut.start()]))
-            joined.append(first.with_name(f"{first.name}-{end[1]:04d}"))
+        base = _split_base(first, split[g[0]]) if len(g) > 1 else None
+        if base is not None:  # the base, or the split range where the base is taken
+            bases.append(base)
+            joined.append(first.with_name(f"{first.name}-{split[g[-1]]:04d}"))
         else:
             bases.append(first)
             joined.append(None)

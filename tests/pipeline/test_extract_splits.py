@@ -85,12 +85,23 @@ def test_splits_are_one_run_with_windows_across_the_boundaries(run):
     pd.testing.assert_frame_equal(joined.drop(columns="recording"), ref.drop(columns="recording"))
 
 
-def test_split_missing_or_out_of_order_is_refused(run, tmp_path, capsys, vehicle):
+def test_splits_out_of_order_are_read_in_split_order(run):
+    """`find` order: the splits join by their split index, with the same windows."""
+    _, splits = run
+    shuffled = [splits[2], splits[0], splits[3], splits[1]]
+    got = extract_files(shuffled, window_s=W, hop_s=H, progress=False)
+    ref = extract_files(splits, window_s=W, hop_s=H, progress=False)
+    assert [r.paths for r in got.runs] == [tuple(map(str, splits))]
+    assert set(got.table["recording"]) == {"run"} and len(got.table) > 0
+    pd.testing.assert_frame_equal(got.table, ref.table)
+
+
+def test_split_missing_or_given_twice_is_refused(run, tmp_path, capsys, vehicle):
     _, splits = run
     out = tmp_path / "f.parquet"
     for files, words in (
         ([splits[0], splits[2], splits[3]], "split 1 of this run missing"),
-        ([splits[1], splits[0]], "out of order"),
+        ([splits[3], splits[0], splits[1]], "split 2 of this run missing"),
         ([splits[0], splits[1], splits[0].with_name("x.mcap")], None),
     ):
         if words is None:  # split 0 again, other bytes (a partial copy): the same recording

@@ -94,3 +94,21 @@ def test_an_unfinished_file_between_two_splits_is_its_own_run(tmp_path):
     runs = plan_runs([s[0], s[1], s[2], recovered])
     assert [(r.name, len(r.paths)) for r in runs] == [("run", 3), ("run_0002", 1)]
     assert runs[0].paths == tuple(map(str, (s[0], s[1], recovered)))
+
+
+def test_splits_in_any_order_join_by_split_index(tmp_path):
+    """`find` order, or glob order past split 9999 (run_10000 sorts before run_9998): the
+    splits of a run join by their split index; a missing one is still refused."""
+    from tracksense.drivers.recorder import split_path
+
+    base = tmp_path / "long" / "run.mcap"
+    s = {i: _rec(split_path(base, i), "RL", i, seed=i) for i in (9998, 9999, 10000, 10001)}
+    assert s[10000].name == "run_10000.mcap"  # what the recorder writes past 9999
+    other = _rec(tmp_path / "other.mcap", "RO")
+    assert _names(sorted(s.values())) == ["run"]  # glob order
+    runs = plan_runs([s[10000], other, s[9998], s[10001], s[9999]])  # placed at its first
+    assert [r.name for r in runs] == ["run", "other"]
+    assert runs[0].paths == tuple(str(s[i]) for i in sorted(s))
+    assert _names([s[10001], s[10000]]) == ["run"]  # a run's later splits only
+    with pytest.raises(TracksenseError, match="split 9999 of this run missing"):
+        plan_runs([s[10000], s[9998]])
