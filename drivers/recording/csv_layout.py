@@ -30,7 +30,7 @@ import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -258,43 +258,86 @@ def read_table(path: Path, stream: StreamLayout, delimiter: str) -> pd.DataFrame
     if len(table) == 0:
         raise SkipRun(f"{path.name}: no data rows")
     table = table[wanted]
-    t = pd.to_numeric(table[stream.time_column], errors="coerce")
-    if (
-        float(np.nanmax(np.abs(t.to_numpy(np.float64)), initial=0.0)) * TIME_UNITS[stream.time_unit]
-        >= EXACT_NS
-    ):
-        # float64 seconds since 1970 hold only ~0.2 us: keep the column's text for the ns
-        text = pd.read_csv(
-            path,
-            sep=delimiter,
-            engine="pyarrow",
-            usecols=[stream.time_column],
-            dtype={stream.time_column: str},
-        )[stream.time_column]
-        table = table.assign(**{stream.time_column: text.astype(str).to_numpy(object)})
+    time = table[stream.time_column]
+    unit_ns = TIME_UNITS[stream.time_unit]
+    t = pd.to_numeric(time, errors="coerce").to_numpy(np.float64)
+    if float(np.nanmax(np.abs(t), initial=0.0)) * unit_ns >= EXACT_NS:
+        # float64 seconds since 1970 hold only ~0.2 us: the ns from the column's text,
+        # read as Arrow strings (no Python objects), kept beside the table for clean_stream
+        text = _time_text(path, stream.time_column, delimiter)
+        if len(text) == len(table):
+            table.attrs[_EXACT_ATTR] = _ExactTimes(exact_time_ns(text, unit_ns, t * unit_ns))
     return table
 
 
 # Times at or over 2**53 ns are not exact in float64: parsed from their decimal text.
 EXACT_NS = float(2**53)
+_EXACT_ATTR = "tracksense_exact_t_ns"
+_PLAIN = r"^(?P<sign>[+-]?)(?P<whole>\d{1,18})(?:\.(?P<frac>\d*))?$"
 
 
-def exact_time_ns(text: pd.Series, unit_ns: float) -> np.ndarray:
-    """Decimal times (text) times ``unit_ns``, in int64 ns: plain decimals exact to the ns
-    however large (integer and fraction parts apart), other forms (exponents) through
-    float64; what does not parse gives 0 (the caller has dropped non-finite times)."""
-    import pandas as pd
+class _ExactTimes:
+    """A table's exact int64 ns times in ``DataFrame.attrs``, shared (not deep-copied) by
+    the frames pandas derives from it."""
 
-    s = text.astype(str).str.strip()
-    approx = np.rint(pd.to_numeric(s, errors="coerce").to_numpy(np.float64) * unit_ns)
-    out = np.where(np.isfinite(approx), approx, 0.0).astype(np.int64)
-    plain = s.str.fullmatch(r"[+-]?\d+(?:\.\d*)?").to_numpy(bool)
-    if plain.any():
-        parts = s[plain].str.lstrip("+-").str.partition(".")
-        whole = parts[0].astype(np.int64).to_numpy() * np.int64(round(unit_ns))
-        frac = np.rint(("0." + parts[2]).astype(np.float64).to_numpy() * unit_ns)
-        ns = whole + frac.astype(np.int64)
-        out[plain] = np.where(s[plain].str.startswith("-").to_numpy(bool), -ns, ns)
+    def __init__(self, t_ns: np.ndarray) -> None:
+        self.t_ns = t_ns
+
+    def __deepcopy__(self, memo: dict) -> _ExactTimes:
+        return self
+
+
+def _time_text(path: Path, column: str, delimiter: str) -> Any:
+    """The time column of a CSV as an Arrow string array."""
+    import pyarrow as pa
+    from pyarrow import csv
+
+    table = csv.read_csv(
+        path,
+        parse_options=csv.ParseOptions(delimiter=delimiter),
+        convert_options=csv.ConvertOptions(
+            include_columns=[column], column_types={column: pa.string()}
+        ),
+    )
+    return table.column(column)
+
+
+def exact_time_ns(text: Any, unit_ns: float, approx_ns: np.ndarray | None = None) -> np.ndarray:
+    """Decimal times (text: an Arrow string array or a pandas Series) times ``unit_ns``, in
+    int64 ns: plain decimals exact to the ns however large (integer and fraction digits
+    apart, in Arrow compute and int64), other forms (exponents) ``approx_ns`` (float64
+    ns, computed from the text if not given); what does not parse gives 0 (the caller has
+    dropped non-finite times)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    if not isinstance(text, pa.Array | pa.ChunkedArray):
+        text = pa.array(np.asarray(text, dtype=object).astype(str), type=pa.string())
+    s = pc.utf8_trim_whitespace(text)
+    if approx_ns is None:
+        number = r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$"
+        valid = pc.match_substring_regex(s, number)
+        approx = pc.cast(pc.if_else(valid, s, pa.scalar(None, pa.string())), pa.float64())
+        approx_ns = approx.to_numpy(zero_copy_only=False) * unit_ns
+    approx_ns = np.where(np.isfinite(approx_ns), np.rint(approx_ns), 0.0)
+    out = approx_ns.astype(np.int64)
+    digits = round(np.log10(unit_ns))
+    if unit_ns != 10.0**digits:
+        return out  # not a power of ten: float64 is all there is
+    parts = pc.extract_regex(s, _PLAIN)
+    plain = pc.fill_null(pc.is_valid(parts), False).to_numpy(zero_copy_only=False)
+    if not plain.any():
+        return out
+    parts = pc.filter(parts, plain)
+    whole = pc.cast(pc.struct_field(parts, "whole"), pa.int64()).to_numpy(zero_copy_only=False)
+    # the fraction's first digits+1 digits: ns and a rounding digit
+    frac = pc.utf8_slice_codeunits(
+        pc.utf8_rpad(pc.struct_field(parts, "frac"), digits + 1, "0"), 0, digits + 1
+    )
+    frac_ns = (pc.cast(frac, pa.int64()).to_numpy(zero_copy_only=False) + 5) // 10
+    ns = whole * np.int64(10**digits) + frac_ns
+    neg = pc.equal(pc.struct_field(parts, "sign"), "-").to_numpy(zero_copy_only=False)
+    out[plain] = np.where(neg, -ns, ns)
     return out
 
 
@@ -337,9 +380,9 @@ def clean_stream(
     t, values = t[keep], values[keep]
     if len(t) == 0:
         raise SkipRun(f"{name}: no usable rows")
-    column = table[stream.time_column]
-    if not pd.api.types.is_numeric_dtype(column):  # text kept by read_table: large times
-        t_ns = layout.epoch_ns + exact_time_ns(column[keep], TIME_UNITS[stream.time_unit])
+    exact = table.attrs.get(_EXACT_ATTR)
+    if isinstance(exact, _ExactTimes):  # large times: read_table parsed them from the text
+        t_ns = layout.epoch_ns + exact.t_ns[keep]
     else:
         t_ns = layout.epoch_ns + np.rint(t * TIME_UNITS[stream.time_unit]).astype(np.int64)
     if t_ns.min() < 0:

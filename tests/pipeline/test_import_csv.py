@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
@@ -360,3 +361,46 @@ def test_malformed_files_are_reported_not_crashing(tmp_path: Path) -> None:
     reader = pytest.importorskip("tracksense.drivers.recording.reader")
     motors = reader.read_recording(runs["03"].output).motors
     assert np.isnan(motors["current_left"].iloc[3]) and motors["current_left"].isna().sum() == 1
+
+
+def test_epoch_times_exact_without_python_strings(tmp_path) -> None:
+    """Epoch-second times (past 2**53 ns) keep their ns, parsed from the CSV's text as Arrow
+    strings: the table keeps a float64 time column (no column of Python str objects)."""
+    from tracksense.drivers.recording import csv_layout as cl
+
+    texts = [
+        "1700000000.123456789",
+        " 1700000000.1234567891",  # a 10th decimal: rounded, half up
+        "1700000000",
+        "1700000000.",
+        "+1700000000.5",
+        "1.7000000001e9",  # an exponent: through float64
+        "1700000000.999999999999",  # carries into the seconds
+        "1700000001.000000002",
+    ]
+    want = [
+        1_700_000_000_123_456_789,
+        1_700_000_000_123_456_789,
+        1_700_000_000_000_000_000,
+        1_700_000_000_000_000_000,
+        1_700_000_000_500_000_000,
+        1_700_000_000_100_000_000,
+        1_700_000_001_000_000_000,
+        1_700_000_001_000_000_002,
+    ]
+    csv = tmp_path / "imu.csv"
+    csv.write_text("time,wx,wy,wz,ax,ay,az\n" + "".join(f"{t},0,0,0,0,0,9.8\n" for t in texts))
+    layout = load_layout("borealtc")
+    table = cl.read_table(csv, layout.imu, layout.delimiter)
+    assert table[layout.imu.time_column].dtype == np.float64
+    report = cl.RunReport(label="x", run="x", files={})
+    layout = dataclasses.replace(layout, max_unsorted_fraction=1.0)
+    t_ns, _ = cl.clean_stream(table, layout.imu, layout, "imu.csv", "imu", report)
+    assert sorted(want) == t_ns.tolist()
+    # the same digits from a pandas Series of text, and negative plain decimals
+    got = cl.exact_time_ns(pd.Series(["-0.25", "-1700000000.000000001", "x"]), 1e9)
+    assert got.tolist() == [-250_000_000, -1_700_000_000_000_000_001, 0]
+    # milliseconds since 1970 with a fraction of a ms
+    assert cl.exact_time_ns(pd.Series(["1700000000123.4567"]), 1e6).tolist() == [
+        1_700_000_000_123_456_700
+    ]
