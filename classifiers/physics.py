@@ -218,6 +218,7 @@ class PhysicsHypothesisClassifier(
         )
         order = self._class_order()
         hyps: dict[int, list[tm.Hypothesis]] = {}
+        support: dict[int, np.ndarray] = {}  # spreads the class's windows can estimate
         gear = tm.RunningGear()
         for k in order:  # the rigid reference first: its fit calibrates the running gear
             label = str(self.classes_[k])
@@ -234,10 +235,12 @@ class PhysicsHypothesisClassifier(
                 h, gear = self._fit_one(h, Xa, U, rows, rec, vehicle, gear, reference=is_ref)
                 fitted.append(h)
             hyps[k] = fitted
+            support[k] = self._support(Xa, U, rows, rec, vehicle)
         if not self.calibrate:  # zero-shot: prior spreads on top of the measurement noise
             hyps = {k: [pf.zero_shot_sigma(h, gear) for h in v] for k, v in hyps.items()}
         else:  # the measurement noise floors every terrain's spread
-            flat = pf.share_noise_floor([h for k in order for h in hyps[k]])
+            ok = np.array([support[k] for k in order for _ in hyps[k]])
+            flat = pf.share_noise_floor([h for k in order for h in hyps[k]], ok)
             it = iter(flat)
             hyps = {k: [next(it) for _ in hyps[k]] for k in order}
         self.gear_ = gear
@@ -252,6 +255,20 @@ class PhysicsHypothesisClassifier(
         self._fit_empirical(X, Xa, y_idx)
         self._fit_correlation(X, y_idx, rec)
         return self
+
+    def _support(
+        self,
+        Xa: np.ndarray,
+        U: dict[str, np.ndarray] | None,
+        rows: np.ndarray,
+        rec: np.ndarray,
+        vehicle: VehicleConfig,
+    ) -> np.ndarray:
+        if U is None or not rows.any():
+            return np.zeros((pf.N_KINDS, len(tm.CHANNELS)), dtype=bool)
+        names = self.feature_names()
+        Y = {names[j]: Xa[rows, j] for j in self.physics_columns_}
+        return pf.spread_support(Y, {c: v[rows] for c, v in U.items()}, rec[rows], vehicle)
 
     def _fit_correlation(self, X: Any, y_idx: np.ndarray, rec: np.ndarray) -> None:
         """The residuals' correlation per maneuver kind, from each training window's

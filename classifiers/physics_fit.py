@@ -43,6 +43,7 @@ __all__ = [
     "residual_correlation",
     "run_grouped_shrinkage",
     "share_noise_floor",
+    "spread_support",
     "zero_shot_sigma",
 ]
 
@@ -59,6 +60,9 @@ _MIN_ROWS = 3
 N_KINDS = 2  # maneuver kinds of the residual correlation: straight, turn
 # a channel joins a kind's correlation when observed in at least this share of its windows
 _CORR_OBSERVED = 0.5
+# windows and runs of a terrain and maneuver kind before its spread counts as estimated:
+# an RMS on d degrees of freedom is within 1/sqrt(2 d) of the spread, 30 % at 6
+SPREAD_MIN_ROWS, SPREAD_MIN_RUNS = 6, 2
 _CORR_MIN_ROWS = 10  # full windows of a kind before its correlation is estimated
 
 
@@ -291,23 +295,64 @@ def fit_discrepancy(
         spread_op = np.maximum(A.std(axis=0)[1:], 1e-3)
         prior_sd = scale / np.r_[1.0, spread_op]
         P = np.diag((noise / prior_sd) ** 2)  # prior precision in units of the noise
-        b = np.linalg.solve(A.T @ A / g + P, A.T @ x / g)
+        M = A.T @ A / g + P
+        b = np.linalg.solve(M, A.T @ x / g)
         e = x - A @ b
         coef.append(tuple(map(float, b)))
-        rms = float(np.sqrt(np.mean(e**2)))
+        # degrees of freedom left to each window: 1 - its leverage under the MAP fit (the
+        # fit pulls a few turn windows' residuals toward 0; sum e^2 / (n - p) unbiased)
+        dof = 1.0 - np.einsum("ij,ji->i", A, np.linalg.solve(M, A.T)) / g
+        pooled = float(np.sum(e**2) / max(float(dof.sum()), 1.0))
         for target, sel in ((sig, ~turn[ok]), (sig_t, turn[ok])):
-            target.append(float(np.sqrt(np.mean(e[sel] ** 2))) if sel.sum() >= _MIN_ROWS else rms)
+            target.append(_pooled_spread(e[sel], dof[sel], pooled))
     return dataclasses.replace(
         h, discrepancy=tuple(coef), sigma=tuple(sig), sigma_turn=tuple(sig_t)
     )
 
 
-def share_noise_floor(hyps: list[tm.Hypothesis]) -> list[tm.Hypothesis]:
+def _pooled_spread(e: np.ndarray, dof: np.ndarray, pooled_var: float) -> float:
+    """RMS of residuals ``e`` over their degrees of freedom, a maneuver kind with fewer
+    than ``SPREAD_MIN_ROWS`` of them topped up with the hypothesis's pooled variance (its
+    own few windows cannot estimate a spread)."""
+    d = float(dof.sum())
+    top_up = max(0.0, SPREAD_MIN_ROWS - d)
+    return float(np.sqrt((np.sum(e**2) + top_up * pooled_var) / max(d, SPREAD_MIN_ROWS)))
+
+
+def spread_support(
+    Y: dict[str, np.ndarray],
+    U: dict[str, np.ndarray],
+    recording: np.ndarray,
+    vehicle: VehicleConfig,
+) -> np.ndarray:
+    """Which (maneuver kind, channel) spreads of a terrain's windows estimate a spread, shape
+    (N_KINDS, len(CHANNELS)): at least ``SPREAD_MIN_ROWS`` windows measured it, from at least
+    ``SPREAD_MIN_RUNS`` runs (:func:`share_noise_floor` takes its floor from these)."""
+    s, tau = operating_point(U, vehicle)
+    kind = maneuver_kind(tau)
+    ok_op = np.isfinite(s) & np.isfinite(tau)
+    out = np.zeros((N_KINDS, len(tm.CHANNELS)), dtype=bool)
+    for j, c in enumerate(tm.CHANNELS):
+        if c not in Y:
+            continue
+        for k in range(N_KINDS):
+            sel = np.isfinite(Y[c]) & ok_op & (kind == k)
+            runs = len(np.unique(np.asarray(recording)[sel]))
+            out[k, j] = sel.sum() >= SPREAD_MIN_ROWS and runs >= SPREAD_MIN_RUNS
+    return out
+
+
+def share_noise_floor(
+    hyps: list[tm.Hypothesis], support: np.ndarray | None = None
+) -> list[tm.Hypothesis]:
     """Every calibrated hypothesis's spreads floored at the measurement noise.
 
     The sensors' noise is common to every terrain, so it can be no larger than the
-    smallest residual spread any terrain shows: that minimum per channel (and maneuver
-    kind) is the floor. The rigid reference's own spread is not: an outdoor reference
+    smallest residual spread a terrain shows where its windows can estimate one
+    (``support``, shape (len(hyps), N_KINDS, len(CHANNELS)), :func:`spread_support`;
+    None: all): that minimum per channel and maneuver kind is the floor, and a spread from
+    a few windows (biased low by the fit) is raised to it. The rigid reference's own spread
+    is not: an outdoor reference
     surface (BorealTC's asphalt: mu_r RMS 0.16 against ice's 0.04) carries its own grade,
     patches and speeds, and flooring every terrain at it wastes the channels where a
     terrain is more repeatable. A channel a hypothesis never measured takes the broadest
@@ -318,9 +363,11 @@ def share_noise_floor(hyps: list[tm.Hypothesis]) -> list[tm.Hypothesis]:
     out = []
     sig = np.array([h.sigma for h in hyps], dtype=float)
     sig_t = np.array([h.sigma if h.sigma_turn is None else h.sigma_turn for h in hyps], float)
-    for arr in (sig, sig_t):
-        with np.errstate(all="ignore"):
-            lo, hi = np.nanmin(arr, axis=0), np.nanmax(arr, axis=0)
+    ok = np.ones((len(hyps), N_KINDS, sig.shape[1]), bool) if support is None else support
+    for arr, good in ((sig, ok[:, 0]), (sig_t, ok[:, 1])):
+        # fmin/fmax skip NaN (a column of NaN gives NaN, no warning)
+        lo, hi = np.fmin.reduce(np.where(good, arr, np.nan), axis=0), np.fmax.reduce(arr, axis=0)
+        lo = np.where(np.isfinite(lo), lo, np.fmin.reduce(arr, axis=0))  # none supported
         default = np.array(PRIOR_MODEL_SIGMA)
         lo, hi = np.where(np.isfinite(lo), lo, default), np.where(np.isfinite(hi), hi, default)
         arr[:] = np.where(np.isfinite(arr), np.fmax(arr, lo), hi)

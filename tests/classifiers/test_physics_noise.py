@@ -33,6 +33,31 @@ def test_noise_floor_is_the_quietest_terrains_spread_not_the_references():
     assert i.sigma[2] == 0.2  # never measured: the broadest spread measured
 
 
+def test_a_terrains_few_turn_windows_are_floored_at_the_estimated_spreads():
+    """Sand with 3 turn windows: the discrepancy fit (3 coefficients) leaves their residuals
+    near 0, so a raw RMS made the turn spread a fifth of any other terrain's and the
+    held-out sand turns went to the other terrains. Corrected for the fit's degrees of
+    freedom and floored at the smallest spread of the pairs with enough windows and runs,
+    it is no smaller than theirs, and the held-out sand turns are decided."""
+    train = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(16)], seed=1)
+    test = physics_table([(f"t{i}", LABELS[i % 4]) for i in range(16)], seed=9)
+    turn = np.flatnonzero((train["label"] == "sand") & (train["yaw_rate_abs_mean"] > 0))
+    runs = train["recording"].to_numpy()
+    keep = [turn[runs[turn] == r][0] for r in np.unique(runs[turn])[:3]]
+    train = train.drop(index=np.setdiff1d(turn, keep)).reset_index(drop=True)
+    clf = PhysicsHypothesisClassifier(VEHICLE, vibration_bands=False).fit(train)
+    eq = {h.terrain: h.sigma_turn[2] for h in clf.hypotheses_}
+    assert eq["sand"] >= min(v for k, v in eq.items() if k != "sand")
+    sel = (test["label"] == "sand").to_numpy() & (test["yaw_rate_abs_mean"] > 0).to_numpy()
+    assert (clf.predict(test)[sel] == "sand").mean() >= 0.9
+    # the floor comes from the supported pairs only
+    lo = tm.Hypothesis("a", "a", "rigid", dict(BANK["asphalt"].params), sigma=(0.1,) * 4)
+    few = tm.Hypothesis("b", "b", "rigid", dict(BANK["asphalt"].params), sigma=(0.01,) * 4)
+    support = np.array([np.ones((pf.N_KINDS, 4), bool), np.zeros((pf.N_KINDS, 4), bool)])
+    assert pf.share_noise_floor([lo, few], support)[1].sigma == (0.1,) * 4
+    assert pf.share_noise_floor([lo, few])[1].sigma == (0.01,) * 4  # all supported
+
+
 def test_discrepancy_absorbs_a_biased_drivetrain_and_keeps_the_physics(tmp_path):
     """Straight windows whose current reads 3 A above the forward models, turns not (a
     drivetrain loss the model lacks): no running-gear offset or terrain parameter fits
