@@ -65,6 +65,9 @@ MEASUREMENT_VAR = {"equivalent_track": "equivalent_track_var"}
 OP_COLUMNS = ("speed_mean", "yaw_rate_abs_mean")  # the operating point's inputs
 SOIL_MODELS = ("bekker", "rigid")
 _VAR_FLOOR = 1e-6
+# saved state's version: 2 from the sprocket-speed forward model (c265479), its discrepancy
+# and noise floor; a file without it predicts otherwise under this code
+PHYSICS_STATE_VERSION = 2
 # band-power columns of the IMU axes (features/spectral: imu_<axis>_bp_<lo>_<hi>_db, "p" = ".")
 _BAND_COLUMN = re.compile(r"^imu_(ax|ay|az|gx|gy|gz)_bp_([0-9p]+)_([0-9p]+)_db$")
 
@@ -552,6 +555,7 @@ class PhysicsHypothesisClassifier(
     # -- persistence hooks -----------------------------------------------------------
     def _state(self) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, str]]:
         state = {
+            "physics_version": PHYSICS_STATE_VERSION,
             "hypotheses": [dataclasses.asdict(h) for h in self.hypotheses_],
             "gear": dataclasses.asdict(self.gear_),
             "physics_columns": list(self.physics_columns_),
@@ -572,6 +576,9 @@ class PhysicsHypothesisClassifier(
     ) -> None:
         if "gear" not in state:
             raise ModelError("physics model from an older version (no running gear): retrain")
+        version = state.get("physics_version", 0)
+        if not isinstance(version, int) or version < PHYSICS_STATE_VERSION:
+            raise ModelError("physics model from an older version (forward model): retrain")
         self.hypotheses_ = [pf.hypothesis_from_dict(d) for d in state["hypotheses"]]
         self.gear_ = pf.gear_from_dict(state["gear"])
         self.physics_columns_ = [int(j) for j in state["physics_columns"]]
