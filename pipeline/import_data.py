@@ -12,6 +12,7 @@ frames kept where the source has them), so everything downstream is unchanged.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
@@ -121,20 +122,19 @@ def _imu_source(path: Path, vehicle: VehicleConfig, layout: str | None) -> _Sour
     raise RecordingError(f"--imu {path}: not a ROS bag or a CSV file")
 
 
-def _merged(imu: _Source, got: Any, offset_ns: int, block_ns: int) -> Iterator[ImportedRun]:
-    """The IMU's pieces (shifted by the offset) with the CAN frames and motor samples up to
-    where each reaches, cut on their own block grids."""
+def _merged(pieces: Iterator[ImportedRun], got: Any, block_ns: int) -> Iterator[ImportedRun]:
+    """The IMU's pieces (on the CAN log's clock) with the CAN frames and motor samples up
+    to where each reaches, cut on their own block grids."""
     import numpy as np
 
     from tracksense.drivers.recording.blocks import ImportedRun, grid_cut, slice_block
 
     done = {"can": 0, "motors": 0}
     streams = {"can": got.frames, "motors": got.motors}
-    for piece in imu.pieces:
+    for piece in pieces:
         out = ImportedRun(labels=piece.labels)
         reach: int | None = None
         if piece.imu is not None and len(piece.imu):
-            piece.imu.t_ns = piece.imu.t_ns + offset_ns
             out.imu = piece.imu
             reach = int(piece.imu.t_ns[-1]) + 1
         for name, stream in streams.items():
@@ -150,6 +150,54 @@ def _merged(imu: _Source, got: Any, offset_ns: int, block_ns: int) -> Iterator[I
         if done[name] < len(stream):
             setattr(tail, name, slice_block(stream, slice(done[name], len(stream))))
     yield tail
+
+
+class _ImuTrim:
+    """The IMU's pieces cut to the CAN log's motor span ``[a0, a1]`` on a side where the
+    IMU runs over it by more than ``tol_ns`` (a log started late or cut short: those
+    windows would have no motor samples); within ``tol_ns`` the IMU is kept whole. The
+    IMU past ``a1`` is held (at most ``tol_ns`` of it) until it is known which."""
+
+    def __init__(self, a0: int, a1: int, tol_ns: int) -> None:
+        self.a0, self.a1, self.tol = a0, a1, tol_ns
+        self.first: int | None = None  # the IMU's own span, before any cut
+        self.last = 0
+        self.lead = self.tail = False  # a side cut
+
+    def cut_ns(self) -> int:
+        """IMU time left out."""
+        if self.first is None:
+            return 0
+        lead = min(self.a0, self.last) - self.first if self.lead else 0
+        return max(0, lead) + (self.last - max(self.a1, self.first) if self.tail else 0)
+
+    def pieces(self, pieces: Iterator[ImportedRun], offset_ns: int) -> Iterator[ImportedRun]:
+        import numpy as np
+
+        from tracksense.drivers.recording.blocks import ImportedRun, concat_runs, slice_block
+
+        held: list[ImportedRun] = []  # IMU past a1, not yet known to be kept
+        for piece in pieces:
+            imu = piece.imu
+            if imu is None or not len(imu):
+                yield piece
+                continue
+            imu.t_ns = t = imu.t_ns + offset_ns
+            if self.first is None:
+                self.first = int(t[0])
+                self.lead = self.a0 - self.first > self.tol
+            self.last = int(t[-1])
+            start = int(np.searchsorted(t, self.a0, side="left")) if self.lead else 0
+            stop = int(np.searchsorted(t, self.a1, side="right"))
+            if not self.tail and self.last - self.a1 > self.tol:
+                self.tail, held = True, []
+            elif not self.tail and stop < len(t):
+                held.append(ImportedRun(imu=slice_block(imu, slice(max(start, stop), len(t)))))
+            start = min(start, stop)
+            piece.imu = slice_block(imu, slice(start, stop)) if stop > start else None
+            yield piece
+        if held:
+            yield concat_runs(held)
 
 
 def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> _Source:
@@ -172,31 +220,37 @@ def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> 
     if got.decode_errors:
         metadata["can_decode_errors"] = str(got.decode_errors)
     offset_ns = round(Decimal(args.imu_offset) * 10**9)
-    source = _Source(got.kind, metadata, _merged(imu, got, offset_ns, round(BLOCK_S * 1e9)))
+    a0, a1 = int(got.motors.t_ns[0]), int(got.motors.t_ns[-1])
+    # IMU time the CAN log does not cover, over one window on a side, is left out: those
+    # windows have no motor samples (a log started late or cut short); said on stderr
+    window_ns = round(vehicle.features.window_s * 1e9)
+    trim = _ImuTrim(a0, a1, window_ns)
+    pieces = _merged(trim.pieces(imu.pieces, offset_ns), got, round(BLOCK_S * 1e9))
+    source = _Source(got.kind, metadata, pieces)
     source.writer_args = {"dbc_name": got.dbc_name, "dbc_digest": got.dbc_digest}
     source.closers += imu.closers
 
     def overlap(stats: WriteStats) -> None:
-        if "imu" not in stats.first_ns:
+        if trim.first is None:
             raise RecordingError(f"--imu {args.imu}: no IMU sample")
-        a0, a1 = stats.first_ns["motors"], stats.last_ns["motors"]
-        b0, b1 = stats.first_ns["imu"], stats.last_ns["imu"]
+        b0, b1 = trim.first, trim.last
+        spans = (
+            f"the CAN log ({a0 / 1e9:.3f}-{a1 / 1e9:.3f} s) and the IMU "
+            f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s)"
+        )
         if b1 < a0 or a1 < b0:
             raise RecordingError(
-                f"{src}: the CAN log ({a0 / 1e9:.3f}-{a1 / 1e9:.3f} s) and the IMU "
-                f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s) do not overlap: not the same clock; "
+                f"{src}: {spans} do not overlap: not the same clock; "
                 "give the IMU's offset with --imu-offset SECONDS (added to its times)"
             )
-        # IMU time the CAN log does not cover: over one window, those windows have no motor
-        # samples (a log cut short, or not this IMU's log)
-        bare = max(0, a0 - b0) + max(0, b1 - a1)
-        window_ns = round(vehicle.features.window_s * 1e9)
-        if bare > window_ns:
-            raise RecordingError(
-                f"{src}: the CAN log spans {(a1 - a0) / 1e9:.1f} s ({a0 / 1e9:.3f}-"
-                f"{a1 / 1e9:.3f} s), its IMU {(b1 - b0) / 1e9:.1f} s ({b0 / 1e9:.3f}-"
-                f"{b1 / 1e9:.3f} s): {bare / 1e9:.1f} s of IMU without motor data, over one "
-                f"window ({vehicle.features.window_s:g} s); is the log truncated?"
+        cut = trim.cut_ns()
+        if cut:
+            print(
+                f"tracksense import: warning: {src}: the CAN log spans {(a1 - a0) / 1e9:.1f} s "
+                f"({a0 / 1e9:.3f}-{a1 / 1e9:.3f} s), its IMU {(b1 - b0) / 1e9:.1f} s "
+                f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s): {cut / 1e9:.1f} s of IMU without motor "
+                "data left out, their overlap imported (a log started late or cut short?)",
+                file=sys.stderr,
             )
 
     source.checks.append(overlap)

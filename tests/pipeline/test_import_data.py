@@ -192,21 +192,49 @@ def test_imu_csv_with_epoch_seconds_keeps_the_nanoseconds(sim, tmp_path) -> None
     np.testing.assert_array_equal(streams(shifted)[0]["t_ns"].to_numpy(), ns)
 
 
-def test_can_log_much_shorter_than_its_imu_is_refused(sim, tmp_path, capsys) -> None:
-    # a candump log cut at an end of line (no partial record) after 7 of the 20 s
+def _log_between(sim: Path, tmp_path: Path, start_s: float, end_s: float) -> Path:
+    """A candump log of the run's frames from ``start_s`` to ``end_s`` s (cut at ends of
+    line: no partial record), as a logger started late or stopped early writes it."""
     whole = can_log_from_recording(sim, tmp_path / "whole.log")
     lines = whole.read_text().splitlines(keepends=True)
     t0 = float(lines[0].split()[0].strip("()"))
-    kept = [ln for ln in lines if float(ln.split()[0].strip("()")) < t0 + 7.0]
+    kept = [ln for ln in lines if start_s <= float(ln.split()[0].strip("()")) - t0 < end_s]
     short = tmp_path / "short.log"
     short.write_text("".join(kept))
+    return short
+
+
+@pytest.mark.parametrize(("start_s", "end_s", "cut_s"), [(0.0, 7.0, 13.0), (15.0, 99.0, 15.0)])
+def test_can_log_much_shorter_than_its_imu_imports_the_overlap(
+    sim, tmp_path, capsys, start_s, end_s, cut_s
+) -> None:
+    # a log cut short after 7 of the 20 s, or started 15 s late: the overlap is imported,
+    # the IMU without motor data left out, and a warning names both spans
+    short = _log_between(sim, tmp_path, start_s, end_s)
     imu = bag_from_recording(sim, tmp_path / "imu", kind="mcap", imu_only=True)
     out = tmp_path / "x.mcap"
-    assert _import(str(short), "--imu", str(imu), "-o", str(out)) == 1
+    assert _import(str(short), "--imu", str(imu), "-o", str(out)) == 0
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and not out.exists()
-    assert f"{short}: the CAN log spans 7.0 s" in err and "its IMU 20.0 s" in err
-    assert "13.0 s of IMU without motor data" in err
+    assert "\n" not in err and err.startswith(f"tracksense import: warning: {short}: ")
+    span = DURATION_S - cut_s
+    assert f"the CAN log spans {span:.1f} s" in err and f"its IMU {DURATION_S:.1f} s" in err
+    assert f"{cut_s:.1f} s of IMU without motor data left out" in err
+    got_imu, got_motors, _ = streams(out)
+    t, m = got_imu["t_ns"].to_numpy(), got_motors["t_ns"].to_numpy()
+    ref = streams(sim)[0]["t_ns"].to_numpy()
+    # the side the log misses is cut at its motor span; the other (ms apart) is kept whole
+    kept = ref >= m[0] if start_s > 0 else ref <= m[-1]
+    np.testing.assert_array_equal(t, ref[kept])
+
+
+def test_can_log_as_long_as_its_imu_gives_no_warning(sim, tmp_path, capsys) -> None:
+    log = can_log_from_recording(sim, tmp_path / "run.log")
+    imu = bag_from_recording(sim, tmp_path / "imu", kind="mcap", imu_only=True)
+    assert _import(str(log), "--imu", str(imu), "-o", str(tmp_path / "x.mcap")) == 0
+    assert "warning" not in capsys.readouterr().err
+    np.testing.assert_array_equal(
+        streams(tmp_path / "x.mcap")[0]["t_ns"].to_numpy(), streams(sim)[0]["t_ns"].to_numpy()
+    )
 
 
 def test_offset_message_names_the_option(sim, tmp_path, capsys) -> None:
