@@ -10,11 +10,9 @@ W, H = 4.0, 2.0  # short windows keep the runs short
 
 
 @pytest.fixture(scope="module")
-def calibrated_case(tmp_path_factory, vehicle):
-    """A calibrated zero-shot bank fitted on a campaign of 2 runs per terrain, and a
-    gravel -> sand recording it has not seen."""
-    from tracksense.classifiers.calibration import TemperatureScaledClassifier
-    from tracksense.classifiers.physics import PhysicsHypothesisClassifier
+def campaign(tmp_path_factory, vehicle):
+    """A campaign of 2 runs per terrain (valid windows) and a gravel -> sand recording the
+    banks have not seen."""
     from tracksense.pipeline.extract import extract_files
     from tracksense.pipeline.simulate.run import simulate_campaign, simulate_recording
 
@@ -24,16 +22,31 @@ def calibrated_case(tmp_path_factory, vehicle):
     )
     table = extract_files([r.path for r in runs], window_s=W, hop_s=H, workers=2, progress=False)
     train = table.table[table.table["valid"]].reset_index(drop=True)
-    model = TemperatureScaledClassifier(
-        PhysicsHypothesisClassifier(vehicle=vehicle, calibrate=False),
-        inner_folds=2,
-        dwell_s=vehicle.classification.terrain_dwell_s,
-    ).fit(train, train["label"].to_numpy())
-    # whatever the small campaign fitted, the recursion must read these
-    model.temperature_, model.epsilon_, model.decision_floor_ = 2.5, 0.05, 0.1
     path = simulate_recording(
         vehicle, [("gravel", 20.0), ("sand", 20.0)], 40.0, folder / "gs.mcap", seed=9
     )
+    return train, path
+
+
+@pytest.fixture(scope="module", params=["zero-shot", "calibrated"])
+def calibrated_case(request, campaign, vehicle):
+    """A temperature-calibrated bank fitted on the campaign: zero-shot, and calibrated on its
+    labels as make_classifier builds it (PHYSICS_FEATURES: fitted hypotheses, discrepancy,
+    residual correlation)."""
+    from tracksense.classifiers.calibration import TemperatureScaledClassifier
+    from tracksense.classifiers.physics import PhysicsHypothesisClassifier
+    from tracksense.pipeline.train import PHYSICS_FEATURES
+
+    train, path = campaign
+    if request.param == "zero-shot":
+        bank = PhysicsHypothesisClassifier(vehicle=vehicle, calibrate=False)
+    else:
+        bank = PhysicsHypothesisClassifier(vehicle=vehicle, features=list(PHYSICS_FEATURES))
+    model = TemperatureScaledClassifier(
+        bank, inner_folds=2, dwell_s=vehicle.classification.terrain_dwell_s
+    ).fit(train, train["label"].to_numpy())
+    # whatever the small campaign fitted, the recursion must read these
+    model.temperature_, model.epsilon_, model.decision_floor_ = 2.5, 0.05, 0.1
     return model, path
 
 
@@ -87,6 +100,7 @@ def test_replayed_physics_decisions_equal_the_evaluate_filter(calibrated_case, v
     live = np.array([[d.probabilities[str(c)] for c in classes] for d in decisions])
     assert len(live) == len(table)
     np.testing.assert_allclose(live[valid], offline.proba, rtol=1e-9, atol=1e-12)
+    assert (live[valid].argmax(axis=1) == offline.proba.argmax(axis=1)).all()
     # the bank's raw likelihoods (T = 1, no share) decide otherwise: the calibration counts
     raw = PhysicsRecursionFilter(model.estimator_, floor=0.1)
     E = raw.batch_evidence(None, rows)
