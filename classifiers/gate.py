@@ -141,6 +141,11 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
         if is_table(X):
             names = self._wanted(X) if reset else list(self.feature_names_in_)
             require_columns(X, names, type(self).__name__)
+            if reset:
+                # a column never measured in training (a band above the training IMU's
+                # Nyquist frequency) says nothing about a window: left out, not centred at
+                # 0, where a faster sensor's finite value would be far from every class
+                names = [n for n in names if X[n].notna().to_numpy().any()]
             X = X[names]
         return validate_data(self, X, reset=reset, dtype=np.float64, ensure_all_finite="allow-nan")
 

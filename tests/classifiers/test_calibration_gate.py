@@ -204,3 +204,14 @@ def test_held_out_windows_weigh_by_the_training_tables_class_shares():
     _, eps_plain = fit_calibration(logits, held, uniform_mixture=True)
     _, eps_weighted = fit_calibration(logits, held, uniform_mixture=True, weights=w)
     assert eps_weighted < eps_plain
+
+
+def test_a_column_never_measured_in_training_is_not_read(table):
+    # trained on a 400 Hz IMU (its 200-400 Hz band NaN), a 1 kHz run's finite band power
+    # changes nothing: the column is left out of the gate, whose distance is the same
+    train = table.assign(acc_bp_200_400_db=np.nan)
+    gate = DistanceGate(quantile=0.95).fit(train)
+    assert "acc_bp_200_400_db" not in gate.feature_names_in_
+    fast = table.assign(acc_bp_200_400_db=-60.0)
+    np.testing.assert_array_equal(gate.distance(fast), gate.distance(table))
+    assert gate.is_unknown(fast).mean() <= 0.1
