@@ -87,10 +87,40 @@ def make_classifier(
     return TemperatureScaledClassifier(model, group_split=calibrate_for == "run", dwell_s=dwell)
 
 
-def _vehicle(source: str | None) -> Any:
-    from tracksense.config import load_vehicle_config
+def _vehicle(
+    source: str | None,
+    settings: dict[str, Any] | None = None,
+    *,
+    command: str = "train",
+    classifier: str = "",
+) -> Any:
+    """The vehicle: ``--config``, else the bundled one the table was extracted with (its
+    config digest), else the default; the physics bank, whose forward models are the
+    vehicle's, refuses a table of another vehicle without ``--config``."""
+    from tracksense.config import bundled_vehicles, load_vehicle_config
 
-    return load_vehicle_config(source) if source else None
+    if source:
+        return load_vehicle_config(source)
+    digests = [d for d in str((settings or {}).get("config_digest", "")).split(",") if d]
+    if len(digests) != 1:  # no settings, or recordings of several configs
+        return None
+    for name in bundled_vehicles():
+        config = load_vehicle_config(name)
+        if config.digest == digests[0]:
+            return config
+    vehicle = (settings or {}).get("vehicle", "")
+    default = load_vehicle_config(None)
+    if classifier == "physics":
+        raise TracksenseError(
+            f"the table was extracted with vehicle {vehicle!r} (config {digests[0]}), not a "
+            "bundled one: give its file with --config (the physics bank models that vehicle)"
+        )
+    print(
+        f"tracksense {command}: note: the table was extracted with vehicle {vehicle!r} (config "
+        f"{digests[0]}); its decision dwell is taken from {default.name!r} (--config to choose)",
+        file=sys.stderr,
+    )
+    return None
 
 
 def _reads_context(classifier: str, features: str | None) -> bool:
@@ -402,7 +432,7 @@ def run_train(args: argparse.Namespace) -> int:
     full = read_table(args.table)
     table, mixed = training_rows(full), mixed_windows_left_out(full)
     settings = _settings_note("train", full, args.table)
-    vehicle = _vehicle(args.config)
+    vehicle = _vehicle(args.config, settings, command="train", classifier=args.classifier)
     model = make_classifier(
         args.classifier,
         vehicle=vehicle,
@@ -490,6 +520,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from tracksense.pipeline.extract import read_table
     from tracksense.pipeline.report import write_report
 
+    if args.p_stay is not None and args.temporal != "hmm":
+        raise TracksenseError("--p-stay is the HMM's persistence: give it with --temporal hmm")
     table = read_table(args.table)
     _check_folds(training_rows(table), args.folds, args.cv)
     settings = _settings_note("evaluate", table, args.table)
@@ -501,7 +533,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
             cv=args.cv,
             folds=args.folds,
             seed=args.seed,
-            vehicle=_vehicle(args.config),
+            vehicle=_vehicle(args.config, settings, command="evaluate", classifier=args.classifier),
             features=args.features,
             calibrated=not args.no_calibration,
             gate=not args.no_gate,

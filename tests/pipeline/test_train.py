@@ -73,6 +73,7 @@ def test_evaluate_writes_the_report_and_the_hmm_uses_the_configured_dwell(
         main([*args, "--temporal", "hmm", "--p-stay", "2", "--report", str(rep)])
     assert err.value.code == 2
     assert main(["report", str(rep)]) == 0
+    assert main([*args, "--p-stay", "0.5", "--report", str(rep)]) == 1  # without the HMM
 
 
 def test_train_refuses_a_table_without_labels(table_path, tmp_path, capsys):
@@ -138,3 +139,26 @@ def test_evaluate_hmm_tempers_context_features_by_their_span(table_path, tmp_pat
     assert main([*args, "--no-calibration", "--report", str(rep)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "ctx_ columns are not the causal mean" in err[1]
+
+
+def test_the_vehicle_is_the_one_the_table_was_extracted_with(capsys):
+    """Without --config: the bundled vehicle of the table's config digest (a Husky table
+    trained as a Husky, not as the default maXXII); a table of a vehicle not bundled is
+    refused by the physics bank, which models the vehicle, and noted by the others."""
+    from tracksense.config import load_vehicle_config
+    from tracksense.errors import TracksenseError
+    from tracksense.pipeline.train import _vehicle
+
+    husky = load_vehicle_config("husky")
+    settings = {"vehicle": husky.name, "config_digest": husky.digest}
+    assert _vehicle(None, settings, classifier="physics").digest == husky.digest
+    assert _vehicle("maxxii", settings).name == load_vehicle_config("maxxii").name
+    assert _vehicle(None, None) is None and _vehicle(None, {"config_digest": "a,b"}) is None
+    custom = {"vehicle": "my rover", "config_digest": "0123456789abcdef"}
+    with pytest.raises(TracksenseError, match=r"vehicle 'my rover' .*give its file with --config"):
+        _vehicle(None, custom, classifier="physics")
+    capsys.readouterr()
+    assert _vehicle(None, custom, command="evaluate", classifier="gbm") is None
+    err = capsys.readouterr().err
+    assert err.startswith("tracksense evaluate: note: the table was extracted with vehicle 'my")
+    assert err.count("\n") == 1
