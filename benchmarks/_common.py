@@ -1,5 +1,6 @@
 """Shared pieces of the benchmarks: run the classifiers and print one table; thread clocks;
-one child process measured whole (wall, CPU, peak RSS) on one core."""
+one child process measured whole (wall, CPU, peak RSS) on one core; a git revision's tree
+to import, for side-by-side runs."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 CLASSIFIERS = ("gbm", "bayesnet", "physics")
@@ -108,3 +110,26 @@ def measure_process(cmd: list[str], *, site: bool = True) -> tuple[float, float,
     )
     wall, cpu, rss_kib, code = done.stdout.split()[-4:]
     return float(wall), float(cpu), int(rss_kib) / 1024, int(code), done.stderr  # KiB on Linux
+
+
+def tree_path(rev: str, folder: Path) -> Path:
+    """A folder to put on PYTHONPATH that imports ``tracksense`` from git revision ``rev``
+    (the package-dir layout: tracksense/ plus the stage folders at the repository root)."""
+    import io
+    import tarfile
+
+    root = Path(__file__).resolve().parents[1]
+    tree, shim = folder / "tree", folder / "shim" / "tracksense"
+    tree.mkdir()
+    archive = subprocess.run(["git", "-C", str(root), "archive", rev], capture_output=True)
+    if archive.returncode != 0:
+        raise SystemExit(f"git archive {rev}: {archive.stderr.decode().strip()}")
+    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
+        tar.extractall(tree, filter="data")
+    shim.mkdir(parents=True)
+    for entry in (tree / "tracksense").iterdir():
+        (shim / entry.name).symlink_to(entry)
+    for stage in ("drivers", "features", "classifiers", "pipeline"):
+        if (tree / stage).is_dir():
+            (shim / stage).symlink_to(tree / stage)
+    return shim.parent

@@ -245,31 +245,6 @@ def _child(cache: Path, seconds: float, out: str) -> None:
     np.savez(out, warm=warm, cold=cold, rows=table, columns=np.array(FEATURE_COLUMNS))
 
 
-def _tree_path(rev: str, folder: Path) -> Path:
-    """A folder to put on PYTHONPATH that imports ``tracksense`` from git revision ``rev``
-    (its package-dir layout: tracksense/ plus the stage folders at the repository root)."""
-    import io
-    import subprocess
-    import tarfile
-
-    tree, shim = folder / "tree", folder / "shim" / "tracksense"
-    tree.mkdir()
-    archive = subprocess.run(
-        ["git", "-C", str(HERE.parent), "archive", rev], capture_output=True, check=False
-    )
-    if archive.returncode != 0:
-        raise SystemExit(f"git archive {rev}: {archive.stderr.decode().strip()}")
-    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
-        tar.extractall(tree, filter="data")
-    shim.mkdir(parents=True)
-    for entry in (tree / "tracksense").iterdir():
-        (shim / entry.name).symlink_to(entry)
-    for stage in ("drivers", "features", "classifiers", "pipeline"):
-        if (tree / stage).is_dir():
-            (shim / stage).symlink_to(tree / stage)
-    return shim.parent
-
-
 def _group(column: str) -> str:
     """The column family a feature column belongs to, for the difference report."""
     for key, name in (
@@ -291,7 +266,9 @@ def bench_against(cache: Path, seconds: float, rev: str, repeats: int) -> None:
 
     _ensure(cache / f"gravel_{seconds:.0f}s.mcap", "gravel", seconds, 5)
     with tempfile.TemporaryDirectory() as tmp:
-        paths = {rev: str(_tree_path(rev, Path(tmp))), "this tree": None}
+        from _common import tree_path
+
+        paths = {rev: str(tree_path(rev, Path(tmp))), "this tree": None}
         got: dict[str, list[Any]] = {k: [] for k in paths}
         for r in range(repeats):
             for name, path in paths.items():

@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import PLAYER_THREAD, thread_cpu
+from _common import PLAYER_THREAD, thread_cpu, tree_path
 
 DEFAULT_SCHEDULE = "asphalt:60,gravel:60,mud:60,sand:60"
 
@@ -334,29 +334,6 @@ def _delivery(view: object, client: subprocess.Popen, runner: object) -> dict:
     }
 
 
-def _tree_path(rev: str, folder: Path) -> Path:
-    """A folder to put on PYTHONPATH that imports ``tracksense`` from git revision ``rev``
-    (the package-dir layout: tracksense/ plus the stage folders at the repository root)."""
-    import io
-    import tarfile
-
-    root = Path(__file__).resolve().parents[1]
-    tree, shim = folder / "tree", folder / "shim" / "tracksense"
-    tree.mkdir()
-    archive = subprocess.run(["git", "-C", str(root), "archive", rev], capture_output=True)
-    if archive.returncode != 0:
-        raise SystemExit(f"git archive {rev}: {archive.stderr.decode().strip()}")
-    with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
-        tar.extractall(tree, filter="data")
-    shim.mkdir(parents=True)
-    for entry in (tree / "tracksense").iterdir():
-        (shim / entry.name).symlink_to(entry)
-    for stage in ("drivers", "features", "classifiers", "pipeline"):
-        if (tree / stage).is_dir():
-            (shim / stage).symlink_to(tree / stage)
-    return shim.parent
-
-
 def _run_children(
     model_path: str, args: argparse.Namespace, modes: list[str], against: Path | None = None
 ) -> dict:
@@ -436,9 +413,9 @@ def main() -> int:
     load0 = _load()
     with tempfile.TemporaryDirectory() as tmp:
         base = None
-        if args.against:  # a folder: an import path as _tree_path makes (a patched tree)
+        if args.against:  # a folder: an import path as tree_path makes (a patched tree)
             base = Path(args.against)
-            base = base if base.is_dir() else _tree_path(args.against, Path(tmp))
+            base = base if base.is_dir() else tree_path(args.against, Path(tmp))
         runs = _run_children(model_path, args, modes, base)
     extra = f" --against {args.against}" if args.against else f" --foxglove {args.foxglove}"
     print(f"\nreproduce: .venv/bin/python benchmarks/bench_live.py --schedule {args.schedule} "
