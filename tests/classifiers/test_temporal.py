@@ -101,13 +101,20 @@ def test_filter_runs_steps_over_invalid_windows_as_update_does():
     assert all(list(batch[i]) == f.evidence(p[i]) for i in range(len(p)))
 
 
-def test_a_calibrated_physics_bank_is_filtered_by_its_own_recursion_in_evaluate():
+@pytest.fixture(scope="module")
+def calibrated_bank() -> tuple[pd.DataFrame, TemperatureScaledClassifier]:
+    """A physics bank calibrated on 12 runs (3 of each terrain) and its training table."""
     segments = [(f"r{i}", lab) for i, lab in enumerate(list(TRUTH) * 3)]
     train = physics_table(segments, seed=3)
     train["t_end"] = train["t_start"] + 10.0
     calibrated = TemperatureScaledClassifier(
         PhysicsHypothesisClassifier(VEHICLE), inner_folds=3, dwell_s=60.0
     ).fit(train)
+    return train, calibrated
+
+
+def test_a_calibrated_physics_bank_is_filtered_by_its_own_recursion_in_evaluate(calibrated_bank):
+    train, calibrated = calibrated_bank
     assert isinstance(make_filter(calibrated), PhysicsRecursionFilter)
     assert 0.0 <= calibrated.decision_floor_ <= 0.5
     # evaluate's filter over the fold models equals each fold model's batch recursion
@@ -201,18 +208,13 @@ def test_calibrated_hypothesis_evidence_has_the_calibrated_probabilities_form():
     assert np.array_equal(dead, np.zeros((1, 4)))
 
 
-def test_a_calibrated_bank_and_its_floor_fit_read_the_calibrated_evidence():
+def test_a_calibrated_bank_and_its_floor_fit_read_the_calibrated_evidence(calibrated_bank):
     """The recursion of a calibrated physics bank reads its T and uniform share (the HMM
     gets calibrated probabilities; the bank's raw likelihoods were T = 3-4 times too sure
     on BorealTC); an uncalibrated bank keeps its own likelihoods, bit for bit."""
     from tracksense.classifiers.temporal import calibrated_hypothesis_evidence
 
-    segments = [(f"r{i}", lab) for i, lab in enumerate(list(TRUTH) * 3)]
-    train = physics_table(segments, seed=3)
-    train["t_end"] = train["t_start"] + 10.0
-    calibrated = TemperatureScaledClassifier(
-        PhysicsHypothesisClassifier(VEHICLE), inner_folds=3, dwell_s=60.0
-    ).fit(train)
+    train, calibrated = calibrated_bank
     f = make_filter(calibrated)
     assert (f.temperature, f.epsilon) == (calibrated.temperature_, calibrated.epsilon_)
     bank = calibrated.estimator_

@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
+from evaluate_filter import evaluate_filter
 
 W, H = 4.0, 2.0  # short windows keep the runs short; the model is trained on the same
 SPEED = 10.0
@@ -658,10 +659,8 @@ def test_replay_filter_equals_the_evaluate_filter_on_a_recording(
     """``evaluate --temporal hmm`` and live run one filter on the same inputs: the replayed
     decisions' posteriors equal :func:`filter_decisions` over the recording's table, gated
     windows (prediction-only steps) included."""
-    from tracksense.classifiers.evaluation import EvaluationResult, filter_decisions
     from tracksense.classifiers.gate import DistanceGate
     from tracksense.classifiers.persistence import save_model
-    from tracksense.classifiers.temporal import evidence_tempering, persistence_probability
     from tracksense.pipeline.extract import extract_recording
     from tracksense.pipeline.live import load_model_file
     from tracksense.pipeline.replay import replay_recording
@@ -686,23 +685,11 @@ def test_replay_filter_equals_the_evaluate_filter_on_a_recording(
     unknown = gate.is_unknown(table[valid])
     assert 0 < unknown.sum() < valid.sum()
     classes = np.asarray(model.classes_)
-    rows = table[valid]
-    result = EvaluationResult(
-        classes=classes,
-        y_true=rows["label"].to_numpy(),
-        y_pred=classes[np.argmax(model.predict_proba(rows), axis=1)].astype(object),
-        proba=model.predict_proba(rows),
-        fold=np.zeros(len(rows), int),
-        unknown=unknown,
-        cv="run",
+    dwell_s = vehicle.classification.terrain_dwell_s
+    offline = evaluate_filter(
+        model, table, valid, window_s=W, hop_s=H, dwell_s=dwell_s, unknown=unknown,
         classifier="gbm",
-        folds=1,
-        test_groups=[set(table["recording"])],
-        estimators=[model],
-    )
-    p_stay = persistence_probability(hop_s=H, dwell_s=vehicle.classification.terrain_dwell_s)
-    kappa = evidence_tempering(window_s=W, hop_s=H)
-    offline = filter_decisions(result, table, valid, p_stay=p_stay, kappa=kappa)
+    )  # fmt: skip
     live = np.array([[d.probabilities[str(c)] for c in classes] for d in decisions])
     assert len(live) == len(table)
     np.testing.assert_allclose(live[valid], offline.proba, rtol=1e-9, atol=1e-12)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from evaluate_filter import evaluate_filter
 
 W, H = 4.0, 2.0  # short windows keep the runs short
 
@@ -51,15 +52,8 @@ def calibrated_case(request, campaign, vehicle):
 
 
 def test_replayed_physics_decisions_equal_the_evaluate_filter(calibrated_case, vehicle, tmp_path):
-    from tracksense.classifiers.evaluation import EvaluationResult, filter_decisions
     from tracksense.classifiers.persistence import save_model
-    from tracksense.classifiers.temporal import (
-        PhysicsRecursionFilter,
-        evidence_tempering,
-        filter_runs,
-        make_filter,
-        persistence_probability,
-    )
+    from tracksense.classifiers.temporal import PhysicsRecursionFilter, filter_runs, make_filter
     from tracksense.pipeline.extract import extract_recording
     from tracksense.pipeline.live import load_model_file
     from tracksense.pipeline.replay import replay_recording
@@ -79,23 +73,9 @@ def test_replayed_physics_decisions_equal_the_evaluate_filter(calibrated_case, v
     assert valid.sum() > 0
     rows = table[valid]
     classes = np.asarray(model.classes_)
-    proba = model.predict_proba(rows)
-    result = EvaluationResult(
-        classes=classes,
-        y_true=rows["label"].to_numpy(),
-        y_pred=classes[np.argmax(proba, axis=1)].astype(object),
-        proba=proba,
-        fold=np.zeros(len(rows), int),
-        unknown=np.zeros(len(rows), bool),
-        cv="run",
-        classifier="calibrated",
-        folds=1,
-        test_groups=[set(table["recording"])],
-        estimators=[model],
-    )
-    p_stay = persistence_probability(hop_s=H, dwell_s=vehicle.classification.terrain_dwell_s)
-    offline = filter_decisions(
-        result, table, valid, p_stay=p_stay, kappa=evidence_tempering(window_s=W, hop_s=H)
+    dwell_s = vehicle.classification.terrain_dwell_s
+    offline = evaluate_filter(
+        model, table, valid, window_s=W, hop_s=H, dwell_s=dwell_s, classifier="calibrated"
     )
     live = np.array([[d.probabilities[str(c)] for c in classes] for d in decisions])
     assert len(live) == len(table)
