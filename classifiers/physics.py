@@ -19,7 +19,7 @@ Gaussian conditioned on the operating point
 diag(sqrt(S_f)), R the within-class correlation of the training residuals per maneuver kind
 (straight, turn), shrunk toward independence as far as held-out runs ask
 (:attr:`resid_corr_`), an unobserved column marginalised out
-(:func:`.physics_fit.joint_log_density`). Class score = log sum over its hypotheses.
+(:func:`.residual_correlation.joint_log_density`). Class score = log sum over its hypotheses.
 
 :meth:`predict_proba` is the per-window posterior (one joint log-likelihood, sklearn
 contract). :meth:`filter_proba` is the recursive posterior along each recording, the one
@@ -40,6 +40,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 
 from tracksense.classifiers import physics_estimates, soil_priors
 from tracksense.classifiers import physics_fit as pf
+from tracksense.classifiers import residual_correlation as rc
 from tracksense.classifiers import terramechanics as tm
 from tracksense.classifiers.operating_point import (
     ConditionalGaussian,
@@ -268,7 +269,7 @@ class PhysicsHypothesisClassifier(
         vehicle: VehicleConfig,
     ) -> np.ndarray:
         if U is None or not rows.any():
-            return np.zeros((pf.N_KINDS, len(tm.CHANNELS)), dtype=bool)
+            return np.zeros((rc.N_KINDS, len(tm.CHANNELS)), dtype=bool)
         names = self.feature_names()
         Y = {names[j]: Xa[rows, j] for j in self.physics_columns_}
         return pf.spread_support(Y, {c: v[rows] for c, v in U.items()}, rec[rows], vehicle)
@@ -278,15 +279,15 @@ class PhysicsHypothesisClassifier(
         residuals under its own class's most likely hypothesis (identity zero-shot: no
         labelled window reaches a fitted quantity)."""
         n_feat = len(self.feature_names())
-        self.resid_corr_ = np.tile(np.eye(n_feat), (pf.N_KINDS, 1, 1))
+        self.resid_corr_ = np.tile(np.eye(n_feat), (rc.N_KINDS, 1, 1))
         if not self.residual_correlation or not self.calibrate or not len(y_idx):
             return
         Z, S, kind = self.standardised_residuals(X)
-        independent = pf.joint_log_density(Z, S, self.resid_corr_, kind)
+        independent = rc.joint_log_density(Z, S, self.resid_corr_, kind)
         mine = self.owner_[None, :] == y_idx[:, None]
         best = np.argmax(np.where(mine, independent, -np.inf), axis=1)
         own = Z[np.arange(len(y_idx)), best]
-        self.resid_corr_ = pf.residual_correlation(own, y_idx, kind, rec)
+        self.resid_corr_ = rc.residual_correlation(own, y_idx, kind, rec)
 
     def _class_order(self) -> list[int]:
         ref = [
@@ -392,7 +393,7 @@ class PhysicsHypothesisClassifier(
             physics channel, the class's conditional variance for any other column); NaN
             where the column is not observed or has no model.
         kind : ndarray of int, shape (n,)
-            Maneuver kind of each window (:func:`.physics_fit.maneuver_kind`).
+            Maneuver kind of each window (:func:`.residual_correlation.maneuver_kind`).
         """
         Xa, preds = self._predictions(X)
         n, F = Xa.shape
@@ -428,13 +429,13 @@ class PhysicsHypothesisClassifier(
                 S[:, :, j] = np.maximum(v, 1e-12)
         with np.errstate(invalid="ignore"):
             Z = (Xa[:, None, :] - mean) / np.sqrt(S)
-        return Z, S, pf.maneuver_kind(tau)
+        return Z, S, rc.maneuver_kind(tau)
 
     def hypothesis_log_likelihood(self, X: Any) -> np.ndarray:
         """Log-likelihood of each window under each hypothesis, (n, n_hyp): its residuals as
         one Gaussian with the training residuals' correlation (:attr:`resid_corr_`)."""
         Z, S, kind = self.standardised_residuals(X)
-        return pf.joint_log_density(Z, S, self.resid_corr_, kind)
+        return rc.joint_log_density(Z, S, self.resid_corr_, kind)
 
     def _vehicle_obj(self) -> VehicleConfig:
         cached = getattr(self, "_vehicle_cache", None)
@@ -591,7 +592,7 @@ class PhysicsHypothesisClassifier(
         self.emp_coef_ = arrays["emp_coef"]
         self.emp_var_ = arrays["emp_var"]
         n_feat = len(self.feature_names())
-        eye = np.tile(np.eye(n_feat), (pf.N_KINDS, 1, 1))  # a model saved before: independent
+        eye = np.tile(np.eye(n_feat), (rc.N_KINDS, 1, 1))  # a model saved before: independent
         self.resid_corr_ = arrays.get("resid_corr", eye)
         if self.resid_corr_.shape != eye.shape:
             raise ModelError(f"physics model: resid_corr of shape {self.resid_corr_.shape}")

@@ -413,7 +413,7 @@ def test_joint_residual_density_is_the_gaussian_of_the_observed_channels():
     multivariate normal of the observed sub-block (scipy), a NaN channel marginalised."""
     from scipy.stats import multivariate_normal
 
-    from tracksense.classifiers import physics_fit as pf
+    from tracksense.classifiers import residual_correlation as rc
 
     rng = np.random.default_rng(3)
     Z = rng.normal(size=(6, 2, 3))
@@ -422,11 +422,11 @@ def test_joint_residual_density_is_the_gaussian_of_the_observed_channels():
     kind = np.array([0, 0, 1, 1, 0, 1])
     eye = np.tile(np.eye(3), (2, 1, 1))
     indep = np.nansum(-0.5 * (Z**2 + np.log(2 * np.pi * S)), axis=2)
-    assert np.allclose(pf.joint_log_density(Z, S, eye, kind), indep)
+    assert np.allclose(rc.joint_log_density(Z, S, eye, kind), indep)
     R = eye.copy()
     R[0, 0, 1] = R[0, 1, 0] = 0.65
     R[1, 1, 2] = R[1, 2, 1] = -0.3
-    L = pf.joint_log_density(Z, S, R, kind)
+    L = rc.joint_log_density(Z, S, R, kind)
     for i, h in ((0, 0), (1, 1), (2, 0)):
         obs = np.isfinite(Z[i, h])
         D = np.sqrt(S[i, h, obs])
@@ -438,7 +438,7 @@ def test_joint_residual_density_is_the_gaussian_of_the_observed_channels():
 def test_joint_residual_density_of_many_channels():
     """70 channels (the band powers of a wide fundamental band): grouped by observed pattern
     without an integer bitmask (it overflowed at 63); identity correlation = independent sum."""
-    from tracksense.classifiers import physics_fit as pf
+    from tracksense.classifiers import residual_correlation as rc
 
     rng = np.random.default_rng(4)
     n, H, F = 9, 3, 70
@@ -448,14 +448,14 @@ def test_joint_residual_density_of_many_channels():
     kind = np.arange(n) % 2
     eye = np.tile(np.eye(F), (2, 1, 1))
     indep = np.nansum(-0.5 * (Z**2 + np.log(2 * np.pi * S)), axis=2)
-    assert np.allclose(pf.joint_log_density(Z, S, eye, kind), indep)
+    assert np.allclose(rc.joint_log_density(Z, S, eye, kind), indep)
 
 
 def test_collinear_scored_columns_fit_and_score_without_a_singular_matrix():
     """Two identical band columns (an import mapping two axes to one source): the
     unshrunk correlation is singular, so its shrinkage is never chosen, and a singular
     correlation (a model file's) still scores every window finitely."""
-    from tracksense.classifiers import physics_fit as pf
+    from tracksense.classifiers import residual_correlation as rc
 
     t = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(16)], seed=1)
     t["imu_az_bp_5_10_db"] = np.random.default_rng(0).normal(size=len(t))
@@ -465,10 +465,10 @@ def test_collinear_scored_columns_fit_and_score_without_a_singular_matrix():
     assert np.isfinite(clf.predict_proba(t)).all()
     C = np.random.default_rng(1).normal(size=(40, 2))
     C = np.column_stack([C, C[:, 0]])
-    assert pf.run_grouped_shrinkage(C, np.arange(40) % 4) > 0.0
+    assert rc.run_grouped_shrinkage(C, np.arange(40) % 4) > 0.0
     Z = np.random.default_rng(2).normal(size=(5, 1, 2))
     R = np.tile(np.ones((2, 2)), (2, 1, 1))  # rank 1
-    ll = pf.joint_log_density(Z, np.ones_like(Z), R, np.zeros(5, int))
+    ll = rc.joint_log_density(Z, np.ones_like(Z), R, np.zeros(5, int))
     assert np.isfinite(ll).all()
 
 

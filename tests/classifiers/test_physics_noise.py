@@ -16,6 +16,7 @@ from tracksense.classifiers import physics_fit as pf
 from tracksense.classifiers import terramechanics as tm
 from tracksense.classifiers.persistence import load_model, save_model
 from tracksense.classifiers.physics import PhysicsHypothesisClassifier, excitation_band_columns
+from tracksense.classifiers.residual_correlation import N_KINDS
 
 
 def test_noise_floor_is_the_quietest_terrains_spread_not_the_references():
@@ -53,7 +54,7 @@ def test_a_terrains_few_turn_windows_are_floored_at_the_estimated_spreads():
     # the floor comes from the supported pairs only
     lo = tm.Hypothesis("a", "a", "rigid", dict(BANK["asphalt"].params), sigma=(0.1,) * 4)
     few = tm.Hypothesis("b", "b", "rigid", dict(BANK["asphalt"].params), sigma=(0.01,) * 4)
-    support = np.array([np.ones((pf.N_KINDS, 4), bool), np.zeros((pf.N_KINDS, 4), bool)])
+    support = np.array([np.ones((N_KINDS, 4), bool), np.zeros((N_KINDS, 4), bool)])
     assert pf.share_noise_floor([lo, few], support)[1].sigma == (0.1,) * 4
     assert pf.share_noise_floor([lo, few])[1].sigma == (0.01,) * 4  # all supported
 
