@@ -219,6 +219,12 @@ def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> 
         metadata["can_skipped_frames"] = ",".join(f"{k}={v}" for k, v in got.skipped.items())
     if got.decode_errors:
         metadata["can_decode_errors"] = str(got.decode_errors)
+    if got.skipped_lines.count:  # data the user must know was left out
+        metadata["can_skipped_lines"] = str(got.skipped_lines.count)
+        print(
+            f"tracksense import: warning: {src}: {got.kind}: {got.skipped_lines.describe()}",
+            file=sys.stderr,
+        )
     offset_ns = round(Decimal(args.imu_offset) * 10**9)
     a0, a1 = int(got.motors.t_ns[0]), int(got.motors.t_ns[-1])
     # IMU time the CAN log does not cover, over one window on a side, is left out: those

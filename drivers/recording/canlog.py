@@ -9,15 +9,18 @@ Times: python-can's absolute times (candump: epoch seconds; BLF and ASC: the hea
 time plus each frame's offset; TRC: ``$STARTTIME`` plus offset), to the nanosecond nearest
 its float seconds: candump, ASC and TRC store microseconds, BLF nanoseconds. Remote, error
 and CAN FD frames longer than 8 bytes are not motor frames: they are counted and left out.
+Lines python-can reads no frame from (TRC records of a type it does not read, which it logs;
+ASC lines it cannot match, which it passes over without a word) are counted with the first
+of them, so that the importer says how many were left out; a log of nothing else is refused.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -25,7 +28,15 @@ from tracksense.config import VehicleConfig
 from tracksense.drivers.samples import CanFrameBlock, MotorBlock
 from tracksense.errors import RecordingError
 
-__all__ = ["CAN_LOG_KINDS", "CanLogRead", "can_log_kind", "read_can_frames", "read_can_log"]
+__all__ = [
+    "CAN_LOG_KINDS",
+    "CanFramesRead",
+    "CanLogRead",
+    "SkippedLines",
+    "can_log_kind",
+    "read_can_frames",
+    "read_can_log",
+]
 
 CAN_LOG_KINDS = {
     ".log": "candump log",
@@ -35,6 +46,38 @@ CAN_LOG_KINDS = {
 }
 BLF_MAGIC = b"LOGG"
 MAX_DATA = 8  # a CanFrameBlock row holds a classic frame
+
+
+@dataclass
+class SkippedLines:
+    """Lines of a text log python-can read and gave no frame for: how many, the first."""
+
+    count: int = 0
+    first_line: int = 0
+    first_text: str = ""
+
+    def add(self, line: int, text: str) -> None:
+        if not self.count:
+            self.first_line, self.first_text = line, text.strip()
+        self.count += 1
+
+    def describe(self) -> str:
+        """``N lines ... (the first: line L: 'text')``, for a warning or an error."""
+        text = self.first_text if len(self.first_text) <= 60 else self.first_text[:57] + "..."
+        lines = "line" if self.count == 1 else "lines"
+        return (
+            f"{self.count} {lines} python-can reads no CAN frame from skipped "
+            f"(the first: line {self.first_line}: {text!r})"
+        )
+
+
+class CanFramesRead(NamedTuple):
+    """What :func:`read_can_frames` gives (indexable as before: frames, skipped, kind)."""
+
+    frames: CanFrameBlock
+    skipped: dict[str, int]
+    kind: str
+    skipped_lines: SkippedLines
 
 
 @dataclass
@@ -49,6 +92,7 @@ class CanLogRead:
     unknown_ids: dict[int, int] = field(default_factory=dict)
     dbc_name: str = ""
     dbc_digest: str = ""
+    skipped_lines: SkippedLines = field(default_factory=SkippedLines)
 
 
 def can_log_kind(path: str | Path) -> str | None:
@@ -75,18 +119,35 @@ def _reader(path: Path) -> Any:  # a python-can reader (can.io.generic.MessageRe
 
 class _CountedLines:
     """A text reader's file, counting the lines python-can takes from it (its readers
-    iterate ``self.file``), so that an error can name its line."""
+    iterate ``self.file``), so that an error can name its line. With ``silent`` (ASC,
+    whose reader passes over a line it cannot match without a word), each line that gave
+    no frame (``frame_line``, set by the caller on each frame) and is none of the format's
+    own structure lines is counted in ``skipped``."""
 
-    def __init__(self, file: Any) -> None:
+    def __init__(
+        self, file: Any, skipped: SkippedLines, silent: Callable[[str], bool] | None = None
+    ) -> None:
         self.file = file
         self.line = 0
         self.last = ""
+        self.frame_line = 0
+        self.skipped = skipped
+        self.silent = silent
+
+    def _settle(self) -> None:
+        """Judge the line python-can took last, now that it asks for the next one."""
+        silent, at = self.silent, self.line
+        if silent is not None and at and self.frame_line != at and not silent(self.last):
+            self.skipped.add(at, self.last)
 
     def __iter__(self) -> Iterator[str]:
         for text in self.file:
+            self._settle()
             self.line += 1
             self.last = text
             yield text
+        self._settle()
+        self.silent = None  # judged once
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.file, name)
@@ -96,9 +157,10 @@ class _Complaints(logging.Handler):
     """python-can's warnings while it reads (TRC: "Failed to parse message", ASC: a DLC
     that is not the data's length), kept to be raised as one error instead of printed."""
 
-    def __init__(self, lines: _CountedLines | None) -> None:
+    def __init__(self, lines: _CountedLines | None, skipped: SkippedLines) -> None:
         super().__init__(logging.INFO)
         self.lines = lines
+        self.skipped = skipped
         self.first: str | None = None
         self.line = 0
         self.dropped = 0  # the last line python-can read and dropped on purpose
@@ -108,6 +170,7 @@ class _Complaints(logging.Handler):
             # TRC status/error-counter/bus-info lines: read whole, not frames tracksense uses
             if self.lines is not None and str(record.msg).startswith(_DROPS):
                 self.dropped = self.lines.line
+                self.skipped.add(self.lines.line, self.lines.last)  # data left out: said
             return
         args = record.args if isinstance(record.args, tuple) else ()
         if args and str(args[0]).startswith(";"):
@@ -154,6 +217,28 @@ def _cut_message(path: Path, kind: str) -> str:
 _BENIGN_ENDS = (";", "end triggerblock")
 # python-can's info messages for a line it parsed and dropped (not a frame).
 _DROPS = ("TRCReader: Unsupported type", "TRCReader: Dropping bus info line")
+
+
+def _asc_structure(text: str) -> bool:
+    """An ASC line that is the format's own structure, not data: blank, a ``//`` comment,
+    the header (date, base, internal events), the trigger block's begin (python-can's
+    ``ASC_TRIGGER_REGEX``) and end, "Start of measurement" (the lines ``ASCWriter``
+    writes around the frames)."""
+    from can.io.asc import ASC_TRIGGER_REGEX
+
+    line = text.strip()
+    low = line.lower()
+    return (
+        not line
+        or line.startswith("//")
+        or low.startswith(_ASC_HEADER)
+        or ASC_TRIGGER_REGEX.match(line) is not None
+        or low.endswith(("internal events logged", "start of measurement"))
+    )
+
+
+# ASC header and end lines (python-can's ASCReader._extract_header reads these).
+_ASC_HEADER = ("date ", "base ", "end triggerblock")
 
 
 class _Tail:
@@ -236,11 +321,13 @@ class _Frames:
 _PAD = bytes(MAX_DATA)
 
 
-def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], str]:
-    """Every classic data frame of a CAN log, its skipped-frame counts and its kind.
+def read_can_frames(path: str | Path) -> CanFramesRead:
+    """Every classic data frame of a CAN log, its skipped-frame counts, its kind and the
+    lines python-can read no frame from (:class:`SkippedLines`).
 
     A damaged log is one RecordingError naming the file and the line (text logs) or byte
-    (BLF): a last record cut short, a line python-can cannot parse or warns about."""
+    (BLF): a last record cut short, a line python-can cannot parse or warns about; so is a
+    log with no data frame (naming the lines skipped, if any)."""
     p = Path(path)
     kind = can_log_kind(p)
     if kind is None:
@@ -253,7 +340,8 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
     text = kind != CAN_LOG_KINDS[".blf"]
     tail = _Tail(by_dlc=kind != CAN_LOG_KINDS[".log"]) if text and _open_end(p) else None
     lines: _CountedLines | None = None
-    complaints = _Complaints(None)
+    skipped_lines = SkippedLines()
+    complaints = _Complaints(None, skipped_lines)
     can_logger = logging.getLogger("can")
     propagate, level = can_logger.propagate, can_logger.level
     try:
@@ -263,7 +351,9 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
             reader.stop()
             raise RecordingError(f"{p}: {kind}: {cut}")
         if text:
-            lines = complaints.lines = reader.file = _CountedLines(reader.file)
+            silent = _asc_structure if kind == CAN_LOG_KINDS[".asc"] else None
+            lines = _CountedLines(reader.file, skipped_lines, silent)
+            complaints.lines = reader.file = lines
         can_logger.addHandler(complaints)
         can_logger.propagate = False  # python-can's warnings become the error below
         can_logger.setLevel(logging.INFO)  # and its info on dropped lines is seen
@@ -271,6 +361,8 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
             for msg in reader:
                 if complaints.first is not None:
                     break
+                if lines is not None:
+                    lines.frame_line = lines.line
                 if tail is not None:
                     tail.line, tail.short = lines.line, False
                 if msg.is_error_frame:
@@ -308,8 +400,10 @@ def read_can_frames(path: str | Path) -> tuple[CanFrameBlock, dict[str, int], st
     if tail is not None and lines is not None and tail.cut(lines, complaints.dropped):
         raise RecordingError(_cut_message(p, kind))
     if n == 0:
-        raise RecordingError(f"{p}: {kind} holds no CAN data frame")
-    return frames.block(channel), {k: v for k, v in skipped.items() if v}, kind
+        why = f": {skipped_lines.describe()}" if skipped_lines.count else ""
+        raise RecordingError(f"{p}: {kind} holds no CAN data frame{why}")
+    kept = {k: v for k, v in skipped.items() if v}
+    return CanFramesRead(frames.block(channel), kept, kind, skipped_lines)
 
 
 def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
@@ -317,7 +411,7 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
     from tracksense.drivers.can_bus import MotorDecoder
     from tracksense.drivers.recording.writer import file_digest
 
-    frames, skipped, kind = read_can_frames(path)
+    frames, skipped, kind, skipped_lines = read_can_frames(path)
     decoder = MotorDecoder(config)
     motors = decoder.decode_frames(frames)
     if len(motors) == 0:
@@ -337,4 +431,5 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
         unknown_ids=dict(decoder.unknown_ids),
         dbc_name=dbc.name,
         dbc_digest=file_digest(dbc),
+        skipped_lines=skipped_lines,
     )

@@ -82,7 +82,7 @@ def test_error_remote_and_fd_frames_are_counted_and_left_out(tmp_path, frames) -
         can.Message(timestamp=T0 + 0.0053, arbitration_id=0x300, is_fd=True, data=bytes(16)),
     ]
     path = _write(tmp_path / "run.blf", frames, extra)
-    block, skipped, _ = read_can_frames(path)
+    block, skipped, *_ = read_can_frames(path)
     assert len(block) == len(frames)
     assert skipped == {"error": 1, "remote": 1, "fd": 1}
 
