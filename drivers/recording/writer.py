@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import uuid
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any, Self
@@ -23,12 +24,28 @@ from tracksense.drivers.recording.schemas import message_class
 from tracksense.drivers.samples import CanFrameBlock, ImuBlock, MotorBlock, SerialBlock
 from tracksense.errors import RecordingError
 
-__all__ = ["META_RUN_ID", "META_SPLIT_INDEX", "RecordingWriter", "file_digest"]
+__all__ = ["META_RUN_ID", "META_SPLIT_INDEX", "RecordingWriter", "file_digest", "new_run_id"]
 
 # Keys of the recording metadata that tie the splits of one run together: every split of a
 # recorder run carries the same run id and its index (0, 1, ...), so a reader can join them.
+# Every recording carries a run id (the writer draws one when none is given), so a run's
+# identity never rests on its file name.
 META_RUN_ID = "run_id"
 META_SPLIT_INDEX = "split_index"
+
+# Namespace of the run ids derived from a key (uuid5): a seeded simulation's id is the same
+# on every machine, so a seed still gives identical bytes.
+_RUN_ID_NAMESPACE = uuid.UUID("6f1c2a4e-9d3b-5e7f-8a10-7c2b4d6e8f90")
+
+
+def new_run_id(key: str | None = None) -> str:
+    """A run id as the recorder writes it: 32 hex digits (a UUID). Random (uuid4) without
+    ``key``; with it, derived from it (uuid5), the same key giving the same id (a seeded,
+    reproducible run)."""
+    if key is None:
+        return uuid.uuid4().hex
+    return uuid.uuid5(_RUN_ID_NAMESPACE, key).hex
+
 
 _COMPRESSION = ("zstd", "lz4", "none")
 
@@ -52,7 +69,8 @@ class RecordingWriter:
     dbc_name, dbc_digest : str, optional
         The DBC the raw CAN frames were decoded with.
     metadata : dict, optional
-        Extra string key/values for the ``tracksense`` metadata record.
+        Extra string key/values for the ``tracksense`` metadata record. Without a
+        ``run_id`` (:data:`META_RUN_ID`) in it, a new one (:func:`new_run_id`) is written.
     compression : {"zstd", "lz4", "none"}
     chunk_duration_s : float
         Longest span of data time in one chunk, in seconds.
@@ -114,6 +132,8 @@ class RecordingWriter:
         if dbc_digest is not None:
             meta[topics.META_DBC_DIGEST] = dbc_digest
         meta.update({str(k): str(v) for k, v in (metadata or {}).items()})
+        if not meta.get(META_RUN_ID):  # every recording names its run
+            meta[META_RUN_ID] = new_run_id()
         self._writer.add_metadata(topics.METADATA_RECORDING, meta)
         if vehicle is not None and vehicle.toml_text:
             self._writer.add_metadata(

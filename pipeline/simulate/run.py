@@ -15,6 +15,7 @@ import numpy as np
 
 from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.drivers.logger import StreamLogger, open_recording
+from tracksense.drivers.recording.writer import META_RUN_ID, new_run_id
 from tracksense.errors import TracksenseError
 from tracksense.pipeline.simulate.dynamics import simulate_run
 from tracksense.pipeline.simulate.hardware import feed_logger, hardware_streams
@@ -67,20 +68,19 @@ def simulate_recording(
     label = terrain if isinstance(terrain, str) else None
     created = _dt.datetime.fromtimestamp(START_NS / 1e9, _dt.UTC).isoformat(timespec="seconds")
     schedule = terrain if isinstance(terrain, str) else ",".join(f"{t}:{s:g}" for t, s in terrain)
-    writer = open_recording(
-        str(out),
-        config,
-        label=label,
-        metadata={
-            "source": "simulator",
-            "created": created,  # from the simulated clock, so a seed gives identical bytes
-            "seed": str(seed),
-            "scenario": scenario,
-            "terrain_schedule": schedule,
-            **({"speed_range": f"{speed_range[0]:g},{speed_range[1]:g}"} if speed_range else {}),
-            **({"payload_kg": f"{run.params['payload_kg']:.3f}"} if payload_kg else {}),
-        },
-    )
+    meta = {
+        "source": "simulator",
+        "created": created,  # from the simulated clock, so a seed gives identical bytes
+        "seed": str(seed),
+        "scenario": scenario,
+        "terrain_schedule": schedule,
+        **({"speed_range": f"{speed_range[0]:g},{speed_range[1]:g}"} if speed_range else {}),
+        **({"payload_kg": f"{run.params['payload_kg']:.3f}"} if payload_kg else {}),
+    }
+    # a run id as the recorder's, derived from all that makes the bytes: a seed's are the same
+    key = [config.digest, repr(float(duration_s)), str(keep_raw), *sorted(meta.items())]
+    meta[META_RUN_ID] = new_run_id(repr(key))
+    writer = open_recording(str(out), config, label=label, metadata=meta)
     logger = StreamLogger(writer, config, keep_raw=keep_raw)
     try:
         if label is None:
