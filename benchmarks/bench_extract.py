@@ -173,7 +173,8 @@ def bench_per_window(cache: Path, seconds: float, cold: bool) -> None:
     import numpy as np
 
     from tracksense.config import load_vehicle_config
-    from tracksense.features.windows import StreamingExtractor, warm_window
+    from tracksense.features.warm_start import warm_window
+    from tracksense.features.windows import StreamingExtractor
     from tracksense.pipeline.extract import PUSH_SAMPLES
 
     config = load_vehicle_config()
@@ -234,7 +235,7 @@ def _child(cache: Path, seconds: float, out: str) -> None:
 
     from tracksense.config import load_vehicle_config
     from tracksense.features.table import FEATURE_COLUMNS
-    from tracksense.features.windows import warm_window
+    from tracksense.features.warm_start import warm_window
 
     config = load_vehicle_config()
     imu, mot = _decoded(_ensure(cache / f"gravel_{seconds:.0f}s.mcap", "gravel", seconds, 5))

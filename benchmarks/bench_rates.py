@@ -108,7 +108,8 @@ def main() -> None:
 
     from tracksense.config import load_vehicle_config
     from tracksense.features.rates import RATE_INTERVALS, StreamRate
-    from tracksense.features.windows import StreamingExtractor, preload
+    from tracksense.features.warm_start import preload
+    from tracksense.features.windows import StreamingExtractor
 
     config = load_vehicle_config(args.vehicle)
     fi, fm = config.sensors.imu_rate_hz, config.sensors.motor_rate_hz

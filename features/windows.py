@@ -35,13 +35,13 @@ from tracksense.features.early_close import SpacingBound
 from tracksense.features.held_blocks import HeldBlocks
 from tracksense.features.motor_window import TrackAhead
 from tracksense.features.rates import StreamRate, check_band_below_nyquist, device_clock_s
-from tracksense.features.spectra import welch_psd
 from tracksense.features.table import (
     CONTRACT_COLUMNS,
     FEATURE_COLUMNS,
     rows_to_frame,
 )
 from tracksense.features.welch import SegmentSpectra
+from tracksense.features.welch_ahead import WelchAhead
 from tracksense.features.window_features import (
     IMU_COLUMNS,
     MOTOR_COLUMNS,
@@ -50,7 +50,6 @@ from tracksense.features.window_features import (
 )
 from tracksense.features.window_grid import windows_with_samples
 from tracksense.features.window_settings import WindowSettings
-from tracksense.features.window_warm import synthetic_drive
 
 _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
@@ -64,43 +63,8 @@ __all__ = [
     "StreamingExtractor",
     "WindowSettings",
     "extract_windows",
-    "preload",
-    "warm_window",
     "windows_with_samples",
 ]
-
-
-def preload() -> None:
-    """Import what extraction imports lazily (scipy.signal, scipy.ndimage) and fill its
-    first-call caches, so that a live loop's first window does not pay for them."""
-    from scipy.ndimage import uniform_filter1d
-    from scipy.signal import find_peaks
-
-    x = np.zeros(64)
-    welch_psd(x, fs=1.0, nperseg=16)
-    find_peaks(x)
-    uniform_filter1d(x, 3)
-
-
-def warm_window(
-    config: VehicleConfig, window_s: float | None = None, hop_s: float | None = None
-) -> list[dict[str, Any]]:
-    """Two windows of synthetic driving at the nominal rates (straight, then turning, with
-    track vibration) through a throwaway extractor, so that a live loop's first real window
-    finds the code paths of every feature family and scipy's FFT plans and window caches
-    warm at its sizes. Their rows; only timing changes."""
-    ex = StreamingExtractor(config, window_s, hop_s, on_warning=lambda _line: None)
-    # the first window mostly straight (mu_R), the second mostly turning (equivalent track)
-    imu, mot = synthetic_drive(
-        config,
-        ex.window_s + 2.0 * ex.hop_s,
-        ex.window_s - 0.6 * ex.hop_s,
-        config.sensors.imu_rate_hz,
-        config.sensors.motor_rate_hz,
-    )
-    rows = ex.push_motors(*mot)
-    rows += ex.push_imu(*imu)
-    return rows + ex.flush()
 
 
 class StreamingExtractor:
@@ -200,7 +164,7 @@ class StreamingExtractor:
         self._closed_end = -math.inf  # end of the last window computed
         # Welch segment spectra kept between windows (shared, or computed ahead)
         self._spectra = {k: SegmentSpectra() for k in _WELCH_ROWS}
-        self._ahead_due: dict[str, tuple[float, float]] = {}  # window start, time [s]
+        self._welch_ahead = {k: WelchAhead(r, self._spectra[k]) for k, r in _WELCH_ROWS.items()}
         self._track = TrackAhead()  # the equivalent-track filter run ahead
         self.look_ahead = look_ahead
         self._origin = math.nan
@@ -485,8 +449,8 @@ class StreamingExtractor:
     def _ahead(self) -> None:
         """Off the next window's close (the live loop): its equivalent-track filter
         (:class:`~.motor_window.TrackAhead`), and in one call its Welch segments but the last
-        once the samples complete them, at the stream's measured rate, kept under their
-        samples' times (:class:`SegmentSpectra`): the window reads the values it would compute."""
+        once the samples complete them (:class:`~.welch_ahead.WelchAhead`): the window reads
+        the values it would compute."""
         start = self._origin + self._k * self.hop_s
         if self._track.due(start, min(self._last.values()), self.window_s):
             for held in self._held.values():
@@ -494,37 +458,9 @@ class StreamingExtractor:
             rates = [float(r.at(np.array([start + self.window_s]))[0]) for r in self.rates.values()]
             imu, mot = (self._held[s].blocks[0] for s in _STREAMS)
             self._track.run(imu, mot, start, self.window_s, rates, self.config, self.settings)
-        for s, rows in _WELCH_ROWS.items():
-            due = self._ahead_due.get(s)
-            if due is not None and due[0] == start and self._last[s] < due[1]:
-                continue
-            rate = self.rates[s]
-            if not (rate.frozen and self._held[s].blocks and math.isfinite(rate.hz)):
-                continue
-            nps = round(self.config.features.welch_segment_s * rate.hz)
-            step = nps - nps // 2
-            n_win = round(self.window_s * rate.hz)  # the samples a window should hold
-            want = (n_win - nps) // step if nps >= 2 else 0  # all but the last segment
-            # when the last of them should be complete (checked against the samples)
-            ready = start + ((want - 1) * step + nps - 1) / rate.hz if want >= 1 else math.inf
-            if due is None or due[0] != start:
-                self._ahead_due[s] = (start, ready)
-                if self._last[s] < ready:
-                    continue
-            data = self._held[s].merged()
-            self._held[s].keep(data)
-            t = data[0]
-            i0 = int(np.searchsorted(t, start))
-            avail = min(t.size - i0, n_win)
-            if want < 1 or avail < want * step + nps - step:
-                # not yet (the first sample after the start came late): at its next sample
-                later = math.nextafter(self._last[s], math.inf) if want >= 1 else math.inf
-                self._ahead_due[s] = (start, later)
-                continue
-            self._ahead_due[s] = (start, math.inf)
-            first = step * np.arange(want)
-            hi = i0 + int(first[-1]) + nps
-            self._spectra[s].powers(data[rows, i0:hi], t[i0:hi], first, nps, "hann")
+        segment_s = self.config.features.welch_segment_s
+        for s, ahead in self._welch_ahead.items():
+            ahead.run(start, self._last[s], self.rates[s], self._held[s], segment_s, self.window_s)
 
 
 def _columns_of(stream: str) -> tuple[str, ...]:

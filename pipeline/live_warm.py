@@ -63,7 +63,7 @@ def warm_gate(clf: LiveClassifier) -> None:
 def warm_start(clf: LiveClassifier) -> None:
     """Before data arrives: synthetic windows through a throwaway extractor, and the gate,
     the runtime model and a copy of the filter on their rows and on an all-NaN row."""
-    from tracksense.features.windows import preload, warm_window
+    from tracksense.features.warm_start import preload, warm_window
 
     preload()
     rows: list[dict[str, Any]] = []
