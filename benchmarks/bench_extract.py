@@ -175,7 +175,7 @@ def bench_per_window(cache: Path, seconds: float, cold: bool) -> None:
     from tracksense.config import load_vehicle_config
     from tracksense.features.warm_start import warm_window
     from tracksense.features.windows import StreamingExtractor
-    from tracksense.pipeline.extract import PUSH_SAMPLES
+    from tracksense.pipeline.extract_recording import PUSH_SAMPLES
 
     config = load_vehicle_config()
     imu, mot = _decoded(_ensure(cache / f"gravel_{seconds:.0f}s.mcap", "gravel", seconds, 5))

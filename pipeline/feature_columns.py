@@ -5,8 +5,8 @@ dicts of numpy scalars (what the extractor returns), a row costs ~8 KB and the t
 by tens of MiB over hours; kept as columns it costs 8 bytes a number. Importing pandas only
 to write the table would cost ~45 MiB more than the rest of ``extract`` together, so the
 Parquet file is written from the columns with pyarrow; :meth:`FeatureColumns.frame` gives the
-``pandas.DataFrame`` :func:`~tracksense.pipeline.extract.extract_recording` always returned
-(the same values, dtypes and settings).
+``pandas.DataFrame`` :func:`~tracksense.pipeline.extract_recording.extract_recording`
+always returned (the same values, dtypes and settings).
 """
 
 from __future__ import annotations

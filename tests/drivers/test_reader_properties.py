@@ -81,7 +81,7 @@ def _through_the_reader(data: bytes, *, extract: bool = False) -> None:
             else:
                 assert fixed.finished and not fixed.damaged
         if extract:
-            from tracksense.pipeline.extract import extract_recording
+            from tracksense.pipeline.extract_recording import extract_recording
 
             try:
                 extract_recording(path, window_s=1.0, hop_s=0.5)

@@ -161,7 +161,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 
 def _extract(path: Path, caplog: pytest.LogCaptureFixture, **kw: Any) -> tuple[Any, list[str]]:
-    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.extract_recording import extract_recording
 
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="tracksense.features"):

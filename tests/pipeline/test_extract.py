@@ -65,7 +65,7 @@ def test_one_damaged_chunk_of_twenty_keeps_95_percent(tmp_path, vehicle):
     across the hole are invalid, the others are as in the intact file."""
     from recording_factory import chunk_offsets, flip, twenty_chunks
 
-    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.extract_recording import extract_recording
 
     (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
     intact, damaged = tmp_path / "a" / "run.mcap", tmp_path / "b" / "run.mcap"
@@ -91,7 +91,7 @@ def test_far_future_block_costs_its_own_windows_only(tmp_path, vehicle):
 
     from recording_factory import HALF_S, T0, write_blocks
 
-    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.extract_recording import extract_recording
 
     path = tmp_path / "future.mcap"
     years30 = 30 * 365 * 86400 * 10**9

@@ -18,7 +18,7 @@ import pytest
 from tracksense.config import load_vehicle_config
 from tracksense.drivers.recording.reader import read_raw_can, read_recording
 from tracksense.pipeline.cli import main
-from tracksense.pipeline.extract import extract_recording
+from tracksense.pipeline.extract_recording import extract_recording
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bag_factory import (

@@ -11,7 +11,8 @@ import pytest
 
 from tracksense.config import load_vehicle_config
 from tracksense.pipeline.cli import main
-from tracksense.pipeline.extract import extract_recording, write_table
+from tracksense.pipeline.extract import write_table
+from tracksense.pipeline.extract_recording import extract_recording
 from tracksense.pipeline.label import default_output
 from tracksense.pipeline.simulate.run import START_NS, simulate_recording
 

@@ -344,7 +344,7 @@ def _assert_rows_equal_offline(rows: list[dict], path: object) -> None:
     """Live rows == ``extract`` of the recording (feature and contract columns)."""
     from tracksense.features.labels import LABEL_COLUMNS
     from tracksense.features.table import rows_to_frame
-    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.extract_recording import extract_recording
 
     offline = extract_recording(path, window_s=W, hop_s=H)
     live = rows_to_frame(rows)
@@ -360,7 +360,7 @@ def test_replay_equals_offline_extract_and_predict(vehicle, model, tmp_path, sou
     import pandas as pd
 
     from tracksense.features.table import rows_to_frame
-    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.extract_recording import extract_recording
     from tracksense.pipeline.replay import replay_recording
     from tracksense.pipeline.simulate.run import simulate_recording
 
@@ -661,7 +661,7 @@ def test_replay_filter_equals_the_evaluate_filter_on_a_recording(
     windows (prediction-only steps) included."""
     from tracksense.classifiers.gate import DistanceGate
     from tracksense.classifiers.persistence import save_model
-    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.extract_recording import extract_recording
     from tracksense.pipeline.live import load_model_file
     from tracksense.pipeline.replay import replay_recording
     from tracksense.pipeline.simulate.run import simulate_recording

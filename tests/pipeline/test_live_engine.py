@@ -144,7 +144,7 @@ def test_realtime_replay_goes_through_the_engine_and_equals_the_fast_replay(
     from tracksense.features.labels import LABEL_COLUMNS
     from tracksense.features.table import rows_to_frame
     from tracksense.pipeline import live_runner
-    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.extract_recording import extract_recording
     from tracksense.pipeline.replay import replay_recording
 
     calls: list[dict] = []

@@ -37,7 +37,7 @@ def physics_case(tmp_path_factory, vehicle):
 def test_replay_decisions_carry_the_estimates_of_the_offline_recursion(physics_case, vehicle):
     from tracksense.classifiers.physics_estimates import ESTIMATE_COLUMNS
     from tracksense.classifiers.temporal import PhysicsRecursionFilter
-    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.extract_recording import extract_recording
     from tracksense.pipeline.replay import replay_recording
 
     model, path = physics_case

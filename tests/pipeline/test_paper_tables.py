@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from tracksense.pipeline.extract import extract_recording
+from tracksense.pipeline.extract_recording import extract_recording
 from tracksense.pipeline.simulate.run import simulate_recording
 
 # Runs differ (payload, battery, tension, moisture): B_s spreads by ~0.1 m on mud, so the

@@ -54,7 +54,7 @@ def calibrated_case(request, campaign, vehicle):
 def test_replayed_physics_decisions_equal_the_evaluate_filter(calibrated_case, vehicle, tmp_path):
     from tracksense.classifiers.persistence import save_model
     from tracksense.classifiers.temporal import PhysicsRecursionFilter, filter_runs, make_filter
-    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.extract_recording import extract_recording
     from tracksense.pipeline.live import load_model_file
     from tracksense.pipeline.replay import replay_recording
 

@@ -19,7 +19,7 @@ def model(vehicle, tmp_path_factory):
 
     from tracksense.classifiers.reference import GradientBoostingReference
     from tracksense.features.table import FEATURE_COLUMNS
-    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.extract_recording import extract_recording
 
     folder = tmp_path_factory.mktemp("train")
     tables = []
@@ -45,7 +45,7 @@ def _replay_rows(path: Path, model) -> tuple[pd.DataFrame, list]:
 
 def _same_rows(replayed: pd.DataFrame, path: Path) -> None:
     from tracksense.features.labels import LABEL_COLUMNS
-    from tracksense.pipeline.extract import extract_recording
+    from tracksense.pipeline.extract_recording import extract_recording
 
     offline = extract_recording(path, window_s=W, hop_s=H)
     # the label columns come from the label messages (offline), not from the windows
