@@ -6,10 +6,12 @@ wall-clock checks."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
+from tracksense.drivers.base import Driver
 from tracksense.drivers.engine import AcquisitionEngine, Source
 from tracksense.drivers.logger import StreamLogger
 from tracksense.drivers.samples import CanFrame, SerialChunk
@@ -17,7 +19,7 @@ from tracksense.pipeline.decision import Decision
 from tracksense.pipeline.live_core import LiveClassifier
 from tracksense.pipeline.sample_blocks import SampleBlocks
 
-__all__ = ["ClassifyListener", "replay_through_engine"]
+__all__ = ["ClassifyListener", "RunDriver", "replay_through_engine"]
 
 
 class ClassifyListener:
@@ -57,8 +59,52 @@ class ClassifyListener:
             self.on_decision(d)
 
 
+class RunDriver(Driver[CanFrame | SerialChunk]):
+    """One raw stream of the splits of a run, one recording-backed driver after the other
+    (on one replay clock), as one driver: the engine sees one continuous run.
+
+    Attributes
+    ----------
+    done : bool
+        Every split's items have been handed over.
+    parts : list of RecordingDriver
+        One per split, in order (their ``recording`` read once consumed).
+    """
+
+    def __init__(self, paths: Sequence[str], stream: str, **options: Any) -> None:
+        from tracksense.drivers.recording_source import RecordingDriver
+
+        super().__init__()
+        self.parts = [RecordingDriver(p, stream, **options) for p in paths]
+        self.stream = self.parts[0].stream
+        self._at = 0
+
+    @property
+    def done(self) -> bool:
+        return self._at == len(self.parts) - 1 and self.parts[-1].done
+
+    @property
+    def recording(self) -> Any:
+        return self.parts[self._at].recording
+
+    def _open_internal(self) -> None:
+        self.parts[self._at].open()
+
+    def _close_internal(self) -> None:
+        self.parts[self._at].close()
+
+    def _recv_internal(self, timeout: float | None) -> list[CanFrame | SerialChunk]:
+        part = self.parts[self._at]
+        items = part.recv_all(timeout)
+        if not items and part.done and self._at < len(self.parts) - 1:
+            part.close()  # this split is over: the next one goes on from here
+            self._at += 1
+            self.parts[self._at].open()
+        return items
+
+
 def replay_through_engine(
-    path: str,
+    path: str | Sequence[str],
     classifier: LiveClassifier,
     *,
     realtime: bool = False,
@@ -70,7 +116,9 @@ def replay_through_engine(
     clock at ``speed`` when ``realtime``), decoded and classified by
     :class:`ClassifyListener` (``on_decision`` gets each decision on the feed thread); the
     decisions. The recording is refused at the end as ``extract`` would (unfinished, not
-    tracksense), a damaged chunk warned about once and skipped."""
+    tracksense), a damaged chunk warned about once and skipped. ``path`` may be the splits
+    of one run in order (:func:`~tracksense.pipeline.replay.replay_paths`): one
+    :class:`RunDriver` a stream, one continuous run."""
     from tracksense.drivers.recording.stream import require_tracksense
     from tracksense.drivers.recording_source import RecordingDriver, ReplayClock
 
@@ -82,8 +130,15 @@ def replay_through_engine(
             on_decision(d)
 
     clock = ReplayClock(speed)
-    can = RecordingDriver(path, "can", realtime=realtime, clock=clock)
-    imu = RecordingDriver(path, "imu", realtime=realtime, clock=clock, on_warning=_quiet)
+    paths = [path] if isinstance(path, str) else list(path)
+    can: RecordingDriver | RunDriver
+    imu: RecordingDriver | RunDriver
+    if len(paths) == 1:
+        can = RecordingDriver(paths[0], "can", realtime=realtime, clock=clock)
+        imu = RecordingDriver(paths[0], "imu", realtime=realtime, clock=clock, on_warning=_quiet)
+    else:
+        can = RunDriver(paths, "can", realtime=realtime, clock=clock)
+        imu = RunDriver(paths, "imu", realtime=realtime, clock=clock, on_warning=_quiet)
     engine = AcquisitionEngine(
         [Source(d.stream, d) for d in (can, imu)],
         ClassifyListener(classifier, emit),
@@ -100,7 +155,8 @@ def replay_through_engine(
         engine.stop()
     if engine.error is not None:
         raise engine.error
-    require_tracksense(can.recording, allow_unfinished=False)
+    for part in can.parts if isinstance(can, RunDriver) else [can]:
+        require_tracksense(part.recording, allow_unfinished=False)
     return out
 
 

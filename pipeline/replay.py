@@ -7,14 +7,18 @@ engine over recording-backed drivers, paced at ``--speed``
 construction); without it they are decoded a block at a time while both run forward (numpy,
 >= 500x real time), item by item in recorded order, as the engine feeds them, once a stream
 steps back (tested equal). Its per-window features and decisions before the temporal filter
-equal offline ``extract`` + ``predict`` on the same file.
+equal offline ``extract`` + ``predict`` on the same file. The splits of one recorder run,
+given in any order, replay as one run in split order, as ``extract`` joins them
+(:func:`~tracksense.pipeline.runs.plan_runs`: a split missing in the middle, a file given
+twice, another run's file are refused in one line; an unfinished file is skipped, named).
 """
 
 from __future__ import annotations
 
 import heapq
+import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +35,9 @@ from tracksense.pipeline.live_core import (
 )
 from tracksense.pipeline.sample_blocks import SampleBlocks
 
-__all__ = ["replay_recording"]
+__all__ = ["replay_paths", "replay_recording"]
+
+log = logging.getLogger(__name__)
 
 
 class _Pacer:
@@ -53,8 +59,59 @@ class _Pacer:
             time.sleep(delay)
 
 
+def replay_paths(path: str | Path | Sequence[str | Path]) -> list[str | Path]:
+    """The files to replay as one run, in order: one recording, or the splits of one
+    recorder run given in any order (sorted by their split index, as ``extract`` does).
+    A file that cannot be read (unfinished: no summary) is left out with a warning naming
+    it, as ``extract`` skips it.
+
+    Raises
+    ------
+    TracksenseError
+        A file given twice, a split missing in the middle, files of more than one run.
+    """
+    if isinstance(path, str | Path):
+        return [path]
+    paths = list(path)
+    if len(paths) < 2:
+        return paths
+    from tracksense.pipeline.runs import plan_runs, recording_meta
+
+    runs = plan_runs(paths)
+    kept = []
+    for run in runs:
+        if len(runs) > 1 and len(run.paths) == 1 and recording_meta(run.paths[0]) is None:
+            log.warning(f"{_unreadable(run.paths[0])}; skipped, not replayed")
+            continue
+        kept.append(run)
+    if not kept:  # none readable: the first file's own error when it is opened
+        return [runs[0].paths[0]]
+    if len(kept) > 1:
+        a, b = kept[0].paths[0], kept[1].paths[0]
+        raise TracksenseError(
+            f"{b}: not a split of the run of {a} (another run id, or none): replay plays "
+            "one run; give one recording or the splits of one run"
+        )
+    return list(kept[0].paths)
+
+
+def _unreadable(path: str | Path) -> str:
+    """Why ``path`` has no readable summary (the reader's own line)."""
+    from tracksense.drivers.recording.reader import open_stream
+
+    try:
+        open_stream(path, on_warning=_quiet)
+    except TracksenseError as err:
+        return str(err)
+    return f"{path}: no readable summary"
+
+
+def _quiet(_line: str) -> None:
+    """A probe's warnings: the real pass says them."""
+
+
 def replay_recording(
-    path: str | Path,
+    path: str | Path | Sequence[str | Path],
     model: Any,
     *,
     config: VehicleConfig | None = None,
@@ -74,6 +131,9 @@ def replay_recording(
 ) -> list[Decision]:
     """Run the live pipeline on a recording, read chunk by chunk (bounded memory).
 
+    ``path`` is one recording or the splits of one recorder run, in any order
+    (:func:`replay_paths`): they replay as one continuous run.
+
     ``source="raw"`` decodes the raw CAN frames and serial reads again through
     :class:`StreamLogger` (the default when the file has both raw streams); ``"decoded"``
     pushes the recorded decoded streams. ``on_row`` receives every window's feature row,
@@ -86,12 +146,19 @@ def replay_recording(
     A damaged chunk is skipped with a warning (its windows are invalid), as in ``extract``.
     """
     from tracksense.drivers.recording.reader import open_stream
-    from tracksense.drivers.recording.stream import require_tracksense
+    from tracksense.pipeline.runs import run_chunks
 
-    probe = open_stream(path, on_warning=lambda _line: None)  # the real pass warns
-    has_raw = _has_raw_streams(path, probe)
+    paths = replay_paths(path)
+    path = paths[0]
+    probe = open_stream(path, on_warning=_quiet)  # the real pass warns
+    lacking = [
+        p
+        for i, p in enumerate(paths)
+        if not _has_raw_streams(p, probe if i == 0 else open_stream(p, on_warning=_quiet))
+    ]
+    has_raw = not lacking
     if source == "raw" and not has_raw:
-        raise TracksenseError(f"{path}: no raw CAN + serial streams to replay")
+        raise TracksenseError(f"{lacking[0]}: no raw CAN + serial streams to replay")
     use_raw = source == "raw" or (source == "auto" and has_raw)
     out: list[Decision] = []
 
@@ -133,31 +200,38 @@ def replay_recording(
         from tracksense.pipeline.live_runner import replay_through_engine
 
         clf = make(None)
-        replay_through_engine(str(path), clf, realtime=True, speed=speed, on_decision=emit_one)
-        _refuse_no_window(path, out, clf)
+        files = [str(p) for p in paths]
+        replay_through_engine(files, clf, realtime=True, speed=speed, on_decision=emit_one)
+        _refuse_no_window(paths, out, clf)
         return out
     # from raw frames the decoded streams are only checked, not converted
     decoded = _decoded_columns().values()
     wanted = {topic: () for topic, _ in decoded} if use_raw else dict(decoded)
-    stream = open_stream(path, raw_blocks=use_raw, columns=wanted)
+
+    def open_one(p: str | Path) -> Any:
+        return open_stream(p, raw_blocks=use_raw, columns=wanted)
+
+    # each file checked once read (unfinished, not tracksense), as extract checks it
+    chunks = run_chunks(paths, open_one, origins=not use_raw)
     if use_raw:
-        clf = _replay_raw(stream, make, emit)
+        clf = _replay_raw((chunk for _, chunk in chunks), make, emit)
     else:
-        clf = _replay_decoded(stream, make, emit, _Pacer(realtime, speed))
-    require_tracksense(stream, allow_unfinished=False)
+        clf = _replay_decoded(chunks, make, emit, _Pacer(realtime, speed))
     emit(clf.finish())
-    _refuse_no_window(path, out, clf)
+    _refuse_no_window(paths, out, clf)
     return out
 
 
-def _refuse_no_window(path: str | Path, out: list[Decision], clf: LiveClassifier) -> None:
-    """0 decisions is never a silent success: the reason ``extract`` gives for the file."""
+def _refuse_no_window(
+    paths: Sequence[str | Path], out: list[Decision], clf: LiveClassifier
+) -> None:
+    """0 decisions is never a silent success: the reason ``extract`` gives for the run."""
     if out:
         return
     from tracksense.pipeline.extract import why_no_windows
 
-    reason, _ = why_no_windows(path, clf.extractor.window_s)
-    raise TracksenseError(f"{path}: 0 windows: {reason}")
+    reason, _ = why_no_windows(list(paths), clf.extractor.window_s)
+    raise TracksenseError(f"{' + '.join(str(p) for p in paths)}: 0 windows: {reason}")
 
 
 def _check_model(
@@ -194,7 +268,7 @@ def _has_raw_streams(path: str | Path, stream: Any) -> bool:
 
 
 def _replay_raw(
-    stream: Any,
+    stream: Iterable[Any],
     make: Callable[[int | None], LiveClassifier],
     emit: Callable[[list[Decision]], None],
 ) -> LiveClassifier:
@@ -322,20 +396,19 @@ def _decoded_columns() -> dict[str, tuple[str, tuple[str, ...]]]:
 
 
 def _replay_decoded(
-    stream: Any,
+    chunks: Iterator[tuple[int | None, Any]],
     make: Callable[[int | None], LiveClassifier],
     emit: Callable[[list[Decision]], None],
     pace: _Pacer,
 ) -> LiveClassifier:
-    """The recorded decoded streams, chunk by chunk; with ``--realtime`` cut in small blocks
-    in time order as they would arrive (hop / 50): only the pieces that hold samples exist,
-    whatever the time span."""
-    from tracksense.drivers.recording.stream import with_origin
-
+    """The recorded decoded streams, chunk by chunk (``chunks``: (origin, chunk) pairs of
+    the run, :func:`~tracksense.pipeline.runs.run_chunks`); with ``--realtime`` cut in
+    small blocks in time order as they would arrive (hop / 50): only the pieces that hold
+    samples exist, whatever the time span."""
     cols = _decoded_columns()
     clf: LiveClassifier | None = None
     batch: dict[str, list[tuple[np.ndarray, np.ndarray, Any]]] = {}
-    for origin, chunk in with_origin(stream):
+    for origin, chunk in chunks:
         if origin is None:  # no decoded sample yet: nothing to push
             continue
         if clf is None:

@@ -8,14 +8,15 @@ and the one-run warning all read runs by this name.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
+from typing import Any
 
 from tracksense.errors import TracksenseError
 
-__all__ = ["Run", "plan_runs", "run_names"]
+__all__ = ["Run", "plan_runs", "recording_meta", "run_chunks", "run_names", "split_of"]
 
 
 @dataclass(frozen=True)
@@ -238,3 +239,32 @@ def _untie(bases: list[Path], fuller: list[Path]) -> list[Path]:
 
     count = Counter(bases)
     return [f if count[b] > 1 else b for b, f in zip(bases, fuller, strict=True)]
+
+
+def run_chunks(
+    paths: Sequence[str | Path],
+    open_one: Callable[[str | Path], Any],
+    *,
+    origins: bool = True,
+) -> Iterator[tuple[int | None, Any]]:
+    """(origin, chunk) of each file of one run in turn (``paths`` in split order, as
+    :func:`plan_runs` gives them), one origin for all: the first decoded sample of the
+    first split that has one (``with_origin``; ``origins=False``: None, chunks as read).
+    ``open_one(path)`` opens a file's
+    :class:`~tracksense.drivers.recording.stream.RecordingStream`, each checked once read
+    (``require_tracksense``: an unfinished or foreign file is refused by name)."""
+    from tracksense.drivers.recording.stream import require_tracksense, with_origin
+
+    origin: int | None = None
+    for p in paths:
+        stream = open_one(p)
+        if not origins:
+            for chunk in stream:
+                yield None, chunk
+        elif origin is None:
+            for origin, chunk in with_origin(stream):
+                yield origin, chunk
+        else:
+            for chunk in stream:
+                yield origin, chunk
+        require_tracksense(stream, allow_unfinished=False)
