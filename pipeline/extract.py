@@ -206,32 +206,11 @@ def _run_dask(
     workers: int,
     scheduler: str | None,
 ) -> Iterable[tuple[str, Any, str]]:
-    """Run the jobs on a dask.distributed cluster (a LocalCluster when no scheduler is given)."""
-    from dask.distributed import Client, LocalCluster, as_completed
+    """Run the jobs on a dask.distributed cluster (a LocalCluster when no scheduler is given),
+    each job's warning lines said on this side as its result comes in."""
+    from tracksense.pipeline.fleet import run_on_dask
 
-    cluster = None
-    try:
-        if scheduler:
-            client = Client(scheduler, timeout="10s")
-        else:
-            cluster = LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                host="127.0.0.1",
-            )
-            client = Client(cluster)
-    except OSError as err:
-        raise TracksenseError(f"cannot reach dask scheduler {scheduler}: {err}") from err
-    try:
-        futures = client.map(extract_job, jobs, pure=False)
-        for future in as_completed(futures):
-            yield future.result()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    return run_on_dask(extract_job, jobs, workers=workers, scheduler=scheduler)
 
 
 def add_extract_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -283,7 +283,9 @@ def add_live_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         description="Replay a recording through the live pipeline: raw frames through the "
         "decoders again when the file has them, else the decoded streams.",
     )
-    p.add_argument("file", help="recording (.mcap)")
+    p.add_argument(
+        "file", nargs="+", help="recording (.mcap), or the splits of one run (any order)"
+    )
     _common(p)
     p.add_argument("--realtime", action="store_true", help="pace the data at its own rate")
     p.add_argument(
@@ -350,8 +352,8 @@ def run_replay(args: argparse.Namespace) -> int:
             vehicle_toml_of,
         )
 
-        info = open_stream(args.file, on_warning=lambda _line: None).info
-        embedded = embedded_vehicle(args.file, vehicle_toml_of(info.metadata))
+        info = open_stream(args.file[0], on_warning=lambda _line: None).info
+        embedded = embedded_vehicle(args.file[0], vehicle_toml_of(info.metadata))
         view = _start_view(args.foxglove, model, config or embedded or load_vehicle_config())
         hooks = {
             "on_decision": lambda d: (_print(d), view.on_decision(d)),
@@ -378,7 +380,8 @@ def run_replay(args: argparse.Namespace) -> int:
     finally:
         _stop_view(view)
     valid = sum(d.valid for d in decisions)
-    print(f"replay: {len(decisions)} decisions ({valid} valid) from {args.file}", file=sys.stderr)
+    files = " + ".join(args.file)
+    print(f"replay: {len(decisions)} decisions ({valid} valid) from {files}", file=sys.stderr)
     return 0
 
 

@@ -103,3 +103,19 @@ def test_captured_warnings_keep_this_threads_lines_only() -> None:
         isinstance(h, logging.Handler) and h.__class__.__name__ == "_Catcher"
         for h in logging.getLogger("tracksense").handlers
     )  # removed when done
+
+
+@pytest.mark.skipif(not SAMPLE.exists(), reason="recordings/sand.mcap absent")
+def test_cli_extract_on_a_remote_scheduler_says_the_vehicle_mismatch_once(
+    scheduler, tmp_path
+) -> None:
+    """`extract --engine dask --scheduler ADDR`: the job's mismatch line reaches the user."""
+    out = tmp_path / "f.parquet"
+    argv = [sys.executable, "-m", "tracksense.pipeline.cli", "extract", str(SAMPLE)]
+    argv += ["--config", "husky", "--engine", "dask", "--scheduler", scheduler]
+    argv += ["-o", str(out), "--quiet"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    got = subprocess.run(argv, capture_output=True, text=True, timeout=300, env=env, cwd=REPO)
+    assert got.returncode == 0, got.stderr
+    assert out.stat().st_size > 0
+    assert sum(MISMATCH in ln for ln in got.stderr.splitlines()) == 1, got.stderr

@@ -142,3 +142,29 @@ def test_an_unfinished_split_is_skipped_and_named(run, model, tmp_path, caplog) 
         assert replay_paths([splits[3], cut, splits[2]]) == [str(splits[2]), str(splits[3])]
     lines = [r.getMessage() for r in caplog.records if str(cut) in r.getMessage()]
     assert len(lines) == 1 and "unfinished" in lines[0] and "skipped" in lines[0]
+
+
+def test_cli_replay_of_shuffled_splits_prints_the_whole_runs_decisions(
+    run, model, tmp_path, capsys
+) -> None:
+    """`tracksense replay SPLIT...` (any order) prints the decisions of the run written whole."""
+    import json
+
+    from tracksense.classifiers.persistence import save_model
+    from tracksense.pipeline.cli import main
+
+    whole, splits = run
+    path = save_model(model, tmp_path / "gbm.tsm")
+    args = ["--model", str(path), "--window", f"{W:g}", "--hop", f"{H:g}"]
+    assert main(["replay", str(whole), *args]) == 0
+    expected = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    shuffled = [str(p) for p in (splits[2], splits[0], *splits[3:], splits[1])]
+    assert main(["replay", *shuffled, *args]) == 0
+    out, err = capsys.readouterr()
+    got = [json.loads(x) for x in out.splitlines()]
+    keys = ("window", "valid", "raw_label")
+    assert expected and [[x.get(k) for k in keys] for x in got] == [
+        [x.get(k) for k in keys] for x in expected
+    ]
+    assert f"{len(expected)} decisions" in err.splitlines()[-1]
+    assert all(p in err.splitlines()[-1] for p in shuffled)
