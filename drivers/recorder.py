@@ -33,7 +33,6 @@ import logging
 import os
 import threading
 import time
-import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -44,7 +43,12 @@ from tracksense.drivers.can_driver import CanDriver
 from tracksense.drivers.engine import DEFAULT_QUEUE_SIZE, AcquisitionEngine, Source
 from tracksense.drivers.logger import StreamLogger, open_recording
 from tracksense.drivers.recording import topics
-from tracksense.drivers.recording.writer import META_RUN_ID, META_SPLIT_INDEX, RecordingWriter
+from tracksense.drivers.recording.writer import (
+    META_RUN_ID,
+    META_SPLIT_INDEX,
+    RecordingWriter,
+    new_run_id,
+)
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.drivers.serial_imu import XsensImuDriver
 from tracksense.drivers.stop_signals import StopSignals
@@ -153,7 +157,7 @@ class Recorder:
         self.on_event = on_event
         self.metadata = dict(metadata or {})
         # one id for every split of this run: readers join the splits by it
-        self.run_id = self.metadata.get(META_RUN_ID) or uuid.uuid4().hex
+        self.run_id = self.metadata.get(META_RUN_ID) or new_run_id()
         self.backoff_initial_s = backoff_initial_s
         self.backoff_max_s = backoff_max_s
         self.splitting = split_size_bytes is not None or split_duration_s is not None

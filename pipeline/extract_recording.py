@@ -10,7 +10,7 @@ ROS 2 bag is read whole by its topic map and goes through the batch run of the e
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -19,6 +19,7 @@ import numpy as np
 from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.features.labels import assign_labels
 from tracksense.features.rates import device_clock_s
+from tracksense.pipeline.runs import run_chunks
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -95,7 +96,12 @@ def extract_columns(
     labels: list[tuple[int, str]] = []
     feed = _Feed()
     start_ns: int | None = None
-    for origin, chunk in _run_chunks(stream, paths, columns):
+    first = [stream]  # the first split, already open
+
+    def open_one(p: str | Path) -> Any:
+        return first.pop() if first else open_stream(p, columns=columns)
+
+    for origin, chunk in run_chunks(paths, open_one):
         if ex is None:
             if config is not None:
                 warn_other_vehicle(path, config, info.metadata)
@@ -155,26 +161,6 @@ def warn_other_vehicle(
         f"--config vehicle {config.name!r} ({config.digest}): the features use {config.name}'s "
         "config"
     )
-
-
-def _run_chunks(
-    first: Any, paths: Sequence[str | Path], columns: dict[str, tuple[str, ...]]
-) -> Iterable[tuple[int | None, Any]]:
-    """(origin, chunk) of each file of a run in turn, one origin for all (the first sample
-    of the first split that has one), each file checked once read."""
-    from tracksense.drivers.recording.reader import open_stream
-    from tracksense.drivers.recording.stream import require_tracksense, with_origin
-
-    origin: int | None = None
-    for i, p in enumerate(paths):
-        stream = first if i == 0 else open_stream(p, columns=columns)
-        if origin is None:
-            for origin, chunk in with_origin(stream):
-                yield origin, chunk
-        else:
-            for chunk in stream:
-                yield origin, chunk
-        require_tracksense(stream, allow_unfinished=False)
 
 
 def _extractor(
