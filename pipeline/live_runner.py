@@ -49,7 +49,13 @@ from tracksense.pipeline.live_replay import ClassifyListener, replay_through_eng
 from tracksense.pipeline.live_warm import WindowWarmer
 from tracksense.pipeline.sample_blocks import SampleBlocks
 
-__all__ = ["RAW_QUEUE_SIZE", "ClassifyListener", "LiveRunner", "replay_through_engine"]
+__all__ = [
+    "RAW_QUEUE_SIZE",
+    "ClassifyListener",
+    "LiveRunner",
+    "live_source",
+    "replay_through_engine",
+]
 
 RAW_QUEUE_SIZE = DEFAULT_QUEUE_SIZE  # items per raw stream (the engine's)
 BLOCK_QUEUE_SIZE = 4096  # sample blocks waiting for the classifier
@@ -172,6 +178,8 @@ class LiveRunner:
         freeze_gc: bool = True,
     ) -> None:
         self.classifier = classifier
+        if not classifier.extractor.source:  # its rate warnings name the bus and port
+            classifier.extractor.source = live_source(can_driver, imu_driver)
         self.warmer = WindowWarmer(classifier) if warm_windows else None
         self._warmed_ns = NOT_DUE_NS  # the due time warmed for
         if close_early:
@@ -551,6 +559,14 @@ class LiveRunner:
         if self._error is not None:
             raise TracksenseError(f"live loop failed: {self._error}") from self._error
         return self._summary
+
+
+def live_source(can_driver: Any, imu_driver: Any) -> str:
+    """What a live run's warnings name as their source (a replay names its file): the CAN
+    bus (``interface:channel``) and the IMU's serial port."""
+    can = getattr(can_driver, "name", "") or type(can_driver).__name__
+    imu = getattr(imu_driver, "port", "") or type(imu_driver).__name__
+    return f"live (CAN {can}, IMU {imu})"
 
 
 def _drain(q: queue.Queue[Any], limit: int = 4096) -> list[Any]:

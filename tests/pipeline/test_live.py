@@ -810,3 +810,40 @@ def test_live_names_a_model_of_another_vehicle_first(model, vehicle):
     line = str(err.value)
     assert line.startswith(f"the model was trained on vehicle {vehicle.name!r} with {W:g} s"), line
     assert f"this run is vehicle {husky.name!r}" in line and "first difference:" in line
+
+
+def test_live_rate_warnings_name_the_bus_and_the_port(model, vehicle, caplog):
+    # a replay's warnings name its file; a live run's its CAN bus and IMU port (was '<stream>:')
+    import dataclasses
+    import logging
+
+    from tracksense.drivers.can_driver import CanDriver
+    from tracksense.drivers.serial_imu import XsensImuDriver
+    from tracksense.pipeline.live_core import STREAM_IMU, STREAM_MOTORS, LiveClassifier
+    from tracksense.pipeline.live_runner import LiveRunner
+
+    s = vehicle.sensors  # nominal rates 1.5x the data's: one warning line per stream
+    off = dataclasses.replace(
+        vehicle,
+        sensors=dataclasses.replace(
+            s, imu_rate_hz=1.5 * s.imu_rate_hz, motor_rate_hz=1.5 * s.motor_rate_hz
+        ),
+    )
+    clf = LiveClassifier(model, off, window_s=W, hop_s=H)
+    can, imu = CanDriver("virtual", "rates-test"), XsensImuDriver("/dev/ttyRATES")
+    LiveRunner(clf, off, can, imu, warm_windows=False)  # not started: no driver opened
+    t0 = 10**18
+    with caplog.at_level(logging.WARNING):
+        for stream, hz, cols in (
+            (STREAM_IMU, s.imu_rate_hz, 6),
+            (STREAM_MOTORS, s.motor_rate_hz, 4),
+        ):
+            n = int(3 * hz)
+            t_ns = t0 + np.arange(n, dtype=np.int64) * round(1e9 / hz)
+            clf.push_block(stream, t_ns, np.zeros((n, cols)))
+        clf.finish()
+    lines = [r.getMessage() for r in caplog.records if "stream measured at" in r.getMessage()]
+    assert len(lines) == 2, lines
+    assert all(
+        line.startswith("live (CAN virtual:rates-test, IMU /dev/ttyRATES): ") for line in lines
+    )
