@@ -27,7 +27,9 @@ Shorter: ``--schedule asphalt:30,gravel:30,mud:30,sand:30`` or ``--speed 4``; on
 git revision REV side by side (two processes at the same time, the same machine load).
 ``--stages``: where the sample that closes each window spends its time on the way to the
 classifier (wall clocks hooked into the live classes of the runs without a client: the
-serial read, the queue, the feed's decode, the block hand-over).
+serial read, the queue, the feed's decode, the block hand-over), the decision's CPU by part
+(gate, model, filter, the rest) and the slowest decisions (their window, thread, parts and
+any garbage-collector pass inside them).
 """
 
 from __future__ import annotations
@@ -99,6 +101,7 @@ def live_run(model_path: str, args: argparse.Namespace, *, client: bool) -> dict
     stages = StageClock() if args.stages and not client else None
     model, options = load_model_file(model_path)  # as 'tracksense live' loads it
     clf = LiveClassifier(model, config, speed=args.speed, **options)
+    probe = DecisionProbe(clf) if stages is not None else None
     sim = LiveSim(config, schedule, speed=args.speed, seed=args.seed)
     view = reader = None
     sinks = []
@@ -160,6 +163,8 @@ def live_run(model_path: str, args: argparse.Namespace, *, client: bool) -> dict
         "rss_peak_mb": rss_mb,
         "segments": _segments(win, schedule),
         "stages": stages.rows() if stages is not None else {},
+        "decision_parts": probe.parts() if probe is not None else {},
+        "slowest": probe.slowest(ds) if probe is not None else [],
         "delivery": delivery,
     }
 
@@ -296,6 +301,80 @@ class StageClock:
     def rows(self) -> dict[str, list[float]]:
         """Per stage, the values [ms] of the windows sent out, in the stages' order."""
         return {k: self.out[k] for k in STAGES if k in self.out}
+
+
+class DecisionProbe:
+    """Per valid window (``--stages``): the CPU of the decision's parts (gate, model,
+    filter, the rest: row, bookkeeping, the decision record), the thread it ran on and the
+    garbage-collector passes that started inside it; which window sets the p99.
+
+    Timers wrap the classifier instance's calls (each costs ~1 us of the decision's CPU)."""
+
+    PARTS = ("gate", "model", "filter")
+
+    def __init__(self, clf: object) -> None:
+        import gc
+        import threading
+
+        self.rows: list[dict] = []
+        self._cur: dict[str, float] = {}
+        self._inside: int | None = None  # the thread in a decision
+        self._gcs: list[int] = []  # generations of the passes inside decisions
+        probe = self
+
+        def timed(obj: object, name: str, key: str) -> None:
+            f = getattr(obj, name, None)
+            if f is None:
+                return
+
+            def inner(*a, **kw):
+                t = time.thread_time()
+                try:
+                    return f(*a, **kw)
+                finally:
+                    probe._cur[key] = probe._cur.get(key, 0.0) + time.thread_time() - t
+
+            setattr(obj, name, inner)
+
+        timed(clf, "gate_unknown", "gate")
+        if clf.runtime is not None:
+            timed(clf.runtime, "log_proba_row", "model")
+        timed(clf.filter, "update", "filter")
+        decide = clf._decide
+
+        def decided(row):
+            probe._cur.clear()
+            probe._inside, n = threading.get_ident(), len(probe._gcs)
+            try:
+                d = decide(row)
+            finally:
+                probe._inside = None
+            if d.valid:
+                parts = {k: 1e3 * v for k, v in probe._cur.items()}
+                probe.rows.append({
+                    "t_end": d.t_end, "cpu_ms": 1e3 * d.compute_cpu_s,
+                    "thread": threading.current_thread().name, "gc": probe._gcs[n:],
+                    **parts, "rest": 1e3 * d.compute_cpu_s - sum(parts.values()),
+                })  # fmt: skip
+            return d
+
+        clf._decide = decided
+
+        def on_gc(phase: str, info: dict) -> None:
+            if phase == "start" and probe._inside == threading.get_ident():
+                probe._gcs.append(int(info["generation"]))
+
+        gc.callbacks.append(on_gc)
+
+    def parts(self) -> dict[str, list[float]]:
+        """Per part, its CPU [ms] in each valid window."""
+        return {k: [r.get(k, 0.0) for r in self.rows] for k in (*self.PARTS, "rest")}
+
+    def slowest(self, decisions: list, n: int = 3) -> list[dict]:
+        """The ``n`` valid windows of most decision CPU, with their features' CPU."""
+        features = {d.t_end: 1e3 * d.features_cpu_s for d in decisions if d.valid}
+        rows = sorted(self.rows, key=lambda r: -r["cpu_ms"])[:n]
+        return [{**r, "features_ms": features.get(r["t_end"], math.nan)} for r in rows]
 
 
 def _view_and_client(model: object, config: object) -> tuple:
@@ -484,6 +563,16 @@ def _print_runs(runs: dict, speed: float, against: str = "") -> None:
     for key in r0["stages"]:
         for q in (50, 99):
             row(f"    {key}, p{q}", lambda r, k=key, q=q: _pct(r["stages"].get(k, []), q))
+    for key in r0.get("decision_parts", {}):
+        for q in (50, 99):
+            row(f"    decision part: {key}, CPU ms, p{q}",
+                lambda r, k=key, q=q: _pct(r.get("decision_parts", {}).get(k, []), q))  # fmt: skip
+    for c in cols:
+        for w in runs[c].get("slowest", []):
+            parts = ", ".join(f"{k} {w[k]:.3f}" for k in (*DecisionProbe.PARTS, "rest") if k in w)
+            print(f"    slowest decision, {names[c]}: t_end {w['t_end']:g} s, {w['cpu_ms']:.3f} "
+                  f"ms CPU ({parts}) on {w['thread']}, gc passes inside {w['gc'] or 'none'}; "
+                  f"its features {w['features_ms']:.2f} ms CPU")  # fmt: skip
     row("CPU, live-loop threads, % of one core", lambda r: r["live_pct"],
         f"target <= 5 %; at {speed:g}x the data rate")  # fmt: skip
     row("CPU, whole process (with the simulator's player)",
