@@ -219,6 +219,8 @@ def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> 
         metadata["can_skipped_frames"] = ",".join(f"{k}={v}" for k, v in got.skipped.items())
     if got.decode_errors:
         metadata["can_decode_errors"] = str(got.decode_errors)
+    if got.skipped_lines.events:  # records of no CAN frame (bus statistics, chip status)
+        metadata["can_event_lines"] = str(got.skipped_lines.events)
     if got.skipped_lines.count:  # data the user must know was left out
         metadata["can_skipped_lines"] = str(got.skipped_lines.count)
         print(

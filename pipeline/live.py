@@ -341,6 +341,9 @@ def run_replay(args: argparse.Namespace) -> int:
     if args.speed != 1.0 and not args.realtime:
         raise TracksenseError("--speed needs --realtime: without it the replay runs as fast "
                               "as it reads")  # fmt: skip
+    from tracksense.pipeline.replay import replay_paths, replay_recording
+
+    paths = replay_paths(args.file)  # one run, in split order: checked before the model loads
     config = load_vehicle_config(args.config) if args.config else None
     model, extras = load_model_file(args.model)
     view = None
@@ -352,19 +355,17 @@ def run_replay(args: argparse.Namespace) -> int:
             vehicle_toml_of,
         )
 
-        info = open_stream(args.file[0], on_warning=lambda _line: None).info
-        embedded = embedded_vehicle(args.file[0], vehicle_toml_of(info.metadata))
+        info = open_stream(paths[0], on_warning=lambda _line: None).info
+        embedded = embedded_vehicle(paths[0], vehicle_toml_of(info.metadata))
         view = _start_view(args.foxglove, model, config or embedded or load_vehicle_config())
         hooks = {
             "on_decision": lambda d: (_print(d), view.on_decision(d)),
             "on_row": view.on_row,
             "on_block": view.on_block,
         }
-    from tracksense.pipeline.replay import replay_recording
-
     try:
         decisions = replay_recording(
-            args.file,
+            paths,
             model,
             config=config,
             window_s=args.window,
@@ -380,7 +381,7 @@ def run_replay(args: argparse.Namespace) -> int:
     finally:
         _stop_view(view)
     valid = sum(d.valid for d in decisions)
-    files = " + ".join(args.file)
+    files = " + ".join(str(p) for p in paths)
     print(f"replay: {len(decisions)} decisions ({valid} valid) from {files}", file=sys.stderr)
     return 0
 

@@ -62,13 +62,14 @@ class _Pacer:
 def replay_paths(path: str | Path | Sequence[str | Path]) -> list[str | Path]:
     """The files to replay as one run, in order: one recording, or the splits of one
     recorder run given in any order (sorted by their split index, as ``extract`` does).
-    A file that cannot be read (unfinished: no summary) is left out with a warning naming
-    it, as ``extract`` skips it.
+    An unfinished split (no footer: the recorder was killed) is left out with a warning
+    naming it; any other file that cannot be read is refused.
 
     Raises
     ------
     TracksenseError
-        A file given twice, a split missing in the middle, files of more than one run.
+        A file given twice, a split missing in the middle, files of more than one run, a
+        file that is missing or no recording.
     """
     if isinstance(path, str | Path):
         return [path]
@@ -81,7 +82,10 @@ def replay_paths(path: str | Path | Sequence[str | Path]) -> list[str | Path]:
     kept = []
     for run in runs:
         if len(runs) > 1 and len(run.paths) == 1 and recording_meta(run.paths[0]) is None:
-            log.warning(f"{_unreadable(run.paths[0])}; skipped, not replayed")
+            why, unfinished = _unreadable(run.paths[0])
+            if not unfinished:
+                raise TracksenseError(why)
+            log.warning(f"{why}; skipped, not replayed")
             continue
         kept.append(run)
     if not kept:  # none readable: the first file's own error when it is opened
@@ -95,15 +99,20 @@ def replay_paths(path: str | Path | Sequence[str | Path]) -> list[str | Path]:
     return list(kept[0].paths)
 
 
-def _unreadable(path: str | Path) -> str:
-    """Why ``path`` has no readable summary (the reader's own line)."""
+def _unreadable(path: str | Path) -> tuple[str, bool]:
+    """Why ``path`` has no readable summary (the reader's own line), and whether it is an
+    unfinished recording (MCAP without its footer) rather than no recording at all."""
     from tracksense.drivers.recording.reader import open_stream
 
     try:
         open_stream(path, on_warning=_quiet)
     except TracksenseError as err:
-        return str(err)
-    return f"{path}: no readable summary"
+        try:
+            unfinished = not open_stream(path, allow_unfinished=True, on_warning=_quiet).walk.closed
+        except TracksenseError:
+            unfinished = False
+        return str(err), unfinished
+    return f"{path}: no readable summary", False
 
 
 def _quiet(_line: str) -> None:

@@ -17,6 +17,7 @@ of them, so that the importer says how many were left out; a log of nothing else
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +34,7 @@ __all__ = [
     "CanFramesRead",
     "CanLogRead",
     "SkippedLines",
+    "asc_frame_record",
     "can_log_kind",
     "read_can_frames",
     "read_can_log",
@@ -50,11 +52,15 @@ MAX_DATA = 8  # a CanFrameBlock row holds a classic frame
 
 @dataclass
 class SkippedLines:
-    """Lines of a text log python-can read and gave no frame for: how many, the first."""
+    """Lines of a text log that look like CAN frame records and that python-can read and
+    gave no frame for: how many, the first (data left out: said). ``events`` counts the
+    log's event records (ASC bus statistics, chip status, J1939 transport summaries; TRC
+    status, error-counter and bus-info records), which hold no CAN frame to lose."""
 
     count: int = 0
     first_line: int = 0
     first_text: str = ""
+    events: int = 0
 
     def add(self, line: int, text: str) -> None:
         if not self.count:
@@ -138,7 +144,10 @@ class _CountedLines:
         """Judge the line python-can took last, now that it asks for the next one."""
         silent, at = self.silent, self.line
         if silent is not None and at and self.frame_line != at and not silent(self.last):
-            self.skipped.add(at, self.last)
+            if asc_frame_record(self.last):
+                self.skipped.add(at, self.last)
+            else:
+                self.skipped.events += 1
 
     def __iter__(self) -> Iterator[str]:
         for text in self.file:
@@ -170,7 +179,7 @@ class _Complaints(logging.Handler):
             # TRC status/error-counter/bus-info lines: read whole, not frames tracksense uses
             if self.lines is not None and str(record.msg).startswith(_DROPS):
                 self.dropped = self.lines.line
-                self.skipped.add(self.lines.line, self.lines.last)  # data left out: said
+                self.skipped.events += 1  # a TRC record of a type that holds no data frame
             return
         args = record.args if isinstance(record.args, tuple) else ()
         if args and str(args[0]).startswith(";"):
@@ -236,6 +245,25 @@ def _asc_structure(text: str) -> bool:
         or low.endswith(("internal events logged", "start of measurement"))
     )
 
+
+def asc_frame_record(text: str) -> bool:
+    """Whether an ASC line has the shape of a CAN frame record: ``time channel id Rx|Tx
+    ...`` (classic) or ``time CANFD channel Rx|Tx ...``; event records (``Statistic:``,
+    ``Status:``, ``J1939TP``, system variables) have not."""
+    tokens = text.split()
+    if len(tokens) < 4:
+        return False
+    try:
+        float(tokens[0])
+    except ValueError:
+        return False
+    if tokens[1].upper() == "CANFD":
+        return tokens[3] in ("Rx", "Tx")
+    frame = tokens[1].isdigit() and tokens[3] in ("Rx", "Tx")
+    return frame and _HEX_ID.match(tokens[2]) is not None
+
+
+_HEX_ID = re.compile(r"^[0-9A-Fa-f]{1,8}x?$")
 
 # ASC header and end lines (python-can's ASCReader._extract_header reads these).
 _ASC_HEADER = ("date ", "base ", "end triggerblock")
@@ -401,6 +429,8 @@ def read_can_frames(path: str | Path) -> CanFramesRead:
         raise RecordingError(_cut_message(p, kind))
     if n == 0:
         why = f": {skipped_lines.describe()}" if skipped_lines.count else ""
+        if skipped_lines.events:
+            why += f" ({skipped_lines.events} event records, which hold none)"
         raise RecordingError(f"{p}: {kind} holds no CAN data frame{why}")
     kept = {k: v for k, v in skipped.items() if v}
     return CanFramesRead(frames.block(channel), kept, kind, skipped_lines)

@@ -1,7 +1,9 @@
 """Lines of a CAN log python-can reads no frame from are counted, never dropped unsaid:
-TRC records of a type python-can does not read (it logs them at INFO) and ASC lines it
-cannot match (it passes over them silently). Logs written by python-can's own writers, the
-extra lines through the writers' ``log_event``."""
+event records (TRC records of a type python-can does not read, which it logs at INFO; ASC
+bus statistics and chip status, which it passes over by design) as events, holding no CAN
+frame; an ASC line shaped like a frame record that python-can's pattern does not match
+(it passes over it silently) as a skipped line: data left out. Logs written by python-can's
+own writers, the extra lines through the writers' ``log_event``."""
 
 from __future__ import annotations
 
@@ -48,23 +50,36 @@ def test_a_clean_log_skips_no_line(tmp_path, suffix) -> None:
 
 
 @pytest.mark.parametrize("suffix", [".asc", ".trc"])
-def test_lines_python_can_reads_no_frame_from_are_counted(tmp_path, suffix) -> None:
+def test_event_records_are_counted_as_events_not_as_lost_lines(tmp_path, suffix) -> None:
     path = _log(tmp_path / f"events{suffix}", extra_every=10, extras=3)
     got = read_can_frames(path)
     assert len(got.frames) == N  # every frame still read
+    assert got.skipped_lines.events == 3 and got.skipped_lines.count == 0
+
+
+def test_an_asc_frame_record_python_can_passes_over_is_a_skipped_line(tmp_path) -> None:
+    """A frame record with a whole-second time stamp (no decimals: python-can's
+    ``ASC_MESSAGE_REGEX`` wants them) is not read by python-can and not said by it."""
+    path = _log(tmp_path / "frames.asc")
+    lines = path.read_text().splitlines(keepends=True)
+    at = next(i for i, ln in enumerate(lines) if " Rx " in ln) + 5  # the 6th frame record
+    stamp = lines[at].split()[0]
+    lines[at] = lines[at].replace(stamp, stamp.split(".")[0], 1)
+    path.write_text("".join(lines))
+    got = read_can_frames(path)
+    assert len(got.frames) == N - 1
     skipped = got.skipped_lines
-    assert skipped.count == 3
-    assert skipped.first_line == _line_of(path, ASC_EVENT if suffix == ".asc" else TRC_STATUS)
+    assert skipped.count == 1 and skipped.first_line == at + 1 and skipped.events == 0
     text = skipped.describe()
-    assert text.startswith("3 lines python-can reads no CAN frame from skipped")
-    assert f"line {skipped.first_line}:" in text and "\n" not in text
+    assert text.startswith("1 line python-can reads no CAN frame from skipped")
+    assert f"line {at + 1}:" in text and "\n" not in text
 
 
 @pytest.mark.parametrize("suffix", [".asc", ".trc"])
-def test_a_log_of_nothing_but_skipped_lines_is_refused_in_one_line(tmp_path, suffix) -> None:
+def test_a_log_of_nothing_but_event_records_is_refused_in_one_line(tmp_path, suffix) -> None:
     path = _log(tmp_path / f"only{suffix}", frames=0, extras=4)
     with pytest.raises(RecordingError) as err:
         read_can_frames(path)
     text = str(err.value)
     assert text.startswith(f"{path}: ") and "holds no CAN data frame" in text
-    assert "4 lines python-can reads no CAN frame from skipped" in text and "\n" not in text
+    assert "4 event records" in text and "\n" not in text

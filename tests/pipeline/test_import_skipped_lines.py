@@ -1,8 +1,10 @@
-"""``tracksense import`` of a CAN log with lines python-can reads no frame from: one
-warning line on stderr naming the file and how many lines were left out (and the count in
-the recording's metadata); a log of nothing but such lines is refused in one line. Logs
-written by python-can's writers (the extra lines by their ``log_event``), the IMU as a bag
-written by rosbags, the source a simulated run."""
+"""``tracksense import`` of a CAN log with lines python-can reads no frame from: frame
+records it passes over are one warning line on stderr naming the file and how many lines
+were left out (and the count in the recording's metadata); event records (bus statistics,
+chip status) are counted in the metadata without a warning, as they hold no frame; a log of
+nothing but events is refused in one line. Logs written by python-can's writers (the extra
+lines by their ``log_event``), the IMU as a bag written by rosbags, the source a simulated
+run."""
 
 from __future__ import annotations
 
@@ -64,26 +66,44 @@ def _log_with_events(sim: Path, out: Path, *, keep_frames: bool = True) -> tuple
 
 
 @pytest.mark.parametrize("suffix", [".asc", ".trc"])
-def test_skipped_lines_are_one_warning_naming_the_file_and_count(
-    sim, imu, tmp_path, capsys, suffix
-) -> None:
+def test_event_records_are_counted_without_a_warning(sim, imu, tmp_path, capsys, suffix) -> None:
     log, events = _log_with_events(sim, tmp_path / f"run{suffix}")
     assert events >= 5
     out = tmp_path / "x.mcap"
     assert main(["import", str(log), "--imu", str(imu), "-o", str(out), "--quiet"]) == 0
-    err = capsys.readouterr().err.strip()
-    assert "\n" not in err and err.startswith(f"tracksense import: warning: {log}: ")
-    assert f"{events} lines python-can reads no CAN frame from skipped" in err
+    assert "warning" not in capsys.readouterr().err
     rec = read_recording(out)
-    assert rec.metadata["can_skipped_lines"] == str(events)
+    assert rec.metadata["can_event_lines"] == str(events)
+    assert "can_skipped_lines" not in rec.metadata
     assert len(read_raw_can(out)) == len(read_raw_can(sim))  # no frame lost beside them
 
 
-def test_a_log_of_only_skipped_lines_is_refused_in_one_line(sim, imu, tmp_path, capsys) -> None:
+def test_frame_records_python_can_passes_over_are_one_warning(sim, imu, tmp_path, capsys) -> None:
+    """Frame records with whole-second stamps (python-can's pattern wants decimals): left
+    out by python-can without a word, said here with their count."""
+    log, _ = _log_with_events(sim, tmp_path / "run.asc")
+    lines = log.read_text().splitlines(keepends=True)
+    frames = [i for i, ln in enumerate(lines) if " Rx " in ln]
+    cut = frames[10::200]
+    for i in cut:
+        stamp = lines[i].split()[0]
+        lines[i] = lines[i].replace(stamp, stamp.split(".")[0], 1)
+    log.write_text("".join(lines))
+    out = tmp_path / "x.mcap"
+    assert main(["import", str(log), "--imu", str(imu), "-o", str(out), "--quiet"]) == 0
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith(f"tracksense import: warning: {log}: ")
+    assert f"{len(cut)} lines python-can reads no CAN frame from skipped" in err
+    rec = read_recording(out)
+    assert rec.metadata["can_skipped_lines"] == str(len(cut))
+    assert len(read_raw_can(out)) == len(read_raw_can(sim)) - len(cut)
+
+
+def test_a_log_of_only_event_records_is_refused_in_one_line(sim, imu, tmp_path, capsys) -> None:
     log, events = _log_with_events(sim, tmp_path / "empty.trc", keep_frames=False)
     out = tmp_path / "x.mcap"
     assert main(["import", str(log), "--imu", str(imu), "-o", str(out), "--quiet"]) == 1
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and str(log) in err and "holds no CAN data frame" in err
-    assert f"{events} lines python-can reads no CAN frame from skipped" in err
+    assert f"{events} event records" in err
     assert not out.exists()

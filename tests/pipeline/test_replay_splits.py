@@ -168,3 +168,21 @@ def test_cli_replay_of_shuffled_splits_prints_the_whole_runs_decisions(
     ]
     assert f"{len(expected)} decisions" in err.splitlines()[-1]
     assert all(p in err.splitlines()[-1] for p in shuffled)
+
+
+def test_cli_replay_refuses_a_missing_or_foreign_second_file_in_one_line(
+    run, model, tmp_path, capsys
+) -> None:
+    """Only an unfinished split is skipped: a mistyped path or a file that is no recording
+    among the splits is an error (exit 1, one line), not a shorter replay with exit 0."""
+    from tracksense.classifiers.persistence import save_model
+    from tracksense.pipeline.cli import main
+
+    _, splits = run
+    path = save_model(model, tmp_path / "gbm.tsm")
+    args = ["--model", str(path), "--window", f"{W:g}", "--hop", f"{H:g}"]
+    (tmp_path / "log.asc").write_text("date Mon Jan 1 00:00:00 2024\nbase hex timestamps absolute\n")
+    for other in (tmp_path / "run_0002.mcpa", tmp_path / "log.asc"):
+        assert main(["replay", str(splits[0]), str(other), *args]) == 1
+        out, err = capsys.readouterr()
+        assert out == "" and len(err.strip().splitlines()) == 1 and str(other) in err, err
