@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import operator
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -166,6 +167,13 @@ class LiveClassifier:
         )
         self.hop_ns = int(self.extractor.hop_s * 1e9)
         self.features = model_features(self.runtime or model)
+        # every model column of a row at once (the first twice: a getter of one returns
+        # the value itself, of two a tuple; model_row reads as many values as columns)
+        self._x_getter: Callable[[dict[str, Any]], Any] = (
+            operator.itemgetter(*self.features, *self.features[:1])
+            if self.features
+            else lambda _row: ()
+        )
         # a model of another vehicle is named as that first, not by its first symptom
         check_model(
             self.features,
@@ -424,6 +432,22 @@ class LiveClassifier:
         )
 
     def _decide(self, row: dict[str, Any]) -> Decision:
+        d = self._decision(row)
+        # latency bookkeeping, after the decision's timing: the window's last sample
+        d.last_sample_ns = self._last_sample_ns(d.t_ns)
+        return d
+
+    def model_row(self, row: dict[str, Any]) -> np.ndarray:
+        """The window's features in the runtime model's order (NaN where the row has none):
+        one C-level lookup of every column (a window's row holds them all), not ~100
+        Python-level ``get`` calls."""
+        try:
+            values = self._x_getter(row)
+        except KeyError:
+            values = (row.get(c, math.nan) for c in self.features)
+        return np.fromiter(values, float, len(self.features))
+
+    def _decision(self, row: dict[str, Any]) -> Decision:
         assert self.t0_ns is not None
         tick, cpu = time.perf_counter(), time.thread_time()
         self.counts["windows"] += 1
@@ -432,7 +456,6 @@ class LiveClassifier:
         t_end = float(row["t_end"])
         t_ns = self.t0_ns + round(t_end * 1e9)
         window = {"t_start": float(row["t_start"]), "t_end": t_end}
-        last = self._last_sample_ns(t_ns)
         if not bool(row["valid"]):
             # no evidence: the filter only predicts; nothing is classified on invalid data
             self.counts["invalid"] += 1
@@ -442,7 +465,6 @@ class LiveClassifier:
                 REASON_INVALID,
                 post,
                 detail=str(row["invalid_reason"]),
-                last_sample_ns=last,
                 **window,
             )
             d.compute_s = time.perf_counter() - tick
@@ -450,7 +472,7 @@ class LiveClassifier:
             return d
         x = None
         if self.runtime is not None:
-            x = np.fromiter((row.get(c, math.nan) for c in self.features), float)
+            x = self.model_row(row)
             self.last_x = x
         if self.gate is not None:
             names = self.gate.feature_names
@@ -462,9 +484,7 @@ class LiveClassifier:
                 # far from every training window: no label, and no evidence for the filter
                 self.counts["out_of_distribution"] += 1
                 post = self.filter.update(None, False)
-                d = self._unknown(
-                    t_ns, REASON_OUT_OF_DISTRIBUTION, post, last_sample_ns=last, **window
-                )
+                d = self._unknown(t_ns, REASON_OUT_OF_DISTRIBUTION, post, **window)
                 d.compute_s = time.perf_counter() - tick
                 d.compute_cpu_s = time.thread_time() - cpu
                 return d
@@ -485,7 +505,6 @@ class LiveClassifier:
             raw_probabilities=dict(zip(self.classes, proba, strict=True)),
             compute_s=time.perf_counter() - tick,
             compute_cpu_s=time.thread_time() - cpu,
-            last_sample_ns=last,
             # after the decision's timing: physics only
             estimates=live_estimates(self._physics, self.filter, X, post),
             **window,

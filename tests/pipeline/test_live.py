@@ -847,3 +847,18 @@ def test_live_rate_warnings_name_the_bus_and_the_port(model, vehicle, caplog):
     assert all(
         line.startswith("live (CAN virtual:rates-test, IMU /dev/ttyRATES): ") for line in lines
     )
+
+
+def test_the_model_row_takes_every_column_and_nan_where_a_row_has_none(model, vehicle):
+    # the one-lookup row of the decision path against the column-by-column one
+    import math
+
+    from tracksense.pipeline.live_core import LiveClassifier
+
+    clf = LiveClassifier(model, vehicle, window_s=W, hop_s=H)
+    row = {c: float(k) for k, c in enumerate(clf.features)}
+    expect = np.arange(len(clf.features), dtype=float)
+    assert np.array_equal(clf.model_row(row), expect)
+    del row[clf.features[1]]
+    expect[1] = math.nan
+    assert np.array_equal(clf.model_row(row), expect, equal_nan=True)
