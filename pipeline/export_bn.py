@@ -12,13 +12,19 @@ feature value becomes a state, as properties of each node (pgmpy's readers retur
 The class node ``Terrain`` carries what turns the network's posterior into the model's
 probabilities: ``temperature`` T and ``epsilon``, p = (1 - epsilon) softmax(log P / T) +
 epsilon / K (T = 1, epsilon = 0 for an uncalibrated model); and the training windowing
-(``window_s``, ``hop_s``, ``context_windows``) and tracksense version.
+(``window_s``, ``hop_s``, ``context_windows``) and tracksense version. Its states are the
+model's terrain labels verbatim (UTF-8 file), as pgmpy's readers return them; a label a
+format cannot carry is refused in one line rather than renamed.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import logging
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -60,7 +66,10 @@ def export_network(model_path: str | Path, out: str | Path) -> Path:
     Raises
     ------
     ModelError
-        Not a Bayesian-network model, or an unknown output suffix (checked first).
+        Not a Bayesian-network model, an unknown output suffix (checked first), or a terrain
+        label the format cannot carry so that pgmpy's reader returns it unchanged (BIF: a
+        comma, ``;{})"``, a comment marker or surrounding spaces; XMLBIF: control characters).
+        The text is read back with pgmpy's reader before the file is written.
     """
     from tracksense._version import __version__
     from tracksense.classifiers.bayesnet import CLASS_NODE
@@ -81,17 +90,105 @@ def export_network(model_path: str | Path, out: str | Path) -> Path:
         terrain[key] = str(value)
     terrain["tracksense_version"] = __version__
     net.name = "tracksense_terrain"
+    _refuse_unwritable_labels([str(c) for c in model.classes_], fmt)
+    text = _render(net, fmt)
+    _check_round_trip(net, text, fmt)
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")  # pgmpy's writers use the locale's encoding
+    tmp.replace(path)
+    return path
+
+
+# pgmpy's BIFReader (1.1) drops quotes and comments, splits the state list on commas,
+# strips each state and ends a CPD row's states at ')': a BIF state cannot hold these.
+_BIF_UNSAFE = (",", ";", "{", "}", ")", '"', "//", "/*", "\n", "\r")
+# XML 1.0 has no encoding for control characters other than tab and newlines.
+_XML_UNSAFE = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff]")
+
+
+def _unwritable(label: str, fmt: str) -> bool:
+    if not label or label != label.strip():
+        return True
+    if fmt == "bif":
+        return any(c in label for c in _BIF_UNSAFE)
+    return _XML_UNSAFE.search(label) is not None
+
+
+def _refuse_unwritable_labels(labels: list[str], fmt: str) -> None:
+    bad = [label for label in labels if _unwritable(label, fmt)]
+    if bad:
+        hint = (
+            " (XMLBIF can: use .xmlbif)"
+            if fmt == "bif" and not any(_unwritable(b, "xmlbif") for b in bad)
+            else ""
+        )
+        raise ModelError(
+            f"terrain label(s) {', '.join(repr(b) for b in bad)} cannot be a {fmt.upper()} "
+            f"state that pgmpy reads back unchanged{hint}"
+        )
+
+
+def _render(net: Any, fmt: str) -> str:
+    """The file's text from pgmpy's writer, state names verbatim."""
     import pgmpy.readwrite as rw
 
     if fmt == "bif":
-        rw.BIFWriter(net).write(str(path))
-    else:
+        return str(rw.BIFWriter(net))
+    with _quiet_pgmpy():  # its renaming warning: the names are put back below
         writer = rw.XMLBIFWriter(net)
-        _every_property(writer, net)
-        writer.write(str(path))
-    return path
+    _every_property(writer, net)
+    _verbatim_states(writer, net)
+    return str(writer)
+
+
+@contextmanager
+def _quiet_pgmpy() -> Iterator[None]:
+    from pgmpy.global_vars import logger
+
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+def _verbatim_states(writer: Any, net: Any) -> None:
+    """XMLBIFWriter (pgmpy 1.1) turns every character outside [A-Za-z0-9_] of a state into
+    '_' ('schnee-ü' -> 'schnee_'), which can merge two labels; XMLBIF's OUTCOME is plain
+    text (the format's DTD) and XMLBIFReader reads it verbatim, so the names are restored."""
+    for var, outcomes in writer.states.items():
+        names = net.get_cpds(var).state_names[var]
+        for element, name in zip(outcomes, names, strict=True):
+            element.text = str(name)
+
+
+def _check_round_trip(net: Any, text: str, fmt: str) -> None:
+    """Read the text back with pgmpy's own reader: the same nodes, states, tables and
+    feature properties, or a one-line refusal (never a file that reads back different)."""
+    import pgmpy.readwrite as rw
+
+    try:
+        if fmt == "bif":
+            back = rw.BIFReader(string=text, include_properties=True).get_model()
+        else:
+            back = rw.XMLBIFReader(string=text).get_model()
+        differ = [
+            node
+            for node in net.nodes
+            if node not in back.nodes
+            or back.get_cpds(node) != net.get_cpds(node)
+            or back.nodes[node].get("feature") != net.nodes[node].get("feature")
+        ]
+    except Exception as exc:  # any reader failure: the file would be unreadable
+        raise ModelError(f"pgmpy cannot read the {fmt.upper()} it wrote: {exc}") from exc
+    if differ:
+        raise ModelError(
+            f"pgmpy reads node(s) {', '.join(map(str, differ))} of the {fmt.upper()} back "
+            "different from the model (a label or feature name the format cannot carry)"
+        )
 
 
 def _every_property(writer: Any, net: Any) -> None:

@@ -102,3 +102,55 @@ def test_export_bn_refuses_other_models_and_suffixes(tmp_path, capsys):
     assert main(["export-bn", str(path), "-o", str(tmp_path / "n.txt")]) == 1
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and ".bif or .xmlbif" in err
+
+
+UNUSUAL = {"asphalt": "schnee-ü", "mud": "Schnee ❄", "sand": "wet snow 手"}
+
+
+def _unusual_model(tmp_path, labels: dict[str, str]):
+    from tracksense.classifiers.bayesnet import BayesNetClassifier
+    from tracksense.classifiers.persistence import save_model
+
+    table = _table()
+    table["label"] = table["label"].map(labels)
+    model = BayesNetClassifier(features=FEATURES, structure="tan", n_bins=4)
+    model.fit(table, table["label"].to_numpy())
+    return model, save_model(model, tmp_path / "bn.tsm", training_table=table)
+
+
+@pytest.mark.parametrize("suffix", [".bif", ".xmlbif"])
+def test_labels_survive_the_round_trip_through_pgmpy(tmp_path, suffix):
+    """QA 4: XMLBIF renamed 'schnee-ü' to 'schnee_'; states read back must be the classes."""
+    from tracksense.classifiers.persistence import load_model
+    from tracksense.pipeline.cli import main
+
+    model, path = _unusual_model(tmp_path, UNUSUAL)
+    out = tmp_path / f"net{suffix}"
+    assert main(["export-bn", str(path), "-o", str(out)]) == 0
+    classes, from_file = _file_proba(out, _table(seed=1, runs=1).assign(label="x"))
+    assert classes == [str(c) for c in model.classes_]
+    expected = load_model(path).predict_proba(_table(seed=1, runs=1))
+    np.testing.assert_allclose(from_file, expected, rtol=0, atol=1e-9)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        from pgmpy.readwrite import BIFReader, XMLBIFReader
+    reader = BIFReader(str(out)) if suffix == ".bif" else XMLBIFReader(str(out))
+    states = reader.get_model().states
+    for node in model.node_names_:  # the feature nodes' bins, too
+        assert states[node] == [f"b{i}" for i in range(len(states[node]))]
+
+
+def test_a_label_bif_cannot_carry_is_refused_and_xmlbif_keeps_it(tmp_path, capsys):
+    """QA 4: 'Sand, dry' gave a BIF declaring 4 states and listing 5, exit 0."""
+    from tracksense.pipeline.cli import main
+
+    model, path = _unusual_model(tmp_path, {**UNUSUAL, "sand": "Sand, dry"})
+    bif = tmp_path / "net.bif"
+    assert main(["export-bn", str(path), "-o", str(bif)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "'Sand, dry'" in err and "BIF" in err
+    assert not bif.exists() and list(tmp_path.iterdir()) == [path]
+    xml = tmp_path / "net.xmlbif"
+    assert main(["export-bn", str(path), "-o", str(xml)]) == 0
+    classes, _ = _file_proba(xml, _table(seed=1, runs=1))
+    assert classes == [str(c) for c in model.classes_] and "Sand, dry" in classes
