@@ -494,7 +494,8 @@ class FoxgloveView:
 
 def serve_line(view: FoxgloveView) -> str:
     """The line a command prints when it starts serving."""
-    where = f"ws://{view.host}:{view.port}"
+    host = f"[{view.host}]" if ":" in view.host else view.host  # an IPv6 literal (RFC 3986)
+    where = f"ws://{host}:{view.port}"
     line = f"foxglove: serving on {where} (open it in Foxglove: Open connection)"
     if view.host not in ("127.0.0.1", "localhost", "::1"):
         line += f"; listening on {view.host}, not only this computer"

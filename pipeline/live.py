@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
 import sys
 import threading
 import time
@@ -346,6 +347,7 @@ def run_replay(args: argparse.Namespace) -> int:
     paths = replay_paths(args.file)  # one run, in split order: checked before the model loads
     config = load_vehicle_config(args.config) if args.config else None
     model, extras = load_model_file(args.model)
+    check_temporal(args.temporal, model, args.model)
     view = None
     hooks: dict[str, Any] = {"on_decision": _print}
     if args.foxglove:
@@ -386,6 +388,35 @@ def run_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def check_temporal(kind: str, model: Any, path: str | Path) -> None:
+    """``--temporal physics`` asks for the physics bank's own recursion: refused in one
+    line, before any work, for a model that has none."""
+    from tracksense.classifiers.temporal import physics_model_of
+
+    if kind == "physics" and physics_model_of(model) is None:
+        inner = getattr(model, "inner", None) or getattr(model, "estimator_", None) or model
+        name = type(inner).__name__  # the classifier behind a calibration
+        raise TracksenseError(
+            f"--temporal physics needs a physics model; {path} is {name} "
+            "(use --temporal hmm, or auto)"
+        )
+
+
+def partial_path(output: Path) -> Path:
+    """Where ``live -o OUTPUT`` writes until its session has started: a hidden sibling (the
+    same file system, so the rename is atomic), so that a start that fails (a bus that is
+    down, a port in use) leaves an existing OUTPUT as it was."""
+    return output.with_name(f".{output.name}.partial")
+
+
+def _discard(writer: Any, partial: Path | None) -> None:
+    """A session that did not start: its file closed and removed."""
+    if writer is not None:
+        writer.close()
+    if partial is not None:
+        partial.unlink(missing_ok=True)
+
+
 def run_live(args: argparse.Namespace) -> int:
     from tracksense.config import load_vehicle_config
     from tracksense.drivers.can_driver import CanDriver
@@ -400,10 +431,15 @@ def run_live(args: argparse.Namespace) -> int:
     config = load_vehicle_config(args.config)
     if schedule:  # the simulated vehicle computes the whole schedule up front
         from tracksense.pipeline.simulate.run import check_simulation_budget
+        from tracksense.pipeline.simulate.terrain import get_terrain
+
+        for name, _ in schedule:
+            get_terrain(name)  # an unknown terrain: one line before anything opens
 
         seconds = sum(s for _, s in schedule)
         check_simulation_budget(config, seconds, runs=1, workers=1, out=args.output or ".")
     model, extras = load_model_file(args.model)
+    check_temporal(args.temporal, model, args.model)
     speed = args.speed if schedule else 1.0
     clf = LiveClassifier(
         model,
@@ -417,46 +453,45 @@ def run_live(args: argparse.Namespace) -> int:
         **extras,
     )
     writer = None
+    partial: Path | None = None  # -o is written here until the session has started
     if args.output:
         meta = {"source": "live --sim" if schedule else "live", "model": Path(args.model).name}
         if args.sim:
             meta["terrain_schedule"] = args.sim
-        writer = open_recording(args.output, config, metadata=meta)
+        partial = partial_path(Path(args.output))
+        writer = open_recording(str(partial), config, metadata=meta)
     signals = StopSignals().install()
-    sim = LiveSim(config, schedule, speed=speed, seed=args.seed) if schedule else None
+    sim = None
     view = None
     sinks: list[Callable[[Decision], None]] = [_print]
     try:
-        if args.foxglove:
-            try:
+        try:  # until the drivers are open, a failure leaves -o as it was
+            sim = LiveSim(config, schedule, speed=speed, seed=args.seed) if schedule else None
+            if args.foxglove:
                 view = _start_view(args.foxglove, model, config)
-            except BaseException:
-                if writer is not None:
-                    writer.close()  # a finished (empty) file, not a broken one
-                raise
-            sinks.append(view.attach(clf))
-        if sim is not None:
-            can_driver, imu_driver = sim.drivers()
-        else:
-            can_driver = CanDriver.from_config(config, args.can_interface, args.can_channel)
-            imu_driver = XsensImuDriver.from_config(config, args.imu_port, args.imu_baud)
-        runner = LiveRunner(
-            clf,
-            config,
-            can_driver,
-            imu_driver,
-            writer=writer,
-            sinks=sinks,
-            speed=speed,
-            send_status=not args.no_status_frame,
-            model_name=Path(args.model).name,
-        )
-        try:
+                sinks.append(view.attach(clf))
+            if sim is not None:
+                can_driver, imu_driver = sim.drivers()
+            else:
+                can_driver = CanDriver.from_config(config, args.can_interface, args.can_channel)
+                imu_driver = XsensImuDriver.from_config(config, args.imu_port, args.imu_baud)
+            runner = LiveRunner(
+                clf,
+                config,
+                can_driver,
+                imu_driver,
+                writer=writer,
+                sinks=sinks,
+                speed=speed,
+                send_status=not args.no_status_frame,
+                model_name=Path(args.model).name,
+            )
             runner.start()
         except BaseException:
-            if writer is not None:
-                writer.close()  # a finished (empty) file, not a broken one
+            _discard(writer, partial)
             raise
+        if partial is not None:  # started: the file takes its name (an older one goes now)
+            os.replace(partial, args.output)
         try:
             if sim is not None:
                 sim.start()

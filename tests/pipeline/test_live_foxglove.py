@@ -79,6 +79,9 @@ def test_foxglove_address():
     assert "ws://127.0.0.1:8765" in local and "not only this computer" not in local
     # another address only when named, and then said
     assert "listening on 0.0.0.0" in serve_line(FoxgloveView("0.0.0.0", 8765, **common))
+    # an IPv6 literal in brackets, so that the URL can be pasted (RFC 3986)
+    six = serve_line(FoxgloveView("::1", 8765, **common))
+    assert "ws://[::1]:8765" in six and "not only this computer" not in six
 
 
 def test_live_sim_every_channel_received_and_decoded(model, vehicle):
@@ -214,21 +217,24 @@ def test_layout_file_is_the_sdk_built_layout_of_the_view_topics():
 
 
 def test_cli_foxglove_address_in_use_is_one_line(model_path, tmp_path, capsys):
-    from mcap.reader import make_reader
-
+    """A port in use: one line; the session never started, so -o is left as it was (an
+    older recording there untouched, no new file where there was none)."""
     from tracksense.pipeline.cli import main
 
+    old = tmp_path / "old.mcap"
+    old.write_bytes(b"an older recording")
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        out = tmp_path / "run.mcap"
-        args = ["live", "--sim", "gravel:8", "--model", str(model_path), "-o", str(out)]
-        assert main([*args, "--foxglove", str(port)]) == 1
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and f"127.0.0.1:{port}" in err[0] and "Traceback" not in err[0]
-    with out.open("rb") as f:  # the recording opened before is a finished file
-        assert make_reader(f).get_summary() is not None
+        for out in (tmp_path / "run.mcap", old):
+            args = ["live", "--sim", "gravel:8", "--model", str(model_path), "-o", str(out)]
+            assert main([*args, "--foxglove", str(port)]) == 1
+            err = capsys.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and f"127.0.0.1:{port}" in err[0] and "Traceback" not in err[0]
+    assert not (tmp_path / "run.mcap").exists()
+    assert old.read_bytes() == b"an older recording"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.mcap"]  # no partial left
 
 
 def test_features_channel_carries_the_physics_estimates(physics_case, vehicle):
