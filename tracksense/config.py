@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from tracksense.errors import ConfigError
+from tracksense.plausibility import check_vehicle_plausibility
 
 __all__ = [
     "STATISTICS_RATE_FRACTION",
@@ -387,6 +388,7 @@ def parse_vehicle_config(text: str, where: str = "<string>") -> VehicleConfig:
         raise ConfigError(f"{where}: not a vehicle config: nested too deeply") from err
     config = build_dataclass(VehicleConfig, data, where, prefix="", skip={"source", "toml_text"})
     config = dataclasses.replace(config, source=where, toml_text=text)
+    check_vehicle_plausibility(config, where)  # unit mistakes (mm for m, mA for A, ...)
     _check_window_lengths(config, where)
     _check_fundamental_band(config, where)
     _check_statistics_bands(config, where)
