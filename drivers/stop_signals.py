@@ -1,4 +1,7 @@
-"""SIGINT / SIGTERM turned into a flag that a main loop polls.
+"""SIGINT / SIGTERM / SIGHUP turned into a flag that a main loop polls.
+
+SIGHUP is what a field session gets when its ssh link drops: it finalises the file as a
+Ctrl-C does, unless the process was started to ignore it (``nohup``), which is kept.
 
 A Python signal handler runs on the main thread between two bytecodes, possibly while that
 thread is inside ``threading.Event.wait`` and holds the event's (non-reentrant) lock. A
@@ -17,7 +20,11 @@ from typing import Any
 
 __all__ = ["STOP_SIGNALS", "StopSignals"]
 
-STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM)
+STOP_SIGNALS: tuple[signal.Signals, ...] = (
+    signal.SIGINT,
+    signal.SIGTERM,
+    *((signal.SIGHUP,) if hasattr(signal, "SIGHUP") else ()),  # POSIX only
+)
 
 
 class StopSignals:
@@ -39,6 +46,8 @@ class StopSignals:
     def install(self) -> StopSignals:
         if self.enabled and threading.current_thread() is threading.main_thread():
             for sig in self.signals:
+                if signal.getsignal(sig) is signal.SIG_IGN and sig != signal.SIGINT:
+                    continue  # ignored on purpose (nohup: SIGHUP), left so
                 self._old[sig] = signal.signal(sig, self._handler)
         return self
 

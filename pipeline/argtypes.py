@@ -40,6 +40,9 @@ MAX_DURATION_S = 7 * 86400.0
 MIN_WINDOW_S = 0.01
 # Playback faster than this no virtual bus or pty carries (400 kHz of IMU frames).
 MAX_SPEED = 1000.0
+# Slow motion beyond this stretches one 10 s window over 17 min of wall time: a typo, not a
+# pace anyone watches (a --speed 1e-9 replay would run for centuries).
+MIN_SPEED = 0.01
 # numpy's SeedSequence takes any non-negative int; 32 bits keep seeds printable and portable.
 MAX_SEED = 2**32 - 1
 # More processes than this many per core only add memory, never speed.
@@ -90,8 +93,10 @@ def window_length(text: str) -> float:
 
 
 def playback_speed(text: str) -> float:
-    """A simulation playback speed: > 0 and at most :data:`MAX_SPEED` times real time."""
+    """A playback speed: from :data:`MIN_SPEED` to :data:`MAX_SPEED` times real time."""
     value = positive_float(text)
+    if value < MIN_SPEED:
+        raise argparse.ArgumentTypeError(f"must be at least {MIN_SPEED:g}: {text!r}")
     if value > MAX_SPEED:
         raise argparse.ArgumentTypeError(f"must be at most {MAX_SPEED:g}: {text!r}")
     return value

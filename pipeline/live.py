@@ -349,7 +349,8 @@ def run_replay(args: argparse.Namespace) -> int:
     model, extras = load_model_file(args.model)
     check_temporal(args.temporal, model, args.model)
     view = None
-    hooks: dict[str, Any] = {"on_decision": _print}
+    said: list[Decision] = []  # what was printed, for the summary of an interrupted replay
+    hooks: dict[str, Any] = {"on_decision": lambda d: (_print(d), said.append(d))}
     if args.foxglove:
         from tracksense.drivers.recording.reader import (
             embedded_vehicle,
@@ -361,7 +362,7 @@ def run_replay(args: argparse.Namespace) -> int:
         embedded = embedded_vehicle(paths[0], vehicle_toml_of(info.metadata))
         view = _start_view(args.foxglove, model, config or embedded or load_vehicle_config())
         hooks = {
-            "on_decision": lambda d: (_print(d), view.on_decision(d)),
+            "on_decision": lambda d: (_print(d), said.append(d), view.on_decision(d)),
             "on_row": view.on_row,
             "on_block": view.on_block,
         }
@@ -380,12 +381,21 @@ def run_replay(args: argparse.Namespace) -> int:
             **hooks,
             **extras,
         )
+    except KeyboardInterrupt:  # Ctrl-C: what was decided so far, as live says it
+        _replay_summary(said, paths, "interrupted after ")
+        return 130
     finally:
         _stop_view(view)
+    _replay_summary(decisions, paths)
+    return 0
+
+
+def _replay_summary(
+    decisions: Sequence[Decision], paths: Sequence[str | Path], how: str = ""
+) -> None:
     valid = sum(d.valid for d in decisions)
     files = " + ".join(str(p) for p in paths)
-    print(f"replay: {len(decisions)} decisions ({valid} valid) from {files}", file=sys.stderr)
-    return 0
+    print(f"replay: {how}{len(decisions)} decisions ({valid} valid) from {files}", file=sys.stderr)
 
 
 def check_temporal(kind: str, model: Any, path: str | Path) -> None:

@@ -10,7 +10,7 @@ import pytest
 from tracksense.drivers.stop_signals import StopSignals
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_handler_takes_no_lock_and_restores(sig: signal.Signals):
     before = signal.getsignal(sig)
     event = threading.Event()
@@ -28,3 +28,16 @@ def test_disabled_installs_nothing():
     with StopSignals(enabled=False) as stops:
         assert signal.getsignal(signal.SIGINT) is before
     assert stops.received is None
+
+
+def test_a_signal_ignored_on_purpose_stays_ignored():
+    """Under nohup SIGHUP is ignored: the session must not start stopping on it."""
+    before = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with StopSignals() as stops:
+            assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+            signal.raise_signal(signal.SIGHUP)
+            assert stops.received is None
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, before)

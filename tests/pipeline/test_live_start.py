@@ -68,3 +68,56 @@ def test_temporal_physics_needs_a_physics_model(corpus, tmp_path, capsys, comman
     assert "--temporal physics needs a physics model" in line and "model.tsm" in line
     if command == "live":
         _untouched(folder)
+
+
+def _first_line_then(argv: list[str], sig: int) -> tuple[int, str, str]:
+    """Run the CLI, wait for its first stdout line (a decision: data, not a clock), send
+    ``sig``; (exit code, first line, stderr)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tracksense.pipeline.cli", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    first = proc.stdout.readline()
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=300)
+    return proc.returncode, first, err
+
+
+def test_ctrl_c_in_a_paced_replay_says_what_was_decided(corpus) -> None:
+    """Ctrl-C: exit 130 and one summary line of the decisions printed so far, as live says
+    its summary (a paced replay at 0.2x: the 3 s recording lasts 15 s, the first decision
+    comes after 5 s of it)."""
+    import signal
+
+    argv = ["replay", str(corpus["rec"]), "--model", str(corpus["model"]), "--realtime"]
+    argv += ["--speed", "0.2", "--window", "1", "--hop", "1"]
+    code, first, err = _first_line_then(argv, signal.SIGINT)
+    assert first.startswith("{"), (first, err)
+    lines = [ln for ln in err.splitlines() if ln.startswith("replay:")]
+    assert code == 130 and len(lines) == 1 and "interrupted after" in lines[0], err
+    assert "Traceback" not in err
+
+
+def test_sighup_finalises_a_live_recording(corpus, tmp_path) -> None:
+    """An ssh link that drops sends SIGHUP: the recording is finished (has its summary),
+    as on Ctrl-C."""
+    import signal
+
+    from mcap.reader import make_reader
+
+    out = tmp_path / "live.mcap"
+    argv = ["live", "--sim", "sand:60", "--model", str(corpus["model"]), "-o", str(out)]
+    argv += ["--window", "1", "--hop", "1", "--speed", "2"]
+    code, first, err = _first_line_then(argv, signal.SIGHUP)
+    assert code == 0 and first.startswith("{"), err
+    with out.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics.message_count > 0

@@ -195,3 +195,16 @@ def test_memory_bombs_are_refused_under_a_memory_cap(corpus, tmp_path):
         done = _capped(argv)
         assert_one_line(done.returncode, done.stderr, argv)
         assert done.returncode in (1, 2) and words in done.stderr, (argv, done.stderr)
+
+
+def test_playback_speed_bounded_below_and_above(corpus) -> None:
+    """A --speed that would stretch the replay over days (1e-9) is a typo: refused, exit 2."""
+    model, rec = str(corpus["model"]), str(corpus["rec"])
+    for value in ("1e-9", "0.001", "1001"):
+        for prefix in (
+            ["replay", rec, "--model", model, "--realtime"],
+            ["live", "--sim", "sand:5", "--model", model],
+        ):
+            assert _parse([*prefix, "--speed", value]) is None, (prefix, value)
+    for value in ("0.01", "0.5", "1000"):
+        assert _parse(["replay", rec, "--model", model, "--realtime", "--speed", value]) is not None
