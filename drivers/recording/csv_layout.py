@@ -447,13 +447,24 @@ def write_run(
     metadata: dict[str, str],
 ) -> None:
     """Read, check and write one run (its ``report.files``); the report says what happened."""
+    from tracksense.drivers.recording import csv_checks
     from tracksense.drivers.recording.blocks import ImportedRun, write_imported
 
     imu_file, motor_file = report.files["imu"], report.files["motors"]
     imu = read_imu_csv(imu_file, layout, report)
+    # unit mistakes against the vehicle file (csv_checks): before anything is written
+    csv_checks.check_rate(
+        imu.t_ns, layout.imu, vehicle, "imu_rate_hz", imu_file.name, "imu", report
+    )
+    csv_checks.check_imu(imu.acc, imu.gyro[:, 2], layout.imu, vehicle, imu_file.name, report)
     motor_table = read_table(motor_file, layout.motors, layout.delimiter)
     t_mot, mot = clean_stream(motor_table, layout.motors, layout, motor_file.name, "motors", report)
+    csv_checks.check_rate(
+        t_mot, layout.motors, vehicle, "motor_rate_hz", motor_file.name, "motors", report
+    )
     speeds = motor_speeds(mot, layout.motors, vehicle.drivetrain.sprocket_radius_m)
+    track = {side: speeds[f"track_speed_{side}"] for side in ("left", "right")}
+    csv_checks.check_motors(mot, track, layout.motors, vehicle, motor_file.name, report)
     motors = MotorBlock(
         t_ns=t_mot,
         current_left=mot["current_left"],
