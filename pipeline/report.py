@@ -66,11 +66,21 @@ def render_report(out_dir: str | Path) -> Path:
     except (OSError, UnicodeDecodeError, ValueError) as err:
         raise ReportError(f"{path}: unreadable metrics file: {err}") from err
     _check(metrics, path)
-    images = _plot(metrics, out)
-    timelines = _timelines(metrics, out)
+    from tracksense.pipeline.figure_fonts import figure_fonts
+
+    with figure_fonts(_figure_texts(metrics), f"{out}: report figures"):
+        images = _plot(metrics, out)
+        timelines = _timelines(metrics, out)
     index = out / INDEX_FILE
     index.write_text(_page(metrics, images, timelines), encoding="utf-8")
     return index
+
+
+def _figure_texts(metrics: dict[str, Any]) -> list[str]:
+    """The labels the figures draw: class names and run names."""
+    timeline = metrics.get("timeline")
+    runs = timeline.get("runs") if isinstance(timeline, dict) else None
+    return [str(c) for c in metrics["classes"]] + [str(r) for r in (runs or {})]
 
 
 def _timelines(metrics: dict[str, Any], out: Path) -> list[tuple[str, str]]:

@@ -8,18 +8,31 @@ metrics.json (:func:`~tracksense.classifiers.evaluation.run_timelines`).
 
 from __future__ import annotations
 
+import hashlib
 import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["TIMELINE_DIR", "timeline_pngs"]
+__all__ = ["TIMELINE_DIR", "timeline_file", "timeline_pngs"]
 
 TIMELINE_DIR = "timeline"
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 
 
+def timeline_file(name: str) -> str:
+    """``timeline/<ASCII part>-<8 hex of SHA-256 of the name>.png``: one file per run name.
+
+    The ASCII part alone maps names that differ only in other characters ('柏油_00',
+    '碎石_00') or in case to one file; the hash keeps them apart, and is the same on every
+    render of the same name.
+    """
+    digest = hashlib.sha256(str(name).encode("utf-8")).hexdigest()[:8]
+    stem = _UNSAFE.sub("_", str(name)).strip("_.")[:48] or "run"
+    return f"{TIMELINE_DIR}/{stem}-{digest}.png"
+
+
 def timeline_pngs(timeline: dict[str, Any], out: Path, plt: Any) -> list[tuple[str, str]]:
-    """Write ``timeline/<run>.png`` under ``out`` for every run; [(run, relative path)]."""
+    """Write :func:`timeline_file` of each run under ``out``; [(run, relative path)]."""
     import numpy as np
 
     classes = [str(c) for c in timeline.get("classes", [])]
@@ -29,7 +42,8 @@ def timeline_pngs(timeline: dict[str, Any], out: Path, plt: Any) -> list[tuple[s
     folder = out / TIMELINE_DIR
     folder.mkdir(parents=True, exist_ok=True)
     colour = {c: plt.get_cmap("tab10")(i % 10) for i, c in enumerate(classes)}
-    written = []
+    written: list[tuple[str, str]] = []
+    used: set[str] = set()
     for name, run in runs.items():
         t = np.asarray(run["t"], dtype=float)
         if t.size == 0:
@@ -53,7 +67,10 @@ def timeline_pngs(timeline: dict[str, Any], out: Path, plt: Any) -> list[tuple[s
         bottom.set_xlabel("time in run [s]")
         bottom.legend(loc="upper right", fontsize=7, ncol=min(len(classes), 5))
         fig.tight_layout()
-        rel = f"{TIMELINE_DIR}/{_UNSAFE.sub('_', str(name)) or 'run'}.png"
+        rel = timeline_file(str(name))
+        if rel.lower() in used:  # a clash of 8 hex digits: keep the figures apart anyway
+            rel = rel.replace(".png", f"-{len(written)}.png")
+        used.add(rel.lower())
         fig.savefig(out / rel, dpi=80)
         plt.close(fig)
         written.append((str(name), rel))
