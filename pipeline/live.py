@@ -427,6 +427,27 @@ def _discard(writer: Any, partial: Path | None) -> None:
         partial.unlink(missing_ok=True)
 
 
+def _sim_schedule(
+    args: argparse.Namespace, config: VehicleConfig
+) -> list[tuple[str, float]] | None:
+    """The ``--sim`` schedule, checked before anything opens (its terrains known, the
+    simulation within budget), or None on the vehicle."""
+    if not args.sim:
+        return None
+    if args.imu_port or args.can_interface or args.can_channel:
+        raise TracksenseError("--sim brings its own bus and port; drop --imu-port/--can-*")
+    from tracksense.pipeline.simulate.run import check_simulation_budget
+    from tracksense.pipeline.simulate.terrain import get_terrain
+
+    schedule = parse_schedule(args.sim)
+    for name, _ in schedule:
+        get_terrain(name)
+    # the simulated vehicle computes the whole schedule up front
+    seconds = sum(s for _, s in schedule)
+    check_simulation_budget(config, seconds, runs=1, workers=1, out=args.output or ".")
+    return schedule
+
+
 def run_live(args: argparse.Namespace) -> int:
     from tracksense.config import load_vehicle_config
     from tracksense.drivers.can_driver import CanDriver
@@ -435,19 +456,8 @@ def run_live(args: argparse.Namespace) -> int:
     from tracksense.drivers.stop_signals import StopSignals
     from tracksense.pipeline.live_runner import LiveRunner
 
-    if args.sim and (args.imu_port or args.can_interface or args.can_channel):
-        raise TracksenseError("--sim brings its own bus and port; drop --imu-port/--can-*")
-    schedule = parse_schedule(args.sim) if args.sim else None
     config = load_vehicle_config(args.config)
-    if schedule:  # the simulated vehicle computes the whole schedule up front
-        from tracksense.pipeline.simulate.run import check_simulation_budget
-        from tracksense.pipeline.simulate.terrain import get_terrain
-
-        for name, _ in schedule:
-            get_terrain(name)  # an unknown terrain: one line before anything opens
-
-        seconds = sum(s for _, s in schedule)
-        check_simulation_budget(config, seconds, runs=1, workers=1, out=args.output or ".")
+    schedule = _sim_schedule(args, config)
     model, extras = load_model_file(args.model)
     check_temporal(args.temporal, model, args.model)
     speed = args.speed if schedule else 1.0

@@ -159,16 +159,7 @@ def replay_recording(
 
     paths = replay_paths(path)
     path = paths[0]
-    probe = open_stream(path, on_warning=_quiet)  # the real pass warns
-    lacking = [
-        p
-        for i, p in enumerate(paths)
-        if not _has_raw_streams(p, probe if i == 0 else open_stream(p, on_warning=_quiet))
-    ]
-    has_raw = not lacking
-    if source == "raw" and not has_raw:
-        raise TracksenseError(f"{lacking[0]}: no raw CAN + serial streams to replay")
-    use_raw = source == "raw" or (source == "auto" and has_raw)
+    probe, use_raw = _choose_source(paths, source)
     out: list[Decision] = []
 
     def emit(decisions: list[Decision]) -> None:
@@ -229,6 +220,23 @@ def replay_recording(
     emit(clf.finish())
     _refuse_no_window(paths, out, clf)
     return out
+
+
+def _choose_source(paths: Sequence[str | Path], source: str) -> tuple[Any, bool]:
+    """The first file's stream (a probe: the real pass warns) and whether to replay the raw
+    streams: ``"raw"`` (refused when a file lacks them), ``"decoded"``, or ``"auto"`` (raw
+    when every file has both raw streams)."""
+    from tracksense.drivers.recording.reader import open_stream
+
+    probe = open_stream(paths[0], on_warning=_quiet)
+    lacking = [
+        p
+        for i, p in enumerate(paths)
+        if not _has_raw_streams(p, probe if i == 0 else open_stream(p, on_warning=_quiet))
+    ]
+    if source == "raw" and lacking:
+        raise TracksenseError(f"{lacking[0]}: no raw CAN + serial streams to replay")
+    return probe, source == "raw" or (source == "auto" and not lacking)
 
 
 def _refuse_no_window(
