@@ -21,6 +21,7 @@ with ``invalid_window`` and is never classified.
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import operator
 import time
@@ -436,6 +437,23 @@ class LiveClassifier:
         # latency bookkeeping, after the decision's timing: the window's last sample
         d.last_sample_ns = self._last_sample_ns(d.t_ns)
         return d
+
+    def rehearse(self, row: dict[str, Any], *, gated: bool = True) -> None:
+        """A throwaway decision on ``row`` (a warm-up): the code of a window's, on a copy
+        of the filter; ``gated=False``: as if the gate passed it (a synthetic window is far
+        from every training window). The counts, the last window's features, the row sink,
+        the gate and the origin are left as they were."""
+        saved = self.filter, self.counts, self.last_x, self.row_sink, self.gate, self.t0_ns
+        self.filter, self.counts = copy.deepcopy(self.filter), dict(self.counts)
+        self.row_sink = None
+        self.gate = self.gate if gated else None
+        if self.t0_ns is None:
+            self.t0_ns = 0
+        try:
+            d = self._decision(row)
+            self._last_sample_ns(d.t_ns)
+        finally:
+            self.filter, self.counts, self.last_x, self.row_sink, self.gate, self.t0_ns = saved
 
     def model_row(self, row: dict[str, Any]) -> np.ndarray:
         """The window's features in the runtime model's order (NaN where the row has none):

@@ -27,10 +27,20 @@ if TYPE_CHECKING:
     from tracksense.features.window_warm import FeatureWarmer
     from tracksense.pipeline.live_core import LiveClassifier
 
-__all__ = ["MAX_RATE_RATIO", "USUAL_NAN_GROUPS", "WindowWarmer", "warm_gate", "warm_start"]
+__all__ = [
+    "MAX_RATE_RATIO",
+    "REHEARSALS",
+    "USUAL_NAN_GROUPS",
+    "WindowWarmer",
+    "warm_gate",
+    "warm_start",
+]
 
 # A measured rate above this many times the vehicle file's: no feature warm-up at it
 MAX_RATE_RATIO = 2.0
+# Throwaway decisions before data comes: more than the calls after which CPython (3.11+)
+# specializes a function's bytecode (8)
+REHEARSALS = 12
 
 # Feature families a valid window often lacks, by its manoeuvre: no turn long enough (no
 # equivalent track), no straight run (no mu_R), no current peak. Their NaN patterns are
@@ -82,6 +92,13 @@ def warm_start(clf: LiveClassifier) -> None:
     for x in [*xs, np.full(len(clf.features), math.nan), np.zeros(len(clf.features))]:
         with contextlib.suppress(Exception):  # real windows report it
             scratch.update([math.exp(v) for v in clf.runtime.log_proba_row(x)], True)
+    # the whole decision path, its record and bookkeeping included, past the calls after
+    # which CPython specializes a function's bytecode: the first window ran it unspecialized
+    # (decision CPU p99 set by that window, its part outside gate/model/filter ~3x)
+    for k in range(REHEARSALS if rows else 0):
+        for gated in (True, False):  # the gate's verdict on the row, and a classified row
+            with contextlib.suppress(Exception):
+                clf.rehearse(rows[k % len(rows)], gated=gated)
 
 
 class WindowWarmer:
@@ -89,9 +106,9 @@ class WindowWarmer:
 
     :meth:`run`: the window feature code on synthetic data at the streams' rates (made
     once, :class:`~tracksense.features.window_warm.FeatureWarmer`), then the gate, the
-    runtime model and a copy of the filter on the last classified window's features (zeros
-    before one). Its caller holds the classifier's lock: the runtime model computes in
-    preallocated arrays.
+    runtime model and a copy of the filter on the last classified window's features (the
+    synthetic window's before one). Its caller holds the classifier's lock: the runtime
+    model computes in preallocated arrays.
 
     Parameters
     ----------
@@ -109,7 +126,7 @@ class WindowWarmer:
         )
         self._rates = (cfg.sensors.imu_rate_hz, cfg.sensors.motor_rate_hz)
         self._scratch = copy.deepcopy(clf.filter) if clf.runtime is not None else None
-        self._zeros = np.zeros(len(clf.features))
+        self._before = np.zeros(len(clf.features))  # decided on before the first window
         self.runs = 0
 
     def _features_at(self, rates: tuple[float, float]) -> FeatureWarmer | None:
@@ -137,10 +154,13 @@ class WindowWarmer:
             self.features = self._features_at(rates)
         if self.features is not None:
             with contextlib.suppress(Exception):
-                self.features.run()
+                cols = self.features.run()
+                if clf.last_x is None:  # before the first window: the synthetic one's
+                    # features (a window's NaN pattern and tree paths, not all-zero ones)
+                    self._before = clf.model_row({k: v[0] for k, v in cols.items()})
         if stop is not None and stop():
             return
-        x = clf.last_x if clf.last_x is not None else self._zeros
+        x = clf.last_x if clf.last_x is not None else self._before
         with contextlib.suppress(Exception):
             if clf.gate is not None:
                 names = clf.gate.feature_names

@@ -725,7 +725,8 @@ def test_a_runner_that_fails_to_start_leaves_the_process_as_it_was(vehicle, mode
 
 def test_the_window_warmer_changes_no_row_or_decision(vehicle, model, training_table, tmp_path):
     """A throwaway window of features and decision before every block (far more often than
-    the runner's once per window end) leaves every row and decision as without it."""
+    the runner's once per window end), after the start-up warm-up's throwaway decisions,
+    leaves every row and decision as without them."""
     from tracksense.classifiers.gate import DistanceGate
     from tracksense.classifiers.persistence import save_model
     from tracksense.classifiers.runtime import load_runtime_gate
@@ -751,6 +752,9 @@ def test_the_window_warmer_changes_no_row_or_decision(vehicle, model, training_t
         rows: list[dict] = []
         clf.row_sink = rows.append
         warmer = WindowWarmer(clf) if warm else None
+        if warm:  # the start-up warm-up too: throwaway decisions on synthetic windows
+            clf.warm_up()
+            assert not any(clf.counts.values()) and clf.last_x is None and not rows
         out = []
         for a in np.arange(0.0, rec.duration_s + 0.5, 0.5):  # half-second blocks, in order
             for stream, df, cols in ((STREAM_IMU, rec.imu, imu_cols),
