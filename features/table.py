@@ -34,10 +34,12 @@ __all__ = [
     "META_COLUMNS",
     "PAPER_FEATURES",
     "SETTINGS_KEY",
+    "UNKNOWN_LABEL",
     "TableSettings",
     "attach_settings",
     "band_column",
     "check_learnable",
+    "label_problem",
     "merge_settings",
     "read_table_settings",
     "rows_to_frame",
@@ -48,6 +50,12 @@ __all__ = [
     "table_windowing",
     "validate_table",
 ]
+
+# The live loop's and evaluate's answer for a window it does not classify (out of
+# distribution, stale, invalid): a class of that name could not be told from it.
+UNKNOWN_LABEL = "unknown"
+# t_end - t_start of windows of one length agree to this share (the models' own tolerance)
+WINDOW_TOLERANCE = 0.02
 
 HARMONIC_ORDERS = (1, 3, 5, 7)
 IMU_AXES = ("ax", "ay", "az", "gx", "gy", "gz")
@@ -261,11 +269,33 @@ def check_learnable(table: Any, label_column: str = "label") -> None:
             f"no usable feature: all {len(numeric)} feature columns are NaN in every window"
         )
     classes = sorted({str(v) for v in table[label_column]})
+    for c in classes:
+        problem = label_problem(c)
+        if problem is not None:
+            n = int((table[label_column].astype(str) == c).sum())
+            raise FeatureError(f"feature table label {c!r} ({n} windows) {problem}")
     if len(classes) < 2:
         shown = repr(classes[0]) if classes else "none"
         raise FeatureError(
             f"feature table has a single class ({shown}): a classifier needs >= 2 classes"
         )
+
+
+def label_problem(label: str) -> str | None:
+    """Why ``label`` cannot name a terrain class (the end of a one-line error), or None.
+
+    Refused: a blank label (it prints as nothing; an empty one marks an unlabelled window)
+    and :data:`UNKNOWN_LABEL` in any case (the JSON lines, the Foxglove panel and the
+    report could not tell that class from the answer for a window not classified).
+    """
+    if not label.strip():
+        return "is blank: a class needs a name (an empty label marks an unlabelled window)"
+    if label.strip().casefold() == UNKNOWN_LABEL:
+        return (
+            f"is the answer {UNKNOWN_LABEL!r} of a window not classified (out of distribution, "
+            "stale, invalid): name the class otherwise"
+        )
+    return None
 
 
 def _first(names: Sequence[str], n: int = 3) -> str:
@@ -518,7 +548,8 @@ def table_windowing(table: Any) -> dict[str, float] | None:
     of ``t_end - t_start`` and of the steps of ``t_start`` within a recording, and the
     context length k that explains its ``ctx_`` columns
     (:func:`~tracksense.features.context.infer_context_windows`; absent if none does).
-    None without window-time columns.
+    None without window-time columns; a FeatureError (one line) when the inferred window
+    lengths disagree (a table of several lengths concatenated).
     """
     settings = table_settings(table)
     if settings is not None:
@@ -528,7 +559,7 @@ def table_windowing(table: Any) -> dict[str, float] | None:
     if not all(c in getattr(table, "columns", ()) for c in ("t_start", "t_end")) or not len(table):
         return None
     length = (table["t_end"] - table["t_start"]).to_numpy(dtype=float)
-    out: dict[str, Any] = {"window_s": float(np.nanmedian(length))}
+    out: dict[str, Any] = {"window_s": _one_window_length(length)}
     if "recording" in table.columns:
         ordered = table.sort_values("t_start", kind="stable")
         steps = ordered.groupby("recording", sort=False)["t_start"].diff().to_numpy(dtype=float)
@@ -539,6 +570,29 @@ def table_windowing(table: Any) -> dict[str, float] | None:
     if k is not None:
         out["context_windows"] = k
     return out
+
+
+def _one_window_length(length: np.ndarray) -> float:
+    """The window length [s] of windows ``t_end - t_start``: their median, or a one-line
+    error when they disagree beyond :data:`WINDOW_TOLERANCE` (tables of two window
+    lengths concatenated: taken as the median, the others' features would mean another
+    thing)."""
+    ok = length[np.isfinite(length)]
+    if not ok.size:
+        return float("nan")
+    median = float(np.median(ok))
+    if np.all(np.abs(ok - median) <= WINDOW_TOLERANCE * abs(median)):
+        return median
+    values, counts = np.unique(np.round(ok, 3), return_counts=True)
+    order = np.argsort(-counts, kind="stable")
+    shown = [f"{counts[i]} of {values[i]:g} s" for i in order[:3]]
+    shown[0] = shown[0].replace(" of ", " windows of ", 1)
+    more = f" (and {len(values) - 3} more lengths)" if len(values) > 3 else ""
+    raise FeatureError(
+        f"feature table mixes window lengths (t_end - t_start: {', '.join(shown)}{more}) "
+        "and carries no extraction settings: one table holds one window length (extract "
+        "each length to its own table)"
+    )
 
 
 def table_digest(table: Any) -> str:

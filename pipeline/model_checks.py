@@ -1,4 +1,5 @@
-"""Whether a trained model fits this run: its features, windowing and statistics bands.
+"""Whether a trained model fits this run: its features, windowing and statistics bands;
+and the vehicle a model is trained with (:func:`training_vehicle`).
 
 Each check raises a one-line :class:`~tracksense.errors.FeatureError` naming what differs
 and how to fix it; the live loop and replay run them before the first sample.
@@ -7,11 +8,12 @@ and how to fix it; the live loop and replay run them before the first sample.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 from tracksense.config import VehicleConfig
-from tracksense.errors import FeatureError
+from tracksense.errors import FeatureError, TracksenseError
 from tracksense.features.context import PREFIX as CONTEXT_PREFIX
 from tracksense.features.context import context_columns
 from tracksense.features.table import FEATURE_COLUMNS, TableSettings, statistics_mismatch
@@ -22,7 +24,9 @@ __all__ = [
     "check_statistics",
     "check_windowing",
     "model_features",
+    "table_vehicle",
     "trained_vehicles",
+    "training_vehicle",
     "uses_context",
 ]
 
@@ -145,3 +149,76 @@ def check_model(
             f"run is vehicle {config.name!r} with {window_s:g} s windows: use a model trained "
             f"on {config.name} recordings (first difference: {err})"
         ) from err
+
+
+def table_vehicle(settings: dict[str, Any] | None) -> tuple[list[str], list[str]]:
+    """The vehicle names and config digests of a table's settings (several: mixed)."""
+
+    def split(key: str) -> list[str]:
+        items = str((settings or {}).get(key, "")).split(",")
+        return list(dict.fromkeys(x.strip() for x in items if x.strip()))
+
+    return split("vehicle"), split("config_digest")
+
+
+def training_vehicle(
+    source: str | None,
+    settings: dict[str, Any] | None = None,
+    *,
+    command: str = "train",
+    classifier: str = "",
+) -> Any:
+    """The vehicle: ``--config``, else the bundled one the table was extracted with (its
+    config digest), else the default.
+
+    The physics bank's forward models are the vehicle's: it refuses a table of a vehicle
+    not bundled without ``--config``, a table of several configs without it, and ``--config`` of
+    another vehicle than the table's (another version of the table's own vehicle file,
+    same name, is how a corrected config is used). The others take only the decision
+    dwell from the vehicle: another vehicle's is one warning line naming both, as
+    ``extract`` says it.
+    """
+    from tracksense.config import bundled_vehicles, load_vehicle_config
+
+    names, digests = table_vehicle(settings)
+    theirs = f"vehicle {', '.join(map(repr, names))} (config {', '.join(digests) or '?'})"
+    if source:
+        config = load_vehicle_config(source)
+        if names and config.name not in names and config.digest not in digests:
+            given = f"--config is vehicle {config.name!r} ({config.digest})"
+            if classifier == "physics":
+                raise TracksenseError(
+                    f"the table was extracted with {theirs} but {given}: the physics bank "
+                    f"would model {names[0]}'s data with {config.name}'s constants; give the "
+                    "table's own vehicle (or no --config)"
+                )
+            print(
+                f"tracksense {command}: warning: the table was extracted with {theirs} but "
+                f"{given}: the decision dwell (classification.terrain_dwell_s) is {config.name}'s",
+                file=sys.stderr,
+            )
+        return config
+    if classifier == "physics" and len(digests) > 1:
+        raise TracksenseError(
+            f"the table was extracted with {theirs}: the physics bank models one vehicle "
+            "config (give it with --config, or use one vehicle's table)"
+        )
+    if len(digests) != 1:  # no settings, or recordings of several configs
+        return None
+    for name in bundled_vehicles():
+        config = load_vehicle_config(name)
+        if config.digest == digests[0]:
+            return config
+    vehicle = (settings or {}).get("vehicle", "")
+    default = load_vehicle_config(None)
+    if classifier == "physics":
+        raise TracksenseError(
+            f"the table was extracted with vehicle {vehicle!r} (config {digests[0]}), not a "
+            "bundled one: give its file with --config (the physics bank models that vehicle)"
+        )
+    print(
+        f"tracksense {command}: note: the table was extracted with vehicle {vehicle!r} (config "
+        f"{digests[0]}); its decision dwell is taken from {default.name!r} (--config to choose)",
+        file=sys.stderr,
+    )
+    return None

@@ -87,42 +87,6 @@ def make_classifier(
     return TemperatureScaledClassifier(model, group_split=calibrate_for == "run", dwell_s=dwell)
 
 
-def _vehicle(
-    source: str | None,
-    settings: dict[str, Any] | None = None,
-    *,
-    command: str = "train",
-    classifier: str = "",
-) -> Any:
-    """The vehicle: ``--config``, else the bundled one the table was extracted with (its
-    config digest), else the default; the physics bank, whose forward models are the
-    vehicle's, refuses a table of another vehicle without ``--config``."""
-    from tracksense.config import bundled_vehicles, load_vehicle_config
-
-    if source:
-        return load_vehicle_config(source)
-    digests = [d for d in str((settings or {}).get("config_digest", "")).split(",") if d]
-    if len(digests) != 1:  # no settings, or recordings of several configs
-        return None
-    for name in bundled_vehicles():
-        config = load_vehicle_config(name)
-        if config.digest == digests[0]:
-            return config
-    vehicle = (settings or {}).get("vehicle", "")
-    default = load_vehicle_config(None)
-    if classifier == "physics":
-        raise TracksenseError(
-            f"the table was extracted with vehicle {vehicle!r} (config {digests[0]}), not a "
-            "bundled one: give its file with --config (the physics bank models that vehicle)"
-        )
-    print(
-        f"tracksense {command}: note: the table was extracted with vehicle {vehicle!r} (config "
-        f"{digests[0]}); its decision dwell is taken from {default.name!r} (--config to choose)",
-        file=sys.stderr,
-    )
-    return None
-
-
 def _reads_context(classifier: str, features: str | None) -> bool:
     """Whether a classifier's inputs may include causal-context (``ctx_``) columns."""
     from tracksense.features.context import PREFIX
@@ -134,10 +98,19 @@ def _reads_context(classifier: str, features: str | None) -> bool:
     return not isinstance(features, str) and any(str(f).startswith(PREFIX) for f in features)
 
 
+# Columns every fit reads: the class, the window times (calibration's decision floor, the
+# HMM, the report's timelines, an inferred windowing) and validity (without it the invalid
+# windows of an extract would be fitted as valid; a table of one's own marks its windows).
+# ``maneuver`` is description only (no fit reads it); ``recording`` is checked by what
+# needs runs (cv='run' refuses, train notes its window-level calibration).
+REQUIRED_COLUMNS = ("label", "t_start", "t_end", "valid")
+
+
 def _labelled_rows(table: Any) -> Any:
     """Labelled windows, valid or not (the filter steps over the invalid ones)."""
-    if "label" not in table.columns:
-        raise FeatureError("feature table lacks column(s): label")
+    missing = [c for c in REQUIRED_COLUMNS if c not in table.columns]
+    if missing:
+        raise FeatureError(f"feature table lacks column(s): {', '.join(missing)}")
     return table[table["label"].astype(str).str.len() > 0].reset_index(drop=True)
 
 
@@ -175,10 +148,12 @@ def training_rows(table: Any) -> Any:
         mixed = mixed_windows_left_out(table)
         why = f" ({mixed} spanning a label change left out)" if mixed else ""
         raise FeatureError(f"feature table has no valid labelled window to learn from{why}")
-    from tracksense.features.table import check_learnable
+    from tracksense.features.table import check_learnable, table_settings, table_windowing
 
     rows = drop_label_columns(rows)
     check_learnable(rows)  # no feature, a string or inf feature, one class: one line
+    if table_settings(table) is None:  # inferred: one window length (or one line)
+        table_windowing(labelled)
     return rows
 
 
@@ -350,7 +325,11 @@ def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("table", help="features.parquet or .csv (from 'tracksense extract')")
     p.add_argument("--classifier", choices=CLASSIFIERS, required=True, help="model to fit")
     p.add_argument("--features", choices=("paper", "full"), help="bayesnet feature preset")
-    p.add_argument("--config", help="vehicle TOML (physics classifier; default: seed-002)")
+    p.add_argument(
+        "--config",
+        help="vehicle TOML or bundled name (default: the table's own vehicle, by its config "
+        "digest); the physics bank models it, the others take its decision dwell",
+    )
     p.add_argument("--no-calibration", action="store_true", help="skip temperature scaling")
     p.add_argument(
         "--no-gate",
@@ -370,7 +349,11 @@ def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("table", help="features.parquet or .csv")
     p.add_argument("--classifier", choices=CLASSIFIERS, required=True, help="model to fit")
     p.add_argument("--features", choices=("paper", "full"), help="bayesnet feature preset")
-    p.add_argument("--config", help="vehicle TOML (physics classifier)")
+    p.add_argument(
+        "--config",
+        help="vehicle TOML or bundled name (default: the table's own vehicle, by its config "
+        "digest); the physics bank models it, the HMM's persistence uses its dwell",
+    )
     p.add_argument(
         "--cv",
         choices=("run", "window"),
@@ -428,11 +411,13 @@ def run_train(args: argparse.Namespace) -> int:
     from tracksense.classifiers.persistence import save_model
     from tracksense.pipeline.console import WarningsOnce, fold_bar
     from tracksense.pipeline.extract import read_table
+    from tracksense.pipeline.model_checks import training_vehicle
 
     full = read_table(args.table)
     table, mixed = training_rows(full), mixed_windows_left_out(full)
     settings = _settings_note("train", full, args.table)
-    vehicle = _vehicle(args.config, settings, command="train", classifier=args.classifier)
+    vehicle = training_vehicle(args.config, settings, command="train", classifier=args.classifier)
+    _note_window_folds(table, calibrated=not args.no_calibration, gate=not args.no_gate)
     model = make_classifier(
         args.classifier,
         vehicle=vehicle,
@@ -465,6 +450,7 @@ def run_train(args: argparse.Namespace) -> int:
         gate=gate,
     )
     classes = [str(c) for c in model.classes_]
+    shown = ", ".join(map(repr, classes))  # quoted: a label may hold ", "
     if args.json:
         from tracksense.classifiers.persistence import read_manifest
 
@@ -483,10 +469,30 @@ def run_train(args: argparse.Namespace) -> int:
         return 0
     left_out = f" ({mixed} spanning a label change left out)" if mixed else ""
     print(
-        f"{args.classifier}: {len(table)} windows{left_out}, classes {', '.join(classes)}, "
+        f"{args.classifier}: {len(table)} windows{left_out}, classes {shown}, "
         f"{fit_s:.1f} s -> {path}"
     )
     return 0
+
+
+def _note_window_folds(rows: Any, *, calibrated: bool, gate: bool) -> None:
+    """One note when calibration and the gate cannot be fitted on held-out runs (no
+    recording column, or one recording): their window-level fit is optimistic, a run's
+    windows overlap and share its payload, moisture and track tension."""
+    runs = rows["recording"].nunique() if "recording" in rows.columns else 0
+    if runs >= 2 or not (calibrated or gate):
+        return
+    what = "no recording column" if "recording" not in rows.columns else "1 recording"
+    fitted = []
+    if calibrated:
+        fitted.append("calibration on window-level folds (no decision floor)")
+    if gate:
+        fitted.append("the gate's threshold on the training windows")
+    print(
+        f"tracksense train: note: the table has {what}: {' and '.join(fitted)}, not on "
+        "held-out runs (optimistic: a run's windows share its conditions)",
+        file=sys.stderr,
+    )
 
 
 def _figures(m: dict[str, Any]) -> str:
@@ -518,6 +524,7 @@ def _provenance(table: Any, source: str, settings: dict[str, Any] | None) -> dic
 def run_evaluate(args: argparse.Namespace) -> int:
     from tracksense.pipeline.console import WarningsOnce, fold_bar
     from tracksense.pipeline.extract import read_table
+    from tracksense.pipeline.model_checks import training_vehicle
     from tracksense.pipeline.report import write_report
 
     if args.p_stay is not None and args.temporal != "hmm":
@@ -533,7 +540,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
             cv=args.cv,
             folds=args.folds,
             seed=args.seed,
-            vehicle=_vehicle(args.config, settings, command="evaluate", classifier=args.classifier),
+            vehicle=training_vehicle(
+                args.config, settings, command="evaluate", classifier=args.classifier
+            ),
             features=args.features,
             calibrated=not args.no_calibration,
             gate=not args.no_gate,

@@ -147,7 +147,7 @@ def test_the_vehicle_is_the_one_the_table_was_extracted_with(capsys):
     refused by the physics bank, which models the vehicle, and noted by the others."""
     from tracksense.config import load_vehicle_config
     from tracksense.errors import TracksenseError
-    from tracksense.pipeline.train import _vehicle
+    from tracksense.pipeline.model_checks import training_vehicle as _vehicle
 
     husky = load_vehicle_config("husky")
     settings = {"vehicle": husky.name, "config_digest": husky.digest}
