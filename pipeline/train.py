@@ -532,6 +532,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
     table = read_table(args.table)
     _check_folds(training_rows(table), args.folds, args.cv)
     settings = _settings_note("evaluate", table, args.table)
+    vehicle = training_vehicle(
+        args.config, settings, command="evaluate", classifier=args.classifier
+    )
     bar = fold_bar("evaluate", args.folds, args.quiet)
     with WarningsOnce("evaluate"), bar:
         metrics = evaluate_table(
@@ -540,9 +543,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
             cv=args.cv,
             folds=args.folds,
             seed=args.seed,
-            vehicle=training_vehicle(
-                args.config, settings, command="evaluate", classifier=args.classifier
-            ),
+            vehicle=vehicle,
             features=args.features,
             calibrated=not args.no_calibration,
             gate=not args.no_gate,
