@@ -13,7 +13,20 @@ from tracksense.drivers.recording.recovery import (
 from tracksense.drivers.recording.topics import DECODED_TOPICS
 from tracksense.errors import RecordingError
 
-__all__ = ["format_report", "run_inspect"]
+__all__ = ["data_duration_s", "format_report", "run_inspect"]
+
+
+def data_duration_s(report: RecordingReport) -> float:
+    """The recording's duration as ``label`` and ``read_recording`` take it: its first IMU
+    or motor sample to the latest of their last samples plus one mean sample period
+    (:mod:`tracksense.drivers.recording.segments`); the span of all records without them."""
+    from tracksense.drivers.recording.segments import stream_end_s
+
+    decoded = [s for s in report.streams if s.topic in DECODED_TOPICS and s.samples]
+    if not decoded:
+        return report.duration_s
+    end = max(stream_end_s(s.first_s, s.last_s, s.samples) for s in decoded)
+    return end - min(s.first_s for s in decoded)
 
 
 def format_report(report: RecordingReport) -> str:
@@ -60,11 +73,13 @@ def run_inspect(args: argparse.Namespace) -> int:
         if not args.output:
             raise RecordingError("--recover needs -o FIXED.mcap")
         report = recover_recording(args.file, args.output)
+        report.duration_s = data_duration_s(report)
         print(f"recovered {report.duration_s:.3f} s in {report.chunks} chunks -> {args.output}")
         return 0
     if args.output:
         raise RecordingError("-o is the output of --recover; without --recover it means nothing")
     report = inspect_recording(args.file)
+    report.duration_s = data_duration_s(report)  # the one definition, not the records' span
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
     else:

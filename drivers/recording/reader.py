@@ -98,7 +98,16 @@ class Recording:
 
     @property
     def duration_s(self) -> float:
-        ends = [float(df["t"].iloc[-1]) for df in (self.imu, self.motors) if len(df)]
+        """Origin to the end of the data: the last IMU or motor sample plus one mean sample
+        period of its stream (the duration ``inspect`` and ``label`` quote, see
+        :mod:`~tracksense.drivers.recording.segments`)."""
+        from tracksense.drivers.recording.segments import stream_end_s
+
+        ends = [
+            stream_end_s(float(df["t"].iloc[0]), float(df["t"].iloc[-1]), len(df))
+            for df in (self.imu, self.motors)
+            if len(df)
+        ]
         return max(ends, default=0.0)
 
     @property

@@ -7,6 +7,12 @@ start (its first IMU or motor sample, the origin every reader uses)::
     0,42.5,asphalt
     42.5,90,gravel
 
+A recording's **duration** is, everywhere (``inspect``, ``label``,
+``read_recording().duration_s``), from its origin to the end of its data: the latest IMU or
+motor stream's last sample plus one mean sample period of that stream (N samples at period T
+stand for N T seconds: a 60 s run at 100 Hz is 6000 samples, 0-59.99 s, and lasts 60 s);
+:func:`stream_end_ns` is that end. A segment may end at the duration, not after it.
+
 The header is required (columns in any order; further columns, e.g. notes, are ignored).
 Rows are sorted by time, do not overlap, have finite times with ``0 <= t_start < t_end``
 and a non-empty label; anything else is refused with one line naming the row.
@@ -14,7 +20,8 @@ and a non-empty label; anything else is refused with one line naming the row.
 In a recording the segments become ``/terrain/label`` messages: the segment's label at its
 ``t_start``, and a **gap marker** (a label message with the empty label ``""``) wherever the
 segments leave time uncovered: at the recording start when the first segment begins later,
-between two segments that do not touch, and at the end of the last segment. A gap means *no
+between two segments that do not touch, and at the end of the last segment when data follows
+it (a remainder holding no sample, i.e. shorter than one sample period, is no gap). A gap means *no
 terrain known*: windows in a gap get no label (``""``, left out of training and scoring), and
 windows overlapping a gap and a segment are marked as spanning a change
 (:mod:`tracksense.features.labels`).
@@ -46,6 +53,7 @@ __all__ = [
     "recording_span",
     "segment_label_messages",
     "stream_end_ns",
+    "stream_end_s",
     "write_segments",
 ]
 
@@ -191,9 +199,16 @@ def _ns(t_s: float) -> int:
     return round(t_s * 1e9)
 
 
-def segment_label_messages(segments: Sequence[Segment], origin_ns: int) -> list[tuple[int, str]]:
+def segment_label_messages(
+    segments: Sequence[Segment], origin_ns: int, *, last_sample_ns: int | None = None
+) -> list[tuple[int, str]]:
     """The label messages ``(t_ns, label)`` of ``segments``, gap markers included, in time
-    order; ``origin_ns`` is the recording start (its first IMU or motor sample)."""
+    order; ``origin_ns`` is the recording start (its first IMU or motor sample).
+
+    With ``last_sample_ns`` (the recording's last IMU or motor sample), the gap marker after
+    the last segment is written only when a sample lies at or after its end: a remainder with
+    no sample in it (shorter than one sample period) labels nothing and is no gap.
+    """
     out: list[tuple[int, str]] = []
     end = 0
     for seg in segments:
@@ -202,7 +217,8 @@ def segment_label_messages(segments: Sequence[Segment], origin_ns: int) -> list[
             out.append((origin_ns + end, GAP_LABEL))
         out.append((origin_ns + a, seg.label))
         end = b
-    out.append((origin_ns + end, GAP_LABEL))
+    if last_sample_ns is None or origin_ns + end <= last_sample_ns:
+        out.append((origin_ns + end, GAP_LABEL))
     return out
 
 
@@ -231,11 +247,13 @@ METADATA_SEGMENTS = "tracksense.segments"  # metadata record of a copy labelled 
 
 @dataclass(frozen=True)
 class RecordingSpan:
-    """A recording's time base: its origin (first IMU or motor sample) and the end of its
-    data (the last sample plus one mean sample period of its stream) [ns]."""
+    """A recording's time base: its origin (first IMU or motor sample), the end of its
+    data (the last sample plus one mean sample period of its stream) and its last IMU or
+    motor sample [ns]; ``duration_s`` is the module's duration (end - origin)."""
 
     origin_ns: int
     end_ns: int
+    last_ns: int | None = None
 
     @property
     def duration_s(self) -> float:
@@ -281,12 +299,19 @@ def recording_span(path: str | Path) -> RecordingSpan:
     if not first:
         raise RecordingError(f"{path}: no IMU or motor sample, nothing to label")
     ends = [stream_end_ns(first[s], last[s], count[s]) for s in last]
-    return RecordingSpan(origin_ns=min(first.values()), end_ns=max(ends))
+    return RecordingSpan(
+        origin_ns=min(first.values()), end_ns=max(ends), last_ns=max(last.values())
+    )
 
 
 def stream_end_ns(first_ns: int, last_ns: int, samples: int) -> int:
     """End of a stream's data [ns]: its last sample plus one mean sample period."""
     return last_ns + ((last_ns - first_ns) // (samples - 1) if samples > 1 else 0)
+
+
+def stream_end_s(first_s: float, last_s: float, samples: int) -> float:
+    """:func:`stream_end_ns` in seconds (for times already relative to the origin)."""
+    return last_s + ((last_s - first_s) / (samples - 1) if samples > 1 else 0.0)
 
 
 def _quiet(_line: str) -> None:
@@ -371,7 +396,7 @@ def label_recording(
         raise RecordingError(f"{dst}: label writes a new file, not over its input")
     span = span or recording_span(src)
     check_segments_within(segments, span.duration_s, what=str(src))
-    messages = segment_label_messages(segments, span.origin_ns)
+    messages = segment_label_messages(segments, span.origin_ns, last_sample_ns=span.last_ns)
     extra = {
         "file": Path(segments_file).name if segments_file else "",
         "digest": file_digest(segments_file) if segments_file else "",

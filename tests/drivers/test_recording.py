@@ -71,7 +71,8 @@ def test_round_trip_with_read_recording(tmp_path: Path, vehicle):
     assert rec.imu["qw"].isna().sum() == len(rec.imu) // 2
     assert rec.label == "gravel" and rec.metadata["dbc_name"] == "x.dbc"
     assert rec.vehicle() == vehicle
-    assert rec.start_ns == T0 and rec.duration_s == pytest.approx(3 - 0.0025)
+    # last sample + one period (QA 14: the duration inspect and label quote)
+    assert rec.start_ns == T0 and rec.duration_s == pytest.approx(3.0)
     assert rec.classifications["label"].tolist() == ["gravel"]
     raw = read_raw_can(path)
     assert len(raw) == 300 and raw.frames()[0].data == bytes([1, 2, 3])

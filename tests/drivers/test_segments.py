@@ -201,3 +201,18 @@ def test_refuses_to_overwrite_its_input(tmp_path, vehicle):
     write_blocks(src, vehicle, [T0 + b * HALF_S for b in range(2)])
     with pytest.raises(RecordingError, match="not over its input"):
         label_recording(src, [Segment(0, 0.5, "sand")], tmp_path / "." / "run.mcap")
+
+
+def test_no_trailing_gap_when_no_sample_follows_the_last_segment():
+    """QA 14: a remainder shorter than one sample period is no gap."""
+    segs = [Segment(0.0, 1.0, "a"), Segment(1.0, 2.0, "b")]
+    s = 1_000_000_000
+    last = 1000 + 2 * s - 2_500_000  # the last sample, one period before the segments' end
+    assert segment_label_messages(segs, 1000, last_sample_ns=last) == [
+        (1000, "a"),
+        (1000 + s, "b"),
+    ]
+    assert segment_label_messages(segs, 1000, last_sample_ns=1000 + 2 * s)[-1] == (
+        1000 + 2 * s,
+        GAP_LABEL,
+    )  # a sample at the end: data follows, a gap

@@ -150,6 +150,12 @@ def test_mcap_plain_reader_sees_streams_and_metadata(imported: Imported) -> None
     assert record["vehicle"] == load_vehicle_config("husky").name
 
 
+def _data_end(*frames: pd.DataFrame) -> float:
+    """A recording's end (QA 14): the latest last sample plus one mean period of its stream."""
+    t = [f["time"].to_numpy(dtype=float) for f in frames]
+    return max(x[-1] + (x[-1] - x[0]) / (len(x) - 1) for x in t)
+
+
 def test_read_recording_round_trip(imported: Imported) -> None:
     reader = pytest.importorskip("tracksense.drivers.recording.reader")
     report, csv_set = imported
@@ -172,7 +178,7 @@ def test_read_recording_round_trip(imported: Imported) -> None:
         if "sprocket_speed_left" in rec.motors:
             np.testing.assert_allclose(rec.motors["sprocket_speed_left"], mot_csv["velL"] / radius)
         end = max(imu_csv["time"].iloc[-1], mot_csv["time"].iloc[-1])
-        assert rec.duration_s == pytest.approx(end, abs=1e-9)
+        assert rec.duration_s == pytest.approx(_data_end(imu_csv, mot_csv), abs=1e-9)
         assert run.duration_s == pytest.approx(end, abs=1e-9)
 
 
@@ -331,8 +337,7 @@ def test_borealtc_all_runs(tmp_path: Path) -> None:
         assert rec.label == run.label == folder.name.lower()
         assert len(rec.imu) == len(imu) and len(rec.motors) == len(mot)
         start = min(imu["time"].iloc[0], mot["time"].iloc[0])
-        end = max(imu["time"].iloc[-1], mot["time"].iloc[-1])
-        assert rec.duration_s == pytest.approx(end - start, abs=1e-6)
+        assert rec.duration_s == pytest.approx(_data_end(imu, mot) - start, abs=1e-6)
     total_min = sum(r.duration_s for r in report.imported) / 60
     print(f"\nBorealTC: 68 runs, {total_min:.1f} min of data, imported in {elapsed:.1f} s")
 
