@@ -292,8 +292,8 @@ def label_problem(label: str) -> str | None:
         return "is blank: a class needs a name (an empty label marks an unlabelled window)"
     if label.strip().casefold() == UNKNOWN_LABEL:
         return (
-            f"is the answer {UNKNOWN_LABEL!r} of a window not classified (out of distribution, "
-            "stale, invalid): name the class otherwise"
+            f"is the answer {UNKNOWN_LABEL!r} live, replay and evaluate give a window they do "
+            "not classify (out of distribution, stale, invalid): name the class otherwise"
         )
     return None
 
