@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from tracksense.class_labels import label_problem
 from tracksense.errors import FeatureError
 from tracksense.features.currents import CURRENT_STATS
 from tracksense.features.labels import LABEL_COLUMNS
@@ -34,12 +35,10 @@ __all__ = [
     "META_COLUMNS",
     "PAPER_FEATURES",
     "SETTINGS_KEY",
-    "UNKNOWN_LABEL",
     "TableSettings",
     "attach_settings",
     "band_column",
     "check_learnable",
-    "label_problem",
     "merge_settings",
     "read_table_settings",
     "rows_to_frame",
@@ -51,9 +50,6 @@ __all__ = [
     "validate_table",
 ]
 
-# The live loop's and evaluate's answer for a window it does not classify (out of
-# distribution, stale, invalid): a class of that name could not be told from it.
-UNKNOWN_LABEL = "unknown"
 # t_end - t_start of windows of one length agree to this share (the models' own tolerance)
 WINDOW_TOLERANCE = 0.02
 
@@ -279,23 +275,6 @@ def check_learnable(table: Any, label_column: str = "label") -> None:
         raise FeatureError(
             f"feature table has a single class ({shown}): a classifier needs >= 2 classes"
         )
-
-
-def label_problem(label: str) -> str | None:
-    """Why ``label`` cannot name a terrain class (the end of a one-line error), or None.
-
-    Refused: a blank label (it prints as nothing; an empty one marks an unlabelled window)
-    and :data:`UNKNOWN_LABEL` in any case (the JSON lines, the Foxglove panel and the
-    report could not tell that class from the answer for a window not classified).
-    """
-    if not label.strip():
-        return "is blank: a class needs a name (an empty label marks an unlabelled window)"
-    if label.strip().casefold() == UNKNOWN_LABEL:
-        return (
-            f"is the answer {UNKNOWN_LABEL!r} live, replay and evaluate give a window they do "
-            "not classify (out of distribution, stale, invalid): name the class otherwise"
-        )
-    return None
 
 
 def _first(names: Sequence[str], n: int = 3) -> str:

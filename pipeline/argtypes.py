@@ -16,6 +16,7 @@ from urllib.parse import urlsplit
 __all__ = [
     "MAX_DURATION_S",
     "MAX_SEED",
+    "class_label",
     "folder_writable",
     "folds",
     "output_dir",
@@ -90,6 +91,16 @@ def window_length(text: str) -> float:
     if value < MIN_WINDOW_S:
         raise argparse.ArgumentTypeError(f"must be at least {MIN_WINDOW_S:g} s: {text!r}")
     return value
+
+
+def class_label(text: str) -> str:
+    """A terrain label (``--label``): not blank, not the answer ``unknown``."""
+    from tracksense.class_labels import label_problem
+
+    problem = label_problem(text)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(f"{text!r} {problem}")
+    return text.strip()
 
 
 def playback_speed(text: str) -> float:

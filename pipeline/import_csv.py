@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tracksense.class_labels import label_problem
 from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.drivers.recording.csv_layout import (
     DEFAULT_LAYOUT,
@@ -112,6 +113,8 @@ def _discover(src: Path, layout: CsvLayout, report: ImportReport) -> list[RunRep
         if not ids:
             report.issues.append(f"{folder.name}/: no file matches {' or '.join(files.values())}")
         label = _label(folder.name, layout.label_case)
+        if ids and (problem := label_problem(label)) is not None:
+            raise ConfigError(f"{folder}/: class folder label {label!r} {problem}")
         for run in ids:
             paths = {k: folder / f.replace(RUN_FIELD, run) for k, f in files.items()}
             runs.append(RunReport(label=label, run=run, files=paths))

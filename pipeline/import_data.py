@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tracksense.errors import ConfigError, RecordingError
+from tracksense.pipeline.argtypes import class_label
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -379,7 +380,7 @@ def add_import_parser(subparsers: Any) -> None:
         help="added to the IMU's times to put them on the CAN log's clock (default 0)",
     )
     p.add_argument("--layout", default=None, help="CSV layout: bundled name or TOML path")
-    p.add_argument("--label", default=None, help="terrain label of the whole run")
+    p.add_argument("--label", type=class_label, default=None, help="terrain label of the whole run")
     p.add_argument("--segments", default=None, help="CSV t_start,t_end,label [s from the start]")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
     p.set_defaults(func=run_import)

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tracksense.pipeline.argtypes import (
+    class_label,
     output_file,
     playback_speed,
     positive_duration,
@@ -54,7 +55,7 @@ def add_record_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         type=positive_duration,
         help="seconds to record (default: until Ctrl-C; 10 with --sim)",
     )
-    p.add_argument("--label", help="terrain label of this run")
+    p.add_argument("--label", type=class_label, help="terrain label of this run")
     p.add_argument("--imu-port", help="serial port of the IMU (default: config imu.port)")
     p.add_argument("--imu-baud", type=positive_int, help="IMU baud rate (default: config)")
     p.add_argument("--imu-configure", action="store_true", help="configure the MTi outputs")

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from tracksense.class_labels import label_problem
 from tracksense.errors import TracksenseError
 
 __all__ = [
@@ -159,6 +160,8 @@ def read_segments(path: str | Path) -> list[Segment]:
                 raise SegmentsError(f"{p}: line {line}: t_start {a:g} s is not before t_end {b:g}")
             if not label:
                 raise SegmentsError(f"{p}: line {line}: empty label")
+            if (problem := label_problem(label)) is not None:
+                raise SegmentsError(f"{p}: line {line}: label {label!r} {problem}")
             if out and a < out[-1].t_start:
                 raise SegmentsError(
                     f"{p}: line {line}: starts at {a:g} s, before the previous row "

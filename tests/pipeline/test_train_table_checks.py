@@ -89,7 +89,7 @@ def test_a_class_named_as_the_gates_answer_or_blank_is_refused(tmp_path, name):
 
 
 def test_label_problem():
-    from tracksense.features.table import label_problem
+    from tracksense.class_labels import label_problem
 
     assert label_problem("unknown") and label_problem("UnKnown ") and label_problem("  ")
     assert label_problem("unknown terrain") is None and label_problem("Sand, dry") is None

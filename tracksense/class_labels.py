@@ -1,0 +1,26 @@
+"""What may name a terrain class: the rule every place a label enters applies (a segments
+CSV, an import's class folder or ``--label``, a feature table at train/evaluate)."""
+
+from __future__ import annotations
+
+__all__ = ["UNKNOWN_LABEL", "label_problem"]
+
+# The answer live, replay and evaluate give a window they do not classify.
+UNKNOWN_LABEL = "unknown"
+
+
+def label_problem(label: str) -> str | None:
+    """Why ``label`` cannot name a terrain class (the end of a one-line error), or None.
+
+    Refused: a blank label (it prints as nothing; an empty one marks an unlabelled window)
+    and :data:`UNKNOWN_LABEL` in any case (the JSON lines, the Foxglove panel and the
+    report could not tell that class from the answer for a window not classified).
+    """
+    if not label.strip():
+        return "is blank: a class needs a name (an empty label marks an unlabelled window)"
+    if label.strip().casefold() == UNKNOWN_LABEL:
+        return (
+            f"is the answer {UNKNOWN_LABEL!r} live, replay and evaluate give a window they do "
+            "not classify (out of distribution, stale, invalid): name the class otherwise"
+        )
+    return None
