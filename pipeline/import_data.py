@@ -105,6 +105,7 @@ def _imu_source(path: Path, vehicle: VehicleConfig, layout: str | None) -> _Sour
     if found is not None and found[0] in ("ros1", "ros2"):
         return _bag_source(path, vehicle, imu_only=True)
     if path.suffix.lower() == ".csv" and path.is_file():
+        from tracksense.drivers.recording import csv_checks
         from tracksense.drivers.recording.csv_layout import (
             DEFAULT_LAYOUT,
             RunReport,
@@ -114,11 +115,19 @@ def _imu_source(path: Path, vehicle: VehicleConfig, layout: str | None) -> _Sour
         )
 
         report = RunReport(label="", run=path.stem, files={"imu": path})
+        spec = load_layout(layout or DEFAULT_LAYOUT)
         try:
-            imu = read_imu_csv(path, load_layout(layout or DEFAULT_LAYOUT), report)
+            imu = read_imu_csv(path, spec, report)
+            # unit mistakes against the vehicle file, as import --format csv checks them
+            csv_checks.check_rate(
+                imu.t_ns, spec.imu, vehicle, "imu_rate_hz", path.name, "imu", report
+            )
+            csv_checks.check_imu(imu.acc, imu.gyro[:, 2], spec.imu, vehicle, path.name, report)
         except SkipRun as err:
             raise RecordingError(f"--imu {path}: {err}") from err
         meta = {"imu_import_issues": "; ".join(report.issues)} if report.issues else {}
+        for issue in report.issues:  # kept in the metadata and said
+            print(f"tracksense import: warning: --imu {path}: {issue}", file=sys.stderr)
         return _Source("IMU CSV", meta, iter([ImportedRun(imu=imu)]))
     raise RecordingError(f"--imu {path}: not a ROS bag or a CSV file")
 

@@ -330,3 +330,24 @@ def test_extract_and_inspect_name_a_db3_and_the_command(sim, tmp_path, capsys) -
         err = capsys.readouterr().err.strip()
         assert "this is a ROS 2 sqlite3 bag; run `tracksense import" in err
         assert "\n" not in err
+
+
+def test_imu_csv_in_ms_declared_seconds_is_refused_as_import_csv_refuses_it(
+    sim, tmp_path, capsys
+) -> None:
+    """The --imu CSV of a CAN-log import gets the unit checks of ``import --format csv``:
+    times in ms under a layout in s (a 1000x slow IMU) refused in one line, nothing written."""
+    imu, _, _ = streams(sim)
+    csv = tmp_path / "imu.csv"
+    table = imu[["gx", "gy", "gz", "ax", "ay", "az"]].rename(
+        columns={"gx": "wx", "gy": "wy", "gz": "wz"}
+    )
+    table.insert(0, "time", (imu["t_ns"] - imu["t_ns"].iloc[0]).to_numpy() / 1e6)  # ms
+    table.to_csv(csv, index=False)
+    log = can_log_from_recording(sim, tmp_path / "run.blf")
+    out = tmp_path / "x.mcap"
+    capsys.readouterr()
+    assert _import(str(log), "--imu", str(csv), "-o", str(out)) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(csv) in err[0] and "times in ms" in err[0], err
+    assert not out.exists()
