@@ -449,6 +449,7 @@ def write_run(
     """Read, check and write one run (its ``report.files``); the report says what happened."""
     from tracksense.drivers.recording import csv_checks
     from tracksense.drivers.recording.blocks import ImportedRun, write_imported
+    from tracksense.drivers.recording.segments import stream_end_ns
 
     imu_file, motor_file = report.files["imu"], report.files["motors"]
     imu = read_imu_csv(imu_file, layout, report)
@@ -479,4 +480,6 @@ def write_run(
     report.output = out_path
     report.n_imu, report.n_motors = len(imu), len(t_mot)
     start = min(imu.t_ns[0], t_mot[0])
-    report.duration_s = float(max(imu.t_ns[-1], t_mot[-1]) - start) / 1e9
+    # the duration inspect, label and read_recording quote (segments.stream_end_ns)
+    ends = [stream_end_ns(int(t[0]), int(t[-1]), len(t)) for t in (imu.t_ns, t_mot)]
+    report.duration_s = float(max(ends) - start) / 1e9

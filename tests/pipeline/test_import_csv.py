@@ -177,9 +177,8 @@ def test_read_recording_round_trip(imported: Imported) -> None:
         np.testing.assert_allclose(rec.motors["speed_right"], mot_csv["velR"])
         if "sprocket_speed_left" in rec.motors:
             np.testing.assert_allclose(rec.motors["sprocket_speed_left"], mot_csv["velL"] / radius)
-        end = max(imu_csv["time"].iloc[-1], mot_csv["time"].iloc[-1])
         assert rec.duration_s == pytest.approx(_data_end(imu_csv, mot_csv), abs=1e-9)
-        assert run.duration_s == pytest.approx(end, abs=1e-9)
+        assert run.duration_s == pytest.approx(rec.duration_s, abs=1e-9)  # one definition
 
 
 OTHER_LAYOUT = """
