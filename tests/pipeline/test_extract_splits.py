@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -9,47 +10,21 @@ import pandas as pd
 import pytest
 from mcap.reader import make_reader
 
-from tracksense.drivers.logger import StreamLogger, open_recording
 from tracksense.drivers.recording.writer import META_RUN_ID, META_SPLIT_INDEX
 from tracksense.pipeline.cli import main
 from tracksense.pipeline.extract import extract_files, read_table
-from tracksense.pipeline.simulate.dynamics import simulate_run
-from tracksense.pipeline.simulate.hardware import hardware_streams
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from split_factory import SPLIT_S, whole_and_splits, write_items
 
 W, H = 2.0, 1.0  # short windows: a 13 s run crosses each split boundary several times
-SPLIT_S = 4.0
-
-
-def _write(path: Path, config, items, meta: dict[str, str]) -> Path:
-    logger = StreamLogger(open_recording(str(path), config, label="sand", metadata=meta), config)
-    for item in items:
-        (logger.on_can_frame if hasattr(item, "arbitration_id") else logger.on_serial_chunk)(item)
-    logger.close()
-    return path
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory, vehicle) -> tuple[Path, list[Path]]:
     """One simulated run written whole, and the same run in 4 s splits (as the recorder
     rotates: at the first item SPLIT_S after the split's first item)."""
-    folder = tmp_path_factory.mktemp("splits")
-    sim = simulate_run(vehicle, "sand", 13.0, seed=4, start_ns=1_700_000_000_000_000_000)
-    items = list(hardware_streams(vehicle, sim, seed=4).merged())
-    whole = _write(folder / "whole.mcap", vehicle, items, {META_RUN_ID: "w"})
-    parts: list[list] = [[]]
-    start = items[0].t_ns
-    for item in items:
-        if item.t_ns - start >= SPLIT_S * 1e9:
-            parts.append([])
-            start = item.t_ns
-        parts[-1].append(item)
-    splits = [
-        _write(
-            folder / f"run_{i:04d}.mcap", vehicle, p, {META_RUN_ID: "r1", META_SPLIT_INDEX: str(i)}
-        )
-        for i, p in enumerate(parts)
-    ]
-    return whole, splits
+    return whole_and_splits(tmp_path_factory.mktemp("splits"), vehicle, whole_id="w", run_id="r1")
 
 
 def _items_of(path: Path) -> list:
@@ -107,7 +82,7 @@ def test_split_missing_or_given_twice_is_refused(run, tmp_path, capsys, vehicle)
         if words is None:  # split 0 again, other bytes (a partial copy): the same recording
             head = _items_of(splits[0])[:400]
             meta = {META_RUN_ID: "r1", META_SPLIT_INDEX: "0"}
-            _write(files[2], vehicle, head, meta)
+            write_items(files[2], vehicle, head, meta)
             words = "the same recording as"
         assert main(["extract", *map(str, files), "-o", str(out), "--window", "2"]) == 1
         err = capsys.readouterr().err.strip()

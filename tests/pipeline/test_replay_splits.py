@@ -5,51 +5,28 @@ twice and another run's file are refused in one line, by plan_runs' rules."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from tracksense.drivers.logger import StreamLogger, open_recording
-from tracksense.drivers.recording.writer import META_RUN_ID, META_SPLIT_INDEX
 from tracksense.errors import TracksenseError
-from tracksense.pipeline.simulate.dynamics import simulate_run
-from tracksense.pipeline.simulate.hardware import hardware_streams
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from split_factory import whole_and_splits
 
 W, H = 2.0, 1.0  # short windows: the 13 s run crosses each split boundary several times
-SPLIT_S = 4.0
-
-
-def _write(path: Path, config, items, meta: dict[str, str]) -> Path:
-    logger = StreamLogger(open_recording(str(path), config, label="sand", metadata=meta), config)
-    for item in items:
-        (logger.on_can_frame if hasattr(item, "arbitration_id") else logger.on_serial_chunk)(item)
-    logger.close()
-    return path
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory, vehicle) -> tuple[Path, list[Path]]:
     """One simulated run written whole, and the same items in 4 s splits of one run id (as
     the recorder rotates: at the first item SPLIT_S after the split's first)."""
-    folder = tmp_path_factory.mktemp("splits")
-    sim = simulate_run(vehicle, "sand", 13.0, seed=4, start_ns=1_700_000_000_000_000_000)
-    items = list(hardware_streams(vehicle, sim, seed=4).merged())
-    whole = _write(folder / "whole.mcap", vehicle, items, {META_RUN_ID: "w" * 32})
-    parts: list[list] = [[]]
-    start = items[0].t_ns
-    for item in items:
-        if item.t_ns - start >= SPLIT_S * 1e9:
-            parts.append([])
-            start = item.t_ns
-        parts[-1].append(item)
-    meta = {META_RUN_ID: "r" * 32}
-    splits = [
-        _write(folder / f"run_{i:04d}.mcap", vehicle, p, {**meta, META_SPLIT_INDEX: str(i)})
-        for i, p in enumerate(parts)
-    ]
-    return whole, splits
+    return whole_and_splits(
+        tmp_path_factory.mktemp("splits"), vehicle, whole_id="w" * 32, run_id="r" * 32
+    )
 
 
 @pytest.fixture(scope="module")
@@ -181,7 +158,9 @@ def test_cli_replay_refuses_a_missing_or_foreign_second_file_in_one_line(
     _, splits = run
     path = save_model(model, tmp_path / "gbm.tsm")
     args = ["--model", str(path), "--window", f"{W:g}", "--hop", f"{H:g}"]
-    (tmp_path / "log.asc").write_text("date Mon Jan 1 00:00:00 2024\nbase hex timestamps absolute\n")
+    (tmp_path / "log.asc").write_text(
+        "date Mon Jan 1 00:00:00 2024\nbase hex timestamps absolute\n"
+    )
     for other in (tmp_path / "run_0002.mcpa", tmp_path / "log.asc"):
         assert main(["replay", str(splits[0]), str(other), *args]) == 1
         out, err = capsys.readouterr()
