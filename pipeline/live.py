@@ -328,9 +328,27 @@ def _stop_view(view: Any) -> None:
               f"{summary['drops']} dropped", file=sys.stderr)  # fmt: skip
 
 
-def _print(d: Decision) -> None:
-    with contextlib.suppress(BrokenPipeError):
-        print(d.to_json(), flush=True)
+class _Console:
+    """The JSON lines on stdout. A reader that went away (a closed pipe, the terminal of
+    an ssh session that dropped: EIO) stops the printing, not the session: the recording
+    and the CAN status frames go on."""
+
+    def __init__(self) -> None:
+        self.lost = False
+
+    def __call__(self, d: Decision) -> None:
+        if self.lost:
+            return
+        try:
+            print(d.to_json(), flush=True)
+        except OSError:  # BrokenPipeError, EIO
+            self.lost = True
+
+
+def _say(line: str) -> None:
+    """A summary line on stderr, which may be gone as stdout may."""
+    with contextlib.suppress(OSError):
+        print(line, file=sys.stderr)
 
 
 def run_replay(args: argparse.Namespace) -> int:
@@ -350,7 +368,8 @@ def run_replay(args: argparse.Namespace) -> int:
     check_temporal(args.temporal, model, args.model)
     view = None
     said: list[Decision] = []  # what was printed, for the summary of an interrupted replay
-    hooks: dict[str, Any] = {"on_decision": lambda d: (_print(d), said.append(d))}
+    console = _Console()
+    hooks: dict[str, Any] = {"on_decision": lambda d: (console(d), said.append(d))}
     if args.foxglove:
         from tracksense.drivers.recording.reader import (
             embedded_vehicle,
@@ -362,7 +381,7 @@ def run_replay(args: argparse.Namespace) -> int:
         embedded = embedded_vehicle(paths[0], vehicle_toml_of(info.metadata))
         view = _start_view(args.foxglove, model, config or embedded or load_vehicle_config())
         hooks = {
-            "on_decision": lambda d: (_print(d), said.append(d), view.on_decision(d)),
+            "on_decision": lambda d: (console(d), said.append(d), view.on_decision(d)),
             "on_row": view.on_row,
             "on_block": view.on_block,
         }
@@ -395,7 +414,7 @@ def _replay_summary(
 ) -> None:
     valid = sum(d.valid for d in decisions)
     files = " + ".join(str(p) for p in paths)
-    print(f"replay: {how}{len(decisions)} decisions ({valid} valid) from {files}", file=sys.stderr)
+    _say(f"replay: {how}{len(decisions)} decisions ({valid} valid) from {files}")
 
 
 def check_temporal(kind: str, model: Any, path: str | Path) -> None:
@@ -417,6 +436,29 @@ def partial_path(output: Path) -> Path:
     same file system, so the rename is atomic), so that a start that fails (a bus that is
     down, a port in use) leaves an existing OUTPUT as it was."""
     return output.with_name(f".{output.name}.partial")
+
+
+def output_target(output: str | Path) -> tuple[Path, Path | None]:
+    """``-o``'s file with links resolved (a link keeps pointing at the recording), and the
+    :func:`partial_path` to write until the session starts; None for a file that is no
+    regular one (``/dev/null``, a FIFO), written in place as it always was."""
+    target = Path(os.path.realpath(output))
+    if target.exists() and not target.is_file():
+        return target, None
+    return target, partial_path(target)
+
+
+def _take_name(partial: Path, target: Path, runner: Any) -> None:
+    """The started session's file renamed to ``target``; a rename that fails (a folder put
+    there meanwhile) stops the session, its file removed, in one line."""
+    try:
+        os.replace(partial, target)
+    except OSError as err:
+        runner.stop()
+        partial.unlink(missing_ok=True)
+        raise TracksenseError(
+            f"{target}: cannot write the recording there: {err.strerror}"
+        ) from err
 
 
 def _discard(writer: Any, partial: Path | None) -> None:
@@ -473,17 +515,17 @@ def run_live(args: argparse.Namespace) -> int:
         **extras,
     )
     writer = None
-    partial: Path | None = None  # -o is written here until the session has started
+    target = partial = None  # -o (links resolved), and where it is written until started
     if args.output:
         meta = {"source": "live --sim" if schedule else "live", "model": Path(args.model).name}
         if args.sim:
             meta["terrain_schedule"] = args.sim
-        partial = partial_path(Path(args.output))
-        writer = open_recording(str(partial), config, metadata=meta)
+        target, partial = output_target(args.output)
+        writer = open_recording(str(partial or target), config, metadata=meta)
     signals = StopSignals().install()
     sim = None
     view = None
-    sinks: list[Callable[[Decision], None]] = [_print]
+    sinks: list[Callable[[Decision], None]] = [_Console()]
     try:
         try:  # until the drivers are open, a failure leaves -o as it was
             sim = LiveSim(config, schedule, speed=speed, seed=args.seed) if schedule else None
@@ -510,8 +552,13 @@ def run_live(args: argparse.Namespace) -> int:
         except BaseException:
             _discard(writer, partial)
             raise
+        if signals.received is not None:  # Ctrl-C while starting: -o as it was
+            runner.stop()
+            _discard(writer, partial)
+            _say("live: interrupted while starting; nothing recorded")
+            return 130
         if partial is not None:  # started: the file takes its name (an older one goes now)
-            os.replace(partial, args.output)
+            _take_name(partial, target, runner)
         try:
             if sim is not None:
                 sim.start()
@@ -533,11 +580,10 @@ def run_live(args: argparse.Namespace) -> int:
             sim.close()
         _stop_view(view)
         signals.restore()
-    print(
+    _say(
         f"live: {summary['windows']} windows, {summary['classified']} classified, "
         f"{summary['invalid']} invalid, {summary['out_of_distribution']} out of distribution, "
         f"{summary['stale']} stale reports, {summary['late_samples']} late samples left out; "
-        f"drops {summary['drops']}",
-        file=sys.stderr,
+        f"drops {summary['drops']}"
     )
     return 0

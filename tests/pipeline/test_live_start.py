@@ -5,6 +5,7 @@ at the output path untouched, no new or partial file where there was none)."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -121,3 +122,92 @@ def test_sighup_finalises_a_live_recording(corpus, tmp_path) -> None:
     with out.open("rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics.message_count > 0
+
+
+def test_a_link_at_the_output_keeps_pointing_at_the_new_recording(corpus, tmp_path) -> None:
+    from mcap.reader import make_reader
+
+    from tracksense.pipeline.cli import main
+
+    (tmp_path / "data").mkdir()
+    target = tmp_path / "data" / "run.mcap"
+    target.write_bytes(OLD)
+    link = tmp_path / "latest.mcap"
+    link.symlink_to(target)
+    argv = ["live", "--sim", "sand:6", "--model", str(corpus["model"]), "-o", str(link)]
+    assert main([*argv, "--window", "1", "--hop", "1", "--speed", "4"]) == 0
+    assert link.is_symlink() and link.resolve() == target
+    with target.open("rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count > 0
+    assert sorted(p.name for p in target.parent.iterdir()) == ["run.mcap"]
+
+
+def test_a_device_at_the_output_is_written_in_place(corpus) -> None:
+    from tracksense.pipeline.cli import main
+
+    argv = ["live", "--sim", "sand:4", "--model", str(corpus["model"]), "-o", os.devnull]
+    assert main([*argv, "--window", "1", "--hop", "1", "--speed", "4"]) == 0
+    assert Path(os.devnull).is_char_device()
+
+
+def test_ctrl_c_while_starting_leaves_the_output(corpus, tmp_path, monkeypatch) -> None:
+    """A stop signal caught before the drivers are open (here: at once) ends the session
+    with 130 and the older recording at -o as it was, not a 0 s file in its place."""
+    import signal
+
+    from tracksense.drivers.stop_signals import StopSignals
+    from tracksense.pipeline.cli import main
+
+    install = StopSignals.install
+
+    def caught_at_once(self: StopSignals) -> StopSignals:
+        install(self)
+        self.received = signal.SIGINT
+        return self
+
+    monkeypatch.setattr(StopSignals, "install", caught_at_once)
+    folder = tmp_path / "out"
+    folder.mkdir()
+    (folder / "old.mcap").write_bytes(OLD)
+    argv = ["live", "--sim", "sand:6", "--model", str(corpus["model"]), "-o"]
+    argv += [str(folder / "old.mcap"), "--window", "1", "--hop", "1"]
+    assert main(argv) == 130
+    _untouched(folder)
+
+
+def test_a_terminal_that_hangs_up_stops_the_printing_not_the_session(corpus, tmp_path) -> None:
+    """stdout on a real pty whose other end closes after the first decision (an ssh link
+    that drops; SIGHUP ignored, as under nohup): writes fail with EIO, the session goes on
+    to the schedule's end and finishes its file, exit 0."""
+    import signal
+    import subprocess
+    import sys
+
+    from mcap.reader import make_reader
+
+    out = tmp_path / "live.mcap"
+    argv = [sys.executable, "-m", "tracksense.pipeline.cli", "live", "--sim", "sand:12"]
+    argv += ["--model", str(corpus["model"]), "-o", str(out), "--window", "1", "--hop", "1"]
+    argv += ["--speed", "4"]
+    master, slave = os.openpty()
+    proc = subprocess.Popen(
+        argv,
+        stdout=slave,
+        stderr=subprocess.PIPE,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN),
+    )
+    os.close(slave)
+    got = b""
+    while b"\n" not in got:
+        got += os.read(master, 4096)
+    os.close(master)  # the terminal goes away
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    from tracksense.drivers.recording.reader import read_recording
+
+    with out.open("rb") as f:
+        assert make_reader(f).get_summary() is not None  # finished
+    # decided to the schedule's end (12 s of 1 s windows), not stopped at the hangup
+    assert len(read_recording(out).classifications) >= 9
+    assert b"live:" in err and b"Input/output error" not in err
