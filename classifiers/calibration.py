@@ -156,14 +156,14 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
 
     dwell_s : float or None
         Mean terrain dwell [s] (the vehicle's ``classification.terrain_dwell_s``). Given,
-        the temporal filter's decision floor is fitted too: the filter (the HMM, or the
+        the temporal filter's decision fallback is fitted too: the filter (the HMM, or the
         physics recursion of a physics model) runs over the held-out runs of every inner
         fold (each training run held out once: the folds past ``calibration_folds`` are
         fitted for the floor alone) with ``p_stay = exp(-hop / dwell_s)``, on the evidence
         the final model's filter reads (calibrated probabilities for the HMM, the bank's
-        likelihoods through T and the share for the recursion), and the uniform
-        share of its reported posterior minimises their log loss
-        (:func:`~.temporal.fit_decision_floor`). Windows of one
+        likelihoods through T and the share for the recursion), and the share of each
+        window's own probability in its reported posterior minimises their log loss
+        (:func:`~.temporal.fit_decision_fallback`). Windows of one
         run share its payload, moisture and track tension: their evidence is not
         independent, and a filter that multiplies it is overconfident on a run it mistakes.
 
@@ -173,8 +173,11 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
     epsilon_ : float
         Uniform share, in [0, 0.5]; 0 without ``uniform_mixture``.
     decision_floor_ : float
-        Uniform share of the temporal filter's posterior, in [0, 0.5] (0 without
-        ``dwell_s``).
+        Uniform share of the temporal filter's posterior, in [0, 0.5]: 0 in a new fit
+        (files written before the fallback carry one).
+    decision_fallback_ : float
+        Share of each window's own probability in the temporal filter's posterior, in
+        [0, 1] (0 without ``dwell_s``).
     calibration_ : dict
         What was fitted and on how many held-out windows (``scored_windows``; windows of a
         class their inner model never saw are ``unscored_windows``); the inner folds of T
@@ -281,12 +284,16 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         }
         self.estimator_ = clone(self.estimator).fit(X, y)
         self.classes_ = self.estimator_.classes_
-        self.decision_floor_ = (
+        # a new fit mixes in the window's own probability; the uniform floor is 0 (the
+        # share of files from before the fallback)
+        self.decision_floor_ = 0.0
+        self.decision_fallback_ = (
             0.0
             if floor_windowing is None
             else self._fit_decision_floor(floor_inner, X, y, floor_windowing)
         )
         self.calibration_["decision_floor"] = self.decision_floor_
+        self.calibration_["decision_fallback"] = self.decision_fallback_
         self.calibration_["decision_floor_folds_fitted"] = (
             len(floor_inner) if floor_windowing is not None else 0
         )
@@ -328,7 +335,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         y: np.ndarray,
         windowing: dict[str, Any],
     ) -> float:
-        """The filter's decision floor on the held-out runs of every inner fold ``inner``.
+        """The filter's decision fallback on the held-out runs of every inner fold ``inner``.
 
         The floor is the share of the decision that a run mistaken as a whole needs: its
         unit of evidence is the run, not the window. T and the uniform share are fitted per
@@ -339,13 +346,19 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         of right and wrong runs landed in different confidence bins (decision ECE 0.14;
         every training run held out once: floors 0.21-0.36, ECE 0.07). A class with one
         training run still cannot be held out: its new runs' errors stay invisible here.
+
+        The share goes to each window's own calibrated probability, not to the uniform: a
+        run whose shared ground or vehicle state misleads its accumulated evidence is still
+        described, window by window, by the calibrated probabilities (their ECE is that of
+        the per-window figures). Same case: fallbacks 0.49-0.98, decision ECE 0.119 ->
+        0.057 (uniform floor 0.18-0.36 before).
         """
         if not inner:
             return 0.0
         from tracksense.classifiers.temporal import (
             evidence_tempering,
             filter_runs,
-            fit_decision_floor,
+            fit_decision_fallback,
             make_filter,
             persistence_probability,
             physics_model_of,
@@ -353,7 +366,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         from tracksense.features.context import PREFIX
 
         p_stay = persistence_probability(hop_s=windowing["hop_s"], dwell_s=self.dwell_s)
-        posts, truth = [], []
+        posts, windows, truth = [], [], []
         for est, test, lp in inner:
             reads_context = any(str(f).startswith(PREFIX) for f in est.feature_names())
             kappa = evidence_tempering(
@@ -380,13 +393,20 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
                 rows["t_start"].to_numpy(dtype=float),
             )
             # in the final model's class order (an inner model may miss a class)
-            full = np.zeros((len(test), len(self.classes_)))
-            full[:, np.searchsorted(self.classes_, est.classes_)] = post
-            posts.append(full)
+            cols = np.searchsorted(self.classes_, est.classes_)
+            for out, values in (
+                (posts, post),
+                (windows, np.array([filt.window_proba(e) for e in E])),
+            ):
+                full = np.zeros((len(test), len(self.classes_)))
+                full[:, cols] = values
+                out.append(full)
             truth.append(np.searchsorted(self.classes_, y[test]))
         truth_idx = np.concatenate(truth)
         weights = class_share_weights(truth_idx, np.searchsorted(self.classes_, y))
-        return fit_decision_floor(np.concatenate(posts), truth_idx, weights=weights)
+        return fit_decision_fallback(
+            np.concatenate(posts), np.concatenate(windows), truth_idx, weights=weights
+        )
 
     def __sklearn_tags__(self) -> Any:
         from sklearn.utils import get_tags
@@ -411,6 +431,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
             "temperature": self.temperature_,
             "epsilon": self.epsilon_,
             "decision_floor": self.decision_floor_,
+            "decision_fallback": self.decision_fallback_,
             "calibration": self.calibration_,
             "inner_kind": kind_of(inner),
             "inner_params": plain_params(inner),
@@ -448,6 +469,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         self.temperature_ = float(state["temperature"])
         self.epsilon_ = float(state.get("epsilon", 0.0))  # files before the uniform share
         self.decision_floor_ = float(state.get("decision_floor", 0.0))  # and before the floor
+        self.decision_fallback_ = float(state.get("decision_fallback", 0.0))  # and before it
         self.calibration_ = dict(state.get("calibration") or {})
 
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:

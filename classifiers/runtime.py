@@ -375,6 +375,8 @@ class CalibratedRuntime(RuntimeModel):
         Its uniform share, in [0, 0.5].
     decision_floor : float
         Its temporal filter's decision floor (``decision_floor_``, in [0, 0.5]).
+    decision_fallback : float
+        Its temporal filter's window share (``decision_fallback_``, in [0, 1]).
     """
 
     kind = "calibrated"
@@ -385,12 +387,14 @@ class CalibratedRuntime(RuntimeModel):
         temperature: float,
         epsilon: float = 0.0,
         decision_floor: float = 0.0,
+        decision_fallback: float = 0.0,
     ) -> None:
         super().__init__(inner.classes_, inner.feature_names())
         self.inner = inner
         self.temperature = float(temperature)
         self.epsilon = float(epsilon)
         self.decision_floor_ = float(decision_floor)  # read by temporal.make_filter
+        self.decision_fallback_ = float(decision_fallback)  # likewise
 
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:
         # the kernel of TemperatureScaledClassifier.predict_joint_log_proba
@@ -455,6 +459,7 @@ def compile_model_data(
             state["temperature"],
             state.get("epsilon", 0.0),
             state.get("decision_floor", 0.0),
+            state.get("decision_fallback", 0.0),
         )
     return None  # physics: see the module docstring
 

@@ -18,10 +18,15 @@ probabilities.
 Evidence is tempered by ``kappa``, the hops one window's samples span
 (:func:`evidence_tempering`, overlap and causal context). Windows of one run also share its
 payload, moisture and track tension, so a filter that mistakes a run does so with
-growing confidence: the posterior it reports is mixed with a uniform share, the model's
-``decision_floor_`` fitted on held-out runs inside the training data
-(:func:`fit_decision_floor`). The floor keeps the arg-max, hence the decisions and their
-delays; the recursion itself runs on the unfloored belief.
+growing confidence: a run is a mixture. With probability ``1 - f`` its windows are alike
+as training runs' windows are, and the filter's accumulated evidence holds; with
+probability f the run's shared effect misleads what its windows add up to, and all that is
+known is the current window's own calibrated probability (:meth:`window_proba`; uniform on a
+prediction-only step). The posterior reported is ``(1 - f) x+ + f p_window``, f the model's
+``decision_fallback_`` fitted on held-out runs inside the training data
+(:func:`fit_decision_fallback`). Model files from before it carry a uniform share instead,
+``decision_floor_`` (:func:`fit_decision_floor`; the arg-max kept). The recursion itself
+runs on the unmixed belief.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ __all__ = [
     "calibrated_hypothesis_evidence",
     "evidence_tempering",
     "filter_runs",
+    "fit_decision_fallback",
     "fit_decision_floor",
     "make_filter",
     "persistence_probability",
@@ -139,6 +145,9 @@ class HmmForwardFilter:
         (:func:`evidence_tempering`).
     floor : float
         Uniform share of the reported posterior, in [0, 0.5] (the belief is not floored).
+    fallback : float
+        Share f of the window's own probability in the reported posterior, in [0, 1]
+        (``floor + fallback <= 1``).
 
     Attributes
     ----------
@@ -155,9 +164,11 @@ class HmmForwardFilter:
         p_stay: float = 0.9,
         kappa: float = 1.0,
         floor: float = 0.0,
+        fallback: float = 0.0,
     ) -> None:
         self.classes = [str(c) for c in classes]
         self.floor = _check_floor(floor)
+        self.fallback = _check_fallback(fallback, self.floor)
         K = len(self.classes)
         if K < 1:
             raise ValueError("HmmForwardFilter needs at least one class")
@@ -229,11 +240,27 @@ class HmmForwardFilter:
             total = sum(s)
             post = [v / total for v in s]
         self._post = post
+        if self.fallback > 0.0:  # Report: (1 - f - floor) x+ + f p_window + floor / K
+            window = self.window_proba(log_evidence)
+            f, keep, share = self.fallback, 1.0 - self.fallback - self.floor, self.floor / len(post)
+            return np.array([keep * v + f * u + share for v, u in zip(post, window, strict=True)])
         # Report: (1 - floor) x+ + floor / K
         if self.floor <= 0.0:
             return np.array(post)
         share = self.floor / len(post)
         return np.array([(1.0 - self.floor) * v + share for v in post])
+
+    def window_proba(self, log_evidence: ArrayLike | None) -> list[float]:
+        """The window's own probabilities from its evidence (``kappa`` undone; the
+        likelihood floor kept); uniform for a prediction-only step."""
+        K = len(self.classes)
+        if log_evidence is None:
+            return [1.0 / K] * K
+        e = _floats(log_evidence)
+        top = max(e)
+        s = [math.exp((a - top) * self.kappa) for a in e]
+        total = sum(s)
+        return [v / total for v in s]
 
     def update(self, proba: ArrayLike | None, valid: bool, row: Any = None) -> F64:
         """One hop. ``proba`` is the classifier's output for the window (ignored if invalid).
@@ -277,13 +304,22 @@ class PhysicsRecursionFilter:
         Calibration temperature T > 0 of the evidence (1: the bank's own likelihoods).
     epsilon : float
         Calibration uniform share e of the evidence, in [0, 0.5].
+    fallback : float
+        Share f of the window's own class probability in the reported posterior, in [0, 1].
     """
 
     def __init__(
-        self, model: Any, *, floor: float = 0.0, temperature: float = 1.0, epsilon: float = 0.0
+        self,
+        model: Any,
+        *,
+        floor: float = 0.0,
+        temperature: float = 1.0,
+        epsilon: float = 0.0,
+        fallback: float = 0.0,
     ) -> None:
         self.model = model
         self.floor = _check_floor(floor)
+        self.fallback = _check_fallback(fallback, self.floor)
         if not (temperature > 0 and 0.0 <= epsilon <= MAX_DECISION_FLOOR):
             raise ValueError(
                 f"temperature must be > 0 and epsilon in [0, {MAX_DECISION_FLOOR}], got "
@@ -329,7 +365,24 @@ class PhysicsRecursionFilter:
             log_x = log_x + np.asarray(log_evidence, dtype=float)
         self.log_x_post = log_x - logsumexp(log_x)
         # hypotheses -> classes (sum over each class's hypotheses), then the floor
-        return _floored(np.exp(self.model._class_sum(self.log_x_post[None, :]))[0], self.floor)
+        post = np.exp(self.model._class_sum(self.log_x_post[None, :]))[0]
+        if self.fallback > 0.0:
+            keep = 1.0 - self.fallback - self.floor
+            window = self.window_proba(log_evidence)
+            return keep * post + self.fallback * window + self.floor / len(post)
+        return _floored(post, self.floor)
+
+    def window_proba(self, log_evidence: ArrayLike | None) -> F64:
+        """The window's own class probabilities: one step from the bank's prior on its
+        evidence (``kappa`` undone), the calibrated probabilities' form; uniform for a
+        prediction-only step."""
+        from scipy.special import logsumexp
+
+        K = len(self.classes)
+        if log_evidence is None:
+            return np.full(K, 1.0 / K)
+        a = self.model.log_prior_ + self.kappa * np.asarray(log_evidence, dtype=float)
+        return np.exp(self.model._class_sum((a - logsumexp(a))[None, :]))[0]
 
     def update(self, proba: ArrayLike | None, valid: bool, row: Any = None) -> F64:
         """One hop; ``row`` is the 1-row feature table (needed for the hypothesis scores)."""
@@ -369,6 +422,12 @@ def _check_floor(floor: float) -> float:
     return float(floor)
 
 
+def _check_fallback(fallback: float, floor: float) -> float:
+    if not (0.0 <= fallback <= 1.0 and fallback + floor <= 1.0):
+        raise ValueError(f"fallback must be in [0, 1 - floor], got {fallback} (floor {floor})")
+    return float(fallback)
+
+
 def _floored(post: F64, floor: float) -> F64:
     if floor <= 0.0:
         return post.copy()
@@ -394,7 +453,8 @@ def make_filter(
     kind: str = "auto",
     calibration: tuple[float, float] | None = None,
 ) -> TemporalFilter:
-    """The temporal filter for ``model``, with its fitted ``decision_floor_`` (default 0).
+    """The temporal filter for ``model``, with its fitted ``decision_fallback_`` and
+    ``decision_floor_`` (default 0).
 
     The physics recursion for a physics classifier, calibrated or not (``kind="auto"`` or
     ``"physics"``), else the HMM forward filter (``"hmm"``, ``p_stay``, ``kappa``). The
@@ -403,6 +463,7 @@ def make_filter(
     is given calibrated probabilities by its caller.
     """
     floor = float(getattr(model, "decision_floor_", 0.0))
+    fallback = float(getattr(model, "decision_fallback_", 0.0))
     physics = physics_model_of(model)
     if kind == "physics" and physics is None:
         raise ValueError(f"{type(model).__name__} has no physics recursion")
@@ -413,9 +474,15 @@ def make_filter(
                 float(getattr(model, "epsilon_", 0.0)),
             )
         T, e = (1.0, 0.0) if calibration is None else calibration
-        return PhysicsRecursionFilter(physics, floor=floor, temperature=T, epsilon=e)
+        return PhysicsRecursionFilter(
+            physics, floor=floor, temperature=T, epsilon=e, fallback=fallback
+        )
     return HmmForwardFilter(
-        [str(c) for c in model.classes_], p_stay=p_stay, kappa=max(kappa, 1.0), floor=floor
+        [str(c) for c in model.classes_],
+        p_stay=p_stay,
+        kappa=max(kappa, 1.0),
+        floor=floor,
+        fallback=fallback,
     )
 
 
@@ -500,4 +567,41 @@ def fit_decision_floor(
         return float(-(w * np.log(np.maximum((1.0 - e) * p_true + e / K, 1e-300))).mean())
 
     best = minimize_scalar(nll, bounds=(0.0, MAX_DECISION_FLOOR), method="bounded")
+    return float(best.x) if best.fun < nll(0.0) else 0.0
+
+
+def fit_decision_fallback(
+    post: ArrayLike, window: ArrayLike, y_idx: ArrayLike, weights: ArrayLike | None = None
+) -> float:
+    """Share f of the window's own probability in the reported posterior, minimising the
+    log loss of ``(1 - f) post + f window`` on held-out runs.
+
+    Parameters
+    ----------
+    post : ndarray (n, K)
+        Filtered class posteriors (unmixed) of held-out windows.
+    window : ndarray (n, K)
+        Each window's own probabilities (:meth:`HmmForwardFilter.window_proba`).
+    y_idx, weights
+        As :func:`fit_decision_floor`.
+
+    Returns
+    -------
+    float
+        f in [0, 1]; 0 with no window.
+    """
+    from scipy.optimize import minimize_scalar
+
+    y = np.asarray(y_idx, dtype=int)
+    if not len(y):
+        return 0.0
+    rows = np.arange(len(y))
+    p_post = np.asarray(post, dtype=float)[rows, y]
+    p_win = np.asarray(window, dtype=float)[rows, y]
+    w = np.ones(len(y)) if weights is None else np.asarray(weights, dtype=float)
+
+    def nll(f: float) -> float:
+        return float(-(w * np.log(np.maximum((1.0 - f) * p_post + f * p_win, 1e-300))).mean())
+
+    best = minimize_scalar(nll, bounds=(0.0, 1.0), method="bounded")
     return float(best.x) if best.fun < nll(0.0) else 0.0

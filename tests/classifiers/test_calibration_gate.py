@@ -117,6 +117,51 @@ def test_the_decision_floor_holds_out_every_training_run_once(table):
     assert model.calibration_["decision_floor_folds_fitted"] == 10
     assert model.temperature_ == plain.temperature_ and model.epsilon_ == plain.epsilon_
     assert 0.0 <= model.decision_floor_ <= 0.5
+    assert plain.decision_fallback_ == 0.0 and 0.0 <= model.decision_fallback_ <= 1.0
+    assert model.calibration_["decision_fallback"] == model.decision_fallback_
+
+
+def test_the_decision_fallback_is_stored_and_read_by_the_live_filter(table, tmp_path):
+    """The fallback travels in the model file to the runtime model that live filters
+    with; a file written before it loads with 0 and its floor (the filter as it was)."""
+    from tracksense.classifiers.persistence import load_model, save_model
+    from tracksense.classifiers.runtime import compile_model_data, load_runtime
+    from tracksense.classifiers.temporal import filter_runs, make_filter
+
+    model = TemperatureScaledClassifier(
+        GradientBoostingReference(max_iter=10, n_threads=1), dwell_s=60.0
+    ).fit(table)
+    model.decision_fallback_ = 0.25  # whatever was fitted, the file must carry this
+    path = save_model(model, tmp_path / "m.tsm")
+    runtime = load_runtime(path)
+    for back in (load_model(path), runtime):
+        assert make_filter(back, kappa=2.0).fallback == 0.25
+    # live (the runtime's one-row probabilities, update per window) == evaluate's filter
+    run = table[table["recording"] == table["recording"].iloc[0]].sort_values("t_start")
+    offline = make_filter(model, kappa=2.0)
+    E = offline.batch_evidence(model.predict_proba(run))
+    expected = filter_runs(
+        offline, E, np.ones(len(run), dtype=bool), run["recording"].to_numpy(), run["t_start"]
+    )
+    live = make_filter(runtime, kappa=2.0)
+    X = run[runtime.feature_names()].to_numpy(dtype=float)
+    got = [live.update(np.exp(runtime.log_proba_row(x)), True) for x in X]
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12)
+    assert not np.allclose(expected, filter_runs(  # the share is in the report
+        make_filter(model.estimator_, kappa=2.0), E, np.ones(len(run), dtype=bool),
+        run["recording"].to_numpy(), run["t_start"],
+    ))  # fmt: skip
+    meta, arrays, _ = model._state()
+    del meta["decision_fallback"]
+    meta["decision_floor"] = 0.1
+    manifest = {
+        "kind": "calibrated",
+        "params": {},
+        "classes": list(model.classes_),
+        "feature_names": model.feature_names(),
+    }
+    old = make_filter(compile_model_data(manifest, meta, arrays))
+    assert (old.fallback, old.floor) == (0.0, 0.1)
 
 
 def test_inner_split_is_grouped_by_recording_even_with_few_recordings(table):

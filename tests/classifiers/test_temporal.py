@@ -17,6 +17,7 @@ from tracksense.classifiers.temporal import (
     HmmForwardFilter,
     PhysicsRecursionFilter,
     filter_runs,
+    fit_decision_fallback,
     fit_decision_floor,
     make_filter,
 )
@@ -79,6 +80,49 @@ def test_decision_floor_covers_confident_errors_and_is_zero_without_them():
     out = f.update([0.98, 0.01, 0.01], True)
     assert out.sum() == pytest.approx(1.0) and out.max() <= 1 - e + e / 3 + 1e-12
     assert f.x_post.max() > out.max()  # the belief itself is not floored
+
+
+def _runs_evidence(run_sd: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Two classes, 60 runs of 30 windows: x = +-1 + a run offset (sd ``run_sd``) + noise
+    (sd 1), and each window's p(c | x) as if its windows were independent given the class."""
+    rng = np.random.default_rng(seed)
+    y_run = rng.integers(0, 2, 60)
+    y = np.repeat(y_run, 30)
+    runs = np.repeat(np.arange(60), 30)
+    x = (2 * y - 1) + np.repeat(rng.normal(0, run_sd, 60), 30) + rng.normal(0, 1, len(y))
+    p1 = 1 / (1 + np.exp(-2 * x))  # the exact per-window posterior without run offsets
+    return np.column_stack([1 - p1, p1]), y, runs
+
+
+def _fallback_of(run_sd: float) -> float:
+    proba, y, runs = _runs_evidence(run_sd)
+    filt = HmmForwardFilter(["a", "b"], p_stay=0.97)
+    E = filt.batch_evidence(proba)
+    post = filter_runs(filt, E, np.ones(len(E), dtype=bool), runs, np.tile(np.arange(30.0), 60))
+    window = np.array([filt.window_proba(e) for e in E])
+    assert np.allclose(window, proba)  # kappa 1: the window's own probabilities back
+    return fit_decision_fallback(post, window, y)
+
+
+def test_the_fallback_is_small_for_independent_windows_and_large_when_runs_mislead():
+    """Windows independent given the class: the filter's product is right, little of the
+    window is mixed in. A run offset shared by a run's windows misleads whole runs: their
+    accumulated evidence is confidently wrong, the window's own probability is not."""
+    independent, misled = _fallback_of(0.0), _fallback_of(1.5)
+    assert independent <= 0.1 and misled >= 0.3 and misled <= 1.0
+
+
+def test_the_fallback_mixes_the_windows_probability_into_the_report():
+    plain = HmmForwardFilter(["a", "b", "c"], p_stay=0.9, kappa=2.0)
+    mixed = HmmForwardFilter(["a", "b", "c"], p_stay=0.9, kappa=2.0, fallback=0.4)
+    for p in ([0.7, 0.2, 0.1], [0.6, 0.3, 0.1], None):
+        x = plain.update(p, p is not None)
+        out = mixed.update(p, p is not None)
+        window = np.full(3, 1 / 3) if p is None else np.asarray(p)
+        assert out == pytest.approx(0.6 * x + 0.4 * window)
+        assert list(mixed.x_post) == list(plain.x_post)  # the belief itself is not mixed
+    with pytest.raises(ValueError, match="fallback"):
+        HmmForwardFilter(["a", "b"], floor=0.3, fallback=0.8)
 
 
 def test_filter_runs_steps_over_invalid_windows_as_update_does():
