@@ -442,7 +442,9 @@ class PhysicsHypothesisClassifier(
         if cached is None:
             from tracksense.config import parse_vehicle_config
 
-            cached = parse_vehicle_config(self.vehicle_toml_, f"<model {self.vehicle_name_}>")
+            cached = parse_vehicle_config(
+                self.vehicle_toml_, f"<model {self.vehicle_name_}>", implausible="warn"
+            )
             self._vehicle_cache = cached
         return cached
 

@@ -376,8 +376,14 @@ def _read_config_text(path: Path) -> str:
         ) from err
 
 
-def parse_vehicle_config(text: str, where: str = "<string>") -> VehicleConfig:
-    """Parse and validate the TOML text of a vehicle config."""
+def parse_vehicle_config(
+    text: str, where: str = "<string>", *, implausible: str = "refuse"
+) -> VehicleConfig:
+    """Parse and validate the TOML text of a vehicle config.
+
+    ``implausible="warn"``: a quantity outside its plausible range (a unit mistake?) is one
+    warning line, not an error, for a config that data was already recorded or a model
+    trained with (the file it came in still opens; the user is told)."""
     if len(text) > MAX_CONFIG_BYTES:
         raise ConfigError(f"{where}: {len(text)} characters is not a vehicle config")
     try:
@@ -388,7 +394,14 @@ def parse_vehicle_config(text: str, where: str = "<string>") -> VehicleConfig:
         raise ConfigError(f"{where}: not a vehicle config: nested too deeply") from err
     config = build_dataclass(VehicleConfig, data, where, prefix="", skip={"source", "toml_text"})
     config = dataclasses.replace(config, source=where, toml_text=text)
-    check_vehicle_plausibility(config, where)  # unit mistakes (mm for m, mA for A, ...)
+    try:
+        check_vehicle_plausibility(config, where)  # unit mistakes (mm for m, mA for A, ...)
+    except ConfigError as err:
+        if implausible != "warn":
+            raise
+        import logging
+
+        logging.getLogger("tracksense.config").warning("%s (taken as written)", err)
     _check_window_lengths(config, where)
     _check_fundamental_band(config, where)
     _check_statistics_bands(config, where)

@@ -3,8 +3,9 @@
 A key like ``drivetrain.sprocket_radius_m = 110`` (mm written for m) is a valid positive
 number, and every feature computed with it is silently wrong (negative rolling resistance,
 all windows valid). The ranges below span the ground vehicles tracksense is for, from a
-~5 kg robot to a ~5 t tracked vehicle, each end widened by a margin of ~3-5 so that real
-vehicles sit well inside. A factor-of-1000 unit mistake (mm for m, g for kg, mA for A,
+~5 kg robot to a ~5 t tracked vehicle (the mass from a 0.3 kg robot to a 100 t dozer),
+each end widened by a margin of ~3-5 so that real vehicles sit well inside. A factor-of-1000
+unit mistake (mm for m, g for kg, mA for A,
 mV for V, mN m for N m) and most factor-of-100 ones (cm for m, percent for a ratio) land
 outside, and the message names the unit that would bring the value into range.
 
@@ -24,6 +25,7 @@ if TYPE_CHECKING:
     from tracksense.config import VehicleConfig
 
 __all__ = [
+    "MAX_GROUND_PRESSURE_PA",
     "MAX_TRACTION_COEFFICIENT",
     "NO_LOAD_SPEED_RANGE_M_S",
     "RANGES",
@@ -55,8 +57,9 @@ _RATIO_PERCENT = (("percent", 1e-2),)
 
 # Key -> range. Ends: the ~5 kg robot / the ~5 t tracked vehicle, then the margin.
 RANGES: dict[str, Range] = {
-    # 5 kg robot to 5 t; 1 kg-20 t holds a toy rover and a heavy tracked carrier
-    "vehicle.mass_kg": Range(1.0, 20_000.0, "kilograms", _MASS, "kg"),
+    # a 0.3 kg Zumo-class robot to a 70 t tank or a 100 t dozer; grams written for kg are
+    # caught by the ground pressure (below), which stays within 1 MPa for any of them
+    "vehicle.mass_kg": Range(0.1, 200_000.0, "kilograms", _MASS, "kg"),
     # track centre distance: ~0.2 m (5 kg robot) to ~2.2 m (5 t; road limit 2.55 m wide)
     "vehicle.gauge_m": Range(0.1, 4.0, "metres", _LENGTH, "m"),
     # ~0.05 m (small robot) to ~1 m (5 t)
@@ -119,6 +122,11 @@ NO_LOAD_SPEED_RANGE_M_S = (0.03, 60.0)
 # side and for accelerating the drivetrain's own inertia.
 MAX_TRACTION_COEFFICIENT = 2.0
 
+# Mean ground pressure, weight over the two tracks' contact (length x width) [Pa]: a
+# robot's rubber tracks ~5-20 kPa, a tank ~100 kPa, a loaded truck's tyres over its
+# wheelbase x tyre width ~150 kPa. Grams written for kilograms give 1000x that.
+MAX_GROUND_PRESSURE_PA = 1.5e6
+
 
 def _suggest(value: float, r: Range) -> str:
     """The unit mistake whose conversion brings ``value`` into ``r`` ("(mm?)"), or "". Of
@@ -162,7 +170,7 @@ def check_vehicle_plausibility(config: VehicleConfig, where: str) -> None:
         if not r.lo <= value <= r.hi:
             raise ConfigError(
                 f"{where}: {key} = {value:g}: implausible for {r.unit}{_suggest(value, r)}; "
-                f"a ground vehicle of 5 kg-5 t has {r.lo:g}-{r.hi:g} {r.symbol}".rstrip()
+                f"ground vehicles have {r.lo:g}-{r.hi:g} {r.symbol}".rstrip()
             )
     mass = config.vehicle.mass_kg
     for key in ("suspension.linkage_mass_kg", "suspension.idle_wheel_mass_kg"):
@@ -171,6 +179,15 @@ def check_vehicle_plausibility(config: VehicleConfig, where: str) -> None:
                 f"{where}: {key} = {_lookup(config, key):g}: not below vehicle.mass_kg = "
                 f"{mass:g} (one part outweighs the vehicle: a unit mistake?)"
             )
+    area = 2.0 * config.tracks.contact_length_m * config.tracks.width_m
+    pressure = config.vehicle.weight_n / area
+    if pressure > MAX_GROUND_PRESSURE_PA:
+        raise ConfigError(
+            f"{where}: vehicle.mass_kg = {mass:g} on 2 x tracks.contact_length_m x width_m = "
+            f"{area:.3g} m^2 is {pressure / 1e3:.3g} kPa of ground pressure, beyond any ground "
+            f"vehicle's {MAX_GROUND_PRESSURE_PA / 1e3:g} kPa: a mass in g, or lengths in m "
+            "written too small?"
+        )
     speed = no_load_speed_m_s(config)
     lo, hi = NO_LOAD_SPEED_RANGE_M_S
     if not lo <= speed <= hi:

@@ -218,7 +218,8 @@ def embedded_vehicle(path: str | Path, vehicle_toml: str) -> VehicleConfig | Non
         return None
     from tracksense.config import parse_vehicle_config
 
-    return parse_vehicle_config(vehicle_toml, f"{path} (embedded vehicle)")
+    # recorded with it: an implausible quantity is said, the recording still opens
+    return parse_vehicle_config(vehicle_toml, f"{path} (embedded vehicle)", implausible="warn")
 
 
 def vehicle_toml_of(metadata: dict[str, dict[str, str]]) -> str:

@@ -57,9 +57,10 @@ def test_gauge_in_mm_is_refused():
     [
         (
             "mass_kg = 40.0",
-            "mass_kg = 40000",
-            "vehicle.mass_kg = 40000: implausible for kilograms (g?)",
+            "mass_kg = 40000",  # in range (a 40 t vehicle), not on 0.22 m^2 of tracks
+            "vehicle.mass_kg = 40000 on 2 x tracks.contact_length_m x width_m = 0.22 m^2",
         ),
+        ("mass_kg = 40.0", "mass_kg = 400000", "vehicle.mass_kg = 400000: implausible"),
         ("gauge_m = 0.95", "gauge_m = 95", "vehicle.gauge_m = 95: implausible for metres (cm?)"),
         ("pitch_m = 0.075", "pitch_m = 75", "tracks.pitch_m = 75: implausible for metres (mm?)"),
         ("width_m = 0.18", "width_m = 180", "tracks.width_m = 180: implausible for metres (mm?)"),
@@ -142,3 +143,40 @@ def test_simulate_with_mm_fails_at_load_naming_the_key(tmp_path: Path, capsys):
     assert "drivetrain.sprocket_radius_m = 110: implausible for metres (mm?)" in err
     assert "CAN" not in err and "Current_L" not in err and len(err.splitlines()) == 1
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "edits",
+    [
+        {  # a Zumo-class robot
+            "mass_kg = 40.0": "mass_kg = 0.3",
+            "linkage_mass_kg = 0.9": "linkage_mass_kg = 0.01",
+            "idle_wheel_mass_kg = 0.5": "idle_wheel_mass_kg = 0.01",
+        },
+        {  # a 60 t tank: 4.6 m of 0.6 m wide tracks
+            "mass_kg = 40.0": "mass_kg = 60000",
+            "contact_length_m = 0.611": "contact_length_m = 4.6",
+            "width_m = 0.18": "width_m = 0.6",
+        },
+    ],
+)
+def test_real_platforms_at_the_ends_load(edits):
+    text = _text()
+    for old, new in edits.items():
+        assert old in text
+        text = text.replace(old, new)
+    parse_vehicle_config(text, "v.toml")
+
+
+def test_an_embedded_implausible_vehicle_is_a_warning_not_a_refusal(caplog):
+    """A recording (or model) made with a vehicle file these ranges now refuse still opens:
+    the data was recorded with it; the user is told in one line."""
+    text = _text().replace("mass_kg = 40.0", "mass_kg = 0.05")
+    with pytest.raises(ConfigError):
+        parse_vehicle_config(text, "v.toml")
+    with caplog.at_level("WARNING", logger="tracksense"):
+        config = parse_vehicle_config(text, "rec.mcap (embedded vehicle)", implausible="warn")
+    assert config.vehicle.mass_kg == 0.05
+    (record,) = [r for r in caplog.records if "mass_kg = 0.05" in r.getMessage()]
+    assert "rec.mcap (embedded vehicle)" in record.getMessage()
+    assert "taken as written" in record.getMessage()
