@@ -251,8 +251,8 @@ def why_no_windows(
     """Why a readable recording (or the splits of one run) gave no window: (reason, whether
     it is an error).
 
-    The channels come from the MCAP summary; the span is that of the decoded samples (first
-    to last, as ``inspect`` shows it; a block's log time is its first sample's, so the
+    The channels come from the MCAP summary; the span is the duration of the decoded
+    samples, as ``inspect`` shows it (a block's log time is its first sample's, so the
     summary's message span misses the last block). A file without a tracksense IMU or motor
     stream is an error; one shorter than a window is not.
     """
@@ -281,20 +281,27 @@ def why_no_windows(
 
 
 def _sample_span_s(paths: Sequence[str | Path]) -> float:
-    """First to last decoded sample [s] over the files (one pass reading times only)."""
+    """The recording's duration over the files [s], as ``inspect`` and ``label`` quote it:
+    its first IMU or motor sample to the latest stream's last sample plus one period
+    (:func:`~tracksense.drivers.recording.segments.stream_end_ns`); one pass, times only."""
     from tracksense.drivers.recording import topics
     from tracksense.drivers.recording.reader import open_stream
+    from tracksense.drivers.recording.segments import stream_end_ns
 
-    lo, hi = None, None
+    seen: dict[str, list[int]] = {}  # topic -> [first, last, samples]
     for p in paths:
         times = {t: () for t in topics.DECODED_TOPICS}
         stream = open_stream(p, columns=times, on_warning=lambda _line: None)
         for chunk in stream:
-            for t, _cols in chunk.blocks.values():
+            for topic, (t, _cols) in chunk.blocks.items():
                 if len(t):
-                    lo = int(t[0]) if lo is None else min(lo, int(t[0]))
-                    hi = int(t[-1]) if hi is None else max(hi, int(t[-1]))
-    return (hi - lo) / 1e9 if lo is not None and hi is not None else 0.0
+                    got = seen.setdefault(topic, [int(t[0]), int(t[-1]), 0])
+                    got[0], got[1] = min(got[0], int(t[0])), max(got[1], int(t[-1]))
+                    got[2] += len(t)
+    if not seen:
+        return 0.0
+    start = min(first for first, _, _ in seen.values())
+    return (max(stream_end_ns(*v) for v in seen.values()) - start) / 1e9
 
 
 def _empty_files(args: argparse.Namespace, result: ExtractResult) -> list[tuple[str, bool]]:

@@ -126,7 +126,7 @@ def test_replay_of_a_recording_shorter_than_a_window_is_refused_as_extract_does(
 
     path = tmp_path / "short.mcap"
     write_blocks(path, vehicle, [T0 + b * HALF_S for b in range(3)])  # 1.5 s < 2 s windows
-    with pytest.raises(TracksenseError, match=r"short.mcap: 0 windows: 1\.49\d s of data, shorter"):
+    with pytest.raises(TracksenseError, match=r"short.mcap: 0 windows: 1\.500 s of data, shorter"):
         replay_recording(path, model, window_s=2.0, hop_s=1.0)
     assert main(["extract", str(path), "-o", str(tmp_path / "f.csv"), "--window", "2"]) == 1
 
