@@ -59,6 +59,7 @@ __all__ = [
     "log_softmax_list",
     "log_softmax_row",
     "row_walk",
+    "runtime_of",
 ]
 
 
@@ -555,3 +556,13 @@ def load_runtime_gate(path: str | Path) -> RuntimeGate | None:
     from tracksense.classifiers.persistence import ModelFile
 
     return ModelFile.open(path).runtime_gate()  # type: ignore[no-any-return]
+
+
+def runtime_of(model: Any) -> Any:
+    """The runtime model to classify with: ``model`` itself, its compiled form, or None
+    (a kind the runtime does not support: the estimator predicts)."""
+    if isinstance(model, RuntimeModel):
+        return model
+    if not hasattr(model, "_state"):  # not a tracksense estimator (no plain state)
+        return None
+    return compile_estimator(model)

@@ -68,20 +68,8 @@ AHEAD_FRACTION = 0.4
 HELD_BLOCKS = 4096  # blocks kept while waiting for the second stream's first sample
 RECENT_BLOCKS = 256  # sample-time history kept for latency bookkeeping
 NOT_DUE_NS = 2**63 - 1  # a due time no sample reaches (window ends not known yet)
-
-
-def _runtime_of(model: Any) -> Any:
-    """The runtime model to classify with: ``model`` itself, its compiled form, or None
-    (a kind the runtime does not support: the estimator predicts)."""
-    from tracksense.classifiers.runtime import RuntimeModel
-
-    if isinstance(model, RuntimeModel):
-        return model
-    if not hasattr(model, "_state"):  # not a tracksense estimator (no plain state)
-        return None
-    from tracksense.classifiers.runtime import compile_estimator
-
-    return compile_estimator(model)
+# LiveClassifier.counts: windows closed, and what became of them; blocks dropped while held
+COUNTS = ("windows", "classified", "invalid", "out_of_distribution", "stale", "held_drops")
 
 
 class LiveClassifier:
@@ -145,16 +133,12 @@ class LiveClassifier:
         gate: Any = None,
         close_early: Iterable[str] = (),
     ) -> None:
-        from tracksense.classifiers.temporal import (
-            evidence_tempering,
-            make_filter,
-            persistence_probability,
-            physics_model_of,
-        )
+        from tracksense.classifiers.runtime import runtime_of
+        from tracksense.classifiers.temporal import physics_model_of
         from tracksense.features.windows import StreamingExtractor
 
         self.model = model
-        self.runtime = _runtime_of(model)
+        self.runtime = runtime_of(model)
         self.config = config
         from tracksense.drivers.logger import SLEW_DIVISOR
 
@@ -189,19 +173,7 @@ class LiveClassifier:
         self._x_names = list(dict.fromkeys([*self.features, *FEATURE_COLUMNS]))
         self._columns: Any = None  # pandas Index of _x_names, built on first use
         self.classes = [str(c) for c in model.classes_]
-        # overlapping windows and context features share samples: count each sample once
-        kappa = evidence_tempering(
-            window_s=self.extractor.window_s,
-            hop_s=self.extractor.hop_s,
-            context_windows=config.features.context_windows if uses_context(self.features) else 0,
-        )
-        if p_stay is None:
-            dwell = config.classification.terrain_dwell_s
-            p_stay = persistence_probability(hop_s=self.extractor.hop_s, dwell_s=dwell)
-        self.p_stay = p_stay
-        self.kappa = kappa
-        # the physics recursion needs the estimator; the HMM only the classes
-        self.filter = make_filter(self.runtime or model, p_stay=p_stay, kappa=kappa, kind=temporal)
+        self.p_stay, self.kappa, self.filter = self._make_filter(temporal, p_stay)
         self._physics = None if self.runtime is not None else physics_model_of(model)
         floor = STALE_FLOOR_WALL_S * speed
         self.stale_ns = {
@@ -219,14 +191,7 @@ class LiveClassifier:
             s: deque(maxlen=RECENT_BLOCKS) for s in (STREAM_IMU, STREAM_MOTORS)
         }
         self.gate = gate
-        self.counts = {
-            "windows": 0,
-            "classified": 0,
-            "invalid": 0,
-            "out_of_distribution": 0,
-            "stale": 0,
-            "held_drops": 0,
-        }
+        self.counts = dict.fromkeys(COUNTS, 0)
         self.row_sink: Callable[[dict[str, Any]], None] | None = None  # every window's row
         self.last_x: np.ndarray | None = None  # the last valid window's model features
         # every block pushed (stream, host ns, data), e.g. to a live view
@@ -239,6 +204,28 @@ class LiveClassifier:
         self._due = dict.fromkeys(streams, -math.inf)  # push once a sample reaches this [s]
         self._ahead_of = dict.fromkeys(streams, math.nan)  # the due time of the ahead push
         self._ahead_s = AHEAD_FRACTION * config.features.welch_segment_s
+
+    def _make_filter(self, temporal: str, p_stay: float | None) -> tuple[float, float, Any]:
+        """(p_stay, kappa, the temporal filter) for this windowing and vehicle."""
+        from tracksense.classifiers.temporal import (
+            evidence_tempering,
+            make_filter,
+            persistence_probability,
+        )
+
+        config = self.config
+        # overlapping windows and context features share samples: count each sample once
+        kappa = evidence_tempering(
+            window_s=self.extractor.window_s,
+            hop_s=self.extractor.hop_s,
+            context_windows=config.features.context_windows if uses_context(self.features) else 0,
+        )
+        if p_stay is None:
+            dwell = config.classification.terrain_dwell_s
+            p_stay = persistence_probability(hop_s=self.extractor.hop_s, dwell_s=dwell)
+        # the physics recursion needs the estimator; the HMM only the classes
+        model = self.runtime or self.model
+        return p_stay, kappa, make_filter(model, p_stay=p_stay, kappa=kappa, kind=temporal)
 
     def warm_up(self) -> None:
         """Before data arrives: synthetic windows through a throwaway extractor, and the
