@@ -186,7 +186,10 @@ class LiveClassifier:
         self.last_ns: dict[str, int] = {}
         self._since_ns: int | None = None
         self._next_stale_ns = 0
-        self._reports: deque[Decision] = deque()  # stale reports held for time order
+        # stale reports (ns, reason) held for time order; each says the belief one step on
+        # from the windows before it, a step not taken: the windows the silence leaves
+        # invalid step the filter, as replay steps it (it has no reports)
+        self._reports: deque[tuple[int, str]] = deque()
         self._recent: dict[str, deque[np.ndarray]] = {
             s: deque(maxlen=RECENT_BLOCKS) for s in (STREAM_IMU, STREAM_MOTORS)
         }
@@ -404,11 +407,15 @@ class LiveClassifier:
                     break
         return last
 
-    def _unknown(self, t_ns: int, reason: str, post: np.ndarray, **kw: Any) -> Decision:
-        # before both streams have started, times count from the first stale check
+    def _t_of(self, t_ns: int) -> float:
+        """A report's time [s from the origin]; before both streams have started, from
+        the first stale check."""
         origin = self.t0_ns if self.t0_ns is not None else (self._since_ns or t_ns)
+        return (t_ns - origin) / 1e9
+
+    def _unknown(self, t_ns: int, reason: str, post: np.ndarray, **kw: Any) -> Decision:
         return Decision(
-            t=(t_ns - origin) / 1e9,
+            t=self._t_of(t_ns),
             t_ns=t_ns,
             label=UNKNOWN,
             probabilities=dict(zip(self.classes, post.tolist(), strict=True)),
@@ -561,9 +568,8 @@ class LiveClassifier:
         # completes close as at the end of the data, and the report goes at once: no data
         # would release it
         out = self._close_until(now_ns, stale, at_end=every)
-        post = self.filter.update(None, False)
         reason = REASON_STALE_IMU if STREAM_IMU in stale else REASON_STALE_MOTORS
-        self._reports.append(self._unknown(now_ns, reason, post))
+        self._reports.append((now_ns, reason))
         return out + self._release(final=every)
 
     def _release(self, *, final: bool = False) -> list[Decision]:
@@ -572,9 +578,11 @@ class LiveClassifier:
         next_end = self.extractor.next_window_end
         out: list[Decision] = []
         while self._reports and (
-            final or not math.isfinite(next_end) or self._reports[0].t <= next_end
+            final or not math.isfinite(next_end) or self._t_of(self._reports[0][0]) <= next_end
         ):
-            out.append(self._reports.popleft())
+            t_ns, reason = self._reports.popleft()
+            ahead = copy.deepcopy(self.filter).update(None, False)
+            out.append(self._unknown(t_ns, reason, ahead))
         return out
 
     def _close_until(self, now_ns: int, silent: Sequence[str], *, at_end: bool) -> list[Decision]:

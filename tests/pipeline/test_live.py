@@ -188,6 +188,54 @@ def test_every_stream_quiet_at_once_waits_a_hop_before_closing_as_at_the_end(veh
     assert [d.t for d in out] == sorted(d.t for d in out)
 
 
+def test_a_stale_report_leaves_the_filter_to_the_windows(vehicle, model):
+    """The IMU falls silent while the motors go on (the data stopping): the stale report
+    waits for the windows ending before it and says the belief one prediction step on from
+    theirs without taking that step (the windows the silence leaves invalid take it); so
+    every window decides as replay decides it (replay has no stale report)."""
+    from tracksense.pipeline.live_core import (
+        REASON_OK,
+        REASON_STALE_IMU,
+        STREAM_IMU,
+        STREAM_MOTORS,
+        LiveClassifier,
+    )
+
+    t0 = 10**18
+    rates = {STREAM_IMU: vehicle.sensors.imu_rate_hz, STREAM_MOTORS: vehicle.sensors.motor_rate_hz}
+    width = {STREAM_IMU: 6, STREAM_MOTORS: 4}
+    rng = np.random.default_rng(3)
+
+    def blocks(stream: str, a_s: float, b_s: float) -> tuple[np.ndarray, np.ndarray]:
+        t = t0 + np.round(np.arange(a_s, b_s, 1.0 / rates[stream]) * 1e9).astype(np.int64)
+        return t, rng.normal(1.0, 0.1, (len(t), width[stream]))
+
+    data = [(STREAM_IMU, *blocks(STREAM_IMU, 0.0, 12.0))]
+    data += [(STREAM_MOTORS, *blocks(STREAM_MOTORS, 0.0, 14.0))]
+    live, replay = (LiveClassifier(model, vehicle, window_s=W, hop_s=H) for _ in range(2))
+    got: dict[str, list] = {"live": [], "replay": []}
+    for name, clf in (("live", live), ("replay", replay)):
+        for stream, t, d in data:
+            for a in range(0, len(t), 50):
+                got[name] += clf.push_block(stream, t[a : a + 50], d[a : a + 50])
+    imu_last = int(data[0][1][-1])
+    got["live"] += live.check_stale(imu_last + live.stale_ns[STREAM_IMU] + 1)
+    got["live"] += live.finish()
+    got["replay"] += replay.finish()
+    windows = [d for d in got["live"] if d.reason != REASON_STALE_IMU]
+    (report,) = [d for d in got["live"] if d.reason == REASON_STALE_IMU]
+    assert [d.t for d in got["live"]] == sorted(d.t for d in got["live"])
+    assert len(windows) == len(got["replay"]) and any(d.reason == REASON_OK for d in windows)
+    for a, b in zip(windows, got["replay"], strict=True):
+        assert (a.t, a.label, a.reason) == (b.t, b.label, b.reason)
+        assert a.probabilities == pytest.approx(b.probabilities, rel=1e-12, abs=1e-15)
+    # the report: one prediction step on from the window before it, the next (invalid,
+    # the IMU silent) window the same step taken
+    after = next(d for d in windows if d.t > report.t)
+    assert not after.valid
+    assert report.probabilities == pytest.approx(after.probabilities, rel=1e-12, abs=1e-15)
+
+
 def test_parse_schedule():
     from tracksense.errors import TracksenseError
     from tracksense.pipeline.live import parse_schedule
