@@ -30,7 +30,7 @@ from tracksense.drivers.base import Driver
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.errors import DriverError
 
-__all__ = ["DEFAULT_QUEUE_SIZE", "AcquisitionEngine", "Listener", "Source"]
+__all__ = ["DEFAULT_QUEUE_SIZE", "AcquisitionEngine", "DataClock", "Listener", "Source"]
 
 DEFAULT_QUEUE_SIZE = 65_536  # items per source: ~30 s of CAN at 10x nominal rates
 READ_TIMEOUT_S = 0.1  # a reader notices stop() within this
@@ -41,6 +41,37 @@ Item = CanFrame | SerialChunk
 
 def _t_ns(item: Item) -> int:
     return item.t_ns
+
+
+class DataClock:
+    """Host time -> data time. Hardware played ``speed`` times faster than real time (the
+    simulator) stretches host time about the start, so that every stream (CAN times,
+    serial read times) stays on one base, the data's own."""
+
+    def __init__(self, speed: float = 1.0) -> None:
+        self.speed = float(speed)
+        self.t0 = time.time_ns()
+
+    def scale(self, t_ns: int) -> int:
+        if self.speed == 1.0:
+            return t_ns
+        return self.t0 + int((t_ns - self.t0) * self.speed)
+
+    def unscale(self, t_ns: int) -> int:
+        if self.speed == 1.0:
+            return t_ns
+        return self.t0 + int((t_ns - self.t0) / self.speed)
+
+    def now(self) -> int:
+        return self.scale(time.time_ns())
+
+    def frame(self, f: CanFrame) -> CanFrame:
+        """``f`` stamped on the data's clock."""
+        return CanFrame(self.scale(f.t_ns), f.arbitration_id, f.data, f.is_extended, f.channel)
+
+    def chunk(self, c: SerialChunk) -> SerialChunk:
+        """``c`` stamped on the data's clock."""
+        return SerialChunk(self.scale(c.t_ns), c.data, c.port)
 
 
 class Listener(Protocol):

@@ -40,7 +40,12 @@ from typing import Any
 from tracksense.config import VehicleConfig
 from tracksense.drivers.base import Driver
 from tracksense.drivers.can_driver import CanDriver
-from tracksense.drivers.engine import DEFAULT_QUEUE_SIZE, AcquisitionEngine, Source
+from tracksense.drivers.engine import (
+    DEFAULT_QUEUE_SIZE,
+    AcquisitionEngine,
+    DataClock,
+    Source,
+)
 from tracksense.drivers.logger import StreamLogger, open_recording
 from tracksense.drivers.recording import topics
 from tracksense.drivers.recording.writer import (
@@ -124,6 +129,9 @@ class Recorder:
         A stream is silent after this many nominal periods without data.
     backoff_initial_s, backoff_max_s : float
         Reconnect backoff: first wait and cap, s.
+    speed : float
+        Hardware played this many times faster than real time (the simulator): its items
+        are stamped on the data's clock (:class:`DataClock`), as the live loop stamps them.
     """
 
     def __init__(
@@ -145,6 +153,7 @@ class Recorder:
         silence_periods: float = 100.0,
         backoff_initial_s: float = 0.1,
         backoff_max_s: float = 5.0,
+        speed: float = 1.0,
     ) -> None:
         self.config = config
         self.out_path = Path(out_path)
@@ -165,12 +174,15 @@ class Recorder:
         imu_drv = imu_driver if imu_driver is not None else XsensImuDriver.from_config(config)
         motor_period = 1.0 / config.sensors.motor_rate_hz
         imu_period = 1.0 / config.sensors.imu_rate_hz
+        clock = DataClock(speed) if speed != 1.0 else None
         self._can = Source(
-            STREAM_CAN, can_drv, silence_s=silence_periods * motor_period, queue_size=queue_size
-        )
+            STREAM_CAN, can_drv, silence_s=silence_periods * motor_period, queue_size=queue_size,
+            transform=clock.frame if clock else None,
+        )  # fmt: skip
         self._imu = Source(
-            STREAM_IMU, imu_drv, silence_s=silence_periods * imu_period, queue_size=queue_size
-        )
+            STREAM_IMU, imu_drv, silence_s=silence_periods * imu_period, queue_size=queue_size,
+            transform=clock.chunk if clock else None,
+        )  # fmt: skip
         self._imu.take_over_sink()
         self.engine = AcquisitionEngine(
             [self._can, self._imu], self, name="rec", feed_name="writer", idle_s=IDLE_SLEEP_S,

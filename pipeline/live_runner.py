@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from tracksense.config import VehicleConfig
-from tracksense.drivers.engine import DEFAULT_QUEUE_SIZE, AcquisitionEngine, Source
+from tracksense.drivers.engine import DEFAULT_QUEUE_SIZE, AcquisitionEngine, DataClock, Source
 from tracksense.drivers.logger import StreamLogger
 from tracksense.drivers.samples import CanFrame, SerialChunk
 from tracksense.errors import DriverError, TracksenseError
@@ -86,28 +86,6 @@ WARM_BEFORE_S = 0.012
 WARM_MIN_S = 0.005
 _END = object()
 _SINKS = object()  # block queue marker: decisions held for the sinks (see _emit)
-
-
-class _Clock:
-    """Host time -> data time. Faster-than-real-time simulation (``speed``) stretches host
-    time about the start, so all streams (CAN times, serial read times) stay on one base."""
-
-    def __init__(self, speed: float = 1.0) -> None:
-        self.speed = float(speed)
-        self.t0 = time.time_ns()
-
-    def scale(self, t_ns: int) -> int:
-        if self.speed == 1.0:
-            return t_ns
-        return self.t0 + int((t_ns - self.t0) * self.speed)
-
-    def unscale(self, t_ns: int) -> int:
-        if self.speed == 1.0:
-            return t_ns
-        return self.t0 + int((t_ns - self.t0) / self.speed)
-
-    def now(self) -> int:
-        return self.scale(time.time_ns())
 
 
 class LiveRunner:
@@ -195,7 +173,7 @@ class LiveRunner:
         self.imu_driver = imu_driver
         self.writer = writer
         self.sinks = list(sinks)
-        self.clock = _Clock(speed)
+        self.clock = DataClock(speed)
         self.send_status = send_status
         self.model_name = model_name
         self.block_q: queue.Queue[Any] = queue.Queue(BLOCK_QUEUE_SIZE)
@@ -223,17 +201,8 @@ class LiveRunner:
         self._error: BaseException | None = None
         self._summary: dict[str, Any] | None = None
         self._next_flush = 0.0
-        scale = self.clock.scale
-        can = Source(
-            "can", can_driver, queue_size=queue_size,
-            transform=lambda f: CanFrame(
-                scale(f.t_ns), f.arbitration_id, f.data, f.is_extended, f.channel
-            ),
-        )  # fmt: skip
-        imu = Source(
-            "imu", imu_driver, queue_size=queue_size,
-            transform=lambda c: SerialChunk(scale(c.t_ns), c.data, c.port),
-        )  # fmt: skip
+        can = Source("can", can_driver, queue_size=queue_size, transform=self.clock.frame)
+        imu = Source("imu", imu_driver, queue_size=queue_size, transform=self.clock.chunk)
         imu.take_over_sink(after=lambda c: self._arrived(STREAM_IMU, c.t_ns))
         # host-stamped frames take their time at the read: no batching for them
         self._batch_s = {

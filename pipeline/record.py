@@ -203,6 +203,7 @@ def run_record(args: argparse.Namespace) -> int:
         on_status=None if args.quiet else on_status,
         on_event=on_event,
         metadata=metadata,
+        speed=args.sim_speed if sim is not None else 1.0,  # stamps on the data's clock
     )
     try:
         if sim is None:

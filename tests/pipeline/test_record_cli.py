@@ -95,6 +95,26 @@ def test_record_sim_end_to_end(tmp_path: Path, vehicle):
     }
 
 
+def test_record_sim_faster_than_real_time_is_stamped_on_the_data_clock(tmp_path: Path, vehicle):
+    """--sim-speed 4: the recording holds 4x the wall time of data, both streams at their
+    nominal rates over the same span (they were stamped on the host clock: motors at 4x
+    their rate, the IMU at a third rate, no window valid)."""
+    out = tmp_path / "fast.mcap"
+    res = _cli(
+        "record", "--sim", "sand", "--duration", "2", "--sim-speed", "4", "-o", str(out),
+        "--seed", "4", "--quiet",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rec = read_recording(out)
+    imu_t, mot_t = rec.imu["t"].to_numpy(), rec.motors["t"].to_numpy()
+    assert (imu_t[-1] - imu_t[0]) > 4.0  # ~8 s of data in ~2 s of wall time (> 2x it)
+    assert (imu_t[-1] - imu_t[0]) == pytest.approx(mot_t[-1] - mot_t[0], rel=0.05)
+    imu_rate = (len(imu_t) - 1) / (imu_t[-1] - imu_t[0])
+    motor_rate = (len(mot_t) - 1) / (mot_t[-1] - mot_t[0])
+    assert imu_rate == pytest.approx(vehicle.sensors.imu_rate_hz, rel=0.03)
+    assert motor_rate == pytest.approx(vehicle.sensors.motor_rate_hz, rel=0.03)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_finalises(tmp_path: Path, sig: signal.Signals):
     out = tmp_path / "int.mcap"
