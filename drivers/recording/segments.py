@@ -180,6 +180,11 @@ def read_segments(path: str | Path) -> list[Segment]:
     return out
 
 
+# Durations are quoted to the ms (inspect, this module's errors): a segment that ends at the
+# quoted duration ends at the data's end, though the exact one may be a little short of it.
+QUOTED_DECIMALS = 3
+
+
 def check_segments_within(
     segments: Sequence[Segment], end_s: float, *, what: str = "the recording"
 ) -> None:
@@ -190,8 +195,9 @@ def check_segments_within(
     SegmentsError
         One line naming the first segment past the end, and the end.
     """
+    limit = max(end_s, round(end_s, QUOTED_DECIMALS)) + 1e-9  # and float noise
     for k, seg in enumerate(segments):
-        if seg.t_end > end_s:
+        if seg.t_end > limit:
             raise SegmentsError(
                 f"segment {k + 1} ({seg.label}, {seg.t_start:g}-{seg.t_end:g} s) ends after "
                 f"{what} ({end_s:.3f} s of data)"

@@ -16,6 +16,7 @@ from tracksense.drivers.recording.reader import read_recording
 from tracksense.drivers.recording.segments import recording_span
 from tracksense.drivers.recording.writer import RecordingWriter
 from tracksense.drivers.samples import ImuBlock, MotorBlock
+from tracksense.errors import TracksenseError
 from tracksense.pipeline.cli import main
 
 T0 = 10**18
@@ -70,3 +71,10 @@ def test_segments_to_the_end_leave_no_gap(tmp_path, run, capsys):
     # past the duration inspect quotes: refused, naming it
     rc, _, err = _label(tmp_path, run, "0,1.5013,grass\n", capsys)
     assert rc == 1 and f"({DURATION_S:.3f} s of data)" in err
+    # the duration as inspect quotes it (to the ms) is the end, a little past the exact one
+    from tracksense.drivers.recording.segments import Segment, check_segments_within
+
+    exact = 245.99999999985  # QA: 'ends after ... (246.000 s of data)' for 0-246 s
+    check_segments_within([Segment(0.0, float(f"{exact:.3f}"), "grass")], exact)
+    with pytest.raises(TracksenseError, match=r"ends after"):
+        check_segments_within([Segment(0.0, 246.001, "grass")], exact)
