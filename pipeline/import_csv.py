@@ -11,6 +11,7 @@ The layout schema, the checks and the writing of a run are the format's side, in
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import time
 from dataclasses import dataclass, field
@@ -107,7 +108,7 @@ def _discover(src: Path, layout: CsvLayout, report: ImportReport) -> list[RunRep
         for f in folder.iterdir():
             for kind, pat in patterns.items():
                 m = pat.fullmatch(f.name)
-                if m and f.is_file():
+                if m and (f.is_file() or f.is_symlink()):  # a broken link: named, skipped
                     found[kind].add(m["run"])
         ids = sorted(found["imu"] | found["motors"])
         if not ids:
@@ -192,7 +193,11 @@ def import_csv(
         try:
             if name in taken:
                 raise SkipRun(f"{name} already written by another class folder")
-            missing = [p.name for p in run.files.values() if not p.exists()]
+            missing = [
+                f"{p.name} (a broken link to {os.readlink(p)})" if p.is_symlink() else p.name
+                for p in run.files.values()
+                if not p.exists()
+            ]
             if missing:
                 raise SkipRun(f"{', '.join(missing)} missing")
             metadata = {

@@ -408,3 +408,17 @@ def test_epoch_times_exact_without_python_strings(tmp_path) -> None:
     assert cl.exact_time_ns(pd.Series(["1700000000123.4567"]), 1e6).tolist() == [
         1_700_000_000_123_456_700
     ]
+
+
+def test_a_run_of_broken_links_is_named_and_skipped(tmp_path: Path) -> None:
+    """A class folder of links into a disk that is not mounted: a run whose two files are
+    both broken links is skipped and named (it vanished: '1 of 1 runs imported', exit 0)."""
+    folder = tmp_path / "src" / "Grass"
+    _write(folder, "imu_00.csv", _imu_frame(0))
+    _write(folder, "pro_00.csv", _motor_frame(0))
+    for name in ("imu_01.csv", "pro_01.csv"):
+        (folder / name).symlink_to(tmp_path / "unmounted" / name)
+    report = import_csv(tmp_path / "src", out_dir=tmp_path / "out", progress=False)
+    assert [r.run for r in report.imported] == ["00"]
+    (skipped,) = report.skipped
+    assert skipped.run == "01" and "broken link" in skipped.skipped_reason
