@@ -31,6 +31,7 @@ from tracksense.classifiers.reference import (
     JointLogLikelihoodMixin,
     is_table,
 )
+from tracksense.errors import FeatureError
 
 __all__ = ["TemperatureScaledClassifier", "class_share_weights", "fit_calibration"]
 
@@ -67,6 +68,38 @@ def _mixture_nll(
     return float(-(w * lp[np.arange(len(y_idx)), y_idx]).mean())
 
 
+# The fit's bounds: log T in [-LOG_T_BOUND, LOG_T_BOUND], the uniform share below 0.5.
+LOG_T_BOUND = 3.0
+EPSILON_BOUND = 0.5
+
+
+def calibration_bounds_hit(temperature: float, epsilon: float) -> list[str]:
+    """Which fitted calibration parameters sit at their bounds: the held-out windows could
+    not pin them (too few runs, or a model whose held-out runs look like no class it saw),
+    so the calibrated probabilities are near uniform or near the raw ones, not fitted."""
+    hit = []
+    if abs(abs(np.log(temperature)) - LOG_T_BOUND) < 1e-3:
+        hit.append(f"temperature {temperature:.3g} (e^{np.log(temperature):+.0f})")
+    if epsilon > EPSILON_BOUND - 1e-3:
+        hit.append(f"uniform share {epsilon:.3g}")
+    return hit
+
+
+def calibration_bounds_note(calibrations: list[dict[str, Any] | None]) -> str | None:
+    """One line for the fits (``calibration_`` of each) whose parameters sat at a bound,
+    or None: such a calibration was not fitted by the data, and may score worse than
+    none (a pilot campaign of a few runs)."""
+    hit = [c["at_bound"] for c in calibrations if c and c.get("at_bound")]
+    if not hit:
+        return None
+    fits = f"{len(hit)} of {len(calibrations)} fits" if len(calibrations) > 1 else "the fit"
+    return (
+        f"calibration at its bounds in {fits} ({', '.join(hit[0])}): too few held-out runs "
+        "to fit it, the probabilities may be worse than uncalibrated (compare with "
+        "--no-calibration; more runs per class fix it)"
+    )
+
+
 def fit_calibration(
     logp: np.ndarray,
     y_idx: np.ndarray,
@@ -78,11 +111,12 @@ def fit_calibration(
     held-out log-probabilities ``logp`` (n, K) of classes ``y_idx``; epsilon = 0 without
     ``uniform_mixture``."""
     from scipy.optimize import minimize, minimize_scalar
+    from scipy.special import expit  # 1 / (1 + e^-u) without overflow
 
     w = np.ones(len(y_idx)) if weights is None else np.asarray(weights, dtype=float)
     best = minimize_scalar(
         lambda log_t: _mixture_nll(logp, y_idx, log_t, 0.0, w),
-        bounds=(-3.0, 3.0),
+        bounds=(-LOG_T_BOUND, LOG_T_BOUND),
         method="bounded",
     )
     if not uniform_mixture:
@@ -90,7 +124,11 @@ def fit_calibration(
     # epsilon = 0.5 sigmoid(u) stays in (0, 0.5); start from the temperature-only optimum
     res = minimize(
         lambda v: _mixture_nll(
-            logp, y_idx, float(np.clip(v[0], -3, 3)), 0.5 / (1 + np.exp(-v[1])), w
+            logp,
+            y_idx,
+            float(np.clip(v[0], -LOG_T_BOUND, LOG_T_BOUND)),
+            EPSILON_BOUND * float(expit(v[1])),
+            w,
         ),
         x0=np.array([best.x, -6.0]),
         method="Nelder-Mead",
@@ -98,7 +136,8 @@ def fit_calibration(
     )
     if res.fun >= best.fun:
         return float(np.exp(best.x)), 0.0
-    return float(np.exp(np.clip(res.x[0], -3, 3))), float(0.5 / (1 + np.exp(-res.x[1])))
+    log_t = float(np.clip(res.x[0], -LOG_T_BOUND, LOG_T_BOUND))
+    return float(np.exp(log_t)), EPSILON_BOUND * float(expit(res.x[1]))
 
 
 def _fit_inner(
@@ -281,6 +320,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
             "unscored_windows": unscored,
             "inner_folds_fitted": len(inner),
             "held_out_classes": sorted(str(c) for c in scored),
+            "at_bound": calibration_bounds_hit(self.temperature_, self.epsilon_),
         }
         self.estimator_ = clone(self.estimator).fit(X, y)
         self.classes_ = self.estimator_.classes_
@@ -307,12 +347,18 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
 
         n = len(y)
+        # both splitters refuse more folds than the largest class has windows (a pilot
+        # campaign of a few short runs): fewer folds then
+        most = int(np.unique(y, return_counts=True)[1].max())
+        if most < 2:
+            raise FeatureError(
+                "too few windows to calibrate: no class has 2; train with --no-calibration "
+                "or on more data"
+            )
         if self.group_split and n_groups >= 2:
             return StratifiedGroupKFold(
-                min(self.inner_folds, n_groups), shuffle=True, random_state=self.seed
+                max(2, min(self.inner_folds, n_groups, most)), shuffle=True, random_state=self.seed
             ).split(np.zeros(n), y, groups)
-        # StratifiedKFold refuses more folds than the largest class has windows.
-        most = int(np.unique(y, return_counts=True)[1].max())
         return StratifiedKFold(
             max(2, min(self.inner_folds, most)), shuffle=True, random_state=self.seed
         ).split(np.zeros(n), y)

@@ -301,6 +301,10 @@ def evaluate_table(
         seen |= {"accuracy": dec["accuracy"], "ece": dec["ece"]}
         metrics["without_single_run_classes"] = seen
     metrics["calibration"] = [getattr(est, "calibration_", None) for est in result.estimators]
+    from tracksense.classifiers.calibration import calibration_bounds_note
+
+    if note := calibration_bounds_note(metrics["calibration"]):
+        print(f"tracksense evaluate: note: {note}", file=sys.stderr)
     if classifier == "physics":  # the report's physical-estimates table, out of fold
         from tracksense.classifiers import physics_estimates as pe
 
@@ -449,6 +453,10 @@ def run_train(args: argparse.Namespace) -> int:
         training_table=table,
         gate=gate,
     )
+    from tracksense.classifiers.calibration import calibration_bounds_note
+
+    if note := calibration_bounds_note([getattr(model, "calibration_", None)]):
+        print(f"tracksense train: note: {note}", file=sys.stderr)
     classes = [str(c) for c in model.classes_]
     shown = ", ".join(map(repr, classes))  # quoted: a label may hold ", "
     if args.json:

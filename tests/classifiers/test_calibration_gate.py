@@ -260,3 +260,40 @@ def test_a_column_never_measured_in_training_is_not_read(table):
     fast = table.assign(acc_bp_200_400_db=-60.0)
     np.testing.assert_array_equal(gate.distance(fast), gate.distance(table))
     assert gate.is_unknown(fast).mean() <= 0.1
+
+
+def test_a_pilot_campaign_with_fewer_windows_than_inner_folds_calibrates():
+    """3 runs of 2 windows per class (QA: 'n_splits=10 cannot be greater than the number of
+    members in each class', a traceback): fewer inner folds; none of 2 windows: one line."""
+    import pandas as pd
+    import pytest
+
+    from tracksense.errors import FeatureError
+
+    rng = np.random.default_rng(5)
+    rows = [
+        {"recording": f"{c}{r}", "label": c, "f0": rng.normal(k * 3.0), "f1": rng.normal()}
+        for k, c in enumerate(("a", "b", "c", "d"))
+        for r in range(3)
+        for _ in range(2)
+    ]
+    table = pd.DataFrame(rows)
+    model = TemperatureScaledClassifier(_overfit(), inner_folds=10).fit(table, table["label"])
+    assert model.calibration_["inner_folds_fitted"] >= 2
+    one = table.groupby("label").head(1)  # one window per class: nothing to hold out
+    with pytest.raises(FeatureError, match="too few windows to calibrate"):
+        TemperatureScaledClassifier(_overfit()).fit(one, one["label"])
+
+
+def test_parameters_at_their_bounds_are_reported():
+    from tracksense.classifiers.calibration import (
+        calibration_bounds_hit,
+        calibration_bounds_note,
+    )
+
+    assert calibration_bounds_hit(1.7, 0.02) == []
+    hit = calibration_bounds_hit(float(np.exp(3.0)), 0.49999)
+    assert len(hit) == 2 and "e^+3" in hit[0] and "uniform share" in hit[1]
+    assert calibration_bounds_note([{"at_bound": []}, None]) is None
+    note = calibration_bounds_note([{"at_bound": hit}, {"at_bound": []}])
+    assert note is not None and "in 1 of 2 fits" in note and "--no-calibration" in note
