@@ -67,7 +67,17 @@ def format_report(report: RecordingReport) -> str:
 
 def run_inspect(args: argparse.Namespace) -> int:
     from tracksense.drivers.recording.sniff import refuse_foreign
+    from tracksense.pipeline.model_inspection import format_model, is_model_file, model_summary
 
+    if is_model_file(args.file):  # a .tsm: what it holds, from its checked manifest
+        from tracksense.classifiers.persistence import ModelFile
+
+        if args.recover or args.output:
+            raise RecordingError(f"{args.file}: a model file: --recover and -o are for recordings")
+        model = ModelFile.open(args.file)  # members size-capped and checked against digests
+        summary = model_summary(model.manifest, model.state)
+        print(json.dumps(summary, indent=2) if args.json else format_model(args.file, summary))
+        return 0
     refuse_foreign(args.file)  # a bag, a CAN log, a table: say what it is and what reads it
     if args.recover:
         if not args.output:

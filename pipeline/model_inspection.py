@@ -1,0 +1,103 @@
+"""``tracksense inspect model.tsm``: what a model file holds, read from its manifest only
+(no member inflated, no estimator built): the classifier, its classes and features, the
+windowing and vehicle it was trained with, the calibration, the decision fallback and the
+out-of-distribution gate."""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from typing import Any
+
+__all__ = ["format_model", "is_model_file", "model_summary"]
+
+
+def is_model_file(path: str | Path) -> bool:
+    """A zip archive holding a tracksense manifest (the caller reads it, checked)."""
+    from tracksense.classifiers.persistence import MANIFEST
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return MANIFEST in zf.namelist()
+    except (zipfile.BadZipFile, OSError):
+        return False
+
+
+def model_summary(manifest: dict[str, Any], state: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The manifest's user-facing facts, as one flat dict (``inspect --json``); ``state``
+    (the checked state member) names the classifier behind a calibration."""
+    kind = manifest.get("kind")
+    classifier = (state or {}).get("inner_kind") if kind == "calibrated" else kind
+    metadata = manifest.get("metadata") or {}
+    calibration = metadata.get("calibration") or {}
+    settings = manifest.get("settings") or {}
+    gate = manifest.get("gate") or {}
+    return {
+        "classifier": classifier,
+        "calibrated": kind == "calibrated",
+        "class": manifest.get("class"),
+        "classes": list(manifest.get("classes") or []),
+        "features": len(manifest.get("feature_names") or []),
+        "windowing": manifest.get("windowing"),
+        "vehicle": settings.get("vehicle"),
+        "config_digest": settings.get("config_digest"),
+        "statistics_bands_hz": {
+            "imu": settings.get("imu_statistics_hz"),
+            "currents": settings.get("current_statistics_hz"),
+        },
+        "trained_on": {
+            "table": metadata.get("source_table"),
+            "windows": metadata.get("windows"),
+            "digest": manifest.get("training_digest"),
+        },
+        "calibration": {
+            k: calibration.get(k)
+            for k in ("temperature", "epsilon", "decision_fallback", "at_bound")
+            if k in calibration
+        },
+        "gate": {k: gate.get(k) for k in ("kind", "threshold", "threshold_source", "quantile")}
+        if gate
+        else None,
+        "libraries": manifest.get("libraries"),
+    }
+
+
+def format_model(path: str | Path, summary: dict[str, Any]) -> str:
+    """A few aligned lines of :func:`model_summary`."""
+    s = summary
+    w = s["windowing"] or {}
+    cal = s["calibration"]
+    lines = [
+        f"file       {path}",
+        f"model      {s['classifier']}{', calibrated' if s['calibrated'] else ''}, "
+        f"{s['features']} features",
+        f"classes    {', '.join(map(repr, s['classes']))}",
+        f"windows    {w.get('window_s', '?')} s, hop {w.get('hop_s', '?')} s, "
+        f"context {w.get('context_windows', 0)}",
+        f"vehicle    {s['vehicle'] or 'not recorded'}"
+        + (f" (config {s['config_digest']})" if s["config_digest"] else ""),
+    ]
+    bands = s["statistics_bands_hz"]
+    if bands["imu"] is not None:
+        lines.append(f"bands      IMU {bands['imu']:g} Hz, currents {bands['currents']:g} Hz")
+    trained = s["trained_on"]
+    if trained["table"]:
+        lines.append(f"trained on {trained['table']}, {trained['windows']} windows")
+    if cal:
+        parts = [f"T {cal['temperature']:.3g}"] if "temperature" in cal else []
+        parts += [f"uniform share {cal['epsilon']:.3g}"] if "epsilon" in cal else []
+        if cal.get("decision_fallback") is not None:
+            parts.append(f"decision fallback {cal['decision_fallback']:.3g}")
+        lines.append("calibration " + ", ".join(parts))
+        if cal.get("at_bound"):
+            lines.append(f"            at its bounds: {', '.join(cal['at_bound'])}")
+    gate = s["gate"]
+    lines.append(
+        f"gate       {gate['kind']}, threshold {gate['threshold']:.3g} "
+        f"({gate['threshold_source']}, quantile {gate['quantile']:g})"
+        if gate and gate.get("threshold") is not None
+        else "gate       none (every valid window is classified)"
+    )
+    libs = s["libraries"] or {}
+    lines.append("libraries  " + ", ".join(f"{k} {v}" for k, v in libs.items()))
+    return "\n".join(lines)
