@@ -74,4 +74,7 @@ def timeline_pngs(timeline: dict[str, Any], out: Path, plt: Any) -> list[tuple[s
         fig.savefig(out / rel, dpi=80)
         plt.close(fig)
         written.append((str(name), rel))
+    for old in folder.glob("*.png"):  # an earlier render's figures of runs not in this one
+        if f"{TIMELINE_DIR}/{old.name}".lower() not in used:
+            old.unlink()
     return written

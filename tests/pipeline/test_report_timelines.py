@@ -57,8 +57,12 @@ def test_each_run_links_its_own_stable_figure(tmp_path):
     assert sorted(p.name for p in (out / "timeline").iterdir()) == sorted(
         s.split("/")[1] for s in srcs
     )
-    render_report(out)  # a re-render writes the same names
+    (out / "timeline" / "柏油_00.png").write_bytes(b"a figure of an older render")
+    render_report(out)  # a re-render writes the same names, and leaves no stale figure
     assert _figures((out / "index.html").read_text(encoding="utf-8")) == figures
+    assert sorted(p.name for p in (out / "timeline").iterdir()) == sorted(
+        s.split("/")[1] for s in srcs
+    )
 
 
 def test_labels_no_font_can_draw_are_named_in_one_line(tmp_path, caplog):
