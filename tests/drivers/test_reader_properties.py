@@ -109,11 +109,11 @@ def test_mutated_recordings_extract(base: bytes, edits):
 
 def _decoded(schema: str, data: bytes, names: frozenset[str] | None) -> object:
     """decode_block's (t, columns, varints) of ``data``, or the ValueError's text."""
-    from tracksense.drivers.recording import stream
+    from tracksense.drivers.recording import wire
 
     varints: dict[int, int] = {}
     try:
-        t, cols = stream.decode_block(schema, data, varints, names)
+        t, cols = wire.decode_block(schema, data, varints, names)
     except ValueError as err:
         return str(err)
     return t.tolist(), {c: v.tobytes() for c, v in cols.items()}, varints
@@ -132,7 +132,7 @@ def test_block_plans_decode_as_a_fresh_parse(seed: int, imu: bool, some: bool, f
     of its own gives (columns, varints, or the same error)."""
     import numpy as np
 
-    from tracksense.drivers.recording import stream, topics
+    from tracksense.drivers.recording import topics, wire
     from tracksense.drivers.recording.schemas import message_class, wire_layout
 
     rng = np.random.default_rng(seed)
@@ -157,7 +157,7 @@ def test_block_plans_decode_as_a_fresh_parse(seed: int, imu: bool, some: bool, f
     names = frozenset(rng.choice(layout, 3, replace=False).tolist()) if some else None
     fresh = []
     for data in blocks:
-        stream._PLANS.clear()
+        wire._PLANS.clear()
         fresh.append(_decoded(schema, data, names))
-    stream._PLANS.clear()
+    wire._PLANS.clear()
     assert [_decoded(schema, data, names) for data in blocks] == fresh

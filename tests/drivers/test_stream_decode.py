@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tracksense.drivers.recording import stream, topics
+from tracksense.drivers.recording import topics, wire
 from tracksense.drivers.recording.schemas import field_numbers, message_class
 
 
@@ -27,17 +27,17 @@ def test_label_read_from_its_wire_bytes_equals_its_protobuf_class(fields) -> Non
     data = _label_bytes(**fields)
     m = message_class(topics.SCHEMA_LABEL).FromString(data)
     numbers = field_numbers(topics.SCHEMA_LABEL)
-    assert stream._label(data, numbers["t_ns"], numbers["label"]) == (m.t_ns, m.label)
+    assert wire.decode_label(data, numbers["t_ns"], numbers["label"]) == (m.t_ns, m.label)
 
 
 def test_label_cut_short_or_not_utf8_is_damage() -> None:
     numbers = field_numbers(topics.SCHEMA_LABEL)
     data = _label_bytes(t_ns=7, label="sand")
     with pytest.raises(ValueError):
-        stream._label(data[:5], numbers["t_ns"], numbers["label"])  # inside the time field
+        wire.decode_label(data[:5], numbers["t_ns"], numbers["label"])  # inside the time field
     bad = bytes([0x12, 2, 0xFF, 0xFE])  # field 2, length 2, not UTF-8
     with pytest.raises(ValueError):
-        stream._label(bad, numbers["t_ns"], numbers["label"])
+        wire.decode_label(bad, numbers["t_ns"], numbers["label"])
 
 
 def test_block_columns_are_its_protobuf_fields_and_long_columns_keep_their_length() -> None:
@@ -48,12 +48,12 @@ def test_block_columns_are_its_protobuf_fields_and_long_columns_keep_their_lengt
     acc = rng.normal(size=n)
     data = cls(t_ns=t.tolist(), acc_x=acc.tolist(), dropped=3).SerializeToString()
     varints: dict[int, int] = {}
-    got_t, cols = stream.decode_block(topics.SCHEMA_IMU_BLOCK, data, varints)
+    got_t, cols = wire.decode_block(topics.SCHEMA_IMU_BLOCK, data, varints)
     np.testing.assert_array_equal(got_t, t)
     np.testing.assert_array_equal(cols["acc_x"], acc)
     assert np.isnan(cols["acc_y"]).all() and len(cols["acc_y"]) == n  # absent: NaN
     assert varints[field_numbers(topics.SCHEMA_IMU_BLOCK)["dropped"]] == 3
     big = 20_000  # 160 kB columns: a three-byte length
     data = cls(t_ns=list(range(big)), gyro_z=[0.5] * big).SerializeToString()
-    got_t, cols = stream.decode_block(topics.SCHEMA_IMU_BLOCK, data)
+    got_t, cols = wire.decode_block(topics.SCHEMA_IMU_BLOCK, data)
     assert len(got_t) == big and (cols["gyro_z"] == 0.5).all()
