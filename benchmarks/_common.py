@@ -28,7 +28,7 @@ def evaluate_all(
     table: Any, *, vehicle: Any, protocols: tuple[str, ...] = ("window", "run")
 ) -> dict[tuple[str, str], dict[str, Any]]:
     """Metrics of every classifier under every protocol, with and without the HMM filter."""
-    from tracksense.pipeline.train import evaluate_table
+    from tracksense.pipeline.cross_validation import evaluate_table
 
     out = {}
     for name in CLASSIFIERS:
@@ -66,7 +66,7 @@ def fold_seed_spread(
 ) -> None:
     """Run-grouped figures of one classifier under other random assignments of runs to folds:
     with tens of runs, which runs share a fold moves the figure by about a point."""
-    from tracksense.pipeline.train import evaluate_table
+    from tracksense.pipeline.cross_validation import evaluate_table
 
     for seed in seeds:
         m = evaluate_table(

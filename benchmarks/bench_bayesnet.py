@@ -73,7 +73,7 @@ def bayesnet_as(params: dict[str, Any]) -> Any:
 
 def run_grouped(name: str, table: Any, vehicle: Any) -> None:
     """Window / decision, ECE of both and unknown, each variant, 5 folds grouped by run."""
-    from tracksense.pipeline.train import evaluate_table
+    from tracksense.pipeline.cross_validation import evaluate_table
 
     print(f"{name}: {table['recording'].nunique()} runs, {len(table)} windows; "
           "bayesnet --cv run --temporal hmm, 5 folds")  # fmt: skip

@@ -87,7 +87,7 @@ def _subset(table: Any, keep: dict[str, int], default: int | None = None) -> Any
 
 
 def scarce(table: Any, vehicle: Any) -> None:
-    from tracksense.pipeline.train import evaluate_table
+    from tracksense.pipeline.cross_validation import evaluate_table
 
     print("1. scarce classes, BorealTC, GBM, 5-fold grouped by run, +HMM")
     print(HEADER)

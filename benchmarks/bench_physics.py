@@ -311,7 +311,7 @@ def borealtc() -> dict[str, Any] | None:
         return None
     from tracksense.classifiers.physics import PhysicsHypothesisClassifier
     from tracksense.config import load_vehicle_config
-    from tracksense.pipeline.train import evaluate_table
+    from tracksense.pipeline.cross_validation import evaluate_table
 
     husky = load_vehicle_config("husky")
     table = boreal_table()

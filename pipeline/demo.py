@@ -35,10 +35,11 @@ def make_recordings(out_dir: Path) -> list[Path]:
 
 def run_demo(out_dir: Path, *, runs_per_terrain: int, duration_s: float, workers: int) -> Path:
     from tracksense.pipeline.console import WarningsOnce
+    from tracksense.pipeline.cross_validation import evaluate_table
     from tracksense.pipeline.extract import extract_files, write_table
     from tracksense.pipeline.report import write_report
     from tracksense.pipeline.simulate.run import simulate_campaign
-    from tracksense.pipeline.train import CLASSIFIERS, evaluate_table
+    from tracksense.pipeline.train import CLASSIFIERS
 
     t0 = time.perf_counter()
     print(f"1/4 simulating {4 * runs_per_terrain} runs of {duration_s:g} s (seed 1) ...")

@@ -545,8 +545,9 @@ def test_turn_correlation_is_estimated_with_more_columns_than_half_its_windows()
 def test_evaluate_fills_the_reports_physical_estimates(tmp_path):
     """`evaluate` of the physics bank adds the out-of-fold estimates per class to the
     metrics, and the report renders them."""
+    from tracksense.pipeline.cross_validation import evaluate_table
     from tracksense.pipeline.report import write_report
-    from tracksense.pipeline.train import PHYSICS_FEATURES, evaluate_table
+    from tracksense.pipeline.train import PHYSICS_FEATURES
 
     table = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(8)], seed=4)
     table["valid"] = True

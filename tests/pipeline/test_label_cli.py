@@ -77,7 +77,7 @@ def test_label_then_extract_marks_the_windows_across_the_change(run, tmp_path, c
 
 
 def test_train_and_evaluate_leave_the_mixed_windows_out(run, tmp_path, capsys):
-    from tracksense.pipeline.train import evaluate_table
+    from tracksense.pipeline.cross_validation import evaluate_table
 
     path, change = run
     csv = _segments(tmp_path, change, DURATION_S)

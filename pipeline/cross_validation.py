@@ -1,0 +1,202 @@
+"""Cross-validated evaluation of a classifier on a feature table (``tracksense evaluate``).
+
+Calibration and the gate are fitted inside each training fold; with ``temporal="hmm"`` the
+out-of-fold decisions are those of the live loop's filter, with its settings.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from tracksense.errors import FeatureError, TracksenseError
+from tracksense.pipeline.train import (
+    PHYSICS_FEATURES,
+    labelled_rows,
+    mixed_windows_left_out,
+    scored_mask,
+    training_rows,
+)
+
+__all__ = ["evaluate_table", "single_run_classes"]
+
+# metrics_dict keys that describe the run, not the figures (kept once, at the top level)
+_BOOKKEEPING = ("classifier", "cv", "folds", "n_windows", "classes", "temporal")
+
+
+def _reads_context(classifier: str, features: str | None) -> bool:
+    """Whether a classifier's inputs may include causal-context (``ctx_``) columns."""
+    from tracksense.features.context import PREFIX
+
+    if classifier == "physics":
+        return any(f.startswith(PREFIX) for f in PHYSICS_FEATURES)
+    if features is None or features == "full":
+        return True
+    return not isinstance(features, str) and any(str(f).startswith(PREFIX) for f in features)
+
+
+def single_run_classes(rows: Any) -> list[str]:
+    """Classes recorded in fewer than 2 runs: grouped by run, their one run is in the test
+    fold exactly when no training fold holds the class, so their recall cannot be measured."""
+    runs = rows.groupby(rows["label"].astype(str))["recording"].nunique()
+    return sorted(str(c) for c, n in runs.items() if n < 2)
+
+
+def _decide_as_live(
+    result: Any,
+    table: Any,
+    windowing: dict[str, float],
+    classifier: str,
+    features: str | None,
+    vehicle: Any,
+    p_stay: float | None,
+) -> tuple[Any, dict[str, Any]]:
+    """Out-of-fold decisions of the live loop's filter, and its settings."""
+    from tracksense.classifiers.evaluation import filter_decisions
+    from tracksense.classifiers.temporal import evidence_tempering, persistence_probability
+
+    # as live: the context length counts only for a model that reads ctx_ features
+    kappa = evidence_tempering(
+        window_s=windowing["window_s"],
+        hop_s=windowing["hop_s"],
+        context_windows=windowing["context_windows"] if _reads_context(classifier, features) else 0,
+    )
+    if p_stay is None:
+        from tracksense.config import load_vehicle_config
+
+        dwell = (vehicle or load_vehicle_config()).classification.terrain_dwell_s
+        p_stay = persistence_probability(hop_s=windowing["hop_s"], dwell_s=dwell)
+    labelled = labelled_rows(table)
+    scored = scored_mask(labelled)
+    filtered = filter_decisions(result, labelled, scored, p_stay=p_stay, kappa=kappa)
+    kind = "physics recursion" if classifier == "physics" else "hmm"
+    return filtered, {"filter": kind, "p_stay": p_stay, "kappa": kappa}
+
+
+def _hmm_windowing(rows: Any) -> dict[str, Any]:
+    """Window length, hop and context of the table (its settings, else inferred): what the
+    HMM needs, or a one-line error."""
+    from tracksense.features.table import table_windowing
+
+    windowing = table_windowing(rows)
+    if windowing is None or "hop_s" not in windowing:
+        raise FeatureError(
+            "--temporal hmm needs t_start, t_end and recordings of >= 2 windows "
+            "(the hop between consecutive windows)"
+        )
+    if "context_windows" not in windowing:
+        raise FeatureError(
+            "--temporal hmm: the table's ctx_ columns are not the causal mean of its "
+            "last k windows for any k (re-extract the table)"
+        )
+    return windowing
+
+
+def evaluate_table(
+    table: Any,
+    classifier: str,
+    *,
+    cv: str = "run",
+    folds: int = 5,
+    seed: int = 0,
+    vehicle: Any = None,
+    features: str | None = None,
+    calibrated: bool = True,
+    gate: bool = True,
+    temporal: str = "none",
+    p_stay: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Cross-validate one classifier; the metrics dict of the report.
+
+    Calibration (temperature scaling) and the out-of-distribution gate are fitted inside
+    each training fold. With ``temporal="hmm"`` the decisions are those of the live loop
+    (HMM forward pass over each run, ``p_stay`` by default from the table's hop and the
+    vehicle's ``classification.terrain_dwell_s``, as live); the per-window figures stay
+    under ``per_window`` (``headline`` says which the top-level figures are), and
+    ``timeline`` holds each run's truth, decisions and per-window probabilities.
+    ``progress(k, folds)`` is called after each fold.
+    """
+    import numpy as np
+
+    from tracksense.classifiers.evaluation import (
+        cross_validate_classifier,
+        metrics_dict,
+        run_timelines,
+        subset_result,
+    )
+
+    # looked up when called, not bound at import (a benchmark swaps the bayesnet it builds)
+    from tracksense.pipeline.train import make_classifier
+
+    rows = training_rows(table)
+    # checked before the cross-validation, not after it
+    windowing = _hmm_windowing(rows) if temporal == "hmm" else None
+    if temporal not in ("hmm", "none"):
+        raise TracksenseError(f"unknown temporal filter {temporal!r} (use hmm or none)")
+    make_gate = None
+    if gate:
+        from tracksense.classifiers.gate import DistanceGate
+
+        def make_gate() -> Any:
+            return DistanceGate()
+
+    result = cross_validate_classifier(
+        lambda: make_classifier(
+            classifier,
+            vehicle=vehicle,
+            features=features,
+            calibrated=calibrated,
+            calibrate_for=cv,
+        ),
+        rows,
+        cv=cv,  # type: ignore[arg-type]
+        folds=folds,
+        seed=seed,
+        make_gate=make_gate,
+        on_fold=progress,
+    )
+    metrics = metrics_dict(result)
+    filtered = None
+    if windowing is not None:  # temporal == "hmm"
+        filtered, metrics["temporal"] = _decide_as_live(
+            result, table, windowing, classifier, features, vehicle, p_stay
+        )
+        per_window = {k: v for k, v in metrics.items() if k not in _BOOKKEEPING}
+        temporal_info = metrics["temporal"]
+        metrics = metrics_dict(filtered)
+        metrics["per_window"] = per_window
+        metrics["temporal"] = temporal_info
+    metrics["headline"] = "per_window" if filtered is None else "decision"
+    metrics["timeline"] = run_timelines(result, rows, filtered)
+    single = single_run_classes(rows) if cv == "run" else []
+    if single:
+        # the same figures without the windows no training fold could have learnt
+        keep = ~np.isin(result.y_true, single)
+        pw = metrics_dict(subset_result(result, keep))
+        seen = {
+            "classes_left_out": single,
+            "per_window": {"accuracy": pw["accuracy"], "ece": pw["ece"]},
+        }
+        dec = pw if filtered is None else metrics_dict(subset_result(filtered, keep))
+        seen |= {"accuracy": dec["accuracy"], "ece": dec["ece"]}
+        metrics["without_single_run_classes"] = seen
+    metrics["calibration"] = [getattr(est, "calibration_", None) for est in result.estimators]
+    from tracksense.classifiers.calibration import calibration_bounds_note
+
+    if note := calibration_bounds_note(metrics["calibration"]):
+        print(f"tracksense evaluate: note: {note}", file=sys.stderr)
+    if classifier == "physics":  # the report's physical-estimates table, out of fold
+        from tracksense.classifiers import physics_estimates as pe
+
+        estimates, labels = pe.out_of_fold_estimates(result, rows)
+        metrics["physics_estimates"] = pe.summarise_estimates(estimates, labels)
+    if cv == "run":
+        metrics["unmeasurable_recall"] = single
+    metrics["mixed_windows_left_out"] = mixed_windows_left_out(table)
+    metrics["classifier"] = classifier
+    metrics["calibrated"] = calibrated
+    metrics["fit_seconds"] = result.fit_seconds
+    metrics["predict_seconds"] = result.predict_seconds
+    return metrics
