@@ -202,7 +202,7 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         the final model's filter reads (calibrated probabilities for the HMM, the bank's
         likelihoods through T and the share for the recursion), and the share of each
         window's own probability in its reported posterior minimises their log loss
-        (:func:`~.temporal.fit_decision_fallback`). Windows of one
+        (:func:`~.decision_fit.fit_decision_fallback`). Windows of one
         run share its payload, moisture and track tension: their evidence is not
         independent, and a filter that multiplies it is overconfident on a run it mistakes.
 
@@ -401,10 +401,10 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         """
         if not inner:
             return 0.0
+        from tracksense.classifiers.decision_fit import fit_decision_fallback
         from tracksense.classifiers.temporal import (
             evidence_tempering,
             filter_runs,
-            fit_decision_fallback,
             make_filter,
             persistence_probability,
             physics_model_of,

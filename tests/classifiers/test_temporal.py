@@ -9,6 +9,7 @@ from classifier_tables import make_table
 from test_physics import TRUTH, VEHICLE, physics_table
 
 from tracksense.classifiers.calibration import TemperatureScaledClassifier
+from tracksense.classifiers.decision_fit import fit_decision_fallback, fit_decision_floor
 from tracksense.classifiers.evaluation import cross_validate_classifier, filter_decisions
 from tracksense.classifiers.gate import DistanceGate
 from tracksense.classifiers.physics import PhysicsHypothesisClassifier
@@ -17,8 +18,6 @@ from tracksense.classifiers.temporal import (
     HmmForwardFilter,
     PhysicsRecursionFilter,
     filter_runs,
-    fit_decision_fallback,
-    fit_decision_floor,
     make_filter,
 )
 
