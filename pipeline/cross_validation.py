@@ -93,6 +93,23 @@ def _hmm_windowing(rows: Any) -> dict[str, Any]:
     return windowing
 
 
+def _without_classes(result: Any, filtered: Any, left_out: list[str]) -> dict[str, Any]:
+    """The figures without the windows of ``left_out`` (classes no training fold could
+    have learnt): per window, and of the decisions (``filtered``; None: the same)."""
+    import numpy as np
+
+    from tracksense.classifiers.evaluation import metrics_dict, subset_result
+
+    keep = ~np.isin(result.y_true, left_out)
+    pw = metrics_dict(subset_result(result, keep))
+    seen = {
+        "classes_left_out": left_out,
+        "per_window": {"accuracy": pw["accuracy"], "ece": pw["ece"]},
+    }
+    dec = pw if filtered is None else metrics_dict(subset_result(filtered, keep))
+    return seen | {"accuracy": dec["accuracy"], "ece": dec["ece"]}
+
+
 def evaluate_table(
     table: Any,
     classifier: str,
@@ -118,13 +135,11 @@ def evaluate_table(
     ``timeline`` holds each run's truth, decisions and per-window probabilities.
     ``progress(k, folds)`` is called after each fold.
     """
-    import numpy as np
 
     from tracksense.classifiers.evaluation import (
         cross_validate_classifier,
         metrics_dict,
         run_timelines,
-        subset_result,
     )
 
     # looked up when called, not bound at import (a benchmark swaps the bayesnet it builds)
@@ -172,16 +187,7 @@ def evaluate_table(
     metrics["timeline"] = run_timelines(result, rows, filtered)
     single = single_run_classes(rows) if cv == "run" else []
     if single:
-        # the same figures without the windows no training fold could have learnt
-        keep = ~np.isin(result.y_true, single)
-        pw = metrics_dict(subset_result(result, keep))
-        seen = {
-            "classes_left_out": single,
-            "per_window": {"accuracy": pw["accuracy"], "ece": pw["ece"]},
-        }
-        dec = pw if filtered is None else metrics_dict(subset_result(filtered, keep))
-        seen |= {"accuracy": dec["accuracy"], "ece": dec["ece"]}
-        metrics["without_single_run_classes"] = seen
+        metrics["without_single_run_classes"] = _without_classes(result, filtered, single)
     metrics["calibration"] = [getattr(est, "calibration_", None) for est in result.estimators]
     from tracksense.classifiers.calibration import calibration_bounds_note
 
