@@ -6,7 +6,7 @@ samples go into the same :class:`~tracksense.features.windows.StreamingExtractor
 (:mod:`.temporal`). The classifier is a compiled runtime model
 (:mod:`tracksense.classifiers.runtime`: a float vector in, log-probabilities out, no
 scikit-learn or pandas in the process); a model kind it does not support (physics) runs as
-its estimator on a 1-row feature table, as offline.
+its estimator on a 1-row feature table, as offline (:mod:`.live_model`).
 :class:`~tracksense.pipeline.sample_blocks.SampleBlocks` turns the StreamLogger's per-sample
 callbacks into small numpy blocks.
 
@@ -20,10 +20,8 @@ with ``invalid_window`` and is never classified.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import math
-import operator
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -34,7 +32,7 @@ import numpy as np
 from tracksense.config import VehicleConfig
 from tracksense.errors import TracksenseError
 from tracksense.features.rates import device_clock_s
-from tracksense.features.table import FEATURE_COLUMNS, TableSettings
+from tracksense.features.table import TableSettings
 from tracksense.pipeline.decision import Decision
 from tracksense.pipeline.live_estimates import live_estimates
 from tracksense.pipeline.model_checks import check_model, model_features, uses_context
@@ -136,6 +134,7 @@ class LiveClassifier:
         from tracksense.classifiers.runtime import runtime_of
         from tracksense.classifiers.temporal import physics_model_of
         from tracksense.features.windows import StreamingExtractor
+        from tracksense.pipeline.live_model import WindowModel
 
         self.model = model
         self.runtime = runtime_of(model)
@@ -152,13 +151,6 @@ class LiveClassifier:
         )
         self.hop_ns = int(self.extractor.hop_s * 1e9)
         self.features = model_features(self.runtime or model)
-        # every model column of a row at once (the first twice: a getter of one returns
-        # the value itself, of two a tuple; model_row reads as many values as columns)
-        self._x_getter: Callable[[dict[str, Any]], Any] = (
-            operator.itemgetter(*self.features, *self.features[:1])
-            if self.features
-            else lambda _row: ()
-        )
         # a model of another vehicle is named as that first, not by its first symptom
         check_model(
             self.features,
@@ -168,10 +160,7 @@ class LiveClassifier:
             window_s=self.extractor.window_s,
             hop_s=self.extractor.hop_s,
         )
-        # the 1-row table holds the model's features and every numeric feature of the row
-        # (the physics classifier reads its motion inputs from the table, as offline)
-        self._x_names = list(dict.fromkeys([*self.features, *FEATURE_COLUMNS]))
-        self._columns: Any = None  # pandas Index of _x_names, built on first use
+        self.window_model = WindowModel(model, self.runtime, self.features)
         self.classes = [str(c) for c in model.classes_]
         self.p_stay, self.kappa, self.filter = self._make_filter(temporal, p_stay)
         self._physics = None if self.runtime is not None else physics_model_of(model)
@@ -238,15 +227,7 @@ class LiveClassifier:
         from tracksense.pipeline.live_warm import warm_start
 
         warm_start(self)
-        if self.runtime is not None:
-            return
-        import pandas as pd
-
-        self._columns = pd.Index(self._x_names)
-        X = pd.DataFrame(np.full((1, len(self._x_names)), math.nan), columns=self._columns)
-        # warm-up only: a model that rejects this row fails on real windows with the reason
-        with contextlib.suppress(Exception):
-            self.model.predict_proba(X)
+        self.window_model.warm_table()
 
     def gate_unknown(self, x: np.ndarray) -> bool:
         """The gate's verdict on one window (its one-row path when it has one)."""
@@ -450,14 +431,9 @@ class LiveClassifier:
             self.filter, self.counts, self.last_x, self.row_sink, self.gate, self.t0_ns = saved
 
     def model_row(self, row: dict[str, Any]) -> np.ndarray:
-        """The window's features in the runtime model's order (NaN where the row has none):
-        one C-level lookup of every column (a window's row holds them all), not ~100
-        Python-level ``get`` calls."""
-        try:
-            values = self._x_getter(row)
-        except KeyError:
-            values = (row.get(c, math.nan) for c in self.features)
-        return np.fromiter(values, float, len(self.features))
+        """The window's features in the runtime model's order (NaN where the row has none,
+        :meth:`~.live_model.WindowModel.row_vector`)."""
+        return self.window_model.row_vector(row)
 
     def _decision(self, row: dict[str, Any]) -> Decision:
         assert self.t0_ns is not None
@@ -484,7 +460,7 @@ class LiveClassifier:
             return d
         x = None
         if self.runtime is not None:
-            x = self.model_row(row)
+            x = self.window_model.row_vector(row)
             self.last_x = x
         if self.gate is not None:
             names = self.gate.feature_names
@@ -500,7 +476,7 @@ class LiveClassifier:
                 d.compute_s = time.perf_counter() - tick
                 d.compute_cpu_s = time.thread_time() - cpu
                 return d
-        proba, X = self._classify(row, x)
+        proba, X = self.window_model.classify(row, x)
         post = self.filter.update(proba, True, row=X).tolist()
         self.counts["classified"] += 1
         k = post.index(max(post))  # the first maximum, as np.argmax
@@ -521,20 +497,6 @@ class LiveClassifier:
             estimates=live_estimates(self._physics, self.filter, X, post),
             **window,
         )
-
-    def _classify(self, row: dict[str, Any], x: np.ndarray | None) -> tuple[list[float], Any]:
-        """Class probabilities of a valid window, and the 1-row table (None at runtime);
-        ``x`` is the row in the runtime model's column order."""
-        if self.runtime is not None and x is not None:
-            return [math.exp(v) for v in self.runtime.log_proba_row(x)], None
-        import pandas as pd
-
-        if self._columns is None:
-            self._columns = pd.Index(self._x_names)
-        # one float row; built from an ndarray (a list of lists costs ~50x more)
-        x = np.fromiter((row.get(c, math.nan) for c in self._x_names), float, len(self._x_names))
-        X = pd.DataFrame(x[None, :], columns=self._columns, copy=False)
-        return np.asarray(self.model.predict_proba(X), dtype=float)[0].tolist(), X
 
     def check_stale(
         self, now_ns: int, arrived_ns: Mapping[str, int] | None = None
