@@ -352,8 +352,8 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         most = int(np.unique(y, return_counts=True)[1].max())
         if most < 2:
             raise FeatureError(
-                "too few windows to calibrate: no class has 2; train with --no-calibration "
-                "or on more data"
+                f"too few windows to calibrate: {n} sample(s), no class has 2; train with "
+                "--no-calibration or on more data"
             )
         if self.group_split and n_groups >= 2:
             return StratifiedGroupKFold(

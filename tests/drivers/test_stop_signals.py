@@ -12,6 +12,18 @@ from tracksense.drivers.stop_signals import StopSignals
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_handler_takes_no_lock_and_restores(sig: signal.Signals):
+    # a suite run under nohup ignores SIGHUP, which StopSignals leaves so: not this case
+    ignored = signal.getsignal(sig) is signal.SIG_IGN
+    if ignored:
+        signal.signal(sig, signal.SIG_DFL)
+    try:
+        _takes_no_lock_and_restores(sig)
+    finally:
+        if ignored:
+            signal.signal(sig, signal.SIG_IGN)
+
+
+def _takes_no_lock_and_restores(sig: signal.Signals) -> None:
     before = signal.getsignal(sig)
     event = threading.Event()
     with StopSignals() as stops:
