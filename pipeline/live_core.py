@@ -176,9 +176,11 @@ class LiveClassifier:
         self._since_ns: int | None = None
         self._next_stale_ns = 0
         # stale reports (ns, reason) held for time order; each says the belief one step on
-        # from the windows before it, a step not taken: the windows the silence leaves
-        # invalid step the filter, as replay steps it (it has no reports)
+        # from the windows before it, with a step for each window end the silence passed
+        # and no window was decided at yet: steps not taken, since the windows the silence
+        # leaves invalid step the filter, as replay steps it (it has no reports)
         self._reports: deque[tuple[int, str]] = deque()
+        self._stepped_ns: int | None = None  # the end of the last window decided
         self._recent: dict[str, deque[np.ndarray]] = {
             s: deque(maxlen=RECENT_BLOCKS) for s in (STREAM_IMU, STREAM_MOTORS)
         }
@@ -388,6 +390,16 @@ class LiveClassifier:
                     break
         return last
 
+    def _belief_at(self, t_ns: int) -> np.ndarray:
+        """The filter's belief one prediction step past the last window decided, and one
+        more for each window end up to ``t_ns`` not decided yet (all streams silent: none
+        closes), on a copy: what replay's filter holds by then, one step on."""
+        passed = 0 if self._stepped_ns is None else max(0, (t_ns - self._stepped_ns) // self.hop_ns)
+        scratch = copy.deepcopy(self.filter)
+        for _ in range(passed):
+            scratch.update(None, False)
+        return scratch.update(None, False)
+
     def _t_of(self, t_ns: int) -> float:
         """A report's time [s from the origin]; before both streams have started, from
         the first stale check."""
@@ -409,6 +421,7 @@ class LiveClassifier:
 
     def _decide(self, row: dict[str, Any]) -> Decision:
         d = self._decision(row)
+        self._stepped_ns = d.t_ns
         # latency bookkeeping, after the decision's timing: the window's last sample
         d.last_sample_ns = self._last_sample_ns(d.t_ns)
         return d
@@ -543,8 +556,7 @@ class LiveClassifier:
             final or not math.isfinite(next_end) or self._t_of(self._reports[0][0]) <= next_end
         ):
             t_ns, reason = self._reports.popleft()
-            ahead = copy.deepcopy(self.filter).update(None, False)
-            out.append(self._unknown(t_ns, reason, ahead))
+            out.append(self._unknown(t_ns, reason, self._belief_at(t_ns)))
         return out
 
     def _close_until(self, now_ns: int, silent: Sequence[str], *, at_end: bool) -> list[Decision]:

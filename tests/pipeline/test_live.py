@@ -3,6 +3,7 @@ degraded modes, the TerrainStatus frame, the recording, and replay == offline ex
 
 from __future__ import annotations
 
+import itertools
 import json
 import sys
 import threading
@@ -234,6 +235,33 @@ def test_a_stale_report_leaves_the_filter_to_the_windows(vehicle, model):
     after = next(d for d in windows if d.t > report.t)
     assert not after.valid
     assert report.probabilities == pytest.approx(after.probabilities, rel=1e-12, abs=1e-15)
+
+
+def test_stale_reports_of_a_long_silence_relax_as_replays_windows_would(vehicle, model):
+    """Every stream silent for several hops: no window closes meanwhile, yet each report
+    says the belief replay's filter holds by its time (a prediction step per window end
+    passed), so successive reports relax toward the prior, not repeat one value."""
+    from tracksense.pipeline.live_core import REASON_STALE_IMU, LiveClassifier
+
+    clf = LiveClassifier(model, vehicle, window_s=W, hop_s=H)
+    t0, rng = 10**18, np.random.default_rng(4)
+    for stream, fs, width in (
+        ("imu", vehicle.sensors.imu_rate_hz, 6),
+        ("motors", vehicle.sensors.motor_rate_hz, 4),
+    ):
+        t = t0 + np.round(np.arange(0.0, 12.0, 1.0 / fs) * 1e9).astype(np.int64)
+        clf.push_block(stream, t, rng.normal(1.0, 0.1, (len(t), width)))
+    last = max(clf.last_ns.values())
+    start = last + max(clf.stale_ns.values()) + clf.hop_ns + 1
+    reports = [
+        d
+        for k in range(4)
+        for d in clf.check_stale(start + k * clf.hop_ns)
+        if d.reason == REASON_STALE_IMU
+    ]
+    assert len(reports) == 4
+    top = [max(d.probabilities.values()) for d in reports]
+    assert all(b < a for a, b in itertools.pairwise(top)), top
 
 
 def test_parse_schedule():
