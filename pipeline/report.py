@@ -67,12 +67,16 @@ def render_report(out_dir: str | Path) -> Path:
         raise ReportError(f"{path}: unreadable metrics file: {err}") from err
     _check(metrics, path)
     from tracksense.pipeline.figure_fonts import figure_fonts
+    from tracksense.pipeline.timeline_figure import linked_timelines
 
+    index = out / INDEX_FILE
+    before = linked_timelines(index.read_text(encoding="utf-8")) if index.is_file() else set()
     with figure_fonts(_figure_texts(metrics), f"{out}: report figures"):
         images = _plot(metrics, out)
         timelines = _timelines(metrics, out)
-    index = out / INDEX_FILE
     index.write_text(_page(metrics, images, timelines), encoding="utf-8")
+    for stale in before - {rel for _, rel in timelines}:  # an earlier render's, now unlinked
+        (out / stale).unlink(missing_ok=True)
     return index
 
 

@@ -9,11 +9,12 @@ metrics.json (:func:`~tracksense.classifiers.evaluation.run_timelines`).
 from __future__ import annotations
 
 import hashlib
+import html
 import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["TIMELINE_DIR", "timeline_file", "timeline_pngs"]
+__all__ = ["TIMELINE_DIR", "linked_timelines", "timeline_file", "timeline_pngs"]
 
 TIMELINE_DIR = "timeline"
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
@@ -74,7 +75,11 @@ def timeline_pngs(timeline: dict[str, Any], out: Path, plt: Any) -> list[tuple[s
         fig.savefig(out / rel, dpi=80)
         plt.close(fig)
         written.append((str(name), rel))
-    for old in folder.glob("*.png"):  # an earlier render's figures of runs not in this one
-        if f"{TIMELINE_DIR}/{old.name}".lower() not in used:
-            old.unlink()
     return written
+
+
+def linked_timelines(index_html: str) -> set[str]:
+    """The timeline figures (``timeline/...png``) a report page links: what an earlier
+    render wrote, whatever its naming; nothing else in the folder is the report's."""
+    found = re.findall(rf'<img src="({TIMELINE_DIR}/[^"/]+\.png)"', index_html)
+    return {html.unescape(f) for f in found}

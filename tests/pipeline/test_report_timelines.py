@@ -57,11 +57,16 @@ def test_each_run_links_its_own_stable_figure(tmp_path):
     assert sorted(p.name for p in (out / "timeline").iterdir()) == sorted(
         s.split("/")[1] for s in srcs
     )
-    (out / "timeline" / "柏油_00.png").write_bytes(b"a figure of an older render")
+    # an earlier render's figure under the old naming, linked by its page, and a user's own
+    page = out / "index.html"
+    old = '<img src="timeline/__00.png" alt="x"><figcaption>柏油_00</figcaption>'
+    page.write_text(page.read_text(encoding="utf-8") + old, encoding="utf-8")
+    (out / "timeline" / "__00.png").write_bytes(b"a figure of an older render")
+    (out / "timeline" / "my_photo.png").write_bytes(b"the user's")
     render_report(out)  # a re-render writes the same names, and leaves no stale figure
-    assert _figures((out / "index.html").read_text(encoding="utf-8")) == figures
+    assert _figures(page.read_text(encoding="utf-8")) == figures
     assert sorted(p.name for p in (out / "timeline").iterdir()) == sorted(
-        s.split("/")[1] for s in srcs
+        [*(s.split("/")[1] for s in srcs), "my_photo.png"]
     )
 
 
