@@ -26,6 +26,8 @@ from tracksense.errors import ModelError
 
 __all__ = [
     "CLASS_NODE",
+    "EPSILON_BOUND",
+    "LOG_T_BOUND",
     "BayesNetTables",
     "ClassGaussianNovelty",
     "Forest",
@@ -33,6 +35,8 @@ __all__ = [
     "as_float_rows",
     "boosting_scores",
     "calibrated_log_proba",
+    "calibration_bounds_hit",
+    "calibration_bounds_note",
     "discretise",
     "log_softmax",
 ]
@@ -530,3 +534,35 @@ class JointLogLikelihoodMixin:
     def predict(self, X: Any) -> np.ndarray:
         jll = self.predict_joint_log_proba(X)
         return self.classes_[np.argmax(jll, axis=1)]
+
+
+# The fit's bounds: log T in [-LOG_T_BOUND, LOG_T_BOUND], the uniform share below 0.5.
+LOG_T_BOUND = 3.0
+EPSILON_BOUND = 0.5
+
+
+def calibration_bounds_hit(temperature: float, epsilon: float) -> list[str]:
+    """Which fitted calibration parameters sit at their bounds: the held-out windows could
+    not pin them (too few runs, or a model whose held-out runs look like no class it saw),
+    so the calibrated probabilities are near uniform or near the raw ones, not fitted."""
+    hit = []
+    if abs(abs(np.log(temperature)) - LOG_T_BOUND) < 1e-3:
+        hit.append(f"temperature {temperature:.3g} (e^{np.log(temperature):+.0f})")
+    if epsilon > EPSILON_BOUND - 1e-3:
+        hit.append(f"uniform share {epsilon:.3g}")
+    return hit
+
+
+def calibration_bounds_note(calibrations: list[dict[str, Any] | None]) -> str | None:
+    """One line for the fits (``calibration_`` of each) whose parameters sat at a bound,
+    or None: such a calibration was not fitted by the data, and may score worse than
+    none (a pilot campaign of a few runs)."""
+    hit = [c["at_bound"] for c in calibrations if c and c.get("at_bound")]
+    if not hit:
+        return None
+    fits = f"{len(hit)} of {len(calibrations)} fits" if len(calibrations) > 1 else "the fit"
+    return (
+        f"calibration at its bounds in {fits} ({', '.join(hit[0])}): too few held-out runs "
+        "to fit it, the probabilities may be worse than uncalibrated (compare with "
+        "--no-calibration; more runs per class fix it)"
+    )

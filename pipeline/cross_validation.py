@@ -189,7 +189,7 @@ def evaluate_table(
     if single:
         metrics["without_single_run_classes"] = _without_classes(result, filtered, single)
     metrics["calibration"] = [getattr(est, "calibration_", None) for est in result.estimators]
-    from tracksense.classifiers.calibration import calibration_bounds_note
+    from tracksense.classifiers.kernels import calibration_bounds_note
 
     if note := calibration_bounds_note(metrics["calibration"]):
         print(f"tracksense evaluate: note: {note}", file=sys.stderr)

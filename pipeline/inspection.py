@@ -11,7 +11,7 @@ from tracksense.drivers.recording.recovery import (
     recover_recording,
 )
 from tracksense.drivers.recording.topics import DECODED_TOPICS
-from tracksense.errors import RecordingError
+from tracksense.errors import ModelError, RecordingError
 
 __all__ = ["data_duration_s", "format_report", "run_inspect"]
 
@@ -75,8 +75,12 @@ def run_inspect(args: argparse.Namespace) -> int:
         if args.recover or args.output:
             raise RecordingError(f"{args.file}: a model file: --recover and -o are for recordings")
         model = ModelFile.open(args.file)  # members size-capped and checked against digests
-        summary = model_summary(model.manifest, model.state)
-        print(json.dumps(summary, indent=2) if args.json else format_model(args.file, summary))
+        try:
+            summary = model_summary(model.manifest, model.state)
+            text = json.dumps(summary, indent=2) if args.json else format_model(args.file, summary)
+        except (TypeError, ValueError, AttributeError, KeyError) as err:  # a hand-edited field
+            raise ModelError(f"{args.file}: a manifest field of the wrong kind: {err}") from err
+        print(text)
         return 0
     refuse_foreign(args.file)  # a bag, a CAN log, a table: say what it is and what reads it
     if args.recover:

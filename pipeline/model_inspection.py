@@ -50,16 +50,25 @@ def model_summary(manifest: dict[str, Any], state: dict[str, Any] | None = None)
             "windows": metadata.get("windows"),
             "digest": manifest.get("training_digest"),
         },
-        "calibration": {
-            k: calibration.get(k)
-            for k in ("temperature", "epsilon", "decision_fallback", "at_bound")
-            if k in calibration
-        },
+        "calibration": _calibration(calibration),
         "gate": {k: gate.get(k) for k in ("kind", "threshold", "threshold_source", "quantile")}
         if gate
         else None,
         "libraries": manifest.get("libraries"),
     }
+
+
+def _calibration(stored: dict[str, Any]) -> dict[str, Any]:
+    """The calibration's fitted values; whether they ended at their bounds, judged from
+    them for a file from before that was stored."""
+    out = {k: stored[k] for k in ("temperature", "epsilon", "decision_fallback") if k in stored}
+    if "at_bound" in stored:
+        out["at_bound"] = stored["at_bound"]
+    elif isinstance(out.get("temperature"), float) and isinstance(out.get("epsilon"), float):
+        from tracksense.classifiers.kernels import calibration_bounds_hit
+
+        out["at_bound"] = calibration_bounds_hit(out["temperature"], out["epsilon"])
+    return out
 
 
 def format_model(path: str | Path, summary: dict[str, Any]) -> str:

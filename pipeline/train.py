@@ -280,7 +280,7 @@ def run_train(args: argparse.Namespace) -> int:
         training_table=table,
         gate=gate,
     )
-    from tracksense.classifiers.calibration import calibration_bounds_note
+    from tracksense.classifiers.kernels import calibration_bounds_note
 
     if note := calibration_bounds_note([getattr(model, "calibration_", None)]):
         print(f"tracksense train: note: {note}", file=sys.stderr)

@@ -286,7 +286,7 @@ def test_a_pilot_campaign_with_fewer_windows_than_inner_folds_calibrates():
 
 
 def test_parameters_at_their_bounds_are_reported():
-    from tracksense.classifiers.calibration import (
+    from tracksense.classifiers.kernels import (
         calibration_bounds_hit,
         calibration_bounds_note,
     )
