@@ -169,6 +169,7 @@ class Recorder:
         self.run_id = self.metadata.get(META_RUN_ID) or new_run_id()
         self.backoff_initial_s = backoff_initial_s
         self.backoff_max_s = backoff_max_s
+        self.speed = float(speed)
         self.splitting = split_size_bytes is not None or split_duration_s is not None
         can_drv = can_driver if can_driver is not None else CanDriver.from_config(config)
         imu_drv = imu_driver if imu_driver is not None else XsensImuDriver.from_config(config)
@@ -320,17 +321,21 @@ class Recorder:
     def status(self) -> dict[str, Any]:
         """Rates since the last call (Hz), counters and per-stream state.
 
-        Keys: ``elapsed_s``, ``file``, ``split``, ``bytes`` (all splits so far), the counters
-        (``can_frames``, ``motor_samples``, ``imu_samples``, ``serial_bytes``,
-        ``unknown_can_ids``, ``can_decode_errors``, ``parse_errors``, ``imu_dropped``: IMU
-        packet-counter gaps), ``rates`` (``can_frames``, ``motor_samples``, ``imu_samples``,
-        ``serial_bytes`` per second) and ``streams`` (per source: ``items``, ``drops`` (full
-        queue), ``queued``, ``faults``, ``reconnects``, ``connected``, ``silent_s``, ``error``).
+        Times and rates are on the data's clock: at ``speed`` 4 a wall second holds 4 s of
+        data, and the rates are the sensors', not the player's.
+
+        Keys: ``elapsed_s`` (data seconds), ``wall_s``, ``file``, ``split``, ``bytes`` (all
+        splits so far), the counters (``can_frames``, ``motor_samples``, ``imu_samples``,
+        ``serial_bytes``, ``unknown_can_ids``, ``can_decode_errors``, ``parse_errors``,
+        ``imu_dropped``: IMU packet-counter gaps), ``rates`` (``can_frames``,
+        ``motor_samples``, ``imu_samples``, ``serial_bytes`` per data second) and
+        ``streams`` (per source: ``items``, ``drops`` (full queue), ``queued``, ``faults``,
+        ``reconnects``, ``connected``, ``silent_s`` (wall), ``error``).
         """
         now = time.monotonic()
         counters = self._counters()
         prev_t, prev = self._last_status or (self._started, dict.fromkeys(counters, 0))
-        dt = max(now - prev_t, 1e-9)
+        dt = max(now - prev_t, 1e-9) * self.speed  # data seconds
         self._last_status = (now, counters)
         rates = {
             k: (counters[k] - prev[k]) / dt
@@ -351,7 +356,8 @@ class Recorder:
             for st in self.streams
         }
         return {
-            "elapsed_s": end - self._started,
+            "elapsed_s": (end - self._started) * self.speed,
+            "wall_s": end - self._started,
             "file": str(self.current_path),
             "split": self._split,
             "bytes": self._closed_bytes + self._file_size(),

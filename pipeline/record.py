@@ -114,8 +114,10 @@ def _fmt_rate(x: float) -> str:
 def format_summary(summary: dict[str, Any]) -> str:
     """The end-of-run summary, a few lines."""
     r = summary["rates"]
+    wall = summary.get("wall_s", summary["elapsed_s"])
+    played = "" if abs(wall - summary["elapsed_s"]) < 0.05 else f" in {wall:.1f} s played"
     lines = [
-        f"recorded {summary['elapsed_s']:.1f} s into {len(summary['files'])} file(s), "
+        f"recorded {summary['elapsed_s']:.1f} s{played} into {len(summary['files'])} file(s), "
         f"{summary['bytes'] / 1e6:.2f} MB: " + ", ".join(summary["files"]),
         f"  can frames {summary['can_frames']} ({_fmt_rate(r['can_frames'])}/s), "
         f"motor samples {summary['motor_samples']} ({_fmt_rate(r['motor_samples'])} Hz), "

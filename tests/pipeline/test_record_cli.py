@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -113,6 +114,12 @@ def test_record_sim_faster_than_real_time_is_stamped_on_the_data_clock(tmp_path:
     motor_rate = (len(mot_t) - 1) / (mot_t[-1] - mot_t[0])
     assert imu_rate == pytest.approx(vehicle.sensors.imu_rate_hz, rel=0.03)
     assert motor_rate == pytest.approx(vehicle.sensors.motor_rate_hz, rel=0.03)
+    # the summary on the same clock: data seconds, the sensors' rates (not 4x them)
+    head = re.search(r"recorded ([\d.]+) s in ([\d.]+) s played", res.stdout)
+    assert head is not None, res.stdout
+    assert float(head[1]) == pytest.approx(4 * float(head[2]), abs=0.25)  # 1 decimal each
+    got = float(re.search(r"imu samples \d+ \(([\d.]+) Hz\)", res.stdout)[1])
+    assert 0.5 * vehicle.sensors.imu_rate_hz < got < 1.1 * vehicle.sensors.imu_rate_hz
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
