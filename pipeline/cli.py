@@ -14,7 +14,7 @@ import typing
 from collections.abc import Callable, Sequence
 
 from tracksense._version import __version__
-from tracksense.errors import TracksenseError
+from tracksense.errors import TracksenseError, UsageError
 from tracksense.pipeline.argtypes import (
     output_dir,
     output_file,
@@ -141,7 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return args.func(args)
     except TracksenseError as err:
         print(f"tracksense {args.command}: error: {err}", file=sys.stderr)
-        return EXIT_FAILURE
+        return EXIT_USAGE if isinstance(err, UsageError) else EXIT_FAILURE
     except KeyboardInterrupt:
         print(f"tracksense {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -11,7 +11,7 @@ from tracksense.drivers.recording.recovery import (
     recover_recording,
 )
 from tracksense.drivers.recording.topics import DECODED_TOPICS
-from tracksense.errors import ModelError, RecordingError
+from tracksense.errors import ModelError, RecordingError, UsageError
 
 __all__ = ["data_duration_s", "format_report", "run_inspect"]
 
@@ -73,7 +73,7 @@ def run_inspect(args: argparse.Namespace) -> int:
         from tracksense.classifiers.persistence import ModelFile
 
         if args.recover or args.output:
-            raise RecordingError(f"{args.file}: a model file: --recover and -o are for recordings")
+            raise UsageError(f"{args.file}: a model file: --recover and -o are for recordings")
         model = ModelFile.open(args.file)  # members size-capped and checked against digests
         try:
             summary = model_summary(model.manifest, model.state)
@@ -85,13 +85,13 @@ def run_inspect(args: argparse.Namespace) -> int:
     refuse_foreign(args.file)  # a bag, a CAN log, a table: say what it is and what reads it
     if args.recover:
         if not args.output:
-            raise RecordingError("--recover needs -o FIXED.mcap")
+            raise UsageError("--recover needs -o FIXED.mcap")
         report = recover_recording(args.file, args.output)
         report.duration_s = data_duration_s(report)
         print(f"recovered {report.duration_s:.3f} s in {report.chunks} chunks -> {args.output}")
         return 0
     if args.output:
-        raise RecordingError("-o is the output of --recover; without --recover it means nothing")
+        raise UsageError("-o is the output of --recover; without --recover it means nothing")
     report = inspect_recording(args.file)
     report.duration_s = data_duration_s(report)  # the one definition, not the records' span
     if args.json:

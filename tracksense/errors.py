@@ -14,6 +14,7 @@ __all__ = [
     "ProtocolError",
     "RecordingError",
     "TracksenseError",
+    "UsageError",
 ]
 
 
@@ -43,3 +44,7 @@ class FeatureError(TracksenseError, ValueError):
 
 class ModelError(TracksenseError):
     """A model file is foreign, tampered with or incompatible, or a model is misused."""
+
+
+class UsageError(TracksenseError):
+    """Options that cannot go together, or one that needs another (the CLI exits 2)."""

@@ -107,9 +107,13 @@ def test_inspect_reports_time_going_backwards(tmp_path: Path, vehicle):
 
 
 def test_output_without_recover_is_refused(recording: Path, tmp_path: Path):
+    """Options that do not go together are usage errors: one line, exit 2, no output."""
     out = _cli("inspect", str(recording), "-o", str(tmp_path / "x.mcap"))
-    assert out.returncode == 1 and "--recover" in out.stderr
+    assert out.returncode == 2 and "--recover" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.mcap").exists()
+    out = _cli("inspect", str(recording), "--recover")
+    assert out.returncode == 2 and "needs -o" in out.stderr
 
 
 def test_inspect_shows_the_run_id_and_split_index(tmp_path: Path, vehicle):

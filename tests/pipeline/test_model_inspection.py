@@ -32,7 +32,7 @@ def test_inspect_a_damaged_model_file_is_one_line(corpus, tmp_path, capsys) -> N
     assert main(["inspect", str(bad)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(bad) in err[0] and "Traceback" not in err[0]
-    assert main(["inspect", str(corpus["model"]), "--recover", "-o", str(tmp_path / "x")]) == 1
+    assert main(["inspect", str(corpus["model"]), "--recover", "-o", str(tmp_path / "x")]) == 2
     assert "a model file" in capsys.readouterr().err
 
 
