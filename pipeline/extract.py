@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tracksense.config import load_vehicle_config
-from tracksense.errors import TracksenseError
+from tracksense.errors import TracksenseError, UsageError
 from tracksense.pipeline.argtypes import (
     output_file,
     scheduler_address,
@@ -319,7 +319,7 @@ def _empty_files(args: argparse.Namespace, result: ExtractResult) -> list[tuple[
 
 def run_extract(args: argparse.Namespace) -> int:
     if args.scheduler and args.engine != "dask":
-        raise TracksenseError("--scheduler needs --engine dask")
+        raise UsageError("--scheduler needs --engine dask")
     if Path(args.output).suffix.lower() not in (".parquet", ".pq", ".csv"):
         raise TracksenseError(f"{args.output}: output must end in .parquet or .csv")
     if args.config:  # a bad vehicle file stops here, not once per recording

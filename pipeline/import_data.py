@@ -18,7 +18,7 @@ from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from tracksense.errors import ConfigError, RecordingError
+from tracksense.errors import ConfigError, RecordingError, UsageError
 from tracksense.pipeline.argtypes import class_label
 
 if TYPE_CHECKING:
@@ -404,7 +404,7 @@ def run_import(args: argparse.Namespace) -> int:
 
     args.output = _checked(output_file, args.output)  # before the work
     if args.label is not None and args.segments:
-        raise ConfigError("--label and --segments both label the run: give one")
+        raise UsageError("--label and --segments both label the run: give one")
     if args.segments:
         from tracksense.drivers.recording.segments import read_segments
 

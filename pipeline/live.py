@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tracksense.config import VehicleConfig
-from tracksense.errors import TracksenseError
+from tracksense.errors import TracksenseError, UsageError
 from tracksense.pipeline.argtypes import (
     MAX_DURATION_S,
     output_file,
@@ -355,10 +355,10 @@ def run_replay(args: argparse.Namespace) -> int:
     from tracksense.config import load_vehicle_config
 
     if args.foxglove and not args.realtime:
-        raise TracksenseError("--foxglove needs --realtime: no browser keeps up with a replay "
+        raise UsageError("--foxglove needs --realtime: no browser keeps up with a replay "
                               "at full speed")  # fmt: skip
     if args.speed != 1.0 and not args.realtime:
-        raise TracksenseError("--speed needs --realtime: without it the replay runs as fast "
+        raise UsageError("--speed needs --realtime: without it the replay runs as fast "
                               "as it reads")  # fmt: skip
     from tracksense.pipeline.replay import replay_paths, replay_recording
 

@@ -16,7 +16,7 @@ import numpy as np
 from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.drivers.logger import StreamLogger, open_recording
 from tracksense.drivers.recording.writer import META_RUN_ID, new_run_id
-from tracksense.errors import TracksenseError
+from tracksense.errors import TracksenseError, UsageError
 from tracksense.pipeline.simulate.dynamics import simulate_run
 from tracksense.pipeline.simulate.hardware import feed_logger, hardware_streams
 from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES, get_terrain
@@ -318,7 +318,7 @@ def _clear_campaign(out_dir: str | Path, names: Sequence[Path], overwrite: bool)
 def run_simulate(args: argparse.Namespace) -> int:
     if args.campaign:
         if not args.out_dir:
-            raise TracksenseError("--campaign needs --out-dir DIR")
+            raise UsageError("--campaign needs --out-dir DIR")
         check_simulation_budget(
             load_vehicle_config(args.config),
             args.duration,
@@ -346,7 +346,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         print(f"{len(runs)} labelled runs in {args.out_dir}")
         return 0
     if not args.terrain or not args.output:
-        raise TracksenseError("a single run needs --terrain NAME and -o FILE (or use --campaign)")
+        raise UsageError("a single run needs --terrain NAME and -o FILE (or use --campaign)")
     config = load_vehicle_config(args.config)
     check_simulation_budget(config, args.duration, runs=1, workers=1, out=args.output)
     path = simulate_recording(

@@ -201,5 +201,5 @@ def test_cli_replay_realtime_at_speed_prints_the_fast_replays_lines(
     assert main(["replay", *args]) == 0
     fast = capsys.readouterr().out.splitlines()
     assert len(paced) >= 4 and paced == fast
-    assert main(["replay", *args, "--speed", "50"]) == 1  # pacing needs --realtime
+    assert main(["replay", *args, "--speed", "50"]) == 2  # pacing needs --realtime: a usage error
     assert "--realtime" in capsys.readouterr().err

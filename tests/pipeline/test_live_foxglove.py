@@ -196,7 +196,7 @@ def test_replay_foxglove_needs_realtime(model_path, tmp_path, capsys):
 
     rec = tmp_path / "x.mcap"
     rec.write_bytes(b"")
-    assert main(["replay", str(rec), "--model", str(model_path), "--foxglove", "0"]) == 1
+    assert main(["replay", str(rec), "--model", str(model_path), "--foxglove", "0"]) == 2
     assert "--realtime" in capsys.readouterr().err
 
 

@@ -115,7 +115,7 @@ def test_scheduler_addresses(corpus, tmp_path):
         assert_one_line(code, err, argv)
         assert code == 2 and "scheduler" in err
     code, err = run_cli(["extract", corpus["rec"], "-o", tmp_path / "f.csv", "--scheduler", "h:1"])
-    assert code == 1 and "--engine dask" in err
+    assert code == 2 and "--engine dask" in err  # a usage error
 
 
 def test_output_paths_are_checked_before_any_work(corpus, tmp_path):

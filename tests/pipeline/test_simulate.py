@@ -94,7 +94,7 @@ def test_simulate_cli_single_and_campaign(tmp_path: Path, capsys):
         "mud_00.mcap",
         "sand_00.mcap",
     ]
-    assert main(["simulate", "--terrain", "sand"]) == 1  # no -o: one-line runtime error
+    assert main(["simulate", "--terrain", "sand"]) == 2  # no -o: a one-line usage error
     assert "needs --terrain NAME and -o FILE" in capsys.readouterr().err
 
 
