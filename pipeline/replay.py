@@ -71,9 +71,11 @@ def replay_paths(path: str | Path | Sequence[str | Path]) -> list[str | Path]:
         A file given twice, a split missing in the middle, files of more than one run, a
         file that is missing or no recording.
     """
-    if isinstance(path, str | Path):
-        return [path]
-    paths = list(path)
+    from tracksense.drivers.recording.sniff import refuse_foreign
+
+    paths = [path] if isinstance(path, str | Path) else list(path)
+    for p in paths:
+        refuse_foreign(p)  # a bag folder, a CAN log, ...: what it is and what reads it
     if len(paths) < 2:
         return paths
     from tracksense.pipeline.runs import plan_runs, recording_meta
@@ -155,11 +157,15 @@ def replay_recording(
     A damaged chunk is skipped with a warning (its windows are invalid), as in ``extract``.
     """
     from tracksense.drivers.recording.reader import open_stream
+    from tracksense.drivers.recording.ros2 import is_ros2_bag
     from tracksense.pipeline.runs import run_chunks
 
     paths = replay_paths(path)
     path = paths[0]
-    probe, use_raw = _choose_source(paths, source)
+    bag = len(paths) == 1 and is_ros2_bag(path)  # read in place by its topic map, as extract
+    if bag and source == "raw":
+        raise TracksenseError(f"{path}: a ROS 2 bag has no raw CAN + serial streams to replay")
+    probe, use_raw = (None, False) if bag else _choose_source(paths, source)
     out: list[Decision] = []
 
     def emit(decisions: list[Decision]) -> None:
@@ -175,8 +181,11 @@ def replay_recording(
         from tracksense.config import load_vehicle_config
         from tracksense.drivers.recording.reader import embedded_vehicle, vehicle_toml_of
 
-        toml = vehicle_toml_of(probe.info.metadata)
-        vehicle = config or embedded_vehicle(path, toml) or load_vehicle_config()
+        if bag:
+            embedded = bag_rec.vehicle()
+        else:
+            embedded = embedded_vehicle(path, vehicle_toml_of(probe.info.metadata))
+        vehicle = config or embedded or load_vehicle_config()
         _check_model(model, vehicle, window_s, hop_s, trained_windowing, trained_settings)
         clf = LiveClassifier(
             model,
@@ -196,6 +205,14 @@ def replay_recording(
         clf.block_sink = on_block  # every decoded block pushed (a live view)
         return clf
 
+    if bag:
+        from tracksense.drivers.recording.reader import read_recording
+
+        bag_rec = read_recording(path, config=config)
+        clf = _replay_decoded(iter([_bag_chunk(bag_rec)]), make, emit, _Pacer(realtime, speed))
+        emit(clf.finish())
+        _refuse_no_window(paths, out, clf)
+        return out
     if use_raw and realtime:  # as live: the engine over recording-backed drivers
         from tracksense.pipeline.live_runner import replay_through_engine
 
@@ -220,6 +237,32 @@ def replay_recording(
     emit(clf.finish())
     _refuse_no_window(paths, out, clf)
     return out
+
+
+def _bag_chunk(rec: Any) -> tuple[int, Any]:
+    """A ROS 2 bag read whole (:func:`~tracksense.drivers.recording.reader.read_recording`)
+    as one (origin, chunk) of decoded blocks, the form :func:`_replay_decoded` takes."""
+    from types import SimpleNamespace
+
+    from tracksense.drivers.recording.reader import IMU_COLUMNS, MOTOR_COLUMNS
+
+    cols = _decoded_columns()
+    imu, mot = rec.imu, rec.motors
+    blocks = {}
+    if len(imu):
+        t_ns = rec.start_ns + np.round(imu["t"].to_numpy() * 1e9).astype(np.int64)
+        c = {
+            f: imu[col].to_numpy(float)
+            for f, col in zip(cols[STREAM_IMU][1][:6], IMU_COLUMNS[1:], strict=True)
+        }
+        c[DEVICE_FIELD] = None  # a bag's IMU has no device clock: its stamps only
+        blocks[cols[STREAM_IMU][0]] = (t_ns, c)
+    if len(mot):
+        t_ns = rec.start_ns + np.round(mot["t"].to_numpy() * 1e9).astype(np.int64)
+        names = cols[STREAM_MOTORS][1]
+        c = {f: mot[col].to_numpy(float) for f, col in zip(names, MOTOR_COLUMNS[1:], strict=True)}
+        blocks[cols[STREAM_MOTORS][0]] = (t_ns, c)
+    return rec.start_ns, SimpleNamespace(blocks=blocks)
 
 
 def _choose_source(paths: Sequence[str | Path], source: str) -> tuple[Any, bool]:
