@@ -132,33 +132,56 @@ def _imu_source(path: Path, vehicle: VehicleConfig, layout: str | None) -> _Sour
     raise RecordingError(f"--imu {path}: not a ROS bag or a CSV file")
 
 
-def _merged(pieces: Iterator[ImportedRun], got: Any, block_ns: int) -> Iterator[ImportedRun]:
+def _merged(
+    pieces: Iterator[ImportedRun], got: Any, block_ns: int, tol_ns: int, left_out: dict[str, int]
+) -> Iterator[ImportedRun]:
     """The IMU's pieces (on the CAN log's clock) with the CAN frames and motor samples up
-    to where each reaches, cut on their own block grids."""
+    to where each reaches, cut on their own block grids. Frames and motor samples more than
+    ``tol_ns`` before the IMU's first sample or after its last (an IMU started late or
+    stopped early: windows without IMU) are left out at the IMU's span; the motor time left
+    out is put in ``left_out`` (``"motors"``, ns)."""
     import numpy as np
 
     from tracksense.drivers.recording.blocks import ImportedRun, grid_cut, slice_block
 
     done = {"can": 0, "motors": 0}
     streams = {"can": got.frames, "motors": got.motors}
+    origin: dict[str, int] = {}  # each stream's block grid: from its first sample kept
+    last_imu: int | None = None
     for piece in pieces:
         out = ImportedRun(labels=piece.labels)
         reach: int | None = None
         if piece.imu is not None and len(piece.imu):
             out.imu = piece.imu
-            reach = int(piece.imu.t_ns[-1]) + 1
+            if last_imu is None:  # the IMU's first sample: motor time before it cut
+                first = int(piece.imu.t_ns[0])
+                for name, stream in streams.items():
+                    t = stream.t_ns
+                    if first - int(t[0]) > tol_ns:
+                        done[name] = int(np.searchsorted(t, first, side="left"))
+                        if name == "motors":
+                            left_out["motors"] = first - int(t[0])
+                    origin[name] = int(t[min(done[name], len(t) - 1)])
+            last_imu = int(piece.imu.t_ns[-1])
+            reach = last_imu + 1
         for name, stream in streams.items():
             t = stream.t_ns
-            cut = grid_cut(int(t[0]), reach, block_ns) if reach is not None else int(t[0])
-            k = int(np.searchsorted(t, cut, side="left"))
+            if reach is None:
+                continue
+            k = int(np.searchsorted(t, grid_cut(origin[name], reach, block_ns), side="left"))
             if k > done[name]:
                 setattr(out, name, slice_block(stream, slice(done[name], k)))
                 done[name] = k
         yield out
     tail = ImportedRun()
     for name, stream in streams.items():
-        if done[name] < len(stream):
-            setattr(tail, name, slice_block(stream, slice(done[name], len(stream))))
+        t, stop = stream.t_ns, len(stream)
+        if last_imu is not None and int(t[-1]) - last_imu > tol_ns:
+            stop = int(np.searchsorted(t, last_imu, side="right"))
+            if name == "motors":
+                left_out["motors"] = left_out.get("motors", 0) + int(t[-1]) - last_imu
+        if done[name] < stop:
+            setattr(tail, name, slice_block(stream, slice(done[name], stop)))
     yield tail
 
 
@@ -243,7 +266,10 @@ def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> 
     # windows have no motor samples (a log started late or cut short); said on stderr
     window_ns = round(vehicle.features.window_s * 1e9)
     trim = _ImuTrim(a0, a1, window_ns)
-    pieces = _merged(trim.pieces(imu.pieces, offset_ns), got, round(BLOCK_S * 1e9))
+    left_out: dict[str, int] = {}  # motor time without IMU left out [ns]
+    pieces = _merged(
+        trim.pieces(imu.pieces, offset_ns), got, round(BLOCK_S * 1e9), window_ns, left_out
+    )
     source = _Source(got.kind, metadata, pieces)
     source.writer_args = {"dbc_name": got.dbc_name, "dbc_digest": got.dbc_digest}
     source.closers += imu.closers
@@ -261,13 +287,19 @@ def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> 
                 f"{src}: {spans} do not overlap: not the same clock; "
                 "give the IMU's offset with --imu-offset SECONDS (added to its times)"
             )
-        cut = trim.cut_ns()
-        if cut:
+        cut, motor_cut = trim.cut_ns(), left_out.get("motors", 0)
+        if cut or motor_cut:
+            parts = [f"{cut / 1e9:.1f} s of IMU without motor data left out"] if cut else []
+            if motor_cut:
+                parts.append(f"{motor_cut / 1e9:.1f} s of motor data without IMU left out")
+            kept = [stats.first_ns[k] for k in ("imu", "motors") if k in stats.first_ns]
+            ends = [stats.last_ns[k] for k in ("imu", "motors") if k in stats.last_ns]
+            span = f" ({min(kept) / 1e9:.3f}-{max(ends) / 1e9:.3f} s)" if kept else ""
             print(
                 f"tracksense import: warning: {src}: the CAN log spans {(a1 - a0) / 1e9:.1f} s "
                 f"({a0 / 1e9:.3f}-{a1 / 1e9:.3f} s), its IMU {(b1 - b0) / 1e9:.1f} s "
-                f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s): {cut / 1e9:.1f} s of IMU without motor "
-                "data left out, their overlap imported (a log started late or cut short?)",
+                f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s): {', '.join(parts)}, their overlap"
+                f"{span} imported (a log started late or cut short?)",
                 file=sys.stderr,
             )
 
@@ -292,9 +324,12 @@ def _segment_labels(path: str, stats: WriteStats) -> list[tuple[int, str, str]]:
     return [(t, lab, SEGMENTS_SOURCE) for t, lab in segment_label_messages(segments, origin)]
 
 
-def _without_bag_labels(pieces: Iterator[ImportedRun]) -> Iterator[ImportedRun]:
+def _without_bag_labels(pieces: Iterator[ImportedRun], dropped: list[str]) -> Iterator[ImportedRun]:
+    """The pieces without the source's own label messages (their labels go to ``dropped``):
+    --label or --segments decides the run's labels."""
     for piece in pieces:
-        piece.labels = [lab for lab in piece.labels if lab[2] != "bag"]  # the CSV decides
+        dropped += [lab[1] for lab in piece.labels if lab[2] == "bag"]
+        piece.labels = [lab for lab in piece.labels if lab[2] != "bag"]
         yield piece
 
 
@@ -320,8 +355,9 @@ def import_source(args: argparse.Namespace) -> tuple[Path, str]:
     else:
         source = _can_source(src, args, vehicle)
     pieces = source.pieces
-    if args.segments:
-        pieces = _without_bag_labels(pieces)
+    dropped: list[str] = []
+    if args.segments or args.label is not None:
+        pieces = _without_bag_labels(pieces, dropped)
 
     def finish(stats: WriteStats) -> list[tuple[int, str, str]]:
         for check in source.checks:
@@ -341,6 +377,14 @@ def import_source(args: argparse.Namespace) -> tuple[Path, str]:
     finally:
         for close in source.closers:
             close()
+    if dropped:
+        given = f"--label {args.label}" if args.label is not None else "--segments"
+        names = ", ".join(repr(lab) for lab in dict.fromkeys(dropped))
+        print(
+            f"tracksense import: warning: {src}: {given} labels the run: the source's own "
+            f"{len(dropped)} label messages ({names}) left out",
+            file=sys.stderr,
+        )
     span = stats.span()
     seconds = (span[1] - span[0]) / 1e9 if span else 0.0
     n = stats.samples
@@ -403,6 +447,8 @@ def run_import(args: argparse.Namespace) -> int:
     from tracksense.pipeline.argtypes import output_file
 
     args.output = _checked(output_file, args.output)  # before the work
+    if Path(args.output).suffix.lower() != ".mcap":  # a recording is an MCAP file
+        raise ConfigError(f"-o {args.output}: the output must end in .mcap (a recording)")
     if args.label is not None and args.segments:
         raise UsageError("--label and --segments both label the run: give one")
     if args.segments:

@@ -351,3 +351,69 @@ def test_imu_csv_in_ms_declared_seconds_is_refused_as_import_csv_refuses_it(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(csv) in err[0] and "times in ms" in err[0], err
     assert not out.exists()
+
+
+def _imu_csv_between(sim: Path, path: Path, start_s: float, end_s: float) -> np.ndarray:
+    """An IMU CSV (epoch seconds, 9 decimals) of the run's samples from ``start_s`` to
+    ``end_s`` s, as an IMU logger started late or stopped early writes it; its times [ns]."""
+    imu, _, _ = streams(sim)
+    ns = imu["t_ns"].to_numpy()
+    keep = (ns - ns[0] >= start_s * 1e9) & (ns - ns[0] < end_s * 1e9)
+    table = imu[["gx", "gy", "gz", "ax", "ay", "az"]].rename(
+        columns={"gx": "wx", "gy": "wy", "gz": "wz"}
+    )[keep]
+    table.insert(0, "time", [f"{t // 10**9}.{t % 10**9:09d}" for t in ns[keep].tolist()])
+    table.to_csv(path, index=False, float_format="%.17g")
+    return ns[keep]
+
+
+@pytest.mark.parametrize(("start_s", "end_s", "cut_s"), [(0.0, 8.0, 12.0), (12.0, 99.0, 12.0)])
+def test_imu_much_shorter_than_its_can_log_imports_the_overlap_of_both(
+    sim, tmp_path, capsys, start_s, end_s, cut_s
+) -> None:
+    # the IMU logger stopped after 8 s or started 12 s late: the motor data without IMU
+    # (no window can use it) is left out too, frames and samples, and the warning says so
+    imu_ns = _imu_csv_between(sim, tmp_path / "imu.csv", start_s, end_s)
+    log = can_log_from_recording(sim, tmp_path / "run.log")
+    out = tmp_path / "x.mcap"
+    assert _import(str(log), "--imu", str(tmp_path / "imu.csv"), "-o", str(out)) == 0
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith(f"tracksense import: warning: {log}: ")
+    assert "IMU without motor data" not in err
+    motor_cut = float(err.split(" s of motor data without IMU left out")[0].split()[-1])
+    assert motor_cut == pytest.approx(cut_s, abs=0.1)
+    got_imu, got_motors, _ = streams(out)
+    np.testing.assert_array_equal(got_imu["t_ns"].to_numpy(), imu_ns)
+    ref = streams(sim)[1]["t_ns"].to_numpy()
+    # the missing side cut at the IMU's span; the other (ms apart) kept whole
+    kept = ref >= imu_ns[0] if start_s > 0 else ref <= imu_ns[-1]
+    m = got_motors["t_ns"].to_numpy()
+    assert len(m) == kept.sum() and abs(m - ref[kept]).max() < 1000  # candump: us times
+    raw = read_raw_can(out).t_ns
+    if start_s > 0:
+        assert raw[0] >= imu_ns[0] and raw[0] - imu_ns[0] < 0.1e9
+    else:
+        assert raw[-1] <= imu_ns[-1] and imu_ns[-1] - raw[-1] < 0.1e9
+    assert f"their overlap ({min(imu_ns[0], m[0]) / 1e9:.3f}-" in err
+
+
+def test_label_drops_the_bags_own_labels(sim, tmp_path, capsys) -> None:
+    # --label labels the whole run: the bag's label messages ('sand' at 0) are left out
+    bag = bag_from_recording(sim, tmp_path / "bag", kind="mcap")
+    assert [lab for _, lab in streams(sim)[2] if lab] == ["sand"]
+    out = tmp_path / "lab.mcap"
+    assert _import(str(bag), "-o", str(out), "--label", "gravel") == 0
+    labels = read_recording(out).labels
+    assert labels["label"].tolist() == ["gravel"]
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--label gravel labels the run" in err
+    assert "1 label messages ('sand') left out" in err
+
+
+def test_output_that_is_not_mcap_is_refused_before_the_work(sim, tmp_path, capsys) -> None:
+    bag = bag_from_recording(sim, tmp_path / "run.bag", kind="ros1")
+    out = tmp_path / "out.txt"
+    assert _import(str(bag), "-o", str(out)) == 1
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"-o {out}: the output must end in .mcap" in err
+    assert not out.exists() and not list(tmp_path.glob("out.txt*"))
