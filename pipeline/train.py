@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from tracksense.errors import FeatureError, TracksenseError
+from tracksense.errors import FeatureError, TracksenseError, UsageError
 from tracksense.pipeline.argtypes import folds, output_dir, output_file, persistence, seed
 
 __all__ = [
@@ -147,6 +147,13 @@ def training_rows(table: Any) -> Any:
     return rows
 
 
+def _report_dir(text: str) -> str:
+    """``--report``: an existing folder, or a new one in an existing folder (as ``-o``'s
+    folder must exist: a typo in its parent is refused before the fit, not created)."""
+    output_dir(text)
+    return text if Path(text).is_dir() else output_file(text)
+
+
 def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "train",
@@ -209,7 +216,7 @@ def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     )
     p.add_argument("--no-calibration", action="store_true", help="skip temperature scaling")
     p.add_argument("--no-gate", action="store_true", help="no out-of-distribution gate")
-    p.add_argument("--report", type=output_dir, required=True, help="output folder of the report")
+    p.add_argument("--report", type=_report_dir, required=True, help="output folder of the report")
     p.add_argument("--json", action="store_true", help="machine-readable summary on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_evaluate)
@@ -244,6 +251,8 @@ def run_train(args: argparse.Namespace) -> int:
     from tracksense.pipeline.extract import read_table
     from tracksense.pipeline.model_checks import training_vehicle
 
+    if Path(args.output).suffix.lower() != ".tsm":  # the format's name, before the work
+        raise UsageError(f"-o {args.output}: a model file ends in .tsm")
     full = read_table(args.table)
     table, mixed = training_rows(full), mixed_windows_left_out(full)
     settings = _settings_note("train", full, args.table)
