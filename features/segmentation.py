@@ -3,6 +3,8 @@
 Each feature family needs its own manoeuvre: the equivalent track needs turns, the motion
 resistance steady straight motion. The labels come from the (smoothed) track speeds and the
 IMU yaw rate resampled onto motor time, with thresholds from ``config.segmentation``.
+Stopped means both sides still: a pivot (sides counter-rotating, mean speed ~0) is a turn
+even when slip keeps its yaw rate small, and its motor currents are the terrain's load.
 """
 
 from __future__ import annotations
@@ -128,8 +130,11 @@ def segment(
     """Manoeuvre label of each motor sample.
 
     Rules on the signals smoothed over ``config.smoothing_s`` (moving average), by priority:
-    ``stopped`` if ``|v| < stop_speed`` and ``|w_z| < turn_rate``; ``turning`` if
-    ``|w_z| >= turn_rate``; ``accelerating`` if ``|dv/dt| >= accel``; else ``straight``.
+    ``stopped`` if both sides are still, ``|v_l| < stop_speed`` and ``|v_r| < stop_speed``,
+    and ``|w_z| < turn_rate``; ``turning`` if ``|w_z| >= turn_rate`` or the sides
+    counter-rotate (``v_l * v_r < 0``: a pivot, whose yaw rate can stay small when the tracks
+    slip); ``accelerating`` if ``|dv/dt| >= accel`` (``v`` the mean of both sides); else
+    ``straight``.
     Runs shorter than ``config.min_segment_s`` take the label of the run before them.
     Samples with a NaN input are labelled ``unknown``.
 
@@ -163,15 +168,16 @@ def segment(
         tt, vl, vr, wz = (t, vl, vr, wz) if every else (t[ok], vl[ok], vr[ok], wz[ok])
         dt = median(np.diff(tt)) if tt.size > 1 else 0.0
         size = round(config.smoothing_s / dt) if dt > 0 else 1
-        # both signals in one filter call (each row filtered alone, as in two calls)
-        v, w = _smooth(np.stack((0.5 * (vl + vr), wz)), size)
+        # all signals in one filter call (each row filtered alone, as in separate calls)
+        v, w, sl, sr = _smooth(np.stack((0.5 * (vl + vr), wz, vl, vr)), size)
         acc = gradient(v, tt) if tt.size > 1 else np.zeros_like(v)
         c = np.full(tt.size, _CODE[STRAIGHT], dtype=np.int8)
         c[np.abs(acc) >= config.accel_m_s2] = _CODE[ACCELERATING]
-        c[np.abs(w) >= config.turn_rate_rad_s] = _CODE[TURNING]
-        c[(np.abs(v) < config.stop_speed_m_s) & (np.abs(w) < config.turn_rate_rad_s)] = _CODE[
-            STOPPED
-        ]
+        slow = np.abs(w) < config.turn_rate_rad_s
+        # a pivot: the mean speed is ~0 but each side moves, so it is a turn, not a stop
+        c[~slow | (sl * sr < 0.0)] = _CODE[TURNING]
+        still = (np.abs(sl) < config.stop_speed_m_s) & (np.abs(sr) < config.stop_speed_m_s)
+        c[still & slow] = _CODE[STOPPED]
         merged = _merge_short_runs(c, tt, config.min_segment_s)
         if every:
             codes = merged

@@ -63,3 +63,61 @@ def test_resample_onto() -> None:
     t = np.array([0.0, 1.0, 2.0])
     np.testing.assert_allclose(resample_onto([0.5, 1.5, 3.0], t, [0.0, 2.0, 4.0]), [1, 3, 4])
     assert np.isnan(resample_onto([0.5], np.empty(0), np.empty(0))).all()
+
+
+def _pivot(fs: float = 6.5, duration: float = 10.0) -> tuple[np.ndarray, ...]:
+    """A pivot in snow: sides counter-rotating at 0.15 m/s, the yaw rate kept at 0.04 rad/s
+    (below the turn threshold) by slip, then a true stop."""
+    t = np.arange(0.0, 2 * duration, 1 / fs)
+    pivot = t < duration
+    vl = np.where(pivot, -0.15, 0.0)
+    vr = np.where(pivot, 0.15, 0.0)
+    w = np.where(pivot, 0.04, 0.0)
+    return t, vl, vr, w, pivot
+
+
+def test_a_pivot_with_a_small_yaw_rate_is_a_turn_and_a_true_stop_is_stopped() -> None:
+    # Husky thresholds: stop below 0.03 m/s on each side, turns from 0.15 rad/s.
+    cfg = SegmentationConfig(stop_speed_m_s=0.03, min_segment_s=1.7)
+    t, vl, vr, w, pivot = _pivot()
+    assert (np.abs(w) < cfg.turn_rate_rad_s).all() and (np.abs(0.5 * (vl + vr)) == 0).all()
+    labels = segment(t, vl, vr, w, config=cfg)
+    away = np.abs(t - 10.0) > 1.0  # clear of the smoothed transition
+    assert (labels[pivot & away] == "turning").all()
+    assert (labels[~pivot & away] == "stopped").all()
+    # Sides still within the stop speed (noise of opposite signs) remain a stop.
+    quiet = segment(t, np.full(t.size, -0.01), np.full(t.size, 0.01), w * 0, config=cfg)
+    assert (quiet == "stopped").all()
+    # One side still, the other moving: not a stop (the mean speed alone said stopped).
+    one = segment(t, np.zeros(t.size), np.full(t.size, 0.05), w * 0, config=cfg)
+    assert not (one == "stopped").any()
+
+
+def test_a_pivot_window_keeps_its_motor_currents() -> None:
+    import dataclasses
+
+    import pandas as pd
+
+    from tracksense.config import SensorsConfig, load_vehicle_config
+    from tracksense.features.windows import IMU_COLUMNS, MOTOR_COLUMNS, extract_windows
+
+    cfg = load_vehicle_config("husky")
+    cfg = dataclasses.replace(cfg, sensors=SensorsConfig(imu_rate_hz=100.0, motor_rate_hz=6.5))
+    rng = np.random.default_rng(0)
+    tm, vl, vr, w, pivot = _pivot(duration=10.2)
+    il = np.where(pivot, -6.0, 0.0) + rng.normal(0.0, 0.3, tm.size)  # left side backwards
+    ir = np.where(pivot, 6.0, 0.0) + rng.normal(0.0, 0.3, tm.size)
+    motors = pd.DataFrame(dict(zip(MOTOR_COLUMNS, (tm, il, ir, vl, vr), strict=True)))
+    ti = np.arange(0.0, tm[-1], 0.01)
+    noise = rng.normal(0.0, 0.02, (6, ti.size))
+    noise[2] += 9.80665
+    noise[5] += np.interp(ti, tm, w)
+    imu = pd.DataFrame(dict(zip(IMU_COLUMNS, (ti, *noise), strict=True)))
+    df = extract_windows(imu, motors, cfg, window_s=5.0, hop_s=5.0)
+    assert len(df) == 4, df.t_start.tolist()
+    piv, stop = df[df.t_start == 0.0].iloc[0], df[df.t_start == 15.0].iloc[0]
+    assert piv.valid and piv.maneuver == "turning"
+    assert abs(piv.current_mean - 6.0) < 0.5
+    assert "currents:stopped" not in piv.nan_reasons
+    assert stop.valid and stop.maneuver == "stopped" and np.isnan(stop.current_mean)
+    assert "currents:stopped" in stop.nan_reasons
