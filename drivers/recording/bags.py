@@ -15,14 +15,17 @@ to the single topic of its message type, when there is exactly one.
   of: ``[ros.fields]`` ("/topic:field.path", any numeric field, unit in
   ``[ros.field_units]``); ``sensor_msgs/JointState`` (velocity and effort of the joints named
   in ``joints_left`` / ``joints_right``, or, when not named, of the joints whose names hold
-  "left" / "right"; a side is the mean of its joints; effort x ``effort_to_current_a`` is the
+  "left" / "right"; a side is the mean of its joints; messages of other joints on the topic,
+  from another publisher, are left out; effort x ``effort_to_current_a`` is the
   current; velocity in ``joint_velocity_unit``); ``std_msgs/Float32MultiArray`` (or
   Float64MultiArray) values in ``motors_fields`` order; ``nav_msgs/Odometry`` (speeds only:
   v -+ yaw_rate x gauge / 2).
 - Labels: ``std_msgs/String`` terrain labels at their log time.
 
 Times: a message's header stamp (``time_source = "header"``, when it has a header and the
-stamps are not all zero), else the bag's log time. The motor samples are those of the topic
+stamps are not all zero), else the bag's log time; :mod:`.bagclock` refuses stamps that mix
+clocks, repeat or go back, spans that do not overlap, and header and log clocks that
+disagree. The motor samples are those of the topic
 that gives ``current_left``; a role from another topic is interpolated linearly onto them
 (NaN outside that topic's time span). Speeds come out both as sprocket rad/s and track m/s,
 converted with ``drivetrain.sprocket_radius_m``.
@@ -55,7 +58,6 @@ __all__ = [
     "open_bag",
     "read_bag",
     "ros_config",
-    "stamp_times",
 ]
 
 IMU_TYPE = "sensor_msgs/msg/Imu"
@@ -264,22 +266,24 @@ def _imu_resolver(msg: Any) -> dict[str, Path_]:
     return out
 
 
-def _joints(names: list[str], wanted: list[str], side: str, topic: str) -> list[int]:
+def _joints(names: list[str], wanted: list[str], side: str) -> list[int]:
+    """Indices of a side's joints in a message's ``names``; empty if it lacks them."""
+    if wanted:
+        return [names.index(j) for j in wanted] if all(j in names for j in wanted) else []
+    return [i for i, n in enumerate(names) if side in n.lower()]
+
+
+def _joints_problem(names: list[str], wanted: list[str], side: str) -> str:
     if wanted:
         missing = [j for j in wanted if j not in names]
-        if missing:
-            raise RecordingError(
-                f"{topic}: JointState has no joint {', '.join(missing)} (ros.joints_{side}); "
-                f"its joints: {', '.join(names)}"
-            )
-        return [names.index(j) for j in wanted]
-    found = [i for i, n in enumerate(names) if side in n.lower()]
-    if not found:
-        raise RecordingError(
-            f"{topic}: no JointState joint name holds {side!r}; name them in ros.joints_{side} "
-            f"(joints: {', '.join(names)})"
+        return (
+            f"JointState has no joint {', '.join(missing)} (ros.joints_{side}); "
+            f"its joints: {', '.join(names)}"
         )
-    return found
+    return (
+        f"no JointState joint name holds {side!r}; name them in ros.joints_{side} "
+        f"(joints: {', '.join(names)})"
+    )
 
 
 class TopicMap:
@@ -301,6 +305,9 @@ class TopicMap:
         self.topics: dict[str, _Topic] = {}
         self.roles: dict[str, MotorRole] = {}
         self.missing: list[str] = []
+        self.joint_topic: str | None = None
+        # JointState layouts seen (joint names) -> whether their messages hold the joints
+        self.joint_layouts: dict[tuple[str, ...], bool] = {}
         imu = _topic_for(types, ros.imu, (IMU_TYPE,), "imu", where)
         if imu is None:
             n = sum(ty == IMU_TYPE for ty in types.values())
@@ -365,16 +372,20 @@ class TopicMap:
         ros = self.ros
         auto = not ros.joint_states and not ros.motors
         topic = _topic_for(self.types, ros.joint_states, (JOINT_TYPE,), "joint_states", self.where)
-        if topic is None or (auto and _topic_for(self.types, "", ARRAY_TYPES, "", "")):
+        if topic is None or (auto and self._auto_array()):
             return  # automatic mapping prefers the Float32MultiArray path of old
         wanted = {"left": ros.joints_left, "right": ros.joints_right}
+        self.joint_topic = topic
 
         def resolve(msg: Any) -> dict[str, Path_]:
             names = list(msg.name)
             out: dict[str, Path_] = {}
+            found = {side: _joints(names, wanted[side], side) for side in SIDES}
+            self.joint_layouts[tuple(names)] = all(found.values())
+            if not all(found.values()):
+                return out  # another publisher's joints (an arm): the message is left out
             for side in SIDES:
-                index = _joints(names, wanted[side], side, topic)
-                for k, i in enumerate(index):
+                for k, i in enumerate(found[side]):
                     for what in ("velocity", "effort"):
                         if len(getattr(msg, what)) != len(names):
                             raise RecordingError(
@@ -395,9 +406,44 @@ class TopicMap:
                     # columns "<what>_<side>:<k>", one per joint of the side: their mean
                     self.roles[role] = MotorRole(topic, [(f"{what}_{side}", factor)], kind, topic)
 
+    def kept_rows(self, topic: str, cols: dict[str, np.ndarray], n: int) -> np.ndarray | None:
+        """Which of a batch's messages hold the JointState joints (None: all of them)."""
+        if topic != self.joint_topic or all(self.joint_layouts.values()):
+            return None
+        keep = np.zeros(n, bool)
+        for name, col in cols.items():
+            if name.startswith(("velocity_", "effort_")):
+                keep |= ~np.isnan(col)
+        return keep
+
+    def check_joints(self, skipped: int) -> None:
+        """RecordingError when every message of the JointState topic was left out."""
+        if self.joint_topic is None or not skipped or any(self.joint_layouts.values()):
+            return
+        wanted = {"left": self.ros.joints_left, "right": self.ros.joints_right}
+        names = list(next(iter(self.joint_layouts)))
+        side = next(s for s in SIDES if not _joints(names, wanted[s], s))
+        raise RecordingError(
+            f"{self.joint_topic}: none of its {skipped} messages holds the wheel joints: "
+            + _joints_problem(names, wanted[side], side)
+        )
+
+    def _auto_array(self) -> str | None:
+        """The single array topic, unless a [ros.fields] role reads it or the roles it
+        would give are all mapped already."""
+        topic = _topic_for(self.types, "", ARRAY_TYPES, "", "")
+        if topic is None or any(r.topic == topic for r in self.roles.values()):
+            return None
+        fields = [f.strip() for f in self.ros.motors_fields.split(",")]
+        wanted = [f for f in fields if f in MOTOR_ROLES]
+        return None if wanted and all(f in self.roles for f in wanted) else topic
+
     def _array_roles(self) -> None:
         ros = self.ros
-        topic = _topic_for(self.types, ros.motors, ARRAY_TYPES, "motors", self.where)
+        if ros.motors:
+            topic = _topic_for(self.types, ros.motors, ARRAY_TYPES, "motors", self.where)
+        else:
+            topic = self._auto_array()
         if topic is None:
             return
         fields = [f.strip() for f in ros.motors_fields.split(",")]
@@ -459,14 +505,6 @@ class BagRead:
     missing: list[str]  # configured optional topics absent from the bag
     decoded_fast: int = 0
     decoded_slow: int = 0
-
-
-def stamp_times(cols: dict[str, np.ndarray], log_t: np.ndarray, use_header: bool) -> np.ndarray:
-    if use_header and "_sec" in cols:
-        t = cols["_sec"].astype(np.int64) * 1_000_000_000 + cols["_nsec"].astype(np.int64)
-        if len(t) and t.any():
-            return t
-    return log_t
 
 
 def _stacked(cols: dict[str, np.ndarray], names: list[str]) -> np.ndarray:

@@ -22,7 +22,8 @@ from typing import Any, Self
 
 import numpy as np
 
-from tracksense.config import VehicleConfig
+from tracksense.config import FeaturesConfig, VehicleConfig
+from tracksense.drivers.recording.bagclock import TopicClock, check_clocks
 from tracksense.drivers.recording.bags import (
     SIDES,
     TopicMap,
@@ -30,7 +31,6 @@ from tracksense.drivers.recording.bags import (
     imu_block,
     motor_block,
     open_bag,
-    stamp_times,
 )
 from tracksense.drivers.recording.blocks import BLOCK_S, ImportedRun, grid_cut
 from tracksense.drivers.recording.rosmsg import ColumnDecoder
@@ -109,6 +109,15 @@ class BagStream:
             **({"ros_topic_label": m.label} if m.label else {}),
         }
         self.fast = self.slow = self.late = 0
+        header = m.ros.time_source == "header"
+        span = int(self.reader.duration)
+        self.clocks = {
+            name: TopicClock(name, header=header and t.stamped, span_ns=span)
+            for name, t in m.topics.items()
+        }
+        features = config.features if config is not None else FeaturesConfig()
+        self.tol_ns = round(features.max_gap_s * 1e9)
+        self.skipped = 0  # JointState messages of other joints (another publisher)
         self._buf: dict[str, _Buffer] = {}
         self._handed: dict[str, int] = {}  # topic -> times before this are handed on
         self._t0: dict[str, int] = {}  # stream -> its first sample (the block grid)
@@ -174,6 +183,9 @@ class BagStream:
                     piece.labels, labels = labels, []
                     yield piece
         self._decode(pending, decoders)
+        m.check_joints(self.skipped)
+        order = [m.imu, *sorted(set(self.clocks) - {m.imu})]
+        check_clocks([self.clocks[name] for name in order], self.tol_ns)
         piece = self._emit(final=True)
         assert piece is not None
         piece.labels = labels
@@ -182,14 +194,19 @@ class BagStream:
         yield piece
 
     def _decode(self, pending: dict, decoders: dict[str, ColumnDecoder]) -> None:
-        header = self.map.ros.time_source == "header"
         for name, (raws, times) in pending.items():
             if not raws:
                 continue
             cols = decoders[name].decode(raws)
-            t = stamp_times(
-                cols, np.array(times, np.int64), header and self.map.topics[name].stamped
-            )
+            log_t = np.array(times, np.int64)
+            pending[name] = ([], [])
+            keep = self.map.kept_rows(name, cols, len(log_t))
+            if keep is not None:  # messages of another publisher on the topic: left out
+                self.skipped += len(log_t) - int(keep.sum())
+                if not keep.any():
+                    continue
+                log_t, cols = log_t[keep], {k: v[keep] for k, v in cols.items()}
+            t = self.clocks[name].times(cols, log_t)
             cols.pop("_sec", None), cols.pop("_nsec", None)
             if (np.diff(t) < 0).any():
                 order = np.argsort(t, kind="stable")
@@ -197,7 +214,6 @@ class BagStream:
             start = int(np.searchsorted(t, self._handed.get(name, -(2**63)), side="left"))
             self.late += start  # before what this topic already handed on
             self._buf[name] = _join(self._buf.get(name), _take((t, cols), start))
-            pending[name] = ([], [])
 
     def _horizon(self, final: bool) -> int | None:
         if final:
