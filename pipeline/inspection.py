@@ -13,7 +13,14 @@ from tracksense.drivers.recording.recovery import (
 from tracksense.drivers.recording.topics import DECODED_TOPICS
 from tracksense.errors import ModelError, RecordingError, UsageError
 
-__all__ = ["data_duration_s", "format_report", "run_inspect"]
+__all__ = ["can_decode_errors", "data_duration_s", "format_report", "run_inspect"]
+
+
+def can_decode_errors(report: RecordingReport) -> int:
+    """Frames of the DBC's motor messages that did not decode when the recording was made
+    (an imported CAN log's ``can_decode_errors``); 0 when none were counted."""
+    text = str(report.metadata.get("tracksense", {}).get("can_decode_errors", "0"))
+    return int(text) if text.isdigit() else 0
 
 
 def data_duration_s(report: RecordingReport) -> float:
@@ -54,6 +61,12 @@ def format_report(report: RecordingReport) -> str:
         )
     if report.decode_errors:
         lines.append(f"decode errors: {report.decode_errors}")
+    can_errors = can_decode_errors(report)
+    if can_errors:
+        lines.append(
+            f"CAN decode errors: {can_errors} frames of the DBC's motor messages undecodable "
+            "at import (left out)"
+        )
     for d in report.damaged:
         lines.append(f"damaged    chunk {d.number} ({d.start_s:.3f}-{d.end_s:.3f} s): {d.reason}")
     backs = [s for s in report.streams if s.backwards]
@@ -95,7 +108,11 @@ def run_inspect(args: argparse.Namespace) -> int:
     report = inspect_recording(args.file)
     report.duration_s = data_duration_s(report)  # the one definition, not the records' span
     if args.json:
-        print(json.dumps(report.to_dict(), indent=2))
+        print(
+            json.dumps(
+                {**report.to_dict(), "can_decode_errors": can_decode_errors(report)}, indent=2
+            )
+        )
     else:
         print(format_report(report))
     if not report.finished:

@@ -9,9 +9,15 @@ Times: python-can's absolute times (candump: epoch seconds; BLF and ASC: the hea
 time plus each frame's offset; TRC: ``$STARTTIME`` plus offset), to the nanosecond nearest
 its float seconds: candump, ASC and TRC store microseconds, BLF nanoseconds. Remote, error
 and CAN FD frames longer than 8 bytes are not motor frames: they are counted and left out.
-Lines python-can reads no frame from (TRC records of a type it does not read, which it logs;
-ASC lines it cannot match, which it passes over without a word) are counted with the first
-of them, so that the importer says how many were left out; a log of nothing else is refused.
+A log of several channels (python-can's ``msg.channel``: candump's interface name, ASC's
+and BLF's channel number less one, TRC's bus) gives the frames of the vehicle file's
+``can.channel`` only, matched by name or, for numbered channels, by the number python-can's
+writers give the name (``channel2int``: ``can1`` is 1); one of a single channel is read
+whole, whatever its name. Lines python-can reads no frame from (TRC records of a type it
+does not read, which it logs; ASC lines it cannot match, which it passes over without a
+word) are counted with the first of them, so that the importer says how many were left
+out; a log of nothing else is refused. Each DBC message a role is mapped to must have
+frames that decode, else the import is refused naming it (the role would be NaN).
 """
 
 from __future__ import annotations
@@ -84,6 +90,7 @@ class CanFramesRead(NamedTuple):
     skipped: dict[str, int]
     kind: str
     skipped_lines: SkippedLines
+    other_channels: dict[str, int]  # frames of channels left out, by channel
 
 
 @dataclass
@@ -99,6 +106,7 @@ class CanLogRead:
     dbc_name: str = ""
     dbc_digest: str = ""
     skipped_lines: SkippedLines = field(default_factory=SkippedLines)
+    other_channels: dict[str, int] = field(default_factory=dict)  # frames left out, by channel
 
 
 def can_log_kind(path: str | Path) -> str | None:
@@ -310,9 +318,12 @@ class _Frames:
         self.ext: list[bool] = []
         self.dlc: list[int] = []
         self.data: list[bytes] = []
+        self.chan: list[int] = []  # index into ``channels``
+        self.channels: dict[Any, int] = {}  # python-can's msg.channel -> its index
         self.packed: list[tuple[np.ndarray, ...]] = []
 
     def add(self, msg: Any, payload: bytes) -> None:
+        self.chan.append(self.channels.setdefault(msg.channel, len(self.channels)))
         self.t.append(msg.timestamp)
         self.ids.append(msg.arbitration_id)
         self.ext.append(msg.is_extended_id)
@@ -331,27 +342,64 @@ class _Frames:
                     np.array(self.ext, dtype=np.bool_),
                     np.array(self.dlc, dtype=np.uint8),
                     np.frombuffer(b"".join(self.data), dtype=np.uint8).reshape(n, MAX_DATA),
+                    np.array(self.chan, dtype=np.uint32),
                 )
             )
-            self.t, self.ids, self.ext, self.dlc, self.data = [], [], [], [], []
+            self.t, self.ids, self.ext, self.dlc, self.data, self.chan = [], [], [], [], [], []
 
-    def block(self, channel: str) -> CanFrameBlock:
+    def block(self, keep: int | None) -> tuple[CanFrameBlock, np.ndarray]:
+        """The frames (of the channel of index ``keep`` only, if given) and the frame count
+        of each channel index."""
         self.pack()
         cols = [np.concatenate(c) for c in zip(*self.packed, strict=True)]
         self.packed = []
+        chan = cols.pop()
+        counts = np.bincount(chan, minlength=len(self.channels))
+        if keep is not None:
+            cols = [c[chan == keep] for c in cols]
+        name = next((c for c, i in self.channels.items() if i == keep), None)
+        channel = "" if name is None else str(name)
         t_ns = cols[0]
         if (np.diff(t_ns) < 0).any():  # a merged multi-channel log: put it in time order
             order = np.argsort(t_ns, kind="stable")
             cols = [c[order] for c in cols]
-        return CanFrameBlock(*cols, channel=channel)
+        return CanFrameBlock(*cols, channel=channel), counts
 
 
 _PAD = bytes(MAX_DATA)
 
 
-def read_can_frames(path: str | Path) -> CanFramesRead:
-    """Every classic data frame of a CAN log, its skipped-frame counts, its kind and the
-    lines python-can read no frame from (:class:`SkippedLines`).
+def _channel_name(channel: Any) -> str:
+    return "(none)" if channel is None else str(channel)
+
+
+def _pick_channel(
+    path: Path, kind: str, channels: dict[Any, int], wanted: str | None
+) -> int | None:
+    """The index of the channel to read (None: all): ``wanted``'s in a log of several
+    channels; a log of one is read whole. A log of several without ``wanted`` among them is
+    refused, naming them."""
+    from can.util import channel2int
+
+    named = [c for c in channels if c is not None]
+    if len(channels) < 2 or wanted is None:
+        return None
+    number = channel2int(wanted)
+    for c in named:
+        if str(c) == wanted or (isinstance(c, int) and c == number):
+            return channels[c]
+    found = ", ".join(_channel_name(c) for c in channels)
+    raise RecordingError(
+        f"{path}: {kind} holds frames of {len(channels)} channels ({found}) and the vehicle "
+        f"file's can.channel {wanted!r} is none of them: set can.channel to the motor "
+        "controllers' channel"
+    )
+
+
+def read_can_frames(path: str | Path, channel: str | None = None) -> CanFramesRead:
+    """Every classic data frame of a CAN log (of ``channel`` only if the log has several:
+    see the module's notes), its skipped-frame counts, its kind, the lines python-can read
+    no frame from (:class:`SkippedLines`) and the frames of other channels left out.
 
     A damaged log is one RecordingError naming the file and the line (text logs) or byte
     (BLF): a last record cut short, a line python-can cannot parse or warns about; so is a
@@ -363,7 +411,6 @@ def read_can_frames(path: str | Path) -> CanFramesRead:
         raise RecordingError(f"{p}: not a CAN log python-can reads here (known: {known})")
     frames = _Frames()
     skipped = {"error": 0, "remote": 0, "fd": 0}
-    channel = ""
     n = 0
     text = kind != CAN_LOG_KINDS[".blf"]
     tail = _Tail(by_dlc=kind != CAN_LOG_KINDS[".log"]) if text and _open_end(p) else None
@@ -407,8 +454,6 @@ def read_can_frames(path: str | Path) -> CanFramesRead:
                 if tail is not None:
                     tail.add(msg, len(payload))
                 n += 1
-                if not channel and msg.channel is not None:
-                    channel = str(msg.channel)
     except RecordingError:
         raise
     except Exception as err:  # python-can raises ValueError, struct.error, ... on bad files
@@ -433,7 +478,17 @@ def read_can_frames(path: str | Path) -> CanFramesRead:
             why += f" ({skipped_lines.events} event records, which hold none)"
         raise RecordingError(f"{p}: {kind} holds no CAN data frame{why}")
     kept = {k: v for k, v in skipped.items() if v}
-    return CanFramesRead(frames.block(channel), kept, kind, skipped_lines)
+    keep = _pick_channel(p, kind, frames.channels, channel)
+    names = list(frames.channels)  # in index order
+    block, counts = frames.block(keep)
+    if keep is None:  # the log's (first) channel name
+        block.channel = next((str(c) for c in names if c is not None), "")
+    others = {
+        _channel_name(c): int(counts[i])
+        for i, c in enumerate(names)
+        if keep is not None and i != keep
+    }
+    return CanFramesRead(block, kept, kind, skipped_lines, others)
 
 
 def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
@@ -441,7 +496,7 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
     from tracksense.drivers.can_bus import MotorDecoder
     from tracksense.drivers.recording.writer import file_digest
 
-    frames, skipped, kind, skipped_lines = read_can_frames(path)
+    frames, skipped, kind, skipped_lines, others = read_can_frames(path, config.can.channel)
     decoder = MotorDecoder(config)
     motors = decoder.decode_frames(frames)
     if len(motors) == 0:
@@ -451,6 +506,7 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
         raise RecordingError(
             f"{path}: no motor frame of {config.can.dbc} (can.signals) in the log; ids: {ids}"
         )
+    _check_roles_decoded(path, frames, config, decoder.db)
     dbc = config.dbc_path()
     return CanLogRead(
         kind=kind,
@@ -462,4 +518,42 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
         dbc_name=dbc.name,
         dbc_digest=file_digest(dbc),
         skipped_lines=skipped_lines,
+        other_channels=others,
     )
+
+
+def _check_roles_decoded(
+    path: str | Path, frames: CanFrameBlock, config: VehicleConfig, db: Any
+) -> None:
+    """Every DBC message a role is mapped to (can.signals) has frames in the log that decode
+    (as long as its DBC length): else that role would be NaN throughout, without a word.
+    Refused in one line naming the message, its id, its roles and the frames it has."""
+    from tracksense.drivers.can_bus import resolve_roles
+
+    roles: dict[Any, list[str]] = {}
+    mapped = resolve_roles(config, db)
+    for role, (message, _signal) in mapped.items():
+        side = role.partition("_")[2]
+        if role.startswith("encoder_") and f"speed_{side}" in mapped:
+            continue  # the decoder takes the measured speed, not the count
+        roles.setdefault(message, []).append(role)
+    for message, names in roles.items():
+        mine = (frames.arbitration_id == message.frame_id) & (
+            frames.is_extended == bool(message.is_extended_frame)
+        )
+        n = int(mine.sum())
+        short = int((frames.dlc[mine] < message.length).sum())
+        if n and short < n:
+            continue
+        ext = " extended" if message.is_extended_frame else ""
+        what = (
+            "has no frame in the log"
+            if n == 0
+            else f"has {n} frames, all undecodable ({short} decode errors: shorter than its "
+            f"{message.length} bytes)"
+        )
+        raise RecordingError(
+            f"{path}: DBC message {message.name} (id 0x{message.frame_id:x}{ext}) of "
+            f"{config.can.dbc}, which gives {', '.join(names)}, {what}: map the role "
+            "(can.signals) to a message the log carries"
+        )

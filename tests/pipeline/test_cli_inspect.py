@@ -128,3 +128,22 @@ def test_inspect_shows_the_run_id_and_split_index(tmp_path: Path, vehicle):
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()
     assert "run_id     0123abcd" in lines and "split_index 1" in lines
+
+
+def test_inspect_shows_the_can_decode_errors_of_an_import(tmp_path: Path, vehicle):
+    # an imported CAN log's undecodable motor frames (kept as can_decode_errors): said in
+    # the text and as a number in the JSON; a recording without them says nothing
+    path = tmp_path / "imported.mcap"
+    meta = {"source": "can_log", "can_decode_errors": "37"}
+    with RecordingWriter(path, vehicle=vehicle, metadata=meta) as w:
+        t = 10**18 + np.arange(200) * 2_500_000
+        w.write_imu_block(ImuBlock(t_ns=t, acc=np.zeros((200, 3)), gyro=np.zeros((200, 3))))
+    out = _cli("inspect", str(path))
+    assert out.returncode == 0, out.stderr
+    assert "CAN decode errors: 37 frames of the DBC's motor messages undecodable" in out.stdout
+    assert json.loads(_cli("inspect", "--json", str(path)).stdout)["can_decode_errors"] == 37
+    clean = tmp_path / "clean.mcap"
+    with RecordingWriter(clean, vehicle=vehicle) as w:
+        w.write_imu_block(ImuBlock(t_ns=t, acc=np.zeros((200, 3)), gyro=np.zeros((200, 3))))
+    assert "CAN decode errors" not in _cli("inspect", str(clean)).stdout
+    assert json.loads(_cli("inspect", "--json", str(clean)).stdout)["can_decode_errors"] == 0
