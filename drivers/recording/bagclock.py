@@ -29,8 +29,8 @@ class TopicClock:
     """The times of one topic, batch after batch, decided on the whole topic.
 
     ``header``: time by header stamps (the topic has them and time_source is "header");
-    ``span_ns``: how long the bag lasts (a stamp of the same clock as the others lies
-    within it of its receive time).
+    ``span_ns``: how long the bag lasts, plus a tolerance (a stamp of the same clock as
+    the others lies within it of its receive time).
     """
 
     def __init__(self, topic: str, *, header: bool, span_ns: int) -> None:
@@ -75,10 +75,10 @@ class TopicClock:
         if far.any():
             k = int(np.flatnonzero(far)[0])
             raise RecordingError(
-                f"{self.topic}: header stamps on two clocks: {int(far.sum())} lie "
-                f"{lag[k] / 1e9:.3f} s before their receive times (first at "
-                f"{h[k] / 1e9:.3f} s), the others {self.offset / 1e9:.3f} s, more than the "
-                f"bag's {self.span / 1e9:.3f} s apart; " + _FIX
+                f"{self.topic}: header stamps on two clocks: receive time - stamp is "
+                f"{lag[k] / 1e9:.3f} s for {int(far.sum())} of them (the first stamped "
+                f"{h[k] / 1e9:.3f} s), {self.offset / 1e9:.3f} s for the others, further apart "
+                "than the bag lasts; " + _FIX
             )
         steps = np.diff(h, prepend=h[:1] if self._prev is None else [self._prev])
         if self._prev is None:
@@ -111,10 +111,12 @@ class TopicClock:
         )
 
 
-def check_clocks(clocks: list[TopicClock], tol_ns: int) -> None:
+def check_clocks(clocks: list[TopicClock], tol_ns: int, window_ns: int) -> None:
     """The IMU's and the motor roles' topics (the IMU first) after the whole bag is read:
     each in order, their spans overlapping, header and log clocks agreeing within
-    ``tol_ns``. RecordingError, one line, on the first thing wrong."""
+    ``tol_ns``, two header clocks within ``window_ns`` (transport latencies differ by far
+    less; more would put the streams in different windows). RecordingError, one line, on
+    the first thing wrong."""
     for clock in clocks:
         clock.check_order()
     used = [c for c in clocks if c.first is not None and c.last is not None]
@@ -127,6 +129,17 @@ def check_clocks(clocks: list[TopicClock], tol_ns: int) -> None:
                 )
     stamped = [c for c in used if c.source == "header stamps"]
     logged = [c for c in used if c.source == "log times"]
+    if len(stamped) > 1:
+        lo = min(stamped, key=lambda c: c.offset or 0)
+        hi = max(stamped, key=lambda c: c.offset or 0)
+        apart = (hi.offset or 0) - (lo.offset or 0)
+        if apart > window_ns:
+            raise RecordingError(
+                f"the header stamps of {lo.topic} and {hi.topic} are on clocks "
+                f"{apart / 1e9:.3f} s apart (receive time - stamp {lo.offset / 1e9:.3f} and "
+                f"{hi.offset / 1e9:.3f} s; more than a window, {window_ns / 1e9:g} s): "
+                "not the same clock; " + _FIX
+            )
     if stamped and logged:
         worst = max(stamped, key=lambda c: abs(c.offset or 0))
         lag = worst.offset or 0

@@ -110,13 +110,14 @@ class BagStream:
         }
         self.fast = self.slow = self.late = 0
         header = m.ros.time_source == "header"
-        span = int(self.reader.duration)
+        features = config.features if config is not None else FeaturesConfig()
+        self.tol_ns = round(features.max_gap_s * 1e9)
+        self.window_ns = round(features.window_s * 1e9)
+        span = int(self.reader.duration) + self.tol_ns
         self.clocks = {
             name: TopicClock(name, header=header and t.stamped, span_ns=span)
             for name, t in m.topics.items()
         }
-        features = config.features if config is not None else FeaturesConfig()
-        self.tol_ns = round(features.max_gap_s * 1e9)
         self.skipped = 0  # JointState messages of other joints (another publisher)
         self._buf: dict[str, _Buffer] = {}
         self._handed: dict[str, int] = {}  # topic -> times before this are handed on
@@ -185,7 +186,7 @@ class BagStream:
         self._decode(pending, decoders)
         m.check_joints(self.skipped)
         order = [m.imu, *sorted(set(self.clocks) - {m.imu})]
-        check_clocks([self.clocks[name] for name in order], self.tol_ns)
+        check_clocks([self.clocks[name] for name in order], self.tol_ns, self.window_ns)
         piece = self._emit(final=True)
         assert piece is not None
         piece.labels = labels

@@ -152,7 +152,26 @@ def test_stamps_of_another_epoch_are_refused(tmp_path, husky) -> None:
     stamps[:10] -= 1_000_000_000_000  # 1000 s before: the driver's clock not yet set
     bag = _bag(tmp_path, {"/imu/data": _imu(ts, stamps), "/joint_states": _joints(ts)})
     text = _refusal(bag, _with_ros(husky))
-    assert "/imu/data: header stamps on two clocks: 10 lie 1000.000 s before" in text
+    assert "/imu/data: header stamps on two clocks: receive time - stamp is 1000.000 s" in text
+    assert "for 10 of them" in text and "0.000 s for the others" in text
+
+
+def test_header_clocks_over_a_window_apart_are_refused(tmp_path, husky) -> None:
+    # spans that overlap, the IMU's stamps 0.8 s behind the JointState's: within a 10 s
+    # window (husky: 1.7 s) they are taken as latency; with 0.5 s windows, two clocks
+    ts = typestore()
+    bag = _bag(
+        tmp_path,
+        {
+            "/imu/data": _imu(ts, T0 - 800_000_000 + np.arange(N) * DT_IMU),
+            "/joint_states": _joints(ts),
+        },
+    )
+    run = read_bag(bag, config=_with_ros(husky)).run
+    np.testing.assert_array_equal(run.imu.t_ns, T0 - 800_000_000 + np.arange(N) * DT_IMU)
+    short = dataclasses.replace(husky, features=dataclasses.replace(husky.features, window_s=0.5))
+    text = _refusal(bag, _with_ros(short))
+    assert "the header stamps of /joint_states and /imu/data are on clocks 0.800 s apart" in text
 
 
 def test_burst_stamps_are_refused_with_the_counts(tmp_path, husky) -> None:
