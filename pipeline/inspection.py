@@ -73,7 +73,8 @@ def format_report(report: RecordingReport) -> str:
     for s in backs:
         lines.append(
             f"time back  {s.topic}: {s.backwards} steps, longest {s.longest_back_s:.3f} s "
-            "(the reader drops the samples not later than what came before)"
+            + ("(each a repeated time; " if s.longest_back_s == 0 else "(")
+            + "the reader drops the samples not later than what came before)"
         )
     return "\n".join(lines)
 

@@ -336,10 +336,11 @@ class RecordingStream:
                 summary[1] = max(summary[1], step.at_ns - step.to_ns)
                 if len(self.time_steps) < MAX_STEPS:
                     self.time_steps.append(step)
+                back = step.at_ns - step.to_ns  # 0: a time repeated (one stamp per burst)
+                what = f"goes back {back / 1e9:.6f} s" if back else "repeats"
                 self.warn(
-                    f"{self.path}: {topic}: time goes back {(step.at_ns - step.to_ns) / 1e9:.6f} "
-                    f"s at {self.seconds(step.at_ns):.3f} s; the samples until it passes "
-                    "that time again are dropped"
+                    f"{self.path}: {topic}: time {what} at {self.seconds(step.at_ns):.3f} s; "
+                    "the samples until it passes that time again are dropped"
                 )
                 dropping = step
             self._dropping[topic] = dropping if not keep[-1] else None

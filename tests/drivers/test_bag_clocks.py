@@ -374,3 +374,24 @@ def test_import_says_how_many_joint_messages_were_left_out(tmp_path, capsys) -> 
         f"tracksense import: warning: {bag}: 40 /joint_states messages without the wheel "
         "joints (another publisher) left out"
     )
+
+
+def test_repeated_times_in_a_recording_are_called_repeats(tmp_path, husky) -> None:
+    # a recording written elsewhere with one time per burst of 4: said as repeats, not as
+    # time going back 0 s; the reader keeps the first sample of each time
+    from tracksense.drivers.recording.reader import read_recording
+    from tracksense.drivers.recording.recovery import inspect_recording
+    from tracksense.drivers.recording.writer import RecordingWriter
+    from tracksense.drivers.samples import ImuBlock
+    from tracksense.pipeline.inspection import format_report
+
+    path = tmp_path / "burst.mcap"
+    t = T0 + (np.arange(N) // 4) * 4 * DT_IMU
+    with RecordingWriter(path, vehicle=husky) as w:
+        w.write_imu_block(ImuBlock(t_ns=t, acc=np.zeros((N, 3)), gyro=np.zeros((N, 3))))
+    rec = read_recording(path)
+    assert len(rec.imu) == N // 4
+    assert any("/imu: time repeats at 0.000 s" in x for x in rec.warnings), rec.warnings
+    assert not any("goes back" in x for x in rec.warnings)
+    text = format_report(inspect_recording(path))
+    assert f"time back  /imu: {N // 4} steps, longest 0.000 s (each a repeated time;" in text
