@@ -40,7 +40,7 @@ def _check_range(message: Message, signal: Signal, x: np.ndarray) -> None:
     if bad.any():
         i = int(np.argmax(bad))
         raise ProtocolError(
-            f"{ref}: value {x[i]!r} at index {i} is not finite or outside [{lo}, {hi}] "
+            f"{ref}: value {float(x[i]):.6g} at index {i} is not finite or outside [{lo}, {hi}] "
             f"{signal.unit or ''}".rstrip()
         )
 

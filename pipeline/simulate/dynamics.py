@@ -42,7 +42,12 @@ from tracksense.pipeline.simulate.sensors import sensor_readings, vertical_accel
 from tracksense.pipeline.simulate.signals import colored_noise, lowpass2, patch_field, smooth_sign
 from tracksense.pipeline.simulate.world import F64, HIDDEN, G, SimulatedRun, World
 
-__all__ = ["simulate_run"]
+__all__ = ["MAX_SLIP", "simulate_run"]
+
+MAX_SLIP = 0.95  # a track's slip saturates here: beyond, it digs in / spins (no more thrust)
+# Mean sprocket speed off the command by more than this share after the ground-speed steps:
+# no ground speed meets it (a saturated slip), the track crawls (:func:`_slip_and_speeds`)
+LOST_FRACTION = 0.05
 
 
 def _run_params(
@@ -258,7 +263,8 @@ def _slip_and_speeds(world: World) -> None:
                 lateral_speed=v_lat[m],
                 v_min=h.slip_v_min,
             )
-    slip = np.minimum(slip, 0.95)
+    slip = np.minimum(slip, MAX_SLIP)
+    force = _traction_limited(world, force, slip, v_lat)
     # sprocket track speed from the slip (Wong): a driving track runs ahead of the ground,
     # r w_s = V_s + sign(F) |i| max(|V_s|, v_min) / (1 - |i|); a braking one lags,
     # r w_s = V_s (1 - |i|). The mean sprocket speed follows the command: solve for the
@@ -275,18 +281,78 @@ def _slip_and_speeds(world: World) -> None:
         slope = 1.0 + np.mean(np.sign(force) * np.sign(v_ground) * gain * moves, axis=0)
         v_g = v_g - (v_sprocket.mean(axis=0) - u) / np.maximum(slope, 0.05)
     v_ground = v_g[None, :] + side * 0.5 * B * w[None, :]
+    # a saturated slip can leave no ground speed that meets the command (the steps stall
+    # or run away): there the speed loop turns each sprocket at its command, the track
+    # crawls at r w (1 - i) (a driving one) or is dragged at it (a braking one)
+    lost = np.abs(v_sprocket.mean(axis=0) - u) > LOST_FRACTION * np.maximum(np.abs(u), h.slip_v_min)
+    if lost.any():
+        v_cmd = a["v_track"][:, lost]
+        v_sprocket[:, lost] = v_cmd
+        ahead = np.sign(force[:, lost]) * np.sign(v_cmd) >= 0
+        v_ground[:, lost] = np.where(ahead, v_cmd * (1 - slip[:, lost]), v_cmd)
     # speed-loop jitter on each track (PI loop against load ripple), low-passed
     jitter = np.vstack([colored_noise(world.rng, n, f_hz=3.0, fs=world.fs) for _ in range(2)])
     jitter *= h.speed_jitter * world.params["jitter_gain"]
     v_sprocket = v_sprocket + np.abs(v_sprocket) * jitter
     v_ground = v_ground + np.abs(v_ground) * jitter
+    drives = np.sign(force) * np.sign(v_ground) >= 0
+    v_sprocket, v_ground = _motor_limited(world, v_sprocket, v_ground, slip, drives)
     a.update(
+        force=force,
         slip=slip,
         v_sprocket=v_sprocket,
         omega=v_sprocket / r,  # sprocket speed [rad/s]
         yaw_true=(v_ground[1] - v_ground[0]) / B,
         speed_true=0.5 * (v_ground[0] + v_ground[1]),
     )
+
+
+def _traction_limited(world: World, force: F64, slip: F64, v_lat: F64) -> F64:
+    """The force a track delivers: where the soil cannot give the thrust asked (the slip law
+    saturates at :data:`MAX_SLIP`, the track spins), its thrust at that slip, not more: the
+    current follows what the track pushes, the vehicle crawls (:func:`_motor_limited`)."""
+    sat = slip >= MAX_SLIP * (1.0 - 1e-6)
+    if not sat.any():
+        return force
+    a, h = world.arrays, HIDDEN
+    L, b = world.config.tracks.contact_length_m, world.config.tracks.width_m
+    limit = np.zeros_like(force)
+    for k, mdl in enumerate(world.models):
+        wk = a["weight"][k]
+        m = wk > 0
+        for s in range(2):
+            limit[s, m] += wk[m] * tm.skid_thrust(
+                MAX_SLIP,
+                world.w_side[s],
+                mdl,
+                width_m=b,
+                length_m=L,
+                track_speed=a["v_track"][s, m],
+                lateral_speed=v_lat[m],
+                v_min=h.slip_v_min,
+            )
+    return np.where(sat, np.sign(force) * np.minimum(np.abs(force), limit), force)
+
+
+def _motor_limited(
+    world: World, v_sprocket: F64, v_ground: F64, slip: F64, drives: F64
+) -> tuple[F64, F64]:
+    """A DC motor turns its sprocket at most at its no-load speed at the supply voltage,
+    V / k_e through the gearbox (k_e = k_t in SI units; V the battery's EMF as it drains):
+    where the slip law asks more (a command beyond it, a track spinning in soil that gives
+    less thrust than the resistance), the sprocket runs at that speed and the ground speed
+    follows from the slip (a driving track at r w (1 - i): it crawls), never above it."""
+    h, p, dtr = HIDDEN, world.params, world.config.drivetrain
+    dtemp = p["temperature_c"] - h.temp_ref_c
+    k_e = dtr.torque_constant_nm_per_a * (1 + h.kt_per_c * dtemp)  # as the currents' k_t
+    supply = p["battery_v0"] * (1 - h.battery_drain_per_s * np.arange(world.n) / world.fs)
+    v_max = supply / (k_e * dtr.gear_ratio) * dtr.sprocket_radius_m
+    over = np.abs(v_sprocket) > v_max
+    if not over.any():
+        return v_sprocket, v_ground
+    capped = np.clip(v_sprocket, -v_max, v_max)
+    follow = np.where(drives, capped * (1 - slip), capped / (1 - slip))
+    return capped, np.where(over, np.clip(follow, -v_max, v_max), v_ground)
 
 
 def _drive_currents(world: World) -> None:

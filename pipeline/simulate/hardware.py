@@ -27,6 +27,7 @@ from tracksense.drivers.can_encode import encode_motor_frames
 from tracksense.drivers.logger import StreamLogger
 from tracksense.drivers.mtdata2 import encode_mtdata2_frames
 from tracksense.drivers.samples import CanFrame, SerialChunk
+from tracksense.errors import ProtocolError
 from tracksense.pipeline.simulate.world import SimulatedRun
 
 __all__ = [
@@ -62,19 +63,25 @@ def hardware_streams(
 ) -> HardwareStreams:
     """Encode a simulated run into CAN frames and serial reads (deterministic for ``seed``)."""
     rng = np.random.default_rng([seed, 0xCA4])
-    frames = encode_motor_frames(
-        config,
-        t_ns=run.motor_t_ns,
-        current_left=run.current_left,
-        current_right=run.current_right,
-        sprocket_speed_left=run.sprocket_speed_left,
-        sprocket_speed_right=run.sprocket_speed_right,
-        encoder_left=run.encoder_left,
-        encoder_right=run.encoder_right,
-        voltage=run.voltage,
-        fault=run.fault,
-        channel=channel,
-    )
+    try:
+        frames = encode_motor_frames(
+            config,
+            t_ns=run.motor_t_ns,
+            current_left=run.current_left,
+            current_right=run.current_right,
+            sprocket_speed_left=run.sprocket_speed_left,
+            sprocket_speed_right=run.sprocket_speed_right,
+            encoder_left=run.encoder_left,
+            encoder_right=run.encoder_right,
+            voltage=run.voltage,
+            fault=run.fault,
+            channel=channel,
+        )
+    except ProtocolError as err:  # the motors' values are physical: the DBC cannot carry them
+        raise ProtocolError(
+            f"vehicle {config.name!r}: a simulated motor value does not fit its DBC "
+            f"{config.can.dbc}: {err}"
+        ) from err
     latency = np.abs(rng.normal(*CAN_LATENCY_NS, size=len(frames))).astype(np.int64)
     frames = [
         CanFrame(f.t_ns + int(d), f.arbitration_id, f.data, f.is_extended, f.channel)

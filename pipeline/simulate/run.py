@@ -132,18 +132,21 @@ def _one(args: tuple[Any, ...]) -> dict[str, Any]:
     config_src, terrain, duration, out, seed, scenario, keep_raw, speeds, payload = args
     config = load_vehicle_config(config_src or None)
     truth: dict[str, Any] = {}
-    simulate_recording(
-        config,
-        terrain,
-        duration,
-        out,
-        seed=seed,
-        scenario=scenario,
-        keep_raw=keep_raw,
-        speed_range=speeds,
-        payload_kg=payload,
-        truth=truth,
-    )
+    try:
+        simulate_recording(
+            config,
+            terrain,
+            duration,
+            out,
+            seed=seed,
+            scenario=scenario,
+            keep_raw=keep_raw,
+            speed_range=speeds,
+            payload_kg=payload,
+            truth=truth,
+        )
+    except TracksenseError as err:  # a campaign's failure names its run
+        raise type(err)(f"campaign run {Path(out).name} ({terrain}, seed {seed}): {err}") from err
     return truth
 
 
