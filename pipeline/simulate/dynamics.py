@@ -295,8 +295,7 @@ def _slip_and_speeds(world: World) -> None:
     jitter *= h.speed_jitter * world.params["jitter_gain"]
     v_sprocket = v_sprocket + np.abs(v_sprocket) * jitter
     v_ground = v_ground + np.abs(v_ground) * jitter
-    drives = np.sign(force) * np.sign(v_ground) >= 0
-    v_sprocket, v_ground = _motor_limited(world, v_sprocket, v_ground, slip, drives)
+    v_sprocket, v_ground = _motor_limited(world, v_sprocket, v_ground)
     a.update(
         force=force,
         slip=slip,
@@ -334,14 +333,12 @@ def _traction_limited(world: World, force: F64, slip: F64, v_lat: F64) -> F64:
     return np.where(sat, np.sign(force) * np.minimum(np.abs(force), limit), force)
 
 
-def _motor_limited(
-    world: World, v_sprocket: F64, v_ground: F64, slip: F64, drives: F64
-) -> tuple[F64, F64]:
+def _motor_limited(world: World, v_sprocket: F64, v_ground: F64) -> tuple[F64, F64]:
     """A DC motor turns its sprocket at most at its no-load speed at the supply voltage,
     V / k_e through the gearbox (k_e = k_t in SI units; V the battery's EMF as it drains):
     where the slip law asks more (a command beyond it, a track spinning in soil that gives
     less thrust than the resistance), the sprocket runs at that speed and the ground speed
-    follows from the slip (a driving track at r w (1 - i): it crawls), never above it."""
+    follows with the same slip (a driving track at r w (1 - i): it crawls), never above it."""
     h, p, dtr = HIDDEN, world.params, world.config.drivetrain
     dtemp = p["temperature_c"] - h.temp_ref_c
     k_e = dtr.torque_constant_nm_per_a * (1 + h.kt_per_c * dtemp)  # as the currents' k_t
@@ -351,8 +348,9 @@ def _motor_limited(
     if not over.any():
         return v_sprocket, v_ground
     capped = np.clip(v_sprocket, -v_max, v_max)
-    follow = np.where(drives, capped * (1 - slip), capped / (1 - slip))
-    return capped, np.where(over, np.clip(follow, -v_max, v_max), v_ground)
+    # the ground speed scaled as its sprocket's (the slip is kept): continuous at the limit
+    ratio = np.where(over, capped / np.where(over, v_sprocket, 1.0), 1.0)
+    return capped, np.where(over, np.clip(v_ground * ratio, -v_max, v_max), v_ground)
 
 
 def _drive_currents(world: World) -> None:

@@ -59,7 +59,7 @@ def test_the_bundled_vehicle_is_untouched_where_the_limits_do_not_bind(monkeypat
 
     config = load_vehicle_config()
     limited = dynamics.simulate_run(config, "asphalt", 30.0, seed=0)
-    monkeypatch.setattr(dynamics, "_motor_limited", lambda w, vs, vg, s, d: (vs, vg))
+    monkeypatch.setattr(dynamics, "_motor_limited", lambda w, vs, vg: (vs, vg))
     monkeypatch.setattr(dynamics, "_traction_limited", lambda w, f, s, v: f)
     free = dynamics.simulate_run(config, "asphalt", 30.0, seed=0)
     for name in ("sprocket_speed_left", "current_right", "true_speed", "acc", "voltage"):
