@@ -93,6 +93,16 @@ def _bag_source(path: Path, vehicle: VehicleConfig, *, imu_only: bool = False) -
         metadata["ros_missing_topics"] = ",".join(stream.missing)
     source = _Source(stream.kind, metadata, stream.rounds())
     source.closers.append(stream.close)
+
+    def skipped(_stats: WriteStats) -> None:
+        if stream.skipped:  # another publisher's joints on the JointState topic
+            print(
+                f"tracksense import: warning: {path}: {stream.skipped} {stream.map.joint_topic} "
+                "messages without the wheel joints (another publisher) left out",
+                file=sys.stderr,
+            )
+
+    source.checks.append(skipped)
     return source
 
 
