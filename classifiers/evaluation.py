@@ -367,7 +367,8 @@ def _nan_to_none(values: Any) -> Any:
 def metrics_dict(result: EvaluationResult) -> dict[str, Any]:
     """JSON-able metrics of a cross-validation (the input of pipeline.report.write_report).
 
-    Keys: classifier, cv, folds, n_windows, classes, accuracy, macro_f1, log_loss, brier,
+    Keys: classifier, cv, folds, n_windows (valid windows), n_scored (those the gate
+    accepted: what the confusion matrices count), classes, accuracy, macro_f1, log_loss, brier,
     ece, per_class {label: precision, recall, f1, support}, confusion {labels, counts,
     normalized}, reliability {edges, count, confidence, accuracy}, unknown {count, fraction,
     per_class}. Metrics other than ``unknown`` use the windows the gate accepted.
@@ -391,6 +392,7 @@ def metrics_dict(result: EvaluationResult) -> dict[str, Any]:
         "cv": result.cv,
         "folds": result.folds,
         "n_windows": len(result.y_true),
+        "n_scored": int(keep.sum()),  # what the confusion matrices count: gated ones left out
         "classes": [str(c) for c in classes],
         "fit_seconds": result.fit_seconds,
         "predict_seconds": result.predict_seconds,

@@ -37,6 +37,7 @@ __all__ = [
     "calibrated_log_proba",
     "calibration_bounds_hit",
     "calibration_bounds_note",
+    "decision_fallback_hit",
     "discretise",
     "log_softmax",
 ]
@@ -553,16 +554,37 @@ def calibration_bounds_hit(temperature: float, epsilon: float) -> list[str]:
     return hit
 
 
+def decision_fallback_hit(fallback: Any) -> str | None:
+    """The decision fallback (the window's own share in the reported posterior) at its
+    upper bound 1, or None: the temporal filter then does nothing (its decisions are the
+    per-window ones), because on held-out runs filtering only lost."""
+    if isinstance(fallback, (int, float)) and fallback > 1.0 - 1e-3:
+        return f"decision fallback {fallback:.3g}"
+    return None
+
+
 def calibration_bounds_note(calibrations: list[dict[str, Any] | None]) -> str | None:
     """One line for the fits (``calibration_`` of each) whose parameters sat at a bound,
     or None: such a calibration was not fitted by the data, and may score worse than
-    none (a pilot campaign of a few runs)."""
+    none (a pilot campaign of a few runs); a decision fallback at 1 means the temporal
+    filter does nothing."""
+    n = len(calibrations)
     hit = [c["at_bound"] for c in calibrations if c and c.get("at_bound")]
-    if not hit:
-        return None
-    fits = f"{len(hit)} of {len(calibrations)} fits" if len(calibrations) > 1 else "the fit"
-    return (
-        f"calibration at its bounds in {fits} ({', '.join(hit[0])}): too few held-out runs "
-        "to fit it, the probabilities may be worse than uncalibrated (compare with "
-        "--no-calibration; more runs per class fix it)"
-    )
+    fallback = [
+        f for c in calibrations if c and (f := decision_fallback_hit(c.get("decision_fallback")))
+    ]
+    parts = []
+    if hit:
+        fits = f"{len(hit)} of {n} fits" if n > 1 else "the fit"
+        parts.append(
+            f"calibration at its bounds in {fits} ({', '.join(hit[0])}): too few held-out "
+            "runs to fit it, the probabilities may be worse than uncalibrated (compare with "
+            "--no-calibration; more runs per class fix it)"
+        )
+    if fallback:
+        fits = f"{len(fallback)} of {n} fits" if n > 1 else "the fit"
+        parts.append(
+            f"{fallback[0]} (at its bound) in {fits}: on held-out runs the temporal filter "
+            "only lost, so its decisions are the per-window ones (the filter does nothing)"
+        )
+    return "; ".join(parts) or None

@@ -71,6 +71,9 @@ def window_estimates(
     cols["mu_r_sigma"] = np.where(have, noise, np.sqrt(mix_var))
     cols["mu_ground"] = cols["mu_r"] - internal
     cols["mu_ground_sigma"] = cols["mu_r_sigma"]
+    # where the window has no measured mu_r (a turn, a stop) mu_r and mu_ground are the
+    # hypotheses' prediction, not a measurement
+    cols["mu_r_source"] = np.where(have, "measured", "model").astype(object)
     soil = np.array([h.kind == "soil" for h in hypotheses])
     p_soil = P[:, soil].sum(axis=1) if soil.any() else np.zeros(n)
     for q, key in (("c_kpa", "c"), ("phi_deg", "phi_deg"), ("k_phi", "k_phi")):
@@ -174,19 +177,49 @@ def out_of_fold_estimates(result: Any, rows: Any) -> tuple[Any, Any]:
     return est, result.y_true
 
 
-def summarise_estimates(estimates: Any, labels: Any) -> dict[str, dict[str, list[float]]]:
-    """Per label: [mean, mean sigma] of each :data:`ESTIMATE_COLUMNS` quantity over its
-    windows (NaN-free, JSON-ready): the ``physics_estimates`` block of an evaluation's
-    metrics, which the report renders (pipeline/report.py)."""
+_SOIL_PARAMETERS = ("c_kpa", "phi_deg", "k_phi")
+_MEASURED_MU = ("mu_r", "mu_ground")
+
+
+def summarise_estimates(estimates: Any, labels: Any) -> dict[str, dict[str, Any]]:
+    """Per label, what the report renders (pipeline/report.py): the ``physics_estimates``
+    block of an evaluation's metrics (NaN-free, JSON-ready).
+
+    Each :data:`ESTIMATE_COLUMNS` quantity is [mean, mean of the per-window sigmas] over
+    the windows that have it, its window count under ``n`` and the spread (sd) of the
+    windows' values under ``sd``. mu_r and mu_ground average the windows that measured
+    mu_r (``mu_r_source``); a class with none gets the hypotheses' prediction, flagged by
+    ``mu_r_measured`` 0. c, phi and k_phi appear only for a class most of whose windows
+    are judged soil (``soil_windows`` of ``n_windows``): a rigid surface's would be the
+    mean of its few windows taken for soil. ``mu_ground_negative`` counts the windows where
+    the measurement is below the running gear's modelled internal resistance.
+    """
     import pandas as pd
 
-    out: dict[str, dict[str, list[float]]] = {}
+    out: dict[str, dict[str, Any]] = {}
     labels = pd.Series(np.asarray(labels).astype(str), index=estimates.index)
     for lab, g in estimates.groupby(labels):
-        row = {}
+        source = g["mu_r_source"] if "mu_r_source" in g.columns else None
+        measured = np.ones(len(g), bool) if source is None else (source == "measured").to_numpy()
+        soil = int(np.isfinite(g["c_kpa"].to_numpy(dtype=float)).sum())
+        row: dict[str, Any] = {
+            "n_windows": len(g),
+            "mu_r_measured": int(measured.sum()),
+            "soil_windows": soil,
+            "mu_ground_negative": int((g["mu_ground"].to_numpy(dtype=float)[measured] < 0).sum()),
+            "n": {},
+            "sd": {},
+        }
         for q in ESTIMATE_COLUMNS:
             v, s = g[q].to_numpy(dtype=float), g[f"{q}_sigma"].to_numpy(dtype=float)
-            if np.isfinite(v).any():
-                row[q] = [float(np.nanmean(v)), float(np.nanmean(s))]
+            if q in _MEASURED_MU and measured.any():
+                v, s = v[measured], s[measured]
+            if q in _SOIL_PARAMETERS and 2 * soil <= len(g):
+                continue
+            ok = np.isfinite(v)
+            if ok.any():
+                row[q] = [float(v[ok].mean()), float(np.nanmean(s[ok]))]
+                row["n"][q] = int(ok.sum())
+                row["sd"][q] = float(v[ok].std(ddof=1)) if ok.sum() > 1 else 0.0
         out[str(lab)] = row
     return out

@@ -19,10 +19,12 @@ from tracksense.pipeline.train import (
     training_rows,
 )
 
-__all__ = ["evaluate_table", "single_run_classes"]
+__all__ = ["evaluate_table", "evaluation_lines", "single_run_classes"]
 
 # metrics_dict keys that describe the run, not the figures (kept once, at the top level)
-_BOOKKEEPING = ("classifier", "cv", "folds", "n_windows", "classes", "temporal")
+_BOOKKEEPING = ("classifier", "cv", "folds", "n_windows", "n_scored", "classes", "temporal")
+# the figures of ``without_single_run_classes``, per window and of the decisions
+WITHOUT_KEYS = ("accuracy", "macro_f1", "ece", "log_loss", "brier")
 
 
 def _reads_context(classifier: str, features: str | None) -> bool:
@@ -101,13 +103,17 @@ def _without_classes(result: Any, filtered: Any, left_out: list[str]) -> dict[st
     from tracksense.classifiers.evaluation import metrics_dict, subset_result
 
     keep = ~np.isin(result.y_true, left_out)
-    pw = metrics_dict(subset_result(result, keep))
-    seen = {
-        "classes_left_out": left_out,
-        "per_window": {"accuracy": pw["accuracy"], "ece": pw["ece"]},
-    }
-    dec = pw if filtered is None else metrics_dict(subset_result(filtered, keep))
-    return seen | {"accuracy": dec["accuracy"], "ece": dec["ece"]}
+
+    def figures(res: Any) -> dict[str, Any]:
+        m = metrics_dict(subset_result(res, keep))
+        # macro-F1 over the classes kept (a left-out class has no window left: F1 0)
+        f1 = [v["f1"] for c, v in (m.get("per_class") or {}).items() if c not in left_out]
+        m["macro_f1"] = float(np.mean(f1)) if f1 else None
+        return {k: m[k] for k in WITHOUT_KEYS}
+
+    pw = figures(result)
+    seen = {"classes_left_out": left_out, "n_windows": int(keep.sum()), "per_window": pw}
+    return seen | (pw if filtered is None else figures(filtered))
 
 
 def evaluate_table(
@@ -124,6 +130,7 @@ def evaluate_table(
     temporal: str = "none",
     p_stay: float | None = None,
     progress: Callable[[int, int], None] | None = None,
+    notes: list[str] | None = None,
 ) -> dict[str, Any]:
     """Cross-validate one classifier; the metrics dict of the report.
 
@@ -133,7 +140,9 @@ def evaluate_table(
     vehicle's ``classification.terrain_dwell_s``, as live); the per-window figures stay
     under ``per_window`` (``headline`` says which the top-level figures are), and
     ``timeline`` holds each run's truth, decisions and per-window probabilities.
-    ``progress(k, folds)`` is called after each fold.
+    ``progress(k, folds)`` is called after each fold. A note (the calibration at its
+    bounds) goes to ``notes`` when given (a caller with a progress bar says it after
+    closing the bar), else to stderr.
     """
 
     from tracksense.classifiers.evaluation import (
@@ -192,7 +201,10 @@ def evaluate_table(
     from tracksense.classifiers.kernels import calibration_bounds_note
 
     if note := calibration_bounds_note(metrics["calibration"]):
-        print(f"tracksense evaluate: note: {note}", file=sys.stderr)
+        if notes is None:
+            print(f"tracksense evaluate: note: {note}", file=sys.stderr)
+        else:
+            notes.append(note)
     if classifier == "physics":  # the report's physical-estimates table, out of fold
         from tracksense.classifiers import physics_estimates as pe
 
@@ -206,3 +218,29 @@ def evaluate_table(
     metrics["fit_seconds"] = result.fit_seconds
     metrics["predict_seconds"] = result.predict_seconds
     return metrics
+
+
+def _figures(m: dict[str, Any]) -> str:
+    def num(v: Any) -> str:
+        return "n/a" if v is None else f"{float(v):.3f}"
+
+    return (
+        f"accuracy {num(m.get('accuracy'))}, macro-F1 {num(m.get('macro_f1'))}, "
+        f"ECE {num(m.get('ece'))}, log loss {num(m.get('log_loss'))}"
+    )
+
+
+def evaluation_lines(metrics: dict[str, Any], decision_label: str) -> list[str]:
+    """Console lines under the headline figures: those without the single-run classes
+    (their windows are tested only by models that never saw the class), when any."""
+    seen = metrics.get("without_single_run_classes")
+    if not isinstance(seen, dict) or not seen.get("classes_left_out"):
+        return []
+    names = ", ".join(map(repr, seen["classes_left_out"]))
+    line = f"without {names} (1 run: no training fold holds it, the figures above include it): "
+    if metrics.get("headline") == "decision":
+        line += f"per-window {_figures(seen.get('per_window') or {})} | "
+        line += f"{decision_label} {_figures(seen)}"
+    else:
+        line += f"per-window {_figures(seen)}"
+    return [line]

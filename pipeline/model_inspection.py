@@ -48,7 +48,10 @@ def model_summary(manifest: dict[str, Any], state: dict[str, Any] | None = None)
         "trained_on": {
             "table": metadata.get("source_table"),
             "windows": metadata.get("windows"),
+            # digest of the rows learnt (features.table.table_digest), not of the file
             "digest": manifest.get("training_digest"),
+            "digest_of": "the training rows (valid labelled windows), not the file",
+            "file_sha256": metadata.get("source_sha256"),
         },
         "calibration": _calibration(calibration),
         "gate": {k: gate.get(k) for k in ("kind", "threshold", "threshold_source", "quantile")}
@@ -68,7 +71,17 @@ def _calibration(stored: dict[str, Any]) -> dict[str, Any]:
         from tracksense.classifiers.kernels import calibration_bounds_hit
 
         out["at_bound"] = calibration_bounds_hit(out["temperature"], out["epsilon"])
+    from tracksense.classifiers.kernels import decision_fallback_hit
+
+    # fitted after T and epsilon, so never in a stored at_bound
+    if (hit := decision_fallback_hit(out.get("decision_fallback"))) is not None:
+        out["at_bound"] = [*out.get("at_bound", []), hit]
     return out
+
+
+def _seconds(value: Any) -> str:
+    """A stored duration to 6 significant digits (1.7, not 1.6999999999999995)."""
+    return f"{value:.6g}" if isinstance(value, (int, float)) else "?"
 
 
 def format_model(path: str | Path, summary: dict[str, Any]) -> str:
@@ -81,7 +94,7 @@ def format_model(path: str | Path, summary: dict[str, Any]) -> str:
         f"model      {s['classifier']}{', calibrated' if s['calibrated'] else ''}, "
         f"{s['features']} features",
         f"classes    {', '.join(map(repr, s['classes']))}",
-        f"windows    {w.get('window_s', '?')} s, hop {w.get('hop_s', '?')} s, "
+        f"windows    {_seconds(w.get('window_s'))} s, hop {_seconds(w.get('hop_s'))} s, "
         f"context {w.get('context_windows', 0)}",
         f"vehicle    {s['vehicle'] or 'not recorded'}"
         + (f" (config {s['config_digest']})" if s["config_digest"] else ""),
@@ -92,6 +105,12 @@ def format_model(path: str | Path, summary: dict[str, Any]) -> str:
     trained = s["trained_on"]
     if trained["table"]:
         lines.append(f"trained on {trained['table']}, {trained['windows']} windows")
+        if isinstance(trained["digest"], str):
+            sha = trained.get("file_sha256")
+            lines.append(
+                f"           rows digest {trained['digest'][:16]} (the windows learnt)"
+                + (f", file sha256 {sha[:16]}" if isinstance(sha, str) else "")
+            )
     if cal:
         parts = [f"T {cal['temperature']:.3g}"] if "temperature" in cal else []
         parts += [f"uniform share {cal['epsilon']:.3g}"] if "epsilon" in cal else []

@@ -17,7 +17,7 @@ from typing import Any
 
 from tracksense.errors import TracksenseError
 
-__all__ = ["ReportError", "render_report", "write_report"]
+__all__ = ["ReportError", "decision_label", "render_report", "write_report"]
 
 METRICS_FILE = "metrics.json"
 INDEX_FILE = "index.html"
@@ -98,7 +98,7 @@ def _timelines(metrics: dict[str, Any], out: Path) -> list[tuple[str, str]]:
 
     from tracksense.pipeline.timeline_figure import timeline_pngs
 
-    return timeline_pngs(timeline, out, plt)
+    return timeline_pngs(timeline, out, plt, decision_label=decision_label(metrics))
 
 
 def _check(metrics: Any, where: Path) -> None:
@@ -112,11 +112,48 @@ def _check(metrics: Any, where: Path) -> None:
         raise ReportError(f"{where}: confusion must hold 'counts'")
 
 
+# metrics.json's temporal "filter" -> what the page calls its decisions
+_FILTER_LABELS = {"hmm": "HMM decision", "physics recursion": "physics-recursion decision"}
+_FILTER_NAMES = {"hmm": "HMM forward filter", "physics recursion": "physics recursion"}
+
+
+def decision_label(metrics: dict[str, Any]) -> str:
+    """What the decisions of ``metrics`` are called: after the filter that made them
+    (metrics' ``temporal.filter``)."""
+    temporal = metrics.get("temporal")
+    kind = temporal.get("filter") if isinstance(temporal, dict) else None
+    return _FILTER_LABELS.get(str(kind), f"{kind} decision" if kind else "decision")
+
+
 def _views(metrics: dict[str, Any]) -> list[tuple[str, str, dict[str, Any]]]:
     """(file prefix, label, metrics) of each view: per window, and the decision if any."""
     if metrics.get("headline") == "decision" and isinstance(metrics.get("per_window"), dict):
-        return [("window_", "per window", metrics["per_window"]), ("", "HMM decision", metrics)]
+        return [
+            ("window_", "per window", metrics["per_window"]),
+            ("", decision_label(metrics), metrics),
+        ]
     return [("", "per window", metrics)]
+
+
+def _filter_row(metrics: dict[str, Any]) -> list[tuple[str, Any]]:
+    """The temporal filter and its settings as metrics.json has them, when one ran."""
+    temporal = metrics.get("temporal")
+    if not isinstance(temporal, dict):
+        return [("temporal filter", "none (per-window figures only)")]
+    parts = [
+        f"p_stay {_fmt(temporal.get('p_stay'), 4)} per hop",
+        f"kappa {_fmt(temporal.get('kappa'))}",
+    ]
+    fallback = [
+        c.get("decision_fallback") for c in metrics.get("calibration") or [] if isinstance(c, dict)
+    ]
+    if fallback and all(isinstance(f, (int, float)) for f in fallback):
+        shown = ", ".join(f"{f:.3f}" for f in fallback)
+        parts.append(
+            f"decision fallback (window's own share) per fold {shown}"
+            + (" (1 = the filter does nothing)" if max(fallback) > 1 - 1e-3 else "")
+        )
+    return [("temporal filter", f"{temporal.get('filter', '?')}: {'; '.join(parts)}")]
 
 
 def _plot(metrics: dict[str, Any], out: Path) -> dict[str, str]:
@@ -236,13 +273,61 @@ def _provenance_rows(metrics: dict[str, Any]) -> list[tuple[str, Any]]:
         else "not stored in the table (inferred from its rows)"
     )
     digest = str(prov.get("table_digest") or "")
+    file_sha = str(prov.get("table_sha256") or "")
     return [
         ("tracksense", prov.get("tracksense", "n/a")),
         ("date (UTC)", prov.get("date", "n/a")),
         ("data source", prov.get("table", "n/a")),
-        ("table digest (sha256)", digest[:16] or "n/a"),
+        # the same digest as a model's trained_on.digest of the same table
+        ("rows digest (of the windows scored, not the file)", digest[:16] or "n/a"),
+        *([("file sha256", file_sha[:16])] if file_sha else []),
         ("windows", windows),
     ]
+
+
+def _scored(metrics: dict[str, Any]) -> str:
+    """Windows the figures count (the confusion matrices'), the gated ones beside."""
+    n = metrics.get("n_windows")
+    gated = int((metrics.get("unknown") or {}).get("count", 0))
+    scored = metrics.get("n_scored", None if n is None else n - gated)
+    return f"{scored} (of {n} valid windows; {gated} gated out as unknown, counted apart)"
+
+
+def _without_part(metrics: dict[str, Any], views: list[tuple[str, str, Any]]) -> tuple[str, str]:
+    """(note on the headline, table) for ``without_single_run_classes``: the figures
+    without the classes no training fold could learn, beside the headline's."""
+    seen = metrics.get("without_single_run_classes")
+    if not isinstance(seen, dict) or not seen.get("classes_left_out"):
+        return "", ""
+    e = html.escape
+    names = ", ".join(str(c) for c in seen["classes_left_out"])
+    note = (
+        f" These figures include the windows of the class(es) recorded in one run "
+        f"({names}): with runs grouped, no training fold holds them, so they get near zero "
+        f"probability for their own class (the log loss suffers most); the figures without "
+        f"them are under the table."
+    )
+    # without a filter the top-level figures are the per-window ones
+    subsets = [(seen.get("per_window") or {}) if prefix else seen for prefix, _, _ in views]
+    head = "".join(f"<th>{e(label)}</th>" for _, label, _ in views)
+    rows = "\n".join(
+        f"<tr><th>{e(name)}</th>"
+        + "".join(f"<td>{_fmt(m.get(key))}</td>" for m in subsets)
+        + "</tr>"
+        for key, name in (
+            ("accuracy", "accuracy"),
+            ("macro_f1", "macro-F1"),
+            ("ece", "ECE (15 bins)"),
+            ("log_loss", "log loss"),
+            ("brier", "Brier score"),
+        )
+    )
+    table = (
+        f"<p>{e(f'Without the single-run class(es) {names}')} "
+        f"({_fmt(seen.get('n_windows'))} windows):</p>\n"
+        f"<table><tr><th></th>{head}</tr>\n{rows}</table>"
+    )
+    return note, table
 
 
 def _page(metrics: dict[str, Any], images: dict[str, str], timelines: list[tuple[str, str]]) -> str:
@@ -258,7 +343,8 @@ def _page(metrics: dict[str, Any], images: dict[str, str], timelines: list[tuple
     about = [
         ("classifier", metrics["classifier"]),
         ("cross-validation", f"{metrics['cv']} ({metrics.get('folds', '?')} folds)"),
-        ("windows scored", metrics.get("n_windows")),
+        ("windows scored", _scored(metrics)),
+        *_filter_row(metrics),
         *_provenance_rows(metrics),
     ]
     about_rows = "\n".join(f"<tr><th>{e(k)}</th><td>{_fmt(v)}</td></tr>" for k, v in about)
@@ -284,11 +370,21 @@ def _page(metrics: dict[str, Any], images: dict[str, str], timelines: list[tuple
         if metrics["cv"] == "run"
         else "Window-level folds: windows of one recording fall on both sides (optimistic)."
     )
+    label = decision_label(metrics)
+    temporal = metrics.get("temporal")
+    kind = temporal.get("filter") if isinstance(temporal, dict) else None
+    name = _FILTER_NAMES.get(str(kind), kind)
     headline = (
-        "Per-window figures score each window on its own; HMM-decision figures score what "
-        "the live loop decides after its temporal filter. The per-class table is the "
-        + ("HMM decision." if len(views) > 1 else "per-window classifier.")
+        f"Per-window figures score each window on its own; {label} figures score what "
+        f"the live loop decides after its temporal filter (the {name})."
+        if len(views) > 1
+        else "The figures score each window on its own (no temporal filter)."
+    ) + (
+        " The per-class table is the "
+        + (f"{label}." if len(views) > 1 else "per-window classifier.")
     )
+    without_note, without_table = _without_part(metrics, views)
+    headline += without_note
     physics_part = _physics_part(metrics.get("physics_estimates"))
     timeline_part = (
         f"<h2>Runs over time</h2>\n<p>Truth, per-window prediction and decision; below, each "
@@ -312,6 +408,7 @@ figure {{ display: inline-block; margin: 0.5em; }}
 <p>{e(headline)}</p>
 <table><tr><th></th>{head}</tr>
 {rows}</table>
+{without_table}
 <h2>Per class</h2>
 <table><tr><th>class</th><th>precision</th><th>recall</th><th>F1</th><th>support</th>
 <th>unknown</th></tr>
@@ -325,8 +422,8 @@ figure {{ display: inline-block; margin: 0.5em; }}
 """
 
 
-# physics classifier's estimates (classifiers/physics.py summarise_estimates): label ->
-# quantity -> [mean, mean sigma]
+# physics classifier's estimates (classifiers/physics_estimates.py summarise_estimates):
+# label -> quantity -> [mean, mean per-window sigma], with counts beside
 _PHYSICS_QUANTITIES = (
     ("mu_r", "mu_R"),
     ("mu_ground", "mu_R ground"),
@@ -335,25 +432,55 @@ _PHYSICS_QUANTITIES = (
     ("k_phi", "k_phi [kN/m^(n+2)]"),
     ("dp_w", "DP/W"),
 )
+_SOIL = ("c_kpa", "phi_deg", "k_phi")
+_PHYSICS_NOTE = (
+    "Out-of-fold estimates per true class: mean over its windows &plusmn; the mean of the "
+    "per-window sigmas (the model's uncertainty of one window, not the spread); sd is the "
+    "spread of the windows' values, n the windows averaged. mu_R and mu_R ground average the "
+    "windows that measured mu_R (straight driving); where a class has none, the value is the "
+    "hypotheses' prediction, marked <em>model</em>, not a measurement. mu_R ground is the "
+    "measured mu_R minus the running gear's modelled internal resistance: a residual, "
+    "negative where the measurement falls below that model. c, phi and k_phi are shown only "
+    "for a class most of whose windows are judged soil; otherwise the count judged soil."
+)
+
+
+def _physics_cell(key: str, q: dict[str, Any]) -> str:
+    pair = q.get(key)
+    n_all = q.get("n_windows")
+    if key in _SOIL and "soil_windows" in q and not isinstance(pair, list):
+        return f"<td>rigid ({_fmt(q['soil_windows'])} of {_fmt(n_all)} judged soil)</td>"
+    if not (isinstance(pair, list) and len(pair) == 2):
+        return "<td>-</td>"
+    cell = f"{_fmt(pair[0])} &plusmn; {_fmt(pair[1])}"
+    sd, n = (q.get("sd") or {}).get(key), (q.get("n") or {}).get(key)
+    extra = [f"sd {_fmt(sd)}"] if sd is not None else []
+    extra += [f"n {_fmt(n)}"] if n is not None else []
+    if key in ("mu_r", "mu_ground") and "mu_r_measured" in q:
+        if not q["mu_r_measured"]:
+            extra.append("<em>model</em>: no window measured")
+        elif q["mu_r_measured"] < (n_all or 0):
+            extra.append(f"{n_all - q['mu_r_measured']} unmeasured left out")
+    if key == "mu_ground" and q.get("mu_ground_negative"):
+        extra.append(f"{q['mu_ground_negative']} negative (residual)")
+    return f"<td>{cell}" + (f"<br><small>{', '.join(extra)}</small>" if extra else "") + "</td>"
 
 
 def _physics_part(block: Any) -> str:
-    """The physical estimates per class (value +/- sigma), when the metrics carry them."""
+    """The physical estimates per class (value +/- sigma, counts), when the metrics carry
+    them."""
     if not isinstance(block, dict) or not block:
         return ""
     e = html.escape
     head = "".join(f"<th>{e(label)}</th>" for _, label in _PHYSICS_QUANTITIES)
     rows = []
     for label, q in block.items():
-        cells = []
-        for key, _ in _PHYSICS_QUANTITIES:
-            pair = q.get(key) if isinstance(q, dict) else None
-            ok = isinstance(pair, list) and len(pair) == 2
-            cells.append(
-                f"<td>{_fmt(pair[0])} &plusmn; {_fmt(pair[1])}</td>" if ok else "<td>-</td>"
-            )
-        rows.append(f"<tr><td>{e(str(label))}</td>{''.join(cells)}</tr>")
+        q = q if isinstance(q, dict) else {}
+        n = f" ({_fmt(q['n_windows'])} windows)" if "n_windows" in q else ""
+        cells = "".join(_physics_cell(key, q) for key, _ in _PHYSICS_QUANTITIES)
+        rows.append(f"<tr><td>{e(str(label))}{n}</td>{cells}</tr>")
     return (
         "<h2>Physical estimates (physics classifier, out of fold)</h2>\n"
+        f"<p>{_PHYSICS_NOTE}</p>\n"
         f"<table><tr><th>class</th>{head}</tr>\n" + "\n".join(rows) + "</table>"
     )

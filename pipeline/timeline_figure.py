@@ -32,8 +32,11 @@ def timeline_file(name: str) -> str:
     return f"{TIMELINE_DIR}/{stem}-{digest}.png"
 
 
-def timeline_pngs(timeline: dict[str, Any], out: Path, plt: Any) -> list[tuple[str, str]]:
-    """Write :func:`timeline_file` of each run under ``out``; [(run, relative path)]."""
+def timeline_pngs(
+    timeline: dict[str, Any], out: Path, plt: Any, *, decision_label: str = "decision"
+) -> list[tuple[str, str]]:
+    """Write :func:`timeline_file` of each run under ``out``; [(run, relative path)].
+    ``decision_label`` names the decisions' band after the filter that made them."""
     import numpy as np
 
     classes = [str(c) for c in timeline.get("classes", [])]
@@ -52,7 +55,7 @@ def timeline_pngs(timeline: dict[str, Any], out: Path, plt: Any) -> list[tuple[s
         width = float(np.median(np.diff(t))) if t.size > 1 else 1.0
         bands = [("truth", run["truth"]), ("per window", run["window"])]
         if run.get("decision") is not None:
-            bands.append(("HMM decision", run["decision"]))
+            bands.append((decision_label, run["decision"]))
         fig, (top, bottom) = plt.subplots(
             2, 1, sharex=True, figsize=(9, 4.2), gridspec_kw={"height_ratios": [1, 2]}
         )

@@ -246,6 +246,8 @@ def _settings_note(command: str, table: Any, source: str) -> dict[str, Any] | No
 
 
 def run_train(args: argparse.Namespace) -> int:
+    import hashlib
+
     from tracksense.classifiers.persistence import save_model
     from tracksense.pipeline.console import WarningsOnce, fold_bar
     from tracksense.pipeline.extract import read_table
@@ -281,6 +283,8 @@ def run_train(args: argparse.Namespace) -> int:
         args.output,
         metadata={
             "source_table": str(Path(args.table).name),
+            # the file's own sha256; the manifest's training_digest is the rows learnt
+            "source_sha256": hashlib.sha256(Path(args.table).read_bytes()).hexdigest(),
             "windows": len(table),
             "mixed_windows_left_out": mixed,
             # what the calibration fitted (T, uniform share, decision floor), for the reader
@@ -341,7 +345,7 @@ def _note_window_folds(rows: Any, *, calibrated: bool, gate: bool) -> None:
 
 def _figures(m: dict[str, Any]) -> str:
     return f"accuracy {_num(m.get('accuracy'))}, macro-F1 {_num(m.get('macro_f1'))}, " + (
-        f"ECE {_num(m.get('ece'))}"
+        f"ECE {_num(m.get('ece'))}, log loss {_num(m.get('log_loss'))}"
     )
 
 
@@ -352,6 +356,7 @@ def _num(value: Any) -> str:
 def _provenance(table: Any, source: str, settings: dict[str, Any] | None) -> dict[str, Any]:
     """What the report names: tracksense version, date, data source and its digest."""
     import datetime as dt
+    import hashlib
 
     from tracksense._version import __version__
     from tracksense.features.table import table_digest
@@ -360,17 +365,19 @@ def _provenance(table: Any, source: str, settings: dict[str, Any] | None) -> dic
         "tracksense": __version__,
         "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "table": str(source),
-        "table_digest": table_digest(table),
+        # the rows scored (as a model's trained_on.digest of the rows it learnt), not the file
+        "table_digest": table_digest(training_rows(table)),
+        "table_sha256": hashlib.sha256(Path(source).read_bytes()).hexdigest(),
         "settings": settings,
     }
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
     from tracksense.pipeline.console import WarningsOnce, fold_bar
-    from tracksense.pipeline.cross_validation import evaluate_table
+    from tracksense.pipeline.cross_validation import evaluate_table, evaluation_lines
     from tracksense.pipeline.extract import read_table
     from tracksense.pipeline.model_checks import training_vehicle
-    from tracksense.pipeline.report import write_report
+    from tracksense.pipeline.report import decision_label, write_report
 
     if args.p_stay is not None and args.temporal != "hmm":
         raise TracksenseError("--p-stay is the HMM's persistence: give it with --temporal hmm")
@@ -381,6 +388,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         args.config, settings, command="evaluate", classifier=args.classifier
     )
     bar = fold_bar("evaluate", args.folds, args.quiet)
+    notes: list[str] = []  # said once the bar is closed
     with WarningsOnce("evaluate"), bar:
         metrics = evaluate_table(
             table,
@@ -395,8 +403,11 @@ def run_evaluate(args: argparse.Namespace) -> int:
             temporal=args.temporal,
             p_stay=args.p_stay,
             progress=lambda _k, _n: bar.update(),
+            notes=notes,
         )
         bar.close()  # before the warnings are said (and on an error, by the with)
+    for note in notes:
+        print(f"tracksense evaluate: note: {note}", file=sys.stderr)
     for c in metrics.get("unmeasurable_recall", []):
         print(
             f"tracksense evaluate: warning: class {c!r} has 1 run: its recall cannot be measured "
@@ -420,6 +431,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
             "unknown": metrics["unknown"]["count"],
             "mixed_windows_left_out": metrics["mixed_windows_left_out"],
             "unmeasurable_recall": metrics.get("unmeasurable_recall", []),
+            "without_single_run_classes": metrics.get("without_single_run_classes"),
             "report": str(page),
         }
         print(json.dumps(summary))
@@ -427,8 +439,10 @@ def run_evaluate(args: argparse.Namespace) -> int:
     line = f"{args.classifier} ({_PROTOCOL[args.cv]}, {args.folds} folds): "
     line += f"per-window {_figures(per_window)}"
     if decision is not None:
-        line += f" | HMM decision {_figures(decision)}"
+        line += f" | {decision_label(metrics)} {_figures(decision)}"
     print(line)
+    for extra in evaluation_lines(metrics, decision_label(metrics)):
+        print(extra)
     if metrics["mixed_windows_left_out"]:
         print(
             f"left out: {metrics['mixed_windows_left_out']} windows spanning a label change "

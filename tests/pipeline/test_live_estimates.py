@@ -62,6 +62,9 @@ def test_replay_decisions_carry_the_estimates_of_the_offline_recursion(physics_c
             else:
                 assert got == pytest.approx(ref, rel=1e-9, abs=1e-12), q
         assert d.estimates["hypothesis"] == str(want["hypothesis"])
+        # mu_r measured in a straight window, else the hypotheses' prediction, said so
+        source = "measured" if np.isfinite(row["mu_r"]) else "model"
+        assert d.estimates["mu_r_source"] == source
         assert json.loads(d.to_json())["estimates"]["mu_r"] == pytest.approx(
             d.estimates["mu_r"], abs=1e-6
         )

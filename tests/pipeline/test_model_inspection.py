@@ -71,3 +71,37 @@ def test_a_hand_edited_manifest_field_is_one_line(corpus, tmp_path, capsys) -> N
     code = main(["inspect", str(bad)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and len(err) == 1 and str(bad) in err[0] and "Traceback" not in err[0]
+
+
+def test_a_decision_fallback_at_its_bound_is_flagged() -> None:
+    """A decision fallback of 1 (the window's own probability only: the temporal filter
+    does nothing) is named with T and the uniform share at their bounds, in inspect and in
+    train/evaluate's note; one below it is not."""
+    from tracksense.classifiers.kernels import calibration_bounds_note
+    from tracksense.pipeline.model_inspection import model_summary
+
+    def summary(fallback: float) -> dict:
+        cal = {"temperature": 1.7, "epsilon": 0.1, "at_bound": [], "decision_fallback": fallback}
+        return model_summary({"kind": "calibrated", "metadata": {"calibration": cal}})
+
+    assert summary(0.9999999)["calibration"]["at_bound"] == ["decision fallback 1"]
+    assert summary(0.71)["calibration"]["at_bound"] == []
+    note = calibration_bounds_note(
+        [{"at_bound": [], "decision_fallback": 1.0}, {"at_bound": [], "decision_fallback": 0.5}]
+    )
+    assert note is not None and note.startswith("decision fallback 1 (at its bound) in 1 of 2")
+    assert "the filter does nothing" in note and "calibration at its bounds" not in note
+    assert calibration_bounds_note([{"at_bound": [], "decision_fallback": 0.5}]) is None
+
+
+def test_inspect_shows_the_window_without_float_noise(capsys) -> None:
+    """A table's inferred window (1.7 s from CSV times) is shown as 1.7 s, not
+    1.6999999999999995 s."""
+    from tracksense.pipeline.model_inspection import format_model, model_summary
+
+    manifest = {
+        "kind": "gbm",
+        "windowing": {"window_s": 1.6999999999999995, "hop_s": 1.6999999999999997},
+    }
+    text = format_model("m.tsm", model_summary(manifest))
+    assert "windows    1.7 s, hop 1.7 s, context 0" in text
