@@ -424,11 +424,23 @@ def check_temporal(kind: str, model: Any, path: str | Path) -> None:
 
     if kind == "physics" and physics_model_of(model) is None:
         inner = getattr(model, "inner", None) or getattr(model, "estimator_", None) or model
-        name = type(inner).__name__  # the classifier behind a calibration
-        raise TracksenseError(
-            f"--temporal physics needs a physics model; {path} is {name} "
-            "(use --temporal hmm, or auto)"
+        raise TracksenseError(  # the classifier behind a calibration, as --classifier names it
+            f"--temporal physics needs a physics model; {path} is a {_kind_name(inner)} "
+            "model (use --temporal hmm, or auto)"
         )
+
+
+def _kind_name(model: Any) -> str:
+    """The classifier's name as the user gives it (gbm, bayesnet, physics)."""
+    kind = getattr(model, "kind", None)  # a runtime model's
+    if isinstance(kind, str) and kind:
+        return kind
+    from tracksense.classifiers.persistence import kind_of
+
+    try:
+        return kind_of(model)
+    except TracksenseError:
+        return type(model).__name__
 
 
 def partial_path(output: Path) -> Path:

@@ -67,6 +67,7 @@ def test_temporal_physics_needs_a_physics_model(corpus, tmp_path, capsys, comman
         argv = ["replay", str(corpus["rec"]), *model]
     (line,) = _run(argv, capsys)
     assert "--temporal physics needs a physics model" in line and "model.tsm" in line
+    assert "is a gbm model" in line  # as --classifier names it, not the class
     if command == "live":
         _untouched(folder)
 
