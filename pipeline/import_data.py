@@ -243,6 +243,34 @@ class _ImuTrim:
             yield concat_runs(held)
 
 
+def _check_track_speed(
+    src: Path, motors: Any, vehicle: VehicleConfig, metadata: dict[str, str]
+) -> None:
+    """A warning (and ``can_speed_implausible``) for decoded track speeds far over the
+    vehicle's no-load speed, as a CSV data set's are checked: another unit, another bus's
+    frames, or another vehicle's DBC."""
+    import numpy as np
+
+    from tracksense.drivers.recording.csv_checks import KINEMATIC_MARGIN
+    from tracksense.plausibility import no_load_speed_m_s
+
+    v_max = KINEMATIC_MARGIN * no_load_speed_m_s(vehicle)
+    for side in ("left", "right"):
+        v = np.abs(getattr(motors, f"track_speed_{side}"))
+        v = v[np.isfinite(v)]
+        if len(v) == 0 or (p99 := float(np.percentile(v, 99))) <= v_max:
+            continue
+        metadata["can_speed_implausible"] = side
+        print(
+            f"tracksense import: warning: {src}: 99th percentile {side} track speed "
+            f"{p99:.3g} m/s is over {KINEMATIC_MARGIN:g}x the no-load speed "
+            f"{v_max / KINEMATIC_MARGIN:.3g} m/s of {vehicle.vehicle.name}: the DBC's speed "
+            "unit or can.speed_unit, or another bus's frames?",
+            file=sys.stderr,
+        )
+        return
+
+
 def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> _Source:
     from tracksense.drivers.recording.blocks import BLOCK_S
     from tracksense.drivers.recording.canlog import read_can_log
@@ -260,8 +288,21 @@ def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> 
     }
     if got.skipped:
         metadata["can_skipped_frames"] = ",".join(f"{k}={v}" for k, v in got.skipped.items())
-    if got.decode_errors:
+    if got.decode_errors:  # frames of mapped messages cantools could not decode
         metadata["can_decode_errors"] = str(got.decode_errors)
+        print(
+            f"tracksense import: warning: {src}: {got.decode_errors} frames of the DBC's "
+            "motor messages undecodable (left out; kept as can_decode_errors)",
+            file=sys.stderr,
+        )
+    if got.other_channels:  # a log of several buses: can.channel's frames only
+        others = ", ".join(f"{n} of {c}" for c, n in got.other_channels.items())
+        metadata["can_other_channel_frames"] = str(sum(got.other_channels.values()))
+        print(
+            f"tracksense import: warning: {src}: read the {len(got.frames)} frames of "
+            f"can.channel {vehicle.can.channel!r} only; left out: frames {others}",
+            file=sys.stderr,
+        )
     if got.skipped_lines.events:  # records of no CAN frame (bus statistics, chip status)
         metadata["can_event_lines"] = str(got.skipped_lines.events)
     if got.skipped_lines.count:  # data the user must know was left out
@@ -270,6 +311,7 @@ def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> 
             f"tracksense import: warning: {src}: {got.kind}: {got.skipped_lines.describe()}",
             file=sys.stderr,
         )
+    _check_track_speed(src, got.motors, vehicle, metadata)
     offset_ns = round(Decimal(args.imu_offset) * 10**9)
     a0, a1 = int(got.motors.t_ns[0]), int(got.motors.t_ns[-1])
     # IMU time the CAN log does not cover, over one window on a side, is left out: those

@@ -25,6 +25,7 @@ from bag_factory import (
     bag_from_recording,
     can_log_from_recording,
     streams,
+    write_can_log,
 )
 
 DURATION_S = 20.0  # 3 windows of the default vehicle (10 s, hop 5 s)
@@ -417,3 +418,81 @@ def test_output_that_is_not_mcap_is_refused_before_the_work(sim, tmp_path, capsy
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and f"-o {out}: the output must end in .mcap" in err
     assert not out.exists() and not list(tmp_path.glob("out.txt*"))
+
+
+def test_can_log_of_two_buses_imports_can_channels_frames(sim, reference, tmp_path, capsys):
+    import can
+
+    from tracksense.drivers.recording.canlog import read_can_frames
+
+    raw = read_raw_can(sim)
+    other = [  # a second bus: the same ids, other bytes, 0.1 ms later
+        can.Message(timestamp=t / 1e9 + 1e-4, arbitration_id=int(a), data=bytes(8), channel="can1")
+        for t, a in zip(raw.t_ns.tolist(), raw.arbitration_id.tolist(), strict=True)
+    ]
+    log = write_can_log(tmp_path / "two.log", raw, other)  # the motors on can0
+    imu = bag_from_recording(sim, tmp_path / "imu", kind="mcap", imu_only=True)
+    assert len(read_can_frames(log).frames) == 2 * len(raw)
+    # the default vehicle's can.channel 'tracksense0' is neither: refused, nothing written
+    out = tmp_path / "x.mcap"
+    assert _import(str(log), "--imu", str(imu), "-o", str(out)) == 1
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "2 channels (can0, can1)" in err and not out.exists()
+    toml = tmp_path / "can0.toml"
+    text = load_vehicle_config().toml_text.replace('channel = "tracksense0"', 'channel = "can0"')
+    assert 'channel = "can0"' in text
+    toml.write_text(text)
+    assert _import(str(log), "--imu", str(imu), "-o", str(out), "--vehicle", str(toml)) == 0
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"read the {len(raw)} frames of can.channel 'can0' only" in err
+    assert f"left out: frames {len(raw)} of can1" in err
+    assert len(read_raw_can(out)) == len(raw)
+    got = extract_recording(out)
+    cols = [c for c in _numeric(reference) if c.startswith("current")]
+    assert cols
+    np.testing.assert_allclose(got[cols].to_numpy(), reference[cols].to_numpy(), rtol=1e-4)
+
+
+def test_undecodable_motor_frames_are_said_at_import(sim, tmp_path, capsys) -> None:
+    from tracksense.drivers.samples import CanFrameBlock
+
+    raw = read_raw_can(sim)
+    first = raw.arbitration_id == raw.arbitration_id[0]
+    few = first & (np.cumsum(first) <= 7)  # 7 frames of one motor message cut to 2 bytes
+    short = CanFrameBlock(
+        raw.t_ns, raw.arbitration_id, raw.is_extended,
+        np.where(few, 2, raw.dlc).astype(np.uint8), raw.data,
+    )  # fmt: skip
+    log = write_can_log(tmp_path / "short.log", short)
+    imu = bag_from_recording(sim, tmp_path / "imu", kind="mcap", imu_only=True)
+    out = tmp_path / "x.mcap"
+    assert _import(str(log), "--imu", str(imu), "-o", str(out)) == 0
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "7 frames of the DBC's motor messages undecodable" in err
+    assert read_recording(out).metadata["can_decode_errors"] == "7"
+    # a whole message undecodable: refused, naming it
+    cut = CanFrameBlock(
+        raw.t_ns, raw.arbitration_id, raw.is_extended,
+        np.where(first, 2, raw.dlc).astype(np.uint8), raw.data,
+    )  # fmt: skip
+    log = write_can_log(tmp_path / "cut.log", cut)
+    assert _import(str(log), "--imu", str(imu), "-o", str(tmp_path / "y.mcap")) == 1
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"has {int(first.sum())} frames, all undecodable" in err
+
+
+def test_track_speeds_far_over_the_no_load_speed_are_said(sim, tmp_path, capsys) -> None:
+    # the same frames against a vehicle file whose motor constants give a 20x lower
+    # no-load speed: the decoded speeds are implausible for it, said in one warning
+    text = load_vehicle_config().toml_text
+    old = "torque_constant_nm_per_a = 0.03"
+    assert old in text
+    toml = tmp_path / "slow.toml"
+    toml.write_text(text.replace(old, "torque_constant_nm_per_a = 0.6"))
+    log = can_log_from_recording(sim, tmp_path / "run.log")
+    imu = bag_from_recording(sim, tmp_path / "imu", kind="mcap", imu_only=True)
+    out = tmp_path / "x.mcap"
+    assert _import(str(log), "--imu", str(imu), "-o", str(out), "--vehicle", str(toml)) == 0
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "track speed" in err and "over 3x the no-load speed" in err
+    assert read_recording(out).metadata["can_speed_implausible"] == "left"
