@@ -28,7 +28,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from tracksense.errors import ModelError
+from tracksense.errors import ModelError, UsageError
 from tracksense.pipeline.argtypes import output_file
 
 __all__ = ["FORMATS", "add_export_bn_parser", "export_network", "run_export_bn"]
@@ -39,7 +39,7 @@ FORMATS = {".bif": "bif", ".xmlbif": "xmlbif", ".xml": "xmlbif"}
 def _format_of(path: str | Path) -> str:
     suffix = Path(path).suffix.lower()
     if suffix not in FORMATS:
-        raise ModelError(f"{path}: the output must end in .bif or .xmlbif (the format)")
+        raise UsageError(f"{path}: the output must end in .bif or .xmlbif (the format)")
     return FORMATS[suffix]
 
 

@@ -321,7 +321,7 @@ def run_extract(args: argparse.Namespace) -> int:
     if args.scheduler and args.engine != "dask":
         raise UsageError("--scheduler needs --engine dask")
     if Path(args.output).suffix.lower() not in (".parquet", ".pq", ".csv"):
-        raise TracksenseError(f"{args.output}: output must end in .parquet or .csv")
+        raise UsageError(f"{args.output}: output must end in .parquet or .csv")
     if args.config:  # a bad vehicle file stops here, not once per recording
         load_vehicle_config(args.config)
     result = extract_files(

@@ -99,7 +99,7 @@ def test_export_bn_refuses_other_models_and_suffixes(tmp_path, capsys):
     path = save_model(gbm, tmp_path / "gbm.tsm", training_table=table)
     assert main(["export-bn", str(path), "-o", str(tmp_path / "n.bif")]) == 1
     assert "not a Bayesian network" in capsys.readouterr().err
-    assert main(["export-bn", str(path), "-o", str(tmp_path / "n.txt")]) == 1
+    assert main(["export-bn", str(path), "-o", str(tmp_path / "n.txt")]) == 2  # a usage error
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and ".bif or .xmlbif" in err
 

@@ -50,7 +50,7 @@ def test_cli_writes_parquet_and_csv_and_reports_skips(files, tmp_path, capsys):
 
 
 def test_cli_bad_arguments(tmp_path, capsys):
-    assert main(["extract", str(SAMPLES[0]), "-o", str(tmp_path / "f.xlsx")]) == 1
+    assert main(["extract", str(SAMPLES[0]), "-o", str(tmp_path / "f.xlsx")]) == 2
     assert "must end in .parquet or .csv" in capsys.readouterr().err
     with pytest.raises(SystemExit) as usage:  # a bad number is bad usage, found by argparse
         main(["extract", str(SAMPLES[0]), "-o", str(tmp_path / "f.csv"), "--hop", "0"])
