@@ -441,7 +441,7 @@ _PHYSICS_NOTE = (
     "hypotheses' prediction, marked <em>model</em>, not a measurement. mu_R ground is the "
     "measured mu_R minus the running gear's modelled internal resistance: a residual, "
     "negative where the measurement falls below that model. c, phi and k_phi are shown only "
-    "for a class most of whose windows are judged soil; otherwise the count judged soil."
+    "for a class most of whose windows are judged soil; otherwise the count so judged."
 )
 
 
@@ -449,7 +449,8 @@ def _physics_cell(key: str, q: dict[str, Any]) -> str:
     pair = q.get(key)
     n_all = q.get("n_windows")
     if key in _SOIL and "soil_windows" in q and not isinstance(pair, list):
-        return f"<td>rigid ({_fmt(q['soil_windows'])} of {_fmt(n_all)} judged soil)</td>"
+        # most windows judged rigid: their soil parameters would be a few windows' mean
+        return f"<td>- ({_fmt(q['soil_windows'])} of {_fmt(n_all)} windows judged soil)</td>"
     if not (isinstance(pair, list) and len(pair) == 2):
         return "<td>-</td>"
     cell = f"{_fmt(pair[0])} &plusmn; {_fmt(pair[1])}"

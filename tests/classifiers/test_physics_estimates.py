@@ -74,7 +74,7 @@ def test_the_report_says_what_the_estimates_are(case, tmp_path) -> None:
     assert "the mean of the per-window sigmas" in text and "a residual" in text
     a = block["asphalt"]
     assert f"asphalt ({a['n_windows']} windows)" in text
-    assert f"rigid ({a['soil_windows']} of {a['n_windows']} judged soil)" in text
+    assert f"- ({a['soil_windows']} of {a['n_windows']} windows judged soil)" in text
     assert "model : no window measured" in text  # mud
     s = block["sand"]
     mu, sigma = s["mu_ground"]
