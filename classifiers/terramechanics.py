@@ -244,7 +244,7 @@ def _thrust(h: Hypothesis, i: Any, W_s: Any, vehicle: VehicleConfig) -> Any:
         return rigid_thrust(i, W_s=W_s, mu=p["mu"], i0=p["i0"])
     t = vehicle.tracks
     return janosi_hanamoto_thrust(
-        i, W_s=W_s, b=t.width_m, L=t.contact_length_m, c=p["c"], phi_deg=p["phi_deg"], K=p["K"]
+        i, W_s=W_s, b=t.width_m, L=t.ground_length_m, c=p["c"], phi_deg=p["phi_deg"], K=p["K"]
     )
 
 
@@ -273,7 +273,7 @@ def ground_resistance(h: Hypothesis, W_n: Any, vehicle: VehicleConfig) -> Any:
         return np.full_like(W_n, p["f_r"])
     t = vehicle.tracks
     R_c = compaction_resistance(
-        W_n / 2.0, b=t.width_m, L=t.contact_length_m, n=p["n"], k_c=p["k_c"], k_phi=p["k_phi"]
+        W_n / 2.0, b=t.width_m, L=t.ground_length_m, n=p["n"], k_c=p["k_c"], k_phi=p["k_phi"]
     )
     with np.errstate(divide="ignore", invalid="ignore"):
         return 2.0 * R_c / W_n + p["f_s"]
@@ -564,7 +564,7 @@ def traversability(
         h_max = p["mu"] * W_n
         var = (sd.get("mu", 0.0) * W_n) ** 2
     else:
-        A = 2.0 * vehicle.tracks.width_m * vehicle.tracks.contact_length_m
+        A = 2.0 * vehicle.tracks.width_m * vehicle.tracks.ground_length_m  # both sides
         h_max = A * p["c"] * 1e3 + W_n * np.tan(np.radians(p["phi_deg"]))
         d_phi = W_n / np.cos(np.radians(p["phi_deg"])) ** 2 * np.radians(sd.get("phi_deg", 0.0))
         var = (A * 1e3 * sd.get("c", 0.0)) ** 2 + d_phi**2

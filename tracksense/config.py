@@ -121,11 +121,25 @@ class DrivetrainConfig:
 
 @dataclass(frozen=True)
 class TracksConfig:
-    """Ground-contact geometry of one track (or the wheel pair of one side)."""
+    """Ground-contact geometry of one track (or the wheel pair of one side).
+
+    ``contact_length_m`` is the length over which the side bears on the ground: a track's
+    contact length, the lever arm of the turning resistance. On wheels the load sits in
+    one short patch per wheel, so the ground takes shear and sinkage over
+    ``ground_contact_length_m`` (the patches' summed length per side) while the turning
+    arm spans the wheelbase; unset, the two are the same (a track).
+    """
 
     contact_length_m: float = field(metadata=_check(_positive))
     width_m: float = field(metadata=_check(_positive))
     pitch_m: float = field(default=0.075, metadata=_check(_positive))
+    ground_contact_length_m: float | None = field(default=None, metadata=_check(_positive))
+
+    @property
+    def ground_length_m(self) -> float:
+        """Length per side in contact with the ground [m] (shear, sinkage, area)."""
+        g = self.ground_contact_length_m
+        return self.contact_length_m if g is None else g
 
 
 @dataclass(frozen=True)

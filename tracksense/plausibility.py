@@ -79,6 +79,7 @@ RANGES: dict[str, Range] = {
     "drivetrain.nominal_voltage_v": Range(1.5, 1000.0, "volts", (("mV", 1e-3),), "V"),
     # track contact (or wheelbase): ~0.15 m (5 kg robot) to ~3 m (5 t; a 60 t tank 4.6 m)
     "tracks.contact_length_m": Range(0.03, 8.0, "metres", _LENGTH, "m"),
+    "tracks.ground_contact_length_m": Range(0.01, 8.0, "metres", _LENGTH, "m"),
     # ~0.02 m (small wheel) to ~0.6 m (heavy track)
     "tracks.width_m": Range(0.005, 1.5, "metres", _LENGTH, "m"),
     # link / lug pitch: ~0.01 m (small rubber track) to ~0.2 m (steel track link)
@@ -166,6 +167,9 @@ def check_vehicle_plausibility(config: VehicleConfig, where: str) -> None:
     quantity outside its plausible range, or a drivetrain whose constants together give an
     impossible top speed."""
     for key, r in RANGES.items():
+        table, _, name = key.partition(".")
+        if getattr(getattr(config, table), name) is None:  # an optional key left unset
+            continue
         value = _lookup(config, key)
         if not r.lo <= value <= r.hi:
             raise ConfigError(
@@ -179,11 +183,15 @@ def check_vehicle_plausibility(config: VehicleConfig, where: str) -> None:
                 f"{where}: {key} = {_lookup(config, key):g}: not below vehicle.mass_kg = "
                 f"{mass:g} (one part outweighs the vehicle: a unit mistake?)"
             )
-    area = 2.0 * config.tracks.contact_length_m * config.tracks.width_m
+    area = 2.0 * config.tracks.ground_length_m * config.tracks.width_m
+    length_key = (
+        "contact_length_m" if config.tracks.ground_contact_length_m is None
+        else "ground_contact_length_m"
+    )  # fmt: skip
     pressure = config.vehicle.weight_n / area
     if pressure > MAX_GROUND_PRESSURE_PA:
         raise ConfigError(
-            f"{where}: vehicle.mass_kg = {mass:g} on 2 x tracks.contact_length_m x width_m = "
+            f"{where}: vehicle.mass_kg = {mass:g} on 2 x tracks.{length_key} x width_m = "
             f"{area:.3g} m^2 is {pressure / 1e3:.3g} kPa of ground pressure, beyond any ground "
             f"vehicle's {MAX_GROUND_PRESSURE_PA / 1e3:g} kPa: a mass in g, or lengths in m "
             "written too small?"

@@ -122,7 +122,10 @@ def test_bundled_vehicles_load_well_inside_their_ranges():
         config = load_vehicle_config(name)
         for key, r in RANGES.items():
             table, _, field = key.partition(".")
-            value = float(getattr(getattr(config, table), field))
+            raw = getattr(getattr(config, table), field)
+            if raw is None:  # an optional key the vehicle leaves unset
+                continue
+            value = float(raw)
             # a margin of 3 each side (0 stays 0): real vehicles are not at the edges
             hi = r.hi if key == "drivetrain.efficiency" else r.hi / 3  # 1 is a hard bound
             assert r.lo * 3 <= value <= hi or value == r.lo == 0, (name, key, value)
