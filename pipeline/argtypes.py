@@ -10,15 +10,20 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import stat
+from collections.abc import Sequence
 from pathlib import Path
 from urllib.parse import urlsplit
 
 __all__ = [
     "MAX_DURATION_S",
     "MAX_SEED",
+    "check_output",
+    "check_report_inputs",
     "class_label",
     "folder_writable",
     "folds",
+    "input_file",
     "output_dir",
     "output_file",
     "persistence",
@@ -26,8 +31,10 @@ __all__ = [
     "positive_duration",
     "positive_float",
     "positive_int",
+    "same_path",
     "scheduler_address",
     "seed",
+    "split_duration",
     "window_length",
     "workers",
 ]
@@ -90,6 +97,21 @@ def window_length(text: str) -> float:
     value = positive_duration(text)
     if value < MIN_WINDOW_S:
         raise argparse.ArgumentTypeError(f"must be at least {MIN_WINDOW_S:g} s: {text!r}")
+    return value
+
+
+def split_duration(text: str) -> float:
+    """``record --split-duration`` [s]: at least one recorder flush and two stored blocks
+    (a shorter file holds less than one block of each stream: thousands of files, no window)."""
+    from tracksense.drivers.recorder import BLOCK_S, FLUSH_INTERVAL_S
+
+    value = positive_duration(text)
+    shortest = max(FLUSH_INTERVAL_S, 2 * BLOCK_S)
+    if value < shortest:
+        raise argparse.ArgumentTypeError(
+            f"must be at least {shortest:g} s (the recorder flushes every "
+            f"{FLUSH_INTERVAL_S:g} s, stores blocks of {BLOCK_S:g} s): {text!r}"
+        )
     return value
 
 
@@ -238,3 +260,85 @@ def output_dir(text: str) -> str:
     if not folder_writable(base):
         raise argparse.ArgumentTypeError(f"{text}: folder {base} is not writable")
     return text
+
+
+def same_path(a: str | Path, b: str | Path) -> bool:
+    """True when ``a`` and ``b`` name one file: the same inode when both exist (a hard link,
+    a symlink, ``./x`` and ``x``), else the same resolved path."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return Path(a).resolve() == Path(b).resolve()
+
+
+def check_output(
+    output: str | Path,
+    inputs: Sequence[str | Path | None] = (),
+    *,
+    overwrite: bool = False,
+) -> None:
+    """Refuse (UsageError, before the work) an output that is one of ``inputs`` (never
+    allowed) or an existing file without ``overwrite`` (a field run is not replaced by a typo)."""
+    from tracksense.errors import UsageError
+
+    for source in inputs:
+        if source is not None and same_path(output, source):
+            raise UsageError(f"-o {output}: the output is the input {source}; write a new file")
+    if os.path.lexists(output) and not overwrite:
+        raise UsageError(
+            f"-o {output}: the file exists; choose a new name, or --overwrite to replace it"
+        )
+
+
+_KINDS = (
+    (stat.S_ISDIR, "a folder"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISSOCK, "a socket"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+)
+
+
+def input_file(path: str | Path, what: str = "file", error: type[Exception] | None = None) -> Path:
+    """``path`` as a regular file to read, or TracksenseError naming what it is instead
+    (missing, a folder, a FIFO, a device): checked with stat, before any open that could
+    block on a pipe nobody writes."""
+    from tracksense.errors import TracksenseError
+
+    fail = error or TracksenseError
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise fail(f"{path}: no such {what}") from None
+    except OSError as err:
+        raise fail(f"{path}: cannot read the {what}: {err.strerror}") from None
+    if not stat.S_ISREG(mode):
+        kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+        raise fail(f"{path}: {kind}, not a {what}")
+    return Path(path)
+
+
+def check_report_inputs(
+    folder: str | Path,
+    inputs: Sequence[str | Path | None],
+    names: Sequence[str],
+    suffixes: Sequence[str] = (),
+) -> None:
+    """Refuse (UsageError, before the work) a report folder where the report would write
+    over one of ``inputs``: a file it writes by name (``names``) or by suffix (``suffixes``,
+    anywhere under the folder)."""
+    from tracksense.errors import UsageError
+
+    root = Path(folder).resolve()
+    for source in inputs:
+        if source is None or not os.path.exists(source):
+            continue
+        hit = next((n for n in names if same_path(root / n, source)), None)
+        real = Path(source).resolve()
+        if hit is None and real.suffix.lower() in suffixes and real.is_relative_to(root):
+            hit = str(real.relative_to(root))
+        if hit is not None:
+            raise UsageError(
+                f"--report {folder}: the report writes {hit} there, which is the input "
+                f"{source}; choose another folder"
+            )

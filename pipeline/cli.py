@@ -84,7 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--overwrite",
         action="store_true",
-        help="replace the campaign runs already in --out-dir (default: refuse to mix with them)",
+        help="replace the campaign runs already in --out-dir, or the file -o names "
+        "(default: refuse to mix with or replace them)",
     )
     p.add_argument("--workers", type=workers, default=1, help="processes for a campaign")
     p.add_argument("--no-raw", action="store_true", help="do not store raw CAN/serial streams")
@@ -102,6 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.add_argument("--recover", action="store_true", help="write a finished copy (needs -o)")
     p.add_argument("-o", "--output", type=output_file, help="output of --recover")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing -o file")
     p.set_defaults(func=_handler("inspection", "run_inspect"))
 
     _add_later_commands(sub)

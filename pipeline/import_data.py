@@ -487,6 +487,7 @@ def add_import_parser(subparsers: Any) -> None:
     p.add_argument("--layout", default=None, help="CSV layout: bundled name or TOML path")
     p.add_argument("--label", type=class_label, default=None, help="terrain label of the whole run")
     p.add_argument("--segments", default=None, help="CSV t_start,t_end,label [s from the start]")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing -o recording")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
     p.set_defaults(func=run_import)
 
@@ -496,11 +497,12 @@ def run_import(args: argparse.Namespace) -> int:
         args.format == "auto" and Path(args.src).is_dir() and _is_csv(Path(args.src))
     ):
         return _run_csv(args)
-    from tracksense.pipeline.argtypes import output_file
+    from tracksense.pipeline.argtypes import check_output, output_file
 
     args.output = _checked(output_file, args.output)  # before the work
     if Path(args.output).suffix.lower() != ".mcap":  # a recording is an MCAP file
         raise ConfigError(f"-o {args.output}: the output must end in .mcap (a recording)")
+    check_output(args.output, [args.src, args.imu, args.segments], overwrite=args.overwrite)
     if args.label is not None and args.segments:
         raise UsageError("--label and --segments both label the run: give one")
     if args.segments:

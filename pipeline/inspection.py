@@ -12,6 +12,7 @@ from tracksense.drivers.recording.recovery import (
 )
 from tracksense.drivers.recording.topics import DECODED_TOPICS
 from tracksense.errors import ModelError, RecordingError, UsageError
+from tracksense.pipeline.argtypes import check_output
 
 __all__ = ["can_decode_errors", "data_duration_s", "format_report", "run_inspect"]
 
@@ -100,6 +101,7 @@ def run_inspect(args: argparse.Namespace) -> int:
     if args.recover:
         if not args.output:
             raise UsageError("--recover needs -o FIXED.mcap")
+        check_output(args.output, [args.file], overwrite=args.overwrite)
         report = recover_recording(args.file, args.output)
         report.duration_s = data_duration_s(report)
         print(f"recovered {report.duration_s:.3f} s in {report.chunks} chunks -> {args.output}")

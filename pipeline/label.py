@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 
 from tracksense.errors import TracksenseError
-from tracksense.pipeline.argtypes import output_file
+from tracksense.pipeline.argtypes import check_output, output_file, same_path
 
 __all__ = ["add_label_parser", "default_output", "run_label"]
 
@@ -44,6 +44,7 @@ def add_label_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         type=output_file,
         help="labelled copy (default: FILE.labelled.mcap next to FILE; never FILE itself)",
     )
+    p.add_argument("--overwrite", action="store_true", help="replace an existing -o file")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
     p.set_defaults(func=run_label)
 
@@ -63,8 +64,9 @@ def run_label(args: argparse.Namespace) -> int:
             output_file(str(out))
         except argparse.ArgumentTypeError as err:
             raise TracksenseError(str(err)) from err
-    if out.resolve() == src.resolve():
+    if same_path(out, src):
         raise TracksenseError(f"{out}: label writes a new file, not over its input")
+    check_output(out, [args.segments], overwrite=args.overwrite)
     span = recording_span(src)
     done = label_recording(src, segments, out, segments_file=args.segments, span=span)
     if not args.quiet:

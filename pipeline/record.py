@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tracksense.pipeline.argtypes import (
+    check_output,
     class_label,
     output_file,
     playback_speed,
@@ -24,6 +25,7 @@ from tracksense.pipeline.argtypes import (
     positive_float,
     positive_int,
     seed,
+    split_duration,
 )
 from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES
 
@@ -50,6 +52,7 @@ def add_record_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     )
     p.add_argument("--config", default=None, help="vehicle TOML (default: the seed-002 vehicle)")
     p.add_argument("-o", "--output", type=output_file, required=True, help="output .mcap")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing -o file")
     p.add_argument(
         "--duration",
         type=positive_duration,
@@ -62,7 +65,9 @@ def add_record_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--can-interface", help="python-can interface (default: config can.interface)")
     p.add_argument("--can-channel", help="CAN channel (default: config can.channel)")
     p.add_argument("--split-size", type=positive_float, metavar="MB", help="split at this size")
-    p.add_argument("--split-duration", type=positive_duration, metavar="S", help="split every S s")
+    p.add_argument(
+        "--split-duration", type=split_duration, metavar="S", help="split every S s (>= 1)"
+    )
     p.add_argument(
         "--status-interval",
         type=positive_float,
@@ -143,7 +148,7 @@ def _usage(message: str) -> int:
 def run_record(args: argparse.Namespace) -> int:
     from tracksense.config import load_vehicle_config
     from tracksense.drivers.can_driver import CanDriver
-    from tracksense.drivers.recorder import Recorder, format_status
+    from tracksense.drivers.recorder import Recorder, format_status, split_path
     from tracksense.drivers.serial_imu import XsensImuDriver
 
     if args.sim and (args.imu_port or args.can_interface or args.can_channel):
@@ -153,6 +158,8 @@ def run_record(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if not out.parent.is_dir():
         return _usage(f"-o {out}: folder {out.parent} does not exist")
+    split = args.split_size is not None or args.split_duration is not None
+    check_output(split_path(out, 0 if split else None), [args.config], overwrite=args.overwrite)
     config = load_vehicle_config(args.config)
     if args.sim:  # the simulated run is computed up front, at the playback speed
         from tracksense.pipeline.simulate.run import check_simulation_budget

@@ -373,14 +373,18 @@ def _provenance(table: Any, source: str, settings: dict[str, Any] | None) -> dic
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
+    from tracksense.pipeline.argtypes import check_report_inputs
     from tracksense.pipeline.console import WarningsOnce, fold_bar
     from tracksense.pipeline.cross_validation import evaluate_table, evaluation_lines
     from tracksense.pipeline.extract import read_table
     from tracksense.pipeline.model_checks import training_vehicle
-    from tracksense.pipeline.report import decision_label, write_report
+    from tracksense.pipeline.report import INDEX_FILE, METRICS_FILE, decision_label, write_report
 
     if args.p_stay is not None and args.temporal != "hmm":
         raise TracksenseError("--p-stay is the HMM's persistence: give it with --temporal hmm")
+    check_report_inputs(
+        args.report, [args.table, args.config], [METRICS_FILE, INDEX_FILE], suffixes=(".png",)
+    )
     table = read_table(args.table)
     _check_folds(training_rows(table), args.folds, args.cv)
     settings = _settings_note("evaluate", table, args.table)

@@ -17,6 +17,7 @@ from tracksense.config import VehicleConfig, load_vehicle_config
 from tracksense.drivers.logger import StreamLogger, open_recording
 from tracksense.drivers.recording.writer import META_RUN_ID, new_run_id
 from tracksense.errors import TracksenseError, UsageError
+from tracksense.pipeline.argtypes import check_output
 from tracksense.pipeline.simulate.dynamics import simulate_run
 from tracksense.pipeline.simulate.hardware import feed_logger, hardware_streams
 from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES, get_terrain
@@ -350,6 +351,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         return 0
     if not args.terrain or not args.output:
         raise UsageError("a single run needs --terrain NAME and -o FILE (or use --campaign)")
+    check_output(args.output, [args.config], overwrite=args.overwrite)
     config = load_vehicle_config(args.config)
     check_simulation_budget(config, args.duration, runs=1, workers=1, out=args.output)
     path = simulate_recording(
