@@ -32,7 +32,7 @@ from tracksense.drivers.recording.csv_layout import (
     parse_layout,
     write_run,
 )
-from tracksense.errors import ConfigError, TracksenseError
+from tracksense.errors import ConfigError, RecordingError, TracksenseError, UsageError
 
 __all__ = [
     "ColumnSpec",
@@ -147,6 +147,7 @@ def import_csv(
     vehicle: str | Path | VehicleConfig = DEFAULT_VEHICLE,
     out_dir: str | Path,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> ImportReport:
     """Import every run under ``src_dir`` as ``<out_dir>/<label>_<run>.mcap``.
 
@@ -160,9 +161,13 @@ def import_csv(
         Vehicle config stored in each recording; its sprocket (wheel) radius converts
         between track speed (m/s) and sprocket speed (rad/s).
     out_dir : path
-        Created if needed; existing recordings of the same name are replaced.
+        Created if needed.
     progress : bool
         Show a tqdm progress bar over the runs.
+    overwrite : bool
+        Replace recordings of the names this import writes; without it, such a recording
+        is refused before any run is written (a second import would give the same runs
+        new run ids beside what was extracted from the first).
 
     Returns
     -------
@@ -183,9 +188,18 @@ def import_csv(
     lay = layout if isinstance(layout, CsvLayout) else load_layout(layout)
     config = vehicle if isinstance(vehicle, VehicleConfig) else load_vehicle_config(vehicle)
     _check_class_folders(src, lay)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.suffix.lower() == ".mcap" and not out.is_dir():
+        raise UsageError(f"-o {out}: a folder of recordings, not a .mcap file name")
     report = ImportReport(src_dir=src, out_dir=out)
     report.runs = _discover(src, lay, report)
+    there = [out / f"{r.label}_{r.run}.mcap" for r in report.runs]
+    there = [p for p in there if p.exists()]
+    if there and not overwrite:
+        raise RecordingError(
+            f"{out} already holds {len(there)} of the recordings this import writes (e.g. "
+            f"{there[0].name}): choose another -o, or --overwrite to replace them"
+        )
+    out.mkdir(parents=True, exist_ok=True)
     taken: set[str] = set()
     for run in tqdm(report.runs, desc="import-csv", unit="run", disable=not progress):
         name = f"{run.label}_{run.run}.mcap"
@@ -241,6 +255,9 @@ def add_import_csv_parser(subparsers: Any) -> None:
         help=f"bundled vehicle name or TOML path (default: {DEFAULT_VEHICLE})",
     )
     p.add_argument("-o", "--out-dir", type=output_dir, required=True, help="output folder")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace recordings of the same names in -o"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     # the old name, kept so existing scripts still run
     p.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)
@@ -255,6 +272,7 @@ def run_import_csv(args: argparse.Namespace) -> int:
         vehicle=args.vehicle,
         out_dir=args.out_dir,
         progress=not args.quiet,
+        overwrite=args.overwrite,
     )
     print(report.summary())
     if not report.runs:

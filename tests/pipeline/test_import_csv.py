@@ -290,6 +290,28 @@ def test_cli(csv_set: dict[str, object], capsys: pytest.CaptureFixture[str]) -> 
     assert "3 of 6 runs imported" in out and "skipped mud/00" in out
 
 
+def test_a_second_import_into_the_same_folder_needs_overwrite(
+    csv_set: dict[str, object], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Re-importing would give the runs new run ids under the names already extracted:
+    refused before any run is written, one line, unless --overwrite."""
+    out = tmp_path / "again"
+    argv = ["import-csv", str(csv_set["src"]), "--vehicle", "husky", "-o", str(out), "--quiet"]
+    assert main(argv) == 1  # 3 of the 6 runs are skipped by design (test_cli)
+    first = {p.name: p.stat().st_mtime_ns for p in out.glob("*.mcap")}
+    assert len(first) == 3
+    capsys.readouterr()
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "already holds 3" in err[0] and "--overwrite" in err[0]
+    assert {p.name: p.stat().st_mtime_ns for p in out.glob("*.mcap")} == first  # untouched
+    assert main([*argv, "--overwrite"]) == 1  # the same skips; the 3 runs written again
+    assert sorted(p.name for p in out.glob("*.mcap")) == sorted(first)
+    # a .mcap file name for the folder: refused as a usage error, nothing created
+    assert main([*argv[:5], str(tmp_path / "rec3.mcap"), "--quiet"]) == 2
+    assert not (tmp_path / "rec3.mcap").exists()
+
+
 def test_missing_source_folder(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="not a folder"):
         import_csv(tmp_path / "absent", out_dir=tmp_path / "out", progress=False)
