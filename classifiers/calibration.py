@@ -490,6 +490,12 @@ class TemperatureScaledClassifier(JointLogLikelihoodMixin, ClassifierMixin, Base
         self.decision_floor_ = float(state.get("decision_floor", 0.0))  # and before the floor
         self.decision_fallback_ = float(state.get("decision_fallback", 0.0))  # and before it
         self.calibration_ = dict(state.get("calibration") or {})
+        from tracksense.classifiers.model_state import calibration_problem
+
+        # ModelFile.open checks it before; a state restored otherwise is checked here too
+        problem = calibration_problem(state, {"dwell_s": self.dwell_s})
+        if problem is not None:
+            raise ModelError(problem)
 
     def predict_joint_log_proba(self, X: Any) -> np.ndarray:
         """The wrapped model's log-probabilities over the temperature, with the uniform share."""

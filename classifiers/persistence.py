@@ -393,11 +393,26 @@ class ModelFile:
         ------
         ModelError
             Foreign file, unsupported format/version, malformed manifest, missing or extra
-            member, digest mismatch, corrupt content (one line).
+            member, digest mismatch, corrupt content, fitted state out of range (one line).
         """
         manifest, data = _read_members(path)
         state, arrays, texts = _model_content(data, path)
-        return cls(path, manifest, state, arrays, texts, data.get(GATE_ARRAYS))
+        model = cls(path, manifest, state, arrays, texts, data.get(GATE_ARRAYS))
+        model.check_state()
+        return model
+
+    def check_state(self) -> None:
+        """Refuse fitted state the kernels cannot run on (:mod:`.model_state`: T, trees,
+        gate, filter parameters), one line naming the member, field and value; numpy only,
+        so ``inspect`` runs it too."""
+        from tracksense.classifiers.model_state import check_model_state
+
+        try:
+            check_model_state(self.manifest, self.state, self.arrays, self.gate_data())
+        except (KeyError, TypeError, ValueError, AttributeError) as err:
+            raise ModelError(f"{self.path}: malformed model state: {err!r}") from err
+        except ModelError as err:
+            raise ModelError(f"{self.path}: {err}") from err
 
     @property
     def kind(self) -> str:
