@@ -44,9 +44,9 @@ def write_report(metrics: dict[str, Any], out_dir: str | Path) -> Path:
     """Write metrics.json, the PNGs and index.html into ``out_dir``; return index.html's path."""
     out = Path(out_dir)
     _check(metrics, out / METRICS_FILE)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
+    try:  # the JSON first: a failure leaves no empty report folder behind
         text = json.dumps(metrics, indent=1, allow_nan=False)
+        out.mkdir(parents=True, exist_ok=True)
     except ValueError as err:
         raise ReportError(f"{out / METRICS_FILE}: metrics are not valid JSON: {err}") from err
     except OSError as err:

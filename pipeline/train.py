@@ -101,7 +101,26 @@ def labelled_rows(table: Any) -> Any:
     missing = [c for c in REQUIRED_COLUMNS if c not in table.columns]
     if missing:
         raise FeatureError(f"feature table lacks column(s): {', '.join(missing)}")
-    return table[table["label"].astype(str).str.len() > 0].reset_index(drop=True)
+    rows = table[table["label"].astype(str).str.len() > 0].reset_index(drop=True)
+    _check_window_times(rows)
+    return rows
+
+
+def _check_window_times(rows: Any) -> None:
+    """Window times are finite seconds: a NaN or inf t_start/t_end would be found only
+    after the fit (the report's JSON, the run order), so it is refused before, in one line."""
+    import numpy as np
+    from pandas.api.types import is_numeric_dtype
+
+    for c in ("t_start", "t_end"):
+        if not is_numeric_dtype(rows[c].dtype):
+            continue  # check_learnable names a column of text
+        bad = ~np.isfinite(rows[c].to_numpy(dtype=float))
+        if bad.any():
+            raise FeatureError(
+                f"feature table column {c} is not finite in {int(bad.sum())} of {len(rows)} "
+                f"labelled windows (window times are seconds); re-extract the table"
+            )
 
 
 def _valid_mask(table: Any) -> Any:
