@@ -70,6 +70,7 @@ def format_report(report: RecordingReport) -> str:
         )
     for d in report.damaged:
         lines.append(f"damaged    chunk {d.number} ({d.start_s:.3f}-{d.end_s:.3f} s): {d.reason}")
+    lines += [f"note       {note}" for note in report.notes]
     backs = [s for s in report.streams if s.backwards]
     for s in backs:
         lines.append(

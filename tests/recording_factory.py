@@ -46,3 +46,28 @@ def flip(path: Path, offset: int) -> None:
     data = bytearray(path.read_bytes())
     data[offset] ^= 0x5A
     path.write_bytes(bytes(data))
+
+
+def rewrite_summary(src: Path, dst: Path, edit) -> None:
+    """``src`` with its summary records replaced by ``edit(records)`` (the data section
+    byte for byte the same): mcap's own records and writer for a lying summary."""
+    import io
+
+    from mcap import records as rec
+    from mcap.data_stream import RecordBuilder
+    from mcap.stream_reader import StreamReader
+
+    raw = src.read_bytes()
+    records = list(StreamReader(io.BytesIO(raw), emit_chunks=True).records)
+    summary_start = next(r for r in records if isinstance(r, rec.Footer)).summary_start
+    summary = []
+    for r in StreamReader(io.BytesIO(raw[summary_start:]), skip_magic=True).records:
+        if isinstance(r, rec.Footer):
+            break
+        if not isinstance(r, rec.SummaryOffset):
+            summary.append(r)
+    out = RecordBuilder()
+    for r in edit(summary):
+        r.write(out)
+    rec.Footer(summary_start=summary_start, summary_offset_start=0, summary_crc=0).write(out)
+    dst.write_bytes(raw[:summary_start] + out.end() + b"\x89MCAP0\r\n")

@@ -32,11 +32,17 @@ __all__ = [
     "check_mcap_file",
 ]
 
-# Largest chunk (compressed or not) read into memory [bytes]. The writer closes a chunk at
-# 8 MiB; a length field beyond this is damage, not data, and must not size an allocation.
-CHUNK_SIZE_LIMIT = 256 * 1024 * 1024
+# The writer closes a chunk once it holds 8 MiB (RecordingWriter's chunk_size; a chunk
+# passes it by one message, a 0.5 s block of at most a few hundred KB).
+WRITER_CHUNK_BYTES = 8 * 1024 * 1024
+# Largest chunk (compressed or not) read into memory [bytes]: 4x what the writer writes. A
+# size beyond it is damage (or a decompression bomb), not data, and must not size an
+# allocation: the chunk is skipped as damaged.
+CHUNK_SIZE_LIMIT = 4 * WRITER_CHUNK_BYTES
 _MAGIC = b"\x89MCAP0\r\n"
 _OPCODE_CHUNK = 0x06
+_OPCODE_DATA_END = 0x0F
+_OPCODE_MAX = 0x10  # the largest opcode the MCAP spec defines
 _RECORD_HEADER = 9  # opcode (1) + length (8)
 
 
@@ -80,13 +86,26 @@ class WalkInfo:
     chunks: int = 0  # intact chunks
     damaged: list[DamagedChunk] = field(default_factory=list)
     message_counts: dict[int, int] = field(default_factory=dict)  # summary statistics
+    index_note: str = ""  # why the summary's chunk index was not used, when it was not
+    notes: list[str] = field(default_factory=list)  # summary records the data overruled
     origin_ns: int | None = None  # earliest message time known (for relative times)
 
 
 def check_mcap_file(path: str | Path) -> tuple[int, bool]:
     """Size of ``path`` [bytes] and whether it ends with the closing magic (a finished
     file does); :class:`RecordingError` (one line) when it is no MCAP file."""
+    import stat
+
     p = Path(path)
+    try:
+        mode = p.stat().st_mode
+    except FileNotFoundError as err:
+        raise RecordingError(f"{p}: no such file") from err
+    except OSError as err:
+        raise RecordingError(f"{p}: cannot read: {err.strerror}") from err
+    if not stat.S_ISREG(mode):  # a FIFO or a device would block the open or the read
+        kind = "a directory" if stat.S_ISDIR(mode) else _file_kind(mode)
+        raise RecordingError(f"{p}: is {kind}, not a recording (a regular file)")
     try:
         with open(p, "rb") as f:
             magic = f.read(len(_MAGIC))
@@ -106,6 +125,16 @@ def check_mcap_file(path: str | Path) -> tuple[int, bool]:
     return size, size > 2 * len(_MAGIC) and tail == _MAGIC
 
 
+def _file_kind(mode: int) -> str:
+    import stat
+
+    for test, kind in ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):  # fmt: skip
+        if test(mode):
+            return kind
+    return "not a regular file"
+
+
 def _records_of_chunk(chunk: Any, zstd: Any = None) -> list[Any]:
     """Records inside a chunk, CRC checked; sizes checked before anything is allocated.
 
@@ -118,17 +147,31 @@ def _records_of_chunk(chunk: Any, zstd: Any = None) -> list[Any]:
     from mcap.stream_reader import breakup_chunk
 
     if chunk.uncompressed_size > CHUNK_SIZE_LIMIT:
-        raise ValueError(f"chunk claims {chunk.uncompressed_size} bytes uncompressed")
+        raise ValueError(
+            f"chunk inflates to {chunk.uncompressed_size / 2**20:.1f} MiB, over the "
+            f"{CHUNK_SIZE_LIMIT / 2**20:.0f} MiB a chunk may hold (the recorder writes "
+            f"{WRITER_CHUNK_BYTES / 2**20:.0f} MiB chunks); not inflated"
+        )
     if chunk.compression == "zstd":
         import zstandard
 
         size = zstandard.frame_content_size(chunk.data)
         if size >= 0 and size != chunk.uncompressed_size:
             raise ValueError(f"zstd frame holds {size} bytes, chunk says {chunk.uncompressed_size}")
-        if zstd is not None:
-            data = zstd.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
-            chunk = dataclasses.replace(chunk, compression="", data=data)
-    elif chunk.compression not in ("", "lz4"):
+        # inflated here in any case: the library's own call would trust the frame's size
+        z = zstd if zstd is not None else zstandard.ZstdDecompressor()
+        data = z.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        chunk = dataclasses.replace(chunk, compression="", data=data)
+    elif chunk.compression == "lz4":
+        import lz4.frame
+
+        # bounded: the library's lz4 call inflates to whatever the frame holds
+        inflater = lz4.frame.LZ4FrameDecompressor()
+        data = inflater.decompress(chunk.data, max_length=chunk.uncompressed_size)
+        if not inflater.eof:
+            raise ValueError(f"lz4 data inflates past the chunk's {chunk.uncompressed_size} bytes")
+        chunk = dataclasses.replace(chunk, compression="", data=data)
+    elif chunk.compression != "":
         raise ValueError(f"unknown chunk compression {chunk.compression[:20]!r}")
     return breakup_chunk(chunk, validate_crc=True)
 
@@ -165,6 +208,8 @@ class ChunkWalk:
         # None before the summary is read, empty when the file has none
         self._index: np.ndarray | None = None
         self._zstd: Any = None  # one decompressor for the walk's zstd chunks
+        self._stats_chunks: int | None = None  # chunk count of the summary's statistics
+        self._data_end: int | None = None  # where the summary starts (the footer says)
 
     def _decompressor(self) -> Any:
         if self._zstd is None:
@@ -179,10 +224,52 @@ class ChunkWalk:
         if self._index is None:
             with open(self.path, "rb") as f:
                 index = self._summary(f)
-            index = np.zeros((0, 4), np.uint64) if index is None else index
-            self._index = index[np.argsort(index[:, 0], kind="stable")]
+                index = np.zeros((0, 5), np.uint64) if index is None else index
+                index = index[np.argsort(index[:, 0], kind="stable")]
+                note = self._index_problem(f, index) if len(index) else ""
+            if note:  # the data section has what the index does not list: walk it all
+                self.info.index_note = note
+                index = index[:0]
+            self._index = index
             self.info.indexed = bool(len(self._index))
         return self.info
+
+    def _index_problem(self, f: IO[bytes], index: np.ndarray) -> str:
+        """Why the chunk index cannot be trusted to list every chunk ("" when it can): a
+        chunk listed twice, a count other than the statistics', or a chunk record in the
+        data section it does not list (the record headers are hopped, one read a chunk)."""
+        offsets = index[:, 0]
+        twice = offsets[1:][offsets[1:] == offsets[:-1]]
+        if len(twice):
+            return f"the summary's chunk index lists the chunk at byte {int(twice[0])} twice"
+        if self._stats_chunks is not None and self._stats_chunks != len(index):
+            return (
+                f"the summary's chunk index lists {len(index)} chunks, its statistics count "
+                f"{self._stats_chunks}"
+            )
+        import struct
+
+        rows = {int(r[0]): (int(r[1]), int(r[4])) for r in index}
+        end = min(self._data_end or self.size, self.size)
+        pos = len(_MAGIC)
+        while pos + _RECORD_HEADER <= end:
+            f.seek(pos)
+            opcode, length = struct.unpack("<BQ", f.read(_RECORD_HEADER))
+            if opcode == _OPCODE_CHUNK:
+                if pos not in rows:
+                    return f"the summary's chunk index does not list the chunk at byte {pos}"
+                chunk_length, index_length = rows[pos]
+                pos += chunk_length + index_length
+            elif opcode == _OPCODE_DATA_END:
+                break
+            elif 0 < opcode <= _OPCODE_MAX and pos + _RECORD_HEADER + length <= end:
+                pos += _RECORD_HEADER + length
+            else:  # damage that cannot be framed: the index walk survives it, go on after it
+                later = offsets[offsets > pos]
+                if not len(later):
+                    break
+                pos = int(later[0])
+        return ""
 
     def __iter__(self) -> Iterator[ChunkData | DamagedChunk]:
         self.read_summary()
@@ -213,6 +300,7 @@ class ChunkWalk:
 
         info = WalkInfo()
         index = array.array("Q")
+        stats_chunks: int | None = None
         try:
             header = SeekingReader(f, record_size_limit=self.size).get_header()
             footer = next(records_at(-(FOOTER_SIZE + MAGIC_SIZE), io.SEEK_END))
@@ -223,12 +311,14 @@ class ChunkWalk:
                 if isinstance(r, rec.ChunkIndex):
                     length, start = r.chunk_length, r.message_start_time
                     index.extend((r.chunk_start_offset, length, start, r.message_end_time))
+                    index.append(r.message_index_length)
                 elif isinstance(r, rec.Schema):
                     info.schemas[r.id] = r
                 elif isinstance(r, rec.Channel):
                     info.channels[r.id] = r
                 elif isinstance(r, rec.Statistics):
                     info.message_counts = dict(r.channel_message_counts)
+                    stats_chunks = r.chunk_count
                     if r.message_count:
                         info.origin_ns = r.message_start_time
                 elif isinstance(r, rec.MetadataIndex):
@@ -249,7 +339,8 @@ class ChunkWalk:
         self.info.message_counts = info.message_counts
         if info.origin_ns is not None:
             self.info.origin_ns = info.origin_ns
-        return np.frombuffer(index, dtype=np.uint64).reshape(-1, 4).copy()
+        self._stats_chunks, self._data_end = stats_chunks, footer.summary_start
+        return np.frombuffer(index, dtype=np.uint64).reshape(-1, 5).copy()
 
     def _indexed(self, f: IO[bytes], index: np.ndarray) -> Iterator[ChunkData | DamagedChunk]:
         from mcap.data_stream import ReadDataStream
@@ -261,7 +352,7 @@ class ChunkWalk:
             info.origin_ns = int(index[:, 2].min())
         for number in range(1, len(index) + 1):
             # a row at a time: the whole index as Python ints would be ~220 B a chunk
-            offset, length, start_ns, end_ns = index[number - 1].tolist()
+            offset, length, start_ns, end_ns, _ = index[number - 1].tolist()
             span = ChunkSpan(number, start_ns, end_ns)
             try:
                 if not (_RECORD_HEADER < length <= CHUNK_SIZE_LIMIT):
@@ -357,13 +448,29 @@ class ChunkWalk:
         from mcap import records as rec
 
         out = list(records)
-        for r in out:
+        info = self.info
+        for r in out:  # the chunk's own records win over the summary's copies
             if isinstance(r, rec.Channel):
-                self.info.channels.setdefault(r.id, r)
+                known = info.channels.get(r.id)
+                if known is not None and known != r:
+                    _note(info, f"channel {r.id}", known.topic, r.topic)
+                info.channels[r.id] = r
             elif isinstance(r, rec.Schema):
-                self.info.schemas.setdefault(r.id, r)
+                known = info.schemas.get(r.id)
+                if known is not None and known != r:
+                    _note(info, f"schema {r.id}", known.name, r.name)
+                info.schemas[r.id] = r
         self.info.chunks += 1
         return ChunkData(span, out)
+
+
+def _note(info: WalkInfo, what: str, summary: str, data: str) -> None:
+    text = (
+        f"the summary's {what} ({summary}) disagrees with the data section's ({data}): "
+        "the data section's is used"
+    )
+    if text not in info.notes:
+        info.notes.append(text)
 
 
 class _Records:

@@ -74,6 +74,7 @@ class RecordingReport:
     decode_errors: int = 0
     damaged: list[DamagedSpan] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # what the reader overruled or left out
 
     @property
     def state(self) -> str:
@@ -232,7 +233,20 @@ def inspect_recording(path: str | Path) -> RecordingReport:
         decode_errors=stream.decode_errors,
         damaged=damaged,
         warnings=list(stream.warnings),
+        notes=_notes(stream),
     )
+
+
+def _notes(stream: RecordingStream) -> list[str]:
+    """The index, summary, schema and time-stamp problems the reader worked around."""
+    info = stream.info
+    notes = [f"{info.index_note}; every chunk read from the data section"] * bool(info.index_note)
+    notes += info.notes + list(stream.schema_mismatch.values())
+    notes += [
+        f"{topic}: {n} sample{'s' if n > 1 else ''} stamped far from the neighbours dropped"
+        for topic, n in stream.bad_times.items()
+    ]
+    return notes
 
 
 def _undecodable(stream: RecordingStream, origin: int) -> list[DamagedSpan]:

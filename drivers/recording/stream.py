@@ -32,6 +32,7 @@ __all__ = [
     "DecodedChunk",
     "RecordingStream",
     "TimeStep",
+    "check_format",
     "decoded_topics_expected",
     "join_blocks",
     "require_tracksense",
@@ -188,6 +189,10 @@ class RecordingStream:
         self.undecodable: list[tuple[int, int, int]] = []  # (chunk, start_ns, end_ns)
         self.foreign_encoding = ""  # message encoding of non-protobuf channels (a ROS 2 bag)
         self._max_t: dict[str, int] = {}
+        self._notes_said = 0  # the walk's notes warned so far
+        self._channel_ok: dict[int, bool] = {}  # channel id -> its schema is the topic's
+        self.schema_mismatch: dict[str, str] = {}  # topic -> why its messages were skipped
+        self.bad_times: dict[str, int] = {}  # topic -> samples dropped for an absurd time
         self._dropping: dict[str, TimeStep | None] = {}  # the step a stream is still inside
         # field numbers from the schema: the protobuf runtime (its descriptor pool ~2.5 MiB)
         # is loaded only for the messages decoded with it (classifications, raw blocks)
@@ -205,7 +210,14 @@ class RecordingStream:
         return (t_ns - (self.info.origin_ns or 0)) / 1e9
 
     def __iter__(self) -> Iterator[DecodedChunk]:
+        info = self.walk.read_summary()
+        check_format(self.path, info)
+        if info.index_note:
+            self.warn(f"{self.path}: {info.index_note}; every chunk read from the data section")
         for item in self.walk:
+            while self._notes_said < len(info.notes):
+                self.warn(f"{self.path}: {info.notes[self._notes_said]}")
+                self._notes_said += 1
             if isinstance(item, DamagedChunk):
                 self._damaged(item.span.number, item.span.start_ns, item.span.end_ns, item.reason)
                 continue
@@ -239,8 +251,10 @@ class RecordingStream:
                     raise ValueError(f"message on unknown channel {r.channel_id}")
                 topic = channel.topic
                 seen.setdefault(topic, []).append(r.log_time)
-                if channel.message_encoding != topics.MESSAGE_ENCODING_PROTOBUF:
-                    self.foreign_encoding = channel.message_encoding
+                ok = self._channel_ok.get(r.channel_id)
+                if ok is None:
+                    ok = self._channel_ok[r.channel_id] = self._check_channel(channel)
+                if not ok:  # another encoding (a ROS 2 bag) or not the topic's schema
                     continue
                 if topic in skipped:  # raw blocks nobody asked for: counted, not decoded
                     continue
@@ -256,6 +270,7 @@ class RecordingStream:
             self.first_ns[topic] = min(self.first_ns.get(topic, times[0]), min(times))
             self.last_ns[topic] = max(self.last_ns.get(topic, times[0]), max(times))
         for topic, blocks in parts.items():
+            blocks = self._drop_absurd(topic, blocks, span.end_ns - span.start_ns)
             if self._runs_on(topic, blocks):  # as nearly always: nothing to join or drop
                 out.pieces[topic] = blocks
                 continue
@@ -263,6 +278,71 @@ class RecordingStream:
             if kept is not None:
                 out.pieces[topic] = [kept]
         return out
+
+    def _check_channel(self, channel: Any) -> bool:
+        """Whether ``channel``'s messages are decoded: protobuf, by the schema tracksense
+        writes for its topic. A topic of ours declared otherwise is skipped with a warning
+        naming the schema found and the one expected (a ROS 2 bag's are foreign, said apart)."""
+        encoding = channel.message_encoding
+        expected = topics.TOPIC_SCHEMAS.get(channel.topic)
+        schema = self.info.schemas.get(channel.schema_id)
+        name = schema.name if schema is not None else "none"
+        if encoding == topics.MESSAGE_ENCODING_PROTOBUF and expected in (None, name):
+            return True
+        if expected is None or encoding == topics.MESSAGE_ENCODING_CDR:
+            self.foreign_encoding = encoding
+            return False
+        why = (
+            f"channel {channel.topic} declares schema {name} ({encoding[:20] or 'no'} encoding), "
+            f"tracksense writes {expected} (protobuf) there; its messages are not decoded"
+        )
+        self.schema_mismatch[channel.topic] = why
+        self.warn(f"{self.path}: {why}")
+        return False
+
+    def _drop_absurd(self, topic: str, blocks: list[Block], chunk_ns: int) -> list[Block]:
+        """``blocks`` without the samples whose time lies far from their neighbours (one
+        sample stamped INT64_MAX or years ahead), each counted in one warning a chunk.
+
+        Far: ahead of the sample after it by more than ``reach``, the chunk's message time
+        range plus the stream's span in the chunk (a real backwards step goes back to
+        before the sample preceding it, a real gap is not followed by earlier samples);
+        the chunk's last sample, which has no successor here, when its step from its
+        predecessor exceeds the same reach. Judged so, the bad sample never becomes the
+        running maximum that the samples after it would fall below.
+        """
+        t = blocks[0][0] if len(blocks) == 1 else np.concatenate([b[0] for b in blocks])
+        n = len(t)
+        if n < 3:
+            return blocks
+        first, before, last = int(t[0]), int(t[-2]), int(t[-1])
+        keep: np.ndarray | None = None
+        if last - before > chunk_ns + max(before - first, 0) * (n - 1) // (n - 2):
+            keep = np.ones(n, bool)
+            keep[-1] = False
+        if not (t[1:] > t[:-1]).all():  # the rare path: look for a spike among them
+            tf = t.astype(np.float64)  # no int64 overflow in the differences
+            steps = np.diff(tf)
+            ahead = steps[steps > 0]
+            reach = chunk_ns + (float(np.median(ahead)) * n if len(ahead) else 0.0)
+            prev = self._max_t.get(topic)
+            lo = np.concatenate(([-np.inf if prev is None else float(prev)], tf[:-1]))
+            hi = np.concatenate((tf[1:], [np.inf]))
+            spike = (tf - hi > reach) & (hi > lo)
+            if spike.any():
+                keep = ~spike if keep is None else keep & ~spike
+        if keep is None:
+            return blocks
+        bad = np.flatnonzero(~keep)
+        self.bad_times[topic] = self.bad_times.get(topic, 0) + len(bad)
+        at = int(t[bad[0]])
+        self.warn(
+            f"{self.path}: {topic}: {len(bad)} sample{'s' if len(bad) > 1 else ''} stamped "
+            f"far from {'their' if len(bad) > 1 else 'its'} neighbours (first at "
+            f"{self.seconds(at):.3f} s) dropped as bad time stamps"
+        )
+        t_all, cols = join_blocks(blocks)
+        return [(t_all[keep], {name: c[keep] for name, c in cols.items()})]
 
     def _runs_on(self, topic: str, blocks: list[Block]) -> bool:
         """Whether ``blocks`` run forward from what came before and no backwards step of
@@ -400,9 +480,35 @@ def with_origin(stream: RecordingStream) -> Iterator[tuple[int | None, DecodedCh
         yield origin, h
 
 
+def check_format(path: str | Path, info: WalkInfo) -> None:
+    """Refuse a recording whose ``format_version`` this reader does not know (a newer one)."""
+    version = info.metadata.get(topics.METADATA_RECORDING, {}).get(topics.META_FORMAT)
+    if version is None:
+        return
+    known = int(topics.FORMAT_VERSION)
+    try:
+        number = int(version) if version.isascii() and version.isdigit() else -1
+    except ValueError:
+        number = -1
+    if number > known:
+        raise RecordingError(
+            f"{path}: format_version {version[:20]} is newer than this reader knows "
+            f"({topics.FORMAT_VERSION}): read it with the tracksense that wrote it"
+        )
+    if number < 1:
+        raise RecordingError(
+            f"{path}: format_version {version[:20]!r} is no version this reader knows "
+            f"(it reads {topics.FORMAT_VERSION})"
+        )
+
+
 def require_tracksense(stream: RecordingStream, *, allow_unfinished: bool) -> None:
     """Refuse what the walk found unreadable, after the chunks were consumed."""
     info = stream.info
+    check_format(stream.path, info)  # metadata met in the data section of an unfinished file
+    for topic in topics.DECODED_TOPICS:
+        if topic in stream.schema_mismatch:
+            raise RecordingError(f"{stream.path}: {stream.schema_mismatch[topic]}")
     if info.error and not allow_unfinished:
         hint = "; 'tracksense inspect --recover' writes a finished copy" if info.chunks else ""
         raise RecordingError(f"{stream.path}: {info.error}{hint}")
