@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from tracksense.classifiers.kernels import EPSILON_BOUND, LOG_T_BOUND, NODE_FIELDS
+from tracksense.classifiers.kernels import CLASS_NODE, EPSILON_BOUND, LOG_T_BOUND, NODE_FIELDS
 from tracksense.errors import ModelError
 
 __all__ = [
@@ -88,9 +88,33 @@ def _kind_problem(
     if kind == "gbm":
         return forest_problem(arrays, n_classes, n_features)
     if kind == "bayesnet":
-        return bayesnet_problem(state, arrays)
+        return _missing(state, arrays, _BN_STATE, ()) or bayesnet_problem(state, arrays)
     if kind == "physics":
-        return physics_problem(params, arrays)
+        return _missing(state, arrays, _PHYSICS_STATE, _PHYSICS_ARRAYS) or physics_problem(
+            params, arrays
+        )
+    return None
+
+
+_BN_STATE = ("node_names", "parents", "support")
+_PHYSICS_STATE = ("hypotheses", "physics_columns")
+_PHYSICS_ARRAYS = ("owner", "log_prior", "emp_coef", "emp_var")
+
+
+def _missing(
+    state: Mapping[str, Any],
+    arrays: Mapping[str, np.ndarray],
+    keys: tuple[str, ...],
+    names: tuple[str, ...],
+) -> str | None:
+    """The first entry a kind's state needs that the file lacks (the state of another
+    kind, under an edited ``kind``)."""
+    for key in keys:
+        if key not in state:
+            return f"{STATE}: {key} is missing (not the state of this kind of model)"
+    for name in names:
+        if name not in arrays:
+            return f"{ARRAYS}: {name} is missing (not the arrays of this kind of model)"
     return None
 
 
@@ -296,7 +320,21 @@ def gate_problem(meta: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> s
 
 
 def bayesnet_problem(state: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> str | None:
-    """CPDs finite probabilities (each column summing to 1), bin edges ordered."""
+    """CPDs finite probabilities (each column summing to 1), bin edges ordered; a CPD
+    and bin edges for every node, parents among the nodes."""
+    nodes = [str(n) for n in state["node_names"]]
+    parents = state["parents"]
+    if not isinstance(parents, Mapping):
+        return f"{STATE}: parents must be an object"
+    for node in [CLASS_NODE, *nodes]:
+        if f"cpd::{node}" not in arrays:
+            return f"{ARRAYS}: cpd::{node} is missing"
+        unknown = [str(p) for p in parents.get(node, ()) if str(p) not in (CLASS_NODE, *nodes)]
+        if unknown:
+            return f"{STATE}: parents of {node!r} name unknown node(s) {', '.join(unknown)}"
+    for j in range(len(nodes)):
+        if f"edges::{j}" not in arrays:
+            return f"{ARRAYS}: edges::{j} is missing"
     for name, a in arrays.items():
         if name.startswith("cpd::"):
             if a.dtype.kind != "f" or not a.ndim:

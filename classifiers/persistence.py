@@ -404,7 +404,8 @@ class ModelFile:
     def check_state(self) -> None:
         """Refuse fitted state the kernels cannot run on (:mod:`.model_state`: T, trees,
         gate, filter parameters), one line naming the member, field and value; numpy only,
-        so ``inspect`` runs it too."""
+        so ``inspect`` runs it too; then the runtime model's answer to one window
+        (:func:`check_model_answers`), for the kinds it compiles without scikit-learn."""
         from tracksense.classifiers.model_state import check_model_state
 
         try:
@@ -413,6 +414,8 @@ class ModelFile:
             raise ModelError(f"{self.path}: malformed model state: {err!r}") from err
         except ModelError as err:
             raise ModelError(f"{self.path}: {err}") from err
+        if self.runtime() is not None:  # what replay runs, so inspect refuses what it would
+            check_model_answers(self._runtime, self.path)
 
     @property
     def kind(self) -> str:

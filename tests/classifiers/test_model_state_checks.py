@@ -170,6 +170,11 @@ GBM_CASES = {
         lambda m: m["params"].__setitem__("dwell_s", float("nan")),
         r"params.dwell_s .*nan",
     ),
+    "kind_physics": (
+        "manifest.json",
+        _set("kind", "physics"),
+        r"state.json: hypotheses is missing",
+    ),
     "gate_threshold": (
         "manifest.json",
         lambda m: m["gate"].__setitem__("threshold", -1.0),
@@ -251,3 +256,21 @@ def test_the_checks_import_neither_scikit_learn_nor_pgmpy(gbm_file) -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def _unknown_parent(st: dict) -> None:
+    st["parents"][st["node_names"][0]] = ["Terrain", "no_such_node"]
+
+
+def test_a_bayesnet_file_replay_would_refuse_is_refused_by_inspect(bn_file, tmp_path, capsys):
+    """The runtime model's answer is checked on opening: a class list edited in the
+    manifest (not covered by the digests) is refused by inspect as replay refuses it."""
+    short = _tamper(
+        bn_file,
+        tmp_path / "short.tsm",
+        "manifest.json",
+        lambda m: m.update(classes=m["classes"][:2]),
+    )
+    _assert_refused(short, r"probabilities for the 2 classes of its manifest", capsys)
+    parent = _tamper(bn_file, tmp_path / "parent.tsm", "state.json", _unknown_parent)
+    _assert_refused(parent, r"state.json: parents of .* unknown node\(s\) no_such_node", capsys)
