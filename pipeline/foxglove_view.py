@@ -106,7 +106,13 @@ def _estimates_schema() -> dict[str, Any]:
         "type": "object",
         "description": "the physics bank's physical estimates of the window under the "
         "filter's hypothesis posterior (absent for other classifiers)",
-        "properties": {**values, "p_rigid": _NUM, "hypothesis": {"type": "string"}},
+        "properties": {
+            **values,
+            "p_rigid": _NUM,
+            "hypothesis": {"type": "string"},
+            # mu_r measured in the window, or the hypotheses' prediction where it was not
+            "mu_r_source": {"type": "string", "enum": ["measured", "model"]},
+        },
     }
 
 

@@ -260,4 +260,5 @@ def test_features_channel_carries_the_physics_estimates(physics_case, vehicle):
     assert len(feats) == len(valid) >= 3
     for t, f in feats:
         assert f["estimates"] == pytest.approx(valid[t].estimates)
+        assert set(f["estimates"]) <= declared  # mu_r_source too: every field declared
         assert f["estimates"]["mu_r"] is not None and f["estimates"]["mu_r_sigma"] > 0
