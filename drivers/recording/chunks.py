@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import array
 import io
+import os
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -252,9 +253,9 @@ class ChunkWalk:
         rows = {int(r[0]): (int(r[1]), int(r[4])) for r in index}
         end = min(self._data_end or self.size, self.size)
         pos = len(_MAGIC)
+        fd = f.fileno()  # pread: nine bytes a record, not a buffer refill each
         while pos + _RECORD_HEADER <= end:
-            f.seek(pos)
-            opcode, length = struct.unpack("<BQ", f.read(_RECORD_HEADER))
+            opcode, length = struct.unpack("<BQ", os.pread(fd, _RECORD_HEADER, pos))
             if opcode == _OPCODE_CHUNK:
                 if pos not in rows:
                     return f"the summary's chunk index does not list the chunk at byte {pos}"

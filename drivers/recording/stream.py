@@ -270,11 +270,12 @@ class RecordingStream:
             self.first_ns[topic] = min(self.first_ns.get(topic, times[0]), min(times))
             self.last_ns[topic] = max(self.last_ns.get(topic, times[0]), max(times))
         for topic, blocks in parts.items():
-            blocks = self._drop_absurd(topic, blocks, span.end_ns - span.start_ns)
+            chunk_ns = span.end_ns - span.start_ns
+            blocks = self._drop_last_absurd(topic, blocks, chunk_ns)
             if self._runs_on(topic, blocks):  # as nearly always: nothing to join or drop
                 out.pieces[topic] = blocks
                 continue
-            kept = self._forward(topic, *join_blocks(blocks))
+            kept = self._forward(topic, *self._drop_spikes(topic, *join_blocks(blocks), chunk_ns))
             if kept is not None:
                 out.pieces[topic] = [kept]
         return out
@@ -300,49 +301,61 @@ class RecordingStream:
         self.warn(f"{self.path}: {why}")
         return False
 
-    def _drop_absurd(self, topic: str, blocks: list[Block], chunk_ns: int) -> list[Block]:
-        """``blocks`` without the samples whose time lies far from their neighbours (one
-        sample stamped INT64_MAX or years ahead), each counted in one warning a chunk.
+    def _drop_last_absurd(self, topic: str, blocks: list[Block], chunk_ns: int) -> list[Block]:
+        """``blocks`` without their last sample when its step from the one before exceeds
+        the reach of :meth:`_drop_spikes` (it has no successor in the chunk to judge it by).
 
-        Far: ahead of the sample after it by more than ``reach``, the chunk's message time
-        range plus the stream's span in the chunk (a real backwards step goes back to
-        before the sample preceding it, a real gap is not followed by earlier samples);
-        the chunk's last sample, which has no successor here, when its step from its
-        predecessor exceeds the same reach. Judged so, the bad sample never becomes the
-        running maximum that the samples after it would fall below.
+        Checked on every chunk in O(1), before the running maximum could take it.
         """
-        t = blocks[0][0] if len(blocks) == 1 else np.concatenate([b[0] for b in blocks])
-        n = len(t)
-        if n < 3:
+        n = sum(len(b[0]) for b in blocks)
+        tail = blocks[-1][0]
+        if n < 3 or len(tail) < 2:
             return blocks
-        first, before, last = int(t[0]), int(t[-2]), int(t[-1])
-        keep: np.ndarray | None = None
-        if last - before > chunk_ns + max(before - first, 0) * (n - 1) // (n - 2):
-            keep = np.ones(n, bool)
-            keep[-1] = False
-        if not (t[1:] > t[:-1]).all():  # the rare path: look for a spike among them
-            tf = t.astype(np.float64)  # no int64 overflow in the differences
-            steps = np.diff(tf)
-            ahead = steps[steps > 0]
-            reach = chunk_ns + (float(np.median(ahead)) * n if len(ahead) else 0.0)
-            prev = self._max_t.get(topic)
-            lo = np.concatenate(([-np.inf if prev is None else float(prev)], tf[:-1]))
-            hi = np.concatenate((tf[1:], [np.inf]))
-            spike = (tf - hi > reach) & (hi > lo)
-            if spike.any():
-                keep = ~spike if keep is None else keep & ~spike
-        if keep is None:
+        first, before, last = int(blocks[0][0][0]), int(tail[-2]), int(tail[-1])
+        # the sample period, from the step before (or the mean, if that step was the spike)
+        period = max(before - int(tail[-3]) if len(tail) > 2 else 0, (before - first) // (n - 2))
+        if last - before <= chunk_ns + period * n:
             return blocks
+        keep = np.ones(n, bool)
+        keep[-1] = False
+        return [self._without(topic, *join_blocks(blocks), keep)]
+
+    def _drop_spikes(
+        self, topic: str, t: np.ndarray, cols: dict[str, np.ndarray], chunk_ns: int
+    ) -> Block:
+        """``t`` and ``cols`` without the samples whose time lies far ahead of their
+        neighbours (one sample stamped INT64_MAX or years ahead), counted in one warning.
+
+        Far: ahead of the sample after it by more than ``reach`` (the chunk's message time
+        range plus the stream's nominal span in the chunk) while that sample still follows
+        the one before (a real backwards step goes back to before its predecessor; a real
+        gap is not followed by earlier samples). So judged, the bad sample never becomes the
+        running maximum that every later sample would fall below.
+        """
+        if len(t) < 2:
+            return t, cols
+        tf = t.astype(np.float64)  # no int64 overflow in the differences
+        steps = np.diff(tf)
+        ahead = steps[steps > 0]
+        reach = chunk_ns + (float(np.median(ahead)) * len(t) if len(ahead) else 0.0)
+        prev = self._max_t.get(topic)
+        lo = np.concatenate(([-np.inf if prev is None else float(prev)], tf[:-1]))
+        hi = np.concatenate((tf[1:], [np.inf]))
+        spike = (tf - hi > reach) & (hi > lo)
+        return self._without(topic, t, cols, ~spike) if spike.any() else (t, cols)
+
+    def _without(
+        self, topic: str, t: np.ndarray, cols: dict[str, np.ndarray], keep: np.ndarray
+    ) -> Block:
         bad = np.flatnonzero(~keep)
         self.bad_times[topic] = self.bad_times.get(topic, 0) + len(bad)
-        at = int(t[bad[0]])
+        one = len(bad) == 1
         self.warn(
-            f"{self.path}: {topic}: {len(bad)} sample{'s' if len(bad) > 1 else ''} stamped "
-            f"far from {'their' if len(bad) > 1 else 'its'} neighbours (first at "
-            f"{self.seconds(at):.3f} s) dropped as bad time stamps"
+            f"{self.path}: {topic}: {len(bad)} sample{'' if one else 's'} stamped far from "
+            f"{'its' if one else 'their'} neighbours (first at "
+            f"{self.seconds(int(t[bad[0]])):.3f} s) dropped as bad time stamps"
         )
-        t_all, cols = join_blocks(blocks)
-        return [(t_all[keep], {name: c[keep] for name, c in cols.items()})]
+        return t[keep], {name: c[keep] for name, c in cols.items()}
 
     def _runs_on(self, topic: str, blocks: list[Block]) -> bool:
         """Whether ``blocks`` run forward from what came before and no backwards step of

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from mcap import records as rec
 from recording_factory import (
     HALF_S,
@@ -190,11 +192,11 @@ def test_lz4_chunks_still_read(tmp_path: Path, vehicle):
     assert len(read_recording(path).imu) == IMU_N
 
 
-def _imu_with_times(path: Path, vehicle, edit) -> None:
+def _imu_with_times(path: Path, vehicle, edit, blocks: int = 40) -> None:
     """twenty_chunks' layout, block ``b``'s IMU times passed through ``edit(b, t)``."""
     rng = np.random.default_rng(0)
     with RecordingWriter(path, vehicle=vehicle, label="sand") as w:
-        for b in range(40):
+        for b in range(blocks):
             start = T0 + b * HALF_S
             ti = edit(b, start + np.arange(IMU_N) * 2_500_000)
             acc = rng.normal(size=(IMU_N, 3)) + np.array([0, 0, 9.81])
@@ -322,3 +324,31 @@ def test_unknown_format_version_is_refused(tmp_path: Path, vehicle, version: str
         read_recording(path)
     with pytest.raises(RecordingError, match="format_version"):
         inspect_recording(path)
+
+
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    block=st.integers(0, 7),
+    sample=st.integers(0, IMU_N - 1),
+    ahead_s=st.one_of(st.floats(100.0, 1e9), st.just(None)),
+)
+def test_property_one_absurd_time_anywhere_costs_that_sample(
+    tmp_path: Path, vehicle, block: int, sample: int, ahead_s: float | None
+):
+    """Any one IMU sample of an 8-block file stamped 100 s to INT64_MAX ahead (the first
+    of a block, its message's log time, included): every other sample is read."""
+
+    def edit(b: int, t: np.ndarray) -> np.ndarray:
+        if b == block:
+            t = t.copy()
+            t[sample] = np.iinfo(np.int64).max if ahead_s is None else t[sample] + ahead_s * 1e9
+        return t
+
+    path = tmp_path / f"far_{block}_{sample}.mcap"
+    _imu_with_times(path, vehicle, edit, blocks=8)
+    r = read_recording(path)
+    assert len(r.imu) == 8 * IMU_N - 1, r.warnings
+    assert np.all(np.diff(r.imu["t"].to_numpy()) > 0) and r.imu["t"].max() < 5
+    assert any("1 sample stamped far" in w for w in r.warnings), r.warnings
