@@ -18,6 +18,7 @@ import numpy as np
 
 from tracksense.classifiers.manifest import MAX_MEMBERS
 from tracksense.errors import ModelError
+from tracksense.inputs import regular_file
 
 __all__ = [
     "MANIFEST",
@@ -77,9 +78,7 @@ class CappedZipFile(zipfile.ZipFile):
 
 def open_archive(path: str | Path) -> CappedZipFile:
     """A model file as a size-capped zip archive (ModelError, one line, when it is not one)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ModelError(f"{path}: no such model file")
+    path = regular_file(path, "model file", ModelError)  # a FIFO or folder named, no hang
     if not zipfile.is_zipfile(path):
         raise ModelError(f"{path}: not a tracksense model file (not a zip archive)")
     try:

@@ -32,6 +32,7 @@ controller cycle is NaN in that cycle, never a held value.
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -93,9 +94,14 @@ def load_dbc(path: str | Path) -> Database:
     """Load a DBC file with cantools; ConfigError (one line) when it is missing or malformed."""
     try:
         return cantools.database.load_file(str(path), database_format="dbc")
-    except (OSError, cantools.database.UnsupportedDatabaseFormatError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ConfigError(f"{path}: cannot load DBC: {first}") from err
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot load DBC: {err.strerror or err}") from err
+    except cantools.database.UnsupportedDatabaseFormatError as err:
+        # cantools quotes the offending line: only where it is, never the file's content
+        # (a can.dbc pointing at /etc/passwd must not print it)
+        at = re.search(r"line \d+, column \d+", str(err))
+        where = f" (invalid syntax at {at.group(0)})" if at else ""
+        raise ConfigError(f"{path}: not a DBC file{where}") from err
 
 
 def _where(config: VehicleConfig) -> str:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import stat
 from collections.abc import Sequence
 from pathlib import Path
 from urllib.parse import urlsplit
@@ -60,8 +59,10 @@ _SCHEDULER_SCHEMES = ("tcp", "tls", "inproc", "ucx", "ws", "wss")
 
 
 def _number(text: str) -> float:
+    from tracksense.inputs import plain_float
+
     try:
-        value = float(text)
+        value = plain_float(text)  # ASCII notation: not float()'s 2_0 (20) or fullwidth digits
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
     if not math.isfinite(value):
@@ -70,8 +71,10 @@ def _number(text: str) -> float:
 
 
 def _integer(text: str) -> int:
+    from tracksense.inputs import plain_int
+
     try:
-        return int(text)
+        return plain_int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
 
@@ -290,32 +293,14 @@ def check_output(
         )
 
 
-_KINDS = (
-    (stat.S_ISDIR, "a folder"),
-    (stat.S_ISFIFO, "a FIFO (named pipe)"),
-    (stat.S_ISSOCK, "a socket"),
-    (stat.S_ISCHR, "a character device"),
-    (stat.S_ISBLK, "a block device"),
-)
-
-
 def input_file(path: str | Path, what: str = "file", error: type[Exception] | None = None) -> Path:
     """``path`` as a regular file to read, or TracksenseError naming what it is instead
     (missing, a folder, a FIFO, a device): checked with stat, before any open that could
     block on a pipe nobody writes."""
     from tracksense.errors import TracksenseError
+    from tracksense.inputs import regular_file
 
-    fail = error or TracksenseError
-    try:
-        mode = os.stat(path).st_mode
-    except FileNotFoundError:
-        raise fail(f"{path}: no such {what}") from None
-    except OSError as err:
-        raise fail(f"{path}: cannot read the {what}: {err.strerror}") from None
-    if not stat.S_ISREG(mode):
-        kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
-        raise fail(f"{path}: {kind}, not a {what}")
-    return Path(path)
+    return regular_file(path, what, error or TracksenseError)
 
 
 def check_report_inputs(

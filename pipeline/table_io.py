@@ -111,10 +111,9 @@ def read_table(path: str | Path) -> pd.DataFrame:
     import pandas as pd
 
     from tracksense.features.table import attach_settings, read_table_settings
+    from tracksense.inputs import regular_file
 
-    p = Path(path)
-    if not p.is_file():
-        raise TracksenseError(f"{p}: no such feature table")
+    p = regular_file(path, "feature table", TracksenseError)  # a FIFO or folder named, no hang
     try:
         if p.suffix.lower() == ".csv":
             text = ("recording", "label", "maneuver", "invalid_reason", "nan_reasons")

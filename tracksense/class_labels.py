@@ -12,12 +12,17 @@ UNKNOWN_LABEL = "unknown"
 def label_problem(label: str) -> str | None:
     """Why ``label`` cannot name a terrain class (the end of a one-line error), or None.
 
-    Refused: a blank label (it prints as nothing; an empty one marks an unlabelled window)
+    Refused: a blank label (it prints as nothing; an empty one marks an unlabelled window),
+    one holding a control character (a newline, NUL: it breaks the line it is printed on)
     and :data:`UNKNOWN_LABEL` in any case (the JSON lines, the Foxglove panel and the
     report could not tell that class from the answer for a window not classified).
     """
+    from tracksense.inputs import control_character
+
     if not label.strip():
         return "is blank: a class needs a name (an empty label marks an unlabelled window)"
+    if (ch := control_character(label)) is not None:
+        return f"holds the control character {ch}: a class name is printed on one line"
     if label.strip().casefold() == UNKNOWN_LABEL:
         return (
             f"is the answer {UNKNOWN_LABEL!r} live, replay and evaluate give a window they do "

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from tracksense.errors import ConfigError
+from tracksense.inputs import control_character, regular_file
 from tracksense.plausibility import check_vehicle_plausibility
 
 __all__ = [
@@ -331,9 +332,9 @@ class VehicleConfig:
         if not candidate.is_absolute() and self.source:
             local = Path(self.source).parent / candidate
             if local.exists():
-                return local
+                return regular_file(local, "DBC file", ConfigError)  # a FIFO would block
         if candidate.exists():
-            return candidate
+            return regular_file(candidate, "DBC file", ConfigError)  # a FIFO would block
         bundled = resources.files("tracksense.drivers") / "dbc" / self.can.dbc
         if bundled.is_file():
             return Path(str(bundled))
@@ -374,6 +375,7 @@ def load_vehicle_config(source: str | Path | None = None) -> VehicleConfig:
 
 def _read_config_text(path: Path) -> str:
     """The UTF-8 text of a vehicle file (TOML is UTF-8 by its specification)."""
+    regular_file(path, "vehicle config", ConfigError)  # a FIFO would block the read
     try:
         if path.stat().st_size > MAX_CONFIG_BYTES:
             raise ConfigError(
@@ -417,6 +419,7 @@ def parse_vehicle_config(
 
         logging.getLogger("tracksense.config").warning("%s (taken as written)", err)
     _check_window_lengths(config, where)
+    _check_text(config, where)
     _check_fundamental_band(config, where)
     _check_statistics_bands(config, where)
     _check_ros(config, where)
@@ -426,6 +429,13 @@ def parse_vehicle_config(
                 f"{where}: can.signals.{role}: unknown role (known: {', '.join(CAN_ROLES)})"
             )
     return config
+
+
+def _check_text(config: VehicleConfig, where: str) -> None:
+    """The vehicle's name, printed by inspect, the reports and the tables' metadata on one
+    line: no control character (a newline, NUL)."""
+    if (ch := control_character(config.vehicle.name)) is not None:
+        raise ConfigError(f"{where}: vehicle.name: holds the control character {ch}")
 
 
 def _check_ros(config: VehicleConfig, where: str) -> None:
@@ -445,7 +455,9 @@ def _check_ros(config: VehicleConfig, where: str) -> None:
 
 
 def _check_fundamental_band(config: VehicleConfig, where: str) -> None:
-    """``features.fundamental_band_hz``: ordered, and not wholly above the nominal IMU Nyquist."""
+    """``features.fundamental_band_hz``: ordered, and below the nominal IMU Nyquist (as the
+    statistics bands: its upper edge too, else the band reads frequencies the IMU never
+    sampled)."""
     lo, hi = config.features.fundamental_band_hz
     key = "features.fundamental_band_hz"
     if not 0 <= lo < hi:
@@ -455,6 +467,13 @@ def _check_fundamental_band(config: VehicleConfig, where: str) -> None:
         raise ConfigError(
             f"{where}: {key} = [{lo:g}, {hi:g}]: lies above the IMU Nyquist frequency "
             f"{nyquist:g} Hz (sensors.imu_rate_hz = {config.sensors.imu_rate_hz:g})"
+        )
+    # the same test as features.band_limit.band_reaches_nyquist, at the nominal rate
+    if 2.0 * hi * (1.0 + BAND_EDGE_TOL) >= config.sensors.imu_rate_hz:
+        raise ConfigError(
+            f"{where}: {key} = [{lo:g}, {hi:g}]: its upper edge must lie below the IMU "
+            f"Nyquist frequency {nyquist:g} Hz (sensors.imu_rate_hz = "
+            f"{config.sensors.imu_rate_hz:g}) by more than {BAND_EDGE_TOL:.1%}"
         )
 
 

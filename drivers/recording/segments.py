@@ -40,6 +40,7 @@ from typing import Any, Protocol
 
 from tracksense.class_labels import label_problem
 from tracksense.errors import TracksenseError
+from tracksense.inputs import plain_float, regular_file
 
 __all__ = [
     "GAP_LABEL",
@@ -85,6 +86,7 @@ class LabelSink(Protocol):
 
 
 def _text(path: Path) -> str:
+    regular_file(path, "segments file", SegmentsError)  # a FIFO would block the read
     try:
         size = path.stat().st_size
         if size > MAX_BYTES:
@@ -109,7 +111,7 @@ def _text(path: Path) -> str:
 
 def _time(path: Path, line: int, name: str, text: str) -> float:
     try:
-        value = float(text)
+        value = plain_float(text)  # not float()'s 1_0 (10) or non-ASCII digits
     except ValueError:
         raise SegmentsError(
             f"{path}: line {line}: {name} {text.strip()[:20]!r} is not a number"
@@ -149,7 +151,7 @@ def read_segments(path: str | Path) -> list[Segment]:
             line = reader.line_num
             if not any(c.strip() for c in row):
                 continue  # blank line
-            if len(row) <= max(at.values()):
+            if len(row) != len(names):  # too few, or one more than the header names
                 raise SegmentsError(f"{p}: line {line}: {len(row)} fields, expected {len(names)}")
             a = _time(p, line, "t_start", row[at["t_start"]])
             b = _time(p, line, "t_end", row[at["t_end"]])

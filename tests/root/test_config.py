@@ -90,7 +90,7 @@ def test_missing_required_key():
 def test_not_toml_and_missing_file(tmp_path: Path):
     with pytest.raises(ConfigError, match="not valid TOML"):
         parse_vehicle_config("[vehicle\nname=", "v.toml")
-    with pytest.raises(ConfigError, match="cannot read"):
+    with pytest.raises(ConfigError, match="no such vehicle config"):
         load_vehicle_config(tmp_path / "absent.toml")
     with pytest.raises(ConfigError, match="no vehicle config"):
         load_vehicle_config("no-such-vehicle")
