@@ -58,18 +58,17 @@ def test_labels_and_names_without_control_characters():
     assert label_problem("gravel") is None
     with pytest.raises(ConfigError, match=r"vehicle.name: holds the control character '\\n'"):
         parse_vehicle_config(MAXXII.replace('name = "maXXII"', 'name = "ma\\nXXII"'))
-    with pytest.raises(ConfigError, match="vehicle.name"):
+    with pytest.raises(ConfigError, match=r"vehicle\.name"):
         parse_vehicle_config(MAXXII.replace('name = "maXXII"', 'name = "ma\\u0000XXII"'))
 
 
 def test_fundamental_band_above_nyquist_refused():
-    text = MAXXII.replace(
-        "fundamental_band_hz = [5.0, 15.0]", "fundamental_band_hz = [5.0, 1500.0]"
-    )
+    band = "fundamental_band_hz = [5.0, 15.0]"
+    text = MAXXII.replace(band, "fundamental_band_hz = [5.0, 1500.0]")
     assert text != MAXXII
-    with pytest.raises(ConfigError, match="fundamental_band_hz.*Nyquist frequency 200 Hz"):
+    with pytest.raises(ConfigError, match=r"fundamental_band_hz.*Nyquist frequency 200 Hz"):
         parse_vehicle_config(text)
-    ok = MAXXII.replace("fundamental_band_hz = [5.0, 15.0]", "fundamental_band_hz = [5.0, 150.0]")
+    ok = MAXXII.replace(band, "fundamental_band_hz = [5.0, 150.0]")
     assert parse_vehicle_config(ok).features.fundamental_band_hz == (5.0, 150.0)
 
 
