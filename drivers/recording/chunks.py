@@ -367,6 +367,7 @@ class ChunkWalk:
                 body = io.BytesIO(raw)  # shares the bytes read: no copy of the chunk
                 body.seek(_RECORD_HEADER)
                 chunk = Chunk.read(ReadDataStream(body))
+                del raw, body  # the compressed bytes once, not twice, beside the inflated
                 records = _records_of_chunk(chunk, self._decompressor())
             except Exception as err:  # any failure of one chunk is its damage
                 damaged = DamagedChunk(span, _reason(err))

@@ -224,8 +224,28 @@ class RecordingStream:
             decoded = self._decode(item)
             if decoded is not None:
                 yield decoded
+        self._check_counts()
         if len(self.warnings) > MAX_WARNINGS:
             self.on_warning(f"{self.path}: {len(self.warnings) - MAX_WARNINGS} more warnings")
+
+    def _check_counts(self) -> None:
+        """Say where the chunks of an intact, indexed file hold other message counts than
+        the summary's statistics (a summary that lies about what the data holds)."""
+        info = self.info
+        if not info.indexed or not info.message_counts or info.damaged or self.decode_errors:
+            return
+        expected: dict[str, int] = {}
+        for cid, n in info.message_counts.items():
+            channel = info.channels.get(cid)
+            if channel is not None:
+                expected[channel.topic] = expected.get(channel.topic, 0) + n
+        for topic, n in sorted(expected.items()):
+            found = self.counts.get(topic, 0)
+            if found != n:
+                self.warn(
+                    f"{self.path}: the summary's statistics count {n} messages on {topic}, "
+                    f"the chunks hold {found}"
+                )
 
     def _damaged(self, number: int, start_ns: int, end_ns: int, reason: str) -> None:
         self.warn(

@@ -352,3 +352,32 @@ def test_property_one_absurd_time_anywhere_costs_that_sample(
     assert len(r.imu) == 8 * IMU_N - 1, r.warnings
     assert np.all(np.diff(r.imu["t"].to_numpy()) > 0) and r.imu["t"].max() < 5
     assert any("1 sample stamped far" in w for w in r.warnings), r.warnings
+
+
+def test_statistics_message_counts_checked_against_the_chunks(tmp_path: Path, base: Path):
+    """Statistics that claim one /imu message more than the (intact) chunks hold: said."""
+    with open(base, "rb") as f:
+        from mcap.reader import make_reader
+
+        summary = make_reader(f).get_summary()
+    imu = next(c.id for c in summary.channels.values() if c.topic == topics.TOPIC_IMU)
+
+    def edit(records: list) -> list:
+        out = []
+        for r in records:
+            if isinstance(r, rec.Statistics):
+                counts = dict(r.channel_message_counts)
+                counts[imu] += 1
+                r = dataclasses.replace(r, channel_message_counts=counts)
+            out.append(r)
+        return out
+
+    path = tmp_path / "counts.mcap"
+    rewrite_summary(base, path, edit)
+    r = read_recording(path)
+    assert len(r.imu) == ALL_IMU
+    said = [w for w in r.warnings if "statistics count" in w]
+    assert said == [
+        f"{path}: the summary's statistics count 41 messages on /imu, the chunks hold 40"
+    ]
+    assert not any("statistics count" in w for w in read_recording(base).warnings)
