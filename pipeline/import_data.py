@@ -543,5 +543,6 @@ def _run_csv(args: argparse.Namespace) -> int:
         vehicle=args.vehicle or DEFAULT_VEHICLE,
         out_dir=_checked(output_dir, args.output),
         quiet=args.quiet,
+        overwrite=getattr(args, "overwrite", False),
     )
     return run_import_csv(csv_args)
