@@ -381,3 +381,27 @@ def test_statistics_message_counts_checked_against_the_chunks(tmp_path: Path, ba
         f"{path}: the summary's statistics count 41 messages on /imu, the chunks hold 40"
     ]
     assert not any("statistics count" in w for w in read_recording(base).warnings)
+
+
+def test_lz4_chunk_inflating_past_its_stated_size_is_damage(tmp_path: Path, vehicle):
+    """An lz4 chunk whose uncompressed size field says half of what its frame holds: the
+    inflation stops at the stated size (the library's own call would go on), chunk skipped."""
+    import struct
+
+    path = tmp_path / "lz4.mcap"
+    rng = np.random.default_rng(2)
+    with RecordingWriter(path, vehicle=vehicle, compression="lz4") as w:
+        for b in range(4):
+            t = T0 + b * 2 * HALF_S + np.arange(IMU_N) * 2_500_000
+            acc = rng.normal(size=(IMU_N, 3))
+            w.write_imu_block(ImuBlock(t_ns=t, acc=acc, gyro=acc))
+    offsets = chunk_offsets(path)
+    assert len(offsets) == 4
+    data = bytearray(path.read_bytes())
+    at = offsets[1][0] + 9 + 16  # opcode, length, start and end times: the size field
+    (size,) = struct.unpack_from("<Q", data, at)
+    struct.pack_into("<Q", data, at, size // 2)
+    path.write_bytes(bytes(data))
+    r = read_recording(path)
+    assert len(r.imu) == 3 * IMU_N
+    assert any("chunk 2 damaged" in w and "lz4 data inflates past" in w for w in r.warnings)
