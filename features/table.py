@@ -13,7 +13,7 @@ import hashlib
 import json
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -311,6 +311,10 @@ class TableSettings:
         Upper edges [Hz] of the bands the IMU and current statistics were taken in
         (:meth:`~tracksense.config.VehicleConfig.statistics_hz`): live must take them in
         the same bands. None: a table extracted before they were (over all samples).
+    vehicle_toml : str
+        The TOML text of the vehicle config (its digest is ``config_digest``) when every
+        recording was extracted with the same one; "" when they differ, or in a table
+        written before it was carried. ``train``/``evaluate`` take the vehicle from it.
     """
 
     window_s: float
@@ -321,6 +325,7 @@ class TableSettings:
     version: str = ""
     imu_statistics_hz: float | None = None
     current_statistics_hz: float | None = None
+    vehicle_toml: str = field(default="", compare=False, repr=False)
 
     @classmethod
     def of_extraction(
@@ -339,6 +344,7 @@ class TableSettings:
             version=__version__,
             imu_statistics_hz=imu_hz,
             current_statistics_hz=current_hz,
+            vehicle_toml=str(getattr(config, "toml_text", "")),
         )
 
     @classmethod
@@ -356,6 +362,7 @@ class TableSettings:
                 version=str(data.get("version", "")),
                 imu_statistics_hz=_band(data.get("imu_statistics_hz")),
                 current_statistics_hz=_band(data.get("current_statistics_hz")),
+                vehicle_toml=data.get("vehicle_toml", ""),
             )
         except (KeyError, TypeError, ValueError) as err:
             raise FeatureError(f"{where}: malformed tracksense settings: {err}") from err
@@ -369,6 +376,8 @@ class TableSettings:
             raise FeatureError(f"{where}: settings hop_s must be > 0, not {out.hop_s}")
         if out.context_windows < 0:
             raise FeatureError(f"{where}: settings context_windows must be >= 0")
+        if not isinstance(out.vehicle_toml, str):
+            raise FeatureError(f"{where}: settings vehicle_toml must be TOML text")
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -417,8 +426,10 @@ def merge_settings(
                 f"{_band_text(first)}, {b} {_band_text(s)}; pass one vehicle config (--config)"
             )
 
-    def joined(field: str) -> str:
-        return ", ".join(dict.fromkeys(str(getattr(s, field)) for s in known))
+    def joined(key: str) -> str:
+        return ", ".join(dict.fromkeys(str(getattr(s, key)) for s in known))
+
+    tomls = {s.vehicle_toml for s in known}
 
     return TableSettings(
         **first.windowing(),  # type: ignore[arg-type]
@@ -427,6 +438,7 @@ def merge_settings(
         version=first.version,
         imu_statistics_hz=first.imu_statistics_hz,
         current_statistics_hz=first.current_statistics_hz,
+        vehicle_toml=first.vehicle_toml if len(tomls) == 1 else "",
     )
 
 

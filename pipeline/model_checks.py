@@ -24,6 +24,7 @@ __all__ = [
     "check_statistics",
     "check_windowing",
     "model_features",
+    "table_config",
     "table_vehicle",
     "trained_vehicles",
     "training_vehicle",
@@ -161,6 +162,18 @@ def table_vehicle(settings: dict[str, Any] | None) -> tuple[list[str], list[str]
     return split("vehicle"), split("config_digest")
 
 
+def table_config(settings: dict[str, Any] | None) -> Any:
+    """The vehicle config whose TOML text a table's settings carry (None when none)."""
+    from tracksense.config import parse_vehicle_config
+
+    text = (settings or {}).get("vehicle_toml") or ""
+    if not isinstance(text, str) or not text:
+        return None
+    name = (settings or {}).get("vehicle", "")
+    # extracted with it: an implausible quantity is said, the table still trains
+    return parse_vehicle_config(text, f"the table's vehicle {name!r}", implausible="warn")
+
+
 def training_vehicle(
     source: str | None,
     settings: dict[str, Any] | None = None,
@@ -169,7 +182,8 @@ def training_vehicle(
     classifier: str = "",
 ) -> Any:
     """The vehicle: ``--config``, else the bundled one the table was extracted with (its
-    config digest), else the default.
+    config digest), else the vehicle file the table carries (:func:`table_config`), else
+    the default (a note says so).
 
     The physics bank's forward models are the vehicle's: it refuses a table of a vehicle
     not bundled without ``--config``, a table of several configs without it, and ``--config`` of
@@ -203,6 +217,12 @@ def training_vehicle(
             f"the table was extracted with {theirs}: the physics bank models one vehicle "
             "config (give it with --config, or use one vehicle's table)"
         )
+    if len(digests) > 1:
+        print(
+            f"tracksense {command}: note: the table was extracted with {theirs}; its decision "
+            f"dwell is taken from {load_vehicle_config(None).name!r} (--config to choose)",
+            file=sys.stderr,
+        )
     if len(digests) != 1:  # no settings, or recordings of several configs
         return None
     for name in bundled_vehicles():
@@ -210,6 +230,9 @@ def training_vehicle(
         if config.digest == digests[0]:
             return config
     vehicle = (settings or {}).get("vehicle", "")
+    own = table_config(settings)
+    if own is not None and own.digest == digests[0]:
+        return own  # the table carries its vehicle file (tables since it is written)
     default = load_vehicle_config(None)
     if classifier == "physics":
         raise TracksenseError(
