@@ -64,6 +64,11 @@ from tracksense.features.motor_window import (
 )
 from tracksense.features.rates import median
 from tracksense.features.resistance import tilt_from_gravity
+from tracksense.features.sample_limits import (
+    implausible_reason,
+    implausible_samples,
+    sample_limits,
+)
 from tracksense.features.spectra import band_power_db, harmonics_from_psd
 from tracksense.features.table import (
     ACC_BANDS_HZ,
@@ -117,11 +122,14 @@ def _stream_checks(
     rate_hz: np.ndarray,
     config: VehicleConfig,
     settings: WindowSettings,
+    columns: tuple[str, ...],
 ) -> tuple[list[str], np.ndarray]:
     """Per-window reason ("" if fine) and sample rate [Hz] of one stream.
 
     ``rate_hz`` (per window) is the stream's measured rate that sets the sample count a
-    window needs; the returned rate is the window's own (its median interval).
+    window needs; the returned rate is the window's own (its median interval). ``columns``
+    names the rows of ``data``: a value beyond its bound (:mod:`.sample_limits`) makes the
+    window invalid, ``implausible(COLUMN=VALUE)``.
     """
     need = rate_hz * window_s * config.features.min_valid_fraction
     # NaN samples before each index (none in a clean stream: no count to build, and no
@@ -130,6 +138,7 @@ def _stream_checks(
     if not np.isfinite(data).all():
         bad_row = ~np.isfinite(data).all(axis=0)
         nan_cum = np.concatenate(([0], np.cumsum(bad_row)))
+    absurd = implausible_samples(data, sample_limits(config, columns))
     reasons: list[str] = []
     fs = np.full(starts.size, np.nan)
     for w in range(starts.size):
@@ -150,7 +159,8 @@ def _stream_checks(
         elif nan_cum is not None and nan_cum[b] - nan_cum[a]:
             reasons.append("nan")
         else:
-            reasons.append("")
+            why = "" if absurd is None else implausible_reason(data, absurd, a, b, columns)
+            reasons.append(why)
     return reasons, fs
 
 
@@ -311,10 +321,10 @@ def compute_windows(
     )
     checks = [
         _stream_checks(t, data, i0, i1, starts, window_s=window_s, rate_hz=rate, config=config,
-                       settings=settings)
-        for t, data, i0, i1, rate in (
-            (imu["t"], s.imu_data, s.ii0, s.ii1, s.rate_imu),
-            (motors["t"], s.mot_data, s.mi0, s.mi1, s.rate_mot),
+                       settings=settings, columns=names)
+        for t, data, i0, i1, rate, names in (
+            (imu["t"], s.imu_data, s.ii0, s.ii1, s.rate_imu, IMU_AXES),
+            (motors["t"], s.mot_data, s.mi0, s.mi1, s.rate_mot, MOTOR_COLUMNS[1:]),
         )
     ]  # fmt: skip
     (imu_why, s.fs_imu), (mot_why, s.fs_mot) = checks

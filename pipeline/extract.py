@@ -317,6 +317,23 @@ def _empty_files(args: argparse.Namespace, result: ExtractResult) -> list[tuple[
     return out
 
 
+def _no_valid_lines(result: ExtractResult) -> int:
+    """Say why no window of a recording is valid, once per recording; the number of them
+    missing a whole stream (failed: none of their windows can be valid)."""
+    from tracksense.pipeline.invalid_windows import no_valid_note
+
+    missing = 0
+    for part in result.parts:
+        if not len(part):
+            continue
+        note = no_valid_note(part.columns["valid"], part.columns["invalid_reason"])
+        if note:
+            kind = "error" if note[1] else "warning"
+            print(f"tracksense extract: {kind}: {part.recording}: {note[0]}", file=sys.stderr)
+            missing += note[1]
+    return missing
+
+
 def run_extract(args: argparse.Namespace) -> int:
     if args.scheduler and args.engine != "dask":
         raise UsageError("--scheduler needs --engine dask")
@@ -354,6 +371,7 @@ def run_extract(args: argparse.Namespace) -> int:
         load_local_parquet()
     write_result(result, args.output)
     failed = len(result.errors) + sum(is_error for _, is_error in empty)
+    failed += _no_valid_lines(result)
     print(
         f"{result.rows} windows ({result.valid} valid) from "
         f"{result.files - failed}/{result.files} recordings -> {args.output}"

@@ -406,7 +406,13 @@ def run_replay(args: argparse.Namespace) -> int:
     finally:
         _stop_view(view)
     _replay_summary(decisions, paths)
-    return 0
+    from tracksense.pipeline.invalid_windows import no_valid_note
+
+    windows = [d for d in decisions if not d.reason.startswith("stale")]  # not stream reports
+    note = no_valid_note([d.valid for d in windows], [d.detail for d in windows])
+    if note:  # why no window was valid, once (a missing stream is an error)
+        _say(f"replay: {'error' if note[1] else 'warning'}: {note[0]}")
+    return 1 if note and note[1] else 0
 
 
 def _replay_summary(
