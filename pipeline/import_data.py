@@ -303,6 +303,12 @@ def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> 
             f"can.channel {vehicle.can.channel!r} only; left out: frames {others}",
             file=sys.stderr,
         )
+    for note in got.time_fixes.notes():  # frames dropped or sorted by their times
+        print(f"tracksense import: warning: {src}: {got.kind}: {note}", file=sys.stderr)
+    fixes = got.time_fixes
+    left = fixes.unrepresentable + fixes.outliers + fixes.repeats
+    if left:
+        metadata["can_time_dropped_frames"] = str(left)
     if got.skipped_lines.events:  # records of no CAN frame (bus statistics, chip status)
         metadata["can_event_lines"] = str(got.skipped_lines.events)
     if got.skipped_lines.count:  # data the user must know was left out
@@ -453,9 +459,12 @@ def import_source(args: argparse.Namespace) -> tuple[Path, str]:
 # -- CLI -------------------------------------------------------------------------------
 def _offset(text: str) -> Decimal:
     """Seconds as a Decimal: an epoch offset keeps its ns (float64 holds ~0.2 us there)."""
+    from tracksense.inputs import plain_float
+
     try:
+        plain_float(text)  # ASCII notation: Decimal too reads 1_0 as 10, and non-ASCII digits
         value = Decimal(text.strip())
-    except InvalidOperation:
+    except (InvalidOperation, ValueError):
         raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
     if not value.is_finite() or abs(value) > Decimal(MAX_OFFSET_S):
         raise argparse.ArgumentTypeError(f"{text}: must be finite, within a century")

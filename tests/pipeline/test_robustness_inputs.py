@@ -75,3 +75,12 @@ def test_record_label_with_a_newline_refused(tmp_path):
     assert code == 2 and "control character" in err
     assert_one_line(code, err)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("value", ["1_0", "\u0661"])
+def test_import_offset_plain_ascii(corpus, tmp_path, value):
+    out = tmp_path / "i.mcap"
+    argv = ["import", str(corpus["rec"]), "-o", str(out), f"--imu-offset={value}"]
+    code, err = run_cli(argv)
+    assert code == 2 and "--imu-offset" in err and "not a number" in err
+    assert not out.exists()
