@@ -124,8 +124,13 @@ def _simulated_streams_child() -> None:
     from tracksense.pipeline.simulate.hardware import hardware_streams
 
     config, schedule, seed = pickle.loads(sys.stdin.buffer.read())
-    run = simulate_run(config, schedule, sum(s for _, s in schedule), seed=seed)
-    sys.stdout.buffer.write(pickle.dumps(hardware_streams(config, run, seed=seed)))
+    try:
+        run = simulate_run(config, schedule, sum(s for _, s in schedule), seed=seed)
+        streams = hardware_streams(config, run, seed=seed)
+    except TracksenseError as err:  # the parent quotes the last line: the message alone
+        print(err, file=sys.stderr)
+        sys.exit(1)
+    sys.stdout.buffer.write(pickle.dumps(streams))
 
 
 class LiveSim:
