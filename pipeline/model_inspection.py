@@ -16,6 +16,8 @@ def is_model_file(path: str | Path) -> bool:
     """A zip archive holding a tracksense manifest (the caller reads it, checked)."""
     from tracksense.classifiers.persistence import MANIFEST
 
+    if not Path(path).is_file():  # a FIFO or a device would block the open: no model
+        return False
     try:
         with zipfile.ZipFile(path) as zf:
             return MANIFEST in zf.namelist()

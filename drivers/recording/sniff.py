@@ -47,6 +47,8 @@ def source_format(path: str | Path) -> tuple[str, str] | None:
     from tracksense.drivers.recording.canlog import can_log_kind
 
     p = Path(path)
+    if not (p.is_file() or p.is_dir()):  # absent, or a FIFO / device: opening would block
+        return None
     kind = bag_kind(p)
     if kind is not None and (kind != "ROS 2 sqlite3 bag" or p.suffix == ".db3"):
         return ("ros1" if kind.startswith("ROS 1") else "ros2"), kind

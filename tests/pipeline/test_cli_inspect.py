@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -147,3 +148,18 @@ def test_inspect_shows_the_can_decode_errors_of_an_import(tmp_path: Path, vehicl
         w.write_imu_block(ImuBlock(t_ns=t, acc=np.zeros((200, 3)), gyro=np.zeros((200, 3))))
     assert "CAN decode errors" not in _cli("inspect", str(clean)).stdout
     assert json.loads(_cli("inspect", "--json", str(clean)).stdout)["can_decode_errors"] == 0
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_a_fifo_is_refused_not_opened(tmp_path: Path):
+    """Opening a FIFO blocks until a writer comes: every reader refuses it by its kind
+    first (the model sniff and the import-format sniff looked inside it before)."""
+    fifo = tmp_path / "p.mcap"
+    os.mkfifo(fifo)
+    extract = ["extract", str(fifo), "-o", str(tmp_path / "f.csv"), "--quiet"]
+    for argv in (["inspect", str(fifo)], extract):
+        out = subprocess.run(
+            [sys.executable, "-m", "tracksense.pipeline.cli", *argv],
+            capture_output=True, text=True, timeout=120,  # a hang guard, not a timing check
+        )  # fmt: skip
+        assert out.returncode == 1 and "is a FIFO" in out.stderr, (argv, out.stderr)
