@@ -31,7 +31,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from tracksense.config import VehicleConfig
+from tracksense.config import FeaturesConfig, VehicleConfig
+from tracksense.drivers.recording import frame_times
 from tracksense.drivers.samples import CanFrameBlock, MotorBlock
 from tracksense.errors import RecordingError
 
@@ -91,6 +92,7 @@ class CanFramesRead(NamedTuple):
     kind: str
     skipped_lines: SkippedLines
     other_channels: dict[str, int]  # frames of channels left out, by channel
+    time_fixes: frame_times.FrameTimeFixes  # frames dropped or sorted by their times
 
 
 @dataclass
@@ -107,6 +109,7 @@ class CanLogRead:
     dbc_digest: str = ""
     skipped_lines: SkippedLines = field(default_factory=SkippedLines)
     other_channels: dict[str, int] = field(default_factory=dict)  # frames left out, by channel
+    time_fixes: frame_times.FrameTimeFixes = field(default_factory=frame_times.FrameTimeFixes)
 
 
 def can_log_kind(path: str | Path) -> str | None:
@@ -321,6 +324,7 @@ class _Frames:
         self.chan: list[int] = []  # index into ``channels``
         self.channels: dict[Any, int] = {}  # python-can's msg.channel -> its index
         self.packed: list[tuple[np.ndarray, ...]] = []
+        self.first_bad: float | None = None  # the first time a recording cannot hold [s]
 
     def add(self, msg: Any, payload: bytes) -> None:
         self.chan.append(self.channels.setdefault(msg.channel, len(self.channels)))
@@ -335,9 +339,12 @@ class _Frames:
     def pack(self) -> None:
         n = len(self.t)
         if n:
+            t_ns, ok = frame_times.seconds_to_ns(np.array(self.t, dtype=np.float64))
+            if self.first_bad is None and not ok.all():
+                self.first_bad = float(self.t[int(np.argmin(ok))])
             self.packed.append(
                 (
-                    np.rint(np.array(self.t, dtype=np.float64) * 1e9).astype(np.int64),
+                    t_ns,
                     np.array(self.ids, dtype=np.uint32),
                     np.array(self.ext, dtype=np.bool_),
                     np.array(self.dlc, dtype=np.uint8),
@@ -347,9 +354,10 @@ class _Frames:
             )
             self.t, self.ids, self.ext, self.dlc, self.data, self.chan = [], [], [], [], [], []
 
-    def block(self, keep: int | None) -> tuple[CanFrameBlock, np.ndarray]:
-        """The frames (of the channel of index ``keep`` only, if given) and the frame count
-        of each channel index."""
+    def columns(self, keep: int | None) -> tuple[list[np.ndarray], np.ndarray, str]:
+        """The frames' columns in file order (times, ids, extended, dlc, data, channel index;
+        of the channel of index ``keep`` only, if given), the frame count of each channel
+        index and the kept channel's name."""
         self.pack()
         cols = [np.concatenate(c) for c in zip(*self.packed, strict=True)]
         self.packed = []
@@ -358,12 +366,57 @@ class _Frames:
         if keep is not None:
             cols = [c[chan == keep] for c in cols]
         name = next((c for c, i in self.channels.items() if i == keep), None)
-        channel = "" if name is None else str(name)
-        t_ns = cols[0]
-        if (np.diff(t_ns) < 0).any():  # a merged multi-channel log: put it in time order
-            order = np.argsort(t_ns, kind="stable")
-            cols = [c[order] for c in cols]
-        return CanFrameBlock(*cols, channel=channel), counts
+        cols.append(chan if keep is None else chan[chan == keep])
+        return cols, counts, "" if name is None else str(name)
+
+
+def _checked_times(
+    path: Path,
+    kind: str,
+    cols: list[np.ndarray],
+    first_bad: float | None,
+    features: FeaturesConfig,
+    ids: dict[tuple[int, bool], str] | None,
+) -> tuple[list[np.ndarray], frame_times.FrameTimeFixes]:
+    """The frames without those a recording cannot hold, outlier stamps and exact repeats,
+    in time order (see :mod:`.frame_times`); a log out of order (per id and channel) or of
+    times a recording cannot hold refused in one line."""
+    fixes = frame_times.FrameTimeFixes()
+    ok = cols[0] >= 0
+    bad = int((~ok).sum())
+    if bad:
+        if 2 * bad > len(ok):
+            raise RecordingError(
+                f"{path}: {kind}: {bad} of {len(ok)} frame times are outside what a "
+                f"recording holds (the first: {first_bad:g} s; 0 to "
+                f"{frame_times.MAX_TIME_S:.0f} s): not a log of this clock"
+            )
+        fixes.unrepresentable, fixes.first_unrepresentable = bad, float(first_bad or 0.0)
+        cols = [c[ok] for c in cols]
+    window_ns = round(features.window_s * 1e9)
+    far = frame_times.outlier_frames(cols[0], window_ns, round(features.max_gap_s * 1e9))
+    if far.any():
+        fixes.outliers, fixes.first_outlier_ns = int(far.sum()), int(cols[0][far][0])
+        cols = [c[~far] for c in cols]
+    again = frame_times.exact_repeats(cols)
+    if again.any():
+        fixes.repeats = int(again.sum())
+        cols = [c[~again] for c in cols]
+    t_ns, arb, ext, chan = cols[0], cols[1], cols[2], cols[5]
+    several = len(np.unique(chan)) > 1
+    for c in np.unique(chan):
+        for key in sorted(set(zip(arb.tolist(), ext.tolist(), strict=True))):
+            if ids is not None and key not in ids:
+                continue
+            name = ids[key] if ids is not None else f"id 0x{key[0]:x}"
+            mine = (arb == key[0]) & (ext == key[1]) & (chan == c)
+            steps, back = frame_times.check_order(path, t_ns, mine, name)
+            if steps:
+                fixes.jitter[name + (f" (channel {c})" if several else "")] = steps, back
+    if (np.diff(t_ns) < 0).any():  # jitter, or a merged multi-channel log: time order
+        order = np.argsort(t_ns, kind="stable")
+        cols = [c[order] for c in cols]
+    return cols, fixes
 
 
 _PAD = bytes(MAX_DATA)
@@ -396,14 +449,22 @@ def _pick_channel(
     )
 
 
-def read_can_frames(path: str | Path, channel: str | None = None) -> CanFramesRead:
+def read_can_frames(
+    path: str | Path,
+    channel: str | None = None,
+    *,
+    features: FeaturesConfig | None = None,
+    ids: dict[tuple[int, bool], str] | None = None,
+) -> CanFramesRead:
     """Every classic data frame of a CAN log (of ``channel`` only if the log has several:
     see the module's notes), its skipped-frame counts, its kind, the lines python-can read
     no frame from (:class:`SkippedLines`) and the frames of other channels left out.
 
     A damaged log is one RecordingError naming the file and the line (text logs) or byte
     (BLF): a last record cut short, a line python-can cannot parse or warns about; so is a
-    log with no data frame (naming the lines skipped, if any)."""
+    log with no data frame (naming the lines skipped, if any). Frame times are checked
+    (:mod:`.frame_times`, with ``features``' window and gap; the order of the frames of
+    ``ids`` (id, extended) -> name, or of every id): the frames come in time order."""
     p = Path(path)
     kind = can_log_kind(p)
     if kind is None:
@@ -480,7 +541,9 @@ def read_can_frames(path: str | Path, channel: str | None = None) -> CanFramesRe
     kept = {k: v for k, v in skipped.items() if v}
     keep = _pick_channel(p, kind, frames.channels, channel)
     names = list(frames.channels)  # in index order
-    block, counts = frames.block(keep)
+    cols, counts, name = frames.columns(keep)
+    cols, fixes = _checked_times(p, kind, cols, frames.first_bad, features or FeaturesConfig(), ids)
+    block = CanFrameBlock(*cols[:5], channel=name)
     if keep is None:  # the log's (first) channel name
         block.channel = next((str(c) for c in names if c is not None), "")
     others = {
@@ -488,7 +551,7 @@ def read_can_frames(path: str | Path, channel: str | None = None) -> CanFramesRe
         for i, c in enumerate(names)
         if keep is not None and i != keep
     }
-    return CanFramesRead(block, kept, kind, skipped_lines, others)
+    return CanFramesRead(block, kept, kind, skipped_lines, others, fixes)
 
 
 def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
@@ -496,8 +559,10 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
     from tracksense.drivers.can_bus import MotorDecoder
     from tracksense.drivers.recording.writer import file_digest
 
-    frames, skipped, kind, skipped_lines, others = read_can_frames(path, config.can.channel)
     decoder = MotorDecoder(config)
+    frames, skipped, kind, skipped_lines, others, fixes = read_can_frames(
+        path, config.can.channel, features=config.features, ids=_motor_ids(config, decoder.db)
+    )
     motors = decoder.decode_frames(frames)
     if len(motors) == 0:
         pairs = zip(frames.arbitration_id.tolist(), frames.is_extended.tolist(), strict=True)
@@ -507,6 +572,12 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
             f"{path}: no motor frame of {config.can.dbc} (can.signals) in the log; ids: {ids}"
         )
     _check_roles_decoded(path, frames, config, decoder.db)
+    back = int((np.diff(motors.t_ns) <= 0).sum())
+    if back:  # never write what inspect calls damaged
+        raise RecordingError(
+            f"{path}: {back} of the {len(motors)} motor samples decoded from the log do not "
+            "come after the one before: the log's frames are out of order"
+        )
     dbc = config.dbc_path()
     return CanLogRead(
         kind=kind,
@@ -519,7 +590,19 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
         dbc_digest=file_digest(dbc),
         skipped_lines=skipped_lines,
         other_channels=others,
+        time_fixes=fixes,
     )
+
+
+def _motor_ids(config: VehicleConfig, db: Any) -> dict[tuple[int, bool], str]:
+    """(id, extended) -> "Message (id 0x..)" of each DBC message a role is mapped to."""
+    from tracksense.drivers.can_bus import resolve_roles
+
+    out = {}
+    for message, _signal in resolve_roles(config, db).values():
+        key = (int(message.frame_id), bool(message.is_extended_frame))
+        out[key] = f"{message.name} (id 0x{message.frame_id:x})"
+    return out
 
 
 def _check_roles_decoded(

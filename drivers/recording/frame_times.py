@@ -1,0 +1,146 @@
+"""Checks of a CAN log's frame times before they are written (:mod:`.canlog`).
+
+A recording holds times as int64 nanoseconds from 0 (MCAP log times are u64): a frame
+time outside that (a logger's garbage stamp, not a finite number) cannot be written. A
+frame far from both of its neighbours in the file (more than ``features.window_s``) while
+they are within a window of each other is an outlier stamp, not data; so is a short run
+of frames at an end of the log, beyond a window from the rest. Those are dropped, counted.
+
+Exact repeats of a frame (same id, data and time: a logger that wrote it twice) are
+dropped, counted. Each motor message's frames must go forward in time in the file: a step
+back of under half the message's period is the logger's timestamp jitter (the frames are
+then sorted by time, stably: each keeps its place among its neighbours, no time invented);
+anything larger (a reversed or shuffled log) is refused, naming the id and the steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tracksense.errors import RecordingError
+
+__all__ = [
+    "JITTER_FRACTION",
+    "MAX_TIME_S",
+    "FrameTimeFixes",
+    "check_order",
+    "exact_repeats",
+    "outlier_frames",
+    "seconds_to_ns",
+]
+
+MAX_TIME_NS = (1 << 63) - 1  # int64 nanoseconds: the recording's sample times
+MAX_TIME_S = MAX_TIME_NS / 1e9
+# A step back below half the period keeps each frame nearer its own slot than the next one's.
+JITTER_FRACTION = 0.5
+
+
+@dataclass
+class FrameTimeFixes:
+    """What the time checks dropped or reordered, for the importer's warnings."""
+
+    unrepresentable: int = 0
+    first_unrepresentable: float = 0.0  # seconds, as the log gave it
+    outliers: int = 0
+    first_outlier_ns: int = 0
+    repeats: int = 0
+    jitter: dict[str, tuple[int, int]] = field(default_factory=dict)  # id -> steps, max ns
+
+    def notes(self) -> list[str]:
+        """One line per fix, for the importer's warnings."""
+        out = []
+        if self.unrepresentable:
+            out.append(
+                f"{self.unrepresentable} frames stamped outside what a recording holds "
+                f"(the first: {self.first_unrepresentable:g} s; 0 to {MAX_TIME_S:.0f} s) "
+                "left out"
+            )
+        if self.outliers:
+            out.append(
+                f"{self.outliers} frames stamped far from their neighbours (more than "
+                f"features.window_s; the first at {self.first_outlier_ns / 1e9:.6f} s) left out"
+            )
+        if self.repeats:
+            out.append(f"{self.repeats} repeated frames (same id, data and time) left out")
+        for name, (steps, back) in self.jitter.items():
+            out.append(
+                f"the frames of {name} step back in time {steps} times, by up to "
+                f"{back / 1e6:.3f} ms (timestamp jitter): sorted by time"
+            )
+        return out
+
+
+def seconds_to_ns(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nanoseconds of float seconds and the mask of those a recording holds (0 to
+    :data:`MAX_TIME_NS`); the others are -1 (never cast: numpy's cast of them is undefined)."""
+    ok = np.isfinite(t) & (t >= 0) & (t < MAX_TIME_S)
+    ns = np.full(len(t), -1, dtype=np.int64)
+    ns[ok] = np.rint(t[ok] * 1e9).astype(np.int64)
+    return ns, ok
+
+
+def outlier_frames(t_ns: np.ndarray, window_ns: int, gap_ns: int) -> np.ndarray:
+    """Mask of the frames (in file order) stamped far from the log's span: runs split where
+    the time jumps by more than ``window_ns``; a run in the middle whose neighbours are within
+    ``window_ns`` of each other, or a run at an end next to a longer one, is an outlier when
+    it holds no more frames than the log carries in ``gap_ns`` (features.max_gap_s)."""
+    n = len(t_ns)
+    out = np.zeros(n, dtype=bool)
+    if n < 3:
+        return out
+    jumps = np.flatnonzero(np.abs(np.diff(t_ns)) > window_ns) + 1
+    if not len(jumps):
+        return out
+    lo, hi = np.percentile(t_ns, [1, 99])
+    rate = 0.98 * n / max((hi - lo) / 1e9, 1e-9)  # frames per second, outliers aside
+    per_gap = int(rate * gap_ns / 1e9)
+    most = max(1, per_gap)
+    starts = np.concatenate(([0], jumps))
+    stops = np.concatenate((jumps, [n]))
+    for r in np.flatnonzero(stops - starts <= most):
+        a, b = int(starts[r]), int(stops[r])
+        if a > 0 and b < n:
+            lone = abs(int(t_ns[b]) - int(t_ns[a - 1])) <= window_ns
+        else:  # at an end, beside a longer run, in a log of frames closer than the gap
+            side = r + 1 if a == 0 else r - 1
+            lone = per_gap > 0 and 0 <= side < len(starts) and stops[side] - starts[side] > most
+        out[a:b] |= lone
+    return out
+
+
+def exact_repeats(cols: list[np.ndarray]) -> np.ndarray:
+    """Mask of frames that repeat an earlier one exactly (``cols``: times, ids, extended,
+    dlc, data rows, channel: the columns of the frames)."""
+    n = len(cols[0])
+    rows = np.empty((n, 0), dtype=np.uint8)
+    for c in cols:
+        flat = np.ascontiguousarray(c).reshape(n, -1)
+        rows = np.hstack((rows, flat.view(np.uint8).reshape(n, -1)))
+    _, first = np.unique(rows, axis=0, return_index=True)
+    out = np.ones(n, dtype=bool)
+    out[first] = False
+    return out
+
+
+def check_order(path: object, t_ns: np.ndarray, mine: np.ndarray, name: str) -> tuple[int, int]:
+    """Steps back in time and the largest (ns) of the frames ``mine`` of one message, in
+    file order; (0, 0) when they go forward. More than jitter: one RecordingError."""
+    t = t_ns[mine]
+    if len(t) < 2:
+        return 0, 0
+    d = np.diff(t)
+    steps = int((d < 0).sum())
+    if not steps:
+        return 0, 0
+    back = int((np.maximum.accumulate(t) - t).max())
+    period = (int(t.max()) - int(t.min())) / (len(t) - 1)  # mean: a shuffle keeps it
+    if back <= JITTER_FRACTION * period:
+        return steps, back
+    each = f"its period {period / 1e9:.4f} s"
+    raise RecordingError(
+        f"{path}: the frames of {name} go back in time {steps} times of {len(t) - 1}, by up to "
+        f"{back / 1e9:.3f} s ({each}): more than timestamp jitter, the log is out of order "
+        "(reversed or shuffled?)"
+    )
