@@ -130,6 +130,8 @@ def run_inspect(args: argparse.Namespace) -> int:
             f"{args.file}: {report.state}; readers skip them (a gap each); "
             "'tracksense inspect --recover FILE -o FIXED.mcap' writes a copy of the intact ones"
         )
+    if report.schema_mismatches:  # extract and replay refuse such a file: say it here too
+        raise RecordingError(f"{args.file}: {report.schema_mismatches[0]}")
     backs = [s.topic for s in report.streams if s.backwards and s.topic in DECODED_TOPICS]
     if backs:
         raise RecordingError(

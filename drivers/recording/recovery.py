@@ -75,6 +75,9 @@ class RecordingReport:
     damaged: list[DamagedSpan] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # what the reader overruled or left out
+    # channels whose declared schema or encoding is not tracksense's for their topic: their
+    # messages are not decoded (readers refuse the file), one line each
+    schema_mismatches: list[str] = field(default_factory=list)
 
     @property
     def state(self) -> str:
@@ -234,6 +237,7 @@ def inspect_recording(path: str | Path) -> RecordingReport:
         damaged=damaged,
         warnings=list(stream.warnings),
         notes=_notes(stream),
+        schema_mismatches=list(stream.schema_mismatch.values()),
     )
 
 

@@ -286,6 +286,10 @@ def test_channel_declaring_another_schema_is_refused_by_name(tmp_path: Path, bas
     report = inspect_recording(path)  # inspect says it, and decodes nothing of it
     assert any("channel /imu declares" in n for n in report.notes)
     assert next(s for s in report.streams if s.topic == topics.TOPIC_IMU).samples == 0
+    assert len(report.schema_mismatches) == 1 and "/imu" in report.schema_mismatches[0]
+    from tracksense.pipeline.cli import main
+
+    assert main(["inspect", str(path)]) == 1  # the CLI exits 1, as extract refuses it
 
 
 def test_json_message_encoding_is_named(tmp_path: Path, base: Path):
