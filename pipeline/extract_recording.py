@@ -139,7 +139,10 @@ def extract_columns(
 
 
 def warn_other_vehicle(
-    path: str | Path, config: VehicleConfig, metadata: dict[str, dict[str, str]]
+    path: str | Path,
+    config: VehicleConfig,
+    metadata: dict[str, dict[str, str]],
+    verb: str = "extracted",
 ) -> None:
     """One warning line when ``--config`` is another vehicle than the recording's own.
 
@@ -157,7 +160,7 @@ def warn_other_vehicle(
     if not name or name == config.name or digest == config.digest:
         return
     log.warning(
-        f"{path}: recorded with vehicle {name!r} (config {digest or '?'}) but extracted with "
+        f"{path}: recorded with vehicle {name!r} (config {digest or '?'}) but {verb} with "
         f"--config vehicle {config.name!r} ({config.digest}): the features use {config.name}'s "
         "config"
     )

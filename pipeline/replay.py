@@ -166,6 +166,8 @@ def replay_recording(
     if bag and source == "raw":
         raise TracksenseError(f"{path}: a ROS 2 bag has no raw CAN + serial streams to replay")
     probe, use_raw = (None, False) if bag else _choose_source(paths, source)
+    if config is not None and probe is not None:
+        _check_config(path, config, probe.info.metadata, raw=use_raw)
     out: list[Decision] = []
 
     def emit(decisions: list[Decision]) -> None:
@@ -280,6 +282,28 @@ def _choose_source(paths: Sequence[str | Path], source: str) -> tuple[Any, bool]
     if source == "raw" and lacking:
         raise TracksenseError(f"{lacking[0]}: no raw CAN + serial streams to replay")
     return probe, source == "raw" or (source == "auto" and not lacking)
+
+
+def _check_config(
+    path: str | Path, config: VehicleConfig, metadata: dict[str, dict[str, str]], *, raw: bool
+) -> None:
+    """``--config`` of another vehicle than the recording's: one warning line, as
+    ``extract`` gives; one that cannot decode the raw frames refused, naming the way out
+    (before any window: its DBC error alone reads as a broken vehicle file)."""
+    from tracksense.drivers.can_bus import MotorDecoder
+    from tracksense.errors import ConfigError
+    from tracksense.pipeline.extract_recording import warn_other_vehicle
+
+    warn_other_vehicle(path, config, metadata, verb="replayed")
+    if not raw:
+        return
+    try:
+        MotorDecoder(config)
+    except ConfigError as err:
+        raise TracksenseError(
+            f"{path}: --config vehicle {config.name!r} cannot decode this recording's raw CAN "
+            f"frames ({err}); give the recording's own vehicle file, or --source decoded"
+        ) from err
 
 
 def _refuse_no_window(

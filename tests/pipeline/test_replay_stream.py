@@ -175,3 +175,28 @@ def test_replay_rate_warnings_name_the_file(tmp_path: Path, vehicle, model, capl
         replay_recording(path, model, config=load_vehicle_config("husky"), window_s=W, hop_s=H)
     lines = [r.getMessage() for r in caplog.records if "stream measured at" in r.getMessage()]
     assert lines and all(line.startswith(f"{path}: ") for line in lines), lines
+
+
+def test_another_vehicles_config_is_named_and_raw_frames_it_cannot_decode_refused(
+    tmp_path: Path, vehicle, model, caplog
+):
+    """QA res 8: --config of another vehicle warns as extract does; one whose DBC roles
+    cannot decode the raw frames is refused up front, naming the way out."""
+    import logging
+    import shutil
+
+    from tracksense.config import load_vehicle_config
+    from tracksense.errors import TracksenseError
+    from tracksense.pipeline.replay import replay_recording
+
+    husky = load_vehicle_config("husky")
+    path = tmp_path / "rates.mcap"
+    twenty_chunks(path, vehicle)  # decoded streams only
+    with caplog.at_level(logging.WARNING):
+        replay_recording(path, model, config=husky, window_s=W, hop_s=H)
+    other = [r.getMessage() for r in caplog.records if "recorded with vehicle" in r.getMessage()]
+    assert len(other) == 1 and f"replayed with --config vehicle {husky.name!r}" in other[0]
+    raw = tmp_path / "raw.mcap"  # the repository's sample run: raw CAN + serial kept
+    shutil.copy(Path(__file__).resolve().parents[2] / "recordings" / "asphalt.mcap", raw)
+    with pytest.raises(TracksenseError, match=r"cannot decode this recording's raw CAN frames"):
+        replay_recording(raw, model, config=husky, window_s=W, hop_s=H, source="raw")
