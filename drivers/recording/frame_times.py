@@ -2,9 +2,10 @@
 
 A recording holds times as int64 nanoseconds from 0 (MCAP log times are u64): a frame
 time outside that (a logger's garbage stamp, not a finite number) cannot be written. A
-frame far from both of its neighbours in the file (more than ``features.window_s``) while
-they are within a window of each other is an outlier stamp, not data; so is a short run
-of frames at an end of the log, beyond a window from the rest. Those are dropped, counted.
+frame more than ``features.max_gap_s`` from both of its neighbours in the file while they
+are within that of each other cannot be where its stamp says: an outlier stamp, not data;
+so is a short run of frames at an end of the log, over ``features.window_s`` beyond the
+rest. Those are dropped, counted.
 
 Exact repeats of a frame (same id, data and time: a logger that wrote it twice) are
 dropped, counted. Each motor message's frames must go forward in time in the file: a step
@@ -60,7 +61,7 @@ class FrameTimeFixes:
         if self.outliers:
             out.append(
                 f"{self.outliers} frames stamped far from their neighbours (more than "
-                f"features.window_s; the first at {self.first_outlier_ns / 1e9:.6f} s) left out"
+                f"features.max_gap_s; the first at {self.first_outlier_ns / 1e9:.6f} s) left out"
             )
         if self.repeats:
             out.append(f"{self.repeats} repeated frames (same id, data and time) left out")
@@ -82,15 +83,17 @@ def seconds_to_ns(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def outlier_frames(t_ns: np.ndarray, window_ns: int, gap_ns: int) -> np.ndarray:
-    """Mask of the frames (in file order) stamped far from the log's span: runs split where
-    the time jumps by more than ``window_ns``; a run in the middle whose neighbours are within
-    ``window_ns`` of each other, or a run at an end next to a longer one, is an outlier when
-    it holds no more frames than the log carries in ``gap_ns`` (features.max_gap_s)."""
+    """Mask of the frames (in file order) stamped away from their neighbours: runs split where
+    the time jumps by more than ``gap_ns`` (features.max_gap_s); a run holding no more frames
+    than the log carries in ``gap_ns`` is an outlier when, in the middle, its neighbours are
+    within ``gap_ns`` of each other (it cannot be where its stamp says), or, at an end, it
+    lies over ``window_ns`` beyond a longer run."""
     n = len(t_ns)
     out = np.zeros(n, dtype=bool)
     if n < 3:
         return out
-    jumps = np.flatnonzero(np.abs(np.diff(t_ns)) > window_ns) + 1
+    d = np.abs(np.diff(t_ns))
+    jumps = np.flatnonzero(d > gap_ns) + 1
     if not len(jumps):
         return out
     lo, hi = np.percentile(t_ns, [1, 99])
@@ -102,10 +105,12 @@ def outlier_frames(t_ns: np.ndarray, window_ns: int, gap_ns: int) -> np.ndarray:
     for r in np.flatnonzero(stops - starts <= most):
         a, b = int(starts[r]), int(stops[r])
         if a > 0 and b < n:
-            lone = abs(int(t_ns[b]) - int(t_ns[a - 1])) <= window_ns
+            lone = abs(int(t_ns[b]) - int(t_ns[a - 1])) <= gap_ns
         else:  # at an end, beside a longer run, in a log of frames closer than the gap
             side = r + 1 if a == 0 else r - 1
-            lone = per_gap > 0 and 0 <= side < len(starts) and stops[side] - starts[side] > most
+            far = d[b - 1] if a == 0 else d[a - 1]
+            longer = 0 <= side < len(starts) and stops[side] - starts[side] > most
+            lone = per_gap > 0 and far > window_ns and longer
         out[a:b] |= lone
     return out
 
@@ -126,21 +131,24 @@ def exact_repeats(cols: list[np.ndarray]) -> np.ndarray:
 
 def check_order(path: object, t_ns: np.ndarray, mine: np.ndarray, name: str) -> tuple[int, int]:
     """Steps back in time and the largest (ns) of the frames ``mine`` of one message, in
-    file order; (0, 0) when they go forward. More than jitter: one RecordingError."""
+    file order; (0, 0) when they go forward. More than jitter, or a time repeated (a frame
+    of the message stamped as the one before it: no order to sort into): one RecordingError."""
     t = t_ns[mine]
     if len(t) < 2:
         return 0, 0
     d = np.diff(t)
-    steps = int((d < 0).sum())
-    if not steps:
+    steps, same = int((d < 0).sum()), int((d == 0).sum())
+    if not steps and not same:
         return 0, 0
     back = int((np.maximum.accumulate(t) - t).max())
     period = (int(t.max()) - int(t.min())) / (len(t) - 1)  # mean: a shuffle keeps it
-    if back <= JITTER_FRACTION * period:
+    if not same and back <= JITTER_FRACTION * period:
         return steps, back
-    each = f"its period {period / 1e9:.4f} s"
+    what = [f"go back in time {steps} times of {len(t) - 1}, by up to {back / 1e9:.3f} s"]
+    if same:
+        what.append(f"repeat the time before {same} times")
     raise RecordingError(
-        f"{path}: the frames of {name} go back in time {steps} times of {len(t) - 1}, by up to "
-        f"{back / 1e9:.3f} s ({each}): more than timestamp jitter, the log is out of order "
-        "(reversed or shuffled?)"
+        f"{path}: the frames of {name} {' and '.join(what)} (its period "
+        f"{period / 1e9:.4f} s): more than timestamp jitter, the log is out of order "
+        "(reversed, shuffled or a stalled clock?)"
     )
