@@ -8,6 +8,7 @@ that, which bounds what a crash can lose to the last second.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import hashlib
 import uuid
@@ -48,6 +49,8 @@ def new_run_id(key: str | None = None) -> str:
 
 
 _COMPRESSION = ("zstd", "lz4", "none")
+# MCAP log times are u64 ns, the recording's sample and label times int64 ns: both hold these
+_MAX_TIME_NS = (1 << 63) - 1
 
 
 def file_digest(path: str | Path) -> str:
@@ -164,6 +167,7 @@ class RecordingWriter:
     def _write(self, topic: str, message: Any, log_time: int) -> None:
         if self._closed:
             raise RecordingError(f"{self.path}: write after close")
+        self._check_time(topic, log_time)
         channel_id = self._channel(topic)
         if self._chunk_start is None:
             self._chunk_start = log_time
@@ -179,6 +183,15 @@ class RecordingWriter:
         )
         self._sequence[topic] += 1
         self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def _check_time(self, topic: str, t_ns: int) -> None:
+        """A time the file cannot hold is one error naming it (else mcap's struct.pack or
+        protobuf raises, mid-record)."""
+        if not 0 <= t_ns <= _MAX_TIME_NS:
+            raise RecordingError(
+                f"{self.path}: {topic}: time {t_ns} ns ({t_ns / 1e9:.3f} s) is outside what a "
+                f"recording holds (0 to {_MAX_TIME_NS} ns)"
+            )
 
     def _maybe_label(self, t_ns: int) -> None:
         if not self._label_written and self._label is not None:
@@ -253,6 +266,7 @@ class RecordingWriter:
 
     def write_label(self, t_ns: int, label: str, source: str = "operator") -> None:
         """The terrain under the vehicle from ``t_ns`` on (until the next label)."""
+        self._check_time(topics.TOPIC_LABEL, int(t_ns))
         msg = message_class(topics.SCHEMA_LABEL)(t_ns=t_ns, label=label, source=source)
         self._write(topics.TOPIC_LABEL, msg, int(t_ns))
 
@@ -269,6 +283,7 @@ class RecordingWriter:
         t_start_ns: int = 0,
         t_end_ns: int = 0,
     ) -> None:
+        self._check_time(topics.TOPIC_CLASSIFICATION, int(t_ns))
         msg = message_class(topics.SCHEMA_CLASSIFICATION)(
             t_ns=t_ns,
             t_start_ns=t_start_ns,
@@ -293,9 +308,11 @@ class RecordingWriter:
         if self._closed:
             return
         self._closed = True
-        self._writer.finish()
-        if self._owns_stream:
-            self._stream.close()
+        try:
+            self._writer.finish()
+        finally:
+            if self._owns_stream:
+                self._stream.close()
 
     def __enter__(self) -> Self:
         return self
@@ -306,4 +323,9 @@ class RecordingWriter:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        self.close()
+        if exc is None:
+            self.close()
+            return
+        # the error in flight is the one to report: finishing may fail the same way
+        with contextlib.suppress(Exception):
+            self.close()
