@@ -17,7 +17,9 @@ whole, whatever its name. Lines python-can reads no frame from (TRC records of a
 does not read, which it logs; ASC lines it cannot match, which it passes over without a
 word) are counted with the first of them, so that the importer says how many were left
 out; a log of nothing else is refused. Each DBC message a role is mapped to must have
-frames that decode, else the import is refused naming it (the role would be NaN).
+frames that decode, else the import is refused naming it (the role would be NaN). Frame
+times are checked before they are written (:mod:`.frame_times`): the frames come in time
+order, or the log is refused.
 """
 
 from __future__ import annotations
@@ -370,55 +372,6 @@ class _Frames:
         return cols, counts, "" if name is None else str(name)
 
 
-def _checked_times(
-    path: Path,
-    kind: str,
-    cols: list[np.ndarray],
-    first_bad: float | None,
-    features: FeaturesConfig,
-    ids: dict[tuple[int, bool], str] | None,
-) -> tuple[list[np.ndarray], frame_times.FrameTimeFixes]:
-    """The frames without those a recording cannot hold, outlier stamps and exact repeats,
-    in time order (see :mod:`.frame_times`); a log out of order (per id and channel) or of
-    times a recording cannot hold refused in one line."""
-    fixes = frame_times.FrameTimeFixes()
-    ok = cols[0] >= 0
-    bad = int((~ok).sum())
-    if bad:
-        if 2 * bad > len(ok):
-            raise RecordingError(
-                f"{path}: {kind}: {bad} of {len(ok)} frame times are outside what a "
-                f"recording holds (the first: {first_bad:g} s; 0 to "
-                f"{frame_times.MAX_TIME_S:.0f} s): not a log of this clock"
-            )
-        fixes.unrepresentable, fixes.first_unrepresentable = bad, float(first_bad or 0.0)
-        cols = [c[ok] for c in cols]
-    window_ns = round(features.window_s * 1e9)
-    far = frame_times.outlier_frames(cols[0], window_ns, round(features.max_gap_s * 1e9))
-    if far.any():
-        fixes.outliers, fixes.first_outlier_ns = int(far.sum()), int(cols[0][far][0])
-        cols = [c[~far] for c in cols]
-    again = frame_times.exact_repeats(cols)
-    if again.any():
-        fixes.repeats = int(again.sum())
-        cols = [c[~again] for c in cols]
-    t_ns, arb, ext, chan = cols[0], cols[1], cols[2], cols[5]
-    several = len(np.unique(chan)) > 1
-    for c in np.unique(chan):
-        for key in sorted(set(zip(arb.tolist(), ext.tolist(), strict=True))):
-            if ids is not None and key not in ids:
-                continue
-            name = ids[key] if ids is not None else f"id 0x{key[0]:x}"
-            mine = (arb == key[0]) & (ext == key[1]) & (chan == c)
-            steps, back = frame_times.check_order(path, t_ns, mine, name)
-            if steps:
-                fixes.jitter[name + (f" (channel {c})" if several else "")] = steps, back
-    if (np.diff(t_ns) < 0).any():  # jitter, or a merged multi-channel log: time order
-        order = np.argsort(t_ns, kind="stable")
-        cols = [c[order] for c in cols]
-    return cols, fixes
-
-
 _PAD = bytes(MAX_DATA)
 
 
@@ -542,7 +495,9 @@ def read_can_frames(
     keep = _pick_channel(p, kind, frames.channels, channel)
     names = list(frames.channels)  # in index order
     cols, counts, name = frames.columns(keep)
-    cols, fixes = _checked_times(p, kind, cols, frames.first_bad, features or FeaturesConfig(), ids)
+    cols, fixes = frame_times.checked_times(
+        p, kind, cols, frames.first_bad, features or FeaturesConfig(), ids
+    )
     block = CanFrameBlock(*cols[:5], channel=name)
     if keep is None:  # the log's (first) channel name
         block.channel = next((str(c) for c in names if c is not None), "")

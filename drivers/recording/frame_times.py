@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from tracksense.config import FeaturesConfig
 from tracksense.errors import RecordingError
 
 __all__ = [
@@ -27,6 +28,7 @@ __all__ = [
     "MAX_TIME_S",
     "FrameTimeFixes",
     "check_order",
+    "checked_times",
     "exact_repeats",
     "outlier_frames",
     "seconds_to_ns",
@@ -54,23 +56,27 @@ class FrameTimeFixes:
         out = []
         if self.unrepresentable:
             out.append(
-                f"{self.unrepresentable} frames stamped outside what a recording holds "
+                f"{_frames(self.unrepresentable)} stamped outside what a recording holds "
                 f"(the first: {self.first_unrepresentable:g} s; 0 to {MAX_TIME_S:.0f} s) "
                 "left out"
             )
         if self.outliers:
             out.append(
-                f"{self.outliers} frames stamped far from their neighbours (more than "
+                f"{_frames(self.outliers)} stamped far from their neighbours (more than "
                 f"features.max_gap_s; the first at {self.first_outlier_ns / 1e9:.6f} s) left out"
             )
         if self.repeats:
-            out.append(f"{self.repeats} repeated frames (same id, data and time) left out")
+            out.append(f"{_frames(self.repeats, 'repeated ')} (same id, data and time) left out")
         for name, (steps, back) in self.jitter.items():
             out.append(
                 f"the frames of {name} step back in time {steps} times, by up to "
                 f"{back / 1e6:.3f} ms (timestamp jitter): sorted by time"
             )
         return out
+
+
+def _frames(n: int, what: str = "") -> str:
+    return f"{n} {what}frame" + ("" if n == 1 else "s")
 
 
 def seconds_to_ns(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -152,3 +158,55 @@ def check_order(path: object, t_ns: np.ndarray, mine: np.ndarray, name: str) -> 
         f"{period / 1e9:.4f} s): more than timestamp jitter, the log is out of order "
         "(reversed, shuffled or a stalled clock?)"
     )
+
+
+def checked_times(
+    path: object,
+    kind: str,
+    cols: list[np.ndarray],
+    first_bad: float | None,
+    features: FeaturesConfig,
+    ids: dict[tuple[int, bool], str] | None,
+) -> tuple[list[np.ndarray], FrameTimeFixes]:
+    """The frames without those a recording cannot hold, outlier stamps and exact repeats,
+    in time order (see :mod:`.frame_times`); a log out of order (per id and channel) or of
+    times a recording cannot hold refused in one line."""
+    fixes = FrameTimeFixes()
+    ok = cols[0] >= 0
+    bad = int((~ok).sum())
+    if bad:
+        if 2 * bad > len(ok):
+            raise RecordingError(
+                f"{path}: {kind}: {bad} of {len(ok)} frame times are outside what a "
+                f"recording holds (the first: {first_bad:g} s; 0 to "
+                f"{MAX_TIME_S:.0f} s): not a log of this clock"
+            )
+        fixes.unrepresentable, fixes.first_unrepresentable = bad, float(first_bad or 0.0)
+        cols = [c[ok] for c in cols]
+    window_ns = round(features.window_s * 1e9)
+    far = outlier_frames(cols[0], window_ns, round(features.max_gap_s * 1e9))
+    if far.any():
+        fixes.outliers, fixes.first_outlier_ns = int(far.sum()), int(cols[0][far][0])
+        cols = [c[~far] for c in cols]
+    again = exact_repeats(cols)
+    if again.any():
+        fixes.repeats = int(again.sum())
+        cols = [c[~again] for c in cols]
+    t_ns, arb, ext, chan = cols[0], cols[1], cols[2], cols[5]
+    several = len(np.unique(chan)) > 1
+    if ids is None:  # every (id, extended) of the log
+        pairs = np.unique(arb.astype(np.int64) * 2 + ext.astype(np.int64))
+        keys = [(int(k) >> 1, bool(k & 1)) for k in pairs]
+    else:
+        keys = sorted(ids)
+    for c in np.unique(chan):
+        for key in keys:
+            name = ids[key] if ids is not None else f"id 0x{key[0]:x}"
+            mine = (arb == key[0]) & (ext == key[1]) & (chan == c)
+            steps, back = check_order(path, t_ns, mine, name)
+            if steps:
+                fixes.jitter[name + (f" (channel {c})" if several else "")] = steps, back
+    if (np.diff(t_ns) < 0).any():  # jitter, or a merged multi-channel log: time order
+        order = np.argsort(t_ns, kind="stable")
+        cols = [c[order] for c in cols]
+    return cols, fixes

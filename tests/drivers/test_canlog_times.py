@@ -119,7 +119,7 @@ def test_one_frame_stamped_far_away_is_dropped_with_one_counted_warning(
     assert rc == 0, err
     assert "Traceback" not in err and "struct" not in err
     notes = _warnings(err)
-    assert len(notes) == 1 and re.search(r": 1 frames stamped (outside|far from)", notes[0]), err
+    assert len(notes) == 1 and re.search(r": 1 frame stamped (outside|far from)", notes[0]), err
     motors, raw = _samples(out_text)
     assert raw == len(messages) - 1
     assert motors >= N - 1  # the cycle of the dropped frame keeps its other message
