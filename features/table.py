@@ -526,15 +526,34 @@ def attach_settings(table: Any, settings: TableSettings | None) -> Any:
 
 
 def table_settings(table: Any) -> TableSettings | None:
-    """The settings a DataFrame carries (:func:`attach_settings`), or None."""
+    """The settings a DataFrame carries (:func:`attach_settings`), or None.
+
+    A FeatureError (one line) when its rows' windows (``t_end - t_start``) are not the
+    settings' length: tables of two lengths concatenated keep the first one's settings."""
     data = getattr(table, "attrs", {}).get(SETTINGS_KEY)
-    return None if data is None else TableSettings.from_dict(data)
+    if data is None:
+        return None
+    settings = TableSettings.from_dict(data)
+    if all(c in getattr(table, "columns", ()) for c in ("t_start", "t_end")):
+        length = table["t_end"].to_numpy(dtype=float) - table["t_start"].to_numpy(dtype=float)
+        # NaN times compare False: not a length to refuse
+        if (np.abs(length - settings.window_s) > WINDOW_TOLERANCE * settings.window_s).any():
+            ok = length[np.isfinite(length)]
+            mixed = np.unique(np.round(ok, 3)).size > 1
+            raise FeatureError(
+                f"feature table {'mixes window lengths' if mixed else 'has windows of'} "
+                f"(t_end - t_start: {_lengths_text(ok)}) but its extraction settings say "
+                f"{settings.window_s:g} s windows: one table holds one window length "
+                "(extract each length to its own table)"
+            )
+    return settings
 
 
 def table_windowing(table: Any) -> dict[str, float] | None:
     """Window length, hop [s] and context length of a feature table.
 
-    From the settings it carries (:func:`table_settings`). A table without them (CSV, an
+    From the settings it carries (:func:`table_settings`; refused in one line when its
+    rows' window lengths contradict them). A table without them (CSV, an
     older extract, one built in memory) falls back to inference from its rows: medians
     of ``t_end - t_start`` and of the steps of ``t_start`` within a recording, and the
     context length k that explains its ``ctx_`` columns
@@ -574,16 +593,21 @@ def _one_window_length(length: np.ndarray) -> float:
     median = float(np.median(ok))
     if np.all(np.abs(ok - median) <= WINDOW_TOLERANCE * abs(median)):
         return median
-    values, counts = np.unique(np.round(ok, 3), return_counts=True)
+    raise FeatureError(
+        f"feature table mixes window lengths (t_end - t_start: {_lengths_text(ok)}) "
+        "and carries no extraction settings: one table holds one window length (extract "
+        "each length to its own table)"
+    )
+
+
+def _lengths_text(length: np.ndarray) -> str:
+    """'n windows of a s, m of b s' for the most frequent window lengths (finite) [s]."""
+    values, counts = np.unique(np.round(length, 3), return_counts=True)
     order = np.argsort(-counts, kind="stable")
     shown = [f"{counts[i]} of {values[i]:g} s" for i in order[:3]]
     shown[0] = shown[0].replace(" of ", " windows of ", 1)
     more = f" (and {len(values) - 3} more lengths)" if len(values) > 3 else ""
-    raise FeatureError(
-        f"feature table mixes window lengths (t_end - t_start: {', '.join(shown)}{more}) "
-        "and carries no extraction settings: one table holds one window length (extract "
-        "each length to its own table)"
-    )
+    return f"{', '.join(shown)}{more}"
 
 
 def table_digest(table: Any) -> str:

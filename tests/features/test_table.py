@@ -113,10 +113,13 @@ def test_settings_round_trip_through_parquet_and_row_selections(tmp_path) -> Non
 
     s = _settings(config_digest="abc", version="0.1.0")
     df = attach_settings(pd.DataFrame({"recording": ["a", "a"], "t_start": [0.0, 9.0]}), s)
-    df["t_end"] = df["t_start"] + 100.0  # rows that would infer other values
+    df["t_end"] = df["t_start"] + 1.7  # rows that would infer another hop and context
     kept = df[df["t_start"] > 1].reset_index(drop=True).drop(columns=["recording"])
     assert table_settings(kept) == s
     assert table_windowing(kept) == {"window_s": 1.7, "hop_s": 0.85, "context_windows": 3}
+    # rows whose windows are not the settings' length: refused, not read as 1.7 s
+    with pytest.raises(FeatureError, match=r"has windows of \(t_end - t_start: 1 windows of 100 s"):
+        table_windowing(kept.assign(t_end=kept["t_start"] + 100.0))
     arrow = pa.Table.from_pandas(df, preserve_index=False)
     path = tmp_path / "t.parquet"
     pq.write_table(arrow.replace_schema_metadata(settings_metadata(s)), path)

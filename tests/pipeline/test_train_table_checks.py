@@ -123,7 +123,8 @@ def _stdout(argv) -> str:
 
 def test_mixed_window_lengths_are_refused_when_inferred(tmp_path, one_openmp_thread):
     """A 1 s and a 2 s table concatenated, saved without settings: was fitted as the
-    median window. With settings the table says its length; within 2 % is one length."""
+    median window (with settings, rows against them: test_table_settings_rows.py). Within
+    2 % is one length."""
     from tracksense.features.table import table_windowing
 
     table = make_table(np.random.default_rng(0))
