@@ -123,15 +123,27 @@ def outlier_frames(t_ns: np.ndarray, window_ns: int, gap_ns: int) -> np.ndarray:
 
 def exact_repeats(cols: list[np.ndarray]) -> np.ndarray:
     """Mask of frames that repeat an earlier one exactly (``cols``: times, ids, extended,
-    dlc, data rows, channel: the columns of the frames)."""
-    n = len(cols[0])
-    rows = np.empty((n, 0), dtype=np.uint8)
-    for c in cols:
-        flat = np.ascontiguousarray(c).reshape(n, -1)
-        rows = np.hstack((rows, flat.view(np.uint8).reshape(n, -1)))
-    _, first = np.unique(rows, axis=0, return_index=True)
-    out = np.ones(n, dtype=bool)
-    out[first] = False
+    dlc, data rows, channel: the columns of the frames). Only frames sharing a time can
+    repeat one another: those alone are compared whole."""
+    t = cols[0]
+    n = len(t)
+    out = np.zeros(n, dtype=bool)
+    order = np.argsort(t, kind="stable")
+    same = np.flatnonzero(np.diff(t[order]) == 0)
+    if not len(same):
+        return out
+    near = np.zeros(n, dtype=bool)
+    near[same] = near[same + 1] = True
+    idx = np.sort(order[near])  # in file order
+    t_ns, arb, ext, dlc, data, chan = (c[idx] for c in cols)
+    # id (29 bits) and extended, dlc (4 bits), channel index (29 bits): one int64
+    meta = ((arb.astype(np.int64) * 2 + ext) * 16 + dlc) << 29 | chan.astype(np.int64)
+    keys = [meta, np.ascontiguousarray(data).view(np.uint64).ravel(), t_ns]
+    by = np.lexsort(keys)  # stable: equal frames stay in file order, the first kept
+    equal = np.ones(len(by) - 1, dtype=bool)
+    for k in keys:
+        equal &= k[by[1:]] == k[by[:-1]]
+    out[idx[by[1:][equal]]] = True
     return out
 
 
