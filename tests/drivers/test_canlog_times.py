@@ -15,7 +15,7 @@ import pytest
 
 from tracksense.config import load_vehicle_config
 from tracksense.drivers.can_encode import encode_motor_frames
-from tracksense.drivers.recording.frame_times import outlier_frames
+from tracksense.drivers.recording.frame_times import exact_repeats, outlier_frames
 from tracksense.drivers.samples import CanFrameBlock
 from tracksense.pipeline.cli import main
 
@@ -211,3 +211,13 @@ def test_outliers_only_where_neighbours_join() -> None:
     assert not outlier_frames(paused, window, gap).any()
     sparse = np.array([0, 1, 15, 17], dtype=np.int64) * 10**9  # frames farther than the gap
     assert not outlier_frames(sparse, window, gap).any()
+
+
+def test_exact_repeats_are_same_id_data_and_time_wherever_they_are() -> None:
+    n = 6
+    t = np.array([0, 10, 10, 20, 20, 0], dtype=np.int64)
+    ids = np.array([1, 1, 1, 2, 3, 1], dtype=np.uint32)  # frame 4: same time, other id
+    data = np.zeros((n, 8), dtype=np.uint8)
+    data[2, 0] = 7  # frame 2: same id and time as frame 1, other data
+    cols = [t, ids, np.zeros(n, bool), np.full(n, 8, np.uint8), data, np.zeros(n, np.uint32)]
+    assert np.flatnonzero(exact_repeats(cols)).tolist() == [5]  # the repeat of frame 0
