@@ -86,7 +86,9 @@ def motor_window(
         straight = counts[_STRAIGHT] / n
         out["turning_fraction"][w], out["straight_fraction"][w] = turning, straight
     else:
-        moving = float(np.mean(np.abs(0.5 * (vl + vr)) >= config.segmentation.stop_speed_m_s))
+        # as segment(): stopped only with both sides still (a pivot's mean speed is ~0)
+        fast = np.maximum(np.abs(vl), np.abs(vr))
+        moving = float(np.mean(fast >= config.segmentation.stop_speed_m_s))
         turning = straight = np.nan
     psd = False
     if moving >= settings.min_moving_fraction:

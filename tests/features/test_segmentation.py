@@ -121,3 +121,32 @@ def test_a_pivot_window_keeps_its_motor_currents() -> None:
     assert "currents:stopped" not in piv.nan_reasons
     assert stop.valid and stop.maneuver == "stopped" and np.isnan(stop.current_mean)
     assert "currents:stopped" in stop.nan_reasons
+
+
+def test_without_the_imu_a_pivot_window_still_counts_as_moving() -> None:
+    """No yaw rate to segment with (the IMU's samples NaN there): the motors alone decide,
+    by the same rule: stopped only with both sides still, not by the ~0 mean speed."""
+    import dataclasses
+
+    import pandas as pd
+
+    from tracksense.config import SensorsConfig, load_vehicle_config
+    from tracksense.features.windows import IMU_COLUMNS, MOTOR_COLUMNS, extract_windows
+
+    cfg = load_vehicle_config("husky")
+    cfg = dataclasses.replace(cfg, sensors=SensorsConfig(imu_rate_hz=100.0, motor_rate_hz=6.5))
+    rng = np.random.default_rng(1)
+    tm, vl, vr, _w, pivot = _pivot(duration=10.2)
+    il = np.where(pivot, -6.0, 0.0) + rng.normal(0.0, 0.3, tm.size)
+    ir = np.where(pivot, 6.0, 0.0) + rng.normal(0.0, 0.3, tm.size)
+    motors = pd.DataFrame(dict(zip(MOTOR_COLUMNS, (tm, il, ir, vl, vr), strict=True)))
+    ti = np.arange(0.0, tm[-1], 0.01)
+    noise = rng.normal(0.0, 0.02, (6, ti.size))
+    noise[2] += 9.80665
+    noise[:, ti < 5.0] = np.nan  # the pivot window's IMU unusable
+    imu = pd.DataFrame(dict(zip(IMU_COLUMNS, (ti, *noise), strict=True)))
+    df = extract_windows(imu, motors, cfg, window_s=5.0, hop_s=5.0)
+    piv, stop = df[df.t_start == 0.0].iloc[0], df[df.t_start == 15.0].iloc[0]
+    assert "imu_invalid" in piv.nan_reasons and "currents:stopped" not in piv.nan_reasons
+    assert abs(piv.current_mean - 6.0) < 0.5
+    assert np.isnan(stop.current_mean) and "currents:stopped" in stop.nan_reasons
