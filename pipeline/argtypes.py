@@ -279,15 +279,20 @@ def check_output(
     inputs: Sequence[str | Path | None] = (),
     *,
     overwrite: bool = False,
+    default: bool = False,
 ) -> None:
     """Refuse (UsageError, before the work) an output that is one of ``inputs`` (never
-    allowed) or an existing file without ``overwrite`` (a field run is not replaced by a typo)."""
+    allowed) or an existing file without ``overwrite`` (a field run is not replaced by a typo).
+    ``default``: the user gave no -o, so the messages name ``output`` as the default output."""
     from tracksense.errors import UsageError
 
+    name = f"{output} (the default output)" if default else f"-o {output}"
     for source in inputs:
         if source is not None and same_path(output, source):
-            raise UsageError(f"-o {output}: the output is the input {source}; write a new file")
+            raise UsageError(f"{name}: the output is the input {source}; write a new file")
     if os.path.lexists(output) and not overwrite:
+        if default:
+            raise UsageError(f"{name} exists: --overwrite, or -o another file")
         raise UsageError(
             f"-o {output}: the file exists; choose a new name, or --overwrite to replace it"
         )

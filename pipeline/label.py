@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 
 from tracksense.errors import TracksenseError
-from tracksense.pipeline.argtypes import check_output, output_file, same_path
+from tracksense.pipeline.argtypes import check_output, output_file
 
 __all__ = ["add_label_parser", "default_output", "run_label"]
 
@@ -64,9 +64,8 @@ def run_label(args: argparse.Namespace) -> int:
             output_file(str(out))
         except argparse.ArgumentTypeError as err:
             raise TracksenseError(str(err)) from err
-    if same_path(out, src):
-        raise TracksenseError(f"{out}: label writes a new file, not over its input")
-    check_output(out, [args.segments], overwrite=args.overwrite)
+    # the recording and the CSV alike: a usage error (exit 2), even with --overwrite
+    check_output(out, [src, args.segments], overwrite=args.overwrite, default=not args.output)
     span = recording_span(src)
     done = label_recording(src, segments, out, segments_file=args.segments, span=span)
     if not args.quiet:

@@ -4,6 +4,7 @@ extract, train and evaluate leave the windows across the change out."""
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
 
 import numpy as np
@@ -126,13 +127,36 @@ def test_bad_segments_are_one_line_exit_1_and_nothing_written(
     assert not out.exists() and _digest(path) == before
 
 
-def test_refuses_to_overwrite_its_input(run, tmp_path, capsys):
+def test_refuses_to_overwrite_its_inputs_as_a_usage_error(run, tmp_path, capsys):
     path, change = run
     before = _digest(path)
     csv = _segments(tmp_path, change, DURATION_S)
-    assert main(["label", str(path), "--segments", str(csv), "-o", str(path)]) == 1
-    assert "not over its input" in capsys.readouterr().err
+    link = tmp_path / "link.mcap"
+    link.symlink_to(path)
+    hard = tmp_path / "hard.mcap"
+    os.link(path, hard)
+    # the recording, a symlink or hard link to it, and the CSV: one exit code, one message
+    for target in (path, link, hard, csv):
+        argv = ["label", str(path), "--segments", str(csv), "-o", str(target), "--overwrite"]
+        assert main(argv) == 2, target
+        err = capsys.readouterr().err
+        assert f"-o {target}: the output is the input" in err and err.count("\n") == 1
     assert _digest(path) == before
+
+
+def test_an_existing_default_output_is_named_as_the_default(run, tmp_path, capsys):
+    path, change = run
+    src = tmp_path / path.name
+    src.write_bytes(path.read_bytes())
+    csv = _segments(tmp_path, change, DURATION_S)
+    out = default_output(src)
+    out.write_bytes(b"an earlier labelled copy")
+    assert main(["label", str(src), "--segments", str(csv), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"{out} (the default output) exists: --overwrite, or -o another file" in err
+    assert "-o " + str(out) not in err and out.read_bytes() == b"an earlier labelled copy"
+    assert main(["label", str(src), "--segments", str(csv), "--quiet", "--overwrite"]) == 0
+    assert out.read_bytes() != b"an earlier labelled copy"
 
 
 def test_output_folder_is_checked_before_the_work(run, tmp_path, capsys):
