@@ -182,7 +182,8 @@ def training_vehicle(
     classifier: str = "",
 ) -> Any:
     """The vehicle: ``--config``, else the bundled one the table was extracted with (its
-    config digest), else the vehicle file the table carries (:func:`table_config`), else
+    config digest; another version of a bundled vehicle, same name, takes the bundled file
+    with a note), else the vehicle file the table carries (:func:`table_config`), else
     the default (a note says so).
 
     The physics bank's forward models are the vehicle's: it refuses a table of a vehicle
@@ -225,12 +226,25 @@ def training_vehicle(
         )
     if len(digests) != 1:  # no settings, or recordings of several configs
         return None
-    for name in bundled_vehicles():
-        config = load_vehicle_config(name)
+    bundled = [load_vehicle_config(name) for name in bundled_vehicles()]
+    for config in bundled:
         if config.digest == digests[0]:
             return config
     vehicle = (settings or {}).get("vehicle", "")
     own = table_config(settings)
+    if own is not None and own.digest == digests[0]:
+        vehicle = own.name
+    same_name = [c for c in bundled if c.name == vehicle]
+    if same_name:
+        # a bundled vehicle whose file has changed since the extraction: the bundled
+        # file is the maintained one (its corrections apply); --config picks another
+        print(
+            f"tracksense {command}: note: the table was extracted with another version of "
+            f"the bundled {vehicle!r} (config {digests[0]}); using the bundled file (config "
+            f"{same_name[0].digest}): pass --config FILE to use another",
+            file=sys.stderr,
+        )
+        return same_name[0]
     if own is not None and own.digest == digests[0]:
         return own  # the table carries its vehicle file (tables since it is written)
     default = load_vehicle_config(None)

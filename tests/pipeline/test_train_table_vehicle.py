@@ -97,3 +97,30 @@ def test_merged_settings_keep_one_vehicle_file_only() -> None:
     assert TableSettings.from_dict(old).vehicle_toml == ""
     assert merge_settings([a, a]).vehicle_toml == a.vehicle_toml
     assert merge_settings([a, b]).vehicle_toml == ""
+
+
+@pytest.mark.parametrize("carries_toml", [False, True])
+@pytest.mark.parametrize("classifier", ["gbm", "physics"])
+def test_an_older_bundled_vehicle_takes_the_bundled_file(capsys, classifier, carries_toml) -> None:
+    """A table of the bundled Husky before ground_contact_length_m was added (its digest
+    is not today's; with or without that old TOML carried): the bundled file is used, one
+    note naming both digests, for every classifier; never "not a bundled one"."""
+    from tracksense.features.table import TableSettings
+    from tracksense.pipeline.model_checks import training_vehicle
+
+    husky = load_vehicle_config("husky")
+    old_text = "\n".join(
+        line for line in husky.toml_text.splitlines() if "ground_contact_length_m" not in line
+    )
+    old = parse_vehicle_config(old_text + "\n")
+    assert old.name == husky.name and old.digest != husky.digest
+    settings = dataclasses.replace(
+        TableSettings.of_extraction(old), vehicle_toml=old.toml_text if carries_toml else ""
+    ).to_dict()
+    assert settings["config_digest"] == old.digest
+    vehicle = training_vehicle(None, settings, classifier=classifier)
+    assert vehicle.digest == husky.digest
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a bundled" not in err, err
+    assert "another version of the bundled 'Husky A200'" in err
+    assert old.digest in err and husky.digest in err and "--config" in err
