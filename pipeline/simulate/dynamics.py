@@ -201,6 +201,7 @@ def _terrain_fields(world: World) -> None:
     a, n = world.arrays, world.n
     B = world.config.vehicle.gauge_m
     L, b = world.config.tracks.contact_length_m, world.config.tracks.width_m
+    L_g = world.config.tracks.ground_length_m  # what sinks: the track, or the tyre patches
     dist_guess = np.cumsum(np.abs(a["u"]) + 0.5 * B * np.abs(a["w"])) * (1.0 / world.fs)
     weight = sc.crossing_weights(world.tidx, len(world.models), dist_guess, L)
     rolling = np.zeros(n)
@@ -218,7 +219,7 @@ def _terrain_fields(world: World) -> None:
         mu_t[m] += (wk * mdl.mu_t * (1 + mdl.moisture_mu_t * moist) * (1 + 0.5 * patch))[m]
         patch_gain[m] += (wk * (1 + 2.0 * patch))[m]
         for s in range(2):
-            rc = tm.compaction_resistance(world.w_side[s], mdl, width_m=b, length_m=L)
+            rc = tm.compaction_resistance(world.w_side[s], mdl, width_m=b, length_m=L_g)
             rc_side[s, m] += wk[m] * float(rc)
     a.update(rolling=rolling, mu_t=mu_t, patch_gain=patch_gain, rc_side=rc_side, weight=weight)
 
@@ -247,6 +248,7 @@ def _slip_and_speeds(world: World) -> None:
     B, L = world.config.vehicle.gauge_m, world.config.tracks.contact_length_m
     b, r = world.config.tracks.width_m, world.config.drivetrain.sprocket_radius_m
     u, w, force, side = a["u"], a["w"], a["force"], a["side"]
+    L_g = world.config.tracks.ground_length_m  # the shear develops over the ground contact
     slip = np.zeros((2, n))
     v_lat = np.abs(w) * L / 4.0
     for k, mdl in enumerate(world.models):
@@ -258,7 +260,7 @@ def _slip_and_speeds(world: World) -> None:
                 world.w_side[s],
                 mdl,
                 width_m=b,
-                length_m=L,
+                length_m=L_g,
                 track_speed=a["v_track"][s, m],
                 lateral_speed=v_lat[m],
                 v_min=h.slip_v_min,
@@ -314,7 +316,7 @@ def _traction_limited(world: World, force: F64, slip: F64, v_lat: F64) -> F64:
     if not sat.any():
         return force
     a, h = world.arrays, HIDDEN
-    L, b = world.config.tracks.contact_length_m, world.config.tracks.width_m
+    L_g, b = world.config.tracks.ground_length_m, world.config.tracks.width_m
     limit = np.zeros_like(force)
     for k, mdl in enumerate(world.models):
         wk = a["weight"][k]
@@ -325,7 +327,7 @@ def _traction_limited(world: World, force: F64, slip: F64, v_lat: F64) -> F64:
                 world.w_side[s],
                 mdl,
                 width_m=b,
-                length_m=L,
+                length_m=L_g,
                 track_speed=a["v_track"][s, m],
                 lateral_speed=v_lat[m],
                 v_min=h.slip_v_min,
