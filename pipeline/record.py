@@ -33,7 +33,14 @@ if TYPE_CHECKING:
     from tracksense.config import VehicleConfig
     from tracksense.pipeline.simulate.hardware import SimRig
 
-__all__ = ["add_record_parser", "format_summary", "run_record", "sim_hardware"]
+__all__ = [
+    "add_record_parser",
+    "check_splits",
+    "existing_splits",
+    "format_summary",
+    "run_record",
+    "sim_hardware",
+]
 
 EXIT_OK, EXIT_USAGE = 0, 2
 SIM_DEFAULT_DURATION_S = 10.0
@@ -140,6 +147,43 @@ def format_summary(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def existing_splits(out: str | Path) -> list[Path]:
+    """The split files of ``out`` already on disk, as ``split_path`` names them
+    (``run_0001.mcap`` ...): any of them a split run may write, however long it lasts."""
+    import glob
+    import re
+
+    from tracksense.drivers.recorder import split_path
+
+    out = Path(out)
+    suffix = split_path(out, 0).suffix
+    name = re.compile(re.escape(out.stem) + r"_(\d{4,})" + re.escape(suffix))
+    found = []
+    for path in out.parent.glob(f"{glob.escape(out.stem)}_*{glob.escape(suffix)}"):
+        match = name.fullmatch(path.name)
+        if match and split_path(out, int(match[1])).name == path.name:
+            found.append(path)
+    return sorted(found)
+
+
+def check_splits(
+    out: str | Path, inputs: list[str | Path | None], *, overwrite: bool = False
+) -> None:
+    """Refuse (UsageError, before the work) a split run of ``-o out`` when any split file
+    it may write exists (not only split 0), unless ``overwrite``; never over an input."""
+    from tracksense.errors import UsageError
+
+    found = existing_splits(out)
+    for path in found:
+        check_output(path, inputs, overwrite=True)
+    if found and not overwrite:
+        shown = ", ".join(p.name for p in found[:3]) + (" ..." if len(found) > 3 else "")
+        raise UsageError(
+            f"-o {out}: split files the run may write exist ({shown}); choose a new name, "
+            "or --overwrite to replace them"
+        )
+
+
 def _usage(message: str) -> int:
     print(f"tracksense record: error: {message}", file=sys.stderr)
     return EXIT_USAGE
@@ -160,6 +204,8 @@ def run_record(args: argparse.Namespace) -> int:
         return _usage(f"-o {out}: folder {out.parent} does not exist")
     split = args.split_size is not None or args.split_duration is not None
     check_output(split_path(out, 0 if split else None), [args.config], overwrite=args.overwrite)
+    if split:
+        check_splits(out, [args.config], overwrite=args.overwrite)
     config = load_vehicle_config(args.config)
     if args.sim:  # the simulated run is computed up front, at the playback speed
         from tracksense.pipeline.simulate.run import check_simulation_budget

@@ -159,9 +159,10 @@ def test_sigkill_leaves_readable_data_and_recover_fixes_it(tmp_path: Path):
 
 def test_split_duration_gives_complete_files(tmp_path: Path):
     out = tmp_path / "run.mcap"
+    (tmp_path / "run_0001.mcap").write_bytes(b"an earlier run, replaced: --overwrite")
     res = _cli(
         "record", "--sim", "asphalt", "--duration", "3.5", "--split-duration", "1",
-        "-o", str(out), "--quiet",
+        "-o", str(out), "--quiet", "--overwrite",
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     files = sorted(tmp_path.glob("run_*.mcap"))
@@ -171,6 +172,24 @@ def test_split_duration_gives_complete_files(tmp_path: Path):
     assert all(p.finished and p.label == "asphalt" for p in parts)
     assert [p.metadata["split_index"] for p in parts] == [str(i) for i in range(len(files))]
     assert all(_cli("inspect", str(f)).returncode == 0 for f in files)
+
+
+def test_split_run_refuses_any_existing_split_file(tmp_path: Path):
+    from tracksense.pipeline.record import existing_splits
+
+    out = tmp_path / "run.mcap"
+    later = tmp_path / "run_0003.mcap"
+    later.write_bytes(b"an earlier field run")
+    (tmp_path / "run_03.mcap").write_bytes(b"not a split name")  # not split_path's naming
+    assert existing_splits(out) == [later]
+    res = _cli(
+        "record", "--sim", "asphalt", "--duration", "3.5", "--split-duration", "1",
+        "-o", str(out), "--quiet",
+    )  # fmt: skip
+    assert res.returncode == 2 and "run_0003.mcap" in res.stderr and "--overwrite" in res.stderr
+    assert res.stderr.count("\n") == 1
+    assert later.read_bytes() == b"an earlier field run"
+    assert not (tmp_path / "run_0000.mcap").exists()  # refused before the work
 
 
 def test_usage_and_runtime_errors(tmp_path: Path):
