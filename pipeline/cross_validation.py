@@ -54,9 +54,15 @@ def _decide_as_live(
     vehicle: Any,
     p_stay: float | None,
 ) -> tuple[Any, dict[str, Any]]:
-    """Out-of-fold decisions of the live loop's filter, and its settings."""
+    """Out-of-fold decisions of the live loop's filter, and its settings: the HMM's p_stay
+    and kappa, or the physics recursion's switching_eps and kappa (each fold model's own,
+    one value when the folds agree, else one per fold)."""
     from tracksense.classifiers.evaluation import filter_decisions
-    from tracksense.classifiers.temporal import evidence_tempering, persistence_probability
+    from tracksense.classifiers.temporal import (
+        evidence_tempering,
+        persistence_probability,
+        physics_model_of,
+    )
 
     # as live: the context length counts only for a model that reads ctx_ features
     kappa = evidence_tempering(
@@ -72,8 +78,16 @@ def _decide_as_live(
     labelled = labelled_rows(table)
     scored = scored_mask(labelled)
     filtered = filter_decisions(result, labelled, scored, p_stay=p_stay, kappa=kappa)
-    kind = "physics recursion" if classifier == "physics" else "hmm"
-    return filtered, {"filter": kind, "p_stay": p_stay, "kappa": kappa}
+    banks = [physics_model_of(est) for est in result.estimators]
+    if classifier != "physics" or any(b is None for b in banks):
+        return filtered, {"filter": "hmm", "p_stay": p_stay, "kappa": kappa}
+
+    def per_fold(values: list[float]) -> float | list[float]:
+        return values[0] if len(set(values)) == 1 else values
+
+    eps = per_fold([float(b.switching_eps) for b in banks])
+    own = per_fold([float(b.kappa) for b in banks])
+    return filtered, {"filter": "physics recursion", "switching_eps": eps, "kappa": own}
 
 
 def _hmm_windowing(rows: Any) -> dict[str, Any]:
@@ -137,7 +151,8 @@ def evaluate_table(
     Calibration (temperature scaling) and the out-of-distribution gate are fitted inside
     each training fold. With ``temporal="hmm"`` the decisions are those of the live loop
     (HMM forward pass over each run, ``p_stay`` by default from the table's hop and the
-    vehicle's ``classification.terrain_dwell_s``, as live); the per-window figures stay
+    vehicle's ``classification.terrain_dwell_s``, as live; for the physics classifier its
+    own recursion, the model's ``switching_eps`` and ``kappa``); the per-window figures stay
     under ``per_window`` (``headline`` says which the top-level figures are), and
     ``timeline`` holds each run's truth, decisions and per-window probabilities.
     ``progress(k, folds)`` is called after each fold. A note (the calibration at its

@@ -135,15 +135,28 @@ def _views(metrics: dict[str, Any]) -> list[tuple[str, str, dict[str, Any]]]:
     return [("", "per window", metrics)]
 
 
+def _per_fold(value: Any, digits: int) -> str:
+    """One setting, or one per fold (a list) when the fold models differ."""
+    if isinstance(value, list):
+        return "per fold " + ", ".join(_fmt(v, digits) for v in value)
+    return _fmt(value, digits)
+
+
 def _filter_row(metrics: dict[str, Any]) -> list[tuple[str, Any]]:
     """The temporal filter and its settings as metrics.json has them, when one ran."""
     temporal = metrics.get("temporal")
     if not isinstance(temporal, dict):
         return [("temporal filter", "none (per-window figures only)")]
-    parts = [
-        f"p_stay {_fmt(temporal.get('p_stay'), 4)} per hop",
-        f"kappa {_fmt(temporal.get('kappa'))}",
-    ]
+    if temporal.get("filter") == "physics recursion" and "switching_eps" in temporal:
+        parts = [
+            f"switching_eps {_per_fold(temporal.get('switching_eps'), 4)} per hop (the model's)",
+            f"kappa {_per_fold(temporal.get('kappa'), 3)} (the model's)",
+        ]
+    else:  # the HMM (and a metrics.json of a physics run before its own settings were kept)
+        parts = [
+            f"p_stay {_fmt(temporal.get('p_stay'), 4)} per hop",
+            f"kappa {_fmt(temporal.get('kappa'))}",
+        ]
     fallback = [
         c.get("decision_fallback") for c in metrics.get("calibration") or [] if isinstance(c, dict)
     ]

@@ -224,14 +224,16 @@ def add_train_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         "--temporal",
         choices=("none", "hmm"),
         default="none",
-        help="decide as the live loop does: HMM forward pass over each run",
+        help="decide as the live loop does, over each run: the HMM forward pass, or for "
+        "--classifier physics its own recursion (the model's switching_eps and kappa)",
     )
     p.add_argument(
         "--p-stay",
         type=persistence,
         default=None,
-        help="HMM terrain persistence per hop (with --temporal hmm; default: "
-        "exp(-hop / classification.terrain_dwell_s) of the vehicle config, as live)",
+        help="HMM terrain persistence per hop (with --temporal hmm, not the physics "
+        "classifier; default: exp(-hop / classification.terrain_dwell_s) of the vehicle "
+        "config, as live)",
     )
     p.add_argument("--no-calibration", action="store_true", help="skip temperature scaling")
     p.add_argument("--no-gate", action="store_true", help="no out-of-distribution gate")
@@ -399,6 +401,11 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from tracksense.pipeline.model_checks import training_vehicle
     from tracksense.pipeline.report import INDEX_FILE, METRICS_FILE, decision_label, write_report
 
+    if args.p_stay is not None and args.classifier == "physics":
+        raise UsageError(
+            "--p-stay is the HMM's persistence; the physics recursion uses the model's "
+            "switching_eps"
+        )
     if args.p_stay is not None and args.temporal != "hmm":
         raise TracksenseError("--p-stay is the HMM's persistence: give it with --temporal hmm")
     check_report_inputs(

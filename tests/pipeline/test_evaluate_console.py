@@ -108,3 +108,45 @@ def test_model_and_report_digest_the_same_rows_and_name_the_file(table_path, tmp
     assert f"rows digest {rows} (the windows learnt), file sha256 {sha[:16]}" in text
     page = (rep / "index.html").read_text()
     assert prov["table_digest"][:16] in page and sha[:16] in page
+
+
+def test_physics_recursion_settings_are_the_models_and_p_stay_is_refused(tmp_path, capsys):
+    """--classifier physics --temporal hmm: metrics.json, --json and the page show the
+    recursion's own switching_eps and kappa (what filtered), never an HMM p_stay; --p-stay
+    with the physics classifier is a usage error (exit 2), before any work."""
+    import html
+    import re
+
+    from tracksense.classifiers.physics import PhysicsHypothesisClassifier
+    from tracksense.pipeline.extract import write_table
+    from tracksense.pipeline.train import make_classifier
+
+    sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent))
+    from cli_corpus import make_table
+
+    path = write_table(make_table(np.random.default_rng(0)), tmp_path / "t.parquet")
+    argv = ["evaluate", str(path), "--classifier", "physics", "--temporal", "hmm"]
+    argv += ["--folds", "2", "--no-calibration", "--quiet", "--json"]
+    rep = tmp_path / "rep"
+    assert main([*argv, "--p-stay", "0.5", "--report", str(rep)]) == 2 and not rep.exists()
+    err = capsys.readouterr().err
+    assert "--p-stay is the HMM's persistence; the physics recursion uses the model's" in err
+    assert main([*argv, "--report", str(rep)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    temporal = json.loads((rep / "metrics.json").read_text())["temporal"]
+    bank = make_classifier("physics", calibrated=False)
+    bank = getattr(bank, "estimator", bank)
+    assert isinstance(bank, PhysicsHypothesisClassifier)
+    assert temporal == {
+        "filter": "physics recursion",
+        "switching_eps": bank.switching_eps,
+        "kappa": bank.kappa,
+    }
+    assert summary["temporal"] == temporal
+    page = re.sub(r"<[^>]+>", " ", (rep / "index.html").read_text())
+    page = " ".join(html.unescape(page).split())
+    assert (
+        f"physics recursion: switching_eps {bank.switching_eps:.4f} per hop (the model's); "
+        f"kappa {bank.kappa:.3f} (the model's)"
+    ) in page
+    assert "p_stay" not in page

@@ -42,6 +42,7 @@ def test_the_page_names_the_filter_that_ran_and_its_settings(tmp_path, metrics):
     text = _text(page.read_text())
     assert "HMM" not in text
     assert "physics-recursion decision" in text
+    # a metrics.json written before the recursion's own settings were kept
     assert "temporal filter physics recursion: p_stay 0.9721 per hop; kappa 3.000" in text
     assert "per fold 0.545, 1.000 (1 = the filter does nothing)" in text
     assert (tmp_path / "p" / "confusion_counts.png").is_file()  # the decision's figures
@@ -125,3 +126,14 @@ def test_the_digests_are_labelled_rows_and_file(tmp_path, metrics):  # noqa: F81
     assert "rows digest (of the windows scored, not the file) abababababababab" in text
     assert "file sha256 cdcdcdcdcdcdcdcd" in text
     assert "table digest (sha256)" not in text
+
+
+def test_the_physics_recursion_shows_the_models_settings_per_fold(tmp_path, metrics):  # noqa: F811
+    m = _with_decisions(metrics, "physics recursion")
+    m["temporal"] = {"filter": "physics recursion", "switching_eps": [0.02, 0.05], "kappa": 2.0}
+    text = _text(write_report(m, tmp_path / "p").read_text())
+    assert (
+        "temporal filter physics recursion: switching_eps per fold 0.0200, 0.0500 per hop "
+        "(the model's); kappa 2.000 (the model's)"
+    ) in text
+    assert "p_stay" not in text
