@@ -527,6 +527,7 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
             f"{path}: no motor frame of {config.can.dbc} (can.signals) in the log; ids: {ids}"
         )
     _check_roles_decoded(path, frames, config, decoder.db)
+    motors, fixes.same_time = frame_times.forward_only(motors)
     back = int((np.diff(motors.t_ns) <= 0).sum())
     if back:  # never write what inspect calls damaged
         raise RecordingError(

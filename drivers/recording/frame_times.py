@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tracksense.config import FeaturesConfig
+from tracksense.drivers.samples import MOTOR_COLUMNS, MotorBlock
 from tracksense.errors import RecordingError
 
 __all__ = [
@@ -30,6 +31,7 @@ __all__ = [
     "check_order",
     "checked_times",
     "exact_repeats",
+    "forward_only",
     "outlier_frames",
     "seconds_to_ns",
 ]
@@ -50,6 +52,7 @@ class FrameTimeFixes:
     first_outlier_ns: int = 0
     repeats: int = 0
     jitter: dict[str, tuple[int, int]] = field(default_factory=dict)  # id -> steps, max ns
+    same_time: int = 0  # decoded motor samples stamped as the one before (a stall's frames)
 
     def notes(self) -> list[str]:
         """One line per fix, for the importer's warnings."""
@@ -71,6 +74,12 @@ class FrameTimeFixes:
             out.append(
                 f"the frames of {name} step back in time {steps} times, by up to "
                 f"{back / 1e6:.3f} ms (timestamp jitter): sorted by time"
+            )
+        if self.same_time:
+            one = self.same_time == 1
+            out.append(
+                f"{self.same_time} motor sample{'' if one else 's'} stamped as the one before "
+                "(frames an adapter delivered at once after a stall) left out"
             )
         return out
 
@@ -147,24 +156,34 @@ def exact_repeats(cols: list[np.ndarray]) -> np.ndarray:
     return out
 
 
-def check_order(path: object, t_ns: np.ndarray, mine: np.ndarray, name: str) -> tuple[int, int]:
+def check_order(
+    path: object, t_ns: np.ndarray, mine: np.ndarray, name: str, gap_ns: int
+) -> tuple[int, int]:
     """Steps back in time and the largest (ns) of the frames ``mine`` of one message, in
-    file order; (0, 0) when they go forward. More than jitter, or a time repeated (a frame
-    of the message stamped as the one before it: no order to sort into): one RecordingError."""
+    file order; (0, 0) when they go forward. More than jitter: one RecordingError. Frames
+    sharing a stamp keep their file order (a USB adapter stamps the frames it held during
+    a stall with one host time); refused only when one stamp covers more of the message's
+    frames than it sends in ``gap_ns`` (features.max_gap_s): a stalled clock."""
     t = t_ns[mine]
     if len(t) < 2:
         return 0, 0
     d = np.diff(t)
-    steps, same = int((d < 0).sum()), int((d == 0).sum())
-    if not steps and not same:
+    steps = int((d < 0).sum())
+    period = (int(t.max()) - int(t.min())) / (len(t) - 1)  # mean: a shuffle keeps it
+    flat = np.concatenate(([0], (d == 0).astype(np.int8), [0]))
+    edges = np.flatnonzero(np.diff(flat))
+    run = int((edges[1::2] - edges[::2]).max()) if len(edges) else 0  # repeats in a row
+    stalled = run > 0 and (period <= 0 or run * period > gap_ns)
+    if not steps and not stalled:
         return 0, 0
     back = int((np.maximum.accumulate(t) - t).max())
-    period = (int(t.max()) - int(t.min())) / (len(t) - 1)  # mean: a shuffle keeps it
-    if not same and back <= JITTER_FRACTION * period:
+    if not stalled and back <= JITTER_FRACTION * period:
         return steps, back
-    what = [f"go back in time {steps} times of {len(t) - 1}, by up to {back / 1e9:.3f} s"]
-    if same:
-        what.append(f"repeat the time before {same} times")
+    what = []
+    if steps:
+        what.append(f"go back in time {steps} times of {len(t) - 1}, by up to {back / 1e9:.3f} s")
+    if stalled:
+        what.append(f"repeat the time before {run} times in a row")
     raise RecordingError(
         f"{path}: the frames of {name} {' and '.join(what)} (its period "
         f"{period / 1e9:.4f} s): more than timestamp jitter, the log is out of order "
@@ -196,7 +215,8 @@ def checked_times(
         fixes.unrepresentable, fixes.first_unrepresentable = bad, float(first_bad or 0.0)
         cols = [c[ok] for c in cols]
     window_ns = round(features.window_s * 1e9)
-    far = outlier_frames(cols[0], window_ns, round(features.max_gap_s * 1e9))
+    gap_ns = round(features.max_gap_s * 1e9)
+    far = outlier_frames(cols[0], window_ns, gap_ns)
     if far.any():
         fixes.outliers, fixes.first_outlier_ns = int(far.sum()), int(cols[0][far][0])
         cols = [c[~far] for c in cols]
@@ -215,10 +235,24 @@ def checked_times(
         for key in keys:
             name = ids[key] if ids is not None else f"id 0x{key[0]:x}"
             mine = (arb == key[0]) & (ext == key[1]) & (chan == c)
-            steps, back = check_order(path, t_ns, mine, name)
+            steps, back = check_order(path, t_ns, mine, name, gap_ns)
             if steps:
                 fixes.jitter[name + (f" (channel {c})" if several else "")] = steps, back
     if (np.diff(t_ns) < 0).any():  # jitter, or a merged multi-channel log: time order
         order = np.argsort(t_ns, kind="stable")
         cols = [c[order] for c in cols]
     return cols, fixes
+
+
+def forward_only(motors: MotorBlock) -> tuple[MotorBlock, int]:
+    """``motors`` without the samples stamped as the one before (cycles of frames that
+    shared one stamp: the first kept, as the file gives them) and how many were left out."""
+    t = motors.t_ns
+    same = np.concatenate(([False], np.diff(t) == 0)) if len(t) > 1 else np.zeros(len(t), bool)
+    n = int(same.sum())
+    if not n:
+        return motors, 0
+    keep = ~same
+    fault = motors.fault[keep] if len(motors.fault) == len(t) else motors.fault
+    cols = {name: getattr(motors, name)[keep] for name in MOTOR_COLUMNS}
+    return MotorBlock(t_ns=t[keep], fault=fault, **cols), n

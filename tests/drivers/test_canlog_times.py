@@ -221,3 +221,25 @@ def test_exact_repeats_are_same_id_data_and_time_wherever_they_are() -> None:
     data[2, 0] = 7  # frame 2: same id and time as frame 1, other data
     cols = [t, ids, np.zeros(n, bool), np.full(n, 8, np.uint8), data, np.zeros(n, np.uint32)]
     assert np.flatnonzero(exact_repeats(cols)).tolist() == [5]  # the repeat of frame 0
+
+
+def test_frames_an_adapter_delivers_at_once_after_a_stall_are_imported(
+    tmp_path, messages, imu_csv, capsys
+) -> None:
+    # a USB adapter (slcan, gs_usb) holds the frames of a 25 ms stall and delivers them in
+    # one transfer: one host stamp, file order the true order
+    lo, hi = T0 + 1.0, T0 + 1.025
+
+    def stall(i: int, m: can.Message) -> None:
+        if lo <= m.timestamp < hi:
+            m.timestamp = hi
+
+    rc, out_text, err, out = _import(_log(tmp_path / "stall.log", messages, stall), imu_csv, capsys)
+    assert rc == 0, err
+    motors, raw = _samples(out_text)
+    assert raw == len(messages)  # every frame kept
+    notes = _warnings(err)
+    assert len(notes) == 1 and "2 motor samples stamped as the one before" in notes[0], err
+    assert motors == N - 2  # the stall's 3 cycles share one time: the first kept
+    assert "go back in time 0" not in err
+    assert _inspected_clean(out, capsys)
