@@ -126,7 +126,13 @@ def _without_classes(result: Any, filtered: Any, left_out: list[str]) -> dict[st
         return {k: m[k] for k in WITHOUT_KEYS}
 
     pw = figures(result)
-    seen = {"classes_left_out": left_out, "n_windows": int(keep.sum()), "per_window": pw}
+    seen = {
+        "classes_left_out": left_out,
+        "n_windows": int(keep.sum()),
+        # the figures count these: the gate's unknowns are counted apart, as at the top level
+        "n_scored": int((keep & ~np.asarray(result.unknown, dtype=bool)).sum()),
+        "per_window": pw,
+    }
     return seen | (pw if filtered is None else figures(filtered))
 
 
@@ -248,11 +254,14 @@ def _figures(m: dict[str, Any]) -> str:
 def evaluation_lines(metrics: dict[str, Any], decision_label: str) -> list[str]:
     """Console lines under the headline figures: those without the single-run classes
     (their windows are tested only by models that never saw the class), when any."""
+    from tracksense.pipeline.report import counted_windows
+
     seen = metrics.get("without_single_run_classes")
     if not isinstance(seen, dict) or not seen.get("classes_left_out"):
         return []
     names = ", ".join(map(repr, seen["classes_left_out"]))
-    line = f"without {names} (1 run: no training fold holds it, the figures above include it): "
+    line = f"without {names} (1 run: no training fold holds it, the figures above include it"
+    line += f"; {counted_windows(seen)}): "
     if metrics.get("headline") == "decision":
         line += f"per-window {_figures(seen.get('per_window') or {})} | "
         line += f"{decision_label} {_figures(seen)}"

@@ -17,7 +17,7 @@ from typing import Any
 
 from tracksense.errors import TracksenseError
 
-__all__ = ["ReportError", "decision_label", "render_report", "write_report"]
+__all__ = ["ReportError", "counted_windows", "decision_label", "render_report", "write_report"]
 
 METRICS_FILE = "metrics.json"
 INDEX_FILE = "index.html"
@@ -115,6 +115,14 @@ def _check(metrics: Any, where: Path) -> None:
 # metrics.json's temporal "filter" -> what the page calls its decisions
 _FILTER_LABELS = {"hmm": "HMM decision", "physics recursion": "physics-recursion decision"}
 _FILTER_NAMES = {"hmm": "HMM forward filter", "physics recursion": "physics recursion"}
+
+
+def counted_windows(seen: dict[str, Any]) -> str:
+    """ "N scored of M valid windows" of a subset of the figures (``n_scored``, ``n_windows``;
+    M valid only from a metrics.json written before its scored windows were kept)."""
+    if seen.get("n_scored") is None:
+        return f"{seen.get('n_windows')} valid windows"
+    return f"{seen['n_scored']} scored of {seen.get('n_windows')} valid windows"
 
 
 def decision_label(metrics: dict[str, Any]) -> str:
@@ -337,7 +345,7 @@ def _without_part(metrics: dict[str, Any], views: list[tuple[str, str, Any]]) ->
     )
     table = (
         f"<p>{e(f'Without the single-run class(es) {names}')} "
-        f"({_fmt(seen.get('n_windows'))} windows):</p>\n"
+        f"({e(counted_windows(seen))}):</p>\n"
         f"<table><tr><th></th>{head}</tr>\n{rows}</table>"
     )
     return note, table

@@ -150,3 +150,30 @@ def test_physics_recursion_settings_are_the_models_and_p_stay_is_refused(tmp_pat
         f"kappa {bank.kappa:.3f} (the model's)"
     ) in page
     assert "p_stay" not in page
+
+
+def test_the_figures_without_single_run_classes_count_the_windows_scored(
+    table_path, tmp_path, capsys
+):
+    """With the gate, the subset's figures are on the windows it accepted: n_scored of the
+    subset is those (the timeline's non-unknown windows of the classes kept), said as
+    "N scored of M valid windows" on the console and the page."""
+    import html
+    import re
+
+    rep = tmp_path / "rep"
+    argv = ["evaluate", str(table_path), "--classifier", "gbm", "--folds", "3", "--quiet"]
+    assert main([*argv, "--temporal", "hmm", "--no-calibration", "--report", str(rep)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    metrics = json.loads((rep / "metrics.json").read_text())
+    seen = metrics["without_single_run_classes"]
+    runs = metrics["timeline"]["runs"].values()
+    kept = [w for r in runs for t, w in zip(r["truth"], r["window"], strict=True) if t != "c"]
+    assert seen["n_windows"] == len(kept) == 6 * 8 - 1
+    assert seen["n_scored"] == sum(w != "unknown" for w in kept)
+    said = f"{seen['n_scored']} scored of {seen['n_windows']} valid windows"
+    assert f"; {said}): per-window" in out[1]
+    page = " ".join(
+        html.unescape(re.sub(r"<[^>]+>", " ", (rep / "index.html").read_text())).split()
+    )
+    assert f"Without the single-run class(es) c ({said}):" in page

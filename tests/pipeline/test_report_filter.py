@@ -111,13 +111,18 @@ def test_the_figures_without_single_run_classes_are_on_the_page_and_console(
     }
     text = _text(write_report(m, tmp_path / "r").read_text())
     assert "include the windows of the class(es) recorded in one run (asphalt)" in text
-    assert "Without the single-run class(es) asphalt (40 windows):" in text
+    # a metrics.json from before the subset's scored windows were kept: its valid ones
+    assert "Without the single-run class(es) asphalt (40 valid windows):" in text
     assert "log loss 1.111 1.234" in text and "accuracy 0.412 0.411" in text
     (line,) = evaluation_lines(m, decision_label(m))
     assert line.startswith("without 'asphalt' (1 run: no training fold holds it")
     assert "per-window accuracy 0.412" in line and "log loss 1.111" in line
     assert "HMM decision accuracy 0.411" in line and "log loss 1.234" in line
     assert evaluation_lines(metrics, "decision") == []
+    m["without_single_run_classes"]["n_scored"] = 35  # 5 gated out as unknown
+    text = _text(write_report(m, tmp_path / "g").read_text())
+    assert "Without the single-run class(es) asphalt (35 scored of 40 valid windows):" in text
+    assert "; 35 scored of 40 valid windows): per-window" in evaluation_lines(m, "x")[0]
 
 
 def test_the_digests_are_labelled_rows_and_file(tmp_path, metrics):  # noqa: F811
