@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from tracksense.drivers.recording import topics
+from tracksense.drivers.recording.blocks import BLOCK_S
 from tracksense.drivers.recording.chunks import ChunkData, ChunkWalk, DamagedChunk, WalkInfo
 from tracksense.drivers.recording.schemas import field_numbers, message_class
 from tracksense.drivers.recording.wire import block_times, decode_block, decode_label, raw_block
@@ -71,6 +72,7 @@ _FIELDS = {topics.TOPIC_IMU: IMU_FIELDS, topics.TOPIC_MOTORS: MOTOR_FIELDS}
 MAX_WARNINGS = 20  # per stream object; the rest are counted in one last line
 MAX_STEPS = 1000  # backwards steps kept as objects; all are counted
 HOLD_CHUNKS = 8  # chunks held back at most while the origin is not known
+_BLOCK_NS = round(BLOCK_S * 1e9)  # a stored block's span: its samples lie within it
 
 
 @dataclass
@@ -291,7 +293,7 @@ class RecordingStream:
             self.last_ns[topic] = max(self.last_ns.get(topic, times[0]), max(times))
         for topic, blocks in parts.items():
             chunk_ns = span.end_ns - span.start_ns
-            blocks = self._drop_last_absurd(topic, blocks, chunk_ns)
+            blocks = self._drop_last_absurd(topic, blocks, chunk_ns, span.end_ns)
             if self._runs_on(topic, blocks):  # as nearly always: nothing to join or drop
                 out.pieces[topic] = blocks
                 continue
@@ -321,9 +323,14 @@ class RecordingStream:
         self.warn(f"{self.path}: {why}")
         return False
 
-    def _drop_last_absurd(self, topic: str, blocks: list[Block], chunk_ns: int) -> list[Block]:
-        """``blocks`` without their last sample when its step from the one before exceeds
-        the reach of :meth:`_drop_spikes` (it has no successor in the chunk to judge it by).
+    def _drop_last_absurd(
+        self, topic: str, blocks: list[Block], chunk_ns: int, end_ns: int
+    ) -> list[Block]:
+        """``blocks`` without their last sample when it lies beyond the reach of
+        :meth:`_drop_spikes` (it has no successor in the chunk to judge it by): further from
+        the one before than the chunk's span plus the samples' nominal span, and further
+        past the chunk's last block start (``end_ns``) than a block holds (a chunk of one
+        block per topic has a span ~0: its block's own end is the bound).
 
         Checked on every chunk in O(1), before the running maximum could take it.
         """
@@ -335,6 +342,8 @@ class RecordingStream:
         # the sample period, from the step before (or the mean, if that step was the spike)
         period = max(before - int(tail[-3]) if len(tail) > 2 else 0, (before - first) // (n - 2))
         if last - before <= chunk_ns + period * n:
+            return blocks
+        if last - end_ns <= max(_BLOCK_NS, period * n) + period:
             return blocks
         keep = np.ones(n, bool)
         keep[-1] = False

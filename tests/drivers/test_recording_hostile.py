@@ -409,3 +409,25 @@ def test_lz4_chunk_inflating_past_its_stated_size_is_damage(tmp_path: Path, vehi
     r = read_recording(path)
     assert len(r.imu) == 3 * IMU_N
     assert any("chunk 2 damaged" in w and "lz4 data inflates past" in w for w in r.warnings)
+
+
+def test_a_late_last_sample_in_a_chunk_of_one_block_per_topic_is_kept(tmp_path: Path, vehicle):
+    """Review drv 4: three blocks (the last chunk holds one block per topic, its span ~0);
+    the last motor block stamped at 0, 10 and 400 ms (the controller falls silent, one late
+    frame, inside the block's 0.5 s) keeps all three samples, no warning."""
+    path = tmp_path / "edge.mcap"
+    rng = np.random.default_rng(0)
+    with RecordingWriter(path, vehicle=vehicle, label="sand") as w:
+        for b in range(3):
+            start = T0 + b * 500_000_000
+            acc = rng.normal(size=(200, 3)) + [0, 0, 9.81]
+            w.write_imu_block(ImuBlock(start + np.arange(200) * 2_500_000, acc, acc * 0.01))
+            if b < 2:
+                tm = start + np.arange(50) * 10_000_000
+            else:
+                tm = start + np.array([0, 10_000_000, 400_000_000])
+            cur, sp = rng.normal(20, 1, size=len(tm)), np.full(len(tm), 6.8)
+            w.write_motor_block(MotorBlock(tm, cur, cur, sp, sp, sp * 0.11, sp * 0.11, sp + 5))
+    r = read_recording(path)
+    assert len(r.motors) == 103 and not r.warnings, r.warnings
+    assert r.motors["t"].max() == pytest.approx(1.4)
