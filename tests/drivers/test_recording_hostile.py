@@ -420,7 +420,7 @@ def test_a_late_last_sample_in_a_chunk_of_one_block_per_topic_is_kept(tmp_path: 
     with RecordingWriter(path, vehicle=vehicle, label="sand") as w:
         for b in range(3):
             start = T0 + b * 500_000_000
-            acc = rng.normal(size=(200, 3)) + [0, 0, 9.81]
+            acc = rng.normal(size=(200, 3)) + np.array([0, 0, 9.81])
             w.write_imu_block(ImuBlock(start + np.arange(200) * 2_500_000, acc, acc * 0.01))
             if b < 2:
                 tm = start + np.arange(50) * 10_000_000
