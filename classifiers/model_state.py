@@ -17,7 +17,9 @@ line naming the member, the field and the value.
 - gate (``gate.npz``, the manifest's ``gate``): arrays finite, scales > 0, covariances
   symmetric positive definite, threshold finite > 0, quantile in (0, 1];
 - Bayesian network: CPDs finite probabilities, bin edges ordered;
-- physics: its fitted arrays without infinities, ``kappa`` > 0 and ``switching_eps`` in [0, 1).
+- physics: its fitted arrays without infinities, ``kappa`` > 0 and ``switching_eps`` in [0, 1);
+- the params predictions read (a calibrated model's wrapped kind: ``state.json``'s
+  ``inner_params``, not the wrapper's): the physics pair above, a network's ``inference``.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from tracksense.classifiers.kernels import CLASS_NODE, EPSILON_BOUND, LOG_T_BOUND, NODE_FIELDS
+from tracksense.classifiers.temporal import MAX_DECISION_FLOOR
 from tracksense.errors import ModelError
 
 __all__ = [
@@ -37,11 +40,11 @@ __all__ = [
     "check_model_state",
     "forest_problem",
     "gate_problem",
+    "params_problem",
     "physics_problem",
 ]
 
 STATE, ARRAYS, GATE = "state.json", "arrays.npz", "gate.npz"
-MAX_DECISION_FLOOR = 0.5  # temporal.MAX_DECISION_FLOOR (not imported: scipy-free here)
 INNER_KINDS = ("gbm", "bayesnet", "physics")  # what a calibration wraps
 _T_RANGE = (math.exp(-LOG_T_BOUND) * (1 - 1e-9), math.exp(LOG_T_BOUND) * (1 + 1e-9))
 
@@ -70,7 +73,8 @@ def _kind_problem(
     manifest: Mapping[str, Any], state: Mapping[str, Any], arrays: Mapping[str, np.ndarray]
 ) -> str | None:
     kind, params = manifest["kind"], manifest.get("params") or {}
-    n_features = len(manifest["feature_names"])
+    n_features, n_classes = len(manifest["feature_names"]), len(manifest["classes"])
+    where = "manifest.json: params"
     if kind == "calibrated":
         problem = calibration_problem(state, params)
         if problem is not None:
@@ -81,18 +85,36 @@ def _kind_problem(
         problem = _inner_problem(manifest, state)
         if problem is not None:
             return problem
-        n_classes = len(manifest["classes"])
-        kind, state = state["inner_kind"], inner
-    else:
-        n_classes = len(manifest["classes"])
+        # the wrapper's params are its own: the wrapped model's are stored beside its state
+        kind, params, state = state["inner_kind"], state.get("inner_params"), inner
+        where = f"{STATE}: inner_params"
+        if not isinstance(params, Mapping):
+            return f"{where} must be an object"
+    problem = params_problem(kind, params, where)
+    if problem is not None:
+        return problem
     if kind == "gbm":
         return forest_problem(arrays, n_classes, n_features)
     if kind == "bayesnet":
         return _missing(state, arrays, _BN_STATE, ()) or bayesnet_problem(state, arrays)
     if kind == "physics":
         return _missing(state, arrays, _PHYSICS_STATE, _PHYSICS_ARRAYS) or physics_problem(
-            params, arrays
+            params, arrays, where
         )
+    return None
+
+
+BN_INFERENCE = ("auto", "exact", "vectorized")
+
+
+def params_problem(kind: str, params: Mapping[str, Any], where: str) -> str | None:
+    """The parameters a kind's predictions read (the rest only steer a fit): a Bayesian
+    network's ``inference`` mode (the physics bank's ``kappa`` and ``switching_eps``:
+    :func:`physics_problem`, with its arrays)."""
+    if kind == "bayesnet":
+        mode = params.get("inference", "auto")
+        if mode not in BN_INFERENCE:
+            return f"{where}.inference must be one of {', '.join(BN_INFERENCE)}, not {mode!r}"
     return None
 
 
@@ -350,15 +372,20 @@ def bayesnet_problem(state: Mapping[str, Any], arrays: Mapping[str, np.ndarray])
     return None
 
 
-def physics_problem(params: Mapping[str, Any], arrays: Mapping[str, np.ndarray]) -> str | None:
+def physics_problem(
+    params: Mapping[str, Any],
+    arrays: Mapping[str, np.ndarray],
+    where: str = "manifest.json: params",
+) -> str | None:
     """The physics bank's fitted arrays without infinities (NaN: an empirical term never
     fitted; ``log_prior`` without NaN, -inf a hypothesis never seen), ``kappa`` > 0 and
-    ``switching_eps`` in [0, 1)."""
+    ``switching_eps`` in [0, 1) (``where``: the params' member, the wrapper's state for a
+    calibrated bank)."""
     for name, value, lo, hi, open_lo in (
         ("kappa", params.get("kappa", 2.0), 0.0, math.inf, True),
         ("switching_eps", params.get("switching_eps", 0.02), 0.0, 1.0 - 1e-12, False),
     ):
-        problem = _number_problem(f"manifest.json: params.{name}", value, lo, hi, open_lo)
+        problem = _number_problem(f"{where}.{name}", value, lo, hi, open_lo)
         if problem:
             return problem
     for name in ("emp_coef", "emp_var", "resid_corr", "log_prior"):

@@ -329,6 +329,11 @@ class PhysicsRecursionFilter:
         self.classes = [str(c) for c in model.classes_]
         N = len(model.log_prior_)
         eps = model.switching_eps if N > 1 else 0.0
+        if not (math.isfinite(self.kappa) and self.kappa > 0 and 0.0 <= eps < 1.0):
+            # outside, the recursion's rows are not probabilities: NaN posteriors
+            raise ValueError(
+                f"kappa must be > 0 and switching_eps in [0, 1), got {model.kappa} and {eps}"
+            )
         self.Pi = np.full((N, N), eps / max(N - 1, 1))
         np.fill_diagonal(self.Pi, 1.0 - eps)
         self.reset()

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from tracksense.config import VehicleConfig
-from tracksense.errors import TracksenseError
+from tracksense.errors import ModelError, TracksenseError
 from tracksense.features.rates import device_clock_s
 from tracksense.features.table import TableSettings
 from tracksense.pipeline.decision import Decision
@@ -219,7 +219,10 @@ class LiveClassifier:
             p_stay = persistence_probability(hop_s=self.extractor.hop_s, dwell_s=dwell)
         # the physics recursion needs the estimator; the HMM only the classes
         model = self.runtime or self.model
-        return p_stay, kappa, make_filter(model, p_stay=p_stay, kappa=kappa, kind=temporal)
+        try:
+            return p_stay, kappa, make_filter(model, p_stay=p_stay, kappa=kappa, kind=temporal)
+        except ValueError as exc:  # parameters the file's checks should have refused
+            raise ModelError(f"the model's temporal filter cannot run: {exc}") from None
 
     def warm_up(self) -> None:
         """Before data arrives: synthetic windows through a throwaway extractor, and the
@@ -448,6 +451,18 @@ class LiveClassifier:
         :meth:`~.live_model.WindowModel.row_vector`)."""
         return self.window_model.row_vector(row)
 
+    def _update(self, t_end: float, proba: Any, valid: bool, X: Any = None) -> np.ndarray:
+        """The filter's posterior after the window ending at ``t_end`` [s]; one that is
+        not finite probabilities (a model whose state passed its checks and still computes
+        NaN) is refused: it would stay NaN for the rest of the run, and NaN is not JSON."""
+        post = np.asarray(self.filter.update(proba, valid, row=X), dtype=float)
+        if not np.isfinite(post).all():
+            raise ModelError(
+                f"the model's class posterior after the window ending at {t_end:.3f} s is "
+                f"{post.tolist()}, not finite probabilities: the model file is unusable"
+            )
+        return post
+
     def _decision(self, row: dict[str, Any]) -> Decision:
         assert self.t0_ns is not None
         tick, cpu = time.perf_counter(), time.thread_time()
@@ -460,7 +475,7 @@ class LiveClassifier:
         if not bool(row["valid"]):
             # no evidence: the filter only predicts; nothing is classified on invalid data
             self.counts["invalid"] += 1
-            post = self.filter.update(None, False)
+            post = self._update(t_end, None, False)
             d = self._unknown(
                 t_ns,
                 REASON_INVALID,
@@ -484,13 +499,13 @@ class LiveClassifier:
             if self.gate_unknown(xg):
                 # far from every training window: no label, and no evidence for the filter
                 self.counts["out_of_distribution"] += 1
-                post = self.filter.update(None, False)
+                post = self._update(t_end, None, False)
                 d = self._unknown(t_ns, REASON_OUT_OF_DISTRIBUTION, post, **window)
                 d.compute_s = time.perf_counter() - tick
                 d.compute_cpu_s = time.thread_time() - cpu
                 return d
         proba, X = self.window_model.classify(row, x)
-        post = self.filter.update(proba, True, row=X).tolist()
+        post = self._update(t_end, proba, True, X).tolist()
         self.counts["classified"] += 1
         k = post.index(max(post))  # the first maximum, as np.argmax
         return Decision(

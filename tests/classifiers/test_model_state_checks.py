@@ -274,3 +274,77 @@ def test_a_bayesnet_file_replay_would_refuse_is_refused_by_inspect(bn_file, tmp_
     _assert_refused(short, r"probabilities for the 2 classes of its manifest", capsys)
     parent = _tamper(bn_file, tmp_path / "parent.tsm", "state.json", _unknown_parent)
     _assert_refused(parent, r"state.json: parents of .* unknown node\(s\) no_such_node", capsys)
+
+
+@pytest.fixture(scope="module")
+def calibrated_physics_file(tmp_path_factory) -> Path:
+    from test_physics import TRUTH, VEHICLE, physics_table
+
+    from tracksense.classifiers.physics import PhysicsHypothesisClassifier
+
+    train = physics_table([(f"r{i}", lab) for i, lab in enumerate(list(TRUTH) * 3)], seed=3)
+    train["t_end"] = train["t_start"] + 10.0
+    model = TemperatureScaledClassifier(
+        PhysicsHypothesisClassifier(VEHICLE, max_nfev=10), inner_folds=3, dwell_s=60.0
+    ).fit(train)
+    return save_model(model, tmp_path_factory.mktemp("state") / "phys.tsm", training_table=train)
+
+
+def _inner(key: str, value: object) -> Callable[[dict], None]:
+    return lambda st: st["inner_params"].__setitem__(key, value)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "pattern"),
+    [
+        ("switching_eps", 1.5, r"state.json: inner_params.switching_eps .*not 1\.5"),
+        ("kappa", -1.0, r"state.json: inner_params.kappa .*not -1\.0"),
+        ("kappa", 0.0, r"state.json: inner_params.kappa .*not 0\.0"),
+    ],
+)
+def test_a_calibrated_physics_banks_own_params_are_checked(
+    calibrated_physics_file, tmp_path, capsys, key, value, pattern
+) -> None:
+    """The wrapper's params (manifest.json) are not the bank's: its kappa and switching_eps
+    are read from state.json's inner_params (review clf 1: replay printed NaN)."""
+    assert main(["inspect", str(calibrated_physics_file)]) == 0
+    capsys.readouterr()
+    bad = _tamper(calibrated_physics_file, tmp_path / "bad.tsm", "state.json", _inner(key, value))
+    _assert_refused(bad, pattern, capsys)
+
+
+def test_every_wrapped_kinds_params_are_checked(gbm_file, bn_file, table, tmp_path, capsys) -> None:
+    """A calibrated model's inner_params: an object, for a network an inference mode it has."""
+    bad = _tamper(
+        gbm_file, tmp_path / "gbm.tsm", "state.json", lambda st: st.update(inner_params=[])
+    )
+    _assert_refused(bad, r"state.json: inner_params must be an object", capsys)
+    calibrated = TemperatureScaledClassifier(BayesNetClassifier("full"), inner_folds=3)
+    path = save_model(calibrated.fit(table), tmp_path / "cbn.tsm", training_table=table)
+    assert main(["inspect", str(path)]) == 0
+    capsys.readouterr()
+    bad = _tamper(path, tmp_path / "cbn_bad.tsm", "state.json", _inner("inference", "magic"))
+    _assert_refused(bad, r"state.json: inner_params.inference must be one of .*'magic'", capsys)
+    plain = _tamper(
+        bn_file,
+        tmp_path / "bn_bad.tsm",
+        "manifest.json",
+        lambda m: m["params"].update(inference="magic"),
+    )
+    _assert_refused(plain, r"manifest.json: params.inference must be one of .*'magic'", capsys)
+
+
+def test_a_posterior_that_is_not_finite_is_refused_not_reported() -> None:
+    """Belt and braces behind the file checks: a filter that computes NaN stops the run in
+    one line, never a decision (valid or not) whose probabilities are NaN (not JSON)."""
+    from types import SimpleNamespace
+
+    from tracksense.pipeline.live_core import LiveClassifier
+
+    nan = SimpleNamespace(update=lambda proba, valid, row=None: np.array([np.nan, 0.5, 0.5]))
+    with pytest.raises(ModelError, match=r"window ending at 12\.500 s .*not finite") as err:
+        LiveClassifier._update(SimpleNamespace(filter=nan), 12.5, None, False)
+    assert "\n" not in str(err.value)
+    ok = SimpleNamespace(update=lambda proba, valid, row=None: [0.2, 0.3, 0.5])
+    post = LiveClassifier._update(SimpleNamespace(filter=ok), 1.0, [0.2, 0.3, 0.5], True)
+    assert post.tolist() == [0.2, 0.3, 0.5]
