@@ -156,9 +156,7 @@ def replay_recording(
     go through the acquisition engine, as live (the hooks are called on its feed thread).
     A damaged chunk is skipped with a warning (its windows are invalid), as in ``extract``.
     """
-    from tracksense.drivers.recording.reader import open_stream
     from tracksense.drivers.recording.ros2 import is_ros2_bag
-    from tracksense.pipeline.runs import run_chunks
 
     paths = replay_paths(path)
     path = paths[0]
@@ -179,12 +177,12 @@ def replay_recording(
     def emit_one(d: Decision) -> None:
         emit([d])
 
-    def make(t0_ns: int | None) -> LiveClassifier:
+    def make(t0_ns: int | None, embedded_of: Callable[[], Any] | None = None) -> LiveClassifier:
         from tracksense.config import load_vehicle_config
         from tracksense.drivers.recording.reader import embedded_vehicle, vehicle_toml_of
 
-        if bag:
-            embedded = bag_rec.vehicle()
+        if embedded_of is not None:  # a bag's own vehicle
+            embedded = embedded_of()
         else:
             embedded = embedded_vehicle(path, vehicle_toml_of(probe.info.metadata))
         vehicle = config or embedded or load_vehicle_config()
@@ -208,21 +206,48 @@ def replay_recording(
         return clf
 
     if bag:
-        from tracksense.drivers.recording.reader import read_recording
-
-        bag_rec = read_recording(path, config=config)
-        clf = _replay_decoded(iter([_bag_chunk(bag_rec)]), make, emit, _Pacer(realtime, speed))
-        emit(clf.finish())
-        _refuse_no_window(paths, out, clf)
-        return out
-    if use_raw and realtime:  # as live: the engine over recording-backed drivers
+        clf = _replay_bag(path, config, make, emit, _Pacer(realtime, speed))
+    elif use_raw and realtime:  # as live: the engine over recording-backed drivers
         from tracksense.pipeline.live_runner import replay_through_engine
 
         clf = make(None)
         files = [str(p) for p in paths]
         replay_through_engine(files, clf, realtime=True, speed=speed, on_decision=emit_one)
-        _refuse_no_window(paths, out, clf)
-        return out
+    else:
+        clf = _replay_files(paths, use_raw, make, emit, _Pacer(realtime, speed))
+    _refuse_no_window(paths, out, clf)
+    return out
+
+
+def _replay_bag(
+    path: str | Path,
+    config: VehicleConfig | None,
+    make: Callable[..., LiveClassifier],
+    emit: Callable[[list[Decision]], None],
+    pacer: _Pacer,
+) -> LiveClassifier:
+    """A ROS 2 bag, read in place by its topic map (as extract reads it) as one decoded
+    chunk; its classifier gets the bag's own vehicle."""
+    from tracksense.drivers.recording.reader import read_recording
+
+    rec = read_recording(path, config=config)
+    clf = _replay_decoded(iter([_bag_chunk(rec)]), lambda t0: make(t0, rec.vehicle), emit, pacer)
+    emit(clf.finish())
+    return clf
+
+
+def _replay_files(
+    paths: Sequence[str | Path],
+    use_raw: bool,
+    make: Callable[..., LiveClassifier],
+    emit: Callable[[list[Decision]], None],
+    pacer: _Pacer,
+) -> LiveClassifier:
+    """Tracksense recordings (the splits of one run) chunk by chunk, from the raw frames
+    (``use_raw``) or the decoded streams."""
+    from tracksense.drivers.recording.reader import open_stream
+    from tracksense.pipeline.runs import run_chunks
+
     # from raw frames the decoded streams are only checked, not converted
     decoded = _decoded_columns().values()
     wanted = {topic: () for topic, _ in decoded} if use_raw else dict(decoded)
@@ -235,10 +260,9 @@ def replay_recording(
     if use_raw:
         clf = _replay_raw((chunk for _, chunk in chunks), make, emit)
     else:
-        clf = _replay_decoded(chunks, make, emit, _Pacer(realtime, speed))
+        clf = _replay_decoded(chunks, make, emit, pacer)
     emit(clf.finish())
-    _refuse_no_window(paths, out, clf)
-    return out
+    return clf
 
 
 def _bag_chunk(rec: Any) -> tuple[int, Any]:
