@@ -293,14 +293,20 @@ def _provenance_rows(metrics: dict[str, Any]) -> list[tuple[str, Any]]:
         if isinstance(settings, dict)
         else "not stored in the table (inferred from its rows)"
     )
-    digest = str(prov.get("table_digest") or "")
+    digest = str(prov.get("rows_digest") or "")
+    # before rows_digest, table_digest digested the whole table (every row, not those scored)
+    legacy = "" if digest else str(prov.get("table_digest") or "")
     file_sha = str(prov.get("table_sha256") or "")
     return [
         ("tracksense", prov.get("tracksense", "n/a")),
         ("date (UTC)", prov.get("date", "n/a")),
         ("data source", prov.get("table", "n/a")),
         # the same digest as a model's trained_on.digest of the same table
-        ("rows digest (of the windows scored, not the file)", digest[:16] or "n/a"),
+        *(
+            [("table digest (whole table)", legacy[:16])]
+            if legacy
+            else [("rows digest (of the windows scored, not the file)", digest[:16] or "n/a")]
+        ),
         *([("file sha256", file_sha[:16])] if file_sha else []),
         ("windows", windows),
     ]

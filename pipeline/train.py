@@ -387,7 +387,7 @@ def _provenance(table: Any, source: str, settings: dict[str, Any] | None) -> dic
         "date": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "table": str(source),
         # the rows scored (as a model's trained_on.digest of the rows it learnt), not the file
-        "table_digest": table_digest(training_rows(table)),
+        "rows_digest": table_digest(training_rows(table)),
         "table_sha256": hashlib.sha256(Path(source).read_bytes()).hexdigest(),
         "settings": settings,
     }

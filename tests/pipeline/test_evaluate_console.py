@@ -99,15 +99,15 @@ def test_model_and_report_digest_the_same_rows_and_name_the_file(table_path, tmp
     trained = json.loads(capsys.readouterr().out)["trained_on"]
     prov = json.loads((rep / "metrics.json").read_text())["provenance"]
     sha = hashlib.sha256(table_path.read_bytes()).hexdigest()
-    assert trained["digest"] == prov["table_digest"] != sha  # the rows, not the file
+    assert trained["digest"] == prov["rows_digest"] != sha  # the rows, not the file
     assert trained["file_sha256"] == prov["table_sha256"] == sha
     assert "not the file" in trained["digest_of"]
     assert main(["inspect", str(model)]) == 0
     text = capsys.readouterr().out
-    rows = prov["table_digest"][:16]
+    rows = prov["rows_digest"][:16]
     assert f"rows digest {rows} (the windows learnt), file sha256 {sha[:16]}" in text
     page = (rep / "index.html").read_text()
-    assert prov["table_digest"][:16] in page and sha[:16] in page
+    assert prov["rows_digest"][:16] in page and sha[:16] in page
 
 
 def test_physics_recursion_settings_are_the_models_and_p_stay_is_refused(tmp_path, capsys):

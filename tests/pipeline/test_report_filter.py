@@ -126,7 +126,7 @@ def test_the_figures_without_single_run_classes_are_on_the_page_and_console(
 
 
 def test_the_digests_are_labelled_rows_and_file(tmp_path, metrics):  # noqa: F811
-    prov = {"table": "t.parquet", "table_digest": "ab" * 32, "table_sha256": "cd" * 32}
+    prov = {"table": "t.parquet", "rows_digest": "ab" * 32, "table_sha256": "cd" * 32}
     text = _text(write_report({**metrics, "provenance": prov}, tmp_path / "r").read_text())
     assert "rows digest (of the windows scored, not the file) abababababababab" in text
     assert "file sha256 cdcdcdcdcdcdcdcd" in text
@@ -142,3 +142,22 @@ def test_the_physics_recursion_shows_the_models_settings_per_fold(tmp_path, metr
         "(the model's); kappa 2.000 (the model's)"
     ) in text
     assert "p_stay" not in text
+
+
+def test_a_legacy_table_digest_is_labelled_the_whole_tables(tmp_path, metrics):  # noqa: F811
+    """A metrics.json written before rows_digest: its table_digest digested the whole
+    table, and `tracksense report DIR` says so, never calling it the rows digest."""
+    import json
+
+    from tracksense.pipeline.cli import main
+    from tracksense.pipeline.report import METRICS_FILE
+
+    prov = {"table": "t.parquet", "table_digest": "ef" * 32}
+    rep = tmp_path / "r"
+    write_report({**metrics, "provenance": prov}, rep)
+    saved = json.loads((rep / METRICS_FILE).read_text())
+    assert saved["provenance"] == prov  # as an older tracksense wrote it
+    assert main(["report", str(rep)]) == 0
+    text = _text((rep / "index.html").read_text())
+    assert "table digest (whole table) efefefefefefefef" in text
+    assert "rows digest" not in text

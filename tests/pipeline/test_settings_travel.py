@@ -97,7 +97,7 @@ def test_evaluate_json_report_and_timeline(table_path, tmp_path, capsys, monkeyp
     metrics = json.loads((rep / "metrics.json").read_text())
     assert metrics["headline"] == "decision"
     assert metrics["per_window"]["confusion"]["counts"]
-    assert metrics["provenance"]["table_digest"]
+    assert metrics["provenance"]["rows_digest"]
     assert metrics["provenance"]["settings"]["window_s"] == WINDOW_S
     runs = metrics["timeline"]["runs"]
     assert len(runs) == 8 and all(len(r["proba"]) == 4 for r in runs.values())
