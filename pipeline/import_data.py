@@ -303,6 +303,8 @@ def _can_source(src: Path, args: argparse.Namespace, vehicle: VehicleConfig) -> 
             f"can.channel {vehicle.can.channel!r} only; left out: frames {others}",
             file=sys.stderr,
         )
+    for note in got.role_notes:  # optional roles (voltage, ...) without frames: NaN
+        print(f"tracksense import: warning: {src}: {note}", file=sys.stderr)
     for note in got.time_fixes.notes():  # frames dropped or sorted by their times
         print(f"tracksense import: warning: {src}: {got.kind}: {note}", file=sys.stderr)
     fixes = got.time_fixes

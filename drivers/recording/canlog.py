@@ -35,6 +35,7 @@ import numpy as np
 
 from tracksense.config import FeaturesConfig, VehicleConfig
 from tracksense.drivers.recording import frame_times
+from tracksense.drivers.recording.can_roles import check_roles_decoded
 from tracksense.drivers.samples import CanFrameBlock, MotorBlock
 from tracksense.errors import RecordingError
 
@@ -112,6 +113,7 @@ class CanLogRead:
     skipped_lines: SkippedLines = field(default_factory=SkippedLines)
     other_channels: dict[str, int] = field(default_factory=dict)  # frames left out, by channel
     time_fixes: frame_times.FrameTimeFixes = field(default_factory=frame_times.FrameTimeFixes)
+    role_notes: list[str] = field(default_factory=list)  # optional roles left NaN
 
 
 def can_log_kind(path: str | Path) -> str | None:
@@ -526,7 +528,7 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
         raise RecordingError(
             f"{path}: no motor frame of {config.can.dbc} (can.signals) in the log; ids: {ids}"
         )
-    _check_roles_decoded(path, frames, config, decoder.db)
+    role_notes = check_roles_decoded(path, frames, config, decoder.db)
     motors, fixes.same_time = frame_times.forward_only(motors)
     back = int((np.diff(motors.t_ns) <= 0).sum())
     if back:  # never write what inspect calls damaged
@@ -547,6 +549,7 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
         skipped_lines=skipped_lines,
         other_channels=others,
         time_fixes=fixes,
+        role_notes=role_notes,
     )
 
 
@@ -559,40 +562,3 @@ def _motor_ids(config: VehicleConfig, db: Any) -> dict[tuple[int, bool], str]:
         key = (int(message.frame_id), bool(message.is_extended_frame))
         out[key] = f"{message.name} (id 0x{message.frame_id:x})"
     return out
-
-
-def _check_roles_decoded(
-    path: str | Path, frames: CanFrameBlock, config: VehicleConfig, db: Any
-) -> None:
-    """Every DBC message a role is mapped to (can.signals) has frames in the log that decode
-    (as long as its DBC length): else that role would be NaN throughout, without a word.
-    Refused in one line naming the message, its id, its roles and the frames it has."""
-    from tracksense.drivers.can_bus import resolve_roles
-
-    roles: dict[Any, list[str]] = {}
-    mapped = resolve_roles(config, db)
-    for role, (message, _signal) in mapped.items():
-        side = role.partition("_")[2]
-        if role.startswith("encoder_") and f"speed_{side}" in mapped:
-            continue  # the decoder takes the measured speed, not the count
-        roles.setdefault(message, []).append(role)
-    for message, names in roles.items():
-        mine = (frames.arbitration_id == message.frame_id) & (
-            frames.is_extended == bool(message.is_extended_frame)
-        )
-        n = int(mine.sum())
-        short = int((frames.dlc[mine] < message.length).sum())
-        if n and short < n:
-            continue
-        ext = " extended" if message.is_extended_frame else ""
-        what = (
-            "has no frame in the log"
-            if n == 0
-            else f"has {n} frames, all undecodable ({short} decode errors: shorter than its "
-            f"{message.length} bytes)"
-        )
-        raise RecordingError(
-            f"{path}: DBC message {message.name} (id 0x{message.frame_id:x}{ext}) of "
-            f"{config.can.dbc}, which gives {', '.join(names)}, {what}: map the role "
-            "(can.signals) to a message the log carries"
-        )

@@ -144,3 +144,18 @@ def test_a_mapped_message_of_undecodable_frames_is_refused_with_their_count(tmp_
     assert got.decode_errors == 5
     assert np.isfinite(got.motors.current_right).sum() == N - 5
     assert len(MotorDecoder(vehicle).decode_frames(frames)) == N
+
+
+def test_an_optional_role_without_frames_stays_nan_with_a_warning(tmp_path, vehicle) -> None:
+    """Review drv 3: voltage (used by no feature) mapped to a message the log lacks: the
+    log imports, every motor sample kept, voltage NaN, one note naming the message."""
+    signals = dict(vehicle.can.signals, voltage="TerrainStatus.Confidence")
+    other = dataclasses.replace(vehicle, can=dataclasses.replace(vehicle.can, signals=signals))
+    frames = _frames(vehicle, 10.0)
+    got = read_can_log(write_can_log(tmp_path / "novolt.log", frames), other)
+    assert len(got.motors) == N and np.isnan(got.motors.voltage).all()
+    assert np.isfinite(got.motors.current_left).all()
+    assert len(got.role_notes) == 1
+    note = got.role_notes[0]
+    assert "TerrainStatus" in note and "voltage" in note and "has no frame in the log" in note
+    assert read_can_log(write_can_log(tmp_path / "full.log", frames), vehicle).role_notes == []
