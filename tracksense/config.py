@@ -420,7 +420,7 @@ def parse_vehicle_config(
         logging.getLogger("tracksense.config").warning("%s (taken as written)", err)
     _check_window_lengths(config, where)
     _check_text(config, where)
-    _check_fundamental_band(config, where)
+    _check_fundamental_band(config, where, implausible)
     _check_statistics_bands(config, where)
     _check_ros(config, where)
     for role in config.can.signals:
@@ -454,10 +454,12 @@ def _check_ros(config: VehicleConfig, where: str) -> None:
                 )
 
 
-def _check_fundamental_band(config: VehicleConfig, where: str) -> None:
+def _check_fundamental_band(config: VehicleConfig, where: str, implausible: str) -> None:
     """``features.fundamental_band_hz``: ordered, and below the nominal IMU Nyquist (as the
     statistics bands: its upper edge too, else the band reads frequencies the IMU never
-    sampled)."""
+    sampled). The upper edge is a newer rule: a config data was recorded or a model trained
+    with (``implausible="warn"``) is told in one warning and still opens; its spectra stop
+    at the measured Nyquist, as before the rule."""
     lo, hi = config.features.fundamental_band_hz
     key = "features.fundamental_band_hz"
     if not 0 <= lo < hi:
@@ -470,10 +472,17 @@ def _check_fundamental_band(config: VehicleConfig, where: str) -> None:
         )
     # the same test as features.band_limit.band_reaches_nyquist, at the nominal rate
     if 2.0 * hi * (1.0 + BAND_EDGE_TOL) >= config.sensors.imu_rate_hz:
-        raise ConfigError(
+        err = ConfigError(
             f"{where}: {key} = [{lo:g}, {hi:g}]: its upper edge must lie below the IMU "
             f"Nyquist frequency {nyquist:g} Hz (sensors.imu_rate_hz = "
             f"{config.sensors.imu_rate_hz:g}) by more than {BAND_EDGE_TOL:.1%}"
+        )
+        if implausible != "warn":
+            raise err
+        import logging
+
+        logging.getLogger("tracksense.config").warning(
+            "%s (taken as written: its spectra stop at the measured Nyquist)", err
         )
 
 
