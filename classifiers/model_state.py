@@ -154,14 +154,21 @@ def _inner_problem(manifest: Mapping[str, Any], state: Mapping[str, Any]) -> str
     return None
 
 
-def _number_problem(where: str, value: Any, lo: float, hi: float, open_lo: bool = False) -> str:
+def _number_problem(
+    where: str, value: Any, lo: float, hi: float, open_lo: bool = False, open_hi: bool = False
+) -> str:
     if isinstance(value, bool) or not isinstance(value, int | float):
         return f"{where} must be a number, not {value!r}"
-    ok = math.isfinite(value) and (value > lo if open_lo else value >= lo) and value <= hi
+    ok = (
+        math.isfinite(value)
+        and (value > lo if open_lo else value >= lo)
+        and (value < hi if open_hi else value <= hi)
+    )
     if ok:
         return ""
     return (
-        f"{where} must be finite and in {'(' if open_lo else '['}{lo:.6g}, {hi:.6g}], not {value!r}"
+        f"{where} must be finite and in {'(' if open_lo else '['}{lo:.6g}, {hi:.6g}"
+        f"{')' if open_hi else ']'}, not {value!r}"
     )
 
 
@@ -381,11 +388,11 @@ def physics_problem(
     fitted; ``log_prior`` without NaN, -inf a hypothesis never seen), ``kappa`` > 0 and
     ``switching_eps`` in [0, 1) (``where``: the params' member, the wrapper's state for a
     calibrated bank)."""
-    for name, value, lo, hi, open_lo in (
-        ("kappa", params.get("kappa", 2.0), 0.0, math.inf, True),
-        ("switching_eps", params.get("switching_eps", 0.02), 0.0, 1.0 - 1e-12, False),
+    for name, value, lo, hi, open_lo, open_hi in (
+        ("kappa", params.get("kappa", 2.0), 0.0, math.inf, True, False),
+        ("switching_eps", params.get("switching_eps", 0.02), 0.0, 1.0, False, True),
     ):
-        problem = _number_problem(f"{where}.{name}", value, lo, hi, open_lo)
+        problem = _number_problem(f"{where}.{name}", value, lo, hi, open_lo, open_hi)
         if problem:
             return problem
     for name in ("emp_coef", "emp_var", "resid_corr", "log_prior"):

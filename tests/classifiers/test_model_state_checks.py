@@ -297,7 +297,7 @@ def _inner(key: str, value: object) -> Callable[[dict], None]:
 @pytest.mark.parametrize(
     ("key", "value", "pattern"),
     [
-        ("switching_eps", 1.5, r"state.json: inner_params.switching_eps .*not 1\.5"),
+        ("switching_eps", 1.5, r"state.json: inner_params.switching_eps .*\[0, 1\), not 1\.5"),
         ("kappa", -1.0, r"state.json: inner_params.kappa .*not -1\.0"),
         ("kappa", 0.0, r"state.json: inner_params.kappa .*not 0\.0"),
     ],
