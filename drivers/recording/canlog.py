@@ -12,7 +12,8 @@ and CAN FD frames longer than 8 bytes are not motor frames: they are counted and
 A log of several channels (python-can's ``msg.channel``: candump's interface name, ASC's
 and BLF's channel number less one, TRC's bus) gives the frames of the vehicle file's
 ``can.channel`` only, matched by name or, for numbered channels, by the number python-can's
-writers give the name (``channel2int``: ``can1`` is 1); one of a single channel is read
+writers give an interface name (``can1``, ``vcan1``: the file's 2; named as the file numbers
+them); one of a single channel is read
 whole, whatever its name. Lines python-can reads no frame from (TRC records of a type it
 does not read, which it logs; ASC lines it cannot match, which it passes over without a
 word) are counted with the first of them, so that the importer says how many were left
@@ -58,6 +59,8 @@ CAN_LOG_KINDS = {
 }
 BLF_MAGIC = b"LOGG"
 MAX_DATA = 8  # a CanFrameBlock row holds a classic frame
+# python-can's ASC and BLF readers give the file's channel less one; its TRC reader the bus
+_ZERO_BASED = (CAN_LOG_KINDS[".asc"], CAN_LOG_KINDS[".blf"])
 
 
 @dataclass
@@ -377,8 +380,11 @@ class _Frames:
 _PAD = bytes(MAX_DATA)
 
 
-def _channel_name(channel: Any) -> str:
-    return "(none)" if channel is None else str(channel)
+def _channel_name(channel: Any, kind: str) -> str:
+    """The channel as the file numbers it (python-can's ASC/BLF index is the file's less one)."""
+    if channel is None:
+        return "(none)"
+    return str(channel + 1) if isinstance(channel, int) and kind in _ZERO_BASED else str(channel)
 
 
 def _pick_channel(
@@ -386,17 +392,19 @@ def _pick_channel(
 ) -> int | None:
     """The index of the channel to read (None: all): ``wanted``'s in a log of several
     channels; a log of one is read whole. A log of several without ``wanted`` among them is
-    refused, naming them."""
-    from can.util import channel2int
-
+    refused, naming them. A numbered channel (ASC, BLF, TRC) is the file's number python-can's
+    writers give an interface name (``can1``, ``vcan1``: channel2int + 1, the file's 2)."""
     named = [c for c in channels if c is not None]
     if len(channels) < 2 or wanted is None:
         return None
-    number = channel2int(wanted)
+    numbered = re.fullmatch(r"(?:[a-z]*can)?(\d+)", wanted.lower())
+    number = int(numbered.group(1)) + 1 if numbered else None  # as the file numbers it
     for c in named:
-        if str(c) == wanted or (isinstance(c, int) and c == number):
+        if str(c) == wanted and not isinstance(c, int):
             return channels[c]
-    found = ", ".join(_channel_name(c) for c in channels)
+        if isinstance(c, int) and c + (1 if kind in _ZERO_BASED else 0) == number:
+            return channels[c]
+    found = ", ".join(_channel_name(c, kind) for c in channels)
     raise RecordingError(
         f"{path}: {kind} holds frames of {len(channels)} channels ({found}) and the vehicle "
         f"file's can.channel {wanted!r} is none of them: set can.channel to the motor "
@@ -504,7 +512,7 @@ def read_can_frames(
     if keep is None:  # the log's (first) channel name
         block.channel = next((str(c) for c in names if c is not None), "")
     others = {
-        _channel_name(c): int(counts[i])
+        _channel_name(c, kind): int(counts[i])
         for i, c in enumerate(names)
         if keep is not None and i != keep
     }

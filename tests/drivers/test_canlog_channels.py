@@ -69,13 +69,14 @@ def _two_bus_log(vehicle, path: Path) -> tuple[CanFrameBlock, CanFrameBlock]:
     return bus0, bus1
 
 
-@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf", ".trc"])
 def test_a_log_of_two_channels_gives_can_channels_frames_only(tmp_path, vehicle, suffix) -> None:
     path = tmp_path / f"two{suffix}"
     bus0, bus1 = _two_bus_log(vehicle, path)
-    # candump names the interface; ASC and BLF number channels (python-can: the file's less
-    # one), which can.channel's name maps to as python-can's writers map it ("can1" -> 1)
-    other = "can0" if suffix == ".log" else "0"
+    # candump names the interface; ASC, BLF and TRC number channels, which can.channel's
+    # name maps to as python-can's writers map it ("can1" -> the file's 2; python-can's ASC
+    # and BLF readers give 1, its TRC reader 2); the others named as the file numbers them
+    other = "can0" if suffix == ".log" else "1"
     got = read_can_log(path, _on(vehicle, "can1"))
     assert got.other_channels == {other: len(bus0)}
     assert len(got.frames) == len(bus1)
@@ -159,3 +160,17 @@ def test_an_optional_role_without_frames_stays_nan_with_a_warning(tmp_path, vehi
     note = got.role_notes[0]
     assert "TerrainStatus" in note and "voltage" in note and "has no frame in the log" in note
     assert read_can_log(write_can_log(tmp_path / "full.log", frames), vehicle).role_notes == []
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".trc"])
+def test_a_numbered_log_matches_interface_names_only(tmp_path, vehicle, suffix) -> None:
+    """Review drv 8: a name that is not an interface's (tracksense0) matches no numbered
+    channel, as it matches no candump one; the refusal names the file's own numbers."""
+    path = tmp_path / f"two{suffix}"
+    _two_bus_log(vehicle, path)
+    with pytest.raises(RecordingError) as info:
+        read_can_log(path, _on(vehicle, "tracksense0"))
+    text = str(info.value)
+    assert "\n" not in text and "2 channels (1, 2)" in text and "'tracksense0'" in text
+    got = read_can_log(path, _on(vehicle, "vcan1"))
+    np.testing.assert_allclose(got.motors.current_left, 30.0, atol=0.1)
