@@ -31,6 +31,7 @@ __all__ = [
     "ChunkWalk",
     "DamagedChunk",
     "check_mcap_file",
+    "shown_name",
 ]
 
 # The writer closes a chunk once it holds 8 MiB (RecordingWriter's chunk_size; a chunk
@@ -466,7 +467,14 @@ class ChunkWalk:
         return ChunkData(span, out)
 
 
+def shown_name(name: str, most: int = 40) -> str:
+    """A name from the file for a one-line message: as it is when short and printable, else
+    its first ``most`` characters quoted (repr escapes newlines and control characters)."""
+    return name if len(name) <= most and name.isprintable() else repr(name[:most])
+
+
 def _note(info: WalkInfo, what: str, summary: str, data: str) -> None:
+    summary, data = shown_name(summary, 60), shown_name(data, 60)
     text = (
         f"the summary's {what} ({summary}) disagrees with the data section's ({data}): "
         "the data section's is used"

@@ -21,7 +21,13 @@ import numpy as np
 
 from tracksense.drivers.recording import topics
 from tracksense.drivers.recording.blocks import BLOCK_S
-from tracksense.drivers.recording.chunks import ChunkData, ChunkWalk, DamagedChunk, WalkInfo
+from tracksense.drivers.recording.chunks import (
+    ChunkData,
+    ChunkWalk,
+    DamagedChunk,
+    WalkInfo,
+    shown_name,
+)
 from tracksense.drivers.recording.schemas import field_numbers, message_class
 from tracksense.drivers.recording.wire import block_times, decode_block, decode_label, raw_block
 from tracksense.errors import RecordingError
@@ -315,8 +321,10 @@ class RecordingStream:
         if expected is None or encoding == topics.MESSAGE_ENCODING_CDR:
             self.foreign_encoding = encoding
             return False
+        name, topic = shown_name(name), shown_name(channel.topic, 60)
+        coded = shown_name(encoding, 20) or "no"
         why = (
-            f"channel {channel.topic} declares schema {name} ({encoding[:20] or 'no'} encoding), "
+            f"channel {topic} declares schema {name} ({coded} encoding), "
             f"tracksense writes {expected} (protobuf) there; its messages are not decoded"
         )
         self.schema_mismatch[channel.topic] = why

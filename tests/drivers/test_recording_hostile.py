@@ -431,3 +431,28 @@ def test_a_late_last_sample_in_a_chunk_of_one_block_per_topic_is_kept(tmp_path: 
     r = read_recording(path)
     assert len(r.motors) == 103 and not r.warnings, r.warnings
     assert r.motors["t"].max() == pytest.approx(1.4)
+
+
+def test_an_untrusted_schema_name_is_cut_and_escaped_in_messages(tmp_path: Path):
+    """Review drv 5: a schema named over two lines and 300 characters: the refusal and the
+    note are one line, the name quoted and cut to 40 characters."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "evil.mcap"
+    evil = "Evil\nSchema " + "x" * 300
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata("tracksense", {"format_version": "1"})
+        cid = w.register_channel(
+            topics.TOPIC_IMU, "protobuf", w.register_schema(evil, "protobuf", b"")
+        )
+        for i in range(10):
+            w.add_message(cid, log_time=i * 10**8, data=b"", publish_time=i * 10**8)
+        w.finish()
+    with pytest.raises(RecordingError) as err:
+        read_recording(path)
+    text = str(err.value)
+    assert "\n" not in text and repr(evil[:40]) in text and "x" * 41 not in text, text
+    notes = [n for n in inspect_recording(path).notes if "declares schema" in n]
+    assert len(notes) == 1 and "\n" not in notes[0] and repr(evil[:40]) in notes[0]
