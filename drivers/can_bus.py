@@ -100,6 +100,10 @@ def load_dbc(path: str | Path) -> Database:
         # cantools quotes the offending line: only where it is, never the file's content
         # (a can.dbc pointing at /etc/passwd must not print it)
         at = re.search(r"line \d+, column \d+", str(err))
+        if at is None and "syntax" not in str(err).lower():
+            # a DBC that parses, with a layout error naming its signals/messages: say it
+            why = " ".join(str(err).split())[:200]
+            raise ConfigError(f"{path}: cannot load DBC: {why}") from err
         where = f" (invalid syntax at {at.group(0)})" if at else ""
         raise ConfigError(f"{path}: not a DBC file{where}") from err
 

@@ -537,3 +537,23 @@ def test_feed_block_equals_cantools_frame_by_frame(profile, config, odrive_confi
     # decode_frames (from scratch) is the same path: the live state stays as it was
     again = bulk.decode_frames(block)
     np.testing.assert_array_equal(again.t_ns, [s.t_ns for s in want])
+
+
+def test_a_dbc_with_a_layout_error_keeps_cantools_reason(tmp_path) -> None:
+    """Review drv 6: a DBC that parses but whose signals overlap is named as such (cantools'
+    message), not "not a DBC file"; a file that does not parse still quotes none of itself."""
+    text = load_vehicle_config().dbc_path().read_text()
+    moved = text.replace(" SG_ Speed_L : 16|16@1-", " SG_ Speed_L : 8|16@1-")
+    assert moved != text
+    bad = tmp_path / "overlap.dbc"
+    bad.write_text(moved)
+    with pytest.raises(ConfigError) as err:
+        load_dbc(bad)
+    why = str(err.value)
+    assert "\n" not in why and "cannot load DBC" in why and "not a DBC file" not in why
+    assert "Speed_L and Current_L are overlapping in message MotorLeft" in why
+    secret = tmp_path / "secret.dbc"
+    secret.write_text("root:x:0:0:root:/root:/bin/bash\n")
+    with pytest.raises(ConfigError) as err:
+        load_dbc(secret)
+    assert "not a DBC file" in str(err.value) and "/bin/bash" not in str(err.value)
