@@ -10,8 +10,8 @@ is refused in one line naming the topic, with ``time_source = "log"`` as the way
 - stamps that repeat or go back (a driver stamping a burst of samples with one time):
   one time per sample is what every stream downstream needs;
 - topics whose spans do not overlap (one on a device's clock from 0, one in epoch time);
-- roles timed by header stamps beside roles timed by log times (a topic without header)
-  where the two clocks disagree by more than ``features.max_gap_s``.
+- roles timed by header stamps beside roles timed by log times (a topic without header),
+  or by two header clocks, where the clocks disagree by more than ``features.max_gap_s``.
 """
 
 from __future__ import annotations
@@ -114,8 +114,8 @@ class TopicClock:
 def check_clocks(clocks: list[TopicClock], tol_ns: int, window_ns: int) -> None:
     """The IMU's and the motor roles' topics (the IMU first) after the whole bag is read:
     each in order, their spans overlapping, header and log clocks agreeing within
-    ``tol_ns``, two header clocks within ``window_ns`` (transport latencies differ by far
-    less; more would put the streams in different windows). RecordingError, one line, on
+    ``tol_ns`` (features.max_gap_s), so do two header clocks (either shifts the roles against
+    each other alike; never more than ``window_ns`` either). RecordingError, one line, on
     the first thing wrong."""
     for clock in clocks:
         clock.check_order()
@@ -133,12 +133,13 @@ def check_clocks(clocks: list[TopicClock], tol_ns: int, window_ns: int) -> None:
         lo = min(stamped, key=lambda c: c.offset or 0)
         hi = max(stamped, key=lambda c: c.offset or 0)
         apart = (hi.offset or 0) - (lo.offset or 0)
-        if apart > window_ns:
+        bound = min(tol_ns, window_ns)
+        if apart > bound:
             raise RecordingError(
                 f"the header stamps of {lo.topic} and {hi.topic} are on clocks "
                 f"{apart / 1e9:.3f} s apart (receive time - stamp {lo.offset / 1e9:.3f} and "
-                f"{hi.offset / 1e9:.3f} s; more than a window, {window_ns / 1e9:g} s): "
-                "not the same clock; " + _FIX
+                f"{hi.offset / 1e9:.3f} s; more than features.max_gap_s = {bound / 1e9:g} s): "
+                "the roles would be shifted against each other; " + _FIX
             )
     if stamped and logged:
         worst = max(stamped, key=lambda c: abs(c.offset or 0))

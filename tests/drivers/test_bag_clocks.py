@@ -156,22 +156,26 @@ def test_stamps_of_another_epoch_are_refused(tmp_path, husky) -> None:
     assert "for 10 of them" in text and "0.000 s for the others" in text
 
 
-def test_header_clocks_over_a_window_apart_are_refused(tmp_path, husky) -> None:
-    # spans that overlap, the IMU's stamps 0.8 s behind the JointState's: within a 10 s
-    # window (husky: 1.7 s) they are taken as latency; with 0.5 s windows, two clocks
+def test_header_clocks_over_max_gap_apart_are_refused(tmp_path, husky) -> None:
+    # spans that overlap, the IMU's stamps behind the JointState's: 50 ms (a latency
+    # difference) is taken as such; 0.8 s would shift the roles against each other by more
+    # than features.max_gap_s, the bound a header clock beside log times gets too (review 7)
     ts = typestore()
-    bag = _bag(
-        tmp_path,
-        {
-            "/imu/data": _imu(ts, T0 - 800_000_000 + np.arange(N) * DT_IMU),
-            "/joint_states": _joints(ts),
-        },
-    )
-    run = read_bag(bag, config=_with_ros(husky)).run
-    np.testing.assert_array_equal(run.imu.t_ns, T0 - 800_000_000 + np.arange(N) * DT_IMU)
-    short = dataclasses.replace(husky, features=dataclasses.replace(husky.features, window_s=0.5))
-    text = _refusal(bag, _with_ros(short))
-    assert "the header stamps of /joint_states and /imu/data are on clocks 0.800 s apart" in text
+    for lag, ok in ((50_000_000, True), (800_000_000, False)):
+        bag = _bag(
+            tmp_path / str(lag),
+            {
+                "/imu/data": _imu(ts, T0 - lag + np.arange(N) * DT_IMU),
+                "/joint_states": _joints(ts),
+            },
+        )
+        if ok:
+            run = read_bag(bag, config=_with_ros(husky)).run
+            np.testing.assert_array_equal(run.imu.t_ns, T0 - lag + np.arange(N) * DT_IMU)
+            continue
+        text = _refusal(bag, _with_ros(husky))
+        assert "the header stamps of /joint_states and /imu/data are on clocks 0.800 s" in text
+        assert f"features.max_gap_s = {husky.features.max_gap_s:g} s" in text
 
 
 def test_burst_stamps_are_refused_with_the_counts(tmp_path, husky) -> None:
