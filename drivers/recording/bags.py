@@ -273,17 +273,18 @@ def _joints(names: list[str], wanted: list[str], side: str) -> list[int]:
     return [i for i, n in enumerate(names) if side in n.lower()]
 
 
+_WHEEL_MARK = "_wheels"  # a column of the wheel JointState messages only (NaN ones kept)
+
+
 def _joints_problem(names: list[str], wanted: list[str], side: str) -> str:
+    from tracksense.drivers.recording.chunks import shown_name
+
+    more = f" and {len(names) - 8} more" if len(names) > 8 else ""
+    shown = ", ".join(shown_name(n) for n in names[:8]) + more  # the bag's names: one line
     if wanted:
-        missing = [j for j in wanted if j not in names]
-        return (
-            f"JointState has no joint {', '.join(missing)} (ros.joints_{side}); "
-            f"its joints: {', '.join(names)}"
-        )
-    return (
-        f"no JointState joint name holds {side!r}; name them in ros.joints_{side} "
-        f"(joints: {', '.join(names)})"
-    )
+        missing = ", ".join(j for j in wanted if j not in names)
+        return f"JointState has no joint {missing} (ros.joints_{side}); its joints: {shown}"
+    return f"no JointState joint name holds {side!r}; name them in ros.joints_{side} ({shown})"
 
 
 class TopicMap:
@@ -384,6 +385,7 @@ class TopicMap:
             self.joint_layouts[tuple(names)] = all(found.values())
             if not all(found.values()):
                 return out  # another publisher's joints (an arm): the message is left out
+            out[_WHEEL_MARK] = ("header", "stamp", "sec")  # int: 0 in the others' rows
             for side in SIDES:
                 for k, i in enumerate(found[side]):
                     for what in ("velocity", "effort"):
@@ -408,10 +410,11 @@ class TopicMap:
 
     def kept_rows(self, topic: str, cols: dict[str, np.ndarray], n: int) -> np.ndarray | None:
         """Which of a batch's messages hold the JointState joints (None: all of them)."""
+        mark = cols.pop(_WHEEL_MARK, None)
         if topic != self.joint_topic or all(self.joint_layouts.values()):
             return None
-        keep = np.zeros(n, bool)
-        for name, col in cols.items():
+        keep = np.zeros(n, bool) if mark is None else mark != 0
+        for name, col in cols.items():  # ros2_control's NaN until the hardware reports: kept
             if name.startswith(("velocity_", "effort_")):
                 keep |= ~np.isnan(col)
         return keep

@@ -399,3 +399,42 @@ def test_repeated_times_in_a_recording_are_called_repeats(tmp_path, husky) -> No
     assert not any("goes back" in x for x in rec.warnings)
     text = format_report(inspect_recording(path))
     assert f"time back  /imu: {N // 4} steps, longest 0.000 s (each a repeated time;" in text
+
+
+def test_wheel_joint_states_of_nan_values_are_kept_not_another_publisher(tmp_path, husky):
+    """Review drv 10: ros2_control publishes the wheel joints with NaN until the hardware
+    reports: those messages are the wheels' (kept, NaN), only the arm's are left out."""
+    ts = typestore()
+    wheels = _joint_msgs(ts, WHEELS, N // 5, DT_MOT, 0)
+    for _t, m in wheels[:5]:
+        m.velocity[:] = np.nan
+        m.effort[:] = np.nan
+    msgs = wheels + _joint_msgs(ts, ARM, 40, 30_000_000, 333)
+    bag = _bag(
+        tmp_path, {"/imu/data": _imu(ts), "/joint_states": ("sensor_msgs/msg/JointState", msgs)}
+    )
+    config = _with_ros(husky, joints_left=WHEELS[:2], joints_right=WHEELS[2:])
+    with bagstream.BagStream(bag, config=config) as stream:
+        motors = [p.motors for p in stream.rounds() if p.motors is not None]
+    t = np.concatenate([m.t_ns for m in motors])
+    speed = np.concatenate([m.sprocket_speed_left for m in motors])
+    assert stream.skipped == 40
+    np.testing.assert_array_equal(t, T0 + np.arange(N // 5) * DT_MOT)
+    assert np.isnan(speed[:5]).all()
+    np.testing.assert_allclose(speed[5:], 1.0 + 0.1 * np.arange(5, N // 5))
+
+
+def test_joint_names_from_the_bag_are_bounded_in_the_refusal(tmp_path, husky) -> None:
+    ts = typestore()
+    names = [f"joint_{k}\n" + "y" * 200 for k in range(50)]
+    bag = _bag(
+        tmp_path,
+        {
+            "/imu/data": _imu(ts),
+            "/joint_states": ("sensor_msgs/msg/JointState", _joint_msgs(ts, names, 10, DT_MOT, 0)),
+        },
+    )
+    with pytest.raises(RecordingError) as info:
+        read_bag(bag, config=_with_ros(husky, joints_left=WHEELS[:2], joints_right=WHEELS[2:]))
+    text = str(info.value)
+    assert "\n" not in text and len(text) < 1000 and "and 42 more" in text, text
