@@ -407,7 +407,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
             "switching_eps"
         )
     if args.p_stay is not None and args.temporal != "hmm":
-        raise TracksenseError("--p-stay is the HMM's persistence: give it with --temporal hmm")
+        raise UsageError("--p-stay is the HMM's persistence: give it with --temporal hmm")
     check_report_inputs(
         args.report, [args.table, args.config], [METRICS_FILE, INDEX_FILE], suffixes=(".png",)
     )
