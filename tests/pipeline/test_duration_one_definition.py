@@ -52,7 +52,8 @@ def test_inspect_reader_and_label_quote_one_duration(run, capsys):
 def _label(tmp_path: Path, run: Path, rows: str, capsys) -> tuple[int, str, str]:
     seg = tmp_path / "seg.csv"
     seg.write_text("t_start,t_end,label\n" + rows)
-    rc = main(["label", str(run), "--segments", str(seg), "-o", str(tmp_path / "out.mcap")])
+    out_path = str(tmp_path / "out.mcap")  # written again by each call: --overwrite
+    rc = main(["label", str(run), "--segments", str(seg), "-o", out_path, "--overwrite"])
     out = capsys.readouterr()
     return rc, out.out, out.err
 
