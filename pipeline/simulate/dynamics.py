@@ -29,7 +29,7 @@ in the vehicle config the pipeline reads.
 from __future__ import annotations
 
 import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -246,25 +246,11 @@ def _slip_and_speeds(world: World) -> None:
     """3. slip from the thrust-slip law per terrain; sprocket, ground and body speeds."""
     h, a, n = HIDDEN, world.arrays, world.n
     B, L = world.config.vehicle.gauge_m, world.config.tracks.contact_length_m
-    b, r = world.config.tracks.width_m, world.config.drivetrain.sprocket_radius_m
+    r = world.config.drivetrain.sprocket_radius_m
     u, w, force, side = a["u"], a["w"], a["force"], a["side"]
-    L_g = world.config.tracks.ground_length_m  # the shear develops over the ground contact
-    slip = np.zeros((2, n))
     v_lat = np.abs(w) * L / 4.0
-    for k, mdl in enumerate(world.models):
-        wk = a["weight"][k]
-        m = wk > 0  # a crossing's slip: the share-weighted slip of the two soils
-        for s in range(2):
-            slip[s, m] += wk[m] * tm.slip_for_thrust(
-                force[s, m],
-                world.w_side[s],
-                mdl,
-                width_m=b,
-                length_m=L_g,
-                track_speed=a["v_track"][s, m],
-                lateral_speed=v_lat[m],
-                v_min=h.slip_v_min,
-            )
+    # a crossing's slip: the share-weighted slip of the two soils
+    slip = _share_weighted(world, v_lat, tm.slip_for_thrust, lambda s, m: force[s, m])
     slip = np.minimum(slip, MAX_SLIP)
     force = _traction_limited(world, force, slip, v_lat)
     # sprocket track speed from the slip (Wong): a driving track runs ahead of the ground,
@@ -315,15 +301,25 @@ def _traction_limited(world: World, force: F64, slip: F64, v_lat: F64) -> F64:
     sat = slip >= MAX_SLIP * (1.0 - 1e-6)
     if not sat.any():
         return force
+    limit = _share_weighted(world, v_lat, tm.skid_thrust, lambda s, m: MAX_SLIP)
+    return np.where(sat, np.sign(force) * np.minimum(np.abs(force), limit), force)
+
+
+def _share_weighted(
+    world: World, v_lat: F64, law: Callable[..., F64], first: Callable[[int, np.ndarray], Any]
+) -> F64:
+    """A track law per side, each terrain's value weighted by its share of the contact
+    (crossings blend two soils): ``law(first(s, m), W_s, soil, ...)`` over the ground
+    contact ``tracks.ground_length_m`` (the track, or the tyre patches)."""
     a, h = world.arrays, HIDDEN
     L_g, b = world.config.tracks.ground_length_m, world.config.tracks.width_m
-    limit = np.zeros_like(force)
+    out = np.zeros((2, world.n))
     for k, mdl in enumerate(world.models):
         wk = a["weight"][k]
         m = wk > 0
         for s in range(2):
-            limit[s, m] += wk[m] * tm.skid_thrust(
-                MAX_SLIP,
+            out[s, m] += wk[m] * law(
+                first(s, m),
                 world.w_side[s],
                 mdl,
                 width_m=b,
@@ -332,7 +328,7 @@ def _traction_limited(world: World, force: F64, slip: F64, v_lat: F64) -> F64:
                 lateral_speed=v_lat[m],
                 v_min=h.slip_v_min,
             )
-    return np.where(sat, np.sign(force) * np.minimum(np.abs(force), limit), force)
+    return out
 
 
 def _motor_limited(world: World, v_sprocket: F64, v_ground: F64) -> tuple[F64, F64]:
