@@ -4,7 +4,8 @@ recovery on the simulator, and BorealTC run-grouped, side by side with the BN an
 Simulated campaigns (random scenario, 120 s runs; cached in /tmp/tracksense-bench-physics):
 - ``mixed``: 8 runs per terrain, the default speeds (0.3-0.8 m/s) and payloads (0-6 kg);
 - ``slow_light``: 6 runs per terrain, every track at 0.2-0.5 m/s, payload 0-3 kg;
-- ``fast_heavy``: 6 runs per terrain, every track at 0.55-0.85 m/s, payload 8-14 kg.
+- ``fast_heavy``: 6 runs per terrain, every track at 0.55 m/s up to 95 % of the motors' no-load
+  track speed (0.70 m/s for the bundled vehicle; faster is not reachable), payload 8-14 kg.
 The payload is the operator's declared load (``payload_kg`` column), an input of the
 operating point like speed and grade.
 
@@ -25,11 +26,25 @@ sys.path.insert(0, str(HERE))
 CACHE = Path("/tmp/tracksense-bench-physics")
 BOREAL = HERE.parent.parent / "shared" / "datasets" / "borealtc"
 RUN_S = 120.0
+
+
+def _top_speed() -> float:
+    """The fastest track speed the bundled vehicle's motors reach [m/s]: 95 % of the
+    no-load speed at the nominal battery voltage (V / k_t / N r; the simulated battery and
+    motor temperature move it by a few %). A command above it is not run (the motors
+    saturate): the fast campaign stays below it."""
+    from tracksense.config import load_vehicle_config
+    from tracksense.plausibility import no_load_speed_m_s
+
+    return round(0.95 * no_load_speed_m_s(load_vehicle_config()), 2)
+
+
 CAMPAIGNS: dict[str, dict[str, Any]] = {
     "mixed": {"runs": 8, "seed": 1, "speed_range": None, "payload_kg": None},
     "slow_light": {"runs": 6, "seed": 2, "speed_range": (0.2, 0.5), "payload_kg": (0.0, 3.0)},
-    "fast_heavy": {"runs": 6, "seed": 3, "speed_range": (0.55, 0.85), "payload_kg": (8.0, 14.0)},
-}
+    "fast_heavy": {"runs": 6, "seed": 3, "speed_range": (0.55, _top_speed()),
+                   "payload_kg": (8.0, 14.0)},
+}  # fmt: skip
 
 
 def campaign_table(name: str) -> Any:
