@@ -73,7 +73,7 @@ def test_evaluate_writes_the_report_and_the_hmm_uses_the_configured_dwell(
         main([*args, "--temporal", "hmm", "--p-stay", "2", "--report", str(rep)])
     assert err.value.code == 2
     assert main(["report", str(rep)]) == 0
-    assert main([*args, "--p-stay", "0.5", "--report", str(rep)]) == 2  # without the HMM: a usage error
+    assert main([*args, "--p-stay", "0.5", "--report", str(rep)]) == 2  # without the HMM
 
 
 def test_train_refuses_a_table_without_labels(table_path, tmp_path, capsys):
