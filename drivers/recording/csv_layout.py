@@ -365,6 +365,12 @@ def clean_stream(
         f"{name}: {int(bad_t.sum())} row(s) without a finite time dropped",
     )
     values = numeric.drop(columns=stream.time_column)
+    # an infinite reading is no measurement: NaN, as the non-numeric ones (counted, said)
+    inf = np.isinf(values.to_numpy())
+    n_inf = int((inf & ~bad_t[:, None]).sum())
+    report.count(f"{prefix}_infinite", n_inf, f"{name}: {n_inf} infinite value(s) read as NaN")
+    if inf.any():
+        values = values.mask(inf)
     nan_rows = values.isna().any(axis=1).to_numpy() & ~bad_t
     n_nan = int(nan_rows.sum())
     keep = ~bad_t

@@ -444,3 +444,21 @@ def test_a_run_of_broken_links_is_named_and_skipped(tmp_path: Path) -> None:
     assert [r.run for r in report.imported] == ["00"]
     (skipped,) = report.skipped
     assert skipped.run == "01" and "broken link" in skipped.skipped_reason
+
+
+def test_an_infinite_reading_is_counted_and_kept_as_nan(tmp_path: Path) -> None:
+    """QA: a current logged as `inf` was imported silently (windows then went invalid for
+    another reason). It is no measurement: NaN, counted in the run's issues."""
+    from tracksense.drivers.recording.reader import read_recording
+
+    src = tmp_path / "src" / "ICE"
+    mot = _motor_frame(7)
+    mot.loc[5:15, "curL"] = np.inf  # 11 rows
+    _write(src, "imu_00.csv", _imu_frame(7))
+    _write(src, "pro_00.csv", mot)
+    report = import_csv(tmp_path / "src", vehicle="husky", out_dir=tmp_path / "o", progress=False)
+    (run,) = report.runs
+    assert any("11 infinite value(s) read as NaN" in i for i in run.issues), run.issues
+    rec = read_recording(tmp_path / "o" / "ice_00.mcap")
+    cur = rec.motors["current_left"].to_numpy()
+    assert not np.isinf(cur).any() and np.isnan(cur).sum() == 11
