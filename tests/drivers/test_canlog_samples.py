@@ -48,10 +48,11 @@ def test_foreign_log_is_refused_in_one_line_naming_its_ids(name, imu_csv, tmp_pa
     out = tmp_path / "out.mcap"
     assert main(["import", str(path), "--imu", str(imu_csv), "-o", str(out)]) == 1
     err = capsys.readouterr().err.strip()
-    assert "\n" not in err and "no motor frame" in err, err
-    assert all(f"{i:#x}" in err for i in _ids(path)), (
-        err
-    )  # its classic data frames' ids, as python-can reads them
+    assert "\n" not in err, err
+    if "channels (" in err:  # several buses, none the vehicle file's can.channel: named
+        assert "is none of them: set can.channel" in err, err
+    else:  # its classic data frames' ids, as python-can reads them
+        assert "no motor frame" in err and all(f"{i:#x}" in err for i in _ids(path)), err
     assert not out.exists()
 
 
