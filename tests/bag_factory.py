@@ -159,21 +159,28 @@ def bag_from_recording(rec: Path, out: Path, *, kind: str = "mcap", imu_only: bo
     return write_ros2_bag(out, topics, ts, storage=kind)
 
 
-def write_can_log(out: Path, frames: Any, extra: Sequence[Any] = ()) -> Path:
-    """``frames`` (a CanFrameBlock) and ``extra`` python-can messages, in time order, written
-    by python-can's writer for ``out``'s suffix."""
+def can_messages(frames: Any, channel: str = "can0") -> list[Any]:
+    """``frames`` (a CanFrameBlock) as python-can messages on ``channel``."""
     import can
 
-    msgs = [
+    return [
         can.Message(
             timestamp=f.t_ns / 1e9,
             arbitration_id=f.arbitration_id,
             is_extended_id=f.is_extended,
             data=f.data,
-            channel="can0",
+            channel=channel,
         )
         for f in frames.frames()
     ]
+
+
+def write_can_log(out: Path, frames: Any, extra: Sequence[Any] = ()) -> Path:
+    """``frames`` (a CanFrameBlock) and ``extra`` python-can messages, in time order, written
+    by python-can's writer for ``out``'s suffix."""
+    import can
+
+    msgs = can_messages(frames)
     with getattr(can, CAN_WRITERS[out.suffix])(str(out)) as w:
         for m in sorted([*msgs, *extra], key=lambda m: m.timestamp):
             w.on_message_received(m)

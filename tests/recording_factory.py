@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -14,12 +15,21 @@ HALF_S = 500_000_000
 IMU_N, MOTOR_N = 200, 50  # samples per 0.5 s block: 400 Hz, 100 Hz
 
 
-def write_blocks(path: Path, vehicle, block_starts_ns: list[int], *, label: str = "sand") -> None:
-    """IMU and motor blocks of 0.5 s starting at each of ``block_starts_ns``."""
+def write_blocks(
+    path: Path,
+    vehicle,
+    block_starts_ns: list[int],
+    *,
+    label: str = "sand",
+    imu_times: Callable[[int, np.ndarray], np.ndarray] | None = None,
+) -> None:
+    """IMU and motor blocks of 0.5 s starting at each of ``block_starts_ns``; block ``b``'s
+    IMU times passed through ``imu_times(b, t)`` when given."""
     rng = np.random.default_rng(0)
     with RecordingWriter(path, vehicle=vehicle, label=label) as w:
-        for start in block_starts_ns:
+        for b, start in enumerate(block_starts_ns):
             ti = start + np.arange(IMU_N) * 2_500_000
+            ti = ti if imu_times is None else imu_times(b, ti)
             acc = rng.normal(size=(IMU_N, 3)) + np.array([0, 0, 9.81])
             w.write_imu_block(ImuBlock(t_ns=ti, acc=acc, gyro=acc * 0.01))
             tm = start + np.arange(MOTOR_N) * 10_000_000

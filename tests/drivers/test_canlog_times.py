@@ -12,6 +12,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from bag_factory import can_messages
 
 from tracksense.config import load_vehicle_config
 from tracksense.drivers.can_encode import encode_motor_frames
@@ -45,16 +46,7 @@ def messages(vehicle) -> list[can.Message]:
             voltage=np.full(N, 12.5),
         )
     )
-    return [
-        can.Message(
-            timestamp=f.t_ns / 1e9,
-            arbitration_id=f.arbitration_id,
-            is_extended_id=f.is_extended,
-            data=f.data,
-            channel="can0",
-        )
-        for f in block.frames()
-    ]
+    return can_messages(block)
 
 
 @pytest.fixture(scope="module")

@@ -194,17 +194,7 @@ def test_lz4_chunks_still_read(tmp_path: Path, vehicle):
 
 def _imu_with_times(path: Path, vehicle, edit, blocks: int = 40) -> None:
     """twenty_chunks' layout, block ``b``'s IMU times passed through ``edit(b, t)``."""
-    rng = np.random.default_rng(0)
-    with RecordingWriter(path, vehicle=vehicle, label="sand") as w:
-        for b in range(blocks):
-            start = T0 + b * HALF_S
-            ti = edit(b, start + np.arange(IMU_N) * 2_500_000)
-            acc = rng.normal(size=(IMU_N, 3)) + np.array([0, 0, 9.81])
-            w.write_imu_block(ImuBlock(t_ns=ti, acc=acc, gyro=acc * 0.01))
-            tm = start + np.arange(MOTOR_N) * 10_000_000
-            cur = rng.normal(20, 1, size=MOTOR_N)
-            sp = np.full(MOTOR_N, 6.8)
-            w.write_motor_block(MotorBlock(tm, cur, cur, sp, sp, sp * 0.11, sp * 0.11, sp + 5))
+    write_blocks(path, vehicle, [T0 + b * HALF_S for b in range(blocks)], imu_times=edit)
 
 
 @pytest.mark.parametrize("block", [0, 1, 39], ids=["mid-chunk", "chunk-end", "file-end"])
