@@ -421,15 +421,20 @@ def _run_children(
     the run without a client of that tree too, under the key ``"base"``."""
     import os
 
+    model_path = str(Path(model_path).resolve())
     cmd = [sys.executable, __file__, "--model", model_path, "--schedule", args.schedule,
            "--speed", str(args.speed), "--seed", str(args.seed)]  # fmt: skip
     cmd += ["--stages"] if args.stages else []
-    runs = [(m, m, None) for m in modes]
+    runs = [(m, m, None, None) for m in modes]
     if against is not None:
-        runs.insert(0, ("base", "off", dict(os.environ, PYTHONPATH=str(against))))
+        # run outside the repository: a `python -c` grandchild (the simulated vehicle) puts
+        # its working folder first on sys.path, where this tree's tracksense/ would shadow
+        # the other tree's on PYTHONPATH
+        env = dict(os.environ, PYTHONPATH=str(against))
+        runs.insert(0, ("base", "off", env, str(against)))
     procs = {
-        key: subprocess.Popen([*cmd, "--child", mode], stdout=subprocess.PIPE, env=env)
-        for key, mode, env in runs
+        key: subprocess.Popen([*cmd, "--child", mode], stdout=subprocess.PIPE, env=env, cwd=cwd)
+        for key, mode, env, cwd in runs
     }
     out = {}
     for key, proc in procs.items():
