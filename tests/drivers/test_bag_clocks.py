@@ -208,19 +208,23 @@ def _fields(husky):
     return _with_ros(husky, fields=fields)
 
 
+def _stamped_behind_log(tmp_path, shift_ns: int):
+    """Header-stamped IMU and joints ``shift_ns`` behind the log times the header-less
+    current topics are timed by."""
+    ts = typestore()
+    topics = {
+        "/imu/data": _imu(ts, T0 - shift_ns + np.arange(N) * DT_IMU),
+        "/joint_states": _joints(ts, stamp_shift=-shift_ns),
+        "/cl": _currents(ts, 0),
+        "/cr": _currents(ts, 0),
+    }
+    return _bag(tmp_path, topics)
+
+
 def test_header_and_log_clocks_that_disagree_are_refused(tmp_path, husky) -> None:
     # currents on header-less topics, logged by a computer 0.5 s ahead of the stamps
-    ts = typestore()
     shift = 500_000_000
-    bag = _bag(
-        tmp_path,
-        {
-            "/imu/data": _imu(ts, T0 - shift + np.arange(N) * DT_IMU),
-            "/joint_states": _joints(ts, stamp_shift=-shift),
-            "/cl": _currents(ts, 0),
-            "/cr": _currents(ts, 0),
-        },
-    )
+    bag = _stamped_behind_log(tmp_path, shift)
     text = _refusal(bag, _fields(husky))
     assert "/imu/data is timed by its header stamps and /cl by the bag's log times" in text
     assert f"disagree by 0.500 s (features.max_gap_s = {husky.features.max_gap_s:g} s)" in text
@@ -237,17 +241,8 @@ def test_header_and_log_clocks_that_disagree_are_refused(tmp_path, husky) -> Non
 
 def test_header_and_log_clocks_within_the_gap_tolerance_import(tmp_path, husky) -> None:
     # 5 ms of transport between stamping and logging: the same clock
-    ts = typestore()
     lag = 5_000_000
-    bag = _bag(
-        tmp_path,
-        {
-            "/imu/data": _imu(ts, T0 - lag + np.arange(N) * DT_IMU),
-            "/joint_states": _joints(ts, stamp_shift=-lag),
-            "/cl": _currents(ts, 0),
-            "/cr": _currents(ts, 0),
-        },
-    )
+    bag = _stamped_behind_log(tmp_path, lag)
     run = read_bag(bag, config=_fields(husky)).run
     np.testing.assert_array_equal(run.motors.t_ns, T0 + np.arange(N // 5) * DT_MOT)  # /cl's
     np.testing.assert_array_equal(run.imu.t_ns, T0 - lag + np.arange(N) * DT_IMU)
