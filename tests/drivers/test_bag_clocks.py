@@ -248,9 +248,9 @@ def test_header_and_log_clocks_within_the_gap_tolerance_import(tmp_path, husky) 
     np.testing.assert_array_equal(run.imu.t_ns, T0 - lag + np.arange(N) * DT_IMU)
 
 
-def test_joint_states_of_two_publishers_use_the_wheel_messages(tmp_path, husky) -> None:
-    ts = typestore()
-    msgs = _joint_msgs(ts, WHEELS, N // 5, DT_MOT, 0) + _joint_msgs(ts, ARM, 40, 30_000_000, 333)
+def _wheel_motors(tmp_path, husky, ts, msgs):
+    """A bag of ``msgs`` on /joint_states read with the wheels as the joints: motor times,
+    left sprocket speeds and the JointState messages left out."""
     bag = _bag(
         tmp_path, {"/imu/data": _imu(ts), "/joint_states": ("sensor_msgs/msg/JointState", msgs)}
     )
@@ -259,9 +259,16 @@ def test_joint_states_of_two_publishers_use_the_wheel_messages(tmp_path, husky) 
         motors = [p.motors for p in stream.rounds() if p.motors is not None]
     t = np.concatenate([m.t_ns for m in motors])
     speed = np.concatenate([m.sprocket_speed_left for m in motors])
+    return t, speed, stream.skipped
+
+
+def test_joint_states_of_two_publishers_use_the_wheel_messages(tmp_path, husky) -> None:
+    ts = typestore()
+    msgs = _joint_msgs(ts, WHEELS, N // 5, DT_MOT, 0) + _joint_msgs(ts, ARM, 40, 30_000_000, 333)
+    t, speed, skipped = _wheel_motors(tmp_path, husky, ts, msgs)
     np.testing.assert_array_equal(t, T0 + np.arange(N // 5) * DT_MOT)
     np.testing.assert_allclose(speed, 1.0 + 0.1 * np.arange(N // 5))
-    assert stream.skipped == 40
+    assert skipped == 40
 
 
 def test_joint_states_without_the_wheels_are_one_line(tmp_path, husky) -> None:
@@ -405,15 +412,8 @@ def test_wheel_joint_states_of_nan_values_are_kept_not_another_publisher(tmp_pat
         m.velocity[:] = np.nan
         m.effort[:] = np.nan
     msgs = wheels + _joint_msgs(ts, ARM, 40, 30_000_000, 333)
-    bag = _bag(
-        tmp_path, {"/imu/data": _imu(ts), "/joint_states": ("sensor_msgs/msg/JointState", msgs)}
-    )
-    config = _with_ros(husky, joints_left=WHEELS[:2], joints_right=WHEELS[2:])
-    with bagstream.BagStream(bag, config=config) as stream:
-        motors = [p.motors for p in stream.rounds() if p.motors is not None]
-    t = np.concatenate([m.t_ns for m in motors])
-    speed = np.concatenate([m.sprocket_speed_left for m in motors])
-    assert stream.skipped == 40
+    t, speed, skipped = _wheel_motors(tmp_path, husky, ts, msgs)
+    assert skipped == 40
     np.testing.assert_array_equal(t, T0 + np.arange(N // 5) * DT_MOT)
     assert np.isnan(speed[:5]).all()
     np.testing.assert_allclose(speed[5:], 1.0 + 0.1 * np.arange(5, N // 5))
