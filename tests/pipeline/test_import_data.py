@@ -485,7 +485,7 @@ def test_track_speeds_far_over_the_no_load_speed_are_said(sim, tmp_path, capsys)
     # the same frames against a vehicle file whose motor constants give a 20x lower
     # no-load speed: the decoded speeds are implausible for it, said in one warning
     text = load_vehicle_config().toml_text
-    old = "torque_constant_nm_per_a = 0.03"
+    old = "torque_constant_nm_per_a = 0.0273"
     assert old in text
     toml = tmp_path / "slow.toml"
     toml.write_text(text.replace(old, "torque_constant_nm_per_a = 0.6"))

@@ -65,7 +65,7 @@ def test_gauge_in_mm_is_refused():
         ("pitch_m = 0.075", "pitch_m = 75", "tracks.pitch_m = 75: implausible for metres (mm?)"),
         ("width_m = 0.18", "width_m = 180", "tracks.width_m = 180: implausible for metres (mm?)"),
         ("contact_length_m = 0.611", "contact_length_m = 611", "(mm?)"),
-        ("torque_constant_nm_per_a = 0.03", "torque_constant_nm_per_a = 30", "(mN m/A?)"),
+        ("torque_constant_nm_per_a = 0.0273", "torque_constant_nm_per_a = 27.3", "(mN m/A?)"),
         ("no_load_current_a = 17.0", "no_load_current_a = 17000", "(mA?)"),
         ("nominal_voltage_v = 12.0", "nominal_voltage_v = 12000", "(mV?)"),
         (
@@ -93,9 +93,9 @@ def test_husky_wheel_radius_in_mm_is_refused():
 
 
 def test_constants_that_are_each_plausible_but_not_together():
-    # 0.6 is a plausible ratio on its own, but 12 V / 0.03 N m/A / 0.6 * 0.11 m = 73 m/s
+    # 0.6 is a plausible ratio on its own, but 12 V / 0.0273 N m/A / 0.6 * 0.11 m = 81 m/s
     message = _refused("gear_ratio = 60.0", "gear_ratio = 0.6")
-    assert "no-load track speed" in message and "73.3 m/s" in message
+    assert "no-load track speed" in message and "80.6 m/s" in message
 
 
 def test_a_part_heavier_than_the_vehicle_is_refused():
