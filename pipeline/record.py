@@ -38,6 +38,7 @@ __all__ = [
     "check_splits",
     "existing_splits",
     "format_summary",
+    "remove_stale_splits",
     "run_record",
     "sim_hardware",
 ]
@@ -204,6 +205,9 @@ def run_record(args: argparse.Namespace) -> int:
         return _usage(f"-o {out}: folder {out.parent} does not exist")
     split = args.split_size is not None or args.split_duration is not None
     check_output(split_path(out, 0 if split else None), [args.config], overwrite=args.overwrite)
+    # --overwrite replaces the earlier run's split set: the splits this run does not reach
+    # are removed after it, so that no later file of another session stays beside it
+    replaced = existing_splits(out) if split else []
     if split:
         check_splits(out, [args.config], overwrite=args.overwrite)
     config = load_vehicle_config(args.config)
@@ -275,5 +279,20 @@ def run_record(args: argparse.Namespace) -> int:
     finally:
         if sim is not None:
             sim.close()
+    stale = remove_stale_splits(replaced, summary["files"])
+    if stale:
+        shown = ", ".join(p.name for p in stale[:3]) + (" ..." if len(stale) > 3 else "")
+        on_event(f"removed {len(stale)} split file(s) of the earlier run beyond this one's "
+                 f"({shown})")  # fmt: skip
     print(format_summary(summary))
     return EXIT_OK
+
+
+def remove_stale_splits(replaced: list[Path], written: list[str]) -> list[Path]:
+    """Delete the split files of an earlier run (``replaced``, found before this run) that
+    this run did not write again; the deleted paths."""
+    kept = {Path(w).resolve() for w in written}
+    stale = [p for p in replaced if p.resolve() not in kept and p.is_file()]
+    for path in stale:
+        path.unlink()
+    return stale

@@ -192,6 +192,29 @@ def test_split_run_refuses_any_existing_split_file(tmp_path: Path):
     assert not (tmp_path / "run_0000.mcap").exists()  # refused before the work
 
 
+def test_overwrite_removes_the_earlier_runs_later_splits(tmp_path: Path):
+    """A shorter split run over a longer one's files: its --overwrite replaces the set, so
+    no split of the other session is left for fleet/extract to pick up beside it."""
+    out = tmp_path / "run.mcap"
+    earlier = [tmp_path / f"run_{k:04d}.mcap" for k in range(12)]
+    for path in earlier:
+        path.write_bytes(b"a split of an earlier, longer run")
+    other = tmp_path / "run_03.mcap"  # not a split name of -o: left
+    other.write_bytes(b"not ours")
+    res = _cli(
+        "record", "--sim", "asphalt", "--duration", "2.5", "--split-duration", "1",
+        "-o", str(out), "--overwrite",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    files = sorted(tmp_path.glob("run_*.mcap"))
+    written = [f for f in files if f != other]
+    assert 3 <= len(written) < len(earlier)
+    assert [f.name for f in written] == [p.name for p in earlier[: len(written)]]
+    assert all(read_recording(f).finished for f in written)
+    assert f"removed {len(earlier) - len(written)} split file(s) of the earlier run" in res.stderr
+    assert other.read_bytes() == b"not ours"
+
+
 def test_usage_and_runtime_errors(tmp_path: Path):
     res = _cli("record", "--sim", "sand", "--imu-port", "/dev/x", "-o", str(tmp_path / "a.mcap"))
     assert res.returncode == 2 and "--sim" in res.stderr
