@@ -44,6 +44,7 @@ from tracksense.classifiers.model_archive import (
 )
 from tracksense.errors import ModelError
 from tracksense.features.table import TableSettings, table_digest, table_settings, table_windowing
+from tracksense.outputs import atomic_path
 
 __all__ = [
     "FORMAT_NAME",
@@ -223,7 +224,11 @@ def save_model(
     except TypeError as err:
         raise ModelError(f"model metadata is not JSON-serialisable: {err}") from err
     path.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+    # under a temporary name, renamed when whole: a full disk leaves no cut model file
+    with (
+        atomic_path(path) as tmp,
+        zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf,
+    ):
         zf.writestr(MANIFEST, json.dumps(manifest, indent=1))
         for name, data in members.items():
             zf.writestr(name, data)

@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 
 from tracksense._version import __version__
 from tracksense.errors import TracksenseError, UsageError
+from tracksense.outputs import WRITE_ERRNOS, os_reason
 from tracksense.pipeline.argtypes import (
     output_dir,
     output_file,
@@ -149,6 +150,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except BrokenPipeError:
         return EXIT_OK
+    except OSError as err:  # a write the disk or folder refused, wherever it was not caught
+        if err.errno not in WRITE_ERRNOS:
+            raise
+        # a writer that names no file (an MCAP stream's flush): the output it was writing
+        named = err.filename or getattr(args, "output", None)
+        where = f"{named}: " if named else ""
+        print(f"tracksense {args.command}: error: {where}{os_reason(err)}", file=sys.stderr)
+        return EXIT_FAILURE
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from tracksense.errors import ModelError, UsageError
+from tracksense.outputs import atomic_path
 from tracksense.pipeline.argtypes import output_file
 
 __all__ = ["FORMATS", "add_export_bn_parser", "export_network", "run_export_bn"]
@@ -95,9 +96,8 @@ def export_network(model_path: str | Path, out: str | Path) -> Path:
     _check_round_trip(net, text, fmt)
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")  # pgmpy's writers use the locale's encoding
-    tmp.replace(path)
+    with atomic_path(path) as tmp:  # a failed write leaves neither a cut file nor its temp
+        tmp.write_text(text, encoding="utf-8")  # pgmpy's writers use the locale's encoding
     return path
 
 

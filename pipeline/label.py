@@ -64,6 +64,8 @@ def run_label(args: argparse.Namespace) -> int:
             output_file(str(out))
         except argparse.ArgumentTypeError as err:
             raise TracksenseError(str(err)) from err
+    if out.exists() and not out.is_file():  # renamed onto, a device would be replaced
+        raise TracksenseError(f"{out}: not a regular file; label writes the copy as a file")
     # the recording and the CSV alike: a usage error (exit 2), even with --overwrite
     check_output(out, [src, args.segments], overwrite=args.overwrite, default=not args.output)
     span = recording_span(src)

@@ -12,10 +12,14 @@ from __future__ import annotations
 import html
 import json
 import math
+from collections.abc import Callable
+from contextlib import suppress
 from pathlib import Path
 from typing import Any
 
 from tracksense.errors import TracksenseError
+from tracksense.outputs import OutputError, StagedFiles
+from tracksense.pipeline.timeline_figure import TIMELINE_DIR
 
 __all__ = ["ReportError", "counted_windows", "decision_label", "render_report", "write_report"]
 
@@ -41,9 +45,13 @@ class ReportError(TracksenseError, ValueError):
 
 
 def write_report(metrics: dict[str, Any], out_dir: str | Path) -> Path:
-    """Write metrics.json, the PNGs and index.html into ``out_dir``; return index.html's path."""
+    """Write metrics.json, the PNGs and index.html into ``out_dir``; return index.html's path.
+
+    All of them under temporary names, renamed into place once every one is written
+    (index.html last): a full disk leaves the folder as it was, not half a report."""
     out = Path(out_dir)
     _check(metrics, out / METRICS_FILE)
+    created = not out.exists()
     try:  # the JSON first: a failure leaves no empty report folder behind
         text = json.dumps(metrics, indent=1, allow_nan=False)
         out.mkdir(parents=True, exist_ok=True)
@@ -51,12 +59,22 @@ def write_report(metrics: dict[str, Any], out_dir: str | Path) -> Path:
         raise ReportError(f"{out / METRICS_FILE}: metrics are not valid JSON: {err}") from err
     except OSError as err:
         raise ReportError(f"{out}: cannot create the report folder: {err.strerror}") from err
-    (out / METRICS_FILE).write_text(text, encoding="utf-8")
-    return render_report(out)
+    try:
+        with StagedFiles(out) as staged:
+            staged.path(out / METRICS_FILE).write_text(text, encoding="utf-8")
+            return _render(metrics, out, staged)
+    except OutputError:
+        if created:  # nor an empty one after a failed write
+            for folder in (out / TIMELINE_DIR, out):
+                with suppress(OSError):
+                    folder.rmdir()
+        raise
 
 
 def render_report(out_dir: str | Path) -> Path:
     """Re-render the PNGs and index.html of ``out_dir`` from its metrics.json."""
+    from tracksense.pipeline.argtypes import folder_writable
+
     out = Path(out_dir)
     path = out / METRICS_FILE
     try:
@@ -66,15 +84,26 @@ def render_report(out_dir: str | Path) -> Path:
     except (OSError, UnicodeDecodeError, ValueError) as err:
         raise ReportError(f"{path}: unreadable metrics file: {err}") from err
     _check(metrics, path)
+    if not folder_writable(out):  # before the figures are drawn, as evaluate --report
+        raise ReportError(f"{out}: the report folder is not writable")
+    with StagedFiles(out) as staged:
+        return _render(metrics, out, staged)
+
+
+def _render(metrics: dict[str, Any], out: Path, staged: StagedFiles) -> Path:
+    """The figures and index.html of ``metrics``, staged in ``staged`` (index.html last:
+    the page appears once all it links is there); an earlier render's timelines that the
+    page no longer links are removed once it is written."""
     from tracksense.pipeline.figure_fonts import figure_fonts
     from tracksense.pipeline.timeline_figure import linked_timelines
 
     index = out / INDEX_FILE
     before = linked_timelines(index.read_text(encoding="utf-8")) if index.is_file() else set()
     with figure_fonts(_figure_texts(metrics), f"{out}: report figures"):
-        images = _plot(metrics, out)
-        timelines = _timelines(metrics, out)
-    index.write_text(_page(metrics, images, timelines), encoding="utf-8")
+        images = _plot(metrics, out, staged.path)
+        timelines = _timelines(metrics, out, staged.path)
+    staged.path(index).write_text(_page(metrics, images, timelines), encoding="utf-8")
+    staged.commit()
     for stale in before - {rel for _, rel in timelines}:  # an earlier render's, now unlinked
         (out / stale).unlink(missing_ok=True)
     return index
@@ -87,7 +116,9 @@ def _figure_texts(metrics: dict[str, Any]) -> list[str]:
     return [str(c) for c in metrics["classes"]] + [str(r) for r in (runs or {})]
 
 
-def _timelines(metrics: dict[str, Any], out: Path) -> list[tuple[str, str]]:
+def _timelines(
+    metrics: dict[str, Any], out: Path, target: Callable[[Path], Path]
+) -> list[tuple[str, str]]:
     timeline = metrics.get("timeline")
     if not isinstance(timeline, dict):
         return []
@@ -98,7 +129,7 @@ def _timelines(metrics: dict[str, Any], out: Path) -> list[tuple[str, str]]:
 
     from tracksense.pipeline.timeline_figure import timeline_pngs
 
-    return timeline_pngs(timeline, out, plt, decision_label=decision_label(metrics))
+    return timeline_pngs(timeline, out, plt, decision_label=decision_label(metrics), target=target)
 
 
 def _check(metrics: Any, where: Path) -> None:
@@ -177,7 +208,8 @@ def _filter_row(metrics: dict[str, Any]) -> list[tuple[str, Any]]:
     return [("temporal filter", f"{temporal.get('filter', '?')}: {'; '.join(parts)}")]
 
 
-def _plot(metrics: dict[str, Any], out: Path) -> dict[str, str]:
+def _plot(metrics: dict[str, Any], out: Path, target: Callable[[Path], Path]) -> dict[str, str]:
+    """The confusion and reliability PNGs, each written where ``target`` says."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -192,13 +224,13 @@ def _plot(metrics: dict[str, Any], out: Path) -> dict[str, str]:
             ("normalized", CONFUSION_NORMALIZED_PNG, "Confusion (row-normalised)", "{:.2f}"),
         ):
             if conf.get(key):
-                _confusion_png(
-                    plt, conf[key], labels, out / (prefix + fname), f"{title}: {view}", fmt
-                )
+                path = target(out / (prefix + fname))
+                _confusion_png(plt, conf[key], labels, path, f"{title}: {view}", fmt)
                 images[f"{view}: {key}"] = prefix + fname
         rel = m.get("reliability") or {}
         if rel.get("edges"):
-            _reliability_png(plt, rel, m.get("ece"), out / (prefix + RELIABILITY_PNG), view)
+            path = target(out / (prefix + RELIABILITY_PNG))
+            _reliability_png(plt, rel, m.get("ece"), path, view)
             images[f"{view}: reliability"] = prefix + RELIABILITY_PNG
     return images
 
@@ -305,11 +337,19 @@ def _provenance_rows(metrics: dict[str, Any]) -> list[tuple[str, Any]]:
         *(
             [("table digest (whole table)", legacy[:16])]
             if legacy
-            else [("rows digest (of the windows scored, not the file)", digest[:16] or "n/a")]
+            else [(_rows_digest_label(metrics), digest[:16] or "n/a")]
         ),
         *([("file sha256", file_sha[:16])] if file_sha else []),
         ("windows", windows),
     ]
+
+
+def _rows_digest_label(metrics: dict[str, Any]) -> str:
+    """What the rows digest covers: every valid labelled window evaluated (the rows a
+    model would learn), the gated-out ones too, not only those scored."""
+    n = metrics.get("n_windows")
+    counted = f"all {n} valid windows" if isinstance(n, int) else "all the valid windows"
+    return f"rows digest (of {counted}, gated ones included; not the file)"
 
 
 def _scored(metrics: dict[str, Any]) -> str:

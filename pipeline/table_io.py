@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from tracksense.errors import TracksenseError
+from tracksense.outputs import StagedFiles, atomic_path
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -69,26 +70,32 @@ def write_table(table: pd.DataFrame, out: str | Path) -> Path:
     """Write a feature table as Parquet (default) or CSV, by the file suffix.
 
     A Parquet file carries the table's extraction settings in its schema metadata
-    (:func:`~tracksense.features.table.settings_metadata`); a CSV file cannot.
+    (:func:`~tracksense.features.table.settings_metadata`); a CSV file cannot. Written
+    under a temporary name and renamed when whole (:func:`~tracksense.outputs.atomic_path`).
     """
     path = Path(out)
+    if path.suffix.lower() not in (".csv", ".parquet", ".pq"):
+        raise TracksenseError(f"{path}: output must end in .parquet or .csv")
+    with atomic_path(path) as tmp:
+        _write_frame(table, tmp)
+    return path
+
+
+def _write_frame(table: pd.DataFrame, path: Path) -> None:
     if path.suffix.lower() == ".csv":
         table.to_csv(path, index=False)
-    elif path.suffix.lower() in (".parquet", ".pq"):
-        import pyarrow as pa
-        import pyarrow.parquet as pq
+        return
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
-        from tracksense.features.table import settings_metadata, table_settings
+    from tracksense.features.table import settings_metadata, table_settings
 
-        arrow = pa.Table.from_pandas(table, preserve_index=False)
-        settings = table_settings(table)
-        if settings is not None:
-            meta = {**(arrow.schema.metadata or {}), **settings_metadata(settings)}
-            arrow = arrow.replace_schema_metadata(meta)
-        pq.write_table(arrow, path)
-    else:
-        raise TracksenseError(f"{path}: output must end in .parquet or .csv")
-    return path
+    arrow = pa.Table.from_pandas(table, preserve_index=False)
+    settings = table_settings(table)
+    if settings is not None:
+        meta = {**(arrow.schema.metadata or {}), **settings_metadata(settings)}
+        arrow = arrow.replace_schema_metadata(meta)
+    pq.write_table(arrow, path)
 
 
 def write_result(result: ExtractResult, out: str | Path) -> Path:
@@ -98,10 +105,11 @@ def write_result(result: ExtractResult, out: str | Path) -> Path:
     from tracksense.pipeline.feature_columns import write_parquet
 
     path = Path(out)
-    if path.suffix.lower() in (".parquet", ".pq") and write_parquet(
-        result.parts, path, result.settings
-    ):
-        return path
+    if path.suffix.lower() in (".parquet", ".pq"):
+        with StagedFiles(path) as staged:
+            if write_parquet(result.parts, staged.path(path), result.settings):
+                return path
+            staged.discard()  # nothing written: the DataFrame's write below
     return write_table(result.table, path)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import html
 import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,10 +34,17 @@ def timeline_file(name: str) -> str:
 
 
 def timeline_pngs(
-    timeline: dict[str, Any], out: Path, plt: Any, *, decision_label: str = "decision"
+    timeline: dict[str, Any],
+    out: Path,
+    plt: Any,
+    *,
+    decision_label: str = "decision",
+    target: Callable[[Path], Path] | None = None,
 ) -> list[tuple[str, str]]:
     """Write :func:`timeline_file` of each run under ``out``; [(run, relative path)].
-    ``decision_label`` names the decisions' band after the filter that made them."""
+    ``decision_label`` names the decisions' band after the filter that made them;
+    ``target`` gives the name to write a figure under (a temporary to be renamed to it:
+    :class:`~tracksense.outputs.StagedFiles`), by default the figure's own."""
     import numpy as np
 
     classes = [str(c) for c in timeline.get("classes", [])]
@@ -66,7 +74,9 @@ def timeline_pngs(
         top.set_title(f"{name}: grey = unknown (gated out)", fontsize=10)
         for c, p in zip(classes, run["proba"], strict=True):
             bottom.plot(t, p, color=colour[c], lw=1.2, label=c)
-        bottom.set_ylim(0, 1)
+        # headroom: a probability of exactly 0 or 1 (the usual case of a sharp model) is a
+        # line drawn inside the frame, not hidden under it
+        bottom.set_ylim(-0.03, 1.03)
         bottom.set_ylabel("per-window probability")
         bottom.set_xlabel("time in run [s]")
         bottom.legend(loc="upper right", fontsize=7, ncol=min(len(classes), 5))
@@ -75,7 +85,7 @@ def timeline_pngs(
         if rel.lower() in used:  # a clash of 8 hex digits: keep the figures apart anyway
             rel = rel.replace(".png", f"-{len(written)}.png")
         used.add(rel.lower())
-        fig.savefig(out / rel, dpi=80)
+        fig.savefig(out / rel if target is None else target(out / rel), dpi=80)
         plt.close(fig)
         written.append((str(name), rel))
     return written

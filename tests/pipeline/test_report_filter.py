@@ -128,7 +128,10 @@ def test_the_figures_without_single_run_classes_are_on_the_page_and_console(
 def test_the_digests_are_labelled_rows_and_file(tmp_path, metrics):  # noqa: F811
     prov = {"table": "t.parquet", "rows_digest": "ab" * 32, "table_sha256": "cd" * 32}
     text = _text(write_report({**metrics, "provenance": prov}, tmp_path / "r").read_text())
-    assert "rows digest (of the windows scored, not the file) abababababababab" in text
+    # QA op 10: over every valid window evaluated (as trained_on.digest), not those scored
+    n = metrics["n_windows"]
+    label = f"rows digest (of all {n} valid windows, gated ones included; not the file)"
+    assert f"{label} abababababababab" in text
     assert "file sha256 cdcdcdcdcdcdcdcd" in text
     assert "table digest (sha256)" not in text
 

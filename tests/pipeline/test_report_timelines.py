@@ -94,3 +94,42 @@ def test_a_label_an_installed_font_has_is_drawn_with_it(tmp_path, caplog):
         write_report(_metrics([label, "mud", "sand"], ["run_0", "run_1"]), tmp_path / "rep")
     assert not [r for r in caplog.records if "glyphs" in r.getMessage()]
     assert not [w for w in seen if "missing from" in str(w.message)]
+
+
+def test_probabilities_of_exactly_0_and_1_are_drawn_inside_the_frame(tmp_path):
+    """QA op 9: a sharp model's curves at 0 and 1 sat on the axes frame, unseen."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tracksense.pipeline.timeline_figure import timeline_pngs
+
+    timeline = {
+        "classes": ["gravel", "sand"],
+        "runs": {
+            "gravel_00": {
+                "t": [0.0, 1.0, 2.0],
+                "truth": ["gravel"] * 3,
+                "window": ["gravel"] * 3,
+                "proba": [[1.0, 1.0, 1.0], [0.0, 0.0, 0.0]],
+            }
+        },
+    }
+    drawn = []
+
+    class Recording:  # pyplot, keeping each figure's probability axes
+        def __getattr__(self, name):
+            return getattr(plt, name)
+
+        def subplots(self, *args, **kwargs):
+            fig, axes = plt.subplots(*args, **kwargs)
+            drawn.append(axes[1])
+            return fig, axes
+
+    written = timeline_pngs(timeline, tmp_path, Recording())
+    assert [rel for _, rel in written] == [timeline_file("gravel_00")]
+    assert (tmp_path / written[0][1]).stat().st_size > 0
+    (lo, hi), lines = drawn[0].get_ylim(), drawn[0].get_lines()
+    assert lo < 0.0 and hi > 1.0  # headroom below 0 and above 1
+    assert sorted(float(line.get_ydata()[0]) for line in lines) == [0.0, 1.0]
