@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Generator, Iterable, Sequence
+from contextlib import closing
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -164,16 +165,20 @@ def extract_files(
                 on_error(error)
             bar.update()
 
-    if engine == "dask":
-        collect(_run_dask(jobs, workers=workers, scheduler=scheduler))
-    elif workers > 1 and len(jobs) > 1:
-        from concurrent.futures import ProcessPoolExecutor
+    try:
+        if engine == "dask":
+            # closed here, not when collected: its cluster shuts down before the CLI's line
+            with closing(_run_dask(jobs, workers=workers, scheduler=scheduler)) as items:
+                collect(items)
+        elif workers > 1 and len(jobs) > 1:
+            from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            collect(pool.map(extract_job, jobs))
-    else:
-        collect(map(extract_job, jobs))
-    bar.close()
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                collect(pool.map(extract_job, jobs))
+        else:
+            collect(map(extract_job, jobs))
+    finally:  # also on Ctrl-C: drawn for the last time before the CLI's "interrupted"
+        bar.close()
     parts = [results[j[0]][0] for j in jobs if results[j[0]][0] is not None]
     errors = [results[j[0]][1] for j in jobs if results[j[0]][1]]
     nonempty = [p for p in parts if len(p)]
@@ -205,7 +210,7 @@ def _run_dask(
     *,
     workers: int,
     scheduler: str | None,
-) -> Iterable[tuple[str, Any, str]]:
+) -> Generator[tuple[str, Any, str], None, None]:
     """Run the jobs on a dask.distributed cluster (a LocalCluster when no scheduler is given),
     each job's warning lines said on this side as its result comes in."""
     from tracksense.pipeline.fleet import run_on_dask

@@ -11,13 +11,19 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Generator, Iterator, Sequence
+from contextlib import contextmanager, suppress
 from typing import Generic, TypeVar
 
 from tracksense.errors import TracksenseError
 
-__all__ = ["WithWarnings", "captured_warnings", "run_on_dask", "say_warnings"]
+__all__ = [
+    "WithWarnings",
+    "captured_warnings",
+    "quiet_distributed",
+    "run_on_dask",
+    "say_warnings",
+]
 
 A = TypeVar("A")
 R = TypeVar("R")
@@ -108,7 +114,7 @@ def run_on_dask(
     *,
     workers: int,
     scheduler: str | None,
-) -> Iterator[R]:
+) -> Generator[R, None, None]:
     """The results of ``job`` over ``jobs`` on a dask.distributed cluster (a LocalCluster
     of ``workers`` processes when no ``scheduler`` address is given), in completion order;
     each job's warning lines are said on the client as its result comes in.
@@ -135,13 +141,32 @@ def run_on_dask(
             client = Client(cluster)
     except OSError as err:
         raise TracksenseError(f"cannot reach dask scheduler {scheduler}: {err}") from err
+    stopped = False
     try:
         futures = client.map(WithWarnings(job), list(jobs), pure=False)
         for future in as_completed(futures):
             result, lines = future.result()
             say_warnings(lines)
             yield result
+    except BaseException:  # Ctrl-C, or the caller stopped early: jobs are cut short
+        stopped = True
+        raise
     finally:
+        if stopped:
+            quiet_distributed()
+            if cluster is not None:  # our own workers (a fleet's logs are its own)
+                with suppress(Exception):
+                    client.run(quiet_distributed)
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def quiet_distributed() -> None:
+    """distributed's loggers of this process to CRITICAL, for its remaining life: the
+    cancelled jobs and killed workers of an interrupted run are dask's own lines ("Async
+    instruction ... ended with CancelledError", "Worker process still alive ... killing"),
+    not news to the user, who has the CLI's "interrupted"."""
+    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]
+    for name in ["distributed", *names]:
+        logging.getLogger(name).setLevel(logging.CRITICAL)

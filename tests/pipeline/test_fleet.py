@@ -119,3 +119,56 @@ def test_cli_extract_on_a_remote_scheduler_says_the_vehicle_mismatch_once(
     assert got.returncode == 0, got.stderr
     assert out.stat().st_size > 0
     assert sum(MISMATCH in ln for ln in got.stderr.splitlines()) == 1, got.stderr
+
+
+# An interrupted run on its own LocalCluster (worker processes): a job still running when
+# the consumer stops (Ctrl-C there, raised here where it is deterministic), so the cluster
+# cancels it and kills its worker as a Ctrl-C does.
+INTERRUPTED = textwrap.dedent(
+    """
+    import sys, time
+    from contextlib import closing
+    from tracksense.pipeline.fleet import run_on_dask
+
+    try:
+        with closing(run_on_dask(time.sleep, [0, 60], workers=1, scheduler=None)) as items:
+            for _ in items:
+                raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+    """
+)
+
+
+def test_an_interrupted_local_cluster_prints_none_of_dasks_lines() -> None:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    argv = [sys.executable, "-c", INTERRUPTED]
+    got = subprocess.run(argv, capture_output=True, text=True, timeout=300, env=env, cwd=REPO)
+    assert got.returncode == 0, got.stderr
+    # the worker's "Async instruction ... CancelledError", the nanny's "killing": none
+    assert got.stderr.splitlines() == ["interrupted"], got.stderr
+
+
+def test_the_progress_bar_is_closed_before_an_interrupt_leaves(monkeypatch, tmp_path) -> None:
+    # a bar left open is redrawn when collected, after the CLI's "interrupted" line
+    import tracksense.pipeline.extract as extract
+
+    events: list[str] = []
+
+    class Bar:
+        def update(self) -> None:
+            events.append("update")
+
+        def close(self) -> None:
+            events.append("close")
+
+    def interrupted(_job):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(extract, "_progress", lambda total, shown: Bar())
+    monkeypatch.setattr(extract, "extract_job", interrupted)
+    rec = tmp_path / "a.mcap"
+    rec.write_bytes(b"\x89MCAP0\r\n")
+    with pytest.raises(KeyboardInterrupt):
+        extract.extract_files([rec])
+    assert events == ["close"]
