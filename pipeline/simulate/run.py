@@ -25,6 +25,7 @@ from tracksense.pipeline.simulate.world import SimulatedRun
 
 __all__ = [
     "CampaignRun",
+    "byte_size",
     "check_simulation_budget",
     "run_simulate",
     "run_truth",
@@ -251,8 +252,8 @@ def check_simulation_budget(
     free_ram = _available_memory()
     if free_ram is not None and ram > free_ram:
         raise TracksenseError(
-            f"{duration_s:g} s at {rate:g} samples/s needs ~{ram / 2**30:.1f} GiB of memory "
-            f"({free_ram / 2**30:.1f} GiB available): simulate shorter runs"
+            f"{duration_s:g} s at {rate:g} samples/s needs ~{byte_size(ram)} of memory "
+            f"({byte_size(free_ram)} available): simulate shorter runs"
         )
     disk = samples * SIM_BYTES_PER_SAMPLE_DISK * runs
     folder = Path(out)
@@ -260,10 +261,24 @@ def check_simulation_budget(
         folder = folder.parent
     free_disk = shutil.disk_usage(folder if folder.exists() else ".").free
     if disk > free_disk:
-        raise TracksenseError(
-            f"{runs} run(s) of {duration_s:g} s need ~{disk / 2**30:.1f} GiB on disk "
-            f"({free_disk / 2**30:.1f} GiB free in {folder})"
+        # one run is also live's schedule and record's session: no "run(s)"
+        what = (
+            f"{runs} runs of {duration_s:g} s need"
+            if runs > 1
+            else f"{duration_s:g} s of simulated data needs"
         )
+        raise TracksenseError(
+            f"{what} ~{byte_size(disk)} on disk ({byte_size(free_disk)} free in {folder})"
+        )
+
+
+def byte_size(n: float) -> str:
+    """``n`` bytes for a person, in the largest unit it reaches (GiB, MiB, KiB): a budget
+    of a few MiB is not "0.0 GiB"."""
+    for unit, size in (("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= size:
+            return f"{n / size:.1f} {unit}"
+    return f"{n:.0f} bytes"
 
 
 def _simulated(path: Path) -> bool:

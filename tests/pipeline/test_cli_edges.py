@@ -200,3 +200,32 @@ def test_simulation_budget(tmp_path):
         check_simulation_budget(config, 6e5, runs=1, workers=1, out=tmp_path / "x.mcap")
     with pytest.raises(TracksenseError, match="GiB on disk"):
         check_simulation_budget(config, 600.0, runs=10**7, workers=1, out=tmp_path / "d")
+
+
+def test_a_small_disk_budget_is_in_mib_and_says_no_runs_for_one(tmp_path, monkeypatch):
+    """QA op 7: 'need ~0.0 GiB on disk (0.0 GiB free)'; live and record named 'run(s)'."""
+    import shutil
+
+    from tracksense.pipeline.simulate.run import (
+        SIM_BYTES_PER_SAMPLE_DISK,
+        byte_size,
+        check_simulation_budget,
+    )
+
+    config = load_vehicle_config()
+    rate = config.sensors.imu_rate_hz + 2 * config.sensors.motor_rate_hz
+    need = 60.0 * rate * SIM_BYTES_PER_SAMPLE_DISK
+    free = 2 * 2**20  # a 2 MiB tmpfs
+    assert need > free  # the premise: 60 s does not fit
+    usage = shutil.disk_usage(tmp_path)._replace(free=free)
+    monkeypatch.setattr(shutil, "disk_usage", lambda _path: usage)
+    with pytest.raises(TracksenseError) as one:
+        check_simulation_budget(config, 60.0, runs=1, workers=1, out=tmp_path / "x.mcap")
+    assert str(one.value) == (
+        f"60 s of simulated data needs ~{byte_size(need)} on disk (2.0 MiB free in {tmp_path})"
+    )
+    assert "MiB on disk" in str(one.value) and "run" not in str(one.value)
+    with pytest.raises(TracksenseError, match=r"^3 runs of 60 s need ~\d+\.\d MiB on disk"):
+        check_simulation_budget(config, 60.0, runs=3, workers=1, out=tmp_path / "d")
+    sizes = [byte_size(b) for b in (512, 1536, 3.5 * 2**20, 2**30)]
+    assert sizes == ["512 bytes", "1.5 KiB", "3.5 MiB", "1.0 GiB"]
