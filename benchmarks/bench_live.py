@@ -29,12 +29,19 @@ git revision REV side by side (two processes at the same time, the same machine 
 classifier (wall clocks hooked into the live classes of the runs without a client: the
 serial read, the queue, the feed's decode, the block hand-over), the decision's CPU by part
 (gate, model, filter, the rest) and the slowest decisions (their window, thread, parts and
-any garbage-collector pass inside them).
+any garbage-collector pass inside them); and, per window, its last sample against the
+closing one (how far before the window end it is stamped, whether it came in the same
+serial read: then its data waited for the UART's burst, not for the closing rule), the
+simulated hardware's own lateness (the player's write or send after the sample's stamp:
+load on this machine, not the live loop's) and the window path's warm-up before the data.
+``--dump FILE``: each run's windows, their latency, its parts and stages, as JSON.
 """
 
 from __future__ import annotations
 
 import argparse
+import bisect
+import contextlib
 import json
 import math
 import resource
@@ -163,22 +170,56 @@ def live_run(model_path: str, args: argparse.Namespace, *, client: bool) -> dict
         "rss_peak_mb": rss_mb,
         "segments": _segments(win, schedule),
         "stages": stages.rows() if stages is not None else {},
+        "closings": {k: v[0] for k, v in stages.closings.items()} if stages is not None else {},
+        "per_window": _per_window(lat, stages),
         "decision_parts": probe.parts() if probe is not None else {},
         "slowest": probe.slowest(ds) if probe is not None else [],
         "delivery": delivery,
     }
 
 
+def _per_window(lat: list, stages: StageClock | None) -> list[dict[str, object]]:
+    """Each valid window's latency and its parts [ms], with its stages (``--dump``)."""
+    at = {w["t_end"]: w for w in stages.per_window} if stages is not None else {}
+    out = []
+    for d in lat:
+        if not d.valid:
+            continue
+        w = {"t_end": d.t_end, "latency": 1e3 * d.latency_s, "data wait": 1e3 * d.wait_s,
+             "handover": 1e3 * d.handover_s, "features wall": 1e3 * d.features_s,
+             "features cpu": 1e3 * d.features_cpu_s, "decision wall": 1e3 * d.compute_s,
+             "decision cpu": 1e3 * d.compute_cpu_s}  # fmt: skip
+        out.append({**w, **at.get(d.t_end, {})})
+    return out
+
+
 # the stages of a window's closing sample (--stages), in their order
 S_READ = "imu: sample stamp -> its serial read (UART bursts)"
 S_QUEUED = "imu: serial read -> queued"
+S_WRITE = "imu: sample stamp -> the simulator writes its bytes (of the read)"
+S_READ_START = "imu: the simulator's write -> the read call that got it starts"
+S_SEND = "motors: sample stamp -> the simulator sends its frame"
 S_CAN = "motors: sample stamp -> its frame queued (bus, reader)"
 S_DECODED = "queued -> decoded (the feed's pass)"
 S_BLOCK = "decoded -> block for the classifier"
 S_TAKEN = "block -> the classifier takes it"
 S_MERGED = "classifier: held samples merged"
 S_SENT = "after the decision: sent out"
-STAGES = (S_READ, S_QUEUED, S_CAN, S_DECODED, S_BLOCK, S_TAKEN, S_MERGED, S_SENT)
+# the window's last sample (the latency's start): how far before the window end it is
+# stamped, and when its own data came (an IMU sample read with the closing one waited for
+# the UART's burst, not for the closing rule)
+S_LAST_END = "window's last sample: stamp -> window end (data time)"
+S_LAST_READ = "window's last sample: stamp -> its data queued"
+# ... the closing data's arrival after it (wall: what a closing rule could still save)
+S_WALL_WAIT = "window's last sample queued -> the closing data queued (wall)"
+S_WARM = "the window path's warm-up end -> the closing data queued"
+STAGES = (S_WRITE, S_READ_START, S_READ, S_QUEUED, S_SEND, S_CAN, S_DECODED, S_BLOCK,
+          S_TAKEN, S_MERGED, S_SENT, S_LAST_END, S_LAST_READ, S_WALL_WAIT, S_WARM)  # fmt: skip
+# per window (counts): the stream of its last sample and of the closing one, and whether
+# the two came in one serial read or CAN frame
+CLOSINGS = ("last imu", "last motors", "closed by imu", "closed by motors",
+            "last and closing sample in one read", "closed on the last sample",
+            "warm-up still running when the data came")  # fmt: skip
 
 
 class StageClock:
@@ -254,10 +295,67 @@ class StageClock:
 
             return inner
 
+        self.warmups: list[tuple[int, int]] = []  # (start, end) wall ns of each warm-up
+
+        def warm(f):
+            def inner(warmer, *a, **kw):
+                start = now()
+                try:
+                    return f(warmer, *a, **kw)
+                finally:
+                    clock.warmups.append((start, now()))
+
+            return inner
+
+        # the simulator's writes of IMU bytes (wall): its own lateness on a busy machine is
+        # the simulated hardware's, not the live loop's
+        self.writes: list[int] = []
+
+        def write(f):
+            def inner(vehicle, data):
+                clock.writes.append(now())
+                return f(vehicle, data)
+
+            return inner
+
+        from tracksense.pipeline.simulate import hardware
+
+        hook(hardware.VirtualVehicle, "_write_imu", write)
+        self.reads: list[int] = []  # each serial read's start (wall): was the reader waiting?
+
+        def read(f):
+            def inner(driver, *a, **kw):
+                clock.reads.append(now())
+                return f(driver, *a, **kw)
+
+            return inner
+
+        from tracksense.drivers.serial_imu import XsensImuDriver
+
+        hook(XsensImuDriver, "_read", read)
+        self.sends: dict[int, int] = {}  # CAN frames the simulator sent: stamp [us] -> wall
+
+        def send(f):
+            def inner(bus, msg, *a, **kw):
+                if msg.timestamp:
+                    clock.sends[round(msg.timestamp * 1e6)] = now()
+                return f(bus, msg, *a, **kw)
+
+            return inner
+
+        from can.interfaces.virtual import VirtualBus
+
+        hook(VirtualBus, "send", send)
+        with contextlib.suppress(ImportError):  # trees without window warm-ups
+            from tracksense.pipeline import live_warm
+
+            hook(live_warm.WindowWarmer, "run", warm)
         hook(live_runner.LiveRunner, "_put_block", block(self.blocks))
         hook(live_runner.LiveRunner, "_push_block", block(self.taken))
         hook(live_runner.LiveRunner, "_emit", emit)
         self.out: dict[str, list[float]] = {}
+        self.closings: dict[str, list[int]] = {}
+        self.per_window: list[dict[str, object]] = []  # each window's stages (--dump)
 
     @staticmethod
     def _at(rows: list[tuple[str, int, int, int]], stream: str, t_ns: int) -> int | None:
@@ -275,28 +373,69 @@ class StageClock:
         block = self._at(self.blocks, stream, d.closed_ns)
         taken = self._at(self.taken, stream, d.closed_ns)
         if got is not None and put is not None and block is not None and taken is not None:
+            w = {"t_end": d.t_end, "closed by": stream}
+            self.per_window.append(w)
 
             def add(key: str, ns: float) -> None:
                 self.out.setdefault(key, []).append(ns / 1e6)
+                w[key] = ns / 1e6
 
             if stream == "imu":  # the serial read's host time: the UART's bursts
                 add(S_READ, item_ns - d.closed_ns)
+                i = bisect.bisect_right(self.writes, item_ns) - 1
+                if i >= 0:
+                    add(S_WRITE, self.writes[i] - d.closed_ns)
+                    j = bisect.bisect_right(self.reads, item_ns) - 1  # the read that got it
+                    if j >= 0:
+                        add(S_READ_START, self.reads[j] - self.writes[i])
                 add(S_QUEUED, put - item_ns)
             else:  # CAN frames carry their send time
                 add(S_CAN, put - d.closed_ns)
+                sent = self.sends.get(round(d.closed_ns / 1e3))
+                if sent is not None:
+                    add(S_SEND, sent - d.closed_ns)
             add(S_DECODED, decode - put)
             add(S_BLOCK, block - decode)
             add(S_TAKEN, taken - block)
             add(S_MERGED, d.pushed_wall_ns - taken)
             rest = 1e9 * (d.latency_s - d.wait_s - d.features_s - d.compute_s)
             add(S_SENT, rest - (d.pushed_wall_ns - d.closed_ns))
+            self._closing(d, stream, item_ns, put, add)
         # other threads add entries meanwhile: list() copies the keys at once (iterating
         # the dict itself may see it grow); the block lists stay (one entry a block)
         old = d.closed_ns - 2_000_000_000
+        for k in [k for k in list(self.sends) if k < old // 1000]:
+            self.sends.pop(k, None)
         for m in (self.queued, self.decoded):
             for k in list(m):
                 if k[1] < old:
                     m.pop(k, None)
+
+    def _closing(self, d: object, stream: str, item_ns: int, put: int, add: object) -> None:
+        """The window's last sample against the closing one (:data:`CLOSINGS`); the
+        warm-up before the closing data came."""
+        warm = [w for w in self.warmups if w[0] < put]
+        if warm:
+            add(S_WARM, put - warm[-1][1])
+            if warm[-1][1] > put:
+                self.closings.setdefault("warm-up still running when the data came", [0])[0] += 1
+        last = d.last_sample_ns
+        last_stream = "imu" if ("imu", last) in self.decoded else "motors"
+        got = self.decoded.get((last_stream, last))
+        count = self.closings.setdefault
+        count(f"last {last_stream}", [0])[0] += 1
+        count(f"closed by {stream}", [0])[0] += 1
+        if last == d.closed_ns:
+            count("closed on the last sample", [0])[0] += 1
+        add(S_LAST_END, d.t_ns - last)
+        if got is None:
+            return
+        if last_stream == stream and got[0] == item_ns:
+            count("last and closing sample in one read", [0])[0] += 1
+        last_put = self.queued.get(("imu" if last_stream == "imu" else "can", got[0]))
+        if last_put is not None:
+            add(S_LAST_READ, last_put - last)
+            add(S_WALL_WAIT, max(0, put - last_put))
 
     def rows(self) -> dict[str, list[float]]:
         """Per stage, the values [ms] of the windows sent out, in the stages' order."""
@@ -470,6 +609,11 @@ def main() -> int:
         help="the run without a client of git revision REV (or of the tracksense import "
         "path in folder REV) beside this tree's (--foxglove off)",
     )  # fmt: skip
+    ap.add_argument(
+        "--dump", metavar="JSON",
+        help="write each run's windows (latency and its parts, with --stages their stages) "
+        "to this file",
+    )  # fmt: skip
     ap.add_argument("--train-only", metavar="OUT", help=argparse.SUPPRESS)
     ap.add_argument("--child", choices=("off", "on"), help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -501,6 +645,8 @@ def main() -> int:
             base = Path(args.against)
             base = base if base.is_dir() else tree_path(args.against, Path(tmp))
         runs = _run_children(model_path, args, modes, base)
+    if args.dump:
+        Path(args.dump).write_text(json.dumps({k: r["per_window"] for k, r in runs.items()}))
     extra = f" --against {args.against}" if args.against else f" --foxglove {args.foxglove}"
     print(f"\nreproduce: .venv/bin/python benchmarks/bench_live.py --schedule {args.schedule} "
           f"--speed {args.speed:g} --seed {args.seed}{extra}"
@@ -568,6 +714,11 @@ def _print_runs(runs: dict, speed: float, against: str = "") -> None:
     for key in r0["stages"]:
         for q in (50, 99):
             row(f"    {key}, p{q}", lambda r, k=key, q=q: _pct(r["stages"].get(k, []), q))
+    for c in cols:
+        if runs[c].get("closings"):
+            got = runs[c]["closings"]
+            counts = ", ".join(f"{k} {got.get(k, 0)}" for k in CLOSINGS)
+            print(f"    windows, {names[c]}: {counts}")
     for key in r0.get("decision_parts", {}):
         for q in (50, 99):
             row(f"    decision part: {key}, CPU ms, p{q}",

@@ -59,6 +59,10 @@ __all__ = [
 
 RAW_QUEUE_SIZE = DEFAULT_QUEUE_SIZE  # items per raw stream (the engine's)
 BLOCK_QUEUE_SIZE = 4096  # sample blocks waiting for the classifier
+# A block that may close a window takes up to this many blocks queued before it on its own
+# thread (a classifier thread not awake yet); behind more, that thread is busy, not asleep,
+# and the reader goes back to its device (its kernel buffer holds well under a second)
+TAKE_QUEUED_MAX = 16
 OUTBOX_SIZE = 4096  # decisions waiting to be recorded
 BACKOFF_MAX_S = 2.0  # longest wait between reconnect attempts
 # Far from a window end nobody waits for a sample: a reader sleeps this long between reads
@@ -84,6 +88,13 @@ FLUSH_INTERVAL_S = 1.0  # wall-time bound on what a crash can lose of the record
 WARM_BEFORE_S = 0.012
 # ... and not at all with less than this left (a late wake-up would delay the window)
 WARM_MIN_S = 0.005
+# On a busy machine a warm-up's wall time stretches (preempted, or waiting for the GIL) and
+# the window's data would wait for it under the lock: the warm-up starts at least this many
+# times its longest recent wall time before the data can come, and not with less than
+# that time left. Its longest time decays by this factor a warm-up, so that one slow hop
+# does not move the warm-ups away from the window ends for good.
+WARM_WALL_SLACK = 2.0
+WARM_WALL_DECAY = 0.9
 _END = object()
 _SINKS = object()  # block queue marker: decisions held for the sinks (see _emit)
 
@@ -160,6 +171,7 @@ class LiveRunner:
             classifier.extractor.source = live_source(can_driver, imu_driver)
         self.warmer = WindowWarmer(classifier) if warm_windows else None
         self._warmed_ns = NOT_DUE_NS  # the due time warmed for
+        self._warm_wall_s = 0.0  # the longest recent warm-up, wall [s] (decaying)
         if close_early:
             host_stamped = getattr(can_driver, "timestamps", "") == "host"
             early = {STREAM_IMU} if host_stamped else {STREAM_IMU, STREAM_MOTORS}
@@ -176,7 +188,11 @@ class LiveRunner:
         self.clock = DataClock(speed)
         self.send_status = send_status
         self.model_name = model_name
-        self.block_q: queue.Queue[Any] = queue.Queue(BLOCK_QUEUE_SIZE)
+        # blocks (and markers) for the classifier, in order: appended by the feed's passes,
+        # taken under the classifier's lock only (by its thread, or by the thread whose
+        # block may close a window, see _put_block), so that they are pushed in order
+        self.inbox: deque[Any] = deque()
+        self._inbox_ready = threading.Event()
         self.outbox: queue.Queue[Decision] = queue.Queue(OUTBOX_SIZE)
         self.drops = {"blocks": 0, "outbox": 0}
         # data time data last came in from each stream (its reader's view, for the stale
@@ -193,10 +209,8 @@ class LiveRunner:
         self._counter = 0
         self._clf_thread: threading.Thread | None = None
         # the classifier runs on its thread, or on the logger's for a block that may close
-        # a window (see _put_block); blocks queued (in the feed's passes) and done (on the
-        # classifier thread)
+        # a window (see _put_block)
         self._clf_lock = threading.Lock()
-        self._queued = self._done = 0
         self._for_sinks: deque[Decision] = deque()  # sent out, for the sinks (see _emit)
         self._error: BaseException | None = None
         self._summary: dict[str, Any] | None = None
@@ -251,26 +265,46 @@ class LiveRunner:
         self, stream: str, t_ns: np.ndarray, data: np.ndarray, device_ns: np.ndarray | None
     ) -> None:
         """A block for the classifier (logger thread). One that may close a window is
-        pushed here when the classifier thread is idle with nothing queued: handed over,
-        it would wait for that thread to wake and for the GIL (0.2-2 ms, more on an idle
-        machine), on the path to the label; the recording waits a few ms every hop."""
+        pushed here, after the blocks still queued before it, when the classifier's lock
+        is free: handed over, it would wait for the classifier thread to wake and for the
+        GIL (0.2-2 ms, several on a busy machine), on the path to the label; the recording
+        waits a few ms every hop."""
         item = (stream, t_ns, data, device_ns)
-        due = int(t_ns[-1]) >= self.blocks.due_ns[stream] and self._queued == self._done
-        if due and self._clf_lock.acquire(blocking=False):
+        due = int(t_ns[-1]) >= self.blocks.due_ns[stream]
+        if due and len(self.inbox) <= TAKE_QUEUED_MAX and self._clf_lock.acquire(blocking=False):
             try:
-                if self._queued == self._done:  # nothing queued before this block
-                    self._push_block(item, defer_sinks=bool(self.sinks))
-                    self._update_due()
-                    return
+                self._take_inbox(defer_sinks=bool(self.sinks))  # queued before it
+                self._push_block(item, defer_sinks=bool(self.sinks))
+                self._update_due()
+                return
             finally:
                 self._clf_lock.release()
-        self._queued += 1  # written in the feed's passes only (one at a time); _done by
-        # the classifier thread
-        try:
-            self.block_q.put_nowait(item)
-        except queue.Full:
-            self._queued -= 1
+        self._enqueue(item)
+
+    def _enqueue(self, item: Any) -> None:
+        """Into the classifier's inbox (the feed's passes); a full inbox is a counted drop."""
+        if len(self.inbox) >= BLOCK_QUEUE_SIZE:
             self.drops["blocks"] += 1
+            return
+        self.inbox.append(item)
+        self._inbox_ready.set()
+
+    def _take_inbox(self, *, defer_sinks: bool) -> None:
+        """Push every block queued, in order (under the classifier's lock, off its thread):
+        the sinks' markers wait for the classifier thread (one is queued again)."""
+        marker = False
+        while self.inbox:
+            item = self.inbox.popleft()
+            if item is _END:  # only the classifier thread finishes
+                self.inbox.appendleft(item)
+                break
+            if item is _SINKS:
+                marker = True
+                continue
+            self._push_block(item, defer_sinks=defer_sinks)
+            self._update_due()
+        if marker:
+            self._enqueue(_SINKS)
 
     def _update_due(self) -> None:
         for stream in (STREAM_IMU, STREAM_MOTORS):  # where the next window ends
@@ -297,13 +331,8 @@ class LiveRunner:
     def on_stop(self) -> None:
         if self.engine.error is None:
             self.blocks.flush()
-        # the end marker is never dropped (unless the classifier thread is gone)
-        while self._clf_thread is not None and self._clf_thread.is_alive():
-            try:
-                self.block_q.put(_END, timeout=0.1)
-                break
-            except queue.Full:
-                continue
+        self.inbox.append(_END)  # never dropped
+        self._inbox_ready.set()
         while self._clf_thread is not None and self._clf_thread.is_alive():
             self._write_outbox()
             time.sleep(0.01)
@@ -332,27 +361,26 @@ class LiveRunner:
         try:
             while True:
                 wait_s = self._warm_in_s()
-                try:
-                    item = self.block_q.get(timeout=min(TICK_S, max(wait_s, 0.0)))
-                except queue.Empty:
-                    item = None
+                if not self.inbox:
+                    self._inbox_ready.wait(timeout=min(TICK_S, max(wait_s, 0.0)))
+                self._inbox_ready.clear()  # what was appended before is in the inbox
+                item = None
+                with self._clf_lock:
+                    if self.inbox and self.inbox[0] is _END:  # every block before it pushed
+                        self._emit(clf.finish(), live=False)
+                        break
+                    if self.inbox:
+                        item = self.inbox.popleft()
+                        if item is not _SINKS:
+                            self._push_block(item)
+                            self._update_due()
                 if item is None and wait_s <= TICK_S:
                     self._warm()
-                if item is _END:
-                    with self._clf_lock:
-                        self._emit(clf.finish(), live=False)
-                    break
                 if item is _SINKS:
                     self._deliver_held()
-                    self._done += 1
-                elif item is not None:
-                    with self._clf_lock:
-                        self._push_block(item)
-                        self._update_due()
-                        self._done += 1
                 now = time.monotonic()
                 # only when caught up: a backlog is not a silent sensor
-                if now >= next_check and self.block_q.empty():
+                if now >= next_check and not self.inbox:
                     with self._clf_lock:
                         self._emit(clf.check_stale(self.clock.now(), self.arrived_ns))
                     next_check = now + TICK_S
@@ -366,7 +394,11 @@ class LiveRunner:
         due = max(self.blocks.due_ns.values())
         if self.warmer is None or due == NOT_DUE_NS or due == self._warmed_ns:
             return math.inf
-        return (due - self.clock.now()) / 1e9 / self.clock.speed - WARM_BEFORE_S
+        return (due - self.clock.now()) / 1e9 / self.clock.speed - self._warm_before_s()
+
+    def _warm_before_s(self) -> float:
+        """Wall seconds before the data can complete a window that its warm-up starts."""
+        return max(WARM_BEFORE_S, WARM_WALL_SLACK * self._warm_wall_s)
 
     def _warm(self) -> None:
         """Warm the window path once per window end, when nothing is queued and the data
@@ -375,14 +407,17 @@ class LiveRunner:
         if self.warmer is None or due == NOT_DUE_NS or due == self._warmed_ns:
             return
         left_s = (due - self.clock.now()) / 1e9 / self.clock.speed
-        if left_s > WARM_BEFORE_S:
+        if left_s > self._warm_before_s():
             return
         self._warmed_ns = due
-        if left_s < WARM_MIN_S or not self.block_q.empty():
+        if left_s < max(WARM_MIN_S, self._warm_wall_s) or self.inbox:
             return
         with self._clf_lock:
             if due == max(self.blocks.due_ns.values()):  # no window closed meanwhile
-                self.warmer.run(stop=lambda: not self.block_q.empty())
+                tick = time.perf_counter()
+                self.warmer.run(stop=lambda: bool(self.inbox))
+                wall = time.perf_counter() - tick
+                self._warm_wall_s = max(wall, WARM_WALL_DECAY * self._warm_wall_s)
 
     def _push_block(
         self,
@@ -428,11 +463,7 @@ class LiveRunner:
             for sink in self.sinks:
                 sink(d)
         if defer_sinks and self._for_sinks:
-            self._queued += 1  # a marker in the block queue: the sinks keep their order
-            try:
-                self.block_q.put_nowait(_SINKS)
-            except queue.Full:  # the next marker takes these too
-                self._queued -= 1
+            self._enqueue(_SINKS)  # the sinks keep their order (a dropped one: the next)
 
     def _deliver_held(self) -> None:
         """The sinks' decisions held by :meth:`_emit` (classifier thread)."""
