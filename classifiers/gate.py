@@ -23,7 +23,18 @@ without ``recording`` is one run: no between-run term.
 
 The threshold is a quantile of the scores of **held-out runs**: each run scored by class
 models fitted without it (grouped folds by ``recording``). ``quantile`` is the share of
-windows of unseen runs of trained terrains the gate should accept.
+windows of unseen runs of trained terrains the gate should accept. Only runs whose class
+stays in the fold's training count: a run scored against models without its class is not
+a held-out run of a trained terrain (it is novel by construction), and folds whose
+training has no class of >= 2 runs are left out (their models lack the between-run term
+the full model has).
+
+When no class has >= 2 runs (one run per class, one recording, no ``recording`` column)
+the between-run spread cannot be estimated and no held-out run of a trained terrain
+exists: the gate cannot be fitted honestly (a within-run-only model rejects every window
+of a new run). ``fit`` then leaves it **unfitted** with ``unfit_reason_`` saying why:
+``is_unknown`` gates nothing, and it cannot be saved (``train`` stores no gate and says
+so). Likewise when no fold leaves a held-out run of a trained terrain.
 """
 
 from __future__ import annotations
@@ -105,6 +116,19 @@ def _class_gaussians(
     return np.asarray(classes), np.asarray(locs), np.asarray(covs), dof_between
 
 
+def _no_runs_reason(y: np.ndarray, groups: np.ndarray, *, has_groups: bool) -> str | None:
+    """Why no class has >= 2 runs (None: one has): the between-run spread and a
+    held-out-run threshold both need one."""
+    runs = {c: len(np.unique(groups[y == c])) for c in np.unique(y)}
+    if max(runs.values()) >= 2:
+        return None
+    if not has_groups:
+        return "no class has >= 2 runs (the table has no recording column)"
+    if len(np.unique(groups)) < 2:
+        return "no class has >= 2 runs (the table has 1 recording)"
+    return "no class has >= 2 runs (1 run per class)"
+
+
 class DistanceGate(FeatureTableMixin, BaseEstimator):
     """Class-Gaussian novelty gate (new-run predictive covariances) on standardised
     features, threshold from held-out runs.
@@ -124,9 +148,11 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
     between_run_dof_ : int
         Degrees of freedom of the pooled between-run covariance (0: one run a class).
     threshold_ : float
+        ``inf`` when unfitted.
     threshold_source_ : str
-        ``"held-out runs"``, or ``"training windows"`` when the table has fewer than two
-        recordings.
+        ``"held-out runs"``, or ``"unfitted"``.
+    unfit_reason_ : str or None
+        Why the gate could not be fitted (None: fitted); an unfitted gate gates nothing.
     """
 
     def __init__(self, features: str | Sequence[str] = "full", *, quantile: float = 0.99) -> None:
@@ -164,9 +190,8 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
         return ClassGaussianNovelty(mean, scale, locs, covs), dof_between
 
     def fit(self, X: Any, y: Any = None) -> DistanceGate:
-        """Class models on the whole table; the threshold from grouped held-out runs."""
-        from sklearn.model_selection import GroupKFold
-
+        """Class models on the whole table; the threshold from grouped held-out runs (or,
+        without a class of >= 2 runs, an unfitted gate: ``unfit_reason_``)."""
         from tracksense.classifiers.reference import is_table
 
         if not 0.0 < self.quantile <= 1.0:
@@ -176,33 +201,49 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
         if y is None:
             raise ValueError("DistanceGate needs the labels (y, or a label column)")
         y = np.asarray(y).astype(str)
-        if is_table(X) and GROUP_COLUMN in X.columns:
+        has_groups = is_table(X) and GROUP_COLUMN in X.columns
+        if has_groups:
             groups = X[GROUP_COLUMN].to_numpy().astype(str)
         else:  # no recordings: one run, no between-run spread to learn
             groups = np.zeros(len(y), dtype=str)
         Xa = self._matrix(X, reset=True)
         self.novelty_, self.between_run_dof_ = self._fit_novelty(Xa, y, groups)
-        n_groups = len(np.unique(groups))
-        if n_groups < 2:
-            scores = self.novelty_.score(Xa)
-            self.threshold_source_ = "training windows"
-        else:
-            scores = []
-            folds = GroupKFold(min(MAX_THRESHOLD_FOLDS, n_groups))
-            for train, test in folds.split(Xa, y, groups):
-                # a class the fold never saw is novel to it by construction: not scored
-                test = test[np.isin(y[test], np.unique(y[train]))]
-                if len(test) and len(np.unique(y[train])) >= 1:
-                    try:
-                        part, _ = self._fit_novelty(Xa[train], y[train], groups[train])
-                    except ValueError:
-                        continue
-                    scores.append(part.score(Xa[test]))
-            scores = np.concatenate(scores) if scores else self.novelty_.score(Xa)
-            self.threshold_source_ = "held-out runs"
-        finite = scores[np.isfinite(scores)]
-        self.threshold_ = float(np.quantile(finite, self.quantile)) if finite.size else np.inf
+        self.unfit_reason_ = _no_runs_reason(y, groups, has_groups=has_groups)
+        scores = None if self.unfit_reason_ else self._held_out_scores(Xa, y, groups)
+        if scores is None and self.unfit_reason_ is None:
+            self.unfit_reason_ = "no fold holds out a run of a class its training keeps"
+        finite = np.empty(0) if scores is None else scores[np.isfinite(scores)]
+        if self.unfit_reason_ is None and not finite.size:
+            self.unfit_reason_ = "no held-out run of a trained terrain has a finite score"
+        fitted = self.unfit_reason_ is None
+        self.threshold_ = float(np.quantile(finite, self.quantile)) if fitted else np.inf
+        self.threshold_source_ = "held-out runs" if fitted else "unfitted"
         return self
+
+    def _held_out_scores(
+        self, Xa: np.ndarray, y: np.ndarray, groups: np.ndarray
+    ) -> np.ndarray | None:
+        """Scores of held-out runs whose class stays in their fold's training, by class
+        models fitted without them (None: no fold gives any)."""
+        from sklearn.model_selection import GroupKFold
+
+        scores = []
+        folds = GroupKFold(min(MAX_THRESHOLD_FOLDS, len(np.unique(groups))))
+        for train, test in folds.split(Xa, y, groups):
+            # a class the fold never saw is novel to it by construction: no evidence
+            test = test[np.isin(y[test], np.unique(y[train]))]
+            if not len(test):
+                continue
+            try:
+                part, dof = self._fit_novelty(Xa[train], y[train], groups[train])
+            except ValueError:
+                continue
+            if dof:  # a fold model without the between-run term is not the full model's
+                scores.append(part.score(Xa[test]))
+        return np.concatenate(scores) if scores else None
+
+    def __sklearn_is_fitted__(self) -> bool:
+        return hasattr(self, "threshold_") and self.unfit_reason_ is None
 
     def distance(self, X: Any) -> np.ndarray:
         """Novelty score: Mahalanobis distance to the nearest class, per feature."""
@@ -212,5 +253,8 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
         return self.novelty_.score(self._matrix(X, reset=False))
 
     def is_unknown(self, X: Any) -> np.ndarray:
-        """True where no trained class explains the window (or it has no finite feature)."""
+        """True where no trained class explains the window (or it has no finite feature);
+        all False for a gate that could not be fitted (``unfit_reason_``)."""
+        if getattr(self, "unfit_reason_", None) is not None:
+            return np.zeros(len(X), dtype=bool)
         return ~(self.distance(X) <= self.threshold_)

@@ -19,7 +19,7 @@ from tracksense.pipeline.train import (
     training_rows,
 )
 
-__all__ = ["evaluate_table", "evaluation_lines", "single_run_classes"]
+__all__ = ["evaluate_table", "evaluation_lines", "gated_line", "single_run_classes"]
 
 # metrics_dict keys that describe the run, not the figures (kept once, at the top level)
 _BOOKKEEPING = ("classifier", "cv", "folds", "n_windows", "n_scored", "classes", "temporal")
@@ -181,11 +181,13 @@ def evaluate_table(
     if temporal not in ("hmm", "none"):
         raise TracksenseError(f"unknown temporal filter {temporal!r} (use hmm or none)")
     make_gate = None
+    gates: list[Any] = []  # each fold's, to say once where none could be fitted
     if gate:
         from tracksense.classifiers.gate import DistanceGate
 
         def make_gate() -> Any:
-            return DistanceGate()
+            gates.append(DistanceGate())
+            return gates[-1]
 
     result = cross_validate_classifier(
         lambda: make_classifier(
@@ -226,6 +228,18 @@ def evaluate_table(
             print(f"tracksense evaluate: note: {note}", file=sys.stderr)
         else:
             notes.append(note)
+    unfitted = [g.unfit_reason_ for g in gates if g.unfit_reason_]
+    metrics["gate_unfitted_folds"] = len(unfitted)
+    if unfitted:
+        note = (
+            f"the out-of-distribution gate could not be fitted in {len(unfitted)} of "
+            f"{len(gates)} training folds ({'; '.join(sorted(set(unfitted)))}): their test "
+            "windows are not gated"
+        )
+        if notes is None:
+            print(f"tracksense evaluate: note: {note}", file=sys.stderr)
+        else:
+            notes.append(note)
     if classifier == "physics":  # the report's physical-estimates table, out of fold
         from tracksense.classifiers import physics_estimates as pe
 
@@ -249,6 +263,19 @@ def _figures(m: dict[str, Any]) -> str:
         f"accuracy {num(m.get('accuracy'))}, macro-F1 {num(m.get('macro_f1'))}, "
         f"ECE {num(m.get('ece'))}, log loss {num(m.get('log_loss'))}"
     )
+
+
+def gated_line(metrics: dict[str, Any]) -> str | None:
+    """The console line of the windows the gate called unknown (None: none): the figures
+    count only the others, and are n/a when it gated every window."""
+    gated = int((metrics.get("unknown") or {}).get("count", 0))
+    if not gated:
+        return None
+    n = metrics.get("n_windows")
+    line = f"{gated} of {n} windows gated out as unknown (out of distribution; counted apart"
+    if gated == n:
+        line += ": none left to score, the figures above are n/a"
+    return line + ")"
 
 
 def evaluation_lines(metrics: dict[str, Any], decision_label: str) -> list[str]:

@@ -59,6 +59,8 @@ def model_summary(manifest: dict[str, Any], state: dict[str, Any] | None = None)
         "gate": {k: gate.get(k) for k in ("kind", "threshold", "threshold_source", "quantile")}
         if gate
         else None,
+        # train asked for a gate but could not fit one (no class of >= 2 runs)
+        "gate_unfitted": metadata.get("gate_unfitted"),
         "libraries": manifest.get("libraries"),
     }
 
@@ -122,12 +124,18 @@ def format_model(path: str | Path, summary: dict[str, Any]) -> str:
         if cal.get("at_bound"):
             lines.append(f"            at its bounds: {', '.join(cal['at_bound'])}")
     gate = s["gate"]
-    lines.append(
-        f"gate       {gate['kind']}, threshold {gate['threshold']:.3g} "
-        f"({gate['threshold_source']}, quantile {gate['quantile']:g})"
-        if gate and gate.get("threshold") is not None
-        else "gate       none (every valid window is classified)"
-    )
+    if gate and gate.get("threshold") is not None:
+        lines.append(
+            f"gate       {gate['kind']}, threshold {gate['threshold']:.3g} "
+            f"({gate['threshold_source']}, quantile {gate['quantile']:g})"
+        )
+    elif s.get("gate_unfitted"):
+        lines.append(
+            f"gate       none: could not be fitted, {s['gate_unfitted']} "
+            "(every valid window is classified)"
+        )
+    else:
+        lines.append("gate       none (every valid window is classified)")
     libs = s["libraries"] or {}
     lines.append("libraries  " + ", ".join(f"{k} {v}" for k, v in libs.items()))
     return "\n".join(lines)

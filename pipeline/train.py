@@ -21,6 +21,7 @@ __all__ = [
     "PHYSICS_FEATURES",
     "REQUIRED_COLUMNS",
     "add_train_parsers",
+    "gate_unfitted_note",
     "labelled_rows",
     "make_classifier",
     "mixed_windows_left_out",
@@ -280,7 +281,7 @@ def run_train(args: argparse.Namespace) -> int:
     table, mixed = training_rows(full), mixed_windows_left_out(full)
     settings = _settings_note("train", full, args.table)
     vehicle = training_vehicle(args.config, settings, command="train", classifier=args.classifier)
-    _note_window_folds(table, calibrated=not args.no_calibration, gate=not args.no_gate)
+    _note_window_folds(table, calibrated=not args.no_calibration)
     model = make_classifier(
         args.classifier,
         vehicle=vehicle,
@@ -298,6 +299,9 @@ def run_train(args: argparse.Namespace) -> int:
 
             gate = DistanceGate().fit(table)  # live answers unknown far from these windows
         bar.close()  # before the warnings are said
+    gate_unfitted = None if gate is None else gate.unfit_reason_
+    if gate_unfitted:  # nothing honest to store: live and replay gate nothing, as --no-gate
+        gate = None
     fit_s = time.perf_counter() - t0
     path = save_model(
         model,
@@ -310,6 +314,8 @@ def run_train(args: argparse.Namespace) -> int:
             "mixed_windows_left_out": mixed,
             # what the calibration fitted (T, uniform share, decision floor), for the reader
             "calibration": getattr(model, "calibration_", None),
+            # why no gate is stored although one was asked for (inspect says it)
+            **({"gate_unfitted": gate_unfitted} if gate_unfitted else {}),
         },
         training_table=table,
         gate=gate,
@@ -318,6 +324,8 @@ def run_train(args: argparse.Namespace) -> int:
 
     if note := calibration_bounds_note([getattr(model, "calibration_", None)]):
         print(f"tracksense train: note: {note}", file=sys.stderr)
+    if gate_unfitted:
+        print(f"tracksense train: note: {gate_unfitted_note(gate_unfitted)}", file=sys.stderr)
     classes = [str(c) for c in model.classes_]
     shown = ", ".join(map(repr, classes))  # quoted: a label may hold ", "
     if args.json:
@@ -333,6 +341,7 @@ def run_train(args: argparse.Namespace) -> int:
             "windowing": read_manifest(path).get("windowing"),
             "settings": settings,  # None: the windowing was inferred from the rows
             "gate": gate is not None,
+            "gate_unfitted": gate_unfitted,
         }
         print(json.dumps(summary))
         return 0
@@ -344,22 +353,28 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _note_window_folds(rows: Any, *, calibrated: bool, gate: bool) -> None:
-    """One note when calibration and the gate cannot be fitted on held-out runs (no
-    recording column, or one recording): their window-level fit is optimistic, a run's
-    windows overlap and share its payload, moisture and track tension."""
+def gate_unfitted_note(reason: str) -> str:
+    """The one line saying why no out-of-distribution gate was stored (train, inspect)."""
+    return (
+        f"no out-of-distribution gate stored: {reason}: a class's between-run spread and a "
+        "threshold on held-out runs of trained terrains cannot be estimated (a gate of one "
+        "run's spread rejects every new run); every valid window is classified"
+    )
+
+
+def _note_window_folds(rows: Any, *, calibrated: bool) -> None:
+    """One note when calibration cannot be fitted on held-out runs (no recording column,
+    or one recording): its window-level fit is optimistic, a run's windows overlap and
+    share its payload, moisture and track tension. (The gate is then not fitted at all:
+    its own note.)"""
     runs = rows["recording"].nunique() if "recording" in rows.columns else 0
-    if runs >= 2 or not (calibrated or gate):
+    if runs >= 2 or not calibrated:
         return
     what = "no recording column" if "recording" not in rows.columns else "1 recording"
-    fitted = []
-    if calibrated:
-        fitted.append("calibration on window-level folds (no decision floor)")
-    if gate:
-        fitted.append("the gate's threshold on the training windows")
     print(
-        f"tracksense train: note: the table has {what}: {' and '.join(fitted)}, not on "
-        "held-out runs (optimistic: a run's windows share its conditions)",
+        f"tracksense train: note: the table has {what}: calibration on window-level folds "
+        "(no decision floor), not on held-out runs (optimistic: a run's windows share its "
+        "conditions)",
         file=sys.stderr,
     )
 
@@ -396,7 +411,7 @@ def _provenance(table: Any, source: str, settings: dict[str, Any] | None) -> dic
 def run_evaluate(args: argparse.Namespace) -> int:
     from tracksense.pipeline.argtypes import check_report_inputs
     from tracksense.pipeline.console import WarningsOnce, fold_bar
-    from tracksense.pipeline.cross_validation import evaluate_table, evaluation_lines
+    from tracksense.pipeline.cross_validation import evaluate_table, evaluation_lines, gated_line
     from tracksense.pipeline.extract import read_table
     from tracksense.pipeline.model_checks import training_vehicle
     from tracksense.pipeline.report import INDEX_FILE, METRICS_FILE, decision_label, write_report
@@ -473,6 +488,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     print(line)
     for extra in evaluation_lines(metrics, decision_label(metrics)):
         print(extra)
+    if gated := gated_line(metrics):
+        print(gated)
     if metrics["mixed_windows_left_out"]:
         print(
             f"left out: {metrics['mixed_windows_left_out']} windows spanning a label change "

@@ -218,11 +218,11 @@ def test_gate_accepts_new_runs_of_trained_terrains_and_rejects_a_new_terrain():
     assert gate.is_unknown(new_runs).mean() <= 0.05
     novel = _runs_table(rng, {"n": 18.0 * np.eye(d)[3]}, runs=4, tag="nov")
     assert gate.is_unknown(novel).mean() >= 0.95
-    # the same windows as one run (the class spread of 4 runs, threshold on the training
-    # windows themselves): many windows of the new runs rejected
+    # the same windows as one run: no between-run spread, no held-out run to set the
+    # threshold on; the gate is left unfitted and gates nothing (test_gate_runs.py)
     within_only = DistanceGate().fit(train.assign(recording="one run"))
-    assert within_only.between_run_dof_ == 0
-    assert within_only.is_unknown(new_runs).mean() > 0.2
+    assert within_only.between_run_dof_ == 0 and within_only.unfit_reason_
+    assert not within_only.is_unknown(new_runs).any()
 
 
 def test_held_out_windows_weigh_by_the_training_tables_class_shares():

@@ -209,9 +209,11 @@ def test_window_level_calibration_is_noted(tmp_path, case, one_openmp_thread):
     argv = ["train", path, "--classifier", "gbm", "-o", tmp_path / "m.tsm"]
     code, err = run_cli(argv)
     assert_one_line(code, err, argv)
-    notes = [line for line in err.splitlines() if "held-out runs" in line]
+    notes = [line for line in err.splitlines() if "window-level folds" in line]
     assert code == 0 and len(notes) == 1 and case in notes[0]
-    assert "calibration on window-level folds" in notes[0] and "gate" in notes[0]
+    # the gate is not fitted at all (no class of >= 2 runs): its own note
+    gate = [line for line in err.splitlines() if "no out-of-distribution gate stored" in line]
+    assert len(gate) == 1 and f"(the table has {case})" in gate[0]
     code, err = run_cli([*argv, *FAST])
     assert code == 0 and "held-out runs" not in err
     # runs to hold out: no note
