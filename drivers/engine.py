@@ -51,6 +51,9 @@ class DataClock:
     def __init__(self, speed: float = 1.0) -> None:
         self.speed = float(speed)
         self.t0 = time.time_ns()
+        # where the data ends, when it is known to (a simulated schedule): the data clock
+        # stops there, so that the end of the data is no silence of the sensors
+        self.end_ns: int | None = None
 
     def scale(self, t_ns: int) -> int:
         if self.speed == 1.0:
@@ -63,7 +66,8 @@ class DataClock:
         return self.t0 + int((t_ns - self.t0) / self.speed)
 
     def now(self) -> int:
-        return self.scale(time.time_ns())
+        now = self.scale(time.time_ns())
+        return now if self.end_ns is None else min(now, self.end_ns)
 
     def frame(self, f: CanFrame) -> CanFrame:
         """``f`` stamped on the data's clock."""

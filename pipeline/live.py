@@ -41,8 +41,10 @@ from tracksense.pipeline.argtypes import (
 from tracksense.pipeline.decision import Decision
 from tracksense.pipeline.live_core import (
     DEFAULT_STALE_PERIODS,
+    REASON_OUT_OF_DISTRIBUTION,
     LiveClassifier,
 )
+from tracksense.pipeline.output_lock import OutputLock, output_busy, partial_path
 from tracksense.pipeline.simulate.live_sim import SIM_DRAIN_S, LiveSim
 
 __all__ = [
@@ -50,6 +52,7 @@ __all__ = [
     "add_live_parsers",
     "load_model_file",
     "parse_schedule",
+    "partial_path",
     "run_live",
     "run_replay",
 ]
@@ -134,10 +137,19 @@ def add_live_parsers(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     p.add_argument(
         "-o", "--output", type=output_file, help="record raw, decoded and classifier output"
     )
-    p.add_argument("--duration", type=positive_duration, help="seconds to run (default: Ctrl-C)")
+    p.add_argument(
+        "--duration",
+        type=positive_duration,
+        help="seconds of data to run (default: Ctrl-C, or the --sim schedule's end); with "
+        "--speed N that is duration / N seconds of wall-clock time",
+    )
     p.add_argument("--sim", metavar="SCHEDULE", help="no hardware: e.g. asphalt:60,gravel:60")
-    p.add_argument("--speed", type=playback_speed, default=1.0, help="--sim playback speed")
-    p.add_argument("--seed", type=seed, default=1, help="--sim random seed")
+    p.add_argument(
+        "--speed",
+        type=playback_speed,
+        help="--sim playback speed: data seconds per wall-clock second (default: 1)",
+    )
+    p.add_argument("--seed", type=seed, help="--sim random seed (default: 1)")
     p.add_argument(
         "--stale-periods",
         type=positive_float,
@@ -283,7 +295,9 @@ def run_replay(args: argparse.Namespace) -> int:
     from tracksense.pipeline.invalid_windows import no_valid_note
 
     windows = [d for d in decisions if not d.reason.startswith("stale")]  # not stream reports
-    note = no_valid_note([d.valid for d in windows], [d.detail for d in windows])
+    # a gated window is a valid one the model does not know: not "0 valid, no reason"
+    valid = [d.valid or d.reason == REASON_OUT_OF_DISTRIBUTION for d in windows]
+    note = no_valid_note(valid, [d.detail for d in windows])
     if note:  # why no window was valid, once (a missing stream is an error)
         _say(f"replay: {'error' if note[1] else 'warning'}: {note[0]}")
     return 1 if note and note[1] else 0
@@ -292,9 +306,11 @@ def run_replay(args: argparse.Namespace) -> int:
 def _replay_summary(
     decisions: Sequence[Decision], paths: Sequence[str | Path], how: str = ""
 ) -> None:
-    valid = sum(d.valid for d in decisions)
+    gated = sum(d.reason == REASON_OUT_OF_DISTRIBUTION for d in decisions)
+    valid = sum(d.valid for d in decisions) + gated
     files = " + ".join(str(p) for p in paths)
-    _say(f"replay: {how}{len(decisions)} decisions ({valid} valid) from {files}")
+    counts = f"{valid} valid" + (f", {gated} of them out_of_distribution" if gated else "")
+    _say(f"replay: {how}{len(decisions)} decisions ({counts}) from {files}")
 
 
 def check_temporal(kind: str, model: Any, path: str | Path) -> None:
@@ -323,13 +339,6 @@ def _kind_name(model: Any) -> str:
         return type(model).__name__
 
 
-def partial_path(output: Path) -> Path:
-    """Where ``live -o OUTPUT`` writes until its session has started: a hidden sibling (the
-    same file system, so the rename is atomic), so that a start that fails (a bus that is
-    down, a port in use) leaves an existing OUTPUT as it was."""
-    return output.with_name(f".{output.name}.partial")
-
-
 def output_target(output: str | Path) -> tuple[Path, Path | None]:
     """``-o``'s file with links resolved (a link keeps pointing at the recording), and the
     :func:`partial_path` to write until the session starts; None for a file that is no
@@ -342,8 +351,11 @@ def output_target(output: str | Path) -> tuple[Path, Path | None]:
 
 def _take_name(partial: Path, target: Path, runner: Any) -> None:
     """The started session's file renamed to ``target``; a rename that fails (a folder put
-    there meanwhile) stops the session, its file removed, in one line."""
+    there meanwhile, another session's file) stops the session, its file removed, in one
+    line."""
     try:
+        if output_busy(target):  # another session's recording, being written: not replaced
+            raise BlockingIOError(0, "another live or record session is writing it")
         os.replace(partial, target)
     except OSError as err:
         runner.stop()
@@ -382,7 +394,57 @@ def _sim_schedule(
     return schedule
 
 
+def _check_sim_options(args: argparse.Namespace) -> None:
+    """``--speed`` / ``--seed`` are the simulator's: refused without ``--sim`` (on the
+    vehicle they would be ignored), before anything opens."""
+    for given, option in ((args.speed, "--speed"), (args.seed, "--seed")):
+        if given is not None and not args.sim:
+            raise UsageError(f"{option} needs --sim: the vehicle's bus plays at its own pace")
+
+
+def _label_schedule(target: Path, schedule: Sequence[tuple[str, float]]) -> None:
+    """The finished recording of a ``--sim`` session labelled with its schedule, the run's
+    ground truth: ``/terrain/label`` messages from the recording's start, as ``tracksense
+    label`` writes them (the schedule cut at the end of the data a session stopped early
+    recorded)."""
+    from tracksense.drivers.recording.segments import (
+        Segment,
+        label_recording,
+        recording_span,
+    )
+
+    span = recording_span(target)
+    segments, t = [], 0.0
+    for k, (name, seconds) in enumerate(schedule):
+        # the last terrain holds to the end of the data (its last sample's period, the
+        # bus latency of the last frames, past the schedule's round end)
+        last = k == len(schedule) - 1
+        end = span.duration_s if last else min(t + seconds, span.duration_s)
+        if end > t:
+            segments.append(Segment(t, end, name))
+        t += seconds
+    if not segments:
+        return
+    labelled = target.with_name(f".{target.name}.labelled")
+    label_recording(target, segments, labelled, span=span)
+    os.replace(labelled, target)
+
+
 def run_live(args: argparse.Namespace) -> int:
+    _check_sim_options(args)
+    target = partial = None  # -o (links resolved), and where it is written until started
+    lock = None
+    if args.output:  # one session at a time on a file: refused before the work
+        target, partial = output_target(args.output)
+        lock = OutputLock(target) if partial is not None else None
+    try:
+        return _run_live(args, target, partial)
+    finally:
+        if lock is not None:
+            lock.release(remove=True)
+
+
+def _run_live(args: argparse.Namespace, target: Path | None, partial: Path | None) -> int:
     from tracksense.config import load_vehicle_config
     from tracksense.drivers.can_driver import CanDriver
     from tracksense.drivers.logger import open_recording
@@ -394,7 +456,7 @@ def run_live(args: argparse.Namespace) -> int:
     schedule = _sim_schedule(args, config)
     model, extras = load_model_file(args.model)
     check_temporal(args.temporal, model, args.model)
-    speed = args.speed if schedule else 1.0
+    speed = args.speed if schedule and args.speed is not None else 1.0
     clf = LiveClassifier(
         model,
         config,
@@ -407,12 +469,10 @@ def run_live(args: argparse.Namespace) -> int:
         **extras,
     )
     writer = None
-    target = partial = None  # -o (links resolved), and where it is written until started
-    if args.output:
+    if target is not None:
         meta = {"source": "live --sim" if schedule else "live", "model": Path(args.model).name}
         if args.sim:
             meta["terrain_schedule"] = args.sim
-        target, partial = output_target(args.output)
         writer = open_recording(str(partial or target), config, metadata=meta)
     signals = StopSignals().install()
     sim = None
@@ -420,7 +480,8 @@ def run_live(args: argparse.Namespace) -> int:
     sinks: list[Callable[[Decision], None]] = [_Console()]
     try:
         try:  # until the drivers are open, a failure leaves -o as it was
-            sim = LiveSim(config, schedule, speed=speed, seed=args.seed) if schedule else None
+            seed_ = 1 if args.seed is None else args.seed
+            sim = LiveSim(config, schedule, speed=speed, seed=seed_) if schedule else None
             if args.foxglove:
                 view = _start_view(args.foxglove, model, config)
                 sinks.append(view.attach(clf))
@@ -449,12 +510,14 @@ def run_live(args: argparse.Namespace) -> int:
             _discard(writer, partial)
             _say("live: interrupted while starting; nothing recorded")
             return 130
-        if partial is not None:  # started: the file takes its name (an older one goes now)
+        if partial is not None and target is not None:  # started: the file takes its name
             _take_name(partial, target, runner)
         try:
             if sim is not None:
-                sim.start()
-            deadline = None if args.duration is None else time.monotonic() + args.duration
+                sim.start(runner.clock)  # the data clock ends where the schedule does
+            # --duration counts data seconds (as the schedule does): wall seconds / speed
+            wall_s = None if args.duration is None else args.duration / speed
+            deadline = None if wall_s is None else time.monotonic() + wall_s
             while signals.received is None:
                 time.sleep(0.05)
                 if runner.failed or (deadline is not None and time.monotonic() >= deadline):
@@ -472,10 +535,19 @@ def run_live(args: argparse.Namespace) -> int:
             sim.close()
         _stop_view(view)
         signals.restore()
-    _say(
+    if schedule and target is not None and partial is not None:
+        try:
+            _label_schedule(target, schedule)
+        except TracksenseError as err:  # a session stopped before any data: nothing to label
+            _say(f"live: warning: the recording is not labelled with the schedule: {err}")
+    _say(_summary_line(summary))
+    return 0
+
+
+def _summary_line(summary: dict[str, Any]) -> str:
+    return (
         f"live: {summary['windows']} windows, {summary['classified']} classified, "
         f"{summary['invalid']} invalid, {summary['out_of_distribution']} out of distribution, "
         f"{summary['stale']} stale reports, {summary['late_samples']} late samples left out; "
         f"drops {summary['drops']}"
     )
-    return 0

@@ -64,7 +64,8 @@ def add_record_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument(
         "--duration",
         type=positive_duration,
-        help="seconds to record (default: until Ctrl-C; 10 with --sim)",
+        help="seconds of data to record (default: until Ctrl-C; 10 with --sim); with "
+        "--sim-speed N that is duration / N seconds of wall-clock time",
     )
     p.add_argument("--label", type=class_label, help="terrain label of this run")
     p.add_argument("--imu-port", help="serial port of the IMU (default: config imu.port)")
@@ -74,7 +75,10 @@ def add_record_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--can-channel", help="CAN channel (default: config can.channel)")
     p.add_argument("--split-size", type=positive_float, metavar="MB", help="split at this size")
     p.add_argument(
-        "--split-duration", type=split_duration, metavar="S", help="split every S s (>= 1)"
+        "--split-duration",
+        type=split_duration,
+        metavar="S",
+        help="split every S seconds of data (>= 1; with --sim-speed N, S / N wall-clock s)",
     )
     p.add_argument(
         "--status-interval",
@@ -85,8 +89,12 @@ def add_record_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     )
     p.add_argument("--quiet", action="store_true", help="no live status line")
     p.add_argument("--sim", choices=TERRAIN_NAMES, metavar="TERRAIN", help="no hardware: simulate")
-    p.add_argument("--seed", type=seed, default=1, help="seed of the simulated run (--sim)")
-    p.add_argument("--sim-speed", type=playback_speed, default=1.0, help="playback speed (--sim)")
+    p.add_argument("--seed", type=seed, help="seed of the simulated run (--sim; default: 1)")
+    p.add_argument(
+        "--sim-speed",
+        type=playback_speed,
+        help="--sim playback speed: data seconds per wall-clock second (default: 1)",
+    )
     p.set_defaults(func=run_record)
 
 
@@ -191,15 +199,19 @@ def _usage(message: str) -> int:
 
 
 def run_record(args: argparse.Namespace) -> int:
-    from tracksense.config import load_vehicle_config
-    from tracksense.drivers.can_driver import CanDriver
-    from tracksense.drivers.recorder import Recorder, format_status, split_path
-    from tracksense.drivers.serial_imu import XsensImuDriver
+    from tracksense.drivers.recorder import split_path
+    from tracksense.errors import UsageError
+    from tracksense.pipeline.output_lock import lock_output
 
     if args.sim and (args.imu_port or args.can_interface or args.can_channel):
         return _usage("--sim brings its own bus and port; drop --imu-port/--can-*")
     if args.sim and args.imu_configure:
         return _usage("--imu-configure needs a real MTi (the simulator does not answer)")
+    for given, option in ((args.sim_speed, "--sim-speed"), (args.seed, "--seed")):
+        if given is not None and not args.sim:  # on the vehicle it would be ignored
+            return _usage(f"{option} needs --sim: the vehicle's bus plays at its own pace")
+    speed = 1.0 if args.sim_speed is None else args.sim_speed
+    sim_seed = 1 if args.seed is None else args.seed
     out = Path(args.output)
     if not out.parent.is_dir():
         return _usage(f"-o {out}: folder {out.parent} does not exist")
@@ -210,11 +222,31 @@ def run_record(args: argparse.Namespace) -> int:
     replaced = existing_splits(out) if split else []
     if split:
         check_splits(out, [args.config], overwrite=args.overwrite)
+    try:  # one session at a time on a file: a live or record session on it refuses this one
+        lock = lock_output(split_path(out, 0) if split else out)
+    except UsageError as err:
+        return _usage(str(err))
+    try:
+        return _record(args, out, replaced, speed, sim_seed)
+    finally:
+        if lock is not None:
+            lock.release(remove=True)
+
+
+def _record(
+    args: argparse.Namespace, out: Path, replaced: list[Path], speed: float, sim_seed: int
+) -> int:
+    """The recording itself, once its arguments are checked and its output locked."""
+    from tracksense.config import load_vehicle_config
+    from tracksense.drivers.can_driver import CanDriver
+    from tracksense.drivers.recorder import Recorder, format_status
+    from tracksense.drivers.serial_imu import XsensImuDriver
+
     config = load_vehicle_config(args.config)
-    if args.sim:  # the simulated run is computed up front, at the playback speed
+    if args.sim:  # the simulated run is computed up front
         from tracksense.pipeline.simulate.run import check_simulation_budget
 
-        seconds = (args.duration or SIM_DEFAULT_DURATION_S) * args.sim_speed
+        seconds = (args.duration or SIM_DEFAULT_DURATION_S) + SIM_MARGIN_S
         check_simulation_budget(config, seconds, runs=1, workers=1, out=out.parent)
     split_size = None if args.split_size is None else int(args.split_size * 1e6)
 
@@ -231,17 +263,17 @@ def run_record(args: argparse.Namespace) -> int:
         from tracksense.pipeline.simulate.hardware import SIM_INTERFACE
 
         duration = args.duration or SIM_DEFAULT_DURATION_S
-        sim = sim_hardware(
+        sim = sim_hardware(  # its duration is wall-clock seconds of playing
             config,
             args.sim,
-            duration,
-            seed=args.seed,
+            duration / speed,
+            seed=sim_seed,
             workdir=out.parent,
-            speed=args.sim_speed,
+            speed=speed,
         )
         can_driver = CanDriver(SIM_INTERFACE, sim.channel)
         imu_driver = XsensImuDriver(sim.port, frame=config.imu.frame)
-        metadata = {"source": SOURCE_SIM, "seed": str(args.seed), "terrain_schedule": args.sim}
+        metadata = {"source": SOURCE_SIM, "seed": str(sim_seed), "terrain_schedule": args.sim}
         label = label or args.sim
     else:
         duration = args.duration
@@ -253,7 +285,9 @@ def run_record(args: argparse.Namespace) -> int:
         config,
         out,
         label=label,
-        duration_s=duration,
+        # --duration counts data seconds, as --split-duration does: the recorder's limit
+        # is wall-clock time, the data goes by at the playback speed
+        duration_s=None if duration is None else duration / speed,
         split_size_bytes=split_size,
         split_duration_s=args.split_duration,
         can_driver=can_driver,
@@ -262,7 +296,7 @@ def run_record(args: argparse.Namespace) -> int:
         on_status=None if args.quiet else on_status,
         on_event=on_event,
         metadata=metadata,
-        speed=args.sim_speed if sim is not None else 1.0,  # stamps on the data's clock
+        speed=speed,  # stamps on the data's clock
     )
     try:
         if sim is None:

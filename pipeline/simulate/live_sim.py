@@ -16,6 +16,7 @@ from tracksense.config import VehicleConfig
 from tracksense.errors import TracksenseError
 
 if TYPE_CHECKING:
+    from tracksense.drivers.engine import DataClock
     from tracksense.pipeline.live_runner import LiveRunner
     from tracksense.pipeline.simulate.hardware import HardwareStreams
 
@@ -122,7 +123,22 @@ class LiveSim:
             self.port, frame=self.config.imu.frame
         )
 
-    def start(self) -> None:
+    @property
+    def span_ns(self) -> int:
+        """From the first to the last item the bus and the port carry [ns of data]."""
+        items = [*self.streams.can_frames[:1], *self.streams.can_frames[-1:]]
+        items += [*self.streams.serial_chunks[:1], *self.streams.serial_chunks[-1:]]
+        if not items:
+            return 0
+        return max(i.t_ns for i in items) - min(i.t_ns for i in items)
+
+    def start(self, clock: DataClock | None = None) -> None:
+        """Play the run. With the live loop's ``clock``, that clock stops where the run's
+        data ends (set before the first item goes out: the player starts at or after
+        now), so that the end of the schedule, however fast it plays and however long
+        the last bytes take, is not a silence the stale check reports."""
+        if clock is not None:
+            clock.end_ns = clock.scale(time.time_ns()) + self.span_ns
         self.rig.start()
 
     @property

@@ -97,12 +97,13 @@ def test_record_sim_end_to_end(tmp_path: Path, vehicle):
 
 
 def test_record_sim_faster_than_real_time_is_stamped_on_the_data_clock(tmp_path: Path, vehicle):
-    """--sim-speed 4: the recording holds 4x the wall time of data, both streams at their
-    nominal rates over the same span (they were stamped on the host clock: motors at 4x
-    their rate, the IMU at a third rate, no window valid)."""
+    """--sim-speed 4: the recording holds 4x the wall time of data (--duration 8 counts
+    data seconds: 2 s of playing), both streams at their nominal rates over the same span
+    (they were stamped on the host clock: motors at 4x their rate, the IMU at a third rate,
+    no window valid)."""
     out = tmp_path / "fast.mcap"
     res = _cli(
-        "record", "--sim", "sand", "--duration", "2", "--sim-speed", "4", "-o", str(out),
+        "record", "--sim", "sand", "--duration", "8", "--sim-speed", "4", "-o", str(out),
         "--seed", "4", "--quiet",
     )  # fmt: skip
     assert res.returncode == 0, res.stderr

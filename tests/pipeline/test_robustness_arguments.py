@@ -100,7 +100,7 @@ def test_simulated_schedules_and_runs_beyond_memory(corpus, tmp_path):
             "--sim-speed",
             "1000",
             "--duration",
-            "600",
+            "600000",
         ],
     ):
         code, err = run_cli(argv)
