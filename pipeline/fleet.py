@@ -136,6 +136,9 @@ def run_on_dask(
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
+                # the scheduler's HTTP routes listen even without a dashboard, by default on
+                # 8787: a second extract at once would warn "Port 8787 is already in use"
+                scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
                 host="127.0.0.1",
             )
             client = Client(cluster)
