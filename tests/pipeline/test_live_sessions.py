@@ -174,6 +174,22 @@ def test_record_sim_duration_counts_data_seconds(tmp_path, capsys):
     assert read_recording(out).duration_s == pytest.approx(6.0, abs=1.0)
 
 
+def test_live_sim_duration_counts_data_seconds_and_the_labels_end_with_the_data(
+    corpus, tmp_path, capsys
+):
+    """--duration 12 at 8x: about 12 s of the 120 s schedule (it was 12 s of wall time:
+    96 s of data), the schedule's labels cut where the recording ends."""
+    from tracksense.drivers.recording.reader import read_recording
+
+    out = tmp_path / "short.mcap"
+    argv = ["live", "--sim", "asphalt:100,sand:20", "--speed", "8", "--duration", "12"]
+    code, lines, err = _cli([*argv, "--model", corpus["model"], *WIN, "-o", out], capsys)
+    assert code == 0, err
+    rec = read_recording(out)
+    assert 6.0 < rec.duration_s < 30.0, rec.duration_s
+    assert list(rec.labels["label"]) == ["asphalt"] and lines
+
+
 def test_help_says_what_duration_counts(capsys):
     from tracksense.pipeline.cli import main
 
@@ -198,6 +214,7 @@ def test_live_sim_records_the_schedule_as_labels(corpus, tmp_path, capsys):
     labels = rec.labels
     assert list(labels["label"]) == ["asphalt", "sand"]
     assert list(labels["t"]) == pytest.approx([0.0, 6.0], abs=1e-9)
+    assert _cli(["inspect", out], capsys)[0] == 0  # the labelled copy is an intact file
     # the windows take the schedule's terrain, as those of a record --sim file do
     table = extract_files([out], window_s=1.0, hop_s=1.0, workers=1, progress=False).table
     pure = table[~table["label_mixed"]]
