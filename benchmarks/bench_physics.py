@@ -53,7 +53,14 @@ def campaign_table(name: str) -> Any:
 
     spec = CAMPAIGNS[name]
     folder = CACHE / name
-    key = json.dumps({**spec, "run_s": RUN_S}, sort_keys=True)
+    # the vehicle file simulated is part of the key: a changed file (its motors' no-load
+    # speed, say) is a different campaign, not the cached one
+    import hashlib
+
+    from tracksense.config import load_vehicle_config
+
+    vehicle = hashlib.sha256(load_vehicle_config().toml_text.encode()).hexdigest()[:16]
+    key = json.dumps({**spec, "run_s": RUN_S, "vehicle": vehicle}, sort_keys=True)
     table_path, truth_path = folder / "features.parquet", folder / "truth.json"
     if table_path.exists() and truth_path.exists():
         cached = json.loads(truth_path.read_text())

@@ -67,8 +67,9 @@ OP_COLUMNS = ("speed_mean", "yaw_rate_abs_mean")  # the operating point's inputs
 SOIL_MODELS = ("bekker", "rigid")
 _VAR_FLOOR = 1e-6
 # saved state's version: 2 from the sprocket-speed forward model (c265479), its discrepancy
-# and noise floor; a file without it predicts otherwise under this code
-PHYSICS_STATE_VERSION = 2
+# and noise floor; 3 from the window's stops, its unknown split of speed and the encoders'
+# track speed (the body's solved from it); an older file predicts otherwise under this code
+PHYSICS_STATE_VERSION = 3
 # band-power columns of the IMU axes (features/spectral: imu_<axis>_bp_<lo>_<hi>_db, "p" = ".")
 _BAND_COLUMN = re.compile(r"^imu_(ax|ay|az|gx|gy|gz)_bp_([0-9p]+)_([0-9p]+)_db$")
 

@@ -116,18 +116,18 @@ def _residual_sigma(
 ) -> tm.Hypothesis:
     """Channel spreads: RMS residual in straight motion and in turns, floored at ``floor``
     (NaN: no floor, and NaN where the channel was not measured)."""
-    pred = tm.forward(h, U, vehicle, gear)
+    pred = input_variance_forward(h, U, vehicle, gear)
     _, tau = operating_point(U, vehicle)
     sig, sig_t = list(floor[0]), list(floor[1])
     for k, c in enumerate(tm.CHANNELS):
         if c not in Y:
             continue
-        r = Y[c] - pred[c][0]
-        ok = np.isfinite(r)
+        r2 = np.maximum((Y[c] - pred[c][0]) ** 2 - pred[c][1], 0.0)  # net of the input's
+        ok = np.isfinite(r2)
         turn = tau >= TURN_SPLIT
-        pooled = np.sqrt(np.mean(r[ok] ** 2)) if ok.sum() >= _MIN_ROWS else None
+        pooled = np.sqrt(np.mean(r2[ok])) if ok.sum() >= _MIN_ROWS else None
         for target, sel in ((sig, ok & ~turn), (sig_t, ok & turn)):
-            rms = np.sqrt(np.mean(r[sel] ** 2)) if sel.sum() >= _MIN_ROWS else pooled
+            rms = np.sqrt(np.mean(r2[sel])) if sel.sum() >= _MIN_ROWS else pooled
             if rms is not None:
                 target[k] = float(np.fmax(rms, target[k]))
     return dataclasses.replace(h, sigma=tuple(sig), sigma_turn=tuple(sig_t))
@@ -177,7 +177,8 @@ def fit_hypothesis(
     g0 = np.array([getattr(gear, g) for g in gnames])
     g_sd = np.array([GEAR_PRIOR_SD[g] for g in gnames])
     _, tau = operating_point(U, vehicle)
-    sd = _channel_sd(h, tau)
+    v_in = input_variance_forward(h, U, vehicle, gear)
+    sd = {c: np.sqrt(v**2 + v_in[c][1]) for c, v in _channel_sd(h, tau).items()}
     channels = [c for c in tm.CHANNELS[:3] if c in Y]  # vibration: solved above
 
     def build(z: np.ndarray) -> tuple[tm.Hypothesis, tm.RunningGear]:
@@ -263,7 +264,7 @@ def fit_discrepancy(
     (:func:`share_noise_floor` fills it).
     """
     h = dataclasses.replace(h, discrepancy=())
-    pred = tm.forward(h, U, vehicle, gear)
+    pred = input_variance_forward(h, U, vehicle, gear)
     s, tau = operating_point(U, vehicle)
     A_all = np.column_stack([np.ones_like(s), s, tau])
     turn = tau >= TURN_SPLIT
@@ -276,7 +277,7 @@ def fit_discrepancy(
             sig.append(np.nan)
             sig_t.append(np.nan)
             continue
-        A, x = A_all[ok], r[ok]
+        A, x, v_in = A_all[ok], r[ok], pred[c][1][ok]
         noise = max(float(np.sqrt(np.mean(x**2))), 1e-9)
         g = max(1.0, ok.sum() / max(n_runs, 1))
         scale = min((spread or {}).get(c, PRIOR_MODEL_SIGMA[k]), noise)
@@ -293,21 +294,33 @@ def fit_discrepancy(
         # degrees of freedom left to each window: 1 - its leverage under the MAP fit (the
         # fit pulls a few turn windows' residuals toward 0; sum e^2 / (n - p) unbiased)
         dof = 1.0 - np.einsum("ij,ji->i", A, np.linalg.solve(M, A.T)) / g
-        pooled = float(np.sum(e**2) / max(float(dof.sum()), 1.0))
+        # the spread the terrain adds, net of the operating point's own uncertainty
+        # (forward's variance at zero spread: a window's unknown split of speed)
+        e2 = np.maximum(e**2 - v_in, 0.0)
+        pooled = float(np.sum(e2) / max(float(dof.sum()), 1.0))
         for target, sel in ((sig, ~turn[ok]), (sig_t, turn[ok])):
-            target.append(_pooled_spread(e[sel], dof[sel], pooled))
+            target.append(_pooled_spread(e2[sel], dof[sel], pooled))
     return dataclasses.replace(
         h, discrepancy=tuple(coef), sigma=tuple(sig), sigma_turn=tuple(sig_t)
     )
 
 
-def _pooled_spread(e: np.ndarray, dof: np.ndarray, pooled_var: float) -> float:
-    """RMS of residuals ``e`` over their degrees of freedom, a maneuver kind with fewer
-    than ``SPREAD_MIN_ROWS`` of them topped up with the hypothesis's pooled variance (its
-    own few windows cannot estimate a spread)."""
+def _pooled_spread(e2: np.ndarray, dof: np.ndarray, pooled_var: float) -> float:
+    """RMS of residuals (squares ``e2``) over their degrees of freedom, a maneuver kind
+    with fewer than ``SPREAD_MIN_ROWS`` of them topped up with the hypothesis's pooled
+    variance (its own few windows cannot estimate a spread)."""
     d = float(dof.sum())
     top_up = max(0.0, SPREAD_MIN_ROWS - d)
-    return float(np.sqrt((np.sum(e**2) + top_up * pooled_var) / max(d, SPREAD_MIN_ROWS)))
+    return float(np.sqrt((np.sum(e2) + top_up * pooled_var) / max(d, SPREAD_MIN_ROWS)))
+
+
+def input_variance_forward(
+    h: tm.Hypothesis, U: dict[str, np.ndarray], vehicle: VehicleConfig, gear: tm.RunningGear
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """:func:`~.terramechanics.forward` of ``h`` with no spread of its own: each channel's
+    variance is then only what the window's operating point leaves uncertain."""
+    zero = (0.0,) * len(tm.CHANNELS)
+    return tm.forward(dataclasses.replace(h, sigma=zero, sigma_turn=zero), U, vehicle, gear)
 
 
 def spread_support(

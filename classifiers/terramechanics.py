@@ -17,7 +17,11 @@ calibrated once, on a rigid surface, and shared by every hypothesis.
 measures: ``mu_r`` (the motion-resistance coefficient the currents give, features/
 resistance.py), ``current_mean`` (mean |motor current| of the two sides),
 ``equivalent_track`` (sprocket-speed difference per yaw rate in a turn) and ``acc_h1_db``
-(level of the first track-pitch harmonic). Units as in Wong's table: k_c kN/m^(n+1),
+(level of the first track-pitch harmonic; physics_vibration.py). As the features measure
+them: the speed is the encoders' (the tracks', the body slower by the slip), the current the
+mean over all of a window's samples (its stops draw none), and a window that mixes turns
+and straights is predicted over the speeds its means leave possible (:func:`split_speeds`),
+their spread part of the channel's variance. Units as in Wong's table: k_c kN/m^(n+1),
 k_phi kN/m^(n+2), c kPa, phi deg, K m.
 """
 
@@ -31,6 +35,14 @@ from typing import Any
 import numpy as np
 
 from tracksense.classifiers.operating_point import blend_variance, operating_point
+
+# the vibration channel's model, re-exported: part of the forward model
+from tracksense.classifiers.physics_vibration import (
+    VIB_ORDERS,
+    VIB_RANGES,
+    harmonic_level,
+    mode_gain_db,
+)
 from tracksense.config import VehicleConfig
 
 __all__ = [
@@ -41,6 +53,8 @@ __all__ = [
     "RANGES",
     "SHARE_COLUMNS",
     "VIB_HARMONICS_DB",
+    "VIB_ORDERS",
+    "VIB_RANGES",
     "Hypothesis",
     "RunningGear",
     "as_rigid",
@@ -54,6 +68,7 @@ __all__ = [
     "rigid_thrust",
     "sinkage",
     "skid_share",
+    "split_speeds",
     "sprocket_speed",
     "traversability",
     "turning_arm",
@@ -68,19 +83,16 @@ INPUT_COLUMNS = ("speed_mean", "yaw_rate_abs_mean", "pitch_mean", "roll_mean", "
 SHARE_COLUMNS = ("turning_fraction", "straight_fraction")
 LOAD_COLUMN = "payload_kg"  # optional: declared load on top of the vehicle mass [kg]
 MAX_SLIP = 0.95  # a track asked for more than its maximum thrust spins at this slip
-_BISECTION_STEPS = 32  # 0.95 / 2^32: far below any slip that matters
+_BISECTION_STEPS = 20  # 0.95 / 2^20 ~ 1e-6: far below any slip that matters
 _V_MIN = 0.05  # m/s: regularises the slip velocity near zero track speed
 _CREEP_M_S = 0.01  # m/s: lateral sliding speed at which Coulomb friction is fully engaged
+_GROUND_STEPS = 2  # fixed-point steps of the body speed from the track speed (slip)
 # 3rd, 5th, 7th track-pitch harmonics over the 1st [dB] at the paper's speed: the mean over
 # seed 002's four terrains (table 4: -7.7..-11.5, -10.5..-15.0, -11.6..-16.8 dB), the prior
 # of a terrain without a measurement of its own.
 VIB_HARMONICS_DB = (-10.0, -12.8, -14.6)
 # A tyre has no links: no measured harmonic content of its lug-pass line, the first only.
 NO_HARMONICS_DB = (-120.0, -120.0, -120.0)
-VIB_ORDERS = (1, 3, 5, 7)
-# Edge of the fundamental band in the PSD peak search, relative: a window's speed wanders a
-# few per cent, so a harmonic at the band edge is in it for part of the window.
-_BAND_EDGE_REL = 0.04
 
 # Literature ranges: Wong, Theory of Ground Vehicles, tables 2.2-2.4 (as quoted in
 # physics-hypotheses.md section 4) for the soils, extended to the firm frictional soils
@@ -341,8 +353,8 @@ def _steady(
     gear: RunningGear,
     parts: Sequence[str],
 ) -> dict[str, np.ndarray]:
-    """Steady motion at body speed ``V`` and yaw rate ``w``: measured mu_r, mean |current|
-    and the sprocket-speed difference ``d_s`` (B_s = d_s / w)."""
+    """Steady motion at mean track (encoder) speed ``V`` and yaw rate ``w``: measured mu_r,
+    mean |current| and the sprocket-speed difference ``d_s`` (B_s = d_s / w)."""
     B = vehicle.vehicle.gauge_m
     m = x["m"]
     W_n = m * G * x["cos"]
@@ -351,7 +363,6 @@ def _steady(
         rho = ground_resistance(h, W_n, vehicle)
     else:  # compaction removed: only the surface term is left
         rho = np.full_like(W_n, h.params["f_s"])
-    u_o, u_i = V + w * B / 2.0, V - w * B / 2.0  # ground speed of each track [m/s]
     # Wong's turning-resistance moment M_r = mu_t W L / 4 of a track's uniform pressure;
     # a wheeled skid-steer carries its load at the wheels, L/2 from the centre: L / 2.
     # Coulomb sliding: the full moment as soon as the contact slides sideways faster than a
@@ -361,16 +372,23 @@ def _steady(
     M_r = h.params["mu_t"] * W_n * arm * engaged if "turning" in parts else np.zeros_like(W_n)
     stop = max(vehicle.segmentation.stop_speed_m_s, 1e-3)
     push = m * x["f_x"] / 2.0  # inertia and grade, per track [N]
-    F_o = W_s * rho * _smooth_sign(u_o, stop) + push + M_r / B
-    F_i = W_s * rho * _smooth_sign(u_i, stop) + push - M_r / B
-    # Sprocket speeds s = u + sign(F) i |u| / (1 - i) from the slip the thrust law needs.
-    if "thrust" in parts:
-        v_lat = w * arm  # mean lateral sliding speed of the contact
-        i_o = _slip_for(h, F_o, W_s, u_o, v_lat, vehicle)
-        i_i = _slip_for(h, F_i, W_s, u_i, v_lat, vehicle)
-    else:
-        i_o = i_i = np.zeros_like(W_n)
-    s_o, s_i = sprocket_speed(u_o, F_o, i_o), sprocket_speed(u_i, F_i, i_i)
+    # ``V`` is the encoders' mean track (sprocket) speed, not the body's: the ground moves
+    # slower by the slip. The body speed v_g is solved so that the sprockets' mean speed
+    # is V (fixed point, from v_g = V); the gyro's yaw rate is the body's.
+    v_g = np.asarray(V, dtype=float)
+    for _ in range(_GROUND_STEPS):
+        u_o, u_i = v_g + w * B / 2.0, v_g - w * B / 2.0  # ground speed of each track [m/s]
+        F_o = W_s * rho * _smooth_sign(u_o, stop) + push + M_r / B
+        F_i = W_s * rho * _smooth_sign(u_i, stop) + push - M_r / B
+        # sprocket speeds s = u + sign(F) i |u| / (1 - i) from the slip the thrust law needs
+        if "thrust" in parts:
+            v_lat = w * arm  # mean lateral sliding speed of the contact
+            i_o = _slip_for(h, F_o, W_s, u_o, v_lat, vehicle)
+            i_i = _slip_for(h, F_i, W_s, u_i, v_lat, vehicle)
+        else:
+            i_o = i_i = np.zeros_like(W_n)
+        s_o, s_i = sprocket_speed(u_o, F_o, i_o), sprocket_speed(u_i, F_i, i_i)
+        v_g = v_g - (0.5 * (s_o + s_i) - V)
     # The sprocket also pays the internal resistance, against its own motion; the motor's
     # no-load current and the direction of its power flow follow the sprocket, which a
     # pushing inner track spins backwards while its ground speed is still forwards.
@@ -389,6 +407,15 @@ def _steady(
     }
 
 
+def _holding_current(x: dict[str, np.ndarray], vehicle: VehicleConfig) -> np.ndarray:
+    """Mean |motor current| of a vehicle at standstill: each side holds half the grade
+    force m g sin(pitch) through the gearbox (no motion, so no no-load current and no
+    efficiency either way); 0 on level ground."""
+    d = vehicle.drivetrain
+    per_newton = d.sprocket_radius_m / (d.gear_ratio * d.torque_constant_nm_per_a)
+    return np.abs(per_newton * 0.5 * x["m"] * G * np.sin(x["pitch"]))
+
+
 def sprocket_speed(u: Any, F: Any, slip: Any) -> Any:
     """Track (sprocket) speed of a track with ground speed ``u`` [m/s] delivering ``F``.
 
@@ -403,6 +430,44 @@ def sprocket_speed(u: Any, F: Any, slip: Any) -> Any:
     i = np.asarray(slip, dtype=float)
     ahead = u + np.sign(F) * i * np.maximum(np.abs(u), _V_MIN) / (1.0 - i)
     return np.where(F * u >= 0.0, ahead, u * (1.0 - i))
+
+
+SPLIT_NODES = 3  # nodes over a mixed window's unknown split of speed (midpoint rule)
+
+
+def split_speeds(
+    x: dict[str, np.ndarray], w_turn: np.ndarray, vehicle: VehicleConfig
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Body speeds ``(v_straight, v_turn)`` of a window's straights and turns, as nodes
+    over what the window's means leave unknown.
+
+    The window measures its mean speed ``V = f_s v_s + f_t v_t`` (stops at 0) and its yaw
+    rate, not the two speeds apart. Every ``v_s`` that keeps both speeds >= 0 and every
+    track at most at the motors' no-load speed (the vehicle file's V / k_t / N r) is as
+    possible as another: :data:`SPLIT_NODES` midpoints over that interval, each with its
+    ``v_t = (V - f_s v_s) / f_t``. A window of one kind has one speed, ``V`` over its
+    share of moving time. ``x``: :func:`operating_inputs`.
+    """
+    from tracksense.plausibility import no_load_speed_m_s
+
+    V, f_t, f_s = x["V"], x["turn_share"], x["straight_share"]
+    half_b = vehicle.vehicle.gauge_m / 2.0
+    split = np.isfinite(f_t) & np.isfinite(f_s)
+    ft, fs = np.nan_to_num(f_t), np.nan_to_num(f_s)
+    moving = np.clip(ft + fs, 0.05, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        one = np.where(split, V / moving, V)
+        mixed = split & (ft > 0.05) & (fs > 0.05)
+        v_max = no_load_speed_m_s(vehicle)
+        lo = np.clip((V - ft * (v_max - w_turn * half_b)) / np.maximum(fs, 0.05), 0.0, None)
+        hi = np.minimum(V / np.maximum(fs, 0.05), v_max)
+        ok = mixed & (hi >= lo)
+        out = []
+        for k in range(SPLIT_NODES):
+            v_s = lo + (k + 0.5) / SPLIT_NODES * (hi - lo)
+            v_t = np.clip((V - fs * v_s) / np.maximum(ft, 0.05), 0.0, None)
+            out.append((np.where(ok, v_s, one), np.where(ok, v_t, one)))
+    return out
 
 
 def forward(
@@ -432,52 +497,68 @@ def forward(
 
     Returns
     -------
-    dict channel -> (mean, variance); ``equivalent_track`` is NaN without a turn.
+    dict channel -> (mean, variance); ``equivalent_track`` is NaN without a turn. The
+    variance is the hypothesis's spread plus, for a mixed window, the spread of the
+    prediction over its unknown split of speed.
     """
     gear = gear or RunningGear()
     x = operating_inputs(inputs, vehicle)
     V, w = x["V"], x["w"]
     # A window mixes segments (turning_fraction, straight_fraction of its time, when
-    # known): the turns carry its yaw, w_t = w / f_t. The driver holds one track speed
-    # v_T across them, the straights' speed and the outer track's in a turn
-    # (V_t + w_t B / 2 = v_T), so the window's mean speed V = f_s v_T + f_t V_t gives
-    # v_T = (V + w B / 2) / (f_s + f_t): a turn slows the body, it does not keep the
-    # straights' speed (a pivot between two straights, as seed 002 turns).
+    # known): the turns carry its yaw, w_t = w / f_t; their speeds: split_speeds.
     f_t, f_s = x["turn_share"], x["straight_share"]
-    moving = np.clip(f_t + f_s, 0.05, 1.0)
-    split = np.isfinite(f_t) & np.isfinite(moving)
-    half_b = vehicle.vehicle.gauge_m / 2.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        w_turn = np.where(split & (f_t > 0.05), w / np.maximum(f_t, 0.05), w)
-        v_track = (V + w * half_b) / moving
-        v_turn = np.where(split, np.clip(v_track - w_turn * half_b, 0.0, None), V)
-        v_straight = np.where(
-            split & (f_s > 0.05), np.clip(V - f_t * v_turn, 0.0, None) / np.maximum(f_s, 0.05), V
-        )
-        v_straight = np.where(split, v_straight, V)
+    split = np.isfinite(f_t) & np.isfinite(f_s)
+    w_turn = np.where(split & (f_t > 0.05), w / np.maximum(np.nan_to_num(f_t), 0.05), w)
     # a window without a turn segment keeps its small yaw rate: skid steering pays the
     # lateral friction at any rate that slides the contact
     w_straight = np.where(split & (f_t < 0.05), w, 0.0)
-    straight = _steady(h, x, v_straight, w_straight, vehicle, gear, parts)
-    turn = _steady(h, x, v_turn, w_turn, vehicle, gear, parts)
+    # The window's mean |current| is over all its samples: the turns', the straights' and
+    # the rest's (the segmenter's stops, where the speeds count the body still: the motors
+    # then only hold the grade, no no-load current), each by its time share.
     share = np.where(split, np.clip(f_t, 0.0, 1.0), (w > vehicle.segmentation.turn_rate_rad_s))
-    current = np.where(
-        split, share * turn["current"] + (1.0 - share) * straight["current"], turn["current"]
-    )
-    mu_r = np.where(split, straight["mu_r"], turn["mu_r"])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        B_s = np.where(w_turn > vehicle.segmentation.turn_rate_rad_s, turn["d_s"] / w_turn, np.nan)
+    f_line = np.where(split, np.clip(f_s, 0.0, 1.0 - share), 1.0 - share)
+    rest = np.clip(1.0 - share - f_line, 0.0, 1.0)
+    held = rest * _holding_current(x, vehicle)
+    turning = w_turn > vehicle.segmentation.turn_rate_rad_s
+
+    def channels(v_s: np.ndarray, v_t: np.ndarray, r: Any) -> np.ndarray:
+        """mu_r, current, B_s at one node, for rows ``r`` (a slice or an index)."""
+        xr = {k: v[r] for k, v in x.items()}
+        line = _steady(h, xr, v_s[r], w_straight[r], vehicle, gear, parts)
+        turn = _steady(h, xr, v_t[r], w_turn[r], vehicle, gear, parts)
+        current = share[r] * turn["current"] + f_line[r] * line["current"] + held[r]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            B_s = np.where(turning[r], turn["d_s"] / w_turn[r], np.nan)
+        sp = split[r]
+        return np.array(
+            [np.where(sp, line["mu_r"], turn["mu_r"]), np.where(sp, current, turn["current"]), B_s]
+        )
+
+    speeds = split_speeds(x, w_turn, vehicle)
+    first = channels(*speeds[0], slice(None))
+    nodes = [first]
+    for v_s, v_t in speeds[1:]:  # only the windows whose split is unknown differ
+        r = np.flatnonzero((v_s != speeds[0][0]) | (v_t != speeds[0][1]))
+        node = first.copy()
+        if len(r):
+            node[:, r] = channels(v_s, v_t, r)
+        nodes.append(node)
+    # the speeds of a window's turns and straights are not measured apart: each channel is
+    # the mean over the nodes of that unknown, its spread over them part of its variance
+    stack = np.array(nodes)
+    node_mean, node_var = stack.mean(axis=0), stack.var(axis=0)
     s_speed, tau = operating_point(inputs, vehicle)
     bad = ~(
         np.isfinite(V) & np.isfinite(w) & np.isfinite(x["pitch"]) & np.isfinite(x["cos"])
         & np.isfinite(x["f_x"])
     )  # fmt: skip
     out = {
-        "mu_r": mu_r,
-        "current_mean": current,
-        "equivalent_track": B_s,
+        "mu_r": node_mean[0],
+        "current_mean": node_mean[1],
+        "equivalent_track": node_mean[2],
         "acc_h1_db": harmonic_level(h, s_speed, tau, vehicle),
     }
+    extra = (*node_var, np.zeros_like(V))
     sig_turn = h.sigma if h.sigma_turn is None else h.sigma_turn
     result = {}
     for k, (name, mean) in enumerate(out.items()):
@@ -486,68 +567,9 @@ def forward(
             b0, b1, b2 = h.discrepancy[k]
             mean = mean + b0 + b1 * s_speed + b2 * tau
         var = blend_variance(h.sigma[k] ** 2, sig_turn[k] ** 2, tau)
-        result[name] = (mean, np.where(np.isfinite(var), var, h.sigma[k] ** 2))
+        var = np.where(np.isfinite(var), var, h.sigma[k] ** 2) + np.nan_to_num(extra[k])
+        result[name] = (mean, var)
     return result
-
-
-# Hull bounce mode on a terrain: literature-free, so broad ranges around the suspension's
-# few-Hz-to-tens-of-Hz band (seed 002 eqs. 19-20); the prior damping of a soil contact.
-VIB_RANGES = {"vib_fc": (4.0, 30.0), "vib_zeta": (0.03, 0.7)}
-
-
-def mode_gain_db(f: Any, fc: float, zeta: float) -> Any:
-    """|H| [dB] of a force on the hull through its bounce mode, H = s^2 / (s^2 + 2 zeta
-    w_c s + w_c^2): the track-pitch excitation at ``f`` [Hz] seen as hull acceleration."""
-    f = np.asarray(f, dtype=float)
-    mag = f**2 / np.sqrt((fc**2 - f**2) ** 2 + (2.0 * zeta * fc * f) ** 2 + 1e-12)
-    return 20.0 * np.log10(np.maximum(mag, 1e-12))
-
-
-def _in_band(f: np.ndarray, band: tuple[float, float]) -> np.ndarray:
-    """Share of a line at ``f`` [Hz] inside the peak-search band (soft edges)."""
-    lo, hi = band
-    with np.errstate(over="ignore"):
-        # a band from 0 Hz has no lower edge (the config allows it)
-        up = 1.0 if lo <= 0.0 else 1.0 / (1.0 + np.exp(-(f - lo) / (_BAND_EDGE_REL * lo)))
-        down = 1.0 / (1.0 + np.exp(-(hi - f) / (_BAND_EDGE_REL * hi)))
-    return up * down
-
-
-def harmonic_level(h: Hypothesis, s: Any, tau: Any, vehicle: VehicleConfig) -> Any:
-    """Level [dB] of the acceleration PSD's peak in the fundamental band (``acc_h1_db``) at
-    the operating point (s, tau).
-
-    The links strike at ``f_k = k v / pitch`` (k = 1, 3, 5, 7) with an amplitude ~ v
-    (chordal excitation, seed 002 eqs. 19-20), each through the hull's bounce mode on the
-    terrain: ``L_k = vib_db + d_k + vib_exponent 10 log10(v / V_REF) + |H(f_k)| - |H(k
-    f_ref)|`` [dB], ``d_1 = 0`` and ``d_3..7 = vib_harmonics_db`` (table 4), plus
-    ``vib_turn`` at a pivot. The feature is the highest PSD bin in the vehicle's
-    ``fundamental_band_hz``: the strongest line inside it. Below ``band[0] pitch``
-    the first harmonic leaves the band and the 3rd (then the 5th) is the peak measured,
-    about 10 dB under the 1st, not the 1st extrapolated down the mode's skirt (40 dB per
-    decade more). The exponent is held at 2 by a prior; the data move it where the soil
-    damps or the roughness adds.
-    """
-    from tracksense.classifiers.operating_point import V_REF
-
-    s = np.asarray(s, dtype=float)
-    v = V_REF * 10.0 ** (s / 10.0)  # the tracks' mean ground speed [m/s]
-    f1 = v / vehicle.tracks.pitch_m
-    f_ref = V_REF / vehicle.tracks.pitch_m
-    band = tuple(vehicle.features.fundamental_band_hz)
-    power = np.zeros_like(f1)
-    for k, d_k in zip(VIB_ORDERS, (0.0, *h.vib_harmonics_db), strict=True):
-        gain = mode_gain_db(k * f1, h.vib_fc, h.vib_zeta) - mode_gain_db(
-            k * f_ref, h.vib_fc, h.vib_zeta
-        )
-        line = _in_band(k * f1, band) * 10.0 ** ((d_k + gain) / 10.0)
-        power = np.maximum(power, line)  # the peak bin: the strongest line in the band
-    with np.errstate(divide="ignore"):
-        shape = 10.0 * np.log10(np.maximum(power, 1e-30))
-    # no line in the band at all (a crawl): the first harmonic's skirt, not -300 dB
-    skirt = mode_gain_db(f1, h.vib_fc, h.vib_zeta) - mode_gain_db(f_ref, h.vib_fc, h.vib_zeta)
-    shape = np.maximum(shape, skirt)
-    return h.vib_db + h.vib_exponent * s + shape + h.vib_turn * np.asarray(tau, dtype=float)
 
 
 def traversability(

@@ -402,10 +402,10 @@ def test_models_of_an_older_version_are_refused_in_one_line():
         back._restore({k: v for k, v in state.items() if k != "gear"}, arrays, texts)
     # a model saved before the forward model changed: no state version, or an older one
     for old in ({k: v for k, v in state.items() if k != "physics_version"},
-                {**state, "physics_version": 1}):  # fmt: skip
+                {**state, "physics_version": 2}):  # fmt: skip
         with pytest.raises(ModelError, match=r"older version \(forward model\): retrain"):
             back._restore(old, arrays, texts)
-    assert state["physics_version"] >= 2
+    assert state["physics_version"] >= 3
 
 
 def test_joint_residual_density_is_the_gaussian_of_the_observed_channels():

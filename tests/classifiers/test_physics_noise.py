@@ -78,7 +78,7 @@ def test_discrepancy_absorbs_a_biased_drivetrain_and_keeps_the_physics(tmp_path)
         bias[flag] = [abs(np.nanmean(own[kind == k, 1])) for k in (0, 1)]
         if flag:
             with_d = clf
-    assert max(bias[False]) > 1.0  # the turns' current missed by a sd
+    assert max(bias[False]) > 0.6  # the turns' current missed (in-sample spreads widen with it)
     assert max(bias[True]) < 0.5 * max(bias[False])
     assert (with_d.predict(test) == y).mean() > 0.9
     sand = next(h for h in with_d.hypotheses_ if h.name == "sand")
