@@ -245,6 +245,8 @@ def output_file(text: str) -> str:
         raise argparse.ArgumentTypeError(f"{text}: {folder} is a file, not a folder")
     if not folder_writable(folder):
         raise argparse.ArgumentTypeError(f"{text}: folder {folder} is not writable")
+    if path.exists() and not path.is_file():  # never opened: a FIFO would block
+        raise argparse.ArgumentTypeError(f"{text}: {_kind_of(path)}, not a file")
     if path.exists() and not _file_writable(path):
         raise argparse.ArgumentTypeError(f"{text}: file is not writable")
     return text
@@ -290,12 +292,33 @@ def check_output(
     for source in inputs:
         if source is not None and same_path(output, source):
             raise UsageError(f"{name}: the output is the input {source}; write a new file")
+    if os.path.exists(output) and not os.path.isfile(output):
+        # every output is written whole beside its name and renamed onto it: a device, a
+        # FIFO or a folder there would be replaced (or the rename fail after the work)
+        raise UsageError(f"{name}: {_kind_of(output)}, not a file; -o a file")
     if os.path.lexists(output) and not overwrite:
         if default:
             raise UsageError(f"{name} exists: --overwrite, or -o another file")
         raise UsageError(
             f"-o {output}: the file exists; choose a new name, or --overwrite to replace it"
         )
+
+
+def _kind_of(path: str | Path) -> str:
+    """What a non-regular path is, for a message."""
+    import stat
+
+    mode = os.stat(path).st_mode
+    for test, kind in (
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return kind
+    return "not a regular file"
 
 
 def input_file(path: str | Path, what: str = "file", error: type[Exception] | None = None) -> Path:

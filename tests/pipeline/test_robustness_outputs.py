@@ -50,6 +50,31 @@ def test_check_output_same_file_through_a_link(tmp_path):
     check_output(tmp_path / "new.mcap", [src])
 
 
+def test_an_output_that_is_a_fifo_or_folder_is_refused_even_with_overwrite(corpus, tmp_path):
+    """Outputs are renamed onto their name: a FIFO, device or folder there would be replaced
+    (a label/import -o /dev/null --overwrite replaced the device). One line, exit 2, before
+    the work; the FIFO stays a FIFO."""
+    import os
+    import stat
+
+    fifo = tmp_path / "pipe.mcap"
+    os.mkfifo(fifo)
+    for argv in (
+        ["import", str(corpus["rec"]), "-o", str(fifo), "--overwrite", "--quiet"],
+        ["simulate", "--terrain", "sand", "--duration", "2", "-o", str(fifo), "--overwrite"],
+        ["extract", str(corpus["rec"]), "-o", str(fifo), "--quiet"],
+    ):
+        code, err = run_cli(argv)  # before: import opened the FIFO to test it and hung
+        assert code in (1, 2) and f"{fifo}: a FIFO, not a file" in err
+        assert_one_line(code, err)
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    from tracksense.errors import UsageError
+    from tracksense.pipeline.argtypes import check_output
+
+    with pytest.raises(UsageError, match="a folder, not a file"):
+        check_output(tmp_path, [], overwrite=True)
+
+
 def test_single_run_outputs_refuse_an_existing_recording(corpus, tmp_path):
     field = tmp_path / "field.mcap"
     shutil.copy(corpus["rec"], field)
