@@ -169,13 +169,40 @@ def live_run(model_path: str, args: argparse.Namespace, *, client: bool) -> dict
         "rss_before_mb": rss_before_mb,
         "rss_peak_mb": rss_mb,
         "segments": _segments(win, schedule),
+        "digest": _digest(win),
+        "decisions": [(d.t_end, d.label, d.reason, d.probabilities) for d in win],
         "stages": stages.rows() if stages is not None else {},
         "closings": {k: v[0] for k, v in stages.closings.items()} if stages is not None else {},
         "per_window": _per_window(lat, stages),
+        "latency_by_phase": _by_phase(_per_window(lat, stages), clf.measured_rates()),
         "decision_parts": probe.parts() if probe is not None else {},
         "slowest": probe.slowest(ds) if probe is not None else [],
         "delivery": delivery,
     }
+
+
+def _by_phase(windows: list[dict[str, object]], rates: tuple[float, float] | None) -> dict:
+    """Latencies [ms] of the windows whose last sample is stamped at least half an IMU
+    period (measured) before the window end (its bytes came in one serial read with the
+    next sample's: the UART's burst) and of the others (``--stages``)."""
+    if rates is None or not windows or S_LAST_END not in windows[0]:
+        return {}
+    half_ms = 0.5e3 / rates[0]
+    out: dict[str, list[float]] = {"burst": [], "end": []}
+    for w in windows:
+        out["burst" if w.get(S_LAST_END, 0.0) >= half_ms else "end"].append(w["latency"])
+    return out
+
+
+def _digest(win: list) -> str:
+    """A digest of the windows' labels (end, label, reason): the same in two runs that
+    labelled alike. Not their probabilities: a live run's IMU host times follow its own
+    read delays (the logger's alignment), so two processes' features differ in their last
+    digits; equality to the bit is tested on replays."""
+    import hashlib
+
+    text = json.dumps([(d.t_end, d.label, d.reason) for d in win])
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def _per_window(lat: list, stages: StageClock | None) -> list[dict[str, object]]:
@@ -647,6 +674,8 @@ def main() -> int:
         runs = _run_children(model_path, args, modes, base)
     if args.dump:
         Path(args.dump).write_text(json.dumps({k: r["per_window"] for k, r in runs.items()}))
+        decided = {k: r.get("decisions", []) for k, r in runs.items()}
+        Path(args.dump).with_suffix(".decisions.json").write_text(json.dumps(decided))
     extra = f" --against {args.against}" if args.against else f" --foxglove {args.foxglove}"
     print(f"\nreproduce: .venv/bin/python benchmarks/bench_live.py --schedule {args.schedule} "
           f"--speed {args.speed:g} --seed {args.seed}{extra}"
@@ -698,6 +727,8 @@ def _print_runs(runs: dict, speed: float, against: str = "") -> None:
         lambda r: ",".join(str(v) for v in r["drops"].values()), delta=False)  # fmt: skip
     row("late samples left out (live != offline where > 0)", lambda r: r["late_samples"],
         delta=False)  # fmt: skip
+    row("digest of the labels (window end, label, reason)",
+        lambda r: r.get("digest", "-"), delta=False)  # fmt: skip
     row("window path warm-ups before the window end", lambda r: r.get("warmed", 0), delta=False)
     for key, what, target in (
         ("compute_ms", "decision compute (gate+classifier+filter) wall ms", "target p99 <= 1"),
@@ -711,6 +742,15 @@ def _print_runs(runs: dict, speed: float, against: str = "") -> None:
     ):
         for q in (50, 99):
             row(f"{what}, p{q}", lambda r, k=key, q=q: _pct(r[k], q), target if q == 99 else "")
+    # the latency of the windows whose last sample came in one UART burst with the next
+    # sample's (stamped half an IMU period or more before the end), and of the others
+    for key, what in (("burst", "last sample >= T/2 before the end"),
+                      ("end", "last sample < T/2 before the end")):  # fmt: skip
+        n = "/".join(str(len(runs[c].get("latency_by_phase", {}).get(key, []))) for c in cols)
+        for q in (50, 99):
+            row(f"    latency of the windows whose {what} ({n}), p{q}",
+                lambda r, k=key, q=q: _pct(r.get("latency_by_phase", {}).get(k, []), q),
+            )  # fmt: skip
     for key in r0["stages"]:
         for q in (50, 99):
             row(f"    {key}, p{q}", lambda r, k=key, q=q: _pct(r["stages"].get(k, []), q))
