@@ -31,7 +31,6 @@ drawbar-pull margin); :meth:`estimate_runs` refits the winning hypothesis on eac
 from __future__ import annotations
 
 import dataclasses
-import re
 from collections.abc import Sequence
 from typing import Any
 
@@ -40,6 +39,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 
 from tracksense.classifiers import physics_estimates, soil_priors
 from tracksense.classifiers import physics_fit as pf
+from tracksense.classifiers import physics_likelihood as pl
 from tracksense.classifiers import residual_correlation as rc
 from tracksense.classifiers import terramechanics as tm
 from tracksense.classifiers.operating_point import (
@@ -48,6 +48,7 @@ from tracksense.classifiers.operating_point import (
     design,
     operating_point,
 )
+from tracksense.classifiers.physics_vibration import excitation_band_columns
 from tracksense.classifiers.reference import (
     FeatureTableMixin,
     JointLogLikelihoodMixin,
@@ -70,28 +71,6 @@ _VAR_FLOOR = 1e-6
 # and noise floor; 3 from the window's stops, its unknown split of speed and the encoders'
 # track speed (the body's solved from it); an older file predicts otherwise under this code
 PHYSICS_STATE_VERSION = 3
-# band-power columns of the IMU axes (features/spectral: imu_<axis>_bp_<lo>_<hi>_db, "p" = ".")
-_BAND_COLUMN = re.compile(r"^imu_(ax|ay|az|gx|gy|gz)_bp_([0-9p]+)_([0-9p]+)_db$")
-
-
-def excitation_band_columns(columns: Any, band: tuple[float, float]) -> list[str]:
-    """IMU band-power columns whose band's geometric centre lies in ``band`` [Hz].
-
-    The fundamental band is where the track links or tyre lugs strike the ground at the
-    vehicle's speeds (``k v / pitch``); the terrain's roughness and stiffness show there
-    on every axis of a vehicle whose body is sprung only by its tyres or its road wheels.
-    A log-spaced band is in it when its geometric centre is.
-    """
-    out = []
-    for c in map(str, columns):
-        m = _BAND_COLUMN.match(c)
-        if m is None:
-            continue
-        lo, hi = (float(v.replace("p", ".")) for v in m.group(2, 3))
-        centre = float(np.sqrt(lo * hi))
-        if band[0] <= centre <= band[1]:
-            out.append(c)
-    return out
 
 
 class PhysicsHypothesisClassifier(
@@ -142,6 +121,9 @@ class PhysicsHypothesisClassifier(
         the ground excites the vehicle through its links or lugs. Each is a per-terrain
         Gaussian on the operating point; they correlate, so they want
         ``residual_correlation``.
+    robust_likelihood : bool
+        Score a window as a run the bank was not fitted on: a Student t of its class's
+        training runs - 1 degrees of freedom (:mod:`.physics_likelihood`); False: Gaussian.
     """
 
     _non_json_params = ("vehicle", "hypotheses")
@@ -162,6 +144,7 @@ class PhysicsHypothesisClassifier(
         residual_correlation: bool = True,
         model_discrepancy: bool = True,
         vibration_bands: bool = True,
+        robust_likelihood: bool = True,
     ) -> None:
         self.vehicle = vehicle
         self.hypotheses = hypotheses
@@ -176,6 +159,7 @@ class PhysicsHypothesisClassifier(
         self.residual_correlation = residual_correlation
         self.model_discrepancy = model_discrepancy
         self.vibration_bands = vibration_bands
+        self.robust_likelihood = robust_likelihood
 
     def _wanted(self, table: Any) -> list[str]:
         base = list(tm.CHANNELS) if self.features == "physics" else super()._wanted(table)
@@ -259,6 +243,9 @@ class PhysicsHypothesisClassifier(
         self.log_prior_ = np.log(class_prior[self.owner_] / n_sub[self.owner_])
         self._fit_empirical(X, Xa, y_idx)
         self._fit_correlation(X, y_idx, rec)
+        self.run_dof_ = np.full(len(self.owner_), np.inf)  # Gaussian while fitting
+        if self.calibrate and self.robust_likelihood:
+            self.run_dof_ = pl.run_degrees_of_freedom(self.owner_, y_idx, rec)
         return self
 
     def _support(
@@ -436,7 +423,8 @@ class PhysicsHypothesisClassifier(
         """Log-likelihood of each window under each hypothesis, (n, n_hyp): its residuals as
         one Gaussian with the training residuals' correlation (:attr:`resid_corr_`)."""
         Z, S, kind = self.standardised_residuals(X)
-        return rc.joint_log_density(Z, S, self.resid_corr_, kind)
+        dof = getattr(self, "run_dof_", np.full(len(self.hypotheses_), np.inf))
+        return pl.student_t_log_density(Z, S, self.resid_corr_, kind, dof)
 
     def _vehicle_obj(self) -> VehicleConfig:
         cached = getattr(self, "_vehicle_cache", None)
@@ -572,6 +560,7 @@ class PhysicsHypothesisClassifier(
             "emp_coef": self.emp_coef_,
             "emp_var": self.emp_var_,
             "resid_corr": self.resid_corr_,
+            "run_dof": self.run_dof_,
         }
         return state, arrays, {"vehicle.toml": self.vehicle_toml_}
 
@@ -597,5 +586,6 @@ class PhysicsHypothesisClassifier(
         n_feat = len(self.feature_names())
         eye = np.tile(np.eye(n_feat), (rc.N_KINDS, 1, 1))  # a model saved before: independent
         self.resid_corr_ = arrays.get("resid_corr", eye)
+        self.run_dof_ = np.asarray(arrays.get("run_dof", np.full(len(self.owner_), np.inf)), float)
         if self.resid_corr_.shape != eye.shape:
             raise ModelError(f"physics model: resid_corr of shape {self.resid_corr_.shape}")

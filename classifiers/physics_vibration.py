@@ -6,6 +6,7 @@ re-exports it); a hypothesis's ``vib_*`` fields are its parameters.
 
 from __future__ import annotations
 
+import re
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -15,7 +16,13 @@ from tracksense.config import VehicleConfig
 if TYPE_CHECKING:
     from tracksense.classifiers.terramechanics import Hypothesis
 
-__all__ = ["VIB_ORDERS", "VIB_RANGES", "harmonic_level", "mode_gain_db"]
+__all__ = [
+    "VIB_ORDERS",
+    "VIB_RANGES",
+    "excitation_band_columns",
+    "harmonic_level",
+    "mode_gain_db",
+]
 
 VIB_ORDERS = (1, 3, 5, 7)
 # Edge of the fundamental band in the PSD peak search, relative: a window's speed wanders a
@@ -81,3 +88,27 @@ def harmonic_level(h: Hypothesis, s: Any, tau: Any, vehicle: VehicleConfig) -> A
     skirt = mode_gain_db(f1, h.vib_fc, h.vib_zeta) - mode_gain_db(f_ref, h.vib_fc, h.vib_zeta)
     shape = np.maximum(shape, skirt)
     return h.vib_db + h.vib_exponent * s + shape + h.vib_turn * np.asarray(tau, dtype=float)
+
+
+# band-power columns of the IMU axes (features/spectral: imu_<axis>_bp_<lo>_<hi>_db, "p" = ".")
+_BAND_COLUMN = re.compile(r"^imu_(ax|ay|az|gx|gy|gz)_bp_([0-9p]+)_([0-9p]+)_db$")
+
+
+def excitation_band_columns(columns: Any, band: tuple[float, float]) -> list[str]:
+    """IMU band-power columns whose band's geometric centre lies in ``band`` [Hz].
+
+    The fundamental band is where the track links or tyre lugs strike the ground at the
+    vehicle's speeds (``k v / pitch``); the terrain's roughness and stiffness show there
+    on every axis of a vehicle whose body is sprung only by its tyres or its road wheels.
+    A log-spaced band is in it when its geometric centre is.
+    """
+    out = []
+    for c in map(str, columns):
+        m = _BAND_COLUMN.match(c)
+        if m is None:
+            continue
+        lo, hi = (float(v.replace("p", ".")) for v in m.group(2, 3))
+        centre = float(np.sqrt(lo * hi))
+        if band[0] <= centre <= band[1]:
+            out.append(c)
+    return out
