@@ -125,7 +125,9 @@ def test_the_end_of_a_fast_sim_schedule_reports_no_stale_stream(corpus, tmp_path
     assert code == 0, err
     live = [json.loads(x) for x in lines]
     rec = read_recording(out)
-    assert rec.duration_s == pytest.approx(20.0, abs=0.05)
+    # the whole schedule is there (its stamps are host read times on the data clock: at
+    # 100x a millisecond of a busy machine is 0.1 s of data, so no upper bound on time)
+    assert rec.duration_s >= 20.0 - 0.05
     assert not [d for d in live if d["reason"].startswith("stale")], err
     assert max(d["t"] for d in live) <= rec.duration_s + 1e-6  # nothing after the data
     assert "0 stale reports" in err[-1]
