@@ -10,8 +10,10 @@ process dies, so a session that was killed blocks nothing.
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import os
+import sys
 from pathlib import Path
 
 from tracksense.errors import UsageError
@@ -19,6 +21,8 @@ from tracksense.errors import UsageError
 __all__ = ["OutputLock", "lock_output", "output_busy", "partial_path"]
 
 _ATTEMPTS = 3  # a partial unlinked between our open and our lock: open it again
+# flock refused by the file system itself (NFSv3 without lockd, some FUSE/CIFS/9p mounts)
+NO_LOCK_ERRNOS = frozenset({errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL})
 
 
 def partial_path(output: Path) -> Path:
@@ -38,6 +42,10 @@ def output_busy(path: Path) -> bool:
         fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
     except BlockingIOError:
         return True
+    except OSError as err:
+        if err.errno in NO_LOCK_ERRNOS:
+            return False  # cannot tell on this file system: the lock warns once
+        raise
     finally:
         os.close(fd)
     return False
@@ -57,6 +65,7 @@ class OutputLock:
         self.partial = partial_path(target)
         self._fd: int | None = None
         self.created = False  # whether this session made the partial (else a dead one's)
+        self.unlocked = False  # the file system refused flock: running without the lock
         for _ in range(_ATTEMPTS):
             if self._try_partial():
                 break
@@ -89,10 +98,26 @@ class OutputLock:
         except OSError as err:  # a folder that cannot be written
             raise UsageError(f"-o {self.target}: cannot write there: {err.strerror}") from err
         try:
+            return self._lock(fd, created)
+        except BaseException as err:
+            os.close(fd)
+            if created and not isinstance(err, UsageError):  # a refusal: the partial is theirs
+                with contextlib.suppress(OSError):
+                    self.partial.unlink()
+            raise
+
+    def _lock(self, fd: int, created: bool) -> bool:
+        """Lock the open partial ``fd``; False when it is no longer the file at its name."""
+        try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            os.close(fd)
             raise self._refusal(self.partial) from None
+        except OSError as err:
+            if err.errno not in NO_LOCK_ERRNOS:
+                raise
+            if not self.unlocked:
+                warn_unlocked(self.target, err)
+            self.unlocked = True
         try:  # still the file at that name (not one its session unlinked meanwhile)
             same = os.path.samestat(os.fstat(fd), os.stat(self.partial))
         except FileNotFoundError:
@@ -114,6 +139,16 @@ class OutputLock:
                     self.partial.unlink()
         os.close(self._fd)
         self._fd = None
+
+
+def warn_unlocked(target: Path, err: OSError) -> None:
+    """The one line saying this session runs without the lock."""
+    print(
+        f"tracksense: warning: -o {target}: its file system cannot lock files "
+        f"({err.strerror or os.strerror(err.errno or 0)}), so a second session writing it "
+        "is not detected",
+        file=sys.stderr,
+    )
 
 
 def lock_output(output: str | Path) -> OutputLock | None:
