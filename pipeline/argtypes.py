@@ -245,9 +245,11 @@ def output_file(text: str) -> str:
         raise argparse.ArgumentTypeError(f"{text}: {folder} is a file, not a folder")
     if not folder_writable(folder):
         raise argparse.ArgumentTypeError(f"{text}: folder {folder} is not writable")
-    if path.exists() and not path.is_file():  # never opened: a FIFO would block
+    if path.is_fifo() or path.is_socket():  # never opened: a FIFO would block
         raise argparse.ArgumentTypeError(f"{text}: {_kind_of(path)}, not a file")
-    if path.exists() and not _file_writable(path):
+    # a device is written in place by live (-o /dev/null); commands that rename onto -o
+    # refuse it in check_output
+    if path.is_file() and not _file_writable(path):
         raise argparse.ArgumentTypeError(f"{text}: file is not writable")
     return text
 

@@ -36,6 +36,7 @@ if TYPE_CHECKING:
 __all__ = [
     "add_record_parser",
     "check_splits",
+    "earlier_splits",
     "existing_splits",
     "format_summary",
     "remove_stale_splits",
@@ -219,7 +220,7 @@ def run_record(args: argparse.Namespace) -> int:
     check_output(split_path(out, 0 if split else None), [args.config], overwrite=args.overwrite)
     # --overwrite replaces the earlier run's split set: the splits this run does not reach
     # are removed after it, so that no later file of another session stays beside it
-    replaced = existing_splits(out) if split else []
+    replaced = earlier_splits(out) if split and args.overwrite else []
     if split:
         check_splits(out, [args.config], overwrite=args.overwrite)
     try:  # one session at a time on a file: a live or record session on it refuses this one
@@ -322,9 +323,25 @@ def _record(
     return EXIT_OK
 
 
+def earlier_splits(out: str | Path) -> list[Path]:
+    """The split files on disk that are one earlier ``record`` run's splits of ``out``: named
+    as ``split_path`` names them, finished, and carrying that run's id and their own index
+    in their metadata (the run of the lowest-numbered such file). A file that only looks
+    like a split (``rs_2025.mcap``, another run's, unfinished) is not among them."""
+    from tracksense.pipeline.runs import recording_meta, split_of
+
+    found = []
+    for path in existing_splits(out):
+        split = split_of(recording_meta(path))
+        index = int(path.stem.rsplit("_", 1)[1])
+        if split is not None and split[1] == index:
+            found.append((split[0], path))
+    return [path for run_id, path in found if run_id == found[0][0]] if found else []
+
+
 def remove_stale_splits(replaced: list[Path], written: list[str]) -> list[Path]:
-    """Delete the split files of an earlier run (``replaced``, found before this run) that
-    this run did not write again; the deleted paths."""
+    """Delete the split files of an earlier run (``replaced``, from :func:`earlier_splits`
+    before this run) that this run did not write again; the deleted paths."""
     kept = {Path(w).resolve() for w in written}
     stale = [p for p in replaced if p.resolve() not in kept and p.is_file()]
     for path in stale:

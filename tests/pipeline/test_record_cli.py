@@ -194,26 +194,27 @@ def test_split_run_refuses_any_existing_split_file(tmp_path: Path):
 
 
 def test_overwrite_removes_the_earlier_runs_later_splits(tmp_path: Path):
-    """A shorter split run over a longer one's files: its --overwrite replaces the set, so
-    no split of the other session is left for fleet/extract to pick up beside it."""
+    """A shorter split run over a longer one's files: its --overwrite replaces that run's
+    set, so no split of the other session is left for fleet/extract to pick up beside it;
+    files that only look like splits (another recording named ``run_2025.mcap``, bytes
+    that are no run's split) stay."""
     out = tmp_path / "run.mcap"
-    earlier = [tmp_path / f"run_{k:04d}.mcap" for k in range(12)]
-    for path in earlier:
-        path.write_bytes(b"a split of an earlier, longer run")
-    other = tmp_path / "run_03.mcap"  # not a split name of -o: left
-    other.write_bytes(b"not ours")
-    res = _cli(
-        "record", "--sim", "asphalt", "--duration", "2.5", "--split-duration", "1",
-        "-o", str(out), "--overwrite",
-    )  # fmt: skip
+    argv = ["record", "--sim", "asphalt", "--split-duration", "1", "-o", str(out)]
+    res = _cli(*argv, "--duration", "6", "--quiet")
     assert res.returncode == 0, res.stderr
-    files = sorted(tmp_path.glob("run_*.mcap"))
-    written = [f for f in files if f != other]
+    earlier = sorted(tmp_path.glob("run_*.mcap"))
+    assert len(earlier) >= 6
+    lookalike = tmp_path / "run_2025.mcap"
+    lookalike.write_bytes(b"a field recording of 2025, not a split")
+    res = _cli(*argv, "--duration", "2.5", "--overwrite")
+    assert res.returncode == 0, res.stderr
+    written = sorted(set(tmp_path.glob("run_*.mcap")) - {lookalike})
     assert 3 <= len(written) < len(earlier)
     assert [f.name for f in written] == [p.name for p in earlier[: len(written)]]
     assert all(read_recording(f).finished for f in written)
+    assert len({read_recording(f).metadata["run_id"] for f in written}) == 1
     assert f"removed {len(earlier) - len(written)} split file(s) of the earlier run" in res.stderr
-    assert other.read_bytes() == b"not ours"
+    assert lookalike.read_bytes() == b"a field recording of 2025, not a split"
 
 
 def test_usage_and_runtime_errors(tmp_path: Path):
