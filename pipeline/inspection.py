@@ -163,7 +163,8 @@ def run_inspect(args: argparse.Namespace) -> int:
     if problem:  # the footer's summary is of a file this one is not
         raise RecordingError(
             f"{args.file}: damaged: {problem}; the summary above is not of the data the file "
-            "holds, and readers see only what it lists"
+            "holds, and readers see only what it lists; 'tracksense inspect --recover FILE -o "
+            "FIXED.mcap' writes a copy of every chunk that can still be read"
         )
     if report.damaged:
         raise RecordingError(

@@ -12,6 +12,7 @@ from __future__ import annotations
 import errno
 import os
 import re
+import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -97,6 +98,8 @@ class StagedFiles:
     def commit(self) -> None:
         try:
             for tmp, final in self._pending:
+                if final.is_file():  # the file a user restricted stays restricted
+                    shutil.copymode(final, tmp)
                 os.replace(tmp, final)
         except OSError as err:
             raise self.failure(err) from err

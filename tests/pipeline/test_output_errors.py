@@ -212,3 +212,19 @@ def test_a_write_error_naming_no_file_names_the_output(monkeypatch, tmp_path) ->
     code, err = run_cli(argv)
     assert_one_line(code, err, argv)
     assert code == 1 and err.strip() == f"tracksense train: error: {out}: {NO_SPACE}"
+
+
+def test_a_rewritten_output_keeps_the_mode_of_the_file_it_replaces(tmp_path):
+    """A table a user restricted (chmod 600) stays 600 after the rewrite (the temporary is
+    made with the umask's mode)."""
+    import stat
+
+    from tracksense.outputs import StagedFiles
+
+    target = tmp_path / "private.parquet"
+    target.write_bytes(b"old")
+    target.chmod(0o600)
+    with StagedFiles(target) as staged:
+        staged.path(target).write_bytes(b"new")
+    assert target.read_bytes() == b"new"
+    assert stat.S_IMODE(target.stat().st_mode) == 0o600
