@@ -50,6 +50,7 @@ from tracksense.pipeline.simulate.live_sim import SIM_DRAIN_S, LiveSim
 __all__ = [
     "LiveSim",
     "add_live_parsers",
+    "cut_schedule",
     "load_model_file",
     "parse_schedule",
     "partial_path",
@@ -73,6 +74,24 @@ def parse_schedule(text: str) -> list[tuple[str, float]]:
                 f"(0 < SECONDS <= {MAX_DURATION_S:g})"
             )
         out.append((name, seconds))
+    return out
+
+
+def cut_schedule(
+    schedule: Sequence[tuple[str, float]], seconds: float | None
+) -> list[tuple[str, float]]:
+    """The schedule's first ``seconds`` of data (``--duration`` with ``--sim``): the
+    simulated run ends there, and its end stops the session on the data clock, at any
+    ``--speed`` (a wall-clock deadline loses what is still in flight)."""
+    if seconds is None:
+        return list(schedule)
+    out: list[tuple[str, float]] = []
+    t = 0.0
+    for name, length in schedule:
+        if t >= seconds:
+            break
+        out.append((name, min(length, seconds - t)))
+        t += length
     return out
 
 
@@ -385,7 +404,7 @@ def _sim_schedule(
     from tracksense.pipeline.simulate.run import check_simulation_budget
     from tracksense.pipeline.simulate.terrain import get_terrain
 
-    schedule = parse_schedule(args.sim)
+    schedule = cut_schedule(parse_schedule(args.sim), args.duration)
     for name, _ in schedule:
         get_terrain(name)
     # the simulated vehicle computes the whole schedule up front
@@ -515,8 +534,9 @@ def _run_live(args: argparse.Namespace, target: Path | None, partial: Path | Non
         try:
             if sim is not None:
                 sim.start(runner.clock)  # the data clock ends where the schedule does
-            # --duration counts data seconds (as the schedule does): wall seconds / speed
-            wall_s = None if args.duration is None else args.duration / speed
+            # --duration counts data seconds: with --sim the schedule is cut there (its
+            # end stops the session); on the vehicle (speed 1) a wall-clock deadline
+            wall_s = None if args.duration is None or sim is not None else args.duration
             deadline = None if wall_s is None else time.monotonic() + wall_s
             while signals.received is None:
                 time.sleep(0.05)

@@ -179,17 +179,32 @@ def test_record_sim_duration_counts_data_seconds(tmp_path, capsys):
 def test_live_sim_duration_counts_data_seconds_and_the_labels_end_with_the_data(
     corpus, tmp_path, capsys
 ):
-    """--duration 12 at 8x: about 12 s of the 120 s schedule (it was 12 s of wall time:
-    96 s of data), the schedule's labels cut where the recording ends."""
+    """--duration 12 at 32x: 12 s of the 120 s schedule, the schedule cut there so that its
+    end stops the session on the data clock (a wall-clock deadline of 12 / 32 s lost what
+    was still in flight), the schedule's labels cut where the recording ends."""
     from tracksense.drivers.recording.reader import read_recording
 
     out = tmp_path / "short.mcap"
-    argv = ["live", "--sim", "asphalt:100,sand:20", "--speed", "8", "--duration", "12"]
+    argv = ["live", "--sim", "asphalt:100,sand:20", "--speed", "32", "--duration", "12"]
     code, lines, err = _cli([*argv, "--model", corpus["model"], *WIN, "-o", out], capsys)
     assert code == 0, err
     rec = read_recording(out)
-    assert 6.0 < rec.duration_s < 30.0, rec.duration_s
+    hop = float(WIN[3])
+    # all of the 12 s played is recorded (less at most the last hops in flight); no more
+    # data than the cut schedule holds
+    assert 12.0 - 2 * hop <= rec.duration_s <= 12.0 + hop, rec.duration_s
     assert list(rec.labels["label"]) == ["asphalt"] and lines
+
+
+def test_cut_schedule_keeps_the_first_seconds_of_data():
+    from tracksense.pipeline.live import cut_schedule
+
+    schedule = [("asphalt", 10.0), ("sand", 5.0)]
+    assert cut_schedule(schedule, None) == schedule
+    assert cut_schedule(schedule, 12.0) == [("asphalt", 10.0), ("sand", 2.0)]
+    assert cut_schedule(schedule, 4.0) == [("asphalt", 4.0)]
+    assert cut_schedule(schedule, 10.0) == [("asphalt", 10.0)]
+    assert cut_schedule(schedule, 60.0) == schedule
 
 
 def test_help_says_what_duration_counts(capsys):
