@@ -27,7 +27,10 @@ windows of unseen runs of trained terrains the gate should accept. Only runs who
 stays in the fold's training count: a run scored against models without its class is not
 a held-out run of a trained terrain (it is novel by construction), and folds whose
 training has no class of >= 2 runs are left out (their models lack the between-run term
-the full model has).
+the full model has). So a threshold needs 3 runs of one class, or 2 runs of each of two
+classes: with 2 runs of one class and 1 of the others, holding out either run of the
+2-run class leaves no class of 2 runs in the training (the gate is left unfitted, and
+says so).
 
 When no class has >= 2 runs (one run per class, one recording, no ``recording`` column)
 the between-run spread cannot be estimated and no held-out run of a trained terrain
@@ -209,9 +212,11 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
         Xa = self._matrix(X, reset=True)
         self.novelty_, self.between_run_dof_ = self._fit_novelty(Xa, y, groups)
         self.unfit_reason_ = _no_runs_reason(y, groups, has_groups=has_groups)
-        scores = None if self.unfit_reason_ else self._held_out_scores(Xa, y, groups)
+        scores, skipped = (
+            (None, None) if self.unfit_reason_ else self._held_out_scores(Xa, y, groups)
+        )
         if scores is None and self.unfit_reason_ is None:
-            self.unfit_reason_ = "no fold holds out a run of a class its training keeps"
+            self.unfit_reason_ = skipped
         finite = np.empty(0) if scores is None else scores[np.isfinite(scores)]
         if self.unfit_reason_ is None and not finite.size:
             self.unfit_reason_ = "no held-out run of a trained terrain has a finite score"
@@ -222,25 +227,34 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
 
     def _held_out_scores(
         self, Xa: np.ndarray, y: np.ndarray, groups: np.ndarray
-    ) -> np.ndarray | None:
+    ) -> tuple[np.ndarray | None, str]:
         """Scores of held-out runs whose class stays in their fold's training, by class
-        models fitted without them (None: no fold gives any)."""
+        models fitted without them; None and why, when no fold gives any."""
         from sklearn.model_selection import GroupKFold
 
         scores = []
+        kept_class = False  # some fold held out a run of a class its training keeps
         folds = GroupKFold(min(MAX_THRESHOLD_FOLDS, len(np.unique(groups))))
         for train, test in folds.split(Xa, y, groups):
             # a class the fold never saw is novel to it by construction: no evidence
             test = test[np.isin(y[test], np.unique(y[train]))]
             if not len(test):
                 continue
+            kept_class = True
             try:
                 part, dof = self._fit_novelty(Xa[train], y[train], groups[train])
             except ValueError:
                 continue
             if dof:  # a fold model without the between-run term is not the full model's
                 scores.append(part.score(Xa[test]))
-        return np.concatenate(scores) if scores else None
+        if scores:
+            return np.concatenate(scores), ""
+        if kept_class:  # e.g. 2 runs of one class, 1 of the others
+            return None, (
+                "no fold's training keeps a class of >= 2 runs beside a held-out run of a "
+                "trained class (needs 3 runs of one class, or 2 runs of each of two classes)"
+            )
+        return None, "no fold holds out a run of a class its training keeps"
 
     def __sklearn_is_fitted__(self) -> bool:
         return hasattr(self, "threshold_") and self.unfit_reason_ is None

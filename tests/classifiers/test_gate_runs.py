@@ -114,3 +114,18 @@ def test_a_single_run_class_gives_no_threshold_evidence():
     # a new run of the single-run class is accepted (its class model carries the pooled
     # between-run spread, 1 + 1/1 times)
     assert gate.is_unknown(_runs_table(rng, {"a": 0, "b": 0, "c": 4}, tag="new")).mean() <= 0.2
+
+
+def test_one_class_of_two_runs_says_why_no_fold_gives_a_threshold():
+    """a has 2 runs, b and c 1: the full model has a between-run term, but holding out
+    either run of a leaves no class of 2 runs in the training (and b's or c's run, held
+    out, is novel to its fold). Unfitted, with the reason that is true."""
+    table = _runs_table(np.random.default_rng(3), {"a": 2, "b": 1, "c": 1})
+    gate = DistanceGate().fit(table)
+    assert gate.between_run_dof_ == 1
+    assert gate.unfit_reason_ is not None and gate.threshold_source_ == "unfitted"
+    assert "no fold's training keeps a class of >= 2 runs" in gate.unfit_reason_
+    assert "3 runs of one class, or 2 runs of each of two classes" in gate.unfit_reason_
+    # 3 runs of a: the same table with a third run of a fits
+    table3 = _runs_table(np.random.default_rng(3), {"a": 3, "b": 1, "c": 1})
+    assert DistanceGate().fit(table3).unfit_reason_ is None
