@@ -394,6 +394,11 @@ class LiveRunner:
         due = max(self.blocks.due_ns.values())
         if self.warmer is None or due == NOT_DUE_NS or due == self._warmed_ns:
             return math.inf
+        end_ns = self.clock.end_ns
+        if end_ns is not None and due > end_ns:
+            # the data clock stops first: that window closes only at finish(), and the
+            # wait would stay a small constant (a near-busy loop): wait with the tick
+            return math.inf
         return (due - self.clock.now()) / 1e9 / self.clock.speed - self._warm_before_s()
 
     def _warm_before_s(self) -> float:
