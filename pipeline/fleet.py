@@ -28,6 +28,7 @@ __all__ = [
 A = TypeVar("A")
 R = TypeVar("R")
 
+QUIET_TIMEOUT_S = 5.0  # an interrupted run waits at most this for its workers' loggers
 ROOT_LOGGER = "tracksense"  # every module logs under it (logging.getLogger(__name__))
 log = logging.getLogger(__name__)
 
@@ -151,15 +152,15 @@ def run_on_dask(
             result, lines = future.result()
             say_warnings(lines)
             yield result
-    except BaseException:  # Ctrl-C, or the caller stopped early: jobs are cut short
-        stopped = True
+    except (KeyboardInterrupt, GeneratorExit):  # Ctrl-C, or the caller stopped early:
+        stopped = True  # jobs are cut short (a job's error is news: dask may say more)
         raise
     finally:
         if stopped:
             quiet_distributed()
             if cluster is not None:  # our own workers (a fleet's logs are its own)
-                with suppress(Exception):
-                    client.run(quiet_distributed)
+                with suppress(Exception):  # a worker stuck in a call: not waited for
+                    client.run(quiet_distributed, callback_timeout=QUIET_TIMEOUT_S)
         client.close()
         if cluster is not None:
             cluster.close()

@@ -172,3 +172,27 @@ def test_the_progress_bar_is_closed_before_an_interrupt_leaves(monkeypatch, tmp_
     with pytest.raises(KeyboardInterrupt):
         extract.extract_files([rec])
     assert events == ["close"]
+
+
+def _bad_file_job(_job: int) -> int:
+    from tracksense.errors import TracksenseError
+
+    raise TracksenseError("a bad file")
+
+
+def test_a_job_error_leaves_dasks_loggers_as_they_were(scheduler) -> None:
+    """Only an interrupt silences distributed's loggers: a job's error (a bad file) in a
+    library or test process that extracts again must not hide dask's later warnings."""
+    import logging
+
+    from tracksense.errors import TracksenseError
+    from tracksense.pipeline.fleet import run_on_dask
+
+    logger = logging.getLogger("distributed")
+    before = logger.level
+    try:
+        with pytest.raises(TracksenseError, match="a bad file"):
+            list(run_on_dask(_bad_file_job, [1], workers=1, scheduler=scheduler))
+        assert logger.level == before
+    finally:
+        logger.setLevel(before)
