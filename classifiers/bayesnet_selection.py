@@ -51,12 +51,14 @@ def inner_splits(
 
     z = np.zeros(len(y_idx))
     n_groups = 0 if groups is None else len(np.unique(groups))
-    if n_groups >= 3:
-        split = StratifiedGroupKFold(min(folds, n_groups), shuffle=True, random_state=0)
-        return list(split.split(z, y_idx, groups))
+    # both splitters refuse more folds than the largest class has windows (a few short
+    # runs, e.g. the bundled samples: 2 windows a class): fewer folds then
     most = int(np.bincount(y_idx).max())
     if most < 2:
         return []
+    if n_groups >= 3:
+        split = StratifiedGroupKFold(min(folds, n_groups, most), shuffle=True, random_state=0)
+        return list(split.split(z, y_idx, groups))
     return list(StratifiedKFold(min(folds, most), shuffle=True, random_state=0).split(z, y_idx))
 
 
