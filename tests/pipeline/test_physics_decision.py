@@ -47,7 +47,10 @@ def calibrated_case(request, campaign, vehicle):
         bank, inner_folds=2, dwell_s=vehicle.classification.terrain_dwell_s
     ).fit(train, train["label"].to_numpy())
     # whatever the small campaign fitted, the recursion must read these
+    # (floor + fallback < 1, as the filter requires; a fit sets the floor to 0 beside a
+    # fallback, here both are set so that each must reach the recursion)
     model.temperature_, model.epsilon_, model.decision_floor_ = 2.5, 0.05, 0.1
+    model.decision_fallback_ = 0.3
     return model, path
 
 
