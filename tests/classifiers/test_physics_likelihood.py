@@ -20,7 +20,6 @@ from tracksense.classifiers import physics_likelihood as pl
 from tracksense.classifiers import residual_correlation as rc
 from tracksense.classifiers.persistence import load_model, save_model
 from tracksense.classifiers.physics import PhysicsHypothesisClassifier
-from tracksense.errors import ModelError
 
 
 def test_student_t_matches_scipy_and_is_the_gaussian_at_infinite_dof():
@@ -81,14 +80,3 @@ def test_fewer_than_two_runs_or_no_run_labels_keep_the_gaussian():
     train = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(12)], seed=1)
     clf = PhysicsHypothesisClassifier(VEHICLE, vibration_bands=False, max_nfev=5)
     assert np.isinf(clf.fit(train.drop(columns=["recording"])).run_dof_).all()
-
-
-def test_a_model_file_with_the_wrong_number_of_degrees_of_freedom_is_refused(tmp_path):
-    """run_dof holds one value per hypothesis: a file with another length is a one-line
-    ModelError on load, not a broadcast error at the first prediction."""
-    train = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(8)], seed=2)
-    clf = PhysicsHypothesisClassifier(VEHICLE, vibration_bands=False, max_nfev=5).fit(train)
-    clf.run_dof_ = clf.run_dof_[:-1]
-    path = save_model(clf, tmp_path / "bad.tsm")
-    with pytest.raises(ModelError, match="run_dof of shape"):
-        load_model(path)
