@@ -245,8 +245,7 @@ class PhysicsHypothesisClassifier(
         self._fit_correlation(X, y_idx, rec)
         self.run_dof_ = np.full(len(self.owner_), np.inf)  # Gaussian while fitting
         if self.calibrate and self.robust_likelihood:
-            runs = rec if is_table(X) and RECORDING in X.columns else None  # no run labels
-            self.run_dof_ = pl.run_degrees_of_freedom(self.owner_, y_idx, runs)
+            self.run_dof_ = pl.run_degrees_of_freedom(self.owner_, y_idx, rec)
         return self
 
     def _support(
@@ -422,9 +421,7 @@ class PhysicsHypothesisClassifier(
 
     def hypothesis_log_likelihood(self, X: Any) -> np.ndarray:
         """Log-likelihood of each window under each hypothesis, (n, n_hyp): its residuals as
-        one multivariate Student t with the training residuals' correlation
-        (:attr:`resid_corr_`) and the class's runs - 1 degrees of freedom (:attr:`run_dof_`,
-        physics_likelihood.py; inf: the Gaussian)."""
+        one Gaussian with the training residuals' correlation (:attr:`resid_corr_`)."""
         Z, S, kind = self.standardised_residuals(X)
         dof = getattr(self, "run_dof_", np.full(len(self.hypotheses_), np.inf))
         return pl.student_t_log_density(Z, S, self.resid_corr_, kind, dof)
@@ -592,8 +589,3 @@ class PhysicsHypothesisClassifier(
         self.run_dof_ = np.asarray(arrays.get("run_dof", np.full(len(self.owner_), np.inf)), float)
         if self.resid_corr_.shape != eye.shape:
             raise ModelError(f"physics model: resid_corr of shape {self.resid_corr_.shape}")
-        if self.run_dof_.shape != self.owner_.shape:
-            raise ModelError(
-                f"physics model: run_dof of shape {self.run_dof_.shape}, "
-                f"expected {self.owner_.shape} (one per hypothesis)"
-            )

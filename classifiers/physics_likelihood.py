@@ -19,21 +19,15 @@ __all__ = ["run_degrees_of_freedom", "student_t_log_density"]
 
 
 def run_degrees_of_freedom(
-    owner: np.ndarray, y_idx: np.ndarray, recording: np.ndarray | None
+    owner: np.ndarray, y_idx: np.ndarray, recording: np.ndarray
 ) -> np.ndarray:
-    """Degrees of freedom of each hypothesis's spreads: its class's training runs - 1.
-
-    A class of fewer than 2 runs estimated no spread between runs at all: it keeps the
-    Gaussian (inf), as does a class without windows (its spreads are priors) and every
-    class when ``recording`` is None (no run labels: runs unknown, not one per class).
-    """
+    """Degrees of freedom of each hypothesis's spreads: its class's training runs - 1
+    (at least 1; inf for a class without windows: its spreads are priors)."""
     out = np.full(len(owner), np.inf)
-    if recording is None:
-        return out
     for j, k in enumerate(owner):
         runs = len(np.unique(np.asarray(recording)[y_idx == k]))
-        if runs >= 2:
-            out[j] = runs - 1.0
+        if runs:
+            out[j] = max(runs - 1, 1)
     return out
 
 

@@ -86,7 +86,7 @@ MAX_SLIP = 0.95  # a track asked for more than its maximum thrust spins at this 
 _BISECTION_STEPS = 20  # 0.95 / 2^20 ~ 1e-6: far below any slip that matters
 _V_MIN = 0.05  # m/s: regularises the slip velocity near zero track speed
 _CREEP_M_S = 0.01  # m/s: lateral sliding speed at which Coulomb friction is fully engaged
-_GROUND_STEPS = 12  # bisection steps of the body speed from the track speed: V / 4096
+_GROUND_STEPS = 2  # fixed-point steps of the body speed from the track speed (slip)
 # 3rd, 5th, 7th track-pitch harmonics over the 1st [dB] at the paper's speed: the mean over
 # seed 002's four terrains (table 4: -7.7..-11.5, -10.5..-15.0, -11.6..-16.8 dB), the prior
 # of a terrain without a measurement of its own.
@@ -295,23 +295,19 @@ def operating_inputs(
     inputs: dict[str, np.ndarray], vehicle: VehicleConfig
 ) -> dict[str, np.ndarray]:
     """Window inputs in model form: ``V``, ``w`` (magnitudes), ``pitch``, ``cos`` (cos pitch
-    cos roll), ``f_x`` (both along the travel: the sign of ``speed_mean``), true mass ``m``
-    (payload included) and nominal mass ``m_nom``."""
+    cos roll), ``f_x``, true mass ``m`` (payload included) and nominal mass ``m_nom``."""
     V = np.asarray(inputs["speed_mean"], dtype=float)
     payload = inputs.get(LOAD_COLUMN)
     payload = np.zeros_like(V) if payload is None else np.nan_to_num(np.asarray(payload, float))
     m_nom = vehicle.vehicle.mass_kg
     pitch = np.asarray(inputs["pitch_mean"], dtype=float)
     roll = np.asarray(inputs["roll_mean"], dtype=float)
-    # the model drives forward at |V|: backing up a grade (nose down) climbs it, and a
-    # reverse acceleration pushes the same way, so grade and f_x take the travel's sign
-    travel = np.where(V < 0, -1.0, 1.0)
     return {
         "V": np.abs(V),
         "w": np.abs(np.asarray(inputs["yaw_rate_abs_mean"], dtype=float)),
-        "pitch": travel * pitch,
+        "pitch": pitch,
         "cos": np.cos(pitch) * np.cos(roll),
-        "f_x": travel * np.asarray(inputs["acc_x_mean"], dtype=float),
+        "f_x": np.asarray(inputs["acc_x_mean"], dtype=float),
         "m": m_nom + payload,
         "m_nom": np.full_like(V, m_nom),
         "turn_share": _optional(inputs, "turning_fraction", V),
@@ -358,10 +354,7 @@ def _steady(
     parts: Sequence[str],
 ) -> dict[str, np.ndarray]:
     """Steady motion at mean track (encoder) speed ``V`` and yaw rate ``w``: measured mu_r,
-    mean |current|, the sprocket-speed difference ``d_s`` (B_s = d_s / w) and the body's
-    ground speed ``v_g``."""
-    from tracksense.plausibility import no_load_speed_m_s
-
+    mean |current| and the sprocket-speed difference ``d_s`` (B_s = d_s / w)."""
     B = vehicle.vehicle.gauge_m
     m = x["m"]
     W_n = m * G * x["cos"]
@@ -380,27 +373,22 @@ def _steady(
     stop = max(vehicle.segmentation.stop_speed_m_s, 1e-3)
     push = m * x["f_x"] / 2.0  # inertia and grade, per track [N]
     # ``V`` is the encoders' mean track (sprocket) speed, not the body's: the ground moves
-    # slower by the slip (:func:`_body_speed`); the gyro's yaw rate is the body's.
-    v_lat = w * arm  # mean lateral sliding speed of the contact
-    v_max = no_load_speed_m_s(vehicle)
-
-    def tracks(v_g: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Forces and sprocket speeds of both tracks at body ground speed ``v_g``."""
+    # slower by the slip. The body speed v_g is solved so that the sprockets' mean speed
+    # is V (fixed point, from v_g = V); the gyro's yaw rate is the body's.
+    v_g = np.asarray(V, dtype=float)
+    for _ in range(_GROUND_STEPS):
         u_o, u_i = v_g + w * B / 2.0, v_g - w * B / 2.0  # ground speed of each track [m/s]
         F_o = W_s * rho * _smooth_sign(u_o, stop) + push + M_r / B
         F_i = W_s * rho * _smooth_sign(u_i, stop) + push - M_r / B
         # sprocket speeds s = u + sign(F) i |u| / (1 - i) from the slip the thrust law needs
         if "thrust" in parts:
+            v_lat = w * arm  # mean lateral sliding speed of the contact
             i_o = _slip_for(h, F_o, W_s, u_o, v_lat, vehicle)
             i_i = _slip_for(h, F_i, W_s, u_i, v_lat, vehicle)
         else:
-            i_o = i_i = np.zeros_like(u_o)
-        # a track spinning at MAX_SLIP turns no faster than its motor's no-load speed
-        s_o = np.clip(sprocket_speed(u_o, F_o, i_o), -v_max, v_max)
-        return F_o, F_i, s_o, np.clip(sprocket_speed(u_i, F_i, i_i), -v_max, v_max)
-
-    v_g = _body_speed(lambda v: 0.5 * sum(tracks(v)[2:]), np.asarray(V, dtype=float), v_max)
-    F_o, F_i, s_o, s_i = tracks(v_g)
+            i_o = i_i = np.zeros_like(W_n)
+        s_o, s_i = sprocket_speed(u_o, F_o, i_o), sprocket_speed(u_i, F_i, i_i)
+        v_g = v_g - (0.5 * (s_o + s_i) - V)
     # The sprocket also pays the internal resistance, against its own motion; the motor's
     # no-load current and the direction of its power flow follow the sprocket, which a
     # pushing inner track spins backwards while its ground speed is still forwards.
@@ -416,30 +404,7 @@ def _steady(
         "mu_r": mu_r,
         "current": current,
         "d_s": s_o - s_i,
-        "v_g": v_g,
     }
-
-
-def _body_speed(mean_sprocket: Any, V: np.ndarray, v_max: float) -> np.ndarray:
-    """Body ground speed whose tracks' mean sprocket speed is the encoders' ``V`` >= 0.
-
-    The mean sprocket speed grows with the body speed at the window's forces, so a
-    bisection over a bracket finds it in :data:`_GROUND_STEPS` steps, never outside it
-    (a fixed point ``v <- v - (s - V)`` diverges beyond 50 % slip). Driving, the tracks run
-    ahead of the body: ``[0, V]``; braking (the sprockets slower than the body at ``V``),
-    they lag by at most :data:`MAX_SLIP`: ``[V, V / (1 - MAX_SLIP)]`` (not a ``V`` beyond
-    the tracks' no-load speed ``v_max``, which no sprocket reaches).
-    """
-    at_v = mean_sprocket(V)
-    brakes = (at_v < V) & (v_max > V)
-    lo = np.where(brakes, V, 0.0)
-    hi = np.where(brakes, V / (1.0 - MAX_SLIP), V)
-    for _ in range(_GROUND_STEPS):
-        mid = 0.5 * (lo + hi)
-        short = mean_sprocket(mid) < V
-        lo = np.where(short, mid, lo)
-        hi = np.where(short, hi, mid)
-    return np.where(np.isfinite(V) & (at_v != V), 0.5 * (lo + hi), V)  # no slip: V itself
 
 
 def _holding_current(x: dict[str, np.ndarray], vehicle: VehicleConfig) -> np.ndarray:

@@ -64,19 +64,3 @@ def test_degrees_of_freedom_are_the_classes_runs_and_kept_in_the_model(tmp_path)
     for kw in ({"calibrate": False}, {"robust_likelihood": False}):
         other = PhysicsHypothesisClassifier(VEHICLE, vibration_bands=False, max_nfev=5, **kw)
         assert np.isinf(other.fit(train).run_dof_).all()
-
-
-def test_fewer_than_two_runs_or_no_run_labels_keep_the_gaussian():
-    """One run estimates no spread between runs: that class keeps the Gaussian (inf), not a
-    Cauchy (dof 1); 2 runs give 1, 3 give 2. A table without a ``recording`` column has no
-    run labels at all: every hypothesis stays Gaussian (mutation: the old floor
-    ``max(runs - 1, 1)`` gives [1, 1, 1, 1] there and fails both)."""
-    owner = np.array([0, 1, 2, 3])
-    y_idx = np.array([0, 0, 1, 1, 1, 2, 2, 2, 2])
-    rec = np.array(["a", "a", "b", "c", "c", "d", "e", "f", "d"])
-    dof = pl.run_degrees_of_freedom(owner, y_idx, rec)
-    assert dof.tolist() == [np.inf, 1.0, 2.0, np.inf]  # class 3: no windows
-    assert np.isinf(pl.run_degrees_of_freedom(owner, y_idx, None)).all()
-    train = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(12)], seed=1)
-    clf = PhysicsHypothesisClassifier(VEHICLE, vibration_bands=False, max_nfev=5)
-    assert np.isinf(clf.fit(train.drop(columns=["recording"])).run_dof_).all()

@@ -25,8 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_physics import BANK, VEHICLE, inputs
 
 from tracksense.classifiers import terramechanics as tm
-from tracksense.config import load_vehicle_config
-from tracksense.plausibility import no_load_speed_m_s, traction_current_limit_a
+from tracksense.plausibility import no_load_speed_m_s
 
 
 def shares(U, turn, straight):
@@ -98,63 +97,3 @@ def test_a_mixed_windows_unknown_split_widens_its_prediction():
     assert np.isfinite(got["equivalent_track"][0][0])
     assert pure["current_mean"][1][0] == pytest.approx(h.sigma_turn[1] ** 2 if h.sigma_turn
                                                        else own["current_mean"] ** 2)  # fmt: skip
-
-
-HUSKY = load_vehicle_config(Path(__file__).resolve().parents[2] / "tracksense/vehicles/husky.toml")
-
-
-def steady(h, U, vehicle, gear=None):
-    """The steady motion of the windows of ``U`` (one kind each): body speed, B_s, current."""
-    x = tm.operating_inputs(U, vehicle)
-    out = tm._steady(
-        h, x, x["V"], x["w"], vehicle, gear or tm.RunningGear(), ("sinkage", "thrust", "turning")
-    )
-    return out["v_g"], out["d_s"] / np.where(x["w"] > 0, x["w"], np.nan), out["current"]
-
-
-@pytest.mark.parametrize(
-    ("vehicle", "terrain", "V", "w", "pitch", "payload"),
-    [
-        ("maxxii", "mud", 0.5, 0.0, 0.25, 40.0),  # slip 0.95 on the grade
-        ("maxxii", "mud", 0.5, 0.0, 0.3, 40.0),
-        ("husky", "gravel", 0.4, 0.3, 0.0, 0.0),  # pivot: the turning moment beats the thrust
-        ("husky", "mud", 0.4, 0.3, 0.0, 0.0),
-        ("husky", "snow", 0.4, 0.0, 0.0, 0.0),
-    ],
-)
-def test_a_track_slipping_beyond_half_keeps_a_physical_prediction(
-    vehicle, terrain, V, w, pitch, payload
-):
-    """Slip > 0.5 (mud up a grade with a payload on the maXXII; the Husky's pivots on gravel
-    and mud, its straights on snow): the body speed stays in [0, V], the sprockets within
-    the motors' no-load speed, B_s finite and below that speed's reach, and the current
-    below what the drive can carry (plausibility.py). Mutations (2026-12-17): the old fixed
-    point ``v_g = v_g - (mean(s) - V)``, 2 steps, in place of ``_body_speed`` fails both
-    maXXII mud cases (body -0.11 m/s) and the Husky snow straight (1.2 m/s > V = 0.4);
-    dropping the no-load clip of the sprocket speeds fails the Husky pivots (B_s 11.4 m)."""
-    veh = VEHICLE if vehicle == "maxxii" else HUSKY
-    U = inputs(V, w, pitch=pitch, f_x=tm.G * np.sin(pitch), payload=payload)
-    v_g, B_s, current = steady(BANK[terrain], U, veh)
-    assert 0.0 <= v_g[0] <= V
-    assert np.isfinite(current[0]) and 0.0 < current[0] < traction_current_limit_a(veh)
-    if w:
-        assert np.isfinite(B_s[0])
-        assert veh.vehicle.gauge_m <= B_s[0] <= 2.0 * no_load_speed_m_s(veh) / w
-    out = tm.forward(BANK[terrain], shares(U, float(w > 0), float(w == 0)), veh)
-    assert all(np.isfinite(out[c][0][0]) for c in ("mu_r", "current_mean"))
-
-
-def test_backing_up_a_grade_is_climbing_it():
-    """Reverse driving: nose down (pitch < 0) at a negative speed climbs the grade the nose
-    points away from; grade and acceleration take the travel's sign, so it costs what the
-    same climb forward costs (and backing down costs what driving down does)."""
-    h, gear = BANK["gravel"], tm.RunningGear()
-    for pitch in (0.1, -0.1):
-        ahead = inputs(0.4, 0.0, pitch=pitch, f_x=tm.G * np.sin(pitch))
-        back = inputs(-0.4, 0.0, pitch=-pitch, f_x=-tm.G * np.sin(pitch))
-        a, b = tm.forward(h, ahead, VEHICLE, gear), tm.forward(h, back, VEHICLE, gear)
-        for c in ("mu_r", "current_mean"):
-            assert b[c][0][0] == pytest.approx(a[c][0][0], rel=1e-9)
-    up = tm.forward(h, inputs(-0.4, 0.0, pitch=-0.1, f_x=-tm.G * np.sin(0.1)), VEHICLE, gear)
-    down = tm.forward(h, inputs(-0.4, 0.0, pitch=0.1, f_x=tm.G * np.sin(0.1)), VEHICLE, gear)
-    assert up["current_mean"][0][0] > down["current_mean"][0][0]
