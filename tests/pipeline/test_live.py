@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
+from campaign_tables import campaign_table
 from evaluate_filter import evaluate_filter
 
 W, H = 4.0, 2.0  # short windows keep the runs short; the model is trained on the same
@@ -22,16 +23,11 @@ SETTLE_S = W + 2 * H  # one window + two hops after a terrain change
 @pytest.fixture(scope="module")
 def training_table(tmp_path_factory):
     """Valid windows of a small simulated campaign (4 runs of 56 s per terrain)."""
-    from tracksense.pipeline.extract import extract_files
-    from tracksense.pipeline.simulate.run import simulate_campaign
-
-    folder = tmp_path_factory.mktemp("campaign")
     # 56 s runs hold every motion of the paper scenario (stop, straight, stop, turn)
-    runs = simulate_campaign(
-        folder, runs_per_terrain=4, duration_s=56, seed=3, workers=2, progress=False
-    )
-    table = extract_files([r.path for r in runs], window_s=W, hop_s=H, workers=2, progress=False)
-    return table.table[table.table["valid"]].reset_index(drop=True)
+    return campaign_table(
+        tmp_path_factory.mktemp("campaign"),
+        runs_per_terrain=4, duration_s=56, seed=3, window_s=W, hop_s=H, workers=2,
+    )  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,14 @@ its device."""
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from campaign_tables import campaign_table
 
 W, H = 4.0, 2.0
 BLOCK_S = 0.5  # a few feed passes' worth of samples: up to ~8 blocks between window ends
@@ -20,15 +26,11 @@ def model(tmp_path_factory):
 
     from tracksense.classifiers.reference import GradientBoostingReference
     from tracksense.features.table import FEATURE_COLUMNS
-    from tracksense.pipeline.extract import extract_files
-    from tracksense.pipeline.simulate.run import simulate_campaign
 
-    folder = tmp_path_factory.mktemp("campaign")
-    runs = simulate_campaign(
-        folder, runs_per_terrain=2, duration_s=24, seed=5, workers=1, progress=False
-    )
-    table = extract_files([r.path for r in runs], window_s=W, hop_s=H, workers=1, progress=False)
-    table = table.table[table.table["valid"]].reset_index(drop=True)
+    table = campaign_table(
+        tmp_path_factory.mktemp("campaign"),
+        runs_per_terrain=2, duration_s=24, seed=5, window_s=W, hop_s=H,
+    )  # fmt: skip
     cols = [c for c in FEATURE_COLUMNS if np.isfinite(table[c].to_numpy(float)).any()]
     with threadpool_limits(1):
         return GradientBoostingReference(features=cols, max_iter=10).fit(table, table["label"])
