@@ -421,7 +421,8 @@ class PhysicsHypothesisClassifier(
 
     def hypothesis_log_likelihood(self, X: Any) -> np.ndarray:
         """Log-likelihood of each window under each hypothesis, (n, n_hyp): its residuals as
-        one Gaussian with the training residuals' correlation (:attr:`resid_corr_`)."""
+        a Student t (:attr:`run_dof_`; inf: the Gaussian) of the training residuals'
+        correlation (:attr:`resid_corr_`)."""
         Z, S, kind = self.standardised_residuals(X)
         dof = getattr(self, "run_dof_", np.full(len(self.hypotheses_), np.inf))
         return pl.student_t_log_density(Z, S, self.resid_corr_, kind, dof)
@@ -587,5 +588,7 @@ class PhysicsHypothesisClassifier(
         eye = np.tile(np.eye(n_feat), (rc.N_KINDS, 1, 1))  # a model saved before: independent
         self.resid_corr_ = arrays.get("resid_corr", eye)
         self.run_dof_ = np.asarray(arrays.get("run_dof", np.full(len(self.owner_), np.inf)), float)
+        if self.run_dof_.shape != self.owner_.shape:
+            raise ModelError(f"physics model: run_dof of shape {self.run_dof_.shape}")
         if self.resid_corr_.shape != eye.shape:
             raise ModelError(f"physics model: resid_corr of shape {self.resid_corr_.shape}")

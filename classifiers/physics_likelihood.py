@@ -21,14 +21,19 @@ __all__ = ["run_degrees_of_freedom", "student_t_log_density"]
 def run_degrees_of_freedom(
     owner: np.ndarray, y_idx: np.ndarray, recording: np.ndarray
 ) -> np.ndarray:
-    """Degrees of freedom of each hypothesis's spreads: its class's training runs - 1
-    (at least 1; inf for a class without windows: its spreads are priors)."""
-    out = np.full(len(owner), np.inf)
-    for j, k in enumerate(owner):
-        runs = len(np.unique(np.asarray(recording)[y_idx == k]))
-        if runs:
-            out[j] = max(runs - 1, 1)
-    return out
+    """Degrees of freedom of the bank's spreads, one value for every hypothesis: the
+    fewest training runs of a class - 1, over the classes with at least 2 runs.
+
+    One value, because per-class tails would decide outliers by tail weight alone: at
+    equal residuals the class with the fewest runs wins (4 channels at 4 sd, 6 against 26
+    degrees of freedom: 0.999). A class of one run estimates no spread between runs, so it
+    does not set the tails; without any class of 2 runs (or no ``recording`` column) the
+    bank stays Gaussian (inf) rather than Cauchy.
+    """
+    recording = np.asarray(recording)
+    runs = [len(np.unique(recording[y_idx == k])) for k in np.unique(owner)]
+    enough = [r - 1 for r in runs if r >= 2]
+    return np.full(len(owner), float(min(enough)) if enough else np.inf)
 
 
 def student_t_log_density(

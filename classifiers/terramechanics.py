@@ -83,10 +83,10 @@ INPUT_COLUMNS = ("speed_mean", "yaw_rate_abs_mean", "pitch_mean", "roll_mean", "
 SHARE_COLUMNS = ("turning_fraction", "straight_fraction")
 LOAD_COLUMN = "payload_kg"  # optional: declared load on top of the vehicle mass [kg]
 MAX_SLIP = 0.95  # a track asked for more than its maximum thrust spins at this slip
-_BISECTION_STEPS = 20  # 0.95 / 2^20 ~ 1e-6: far below any slip that matters
+_BISECTION_STEPS = 14  # 0.95 / 2^14 ~ 6e-5: far below any slip that matters
 _V_MIN = 0.05  # m/s: regularises the slip velocity near zero track speed
 _CREEP_M_S = 0.01  # m/s: lateral sliding speed at which Coulomb friction is fully engaged
-_GROUND_STEPS = 2  # fixed-point steps of the body speed from the track speed (slip)
+_GROUND_STEPS = 3  # ratio steps of the body speed from the track speed (slip)
 # 3rd, 5th, 7th track-pitch harmonics over the 1st [dB] at the paper's speed: the mean over
 # seed 002's four terrains (table 4: -7.7..-11.5, -10.5..-15.0, -11.6..-16.8 dB), the prior
 # of a terrain without a measurement of its own.
@@ -297,6 +297,8 @@ def operating_inputs(
     """Window inputs in model form: ``V``, ``w`` (magnitudes), ``pitch``, ``cos`` (cos pitch
     cos roll), ``f_x``, true mass ``m`` (payload included) and nominal mass ``m_nom``."""
     V = np.asarray(inputs["speed_mean"], dtype=float)
+    # grade and inertia in the direction of travel: backing up a slope climbs it
+    ahead = np.where(V < 0.0, -1.0, 1.0)
     payload = inputs.get(LOAD_COLUMN)
     payload = np.zeros_like(V) if payload is None else np.nan_to_num(np.asarray(payload, float))
     m_nom = vehicle.vehicle.mass_kg
@@ -305,9 +307,9 @@ def operating_inputs(
     return {
         "V": np.abs(V),
         "w": np.abs(np.asarray(inputs["yaw_rate_abs_mean"], dtype=float)),
-        "pitch": pitch,
+        "pitch": ahead * pitch,
         "cos": np.cos(pitch) * np.cos(roll),
-        "f_x": np.asarray(inputs["acc_x_mean"], dtype=float),
+        "f_x": ahead * np.asarray(inputs["acc_x_mean"], dtype=float),
         "m": m_nom + payload,
         "m_nom": np.full_like(V, m_nom),
         "turn_share": _optional(inputs, "turning_fraction", V),
@@ -374,12 +376,21 @@ def _steady(
     push = m * x["f_x"] / 2.0  # inertia and grade, per track [N]
     # ``V`` is the encoders' mean track (sprocket) speed, not the body's: the ground moves
     # slower by the slip. The body speed v_g is solved so that the sprockets' mean speed
-    # is V (fixed point, from v_g = V); the gyro's yaw rate is the body's.
+    # is V, by the ratio update v_g V / s_bar from v_g = V: exact in one step where the
+    # slip does not depend on speed (a straight, s = u / (1 - i)), and kept within the
+    # slip limit (1 - MAX_SLIP) V <= v_g <= V / (1 - MAX_SLIP), so a hypothesis that cannot
+    # carry the force saturates instead of diverging. The resistance's direction is taken
+    # once, from the motion the encoders show: a saturated slip must not stop the body and
+    # so switch its resistance off (the cycle that gave no fixed point). The gyro's yaw
+    # rate is the body's.
     v_g = np.asarray(V, dtype=float)
-    for _ in range(_GROUND_STEPS):
+    v_lo, v_hi = (1.0 - MAX_SLIP) * v_g, v_g / (1.0 - MAX_SLIP)
+    for k in range(_GROUND_STEPS):
         u_o, u_i = v_g + w * B / 2.0, v_g - w * B / 2.0  # ground speed of each track [m/s]
-        F_o = W_s * rho * _smooth_sign(u_o, stop) + push + M_r / B
-        F_i = W_s * rho * _smooth_sign(u_i, stop) + push - M_r / B
+        if k == 0:  # resistance opposes the motion the encoders show (see below)
+            sg_o, sg_i = _smooth_sign(u_o, stop), _smooth_sign(u_i, stop)
+        F_o = W_s * rho * sg_o + push + M_r / B
+        F_i = W_s * rho * sg_i + push - M_r / B
         # sprocket speeds s = u + sign(F) i |u| / (1 - i) from the slip the thrust law needs
         if "thrust" in parts:
             v_lat = w * arm  # mean lateral sliding speed of the contact
@@ -388,7 +399,10 @@ def _steady(
         else:
             i_o = i_i = np.zeros_like(W_n)
         s_o, s_i = sprocket_speed(u_o, F_o, i_o), sprocket_speed(u_i, F_i, i_i)
-        v_g = v_g - (0.5 * (s_o + s_i) - V)
+        s_bar = 0.5 * (s_o + s_i)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(s_bar > 1e-9, V / s_bar, 1.0)
+        v_g = np.clip(v_g * ratio, v_lo, v_hi)
     # The sprocket also pays the internal resistance, against its own motion; the motor's
     # no-load current and the direction of its power flow follow the sprocket, which a
     # pushing inner track spins backwards while its ground speed is still forwards.

@@ -53,7 +53,7 @@ def test_student_t_matches_scipy_and_is_the_gaussian_at_infinite_dof():
 
 
 def test_degrees_of_freedom_are_the_classes_runs_and_kept_in_the_model(tmp_path):
-    """Each hypothesis counts its class's training runs - 1; zero-shot (no labelled window
+    """The bank counts its classes' training runs - 1; zero-shot (no labelled window
     fitted) and robust_likelihood=False keep the Gaussian; a model file keeps them."""
     train = physics_table([(f"r{i}", LABELS[i % 4]) for i in range(12)], seed=1)
     clf = PhysicsHypothesisClassifier(VEHICLE, vibration_bands=False, max_nfev=5).fit(train)
@@ -64,3 +64,20 @@ def test_degrees_of_freedom_are_the_classes_runs_and_kept_in_the_model(tmp_path)
     for kw in ({"calibrate": False}, {"robust_likelihood": False}):
         other = PhysicsHypothesisClassifier(VEHICLE, vibration_bands=False, max_nfev=5, **kw)
         assert np.isinf(other.fit(train).run_dof_).all()
+
+
+def test_one_dof_for_the_bank_so_tails_do_not_pick_the_rarest_class():
+    """Classes of 7 and 27 runs share the fewest runs - 1; a 1-run class sets no tail, and
+    without any class of 2 runs (a table without recordings) the bank stays Gaussian."""
+    owner = np.array([0, 0, 1, 2])  # class 0 has two hypotheses
+    y = np.repeat([0, 1, 2], [70, 270, 10])
+    rec = np.concatenate([np.arange(70) % 7, 100 + np.arange(270) % 27, np.full(10, 500)])
+    assert pl.run_degrees_of_freedom(owner, y, rec).tolist() == [6.0] * 4
+    assert np.isinf(pl.run_degrees_of_freedom(owner, y, np.zeros(len(y)))).all()
+    # equal residuals then score equally under every class: no tail decides
+    Z = np.full((1, 2, 4), 4.0)
+    S = np.ones_like(Z)
+    R = np.tile(np.eye(4), (rc.N_KINDS, 1, 1))
+    dof = pl.run_degrees_of_freedom(np.array([0, 1]), y[:340], rec[:340])
+    ll = pl.student_t_log_density(Z, S, R, np.zeros(1, int), dof)
+    assert ll[0, 0] == pytest.approx(ll[0, 1])

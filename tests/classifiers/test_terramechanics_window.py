@@ -9,12 +9,17 @@ measured 2026-12-17):
 - in ``forward``'s ``channels`` the current ``share * turn + (1 - share) * straight`` (the
   stops drawing the straights' current, as before), or ``held = rest * 0.0`` (no holding
   current on a grade) -> test_a_windows_stops_draw_no_current fails;
-- ``SPLIT_NODES = 1`` -> test_a_mixed_windows_unknown_split_widens_its_prediction fails.
+- ``SPLIT_NODES = 1`` -> test_a_mixed_windows_unknown_split_widens_its_prediction fails;
+- the earlier body-speed update ``v_g - (s_bar - V)`` without the slip limits, or the
+  resistance's direction recomputed at every step -> test_a_slip_the_soil_cannot_carry_
+  saturates_instead_of_diverging fails;
+- ``ahead = 1.0`` in ``operating_inputs`` -> test_backing_up_a_slope_climbs_it fails.
 """
 
 from __future__ import annotations
 
 import sys
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_physics import BANK, VEHICLE, inputs
 
 from tracksense.classifiers import terramechanics as tm
+from tracksense.config import load_vehicle_config
 from tracksense.plausibility import no_load_speed_m_s
 
 
@@ -97,3 +103,48 @@ def test_a_mixed_windows_unknown_split_widens_its_prediction():
     assert np.isfinite(got["equivalent_track"][0][0])
     assert pure["current_mean"][1][0] == pytest.approx(h.sigma_turn[1] ** 2 if h.sigma_turn
                                                        else own["current_mean"] ** 2)  # fmt: skip
+
+
+HUSKY = load_vehicle_config(resources.files("tracksense") / "vehicles" / "husky.toml")
+
+
+@pytest.mark.parametrize(
+    ("vehicle", "name", "U"),
+    [  # mud, 40 kg up a 0.25 rad grade: slip beyond 0.5 on the maXXII
+        (VEHICLE, "mud", inputs(0.5, 0.0, pitch=0.25, f_x=tm.G * np.sin(0.25), payload=40.0)),
+        (HUSKY, "gravel", inputs(0.4, 0.3)),  # a wheeled turn: the moment beats the thrust
+        (HUSKY, "mud", inputs(0.02, 0.8)),  # a pivot
+        (HUSKY, "snow", inputs(0.4, 0.0)),  # a straight the snow cannot carry
+    ],
+)
+def test_a_slip_the_soil_cannot_carry_saturates_instead_of_diverging(vehicle, name, U, monkeypatch):
+    """Where the thrust law needs more than the soil gives, the tracks spin at most
+    1 / (1 - MAX_SLIP) faster than the ground: B_s stays within that of the gauge, the
+    current finite, and the solve has converged (3 steps give what 30 give)."""
+    h, gear = BANK[name], tm.RunningGear()
+    turn = float(U["yaw_rate_abs_mean"][0] > 0)
+    U = shares(U, turn, 1.0 - turn)
+    out = tm.forward(h, U, vehicle, gear)
+    monkeypatch.setattr(tm, "_GROUND_STEPS", 30)
+    ref = tm.forward(h, U, vehicle, gear)
+    current = out["current_mean"][0][0]
+    assert np.isfinite(current) and 0.0 < current < 60.0
+    assert current == pytest.approx(ref["current_mean"][0][0], rel=0.02)
+    B_s = out["equivalent_track"][0][0]
+    if np.isfinite(B_s):
+        assert B_s <= vehicle.vehicle.gauge_m / (1.0 - tm.MAX_SLIP) * 1.05
+        assert B_s == pytest.approx(ref["equivalent_track"][0][0], rel=0.02)
+
+
+def test_backing_up_a_slope_climbs_it():
+    """Driving up a 0.1 rad grade and backing up it (nose down, speed < 0) draw the same
+    current: grade and inertia act along the direction of travel."""
+    h, gear = BANK["gravel"], tm.RunningGear()
+    up = inputs(0.4, 0.0, pitch=0.1, f_x=tm.G * np.sin(0.1))
+    back = inputs(-0.4, 0.0, pitch=-0.1, f_x=tm.G * np.sin(-0.1))
+    down = inputs(0.4, 0.0, pitch=-0.1, f_x=tm.G * np.sin(-0.1))
+    i_up, i_back, i_down = (
+        tm.forward(h, U, VEHICLE, gear)["current_mean"][0][0] for U in (up, back, down)
+    )
+    assert i_back == pytest.approx(i_up, rel=1e-9)
+    assert i_down < i_up - 2.0
