@@ -93,14 +93,18 @@ def _first_line_then(argv: list[str], sig: int) -> tuple[int, str, str]:
     return proc.returncode, first, err
 
 
-def test_ctrl_c_in_a_paced_replay_says_what_was_decided(corpus) -> None:
+def test_ctrl_c_in_a_paced_replay_says_what_was_decided(corpus, tmp_path) -> None:
     """Ctrl-C: exit 130 and one summary line of the decisions printed so far, as live says
-    its summary (a paced replay at 0.2x: the 3 s recording lasts 15 s, the first decision
-    comes after 5 s of it)."""
+    its summary (a paced replay at 0.5x: the 12 s recording lasts 24 s, the first decision
+    comes after 2 s of it, so a busy machine's late start still leaves it running)."""
     import signal
 
-    argv = ["replay", str(corpus["rec"]), "--model", str(corpus["model"]), "--realtime"]
-    argv += ["--speed", "0.2", "--window", "1", "--hop", "1"]
+    from tracksense.config import load_vehicle_config
+    from tracksense.pipeline.simulate.run import simulate_recording
+
+    rec = simulate_recording(load_vehicle_config(), "sand", 12.0, tmp_path / "r.mcap", seed=2)
+    argv = ["replay", str(rec), "--model", str(corpus["model"]), "--realtime"]
+    argv += ["--speed", "0.5", "--window", "1", "--hop", "1"]
     code, first, err = _first_line_then(argv, signal.SIGINT)
     assert first.startswith("{"), (first, err)
     lines = [ln for ln in err.splitlines() if ln.startswith("replay:")]
@@ -116,7 +120,8 @@ def test_sighup_finalises_a_live_recording(corpus, tmp_path) -> None:
     from mcap.reader import make_reader
 
     out = tmp_path / "live.mcap"
-    argv = ["live", "--sim", "sand:60", "--model", str(corpus["model"]), "-o", str(out)]
+    # 8 s of wall time at most: the signal comes after the first decision, long before
+    argv = ["live", "--sim", "sand:16", "--model", str(corpus["model"]), "-o", str(out)]
     argv += ["--window", "1", "--hop", "1", "--speed", "2"]
     code, first, err = _first_line_then(argv, signal.SIGHUP)
     assert code == 0 and first.startswith("{"), err

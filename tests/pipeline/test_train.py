@@ -67,7 +67,8 @@ def test_evaluate_writes_the_report_and_the_hmm_uses_the_configured_dwell(
     assert metrics["temporal"]["p_stay"] == pytest.approx(want)
     assert metrics["temporal"]["kappa"] == pytest.approx(2.0)
     # an explicit prior overrides; an impossible one is refused by argparse (exit 2)
-    assert main([*args, "--temporal", "hmm", "--p-stay", "0.5", "--report", str(rep)]) == 0
+    fast = ["--no-calibration", "--no-gate"]  # only the prior is checked here
+    assert main([*args, *fast, "--temporal", "hmm", "--p-stay", "0.5", "--report", str(rep)]) == 0
     assert json.loads((rep / "metrics.json").read_text())["temporal"]["p_stay"] == 0.5
     with pytest.raises(SystemExit) as err:
         main([*args, "--temporal", "hmm", "--p-stay", "2", "--report", str(rep)])
@@ -125,7 +126,10 @@ def test_evaluate_hmm_tempers_context_features_by_their_span(table_path, tmp_pat
     assert json.loads((rep / "metrics.json").read_text())["temporal"]["kappa"] == 4.0
     # the paper preset reads no ctx_ column: its windows overlap by window / hop only
     bn = ["evaluate", str(path), "--classifier", "bayesnet", "--features", "paper"]
-    assert main([*bn, "--folds", "3", "--temporal", "hmm", "--report", str(rep)]) == 0
+    assert (
+        main([*bn, "--folds", "3", "--temporal", "hmm", "--no-calibration", "--report", str(rep)])
+        == 0
+    )
     assert json.loads((rep / "metrics.json").read_text())["temporal"]["kappa"] == 2.0
     capsys.readouterr()
     # a table without settings whose context columns no causal mean explains: one line
