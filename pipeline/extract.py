@@ -265,11 +265,15 @@ def why_no_windows(
 
     from tracksense.drivers.recording import topics
     from tracksense.drivers.recording.ros2 import is_ros2_bag
+    from tracksense.pipeline.inspection import records_problem
 
     paths = [path] if isinstance(path, str | Path) else list(path)
     window = f"one {window_s:g} s window" if window_s else "one window (features.window_s)"
     names: set[str] = set()
     for p in paths:
+        problem = "" if is_ros2_bag(p) else records_problem(p)
+        if problem:  # written over by a second writer: its index hides the damage
+            return f"{problem}; see tracksense inspect {p} --recover", True
         try:
             with open(p, "rb") as f:
                 summary = make_reader(f).get_summary()

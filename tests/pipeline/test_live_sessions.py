@@ -112,6 +112,15 @@ def test_inspect_calls_a_file_written_over_by_a_second_session_damaged(tmp_path,
     err = proc.stderr.strip().splitlines()
     assert proc.returncode == 1 and len(err) == 1 and "Traceback" not in proc.stderr
     assert "damaged" in err[0] and f"ends at byte {len(second)}" in err[0]
+    # extract says the same of it, not "0 windows" of a short recording
+    proc = subprocess.run(
+        [sys.executable, "-m", "tracksense.pipeline.cli", "extract", str(both), "-o",
+         str(tmp_path / "t.parquet")],
+        capture_output=True,
+        text=True,
+    )  # fmt: skip
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert f"ends at byte {len(second)}" in proc.stderr and "--recover" in proc.stderr
 
 
 # -- finding 2: the end of a --sim schedule is no stale stream -------------------------------
