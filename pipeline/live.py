@@ -490,8 +490,8 @@ def _run_live(args: argparse.Namespace, target: Path | None, partial: Path | Non
     writer = None
     if target is not None:
         meta = {"source": "live --sim" if schedule else "live", "model": Path(args.model).name}
-        if args.sim:
-            meta["terrain_schedule"] = args.sim
+        if schedule:  # what was driven: cut at --duration
+            meta["terrain_schedule"] = ",".join(f"{name}:{secs:g}" for name, secs in schedule)
         writer = open_recording(str(partial or target), config, metadata=meta)
     signals = StopSignals().install()
     sim = None

@@ -203,6 +203,7 @@ def test_live_sim_duration_counts_data_seconds_and_the_labels_end_with_the_data(
     # data than the cut schedule holds
     assert 12.0 - 2 * hop <= rec.duration_s <= 12.0 + hop, rec.duration_s
     assert list(rec.labels["label"]) == ["asphalt"] and lines
+    assert rec.metadata["terrain_schedule"] == "asphalt:12"  # as driven
 
 
 def test_cut_schedule_keeps_the_first_seconds_of_data():
