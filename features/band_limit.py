@@ -25,6 +25,7 @@ there and the statistics are NaN.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from functools import lru_cache
 
@@ -91,9 +92,15 @@ def band_terms(
     fs = np.asarray(fs, dtype=float)
     if fs.ndim == 0:
         fs = np.full(x.shape[-2], fs)
-    k = np.floor((2.0 * band_hz * n) / fs * (1.0 + BAND_EDGE_TOL))  # fs > 0; NaN gives -1 below
-    k = np.where(k < n, k, -1).astype(np.int64)
-    k_max = max(int(k.max(initial=0)), 0)
+    if fs.size == 1:  # one window (the live loop): the same float operations on a scalar
+        kf = (2.0 * band_hz * n) / float(fs[0]) * (1.0 + BAND_EDGE_TOL)
+        k_max = math.floor(kf) if kf < n else -1  # NaN fails the test: -1
+        k = np.array([k_max], dtype=np.int64)
+        k_max = max(k_max, 0)
+    else:
+        k = np.floor((2.0 * band_hz * n) / fs * (1.0 + BAND_EDGE_TOL))  # NaN gives -1 below
+        k = np.where(k < n, k, -1).astype(np.int64)
+        k_max = max(int(k.max(initial=0)), 0)
     terms = dct(x, type=2, norm="ortho", axis=-1)[..., : k_max + 1]
     # a constant window has no variation: exactly, not to round-off. Only a window whose
     # first, second and last samples are equal can be constant: the full max == min pass
@@ -113,6 +120,9 @@ def band_variance(terms: np.ndarray, k: np.ndarray, n: int) -> np.ndarray:
     Summed over each window's own K terms (windows of equal K together), so that a window's
     value does not depend on the others of its batch, to the last bit.
     """
+    if k.size and (k == k[0]).all() and k[0] >= 0:  # one K (a live window): no gather
+        ac = terms[..., 1 : int(k[0]) + 1]
+        return np.add.reduce(ac * ac, axis=-1) / n
     var = np.full(terms.shape[:-1], np.nan)
     for kk, rows in _by_k(k):
         # all windows (a live window): a slice, not a gathered copy

@@ -269,10 +269,15 @@ def current_psd(
     both Nyquist frequencies gives the same figure (the plain mean density would scale as
     1/fs: +3 dB at half the rate).
     """
-    nperseg = np.minimum(np.round(config.features.welch_segment_s * fs[rows]).astype(int), n[rows])
-    keys = np.stack([n[rows], nperseg], axis=1)
-    for sel in group_rows(rows, keys):
-        key = keys[np.searchsorted(rows, sel[0])]
+    seg = config.features.welch_segment_s
+    if rows.size == 1:  # one window (the live loop): its shape, no grouping
+        w = int(rows[0])
+        groups = [(rows, (int(n[w]), int(min(round(seg * fs[w]), n[w]))))]
+    else:
+        nperseg = np.minimum(np.round(seg * fs[rows]).astype(int), n[rows])
+        keys = np.stack([n[rows], nperseg], axis=1)
+        groups = [(g, keys[np.searchsorted(rows, g[0])]) for g in group_rows(rows, keys)]
+    for sel, key in groups:
         # fs = 1: the mean density per unit of normalised frequency, i.e. the band power
         # over fs/2; per Hz of the nominal band, -10 log10(nominal rate) dB. The windows'
         # shared Welch segments are transformed once (current_psd_db's values, per window).

@@ -49,10 +49,13 @@ def median(x: np.ndarray) -> float:
     """``np.median`` of a finite, non-empty 1-D array (the same value: the middle order
     statistic, or the mean of the two), without its generic per-call machinery (a few
     per live window)."""
+    # a sort, not a partition: a clock's intervals take a few distinct values, on which
+    # introselect degrades (measured 16-42 us for 4000 IMU intervals, sorted in 3.5-6 us;
+    # 14 against 7 us for distinct values)
     h = x.size // 2
+    p = np.sort(x)
     if x.size % 2:
-        return float(np.partition(x, h)[h])
-    p = np.partition(x, (h - 1, h))
+        return float(p[h])
     return float((p[h - 1] + p[h]) / 2)
 
 

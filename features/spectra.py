@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -225,7 +226,7 @@ def _harmonics_row(
     over (window, order, frequency)."""
     n = db.size
     usable = np.isfinite(db) & (Pxx > _DB_FLOOR)
-    fl, dl = f.tolist(), db.tolist()
+    fl, dl = f.item, db.item  # the few values read, as Python floats
 
     def peak(mask: np.ndarray) -> tuple[float, float]:
         masked = np.where(mask, db, -np.inf)
@@ -233,15 +234,15 @@ def _harmonics_row(
         if not math.isfinite(float(masked[i])):
             return math.nan, math.nan
         a, c = max(i - 1, 0), min(i + 1, n - 1)
-        y0, y1, y2 = dl[a], dl[i], dl[c]
+        y0, y1, y2 = dl(a), dl(i), dl(c)
         denom = y0 - 2.0 * y1 + y2
         delta = 0.0
         if 1 <= i <= n - 2 and y1 >= y0 and y1 >= y2 and denom < 0:
             delta = min(max(0.5 * (y0 - y2) / denom, -0.5), 0.5)
-        return fl[i] + delta * 0.5 * (fl[c] - fl[a]), y1 - 0.25 * (y0 - y2) * delta
+        return fl(i) + delta * 0.5 * (fl(c) - fl(a)), y1 - 0.25 * (y0 - y2) * delta
 
     f1, db1 = peak((f >= band[0]) & (f <= band[1]) & usable)
-    bin_hz = abs(fl[1] - fl[0]) if n > 1 else 0.0
+    bin_hz = abs(fl(1) - fl(0)) if n > 1 else 0.0
     base = base_hz if math.isfinite(base_hz) else f1
     below_nyq = (f < nyq) & usable
     freqs, dbs = [], []
@@ -372,6 +373,32 @@ def _band_power_one_row(
     slices of the flat PSD."""
     n = f.size
     lead = Pxx.shape[:-1]
+    rows = Pxx.size // n
+    idx, held, in_band, df = _band_slices(f.tobytes(), rows, bands, fs)
+    flat = np.concatenate((Pxx.reshape(-1), [0.0]))  # the pad keeps c = n in range
+    sums = np.where(held, np.add.reduceat(flat, idx)[::2].reshape(rows, held.size), 0.0)
+    power = sums * df
+    ok = in_band & (power > _DB_FLOOR)
+    return np.where(ok, _to_db(power), np.nan).reshape(*lead, held.size)
+
+
+# _band_slices of recent frequency rows (a live window's rows repeat: its rate is one of
+# the few its clock gives)
+_SLICES: dict[tuple[bytes, int, int, float], tuple[Any, ...]] = {}
+
+
+def _band_slices(
+    f_bytes: bytes, rows: int, bands: Sequence[tuple[float, float]], fs: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Any]:
+    """For :func:`_band_power_one_row`: the reduceat indices of each band's bins in
+    ``rows`` flat PSD rows over the frequencies ``f_bytes`` (float64), whether a band holds
+    bins, whether it ends below Nyquist, and the bin width."""
+    key = (f_bytes, rows, id(bands), fs)
+    got = _SLICES.get(key)
+    if got is not None and got[0] is bands:
+        return got[1:]
+    f = np.frombuffer(f_bytes, dtype=float)
+    n = f.size
     df = np.abs(f[1] - f[0])
     lo, hi = _band_edges(tuple((float(a), float(b)) for a, b in bands))
     fe = f + EDGE_BIN_FRACTION * df
@@ -379,15 +406,14 @@ def _band_power_one_row(
         a = c = np.zeros(lo.size, dtype=np.int64)
     else:
         a, c = np.searchsorted(fe, lo), np.searchsorted(fe, hi)
-    rows = Pxx.size // n
-    flat = np.concatenate((Pxx.reshape(-1), [0.0]))  # the pad keeps c = n in range
     base = n * np.arange(rows)[:, None]
     idx = np.stack((base + a, base + c), axis=-1).reshape(-1)
     held = c > a
-    sums = np.where(held, np.add.reduceat(flat, idx)[::2].reshape(rows, lo.size), 0.0)
-    power = sums * df
-    ok = held & (hi <= 0.5 * fs + NYQUIST_BIN_FRACTION * df) & (power > _DB_FLOOR)
-    return np.where(ok, _to_db(power), np.nan).reshape(*lead, lo.size)
+    in_band = held & (hi <= 0.5 * fs + NYQUIST_BIN_FRACTION * df)
+    if len(_SLICES) >= 64:
+        _SLICES.clear()
+    _SLICES[key] = (bands, idx, held, in_band, df)
+    return idx, held, in_band, df
 
 
 @lru_cache(maxsize=16)

@@ -221,7 +221,8 @@ def _powers(segs: np.ndarray, w: np.ndarray, out: np.ndarray | None = None) -> n
     from scipy.fft import rfft
 
     # in place where it can be: each fresh temporary of a batch is page faults, not FLOPs
-    d = segs - segs.mean(axis=-1, keepdims=True)
+    # np.mean's value (its sum over the count) without its wrapper
+    d = segs - np.add.reduce(segs, axis=-1, keepdims=True) / segs.shape[-1]
     d *= w
     S = rfft(d, axis=-1)
     del d
@@ -265,6 +266,8 @@ class SegmentSpectra:
         # (t first, t last, nperseg, window) -> the segment's powers, and whether the array
         # is its own (not a view into a batch's array)
         self._store: dict[tuple[float, float, int, str], tuple[np.ndarray, bool]] = {}
+        # the keys of a window's segments but its last, and their sum (sum_ahead)
+        self._head: tuple[tuple[tuple[float, float, int, str], ...], np.ndarray] | None = None
 
     def __len__(self) -> int:
         return len(self._store)
@@ -296,6 +299,19 @@ class SegmentSpectra:
         (as ``.sum(axis=-2)`` of the stacked powers adds them, to the bit) without stacking
         them."""
         keys, missing = self._lookup(t, first, nperseg, window)
+        head = self._head
+        ahead = summed and head is not None and missing in ([], [len(keys) - 1])
+        if ahead and head is not None and head[0] == tuple(keys[:-1]):
+            # the segments but the last summed ahead, in their order: the same additions
+            if missing:
+                last = segment_powers(segment_views(x, first[-1:], nperseg), window, nperseg)
+                self._keep(keys, missing, [0], first, keep_from, last)
+                last = last[..., 0, :]
+            else:
+                last = self._store[keys[-1]][0]
+            total = head[1].copy()
+            total += last
+            return total
         if 2 * len(missing) > len(keys):
             # few to reuse (a batch of windows): all in one call, as a strided view (the
             # few kept ones recomputed, to the same bits) rather than gathered
@@ -330,9 +346,24 @@ class SegmentSpectra:
             if first[j] >= keep_from:
                 self._store[keys[j]] = (pw[..., i, :].copy(), True)
 
+    def sum_ahead(self, t: np.ndarray, first: np.ndarray, nperseg: int, window: str) -> None:
+        """Sum the stored segments starting at ``first`` (sample times ``t``), in their
+        order, for the window whose segments they are but its last: :meth:`powers` of that
+        window (``summed``) then adds only the last one (the same additions in the same
+        order, so the same bits)."""
+        keys, missing = self._lookup(t, first, nperseg, window)
+        if missing or not keys:
+            return
+        total = self._store[keys[0]][0].copy()
+        for k in keys[1:]:
+            total += self._store[k][0]
+        self._head = (tuple(keys), total)
+
     def forget_before(self, t0: float) -> None:
         """Drop the segments starting before ``t0`` [s]; the others keep copies of their
         spectra (not views holding a batch's arrays)."""
+        if self._head is not None and self._head[0][0][0] < t0:
+            self._head = None
         store = self._store
         for k in [k for k in store if k[0] < t0]:
             del store[k]

@@ -63,7 +63,6 @@ class WelchAhead:
             if last < ready:
                 return
         data = held.merged()
-        held.keep(data)
         t = data[0]
         i0 = int(np.searchsorted(t, start))
         avail = min(t.size - i0, n_win)
@@ -76,3 +75,4 @@ class WelchAhead:
         first = step * np.arange(want)
         hi = i0 + int(first[-1]) + nps
         self.spectra.powers(data[self.rows, i0:hi], t[i0:hi], first, nps, "hann")
+        self.spectra.sum_ahead(t[i0:hi], first, nps, "hann")

@@ -103,6 +103,16 @@ _ACC_BP_COLS = [band_column("acc", b) for b in ACC_BANDS_HZ]
 _IMU_BP_COLS = {a: [band_column(f"imu_{a}", b) for b in IMU_BANDS_HZ] for a in IMU_AXES}
 _STD_COLS = {a: ("acc_z_std" if a == "az" else f"{a}_std") for a in IMU_AXES}
 _ALL_BANDS = (*IMU_BANDS_HZ, *ACC_BANDS_HZ)
+_AZ, _GZ = IMU_AXES.index("az"), IMU_AXES.index("gz")
+# The columns _imu_features fills, in the order of its values
+_ROW_COLS = [
+    *(_STD_COLS[a] for a in IMU_AXES),
+    *(c for a in IMU_AXES for c in _IMU_BP_COLS[a]),
+    *_ACC_BP_COLS,
+    *_HARM_HZ_COLS,
+    *_HARM_DB_COLS,
+    "yaw_rate_abs_mean", "pitch_mean", "roll_mean", "acc_x_mean", "yaw_rate_mean",
+]  # fmt: skip
 # Which columns a statistics band above a stream's Nyquist frequency leaves NaN (the
 # per-motion columns follow: their motion term holds the mean |yaw rate|).
 _BAND_COLUMNS = {
@@ -132,13 +142,15 @@ def _stream_checks(
     window invalid, ``implausible(COLUMN=VALUE)``.
     """
     need = rate_hz * window_s * config.features.min_valid_fraction
-    # NaN samples before each index (none in a clean stream: no count to build, and no
-    # reduction across the rows)
-    nan_cum = None
-    if not np.isfinite(data).all():
-        bad_row = ~np.isfinite(data).all(axis=0)
-        nan_cum = np.concatenate(([0], np.cumsum(bad_row)))
-    absurd = implausible_samples(data, sample_limits(config, columns))
+    limits = _limits(config, columns)
+    # NaN samples before each index, and the implausible ones: none in a clean stream
+    # (every value finite and within its bound, one pass: NaN and inf fail the test)
+    nan_cum = absurd = None
+    if not (np.abs(data) <= limits).all():
+        if not np.isfinite(data).all():
+            bad_row = ~np.isfinite(data).all(axis=0)
+            nan_cum = np.concatenate(([0], np.cumsum(bad_row)))
+        absurd = implausible_samples(data, limits[:, 0])
     reasons: list[str] = []
     fs = np.full(starts.size, np.nan)
     for w in range(starts.size):
@@ -162,6 +174,21 @@ def _stream_checks(
             why = "" if absurd is None else implausible_reason(data, absurd, a, b, columns)
             reasons.append(why)
     return reasons, fs
+
+
+_LIMITS: dict[tuple[int, tuple[str, ...]], tuple[VehicleConfig, np.ndarray]] = {}
+
+
+def _limits(config: VehicleConfig, columns: tuple[str, ...]) -> np.ndarray:
+    """(columns, 1) :func:`~.sample_limits.sample_limits` of ``config``, kept per config
+    (the same every window)."""
+    key = (id(config), columns)
+    got = _LIMITS.get(key)
+    if got is None or got[0] is not config:
+        if len(_LIMITS) > 16:
+            _LIMITS.clear()
+        got = _LIMITS[key] = (config, sample_limits(config, columns)[:, None])
+    return got[1]
 
 
 def _put(out: dict[str, Any], names: list[str], sel: np.ndarray, values: np.ndarray) -> None:
@@ -210,7 +237,6 @@ def _imu_features(
         length = int(n[sel[0]])
         nps = int(min(round(seg * fs[sel[0]]), length))
         fsel = fs[sel]
-        means = {}
         X = segment_views(data, i0[sel], length)  # per axis: (window, sample)
         # every axis and window in one call, the segments that windows share once
         f1, P_all = welch_psd_windows(
@@ -222,13 +248,13 @@ def _imu_features(
             # would not stay in the cache)
             terms, kk = band_terms(X, fsel, band_hz)
             std_all = np.sqrt(band_variance(terms, kk, length))
-            gz_terms = terms[IMU_AXES.index("gz")]
+            gz_terms = terms[_GZ]
         else:
             std_all = np.empty((len(X), len(sel)))
             for k, x in enumerate(X):
                 terms, kk = band_terms(x, fsel, band_hz)
                 std_all[k] = np.sqrt(band_variance(terms, kk, length))
-                if IMU_AXES[k] == "gz":
+                if k == _GZ:
                     gz_terms = terms
         # mean |yaw rate| on the band-limited grid: the rectified noise above the band is out
         yaw_abs = np.full(len(sel), np.nan)
@@ -239,31 +265,32 @@ def _imu_features(
         # every axis's bands, and az's acc bands, in one call (axis, window, band): each
         # band's sum is its own slice, so the extra bands change nothing
         bp_all = band_power_db(f, P_all, bands=_ALL_BANDS, fs=fsel)
-        for k, axis in enumerate(IMU_AXES):
-            means[axis] = np.add.reduce(X[k], axis=-1) / length  # X[k].mean(axis=-1)
-            out[_STD_COLS[axis]][sel] = std_all[k]
-            if axis == "gz":
-                out["yaw_rate_abs_mean"][sel] = yaw_abs
-            Pxx = P_all[k]
-            _put(out, _IMU_BP_COLS[axis], sel, bp_all[k][:, : len(IMU_BANDS_HZ)])
-            if axis != "az":
-                continue
-            _put(out, _ACC_BP_COLS, sel, bp_all[k][:, len(IMU_BANDS_HZ) :])
-            hz, db = harmonics_from_psd(
-                f,
-                Pxx,
-                fs=fsel,
-                band=config.features.fundamental_band_hz,
-                orders=HARMONIC_ORDERS,
-                base_hz=base_hz[sel],
-            )
-            _put(out, _HARM_HZ_COLS, sel, hz)
-            _put(out, _HARM_DB_COLS, sel, db)
-        # Attitude of the window from its mean specific force (the strongest low pass).
-        out["pitch_mean"][sel], out["roll_mean"][sel] = tilt_from_gravity(
-            means["ax"], means["ay"], means["az"]
+        hz, db = harmonics_from_psd(
+            f,
+            P_all[_AZ],
+            fs=fsel,
+            band=config.features.fundamental_band_hz,
+            orders=HARMONIC_ORDERS,
+            base_hz=base_hz[sel],
         )
-        out["acc_x_mean"][sel], out["yaw_rate_mean"][sel] = means["ax"], means["gz"]
+        # per axis X[k].mean(axis=-1), all in one reduction (each row's sum alone)
+        means = np.add.reduce(X, axis=-1) / length
+        # Attitude of the window from its mean specific force (the strongest low pass).
+        pitch, roll = tilt_from_gravity(means[0], means[1], means[2])
+        nb = len(IMU_BANDS_HZ)
+        # (window, column) values of _ROW_COLS, put in one pass
+        values = np.concatenate(
+            (
+                std_all.T,
+                bp_all[:, :, :nb].transpose(1, 0, 2).reshape(len(sel), -1),
+                bp_all[_AZ][:, nb:],
+                hz,
+                db,
+                np.stack((yaw_abs, pitch, roll, means[0], means[_GZ]), axis=1),
+            ),
+            axis=1,
+        )
+        _put(out, _ROW_COLS, sel, values)
 
 
 def compute_windows(

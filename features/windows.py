@@ -55,6 +55,11 @@ _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
 # The rows of each stream's blocks that get Welch spectra (the IMU axes, the motor currents)
 _WELCH_ROWS = {"imu": slice(1, len(IMU_COLUMNS)), "motors": slice(1, 3)}
+# Up to this many windows to close, each is tested for samples directly (no search for runs)
+_FEW_WINDOWS = 4
+# Columns kept free after each stream's held samples between pushes (a closing push's own
+# samples fit: up to ~2.5 s of a 400 Hz IMU)
+_ROOM_SAMPLES = 1024
 log = logging.getLogger(__name__)
 
 __all__ = [
@@ -162,6 +167,7 @@ class StreamingExtractor:
         slew = dict(clock_slew or {})
         self._spacing = {k: SpacingBound(slew.get(k, 0.0)) for k in _STREAMS}
         self._closed_end = -math.inf  # end of the last window computed
+        self._forget_at = math.nan  # Welch segments before this time [s] are to be dropped
         # Welch segment spectra kept between windows (shared, or computed ahead)
         self._spectra = {k: SegmentSpectra() for k in _WELCH_ROWS}
         self._welch_ahead = {k: WelchAhead(r, self._spectra[k]) for k, r in _WELCH_ROWS.items()}
@@ -307,7 +313,10 @@ class StreamingExtractor:
 
     def _append(self, stream: str, arrays: tuple[Any, ...], clock: Any = None) -> None:
         names = (*_STREAMS[stream], *(() if clock is None else ("clock",)))
-        cols = [np.asarray(a, dtype=float).ravel() for a in (*arrays, clock) if a is not None]
+        cols = [np.asarray(a, dtype=float) for a in (*arrays, clock) if a is not None]
+        # 1-D columns as they are (a column of a row-major block is a strided view: its
+        # ravel would copy it before the stack copies it again)
+        cols = [c if c.ndim == 1 else c.ravel() for c in cols]
         if len({c.size for c in cols}) != 1:
             sizes = ", ".join(f"{n}={c.size}" for n, c in zip(names, cols, strict=True))
             raise FeatureError(f"{stream} block has columns of different lengths: {sizes}")
@@ -406,25 +415,36 @@ class StreamingExtractor:
             return None
         stacked = {s: self._held[s].merged() for s in _STREAMS}
         data = {s: dict(zip(_STREAMS[s], stacked[s], strict=True)) for s in _STREAMS}
-        k = windows_with_samples(
-            [data[s]["t"] for s in _STREAMS], self._origin, self._k, k_hi, self.window_s, self.hop_s
-        )
+        if k_hi - self._k < _FEW_WINDOWS:  # the live loop: the exact test below decides
+            k = np.arange(self._k, k_hi + 1)
+        else:
+            k = windows_with_samples(
+                [data[s]["t"] for s in _STREAMS],
+                self._origin, self._k, k_hi, self.window_s, self.hop_s,
+            )  # fmt: skip
         starts = self._origin + k * self.hop_s
         # Skip windows that hold no sample of either stream (long silences).
-        has = np.zeros(starts.size, dtype=bool)
-        for s in _STREAMS:
-            t = data[s]["t"]
-            has |= np.searchsorted(t, starts + self.window_s) > np.searchsorted(t, starts)
+        ends = starts + self.window_s
+        if starts.size == 1:  # one window (the live loop): scalar searches
+            a, b = float(starts[0]), float(ends[0])
+            one = any(data[s]["t"].searchsorted(b) > data[s]["t"].searchsorted(a) for s in _STREAMS)
+            has = np.array([one])
+        else:
+            has = np.zeros(starts.size, dtype=bool)
+            for s in _STREAMS:
+                t = data[s]["t"]
+                has |= np.searchsorted(t, ends) > np.searchsorted(t, starts)
         self._k = k_hi + 1
         self._closed_end = max(self._closed_end, self._origin + k_hi * self.hop_s + self.window_s)
         next_start = self._origin + self._k * self.hop_s
         for s in _STREAMS:  # the samples from the next window on (t increases): views
             i = int(np.searchsorted(data[s]["t"], next_start, side="left"))
-            self._held[s].keep(stacked[s][:, i:])
+            self._held[s].keep_from(i)
         if not has.any():
             self._forget(next_start)
             return None
         starts = starts[has]
+        self._forget(self._forget_at)  # what the last close left (unless a look-ahead ran)
         cols = compute_windows(
             data["imu"],
             data["motors"],
@@ -439,22 +459,30 @@ class StreamingExtractor:
             spectra=self._spectra,
             track_memo=self._track.memo,
         )
-        self._forget(next_start)
+        # the segments before the next window are dropped off the close: at the next
+        # look-ahead, or before the next window computed
+        self._forget_at = next_start
         return cols
 
     def _forget(self, start: float) -> None:
+        if math.isnan(start):
+            return
         for spectra in self._spectra.values():
             spectra.forget_before(start)
+        self._forget_at = math.nan
 
     def _ahead(self) -> None:
         """Off the next window's close (the live loop): its equivalent-track filter
         (:class:`~.motor_window.TrackAhead`), and in one call its Welch segments but the last
         once the samples complete them (:class:`~.welch_ahead.WelchAhead`): the window reads
         the values it would compute."""
+        self._forget(self._forget_at)
+        for held in self._held.values():  # the next close copies only its own samples
+            held.make_room(_ROOM_SAMPLES)
         start = self._origin + self._k * self.hop_s
         if self._track.due(start, min(self._last.values()), self.window_s):
             for held in self._held.values():
-                held.keep(held.merged())
+                held.merged()
             rates = [float(r.at(np.array([start + self.window_s]))[0]) for r in self.rates.values()]
             imu, mot = (self._held[s].blocks[0] for s in _STREAMS)
             self._track.run(imu, mot, start, self.window_s, rates, self.config, self.settings)
