@@ -207,8 +207,12 @@ def test_split_by_data_duration(tmp_path: Path, vehicle):
         on_event=lambda _t: None,
     )
     rec.start()
-    deadline = time.monotonic() + 10
-    while rec.status()["imu_samples"] < 1400 and time.monotonic() < deadline:
+    # both streams delivered in full (a busy machine may run the CAN script behind)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        got = rec.status()
+        if got["imu_samples"] >= 1400 and got["motor_samples"] >= 350:
+            break
         time.sleep(0.05)
     summary = rec.stop()
     files = [tmp_path / f"run_{i:04d}.mcap" for i in range(4)]
