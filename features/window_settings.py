@@ -2,7 +2,8 @@
 
 :class:`WindowSettings` holds the algorithm settings of :func:`~.window_features.compute_windows`
 (not vehicle constants); :class:`Spans` the sample spans and stream state that its IMU
-stage (window_features.py) and motor stages (motor_window.py) read; :func:`group_rows`
+stage (window_features.py) and motor stages (motor_window.py) read; :class:`StreamPart` a
+stream's part of a window computed ahead; :func:`group_rows`
 groups windows of equal shape for one vectorised call.
 """
 
@@ -12,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Spans", "WindowSettings", "group_rows"]
+__all__ = ["Spans", "StreamPart", "WindowSettings", "group_rows"]
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,22 @@ class Spans:
     fs_mot: np.ndarray = field(default_factory=lambda: np.zeros(0))
     imu_ok: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     mot_ok: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+
+
+@dataclass
+class StreamPart:
+    """One stream's part of the next window, computed once that stream is complete and
+    the other not yet (:func:`~.window_features.stream_part`): the close uses it where its
+    ``key`` (stream, window start, measured rate, the buffer's first time, the samples'
+    count and first and last times) is the window's own."""
+
+    key: tuple[str, float, float, float, int, float, float]
+    reason: str  # the stream's invalid reason ("" valid)
+    fs: float  # the window's own rate [Hz]
+    columns: dict[str, float] = field(default_factory=dict)  # feature values
+    notes: list[str] = field(default_factory=list)  # their nan_reasons notes
+    # the IMU's frequencies and az spectrum (its harmonics need the motors)
+    spectrum: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def group_rows(rows: np.ndarray, keys: np.ndarray) -> list[np.ndarray]:

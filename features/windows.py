@@ -47,9 +47,10 @@ from tracksense.features.window_features import (
     MOTOR_COLUMNS,
     compute_windows,
     statistics_band_warning,
+    stream_part,
 )
 from tracksense.features.window_grid import windows_with_samples
-from tracksense.features.window_settings import WindowSettings
+from tracksense.features.window_settings import StreamPart, WindowSettings
 
 _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
@@ -57,9 +58,13 @@ _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
 _WELCH_ROWS = {"imu": slice(1, len(IMU_COLUMNS)), "motors": slice(1, 3)}
 # Up to this many windows to close, each is tested for samples directly (no search for runs)
 _FEW_WINDOWS = 4
-# Columns kept free after each stream's held samples between pushes (a closing push's own
-# samples fit: up to ~2.5 s of a 400 Hz IMU)
+# Columns made free after each stream's held samples once a window, beyond a hop's worth
+# (the pushes up to the close fit: its own samples are all it copies)
 _ROOM_SAMPLES = 1024
+# A stream's part of a window is looked for once its last sample is this close to the end
+# [s] (a stream completes a window within one of its intervals of the end; a slower one's
+# part is computed at the close)
+_NEAR_S = 0.25
 log = logging.getLogger(__name__)
 
 __all__ = [
@@ -168,10 +173,13 @@ class StreamingExtractor:
         self._spacing = {k: SpacingBound(slew.get(k, 0.0)) for k in _STREAMS}
         self._closed_end = -math.inf  # end of the last window computed
         self._forget_at = math.nan  # Welch segments before this time [s] are to be dropped
+        self._room_for = math.nan  # the window start room was last made for
         # Welch segment spectra kept between windows (shared, or computed ahead)
         self._spectra = {k: SegmentSpectra() for k in _WELCH_ROWS}
         self._welch_ahead = {k: WelchAhead(r, self._spectra[k]) for k, r in _WELCH_ROWS.items()}
         self._track = TrackAhead()  # the equivalent-track filter run ahead
+        # per stream: (window start, its part computed ahead or None) once it is complete
+        self._parts: dict[str, tuple[float, StreamPart | None]] = {}
         self.look_ahead = look_ahead
         self._origin = math.nan
         self._k = 0
@@ -458,7 +466,9 @@ class StreamingExtractor:
             rates_hz=self._window_rates(starts + self.window_s),
             spectra=self._spectra,
             track_memo=self._track.memo,
+            ahead={k: p for k, (st, p) in self._parts.items() if p is not None and st == starts[0]},
         )
+        self._parts.clear()
         # the segments before the next window are dropped off the close: at the next
         # look-ahead, or before the next window computed
         self._forget_at = next_start
@@ -477,9 +487,12 @@ class StreamingExtractor:
         once the samples complete them (:class:`~.welch_ahead.WelchAhead`): the window reads
         the values it would compute."""
         self._forget(self._forget_at)
-        for held in self._held.values():  # the next close copies only its own samples
-            held.make_room(_ROOM_SAMPLES)
         start = self._origin + self._k * self.hop_s
+        if self._room_for != start:  # once a window: the next close copies only its samples
+            self._room_for = start
+            for s, held in self._held.items():
+                hop = self.rates[s].hz * self.hop_s  # samples; NaN before two samples
+                held.make_room((round(hop) if math.isfinite(hop) else 0) + _ROOM_SAMPLES)
         if self._track.due(start, min(self._last.values()), self.window_s):
             for held in self._held.values():
                 held.merged()
@@ -489,6 +502,16 @@ class StreamingExtractor:
         segment_s = self.config.features.welch_segment_s
         for s, ahead in self._welch_ahead.items():
             ahead.run(start, self._last[s], self.rates[s], self._held[s], segment_s, self.window_s)
+        end = self._origin + self._k * self.hop_s + self.window_s  # as _drain places it
+        for s in _STREAMS:  # a stream complete for the window (the other not yet): its part
+            near = self._last[s] >= end - _NEAR_S  # (a cheap test first)
+            if near and self._parts.get(s, (None,))[0] != start and end <= self.reach_s(s):
+                rate = float(self.rates[s].at(np.array([end]))[0])
+                part = stream_part(
+                    s, self._held[s].merged(), start, rate_hz=rate, config=self.config,
+                    window_s=self.window_s, settings=self.settings, spectra=self._spectra[s],
+                )  # fmt: skip
+                self._parts[s] = (start, part)
 
 
 def _columns_of(stream: str) -> tuple[str, ...]:

@@ -1,7 +1,8 @@
 """What keeps a live loop's closing push cheap changes no value: held samples copied into
 the room after them (earlier views intact), Welch segments summed ahead, the median by a
 sort, and a live-like feed (small pushes, early close on both streams, the IMU's clock
-slew) giving the rows of the whole recording pushed at once, to the bit."""
+slew, each stream's part of a window computed once it is in and the other not yet)
+giving the rows of the whole recording pushed at once, to the bit."""
 
 from __future__ import annotations
 
@@ -82,8 +83,14 @@ def test_live_like_feed_with_early_close_equals_the_whole_recording_to_the_bit()
     edges = np.arange(0.0, 40.1, 0.02)  # 20 ms pushes, in time order
     ii, mi = np.searchsorted(ti, edges), np.searchsorted(tm, edges)
     for k in range(edges.size - 1):
-        got += live.push_imu(*(imu[c][ii[k] : ii[k + 1]] for c in IMU_COLUMNS))
-        got += live.push_motors(*(motors[c][mi[k] : mi[k + 1]] for c in MOTOR_COLUMNS))
+        blocks = [
+            (live.push_imu, [imu[c][ii[k] : ii[k + 1]] for c in IMU_COLUMNS]),
+            (live.push_motors, [motors[c][mi[k] : mi[k + 1]] for c in MOTOR_COLUMNS]),
+        ]
+        if (k // 250) % 2:  # each stream the one a window waits for, every other hop
+            blocks.reverse()
+        for push, cols in blocks:
+            got += push(*cols)
     got += live.flush()
     assert len(got) == len(rows) >= 6 and sum(r["valid"] for r in rows) >= 6
     assert any(r["maneuver"] == "turning" for r in rows)
