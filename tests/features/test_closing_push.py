@@ -98,3 +98,45 @@ def test_live_like_feed_with_early_close_equals_the_whole_recording_to_the_bit()
         assert a.keys() == b.keys()
         for k, v in a.items():
             assert v == b[k] or (isinstance(v, float) and np.isnan(v) and np.isnan(b[k])), k
+
+
+def test_a_part_computed_ahead_is_not_used_once_its_samples_changed() -> None:
+    """The IMU completes a window early (its next sample cannot come before the end: its
+    part is computed), then a sample breaking that bound still comes inside the window
+    before the motors close it: the close recomputes the IMU part, and the row is the
+    whole recording's."""
+    from tracksense.config import load_vehicle_config
+    from tracksense.features.window_features import IMU_COLUMNS, MOTOR_COLUMNS
+    from tracksense.features.windows import StreamingExtractor
+
+    config = load_vehicle_config()
+    rng = np.random.default_rng(7)
+    ti = np.sort(np.append(np.arange(4800) * 0.0025, 9.999))  # 0 to 12 s, and a rogue one
+    imu = {"t": ti, **{c: rng.normal(0.0, 0.3, ti.size) for c in IMU_COLUMNS[1:]}}
+    imu["az"] += 9.81
+    tm = np.arange(1, 1201) * 0.01 + 0.0004
+    motors = {"t": tm, **{c: 0.7 + rng.normal(0.0, 0.01, tm.size) for c in MOTOR_COLUMNS[1:]}}
+    rogue = int(np.searchsorted(ti, 9.999))
+
+    def cut(d: dict, cols: tuple, a: int, b: int) -> list:
+        return [d[c][a:b] for c in cols]
+
+    def quiet() -> StreamingExtractor:
+        return StreamingExtractor(
+            config, 10.0, 5.0, on_warning=lambda _l: None, close_early=("imu",)
+        )
+
+    whole = quiet()
+    rows = whole.push_imu(*cut(imu, IMU_COLUMNS, 0, ti.size))
+    rows += whole.push_motors(*cut(motors, MOTOR_COLUMNS, 0, tm.size)) + whole.flush()
+    live = quiet()
+    got = live.push_motors(*cut(motors, MOTOR_COLUMNS, 0, 999))  # to 9.9904 s
+    got += live.push_imu(*cut(imu, IMU_COLUMNS, 0, rogue))  # to 9.9975 s: the IMU is in
+    part = live._parts["imu"][1]
+    assert part is not None and part.key[4] == rogue  # its part of the first window
+    got += live.push_imu(*cut(imu, IMU_COLUMNS, rogue, ti.size))  # 9.999 s, then on
+    got += live.push_motors(*cut(motors, MOTOR_COLUMNS, 999, tm.size)) + live.flush()
+    assert len(got) == len(rows) >= 1 and rows[0]["valid"] and rows[0]["n_imu"] == rogue + 1
+    for a, b in zip(rows, got, strict=True):
+        for k, v in a.items():
+            assert v == b[k] or (isinstance(v, float) and np.isnan(v) and np.isnan(b[k])), k
