@@ -103,9 +103,10 @@ class StreamingExtractor:
         times may shorten it (the IMU's alignment, :mod:`.early_close`); default none.
     look_ahead : bool
         Run the next window's equivalent-track filter and Welch segments once its samples
-        are in, after a push that closes nothing (default): what makes a live loop's closing
-        push cheap. Off for pushes of many windows each (``extract``), where that work is
-        never used; the rows are the same.
+        are in, and the features of the stream that completes it first, after a push that
+        closes nothing (default): what makes a live loop's closing push cheap. Off for
+        pushes of many windows each (``extract``), where that work is never used; the rows
+        are the same.
 
     Notes
     -----
@@ -483,9 +484,11 @@ class StreamingExtractor:
 
     def _ahead(self) -> None:
         """Off the next window's close (the live loop): its equivalent-track filter
-        (:class:`~.motor_window.TrackAhead`), and in one call its Welch segments but the last
-        once the samples complete them (:class:`~.welch_ahead.WelchAhead`): the window reads
-        the values it would compute."""
+        (:class:`~.motor_window.TrackAhead`), in one call its Welch segments but the last
+        once the samples complete them (:class:`~.welch_ahead.WelchAhead`), and the part
+        of a stream once it is complete and the other not yet
+        (:func:`~.window_features.stream_part`): the window reads the values it would
+        compute. Room for the samples up to the close, once a window."""
         self._forget(self._forget_at)
         start = self._origin + self._k * self.hop_s
         if self._room_for != start:  # once a window: the next close copies only its samples
