@@ -50,7 +50,7 @@ from tracksense.features.window_features import (
     stream_part,
 )
 from tracksense.features.window_grid import windows_with_samples
-from tracksense.features.window_settings import StreamPart, WindowSettings
+from tracksense.features.window_settings import StreamParts, WindowSettings
 
 _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
@@ -58,12 +58,10 @@ _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
 _WELCH_ROWS = {"imu": slice(1, len(IMU_COLUMNS)), "motors": slice(1, 3)}
 # Up to this many windows to close, each is tested for samples directly (no search for runs)
 _FEW_WINDOWS = 4
-# Columns made free after each stream's held samples once a window, beyond a hop's worth
-# (the pushes up to the close fit: its own samples are all it copies)
+# Columns made free after each stream's held samples, once a window, beyond a hop's worth
 _ROOM_SAMPLES = 1024
-# A stream's part of a window is looked for once its last sample is this close to the end
-# [s] (a stream completes a window within one of its intervals of the end; a slower one's
-# part is computed at the close)
+# A stream's part of a window is looked for from this close to its end [s] (it completes the
+# window within an interval of the end; a slower stream's is computed at the close)
 _NEAR_S = 0.25
 log = logging.getLogger(__name__)
 
@@ -107,6 +105,10 @@ class StreamingExtractor:
         closes nothing (default): what makes a live loop's closing push cheap. Off for
         pushes of many windows each (``extract``), where that work is never used; the rows
         are the same.
+    stream_parts : bool
+        With ``look_ahead``, the features of the stream that completes a window first are
+        computed in the push that completes it (default), the close computes the rest; off:
+        all at the close (the same rows). Settable as :attr:`stream_parts`.
 
     Notes
     -----
@@ -141,6 +143,7 @@ class StreamingExtractor:
         close_early: Iterable[str] = (),
         clock_slew: Mapping[str, float] | None = None,
         look_ahead: bool = True,
+        stream_parts: bool = True,
     ) -> None:
         self.config = config
         self.window_s = float(window_s if window_s is not None else config.features.window_s)
@@ -179,9 +182,9 @@ class StreamingExtractor:
         self._spectra = {k: SegmentSpectra() for k in _WELCH_ROWS}
         self._welch_ahead = {k: WelchAhead(r, self._spectra[k]) for k, r in _WELCH_ROWS.items()}
         self._track = TrackAhead()  # the equivalent-track filter run ahead
-        # per stream: (window start, its part computed ahead or None) once it is complete
-        self._parts: dict[str, tuple[float, StreamPart | None]] = {}
+        self._parts = StreamParts()  # each stream's part of the next window, once complete
         self.look_ahead = look_ahead
+        self.stream_parts = stream_parts
         self._origin = math.nan
         self._k = 0
         k_ctx = config.features.context_windows
@@ -434,15 +437,10 @@ class StreamingExtractor:
         starts = self._origin + k * self.hop_s
         # Skip windows that hold no sample of either stream (long silences).
         ends = starts + self.window_s
-        if starts.size == 1:  # one window (the live loop): scalar searches
-            a, b = float(starts[0]), float(ends[0])
-            one = any(data[s]["t"].searchsorted(b) > data[s]["t"].searchsorted(a) for s in _STREAMS)
-            has = np.array([one])
-        else:
-            has = np.zeros(starts.size, dtype=bool)
-            for s in _STREAMS:
-                t = data[s]["t"]
-                has |= np.searchsorted(t, ends) > np.searchsorted(t, starts)
+        a, b = (float(starts[0]), float(ends[0])) if starts.size == 1 else (starts, ends)
+        has = np.zeros(starts.size, dtype=bool)  # (one window, the live loop: scalar searches)
+        for s in _STREAMS:
+            has |= data[s]["t"].searchsorted(b) > data[s]["t"].searchsorted(a)
         self._k = k_hi + 1
         self._closed_end = max(self._closed_end, self._origin + k_hi * self.hop_s + self.window_s)
         next_start = self._origin + self._k * self.hop_s
@@ -467,12 +465,10 @@ class StreamingExtractor:
             rates_hz=self._window_rates(starts + self.window_s),
             spectra=self._spectra,
             track_memo=self._track.memo,
-            ahead={k: p for k, (st, p) in self._parts.items() if p is not None and st == starts[0]},
+            ahead=self._parts.of(float(starts[0])),
         )
         self._parts.clear()
-        # the segments before the next window are dropped off the close: at the next
-        # look-ahead, or before the next window computed
-        self._forget_at = next_start
+        self._forget_at = next_start  # dropped off the close (the next look-ahead or close)
         return cols
 
     def _forget(self, start: float) -> None:
@@ -505,16 +501,18 @@ class StreamingExtractor:
         segment_s = self.config.features.welch_segment_s
         for s, ahead in self._welch_ahead.items():
             ahead.run(start, self._last[s], self.rates[s], self._held[s], segment_s, self.window_s)
+        if not self.stream_parts:
+            return
         end = self._origin + self._k * self.hop_s + self.window_s  # as _drain places it
         for s in _STREAMS:  # a stream complete for the window (the other not yet): its part
             near = self._last[s] >= end - _NEAR_S  # (a cheap test first)
-            if near and self._parts.get(s, (None,))[0] != start and end <= self.reach_s(s):
+            if near and self._parts.missing(s, start) and end <= self.reach_s(s):
                 rate = float(self.rates[s].at(np.array([end]))[0])
                 part = stream_part(
                     s, self._held[s].merged(), start, rate_hz=rate, config=self.config,
                     window_s=self.window_s, settings=self.settings, spectra=self._spectra[s],
                 )  # fmt: skip
-                self._parts[s] = (start, part)
+                self._parts.put(s, start, part)
 
 
 def _columns_of(stream: str) -> tuple[str, ...]:

@@ -7,6 +7,7 @@ giving the rows of the whole recording pushed at once, to the bit."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 
 def test_held_blocks_fill_their_room_without_touching_what_was_handed_out() -> None:
@@ -53,7 +54,8 @@ def test_median_of_a_clock_s_few_distinct_intervals_equals_numpy_s() -> None:
         assert median(dt) == np.median(dt)
 
 
-def test_live_like_feed_with_early_close_equals_the_whole_recording_to_the_bit() -> None:
+@pytest.mark.parametrize("parts", [True, False])
+def test_live_like_feed_with_early_close_equals_the_whole_recording_to_the_bit(parts: bool) -> None:
     from tracksense.config import load_vehicle_config
     from tracksense.features.window_features import IMU_COLUMNS, MOTOR_COLUMNS
     from tracksense.features.windows import StreamingExtractor
@@ -72,7 +74,7 @@ def test_live_like_feed_with_early_close_equals_the_whole_recording_to_the_bit()
     def quiet() -> StreamingExtractor:
         return StreamingExtractor(
             config, 10.0, 5.0, on_warning=lambda _l: None, close_early=("imu", "motors"),
-            clock_slew={"imu": 0.25},
+            clock_slew={"imu": 0.25}, stream_parts=parts,
         )  # fmt: skip
 
     whole = quiet()
@@ -132,8 +134,8 @@ def test_a_part_computed_ahead_is_not_used_once_its_samples_changed() -> None:
     live = quiet()
     got = live.push_motors(*cut(motors, MOTOR_COLUMNS, 0, 999))  # to 9.9904 s
     got += live.push_imu(*cut(imu, IMU_COLUMNS, 0, rogue))  # to 9.9975 s: the IMU is in
-    part = live._parts["imu"][1]
-    assert part is not None and part.key[4] == rogue  # its part of the first window
+    part = live._parts.of(0.0)["imu"]
+    assert part.key[4] == rogue  # its part of the first window
     got += live.push_imu(*cut(imu, IMU_COLUMNS, rogue, ti.size))  # 9.999 s, then on
     got += live.push_motors(*cut(motors, MOTOR_COLUMNS, 999, tm.size)) + live.flush()
     assert len(got) == len(rows) >= 1 and rows[0]["valid"] and rows[0]["n_imu"] == rogue + 1
