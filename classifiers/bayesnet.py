@@ -268,12 +268,14 @@ class BayesNetClassifier(
             filled[n] = filled[n].fillna(len(e) - 1).astype(int)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FutureWarning)
-            if self.structure == "tan":
-                from pgmpy.estimators import TreeSearch
+            if self.structure == "tan":  # pgmpy's TreeSearch tree, its weights at once
+                from tracksense.classifiers.tan import tan_edges
 
-                dag = TreeSearch(filled, root_node=self.node_names_[0], n_jobs=1).estimate(
-                    estimator_type="tan", class_node=CLASS_NODE, show_progress=False
-                )
+                names = list(self.node_names_)
+                return tan_edges(
+                    filled[names].to_numpy(), filled[CLASS_NODE].to_numpy(), names,
+                    root=names[0], class_node=CLASS_NODE,
+                )  # fmt: skip
             else:
                 from pgmpy.causal_discovery import ExpertKnowledge, HillClimbSearch
 
