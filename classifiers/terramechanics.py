@@ -385,10 +385,9 @@ def _steady(
     # rate is the body's.
     v_g = np.asarray(V, dtype=float)
     v_lo, v_hi = (1.0 - MAX_SLIP) * v_g, v_g / (1.0 - MAX_SLIP)
-    for k in range(_GROUND_STEPS):
+    sg_o, sg_i = _smooth_sign(v_g + w * B / 2.0, stop), _smooth_sign(v_g - w * B / 2.0, stop)
+    for _ in range(_GROUND_STEPS):
         u_o, u_i = v_g + w * B / 2.0, v_g - w * B / 2.0  # ground speed of each track [m/s]
-        if k == 0:  # resistance opposes the motion the encoders show (see below)
-            sg_o, sg_i = _smooth_sign(u_o, stop), _smooth_sign(u_i, stop)
         F_o = W_s * rho * sg_o + push + M_r / B
         F_i = W_s * rho * sg_i + push - M_r / B
         # sprocket speeds s = u + sign(F) i |u| / (1 - i) from the slip the thrust law needs
@@ -552,7 +551,8 @@ def forward(
     first = channels(*speeds[0], slice(None))
     nodes = [first]
     for v_s, v_t in speeds[1:]:  # only the windows whose split is unknown differ
-        r = np.flatnonzero((v_s != speeds[0][0]) | (v_t != speeds[0][1]))
+        differs = (v_s != speeds[0][0]) | (v_t != speeds[0][1])
+        r = np.flatnonzero(differs & np.isfinite(v_s) & np.isfinite(v_t))  # NaN: NaN anyway
         node = first.copy()
         if len(r):
             node[:, r] = channels(v_s, v_t, r)
