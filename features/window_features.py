@@ -42,7 +42,7 @@ simulated run against its copy decimated (anti-aliased) to half the IMU and moto
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -504,14 +504,17 @@ def _current_shape(
             notes[w].append("current_std,current_shape:band_above_nyquist")
 
 
+def _no_pause() -> None:
+    return None
+
+
 _NO_PART = StreamPart(("", 0.0, 0.0, 0.0, 0, 0.0, 0.0), "", 0.0)
 
 
 def _part_key(
     stream: str, t: np.ndarray, i0: np.ndarray, i1: np.ndarray, starts: np.ndarray, rate: Any
 ) -> tuple[str, float, float, float, int, float, float]:
-    """A stream's samples of one window as :class:`~.window_settings.StreamPart` names
-    them: (stream, start, rate, buffer's first time, count, first and last times)."""
+    """(stream, start, rate, buffer's first time, count, first and last sample times)."""
     a, b = int(i0[0]), int(i1[0])
     ends = (float(t[a]), float(t[b - 1])) if b > a else (math.nan, math.nan)
     return (stream, float(starts[0]), float(rate[0]), float(t[0]), b - a, *ends)
@@ -527,12 +530,13 @@ def stream_part(
     window_s: float,
     settings: WindowSettings,
     spectra: SegmentSpectra | None = None,
+    pause: Callable[[], None] = _no_pause,
 ) -> StreamPart | None:
     """``stream``'s part of the window starting at ``start`` [s] from its buffer ``block``
     (t, then :data:`IMU_COLUMNS` / :data:`MOTOR_COLUMNS`): its validity, and for a valid
     window the IMU features but the harmonics (they need the track speed), or the motors'
     track-pitch frequency, current shape and PSD (the close decides whether the window
-    moved enough for them). None for fewer than two samples (cheap at the close)."""
+    moved enough for them); ``pause`` called between stages. None under two samples."""
     t, data = block[0], block[1:]
     imu = stream == "imu"
     starts = np.array([float(start)])
@@ -548,6 +552,7 @@ def stream_part(
     part = StreamPart(_part_key(stream, t, i0, i1, starts, rate), why[0], float(fs[0]))
     if why[0]:
         return part
+    pause()
     n, one = i1 - i0, np.zeros(1, dtype=np.int64)
     spectral = int(n[0]) >= settings.min_spectral_samples
     if imu and spectral:
@@ -568,6 +573,7 @@ def stream_part(
         _current_shape(s, out, notes, config=config, settings=settings)
         part.notes = notes[0]
         part.columns.update({k: out[k][0] for k in CURRENT_SHAPE})
+        pause()
         if spectral:
             current_psd(data[:2], i0, n, fs, one, out, config=config, t=t, spectra=spectra)
             part.columns["current_psd_db"] = out["current_psd_db"][0]

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
@@ -56,12 +57,10 @@ _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
 # The rows of each stream's blocks that get Welch spectra (the IMU axes, the motor currents)
 _WELCH_ROWS = {"imu": slice(1, len(IMU_COLUMNS)), "motors": slice(1, 3)}
-# Up to this many windows to close, each is tested for samples directly (no search for runs)
-_FEW_WINDOWS = 4
-# Columns made free after each stream's held samples, once a window, beyond a hop's worth
-_ROOM_SAMPLES = 1024
-# A stream's part of a window is looked for from this close to its end [s] (it completes the
-# window within an interval of the end; a slower stream's is computed at the close)
+_FEW_WINDOWS = 4  # up to this many windows to close, each is tested for samples directly
+_ROOM_SAMPLES = 1024  # columns made free after the held samples (once a window), beyond a hop
+# A stream's part of a window is looked for from this close to the end [s] (a stream is
+# complete within an interval of it; a slower one's part is computed at the close)
 _NEAR_S = 0.25
 log = logging.getLogger(__name__)
 
@@ -326,9 +325,7 @@ class StreamingExtractor:
     def _append(self, stream: str, arrays: tuple[Any, ...], clock: Any = None) -> None:
         names = (*_STREAMS[stream], *(() if clock is None else ("clock",)))
         cols = [np.asarray(a, dtype=float) for a in (*arrays, clock) if a is not None]
-        # 1-D columns as they are (a column of a row-major block is a strided view: its
-        # ravel would copy it before the stack copies it again)
-        cols = [c if c.ndim == 1 else c.ravel() for c in cols]
+        cols = [c if c.ndim == 1 else c.ravel() for c in cols]  # a strided column: one copy
         if len({c.size for c in cols}) != 1:
             sizes = ", ".join(f"{n}={c.size}" for n, c in zip(names, cols, strict=True))
             raise FeatureError(f"{stream} block has columns of different lengths: {sizes}")
@@ -508,11 +505,18 @@ class StreamingExtractor:
             near = self._last[s] >= end - _NEAR_S  # (a cheap test first)
             if near and self._parts.missing(s, start) and end <= self.reach_s(s):
                 rate = float(self.rates[s].at(np.array([end]))[0])
+                _let_threads_in()
                 part = stream_part(
                     s, self._held[s].merged(), start, rate_hz=rate, config=self.config,
                     window_s=self.window_s, settings=self.settings, spectra=self._spectra[s],
+                    pause=_let_threads_in,
                 )  # fmt: skip
                 self._parts.put(s, start, part)
+
+
+def _let_threads_in() -> None:
+    """Hand the GIL to waiting threads (a live loop's readers, with the closing data)."""
+    time.sleep(0)
 
 
 def _columns_of(stream: str) -> tuple[str, ...]:
