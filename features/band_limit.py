@@ -31,7 +31,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from tracksense.config import BAND_EDGE_TOL, VehicleConfig
+from tracksense.config import BAND_EDGE_TOL
 
 __all__ = [
     "BAND_EDGE_TOL",
@@ -40,7 +40,6 @@ __all__ = [
     "band_terms",
     "band_variance",
     "grid_points",
-    "statistics_band_warning",
 ]
 
 # A term within BAND_EDGE_TOL of the band edge is kept (tracksense.config says why; the
@@ -187,32 +186,3 @@ def _by_k(k: np.ndarray) -> Iterator[tuple[int, np.ndarray]]:
         return
     for kk in np.unique(k[k >= 0]).tolist():
         yield kk, np.flatnonzero(k == kk)
-
-
-# Which columns a statistics band above a stream's Nyquist frequency leaves NaN (the
-# per-motion columns follow: their motion term holds the mean |yaw rate|).
-_BAND_COLUMNS = {
-    "imu": ("imu_statistics_hz", "the IMU *_std and yaw_rate_abs_mean"),
-    "motors": ("current_statistics_hz", "current_std and the current shape statistics"),
-}
-
-
-def statistics_band_warning(config: VehicleConfig, stream: str, rate_hz: float) -> str | None:
-    """The clause a stream's rate warning line adds when its statistics band
-    (``features.imu_statistics_hz`` for ``"imu"``, ``current_statistics_hz`` for
-    ``"motors"``) lies at or above its measured Nyquist frequency, where those statistics
-    are NaN (also within :data:`BAND_EDGE_TOL` below it, where :func:`band_terms` leaves
-    them NaN too); None when the band is below it
-    (or the rate unknown).
-    """
-    key, columns = _BAND_COLUMNS[stream]
-    band_hz = config.statistics_hz()[0 if stream == "imu" else 1]
-    nyquist = 0.5 * rate_hz
-    if not np.isfinite(nyquist) or not band_reaches_nyquist(band_hz, rate_hz):
-        return None
-    where = (
-        f"above its {nyquist:.3g} Hz Nyquist"
-        if band_hz >= nyquist
-        else f"within {100 * BAND_EDGE_TOL:g} % below its {nyquist:.6g} Hz Nyquist (taken as at it)"
-    )
-    return f"features.{key} = {band_hz:g} Hz lies {where}: {columns} are NaN"

@@ -75,7 +75,12 @@ class HeldBlocks:
         if not self.blocks:
             return np.empty((self.n_columns, 0))
         if len(self.blocks) > 1:
-            self._join(0)
+            m = sum(b.shape[1] for b in self.blocks)
+            buf = np.empty((self.n_columns, m + max(int(ROOM_SHARE * m), ROOM_MIN)))
+            np.concatenate(self.blocks, axis=1, out=buf[:, :m])
+            self._buf, self._lo, self._end = buf, 0, m
+            self._view = buf[:, :m]
+            self.blocks = deque([self._view])
         return self.blocks[0]
 
     def make_room(self, n: int) -> None:
@@ -84,18 +89,10 @@ class HeldBlocks:
         buf = self._buf
         if buf is not None and self._held_view() and self._end + n <= buf.shape[1]:
             return
-        if self.blocks:
-            self._join(n)
-
-    def _join(self, room: int) -> None:
-        """The blocks held, joined at the start of a new buffer with at least ``room``
-        columns after them."""
-        m = sum(b.shape[1] for b in self.blocks)
-        buf = np.empty((self.n_columns, m + max(room, int(ROOM_SHARE * m), ROOM_MIN)))
-        np.concatenate(self.blocks, axis=1, out=buf[:, :m])
-        self._buf, self._lo, self._end = buf, 0, m
-        self._view = buf[:, :m]
-        self.blocks = deque([self._view])
+        if not self.blocks:
+            return
+        self.blocks.append(np.empty((self.n_columns, 0)))  # forces the join below
+        self.merged()
 
     def keep(self, samples: np.ndarray) -> None:
         """Hold only ``samples`` (a view of what was held: the windows still to come)."""

@@ -15,13 +15,7 @@ import numpy as np
 from tracksense.config import VehicleConfig
 from tracksense.plausibility import no_load_speed_m_s, traction_current_limit_a
 
-__all__ = [
-    "ABSURD_FACTOR",
-    "column_limits",
-    "implausible_reason",
-    "implausible_samples",
-    "sample_limits",
-]
+__all__ = ["ABSURD_FACTOR", "implausible_reason", "implausible_samples", "sample_limits"]
 
 ABSURD_FACTOR = 100.0
 # Full scales of MEMS IMUs (Xsens MTi: 16 g, 2000 deg/s): 100x that is no vehicle's motion.
@@ -48,21 +42,6 @@ def sample_limits(config: VehicleConfig, columns: tuple[str, ...]) -> np.ndarray
         else:
             out.append(np.inf)
     return np.asarray(out, dtype=float)
-
-
-_LIMITS: dict[tuple[int, tuple[str, ...]], tuple[VehicleConfig, np.ndarray]] = {}
-
-
-def column_limits(config: VehicleConfig, columns: tuple[str, ...]) -> np.ndarray:
-    """:func:`sample_limits` as a (columns, 1) array, kept per config (every window of a
-    stream asks for the same)."""
-    key = (id(config), columns)
-    got = _LIMITS.get(key)
-    if got is None or got[0] is not config:  # a config whose id was reused
-        if len(_LIMITS) > 16:
-            _LIMITS.clear()
-        got = _LIMITS[key] = (config, sample_limits(config, columns)[:, None])
-    return got[1]
 
 
 def implausible_samples(

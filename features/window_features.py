@@ -41,18 +41,18 @@ simulated run against its copy decimated (anti-aliased) to half the IMU and moto
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from tracksense.config import VehicleConfig
 from tracksense.features.band_limit import (
+    BAND_EDGE_TOL,
     band_grids,
+    band_reaches_nyquist,
     band_terms,
     band_variance,
-    statistics_band_warning,
 )
 from tracksense.features.currents import CURRENT_SHAPE, current_shape
 from tracksense.features.equivalent_track import FilterMemo
@@ -65,9 +65,9 @@ from tracksense.features.motor_window import (
 from tracksense.features.rates import median
 from tracksense.features.resistance import tilt_from_gravity
 from tracksense.features.sample_limits import (
-    column_limits,
     implausible_reason,
     implausible_samples,
+    sample_limits,
 )
 from tracksense.features.spectra import band_power_db, harmonics_from_psd
 from tracksense.features.table import (
@@ -79,14 +79,13 @@ from tracksense.features.table import (
     band_column,
 )
 from tracksense.features.welch import SegmentSpectra, segment_views, welch_psd_windows
-from tracksense.features.window_settings import Spans, StreamPart, WindowSettings, group_rows
+from tracksense.features.window_settings import Spans, WindowSettings, group_rows
 
 __all__ = [
     "IMU_COLUMNS",
     "MOTOR_COLUMNS",
     "compute_windows",
     "statistics_band_warning",
-    "stream_part",
 ]
 
 IMU_COLUMNS = ("t", *IMU_AXES)
@@ -110,9 +109,16 @@ _ROW_COLS = [
     *(_STD_COLS[a] for a in IMU_AXES),
     *(c for a in IMU_AXES for c in _IMU_BP_COLS[a]),
     *_ACC_BP_COLS,
+    *_HARM_HZ_COLS,
+    *_HARM_DB_COLS,
     "yaw_rate_abs_mean", "pitch_mean", "roll_mean", "acc_x_mean", "yaw_rate_mean",
 ]  # fmt: skip
-_HARM_COLS = [*_HARM_HZ_COLS, *_HARM_DB_COLS]
+# Which columns a statistics band above a stream's Nyquist frequency leaves NaN (the
+# per-motion columns follow: their motion term holds the mean |yaw rate|).
+_BAND_COLUMNS = {
+    "imu": ("imu_statistics_hz", "the IMU *_std and yaw_rate_abs_mean"),
+    "motors": ("current_statistics_hz", "current_std and the current shape statistics"),
+}
 
 
 def _stream_checks(
@@ -136,7 +142,7 @@ def _stream_checks(
     window invalid, ``implausible(COLUMN=VALUE)``.
     """
     need = rate_hz * window_s * config.features.min_valid_fraction
-    limits = column_limits(config, columns)
+    limits = _limits(config, columns)
     # NaN samples before each index, and the implausible ones: none in a clean stream
     # (every value finite and within its bound, one pass: NaN and inf fail the test)
     nan_cum = absurd = None
@@ -170,6 +176,21 @@ def _stream_checks(
     return reasons, fs
 
 
+_LIMITS: dict[tuple[int, tuple[str, ...]], tuple[VehicleConfig, np.ndarray]] = {}
+
+
+def _limits(config: VehicleConfig, columns: tuple[str, ...]) -> np.ndarray:
+    """(columns, 1) :func:`~.sample_limits.sample_limits` of ``config``, kept per config
+    (the same every window)."""
+    key = (id(config), columns)
+    got = _LIMITS.get(key)
+    if got is None or got[0] is not config:
+        if len(_LIMITS) > 16:
+            _LIMITS.clear()
+        got = _LIMITS[key] = (config, sample_limits(config, columns)[:, None])
+    return got[1]
+
+
 def _put(out: dict[str, Any], names: list[str], sel: np.ndarray, values: np.ndarray) -> None:
     """``out[names[j]][sel] = values[:, j]`` (values (windows, names)); one window (the live
     loop) as scalars, which skips a fancy-index assignment per column."""
@@ -191,15 +212,14 @@ def _imu_features(
     out: dict[str, np.ndarray],
     *,
     config: VehicleConfig,
-    base_hz: np.ndarray | None,
+    base_hz: np.ndarray,
     t: np.ndarray | None = None,
     spectra: SegmentSpectra | None = None,
-) -> tuple[np.ndarray, np.ndarray] | None:
+) -> None:
     """IMU features of the windows ``rows``, vectorised over windows of equal length.
 
     ``data`` holds the :data:`~.table.IMU_AXES` (6, samples). ``base_hz`` (per window) is
-    the track-pitch excitation whose odd harmonics are searched; None: no harmonics, the
-    frequencies and az spectrum of the (one) window returned for them instead.
+    the track-pitch excitation whose odd harmonics are searched.
     The axes' std and the mean |yaw rate| are those of the axes band-limited to
     ``[0, imu_statistics_hz]`` (:mod:`.band_limit`), so they do not depend on the rate.
 
@@ -212,7 +232,6 @@ def _imu_features(
     nperseg = np.minimum(np.round(seg * fs[rows]).astype(int), n[rows])
     keys = np.stack([n[rows], nperseg], axis=1)
     groups = group_rows(rows, keys)
-    spectrum = None
     # Chunks of windows keep the stacked copies small enough for the cache.
     for sel in (g[i : i + _CHUNK] for g in groups for i in range(0, g.size, _CHUNK)):
         length = int(n[sel[0]])
@@ -246,10 +265,14 @@ def _imu_features(
         # every axis's bands, and az's acc bands, in one call (axis, window, band): each
         # band's sum is its own slice, so the extra bands change nothing
         bp_all = band_power_db(f, P_all, bands=_ALL_BANDS, fs=fsel)
-        if base_hz is not None:
-            _harmonics(out, sel, f, P_all[_AZ], fsel, base_hz[sel], config)
-        else:  # the one window's spectrum, for its harmonics once the motors are in
-            spectrum = (f, P_all[_AZ])
+        hz, db = harmonics_from_psd(
+            f,
+            P_all[_AZ],
+            fs=fsel,
+            band=config.features.fundamental_band_hz,
+            orders=HARMONIC_ORDERS,
+            base_hz=base_hz[sel],
+        )
         # per axis X[k].mean(axis=-1), all in one reduction (each row's sum alone)
         means = np.add.reduce(X, axis=-1) / length
         # Attitude of the window from its mean specific force (the strongest low pass).
@@ -261,29 +284,13 @@ def _imu_features(
                 std_all.T,
                 bp_all[:, :, :nb].transpose(1, 0, 2).reshape(len(sel), -1),
                 bp_all[_AZ][:, nb:],
+                hz,
+                db,
                 np.stack((yaw_abs, pitch, roll, means[0], means[_GZ]), axis=1),
             ),
             axis=1,
         )
         _put(out, _ROW_COLS, sel, values)
-    return spectrum
-
-
-def _harmonics(
-    out: dict[str, Any],
-    sel: np.ndarray,
-    f: np.ndarray,
-    Pxx: np.ndarray,
-    fs: np.ndarray,
-    base_hz: np.ndarray,
-    config: VehicleConfig,
-) -> None:
-    """The harmonic columns of the windows ``sel`` from their az spectra ``Pxx``."""
-    hz, db = harmonics_from_psd(
-        f, Pxx, fs=fs, band=config.features.fundamental_band_hz, orders=HARMONIC_ORDERS,
-        base_hz=base_hz,
-    )  # fmt: skip
-    _put(out, _HARM_COLS, sel, np.concatenate((hz, db), axis=1))
 
 
 def compute_windows(
@@ -300,7 +307,6 @@ def compute_windows(
     spectra: Mapping[str, SegmentSpectra] | None = None,
     streams: Mapping[str, np.ndarray] | None = None,
     track_memo: FilterMemo | None = None,
-    ahead: Mapping[str, StreamPart] | None = None,
 ) -> dict[str, Any]:
     """Feature columns of the windows starting at ``starts`` (the shared core).
 
@@ -315,8 +321,6 @@ def compute_windows(
     ``motors`` in the column orders above (the extractor's buffers): used as they are
     instead of stacked again. ``track_memo``: the equivalent-track filter run ahead for a
     single window (:func:`~.motor_window.track_ahead`), resumed where its inputs agree.
-    ``ahead``: a stream's part of the one window computed before the other stream was in
-    (:func:`stream_part`), used where it is that of the same samples.
     """
     nw = starts.size
     spectra = spectra or {}
@@ -342,29 +346,20 @@ def compute_windows(
         (s.ii1 - s.ii0).astype(np.int64),
         (s.mi1 - s.mi0).astype(np.int64),
     )
-    parts: dict[str, StreamPart] = {}
-    checks = []
-    for stream, t, data, i0, i1, rate, names in (
-        ("imu", imu["t"], s.imu_data, s.ii0, s.ii1, s.rate_imu, IMU_AXES),
-        ("motors", motors["t"], s.mot_data, s.mi0, s.mi1, s.rate_mot, MOTOR_COLUMNS[1:]),
-    ):
-        part = (ahead or {}).get(stream)
-        if part is not None and nw == 1 and part.key == _part_key(stream, t, i0, i1, starts, rate):
-            parts[stream] = part
-            checks.append(([part.reason], np.array([part.fs])))
-            continue
-        checks.append(_stream_checks(
-            t, data, i0, i1, starts, window_s=window_s, rate_hz=rate, config=config,
-            settings=settings, columns=names,
-        ))  # fmt: skip
+    checks = [
+        _stream_checks(t, data, i0, i1, starts, window_s=window_s, rate_hz=rate, config=config,
+                       settings=settings, columns=names)
+        for t, data, i0, i1, rate, names in (
+            (imu["t"], s.imu_data, s.ii0, s.ii1, s.rate_imu, IMU_AXES),
+            (motors["t"], s.mot_data, s.mi0, s.mi1, s.rate_mot, MOTOR_COLUMNS[1:]),
+        )
+    ]  # fmt: skip
     (imu_why, s.fs_imu), (mot_why, s.fs_mot) = checks
     s.imu_ok = np.array([not r for r in imu_why], dtype=bool)
     s.mot_ok = np.array([not r for r in mot_why], dtype=bool)
     notes: list[list[str]] = [[] for _ in range(nw)]
     # 2. IMU statistics, spectra and harmonics
-    _imu_stage(
-        imu, motors, s, out, notes, config=config, settings=settings, spectra=spectra, parts=parts
-    )
+    _imu_stage(imu, motors, s, out, notes, config=config, settings=settings, spectra=spectra)
     # 3. per window: motion, segmentation, current statistics, mu_R; EKF inputs collected
     psd_rows: list[int] = []
     ekf: list[tuple[int, tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
@@ -375,11 +370,8 @@ def compute_windows(
         if ekf_in is not None:
             ekf.append((w, ekf_in))
     # 4. current shape, PSD and equivalent track, vectorised over the windows that have them
-    _current_shape(s, out, notes, config=config, settings=settings, part=parts.get("motors"))
-    psd_ahead = parts["motors"].columns.get("current_psd_db") if "motors" in parts else None
-    if psd_rows == [0] and psd_ahead is not None:
-        out["current_psd_db"][0] = psd_ahead
-    elif psd_rows:
+    _current_shape(s, out, notes, config=config, settings=settings)
+    if psd_rows:
         current_psd(
             s.mot_data[:2], s.mi0, s.mi1 - s.mi0, s.fs_mot, np.array(psd_rows), out,
             config=config, t=motors["t"], spectra=spectra.get("motors"),
@@ -426,30 +418,20 @@ def _imu_stage(
     config: VehicleConfig,
     settings: WindowSettings,
     spectra: Mapping[str, SegmentSpectra],
-    parts: Mapping[str, StreamPart],
 ) -> None:
-    """IMU features of the valid windows long enough for a spectrum, and their notes
-    (``parts``: the streams' parts of the one window computed ahead)."""
+    """IMU features of the valid windows long enough for a spectrum, and their notes."""
     n_imu = s.ii1 - s.ii0
     spectral = np.flatnonzero(s.imu_ok & (n_imu >= settings.min_spectral_samples))
     if spectral.size:
-        mot, part = parts.get("motors", _NO_PART), parts.get("imu", _NO_PART)
-        if config.features.harmonic_base != "track_pitch":
-            base_hz = np.full(n_imu.size, np.nan)
-        elif "base_hz" in mot.columns:
-            base_hz = np.array([mot.columns["base_hz"]])
-        else:
-            base_hz = pitch_frequency(motors, s.mi0, s.mi1, config=config)
-        if part.spectrum is None:
-            _imu_features(
-                s.imu_data, s.ii0, n_imu, s.fs_imu, spectral, out, config=config,
-                base_hz=base_hz, t=imu["t"], spectra=spectra.get("imu"),
-            )  # fmt: skip
-        else:  # all but the harmonics computed ahead
-            for name, v in part.columns.items():
-                out[name][0] = v
-            f, P = part.spectrum
-            _harmonics(out, spectral, f, P, s.fs_imu[spectral], base_hz[spectral], config)
+        base_hz = (
+            pitch_frequency(motors, s.mi0, s.mi1, config=config)
+            if config.features.harmonic_base == "track_pitch"
+            else np.full(n_imu.size, np.nan)
+        )
+        _imu_features(
+            s.imu_data, s.ii0, n_imu, s.fs_imu, spectral, out, config=config, base_hz=base_hz,
+            t=imu["t"], spectra=spectra.get("imu"),
+        )  # fmt: skip
     h1, std = out["acc_h1_hz"], out["ax_std"]
     for w in np.flatnonzero(s.imu_ok):
         if n_imu[w] < settings.min_spectral_samples:
@@ -472,19 +454,12 @@ def _current_shape(
     *,
     config: VehicleConfig,
     settings: WindowSettings,
-    part: StreamPart | None = None,
 ) -> None:
     """The current spread and shape of the windows that have current statistics, on the
     current band-limited to ``[0, current_statistics_hz]`` (rate-free; see
-    :func:`~.currents.window_current_stats`), vectorised over windows of equal length
-    (``part``: the motors' part of the one window, computed ahead)."""
+    :func:`~.currents.window_current_stats`), vectorised over windows of equal length."""
     rows = np.flatnonzero(s.mot_ok & np.isfinite(out["current_mean"]))
     if not rows.size:
-        return
-    if part is not None and "current_std" in part.columns:
-        for k in CURRENT_SHAPE:
-            out[k][0] = part.columns[k]
-        notes[0] += part.notes
         return
     band_hz = config.statistics_hz()[1]
     n = s.mi1 - s.mi0
@@ -504,80 +479,25 @@ def _current_shape(
             notes[w].append("current_std,current_shape:band_above_nyquist")
 
 
-def _no_pause() -> None:
-    return None
-
-
-_NO_PART = StreamPart(("", 0.0, 0.0, 0.0, 0, 0.0, 0.0), "", 0.0)
-
-
-def _part_key(
-    stream: str, t: np.ndarray, i0: np.ndarray, i1: np.ndarray, starts: np.ndarray, rate: Any
-) -> tuple[str, float, float, float, int, float, float]:
-    """(stream, start, rate, buffer's first time, count, first and last sample times)."""
-    a, b = int(i0[0]), int(i1[0])
-    ends = (float(t[a]), float(t[b - 1])) if b > a else (math.nan, math.nan)
-    return (stream, float(starts[0]), float(rate[0]), float(t[0]), b - a, *ends)
-
-
-def stream_part(
-    stream: str,
-    block: np.ndarray,
-    start: float,
-    *,
-    rate_hz: float,
-    config: VehicleConfig,
-    window_s: float,
-    settings: WindowSettings,
-    spectra: SegmentSpectra | None = None,
-    pause: Callable[[], None] = _no_pause,
-) -> StreamPart | None:
-    """``stream``'s part of the window starting at ``start`` [s] from its buffer ``block``
-    (t, then :data:`IMU_COLUMNS` / :data:`MOTOR_COLUMNS`): its validity, and for a valid
-    window the IMU features but the harmonics (they need the track speed), or the motors'
-    track-pitch frequency, current shape and PSD (the close decides whether the window
-    moved enough for them); ``pause`` called between stages. None under two samples."""
-    t, data = block[0], block[1:]
-    imu = stream == "imu"
-    starts = np.array([float(start)])
-    i0, i1 = np.searchsorted(t, starts), np.searchsorted(t, starts + window_s)
-    if int(i1[0] - i0[0]) < 2:
+def statistics_band_warning(config: VehicleConfig, stream: str, rate_hz: float) -> str | None:
+    """The clause a stream's rate warning line adds when its statistics band
+    (``features.imu_statistics_hz`` for ``"imu"``, ``current_statistics_hz`` for
+    ``"motors"``) lies at or above its measured Nyquist frequency, where those statistics
+    are NaN (also within :data:`~.band_limit.BAND_EDGE_TOL` below it, where
+    :func:`~.band_limit.band_terms` leaves them NaN too); None when the band is below it
+    (or the rate unknown).
+    """
+    key, columns = _BAND_COLUMNS[stream]
+    band_hz = config.statistics_hz()[0 if stream == "imu" else 1]
+    nyquist = 0.5 * rate_hz
+    if not np.isfinite(nyquist) or not band_reaches_nyquist(band_hz, rate_hz):
         return None
-    nominal = config.sensors.imu_rate_hz if imu else config.sensors.motor_rate_hz
-    rate = _rates({stream: np.array([rate_hz])}, stream, nominal, 1)
-    why, fs = _stream_checks(
-        t, data, i0, i1, starts, window_s=window_s, rate_hz=rate, config=config,
-        settings=settings, columns=IMU_AXES if imu else MOTOR_COLUMNS[1:],
-    )  # fmt: skip
-    part = StreamPart(_part_key(stream, t, i0, i1, starts, rate), why[0], float(fs[0]))
-    if why[0]:
-        return part
-    pause()
-    n, one = i1 - i0, np.zeros(1, dtype=np.int64)
-    spectral = int(n[0]) >= settings.min_spectral_samples
-    if imu and spectral:
-        out = {c: np.full(1, np.nan) for c in _ROW_COLS}
-        part.spectrum = _imu_features(
-            data, i0, n, fs, one, out, config=config, base_hz=None, t=t, spectra=spectra
-        )
-        part.columns = {c: out[c][0] for c in _ROW_COLS}
-    elif not imu:
-        if config.features.harmonic_base == "track_pitch":
-            motors = dict(zip(MOTOR_COLUMNS, block, strict=True))
-            part.columns["base_hz"] = pitch_frequency(motors, i0, i1, config=config)[0]
-        s = Spans(data[:0], data, i0, i1, i0, i1, rate, rate, fs, fs, np.zeros(1, bool),
-                  np.ones(1, bool))  # fmt: skip
-        out = {c: np.full(1, np.nan) for c in (*CURRENT_SHAPE, "current_psd_db")}
-        out["current_mean"] = np.zeros(1)  # as a window that moved
-        notes: list[list[str]] = [[]]
-        _current_shape(s, out, notes, config=config, settings=settings)
-        part.notes = notes[0]
-        part.columns.update({k: out[k][0] for k in CURRENT_SHAPE})
-        pause()
-        if spectral:
-            current_psd(data[:2], i0, n, fs, one, out, config=config, t=t, spectra=spectra)
-            part.columns["current_psd_db"] = out["current_psd_db"][0]
-    return part
+    where = (
+        f"above its {nyquist:.3g} Hz Nyquist"
+        if band_hz >= nyquist
+        else f"within {100 * BAND_EDGE_TOL:g} % below its {nyquist:.6g} Hz Nyquist (taken as at it)"
+    )
+    return f"features.{key} = {band_hz:g} Hz lies {where}: {columns} are NaN"
 
 
 def _rates(

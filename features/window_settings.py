@@ -2,8 +2,7 @@
 
 :class:`WindowSettings` holds the algorithm settings of :func:`~.window_features.compute_windows`
 (not vehicle constants); :class:`Spans` the sample spans and stream state that its IMU
-stage (window_features.py) and motor stages (motor_window.py) read; :class:`StreamPart` a
-stream's part of a window computed ahead (:class:`StreamParts` keeps them); :func:`group_rows`
+stage (window_features.py) and motor stages (motor_window.py) read; :func:`group_rows`
 groups windows of equal shape for one vectorised call.
 """
 
@@ -13,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Spans", "StreamPart", "StreamParts", "WindowSettings", "group_rows"]
+__all__ = ["Spans", "WindowSettings", "group_rows"]
 
 
 @dataclass(frozen=True)
@@ -74,43 +73,6 @@ class Spans:
     fs_mot: np.ndarray = field(default_factory=lambda: np.zeros(0))
     imu_ok: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     mot_ok: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-
-
-@dataclass
-class StreamPart:
-    """One stream's part of the next window, computed once that stream is complete and
-    the other not yet (:func:`~.window_features.stream_part`): the close uses it where its
-    ``key`` (stream, window start, measured rate, the buffer's first time, the samples'
-    count and first and last times) is the window's own."""
-
-    key: tuple[str, float, float, float, int, float, float]
-    reason: str  # the stream's invalid reason ("" valid)
-    fs: float  # the window's own rate [Hz]
-    columns: dict[str, float] = field(default_factory=dict)  # feature values
-    notes: list[str] = field(default_factory=list)  # their nan_reasons notes
-    # the IMU's frequencies and az spectrum (its harmonics need the motors)
-    spectrum: tuple[np.ndarray, np.ndarray] | None = None
-
-
-class StreamParts:
-    """Per stream, its part of a window computed ahead (None: none to use), for the close."""
-
-    def __init__(self) -> None:
-        self._got: dict[str, tuple[float, StreamPart | None]] = {}
-
-    def missing(self, stream: str, start: float) -> bool:
-        """Whether ``stream``'s part of the window starting at ``start`` [s] is still to do."""
-        return self._got.get(stream, (None,))[0] != start
-
-    def put(self, stream: str, start: float, part: StreamPart | None) -> None:
-        self._got[stream] = (start, part)
-
-    def of(self, start: float) -> dict[str, StreamPart]:
-        """The parts of the window starting at ``start`` [s], by stream."""
-        return {k: p for k, (s, p) in self._got.items() if p is not None and s == start}
-
-    def clear(self) -> None:
-        self._got.clear()
 
 
 def group_rows(rows: np.ndarray, keys: np.ndarray) -> list[np.ndarray]:

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
@@ -48,20 +47,19 @@ from tracksense.features.window_features import (
     MOTOR_COLUMNS,
     compute_windows,
     statistics_band_warning,
-    stream_part,
 )
 from tracksense.features.window_grid import windows_with_samples
-from tracksense.features.window_settings import StreamParts, WindowSettings
+from tracksense.features.window_settings import WindowSettings
 
 _STREAMS = {"imu": IMU_COLUMNS, "motors": MOTOR_COLUMNS}
 _RATE_KEYS = {"imu": "imu_rate_hz", "motors": "motor_rate_hz"}
 # The rows of each stream's blocks that get Welch spectra (the IMU axes, the motor currents)
 _WELCH_ROWS = {"imu": slice(1, len(IMU_COLUMNS)), "motors": slice(1, 3)}
-_FEW_WINDOWS = 4  # up to this many windows to close, each is tested for samples directly
-_ROOM_SAMPLES = 1024  # columns made free after the held samples (once a window), beyond a hop
-# A stream's part of a window is looked for from this close to the end [s] (a stream is
-# complete within an interval of it; a slower one's part is computed at the close)
-_NEAR_S = 0.25
+# Up to this many windows to close, each is tested for samples directly (no search for runs)
+_FEW_WINDOWS = 4
+# Columns kept free after each stream's held samples between pushes (a closing push's own
+# samples fit: up to ~2.5 s of a 400 Hz IMU)
+_ROOM_SAMPLES = 1024
 log = logging.getLogger(__name__)
 
 __all__ = [
@@ -100,14 +98,9 @@ class StreamingExtractor:
         times may shorten it (the IMU's alignment, :mod:`.early_close`); default none.
     look_ahead : bool
         Run the next window's equivalent-track filter and Welch segments once its samples
-        are in, and the features of the stream that completes it first, after a push that
-        closes nothing (default): what makes a live loop's closing push cheap. Off for
-        pushes of many windows each (``extract``), where that work is never used; the rows
-        are the same.
-    stream_parts : bool
-        With ``look_ahead``, the features of the stream that completes a window first are
-        computed in the push that completes it (default), the close computes the rest; off:
-        all at the close (the same rows). Settable as :attr:`stream_parts`.
+        are in, after a push that closes nothing (default): what makes a live loop's closing
+        push cheap. Off for pushes of many windows each (``extract``), where that work is
+        never used; the rows are the same.
 
     Notes
     -----
@@ -142,7 +135,6 @@ class StreamingExtractor:
         close_early: Iterable[str] = (),
         clock_slew: Mapping[str, float] | None = None,
         look_ahead: bool = True,
-        stream_parts: bool = True,
     ) -> None:
         self.config = config
         self.window_s = float(window_s if window_s is not None else config.features.window_s)
@@ -176,14 +168,11 @@ class StreamingExtractor:
         self._spacing = {k: SpacingBound(slew.get(k, 0.0)) for k in _STREAMS}
         self._closed_end = -math.inf  # end of the last window computed
         self._forget_at = math.nan  # Welch segments before this time [s] are to be dropped
-        self._room_for = math.nan  # the window start room was last made for
         # Welch segment spectra kept between windows (shared, or computed ahead)
         self._spectra = {k: SegmentSpectra() for k in _WELCH_ROWS}
         self._welch_ahead = {k: WelchAhead(r, self._spectra[k]) for k, r in _WELCH_ROWS.items()}
         self._track = TrackAhead()  # the equivalent-track filter run ahead
-        self._parts = StreamParts()  # each stream's part of the next window, once complete
         self.look_ahead = look_ahead
-        self.stream_parts = stream_parts
         self._origin = math.nan
         self._k = 0
         k_ctx = config.features.context_windows
@@ -325,7 +314,9 @@ class StreamingExtractor:
     def _append(self, stream: str, arrays: tuple[Any, ...], clock: Any = None) -> None:
         names = (*_STREAMS[stream], *(() if clock is None else ("clock",)))
         cols = [np.asarray(a, dtype=float) for a in (*arrays, clock) if a is not None]
-        cols = [c if c.ndim == 1 else c.ravel() for c in cols]  # a strided column: one copy
+        # 1-D columns as they are (a column of a row-major block is a strided view: its
+        # ravel would copy it before the stack copies it again)
+        cols = [c if c.ndim == 1 else c.ravel() for c in cols]
         if len({c.size for c in cols}) != 1:
             sizes = ", ".join(f"{n}={c.size}" for n, c in zip(names, cols, strict=True))
             raise FeatureError(f"{stream} block has columns of different lengths: {sizes}")
@@ -434,10 +425,15 @@ class StreamingExtractor:
         starts = self._origin + k * self.hop_s
         # Skip windows that hold no sample of either stream (long silences).
         ends = starts + self.window_s
-        a, b = (float(starts[0]), float(ends[0])) if starts.size == 1 else (starts, ends)
-        has = np.zeros(starts.size, dtype=bool)  # (one window, the live loop: scalar searches)
-        for s in _STREAMS:
-            has |= data[s]["t"].searchsorted(b) > data[s]["t"].searchsorted(a)
+        if starts.size == 1:  # one window (the live loop): scalar searches
+            a, b = float(starts[0]), float(ends[0])
+            one = any(data[s]["t"].searchsorted(b) > data[s]["t"].searchsorted(a) for s in _STREAMS)
+            has = np.array([one])
+        else:
+            has = np.zeros(starts.size, dtype=bool)
+            for s in _STREAMS:
+                t = data[s]["t"]
+                has |= np.searchsorted(t, ends) > np.searchsorted(t, starts)
         self._k = k_hi + 1
         self._closed_end = max(self._closed_end, self._origin + k_hi * self.hop_s + self.window_s)
         next_start = self._origin + self._k * self.hop_s
@@ -462,10 +458,10 @@ class StreamingExtractor:
             rates_hz=self._window_rates(starts + self.window_s),
             spectra=self._spectra,
             track_memo=self._track.memo,
-            ahead=self._parts.of(float(starts[0])),
         )
-        self._parts.clear()
-        self._forget_at = next_start  # dropped off the close (the next look-ahead or close)
+        # the segments before the next window are dropped off the close: at the next
+        # look-ahead, or before the next window computed
+        self._forget_at = next_start
         return cols
 
     def _forget(self, start: float) -> None:
@@ -477,18 +473,13 @@ class StreamingExtractor:
 
     def _ahead(self) -> None:
         """Off the next window's close (the live loop): its equivalent-track filter
-        (:class:`~.motor_window.TrackAhead`), in one call its Welch segments but the last
-        once the samples complete them (:class:`~.welch_ahead.WelchAhead`), and the part
-        of a stream once it is complete and the other not yet
-        (:func:`~.window_features.stream_part`): the window reads the values it would
-        compute. Room for the samples up to the close, once a window."""
+        (:class:`~.motor_window.TrackAhead`), and in one call its Welch segments but the last
+        once the samples complete them (:class:`~.welch_ahead.WelchAhead`): the window reads
+        the values it would compute."""
         self._forget(self._forget_at)
+        for held in self._held.values():  # the next close copies only its own samples
+            held.make_room(_ROOM_SAMPLES)
         start = self._origin + self._k * self.hop_s
-        if self._room_for != start:  # once a window: the next close copies only its samples
-            self._room_for = start
-            for s, held in self._held.items():
-                hop = self.rates[s].hz * self.hop_s  # samples; NaN before two samples
-                held.make_room((round(hop) if math.isfinite(hop) else 0) + _ROOM_SAMPLES)
         if self._track.due(start, min(self._last.values()), self.window_s):
             for held in self._held.values():
                 held.merged()
@@ -498,25 +489,6 @@ class StreamingExtractor:
         segment_s = self.config.features.welch_segment_s
         for s, ahead in self._welch_ahead.items():
             ahead.run(start, self._last[s], self.rates[s], self._held[s], segment_s, self.window_s)
-        if not self.stream_parts:
-            return
-        end = self._origin + self._k * self.hop_s + self.window_s  # as _drain places it
-        for s in _STREAMS:  # a stream complete for the window (the other not yet): its part
-            near = self._last[s] >= end - _NEAR_S  # (a cheap test first)
-            if near and self._parts.missing(s, start) and end <= self.reach_s(s):
-                rate = float(self.rates[s].at(np.array([end]))[0])
-                _let_threads_in()
-                part = stream_part(
-                    s, self._held[s].merged(), start, rate_hz=rate, config=self.config,
-                    window_s=self.window_s, settings=self.settings, spectra=self._spectra[s],
-                    pause=_let_threads_in,
-                )  # fmt: skip
-                self._parts.put(s, start, part)
-
-
-def _let_threads_in() -> None:
-    """Hand the GIL to waiting threads (a live loop's readers, with the closing data)."""
-    time.sleep(0)
 
 
 def _columns_of(stream: str) -> tuple[str, ...]:

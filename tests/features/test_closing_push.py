@@ -1,13 +1,11 @@
 """What keeps a live loop's closing push cheap changes no value: held samples copied into
 the room after them (earlier views intact), Welch segments summed ahead, the median by a
 sort, and a live-like feed (small pushes, early close on both streams, the IMU's clock
-slew, each stream's part of a window computed once it is in and the other not yet)
-giving the rows of the whole recording pushed at once, to the bit."""
+slew) giving the rows of the whole recording pushed at once, to the bit."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 
 def test_held_blocks_fill_their_room_without_touching_what_was_handed_out() -> None:
@@ -54,8 +52,7 @@ def test_median_of_a_clock_s_few_distinct_intervals_equals_numpy_s() -> None:
         assert median(dt) == np.median(dt)
 
 
-@pytest.mark.parametrize("parts", [True, False])
-def test_live_like_feed_with_early_close_equals_the_whole_recording_to_the_bit(parts: bool) -> None:
+def test_live_like_feed_with_early_close_equals_the_whole_recording_to_the_bit() -> None:
     from tracksense.config import load_vehicle_config
     from tracksense.features.window_features import IMU_COLUMNS, MOTOR_COLUMNS
     from tracksense.features.windows import StreamingExtractor
@@ -74,7 +71,7 @@ def test_live_like_feed_with_early_close_equals_the_whole_recording_to_the_bit(p
     def quiet() -> StreamingExtractor:
         return StreamingExtractor(
             config, 10.0, 5.0, on_warning=lambda _l: None, close_early=("imu", "motors"),
-            clock_slew={"imu": 0.25}, stream_parts=parts,
+            clock_slew={"imu": 0.25},
         )  # fmt: skip
 
     whole = quiet()
@@ -85,60 +82,12 @@ def test_live_like_feed_with_early_close_equals_the_whole_recording_to_the_bit(p
     edges = np.arange(0.0, 40.1, 0.02)  # 20 ms pushes, in time order
     ii, mi = np.searchsorted(ti, edges), np.searchsorted(tm, edges)
     for k in range(edges.size - 1):
-        blocks = [
-            (live.push_imu, [imu[c][ii[k] : ii[k + 1]] for c in IMU_COLUMNS]),
-            (live.push_motors, [motors[c][mi[k] : mi[k + 1]] for c in MOTOR_COLUMNS]),
-        ]
-        if (k // 250) % 2:  # each stream the one a window waits for, every other hop
-            blocks.reverse()
-        for push, cols in blocks:
-            got += push(*cols)
+        got += live.push_imu(*(imu[c][ii[k] : ii[k + 1]] for c in IMU_COLUMNS))
+        got += live.push_motors(*(motors[c][mi[k] : mi[k + 1]] for c in MOTOR_COLUMNS))
     got += live.flush()
     assert len(got) == len(rows) >= 6 and sum(r["valid"] for r in rows) >= 6
     assert any(r["maneuver"] == "turning" for r in rows)
     for a, b in zip(rows, got, strict=True):
         assert a.keys() == b.keys()
-        for k, v in a.items():
-            assert v == b[k] or (isinstance(v, float) and np.isnan(v) and np.isnan(b[k])), k
-
-
-def test_a_part_computed_ahead_is_not_used_once_its_samples_changed() -> None:
-    """The IMU completes a window early (its next sample cannot come before the end: its
-    part is computed), then a sample breaking that bound still comes inside the window
-    before the motors close it: the close recomputes the IMU part, and the row is the
-    whole recording's."""
-    from tracksense.config import load_vehicle_config
-    from tracksense.features.window_features import IMU_COLUMNS, MOTOR_COLUMNS
-    from tracksense.features.windows import StreamingExtractor
-
-    config = load_vehicle_config()
-    rng = np.random.default_rng(7)
-    ti = np.sort(np.append(np.arange(4800) * 0.0025, 9.999))  # 0 to 12 s, and a rogue one
-    imu = {"t": ti, **{c: rng.normal(0.0, 0.3, ti.size) for c in IMU_COLUMNS[1:]}}
-    imu["az"] += 9.81
-    tm = np.arange(1, 1201) * 0.01 + 0.0004
-    motors = {"t": tm, **{c: 0.7 + rng.normal(0.0, 0.01, tm.size) for c in MOTOR_COLUMNS[1:]}}
-    rogue = int(np.searchsorted(ti, 9.999))
-
-    def cut(d: dict, cols: tuple, a: int, b: int) -> list:
-        return [d[c][a:b] for c in cols]
-
-    def quiet() -> StreamingExtractor:
-        return StreamingExtractor(
-            config, 10.0, 5.0, on_warning=lambda _l: None, close_early=("imu",)
-        )
-
-    whole = quiet()
-    rows = whole.push_imu(*cut(imu, IMU_COLUMNS, 0, ti.size))
-    rows += whole.push_motors(*cut(motors, MOTOR_COLUMNS, 0, tm.size)) + whole.flush()
-    live = quiet()
-    got = live.push_motors(*cut(motors, MOTOR_COLUMNS, 0, 999))  # to 9.9904 s
-    got += live.push_imu(*cut(imu, IMU_COLUMNS, 0, rogue))  # to 9.9975 s: the IMU is in
-    part = live._parts.of(0.0)["imu"]
-    assert part.key[4] == rogue  # its part of the first window
-    got += live.push_imu(*cut(imu, IMU_COLUMNS, rogue, ti.size))  # 9.999 s, then on
-    got += live.push_motors(*cut(motors, MOTOR_COLUMNS, 999, tm.size)) + live.flush()
-    assert len(got) == len(rows) >= 1 and rows[0]["valid"] and rows[0]["n_imu"] == rogue + 1
-    for a, b in zip(rows, got, strict=True):
         for k, v in a.items():
             assert v == b[k] or (isinstance(v, float) and np.isnan(v) and np.isnan(b[k])), k
