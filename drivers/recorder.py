@@ -413,6 +413,10 @@ class Recorder:
                 self.engine.error = self.engine.error or err
         error = self.engine.error
         summary = self.status()
+        data_s = None if self.logger is None else self.logger.data_s
+        summary["data_s"] = data_s  # first to last decoded sample, as the file holds them
+        if data_s:  # the run's rates per second of its data, not of wall time x speed
+            summary["rates"] = {k: summary[k] / data_s for k in summary["rates"]}
         summary["files"] = [str(p) for p in self.files]
         summary["events"] = list(self.events)
         summary["bytes"] = sum(os.path.getsize(p) for p in self.files if p.exists())

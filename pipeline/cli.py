@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 import typing
 from collections.abc import Callable, Sequence
 
@@ -24,7 +26,6 @@ from tracksense.pipeline.argtypes import (
     seed,
     workers,
 )
-from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES
 
 __all__ = ["OneLineParser", "build_parser", "main"]
 
@@ -48,6 +49,9 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # here, not at the module's top: its numpy import runs inside main's handlers
+    from tracksense.pipeline.simulate.terrain import TERRAIN_NAMES
+
     parser = OneLineParser(
         prog="tracksense",
         description="Terrain classification for skid-steer vehicles from their own drivetrain.",
@@ -137,16 +141,38 @@ _COMMANDS: list[tuple[str, str]] = [
 ]
 
 
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _terminate_as_interrupt() -> dict[int, typing.Any]:
+    """SIGTERM (and SIGHUP unless ignored, as under nohup) raise KeyboardInterrupt until a
+    command installs its own stop handlers: one killed while it starts cleans up and says
+    so as after Ctrl-C, instead of dying with a half-made output. Returns the handlers
+    replaced (main puts them back: it also runs inside other programs, e.g. tests)."""
+    old: dict[int, typing.Any] = {}
+    if threading.current_thread() is not threading.main_thread():
+        return old  # Python installs handlers on the main thread only
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None and signal.getsignal(sig) is not signal.SIG_IGN:
+            old[sig] = signal.signal(sig, _raise_interrupt)
+    return old
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    previous = _terminate_as_interrupt()
+    command = "tracksense"
+    args: argparse.Namespace | None = None
     try:
-        return args.func(args)
+        args = build_parser().parse_args(argv)
+        command = f"tracksense {args.command}"
+        return int(args.func(args))
     except TracksenseError as err:
-        print(f"tracksense {args.command}: error: {err}", file=sys.stderr)
+        print(f"{command}: error: {err}", file=sys.stderr)
         return EXIT_USAGE if isinstance(err, UsageError) else EXIT_FAILURE
     except KeyboardInterrupt:
-        print(f"tracksense {args.command}: interrupted", file=sys.stderr)
+        print(f"{command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
         return EXIT_OK
@@ -156,8 +182,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         # a writer that names no file (an MCAP stream's flush): the output it was writing
         named = err.filename or getattr(args, "output", None)
         where = f"{named}: " if named else ""
-        print(f"tracksense {args.command}: error: {where}{os_reason(err)}", file=sys.stderr)
+        print(f"{command}: error: {where}{os_reason(err)}", file=sys.stderr)
         return EXIT_FAILURE
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

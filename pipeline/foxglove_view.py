@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from tracksense.errors import TracksenseError
+from tracksense.inputs import plain_int
 
 __all__ = [
     "DEFAULT_HOST",
@@ -69,7 +70,7 @@ def foxglove_address(text: str) -> tuple[str, int]:
         host = DEFAULT_HOST
     host = host.strip("[]") or DEFAULT_HOST
     try:
-        number = int(port)
+        number = plain_int(port)  # ASCII digits: not int()'s fullwidth or 1_0
     except ValueError:
         number = -1
     if not 0 <= number <= 65535:

@@ -27,6 +27,7 @@ from typing import Any
 
 from tracksense.config import VehicleConfig
 from tracksense.errors import TracksenseError, UsageError
+from tracksense.inputs import plain_float
 from tracksense.pipeline.argtypes import (
     MAX_DURATION_S,
     output_file,
@@ -65,11 +66,11 @@ def parse_schedule(text: str) -> list[tuple[str, float]]:
     for part in text.split(","):
         name, sep, secs = part.strip().partition(":")
         try:
-            seconds = float(secs)
+            seconds = plain_float(secs)  # ASCII notation, as every number option
         except ValueError:
             seconds = math.nan
         if not name or not sep or not 0 < seconds <= MAX_DURATION_S:
-            raise TracksenseError(
+            raise UsageError(
                 f"--sim {text!r}: expected TERRAIN:SECONDS[,TERRAIN:SECONDS...] "
                 f"(0 < SECONDS <= {MAX_DURATION_S:g})"
             )
@@ -401,12 +402,16 @@ def _sim_schedule(
         return None
     if args.imu_port or args.can_interface or args.can_channel:
         raise TracksenseError("--sim brings its own bus and port; drop --imu-port/--can-*")
+    from tracksense.errors import ConfigError
     from tracksense.pipeline.simulate.run import check_simulation_budget
     from tracksense.pipeline.simulate.terrain import get_terrain
 
     schedule = cut_schedule(parse_schedule(args.sim), args.duration)
     for name, _ in schedule:
-        get_terrain(name)
+        try:
+            get_terrain(name)
+        except ConfigError as err:  # a typo on the command line: bad usage (exit 2)
+            raise UsageError(f"--sim {args.sim!r}: {err}") from err
     # the simulated vehicle computes the whole schedule up front
     seconds = sum(s for _, s in schedule)
     check_simulation_budget(config, seconds, runs=1, workers=1, out=args.output or ".")

@@ -107,18 +107,20 @@ def sim_hardware(
     seed: int,
     workdir: str | Path,
     speed: float = 1.0,
+    margin_s: float = SIM_MARGIN_S,
 ) -> SimRig:
     """A simulated single-terrain run behind a python-can virtual bus and a pty.
 
     The recorder's CanDriver joins ``rig.channel``; its XsensImuDriver opens ``rig.port``, a
     symlink to the pty slave, so that ``unplug_imu`` / ``replug_imu`` can take the port away
-    and bring a new pty back at the same path.
+    and bring a new pty back at the same path. ``margin_s`` [data s] is simulated beyond
+    ``duration_s * speed`` (0: the run ends the recording, exactly that long).
     """
     from tracksense.pipeline.simulate.dynamics import simulate_run
     from tracksense.pipeline.simulate.hardware import SimRig, hardware_streams
 
     # enough data for the recording at this speed, plus a margin
-    run = simulate_run(config, terrain, duration_s * speed + SIM_MARGIN_S, seed=seed)
+    run = simulate_run(config, terrain, duration_s * speed + margin_s, seed=seed)
     # frames stamped at their scheduled time, as a CAN adapter stamps them in hardware: a
     # player thread starved on a busy machine cannot stretch a controller cycle's burst
     return SimRig(
@@ -138,8 +140,11 @@ def format_summary(summary: dict[str, Any]) -> str:
     r = summary["rates"]
     wall = summary.get("wall_s", summary["elapsed_s"])
     played = "" if abs(wall - summary["elapsed_s"]) < 0.05 else f" in {wall:.1f} s played"
+    # the data's span, as inspect reports the file (elapsed time when no sample came)
+    data_s = summary.get("data_s")
+    seconds = summary["elapsed_s"] if data_s is None else data_s
     lines = [
-        f"recorded {summary['elapsed_s']:.1f} s{played} into {len(summary['files'])} file(s), "
+        f"recorded {seconds:.1f} s{played} into {len(summary['files'])} file(s), "
         f"{summary['bytes'] / 1e6:.2f} MB: " + ", ".join(summary["files"]),
         f"  can frames {summary['can_frames']} ({_fmt_rate(r['can_frames'])}/s), "
         f"motor samples {summary['motor_samples']} ({_fmt_rate(r['motor_samples'])} Hz), "
@@ -247,7 +252,7 @@ def _record(
     if args.sim:  # the simulated run is computed up front
         from tracksense.pipeline.simulate.run import check_simulation_budget
 
-        seconds = (args.duration or SIM_DEFAULT_DURATION_S) + SIM_MARGIN_S
+        seconds = args.duration or SIM_DEFAULT_DURATION_S
         check_simulation_budget(config, seconds, runs=1, workers=1, out=out.parent)
     split_size = None if args.split_size is None else int(args.split_size * 1e6)
 
@@ -264,6 +269,8 @@ def _record(
         from tracksense.pipeline.simulate.hardware import SIM_INTERFACE
 
         duration = args.duration or SIM_DEFAULT_DURATION_S
+        # --duration seconds of data, exactly: the end of the simulated run stops the
+        # recording (a wall-clock limit cut it where a busy player happened to be)
         sim = sim_hardware(  # its duration is wall-clock seconds of playing
             config,
             args.sim,
@@ -271,6 +278,7 @@ def _record(
             seed=sim_seed,
             workdir=out.parent,
             speed=speed,
+            margin_s=0.0,
         )
         can_driver = CanDriver(SIM_INTERFACE, sim.channel)
         imu_driver = XsensImuDriver(sim.port, frame=config.imu.frame)
@@ -286,9 +294,9 @@ def _record(
         config,
         out,
         label=label,
-        # --duration counts data seconds, as --split-duration does: the recorder's limit
-        # is wall-clock time, the data goes by at the playback speed
-        duration_s=None if duration is None else duration / speed,
+        # on the vehicle --duration is a wall-clock limit (data and wall time go together);
+        # with --sim the run's end stops it (stop_when below)
+        duration_s=None if duration is None or sim is not None else duration,
         split_size_bytes=split_size,
         split_duration_s=args.split_duration,
         can_driver=can_driver,
@@ -304,11 +312,20 @@ def _record(
             summary = recorder.run()
         else:
             done_at: list[float] = []
+            # everything the simulated vehicle sends: once logged, the run is over (a
+            # fixed drain would leave the streams silent and say so)
+            frames = len(sim.streams.can_frames)
+            nbytes = sum(len(c.data) for c in sim.streams.serial_chunks)
 
             def stop_when() -> bool:
                 if sim.done and not done_at:
                     done_at.append(time.monotonic())
-                return bool(done_at) and time.monotonic() - done_at[0] > SIM_DRAIN_S
+                if not done_at:
+                    return False
+                got = None if recorder.logger is None else recorder.logger.stats
+                if got is not None and got.can_frames >= frames and got.serial_bytes >= nbytes:
+                    return True
+                return time.monotonic() - done_at[0] > SIM_DRAIN_S
 
             summary = recorder.run(stop_when=stop_when, on_started=sim.start)
     finally:

@@ -261,12 +261,12 @@ def test_stale_reports_of_a_long_silence_relax_as_replays_windows_would(vehicle,
 
 
 def test_parse_schedule():
-    from tracksense.errors import TracksenseError
+    from tracksense.errors import UsageError
     from tracksense.pipeline.live import parse_schedule
 
     assert parse_schedule("asphalt:60,gravel:2.5") == [("asphalt", 60.0), ("gravel", 2.5)]
-    for bad in ("asphalt", "asphalt:", "asphalt:-1", ":3", "a:1,,b:2"):
-        with pytest.raises(TracksenseError):
+    for bad in ("asphalt", "asphalt:", "asphalt:-1", ":3", "a:1,,b:2", "a:2_0", "a:\uff12"):
+        with pytest.raises(UsageError):
             parse_schedule(bad)
 
 

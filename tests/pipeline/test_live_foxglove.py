@@ -71,7 +71,8 @@ def test_foxglove_address():
     assert foxglove_address("8765") == ("127.0.0.1", 8765)
     assert foxglove_address("0.0.0.0:9000") == ("0.0.0.0", 9000)
     assert foxglove_address("[::1]:9000") == ("::1", 9000)
-    for bad in ("", "x", "70000", "host:", "host:-1"):
+    # ASCII digits only: int() would take a fullwidth 8765 or 87_65
+    for bad in ("", "x", "70000", "host:", "host:-1", "\uff18\uff17\uff16\uff15", "87_65"):
         with pytest.raises(argparse.ArgumentTypeError):
             foxglove_address(bad)
     common = {"classes": ["a"], "feature_names": [], "welch_segment_s": 2.0}

@@ -13,10 +13,10 @@ import pytest
 OLD = b"an older recording"
 
 
-def _run(argv: list[str], capsys) -> list[str]:
+def _run(argv: list[str], capsys, code: int = 1) -> list[str]:
     from tracksense.pipeline.cli import main
 
-    assert main(argv) == 1
+    assert main(argv) == code
     out, err = capsys.readouterr()
     lines = err.strip().splitlines()
     assert out == "" and len(lines) == 1 and "Traceback" not in lines[0], err
@@ -39,7 +39,7 @@ def test_unknown_sim_terrain_is_one_line_before_the_file(corpus, tmp_path, capsy
     folder.mkdir()
     for out in _outputs(folder):
         argv = ["live", "--sim", "grass:30", "--model", str(corpus["model"]), "-o", str(out)]
-        (line,) = _run(argv, capsys)
+        (line,) = _run(argv, capsys, code=2)  # a typo on the command line: bad usage
         assert "unknown terrain 'grass'" in line and "sand" in line
     _untouched(folder)
 

@@ -115,10 +115,13 @@ def test_record_sim_faster_than_real_time_is_stamped_on_the_data_clock(tmp_path:
     motor_rate = (len(mot_t) - 1) / (mot_t[-1] - mot_t[0])
     assert imu_rate == pytest.approx(vehicle.sensors.imu_rate_hz, rel=0.03)
     assert motor_rate == pytest.approx(vehicle.sensors.motor_rate_hz, rel=0.03)
-    # the summary on the same clock: data seconds, the sensors' rates (not 4x them)
+    # --duration 8 is 8 s of data, however the player kept up: the simulated run ends it
+    assert imu_t[-1] - imu_t[0] == pytest.approx(8.0, abs=0.02)
+    # the summary on the same clock: the file's data seconds, the sensors' rates (not 4x)
     head = re.search(r"recorded ([\d.]+) s in ([\d.]+) s played", res.stdout)
     assert head is not None, res.stdout
-    assert float(head[1]) == pytest.approx(4 * float(head[2]), abs=0.25)  # 1 decimal each
+    span = max(imu_t[-1], mot_t[-1]) - min(imu_t[0], mot_t[0])
+    assert float(head[1]) == pytest.approx(span, abs=0.05)  # one decimal
     got = float(re.search(r"imu samples \d+ \(([\d.]+) Hz\)", res.stdout)[1])
     assert 0.5 * vehicle.sensors.imu_rate_hz < got < 1.1 * vehicle.sensors.imu_rate_hz
 
@@ -135,6 +138,35 @@ def test_signal_finalises(tmp_path: Path, sig: signal.Signals):
     # stopped by the signal, well before its 20 s (however late a busy machine delivers it)
     assert rec.finished and 1.5 < rec.duration_s < 15.0
     assert _cli("inspect", str(out)).returncode == 0
+
+
+# SIGTERM delivered while record is starting: at the simulation budget check, after the
+# output is locked and before the recorder installs its own stop handlers
+_TERM_WHILE_STARTING = """
+import os, signal, sys
+import tracksense.pipeline.simulate.run as run
+from tracksense.pipeline.cli import main
+
+def check(*args, **kwargs):
+    os.kill(os.getpid(), signal.SIGTERM)
+
+run.check_simulation_budget = check
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_sigterm_while_starting_is_an_interrupt_with_nothing_left(tmp_path: Path):
+    """Before the recorder's handlers, SIGTERM is taken as Ctrl-C is: one line, exit 130,
+    no half-made file (it used to kill the process with a 0-byte .partial left)."""
+    out = tmp_path / "r.mcap"
+    argv = ["record", "--sim", "mud", "-o", str(out), "--duration", "5", "--quiet"]
+    res = subprocess.run(
+        [sys.executable, "-c", _TERM_WHILE_STARTING, *argv],
+        capture_output=True, text=True, timeout=EXIT_TIMEOUT_S,
+    )  # fmt: skip
+    assert res.returncode == 130, res.stderr
+    assert res.stderr.strip() == "tracksense record: interrupted"
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_sigkill_leaves_readable_data_and_recover_fixes_it(tmp_path: Path):

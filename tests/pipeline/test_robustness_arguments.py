@@ -84,10 +84,12 @@ def _parse(argv: list) -> object:
 
 def test_simulated_schedules_and_runs_beyond_memory(corpus, tmp_path):
     model = corpus["model"]
-    for schedule in ("sand:1e12", "sand:inf", "sand:nan", "sand:-5", "sand", ":5", "sand:5,"):
+    bad = ("sand:1e12", "sand:inf", "sand:nan", "sand:-5", "sand", ":5", "sand:5,")
+    # numbers in ASCII notation only, as every number option (float() takes these)
+    for schedule in (*bad, "sand:2_0", "sand:\uff12\uff10", "sand:\u0662\u0660"):
         code, err = run_cli(["live", "--sim", schedule, "--model", model])
         assert_one_line(code, err, [schedule])
-        assert code == 1 and "TERRAIN:SECONDS" in err
+        assert code == 2 and "TERRAIN:SECONDS" in err  # bad usage
     for argv in (
         ["live", "--sim", "sand:600000", "--model", model],
         ["record", "--sim", "sand", "-o", tmp_path / "r.mcap", "--duration", "600000"],
