@@ -5,8 +5,9 @@ the hardware is set to. A data set may have been recorded at other rates (the sa
 logged at 50 Hz instead of 100 Hz), so the extractor judges and processes each stream at
 the rate its timestamps show:
 
-- the rate of a stream is ``1 / median(sample interval)`` over its first
-  :data:`RATE_INTERVALS` intervals (a median, so gaps and jitter do not move it), on the
+- the rate of a stream is the median over its first :data:`RATE_INTERVALS` intervals of
+  baselines of :data:`RATE_BASELINE` intervals (:func:`measure_rate`: a median, so gaps do
+  not move it; over baselines, so the jitter of host times does not either), on the
   sensor's own clock where the recording has one (the IMU's device time: host times of
   serial samples are aligned to the device clock with a slew, see
   :meth:`~tracksense.drivers.logger.StreamLogger`, so a start-up latency drop shortens
@@ -28,6 +29,7 @@ from tracksense.config import VehicleConfig
 from tracksense.errors import FeatureError
 
 __all__ = [
+    "RATE_BASELINE",
     "RATE_INTERVALS",
     "RATE_TOLERANCE",
     "StreamRate",
@@ -40,6 +42,9 @@ __all__ = [
 # Intervals the rate is measured over: the median of 256 intervals is within a fraction of a
 # per cent of the clock rate for any jitter a sensor clock has, and still a few microseconds.
 RATE_INTERVALS = 256
+# Intervals each baseline of the rate's median spans: the jitter of host times divided by it,
+# while a gap still spoils only that many of the RATE_INTERVALS baselines.
+RATE_BASELINE = 8
 # Relative difference from the nominal rate that is worth a warning (a wrong vehicle file,
 # or another logging rate), well above clock tolerance and timestamp jitter.
 RATE_TOLERANCE = 0.10
@@ -73,7 +78,14 @@ def device_clock_s(device_t_ns: np.ndarray | None) -> np.ndarray | None:
 
 
 def measure_rate(t: np.ndarray) -> float:
-    """Sample rate of a stream from its timestamps: ``1 / median(diff(t))`` [Hz].
+    """Sample rate of a stream from its timestamps: ``m / median(t[i + m] - t[i])`` [Hz],
+    ``m`` = :data:`RATE_BASELINE` (fewer samples: the span they cover).
+
+    A median, so that a gap or dropped samples do not move it; over baselines of ``m``
+    intervals, not single ones, because host receive times are jittered and bunched: one
+    interval's median of sorted jittered times comes out short (an IMU at 400 Hz with
+    +-1.25 periods of jitter measured 458-475 Hz), and of a burst of samples read at once
+    is ~0. Across ``m`` intervals the jitter of the two ends is divided by ``m``.
 
     Parameters
     ----------
@@ -83,14 +95,15 @@ def measure_rate(t: np.ndarray) -> float:
     Returns
     -------
     float
-        Rate [Hz]; NaN with fewer than two finite samples or a zero median interval.
+        Rate [Hz]; NaN with fewer than two finite samples or a zero median baseline.
     """
     t = np.asarray(t, dtype=float)
     t = t[np.isfinite(t)]
     if t.size < 2:
         return math.nan
-    dt = float(np.median(np.diff(t)))
-    return 1.0 / dt if dt > 0 else math.nan
+    m = min(RATE_BASELINE, t.size - 1)
+    dt = median(t[m:] - t[:-m])
+    return m / dt if dt > 0 else math.nan
 
 
 class StreamRate:

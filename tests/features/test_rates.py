@@ -440,6 +440,24 @@ def test_stream_rate_is_the_median_interval_robust_to_gaps_and_block_cuts() -> N
     assert near.warning("run.mcap") is None  # within 10 %
 
 
+def test_the_rate_of_jittered_or_bunched_host_times_is_the_sample_rate() -> None:
+    """Host receive times of a 400 Hz sensor: jittered by +-1.25 periods (sorted, as a
+    log holds them) or read 4 at a time. One interval's median took the short intervals
+    such times have (426 Hz here; ~1e6 Hz for the bunches); baselines of 8 intervals do not,
+    and a gap or 5 % dropped samples still do not move the median."""
+    rng = np.random.default_rng(3)
+    k = np.arange(RATE_INTERVALS + 1)
+    period = 1 / 400
+    jittered = np.sort(k * period + rng.uniform(-1.25, 1.25, k.size) * period)
+    bunched = (k // 4) * 4 * period + (k % 4) * 1e-6
+    gap = k * period + np.where(k >= 128, 2.0, 0.0)
+    dropped = np.arange(2 * k.size)[rng.uniform(size=2 * k.size) > 0.05][: k.size] * period
+    for t in (jittered, bunched, gap, dropped):
+        assert measure_rate(t) == pytest.approx(400.0, rel=0.02)
+    # the old single-interval median, for the record of what it measured
+    assert 1 / np.median(np.diff(jittered)) > 420
+
+
 def test_the_imu_rate_is_measured_on_its_device_clock_not_on_slewed_host_times(vehicle):
     """A busy start: the first serial reads come 0.15 s late, and the logger's alignment
     takes that latency drop in at a quarter of each device step (drivers/logger.py), so
