@@ -220,8 +220,12 @@ class DistanceGate(FeatureTableMixin, BaseEstimator):
         finite = np.empty(0) if scores is None else scores[np.isfinite(scores)]
         if self.unfit_reason_ is None and not finite.size:
             self.unfit_reason_ = "no held-out run of a trained terrain has a finite score"
+        threshold = float(np.quantile(finite, self.quantile)) if finite.size else np.inf
+        if self.unfit_reason_ is None and not threshold > 0:
+            # every held-out window at its class's centre: no spread to set a threshold by
+            self.unfit_reason_ = "the held-out runs' scores are all 0 (no feature varies)"
         fitted = self.unfit_reason_ is None
-        self.threshold_ = float(np.quantile(finite, self.quantile)) if fitted else np.inf
+        self.threshold_ = threshold if fitted else np.inf
         self.threshold_source_ = "held-out runs" if fitted else "unfitted"
         return self
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -264,16 +265,53 @@ def check_learnable(table: Any, label_column: str = "label") -> None:
         raise FeatureError(
             f"no usable feature: all {len(numeric)} feature columns are NaN in every window"
         )
-    classes = sorted({str(v) for v in table[label_column]})
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns
+        spread = np.nanmax(values, axis=0) > np.nanmin(values, axis=0)
+    if not spread.any():
+        raise FeatureError(
+            f"no usable feature: every one of the {len(numeric)} feature columns holds one "
+            f"value (or NaN) in all {len(table)} windows; nothing tells the classes apart"
+        )
+    _check_duplicates(table)
+    labels = table[label_column].astype(str)
+    classes = sorted(set(labels))
     for c in classes:
         problem = label_problem(c)
         if problem is not None:
-            n = int((table[label_column].astype(str) == c).sum())
+            n = int((labels == c).sum())
             raise FeatureError(f"feature table label {c!r} ({n} windows) {problem}")
+    folded: dict[str, list[str]] = {}
+    for c in classes:
+        folded.setdefault(c.casefold(), []).append(c)
+    for same in folded.values():
+        if len(same) > 1:
+            counts = ", ".join(f"{c!r} ({int((labels == c).sum())} windows)" for c in same)
+            raise FeatureError(
+                f"feature table labels {counts} differ only in case: one terrain would be "
+                "learnt as separate classes; give them one spelling"
+            )
     if len(classes) < 2:
         shown = repr(classes[0]) if classes else "none"
         raise FeatureError(
             f"feature table has a single class ({shown}): a classifier needs >= 2 classes"
+        )
+
+
+def _check_duplicates(table: Any) -> None:
+    """Refuse windows listed twice (every column the same: recording, times, features): a
+    table joined with itself would weigh them double, and under ``--cv window`` a copy
+    would sit in the test fold of the window it was trained on."""
+    if "t_start" not in table.columns:
+        return
+    dup = table.duplicated(keep="first").to_numpy()
+    if dup.any():
+        first = table[dup].iloc[0]
+        run = f"{str(first['recording'])!r} " if "recording" in table.columns else ""
+        raise FeatureError(
+            f"feature table lists {int(dup.sum())} window(s) twice (every column the same; "
+            f"e.g. {run}at {float(first['t_start']):g} s): a table joined with itself? "
+            "drop the repeats (pandas drop_duplicates)"
         )
 
 

@@ -129,3 +129,18 @@ def test_one_class_of_two_runs_says_why_no_fold_gives_a_threshold():
     # 3 runs of a: the same table with a third run of a fits
     table3 = _runs_table(np.random.default_rng(3), {"a": 3, "b": 1, "c": 1})
     assert DistanceGate().fit(table3).unfit_reason_ is None
+
+
+def test_held_out_scores_all_zero_leave_the_gate_unfitted():
+    """Every window of a class the same (a sensor stuck, a synthetic table): each held-out
+    run sits at its class's centre, the 99 % quantile is 0 and the gate, saved, made a model
+    file no command could open (threshold must be > 0). It is left unfitted, saying why."""
+    rows = [
+        {"recording": f"{c}{r}", "label": c, "f0": float(i), "f1": 2.0 * i}
+        for i, c in enumerate("abc")
+        for r in range(3)
+        for _ in range(5)
+    ]
+    gate = DistanceGate().fit(pd.DataFrame(rows))
+    assert gate.threshold_ == np.inf and "all 0" in gate.unfit_reason_
+    assert not gate.is_unknown(pd.DataFrame(rows)).any()

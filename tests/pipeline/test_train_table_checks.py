@@ -84,7 +84,44 @@ def test_a_class_named_as_the_gates_answer_or_blank_is_refused(tmp_path, name):
     path = _write(table, tmp_path / "t.parquet", _settings())
     for code, err in _both(path, tmp_path, *FAST):
         assert code == 1 and f"label {name!r} (12 windows)" in err
-        assert ("blank" if not name.strip() else "answer 'unknown'") in err
+        if not name.strip():
+            assert "blank" in err
+        else:  # " UNKNOWN " is refused for its spaces before its name
+            assert ("answer 'unknown'" if name == name.strip() else "spaces at its ends") in err
+    assert not (tmp_path / "m.tsm").exists()
+
+
+def _features(table):
+    from tracksense.features.table import META_COLUMNS
+
+    return [c for c in table.columns if c not in META_COLUMNS and c != "label"]
+
+
+@pytest.mark.parametrize("case", ["constant features", "joined twice", "case", "padded"])
+def test_a_table_that_would_mislead_the_fit_is_refused(tmp_path, case):
+    """Each used to train with exit 0: constant features into a model file whose gate
+    (threshold 0) no command could open; a table joined with itself (under --cv window a
+    copy scored in the fold of its original, accuracy 1.000); 'Asphalt' beside 'asphalt'
+    and ' asphalt ' beside 'asphalt', one terrain learnt as two classes."""
+    import pandas as pd
+
+    table = make_table(np.random.default_rng(0))
+    if case == "constant features":
+        table[_features(table)] = 1.0
+        want = "no usable feature: every one of the"
+    elif case == "joined twice":
+        table = pd.concat([table, table], ignore_index=True)
+        want = "window(s) twice (every column the same"
+    elif case == "case":
+        table.loc[table["label"] == "mud", "label"] = "Mud"
+        table.loc[table.index[:3], "label"] = "mud"
+        want = "differ only in case"
+    else:
+        table.loc[table.index[:3], "label"] = f" {table['label'].iloc[0]} "
+        want = "has spaces at its ends"
+    path = _write(table, tmp_path / "t.parquet", _settings())
+    for code, err in _both(path, tmp_path):
+        assert code == 1 and want in err, err
     assert not (tmp_path / "m.tsm").exists()
 
 
