@@ -37,14 +37,47 @@ def uses_context(features: Sequence[str]) -> bool:
     return any(f.startswith(CONTEXT_PREFIX) for f in features)
 
 
+def produced_features(config: VehicleConfig | None = None) -> set[str]:
+    """The feature columns this config's extractor computes (None: any config's, causal
+    context included)."""
+    produced = set(FEATURE_COLUMNS)
+    if config is None or config.features.context_windows > 0:
+        produced |= set(context_columns(FEATURE_COLUMNS))
+    return produced
+
+
+def foreign_features_note(table: Any) -> str | None:
+    """A note naming the numeric feature columns of ``table`` that no tracksense extraction
+    computes (a column added or renamed by hand), or None: a model fitted on them works
+    offline, but live and replay refuse it (they cannot compute its inputs)."""
+    from pandas.api.types import is_bool_dtype, is_numeric_dtype
+
+    from tracksense.features.labels import LABEL_COLUMNS
+    from tracksense.features.table import META_COLUMNS
+
+    known = produced_features() | set(META_COLUMNS) | set(LABEL_COLUMNS) | {"label"}
+    foreign = [
+        str(c)
+        for c in table.columns
+        if str(c) not in known
+        and is_numeric_dtype(table[c].dtype)
+        and not is_bool_dtype(table[c].dtype)
+    ]
+    if not foreign:
+        return None
+    more = f" (and {len(foreign) - 3} more)" if len(foreign) > 3 else ""
+    return (
+        f"column(s) {', '.join(foreign[:3])}{more} are not features tracksense extracts: "
+        "the model reads them, so live and replay will refuse it (offline use only)"
+    )
+
+
 def check_features(features: Sequence[str], config: VehicleConfig) -> None:
     """Refuse a model needing features this config's extractor never computes.
 
     Filling them with NaN would classify every window on evidence the model never had.
     """
-    produced = set(FEATURE_COLUMNS)
-    if config.features.context_windows > 0:
-        produced |= set(context_columns(FEATURE_COLUMNS))
+    produced = produced_features(config)
     missing = [f for f in features if f not in produced]
     if missing:
         more = f" (and {len(missing) - 3} more)" if len(missing) > 3 else ""

@@ -273,7 +273,7 @@ def run_train(args: argparse.Namespace) -> int:
     from tracksense.classifiers.persistence import save_model
     from tracksense.pipeline.console import WarningsOnce, fold_bar
     from tracksense.pipeline.extract import read_table
-    from tracksense.pipeline.model_checks import training_vehicle
+    from tracksense.pipeline.model_checks import foreign_features_note, training_vehicle
 
     if Path(args.output).suffix.lower() != ".tsm":  # the format's name, before the work
         raise UsageError(f"-o {args.output}: a model file ends in .tsm")
@@ -281,6 +281,8 @@ def run_train(args: argparse.Namespace) -> int:
     table, mixed = training_rows(full), mixed_windows_left_out(full)
     settings = _settings_note("train", full, args.table)
     vehicle = training_vehicle(args.config, settings, command="train", classifier=args.classifier)
+    if args.features != "paper" and (foreign := foreign_features_note(table)):
+        print(f"tracksense train: note: {foreign}", file=sys.stderr)  # before the fit
     _note_window_folds(table, calibrated=not args.no_calibration)
     model = make_classifier(
         args.classifier,

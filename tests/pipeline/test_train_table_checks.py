@@ -257,3 +257,19 @@ def test_window_level_calibration_is_noted(tmp_path, case, one_openmp_thread):
     path = _write(make_table(np.random.default_rng(0)), tmp_path / "runs.parquet", _settings())
     code, err = run_cli(["train", path, "--classifier", "gbm", "-o", tmp_path / "r.tsm"])
     assert code == 0 and "held-out runs" not in err
+
+
+def test_a_column_tracksense_does_not_extract_is_named_before_the_fit(tmp_path):
+    """A column added or renamed by hand is a feature offline, but the model it makes is
+    refused by live and replay (they cannot compute it): train says so first, once."""
+    table = make_table(np.random.default_rng(0)).rename(columns={"current_mean": "Current_Mean"})
+    table["my_extra"] = np.arange(len(table), dtype=float)
+    path = _write(table, tmp_path / "t.parquet", _settings())
+    argv = ["train", path, "--classifier", "gbm", "-o", tmp_path / "m.tsm", *FAST]
+    code, err = run_cli(argv)
+    notes = [line for line in err.splitlines() if "not features tracksense extracts" in line]
+    assert code == 0 and len(notes) == 1
+    assert "Current_Mean, my_extra" in notes[0] and "live and replay will refuse" in notes[0]
+    clean = _write(make_table(np.random.default_rng(0)), tmp_path / "c.parquet", _settings())
+    code, err = run_cli(["train", clean, "--classifier", "gbm", "-o", tmp_path / "c.tsm", *FAST])
+    assert code == 0 and "not features tracksense extracts" not in err
