@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-from pathlib import Path
 
+from tracksense.drivers.recording.chunks import records_problem
 from tracksense.drivers.recording.recovery import (
     RecordingReport,
     inspect_recording,
@@ -43,32 +42,6 @@ def data_duration_s(report: RecordingReport) -> float:
         return report.duration_s
     end = max(stream_end_s(s.first_s, s.last_s, s.samples) for s in decoded)
     return end - min(s.first_s for s in decoded)
-
-
-def records_problem(path: str | Path) -> str:
-    """Why the file's records, read in order from its start, do not make one MCAP file
-    ending at its last byte ("" when they do): garbage or a second file's bytes in the data
-    section (two writers on one file), which a finished file's footer and index hide.
-
-    The mcap stream reader frames each record (chunks not decompressed) up to the footer
-    and the closing magic: it fails in unframeable bytes, or ends before the file does.
-    """
-    from mcap.stream_reader import StreamReader
-
-    with open(path, "rb") as f:
-        size = os.fstat(f.fileno()).st_size
-        try:
-            for _ in StreamReader(f, emit_chunks=True).records:
-                pass
-        except Exception as err:  # mcap raises its own errors, struct's and EOFError
-            return f"its records cannot be read past byte {f.tell()} ({type(err).__name__})"
-        end = f.tell()
-    if end < size:
-        return (
-            f"a complete MCAP file ends at byte {end} and {size - end} more bytes follow it "
-            "(a second file written over this one?)"
-        )
-    return ""
 
 
 def format_report(report: RecordingReport) -> str:

@@ -31,6 +31,7 @@ __all__ = [
     "ChunkWalk",
     "DamagedChunk",
     "check_mcap_file",
+    "records_problem",
     "shown_name",
 ]
 
@@ -125,6 +126,32 @@ def check_mcap_file(path: str | Path) -> tuple[int, bool]:
     if not magic.startswith(b"\x89MCAP"):
         raise RecordingError(f"{p}: not an MCAP file (bad magic bytes)")
     return size, size > 2 * len(_MAGIC) and tail == _MAGIC
+
+
+def records_problem(path: str | Path) -> str:
+    """Why the file's records, read in order from its start, do not make one MCAP file
+    ending at its last byte ("" when they do): garbage or a second file's bytes in the data
+    section (two writers on one file), which a finished file's footer and index hide.
+
+    The mcap stream reader frames each record (chunks not decompressed) up to the footer
+    and the closing magic: it fails in unframeable bytes, or ends before the file does.
+    """
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        try:
+            for _ in StreamReader(f, emit_chunks=True).records:
+                pass
+        except Exception as err:  # mcap raises its own errors, struct's and EOFError
+            return f"its records cannot be read past byte {f.tell()} ({type(err).__name__})"
+        end = f.tell()
+    if end < size:
+        return (
+            f"a complete MCAP file ends at byte {end} and {size - end} more bytes follow it "
+            "(a second file written over this one?)"
+        )
+    return ""
 
 
 def _file_kind(mode: int) -> str:

@@ -67,6 +67,15 @@ def open_stream(
         path, raw=raw, raw_blocks=raw_blocks, columns=columns, on_warning=on_warning
     )
     if not allow_unfinished and not stream.walk.closed:
+        from tracksense.drivers.recording.chunks import records_problem
+
+        # a finished file with bytes after its end (a copy appended to, a second writer)
+        # is not an unfinished one: say which
+        problem = records_problem(path)
+        if "more bytes follow" in problem:
+            raise RecordingError(
+                f"{path}: {problem}; 'tracksense inspect --recover' writes a copy without them"
+            )
         raise RecordingError(
             f"{path}: unfinished recording (the file ends without its footer: the recorder "
             "was killed?); 'tracksense inspect --recover' writes a finished copy"

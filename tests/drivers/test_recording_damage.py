@@ -94,6 +94,28 @@ def test_unfinished_file_with_a_damaged_chunk(tmp_path: Path, vehicle):
     assert len(read_recording(fixed).imu) == len(partial.imu)
 
 
+@pytest.mark.parametrize("tail", [b"\x00" * 5000, bytes(range(256)) * 20])
+def test_bytes_after_a_finished_file_are_named_not_called_unfinished(
+    tmp_path: Path, vehicle, tail: bytes
+):
+    """A finished recording with bytes appended (a copy gone wrong, a second writer) was
+    refused as "unfinished ... the recorder was killed?"; the error now says where the
+    complete file ends, and --recover writes a copy that reads as the original."""
+    path = tmp_path / "r.mcap"
+    twenty_chunks(path, vehicle)
+    size = path.stat().st_size
+    grown = tmp_path / "grown.mcap"
+    grown.write_bytes(path.read_bytes() + tail)
+    with pytest.raises(RecordingError) as err:
+        read_recording(grown)
+    text = str(err.value)
+    assert f"ends at byte {size} and {len(tail)} more bytes follow" in text
+    assert "unfinished" not in text and "--recover" in text
+    fixed = tmp_path / "fixed.mcap"
+    recover_recording(grown, fixed)
+    assert len(read_recording(fixed).imu) == len(read_recording(path).imu)
+
+
 def test_far_future_block_reads_in_memory_of_the_data(tmp_path: Path, vehicle):
     """A last block stamped 30 years later: arrays follow the data, not the span."""
     path = tmp_path / "future.mcap"
