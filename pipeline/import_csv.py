@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -274,7 +275,12 @@ def run_import_csv(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         overwrite=args.overwrite,
     )
-    print(report.summary())
+    if getattr(args, "silent", False) and report.runs and not report.skipped:
+        # import --quiet: nothing on success but what went wrong on the way (stderr)
+        for line in report.summary().splitlines()[1:]:
+            print(f"tracksense import: warning: {line.strip()}", file=sys.stderr)
+    else:
+        print(report.summary())
     if not report.runs:
         raise TracksenseError(f"{args.src_dir}: no runs found")
     if report.skipped:  # the report above names each; stderr gets the one line

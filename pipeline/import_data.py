@@ -554,6 +554,7 @@ def _run_csv(args: argparse.Namespace) -> int:
         vehicle=args.vehicle or DEFAULT_VEHICLE,
         out_dir=_checked(output_dir, args.output),
         quiet=args.quiet,
+        silent=args.quiet,  # import's --quiet: print nothing on success
         overwrite=getattr(args, "overwrite", False),
     )
     return run_import_csv(csv_args)

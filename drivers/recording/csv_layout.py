@@ -445,6 +445,44 @@ def read_imu_csv(path: str | Path, layout: CsvLayout, report: RunReport) -> ImuB
     return ImuBlock(t_ns=t_imu, acc=acc, gyro=gyro)
 
 
+def _common_span(
+    imu: ImuBlock,
+    t_mot: np.ndarray,
+    mot: dict[str, np.ndarray],
+    vehicle: VehicleConfig,
+    files: tuple[Path, Path],
+    report: RunReport,
+) -> tuple[ImuBlock, np.ndarray, dict[str, np.ndarray]]:
+    """The two streams over their common time span, as import from a CAN log keeps them:
+    files that do not overlap are not on one clock (the run is skipped); time one stream
+    covers alone, more than one window (``features.window_s``) beyond the other, is left
+    out and said (its windows would have one stream only)."""
+    a0, a1 = int(imu.t_ns[0]), int(imu.t_ns[-1])
+    b0, b1 = int(t_mot[0]), int(t_mot[-1])
+    spans = (
+        f"{files[0].name} ({a0 / 1e9:.3f}-{a1 / 1e9:.3f} s) and {files[1].name} "
+        f"({b0 / 1e9:.3f}-{b1 / 1e9:.3f} s)"
+    )
+    if a1 < b0 or b1 < a0:
+        raise SkipRun(f"{spans} do not overlap: not the same clock")
+    margin = round(vehicle.features.window_s * 1e9)
+    lo, hi = max(a0, b0) - margin, min(a1, b1) + margin
+    keep_imu = (imu.t_ns >= lo) & (imu.t_ns <= hi)
+    keep_mot = (t_mot >= lo) & (t_mot <= hi)
+    if keep_imu.all() and keep_mot.all():
+        return imu, t_mot, mot
+    cut = [
+        f"{dropped / 1e9:.1f} s of {name} alone"
+        for name, t, keep in (("IMU", imu.t_ns, keep_imu), ("motor data", t_mot, keep_mot))
+        if (dropped := int(t[-1] - t[0]) - int(t[keep][-1] - t[keep][0])) > 0
+    ]
+    report.issues.append(
+        f"{spans} overlap in part: {', '.join(cut)} left out, their overlap imported"
+    )
+    trimmed = ImuBlock(t_ns=imu.t_ns[keep_imu], acc=imu.acc[keep_imu], gyro=imu.gyro[keep_imu])
+    return trimmed, t_mot[keep_mot], {k: v[keep_mot] for k, v in mot.items()}
+
+
 def write_run(
     report: RunReport,
     layout: CsvLayout,
@@ -469,6 +507,7 @@ def write_run(
     csv_checks.check_rate(
         t_mot, layout.motors, vehicle, "motor_rate_hz", motor_file.name, "motors", report
     )
+    imu, t_mot, mot = _common_span(imu, t_mot, mot, vehicle, (imu_file, motor_file), report)
     speeds = motor_speeds(mot, layout.motors, vehicle.drivetrain.sprocket_radius_m)
     track = {side: speeds[f"track_speed_{side}"] for side in ("left", "right")}
     csv_checks.check_motors(mot, track, layout.motors, vehicle, motor_file.name, report)

@@ -462,3 +462,34 @@ def test_an_infinite_reading_is_counted_and_kept_as_nan(tmp_path: Path) -> None:
     rec = read_recording(tmp_path / "o" / "ice_00.mcap")
     cur = rec.motors["current_left"].to_numpy()
     assert not np.isinf(cur).any() and np.isnan(cur).sum() == 11
+
+
+def test_streams_on_no_common_clock_are_skipped_and_a_partial_overlap_trimmed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The CSV files of one run must share a clock, as a CAN log and its IMU must: motor
+    times 100 s after the IMU's were imported as a 103 s recording with no valid window.
+    A motor file cut short leaves the IMU's time alone out beyond one window, and says so;
+    import's --quiet then prints that on stderr and nothing on stdout."""
+    from tracksense.config import load_vehicle_config
+    from tracksense.drivers.recording.reader import read_recording
+    from tracksense.pipeline.cli import main
+
+    window_s = load_vehicle_config("husky").features.window_s
+    src = tmp_path / "src"
+    late = _motor_frame(0)
+    late["time"] += 100.0
+    _write(src / "GRAVEL", "imu_00.csv", _imu_frame(0))
+    _write(src / "GRAVEL", "pro_00.csv", late)
+    report = import_csv(src, out_dir=tmp_path / "a", vehicle="husky", progress=False)
+    (run,) = report.runs
+    assert not run.ok and "do not overlap: not the same clock" in run.skipped_reason
+    short = _motor_frame(0).iloc[: int(MOTOR_HZ)]  # motors stop after 1 s of 3
+    _write(src / "GRAVEL", "pro_00.csv", short)
+    out = tmp_path / "b"
+    argv = ["import", str(src), "--format", "csv", "--vehicle", "husky", "-o", str(out)]
+    assert main([*argv, "--quiet"]) == 0
+    std, err = capsys.readouterr()
+    assert std == "" and "overlap in part" in err and "of IMU alone left out" in err
+    rec = read_recording(out / "gravel_00.mcap")
+    assert rec.imu["t"].iloc[-1] <= rec.motors["t"].iloc[-1] + window_s + 1e-6
