@@ -354,6 +354,39 @@ class MotorDecoder:
             self._cycle = live
         return out if last is None else _joined(out, _motor_block([_row(last)]))
 
+    def frame_order(
+        self, t_ns: np.ndarray, arbitration_id: np.ndarray, is_extended: np.ndarray
+    ) -> np.ndarray:
+        """Permutation putting frames (in file order) in time order with each controller
+        cycle's frames kept together, in their file order.
+
+        A logger's timestamp jitter can stamp a cycle's frames between the previous
+        cycle's: sorted one by one they would pair across cycles (a half-NaN sample each
+        side). The cycles are found in file order, by the rule of :meth:`feed`, and sorted
+        by their last frame's time (the sample's); other frames by their own.
+        """
+        t = np.asarray(t_ns, dtype=np.int64)
+        keys = np.asarray(arbitration_id, dtype=np.int64) + np.where(
+            np.asarray(is_extended, dtype=bool), _EXTENDED, 0
+        )
+        used = np.isin(keys, np.fromiter(self._plans, np.int64, len(self._plans)))
+        idx = np.flatnonzero(used)
+        sort_t = t.copy()
+        if len(idx):
+            k_used = keys[idx]
+            in_cycle = np.zeros(len(idx), dtype=bool)
+            for key, plan in self._plans.items():
+                if plan.in_cycle:
+                    in_cycle |= k_used == key
+            of, closes = can_signals.cycle_bounds(
+                _Cycle(), k_used, in_cycle, t[idx], self._cycle_size, self._gap_ns
+            )
+            # a cycle left open at the end closes at its last frame
+            ends = np.maximum.reduceat(t[idx], np.r_[0, np.flatnonzero(np.diff(of)) + 1])
+            cycle_t = np.asarray(closes + ends[len(closes) :].tolist(), dtype=np.int64)
+            sort_t[idx] = cycle_t[of]
+        return np.argsort(sort_t, kind="stable")
+
     def feed_block(self, block: CanFrameBlock) -> MotorBlock:
         """Take a block of frames in arrival order; return the cycles they complete.
 

@@ -80,6 +80,13 @@ def format_report(report: RecordingReport) -> str:
     lines += [f"note       {note}" for note in report.notes]
     backs = [s for s in report.streams if s.backwards]
     for s in backs:
+        if s.topic not in DECODED_TOPICS:  # raw frames: as the log stamped them
+            lines.append(
+                f"time back  {s.topic}: {s.backwards} steps, longest "
+                f"{s.longest_back_s * 1e3:.3f} ms (a logger's timestamp jitter: the frames "
+                "are kept in the order they decode in, each controller cycle whole)"
+            )
+            continue
         lines.append(
             f"time back  {s.topic}: {s.backwards} steps, longest {s.longest_back_s:.3f} s "
             + ("(each a repeated time; " if s.longest_back_s == 0 else "(")

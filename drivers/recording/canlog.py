@@ -418,6 +418,7 @@ def read_can_frames(
     *,
     features: FeaturesConfig | None = None,
     ids: dict[tuple[int, bool], str] | None = None,
+    order: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> CanFramesRead:
     """Every classic data frame of a CAN log (of ``channel`` only if the log has several:
     see the module's notes), its skipped-frame counts, its kind, the lines python-can read
@@ -506,7 +507,7 @@ def read_can_frames(
     names = list(frames.channels)  # in index order
     cols, counts, name = frames.columns(keep)
     cols, fixes = frame_times.checked_times(
-        p, kind, cols, frames.first_bad, features or FeaturesConfig(), ids
+        p, kind, cols, frames.first_bad, features or FeaturesConfig(), ids, order
     )
     block = CanFrameBlock(*cols[:5], channel=name)
     if keep is None:  # the log's (first) channel name
@@ -526,7 +527,11 @@ def read_can_log(path: str | Path, config: VehicleConfig) -> CanLogRead:
 
     decoder = MotorDecoder(config)
     frames, skipped, kind, skipped_lines, others, fixes = read_can_frames(
-        path, config.can.channel, features=config.features, ids=_motor_ids(config, decoder.db)
+        path,
+        config.can.channel,
+        features=config.features,
+        ids=_motor_ids(config, decoder.db),
+        order=decoder.frame_order,  # a cycle's frames stay together, paired as sent
     )
     motors = decoder.decode_frames(frames)
     if len(motors) == 0:

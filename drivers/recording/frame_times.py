@@ -10,12 +10,14 @@ rest. Those are dropped, counted.
 Exact repeats of a frame (same id, data and time: a logger that wrote it twice) are
 dropped, counted. Each motor message's frames must go forward in time in the file: a step
 back of under half the message's period is the logger's timestamp jitter (the frames are
-then sorted by time, stably: each keeps its place among its neighbours, no time invented);
+then sorted by time, stably, a controller cycle's frames kept together: each keeps its
+place among its neighbours, no time invented);
 anything larger (a reversed or shuffled log) is refused, naming the id and the steps.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -198,10 +200,13 @@ def checked_times(
     first_bad: float | None,
     features: FeaturesConfig,
     ids: dict[tuple[int, bool], str] | None,
+    order: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> tuple[list[np.ndarray], FrameTimeFixes]:
     """The frames without those a recording cannot hold, outlier stamps and exact repeats,
     in time order (see :mod:`.frame_times`); a log out of order (per id and channel) or of
-    times a recording cannot hold refused in one line."""
+    times a recording cannot hold refused in one line. ``order(t_ns, ids, extended)``, if
+    given, is the time order to use (a decoder's, keeping its cycles whole:
+    :meth:`~tracksense.drivers.can_bus.MotorDecoder.frame_order`), else a stable sort."""
     fixes = FrameTimeFixes()
     ok = cols[0] >= 0
     bad = int((~ok).sum())
@@ -239,8 +244,8 @@ def checked_times(
             if steps:
                 fixes.jitter[name + (f" (channel {c})" if several else "")] = steps, back
     if (np.diff(t_ns) < 0).any():  # jitter, or a merged multi-channel log: time order
-        order = np.argsort(t_ns, kind="stable")
-        cols = [c[order] for c in cols]
+        perm = np.argsort(t_ns, kind="stable") if order is None else order(t_ns, arb, ext)
+        cols = [c[perm] for c in cols]
     return cols, fixes
 
 

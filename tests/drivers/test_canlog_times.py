@@ -156,6 +156,36 @@ def test_small_backward_jitter_is_said_and_sorted(tmp_path, messages, imu_csv, c
     assert _inspected_clean(out, capsys)
 
 
+def test_a_cycle_stamped_among_the_one_before_keeps_its_frames_paired(
+    tmp_path, messages, imu_csv, capsys
+) -> None:
+    """Each cycle's second frame 0.2 ms after its first; cycles 100 and 300 stamped a
+    period and 0.1 ms early, so their frames fall between the previous cycle's. Sorted one
+    frame at a time, each such cycle paired across its neighbour: two half-NaN samples a
+    cycle (3001 samples from 3000 cycles, the windows around them invalid). The cycles are
+    kept whole: every sample complete, one per cycle."""
+    from tracksense.drivers.recording.reader import read_recording
+
+    ids = sorted({m.arbitration_id for m in messages})
+    early = {100, 300}
+    seen: dict[int, int] = {}
+
+    def jitter(i: int, m: can.Message) -> None:
+        k = seen[m.arbitration_id] = seen.get(m.arbitration_id, -1) + 1
+        if m.arbitration_id != ids[0]:
+            m.timestamp += 0.0002
+        if k in early:
+            m.timestamp -= PERIOD + 0.0001
+
+    rc, out_text, err, out = _import(_log(tmp_path / "c.log", messages, jitter), imu_csv, capsys)
+    assert rc == 0, err
+    assert any("step back in time 2 times" in line for line in _warnings(err)), err
+    motors, raw = _samples(out_text)
+    assert (motors, raw) == (N, len(messages))
+    decoded = read_recording(out).motors
+    assert not decoded.isna().any(axis=None)
+
+
 @pytest.mark.parametrize("kind", ["sawtooth", "reversed"])
 def test_disorder_beyond_jitter_is_refused_in_one_line(
     tmp_path, messages, imu_csv, capsys, kind
