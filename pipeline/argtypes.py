@@ -174,10 +174,13 @@ def workers(text: str) -> int:
 
 
 def persistence(text: str) -> float:
-    """A probability in (0, 1] (a terrain-persistence prior)."""
+    """A probability in (0, 1) (a terrain-persistence prior: 1 would hold the first terrain
+    forever, whatever the windows say)."""
     value = positive_float(text)
-    if value > 1:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1]: {text!r}")
+    if value >= 1:
+        raise argparse.ArgumentTypeError(
+            f"must be in (0, 1): {text!r} (1 never lets the terrain change)"
+        )
     return value
 
 

@@ -83,6 +83,14 @@ def _sensor_rate(value: float) -> str | None:
     return None if value <= MAX_SENSOR_RATE_HZ else f"must be <= {MAX_SENSOR_RATE_HZ:g} Hz"
 
 
+def _dwell(value: float) -> str | None:
+    # the persistence prior exp(-hop / dwell) must stay < 1: 1 holds the first terrain
+    # forever (1e300 s gave exactly 1.0); a week is already no terrain patch
+    if not value > 0:
+        return "must be > 0"
+    return None if value <= MAX_WINDOW_S else f"must be <= {MAX_WINDOW_S:g} s (a week)"
+
+
 def _signal_bits(value: int) -> str | None:
     return None if 1 <= value <= 64 else "must be in [1, 64] (a CAN signal has <= 64 bits)"
 
@@ -93,14 +101,15 @@ def _check(fn: typing.Callable[[Any], str | None]) -> Any:
 
 @dataclass(frozen=True)
 class VehicleBody:
-    """Rigid-body constants of the vehicle."""
+    """Rigid-body constants of the vehicle: required, as every constant the physics reads
+    that is this vehicle's own (a default would be another vehicle's mass)."""
 
     name: str
+    mass_kg: float = field(metadata=_check(_positive))
+    gauge_m: float = field(metadata=_check(_positive))
+    cg_height_m: float = field(metadata=_check(_positive))
     kind: Literal["tracked", "wheeled"] = "tracked"
     description: str = ""
-    mass_kg: float = field(default=40.0, metadata=_check(_positive))
-    gauge_m: float = field(default=0.95, metadata=_check(_positive))
-    cg_height_m: float = field(default=0.25, metadata=_check(_positive))
 
     @property
     def weight_n(self) -> float:
@@ -244,7 +253,7 @@ class ClassificationConfig:
 
     # Mean time the vehicle stays on one terrain [s]. The HMM keeps the terrain over one hop
     # with p_stay = exp(-hop_s / terrain_dwell_s): one prior in seconds whatever the hop.
-    terrain_dwell_s: float = field(default=60.0, metadata=_check(_positive))
+    terrain_dwell_s: float = field(default=60.0, metadata=_check(_dwell))
 
 
 ROS_MOTOR_ROLES = ("current_left", "current_right", "speed_left", "speed_right", "voltage")

@@ -210,3 +210,15 @@ def test_playback_speed_bounded_below_and_above(corpus) -> None:
             assert _parse([*prefix, "--speed", value]) is None, (prefix, value)
     for value in ("0.01", "0.5", "1000"):
         assert _parse(["replay", rec, "--model", model, "--realtime", "--speed", value]) is not None
+
+
+def test_a_persistence_that_never_lets_the_terrain_change_is_refused():
+    """--p-stay 1 held the first terrain whatever the windows said: refused (exit 2)."""
+    import argparse
+
+    from tracksense.pipeline.argtypes import persistence
+
+    assert persistence("0.92") == 0.92
+    for bad in ("1", "1.0", "0", "1.5"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            persistence(bad)

@@ -47,6 +47,8 @@ def test_unknown_key_names_key_and_file(tmp_path: Path):
         ('current_left = "MotorLeft.Current_L"', 'torque_left = "X.Y"', "can.signals.torque_left"),
         ("fundamental_band_hz = [5.0, 15.0]", "fundamental_band_hz = [5.0]", "fundamental_band_hz"),
         ("terrain_dwell_s = 60.0", "terrain_dwell_s = 0.0", "classification.terrain_dwell_s"),
+        # exp(-hop / 1e300) is exactly 1: a filter that never lets the terrain change
+        ("terrain_dwell_s = 60.0", "terrain_dwell_s = 1e300", "classification.terrain_dwell_s"),
         ("terrain_dwell_s = 60.0", "terrain_dwel_s = 60.0", "classification.terrain_dwel_s"),
     ],
 )
@@ -56,6 +58,19 @@ def test_bad_values_are_one_line_errors(old: str, new: str, key: str):
     with pytest.raises(ConfigError) as err:
         parse_vehicle_config(text.replace(old, new), "v.toml")
     assert key in str(err.value) and "v.toml" in str(err.value)
+
+
+@pytest.mark.parametrize("key", ["mass_kg", "gauge_m", "cg_height_m"])
+def test_a_vehicle_file_without_its_body_constants_is_refused(key: str):
+    """The vehicle's own mass, gauge and centre-of-gravity height are required: without
+    one, the physics ran silently on the maXXII's (40 kg)."""
+    import re
+
+    text = re.sub(rf"(?m)^{key} = .*\n", "", _default_text(), count=1)
+    assert f"{key} =" not in text.split("[drivetrain]")[0]
+    with pytest.raises(ConfigError, match=rf"missing key 'vehicle.{key}'") as err:
+        parse_vehicle_config(text, "v.toml")
+    assert "v.toml" in str(err.value)
 
 
 def test_statistics_band_at_or_just_below_nyquist_is_refused_as_the_extractor_would():
