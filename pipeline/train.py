@@ -502,16 +502,17 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
 
 def _check_folds(rows: Any, folds: int, cv: str) -> None:
-    """Refuse more folds than the table can fill (every test fold needs every class)."""
+    """Refuse more folds than the table can fill (every test fold needs every class): an
+    option the data cannot take, bad usage (exit 2)."""
     if cv == "window":
         counts = rows["label"].astype(str).value_counts()
         if folds > int(counts.min()):
-            raise FeatureError(
+            raise UsageError(
                 f"--folds {folds} --cv window: class {counts.idxmin()!r} has only "
                 f"{int(counts.min())} valid windows; use --folds <= {int(counts.min())}"
             )
     elif "recording" in rows.columns and folds > rows["recording"].nunique():
-        raise FeatureError(
+        raise UsageError(
             f"--folds {folds}: the table has {rows['recording'].nunique()} recordings "
             "(cv grouped by run needs one per fold at least); use fewer folds or --cv window"
         )

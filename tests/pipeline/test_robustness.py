@@ -222,7 +222,7 @@ def test_fold_and_seed_arguments(corpus, tmp_path, extra, words):
     argv = ["evaluate", corpus["table"], "--classifier", "gbm", "--report", tmp_path / "r"]
     code, err = run_cli([*argv, *extra])
     assert_one_line(code, err)
-    assert code in (1, 2) and words in err
+    assert code == 2 and words in err  # options the table cannot take: bad usage
 
 
 @FAST
