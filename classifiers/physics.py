@@ -31,6 +31,7 @@ drawbar-pull margin); :meth:`estimate_runs` refits the winning hypothesis on eac
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -323,7 +324,9 @@ class PhysicsHypothesisClassifier(
                 h, Y, Ur, vehicle, gear, fit_gear=False, n_runs=n_runs, max_nfev=self.max_nfev
             )
         if self.calibrate and self.model_discrepancy:
-            spread = {names[j]: float(np.nanstd(Xa[:, j])) for j in self.physics_columns_}
+            with warnings.catch_warnings():  # a column with no finite value: NaN, said
+                warnings.simplefilter("ignore", RuntimeWarning)  # by the fit, not numpy
+                spread = {names[j]: float(np.nanstd(Xa[:, j])) for j in self.physics_columns_}
             h = pf.fit_discrepancy(h, Y, Ur, vehicle, gear, n_runs=n_runs, spread=spread)
         elif self.calibrate:
             h = pf.residual_sigma(h, Y, Ur, vehicle, gear)
@@ -335,7 +338,9 @@ class PhysicsHypothesisClassifier(
         vibration and current ripple scale with both (operating_point module)."""
         n_feat = Xa.shape[1]
         self.conditioned_ = bool(is_table(X) and all(c in X.columns for c in OP_COLUMNS))
-        spread = np.nanvar(Xa, axis=0) if len(Xa) > 1 else np.zeros(n_feat)
+        with warnings.catch_warnings():  # all-NaN columns (no turn: no equivalent track)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            spread = np.nanvar(Xa, axis=0) if len(Xa) > 1 else np.zeros(n_feat)
         floor = 1e-9 * np.where(np.isfinite(spread), spread, 0.0) + 1e-12
         Xe = Xa.copy()
         Xe[:, self.physics_columns_] = np.nan  # modelled by the hypotheses themselves

@@ -5,6 +5,7 @@ Both write to stderr, so ``--json`` output on stdout stays one parseable line.
 
 from __future__ import annotations
 
+import re
 import sys
 from typing import Any
 
@@ -52,4 +53,24 @@ class WarningsOnce:
             counts[key] = counts.get(key, 0) + 1
         for (category, message), n in counts.items():
             times = f" ({n} times)" if n > 1 else ""
-            print(f"tracksense {self.command}: {category}: {message}{times}", file=sys.stderr)
+            said = _in_our_words(message)
+            line = f"note: {said}" if said else f"{category}: {message}"
+            print(f"tracksense {self.command}: {line}{times}", file=sys.stderr)
+
+
+# scikit-learn's words for what the table lacks, said as what it means here
+_LEAST_POPULATED = re.compile(
+    r"The least populated class in y has only (\d+) members?, which is less than "
+    r"n_splits=(\d+)"
+)
+
+
+def _in_our_words(message: str) -> str | None:
+    """A library warning about the table, said in the tool's terms (None: say it as is)."""
+    if m := _LEAST_POPULATED.match(message):
+        n, k = int(m[1]), int(m[2])
+        return (
+            f"a class has only {n} window{'s' if n != 1 else ''}, fewer than the {k} folds "
+            "a split makes: some of its folds hold none of it"
+        )
+    return None

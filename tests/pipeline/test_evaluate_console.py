@@ -177,3 +177,27 @@ def test_the_figures_without_single_run_classes_count_the_windows_scored(
         html.unescape(re.sub(r"<[^>]+>", " ", (rep / "index.html").read_text())).split()
     )
     assert f"Without the single-run class(es) c ({said}):" in page
+
+
+def test_a_library_warning_about_the_table_is_said_in_the_tools_words(capsys):
+    """scikit-learn's "least populated class in y" reached the console as is; it is said
+    as what it means for the table, once with its count. Other warnings pass unchanged."""
+    import warnings
+
+    from tracksense.pipeline.console import WarningsOnce
+
+    with WarningsOnce("train"):
+        for _ in range(3):
+            warnings.warn(
+                "The least populated class in y has only 1 members, which is less than "
+                "n_splits=10.",
+                UserWarning,
+                stacklevel=1,
+            )
+        warnings.warn("something else", RuntimeWarning, stacklevel=1)
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        "tracksense train: note: a class has only 1 window, fewer than the 10 folds a split "
+        "makes: some of its folds hold none of it (3 times)",
+        "tracksense train: RuntimeWarning: something else",
+    ]
