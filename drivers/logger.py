@@ -119,10 +119,9 @@ class StreamLogger:
         self.on_motor = on_motor
         self.on_imu = on_imu
         self.stats = LoggerStats()
-        # host stamps [ns] of the first and last decoded sample (motor or IMU): the data
+        # per decoded stream, host stamps [ns] of its first and last sample: the data
         # span, which a summary reports rather than wall time x speed
-        self.first_ns: int | None = None
-        self.last_ns: int | None = None
+        self.spans: dict[str, list[int]] = {}
         block_ns = int(block_s * 1e9)
         self._dropped_reported = 0
         self._imu_offset: int | None = None
@@ -156,7 +155,7 @@ class StreamLogger:
             self._can.add(frame, frame.t_ns)
         sample = self.motor_decoder.feed(frame)
         if sample is not None:
-            self._span(sample.t_ns, sample.t_ns)
+            self._span("motors", sample.t_ns, sample.t_ns)
             self.stats.motor_samples += 1
             self._motors.add(sample, sample.t_ns)
             if self.on_motor is not None:
@@ -169,7 +168,7 @@ class StreamLogger:
             self._serial.add(chunk, chunk.t_ns)
         samples = self._align(self.imu_decoder.feed(chunk.t_ns, chunk.data))
         if samples:
-            self._span(samples[0].t_ns, samples[-1].t_ns)
+            self._span("imu", samples[0].t_ns, samples[-1].t_ns)
         for s in samples:
             self._imu.add(s, s.t_ns)
             if self.on_imu is not None:
@@ -177,18 +176,23 @@ class StreamLogger:
         self.stats.imu_samples += len(samples)
         return samples
 
-    def _span(self, first_ns: int, last_ns: int) -> None:
-        if self.first_ns is None or first_ns < self.first_ns:
-            self.first_ns = first_ns
-        if self.last_ns is None or last_ns > self.last_ns:
-            self.last_ns = last_ns
+    def _span(self, stream: str, first_ns: int, last_ns: int) -> None:
+        got = self.spans.get(stream)
+        if got is None:
+            self.spans[stream] = [first_ns, last_ns]
+        elif last_ns > got[1]:
+            got[1] = last_ns
 
-    @property
-    def data_s(self) -> float | None:
-        """Seconds between the first and the last decoded sample (None: none yet)."""
-        if self.first_ns is None or self.last_ns is None:
-            return None
-        return (self.last_ns - self.first_ns) / 1e9
+    def data_s(self, counts: dict[str, int]) -> dict[str, float]:
+        """Per decoded stream with >= 2 samples (``counts``: samples per stream), its span
+        as ``inspect`` gives a recording's duration: first to last sample plus one mean
+        period [s]."""
+        out = {}
+        for stream, (a, b) in self.spans.items():
+            n = counts.get(stream, 0)
+            if n >= 2 and b > a:
+                out[stream] = (b - a) / 1e9 * n / (n - 1)
+        return out
 
     # -- many frames at once (replay) --------------------------------------------------------
     def on_can_block(self, block: CanFrameBlock) -> MotorBlock:

@@ -413,10 +413,16 @@ class Recorder:
                 self.engine.error = self.engine.error or err
         error = self.engine.error
         summary = self.status()
-        data_s = None if self.logger is None else self.logger.data_s
-        summary["data_s"] = data_s  # first to last decoded sample, as the file holds them
-        if data_s:  # the run's rates per second of its data, not of wall time x speed
-            summary["rates"] = {k: summary[k] / data_s for k in summary["rates"]}
+        counts = {"motors": summary["motor_samples"], "imu": summary["imu_samples"]}
+        spans = {} if self.logger is None else self.logger.data_s(counts)
+        # the data's duration, as inspect gives the file's; rates per second of each
+        # stream's own data (raw frames and bytes over their stream's), not wall x speed
+        summary["data_s"] = max(spans.values()) if spans else None
+        of = {"can_frames": "motors", "motor_samples": "motors"}
+        for key in summary["rates"]:
+            span = spans.get(of.get(key, "imu"))
+            if span:
+                summary["rates"][key] = summary[key] / span
         summary["files"] = [str(p) for p in self.files]
         summary["events"] = list(self.events)
         summary["bytes"] = sum(os.path.getsize(p) for p in self.files if p.exists())

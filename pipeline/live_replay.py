@@ -129,6 +129,8 @@ def replay_through_engine(
         if on_decision is not None:
             on_decision(d)
 
+    if realtime:  # paced as live is: the first window must not fall behind its pace on
+        classifier.warm_up()  # lazy imports and first-call caches (live warms up too)
     clock = ReplayClock(speed)
     paths = [path] if isinstance(path, str) else list(path)
     can: RecordingDriver | RunDriver

@@ -107,24 +107,33 @@ def sim_hardware(
     seed: int,
     workdir: str | Path,
     speed: float = 1.0,
-    margin_s: float = SIM_MARGIN_S,
+    exact: bool = False,
 ) -> SimRig:
     """A simulated single-terrain run behind a python-can virtual bus and a pty.
 
     The recorder's CanDriver joins ``rig.channel``; its XsensImuDriver opens ``rig.port``, a
     symlink to the pty slave, so that ``unplug_imu`` / ``replug_imu`` can take the port away
-    and bring a new pty back at the same path. ``margin_s`` [data s] is simulated beyond
-    ``duration_s * speed`` (0: the run ends the recording, exactly that long).
+    and bring a new pty back at the same path. A margin is simulated beyond
+    ``duration_s * speed`` of data; ``exact`` plays only that much (the player's end then
+    ends the recording, exactly that long).
     """
     from tracksense.pipeline.simulate.dynamics import simulate_run
-    from tracksense.pipeline.simulate.hardware import SimRig, hardware_streams
+    from tracksense.pipeline.simulate.hardware import HardwareStreams, SimRig, hardware_streams
 
     # enough data for the recording at this speed, plus a margin
-    run = simulate_run(config, terrain, duration_s * speed + margin_s, seed=seed)
+    run = simulate_run(config, terrain, duration_s * speed + SIM_MARGIN_S, seed=seed)
+    streams = hardware_streams(config, run, seed=seed)
+    if exact:  # what the bus and the port carry in the first duration_s * speed seconds
+        t0 = min(items[0].t_ns for items in (streams.can_frames, streams.serial_chunks) if items)
+        end = t0 + round(duration_s * speed * 1e9)
+        streams = HardwareStreams(
+            [f for f in streams.can_frames if f.t_ns < end],
+            [c for c in streams.serial_chunks if c.t_ns < end],
+        )
     # frames stamped at their scheduled time, as a CAN adapter stamps them in hardware: a
     # player thread starved on a busy machine cannot stretch a controller cycle's burst
     return SimRig(
-        hardware_streams(config, run, seed=seed),
+        streams,
         speed=speed,
         workdir=workdir,
         hardware_timestamps=True,
@@ -278,7 +287,7 @@ def _record(
             seed=sim_seed,
             workdir=out.parent,
             speed=speed,
-            margin_s=0.0,
+            exact=True,
         )
         can_driver = CanDriver(SIM_INTERFACE, sim.channel)
         imu_driver = XsensImuDriver(sim.port, frame=config.imu.frame)

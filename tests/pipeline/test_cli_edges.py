@@ -35,7 +35,7 @@ def test_positive_float_takes_exactly_the_finite_positive_numbers(x):
         (argtypes.seed, ["0", "1", "4294967295"], ["-1", "4294967296", "1.5", "inf"]),
         (argtypes.folds, ["2", "10"], ["1", "0", "-3", "2.5"]),
         (argtypes.positive_int, ["1", "9"], ["0", "-1", "1e3"]),
-        (argtypes.persistence, ["0.5", "1"], ["0", "1.01", "nan"]),
+        (argtypes.persistence, ["0.5", "0.999"], ["0", "1", "1.01", "nan"]),
         (
             argtypes.scheduler_address,
             ["tcp://127.0.0.1:8786", "127.0.0.1:8786", "tls://host:1", "inproc://10.0.0.1/1/2"],
