@@ -27,7 +27,7 @@ from tracksense.pipeline.argtypes import (
     workers,
 )
 
-__all__ = ["OneLineParser", "build_parser", "main"]
+__all__ = ["OneLineParser", "build_parser", "console_main", "main"]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
 
@@ -160,8 +160,19 @@ def _terminate_as_interrupt() -> dict[int, typing.Any]:
     return old
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def console_main() -> int:
+    """The ``tracksense`` program: :func:`main` with SIGTERM/SIGHUP taken as Ctrl-C while
+    a command starts. Only the program installs them: a library call leaves its caller's
+    signal handlers alone."""
     previous = _terminate_as_interrupt()
+    try:
+        return main()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
     command = "tracksense"
     args: argparse.Namespace | None = None
     try:
@@ -184,10 +195,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f"{named}: " if named else ""
         print(f"{command}: error: {where}{os_reason(err)}", file=sys.stderr)
         return EXIT_FAILURE
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())

@@ -145,13 +145,13 @@ def test_signal_finalises(tmp_path: Path, sig: signal.Signals):
 _TERM_WHILE_STARTING = """
 import os, signal, sys
 import tracksense.pipeline.simulate.run as run
-from tracksense.pipeline.cli import main
+from tracksense.pipeline.cli import console_main
 
 def check(*args, **kwargs):
     os.kill(os.getpid(), signal.SIGTERM)
 
 run.check_simulation_budget = check
-sys.exit(main(sys.argv[1:]))
+sys.exit(console_main())
 """
 
 
