@@ -79,6 +79,8 @@ def _first_line_then(argv: list[str], sig: int) -> tuple[int, str, str]:
     import subprocess
     import sys
 
+    import signal
+
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "tracksense.pipeline.cli", *argv],
@@ -86,6 +88,9 @@ def _first_line_then(argv: list[str], sig: int) -> tuple[int, str, str]:
         stderr=subprocess.PIPE,
         text=True,
         env=env,
+        # as from a terminal: the test worker's own SIGINT disposition is not inherited (a
+        # library's C-level handler, e.g. pyarrow's read cancelling, can leave it ignored)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     first = proc.stdout.readline()
     proc.send_signal(sig)
