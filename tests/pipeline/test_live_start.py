@@ -76,10 +76,9 @@ def _first_line_then(argv: list[str], sig: int) -> tuple[int, str, str]:
     """Run the CLI, wait for its first stdout line (a decision: data, not a clock), send
     ``sig``; (exit code, first line, stderr)."""
     import os
+    import signal
     import subprocess
     import sys
-
-    import signal
 
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(
