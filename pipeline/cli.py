@@ -149,7 +149,7 @@ def _terminate_as_interrupt() -> dict[int, typing.Any]:
     """SIGTERM (and SIGHUP unless ignored, as under nohup) raise KeyboardInterrupt until a
     command installs its own stop handlers: one killed while it starts cleans up and says
     so as after Ctrl-C, instead of dying with a half-made output. Returns the handlers
-    replaced (main puts them back: it also runs inside other programs, e.g. tests)."""
+    replaced (console_main puts them back)."""
     old: dict[int, typing.Any] = {}
     if threading.current_thread() is not threading.main_thread():
         return old  # Python installs handlers on the main thread only
