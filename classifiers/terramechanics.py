@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -232,14 +233,22 @@ def janosi_hanamoto_thrust(
     i: Any, *, W_s: Any, b: float, L: float, c: float, phi_deg: float, K: float
 ) -> Any:
     """Thrust of one track H(i) = (b L c + W_s tan phi)(1 - K/(iL)(1 - e^(-iL/K))) [N]."""
-    i = np.maximum(np.asarray(i, dtype=float), 1e-9)
     h_max = b * L * c * 1e3 + np.asarray(W_s) * np.tan(np.radians(phi_deg))
-    return h_max * (1.0 - K / (i * L) * (1.0 - np.exp(-i * L / K)))
+    return h_max * _shear_developed(np.maximum(np.asarray(i, dtype=float), 1e-9), L, K)
+
+
+def _shear_developed(i: Any, L: float, K: float) -> Any:
+    """Janosi-Hanamoto: the share of the maximum thrust developed at slip i > 0."""
+    return 1.0 - K / (i * L) * (1.0 - np.exp(-i * L / K))
 
 
 def rigid_thrust(i: Any, *, W_s: Any, mu: float, i0: float) -> Any:
     """Thrust of one track on a rigid surface mu W_s (1 - exp(-i/i0)) [N]."""
-    return mu * np.asarray(W_s) * (1.0 - np.exp(-np.asarray(i, dtype=float) / i0))
+    return mu * np.asarray(W_s) * _friction_developed(np.asarray(i, dtype=float), i0)
+
+
+def _friction_developed(i: Any, i0: float) -> Any:
+    return 1.0 - np.exp(-i / i0)
 
 
 def skid_share(i: Any, u: Any, v_lat: Any) -> Any:
@@ -247,30 +256,43 @@ def skid_share(i: Any, u: Any, v_lat: Any) -> Any:
     skid-steering theory): dv / sqrt(dv^2 + v_lat^2), dv = i max(|u|, v_min) / (1 - i)."""
     i = np.asarray(i, dtype=float)
     dv = i * np.maximum(np.abs(u), _V_MIN) / (1.0 - np.minimum(i, 0.99))
-    return dv / np.sqrt(dv * dv + np.asarray(v_lat) ** 2 + 1e-6)
+    return _longitudinal_share(dv, np.asarray(v_lat) ** 2)
 
 
-def _thrust(h: Hypothesis, i: Any, W_s: Any, vehicle: VehicleConfig) -> Any:
-    p = h.params
-    if h.kind == "rigid":
-        return rigid_thrust(i, W_s=W_s, mu=p["mu"], i0=p["i0"])
-    t = vehicle.tracks
-    return janosi_hanamoto_thrust(
-        i, W_s=W_s, b=t.width_m, L=t.ground_length_m, c=p["c"], phi_deg=p["phi_deg"], K=p["K"]
-    )
+def _longitudinal_share(dv: Any, v_lat2: Any) -> Any:
+    return dv / np.sqrt(dv * dv + v_lat2 + 1e-6)
 
 
 def _slip_for(
     h: Hypothesis, F: Any, W_s: Any, u: Any, v_lat: Any, vehicle: VehicleConfig
 ) -> np.ndarray:
-    """Slip at which one track's longitudinal thrust equals |F| (bisection: monotone)."""
+    """Slip at which one track's longitudinal thrust equals |F| (bisection: monotone).
+
+    :func:`janosi_hanamoto_thrust` (or :func:`rigid_thrust`) times :func:`skid_share`,
+    with what does not depend on the slip computed once: the bisection runs inside every
+    least-squares step of the bank's fit. The slip stays within [MAX_SLIP / 2^steps,
+    MAX_SLIP], where the laws' clips of i are no-ops.
+    """
     target = np.abs(np.asarray(F, dtype=float))
+    W_s, u, v_lat = np.broadcast_arrays(W_s, u, v_lat)
+    p = h.params
+    if h.kind == "rigid":
+        scale = p["mu"] * W_s
+        developed = partial(_friction_developed, i0=p["i0"])
+    else:
+        t = vehicle.tracks
+        scale = t.width_m * t.ground_length_m * p["c"] * 1e3 + W_s * np.tan(
+            np.radians(p["phi_deg"])
+        )
+        developed = partial(_shear_developed, L=t.ground_length_m, K=p["K"])
+    speed = np.maximum(np.abs(u), _V_MIN)
+    v_lat2 = v_lat**2
     lo = np.zeros_like(target)
     hi = np.full_like(target, MAX_SLIP)
     for _ in range(_BISECTION_STEPS):
         mid = 0.5 * (lo + hi)
-        got = _thrust(h, mid, W_s, vehicle) * skid_share(mid, u, v_lat)
-        short = got < target
+        share = _longitudinal_share(mid * speed / (1.0 - mid), v_lat2)
+        short = scale * developed(mid) * share < target
         lo = np.where(short, mid, lo)
         hi = np.where(short, hi, mid)
     return 0.5 * (lo + hi)
@@ -393,8 +415,10 @@ def _steady(
         # sprocket speeds s = u + sign(F) i |u| / (1 - i) from the slip the thrust law needs
         if "thrust" in parts:
             v_lat = w * arm  # mean lateral sliding speed of the contact
-            i_o = _slip_for(h, F_o, W_s, u_o, v_lat, vehicle)
-            i_i = _slip_for(h, F_i, W_s, u_i, v_lat, vehicle)
+            # both tracks in one bisection (half its per-step overhead)
+            pair = [np.broadcast_arrays(F, W_s, u, v_lat) for F, u in ((F_o, u_o), (F_i, u_i))]
+            F2, W2, u2, v2 = (np.stack(c) for c in zip(*pair, strict=True))
+            i_o, i_i = _slip_for(h, F2, W2, u2, v2, vehicle)
         else:
             i_o = i_i = np.zeros_like(W_n)
         s_o, s_i = sprocket_speed(u_o, F_o, i_o), sprocket_speed(u_i, F_i, i_i)

@@ -67,9 +67,11 @@ def timeline_pngs(
         fig, (top, bottom) = plt.subplots(
             2, 1, sharex=True, figsize=(9, 4.2), gridspec_kw={"height_ratios": [1, 2]}
         )
+        spans = [(a - width / 2.0, width) for a in t.tolist()]
         for row, (_label, values) in enumerate(reversed(bands)):
             colours = [colour.get(str(v), (0.6, 0.6, 0.6, 1.0)) for v in values]
-            top.bar(t, 0.8, width=width, bottom=row - 0.4, color=colours, linewidth=0)
+            # one collection per band: a bar per window is an artist each (1 s a figure)
+            top.broken_barh(spans, (row - 0.4, 0.8), facecolors=colours, linewidth=0)
         top.set_yticks(range(len(bands)), [b[0] for b in reversed(bands)])
         top.set_title(f"{name}: grey = unknown (gated out)", fontsize=10)
         for c, p in zip(classes, run["proba"], strict=True):

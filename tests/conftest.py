@@ -27,3 +27,13 @@ def borealtc_dir() -> Path:
     if not BOREALTC.is_dir():
         pytest.skip(f"real data not present at {BOREALTC}")
     return BOREALTC
+
+
+@pytest.fixture
+def small_cli_gbm(monkeypatch):
+    """The command line's boosting with 20 rounds instead of 200, for tests of its
+    behaviour (files, errors, reports, settings), not of the model's accuracy: whatever
+    the table's size, each fit of the default 800 trees costs about a second."""
+    from tracksense.classifiers.reference import GradientBoostingReference
+
+    monkeypatch.setitem(GradientBoostingReference.__init__.__kwdefaults__, "max_iter", 20)

@@ -187,6 +187,7 @@ def test_gate_threshold_from_held_out_runs_accepts_new_runs_and_rejects_a_new_te
     assert gate.is_unknown(far).all()  # no finite feature: nothing to judge it by
 
 
+@pytest.mark.usefixtures("small_cli_gbm")  # the command line, not the model
 def test_evaluate_warns_of_a_class_with_one_run(table, tmp_path, capsys):
     from tracksense.pipeline.cli import main
 

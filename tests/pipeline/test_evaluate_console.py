@@ -13,6 +13,9 @@ import pytest
 
 from tracksense.pipeline.cli import main
 
+# tests of the command line, not of the model: a small boosting (conftest.py)
+pytestmark = pytest.mark.usefixtures("small_cli_gbm")
+
 
 @pytest.fixture(scope="module")
 def table_path(tmp_path_factory):

@@ -16,6 +16,10 @@ from cli_corpus import assert_one_line, run_cli
 
 from tracksense.outputs import OutputError, StagedFiles, atomic_path, os_reason
 
+# tests of the command line, not of the model: a small boosting (conftest.py)
+pytestmark = pytest.mark.usefixtures("small_cli_gbm")
+
+
 NO_SPACE = "No space left on device"
 
 

@@ -49,7 +49,7 @@ SUBCOMMANDS = (
 )
 
 # fits on one OpenMP thread (conftest.py)
-pytestmark = pytest.mark.usefixtures("one_openmp_thread")
+pytestmark = pytest.mark.usefixtures("one_openmp_thread", "small_cli_gbm")
 
 
 def _damage(data: bytes, how: str, where: float, byte: int) -> bytes:

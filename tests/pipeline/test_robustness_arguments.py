@@ -26,7 +26,7 @@ from cli_corpus import (
 from tracksense.pipeline.cli import build_parser
 
 # fits on one OpenMP thread (conftest.py)
-pytestmark = pytest.mark.usefixtures("one_openmp_thread")
+pytestmark = pytest.mark.usefixtures("one_openmp_thread", "small_cli_gbm")
 
 
 # -- numbers and paths --------------------------------------------------------------------

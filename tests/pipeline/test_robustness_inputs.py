@@ -11,7 +11,7 @@ from cli_corpus import assert_one_line, run_cli
 
 from tracksense.drivers.recording.segments import SegmentsError, read_segments
 
-pytestmark = pytest.mark.usefixtures("one_openmp_thread")
+pytestmark = pytest.mark.usefixtures("one_openmp_thread", "small_cli_gbm")
 
 
 def test_fifo_and_folder_inputs_named(corpus, tmp_path):

@@ -9,7 +9,7 @@ import shutil
 import pytest
 from cli_corpus import assert_one_line, run_cli
 
-pytestmark = pytest.mark.usefixtures("one_openmp_thread")
+pytestmark = pytest.mark.usefixtures("one_openmp_thread", "small_cli_gbm")
 
 
 def _digest(path) -> bytes:

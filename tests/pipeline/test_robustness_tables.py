@@ -11,7 +11,7 @@ from cli_corpus import assert_one_line, make_table, run_cli
 
 from tracksense.pipeline.extract import write_table
 
-pytestmark = pytest.mark.usefixtures("one_openmp_thread")
+pytestmark = pytest.mark.usefixtures("one_openmp_thread", "small_cli_gbm")
 
 
 @pytest.mark.parametrize(("column", "value"), [("t_start", math.nan), ("t_end", math.inf)])

@@ -16,7 +16,7 @@ from tracksense.config import load_vehicle_config
 from tracksense.drivers.recording.writer import RecordingWriter
 from tracksense.drivers.samples import ImuBlock, MotorBlock
 
-pytestmark = pytest.mark.usefixtures("one_openmp_thread")
+pytestmark = pytest.mark.usefixtures("one_openmp_thread", "small_cli_gbm")
 
 
 def _write(path: Path, *, speed: float = 0.7, nan_imu: bool = False, motors: bool = True):

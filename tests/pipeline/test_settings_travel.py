@@ -7,7 +7,7 @@ import json
 import pyarrow.parquet as pq
 import pytest
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("small_cli_gbm")]
 
 WINDOW_S, HOP_S = 6.0, 3.0  # not the vehicle config's 10 s / 5 s
 

@@ -49,6 +49,7 @@ def test_train_writes_a_model_that_predicts_the_table(table_path, tmp_path, caps
     assert (model.predict(rows) == rows["label"].to_numpy()).mean() > 0.9
 
 
+@pytest.mark.usefixtures("small_cli_gbm")  # the command line, not the model
 def test_evaluate_writes_the_report_and_the_hmm_uses_the_configured_dwell(
     table_path, tmp_path, vehicle
 ):
@@ -77,6 +78,7 @@ def test_evaluate_writes_the_report_and_the_hmm_uses_the_configured_dwell(
     assert main([*args, "--p-stay", "0.5", "--report", str(rep)]) == 2  # without the HMM
 
 
+@pytest.mark.usefixtures("small_cli_gbm")  # the command line, not the model
 def test_train_refuses_a_table_without_labels(table_path, tmp_path, capsys):
     from tracksense.pipeline.cli import main
     from tracksense.pipeline.extract import read_table, write_table
@@ -88,6 +90,7 @@ def test_train_refuses_a_table_without_labels(table_path, tmp_path, capsys):
     assert len(err) == 1 and "label" in err[0]
 
 
+@pytest.mark.usefixtures("small_cli_gbm")  # the command line, not the model
 def test_evaluate_hmm_needs_consecutive_windows(table_path, tmp_path, capsys):
     from tracksense.features.table import attach_settings
     from tracksense.pipeline.cli import main
@@ -108,6 +111,7 @@ def test_evaluate_hmm_needs_consecutive_windows(table_path, tmp_path, capsys):
     assert len(err) == 2 and "--temporal hmm needs" in err[1]
 
 
+@pytest.mark.usefixtures("small_cli_gbm")  # the command line, not the model
 def test_evaluate_hmm_tempers_context_features_by_their_span(table_path, tmp_path, capsys):
     """ctx_ columns average 3 windows: the evidence of one window spans 10 + 2 x 5 s, 4 hops."""
     import numpy as np

@@ -13,6 +13,10 @@ import pyarrow.parquet as pq
 import pytest
 from cli_corpus import assert_one_line, make_table, run_cli
 
+# tests of the command line, not of the model: a small boosting (conftest.py)
+pytestmark = pytest.mark.usefixtures("small_cli_gbm")
+
+
 FAST = ["--no-calibration", "--no-gate"]
 
 
