@@ -555,7 +555,9 @@ def test_evaluate_fills_the_reports_physical_estimates(tmp_path):
     rng = np.random.default_rng(4)
     for c in set(PHYSICS_FEATURES) - set(table.columns):  # columns without a forward model
         table[c] = rng.normal(size=len(table))
-    m = evaluate_table(table, "physics", cv="run", folds=2, vehicle=VEHICLE, gate=False)
+    # the estimates, not the calibration: the bank alone (a tenth of the fits)
+    kw = {"vehicle": VEHICLE, "gate": False, "calibrated": False}
+    m = evaluate_table(table, "physics", cv="run", folds=2, **kw)
     block = m["physics_estimates"]
     assert set(block) == set(LABELS)
     assert block["sand"]["mu_ground"][0] > block["asphalt"]["mu_ground"][0]

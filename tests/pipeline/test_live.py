@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
-from campaign_tables import campaign_table
+from campaign_tables import shared_campaign_table
 from evaluate_filter import evaluate_filter
 
 W, H = 4.0, 2.0  # short windows keep the runs short; the model is trained on the same
@@ -24,8 +24,8 @@ SETTLE_S = W + 2 * H  # one window + two hops after a terrain change
 def training_table(tmp_path_factory):
     """Valid windows of a small simulated campaign (4 runs of 56 s per terrain)."""
     # 56 s runs hold every motion of the paper scenario (stop, straight, stop, turn)
-    return campaign_table(
-        tmp_path_factory.mktemp("campaign"),
+    return shared_campaign_table(
+        tmp_path_factory,
         runs_per_terrain=4, duration_s=56, seed=3, window_s=W, hop_s=H, workers=2,
     )  # fmt: skip
 
