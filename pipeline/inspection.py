@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from tracksense.drivers.recording.chunks import records_problem
+from tracksense.drivers.recording.chunks import records_problem, summary_problem
 from tracksense.drivers.recording.recovery import (
     RecordingReport,
     inspect_recording,
@@ -138,6 +138,13 @@ def run_inspect(args: argparse.Namespace) -> int:
         raise RecordingError(
             f"{args.file}: unfinished recording: {problem}; {report.chunks} complete chunks "
             "readable; 'tracksense inspect --recover FILE -o FIXED.mcap' writes a finished copy"
+        )
+    problem = summary_problem(args.file)
+    if problem:  # extract and replay walk the data section instead (with a warning)
+        raise RecordingError(
+            f"{args.file}: damaged: {problem}; readers walk the data section instead of its "
+            "index; 'tracksense inspect --recover FILE -o FIXED.mcap' writes a copy with a "
+            "new summary"
         )
     problem = records_problem(args.file)
     if problem:  # the footer's summary is of a file this one is not

@@ -33,6 +33,8 @@ __all__ = [
     "check_mcap_file",
     "records_problem",
     "shown_name",
+    "summary_crc_problem",
+    "summary_problem",
 ]
 
 # The writer closes a chunk once it holds 8 MiB (RecordingWriter's chunk_size; a chunk
@@ -47,6 +49,7 @@ _OPCODE_CHUNK = 0x06
 _OPCODE_DATA_END = 0x0F
 _OPCODE_MAX = 0x10  # the largest opcode the MCAP spec defines
 _RECORD_HEADER = 9  # opcode (1) + length (8)
+_CRC_READ = 1 << 20  # bytes hashed at a time
 
 
 @dataclass(frozen=True)
@@ -152,6 +155,45 @@ def records_problem(path: str | Path) -> str:
             "(a second file written over this one?)"
         )
     return ""
+
+
+def summary_problem(path: str | Path) -> str:
+    """Why the summary of a finished file cannot be trusted ("" when it can, or the file
+    has no footer): :func:`summary_crc_problem` of its footer."""
+    from mcap import records as rec
+    from mcap.reader import FOOTER_SIZE
+    from mcap.stream_reader import MAGIC_SIZE, StreamReader
+
+    with open(path, "rb") as f:
+        try:
+            f.seek(-(FOOTER_SIZE + MAGIC_SIZE), io.SEEK_END)
+            footer = next(iter(StreamReader(f, skip_magic=True).records))
+        except Exception:  # no footer (unfinished, or too short): nothing to check
+            return ""
+        if not isinstance(footer, rec.Footer):
+            return ""
+        return summary_crc_problem(f, footer.summary_start, footer.summary_crc)
+
+
+def summary_crc_problem(f: IO[bytes], summary_start: int, summary_crc: int) -> str:
+    """Why the footer's summary CRC fails ("" when it holds, or the writer wrote none: 0).
+
+    The CRC covers the summary and summary-offset sections and the footer up to the CRC
+    itself (the MCAP spec); the mcap readers do not check it, so a flipped byte in a
+    schema's opcode or the chunk index would be read as the file's own.
+    """
+    import zlib
+
+    if not summary_crc or not summary_start:
+        return ""
+    end = os.fstat(f.fileno()).st_size - len(_MAGIC) - 4
+    f.seek(summary_start)
+    crc = 0
+    for _ in range(summary_start, end, _CRC_READ):
+        crc = zlib.crc32(f.read(min(_CRC_READ, end - f.tell())), crc)
+    if crc == summary_crc:
+        return ""
+    return f"the summary's CRC does not match its bytes (from byte {summary_start})"
 
 
 def _file_kind(mode: int) -> str:
@@ -334,6 +376,9 @@ class ChunkWalk:
             header = SeekingReader(f, record_size_limit=self.size).get_header()
             footer = next(records_at(-(FOOTER_SIZE + MAGIC_SIZE), io.SEEK_END))
             if not isinstance(footer, rec.Footer) or footer.summary_start == 0:
+                return None
+            if problem := summary_crc_problem(f, footer.summary_start, footer.summary_crc):
+                self.info.index_note = problem  # the data section is read instead
                 return None
             metadata_at: list[int] = []
             for r in records_at(footer.summary_start):

@@ -116,6 +116,36 @@ def test_bytes_after_a_finished_file_are_named_not_called_unfinished(
     assert len(read_recording(fixed).imu) == len(read_recording(path).imu)
 
 
+@pytest.mark.parametrize("where", ["first opcode", "chunk index", "footer crc"])
+def test_a_summary_failing_its_crc_is_damage_and_the_data_section_is_read(
+    tmp_path: Path, vehicle, capsys, where: str
+):
+    """The footer's summary CRC is checked (the mcap readers do not): a flipped byte there
+    used to pass `inspect` with exit 0, a flipped schema opcode silently dropping the record
+    from the summary. inspect now exits 1 naming the CRC; extract reads every chunk from
+    the data section with one warning, and gets the intact file's windows."""
+    from mcap.stream_reader import StreamReader
+
+    from tracksense.pipeline.cli import main
+
+    path = tmp_path / "r.mcap"
+    twenty_chunks(path, vehicle)
+    with path.open("rb") as f:
+        *_, footer = StreamReader(f).records
+    start = footer.summary_start
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(path.read_bytes())
+    at = {"first opcode": start, "chunk index": start + 200, "footer crc": -9}[where]
+    flip(bad, at % bad.stat().st_size)
+    assert main(["inspect", str(bad)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the summary's CRC does not match its bytes" in err[0]
+    got, want = read_recording(bad), read_recording(path)
+    assert len(got.imu) == len(want.imu) == 40 * IMU_N and len(got.motors) == len(want.motors)
+    assert any("every chunk read from the data section" in w for w in got.warnings)
+    assert main(["inspect", str(path)]) == 0  # the intact file passes
+
+
 def test_far_future_block_reads_in_memory_of_the_data(tmp_path: Path, vehicle):
     """A last block stamped 30 years later: arrays follow the data, not the span."""
     path = tmp_path / "future.mcap"
