@@ -133,7 +133,11 @@ def test_live_sim_every_channel_received_and_decoded(model, vehicle):
             assert name in f
         assert f["acc_h1_hz"] is None or 5.0 <= f["acc_h1_hz"] <= 15.0
     spectra = client.messages[TOPICS["imu_spectrum"]]
-    assert len(spectra) == len(windows)
+    # every valid window's spectrum; an invalid one has it when its IMU samples fill a
+    # Welch segment (a loaded machine can starve the reader into a gap)
+    shown = {t for t, _ in spectra}
+    assert {d.t_ns for d in windows if d.valid} <= shown <= {d.t_ns for d in windows}
+    assert len(shown) == len(spectra) > 0  # one per window at most
     for _, s in spectra:
         assert len(s["frequency_hz"]) == len(s["acc_z_db"]) > 10
 

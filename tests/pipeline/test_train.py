@@ -40,6 +40,7 @@ def test_train_writes_a_model_that_predicts_the_table(table_path, tmp_path, caps
     assert manifest["gate"]["features"]  # stored by default, for the live loop
     plain = tmp_path / "plain.tsm"
     args = ["train", str(table_path), "--classifier", "gbm", "--no-gate", "-o", str(plain)]
+    args += ["--no-calibration"]  # only the gate is checked here
     assert main(args) == 0
     assert read_manifest(plain)["gate"] is None
     table = read_table(table_path)
