@@ -19,6 +19,7 @@ __all__ = ["TIMELINE_DIR", "linked_timelines", "timeline_file", "timeline_pngs"]
 
 TIMELINE_DIR = "timeline"
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+_WIDTH_IN = 9.0  # figure width [in]
 
 
 def timeline_file(name: str) -> str:
@@ -65,7 +66,7 @@ def timeline_pngs(
         if run.get("decision") is not None:
             bands.append((decision_label, run["decision"]))
         fig, (top, bottom) = plt.subplots(
-            2, 1, sharex=True, figsize=(9, 4.2), gridspec_kw={"height_ratios": [1, 2]}
+            2, 1, sharex=True, figsize=(_WIDTH_IN, 4.2), gridspec_kw={"height_ratios": [1, 2]}
         )
         spans = [(a - width / 2.0, width) for a in t.tolist()]
         for row, (_label, values) in enumerate(reversed(bands)):
@@ -82,7 +83,11 @@ def timeline_pngs(
         bottom.set_ylabel("per-window probability")
         bottom.set_xlabel("time in run [s]")
         bottom.legend(loc="upper right", fontsize=7, ncol=min(len(classes), 5))
-        fig.tight_layout()
+        # margins from the band names' length (10 pt: ~0.075 in a character) instead of
+        # tight_layout, whose measuring draw is 40 % of a figure's time
+        longest = max(len(b[0]) for b in bands)
+        left = (0.4 + 0.075 * max(longest, 8)) / _WIDTH_IN
+        fig.subplots_adjust(left=left, right=0.985, top=0.93, bottom=0.11, hspace=0.12)
         rel = timeline_file(str(name))
         if rel.lower() in used:  # a clash of 8 hex digits: keep the figures apart anyway
             rel = rel.replace(".png", f"-{len(written)}.png")

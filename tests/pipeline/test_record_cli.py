@@ -115,8 +115,11 @@ def test_record_sim_faster_than_real_time_is_stamped_on_the_data_clock(tmp_path:
     motor_rate = (len(mot_t) - 1) / (mot_t[-1] - mot_t[0])
     assert imu_rate == pytest.approx(vehicle.sensors.imu_rate_hz, rel=0.03)
     assert motor_rate == pytest.approx(vehicle.sensors.motor_rate_hz, rel=0.03)
-    # --duration 8 is 8 s of data, however the player kept up: the simulated run ends it
-    assert imu_t[-1] - imu_t[0] == pytest.approx(8.0, abs=0.02)
+    # --duration 8 is 8 s of data, however the player kept up: the simulated run ends it.
+    # Counted in samples: the host-clock stamps of the first serial reads carry the load's
+    # latency (27 ms short of 8 s in a loaded fresh-clone run)
+    assert abs(len(imu_t) - 8.0 * vehicle.sensors.imu_rate_hz) <= 1
+    assert abs(len(mot_t) - 8.0 * vehicle.sensors.motor_rate_hz) <= 1
     # the summary on the same clock: the file's data seconds, the sensors' rates (not 4x)
     head = re.search(r"recorded ([\d.]+) s in ([\d.]+) s played", res.stdout)
     assert head is not None, res.stdout
